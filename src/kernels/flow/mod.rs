@@ -1,0 +1,1 @@
+//! Optical flow: Lucas-Kanade, Horn-Schunck, coarse-to-fine robust methods.

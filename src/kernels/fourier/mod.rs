@@ -1,0 +1,1 @@
+//! Fourier transforms: spectra, inverse, Fourier-domain filters, phase swap.

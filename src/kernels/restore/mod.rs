@@ -1,0 +1,1 @@
+//! Restoration: deconvolution, regularised restoration by conjugate gradients, denoising.

@@ -1,0 +1,1 @@
+//! Rectified binocular stereo: matching costs, aggregation (SGM), refinement.
