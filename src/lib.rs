@@ -6,10 +6,15 @@
 //!
 //! - [`kernels`]: the algorithms; pure synchronous maths on [`kernels::Image`], no HTTP, tokio or
 //!   JSON. Could move to its own crate without a change.
-//! - `jobs`: the worker pool: fixed threads, bounded queue, deadlines with cooperative
-//!   cancellation, panic isolation, pool metrics.
-//! - `http`: one router per family (request/response types, validation, handler), the image
-//!   codec, problem+json errors, limits, metrics and the OpenAPI document.
-//! - `config`: command-line flags and their environment twins.
+//! - [`jobs`]: the worker pool: fixed threads, bounded queue, deadlines with cooperative
+//!   cancellation, panic isolation, pool counters.
+//! - [`http`]: one router module per family (request/response types, validation, handler), the
+//!   image codec, problem+json errors, request ids and logs, metrics and the OpenAPI document.
+//! - [`config`]: command-line flags and their environment twins.
+//! - [`loadtest`]: the `fovea loadtest` client that drives a running server.
 
+pub mod config;
+pub mod http;
+pub mod jobs;
 pub mod kernels;
+pub mod loadtest;

@@ -1,1 +1,89 @@
-fn main() {}
+//! `fovea`: parse flags, set up logging, run the chosen subcommand.
+
+use std::io::IsTerminal;
+use std::process::ExitCode;
+
+use clap::Parser;
+use fovea::config::{Cli, Command, LogFormat, ServeArgs};
+use fovea::http::{AppState, serve};
+use tracing_subscriber::EnvFilter;
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Openapi => {
+            print!("{}", fovea::http::openapi::document_json());
+            ExitCode::SUCCESS
+        }
+        Command::Loadtest(args) => runtime().block_on(fovea::loadtest::run(args)),
+        Command::Serve(args) => run_serve(args),
+    }
+}
+
+fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread().enable_all().build().expect("tokio runtime")
+}
+
+fn run_serve(args: ServeArgs) -> ExitCode {
+    let filter = EnvFilter::try_from_env("FOVEA_LOG").unwrap_or_else(|_| EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_ansi(std::io::stdout().is_terminal())
+        .with_writer(std::io::stdout);
+    match args.log_format {
+        LogFormat::Json => builder.json().init(),
+        LogFormat::Text => builder.init(),
+    }
+    if let Some(dir) = &args.models {
+        eprintln!("fovea: --models {} given, but ONNX model serving is not in this build yet", dir.display());
+        return ExitCode::from(2);
+    }
+    let config = args.service_config();
+    runtime().block_on(async move {
+        let listener = match tokio::net::TcpListener::bind(args.addr).await {
+            Ok(l) => l,
+            Err(e) => {
+                eprintln!("fovea: cannot listen on {}: {e}", args.addr);
+                return ExitCode::FAILURE;
+            }
+        };
+        let addr = listener.local_addr().map_or_else(|_| args.addr.to_string(), |a| a.to_string());
+        tracing::info!(
+            addr = %addr,
+            workers = config.pool.workers,
+            queue = config.pool.queue,
+            deadline_ms = config.deadline.as_millis() as u64,
+            "listening on {addr}"
+        );
+        let state = AppState::new(config);
+        match serve(state, listener, shutdown_signal()).await {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("fovea: server error: {e}");
+                ExitCode::FAILURE
+            }
+        }
+    })
+}
+
+/// Resolves on Ctrl-C or SIGTERM.
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        () = ctrl_c => {},
+        () = term => {},
+    }
+}

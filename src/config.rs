@@ -1,0 +1,101 @@
+//! Command-line flags, each with its environment twin.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+use crate::http::ServiceConfig;
+use crate::jobs::PoolConfig;
+
+/// Fovea: computer vision over HTTP/JSON.
+#[derive(Debug, Parser)]
+#[command(name = "fovea", version, about)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Start the service.
+    Serve(ServeArgs),
+    /// Print the OpenAPI document (the committed `api/openapi.json`).
+    Openapi,
+    /// Drive a running server with concurrent requests and report latencies.
+    Loadtest(crate::loadtest::LoadtestArgs),
+}
+
+/// Log line format.
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum LogFormat {
+    /// Human-readable lines.
+    Text,
+    /// One JSON object per line.
+    Json,
+}
+
+/// `fovea serve` flags.
+#[derive(Debug, Args)]
+pub struct ServeArgs {
+    /// Address to listen on (the container sets 0.0.0.0:8080).
+    #[arg(long, env = "FOVEA_ADDR", default_value = "127.0.0.1:8080")]
+    pub addr: SocketAddr,
+    /// Worker threads running kernels (default: number of cores).
+    #[arg(long, env = "FOVEA_WORKERS", value_parser = clap::value_parser!(u16).range(1..=1024))]
+    pub workers: Option<u16>,
+    /// Jobs that may wait beyond the running ones before requests get 503 (default 4 x workers).
+    #[arg(long, env = "FOVEA_QUEUE")]
+    pub queue: Option<usize>,
+    /// Largest accepted request body in bytes (413 beyond).
+    #[arg(long, env = "FOVEA_MAX_BODY_BYTES", default_value_t = 128 << 20)]
+    pub max_body_bytes: usize,
+    /// Largest accepted image in pixels (width x height), checked from the header (413 beyond).
+    #[arg(long, env = "FOVEA_MAX_PIXELS", default_value_t = 32 << 20)]
+    pub max_pixels: u64,
+    /// Per-request deadline in milliseconds, queue time included (504 beyond).
+    #[arg(long, env = "FOVEA_DEADLINE_MS", default_value_t = 30_000, value_parser = clap::value_parser!(u64).range(1..))]
+    pub deadline_ms: u64,
+    /// Directory of extra ONNX models (`DIR/<name>.onnx`). Model serving is not in this build
+    /// yet: the server refuses to start with this flag rather than ignore it.
+    #[arg(long, env = "FOVEA_MODELS")]
+    pub models: Option<PathBuf>,
+    /// Log format.
+    #[arg(long, env = "FOVEA_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
+    pub log_format: LogFormat,
+}
+
+impl ServeArgs {
+    /// The service settings these flags describe.
+    pub fn service_config(&self) -> ServiceConfig {
+        let workers = self
+            .workers
+            .map(usize::from)
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()));
+        ServiceConfig {
+            pool: PoolConfig { workers, queue: self.queue.unwrap_or(4 * workers) },
+            max_body_bytes: self.max_body_bytes,
+            max_pixels: self.max_pixels,
+            deadline: Duration::from_millis(self.deadline_ms),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn flags_parse_with_defaults() {
+        let cli = Cli::try_parse_from(["fovea", "serve", "--workers", "3"]).unwrap();
+        let Command::Serve(args) = cli.command else { panic!("serve expected") };
+        let c = args.service_config();
+        assert_eq!((c.pool.workers, c.pool.queue), (3, 12));
+        assert_eq!(c.deadline, Duration::from_secs(30));
+        assert!(Cli::try_parse_from(["fovea", "serve", "--workers", "0"]).is_err());
+        assert!(Cli::try_parse_from(["fovea", "serve", "--deadline-ms", "0"]).is_err());
+    }
+}

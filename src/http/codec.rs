@@ -1,0 +1,561 @@
+//! The image codec: wire image objects to [`Image`] and back.
+//!
+//! In: `{"data": base64 of a PNG / JPEG / PNM / PFM file}` (format sniffed from the bytes) or
+//! `{"raw": base64 of little-endian f32, "width", "height", "channels"}`. 8-bit samples become
+//! `v / 255`, 16-bit `v / 65535`, PFM and raw stay as they are; alpha is dropped. The header's
+//! dimensions are checked against the pixel limit before any pixel is decoded, so a
+//! decompression bomb is refused in the time it takes to read its header.
+//!
+//! Out: `{"width", "height", "channels", "encoding", "data"}` with encodings `png` (8-bit,
+//! clamped to [0, 1]), `png16` (16-bit; label maps carry the label, disparities the KITTI
+//! `d * 256` with 0 invalid), `pfm` (bottom-to-top rows, little-endian) and `raw`.
+
+use std::io::Cursor;
+
+use base64::Engine as _;
+use base64::engine::{DecodePaddingMode, GeneralPurpose, GeneralPurposeConfig};
+use image::{DynamicImage, ImageDecoder};
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use crate::http::error::ApiError;
+use crate::kernels::Image;
+
+/// Base64 (standard alphabet) that accepts input with or without padding.
+pub const B64: GeneralPurpose = GeneralPurpose::new(
+    &base64::alphabet::STANDARD,
+    GeneralPurposeConfig::new().with_decode_padding_mode(DecodePaddingMode::Indifferent),
+);
+
+/// An input image: exactly one of `data` (an encoded file) or `raw` (+ `width`, `height`,
+/// `channels`).
+#[derive(Debug, Clone, Deserialize, ToSchema, Default)]
+#[serde(deny_unknown_fields)]
+#[schema(example = json!({"data": "iVBORw0KGgo..."}))]
+pub struct ImageInput {
+    /// Base64 of a PNG (8/16-bit gray, gray+alpha, RGB, RGBA), JPEG, PNM (P2/P3/P5/P6) or PFM file.
+    #[serde(default)]
+    pub data: Option<String>,
+    /// Base64 of little-endian f32 samples, row-major, channels interleaved.
+    #[serde(default)]
+    pub raw: Option<String>,
+    /// Columns (with `raw`).
+    #[serde(default)]
+    pub width: Option<u32>,
+    /// Rows (with `raw`).
+    #[serde(default)]
+    pub height: Option<u32>,
+    /// Samples per pixel (with `raw`), 1 to 4.
+    #[serde(default)]
+    pub channels: Option<u32>,
+}
+
+/// Output encodings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Encoding {
+    /// 8-bit PNG, values clamped to [0, 1] and scaled by 255 (rounded).
+    Png,
+    /// 16-bit PNG: values in [0, 1] scaled by 65535; labels as themselves; disparity x 256.
+    Png16,
+    /// Portable Float Map, bottom-to-top rows, little-endian.
+    Pfm,
+    /// Base64 of little-endian f32, row-major, channels interleaved.
+    Raw,
+}
+
+impl Encoding {
+    /// The wire name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Encoding::Png => "png",
+            Encoding::Png16 => "png16",
+            Encoding::Pfm => "pfm",
+            Encoding::Raw => "raw",
+        }
+    }
+    /// The media type of the encoded file (for binary answers).
+    pub fn media_type(self) -> &'static str {
+        match self {
+            Encoding::Png | Encoding::Png16 => "image/png",
+            Encoding::Pfm => "image/x-portable-floatmap",
+            Encoding::Raw => "application/octet-stream",
+        }
+    }
+}
+
+/// What an output image holds, which decides `png16` scaling and the default encoding.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ImageKind {
+    /// Intensities in [0, 1]; default `png`.
+    Unit,
+    /// Float fields (gradients, flow, depth, normals); default `raw`.
+    Field,
+    /// Integer labels; default `png16`, which stores the label itself.
+    Labels,
+    /// Disparity in pixels, NaN invalid; default `raw`; `png16` is KITTI's `d * 256`, 0 invalid.
+    Disparity,
+}
+
+impl ImageKind {
+    /// The default encoding for this kind.
+    pub fn default_encoding(self) -> Encoding {
+        match self {
+            ImageKind::Unit => Encoding::Png,
+            ImageKind::Field | ImageKind::Disparity => Encoding::Raw,
+            ImageKind::Labels => Encoding::Png16,
+        }
+    }
+}
+
+/// An output image.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+#[schema(example = json!({"width": 640, "height": 480, "channels": 1, "encoding": "png", "data": "iVBORw0KGgo..."}))]
+pub struct ImageOutput {
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// Samples per pixel.
+    pub channels: usize,
+    /// How `data` is encoded.
+    pub encoding: Encoding,
+    /// Base64 of the encoded file or raw samples.
+    pub data: String,
+}
+
+/// Limits applied while decoding.
+#[derive(Debug, Clone, Copy)]
+pub struct DecodeLimits {
+    /// Largest accepted `width * height`.
+    pub max_pixels: u64,
+}
+
+fn check_pixels(field: &str, w: u64, h: u64, limits: DecodeLimits) -> Result<(), ApiError> {
+    if w == 0 || h == 0 {
+        return Err(ApiError::invalid(field, format!("image is empty ({w} x {h})")));
+    }
+    let n = w.saturating_mul(h);
+    if n > limits.max_pixels {
+        return Err(ApiError::too_large(
+            field,
+            format!("{w} x {h} = {n} pixels exceeds the limit of {} pixels", limits.max_pixels),
+        ));
+    }
+    Ok(())
+}
+
+/// Decodes a wire image; `field` names it in errors (`image`, `left`, `images[2]`).
+pub fn decode_image(field: &str, input: &ImageInput, limits: DecodeLimits) -> Result<Image, ApiError> {
+    match (&input.data, &input.raw) {
+        (Some(data), None) => {
+            if input.width.is_some() || input.height.is_some() || input.channels.is_some() {
+                return Err(ApiError::invalid(
+                    field,
+                    "width, height and channels go with raw, not with data (an encoded file carries its own)",
+                ));
+            }
+            let bytes = B64
+                .decode(data.as_bytes())
+                .map_err(|e| ApiError::bad_request(&format!("{field}.data"), format!("invalid base64: {e}")))?;
+            decode_file(&format!("{field}.data"), &bytes, limits)
+        }
+        (None, Some(raw)) => {
+            let w = input.width.ok_or_else(|| ApiError::invalid(&format!("{field}.width"), "required with raw"))?;
+            let h =
+                input.height.ok_or_else(|| ApiError::invalid(&format!("{field}.height"), "required with raw"))?;
+            let c = input
+                .channels
+                .ok_or_else(|| ApiError::invalid(&format!("{field}.channels"), "required with raw"))?;
+            ApiError::check_range(&format!("{field}.channels"), c, 1, 4)?;
+            check_pixels(field, u64::from(w), u64::from(h), limits)?;
+            let expected = u64::from(w) * u64::from(h) * u64::from(c) * 4;
+            // base64 length is known before decoding: refuse a mismatch without allocating.
+            let approx = raw.len() as u64 / 4 * 3;
+            if approx > expected + 3 || approx + 3 < expected {
+                return Err(ApiError::invalid(
+                    &format!("{field}.raw"),
+                    format!("holds about {approx} bytes but {w} x {h} x {c} f32 needs {expected}"),
+                ));
+            }
+            let bytes = B64
+                .decode(raw.as_bytes())
+                .map_err(|e| ApiError::bad_request(&format!("{field}.raw"), format!("invalid base64: {e}")))?;
+            if bytes.len() as u64 != expected {
+                return Err(ApiError::invalid(
+                    &format!("{field}.raw"),
+                    format!("holds {} bytes but {w} x {h} x {c} f32 needs {expected}", bytes.len()),
+                ));
+            }
+            let samples = bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+            Image::from_vec(w as usize, h as usize, c as usize, samples).map_err(|e| ApiError::invalid(field, e.to_string()))
+        }
+        (Some(_), Some(_)) => Err(ApiError::invalid(field, "give either data or raw, not both")),
+        (None, None) => Err(ApiError::invalid(field, "an image needs data (an encoded file) or raw samples")),
+    }
+}
+
+/// Decodes an encoded file (PNG, JPEG, PNM, PFM), sniffing the format from its bytes.
+pub fn decode_file(field: &str, bytes: &[u8], limits: DecodeLimits) -> Result<Image, ApiError> {
+    if bytes.starts_with(b"PF") || bytes.starts_with(b"Pf") {
+        return decode_pfm(field, bytes, limits);
+    }
+    let format = image::guess_format(bytes)
+        .map_err(|_| ApiError::bad_request(field, "not a PNG, JPEG, PNM or PFM file"))?;
+    let undecodable = |e: image::ImageError| ApiError::bad_request(field, format!("undecodable {format:?}: {e}"));
+    // The PNG decoder reads up to the first IDAT before it reports dimensions; the IHDR at a fixed
+    // offset is enough to refuse a bomb, even one that is only a header.
+    if format == image::ImageFormat::Png && bytes.len() >= 24 && &bytes[12..16] == b"IHDR" {
+        let w = u32::from_be_bytes([bytes[16], bytes[17], bytes[18], bytes[19]]);
+        let h = u32::from_be_bytes([bytes[20], bytes[21], bytes[22], bytes[23]]);
+        check_pixels(field, u64::from(w), u64::from(h), limits)?;
+    }
+    if format == image::ImageFormat::Jpeg && !jpeg_has_end(bytes) {
+        return Err(ApiError::bad_request(field, "truncated JPEG: no end-of-image marker after the last scan"));
+    }
+    let cursor = Cursor::new(bytes);
+    let dynamic = match format {
+        image::ImageFormat::Png => {
+            let d = image::codecs::png::PngDecoder::new(cursor).map_err(undecodable)?;
+            finish_decode(field, d, limits)?
+        }
+        image::ImageFormat::Jpeg => {
+            let d = image::codecs::jpeg::JpegDecoder::new(cursor).map_err(undecodable)?;
+            finish_decode(field, d, limits)?
+        }
+        image::ImageFormat::Pnm => {
+            let d = image::codecs::pnm::PnmDecoder::new(cursor).map_err(undecodable)?;
+            finish_decode(field, d, limits)?
+        }
+        other => return Err(ApiError::bad_request(field, format!("{other:?} is not accepted: send PNG, JPEG, PNM or PFM"))),
+    };
+    Ok(from_dynamic(dynamic))
+}
+
+/// Whether a JPEG has an end-of-image marker (FF D9) after its last start-of-scan (FF DA). The
+/// decoder pads a truncated scan with grey instead of failing; this check refuses such files.
+fn jpeg_has_end(bytes: &[u8]) -> bool {
+    let last_sos = bytes.windows(2).rposition(|w| w == [0xFF, 0xDA]);
+    let last_eoi = bytes.windows(2).rposition(|w| w == [0xFF, 0xD9]);
+    matches!((last_sos, last_eoi), (Some(s), Some(e)) if e > s)
+}
+
+fn finish_decode(field: &str, mut decoder: impl ImageDecoder, limits: DecodeLimits) -> Result<DynamicImage, ApiError> {
+    let (w, h) = decoder.dimensions();
+    check_pixels(field, u64::from(w), u64::from(h), limits)?;
+    let mut l = image::Limits::default();
+    // 16 bytes per pixel covers RGBA16 with room; the pixel check above already bounds it.
+    l.max_alloc = Some(limits.max_pixels.saturating_mul(16).max(1 << 20));
+    decoder.set_limits(l).map_err(|e| ApiError::too_large(field, e.to_string()))?;
+    DynamicImage::from_decoder(decoder).map_err(|e| ApiError::bad_request(field, format!("undecodable image: {e}")))
+}
+
+/// `v / 255` for every byte, exactly as the division (a table: decoding is memory-bound).
+fn unit8() -> &'static [f32; 256] {
+    static T: std::sync::OnceLock<[f32; 256]> = std::sync::OnceLock::new();
+    T.get_or_init(|| std::array::from_fn(|v| v as f32 / 255.0))
+}
+
+/// Converts a decoded file to f32 samples, dropping alpha.
+fn from_dynamic(img: DynamicImage) -> Image {
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let t8 = unit8();
+    let s16 = |v: u16| f32::from(v) / 65535.0;
+    let (c, data): (usize, Vec<f32>) = match img {
+        DynamicImage::ImageLuma8(b) => (1, b.into_raw().into_iter().map(|v| t8[usize::from(v)]).collect()),
+        DynamicImage::ImageLumaA8(b) => (1, b.into_raw().chunks_exact(2).map(|p| t8[usize::from(p[0])]).collect()),
+        DynamicImage::ImageRgb8(b) => (3, b.into_raw().into_iter().map(|v| t8[usize::from(v)]).collect()),
+        DynamicImage::ImageRgba8(b) => {
+            (3, b.into_raw().chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).map(|v| t8[usize::from(v)]).collect())
+        }
+        DynamicImage::ImageLuma16(b) => (1, b.into_raw().into_iter().map(s16).collect()),
+        DynamicImage::ImageLumaA16(b) => (1, b.into_raw().chunks_exact(2).map(|p| s16(p[0])).collect()),
+        DynamicImage::ImageRgb16(b) => (3, b.into_raw().into_iter().map(s16).collect()),
+        DynamicImage::ImageRgba16(b) => {
+            (3, b.into_raw().chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).map(s16).collect())
+        }
+        DynamicImage::ImageRgb32F(b) => (3, b.into_raw()),
+        DynamicImage::ImageRgba32F(b) => (3, b.into_raw().chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect()),
+        other => (3, other.into_rgb32f().into_raw()),
+    };
+    Image::from_vec(w, h, c, data).expect("decoder output matches its dimensions")
+}
+
+/// Splits off one whitespace-delimited header token of a PNM-style header.
+fn pfm_token<'a>(bytes: &'a [u8], pos: &mut usize) -> Option<&'a str> {
+    while *pos < bytes.len() && bytes[*pos].is_ascii_whitespace() {
+        *pos += 1;
+    }
+    let start = *pos;
+    while *pos < bytes.len() && !bytes[*pos].is_ascii_whitespace() {
+        *pos += 1;
+    }
+    if start == *pos || *pos - start > 32 {
+        return None;
+    }
+    std::str::from_utf8(&bytes[start..*pos]).ok()
+}
+
+/// Decodes a Portable Float Map: `PF` (RGB) or `Pf` (gray), `width height`, `scale` (negative:
+/// little-endian), one whitespace byte, then rows bottom to top.
+pub fn decode_pfm(field: &str, bytes: &[u8], limits: DecodeLimits) -> Result<Image, ApiError> {
+    let bad = |m: &str| ApiError::bad_request(field, format!("invalid PFM: {m}"));
+    let mut pos = 0;
+    let channels = match pfm_token(bytes, &mut pos) {
+        Some("PF") => 3,
+        Some("Pf") => 1,
+        _ => return Err(bad("magic must be PF or Pf")),
+    };
+    let w: u64 = pfm_token(bytes, &mut pos).and_then(|t| t.parse().ok()).ok_or_else(|| bad("width"))?;
+    let h: u64 = pfm_token(bytes, &mut pos).and_then(|t| t.parse().ok()).ok_or_else(|| bad("height"))?;
+    let scale: f32 = pfm_token(bytes, &mut pos).and_then(|t| t.parse().ok()).ok_or_else(|| bad("scale"))?;
+    if scale == 0.0 || !scale.is_finite() {
+        return Err(bad("scale must be a non-zero number"));
+    }
+    check_pixels(field, w, h, limits)?;
+    pos += 1; // the single whitespace byte after the scale
+    let (w, h) = (w as usize, h as usize);
+    let need = w * h * channels * 4;
+    let body = bytes.get(pos..).filter(|b| b.len() >= need).ok_or_else(|| bad("truncated pixel data"))?;
+    let little = scale < 0.0;
+    let mut data = vec![0.0f32; w * h * channels];
+    let row_len = w * channels;
+    for (file_row, chunk) in body[..need].chunks_exact(row_len * 4).enumerate() {
+        let y = h - 1 - file_row;
+        for (i, b) in chunk.chunks_exact(4).enumerate() {
+            let arr = [b[0], b[1], b[2], b[3]];
+            data[y * row_len + i] = if little { f32::from_le_bytes(arr) } else { f32::from_be_bytes(arr) };
+        }
+    }
+    Image::from_vec(w, h, channels, data).map_err(|e| bad(&e.to_string()))
+}
+
+/// Encodes `img` as a file or raw sample buffer.
+pub fn encode_bytes(field: &str, img: &Image, encoding: Encoding, kind: ImageKind) -> Result<Vec<u8>, ApiError> {
+    let (w, h, c) = (img.width(), img.height(), img.channels());
+    match encoding {
+        Encoding::Raw => {
+            let mut out = Vec::with_capacity(img.data().len() * 4);
+            for v in img.data() {
+                out.extend_from_slice(&v.to_le_bytes());
+            }
+            Ok(out)
+        }
+        Encoding::Pfm => {
+            if c != 1 && c != 3 {
+                return Err(ApiError::invalid("encoding", format!("pfm holds 1 or 3 channels; {field} has {c}")));
+            }
+            let mut out = format!("{}\n{w} {h}\n-1.0\n", if c == 3 { "PF" } else { "Pf" }).into_bytes();
+            out.reserve(img.data().len() * 4);
+            for y in (0..h).rev() {
+                for v in img.row(y) {
+                    out.extend_from_slice(&v.to_le_bytes());
+                }
+            }
+            Ok(out)
+        }
+        Encoding::Png | Encoding::Png16 => {
+            use image::ImageEncoder;
+            use image::codecs::png::{CompressionType, FilterType, PngEncoder};
+            let color = match (c, encoding) {
+                (1, Encoding::Png) => image::ExtendedColorType::L8,
+                (3, Encoding::Png) => image::ExtendedColorType::Rgb8,
+                (4, Encoding::Png) => image::ExtendedColorType::Rgba8,
+                (1, _) => image::ExtendedColorType::L16,
+                (3, _) => image::ExtendedColorType::Rgb16,
+                (4, _) => image::ExtendedColorType::Rgba16,
+                _ => {
+                    return Err(ApiError::invalid(
+                        "encoding",
+                        format!("png holds 1, 3 or 4 channels; {field} has {c}: use raw or pfm"),
+                    ));
+                }
+            };
+            let samples: Vec<u8> = if encoding == Encoding::Png {
+                img.data().iter().map(|&v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect()
+            } else {
+                let to16 = |v: f32| -> u16 {
+                    let s = match kind {
+                        ImageKind::Labels => v,
+                        ImageKind::Disparity if v.is_nan() || v <= 0.0 => 0.0,
+                        ImageKind::Disparity => v * 256.0,
+                        ImageKind::Unit | ImageKind::Field => v.clamp(0.0, 1.0) * 65535.0,
+                    };
+                    if s.is_nan() { 0 } else { s.round().clamp(0.0, 65535.0) as u16 }
+                };
+                // The encoder takes 16-bit samples in native byte order.
+                img.data().iter().flat_map(|&v| to16(v).to_ne_bytes()).collect()
+            };
+            let mut out = Vec::new();
+            PngEncoder::new_with_quality(&mut out, CompressionType::Fast, FilterType::Sub)
+                .write_image(&samples, w as u32, h as u32, color)
+                .map_err(|e| ApiError::new(axum::http::StatusCode::INTERNAL_SERVER_ERROR, format!("png encoder: {e}")))?;
+            Ok(out)
+        }
+    }
+}
+
+/// Encodes `img` into a wire image object.
+pub fn encode_image(field: &str, img: &Image, encoding: Encoding, kind: ImageKind) -> Result<ImageOutput, ApiError> {
+    let bytes = encode_bytes(field, img, encoding, kind)?;
+    Ok(ImageOutput {
+        width: img.width(),
+        height: img.height(),
+        channels: img.channels(),
+        encoding,
+        data: B64.encode(bytes),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const LIM: DecodeLimits = DecodeLimits { max_pixels: 1 << 24 };
+
+    fn ramp(w: usize, h: usize, c: usize) -> Image {
+        Image::from_fn(w, h, c, |x, y, k| ((x * 7 + y * 13 + k * 50) % 256) as f32 / 255.0)
+    }
+
+    fn round_trip(img: &Image, enc: Encoding) -> Image {
+        let out = encode_image("image", img, enc, ImageKind::Unit).unwrap();
+        match enc {
+            Encoding::Raw => decode_image(
+                "image",
+                &ImageInput {
+                    raw: Some(out.data),
+                    width: Some(out.width as u32),
+                    height: Some(out.height as u32),
+                    channels: Some(out.channels as u32),
+                    ..Default::default()
+                },
+                LIM,
+            )
+            .unwrap(),
+            _ => decode_image("image", &ImageInput { data: Some(out.data), ..Default::default() }, LIM).unwrap(),
+        }
+    }
+
+    #[test]
+    fn png_8_bit_round_trips_exactly() {
+        for c in [1, 3] {
+            let img = ramp(17, 9, c);
+            assert_eq!(round_trip(&img, Encoding::Png), img);
+        }
+    }
+
+    #[test]
+    fn png16_raw_and_pfm_round_trip() {
+        let img = Image::from_fn(5, 4, 3, |x, y, c| (x * 3 + y * 5 + c) as f32 / 40.0);
+        let back = round_trip(&img, Encoding::Png16);
+        for (a, b) in img.data().iter().zip(back.data()) {
+            assert!((a - b).abs() <= 0.5 / 65535.0 + 1e-7);
+        }
+        let odd = Image::from_fn(5, 4, 1, |x, y, _| x as f32 - 2.5 * y as f32);
+        assert_eq!(round_trip(&odd, Encoding::Pfm), odd);
+        let two = Image::from_fn(3, 2, 2, |x, y, c| (x + y + c) as f32 * -1.25);
+        assert_eq!(round_trip(&two, Encoding::Raw), two);
+    }
+
+    #[test]
+    fn rgba_and_gray_alpha_drop_alpha() {
+        let mut buf = Vec::new();
+        let rgba = image::RgbaImage::from_fn(2, 2, |x, y| image::Rgba([x as u8 * 255, y as u8 * 255, 10, 77]));
+        DynamicImage::ImageRgba8(rgba).write_to(&mut Cursor::new(&mut buf), image::ImageFormat::Png).unwrap();
+        let img = decode_file("image", &buf, LIM).unwrap();
+        assert_eq!((img.channels(), img.get(1, 0, 0), img.get(0, 0, 2)), (3, 1.0, 10.0 / 255.0));
+        let mut buf = Vec::new();
+        let la = image::ImageBuffer::<image::LumaA<u16>, _>::from_fn(3, 1, |x, _| image::LumaA([x as u16 * 1000, 5]));
+        DynamicImage::ImageLumaA16(la).write_to(&mut Cursor::new(&mut buf), image::ImageFormat::Png).unwrap();
+        let img = decode_file("image", &buf, LIM).unwrap();
+        assert_eq!(img.channels(), 1);
+        assert!((img.get(2, 0, 0) - 2000.0 / 65535.0).abs() < 1e-7);
+    }
+
+    #[test]
+    fn pnm_ascii_and_binary_decode() {
+        let p2 = b"P2\n3 1\n255\n0 128 255\n";
+        let img = decode_file("image", p2, LIM).unwrap();
+        assert_eq!(img.data(), &[0.0, 128.0 / 255.0, 1.0]);
+        let mut p6 = b"P6\n1 1\n255\n".to_vec();
+        p6.extend_from_slice(&[255, 0, 51]);
+        let img = decode_file("image", &p6, LIM).unwrap();
+        assert_eq!(img.data(), &[1.0, 0.0, 0.2]);
+        let p3 = b"P3 1 1 255 10 20 30";
+        assert_eq!(decode_file("image", p3, LIM).unwrap().channels(), 3);
+    }
+
+    #[test]
+    fn pfm_big_endian_and_row_order() {
+        // 1 x 2 gray, big-endian (positive scale): file rows bottom to top.
+        let mut f = b"Pf\n1 2\n1.0\n".to_vec();
+        f.extend_from_slice(&2.0f32.to_be_bytes()); // bottom row (y = 1)
+        f.extend_from_slice(&1.0f32.to_be_bytes()); // top row (y = 0)
+        let img = decode_file("image", &f, LIM).unwrap();
+        assert_eq!(img.data(), &[1.0, 2.0]);
+        assert!(decode_file("image", &f[..f.len() - 1], LIM).is_err());
+    }
+
+    #[test]
+    fn bomb_header_is_refused_before_decoding() {
+        // A PNG signature + IHDR claiming 100000 x 100000, no pixel data.
+        let png = bomb_png(100_000, 100_000);
+        let t = std::time::Instant::now();
+        let e = decode_file("image", &png, LIM).unwrap_err();
+        assert_eq!(e.status.as_u16(), 413);
+        assert!(t.elapsed().as_millis() < 200);
+    }
+
+    /// A PNG made of its signature and a valid IHDR chunk only.
+    pub(crate) fn bomb_png(w: u32, h: u32) -> Vec<u8> {
+        let mut ihdr = Vec::new();
+        ihdr.extend_from_slice(&w.to_be_bytes());
+        ihdr.extend_from_slice(&h.to_be_bytes());
+        ihdr.extend_from_slice(&[8, 0, 0, 0, 0]);
+        let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
+        png.extend_from_slice(&13u32.to_be_bytes());
+        let mut chunk = b"IHDR".to_vec();
+        chunk.extend_from_slice(&ihdr);
+        png.extend_from_slice(&chunk);
+        png.extend_from_slice(&crc32(&chunk).to_be_bytes());
+        png
+    }
+
+    fn crc32(data: &[u8]) -> u32 {
+        let mut c = 0xFFFF_FFFFu32;
+        for &b in data {
+            c ^= u32::from(b);
+            for _ in 0..8 {
+                c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
+            }
+        }
+        !c
+    }
+
+    #[test]
+    fn garbage_is_a_400_and_raw_checks_size() {
+        assert_eq!(decode_file("image", b"hello world", LIM).unwrap_err().status.as_u16(), 400);
+        let truncated = &bomb_png(4, 4);
+        assert_eq!(decode_file("image", truncated, LIM).unwrap_err().status.as_u16(), 400);
+        let e = decode_image(
+            "image",
+            &ImageInput { raw: Some(B64.encode([0u8; 8])), width: Some(3), height: Some(1), channels: Some(1), ..Default::default() },
+            LIM,
+        )
+        .unwrap_err();
+        assert_eq!((e.status.as_u16(), e.errors[0].field.as_str()), (422, "image.raw"));
+        let e = decode_image("image", &ImageInput::default(), LIM).unwrap_err();
+        assert_eq!(e.status.as_u16(), 422);
+    }
+
+    #[test]
+    fn png16_labels_and_disparity_conventions() {
+        let img = Image::from_vec(3, 1, 1, vec![7.0, f32::NAN, 2.5]).unwrap();
+        let labels = encode_bytes("labels", &img, Encoding::Png16, ImageKind::Labels).unwrap();
+        let back = image::load_from_memory(&labels).unwrap().into_luma16();
+        assert_eq!(back.into_raw(), vec![7, 0, 3]);
+        let disp = encode_bytes("disparity", &img, Encoding::Png16, ImageKind::Disparity).unwrap();
+        let back = image::load_from_memory(&disp).unwrap().into_luma16();
+        assert_eq!(back.into_raw(), vec![7 * 256, 0, 640]);
+    }
+}

@@ -1,0 +1,135 @@
+//! `POST /v1/filter/convolve`.
+
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use utoipa::ToSchema;
+
+use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::error::ApiError;
+use crate::http::op::{OpCtx, Operation};
+use crate::http::params::{PaddingName, check_matrix, padding};
+use crate::kernels::filter::convolve::{ConvolveParams, Kernel2, Method, Mode, convolve_detailed};
+
+/// Largest kernel side accepted.
+pub const MAX_KERNEL: usize = 1025;
+
+/// Output geometry.
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, ToSchema, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum ModeName {
+    /// The input's size, aligned as SciPy `convolve2d(mode="same")`.
+    Same,
+    /// Only where the kernel lies inside the image: (w - kw + 1) x (h - kh + 1).
+    Valid,
+    /// Everywhere the kernel touches: (w + kw - 1) x (h + kh - 1).
+    Full,
+}
+
+/// Algorithm.
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, ToSchema, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum MethodName {
+    /// The cheapest exact method by estimated cost.
+    Auto,
+    /// The double sum.
+    Direct,
+    /// Two 1-D passes (the kernel must have rank 1).
+    Separable,
+    /// A sum of `rank` separable passes from the kernel's SVD (approximate below full rank).
+    Svd,
+    /// Product in the Fourier domain.
+    Fft,
+}
+
+/// Convolution request.
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ConvolveRequest {
+    /// The image (every channel is convolved).
+    pub image: ImageInput,
+    /// Kernel rows (at most 1025 x 1025, finite). True convolution: the kernel is flipped.
+    pub kernel: Vec<Vec<f32>>,
+    /// Output geometry (default `same`).
+    #[serde(default)]
+    pub mode: Option<ModeName>,
+    /// Border handling (default `zero`).
+    #[serde(default)]
+    pub padding: Option<PaddingName>,
+    /// The constant outside the image with `padding: constant` (default 0).
+    #[serde(default)]
+    pub value: Option<f32>,
+    /// Algorithm (default `auto`).
+    #[serde(default)]
+    pub method: Option<MethodName>,
+    /// Number of SVD terms with `method: svd` (default: the kernel's numerical rank).
+    #[serde(default)]
+    pub rank: Option<usize>,
+}
+
+/// Convolution answer.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct ConvolveResponse {
+    /// The result (default encoding `png`; ask for `raw` to keep negative values).
+    pub image: ImageOutput,
+    /// The method that ran (never `auto`).
+    pub method: MethodName,
+    /// Relative Frobenius error of the kernel actually applied (0 for exact methods).
+    pub kernel_error: f64,
+}
+
+/// The operation.
+pub struct Convolve;
+
+impl Operation for Convolve {
+    type Request = ConvolveRequest;
+    type Response = ConvolveResponse;
+    const PATH: &'static str = "/v1/filter/convolve";
+    const SUMMARY: &'static str = "2-D convolution: valid/same/full, six paddings, direct/separable/SVD/FFT";
+    const DESCRIPTION: &'static str = "True convolution (kernel flipped), matching scipy.signal.convolve2d. `auto` picks direct, separable (rank-1 kernels), SVD (low-rank) or FFT by estimated cost.";
+    const MAIN_IMAGE: bool = true;
+
+    fn example() -> serde_json::Value {
+        json!({"image": {"data": "<base64 PNG>"}, "kernel": [[0, -1, 0], [-1, 5, -1], [0, -1, 0]], "mode": "same", "padding": "reflect", "encoding": "raw"})
+    }
+
+    fn run(req: ConvolveRequest, ctx: &mut OpCtx<'_>) -> Result<ConvolveResponse, ApiError> {
+        let padding = padding(req.padding, req.value, PaddingName::Zero)?;
+        check_matrix("kernel", &req.kernel, MAX_KERNEL)?;
+        let kernel = Kernel2::from_rows(&req.kernel)?;
+        let method_name = req.method.unwrap_or(MethodName::Auto);
+        if req.rank.is_some() && method_name != MethodName::Svd {
+            return Err(ApiError::invalid("rank", "applies only with method \"svd\""));
+        }
+        let method = match method_name {
+            MethodName::Auto => Method::Auto,
+            MethodName::Direct => Method::Direct,
+            MethodName::Separable => Method::Separable,
+            MethodName::Fft => Method::Fft,
+            MethodName::Svd => {
+                let max = kernel.width().min(kernel.height());
+                let rank = req.rank.unwrap_or(max);
+                ApiError::check_range("rank", rank, 1, max)?;
+                Method::Svd { rank }
+            }
+        };
+        let mode = match req.mode.unwrap_or(ModeName::Same) {
+            ModeName::Same => Mode::Same,
+            ModeName::Valid => Mode::Valid,
+            ModeName::Full => Mode::Full,
+        };
+        let params = ConvolveParams { mode, padding, method };
+        let img = ctx.decode("image", &req.image)?;
+        let out = ctx.kernel(|stop| convolve_detailed(&img, &kernel, &params, stop))?;
+        let method = match out.method {
+            Method::Auto | Method::Direct => MethodName::Direct,
+            Method::Separable => MethodName::Separable,
+            Method::Svd { .. } => MethodName::Svd,
+            Method::Fft => MethodName::Fft,
+        };
+        Ok(ConvolveResponse {
+            image: ctx.main_image("image", &out.image, ImageKind::Unit)?,
+            method,
+            kernel_error: out.kernel_error,
+        })
+    }
+}

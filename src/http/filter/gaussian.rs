@@ -1,0 +1,72 @@
+//! `POST /v1/filter/gaussian`.
+
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use utoipa::ToSchema;
+
+use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::error::ApiError;
+use crate::http::op::{OpCtx, Operation};
+use crate::http::params::{PaddingName, padding};
+use crate::kernels::filter::gaussian::gaussian_blur_xy;
+
+/// Gaussian blur request.
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct GaussianRequest {
+    /// The image (every channel is blurred).
+    pub image: ImageInput,
+    /// Standard deviation in pixels, in (0, 1000]. The kernel radius is OpenCV's rule for float
+    /// images, about 4 sigma.
+    pub sigma: f32,
+    /// Standard deviation along columns when it differs from `sigma` (which is then along rows).
+    #[serde(default)]
+    pub sigma_y: Option<f32>,
+    /// Border handling (default `reflect`, OpenCV's BORDER_REFLECT_101 as GaussianBlur).
+    #[serde(default)]
+    pub padding: Option<PaddingName>,
+    /// The constant outside the image with `padding: constant` (default 0).
+    #[serde(default)]
+    pub value: Option<f32>,
+}
+
+/// Gaussian blur answer.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct GaussianResponse {
+    /// The blurred image (default encoding `png`).
+    pub image: ImageOutput,
+}
+
+/// The operation.
+pub struct Gaussian;
+
+impl Operation for Gaussian {
+    type Request = GaussianRequest;
+    type Response = GaussianResponse;
+    const PATH: &'static str = "/v1/filter/gaussian";
+    const SUMMARY: &'static str = "Gaussian blur (separable), any padding";
+    const DESCRIPTION: &'static str = "Separable Gaussian with normalised taps; radius round(8 sigma + 1) | 1 like OpenCV for float images. Matches cv2.GaussianBlur(ksize=(0,0), borderType=BORDER_REFLECT_101) within 1/255.";
+    const MAIN_IMAGE: bool = true;
+
+    fn example() -> serde_json::Value {
+        json!({"image": {"data": "<base64 PNG>"}, "sigma": 3.0, "padding": "reflect"})
+    }
+
+    fn run(req: GaussianRequest, ctx: &mut OpCtx<'_>) -> Result<GaussianResponse, ApiError> {
+        let padding = padding(req.padding, req.value, PaddingName::Reflect)?;
+        check_sigma("sigma", req.sigma)?;
+        let sigma_y = req.sigma_y.unwrap_or(req.sigma);
+        check_sigma("sigma_y", sigma_y)?;
+        let img = ctx.decode("image", &req.image)?;
+        let out = ctx.kernel(|stop| gaussian_blur_xy(&img, req.sigma, sigma_y, padding, stop))?;
+        Ok(GaussianResponse { image: ctx.main_image("image", &out, ImageKind::Unit)? })
+    }
+}
+
+/// `sigma` must lie in (0, 1000] pixels.
+fn check_sigma(field: &str, sigma: f32) -> Result<(), ApiError> {
+    if !(sigma > 0.0 && sigma <= 1000.0) {
+        return Err(ApiError::invalid(field, format!("must be in (0, 1000], got {sigma}")));
+    }
+    Ok(())
+}

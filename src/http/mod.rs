@@ -1,0 +1,246 @@
+//! The HTTP layer: decode and validate, schedule on the pool, encode.
+//!
+//! - [`app`] builds the router (`fn app(state) -> Router`, so tests can drive it without a socket);
+//!   [`serve`] runs it on a listener until a shutdown future resolves, then drains.
+//! - One module per family (`filter`, ...) holds its request/response types, validation and
+//!   [`op::Operation`] impls; [`op`] is the one generic handler they all go through.
+//! - [`codec`] images in and out, [`error`] problem+json, [`middleware`] request id / log /
+//!   metrics, [`metrics`] Prometheus, [`openapi`] the document generated from the same registry
+//!   the router is built from.
+
+pub mod codec;
+pub mod error;
+pub mod filter;
+pub mod metrics;
+pub mod middleware;
+pub mod op;
+pub mod params;
+pub mod openapi;
+
+use std::future::Future;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use axum::extract::{DefaultBodyLimit, State};
+use axum::http::{HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+use axum::Router;
+use serde::Serialize;
+
+use crate::http::error::ApiError;
+use crate::jobs::{Pool, PoolConfig};
+
+/// Service settings the handlers need.
+#[derive(Debug, Clone)]
+pub struct ServiceConfig {
+    /// Worker threads and queue length.
+    pub pool: PoolConfig,
+    /// Largest accepted request body.
+    pub max_body_bytes: usize,
+    /// Largest accepted image (`width * height`), checked from headers before decoding.
+    pub max_pixels: u64,
+    /// Per-request deadline (queue time included).
+    pub deadline: Duration,
+}
+
+impl Default for ServiceConfig {
+    fn default() -> Self {
+        let workers = std::thread::available_parallelism().map_or(2, |n| n.get());
+        Self {
+            pool: PoolConfig { workers, queue: 4 * workers },
+            max_body_bytes: 128 << 20,
+            max_pixels: 32 << 20,
+            deadline: Duration::from_secs(30),
+        }
+    }
+}
+
+struct Inner {
+    config: ServiceConfig,
+    pool: Pool,
+    metrics: metrics::Metrics,
+    draining: AtomicBool,
+}
+
+/// Shared state of every handler.
+#[derive(Clone)]
+pub struct AppState(Arc<Inner>);
+
+impl AppState {
+    /// Starts the worker pool.
+    pub fn new(config: ServiceConfig) -> Self {
+        let pool = Pool::new(config.pool);
+        let metrics = metrics::Metrics::new(pool.stats().clone(), pool.config().workers);
+        Self(Arc::new(Inner { config, pool, metrics, draining: AtomicBool::new(false) }))
+    }
+    /// The settings.
+    pub fn config(&self) -> &ServiceConfig {
+        &self.0.config
+    }
+    /// The worker pool.
+    pub fn pool(&self) -> &Pool {
+        &self.0.pool
+    }
+    /// The metrics.
+    pub fn metrics(&self) -> &metrics::Metrics {
+        &self.0.metrics
+    }
+    /// Marks the service as draining: `/readyz` answers 503 from now on.
+    pub fn start_draining(&self) {
+        self.0.draining.store(true, Ordering::Relaxed);
+    }
+    /// Whether the service is draining.
+    pub fn draining(&self) -> bool {
+        self.0.draining.load(Ordering::Relaxed)
+    }
+}
+
+/// Every operation served, in the order of `/v1/ops`.
+pub fn operations() -> Vec<op::OpEntry> {
+    let mut ops = Vec::new();
+    ops.extend(filter::ops());
+    ops
+}
+
+/// A route that is not an operation: path, summary, media type of its 200 answer.
+pub struct FixedRoute {
+    /// Path.
+    pub path: &'static str,
+    /// One line.
+    pub summary: &'static str,
+    /// Media type of the answer.
+    pub media_type: &'static str,
+    /// Whether it can answer 503.
+    pub may_503: bool,
+}
+
+/// The `GET` routes beside the operations; the router and the document both read this table.
+pub const FIXED_ROUTES: &[FixedRoute] = &[
+    FixedRoute { path: "/healthz", summary: "Liveness: 200 while the process lives", media_type: "text/plain", may_503: false },
+    FixedRoute {
+        path: "/readyz",
+        summary: "Readiness: 200 once the pool runs, 503 while draining",
+        media_type: "text/plain",
+        may_503: true,
+    },
+    FixedRoute { path: "/metrics", summary: "Prometheus metrics (text format), names prefixed fovea_", media_type: "text/plain", may_503: false },
+    FixedRoute { path: "/openapi.json", summary: "This OpenAPI document", media_type: "application/json", may_503: false },
+    FixedRoute { path: "/v1/ops", summary: "Every operation with its path and a one-line summary", media_type: "application/json", may_503: false },
+];
+
+/// One line of `/v1/ops`.
+#[derive(Serialize, utoipa::ToSchema)]
+pub struct OpSummary {
+    /// `POST` path.
+    pub path: &'static str,
+    /// One line.
+    pub summary: &'static str,
+    /// Whether `Accept: image/png` returns the main image as the body.
+    pub binary_image: bool,
+}
+
+/// `/v1/ops`.
+#[derive(Serialize, utoipa::ToSchema)]
+pub struct OpsList {
+    /// Every operation.
+    pub operations: Vec<OpSummary>,
+}
+
+/// The router with every route and layer.
+pub fn app(state: AppState) -> Router {
+    router(state, operations())
+}
+
+/// The router for a given list of operations (tests add their own, e.g. one that panics).
+pub fn router(state: AppState, ops: Vec<op::OpEntry>) -> Router {
+    let list = OpsList {
+        operations: ops
+            .iter()
+            .map(|o| OpSummary { path: o.path, summary: o.summary, binary_image: o.main_image })
+            .collect(),
+    };
+    let list = Arc::new(serde_json::to_vec(&list).expect("ops list serialises"));
+    let spec = Arc::new(openapi::document_json());
+    let mut router = Router::new();
+    for route in FIXED_ROUTES {
+        router = match route.path {
+            "/healthz" => router.route(route.path, get(|| async { "ok\n" })),
+            "/readyz" => router.route(route.path, get(readyz)),
+            "/metrics" => router.route(route.path, get(metrics_text)),
+            "/openapi.json" => {
+                let spec = spec.clone();
+                router.route(route.path, get(move || async move { json_bytes(spec.as_bytes().to_vec()) }))
+            }
+            "/v1/ops" => {
+                let list = list.clone();
+                router.route(route.path, get(move || async move { json_bytes(list.to_vec()) }))
+            }
+            other => unreachable!("fixed route {other} has no handler"),
+        };
+    }
+    for op in ops {
+        router = router.route(op.path, op.route);
+    }
+    let max_body = state.config().max_body_bytes;
+    router
+        .fallback(|| async { ApiError::new(StatusCode::NOT_FOUND, "no such route; GET /v1/ops lists the operations") })
+        .method_not_allowed_fallback(|| async {
+            ApiError::new(StatusCode::METHOD_NOT_ALLOWED, "method not allowed on this route")
+        })
+        .layer(axum::middleware::from_fn_with_state(state.clone(), middleware::observe))
+        .layer(DefaultBodyLimit::max(max_body))
+        .with_state(state)
+}
+
+fn json_bytes(body: Vec<u8>) -> Response {
+    let mut r = (StatusCode::OK, body).into_response();
+    r.headers_mut().insert(header::CONTENT_TYPE, HeaderValue::from_static("application/json"));
+    r
+}
+
+async fn readyz(State(app): State<AppState>) -> Response {
+    if app.draining() {
+        (StatusCode::SERVICE_UNAVAILABLE, "draining\n").into_response()
+    } else {
+        (StatusCode::OK, "ready\n").into_response()
+    }
+}
+
+async fn metrics_text(State(app): State<AppState>) -> Response {
+    let mut r = (StatusCode::OK, app.metrics().render()).into_response();
+    r.headers_mut().insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static("application/openmetrics-text; version=1.0.0; charset=utf-8"),
+    );
+    r
+}
+
+/// Serves `state` on `listener` until `shutdown` resolves; then stops accepting, marks the
+/// service as draining and lets in-flight requests finish (each is bounded by its deadline).
+pub async fn serve(
+    state: AppState,
+    listener: tokio::net::TcpListener,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> std::io::Result<()> {
+    serve_router(state.clone(), app(state), listener, shutdown).await
+}
+
+/// [`serve`] with a router of the caller's ([`router`]).
+pub async fn serve_router(
+    state: AppState,
+    router: Router,
+    listener: tokio::net::TcpListener,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> std::io::Result<()> {
+    let drain_state = state.clone();
+    let signal = async move {
+        shutdown.await;
+        drain_state.start_draining();
+        tracing::info!("shutdown requested: draining in-flight requests");
+    };
+    axum::serve(listener, router).with_graceful_shutdown(signal).await?;
+    tracing::info!("all requests answered; stopping");
+    Ok(())
+}

@@ -1,0 +1,333 @@
+//! The one way an operation is served: `POST /v1/<family>/<op>` with a JSON body.
+//!
+//! An operation implements [`Operation`]: its request and response types (serde + utoipa
+//! schema), its path and summary, and a synchronous [`Operation::run`] that is executed on a
+//! pool worker, never on the async runtime. `run` gets an [`OpCtx`] that decodes input images
+//! (timed as `decode`, with the pixel limit), runs kernels (timed as `kernel`, with the job's
+//! stop flag) and encodes output images (timed as `encode`, honouring the request's top-level
+//! `encoding` and an `Accept: image/png` / `image/x-portable-floatmap` binary answer).
+//!
+//! JSON parsing also happens on the worker: the body is parsed into an object, the top-level
+//! `encoding` is taken out, and the rest is deserialised strictly (unknown fields are a 422 that
+//! names the field; syntax errors a 400).
+
+use std::time::{Duration, Instant};
+
+use axum::body::Bytes;
+use axum::extract::State;
+use axum::extract::rejection::BytesRejection;
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{MethodRouter, post};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+use utoipa::{PartialSchema, ToSchema};
+use utoipa::openapi::RefOr;
+use utoipa::openapi::schema::Schema;
+
+use crate::http::AppState;
+use crate::http::codec::{self, DecodeLimits, Encoding, ImageInput, ImageKind, ImageOutput};
+use crate::http::error::ApiError;
+use crate::http::middleware::RequestId;
+use crate::jobs::{JobContext, JobError, SubmitError};
+use crate::kernels::{Image, KernelError, Stop};
+
+/// A served operation.
+pub trait Operation: 'static {
+    /// The JSON body (strict: `#[serde(deny_unknown_fields)]`). The top-level `encoding` field
+    /// is handled by the framework and must not be declared here.
+    type Request: DeserializeOwned + ToSchema + Send + 'static;
+    /// The JSON answer.
+    type Response: Serialize + ToSchema + Send + 'static;
+    /// `/v1/<family>/<op>`.
+    const PATH: &'static str;
+    /// One line for `/v1/ops` and the OpenAPI summary.
+    const SUMMARY: &'static str;
+    /// Longer description for the OpenAPI document (conventions, defaults).
+    const DESCRIPTION: &'static str = "";
+    /// Whether the answer has one main image that `Accept: image/png` returns as the body.
+    const MAIN_IMAGE: bool;
+    /// An example request body for the OpenAPI document.
+    fn example() -> serde_json::Value;
+    /// Validates, computes and encodes, on a pool worker.
+    fn run(req: Self::Request, ctx: &mut OpCtx<'_>) -> Result<Self::Response, ApiError>;
+}
+
+/// Milliseconds spent in each phase of a request.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Timings {
+    /// Waiting for a worker.
+    pub queue: f64,
+    /// JSON parsing, base64 and image decoding.
+    pub decode: f64,
+    /// Kernels alone.
+    pub kernel: f64,
+    /// Image encoding and JSON serialisation.
+    pub encode: f64,
+}
+
+impl Timings {
+    /// The `Server-Timing` header value.
+    pub fn header(&self) -> String {
+        format!(
+            "queue;dur={:.3}, decode;dur={:.3}, kernel;dur={:.3}, encode;dur={:.3}",
+            self.queue, self.decode, self.kernel, self.encode
+        )
+    }
+}
+
+fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
+
+/// What [`Operation::run`] uses to decode, compute and encode.
+pub struct OpCtx<'a> {
+    stop: Stop<'a>,
+    limits: DecodeLimits,
+    /// The request's top-level `encoding`, if any.
+    encoding: Option<Encoding>,
+    /// The binary answer asked for by `Accept`, if any.
+    binary: Option<Encoding>,
+    binary_body: Option<(Vec<u8>, &'static str)>,
+    timings: Timings,
+}
+
+impl<'a> OpCtx<'a> {
+    /// The job's stop flag (pass it to kernels that take one).
+    pub fn stop(&self) -> Stop<'a> {
+        self.stop
+    }
+
+    /// Decodes the image field `field`.
+    pub fn decode(&mut self, field: &str, input: &ImageInput) -> Result<Image, ApiError> {
+        self.stop.check()?;
+        let t = Instant::now();
+        let r = codec::decode_image(field, input, self.limits);
+        self.timings.decode += ms(t.elapsed());
+        r
+    }
+
+    /// Runs kernel code, timing it as `kernel`.
+    pub fn kernel<T>(&mut self, f: impl FnOnce(Stop<'a>) -> Result<T, KernelError>) -> Result<T, ApiError> {
+        self.stop.check()?;
+        let t = Instant::now();
+        let r = f(self.stop);
+        self.timings.kernel += ms(t.elapsed());
+        Ok(r?)
+    }
+
+    /// The encoding an output of `kind` gets: the request's `encoding`, else the kind's default.
+    pub fn encoding_for(&self, kind: ImageKind) -> Encoding {
+        self.encoding.unwrap_or(kind.default_encoding())
+    }
+
+    /// Encodes a secondary output image.
+    pub fn image(&mut self, field: &str, img: &Image, kind: ImageKind) -> Result<ImageOutput, ApiError> {
+        let t = Instant::now();
+        let r = codec::encode_image(field, img, self.encoding_for(kind), kind);
+        self.timings.encode += ms(t.elapsed());
+        r
+    }
+
+    /// Encodes the operation's main image. With a binary `Accept`, the file becomes the body of
+    /// the answer and the returned object carries no data.
+    pub fn main_image(&mut self, field: &str, img: &Image, kind: ImageKind) -> Result<ImageOutput, ApiError> {
+        let Some(binary) = self.binary else {
+            return self.image(field, img, kind);
+        };
+        // `Accept: image/png` honours an explicit `png16`, else sends 8-bit PNG.
+        let enc = match (binary, self.encoding) {
+            (Encoding::Png, Some(Encoding::Png16)) => Encoding::Png16,
+            (Encoding::Png, _) if kind == ImageKind::Labels => Encoding::Png16,
+            (b, _) => b,
+        };
+        let t = Instant::now();
+        let bytes = codec::encode_bytes(field, img, enc, kind)?;
+        self.timings.encode += ms(t.elapsed());
+        self.binary_body = Some((bytes, enc.media_type()));
+        Ok(ImageOutput { width: img.width(), height: img.height(), channels: img.channels(), encoding: enc, data: String::new() })
+    }
+}
+
+/// Settings of a request's job, captured before it is queued.
+#[derive(Clone, Copy)]
+struct JobSettings {
+    limits: DecodeLimits,
+    binary: Option<Encoding>,
+}
+
+/// The finished job: the answer's body or error, and its timings.
+struct JobOutcome {
+    result: Result<(Vec<u8>, &'static str), ApiError>,
+    timings: Timings,
+}
+
+fn parse_body<O: Operation>(body: &[u8]) -> Result<(O::Request, Option<Encoding>), ApiError> {
+    let mut map: serde_json::Map<String, serde_json::Value> = serde_json::from_slice(body).map_err(|e| {
+        if e.classify() == serde_json::error::Category::Data {
+            ApiError::invalid("body", "the body must be a JSON object")
+        } else {
+            ApiError::bad_request("body", format!("malformed JSON: {e}"))
+        }
+    })?;
+    let encoding = match map.remove("encoding") {
+        None | Some(serde_json::Value::Null) => None,
+        Some(v) => Some(serde_json::from_value::<Encoding>(v).map_err(|_| {
+            ApiError::invalid("encoding", "must be one of png, png16, pfm, raw")
+        })?),
+    };
+    let req = serde_path_to_error::deserialize(serde_json::Value::Object(map))?;
+    Ok((req, encoding))
+}
+
+fn run_job<O: Operation>(body: Bytes, job: &JobContext<'_>, settings: JobSettings) -> JobOutcome {
+    let mut ctx = OpCtx {
+        stop: job.stop,
+        limits: settings.limits,
+        encoding: None,
+        binary: settings.binary,
+        binary_body: None,
+        timings: Timings { queue: ms(job.queued), ..Timings::default() },
+    };
+    let t = Instant::now();
+    let parsed = parse_body::<O>(&body);
+    drop(body);
+    ctx.timings.decode += ms(t.elapsed());
+    let result = parsed.and_then(|(req, encoding)| {
+        ctx.encoding = encoding;
+        let resp = O::run(req, &mut ctx)?;
+        if let Some(binary) = ctx.binary_body.take() {
+            return Ok(binary);
+        }
+        let t = Instant::now();
+        let json = serde_json::to_vec(&resp)
+            .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, format!("serialising the answer: {e}")));
+        ctx.timings.encode += ms(t.elapsed());
+        Ok((json?, "application/json"))
+    });
+    JobOutcome { result, timings: ctx.timings }
+}
+
+/// The binary encoding an `Accept` header asks for, when the operation has a main image.
+fn binary_from_accept(headers: &HeaderMap) -> Option<Encoding> {
+    let accept = headers.get(header::ACCEPT)?.to_str().ok()?;
+    accept.split(',').map(|s| s.split(';').next().unwrap_or("").trim()).find_map(|m| match m {
+        "image/png" => Some(Encoding::Png),
+        "image/x-portable-floatmap" => Some(Encoding::Pfm),
+        _ => None,
+    })
+}
+
+/// The answer to a body the HTTP layer could not read.
+pub fn body_rejection(rej: BytesRejection, limit: usize) -> ApiError {
+    if rej.status() == StatusCode::PAYLOAD_TOO_LARGE {
+        ApiError::too_large("body", format!("the body exceeds the limit of {limit} bytes"))
+    } else {
+        ApiError::bad_request("body", rej.body_text())
+    }
+}
+
+async fn handle<O: Operation>(
+    State(app): State<AppState>,
+    request_id: Option<axum::Extension<RequestId>>,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Response {
+    let id = request_id.map(|r| r.0.0.clone()).unwrap_or_default();
+    let fail = |e: ApiError, t: Timings| with_timing(e.with_request_id(&id).into_response(), t);
+    let body = match body {
+        Ok(b) => b,
+        Err(rej) => return fail(body_rejection(rej, app.config().max_body_bytes), Timings::default()),
+    };
+    let settings = JobSettings {
+        limits: DecodeLimits { max_pixels: app.config().max_pixels },
+        binary: if O::MAIN_IMAGE { binary_from_accept(&headers) } else { None },
+    };
+    let submitted = app.pool().submit(app.config().deadline, move |job| run_job::<O>(body, job, settings));
+    let handle = match submitted {
+        Ok(h) => h,
+        Err(SubmitError::QueueFull) => {
+            let mut e = ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "all workers are busy and the queue is full; retry later");
+            e.retry_after = Some(1);
+            return fail(e, Timings::default());
+        }
+        Err(SubmitError::Closed) => {
+            return fail(ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "the service is shutting down"), Timings::default());
+        }
+    };
+    match handle.wait().await {
+        Ok(JobOutcome { result: Ok((bytes, content_type)), timings }) => {
+            let mut resp = (StatusCode::OK, bytes).into_response();
+            resp.headers_mut().insert(header::CONTENT_TYPE, HeaderValue::from_static(content_type));
+            with_timing(resp, timings)
+        }
+        Ok(JobOutcome { result: Err(e), timings }) => fail(e, timings),
+        Err(JobError::DeadlineExceeded) => fail(
+            ApiError::new(
+                StatusCode::GATEWAY_TIMEOUT,
+                format!("the job ran past its deadline of {} ms and was cancelled", app.config().deadline.as_millis()),
+            ),
+            Timings::default(),
+        ),
+        Err(JobError::Panicked(msg)) => {
+            tracing::error!(request_id = %id, route = O::PATH, panic = %msg, "kernel panicked");
+            fail(
+                ApiError::new(
+                    StatusCode::INTERNAL_SERVER_ERROR,
+                    format!("internal error while computing; quote request id {id} when reporting it"),
+                ),
+                Timings::default(),
+            )
+        }
+    }
+}
+
+fn with_timing(mut resp: Response, t: Timings) -> Response {
+    if let Ok(v) = HeaderValue::from_str(&t.header()) {
+        resp.headers_mut().insert("server-timing", v);
+    }
+    resp
+}
+
+/// Everything the router and the OpenAPI document need to know about one operation.
+pub struct OpEntry {
+    /// `/v1/<family>/<op>`.
+    pub path: &'static str,
+    /// One-line summary.
+    pub summary: &'static str,
+    /// Longer description.
+    pub description: &'static str,
+    /// Whether `Accept: image/png` returns the main image as the body.
+    pub main_image: bool,
+    /// The request schema's component name.
+    pub request_name: String,
+    /// The response schema's component name.
+    pub response_name: String,
+    /// Every component schema the two types need (themselves included).
+    pub schemas: Vec<(String, RefOr<Schema>)>,
+    /// An example body.
+    pub example: serde_json::Value,
+    /// The axum method router.
+    pub route: MethodRouter<AppState>,
+}
+
+/// The entry of operation `O`.
+pub fn entry<O: Operation>() -> OpEntry {
+    let mut schemas = vec![
+        (O::Request::name().into_owned(), O::Request::schema()),
+        (O::Response::name().into_owned(), O::Response::schema()),
+    ];
+    O::Request::schemas(&mut schemas);
+    O::Response::schemas(&mut schemas);
+    OpEntry {
+        path: O::PATH,
+        summary: O::SUMMARY,
+        description: O::DESCRIPTION,
+        main_image: O::MAIN_IMAGE,
+        request_name: O::Request::name().into_owned(),
+        response_name: O::Response::name().into_owned(),
+        schemas,
+        example: O::example(),
+        route: post(handle::<O>),
+    }
+}

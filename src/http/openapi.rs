@@ -1,0 +1,178 @@
+//! The OpenAPI 3.1 document, generated from the same registry the router is built from.
+//!
+//! Schemas of request and response types come from their `utoipa::ToSchema` derives; paths,
+//! answers and the shared parts (problem+json errors, `Server-Timing`, `x-request-id`, the
+//! top-level `encoding` field every operation accepts) are assembled here. The committed copy
+//! lives in `api/openapi.json`; `fovea openapi > api/openapi.json` regenerates it, and a test
+//! fails when the two differ.
+
+use serde_json::{Map, Value, json};
+use utoipa::{PartialSchema, ToSchema};
+
+use crate::http::codec::{Encoding, ImageInput, ImageOutput};
+use crate::http::error::{FieldError, Problem};
+use crate::http::{FIXED_ROUTES, OpsList, operations};
+
+fn schema_ref(name: &str) -> Value {
+    json!({"$ref": format!("#/components/schemas/{name}")})
+}
+
+fn problem_answer(description: &str) -> Value {
+    json!({
+        "description": description,
+        "headers": {"x-request-id": {"$ref": "#/components/headers/RequestId"}},
+        "content": {"application/problem+json": {"schema": schema_ref("Problem")}}
+    })
+}
+
+/// The document as a JSON value.
+pub fn document() -> Value {
+    let mut schemas = Map::new();
+    let mut put = |name: String, schema: Value| {
+        schemas.insert(name, schema);
+    };
+    put("Problem".into(), serde_json::to_value(Problem::schema()).unwrap_or_default());
+    put("FieldError".into(), serde_json::to_value(FieldError::schema()).unwrap_or_default());
+    put("ImageInput".into(), serde_json::to_value(ImageInput::schema()).unwrap_or_default());
+    put("ImageOutput".into(), serde_json::to_value(ImageOutput::schema()).unwrap_or_default());
+    put("Encoding".into(), serde_json::to_value(Encoding::schema()).unwrap_or_default());
+    put(OpsList::name().into_owned(), serde_json::to_value(OpsList::schema()).unwrap_or_default());
+    let mut extra = Vec::new();
+    OpsList::schemas(&mut extra);
+    for (n, s) in extra {
+        put(n, serde_json::to_value(s).unwrap_or_default());
+    }
+
+    let mut paths = Map::new();
+    for r in FIXED_ROUTES {
+        let mut responses = Map::new();
+        let content = if r.path == "/v1/ops" {
+            json!({"application/json": {"schema": schema_ref("OpsList")}})
+        } else if r.media_type == "application/json" {
+            json!({"application/json": {"schema": {"type": "object"}}})
+        } else {
+            json!({r.media_type: {"schema": {"type": "string"}}})
+        };
+        responses.insert("200".into(), json!({"description": r.summary, "content": content}));
+        if r.may_503 {
+            responses.insert("503".into(), json!({"description": "Draining", "content": {"text/plain": {"schema": {"type": "string"}}}}));
+        }
+        paths.insert(
+            r.path.into(),
+            json!({"get": {"summary": r.summary, "operationId": op_id("get", r.path), "responses": responses}}),
+        );
+    }
+
+    for op in operations() {
+        for (name, schema) in &op.schemas {
+            let mut v = serde_json::to_value(schema).unwrap_or_default();
+            if *name == op.request_name {
+                inject_encoding(&mut v);
+            }
+            put(name.clone(), v);
+        }
+        let mut ok_content = Map::new();
+        ok_content.insert("application/json".into(), json!({"schema": schema_ref(&op.response_name)}));
+        if op.main_image {
+            ok_content.insert(
+                "image/png".into(),
+                json!({"schema": {"type": "string", "contentMediaType": "image/png"}}),
+            );
+            ok_content.insert(
+                "image/x-portable-floatmap".into(),
+                json!({"schema": {"type": "string", "contentMediaType": "image/x-portable-floatmap"}}),
+            );
+        }
+        let description = if op.main_image {
+            format!(
+                "{}\n\nWith `Accept: image/png` (or `image/x-portable-floatmap`) the main image is returned as the binary body.",
+                op.description
+            )
+        } else {
+            op.description.to_string()
+        };
+        let post = json!({
+            "summary": op.summary,
+            "description": description.trim(),
+            "operationId": op_id("post", op.path),
+            "tags": [op.path.split('/').nth(2).unwrap_or("v1")],
+            "requestBody": {
+                "required": true,
+                "content": {"application/json": {"schema": schema_ref(&op.request_name), "example": op.example}}
+            },
+            "responses": {
+                "200": {
+                    "description": "Success",
+                    "headers": {
+                        "Server-Timing": {"$ref": "#/components/headers/ServerTiming"},
+                        "x-request-id": {"$ref": "#/components/headers/RequestId"}
+                    },
+                    "content": ok_content
+                },
+                "400": problem_answer("Malformed JSON, bad base64, undecodable or truncated image"),
+                "413": problem_answer("Body over the size limit, or an image over the pixel limit"),
+                "422": problem_answer("Invalid field: unknown field, parameter out of range, mismatched sizes"),
+                "500": problem_answer("A kernel panicked; the answer names the request id"),
+                "503": {
+                    "description": "The job queue is full",
+                    "headers": {"Retry-After": {"schema": {"type": "integer"}, "description": "Seconds"}},
+                    "content": {"application/problem+json": {"schema": schema_ref("Problem")}}
+                },
+                "504": problem_answer("The job ran past its deadline and was cancelled")
+            }
+        });
+        paths.insert(op.path.into(), json!({"post": post}));
+    }
+
+    json!({
+        "openapi": "3.1.0",
+        "info": {
+            "title": "Fovea",
+            "version": env!("CARGO_PKG_VERSION"),
+            "description": "Computer vision over HTTP/JSON. Images in are `{\"data\": base64 file}` (PNG 8/16-bit, JPEG, PNM, PFM; format sniffed) or `{\"raw\": base64 f32 LE, width, height, channels}`; 8-bit samples become v/255, 16-bit v/65535. Images out are `{width, height, channels, encoding, data}`; every operation takes an optional top-level `encoding` (`png`, `png16`, `pfm`, `raw`). Pixel coordinates: x right, y down, (0, 0) the centre of the top-left pixel. Errors are RFC 9457 problem+json. Every /v1 answer carries `Server-Timing` with queue, decode, kernel and encode milliseconds."
+        },
+        "paths": paths,
+        "components": {
+            "schemas": schemas,
+            "headers": {
+                "ServerTiming": {
+                    "description": "Milliseconds per phase: `queue;dur=.., decode;dur=.., kernel;dur=.., encode;dur=..`",
+                    "schema": {"type": "string"}
+                },
+                "RequestId": {
+                    "description": "The request id: echoed from the request or generated",
+                    "schema": {"type": "string"}
+                }
+            }
+        }
+    })
+}
+
+/// Adds the framework-level `encoding` field to a request schema.
+fn inject_encoding(schema: &mut Value) {
+    if let Some(props) = schema.get_mut("properties").and_then(Value::as_object_mut) {
+        props.insert(
+            "encoding".into(),
+            json!({
+                "description": "Encoding of output images; each operation states its default (png for images in [0, 1], raw for float fields, png16 for label maps).",
+                "oneOf": [{"type": "null"}, schema_ref("Encoding")]
+            }),
+        );
+    }
+}
+
+fn op_id(method: &str, path: &str) -> String {
+    let mut s = method.to_string();
+    for part in path.split(|c: char| !c.is_ascii_alphanumeric()).filter(|p| !p.is_empty()) {
+        s.push('_');
+        s.push_str(part);
+    }
+    s
+}
+
+/// The document, pretty-printed with a trailing newline (the committed form).
+pub fn document_json() -> String {
+    let mut s = serde_json::to_string_pretty(&document()).expect("document serialises");
+    s.push('\n');
+    s
+}

@@ -1,0 +1,107 @@
+//! Health, readiness, metrics, the OpenAPI document and its drift from `api/`, the ops list,
+//! request ids.
+
+use serde_json::{Value, json};
+
+use crate::common::*;
+
+#[tokio::test]
+async fn health_ready_and_ops() {
+    let s = start(config()).await;
+    assert_eq!(s.get("/healthz").await.status(), 200);
+    assert_eq!(s.get("/readyz").await.status(), 200);
+    s.state.start_draining();
+    assert_eq!(s.get("/readyz").await.status(), 503);
+    assert_eq!(s.get("/healthz").await.status(), 200);
+    let ops: Value = s.get("/v1/ops").await.json().await.unwrap();
+    let paths: Vec<&str> = ops["operations"].as_array().unwrap().iter().map(|o| o["path"].as_str().unwrap()).collect();
+    assert!(paths.contains(&"/v1/filter/gaussian") && paths.contains(&"/v1/filter/convolve"));
+    assert!(ops["operations"].as_array().unwrap().iter().all(|o| !o["summary"].as_str().unwrap().is_empty()));
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn request_ids_are_echoed_or_generated() {
+    let s = start(config()).await;
+    let resp = s.client.get(format!("{}/healthz", s.base)).header("x-request-id", "abc-123").send().await.unwrap();
+    assert_eq!(resp.headers()["x-request-id"], "abc-123");
+    let resp = s.get("/healthz").await;
+    let id = resp.headers()["x-request-id"].to_str().unwrap().to_string();
+    assert_eq!(id.len(), 36);
+    // Error answers name the id in the body too.
+    let resp = s
+        .client
+        .post(format!("{}/v1/filter/gaussian", s.base))
+        .header("x-request-id", "req-9")
+        .json(&json!({"sigma": 1}))
+        .send()
+        .await
+        .unwrap();
+    let p = problem(resp, 422).await;
+    assert_eq!(p["request_id"], "req-9");
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn metrics_count_requests_and_expose_the_pool() {
+    let s = start(config()).await;
+    let img = raw(2, 2, 1, &[0.0, 1.0, 0.5, 0.25]);
+    assert_eq!(s.post("/v1/filter/gaussian", &json!({"image": img, "sigma": 1})).await.status(), 200);
+    assert_eq!(s.post("/v1/filter/gaussian", &json!({"image": img, "sigma": -1})).await.status(), 422);
+    let text = s.get("/metrics").await.text().await.unwrap();
+    for needle in [
+        r#"fovea_http_requests_total{route="/v1/filter/gaussian",method="POST",status="200"} 1"#,
+        r#"fovea_http_requests_total{route="/v1/filter/gaussian",method="POST",status="422"} 1"#,
+        r#"fovea_http_request_duration_seconds_count{route="/v1/filter/gaussian"} 2"#,
+        "fovea_jobs_queue_depth 0",
+        "fovea_jobs_busy_workers 0",
+        "fovea_jobs_workers 2",
+        "fovea_jobs_rejected_total 0",
+        "fovea_jobs_timed_out_total 0",
+        "fovea_jobs_panicked_total 0",
+        "fovea_jobs_completed_total 2",
+    ] {
+        assert!(text.contains(needle), "missing {needle} in\n{text}");
+    }
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn openapi_is_served_and_matches_the_committed_document() {
+    let committed = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/api/openapi.json")).unwrap();
+    let generated = fovea::http::openapi::document_json();
+    assert!(
+        committed == generated,
+        "api/openapi.json is out of date: run `cargo run -- openapi > api/openapi.json`"
+    );
+    let s = start(config()).await;
+    let served = s.get("/openapi.json").await.text().await.unwrap();
+    assert_eq!(served, committed);
+    // Every route the router serves is in the document, and nothing else.
+    let doc: Value = serde_json::from_str(&served).unwrap();
+    let mut documented: Vec<String> = doc["paths"].as_object().unwrap().keys().cloned().collect();
+    documented.sort();
+    let mut routed: Vec<String> = fovea::http::FIXED_ROUTES.iter().map(|r| r.path.to_string()).collect();
+    routed.extend(fovea::http::operations().iter().map(|o| o.path.to_string()));
+    routed.sort();
+    assert_eq!(documented, routed);
+    for path in &routed {
+        let resp = if path.starts_with("/v1/") && path != "/v1/ops" {
+            s.post(path, &json!({})).await
+        } else {
+            s.get(path).await
+        };
+        assert_ne!(resp.status(), 404, "{path} is documented but not routed");
+    }
+    // Every $ref resolves.
+    let text = served.as_str();
+    for chunk in text.split("\"$ref\": \"#/components/").skip(1) {
+        let target = chunk.split('"').next().unwrap();
+        let mut node = &doc["components"];
+        for part in target.split('/') {
+            node = &node[part];
+        }
+        assert!(!node.is_null(), "dangling $ref {target}");
+    }
+    s.stop().await;
+}
