@@ -2,5 +2,8 @@
 //! morphology, bilateral, Hough transforms, pyramids.
 
 pub mod border;
+pub mod convolve;
+pub mod gaussian;
+pub mod separable;
 
 pub use border::Padding;

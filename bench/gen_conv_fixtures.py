@@ -1,0 +1,151 @@
+#!/usr/bin/env python3
+"""Generates tests/data/conv/reference.json: SciPy / OpenCV outputs the Rust tests compare with.
+
+Run from the repository root with any Python that has numpy, scipy and opencv-python-headless
+(e.g. `bench/.venv/bin/python bench/gen_conv_fixtures.py`, the venv `bench/compare_conv.py`
+creates). Images are stored as 8-bit integers (the tests divide by 255); expected outputs as
+float32 values printed with 8 significant digits.
+
+Cases:
+- convolve: scipy.signal.convolve2d, modes same/valid/full, boundaries fill (fillvalue 0 and 0.5),
+  wrap, symm; replicate/reflect as numpy.pad(edge/reflect) followed by a valid convolution
+  (pads for `same`: kw-1-(kw-1)//2 before, (kw-1)//2 after). Odd, even and rectangular kernels,
+  per channel.
+- gaussian: cv2.GaussianBlur(img_f32, (0, 0), sigma, borderType=...) on random images and on a
+  32 x 24 crop of OpenCV's baboon.jpg (RGB).
+"""
+import json
+import os
+import sys
+
+import cv2
+import numpy as np
+import scipy.signal as ss
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+OUT = os.path.join(ROOT, "tests", "data", "conv", "reference.json")
+BABOON = os.environ.get("BABOON", "/work/shared/data/opencv-test-images/baboon.jpg")
+
+rng = np.random.default_rng(20261212)
+
+
+def f32list(a):
+    return [float("%.8g" % v) for v in np.asarray(a, dtype=np.float32).ravel()]
+
+
+IMAGES = []
+
+
+def image_id(img8, source):
+    """Index of `img8` (h x w x c uint8) in the fixture's shared image list."""
+    for i, im in enumerate(IMAGES):
+        if im["_array"] is img8:
+            return i
+    h, w, c = img8.shape
+    IMAGES.append({"_array": img8, "source": source, "w": w, "h": h, "c": c,
+                   "u8": img8.ravel().tolist()})
+    return len(IMAGES) - 1
+
+
+def u8_image(h, w, c):
+    return rng.integers(0, 256, size=(h, w, c), dtype=np.uint8)
+
+
+def conv_same_pad(img2, k, npmode):
+    kh, kw = k.shape
+    ox, oy = (kw - 1) // 2, (kh - 1) // 2
+    p = np.pad(img2, ((kh - 1 - oy, oy), (kw - 1 - ox, ox)), mode=npmode)
+    return ss.convolve2d(p, k, mode="valid")
+
+
+def conv_full_pad(img2, k, npmode):
+    kh, kw = k.shape
+    p = np.pad(img2, ((kh - 1, kh - 1), (kw - 1, kw - 1)), mode=npmode)
+    return ss.convolve2d(p, k, mode="valid")
+
+
+def convolve_cases():
+    cases = []
+    shapes = [(3, 3), (2, 4), (4, 5), (1, 3), (6, 2)]  # (kh, kw)
+    for ci, (kh, kw) in enumerate(shapes):
+        c = 3 if ci == 0 else 1
+        img8 = u8_image(9, 11, c)
+        img = img8.astype(np.float64) / 255.0
+        k = rng.normal(size=(kh, kw)).astype(np.float32).astype(np.float64)
+        for mode in ["same", "valid", "full"]:
+            pads = [("zero", 0.0), ("constant", 0.5), ("circular", 0.0), ("symmetric", 0.0)]
+            if mode in ("same", "full"):
+                pads += [("replicate", 0.0), ("reflect", 0.0)]
+            for pname, pval in pads:
+                outs = []
+                for ch in range(c):
+                    x = img[:, :, ch]
+                    if pname in ("zero", "constant"):
+                        o = ss.convolve2d(x, k, mode=mode, boundary="fill", fillvalue=pval)
+                    elif pname == "circular":
+                        o = ss.convolve2d(x, k, mode=mode, boundary="wrap")
+                    elif pname == "symmetric":
+                        o = ss.convolve2d(x, k, mode=mode, boundary="symm")
+                    else:
+                        npmode = "edge" if pname == "replicate" else "reflect"
+                        f = conv_same_pad if mode == "same" else conv_full_pad
+                        o = f(x, k, npmode)
+                    outs.append(o)
+                out = np.stack(outs, axis=-1)
+                cases.append({
+                    "image": image_id(img8, "random"),
+                    "kw": kw, "kh": kh, "kernel": f32list(k),
+                    "mode": mode, "padding": pname, "value": pval,
+                    "out_w": out.shape[1], "out_h": out.shape[0], "expected": f32list(out),
+                })
+    return cases
+
+
+BORDERS = {
+    "reflect": cv2.BORDER_REFLECT_101,
+    "replicate": cv2.BORDER_REPLICATE,
+    "symmetric": cv2.BORDER_REFLECT,
+    "zero": cv2.BORDER_CONSTANT,
+}
+
+
+def gaussian_cases():
+    cases = []
+    imgs = [("random", u8_image(17, 23, 1)), ("random", u8_image(14, 16, 3))]
+    bab = cv2.imread(BABOON, cv2.IMREAD_COLOR)
+    if bab is None:
+        sys.exit("cannot read " + BABOON)
+    bab = cv2.cvtColor(bab, cv2.COLOR_BGR2RGB)[200:224, 100:132].copy()
+    imgs.append(("baboon.jpg crop [200:224, 100:132] RGB", bab))
+    for name, img8 in imgs:
+        if img8.ndim == 2:
+            img8 = img8[:, :, None]
+        img = img8.astype(np.float32) / np.float32(255.0)
+        h, w, c = img.shape
+        runs = [(s, "reflect") for s in (0.6, 1.0, 2.5, 3.0)]
+        runs += [(1.3, p) for p in BORDERS if p != "reflect"]
+        for sigma, pname in runs:
+            out = cv2.GaussianBlur(img, (0, 0), sigma, borderType=BORDERS[pname])
+            out = out.reshape(h, w, c)
+            cases.append({"image": image_id(img8, name), "sigma": sigma, "padding": pname,
+                          "expected": f32list(out)})
+    return cases
+
+
+def main():
+    data = {
+        "generator": "bench/gen_conv_fixtures.py",
+        "versions": {"numpy": np.__version__, "scipy": __import__("scipy").__version__,
+                     "opencv": cv2.__version__},
+        "convolve": convolve_cases(),
+        "gaussian": gaussian_cases(),
+    }
+    data["images"] = [{k: v for k, v in im.items() if k != "_array"} for im in IMAGES]
+    os.makedirs(os.path.dirname(OUT), exist_ok=True)
+    with open(OUT, "w") as f:
+        json.dump(data, f, separators=(",", ":"))
+    print("wrote", OUT, len(data["convolve"]), "convolve and", len(data["gaussian"]), "gaussian cases")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,607 @@
+//! The row engine shared by every linear filter of the family.
+//!
+//! All linear filters here are written as a *correlation* over a padded image `P`:
+//!
+//! ```text
+//! out(x, y) = sum_{j < kh} sum_{i < kw} t[j][i] * P(x + sx + i, y + sy + j)
+//! ```
+//!
+//! where `t` are the correlation taps (a convolution kernel flipped in both axes), `(sx, sy)` the
+//! offset of the top-left tap for output `(0, 0)` (zero or negative), and `P(x, y)` the image
+//! sample under a [`Padding`] (see `border.rs`). Channels are interleaved and filtered
+//! independently: on an interleaved row a horizontal tap step of one pixel is a step of
+//! `channels` samples, so no split/merge is needed.
+//!
+//! Hot loops:
+//! - output rows are produced in row bands (one rayon task per band); a band first extends the
+//!   source rows it needs with the padding (`extend_row` for interleaved rows), so the inner loops
+//!   run without a branch;
+//! - the inner loops are register-blocked: [`LANES`] consecutive outputs are accumulated in
+//!   registers across all taps (one load and one multiply-add per tap and lane), and the vertical
+//!   pass accumulates whole contiguous rows (`out_row += t[j] * row[y + j]`) rather than striding
+//!   down columns;
+//! - on x86-64 with AVX2 + FMA (detected at run time) the same loops are compiled for those
+//!   features and use fused multiply-adds.
+
+use rayon::prelude::*;
+
+use crate::kernels::filter::border::{Padding, source_index};
+use crate::kernels::{Image, KernelError, Stop};
+
+/// Outputs accumulated together in registers by the inner loops.
+const LANES: usize = 64;
+
+#[inline(always)]
+fn madd<const FMA: bool>(a: f32, b: f32, acc: f32) -> f32 {
+    if FMA { a.mul_add(b, acc) } else { a * b + acc }
+}
+
+/// `out[j] = sum_t taps[t] * src[j + t * step]`.
+#[inline(always)]
+fn corr_1d_impl<const FMA: bool>(src: &[f32], taps: &[f32], step: usize, out: &mut [f32]) {
+    let n = out.len();
+    if n == 0 {
+        return;
+    }
+    assert!(src.len() >= n + (taps.len().saturating_sub(1)) * step);
+    let mut chunks = out.chunks_exact_mut(LANES);
+    let mut base = 0;
+    for oc in &mut chunks {
+        let mut acc = [0f32; LANES];
+        for (t, &k) in taps.iter().enumerate() {
+            let o = base + t * step;
+            let s: &[f32; LANES] = src[o..o + LANES].try_into().unwrap();
+            for l in 0..LANES {
+                acc[l] = madd::<FMA>(k, s[l], acc[l]);
+            }
+        }
+        oc.copy_from_slice(&acc);
+        base += LANES;
+    }
+    for (j, o) in chunks.into_remainder().iter_mut().enumerate() {
+        let mut acc = 0.0;
+        for (t, &k) in taps.iter().enumerate() {
+            acc = madd::<FMA>(k, src[base + j + t * step], acc);
+        }
+        *o = acc;
+    }
+}
+
+/// `out[j] = sum_t taps[t] * rows[t][j]`.
+#[inline(always)]
+fn corr_rows_impl<const FMA: bool>(rows: &[&[f32]], taps: &[f32], out: &mut [f32]) {
+    let n = out.len();
+    assert_eq!(rows.len(), taps.len());
+    assert!(rows.iter().all(|r| r.len() >= n));
+    let mut chunks = out.chunks_exact_mut(LANES);
+    let mut base = 0;
+    for oc in &mut chunks {
+        let mut acc = [0f32; LANES];
+        for (row, &k) in rows.iter().zip(taps) {
+            let s: &[f32; LANES] = row[base..base + LANES].try_into().unwrap();
+            for l in 0..LANES {
+                acc[l] = madd::<FMA>(k, s[l], acc[l]);
+            }
+        }
+        oc.copy_from_slice(&acc);
+        base += LANES;
+    }
+    for (j, o) in chunks.into_remainder().iter_mut().enumerate() {
+        let mut acc = 0.0;
+        for (row, &k) in rows.iter().zip(taps) {
+            acc = madd::<FMA>(k, row[base + j], acc);
+        }
+        *o = acc;
+    }
+}
+
+/// `out[j] = sum_r sum_t taps[r * kw + t] * rows[r][j + t * step]`.
+#[inline(always)]
+fn corr_2d_impl<const FMA: bool>(
+    rows: &[&[f32]],
+    taps: &[f32],
+    kw: usize,
+    step: usize,
+    out: &mut [f32],
+) {
+    let n = out.len();
+    if n == 0 || kw == 0 {
+        return;
+    }
+    assert_eq!(rows.len() * kw, taps.len());
+    assert!(rows.iter().all(|r| r.len() >= n + (kw - 1) * step));
+    let mut chunks = out.chunks_exact_mut(LANES);
+    let mut base = 0;
+    for oc in &mut chunks {
+        let mut acc = [0f32; LANES];
+        for (row, tr) in rows.iter().zip(taps.chunks_exact(kw)) {
+            for (t, &k) in tr.iter().enumerate() {
+                let o = base + t * step;
+                let s: &[f32; LANES] = row[o..o + LANES].try_into().unwrap();
+                for l in 0..LANES {
+                    acc[l] = madd::<FMA>(k, s[l], acc[l]);
+                }
+            }
+        }
+        oc.copy_from_slice(&acc);
+        base += LANES;
+    }
+    for (j, o) in chunks.into_remainder().iter_mut().enumerate() {
+        let mut acc = 0.0;
+        for (row, tr) in rows.iter().zip(taps.chunks_exact(kw)) {
+            for (t, &k) in tr.iter().enumerate() {
+                acc = madd::<FMA>(k, row[base + j + t * step], acc);
+            }
+        }
+        *o = acc;
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx {
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn corr_1d(src: &[f32], taps: &[f32], step: usize, out: &mut [f32]) {
+        super::corr_1d_impl::<true>(src, taps, step, out)
+    }
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn corr_rows(rows: &[&[f32]], taps: &[f32], out: &mut [f32]) {
+        super::corr_rows_impl::<true>(rows, taps, out)
+    }
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn corr_2d(rows: &[&[f32]], taps: &[f32], kw: usize, step: usize, out: &mut [f32]) {
+        super::corr_2d_impl::<true>(rows, taps, kw, step, out)
+    }
+}
+
+#[inline]
+fn has_fma() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// `out[j] = sum_t taps[t] * src[j + t * step]` (panics when `src` is too short).
+pub fn correlate_1d(src: &[f32], taps: &[f32], step: usize, out: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if has_fma() {
+        // SAFETY: the CPU supports the features the function was compiled for.
+        return unsafe { avx::corr_1d(src, taps, step, out) };
+    }
+    corr_1d_impl::<false>(src, taps, step, out)
+}
+
+/// `out[j] = sum_t taps[t] * rows[t][j]` (panics when a row is too short).
+pub fn correlate_rows(rows: &[&[f32]], taps: &[f32], out: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if has_fma() {
+        // SAFETY: the CPU supports the features the function was compiled for.
+        return unsafe { avx::corr_rows(rows, taps, out) };
+    }
+    corr_rows_impl::<false>(rows, taps, out)
+}
+
+/// `out[j] = sum_r sum_t taps[r * kw + t] * rows[r][j + t * step]` (panics when a row is too
+/// short).
+pub fn correlate_2d(rows: &[&[f32]], taps: &[f32], kw: usize, step: usize, out: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if has_fma() {
+        // SAFETY: the CPU supports the features the function was compiled for.
+        return unsafe { avx::corr_2d(rows, taps, kw, step, out) };
+    }
+    corr_2d_impl::<false>(rows, taps, kw, step, out)
+}
+
+/// Where a correlation reads: output `(x, y)` combines `P(x + sx + i, y + sy + j)` for taps
+/// `i < kw`, `j < kh`, over an `out_w x out_h` output.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Window {
+    /// Horizontal offset of tap 0 (`<= 0` for the usual modes).
+    pub sx: isize,
+    /// Vertical offset of tap 0.
+    pub sy: isize,
+    /// Taps per row.
+    pub kw: usize,
+    /// Taps per column.
+    pub kh: usize,
+    /// Output width.
+    pub out_w: usize,
+    /// Output height.
+    pub out_h: usize,
+}
+
+impl Window {
+    /// The centred window of an odd `kw x kh` filter, output as large as the input.
+    pub fn centred(w: usize, h: usize, kw: usize, kh: usize) -> Self {
+        Window {
+            sx: -((kw / 2) as isize),
+            sy: -((kh / 2) as isize),
+            kw,
+            kh,
+            out_w: w,
+            out_h: h,
+        }
+    }
+}
+
+/// Horizontal extension of the source rows for a window: `left` padded pixels before the row,
+/// `right` after.
+struct RowExt {
+    left: usize,
+    right: usize,
+}
+
+impl RowExt {
+    fn new(w: usize, win: &Window) -> Self {
+        let left = (-win.sx).max(0) as usize;
+        let last = win.out_w as isize - 1 + win.sx + win.kw as isize - 1;
+        let right = (last - (w as isize - 1)).max(0) as usize;
+        RowExt { left, right }
+    }
+
+    /// Sample offset, in an extended row, of tap 0 for output 0.
+    fn origin(&self, win: &Window, c: usize) -> usize {
+        (win.sx + self.left as isize) as usize * c
+    }
+
+    fn len(&self, w: usize, c: usize) -> usize {
+        (self.left + w + self.right) * c
+    }
+
+    /// Writes the padded interleaved row into `dst` (length [`RowExt::len`]).
+    fn extend(&self, src: &[f32], w: usize, c: usize, padding: Padding, dst: &mut [f32]) {
+        let (l, r) = (self.left, self.right);
+        dst[l * c..(l + w) * c].copy_from_slice(src);
+        let cv = padding.constant();
+        let fill = |dst: &mut [f32], p: isize| match source_index(p, w, padding) {
+            Some(s) => dst.copy_from_slice(&src[s * c..(s + 1) * c]),
+            None => dst.fill(cv),
+        };
+        for k in 0..l {
+            fill(&mut dst[k * c..(k + 1) * c], k as isize - l as isize);
+        }
+        for k in 0..r {
+            let at = (l + w + k) * c;
+            fill(&mut dst[at..at + c], (w + k) as isize);
+        }
+    }
+}
+
+/// The source rows a band of output rows `y0..y1` reads: `(lo, hi, needs_constant)` with
+/// `lo..=hi` the range of image rows (empty when `lo > hi`).
+fn band_sources(
+    y0: usize,
+    y1: usize,
+    win: &Window,
+    h: usize,
+    padding: Padding,
+) -> (usize, usize, bool) {
+    let (mut lo, mut hi, mut constant) = (usize::MAX, 0usize, false);
+    let first = y0 as isize + win.sy;
+    let last = y1 as isize - 1 + win.sy + win.kh as isize - 1;
+    for p in first..=last {
+        match source_index(p, h, padding) {
+            Some(s) => {
+                lo = lo.min(s);
+                hi = hi.max(s);
+            }
+            None => constant = true,
+        }
+    }
+    (lo, hi, constant)
+}
+
+/// Rows per band: large enough that the `kh - 1` rows of halo each band recomputes stay a small
+/// overhead, small enough that both cores get several bands.
+fn band_rows(out_h: usize, kh: usize) -> usize {
+    let threads = rayon::current_num_threads().max(1);
+    let by_threads = out_h.div_ceil(4 * threads);
+    by_threads
+        .max(8 * kh.saturating_sub(1))
+        .max(16)
+        .min(out_h.max(1))
+}
+
+fn check_image(img: &Image) -> Result<(), KernelError> {
+    if img.width() == 0 || img.height() == 0 {
+        return Err(KernelError::invalid(
+            "image",
+            "must have at least one pixel",
+        ));
+    }
+    Ok(())
+}
+
+/// Separable correlation: horizontal taps `tx` (length `win.kw`), then vertical taps `ty`
+/// (length `win.kh`), over the window `win`:
+/// `out(x, y) = sum_j ty[j] sum_i tx[i] P(x + sx + i, y + sy + j)`.
+///
+/// Row bands: each band filters horizontally the source rows it needs into a band buffer
+/// (stays in cache), then accumulates output rows from it. Under `Zero`/`Constant(v)` padding the
+/// rows outside the image are `v * sum(tx)` after the horizontal pass, which makes the result
+/// equal to the 2-D correlation with the outer-product kernel exactly as defined.
+pub fn correlate_separable(
+    img: &Image,
+    tx: &[f32],
+    ty: &[f32],
+    win: &Window,
+    padding: Padding,
+    stop: Stop<'_>,
+) -> Result<Image, KernelError> {
+    check_image(img)?;
+    assert_eq!(tx.len(), win.kw);
+    assert_eq!(ty.len(), win.kh);
+    let (w, h, c) = (img.width(), img.height(), img.channels());
+    let ext = RowExt::new(w, win);
+    let ext_len = ext.len(w, c);
+    let origin = ext.origin(win, c);
+    let out_row = win.out_w * c;
+    let mut out = Image::zeros(win.out_w, win.out_h, c);
+    if out_row == 0 || win.out_h == 0 {
+        return Ok(out);
+    }
+    let const_h = padding.constant() * tx.iter().sum::<f32>();
+    let band = band_rows(win.out_h, win.kh);
+    out.data_mut()
+        .par_chunks_mut(band * out_row)
+        .enumerate()
+        .try_for_each_init(
+            || (Vec::new(), vec![0f32; ext_len]),
+            |(hbuf, erow): &mut (Vec<f32>, Vec<f32>), (bi, chunk)| {
+                stop.check()?;
+                let y0 = bi * band;
+                let y1 = y0 + chunk.len() / out_row;
+                let (lo, hi, _) = band_sources(y0, y1, win, h, padding);
+                let nsrc = if lo <= hi { hi - lo + 1 } else { 0 };
+                hbuf.clear();
+                hbuf.resize((nsrc + 1) * out_row, 0.0);
+                let (hrows, hconst) = hbuf.split_at_mut(nsrc * out_row);
+                hconst.fill(const_h);
+                for (k, hr) in hrows.chunks_exact_mut(out_row).enumerate() {
+                    ext.extend(img.row(lo + k), w, c, padding, erow);
+                    correlate_1d(&erow[origin..], tx, c, hr);
+                }
+                let hrows: &[f32] = hrows;
+                let hconst: &[f32] = hconst;
+                let mut refs: Vec<&[f32]> = Vec::with_capacity(win.kh);
+                for (dy, orow) in chunk.chunks_exact_mut(out_row).enumerate() {
+                    let y = (y0 + dy) as isize + win.sy;
+                    refs.clear();
+                    refs.extend((0..win.kh).map(|j| {
+                        match source_index(y + j as isize, h, padding) {
+                            Some(s) => &hrows[(s - lo) * out_row..(s - lo + 1) * out_row],
+                            None => hconst,
+                        }
+                    }));
+                    correlate_rows(&refs, ty, orow);
+                }
+                Ok(())
+            },
+        )?;
+    Ok(out)
+}
+
+/// Dense 2-D correlation with row-major taps `t` (`win.kh` rows of `win.kw`) over the window:
+/// `out(x, y) = sum_j sum_i t[j * kw + i] P(x + sx + i, y + sy + j)`.
+///
+/// Row bands: each band extends the source rows it needs once, then every output row is
+/// accumulated in registers across all `kw * kh` taps.
+pub fn correlate_dense(
+    img: &Image,
+    taps: &[f32],
+    win: &Window,
+    padding: Padding,
+    stop: Stop<'_>,
+) -> Result<Image, KernelError> {
+    check_image(img)?;
+    assert_eq!(taps.len(), win.kw * win.kh);
+    let (w, h, c) = (img.width(), img.height(), img.channels());
+    let ext = RowExt::new(w, win);
+    let ext_len = ext.len(w, c);
+    let origin = ext.origin(win, c);
+    let out_row = win.out_w * c;
+    let mut out = Image::zeros(win.out_w, win.out_h, c);
+    if out_row == 0 || win.out_h == 0 {
+        return Ok(out);
+    }
+    let band = band_rows(win.out_h, win.kh);
+    out.data_mut()
+        .par_chunks_mut(band * out_row)
+        .enumerate()
+        .try_for_each_init(Vec::new, |ebuf: &mut Vec<f32>, (bi, chunk)| {
+            stop.check()?;
+            let y0 = bi * band;
+            let y1 = y0 + chunk.len() / out_row;
+            let (lo, hi, _) = band_sources(y0, y1, win, h, padding);
+            let nsrc = if lo <= hi { hi - lo + 1 } else { 0 };
+            ebuf.clear();
+            ebuf.resize((nsrc + 1) * ext_len, 0.0);
+            let (erows, econst) = ebuf.split_at_mut(nsrc * ext_len);
+            econst.fill(padding.constant());
+            for (k, er) in erows.chunks_exact_mut(ext_len).enumerate() {
+                ext.extend(img.row(lo + k), w, c, padding, er);
+            }
+            let erows: &[f32] = erows;
+            let econst: &[f32] = econst;
+            let mut refs: Vec<&[f32]> = Vec::with_capacity(win.kh);
+            for (dy, orow) in chunk.chunks_exact_mut(out_row).enumerate() {
+                let y = (y0 + dy) as isize + win.sy;
+                refs.clear();
+                refs.extend((0..win.kh).map(|j| {
+                    let r = match source_index(y + j as isize, h, padding) {
+                        Some(s) => &erows[(s - lo) * ext_len..(s - lo + 1) * ext_len],
+                        None => econst,
+                    };
+                    &r[origin..]
+                }));
+                correlate_2d(&refs, taps, win.kw, c, orow);
+            }
+            Ok(())
+        })?;
+    Ok(out)
+}
+
+/// The slow reference for both engines: the definition, sample by sample.
+pub fn correlate_reference(img: &Image, taps: &[f32], win: &Window, padding: Padding) -> Image {
+    let (w, h, c) = (img.width(), img.height(), img.channels());
+    Image::from_fn(win.out_w, win.out_h, c, |x, y, ch| {
+        let mut acc = 0.0f64;
+        for j in 0..win.kh {
+            for i in 0..win.kw {
+                let px = x as isize + win.sx + i as isize;
+                let py = y as isize + win.sy + j as isize;
+                let v = match (source_index(px, w, padding), source_index(py, h, padding)) {
+                    (Some(sx), Some(sy)) => img.get(sx, sy, ch),
+                    _ => padding.constant(),
+                };
+                acc += f64::from(taps[j * win.kw + i]) * f64::from(v);
+            }
+        }
+        acc as f32
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    pub(crate) fn noise(w: usize, h: usize, c: usize, seed: u32) -> Image {
+        let mut s = seed.wrapping_mul(2_654_435_761).wrapping_add(1);
+        Image::from_fn(w, h, c, |_, _, _| {
+            s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (s >> 8) as f32 / (1u32 << 24) as f32
+        })
+    }
+
+    const PADS: [Padding; 6] = [
+        Padding::Zero,
+        Padding::Constant(0.7),
+        Padding::Replicate,
+        Padding::Circular,
+        Padding::Reflect,
+        Padding::Symmetric,
+    ];
+
+    fn max_diff(a: &Image, b: &Image) -> f32 {
+        assert_eq!(a.dims(), b.dims());
+        a.data()
+            .iter()
+            .zip(b.data())
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max)
+    }
+
+    #[test]
+    fn row_kernels_match_scalar_sums() {
+        let src: Vec<f32> = (0..300).map(|i| ((i * 37) % 23) as f32 - 11.0).collect();
+        let taps = [0.5, -1.0, 2.0, 0.25];
+        for n in [0, 1, 63, 64, 65, 200] {
+            let mut out = vec![0.0; n];
+            correlate_1d(&src, &taps, 3, &mut out);
+            for (j, o) in out.iter().enumerate() {
+                let e: f32 = taps
+                    .iter()
+                    .enumerate()
+                    .map(|(t, k)| k * src[j + 3 * t])
+                    .sum();
+                assert!((o - e).abs() < 1e-4, "n {n} j {j}");
+            }
+            let rows: Vec<&[f32]> = (0..4).map(|t| &src[t * 7..]).collect();
+            correlate_rows(&rows, &taps, &mut out);
+            for (j, o) in out.iter().enumerate() {
+                let e: f32 = taps
+                    .iter()
+                    .enumerate()
+                    .map(|(t, k)| k * src[t * 7 + j])
+                    .sum();
+                assert!((o - e).abs() < 1e-4);
+            }
+            let rows2: Vec<&[f32]> = (0..2).map(|r| &src[r * 11..]).collect();
+            correlate_2d(&rows2, &taps, 2, 2, &mut out);
+            for (j, o) in out.iter().enumerate() {
+                let e = taps[0] * src[j]
+                    + taps[1] * src[j + 2]
+                    + taps[2] * src[11 + j]
+                    + taps[3] * src[11 + j + 2];
+                assert!((o - e).abs() < 1e-4);
+            }
+        }
+    }
+
+    #[test]
+    fn engines_match_reference_for_every_padding_and_window() {
+        let img = noise(13, 9, 2, 3);
+        let tx = [0.2, -0.5, 1.0, 0.3];
+        let ty = [0.6, 0.1, -0.4];
+        let taps: Vec<f32> = ty
+            .iter()
+            .flat_map(|a| tx.iter().map(move |b| a * b))
+            .collect();
+        for pad in PADS {
+            for (sx, sy, ow, oh) in [
+                (-1, -1, 13, 9),
+                (0, 0, 10, 7),
+                (-3, -2, 16, 11),
+                (-20, -15, 60, 40),
+            ] {
+                let win = Window {
+                    sx,
+                    sy,
+                    kw: 4,
+                    kh: 3,
+                    out_w: ow,
+                    out_h: oh,
+                };
+                let r = correlate_reference(&img, &taps, &win, pad);
+                let s = correlate_separable(&img, &tx, &ty, &win, pad, Stop::never()).unwrap();
+                let d = correlate_dense(&img, &taps, &win, pad, Stop::never()).unwrap();
+                assert!(
+                    max_diff(&r, &s) < 1e-5,
+                    "{pad:?} {win:?}: sep {}",
+                    max_diff(&r, &s)
+                );
+                assert!(
+                    max_diff(&r, &d) < 1e-5,
+                    "{pad:?} {win:?}: dense {}",
+                    max_diff(&r, &d)
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn tall_images_use_several_bands() {
+        let img = noise(70, 300, 1, 9);
+        let tx = [0.25, 0.5, 0.25];
+        let taps: Vec<f32> = tx
+            .iter()
+            .flat_map(|a| tx.iter().map(move |b| a * b))
+            .collect();
+        let win = Window::centred(70, 300, 3, 3);
+        let r = correlate_reference(&img, &taps, &win, Padding::Reflect);
+        let s = correlate_separable(&img, &tx, &tx, &win, Padding::Reflect, Stop::never()).unwrap();
+        let d = correlate_dense(&img, &taps, &win, Padding::Reflect, Stop::never()).unwrap();
+        assert!(max_diff(&r, &s) < 1e-5);
+        assert!(max_diff(&r, &d) < 1e-5);
+    }
+
+    #[test]
+    fn a_raised_stop_cancels() {
+        let flag = std::sync::atomic::AtomicBool::new(true);
+        let img = noise(8, 8, 1, 1);
+        let win = Window::centred(8, 8, 3, 3);
+        let e = correlate_separable(
+            &img,
+            &[1.0; 3],
+            &[1.0; 3],
+            &win,
+            Padding::Zero,
+            Stop::new(&flag),
+        );
+        assert_eq!(e.unwrap_err(), KernelError::Cancelled);
+    }
+}
