@@ -11,6 +11,9 @@ Cases:
   wrap, symm; replicate/reflect as numpy.pad(edge/reflect) followed by a valid convolution
   (pads for `same`: kw-1-(kw-1)//2 before, (kw-1)//2 after). Odd, even and rectangular kernels,
   per channel.
+- canny: cv2.Canny(u8, 50, 150) and (80, 200, L2gradient) of a 200 x 160 gray crop of
+  building.jpg, written as PNG (canny_input.png, canny_50_150.png, canny_80_200_l2.png).
+- derivative: cv2.Sobel / cv2.Scharr, first order in x and y, on a random f32 image.
 - gaussian: cv2.GaussianBlur(img_f32, (0, 0), sigma, borderType=...) on random images and on a
   32 x 24 crop of OpenCV's baboon.jpg (RGB).
 """
@@ -132,6 +135,22 @@ def gaussian_cases():
     return cases
 
 
+def derivative_cases():
+    """cv2.Sobel / cv2.Scharr (dx or dy = 1, ksize 3, scale 1, BORDER_REFLECT_101) on f32."""
+    img8 = u8_image(13, 17, 1)
+    img = img8[:, :, 0].astype(np.float32) / np.float32(255.0)
+    cases = []
+    for op in ["sobel", "scharr"]:
+        for dx, dy in [(1, 0), (0, 1)]:
+            if op == "sobel":
+                out = cv2.Sobel(img, cv2.CV_32F, dx, dy, ksize=3, borderType=cv2.BORDER_REFLECT_101)
+            else:
+                out = cv2.Scharr(img, cv2.CV_32F, dx, dy, borderType=cv2.BORDER_REFLECT_101)
+            cases.append({"image": image_id(img8, "random"), "op": op, "dx": dx, "dy": dy,
+                          "expected": f32list(out)})
+    return cases
+
+
 def main():
     data = {
         "generator": "bench/gen_conv_fixtures.py",
@@ -139,6 +158,7 @@ def main():
                      "opencv": cv2.__version__},
         "convolve": convolve_cases(),
         "gaussian": gaussian_cases(),
+        "derivative": derivative_cases(),
     }
     data["images"] = [{k: v for k, v in im.items() if k != "_array"} for im in IMAGES]
     os.makedirs(os.path.dirname(OUT), exist_ok=True)
@@ -147,5 +167,22 @@ def main():
     print("wrote", OUT, len(data["convolve"]), "convolve and", len(data["gaussian"]), "gaussian cases")
 
 
+
+def canny_fixture():
+    """tests/data/conv/canny_*.png: a gray crop of building.jpg and cv2.Canny of it."""
+    src = os.environ.get("BUILDING", "/work/shared/data/opencv-test-images/building.jpg")
+    img = cv2.imread(src, cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        sys.exit("cannot read " + src)
+    crop = img[100:260, 150:350].copy()  # 200 x 160
+    d = os.path.join(ROOT, "tests", "data", "conv")
+    cv2.imwrite(os.path.join(d, "canny_input.png"), crop)
+    for lo, hi, l2, name in [(50, 150, False, "canny_50_150.png"), (80, 200, True, "canny_80_200_l2.png")]:
+        e = cv2.Canny(crop, lo, hi, apertureSize=3, L2gradient=l2)
+        cv2.imwrite(os.path.join(d, name), e)
+    print("wrote canny fixtures")
+
+
 if __name__ == "__main__":
     main()
+    canny_fixture()

@@ -3,6 +3,8 @@
 
 use fovea::kernels::filter::Padding;
 use fovea::kernels::filter::convolve::{ConvolveParams, Kernel2, Method, Mode, convolve};
+use fovea::kernels::filter::derivative::{DerivativeOperator, gradient};
+use fovea::kernels::filter::edges::{CannyParams, canny};
 use fovea::kernels::filter::gaussian::gaussian_blur;
 use fovea::kernels::{Image, Stop};
 use serde_json::Value;
@@ -144,4 +146,83 @@ fn gaussian_matches_opencv_within_one_level() {
         worst = worst.max(d);
     }
     eprintln!("gaussian vs opencv: worst abs difference {worst:e}");
+}
+
+#[test]
+fn sobel_and_scharr_match_opencv() {
+    let fx = fixture();
+    let cases = fx["derivative"].as_array().unwrap();
+    assert_eq!(cases.len(), 4);
+    for case in cases {
+        let img = image(&fx, case);
+        let op = match case["op"].as_str().unwrap() {
+            "sobel" => DerivativeOperator::Sobel,
+            _ => DerivativeOperator::Scharr,
+        };
+        let g = gradient(&img, op, Padding::Reflect, Stop::never()).unwrap();
+        let out = if usize_of(case, "dx") == 1 {
+            &g.gx
+        } else {
+            &g.gy
+        };
+        let expected = floats(&case["expected"]);
+        let d = out
+            .data()
+            .iter()
+            .zip(&expected)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f32::max);
+        assert!(d < 1e-5, "{op:?} {}: {d}", case["dx"]);
+    }
+}
+
+fn load_gray(name: &str) -> Image {
+    let path = format!("{}/tests/data/conv/{name}", env!("CARGO_MANIFEST_DIR"));
+    let g = image::open(path).expect("png").to_luma8();
+    let (w, h) = g.dimensions();
+    let data = g
+        .into_raw()
+        .into_iter()
+        .map(|v| f32::from(v) / 255.0)
+        .collect();
+    Image::from_vec(w as usize, h as usize, 1, data).unwrap()
+}
+
+#[test]
+fn canny_agrees_with_opencv_on_a_real_image() {
+    let input = load_gray("canny_input.png");
+    for (file, lo, hi, l2) in [
+        ("canny_50_150.png", 50.0, 150.0, false),
+        ("canny_80_200_l2.png", 80.0, 200.0, true),
+    ] {
+        let want = load_gray(file);
+        let p = CannyParams {
+            low: lo / 255.0,
+            high: hi / 255.0,
+            sigma: None,
+            l2_gradient: l2,
+        };
+        let got = canny(&input, &p, Stop::never()).unwrap();
+        let n = got.data().len();
+        let same = got
+            .data()
+            .iter()
+            .zip(want.data())
+            .filter(|(a, b)| a == b)
+            .count();
+        let edges_want = want.data().iter().filter(|&&v| v > 0.5).count();
+        let both = got
+            .data()
+            .iter()
+            .zip(want.data())
+            .filter(|(a, b)| **a > 0.5 && **b > 0.5)
+            .count();
+        let edges_got = got.data().iter().filter(|&&v| v > 0.5).count();
+        eprintln!(
+            "{file}: pixel agreement {:.3}%, edges ours {edges_got} opencv {edges_want} common {both}",
+            100.0 * same as f64 / n as f64
+        );
+        assert!(edges_want > 500);
+        assert!(same as f64 / n as f64 > 0.999, "{file}");
+    }
 }

@@ -3,7 +3,11 @@
 
 pub mod border;
 pub mod convolve;
+pub mod derivative;
+pub mod edges;
 pub mod gaussian;
 pub mod separable;
+pub mod translate;
+pub mod unsharp;
 
 pub use border::Padding;

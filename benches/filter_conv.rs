@@ -1,0 +1,77 @@
+//! Criterion benches of the convolution family on the inputs of `/work/shared/PERFORMANCE.md`
+//! (`bench/compare_conv.py` times OpenCV on the same inputs and prints the ratios).
+//!
+//! Run: `cargo bench --bench filter_conv [-- <name filter>]`. Inputs: the files
+//! `bench/compare_conv.py` writes to `bench/out/`, else deterministic pseudo-random images in
+//! [0, 1) of the same shapes.
+
+use std::hint::black_box;
+use std::time::Duration;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use fovea::kernels::filter::Padding;
+use fovea::kernels::filter::convolve::{ConvolveParams, Kernel2, Method, convolve};
+use fovea::kernels::filter::gaussian::gaussian_blur;
+use fovea::kernels::{Image, Stop};
+
+fn noise(w: usize, h: usize, c: usize, seed: u32) -> Image {
+    let mut s = seed.wrapping_mul(2_654_435_761).wrapping_add(1);
+    Image::from_fn(w, h, c, |_, _, _| {
+        s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+        (s >> 8) as f32 / (1u32 << 24) as f32
+    })
+}
+
+/// The input `bench/out/<name>` written by `bench/compare_conv.py` (raw little-endian f32), or
+/// deterministic noise of the same shape when absent.
+fn input(name: &str, w: usize, h: usize, c: usize, seed: u32) -> Image {
+    let path = format!("{}/bench/out/{name}", env!("CARGO_MANIFEST_DIR"));
+    match std::fs::read(&path) {
+        Ok(bytes) if bytes.len() == w * h * c * 4 => {
+            let data = bytes
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect();
+            Image::from_vec(w, h, c, data).unwrap()
+        }
+        _ => noise(w, h, c, seed),
+    }
+}
+
+/// A full-rank 9x9 normalised kernel, as the filter2D bench of PERFORMANCE.md.
+fn kernel9() -> Kernel2 {
+    let k = input("kernel9.f32", 9, 9, 1, 99).into_vec();
+    let s: f32 = k.iter().sum();
+    Kernel2::new(9, 9, k.iter().map(|v| v / s).collect()).unwrap()
+}
+
+fn benches(c: &mut Criterion) {
+    let rgb = input("rgb2048.f32", 2048, 2048, 3, 1);
+    let gray = input("gray2048.f32", 2048, 2048, 1, 2);
+    let k9 = kernel9();
+    let mut g = c.benchmark_group("conv");
+    g.sample_size(10)
+        .warm_up_time(Duration::from_millis(500))
+        .measurement_time(Duration::from_secs(2));
+    g.bench_function("gaussian_rgb2048_s3", |b| {
+        b.iter(|| gaussian_blur(black_box(&rgb), 3.0, Padding::Reflect, Stop::never()).unwrap())
+    });
+    for (name, method) in [
+        ("filter2d9_gray2048_direct", Method::Direct),
+        ("filter2d9_gray2048_auto", Method::Auto),
+        ("filter2d9_gray2048_fft", Method::Fft),
+    ] {
+        let p = ConvolveParams {
+            padding: Padding::Reflect,
+            method,
+            ..Default::default()
+        };
+        g.bench_function(name, |b| {
+            b.iter(|| convolve(black_box(&gray), &k9, &p, Stop::never()).unwrap())
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(conv, benches);
+criterion_main!(conv);

@@ -1,0 +1,279 @@
+//! Image derivatives: Sobel, Scharr and Gaussian derivatives, with the gradient's magnitude,
+//! orientation and directional derivative.
+//!
+//! Conventions (as OpenCV's `Sobel`/`Scharr`): `x` to the right, `y` down; `I_x > 0` where
+//! intensity grows to the right, `I_y > 0` where it grows downwards. Filters are correlations
+//! with centred 3-tap (or `2r + 1`-tap) kernels:
+//!
+//! | operator | `I_x` = rows `d` x columns `s` | response to the ramp `I = x` |
+//! |---|---|---|
+//! | Sobel | `d = [-1, 0, 1]`, `s = [1, 2, 1]` | 8 (OpenCV `Sobel(dx=1, ksize=3, scale=1)`) |
+//! | Scharr | `d = [-1, 0, 1]`, `s = [3, 10, 3]` | 32 (OpenCV `Scharr(dx=1)`) |
+//! | Gaussian(sigma) | `d[k] ∝ k g(k)`, `s = g` | 1 (a true derivative estimate) |
+//!
+//! Sobel and Scharr are unnormalised exactly as OpenCV (divide by 8 or 32 for per-pixel slopes).
+//! The Gaussian derivative uses the radius of [`gaussian_radius`]; its first-order taps are
+//! scaled so that a unit ramp gives exactly 1, the second-order taps (`∝ (k^2 - sigma^2) g(k)`)
+//! sum to zero and give exactly 1 on `x^2 / 2`. `I_y` uses the transposed kernel.
+//!
+//! - magnitude `sqrt(I_x^2 + I_y^2)`;
+//! - orientation `atan2(I_y, I_x)` in radians, `(-pi, pi]`, measured from `+x` towards `+y`
+//!   (clockwise on screen, since `y` points down);
+//! - directional derivative `I_theta = cos(theta) I_x + sin(theta) I_y` (same frame).
+
+use crate::kernels::filter::Padding;
+use crate::kernels::filter::gaussian::{
+    check_padding, check_sigma, gaussian_kernel_1d, gaussian_radius,
+};
+use crate::kernels::filter::separable::{Window, correlate_separable};
+use crate::kernels::{Image, KernelError, Stop};
+
+/// Which derivative filter.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum DerivativeOperator {
+    /// 3x3 Sobel (OpenCV scale).
+    Sobel,
+    /// 3x3 Scharr (OpenCV scale).
+    Scharr,
+    /// Derivative of a Gaussian of standard deviation `sigma` pixels (unit-slope normalised).
+    Gaussian {
+        /// Standard deviation in pixels, `(0, 1000]`.
+        sigma: f32,
+    },
+}
+
+/// First derivatives along `x` and `y`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Gradient {
+    /// `I_x`.
+    pub gx: Image,
+    /// `I_y`.
+    pub gy: Image,
+}
+
+/// Second derivatives of a Gaussian-smoothed image.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Hessian {
+    /// `I_xx`.
+    pub ixx: Image,
+    /// `I_xy`.
+    pub ixy: Image,
+    /// `I_yy`.
+    pub iyy: Image,
+}
+
+fn zip_map(a: &Image, b: &Image, f: impl Fn(f32, f32) -> f32) -> Image {
+    let data = a
+        .data()
+        .iter()
+        .zip(b.data())
+        .map(|(&x, &y)| f(x, y))
+        .collect();
+    Image::from_vec(a.width(), a.height(), a.channels(), data).expect("same size")
+}
+
+impl Gradient {
+    /// `sqrt(I_x^2 + I_y^2)`.
+    pub fn magnitude(&self) -> Image {
+        zip_map(&self.gx, &self.gy, f32::hypot)
+    }
+
+    /// `atan2(I_y, I_x)` in radians (`y` down).
+    pub fn orientation(&self) -> Image {
+        zip_map(&self.gx, &self.gy, |x, y| y.atan2(x))
+    }
+
+    /// `cos(theta) I_x + sin(theta) I_y`, `theta` in radians from `+x` towards `+y`.
+    pub fn directional(&self, theta: f32) -> Image {
+        let (s, c) = theta.sin_cos();
+        zip_map(&self.gx, &self.gy, |x, y| c * x + s * y)
+    }
+}
+
+/// `(derivative taps, smoothing taps)` of a first-order operator, correlation order.
+pub fn derivative_taps(op: DerivativeOperator) -> Result<(Vec<f32>, Vec<f32>), KernelError> {
+    Ok(match op {
+        DerivativeOperator::Sobel => (vec![-1.0, 0.0, 1.0], vec![1.0, 2.0, 1.0]),
+        DerivativeOperator::Scharr => (vec![-1.0, 0.0, 1.0], vec![3.0, 10.0, 3.0]),
+        DerivativeOperator::Gaussian { sigma } => {
+            check_sigma("sigma", sigma)?;
+            let r = gaussian_radius(sigma).max(1);
+            let g = gaussian_kernel_1d(sigma, r);
+            (gaussian_derivative_taps(sigma, r, 1), g)
+        }
+    })
+}
+
+/// Correlation taps of the `order`-th (1 or 2) derivative of a Gaussian, radius `r`, normalised
+/// so that `sum_k d[k] k = 1` (order 1) or `sum_k d[k] = 0` and `sum_k d[k] k^2 / 2 = 1`
+/// (order 2).
+pub fn gaussian_derivative_taps(sigma: f32, r: usize, order: u32) -> Vec<f32> {
+    let s2 = f64::from(sigma) * f64::from(sigma);
+    let ks: Vec<f64> = (0..=2 * r).map(|i| i as f64 - r as f64).collect();
+    let g: Vec<f64> = ks.iter().map(|k| (-k * k / (2.0 * s2)).exp()).collect();
+    let d: Vec<f64> = if order == 1 {
+        let raw: Vec<f64> = ks.iter().zip(&g).map(|(k, g)| k * g).collect();
+        let m: f64 = raw.iter().zip(&ks).map(|(d, k)| d * k).sum();
+        raw.iter().map(|d| d / m).collect()
+    } else {
+        let raw: Vec<f64> = ks.iter().zip(&g).map(|(k, g)| (k * k - s2) * g).collect();
+        let mean = raw.iter().sum::<f64>() / g.iter().sum::<f64>();
+        let zero: Vec<f64> = raw.iter().zip(&g).map(|(d, g)| d - mean * g).collect();
+        let m: f64 = zero.iter().zip(&ks).map(|(d, k)| d * k * k / 2.0).sum();
+        zero.iter().map(|d| d / m).collect()
+    };
+    d.into_iter().map(|v| v as f32).collect()
+}
+
+fn sep(
+    img: &Image,
+    tx: &[f32],
+    ty: &[f32],
+    padding: Padding,
+    stop: Stop<'_>,
+) -> Result<Image, KernelError> {
+    let win = Window::centred(img.width(), img.height(), tx.len(), ty.len());
+    correlate_separable(img, tx, ty, &win, padding, stop)
+}
+
+/// `I_x` and `I_y` of every channel (see the module table), borders by `padding`
+/// (`Reflect` is OpenCV's default). Errors: bad `sigma`, bad padding, empty image.
+pub fn gradient(
+    gray: &Image,
+    op: DerivativeOperator,
+    padding: Padding,
+    stop: Stop<'_>,
+) -> Result<Gradient, KernelError> {
+    check_padding(padding)?;
+    let (d, s) = derivative_taps(op)?;
+    let gx = sep(gray, &d, &s, padding, stop)?;
+    let gy = sep(gray, &s, &d, padding, stop)?;
+    Ok(Gradient { gx, gy })
+}
+
+/// Second derivatives with Gaussian derivative filters of standard deviation `sigma`:
+/// `I_xx = d2 (rows) x g (columns)`, `I_xy = d1 x d1`, `I_yy = g x d2`.
+pub fn hessian(
+    gray: &Image,
+    sigma: f32,
+    padding: Padding,
+    stop: Stop<'_>,
+) -> Result<Hessian, KernelError> {
+    check_padding(padding)?;
+    check_sigma("sigma", sigma)?;
+    let r = gaussian_radius(sigma).max(1);
+    let g = gaussian_kernel_1d(sigma, r);
+    let d1 = gaussian_derivative_taps(sigma, r, 1);
+    let d2 = gaussian_derivative_taps(sigma, r, 2);
+    Ok(Hessian {
+        ixx: sep(gray, &d2, &g, padding, stop)?,
+        ixy: sep(gray, &d1, &d1, padding, stop)?,
+        iyy: sep(gray, &g, &d2, padding, stop)?,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernels::filter::separable::correlate_reference;
+    use std::f32::consts::PI;
+
+    fn ramp(w: usize, h: usize, a: f32, b: f32) -> Image {
+        Image::from_fn(w, h, 1, |x, y, _| a * x as f32 + b * y as f32)
+    }
+
+    #[test]
+    fn ramps_give_opencv_scales() {
+        let img = ramp(30, 10, 1.0, 0.0);
+        for (op, scale) in [
+            (DerivativeOperator::Sobel, 8.0),
+            (DerivativeOperator::Scharr, 32.0),
+            (DerivativeOperator::Gaussian { sigma: 1.5 }, 1.0),
+        ] {
+            let g = gradient(&img, op, Padding::Reflect, Stop::never()).unwrap();
+            // Interior (away from the reflected border): exact slope, no y derivative.
+            let r = 7;
+            for y in 0..10 {
+                for x in r..30 - r {
+                    assert!((g.gx.get(x, y, 0) - scale).abs() < 1e-4 * scale, "{op:?}");
+                }
+            }
+            assert!(g.gy.data().iter().all(|v| v.abs() < 1e-5));
+        }
+        // y grows downwards: a ramp in y gives a positive I_y, orientation +pi/2.
+        let g = gradient(
+            &ramp(9, 9, 0.0, 2.0),
+            DerivativeOperator::Sobel,
+            Padding::Replicate,
+            Stop::never(),
+        )
+        .unwrap();
+        assert_eq!(g.gy.get(4, 4, 0), 16.0);
+        assert!((g.orientation().get(4, 4, 0) - PI / 2.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn sobel_matches_the_2d_definition() {
+        let img = Image::from_fn(11, 8, 1, |x, y, _| ((x * 7 + y * 13) % 11) as f32 / 11.0);
+        let k = [-1.0, 0.0, 1.0, -2.0, 0.0, 2.0, -1.0, 0.0, 1.0];
+        let win = Window::centred(11, 8, 3, 3);
+        let want = correlate_reference(&img, &k, &win, Padding::Reflect);
+        let g = gradient(
+            &img,
+            DerivativeOperator::Sobel,
+            Padding::Reflect,
+            Stop::never(),
+        )
+        .unwrap();
+        for (a, b) in g.gx.data().iter().zip(want.data()) {
+            assert!((a - b).abs() < 1e-5);
+        }
+    }
+
+    #[test]
+    fn magnitude_orientation_directional() {
+        // I = 3x + 4y: the Gaussian gradient is (3, 4) inside.
+        let img = ramp(40, 40, 3.0, 4.0);
+        let g = gradient(
+            &img,
+            DerivativeOperator::Gaussian { sigma: 1.0 },
+            Padding::Reflect,
+            Stop::never(),
+        )
+        .unwrap();
+        let (x, y) = (20, 20);
+        assert!((g.magnitude().get(x, y, 0) - 5.0).abs() < 1e-4);
+        assert!((g.orientation().get(x, y, 0) - 4f32.atan2(3.0)).abs() < 1e-5);
+        let t = 0.3f32;
+        let want = 3.0 * t.cos() + 4.0 * t.sin();
+        assert!((g.directional(t).get(x, y, 0) - want).abs() < 1e-4);
+        // Along the gradient the directional derivative is the magnitude.
+        assert!((g.directional(4f32.atan2(3.0)).get(x, y, 0) - 5.0).abs() < 1e-4);
+    }
+
+    #[test]
+    fn second_derivatives_of_a_quadratic() {
+        // I = x^2/2 + 3xy - y^2: I_xx = 1, I_xy = 3, I_yy = -2.
+        let img = Image::from_fn(48, 48, 1, |x, y, _| {
+            let (x, y) = (x as f32 - 24.0, y as f32 - 24.0);
+            0.5 * x * x + 3.0 * x * y - y * y
+        });
+        let h = hessian(&img, 1.5, Padding::Reflect, Stop::never()).unwrap();
+        let (x, y) = (24, 24);
+        assert!((h.ixx.get(x, y, 0) - 1.0).abs() < 1e-3);
+        assert!((h.ixy.get(x, y, 0) - 3.0).abs() < 1e-3);
+        assert!((h.iyy.get(x, y, 0) + 2.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn bad_sigma_is_rejected() {
+        let img = Image::zeros(4, 4, 1);
+        let e = gradient(
+            &img,
+            DerivativeOperator::Gaussian { sigma: -1.0 },
+            Padding::Zero,
+            Stop::never(),
+        );
+        assert!(matches!(e, Err(KernelError::Invalid { field, .. }) if field == "sigma"));
+    }
+}

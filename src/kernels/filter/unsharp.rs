@@ -1,0 +1,144 @@
+//! Unsharp masking: `out = (1 + a) I - a (G_sigma * I) = I + a (I - G_sigma * I)`.
+//!
+//! `G_sigma` is [`gaussian_blur`] (OpenCV's radius rule, any [`Padding`]); `a >= 0` boosts the
+//! detail the blur removes (`a = 0` returns the input). With `threshold > 0` only pixels whose
+//! detail `|I - G * I|` exceeds it are sharpened (the classic mask threshold, in image units).
+//! Values are not clipped. Channels independently.
+
+use crate::kernels::filter::Padding;
+use crate::kernels::filter::gaussian::gaussian_blur;
+use crate::kernels::{Image, KernelError, Stop};
+
+/// Largest accepted `amount`.
+pub const MAX_AMOUNT: f32 = 100.0;
+
+/// Settings of [`unsharp_mask`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct UnsharpParams {
+    /// Blur standard deviation in pixels, `(0, 1000]`.
+    pub sigma: f32,
+    /// Gain `a` of the detail, `[0, 100]`.
+    pub amount: f32,
+    /// Minimum detail `|I - G * I|` to sharpen, `>= 0` (0: every pixel).
+    pub threshold: f32,
+    /// Border of the blur.
+    pub padding: Padding,
+}
+
+impl Default for UnsharpParams {
+    fn default() -> Self {
+        UnsharpParams {
+            sigma: 1.0,
+            amount: 1.0,
+            threshold: 0.0,
+            padding: Padding::Reflect,
+        }
+    }
+}
+
+/// Sharpens every channel by unsharp masking (see the module docs). Errors: `sigma`, `amount`,
+/// `threshold` out of range, bad padding, empty image.
+pub fn unsharp_mask(
+    img: &Image,
+    params: &UnsharpParams,
+    stop: Stop<'_>,
+) -> Result<Image, KernelError> {
+    KernelError::check_range("amount", params.amount, 0.0, MAX_AMOUNT)?;
+    KernelError::check_range("threshold", params.threshold, 0.0, f32::MAX)?;
+    let blurred = gaussian_blur(img, params.sigma, params.padding, stop)?;
+    let (a, t) = (params.amount, params.threshold);
+    let mut out = blurred;
+    for (o, &v) in out.data_mut().iter_mut().zip(img.data()) {
+        let detail = v - *o;
+        *o = if detail.abs() > t || t == 0.0 {
+            v + a * detail
+        } else {
+            v
+        };
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernels::filter::gaussian::gaussian_blur;
+
+    fn noise(w: usize, h: usize) -> Image {
+        Image::from_fn(w, h, 2, |x, y, c| {
+            (((x * 31 + y * 17 + c * 5) % 13) as f32) / 13.0
+        })
+    }
+
+    #[test]
+    fn formula_holds() {
+        let img = noise(15, 11);
+        let p = UnsharpParams {
+            sigma: 1.2,
+            amount: 0.7,
+            ..Default::default()
+        };
+        let out = unsharp_mask(&img, &p, Stop::never()).unwrap();
+        let g = gaussian_blur(&img, 1.2, Padding::Reflect, Stop::never()).unwrap();
+        for ((o, i), b) in out.data().iter().zip(img.data()).zip(g.data()) {
+            assert!((o - (1.7 * i - 0.7 * b)).abs() < 1e-5);
+        }
+    }
+
+    #[test]
+    fn constants_and_zero_amount_are_unchanged() {
+        let flat = Image::filled(9, 9, 1, 0.4);
+        let out = unsharp_mask(&flat, &UnsharpParams::default(), Stop::never()).unwrap();
+        assert!(out.data().iter().all(|v| (v - 0.4).abs() < 1e-6));
+        let img = noise(8, 8);
+        let p = UnsharpParams {
+            amount: 0.0,
+            ..Default::default()
+        };
+        assert_eq!(unsharp_mask(&img, &p, Stop::never()).unwrap(), img);
+        // A huge threshold leaves everything as is.
+        let p = UnsharpParams {
+            threshold: 10.0,
+            ..Default::default()
+        };
+        assert_eq!(unsharp_mask(&img, &p, Stop::never()).unwrap(), img);
+    }
+
+    #[test]
+    fn sharpening_raises_edge_contrast() {
+        let step = Image::from_fn(20, 4, 1, |x, _, _| if x >= 10 { 1.0 } else { 0.0 });
+        let out = unsharp_mask(&step, &UnsharpParams::default(), Stop::never()).unwrap();
+        assert!(out.get(10, 2, 0) > 1.0 && out.get(9, 2, 0) < 0.0);
+    }
+
+    #[test]
+    fn validation() {
+        let img = Image::zeros(4, 4, 1);
+        for (p, field) in [
+            (
+                UnsharpParams {
+                    amount: -1.0,
+                    ..Default::default()
+                },
+                "amount",
+            ),
+            (
+                UnsharpParams {
+                    sigma: 0.0,
+                    ..Default::default()
+                },
+                "sigma",
+            ),
+            (
+                UnsharpParams {
+                    threshold: f32::NAN,
+                    ..Default::default()
+                },
+                "threshold",
+            ),
+        ] {
+            let e = unsharp_mask(&img, &p, Stop::never());
+            assert!(matches!(e, Err(KernelError::Invalid { field: f, .. }) if f == field));
+        }
+    }
+}
