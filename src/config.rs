@@ -76,7 +76,10 @@ impl ServeArgs {
             .map(usize::from)
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()));
         ServiceConfig {
-            pool: PoolConfig { workers, queue: self.queue.unwrap_or(4 * workers) },
+            pool: PoolConfig {
+                workers,
+                queue: self.queue.unwrap_or(4 * workers),
+            },
             max_body_bytes: self.max_body_bytes,
             max_pixels: self.max_pixels,
             deadline: Duration::from_millis(self.deadline_ms),
@@ -91,7 +94,9 @@ mod tests {
     #[test]
     fn flags_parse_with_defaults() {
         let cli = Cli::try_parse_from(["fovea", "serve", "--workers", "3"]).unwrap();
-        let Command::Serve(args) = cli.command else { panic!("serve expected") };
+        let Command::Serve(args) = cli.command else {
+            panic!("serve expected")
+        };
         let c = args.service_config();
         assert_eq!((c.pool.workers, c.pool.queue), (3, 12));
         assert_eq!(c.deadline, Duration::from_secs(30));

@@ -67,7 +67,9 @@ pub fn parse_server_timing(v: &str) -> Option<[f64; 4]> {
     for part in v.split(',') {
         let mut it = part.trim().split(';');
         let name = it.next()?.trim();
-        let dur = it.find_map(|p| p.trim().strip_prefix("dur=")).and_then(|d| d.parse::<f64>().ok());
+        let dur = it
+            .find_map(|p| p.trim().strip_prefix("dur="))
+            .and_then(|d| d.parse::<f64>().ok());
         let idx = match name {
             "queue" => 0,
             "decode" => 1,
@@ -84,22 +86,31 @@ fn build_body(args: &LoadtestArgs) -> Result<Vec<u8>, String> {
     if let Some(p) = &args.body {
         return std::fs::read(p).map_err(|e| format!("--body {}: {e}", p.display()));
     }
-    let mut params: serde_json::Map<String, serde_json::Value> =
-        serde_json::from_str(&args.params).map_err(|e| format!("--params: not a JSON object: {e}"))?;
+    let mut params: serde_json::Map<String, serde_json::Value> = serde_json::from_str(&args.params)
+        .map_err(|e| format!("--params: not a JSON object: {e}"))?;
     let image = match &args.image {
         Some(p) => std::fs::read(p).map_err(|e| format!("--image {}: {e}", p.display()))?,
         None => return Err("give --body FILE or --image FILE".into()),
     };
-    params.insert("image".into(), serde_json::json!({"data": B64.encode(image)}));
+    params.insert(
+        "image".into(),
+        serde_json::json!({"data": B64.encode(image)}),
+    );
     serde_json::to_vec(&params).map_err(|e| e.to_string())
 }
 
 fn check_target(url: &str, allow_remote: bool) -> Result<(), String> {
     let parsed = reqwest::Url::parse(url).map_err(|e| format!("--url {url}: {e}"))?;
-    let host = parsed.host_str().unwrap_or_default().trim_matches(['[', ']']).to_string();
+    let host = parsed
+        .host_str()
+        .unwrap_or_default()
+        .trim_matches(['[', ']'])
+        .to_string();
     let loopback = host == "localhost" || host.parse::<IpAddr>().is_ok_and(|ip| ip.is_loopback());
     if !loopback && !allow_remote {
-        return Err(format!("--url {url} is not a loopback address; pass --allow-remote to target it"));
+        return Err(format!(
+            "--url {url} is not a loopback address; pass --allow-remote to target it"
+        ));
     }
     Ok(())
 }
@@ -125,12 +136,23 @@ pub async fn run(args: LoadtestArgs) -> ExitCode {
     let stop_at = started + Duration::from_secs(args.max_seconds);
     let mut tasks = Vec::new();
     for _ in 0..args.concurrency {
-        let (client, url, body, tally, next) = (client.clone(), url.clone(), body.clone(), tally.clone(), next.clone());
+        let (client, url, body, tally, next) = (
+            client.clone(),
+            url.clone(),
+            body.clone(),
+            tally.clone(),
+            next.clone(),
+        );
         let (total, accept_png) = (args.requests, args.accept_png);
         tasks.push(tokio::spawn(async move {
-            while next.fetch_add(1, std::sync::atomic::Ordering::Relaxed) < total && Instant::now() < stop_at {
+            while next.fetch_add(1, std::sync::atomic::Ordering::Relaxed) < total
+                && Instant::now() < stop_at
+            {
                 let t = Instant::now();
-                let mut req = client.post(&url).header("content-type", "application/json").body(body.clone());
+                let mut req = client
+                    .post(&url)
+                    .header("content-type", "application/json")
+                    .body(body.clone());
                 if accept_png {
                     req = req.header("accept", "image/png");
                 }
@@ -138,7 +160,11 @@ pub async fn run(args: LoadtestArgs) -> ExitCode {
                 let mut g = tally.lock().await;
                 match res {
                     Ok(resp) => {
-                        let timing = resp.headers().get("server-timing").and_then(|v| v.to_str().ok()).and_then(parse_server_timing);
+                        let timing = resp
+                            .headers()
+                            .get("server-timing")
+                            .and_then(|v| v.to_str().ok())
+                            .and_then(parse_server_timing);
                         let status = resp.status().as_u16();
                         let ok = resp.bytes().await.is_ok();
                         g.latencies.push(t.elapsed().as_secs_f64() * 1e3);
@@ -165,8 +191,18 @@ pub async fn run(args: LoadtestArgs) -> ExitCode {
     let mut g = tally.lock().await;
     g.latencies.sort_by(f64::total_cmp);
     let n = g.latencies.len();
-    let pct = |p: f64| if n == 0 { f64::NAN } else { g.latencies[((n as f64 - 1.0) * p).round() as usize] };
-    println!("requests: {n} in {wall:.2} s ({:.1} req/s), transport errors: {}", n as f64 / wall, g.errors);
+    let pct = |p: f64| {
+        if n == 0 {
+            f64::NAN
+        } else {
+            g.latencies[((n as f64 - 1.0) * p).round() as usize]
+        }
+    };
+    println!(
+        "requests: {n} in {wall:.2} s ({:.1} req/s), transport errors: {}",
+        n as f64 / wall,
+        g.errors
+    );
     println!("status: {:?}", g.statuses);
     println!(
         "latency ms: p50 {:.2}  p90 {:.2}  p99 {:.2}  max {:.2}",
@@ -177,9 +213,16 @@ pub async fn run(args: LoadtestArgs) -> ExitCode {
     );
     if g.timed > 0 {
         let m = g.phases.map(|v| v / g.timed as f64);
-        println!("server mean ms (200s): queue {:.2}  decode {:.2}  kernel {:.2}  encode {:.2}", m[0], m[1], m[2], m[3]);
+        println!(
+            "server mean ms (200s): queue {:.2}  decode {:.2}  kernel {:.2}  encode {:.2}",
+            m[0], m[1], m[2], m[3]
+        );
     }
-    if n > 0 && g.errors == 0 { ExitCode::SUCCESS } else { ExitCode::FAILURE }
+    if n > 0 && g.errors == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    }
 }
 
 #[cfg(test)]
@@ -188,7 +231,9 @@ mod tests {
 
     #[test]
     fn server_timing_parses() {
-        let p = parse_server_timing("queue;dur=0.1, decode;dur=3.2, kernel;dur=11.0, encode;dur=2.5").unwrap();
+        let p =
+            parse_server_timing("queue;dur=0.1, decode;dur=3.2, kernel;dur=11.0, encode;dur=2.5")
+                .unwrap();
         assert_eq!(p, [0.1, 3.2, 11.0, 2.5]);
         assert!(parse_server_timing("queue;dur=0.1").is_none());
     }

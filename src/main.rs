@@ -21,7 +21,10 @@ fn main() -> ExitCode {
 }
 
 fn runtime() -> tokio::runtime::Runtime {
-    tokio::runtime::Builder::new_multi_thread().enable_all().build().expect("tokio runtime")
+    tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .expect("tokio runtime")
 }
 
 fn run_serve(args: ServeArgs) -> ExitCode {
@@ -35,7 +38,10 @@ fn run_serve(args: ServeArgs) -> ExitCode {
         LogFormat::Text => builder.init(),
     }
     if let Some(dir) = &args.models {
-        eprintln!("fovea: --models {} given, but ONNX model serving is not in this build yet", dir.display());
+        eprintln!(
+            "fovea: --models {} given, but ONNX model serving is not in this build yet",
+            dir.display()
+        );
         return ExitCode::from(2);
     }
     let config = args.service_config();
@@ -47,7 +53,9 @@ fn run_serve(args: ServeArgs) -> ExitCode {
                 return ExitCode::FAILURE;
             }
         };
-        let addr = listener.local_addr().map_or_else(|_| args.addr.to_string(), |a| a.to_string());
+        let addr = listener
+            .local_addr()
+            .map_or_else(|_| args.addr.to_string(), |a| a.to_string());
         tracing::info!(
             addr = %addr,
             workers = config.pool.workers,

@@ -133,20 +133,30 @@ pub struct DecodeLimits {
 
 fn check_pixels(field: &str, w: u64, h: u64, limits: DecodeLimits) -> Result<(), ApiError> {
     if w == 0 || h == 0 {
-        return Err(ApiError::invalid(field, format!("image is empty ({w} x {h})")));
+        return Err(ApiError::invalid(
+            field,
+            format!("image is empty ({w} x {h})"),
+        ));
     }
     let n = w.saturating_mul(h);
     if n > limits.max_pixels {
         return Err(ApiError::too_large(
             field,
-            format!("{w} x {h} = {n} pixels exceeds the limit of {} pixels", limits.max_pixels),
+            format!(
+                "{w} x {h} = {n} pixels exceeds the limit of {} pixels",
+                limits.max_pixels
+            ),
         ));
     }
     Ok(())
 }
 
 /// Decodes a wire image; `field` names it in errors (`image`, `left`, `images[2]`).
-pub fn decode_image(field: &str, input: &ImageInput, limits: DecodeLimits) -> Result<Image, ApiError> {
+pub fn decode_image(
+    field: &str,
+    input: &ImageInput,
+    limits: DecodeLimits,
+) -> Result<Image, ApiError> {
     match (&input.data, &input.raw) {
         (Some(data), None) => {
             if input.width.is_some() || input.height.is_some() || input.channels.is_some() {
@@ -155,18 +165,21 @@ pub fn decode_image(field: &str, input: &ImageInput, limits: DecodeLimits) -> Re
                     "width, height and channels go with raw, not with data (an encoded file carries its own)",
                 ));
             }
-            let bytes = B64
-                .decode(data.as_bytes())
-                .map_err(|e| ApiError::bad_request(&format!("{field}.data"), format!("invalid base64: {e}")))?;
+            let bytes = B64.decode(data.as_bytes()).map_err(|e| {
+                ApiError::bad_request(&format!("{field}.data"), format!("invalid base64: {e}"))
+            })?;
             decode_file(&format!("{field}.data"), &bytes, limits)
         }
         (None, Some(raw)) => {
-            let w = input.width.ok_or_else(|| ApiError::invalid(&format!("{field}.width"), "required with raw"))?;
-            let h =
-                input.height.ok_or_else(|| ApiError::invalid(&format!("{field}.height"), "required with raw"))?;
-            let c = input
-                .channels
-                .ok_or_else(|| ApiError::invalid(&format!("{field}.channels"), "required with raw"))?;
+            let w = input
+                .width
+                .ok_or_else(|| ApiError::invalid(&format!("{field}.width"), "required with raw"))?;
+            let h = input.height.ok_or_else(|| {
+                ApiError::invalid(&format!("{field}.height"), "required with raw")
+            })?;
+            let c = input.channels.ok_or_else(|| {
+                ApiError::invalid(&format!("{field}.channels"), "required with raw")
+            })?;
             ApiError::check_range(&format!("{field}.channels"), c, 1, 4)?;
             check_pixels(field, u64::from(w), u64::from(h), limits)?;
             let expected = u64::from(w) * u64::from(h) * u64::from(c) * 4;
@@ -178,20 +191,33 @@ pub fn decode_image(field: &str, input: &ImageInput, limits: DecodeLimits) -> Re
                     format!("holds about {approx} bytes but {w} x {h} x {c} f32 needs {expected}"),
                 ));
             }
-            let bytes = B64
-                .decode(raw.as_bytes())
-                .map_err(|e| ApiError::bad_request(&format!("{field}.raw"), format!("invalid base64: {e}")))?;
+            let bytes = B64.decode(raw.as_bytes()).map_err(|e| {
+                ApiError::bad_request(&format!("{field}.raw"), format!("invalid base64: {e}"))
+            })?;
             if bytes.len() as u64 != expected {
                 return Err(ApiError::invalid(
                     &format!("{field}.raw"),
-                    format!("holds {} bytes but {w} x {h} x {c} f32 needs {expected}", bytes.len()),
+                    format!(
+                        "holds {} bytes but {w} x {h} x {c} f32 needs {expected}",
+                        bytes.len()
+                    ),
                 ));
             }
-            let samples = bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
-            Image::from_vec(w as usize, h as usize, c as usize, samples).map_err(|e| ApiError::invalid(field, e.to_string()))
+            let samples = bytes
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect();
+            Image::from_vec(w as usize, h as usize, c as usize, samples)
+                .map_err(|e| ApiError::invalid(field, e.to_string()))
         }
-        (Some(_), Some(_)) => Err(ApiError::invalid(field, "give either data or raw, not both")),
-        (None, None) => Err(ApiError::invalid(field, "an image needs data (an encoded file) or raw samples")),
+        (Some(_), Some(_)) => Err(ApiError::invalid(
+            field,
+            "give either data or raw, not both",
+        )),
+        (None, None) => Err(ApiError::invalid(
+            field,
+            "an image needs data (an encoded file) or raw samples",
+        )),
     }
 }
 
@@ -202,7 +228,8 @@ pub fn decode_file(field: &str, bytes: &[u8], limits: DecodeLimits) -> Result<Im
     }
     let format = image::guess_format(bytes)
         .map_err(|_| ApiError::bad_request(field, "not a PNG, JPEG, PNM or PFM file"))?;
-    let undecodable = |e: image::ImageError| ApiError::bad_request(field, format!("undecodable {format:?}: {e}"));
+    let undecodable =
+        |e: image::ImageError| ApiError::bad_request(field, format!("undecodable {format:?}: {e}"));
     // The PNG decoder reads up to the first IDAT before it reports dimensions; the IHDR at a fixed
     // offset is enough to refuse a bomb, even one that is only a header.
     if format == image::ImageFormat::Png && bytes.len() >= 24 && &bytes[12..16] == b"IHDR" {
@@ -211,7 +238,10 @@ pub fn decode_file(field: &str, bytes: &[u8], limits: DecodeLimits) -> Result<Im
         check_pixels(field, u64::from(w), u64::from(h), limits)?;
     }
     if format == image::ImageFormat::Jpeg && !jpeg_has_end(bytes) {
-        return Err(ApiError::bad_request(field, "truncated JPEG: no end-of-image marker after the last scan"));
+        return Err(ApiError::bad_request(
+            field,
+            "truncated JPEG: no end-of-image marker after the last scan",
+        ));
     }
     let cursor = Cursor::new(bytes);
     let dynamic = match format {
@@ -227,7 +257,12 @@ pub fn decode_file(field: &str, bytes: &[u8], limits: DecodeLimits) -> Result<Im
             let d = image::codecs::pnm::PnmDecoder::new(cursor).map_err(undecodable)?;
             finish_decode(field, d, limits)?
         }
-        other => return Err(ApiError::bad_request(field, format!("{other:?} is not accepted: send PNG, JPEG, PNM or PFM"))),
+        other => {
+            return Err(ApiError::bad_request(
+                field,
+                format!("{other:?} is not accepted: send PNG, JPEG, PNM or PFM"),
+            ));
+        }
     };
     Ok(from_dynamic(dynamic))
 }
@@ -240,14 +275,21 @@ fn jpeg_has_end(bytes: &[u8]) -> bool {
     matches!((last_sos, last_eoi), (Some(s), Some(e)) if e > s)
 }
 
-fn finish_decode(field: &str, mut decoder: impl ImageDecoder, limits: DecodeLimits) -> Result<DynamicImage, ApiError> {
+fn finish_decode(
+    field: &str,
+    mut decoder: impl ImageDecoder,
+    limits: DecodeLimits,
+) -> Result<DynamicImage, ApiError> {
     let (w, h) = decoder.dimensions();
     check_pixels(field, u64::from(w), u64::from(h), limits)?;
     let mut l = image::Limits::default();
     // 16 bytes per pixel covers RGBA16 with room; the pixel check above already bounds it.
     l.max_alloc = Some(limits.max_pixels.saturating_mul(16).max(1 << 20));
-    decoder.set_limits(l).map_err(|e| ApiError::too_large(field, e.to_string()))?;
-    DynamicImage::from_decoder(decoder).map_err(|e| ApiError::bad_request(field, format!("undecodable image: {e}")))
+    decoder
+        .set_limits(l)
+        .map_err(|e| ApiError::too_large(field, e.to_string()))?;
+    DynamicImage::from_decoder(decoder)
+        .map_err(|e| ApiError::bad_request(field, format!("undecodable image: {e}")))
 }
 
 /// `v / 255` for every byte, exactly as the division (a table: decoding is memory-bound).
@@ -262,20 +304,56 @@ fn from_dynamic(img: DynamicImage) -> Image {
     let t8 = unit8();
     let s16 = |v: u16| f32::from(v) / 65535.0;
     let (c, data): (usize, Vec<f32>) = match img {
-        DynamicImage::ImageLuma8(b) => (1, b.into_raw().into_iter().map(|v| t8[usize::from(v)]).collect()),
-        DynamicImage::ImageLumaA8(b) => (1, b.into_raw().chunks_exact(2).map(|p| t8[usize::from(p[0])]).collect()),
-        DynamicImage::ImageRgb8(b) => (3, b.into_raw().into_iter().map(|v| t8[usize::from(v)]).collect()),
-        DynamicImage::ImageRgba8(b) => {
-            (3, b.into_raw().chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).map(|v| t8[usize::from(v)]).collect())
-        }
+        DynamicImage::ImageLuma8(b) => (
+            1,
+            b.into_raw()
+                .into_iter()
+                .map(|v| t8[usize::from(v)])
+                .collect(),
+        ),
+        DynamicImage::ImageLumaA8(b) => (
+            1,
+            b.into_raw()
+                .chunks_exact(2)
+                .map(|p| t8[usize::from(p[0])])
+                .collect(),
+        ),
+        DynamicImage::ImageRgb8(b) => (
+            3,
+            b.into_raw()
+                .into_iter()
+                .map(|v| t8[usize::from(v)])
+                .collect(),
+        ),
+        DynamicImage::ImageRgba8(b) => (
+            3,
+            b.into_raw()
+                .chunks_exact(4)
+                .flat_map(|p| [p[0], p[1], p[2]])
+                .map(|v| t8[usize::from(v)])
+                .collect(),
+        ),
         DynamicImage::ImageLuma16(b) => (1, b.into_raw().into_iter().map(s16).collect()),
-        DynamicImage::ImageLumaA16(b) => (1, b.into_raw().chunks_exact(2).map(|p| s16(p[0])).collect()),
-        DynamicImage::ImageRgb16(b) => (3, b.into_raw().into_iter().map(s16).collect()),
-        DynamicImage::ImageRgba16(b) => {
-            (3, b.into_raw().chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).map(s16).collect())
+        DynamicImage::ImageLumaA16(b) => {
+            (1, b.into_raw().chunks_exact(2).map(|p| s16(p[0])).collect())
         }
+        DynamicImage::ImageRgb16(b) => (3, b.into_raw().into_iter().map(s16).collect()),
+        DynamicImage::ImageRgba16(b) => (
+            3,
+            b.into_raw()
+                .chunks_exact(4)
+                .flat_map(|p| [p[0], p[1], p[2]])
+                .map(s16)
+                .collect(),
+        ),
         DynamicImage::ImageRgb32F(b) => (3, b.into_raw()),
-        DynamicImage::ImageRgba32F(b) => (3, b.into_raw().chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect()),
+        DynamicImage::ImageRgba32F(b) => (
+            3,
+            b.into_raw()
+                .chunks_exact(4)
+                .flat_map(|p| [p[0], p[1], p[2]])
+                .collect(),
+        ),
         other => (3, other.into_rgb32f().into_raw()),
     };
     Image::from_vec(w, h, c, data).expect("decoder output matches its dimensions")
@@ -306,9 +384,15 @@ pub fn decode_pfm(field: &str, bytes: &[u8], limits: DecodeLimits) -> Result<Ima
         Some("Pf") => 1,
         _ => return Err(bad("magic must be PF or Pf")),
     };
-    let w: u64 = pfm_token(bytes, &mut pos).and_then(|t| t.parse().ok()).ok_or_else(|| bad("width"))?;
-    let h: u64 = pfm_token(bytes, &mut pos).and_then(|t| t.parse().ok()).ok_or_else(|| bad("height"))?;
-    let scale: f32 = pfm_token(bytes, &mut pos).and_then(|t| t.parse().ok()).ok_or_else(|| bad("scale"))?;
+    let w: u64 = pfm_token(bytes, &mut pos)
+        .and_then(|t| t.parse().ok())
+        .ok_or_else(|| bad("width"))?;
+    let h: u64 = pfm_token(bytes, &mut pos)
+        .and_then(|t| t.parse().ok())
+        .ok_or_else(|| bad("height"))?;
+    let scale: f32 = pfm_token(bytes, &mut pos)
+        .and_then(|t| t.parse().ok())
+        .ok_or_else(|| bad("scale"))?;
     if scale == 0.0 || !scale.is_finite() {
         return Err(bad("scale must be a non-zero number"));
     }
@@ -316,7 +400,10 @@ pub fn decode_pfm(field: &str, bytes: &[u8], limits: DecodeLimits) -> Result<Ima
     pos += 1; // the single whitespace byte after the scale
     let (w, h) = (w as usize, h as usize);
     let need = w * h * channels * 4;
-    let body = bytes.get(pos..).filter(|b| b.len() >= need).ok_or_else(|| bad("truncated pixel data"))?;
+    let body = bytes
+        .get(pos..)
+        .filter(|b| b.len() >= need)
+        .ok_or_else(|| bad("truncated pixel data"))?;
     let little = scale < 0.0;
     let mut data = vec![0.0f32; w * h * channels];
     let row_len = w * channels;
@@ -324,14 +411,23 @@ pub fn decode_pfm(field: &str, bytes: &[u8], limits: DecodeLimits) -> Result<Ima
         let y = h - 1 - file_row;
         for (i, b) in chunk.chunks_exact(4).enumerate() {
             let arr = [b[0], b[1], b[2], b[3]];
-            data[y * row_len + i] = if little { f32::from_le_bytes(arr) } else { f32::from_be_bytes(arr) };
+            data[y * row_len + i] = if little {
+                f32::from_le_bytes(arr)
+            } else {
+                f32::from_be_bytes(arr)
+            };
         }
     }
     Image::from_vec(w, h, channels, data).map_err(|e| bad(&e.to_string()))
 }
 
 /// Encodes `img` as a file or raw sample buffer.
-pub fn encode_bytes(field: &str, img: &Image, encoding: Encoding, kind: ImageKind) -> Result<Vec<u8>, ApiError> {
+pub fn encode_bytes(
+    field: &str,
+    img: &Image,
+    encoding: Encoding,
+    kind: ImageKind,
+) -> Result<Vec<u8>, ApiError> {
     let (w, h, c) = (img.width(), img.height(), img.channels());
     match encoding {
         Encoding::Raw => {
@@ -343,9 +439,13 @@ pub fn encode_bytes(field: &str, img: &Image, encoding: Encoding, kind: ImageKin
         }
         Encoding::Pfm => {
             if c != 1 && c != 3 {
-                return Err(ApiError::invalid("encoding", format!("pfm holds 1 or 3 channels; {field} has {c}")));
+                return Err(ApiError::invalid(
+                    "encoding",
+                    format!("pfm holds 1 or 3 channels; {field} has {c}"),
+                ));
             }
-            let mut out = format!("{}\n{w} {h}\n-1.0\n", if c == 3 { "PF" } else { "Pf" }).into_bytes();
+            let mut out =
+                format!("{}\n{w} {h}\n-1.0\n", if c == 3 { "PF" } else { "Pf" }).into_bytes();
             out.reserve(img.data().len() * 4);
             for y in (0..h).rev() {
                 for v in img.row(y) {
@@ -372,7 +472,10 @@ pub fn encode_bytes(field: &str, img: &Image, encoding: Encoding, kind: ImageKin
                 }
             };
             let samples: Vec<u8> = if encoding == Encoding::Png {
-                img.data().iter().map(|&v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect()
+                img.data()
+                    .iter()
+                    .map(|&v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
+                    .collect()
             } else {
                 let to16 = |v: f32| -> u16 {
                     let s = match kind {
@@ -381,22 +484,39 @@ pub fn encode_bytes(field: &str, img: &Image, encoding: Encoding, kind: ImageKin
                         ImageKind::Disparity => v * 256.0,
                         ImageKind::Unit | ImageKind::Field => v.clamp(0.0, 1.0) * 65535.0,
                     };
-                    if s.is_nan() { 0 } else { s.round().clamp(0.0, 65535.0) as u16 }
+                    if s.is_nan() {
+                        0
+                    } else {
+                        s.round().clamp(0.0, 65535.0) as u16
+                    }
                 };
                 // The encoder takes 16-bit samples in native byte order.
-                img.data().iter().flat_map(|&v| to16(v).to_ne_bytes()).collect()
+                img.data()
+                    .iter()
+                    .flat_map(|&v| to16(v).to_ne_bytes())
+                    .collect()
             };
             let mut out = Vec::new();
             PngEncoder::new_with_quality(&mut out, CompressionType::Fast, FilterType::Sub)
                 .write_image(&samples, w as u32, h as u32, color)
-                .map_err(|e| ApiError::new(axum::http::StatusCode::INTERNAL_SERVER_ERROR, format!("png encoder: {e}")))?;
+                .map_err(|e| {
+                    ApiError::new(
+                        axum::http::StatusCode::INTERNAL_SERVER_ERROR,
+                        format!("png encoder: {e}"),
+                    )
+                })?;
             Ok(out)
         }
     }
 }
 
 /// Encodes `img` into a wire image object.
-pub fn encode_image(field: &str, img: &Image, encoding: Encoding, kind: ImageKind) -> Result<ImageOutput, ApiError> {
+pub fn encode_image(
+    field: &str,
+    img: &Image,
+    encoding: Encoding,
+    kind: ImageKind,
+) -> Result<ImageOutput, ApiError> {
     let bytes = encode_bytes(field, img, encoding, kind)?;
     Ok(ImageOutput {
         width: img.width(),
@@ -411,10 +531,14 @@ pub fn encode_image(field: &str, img: &Image, encoding: Encoding, kind: ImageKin
 mod tests {
     use super::*;
 
-    const LIM: DecodeLimits = DecodeLimits { max_pixels: 1 << 24 };
+    const LIM: DecodeLimits = DecodeLimits {
+        max_pixels: 1 << 24,
+    };
 
     fn ramp(w: usize, h: usize, c: usize) -> Image {
-        Image::from_fn(w, h, c, |x, y, k| ((x * 7 + y * 13 + k * 50) % 256) as f32 / 255.0)
+        Image::from_fn(w, h, c, |x, y, k| {
+            ((x * 7 + y * 13 + k * 50) % 256) as f32 / 255.0
+        })
     }
 
     fn round_trip(img: &Image, enc: Encoding) -> Image {
@@ -432,7 +556,15 @@ mod tests {
                 LIM,
             )
             .unwrap(),
-            _ => decode_image("image", &ImageInput { data: Some(out.data), ..Default::default() }, LIM).unwrap(),
+            _ => decode_image(
+                "image",
+                &ImageInput {
+                    data: Some(out.data),
+                    ..Default::default()
+                },
+                LIM,
+            )
+            .unwrap(),
         }
     }
 
@@ -460,13 +592,24 @@ mod tests {
     #[test]
     fn rgba_and_gray_alpha_drop_alpha() {
         let mut buf = Vec::new();
-        let rgba = image::RgbaImage::from_fn(2, 2, |x, y| image::Rgba([x as u8 * 255, y as u8 * 255, 10, 77]));
-        DynamicImage::ImageRgba8(rgba).write_to(&mut Cursor::new(&mut buf), image::ImageFormat::Png).unwrap();
+        let rgba = image::RgbaImage::from_fn(2, 2, |x, y| {
+            image::Rgba([x as u8 * 255, y as u8 * 255, 10, 77])
+        });
+        DynamicImage::ImageRgba8(rgba)
+            .write_to(&mut Cursor::new(&mut buf), image::ImageFormat::Png)
+            .unwrap();
         let img = decode_file("image", &buf, LIM).unwrap();
-        assert_eq!((img.channels(), img.get(1, 0, 0), img.get(0, 0, 2)), (3, 1.0, 10.0 / 255.0));
+        assert_eq!(
+            (img.channels(), img.get(1, 0, 0), img.get(0, 0, 2)),
+            (3, 1.0, 10.0 / 255.0)
+        );
         let mut buf = Vec::new();
-        let la = image::ImageBuffer::<image::LumaA<u16>, _>::from_fn(3, 1, |x, _| image::LumaA([x as u16 * 1000, 5]));
-        DynamicImage::ImageLumaA16(la).write_to(&mut Cursor::new(&mut buf), image::ImageFormat::Png).unwrap();
+        let la = image::ImageBuffer::<image::LumaA<u16>, _>::from_fn(3, 1, |x, _| {
+            image::LumaA([x as u16 * 1000, 5])
+        });
+        DynamicImage::ImageLumaA16(la)
+            .write_to(&mut Cursor::new(&mut buf), image::ImageFormat::Png)
+            .unwrap();
         let img = decode_file("image", &buf, LIM).unwrap();
         assert_eq!(img.channels(), 1);
         assert!((img.get(2, 0, 0) - 2000.0 / 65535.0).abs() < 1e-7);
@@ -526,7 +669,11 @@ mod tests {
         for &b in data {
             c ^= u32::from(b);
             for _ in 0..8 {
-                c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
+                c = if c & 1 != 0 {
+                    0xEDB8_8320 ^ (c >> 1)
+                } else {
+                    c >> 1
+                };
             }
         }
         !c
@@ -534,16 +681,37 @@ mod tests {
 
     #[test]
     fn garbage_is_a_400_and_raw_checks_size() {
-        assert_eq!(decode_file("image", b"hello world", LIM).unwrap_err().status.as_u16(), 400);
+        assert_eq!(
+            decode_file("image", b"hello world", LIM)
+                .unwrap_err()
+                .status
+                .as_u16(),
+            400
+        );
         let truncated = &bomb_png(4, 4);
-        assert_eq!(decode_file("image", truncated, LIM).unwrap_err().status.as_u16(), 400);
+        assert_eq!(
+            decode_file("image", truncated, LIM)
+                .unwrap_err()
+                .status
+                .as_u16(),
+            400
+        );
         let e = decode_image(
             "image",
-            &ImageInput { raw: Some(B64.encode([0u8; 8])), width: Some(3), height: Some(1), channels: Some(1), ..Default::default() },
+            &ImageInput {
+                raw: Some(B64.encode([0u8; 8])),
+                width: Some(3),
+                height: Some(1),
+                channels: Some(1),
+                ..Default::default()
+            },
             LIM,
         )
         .unwrap_err();
-        assert_eq!((e.status.as_u16(), e.errors[0].field.as_str()), (422, "image.raw"));
+        assert_eq!(
+            (e.status.as_u16(), e.errors[0].field.as_str()),
+            (422, "image.raw")
+        );
         let e = decode_image("image", &ImageInput::default(), LIM).unwrap_err();
         assert_eq!(e.status.as_u16(), 422);
     }

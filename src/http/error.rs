@@ -59,7 +59,13 @@ pub struct ApiError {
 impl ApiError {
     /// An error with a status and a detail.
     pub fn new(status: StatusCode, detail: impl Into<String>) -> Self {
-        Self { status, detail: detail.into(), errors: Vec::new(), retry_after: None, request_id: None }
+        Self {
+            status,
+            detail: detail.into(),
+            errors: Vec::new(),
+            retry_after: None,
+            request_id: None,
+        }
     }
     /// 400: the request cannot be parsed (malformed JSON, bad base64, undecodable image).
     pub fn bad_request(field: &str, message: impl Into<String>) -> Self {
@@ -79,7 +85,10 @@ impl ApiError {
         Self {
             status,
             detail: format!("{field}: {message}"),
-            errors: vec![FieldError { field: field.to_string(), message }],
+            errors: vec![FieldError {
+                field: field.to_string(),
+                message,
+            }],
             retry_after: None,
             request_id: None,
         }
@@ -92,7 +101,10 @@ impl ApiError {
         hi: T,
     ) -> Result<(), ApiError> {
         if !(lo <= value && value <= hi) {
-            return Err(Self::invalid(field, format!("must be in [{lo}, {hi}], got {value}")));
+            return Err(Self::invalid(
+                field,
+                format!("must be in [{lo}, {hi}], got {value}"),
+            ));
         }
         Ok(())
     }
@@ -106,7 +118,11 @@ impl ApiError {
     pub fn problem(&self) -> Problem {
         Problem {
             kind: format!("https://fovea.dev/problems/{}", self.status.as_u16()),
-            title: self.status.canonical_reason().unwrap_or("Error").to_string(),
+            title: self
+                .status
+                .canonical_reason()
+                .unwrap_or("Error")
+                .to_string(),
             status: self.status.as_u16(),
             detail: self.detail.clone(),
             errors: self.errors.clone(),
@@ -119,9 +135,10 @@ impl From<KernelError> for ApiError {
     fn from(e: KernelError) -> Self {
         match e {
             KernelError::Invalid { field, message } => ApiError::invalid(&field, message),
-            KernelError::Cancelled => {
-                ApiError::new(StatusCode::GATEWAY_TIMEOUT, "the job ran past its deadline and was cancelled")
-            }
+            KernelError::Cancelled => ApiError::new(
+                StatusCode::GATEWAY_TIMEOUT,
+                "the job ran past its deadline and was cancelled",
+            ),
             KernelError::Failed(msg) => ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, msg),
         }
     }
@@ -133,7 +150,9 @@ impl From<serde_path_to_error::Error<serde_json::Error>> for ApiError {
         let inner = e.into_inner();
         let msg = inner.to_string();
         // serde reports a missing field at its parent's path with the name in the message.
-        let missing = msg.strip_prefix("missing field `").and_then(|r| r.split('`').next());
+        let missing = msg
+            .strip_prefix("missing field `")
+            .and_then(|r| r.split('`').next());
         let field = match (path.as_str(), missing) {
             ("" | ".", Some(name)) => name.to_string(),
             (p, Some(name)) => format!("{p}.{name}"),
@@ -181,13 +200,21 @@ mod tests {
         struct T {
             a: u32,
         }
-        let bad: Result<T, _> = serde_path_to_error::deserialize(&mut serde_json::Deserializer::from_str("{\"a\": -1}"));
+        let bad: Result<T, _> = serde_path_to_error::deserialize(
+            &mut serde_json::Deserializer::from_str("{\"a\": -1}"),
+        );
         let e = ApiError::from(bad.unwrap_err());
         assert_eq!(e.status, StatusCode::UNPROCESSABLE_ENTITY);
         assert_eq!(e.errors[0].field, "a");
-        let syntax: Result<T, _> = serde_path_to_error::deserialize(&mut serde_json::Deserializer::from_str("{\"a\": "));
-        assert_eq!(ApiError::from(syntax.unwrap_err()).status, StatusCode::BAD_REQUEST);
-        let unknown: Result<T, _> = serde_path_to_error::deserialize(&mut serde_json::Deserializer::from_str("{\"a\": 1, \"b\": 2}"));
+        let syntax: Result<T, _> =
+            serde_path_to_error::deserialize(&mut serde_json::Deserializer::from_str("{\"a\": "));
+        assert_eq!(
+            ApiError::from(syntax.unwrap_err()).status,
+            StatusCode::BAD_REQUEST
+        );
+        let unknown: Result<T, _> = serde_path_to_error::deserialize(
+            &mut serde_json::Deserializer::from_str("{\"a\": 1, \"b\": 2}"),
+        );
         let e = ApiError::from(unknown.unwrap_err());
         assert_eq!(e.status, StatusCode::UNPROCESSABLE_ENTITY);
         assert!(e.detail.contains('b'));

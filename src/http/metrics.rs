@@ -60,31 +60,62 @@ impl Metrics {
     pub fn new(pool: Arc<PoolStats>, workers: usize) -> Self {
         let mut registry = Registry::with_prefix("fovea");
         let requests = Family::<RequestLabels, Counter>::default();
-        let latency = Family::<RouteLabels, Histogram, fn() -> Histogram>::new_with_constructor(latency_histogram);
+        let latency = Family::<RouteLabels, Histogram, fn() -> Histogram>::new_with_constructor(
+            latency_histogram,
+        );
         let queue_depth = Gauge::<i64, AtomicI64>::default();
         let busy = Gauge::<i64, AtomicI64>::default();
         let workers_g = Gauge::<i64, AtomicI64>::default();
         workers_g.set(workers as i64);
-        registry.register("http_requests", "HTTP answers by route, method and status", requests.clone());
-        registry.register("http_request_duration_seconds", "HTTP latency by route", latency.clone());
-        registry.register("jobs_queue_depth", "Jobs waiting for a worker", queue_depth.clone());
+        registry.register(
+            "http_requests",
+            "HTTP answers by route, method and status",
+            requests.clone(),
+        );
+        registry.register(
+            "http_request_duration_seconds",
+            "HTTP latency by route",
+            latency.clone(),
+        );
+        registry.register(
+            "jobs_queue_depth",
+            "Jobs waiting for a worker",
+            queue_depth.clone(),
+        );
         registry.register("jobs_busy_workers", "Workers running a job", busy.clone());
         registry.register("jobs_workers", "Worker threads", workers_g.clone());
-        Self { requests, latency, queue_depth, busy, workers: workers_g, registry, pool }
+        Self {
+            requests,
+            latency,
+            queue_depth,
+            busy,
+            workers: workers_g,
+            registry,
+            pool,
+        }
     }
 
     /// Records one answer.
     pub fn observe(&self, route: &str, method: &str, status: u16, seconds: f64) {
         self.requests
-            .get_or_create(&RequestLabels { route: route.to_string(), method: method.to_string(), status })
+            .get_or_create(&RequestLabels {
+                route: route.to_string(),
+                method: method.to_string(),
+                status,
+            })
             .inc();
-        self.latency.get_or_create(&RouteLabels { route: route.to_string() }).observe(seconds);
+        self.latency
+            .get_or_create(&RouteLabels {
+                route: route.to_string(),
+            })
+            .observe(seconds);
     }
 
     /// The Prometheus text exposition.
     pub fn render(&self) -> String {
         let p = &self.pool;
-        self.queue_depth.set(p.queued.load(Ordering::Relaxed) as i64);
+        self.queue_depth
+            .set(p.queued.load(Ordering::Relaxed) as i64);
         self.busy.set(p.busy.load(Ordering::Relaxed) as i64);
         let _ = &self.workers;
         let mut out = String::new();
@@ -92,9 +123,21 @@ impl Metrics {
         // Pool counters live in the pool as plain atomics; expose them as constant counters.
         let mut extra = Registry::with_prefix("fovea");
         let counters: [(&str, &str, &AtomicU64); 4] = [
-            ("jobs_completed", "Jobs that ran to completion", &p.completed),
-            ("jobs_rejected", "Jobs refused because the queue was full", &p.rejected),
-            ("jobs_timed_out", "Jobs cancelled at their deadline", &p.timed_out),
+            (
+                "jobs_completed",
+                "Jobs that ran to completion",
+                &p.completed,
+            ),
+            (
+                "jobs_rejected",
+                "Jobs refused because the queue was full",
+                &p.rejected,
+            ),
+            (
+                "jobs_timed_out",
+                "Jobs cancelled at their deadline",
+                &p.timed_out,
+            ),
             ("jobs_panicked", "Jobs that panicked", &p.panicked),
         ];
         for (name, help, v) in counters {

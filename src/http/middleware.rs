@@ -18,7 +18,8 @@ pub const REQUEST_ID: &str = "x-request-id";
 
 fn sane_id(v: &HeaderValue) -> Option<String> {
     let s = v.to_str().ok()?;
-    (!s.is_empty() && s.len() <= 128 && s.bytes().all(|b| b.is_ascii_graphic())).then(|| s.to_string())
+    (!s.is_empty() && s.len() <= 128 && s.bytes().all(|b| b.is_ascii_graphic()))
+        .then(|| s.to_string())
 }
 
 /// Assigns the request id, and after the answer: echoes it, adds an all-zero `Server-Timing` to
@@ -26,7 +27,11 @@ fn sane_id(v: &HeaderValue) -> Option<String> {
 /// line with id, method, route, status and timings.
 pub async fn observe(State(app): State<AppState>, mut req: Request, next: Next) -> Response {
     let start = Instant::now();
-    let id = req.headers().get(REQUEST_ID).and_then(sane_id).unwrap_or_else(|| uuid::Uuid::new_v4().to_string());
+    let id = req
+        .headers()
+        .get(REQUEST_ID)
+        .and_then(sane_id)
+        .unwrap_or_else(|| uuid::Uuid::new_v4().to_string());
     let route = req
         .extensions()
         .get::<MatchedPath>()
@@ -49,7 +54,11 @@ pub async fn observe(State(app): State<AppState>, mut req: Request, next: Next) 
     let status = resp.status().as_u16();
     let elapsed = start.elapsed().as_secs_f64();
     app.metrics().observe(&route, &method, status, elapsed);
-    let timing = resp.headers().get("server-timing").and_then(|v| v.to_str().ok()).unwrap_or("");
+    let timing = resp
+        .headers()
+        .get("server-timing")
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("");
     tracing::info!(
         request_id = %id,
         method = %method,

@@ -14,19 +14,19 @@ pub mod filter;
 pub mod metrics;
 pub mod middleware;
 pub mod op;
-pub mod params;
 pub mod openapi;
+pub mod params;
 
 use std::future::Future;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
+use axum::Router;
 use axum::extract::{DefaultBodyLimit, State};
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
-use axum::Router;
 use serde::Serialize;
 
 use crate::http::error::ApiError;
@@ -49,7 +49,10 @@ impl Default for ServiceConfig {
     fn default() -> Self {
         let workers = std::thread::available_parallelism().map_or(2, |n| n.get());
         Self {
-            pool: PoolConfig { workers, queue: 4 * workers },
+            pool: PoolConfig {
+                workers,
+                queue: 4 * workers,
+            },
             max_body_bytes: 128 << 20,
             max_pixels: 32 << 20,
             deadline: Duration::from_secs(30),
@@ -73,7 +76,12 @@ impl AppState {
     pub fn new(config: ServiceConfig) -> Self {
         let pool = Pool::new(config.pool);
         let metrics = metrics::Metrics::new(pool.stats().clone(), pool.config().workers);
-        Self(Arc::new(Inner { config, pool, metrics, draining: AtomicBool::new(false) }))
+        Self(Arc::new(Inner {
+            config,
+            pool,
+            metrics,
+            draining: AtomicBool::new(false),
+        }))
     }
     /// The settings.
     pub fn config(&self) -> &ServiceConfig {
@@ -118,16 +126,36 @@ pub struct FixedRoute {
 
 /// The `GET` routes beside the operations; the router and the document both read this table.
 pub const FIXED_ROUTES: &[FixedRoute] = &[
-    FixedRoute { path: "/healthz", summary: "Liveness: 200 while the process lives", media_type: "text/plain", may_503: false },
+    FixedRoute {
+        path: "/healthz",
+        summary: "Liveness: 200 while the process lives",
+        media_type: "text/plain",
+        may_503: false,
+    },
     FixedRoute {
         path: "/readyz",
         summary: "Readiness: 200 once the pool runs, 503 while draining",
         media_type: "text/plain",
         may_503: true,
     },
-    FixedRoute { path: "/metrics", summary: "Prometheus metrics (text format), names prefixed fovea_", media_type: "text/plain", may_503: false },
-    FixedRoute { path: "/openapi.json", summary: "This OpenAPI document", media_type: "application/json", may_503: false },
-    FixedRoute { path: "/v1/ops", summary: "Every operation with its path and a one-line summary", media_type: "application/json", may_503: false },
+    FixedRoute {
+        path: "/metrics",
+        summary: "Prometheus metrics (text format), names prefixed fovea_",
+        media_type: "text/plain",
+        may_503: false,
+    },
+    FixedRoute {
+        path: "/openapi.json",
+        summary: "This OpenAPI document",
+        media_type: "application/json",
+        may_503: false,
+    },
+    FixedRoute {
+        path: "/v1/ops",
+        summary: "Every operation with its path and a one-line summary",
+        media_type: "application/json",
+        may_503: false,
+    },
 ];
 
 /// One line of `/v1/ops`.
@@ -158,7 +186,11 @@ pub fn router(state: AppState, ops: Vec<op::OpEntry>) -> Router {
     let list = OpsList {
         operations: ops
             .iter()
-            .map(|o| OpSummary { path: o.path, summary: o.summary, binary_image: o.main_image })
+            .map(|o| OpSummary {
+                path: o.path,
+                summary: o.summary,
+                binary_image: o.main_image,
+            })
             .collect(),
     };
     let list = Arc::new(serde_json::to_vec(&list).expect("ops list serialises"));
@@ -171,11 +203,17 @@ pub fn router(state: AppState, ops: Vec<op::OpEntry>) -> Router {
             "/metrics" => router.route(route.path, get(metrics_text)),
             "/openapi.json" => {
                 let spec = spec.clone();
-                router.route(route.path, get(move || async move { json_bytes(spec.as_bytes().to_vec()) }))
+                router.route(
+                    route.path,
+                    get(move || async move { json_bytes(spec.as_bytes().to_vec()) }),
+                )
             }
             "/v1/ops" => {
                 let list = list.clone();
-                router.route(route.path, get(move || async move { json_bytes(list.to_vec()) }))
+                router.route(
+                    route.path,
+                    get(move || async move { json_bytes(list.to_vec()) }),
+                )
             }
             other => unreachable!("fixed route {other} has no handler"),
         };
@@ -185,18 +223,32 @@ pub fn router(state: AppState, ops: Vec<op::OpEntry>) -> Router {
     }
     let max_body = state.config().max_body_bytes;
     router
-        .fallback(|| async { ApiError::new(StatusCode::NOT_FOUND, "no such route; GET /v1/ops lists the operations") })
-        .method_not_allowed_fallback(|| async {
-            ApiError::new(StatusCode::METHOD_NOT_ALLOWED, "method not allowed on this route")
+        .fallback(|| async {
+            ApiError::new(
+                StatusCode::NOT_FOUND,
+                "no such route; GET /v1/ops lists the operations",
+            )
         })
-        .layer(axum::middleware::from_fn_with_state(state.clone(), middleware::observe))
+        .method_not_allowed_fallback(|| async {
+            ApiError::new(
+                StatusCode::METHOD_NOT_ALLOWED,
+                "method not allowed on this route",
+            )
+        })
+        .layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            middleware::observe,
+        ))
         .layer(DefaultBodyLimit::max(max_body))
         .with_state(state)
 }
 
 fn json_bytes(body: Vec<u8>) -> Response {
     let mut r = (StatusCode::OK, body).into_response();
-    r.headers_mut().insert(header::CONTENT_TYPE, HeaderValue::from_static("application/json"));
+    r.headers_mut().insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static("application/json"),
+    );
     r
 }
 
@@ -240,7 +292,9 @@ pub async fn serve_router(
         drain_state.start_draining();
         tracing::info!("shutdown requested: draining in-flight requests");
     };
-    axum::serve(listener, router).with_graceful_shutdown(signal).await?;
+    axum::serve(listener, router)
+        .with_graceful_shutdown(signal)
+        .await?;
     tracing::info!("all requests answered; stopping");
     Ok(())
 }

@@ -21,9 +21,9 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::{MethodRouter, post};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
-use utoipa::{PartialSchema, ToSchema};
 use utoipa::openapi::RefOr;
 use utoipa::openapi::schema::Schema;
+use utoipa::{PartialSchema, ToSchema};
 
 use crate::http::AppState;
 use crate::http::codec::{self, DecodeLimits, Encoding, ImageInput, ImageKind, ImageOutput};
@@ -108,7 +108,10 @@ impl<'a> OpCtx<'a> {
     }
 
     /// Runs kernel code, timing it as `kernel`.
-    pub fn kernel<T>(&mut self, f: impl FnOnce(Stop<'a>) -> Result<T, KernelError>) -> Result<T, ApiError> {
+    pub fn kernel<T>(
+        &mut self,
+        f: impl FnOnce(Stop<'a>) -> Result<T, KernelError>,
+    ) -> Result<T, ApiError> {
         self.stop.check()?;
         let t = Instant::now();
         let r = f(self.stop);
@@ -122,7 +125,12 @@ impl<'a> OpCtx<'a> {
     }
 
     /// Encodes a secondary output image.
-    pub fn image(&mut self, field: &str, img: &Image, kind: ImageKind) -> Result<ImageOutput, ApiError> {
+    pub fn image(
+        &mut self,
+        field: &str,
+        img: &Image,
+        kind: ImageKind,
+    ) -> Result<ImageOutput, ApiError> {
         let t = Instant::now();
         let r = codec::encode_image(field, img, self.encoding_for(kind), kind);
         self.timings.encode += ms(t.elapsed());
@@ -131,7 +139,12 @@ impl<'a> OpCtx<'a> {
 
     /// Encodes the operation's main image. With a binary `Accept`, the file becomes the body of
     /// the answer and the returned object carries no data.
-    pub fn main_image(&mut self, field: &str, img: &Image, kind: ImageKind) -> Result<ImageOutput, ApiError> {
+    pub fn main_image(
+        &mut self,
+        field: &str,
+        img: &Image,
+        kind: ImageKind,
+    ) -> Result<ImageOutput, ApiError> {
         let Some(binary) = self.binary else {
             return self.image(field, img, kind);
         };
@@ -145,7 +158,13 @@ impl<'a> OpCtx<'a> {
         let bytes = codec::encode_bytes(field, img, enc, kind)?;
         self.timings.encode += ms(t.elapsed());
         self.binary_body = Some((bytes, enc.media_type()));
-        Ok(ImageOutput { width: img.width(), height: img.height(), channels: img.channels(), encoding: enc, data: String::new() })
+        Ok(ImageOutput {
+            width: img.width(),
+            height: img.height(),
+            channels: img.channels(),
+            encoding: enc,
+            data: String::new(),
+        })
     }
 }
 
@@ -163,19 +182,21 @@ struct JobOutcome {
 }
 
 fn parse_body<O: Operation>(body: &[u8]) -> Result<(O::Request, Option<Encoding>), ApiError> {
-    let mut map: serde_json::Map<String, serde_json::Value> = serde_json::from_slice(body).map_err(|e| {
-        if e.classify() == serde_json::error::Category::Data {
-            ApiError::invalid("body", "the body must be a JSON object")
-        } else {
-            ApiError::bad_request("body", format!("malformed JSON: {e}"))
-        }
-    })?;
-    let encoding = match map.remove("encoding") {
-        None | Some(serde_json::Value::Null) => None,
-        Some(v) => Some(serde_json::from_value::<Encoding>(v).map_err(|_| {
-            ApiError::invalid("encoding", "must be one of png, png16, pfm, raw")
-        })?),
-    };
+    let mut map: serde_json::Map<String, serde_json::Value> = serde_json::from_slice(body)
+        .map_err(|e| {
+            if e.classify() == serde_json::error::Category::Data {
+                ApiError::invalid("body", "the body must be a JSON object")
+            } else {
+                ApiError::bad_request("body", format!("malformed JSON: {e}"))
+            }
+        })?;
+    let encoding =
+        match map.remove("encoding") {
+            None | Some(serde_json::Value::Null) => None,
+            Some(v) => Some(serde_json::from_value::<Encoding>(v).map_err(|_| {
+                ApiError::invalid("encoding", "must be one of png, png16, pfm, raw")
+            })?),
+        };
     let req = serde_path_to_error::deserialize(serde_json::Value::Object(map))?;
     Ok((req, encoding))
 }
@@ -187,7 +208,10 @@ fn run_job<O: Operation>(body: Bytes, job: &JobContext<'_>, settings: JobSetting
         encoding: None,
         binary: settings.binary,
         binary_body: None,
-        timings: Timings { queue: ms(job.queued), ..Timings::default() },
+        timings: Timings {
+            queue: ms(job.queued),
+            ..Timings::default()
+        },
     };
     let t = Instant::now();
     let parsed = parse_body::<O>(&body);
@@ -200,28 +224,41 @@ fn run_job<O: Operation>(body: Bytes, job: &JobContext<'_>, settings: JobSetting
             return Ok(binary);
         }
         let t = Instant::now();
-        let json = serde_json::to_vec(&resp)
-            .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, format!("serialising the answer: {e}")));
+        let json = serde_json::to_vec(&resp).map_err(|e| {
+            ApiError::new(
+                StatusCode::INTERNAL_SERVER_ERROR,
+                format!("serialising the answer: {e}"),
+            )
+        });
         ctx.timings.encode += ms(t.elapsed());
         Ok((json?, "application/json"))
     });
-    JobOutcome { result, timings: ctx.timings }
+    JobOutcome {
+        result,
+        timings: ctx.timings,
+    }
 }
 
 /// The binary encoding an `Accept` header asks for, when the operation has a main image.
 fn binary_from_accept(headers: &HeaderMap) -> Option<Encoding> {
     let accept = headers.get(header::ACCEPT)?.to_str().ok()?;
-    accept.split(',').map(|s| s.split(';').next().unwrap_or("").trim()).find_map(|m| match m {
-        "image/png" => Some(Encoding::Png),
-        "image/x-portable-floatmap" => Some(Encoding::Pfm),
-        _ => None,
-    })
+    accept
+        .split(',')
+        .map(|s| s.split(';').next().unwrap_or("").trim())
+        .find_map(|m| match m {
+            "image/png" => Some(Encoding::Png),
+            "image/x-portable-floatmap" => Some(Encoding::Pfm),
+            _ => None,
+        })
 }
 
 /// The answer to a body the HTTP layer could not read.
 pub fn body_rejection(rej: BytesRejection, limit: usize) -> ApiError {
     if rej.status() == StatusCode::PAYLOAD_TOO_LARGE {
-        ApiError::too_large("body", format!("the body exceeds the limit of {limit} bytes"))
+        ApiError::too_large(
+            "body",
+            format!("the body exceeds the limit of {limit} bytes"),
+        )
     } else {
         ApiError::bad_request("body", rej.body_text())
     }
@@ -237,35 +274,67 @@ async fn handle<O: Operation>(
     let fail = |e: ApiError, t: Timings| with_timing(e.with_request_id(&id).into_response(), t);
     let body = match body {
         Ok(b) => b,
-        Err(rej) => return fail(body_rejection(rej, app.config().max_body_bytes), Timings::default()),
+        Err(rej) => {
+            return fail(
+                body_rejection(rej, app.config().max_body_bytes),
+                Timings::default(),
+            );
+        }
     };
     let settings = JobSettings {
-        limits: DecodeLimits { max_pixels: app.config().max_pixels },
-        binary: if O::MAIN_IMAGE { binary_from_accept(&headers) } else { None },
+        limits: DecodeLimits {
+            max_pixels: app.config().max_pixels,
+        },
+        binary: if O::MAIN_IMAGE {
+            binary_from_accept(&headers)
+        } else {
+            None
+        },
     };
-    let submitted = app.pool().submit(app.config().deadline, move |job| run_job::<O>(body, job, settings));
+    let submitted = app.pool().submit(app.config().deadline, move |job| {
+        run_job::<O>(body, job, settings)
+    });
     let handle = match submitted {
         Ok(h) => h,
         Err(SubmitError::QueueFull) => {
-            let mut e = ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "all workers are busy and the queue is full; retry later");
+            let mut e = ApiError::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                "all workers are busy and the queue is full; retry later",
+            );
             e.retry_after = Some(1);
             return fail(e, Timings::default());
         }
         Err(SubmitError::Closed) => {
-            return fail(ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "the service is shutting down"), Timings::default());
+            return fail(
+                ApiError::new(
+                    StatusCode::SERVICE_UNAVAILABLE,
+                    "the service is shutting down",
+                ),
+                Timings::default(),
+            );
         }
     };
     match handle.wait().await {
-        Ok(JobOutcome { result: Ok((bytes, content_type)), timings }) => {
+        Ok(JobOutcome {
+            result: Ok((bytes, content_type)),
+            timings,
+        }) => {
             let mut resp = (StatusCode::OK, bytes).into_response();
-            resp.headers_mut().insert(header::CONTENT_TYPE, HeaderValue::from_static(content_type));
+            resp.headers_mut()
+                .insert(header::CONTENT_TYPE, HeaderValue::from_static(content_type));
             with_timing(resp, timings)
         }
-        Ok(JobOutcome { result: Err(e), timings }) => fail(e, timings),
+        Ok(JobOutcome {
+            result: Err(e),
+            timings,
+        }) => fail(e, timings),
         Err(JobError::DeadlineExceeded) => fail(
             ApiError::new(
                 StatusCode::GATEWAY_TIMEOUT,
-                format!("the job ran past its deadline of {} ms and was cancelled", app.config().deadline.as_millis()),
+                format!(
+                    "the job ran past its deadline of {} ms and was cancelled",
+                    app.config().deadline.as_millis()
+                ),
             ),
             Timings::default(),
         ),
@@ -274,7 +343,9 @@ async fn handle<O: Operation>(
             fail(
                 ApiError::new(
                     StatusCode::INTERNAL_SERVER_ERROR,
-                    format!("internal error while computing; quote request id {id} when reporting it"),
+                    format!(
+                        "internal error while computing; quote request id {id} when reporting it"
+                    ),
                 ),
                 Timings::default(),
             )

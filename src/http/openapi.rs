@@ -31,12 +31,30 @@ pub fn document() -> Value {
     let mut put = |name: String, schema: Value| {
         schemas.insert(name, schema);
     };
-    put("Problem".into(), serde_json::to_value(Problem::schema()).unwrap_or_default());
-    put("FieldError".into(), serde_json::to_value(FieldError::schema()).unwrap_or_default());
-    put("ImageInput".into(), serde_json::to_value(ImageInput::schema()).unwrap_or_default());
-    put("ImageOutput".into(), serde_json::to_value(ImageOutput::schema()).unwrap_or_default());
-    put("Encoding".into(), serde_json::to_value(Encoding::schema()).unwrap_or_default());
-    put(OpsList::name().into_owned(), serde_json::to_value(OpsList::schema()).unwrap_or_default());
+    put(
+        "Problem".into(),
+        serde_json::to_value(Problem::schema()).unwrap_or_default(),
+    );
+    put(
+        "FieldError".into(),
+        serde_json::to_value(FieldError::schema()).unwrap_or_default(),
+    );
+    put(
+        "ImageInput".into(),
+        serde_json::to_value(ImageInput::schema()).unwrap_or_default(),
+    );
+    put(
+        "ImageOutput".into(),
+        serde_json::to_value(ImageOutput::schema()).unwrap_or_default(),
+    );
+    put(
+        "Encoding".into(),
+        serde_json::to_value(Encoding::schema()).unwrap_or_default(),
+    );
+    put(
+        OpsList::name().into_owned(),
+        serde_json::to_value(OpsList::schema()).unwrap_or_default(),
+    );
     let mut extra = Vec::new();
     OpsList::schemas(&mut extra);
     for (n, s) in extra {
@@ -53,7 +71,10 @@ pub fn document() -> Value {
         } else {
             json!({r.media_type: {"schema": {"type": "string"}}})
         };
-        responses.insert("200".into(), json!({"description": r.summary, "content": content}));
+        responses.insert(
+            "200".into(),
+            json!({"description": r.summary, "content": content}),
+        );
         if r.may_503 {
             responses.insert("503".into(), json!({"description": "Draining", "content": {"text/plain": {"schema": {"type": "string"}}}}));
         }
@@ -72,7 +93,10 @@ pub fn document() -> Value {
             put(name.clone(), v);
         }
         let mut ok_content = Map::new();
-        ok_content.insert("application/json".into(), json!({"schema": schema_ref(&op.response_name)}));
+        ok_content.insert(
+            "application/json".into(),
+            json!({"schema": schema_ref(&op.response_name)}),
+        );
         if op.main_image {
             ok_content.insert(
                 "image/png".into(),
@@ -163,7 +187,10 @@ fn inject_encoding(schema: &mut Value) {
 
 fn op_id(method: &str, path: &str) -> String {
     let mut s = method.to_string();
-    for part in path.split(|c: char| !c.is_ascii_alphanumeric()).filter(|p| !p.is_empty()) {
+    for part in path
+        .split(|c: char| !c.is_ascii_alphanumeric())
+        .filter(|p| !p.is_empty())
+    {
         s.push('_');
         s.push_str(part);
     }

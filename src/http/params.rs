@@ -25,14 +25,24 @@ pub enum PaddingName {
 }
 
 /// The kernel padding for `padding` (defaulting to `default`) and the optional constant `value`.
-pub fn padding(name: Option<PaddingName>, value: Option<f32>, default: PaddingName) -> Result<Padding, ApiError> {
+pub fn padding(
+    name: Option<PaddingName>,
+    value: Option<f32>,
+    default: PaddingName,
+) -> Result<Padding, ApiError> {
     let name = name.unwrap_or(default);
     if let Some(v) = value {
         if name != PaddingName::Constant {
-            return Err(ApiError::invalid("value", "applies only with padding \"constant\""));
+            return Err(ApiError::invalid(
+                "value",
+                "applies only with padding \"constant\"",
+            ));
         }
         if !v.is_finite() {
-            return Err(ApiError::invalid("value", format!("must be finite, got {v}")));
+            return Err(ApiError::invalid(
+                "value",
+                format!("must be finite, got {v}"),
+            ));
         }
     }
     Ok(match name {
@@ -46,21 +56,37 @@ pub fn padding(name: Option<PaddingName>, value: Option<f32>, default: PaddingNa
 }
 
 /// Checks that a list-of-rows matrix is rectangular, non-empty, at most `max` x `max` and finite.
-pub fn check_matrix(field: &str, rows: &[Vec<f32>], max: usize) -> Result<(usize, usize), ApiError> {
+pub fn check_matrix(
+    field: &str,
+    rows: &[Vec<f32>],
+    max: usize,
+) -> Result<(usize, usize), ApiError> {
     let h = rows.len();
     let w = rows.first().map_or(0, Vec::len);
     if h == 0 || w == 0 {
-        return Err(ApiError::invalid(field, "must be a non-empty list of non-empty rows"));
+        return Err(ApiError::invalid(
+            field,
+            "must be a non-empty list of non-empty rows",
+        ));
     }
     if h > max || w > max {
-        return Err(ApiError::invalid(field, format!("must be at most {max} x {max}, got {w} x {h} (columns x rows)")));
+        return Err(ApiError::invalid(
+            field,
+            format!("must be at most {max} x {max}, got {w} x {h} (columns x rows)"),
+        ));
     }
     for (i, r) in rows.iter().enumerate() {
         if r.len() != w {
-            return Err(ApiError::invalid(&format!("{field}[{i}]"), format!("has {} entries; row 0 has {w}", r.len())));
+            return Err(ApiError::invalid(
+                &format!("{field}[{i}]"),
+                format!("has {} entries; row 0 has {w}", r.len()),
+            ));
         }
         if let Some(j) = r.iter().position(|v| !v.is_finite()) {
-            return Err(ApiError::invalid(&format!("{field}[{i}][{j}]"), "must be finite"));
+            return Err(ApiError::invalid(
+                &format!("{field}[{i}][{j}]"),
+                "must be finite",
+            ));
         }
     }
     Ok((w, h))

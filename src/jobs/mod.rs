@@ -106,7 +106,10 @@ pub struct Pool {
 impl Pool {
     /// Starts `config.workers` threads (at least one).
     pub fn new(config: PoolConfig) -> Self {
-        let config = PoolConfig { workers: config.workers.max(1), queue: config.queue };
+        let config = PoolConfig {
+            workers: config.workers.max(1),
+            queue: config.queue,
+        };
         // Admission is counted in `in_flight` (queued + running <= workers + queue), so a worker
         // that has just answered and not yet gone back to the channel still frees its slot.
         let (tx, rx) = unbounded::<Job>();
@@ -121,7 +124,12 @@ impl Pool {
                     .expect("spawn worker thread")
             })
             .collect();
-        Self { tx: Some(tx), workers, stats, config }
+        Self {
+            tx: Some(tx),
+            workers,
+            stats,
+            config,
+        }
     }
 
     /// The pool's sizes.
@@ -142,10 +150,12 @@ impl Pool {
     {
         let tx = self.tx.as_ref().ok_or(SubmitError::Closed)?;
         let capacity = self.config.workers + self.config.queue;
-        let admitted = self
-            .stats
-            .in_flight
-            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| (n < capacity).then_some(n + 1));
+        let admitted =
+            self.stats
+                .in_flight
+                .fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| {
+                    (n < capacity).then_some(n + 1)
+                });
         if admitted.is_err() {
             self.stats.rejected.fetch_add(1, Ordering::Relaxed);
             return Err(SubmitError::QueueFull);
@@ -161,11 +171,21 @@ impl Pool {
             stats.in_flight.fetch_sub(1, Ordering::AcqRel);
             let _ = done_tx.send(result);
         });
-        let job = Job { task, cancel: cancel.clone(), enqueued: now, deadline: deadline_at };
+        let job = Job {
+            task,
+            cancel: cancel.clone(),
+            enqueued: now,
+            deadline: deadline_at,
+        };
         // Count before sending so a fast worker never decrements below zero.
         self.stats.queued.fetch_add(1, Ordering::Relaxed);
         match tx.send(job) {
-            Ok(()) => Ok(JobHandle { rx: done_rx, cancel, deadline: deadline_at, stats: self.stats.clone() }),
+            Ok(()) => Ok(JobHandle {
+                rx: done_rx,
+                cancel,
+                deadline: deadline_at,
+                stats: self.stats.clone(),
+            }),
             Err(_) => {
                 self.stats.queued.fetch_sub(1, Ordering::Relaxed);
                 self.stats.in_flight.fetch_sub(1, Ordering::AcqRel);
@@ -274,12 +294,18 @@ mod tests {
     use super::*;
 
     fn rt() -> tokio::runtime::Runtime {
-        tokio::runtime::Builder::new_current_thread().enable_time().build().unwrap()
+        tokio::runtime::Builder::new_current_thread()
+            .enable_time()
+            .build()
+            .unwrap()
     }
 
     #[test]
     fn runs_jobs_and_returns_values() {
-        let pool = Pool::new(PoolConfig { workers: 2, queue: 4 });
+        let pool = Pool::new(PoolConfig {
+            workers: 2,
+            queue: 4,
+        });
         let h = pool.submit(Duration::from_secs(5), |_| 6 * 7).unwrap();
         assert_eq!(rt().block_on(h.wait()), Ok(42));
         assert!(pool.shutdown(Duration::from_secs(1)));
@@ -287,9 +313,17 @@ mod tests {
 
     #[test]
     fn panics_are_caught_and_the_worker_lives_on() {
-        let pool = Pool::new(PoolConfig { workers: 1, queue: 2 });
-        let h = pool.submit(Duration::from_secs(5), |_| -> u32 { panic!("boom") }).unwrap();
-        assert_eq!(rt().block_on(h.wait()), Err(JobError::Panicked("boom".into())));
+        let pool = Pool::new(PoolConfig {
+            workers: 1,
+            queue: 2,
+        });
+        let h = pool
+            .submit(Duration::from_secs(5), |_| -> u32 { panic!("boom") })
+            .unwrap();
+        assert_eq!(
+            rt().block_on(h.wait()),
+            Err(JobError::Panicked("boom".into()))
+        );
         let h = pool.submit(Duration::from_secs(5), |_| 1u32).unwrap();
         assert_eq!(rt().block_on(h.wait()), Ok(1));
         assert_eq!(pool.stats().panicked.load(Ordering::Relaxed), 1);
@@ -297,7 +331,10 @@ mod tests {
 
     #[test]
     fn full_queue_is_refused_at_once() {
-        let pool = Pool::new(PoolConfig { workers: 1, queue: 1 });
+        let pool = Pool::new(PoolConfig {
+            workers: 1,
+            queue: 1,
+        });
         let gate = Arc::new(AtomicBool::new(false));
         let g = gate.clone();
         let running = pool
@@ -312,7 +349,10 @@ mod tests {
             std::thread::sleep(Duration::from_millis(1));
         }
         let queued = pool.submit(Duration::from_secs(5), |_| ()).unwrap();
-        assert_eq!(pool.submit(Duration::from_secs(5), |_| ()).err(), Some(SubmitError::QueueFull));
+        assert_eq!(
+            pool.submit(Duration::from_secs(5), |_| ()).err(),
+            Some(SubmitError::QueueFull)
+        );
         gate.store(true, Ordering::Relaxed);
         let rt = rt();
         assert!(rt.block_on(running.wait()).is_ok() && rt.block_on(queued.wait()).is_ok());
@@ -321,7 +361,10 @@ mod tests {
 
     #[test]
     fn deadline_cancels_cooperatively() {
-        let pool = Pool::new(PoolConfig { workers: 1, queue: 1 });
+        let pool = Pool::new(PoolConfig {
+            workers: 1,
+            queue: 1,
+        });
         let h = pool
             .submit(Duration::from_millis(30), |ctx| {
                 let t = Instant::now();

@@ -26,7 +26,10 @@ pub struct Server {
 /// A small config: 2 workers, queue 4, 30 s deadline.
 pub fn config() -> ServiceConfig {
     ServiceConfig {
-        pool: PoolConfig { workers: 2, queue: 4 },
+        pool: PoolConfig {
+            workers: 2,
+            queue: 4,
+        },
         max_body_bytes: 32 << 20,
         max_pixels: 1 << 22,
         deadline: Duration::from_secs(30),
@@ -60,11 +63,20 @@ pub async fn start_with(config: ServiceConfig, ops: Vec<OpEntry>) -> Server {
 impl Server {
     /// POSTs a JSON body to `path`.
     pub async fn post(&self, path: &str, body: &Value) -> reqwest::Response {
-        self.client.post(format!("{}{path}", self.base)).json(body).send().await.unwrap()
+        self.client
+            .post(format!("{}{path}", self.base))
+            .json(body)
+            .send()
+            .await
+            .unwrap()
     }
     /// GETs `path`.
     pub async fn get(&self, path: &str) -> reqwest::Response {
-        self.client.get(format!("{}{path}", self.base)).send().await.unwrap()
+        self.client
+            .get(format!("{}{path}", self.base))
+            .send()
+            .await
+            .unwrap()
     }
     /// Stops the server and waits for it.
     pub async fn stop(mut self) {
@@ -79,7 +91,11 @@ impl Server {
 
 /// The test JPEG (512 x 384 RGB).
 pub fn home_jpg() -> Vec<u8> {
-    std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/images/home.jpg")).unwrap()
+    std::fs::read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/data/images/home.jpg"
+    ))
+    .unwrap()
 }
 
 /// `{"data": base64(bytes)}`.
@@ -96,18 +112,33 @@ pub fn raw(w: usize, h: usize, c: usize, samples: &[f32]) -> Value {
 /// Encodes a `DynamicImage` as PNG.
 pub fn png(img: &image::DynamicImage) -> Vec<u8> {
     let mut out = Vec::new();
-    img.write_to(&mut Cursor::new(&mut out), image::ImageFormat::Png).unwrap();
+    img.write_to(&mut Cursor::new(&mut out), image::ImageFormat::Png)
+        .unwrap();
     out
 }
 
 /// Decodes an output image object's samples as f32 (any encoding), with (w, h, c).
 pub fn decode_output(v: &Value) -> (usize, usize, usize, Vec<f32>) {
-    let (w, h, c) = (v["width"].as_u64().unwrap() as usize, v["height"].as_u64().unwrap() as usize, v["channels"].as_u64().unwrap() as usize);
+    let (w, h, c) = (
+        v["width"].as_u64().unwrap() as usize,
+        v["height"].as_u64().unwrap() as usize,
+        v["channels"].as_u64().unwrap() as usize,
+    );
     let bytes = B64.decode(v["data"].as_str().unwrap()).unwrap();
     let samples = match v["encoding"].as_str().unwrap() {
-        "raw" => bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect(),
+        "raw" => bytes
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect(),
         _ => {
-            let img = fovea::http::codec::decode_file("out", &bytes, fovea::http::codec::DecodeLimits { max_pixels: 1 << 30 }).unwrap();
+            let img = fovea::http::codec::decode_file(
+                "out",
+                &bytes,
+                fovea::http::codec::DecodeLimits {
+                    max_pixels: 1 << 30,
+                },
+            )
+            .unwrap();
             assert_eq!((img.width(), img.height(), img.channels()), (w, h, c));
             img.into_vec()
         }
@@ -128,12 +159,19 @@ pub async fn problem(resp: reqwest::Response, status: u16) -> Value {
 
 /// The names of the fields a problem complains about.
 pub fn fields(problem: &Value) -> Vec<String> {
-    problem["errors"].as_array().unwrap().iter().map(|e| e["field"].as_str().unwrap().to_string()).collect()
+    problem["errors"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["field"].as_str().unwrap().to_string())
+        .collect()
 }
 
 /// A gray raw image big enough that a large direct convolution takes seconds.
 pub fn slow_convolve_body(side: usize, k: usize) -> Value {
     let samples: Vec<f32> = (0..side * side).map(|i| (i % 251) as f32 / 251.0).collect();
-    let kernel: Vec<Vec<f32>> = (0..k).map(|i| (0..k).map(|j| ((i * 7 + j * 3) % 11) as f32).collect()).collect();
+    let kernel: Vec<Vec<f32>> = (0..k)
+        .map(|i| (0..k).map(|j| ((i * 7 + j * 3) % 11) as f32).collect())
+        .collect();
     json!({"image": raw(side, side, 1, &samples), "kernel": kernel, "method": "direct", "encoding": "raw"})
 }

@@ -8,7 +8,9 @@ use crate::common::*;
 
 /// A PNG that is only a signature and an IHDR claiming `w x h`.
 fn png_header_only(w: u32, h: u32) -> Vec<u8> {
-    let full = png(&image::DynamicImage::ImageLuma8(image::GrayImage::new(1, 1)));
+    let full = png(&image::DynamicImage::ImageLuma8(image::GrayImage::new(
+        1, 1,
+    )));
     // Signature (8) + IHDR length/type/data/crc (4 + 4 + 13 + 4): patch width/height, fix CRC.
     let mut out = full[..33].to_vec();
     out[16..20].copy_from_slice(&w.to_be_bytes());
@@ -23,7 +25,11 @@ fn crc32(data: &[u8]) -> u32 {
     for &b in data {
         c ^= u32::from(b);
         for _ in 0..8 {
-            c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
+            c = if c & 1 != 0 {
+                0xEDB8_8320 ^ (c >> 1)
+            } else {
+                c >> 1
+            };
         }
     }
     !c
@@ -33,17 +39,58 @@ fn crc32(data: &[u8]) -> u32 {
 async fn malformed_inputs_are_400() {
     let s = start(config()).await;
     let url = format!("{}/v1/filter/gaussian", s.base);
-    let resp = s.client.post(&url).header("content-type", "application/json").body("{\"sigma\": 1,").send().await.unwrap();
+    let resp = s
+        .client
+        .post(&url)
+        .header("content-type", "application/json")
+        .body("{\"sigma\": 1,")
+        .send()
+        .await
+        .unwrap();
     problem(resp, 400).await;
-    let p = problem(s.post("/v1/filter/gaussian", &json!({"image": {"data": "!!!not base64"}, "sigma": 1})).await, 400).await;
+    let p = problem(
+        s.post(
+            "/v1/filter/gaussian",
+            &json!({"image": {"data": "!!!not base64"}, "sigma": 1}),
+        )
+        .await,
+        400,
+    )
+    .await;
     assert_eq!(fields(&p), ["image.data"]);
-    let p = problem(s.post("/v1/filter/gaussian", &json!({"image": data(b"GIF89a not an accepted format"), "sigma": 1})).await, 400).await;
+    let p = problem(
+        s.post(
+            "/v1/filter/gaussian",
+            &json!({"image": data(b"GIF89a not an accepted format"), "sigma": 1}),
+        )
+        .await,
+        400,
+    )
+    .await;
     assert_eq!(fields(&p), ["image.data"]);
     // A truncated PNG and a truncated JPEG.
-    let good = png(&image::DynamicImage::ImageRgb8(image::RgbImage::new(64, 64)));
-    problem(s.post("/v1/filter/gaussian", &json!({"image": data(&good[..good.len() / 2]), "sigma": 1})).await, 400).await;
+    let good = png(&image::DynamicImage::ImageRgb8(image::RgbImage::new(
+        64, 64,
+    )));
+    problem(
+        s.post(
+            "/v1/filter/gaussian",
+            &json!({"image": data(&good[..good.len() / 2]), "sigma": 1}),
+        )
+        .await,
+        400,
+    )
+    .await;
     let jpg = home_jpg();
-    problem(s.post("/v1/filter/gaussian", &json!({"image": data(&jpg[..jpg.len() / 3]), "sigma": 1})).await, 400).await;
+    problem(
+        s.post(
+            "/v1/filter/gaussian",
+            &json!({"image": data(&jpg[..jpg.len() / 3]), "sigma": 1}),
+        )
+        .await,
+        400,
+    )
+    .await;
     s.stop().await;
 }
 
@@ -53,11 +100,24 @@ async fn too_large_is_413_and_bombs_are_refused_fast() {
     cfg.max_body_bytes = 64 * 1024;
     let s = start(cfg).await;
     let big = vec![0u8; 100 * 1024];
-    let p = problem(s.post("/v1/filter/gaussian", &json!({"image": data(&big), "sigma": 1})).await, 413).await;
+    let p = problem(
+        s.post(
+            "/v1/filter/gaussian",
+            &json!({"image": data(&big), "sigma": 1}),
+        )
+        .await,
+        413,
+    )
+    .await;
     assert_eq!(fields(&p), ["body"]);
     let t = Instant::now();
     let bomb = png_header_only(100_000, 100_000);
-    let resp = s.post("/v1/filter/gaussian", &json!({"image": data(&bomb), "sigma": 1})).await;
+    let resp = s
+        .post(
+            "/v1/filter/gaussian",
+            &json!({"image": data(&bomb), "sigma": 1}),
+        )
+        .await;
     let p = problem(resp, 413).await;
     let took = t.elapsed();
     assert!(took < Duration::from_millis(500), "bomb took {took:?}");
@@ -79,19 +139,55 @@ async fn invalid_requests_are_422_naming_the_field() {
     let s = start(config()).await;
     let img = raw(2, 2, 1, &[0.0, 1.0, 0.5, 0.25]);
     let cases = [
-        (json!({"image": img, "sigma": 0}), "sigma", Some("(0, 1000]")),
+        (
+            json!({"image": img, "sigma": 0}),
+            "sigma",
+            Some("(0, 1000]"),
+        ),
         (json!({"image": img, "sigma": 5000}), "sigma", Some("5000")),
-        (json!({"image": img, "sigma": 1, "colour": 1}), "colour", None),
+        (
+            json!({"image": img, "sigma": 1, "colour": 1}),
+            "colour",
+            None,
+        ),
         (json!({"image": img, "sigma": "wide"}), "sigma", None),
         (json!({"image": img}), "sigma", Some("missing")),
-        (json!({"image": img, "sigma": 1, "padding": "mirror"}), "padding", None),
-        (json!({"image": img, "sigma": 1, "padding": "reflect", "value": 2}), "value", None),
-        (json!({"image": img, "sigma": 1, "encoding": "gif"}), "encoding", None),
-        (json!({"image": {"raw": "AAAA", "width": 3, "height": 1, "channels": 1}, "sigma": 1}), "image.raw", None),
-        (json!({"image": {"raw": "AAAA", "width": 1, "height": 1}, "sigma": 1}), "image.channels", None),
+        (
+            json!({"image": img, "sigma": 1, "padding": "mirror"}),
+            "padding",
+            None,
+        ),
+        (
+            json!({"image": img, "sigma": 1, "padding": "reflect", "value": 2}),
+            "value",
+            None,
+        ),
+        (
+            json!({"image": img, "sigma": 1, "encoding": "gif"}),
+            "encoding",
+            None,
+        ),
+        (
+            json!({"image": {"raw": "AAAA", "width": 3, "height": 1, "channels": 1}, "sigma": 1}),
+            "image.raw",
+            None,
+        ),
+        (
+            json!({"image": {"raw": "AAAA", "width": 1, "height": 1}, "sigma": 1}),
+            "image.channels",
+            None,
+        ),
         (json!({"image": {}, "sigma": 1}), "image", None),
-        (json!({"image": {"data": "AAAA", "width": 1}, "sigma": 1}), "image", None),
-        (json!({"image": img, "sigma": 1, "encoding": "png"}), "", None),
+        (
+            json!({"image": {"data": "AAAA", "width": 1}, "sigma": 1}),
+            "image",
+            None,
+        ),
+        (
+            json!({"image": img, "sigma": 1, "encoding": "png"}),
+            "",
+            None,
+        ),
     ];
     for (body, field, needle) in cases {
         let resp = s.post("/v1/filter/gaussian", &body).await;
@@ -102,16 +198,51 @@ async fn invalid_requests_are_422_naming_the_field() {
         let p = problem(resp, 422).await;
         assert_eq!(fields(&p), [field], "{body}");
         if let Some(n) = needle {
-            assert!(p["errors"][0]["message"].as_str().unwrap().contains(n), "{p}");
+            assert!(
+                p["errors"][0]["message"].as_str().unwrap().contains(n),
+                "{p}"
+            );
         }
     }
-    let p = problem(s.post("/v1/filter/convolve", &json!({"image": img, "kernel": [[1, 2], [3]]})).await, 422).await;
+    let p = problem(
+        s.post(
+            "/v1/filter/convolve",
+            &json!({"image": img, "kernel": [[1, 2], [3]]}),
+        )
+        .await,
+        422,
+    )
+    .await;
     assert_eq!(fields(&p), ["kernel[1]"]);
-    let p = problem(s.post("/v1/filter/convolve", &json!({"image": img, "kernel": [[1, 2, 3]], "mode": "valid"})).await, 422).await;
+    let p = problem(
+        s.post(
+            "/v1/filter/convolve",
+            &json!({"image": img, "kernel": [[1, 2, 3]], "mode": "valid"}),
+        )
+        .await,
+        422,
+    )
+    .await;
     assert_eq!(fields(&p), ["mode"]);
-    let p = problem(s.post("/v1/filter/convolve", &json!({"image": img, "kernel": [[1, 2], [3, 4]], "method": "separable"})).await, 422).await;
+    let p = problem(
+        s.post(
+            "/v1/filter/convolve",
+            &json!({"image": img, "kernel": [[1, 2], [3, 4]], "method": "separable"}),
+        )
+        .await,
+        422,
+    )
+    .await;
     assert_eq!(fields(&p), ["method"]);
-    let p = problem(s.post("/v1/filter/convolve", &json!({"image": img, "kernel": [[1, 2], [3, 4]], "method": "svd", "rank": 3})).await, 422).await;
+    let p = problem(
+        s.post(
+            "/v1/filter/convolve",
+            &json!({"image": img, "kernel": [[1, 2], [3, 4]], "method": "svd", "rank": 3}),
+        )
+        .await,
+        422,
+    )
+    .await;
     assert_eq!(fields(&p), ["rank"]);
     // A JSON body that is not an object.
     problem(s.post("/v1/filter/gaussian", &json!([1, 2])).await, 422).await;

@@ -1,8 +1,8 @@
 //! Integration tests of the service: a real server on 127.0.0.1:0 driven with reqwest.
 //!
 //! Modules:
-mod common; // the harness: start a server in-process or as the real binary, helpers
 mod codec; // every input format and output encoding through /v1/filter/gaussian
+mod common; // the harness: start a server in-process or as the real binary, helpers
 mod errors; // 400, 404, 405, 413 (body and pixel bomb), 422 naming fields
 mod filter; // the filter routes' answers against the kernels
 mod meta; // /healthz, /readyz, /metrics, /openapi.json (and drift from api/), /v1/ops, request ids

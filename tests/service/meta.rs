@@ -14,16 +14,33 @@ async fn health_ready_and_ops() {
     assert_eq!(s.get("/readyz").await.status(), 503);
     assert_eq!(s.get("/healthz").await.status(), 200);
     let ops: Value = s.get("/v1/ops").await.json().await.unwrap();
-    let paths: Vec<&str> = ops["operations"].as_array().unwrap().iter().map(|o| o["path"].as_str().unwrap()).collect();
+    let paths: Vec<&str> = ops["operations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|o| o["path"].as_str().unwrap())
+        .collect();
     assert!(paths.contains(&"/v1/filter/gaussian") && paths.contains(&"/v1/filter/convolve"));
-    assert!(ops["operations"].as_array().unwrap().iter().all(|o| !o["summary"].as_str().unwrap().is_empty()));
+    assert!(
+        ops["operations"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|o| !o["summary"].as_str().unwrap().is_empty())
+    );
     s.stop().await;
 }
 
 #[tokio::test]
 async fn request_ids_are_echoed_or_generated() {
     let s = start(config()).await;
-    let resp = s.client.get(format!("{}/healthz", s.base)).header("x-request-id", "abc-123").send().await.unwrap();
+    let resp = s
+        .client
+        .get(format!("{}/healthz", s.base))
+        .header("x-request-id", "abc-123")
+        .send()
+        .await
+        .unwrap();
     assert_eq!(resp.headers()["x-request-id"], "abc-123");
     let resp = s.get("/healthz").await;
     let id = resp.headers()["x-request-id"].to_str().unwrap().to_string();
@@ -46,8 +63,18 @@ async fn request_ids_are_echoed_or_generated() {
 async fn metrics_count_requests_and_expose_the_pool() {
     let s = start(config()).await;
     let img = raw(2, 2, 1, &[0.0, 1.0, 0.5, 0.25]);
-    assert_eq!(s.post("/v1/filter/gaussian", &json!({"image": img, "sigma": 1})).await.status(), 200);
-    assert_eq!(s.post("/v1/filter/gaussian", &json!({"image": img, "sigma": -1})).await.status(), 422);
+    assert_eq!(
+        s.post("/v1/filter/gaussian", &json!({"image": img, "sigma": 1}))
+            .await
+            .status(),
+        200
+    );
+    assert_eq!(
+        s.post("/v1/filter/gaussian", &json!({"image": img, "sigma": -1}))
+            .await
+            .status(),
+        422
+    );
     let text = s.get("/metrics").await.text().await.unwrap();
     for needle in [
         r#"fovea_http_requests_total{route="/v1/filter/gaussian",method="POST",status="200"} 1"#,
@@ -68,7 +95,8 @@ async fn metrics_count_requests_and_expose_the_pool() {
 
 #[tokio::test]
 async fn openapi_is_served_and_matches_the_committed_document() {
-    let committed = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/api/openapi.json")).unwrap();
+    let committed =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/api/openapi.json")).unwrap();
     let generated = fovea::http::openapi::document_json();
     assert!(
         committed == generated,
@@ -81,7 +109,10 @@ async fn openapi_is_served_and_matches_the_committed_document() {
     let doc: Value = serde_json::from_str(&served).unwrap();
     let mut documented: Vec<String> = doc["paths"].as_object().unwrap().keys().cloned().collect();
     documented.sort();
-    let mut routed: Vec<String> = fovea::http::FIXED_ROUTES.iter().map(|r| r.path.to_string()).collect();
+    let mut routed: Vec<String> = fovea::http::FIXED_ROUTES
+        .iter()
+        .map(|r| r.path.to_string())
+        .collect();
     routed.extend(fovea::http::operations().iter().map(|o| o.path.to_string()));
     routed.sort();
     assert_eq!(documented, routed);

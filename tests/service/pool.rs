@@ -42,17 +42,35 @@ fn small() -> serde_json::Value {
 #[tokio::test]
 async fn full_queue_answers_503_with_retry_after() {
     let mut cfg = config();
-    cfg.pool = fovea::jobs::PoolConfig { workers: 1, queue: 0 };
+    cfg.pool = fovea::jobs::PoolConfig {
+        workers: 1,
+        queue: 0,
+    };
     let s = start(cfg).await;
     let slow = slow_convolve_body(512, 41);
     let base = s.base.clone();
     let client = s.client.clone();
     let first = tokio::spawn({
         let (client, base, slow) = (client.clone(), base.clone(), slow.clone());
-        async move { client.post(format!("{base}/v1/filter/convolve")).json(&slow).send().await.unwrap().status() }
+        async move {
+            client
+                .post(format!("{base}/v1/filter/convolve"))
+                .json(&slow)
+                .send()
+                .await
+                .unwrap()
+                .status()
+        }
     });
     // Wait until the slow job occupies the only worker.
-    while s.state.pool().stats().busy.load(std::sync::atomic::Ordering::Relaxed) == 0 {
+    while s
+        .state
+        .pool()
+        .stats()
+        .busy
+        .load(std::sync::atomic::Ordering::Relaxed)
+        == 0
+    {
         tokio::time::sleep(Duration::from_millis(2)).await;
     }
     let resp = s.post("/v1/filter/gaussian", &small()).await;
@@ -69,29 +87,69 @@ async fn full_queue_answers_503_with_retry_after() {
 #[tokio::test]
 async fn deadline_answers_504_and_frees_the_worker() {
     let mut cfg = config();
-    cfg.pool = fovea::jobs::PoolConfig { workers: 1, queue: 2 };
+    cfg.pool = fovea::jobs::PoolConfig {
+        workers: 1,
+        queue: 2,
+    };
     cfg.deadline = Duration::from_millis(150);
     let s = start(cfg).await;
     let t = std::time::Instant::now();
-    let resp = s.post("/v1/filter/convolve", &slow_convolve_body(1024, 61)).await;
+    let resp = s
+        .post("/v1/filter/convolve", &slow_convolve_body(1024, 61))
+        .await;
     problem(resp, 504).await;
-    assert!(t.elapsed() < Duration::from_secs(3), "504 came after {:?}", t.elapsed());
-    // The cancelled kernel stops at its next check, and the worker serves the next request.
+    assert!(
+        t.elapsed() < Duration::from_secs(3),
+        "504 came after {:?}",
+        t.elapsed()
+    );
+    // The cancelled kernel stops at its next check (the whole job would take many seconds), and
+    // the worker serves the next request.
+    let freed = std::time::Instant::now();
+    while s
+        .state
+        .pool()
+        .stats()
+        .busy
+        .load(std::sync::atomic::Ordering::Relaxed)
+        > 0
+    {
+        assert!(
+            freed.elapsed() < Duration::from_secs(3),
+            "the cancelled job still holds the worker"
+        );
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
     assert_eq!(s.post("/v1/filter/gaussian", &small()).await.status(), 200);
+    let text = s.get("/metrics").await.text().await.unwrap();
+    assert!(text.contains("fovea_jobs_timed_out_total 1"), "{text}");
     s.stop().await;
 }
 
 #[tokio::test]
 async fn a_panicking_kernel_answers_500_and_the_worker_lives_on() {
     let mut cfg = config();
-    cfg.pool = fovea::jobs::PoolConfig { workers: 1, queue: 2 };
+    cfg.pool = fovea::jobs::PoolConfig {
+        workers: 1,
+        queue: 2,
+    };
     let mut ops = fovea::http::operations();
     ops.push(entry::<Panics>());
     let s = start_with(cfg, ops).await;
-    let resp = s.client.post(format!("{}/v1/test/panic", s.base)).header("x-request-id", "boom-1").json(&json!({})).send().await.unwrap();
+    let resp = s
+        .client
+        .post(format!("{}/v1/test/panic", s.base))
+        .header("x-request-id", "boom-1")
+        .json(&json!({}))
+        .send()
+        .await
+        .unwrap();
     let p = problem(resp, 500).await;
     assert!(p["detail"].as_str().unwrap().contains("boom-1"));
-    assert!(!p["detail"].as_str().unwrap().contains("deliberate"), "internal details leak");
+    assert!(
+        !p["detail"].as_str().unwrap().contains("deliberate"),
+        "internal details leak"
+    );
     for _ in 0..3 {
         assert_eq!(s.post("/v1/filter/gaussian", &small()).await.status(), 200);
     }

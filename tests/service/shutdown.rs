@@ -32,15 +32,32 @@ async fn sigterm_lets_the_running_job_finish_and_exits_zero() {
     let t = Instant::now();
     let job = tokio::spawn({
         let (client, base) = (client.clone(), base.clone());
-        async move { client.post(format!("{base}/v1/filter/convolve")).json(&body).send().await.unwrap() }
+        async move {
+            client
+                .post(format!("{base}/v1/filter/convolve"))
+                .json(&body)
+                .send()
+                .await
+                .unwrap()
+        }
     });
     // Wait until the server has the request, then SIGTERM it.
     loop {
-        let m = client.get(format!("{base}/metrics")).send().await.unwrap().text().await.unwrap();
+        let m = client
+            .get(format!("{base}/metrics"))
+            .send()
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
         if m.contains("fovea_jobs_busy_workers 1") {
             break;
         }
-        assert!(t.elapsed() < Duration::from_secs(10), "the job never started");
+        assert!(
+            t.elapsed() < Duration::from_secs(10),
+            "the job never started"
+        );
         tokio::time::sleep(Duration::from_millis(5)).await;
     }
     unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
@@ -48,7 +65,13 @@ async fn sigterm_lets_the_running_job_finish_and_exits_zero() {
     assert_eq!(resp.status(), 200, "in-flight job must be answered");
     let body: serde_json::Value = resp.json().await.unwrap();
     assert_eq!(body["image"]["width"], 512);
-    let status = tokio::task::spawn_blocking(move || child.wait()).await.unwrap().unwrap();
+    let status = tokio::task::spawn_blocking(move || child.wait())
+        .await
+        .unwrap()
+        .unwrap();
     assert!(status.success(), "exit status {status:?}");
-    assert!(client.get(format!("{base}/healthz")).send().await.is_err(), "still accepting after shutdown");
+    assert!(
+        client.get(format!("{base}/healthz")).send().await.is_err(),
+        "still accepting after shutdown"
+    );
 }

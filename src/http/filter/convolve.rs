@@ -84,7 +84,8 @@ impl Operation for Convolve {
     type Request = ConvolveRequest;
     type Response = ConvolveResponse;
     const PATH: &'static str = "/v1/filter/convolve";
-    const SUMMARY: &'static str = "2-D convolution: valid/same/full, six paddings, direct/separable/SVD/FFT";
+    const SUMMARY: &'static str =
+        "2-D convolution: valid/same/full, six paddings, direct/separable/SVD/FFT";
     const DESCRIPTION: &'static str = "True convolution (kernel flipped), matching scipy.signal.convolve2d. `auto` picks direct, separable (rank-1 kernels), SVD (low-rank) or FFT by estimated cost.";
     const MAIN_IMAGE: bool = true;
 
@@ -98,7 +99,10 @@ impl Operation for Convolve {
         let kernel = Kernel2::from_rows(&req.kernel)?;
         let method_name = req.method.unwrap_or(MethodName::Auto);
         if req.rank.is_some() && method_name != MethodName::Svd {
-            return Err(ApiError::invalid("rank", "applies only with method \"svd\""));
+            return Err(ApiError::invalid(
+                "rank",
+                "applies only with method \"svd\"",
+            ));
         }
         let method = match method_name {
             MethodName::Auto => Method::Auto,
@@ -117,7 +121,11 @@ impl Operation for Convolve {
             ModeName::Valid => Mode::Valid,
             ModeName::Full => Mode::Full,
         };
-        let params = ConvolveParams { mode, padding, method };
+        let params = ConvolveParams {
+            mode,
+            padding,
+            method,
+        };
         let img = ctx.decode("image", &req.image)?;
         let out = ctx.kernel(|stop| convolve_detailed(&img, &kernel, &params, stop))?;
         let method = match out.method {

@@ -59,14 +59,19 @@ impl Operation for Gaussian {
         check_sigma("sigma_y", sigma_y)?;
         let img = ctx.decode("image", &req.image)?;
         let out = ctx.kernel(|stop| gaussian_blur_xy(&img, req.sigma, sigma_y, padding, stop))?;
-        Ok(GaussianResponse { image: ctx.main_image("image", &out, ImageKind::Unit)? })
+        Ok(GaussianResponse {
+            image: ctx.main_image("image", &out, ImageKind::Unit)?,
+        })
     }
 }
 
 /// `sigma` must lie in (0, 1000] pixels.
 fn check_sigma(field: &str, sigma: f32) -> Result<(), ApiError> {
     if !(sigma > 0.0 && sigma <= 1000.0) {
-        return Err(ApiError::invalid(field, format!("must be in (0, 1000], got {sigma}")));
+        return Err(ApiError::invalid(
+            field,
+            format!("must be in (0, 1000], got {sigma}"),
+        ));
     }
     Ok(())
 }
