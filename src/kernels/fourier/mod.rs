@@ -1,1 +1,525 @@
 //! Fourier transforms: spectra, inverse, Fourier-domain filters, phase swap.
+//!
+//! Convention (normalised forward transform, so `magnitude[0, 0]` is the image mean):
+//!
+//! `F(u, v) = 1/(W H) sum_{x, y} X(x, y) exp(-2 pi j (u x / W + v y / H))`,
+//!
+//! and the inverse `X(x, y) = sum_{u, v} F(u, v) exp(+2 pi j (u x / W + v y / H))`. Index `(u, v)`
+//! is stored at column `u`, row `v`; with `shift` the planes are `fftshift`ed (as NumPy: the zero
+//! frequency moves to `(W / 2, H / 2)`, integer division). Multi-channel images are transformed
+//! plane by plane; every output keeps the input's channel count.
+//!
+//! Frequencies are in **cycles per pixel**: column `u` holds `fu = u / W` for `u < ceil(W / 2)`
+//! and `(u - W) / W` above (NumPy `fftfreq`), likewise rows; the radius is `sqrt(fu^2 + fv^2)`,
+//! at most `sqrt(0.5)`. The Nyquist frequency is 0.5 cycles per pixel, so a cutoff given as a
+//! fraction of Nyquist `c` is `c / 2` cycles per pixel.
+
+use crate::kernels::fft::{self, Complex32, Direction};
+use crate::kernels::{Image, KernelError};
+
+/// The normalised 2-D DFT of one plane (`1/(WH)` forward), unshifted.
+pub fn dft_plane(plane: &[f32], w: usize, h: usize) -> Vec<Complex32> {
+    let mut f = fft::fft2_real(plane, w, h);
+    let s = 1.0 / (w * h) as f32;
+    f.iter_mut().for_each(|z| *z *= s);
+    f
+}
+
+/// Inverse of [`dft_plane`] (no normalisation on the way back), real part.
+pub fn idft_plane(mut f: Vec<Complex32>, w: usize, h: usize) -> Vec<f32> {
+    fft::fft2(&mut f, w, h, Direction::Inverse);
+    f.iter().map(|z| z.re).collect()
+}
+
+/// Signed frequency in cycles per sample of DFT index `k` of an `n`-point transform (`fftfreq`).
+#[inline]
+pub fn frequency(k: usize, n: usize) -> f32 {
+    if k < n.div_ceil(2) {
+        k as f32 / n as f32
+    } else {
+        (k as f32 - n as f32) / n as f32
+    }
+}
+
+/// `fftshift` of a `w x h` plane of any element type: element `(x, y)` moves to
+/// `((x + w/2) mod w, (y + h/2) mod h)`.
+pub fn fftshift<T: Copy + Default>(src: &[T], w: usize, h: usize) -> Vec<T> {
+    roll(src, w, h, w / 2, h / 2)
+}
+
+/// `ifftshift`, the inverse of [`fftshift`] (they differ for odd sizes).
+pub fn ifftshift<T: Copy + Default>(src: &[T], w: usize, h: usize) -> Vec<T> {
+    roll(src, w, h, w.div_ceil(2), h.div_ceil(2))
+}
+
+fn roll<T: Copy + Default>(src: &[T], w: usize, h: usize, dx: usize, dy: usize) -> Vec<T> {
+    let mut out = vec![T::default(); w * h];
+    for y in 0..h {
+        let ty = (y + dy) % h;
+        let row = &src[y * w..(y + 1) * w];
+        let dst = &mut out[ty * w..(ty + 1) * w];
+        // Element x goes to (x + dx) % w: two contiguous copies.
+        let split = w - dx % w.max(1);
+        dst[dx % w.max(1)..].copy_from_slice(&row[..split]);
+        dst[..dx % w.max(1)].copy_from_slice(&row[split..]);
+    }
+    out
+}
+
+fn check_nonempty(img: &Image, field: &'static str) -> Result<(), KernelError> {
+    if img.width() == 0 || img.height() == 0 {
+        return Err(KernelError::invalid(field, "image is empty"));
+    }
+    Ok(())
+}
+
+/// Settings of [`spectrum`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct SpectrumParams {
+    /// `fftshift` the outputs so the zero frequency sits at `(W/2, H/2)`.
+    pub shift: bool,
+    /// Also produce the display image `log(1 + |F|)` scaled to [0, 1] per plane.
+    pub log_image: bool,
+}
+
+impl Default for SpectrumParams {
+    fn default() -> Self {
+        Self {
+            shift: true,
+            log_image: true,
+        }
+    }
+}
+
+/// The result of [`spectrum`]: planes of the input's size and channel count.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Spectrum {
+    /// `|F(u, v)|` (normalised: `magnitude[0, 0]` is the mean when unshifted).
+    pub magnitude: Image,
+    /// `arg F(u, v)` in radians, in `(-pi, pi]`.
+    pub phase: Image,
+    /// `log(1 + |F|)` divided by its maximum per plane (all zero for an all-zero plane).
+    pub log_image: Option<Image>,
+    /// Whether the planes are `fftshift`ed.
+    pub shifted: bool,
+}
+
+/// Magnitude and phase of the normalised DFT of every plane of `img`.
+pub fn spectrum(img: &Image, params: &SpectrumParams) -> Result<Spectrum, KernelError> {
+    check_nonempty(img, "image")?;
+    let (w, h) = img.dims();
+    let mut mags = Vec::new();
+    let mut phases = Vec::new();
+    let mut logs = Vec::new();
+    for plane in img.split() {
+        let mut f = dft_plane(plane.data(), w, h);
+        if params.shift {
+            f = fftshift(&f, w, h);
+        }
+        let mag: Vec<f32> = f.iter().map(|z| z.norm()).collect();
+        let ph: Vec<f32> = f.iter().map(|z| z.im.atan2(z.re)).collect();
+        if params.log_image {
+            let mut l: Vec<f32> = mag.iter().map(|m| m.ln_1p()).collect();
+            let top = l.iter().copied().fold(0.0f32, f32::max);
+            if top > 0.0 {
+                l.iter_mut().for_each(|v| *v /= top);
+            }
+            logs.push(Image::from_vec(w, h, 1, l)?);
+        }
+        mags.push(Image::from_vec(w, h, 1, mag)?);
+        phases.push(Image::from_vec(w, h, 1, ph)?);
+    }
+    Ok(Spectrum {
+        magnitude: Image::merge(&mags)?,
+        phase: Image::merge(&phases)?,
+        log_image: if params.log_image {
+            Some(Image::merge(&logs)?)
+        } else {
+            None
+        },
+        shifted: params.shift,
+    })
+}
+
+/// What [`inverse`] reconstructs from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SpectrumInput<'a> {
+    /// `F = magnitude * exp(j phase)`, both of one size and channel count (one output channel
+    /// per input channel).
+    Polar {
+        /// `|F|`.
+        magnitude: &'a Image,
+        /// `arg F`, radians.
+        phase: &'a Image,
+    },
+    /// Raw complex values: channels `(re, im)` of one plane, or `2k` channels `(re_0, im_0, re_1,
+    /// im_1, ...)` for `k` output planes.
+    Complex(&'a Image),
+}
+
+/// Inverse of [`spectrum`]: the real part of `sum F(u,v) exp(+2 pi j (ux/W + vy/H))`.
+/// `shifted` says the given planes are `fftshift`ed (they are `ifftshift`ed first).
+pub fn inverse(input: SpectrumInput<'_>, shifted: bool) -> Result<Image, KernelError> {
+    let planes: Vec<(usize, usize, Vec<Complex32>)> = match input {
+        SpectrumInput::Polar { magnitude, phase } => {
+            check_nonempty(magnitude, "magnitude")?;
+            if magnitude.dims() != phase.dims() || magnitude.channels() != phase.channels() {
+                return Err(KernelError::invalid(
+                    "phase",
+                    format!(
+                        "must match magnitude's {}x{}x{}",
+                        magnitude.width(),
+                        magnitude.height(),
+                        magnitude.channels()
+                    ),
+                ));
+            }
+            let (w, h) = magnitude.dims();
+            let c = magnitude.channels();
+            (0..c)
+                .map(|k| {
+                    let f = magnitude
+                        .data()
+                        .iter()
+                        .skip(k)
+                        .step_by(c)
+                        .zip(phase.data().iter().skip(k).step_by(c))
+                        .map(|(&m, &p)| Complex32::from_polar(m, p))
+                        .collect();
+                    (w, h, f)
+                })
+                .collect()
+        }
+        SpectrumInput::Complex(img) => {
+            check_nonempty(img, "spectrum")?;
+            let c = img.channels();
+            if c % 2 != 0 {
+                return Err(KernelError::invalid(
+                    "spectrum",
+                    format!("needs an even channel count (re, im pairs), got {c}"),
+                ));
+            }
+            let (w, h) = img.dims();
+            (0..c / 2)
+                .map(|k| {
+                    let f = img
+                        .data()
+                        .chunks_exact(c)
+                        .map(|px| Complex32::new(px[2 * k], px[2 * k + 1]))
+                        .collect();
+                    (w, h, f)
+                })
+                .collect()
+        }
+    };
+    let out = planes
+        .into_iter()
+        .map(|(w, h, f)| {
+            let f = if shifted { ifftshift(&f, w, h) } else { f };
+            Image::from_vec(w, h, 1, idft_plane(f, w, h))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Image::merge(&out)
+}
+
+/// The normalised DFT of every plane as `(re, im)` channel pairs (the format
+/// [`SpectrumInput::Complex`] reads back).
+pub fn spectrum_complex(img: &Image, shift: bool) -> Result<Image, KernelError> {
+    check_nonempty(img, "image")?;
+    let (w, h) = img.dims();
+    let c = img.channels();
+    let mut out = Image::zeros(w, h, 2 * c);
+    for (k, plane) in img.split().iter().enumerate() {
+        let mut f = dft_plane(plane.data(), w, h);
+        if shift {
+            f = fftshift(&f, w, h);
+        }
+        for (px, z) in out.data_mut().chunks_exact_mut(2 * c).zip(&f) {
+            px[2 * k] = z.re;
+            px[2 * k + 1] = z.im;
+        }
+    }
+    Ok(out)
+}
+
+/// Transfer-function profile of the radial filters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Profile {
+    /// `H = 1` where `r <= c`, else 0.
+    Ideal,
+    /// `H = exp(-r^2 / (2 c^2))`: the cutoff is the Gaussian's standard deviation in frequency
+    /// (`H(c) = e^{-1/2}`).
+    Gaussian,
+    /// `H = 1 / (1 + (r / c)^(2 n))` with order `n >= 1` (`H(c) = 1/2`).
+    Butterworth(u32),
+}
+
+impl Profile {
+    /// Low-pass value at radius `r` for cutoff `c` (both cycles per pixel).
+    #[inline]
+    fn low(self, r: f32, c: f32) -> f32 {
+        match self {
+            Profile::Ideal => {
+                if r <= c {
+                    1.0
+                } else {
+                    0.0
+                }
+            }
+            Profile::Gaussian => (-(r * r) / (2.0 * c * c)).exp(),
+            Profile::Butterworth(n) => 1.0 / (1.0 + (r / c).powi(2 * n as i32)),
+        }
+    }
+}
+
+/// Unit of the cutoffs and notch coordinates of [`FilterParams`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FrequencyUnit {
+    /// Cycles per pixel, in `(0, sqrt(0.5)]` for radii.
+    CyclesPerPixel,
+    /// Fraction of the Nyquist frequency 0.5 cycles/pixel (1.0 = Nyquist).
+    Nyquist,
+}
+
+impl FrequencyUnit {
+    fn to_cycles(self, v: f32) -> f32 {
+        match self {
+            FrequencyUnit::CyclesPerPixel => v,
+            FrequencyUnit::Nyquist => 0.5 * v,
+        }
+    }
+}
+
+/// The transfer function of [`filter`].
+#[derive(Clone, Debug, PartialEq)]
+pub enum FilterKind {
+    /// Keeps radii below `cutoff`.
+    LowPass {
+        /// Cutoff radius.
+        cutoff: f32,
+    },
+    /// `1 - LowPass`.
+    HighPass {
+        /// Cutoff radius.
+        cutoff: f32,
+    },
+    /// `HighPass(low) * LowPass(high)`: keeps `low <= r <= high`.
+    BandPass {
+        /// Lower edge.
+        low: f32,
+        /// Upper edge.
+        high: f32,
+    },
+    /// `1 - BandPass`.
+    BandStop {
+        /// Lower edge.
+        low: f32,
+        /// Upper edge.
+        high: f32,
+    },
+    /// Rejects discs of `radius` around every `(fu, fv)` and its mirror `(-fu, -fv)` (a real
+    /// image's spectrum is Hermitian): `H = prod_k (1 - L(|f - f_k|)) (1 - L(|f + f_k|))` with
+    /// `L` the low-pass profile.
+    Notch {
+        /// Frequencies `(fu, fv)` (horizontal, vertical), in [`FilterParams::unit`].
+        points: Vec<(f32, f32)>,
+        /// Reject radius, same unit.
+        radius: f32,
+    },
+    /// An explicit transfer function, one channel of the image's size, multiplied with `F`.
+    /// `centred` says it is laid out `fftshift`ed (DC at `(W/2, H/2)`).
+    Mask {
+        /// `H(u, v)`.
+        mask: Image,
+        /// Layout of `mask`.
+        centred: bool,
+    },
+}
+
+/// Settings of [`filter`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct FilterParams {
+    /// Transfer function.
+    pub kind: FilterKind,
+    /// Profile of the radial and notch filters (ignored by `Mask`).
+    pub profile: Profile,
+    /// Unit of cutoffs and notch coordinates.
+    pub unit: FrequencyUnit,
+}
+
+impl Default for FilterParams {
+    fn default() -> Self {
+        Self {
+            kind: FilterKind::LowPass { cutoff: 0.1 },
+            profile: Profile::Gaussian,
+            unit: FrequencyUnit::CyclesPerPixel,
+        }
+    }
+}
+
+fn check_cutoff(field: &'static str, v: f32) -> Result<(), KernelError> {
+    if !(v > 0.0 && v.is_finite()) {
+        return Err(KernelError::invalid(
+            field,
+            format!("must be a positive frequency, got {v}"),
+        ));
+    }
+    Ok(())
+}
+
+/// The unshifted `w x h` transfer function `H(u, v)` of `params`.
+pub fn transfer_function(
+    w: usize,
+    h: usize,
+    params: &FilterParams,
+) -> Result<Vec<f32>, KernelError> {
+    if let Profile::Butterworth(n) = params.profile {
+        KernelError::check_range("order", n, 1, 64)?;
+    }
+    let p = params.profile;
+    let cy = |v: f32| params.unit.to_cycles(v);
+    let radial = |f: &dyn Fn(f32) -> f32| -> Vec<f32> {
+        let mut out = vec![0.0; w * h];
+        for (v, row) in out.chunks_exact_mut(w).enumerate() {
+            let fv = frequency(v, h);
+            for (u, o) in row.iter_mut().enumerate() {
+                let fu = frequency(u, w);
+                *o = f((fu * fu + fv * fv).sqrt());
+            }
+        }
+        out
+    };
+    Ok(match &params.kind {
+        FilterKind::LowPass { cutoff } => {
+            check_cutoff("cutoff", *cutoff)?;
+            let c = cy(*cutoff);
+            radial(&|r| p.low(r, c))
+        }
+        FilterKind::HighPass { cutoff } => {
+            check_cutoff("cutoff", *cutoff)?;
+            let c = cy(*cutoff);
+            radial(&|r| 1.0 - p.low(r, c))
+        }
+        FilterKind::BandPass { low, high } | FilterKind::BandStop { low, high } => {
+            check_cutoff("low", *low)?;
+            check_cutoff("high", *high)?;
+            if low >= high {
+                return Err(KernelError::invalid(
+                    "high",
+                    format!("must exceed low ({low}), got {high}"),
+                ));
+            }
+            let (a, b) = (cy(*low), cy(*high));
+            let stop = matches!(params.kind, FilterKind::BandStop { .. });
+            radial(&|r| {
+                let pass = if p == Profile::Ideal {
+                    if (a..=b).contains(&r) { 1.0 } else { 0.0 }
+                } else {
+                    (1.0 - p.low(r, a)) * p.low(r, b)
+                };
+                if stop { 1.0 - pass } else { pass }
+            })
+        }
+        FilterKind::Notch { points, radius } => {
+            check_cutoff("radius", *radius)?;
+            if points.is_empty() {
+                return Err(KernelError::invalid("points", "needs at least one (u, v)"));
+            }
+            let rad = cy(*radius);
+            let pts: Vec<(f32, f32)> = points.iter().map(|&(u, v)| (cy(u), cy(v))).collect();
+            let mut out = vec![0.0; w * h];
+            for (v, row) in out.chunks_exact_mut(w).enumerate() {
+                let fv = frequency(v, h);
+                for (u, o) in row.iter_mut().enumerate() {
+                    let fu = frequency(u, w);
+                    *o = pts
+                        .iter()
+                        .map(|&(pu, pv)| {
+                            let d1 = ((fu - pu).powi(2) + (fv - pv).powi(2)).sqrt();
+                            let d2 = ((fu + pu).powi(2) + (fv + pv).powi(2)).sqrt();
+                            (1.0 - p.low(d1, rad)) * (1.0 - p.low(d2, rad))
+                        })
+                        .product();
+                }
+            }
+            out
+        }
+        FilterKind::Mask { mask, centred } => {
+            if mask.dims() != (w, h) || mask.channels() != 1 {
+                return Err(KernelError::invalid(
+                    "mask",
+                    format!(
+                        "must be one channel of {w}x{h}, got {}x{}x{}",
+                        mask.width(),
+                        mask.height(),
+                        mask.channels()
+                    ),
+                ));
+            }
+            if *centred {
+                ifftshift(mask.data(), w, h)
+            } else {
+                mask.data().to_vec()
+            }
+        }
+    })
+}
+
+/// Fourier-domain filtering: `real(IDFT(H * DFT(x)))` per plane, `H` from
+/// [`transfer_function`] (the image is taken as periodic).
+pub fn filter(img: &Image, params: &FilterParams) -> Result<Image, KernelError> {
+    check_nonempty(img, "image")?;
+    let (w, h) = img.dims();
+    let tf = transfer_function(w, h, params)?;
+    img.map_planes(|plane| {
+        let mut f = fft::fft2_real(plane.data(), w, h);
+        f.iter_mut().zip(&tf).for_each(|(z, &g)| *z *= g);
+        Image::from_vec(w, h, 1, fft::ifft2_real(f, w, h))
+    })
+}
+
+/// Swaps the Fourier phase of two images of one size: returns
+/// `(IDFT(|A| e^{j arg B}), IDFT(|B| e^{j arg A}))` per plane (real parts).
+pub fn phase_swap(a: &Image, b: &Image) -> Result<(Image, Image), KernelError> {
+    check_nonempty(a, "image")?;
+    if a.dims() != b.dims() || a.channels() != b.channels() {
+        return Err(KernelError::invalid(
+            "other",
+            format!(
+                "must match image's {}x{}x{}",
+                a.width(),
+                a.height(),
+                a.channels()
+            ),
+        ));
+    }
+    let (w, h) = a.dims();
+    let mut outs_a = Vec::new();
+    let mut outs_b = Vec::new();
+    for (pa, pb) in a.split().iter().zip(b.split().iter()) {
+        let fa = fft::fft2_real(pa.data(), w, h);
+        let fb = fft::fft2_real(pb.data(), w, h);
+        let mix = |m: &[Complex32], p: &[Complex32]| -> Vec<Complex32> {
+            m.iter()
+                .zip(p)
+                .map(|(m, p)| Complex32::from_polar(m.norm(), p.im.atan2(p.re)))
+                .collect()
+        };
+        outs_a.push(Image::from_vec(
+            w,
+            h,
+            1,
+            fft::ifft2_real(mix(&fa, &fb), w, h),
+        )?);
+        outs_b.push(Image::from_vec(
+            w,
+            h,
+            1,
+            fft::ifft2_real(mix(&fb, &fa), w, h),
+        )?);
+    }
+    Ok((Image::merge(&outs_a)?, Image::merge(&outs_b)?))
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,334 @@
+use super::*;
+use crate::kernels::fft::naive_dft2;
+use proptest::prelude::*;
+
+fn noise(w: usize, h: usize, c: usize, seed: u32) -> Image {
+    let mut s = seed;
+    Image::from_fn(w, h, c, |_, _, _| {
+        s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+        (s >> 8) as f32 / (1u32 << 24) as f32
+    })
+}
+
+#[test]
+fn fftshift_matches_numpy() {
+    // numpy.fft.fftshift(arange(5)) = [3, 4, 0, 1, 2]; ifftshift = [2, 3, 4, 0, 1].
+    let v: Vec<i32> = (0..5).collect();
+    assert_eq!(fftshift(&v, 5, 1), vec![3, 4, 0, 1, 2]);
+    assert_eq!(ifftshift(&v, 5, 1), vec![2, 3, 4, 0, 1]);
+    let t: Vec<i32> = (0..6).collect();
+    assert_eq!(fftshift(&t, 1, 6), vec![3, 4, 5, 0, 1, 2]);
+    assert_eq!(frequency(2, 5), 0.4);
+    assert_eq!(frequency(3, 5), -0.4);
+    assert_eq!(frequency(2, 4), -0.5);
+}
+
+#[test]
+fn spectrum_matches_the_definition() {
+    for &(w, h) in &[(9, 7), (16, 12), (1, 5)] {
+        let img = noise(w, h, 1, (w * 7 + h) as u32);
+        let s = spectrum(
+            &img,
+            &SpectrumParams {
+                shift: false,
+                log_image: false,
+            },
+        )
+        .unwrap();
+        let z: Vec<Complex32> = img.data().iter().map(|&v| Complex32::new(v, 0.0)).collect();
+        let slow = naive_dft2(&z, w, h, Direction::Forward);
+        let n = (w * h) as f32;
+        for (i, f) in slow.iter().enumerate() {
+            let f = f / n;
+            assert!((s.magnitude.data()[i] - f.norm()).abs() < 1e-4);
+            if f.norm() > 1e-3 {
+                let d = (s.phase.data()[i] - f.im.atan2(f.re)).abs();
+                assert!(d.min(2.0 * std::f32::consts::PI - d) < 1e-3, "phase {i}");
+            }
+        }
+        let mean = img.data().iter().sum::<f32>() / n;
+        assert!((s.magnitude.data()[0] - mean).abs() < 1e-5);
+    }
+}
+
+#[test]
+fn shifted_spectrum_has_dc_in_the_middle_and_log_image_in_unit_range() {
+    let img = noise(10, 7, 3, 3);
+    let s = spectrum(&img, &SpectrumParams::default()).unwrap();
+    assert_eq!(s.magnitude.channels(), 3);
+    let l = s.log_image.unwrap();
+    let (lo, hi) = l.min_max();
+    assert!(lo >= 0.0 && (hi - 1.0).abs() < 1e-6);
+    let means: Vec<f32> = img
+        .split()
+        .iter()
+        .map(|p| p.data().iter().sum::<f32>() / 70.0)
+        .collect();
+    for (c, m) in means.iter().enumerate() {
+        assert!((s.magnitude.get(5, 3, c) - m).abs() < 1e-5);
+    }
+}
+
+#[test]
+fn inverse_of_spectrum_is_identity_both_forms() {
+    let img = noise(33, 20, 2, 11);
+    for shift in [false, true] {
+        let s = spectrum(
+            &img,
+            &SpectrumParams {
+                shift,
+                log_image: false,
+            },
+        )
+        .unwrap();
+        let back = inverse(
+            SpectrumInput::Polar {
+                magnitude: &s.magnitude,
+                phase: &s.phase,
+            },
+            shift,
+        )
+        .unwrap();
+        for (a, b) in img.data().iter().zip(back.data()) {
+            assert!((a - b).abs() < 1e-5, "polar shift={shift}");
+        }
+        let c = spectrum_complex(&img, shift).unwrap();
+        let back = inverse(SpectrumInput::Complex(&c), shift).unwrap();
+        for (a, b) in img.data().iter().zip(back.data()) {
+            assert!((a - b).abs() < 1e-5, "complex shift={shift}");
+        }
+    }
+    assert!(inverse(SpectrumInput::Complex(&Image::zeros(3, 3, 3)), false).is_err());
+}
+
+#[test]
+fn lowpass_keeps_a_slow_cosine_and_removes_a_fast_one() {
+    let (w, h) = (64, 32);
+    // 2/64 cycles/px horizontally plus 16/64 = 0.25 cycles/px.
+    let slow = |x: usize| (2.0 * std::f32::consts::PI * 2.0 * x as f32 / 64.0).cos();
+    let fast = |x: usize| (2.0 * std::f32::consts::PI * 16.0 * x as f32 / 64.0).cos();
+    let img = Image::from_fn(w, h, 1, |x, _, _| slow(x) + fast(x));
+    for profile in [Profile::Ideal, Profile::Butterworth(8)] {
+        let p = FilterParams {
+            kind: FilterKind::LowPass { cutoff: 0.2 },
+            profile,
+            unit: FrequencyUnit::Nyquist, // 0.1 cycles/px
+        };
+        let out = filter(&img, &p).unwrap();
+        for y in 0..h {
+            for x in 0..w {
+                let tol = if profile == Profile::Ideal {
+                    1e-4
+                } else {
+                    2e-3
+                };
+                assert!((out.get(x, y, 0) - slow(x)).abs() < tol, "{profile:?}");
+            }
+        }
+        let hp = FilterParams {
+            kind: FilterKind::HighPass { cutoff: 0.1 },
+            profile,
+            unit: FrequencyUnit::CyclesPerPixel,
+        };
+        let out = filter(&img, &hp).unwrap();
+        assert!((out.get(5, 3, 0) - fast(5)).abs() < 2e-3);
+    }
+}
+
+#[test]
+fn gaussian_lowpass_attenuates_by_its_formula_and_bands_compose() {
+    let (w, h) = (40, 40);
+    let f0 = 4.0 / 40.0; // 0.1 cycles/px
+    let img = Image::from_fn(w, h, 1, |_, y, _| {
+        (2.0 * std::f32::consts::PI * f0 * y as f32).sin()
+    });
+    let c = 0.08;
+    let out = filter(
+        &img,
+        &FilterParams {
+            kind: FilterKind::LowPass { cutoff: c },
+            profile: Profile::Gaussian,
+            unit: FrequencyUnit::CyclesPerPixel,
+        },
+    )
+    .unwrap();
+    let gain = (-(f0 * f0) / (2.0 * c * c)).exp();
+    for (a, b) in out.data().iter().zip(img.data()) {
+        assert!((a - gain * b).abs() < 1e-4);
+    }
+    // Band-pass + band-stop = identity.
+    let bp = |kind| {
+        filter(
+            &img,
+            &FilterParams {
+                kind,
+                profile: Profile::Gaussian,
+                unit: FrequencyUnit::CyclesPerPixel,
+            },
+        )
+        .unwrap()
+    };
+    let a = bp(FilterKind::BandPass {
+        low: 0.05,
+        high: 0.2,
+    });
+    let b = bp(FilterKind::BandStop {
+        low: 0.05,
+        high: 0.2,
+    });
+    for ((x, y), z) in a.data().iter().zip(b.data()).zip(img.data()) {
+        assert!((x + y - z).abs() < 1e-4);
+    }
+}
+
+#[test]
+fn notch_removes_a_periodic_pattern_and_keeps_the_rest() {
+    let (w, h) = (48, 48);
+    let base = noise(w, h, 1, 5);
+    // Pattern at (fu, fv) = (6/48, 9/48) cycles/px.
+    let (fu, fv) = (6.0 / 48.0, 9.0 / 48.0);
+    let pattern = Image::from_fn(w, h, 1, |x, y, _| {
+        0.5 * (2.0 * std::f32::consts::PI * (fu * x as f32 + fv * y as f32)).cos()
+    });
+    let mut img = base.clone();
+    img.data_mut()
+        .iter_mut()
+        .zip(pattern.data())
+        .for_each(|(a, b)| *a += b);
+    let p = FilterParams {
+        kind: FilterKind::Notch {
+            points: vec![(fu, fv)],
+            radius: 0.5 / 48.0,
+        },
+        profile: Profile::Ideal,
+        unit: FrequencyUnit::CyclesPerPixel,
+    };
+    let out = filter(&img, &p).unwrap();
+    let base_f = filter(&base, &p).unwrap();
+    for (a, b) in out.data().iter().zip(base_f.data()) {
+        assert!((a - b).abs() < 1e-4);
+    }
+    // Only the two notched bins of the noise are lost: the output is still close to `base`.
+    let err: f32 = out
+        .data()
+        .iter()
+        .zip(base.data())
+        .map(|(a, b)| (a - b).powi(2))
+        .sum::<f32>()
+        / (w * h) as f32;
+    assert!(err < 1e-3, "{err}");
+}
+
+#[test]
+fn custom_mask_centred_or_not() {
+    let (w, h) = (9, 6);
+    let img = noise(w, h, 1, 8);
+    let mut mask = vec![0.0f32; w * h];
+    mask[0] = 1.0; // DC only
+    let m = Image::from_vec(w, h, 1, mask.clone()).unwrap();
+    let out = filter(
+        &img,
+        &FilterParams {
+            kind: FilterKind::Mask {
+                mask: m,
+                centred: false,
+            },
+            ..FilterParams::default()
+        },
+    )
+    .unwrap();
+    let mean = img.data().iter().sum::<f32>() / (w * h) as f32;
+    assert!(out.data().iter().all(|v| (v - mean).abs() < 1e-5));
+    let centred = Image::from_vec(w, h, 1, fftshift(&mask, w, h)).unwrap();
+    let out2 = filter(
+        &img,
+        &FilterParams {
+            kind: FilterKind::Mask {
+                mask: centred,
+                centred: true,
+            },
+            ..FilterParams::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(out, out2);
+}
+
+#[test]
+fn bad_parameters_name_their_field() {
+    let img = noise(8, 8, 1, 1);
+    let err = |kind, profile| match filter(
+        &img,
+        &FilterParams {
+            kind,
+            profile,
+            unit: FrequencyUnit::CyclesPerPixel,
+        },
+    ) {
+        Err(KernelError::Invalid { field, .. }) => field.to_string(),
+        other => panic!("{other:?}"),
+    };
+    assert_eq!(
+        err(FilterKind::LowPass { cutoff: 0.0 }, Profile::Ideal),
+        "cutoff"
+    );
+    assert_eq!(
+        err(
+            FilterKind::BandPass {
+                low: 0.3,
+                high: 0.1
+            },
+            Profile::Ideal
+        ),
+        "high"
+    );
+    assert_eq!(
+        err(FilterKind::LowPass { cutoff: 0.1 }, Profile::Butterworth(0)),
+        "order"
+    );
+    assert!(phase_swap(&img, &noise(8, 7, 1, 1)).is_err());
+    assert!(spectrum(&Image::zeros(0, 3, 1), &SpectrumParams::default()).is_err());
+}
+
+#[test]
+fn phase_swap_keeps_each_magnitude() {
+    let a = noise(12, 10, 1, 21);
+    let b = noise(12, 10, 1, 22);
+    let (ab, ba) = phase_swap(&a, &b).unwrap();
+    let p = SpectrumParams {
+        shift: false,
+        log_image: false,
+    };
+    let (sa, sb) = (spectrum(&a, &p).unwrap(), spectrum(&b, &p).unwrap());
+    let (sab, sba) = (spectrum(&ab, &p).unwrap(), spectrum(&ba, &p).unwrap());
+    for i in 0..120 {
+        assert!((sab.magnitude.data()[i] - sa.magnitude.data()[i]).abs() < 1e-4);
+        assert!((sba.magnitude.data()[i] - sb.magnitude.data()[i]).abs() < 1e-4);
+        if sb.magnitude.data()[i] > 1e-3 && sa.magnitude.data()[i] > 1e-3 {
+            let d = (sab.phase.data()[i] - sb.phase.data()[i]).abs();
+            assert!(d.min(2.0 * std::f32::consts::PI - d) < 1e-2);
+        }
+    }
+    // Swapping twice gives the originals back.
+    let (a2, _) = phase_swap(&ab, &ba).unwrap();
+    for (x, y) in a2.data().iter().zip(a.data()) {
+        assert!((x - y).abs() < 1e-4);
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+    #[test]
+    fn prop_round_trip_and_parseval(w in 1usize..24, h in 1usize..24, seed in 0u32..1000) {
+        let img = noise(w, h, 1, seed);
+        let s = spectrum(&img, &SpectrumParams { shift: true, log_image: false }).unwrap();
+        let back = inverse(SpectrumInput::Polar { magnitude: &s.magnitude, phase: &s.phase }, true).unwrap();
+        for (a, b) in img.data().iter().zip(back.data()) {
+            prop_assert!((a - b).abs() < 1e-5);
+        }
+        // Parseval with the 1/(WH) normalisation: sum |F|^2 = mean(x^2).
+        let e1: f32 = s.magnitude.data().iter().map(|m| m * m).sum();
+        let e2: f32 = img.data().iter().map(|v| v * v).sum::<f32>() / (w * h) as f32;
+        prop_assert!((e1 - e2).abs() < 1e-4 * e2.max(1.0));
+    }
+}
