@@ -1,1 +1,3 @@
 //! Restoration: deconvolution, regularised restoration by conjugate gradients, denoising.
+
+pub mod wavelet;
