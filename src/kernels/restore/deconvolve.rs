@@ -1,0 +1,389 @@
+//! Non-blind deconvolution with a known point-spread function.
+//!
+//! Model: `y = k * x + n` where `*` is convolution with the PSF `k`, whose centre is sample
+//! `(kw / 2, kh / 2)` (integer division), as for convolution kernels:
+//! `(k * x)(p) = sum_q k(q) x(p - q + c)`. The convolution is computed in the Fourier domain
+//! on a periodic canvas; the optical transfer function `H` is the DFT of the PSF placed with its
+//! centre on the origin.
+//!
+//! Closed-form methods (per frequency, `Y` the DFT of the observation):
+//! - `Wiener`: `X = conj(H) Y / (|H|^2 + b)` with `b` the scalar noise-to-signal power ratio
+//!   (`balance`).
+//! - `Tikhonov` (identity regulariser, `min ||k * x - y||^2 + b ||x||^2`): the same closed form
+//!   as a scalar-NSR Wiener filter, `X = conj(H) Y / (|H|^2 + b)`.
+//! - `Gradient` (`min ||k * x - y||^2 + b (||d_x x||^2 + ||d_y x||^2)`, forward differences):
+//!   `X = conj(H) Y / (|H|^2 + b (|D_x|^2 + |D_y|^2))`, `|D_x(u)|^2 = 4 sin^2(pi u / W)`.
+//! - `RichardsonLucy`: `x <- x . (k~ * (y / (k * x)))` (`k~` the flipped PSF), from `x = 0.5`,
+//!   for `iterations` steps; `y` is clamped to `>= 0` first (the method assumes Poisson data).
+//!
+//! Borders: with [`EdgeTaper::Reflect`] (default) the image is placed on a larger periodic
+//! canvas (at least two PSF sizes and 16 pixels more per axis, rounded up to a fast FFT size);
+//! the margin holds the mirror image of the nearest border (`Symmetric` padding) blended by a
+//! raised cosine toward the image mean, so the periodic canvas has no jump where it wraps and
+//! the circular model does not ring. [`EdgeTaper::None`] treats the image itself as periodic
+//! (like scikit-image `wiener`).
+
+use crate::kernels::fft::{self, Complex32, Direction};
+use crate::kernels::filter::border::{Padding, source_index};
+use crate::kernels::{Image, KernelError, Stop};
+
+/// A point-spread function.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Psf {
+    /// Explicit kernel (one channel, odd or even size; normalised to unit sum when used).
+    Kernel(Image),
+    /// Isotropic Gaussian `exp(-(x^2 + y^2) / (2 sigma^2))` on a `2 ceil(3 sigma) + 1` square.
+    Gaussian {
+        /// Standard deviation in pixels, > 0.
+        sigma: f32,
+    },
+    /// Linear motion blur: a segment of `length` pixels centred on the kernel centre, at
+    /// `angle` degrees counter-clockwise from the +x axis (y grows downwards, so 90 degrees
+    /// points up), rasterised with linear interpolation.
+    Motion {
+        /// Segment length in pixels, >= 1.
+        length: f32,
+        /// Direction in degrees.
+        angle: f32,
+    },
+}
+
+impl Psf {
+    /// The PSF as a unit-sum one-channel kernel image.
+    pub fn kernel(&self) -> Result<Image, KernelError> {
+        let k = match self {
+            Psf::Kernel(k) => {
+                if k.channels() != 1 || k.width() == 0 || k.height() == 0 {
+                    return Err(KernelError::invalid(
+                        "kernel",
+                        "must be a non-empty one-channel kernel",
+                    ));
+                }
+                if k.data().iter().any(|v| !v.is_finite()) {
+                    return Err(KernelError::invalid("kernel", "has non-finite values"));
+                }
+                k.clone()
+            }
+            Psf::Gaussian { sigma } => {
+                KernelError::check_range("sigma", *sigma, 0.05, 100.0)?;
+                let r = (3.0 * sigma).ceil() as usize;
+                let n = 2 * r + 1;
+                let s2 = 2.0 * f64::from(*sigma).powi(2);
+                Image::from_fn(n, n, 1, |x, y, _| {
+                    let (dx, dy) = (x as f64 - r as f64, y as f64 - r as f64);
+                    (-(dx * dx + dy * dy) / s2).exp() as f32
+                })
+            }
+            Psf::Motion { length, angle } => {
+                KernelError::check_range("length", *length, 1.0, 500.0)?;
+                if !angle.is_finite() {
+                    return Err(KernelError::invalid("angle", "must be finite"));
+                }
+                let r = (length / 2.0).ceil() as usize + 1;
+                let n = 2 * r + 1;
+                let mut k = Image::zeros(n, n, 1);
+                let (s, c) = f64::from(*angle).to_radians().sin_cos();
+                let steps = (f64::from(*length) * 16.0).ceil() as usize + 1;
+                for i in 0..steps {
+                    let t = (i as f64 / (steps - 1).max(1) as f64 - 0.5) * f64::from(*length);
+                    let (px, py) = (r as f64 + t * c, r as f64 - t * s);
+                    let (x0, y0) = (px.floor(), py.floor());
+                    let (fx, fy) = (px - x0, py - y0);
+                    for (dx, dy, wgt) in [
+                        (0, 0, (1.0 - fx) * (1.0 - fy)),
+                        (1, 0, fx * (1.0 - fy)),
+                        (0, 1, (1.0 - fx) * fy),
+                        (1, 1, fx * fy),
+                    ] {
+                        let (x, y) = (x0 as usize + dx, y0 as usize + dy);
+                        if x < n && y < n {
+                            let v = k.get(x, y, 0) + wgt as f32;
+                            k.set(x, y, 0, v);
+                        }
+                    }
+                }
+                k
+            }
+        };
+        let sum: f64 = k.data().iter().map(|&v| f64::from(v)).sum();
+        if sum.abs() < 1e-12 {
+            return Err(KernelError::invalid("kernel", "sums to zero"));
+        }
+        let mut k = k;
+        k.data_mut()
+            .iter_mut()
+            .for_each(|v| *v = (f64::from(*v) / sum) as f32);
+        Ok(k)
+    }
+}
+
+/// The `w x h` transfer function of `kernel`: its DFT after placing the centre
+/// `(kw / 2, kh / 2)` on the origin (samples beyond the canvas wrap around).
+pub fn otf(kernel: &Image, w: usize, h: usize) -> Vec<Complex32> {
+    let (kw, kh) = kernel.dims();
+    let (cx, cy) = (kw / 2, kh / 2);
+    let mut buf = vec![Complex32::default(); w * h];
+    for j in 0..kh {
+        let y = (j as isize - cy as isize).rem_euclid(h as isize) as usize;
+        for i in 0..kw {
+            let x = (i as isize - cx as isize).rem_euclid(w as isize) as usize;
+            buf[y * w + x].re += kernel.get(i, j, 0);
+        }
+    }
+    fft::fft2(&mut buf, w, h, Direction::Forward);
+    buf
+}
+
+/// `|D_x|^2 + |D_y|^2` of forward differences on a `w x h` periodic canvas.
+pub fn gradient_energy(w: usize, h: usize) -> Vec<f32> {
+    let sx: Vec<f32> = (0..w)
+        .map(|u| 4.0 * (std::f32::consts::PI * u as f32 / w as f32).sin().powi(2))
+        .collect();
+    let mut out = vec![0.0; w * h];
+    for (v, row) in out.chunks_exact_mut(w).enumerate() {
+        let sy = 4.0 * (std::f32::consts::PI * v as f32 / h as f32).sin().powi(2);
+        row.iter_mut().zip(&sx).for_each(|(o, &a)| *o = a + sy);
+    }
+    out
+}
+
+/// Border handling of [`deconvolve`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EdgeTaper {
+    /// The image is taken as periodic.
+    None,
+    /// Mirror margin blended to the mean (see the module documentation).
+    Reflect,
+}
+
+/// Deconvolution method.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DeconvolveMethod {
+    /// Scalar-NSR Wiener filter.
+    Wiener,
+    /// Identity-regularised least squares.
+    Tikhonov,
+    /// Gradient-regularised least squares.
+    Gradient,
+    /// Richardson-Lucy iterations.
+    RichardsonLucy,
+}
+
+/// Settings of [`deconvolve`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct DeconvolveParams {
+    /// Method.
+    pub method: DeconvolveMethod,
+    /// Regularisation weight `b` of Wiener (NSR), Tikhonov and Gradient, >= 0.
+    pub balance: f32,
+    /// Richardson-Lucy iterations, 1..=10000.
+    pub iterations: usize,
+    /// Border handling.
+    pub taper: EdgeTaper,
+    /// Clip the output to [0, 1].
+    pub clip: bool,
+}
+
+impl Default for DeconvolveParams {
+    fn default() -> Self {
+        Self {
+            method: DeconvolveMethod::Wiener,
+            balance: 0.01,
+            iterations: 30,
+            taper: EdgeTaper::Reflect,
+            clip: false,
+        }
+    }
+}
+
+/// A plane placed on a periodic canvas (see [`EdgeTaper`]).
+pub(crate) struct Canvas {
+    pub w: usize,
+    pub h: usize,
+    pub cw: usize,
+    pub ch: usize,
+}
+
+impl Canvas {
+    pub(crate) fn new(w: usize, h: usize, kernel: &Image, taper: EdgeTaper) -> Self {
+        match taper {
+            EdgeTaper::None => Self { w, h, cw: w, ch: h },
+            EdgeTaper::Reflect => {
+                let m = (2 * kernel.width().max(kernel.height())).max(16);
+                Self {
+                    w,
+                    h,
+                    cw: fft::good_size(w + m),
+                    ch: fft::good_size(h + m),
+                }
+            }
+        }
+    }
+
+    /// Raised-cosine weight and mirrored source index for canvas coordinate `i` of an axis of
+    /// `n` image samples on a canvas of `c`.
+    fn axis(i: usize, n: usize, c: usize) -> (f32, usize) {
+        if i < n {
+            return (1.0, i);
+        }
+        let gap = c - n;
+        let t = i - n; // 0 .. gap
+        let (d, src) = if t < gap / 2 {
+            (t + 1, n as isize + t as isize)
+        } else {
+            (gap - t, -((gap - t) as isize))
+        };
+        let half = (gap / 2 + 1) as f32;
+        let wgt = 0.5 * (1.0 + (std::f32::consts::PI * d as f32 / half).cos());
+        (wgt, source_index(src, n, Padding::Symmetric).unwrap_or(0))
+    }
+
+    /// The canvas: the plane at the origin, tapered mirror margins.
+    pub(crate) fn embed(&self, plane: &[f32]) -> Vec<f32> {
+        if self.cw == self.w && self.ch == self.h {
+            return plane.to_vec();
+        }
+        let mean = plane.iter().map(|&v| f64::from(v)).sum::<f64>() as f32 / plane.len() as f32;
+        let xs: Vec<(f32, usize)> = (0..self.cw)
+            .map(|i| Self::axis(i, self.w, self.cw))
+            .collect();
+        let mut out = vec![0.0; self.cw * self.ch];
+        for (j, row) in out.chunks_exact_mut(self.cw).enumerate() {
+            let (wy, sy) = Self::axis(j, self.h, self.ch);
+            let src = &plane[sy * self.w..(sy + 1) * self.w];
+            for (o, &(wx, sx)) in row.iter_mut().zip(&xs) {
+                let t = wx * wy;
+                *o = if t == 1.0 {
+                    src[sx]
+                } else {
+                    mean + t * (src[sx] - mean)
+                };
+            }
+        }
+        out
+    }
+
+    /// The image part of a canvas.
+    pub(crate) fn crop(&self, canvas: &[f32]) -> Vec<f32> {
+        let mut out = Vec::with_capacity(self.w * self.h);
+        for row in canvas.chunks_exact(self.cw).take(self.h) {
+            out.extend_from_slice(&row[..self.w]);
+        }
+        out
+    }
+}
+
+fn check_params(p: &DeconvolveParams) -> Result<(), KernelError> {
+    if !(p.balance >= 0.0 && p.balance.is_finite()) {
+        return Err(KernelError::invalid(
+            "balance",
+            format!("must be a finite value >= 0, got {}", p.balance),
+        ));
+    }
+    if p.method == DeconvolveMethod::RichardsonLucy {
+        KernelError::check_range("iterations", p.iterations, 1, 10_000)?;
+    }
+    Ok(())
+}
+
+/// Multiplies the spectrum of a real canvas by `g` and returns the real canvas.
+fn apply(canvas: &[f32], w: usize, h: usize, g: &[Complex32]) -> Vec<f32> {
+    let mut f = fft::fft2_real(canvas, w, h);
+    f.iter_mut().zip(g).for_each(|(z, &t)| *z *= t);
+    fft::ifft2_real(f, w, h)
+}
+
+/// Deconvolves every plane of `img` by `psf` (see the module documentation).
+pub fn deconvolve(
+    img: &Image,
+    psf: &Psf,
+    params: &DeconvolveParams,
+    stop: Stop<'_>,
+) -> Result<Image, KernelError> {
+    let (w, h) = img.dims();
+    if w == 0 || h == 0 {
+        return Err(KernelError::invalid("image", "is empty"));
+    }
+    check_params(params)?;
+    let kernel = psf.kernel()?;
+    let canvas = Canvas::new(w, h, &kernel, params.taper);
+    let (cw, ch) = (canvas.cw, canvas.ch);
+    let hk = otf(&kernel, cw, ch);
+    let filter: Option<Vec<Complex32>> = match params.method {
+        DeconvolveMethod::Wiener | DeconvolveMethod::Tikhonov => Some(
+            hk.iter()
+                .map(|z| z.conj() / (z.norm_sqr() + params.balance))
+                .collect(),
+        ),
+        DeconvolveMethod::Gradient => Some(
+            hk.iter()
+                .zip(gradient_energy(cw, ch))
+                .map(|(z, g)| {
+                    let d = z.norm_sqr() + params.balance * g;
+                    if d > 0.0 {
+                        z.conj() / d
+                    } else {
+                        Complex32::default()
+                    }
+                })
+                .collect(),
+        ),
+        DeconvolveMethod::RichardsonLucy => None,
+    };
+    let mut out = img.map_planes(|plane| {
+        stop.check()?;
+        let y = canvas.embed(plane.data());
+        let x = match &filter {
+            Some(g) => apply(&y, cw, ch, g),
+            None => {
+                let y: Vec<f32> = y.iter().map(|v| v.max(0.0)).collect();
+                let hc: Vec<Complex32> = hk.iter().map(|z| z.conj()).collect();
+                let mut x = vec![0.5f32; cw * ch];
+                for _ in 0..params.iterations {
+                    stop.check()?;
+                    let est = apply(&x, cw, ch, &hk);
+                    let ratio: Vec<f32> = y
+                        .iter()
+                        .zip(&est)
+                        .map(|(&yv, &e)| if e > 1e-12 { yv / e } else { 0.0 })
+                        .collect();
+                    let corr = apply(&ratio, cw, ch, &hc);
+                    x.iter_mut()
+                        .zip(&corr)
+                        .for_each(|(xv, c)| *xv *= c.max(0.0));
+                }
+                x
+            }
+        };
+        Image::from_vec(w, h, 1, canvas.crop(&x))
+    })?;
+    if params.clip {
+        out.data_mut()
+            .iter_mut()
+            .for_each(|v| *v = v.clamp(0.0, 1.0));
+    }
+    Ok(out)
+}
+
+/// Convolution `k * x` of a plane with a small kernel straight from the definition, with
+/// `padding` outside (slow reference for tests and for making blurred inputs).
+pub fn convolve_direct(plane: &Image, kernel: &Image, padding: Padding) -> Image {
+    let (w, h) = plane.dims();
+    let (kw, kh) = kernel.dims();
+    let (cx, cy) = ((kw / 2) as isize, (kh / 2) as isize);
+    Image::from_fn(w, h, 1, |x, y, _| {
+        let mut acc = 0.0f64;
+        for j in 0..kh {
+            let sy = source_index(y as isize - j as isize + cy, h, padding);
+            for i in 0..kw {
+                let sx = source_index(x as isize - i as isize + cx, w, padding);
+                let v = match (sx, sy) {
+                    (Some(sx), Some(sy)) => plane.get(sx, sy, 0),
+                    _ => padding.constant(),
+                };
+                acc += f64::from(kernel.get(i, j, 0)) * f64::from(v);
+            }
+        }
+        acc as f32
+    })
+}
