@@ -69,8 +69,9 @@ pub struct DenoiseParams {
     pub method: DenoiseMethod,
     /// Noise standard deviation (same unit as the samples); `None` = estimated (MAD).
     pub sigma: Option<f32>,
-    /// Clip the output as scikit-image does: to [0, 1] when the input has no negative sample,
-    /// to [-1, 1] otherwise.
+    /// Clip the output to [0, 1] when the input has no negative sample, to [-1, 1] otherwise
+    /// (what scikit-image's `denoise_wavelet` did for every input before 0.19; current
+    /// versions clip integer inputs only, so `false` reproduces it on float data exactly).
     pub clip: bool,
 }
 
