@@ -118,10 +118,10 @@ fn nearest_fill(y: &Image, m: &Image) -> Image {
                 }
             }
             // A hit within the ring radius r is the nearest once d <= r^2.
-            if let Some((d, v)) = best {
-                if d <= r * r {
-                    return v;
-                }
+            if let Some((d, v)) = best
+                && d <= r * r
+            {
+                return v;
             }
             r += 1;
         }

@@ -130,7 +130,7 @@ impl Converter {
         }
     }
 
-    fn to_rgb(&self, space: ColorSpace, p: [f64; 3]) -> [f64; 3] {
+    fn decode(&self, space: ColorSpace, p: [f64; 3]) -> [f64; 3] {
         match space {
             ColorSpace::Rgb => p,
             ColorSpace::Xyz => mul3(&self.rgb_from_xyz, p).map(linear_to_srgb),
@@ -149,12 +149,12 @@ impl Converter {
                     lab_f_inv(fy) * D65[1],
                     lab_f_inv(fz) * D65[2],
                 ];
-                self.to_rgb(ColorSpace::Xyz, xyz)
+                self.decode(ColorSpace::Xyz, xyz)
             }
         }
     }
 
-    fn from_rgb(&self, space: ColorSpace, p: [f64; 3]) -> [f64; 3] {
+    fn encode(&self, space: ColorSpace, p: [f64; 3]) -> [f64; 3] {
         match space {
             ColorSpace::Rgb => p,
             ColorSpace::Xyz => mul3(&XYZ_FROM_RGB, p.map(srgb_to_linear)),
@@ -169,7 +169,7 @@ impl Converter {
             }
             ColorSpace::Hsv => rgb_to_hsv(p),
             ColorSpace::Lab => {
-                let xyz = self.from_rgb(ColorSpace::Xyz, p);
+                let xyz = self.encode(ColorSpace::Xyz, p);
                 let f = [
                     lab_f(xyz[0] / D65[0]),
                     lab_f(xyz[1] / D65[1]),
@@ -237,7 +237,7 @@ pub fn convert(img: &Image, from: ColorSpace, to: ColorSpace) -> Result<Image, K
     let conv = Converter::new();
     out.data_mut().chunks_exact_mut(3).for_each(|px| {
         let p = [f64::from(px[0]), f64::from(px[1]), f64::from(px[2])];
-        let q = conv.from_rgb(to, conv.to_rgb(from, p));
+        let q = conv.encode(to, conv.decode(from, p));
         px[0] = q[0] as f32;
         px[1] = q[1] as f32;
         px[2] = q[2] as f32;
@@ -343,7 +343,7 @@ pub fn constancy(img: &Image, params: &ConstancyParams) -> Result<(Image, [f32; 
         }
     };
     let sum: f32 = raw.iter().sum();
-    if raw.iter().any(|v| !(*v > 0.0)) || !sum.is_finite() {
+    if !raw.iter().all(|v| *v > 0.0) || !sum.is_finite() {
         return Err(KernelError::Failed(format!(
             "illuminant estimate {raw:?} has a non-positive channel"
         )));

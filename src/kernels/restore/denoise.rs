@@ -41,8 +41,8 @@ pub enum DenoiseMethod {
     /// `y = x + n`, `n ~ N(0, sigma^2)`: the MAP (= posterior mean) is
     /// `x = (sigma_p^2 y + sigma^2 mu) / (sigma_p^2 + sigma^2)`.
     /// `mu` and `sigma_p^2` are estimated from the data in a `(2 radius + 1)^2` window around
-    /// each pixel (replicated borders): `mu` = local mean of `y`, `sigma_p^2 = max(local var(y)
-    /// - sigma^2, 0)` (the local Wiener / Lee filter). `radius = 0` uses the whole image
+    /// each pixel (replicated borders): `mu` = local mean of `y`,
+    /// `sigma_p^2 = max(local var(y) - sigma^2, 0)` (the local Wiener / Lee filter). `radius = 0` uses the whole image
     /// (one global mean and variance).
     Prior {
         /// Window radius in pixels; 0 = global statistics.
@@ -235,13 +235,13 @@ pub fn denoise(img: &Image, params: &DenoiseParams, stop: Stop<'_>) -> Result<Im
     if w == 0 || h == 0 {
         return Err(KernelError::invalid("image", "is empty"));
     }
-    if let Some(s) = params.sigma {
-        if !(s >= 0.0 && s.is_finite()) {
-            return Err(KernelError::invalid(
-                "sigma",
-                format!("must be a finite value >= 0, got {s}"),
-            ));
-        }
+    if let Some(s) = params.sigma
+        && !(s >= 0.0 && s.is_finite())
+    {
+        return Err(KernelError::invalid(
+            "sigma",
+            format!("must be a finite value >= 0, got {s}"),
+        ));
     }
     if let DenoiseMethod::Wavelet {
         wavelet,

@@ -209,7 +209,7 @@ pub fn restore_regularized(
         if wsum <= 0.0 {
             return Err(KernelError::invalid("weights", "are all zero"));
         }
-        if params.lambda == 0.0 && cwts.iter().any(|v| *v == 0.0) {
+        if params.lambda == 0.0 && cwts.contains(&0.0) {
             return Err(KernelError::invalid(
                 "lambda",
                 "must be > 0 when some weights are 0 (or with a PSF)",
