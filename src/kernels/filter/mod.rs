@@ -2,5 +2,12 @@
 //! morphology, bilateral, Hough transforms, pyramids.
 
 pub mod border;
+pub mod convolve;
+pub mod derivative;
+pub mod edges;
+pub mod gaussian;
+pub mod separable;
+pub mod translate;
+pub mod unsharp;
 
 pub use border::Padding;
