@@ -9,13 +9,16 @@
 //!   the router is built from.
 
 pub mod codec;
+pub mod color;
 pub mod error;
 pub mod filter;
+pub mod fourier;
 pub mod metrics;
 pub mod middleware;
 pub mod op;
 pub mod openapi;
 pub mod params;
+pub mod restore;
 
 use std::future::Future;
 use std::sync::Arc;
@@ -109,6 +112,9 @@ impl AppState {
 pub fn operations() -> Vec<op::OpEntry> {
     let mut ops = Vec::new();
     ops.extend(filter::ops());
+    ops.extend(fourier::ops());
+    ops.extend(restore::ops());
+    ops.extend(color::ops());
     ops
 }
 

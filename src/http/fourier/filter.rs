@@ -1,0 +1,196 @@
+//! `POST /v1/fourier/filter`.
+
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use utoipa::ToSchema;
+
+use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::error::ApiError;
+use crate::http::op::{OpCtx, Operation};
+use crate::kernels::fourier::{FilterKind, FilterParams, FrequencyUnit, Profile, filter};
+
+/// Transfer function.
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, ToSchema, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum KindName {
+    /// Keeps radii below `cutoff`.
+    Lowpass,
+    /// `1 - lowpass(cutoff)`.
+    Highpass,
+    /// Keeps `low <= r <= high`.
+    Bandpass,
+    /// `1 - bandpass`.
+    Bandstop,
+    /// Rejects discs of `radius` around each of `points` and its mirror.
+    Notch,
+    /// Multiplies by the `mask` image.
+    Mask,
+}
+
+/// Radial profile.
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, ToSchema, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum ProfileName {
+    /// Hard cut.
+    Ideal,
+    /// `exp(-r^2 / (2 c^2))`.
+    Gaussian,
+    /// `1 / (1 + (r/c)^(2 order))`.
+    Butterworth,
+}
+
+/// Unit of cutoffs, notch points and radius.
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, ToSchema, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum UnitName {
+    /// Cycles per pixel (Nyquist = 0.5).
+    CyclesPerPixel,
+    /// Fraction of Nyquist (1 = 0.5 cycles per pixel).
+    Nyquist,
+}
+
+/// Fourier filter request.
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct FilterRequest {
+    /// The image (every channel is filtered; the image is taken as periodic).
+    pub image: ImageInput,
+    /// Transfer function.
+    pub kind: KindName,
+    /// Profile of radial and notch filters (default `gaussian`).
+    #[serde(default)]
+    pub profile: Option<ProfileName>,
+    /// Butterworth order, 1..=64 (default 2).
+    #[serde(default)]
+    pub order: Option<u32>,
+    /// Unit of frequencies (default `cycles-per-pixel`).
+    #[serde(default)]
+    pub unit: Option<UnitName>,
+    /// Cutoff radius of `lowpass`/`highpass` (> 0).
+    #[serde(default)]
+    pub cutoff: Option<f32>,
+    /// Lower edge of `bandpass`/`bandstop`.
+    #[serde(default)]
+    pub low: Option<f32>,
+    /// Upper edge of `bandpass`/`bandstop` (> low).
+    #[serde(default)]
+    pub high: Option<f32>,
+    /// Notch frequencies `[fu, fv]` (horizontal, vertical), at most 64.
+    #[serde(default)]
+    pub points: Option<Vec<[f32; 2]>>,
+    /// Notch radius (> 0).
+    #[serde(default)]
+    pub radius: Option<f32>,
+    /// `mask` transfer function: one channel of the image's size.
+    #[serde(default)]
+    pub mask: Option<ImageInput>,
+    /// The mask is laid out `fftshift`ed, DC at (W/2, H/2) (default true).
+    #[serde(default)]
+    pub mask_centred: Option<bool>,
+}
+
+/// Fourier filter answer.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct FilterResponse {
+    /// The filtered image (default `png`; `raw` keeps negative values of high-pass output).
+    pub image: ImageOutput,
+}
+
+/// The operation.
+pub struct Filter;
+
+fn need(field: &'static str, v: Option<f32>) -> Result<f32, ApiError> {
+    v.ok_or_else(|| ApiError::invalid(field, "is required for this kind"))
+}
+
+impl Operation for Filter {
+    type Request = FilterRequest;
+    type Response = FilterResponse;
+    const PATH: &'static str = "/v1/fourier/filter";
+    const SUMMARY: &'static str =
+        "Fourier-domain low/high/band-pass (ideal, Gaussian, Butterworth), notch or custom mask";
+    const DESCRIPTION: &'static str = "real(IDFT(H . DFT(x))) per channel. Radius r = sqrt(fu^2 + fv^2) in cycles per pixel (numpy fftfreq), or as a fraction of Nyquist with unit=nyquist. Gaussian cutoff = the frequency-domain standard deviation; Butterworth H(c) = 1/2.";
+    const MAIN_IMAGE: bool = true;
+
+    fn example() -> serde_json::Value {
+        json!({"image": {"data": "<base64 PNG>"}, "kind": "lowpass", "profile": "butterworth", "order": 2, "cutoff": 0.1})
+    }
+
+    fn run(req: FilterRequest, ctx: &mut OpCtx<'_>) -> Result<FilterResponse, ApiError> {
+        let profile = match req.profile.unwrap_or(ProfileName::Gaussian) {
+            ProfileName::Ideal => Profile::Ideal,
+            ProfileName::Gaussian => Profile::Gaussian,
+            ProfileName::Butterworth => {
+                let n = req.order.unwrap_or(2);
+                ApiError::check_range("order", n, 1, 64)?;
+                Profile::Butterworth(n)
+            }
+        };
+        if req.order.is_some() && !matches!(profile, Profile::Butterworth(_)) {
+            return Err(ApiError::invalid(
+                "order",
+                "applies only to profile \"butterworth\"",
+            ));
+        }
+        let unit = match req.unit.unwrap_or(UnitName::CyclesPerPixel) {
+            UnitName::CyclesPerPixel => FrequencyUnit::CyclesPerPixel,
+            UnitName::Nyquist => FrequencyUnit::Nyquist,
+        };
+        let kind = match req.kind {
+            KindName::Lowpass => FilterKind::LowPass {
+                cutoff: need("cutoff", req.cutoff)?,
+            },
+            KindName::Highpass => FilterKind::HighPass {
+                cutoff: need("cutoff", req.cutoff)?,
+            },
+            KindName::Bandpass => FilterKind::BandPass {
+                low: need("low", req.low)?,
+                high: need("high", req.high)?,
+            },
+            KindName::Bandstop => FilterKind::BandStop {
+                low: need("low", req.low)?,
+                high: need("high", req.high)?,
+            },
+            KindName::Notch => {
+                let points = req
+                    .points
+                    .clone()
+                    .ok_or_else(|| ApiError::invalid("points", "is required for kind notch"))?;
+                if points.is_empty() || points.len() > 64 {
+                    return Err(ApiError::invalid(
+                        "points",
+                        format!("needs 1 to 64 [fu, fv] pairs, got {}", points.len()),
+                    ));
+                }
+                if points.iter().flatten().any(|v| !v.is_finite()) {
+                    return Err(ApiError::invalid("points", "must be finite"));
+                }
+                FilterKind::Notch {
+                    points: points.iter().map(|p| (p[0], p[1])).collect(),
+                    radius: need("radius", req.radius)?,
+                }
+            }
+            KindName::Mask => {
+                let m = req
+                    .mask
+                    .as_ref()
+                    .ok_or_else(|| ApiError::invalid("mask", "is required for kind mask"))?;
+                let mask = ctx.decode("mask", m)?;
+                FilterKind::Mask {
+                    mask,
+                    centred: req.mask_centred.unwrap_or(true),
+                }
+            }
+        };
+        let params = FilterParams {
+            kind,
+            profile,
+            unit,
+        };
+        let img = ctx.decode("image", &req.image)?;
+        let out = ctx.kernel(|_| filter(&img, &params))?;
+        Ok(FilterResponse {
+            image: ctx.main_image("image", &out, ImageKind::Unit)?,
+        })
+    }
+}

@@ -1,0 +1,119 @@
+//! `POST /v1/restore/deconvolve`.
+
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use utoipa::ToSchema;
+
+use super::PsfSpec;
+use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::error::ApiError;
+use crate::http::op::{OpCtx, Operation};
+use crate::kernels::restore::{DeconvolveMethod, DeconvolveParams, EdgeTaper, deconvolve};
+
+/// Deconvolution method.
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, ToSchema, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum MethodName {
+    /// `conj(H) Y / (|H|^2 + balance)`.
+    Wiener,
+    /// Identity regulariser (same closed form as a scalar-NSR Wiener filter).
+    Tikhonov,
+    /// `conj(H) Y / (|H|^2 + balance (|Dx|^2 + |Dy|^2))`.
+    Gradient,
+    /// Richardson-Lucy iterations.
+    RichardsonLucy,
+}
+
+/// Border handling.
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, ToSchema, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum TaperName {
+    /// Mirror margin blended toward the mean, so the periodic model does not ring.
+    Reflect,
+    /// The image is taken as periodic.
+    None,
+}
+
+/// Deconvolution request.
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct DeconvolveRequest {
+    /// The blurred image (every channel).
+    pub image: ImageInput,
+    /// The known PSF.
+    pub psf: PsfSpec,
+    /// Method (default `wiener`).
+    #[serde(default)]
+    pub method: Option<MethodName>,
+    /// Regularisation weight of wiener/tikhonov/gradient, [0, 1e6] (default 0.01).
+    #[serde(default)]
+    pub balance: Option<f32>,
+    /// Richardson-Lucy iterations, 1..=10000 (default 30).
+    #[serde(default)]
+    pub iterations: Option<usize>,
+    /// Border handling (default `reflect`).
+    #[serde(default)]
+    pub taper: Option<TaperName>,
+    /// Clip the result to [0, 1] (default false).
+    #[serde(default)]
+    pub clip: Option<bool>,
+}
+
+/// Deconvolution answer.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct DeconvolveResponse {
+    /// The restored image (default `png`).
+    pub image: ImageOutput,
+}
+
+/// The operation.
+pub struct Deconvolve;
+
+impl Operation for Deconvolve {
+    type Request = DeconvolveRequest;
+    type Response = DeconvolveResponse;
+    const PATH: &'static str = "/v1/restore/deconvolve";
+    const SUMMARY: &'static str =
+        "Non-blind deconvolution: Wiener, Tikhonov, gradient-regularised, Richardson-Lucy";
+    const DESCRIPTION: &'static str = "Known PSF (gaussian, motion or explicit kernel; centre at (kw/2, kh/2)). Closed forms in the Fourier domain on an edge-tapered periodic canvas.";
+    const MAIN_IMAGE: bool = true;
+
+    fn example() -> serde_json::Value {
+        json!({"image": {"data": "<base64 PNG>"}, "psf": {"kind": "gaussian", "sigma": 2.0}, "method": "wiener", "balance": 0.01})
+    }
+
+    fn run(req: DeconvolveRequest, ctx: &mut OpCtx<'_>) -> Result<DeconvolveResponse, ApiError> {
+        let psf = req.psf.to_psf()?;
+        let method = match req.method.unwrap_or(MethodName::Wiener) {
+            MethodName::Wiener => DeconvolveMethod::Wiener,
+            MethodName::Tikhonov => DeconvolveMethod::Tikhonov,
+            MethodName::Gradient => DeconvolveMethod::Gradient,
+            MethodName::RichardsonLucy => DeconvolveMethod::RichardsonLucy,
+        };
+        let balance = req.balance.unwrap_or(0.01);
+        ApiError::check_range("balance", balance, 0.0, 1e6)?;
+        if req.iterations.is_some() && method != DeconvolveMethod::RichardsonLucy {
+            return Err(ApiError::invalid(
+                "iterations",
+                "applies only with method \"richardson-lucy\"",
+            ));
+        }
+        let iterations = req.iterations.unwrap_or(30);
+        ApiError::check_range("iterations", iterations, 1, 10_000)?;
+        let params = DeconvolveParams {
+            method,
+            balance,
+            iterations,
+            taper: match req.taper.unwrap_or(TaperName::Reflect) {
+                TaperName::Reflect => EdgeTaper::Reflect,
+                TaperName::None => EdgeTaper::None,
+            },
+            clip: req.clip.unwrap_or(false),
+        };
+        let img = ctx.decode("image", &req.image)?;
+        let out = ctx.kernel(|stop| deconvolve(&img, &psf, &params, stop))?;
+        Ok(DeconvolveResponse {
+            image: ctx.main_image("image", &out, ImageKind::Unit)?,
+        })
+    }
+}

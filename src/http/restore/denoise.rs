@@ -1,0 +1,175 @@
+//! `POST /v1/restore/denoise`.
+
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use utoipa::ToSchema;
+
+use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::error::ApiError;
+use crate::http::op::{OpCtx, Operation};
+use crate::kernels::restore::{
+    DenoiseMethod, DenoiseParams, Shrink, Thresholding, Wavelet, denoise,
+};
+
+/// Denoising method.
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, ToSchema, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum MethodName {
+    /// Gaussian pixel prior, closed-form MAP with local mean/variance (local Wiener).
+    Prior,
+    /// Wavelet shrinkage (scikit-image denoise_wavelet).
+    Wavelet,
+}
+
+/// Wavelet family.
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, ToSchema, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum WaveletName {
+    /// Haar.
+    Haar,
+    /// Haar (Daubechies 1).
+    Db1,
+    /// Daubechies 2.
+    Db2,
+    /// Daubechies 3.
+    Db3,
+    /// Daubechies 4.
+    Db4,
+}
+
+/// Threshold rule.
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, ToSchema, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum ShrinkName {
+    /// One threshold per subband, sigma^2 / sqrt(max(var(d) - sigma^2, eps)).
+    Bayes,
+    /// Universal threshold sigma sqrt(2 ln N).
+    Visu,
+}
+
+/// Soft or hard thresholding.
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, ToSchema, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum ThresholdingName {
+    /// sign(d) max(|d| - T, 0).
+    Soft,
+    /// d where |d| > T.
+    Hard,
+}
+
+/// Denoising request.
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct DenoiseRequest {
+    /// The noisy image (every channel, each with its own noise estimate).
+    pub image: ImageInput,
+    /// Method.
+    pub method: MethodName,
+    /// Noise standard deviation in sample units, [0, 10] (default: MAD / 0.6745 of the finest
+    /// diagonal wavelet subband).
+    #[serde(default)]
+    pub sigma: Option<f32>,
+    /// `prior`: window radius in pixels, 0..=100 (0 = global statistics; default 3).
+    #[serde(default)]
+    pub radius: Option<usize>,
+    /// `wavelet`: family (default `db1`).
+    #[serde(default)]
+    pub wavelet: Option<WaveletName>,
+    /// `wavelet`: levels (default scikit-image's max(max_level - 3, 1)).
+    #[serde(default)]
+    pub levels: Option<usize>,
+    /// `wavelet`: threshold rule (default `bayes`).
+    #[serde(default)]
+    pub shrink: Option<ShrinkName>,
+    /// `wavelet`: soft or hard (default `soft`).
+    #[serde(default)]
+    pub thresholding: Option<ThresholdingName>,
+    /// Clip to [0, 1] (inputs without negative samples) or [-1, 1] (default true).
+    #[serde(default)]
+    pub clip: Option<bool>,
+}
+
+/// Denoising answer.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct DenoiseResponse {
+    /// The denoised image (default `png`).
+    pub image: ImageOutput,
+}
+
+/// The operation.
+pub struct Denoise;
+
+impl Operation for Denoise {
+    type Request = DenoiseRequest;
+    type Response = DenoiseResponse;
+    const PATH: &'static str = "/v1/restore/denoise";
+    const SUMMARY: &'static str =
+        "Gaussian-noise denoising: pixel prior (MAP) or wavelet shrinkage";
+    const DESCRIPTION: &'static str = "wavelet: PyWavelets-symmetric DWT (Haar, db2-db4), BayesShrink or VisuShrink, as skimage.restoration.denoise_wavelet. prior: x = (sp^2 y + s^2 mu) / (sp^2 + s^2) with local mean/variance.";
+    const MAIN_IMAGE: bool = true;
+
+    fn example() -> serde_json::Value {
+        json!({"image": {"data": "<base64 PNG>"}, "method": "wavelet", "wavelet": "db2", "shrink": "bayes"})
+    }
+
+    fn run(req: DenoiseRequest, ctx: &mut OpCtx<'_>) -> Result<DenoiseResponse, ApiError> {
+        if let Some(s) = req.sigma {
+            ApiError::check_range("sigma", s, 0.0, 10.0)?;
+        }
+        let wavelet_only = req.wavelet.is_some()
+            || req.levels.is_some()
+            || req.shrink.is_some()
+            || req.thresholding.is_some();
+        let method = match req.method {
+            MethodName::Prior => {
+                if wavelet_only {
+                    return Err(ApiError::invalid(
+                        "method",
+                        "wavelet, levels, shrink and thresholding apply only to method \"wavelet\"",
+                    ));
+                }
+                let radius = req.radius.unwrap_or(3);
+                ApiError::check_range("radius", radius, 0, 100)?;
+                DenoiseMethod::Prior { radius }
+            }
+            MethodName::Wavelet => {
+                if req.radius.is_some() {
+                    return Err(ApiError::invalid(
+                        "radius",
+                        "applies only to method \"prior\"",
+                    ));
+                }
+                if let Some(l) = req.levels {
+                    ApiError::check_range("levels", l, 1, 16)?;
+                }
+                DenoiseMethod::Wavelet {
+                    wavelet: match req.wavelet.unwrap_or(WaveletName::Db1) {
+                        WaveletName::Haar | WaveletName::Db1 => Wavelet::Haar,
+                        WaveletName::Db2 => Wavelet::Db2,
+                        WaveletName::Db3 => Wavelet::Db3,
+                        WaveletName::Db4 => Wavelet::Db4,
+                    },
+                    levels: req.levels,
+                    shrink: match req.shrink.unwrap_or(ShrinkName::Bayes) {
+                        ShrinkName::Bayes => Shrink::Bayes,
+                        ShrinkName::Visu => Shrink::Visu,
+                    },
+                    thresholding: match req.thresholding.unwrap_or(ThresholdingName::Soft) {
+                        ThresholdingName::Soft => Thresholding::Soft,
+                        ThresholdingName::Hard => Thresholding::Hard,
+                    },
+                }
+            }
+        };
+        let params = DenoiseParams {
+            method,
+            sigma: req.sigma,
+            clip: req.clip.unwrap_or(true),
+        };
+        let img = ctx.decode("image", &req.image)?;
+        let out = ctx.kernel(|stop| denoise(&img, &params, stop))?;
+        Ok(DenoiseResponse {
+            image: ctx.main_image("image", &out, ImageKind::Unit)?,
+        })
+    }
+}
