@@ -1,1 +1,514 @@
-//! Rectified binocular stereo: matching costs, aggregation (SGM), refinement.
+//! Rectified binocular stereo: matching costs, cost filtering, semi-global matching,
+//! refinement, depth and point clouds.
+//!
+//! # Conventions
+//! - Inputs are rectified left/right images of the same size, values in `[0, 1]` (gray or
+//!   colour; they are quantised to 8 bits, colour is used by the AD term, the cross support and
+//!   the hole filling, census and SGM work on the gray mean).
+//! - Disparity `d` means left `(x, y)` matches right `(x - d, y)`; the search range is
+//!   `[min_disparity, max_disparity)` (integer labels), refined to sub-pixel.
+//! - Output disparity is in pixels, `f32`, NaN where invalid (unless holes are filled).
+//!
+//! # Pipeline of [`disparity`]
+//! 1. matching cost ([`MatchingCost`]) into a `u16` volume `[y][x][d]`, normalised so one unit
+//!    of the API's cost scale (`p1`, `p2`) is the maximum cost (1024 quantisation levels);
+//! 2. optional cost filtering ([`CostFilter`]: box, separable bilateral-weighted, cross-based);
+//! 3. optimisation ([`Aggregation`]): winner-takes-all on the filtered cost or SGM (4/8 paths,
+//!    adaptive P2);
+//! 4. uniqueness test, left-right check (right map from the same volume), speckle removal,
+//!    iterative region voting, depth-discontinuity adjustment, hole filling from the background
+//!    side, sub-pixel parabola fit, median filter.
+//!
+//! Memory: the cost volume and the SGM sums are `u16`, 2 bytes each per (pixel, disparity);
+//! [`estimate_cost_volume_bytes`] gives the peak, checked against
+//! [`StereoParams::max_cost_volume_bytes`] before anything is allocated.
+
+mod aggregate;
+mod cost;
+mod output;
+mod refine;
+mod sgm;
+
+pub use cost::MatchingCost;
+pub use output::{Intrinsics, colorize_disparity, depth_from_disparity, point_cloud_ply};
+
+use crate::kernels::{Image, KernelError, Stop};
+use aggregate::CrossSettings;
+use cost::{COST_ONE, CostSettings};
+use refine::{MISMATCH, VALID};
+use sgm::SgmSettings;
+
+/// Filtering of the cost volume before the optimiser.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CostFilter {
+    /// No filtering (pixelwise costs, or the census window alone).
+    None,
+    /// Mean over a `(2 filter_radius + 1)^2` square window (clipped at the borders).
+    Box,
+    /// Separable adaptive-support-weight filter on the left gray image, radius `filter_radius`,
+    /// weights `exp(-|dI| / bilateral_gamma_color - dist / bilateral_gamma_space)`.
+    Bilateral,
+    /// Cross-based support regions on the left image (Mei et al. 2011, `cross_*` settings),
+    /// `cross_iterations` alternating passes.
+    Cross,
+}
+
+/// The optimiser over the (filtered) cost volume.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Aggregation {
+    /// Winner-takes-all on the filtered cost.
+    Wta,
+    /// Semi-global matching with `sgm_paths` paths.
+    Sgm,
+}
+
+/// Settings of [`disparity`]. Costs and penalties are in normalised cost units (1 = the largest
+/// matching cost).
+#[derive(Clone, Debug, PartialEq)]
+pub struct StereoParams {
+    /// Smallest disparity searched (pixels, may be negative).
+    pub min_disparity: i32,
+    /// One past the largest disparity searched (`> min_disparity`).
+    pub max_disparity: i32,
+    /// Pixelwise matching cost.
+    pub cost: MatchingCost,
+    /// Census window width (odd, 3..=15, `width * height <= 65`).
+    pub census_width: usize,
+    /// Census window height (odd).
+    pub census_height: usize,
+    /// AD-Census census scale `lambda_census` (bits).
+    pub lambda_census: f32,
+    /// AD-Census colour scale `lambda_ad` (gray levels).
+    pub lambda_ad: f32,
+    /// Truncation of the SAD/BT/gradient costs (gray levels, > 0).
+    pub truncation: f32,
+    /// Cost filtering before the optimiser.
+    pub cost_filter: CostFilter,
+    /// Radius of the box/bilateral filters (pixels).
+    pub filter_radius: usize,
+    /// Bilateral colour scale (gray levels).
+    pub bilateral_gamma_color: f32,
+    /// Bilateral distance scale (pixels).
+    pub bilateral_gamma_space: f32,
+    /// Cross support: maximum arm length `L1` (pixels).
+    pub cross_l1: usize,
+    /// Cross support: length `L2` beyond which the stricter `tau2` applies.
+    pub cross_l2: usize,
+    /// Cross support: colour threshold `tau1` (gray levels).
+    pub cross_tau1: u8,
+    /// Cross support: colour threshold `tau2` for long arms.
+    pub cross_tau2: u8,
+    /// Number of cross aggregation passes (each horizontal + vertical).
+    pub cross_iterations: usize,
+    /// Optimiser.
+    pub aggregation: Aggregation,
+    /// SGM paths: 4 or 8.
+    pub sgm_paths: usize,
+    /// SGM small-jump penalty `P1` (cost units).
+    pub p1: f32,
+    /// SGM large-jump penalty `P2'` (cost units, `p1 <= p2 <= 4`).
+    pub p2: f32,
+    /// Gradient adaptation of P2: `P2 = max(P1, P2' tau / (tau + |dI|))`, `|dI|` the left gray
+    /// step along the path in gray levels; 0 = constant P2.
+    pub p2_gradient_tau: f32,
+    /// Uniqueness ratio in `[0, 1)` (0 = off): reject when a label 2+ away costs less than
+    /// `best / (1 - ratio)`.
+    pub uniqueness: f32,
+    /// Left-right consistency check.
+    pub lr_check: bool,
+    /// Left-right tolerance (labels).
+    pub lr_tolerance: i32,
+    /// Speckle filter: components smaller than this (pixels) are invalid; 0 = off.
+    pub speckle_size: usize,
+    /// Speckle filter: neighbours differing by at most this many labels are connected.
+    pub speckle_range: i32,
+    /// Rounds of iterative region voting on the invalid pixels (0 = off).
+    pub voting_iterations: usize,
+    /// Region voting: minimum valid votes in the region.
+    pub voting_min_votes: usize,
+    /// Region voting: minimum share of the winning label.
+    pub voting_min_ratio: f32,
+    /// Depth-discontinuity adjustment of label jumps larger than this (0 = off).
+    pub discontinuity_jump: i32,
+    /// Fill every invalid pixel (occlusions from the background side, mismatches from the most
+    /// similar colour); the validity mask still records which pixels were measured.
+    pub fill_holes: bool,
+    /// Parabola sub-pixel refinement.
+    pub subpixel: bool,
+    /// Final median filter size (0, 1 = off; 3 or 5).
+    pub median: usize,
+    /// Budget for the cost volume and its companions (bytes).
+    pub max_cost_volume_bytes: usize,
+}
+
+impl Default for StereoParams {
+    fn default() -> Self {
+        Self {
+            min_disparity: 0,
+            max_disparity: 64,
+            cost: MatchingCost::AdCensus,
+            census_width: 9,
+            census_height: 7,
+            lambda_census: 30.0,
+            lambda_ad: 10.0,
+            truncation: 32.0,
+            cost_filter: CostFilter::Cross,
+            filter_radius: 2,
+            bilateral_gamma_color: 10.0,
+            bilateral_gamma_space: 10.0,
+            cross_l1: 34,
+            cross_l2: 17,
+            cross_tau1: 20,
+            cross_tau2: 6,
+            cross_iterations: 2,
+            aggregation: Aggregation::Sgm,
+            sgm_paths: 8,
+            p1: 0.05,
+            p2: 0.5,
+            p2_gradient_tau: 8.0,
+            uniqueness: 0.0,
+            lr_check: true,
+            lr_tolerance: 1,
+            speckle_size: 100,
+            speckle_range: 1,
+            voting_iterations: 5,
+            voting_min_votes: 20,
+            voting_min_ratio: 0.4,
+            discontinuity_jump: 0,
+            fill_holes: true,
+            subpixel: true,
+            median: 3,
+            max_cost_volume_bytes: 2 << 30,
+        }
+    }
+}
+
+/// Result of [`disparity`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct DisparityMap {
+    /// Left-view disparity in pixels (1 channel). With `fill_holes` every pixel is finite;
+    /// otherwise invalid pixels are NaN.
+    pub disparity: Image,
+    /// Per pixel (row-major): true when the disparity was measured (passed the uniqueness,
+    /// left-right and speckle checks), false when it was rejected (and then voted/filled or NaN).
+    pub valid: Vec<bool>,
+}
+
+impl DisparityMap {
+    /// The validity mask as a 1-channel image (1 valid, 0 not).
+    pub fn valid_mask(&self) -> Image {
+        let data = self.valid.iter().map(|&v| f32::from(u8::from(v))).collect();
+        Image::from_vec(self.disparity.width(), self.disparity.height(), 1, data)
+            .expect("mask has the disparity's size")
+    }
+}
+
+/// Peak bytes [`disparity`] allocates for the cost volume and its companions for a `width x
+/// height` pair with `ndisp` disparities: the `u16` cost volume, plus the `u16` SGM sums, plus a
+/// copy for the bilateral column pass (other buffers are `O(width * height)`).
+pub fn estimate_cost_volume_bytes(
+    width: usize,
+    height: usize,
+    ndisp: usize,
+    aggregation: Aggregation,
+    cost_filter: CostFilter,
+) -> usize {
+    let vol = width
+        .saturating_mul(height)
+        .saturating_mul(ndisp)
+        .saturating_mul(2);
+    let mut n = 1;
+    if aggregation == Aggregation::Sgm {
+        n += 1;
+    }
+    if cost_filter == CostFilter::Bilateral {
+        n += 1;
+    }
+    vol.saturating_mul(n)
+}
+
+fn validate(left: &Image, right: &Image, p: &StereoParams) -> Result<usize, KernelError> {
+    if left.dims() != right.dims() || left.channels() != right.channels() {
+        return Err(KernelError::invalid(
+            "right",
+            format!(
+                "must have the left image's size and channels ({}x{}x{}), got {}x{}x{}",
+                left.width(),
+                left.height(),
+                left.channels(),
+                right.width(),
+                right.height(),
+                right.channels()
+            ),
+        ));
+    }
+    if left.width() < 2 || left.height() < 2 {
+        return Err(KernelError::invalid("left", "must be at least 2x2 pixels"));
+    }
+    KernelError::check_range("min_disparity", p.min_disparity, -4096, 4096)?;
+    if p.max_disparity <= p.min_disparity || p.max_disparity > p.min_disparity + 1024 {
+        return Err(KernelError::invalid(
+            "max_disparity",
+            format!(
+                "must be in ({}, {}] (min_disparity + 1024), got {}",
+                p.min_disparity,
+                p.min_disparity + 1024,
+                p.max_disparity
+            ),
+        ));
+    }
+    let ndisp = (p.max_disparity - p.min_disparity) as usize;
+    for (f, v) in [
+        ("census_width", p.census_width),
+        ("census_height", p.census_height),
+    ] {
+        if v % 2 == 0 || !(1..=15).contains(&v) {
+            return Err(KernelError::invalid(
+                f,
+                format!("must be odd in [1, 15], got {v}"),
+            ));
+        }
+    }
+    let bits = p.census_width * p.census_height;
+    if !(2..=65).contains(&bits) {
+        return Err(KernelError::invalid(
+            "census_height",
+            format!("census_width * census_height must be in [3, 65], got {bits}"),
+        ));
+    }
+    KernelError::check_range("lambda_census", p.lambda_census, 0.01, 1000.0)?;
+    KernelError::check_range("lambda_ad", p.lambda_ad, 0.01, 1000.0)?;
+    KernelError::check_range("truncation", p.truncation, 0.5, 255.0)?;
+    KernelError::check_range("filter_radius", p.filter_radius, 0, 64)?;
+    KernelError::check_range(
+        "bilateral_gamma_color",
+        p.bilateral_gamma_color,
+        0.01,
+        1000.0,
+    )?;
+    KernelError::check_range(
+        "bilateral_gamma_space",
+        p.bilateral_gamma_space,
+        0.01,
+        1000.0,
+    )?;
+    KernelError::check_range("cross_l1", p.cross_l1, 1, 256)?;
+    KernelError::check_range("cross_l2", p.cross_l2, 0, p.cross_l1)?;
+    KernelError::check_range("cross_iterations", p.cross_iterations, 0, 16)?;
+    if p.sgm_paths != 4 && p.sgm_paths != 8 {
+        return Err(KernelError::invalid(
+            "sgm_paths",
+            format!("must be 4 or 8, got {}", p.sgm_paths),
+        ));
+    }
+    KernelError::check_range("p1", p.p1, 0.0, 4.0)?;
+    KernelError::check_range("p2", p.p2, p.p1, 4.0)?;
+    KernelError::check_range("p2_gradient_tau", p.p2_gradient_tau, 0.0, 255.0)?;
+    KernelError::check_range("uniqueness", p.uniqueness, 0.0, 0.99)?;
+    KernelError::check_range("lr_tolerance", p.lr_tolerance, 0, 64)?;
+    KernelError::check_range("speckle_range", p.speckle_range, 0, 1024)?;
+    KernelError::check_range("voting_iterations", p.voting_iterations, 0, 32)?;
+    KernelError::check_range("voting_min_ratio", p.voting_min_ratio, 0.0, 1.0)?;
+    KernelError::check_range("discontinuity_jump", p.discontinuity_jump, 0, 1024)?;
+    if p.median > 1 && (p.median % 2 == 0 || p.median > 7) {
+        return Err(KernelError::invalid(
+            "median",
+            format!("must be 0, 1, 3, 5 or 7, got {}", p.median),
+        ));
+    }
+    let need = estimate_cost_volume_bytes(
+        left.width(),
+        left.height(),
+        ndisp,
+        p.aggregation,
+        p.cost_filter,
+    );
+    if need > p.max_cost_volume_bytes {
+        return Err(KernelError::invalid(
+            "max_disparity",
+            format!(
+                "{ndisp} disparities on {}x{} need {need} bytes of cost volume, over the budget of {} bytes",
+                left.width(),
+                left.height(),
+                p.max_cost_volume_bytes
+            ),
+        ));
+    }
+    Ok(ndisp)
+}
+
+/// Dense left-view disparity of a rectified pair (see the module docs for the pipeline and the
+/// conventions).
+///
+/// # Errors
+/// [`KernelError::Invalid`] for mismatched images or out-of-range settings (`max_disparity` when
+/// the cost volume would exceed `max_cost_volume_bytes`); [`KernelError::Cancelled`] when `stop`
+/// is raised.
+pub fn disparity(
+    left: &Image,
+    right: &Image,
+    params: &StereoParams,
+    stop: Stop<'_>,
+) -> Result<DisparityMap, KernelError> {
+    let nd = validate(left, right, params)?;
+    let p = params;
+    let (w, h, c) = (left.width(), left.height(), left.channels().min(3));
+    let keep = |img: &Image| {
+        if img.channels() > 3 {
+            colour3(img)
+        } else {
+            img.clone()
+        }
+    };
+    let (lc, rc) = (cost::to_u8(&keep(left)), cost::to_u8(&keep(right)));
+    let gl = cost::to_u8(&left.to_gray_mean());
+    let gr = cost::to_u8(&right.to_gray_mean());
+    let settings = CostSettings {
+        cost: p.cost,
+        census_width: p.census_width,
+        census_height: p.census_height,
+        lambda_census: p.lambda_census,
+        lambda_ad: p.lambda_ad,
+        truncation: p.truncation,
+    };
+    let mut vol = cost::cost_volume(
+        &lc,
+        &rc,
+        &gl,
+        &gr,
+        w,
+        h,
+        c,
+        p.min_disparity,
+        nd,
+        &settings,
+        stop,
+    )?;
+    let cross = CrossSettings {
+        l1: p.cross_l1,
+        l2: p.cross_l2,
+        tau1: p.cross_tau1,
+        tau2: p.cross_tau2,
+    };
+    let need_arms = p.cost_filter == CostFilter::Cross || p.voting_iterations > 0;
+    let arms = need_arms.then(|| aggregate::cross_arms(&lc, w, h, c, &cross));
+    stop.check()?;
+    match p.cost_filter {
+        CostFilter::None => {}
+        CostFilter::Box => {
+            let a = aggregate::box_arms(w, h, p.filter_radius);
+            aggregate::horizontal_mean(&mut vol, &a, stop)?;
+            aggregate::vertical_mean(&mut vol, &a, stop)?;
+        }
+        CostFilter::Bilateral => aggregate::bilateral_aggregate(
+            &mut vol,
+            &gl,
+            p.filter_radius,
+            p.bilateral_gamma_color,
+            p.bilateral_gamma_space,
+            stop,
+        )?,
+        CostFilter::Cross => aggregate::cross_aggregate(
+            &mut vol,
+            arms.as_ref().expect("arms built"),
+            p.cross_iterations,
+            stop,
+        )?,
+    }
+    let q = |v: f32| (v * f32::from(COST_ONE)).round() as u16;
+    let s = match p.aggregation {
+        Aggregation::Wta => std::mem::take(&mut vol.data),
+        Aggregation::Sgm => {
+            let st = SgmSettings {
+                p1: q(p.p1),
+                p2: q(p.p2),
+                tau: p.p2_gradient_tau,
+                paths: p.sgm_paths,
+            };
+            let s = sgm::sgm(&vol, &gl, &st, stop)?;
+            drop(vol);
+            s
+        }
+    };
+    stop.check()?;
+    let (mut lab, rlab, unique) = refine::wta(&s, w, h, nd, p.min_disparity, p.uniqueness);
+    let mut state: Vec<u8> = unique
+        .iter()
+        .map(|&u| if u { VALID } else { MISMATCH })
+        .collect();
+    if p.lr_check {
+        refine::lr_check(
+            &lab,
+            &rlab,
+            w,
+            nd,
+            p.min_disparity,
+            p.lr_tolerance,
+            &mut state,
+        );
+    }
+    refine::remove_speckles(&lab, w, h, p.speckle_size, p.speckle_range, &mut state);
+    let valid: Vec<bool> = state.iter().map(|&s| s == VALID).collect();
+    let wta_lab = lab.clone();
+    stop.check()?;
+    if let Some(a) = &arms {
+        if p.voting_iterations > 0 {
+            refine::region_voting(
+                &mut lab,
+                &mut state,
+                a,
+                w,
+                nd,
+                p.voting_iterations,
+                p.voting_min_votes,
+                p.voting_min_ratio,
+            );
+        }
+    }
+    if p.fill_holes {
+        refine::fill_holes(&mut lab, &state, &lc, c, w, h);
+        state.iter_mut().for_each(|s| *s = VALID);
+    }
+    if p.discontinuity_jump > 0 {
+        refine::adjust_discontinuities(&mut lab, &s, w, nd, p.discontinuity_jump);
+    }
+    // Sub-pixel offsets of the measured labels that kept their winner.
+    let mut frac = vec![0f32; w * h];
+    if p.subpixel {
+        for (i, f) in frac.iter_mut().enumerate() {
+            if valid[i] && lab[i] == wta_lab[i] {
+                *f = refine::parabola(&s[i * nd..(i + 1) * nd], lab[i] as usize);
+            }
+        }
+    }
+    let mut d: Vec<f32> = (0..w * h)
+        .map(|i| {
+            if state[i] == VALID {
+                (p.min_disparity + lab[i]) as f32 + frac[i]
+            } else {
+                f32::NAN
+            }
+        })
+        .collect();
+    if p.median > 1 {
+        d = refine::median_filter(&d, w, h, p.median);
+    }
+    Ok(DisparityMap {
+        disparity: Image::from_vec(w, h, 1, d)?,
+        valid,
+    })
+}
+
+/// The first three channels of an image with more than three (alpha dropped).
+fn colour3(img: &Image) -> Image {
+    let c = img.channels();
+    let data = img
+        .data()
+        .chunks_exact(c)
+        .flat_map(|px| px[..3].to_vec())
+        .collect();
+    Image::from_vec(img.width(), img.height(), 3, data).expect("same size")
+}
+
+#[cfg(test)]
+mod tests;

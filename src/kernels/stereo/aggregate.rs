@@ -1,0 +1,301 @@
+//! Cost filtering before the optimiser: box, separable bilateral-weighted, and cross-based
+//! (ADCensus-style) support regions.
+//!
+//! All filters average the cost over a support region and write the mean back into the `u16`
+//! volume (rounded), so the cost range is unchanged. Two-pass filters are "mean of means": the
+//! horizontal pass averages along each row segment, the vertical pass averages those row means.
+
+use rayon::prelude::*;
+
+use super::cost::CostVolume;
+use crate::kernels::{KernelError, Stop};
+
+/// Arms of the cross-shaped support region of every pixel (lengths in pixels, not counting the
+/// pixel itself): the region of `p` spans `[x - left, x + right]` horizontally and
+/// `[y - up, y + down]` vertically, always inside the image.
+pub(crate) struct Arms {
+    pub left: Vec<u16>,
+    pub right: Vec<u16>,
+    pub up: Vec<u16>,
+    pub down: Vec<u16>,
+}
+
+/// Settings of the cross-based support (Mei et al. 2011): an arm from `p` grows to `q` while the
+/// colour difference (max over channels, gray levels) `D(p, q) < tau1`, the step difference
+/// `D(q, q - step) < tau1`, the length `< l1`, and `D(p, q) < tau2` once the length exceeds `l2`.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct CrossSettings {
+    pub l1: usize,
+    pub l2: usize,
+    pub tau1: u8,
+    pub tau2: u8,
+}
+
+#[inline]
+fn cdiff(img: &[u8], c: usize, a: usize, b: usize) -> u8 {
+    let (pa, pb) = (&img[a * c..a * c + c], &img[b * c..b * c + c]);
+    pa.iter()
+        .zip(pb)
+        .map(|(&u, &v)| u.abs_diff(v))
+        .max()
+        .unwrap_or(0)
+}
+
+/// Arm length from pixel index `p` stepping by `step` indices, at most `max` steps.
+#[inline]
+fn arm(img: &[u8], c: usize, p: usize, step: isize, max: usize, s: &CrossSettings) -> u16 {
+    let mut len = 0usize;
+    let mut prev = p;
+    while len < max && len + 1 < s.l1 {
+        let q = (p as isize + step * (len as isize + 1)) as usize;
+        let dpq = cdiff(img, c, p, q);
+        if dpq >= s.tau1 || cdiff(img, c, q, prev) >= s.tau1 || (len + 1 > s.l2 && dpq >= s.tau2) {
+            break;
+        }
+        len += 1;
+        prev = q;
+    }
+    len as u16
+}
+
+/// Cross arms on image `img` (`c` interleaved channels).
+pub(crate) fn cross_arms(img: &[u8], w: usize, h: usize, c: usize, s: &CrossSettings) -> Arms {
+    let n = w * h;
+    let mut a = Arms {
+        left: vec![0; n],
+        right: vec![0; n],
+        up: vec![0; n],
+        down: vec![0; n],
+    };
+    let rows: Vec<(Vec<u16>, Vec<u16>, Vec<u16>, Vec<u16>)> = (0..h)
+        .into_par_iter()
+        .map(|y| {
+            let mut l = vec![0u16; w];
+            let mut r = vec![0u16; w];
+            let mut u = vec![0u16; w];
+            let mut d = vec![0u16; w];
+            for x in 0..w {
+                let p = y * w + x;
+                l[x] = arm(img, c, p, -1, x, s);
+                r[x] = arm(img, c, p, 1, w - 1 - x, s);
+                u[x] = arm(img, c, p, -(w as isize), y, s);
+                d[x] = arm(img, c, p, w as isize, h - 1 - y, s);
+            }
+            (l, r, u, d)
+        })
+        .collect();
+    for (y, (l, r, u, d)) in rows.into_iter().enumerate() {
+        a.left[y * w..(y + 1) * w].copy_from_slice(&l);
+        a.right[y * w..(y + 1) * w].copy_from_slice(&r);
+        a.up[y * w..(y + 1) * w].copy_from_slice(&u);
+        a.down[y * w..(y + 1) * w].copy_from_slice(&d);
+    }
+    a
+}
+
+/// Fixed square arms of radius `r`, clipped at the borders (a box filter).
+pub(crate) fn box_arms(w: usize, h: usize, r: usize) -> Arms {
+    let n = w * h;
+    let mut a = Arms {
+        left: vec![0; n],
+        right: vec![0; n],
+        up: vec![0; n],
+        down: vec![0; n],
+    };
+    for y in 0..h {
+        for x in 0..w {
+            let p = y * w + x;
+            a.left[p] = r.min(x) as u16;
+            a.right[p] = r.min(w - 1 - x) as u16;
+            a.up[p] = r.min(y) as u16;
+            a.down[p] = r.min(h - 1 - y) as u16;
+        }
+    }
+    a
+}
+
+/// Horizontal pass: `C(x) <- mean of C over [x - left, x + right]` on every row, per disparity.
+pub(crate) fn horizontal_mean(
+    vol: &mut CostVolume,
+    arms: &Arms,
+    stop: Stop<'_>,
+) -> Result<(), KernelError> {
+    let (w, nd) = (vol.width, vol.ndisp);
+    vol.data
+        .par_chunks_mut(w * nd)
+        .enumerate()
+        .try_for_each(|(y, row)| {
+            stop.check()?;
+            let mut pre = vec![0u32; (w + 1) * nd];
+            for x in 0..w {
+                let (a, b) = pre.split_at_mut((x + 1) * nd);
+                let prev = &a[x * nd..];
+                for ((o, &p), &c) in b[..nd].iter_mut().zip(prev).zip(&row[x * nd..(x + 1) * nd]) {
+                    *o = p + u32::from(c);
+                }
+            }
+            for x in 0..w {
+                let (l, r) = (
+                    arms.left[y * w + x] as usize,
+                    arms.right[y * w + x] as usize,
+                );
+                let inv = 1.0 / (l + r + 1) as f32;
+                let hi = &pre[(x + r + 1) * nd..(x + r + 2) * nd];
+                let lo = &pre[(x - l) * nd..(x - l + 1) * nd];
+                for ((o, &a), &b) in row[x * nd..(x + 1) * nd].iter_mut().zip(hi).zip(lo) {
+                    *o = ((a - b) as f32 * inv + 0.5) as u16;
+                }
+            }
+            Ok(())
+        })
+}
+
+/// Vertical pass: `C(y) <- mean of C over [y - up, y + down]` in every column, per disparity.
+/// Works on strips of columns (prefix sums of one strip at a time per thread).
+pub(crate) fn vertical_mean(
+    vol: &mut CostVolume,
+    arms: &Arms,
+    stop: Stop<'_>,
+) -> Result<(), KernelError> {
+    const STRIP: usize = 16;
+    let (w, h, nd) = (vol.width, vol.height, vol.ndisp);
+    let strips: Vec<usize> = (0..w).step_by(STRIP).collect();
+    let group = 2 * rayon::current_num_threads().max(1);
+    for g in strips.chunks(group) {
+        stop.check()?;
+        let data = &vol.data;
+        let outs: Vec<(usize, usize, Vec<u16>)> = g
+            .par_iter()
+            .map(|&x0| {
+                let sw = STRIP.min(w - x0);
+                let len = sw * nd;
+                let mut pre = vec![0u32; (h + 1) * len];
+                for y in 0..h {
+                    let src = &data[(y * w + x0) * nd..(y * w + x0) * nd + len];
+                    let (a, b) = pre.split_at_mut((y + 1) * len);
+                    for ((o, &p), &c) in b[..len].iter_mut().zip(&a[y * len..]).zip(src) {
+                        *o = p + u32::from(c);
+                    }
+                }
+                let mut out = vec![0u16; h * len];
+                for y in 0..h {
+                    for j in 0..sw {
+                        let p = y * w + x0 + j;
+                        let (u, d) = (arms.up[p] as usize, arms.down[p] as usize);
+                        let inv = 1.0 / (u + d + 1) as f32;
+                        let hi = &pre[(y + d + 1) * len + j * nd..(y + d + 1) * len + (j + 1) * nd];
+                        let lo = &pre[(y - u) * len + j * nd..(y - u) * len + (j + 1) * nd];
+                        let o = &mut out[y * len + j * nd..y * len + (j + 1) * nd];
+                        for ((o, &a), &b) in o.iter_mut().zip(hi).zip(lo) {
+                            *o = ((a - b) as f32 * inv + 0.5) as u16;
+                        }
+                    }
+                }
+                (x0, sw, out)
+            })
+            .collect();
+        for (x0, sw, out) in outs {
+            let len = sw * nd;
+            for y in 0..h {
+                vol.data[(y * w + x0) * nd..(y * w + x0) * nd + len]
+                    .copy_from_slice(&out[y * len..(y + 1) * len]);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Cross-based aggregation: `iterations` rounds alternating horizontal-then-vertical and
+/// vertical-then-horizontal passes (Mei et al. 2011).
+pub(crate) fn cross_aggregate(
+    vol: &mut CostVolume,
+    arms: &Arms,
+    iterations: usize,
+    stop: Stop<'_>,
+) -> Result<(), KernelError> {
+    for i in 0..iterations {
+        if i % 2 == 0 {
+            horizontal_mean(vol, arms, stop)?;
+            vertical_mean(vol, arms, stop)?;
+        } else {
+            vertical_mean(vol, arms, stop)?;
+            horizontal_mean(vol, arms, stop)?;
+        }
+    }
+    Ok(())
+}
+
+/// Separable bilateral-weighted (adaptive support weight) filtering on the left image `guide`
+/// (gray): weights `exp(-|I_p - I_q| / gamma_c - |p - q| / gamma_p)` over a `2 r + 1` segment,
+/// normalised; applied along rows and then along columns (a separable approximation of the 2-D
+/// adaptive-weight window of Yoon and Kweon).
+pub(crate) fn bilateral_aggregate(
+    vol: &mut CostVolume,
+    guide: &[u8],
+    r: usize,
+    gamma_c: f32,
+    gamma_p: f32,
+    stop: Stop<'_>,
+) -> Result<(), KernelError> {
+    let (w, h, nd) = (vol.width, vol.height, vol.ndisp);
+    let wc: Vec<f32> = (0..256).map(|i| (-(i as f32) / gamma_c).exp()).collect();
+    let wp: Vec<f32> = (0..=r).map(|i| (-(i as f32) / gamma_p).exp()).collect();
+    // Along rows.
+    vol.data
+        .par_chunks_mut(w * nd)
+        .enumerate()
+        .try_for_each(|(y, row)| {
+            stop.check()?;
+            let src = row.to_vec();
+            let g = &guide[y * w..(y + 1) * w];
+            let mut acc = vec![0f32; nd];
+            for x in 0..w {
+                acc.iter_mut().for_each(|a| *a = 0.0);
+                let mut ws = 0.0;
+                for q in x.saturating_sub(r)..(x + r + 1).min(w) {
+                    let wt = wc[g[x].abs_diff(g[q]) as usize] * wp[x.abs_diff(q)];
+                    ws += wt;
+                    for (a, &c) in acc.iter_mut().zip(&src[q * nd..(q + 1) * nd]) {
+                        *a += wt * f32::from(c);
+                    }
+                }
+                let inv = 1.0 / ws;
+                for (o, &a) in row[x * nd..(x + 1) * nd].iter_mut().zip(&acc) {
+                    *o = (a * inv + 0.5) as u16;
+                }
+            }
+            Ok::<(), KernelError>(())
+        })?;
+    stop.check()?;
+    // Along columns: rows of output computed in parallel from a copy.
+    let src = vol.data.clone();
+    vol.data
+        .par_chunks_mut(w * nd)
+        .enumerate()
+        .try_for_each(|(y, row)| {
+            stop.check()?;
+            let mut acc = vec![0f32; w * nd];
+            let mut ws = vec![0f32; w];
+            for q in y.saturating_sub(r)..(y + r + 1).min(h) {
+                let wpq = wp[y.abs_diff(q)];
+                for x in 0..w {
+                    let wt = wc[guide[y * w + x].abs_diff(guide[q * w + x]) as usize] * wpq;
+                    ws[x] += wt;
+                    let s = &src[(q * w + x) * nd..(q * w + x + 1) * nd];
+                    for (a, &c) in acc[x * nd..(x + 1) * nd].iter_mut().zip(s) {
+                        *a += wt * f32::from(c);
+                    }
+                }
+            }
+            for x in 0..w {
+                let inv = 1.0 / ws[x];
+                for (o, &a) in row[x * nd..(x + 1) * nd]
+                    .iter_mut()
+                    .zip(&acc[x * nd..(x + 1) * nd])
+                {
+                    *o = (a * inv + 0.5) as u16;
+                }
+            }
+            Ok::<(), KernelError>(())
+        })
+}

@@ -1,0 +1,333 @@
+//! Disparity selection and refinement: winner-takes-all with uniqueness, the right-view map from
+//! the same aggregated volume, left-right check with occlusion/mismatch labelling, speckle
+//! removal, iterative region voting, hole filling, sub-pixel parabola fit and median filter.
+//!
+//! Disparities here are labels `k = d - min_disparity` in `0..ndisp`.
+
+use super::aggregate::Arms;
+
+/// Pixel states after the checks.
+pub(crate) const VALID: u8 = 0;
+/// Fails the left-right check and no right pixel claims it: occluded in the right view.
+pub(crate) const OCCLUDED: u8 = 1;
+/// Fails a check (left-right, uniqueness, speckle) but is not occluded.
+pub(crate) const MISMATCH: u8 = 2;
+
+/// Winner-takes-all over an aggregated volume `s` (`[y][x][k]`).
+///
+/// Returns `(left labels, right labels, unique)`: `unique[p]` is false when some label `k'` with
+/// `|k' - k| > 1` has `s(k') (1 - ratio) < s(k)` (OpenCV's uniqueness test; `ratio = 0` disables
+/// it). The right-view label of right pixel `xr` is `argmin_k s(xr + min_d + k, k)` over the
+/// labels whose left pixel is inside the image (`-1` if none).
+pub(crate) fn wta(
+    s: &[u16],
+    w: usize,
+    h: usize,
+    nd: usize,
+    min_d: i32,
+    ratio: f32,
+) -> (Vec<i32>, Vec<i32>, Vec<bool>) {
+    use rayon::prelude::*;
+    let mut left = vec![0i32; w * h];
+    let mut right = vec![-1i32; w * h];
+    let mut unique = vec![true; w * h];
+    left.par_chunks_mut(w)
+        .zip(right.par_chunks_mut(w))
+        .zip(unique.par_chunks_mut(w))
+        .enumerate()
+        .for_each(|(y, ((lrow, rrow), urow))| {
+            let srow = &s[y * w * nd..(y + 1) * w * nd];
+            let mut rbest = vec![u16::MAX; w];
+            for x in 0..w {
+                let sp = &srow[x * nd..(x + 1) * nd];
+                let mut best = 0usize;
+                let mut bv = u16::MAX;
+                for (k, &v) in sp.iter().enumerate() {
+                    if v < bv {
+                        bv = v;
+                        best = k;
+                    }
+                    let xr = x as i64 - i64::from(min_d) - k as i64;
+                    if xr >= 0 && (xr as usize) < w && v < rbest[xr as usize] {
+                        rbest[xr as usize] = v;
+                        rrow[xr as usize] = k as i32;
+                    }
+                }
+                lrow[x] = best as i32;
+                if ratio > 0.0 {
+                    let lim = f32::from(bv);
+                    urow[x] = !sp
+                        .iter()
+                        .enumerate()
+                        .any(|(k, &v)| k.abs_diff(best) > 1 && f32::from(v) * (1.0 - ratio) < lim);
+                }
+            }
+        });
+    (left, right, unique)
+}
+
+/// Left-right check: a left label `k` at `x` is consistent when the right pixel
+/// `xr = x - min_d - k` exists and `|right[xr] - k| <= tol`. Inconsistent pixels are
+/// [`MISMATCH`] when some label `k'` has `right[x - min_d - k'] == k'` (another match claims the
+/// pixel), [`OCCLUDED`] otherwise (Mei et al. 2011).
+pub(crate) fn lr_check(
+    left: &[i32],
+    right: &[i32],
+    w: usize,
+    nd: usize,
+    min_d: i32,
+    tol: i32,
+    state: &mut [u8],
+) {
+    for (p, &k) in left.iter().enumerate() {
+        let (y, x) = (p / w, p % w);
+        let xr = x as i64 - i64::from(min_d) - i64::from(k);
+        let ok = xr >= 0 && (xr as usize) < w && (right[y * w + xr as usize] - k).abs() <= tol;
+        if ok {
+            continue;
+        }
+        let claimed = (0..nd as i64).any(|kk| {
+            let xr = x as i64 - i64::from(min_d) - kk;
+            xr >= 0 && (xr as usize) < w && i64::from(right[y * w + xr as usize]) == kk
+        });
+        state[p] = if claimed { MISMATCH } else { OCCLUDED };
+    }
+}
+
+/// Marks as [`MISMATCH`] the 4-connected components of valid pixels (neighbours joined when
+/// their labels differ by at most `range`) with fewer than `max_size` pixels.
+pub(crate) fn remove_speckles(
+    lab: &[i32],
+    w: usize,
+    h: usize,
+    max_size: usize,
+    range: i32,
+    state: &mut [u8],
+) {
+    if max_size == 0 {
+        return;
+    }
+    let n = w * h;
+    let mut comp = vec![u32::MAX; n];
+    let mut stack = Vec::new();
+    let mut members = Vec::new();
+    for seed in 0..n {
+        if state[seed] != VALID || comp[seed] != u32::MAX {
+            continue;
+        }
+        comp[seed] = seed as u32;
+        stack.push(seed);
+        members.clear();
+        while let Some(p) = stack.pop() {
+            members.push(p);
+            let (x, y) = (p % w, p / w);
+            let mut visit = |q: usize| {
+                if state[q] == VALID && comp[q] == u32::MAX && (lab[q] - lab[p]).abs() <= range {
+                    comp[q] = seed as u32;
+                    stack.push(q);
+                }
+            };
+            if x > 0 {
+                visit(p - 1);
+            }
+            if x + 1 < w {
+                visit(p + 1);
+            }
+            if y > 0 {
+                visit(p - w);
+            }
+            if y + 1 < h {
+                visit(p + w);
+            }
+        }
+        if members.len() < max_size {
+            for &p in &members {
+                state[p] = MISMATCH;
+            }
+        }
+    }
+}
+
+/// Iterative region voting (Mei et al. 2011): an invalid pixel takes the most frequent valid label
+/// of its cross support region when that region holds more than `min_votes` valid pixels and the
+/// winner has more than `min_ratio` of the votes. Updated pixels count as valid in later rounds.
+/// Returns how many pixels were updated.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn region_voting(
+    lab: &mut [i32],
+    state: &mut [u8],
+    arms: &Arms,
+    w: usize,
+    nd: usize,
+    iterations: usize,
+    min_votes: usize,
+    min_ratio: f32,
+) -> usize {
+    let mut updated = 0;
+    let mut hist = vec![0u32; nd];
+    for _ in 0..iterations {
+        let mut changes = Vec::new();
+        for p in 0..lab.len() {
+            if state[p] == VALID {
+                continue;
+            }
+            let (x, y) = (p % w, p / w);
+            hist.iter_mut().for_each(|v| *v = 0);
+            let mut total = 0usize;
+            for yy in y - arms.up[p] as usize..=y + arms.down[p] as usize {
+                let q = yy * w + x;
+                for xx in x - arms.left[q] as usize..=x + arms.right[q] as usize {
+                    let r = yy * w + xx;
+                    if state[r] == VALID {
+                        hist[lab[r] as usize] += 1;
+                        total += 1;
+                    }
+                }
+            }
+            if total <= min_votes {
+                continue;
+            }
+            let (best, &bv) = hist.iter().enumerate().max_by_key(|&(_, v)| *v).unwrap();
+            if bv as f32 > min_ratio * total as f32 {
+                changes.push((p, best as i32));
+            }
+        }
+        if changes.is_empty() {
+            break;
+        }
+        updated += changes.len();
+        for (p, k) in changes {
+            lab[p] = k;
+            state[p] = VALID;
+        }
+    }
+    updated
+}
+
+/// Hole filling: every invalid pixel looks along 16 directions for the nearest valid pixel.
+/// Occluded pixels take the smallest found label (the background side); mismatches take the
+/// label of the found pixel whose colour is closest. Pixels with no valid pixel in any direction
+/// take label 0. Works from the labels before filling (no cascade).
+pub(crate) fn fill_holes(lab: &mut [i32], state: &[u8], img: &[u8], c: usize, w: usize, h: usize) {
+    const DIRS: [(i32, i32); 16] = [
+        (1, 0),
+        (-1, 0),
+        (0, 1),
+        (0, -1),
+        (1, 1),
+        (-1, 1),
+        (1, -1),
+        (-1, -1),
+        (2, 1),
+        (-2, 1),
+        (2, -1),
+        (-2, -1),
+        (1, 2),
+        (-1, 2),
+        (1, -2),
+        (-1, -2),
+    ];
+    let src = lab.to_vec();
+    let colour = |p: usize| &img[p * c..p * c + c];
+    for p in 0..lab.len() {
+        if state[p] == VALID {
+            continue;
+        }
+        let (x, y) = ((p % w) as i32, (p / w) as i32);
+        let mut best: Option<(u32, i32)> = None;
+        for &(dx, dy) in &DIRS {
+            let (mut qx, mut qy) = (x + dx, y + dy);
+            while qx >= 0 && qy >= 0 && qx < w as i32 && qy < h as i32 {
+                let q = qy as usize * w + qx as usize;
+                if state[q] == VALID {
+                    let key = if state[p] == OCCLUDED {
+                        src[q] as u32
+                    } else {
+                        colour(p)
+                            .iter()
+                            .zip(colour(q))
+                            .map(|(&a, &b)| u32::from(a.abs_diff(b)))
+                            .sum()
+                    };
+                    if best.is_none_or(|(bk, _)| key < bk) {
+                        best = Some((key, src[q]));
+                    }
+                    break;
+                }
+                qx += dx;
+                qy += dy;
+            }
+        }
+        lab[p] = best.map_or(0, |(_, k)| k);
+    }
+}
+
+/// Depth-discontinuity adjustment (Mei et al. 2011): on pixels where the label jumps by more than
+/// `jump` from a horizontal neighbour, take the neighbour label (left or right) with the lowest
+/// aggregated cost if it is lower than the pixel's own.
+pub(crate) fn adjust_discontinuities(lab: &mut [i32], s: &[u16], w: usize, nd: usize, jump: i32) {
+    let src = lab.to_vec();
+    for p in 0..lab.len() {
+        let x = p % w;
+        if x == 0 || x + 1 == w {
+            continue;
+        }
+        let k = src[p];
+        if (src[p - 1] - k).abs() <= jump && (src[p + 1] - k).abs() <= jump {
+            continue;
+        }
+        let cost = |kk: i32| s[p * nd + kk as usize];
+        let mut best = (cost(k), k);
+        for kk in [src[p - 1], src[p + 1]] {
+            if cost(kk) < best.0 {
+                best = (cost(kk), kk);
+            }
+        }
+        lab[p] = best.1;
+    }
+}
+
+/// Sub-pixel offset of label `k` by a parabola through `s(k-1), s(k), s(k+1)`:
+/// `(s(k-1) - s(k+1)) / (2 (s(k-1) - 2 s(k) + s(k+1)))`, clamped to `[-1/2, 1/2]`; `0` at the
+/// ends of the range or without positive curvature.
+#[inline]
+pub(crate) fn parabola(sp: &[u16], k: usize) -> f32 {
+    if k == 0 || k + 1 >= sp.len() {
+        return 0.0;
+    }
+    let (a, b, c) = (f32::from(sp[k - 1]), f32::from(sp[k]), f32::from(sp[k + 1]));
+    let den = a - 2.0 * b + c;
+    if den <= 0.0 {
+        return 0.0;
+    }
+    (0.5 * (a - c) / den).clamp(-0.5, 0.5)
+}
+
+/// `size x size` median (odd size) over the finite samples of the window (borders clipped);
+/// NaN pixels stay NaN.
+pub(crate) fn median_filter(d: &[f32], w: usize, h: usize, size: usize) -> Vec<f32> {
+    let r = size / 2;
+    let mut out = d.to_vec();
+    let mut buf = Vec::with_capacity(size * size);
+    for y in 0..h {
+        for x in 0..w {
+            let p = y * w + x;
+            if d[p].is_nan() {
+                continue;
+            }
+            buf.clear();
+            for yy in y.saturating_sub(r)..(y + r + 1).min(h) {
+                for xx in x.saturating_sub(r)..(x + r + 1).min(w) {
+                    let v = d[yy * w + xx];
+                    if !v.is_nan() {
+                        buf.push(v);
+                    }
+                }
+            }
+            let m = buf.len() / 2;
+            buf.select_nth_unstable_by(m, f32::total_cmp);
+            out[p] = buf[m];
+        }
+    }
+    out
+}

@@ -1,0 +1,260 @@
+//! Semi-global matching (Hirschmuller 2008) on the quantised cost volume.
+//!
+//! For every path direction `r` the cost along the path is
+//! `L_r(p, d) = C(p, d) + min(L_r(p-r, d), L_r(p-r, d-1) + P1, L_r(p-r, d+1) + P1,
+//! min_k L_r(p-r, k) + P2) - min_k L_r(p-r, k)`, and `S(p, d) = sum_r L_r(p, d)`.
+//! `P2` adapts to the left-image intensity step along the path:
+//! `P2(p, r) = max(P1, P2' tau / (tau + |I(p) - I(p-r)|))` (gray levels; `tau = 0` disables it).
+//! Paths start at the image border with `L_r = C`. 4 paths: left/right/up/down; 8 paths add the
+//! diagonals. `L_r <= C_max + P2`, so with `P2 <= 4 * COST_ONE` the sum of 8 paths fits `u16`.
+
+use rayon::prelude::*;
+
+use super::cost::CostVolume;
+use crate::kernels::{KernelError, Stop};
+
+/// SGM settings in quantised cost units.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct SgmSettings {
+    pub p1: u16,
+    pub p2: u16,
+    pub tau: f32,
+    pub paths: usize,
+}
+
+#[inline]
+fn penalty2(s: &SgmSettings, a: u8, b: u8) -> u16 {
+    if s.tau <= 0.0 {
+        return s.p2;
+    }
+    let p = f32::from(s.p2) * s.tau / (s.tau + f32::from(a.abs_diff(b)));
+    (p as u16).max(s.p1)
+}
+
+/// Path start: `L = C`. Adds into `acc`, returns `min L`.
+#[inline]
+fn start(c: &[u16], out: &mut [u16], acc: &mut [u16]) -> u16 {
+    let mut m = u16::MAX;
+    for ((o, a), &v) in out.iter_mut().zip(acc.iter_mut()).zip(c) {
+        *o = v;
+        *a += v;
+        m = m.min(v);
+    }
+    m
+}
+
+/// One recurrence step along a path (see module docs). Adds into `acc`, returns `min L`.
+#[inline]
+fn step(
+    c: &[u16],
+    prev: &[u16],
+    pmin: u16,
+    p1: u16,
+    p2: u16,
+    out: &mut [u16],
+    acc: &mut [u16],
+) -> u16 {
+    let n = c.len();
+    let big = pmin + p2;
+    if n == 1 {
+        let v = c[0] + prev[0].min(big) - pmin;
+        out[0] = v;
+        acc[0] += v;
+        return v;
+    }
+    let mut m;
+    {
+        let v = c[0] + prev[0].min(prev[1] + p1).min(big) - pmin;
+        out[0] = v;
+        acc[0] += v;
+        m = v;
+    }
+    {
+        let (pm, p0, pp) = (&prev[..n - 2], &prev[1..n - 1], &prev[2..]);
+        let it = out[1..n - 1]
+            .iter_mut()
+            .zip(acc[1..n - 1].iter_mut())
+            .zip(&c[1..n - 1])
+            .zip(pm.iter().zip(p0).zip(pp));
+        for (((o, a), &cv), ((&l, &z), &r)) in it {
+            let v = cv + z.min(l + p1).min(r + p1).min(big) - pmin;
+            *o = v;
+            *a += v;
+            m = m.min(v);
+        }
+    }
+    {
+        let v = c[n - 1] + prev[n - 1].min(prev[n - 2] + p1).min(big) - pmin;
+        out[n - 1] = v;
+        acc[n - 1] += v;
+        m = m.min(v);
+    }
+    m
+}
+
+/// Aggregated cost `S` (same layout as the volume). `guide` is the left gray image.
+pub(crate) fn sgm(
+    vol: &CostVolume,
+    guide: &[u8],
+    s: &SgmSettings,
+    stop: Stop<'_>,
+) -> Result<Vec<u16>, KernelError> {
+    let (w, h, nd) = (vol.width, vol.height, vol.ndisp);
+    let c = &vol.data;
+    let mut sum = vec![0u16; w * h * nd];
+    // Horizontal paths, rows independent.
+    sum.par_chunks_mut(w * nd)
+        .enumerate()
+        .try_for_each(|(y, acc)| {
+            stop.check()?;
+            let crow = &c[y * w * nd..(y + 1) * w * nd];
+            let g = &guide[y * w..(y + 1) * w];
+            let mut prev = vec![0u16; nd];
+            let mut cur = vec![0u16; nd];
+            let mut m = start(&crow[..nd], &mut prev, &mut acc[..nd]);
+            for x in 1..w {
+                let p2 = penalty2(s, g[x], g[x - 1]);
+                m = step(
+                    &crow[x * nd..(x + 1) * nd],
+                    &prev,
+                    m,
+                    s.p1,
+                    p2,
+                    &mut cur,
+                    &mut acc[x * nd..(x + 1) * nd],
+                );
+                std::mem::swap(&mut prev, &mut cur);
+            }
+            let mut m = start(&crow[(w - 1) * nd..], &mut prev, &mut acc[(w - 1) * nd..]);
+            for x in (0..w - 1).rev() {
+                let p2 = penalty2(s, g[x], g[x + 1]);
+                m = step(
+                    &crow[x * nd..(x + 1) * nd],
+                    &prev,
+                    m,
+                    s.p1,
+                    p2,
+                    &mut cur,
+                    &mut acc[x * nd..(x + 1) * nd],
+                );
+                std::mem::swap(&mut prev, &mut cur);
+            }
+            Ok::<(), KernelError>(())
+        })?;
+    // Vertical (and diagonal) paths: predecessors in the previous row at x + dx.
+    let dxs: &[isize] = if s.paths == 8 { &[-1, 0, 1] } else { &[0] };
+    let nr = dxs.len();
+    let chunk = w.div_ceil(2 * rayon::current_num_threads().max(1)).max(8);
+    for downward in [true, false] {
+        let mut prev = vec![0u16; w * nr * nd];
+        let mut prev_min = vec![0u16; w * nr];
+        let mut cur = vec![0u16; w * nr * nd];
+        let mut cur_min = vec![0u16; w * nr];
+        for i in 0..h {
+            stop.check()?;
+            let y = if downward { i } else { h - 1 - i };
+            let py = if downward { y.wrapping_sub(1) } else { y + 1 };
+            let first = i == 0;
+            let crow = &c[y * w * nd..(y + 1) * w * nd];
+            let acc_row = &mut sum[y * w * nd..(y + 1) * w * nd];
+            let (prev_r, prev_min_r) = (&prev, &prev_min);
+            cur.par_chunks_mut(chunk * nr * nd)
+                .zip(cur_min.par_chunks_mut(chunk * nr))
+                .zip(acc_row.par_chunks_mut(chunk * nd))
+                .enumerate()
+                .for_each(|(ci, ((cur, cur_min), acc))| {
+                    for j in 0..cur_min.len() / nr {
+                        let x = ci * chunk + j;
+                        let cp = &crow[x * nd..(x + 1) * nd];
+                        let a = &mut acc[j * nd..(j + 1) * nd];
+                        for (ri, &dx) in dxs.iter().enumerate() {
+                            let px = x as isize + dx;
+                            let out = &mut cur[(j * nr + ri) * nd..(j * nr + ri + 1) * nd];
+                            if first || px < 0 || px >= w as isize {
+                                cur_min[j * nr + ri] = start(cp, out, a);
+                            } else {
+                                let px = px as usize;
+                                let p2 = penalty2(s, guide[y * w + x], guide[py * w + px]);
+                                let pv = &prev_r[(px * nr + ri) * nd..(px * nr + ri + 1) * nd];
+                                cur_min[j * nr + ri] =
+                                    step(cp, pv, prev_min_r[px * nr + ri], s.p1, p2, out, a);
+                            }
+                        }
+                    }
+                });
+            std::mem::swap(&mut prev, &mut cur);
+            std::mem::swap(&mut prev_min, &mut cur_min);
+        }
+    }
+    Ok(sum)
+}
+
+/// Slow reference: each path run separately over the whole image in `i64`, then summed.
+#[cfg(test)]
+pub(crate) fn sgm_reference(vol: &CostVolume, guide: &[u8], s: &SgmSettings) -> Vec<u16> {
+    let (w, h, nd) = (vol.width as isize, vol.height as isize, vol.ndisp);
+    let dirs: Vec<(isize, isize)> = if s.paths == 8 {
+        vec![
+            (1, 0),
+            (-1, 0),
+            (0, 1),
+            (0, -1),
+            (1, 1),
+            (-1, 1),
+            (1, -1),
+            (-1, -1),
+        ]
+    } else {
+        vec![(1, 0), (-1, 0), (0, 1), (0, -1)]
+    };
+    let mut total = vec![0i64; vol.data.len()];
+    for (dx, dy) in dirs {
+        let mut l = vec![0i64; vol.data.len()];
+        // Visit in an order where p - r is done before p.
+        let ys: Vec<isize> = if dy >= 0 {
+            (0..h).collect()
+        } else {
+            (0..h).rev().collect()
+        };
+        let xs: Vec<isize> = if dx >= 0 {
+            (0..w).collect()
+        } else {
+            (0..w).rev().collect()
+        };
+        for &y in &ys {
+            for &x in &xs {
+                let p = ((y * w + x) as usize) * nd;
+                let (qx, qy) = (x - dx, y - dy);
+                if qx < 0 || qy < 0 || qx >= w || qy >= h {
+                    for k in 0..nd {
+                        l[p + k] = i64::from(vol.data[p + k]);
+                    }
+                    continue;
+                }
+                let q = ((qy * w + qx) as usize) * nd;
+                let p2 = i64::from(penalty2(
+                    s,
+                    guide[(y * w + x) as usize],
+                    guide[(qy * w + qx) as usize],
+                ));
+                let p1 = i64::from(s.p1);
+                let mn = (0..nd).map(|k| l[q + k]).min().unwrap();
+                for k in 0..nd {
+                    let mut best = l[q + k];
+                    if k > 0 {
+                        best = best.min(l[q + k - 1] + p1);
+                    }
+                    if k + 1 < nd {
+                        best = best.min(l[q + k + 1] + p1);
+                    }
+                    best = best.min(mn + p2);
+                    l[p + k] = i64::from(vol.data[p + k]) + best - mn;
+                }
+            }
+        }
+        for (t, v) in total.iter_mut().zip(&l) {
+            *t += v;
+        }
+    }
+    total.into_iter().map(|v| v as u16).collect()
+}

@@ -1,0 +1,308 @@
+//! Unit tests of the stereo kernels against slow references and analytic cases.
+
+use super::aggregate::{box_arms, horizontal_mean, vertical_mean};
+use super::cost::{CostVolume, census_reference, census_transform};
+use super::sgm::{SgmSettings, sgm, sgm_reference};
+use super::*;
+
+fn lcg(seed: &mut u64) -> u32 {
+    *seed = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    (*seed >> 33) as u32
+}
+
+fn random_volume(w: usize, h: usize, nd: usize, seed: u64) -> CostVolume {
+    let mut s = seed;
+    CostVolume {
+        width: w,
+        height: h,
+        ndisp: nd,
+        min_disparity: 0,
+        data: (0..w * h * nd)
+            .map(|_| (lcg(&mut s) % 1025) as u16)
+            .collect(),
+    }
+}
+
+#[test]
+fn census_matches_reference() {
+    let (w, h) = (23, 17);
+    let mut s = 7;
+    let g: Vec<u8> = (0..w * h).map(|_| lcg(&mut s) as u8).collect();
+    for (cw, ch) in [(9, 7), (5, 5), (3, 1)] {
+        let c = census_transform(&g, w, h, cw, ch);
+        for y in 0..h {
+            for x in 0..w {
+                assert_eq!(c[y * w + x], census_reference(&g, w, h, cw, ch, x, y));
+            }
+        }
+    }
+}
+
+#[test]
+fn sgm_matches_reference() {
+    let (w, h) = (13, 11);
+    let vol = random_volume(w, h, 7, 3);
+    let mut s = 11;
+    let g: Vec<u8> = (0..w * h).map(|_| lcg(&mut s) as u8).collect();
+    for paths in [4, 8] {
+        for tau in [0.0, 8.0] {
+            let st = SgmSettings {
+                p1: 50,
+                p2: 600,
+                tau,
+                paths,
+            };
+            assert_eq!(
+                sgm(&vol, &g, &st, Stop::never()).unwrap(),
+                sgm_reference(&vol, &g, &st)
+            );
+        }
+    }
+    // One disparity only.
+    let vol = random_volume(w, h, 1, 5);
+    let st = SgmSettings {
+        p1: 50,
+        p2: 600,
+        tau: 0.0,
+        paths: 8,
+    };
+    assert_eq!(
+        sgm(&vol, &g, &st, Stop::never()).unwrap(),
+        sgm_reference(&vol, &g, &st)
+    );
+}
+
+#[test]
+fn box_filter_matches_reference() {
+    let (w, h, nd, r) = (12, 9, 3, 2);
+    let mut vol = random_volume(w, h, nd, 9);
+    let src = vol.data.clone();
+    let a = box_arms(w, h, r);
+    horizontal_mean(&mut vol, &a, Stop::never()).unwrap();
+    vertical_mean(&mut vol, &a, Stop::never()).unwrap();
+    for y in 0..h {
+        for x in 0..w {
+            for k in 0..nd {
+                let mut sum = 0f64;
+                let mut n = 0;
+                for yy in y.saturating_sub(r)..(y + r + 1).min(h) {
+                    for xx in x.saturating_sub(r)..(x + r + 1).min(w) {
+                        sum += f64::from(src[(yy * w + xx) * nd + k]);
+                        n += 1;
+                    }
+                }
+                let got = f64::from(vol.data[(y * w + x) * nd + k]);
+                // Two roundings of a mean of means (equal row counts: the exact mean).
+                assert!(
+                    (got - sum / n as f64).abs() <= 1.0,
+                    "{got} vs {}",
+                    sum / n as f64
+                );
+            }
+        }
+    }
+}
+
+/// A textured random image and its right view shifted by a constant disparity.
+fn shifted_pair(w: usize, h: usize, d: usize) -> (Image, Image) {
+    let mut s = 1;
+    let tex: Vec<f32> = (0..(w + d) * h)
+        .map(|_| (lcg(&mut s) % 256) as f32 / 255.0)
+        .collect();
+    let left = Image::from_fn(w, h, 1, |x, y, _| tex[y * (w + d) + x]);
+    let right = Image::from_fn(w, h, 1, |x, y, _| tex[y * (w + d) + x + d]);
+    (left, right)
+}
+
+#[test]
+fn constant_shift_is_recovered_by_every_method() {
+    let (w, h, d) = (48, 32, 5);
+    let (left, right) = shifted_pair(w, h, d);
+    for cost in [
+        MatchingCost::Census,
+        MatchingCost::AdCensus,
+        MatchingCost::Sad,
+        MatchingCost::Bt,
+        MatchingCost::Gradient,
+    ] {
+        for (agg, filter) in [
+            (Aggregation::Sgm, CostFilter::Cross),
+            (Aggregation::Wta, CostFilter::Box),
+            (Aggregation::Wta, CostFilter::Bilateral),
+            (Aggregation::Sgm, CostFilter::None),
+        ] {
+            let p = StereoParams {
+                min_disparity: 0,
+                max_disparity: 12,
+                cost,
+                aggregation: agg,
+                cost_filter: filter,
+                ..StereoParams::default()
+            };
+            let m = disparity(&left, &right, &p, Stop::never()).unwrap();
+            // Interior pixels whose match is inside the right image.
+            let mut bad = 0;
+            let mut n = 0;
+            for y in 4..h - 4 {
+                for x in d + 6..w - 6 {
+                    n += 1;
+                    let v = m.disparity.get(x, y, 0);
+                    if (v - d as f32).abs() > 0.5 {
+                        bad += 1;
+                    }
+                }
+            }
+            assert!(bad * 50 <= n, "{cost:?} {agg:?} {filter:?}: {bad}/{n} bad");
+            assert!(m.disparity.data().iter().all(|v| v.is_finite()));
+        }
+    }
+}
+
+#[test]
+fn occluded_left_border_is_flagged_and_filled() {
+    let (w, h, d) = (40, 24, 6);
+    let (left, right) = shifted_pair(w, h, d);
+    let p = StereoParams {
+        max_disparity: 10,
+        ..StereoParams::default()
+    };
+    let m = disparity(&left, &right, &p, Stop::never()).unwrap();
+    // Columns x < d have no match in the right image.
+    for y in 0..h {
+        for x in 0..d.min(3) {
+            assert!(!m.valid[y * w + x], "({x},{y}) should be invalid");
+        }
+    }
+    let p = StereoParams {
+        fill_holes: false,
+        median: 0,
+        ..p
+    };
+    let m = disparity(&left, &right, &p, Stop::never()).unwrap();
+    assert!(m.disparity.get(0, h / 2, 0).is_nan());
+}
+
+#[test]
+fn budget_and_parameters_are_validated() {
+    let (left, right) = shifted_pair(16, 16, 2);
+    let p = StereoParams {
+        max_disparity: 64,
+        max_cost_volume_bytes: 1000,
+        ..StereoParams::default()
+    };
+    match disparity(&left, &right, &p, Stop::never()) {
+        Err(KernelError::Invalid { field, .. }) => assert_eq!(field, "max_disparity"),
+        other => panic!("{other:?}"),
+    }
+    for (p, f) in [
+        (
+            StereoParams {
+                max_disparity: 0,
+                ..StereoParams::default()
+            },
+            "max_disparity",
+        ),
+        (
+            StereoParams {
+                census_width: 8,
+                ..StereoParams::default()
+            },
+            "census_width",
+        ),
+        (
+            StereoParams {
+                census_width: 11,
+                census_height: 9,
+                ..StereoParams::default()
+            },
+            "census_height",
+        ),
+        (
+            StereoParams {
+                sgm_paths: 5,
+                ..StereoParams::default()
+            },
+            "sgm_paths",
+        ),
+        (
+            StereoParams {
+                p2: 0.01,
+                ..StereoParams::default()
+            },
+            "p2",
+        ),
+        (
+            StereoParams {
+                median: 4,
+                ..StereoParams::default()
+            },
+            "median",
+        ),
+    ] {
+        match disparity(&left, &right, &p, Stop::never()) {
+            Err(KernelError::Invalid { field, .. }) => assert_eq!(field, f),
+            other => panic!("{f}: {other:?}"),
+        }
+    }
+    let small = Image::zeros(8, 16, 1);
+    assert!(matches!(
+        disparity(&left, &small, &StereoParams::default(), Stop::never()),
+        Err(KernelError::Invalid { .. })
+    ));
+    assert_eq!(
+        estimate_cost_volume_bytes(450, 375, 64, Aggregation::Sgm, CostFilter::Cross),
+        450 * 375 * 64 * 4
+    );
+}
+
+#[test]
+fn cancellation_is_honoured() {
+    let (left, right) = shifted_pair(32, 32, 2);
+    let flag = std::sync::atomic::AtomicBool::new(true);
+    let r = disparity(
+        &left,
+        &right,
+        &StereoParams {
+            max_disparity: 8,
+            ..StereoParams::default()
+        },
+        Stop::new(&flag),
+    );
+    assert_eq!(r, Err(KernelError::Cancelled));
+}
+
+#[test]
+fn depth_and_point_cloud() {
+    let d = Image::from_vec(2, 2, 1, vec![10.0, 20.0, f32::NAN, 0.0]).unwrap();
+    let z = depth_from_disparity(&d, 100.0, 0.5, 0.0).unwrap();
+    assert_eq!(z.get(0, 0, 0), 5.0);
+    assert_eq!(z.get(1, 0, 0), 2.5);
+    assert!(z.get(0, 1, 0).is_nan() && z.get(1, 1, 0).is_nan());
+    assert!(depth_from_disparity(&d, 0.0, 1.0, 0.0).is_err());
+    let k = Intrinsics {
+        fx: 100.0,
+        fy: 100.0,
+        cx: 0.0,
+        cy: 0.0,
+    };
+    let ply = point_cloud_ply(&d, Some(&Image::filled(2, 2, 3, 1.0)), &k, 0.5, 0.0, 0.0).unwrap();
+    assert!(ply.starts_with("ply\nformat ascii 1.0\nelement vertex 2\n"));
+    let lines: Vec<&str> = ply
+        .lines()
+        .skip_while(|l| *l != "end_header")
+        .skip(1)
+        .collect();
+    assert_eq!(
+        lines,
+        vec![
+            "0.000000 0.000000 5.000000 255 255 255",
+            "0.025000 0.000000 2.500000 255 255 255"
+        ]
+    );
+    let c = colorize_disparity(&d, 0.0, 20.0);
+    assert_eq!(c.channels(), 3);
+    assert_eq!(&c.data()[6..9], &[0.0, 0.0, 0.0]);
+    assert_eq!(&c.data()[3..6], &[0.5, 0.0, 0.0]);
+}

@@ -1,0 +1,91 @@
+//! Accuracy on the Middlebury 2001/2003 pairs (Tsukuba, Venus, Teddy, Cones): percentage of
+//! non-occluded pixels with `|d - gt| > 1` (invalid counts as wrong), against Hirschmuller's
+//! published SGM figures. Same parameters for every pair; only the disparity range differs.
+
+use fovea::kernels::stereo::{StereoParams, disparity};
+use fovea::kernels::{Image, Stop};
+
+const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/middlebury-stereo");
+
+fn load_rgb(path: &str) -> Image {
+    let img = image::open(path)
+        .unwrap_or_else(|e| panic!("{path}: {e}"))
+        .to_rgb8();
+    let (w, h) = img.dimensions();
+    let data = img
+        .into_raw()
+        .into_iter()
+        .map(|v| f32::from(v) / 255.0)
+        .collect();
+    Image::from_vec(w as usize, h as usize, 3, data).unwrap()
+}
+
+fn load_gray(path: &str) -> (usize, usize, Vec<u8>) {
+    // The PNG decoder expands palettes; luma of the expanded colours is the gray value.
+    let img = image::open(path)
+        .unwrap_or_else(|e| panic!("{path}: {e}"))
+        .to_luma8();
+    let (w, h) = img.dimensions();
+    (w as usize, h as usize, img.into_raw())
+}
+
+/// `(bad %, evaluated pixels)` of the nonocc region.
+fn evaluate(scene: &str, d: &Image) -> (f64, usize) {
+    let info = std::fs::read_to_string(format!("{DATA}/{scene}/info.txt")).unwrap();
+    let scale: f32 = info.lines().next().unwrap().trim().parse().unwrap();
+    let (w, h, gt) = load_gray(&format!("{DATA}/{scene}/groundtruth.png"));
+    let (_, _, mask) = load_gray(&format!("{DATA}/{scene}/nonocc.png"));
+    assert_eq!((w, h), d.dims());
+    let mut bad = 0usize;
+    let mut n = 0usize;
+    for i in 0..w * h {
+        if mask[i] != 255 || gt[i] == 0 {
+            continue;
+        }
+        n += 1;
+        let e = d.data()[i] - f32::from(gt[i]) / scale;
+        if !(e.abs() <= 1.0) {
+            bad += 1;
+        }
+    }
+    (100.0 * bad as f64 / n as f64, n)
+}
+
+/// The disparity range of each pair (from its data) and the published SGM bad-1.0 nonocc figure.
+const PAIRS: [(&str, i32, f64); 4] = [
+    ("tsukuba", 16, 3.26),
+    ("venus", 20, 1.00),
+    ("teddy", 60, 6.02),
+    ("cones", 60, 3.06),
+];
+
+pub fn params_for(max_disparity: i32) -> StereoParams {
+    StereoParams {
+        min_disparity: 0,
+        max_disparity,
+        ..StereoParams::default()
+    }
+}
+
+#[test]
+fn middlebury_bad1_nonocc_below_published_sgm() {
+    let mut failures = Vec::new();
+    println!("| pair | bad>1 nonocc % | published SGM | measured / valid % |");
+    println!("|---|---:|---:|---:|");
+    for (scene, maxd, sgm) in PAIRS {
+        let left = load_rgb(&format!("{DATA}/{scene}/imL.png"));
+        let right = load_rgb(&format!("{DATA}/{scene}/imR.png"));
+        let m = disparity(&left, &right, &params_for(maxd), Stop::never()).unwrap();
+        assert!(
+            m.disparity.data().iter().all(|v| v.is_finite()),
+            "filled output must be finite"
+        );
+        let (bad, _) = evaluate(scene, &m.disparity);
+        let valid = 100.0 * m.valid.iter().filter(|&&v| v).count() as f64 / m.valid.len() as f64;
+        println!("| {scene} | {bad:.2} | {sgm:.2} | {valid:.1} |");
+        if bad >= sgm {
+            failures.push(format!("{scene}: {bad:.2} >= {sgm:.2}"));
+        }
+    }
+    assert!(failures.is_empty(), "{failures:?}");
+}
