@@ -133,6 +133,9 @@ pub struct StereoParams {
     /// Fill every invalid pixel (occlusions from the background side, mismatches from the most
     /// similar colour); the validity mask still records which pixels were measured.
     pub fill_holes: bool,
+    /// Fill mismatches (pixels not classed occluded) from the valid neighbour of closest colour
+    /// instead of the background side.
+    pub fill_mismatch_by_colour: bool,
     /// Parabola sub-pixel refinement.
     pub subpixel: bool,
     /// Final median filter size (0, 1 = off; 3 or 5).
@@ -163,19 +166,20 @@ impl Default for StereoParams {
             cross_iterations: 2,
             aggregation: Aggregation::Sgm,
             sgm_paths: 8,
-            p1: 0.05,
-            p2: 0.5,
-            p2_gradient_tau: 8.0,
-            uniqueness: 0.0,
+            p1: 0.03,
+            p2: 1.0,
+            p2_gradient_tau: 24.0,
+            uniqueness: 0.1,
             lr_check: true,
             lr_tolerance: 1,
             speckle_size: 100,
             speckle_range: 1,
-            voting_iterations: 5,
+            voting_iterations: 0,
             voting_min_votes: 20,
             voting_min_ratio: 0.4,
-            discontinuity_jump: 0,
+            discontinuity_jump: 1,
             fill_holes: true,
+            fill_mismatch_by_colour: false,
             subpixel: true,
             median: 3,
             max_cost_volume_bytes: 2 << 30,
@@ -466,7 +470,7 @@ pub fn disparity(
         }
     }
     if p.fill_holes {
-        refine::fill_holes(&mut lab, &state, &lc, c, w, h);
+        refine::fill_holes(&mut lab, &state, &lc, c, w, h, p.fill_mismatch_by_colour);
         state.iter_mut().for_each(|s| *s = VALID);
     }
     if p.discontinuity_jump > 0 {

@@ -204,11 +204,19 @@ pub(crate) fn region_voting(
     updated
 }
 
-/// Hole filling: every invalid pixel looks along 16 directions for the nearest valid pixel.
-/// Occluded pixels take the smallest found label (the background side); mismatches take the
-/// label of the found pixel whose colour is closest. Pixels with no valid pixel in any direction
+/// Hole filling: every invalid pixel looks along 16 directions for the nearest valid pixel and
+/// takes the smallest found label (the background side). With `by_colour`, mismatches (not
+/// occlusions) take instead the label of the found pixel whose colour is closest. Pixels with no valid pixel in any direction
 /// take label 0. Works from the labels before filling (no cascade).
-pub(crate) fn fill_holes(lab: &mut [i32], state: &[u8], img: &[u8], c: usize, w: usize, h: usize) {
+pub(crate) fn fill_holes(
+    lab: &mut [i32],
+    state: &[u8],
+    img: &[u8],
+    c: usize,
+    w: usize,
+    h: usize,
+    by_colour: bool,
+) {
     const DIRS: [(i32, i32); 16] = [
         (1, 0),
         (-1, 0),
@@ -240,7 +248,7 @@ pub(crate) fn fill_holes(lab: &mut [i32], state: &[u8], img: &[u8], c: usize, w:
             while qx >= 0 && qy >= 0 && qx < w as i32 && qy < h as i32 {
                 let q = qy as usize * w + qx as usize;
                 if state[q] == VALID {
-                    let key = if state[p] == OCCLUDED {
+                    let key = if !by_colour || state[p] == OCCLUDED {
                         src[q] as u32
                     } else {
                         colour(p)
