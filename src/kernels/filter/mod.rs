@@ -4,3 +4,8 @@
 pub mod border;
 
 pub use border::Padding;
+pub mod pyramid;
+pub mod resize;
+
+pub use pyramid::{gaussian_pyramid, laplacian_pyramid, pyr_down, pyr_up, reconstruct_laplacian};
+pub use resize::{Interpolation, resize};

@@ -1,0 +1,417 @@
+//! Gaussian and Laplacian pyramids (OpenCV's `pyrDown` / `pyrUp` conventions).
+//!
+//! * [`pyr_down`]: blur with the separable 5-tap binomial kernel `[1 4 6 4 1] / 16` (per axis),
+//!   then keep the even samples: `dst(x) = sum_k w_k src(2x + k - 2)`, `k = 0..4`, with
+//!   `BORDER_REFLECT_101` (`dcb|abcd|cba`). Output size `(ceil(w / 2), ceil(h / 2))`, i.e.
+//!   `(w + 1) / 2`, as `cv2.pyrDown`'s default; any size `>= 1` works (1 stays 1).
+//! * [`pyr_up`]: insert zeros between samples (`u(2x) = src(x)`, `u(2x + 1) = 0`, length `2w`),
+//!   blur with `2 * [1 4 6 4 1] / 16` per axis with `BORDER_REFLECT_101` on the upsampled grid.
+//!   Per axis that is `dst(2x) = (src(x-1) + 6 src(x) + src(x+1)) / 8`,
+//!   `dst(2x+1) = (src(x) + src(x+1)) / 2`, and at the right end `dst(2w-2) = (src(w-2) +
+//!   7 src(w-1)) / 8`, `dst(2w-1) = src(w-1)` — exactly `cv2.pyrUp`.
+//! * Laplacian pyramid: `L_i = G_i - pyr_up(G_{i+1}, size(G_i))`, top level `L_{n-1} = G_{n-1}`;
+//!   [`reconstruct_laplacian`] inverts it exactly (up to f32 rounding).
+//!
+//! Channels are filtered independently. Coordinates follow [`Image`]: sample `x` of level `i + 1`
+//! sits at `2x` of level `i` (pixel centres, origin at the top-left pixel centre).
+
+use rayon::prelude::*;
+
+use crate::kernels::{Image, KernelError};
+
+/// Largest `levels` accepted by the pyramid builders.
+pub const MAX_LEVELS: usize = 32;
+
+/// `BORDER_REFLECT_101` index for `i` on an axis of length `n >= 1`.
+#[inline]
+fn reflect101(i: isize, n: usize) -> usize {
+    let ni = n as isize;
+    if (0..ni).contains(&i) {
+        return i as usize;
+    }
+    if n == 1 {
+        return 0;
+    }
+    let period = 2 * (ni - 1);
+    let m = i.rem_euclid(period);
+    (if m < ni { m } else { period - m }) as usize
+}
+
+/// Halves one row (`cn` interleaved channels): `out[x] = sum_k w_k row[2x + k - 2]`, unnormalised
+/// weights `[1 4 6 4 1]`.
+fn down_row(row: &[f32], cn: usize, out: &mut [f32]) {
+    let w = row.len() / cn;
+    let dw = out.len() / cn;
+    // Interior outputs read 2x-2 ..= 2x+2 without folding.
+    let interior = |x: usize| x >= 1 && 2 * x + 2 < w;
+    for (x, o) in out.chunks_exact_mut(cn).enumerate() {
+        let c = 2 * x as isize;
+        if interior(x) {
+            let base = (2 * x - 2) * cn;
+            let s = &row[base..base + 5 * cn];
+            for (ch, v) in o.iter_mut().enumerate() {
+                *v = s[ch]
+                    + s[4 * cn + ch]
+                    + 4.0 * (s[cn + ch] + s[3 * cn + ch])
+                    + 6.0 * s[2 * cn + ch];
+            }
+        } else {
+            let idx: [usize; 5] = std::array::from_fn(|k| reflect101(c + k as isize - 2, w) * cn);
+            for (ch, v) in o.iter_mut().enumerate() {
+                *v = row[idx[0] + ch]
+                    + row[idx[4] + ch]
+                    + 4.0 * (row[idx[1] + ch] + row[idx[3] + ch])
+                    + 6.0 * row[idx[2] + ch];
+            }
+        }
+    }
+    debug_assert_eq!(dw, w.div_ceil(2));
+}
+
+/// One level down: blur with `[1 4 6 4 1] / 16` per axis (reflect-101 borders) and keep the even
+/// rows and columns. Output `(w + 1) / 2` by `(h + 1) / 2`; matches `cv2.pyrDown` (float input,
+/// default size). An empty image gives an empty image.
+pub fn pyr_down(img: &Image) -> Image {
+    let (w, h, cn) = (img.width(), img.height(), img.channels());
+    let (dw, dh) = (w.div_ceil(2), h.div_ceil(2));
+    if w == 0 || h == 0 {
+        return Image::zeros(dw, dh, cn);
+    }
+    let rs = dw * cn;
+    // Horizontal pass over every source row.
+    let mut tmp = vec![0.0f32; h * rs];
+    tmp.par_chunks_mut(rs)
+        .zip(img.data().par_chunks(w * cn))
+        .for_each(|(out, row)| down_row(row, cn, out));
+    // Vertical pass: dst row y reads tmp rows 2y-2 ..= 2y+2.
+    let mut out = Image::zeros(dw, dh, cn);
+    out.data_mut()
+        .par_chunks_mut(rs)
+        .enumerate()
+        .for_each(|(y, o)| {
+            let c = 2 * y as isize;
+            let r: [&[f32]; 5] = std::array::from_fn(|k| {
+                let sy = reflect101(c + k as isize - 2, h);
+                &tmp[sy * rs..(sy + 1) * rs]
+            });
+            for (i, v) in o.iter_mut().enumerate() {
+                *v =
+                    (r[0][i] + r[4][i] + 4.0 * (r[1][i] + r[3][i]) + 6.0 * r[2][i]) * (1.0 / 256.0);
+            }
+        });
+    out
+}
+
+/// Expands one row of `w` pixels to `out.len() / cn` pixels, weights times 8 (see the module
+/// docs). Samples past `2w` repeat sample `2w - 1`.
+fn up_row(row: &[f32], cn: usize, out: &mut [f32]) {
+    let w = row.len() / cn;
+    for (x, o) in out.chunks_exact_mut(cn).enumerate() {
+        let x = x.min(2 * w - 1);
+        let s = x / 2;
+        // On the upsampled grid u(2s +- 2) are src(s +- 1); reflect-101 there gives u(-2) = u(2)
+        // (= src(1), or src(0) when w = 1) and u(2w) = u(2w - 2) = src(w - 1).
+        let l = reflect101(s as isize - 1, w) * cn;
+        let c = s * cn;
+        let r = if s + 1 < w { c + cn } else { c };
+        if x % 2 == 0 {
+            for (ch, v) in o.iter_mut().enumerate() {
+                *v = row[l + ch] + 6.0 * row[c + ch] + row[r + ch];
+            }
+        } else {
+            for (ch, v) in o.iter_mut().enumerate() {
+                *v = 4.0 * (row[c + ch] + row[r + ch]);
+            }
+        }
+    }
+}
+
+/// One level up to a `width x height` image: zero insertion then `2 * [1 4 6 4 1] / 16` per axis
+/// with reflect-101 borders on the upsampled `2w x 2h` grid (see the module docs).
+///
+/// Matches `cv2.pyrUp(img, dstsize=(width, height))` for `width` in `{2w - 1, 2w, 2w + 1}` and
+/// `height` in `{2h - 1, 2h, 2h + 1}`: smaller sizes crop the `2w x 2h` result; as in OpenCV,
+/// columns past `2w` repeat column `2w - 1` while rows past `2h` repeat row `2h - 2`. Any size
+/// is accepted; an empty input or output gives zeros.
+pub fn pyr_up(img: &Image, width: usize, height: usize) -> Image {
+    let (w, h, cn) = (img.width(), img.height(), img.channels());
+    let mut out = Image::zeros(width, height, cn);
+    if w == 0 || h == 0 || width == 0 || height == 0 {
+        return out;
+    }
+    let rs = width * cn;
+    // Horizontal expansion of every source row.
+    let mut tmp = vec![0.0f32; h * rs];
+    tmp.par_chunks_mut(rs)
+        .zip(img.data().par_chunks(w * cn))
+        .for_each(|(o, row)| up_row(row, cn, o));
+    let row = |y: isize| {
+        let sy = reflect101(y, h);
+        &tmp[sy * rs..(sy + 1) * rs]
+    };
+    out.data_mut()
+        .par_chunks_mut(rs)
+        .enumerate()
+        .for_each(|(y, o)| {
+            // Rows past 2h mirror to 2h - 2 (cv2's rule for an odd `2h + 1` height).
+            let y = if y >= 2 * h { 2 * h - 2 } else { y };
+            let s = (y / 2) as isize;
+            let last = s + 1 >= h as isize;
+            let (r0, r1) = (row(s - 1), row(s));
+            let r2 = if last { r1 } else { row(s + 1) };
+            if y % 2 == 0 {
+                for (i, v) in o.iter_mut().enumerate() {
+                    *v = (r0[i] + 6.0 * r1[i] + r2[i]) * (1.0 / 64.0);
+                }
+            } else {
+                for (i, v) in o.iter_mut().enumerate() {
+                    *v = (r1[i] + r2[i]) * (4.0 / 64.0);
+                }
+            }
+        });
+    out
+}
+
+fn check_levels(levels: usize) -> Result<(), KernelError> {
+    KernelError::check_range("levels", levels, 1, MAX_LEVELS)
+}
+
+/// Gaussian pyramid `[G_0 = img, G_1 = pyr_down(G_0), ..]` with `levels` images in total
+/// (`1 ..= 32`). Sizes follow `(w + 1) / 2`; once a level is 1 x 1 further levels stay 1 x 1.
+pub fn gaussian_pyramid(img: &Image, levels: usize) -> Result<Vec<Image>, KernelError> {
+    check_levels(levels)?;
+    if img.width() == 0 || img.height() == 0 {
+        return Err(KernelError::invalid("image", "must not be empty"));
+    }
+    let mut out = Vec::with_capacity(levels);
+    out.push(img.clone());
+    for i in 1..levels {
+        let next = pyr_down(&out[i - 1]);
+        out.push(next);
+    }
+    Ok(out)
+}
+
+/// Laplacian pyramid with `levels` images (`1 ..= 32`): `L_i = G_i - pyr_up(G_{i+1}, size(G_i))`
+/// for `i < levels - 1`, and the coarsest Gaussian level `L_{levels-1} = G_{levels-1}` on top.
+pub fn laplacian_pyramid(img: &Image, levels: usize) -> Result<Vec<Image>, KernelError> {
+    let mut g = gaussian_pyramid(img, levels)?;
+    for i in 0..levels - 1 {
+        let (w, h) = (g[i].width(), g[i].height());
+        let up = pyr_up(&g[i + 1], w, h);
+        for (a, b) in g[i].data_mut().iter_mut().zip(up.data()) {
+            *a -= b;
+        }
+    }
+    Ok(g)
+}
+
+/// Inverts [`laplacian_pyramid`]: from the top `G = L_{n-1}`, then `G = L_i + pyr_up(G,
+/// size(L_i))` down to level 0. Levels must have equal channels and sizes
+/// `size(L_{i+1}) = ((w_i + 1) / 2, (h_i + 1) / 2)`.
+pub fn reconstruct_laplacian(levels: &[Image]) -> Result<Image, KernelError> {
+    let Some(top) = levels.last() else {
+        return Err(KernelError::invalid("levels", "needs at least one level"));
+    };
+    for (i, pair) in levels.windows(2).enumerate() {
+        let (a, b) = (&pair[0], &pair[1]);
+        if a.channels() != b.channels()
+            || b.width() != a.width().div_ceil(2)
+            || b.height() != a.height().div_ceil(2)
+        {
+            return Err(KernelError::invalid(
+                "levels",
+                format!(
+                    "level {} is {}x{}x{} but level {i} ({}x{}x{}) needs {}x{}x{}",
+                    i + 1,
+                    b.width(),
+                    b.height(),
+                    b.channels(),
+                    a.width(),
+                    a.height(),
+                    a.channels(),
+                    a.width().div_ceil(2),
+                    a.height().div_ceil(2),
+                    a.channels()
+                ),
+            ));
+        }
+    }
+    let mut g = top.clone();
+    for l in levels.iter().rev().skip(1) {
+        let mut up = pyr_up(&g, l.width(), l.height());
+        for (a, b) in up.data_mut().iter_mut().zip(l.data()) {
+            *a += b;
+        }
+        g = up;
+    }
+    Ok(g)
+}
+
+/// Slow, obviously-right references (direct sums with explicit border folding).
+#[cfg(test)]
+pub(crate) mod reference {
+    use super::reflect101;
+    use crate::kernels::Image;
+
+    const K: [f32; 5] = [1.0, 4.0, 6.0, 4.0, 1.0];
+
+    /// `pyr_down` by the 2-D sum over the 5 x 5 binomial window.
+    pub fn pyr_down(img: &Image) -> Image {
+        let (w, h, cn) = (img.width(), img.height(), img.channels());
+        Image::from_fn(w.div_ceil(2), h.div_ceil(2), cn, |x, y, c| {
+            let mut s = 0.0f64;
+            for (j, ky) in K.iter().enumerate() {
+                for (i, kx) in K.iter().enumerate() {
+                    let sx = reflect101(2 * x as isize + i as isize - 2, w);
+                    let sy = reflect101(2 * y as isize + j as isize - 2, h);
+                    s += (ky * kx) as f64 * img.get(sx, sy, c) as f64;
+                }
+            }
+            (s / 256.0) as f32
+        })
+    }
+
+    /// `pyr_up` by explicit zero insertion on the `2w x 2h` grid and a 5 x 5 convolution with
+    /// reflect-101 borders on that grid, then crop / repeat to `width x height`.
+    pub fn pyr_up(img: &Image, width: usize, height: usize) -> Image {
+        let (w, h, cn) = (img.width(), img.height(), img.channels());
+        let (uw, uh) = (2 * w, 2 * h);
+        let u = |x: usize, y: usize, c: usize| {
+            if x.is_multiple_of(2) && y.is_multiple_of(2) {
+                img.get(x / 2, y / 2, c) as f64
+            } else {
+                0.0
+            }
+        };
+        Image::from_fn(width, height, cn, |x, y, c| {
+            let (x, y) = (x.min(uw - 1), if y >= uh { uh - 2 } else { y });
+            let mut s = 0.0f64;
+            for (j, ky) in K.iter().enumerate() {
+                for (i, kx) in K.iter().enumerate() {
+                    let ux = reflect101(x as isize + i as isize - 2, uw);
+                    let uy = reflect101(y as isize + j as isize - 2, uh);
+                    s += (ky * kx) as f64 * u(ux, uy, c);
+                }
+            }
+            (s * 4.0 / 256.0) as f32
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn max_diff(a: &Image, b: &Image) -> f32 {
+        assert_eq!(a.dims(), b.dims());
+        assert_eq!(a.channels(), b.channels());
+        a.data()
+            .iter()
+            .zip(b.data())
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max)
+    }
+
+    fn noise(w: usize, h: usize, c: usize, seed: u64) -> Image {
+        let mut s = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        Image::from_fn(w, h, c, |_, _, _| {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 40) as f32 / (1u64 << 24) as f32
+        })
+    }
+
+    #[test]
+    fn reflect101_folds() {
+        assert_eq!(reflect101(-1, 5), 1);
+        assert_eq!(reflect101(-2, 5), 2);
+        assert_eq!(reflect101(5, 5), 3);
+        assert_eq!(reflect101(6, 5), 2);
+        assert_eq!(reflect101(-3, 1), 0);
+        assert_eq!(reflect101(2, 2), 0);
+    }
+
+    #[test]
+    fn pyr_down_matches_reference_small_sizes() {
+        for w in 1..8 {
+            for h in 1..6 {
+                let img = noise(w, h, 2, (w * 10 + h) as u64);
+                let d = max_diff(&pyr_down(&img), &reference::pyr_down(&img));
+                assert!(d < 1e-6, "{w}x{h}: {d}");
+            }
+        }
+    }
+
+    #[test]
+    fn pyr_up_matches_reference_small_sizes() {
+        for w in 1..6 {
+            for h in 1..5 {
+                let img = noise(w, h, 3, (w * 7 + h) as u64);
+                for (dw, dh) in [
+                    (2 * w, 2 * h),
+                    (2 * w - 1, 2 * h - 1),
+                    (2 * w + 1, 2 * h + 1),
+                    (1, 3),
+                ] {
+                    let d = max_diff(&pyr_up(&img, dw, dh), &reference::pyr_up(&img, dw, dh));
+                    assert!(d < 1e-6, "{w}x{h} -> {dw}x{dh}: {d}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn constant_is_preserved() {
+        let img = Image::filled(9, 4, 1, 0.25);
+        assert!(
+            pyr_down(&img)
+                .data()
+                .iter()
+                .all(|v| (v - 0.25).abs() < 1e-7)
+        );
+        assert!(
+            pyr_up(&img, 17, 8)
+                .data()
+                .iter()
+                .all(|v| (v - 0.25).abs() < 1e-7)
+        );
+    }
+
+    #[test]
+    fn empty_and_bad_levels() {
+        assert_eq!(pyr_down(&Image::zeros(0, 3, 1)).dims(), (0, 2));
+        assert!(matches!(
+            gaussian_pyramid(&Image::zeros(4, 4, 1), 0),
+            Err(KernelError::Invalid { ref field, .. }) if field == "levels"
+        ));
+        assert!(gaussian_pyramid(&Image::zeros(4, 4, 1), 33).is_err());
+        assert!(reconstruct_laplacian(&[]).is_err());
+        let bad = [Image::zeros(8, 8, 1), Image::zeros(3, 4, 1)];
+        assert!(reconstruct_laplacian(&bad).is_err());
+    }
+
+    #[test]
+    fn pyramid_sizes_follow_ceil_half() {
+        let p = gaussian_pyramid(&Image::zeros(13, 5, 1), 6).unwrap();
+        let dims: Vec<_> = p.iter().map(Image::dims).collect();
+        assert_eq!(dims, vec![(13, 5), (7, 3), (4, 2), (2, 1), (1, 1), (1, 1)]);
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+        #[test]
+        fn laplacian_reconstructs_exactly(w in 1usize..40, h in 1usize..40, c in 1usize..4,
+                                         levels in 1usize..7, seed in any::<u64>()) {
+            let img = noise(w, h, c, seed);
+            let lap = laplacian_pyramid(&img, levels).unwrap();
+            prop_assert_eq!(lap.len(), levels);
+            let rec = reconstruct_laplacian(&lap).unwrap();
+            prop_assert!(max_diff(&rec, &img) <= 1e-5);
+        }
+    }
+}

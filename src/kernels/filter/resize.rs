@@ -1,0 +1,461 @@
+//! Image resizing with OpenCV's (`cv2.resize`) sampling conventions.
+//!
+//! Per axis, with source length `n`, destination length `m` and `scale = n / m`:
+//!
+//! * [`Interpolation::Nearest`]: `src = min(floor(x_dst * scale), n - 1)` (OpenCV's
+//!   `INTER_NEAREST`, which is *not* centre-aligned).
+//! * [`Interpolation::Bilinear`]: pixel-centre alignment `x_src = (x_dst + 0.5) * scale - 0.5`,
+//!   taps `floor(x_src)` and `+1` with weights `1 - f`, `f`; coordinates left of 0 or right of
+//!   `n - 1` clamp to the edge sample (`INTER_LINEAR`).
+//! * [`Interpolation::Bicubic`]: same alignment, Keys cubic with `a = -0.75`, 4 taps
+//!   `floor(x_src) - 1 ..= + 2`, edge samples replicated (`INTER_CUBIC`).
+//! * [`Interpolation::Area`]: when both axes shrink (`scale >= 1`), each output pixel is the mean
+//!   of the source over its footprint `[x_dst * scale, (x_dst + 1) * scale)` (pixels partly
+//!   covered weigh by the covered fraction; `INTER_AREA`). When an axis grows, OpenCV's
+//!   area-upscale rule is used on both axes: `s = floor(x_dst * scale)`, `f = frac(max(0,
+//!   (x_dst + 1) - (s + 1) / scale))`, then linear taps `s`, `s + 1`.
+//!
+//! The 2-D result is separable: a horizontal pass over every source row with precomputed
+//! per-column taps, then a vertical pass with per-row taps (rayon over rows in both). Channels
+//! are resampled independently. Output matches `cv2.resize` on float input within 1e-5.
+
+use rayon::prelude::*;
+
+use crate::kernels::{Image, KernelError, Stop};
+
+/// Largest output side accepted by [`resize`].
+pub const MAX_SIDE: usize = 1 << 16;
+/// Largest output sample count (`width * height * channels`) accepted by [`resize`].
+pub const MAX_SAMPLES: usize = 1 << 28;
+
+/// How [`resize`] samples the source (see the module docs for the exact rules).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Interpolation {
+    /// Nearest neighbour, `cv2.INTER_NEAREST`.
+    Nearest,
+    /// Bilinear, `cv2.INTER_LINEAR`.
+    #[default]
+    Bilinear,
+    /// Bicubic (`a = -0.75`), `cv2.INTER_CUBIC`.
+    Bicubic,
+    /// Pixel-area averaging, `cv2.INTER_AREA`.
+    Area,
+}
+
+/// Per-output-index taps along one axis: output `i` is `sum_k w[i*taps + k] * src[idx[i*taps + k]]`.
+#[derive(Clone, Debug)]
+struct Axis {
+    taps: usize,
+    idx: Vec<usize>,
+    w: Vec<f32>,
+}
+
+impl Axis {
+    fn from_lists(lists: Vec<Vec<(usize, f32)>>) -> Self {
+        let taps = lists.iter().map(Vec::len).max().unwrap_or(1).max(1);
+        let mut idx = Vec::with_capacity(lists.len() * taps);
+        let mut w = Vec::with_capacity(lists.len() * taps);
+        for l in &lists {
+            let pad = l.first().map_or(0, |t| t.0);
+            for k in 0..taps {
+                let (i, v) = l.get(k).copied().unwrap_or((pad, 0.0));
+                idx.push(i);
+                w.push(v);
+            }
+        }
+        Self { taps, idx, w }
+    }
+
+    fn nearest(n: usize, m: usize) -> Self {
+        let ifx = 1.0 / (m as f64 / n as f64);
+        let idx = (0..m)
+            .map(|x| ((x as f64 * ifx).floor() as usize).min(n - 1))
+            .collect();
+        Self {
+            taps: 1,
+            idx,
+            w: vec![1.0; m],
+        }
+    }
+
+    /// Linear or cubic taps from the fractional source positions `(s, f)` of every output.
+    fn interpolating(n: usize, m: usize, interp: Interpolation, area_mode: bool) -> Self {
+        let inv_scale = m as f64 / n as f64;
+        let scale = 1.0 / inv_scale;
+        let cubic = interp == Interpolation::Bicubic;
+        let taps = if cubic { 4 } else { 2 };
+        let mut idx = Vec::with_capacity(m * taps);
+        let mut w = Vec::with_capacity(m * taps);
+        let last = n as isize - 1;
+        for x in 0..m {
+            let (mut s, mut f) = if area_mode {
+                let s = (x as f64 * scale).floor() as isize;
+                let f = ((x + 1) as f64 - (s + 1) as f64 * inv_scale) as f32;
+                (s, if f <= 0.0 { 0.0 } else { f - f.floor() })
+            } else {
+                let fx = ((x as f64 + 0.5) * scale - 0.5) as f32;
+                let s = fx.floor();
+                (s as isize, fx - s)
+            };
+            if cubic {
+                let c = cubic_weights(f);
+                for (k, ck) in c.iter().enumerate() {
+                    idx.push((s + k as isize - 1).clamp(0, last) as usize);
+                    w.push(*ck);
+                }
+            } else {
+                if s < 0 {
+                    (s, f) = (0, 0.0);
+                }
+                if s >= last {
+                    (s, f) = (last, 0.0);
+                }
+                idx.push(s as usize);
+                idx.push((s + 1).min(last) as usize);
+                w.push(1.0 - f);
+                w.push(f);
+            }
+        }
+        Self { taps, idx, w }
+    }
+
+    /// Box-overlap weights for shrinking (`n >= m`), as OpenCV's `computeResizeAreaTab`.
+    fn area(n: usize, m: usize) -> Self {
+        let scale = n as f64 / m as f64;
+        let lists = (0..m)
+            .map(|x| {
+                let fs1 = x as f64 * scale;
+                let fs2 = fs1 + scale;
+                let cell = scale.min(n as f64 - fs1);
+                let s2 = (fs2.floor() as usize).min(n - 1);
+                let s1 = (fs1.ceil() as usize).min(s2);
+                let mut l = Vec::new();
+                if s1 as f64 - fs1 > 1e-3 {
+                    l.push((s1 - 1, ((s1 as f64 - fs1) / cell) as f32));
+                }
+                for s in s1..s2 {
+                    l.push((s, (1.0 / cell) as f32));
+                }
+                if fs2 - s2 as f64 > 1e-3 {
+                    l.push((s2, ((fs2 - s2 as f64).min(1.0).min(cell) / cell) as f32));
+                }
+                l
+            })
+            .collect();
+        Self::from_lists(lists)
+    }
+}
+
+/// Keys cubic weights (`a = -0.75`) for taps at offsets `-1, 0, 1, 2` of fraction `x` in `[0, 1)`.
+fn cubic_weights(x: f32) -> [f32; 4] {
+    const A: f32 = -0.75;
+    let c0 = ((A * (x + 1.0) - 5.0 * A) * (x + 1.0) + 8.0 * A) * (x + 1.0) - 4.0 * A;
+    let c1 = ((A + 2.0) * x - (A + 3.0)) * x * x + 1.0;
+    let c2 = ((A + 2.0) * (1.0 - x) - (A + 3.0)) * (1.0 - x) * (1.0 - x) + 1.0;
+    [c0, c1, c2, 1.0 - c0 - c1 - c2]
+}
+
+fn axes(sw: usize, sh: usize, dw: usize, dh: usize, interp: Interpolation) -> (Axis, Axis) {
+    match interp {
+        Interpolation::Nearest => (Axis::nearest(sw, dw), Axis::nearest(sh, dh)),
+        Interpolation::Area if sw >= dw && sh >= dh => (Axis::area(sw, dw), Axis::area(sh, dh)),
+        Interpolation::Area => (
+            Axis::interpolating(sw, dw, interp, true),
+            Axis::interpolating(sh, dh, interp, true),
+        ),
+        _ => (
+            Axis::interpolating(sw, dw, interp, false),
+            Axis::interpolating(sh, dh, interp, false),
+        ),
+    }
+}
+
+/// Horizontal pass of one row: `out[x, c] = sum_k w_k row[idx_k, c]`.
+fn h_row(row: &[f32], cn: usize, ax: &Axis, out: &mut [f32]) {
+    let t = ax.taps;
+    let it = out
+        .chunks_exact_mut(cn)
+        .zip(ax.idx.chunks_exact(t).zip(ax.w.chunks_exact(t)));
+    if cn == 1 {
+        for (o, (idx, w)) in it {
+            o[0] = idx.iter().zip(w).map(|(&i, &w)| row[i] * w).sum();
+        }
+    } else {
+        for (o, (idx, w)) in it {
+            o.fill(0.0);
+            for (&i, &w) in idx.iter().zip(w) {
+                let s = &row[i * cn..(i + 1) * cn];
+                for (a, b) in o.iter_mut().zip(s) {
+                    *a += w * b;
+                }
+            }
+        }
+    }
+}
+
+/// Resizes `img` to `width x height` (each in `1 ..= 65536`, at most 2^28 samples) with the
+/// given interpolation; see the module docs for the exact sampling rules (those of `cv2.resize`).
+/// Checks `stop` between rows.
+pub fn resize(
+    img: &Image,
+    width: usize,
+    height: usize,
+    interp: Interpolation,
+    stop: Stop<'_>,
+) -> Result<Image, KernelError> {
+    let (sw, sh, cn) = (img.width(), img.height(), img.channels());
+    if sw == 0 || sh == 0 {
+        return Err(KernelError::invalid("image", "must not be empty"));
+    }
+    KernelError::check_range("width", width, 1, MAX_SIDE)?;
+    KernelError::check_range("height", height, 1, MAX_SIDE)?;
+    if width * height * cn > MAX_SAMPLES {
+        return Err(KernelError::invalid(
+            "width",
+            format!("{width} x {height} x {cn} exceeds {MAX_SAMPLES} samples"),
+        ));
+    }
+    if (sw, sh) == (width, height) {
+        return Ok(img.clone());
+    }
+    let (ax, ay) = axes(sw, sh, width, height, interp);
+    let rs = width * cn;
+    // Only the source rows some output row reads go through the horizontal pass.
+    let mut needed = vec![false; sh];
+    for (&i, &w) in ay.idx.iter().zip(&ay.w) {
+        if w != 0.0 {
+            needed[i] = true;
+        }
+    }
+    let mut tmp = vec![0.0f32; sh * rs];
+    tmp.par_chunks_mut(rs)
+        .zip(img.data().par_chunks(sw * cn))
+        .zip(needed.par_iter())
+        .try_for_each(|((out, row), &need)| {
+            stop.check()?;
+            if need {
+                h_row(row, cn, &ax, out);
+            }
+            Ok::<(), KernelError>(())
+        })?;
+    let mut out = Image::zeros(width, height, cn);
+    let t = ay.taps;
+    out.data_mut()
+        .par_chunks_mut(rs)
+        .zip(ay.idx.par_chunks(t).zip(ay.w.par_chunks(t)))
+        .try_for_each(|(o, (idx, w))| {
+            stop.check()?;
+            for (&i, &w) in idx.iter().zip(w) {
+                if w == 0.0 {
+                    continue;
+                }
+                for (a, b) in o.iter_mut().zip(&tmp[i * rs..(i + 1) * rs]) {
+                    *a += w * b;
+                }
+            }
+            Ok::<(), KernelError>(())
+        })?;
+    Ok(out)
+}
+
+/// Slow, obviously-right references evaluated pixel by pixel in f64.
+#[cfg(test)]
+pub(crate) mod reference {
+    use super::Interpolation;
+    use crate::kernels::Image;
+
+    fn clamp(i: f64, n: usize) -> usize {
+        i.clamp(0.0, (n - 1) as f64) as usize
+    }
+
+    fn keys(t: f64) -> f64 {
+        let a = -0.75;
+        let t = t.abs();
+        if t <= 1.0 {
+            ((a + 2.0) * t - (a + 3.0)) * t * t + 1.0
+        } else if t < 2.0 {
+            ((a * t - 5.0 * a) * t + 8.0 * a) * t - 4.0 * a
+        } else {
+            0.0
+        }
+    }
+
+    /// Length of `[a0, a1) ∩ [b0, b1)`.
+    fn overlap(a0: f64, a1: f64, b0: f64, b1: f64) -> f64 {
+        (a1.min(b1) - a0.max(b0)).max(0.0)
+    }
+
+    /// Nearest, bilinear, bicubic and area (shrinking only) by their definitions.
+    pub fn resize(img: &Image, dw: usize, dh: usize, interp: Interpolation) -> Image {
+        let (sw, sh) = (img.width(), img.height());
+        let (kx, ky) = (sw as f64 / dw as f64, sh as f64 / dh as f64);
+        Image::from_fn(dw, dh, img.channels(), |x, y, c| {
+            let px = |i: f64, j: f64| img.get(clamp(i, sw), clamp(j, sh), c) as f64;
+            let (fx, fy) = ((x as f64 + 0.5) * kx - 0.5, (y as f64 + 0.5) * ky - 0.5);
+            let v = match interp {
+                Interpolation::Nearest => px((x as f64 * kx).floor(), (y as f64 * ky).floor()),
+                Interpolation::Bilinear => {
+                    let (x0, y0) = (fx.floor(), fy.floor());
+                    let (ax, ay) = (fx - x0, fy - y0);
+                    // Outside [0, n-1] the coordinate clamps to the edge sample.
+                    let (ax, ay) = (
+                        if fx < 0.0 || fx >= (sw - 1) as f64 {
+                            0.0
+                        } else {
+                            ax
+                        },
+                        if fy < 0.0 || fy >= (sh - 1) as f64 {
+                            0.0
+                        } else {
+                            ay
+                        },
+                    );
+                    let (x0, y0) = (
+                        x0.clamp(0.0, (sw - 1) as f64),
+                        y0.clamp(0.0, (sh - 1) as f64),
+                    );
+                    (1.0 - ay) * ((1.0 - ax) * px(x0, y0) + ax * px(x0 + 1.0, y0))
+                        + ay * ((1.0 - ax) * px(x0, y0 + 1.0) + ax * px(x0 + 1.0, y0 + 1.0))
+                }
+                Interpolation::Bicubic => {
+                    let (x0, y0) = (fx.floor(), fy.floor());
+                    let mut s = 0.0;
+                    for j in -1..=2 {
+                        for i in -1..=2 {
+                            let (xi, yj) = (x0 + i as f64, y0 + j as f64);
+                            s += keys(fx - xi) * keys(fy - yj) * px(xi, yj);
+                        }
+                    }
+                    s
+                }
+                Interpolation::Area => {
+                    // Mean over the footprint, clipped to the image.
+                    let (x0, x1) = (x as f64 * kx, ((x + 1) as f64 * kx).min(sw as f64));
+                    let (y0, y1) = (y as f64 * ky, ((y + 1) as f64 * ky).min(sh as f64));
+                    let mut s = 0.0;
+                    for j in 0..sh {
+                        for i in 0..sw {
+                            let a = overlap(x0, x1, i as f64, i as f64 + 1.0)
+                                * overlap(y0, y1, j as f64, j as f64 + 1.0);
+                            s += a * img.get(i, j, c) as f64;
+                        }
+                    }
+                    s / ((x1 - x0) * (y1 - y0))
+                }
+            };
+            v as f32
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn noise(w: usize, h: usize, c: usize, seed: u64) -> Image {
+        let mut s = seed ^ 0x9E37_79B9_7F4A_7C15;
+        Image::from_fn(w, h, c, |_, _, _| {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 40) as f32 / (1u64 << 24) as f32
+        })
+    }
+
+    fn max_diff(a: &Image, b: &Image) -> f32 {
+        assert_eq!((a.dims(), a.channels()), (b.dims(), b.channels()));
+        a.data()
+            .iter()
+            .zip(b.data())
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max)
+    }
+
+    const ALL: [Interpolation; 4] = [
+        Interpolation::Nearest,
+        Interpolation::Bilinear,
+        Interpolation::Bicubic,
+        Interpolation::Area,
+    ];
+
+    #[test]
+    fn matches_reference() {
+        let img = noise(13, 9, 2, 3);
+        for &(w, h) in &[(26, 18), (5, 4), (7, 9), (13, 3), (1, 1), (40, 31), (6, 3)] {
+            for interp in ALL {
+                if interp == Interpolation::Area && (w > 13 || h > 9) {
+                    continue;
+                }
+                let got = resize(&img, w, h, interp, Stop::never()).unwrap();
+                let d = max_diff(&got, &reference::resize(&img, w, h, interp));
+                assert!(d < 1e-5, "{interp:?} {w}x{h}: {d}");
+            }
+        }
+    }
+
+    #[test]
+    fn area_upscale_uses_opencv_rule() {
+        // Growing 2 -> 4 with INTER_AREA: cv2 gives [a, a, b, b] (not a linear ramp).
+        let img = Image::from_vec(2, 1, 1, vec![0.0, 1.0]).unwrap();
+        let out = resize(&img, 4, 1, Interpolation::Area, Stop::never()).unwrap();
+        assert_eq!(out.data(), &[0.0, 0.0, 1.0, 1.0]);
+    }
+
+    #[test]
+    fn validates() {
+        let img = noise(4, 4, 1, 1);
+        let field = |r: Result<Image, KernelError>| match r {
+            Err(KernelError::Invalid { field, .. }) => field.to_string(),
+            other => panic!("{other:?}"),
+        };
+        assert_eq!(
+            field(resize(&img, 0, 4, Interpolation::Nearest, Stop::never())),
+            "width"
+        );
+        assert_eq!(
+            field(resize(
+                &img,
+                4,
+                1 << 17,
+                Interpolation::Nearest,
+                Stop::never()
+            )),
+            "height"
+        );
+        assert_eq!(
+            field(resize(
+                &Image::zeros(0, 0, 1),
+                4,
+                4,
+                Interpolation::Area,
+                Stop::never()
+            )),
+            "image"
+        );
+        let flag = std::sync::atomic::AtomicBool::new(true);
+        assert_eq!(
+            resize(&img, 9, 9, Interpolation::Bilinear, Stop::new(&flag)),
+            Err(KernelError::Cancelled)
+        );
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+        /// Constants stay constant (weights sum to one) and interpolating methods without
+        /// overshoot stay within the input range.
+        #[test]
+        fn constant_and_range(sw in 1usize..20, sh in 1usize..20, dw in 1usize..40, dh in 1usize..40,
+                              k in 0usize..4, seed in any::<u64>()) {
+            let interp = ALL[k];
+            let c = resize(&Image::filled(sw, sh, 1, 0.375), dw, dh, interp, Stop::never()).unwrap();
+            prop_assert!(c.data().iter().all(|v| (v - 0.375).abs() < 1e-5));
+            if interp != Interpolation::Bicubic {
+                let img = noise(sw, sh, 3, seed);
+                let (lo, hi) = img.min_max();
+                let out = resize(&img, dw, dh, interp, Stop::never()).unwrap();
+                prop_assert!(out.data().iter().all(|&v| v >= lo - 1e-5 && v <= hi + 1e-5));
+            }
+        }
+    }
+}
