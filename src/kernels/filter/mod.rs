@@ -9,3 +9,8 @@ pub mod resize;
 
 pub use pyramid::{gaussian_pyramid, laplacian_pyramid, pyr_down, pyr_up, reconstruct_laplacian};
 pub use resize::{Interpolation, resize};
+pub mod hough;
+pub use hough::{
+    HoughCircle, HoughCirclesParams, HoughLine, HoughLines, HoughLinesParams, draw_circles_overlay,
+    draw_lines_overlay, hough_circles, hough_lines,
+};
