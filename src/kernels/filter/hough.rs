@@ -108,12 +108,19 @@ impl LineGrid {
         Self { numangle, numrho }
     }
 
-    /// `(cos theta_n / rho, sin theta_n / rho)` per angle.
+    /// `(cos theta_n / rho, sin theta_n / rho)` per angle, rounded as OpenCV does (the angle
+    /// accumulated in f32, the trigonometry in f64), so votes match `cv2.HoughLines` exactly.
     fn table(&self, rho: f32, theta: f32) -> Vec<(f32, f32)> {
+        let irho = 1.0 / rho;
+        let mut ang = 0.0f32;
         (0..self.numangle)
-            .map(|n| {
-                let a = n as f64 * theta as f64;
-                ((a.cos() / rho as f64) as f32, (a.sin() / rho as f64) as f32)
+            .map(|_| {
+                let a = ang as f64;
+                ang += theta;
+                (
+                    (a.cos() * irho as f64) as f32,
+                    (a.sin() * irho as f64) as f32,
+                )
             })
             .collect()
     }
@@ -701,10 +708,11 @@ mod tests {
                 if img.get(x, y, 0) <= p.edge_threshold {
                     continue;
                 }
+                let mut t = 0.0f32;
                 for n in 0..grid.numangle {
-                    let t = n as f64 * p.theta as f64;
-                    let c = (t.cos() / p.rho as f64) as f32;
-                    let s = (t.sin() / p.rho as f64) as f32;
+                    let c = ((t as f64).cos() * (1.0 / p.rho) as f64) as f32;
+                    let s = ((t as f64).sin() * (1.0 / p.rho) as f64) as f32;
+                    t += p.theta;
                     let r = (x as f32 * c + y as f32 * s).round_ties_even() as i64 + grid.offset();
                     acc[n * grid.numrho + r as usize] += 1;
                 }
