@@ -130,8 +130,17 @@ impl LineGrid {
     }
 }
 
+/// Rounds to the nearest integer, ties to even (as `cvRound`), for `|v| < 2^22`: adding and
+/// subtracting `1.5 * 2^23` leaves no fraction bits. Much faster than `f32::round_ties_even`
+/// on baseline x86-64 (no SSE4.1 `roundss`).
+#[inline(always)]
+fn round_even(v: f32) -> f32 {
+    const MAGIC: f32 = 12_582_912.0;
+    (v + MAGIC) - MAGIC
+}
+
 /// Pixels whose channel mean is above `t`, as `(x, y)`.
-fn edge_points(img: &Image, t: f32) -> Vec<(u32, u32)> {
+fn edge_points(img: &Image, t: f32) -> Vec<(f32, f32)> {
     let cn = img.channels();
     let mut pts = Vec::new();
     for y in 0..img.height() {
@@ -142,7 +151,7 @@ fn edge_points(img: &Image, t: f32) -> Vec<(u32, u32)> {
                 px.iter().sum::<f32>() / cn as f32
             };
             if v > t {
-                pts.push((x as u32, y as u32));
+                pts.push((x as f32, y as f32));
             }
         }
     }
@@ -176,6 +185,8 @@ pub fn hough_lines(
     let pts = edge_points(img, params.edge_threshold);
     let off = grid.offset();
     let nr = grid.numrho;
+    // `round_even` needs |rho / rho_res| < 2^22.
+    let exact = nr >= 1 << 22;
     // One accumulator row per angle: each rayon task owns whole rows.
     let mut acc = vec![0u32; grid.numangle * nr];
     acc.par_chunks_mut(nr)
@@ -183,7 +194,13 @@ pub fn hough_lines(
         .try_for_each(|(row, &(c, s))| {
             stop.check()?;
             for &(x, y) in &pts {
-                let r = (x as f32 * c + y as f32 * s).round_ties_even() as i64 + off;
+                let v = x * c + y * s;
+                let v = if exact {
+                    v.round_ties_even()
+                } else {
+                    round_even(v)
+                };
+                let r = v as i64 + off;
                 // |rho| <= w + h - 2 < numrho / 2 keeps r inside; the clamp only guards.
                 row[r.clamp(0, nr as i64 - 1) as usize] += 1;
             }
@@ -408,8 +425,8 @@ fn vote_centres(edges: &[EdgeDir], w: usize, h: usize, rmin: f32, rmax: f32) -> 
                 for sign in [1.0f32, -1.0] {
                     for k in 0..steps {
                         let r = sign * (rmin + k as f32);
-                        let cx = (e.x + r * e.dx).round();
-                        let cy = (e.y + r * e.dy).round();
+                        let cx = round_even(e.x + r * e.dx);
+                        let cy = round_even(e.y + r * e.dy);
                         if cx >= 0.0 && cy >= 0.0 && (cx as usize) < w && (cy as usize) < h {
                             acc[cy as usize * w + cx as usize] += 1;
                         }

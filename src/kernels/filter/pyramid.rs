@@ -37,35 +37,52 @@ fn reflect101(i: isize, n: usize) -> usize {
     (if m < ni { m } else { period - m }) as usize
 }
 
+/// Output `x` of a halved row read through reflect-101 (borders and tiny rows).
+#[inline]
+fn down_sample(row: &[f32], cn: usize, x: usize, o: &mut [f32]) {
+    let w = row.len() / cn;
+    let c = 2 * x as isize;
+    let idx: [usize; 5] = std::array::from_fn(|k| reflect101(c + k as isize - 2, w) * cn);
+    for (ch, v) in o.iter_mut().enumerate() {
+        *v = row[idx[0] + ch]
+            + row[idx[4] + ch]
+            + 4.0 * (row[idx[1] + ch] + row[idx[3] + ch])
+            + 6.0 * row[idx[2] + ch];
+    }
+}
+
+/// Interior outputs `x = 1 .. end` (those reading `2x - 2 ..= 2x + 2` without folding).
+fn down_interior<const CN: usize>(row: &[f32], out: &mut [f32], end: usize) {
+    let windows = row.windows(5 * CN).step_by(2 * CN);
+    for (o, s) in out[CN..end * CN].chunks_exact_mut(CN).zip(windows) {
+        for ch in 0..CN {
+            o[ch] =
+                s[ch] + s[4 * CN + ch] + 4.0 * (s[CN + ch] + s[3 * CN + ch]) + 6.0 * s[2 * CN + ch];
+        }
+    }
+}
+
 /// Halves one row (`cn` interleaved channels): `out[x] = sum_k w_k row[2x + k - 2]`, unnormalised
 /// weights `[1 4 6 4 1]`.
 fn down_row(row: &[f32], cn: usize, out: &mut [f32]) {
     let w = row.len() / cn;
     let dw = out.len() / cn;
-    // Interior outputs read 2x-2 ..= 2x+2 without folding.
-    let interior = |x: usize| x >= 1 && 2 * x + 2 < w;
-    for (x, o) in out.chunks_exact_mut(cn).enumerate() {
-        let c = 2 * x as isize;
-        if interior(x) {
-            let base = (2 * x - 2) * cn;
-            let s = &row[base..base + 5 * cn];
-            for (ch, v) in o.iter_mut().enumerate() {
-                *v = s[ch]
-                    + s[4 * cn + ch]
-                    + 4.0 * (s[cn + ch] + s[3 * cn + ch])
-                    + 6.0 * s[2 * cn + ch];
-            }
-        } else {
-            let idx: [usize; 5] = std::array::from_fn(|k| reflect101(c + k as isize - 2, w) * cn);
-            for (ch, v) in o.iter_mut().enumerate() {
-                *v = row[idx[0] + ch]
-                    + row[idx[4] + ch]
-                    + 4.0 * (row[idx[1] + ch] + row[idx[3] + ch])
-                    + 6.0 * row[idx[2] + ch];
+    // Outputs 1 .. end need no folding: 2x + 2 <= w - 1.
+    let end = if w >= 5 { (w - 3) / 2 + 1 } else { 1 };
+    match cn {
+        1 => down_interior::<1>(row, out, end),
+        2 => down_interior::<2>(row, out, end),
+        3 => down_interior::<3>(row, out, end),
+        4 => down_interior::<4>(row, out, end),
+        _ => {
+            for x in 1..end {
+                down_sample(row, cn, x, &mut out[x * cn..(x + 1) * cn]);
             }
         }
     }
-    debug_assert_eq!(dw, w.div_ceil(2));
+    for x in std::iter::once(0).chain(end.max(1)..dw) {
+        down_sample(row, cn, x, &mut out[x * cn..(x + 1) * cn]);
+    }
 }
 
 /// One level down: blur with `[1 4 6 4 1] / 16` per axis (reflect-101 borders) and keep the even
@@ -102,27 +119,67 @@ pub fn pyr_down(img: &Image) -> Image {
     out
 }
 
+/// Output `x` of an expanded row (times 8), any position.
+#[inline]
+fn up_sample(row: &[f32], cn: usize, x: usize, o: &mut [f32]) {
+    let w = row.len() / cn;
+    let x = x.min(2 * w - 1);
+    let s = x / 2;
+    // On the upsampled grid u(2s +- 2) are src(s +- 1); reflect-101 there gives u(-2) = u(2)
+    // (= src(1), or src(0) when w = 1) and u(2w) = u(2w - 2) = src(w - 1).
+    let l = reflect101(s as isize - 1, w) * cn;
+    let c = s * cn;
+    let r = if s + 1 < w { c + cn } else { c };
+    if x % 2 == 0 {
+        for (ch, v) in o.iter_mut().enumerate() {
+            *v = row[l + ch] + 6.0 * row[c + ch] + row[r + ch];
+        }
+    } else {
+        for (ch, v) in o.iter_mut().enumerate() {
+            *v = 4.0 * (row[c + ch] + row[r + ch]);
+        }
+    }
+}
+
+/// Interior output pairs `2s, 2s + 1` for `s = 1 ..= w - 2`.
+fn up_interior<const CN: usize>(row: &[f32], out: &mut [f32]) {
+    let w = row.len() / CN;
+    let it = out[2 * CN..2 * (w - 1) * CN]
+        .chunks_exact_mut(2 * CN)
+        .zip(row.windows(3 * CN).step_by(CN));
+    for (o, s) in it {
+        for ch in 0..CN {
+            o[ch] = s[ch] + 6.0 * s[CN + ch] + s[2 * CN + ch];
+            o[CN + ch] = 4.0 * (s[CN + ch] + s[2 * CN + ch]);
+        }
+    }
+}
+
 /// Expands one row of `w` pixels to `out.len() / cn` pixels, weights times 8 (see the module
 /// docs). Samples past `2w` repeat sample `2w - 1`.
 fn up_row(row: &[f32], cn: usize, out: &mut [f32]) {
     let w = row.len() / cn;
-    for (x, o) in out.chunks_exact_mut(cn).enumerate() {
-        let x = x.min(2 * w - 1);
-        let s = x / 2;
-        // On the upsampled grid u(2s +- 2) are src(s +- 1); reflect-101 there gives u(-2) = u(2)
-        // (= src(1), or src(0) when w = 1) and u(2w) = u(2w - 2) = src(w - 1).
-        let l = reflect101(s as isize - 1, w) * cn;
-        let c = s * cn;
-        let r = if s + 1 < w { c + cn } else { c };
-        if x % 2 == 0 {
-            for (ch, v) in o.iter_mut().enumerate() {
-                *v = row[l + ch] + 6.0 * row[c + ch] + row[r + ch];
-            }
-        } else {
-            for (ch, v) in o.iter_mut().enumerate() {
-                *v = 4.0 * (row[c + ch] + row[r + ch]);
+    let dw = out.len() / cn;
+    // The interior pairs end at 2(w - 1) - 1; the rest goes through `up_sample`.
+    let fast = w >= 3 && dw >= 2 * (w - 1);
+    let done = if fast {
+        match cn {
+            1 => up_interior::<1>(row, out),
+            2 => up_interior::<2>(row, out),
+            3 => up_interior::<3>(row, out),
+            4 => up_interior::<4>(row, out),
+            _ => {
+                for x in 2..2 * (w - 1) {
+                    up_sample(row, cn, x, &mut out[x * cn..(x + 1) * cn]);
+                }
             }
         }
+        2..2 * (w - 1)
+    } else {
+        0..0
+    };
+    for x in (0..dw).filter(|x| !done.contains(x)) {
+        up_sample(row, cn, x, &mut out[x * cn..(x + 1) * cn]);
     }
 }
 
@@ -160,12 +217,12 @@ pub fn pyr_up(img: &Image, width: usize, height: usize) -> Image {
             let (r0, r1) = (row(s - 1), row(s));
             let r2 = if last { r1 } else { row(s + 1) };
             if y % 2 == 0 {
-                for (i, v) in o.iter_mut().enumerate() {
-                    *v = (r0[i] + 6.0 * r1[i] + r2[i]) * (1.0 / 64.0);
+                for (((v, a), b), c) in o.iter_mut().zip(r0).zip(r1).zip(r2) {
+                    *v = (a + 6.0 * b + c) * (1.0 / 64.0);
                 }
             } else {
-                for (i, v) in o.iter_mut().enumerate() {
-                    *v = (r1[i] + r2[i]) * (4.0 / 64.0);
+                for ((v, b), c) in o.iter_mut().zip(r1).zip(r2) {
+                    *v = (b + c) * (4.0 / 64.0);
                 }
             }
         });

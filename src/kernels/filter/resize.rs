@@ -48,9 +48,21 @@ struct Axis {
     taps: usize,
     idx: Vec<usize>,
     w: Vec<f32>,
+    /// `1 + max(idx)`: every index is below this.
+    bound: usize,
 }
 
 impl Axis {
+    fn new(taps: usize, idx: Vec<usize>, w: Vec<f32>) -> Self {
+        let bound = idx.iter().max().map_or(0, |m| m + 1);
+        Self {
+            taps,
+            idx,
+            w,
+            bound,
+        }
+    }
+
     fn from_lists(lists: Vec<Vec<(usize, f32)>>) -> Self {
         let taps = lists.iter().map(Vec::len).max().unwrap_or(1).max(1);
         let mut idx = Vec::with_capacity(lists.len() * taps);
@@ -63,7 +75,7 @@ impl Axis {
                 w.push(v);
             }
         }
-        Self { taps, idx, w }
+        Self::new(taps, idx, w)
     }
 
     fn nearest(n: usize, m: usize) -> Self {
@@ -71,11 +83,7 @@ impl Axis {
         let idx = (0..m)
             .map(|x| ((x as f64 * ifx).floor() as usize).min(n - 1))
             .collect();
-        Self {
-            taps: 1,
-            idx,
-            w: vec![1.0; m],
-        }
+        Self::new(1, idx, vec![1.0; m])
     }
 
     /// Linear or cubic taps from the fractional source positions `(s, f)` of every output.
@@ -116,7 +124,7 @@ impl Axis {
                 w.push(f);
             }
         }
-        Self { taps, idx, w }
+        Self::new(taps, idx, w)
     }
 
     /// Box-overlap weights for shrinking (`n >= m`), as OpenCV's `computeResizeAreaTab`.
@@ -170,27 +178,64 @@ fn axes(sw: usize, sh: usize, dw: usize, dh: usize, interp: Interpolation) -> (A
     }
 }
 
-/// Horizontal pass of one row: `out[x, c] = sum_k w_k row[idx_k, c]`.
-fn h_row(row: &[f32], cn: usize, ax: &Axis, out: &mut [f32]) {
+/// Horizontal pass of one row with `T` taps and `CN` channels known at compile time.
+///
+/// Every `idx` entry is `< ax.bound <= n` and `row.len() == n * CN` ([`h_row`] checks both
+/// before dispatching here), so `row[i * CN + c]` is in bounds.
+fn h_row_fixed<const CN: usize, const T: usize>(row: &[f32], ax: &Axis, out: &mut [f32]) {
+    let it = out
+        .chunks_exact_mut(CN)
+        .zip(ax.idx.chunks_exact(T).zip(ax.w.chunks_exact(T)));
+    for (o, (idx, w)) in it {
+        let mut acc = [0.0f32; CN];
+        for t in 0..T {
+            let (i, wt) = (idx[t] * CN, w[t]);
+            for (c, a) in acc.iter_mut().enumerate() {
+                // SAFETY: idx[t] < n and row.len() == n * CN (see above), so i + c < row.len().
+                *a += wt * unsafe { *row.get_unchecked(i + c) };
+            }
+        }
+        o.copy_from_slice(&acc);
+    }
+}
+
+/// Any tap or channel count (bounds-checked).
+fn h_row_generic(row: &[f32], cn: usize, ax: &Axis, out: &mut [f32]) {
     let t = ax.taps;
     let it = out
         .chunks_exact_mut(cn)
         .zip(ax.idx.chunks_exact(t).zip(ax.w.chunks_exact(t)));
-    if cn == 1 {
-        for (o, (idx, w)) in it {
-            o[0] = idx.iter().zip(w).map(|(&i, &w)| row[i] * w).sum();
-        }
-    } else {
-        for (o, (idx, w)) in it {
-            o.fill(0.0);
-            for (&i, &w) in idx.iter().zip(w) {
-                let s = &row[i * cn..(i + 1) * cn];
-                for (a, b) in o.iter_mut().zip(s) {
-                    *a += w * b;
-                }
+    for (o, (idx, w)) in it {
+        o.fill(0.0);
+        for (&i, &w) in idx.iter().zip(w) {
+            for (a, b) in o.iter_mut().zip(&row[i * cn..(i + 1) * cn]) {
+                *a += w * b;
             }
         }
     }
+}
+
+/// Horizontal pass of one row: `out[x, c] = sum_k w_k row[idx_k, c]`.
+fn h_row(row: &[f32], cn: usize, n: usize, ax: &Axis, out: &mut [f32]) {
+    // These two checks make the unchecked reads in `h_row_fixed` sound.
+    assert_eq!(row.len(), n * cn, "row length");
+    assert!(ax.bound <= n, "tap index");
+    macro_rules! taps {
+        ($c:literal; $($t:literal),*) => {
+            match ax.taps {
+                $( $t => return h_row_fixed::<$c, $t>(row, ax, out), )*
+                _ => {}
+            }
+        };
+    }
+    match cn {
+        1 => taps!(1; 1, 2, 3, 4, 5, 6),
+        2 => taps!(2; 1, 2, 3, 4, 5, 6),
+        3 => taps!(3; 1, 2, 3, 4, 5, 6),
+        4 => taps!(4; 1, 2, 3, 4, 5, 6),
+        _ => {}
+    }
+    h_row_generic(row, cn, ax, out);
 }
 
 /// Resizes `img` to `width x height` (each in `1 ..= 65536`, at most 2^28 samples) with the
@@ -234,7 +279,7 @@ pub fn resize(
         .try_for_each(|((out, row), &need)| {
             stop.check()?;
             if need {
-                h_row(row, cn, &ax, out);
+                h_row(row, cn, sw, &ax, out);
             }
             Ok::<(), KernelError>(())
         })?;
