@@ -91,32 +91,62 @@ fn down_row(row: &[f32], cn: usize, out: &mut [f32]) {
 pub fn pyr_down(img: &Image) -> Image {
     let (w, h, cn) = (img.width(), img.height(), img.channels());
     let (dw, dh) = (w.div_ceil(2), h.div_ceil(2));
-    if w == 0 || h == 0 {
-        return Image::zeros(dw, dh, cn);
-    }
-    let rs = dw * cn;
-    // Horizontal pass over every source row.
-    let mut tmp = vec![0.0f32; h * rs];
-    tmp.par_chunks_mut(rs)
-        .zip(img.data().par_chunks(w * cn))
-        .for_each(|(out, row)| down_row(row, cn, out));
-    // Vertical pass: dst row y reads tmp rows 2y-2 ..= 2y+2.
     let mut out = Image::zeros(dw, dh, cn);
-    out.data_mut()
-        .par_chunks_mut(rs)
-        .enumerate()
-        .for_each(|(y, o)| {
-            let c = 2 * y as isize;
-            let r: [&[f32]; 5] = std::array::from_fn(|k| {
-                let sy = reflect101(c + k as isize - 2, h);
-                &tmp[sy * rs..(sy + 1) * rs]
-            });
-            for (i, v) in o.iter_mut().enumerate() {
-                *v =
-                    (r[0][i] + r[4][i] + 4.0 * (r[1][i] + r[3][i]) + 6.0 * r[2][i]) * (1.0 / 256.0);
+    if w == 0 || h == 0 {
+        return out;
+    }
+    let src = img.data();
+    // Dst row y reads the horizontally halved source rows 2y-2 ..= 2y+2 (reflect-101).
+    banded(
+        out.data_mut(),
+        dw * cn,
+        |y| std::array::from_fn::<usize, 5, _>(|k| reflect101(2 * y as isize + k as isize - 2, h)),
+        |r, o| down_row(&src[r * w * cn..(r + 1) * w * cn], cn, o),
+        |_, [r0, r1, r2, r3, r4], o| {
+            let it = o.iter_mut().zip(r0).zip(r1).zip(r2).zip(r3).zip(r4);
+            for (((((v, a), b), c), d), e) in it {
+                *v = (a + e + 4.0 * (b + d) + 6.0 * c) * (1.0 / 256.0);
             }
-        });
+        },
+    );
     out
+}
+
+/// Two-pass separable driver: output rows go in bands; for each band the horizontal pass
+/// `hrow(src_row, out)` runs over the source-row range its rows read (`taps(y)`), into a
+/// per-worker scratch of cache size, then `vert(y, rows, out_row)` combines them.
+fn banded<const K: usize>(
+    out: &mut [f32],
+    rs: usize,
+    taps: impl Fn(usize) -> [usize; K] + Sync,
+    hrow: impl Fn(usize, &mut [f32]) + Sync,
+    vert: impl Fn(usize, [&[f32]; K], &mut [f32]) + Sync,
+) {
+    const BAND: usize = 16;
+    if rs == 0 {
+        return;
+    }
+    out.par_chunks_mut(rs * BAND).enumerate().for_each_init(
+        Vec::<f32>::new,
+        |buf, (band, chunk)| {
+            let y0 = band * BAND;
+            let rows = chunk.len() / rs;
+            let all: Vec<[usize; K]> = (y0..y0 + rows).map(&taps).collect();
+            let lo = all.iter().flatten().copied().min().expect("band has rows");
+            let hi = all.iter().flatten().copied().max().expect("band has rows");
+            let n = hi - lo + 1;
+            if buf.len() < n * rs {
+                buf.resize(n * rs, 0.0);
+            }
+            for (k, b) in buf[..n * rs].chunks_exact_mut(rs).enumerate() {
+                hrow(lo + k, b);
+            }
+            for ((y, t), o) in (y0..).zip(&all).zip(chunk.chunks_exact_mut(rs)) {
+                let r = t.map(|i| &buf[(i - lo) * rs..(i - lo + 1) * rs]);
+                vert(y, r, o);
+            }
+        },
+    );
 }
 
 /// Output `x` of an expanded row (times 8), any position.
@@ -196,27 +226,20 @@ pub fn pyr_up(img: &Image, width: usize, height: usize) -> Image {
     if w == 0 || h == 0 || width == 0 || height == 0 {
         return out;
     }
-    let rs = width * cn;
-    // Horizontal expansion of every source row.
-    let mut tmp = vec![0.0f32; h * rs];
-    tmp.par_chunks_mut(rs)
-        .zip(img.data().par_chunks(w * cn))
-        .for_each(|(o, row)| up_row(row, cn, o));
-    let row = |y: isize| {
-        let sy = reflect101(y, h);
-        &tmp[sy * rs..(sy + 1) * rs]
-    };
-    out.data_mut()
-        .par_chunks_mut(rs)
-        .enumerate()
-        .for_each(|(y, o)| {
-            // Rows past 2h mirror to 2h - 2 (cv2's rule for an odd `2h + 1` height).
-            let y = if y >= 2 * h { 2 * h - 2 } else { y };
-            let s = (y / 2) as isize;
-            let last = s + 1 >= h as isize;
-            let (r0, r1) = (row(s - 1), row(s));
-            let r2 = if last { r1 } else { row(s + 1) };
-            if y % 2 == 0 {
+    let src = img.data();
+    // Rows past 2h mirror to 2h - 2 (cv2's rule for an odd `2h + 1` height).
+    let fold = |y: usize| if y >= 2 * h { 2 * h - 2 } else { y };
+    banded(
+        out.data_mut(),
+        width * cn,
+        |y| {
+            let s = fold(y) / 2;
+            let r = if s + 1 < h { s + 1 } else { s };
+            [reflect101(s as isize - 1, h), s, r]
+        },
+        |r, o| up_row(&src[r * w * cn..(r + 1) * w * cn], cn, o),
+        |y, [r0, r1, r2], o| {
+            if fold(y) % 2 == 0 {
                 for (((v, a), b), c) in o.iter_mut().zip(r0).zip(r1).zip(r2) {
                     *v = (a + 6.0 * b + c) * (1.0 / 64.0);
                 }
@@ -225,7 +248,8 @@ pub fn pyr_up(img: &Image, width: usize, height: usize) -> Image {
                     *v = (b + c) * (4.0 / 64.0);
                 }
             }
-        });
+        },
+    );
     out
 }
 

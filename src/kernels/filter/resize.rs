@@ -265,41 +265,64 @@ pub fn resize(
     }
     let (ax, ay) = axes(sw, sh, width, height, interp);
     let rs = width * cn;
-    // Only the source rows some output row reads go through the horizontal pass.
-    let mut needed = vec![false; sh];
-    for (&i, &w) in ay.idx.iter().zip(&ay.w) {
-        if w != 0.0 {
-            needed[i] = true;
-        }
-    }
-    let mut tmp = vec![0.0f32; sh * rs];
-    tmp.par_chunks_mut(rs)
-        .zip(img.data().par_chunks(sw * cn))
-        .zip(needed.par_iter())
-        .try_for_each(|((out, row), &need)| {
-            stop.check()?;
-            if need {
-                h_row(row, cn, sw, &ax, out);
-            }
-            Ok::<(), KernelError>(())
-        })?;
-    let mut out = Image::zeros(width, height, cn);
     let t = ay.taps;
+    // Output rows go in bands of BAND rows; each band runs the horizontal pass over just the
+    // source rows it reads (with a non-zero weight) into a per-worker scratch buffer, then the
+    // vertical pass. The scratch stays cache-sized instead of a full intermediate image.
+    const BAND: usize = 16;
+    let src = img.data();
+    let mut out = Image::zeros(width, height, cn);
     out.data_mut()
-        .par_chunks_mut(rs)
-        .zip(ay.idx.par_chunks(t).zip(ay.w.par_chunks(t)))
-        .try_for_each(|(o, (idx, w))| {
-            stop.check()?;
-            for (&i, &w) in idx.iter().zip(w) {
-                if w == 0.0 {
-                    continue;
+        .par_chunks_mut(rs * BAND)
+        .enumerate()
+        .try_for_each_init(
+            || (Vec::<f32>::new(), Vec::<bool>::new()),
+            |(buf, need), (band, ochunk)| {
+                stop.check()?;
+                let y0 = band * BAND;
+                let y1 = (y0 + BAND).min(height);
+                let idx = &ay.idx[y0 * t..y1 * t];
+                let wts = &ay.w[y0 * t..y1 * t];
+                let lo = *idx.iter().min().expect("band has rows");
+                let hi = *idx.iter().max().expect("band has rows");
+                let n = hi - lo + 1;
+                need.clear();
+                need.resize(n, false);
+                for (&i, &w) in idx.iter().zip(wts) {
+                    if w != 0.0 {
+                        need[i - lo] = true;
+                    }
                 }
-                for (a, b) in o.iter_mut().zip(&tmp[i * rs..(i + 1) * rs]) {
-                    *a += w * b;
+                if buf.len() < n * rs {
+                    buf.resize(n * rs, 0.0);
                 }
-            }
-            Ok::<(), KernelError>(())
-        })?;
+                for (k, &nk) in need.iter().enumerate() {
+                    if nk {
+                        let r = lo + k;
+                        h_row(
+                            &src[r * sw * cn..(r + 1) * sw * cn],
+                            cn,
+                            sw,
+                            &ax,
+                            &mut buf[k * rs..(k + 1) * rs],
+                        );
+                    }
+                }
+                let rows = ochunk.chunks_exact_mut(rs);
+                for (o, (ri, rw)) in rows.zip(idx.chunks_exact(t).zip(wts.chunks_exact(t))) {
+                    for (&i, &w) in ri.iter().zip(rw) {
+                        if w == 0.0 {
+                            continue;
+                        }
+                        let b = &buf[(i - lo) * rs..(i - lo + 1) * rs];
+                        for (a, b) in o.iter_mut().zip(b) {
+                            *a += w * b;
+                        }
+                    }
+                }
+                Ok::<(), KernelError>(())
+            },
+        )?;
     Ok(out)
 }
 
