@@ -4,3 +4,10 @@
 pub mod border;
 
 pub use border::Padding;
+pub mod footprint;
+pub mod pixelwise;
+pub mod rank;
+
+pub use footprint::{Footprint, FootprintShape};
+pub use pixelwise::{GrayWeights, grayscale};
+pub use rank::{RankOp, rank_filter};

@@ -1,0 +1,377 @@
+//! Pixelwise operations: gray conversion, look-up tables, colour sharpening, brightness /
+//! contrast / gamma; and the exact 8-bit detection the order filters use.
+//!
+//! # 8-bit data
+//! Images decoded from 8-bit files hold `k / 255` as `f32`. A buffer is *exactly 8-bit* when
+//! every sample `v` satisfies `|255 v - k| <= 1e-4` for an integer `k` in `[0, 255]`
+//! ([`to_u8_exact`]); `k / 255` computed in `f32` is within `1.6e-5` of the original, so any
+//! 8-bit source passes, while generic float data (noise, filtered results) fails on its first
+//! few samples. Kernels whose answer is one of the input values (rank filters, morphology) or
+//! that are defined on 8-bit levels (histogram equalisation, LUTs) then run on `u8` and convert
+//! back with [`from_u8`] (`k as f32 / 255.0`, the same value the decoder produced).
+
+use rayon::prelude::*;
+
+use crate::kernels::{Image, KernelError};
+
+/// Tolerance of the 8-bit test (in units of 1/255).
+pub const U8_TOLERANCE: f32 = 1e-4;
+
+/// The samples as 8-bit levels `round(255 v)` when every sample is exactly 8-bit (see the
+/// module doc), `None` otherwise.
+pub fn to_u8_exact(data: &[f32]) -> Option<Vec<u8>> {
+    const CHUNK: usize = 1 << 16;
+    let mut out = vec![0u8; data.len()];
+    let ok = out
+        .par_chunks_mut(CHUNK)
+        .zip(data.par_chunks(CHUNK))
+        .all(|(o, s)| {
+            let mut good = true;
+            for (d, &v) in o.iter_mut().zip(s) {
+                let t = v * 255.0;
+                let r = t.round();
+                good &= (t - r).abs() <= U8_TOLERANCE && (0.0..=255.0).contains(&r);
+                *d = r as u8;
+            }
+            good
+        });
+    ok.then_some(out)
+}
+
+/// 8-bit levels back to `k / 255`.
+pub fn from_u8(data: &[u8]) -> Vec<f32> {
+    const CHUNK: usize = 1 << 16;
+    let mut out = vec![0f32; data.len()];
+    out.par_chunks_mut(CHUNK)
+        .zip(data.par_chunks(CHUNK))
+        .for_each(|(o, s)| {
+            for (d, &k) in o.iter_mut().zip(s) {
+                *d = f32::from(k) / 255.0;
+            }
+        });
+    out
+}
+
+/// Weights of the three colour channels in [`grayscale`].
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub enum GrayWeights {
+    /// `(R + G + B) / 3` (the course's gray, [`Image::to_gray_mean`]).
+    #[default]
+    Mean,
+    /// Rec. 601 luma: `0.299 R + 0.587 G + 0.114 B` (OpenCV `COLOR_RGB2GRAY`).
+    Rec601,
+    /// Rec. 709 luma: `0.2126 R + 0.7152 G + 0.0722 B`.
+    Rec709,
+}
+
+impl GrayWeights {
+    /// `(w_r, w_g, w_b)`, summing to 1.
+    pub fn weights(self) -> [f32; 3] {
+        match self {
+            GrayWeights::Mean => [1.0 / 3.0; 3],
+            GrayWeights::Rec601 => [0.299, 0.587, 0.114],
+            GrayWeights::Rec709 => [0.2126, 0.7152, 0.0722],
+        }
+    }
+}
+
+/// One-channel intensity `w_r R + w_g G + w_b B` of an RGB(A) image (channels 0, 1, 2 are R,
+/// G, B; alpha ignored). A one-channel image is returned unchanged; two channels are refused.
+pub fn grayscale(img: &Image, weights: GrayWeights) -> Result<Image, KernelError> {
+    let c = img.channels();
+    match c {
+        1 => Ok(img.clone()),
+        3 | 4 => {
+            if weights == GrayWeights::Mean {
+                return Ok(img.to_gray_mean());
+            }
+            let [wr, wg, wb] = weights.weights();
+            let data = img
+                .data()
+                .chunks_exact(c)
+                .map(|p| wr * p[0] + wg * p[1] + wb * p[2])
+                .collect();
+            Image::from_vec(img.width(), img.height(), 1, data)
+        }
+        _ => Err(KernelError::invalid(
+            "image",
+            format!("grayscale needs 1, 3 or 4 channels, got {c}"),
+        )),
+    }
+}
+
+/// A tone curve for [`lut`].
+#[derive(Clone, Debug, PartialEq)]
+pub enum Curve {
+    /// 256 output values indexed by the 8-bit level `round(255 v)` (inputs clamped to
+    /// `[0, 1]` first); outputs are in the image's units (so an identity table is `k / 255`).
+    Table(Vec<f32>),
+    /// Piecewise-linear through control points `(x, y)` with strictly increasing `x`;
+    /// constant beyond the first and last point.
+    Points(Vec<(f32, f32)>),
+}
+
+/// Which samples a [`lut`] maps.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub enum LutMode {
+    /// Every channel independently through the same curve.
+    #[default]
+    PerChannel,
+    /// The intensity `I = mean(R, G, B)` goes through the curve and every colour channel is
+    /// scaled by `f(I) / I` (hue kept); for gray images the same as `PerChannel`.
+    Intensity,
+}
+
+impl Curve {
+    fn validate(&self) -> Result<(), KernelError> {
+        match self {
+            Curve::Table(t) => {
+                if t.len() != 256 {
+                    return Err(KernelError::invalid(
+                        "table",
+                        format!("must hold 256 entries, got {}", t.len()),
+                    ));
+                }
+                if t.iter().any(|v| !v.is_finite()) {
+                    return Err(KernelError::invalid("table", "entries must be finite"));
+                }
+            }
+            Curve::Points(p) => {
+                if p.is_empty() {
+                    return Err(KernelError::invalid("points", "needs at least one point"));
+                }
+                if p.iter().any(|(x, y)| !x.is_finite() || !y.is_finite()) {
+                    return Err(KernelError::invalid("points", "must be finite"));
+                }
+                if p.windows(2).any(|w| w[1].0 <= w[0].0) {
+                    return Err(KernelError::invalid(
+                        "points",
+                        "x must be strictly increasing",
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The curve at `v`.
+    pub fn eval(&self, v: f32) -> f32 {
+        match self {
+            Curve::Table(t) => t[(v.clamp(0.0, 1.0) * 255.0).round() as usize],
+            Curve::Points(p) => {
+                let (x0, y0) = p[0];
+                if v <= x0 {
+                    return y0;
+                }
+                let k = p.partition_point(|&(x, _)| x < v);
+                if k >= p.len() {
+                    return p[p.len() - 1].1;
+                }
+                let (xa, ya) = p[k - 1];
+                let (xb, yb) = p[k];
+                ya + (yb - ya) * (v - xa) / (xb - xa)
+            }
+        }
+    }
+}
+
+/// Applies a tone curve (see [`Curve`], [`LutMode`]). Exactly-8-bit inputs in per-channel
+/// mode go through a 256-entry table built from the curve (the same values, one look-up each).
+pub fn lut(img: &Image, curve: &Curve, mode: LutMode) -> Result<Image, KernelError> {
+    curve.validate()?;
+    let c = img.channels();
+    if mode == LutMode::Intensity && c >= 3 {
+        let mut out = img.clone();
+        for p in out.data_mut().chunks_exact_mut(c) {
+            let i = (p[0] + p[1] + p[2]) / 3.0;
+            let f = curve.eval(i);
+            if i > 0.0 {
+                let s = f / i;
+                for v in &mut p[..3] {
+                    *v *= s;
+                }
+            } else {
+                for v in &mut p[..3] {
+                    *v = f;
+                }
+            }
+        }
+        return Ok(out);
+    }
+    if let Some(levels) = to_u8_exact(img.data()) {
+        let table: Vec<f32> = (0..256).map(|k| curve.eval(k as f32 / 255.0)).collect();
+        let data = levels.iter().map(|&k| table[k as usize]).collect();
+        return Image::from_vec(img.width(), img.height(), c, data);
+    }
+    let mut out = img.clone();
+    out.data_mut()
+        .par_chunks_mut(1 << 14)
+        .for_each(|ch| ch.iter_mut().for_each(|v| *v = curve.eval(*v)));
+    Ok(out)
+}
+
+/// `I + amount (I - gray)` per colour channel, `gray` the mean of R, G, B: pushes colours away
+/// from (amount > 0) or towards (amount < 0, -1 gives gray) their gray. No clamping.
+/// Alpha and one-channel images are left unchanged.
+pub fn color_sharpen(img: &Image, amount: f32) -> Result<Image, KernelError> {
+    KernelError::check_range("amount", amount, -10.0, 10.0)?;
+    let c = img.channels();
+    let mut out = img.clone();
+    if c < 3 {
+        return Ok(out);
+    }
+    for p in out.data_mut().chunks_exact_mut(c) {
+        let g = (p[0] + p[1] + p[2]) / 3.0;
+        for v in &mut p[..3] {
+            *v += amount * (*v - g);
+        }
+    }
+    Ok(out)
+}
+
+/// Brightness / contrast / gamma.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ToneParams {
+    /// Added after the contrast stretch.
+    pub brightness: f32,
+    /// Multiplies the distance from mid-gray 0.5.
+    pub contrast: f32,
+    /// Exponent applied first, to the clamped-to-`[0, 1]` value.
+    pub gamma: f32,
+}
+
+impl Default for ToneParams {
+    fn default() -> Self {
+        Self {
+            brightness: 0.0,
+            contrast: 1.0,
+            gamma: 1.0,
+        }
+    }
+}
+
+/// `out = contrast (clamp(v, 0, 1)^gamma - 0.5) + 0.5 + brightness` per sample (every channel;
+/// the output is not clamped).
+pub fn tone(img: &Image, params: &ToneParams) -> Result<Image, KernelError> {
+    KernelError::check_range("gamma", params.gamma, 0.01, 100.0)?;
+    KernelError::check_range("contrast", params.contrast, -100.0, 100.0)?;
+    KernelError::check_range("brightness", params.brightness, -10.0, 10.0)?;
+    let ToneParams {
+        brightness: b,
+        contrast: k,
+        gamma: g,
+    } = *params;
+    let f = move |v: f32| {
+        let x = v.clamp(0.0, 1.0);
+        let x = if g == 1.0 { x } else { x.powf(g) };
+        k * (x - 0.5) + 0.5 + b
+    };
+    if let Some(levels) = to_u8_exact(img.data()) {
+        let table: Vec<f32> = (0..256).map(|k| f(k as f32 / 255.0)).collect();
+        let data = levels.iter().map(|&k| table[k as usize]).collect();
+        return Image::from_vec(img.width(), img.height(), img.channels(), data);
+    }
+    let mut out = img.clone();
+    out.data_mut()
+        .par_chunks_mut(1 << 14)
+        .for_each(|ch| ch.iter_mut().for_each(|v| *v = f(*v)));
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn u8_detection_round_trips() {
+        let levels: Vec<u8> = (0..=255).collect();
+        let f = from_u8(&levels);
+        assert_eq!(to_u8_exact(&f).unwrap(), levels);
+        assert!(to_u8_exact(&[0.5]).is_none());
+        assert!(to_u8_exact(&[-1.0 / 255.0]).is_none());
+        assert!(to_u8_exact(&[256.0 / 255.0]).is_none());
+        assert!(to_u8_exact(&[f32::NAN]).is_none());
+    }
+
+    #[test]
+    fn gray_weights() {
+        let img = Image::from_vec(1, 1, 3, vec![1.0, 0.0, 0.0]).unwrap();
+        assert!((grayscale(&img, GrayWeights::Rec601).unwrap().get(0, 0, 0) - 0.299).abs() < 1e-6);
+        assert!((grayscale(&img, GrayWeights::Rec709).unwrap().get(0, 0, 0) - 0.2126).abs() < 1e-6);
+        assert!(
+            (grayscale(&img, GrayWeights::Mean).unwrap().get(0, 0, 0) - 1.0 / 3.0).abs() < 1e-6
+        );
+        assert!(grayscale(&Image::zeros(1, 1, 2), GrayWeights::Mean).is_err());
+    }
+
+    #[test]
+    fn lut_points_and_table_agree() {
+        let img = Image::from_fn(16, 16, 3, |x, y, c| {
+            ((x * 16 + y + c * 7) % 256) as f32 / 255.0
+        });
+        let pts = Curve::Points(vec![(0.0, 0.0), (0.5, 0.8), (1.0, 1.0)]);
+        let table = Curve::Table((0..256).map(|k| pts.eval(k as f32 / 255.0)).collect());
+        let a = lut(&img, &pts, LutMode::PerChannel).unwrap();
+        let b = lut(&img, &table, LutMode::PerChannel).unwrap();
+        assert_eq!(a, b);
+        assert!((pts.eval(0.25) - 0.4).abs() < 1e-6);
+        assert_eq!(pts.eval(-1.0), 0.0);
+        assert_eq!(pts.eval(2.0), 1.0);
+        // The float path (not 8-bit) evaluates the same curve.
+        let g = Image::from_fn(4, 1, 1, |x, _, _| 0.1 + 0.2 * x as f32);
+        let o = lut(&g, &pts, LutMode::PerChannel).unwrap();
+        assert!((o.get(1, 0, 0) - 0.48).abs() < 1e-6);
+        assert!(lut(&g, &Curve::Table(vec![0.0; 3]), LutMode::PerChannel).is_err());
+        assert!(
+            lut(
+                &g,
+                &Curve::Points(vec![(0.5, 0.0), (0.5, 1.0)]),
+                LutMode::PerChannel
+            )
+            .is_err()
+        );
+    }
+
+    #[test]
+    fn intensity_lut_keeps_ratios() {
+        let img = Image::from_vec(1, 1, 3, vec![0.2, 0.4, 0.6]).unwrap();
+        let o = lut(
+            &img,
+            &Curve::Points(vec![(0.0, 0.0), (1.0, 0.5)]),
+            LutMode::Intensity,
+        )
+        .unwrap();
+        assert!((o.get(0, 0, 0) - 0.1).abs() < 1e-6);
+        assert!((o.get(0, 0, 2) - 0.3).abs() < 1e-6);
+    }
+
+    #[test]
+    fn sharpen_and_tone() {
+        let img = Image::from_vec(1, 1, 3, vec![0.2, 0.4, 0.6]).unwrap();
+        let s = color_sharpen(&img, 1.0).unwrap();
+        assert!((s.get(0, 0, 0) - 0.0).abs() < 1e-6 && (s.get(0, 0, 2) - 0.8).abs() < 1e-6);
+        let g = color_sharpen(&img, -1.0).unwrap();
+        assert!((g.get(0, 0, 0) - 0.4).abs() < 1e-6);
+        let t = tone(
+            &Image::from_vec(2, 1, 1, vec![0.25, 0.3]).unwrap(),
+            &ToneParams {
+                brightness: 0.1,
+                contrast: 2.0,
+                gamma: 2.0,
+            },
+        )
+        .unwrap();
+        assert!((t.get(0, 0, 0) - (2.0 * (0.0625 - 0.5) + 0.6)).abs() < 1e-6);
+        assert!((t.get(1, 0, 0) - (2.0 * (0.09 - 0.5) + 0.6)).abs() < 1e-5);
+        assert!(
+            tone(
+                &img,
+                &ToneParams {
+                    gamma: 0.0,
+                    ..Default::default()
+                }
+            )
+            .is_err()
+        );
+    }
+}
