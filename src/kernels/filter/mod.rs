@@ -11,3 +11,5 @@ pub mod rank;
 pub use footprint::{Footprint, FootprintShape};
 pub use pixelwise::{GrayWeights, grayscale};
 pub use rank::{RankOp, rank_filter};
+pub mod morphology;
+pub use morphology::{MorphOp, morphology};
