@@ -13,3 +13,5 @@ pub use pixelwise::{GrayWeights, grayscale};
 pub use rank::{RankOp, rank_filter};
 pub mod morphology;
 pub use morphology::{MorphOp, morphology};
+pub mod equalize;
+pub use equalize::{ClaheParams, EqualizeParams, equalize};

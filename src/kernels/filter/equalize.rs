@@ -1,0 +1,326 @@
+//! Histogram equalisation, global and contrast-limited adaptive (CLAHE).
+//!
+//! # Global
+//! The monotone map that makes the histogram as uniform as possible. On 8-bit levels it is
+//! OpenCV's `equalizeHist`: with `h` the histogram of the `N` samples and `m` the smallest
+//! level present, `lut[m] = 0` and `lut[k] = round_half_even(255 / (N - h[m]) * sum_{m < j <=
+//! k} h[j])` (the product in `f32`, as OpenCV); a constant image maps to its own level. Float
+//! (not exactly 8-bit) input uses one bin per distinct value: `out(v) = (#{s <= v} - h[min]) /
+//! (N - h[min])`, the same formula without quantisation, output in `[0, 1]`.
+//!
+//! # CLAHE
+//! OpenCV's `createCLAHE(clipLimit, tileGridSize)` on 8-bit levels (float input is first
+//! rounded to 8-bit levels `round(255 clamp(v, 0, 1))`): the image (extended at the bottom and
+//! right by reflection, `BORDER_REFLECT_101`, to a multiple of the grid) is cut into `tiles_x x
+//! tiles_y` tiles; each tile's histogram is clipped at `max(1, floor(clip_limit * tile_area /
+//! 256))` (clip limit `<= 0`: no clipping), the excess spread evenly (remainder one by one at
+//! a stride of `256 / residual`), and its cumulative sum scaled by `255 / tile_area` rounded
+//! gives the tile's map; each pixel bilinearly interpolates the maps of the four nearest tile
+//! centres and rounds.
+//!
+//! Colour images are equalised channel by channel.
+
+use super::border::{Padding, source_index};
+use super::pixelwise::{from_u8, to_u8_exact};
+use super::rank::{deinterleave, interleave};
+use crate::kernels::{Image, KernelError};
+
+/// CLAHE settings (OpenCV's defaults: clip limit 40, 8 x 8 tiles).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ClaheParams {
+    /// Histogram clip limit relative to a uniform histogram (`<= 0`: no clipping).
+    pub clip_limit: f32,
+    /// Tiles across.
+    pub tiles_x: usize,
+    /// Tiles down.
+    pub tiles_y: usize,
+}
+
+impl Default for ClaheParams {
+    fn default() -> Self {
+        Self {
+            clip_limit: 40.0,
+            tiles_x: 8,
+            tiles_y: 8,
+        }
+    }
+}
+
+/// Equalisation settings.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct EqualizeParams {
+    /// `None`: global equalisation; `Some`: CLAHE.
+    pub clahe: Option<ClaheParams>,
+}
+
+/// OpenCV's `cvRound` for the non-negative values here (round half to even).
+#[inline]
+fn round_u8(v: f32) -> u8 {
+    v.round_ties_even().clamp(0.0, 255.0) as u8
+}
+
+/// Global equalisation map of 8-bit levels (OpenCV `equalizeHist`).
+pub fn equalize_lut_u8(levels: &[u8]) -> [u8; 256] {
+    let mut hist = [0usize; 256];
+    for &v in levels {
+        hist[v as usize] += 1;
+    }
+    let mut lut = [0u8; 256];
+    let Some(first) = hist.iter().position(|&c| c > 0) else {
+        return lut;
+    };
+    let total = levels.len();
+    if hist[first] == total {
+        lut[first] = first as u8;
+        return lut;
+    }
+    let scale = 255.0f32 / (total - hist[first]) as f32;
+    let mut sum = 0usize;
+    for k in first + 1..256 {
+        sum += hist[k];
+        lut[k] = round_u8(sum as f32 * scale);
+    }
+    lut
+}
+
+fn equalize_float(plane: &[f32]) -> Vec<f32> {
+    let mut sorted: Vec<f32> = plane.iter().copied().filter(|v| !v.is_nan()).collect();
+    sorted.sort_by(|a, b| a.total_cmp(b));
+    let n = sorted.len();
+    if n == 0 {
+        return plane.to_vec();
+    }
+    let lo = sorted[0];
+    let n_lo = sorted.partition_point(|&v| v <= lo);
+    if n_lo == n {
+        return plane.to_vec();
+    }
+    let denom = (n - n_lo) as f64;
+    plane
+        .iter()
+        .map(|&v| {
+            if v.is_nan() {
+                return v;
+            }
+            let le = sorted.partition_point(|&s| s <= v);
+            ((le - n_lo) as f64 / denom) as f32
+        })
+        .collect()
+}
+
+/// CLAHE of one 8-bit plane (OpenCV's algorithm, see the module doc).
+pub fn clahe_u8(src: &[u8], w: usize, h: usize, p: &ClaheParams) -> Vec<u8> {
+    let (tx, ty) = (p.tiles_x, p.tiles_y);
+    // Extended size: a multiple of the grid (OpenCV pads by `tiles - size % tiles` when the
+    // size is not a multiple).
+    let ew = if w % tx == 0 { w } else { w + tx - w % tx };
+    let eh = if h % ty == 0 { h } else { h + ty - h % ty };
+    let (tw, th) = (ew / tx, eh / ty);
+    let area = tw * th;
+    let clip = if p.clip_limit > 0.0 {
+        ((p.clip_limit * area as f32 / 256.0) as usize).max(1)
+    } else {
+        0
+    };
+    let lut_scale = 255.0f32 / area as f32;
+    let xs: Vec<usize> = (0..ew)
+        .map(|i| source_index(i as isize, w, Padding::Reflect).unwrap_or(0))
+        .collect();
+    let mut luts = vec![[0u8; 256]; tx * ty];
+    for j in 0..ty {
+        for i in 0..tx {
+            let mut hist = [0usize; 256];
+            for y in j * th..(j + 1) * th {
+                let sy = source_index(y as isize, h, Padding::Reflect).unwrap_or(0);
+                let row = &src[sy * w..(sy + 1) * w];
+                for &sx in &xs[i * tw..(i + 1) * tw] {
+                    hist[row[sx] as usize] += 1;
+                }
+            }
+            if clip > 0 {
+                let mut clipped = 0;
+                for c in hist.iter_mut() {
+                    if *c > clip {
+                        clipped += *c - clip;
+                        *c = clip;
+                    }
+                }
+                let batch = clipped / 256;
+                let mut residual = clipped - batch * 256;
+                for c in hist.iter_mut() {
+                    *c += batch;
+                }
+                if residual != 0 {
+                    let step = (256 / residual).max(1);
+                    let mut k = 0;
+                    while k < 256 && residual > 0 {
+                        hist[k] += 1;
+                        k += step;
+                        residual -= 1;
+                    }
+                }
+            }
+            let lut = &mut luts[j * tx + i];
+            let mut sum = 0;
+            for (l, &c) in lut.iter_mut().zip(&hist) {
+                sum += c;
+                *l = round_u8(sum as f32 * lut_scale);
+            }
+        }
+    }
+    let (inv_tw, inv_th) = (1.0f32 / tw as f32, 1.0f32 / th as f32);
+    let cols: Vec<(usize, usize, f32)> = (0..w)
+        .map(|x| {
+            let txf = x as f32 * inv_tw - 0.5;
+            let t1 = txf.floor();
+            let xa = txf - t1;
+            let t1 = t1 as isize;
+            ((t1.max(0)) as usize, ((t1 + 1) as usize).min(tx - 1), xa)
+        })
+        .collect();
+    let mut out = vec![0u8; w * h];
+    for y in 0..h {
+        let tyf = y as f32 * inv_th - 0.5;
+        let t1 = tyf.floor();
+        let ya = tyf - t1;
+        let t1 = t1 as isize;
+        let (r1, r2) = ((t1.max(0)) as usize, ((t1 + 1) as usize).min(ty - 1));
+        for x in 0..w {
+            let v = src[y * w + x] as usize;
+            let (c1, c2, xa) = cols[x];
+            let l = |r: usize, c: usize| f32::from(luts[r * tx + c][v]);
+            let res = (l(r1, c1) * (1.0 - xa) + l(r1, c2) * xa) * (1.0 - ya)
+                + (l(r2, c1) * (1.0 - xa) + l(r2, c2) * xa) * ya;
+            out[y * w + x] = round_u8(res);
+        }
+    }
+    out
+}
+
+/// Histogram equalisation of every channel (see the module doc).
+pub fn equalize(img: &Image, params: &EqualizeParams) -> Result<Image, KernelError> {
+    let (w, h, c) = (img.width(), img.height(), img.channels());
+    if let Some(p) = &params.clahe {
+        KernelError::check_range("tiles_x", p.tiles_x, 1, 256)?;
+        KernelError::check_range("tiles_y", p.tiles_y, 1, 256)?;
+        KernelError::check_range("clip_limit", p.clip_limit, -1.0, 65536.0)?;
+        if p.tiles_x > w.max(1) || p.tiles_y > h.max(1) {
+            return Err(KernelError::invalid(
+                "tiles",
+                format!(
+                    "a {}x{} grid needs an image at least that large, got {w}x{h}",
+                    p.tiles_x, p.tiles_y
+                ),
+            ));
+        }
+    }
+    if w == 0 || h == 0 {
+        return Ok(img.clone());
+    }
+    let exact = to_u8_exact(img.data());
+    let out = match (params.clahe, exact) {
+        (None, Some(levels)) => {
+            let planes = deinterleave(&levels, c)
+                .into_iter()
+                .map(|p| {
+                    let lut = equalize_lut_u8(&p);
+                    p.iter().map(|&v| lut[v as usize]).collect()
+                })
+                .collect();
+            from_u8(&interleave(planes))
+        }
+        (None, None) => interleave(
+            deinterleave(img.data(), c)
+                .iter()
+                .map(|p| equalize_float(p))
+                .collect(),
+        ),
+        (Some(p), exact) => {
+            let levels = exact.unwrap_or_else(|| {
+                img.data()
+                    .iter()
+                    .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
+                    .collect()
+            });
+            let planes = deinterleave(&levels, c)
+                .iter()
+                .map(|pl| clahe_u8(pl, w, h, &p))
+                .collect();
+            from_u8(&interleave(planes))
+        }
+    };
+    Image::from_vec(w, h, c, out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn equalized_histogram_is_flat_for_distinct_levels() {
+        // 256 distinct levels, each once, in random order: the map is the identity.
+        let levels: Vec<u8> = (0..=255u8).map(|k| k.wrapping_mul(37)).collect();
+        let lut = equalize_lut_u8(&levels);
+        assert!(lut.iter().enumerate().all(|(k, &v)| v as usize == k));
+        // Two levels: the lower goes to 0, the upper to 255.
+        let lut = equalize_lut_u8(&[10, 10, 10, 200]);
+        assert_eq!((lut[10], lut[200]), (0, 255));
+        assert_eq!(equalize_lut_u8(&[7, 7])[7], 7);
+    }
+
+    #[test]
+    fn float_path_agrees_with_8bit_formula_before_rounding() {
+        let img = Image::from_fn(17, 13, 1, |x, y, _| {
+            ((x * 7 + y * 3) % 40) as f32 / 255.0 + 1e-3
+        });
+        let out = equalize(&img, &EqualizeParams::default()).unwrap();
+        let levels: Vec<u8> = img
+            .data()
+            .iter()
+            .map(|v| (v * 255.0).round() as u8)
+            .collect();
+        let lut = equalize_lut_u8(&levels);
+        for (o, l) in out.data().iter().zip(&levels) {
+            assert!((o * 255.0 - lut[*l as usize] as f32).abs() <= 0.5 + 1e-3);
+        }
+        // Monotone.
+        let mut pairs: Vec<(f32, f32)> = img
+            .data()
+            .iter()
+            .copied()
+            .zip(out.data().iter().copied())
+            .collect();
+        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+        assert!(pairs.windows(2).all(|w| w[0].1 <= w[1].1));
+    }
+
+    #[test]
+    fn clahe_without_clip_on_one_tile_is_cumulative_histogram() {
+        let img: Vec<u8> = (0..64).map(|k| (k * 4) as u8).collect();
+        let out = clahe_u8(
+            &img,
+            8,
+            8,
+            &ClaheParams {
+                clip_limit: 0.0,
+                tiles_x: 1,
+                tiles_y: 1,
+            },
+        );
+        for (k, &o) in out.iter().enumerate() {
+            assert_eq!(o, round_u8((k + 1) as f32 * 255.0 / 64.0));
+        }
+        assert!(
+            equalize(
+                &Image::zeros(4, 4, 1),
+                &EqualizeParams {
+                    clahe: Some(ClaheParams {
+                        tiles_x: 5,
+                        ..Default::default()
+                    })
+                }
+            )
+            .is_err()
+        );
+    }
+}
