@@ -15,3 +15,5 @@ pub mod morphology;
 pub use morphology::{MorphOp, morphology};
 pub mod equalize;
 pub use equalize::{ClaheParams, EqualizeParams, equalize};
+pub mod bilateral;
+pub use bilateral::{BilateralMethod, BilateralParams, bilateral};
