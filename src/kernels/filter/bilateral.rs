@@ -100,20 +100,18 @@ impl BilateralParams {
 }
 
 /// `exp(-x)` for `x >= 0`, relative error below `1e-6`, written to vectorise (range reduction
-/// to `2^-n 2^-f`, degree-6 polynomial for `2^-f`, `f` in `[0, 1)`).
+/// to `2^-n 2^-f`, degree-9 Taylor polynomial for `2^-f`, `f` in `[0, 1)`).
 #[inline(always)]
 fn exp_neg(x: f32) -> f32 {
     let t = (x * std::f32::consts::LOG2_E).min(125.0);
     let n = t as i32; // t >= 0: truncation is floor
     let f = t - n as f32;
-    // 2^-f = exp(-f ln 2), Taylor in u = -f ln 2 (|u| < 0.7) to degree 7.
+    // 2^-f = exp(-f ln 2), Taylor in u = -f ln 2 (|u| < 0.7) to degree 9 (Horner).
     let u = -f * std::f32::consts::LN_2;
-    let p = 1.0
-        + u * (1.0
-            + u * (0.5
-                + u * (1.0 / 6.0
-                    + u * (1.0 / 24.0
-                        + u * (1.0 / 120.0 + u * (1.0 / 720.0 + u * (1.0 / 5040.0)))))));
+    let mut p = 1.0 / 362_880.0;
+    for c in [40_320.0, 5040.0, 720.0, 120.0, 24.0, 6.0, 2.0, 1.0, 1.0] {
+        p = p * u + 1.0 / c;
+    }
     p * f32::from_bits(((127 - n) as u32) << 23)
 }
 
