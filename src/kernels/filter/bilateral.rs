@@ -124,33 +124,34 @@ struct Tap {
 
 /// Exact bilateral of `L` consecutive output pixels whose windows' top-left corners start at
 /// index `tl` of the padded planes (values in 8-bit units); `centre` is the offset from a
-/// window's top-left to its centre. The first `nd` planes define the range distance; all are
+/// window's top-left to its centre. The first `ND` planes define the range distance; all are
 /// filtered with the same weights.
 #[inline(always)]
-fn exact_chunk<const L: usize>(
+fn exact_chunk<const L: usize, const NC: usize, const ND: usize>(
     planes: &[Vec<f32>],
-    nd: usize,
     taps: &[Tap],
     tl: usize,
     centre: usize,
     coeff: f32,
-    out: &mut [[f32; L]],
+    out: &mut [[f32; L]; NC],
 ) {
-    let nc = planes.len();
-    let mut v0 = [[0f32; L]; 4];
-    for c in 0..nc {
-        v0[c].copy_from_slice(&planes[c][tl + centre..tl + centre + L]);
-    }
-    let mut acc = [[0f32; L]; 4];
+    let planes: [&[f32]; NC] = std::array::from_fn(|c| planes[c].as_slice());
+    let v0: [[f32; L]; NC] = std::array::from_fn(|c| {
+        let mut a = [0f32; L];
+        a.copy_from_slice(&planes[c][tl + centre..tl + centre + L]);
+        a
+    });
+    let mut acc = [[0f32; L]; NC];
     let mut wsum = [0f32; L];
     for t in taps {
         let o = tl + t.ofs;
+        let vals: [[f32; L]; NC] = std::array::from_fn(|c| {
+            let mut a = [0f32; L];
+            a.copy_from_slice(&planes[c][o..o + L]);
+            a
+        });
         let mut d = [0f32; L];
-        let mut vals = [[0f32; L]; 4];
-        for c in 0..nc {
-            vals[c].copy_from_slice(&planes[c][o..o + L]);
-        }
-        for c in 0..nd {
+        for c in 0..ND {
             for k in 0..L {
                 d[k] += (vals[c][k] - v0[c][k]).abs();
             }
@@ -160,20 +161,58 @@ fn exact_chunk<const L: usize>(
             w[k] = t.w * exp_neg(d[k] * d[k] * coeff);
             wsum[k] += w[k];
         }
-        for c in 0..nc {
+        for c in 0..NC {
             for k in 0..L {
                 acc[c][k] += w[k] * vals[c][k];
             }
         }
     }
-    for c in 0..nc {
+    for c in 0..NC {
         for k in 0..L {
             out[c][k] = acc[c][k] / wsum[k];
         }
     }
 }
 
-/// Exact bilateral of output row `y` (interleaved into `out_row`) from planes padded by `r`.
+/// Exact bilateral of output row `y` (interleaved into `out_row`) from `NC` planes padded by
+/// `r`, the first `ND` defining the range distance.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn exact_rows_n<const NC: usize, const ND: usize>(
+    planes: &[Vec<f32>],
+    w: usize,
+    pw: usize,
+    r: usize,
+    taps: &[Tap],
+    coeff: f32,
+    y: usize,
+    out_row: &mut [f32],
+) {
+    const L: usize = 8;
+    let base = y * pw;
+    let centre = r * pw + r;
+    let mut x = 0;
+    let mut tmp = [[0f32; L]; NC];
+    while x + L <= w {
+        exact_chunk::<L, NC, ND>(planes, taps, base + x, centre, coeff, &mut tmp);
+        for k in 0..L {
+            for c in 0..NC {
+                out_row[(x + k) * NC + c] = tmp[c][k];
+            }
+        }
+        x += L;
+    }
+    let mut one = [[0f32; 1]; NC];
+    while x < w {
+        exact_chunk::<1, NC, ND>(planes, taps, base + x, centre, coeff, &mut one);
+        for c in 0..NC {
+            out_row[x * NC + c] = one[c][0];
+        }
+        x += 1;
+    }
+}
+
+/// Dispatches on the channel layout: one plane, RGB, or RGB + alpha.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn exact_rows(
@@ -187,28 +226,10 @@ fn exact_rows(
     y: usize,
     out_row: &mut [f32],
 ) {
-    const L: usize = 16;
-    let nc = planes.len();
-    let base = y * pw;
-    let centre = r * pw + r;
-    let mut x = 0;
-    let mut tmp = [[0f32; L]; 4];
-    while x + L <= w {
-        exact_chunk::<L>(planes, nd, taps, base + x, centre, coeff, &mut tmp[..nc]);
-        for k in 0..L {
-            for c in 0..nc {
-                out_row[(x + k) * nc + c] = tmp[c][k];
-            }
-        }
-        x += L;
-    }
-    let mut one = [[0f32; 1]; 4];
-    while x < w {
-        exact_chunk::<1>(planes, nd, taps, base + x, centre, coeff, &mut one[..nc]);
-        for c in 0..nc {
-            out_row[x * nc + c] = one[c][0];
-        }
-        x += 1;
+    match (planes.len(), nd) {
+        (3, 3) => exact_rows_n::<3, 3>(planes, w, pw, r, taps, coeff, y, out_row),
+        (4, 3) => exact_rows_n::<4, 3>(planes, w, pw, r, taps, coeff, y, out_row),
+        _ => exact_rows_n::<1, 1>(planes, w, pw, r, taps, coeff, y, out_row),
     }
 }
 

@@ -26,14 +26,19 @@ pub fn to_u8_exact(data: &[f32]) -> Option<Vec<u8>> {
         .par_chunks_mut(CHUNK)
         .zip(data.par_chunks(CHUNK))
         .all(|(o, s)| {
-            let mut good = true;
+            // Branch-free and vectorisable (SSE2 has no rounding instruction): adding and
+            // subtracting 1.5 * 2^23 rounds to the nearest integer for |t| < 2^22; NaN and
+            // out-of-range samples fail the test.
+            const MAGIC: f32 = 12_582_912.0;
+            let mut bad = 0u32;
             for (d, &v) in o.iter_mut().zip(s) {
-                let t = v * 255.0;
-                let r = t.round();
-                good &= (t - r).abs() <= U8_TOLERANCE && (0.0..=255.0).contains(&r);
-                *d = r as u8;
+                let t = (v * 255.0).clamp(-1.0, 256.0);
+                let r = (t + MAGIC) - MAGIC;
+                let ok = (t - r).abs() <= U8_TOLERANCE && r >= 0.0 && r <= 255.0;
+                bad |= u32::from(!ok);
+                *d = r as i32 as u8;
             }
-            good
+            bad == 0
         });
     ok.then_some(out)
 }

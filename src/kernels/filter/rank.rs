@@ -125,7 +125,7 @@ pub(crate) fn pad_plane<T: Sample>(
 }
 
 /// 1-D sliding min/max of length `k`: `out[x] = op(src[x..x + k])`, `out.len() = src.len() -
-/// k + 1`. Direct for `k <= DIRECT_MAX`, van Herk / Gil-Werman otherwise (`g`, `h` scratch).
+/// k + 1`. Direct for `k <= DIRECT_MAX_H`, van Herk / Gil-Werman otherwise (`g`, `h` scratch).
 #[inline(always)]
 fn slide<T: Sample, const MIN: bool>(
     src: &[T],
@@ -136,7 +136,7 @@ fn slide<T: Sample, const MIN: bool>(
 ) {
     let n = out.len();
     debug_assert_eq!(src.len(), n + k - 1);
-    if k <= DIRECT_MAX {
+    if k <= DIRECT_MAX_H {
         out.copy_from_slice(&src[..n]);
         for j in 1..k {
             for (o, &s) in out.iter_mut().zip(&src[j..j + n]) {
@@ -169,8 +169,12 @@ fn slide<T: Sample, const MIN: bool>(
     }
 }
 
-/// Window lengths up to which the direct (k - 1 comparisons) method is used.
-const DIRECT_MAX: usize = 6;
+/// Horizontal window lengths up to which the direct method (k - 1 comparisons on shifted
+/// slices, vectorised) is used; van Herk / Gil-Werman (scalar recurrences) beyond.
+const DIRECT_MAX_H: usize = 15;
+/// Vertical window lengths up to which the direct method is used; van Herk / Gil-Werman on
+/// whole rows (vectorised) beyond.
+const DIRECT_MAX_V: usize = 6;
 
 /// Output rows per parallel band.
 const BAND: usize = 32;
@@ -190,7 +194,7 @@ fn slide_rows<T: Sample, const MIN: bool>(
     let n_out = out.len() / ow;
     let n_in = rows.len() / ow;
     debug_assert_eq!(n_in, n_out + kh - 1);
-    if kh <= DIRECT_MAX {
+    if kh <= DIRECT_MAX_V {
         for (y, o) in out.chunks_exact_mut(ow).enumerate() {
             o.copy_from_slice(&rows[y * ow..(y + 1) * ow]);
             for j in 1..kh {
@@ -252,23 +256,55 @@ fn minmax_rect<T: Sample, const MIN: bool>(
     stop: Stop<'_>,
 ) -> bool {
     let ow = p.w + 1 - kw;
+    let avx2 = has_avx2();
     out.par_chunks_mut(ow * BAND)
         .enumerate()
         .for_each(|(bi, chunk)| {
             if stop.raised() {
                 return;
             }
-            let y0 = bi * BAND;
-            let rows_out = chunk.len() / ow;
-            let rows_in = rows_out + kh - 1;
-            let (mut g, mut h) = (Vec::new(), Vec::new());
-            let mut tmp = vec![T::default(); rows_in * ow];
-            for (j, t) in tmp.chunks_exact_mut(ow).enumerate() {
-                slide::<T, MIN>(p.row(y0 + j), kw, t, &mut g, &mut h);
+            #[cfg(target_arch = "x86_64")]
+            if avx2 {
+                // SAFETY: the CPU supports AVX2 (checked by `has_avx2`).
+                unsafe { minmax_rect_band_avx2::<T, MIN>(p, kw, kh, bi * BAND, chunk, ow) };
+                return;
             }
-            slide_rows::<T, MIN>(&tmp, ow, kh, chunk, &mut g, &mut h);
+            minmax_rect_band::<T, MIN>(p, kw, kh, bi * BAND, chunk, ow);
         });
     !stop.raised()
+}
+
+/// One band of [`minmax_rect`]: output rows `y0..` into `chunk`.
+#[inline(always)]
+fn minmax_rect_band<T: Sample, const MIN: bool>(
+    p: &Plane<T>,
+    kw: usize,
+    kh: usize,
+    y0: usize,
+    chunk: &mut [T],
+    ow: usize,
+) {
+    let rows_out = chunk.len() / ow;
+    let rows_in = rows_out + kh - 1;
+    let (mut g, mut h) = (Vec::new(), Vec::new());
+    let mut tmp = vec![T::default(); rows_in * ow];
+    for (j, t) in tmp.chunks_exact_mut(ow).enumerate() {
+        slide::<T, MIN>(p.row(y0 + j), kw, t, &mut g, &mut h);
+    }
+    slide_rows::<T, MIN>(&tmp, ow, kh, chunk, &mut g, &mut h);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn minmax_rect_band_avx2<T: Sample, const MIN: bool>(
+    p: &Plane<T>,
+    kw: usize,
+    kh: usize,
+    y0: usize,
+    chunk: &mut [T],
+    ow: usize,
+) {
+    minmax_rect_band::<T, MIN>(p, kw, kh, y0, chunk, ow)
 }
 
 /// Min/max over any footprint of a padded plane (padded by the footprint's reach), by
@@ -336,7 +372,7 @@ fn minmax_runs<T: Sample, const MIN: bool>(
 
 /// Compare-exchange of two lane vectors: `a <- min, b <- max`.
 #[inline(always)]
-fn cx<T: Sample, const L: usize>(p: &mut [[T; L]], i: usize, j: usize) {
+fn cx<T: Sample, const L: usize, const N: usize>(p: &mut [[T; L]; N], i: usize, j: usize) {
     let (a, b) = (p[i], p[j]);
     let mut lo = a;
     let mut hi = b;
@@ -355,7 +391,7 @@ macro_rules! network {
         const $pairs: &[(usize, usize)] = &[$(($a, $b)),*];
         /// Leaves the median of the lanes' `$n` values in vector `$mid`.
         #[inline(always)]
-        fn $func<T: Sample, const L: usize>(p: &mut [[T; L]]) {
+        fn $func<T: Sample, const L: usize>(p: &mut [[T; L]; $n]) {
             $( cx(p, $a, $b); )*
         }
     };
@@ -499,36 +535,80 @@ network!(
     ]
 );
 
-/// Median of an `n x n` square (n = 3 or 5) by a sorting network on `L` lanes: output row `y`
-/// of a padded plane (padded by `n / 2` on each side), into `o`.
+/// Median of an `N`-sample square (`N` = 9 or 25, side `n`) by a sorting network on `L`
+/// lanes: output row `y` of a padded plane (padded by `n / 2` on each side), into `o`.
 #[inline(always)]
-fn median_net_row<T: Sample, const L: usize>(p: &Plane<T>, n: usize, y: usize, o: &mut [T]) {
+fn median_net_row<T: Sample, const L: usize, const N: usize>(
+    p: &Plane<T>,
+    y: usize,
+    o: &mut [T],
+    net: impl Fn(&mut [[T; L]; N]),
+) {
+    let n = if N == 9 { 3 } else { 5 };
     let ow = o.len();
     if ow < L {
         median_select_row(p, &square_offsets(n), y, o);
         return;
     }
-    let mut v = [[T::default(); L]; 25];
+    let rows: [&[T]; 5] = std::array::from_fn(|dy| if dy < n { p.row(y + dy) } else { &[] });
     let mut x0 = 0;
     loop {
         let x = x0.min(ow - L);
-        for dy in 0..n {
-            let r = p.row(y + dy);
-            for dx in 0..n {
-                v[dy * n + dx].copy_from_slice(&r[x + dx..x + dx + L]);
-            }
-        }
-        if n == 3 {
-            med9(&mut v[..9]);
-            o[x..x + L].copy_from_slice(&v[4]);
-        } else {
-            med25(&mut v[..25]);
-            o[x..x + L].copy_from_slice(&v[12]);
-        }
+        let mut v: [[T; L]; N] = std::array::from_fn(|k| {
+            let (dy, dx) = (k / n, k % n);
+            let mut a = [T::default(); L];
+            a.copy_from_slice(&rows[dy][x + dx..x + dx + L]);
+            a
+        });
+        net(&mut v);
+        o[x..x + L].copy_from_slice(&v[N / 2]);
         if x + L >= ow {
             break;
         }
         x0 += L;
+    }
+}
+
+/// Sorting-network medians of output rows `y0..` (band `chunk`, width `ow`).
+#[inline(always)]
+fn median_net_band<T: Sample, const L: usize>(
+    p: &Plane<T>,
+    n: usize,
+    y0: usize,
+    chunk: &mut [T],
+    ow: usize,
+) {
+    for (yy, o) in chunk.chunks_exact_mut(ow).enumerate() {
+        if n == 3 {
+            median_net_row::<T, L, 9>(p, y0 + yy, o, med9);
+        } else {
+            median_net_row::<T, L, 25>(p, y0 + yy, o, med25);
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn median_net_band_avx2<T: Sample, const L: usize>(
+    p: &Plane<T>,
+    n: usize,
+    y0: usize,
+    chunk: &mut [T],
+    ow: usize,
+) {
+    median_net_band::<T, L>(p, n, y0, chunk, ow)
+}
+
+/// Whether the AVX2 versions of the hot loops may run.
+#[inline]
+pub(crate) fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
     }
 }
 
@@ -656,6 +736,7 @@ fn median_plane<T: Sample, const L: usize>(
             )
         })
         .collect();
+    let avx2 = has_avx2();
     out.par_chunks_mut(ow * band)
         .enumerate()
         .for_each(|(bi, chunk)| {
@@ -664,9 +745,13 @@ fn median_plane<T: Sample, const L: usize>(
             }
             let y0 = bi * band;
             if square && (kw == 3 || kw == 5) {
-                for (yy, o) in chunk.chunks_exact_mut(ow).enumerate() {
-                    median_net_row::<T, L>(p, kw, y0 + yy, o);
+                #[cfg(target_arch = "x86_64")]
+                if avx2 {
+                    // SAFETY: the CPU supports AVX2 (checked by `has_avx2`).
+                    unsafe { median_net_band_avx2::<T, L>(p, kw, y0, chunk, ow) };
+                    return;
                 }
+                median_net_band::<T, L>(p, kw, y0, chunk, ow);
                 return;
             }
             if square && let Some(f) = ctmf {
@@ -997,7 +1082,7 @@ mod tests {
 
     #[test]
     fn large_windows_use_fast_paths() {
-        // van Herk (k > DIRECT_MAX) and constant-time median.
+        // van Herk (k > DIRECT_MAX_H) and constant-time median.
         let img = random_u8_image(150, 90, 1, 256, 9);
         for n in [15, 31] {
             let fp = Footprint::square(n).unwrap();

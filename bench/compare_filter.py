@@ -1,0 +1,98 @@
+#!/usr/bin/env python3
+"""Times OpenCV (best of 7, 2 threads) on the inputs benches/filter_order.rs uses and prints
+ours / OpenCV ratios from criterion's estimates.json.
+
+Usage: python3 bench/compare_filter.py [--no-run]
+  --no-run   do not run `cargo bench --bench filter_order`, only read existing estimates.
+Creates bench/.venv (numpy, opencv-python-headless) when they are missing. The criterion
+directory is $CARGO_TARGET_DIR/criterion (default target/criterion).
+"""
+import json
+import os
+import subprocess
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+
+
+def ensure_venv():
+    try:
+        import cv2  # noqa: F401
+        import numpy  # noqa: F401
+        return
+    except ImportError:
+        pass
+    venv = os.path.join(HERE, ".venv")
+    py = os.path.join(venv, "bin", "python")
+    if not os.path.exists(py):
+        subprocess.check_call([sys.executable, "-m", "venv", venv])
+        subprocess.check_call([py, "-m", "pip", "install", "-q", "numpy", "opencv-python-headless"])
+    os.execv(py, [py] + sys.argv)
+
+
+ensure_venv()
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def pattern(w, h, c):
+    """Same as `pattern` in benches/filter_order.rs."""
+    y, x = np.mgrid[0:h, 0:w].astype(np.int64)
+    planes = []
+    for k in range(c):
+        hh = ((x * 2654435761) ^ (y * 40503) ^ (k * 9176)) % 64
+        planes.append(((x // 3 + y // 5 + k * 40 + hh) % 256).astype(np.uint8))
+    return planes[0] if c == 1 else np.dstack(planes)
+
+
+def best_of(f, n=7):
+    f()
+    best = float("inf")
+    for _ in range(n):
+        t = time.perf_counter()
+        f()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def main():
+    cv2.setNumThreads(2)
+    gray = pattern(2048, 2048, 1)
+    rgb = pattern(1024, 1024, 3)  # channel order is irrelevant to the timing
+    k7 = np.ones((7, 7), np.uint8)
+    cv = {
+        "median5": best_of(lambda: cv2.medianBlur(gray, 5)),
+        "erode7": best_of(lambda: cv2.erode(gray, k7)),
+        "bilateral": best_of(lambda: cv2.bilateralFilter(rgb, 19, 25, 3)),
+    }
+    if "--no-run" not in sys.argv:
+        env = dict(os.environ)
+        subprocess.check_call(["cargo", "bench", "--bench", "filter_order"], cwd=ROOT, env=env)
+    target = os.environ.get("CARGO_TARGET_DIR", os.path.join(ROOT, "target"))
+    crit = os.path.join(target, "criterion", "filter_order")
+    rows = [
+        ("median5_gray2048_u8", "median5"),
+        ("median5_gray2048_f32", "median5"),
+        ("erode7_gray2048_u8", "erode7"),
+        ("erode7_gray2048_f32", "erode7"),
+        ("bilateral_d19_rgb1024", "bilateral"),
+        ("bilateral_grid_rgb1024", "bilateral"),
+    ]
+    print(f"OpenCV {cv2.__version__}, 2 threads, best of 7; ours: criterion median")
+    print(f"{'bench':28} {'ours ms':>9} {'OpenCV ms':>10} {'ratio':>7}")
+    for name, key in rows:
+        path = os.path.join(crit, name, "new", "estimates.json")
+        if not os.path.exists(path):
+            print(f"{name:28} {'missing':>9}")
+            continue
+        with open(path) as f:
+            ns = json.load(f)["median"]["point_estimate"]
+        ours = ns / 1e6
+        ref = cv[key] * 1e3
+        print(f"{name:28} {ours:9.2f} {ref:10.2f} {ours / ref:7.2f}")
+
+
+if __name__ == "__main__":
+    main()
