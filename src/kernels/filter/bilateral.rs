@@ -99,20 +99,25 @@ impl BilateralParams {
     }
 }
 
-/// `exp(-x)` for `x >= 0`, relative error below `1e-6`, written to vectorise (range reduction
-/// to `2^-n 2^-f`, degree-9 Taylor polynomial for `2^-f`, `f` in `[0, 1)`).
+/// `exp(-x)` for `x >= 0` (NaN and negative `x` give 1, large `x` about `2^-125`), relative
+/// error below `1e-6`, written to vectorise without float-to-int casts: `2^-t = 2^-r 2^(r - t)`
+/// with `r = round(t)` obtained by adding `1.5 * 2^23` (its low mantissa bits are `r`), and
+/// `2^(r - t) = exp(u)`, `|u| <= 0.35`, by its degree-7 Taylor polynomial.
 #[inline(always)]
 fn exp_neg(x: f32) -> f32 {
-    let t = (x * std::f32::consts::LOG2_E).min(125.0);
-    let n = t as i32; // t >= 0: truncation is floor
-    let f = t - n as f32;
-    // 2^-f = exp(-f ln 2), Taylor in u = -f ln 2 (|u| < 0.7) to degree 9 (Horner).
-    let u = -f * std::f32::consts::LN_2;
-    let mut p = 1.0 / 362_880.0;
-    for c in [40_320.0, 5040.0, 720.0, 120.0, 24.0, 6.0, 2.0, 1.0, 1.0] {
-        p = p * u + 1.0 / c;
-    }
-    p * f32::from_bits(((127 - n) as u32) << 23)
+    const MAGIC: f32 = 12_582_912.0;
+    let t = (x * std::f32::consts::LOG2_E).max(0.0).min(125.0);
+    let m = t + MAGIC;
+    let r = m - MAGIC;
+    let n = m.to_bits() & 0x3f_ffff;
+    let u = (r - t) * std::f32::consts::LN_2;
+    let p = 1.0
+        + u * (1.0
+            + u * (0.5
+                + u * (1.0 / 6.0
+                    + u * (1.0 / 24.0
+                        + u * (1.0 / 120.0 + u * (1.0 / 720.0 + u * (1.0 / 5040.0)))))));
+    p * f32::from_bits((127 - n) << 23)
 }
 
 /// One tap of the spatial window: offset in the padded plane and weight.
@@ -135,21 +140,24 @@ fn exact_chunk<const L: usize, const NC: usize, const ND: usize>(
     coeff: f32,
     out: &mut [[f32; L]; NC],
 ) {
-    let planes: [&[f32]; NC] = std::array::from_fn(|c| planes[c].as_slice());
-    let v0: [[f32; L]; NC] = std::array::from_fn(|c| {
-        let mut a = [0f32; L];
-        a.copy_from_slice(&planes[c][tl + centre..tl + centre + L]);
-        a
-    });
+    let mut v0 = [[0f32; L]; NC];
+    for c in 0..NC {
+        let s = &planes[c][tl + centre..tl + centre + L];
+        for k in 0..L {
+            v0[c][k] = s[k];
+        }
+    }
     let mut acc = [[0f32; L]; NC];
     let mut wsum = [0f32; L];
     for t in taps {
         let o = tl + t.ofs;
-        let vals: [[f32; L]; NC] = std::array::from_fn(|c| {
-            let mut a = [0f32; L];
-            a.copy_from_slice(&planes[c][o..o + L]);
-            a
-        });
+        let mut vals = [[0f32; L]; NC];
+        for c in 0..NC {
+            let s = &planes[c][o..o + L];
+            for k in 0..L {
+                vals[c][k] = s[k];
+            }
+        }
         let mut d = [0f32; L];
         for c in 0..ND {
             for k in 0..L {

@@ -391,7 +391,7 @@ macro_rules! network {
         const $pairs: &[(usize, usize)] = &[$(($a, $b)),*];
         /// Leaves the median of the lanes' `$n` values in vector `$mid`.
         #[inline(always)]
-        fn $func<T: Sample, const L: usize>(p: &mut [[T; L]; $n]) {
+        fn $func<T: Sample, const L: usize>(p: &mut [[T; L]; 25]) {
             $( cx(p, $a, $b); )*
         }
     };
@@ -535,33 +535,34 @@ network!(
     ]
 );
 
-/// Median of an `N`-sample square (`N` = 9 or 25, side `n`) by a sorting network on `L`
-/// lanes: output row `y` of a padded plane (padded by `n / 2` on each side), into `o`.
+/// Median of an `S x S` square (`S` = 3 or 5) by a sorting network on `L` lanes: output row
+/// `y` of a padded plane (padded by `S / 2` on each side), into `o`.
 #[inline(always)]
-fn median_net_row<T: Sample, const L: usize, const N: usize>(
-    p: &Plane<T>,
-    y: usize,
-    o: &mut [T],
-    net: impl Fn(&mut [[T; L]; N]),
-) {
-    let n = if N == 9 { 3 } else { 5 };
+fn median_net_row<T: Sample, const L: usize, const S: usize>(p: &Plane<T>, y: usize, o: &mut [T]) {
     let ow = o.len();
     if ow < L {
-        median_select_row(p, &square_offsets(n), y, o);
+        median_select_row(p, &square_offsets(S), y, o);
         return;
     }
-    let rows: [&[T]; 5] = std::array::from_fn(|dy| if dy < n { p.row(y + dy) } else { &[] });
+    let rows: [&[T]; S] = std::array::from_fn(|dy| p.row(y + dy));
+    let mut v = [[T::default(); L]; 25];
     let mut x0 = 0;
     loop {
         let x = x0.min(ow - L);
-        let mut v: [[T; L]; N] = std::array::from_fn(|k| {
-            let (dy, dx) = (k / n, k % n);
-            let mut a = [T::default(); L];
-            a.copy_from_slice(&rows[dy][x + dx..x + dx + L]);
-            a
-        });
-        net(&mut v);
-        o[x..x + L].copy_from_slice(&v[N / 2]);
+        for dy in 0..S {
+            let r = &rows[dy][x..x + L + S - 1];
+            for dx in 0..S {
+                v[dy * S + dx].copy_from_slice(&r[dx..dx + L]);
+            }
+        }
+        let m = if S == 3 {
+            med9(&mut v);
+            v[4]
+        } else {
+            med25(&mut v);
+            v[12]
+        };
+        o[x..x + L].copy_from_slice(&m);
         if x + L >= ow {
             break;
         }
@@ -580,9 +581,9 @@ fn median_net_band<T: Sample, const L: usize>(
 ) {
     for (yy, o) in chunk.chunks_exact_mut(ow).enumerate() {
         if n == 3 {
-            median_net_row::<T, L, 9>(p, y0 + yy, o, med9);
+            median_net_row::<T, L, 3>(p, y0 + yy, o);
         } else {
-            median_net_row::<T, L, 25>(p, y0 + yy, o, med25);
+            median_net_row::<T, L, 5>(p, y0 + yy, o);
         }
     }
 }
@@ -1000,6 +1001,7 @@ mod tests {
                 }
             }
             for &(a, b) in pairs {
+                assert!(a < n && b < n);
                 let (x, y) = (v[a], v[b]);
                 v[a] = x & y;
                 v[b] = x | y;
