@@ -16,7 +16,7 @@
 
 use super::footprint::Footprint;
 use super::pixelwise::{from_u8, to_u8_exact};
-use super::rank::{Sample, deinterleave, interleave, minmax_absent};
+use super::rank::{Sample, deinterleave, deinterleave_owned, interleave, minmax_absent};
 use crate::kernels::{Image, KernelError, Stop};
 
 /// The morphological operations.
@@ -37,7 +37,7 @@ pub const MAX_ITERATIONS: usize = 100;
 
 #[allow(clippy::too_many_arguments)]
 fn plane_op<T: Sample, const L: usize>(
-    plane: Vec<T>,
+    plane: &[T],
     w: usize,
     h: usize,
     op: MorphOp,
@@ -52,15 +52,17 @@ fn plane_op<T: Sample, const L: usize>(
         MorphOp::Open => &[true, false],
         MorphOp::Close => &[false, true],
     };
-    let mut cur = plane;
+    let mut cur: Option<Vec<T>> = None;
     for &min in steps {
         for _ in 0..iterations {
             stop.check()?;
             let f = if min { fp } else { refl };
-            cur = minmax_absent::<T, L>(&cur, w, h, min, f, stop).ok_or(KernelError::Cancelled)?;
+            let src = cur.as_deref().unwrap_or(plane);
+            cur =
+                Some(minmax_absent::<T, L>(src, w, h, min, f, stop).ok_or(KernelError::Cancelled)?);
         }
     }
-    Ok(cur)
+    Ok(cur.unwrap_or_else(|| plane.to_vec()))
 }
 
 /// Morphology on one 8-bit plane (`w x h`, row-major): the kernel behind [`morphology`].
@@ -81,7 +83,7 @@ pub fn morphology_u8(
         return Ok(Vec::new());
     }
     let refl = footprint.reflected();
-    plane_op::<u8, 32>(src.to_vec(), w, h, op, footprint, &refl, iterations, stop)
+    plane_op::<u8, 32>(src, w, h, op, footprint, &refl, iterations, stop)
 }
 
 /// `op` with `footprint`, `iterations` times (in `[1, 100]`), on every channel (see the module
@@ -100,14 +102,21 @@ pub fn morphology(
     }
     let refl = footprint.reflected();
     if let Some(levels) = to_u8_exact(img.data()) {
-        let planes = deinterleave(&levels, c)
-            .into_iter()
+        let planes = deinterleave_owned(levels, c)
+            .iter()
             .map(|p| plane_op::<u8, 32>(p, w, h, op, footprint, &refl, iterations, stop))
             .collect::<Result<Vec<_>, _>>()?;
         return Image::from_vec(w, h, c, from_u8(&interleave(planes)));
     }
-    let planes = deinterleave(img.data(), c)
-        .into_iter()
+    let split;
+    let planes: Vec<&[f32]> = if c == 1 {
+        vec![img.data()]
+    } else {
+        split = deinterleave(img.data(), c);
+        split.iter().map(|p| p.as_slice()).collect()
+    };
+    let planes = planes
+        .iter()
         .map(|p| plane_op::<f32, 8>(p, w, h, op, footprint, &refl, iterations, stop))
         .collect::<Result<Vec<_>, _>>()?;
     Image::from_vec(w, h, c, interleave(planes))

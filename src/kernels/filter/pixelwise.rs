@@ -33,10 +33,12 @@ pub fn to_u8_exact(data: &[f32]) -> Option<Vec<u8>> {
             let mut bad = 0u32;
             for (d, &v) in o.iter_mut().zip(s) {
                 let t = (v * 255.0).clamp(-1.0, 256.0);
-                let r = (t + MAGIC) - MAGIC;
-                let ok = (t - r).abs() <= U8_TOLERANCE && r >= 0.0 && r <= 255.0;
+                let m = t + MAGIC;
+                let r = m - MAGIC;
+                let ok = ((t - r).abs() <= U8_TOLERANCE) & (r >= 0.0) & (r <= 255.0);
                 bad |= u32::from(!ok);
-                *d = r as i32 as u8;
+                // The low mantissa bits of `m` hold `r`.
+                *d = m.to_bits() as u8;
             }
             bad == 0
         });

@@ -813,6 +813,15 @@ pub(crate) fn deinterleave<T: Copy + Default>(data: &[T], c: usize) -> Vec<Vec<T
     planes
 }
 
+/// Splits interleaved samples into planes, without a copy for one channel.
+pub(crate) fn deinterleave_owned<T: Copy + Default>(data: Vec<T>, c: usize) -> Vec<Vec<T>> {
+    if c == 1 {
+        vec![data]
+    } else {
+        deinterleave(&data, c)
+    }
+}
+
 /// Interleaves planes.
 pub(crate) fn interleave<T: Copy + Default>(planes: Vec<Vec<T>>) -> Vec<T> {
     let c = planes.len();
@@ -884,13 +893,20 @@ pub fn rank_filter(
         _ => Some(0),
     };
     if let (Some(levels), Some(fill)) = (to_u8_exact(img.data()), fill_u8) {
-        let planes = deinterleave(&levels, c)
+        let planes = deinterleave_owned(levels, c)
             .iter()
             .map(|pl| rank_filter_u8(pl, w, h, op, footprint, padding, fill, stop))
             .collect::<Result<Vec<_>, _>>()?;
         return Image::from_vec(w, h, c, from_u8(&interleave(planes)));
     }
-    let planes = deinterleave(img.data(), c)
+    let split;
+    let planes: Vec<&[f32]> = if c == 1 {
+        vec![img.data()]
+    } else {
+        split = deinterleave(img.data(), c);
+        split.iter().map(|p| p.as_slice()).collect()
+    };
+    let planes = planes
         .iter()
         .map(|pl| {
             rank_plane::<f32, 8>(
