@@ -114,10 +114,8 @@ pub(crate) fn pad_plane<T: Sample>(
         if let Some(sy) = source_index(j as isize - t as isize, h, padding) {
             let s = &src[sy * w..(sy + 1) * w];
             row[l..l + w].copy_from_slice(s);
-            for (i, d) in row.iter_mut().enumerate() {
-                if i < l || i >= l + w {
-                    *d = xs[i].map_or(fill, |sx| s[sx]);
-                }
+            for i in (0..l).chain(l + w..pw) {
+                row[i] = xs[i].map_or(fill, |sx| s[sx]);
             }
         }
     });
@@ -246,16 +244,49 @@ fn slide_rows<T: Sample, const MIN: bool>(
     }
 }
 
-/// Min/max over a `kw x kh` rectangle of a padded plane: `out` is `(p.w - kw + 1) x (p.h -
-/// kh + 1)`, `out(x, y) = op p[y..y + kh][x..x + kw]`. `false` when stopped.
+/// A plane and how to extend it: padded rows are built on the fly, band by band, so the
+/// separable min/max never copies the whole image.
+#[derive(Clone, Copy)]
+pub(crate) struct Source<'a, T> {
+    src: &'a [T],
+    w: usize,
+    h: usize,
+    /// `(left, right, top, bottom)` padding.
+    reach: (usize, usize, usize, usize),
+    padding: Padding,
+    fill: T,
+}
+
+impl<T: Sample> Source<'_, T> {
+    /// Padded row `j` (`0..h + top + bottom`) into `dst` (`w + left + right` long).
+    #[inline]
+    fn padded_row(&self, j: usize, dst: &mut [T]) {
+        let (l, _, t, _) = self.reach;
+        let w = self.w;
+        match source_index(j as isize - t as isize, self.h, self.padding) {
+            None => dst.fill(self.fill),
+            Some(sy) => {
+                let s = &self.src[sy * w..(sy + 1) * w];
+                dst[l..l + w].copy_from_slice(s);
+                for i in (0..l).chain(l + w..dst.len()) {
+                    dst[i] = source_index(i as isize - l as isize, w, self.padding)
+                        .map_or(self.fill, |sx| s[sx]);
+                }
+            }
+        }
+    }
+}
+
+/// Min/max over a `kw x kh` rectangle: `out(x, y) = op padded[y..y + kh][x..x + kw]`.
+/// `false` when stopped.
 fn minmax_rect<T: Sample, const MIN: bool>(
-    p: &Plane<T>,
+    s: &Source<'_, T>,
     kw: usize,
     kh: usize,
     out: &mut [T],
     stop: Stop<'_>,
 ) -> bool {
-    let ow = p.w + 1 - kw;
+    let ow = s.w;
     let avx2 = has_avx2();
     out.par_chunks_mut(ow * BAND)
         .enumerate()
@@ -266,10 +297,10 @@ fn minmax_rect<T: Sample, const MIN: bool>(
             #[cfg(target_arch = "x86_64")]
             if avx2 {
                 // SAFETY: the CPU supports AVX2 (checked by `has_avx2`).
-                unsafe { minmax_rect_band_avx2::<T, MIN>(p, kw, kh, bi * BAND, chunk, ow) };
+                unsafe { minmax_rect_band_avx2::<T, MIN>(s, kw, kh, bi * BAND, chunk) };
                 return;
             }
-            minmax_rect_band::<T, MIN>(p, kw, kh, bi * BAND, chunk, ow);
+            minmax_rect_band::<T, MIN>(s, kw, kh, bi * BAND, chunk);
         });
     !stop.raised()
 }
@@ -277,19 +308,22 @@ fn minmax_rect<T: Sample, const MIN: bool>(
 /// One band of [`minmax_rect`]: output rows `y0..` into `chunk`.
 #[inline(always)]
 fn minmax_rect_band<T: Sample, const MIN: bool>(
-    p: &Plane<T>,
+    s: &Source<'_, T>,
     kw: usize,
     kh: usize,
     y0: usize,
     chunk: &mut [T],
-    ow: usize,
 ) {
+    let ow = s.w;
+    let pw = ow + kw - 1;
     let rows_out = chunk.len() / ow;
     let rows_in = rows_out + kh - 1;
     let (mut g, mut h) = (Vec::new(), Vec::new());
+    let mut row = vec![T::default(); pw];
     let mut tmp = vec![T::default(); rows_in * ow];
     for (j, t) in tmp.chunks_exact_mut(ow).enumerate() {
-        slide::<T, MIN>(p.row(y0 + j), kw, t, &mut g, &mut h);
+        s.padded_row(y0 + j, &mut row);
+        slide::<T, MIN>(&row, kw, t, &mut g, &mut h);
     }
     slide_rows::<T, MIN>(&tmp, ow, kh, chunk, &mut g, &mut h);
 }
@@ -297,14 +331,13 @@ fn minmax_rect_band<T: Sample, const MIN: bool>(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn minmax_rect_band_avx2<T: Sample, const MIN: bool>(
-    p: &Plane<T>,
+    s: &Source<'_, T>,
     kw: usize,
     kh: usize,
     y0: usize,
     chunk: &mut [T],
-    ow: usize,
 ) {
-    minmax_rect_band::<T, MIN>(p, kw, kh, y0, chunk, ow)
+    minmax_rect_band::<T, MIN>(s, kw, kh, y0, chunk)
 }
 
 /// Min/max over any footprint of a padded plane (padded by the footprint's reach), by
@@ -782,15 +815,25 @@ fn rank_plane<T: Sample, const L: usize>(
     stop: Stop<'_>,
     ctmf: Option<&Ctmf<T>>,
 ) -> Option<Vec<T>> {
-    let p = pad_plane(src, w, h, fp.reach(), padding, fill);
     let mut out = vec![T::default(); w * h];
+    if fp.is_rect() && op != RankOp::Median {
+        let s = Source {
+            src,
+            w,
+            h,
+            reach: fp.reach(),
+            padding,
+            fill,
+        };
+        let done = if op == RankOp::Min {
+            minmax_rect::<T, true>(&s, fp.width(), fp.height(), &mut out, stop)
+        } else {
+            minmax_rect::<T, false>(&s, fp.width(), fp.height(), &mut out, stop)
+        };
+        return done.then_some(out);
+    }
+    let p = pad_plane(src, w, h, fp.reach(), padding, fill);
     let done = match op {
-        RankOp::Min if fp.is_rect() => {
-            minmax_rect::<T, true>(&p, fp.width(), fp.height(), &mut out, stop)
-        }
-        RankOp::Max if fp.is_rect() => {
-            minmax_rect::<T, false>(&p, fp.width(), fp.height(), &mut out, stop)
-        }
         RankOp::Min => minmax_runs::<T, true>(&p, fp, &mut out, stop),
         RankOp::Max => minmax_runs::<T, false>(&p, fp, &mut out, stop),
         RankOp::Median => median_plane::<T, L>(&p, fp, &mut out, stop, ctmf),
