@@ -1,0 +1,415 @@
+//! Sparse pyramidal Lucas-Kanade tracking (Bouguet's formulation, as `cv2.calcOpticalFlowPyrLK`)
+//! and Shi-Tomasi "good features to track" (as `cv2.goodFeaturesToTrack`).
+//!
+//! Intensities are taken in 8-bit units (image value x 255) so that thresholds read like
+//! the literature's. Coordinates are pixels, `(0, 0)` the centre of the top-left pixel.
+
+use rayon::prelude::*;
+
+use super::pyramid::{bilinear, gradient, pyramid, separable};
+use crate::kernels::{Image, KernelError, Stop};
+
+/// Settings of [`sparse_lk`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct SparseLkParams {
+    /// Side of the square integration window, odd, in [3, 101].
+    pub window: usize,
+    /// Pyramid levels (1 = no pyramid), in [1, 10]; each level halves the size.
+    pub levels: usize,
+    /// Gauss-Newton iterations per level, in [1, 200].
+    pub iterations: usize,
+    /// Stop iterating when the update is shorter than this (pixels).
+    pub epsilon: f32,
+    /// Added to the diagonal of the per-pixel-mean normal matrix (8-bit units squared).
+    pub ridge: f32,
+    /// Reject a point (status false) when the smallest eigenvalue of the per-pixel-mean normal
+    /// matrix (8-bit units squared) is below this.
+    pub min_eigen: f32,
+}
+
+impl Default for SparseLkParams {
+    fn default() -> Self {
+        Self {
+            window: 21,
+            levels: 3,
+            iterations: 30,
+            epsilon: 0.01,
+            ridge: 0.0,
+            min_eigen: 0.5,
+        }
+    }
+}
+
+impl SparseLkParams {
+    /// Checks every field's range.
+    pub fn validate(&self) -> Result<(), KernelError> {
+        KernelError::check_range("window", self.window, 3, 101)?;
+        if self.window % 2 == 0 {
+            return Err(KernelError::invalid(
+                "window",
+                format!("must be odd, got {}", self.window),
+            ));
+        }
+        KernelError::check_range("levels", self.levels, 1, 10)?;
+        KernelError::check_range("iterations", self.iterations, 1, 200)?;
+        KernelError::check_range("epsilon", self.epsilon, 0.0, 10.0)?;
+        KernelError::check_range("ridge", self.ridge, 0.0, 1e6)?;
+        KernelError::check_range("min_eigen", self.min_eigen, 0.0, 1e6)?;
+        Ok(())
+    }
+}
+
+/// Result of tracking one point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Track {
+    /// Position in frame 2 (pixels); equals the input point when `found` is false.
+    pub position: [f32; 2],
+    /// Whether the point was tracked (well-conditioned window, stayed inside the image).
+    pub found: bool,
+    /// Mean absolute residual `|I1 - I2|` over the window at the end (8-bit units).
+    pub error: f32,
+}
+
+fn gray255(img: &Image, field: &'static str) -> Result<Image, KernelError> {
+    let g = match img.channels() {
+        1 => img.clone(),
+        3 | 4 => img.to_gray_mean(),
+        c => {
+            return Err(KernelError::invalid(
+                field,
+                format!("must have 1, 3 or 4 channels, got {c}"),
+            ));
+        }
+    };
+    let mut g = g;
+    g.data_mut().iter_mut().for_each(|v| *v *= 255.0);
+    Ok(g)
+}
+
+/// Gray frame in 8-bit units, with checks on size and channels shared by the flow kernels.
+pub(crate) fn prepare_pair(f1: &Image, f2: &Image) -> Result<(Image, Image), KernelError> {
+    if f1.dims() != f2.dims() {
+        return Err(KernelError::invalid(
+            "frame2",
+            format!(
+                "is {}x{} but frame1 is {}x{}",
+                f2.width(),
+                f2.height(),
+                f1.width(),
+                f1.height()
+            ),
+        ));
+    }
+    if f1.width() < 4 || f1.height() < 4 {
+        return Err(KernelError::invalid("frame1", "must be at least 4x4"));
+    }
+    Ok((gray255(f1, "frame1")?, gray255(f2, "frame2")?))
+}
+
+/// Tracks `points` of `f1` into `f2` with pyramidal Lucas-Kanade.
+///
+/// At each level (coarsest first), for window `W` around the point `p`: `G = sum_W grad I1 grad I1^T`
+/// (gradients of frame 1, 5-point stencil), then Gauss-Newton steps
+/// `d += (G / |W| + ridge I)^-1 sum_W grad I1 (I1(q) - I2(q + g + d)) / |W|` (bilinear sampling)
+/// until `|step| < epsilon`; the displacement is doubled to the next finer level.
+/// A point is lost when the smallest eigenvalue of `G / |W|` is below `min_eigen` at any level
+/// or it ends outside frame 2.
+pub fn sparse_lk(
+    f1: &Image,
+    f2: &Image,
+    points: &[[f32; 2]],
+    params: &SparseLkParams,
+    stop: Stop<'_>,
+) -> Result<Vec<Track>, KernelError> {
+    params.validate()?;
+    let (g1, g2) = prepare_pair(f1, f2)?;
+    for (k, p) in points.iter().enumerate() {
+        if !(p[0].is_finite() && p[1].is_finite()) {
+            return Err(KernelError::invalid(
+                "points",
+                format!("point {k} is not finite: {p:?}"),
+            ));
+        }
+    }
+    let p1 = pyramid(&g1, 0.5, params.levels, 8);
+    let p2 = pyramid(&g2, 0.5, p1.len(), 8);
+    let levels = p1.len().min(p2.len());
+    let grads: Vec<(Image, Image)> = p1[..levels].iter().map(gradient).collect();
+    stop.check()?;
+    let r = (params.window / 2) as isize;
+    let area = (params.window * params.window) as f32;
+    let tracks = points
+        .par_iter()
+        .map(|pt| {
+            let mut g = [0.0f32; 2];
+            let mut found = true;
+            let mut err = 0.0;
+            for l in (0..levels).rev() {
+                let s = 0.5f32.powi(l as i32);
+                let (w, h) = p1[l].dims();
+                let (a, b) = (p1[l].data(), p2[l].data());
+                let (gx, gy) = (grads[l].0.data(), grads[l].1.data());
+                // Point at this level (pixel-centre convention of the pyramid).
+                let px = (pt[0] + 0.5) * s - 0.5;
+                let py = (pt[1] + 0.5) * s - 0.5;
+                let mut win = Vec::with_capacity(params.window * params.window);
+                let (mut g11, mut g12, mut g22) = (0.0f32, 0.0f32, 0.0f32);
+                for dy in -r..=r {
+                    for dx in -r..=r {
+                        let (x, y) = (px + dx as f32, py + dy as f32);
+                        let ix = bilinear(gx, w, h, x, y);
+                        let iy = bilinear(gy, w, h, x, y);
+                        win.push((x, y, bilinear(a, w, h, x, y), ix, iy));
+                        g11 += ix * ix;
+                        g12 += ix * iy;
+                        g22 += iy * iy;
+                    }
+                }
+                let (m11, m12, m22) = (g11 / area, g12 / area, g22 / area);
+                let min_eig = 0.5 * (m11 + m22 - ((m11 - m22).powi(2) + 4.0 * m12 * m12).sqrt());
+                if min_eig < params.min_eigen {
+                    found = false;
+                    break;
+                }
+                let (n11, n22) = (m11 + params.ridge, m22 + params.ridge);
+                let det = n11 * n22 - m12 * m12;
+                if det <= 0.0 {
+                    found = false;
+                    break;
+                }
+                let mut d = [0.0f32; 2];
+                for _ in 0..params.iterations {
+                    let (mut b1, mut b2) = (0.0f32, 0.0f32);
+                    for &(x, y, i1, ix, iy) in &win {
+                        let e = i1 - bilinear(b, w, h, x + g[0] + d[0], y + g[1] + d[1]);
+                        b1 += ix * e;
+                        b2 += iy * e;
+                    }
+                    let (b1, b2) = (b1 / area, b2 / area);
+                    let step = [(n22 * b1 - m12 * b2) / det, (n11 * b2 - m12 * b1) / det];
+                    d[0] += step[0];
+                    d[1] += step[1];
+                    if step[0].hypot(step[1]) < params.epsilon {
+                        break;
+                    }
+                }
+                if l == 0 {
+                    err = win
+                        .iter()
+                        .map(|&(x, y, i1, _, _)| {
+                            (i1 - bilinear(b, w, h, x + g[0] + d[0], y + g[1] + d[1])).abs()
+                        })
+                        .sum::<f32>()
+                        / area;
+                    g = [g[0] + d[0], g[1] + d[1]];
+                } else {
+                    g = [2.0 * (g[0] + d[0]), 2.0 * (g[1] + d[1])];
+                }
+            }
+            let pos = [pt[0] + g[0], pt[1] + g[1]];
+            let (w, h) = (f1.width() as f32, f1.height() as f32);
+            if !(pos[0] >= 0.0 && pos[1] >= 0.0 && pos[0] <= w - 1.0 && pos[1] <= h - 1.0) {
+                found = false;
+            }
+            if found {
+                Track {
+                    position: pos,
+                    found,
+                    error: err,
+                }
+            } else {
+                Track {
+                    position: *pt,
+                    found: false,
+                    error: 0.0,
+                }
+            }
+        })
+        .collect();
+    Ok(tracks)
+}
+
+/// Settings of [`good_features`] (the parameters of `cv2.goodFeaturesToTrack`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct FeatureParams {
+    /// At most this many corners, strongest first, in [1, 100000].
+    pub max_corners: usize,
+    /// Keep corners whose score is at least `quality_level x` the best score, in (0, 1].
+    pub quality_level: f32,
+    /// Minimum Euclidean distance between returned corners (pixels), in [0, 1000].
+    pub min_distance: f32,
+    /// Side of the box window summing the gradient products, odd, in [3, 31].
+    pub block_size: usize,
+}
+
+impl Default for FeatureParams {
+    fn default() -> Self {
+        Self {
+            max_corners: 500,
+            quality_level: 0.01,
+            min_distance: 7.0,
+            block_size: 3,
+        }
+    }
+}
+
+/// Shi-Tomasi corners: score = smallest eigenvalue of the structure tensor (3x3 Sobel
+/// derivatives, box sum over `block_size`), local maxima of the score in 3x3 above
+/// `quality_level x max`, taken strongest first while at least `min_distance` from every
+/// corner already kept. Returns integer pixel positions `[x, y]`.
+pub fn good_features(img: &Image, params: &FeatureParams) -> Result<Vec<[f32; 2]>, KernelError> {
+    KernelError::check_range("max_corners", params.max_corners, 1, 100_000)?;
+    KernelError::check_range("quality_level", params.quality_level, 1e-6, 1.0)?;
+    KernelError::check_range("min_distance", params.min_distance, 0.0, 1000.0)?;
+    KernelError::check_range("block_size", params.block_size, 3, 31)?;
+    if params.block_size % 2 == 0 {
+        return Err(KernelError::invalid(
+            "block_size",
+            format!("must be odd, got {}", params.block_size),
+        ));
+    }
+    let g = gray255(img, "image")?;
+    let (w, h) = g.dims();
+    if w < 3 || h < 3 {
+        return Err(KernelError::invalid("image", "must be at least 3x3"));
+    }
+    let d = g.data();
+    let at = |x: isize, y: isize| {
+        d[y.clamp(0, h as isize - 1) as usize * w + x.clamp(0, w as isize - 1) as usize]
+    };
+    let mut xx = Image::zeros(w, h, 1);
+    let mut xy = Image::zeros(w, h, 1);
+    let mut yy = Image::zeros(w, h, 1);
+    for y in 0..h as isize {
+        for x in 0..w as isize {
+            let gx = (at(x + 1, y - 1) + 2.0 * at(x + 1, y) + at(x + 1, y + 1))
+                - (at(x - 1, y - 1) + 2.0 * at(x - 1, y) + at(x - 1, y + 1));
+            let gy = (at(x - 1, y + 1) + 2.0 * at(x, y + 1) + at(x + 1, y + 1))
+                - (at(x - 1, y - 1) + 2.0 * at(x, y - 1) + at(x + 1, y - 1));
+            let i = y as usize * w + x as usize;
+            xx.data_mut()[i] = gx * gx;
+            xy.data_mut()[i] = gx * gy;
+            yy.data_mut()[i] = gy * gy;
+        }
+    }
+    let boxk = vec![1.0f32; params.block_size];
+    let (xx, xy, yy) = (
+        separable(&xx, &boxk),
+        separable(&xy, &boxk),
+        separable(&yy, &boxk),
+    );
+    let score: Vec<f32> = (0..w * h)
+        .map(|i| {
+            let (a, b, c) = (xx.data()[i], xy.data()[i], yy.data()[i]);
+            0.5 * (a + c - ((a - c).powi(2) + 4.0 * b * b).sqrt())
+        })
+        .collect();
+    let best = score.iter().copied().fold(0.0f32, f32::max);
+    if best <= 0.0 {
+        return Ok(Vec::new());
+    }
+    let thresh = params.quality_level * best;
+    let mut cands = Vec::new();
+    for y in 0..h {
+        for x in 0..w {
+            let s = score[y * w + x];
+            if s < thresh {
+                continue;
+            }
+            let mut is_max = true;
+            for yy in y.saturating_sub(1)..=(y + 1).min(h - 1) {
+                for xx in x.saturating_sub(1)..=(x + 1).min(w - 1) {
+                    if score[yy * w + xx] > s {
+                        is_max = false;
+                    }
+                }
+            }
+            if is_max {
+                cands.push((s, x, y));
+            }
+        }
+    }
+    // Strongest first; ties by raster order (stable).
+    cands.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let md2 = params.min_distance * params.min_distance;
+    let mut out: Vec<[f32; 2]> = Vec::new();
+    for (_, x, y) in cands {
+        let p = [x as f32, y as f32];
+        if out
+            .iter()
+            .all(|q| (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) >= md2)
+        {
+            out.push(p);
+            if out.len() == params.max_corners {
+                break;
+            }
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pattern(x: f32, y: f32) -> f32 {
+        0.5 + 0.2 * (0.35 * x).sin() * (0.27 * y).cos() + 0.15 * (0.11 * x + 0.19 * y).sin()
+    }
+
+    #[test]
+    fn tracks_a_subpixel_translation() {
+        let (w, h) = (96, 80);
+        let f1 = Image::from_fn(w, h, 1, |x, y, _| pattern(x as f32, y as f32));
+        let f2 = Image::from_fn(w, h, 1, |x, y, _| pattern(x as f32 - 3.3, y as f32 + 1.7));
+        let pts = [[40.0, 40.0], [30.5, 50.25], [60.0, 30.0]];
+        let t = sparse_lk(&f1, &f2, &pts, &SparseLkParams::default(), Stop::never()).unwrap();
+        for (p, t) in pts.iter().zip(&t) {
+            assert!(t.found);
+            assert!((t.position[0] - p[0] - 3.3).abs() < 0.02, "{t:?}");
+            assert!((t.position[1] - p[1] + 1.7).abs() < 0.02, "{t:?}");
+        }
+        // A flat image is rejected by the eigenvalue test.
+        let flat = Image::filled(w, h, 1, 0.5);
+        let t = sparse_lk(
+            &flat,
+            &flat,
+            &pts,
+            &SparseLkParams::default(),
+            Stop::never(),
+        )
+        .unwrap();
+        assert!(t.iter().all(|t| !t.found));
+        let bad = SparseLkParams {
+            window: 20,
+            ..SparseLkParams::default()
+        };
+        assert!(sparse_lk(&f1, &f2, &pts, &bad, Stop::never()).is_err());
+    }
+
+    #[test]
+    fn finds_the_corners_of_squares() {
+        let img = Image::from_fn(64, 64, 1, |x, y, _| {
+            let inside =
+                |x0: usize, y0: usize| (x0..x0 + 12).contains(&x) && (y0..y0 + 12).contains(&y);
+            if inside(10, 10) || inside(40, 30) {
+                1.0
+            } else {
+                0.0
+            }
+        });
+        let f = good_features(&img, &FeatureParams::default()).unwrap();
+        assert_eq!(f.len(), 8, "{f:?}");
+        for c in [[10.0, 10.0], [21.0, 21.0], [40.0, 41.0], [51.0, 30.0]] {
+            assert!(
+                f.iter()
+                    .any(|p| (p[0] - c[0]).abs() <= 1.0 && (p[1] - c[1]).abs() <= 1.0),
+                "{c:?} not in {f:?}"
+            );
+        }
+        for (i, a) in f.iter().enumerate() {
+            for b in &f[i + 1..] {
+                assert!((a[0] - b[0]).hypot(a[1] - b[1]) >= 7.0);
+            }
+        }
+    }
+}

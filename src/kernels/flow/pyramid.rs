@@ -1,0 +1,289 @@
+//! Private helpers of the flow family: separable Gaussian blur, bilinear/bicubic resampling,
+//! image pyramids, warping of a plane by a flow, and image derivatives.
+//!
+//! All planes are single-channel [`Image`]s. Borders replicate the edge pixel.
+//! Pixel centres sit at integer coordinates (`(0, 0)` is the centre of the top-left pixel).
+
+use rayon::prelude::*;
+
+use crate::kernels::Image;
+
+/// Sampled normalised Gaussian of standard deviation `sigma`, radius `ceil(3 sigma)`.
+pub(crate) fn gaussian_kernel(sigma: f32) -> Vec<f32> {
+    let r = (3.0 * sigma).ceil().max(1.0) as isize;
+    let mut k: Vec<f32> = (-r..=r)
+        .map(|i| (-((i * i) as f32) / (2.0 * sigma * sigma)).exp())
+        .collect();
+    let s: f32 = k.iter().sum();
+    k.iter_mut().for_each(|v| *v /= s);
+    k
+}
+
+/// Correlates each row, then each column, of `img` with the odd kernel `k` (replicated border).
+pub(crate) fn separable(img: &Image, k: &[f32]) -> Image {
+    let (w, h) = img.dims();
+    let r = k.len() / 2;
+    // Horizontal pass on an edge-extended row.
+    let mut tmp = vec![0.0f32; w * h];
+    tmp.par_chunks_mut(w.max(1))
+        .enumerate()
+        .for_each(|(y, out)| {
+            let row = &img.data()[y * w..(y + 1) * w];
+            let mut ext = Vec::with_capacity(w + 2 * r);
+            ext.extend(std::iter::repeat_n(row[0], r));
+            ext.extend_from_slice(row);
+            ext.extend(std::iter::repeat_n(row[w - 1], r));
+            for (x, o) in out.iter_mut().enumerate() {
+                *o = ext[x..x + k.len()].iter().zip(k).map(|(a, b)| a * b).sum();
+            }
+        });
+    // Vertical pass: accumulate whole rows (cache friendly).
+    let mut out = vec![0.0f32; w * h];
+    out.par_chunks_mut(w.max(1)).enumerate().for_each(|(y, o)| {
+        for (j, &kj) in k.iter().enumerate() {
+            let sy = (y as isize + j as isize - r as isize).clamp(0, h as isize - 1) as usize;
+            let src = &tmp[sy * w..(sy + 1) * w];
+            o.iter_mut().zip(src).for_each(|(a, b)| *a += kj * b);
+        }
+    });
+    Image::from_vec(w, h, 1, out).expect("sizes match")
+}
+
+/// Gaussian blur with standard deviation `sigma` (identity for `sigma <= 0`).
+pub(crate) fn gaussian_blur(img: &Image, sigma: f32) -> Image {
+    if sigma <= 0.0 {
+        return img.clone();
+    }
+    separable(img, &gaussian_kernel(sigma))
+}
+
+/// Bilinear sample of a `w x h` plane at `(x, y)`, coordinates clamped to the image.
+#[inline]
+pub(crate) fn bilinear(d: &[f32], w: usize, h: usize, x: f32, y: f32) -> f32 {
+    let x = x.clamp(0.0, (w - 1) as f32);
+    let y = y.clamp(0.0, (h - 1) as f32);
+    let x0 = (x.floor() as usize).min(w.saturating_sub(2));
+    let y0 = (y.floor() as usize).min(h.saturating_sub(2));
+    let x1 = (x0 + 1).min(w - 1);
+    let y1 = (y0 + 1).min(h - 1);
+    let fx = x - x0 as f32;
+    let fy = y - y0 as f32;
+    let a = d[y0 * w + x0] + fx * (d[y0 * w + x1] - d[y0 * w + x0]);
+    let b = d[y1 * w + x0] + fx * (d[y1 * w + x1] - d[y1 * w + x0]);
+    a + fy * (b - a)
+}
+
+/// Keys cubic convolution weights (a = -0.5) for fractional offset `t` in [0, 1).
+#[inline]
+fn cubic_weights(t: f32) -> [f32; 4] {
+    let a = -0.5f32;
+    let w0 = ((a * (t + 1.0) - 5.0 * a) * (t + 1.0) + 8.0 * a) * (t + 1.0) - 4.0 * a;
+    let w1 = ((a + 2.0) * t - (a + 3.0)) * t * t + 1.0;
+    let u = 1.0 - t;
+    let w2 = ((a + 2.0) * u - (a + 3.0)) * u * u + 1.0;
+    [w0, w1, w2, 1.0 - w0 - w1 - w2]
+}
+
+/// Bicubic (Keys, a = -0.5) sample of a `w x h` plane at `(x, y)`, replicated border.
+#[inline]
+pub(crate) fn bicubic(d: &[f32], w: usize, h: usize, x: f32, y: f32) -> f32 {
+    let x = x.clamp(0.0, (w - 1) as f32);
+    let y = y.clamp(0.0, (h - 1) as f32);
+    let xi = x.floor() as isize;
+    let yi = y.floor() as isize;
+    let wx = cubic_weights(x - xi as f32);
+    let wy = cubic_weights(y - yi as f32);
+    let mut cols = [0usize; 4];
+    for (i, c) in cols.iter_mut().enumerate() {
+        *c = (xi + i as isize - 1).clamp(0, w as isize - 1) as usize;
+    }
+    let mut acc = 0.0;
+    for (j, &wyj) in wy.iter().enumerate() {
+        let r = (yi + j as isize - 1).clamp(0, h as isize - 1) as usize * w;
+        let row = &d[r..r + w];
+        acc += wyj
+            * (wx[0] * row[cols[0]]
+                + wx[1] * row[cols[1]]
+                + wx[2] * row[cols[2]]
+                + wx[3] * row[cols[3]]);
+    }
+    acc
+}
+
+/// Resizes a plane to `nw x nh` by bilinear interpolation; pixel centres map as
+/// `x_src = (x + 0.5) * w / nw - 0.5` (no pre-filtering: blur first when shrinking).
+pub(crate) fn resize_bilinear(img: &Image, nw: usize, nh: usize) -> Image {
+    let (w, h) = img.dims();
+    let sx = w as f32 / nw as f32;
+    let sy = h as f32 / nh as f32;
+    let d = img.data();
+    let mut out = vec![0.0f32; nw * nh];
+    out.par_chunks_mut(nw).enumerate().for_each(|(y, row)| {
+        let ys = (y as f32 + 0.5) * sy - 0.5;
+        for (x, o) in row.iter_mut().enumerate() {
+            *o = bilinear(d, w, h, (x as f32 + 0.5) * sx - 0.5, ys);
+        }
+    });
+    Image::from_vec(nw, nh, 1, out).expect("sizes match")
+}
+
+/// Size of the next coarser level for `ratio` in (0, 1).
+pub(crate) fn level_size(w: usize, h: usize, ratio: f32) -> (usize, usize) {
+    (
+        ((w as f32 * ratio).round() as usize).max(1),
+        ((h as f32 * ratio).round() as usize).max(1),
+    )
+}
+
+/// Gaussian pyramid: level 0 is `img`; each next level is blurred with
+/// `sigma = 1 / sqrt(2 ratio)` (anti-aliasing) and resized by `ratio`.
+/// Stops after `levels` levels or when the short side would drop below `min_side`.
+pub(crate) fn pyramid(img: &Image, ratio: f32, levels: usize, min_side: usize) -> Vec<Image> {
+    let mut out = vec![img.clone()];
+    let sigma = 1.0 / (2.0 * ratio).sqrt();
+    while out.len() < levels {
+        let last = out.last().expect("non-empty");
+        let (nw, nh) = level_size(last.width(), last.height(), ratio);
+        if nw.min(nh) < min_side {
+            break;
+        }
+        let next = resize_bilinear(&gaussian_blur(last, sigma), nw, nh);
+        out.push(next);
+    }
+    out
+}
+
+/// Resizes a flow `(u, v)` to `nw x nh`, scaling the vectors by the size ratio.
+pub(crate) fn resize_flow(u: &Image, v: &Image, nw: usize, nh: usize) -> (Image, Image) {
+    let sx = nw as f32 / u.width() as f32;
+    let sy = nh as f32 / u.height() as f32;
+    let mut nu = resize_bilinear(u, nw, nh);
+    let mut nv = resize_bilinear(v, nw, nh);
+    nu.data_mut().iter_mut().for_each(|a| *a *= sx);
+    nv.data_mut().iter_mut().for_each(|a| *a *= sy);
+    (nu, nv)
+}
+
+/// `img` sampled at `(x + u, y + v)` (bicubic when `cubic`, else bilinear) and a mask that is
+/// `false` where the sample point falls outside the image.
+pub(crate) fn warp_plane(img: &Image, u: &Image, v: &Image, cubic: bool) -> (Image, Vec<bool>) {
+    let (w, h) = img.dims();
+    let d = img.data();
+    let mut out = vec![0.0f32; w * h];
+    let mut inside = vec![true; w * h];
+    out.par_chunks_mut(w)
+        .zip(inside.par_chunks_mut(w))
+        .enumerate()
+        .for_each(|(y, (orow, mrow))| {
+            let ur = &u.data()[y * w..(y + 1) * w];
+            let vr = &v.data()[y * w..(y + 1) * w];
+            for x in 0..w {
+                let xs = x as f32 + ur[x];
+                let ys = y as f32 + vr[x];
+                mrow[x] = xs >= 0.0 && xs <= (w - 1) as f32 && ys >= 0.0 && ys <= (h - 1) as f32;
+                orow[x] = if cubic {
+                    bicubic(d, w, h, xs, ys)
+                } else {
+                    bilinear(d, w, h, xs, ys)
+                };
+            }
+        });
+    (Image::from_vec(w, h, 1, out).expect("sizes match"), inside)
+}
+
+/// Derivatives `(d/dx, d/dy)` with the 5-point central stencil `[1, -8, 0, 8, -1] / 12`
+/// (replicated border).
+pub(crate) fn gradient(img: &Image) -> (Image, Image) {
+    let (w, h) = img.dims();
+    let d = img.data();
+    let c = |i: isize, n: usize| i.clamp(0, n as isize - 1) as usize;
+    let mut gx = vec![0.0f32; w * h];
+    let mut gy = vec![0.0f32; w * h];
+    gx.par_chunks_mut(w)
+        .zip(gy.par_chunks_mut(w))
+        .enumerate()
+        .for_each(|(y, (rx, ry))| {
+            let yi = y as isize;
+            let rm2 = &d[c(yi - 2, h) * w..][..w];
+            let rm1 = &d[c(yi - 1, h) * w..][..w];
+            let rp1 = &d[c(yi + 1, h) * w..][..w];
+            let rp2 = &d[c(yi + 2, h) * w..][..w];
+            let row = &d[y * w..(y + 1) * w];
+            for x in 0..w {
+                let xi = x as isize;
+                rx[x] = (row[c(xi - 2, w)] - 8.0 * row[c(xi - 1, w)] + 8.0 * row[c(xi + 1, w)]
+                    - row[c(xi + 2, w)])
+                    / 12.0;
+                ry[x] = (rm2[x] - 8.0 * rm1[x] + 8.0 * rp1[x] - rp2[x]) / 12.0;
+            }
+        });
+    (
+        Image::from_vec(w, h, 1, gx).expect("sizes match"),
+        Image::from_vec(w, h, 1, gy).expect("sizes match"),
+    )
+}
+
+/// Median of each `(2r+1)^2` window of a plane (window clipped at the border).
+pub(crate) fn median_filter(img: &Image, r: usize) -> Image {
+    let (w, h) = img.dims();
+    let d = img.data();
+    let mut out = vec![0.0f32; w * h];
+    out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        let mut buf = Vec::with_capacity((2 * r + 1) * (2 * r + 1));
+        let y0 = y.saturating_sub(r);
+        let y1 = (y + r).min(h - 1);
+        for (x, o) in row.iter_mut().enumerate() {
+            buf.clear();
+            let x0 = x.saturating_sub(r);
+            let x1 = (x + r).min(w - 1);
+            for yy in y0..=y1 {
+                buf.extend_from_slice(&d[yy * w + x0..=yy * w + x1]);
+            }
+            let m = buf.len() / 2;
+            let (_, med, _) = buf.select_nth_unstable_by(m, |a, b| a.total_cmp(b));
+            *o = *med;
+        }
+    });
+    Image::from_vec(w, h, 1, out).expect("sizes match")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bicubic_and_bilinear_reproduce_linear_ramps() {
+        let img = Image::from_fn(9, 7, 1, |x, y, _| 2.0 * x as f32 - 0.5 * y as f32);
+        for &(x, y) in &[(2.3f32, 3.7f32), (4.5, 1.25), (5.9, 4.1)] {
+            let e = 2.0 * x - 0.5 * y;
+            assert!((bilinear(img.data(), 9, 7, x, y) - e).abs() < 1e-4);
+            assert!((bicubic(img.data(), 9, 7, x, y) - e).abs() < 1e-4);
+        }
+    }
+
+    #[test]
+    fn gradient_of_cubic_is_exact_inside() {
+        let img = Image::from_fn(12, 10, 1, |x, y, _| {
+            let (x, y) = (x as f32, y as f32);
+            0.01 * x * x * x + 0.5 * y * y
+        });
+        let (gx, gy) = gradient(&img);
+        let (x, y) = (5usize, 4usize);
+        assert!((gx.get(x, y, 0) - 0.03 * 25.0).abs() < 1e-3);
+        assert!((gy.get(x, y, 0) - 4.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn blur_preserves_constants_and_median_removes_outlier() {
+        let img = Image::filled(8, 6, 1, 3.0);
+        assert!(
+            gaussian_blur(&img, 1.5)
+                .data()
+                .iter()
+                .all(|v| (v - 3.0).abs() < 1e-5)
+        );
+        let mut img = Image::filled(8, 6, 1, 1.0);
+        img.set(3, 3, 0, 100.0);
+        assert_eq!(median_filter(&img, 2).get(3, 3, 0), 1.0);
+    }
+}

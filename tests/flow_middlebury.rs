@@ -1,0 +1,77 @@
+//! Accuracy of the default (`accurate`) dense flow on the six Middlebury training sequences
+//! with public ground truth, against OpenCV DIS (medium preset) measured on the same gray
+//! frames (cv2 5.1, see bench/compare_flow.py).
+
+use std::path::PathBuf;
+
+use fovea::kernels::flow::{DenseFlowParams, dense_flow, evaluate, read_flo};
+use fovea::kernels::{Image, Stop};
+use rayon::prelude::*;
+
+/// (sequence, OpenCV DIS medium average EPE on the gray frames).
+const SEQUENCES: [(&str, f64); 6] = [
+    ("Dimetrodon", 0.153),
+    ("Grove2", 0.324),
+    ("Hydrangea", 0.251),
+    ("RubberWhale", 0.223),
+    ("Urban2", 0.652),
+    ("Venus", 0.391),
+];
+
+fn data_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/middlebury-flow")
+}
+
+fn load_gray(path: &PathBuf) -> Image {
+    let img = image::open(path).expect("decode png").to_luma8();
+    let (w, h) = img.dimensions();
+    let data = img.as_raw().iter().map(|&v| v as f32 / 255.0).collect();
+    Image::from_vec(w as usize, h as usize, 1, data).unwrap()
+}
+
+#[test]
+fn accurate_beats_dis_medium_on_middlebury() {
+    let params = DenseFlowParams::default();
+    let rows: Vec<(&str, f64, f64, f64)> = SEQUENCES
+        .par_iter()
+        .map(|&(seq, dis)| {
+            let dir = data_dir().join(seq);
+            let f1 = load_gray(&dir.join("frame10_gray.png"));
+            let f2 = load_gray(&dir.join("frame11_gray.png"));
+            let gt = read_flo(&std::fs::read(dir.join("flow10.flo")).unwrap()).unwrap();
+            let flow = dense_flow(&f1, &f2, &params, Stop::never()).unwrap();
+            let e = evaluate(&flow, &gt);
+            (seq, e.epe, e.aae_deg, dis)
+        })
+        .collect();
+    println!(
+        "{:<12} {:>8} {:>8} {:>8} {:>6}",
+        "sequence", "EPE", "AAE", "DIS EPE", "ratio"
+    );
+    let (mut sum, mut sum_dis) = (0.0, 0.0);
+    for &(seq, epe, aae, dis) in &rows {
+        println!(
+            "{seq:<12} {epe:>8.3} {aae:>8.2} {dis:>8.3} {:>6.2}",
+            epe / dis
+        );
+        sum += epe;
+        sum_dis += dis;
+    }
+    let (mean, mean_dis) = (sum / 6.0, sum_dis / 6.0);
+    println!(
+        "{:<12} {mean:>8.4} {:>8} {mean_dis:>8.4} {:>6.2}",
+        "mean",
+        "",
+        mean / mean_dis
+    );
+    for &(seq, epe, _, dis) in &rows {
+        assert!(
+            epe < dis,
+            "{seq}: EPE {epe:.3} not below DIS medium {dis:.3}"
+        );
+    }
+    assert!(
+        mean <= 0.8 * mean_dis,
+        "mean EPE {mean:.4} not 20% below DIS mean {mean_dis:.4}"
+    );
+}
