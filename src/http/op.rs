@@ -93,6 +93,11 @@ pub struct OpCtx<'a> {
 }
 
 impl<'a> OpCtx<'a> {
+    /// The largest image (`width * height`) a request may bring or make.
+    pub fn max_pixels(&self) -> u64 {
+        self.limits.max_pixels
+    }
+
     /// The job's stop flag (pass it to kernels that take one).
     pub fn stop(&self) -> Stop<'a> {
         self.stop

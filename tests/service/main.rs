@@ -6,5 +6,6 @@ mod common; // the harness: start a server in-process or as the real binary, hel
 mod errors; // 400, 404, 405, 413 (body and pixel bomb), 422 naming fields
 mod filter; // the filter routes' answers against the kernels
 mod meta; // /healthz, /readyz, /metrics, /openapi.json (and drift from api/), /v1/ops, request ids
+mod pipeline; // /v1/pipeline: chained steps equal the kernels chained; up-front validation
 mod pool; // 503 when the queue is full, 504 at the deadline, 500 on a panic, then service again
 mod shutdown; // SIGTERM during a job lets it finish; the process exits 0

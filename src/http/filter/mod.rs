@@ -2,10 +2,15 @@
 
 pub mod convolve;
 pub mod gaussian;
+pub mod pipeline;
 
 use crate::http::op::{OpEntry, entry};
 
 /// The filter family's operations.
 pub fn ops() -> Vec<OpEntry> {
-    vec![entry::<gaussian::Gaussian>(), entry::<convolve::Convolve>()]
+    vec![
+        entry::<gaussian::Gaussian>(),
+        entry::<convolve::Convolve>(),
+        entry::<pipeline::Pipeline>(),
+    ]
 }
