@@ -15,7 +15,7 @@ use fovea::kernels::{Image, Stop};
 
 /// The benchmark pattern (keep in sync with `bench/compare_filter.py`).
 pub fn pattern(x: usize, y: usize, c: usize) -> u8 {
-    let h = (x * 2_654_435_761 ^ y * 40_503 ^ c * 9_176) % 64;
+    let h = ((x * 2_654_435_761) ^ (y * 40_503) ^ (c * 9_176)) % 64;
     ((x / 3 + y / 5 + c * 40 + h) % 256) as u8
 }
 

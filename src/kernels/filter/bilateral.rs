@@ -106,6 +106,8 @@ impl BilateralParams {
 #[inline(always)]
 fn exp_neg(x: f32) -> f32 {
     const MAGIC: f32 = 12_582_912.0;
+    // Not `clamp`: `max` maps NaN to 0, `clamp` would keep it.
+    #[allow(clippy::manual_clamp)]
     let t = (x * std::f32::consts::LOG2_E).max(0.0).min(125.0);
     let m = t + MAGIC;
     let r = m - MAGIC;
@@ -142,10 +144,7 @@ fn exact_chunk<const L: usize, const NC: usize, const ND: usize>(
 ) {
     let mut v0 = [[0f32; L]; NC];
     for c in 0..NC {
-        let s = &planes[c][tl + centre..tl + centre + L];
-        for k in 0..L {
-            v0[c][k] = s[k];
-        }
+        v0[c].copy_from_slice(&planes[c][tl + centre..tl + centre + L]);
     }
     let mut acc = [[0f32; L]; NC];
     let mut wsum = [0f32; L];
@@ -153,10 +152,7 @@ fn exact_chunk<const L: usize, const NC: usize, const ND: usize>(
         let o = tl + t.ofs;
         let mut vals = [[0f32; L]; NC];
         for c in 0..NC {
-            let s = &planes[c][o..o + L];
-            for k in 0..L {
-                vals[c][k] = s[k];
-            }
+            vals[c].copy_from_slice(&planes[c][o..o + L]);
         }
         let mut d = [0f32; L];
         for c in 0..ND {

@@ -113,8 +113,16 @@ pub fn clahe_u8(src: &[u8], w: usize, h: usize, p: &ClaheParams) -> Vec<u8> {
     let (tx, ty) = (p.tiles_x, p.tiles_y);
     // Extended size: a multiple of the grid (OpenCV pads by `tiles - size % tiles` when the
     // size is not a multiple).
-    let ew = if w % tx == 0 { w } else { w + tx - w % tx };
-    let eh = if h % ty == 0 { h } else { h + ty - h % ty };
+    let ew = if w.is_multiple_of(tx) {
+        w
+    } else {
+        w + tx - w % tx
+    };
+    let eh = if h.is_multiple_of(ty) {
+        h
+    } else {
+        h + ty - h % ty
+    };
     let (tw, th) = (ew / tx, eh / ty);
     let area = tw * th;
     let clip = if p.clip_limit > 0.0 {
@@ -150,8 +158,8 @@ pub fn clahe_u8(src: &[u8], w: usize, h: usize, p: &ClaheParams) -> Vec<u8> {
                 for c in hist.iter_mut() {
                     *c += batch;
                 }
-                if residual != 0 {
-                    let step = (256 / residual).max(1);
+                if let Some(q) = 256usize.checked_div(residual) {
+                    let step = q.max(1);
                     let mut k = 0;
                     while k < 256 && residual > 0 {
                         hist[k] += 1;

@@ -45,7 +45,7 @@ pub struct Footprint {
 pub const MAX_FOOTPRINT: usize = 255;
 
 fn check_size(n: usize) -> Result<(), KernelError> {
-    if n == 0 || n % 2 == 0 || n > MAX_FOOTPRINT {
+    if n == 0 || n.is_multiple_of(2) || n > MAX_FOOTPRINT {
         return Err(KernelError::invalid(
             "size",
             format!("must be an odd integer in [1, {MAX_FOOTPRINT}], got {n}"),

@@ -202,7 +202,7 @@ mod tests {
     fn matches_naive_gray_binary_float() {
         let mut r = rng(5);
         let gray = Image::from_fn(33, 29, 1, |_, _, _| (r() % 256) as f32 / 255.0);
-        let binary = Image::from_fn(31, 30, 2, |_, _, _| (r() % 5 == 0) as u8 as f32);
+        let binary = Image::from_fn(31, 30, 2, |_, _, _| r().is_multiple_of(5) as u8 as f32);
         let float = Image::from_fn(27, 25, 1, |_, _, _| (r() % 100_000) as f32 * 1.37e-5);
         for img in [&gray, &binary, &float] {
             for fp in &footprints() {

@@ -35,6 +35,8 @@ pub fn to_u8_exact(data: &[f32]) -> Option<Vec<u8>> {
                 let t = (v * 255.0).clamp(-1.0, 256.0);
                 let m = t + MAGIC;
                 let r = m - MAGIC;
+                // `&`, not `&&`: no branch in the loop.
+                #[allow(clippy::manual_range_contains)]
                 let ok = ((t - r).abs() <= U8_TOLERANCE) & (r >= 0.0) & (r <= 255.0);
                 bad |= u32::from(!ok);
                 // The low mantissa bits of `m` hold `r`.
