@@ -1,0 +1,95 @@
+//! `POST /v1/filter/bilateral`.
+
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use utoipa::ToSchema;
+
+use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::error::ApiError;
+use crate::http::op::{OpCtx, Operation};
+use crate::kernels::filter::bilateral::{
+    BilateralMethod, BilateralParams, MAX_DIAMETER, bilateral,
+};
+
+/// Bilateral algorithm by name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum MethodName {
+    /// Brute-force sum over the circular window (cv2.bilateralFilter).
+    Exact,
+    /// Bilateral grid approximation (cost independent of sigma_space).
+    Grid,
+}
+
+/// Bilateral request.
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct BilateralRequest {
+    /// The image: gray, RGB (range distance = L1 over R, G, B as OpenCV) or RGBA.
+    pub image: ImageInput,
+    /// Spatial standard deviation in pixels, in (0, 100].
+    pub sigma_space: f32,
+    /// Range standard deviation in image units (1 = full scale; cv2's sigmaColor / 255), in
+    /// (0, 100].
+    pub sigma_range: f32,
+    /// Window diameter in [1, 201] (default 2 round(1.5 sigma_space) + 1); exact method only.
+    #[serde(default)]
+    pub diameter: Option<usize>,
+    /// `exact` (default) or `grid`.
+    #[serde(default)]
+    pub method: Option<MethodName>,
+}
+
+/// Bilateral answer.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct BilateralResponse {
+    /// The filtered image (default encoding `png`).
+    pub image: ImageOutput,
+}
+
+/// The operation.
+pub struct Bilateral;
+
+impl Operation for Bilateral {
+    type Request = BilateralRequest;
+    type Response = BilateralResponse;
+    const PATH: &'static str = "/v1/filter/bilateral";
+    const SUMMARY: &'static str = "Edge-preserving bilateral filter, exact or bilateral grid";
+    const DESCRIPTION: &'static str = "Exact: cv2.bilateralFilter's definition (circular window, BORDER_REFLECT_101, L1 colour distance); on 8-bit input it rounds to OpenCV's output. Grid: Paris-Durand/Chen bilateral grid on the gray guide.";
+    const MAIN_IMAGE: bool = true;
+
+    fn example() -> serde_json::Value {
+        json!({"image": {"data": "<base64 PNG>"}, "sigma_space": 3.0, "sigma_range": 0.1})
+    }
+
+    fn run(req: BilateralRequest, ctx: &mut OpCtx<'_>) -> Result<BilateralResponse, ApiError> {
+        for (field, v) in [
+            ("sigma_space", req.sigma_space),
+            ("sigma_range", req.sigma_range),
+        ] {
+            if !(v > 0.0 && v <= 100.0) {
+                return Err(ApiError::invalid(
+                    field,
+                    format!("must be in (0, 100], got {v}"),
+                ));
+            }
+        }
+        if let Some(d) = req.diameter {
+            ApiError::check_range("diameter", d, 1, MAX_DIAMETER)?;
+        }
+        let params = BilateralParams {
+            sigma_space: req.sigma_space,
+            sigma_range: req.sigma_range,
+            diameter: req.diameter,
+            method: match req.method.unwrap_or(MethodName::Exact) {
+                MethodName::Exact => BilateralMethod::Exact,
+                MethodName::Grid => BilateralMethod::Grid,
+            },
+        };
+        let img = ctx.decode("image", &req.image)?;
+        let out = ctx.kernel(|stop| bilateral(&img, &params, stop))?;
+        Ok(BilateralResponse {
+            image: ctx.main_image("image", &out, ImageKind::Unit)?,
+        })
+    }
+}

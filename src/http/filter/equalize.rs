@@ -1,0 +1,87 @@
+//! `POST /v1/filter/equalize`: histogram equalisation and CLAHE.
+
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use utoipa::ToSchema;
+
+use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::error::ApiError;
+use crate::http::op::{OpCtx, Operation};
+use crate::kernels::filter::equalize::{ClaheParams, EqualizeParams, equalize};
+
+/// Equalisation request.
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct EqualizeRequest {
+    /// The image (colour images are equalised channel by channel).
+    pub image: ImageInput,
+    /// Use CLAHE instead of global equalisation (default false).
+    #[serde(default)]
+    pub clahe: Option<bool>,
+    /// CLAHE clip limit relative to a uniform histogram, in [0, 65536] (0: no clipping;
+    /// default 40 as cv2.createCLAHE).
+    #[serde(default)]
+    pub clip_limit: Option<f32>,
+    /// CLAHE tiles across, in [1, 256] (default 8).
+    #[serde(default)]
+    pub tiles_x: Option<usize>,
+    /// CLAHE tiles down, in [1, 256] (default 8).
+    #[serde(default)]
+    pub tiles_y: Option<usize>,
+}
+
+/// Equalisation answer.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct EqualizeResponse {
+    /// The equalised image (default encoding `png`).
+    pub image: ImageOutput,
+}
+
+/// The operation.
+pub struct Equalize;
+
+impl Operation for Equalize {
+    type Request = EqualizeRequest;
+    type Response = EqualizeResponse;
+    const PATH: &'static str = "/v1/filter/equalize";
+    const SUMMARY: &'static str =
+        "Histogram equalisation (cv2.equalizeHist) or CLAHE (cv2.createCLAHE)";
+    const DESCRIPTION: &'static str = "Global: OpenCV's equalizeHist map on 8-bit levels (float input: one bin per distinct value). CLAHE: OpenCV's algorithm (clip, redistribute, bilinear tile interpolation) on 8-bit levels. Both bit-exact with OpenCV on 8-bit input.";
+    const MAIN_IMAGE: bool = true;
+
+    fn example() -> serde_json::Value {
+        json!({"image": {"data": "<base64 PNG>"}, "clahe": true, "clip_limit": 2.0})
+    }
+
+    fn run(req: EqualizeRequest, ctx: &mut OpCtx<'_>) -> Result<EqualizeResponse, ApiError> {
+        let clahe = req.clahe.unwrap_or(false);
+        if !clahe {
+            for (field, set) in [
+                ("clip_limit", req.clip_limit.is_some()),
+                ("tiles_x", req.tiles_x.is_some()),
+                ("tiles_y", req.tiles_y.is_some()),
+            ] {
+                if set {
+                    return Err(ApiError::invalid(field, "applies only with clahe: true"));
+                }
+            }
+        }
+        let d = ClaheParams::default();
+        let p = ClaheParams {
+            clip_limit: req.clip_limit.unwrap_or(d.clip_limit),
+            tiles_x: req.tiles_x.unwrap_or(d.tiles_x),
+            tiles_y: req.tiles_y.unwrap_or(d.tiles_y),
+        };
+        ApiError::check_range("clip_limit", p.clip_limit, 0.0, 65536.0)?;
+        ApiError::check_range("tiles_x", p.tiles_x, 1, 256)?;
+        ApiError::check_range("tiles_y", p.tiles_y, 1, 256)?;
+        let params = EqualizeParams {
+            clahe: clahe.then_some(p),
+        };
+        let img = ctx.decode("image", &req.image)?;
+        let out = ctx.kernel(|_| equalize(&img, &params))?;
+        Ok(EqualizeResponse {
+            image: ctx.main_image("image", &out, ImageKind::Unit)?,
+        })
+    }
+}
