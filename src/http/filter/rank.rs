@@ -55,7 +55,7 @@ pub fn footprint(
             .map_err(|e| ApiError::invalid("mask", e.to_string()));
     }
     let size = size.unwrap_or(3);
-    if size % 2 == 0 || !(1..=MAX_FOOTPRINT).contains(&size) {
+    if size.is_multiple_of(2) || !(1..=MAX_FOOTPRINT).contains(&size) {
         return Err(ApiError::invalid(
             "size",
             format!("must be an odd integer in [1, {MAX_FOOTPRINT}], got {size}"),
