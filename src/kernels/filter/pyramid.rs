@@ -160,7 +160,7 @@ fn up_sample(row: &[f32], cn: usize, x: usize, o: &mut [f32]) {
     let l = reflect101(s as isize - 1, w) * cn;
     let c = s * cn;
     let r = if s + 1 < w { c + cn } else { c };
-    if x % 2 == 0 {
+    if x.is_multiple_of(2) {
         for (ch, v) in o.iter_mut().enumerate() {
             *v = row[l + ch] + 6.0 * row[c + ch] + row[r + ch];
         }
@@ -239,7 +239,7 @@ pub fn pyr_up(img: &Image, width: usize, height: usize) -> Image {
         },
         |r, o| up_row(&src[r * w * cn..(r + 1) * w * cn], cn, o),
         |y, [r0, r1, r2], o| {
-            if fold(y) % 2 == 0 {
+            if fold(y).is_multiple_of(2) {
                 for (((v, a), b), c) in o.iter_mut().zip(r0).zip(r1).zip(r2) {
                     *v = (a + 6.0 * b + c) * (1.0 / 64.0);
                 }
