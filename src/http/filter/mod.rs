@@ -7,6 +7,9 @@ pub mod gaussian;
 pub mod pipeline;
 pub mod morphology;
 pub mod rank;
+pub mod hough_circles;
+pub mod hough_lines;
+pub mod resize;
 
 use crate::http::op::{OpEntry, entry};
 
@@ -20,5 +23,8 @@ pub fn ops() -> Vec<OpEntry> {
         entry::<morphology::Morphology>(),
         entry::<bilateral::Bilateral>(),
         entry::<equalize::Equalize>(),
+        entry::<resize::Resize>(),
+        entry::<hough_lines::HoughLinesOp>(),
+        entry::<hough_circles::HoughCirclesOp>(),
     ]
 }
