@@ -70,7 +70,7 @@ impl Default for AccurateParams {
     fn default() -> Self {
         Self {
             lambda: 3.0,
-            lambda_quadratic: 50.0,
+            lambda_quadratic: 20.0,
             gnc_levels: 2,
             charbonnier_a: 0.45,
             charbonnier_eps: 1e-3,
@@ -513,13 +513,14 @@ fn dilate(m: &[bool], w: usize, h: usize, r: usize) -> Vec<bool> {
     out
 }
 
-/// One coarse-to-fine pass over `levels` `start..=0` of the pyramids with penalty exponent `a`
+/// One coarse-to-fine pass over levels `start` down to `end` of the pyramids with penalty exponent `a`
 /// and smoothness `lambda`, starting from `init` (any size; resized to the start level).
 #[allow(clippy::too_many_arguments)]
 fn pyramid_pass(
     pyr1: &[Image],
     pyr2: &[Image],
     start: usize,
+    end: usize,
     init: (Image, Image),
     a: f32,
     lambda: f32,
@@ -532,7 +533,7 @@ fn pyramid_pass(
         ..p.clone()
     };
     let (mut u, mut v) = init;
-    for l in (0..=start).rev() {
+    for l in (end..=start).rev() {
         let (i1, i2) = (&pyr1[l], &pyr2[l]);
         let (w, h) = i1.dims();
         if u.dims() != (w, h) {
@@ -544,10 +545,18 @@ fn pyramid_pass(
             let lin = linearise(i1, &g1, i2, &u, &v, true);
             let mut du = vec![0.0f32; w * h];
             let mut dv = vec![0.0f32; w * h];
-            for _ in 0..p.irls_iterations {
+            if a == 1.0 {
+                // Quadratic penalties: the system does not depend on the increments, one
+                // build and all the sweeps.
                 let sys = build_system(&lin, u.data(), v.data(), &du, &dv, w, h, &stage);
-                sor_solve(&sys, &mut du, &mut dv, p.sor_iterations, p.sor_omega);
-                stop.check()?;
+                let sweeps = p.sor_iterations * p.irls_iterations;
+                sor_solve(&sys, &mut du, &mut dv, sweeps, p.sor_omega);
+            } else {
+                for _ in 0..p.irls_iterations {
+                    let sys = build_system(&lin, u.data(), v.data(), &du, &dv, w, h, &stage);
+                    sor_solve(&sys, &mut du, &mut dv, p.sor_iterations, p.sor_omega);
+                    stop.check()?;
+                }
             }
             u.data_mut().iter_mut().zip(&du).for_each(|(a, b)| *a += b);
             v.data_mut().iter_mut().zip(&dv).for_each(|(a, b)| *a += b);
@@ -560,9 +569,9 @@ fn pyramid_pass(
 /// The `accurate` flow from gray `f1` to gray `f2` (same size, 1 channel, 8-bit units):
 /// `(u, v)` planes.
 ///
-/// Graduated non-convexity (as Sun et al.): a first coarse-to-fine pass with quadratic
-/// penalties (`a = 1`, smoothness `lambda_quadratic`) over the whole pyramid, then the robust
-/// pass restarted `gnc_levels` levels above the finest from the quadratic result.
+/// Graduated non-convexity (after Sun et al.): a first coarse-to-fine pass with quadratic
+/// penalties (`a = 1`, smoothness `lambda_quadratic`) from the coarsest level down to level
+/// `gnc_levels - 1`, where the robust pass takes over and continues to the finest level.
 pub(crate) fn accurate_flow(
     f1: &Image,
     f2: &Image,
@@ -580,15 +589,25 @@ pub(crate) fn accurate_flow(
     let mut flow = (zero.clone(), zero);
     let mut start = levels - 1;
     if p.lambda_quadratic > 0.0 {
-        flow = pyramid_pass(&pyr1, &pyr2, start, flow, 1.0, p.lambda_quadratic, p, stop)?;
-        start = p.gnc_levels.min(levels) - 1;
-        let (w, h) = pyr1[start].dims();
-        flow = resize_flow(&flow.0, &flow.1, w, h);
+        let end = p.gnc_levels.min(levels) - 1;
+        flow = pyramid_pass(
+            &pyr1,
+            &pyr2,
+            start,
+            end,
+            flow,
+            1.0,
+            p.lambda_quadratic,
+            p,
+            stop,
+        )?;
+        start = end;
     }
     pyramid_pass(
         &pyr1,
         &pyr2,
         start,
+        0,
         flow,
         p.charbonnier_a,
         p.lambda,
