@@ -1,0 +1,89 @@
+#!/usr/bin/env python3
+"""Times Fovea's default dense flow (`accurate`) against OpenCV DIS (medium preset) on the six
+Middlebury pairs of tests/data/middlebury-flow/ and prints EPEs and time ratios.
+
+Usage (from anywhere): python3 bench/compare_flow.py [--no-rust]
+
+1. Creates bench/.venv if missing (pip install numpy opencv-python-headless) and re-runs itself
+   inside it.
+2. For each sequence: OpenCV DIS medium on the 8-bit gray frames with 2 threads, best of 7, and
+   its average EPE over known ground-truth pixels.
+3. Runs `cargo bench --bench flow -- flow_accurate` (release) with RAYON_NUM_THREADS=2, reads
+   $CARGO_TARGET_DIR/criterion/flow_accurate/<Sequence>/new/estimates.json (mean of the
+   samples) and prints ours / DIS. Needs `[[bench]] name = "flow" harness = false` in Cargo.toml.
+"""
+import json
+import os
+import subprocess
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+VENV = os.path.join(HERE, ".venv")
+VPY = os.path.join(VENV, "bin", "python")
+DATA = os.path.join(ROOT, "tests", "data", "middlebury-flow")
+SEQUENCES = ["Dimetrodon", "Grove2", "Hydrangea", "RubberWhale", "Urban2", "Venus"]
+
+
+def ensure_venv():
+    if os.path.realpath(sys.prefix) == os.path.realpath(VENV):
+        return
+    if not os.path.exists(VPY):
+        subprocess.check_call([sys.executable, "-m", "venv", VENV])
+        subprocess.check_call([VPY, "-m", "pip", "install", "-q", "numpy", "opencv-python-headless"])
+    os.execv(VPY, [VPY] + sys.argv)
+
+
+def best_of(f, n=7):
+    f()
+    best = float("inf")
+    for _ in range(n):
+        t = time.perf_counter()
+        f()
+        best = min(best, time.perf_counter() - t)
+    return best * 1e3
+
+
+def read_flo(path):
+    import numpy as np
+
+    d = open(path, "rb").read()
+    w, h = np.frombuffer(d[4:12], np.int32)
+    return np.frombuffer(d[12:], np.float32).reshape(h, w, 2)
+
+
+def main():
+    ensure_venv()
+    import cv2
+    import numpy as np
+
+    cv2.setNumThreads(2)
+    dis_ms, dis_epe = {}, {}
+    for s in SEQUENCES:
+        a = cv2.imread(os.path.join(DATA, s, "frame10_gray.png"), cv2.IMREAD_GRAYSCALE)
+        b = cv2.imread(os.path.join(DATA, s, "frame11_gray.png"), cv2.IMREAD_GRAYSCALE)
+        dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+        dis_ms[s] = best_of(lambda: dis.calc(a, b, None))
+        f = dis.calc(a, b, None)
+        g = read_flo(os.path.join(DATA, s, "flow10.flo"))
+        k = (np.abs(g) < 1e9).all(-1)
+        dis_epe[s] = float(np.sqrt(((f - g) ** 2).sum(-1))[k].mean())
+    ours = {}
+    if "--no-rust" not in sys.argv:
+        env = dict(os.environ, RAYON_NUM_THREADS="2")
+        subprocess.check_call(["cargo", "bench", "--bench", "flow", "--", "flow_accurate"], cwd=ROOT, env=env)
+        target = os.environ.get("CARGO_TARGET_DIR", os.path.join(ROOT, "target"))
+        for s in SEQUENCES:
+            p = os.path.join(target, "criterion", "flow_accurate", s, "new", "estimates.json")
+            with open(p) as fh:
+                ours[s] = json.load(fh)["mean"]["point_estimate"] / 1e6
+    print(f"{'sequence':<12} {'DIS EPE':>8} {'DIS ms':>8} {'ours ms':>9} {'ratio':>7}")
+    for s in SEQUENCES:
+        o = ours.get(s)
+        print(f"{s:<12} {dis_epe[s]:>8.3f} {dis_ms[s]:>8.1f} "
+              f"{(f'{o:9.1f}' if o else '        -')} {(f'{o / dis_ms[s]:7.1f}' if o else '      -')}")
+
+
+if __name__ == "__main__":
+    main()
