@@ -436,14 +436,15 @@ fn filter_flow(u: &Image, v: &Image, guide: &Image, p: &AccurateParams) -> (Imag
     // Motion-boundary mask: flow gradient magnitude above a threshold, dilated by the radius.
     let (ux, uy) = gradient(u);
     let (vx, vy) = gradient(v);
-    let mut edge = vec![false; w * h];
-    for i in 0..w * h {
-        let g = ux.data()[i].powi(2)
-            + uy.data()[i].powi(2)
-            + vx.data()[i].powi(2)
-            + vy.data()[i].powi(2);
-        edge[i] = g > 0.25 * 0.25;
-    }
+    let edge: Vec<bool> = (0..w * h)
+        .map(|i| {
+            let g = ux.data()[i].powi(2)
+                + uy.data()[i].powi(2)
+                + vx.data()[i].powi(2)
+                + vy.data()[i].powi(2);
+            g > 0.25 * 0.25
+        })
+        .collect();
     let dil = dilate(&edge, w, h, 2);
     let spatial: Vec<f32> = {
         let ss = 2.0 * p.nl_sigma_space * p.nl_sigma_space;

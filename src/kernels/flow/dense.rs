@@ -203,7 +203,7 @@ pub(crate) fn dense_lk(
     stop: Stop<'_>,
 ) -> Result<(Image, Image), KernelError> {
     KernelError::check_range("window", p.window, 3, 63)?;
-    if p.window % 2 == 0 {
+    if p.window.is_multiple_of(2) {
         return Err(KernelError::invalid(
             "window",
             format!("must be odd, got {}", p.window),

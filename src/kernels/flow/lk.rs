@@ -44,7 +44,7 @@ impl SparseLkParams {
     /// Checks every field's range.
     pub fn validate(&self) -> Result<(), KernelError> {
         KernelError::check_range("window", self.window, 3, 101)?;
-        if self.window % 2 == 0 {
+        if self.window.is_multiple_of(2) {
             return Err(KernelError::invalid(
                 "window",
                 format!("must be odd, got {}", self.window),
@@ -262,7 +262,7 @@ pub fn good_features(img: &Image, params: &FeatureParams) -> Result<Vec<[f32; 2]
     KernelError::check_range("quality_level", params.quality_level, 1e-6, 1.0)?;
     KernelError::check_range("min_distance", params.min_distance, 0.0, 1000.0)?;
     KernelError::check_range("block_size", params.block_size, 3, 31)?;
-    if params.block_size % 2 == 0 {
+    if params.block_size.is_multiple_of(2) {
         return Err(KernelError::invalid(
             "block_size",
             format!("must be odd, got {}", params.block_size),
