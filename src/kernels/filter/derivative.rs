@@ -37,7 +37,7 @@ pub enum DerivativeOperator {
     Scharr,
     /// Derivative of a Gaussian of standard deviation `sigma` pixels (unit-slope normalised).
     Gaussian {
-        /// Standard deviation in pixels, `(0, 1000]`.
+        /// Standard deviation in pixels, `(0, 100]`.
         sigma: f32,
     },
 }

@@ -16,8 +16,9 @@ use crate::kernels::filter::Padding;
 use crate::kernels::filter::separable::{Window, correlate_separable};
 use crate::kernels::{Image, KernelError, Stop};
 
-/// Largest accepted `sigma` (pixels): the kernel then has 8001 taps.
-pub const MAX_SIGMA: f32 = 1000.0;
+/// Largest accepted `sigma` (pixels): the kernel then has 801 taps (the filter buffers about
+/// `(8 sigma)^2` samples per thread).
+pub const MAX_SIGMA: f32 = 100.0;
 
 /// The normalised sampled Gaussian `g[k + r] ∝ exp(-k^2 / (2 sigma^2))`, `k = -r..=r`
 /// (length `2r + 1`, sums to 1). `sigma` must be positive (a non-positive or NaN `sigma` gives
@@ -76,7 +77,7 @@ pub fn check_padding(padding: Padding) -> Result<(), KernelError> {
 }
 
 /// Gaussian blur of every channel with standard deviation `sigma` pixels (both axes), radius
-/// [`gaussian_radius`], borders by `padding`. Errors: `sigma` outside `(0, 1000]`, a non-finite
+/// [`gaussian_radius`], borders by `padding`. Errors: `sigma` outside `(0, 100]`, a non-finite
 /// constant padding, an empty image.
 pub fn gaussian_blur(
     img: &Image,
@@ -177,7 +178,7 @@ mod tests {
     #[test]
     fn bad_sigma_names_the_field() {
         let img = Image::zeros(4, 4, 1);
-        for s in [0.0, -1.0, f32::NAN, 2000.0] {
+        for s in [0.0, -1.0, f32::NAN, 200.0] {
             match gaussian_blur(&img, s, Padding::Reflect, Stop::never()) {
                 Err(KernelError::Invalid { field, .. }) => assert_eq!(field, "sigma"),
                 other => panic!("{s}: {other:?}"),

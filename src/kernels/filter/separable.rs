@@ -67,6 +67,82 @@ fn corr_1d_impl<const FMA: bool>(src: &[f32], taps: &[f32], step: usize, out: &m
     }
 }
 
+/// Mirror symmetry of a tap vector: `taps[t] = taps[n-1-t]` (even) or `-taps[n-1-t]` (odd).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Symmetry {
+    /// No symmetry.
+    None,
+    /// `taps[t] == taps[n - 1 - t]` (smoothing kernels).
+    Even,
+    /// `taps[t] == -taps[n - 1 - t]` (derivative kernels).
+    Odd,
+}
+
+/// The mirror symmetry of `taps` (exact comparison).
+pub fn symmetry(taps: &[f32]) -> Symmetry {
+    let n = taps.len();
+    let pairs = || (0..n / 2).map(|t| (taps[t], taps[n - 1 - t]));
+    if n > 1 && pairs().all(|(a, b)| a == b) {
+        Symmetry::Even
+    } else if n > 1 && pairs().all(|(a, b)| a == -b) && (n % 2 == 0 || taps[n / 2] == 0.0) {
+        Symmetry::Odd
+    } else {
+        Symmetry::None
+    }
+}
+
+#[inline(always)]
+fn pair<const ODD: bool>(a: f32, b: f32) -> f32 {
+    if ODD { a - b } else { a + b }
+}
+
+/// [`corr_1d_impl`] for mirror-symmetric taps: `taps[t] * (s[t] +- s[n-1-t])`, half the
+/// multiplies.
+#[inline(always)]
+fn corr_1d_sym_impl<const FMA: bool, const ODD: bool>(
+    src: &[f32],
+    taps: &[f32],
+    step: usize,
+    out: &mut [f32],
+) {
+    let n = out.len();
+    let nt = taps.len();
+    if n == 0 || nt == 0 {
+        return;
+    }
+    assert!(src.len() >= n + (nt - 1) * step);
+    let (half, centre) = (nt / 2, (nt % 2 == 1).then(|| taps[nt / 2]));
+    let mut chunks = out.chunks_exact_mut(LANES);
+    let mut base = 0;
+    for oc in &mut chunks {
+        let mut acc = [0f32; LANES];
+        if let Some(k) = centre {
+            let o = base + half * step;
+            let s: &[f32; LANES] = src[o..o + LANES].try_into().unwrap();
+            for l in 0..LANES {
+                acc[l] = k * s[l];
+            }
+        }
+        for (t, &k) in taps[..half].iter().enumerate() {
+            let (oa, ob) = (base + t * step, base + (nt - 1 - t) * step);
+            let a: &[f32; LANES] = src[oa..oa + LANES].try_into().unwrap();
+            let b: &[f32; LANES] = src[ob..ob + LANES].try_into().unwrap();
+            for l in 0..LANES {
+                acc[l] = madd::<FMA>(k, pair::<ODD>(a[l], b[l]), acc[l]);
+            }
+        }
+        oc.copy_from_slice(&acc);
+        base += LANES;
+    }
+    for (j, o) in chunks.into_remainder().iter_mut().enumerate() {
+        let mut acc = 0.0;
+        for (t, &k) in taps.iter().enumerate() {
+            acc = madd::<FMA>(k, src[base + j + t * step], acc);
+        }
+        *o = acc;
+    }
+}
+
 /// `out[j] = sum_t taps[t] * rows[t][j]`.
 #[inline(always)]
 fn corr_rows_impl<const FMA: bool>(rows: &[&[f32]], taps: &[f32], out: &mut [f32]) {
@@ -92,6 +168,53 @@ fn corr_rows_impl<const FMA: bool>(rows: &[&[f32]], taps: &[f32], out: &mut [f32
             acc = madd::<FMA>(k, row[base + j], acc);
         }
         *o = acc;
+    }
+}
+
+/// Output rows produced together by the column pass of [`correlate_separable`].
+pub const V_ROWS: usize = 4;
+const V_LANES: usize = 16;
+
+/// `outs[r][j] = sum_i kpad[i + V_ROWS - 1 - r] * rows[i][j]`: `V_ROWS` consecutive outputs of
+/// a column filter at once, with `kpad` the taps padded by `V_ROWS - 1` zeros on both sides
+/// (`kpad.len() == rows.len() + V_ROWS - 1`).
+#[inline(always)]
+fn corr_rows_multi_impl<const FMA: bool>(
+    rows: &[&[f32]],
+    kpad: &[f32],
+    outs: &mut [&mut [f32]; V_ROWS],
+) {
+    let n = outs[0].len();
+    assert!(outs.iter().all(|o| o.len() == n));
+    assert_eq!(kpad.len(), rows.len() + V_ROWS - 1);
+    assert!(rows.iter().all(|r| r.len() >= n));
+    let full = n / V_LANES * V_LANES;
+    let mut base = 0;
+    while base < full {
+        let mut acc = [[0f32; V_LANES]; V_ROWS];
+        for (i, row) in rows.iter().enumerate() {
+            let s: &[f32; V_LANES] = row[base..base + V_LANES].try_into().unwrap();
+            let kk: &[f32; V_ROWS] = kpad[i..i + V_ROWS].try_into().unwrap();
+            for (r, a) in acc.iter_mut().enumerate() {
+                let k = kk[V_ROWS - 1 - r];
+                for l in 0..V_LANES {
+                    a[l] = madd::<FMA>(k, s[l], a[l]);
+                }
+            }
+        }
+        for (o, a) in outs.iter_mut().zip(&acc) {
+            o[base..base + V_LANES].copy_from_slice(a);
+        }
+        base += V_LANES;
+    }
+    for j in full..n {
+        for (r, o) in outs.iter_mut().enumerate() {
+            let mut a = 0.0;
+            for (i, row) in rows.iter().enumerate() {
+                a = madd::<FMA>(kpad[i + V_ROWS - 1 - r], row[j], a);
+            }
+            o[j] = a;
+        }
     }
 }
 
@@ -148,6 +271,23 @@ mod avx {
         super::corr_rows_impl::<true>(rows, taps, out)
     }
     #[target_feature(enable = "avx2,fma")]
+    pub(super) fn corr_1d_sym<const ODD: bool>(
+        src: &[f32],
+        taps: &[f32],
+        step: usize,
+        out: &mut [f32],
+    ) {
+        super::corr_1d_sym_impl::<true, ODD>(src, taps, step, out)
+    }
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn corr_rows_multi(
+        rows: &[&[f32]],
+        kpad: &[f32],
+        outs: &mut [&mut [f32]; super::V_ROWS],
+    ) {
+        super::corr_rows_multi_impl::<true>(rows, kpad, outs)
+    }
+    #[target_feature(enable = "avx2,fma")]
     pub(super) fn corr_2d(rows: &[&[f32]], taps: &[f32], kw: usize, step: usize, out: &mut [f32]) {
         super::corr_2d_impl::<true>(rows, taps, kw, step, out)
     }
@@ -165,14 +305,26 @@ fn has_fma() -> bool {
     }
 }
 
-/// `out[j] = sum_t taps[t] * src[j + t * step]` (panics when `src` is too short).
+/// `out[j] = sum_t taps[t] * src[j + t * step]` (panics when `src` is too short). Mirror
+/// symmetric taps take the folded loop.
 pub fn correlate_1d(src: &[f32], taps: &[f32], step: usize, out: &mut [f32]) {
+    let sym = symmetry(taps);
     #[cfg(target_arch = "x86_64")]
     if has_fma() {
-        // SAFETY: the CPU supports the features the function was compiled for.
-        return unsafe { avx::corr_1d(src, taps, step, out) };
+        // SAFETY: the CPU supports the features the functions were compiled for.
+        unsafe {
+            return match sym {
+                Symmetry::Even => avx::corr_1d_sym::<false>(src, taps, step, out),
+                Symmetry::Odd => avx::corr_1d_sym::<true>(src, taps, step, out),
+                Symmetry::None => avx::corr_1d(src, taps, step, out),
+            };
+        }
     }
-    corr_1d_impl::<false>(src, taps, step, out)
+    match sym {
+        Symmetry::Even => corr_1d_sym_impl::<false, false>(src, taps, step, out),
+        Symmetry::Odd => corr_1d_sym_impl::<false, true>(src, taps, step, out),
+        Symmetry::None => corr_1d_impl::<false>(src, taps, step, out),
+    }
 }
 
 /// `out[j] = sum_t taps[t] * rows[t][j]` (panics when a row is too short).
@@ -183,6 +335,33 @@ pub fn correlate_rows(rows: &[&[f32]], taps: &[f32], out: &mut [f32]) {
         return unsafe { avx::corr_rows(rows, taps, out) };
     }
     corr_rows_impl::<false>(rows, taps, out)
+}
+
+/// `outs[r][j] = sum_t taps[t] * rows[r + t][j]`, `r < V_ROWS` (`rows.len() == taps.len() +
+/// V_ROWS - 1`): the column pass of [`correlate_separable`]. (A folded loop for symmetric taps
+/// measured slower here than this register-blocked one, so there is none.)
+pub fn correlate_columns(rows: &[&[f32]], taps: &[f32], outs: &mut [&mut [f32]; V_ROWS]) {
+    let mut kpad = [0f32; 64];
+    let n = taps.len() + 2 * (V_ROWS - 1);
+    let mut heap;
+    let kpad: &mut [f32] = if n <= kpad.len() {
+        &mut kpad[..n]
+    } else {
+        heap = vec![0f32; n];
+        &mut heap
+    };
+    kpad[V_ROWS - 1..V_ROWS - 1 + taps.len()].copy_from_slice(taps);
+    correlate_rows_multi(rows, kpad, outs)
+}
+
+/// `outs[r][j] = sum_i kpad[i + V_ROWS - 1 - r] * rows[i][j]` (see `corr_rows_multi_impl`).
+pub fn correlate_rows_multi(rows: &[&[f32]], kpad: &[f32], outs: &mut [&mut [f32]; V_ROWS]) {
+    #[cfg(target_arch = "x86_64")]
+    if has_fma() {
+        // SAFETY: the CPU supports the features the function was compiled for.
+        return unsafe { avx::corr_rows_multi(rows, kpad, outs) };
+    }
+    corr_rows_multi_impl::<false>(rows, kpad, outs)
 }
 
 /// `out[j] = sum_r sum_t taps[r * kw + t] * rows[r][j + t * step]` (panics when a row is too
@@ -254,19 +433,25 @@ impl RowExt {
 
     /// Writes the padded interleaved row into `dst` (length [`RowExt::len`]).
     fn extend(&self, src: &[f32], w: usize, c: usize, padding: Padding, dst: &mut [f32]) {
+        dst[self.left * c..(self.left + w) * c].copy_from_slice(src);
+        self.fill_borders(dst, w, c, padding, padding.constant());
+    }
+
+    /// Fills the `left` and `right` pixels of a padded row whose middle `w` pixels are set,
+    /// from the middle by the padding (`constant` where the padding is a constant).
+    fn fill_borders(&self, dst: &mut [f32], w: usize, c: usize, padding: Padding, constant: f32) {
         let (l, r) = (self.left, self.right);
-        dst[l * c..(l + w) * c].copy_from_slice(src);
-        let cv = padding.constant();
+        let (left, rest) = dst.split_at_mut(l * c);
+        let (mid, right) = rest.split_at_mut(w * c);
         let fill = |dst: &mut [f32], p: isize| match source_index(p, w, padding) {
-            Some(s) => dst.copy_from_slice(&src[s * c..(s + 1) * c]),
-            None => dst.fill(cv),
+            Some(s) => dst.copy_from_slice(&mid[s * c..(s + 1) * c]),
+            None => dst.fill(constant),
         };
         for k in 0..l {
-            fill(&mut dst[k * c..(k + 1) * c], k as isize - l as isize);
+            fill(&mut left[k * c..(k + 1) * c], k as isize - l as isize);
         }
         for k in 0..r {
-            let at = (l + w + k) * c;
-            fill(&mut dst[at..at + c], (w + k) as isize);
+            fill(&mut right[k * c..(k + 1) * c], (w + k) as isize);
         }
     }
 }
@@ -316,14 +501,21 @@ fn check_image(img: &Image) -> Result<(), KernelError> {
     Ok(())
 }
 
-/// Separable correlation: horizontal taps `tx` (length `win.kw`), then vertical taps `ty`
-/// (length `win.kh`), over the window `win`:
-/// `out(x, y) = sum_j ty[j] sum_i tx[i] P(x + sx + i, y + sy + j)`.
+/// Output pixels per column tile of [`correlate_separable`].
+const TILE: usize = 512;
+
+/// Separable correlation over the window `win`: vertical taps `ty` (length `win.kh`), then
+/// horizontal taps `tx` (length `win.kw`):
+/// `out(x, y) = sum_i tx[i] sum_j ty[j] P(x + sx + i, y + sy + j)`.
 ///
-/// Row bands: each band filters horizontally the source rows it needs into a band buffer
-/// (stays in cache), then accumulates output rows from it. Under `Zero`/`Constant(v)` padding the
-/// rows outside the image are `v * sum(tx)` after the horizontal pass, which makes the result
-/// equal to the 2-D correlation with the outer-product kernel exactly as defined.
+/// Work is split in row bands (one rayon task each) and, within a band, column tiles of
+/// [`TILE`] output pixels, so the working set stays in L2 whatever the image width. For a tile,
+/// the padded source rows `P(x0 + sx .. x1 + sx + kw - 1, p)` are gathered once each (borders by
+/// the padding, a plain copy inside) into a ring buffer; the column pass produces [`V_ROWS`]
+/// rows at once from `kh + V_ROWS - 1` ring rows (each loaded vector feeds up to `V_ROWS`
+/// multiply-adds), and the row pass runs on each result into the output. Because the padding is
+/// applied to the source before both passes, the result is the 2-D correlation with the
+/// outer-product kernel under any padding, exactly as defined.
 pub fn correlate_separable(
     img: &Image,
     tx: &[f32],
@@ -336,48 +528,96 @@ pub fn correlate_separable(
     assert_eq!(tx.len(), win.kw);
     assert_eq!(ty.len(), win.kh);
     let (w, h, c) = (img.width(), img.height(), img.channels());
-    let ext = RowExt::new(w, win);
-    let ext_len = ext.len(w, c);
-    let origin = ext.origin(win, c);
     let out_row = win.out_w * c;
     let mut out = Image::zeros(win.out_w, win.out_h, c);
     if out_row == 0 || win.out_h == 0 {
         return Ok(out);
     }
-    let const_h = padding.constant() * tx.iter().sum::<f32>();
-    let band = band_rows(win.out_h, win.kh);
+    let (kw, kh) = (win.kw, win.kh);
+    let nr = kh + V_ROWS - 1;
+    let ring = nr + V_ROWS;
+    let tile = TILE.min(win.out_w);
+    let seg_max = (tile + kw - 1) * c;
+    let cv = padding.constant();
+    let threads = rayon::current_num_threads().max(1);
+    let band = win
+        .out_h
+        .div_ceil(4 * threads)
+        .max(4 * V_ROWS)
+        .next_multiple_of(V_ROWS);
     out.data_mut()
         .par_chunks_mut(band * out_row)
         .enumerate()
         .try_for_each_init(
-            || (Vec::new(), vec![0f32; ext_len]),
-            |(hbuf, erow): &mut (Vec<f32>, Vec<f32>), (bi, chunk)| {
+            || {
+                (
+                    vec![0f32; ring * seg_max],
+                    vec![0f32; V_ROWS * seg_max],
+                    Vec::new(),
+                )
+            },
+            |(rbuf, vbuf, cmap): &mut (Vec<f32>, Vec<f32>, Vec<Option<usize>>), (bi, chunk)| {
                 stop.check()?;
                 let y0 = bi * band;
-                let y1 = y0 + chunk.len() / out_row;
-                let (lo, hi, _) = band_sources(y0, y1, win, h, padding);
-                let nsrc = if lo <= hi { hi - lo + 1 } else { 0 };
-                hbuf.clear();
-                hbuf.resize((nsrc + 1) * out_row, 0.0);
-                let (hrows, hconst) = hbuf.split_at_mut(nsrc * out_row);
-                hconst.fill(const_h);
-                for (k, hr) in hrows.chunks_exact_mut(out_row).enumerate() {
-                    ext.extend(img.row(lo + k), w, c, padding, erow);
-                    correlate_1d(&erow[origin..], tx, c, hr);
-                }
-                let hrows: &[f32] = hrows;
-                let hconst: &[f32] = hconst;
-                let mut refs: Vec<&[f32]> = Vec::with_capacity(win.kh);
-                for (dy, orow) in chunk.chunks_exact_mut(out_row).enumerate() {
-                    let y = (y0 + dy) as isize + win.sy;
-                    refs.clear();
-                    refs.extend((0..win.kh).map(|j| {
-                        match source_index(y + j as isize, h, padding) {
-                            Some(s) => &hrows[(s - lo) * out_row..(s - lo + 1) * out_row],
-                            None => hconst,
+                let nrows = chunk.len() / out_row;
+                for x0 in (0..win.out_w).step_by(tile) {
+                    let x1 = (x0 + tile).min(win.out_w);
+                    let seg_px = x1 - x0 + kw - 1;
+                    let seg = seg_px * c;
+                    let p0 = x0 as isize + win.sx;
+                    cmap.clear();
+                    cmap.extend((0..seg_px).map(|k| source_index(p0 + k as isize, w, padding)));
+                    // Pixels k in ka..kb of the segment lie inside the image: one copy; the
+                    // few others through the padding map.
+                    let ka = (-p0).clamp(0, seg_px as isize) as usize;
+                    let kb = (w as isize - p0).clamp(ka as isize, seg_px as isize) as usize;
+                    let gather = |dst: &mut [f32], py: isize| match source_index(py, h, padding) {
+                        None => dst.fill(cv),
+                        Some(sy) => {
+                            let src = img.row(sy);
+                            if kb > ka {
+                                let a = (p0 + ka as isize) as usize * c;
+                                dst[ka * c..kb * c].copy_from_slice(&src[a..a + (kb - ka) * c]);
+                            }
+                            for k in (0..ka).chain(kb..seg_px) {
+                                let d = &mut dst[k * c..(k + 1) * c];
+                                match cmap[k] {
+                                    Some(sx) => d.copy_from_slice(&src[sx * c..(sx + 1) * c]),
+                                    None => d.fill(cv),
+                                }
+                            }
                         }
-                    }));
-                    correlate_rows(&refs, ty, orow);
+                    };
+                    let first = y0 as isize + win.sy;
+                    let mut next = first; // next padded row to gather
+                    for g in (0..nrows).step_by(V_ROWS) {
+                        let top = first + g as isize;
+                        while next < top + nr as isize {
+                            let slot = next.rem_euclid(ring as isize) as usize;
+                            gather(&mut rbuf[slot * seg_max..slot * seg_max + seg], next);
+                            next += 1;
+                        }
+                        {
+                            let rb: &[f32] = rbuf;
+                            let refs: Vec<&[f32]> = (0..nr)
+                                .map(|j| {
+                                    let slot =
+                                        (top + j as isize).rem_euclid(ring as isize) as usize;
+                                    &rb[slot * seg_max..slot * seg_max + seg]
+                                })
+                                .collect();
+                            let mut it = vbuf.chunks_exact_mut(seg_max);
+                            let mut outs: [&mut [f32]; V_ROWS] = std::array::from_fn(|_| {
+                                &mut it.next().expect("V_ROWS rows")[..seg]
+                            });
+                            correlate_columns(&refs, ty, &mut outs);
+                        }
+                        let valid = V_ROWS.min(nrows - g);
+                        for (r, v) in vbuf.chunks_exact(seg_max).take(valid).enumerate() {
+                            let orow = &mut chunk[(g + r) * out_row..(g + r + 1) * out_row];
+                            correlate_1d(&v[..seg], tx, c, &mut orow[x0 * c..x1 * c]);
+                        }
+                    }
                 }
                 Ok(())
             },
@@ -533,6 +773,56 @@ mod tests {
     }
 
     #[test]
+    fn folded_loops_match_plain_sums() {
+        let src: Vec<f32> = (0..400)
+            .map(|i| ((i * 53) % 29) as f32 * 0.1 - 1.0)
+            .collect();
+        for taps in [
+            vec![0.1, 0.3, 0.5, 0.3, 0.1],
+            vec![-1.0, 0.0, 1.0],
+            vec![0.25, 0.25],
+            vec![-0.5, -1.0, 1.0, 0.5],
+            vec![0.2, 0.7, -0.1],
+        ] {
+            let nt = taps.len();
+            for n in [5, 64, 100, 130] {
+                let mut out = vec![0.0; n];
+                correlate_1d(&src, &taps, 2, &mut out);
+                for (j, o) in out.iter().enumerate() {
+                    let e: f32 = taps
+                        .iter()
+                        .enumerate()
+                        .map(|(t, k)| k * src[j + 2 * t])
+                        .sum();
+                    assert!((o - e).abs() < 1e-4, "{taps:?} n {n}");
+                }
+                let rows: Vec<&[f32]> = (0..nt + V_ROWS - 1).map(|i| &src[i * 9..]).collect();
+                let mut buf = vec![0.0; V_ROWS * n];
+                {
+                    let mut it = buf.chunks_exact_mut(n);
+                    let mut outs: [&mut [f32]; V_ROWS] =
+                        std::array::from_fn(|_| it.next().unwrap());
+                    correlate_columns(&rows, &taps, &mut outs);
+                }
+                for (r, o) in buf.chunks_exact(n).enumerate() {
+                    for (j, v) in o.iter().enumerate() {
+                        let e: f32 = taps
+                            .iter()
+                            .enumerate()
+                            .map(|(t, k)| k * rows[r + t][j])
+                            .sum();
+                        assert!((v - e).abs() < 1e-4, "{taps:?} n {n} r {r}");
+                    }
+                }
+            }
+        }
+        assert_eq!(symmetry(&[1.0, 2.0, 1.0]), Symmetry::Even);
+        assert_eq!(symmetry(&[-1.0, 0.0, 1.0]), Symmetry::Odd);
+        assert_eq!(symmetry(&[-1.0, 0.5, 1.0]), Symmetry::None);
+        assert_eq!(symmetry(&[1.0]), Symmetry::None);
+    }
+
+    #[test]
     fn engines_match_reference_for_every_padding_and_window() {
         let img = noise(13, 9, 2, 3);
         let tx = [0.2, -0.5, 1.0, 0.3];
@@ -587,6 +877,30 @@ mod tests {
         let d = correlate_dense(&img, &taps, &win, Padding::Reflect, Stop::never()).unwrap();
         assert!(max_diff(&r, &s) < 1e-5);
         assert!(max_diff(&r, &d) < 1e-5);
+    }
+
+    #[test]
+    fn wide_images_use_several_tiles() {
+        let img = noise(1100, 6, 2, 4);
+        let tx = [0.1, 0.2, 0.4, -0.3, 0.6];
+        let ty = [0.5, -0.25, 0.75];
+        let taps: Vec<f32> = ty
+            .iter()
+            .flat_map(|a| tx.iter().map(move |b| a * b))
+            .collect();
+        for pad in [Padding::Circular, Padding::Constant(0.4), Padding::Reflect] {
+            let win = Window {
+                sx: -3,
+                sy: -1,
+                kw: 5,
+                kh: 3,
+                out_w: 1103,
+                out_h: 7,
+            };
+            let r = correlate_reference(&img, &taps, &win, pad);
+            let s = correlate_separable(&img, &tx, &ty, &win, pad, Stop::never()).unwrap();
+            assert!(max_diff(&r, &s) < 1e-5, "{pad:?}");
+        }
     }
 
     #[test]

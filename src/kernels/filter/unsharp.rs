@@ -15,7 +15,7 @@ pub const MAX_AMOUNT: f32 = 100.0;
 /// Settings of [`unsharp_mask`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct UnsharpParams {
-    /// Blur standard deviation in pixels, `(0, 1000]`.
+    /// Blur standard deviation in pixels, `(0, 100]`.
     pub sigma: f32,
     /// Gain `a` of the detail, `[0, 100]`.
     pub amount: f32,
