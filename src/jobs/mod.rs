@@ -167,7 +167,9 @@ impl Pool {
         let stats = self.stats.clone();
         let task: Task = Box::new(move |ctx: &JobContext<'_>| {
             let result = catch_unwind(AssertUnwindSafe(|| f(ctx))).map_err(|p| panic_message(&p));
-            // Free the slot before answering, so the caller's next request is admitted.
+            // Free the worker and the slot before answering, so what the caller sees next (its
+            // next request, a metrics scrape) already counts this job as done.
+            stats.busy.fetch_sub(1, Ordering::AcqRel);
             stats.in_flight.fetch_sub(1, Ordering::AcqRel);
             let _ = done_tx.send(result);
         });
@@ -228,14 +230,14 @@ fn worker_loop(rx: &Receiver<Job>, stats: &PoolStats) {
             stats.in_flight.fetch_sub(1, Ordering::AcqRel);
             continue;
         }
-        stats.busy.fetch_add(1, Ordering::Relaxed);
+        stats.busy.fetch_add(1, Ordering::AcqRel);
         let ctx = JobContext {
             stop: Stop::new(&job.cancel),
             queued: started - job.enqueued,
             deadline: job.deadline,
         };
+        // The task decrements `busy` itself, just before it sends its result.
         (job.task)(&ctx);
-        stats.busy.fetch_sub(1, Ordering::Relaxed);
     }
 }
 

@@ -5,8 +5,8 @@ mod codec; // every input format and output encoding through /v1/filter/gaussian
 mod common; // the harness: start a server in-process or as the real binary, helpers
 mod errors; // 400, 404, 405, 413 (body and pixel bomb), 422 naming fields
 mod filter; // the filter routes' answers against the kernels
-mod fourier_restore; // the fourier, restore and color routes against the kernels, 422s
 mod filter_order; // rank, morphology, bilateral, equalize routes against the kernels; 422s
+mod fourier_restore; // the fourier, restore and color routes against the kernels, 422s
 mod meta; // /healthz, /readyz, /metrics, /openapi.json (and drift from api/), /v1/ops, request ids
 mod pipeline; // /v1/pipeline: chained steps equal the kernels chained; up-front validation
 mod pool; // 503 when the queue is full, 504 at the deadline, 500 on a panic, then service again

@@ -1,15 +1,19 @@
-//! `/v1/filter/*`: one file per operation, each with its request/response types and handler.
+//! `/v1/filter/*` and `/v1/pipeline`: one file per operation (or per small group), each with its
+//! request/response types and handler.
 
 pub mod bilateral;
 pub mod convolve;
+pub mod derivative;
 pub mod equalize;
 pub mod gaussian;
-pub mod pipeline;
-pub mod morphology;
-pub mod rank;
 pub mod hough_circles;
 pub mod hough_lines;
+pub mod morphology;
+pub mod pipeline;
+pub mod pixelwise;
+pub mod rank;
 pub mod resize;
+pub mod sharpen;
 
 use crate::http::op::{OpEntry, entry};
 
@@ -26,5 +30,13 @@ pub fn ops() -> Vec<OpEntry> {
         entry::<resize::Resize>(),
         entry::<hough_lines::HoughLinesOp>(),
         entry::<hough_circles::HoughCirclesOp>(),
+        entry::<derivative::Derivative>(),
+        entry::<derivative::Edges>(),
+        entry::<sharpen::Unsharp>(),
+        entry::<sharpen::Translate>(),
+        entry::<pixelwise::Grayscale>(),
+        entry::<pixelwise::Lut>(),
+        entry::<pixelwise::ColorSharpen>(),
+        entry::<pixelwise::Tone>(),
     ]
 }

@@ -669,6 +669,8 @@ pub fn correlate_dense(
             let econst: &[f32] = econst;
             let mut refs: Vec<&[f32]> = Vec::with_capacity(win.kh);
             for (dy, orow) in chunk.chunks_exact_mut(out_row).enumerate() {
+                // Per output row: a band of a large kernel can take seconds.
+                stop.check()?;
                 let y = (y0 + dy) as isize + win.sy;
                 refs.clear();
                 refs.extend((0..win.kh).map(|j| {

@@ -1,0 +1,209 @@
+//! Pixelwise routes: `grayscale`, `lut`, `color-sharpen`, `tone`.
+
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use utoipa::ToSchema;
+
+use crate::http::codec::{ImageInput, ImageKind};
+use crate::http::error::ApiError;
+use crate::http::filter::sharpen::FilteredImage;
+use crate::http::op::{OpCtx, Operation};
+use crate::kernels::filter::pixelwise::{Curve, LutMode, ToneParams, color_sharpen, lut, tone};
+use crate::kernels::filter::{GrayWeights, grayscale};
+
+/// Gray weights.
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Weights {
+    /// (R + G + B) / 3, the course's gray (default).
+    Mean,
+    /// Rec. 601 luma 0.299 R + 0.587 G + 0.114 B (OpenCV's RGB2GRAY).
+    Rec601,
+    /// Rec. 709 luma 0.2126 R + 0.7152 G + 0.0722 B.
+    Rec709,
+}
+
+/// Grayscale request.
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct GrayscaleRequest {
+    /// An RGB(A) or gray image.
+    pub image: ImageInput,
+    /// `mean` (default), `rec601`, `rec709`.
+    #[serde(default)]
+    pub weights: Option<Weights>,
+}
+
+/// The grayscale operation.
+pub struct Grayscale;
+
+impl Operation for Grayscale {
+    type Request = GrayscaleRequest;
+    type Response = FilteredImage;
+    const PATH: &'static str = "/v1/filter/grayscale";
+    const SUMMARY: &'static str = "One channel: mean of R, G, B, or Rec. 601 / 709 luma";
+    const MAIN_IMAGE: bool = true;
+
+    fn example() -> serde_json::Value {
+        json!({"image": {"data": "<base64 PNG>"}, "weights": "rec601"})
+    }
+
+    fn run(req: GrayscaleRequest, ctx: &mut OpCtx<'_>) -> Result<FilteredImage, ApiError> {
+        let w = match req.weights.unwrap_or(Weights::Mean) {
+            Weights::Mean => GrayWeights::Mean,
+            Weights::Rec601 => GrayWeights::Rec601,
+            Weights::Rec709 => GrayWeights::Rec709,
+        };
+        let img = ctx.decode("image", &req.image)?;
+        let out = ctx.kernel(|_| grayscale(&img, w))?;
+        Ok(FilteredImage { image: ctx.main_image("image", &out, ImageKind::Unit)? })
+    }
+}
+
+/// What a LUT maps.
+#[derive(Debug, Clone, Copy, Deserialize, ToSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum LutModeName {
+    /// Every channel through the curve (default).
+    PerChannel,
+    /// The intensity mean(R, G, B) through the curve, colour scaled by f(I)/I (hue kept).
+    Intensity,
+}
+
+/// LUT request: exactly one of `table` or `points`.
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct LutRequest {
+    /// The image.
+    pub image: ImageInput,
+    /// 256 outputs indexed by the 8-bit level round(255 v).
+    #[serde(default)]
+    pub table: Option<Vec<f32>>,
+    /// Control points [x, y] with increasing x: piecewise-linear, constant beyond the ends.
+    #[serde(default)]
+    pub points: Option<Vec<[f32; 2]>>,
+    /// `per-channel` (default) or `intensity`.
+    #[serde(default)]
+    pub mode: Option<LutModeName>,
+}
+
+/// The LUT operation.
+pub struct Lut;
+
+impl Operation for Lut {
+    type Request = LutRequest;
+    type Response = FilteredImage;
+    const PATH: &'static str = "/v1/filter/lut";
+    const SUMMARY: &'static str = "Tone curve: a 256-entry table or piecewise-linear control points";
+    const MAIN_IMAGE: bool = true;
+
+    fn example() -> serde_json::Value {
+        json!({"image": {"data": "<base64 PNG>"}, "points": [[0, 0], [0.5, 0.7], [1, 1]], "mode": "intensity"})
+    }
+
+    fn run(req: LutRequest, ctx: &mut OpCtx<'_>) -> Result<FilteredImage, ApiError> {
+        let curve = match (req.table, req.points) {
+            (Some(t), None) => {
+                if t.len() != 256 {
+                    return Err(ApiError::invalid("table", format!("must hold 256 values, got {}", t.len())));
+                }
+                Curve::Table(t)
+            }
+            (None, Some(p)) => {
+                if p.is_empty() || p.len() > 4096 {
+                    return Err(ApiError::invalid("points", format!("must hold 1 to 4096 points, got {}", p.len())));
+                }
+                Curve::Points(p.into_iter().map(|[x, y]| (x, y)).collect())
+            }
+            _ => return Err(ApiError::invalid("table", "give exactly one of table or points")),
+        };
+        let mode = match req.mode.unwrap_or(LutModeName::PerChannel) {
+            LutModeName::PerChannel => LutMode::PerChannel,
+            LutModeName::Intensity => LutMode::Intensity,
+        };
+        let img = ctx.decode("image", &req.image)?;
+        let out = ctx.kernel(|_| lut(&img, &curve, mode))?;
+        Ok(FilteredImage { image: ctx.main_image("image", &out, ImageKind::Unit)? })
+    }
+}
+
+/// Colour-sharpen request.
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ColorSharpenRequest {
+    /// An RGB image.
+    pub image: ImageInput,
+    /// I + amount (I - gray): positive saturates, negative desaturates; [-10, 10].
+    pub amount: f32,
+}
+
+/// The colour-sharpen operation.
+pub struct ColorSharpen;
+
+impl Operation for ColorSharpen {
+    type Request = ColorSharpenRequest;
+    type Response = FilteredImage;
+    const PATH: &'static str = "/v1/filter/color-sharpen";
+    const SUMMARY: &'static str = "Add or subtract amount x (image - gray)";
+    const MAIN_IMAGE: bool = true;
+
+    fn example() -> serde_json::Value {
+        json!({"image": {"data": "<base64 PNG>"}, "amount": 0.5})
+    }
+
+    fn run(req: ColorSharpenRequest, ctx: &mut OpCtx<'_>) -> Result<FilteredImage, ApiError> {
+        ApiError::check_range("amount", req.amount, -10.0, 10.0)?;
+        let img = ctx.decode("image", &req.image)?;
+        let out = ctx.kernel(|_| color_sharpen(&img, req.amount))?;
+        Ok(FilteredImage { image: ctx.main_image("image", &out, ImageKind::Unit)? })
+    }
+}
+
+/// Tone request.
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ToneRequest {
+    /// The image.
+    pub image: ImageInput,
+    /// Added last, [-1, 1] (default 0).
+    #[serde(default)]
+    pub brightness: Option<f32>,
+    /// Multiplies the distance from 0.5, [0, 100] (default 1).
+    #[serde(default)]
+    pub contrast: Option<f32>,
+    /// Exponent applied first to the clamped value, (0, 100] (default 1).
+    #[serde(default)]
+    pub gamma: Option<f32>,
+}
+
+/// The tone operation.
+pub struct Tone;
+
+impl Operation for Tone {
+    type Request = ToneRequest;
+    type Response = FilteredImage;
+    const PATH: &'static str = "/v1/filter/tone";
+    const SUMMARY: &'static str = "Gamma, contrast and brightness: c (v^gamma - 0.5) + 0.5 + b";
+    const MAIN_IMAGE: bool = true;
+
+    fn example() -> serde_json::Value {
+        json!({"image": {"data": "<base64 PNG>"}, "gamma": 0.8, "contrast": 1.2, "brightness": 0.05})
+    }
+
+    fn run(req: ToneRequest, ctx: &mut OpCtx<'_>) -> Result<FilteredImage, ApiError> {
+        let d = ToneParams::default();
+        let p = ToneParams {
+            brightness: req.brightness.unwrap_or(d.brightness),
+            contrast: req.contrast.unwrap_or(d.contrast),
+            gamma: req.gamma.unwrap_or(d.gamma),
+        };
+        ApiError::check_range("brightness", p.brightness, -1.0, 1.0)?;
+        ApiError::check_range("contrast", p.contrast, 0.0, 100.0)?;
+        if !(p.gamma > 0.0 && p.gamma <= 100.0) {
+            return Err(ApiError::invalid("gamma", format!("must be in (0, 100], got {}", p.gamma)));
+        }
+        let img = ctx.decode("image", &req.image)?;
+        let out = ctx.kernel(|_| tone(&img, &p))?;
+        Ok(FilteredImage { image: ctx.main_image("image", &out, ImageKind::Unit)? })
+    }
+}

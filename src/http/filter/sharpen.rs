@@ -1,0 +1,128 @@
+//! `POST /v1/filter/unsharp` and `POST /v1/filter/translate`.
+
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use utoipa::ToSchema;
+
+use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::error::ApiError;
+use crate::http::op::{OpCtx, Operation};
+use crate::http::params::{PaddingName, padding};
+use crate::kernels::filter::translate::{Interpolation, MAX_SHIFT, TranslateParams, translate};
+use crate::kernels::filter::unsharp::{UnsharpParams, unsharp_mask};
+
+/// Unsharp-mask request.
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct UnsharpRequest {
+    /// The image (every channel).
+    pub image: ImageInput,
+    /// Blur standard deviation in pixels, (0, 100].
+    pub sigma: f32,
+    /// Gain `a` in (1 + a) I - a G*I, [0, 100] (default 1).
+    #[serde(default)]
+    pub amount: Option<f32>,
+    /// Only sharpen where |I - G*I| is at least this (default 0).
+    #[serde(default)]
+    pub threshold: Option<f32>,
+}
+
+/// An image answer.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct FilteredImage {
+    /// The result (default `png`).
+    pub image: ImageOutput,
+}
+
+/// The unsharp operation.
+pub struct Unsharp;
+
+impl Operation for Unsharp {
+    type Request = UnsharpRequest;
+    type Response = FilteredImage;
+    const PATH: &'static str = "/v1/filter/unsharp";
+    const SUMMARY: &'static str = "Unsharp masking: (1 + a) I - a G*I";
+    const MAIN_IMAGE: bool = true;
+
+    fn example() -> serde_json::Value {
+        json!({"image": {"data": "<base64 PNG>"}, "sigma": 2.0, "amount": 1.5})
+    }
+
+    fn run(req: UnsharpRequest, ctx: &mut OpCtx<'_>) -> Result<FilteredImage, ApiError> {
+        if !(req.sigma > 0.0 && req.sigma <= 100.0) {
+            return Err(ApiError::invalid("sigma", format!("must be in (0, 100], got {}", req.sigma)));
+        }
+        let amount = req.amount.unwrap_or(1.0);
+        ApiError::check_range("amount", amount, 0.0, 100.0)?;
+        let threshold = req.threshold.unwrap_or(0.0);
+        ApiError::check_range("threshold", threshold, 0.0, 1.0e6)?;
+        let params = UnsharpParams { sigma: req.sigma, amount, threshold, ..UnsharpParams::default() };
+        let img = ctx.decode("image", &req.image)?;
+        let out = ctx.kernel(|stop| unsharp_mask(&img, &params, stop))?;
+        Ok(FilteredImage { image: ctx.main_image("image", &out, ImageKind::Unit)? })
+    }
+}
+
+/// Interpolation kernels for sub-pixel shifts.
+#[derive(Debug, Clone, Copy, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum ShiftInterpolation {
+    /// 2 taps.
+    Bilinear,
+    /// Keys cubic (a = -0.5), 4 taps (default).
+    Cubic,
+    /// Lanczos, 3 lobes, 6 taps.
+    Lanczos3,
+}
+
+/// Translation request.
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct TranslateRequest {
+    /// The image (every channel).
+    pub image: ImageInput,
+    /// Shift to the right in pixels (|dx| <= 1e6).
+    pub dx: f32,
+    /// Shift downwards in pixels.
+    pub dy: f32,
+    /// `cubic` (default), `bilinear`, `lanczos3`. Integer shifts are exact copies.
+    #[serde(default)]
+    pub interpolation: Option<ShiftInterpolation>,
+    /// What comes in from outside (default `zero`).
+    #[serde(default)]
+    pub padding: Option<PaddingName>,
+    /// The constant with `padding: constant`.
+    #[serde(default)]
+    pub value: Option<f32>,
+}
+
+/// The translate operation.
+pub struct Translate;
+
+impl Operation for Translate {
+    type Request = TranslateRequest;
+    type Response = FilteredImage;
+    const PATH: &'static str = "/v1/filter/translate";
+    const SUMMARY: &'static str = "Sub-pixel shift by convolution with a shifted interpolation kernel";
+    const DESCRIPTION: &'static str = "out(x, y) = in(x - dx, y - dy), separable: a row pass and a column pass with the interpolation kernel's taps at the fractional offset.";
+    const MAIN_IMAGE: bool = true;
+
+    fn example() -> serde_json::Value {
+        json!({"image": {"data": "<base64 PNG>"}, "dx": 3.25, "dy": -1.5, "interpolation": "lanczos3"})
+    }
+
+    fn run(req: TranslateRequest, ctx: &mut OpCtx<'_>) -> Result<FilteredImage, ApiError> {
+        ApiError::check_range("dx", req.dx, -MAX_SHIFT, MAX_SHIFT)?;
+        ApiError::check_range("dy", req.dy, -MAX_SHIFT, MAX_SHIFT)?;
+        let padding = padding(req.padding, req.value, PaddingName::Zero)?;
+        let interpolation = match req.interpolation.unwrap_or(ShiftInterpolation::Cubic) {
+            ShiftInterpolation::Bilinear => Interpolation::Bilinear,
+            ShiftInterpolation::Cubic => Interpolation::Cubic,
+            ShiftInterpolation::Lanczos3 => Interpolation::Lanczos3,
+        };
+        let params = TranslateParams { dx: req.dx, dy: req.dy, interpolation, padding };
+        let img = ctx.decode("image", &req.image)?;
+        let out = ctx.kernel(|stop| translate(&img, &params, stop))?;
+        Ok(FilteredImage { image: ctx.main_image("image", &out, ImageKind::Unit)? })
+    }
+}
