@@ -14,6 +14,8 @@
 //! at most `sqrt(0.5)`. The Nyquist frequency is 0.5 cycles per pixel, so a cutoff given as a
 //! fraction of Nyquist `c` is `c / 2` cycles per pixel.
 
+use rayon::prelude::*;
+
 use crate::kernels::fft::{self, Complex32, Direction};
 use crate::kernels::{Image, KernelError};
 
@@ -116,10 +118,11 @@ pub fn spectrum(img: &Image, params: &SpectrumParams) -> Result<Spectrum, Kernel
         if params.shift {
             f = fftshift(&f, w, h);
         }
-        let mag: Vec<f32> = f.iter().map(|z| z.norm()).collect();
-        let ph: Vec<f32> = f.iter().map(|z| z.im.atan2(z.re)).collect();
+        // Per-pixel transcendental work dominates after the FFT: spread it over the cores.
+        let mag: Vec<f32> = f.par_iter().map(|z| z.norm()).collect();
+        let ph: Vec<f32> = f.par_iter().map(|z| z.im.atan2(z.re)).collect();
         if params.log_image {
-            let mut l: Vec<f32> = mag.iter().map(|m| m.ln_1p()).collect();
+            let mut l: Vec<f32> = mag.par_iter().map(|m| m.ln_1p()).collect();
             let top = l.iter().copied().fold(0.0f32, f32::max);
             if top > 0.0 {
                 l.iter_mut().for_each(|v| *v /= top);
