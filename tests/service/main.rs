@@ -5,6 +5,7 @@ mod codec; // every input format and output encoding through /v1/filter/gaussian
 mod common; // the harness: start a server in-process or as the real binary, helpers
 mod errors; // 400, 404, 405, 413 (body and pixel bomb), 422 naming fields
 mod filter; // the filter routes' answers against the kernels
+mod geom; // resize, hough-lines, hough-circles routes against their kernels
 mod meta; // /healthz, /readyz, /metrics, /openapi.json (and drift from api/), /v1/ops, request ids
 mod pool; // 503 when the queue is full, 504 at the deadline, 500 on a panic, then service again
 mod shutdown; // SIGTERM during a job lets it finish; the process exits 0

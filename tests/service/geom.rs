@@ -1,0 +1,133 @@
+//! Resize and Hough routes against the kernels they front, and their 422s.
+
+use fovea::kernels::filter::{
+    HoughCirclesParams, HoughLinesParams, Interpolation, hough_circles, hough_lines, resize,
+};
+use fovea::kernels::{Image, Stop};
+use serde_json::{Value, json};
+
+use crate::common::*;
+
+fn ramp(w: usize, h: usize, c: usize) -> Image {
+    Image::from_fn(w, h, c, |x, y, k| {
+        ((x * 13 + y * 7 + k * 5) % 17) as f32 / 16.0
+    })
+}
+
+#[tokio::test]
+async fn resize_route_equals_the_kernel() {
+    let s = start(config()).await;
+    let img = ramp(23, 17, 3);
+    for (name, interp) in [
+        ("nearest", Interpolation::Nearest),
+        ("bilinear", Interpolation::Bilinear),
+        ("bicubic", Interpolation::Bicubic),
+        ("area", Interpolation::Area),
+    ] {
+        let body = json!({"image": raw(23, 17, 3, img.data()), "width": 10, "height": 29,
+                          "interpolation": name, "encoding": "raw"});
+        let resp: Value = s
+            .post("/v1/filter/resize", &body)
+            .await
+            .json()
+            .await
+            .unwrap();
+        let (w, h, c, got) = decode_output(&resp["image"]);
+        let want = resize(&img, 10, 29, interp, Stop::never()).unwrap();
+        assert_eq!((w, h, c), (10, 29, 3), "{name}");
+        assert_eq!(got, want.data(), "{name}");
+    }
+    for (field, body) in [
+        (
+            "width",
+            json!({"image": raw(23, 17, 3, img.data()), "width": 0, "height": 5}),
+        ),
+        (
+            "height",
+            json!({"image": raw(23, 17, 3, img.data()), "width": 5, "height": 70000}),
+        ),
+    ] {
+        let p = problem(s.post("/v1/filter/resize", &body).await, 422).await;
+        assert_eq!(fields(&p), vec![field.to_string()]);
+    }
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn hough_lines_route_equals_the_kernel() {
+    let s = start(config()).await;
+    let mut img = Image::zeros(60, 40, 1);
+    for y in 0..40 {
+        img.set(17, y, 0, 1.0);
+    }
+    for x in 0..60 {
+        img.set(x, 25, 0, 1.0);
+    }
+    let body = json!({"image": raw(60, 40, 1, img.data()), "threshold": 30, "overlay": true,
+                      "accumulator": true, "encoding": "raw"});
+    let resp: Value = s
+        .post("/v1/filter/hough-lines", &body)
+        .await
+        .json()
+        .await
+        .unwrap();
+    let p = HoughLinesParams {
+        threshold: 30,
+        return_accumulator: true,
+        ..Default::default()
+    };
+    let want = hough_lines(&img, &p, Stop::never()).unwrap();
+    let lines = resp["lines"].as_array().unwrap();
+    assert_eq!(lines.len(), want.lines.len());
+    assert_eq!(lines.len(), 2);
+    for (g, w) in lines.iter().zip(&want.lines) {
+        assert_eq!(g["rho"].as_f64().unwrap() as f32, w.rho);
+        assert_eq!(g["theta"].as_f64().unwrap() as f32, w.theta);
+        assert_eq!(g["votes"].as_u64().unwrap() as u32, w.votes);
+    }
+    let (aw, ah, _, acc) = decode_output(&resp["accumulator"]);
+    let wa = want.accumulator.unwrap();
+    assert_eq!((aw, ah), wa.dims());
+    assert_eq!(acc, wa.data());
+    let (ow, oh, oc, _) = decode_output(&resp["overlay"]);
+    assert_eq!((ow, oh, oc), (60, 40, 3));
+    let bad = json!({"image": raw(60, 40, 1, img.data()), "rho": 0.0});
+    let p = problem(s.post("/v1/filter/hough-lines", &bad).await, 422).await;
+    assert_eq!(fields(&p), vec!["rho".to_string()]);
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn hough_circles_route_equals_the_kernel() {
+    let s = start(config()).await;
+    let img = Image::from_fn(80, 60, 1, |x, y, _| {
+        let d = (x as f32 - 38.0).hypot(y as f32 - 29.0);
+        if d <= 15.0 { 0.9 } else { 0.2 }
+    });
+    let body = json!({"image": raw(80, 60, 1, img.data()), "min_radius": 8, "max_radius": 25,
+                      "threshold": 20});
+    let resp: Value = s
+        .post("/v1/filter/hough-circles", &body)
+        .await
+        .json()
+        .await
+        .unwrap();
+    let p = HoughCirclesParams {
+        min_radius: 8.0,
+        max_radius: 25.0,
+        threshold: 20,
+        ..Default::default()
+    };
+    let want = hough_circles(&img, &p, Stop::never()).unwrap();
+    let got = resp["circles"].as_array().unwrap();
+    assert_eq!(got.len(), want.len());
+    assert!(!want.is_empty());
+    for (g, w) in got.iter().zip(&want) {
+        assert_eq!(g["x"].as_f64().unwrap() as f32, w.x);
+        assert_eq!(g["radius"].as_f64().unwrap() as f32, w.radius);
+    }
+    let bad = json!({"image": raw(80, 60, 1, img.data()), "min_radius": 30, "max_radius": 10});
+    let p = problem(s.post("/v1/filter/hough-circles", &bad).await, 422).await;
+    assert_eq!(fields(&p), vec!["max_radius".to_string()]);
+    s.stop().await;
+}
