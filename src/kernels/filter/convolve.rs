@@ -205,19 +205,27 @@ pub struct Convolved {
 pub struct CostEstimate {
     /// `kw * kh`.
     pub direct: f64,
-    /// `r (kw + kh) + 2 r`, where `r` is the numeric rank (`sigma_t > 1e-6 sigma_1`): each
-    /// separable term costs a row and a column pass plus a summation; `None` when `r` exceeds
-    /// `min(kw, kh) / 2` (it never wins then).
+    /// `SEPARABLE_TAP_COST * r (kw + kh + 1)`, where `r` is the numeric rank
+    /// (`sigma_t > 1e-6 sigma_1`): each separable term costs a column and a row pass plus a
+    /// summation; `None` when `r` exceeds `ceil(min(kw, kh) / 2)` (it never wins then).
     pub separable: Option<(usize, f64)>,
     /// `FFT_COST * log2(Nw Nh) * Nw Nh / (out_w out_h) * ceil(channels / 2) / channels`: forward
     /// and inverse complex transforms of the padded fast-size grid, shared by channel pairs.
     pub fft: f64,
 }
 
+/// Cost of one tap of a separable pass relative to one tap of the direct loop (the two passes
+/// write and re-read a row buffer): measured about 2 (Gaussian on 2048 x 2048 gray, 2 x 25
+/// taps, against the 9 x 9 direct loop, `benches/filter_conv.rs`).
+pub const SEPARABLE_TAP_COST: f64 = 2.0;
+
 /// Constant of the FFT cost model: multiply-add equivalents per complex point and `log2` of a
-/// forward plus inverse 2-D transform, including the padding and the spectrum product. Measured
-/// on this machine against the direct loops (see `benches/filter_conv.rs`).
-pub const FFT_COST: f64 = 4.0;
+/// forward plus inverse 2-D transform, including the padding and the spectrum product.
+/// Calibrated with `benches/filter_conv.rs` on this machine: on 2048 x 2048 gray with a 9 x 9
+/// kernel (grid 2160 x 2160) the FFT path took 21x the direct one (407 ms vs 19-23 ms), i.e.
+/// about `60 log2(N)` per output pixel; so `Auto` picks the FFT only for kernels above roughly
+/// 37 x 37 at that size.
+pub const FFT_COST: f64 = 60.0;
 
 /// Window (correlation offsets) of a mode.
 fn window(w: usize, h: usize, kw: usize, kh: usize, mode: Mode) -> Result<Window, KernelError> {
@@ -272,7 +280,7 @@ fn costs(
         .count()
         .max(1);
     let separable = (rank <= kernel.w.min(kernel.h).div_ceil(2))
-        .then_some((rank, rank as f64 * (kw + kh) + 2.0 * rank as f64));
+        .then_some((rank, SEPARABLE_TAP_COST * rank as f64 * (kw + kh + 1.0)));
     let (pw, ph) = (win.out_w + kernel.w - 1, win.out_h + kernel.h - 1);
     let (nw, nh) = (fft::good_size(pw) as f64, fft::good_size(ph) as f64);
     let out = (win.out_w * win.out_h).max(1) as f64;
@@ -780,7 +788,9 @@ mod tests {
         };
         assert_eq!(run(&random_kernel(3, 3, 1)), Method::Direct);
         assert_eq!(run(&rank1_kernel(15, 15, 1)), Method::Separable);
-        assert!(matches!(run(&random_kernel(41, 41, 1)), Method::Fft));
+        // 63 x 63 on 64 x 64: grid 128 x 128, 60 * 14 * 4 = 3360 < 3969 taps.
+        assert_eq!(run(&random_kernel(63, 63, 1)), Method::Fft);
+        assert_eq!(run(&random_kernel(31, 31, 1)), Method::Direct);
     }
 
     #[test]

@@ -504,6 +504,9 @@ fn check_image(img: &Image) -> Result<(), KernelError> {
 /// Output pixels per column tile of [`correlate_separable`].
 const TILE: usize = 512;
 
+/// Output rows per band (rayon task) of [`correlate_separable`].
+const BAND_ROWS: usize = 64;
+
 /// Separable correlation over the window `win`: vertical taps `ty` (length `win.kh`), then
 /// horizontal taps `tx` (length `win.kw`):
 /// `out(x, y) = sum_i tx[i] sum_j ty[j] P(x + sx + i, y + sy + j)`.
@@ -539,12 +542,8 @@ pub fn correlate_separable(
     let tile = TILE.min(win.out_w);
     let seg_max = (tile + kw - 1) * c;
     let cv = padding.constant();
-    let threads = rayon::current_num_threads().max(1);
-    let band = win
-        .out_h
-        .div_ceil(4 * threads)
-        .max(4 * V_ROWS)
-        .next_multiple_of(V_ROWS);
+    // Short bands: the source rows of a band (re-read once per column tile) stay in cache.
+    let band = BAND_ROWS.min(win.out_h.next_multiple_of(V_ROWS));
     out.data_mut()
         .par_chunks_mut(band * out_row)
         .enumerate()
