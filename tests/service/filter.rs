@@ -148,3 +148,28 @@ async fn pixelwise_unsharp_and_translate_routes() {
     }
     s.stop().await;
 }
+
+#[tokio::test]
+async fn denoise_bilateral_lowers_noise_and_keeps_edges() {
+    let s = start(config()).await;
+    // A step edge plus deterministic pseudo-noise of sigma ~0.05.
+    let mut seed = 12345u32;
+    let img = Image::from_fn(48, 32, 1, |x, _, _| {
+        seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+        let n = ((seed >> 8) as f32 / (1u32 << 24) as f32 - 0.5) * 0.17;
+        if x < 24 { 0.3 + n } else { 0.7 + n }
+    });
+    let body = json!({"image": raw(48, 32, 1, img.data()), "method": "bilateral", "sigma": 0.05, "encoding": "raw"});
+    let resp: Value = s.post("/v1/restore/denoise", &body).await.json().await.unwrap();
+    let (_, _, _, out) = decode_output(&resp["image"]);
+    let err = |d: &[f32]| {
+        d.iter().enumerate().map(|(i, v)| {
+            let want = if i % 48 < 24 { 0.3 } else { 0.7 };
+            (v - want) * (v - want)
+        }).sum::<f32>() / d.len() as f32
+    };
+    assert!(err(&out) < 0.5 * err(img.data()), "{} vs {}", err(&out), err(img.data()));
+    let p = problem(s.post("/v1/restore/denoise", &json!({"image": raw(2, 2, 1, &[0.0; 4]), "method": "wavelet", "sigma_space": 2})).await, 422).await;
+    assert_eq!(fields(&p), ["sigma_space"]);
+    s.stop().await;
+}

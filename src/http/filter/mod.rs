@@ -11,6 +11,7 @@ pub mod hough_lines;
 pub mod morphology;
 pub mod pipeline;
 pub mod pixelwise;
+pub mod pyramid;
 pub mod rank;
 pub mod resize;
 pub mod sharpen;
@@ -38,5 +39,7 @@ pub fn ops() -> Vec<OpEntry> {
         entry::<pixelwise::Lut>(),
         entry::<pixelwise::ColorSharpen>(),
         entry::<pixelwise::Tone>(),
+        entry::<pyramid::Pyramid>(),
+        entry::<pyramid::Reconstruct>(),
     ]
 }

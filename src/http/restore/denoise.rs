@@ -7,6 +7,9 @@ use utoipa::ToSchema;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::op::{OpCtx, Operation};
+use crate::kernels::Image;
+use crate::kernels::filter::{BilateralMethod, BilateralParams, bilateral};
+use crate::kernels::restore::denoise::estimate_sigma;
 use crate::kernels::restore::{
     DenoiseMethod, DenoiseParams, Shrink, Thresholding, Wavelet, denoise,
 };
@@ -19,6 +22,8 @@ pub enum MethodName {
     Prior,
     /// Wavelet shrinkage (scikit-image denoise_wavelet).
     Wavelet,
+    /// Bilateral filter (`sigma_space`; range sigma `sigma_range`, default 2 x the noise sigma).
+    Bilateral,
 }
 
 /// Wavelet family.
@@ -84,6 +89,12 @@ pub struct DenoiseRequest {
     /// `wavelet`: soft or hard (default `soft`).
     #[serde(default)]
     pub thresholding: Option<ThresholdingName>,
+    /// `bilateral`: spatial standard deviation in pixels, (0, 100] (default 3).
+    #[serde(default)]
+    pub sigma_space: Option<f32>,
+    /// `bilateral`: range standard deviation in sample units, (0, 100] (default 2 x sigma).
+    #[serde(default)]
+    pub sigma_range: Option<f32>,
     /// Clip to [0, 1] (inputs without negative samples) or [-1, 1] (default true).
     #[serde(default)]
     pub clip: Option<bool>,
@@ -104,7 +115,7 @@ impl Operation for Denoise {
     type Response = DenoiseResponse;
     const PATH: &'static str = "/v1/restore/denoise";
     const SUMMARY: &'static str =
-        "Gaussian-noise denoising: pixel prior (MAP) or wavelet shrinkage";
+        "Gaussian-noise denoising: pixel prior (MAP), wavelet shrinkage or bilateral";
     const DESCRIPTION: &'static str = "wavelet: PyWavelets-symmetric DWT (Haar, db2-db4), BayesShrink or VisuShrink, as skimage.restoration.denoise_wavelet. prior: x = (sp^2 y + s^2 mu) / (sp^2 + s^2) with local mean/variance.";
     const MAIN_IMAGE: bool = true;
 
@@ -115,6 +126,12 @@ impl Operation for Denoise {
     fn run(req: DenoiseRequest, ctx: &mut OpCtx<'_>) -> Result<DenoiseResponse, ApiError> {
         if let Some(s) = req.sigma {
             ApiError::check_range("sigma", s, 0.0, 10.0)?;
+        }
+        if req.method != MethodName::Bilateral && (req.sigma_space.is_some() || req.sigma_range.is_some()) {
+            return Err(ApiError::invalid("sigma_space", "sigma_space and sigma_range apply only to method \"bilateral\""));
+        }
+        if req.method == MethodName::Bilateral {
+            return run_bilateral(&req, ctx);
         }
         let wavelet_only = req.wavelet.is_some()
             || req.levels.is_some()
@@ -132,6 +149,7 @@ impl Operation for Denoise {
                 ApiError::check_range("radius", radius, 0, 100)?;
                 DenoiseMethod::Prior { radius }
             }
+            MethodName::Bilateral => unreachable!("handled above"),
             MethodName::Wavelet => {
                 if req.radius.is_some() {
                     return Err(ApiError::invalid(
@@ -172,4 +190,40 @@ impl Operation for Denoise {
             image: ctx.main_image("image", &out, ImageKind::Unit)?,
         })
     }
+}
+
+/// `method: bilateral`: the exact bilateral filter with the range sigma tied to the noise level.
+fn run_bilateral(req: &DenoiseRequest, ctx: &mut OpCtx<'_>) -> Result<DenoiseResponse, ApiError> {
+    if req.wavelet.is_some() || req.levels.is_some() || req.shrink.is_some() || req.thresholding.is_some() || req.radius.is_some() {
+        return Err(ApiError::invalid("method", "wavelet, levels, shrink, thresholding and radius do not apply to method \"bilateral\""));
+    }
+    let sigma_space = req.sigma_space.unwrap_or(3.0);
+    if !(sigma_space > 0.0 && sigma_space <= 100.0) {
+        return Err(ApiError::invalid("sigma_space", format!("must be in (0, 100], got {sigma_space}")));
+    }
+    if let Some(r) = req.sigma_range {
+        if !(r > 0.0 && r <= 100.0) {
+            return Err(ApiError::invalid("sigma_range", format!("must be in (0, 100], got {r}")));
+        }
+    }
+    let img = ctx.decode("image", &req.image)?;
+    let out = ctx.kernel(|stop| {
+        let noise = match req.sigma {
+            Some(s) => s,
+            None => estimate_sigma(&img.to_gray_mean())?,
+        };
+        let sigma_range = req.sigma_range.unwrap_or((2.0 * noise).max(1e-3));
+        let p = BilateralParams { sigma_space, sigma_range, diameter: None, method: BilateralMethod::Exact };
+        let out = bilateral(&img, &p, stop)?;
+        Ok(if req.clip.unwrap_or(true) { clip_unit(out) } else { out })
+    })?;
+    Ok(DenoiseResponse { image: ctx.main_image("image", &out, ImageKind::Unit)? })
+}
+
+fn clip_unit(mut img: Image) -> Image {
+    let lo = if img.data().iter().any(|v| *v < 0.0) { -1.0 } else { 0.0 };
+    for v in img.data_mut() {
+        *v = v.clamp(lo, 1.0);
+    }
+    img
 }
