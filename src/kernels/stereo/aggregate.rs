@@ -32,24 +32,23 @@ pub(crate) struct CrossSettings {
 }
 
 #[inline]
-fn cdiff(img: &[u8], c: usize, a: usize, b: usize) -> u8 {
-    let (pa, pb) = (&img[a * c..a * c + c], &img[b * c..b * c + c]);
-    pa.iter()
-        .zip(pb)
-        .map(|(&u, &v)| u.abs_diff(v))
-        .max()
-        .unwrap_or(0)
+fn cdiff(img: &[[u8; 3]], a: usize, b: usize) -> u8 {
+    let (pa, pb) = (img[a], img[b]);
+    pa[0]
+        .abs_diff(pb[0])
+        .max(pa[1].abs_diff(pb[1]))
+        .max(pa[2].abs_diff(pb[2]))
 }
 
 /// Arm length from pixel index `p` stepping by `step` indices, at most `max` steps.
 #[inline]
-fn arm(img: &[u8], c: usize, p: usize, step: isize, max: usize, s: &CrossSettings) -> u16 {
+fn arm(img: &[[u8; 3]], p: usize, step: isize, max: usize, s: &CrossSettings) -> u16 {
     let mut len = 0usize;
     let mut prev = p;
     while len < max && len + 1 < s.l1 {
         let q = (p as isize + step * (len as isize + 1)) as usize;
-        let dpq = cdiff(img, c, p, q);
-        if dpq >= s.tau1 || cdiff(img, c, q, prev) >= s.tau1 || (len + 1 > s.l2 && dpq >= s.tau2) {
+        let dpq = cdiff(img, p, q);
+        if dpq >= s.tau1 || cdiff(img, q, prev) >= s.tau1 || (len + 1 > s.l2 && dpq >= s.tau2) {
             break;
         }
         len += 1;
@@ -58,9 +57,56 @@ fn arm(img: &[u8], c: usize, p: usize, step: isize, max: usize, s: &CrossSetting
     len as u16
 }
 
+/// Up (`up = true`) or down arms of every pixel of row `y`, grown one row at a time for the whole
+/// row (contiguous rows instead of strided columns); same rule as [`arm`].
+fn vertical_arms(
+    img: &[[u8; 3]],
+    w: usize,
+    h: usize,
+    y: usize,
+    up: bool,
+    s: &CrossSettings,
+    out: &mut [u16],
+) {
+    let centre = &img[y * w..(y + 1) * w];
+    let mut alive = vec![true; w];
+    let max = if up { y } else { h - 1 - y };
+    let mut prev = centre;
+    for len in 1..s.l1.min(max + 1) {
+        let yy = if up { y - len } else { y + len };
+        let row = &img[yy * w..(yy + 1) * w];
+        let mut any = false;
+        for x in 0..w {
+            if !alive[x] {
+                continue;
+            }
+            let (p, q, r) = (centre[x], row[x], prev[x]);
+            let dpq = p[0]
+                .abs_diff(q[0])
+                .max(p[1].abs_diff(q[1]))
+                .max(p[2].abs_diff(q[2]));
+            let dqr = q[0]
+                .abs_diff(r[0])
+                .max(q[1].abs_diff(r[1]))
+                .max(q[2].abs_diff(r[2]));
+            if dpq >= s.tau1 || dqr >= s.tau1 || (len > s.l2 && dpq >= s.tau2) {
+                alive[x] = false;
+            } else {
+                out[x] = len as u16;
+                any = true;
+            }
+        }
+        if !any {
+            break;
+        }
+        prev = row;
+    }
+}
+
 /// Cross arms on image `img` (`c` interleaved channels).
 pub(crate) fn cross_arms(img: &[u8], w: usize, h: usize, c: usize, s: &CrossSettings) -> Arms {
     let n = w * h;
+    let img = &super::cost::pack(img, c);
     let mut a = Arms {
         left: vec![0; n],
         right: vec![0; n],
@@ -76,11 +122,11 @@ pub(crate) fn cross_arms(img: &[u8], w: usize, h: usize, c: usize, s: &CrossSett
             let mut d = vec![0u16; w];
             for x in 0..w {
                 let p = y * w + x;
-                l[x] = arm(img, c, p, -1, x, s);
-                r[x] = arm(img, c, p, 1, w - 1 - x, s);
-                u[x] = arm(img, c, p, -(w as isize), y, s);
-                d[x] = arm(img, c, p, w as isize, h - 1 - y, s);
+                l[x] = arm(img, p, -1, x, s);
+                r[x] = arm(img, p, 1, w - 1 - x, s);
             }
+            vertical_arms(img, w, h, y, true, s, &mut u);
+            vertical_arms(img, w, h, y, false, s, &mut d);
             (l, r, u, d)
         })
         .collect();
@@ -127,25 +173,32 @@ pub(crate) fn horizontal_mean(
         .try_for_each(|(y, row)| {
             stop.check()?;
             let mut pre = vec![0u32; (w + 1) * nd];
-            for x in 0..w {
-                let (a, b) = pre.split_at_mut((x + 1) * nd);
-                let prev = &a[x * nd..];
-                for ((o, &p), &c) in b[..nd].iter_mut().zip(prev).zip(&row[x * nd..(x + 1) * nd]) {
-                    *o = p + u32::from(c);
-                }
-            }
-            for x in 0..w {
-                let (l, r) = (
-                    arms.left[y * w + x] as usize,
-                    arms.right[y * w + x] as usize,
-                );
-                let inv = 1.0 / (l + r + 1) as f32;
-                let hi = &pre[(x + r + 1) * nd..(x + r + 2) * nd];
-                let lo = &pre[(x - l) * nd..(x - l + 1) * nd];
-                for ((o, &a), &b) in row[x * nd..(x + 1) * nd].iter_mut().zip(hi).zip(lo) {
-                    *o = ((a - b) as f32 * inv + 0.5) as u16;
-                }
-            }
+            super::simd::fast(
+                #[inline(always)]
+                || {
+                    for x in 0..w {
+                        let (a, b) = pre.split_at_mut((x + 1) * nd);
+                        let prev = &a[x * nd..];
+                        for ((o, &p), &c) in
+                            b[..nd].iter_mut().zip(prev).zip(&row[x * nd..(x + 1) * nd])
+                        {
+                            *o = p + u32::from(c);
+                        }
+                    }
+                    for x in 0..w {
+                        let (l, r) = (
+                            arms.left[y * w + x] as usize,
+                            arms.right[y * w + x] as usize,
+                        );
+                        let inv = 1.0 / (l + r + 1) as f32;
+                        let hi = &pre[(x + r + 1) * nd..(x + r + 2) * nd];
+                        let lo = &pre[(x - l) * nd..(x - l + 1) * nd];
+                        for ((o, &a), &b) in row[x * nd..(x + 1) * nd].iter_mut().zip(hi).zip(lo) {
+                            *o = ((a - b) as f32 * inv + 0.5) as u16;
+                        }
+                    }
+                },
+            );
             Ok(())
         })
 }
@@ -170,27 +223,33 @@ pub(crate) fn vertical_mean(
                 let sw = STRIP.min(w - x0);
                 let len = sw * nd;
                 let mut pre = vec![0u32; (h + 1) * len];
-                for y in 0..h {
-                    let src = &data[(y * w + x0) * nd..(y * w + x0) * nd + len];
-                    let (a, b) = pre.split_at_mut((y + 1) * len);
-                    for ((o, &p), &c) in b[..len].iter_mut().zip(&a[y * len..]).zip(src) {
-                        *o = p + u32::from(c);
-                    }
-                }
                 let mut out = vec![0u16; h * len];
-                for y in 0..h {
-                    for j in 0..sw {
-                        let p = y * w + x0 + j;
-                        let (u, d) = (arms.up[p] as usize, arms.down[p] as usize);
-                        let inv = 1.0 / (u + d + 1) as f32;
-                        let hi = &pre[(y + d + 1) * len + j * nd..(y + d + 1) * len + (j + 1) * nd];
-                        let lo = &pre[(y - u) * len + j * nd..(y - u) * len + (j + 1) * nd];
-                        let o = &mut out[y * len + j * nd..y * len + (j + 1) * nd];
-                        for ((o, &a), &b) in o.iter_mut().zip(hi).zip(lo) {
-                            *o = ((a - b) as f32 * inv + 0.5) as u16;
+                super::simd::fast(
+                    #[inline(always)]
+                    || {
+                        for y in 0..h {
+                            let src = &data[(y * w + x0) * nd..(y * w + x0) * nd + len];
+                            let (a, b) = pre.split_at_mut((y + 1) * len);
+                            for ((o, &p), &c) in b[..len].iter_mut().zip(&a[y * len..]).zip(src) {
+                                *o = p + u32::from(c);
+                            }
                         }
-                    }
-                }
+                        for y in 0..h {
+                            for j in 0..sw {
+                                let p = y * w + x0 + j;
+                                let (u, d) = (arms.up[p] as usize, arms.down[p] as usize);
+                                let inv = 1.0 / (u + d + 1) as f32;
+                                let hi = &pre
+                                    [(y + d + 1) * len + j * nd..(y + d + 1) * len + (j + 1) * nd];
+                                let lo = &pre[(y - u) * len + j * nd..(y - u) * len + (j + 1) * nd];
+                                let o = &mut out[y * len + j * nd..y * len + (j + 1) * nd];
+                                for ((o, &a), &b) in o.iter_mut().zip(hi).zip(lo) {
+                                    *o = ((a - b) as f32 * inv + 0.5) as u16;
+                                }
+                            }
+                        }
+                    },
+                );
                 (x0, sw, out)
             })
             .collect();

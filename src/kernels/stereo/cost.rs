@@ -54,7 +54,6 @@ pub(crate) struct CostVolume {
     pub width: usize,
     pub height: usize,
     pub ndisp: usize,
-    pub min_disparity: i32,
     pub data: Vec<u16>,
 }
 
@@ -69,33 +68,47 @@ pub(crate) fn to_u8(img: &Image) -> Vec<u8> {
         .collect()
 }
 
+/// Pixels packed as `[u8; 3]` (missing channels 0, so they add nothing to differences).
+pub(crate) fn pack(img: &[u8], c: usize) -> Vec<[u8; 3]> {
+    img.chunks_exact(c)
+        .map(|px| {
+            let mut o = [0u8; 3];
+            for (o, &v) in o.iter_mut().zip(px) {
+                *o = v;
+            }
+            o
+        })
+        .collect()
+}
+
 /// Census transform: bit `i` (window order, centre skipped) is set when the `i`-th window sample
 /// is darker than the centre. Borders replicate. Window `cw x ch`, both odd, `cw ch - 1 <= 64`.
 pub(crate) fn census_transform(gray: &[u8], w: usize, h: usize, cw: usize, ch: usize) -> Vec<u64> {
-    let (rx, ry) = ((cw / 2) as isize, (ch / 2) as isize);
+    let (rx, ry) = (cw / 2, ch / 2);
+    let pw = w + 2 * rx;
+    // Rows padded by replication, so every window offset is a plain shifted slice.
+    let mut padded = vec![0u8; pw * h];
+    for (y, prow) in padded.chunks_exact_mut(pw).enumerate() {
+        let src = &gray[y * w..(y + 1) * w];
+        prow[rx..rx + w].copy_from_slice(src);
+        let (first, last) = (src[0], src[w - 1]);
+        prow[..rx].fill(first);
+        prow[rx + w..].fill(last);
+    }
     let mut out = vec![0u64; w * h];
     out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        // Rows of the window, clamped.
-        let rows: Vec<&[u8]> = (-ry..=ry)
-            .map(|dy| {
-                let yy = (y as isize + dy).clamp(0, h as isize - 1) as usize;
-                &gray[yy * w..yy * w + w]
-            })
-            .collect();
-        let centre_row = &gray[y * w..y * w + w];
-        for (x, o) in row.iter_mut().enumerate() {
-            let c = centre_row[x];
-            let mut code = 0u64;
-            for (j, r) in rows.iter().enumerate() {
-                for dx in -rx..=rx {
-                    if j as isize == ry && dx == 0 {
-                        continue;
-                    }
-                    let xx = (x as isize + dx).clamp(0, w as isize - 1) as usize;
-                    code = (code << 1) | u64::from(r[xx] < c);
+        let centre = &gray[y * w..(y + 1) * w];
+        for j in 0..ch {
+            let yy = (y + j).saturating_sub(ry).min(h - 1);
+            let src = &padded[yy * pw..(yy + 1) * pw];
+            for dx in 0..cw {
+                if j == ry && dx == rx {
+                    continue;
+                }
+                for ((o, &v), &c) in row.iter_mut().zip(&src[dx..dx + w]).zip(centre) {
+                    *o = (*o << 1) | u64::from(v < c);
                 }
             }
-            *o = code;
         }
     });
     out
@@ -177,35 +190,48 @@ pub(crate) fn cost_volume(
             let ad_lut: Vec<f32> = (0..=255 * channels)
                 .map(|sum| 1.0 - (-(sum as f32 / channels as f32) / s.lambda_ad).exp())
                 .collect();
+            // Combined cost as a table over (Hamming distance, sum of |colour differences|).
             let census_only = s.cost == MatchingCost::Census;
-            // Full u16 LUT for census-only (exact), combined otherwise.
+            let stride = 255 * channels + 1;
+            let table: Vec<u16> = if census_only {
+                census_lut.iter().map(|&v| quant(v)).collect()
+            } else {
+                (0..=64)
+                    .flat_map(|hd| ad_lut.iter().map(move |&a| (hd, a)))
+                    .map(|(hd, a)| quant(0.5 * (census_lut[hd] + a)))
+                    .collect()
+            };
+            let (pl, pr) = (pack(left, channels), pack(right, channels));
             data.par_chunks_mut(row_len)
                 .enumerate()
                 .try_for_each(|(y, out)| {
                     stop.check()?;
                     let cl = &cl[y * w..(y + 1) * w];
                     let cr = &cr[y * w..(y + 1) * w];
-                    let l = &left[y * w * channels..(y + 1) * w * channels];
-                    let r = &right[y * w * channels..(y + 1) * w * channels];
-                    for (x, o) in out.chunks_exact_mut(ndisp).enumerate() {
-                        let a = cl[x];
-                        let lp = &l[x * channels..(x + 1) * channels];
-                        for (k, ok) in o.iter_mut().enumerate() {
-                            let xr = right_x(x, min_disparity + k as i32, w);
-                            let hd = (a ^ cr[xr]).count_ones() as usize;
-                            *ok = if census_only {
-                                quant(census_lut[hd])
-                            } else {
-                                let rp = &r[xr * channels..(xr + 1) * channels];
-                                let sad: usize = lp
-                                    .iter()
-                                    .zip(rp)
-                                    .map(|(&p, &q)| p.abs_diff(q) as usize)
-                                    .sum();
-                                quant(0.5 * (census_lut[hd] + ad_lut[sad]))
-                            };
-                        }
-                    }
+                    let l = &pl[y * w..(y + 1) * w];
+                    let r = &pr[y * w..(y + 1) * w];
+                    super::simd::fast(
+                        #[inline(always)]
+                        || {
+                            for (x, o) in out.chunks_exact_mut(ndisp).enumerate() {
+                                let (a, lp) = (cl[x], l[x]);
+                                let x0 = x as isize - min_disparity as isize;
+                                for (k, ok) in o.iter_mut().enumerate() {
+                                    let xr = (x0 - k as isize).clamp(0, w as isize - 1) as usize;
+                                    let hd = (a ^ cr[xr]).count_ones() as usize;
+                                    *ok = if census_only {
+                                        table[hd]
+                                    } else {
+                                        let rp = r[xr];
+                                        let sad = lp[0].abs_diff(rp[0]) as usize
+                                            + lp[1].abs_diff(rp[1]) as usize
+                                            + lp[2].abs_diff(rp[2]) as usize;
+                                        table[hd * stride + sad]
+                                    };
+                                }
+                            }
+                        },
+                    );
                     Ok::<(), KernelError>(())
                 })?;
         }
@@ -289,7 +315,6 @@ pub(crate) fn cost_volume(
         width: w,
         height: h,
         ndisp,
-        min_disparity,
         data,
     })
 }

@@ -28,6 +28,7 @@ mod cost;
 mod output;
 mod refine;
 mod sgm;
+mod simd;
 
 pub use cost::MatchingCost;
 pub use output::{Intrinsics, colorize_disparity, depth_from_disparity, point_cloud_ply};
@@ -208,8 +209,8 @@ impl DisparityMap {
 }
 
 /// Peak bytes [`disparity`] allocates for the cost volume and its companions for a `width x
-/// height` pair with `ndisp` disparities: the `u16` cost volume, plus the `u16` SGM sums, plus a
-/// copy for the bilateral column pass (other buffers are `O(width * height)`).
+/// height` pair with `ndisp` disparities: the `u16` cost volume, plus the `u16` SGM sums of the
+/// two parallel sweeps, plus a copy for the bilateral column pass (other buffers are `O(width * height)`).
 pub fn estimate_cost_volume_bytes(
     width: usize,
     height: usize,
@@ -223,7 +224,8 @@ pub fn estimate_cost_volume_bytes(
         .saturating_mul(2);
     let mut n = 1;
     if aggregation == Aggregation::Sgm {
-        n += 1;
+        // Sums of the two parallel sweeps.
+        n += 2;
     }
     if cost_filter == CostFilter::Bilateral {
         n += 1;

@@ -38,30 +38,34 @@ pub(crate) fn wta(
         .for_each(|(y, ((lrow, rrow), urow))| {
             let srow = &s[y * w * nd..(y + 1) * w * nd];
             let mut rbest = vec![u16::MAX; w];
-            for x in 0..w {
-                let sp = &srow[x * nd..(x + 1) * nd];
-                let mut best = 0usize;
-                let mut bv = u16::MAX;
-                for (k, &v) in sp.iter().enumerate() {
-                    if v < bv {
-                        bv = v;
-                        best = k;
+            super::simd::fast(
+                #[inline(always)]
+                || {
+                    for x in 0..w {
+                        let sp = &srow[x * nd..(x + 1) * nd];
+                        let mut best = 0usize;
+                        let mut bv = u16::MAX;
+                        for (k, &v) in sp.iter().enumerate() {
+                            if v < bv {
+                                bv = v;
+                                best = k;
+                            }
+                            let xr = x as i64 - i64::from(min_d) - k as i64;
+                            if xr >= 0 && (xr as usize) < w && v < rbest[xr as usize] {
+                                rbest[xr as usize] = v;
+                                rrow[xr as usize] = k as i32;
+                            }
+                        }
+                        lrow[x] = best as i32;
+                        if ratio > 0.0 {
+                            let lim = f32::from(bv);
+                            urow[x] = !sp.iter().enumerate().any(|(k, &v)| {
+                                k.abs_diff(best) > 1 && f32::from(v) * (1.0 - ratio) < lim
+                            });
+                        }
                     }
-                    let xr = x as i64 - i64::from(min_d) - k as i64;
-                    if xr >= 0 && (xr as usize) < w && v < rbest[xr as usize] {
-                        rbest[xr as usize] = v;
-                        rrow[xr as usize] = k as i32;
-                    }
-                }
-                lrow[x] = best as i32;
-                if ratio > 0.0 {
-                    let lim = f32::from(bv);
-                    urow[x] = !sp
-                        .iter()
-                        .enumerate()
-                        .any(|(k, &v)| k.abs_diff(best) > 1 && f32::from(v) * (1.0 - ratio) < lim);
-                }
-            }
+                },
+            );
         });
     (left, right, unique)
 }
@@ -314,28 +318,28 @@ pub(crate) fn parabola(sp: &[u16], k: usize) -> f32 {
 /// `size x size` median (odd size) over the finite samples of the window (borders clipped);
 /// NaN pixels stay NaN.
 pub(crate) fn median_filter(d: &[f32], w: usize, h: usize, size: usize) -> Vec<f32> {
+    use rayon::prelude::*;
     let r = size / 2;
     let mut out = d.to_vec();
-    let mut buf = Vec::with_capacity(size * size);
-    for y in 0..h {
-        for x in 0..w {
-            let p = y * w + x;
-            if d[p].is_nan() {
+    out.par_chunks_mut(w).enumerate().for_each(|(y, orow)| {
+        let mut buf = Vec::with_capacity(size * size);
+        for (x, o) in orow.iter_mut().enumerate() {
+            if d[y * w + x].is_nan() {
                 continue;
             }
             buf.clear();
             for yy in y.saturating_sub(r)..(y + r + 1).min(h) {
-                for xx in x.saturating_sub(r)..(x + r + 1).min(w) {
-                    let v = d[yy * w + xx];
-                    if !v.is_nan() {
-                        buf.push(v);
-                    }
-                }
+                let row = &d[yy * w..(yy + 1) * w];
+                buf.extend(
+                    row[x.saturating_sub(r)..(x + r + 1).min(w)]
+                        .iter()
+                        .filter(|v| !v.is_nan()),
+                );
             }
             let m = buf.len() / 2;
             buf.select_nth_unstable_by(m, f32::total_cmp);
-            out[p] = buf[m];
+            *o = buf[m];
         }
-    }
+    });
     out
 }

@@ -22,7 +22,7 @@ pub(crate) struct SgmSettings {
     pub paths: usize,
 }
 
-#[inline]
+#[inline(always)]
 fn penalty2(s: &SgmSettings, a: u8, b: u8) -> u16 {
     if s.tau <= 0.0 {
         return s.p2;
@@ -32,7 +32,7 @@ fn penalty2(s: &SgmSettings, a: u8, b: u8) -> u16 {
 }
 
 /// Path start: `L = C`. Adds into `acc`, returns `min L`.
-#[inline]
+#[inline(always)]
 fn start(c: &[u16], out: &mut [u16], acc: &mut [u16]) -> u16 {
     let mut m = u16::MAX;
     for ((o, a), &v) in out.iter_mut().zip(acc.iter_mut()).zip(c) {
@@ -44,7 +44,7 @@ fn start(c: &[u16], out: &mut [u16], acc: &mut [u16]) -> u16 {
 }
 
 /// One recurrence step along a path (see module docs). Adds into `acc`, returns `min L`.
-#[inline]
+#[inline(always)]
 fn step(
     c: &[u16],
     prev: &[u16],
@@ -93,98 +93,104 @@ fn step(
 }
 
 /// Aggregated cost `S` (same layout as the volume). `guide` is the left gray image.
+///
+/// Two independent sweeps run in parallel, each over all rows in order without any
+/// synchronisation: top-down (paths from above and from the left) and bottom-up (paths from below
+/// and from the right); their sums are added at the end.
 pub(crate) fn sgm(
     vol: &CostVolume,
     guide: &[u8],
     s: &SgmSettings,
     stop: Stop<'_>,
 ) -> Result<Vec<u16>, KernelError> {
+    let (a, b) = rayon::join(
+        || sweep(vol, guide, s, true, stop),
+        || sweep(vol, guide, s, false, stop),
+    );
+    let (mut a, b) = (a?, b?);
+    a.par_chunks_mut(1 << 16)
+        .zip(b.par_chunks(1 << 16))
+        .for_each(|(a, b)| {
+            for (a, &b) in a.iter_mut().zip(b) {
+                *a += b;
+            }
+        });
+    Ok(a)
+}
+
+/// One sweep: `downward` runs rows top to bottom with the paths coming from the row above
+/// (`dx = -1, 0, 1`, or only `0` with 4 paths) and the left-to-right path; otherwise bottom to top
+/// with the paths from the row below and the right-to-left path.
+fn sweep(
+    vol: &CostVolume,
+    guide: &[u8],
+    s: &SgmSettings,
+    downward: bool,
+    stop: Stop<'_>,
+) -> Result<Vec<u16>, KernelError> {
     let (w, h, nd) = (vol.width, vol.height, vol.ndisp);
     let c = &vol.data;
     let mut sum = vec![0u16; w * h * nd];
-    // Horizontal paths, rows independent.
-    sum.par_chunks_mut(w * nd)
-        .enumerate()
-        .try_for_each(|(y, acc)| {
-            stop.check()?;
-            let crow = &c[y * w * nd..(y + 1) * w * nd];
-            let g = &guide[y * w..(y + 1) * w];
-            let mut prev = vec![0u16; nd];
-            let mut cur = vec![0u16; nd];
-            let mut m = start(&crow[..nd], &mut prev, &mut acc[..nd]);
-            for x in 1..w {
-                let p2 = penalty2(s, g[x], g[x - 1]);
-                m = step(
-                    &crow[x * nd..(x + 1) * nd],
-                    &prev,
-                    m,
-                    s.p1,
-                    p2,
-                    &mut cur,
-                    &mut acc[x * nd..(x + 1) * nd],
-                );
-                std::mem::swap(&mut prev, &mut cur);
-            }
-            let mut m = start(&crow[(w - 1) * nd..], &mut prev, &mut acc[(w - 1) * nd..]);
-            for x in (0..w - 1).rev() {
-                let p2 = penalty2(s, g[x], g[x + 1]);
-                m = step(
-                    &crow[x * nd..(x + 1) * nd],
-                    &prev,
-                    m,
-                    s.p1,
-                    p2,
-                    &mut cur,
-                    &mut acc[x * nd..(x + 1) * nd],
-                );
-                std::mem::swap(&mut prev, &mut cur);
-            }
-            Ok::<(), KernelError>(())
-        })?;
-    // Vertical (and diagonal) paths: predecessors in the previous row at x + dx.
     let dxs: &[isize] = if s.paths == 8 { &[-1, 0, 1] } else { &[0] };
     let nr = dxs.len();
-    let chunk = w.div_ceil(2 * rayon::current_num_threads().max(1)).max(8);
-    for downward in [true, false] {
-        let mut prev = vec![0u16; w * nr * nd];
-        let mut prev_min = vec![0u16; w * nr];
-        let mut cur = vec![0u16; w * nr * nd];
-        let mut cur_min = vec![0u16; w * nr];
-        for i in 0..h {
-            stop.check()?;
-            let y = if downward { i } else { h - 1 - i };
-            let py = if downward { y.wrapping_sub(1) } else { y + 1 };
-            let first = i == 0;
-            let crow = &c[y * w * nd..(y + 1) * w * nd];
-            let acc_row = &mut sum[y * w * nd..(y + 1) * w * nd];
-            let (prev_r, prev_min_r) = (&prev, &prev_min);
-            cur.par_chunks_mut(chunk * nr * nd)
-                .zip(cur_min.par_chunks_mut(chunk * nr))
-                .zip(acc_row.par_chunks_mut(chunk * nd))
-                .enumerate()
-                .for_each(|(ci, ((cur, cur_min), acc))| {
-                    for j in 0..cur_min.len() / nr {
-                        let x = ci * chunk + j;
-                        let cp = &crow[x * nd..(x + 1) * nd];
-                        let a = &mut acc[j * nd..(j + 1) * nd];
-                        for (ri, &dx) in dxs.iter().enumerate() {
-                            let px = x as isize + dx;
-                            let out = &mut cur[(j * nr + ri) * nd..(j * nr + ri + 1) * nd];
-                            if first || px < 0 || px >= w as isize {
-                                cur_min[j * nr + ri] = start(cp, out, a);
-                            } else {
-                                let px = px as usize;
-                                let p2 = penalty2(s, guide[y * w + x], guide[py * w + px]);
-                                let pv = &prev_r[(px * nr + ri) * nd..(px * nr + ri + 1) * nd];
-                                cur_min[j * nr + ri] =
-                                    step(cp, pv, prev_min_r[px * nr + ri], s.p1, p2, out, a);
-                            }
+    let mut prev = vec![0u16; w * nr * nd];
+    let mut prev_min = vec![0u16; w * nr];
+    let mut cur = vec![0u16; w * nr * nd];
+    let mut cur_min = vec![0u16; w * nr];
+    let mut hp = vec![0u16; nd];
+    let mut hc = vec![0u16; nd];
+    for i in 0..h {
+        stop.check()?;
+        let y = if downward { i } else { h - 1 - i };
+        let py = if downward { y.wrapping_sub(1) } else { y + 1 };
+        let crow = &c[y * w * nd..(y + 1) * w * nd];
+        let acc = &mut sum[y * w * nd..(y + 1) * w * nd];
+        let g = &guide[y * w..(y + 1) * w];
+        super::simd::fast(
+            #[inline(always)]
+            || {
+                for x in 0..w {
+                    let cp = &crow[x * nd..(x + 1) * nd];
+                    let a = &mut acc[x * nd..(x + 1) * nd];
+                    for (ri, &dx) in dxs.iter().enumerate() {
+                        let px = x as isize + dx;
+                        let out = &mut cur[(x * nr + ri) * nd..(x * nr + ri + 1) * nd];
+                        if i == 0 || px < 0 || px >= w as isize {
+                            cur_min[x * nr + ri] = start(cp, out, a);
+                        } else {
+                            let px = px as usize;
+                            let p2 = penalty2(s, g[x], guide[py * w + px]);
+                            let pv = &prev[(px * nr + ri) * nd..(px * nr + ri + 1) * nd];
+                            cur_min[x * nr + ri] =
+                                step(cp, pv, prev_min[px * nr + ri], s.p1, p2, out, a);
                         }
                     }
-                });
-            std::mem::swap(&mut prev, &mut cur);
-            std::mem::swap(&mut prev_min, &mut cur_min);
-        }
+                }
+                // Horizontal path of this row.
+                let xs: Box<dyn Iterator<Item = usize>> = if downward {
+                    Box::new(0..w)
+                } else {
+                    Box::new((0..w).rev())
+                };
+                let mut m = 0u16;
+                let mut last = usize::MAX;
+                for x in xs {
+                    let cp = &crow[x * nd..(x + 1) * nd];
+                    let a = &mut acc[x * nd..(x + 1) * nd];
+                    m = if last == usize::MAX {
+                        start(cp, &mut hp, a)
+                    } else {
+                        let p2 = penalty2(s, g[x], g[last]);
+                        let v = step(cp, &hp, m, s.p1, p2, &mut hc, a);
+                        std::mem::swap(&mut hp, &mut hc);
+                        v
+                    };
+                    last = x;
+                }
+            },
+        );
+        std::mem::swap(&mut prev, &mut cur);
+        std::mem::swap(&mut prev_min, &mut cur_min);
     }
     Ok(sum)
 }

@@ -18,7 +18,6 @@ fn random_volume(w: usize, h: usize, nd: usize, seed: u64) -> CostVolume {
         width: w,
         height: h,
         ndisp: nd,
-        min_disparity: 0,
         data: (0..w * h * nd)
             .map(|_| (lcg(&mut s) % 1025) as u16)
             .collect(),
@@ -253,7 +252,7 @@ fn budget_and_parameters_are_validated() {
     ));
     assert_eq!(
         estimate_cost_volume_bytes(450, 375, 64, Aggregation::Sgm, CostFilter::Cross),
-        450 * 375 * 64 * 4
+        450 * 375 * 64 * 6
     );
 }
 
