@@ -14,9 +14,15 @@ use fovea::kernels::{Image, Stop};
 const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/middlebury-stereo");
 
 fn load_rgb(path: &str) -> Image {
-    let img = image::open(path).unwrap_or_else(|e| panic!("{path}: {e}")).to_rgb8();
+    let img = image::open(path)
+        .unwrap_or_else(|e| panic!("{path}: {e}"))
+        .to_rgb8();
     let (w, h) = img.dimensions();
-    let data = img.into_raw().into_iter().map(|v| f32::from(v) / 255.0).collect();
+    let data = img
+        .into_raw()
+        .into_iter()
+        .map(|v| f32::from(v) / 255.0)
+        .collect();
     Image::from_vec(w as usize, h as usize, 3, data).unwrap()
 }
 
@@ -26,7 +32,10 @@ fn benches(c: &mut Criterion) {
     for (scene, maxd) in [("tsukuba", 16), ("venus", 20), ("teddy", 60), ("cones", 60)] {
         let l = load_rgb(&format!("{DATA}/{scene}/imL.png"));
         let r = load_rgb(&format!("{DATA}/{scene}/imR.png"));
-        let p = StereoParams { max_disparity: maxd, ..StereoParams::default() };
+        let p = StereoParams {
+            max_disparity: maxd,
+            ..StereoParams::default()
+        };
         g.bench_function(scene, |b| {
             b.iter(|| disparity(black_box(&l), black_box(&r), &p, Stop::never()).unwrap())
         });

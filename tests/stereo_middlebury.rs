@@ -44,7 +44,7 @@ fn evaluate(scene: &str, d: &Image) -> (f64, usize) {
         }
         n += 1;
         let e = d.data()[i] - f32::from(gt[i]) / scale;
-        if !(e.abs() <= 1.0) {
+        if e.is_nan() || e.abs() > 1.0 {
             bad += 1;
         }
     }

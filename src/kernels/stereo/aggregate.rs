@@ -113,7 +113,8 @@ pub(crate) fn cross_arms(img: &[u8], w: usize, h: usize, c: usize, s: &CrossSett
         up: vec![0; n],
         down: vec![0; n],
     };
-    let rows: Vec<(Vec<u16>, Vec<u16>, Vec<u16>, Vec<u16>)> = (0..h)
+    type RowArms = (Vec<u16>, Vec<u16>, Vec<u16>, Vec<u16>);
+    let rows: Vec<RowArms> = (0..h)
         .into_par_iter()
         .map(|y| {
             let mut l = vec![0u16; w];

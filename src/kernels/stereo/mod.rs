@@ -268,7 +268,7 @@ fn validate(left: &Image, right: &Image, p: &StereoParams) -> Result<usize, Kern
         ("census_width", p.census_width),
         ("census_height", p.census_height),
     ] {
-        if v % 2 == 0 || !(1..=15).contains(&v) {
+        if v.is_multiple_of(2) || !(1..=15).contains(&v) {
             return Err(KernelError::invalid(
                 f,
                 format!("must be odd in [1, 15], got {v}"),
@@ -316,7 +316,7 @@ fn validate(left: &Image, right: &Image, p: &StereoParams) -> Result<usize, Kern
     KernelError::check_range("voting_iterations", p.voting_iterations, 0, 32)?;
     KernelError::check_range("voting_min_ratio", p.voting_min_ratio, 0.0, 1.0)?;
     KernelError::check_range("discontinuity_jump", p.discontinuity_jump, 0, 1024)?;
-    if p.median > 1 && (p.median % 2 == 0 || p.median > 7) {
+    if p.median > 1 && (p.median.is_multiple_of(2) || p.median > 7) {
         return Err(KernelError::invalid(
             "median",
             format!("must be 0, 1, 3, 5 or 7, got {}", p.median),
@@ -457,8 +457,10 @@ pub fn disparity(
     let valid: Vec<bool> = state.iter().map(|&s| s == VALID).collect();
     let wta_lab = lab.clone();
     stop.check()?;
-    if let Some(a) = &arms {
-        if p.voting_iterations > 0 {
+    if let Some(a) = &arms
+        && p.voting_iterations > 0
+    {
+        {
             refine::region_voting(
                 &mut lab,
                 &mut state,

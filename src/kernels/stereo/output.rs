@@ -116,8 +116,10 @@ pub fn point_cloud_ply(
             return Err(KernelError::invalid(f, "must be finite"));
         }
     }
-    if let Some(c) = colour {
-        if c.dims() != disparity.dims() {
+    if let Some(c) = colour
+        && c.dims() != disparity.dims()
+    {
+        {
             return Err(KernelError::invalid(
                 "colour",
                 "must have the disparity's size",
