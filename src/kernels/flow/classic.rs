@@ -83,7 +83,7 @@ impl Default for AccurateParams {
             texture_blend: 0.95,
             rof_iterations: 100,
             median_radius: 2,
-            nl_radius: 0,
+            nl_radius: 5,
             nl_sigma_space: 7.0,
             nl_sigma_color: 7.0,
         }
@@ -416,8 +416,14 @@ pub(crate) fn weighted_median(pairs: &mut [(f32, f32)]) -> f32 {
 /// Median filtering of the flow between warps: 5x5-style plain median everywhere, replaced by
 /// the weighted non-local median (window `2 nl_radius + 1`, weights
 /// `exp(-|p-q|^2 / (2 s_s^2) - (I1(p) - I1(q))^2 / (2 s_c^2))`) where the flow has an edge.
-fn filter_flow(u: &Image, v: &Image, guide: &Image, p: &AccurateParams) -> (Image, Image) {
-    if p.median_radius == 0 && p.nl_radius == 0 {
+fn filter_flow(
+    u: &Image,
+    v: &Image,
+    guide: &Image,
+    p: &AccurateParams,
+    nl_radius: usize,
+) -> (Image, Image) {
+    if p.median_radius == 0 && nl_radius == 0 {
         return (u.clone(), v.clone());
     }
     let (mut mu, mut mv) = if p.median_radius > 0 {
@@ -428,11 +434,11 @@ fn filter_flow(u: &Image, v: &Image, guide: &Image, p: &AccurateParams) -> (Imag
     } else {
         (u.clone(), v.clone())
     };
-    if p.nl_radius == 0 {
+    if nl_radius == 0 {
         return (mu, mv);
     }
     let (w, h) = u.dims();
-    let r = p.nl_radius as isize;
+    let r = nl_radius as isize;
     // Motion-boundary mask: flow gradient magnitude above a threshold, dilated by the radius.
     let (ux, uy) = gradient(u);
     let (vx, vy) = gradient(v);
@@ -541,7 +547,7 @@ fn pyramid_pass(
             (u, v) = resize_flow(&u, &v, w, h);
         }
         let g1 = gradient(i1);
-        for _ in 0..p.warps {
+        for warp in 0..p.warps {
             stop.check()?;
             let lin = linearise(i1, &g1, i2, &u, &v, true);
             let mut du = vec![0.0f32; w * h];
@@ -561,7 +567,9 @@ fn pyramid_pass(
             }
             u.data_mut().iter_mut().zip(&du).for_each(|(a, b)| *a += b);
             v.data_mut().iter_mut().zip(&dv).for_each(|(a, b)| *a += b);
-            (u, v) = filter_flow(&u, &v, i1, p);
+            // The (costly) non-local median only after the last warp of a level.
+            let nl = if warp + 1 == p.warps { p.nl_radius } else { 0 };
+            (u, v) = filter_flow(&u, &v, i1, p, nl);
         }
     }
     Ok((u, v))
