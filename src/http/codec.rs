@@ -1,6 +1,7 @@
 //! The image codec: wire image objects to [`Image`] and back.
 //!
-//! In: `{"data": base64 of a PNG / JPEG / PNM / PFM file}` (format sniffed from the bytes) or
+//! In: `{"data": base64 of a PNG / JPEG / PNM / PFM / Middlebury .flo file}` (format sniffed from
+//! the bytes) or
 //! `{"raw": base64 of little-endian f32, "width", "height", "channels"}`. 8-bit samples become
 //! `v / 255`, 16-bit `v / 65535`, PFM and raw stay as they are; alpha is dropped. The header's
 //! dimensions are checked against the pixel limit before any pixel is decoded, so a
@@ -225,6 +226,14 @@ pub fn decode_image(
 pub fn decode_file(field: &str, bytes: &[u8], limits: DecodeLimits) -> Result<Image, ApiError> {
     if bytes.starts_with(b"PF") || bytes.starts_with(b"Pf") {
         return decode_pfm(field, bytes, limits);
+    }
+    // Middlebury `.flo` (tag 202021.25 reads "PIEH"): a 2-channel flow field.
+    if bytes.starts_with(b"PIEH") && bytes.len() >= 12 {
+        let w = i32::from_le_bytes([bytes[4], bytes[5], bytes[6], bytes[7]]);
+        let h = i32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]);
+        check_pixels(field, w.max(0) as u64, h.max(0) as u64, limits)?;
+        return crate::kernels::flow::read_flo(bytes)
+            .map_err(|e| ApiError::bad_request(field, format!("invalid .flo: {e}")));
     }
     let format = image::guess_format(bytes)
         .map_err(|_| ApiError::bad_request(field, "not a PNG, JPEG, PNM or PFM file"))?;

@@ -12,6 +12,7 @@ pub mod codec;
 pub mod color;
 pub mod error;
 pub mod filter;
+pub mod flow;
 pub mod fourier;
 pub mod metrics;
 pub mod middleware;
@@ -19,6 +20,7 @@ pub mod op;
 pub mod openapi;
 pub mod params;
 pub mod restore;
+pub mod stereo;
 
 use std::future::Future;
 use std::sync::Arc;
@@ -115,6 +117,8 @@ pub fn operations() -> Vec<op::OpEntry> {
     ops.extend(fourier::ops());
     ops.extend(restore::ops());
     ops.extend(color::ops());
+    ops.extend(stereo::ops());
+    ops.extend(flow::ops());
     ops
 }
 

@@ -67,7 +67,9 @@ async fn convolve_route_matches_the_direct_reference() {
 }
 
 fn rgb(w: usize, h: usize) -> Image {
-    Image::from_fn(w, h, 3, |x, y, c| ((x * 5 + y * 11 + c * 7) % 23) as f32 / 22.0)
+    Image::from_fn(w, h, 3, |x, y, c| {
+        ((x * 5 + y * 11 + c * 7) % 23) as f32 / 22.0
+    })
 }
 
 #[tokio::test]
@@ -78,21 +80,62 @@ async fn derivative_and_edges_routes_equal_the_kernels() {
     let img = rgb(33, 21);
     let gray = img.to_gray_mean();
     let body = json!({"image": raw(33, 21, 3, img.data()), "operator": "gaussian", "sigma": 1.5, "theta": 0.5});
-    let resp: Value = s.post("/v1/filter/derivative", &body).await.json().await.unwrap();
-    let g = gradient(&gray, DerivativeOperator::Gaussian { sigma: 1.5 }, Padding::Reflect, Stop::never()).unwrap();
+    let resp: Value = s
+        .post("/v1/filter/derivative", &body)
+        .await
+        .json()
+        .await
+        .unwrap();
+    let g = gradient(
+        &gray,
+        DerivativeOperator::Gaussian { sigma: 1.5 },
+        Padding::Reflect,
+        Stop::never(),
+    )
+    .unwrap();
     assert_eq!(resp["x"]["encoding"], "raw");
     assert_eq!(decode_output(&resp["x"]).3, g.gx.data());
     assert_eq!(decode_output(&resp["y"]).3, g.gy.data());
     assert_eq!(decode_output(&resp["magnitude"]).3, g.magnitude().data());
-    assert_eq!(decode_output(&resp["directional"]).3, g.directional(0.5).data());
-    let body = json!({"image": raw(33, 21, 3, img.data()), "low": 0.1, "high": 0.4, "encoding": "raw"});
-    let resp: Value = s.post("/v1/filter/edges", &body).await.json().await.unwrap();
-    let want = canny(&gray, &CannyParams { low: 0.1, high: 0.4, ..CannyParams::default() }, Stop::never()).unwrap();
+    assert_eq!(
+        decode_output(&resp["directional"]).3,
+        g.directional(0.5).data()
+    );
+    let body =
+        json!({"image": raw(33, 21, 3, img.data()), "low": 0.1, "high": 0.4, "encoding": "raw"});
+    let resp: Value = s
+        .post("/v1/filter/edges", &body)
+        .await
+        .json()
+        .await
+        .unwrap();
+    let want = canny(
+        &gray,
+        &CannyParams {
+            low: 0.1,
+            high: 0.4,
+            ..CannyParams::default()
+        },
+        Stop::never(),
+    )
+    .unwrap();
     assert_eq!(decode_output(&resp["image"]).3, want.data());
     for (path, body, field) in [
-        ("/v1/filter/derivative", json!({"image": raw(2, 2, 1, &[0.0; 4]), "operator": "sobel", "sigma": 1}), "sigma"),
-        ("/v1/filter/derivative", json!({"image": raw(2, 2, 1, &[0.0; 4]), "operator": "gaussian", "sigma": 0}), "sigma"),
-        ("/v1/filter/edges", json!({"image": raw(2, 2, 1, &[0.0; 4]), "low": 0.5, "high": 0.1}), "high"),
+        (
+            "/v1/filter/derivative",
+            json!({"image": raw(2, 2, 1, &[0.0; 4]), "operator": "sobel", "sigma": 1}),
+            "sigma",
+        ),
+        (
+            "/v1/filter/derivative",
+            json!({"image": raw(2, 2, 1, &[0.0; 4]), "operator": "gaussian", "sigma": 0}),
+            "sigma",
+        ),
+        (
+            "/v1/filter/edges",
+            json!({"image": raw(2, 2, 1, &[0.0; 4]), "low": 0.5, "high": 0.1}),
+            "high",
+        ),
     ] {
         let p = problem(s.post(path, &body).await, 422).await;
         assert_eq!(fields(&p), [field]);
@@ -115,9 +158,23 @@ async fn pixelwise_unsharp_and_translate_routes() {
     };
     // Identities: amount 0, identity table, unit tone, integer shift by 0.
     let identity_table: Vec<f32> = (0..256).map(|k| k as f32 / 255.0).collect();
-    let quantised: Vec<f32> = img.data().iter().map(|v| (v * 255.0).round() / 255.0).collect();
-    assert_eq!(post_raw("/v1/filter/color-sharpen", json!({"amount": 0.0})).await.3, img.data());
-    assert_eq!(post_raw("/v1/filter/lut", json!({"table": identity_table})).await.3, quantised);
+    let quantised: Vec<f32> = img
+        .data()
+        .iter()
+        .map(|v| (v * 255.0).round() / 255.0)
+        .collect();
+    assert_eq!(
+        post_raw("/v1/filter/color-sharpen", json!({"amount": 0.0}))
+            .await
+            .3,
+        img.data()
+    );
+    assert_eq!(
+        post_raw("/v1/filter/lut", json!({"table": identity_table}))
+            .await
+            .3,
+        quantised
+    );
     let toned = post_raw("/v1/filter/tone", json!({})).await.3;
     for (a, b) in toned.iter().zip(img.data()) {
         assert!((a - b).abs() < 1e-6);
@@ -131,14 +188,29 @@ async fn pixelwise_unsharp_and_translate_routes() {
     assert_eq!(shifted[0], 0.0);
     // Unsharp of a constant is the constant.
     let flat = Image::filled(9, 7, 1, 0.25);
-    let body = json!({"image": raw(9, 7, 1, flat.data()), "sigma": 2, "amount": 3, "encoding": "raw"});
-    let resp: Value = s.post("/v1/filter/unsharp", &body).await.json().await.unwrap();
-    assert!(decode_output(&resp["image"]).3.iter().all(|v| (v - 0.25).abs() < 1e-6));
+    let body =
+        json!({"image": raw(9, 7, 1, flat.data()), "sigma": 2, "amount": 3, "encoding": "raw"});
+    let resp: Value = s
+        .post("/v1/filter/unsharp", &body)
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert!(
+        decode_output(&resp["image"])
+            .3
+            .iter()
+            .all(|v| (v - 0.25).abs() < 1e-6)
+    );
     for (path, body, field) in [
         ("/v1/filter/lut", json!({"table": [0.0, 1.0]}), "table"),
         ("/v1/filter/tone", json!({"gamma": 0}), "gamma"),
         ("/v1/filter/color-sharpen", json!({"amount": 50}), "amount"),
-        ("/v1/filter/unsharp", json!({"sigma": 2, "amount": -1}), "amount"),
+        (
+            "/v1/filter/unsharp",
+            json!({"sigma": 2, "amount": -1}),
+            "amount",
+        ),
         ("/v1/filter/translate", json!({"dx": 1e9, "dy": 0}), "dx"),
     ] {
         let mut body = body;
@@ -160,16 +232,38 @@ async fn denoise_bilateral_lowers_noise_and_keeps_edges() {
         if x < 24 { 0.3 + n } else { 0.7 + n }
     });
     let body = json!({"image": raw(48, 32, 1, img.data()), "method": "bilateral", "sigma": 0.05, "encoding": "raw"});
-    let resp: Value = s.post("/v1/restore/denoise", &body).await.json().await.unwrap();
+    let resp: Value = s
+        .post("/v1/restore/denoise", &body)
+        .await
+        .json()
+        .await
+        .unwrap();
     let (_, _, _, out) = decode_output(&resp["image"]);
     let err = |d: &[f32]| {
-        d.iter().enumerate().map(|(i, v)| {
-            let want = if i % 48 < 24 { 0.3 } else { 0.7 };
-            (v - want) * (v - want)
-        }).sum::<f32>() / d.len() as f32
+        d.iter()
+            .enumerate()
+            .map(|(i, v)| {
+                let want = if i % 48 < 24 { 0.3 } else { 0.7 };
+                (v - want) * (v - want)
+            })
+            .sum::<f32>()
+            / d.len() as f32
     };
-    assert!(err(&out) < 0.5 * err(img.data()), "{} vs {}", err(&out), err(img.data()));
-    let p = problem(s.post("/v1/restore/denoise", &json!({"image": raw(2, 2, 1, &[0.0; 4]), "method": "wavelet", "sigma_space": 2})).await, 422).await;
+    assert!(
+        err(&out) < 0.5 * err(img.data()),
+        "{} vs {}",
+        err(&out),
+        err(img.data())
+    );
+    let p = problem(
+        s.post(
+            "/v1/restore/denoise",
+            &json!({"image": raw(2, 2, 1, &[0.0; 4]), "method": "wavelet", "sigma_space": 2}),
+        )
+        .await,
+        422,
+    )
+    .await;
     assert_eq!(fields(&p), ["sigma_space"]);
     s.stop().await;
 }

@@ -10,6 +10,7 @@ mod fourier_restore; // the fourier, restore and color routes against the kernel
 mod geom; // resize, hough-lines, hough-circles routes against their kernels
 mod meta; // /healthz, /readyz, /metrics, /openapi.json (and drift from api/), /v1/ops, request ids
 mod pipeline; // /v1/pipeline: chained steps equal the kernels chained; up-front validation
-mod pyramid; // /v1/filter/pyramid (gaussian, laplacian, haar) and exact reconstruction over the wire
 mod pool; // 503 when the queue is full, 504 at the deadline, 500 on a panic, then service again
-mod shutdown; // SIGTERM during a job lets it finish; the process exits 0
+mod pyramid; // /v1/filter/pyramid (gaussian, laplacian, haar) and exact reconstruction over the wire
+mod shutdown;
+mod stereo_flow; // stereo and flow routes: synthetic shifts through the wire, .flo in and out // SIGTERM during a job lets it finish; the process exits 0

@@ -95,12 +95,17 @@ async fn metrics_count_requests_and_expose_the_pool() {
 
 #[tokio::test]
 async fn openapi_is_served_and_matches_the_committed_document() {
-    let committed =
-        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/api/openapi.json")).unwrap();
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/api/openapi.json");
     let generated = fovea::http::openapi::document_json();
+    // `FOVEA_BLESS_OPENAPI=1 cargo test --test service meta::openapi` rewrites the committed copy
+    // (as does `cargo run -q -- openapi > api/openapi.json`).
+    if std::env::var_os("FOVEA_BLESS_OPENAPI").is_some() {
+        std::fs::write(path, &generated).unwrap();
+    }
+    let committed = std::fs::read_to_string(path).unwrap();
     assert!(
         committed == generated,
-        "api/openapi.json is out of date: run `cargo run -- openapi > api/openapi.json`"
+        "api/openapi.json is out of date: run `cargo run -q -- openapi > api/openapi.json`"
     );
     let s = start(config()).await;
     let served = s.get("/openapi.json").await.text().await.unwrap();

@@ -8,10 +8,10 @@ use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, padding};
+use crate::kernels::Image;
 use crate::kernels::filter::derivative::{DerivativeOperator, gradient};
 use crate::kernels::filter::edges::{CannyParams, canny};
 use crate::kernels::filter::{GrayWeights, grayscale};
-use crate::kernels::Image;
 
 /// Derivative filters.
 #[derive(Debug, Clone, Copy, Deserialize, ToSchema)]
@@ -62,7 +62,11 @@ pub struct DerivativeResponse {
 }
 
 fn gray(img: &Image) -> Result<Image, crate::kernels::KernelError> {
-    if img.channels() == 1 { Ok(img.clone()) } else { grayscale(img, GrayWeights::Mean) }
+    if img.channels() == 1 {
+        Ok(img.clone())
+    } else {
+        grayscale(img, GrayWeights::Mean)
+    }
 }
 
 /// The derivative operation.
@@ -72,7 +76,8 @@ impl Operation for Derivative {
     type Request = DerivativeRequest;
     type Response = DerivativeResponse;
     const PATH: &'static str = "/v1/filter/derivative";
-    const SUMMARY: &'static str = "Image derivatives: Sobel, Scharr, Gaussian; magnitude, orientation, directional";
+    const SUMMARY: &'static str =
+        "Image derivatives: Sobel, Scharr, Gaussian; magnitude, orientation, directional";
     const DESCRIPTION: &'static str = "First derivatives of the gray image (mean of R, G, B) with OpenCV's Sobel/Scharr conventions, or a unit-slope Gaussian derivative.";
     const MAIN_IMAGE: bool = false;
 
@@ -88,13 +93,19 @@ impl Operation for Derivative {
             OperatorName::Gaussian => {
                 let sigma = req.sigma.unwrap_or(1.0);
                 if !(sigma > 0.0 && sigma <= 100.0) {
-                    return Err(ApiError::invalid("sigma", format!("must be in (0, 100], got {sigma}")));
+                    return Err(ApiError::invalid(
+                        "sigma",
+                        format!("must be in (0, 100], got {sigma}"),
+                    ));
                 }
                 DerivativeOperator::Gaussian { sigma }
             }
         };
         if req.sigma.is_some() && !matches!(op, DerivativeOperator::Gaussian { .. }) {
-            return Err(ApiError::invalid("sigma", "applies only with operator \"gaussian\""));
+            return Err(ApiError::invalid(
+                "sigma",
+                "applies only with operator \"gaussian\"",
+            ));
         }
         if let Some(t) = req.theta {
             ApiError::check_range("theta", t, -1.0e3, 1.0e3)?;
@@ -111,7 +122,9 @@ impl Operation for Derivative {
             y: ctx.image("y", &g.gy, ImageKind::Field)?,
             magnitude: ctx.image("magnitude", &mag, ImageKind::Field)?,
             orientation: ctx.image("orientation", &ori, ImageKind::Field)?,
-            directional: dir.map(|d| ctx.image("directional", &d, ImageKind::Field)).transpose()?,
+            directional: dir
+                .map(|d| ctx.image("directional", &d, ImageKind::Field))
+                .transpose()?,
         })
     }
 }
@@ -151,8 +164,10 @@ impl Operation for Edges {
     type Request = EdgesRequest;
     type Response = EdgesResponse;
     const PATH: &'static str = "/v1/filter/edges";
-    const SUMMARY: &'static str = "Canny edges: Sobel gradient, non-maximum suppression, hysteresis";
-    const DESCRIPTION: &'static str = "Follows cv2.Canny (aperture 3): on the sample image it agrees with OpenCV on every pixel.";
+    const SUMMARY: &'static str =
+        "Canny edges: Sobel gradient, non-maximum suppression, hysteresis";
+    const DESCRIPTION: &'static str =
+        "Follows cv2.Canny (aperture 3): on the sample image it agrees with OpenCV on every pixel.";
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
@@ -167,12 +182,22 @@ impl Operation for Edges {
         ApiError::check_range("high", high, low, 1.0e6)?;
         if let Some(s) = req.sigma {
             if !(s > 0.0 && s <= 100.0) {
-                return Err(ApiError::invalid("sigma", format!("must be in (0, 100], got {s}")));
+                return Err(ApiError::invalid(
+                    "sigma",
+                    format!("must be in (0, 100], got {s}"),
+                ));
             }
         }
-        let params = CannyParams { low, high, sigma: req.sigma, l2_gradient: req.l2_gradient.unwrap_or(false) };
+        let params = CannyParams {
+            low,
+            high,
+            sigma: req.sigma,
+            l2_gradient: req.l2_gradient.unwrap_or(false),
+        };
         let img = ctx.decode("image", &req.image)?;
         let out = ctx.kernel(|stop| canny(&gray(&img)?, &params, stop))?;
-        Ok(EdgesResponse { image: ctx.main_image("image", &out, ImageKind::Unit)? })
+        Ok(EdgesResponse {
+            image: ctx.main_image("image", &out, ImageKind::Unit)?,
+        })
     }
 }

@@ -56,7 +56,9 @@ impl Operation for Grayscale {
         };
         let img = ctx.decode("image", &req.image)?;
         let out = ctx.kernel(|_| grayscale(&img, w))?;
-        Ok(FilteredImage { image: ctx.main_image("image", &out, ImageKind::Unit)? })
+        Ok(FilteredImage {
+            image: ctx.main_image("image", &out, ImageKind::Unit)?,
+        })
     }
 }
 
@@ -94,7 +96,8 @@ impl Operation for Lut {
     type Request = LutRequest;
     type Response = FilteredImage;
     const PATH: &'static str = "/v1/filter/lut";
-    const SUMMARY: &'static str = "Tone curve: a 256-entry table or piecewise-linear control points";
+    const SUMMARY: &'static str =
+        "Tone curve: a 256-entry table or piecewise-linear control points";
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
@@ -105,17 +108,28 @@ impl Operation for Lut {
         let curve = match (req.table, req.points) {
             (Some(t), None) => {
                 if t.len() != 256 {
-                    return Err(ApiError::invalid("table", format!("must hold 256 values, got {}", t.len())));
+                    return Err(ApiError::invalid(
+                        "table",
+                        format!("must hold 256 values, got {}", t.len()),
+                    ));
                 }
                 Curve::Table(t)
             }
             (None, Some(p)) => {
                 if p.is_empty() || p.len() > 4096 {
-                    return Err(ApiError::invalid("points", format!("must hold 1 to 4096 points, got {}", p.len())));
+                    return Err(ApiError::invalid(
+                        "points",
+                        format!("must hold 1 to 4096 points, got {}", p.len()),
+                    ));
                 }
                 Curve::Points(p.into_iter().map(|[x, y]| (x, y)).collect())
             }
-            _ => return Err(ApiError::invalid("table", "give exactly one of table or points")),
+            _ => {
+                return Err(ApiError::invalid(
+                    "table",
+                    "give exactly one of table or points",
+                ));
+            }
         };
         let mode = match req.mode.unwrap_or(LutModeName::PerChannel) {
             LutModeName::PerChannel => LutMode::PerChannel,
@@ -123,7 +137,9 @@ impl Operation for Lut {
         };
         let img = ctx.decode("image", &req.image)?;
         let out = ctx.kernel(|_| lut(&img, &curve, mode))?;
-        Ok(FilteredImage { image: ctx.main_image("image", &out, ImageKind::Unit)? })
+        Ok(FilteredImage {
+            image: ctx.main_image("image", &out, ImageKind::Unit)?,
+        })
     }
 }
 
@@ -155,7 +171,9 @@ impl Operation for ColorSharpen {
         ApiError::check_range("amount", req.amount, -10.0, 10.0)?;
         let img = ctx.decode("image", &req.image)?;
         let out = ctx.kernel(|_| color_sharpen(&img, req.amount))?;
-        Ok(FilteredImage { image: ctx.main_image("image", &out, ImageKind::Unit)? })
+        Ok(FilteredImage {
+            image: ctx.main_image("image", &out, ImageKind::Unit)?,
+        })
     }
 }
 
@@ -200,10 +218,15 @@ impl Operation for Tone {
         ApiError::check_range("brightness", p.brightness, -1.0, 1.0)?;
         ApiError::check_range("contrast", p.contrast, 0.0, 100.0)?;
         if !(p.gamma > 0.0 && p.gamma <= 100.0) {
-            return Err(ApiError::invalid("gamma", format!("must be in (0, 100], got {}", p.gamma)));
+            return Err(ApiError::invalid(
+                "gamma",
+                format!("must be in (0, 100], got {}", p.gamma),
+            ));
         }
         let img = ctx.decode("image", &req.image)?;
         let out = ctx.kernel(|_| tone(&img, &p))?;
-        Ok(FilteredImage { image: ctx.main_image("image", &out, ImageKind::Unit)? })
+        Ok(FilteredImage {
+            image: ctx.main_image("image", &out, ImageKind::Unit)?,
+        })
     }
 }

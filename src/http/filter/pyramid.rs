@@ -84,8 +84,14 @@ fn levels_or(field: &str, v: Option<usize>, default: usize) -> Result<usize, Api
 
 /// Per-channel Haar decomposition, subbands merged back into multi-channel images.
 fn haar(img: &Image, levels: usize) -> Result<(Image, Vec<WaveletLevel>), KernelError> {
-    let planes = img.split().iter().map(|p| dwt2(p, Wavelet::Haar, levels)).collect::<Result<Vec<_>, _>>()?;
-    let merge = |f: &dyn Fn(&WaveletPyramid) -> Image| Image::merge(&planes.iter().map(f).collect::<Vec<_>>());
+    let planes = img
+        .split()
+        .iter()
+        .map(|p| dwt2(p, Wavelet::Haar, levels))
+        .collect::<Result<Vec<_>, _>>()?;
+    let merge = |f: &dyn Fn(&WaveletPyramid) -> Image| {
+        Image::merge(&planes.iter().map(f).collect::<Vec<_>>())
+    };
     let approx = merge(&|p| p.approx.clone())?;
     let n = planes[0].levels.len();
     let mut out = Vec::with_capacity(n);
@@ -117,21 +123,36 @@ impl Operation for Pyramid {
     }
 
     fn run(req: PyramidRequest, ctx: &mut OpCtx<'_>) -> Result<PyramidResponse, ApiError> {
-        let levels = levels_or("levels", req.levels, if req.kind == PyramidKind::Haar { 3 } else { 4 })?;
+        let levels = levels_or(
+            "levels",
+            req.levels,
+            if req.kind == PyramidKind::Haar { 3 } else { 4 },
+        )?;
         let img = ctx.decode("image", &req.image)?;
         match req.kind {
             PyramidKind::Gaussian | PyramidKind::Laplacian => {
                 let (pyr, kind) = if req.kind == PyramidKind::Gaussian {
-                    (ctx.kernel(|_| gaussian_pyramid(&img, levels))?, ImageKind::Unit)
+                    (
+                        ctx.kernel(|_| gaussian_pyramid(&img, levels))?,
+                        ImageKind::Unit,
+                    )
                 } else {
-                    (ctx.kernel(|_| laplacian_pyramid(&img, levels))?, ImageKind::Field)
+                    (
+                        ctx.kernel(|_| laplacian_pyramid(&img, levels))?,
+                        ImageKind::Field,
+                    )
                 };
                 let outs = pyr
                     .iter()
                     .enumerate()
                     .map(|(i, l)| ctx.image(&format!("levels[{i}]"), l, kind))
                     .collect::<Result<Vec<_>, _>>()?;
-                Ok(PyramidResponse { kind: req.kind, levels: Some(outs), approx: None, details: None })
+                Ok(PyramidResponse {
+                    kind: req.kind,
+                    levels: Some(outs),
+                    approx: None,
+                    details: None,
+                })
             }
             PyramidKind::Haar => {
                 let (approx, details) = ctx.kernel(|_| haar(&img, levels))?;
@@ -143,13 +164,30 @@ impl Operation for Pyramid {
                         Ok(HaarLevelOutput {
                             width: l.width,
                             height: l.height,
-                            horizontal: ctx.image(&format!("details[{i}].horizontal"), &l.horizontal, ImageKind::Field)?,
-                            vertical: ctx.image(&format!("details[{i}].vertical"), &l.vertical, ImageKind::Field)?,
-                            diagonal: ctx.image(&format!("details[{i}].diagonal"), &l.diagonal, ImageKind::Field)?,
+                            horizontal: ctx.image(
+                                &format!("details[{i}].horizontal"),
+                                &l.horizontal,
+                                ImageKind::Field,
+                            )?,
+                            vertical: ctx.image(
+                                &format!("details[{i}].vertical"),
+                                &l.vertical,
+                                ImageKind::Field,
+                            )?,
+                            diagonal: ctx.image(
+                                &format!("details[{i}].diagonal"),
+                                &l.diagonal,
+                                ImageKind::Field,
+                            )?,
                         })
                     })
                     .collect::<Result<Vec<_>, ApiError>>()?;
-                Ok(PyramidResponse { kind: req.kind, levels: None, approx: Some(approx), details: Some(details) })
+                Ok(PyramidResponse {
+                    kind: req.kind,
+                    levels: None,
+                    approx: Some(approx),
+                    details: Some(details),
+                })
             }
         }
     }
@@ -212,13 +250,21 @@ impl Operation for Reconstruct {
     fn run(req: ReconstructRequest, ctx: &mut OpCtx<'_>) -> Result<ReconstructResponse, ApiError> {
         let out = match req.kind {
             PyramidKind::Gaussian => {
-                return Err(ApiError::invalid("kind", "a Gaussian pyramid has no exact inverse: use laplacian or haar"));
+                return Err(ApiError::invalid(
+                    "kind",
+                    "a Gaussian pyramid has no exact inverse: use laplacian or haar",
+                ));
             }
             PyramidKind::Laplacian => {
                 if req.approx.is_some() || req.details.is_some() {
-                    return Err(ApiError::invalid("approx", "approx and details go with kind \"haar\""));
+                    return Err(ApiError::invalid(
+                        "approx",
+                        "approx and details go with kind \"haar\"",
+                    ));
                 }
-                let levels = req.levels.ok_or_else(|| ApiError::invalid("levels", "required with kind \"laplacian\""))?;
+                let levels = req.levels.ok_or_else(|| {
+                    ApiError::invalid("levels", "required with kind \"laplacian\"")
+                })?;
                 ApiError::check_range("levels", levels.len(), 1, 16)?;
                 let imgs = levels
                     .iter()
@@ -229,10 +275,17 @@ impl Operation for Reconstruct {
             }
             PyramidKind::Haar => {
                 if req.levels.is_some() {
-                    return Err(ApiError::invalid("levels", "levels go with kind \"laplacian\""));
+                    return Err(ApiError::invalid(
+                        "levels",
+                        "levels go with kind \"laplacian\"",
+                    ));
                 }
-                let approx = req.approx.ok_or_else(|| ApiError::invalid("approx", "required with kind \"haar\""))?;
-                let details = req.details.ok_or_else(|| ApiError::invalid("details", "required with kind \"haar\""))?;
+                let approx = req
+                    .approx
+                    .ok_or_else(|| ApiError::invalid("approx", "required with kind \"haar\""))?;
+                let details = req
+                    .details
+                    .ok_or_else(|| ApiError::invalid("details", "required with kind \"haar\""))?;
                 ApiError::check_range("details", details.len(), 1, 16)?;
                 let approx = ctx.decode("approx", &approx)?;
                 let mut levels = Vec::with_capacity(details.len());
@@ -248,9 +301,20 @@ impl Operation for Reconstruct {
                     if (level.width as u64) * (level.height as u64) > ctx.max_pixels() {
                         return Err(ApiError::too_large(&at("width"), "exceeds the pixel limit"));
                     }
-                    for (name, band) in [("horizontal", &level.horizontal), ("vertical", &level.vertical), ("diagonal", &level.diagonal)] {
+                    for (name, band) in [
+                        ("horizontal", &level.horizontal),
+                        ("vertical", &level.vertical),
+                        ("diagonal", &level.diagonal),
+                    ] {
                         if band.channels() != approx.channels() {
-                            return Err(ApiError::invalid(&at(name), format!("has {} channels; approx has {}", band.channels(), approx.channels())));
+                            return Err(ApiError::invalid(
+                                &at(name),
+                                format!(
+                                    "has {} channels; approx has {}",
+                                    band.channels(),
+                                    approx.channels()
+                                ),
+                            ));
                         }
                     }
                     levels.push(level);
@@ -280,6 +344,8 @@ impl Operation for Reconstruct {
                 })?
             }
         };
-        Ok(ReconstructResponse { image: ctx.main_image("image", &out, ImageKind::Unit)? })
+        Ok(ReconstructResponse {
+            image: ctx.main_image("image", &out, ImageKind::Unit)?,
+        })
     }
 }

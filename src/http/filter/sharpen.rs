@@ -50,16 +50,26 @@ impl Operation for Unsharp {
 
     fn run(req: UnsharpRequest, ctx: &mut OpCtx<'_>) -> Result<FilteredImage, ApiError> {
         if !(req.sigma > 0.0 && req.sigma <= 100.0) {
-            return Err(ApiError::invalid("sigma", format!("must be in (0, 100], got {}", req.sigma)));
+            return Err(ApiError::invalid(
+                "sigma",
+                format!("must be in (0, 100], got {}", req.sigma),
+            ));
         }
         let amount = req.amount.unwrap_or(1.0);
         ApiError::check_range("amount", amount, 0.0, 100.0)?;
         let threshold = req.threshold.unwrap_or(0.0);
         ApiError::check_range("threshold", threshold, 0.0, 1.0e6)?;
-        let params = UnsharpParams { sigma: req.sigma, amount, threshold, ..UnsharpParams::default() };
+        let params = UnsharpParams {
+            sigma: req.sigma,
+            amount,
+            threshold,
+            ..UnsharpParams::default()
+        };
         let img = ctx.decode("image", &req.image)?;
         let out = ctx.kernel(|stop| unsharp_mask(&img, &params, stop))?;
-        Ok(FilteredImage { image: ctx.main_image("image", &out, ImageKind::Unit)? })
+        Ok(FilteredImage {
+            image: ctx.main_image("image", &out, ImageKind::Unit)?,
+        })
     }
 }
 
@@ -103,7 +113,8 @@ impl Operation for Translate {
     type Request = TranslateRequest;
     type Response = FilteredImage;
     const PATH: &'static str = "/v1/filter/translate";
-    const SUMMARY: &'static str = "Sub-pixel shift by convolution with a shifted interpolation kernel";
+    const SUMMARY: &'static str =
+        "Sub-pixel shift by convolution with a shifted interpolation kernel";
     const DESCRIPTION: &'static str = "out(x, y) = in(x - dx, y - dy), separable: a row pass and a column pass with the interpolation kernel's taps at the fractional offset.";
     const MAIN_IMAGE: bool = true;
 
@@ -120,9 +131,16 @@ impl Operation for Translate {
             ShiftInterpolation::Cubic => Interpolation::Cubic,
             ShiftInterpolation::Lanczos3 => Interpolation::Lanczos3,
         };
-        let params = TranslateParams { dx: req.dx, dy: req.dy, interpolation, padding };
+        let params = TranslateParams {
+            dx: req.dx,
+            dy: req.dy,
+            interpolation,
+            padding,
+        };
         let img = ctx.decode("image", &req.image)?;
         let out = ctx.kernel(|stop| translate(&img, &params, stop))?;
-        Ok(FilteredImage { image: ctx.main_image("image", &out, ImageKind::Unit)? })
+        Ok(FilteredImage {
+            image: ctx.main_image("image", &out, ImageKind::Unit)?,
+        })
     }
 }

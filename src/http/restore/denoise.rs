@@ -127,8 +127,13 @@ impl Operation for Denoise {
         if let Some(s) = req.sigma {
             ApiError::check_range("sigma", s, 0.0, 10.0)?;
         }
-        if req.method != MethodName::Bilateral && (req.sigma_space.is_some() || req.sigma_range.is_some()) {
-            return Err(ApiError::invalid("sigma_space", "sigma_space and sigma_range apply only to method \"bilateral\""));
+        if req.method != MethodName::Bilateral
+            && (req.sigma_space.is_some() || req.sigma_range.is_some())
+        {
+            return Err(ApiError::invalid(
+                "sigma_space",
+                "sigma_space and sigma_range apply only to method \"bilateral\"",
+            ));
         }
         if req.method == MethodName::Bilateral {
             return run_bilateral(&req, ctx);
@@ -194,16 +199,30 @@ impl Operation for Denoise {
 
 /// `method: bilateral`: the exact bilateral filter with the range sigma tied to the noise level.
 fn run_bilateral(req: &DenoiseRequest, ctx: &mut OpCtx<'_>) -> Result<DenoiseResponse, ApiError> {
-    if req.wavelet.is_some() || req.levels.is_some() || req.shrink.is_some() || req.thresholding.is_some() || req.radius.is_some() {
-        return Err(ApiError::invalid("method", "wavelet, levels, shrink, thresholding and radius do not apply to method \"bilateral\""));
+    if req.wavelet.is_some()
+        || req.levels.is_some()
+        || req.shrink.is_some()
+        || req.thresholding.is_some()
+        || req.radius.is_some()
+    {
+        return Err(ApiError::invalid(
+            "method",
+            "wavelet, levels, shrink, thresholding and radius do not apply to method \"bilateral\"",
+        ));
     }
     let sigma_space = req.sigma_space.unwrap_or(3.0);
     if !(sigma_space > 0.0 && sigma_space <= 100.0) {
-        return Err(ApiError::invalid("sigma_space", format!("must be in (0, 100], got {sigma_space}")));
+        return Err(ApiError::invalid(
+            "sigma_space",
+            format!("must be in (0, 100], got {sigma_space}"),
+        ));
     }
     if let Some(r) = req.sigma_range {
         if !(r > 0.0 && r <= 100.0) {
-            return Err(ApiError::invalid("sigma_range", format!("must be in (0, 100], got {r}")));
+            return Err(ApiError::invalid(
+                "sigma_range",
+                format!("must be in (0, 100], got {r}"),
+            ));
         }
     }
     let img = ctx.decode("image", &req.image)?;
@@ -213,15 +232,30 @@ fn run_bilateral(req: &DenoiseRequest, ctx: &mut OpCtx<'_>) -> Result<DenoiseRes
             None => estimate_sigma(&img.to_gray_mean())?,
         };
         let sigma_range = req.sigma_range.unwrap_or((2.0 * noise).max(1e-3));
-        let p = BilateralParams { sigma_space, sigma_range, diameter: None, method: BilateralMethod::Exact };
+        let p = BilateralParams {
+            sigma_space,
+            sigma_range,
+            diameter: None,
+            method: BilateralMethod::Exact,
+        };
         let out = bilateral(&img, &p, stop)?;
-        Ok(if req.clip.unwrap_or(true) { clip_unit(out) } else { out })
+        Ok(if req.clip.unwrap_or(true) {
+            clip_unit(out)
+        } else {
+            out
+        })
     })?;
-    Ok(DenoiseResponse { image: ctx.main_image("image", &out, ImageKind::Unit)? })
+    Ok(DenoiseResponse {
+        image: ctx.main_image("image", &out, ImageKind::Unit)?,
+    })
 }
 
 fn clip_unit(mut img: Image) -> Image {
-    let lo = if img.data().iter().any(|v| *v < 0.0) { -1.0 } else { 0.0 };
+    let lo = if img.data().iter().any(|v| *v < 0.0) {
+        -1.0
+    } else {
+        0.0
+    };
     for v in img.data_mut() {
         *v = v.clamp(lo, 1.0);
     }

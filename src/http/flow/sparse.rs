@@ -1,0 +1,162 @@
+//! `POST /v1/flow/sparse` and `POST /v1/flow/features`.
+
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use utoipa::ToSchema;
+
+use crate::http::codec::ImageInput;
+use crate::http::error::ApiError;
+use crate::http::op::{OpCtx, Operation};
+use crate::kernels::flow::{FeatureParams, SparseLkParams, good_features, sparse_lk};
+
+/// Most points per request.
+pub const MAX_POINTS: usize = 100_000;
+
+/// Sparse-flow request.
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SparseRequest {
+    /// First frame.
+    pub frame1: ImageInput,
+    /// Second frame, the size of `frame1`.
+    pub frame2: ImageInput,
+    /// Points `[x, y]` in frame1 (pixels, (0, 0) the centre of the top-left pixel), at most 100000.
+    pub points: Vec<[f32; 2]>,
+    /// Odd window side, 3 to 101 (default 21).
+    #[serde(default)]
+    pub window: Option<usize>,
+    /// Pyramid levels, 1 to 10 (default 3).
+    #[serde(default)]
+    pub levels: Option<usize>,
+    /// Gauss-Newton iterations per level, 1 to 200 (default 30).
+    #[serde(default)]
+    pub iterations: Option<usize>,
+    /// Ridge added to the 2x2 normal matrix (8-bit units squared, default 0).
+    #[serde(default)]
+    pub ridge: Option<f32>,
+    /// Reject points whose normal matrix's smallest eigenvalue is below this (default 0.5).
+    #[serde(default)]
+    pub min_eigen: Option<f32>,
+}
+
+/// Sparse-flow answer.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct SparseResponse {
+    /// Where each point is in frame2 (the input point where `status` is false).
+    pub points: Vec<[f32; 2]>,
+    /// Whether each point was tracked.
+    pub status: Vec<bool>,
+    /// Mean absolute residual over the window per point (8-bit units).
+    pub error: Vec<f32>,
+}
+
+/// The sparse operation.
+pub struct Sparse;
+
+impl Operation for Sparse {
+    type Request = SparseRequest;
+    type Response = SparseResponse;
+    const PATH: &'static str = "/v1/flow/sparse";
+    const SUMMARY: &'static str = "Pyramidal Lucas-Kanade tracking of given points";
+    const MAIN_IMAGE: bool = false;
+
+    fn example() -> serde_json::Value {
+        json!({"frame1": {"data": "<base64 PNG>"}, "frame2": {"data": "<base64 PNG>"}, "points": [[120.0, 85.0], [300.5, 210.0]], "window": 21, "levels": 3})
+    }
+
+    fn run(req: SparseRequest, ctx: &mut OpCtx<'_>) -> Result<SparseResponse, ApiError> {
+        ApiError::check_range("points", req.points.len(), 1, MAX_POINTS)?;
+        if let Some(i) = req
+            .points
+            .iter()
+            .position(|p| !(p[0].is_finite() && p[1].is_finite()))
+        {
+            return Err(ApiError::invalid(&format!("points[{i}]"), "must be finite"));
+        }
+        let d = SparseLkParams::default();
+        let params = SparseLkParams {
+            window: req.window.unwrap_or(d.window),
+            levels: req.levels.unwrap_or(d.levels),
+            iterations: req.iterations.unwrap_or(d.iterations),
+            ridge: req.ridge.unwrap_or(d.ridge),
+            min_eigen: req.min_eigen.unwrap_or(d.min_eigen),
+            ..d
+        };
+        params.validate()?;
+        let f1 = ctx.decode("frame1", &req.frame1)?;
+        let f2 = ctx.decode("frame2", &req.frame2)?;
+        if f1.dims() != f2.dims() {
+            return Err(ApiError::invalid("frame2", "must be the size of frame1"));
+        }
+        let tracks = ctx.kernel(|stop| sparse_lk(&f1, &f2, &req.points, &params, stop))?;
+        Ok(SparseResponse {
+            points: tracks.iter().map(|t| t.position).collect(),
+            status: tracks.iter().map(|t| t.found).collect(),
+            error: tracks.iter().map(|t| t.error).collect(),
+        })
+    }
+}
+
+/// Corner-picking request.
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct FeaturesRequest {
+    /// The image.
+    pub image: ImageInput,
+    /// At most this many corners, 1 to 100000 (default 500).
+    #[serde(default)]
+    pub max_corners: Option<usize>,
+    /// Keep corners scoring at least this fraction of the best, (0, 1] (default 0.01).
+    #[serde(default)]
+    pub quality_level: Option<f32>,
+    /// Minimum distance between corners in pixels, [0, 1000] (default 7).
+    #[serde(default)]
+    pub min_distance: Option<f32>,
+    /// Odd side of the structure-tensor window, 3 to 31 (default 3).
+    #[serde(default)]
+    pub block_size: Option<usize>,
+}
+
+/// Corner-picking answer.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct FeaturesResponse {
+    /// Corners `[x, y]`, strongest first.
+    pub points: Vec<[f32; 2]>,
+}
+
+/// Good features to track.
+pub struct Features;
+
+impl Operation for Features {
+    type Request = FeaturesRequest;
+    type Response = FeaturesResponse;
+    const PATH: &'static str = "/v1/flow/features";
+    const SUMMARY: &'static str = "Shi-Tomasi good features to track (cv2.goodFeaturesToTrack)";
+    const MAIN_IMAGE: bool = false;
+
+    fn example() -> serde_json::Value {
+        json!({"image": {"data": "<base64 PNG>"}, "max_corners": 200, "quality_level": 0.01, "min_distance": 10})
+    }
+
+    fn run(req: FeaturesRequest, ctx: &mut OpCtx<'_>) -> Result<FeaturesResponse, ApiError> {
+        let d = FeatureParams::default();
+        let params = FeatureParams {
+            max_corners: req.max_corners.unwrap_or(d.max_corners),
+            quality_level: req.quality_level.unwrap_or(d.quality_level),
+            min_distance: req.min_distance.unwrap_or(d.min_distance),
+            block_size: req.block_size.unwrap_or(d.block_size),
+        };
+        ApiError::check_range("max_corners", params.max_corners, 1, 100_000)?;
+        if !(params.quality_level > 0.0 && params.quality_level <= 1.0) {
+            return Err(ApiError::invalid(
+                "quality_level",
+                format!("must be in (0, 1], got {}", params.quality_level),
+            ));
+        }
+        ApiError::check_range("min_distance", params.min_distance, 0.0, 1000.0)?;
+        ApiError::check_range("block_size", params.block_size, 3, 31)?;
+        let img = ctx.decode("image", &req.image)?;
+        let points = ctx.kernel(|_| good_features(&img, &params))?;
+        Ok(FeaturesResponse { points })
+    }
+}

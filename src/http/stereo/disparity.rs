@@ -1,0 +1,234 @@
+//! `POST /v1/stereo/disparity`.
+
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use utoipa::ToSchema;
+
+use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::error::ApiError;
+use crate::http::op::{OpCtx, Operation};
+use crate::kernels::Image;
+use crate::kernels::stereo::{
+    Aggregation, CostFilter, MatchingCost, StereoParams, colorize_disparity, disparity,
+    estimate_cost_volume_bytes,
+};
+
+/// Matching costs.
+#[derive(Debug, Clone, Copy, Deserialize, ToSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum CostName {
+    /// Census transform, Hamming distance.
+    Census,
+    /// Census + absolute colour difference (ADCensus; the default).
+    AdCensus,
+    /// Clipped gradient difference.
+    Gradient,
+    /// Truncated absolute difference.
+    Sad,
+    /// Birchfield-Tomasi sampling-insensitive difference.
+    Bt,
+}
+
+/// Optimisers.
+#[derive(Debug, Clone, Copy, Deserialize, ToSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum MethodName {
+    /// Semi-global matching (default).
+    Sgm,
+    /// Winner takes all after cost filtering.
+    Wta,
+}
+
+/// Cost filters before the optimiser.
+#[derive(Debug, Clone, Copy, Deserialize, ToSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum FilterName {
+    /// None.
+    None,
+    /// Box filter.
+    Box,
+    /// Bilateral-weighted (separable approximation).
+    Bilateral,
+    /// Cross-based support regions (ADCensus; the default).
+    Cross,
+}
+
+/// Disparity request.
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct DisparityRequest {
+    /// Left image of a rectified pair (gray or RGB).
+    pub left: ImageInput,
+    /// Right image, the size of `left`.
+    pub right: ImageInput,
+    /// One past the largest disparity searched (pixels), at most 1024 and above `min_disparity`.
+    pub max_disparity: i32,
+    /// Smallest disparity searched (pixels, default 0, may be negative).
+    #[serde(default)]
+    pub min_disparity: Option<i32>,
+    /// `sgm` (default) or `wta`.
+    #[serde(default)]
+    pub method: Option<MethodName>,
+    /// Matching cost (default `ad-census`).
+    #[serde(default)]
+    pub cost: Option<CostName>,
+    /// Cost filter (default `cross`).
+    #[serde(default)]
+    pub cost_filter: Option<FilterName>,
+    /// SGM paths, 4 or 8 (default 8).
+    #[serde(default)]
+    pub paths: Option<usize>,
+    /// Left-right consistency check (default true).
+    #[serde(default)]
+    pub lr_check: Option<bool>,
+    /// Parabola sub-pixel refinement (default true).
+    #[serde(default)]
+    pub subpixel: Option<bool>,
+    /// Fill rejected pixels (occlusions from the background side; default true). With
+    /// `false`, rejected pixels are NaN in `disparity`. `valid` tells which were measured either way.
+    #[serde(default)]
+    pub fill: Option<bool>,
+    /// Also return a colour-mapped picture of the disparity.
+    #[serde(default)]
+    pub visualize: Option<bool>,
+}
+
+/// Disparity answer.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct DisparityResponse {
+    /// Left-view disparity in pixels: left(x, y) matches right(x - d, y). Default `raw`
+    /// (invalid NaN); `png16` is KITTI's d x 256 with 0 invalid.
+    pub disparity: ImageOutput,
+    /// 1 where the disparity was measured (passed uniqueness, left-right and speckle checks),
+    /// 0 where it was rejected (default `png`).
+    pub valid: ImageOutput,
+    /// Fraction of pixels measured.
+    pub valid_fraction: f64,
+    /// Colour-mapped disparity (with `visualize`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub picture: Option<ImageOutput>,
+}
+
+/// The operation.
+pub struct Disparity;
+
+impl Operation for Disparity {
+    type Request = DisparityRequest;
+    type Response = DisparityResponse;
+    const PATH: &'static str = "/v1/stereo/disparity";
+    const SUMMARY: &'static str = "Disparity of a rectified pair: AD-Census, cross aggregation, 8-path SGM, LR check, sub-pixel, hole filling";
+    const DESCRIPTION: &'static str = "The cost volume's memory is checked against its budget before any work (422 naming max_disparity beyond it).";
+    const MAIN_IMAGE: bool = true;
+
+    fn example() -> serde_json::Value {
+        json!({"left": {"data": "<base64 PNG>"}, "right": {"data": "<base64 PNG>"}, "max_disparity": 64})
+    }
+
+    fn run(req: DisparityRequest, ctx: &mut OpCtx<'_>) -> Result<DisparityResponse, ApiError> {
+        let d = StereoParams::default();
+        let min_disparity = req.min_disparity.unwrap_or(0);
+        ApiError::check_range("min_disparity", min_disparity, -1024, 1023)?;
+        ApiError::check_range("max_disparity", req.max_disparity, min_disparity + 1, 1024)?;
+        let paths = req.paths.unwrap_or(d.sgm_paths);
+        if paths != 4 && paths != 8 {
+            return Err(ApiError::invalid(
+                "paths",
+                format!("must be 4 or 8, got {paths}"),
+            ));
+        }
+        let params = StereoParams {
+            min_disparity,
+            max_disparity: req.max_disparity,
+            cost: match req.cost {
+                None => d.cost,
+                Some(CostName::Census) => MatchingCost::Census,
+                Some(CostName::AdCensus) => MatchingCost::AdCensus,
+                Some(CostName::Gradient) => MatchingCost::Gradient,
+                Some(CostName::Sad) => MatchingCost::Sad,
+                Some(CostName::Bt) => MatchingCost::Bt,
+            },
+            cost_filter: match req.cost_filter {
+                None => d.cost_filter,
+                Some(FilterName::None) => CostFilter::None,
+                Some(FilterName::Box) => CostFilter::Box,
+                Some(FilterName::Bilateral) => CostFilter::Bilateral,
+                Some(FilterName::Cross) => CostFilter::Cross,
+            },
+            aggregation: match req.method {
+                None => d.aggregation,
+                Some(MethodName::Sgm) => Aggregation::Sgm,
+                Some(MethodName::Wta) => Aggregation::Wta,
+            },
+            sgm_paths: paths,
+            lr_check: req.lr_check.unwrap_or(d.lr_check),
+            subpixel: req.subpixel.unwrap_or(d.subpixel),
+            fill_holes: req.fill.unwrap_or(d.fill_holes),
+            ..d
+        };
+        let left = ctx.decode("left", &req.left)?;
+        // The memory budget is known from the left image's size alone: refuse before decoding more.
+        let ndisp = (params.max_disparity - params.min_disparity) as usize;
+        let need = estimate_cost_volume_bytes(
+            left.width(),
+            left.height(),
+            ndisp,
+            params.aggregation,
+            params.cost_filter,
+        );
+        if need > params.max_cost_volume_bytes {
+            return Err(ApiError::invalid(
+                "max_disparity",
+                format!(
+                    "{} x {} x {ndisp} disparities needs {} MiB of cost volume, over the budget of {} MiB",
+                    left.width(),
+                    left.height(),
+                    need >> 20,
+                    params.max_cost_volume_bytes >> 20
+                ),
+            ));
+        }
+        let right = ctx.decode("right", &req.right)?;
+        if right.dims() != left.dims() {
+            return Err(ApiError::invalid(
+                "right",
+                format!(
+                    "must be the size of left ({} x {}), got {} x {}",
+                    left.width(),
+                    left.height(),
+                    right.width(),
+                    right.height()
+                ),
+            ));
+        }
+        let map = ctx.kernel(|stop| disparity(&left, &right, &params, stop))?;
+        let valid_img = Image::from_vec(
+            map.disparity.width(),
+            map.disparity.height(),
+            1,
+            map.valid
+                .iter()
+                .map(|&v| if v { 1.0 } else { 0.0 })
+                .collect(),
+        )?;
+        let valid_fraction =
+            map.valid.iter().filter(|&&v| v).count() as f64 / map.valid.len().max(1) as f64;
+        let picture = if req.visualize.unwrap_or(false) {
+            let pic = ctx.kernel(|_| {
+                Ok(colorize_disparity(
+                    &map.disparity,
+                    params.min_disparity as f32,
+                    params.max_disparity as f32,
+                ))
+            })?;
+            Some(ctx.image("picture", &pic, ImageKind::Unit)?)
+        } else {
+            None
+        };
+        Ok(DisparityResponse {
+            disparity: ctx.main_image("disparity", &map.disparity, ImageKind::Disparity)?,
+            valid: ctx.image("valid", &valid_img, ImageKind::Unit)?,
+            valid_fraction,
+            picture,
+        })
+    }
+}
