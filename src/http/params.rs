@@ -55,6 +55,17 @@ pub fn padding(
     })
 }
 
+/// `v` must lie in `(0, max]` (NaN refused); returns it.
+pub fn check_positive(field: &str, v: f32, max: f32) -> Result<f32, ApiError> {
+    if !(v > 0.0 && v <= max) {
+        return Err(ApiError::invalid(
+            field,
+            format!("must be in (0, {max}], got {v}"),
+        ));
+    }
+    Ok(v)
+}
+
 /// Checks that a list-of-rows matrix is rectangular, non-empty, at most `max` x `max` and finite.
 pub fn check_matrix(
     field: &str,

@@ -184,7 +184,7 @@ async fn pixelwise_unsharp_and_translate_routes() {
     assert_eq!(gray, img.to_gray_mean().data());
     // An integer shift moves samples exactly; zeros come in.
     let (_, _, _, shifted) = post_raw("/v1/filter/translate", json!({"dx": 2, "dy": 1})).await;
-    assert_eq!(shifted[((1 * 9) + 2) * 3], img.get(0, 0, 0));
+    assert_eq!(shifted[(9 + 2) * 3], img.get(0, 0, 0)); // (x 2, y 1) of 9 columns
     assert_eq!(shifted[0], 0.0);
     // Unsharp of a constant is the constant.
     let flat = Image::filled(9, 7, 1, 0.25);

@@ -7,7 +7,7 @@ use utoipa::ToSchema;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::op::{OpCtx, Operation};
-use crate::http::params::{PaddingName, padding};
+use crate::http::params::{PaddingName, check_positive, padding};
 use crate::kernels::Image;
 use crate::kernels::filter::derivative::{DerivativeOperator, gradient};
 use crate::kernels::filter::edges::{CannyParams, canny};
@@ -181,12 +181,7 @@ impl Operation for Edges {
         ApiError::check_range("low", low, 0.0, 1.0e6)?;
         ApiError::check_range("high", high, low, 1.0e6)?;
         if let Some(s) = req.sigma {
-            if !(s > 0.0 && s <= 100.0) {
-                return Err(ApiError::invalid(
-                    "sigma",
-                    format!("must be in (0, 100], got {s}"),
-                ));
-            }
+            check_positive("sigma", s, 100.0)?;
         }
         let params = CannyParams {
             low,

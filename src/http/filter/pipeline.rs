@@ -14,7 +14,7 @@ use utoipa::ToSchema;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::op::{OpCtx, Operation};
-use crate::http::params::{PaddingName, check_matrix, padding};
+use crate::http::params::{PaddingName, check_matrix, check_positive, padding};
 use crate::kernels::filter::convolve::{ConvolveParams, Kernel2, Mode, convolve};
 use crate::kernels::filter::derivative::{DerivativeOperator, gradient};
 use crate::kernels::filter::edges::{CannyParams, canny};
@@ -257,16 +257,6 @@ enum Plan {
     Resize(usize, usize, Interpolation),
 }
 
-fn positive(field: &str, v: f32, max: f32) -> Result<f32, ApiError> {
-    if !(v > 0.0 && v <= max) {
-        return Err(ApiError::invalid(
-            field,
-            format!("must be in (0, {max}], got {v}"),
-        ));
-    }
-    Ok(v)
-}
-
 fn footprint(field: &str, shape: FootprintShape, size: usize) -> Result<Footprint, ApiError> {
     ApiError::check_range(field, size, 1, 255)?;
     Footprint::new(shape, size).map_err(|e| ApiError::invalid(field, e.to_string()))
@@ -282,14 +272,14 @@ fn plan(step: &Step, at: &str, max_pixels: u64) -> Result<Plan, ApiError> {
             WeightsName::Rec709 => GrayWeights::Rec709,
         }),
         Step::Gaussian { sigma, padding: p } => Plan::Gaussian(
-            positive(&f("sigma"), *sigma, 100.0)?,
+            check_positive(&f("sigma"), *sigma, 100.0)?,
             padding(*p, None, PaddingName::Reflect).map_err(|e| prefix(e, at))?,
         ),
         Step::Unsharp { sigma, amount } => {
             let amount = amount.unwrap_or(1.0);
             ApiError::check_range(&f("amount"), amount, 0.0, 100.0)?;
             Plan::Unsharp(UnsharpParams {
-                sigma: positive(&f("sigma"), *sigma, 100.0)?,
+                sigma: check_positive(&f("sigma"), *sigma, 100.0)?,
                 amount,
                 ..UnsharpParams::default()
             })
@@ -311,7 +301,7 @@ fn plan(step: &Step, at: &str, max_pixels: u64) -> Result<Plan, ApiError> {
                 DerivativeName::Sobel => DerivativeOperator::Sobel,
                 DerivativeName::Scharr => DerivativeOperator::Scharr,
                 DerivativeName::Gaussian => DerivativeOperator::Gaussian {
-                    sigma: positive(&f("sigma"), sigma.unwrap_or(1.0), 100.0)?,
+                    sigma: check_positive(&f("sigma"), sigma.unwrap_or(1.0), 100.0)?,
                 },
             };
             if sigma.is_some() && !matches!(op, DerivativeOperator::Gaussian { .. }) {
@@ -327,7 +317,9 @@ fn plan(step: &Step, at: &str, max_pixels: u64) -> Result<Plan, ApiError> {
             let (low, high) = (low.unwrap_or(d.low), high.unwrap_or(d.high));
             ApiError::check_range(&f("low"), low, 0.0, 1e6)?;
             ApiError::check_range(&f("high"), high, low, 1e6)?;
-            let sigma = sigma.map(|s| positive(&f("sigma"), s, 100.0)).transpose()?;
+            let sigma = sigma
+                .map(|s| check_positive(&f("sigma"), s, 100.0))
+                .transpose()?;
             Plan::Edges(CannyParams {
                 low,
                 high,
@@ -376,8 +368,8 @@ fn plan(step: &Step, at: &str, max_pixels: u64) -> Result<Plan, ApiError> {
             fast,
         } => {
             let p = BilateralParams {
-                sigma_space: positive(&f("sigma_space"), *sigma_space, 100.0)?,
-                sigma_range: positive(&f("sigma_range"), *sigma_range, 100.0)?,
+                sigma_space: check_positive(&f("sigma_space"), *sigma_space, 100.0)?,
+                sigma_range: check_positive(&f("sigma_range"), *sigma_range, 100.0)?,
                 diameter: None,
                 method: if fast.unwrap_or(false) {
                     BilateralMethod::Grid
@@ -390,7 +382,7 @@ fn plan(step: &Step, at: &str, max_pixels: u64) -> Result<Plan, ApiError> {
         Step::Equalize { clip_limit } => Plan::Equalize(EqualizeParams {
             clahe: clip_limit
                 .map(|c| {
-                    positive(&f("clip_limit"), c, 1000.0).map(|clip_limit| ClaheParams {
+                    check_positive(&f("clip_limit"), c, 1000.0).map(|clip_limit| ClaheParams {
                         clip_limit,
                         ..ClaheParams::default()
                     })

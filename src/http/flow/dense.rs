@@ -141,7 +141,7 @@ impl Operation for Dense {
                     ..d
                 };
                 ApiError::check_range("window", p.window, 3, 63)?;
-                if p.window % 2 == 0 {
+                if p.window.is_multiple_of(2) {
                     return Err(ApiError::invalid(
                         "window",
                         format!("must be odd, got {}", p.window),

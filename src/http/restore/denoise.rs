@@ -7,6 +7,7 @@ use utoipa::ToSchema;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::op::{OpCtx, Operation};
+use crate::http::params::check_positive;
 use crate::kernels::Image;
 use crate::kernels::filter::{BilateralMethod, BilateralParams, bilateral};
 use crate::kernels::restore::denoise::estimate_sigma;
@@ -218,12 +219,7 @@ fn run_bilateral(req: &DenoiseRequest, ctx: &mut OpCtx<'_>) -> Result<DenoiseRes
         ));
     }
     if let Some(r) = req.sigma_range {
-        if !(r > 0.0 && r <= 100.0) {
-            return Err(ApiError::invalid(
-                "sigma_range",
-                format!("must be in (0, 100], got {r}"),
-            ));
-        }
+        check_positive("sigma_range", r, 100.0)?;
     }
     let img = ctx.decode("image", &req.image)?;
     let out = ctx.kernel(|stop| {

@@ -66,7 +66,7 @@ impl Operation for Depth {
         let doffs = req.doffs.unwrap_or(0.0);
         ApiError::check_range("doffs", doffs, -1e6, 1e6)?;
         let max_depth = req.max_depth.unwrap_or(f64::INFINITY);
-        if !(max_depth > 0.0) {
+        if max_depth.is_nan() || max_depth <= 0.0 {
             return Err(ApiError::invalid(
                 "max_depth",
                 format!("must be > 0, got {max_depth}"),
@@ -90,10 +90,10 @@ impl Operation for Depth {
             .as_ref()
             .map(|i| ctx.decode("image", i))
             .transpose()?;
-        if let Some(c) = &colour {
-            if c.dims() != disp.dims() {
-                return Err(ApiError::invalid("image", "must be the size of disparity"));
-            }
+        if let Some(c) = &colour
+            && c.dims() != disp.dims()
+        {
+            return Err(ApiError::invalid("image", "must be the size of disparity"));
         }
         let depth = ctx.kernel(|_| depth_from_disparity(&disp, req.focal, req.baseline, doffs))?;
         let ply = match req.k {

@@ -84,7 +84,8 @@ pub fn symmetry(taps: &[f32]) -> Symmetry {
     let pairs = || (0..n / 2).map(|t| (taps[t], taps[n - 1 - t]));
     if n > 1 && pairs().all(|(a, b)| a == b) {
         Symmetry::Even
-    } else if n > 1 && pairs().all(|(a, b)| a == -b) && (n % 2 == 0 || taps[n / 2] == 0.0) {
+    } else if n > 1 && pairs().all(|(a, b)| a == -b) && (n.is_multiple_of(2) || taps[n / 2] == 0.0)
+    {
         Symmetry::Odd
     } else {
         Symmetry::None
