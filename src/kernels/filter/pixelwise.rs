@@ -163,8 +163,11 @@ impl Curve {
         Ok(())
     }
 
-    /// The curve at `v`.
+    /// The curve at `v` (NaN stays NaN).
     pub fn eval(&self, v: f32) -> f32 {
+        if v.is_nan() {
+            return v;
+        }
         match self {
             Curve::Table(t) => t[(v.clamp(0.0, 1.0) * 255.0).round() as usize],
             Curve::Points(p) => {
