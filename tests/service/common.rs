@@ -175,3 +175,18 @@ pub fn slow_convolve_body(side: usize, k: usize) -> Value {
         .collect();
     json!({"image": raw(side, side, 1, &samples), "kernel": kernel, "method": "direct", "encoding": "raw"})
 }
+
+/// Polls the pool's busy-worker count until `done(busy)` holds, failing with `what` after `limit`.
+pub async fn wait_busy(s: &Server, done: impl Fn(usize) -> bool, limit: Duration, what: &str) {
+    let t = std::time::Instant::now();
+    while !done(
+        s.state
+            .pool()
+            .stats()
+            .busy
+            .load(std::sync::atomic::Ordering::Relaxed),
+    ) {
+        assert!(t.elapsed() < limit, "{what}");
+        tokio::time::sleep(Duration::from_millis(2)).await;
+    }
+}

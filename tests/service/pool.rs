@@ -63,16 +63,13 @@ async fn full_queue_answers_503_with_retry_after() {
         }
     });
     // Wait until the slow job occupies the only worker.
-    while s
-        .state
-        .pool()
-        .stats()
-        .busy
-        .load(std::sync::atomic::Ordering::Relaxed)
-        == 0
-    {
-        tokio::time::sleep(Duration::from_millis(2)).await;
-    }
+    wait_busy(
+        &s,
+        |n| n > 0,
+        Duration::from_secs(30),
+        "the slow job never started",
+    )
+    .await;
     let resp = s.post("/v1/filter/gaussian", &small()).await;
     assert!(resp.headers().contains_key("retry-after"));
     assert!(resp.headers().contains_key("server-timing"));
@@ -105,21 +102,13 @@ async fn deadline_answers_504_and_frees_the_worker() {
     );
     // The cancelled kernel stops at its next check (the whole job would take many seconds), and
     // the worker serves the next request.
-    let freed = std::time::Instant::now();
-    while s
-        .state
-        .pool()
-        .stats()
-        .busy
-        .load(std::sync::atomic::Ordering::Relaxed)
-        > 0
-    {
-        assert!(
-            freed.elapsed() < Duration::from_secs(3),
-            "the cancelled job still holds the worker"
-        );
-        tokio::time::sleep(Duration::from_millis(5)).await;
-    }
+    wait_busy(
+        &s,
+        |n| n == 0,
+        Duration::from_secs(3),
+        "the cancelled job still holds the worker",
+    )
+    .await;
     assert_eq!(s.post("/v1/filter/gaussian", &small()).await.status(), 200);
     let text = s.get("/metrics").await.text().await.unwrap();
     assert!(text.contains("fovea_jobs_timed_out_total 1"), "{text}");

@@ -15,8 +15,7 @@
 //! for rectangles, run decomposition otherwise).
 
 use super::footprint::Footprint;
-use super::pixelwise::{from_u8, to_u8_exact};
-use super::rank::{Sample, deinterleave, deinterleave_owned, interleave, minmax_absent};
+use super::rank::{Sample, map_planes_u8_or_f32, minmax_absent};
 use crate::kernels::{Image, KernelError, Stop};
 
 /// The morphological operations.
@@ -96,30 +95,16 @@ pub fn morphology(
     stop: Stop<'_>,
 ) -> Result<Image, KernelError> {
     KernelError::check_range("iterations", iterations, 1, MAX_ITERATIONS)?;
-    let (w, h, c) = (img.width(), img.height(), img.channels());
+    let (w, h) = img.dims();
     if w == 0 || h == 0 {
         return Ok(img.clone());
     }
     let refl = footprint.reflected();
-    if let Some(levels) = to_u8_exact(img.data()) {
-        let planes = deinterleave_owned(levels, c)
-            .iter()
-            .map(|p| plane_op::<u8, 32>(p, w, h, op, footprint, &refl, iterations, stop))
-            .collect::<Result<Vec<_>, _>>()?;
-        return Image::from_vec(w, h, c, from_u8(&interleave(planes)));
-    }
-    let split;
-    let planes: Vec<&[f32]> = if c == 1 {
-        vec![img.data()]
-    } else {
-        split = deinterleave(img.data(), c);
-        split.iter().map(|p| p.as_slice()).collect()
-    };
-    let planes = planes
-        .iter()
-        .map(|p| plane_op::<f32, 8>(p, w, h, op, footprint, &refl, iterations, stop))
-        .collect::<Result<Vec<_>, _>>()?;
-    Image::from_vec(w, h, c, interleave(planes))
+    map_planes_u8_or_f32(
+        img,
+        Some(&|p: &[u8]| plane_op::<u8, 32>(p, w, h, op, footprint, &refl, iterations, stop)),
+        &|p: &[f32]| plane_op::<f32, 8>(p, w, h, op, footprint, &refl, iterations, stop),
+    )
 }
 
 /// Reference: the definitions evaluated directly (absent pixels skipped).

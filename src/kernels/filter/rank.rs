@@ -927,7 +927,7 @@ pub fn rank_filter(
     padding: Padding,
     stop: Stop<'_>,
 ) -> Result<Image, KernelError> {
-    let (w, h, c) = (img.width(), img.height(), img.channels());
+    let (w, h) = img.dims();
     if w == 0 || h == 0 {
         return Ok(img.clone());
     }
@@ -935,23 +935,12 @@ pub fn rank_filter(
         Padding::Constant(v) => to_u8_exact(&[v]).map(|k| k[0]),
         _ => Some(0),
     };
-    if let (Some(levels), Some(fill)) = (to_u8_exact(img.data()), fill_u8) {
-        let planes = deinterleave_owned(levels, c)
-            .iter()
-            .map(|pl| rank_filter_u8(pl, w, h, op, footprint, padding, fill, stop))
-            .collect::<Result<Vec<_>, _>>()?;
-        return Image::from_vec(w, h, c, from_u8(&interleave(planes)));
-    }
-    let split;
-    let planes: Vec<&[f32]> = if c == 1 {
-        vec![img.data()]
-    } else {
-        split = deinterleave(img.data(), c);
-        split.iter().map(|p| p.as_slice()).collect()
-    };
-    let planes = planes
-        .iter()
-        .map(|pl| {
+    let u8_op = |pl: &[u8], fill: u8| rank_filter_u8(pl, w, h, op, footprint, padding, fill, stop);
+    let u8_op = fill_u8.map(|fill| move |pl: &[u8]| u8_op(pl, fill));
+    map_planes_u8_or_f32(
+        img,
+        u8_op.as_ref().map(|f| f as &PlaneOp<u8>),
+        &|pl: &[f32]| {
             rank_plane::<f32, 8>(
                 pl,
                 w,
@@ -964,7 +953,41 @@ pub fn rank_filter(
                 None,
             )
             .ok_or(KernelError::Cancelled)
-        })
+        },
+    )
+}
+
+/// One plane in, one plane out (row-major, `width x height`).
+pub(crate) type PlaneOp<'a, T> = dyn Fn(&[T]) -> Result<Vec<T>, KernelError> + 'a;
+
+/// Applies a per-plane operation to every channel of `img` and interleaves the results: on
+/// exactly 8-bit data (every sample `k / 255`, see [`to_u8_exact`]) through `u8_op` when one is
+/// given, converting back exactly; otherwise through `f32_op`.
+pub(crate) fn map_planes_u8_or_f32(
+    img: &Image,
+    u8_op: Option<&PlaneOp<'_, u8>>,
+    f32_op: &PlaneOp<'_, f32>,
+) -> Result<Image, KernelError> {
+    let (w, h, c) = (img.width(), img.height(), img.channels());
+    if let Some(u8_op) = u8_op
+        && let Some(levels) = to_u8_exact(img.data())
+    {
+        let planes = deinterleave_owned(levels, c)
+            .iter()
+            .map(|p| u8_op(p))
+            .collect::<Result<Vec<_>, _>>()?;
+        return Image::from_vec(w, h, c, from_u8(&interleave(planes)));
+    }
+    let split;
+    let planes: Vec<&[f32]> = if c == 1 {
+        vec![img.data()]
+    } else {
+        split = deinterleave(img.data(), c);
+        split.iter().map(|p| p.as_slice()).collect()
+    };
+    let planes = planes
+        .iter()
+        .map(|p| f32_op(p))
         .collect::<Result<Vec<_>, _>>()?;
     Image::from_vec(w, h, c, interleave(planes))
 }
