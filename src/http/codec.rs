@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use crate::http::error::ApiError;
-use crate::kernels::Image;
+use crate::kernels::{AnyImage, Image, Image8};
 
 /// Base64 (standard alphabet) that accepts input with or without padding.
 pub const B64: GeneralPurpose = GeneralPurpose::new(
@@ -152,12 +152,21 @@ fn check_pixels(field: &str, w: u64, h: u64, limits: DecodeLimits) -> Result<(),
     Ok(())
 }
 
-/// Decodes a wire image; `field` names it in errors (`image`, `left`, `images[2]`).
+/// Decodes a wire image to `f32`; `field` names it in errors (`image`, `left`, `images[2]`).
 pub fn decode_image(
     field: &str,
     input: &ImageInput,
     limits: DecodeLimits,
 ) -> Result<Image, ApiError> {
+    decode_image_any(field, input, limits).map(AnyImage::into_f32)
+}
+
+/// Decodes a wire image, keeping 8-bit files as bytes.
+pub fn decode_image_any(
+    field: &str,
+    input: &ImageInput,
+    limits: DecodeLimits,
+) -> Result<AnyImage, ApiError> {
     match (&input.data, &input.raw) {
         (Some(data), None) => {
             if input.width.is_some() || input.height.is_some() || input.channels.is_some() {
@@ -169,7 +178,7 @@ pub fn decode_image(
             let bytes = B64.decode(data.as_bytes()).map_err(|e| {
                 ApiError::bad_request(&format!("{field}.data"), format!("invalid base64: {e}"))
             })?;
-            decode_file(&format!("{field}.data"), &bytes, limits)
+            decode_file_any(&format!("{field}.data"), &bytes, limits)
         }
         (None, Some(raw)) => {
             let w = input
@@ -209,6 +218,7 @@ pub fn decode_image(
                 .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
                 .collect();
             Image::from_vec(w as usize, h as usize, c as usize, samples)
+                .map(AnyImage::F32)
                 .map_err(|e| ApiError::invalid(field, e.to_string()))
         }
         (Some(_), Some(_)) => Err(ApiError::invalid(
@@ -222,10 +232,19 @@ pub fn decode_image(
     }
 }
 
-/// Decodes an encoded file (PNG, JPEG, PNM, PFM), sniffing the format from its bytes.
+/// Decodes an encoded file (PNG, JPEG, PNM, PFM) to `f32`, sniffing the format from its bytes.
 pub fn decode_file(field: &str, bytes: &[u8], limits: DecodeLimits) -> Result<Image, ApiError> {
+    decode_file_any(field, bytes, limits).map(AnyImage::into_f32)
+}
+
+/// Decodes an encoded file, keeping 8-bit PNG, JPEG and PNM as bytes.
+pub fn decode_file_any(
+    field: &str,
+    bytes: &[u8],
+    limits: DecodeLimits,
+) -> Result<AnyImage, ApiError> {
     if bytes.starts_with(b"PF") || bytes.starts_with(b"Pf") {
-        return decode_pfm(field, bytes, limits);
+        return decode_pfm(field, bytes, limits).map(AnyImage::F32);
     }
     // Middlebury `.flo` (tag 202021.25 reads "PIEH"): a 2-channel flow field.
     if bytes.starts_with(b"PIEH") && bytes.len() >= 12 {
@@ -233,6 +252,7 @@ pub fn decode_file(field: &str, bytes: &[u8], limits: DecodeLimits) -> Result<Im
         let h = i32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]);
         check_pixels(field, w.max(0) as u64, h.max(0) as u64, limits)?;
         return crate::kernels::flow::read_flo(bytes)
+            .map(AnyImage::F32)
             .map_err(|e| ApiError::bad_request(field, format!("invalid .flo: {e}")));
     }
     let format = image::guess_format(bytes)
@@ -301,53 +321,37 @@ fn finish_decode(
         .map_err(|e| ApiError::bad_request(field, format!("undecodable image: {e}")))
 }
 
-/// `v / 255` for every byte, exactly as the division (a table: decoding is memory-bound).
-fn unit8() -> &'static [f32; 256] {
-    static T: std::sync::OnceLock<[f32; 256]> = std::sync::OnceLock::new();
-    T.get_or_init(|| std::array::from_fn(|v| v as f32 / 255.0))
-}
-
-/// Converts a decoded file to f32 samples, dropping alpha.
-fn from_dynamic(img: DynamicImage) -> Image {
+/// Converts a decoded file to samples, dropping alpha: 8-bit files stay bytes, others become `f32`
+/// (16-bit `v / 65535`).
+fn from_dynamic(img: DynamicImage) -> AnyImage {
     let (w, h) = (img.width() as usize, img.height() as usize);
-    let t8 = unit8();
+    let bytes = |c: usize, data: Vec<u8>| {
+        AnyImage::U8(
+            Image8::from_vec(w, h, c, data).expect("decoder output matches its dimensions"),
+        )
+    };
+    let floats = |c: usize, data: Vec<f32>| {
+        AnyImage::F32(
+            Image::from_vec(w, h, c, data).expect("decoder output matches its dimensions"),
+        )
+    };
     let s16 = |v: u16| f32::from(v) / 65535.0;
-    let (c, data): (usize, Vec<f32>) = match img {
-        DynamicImage::ImageLuma8(b) => (
-            1,
-            b.into_raw()
-                .into_iter()
-                .map(|v| t8[usize::from(v)])
-                .collect(),
-        ),
-        DynamicImage::ImageLumaA8(b) => (
-            1,
-            b.into_raw()
-                .chunks_exact(2)
-                .map(|p| t8[usize::from(p[0])])
-                .collect(),
-        ),
-        DynamicImage::ImageRgb8(b) => (
-            3,
-            b.into_raw()
-                .into_iter()
-                .map(|v| t8[usize::from(v)])
-                .collect(),
-        ),
-        DynamicImage::ImageRgba8(b) => (
-            3,
-            b.into_raw()
-                .chunks_exact(4)
-                .flat_map(|p| [p[0], p[1], p[2]])
-                .map(|v| t8[usize::from(v)])
-                .collect(),
-        ),
-        DynamicImage::ImageLuma16(b) => (1, b.into_raw().into_iter().map(s16).collect()),
+    let drop_alpha = |raw: Vec<u8>, n: usize| -> Vec<u8> {
+        raw.chunks_exact(n)
+            .flat_map(|p| p[..n - 1].to_vec())
+            .collect()
+    };
+    match img {
+        DynamicImage::ImageLuma8(b) => bytes(1, b.into_raw()),
+        DynamicImage::ImageLumaA8(b) => bytes(1, drop_alpha(b.into_raw(), 2)),
+        DynamicImage::ImageRgb8(b) => bytes(3, b.into_raw()),
+        DynamicImage::ImageRgba8(b) => bytes(3, drop_alpha(b.into_raw(), 4)),
+        DynamicImage::ImageLuma16(b) => floats(1, b.into_raw().into_iter().map(s16).collect()),
         DynamicImage::ImageLumaA16(b) => {
-            (1, b.into_raw().chunks_exact(2).map(|p| s16(p[0])).collect())
+            floats(1, b.into_raw().chunks_exact(2).map(|p| s16(p[0])).collect())
         }
-        DynamicImage::ImageRgb16(b) => (3, b.into_raw().into_iter().map(s16).collect()),
-        DynamicImage::ImageRgba16(b) => (
+        DynamicImage::ImageRgb16(b) => floats(3, b.into_raw().into_iter().map(s16).collect()),
+        DynamicImage::ImageRgba16(b) => floats(
             3,
             b.into_raw()
                 .chunks_exact(4)
@@ -355,17 +359,16 @@ fn from_dynamic(img: DynamicImage) -> Image {
                 .map(s16)
                 .collect(),
         ),
-        DynamicImage::ImageRgb32F(b) => (3, b.into_raw()),
-        DynamicImage::ImageRgba32F(b) => (
+        DynamicImage::ImageRgb32F(b) => floats(3, b.into_raw()),
+        DynamicImage::ImageRgba32F(b) => floats(
             3,
             b.into_raw()
                 .chunks_exact(4)
                 .flat_map(|p| [p[0], p[1], p[2]])
                 .collect(),
         ),
-        other => (3, other.into_rgb32f().into_raw()),
-    };
-    Image::from_vec(w, h, c, data).expect("decoder output matches its dimensions")
+        other => floats(3, other.into_rgb32f().into_raw()),
+    }
 }
 
 /// Splits off one whitespace-delimited header token of a PNM-style header.
@@ -464,8 +467,6 @@ pub fn encode_bytes(
             Ok(out)
         }
         Encoding::Png | Encoding::Png16 => {
-            use image::ImageEncoder;
-            use image::codecs::png::{CompressionType, FilterType, PngEncoder};
             let color = match (c, encoding) {
                 (1, Encoding::Png) => image::ExtendedColorType::L8,
                 (3, Encoding::Png) => image::ExtendedColorType::Rgb8,
@@ -505,17 +506,51 @@ pub fn encode_bytes(
                     .flat_map(|&v| to16(v).to_ne_bytes())
                     .collect()
             };
-            let mut out = Vec::new();
-            PngEncoder::new_with_quality(&mut out, CompressionType::Fast, FilterType::Sub)
-                .write_image(&samples, w as u32, h as u32, color)
-                .map_err(|e| {
-                    ApiError::new(
-                        axum::http::StatusCode::INTERNAL_SERVER_ERROR,
-                        format!("png encoder: {e}"),
-                    )
-                })?;
-            Ok(out)
+            write_png(&samples, w, h, color)
         }
+    }
+}
+
+/// A PNG file of `samples` (fast compression, `Sub` filter: encoding is on the request's path).
+fn write_png(
+    samples: &[u8],
+    w: usize,
+    h: usize,
+    color: image::ExtendedColorType,
+) -> Result<Vec<u8>, ApiError> {
+    use image::ImageEncoder;
+    use image::codecs::png::{CompressionType, FilterType, PngEncoder};
+    let mut out = Vec::new();
+    PngEncoder::new_with_quality(&mut out, CompressionType::Fast, FilterType::Sub)
+        .write_image(samples, w as u32, h as u32, color)
+        .map_err(|e| {
+            ApiError::new(
+                axum::http::StatusCode::INTERNAL_SERVER_ERROR,
+                format!("png encoder: {e}"),
+            )
+        })?;
+    Ok(out)
+}
+
+/// Encodes an 8-bit or float image: bytes go straight into an 8-bit PNG, every other case
+/// through [`encode_bytes`] on `k / 255`.
+pub fn encode_bytes_any(
+    field: &str,
+    img: &AnyImage,
+    encoding: Encoding,
+    kind: ImageKind,
+) -> Result<Vec<u8>, ApiError> {
+    match (img, encoding) {
+        (AnyImage::U8(i), Encoding::Png) if matches!(i.channels(), 1 | 3 | 4) => {
+            let color = match i.channels() {
+                1 => image::ExtendedColorType::L8,
+                3 => image::ExtendedColorType::Rgb8,
+                _ => image::ExtendedColorType::Rgba8,
+            };
+            write_png(i.data(), i.width(), i.height(), color)
+        }
+        (AnyImage::U8(i), _) => encode_bytes(field, &i.to_f32(), encoding, kind),
+        (AnyImage::F32(i), _) => encode_bytes(field, i, encoding, kind),
     }
 }
 
@@ -527,13 +562,41 @@ pub fn encode_image(
     kind: ImageKind,
 ) -> Result<ImageOutput, ApiError> {
     let bytes = encode_bytes(field, img, encoding, kind)?;
-    Ok(ImageOutput {
-        width: img.width(),
-        height: img.height(),
-        channels: img.channels(),
+    Ok(wire_image(
+        img.width(),
+        img.height(),
+        img.channels(),
+        encoding,
+        &bytes,
+    ))
+}
+
+/// The wire object of an encoded image.
+pub fn wire_image(w: usize, h: usize, c: usize, encoding: Encoding, bytes: &[u8]) -> ImageOutput {
+    ImageOutput {
+        width: w,
+        height: h,
+        channels: c,
         encoding,
         data: B64.encode(bytes),
-    })
+    }
+}
+
+/// Encodes an 8-bit or float image into a wire image object.
+pub fn encode_image_any(
+    field: &str,
+    img: &AnyImage,
+    encoding: Encoding,
+    kind: ImageKind,
+) -> Result<ImageOutput, ApiError> {
+    let bytes = encode_bytes_any(field, img, encoding, kind)?;
+    Ok(wire_image(
+        img.width(),
+        img.height(),
+        img.channels(),
+        encoding,
+        &bytes,
+    ))
 }
 
 #[cfg(test)]

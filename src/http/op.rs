@@ -30,7 +30,7 @@ use crate::http::codec::{self, DecodeLimits, Encoding, ImageInput, ImageKind, Im
 use crate::http::error::ApiError;
 use crate::http::middleware::RequestId;
 use crate::jobs::{JobContext, JobError, SubmitError};
-use crate::kernels::{Image, KernelError, Stop};
+use crate::kernels::{AnyImage, Image, KernelError, Stop};
 
 /// A served operation.
 pub trait Operation: 'static {
@@ -129,6 +129,22 @@ impl<'a> OpCtx<'a> {
         self.encoding.unwrap_or(kind.default_encoding())
     }
 
+    /// Decodes the image field `field`, keeping an 8-bit file as bytes (for kernels with an
+    /// 8-bit path; [`AnyImage::into_f32`] gives the float image).
+    pub fn decode_any(&mut self, field: &str, input: &ImageInput) -> Result<AnyImage, ApiError> {
+        self.stop.check()?;
+        let t = Instant::now();
+        let r = codec::decode_image_any(field, input, self.limits);
+        self.timings.decode += ms(t.elapsed());
+        r
+    }
+
+    /// Whether the main image of `kind` will be sent as an 8-bit PNG: then a kernel that rounds
+    /// its result to bytes loses nothing.
+    pub fn main_output_is_8bit(&self, kind: ImageKind) -> bool {
+        self.main_encoding(kind) == Encoding::Png
+    }
+
     /// Encodes a secondary output image.
     pub fn image(
         &mut self,
@@ -142,6 +158,17 @@ impl<'a> OpCtx<'a> {
         r
     }
 
+    /// The encoding of the main image: a binary `Accept` (which honours an explicit `png16`),
+    /// else the request's `encoding`, else the kind's default.
+    fn main_encoding(&self, kind: ImageKind) -> Encoding {
+        match (self.binary, self.encoding) {
+            (None, _) => self.encoding_for(kind),
+            (Some(Encoding::Png), Some(Encoding::Png16)) => Encoding::Png16,
+            (Some(Encoding::Png), _) if kind == ImageKind::Labels => Encoding::Png16,
+            (Some(b), _) => b,
+        }
+    }
+
     /// Encodes the operation's main image. With a binary `Accept`, the file becomes the body of
     /// the answer and the returned object carries no data.
     pub fn main_image(
@@ -150,26 +177,51 @@ impl<'a> OpCtx<'a> {
         img: &Image,
         kind: ImageKind,
     ) -> Result<ImageOutput, ApiError> {
-        let Some(binary) = self.binary else {
+        if self.binary.is_none() {
             return self.image(field, img, kind);
-        };
-        // `Accept: image/png` honours an explicit `png16`, else sends 8-bit PNG.
-        let enc = match (binary, self.encoding) {
-            (Encoding::Png, Some(Encoding::Png16)) => Encoding::Png16,
-            (Encoding::Png, _) if kind == ImageKind::Labels => Encoding::Png16,
-            (b, _) => b,
-        };
+        }
+        let enc = self.main_encoding(kind);
         let t = Instant::now();
         let bytes = codec::encode_bytes(field, img, enc, kind)?;
         self.timings.encode += ms(t.elapsed());
+        Ok(self.binary_answer(bytes, enc, (img.width(), img.height(), img.channels())))
+    }
+
+    /// [`OpCtx::main_image`] for an 8-bit or float image.
+    pub fn main_image_any(
+        &mut self,
+        field: &str,
+        img: &AnyImage,
+        kind: ImageKind,
+    ) -> Result<ImageOutput, ApiError> {
+        let enc = self.main_encoding(kind);
+        let t = Instant::now();
+        let r = if self.binary.is_none() {
+            codec::encode_image_any(field, img, enc, kind)
+        } else {
+            codec::encode_bytes_any(field, img, enc, kind).map(|bytes| {
+                self.binary_answer(bytes, enc, (img.width(), img.height(), img.channels()))
+            })
+        };
+        self.timings.encode += ms(t.elapsed());
+        r
+    }
+
+    /// Keeps `bytes` as the body of a binary answer; the JSON object carries no data.
+    fn binary_answer(
+        &mut self,
+        bytes: Vec<u8>,
+        enc: Encoding,
+        (width, height, channels): (usize, usize, usize),
+    ) -> ImageOutput {
         self.binary_body = Some((bytes, enc.media_type()));
-        Ok(ImageOutput {
-            width: img.width(),
-            height: img.height(),
-            channels: img.channels(),
+        ImageOutput {
+            width,
+            height,
+            channels,
             encoding: enc,
             data: String::new(),
-        })
+        }
     }
 }
 

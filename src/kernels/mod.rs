@@ -9,6 +9,7 @@
 pub mod error;
 pub mod fft;
 pub mod image;
+pub mod image8;
 pub mod stop;
 
 pub mod color;
@@ -20,4 +21,5 @@ pub mod stereo;
 
 pub use error::KernelError;
 pub use image::Image;
+pub use image8::{AnyImage, Image8};
 pub use stop::Stop;

@@ -8,7 +8,8 @@ use super::rank::{ShapeName, footprint};
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::op::{OpCtx, Operation};
-use crate::kernels::filter::morphology::{MAX_ITERATIONS, MorphOp, morphology};
+use crate::kernels::AnyImage;
+use crate::kernels::filter::morphology::{MAX_ITERATIONS, MorphOp, morphology, morphology8};
 
 /// Morphological operation by name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, ToSchema)]
@@ -79,10 +80,16 @@ impl Operation for Morphology {
             MorphName::Open => MorphOp::Open,
             MorphName::Close => MorphOp::Close,
         };
-        let img = ctx.decode("image", &req.image)?;
-        let out = ctx.kernel(|stop| morphology(&img, op, &fp, iterations, stop))?;
+        let out: AnyImage = match ctx.decode_any("image", &req.image)? {
+            AnyImage::U8(img) => ctx
+                .kernel(|stop| morphology8(&img, op, &fp, iterations, stop))?
+                .into(),
+            AnyImage::F32(img) => ctx
+                .kernel(|stop| morphology(&img, op, &fp, iterations, stop))?
+                .into(),
+        };
         Ok(MorphologyResponse {
-            image: ctx.main_image("image", &out, ImageKind::Unit)?,
+            image: ctx.main_image_any("image", &out, ImageKind::Unit)?,
         })
     }
 }

@@ -70,6 +70,23 @@ impl Padding {
         }
     }
 
+    /// The 8-bit level `k` of the value outside the image (`k / 255`; 0 for `zero` and for the
+    /// paddings that copy image samples), or `None` when a `constant` is not such a level.
+    pub fn constant_u8(self) -> Option<u8> {
+        match self {
+            Padding::Constant(v) => {
+                let k = (v * 255.0).round();
+                ((0.0..=255.0).contains(&k) && (v * 255.0 - k).abs() <= 1e-4).then_some(k as u8)
+            }
+            _ => Some(0),
+        }
+    }
+
+    /// Whether [`Padding::constant_u8`] has a level: an 8-bit kernel can apply this padding.
+    pub fn constant_is_8bit(self) -> bool {
+        self.constant_u8().is_some()
+    }
+
     /// Sample `i` of `row` under this padding.
     #[inline]
     pub fn sample(self, row: &[f32], i: isize) -> f32 {

@@ -15,8 +15,8 @@
 //! for rectangles, run decomposition otherwise).
 
 use super::footprint::Footprint;
-use super::rank::{Sample, map_planes_u8_or_f32, minmax_absent};
-use crate::kernels::{Image, KernelError, Stop};
+use super::rank::{Sample, map_planes_u8, map_planes_u8_or_f32, minmax_absent};
+use crate::kernels::{Image, Image8, KernelError, Stop};
 
 /// The morphological operations.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -105,6 +105,25 @@ pub fn morphology(
         Some(&|p: &[u8]| plane_op::<u8, 32>(p, w, h, op, footprint, &refl, iterations, stop)),
         &|p: &[f32]| plane_op::<f32, 8>(p, w, h, op, footprint, &refl, iterations, stop),
     )
+}
+
+/// [`morphology`] on an 8-bit image: the same answer, in bytes.
+pub fn morphology8(
+    img: &Image8,
+    op: MorphOp,
+    footprint: &Footprint,
+    iterations: usize,
+    stop: Stop<'_>,
+) -> Result<Image8, KernelError> {
+    KernelError::check_range("iterations", iterations, 1, MAX_ITERATIONS)?;
+    let (w, h) = img.dims();
+    if w == 0 || h == 0 {
+        return Ok(img.clone());
+    }
+    let refl = footprint.reflected();
+    map_planes_u8(img, &|p: &[u8]| {
+        plane_op::<u8, 32>(p, w, h, op, footprint, &refl, iterations, stop)
+    })
 }
 
 /// Reference: the definitions evaluated directly (absent pixels skipped).

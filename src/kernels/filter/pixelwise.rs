@@ -14,52 +14,9 @@ use rayon::prelude::*;
 
 use crate::kernels::{Image, KernelError};
 
-/// Tolerance of the 8-bit test (in units of 1/255).
-pub const U8_TOLERANCE: f32 = 1e-4;
-
-/// The samples as 8-bit levels `round(255 v)` when every sample is exactly 8-bit (see the
-/// module doc), `None` otherwise.
-pub fn to_u8_exact(data: &[f32]) -> Option<Vec<u8>> {
-    const CHUNK: usize = 1 << 16;
-    let mut out = vec![0u8; data.len()];
-    let ok = out
-        .par_chunks_mut(CHUNK)
-        .zip(data.par_chunks(CHUNK))
-        .all(|(o, s)| {
-            // Branch-free and vectorisable (SSE2 has no rounding instruction): adding and
-            // subtracting 1.5 * 2^23 rounds to the nearest integer for |t| < 2^22; NaN and
-            // out-of-range samples fail the test.
-            const MAGIC: f32 = 12_582_912.0;
-            let mut bad = 0u32;
-            for (d, &v) in o.iter_mut().zip(s) {
-                let t = (v * 255.0).clamp(-1.0, 256.0);
-                let m = t + MAGIC;
-                let r = m - MAGIC;
-                // `&`, not `&&`: no branch in the loop.
-                #[allow(clippy::manual_range_contains)]
-                let ok = ((t - r).abs() <= U8_TOLERANCE) & (r >= 0.0) & (r <= 255.0);
-                bad |= u32::from(!ok);
-                // The low mantissa bits of `m` hold `r`.
-                *d = m.to_bits() as u8;
-            }
-            bad == 0
-        });
-    ok.then_some(out)
-}
-
-/// 8-bit levels back to `k / 255`.
-pub fn from_u8(data: &[u8]) -> Vec<f32> {
-    const CHUNK: usize = 1 << 16;
-    let mut out = vec![0f32; data.len()];
-    out.par_chunks_mut(CHUNK)
-        .zip(data.par_chunks(CHUNK))
-        .for_each(|(o, s)| {
-            for (d, &k) in o.iter_mut().zip(s) {
-                *d = f32::from(k) / 255.0;
-            }
-        });
-    out
-}
+pub use crate::kernels::image8::{
+    U8_TOLERANCE, bytes_to_unit as from_u8, unit_to_bytes_exact as to_u8_exact,
+};
 
 /// Weights of the three colour channels in [`grayscale`].
 #[derive(Clone, Copy, Debug, PartialEq, Default)]

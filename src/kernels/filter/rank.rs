@@ -23,8 +23,7 @@ use rayon::prelude::*;
 
 use super::border::{Padding, source_index};
 use super::footprint::Footprint;
-use super::pixelwise::{from_u8, to_u8_exact};
-use crate::kernels::{Image, KernelError, Stop};
+use crate::kernels::{Image, Image8, KernelError, Stop};
 
 /// Which order statistic a rank filter takes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -856,15 +855,6 @@ pub(crate) fn deinterleave<T: Copy + Default>(data: &[T], c: usize) -> Vec<Vec<T
     planes
 }
 
-/// Splits interleaved samples into planes, without a copy for one channel.
-pub(crate) fn deinterleave_owned<T: Copy + Default>(data: Vec<T>, c: usize) -> Vec<Vec<T>> {
-    if c == 1 {
-        vec![data]
-    } else {
-        deinterleave(&data, c)
-    }
-}
-
 /// Interleaves planes.
 pub(crate) fn interleave<T: Copy + Default>(planes: Vec<Vec<T>>) -> Vec<T> {
     let c = planes.len();
@@ -931,10 +921,7 @@ pub fn rank_filter(
     if w == 0 || h == 0 {
         return Ok(img.clone());
     }
-    let fill_u8 = match padding {
-        Padding::Constant(v) => to_u8_exact(&[v]).map(|k| k[0]),
-        _ => Some(0),
-    };
+    let fill_u8 = padding.constant_u8();
     let u8_op = |pl: &[u8], fill: u8| rank_filter_u8(pl, w, h, op, footprint, padding, fill, stop);
     let u8_op = fill_u8.map(|fill| move |pl: &[u8]| u8_op(pl, fill));
     map_planes_u8_or_f32(
@@ -957,6 +944,27 @@ pub fn rank_filter(
     )
 }
 
+/// [`rank_filter`] on an 8-bit image: the same answer (it is one of the input values), in bytes.
+/// A `constant` padding value that is not an 8-bit level is refused (use the float image).
+pub fn rank_filter8(
+    img: &Image8,
+    op: RankOp,
+    footprint: &Footprint,
+    padding: Padding,
+    stop: Stop<'_>,
+) -> Result<Image8, KernelError> {
+    let (w, h) = img.dims();
+    if w == 0 || h == 0 {
+        return Ok(img.clone());
+    }
+    let fill = padding
+        .constant_u8()
+        .ok_or_else(|| KernelError::invalid("value", "is not an 8-bit level k / 255"))?;
+    map_planes_u8(img, &|pl: &[u8]| {
+        rank_filter_u8(pl, w, h, op, footprint, padding, fill, stop)
+    })
+}
+
 /// One plane in, one plane out (row-major, `width x height`).
 pub(crate) type PlaneOp<'a, T> = dyn Fn(&[T]) -> Result<Vec<T>, KernelError> + 'a;
 
@@ -970,13 +978,9 @@ pub(crate) fn map_planes_u8_or_f32(
 ) -> Result<Image, KernelError> {
     let (w, h, c) = (img.width(), img.height(), img.channels());
     if let Some(u8_op) = u8_op
-        && let Some(levels) = to_u8_exact(img.data())
+        && let Some(img8) = Image8::from_f32_exact(img)
     {
-        let planes = deinterleave_owned(levels, c)
-            .iter()
-            .map(|p| u8_op(p))
-            .collect::<Result<Vec<_>, _>>()?;
-        return Image::from_vec(w, h, c, from_u8(&interleave(planes)));
+        return Ok(map_planes_u8(&img8, u8_op)?.to_f32());
     }
     let split;
     let planes: Vec<&[f32]> = if c == 1 {
@@ -990,6 +994,20 @@ pub(crate) fn map_planes_u8_or_f32(
         .map(|p| f32_op(p))
         .collect::<Result<Vec<_>, _>>()?;
     Image::from_vec(w, h, c, interleave(planes))
+}
+
+/// Applies a per-plane operation to every channel of an 8-bit image and interleaves the results.
+pub(crate) fn map_planes_u8(img: &Image8, op: &PlaneOp<'_, u8>) -> Result<Image8, KernelError> {
+    let (w, h, c) = (img.width(), img.height(), img.channels());
+    let planes = if c == 1 {
+        vec![op(img.data())?]
+    } else {
+        deinterleave(img.data(), c)
+            .iter()
+            .map(|p| op(p))
+            .collect::<Result<Vec<_>, _>>()?
+    };
+    Image8::from_vec(w, h, c, interleave(planes))
 }
 
 /// Min/max of one plane with pixels outside the image absent (morphology's border): padding
