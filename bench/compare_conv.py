@@ -86,6 +86,7 @@ def main():
             return json.load(f)["mean"]["point_estimate"] / 1e6
 
     rows = [
+        ("gaussian8_rgb2048_s3", "gaussian u8 (19x19)"),
         ("gaussian_rgb2048_s3", "gaussian u8 (19x19)"),
         ("gaussian_rgb2048_s3", "gaussian f32 (25x25)"),
         ("filter2d9_gray2048_direct", "filter2D 9x9 f32"),

@@ -16,6 +16,9 @@ Cases:
 - derivative: cv2.Sobel / cv2.Scharr, first order in x and y, on a random f32 image.
 - gaussian: cv2.GaussianBlur(img_f32, (0, 0), sigma, borderType=...) on random images and on a
   32 x 24 crop of OpenCV's baboon.jpg (RGB).
+- gauss8: cv2.GaussianBlur on u8 (OpenCV's 8-bit kernel size and fixed point) of a 160 x 120 RGB
+  crop of baboon.jpg, written as PNG (gauss8_input.png, gauss8_s3_reflect.png,
+  gauss8_s1x2_replicate.png).
 """
 import json
 import os
@@ -183,6 +186,24 @@ def canny_fixture():
     print("wrote canny fixtures")
 
 
+def gauss8_fixture():
+    """tests/data/conv/gauss8_*.png: an RGB crop of baboon.jpg and cv2.GaussianBlur of it on u8."""
+    img = cv2.imread(BABOON, cv2.IMREAD_COLOR)
+    if img is None:
+        sys.exit("cannot read " + BABOON)
+    crop = img[100:220, 150:310].copy()  # 160 x 120, BGR (per-channel filters ignore the order)
+    d = os.path.join(ROOT, "tests", "data", "conv")
+    cv2.imwrite(os.path.join(d, "gauss8_input.png"), crop)
+    for sx, sy, border, name in [
+        (3.0, 3.0, cv2.BORDER_REFLECT_101, "gauss8_s3_reflect.png"),
+        (1.0, 2.0, cv2.BORDER_REPLICATE, "gauss8_s1x2_replicate.png"),
+    ]:
+        out = cv2.GaussianBlur(crop, (0, 0), sigmaX=sx, sigmaY=sy, borderType=border)
+        cv2.imwrite(os.path.join(d, name), out)
+    print("wrote gauss8 fixtures")
+
+
 if __name__ == "__main__":
     main()
     canny_fixture()
+    gauss8_fixture()

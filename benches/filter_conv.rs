@@ -12,7 +12,8 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use fovea::kernels::filter::Padding;
 use fovea::kernels::filter::convolve::{ConvolveParams, Kernel2, Method, convolve};
 use fovea::kernels::filter::gaussian::gaussian_blur;
-use fovea::kernels::{Image, Stop};
+use fovea::kernels::filter::gaussian8::gaussian_blur8;
+use fovea::kernels::{Image, Image8, Stop};
 
 fn noise(w: usize, h: usize, c: usize, seed: u32) -> Image {
     let mut s = seed.wrapping_mul(2_654_435_761).wrapping_add(1);
@@ -55,6 +56,14 @@ fn benches(c: &mut Criterion) {
         .measurement_time(Duration::from_secs(2));
     g.bench_function("gaussian_rgb2048_s3", |b| {
         b.iter(|| gaussian_blur(black_box(&rgb), 3.0, Padding::Reflect, Stop::never()).unwrap())
+    });
+    // The 8-bit path the route takes for an 8-bit file answered as an 8-bit PNG (the input's
+    // samples are k / 255, so this is the u8 image OpenCV is timed on).
+    let rgb8 = Image8::from_f32_rounded(&rgb);
+    g.bench_function("gaussian8_rgb2048_s3", |b| {
+        b.iter(|| {
+            gaussian_blur8(black_box(&rgb8), 3.0, 3.0, Padding::Reflect, Stop::never()).unwrap()
+        })
     });
     for (name, method) in [
         ("filter2d9_gray2048_direct", Method::Direct),

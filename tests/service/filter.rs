@@ -35,6 +35,44 @@ async fn gaussian_route_equals_the_kernel() {
     s.stop().await;
 }
 
+/// An 8-bit PNG answered as an 8-bit PNG takes the fixed-point path: within one level of
+/// OpenCV's own 8-bit GaussianBlur (OpenCV's 8-bit result carries its coarser 8-bit taps; the
+/// float path answering `raw` is within 1.5 levels of it).
+#[tokio::test]
+async fn gaussian_on_8bit_png_matches_opencv_u8() {
+    let s = start(config()).await;
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/conv/");
+    let input = std::fs::read(format!("{dir}gauss8_input.png")).unwrap();
+    for (sx, sy, padding, file) in [
+        (3.0, 3.0, "reflect", "gauss8_s3_reflect.png"),
+        (1.0, 2.0, "replicate", "gauss8_s1x2_replicate.png"),
+    ] {
+        let want = image::open(format!("{dir}{file}")).unwrap().to_rgb8();
+        for (encoding, tolerance) in [("png", 1.0), ("raw", 1.5)] {
+            let body = json!({"image": data(&input), "sigma": sx, "sigma_y": sy,
+                "padding": padding, "encoding": encoding});
+            let resp: Value = s
+                .post("/v1/filter/gaussian", &body)
+                .await
+                .json()
+                .await
+                .unwrap();
+            let (w, h, c, got) = decode_output(&resp["image"]);
+            assert_eq!((w, h, c), (160, 120, 3));
+            let worst = got
+                .iter()
+                .zip(want.as_raw())
+                .map(|(&g, &e)| (g * 255.0 - f32::from(e)).abs())
+                .fold(0f32, f32::max);
+            assert!(
+                worst <= tolerance,
+                "{file} {encoding}: off by {worst} levels"
+            );
+        }
+    }
+    s.stop().await;
+}
+
 #[tokio::test]
 async fn convolve_route_matches_the_direct_reference() {
     let s = start(config()).await;

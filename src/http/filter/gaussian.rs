@@ -8,7 +8,9 @@ use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, padding};
+use crate::kernels::AnyImage;
 use crate::kernels::filter::gaussian::gaussian_blur_xy;
+use crate::kernels::filter::gaussian8::{MAX_SIGMA8, gaussian_blur8};
 
 /// Gaussian blur request.
 #[derive(Debug, Deserialize, ToSchema)]
@@ -45,7 +47,7 @@ impl Operation for Gaussian {
     type Response = GaussianResponse;
     const PATH: &'static str = "/v1/filter/gaussian";
     const SUMMARY: &'static str = "Gaussian blur (separable), any padding";
-    const DESCRIPTION: &'static str = "Separable Gaussian with normalised taps; radius round(8 sigma + 1) | 1 like OpenCV for float images. Matches cv2.GaussianBlur(ksize=(0,0), borderType=BORDER_REFLECT_101) within 1/255.";
+    const DESCRIPTION: &'static str = "Separable Gaussian with normalised taps, like cv2.GaussianBlur(ksize=(0,0), borderType=BORDER_REFLECT_101) within 1/255. An 8-bit file whose answer is an 8-bit PNG (sigma up to 20) is filtered in 16-bit fixed point with OpenCV's 8-bit kernel size round(6 sigma + 1) | 1; otherwise in f32 with OpenCV's float size round(8 sigma + 1) | 1. The two differ by the truncated tail, below one level.";
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
@@ -57,10 +59,22 @@ impl Operation for Gaussian {
         check_sigma("sigma", req.sigma)?;
         let sigma_y = req.sigma_y.unwrap_or(req.sigma);
         check_sigma("sigma_y", sigma_y)?;
-        let img = ctx.decode("image", &req.image)?;
-        let out = ctx.kernel(|stop| gaussian_blur_xy(&img, req.sigma, sigma_y, padding, stop))?;
+        // 8-bit in and 8-bit out: the fixed-point kernel (OpenCV's 8-bit taps); else float.
+        let eight_bit = ctx.main_output_is_8bit(ImageKind::Unit)
+            && padding.constant_is_8bit()
+            && req.sigma.max(sigma_y) <= MAX_SIGMA8;
+        let out: AnyImage = match ctx.decode_any("image", &req.image)? {
+            AnyImage::U8(img) if eight_bit => ctx
+                .kernel(|stop| gaussian_blur8(&img, req.sigma, sigma_y, padding, stop))?
+                .into(),
+            img => {
+                let img = img.into_f32();
+                ctx.kernel(|stop| gaussian_blur_xy(&img, req.sigma, sigma_y, padding, stop))?
+                    .into()
+            }
+        };
         Ok(GaussianResponse {
-            image: ctx.main_image("image", &out, ImageKind::Unit)?,
+            image: ctx.main_image_any("image", &out, ImageKind::Unit)?,
         })
     }
 }

@@ -9,6 +9,7 @@ pub mod edges;
 pub mod equalize;
 pub mod footprint;
 pub mod gaussian;
+pub mod gaussian8;
 pub mod hough;
 pub mod morphology;
 pub mod pixelwise;
