@@ -173,6 +173,31 @@ const DIRECT_MAX_H: usize = 15;
 /// whole rows (vectorised) beyond.
 const DIRECT_MAX_V: usize = 6;
 
+/// Vertical window lengths up to which [`minmax_rect`] streams row by row (direct vertical op on
+/// the source rows, no intermediate image).
+const DIRECT_STREAM_V: usize = 15;
+
+/// Samples a register block of the streaming min/max holds.
+const STREAM_BLOCK: usize = 64;
+
+/// `out[x0..x0 + N] = op over r of srcs[r][x0..x0 + N]`, accumulated in registers.
+#[inline(always)]
+fn reduce_block<T: Sample, const MIN: bool, const N: usize>(
+    srcs: &[&[T]],
+    x0: usize,
+    out: &mut [T],
+) {
+    let mut acc = [T::default(); N];
+    acc.copy_from_slice(&srcs[0][x0..x0 + N]);
+    for src in &srcs[1..] {
+        let v = &src[x0..x0 + N];
+        for i in 0..N {
+            acc[i] = op::<T, MIN>(acc[i], v[i]);
+        }
+    }
+    out[x0..x0 + N].copy_from_slice(&acc);
+}
+
 /// Output rows per parallel band.
 const BAND: usize = 32;
 
@@ -319,6 +344,43 @@ fn minmax_rect_band<T: Sample, const MIN: bool>(
     let rows_in = rows_out + kh - 1;
     let (mut g, mut h) = (Vec::new(), Vec::new());
     let mut row = vec![T::default(); pw];
+    if kh <= DIRECT_STREAM_V && kw <= DIRECT_MAX_H {
+        // Streaming: per output row, the vertical op of the `kh` source rows straight into the
+        // padded row (columns outside the image follow the same padding, so their reduced
+        // value is that of their source column), then the horizontal op into the output; both
+        // on register blocks, so each sample is stored once per pass.
+        let (l, _, t, _) = s.reach;
+        let w = s.w;
+        let fill_row = vec![s.fill; w];
+        let mut rows: Vec<&[T]> = Vec::with_capacity(kh);
+        for (yy, o) in chunk.chunks_exact_mut(ow).enumerate() {
+            rows.clear();
+            for j in 0..kh {
+                let sy = source_index((y0 + yy + j) as isize - t as isize, s.h, s.padding);
+                rows.push(sy.map_or(&fill_row[..], |sy| &s.src[sy * w..(sy + 1) * w]));
+            }
+            let mid = &mut row[l..l + w];
+            let full = w / STREAM_BLOCK * STREAM_BLOCK;
+            for x0 in (0..full).step_by(STREAM_BLOCK) {
+                reduce_block::<T, MIN, STREAM_BLOCK>(&rows, x0, mid);
+            }
+            for x0 in full..w {
+                reduce_block::<T, MIN, 1>(&rows, x0, mid);
+            }
+            for i in (0..l).chain(l + w..pw) {
+                row[i] = source_index(i as isize - l as isize, w, s.padding)
+                    .map_or(s.fill, |sx| row[l + sx]);
+            }
+            let shifted: [&[T]; DIRECT_MAX_H] = std::array::from_fn(|j| &row[j.min(kw - 1)..]);
+            for x0 in (0..full).step_by(STREAM_BLOCK) {
+                reduce_block::<T, MIN, STREAM_BLOCK>(&shifted[..kw], x0, o);
+            }
+            for x0 in full..ow {
+                reduce_block::<T, MIN, 1>(&shifted[..kw], x0, o);
+            }
+        }
+        return;
+    }
     let mut tmp = vec![T::default(); rows_in * ow];
     for (j, t) in tmp.chunks_exact_mut(ow).enumerate() {
         s.padded_row(y0 + j, &mut row);
@@ -632,6 +694,32 @@ fn median_net_band_avx2<T: Sample, const L: usize>(
     median_net_band::<T, L>(p, n, y0, chunk, ow)
 }
 
+/// [`median_net_band`] with AVX-512 (32 vector registers hold a whole 5 x 5 network).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+fn median_net_band_avx512<T: Sample, const L: usize>(
+    p: &Plane<T>,
+    n: usize,
+    y0: usize,
+    chunk: &mut [T],
+    ow: usize,
+) {
+    median_net_band::<T, L>(p, n, y0, chunk, ow)
+}
+
+/// Whether the AVX-512 (F, BW, VL) versions of the hot loops may run.
+#[inline]
+pub(crate) fn has_avx512() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx512bw") && std::is_x86_feature_detected!("avx512vl")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
 /// Whether the AVX2 versions of the hot loops may run.
 #[inline]
 pub(crate) fn has_avx2() -> bool {
@@ -743,16 +831,18 @@ fn median_ctmf_band(p: &Plane<u8>, n: usize, y0: usize, out: &mut [u8], ow: usiz
 /// output width)`.
 type Ctmf<T> = dyn Fn(&Plane<T>, usize, &mut [T], usize) + Sync;
 
-/// Median of a padded plane (padded by the footprint's reach). `false` when stopped.
+/// Median of a plane over the footprint, band by band: each band pads its own rows (so the
+/// image is never copied whole, and the copy stays in cache). `false` when stopped.
 fn median_plane<T: Sample, const L: usize>(
-    p: &Plane<T>,
+    s: &Source<'_, T>,
     fp: &Footprint,
     out: &mut [T],
     stop: Stop<'_>,
     ctmf: Option<&Ctmf<T>>,
 ) -> bool {
     let (kw, kh) = (fp.width(), fp.height());
-    let ow = p.w + 1 - kw;
+    let ow = s.w;
+    let pw = ow + kw - 1;
     let square = fp.is_rect() && kw == kh;
     let band = if square && kw > 5 {
         (2 * kw).max(64)
@@ -770,14 +860,32 @@ fn median_plane<T: Sample, const L: usize>(
         })
         .collect();
     let avx2 = has_avx2();
+    let avx512 = has_avx512();
     out.par_chunks_mut(ow * band)
         .enumerate()
         .for_each(|(bi, chunk)| {
             if stop.raised() {
                 return;
             }
-            let y0 = bi * band;
+            let rows_in = chunk.len() / ow + kh - 1;
+            let mut data = vec![T::default(); rows_in * pw];
+            for (j, row) in data.chunks_exact_mut(pw).enumerate() {
+                s.padded_row(bi * band + j, row);
+            }
+            let p = &Plane {
+                w: pw,
+                h: rows_in,
+                data,
+            };
+            // Rows of the band's own padded plane.
+            let y0 = 0;
             if square && (kw == 3 || kw == 5) {
+                #[cfg(target_arch = "x86_64")]
+                if avx512 {
+                    // SAFETY: the CPU supports AVX-512 F/BW/VL (checked by `has_avx512`).
+                    unsafe { median_net_band_avx512::<T, L>(p, kw, y0, chunk, ow) };
+                    return;
+                }
                 #[cfg(target_arch = "x86_64")]
                 if avx2 {
                     // SAFETY: the CPU supports AVX2 (checked by `has_avx2`).
@@ -815,15 +923,15 @@ fn rank_plane<T: Sample, const L: usize>(
     ctmf: Option<&Ctmf<T>>,
 ) -> Option<Vec<T>> {
     let mut out = vec![T::default(); w * h];
+    let s = Source {
+        src,
+        w,
+        h,
+        reach: fp.reach(),
+        padding,
+        fill,
+    };
     if fp.is_rect() && op != RankOp::Median {
-        let s = Source {
-            src,
-            w,
-            h,
-            reach: fp.reach(),
-            padding,
-            fill,
-        };
         let done = if op == RankOp::Min {
             minmax_rect::<T, true>(&s, fp.width(), fp.height(), &mut out, stop)
         } else {
@@ -831,11 +939,16 @@ fn rank_plane<T: Sample, const L: usize>(
         };
         return done.then_some(out);
     }
-    let p = pad_plane(src, w, h, fp.reach(), padding, fill);
     let done = match op {
-        RankOp::Min => minmax_runs::<T, true>(&p, fp, &mut out, stop),
-        RankOp::Max => minmax_runs::<T, false>(&p, fp, &mut out, stop),
-        RankOp::Median => median_plane::<T, L>(&p, fp, &mut out, stop, ctmf),
+        RankOp::Min | RankOp::Max => {
+            let p = pad_plane(src, w, h, fp.reach(), padding, fill);
+            if op == RankOp::Min {
+                minmax_runs::<T, true>(&p, fp, &mut out, stop)
+            } else {
+                minmax_runs::<T, false>(&p, fp, &mut out, stop)
+            }
+        }
+        RankOp::Median => median_plane::<T, L>(&s, fp, &mut out, stop, ctmf),
     };
     done.then_some(out)
 }
