@@ -7,30 +7,16 @@ loads it). Run: python3 bench/gen_filter_fixtures.py [path/to/baboon.jpg]
 Creates bench/.venv with opencv-python-headless and numpy when they are missing.
 """
 import os
-import subprocess
 import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-
-
-def ensure_venv():
-    try:
-        import cv2  # noqa: F401
-        import numpy  # noqa: F401
-        return
-    except ImportError:
-        pass
-    venv = os.path.join(HERE, ".venv")
-    py = os.path.join(venv, "bin", "python")
-    if not os.path.exists(py):
-        subprocess.check_call([sys.executable, "-m", "venv", venv])
-        subprocess.check_call([py, "-m", "pip", "install", "-q", "numpy", "opencv-python-headless"])
-    os.execv(py, [py] + sys.argv)
-
+sys.path.insert(0, HERE)
+from peers import ensure_venv  # noqa: E402
 
 ensure_venv()
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
+
 
 SRC = sys.argv[1] if len(sys.argv) > 1 else "/work/shared/data/opencv-test-images/baboon.jpg"
 OUT = os.path.join(HERE, "..", "tests", "data", "filter")
