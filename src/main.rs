@@ -8,6 +8,12 @@ use fovea::config::{Cli, Command, LogFormat, ServeArgs};
 use fovea::http::{AppState, serve};
 use tracing_subscriber::EnvFilter;
 
+/// jemalloc keeps freed pages for reuse: with glibc's allocator every image-sized buffer is a
+/// fresh mapping whose pages fault in again on each request (measured: 6 ms of a 16 ms Gaussian
+/// on a 2048² RGB image).
+#[global_allocator]
+static ALLOC: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
