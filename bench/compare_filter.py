@@ -2,8 +2,9 @@
 """Times OpenCV (best of 7, 2 threads) on the inputs benches/filter_order.rs uses and prints
 ours / OpenCV ratios from criterion's estimates.json.
 
-Usage: python3 bench/compare_filter.py [--no-run]
+Usage: python3 bench/compare_filter.py [--no-run] [FILTER]
   --no-run   do not run `cargo bench --bench filter_order`, only read existing estimates.
+  FILTER     passed to criterion (e.g. `bilateral` runs only the bilateral benches).
 Creates bench/.venv (numpy, opencv-python-headless) when they are missing. The criterion
 directory is $CARGO_TARGET_DIR/criterion (default target/criterion).
 """
@@ -58,6 +59,7 @@ def best_of(f, n=7):
 
 
 def main():
+    print("load average before: %.2f %.2f %.2f" % os.getloadavg())
     cv2.setNumThreads(2)
     gray = pattern(2048, 2048, 1)
     rgb = pattern(1024, 1024, 3)  # channel order is irrelevant to the timing
@@ -65,11 +67,17 @@ def main():
     cv = {
         "median5": best_of(lambda: cv2.medianBlur(gray, 5)),
         "erode7": best_of(lambda: cv2.erode(gray, k7)),
-        "bilateral": best_of(lambda: cv2.bilateralFilter(rgb, 19, 25, 3)),
+        "bilateral19": best_of(lambda: cv2.bilateralFilter(rgb, 19, 25, 3)),
+        "bilateral11": best_of(lambda: cv2.bilateralFilter(rgb, 11, 25, 3)),
+        # d = 0: OpenCV's window for sigma_space 3, radius cvRound(4.5) = 4 (d = 9).
+        "bilateral9": best_of(lambda: cv2.bilateralFilter(rgb, 0, 25, 3)),
     }
     if "--no-run" not in sys.argv:
         env = dict(os.environ)
-        subprocess.check_call(["cargo", "bench", "--bench", "filter_order"], cwd=ROOT, env=env)
+        extra = [a for a in sys.argv[1:] if not a.startswith("--")]
+        subprocess.check_call(
+            ["cargo", "bench", "--bench", "filter_order", "--"] + extra, cwd=ROOT, env=env
+        )
     target = os.environ.get("CARGO_TARGET_DIR", os.path.join(ROOT, "target"))
     crit = os.path.join(target, "criterion", "filter_order")
     rows = [
@@ -77,9 +85,15 @@ def main():
         ("median5_gray2048_f32", "median5"),
         ("erode7_gray2048_u8", "erode7"),
         ("erode7_gray2048_f32", "erode7"),
-        ("bilateral_d19_rgb1024", "bilateral"),
-        ("bilateral_grid_rgb1024", "bilateral"),
+        ("bilateral_d19_rgb1024_u8", "bilateral19"),
+        ("bilateral_d19_rgb1024_f32", "bilateral19"),
+        ("bilateral_d11_rgb1024_u8", "bilateral11"),
+        ("bilateral_d11_rgb1024_f32", "bilateral11"),
+        ("bilateral_d9_rgb1024_u8", "bilateral9"),
+        ("bilateral_d9_rgb1024_f32", "bilateral9"),
+        ("bilateral_grid_rgb1024", "bilateral19"),
     ]
+    print("load average after: %.2f %.2f %.2f" % os.getloadavg())
     print(f"OpenCV {cv2.__version__}, 2 threads, best of 7; ours: criterion median")
     print(f"{'bench':28} {'ours ms':>9} {'OpenCV ms':>10} {'ratio':>7}")
     for name, key in rows:

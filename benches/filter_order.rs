@@ -3,15 +3,16 @@
 //!
 //! `*_f32` benches run the public kernels on `Image` (f32, values k / 255): they include the
 //! 8-bit detection and the conversions. `*_u8` benches run the 8-bit plane kernels alone, the
-//! same work OpenCV does.
+//! same work OpenCV does. `bilateral_*_u8` run `bilateral8` on an `Image8` (what the route runs
+//! on 8-bit PNG input), `bilateral_*_f32` the f32 kernel.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use fovea::kernels::filter::Padding;
-use fovea::kernels::filter::bilateral::{BilateralMethod, BilateralParams, bilateral};
+use fovea::kernels::filter::bilateral::{BilateralMethod, BilateralParams, bilateral, bilateral8};
 use fovea::kernels::filter::footprint::Footprint;
 use fovea::kernels::filter::morphology::{MorphOp, morphology, morphology_u8};
 use fovea::kernels::filter::rank::{RankOp, rank_filter, rank_filter_u8};
-use fovea::kernels::{Image, Stop};
+use fovea::kernels::{Image, Image8, Stop};
 
 /// The benchmark pattern (keep in sync with `bench/compare_filter.py`).
 pub fn pattern(x: usize, y: usize, c: usize) -> u8 {
@@ -68,18 +69,28 @@ fn benches(cr: &mut Criterion) {
         b.iter(|| morphology(&img, MorphOp::Erode, &sq7, 1, Stop::never()))
     });
     let rgb = image(1024, 1024, 3);
-    let p = BilateralParams {
+    let rgb8 = Image8::from_f32_exact(&rgb).unwrap();
+    // d = 19 as PERFORMANCE.md; d = 11 = 2 round(1.5 sigma_space) + 1 rounding half up; d = 9 is
+    // OpenCV's d = 0 window for sigma_space 3 (radius cvRound(4.5) = 4, half to even).
+    for d in [19, 11, 9] {
+        let p = BilateralParams {
+            sigma_space: 3.0,
+            sigma_range: 25.0 / 255.0,
+            diameter: Some(d),
+            method: BilateralMethod::Exact,
+        };
+        g.bench_function(format!("bilateral_d{d}_rgb1024_u8"), |b| {
+            b.iter(|| bilateral8(&rgb8, &p, Stop::never()))
+        });
+        g.bench_function(format!("bilateral_d{d}_rgb1024_f32"), |b| {
+            b.iter(|| bilateral(&rgb, &p, Stop::never()))
+        });
+    }
+    let pg = BilateralParams {
         sigma_space: 3.0,
         sigma_range: 25.0 / 255.0,
-        diameter: Some(19),
-        method: BilateralMethod::Exact,
-    };
-    g.bench_function("bilateral_d19_rgb1024", |b| {
-        b.iter(|| bilateral(&rgb, &p, Stop::never()))
-    });
-    let pg = BilateralParams {
+        diameter: None,
         method: BilateralMethod::Grid,
-        ..p
     };
     g.bench_function("bilateral_grid_rgb1024", |b| {
         b.iter(|| bilateral(&rgb, &pg, Stop::never()))
