@@ -4,13 +4,13 @@
 use std::path::PathBuf;
 
 use fovea::kernels::filter::Padding;
-use fovea::kernels::filter::bilateral::{BilateralMethod, BilateralParams, bilateral};
+use fovea::kernels::filter::bilateral::{BilateralMethod, BilateralParams, bilateral, bilateral8};
 use fovea::kernels::filter::equalize::{ClaheParams, EqualizeParams, equalize};
 use fovea::kernels::filter::footprint::Footprint;
 use fovea::kernels::filter::morphology::{MorphOp, morphology};
 use fovea::kernels::filter::rank::{RankOp, rank_filter};
 use fovea::kernels::image::psnr;
-use fovea::kernels::{Image, Stop};
+use fovea::kernels::{Image, Image8, Stop};
 
 fn load(name: &str) -> Image {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -157,6 +157,13 @@ fn bilateral_exact_matches_opencv_and_grid_is_reported() {
         eprintln!("{name}: exact PSNR {db:.1} dB, max diff {m} levels");
         // Rounded to 8 bits, ours equals OpenCV's output.
         assert!(db > 45.0 && m == 0, "{name}: {db} dB, max {m}");
+        // On the bytes (the route's path for 8-bit PNGs) the rounded result is OpenCV's.
+        let got8 = bilateral8(&Image8::from_f32_exact(&img).unwrap(), &p, Stop::never())
+            .unwrap()
+            .to_f32();
+        let (n8, m8) = diff(&got8, &want);
+        eprintln!("{name}: bilateral8 differs from OpenCV in {n8} samples (max {m8})");
+        assert!(n8 == 0, "{name}: bilateral8 {n8} samples differ, max {m8}");
         let grid = bilateral(
             &img,
             &BilateralParams {

@@ -2,12 +2,12 @@
 //! reject bad parameters naming the field.
 
 use fovea::kernels::filter::Padding;
-use fovea::kernels::filter::bilateral::{BilateralMethod, BilateralParams, bilateral};
+use fovea::kernels::filter::bilateral::{BilateralMethod, BilateralParams, bilateral, bilateral8};
 use fovea::kernels::filter::equalize::{ClaheParams, EqualizeParams, equalize};
 use fovea::kernels::filter::footprint::Footprint;
 use fovea::kernels::filter::morphology::{MorphOp, morphology};
 use fovea::kernels::filter::rank::{RankOp, rank_filter};
-use fovea::kernels::{Image, Stop};
+use fovea::kernels::{Image, Image8, Stop};
 use serde_json::{Value, json};
 
 use crate::common::*;
@@ -104,6 +104,51 @@ async fn order_routes_equal_the_kernels() {
         }),
     };
     assert_eq!(got, equalize(&img, &e).unwrap().data());
+    s.stop().await;
+}
+
+/// An 8-bit PNG answered as PNG runs `bilateral8` on the bytes; answered as raw f32 it runs the
+/// f32 kernel; both agree within one level. (The codec drops alpha, so no RGBA here.)
+#[tokio::test]
+async fn bilateral_on_8bit_png_runs_on_bytes() {
+    let s = start(config()).await;
+    for c in [1, 3] {
+        let img = levels(41, 19, c);
+        let img8 = Image8::from_f32_exact(&img).unwrap();
+        let dynimg = if c == 1 {
+            image::DynamicImage::ImageLuma8(
+                image::GrayImage::from_raw(41, 19, img8.data().to_vec()).unwrap(),
+            )
+        } else {
+            image::DynamicImage::ImageRgb8(
+                image::RgbImage::from_raw(41, 19, img8.data().to_vec()).unwrap(),
+            )
+        };
+        let body = json!({"image": data(&png(&dynimg)), "sigma_space": 3.0, "sigma_range": 0.1});
+        let p = BilateralParams {
+            sigma_space: 3.0,
+            sigma_range: 0.1,
+            diameter: None,
+            method: BilateralMethod::Exact,
+        };
+        let resp = s.post("/v1/filter/bilateral", &body).await;
+        assert_eq!(resp.status().as_u16(), 200);
+        let v: Value = resp.json().await.unwrap();
+        assert_eq!(v["image"]["encoding"], "png");
+        let got = decode_output(&v["image"]).3;
+        let want = bilateral8(&img8, &p, Stop::never()).unwrap().to_f32();
+        let bad = got.iter().zip(want.data()).filter(|(a, b)| a != b).count();
+        assert_eq!((got.len(), bad), (want.data().len(), 0), "{c} channels");
+
+        let got_f32 = post_raw(&s, "/v1/filter/bilateral", body).await;
+        assert_eq!(got_f32, bilateral(&img, &p, Stop::never()).unwrap().data());
+        let worst = got_f32
+            .iter()
+            .zip(&got)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f32::max);
+        assert!(worst <= 0.5 / 255.0 + 1e-6, "{c} channels: {worst}");
+    }
     s.stop().await;
 }
 

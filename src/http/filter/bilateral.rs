@@ -7,8 +7,9 @@ use utoipa::ToSchema;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::op::{OpCtx, Operation};
+use crate::kernels::AnyImage;
 use crate::kernels::filter::bilateral::{
-    BilateralMethod, BilateralParams, MAX_DIAMETER, bilateral,
+    BilateralMethod, BilateralParams, MAX_DIAMETER, bilateral, bilateral8,
 };
 
 /// Bilateral algorithm by name.
@@ -86,10 +87,21 @@ impl Operation for Bilateral {
                 MethodName::Grid => BilateralMethod::Grid,
             },
         };
-        let img = ctx.decode("image", &req.image)?;
-        let out = ctx.kernel(|stop| bilateral(&img, &params, stop))?;
+        // An 8-bit input whose answer is an 8-bit PNG runs on the bytes and rounds there (the
+        // PNG would round the f32 result the same way up to halfway cases).
+        let bytes_out =
+            params.method == BilateralMethod::Exact && ctx.main_output_is_8bit(ImageKind::Unit);
+        let out: AnyImage = match ctx.decode_any("image", &req.image)? {
+            AnyImage::U8(img) if bytes_out => {
+                ctx.kernel(|stop| bilateral8(&img, &params, stop))?.into()
+            }
+            img => {
+                let img = img.into_f32();
+                ctx.kernel(|stop| bilateral(&img, &params, stop))?.into()
+            }
+        };
         Ok(BilateralResponse {
-            image: ctx.main_image("image", &out, ImageKind::Unit)?,
+            image: ctx.main_image_any("image", &out, ImageKind::Unit)?,
         })
     }
 }

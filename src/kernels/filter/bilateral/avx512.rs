@@ -1,11 +1,10 @@
 //! AVX-512F row kernel of the exact bilateral: 16 pixels a vector, the taps in the inner loop
-//! with the sums in registers. The range weight is a gather from the table
-//! (`vgatherdps`) times the spatial weight, or `2^-(k D^2 + e)` by `vrndscaleps`, the
-//! polynomial [`EXP2_POLY`] and `vscalefps` (see [`super::exact`]).
+//! with the sums in registers; the weight `2^(lw - k D^2)` (see [`super::exact`]) by
+//! `vrndscaleps`, the polynomial [`EXP2_POLY`] and `vscalefps`.
 
 use std::arch::x86_64::*;
 
-use super::exact::{EXP2_POLY, Job, Range, row_portable};
+use super::exact::{EXP2_POLY, Job, row_portable};
 
 /// Row `y` of `job` into `out` (interleaved, 8-bit units, unrounded).
 ///
@@ -18,27 +17,17 @@ pub(super) unsafe fn row(job: &Job<'_>, y: usize, out: &mut [f32]) {
     }
     // SAFETY (all arms): AVX-512F is enabled here; `row_n` checks its slice bounds.
     unsafe {
-        match (job.planes.len(), job.nd, job.range) {
-            (3, 3, Range::Lut(l)) => row_n::<3, 3, true>(job, y, out, l, 0.0),
-            (4, 3, Range::Lut(l)) => row_n::<4, 3, true>(job, y, out, l, 0.0),
-            (_, _, Range::Lut(l)) => row_n::<1, 1, true>(job, y, out, l, 0.0),
-            (3, 3, &Range::Exp(k)) => row_n::<3, 3, false>(job, y, out, &[], k),
-            (4, 3, &Range::Exp(k)) => row_n::<4, 3, false>(job, y, out, &[], k),
-            (_, _, &Range::Exp(k)) => row_n::<1, 1, false>(job, y, out, &[], k),
+        match (job.planes.len(), job.nd) {
+            (3, 3) => row_n::<3, 3>(job, y, out),
+            (4, 3) => row_n::<4, 3>(job, y, out),
+            _ => row_n::<1, 1>(job, y, out),
         }
     }
 }
 
-/// `NC` planes, the first `ND` defining the distance; `LUT` selects the table (`lut`, at least
-/// one entry) over the exponential (`kc`).
+/// `NC` planes, the first `ND` defining the distance.
 #[target_feature(enable = "avx512f")]
-unsafe fn row_n<const NC: usize, const ND: usize, const LUT: bool>(
-    job: &Job<'_>,
-    y: usize,
-    out: &mut [f32],
-    lut: &[f32],
-    kc: f32,
-) {
+unsafe fn row_n<const NC: usize, const ND: usize>(job: &Job<'_>, y: usize, out: &mut [f32]) {
     let (w, pw, r) = (job.w, job.pw, job.r);
     let centre = r * pw + r;
     let base = y * pw;
@@ -46,10 +35,9 @@ unsafe fn row_n<const NC: usize, const ND: usize, const LUT: bool>(
     // below `(y + 2 r + 1) pw`, within the `(h + 2 r) pw` samples of each plane as `y < h`.
     let need = (y + 2 * r + 1) * pw;
     assert!(job.planes[..NC].iter().all(|p| p.len() >= need));
-    assert!(out.len() >= w * NC && w >= 16 && (!LUT || !lut.is_empty()));
+    assert!(out.len() >= w * NC && w >= 16);
     let ptr: [*const f32; NC] = std::array::from_fn(|c| job.planes[c].as_ptr());
-    let last = _mm512_set1_epi32(lut.len().saturating_sub(1) as i32);
-    let kc = _mm512_set1_ps(kc);
+    let kc = _mm512_set1_ps(job.kc);
     let cf: [__m512; 6] = std::array::from_fn(|k| _mm512_set1_ps(EXP2_POLY[k]));
     let mut res = [[0f32; 16]; NC];
     let mut x = 0;
@@ -75,23 +63,15 @@ unsafe fn row_n<const NC: usize, const ND: usize, const LUT: bool>(
             for c in 1..ND {
                 d = _mm512_add_ps(d, _mm512_abs_ps(_mm512_sub_ps(v[c], v0[c])));
             }
-            let wt = if LUT {
-                let i = _mm512_min_epi32(_mm512_cvttps_epi32(d), last);
-                // SAFETY: `0 <= i <= lut.len() - 1` (distances are non-negative; NaN converts
-                // to `i32::MIN`, which `min` keeps, so NaN cannot reach here: planes of bytes).
-                let g = unsafe { _mm512_i32gather_ps::<4>(i, lut.as_ptr()) };
-                _mm512_mul_ps(g, _mm512_set1_ps(t.ws))
-            } else {
-                let e = _mm512_fmadd_ps(_mm512_mul_ps(d, d), kc, _mm512_set1_ps(t.e));
-                let n =
-                    _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(e);
-                let f = _mm512_sub_ps(n, e);
-                let mut p = cf[5];
-                for k in (0..5).rev() {
-                    p = _mm512_fmadd_ps(p, f, cf[k]);
-                }
-                _mm512_scalef_ps(p, _mm512_sub_ps(_mm512_setzero_ps(), n))
-            };
+            // e = lw - k d^2 <= 0; 2^e = 2^f 2^n, n = round(e), |f| <= 0.5.
+            let e = _mm512_fnmadd_ps(_mm512_mul_ps(d, d), kc, _mm512_set1_ps(t.lw));
+            let n = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(e);
+            let f = _mm512_sub_ps(e, n);
+            let mut p = cf[5];
+            for k in (0..5).rev() {
+                p = _mm512_fmadd_ps(p, f, cf[k]);
+            }
+            let wt = _mm512_scalef_ps(p, n);
             wsum = _mm512_add_ps(wsum, wt);
             for c in 0..NC {
                 acc[c] = _mm512_fmadd_ps(wt, v[c], acc[c]);

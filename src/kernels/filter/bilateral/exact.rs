@@ -3,13 +3,15 @@
 //! [`super::avx512`]).
 //!
 //! Every path computes, for a run of `L` consecutive pixels of a row, the sums over the taps of
-//! the disk of `w` and `w v` in `f32`, `w = ws(tap) wr(D)`, with the channel values `v` in
-//! 8-bit units read from planes padded by the radius (`BORDER_REFLECT_101`) and `D` the range
-//! distance. The range weight is either
-//! - [`Range::Lut`]: a table over the integer distances (8-bit input: `D` is an integer in
-//!   `0..=255 nd`), multiplied by the tap's spatial weight, as OpenCV does; or
-//! - [`Range::Exp`]: `2^-(k D^2 + e(tap))` with `e(tap) = log2(e) |tap|^2 / (2 sigma_space^2)`,
-//!   the spatial weight folded into the exponent, by [`exp2_neg`] (any real `D`).
+//! the disk of `w` and `w v` in `f32`, with the channel values `v` in 8-bit units read from
+//! planes padded by the radius (`BORDER_REFLECT_101`), `D` the range distance and
+//! `w = 2^(lw(tap) - k D^2)`, `lw(tap) = -log2(e) |tap|^2 / (2 sigma_space^2)`,
+//! `k = log2(e) / (2 (255 sigma_range)^2)`: the spatial weight folded into the exponent of the
+//! range weight, one [`exp2_neg`] (or its AVX-512 twin) a tap, relative error below `3e-7`.
+//!
+//! OpenCV instead multiplies the spatial weight by a table of the range weight over the integer
+//! distances of 8-bit data; gathering from such a table (`vgatherdps`) measured twice as slow
+//! as the polynomial on Zen 4 (AVX-512 and AVX2 alike), so bytes and floats share this code.
 
 use rayon::prelude::*;
 
@@ -47,40 +49,19 @@ pub(super) fn exp2_neg(t: f32) -> f32 {
     p * f32::from_bits((127 - bits) << 23)
 }
 
-/// One tap of the disk: offset from a window's top-left corner in the padded planes, spatial
-/// weight `ws` and its exponent `e` (`ws = 2^-e`).
+/// One tap of the disk: offset from a window's top-left corner in the padded planes and the
+/// base-2 logarithm `lw <= 0` of its spatial weight.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Tap {
     pub ofs: usize,
-    pub ws: f32,
-    pub e: f32,
+    pub lw: f32,
 }
 
-/// The range weight (see the module doc).
-#[derive(Clone, Debug)]
-pub(super) enum Range {
-    /// `wr(D) = table[D]` for integer `D` (clamped to the table).
-    Lut(Vec<f32>),
-    /// `wr(D) ws = 2^-(k D^2 + e)`, holding `k`.
-    Exp(f32),
-}
-
-impl Range {
-    /// The range weight of `p` for distances in 8-bit units, tabulated for integer distances up
-    /// to `max_d` when `lut`.
-    pub fn new(p: &BilateralParams, lut: bool, max_d: usize) -> Self {
-        let sc = 255.0 * f64::from(p.sigma_range);
-        let coeff = 0.5 / (sc * sc);
-        if lut {
-            Range::Lut(
-                (0..=max_d)
-                    .map(|d| (-((d * d) as f64) * coeff).exp() as f32)
-                    .collect(),
-            )
-        } else {
-            Range::Exp((coeff * std::f64::consts::LOG2_E) as f32)
-        }
-    }
+/// `k = log2(e) / (2 (255 sigma_range)^2)`: the range weight is `2^(-k D^2)`, `D` in 8-bit
+/// units.
+pub(super) fn range_coeff(p: &BilateralParams) -> f32 {
+    let sc = 255.0 * f64::from(p.sigma_range);
+    (0.5 / (sc * sc) * std::f64::consts::LOG2_E) as f32
 }
 
 /// The taps of the disk of radius `r` in planes of row stride `pw`.
@@ -96,8 +77,7 @@ pub(super) fn taps(p: &BilateralParams, r: usize, pw: usize) -> Vec<Tap> {
             }
             taps.push(Tap {
                 ofs: ((dy + ri) as usize) * pw + (dx + ri) as usize,
-                ws: (-rr * rr * gs).exp() as f32,
-                e: (rr * rr * gs * std::f64::consts::LOG2_E) as f32,
+                lw: (-rr * rr * gs * std::f64::consts::LOG2_E) as f32,
             });
         }
     }
@@ -174,8 +154,8 @@ impl Isa {
     }
 }
 
-/// What a row kernel reads: the padded planes (the first `nd` define the distance), their
-/// stride, the radius, the taps and the range weight.
+/// What a row kernel reads: the padded planes (the first `nd` define the distance), the width,
+/// the planes' stride, the radius, the taps and the range coefficient [`range_coeff`].
 pub(super) struct Job<'a> {
     pub planes: &'a [Vec<f32>],
     pub nd: usize,
@@ -183,12 +163,13 @@ pub(super) struct Job<'a> {
     pub pw: usize,
     pub r: usize,
     pub taps: &'a [Tap],
-    pub range: &'a Range,
+    pub kc: f32,
 }
 
 /// Sums of `L` consecutive pixels whose windows' top-left corners are at index `tl`: writes
 /// `sum w v / sum w` of every plane into `out`.
 #[inline(always)]
+#[allow(clippy::needless_range_loop)] // lanes and planes indexed alike, as in the SIMD code
 fn chunk<const L: usize, const NC: usize, const ND: usize>(
     job: &Job<'_>,
     tl: usize,
@@ -214,18 +195,8 @@ fn chunk<const L: usize, const NC: usize, const ND: usize>(
             }
         }
         let mut w = [0f32; L];
-        match job.range {
-            Range::Lut(lut) => {
-                let last = lut.len() - 1;
-                for k in 0..L {
-                    w[k] = t.ws * lut[(d[k] as usize).min(last)];
-                }
-            }
-            &Range::Exp(kc) => {
-                for k in 0..L {
-                    w[k] = exp2_neg(d[k] * d[k] * kc + t.e);
-                }
-            }
+        for k in 0..L {
+            w[k] = exp2_neg(d[k] * d[k] * job.kc - t.lw);
         }
         for k in 0..L {
             wsum[k] += w[k];
@@ -307,7 +278,6 @@ pub(super) fn run<T: Copy + Send + Sync, O: Send>(
     (w, h): (usize, usize),
     nd: usize,
     p: &BilateralParams,
-    range: &Range,
     isa: Isa,
     conv: impl Fn(T) -> f32 + Sync,
     emit: impl Fn(f32) -> O + Sync,
@@ -327,7 +297,7 @@ pub(super) fn run<T: Copy + Send + Sync, O: Send>(
         pw,
         r,
         taps: &taps,
-        range,
+        kc: range_coeff(p),
     };
     out.par_chunks_mut(w * nc).enumerate().for_each_init(
         || vec![0f32; w * nc],

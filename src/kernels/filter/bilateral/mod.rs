@@ -31,7 +31,7 @@ mod grid;
 
 use super::border::{Padding, source_index};
 use crate::kernels::{Image, Image8, KernelError, Stop};
-use exact::{Isa, Range};
+use exact::Isa;
 
 /// Which bilateral algorithm to run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -141,14 +141,12 @@ fn exact_f32(
             .collect::<Result<Vec<_>, _>>()?;
         return Image::merge(&outs);
     };
-    let range = Range::new(p, false, 0);
     let mut out = vec![0f32; w * h * c];
     exact::run(
         img.data(),
         (w, h),
         nd,
         p,
-        &range,
         isa,
         |v| v * 255.0,
         |v| v / 255.0,
@@ -177,15 +175,12 @@ fn exact_u8(
         }
         return Image8::from_vec(w, h, c, out);
     };
-    // 8-bit samples make the distance an integer in `0..=255 nd`.
-    let range = Range::new(p, true, 255 * nd);
     let mut out = vec![0u8; w * h * c];
     exact::run(
         img.data(),
         (w, h),
         nd,
         p,
-        &range,
         isa,
         f32::from,
         // `as` saturates; the mean of bytes lies in [0, 255] anyway.
@@ -212,9 +207,9 @@ pub fn bilateral(
 }
 
 /// Bilateral filter of an 8-bit image, the result rounded to bytes (half to even), as
-/// `cv2.bilateralFilter` on `uint8`. The exact method runs on the bytes: the range distance
-/// is an integer, its weight a table lookup (OpenCV's colour-weight table) times the spatial
-/// weight, the sums in `f32`. The grid method filters `img.to_f32()` and rounds.
+/// `cv2.bilateralFilter` on `uint8`. The exact method pads the bytes into `f32` planes once and
+/// runs the row kernels of [`bilateral`] on them (sums in `f32`, as OpenCV), rounding each
+/// result; the grid method filters `img.to_f32()` and rounds.
 pub fn bilateral8(
     img: &Image8,
     params: &BilateralParams,
