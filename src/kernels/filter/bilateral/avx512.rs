@@ -1,23 +1,24 @@
 //! AVX-512F row kernel of the exact bilateral: 16 pixels a vector, the taps in the inner loop
-//! with the sums in registers; the weight `2^(lw - k D^2)` (see [`super::exact`]) by
-//! `vrndscaleps`, the polynomial [`EXP2_POLY`] and `vscalefps`.
+//! with the sums in registers; the weight `2^e`, `e = lw - D_s^2` (see [`super::exact`]), as
+//! `2^f 2^floor(e)`: `f = e - floor(e)` by `vreduceps` (AVX-512DQ), `2^f` by the polynomial
+//! [`EXP2_POLY01`], the product by `vscalefps`, which floors its exponent itself.
 
 use std::arch::x86_64::*;
 
-use super::exact::{EXP2_POLY, Job, row_portable};
+use super::exact::{EXP2_POLY01, Job, row_portable};
 
 /// Row `y` of `job` into `out` (interleaved, 8-bit units, unrounded).
 ///
 /// # Safety
-/// The CPU must support AVX-512F.
-#[target_feature(enable = "avx512f")]
+/// The CPU must support AVX-512F and AVX-512DQ.
+#[target_feature(enable = "avx512f,avx512dq")]
 pub(super) unsafe fn row(job: &Job<'_>, y: usize, out: &mut [f32]) {
     if job.w < 16 {
         return row_portable(job, y, out);
     }
-    // SAFETY (all arms): AVX-512F is enabled here; `row_n` checks its slice bounds.
+    // SAFETY (all arms): AVX-512F and DQ are enabled here; `row_n` checks its slice bounds.
     unsafe {
-        match (job.planes.len(), job.nd) {
+        match (job.nc, job.nd) {
             (3, 3) => row_n::<3, 3>(job, y, out),
             (4, 3) => row_n::<4, 3>(job, y, out),
             _ => row_n::<1, 1>(job, y, out),
@@ -26,19 +27,17 @@ pub(super) unsafe fn row(job: &Job<'_>, y: usize, out: &mut [f32]) {
 }
 
 /// `NC` planes, the first `ND` defining the distance.
-#[target_feature(enable = "avx512f")]
+#[target_feature(enable = "avx512f,avx512dq")]
 unsafe fn row_n<const NC: usize, const ND: usize>(job: &Job<'_>, y: usize, out: &mut [f32]) {
-    let (w, pw, r) = (job.w, job.pw, job.r);
-    let centre = r * pw + r;
-    let base = y * pw;
-    // Every read is at `base + x0 + ofs + k`, `x0 + 16 <= w`, `ofs <= 2 r pw + 2 r`, `k < 16`:
-    // below `(y + 2 r + 1) pw`, within the `(h + 2 r) pw` samples of each plane as `y < h`.
-    let need = (y + 2 * r + 1) * pw;
-    assert!(job.planes[..NC].iter().all(|p| p.len() >= need));
+    let (w, pw, st, r) = (job.w, job.pw, job.stride, job.r);
+    let centre = r * st + r;
+    let base = y * st;
+    // Plane `c` reads at `c pw + base + x0 + ofs + k`, `x0 + 16 <= w`, `ofs <= 2 r st + 2 r`,
+    // `k < 16`, `c < NC`: below `(y + 2 r + 1) st`, within the `(h + 2 r) st` samples as `y < h`.
+    assert!(job.data.len() >= (y + 2 * r + 1) * st && st == NC * pw);
     assert!(out.len() >= w * NC && w >= 16);
-    let ptr: [*const f32; NC] = std::array::from_fn(|c| job.planes[c].as_ptr());
-    let kc = _mm512_set1_ps(job.kc);
-    let cf: [__m512; 6] = std::array::from_fn(|k| _mm512_set1_ps(EXP2_POLY[k]));
+    let ptr: [*const f32; NC] = std::array::from_fn(|c| job.data[c * pw..].as_ptr());
+    let cf: [__m512; 6] = std::array::from_fn(|k| _mm512_set1_ps(EXP2_POLY01[k]));
     let mut res = [[0f32; 16]; NC];
     let mut x = 0;
     loop {
@@ -63,15 +62,14 @@ unsafe fn row_n<const NC: usize, const ND: usize>(job: &Job<'_>, y: usize, out: 
             for c in 1..ND {
                 d = _mm512_add_ps(d, _mm512_abs_ps(_mm512_sub_ps(v[c], v0[c])));
             }
-            // e = lw - k d^2 <= 0; 2^e = 2^f 2^n, n = round(e), |f| <= 0.5.
-            let e = _mm512_fnmadd_ps(_mm512_mul_ps(d, d), kc, _mm512_set1_ps(t.lw));
-            let n = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(e);
-            let f = _mm512_sub_ps(e, n);
+            // e = lw - d^2 <= 0 (finite: see `range_scale`); f = e - floor(e) in [0, 1).
+            let e = _mm512_fnmadd_ps(d, d, _mm512_set1_ps(t.lw));
+            let f = _mm512_reduce_ps::<{ _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC }>(e);
             let mut p = cf[5];
             for k in (0..5).rev() {
                 p = _mm512_fmadd_ps(p, f, cf[k]);
             }
-            let wt = _mm512_scalef_ps(p, n);
+            let wt = _mm512_scalef_ps(p, e);
             wsum = _mm512_add_ps(wsum, wt);
             for c in 0..NC {
                 acc[c] = _mm512_fmadd_ps(wt, v[c], acc[c]);

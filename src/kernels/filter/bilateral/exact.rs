@@ -3,11 +3,14 @@
 //! [`super::avx512`]).
 //!
 //! Every path computes, for a run of `L` consecutive pixels of a row, the sums over the taps of
-//! the disk of `w` and `w v` in `f32`, with the channel values `v` in 8-bit units read from
-//! planes padded by the radius (`BORDER_REFLECT_101`), `D` the range distance and
+//! the disk of `w` and `w v` in `f32`, with `v` the channel values read from planes padded by
+//! the radius (`BORDER_REFLECT_101`), `D` the range distance and
 //! `w = 2^(lw(tap) - k D^2)`, `lw(tap) = -log2(e) |tap|^2 / (2 sigma_space^2)`,
-//! `k = log2(e) / (2 (255 sigma_range)^2)`: the spatial weight folded into the exponent of the
-//! range weight, one [`exp2_neg`] (or its AVX-512 twin) a tap, relative error below `3e-7`.
+//! `k = log2(e) / (2 (255 sigma_range)^2)` for `D` in 8-bit units: the spatial weight folded
+//! into the exponent of the range weight, one [`exp2_neg`] (or its AVX-512 twin) a tap,
+//! relative error below `3e-7`. The planes hold the samples in 8-bit units times
+//! `s = sqrt(k)` ([`range_scale`]), so that the exponent is `lw - D_s^2` with `D_s` the distance
+//! of the scaled samples; the means are divided by `s` at the end.
 //!
 //! OpenCV instead multiplies the spatial weight by a table of the range weight over the integer
 //! distances of 8-bit data; gathering from such a table (`vgatherdps`) measured twice as slow
@@ -18,6 +21,17 @@ use rayon::prelude::*;
 use super::BilateralParams;
 use crate::kernels::filter::border::{Padding, source_index};
 use crate::kernels::{KernelError, Stop};
+
+/// `2^f` on `[0, 1)`: degree-5 minimax polynomial (relative error `1.8e-7` evaluated in `f32`),
+/// coefficients of `f^0 .. f^5` (the AVX-512 kernel, which splits `x = floor(x) + f`).
+pub(super) const EXP2_POLY01: [f32; 6] = [
+    0.999_999_94,
+    0.693_153_1,
+    0.240_153_61,
+    0.055_826_318,
+    0.008_989_341,
+    0.001_877_576_7,
+];
 
 /// `2^f` on `[-0.5, 0.5]`: degree-5 minimax polynomial (relative error `1.6e-7`), coefficients
 /// of `f^0 .. f^5`.
@@ -57,15 +71,19 @@ pub(super) struct Tap {
     pub lw: f32,
 }
 
-/// `k = log2(e) / (2 (255 sigma_range)^2)`: the range weight is `2^(-k D^2)`, `D` in 8-bit
-/// units.
-pub(super) fn range_coeff(p: &BilateralParams) -> f32 {
+/// `s = sqrt(k)`, `k = log2(e) / (2 (255 sigma_range)^2)`: the range weight of a distance `D`
+/// in 8-bit units is `2^(-(s D)^2)`. Capped at `1e15` (tiny `sigma_range`) so that `(s D)^2`
+/// stays finite for distances up to `3 * 255`: any non-zero distance then weighs 0, as it
+/// should.
+pub(super) fn range_scale(p: &BilateralParams) -> f32 {
     let sc = 255.0 * f64::from(p.sigma_range);
-    (0.5 / (sc * sc) * std::f64::consts::LOG2_E) as f32
+    (0.5 / (sc * sc) * std::f64::consts::LOG2_E)
+        .sqrt()
+        .min(1e15) as f32
 }
 
-/// The taps of the disk of radius `r` in planes of row stride `pw`.
-pub(super) fn taps(p: &BilateralParams, r: usize, pw: usize) -> Vec<Tap> {
+/// The taps of the disk of radius `r` in planes of row stride `stride`.
+pub(super) fn taps(p: &BilateralParams, r: usize, stride: usize) -> Vec<Tap> {
     let gs = 0.5 / (f64::from(p.sigma_space) * f64::from(p.sigma_space));
     let ri = r as isize;
     let mut taps = Vec::new();
@@ -76,7 +94,7 @@ pub(super) fn taps(p: &BilateralParams, r: usize, pw: usize) -> Vec<Tap> {
                 continue;
             }
             taps.push(Tap {
-                ofs: ((dy + ri) as usize) * pw + (dx + ri) as usize,
+                ofs: ((dy + ri) as usize) * stride + (dx + ri) as usize,
                 lw: (-rr * rr * gs * std::f64::consts::LOG2_E) as f32,
             });
         }
@@ -84,33 +102,36 @@ pub(super) fn taps(p: &BilateralParams, r: usize, pw: usize) -> Vec<Tap> {
     taps
 }
 
-/// Planes `chans` of the interleaved `nc`-channel `src` (`w x h`), converted by `conv` and
-/// padded by `r` on every side with `BORDER_REFLECT_101`; row stride `w + 2 r`.
+/// The channels of the interleaved `nc`-channel `src` (`w x h`) converted by `conv` into planes
+/// padded by `r` on every side with `BORDER_REFLECT_101`, width `pw = w + 2 r`, stored row by
+/// row: padded row `j` of plane `c` starts at `(j nc + c) pw` (the rows a window reads lie
+/// together).
 pub(super) fn pad_planes<T: Copy + Sync>(
     src: &[T],
     (w, h, nc): (usize, usize, usize),
-    chans: &[usize],
     r: usize,
     conv: impl Fn(T) -> f32 + Sync,
-) -> Vec<Vec<f32>> {
+) -> Vec<f32> {
     let (pw, ph) = (w + 2 * r, h + 2 * r);
     let xs: Vec<usize> = (0..pw)
         .map(|i| source_index(i as isize - r as isize, w, Padding::Reflect).unwrap_or(0))
         .collect();
-    chans
-        .iter()
-        .map(|&c| {
-            let mut d = vec![0f32; pw * ph];
-            d.par_chunks_mut(pw).enumerate().for_each(|(j, row)| {
-                let sy = source_index(j as isize - r as isize, h, Padding::Reflect).unwrap_or(0);
-                let srow = &src[sy * w * nc..(sy + 1) * w * nc];
-                for (v, &sx) in row.iter_mut().zip(&xs) {
-                    *v = conv(srow[sx * nc + c]);
-                }
-            });
-            d
-        })
-        .collect()
+    let mut d = vec![0f32; pw * ph * nc];
+    d.par_chunks_mut(pw * nc).enumerate().for_each(|(j, rows)| {
+        let sy = source_index(j as isize - r as isize, h, Padding::Reflect).unwrap_or(0);
+        let srow = &src[sy * w * nc..(sy + 1) * w * nc];
+        for (x, px) in srow.chunks_exact(nc).enumerate() {
+            for (c, &v) in px.iter().enumerate() {
+                rows[c * pw + r + x] = conv(v);
+            }
+        }
+        for (c, row) in rows.chunks_exact_mut(pw).enumerate() {
+            for i in (0..r).chain(r + w..pw) {
+                row[i] = conv(srow[xs[i] * nc + c]);
+            }
+        }
+    });
+    d
 }
 
 /// Which instruction set the row kernel uses.
@@ -121,7 +142,7 @@ pub(super) enum Isa {
     /// The portable code compiled with AVX2 and FMA.
     #[cfg(target_arch = "x86_64")]
     Avx2,
-    /// Hand-written AVX-512F.
+    /// Hand-written AVX-512F + DQ.
     #[cfg(target_arch = "x86_64")]
     Avx512,
 }
@@ -131,7 +152,7 @@ impl Isa {
     pub fn detect() -> Self {
         #[cfg(target_arch = "x86_64")]
         {
-            if is_x86_feature_detected!("avx512f") {
+            if is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("avx512dq") {
                 return Isa::Avx512;
             }
             if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
@@ -149,21 +170,25 @@ impl Isa {
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"),
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx512 => is_x86_feature_detected!("avx512f"),
+            Isa::Avx512 => {
+                is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("avx512dq")
+            }
         }
     }
 }
 
-/// What a row kernel reads: the padded planes (the first `nd` define the distance), the width,
-/// the planes' stride, the radius, the taps and the range coefficient [`range_coeff`].
+/// What a row kernel reads: the `nc` padded planes of [`pad_planes`], samples scaled by
+/// [`range_scale`] (the first `nd` define the distance), the image width, the padded width
+/// `pw`, the row stride `nc pw`, the radius and the taps.
 pub(super) struct Job<'a> {
-    pub planes: &'a [Vec<f32>],
+    pub data: &'a [f32],
+    pub nc: usize,
     pub nd: usize,
     pub w: usize,
     pub pw: usize,
+    pub stride: usize,
     pub r: usize,
     pub taps: &'a [Tap],
-    pub kc: f32,
 }
 
 /// Sums of `L` consecutive pixels whose windows' top-left corners are at index `tl`: writes
@@ -175,10 +200,11 @@ fn chunk<const L: usize, const NC: usize, const ND: usize>(
     tl: usize,
     out: &mut [[f32; L]; NC],
 ) {
-    let centre = job.r * job.pw + job.r;
+    let centre = job.r * job.stride + job.r;
+    let plane = |c: usize, i: usize| &job.data[c * job.pw + i..c * job.pw + i + L];
     let mut v0 = [[0f32; L]; NC];
     for c in 0..NC {
-        v0[c].copy_from_slice(&job.planes[c][tl + centre..tl + centre + L]);
+        v0[c].copy_from_slice(plane(c, tl + centre));
     }
     let mut acc = [[0f32; L]; NC];
     let mut wsum = [0f32; L];
@@ -186,7 +212,7 @@ fn chunk<const L: usize, const NC: usize, const ND: usize>(
         let o = tl + t.ofs;
         let mut vals = [[0f32; L]; NC];
         for c in 0..NC {
-            vals[c].copy_from_slice(&job.planes[c][o..o + L]);
+            vals[c].copy_from_slice(plane(c, o));
         }
         let mut d = [0f32; L];
         for c in 0..ND {
@@ -196,7 +222,7 @@ fn chunk<const L: usize, const NC: usize, const ND: usize>(
         }
         let mut w = [0f32; L];
         for k in 0..L {
-            w[k] = exp2_neg(d[k] * d[k] * job.kc - t.lw);
+            w[k] = exp2_neg(d[k] * d[k] - t.lw);
         }
         for k in 0..L {
             wsum[k] += w[k];
@@ -218,7 +244,7 @@ fn chunk<const L: usize, const NC: usize, const ND: usize>(
 #[inline(always)]
 fn row_n<const NC: usize, const ND: usize>(job: &Job<'_>, y: usize, out: &mut [f32]) {
     const L: usize = 8;
-    let base = y * job.pw;
+    let base = y * job.stride;
     let mut x = 0;
     let mut tmp = [[0f32; L]; NC];
     while x + L <= job.w {
@@ -243,7 +269,7 @@ fn row_n<const NC: usize, const ND: usize>(job: &Job<'_>, y: usize, out: &mut [f
 /// The portable row kernel: dispatches on the channel layout (one plane, RGB, RGB + alpha).
 #[inline(always)]
 pub(super) fn row_portable(job: &Job<'_>, y: usize, out: &mut [f32]) {
-    match (job.planes.len(), job.nd) {
+    match (job.nc, job.nd) {
         (3, 3) => row_n::<3, 3>(job, y, out),
         (4, 3) => row_n::<4, 3>(job, y, out),
         _ => row_n::<1, 1>(job, y, out),
@@ -270,8 +296,9 @@ fn row(isa: Isa, job: &Job<'_>, y: usize, out: &mut [f32]) {
     }
 }
 
-/// The exact bilateral of the `planes.len()`-channel image `src` into `out` (same layout),
-/// rows in parallel: `emit` turns a result in 8-bit units into an output sample.
+/// The exact bilateral of the interleaved image `src` into `out` (same layout, `out.len() /
+/// (w h)` channels), rows in parallel: `conv` turns a sample into 8-bit units, `emit` a result
+/// in 8-bit units into an output sample.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn run<T: Copy + Send + Sync, O: Send>(
     src: &[T],
@@ -287,17 +314,19 @@ pub(super) fn run<T: Copy + Send + Sync, O: Send>(
     let nc = out.len() / (w * h);
     let r = p.radius();
     let pw = w + 2 * r;
-    let chans: Vec<usize> = (0..nc).collect();
-    let planes = pad_planes(src, (w, h, nc), &chans, r, conv);
-    let taps = taps(p, r, pw);
+    let scale = range_scale(p);
+    let data = pad_planes(src, (w, h, nc), r, |v| conv(v) * scale);
+    let unscale = 1.0 / scale;
+    let taps = taps(p, r, nc * pw);
     let job = Job {
-        planes: &planes,
+        data: &data,
+        nc,
         nd,
         w,
         pw,
+        stride: nc * pw,
         r,
         taps: &taps,
-        kc: range_coeff(p),
     };
     out.par_chunks_mut(w * nc).enumerate().for_each_init(
         || vec![0f32; w * nc],
@@ -307,7 +336,7 @@ pub(super) fn run<T: Copy + Send + Sync, O: Send>(
             }
             row(isa, &job, y, scratch);
             for (o, &v) in orow.iter_mut().zip(scratch.iter()) {
-                *o = emit(v);
+                *o = emit(v * unscale);
             }
         },
     );

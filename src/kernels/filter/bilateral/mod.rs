@@ -156,6 +156,15 @@ fn exact_f32(
     Image::from_vec(w, h, c, out)
 }
 
+/// `v` rounded half to even (as `cvRound`) to a byte: adding and subtracting `1.5 * 2^23`
+/// rounds in the default rounding mode without a call to `rintf` (SSE2 has no rounding
+/// instruction); `as` saturates, though a mean of bytes lies in `[0, 255]`.
+#[inline]
+fn round_byte(v: f32) -> u8 {
+    const MAGIC: f32 = 12_582_912.0;
+    ((v + MAGIC) - MAGIC) as u8
+}
+
 /// The exact method on bytes with the instruction set `isa`.
 fn exact_u8(
     img: &Image8,
@@ -183,8 +192,7 @@ fn exact_u8(
         p,
         isa,
         f32::from,
-        // `as` saturates; the mean of bytes lies in [0, 255] anyway.
-        |v| v.round_ties_even() as u8,
+        round_byte,
         &mut out,
         stop,
     )?;
@@ -373,7 +381,8 @@ mod tests {
             for (w, c, d) in CASES {
                 let img = test_image(w, 21, c, 10 + c as u64);
                 let img8 = Image8::from_f32_exact(&img).unwrap();
-                for sigma_range in [0.05, 0.15, 2.0] {
+                // 1e-30: every weight but the centre's vanishes.
+                for sigma_range in [0.05, 0.15, 2.0, 1e-30] {
                     let p = BilateralParams {
                         sigma_space: 2.0,
                         sigma_range,
@@ -383,7 +392,11 @@ mod tests {
                     let got = exact_u8(&img8, &p, isa, Stop::never()).unwrap();
                     let f =
                         Image8::from_f32_rounded(&exact_f32(&img, &p, isa, Stop::never()).unwrap());
-                    let naive = bilateral8_naive(&img8, &p);
+                    let naive = if sigma_range < 1e-20 {
+                        img8.clone()
+                    } else {
+                        bilateral8_naive(&img8, &p)
+                    };
                     for (name, want) in [("naive", naive), ("f32", f)] {
                         let (max, n) = diff8(&got, &want);
                         // Only halfway cases may round either way.
@@ -394,6 +407,20 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    #[test]
+    fn bytes_round_half_to_even() {
+        for (v, b) in [
+            (0.0, 0),
+            (2.5, 2),
+            (3.5, 4),
+            (3.49, 3),
+            (254.5, 254),
+            (255.0, 255),
+        ] {
+            assert_eq!(round_byte(v), b, "{v}");
         }
     }
 
