@@ -102,36 +102,34 @@ pub(super) fn taps(p: &BilateralParams, r: usize, stride: usize) -> Vec<Tap> {
     taps
 }
 
-/// The channels of the interleaved `nc`-channel `src` (`w x h`) converted by `conv` into planes
-/// padded by `r` on every side with `BORDER_REFLECT_101`, width `pw = w + 2 r`, stored row by
-/// row: padded row `j` of plane `c` starts at `(j nc + c) pw` (the rows a window reads lie
-/// together).
-pub(super) fn pad_planes<T: Copy + Sync>(
+/// Rows `j0..j1` of the padded planes of the interleaved `nc`-channel `src` (`w x h`), samples
+/// converted by `conv`, into `buf`: the planes are padded by `r` on every side with
+/// `BORDER_REFLECT_101` (padded row `j` is source row `j - r` reflected), width `pw = w + 2 r`,
+/// and stored row by row: row `j` of plane `c` starts at `((j - j0) nc + c) pw` (the rows a
+/// window reads lie together).
+pub(super) fn pad_rows<T: Copy>(
     src: &[T],
     (w, h, nc): (usize, usize, usize),
     r: usize,
-    conv: impl Fn(T) -> f32 + Sync,
-) -> Vec<f32> {
-    let (pw, ph) = (w + 2 * r, h + 2 * r);
-    let xs: Vec<usize> = (0..pw)
-        .map(|i| source_index(i as isize - r as isize, w, Padding::Reflect).unwrap_or(0))
-        .collect();
-    let mut d = vec![0f32; pw * ph * nc];
-    d.par_chunks_mut(pw * nc).enumerate().for_each(|(j, rows)| {
+    rows: std::ops::Range<usize>,
+    conv: impl Fn(T) -> f32,
+    buf: &mut Vec<f32>,
+) {
+    let pw = w + 2 * r;
+    buf.resize(rows.len() * nc * pw, 0.0);
+    for (j, dst) in rows.zip(buf.chunks_exact_mut(nc * pw)) {
         let sy = source_index(j as isize - r as isize, h, Padding::Reflect).unwrap_or(0);
         let srow = &src[sy * w * nc..(sy + 1) * w * nc];
-        for (x, px) in srow.chunks_exact(nc).enumerate() {
-            for (c, &v) in px.iter().enumerate() {
-                rows[c * pw + r + x] = conv(v);
+        for (c, row) in dst.chunks_exact_mut(pw).enumerate() {
+            for (v, px) in row[r..r + w].iter_mut().zip(srow.chunks_exact(nc)) {
+                *v = conv(px[c]);
             }
-        }
-        for (c, row) in rows.chunks_exact_mut(pw).enumerate() {
             for i in (0..r).chain(r + w..pw) {
-                row[i] = conv(srow[xs[i] * nc + c]);
+                let sx = source_index(i as isize - r as isize, w, Padding::Reflect).unwrap_or(0);
+                row[i] = conv(srow[sx * nc + c]);
             }
         }
-    });
-    d
+    }
 }
 
 /// Which instruction set the row kernel uses.
@@ -177,7 +175,7 @@ impl Isa {
     }
 }
 
-/// What a row kernel reads: the `nc` padded planes of [`pad_planes`], samples scaled by
+/// What a row kernel reads: the `nc` padded planes of [`pad_rows`], samples scaled by
 /// [`range_scale`] (the first `nd` define the distance), the image width, the padded width
 /// `pw`, the row stride `nc pw`, the radius and the taps.
 pub(super) struct Job<'a> {
@@ -315,28 +313,43 @@ pub(super) fn run<T: Copy + Send + Sync, O: Send>(
     let r = p.radius();
     let pw = w + 2 * r;
     let scale = range_scale(p);
-    let data = pad_planes(src, (w, h, nc), r, |v| conv(v) * scale);
     let unscale = 1.0 / scale;
     let taps = taps(p, r, nc * pw);
-    let job = Job {
-        data: &data,
-        nc,
-        nd,
-        w,
-        pw,
-        stride: nc * pw,
-        r,
-        taps: &taps,
-    };
-    out.par_chunks_mut(w * nc).enumerate().for_each_init(
-        || vec![0f32; w * nc],
-        |scratch, (y, orow)| {
-            if stop.raised() {
-                return;
-            }
-            row(isa, &job, y, scratch);
-            for (o, &v) in orow.iter_mut().zip(scratch.iter()) {
-                *o = emit(v * unscale);
+    // Bands of rows in parallel, each padding its rows (and the `2 r` below) into a buffer that
+    // stays in cache and is reused: a padded copy of the whole image costs more (page faults,
+    // cache misses) than converting the overlaps twice.
+    const BAND: usize = 32;
+    out.par_chunks_mut(BAND * w * nc).enumerate().for_each_init(
+        || (Vec::new(), vec![0f32; w * nc]),
+        |(buf, scratch), (b, oband)| {
+            let y0 = b * BAND;
+            let rows = oband.len() / (w * nc);
+            pad_rows(
+                src,
+                (w, h, nc),
+                r,
+                y0..y0 + rows + 2 * r,
+                |v| conv(v) * scale,
+                buf,
+            );
+            let job = Job {
+                data: buf,
+                nc,
+                nd,
+                w,
+                pw,
+                stride: nc * pw,
+                r,
+                taps: &taps,
+            };
+            for (y, orow) in oband.chunks_exact_mut(w * nc).enumerate() {
+                if stop.raised() {
+                    return;
+                }
+                row(isa, &job, y, scratch);
+                for (o, &v) in orow.iter_mut().zip(scratch.iter()) {
+                    *o = emit(v * unscale);
+                }
             }
         },
     );

@@ -156,13 +156,13 @@ fn exact_f32(
     Image::from_vec(w, h, c, out)
 }
 
-/// `v` rounded half to even (as `cvRound`) to a byte: adding and subtracting `1.5 * 2^23`
-/// rounds in the default rounding mode without a call to `rintf` (SSE2 has no rounding
-/// instruction); `as` saturates, though a mean of bytes lies in `[0, 255]`.
+/// `v` in `[0, 255.5)` rounded half to even (as `cvRound`) to a byte: adding `1.5 * 2^23`
+/// rounds in the default rounding mode and leaves the integer in the low mantissa bits, with
+/// no call to `rintf` (SSE2 has no rounding instruction). A mean of bytes lies in `[0, 255]`.
 #[inline]
 fn round_byte(v: f32) -> u8 {
     const MAGIC: f32 = 12_582_912.0;
-    ((v + MAGIC) - MAGIC) as u8
+    (v + MAGIC).to_bits() as u8
 }
 
 /// The exact method on bytes with the instruction set `isa`.
@@ -344,8 +344,14 @@ mod tests {
     #[test]
     fn exact_matches_naive() {
         for isa in isas() {
-            for (w, c, d) in CASES {
-                let img = test_image(w, 21, c, c as u64);
+            // 70 rows: bands of 32 rows, the last one short.
+            for (w, h, c, d) in
+                CASES
+                    .map(|(w, c, d)| (w, 21, c, d))
+                    .into_iter()
+                    .chain([(20, 70, 3, Some(7))])
+            {
+                let img = test_image(w, h, c, c as u64);
                 let p = BilateralParams {
                     sigma_space: 2.0,
                     sigma_range: 0.15,
@@ -360,7 +366,7 @@ mod tests {
                     .zip(want.data())
                     .map(|(a, b)| (a - b).abs())
                     .fold(0.0, f32::max);
-                assert!(err < 2e-5, "{isa:?} {w}x21x{c}: max error {err}");
+                assert!(err < 2e-5, "{isa:?} {w}x{h}x{c}: max error {err}");
             }
         }
     }
