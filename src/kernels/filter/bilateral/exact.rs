@@ -115,18 +115,41 @@ pub(super) fn pad_rows<T: Copy>(
     conv: impl Fn(T) -> f32,
     buf: &mut Vec<f32>,
 ) {
+    match nc {
+        1 => pad_rows_n::<T, 1>(src, (w, h), r, rows, conv, buf),
+        3 => pad_rows_n::<T, 3>(src, (w, h), r, rows, conv, buf),
+        4 => pad_rows_n::<T, 4>(src, (w, h), r, rows, conv, buf),
+        _ => unreachable!("bilateral layouts have 1, 3 or 4 channels"),
+    }
+}
+
+/// [`pad_rows`] for `NC` channels (one pass over each source row).
+fn pad_rows_n<T: Copy, const NC: usize>(
+    src: &[T],
+    (w, h): (usize, usize),
+    r: usize,
+    rows: std::ops::Range<usize>,
+    conv: impl Fn(T) -> f32,
+    buf: &mut Vec<f32>,
+) {
     let pw = w + 2 * r;
-    buf.resize(rows.len() * nc * pw, 0.0);
-    for (j, dst) in rows.zip(buf.chunks_exact_mut(nc * pw)) {
+    buf.resize(rows.len() * NC * pw, 0.0);
+    for (j, dst) in rows.zip(buf.chunks_exact_mut(NC * pw)) {
         let sy = source_index(j as isize - r as isize, h, Padding::Reflect).unwrap_or(0);
-        let srow = &src[sy * w * nc..(sy + 1) * w * nc];
-        for (c, row) in dst.chunks_exact_mut(pw).enumerate() {
-            for (v, px) in row[r..r + w].iter_mut().zip(srow.chunks_exact(nc)) {
-                *v = conv(px[c]);
+        let srow = &src[sy * w * NC..(sy + 1) * w * NC];
+        let planes: [&mut [f32]; NC] = {
+            let mut it = dst.chunks_exact_mut(pw);
+            std::array::from_fn(|_| it.next().expect("NC planes"))
+        };
+        for (x, px) in srow.chunks_exact(NC).enumerate() {
+            for c in 0..NC {
+                planes[c][r + x] = conv(px[c]);
             }
-            for i in (0..r).chain(r + w..pw) {
-                let sx = source_index(i as isize - r as isize, w, Padding::Reflect).unwrap_or(0);
-                row[i] = conv(srow[sx * nc + c]);
+        }
+        for i in (0..r).chain(r + w..pw) {
+            let sx = source_index(i as isize - r as isize, w, Padding::Reflect).unwrap_or(0);
+            for c in 0..NC {
+                planes[c][i] = conv(srow[sx * NC + c]);
             }
         }
     }
