@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
-"""Times OpenCV (best of 7, 2 threads) on the inputs benches/filter_order.rs uses and prints
-ours / OpenCV ratios from criterion's estimates.json.
+"""Times OpenCV (best of 7 before and 7 after our benches, 2 threads) on the inputs
+benches/filter_order.rs uses and prints ours / OpenCV ratios from criterion's estimates.json,
+with the load average before and after.
 
 Usage: python3 bench/compare_filter.py [--no-run] [FILTER]
   --no-run   do not run `cargo bench --bench filter_order`, only read existing estimates.
@@ -64,20 +65,25 @@ def main():
     gray = pattern(2048, 2048, 1)
     rgb = pattern(1024, 1024, 3)  # channel order is irrelevant to the timing
     k7 = np.ones((7, 7), np.uint8)
-    cv = {
-        "median5": best_of(lambda: cv2.medianBlur(gray, 5)),
-        "erode7": best_of(lambda: cv2.erode(gray, k7)),
-        "bilateral19": best_of(lambda: cv2.bilateralFilter(rgb, 19, 25, 3)),
-        "bilateral11": best_of(lambda: cv2.bilateralFilter(rgb, 11, 25, 3)),
-        # d = 0: OpenCV's window for sigma_space 3, radius cvRound(4.5) = 4 (d = 9).
-        "bilateral9": best_of(lambda: cv2.bilateralFilter(rgb, 0, 25, 3)),
-    }
+    def time_cv():
+        return {
+            "median5": best_of(lambda: cv2.medianBlur(gray, 5)),
+            "erode7": best_of(lambda: cv2.erode(gray, k7)),
+            "bilateral19": best_of(lambda: cv2.bilateralFilter(rgb, 19, 25, 3)),
+            "bilateral11": best_of(lambda: cv2.bilateralFilter(rgb, 11, 25, 3)),
+            # d = 0: OpenCV's window for sigma_space 3, radius cvRound(4.5) = 4 (d = 9).
+            "bilateral9": best_of(lambda: cv2.bilateralFilter(rgb, 0, 25, 3)),
+        }
+
+    cv = time_cv()
     if "--no-run" not in sys.argv:
         env = dict(os.environ)
         extra = [a for a in sys.argv[1:] if not a.startswith("--")]
         subprocess.check_call(
             ["cargo", "bench", "--bench", "filter_order", "--"] + extra, cwd=ROOT, env=env
         )
+        # OpenCV again after our benches, keeping the best: the machine's load drifts.
+        cv = {k: min(v, w) for (k, v), w in zip(cv.items(), time_cv().values())}
     target = os.environ.get("CARGO_TARGET_DIR", os.path.join(ROOT, "target"))
     crit = os.path.join(target, "criterion", "filter_order")
     rows = [
@@ -94,7 +100,7 @@ def main():
         ("bilateral_grid_rgb1024", "bilateral19"),
     ]
     print("load average after: %.2f %.2f %.2f" % os.getloadavg())
-    print(f"OpenCV {cv2.__version__}, 2 threads, best of 7; ours: criterion median")
+    print(f"OpenCV {cv2.__version__}, 2 threads, best of 7 (+7 after); ours: criterion median")
     print(f"{'bench':28} {'ours ms':>9} {'OpenCV ms':>10} {'ratio':>7}")
     for name, key in rows:
         path = os.path.join(crit, name, "new", "estimates.json")
