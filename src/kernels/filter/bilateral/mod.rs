@@ -14,7 +14,8 @@
 //! exactly OpenCV's quantised range table; the output is the unrounded weighted mean (OpenCV
 //! rounds it to 8 bits). One- and three-channel images follow OpenCV; four channels use the
 //! RGB distance and filter alpha with the same weights; two channels are filtered as two gray
-//! planes.
+//! planes. [`bilateral8`] runs the same sums on bytes and rounds them (half to even) as OpenCV;
+//! the fast paths (see `exact.rs`) evaluate the weights with relative error below `3e-7`.
 //!
 //! # Grid (Paris & Durand 2006, Chen et al. 2007)
 //! Samples are splatted trilinearly into a 3-D grid over `(x / sigma_space, y / sigma_space,
