@@ -76,7 +76,7 @@ def main():
             lambda: cv2.bilateralFilter(rgb1k, 19, 25, 3),
         ),
         (
-            "bilateral RGB 1024², sigma_space 3 (d 11, both defaults)",
+            "bilateral RGB 1024², sigma_space 3, default window (d 9 both)",
             "/v1/filter/bilateral",
             {"image": {"data": png(rgb1k)}, "sigma_space": 3.0, "sigma_range": 25 / 255},
             lambda: cv2.bilateralFilter(rgb1k, 0, 25, 3),

@@ -33,7 +33,8 @@ pub struct BilateralRequest {
     /// Range standard deviation in image units (1 = full scale; cv2's sigmaColor / 255), in
     /// (0, 100].
     pub sigma_range: f32,
-    /// Window diameter in [1, 201] (default 2 round(1.5 sigma_space) + 1); exact method only.
+    /// Window diameter in [1, 201] (default 2 round(1.5 sigma_space) + 1, rounding half to even as
+    /// OpenCV: d = 9 for sigma_space 3); exact method only.
     #[serde(default)]
     pub diameter: Option<usize>,
     /// `exact` (default) or `grid`.
