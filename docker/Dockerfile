@@ -2,9 +2,6 @@
 # Fovea container: multi-stage build, small runtime image, non-root user.
 # Build from the repository root:  docker build -f docker/Dockerfile -t fovea .
 FROM rust:1.95-slim-bookworm AS build
-# jemalloc (the service allocator) builds from source with make.
-RUN apt-get update && apt-get install -y --no-install-recommends make \
-    && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY Cargo.toml Cargo.lock ./
 COPY src ./src

@@ -8,13 +8,24 @@ use fovea::config::{Cli, Command, LogFormat, ServeArgs};
 use fovea::http::{AppState, serve};
 use tracing_subscriber::EnvFilter;
 
-/// jemalloc keeps freed pages for reuse: with glibc's allocator every image-sized buffer is a
-/// fresh mapping whose pages fault in again on each request (measured: 6 ms of a 16 ms Gaussian
-/// on a 2048² RGB image).
-#[global_allocator]
-static ALLOC: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
+/// Keeps image-sized buffers in the heap between requests. By default glibc maps every block
+/// above its (adaptive) mmap threshold afresh and returns freed heap tops to the kernel, so each
+/// request faulted its buffers in again: 6 ms of a 16 ms Gaussian on a 2048² RGB image, half
+/// of a median 5 on 2048² gray (measured through the service; jemalloc was slower still on the
+/// median). Blocks up to 32 MiB (glibc's ceiling for the threshold) now come from the heap,
+/// which is not trimmed, with 64 MiB of slack on each growth.
+fn tune_allocator() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: `mallopt` only sets allocator parameters; it runs before any other thread exists.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+        libc::mallopt(libc::M_TOP_PAD, 64 << 20);
+    }
+}
 
 fn main() -> ExitCode {
+    tune_allocator();
     let cli = Cli::parse();
     match cli.command {
         Command::Openapi => {
