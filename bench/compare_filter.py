@@ -13,26 +13,13 @@ import json
 import os
 import subprocess
 import sys
-import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 
 
-def ensure_venv():
-    try:
-        import cv2  # noqa: F401
-        import numpy  # noqa: F401
-        return
-    except ImportError:
-        pass
-    venv = os.path.join(HERE, ".venv")
-    py = os.path.join(venv, "bin", "python")
-    if not os.path.exists(py):
-        subprocess.check_call([sys.executable, "-m", "venv", venv])
-        subprocess.check_call([py, "-m", "pip", "install", "-q", "numpy", "opencv-python-headless"])
-    os.execv(py, [py] + sys.argv)
-
+sys.path.insert(0, HERE)
+from peers import best_of, ensure_venv  # noqa: E402
 
 ensure_venv()
 import cv2  # noqa: E402
@@ -47,16 +34,6 @@ def pattern(w, h, c):
         hh = ((x * 2654435761) ^ (y * 40503) ^ (k * 9176)) % 64
         planes.append(((x // 3 + y // 5 + k * 40 + hh) % 256).astype(np.uint8))
     return planes[0] if c == 1 else np.dstack(planes)
-
-
-def best_of(f, n=7):
-    f()
-    best = float("inf")
-    for _ in range(n):
-        t = time.perf_counter()
-        f()
-        best = min(best, time.perf_counter() - t)
-    return best
 
 
 def main():
@@ -110,7 +87,7 @@ def main():
         with open(path) as f:
             ns = json.load(f)["median"]["point_estimate"]
         ours = ns / 1e6
-        ref = cv[key] * 1e3
+        ref = cv[key]
         print(f"{name:28} {ours:9.2f} {ref:10.2f} {ours / ref:7.2f}")
 
 

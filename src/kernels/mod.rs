@@ -11,6 +11,8 @@ pub mod fft;
 pub mod image;
 pub mod image8;
 pub mod stop;
+#[cfg(test)]
+pub(crate) mod testutil;
 
 pub mod color;
 pub mod filter;

@@ -423,22 +423,8 @@ pub fn symmetric_filter8_naive(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kernels::testutil::random_image8 as random;
     use proptest::prelude::*;
-
-    fn rng(seed: u64) -> impl FnMut() -> u64 {
-        let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-        move || {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            s
-        }
-    }
-
-    fn random(w: usize, h: usize, c: usize, seed: u64) -> Image8 {
-        let mut r = rng(seed);
-        Image8::from_vec(w, h, c, (0..w * h * c).map(|_| r() as u8).collect()).unwrap()
-    }
 
     fn isas() -> Vec<Isa> {
         let mut v = vec![Isa::Portable];

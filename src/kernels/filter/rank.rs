@@ -1176,18 +1176,7 @@ pub fn rank_filter_naive(
 mod tests {
     use super::*;
     use crate::kernels::filter::footprint::FootprintShape;
-
-    fn rng(seed: u64) -> impl FnMut() -> u64 {
-        let mut s = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        move || {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            s
-        }
-    }
+    use crate::kernels::testutil::rng;
 
     fn random_u8_image(w: usize, h: usize, c: usize, levels: u64, seed: u64) -> Image {
         let mut r = rng(seed);

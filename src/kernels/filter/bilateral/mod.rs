@@ -287,18 +287,7 @@ pub fn bilateral8_naive(img: &Image8, params: &BilateralParams) -> Image8 {
 mod tests {
     use super::*;
     use crate::kernels::image::psnr;
-
-    fn rng(seed: u64) -> impl FnMut() -> u64 {
-        let mut s = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        move || {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            s
-        }
-    }
+    use crate::kernels::testutil::rng;
 
     fn test_image(w: usize, h: usize, c: usize, seed: u64) -> Image {
         let mut r = rng(seed);
