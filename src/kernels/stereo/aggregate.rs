@@ -31,6 +31,7 @@ pub(crate) struct CrossSettings {
     pub tau2: u8,
 }
 
+#[cfg(test)]
 #[inline]
 fn cdiff(img: &[[u8; 3]], a: usize, b: usize) -> u8 {
     let (pa, pb) = (img[a], img[b]);
@@ -40,9 +41,16 @@ fn cdiff(img: &[[u8; 3]], a: usize, b: usize) -> u8 {
         .max(pa[2].abs_diff(pb[2]))
 }
 
-/// Arm length from pixel index `p` stepping by `step` indices, at most `max` steps.
-#[inline]
-fn arm(img: &[[u8; 3]], p: usize, step: isize, max: usize, s: &CrossSettings) -> u16 {
+/// Slow reference: arm length from pixel index `p` stepping by `step` indices, at most `max`
+/// steps (the rule of [`CrossSettings`], one pixel at a time).
+#[cfg(test)]
+pub(crate) fn arm_reference(
+    img: &[[u8; 3]],
+    p: usize,
+    step: isize,
+    max: usize,
+    s: &CrossSettings,
+) -> u16 {
     let mut len = 0usize;
     let mut prev = p;
     while len < max && len + 1 < s.l1 {
@@ -57,86 +65,137 @@ fn arm(img: &[[u8; 3]], p: usize, step: isize, max: usize, s: &CrossSettings) ->
     len as u16
 }
 
-/// Up (`up = true`) or down arms of every pixel of row `y`, grown one row at a time for the whole
-/// row (contiguous rows instead of strided columns); same rule as [`arm`].
-fn vertical_arms(
-    img: &[[u8; 3]],
+/// Planar 8-bit image: `planes[c][y * w + x]`, 1 or 3 planes.
+struct Planes<'a> {
+    planes: Vec<&'a [u8]>,
     w: usize,
     h: usize,
-    y: usize,
-    up: bool,
-    s: &CrossSettings,
-    out: &mut [u16],
-) {
-    let centre = &img[y * w..(y + 1) * w];
-    let mut alive = vec![true; w];
+}
+
+/// Up (`up = true`) or down arms of every pixel of row `y`, grown one row at a time for the whole
+/// row with branch-free byte arithmetic (`alive` is an all-ones/zero byte mask and `out` counts
+/// the steps taken while alive, which is the arm length since a dead arm never revives); same
+/// rule as [`arm_reference`].
+#[inline(always)]
+fn vertical_arms_row(img: &Planes<'_>, y: usize, up: bool, s: &CrossSettings, out: &mut [u8]) {
+    let (w, h) = (img.w, img.h);
+    out.fill(0);
+    let mut alive = vec![0xffu8; w];
+    let mut dpq = vec![0u8; w];
+    let mut dqr = vec![0u8; w];
     let max = if up { y } else { h - 1 - y };
-    let mut prev = centre;
+    let mut py = y;
     for len in 1..s.l1.min(max + 1) {
         let yy = if up { y - len } else { y + len };
-        let row = &img[yy * w..(yy + 1) * w];
-        let mut any = false;
-        for x in 0..w {
-            if !alive[x] {
-                continue;
-            }
-            let (p, q, r) = (centre[x], row[x], prev[x]);
-            let dpq = p[0]
-                .abs_diff(q[0])
-                .max(p[1].abs_diff(q[1]))
-                .max(p[2].abs_diff(q[2]));
-            let dqr = q[0]
-                .abs_diff(r[0])
-                .max(q[1].abs_diff(r[1]))
-                .max(q[2].abs_diff(r[2]));
-            if dpq >= s.tau1 || dqr >= s.tau1 || (len > s.l2 && dpq >= s.tau2) {
-                alive[x] = false;
-            } else {
-                out[x] = len as u16;
-                any = true;
+        dpq.fill(0);
+        dqr.fill(0);
+        for plane in &img.planes {
+            let centre = &plane[y * w..(y + 1) * w];
+            let row = &plane[yy * w..(yy + 1) * w];
+            let prev = &plane[py * w..(py + 1) * w];
+            for ((((a, b), &p), &q), &r) in dpq
+                .iter_mut()
+                .zip(dqr.iter_mut())
+                .zip(centre)
+                .zip(row)
+                .zip(prev)
+            {
+                *a = (*a).max(p.abs_diff(q));
+                *b = (*b).max(q.abs_diff(r));
             }
         }
-        if !any {
+        let t_pq = if len > s.l2 {
+            s.tau1.min(s.tau2)
+        } else {
+            s.tau1
+        };
+        let mut any = 0u8;
+        for (((al, o), &a), &b) in alive.iter_mut().zip(out.iter_mut()).zip(&dpq).zip(&dqr) {
+            let ok = if a < t_pq && b < s.tau1 { 0xffu8 } else { 0 };
+            *al &= ok;
+            *o += *al & 1;
+            any |= *al;
+        }
+        if any == 0 {
             break;
         }
-        prev = row;
+        py = yy;
     }
 }
 
-/// Cross arms on image `img` (`c` interleaved channels).
+/// Up and down arms of every pixel (`up`, `down`, row-major `w x h`), rows in parallel.
+fn vertical_arms(img: &Planes<'_>, s: &CrossSettings, up: &mut [u16], down: &mut [u16]) {
+    let w = img.w;
+    up.par_chunks_mut(w)
+        .zip(down.par_chunks_mut(w))
+        .enumerate()
+        .for_each(|(y, (u, d))| {
+            let mut buf = vec![0u8; w];
+            super::simd::fast(
+                #[inline(always)]
+                || {
+                    vertical_arms_row(img, y, true, s, &mut buf);
+                    u.iter_mut().zip(&buf).for_each(|(o, &v)| *o = u16::from(v));
+                    vertical_arms_row(img, y, false, s, &mut buf);
+                    d.iter_mut().zip(&buf).for_each(|(o, &v)| *o = u16::from(v));
+                },
+            );
+        });
+}
+
+/// Transpose of a row-major `w x h` array (result `h x w`), in square tiles.
+fn transpose<T: Copy + Default + Send + Sync>(src: &[T], w: usize, h: usize) -> Vec<T> {
+    const B: usize = 32;
+    let mut out = vec![T::default(); w * h];
+    out.par_chunks_mut(h * B)
+        .enumerate()
+        .for_each(|(bx, tile)| {
+            // Output rows x in [bx B, bx B + B) are input columns.
+            let x0 = bx * B;
+            let xs = B.min(w - x0);
+            for y0 in (0..h).step_by(B) {
+                for y in y0..(y0 + B).min(h) {
+                    let row = &src[y * w + x0..y * w + x0 + xs];
+                    for (j, &v) in row.iter().enumerate() {
+                        tile[j * h + y] = v;
+                    }
+                }
+            }
+        });
+    out
+}
+
+/// Cross arms on image `img` (`c` interleaved channels; colour difference = max over the first
+/// three channels). Vertical arms are grown row-parallel; horizontal arms are the vertical arms
+/// of the transposed image.
 pub(crate) fn cross_arms(img: &[u8], w: usize, h: usize, c: usize, s: &CrossSettings) -> Arms {
     let n = w * h;
-    let img = &super::cost::pack(img, c);
+    let nc = c.min(3);
+    let planar: Vec<Vec<u8>> = (0..nc)
+        .map(|k| img.iter().skip(k).step_by(c).copied().collect())
+        .collect();
     let mut a = Arms {
         left: vec![0; n],
         right: vec![0; n],
         up: vec![0; n],
         down: vec![0; n],
     };
-    type RowArms = (Vec<u16>, Vec<u16>, Vec<u16>, Vec<u16>);
-    let rows: Vec<RowArms> = (0..h)
-        .into_par_iter()
-        .map(|y| {
-            let mut l = vec![0u16; w];
-            let mut r = vec![0u16; w];
-            let mut u = vec![0u16; w];
-            let mut d = vec![0u16; w];
-            for x in 0..w {
-                let p = y * w + x;
-                l[x] = arm(img, p, -1, x, s);
-                r[x] = arm(img, p, 1, w - 1 - x, s);
-            }
-            vertical_arms(img, w, h, y, true, s, &mut u);
-            vertical_arms(img, w, h, y, false, s, &mut d);
-            (l, r, u, d)
-        })
-        .collect();
-    for (y, (l, r, u, d)) in rows.into_iter().enumerate() {
-        a.left[y * w..(y + 1) * w].copy_from_slice(&l);
-        a.right[y * w..(y + 1) * w].copy_from_slice(&r);
-        a.up[y * w..(y + 1) * w].copy_from_slice(&u);
-        a.down[y * w..(y + 1) * w].copy_from_slice(&d);
-    }
+    let p = Planes {
+        planes: planar.iter().map(Vec::as_slice).collect(),
+        w,
+        h,
+    };
+    vertical_arms(&p, s, &mut a.up, &mut a.down);
+    let tplanes: Vec<Vec<u8>> = planar.iter().map(|pl| transpose(pl, w, h)).collect();
+    let tp = Planes {
+        planes: tplanes.iter().map(Vec::as_slice).collect(),
+        w: h,
+        h: w,
+    };
+    let (mut tl, mut tr) = (vec![0u16; n], vec![0u16; n]);
+    vertical_arms(&tp, s, &mut tl, &mut tr);
+    a.left = transpose(&tl, h, w);
+    a.right = transpose(&tr, h, w);
     a
 }
 

@@ -305,3 +305,46 @@ fn depth_and_point_cloud() {
     assert_eq!(&c.data()[6..9], &[0.0, 0.0, 0.0]);
     assert_eq!(&c.data()[3..6], &[0.5, 0.0, 0.0]);
 }
+
+#[test]
+fn cross_arms_match_reference() {
+    use super::aggregate::{CrossSettings, arm_reference, cross_arms};
+    let mut seed = 3;
+    for (w, h, c) in [(37, 29, 3), (20, 41, 1), (1, 9, 3), (9, 1, 1)] {
+        // Piecewise-constant blocks with small noise, so arms run long and stop at the edges.
+        let img: Vec<u8> = (0..w * h * c)
+            .map(|i| {
+                let (x, y) = ((i / c) % w, (i / c) / w);
+                let base = ((x / 7 + 3 * (y / 5)) % 4) as u32 * 50;
+                (base + lcg(&mut seed) % 9) as u8
+            })
+            .collect();
+        let packed = super::cost::pack(&img, c);
+        for s in [
+            CrossSettings {
+                l1: 34,
+                l2: 17,
+                tau1: 20,
+                tau2: 6,
+            },
+            CrossSettings {
+                l1: 5,
+                l2: 0,
+                tau1: 12,
+                tau2: 10,
+            },
+        ] {
+            let a = cross_arms(&img, w, h, c, &s);
+            for y in 0..h {
+                for x in 0..w {
+                    let p = y * w + x;
+                    let r = |step: isize, max: usize| arm_reference(&packed, p, step, max, &s);
+                    assert_eq!(a.left[p], r(-1, x), "left {x},{y}");
+                    assert_eq!(a.right[p], r(1, w - 1 - x), "right {x},{y}");
+                    assert_eq!(a.up[p], r(-(w as isize), y), "up {x},{y}");
+                    assert_eq!(a.down[p], r(w as isize, h - 1 - y), "down {x},{y}");
+                }
+            }
+        }
+    }
+}
