@@ -57,14 +57,38 @@ pub(crate) struct CostVolume {
     pub data: Vec<u16>,
 }
 
-/// 8-bit samples of an image in `[0, 1]`, channels interleaved.
+/// 8-bit samples of an image in `[0, 1]`, channels interleaved: `floor(255 v + 1/2)` clamped to
+/// `0..=255`, NaN to 0.
 pub(crate) fn to_u8(img: &Image) -> Vec<u8> {
+    img.data().iter().map(|&v| q8(v)).collect()
+}
+
+#[inline(always)]
+fn q8(v: f32) -> u8 {
+    // `as` saturates and maps NaN to 0.
+    (v * 255.0 + 0.5) as u8
+}
+
+/// 8-bit samples of the first three channels (all of them when fewer), interleaved.
+pub(crate) fn colour_u8(img: &Image) -> Vec<u8> {
+    let c = img.channels();
+    if c <= 3 {
+        return to_u8(img);
+    }
     img.data()
-        .iter()
-        .map(|&v| {
-            let v = if v.is_nan() { 0.0 } else { v };
-            (v * 255.0).round().clamp(0.0, 255.0) as u8
-        })
+        .chunks_exact(c)
+        .flat_map(|px| px[..3].iter().map(|&v| q8(v)))
+        .collect()
+}
+
+/// 8-bit gray of an image in `[0, 1]`: the mean of its first three channels, quantised as
+/// [`to_u8`].
+pub(crate) fn gray_u8(img: &Image) -> Vec<u8> {
+    let c = img.channels();
+    let k = c.min(3);
+    img.data()
+        .chunks_exact(c)
+        .map(|px| q8(px[..k].iter().sum::<f32>() / k as f32))
         .collect()
 }
 
@@ -98,18 +122,23 @@ pub(crate) fn census_transform(gray: &[u8], w: usize, h: usize, cw: usize, ch: u
     let mut out = vec![0u64; w * h];
     out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
         let centre = &gray[y * w..(y + 1) * w];
-        for j in 0..ch {
-            let yy = (y + j).saturating_sub(ry).min(h - 1);
-            let src = &padded[yy * pw..(yy + 1) * pw];
-            for dx in 0..cw {
-                if j == ry && dx == rx {
-                    continue;
+        super::simd::fast(
+            #[inline(always)]
+            || {
+                for j in 0..ch {
+                    let yy = (y + j).saturating_sub(ry).min(h - 1);
+                    let src = &padded[yy * pw..(yy + 1) * pw];
+                    for dx in 0..cw {
+                        if j == ry && dx == rx {
+                            continue;
+                        }
+                        for ((o, &v), &c) in row.iter_mut().zip(&src[dx..dx + w]).zip(centre) {
+                            *o = (*o << 1) | u64::from(v < c);
+                        }
+                    }
                 }
-                for ((o, &v), &c) in row.iter_mut().zip(&src[dx..dx + w]).zip(centre) {
-                    *o = (*o << 1) | u64::from(v < c);
-                }
-            }
-        }
+            },
+        );
     });
     out
 }
@@ -216,10 +245,9 @@ pub(crate) fn cost_volume(
                             for (x, o) in out.chunks_exact_mut(ndisp).enumerate() {
                                 let (a, lp) = (cl[x], l[x]);
                                 let x0 = x as isize - min_disparity as isize;
-                                for (k, ok) in o.iter_mut().enumerate() {
-                                    let xr = (x0 - k as isize).clamp(0, w as isize - 1) as usize;
+                                let cost = |xr: usize| {
                                     let hd = (a ^ cr[xr]).count_ones() as usize;
-                                    *ok = if census_only {
+                                    if census_only {
                                         table[hd]
                                     } else {
                                         let rp = r[xr];
@@ -227,7 +255,20 @@ pub(crate) fn cost_volume(
                                             + lp[1].abs_diff(rp[1]) as usize
                                             + lp[2].abs_diff(rp[2]) as usize;
                                         table[hd * stride + sad]
-                                    };
+                                    }
+                                };
+                                if x0 >= ndisp as isize - 1 && x0 < w as isize {
+                                    // Every right column x0 - k is inside the image.
+                                    let x0 = x0 as usize;
+                                    for (ok, xr) in o.iter_mut().zip((x0 + 1 - ndisp..=x0).rev()) {
+                                        *ok = cost(xr);
+                                    }
+                                } else {
+                                    for (k, ok) in o.iter_mut().enumerate() {
+                                        let xr =
+                                            (x0 - k as isize).clamp(0, w as isize - 1) as usize;
+                                        *ok = cost(xr);
+                                    }
                                 }
                             }
                         },

@@ -357,18 +357,18 @@ pub fn disparity(
     stop: Stop<'_>,
 ) -> Result<DisparityMap, KernelError> {
     let nd = validate(left, right, params)?;
+    macro_rules! lap {
+        ($n:expr) => {
+            if __prof {
+                eprintln!("  {:>10}: {:.2} ms", $n, __t.elapsed().as_secs_f64() * 1e3);
+            }
+        };
+    }
     let p = params;
     let (w, h, c) = (left.width(), left.height(), left.channels().min(3));
-    let keep = |img: &Image| {
-        if img.channels() > 3 {
-            colour3(img)
-        } else {
-            img.clone()
-        }
-    };
-    let (lc, rc) = (cost::to_u8(&keep(left)), cost::to_u8(&keep(right)));
-    let gl = cost::to_u8(&left.to_gray_mean());
-    let gr = cost::to_u8(&right.to_gray_mean());
+    let (lc, rc) = (cost::colour_u8(left), cost::colour_u8(right));
+    let gl = cost::gray_u8(left);
+    let gr = cost::gray_u8(right);
     let settings = CostSettings {
         cost: p.cost,
         census_width: p.census_width,
@@ -505,17 +505,6 @@ pub fn disparity(
         disparity: Image::from_vec(w, h, 1, d)?,
         valid,
     })
-}
-
-/// The first three channels of an image with more than three (alpha dropped).
-fn colour3(img: &Image) -> Image {
-    let c = img.channels();
-    let data = img
-        .data()
-        .chunks_exact(c)
-        .flat_map(|px| px[..3].to_vec())
-        .collect();
-    Image::from_vec(img.width(), img.height(), 3, data).expect("same size")
 }
 
 #[cfg(test)]
