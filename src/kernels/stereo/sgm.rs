@@ -103,10 +103,15 @@ pub(crate) fn sgm(
     s: &SgmSettings,
     stop: Stop<'_>,
 ) -> Result<Vec<u16>, KernelError> {
-    let (a, b) = rayon::join(
-        || sweep(vol, guide, s, true, stop),
-        || sweep(vol, guide, s, false, stop),
-    );
+    let run = |down: bool| {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 (and the SSE4.1 it implies) was detected on this CPU just above.
+            return unsafe { x86::sweep(vol, guide, s, down, stop) };
+        }
+        sweep(vol, guide, s, down, stop)
+    };
+    let (a, b) = rayon::join(|| run(true), || run(false));
     let (mut a, b) = (a?, b?);
     a.par_chunks_mut(1 << 16)
         .zip(b.par_chunks(1 << 16))
@@ -116,6 +121,252 @@ pub(crate) fn sgm(
             }
         });
     Ok(a)
+}
+
+/// [`sgm`] with the portable sweeps only (the reference the AVX2 sweeps are tested against).
+#[cfg(test)]
+pub(crate) fn sgm_portable(
+    vol: &CostVolume,
+    guide: &[u8],
+    s: &SgmSettings,
+) -> Result<Vec<u16>, KernelError> {
+    let mut a = sweep(vol, guide, s, true, Stop::never())?;
+    let b = sweep(vol, guide, s, false, Stop::never())?;
+    a.iter_mut().zip(&b).for_each(|(a, &b)| *a += b);
+    Ok(a)
+}
+
+/// `P2` of every gray-level step `0..=255` ([`penalty2`] as a table).
+fn penalty2_table(s: &SgmSettings) -> [u16; 256] {
+    std::array::from_fn(|d| penalty2(s, d as u8, 0))
+}
+
+/// AVX2 sweeps: the same recurrence as [`sweep`], 16 disparities per `__m256i`.
+///
+/// Each row's costs are copied into a buffer padded to a multiple of 16 labels; padding lanes of
+/// every `L` vector are forced to `0xffff`, so they never win a minimum and their `d +- 1`
+/// neighbours see `+inf` through saturating adds (exactly the scalar boundary rule). The four
+/// paths of a sweep (three from the previous row, one along the row) are done in one pass over
+/// the row, in the direction of the row path.
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use std::arch::x86_64::*;
+
+    use super::{CostVolume, KernelError, SgmSettings, Stop, penalty2_table};
+
+    /// Lane `i` takes `v[i - 1]`, lane 0 takes `lo[15]`.
+    #[inline(always)]
+    unsafe fn shift_up(v: __m256i, lo: __m256i) -> __m256i {
+        // SAFETY (whole module): only called from `sweep`, compiled with AVX2, which the caller
+        // detected; pointers stay inside the row buffers sized `w * ndp` (see `sweep`).
+        unsafe {
+            let t = _mm256_permute2x128_si256(v, lo, 0x03);
+            _mm256_alignr_epi8(v, t, 14)
+        }
+    }
+
+    /// Lane `i` takes `v[i + 1]`, lane 15 takes `hi[0]`.
+    #[inline(always)]
+    unsafe fn shift_down(v: __m256i, hi: __m256i) -> __m256i {
+        unsafe {
+            let t = _mm256_permute2x128_si256(v, hi, 0x21);
+            _mm256_alignr_epi8(t, v, 2)
+        }
+    }
+
+    #[inline(always)]
+    unsafe fn hmin(v: __m256i) -> u16 {
+        unsafe {
+            let m = _mm_min_epu16(_mm256_castsi256_si128(v), _mm256_extracti128_si256(v, 1));
+            (_mm_cvtsi128_si32(_mm_minpos_epu16(m)) & 0xffff) as u16
+        }
+    }
+
+    /// Path start `L = C` over `nv` vectors; adds into `acc`, returns `min L`.
+    #[inline(always)]
+    unsafe fn start(
+        c: *const u16,
+        pad: *const u16,
+        nv: usize,
+        out: *mut u16,
+        acc: *mut u16,
+    ) -> u16 {
+        unsafe {
+            let mut vmin = _mm256_set1_epi16(-1);
+            for j in 0..nv {
+                let o = j * 16;
+                let v = _mm256_or_si256(
+                    _mm256_loadu_si256(c.add(o).cast()),
+                    _mm256_loadu_si256(pad.add(o).cast()),
+                );
+                _mm256_storeu_si256(out.add(o).cast(), v);
+                let a = _mm256_loadu_si256(acc.add(o).cast());
+                _mm256_storeu_si256(acc.add(o).cast(), _mm256_add_epi16(a, v));
+                vmin = _mm256_min_epu16(vmin, v);
+            }
+            hmin(vmin)
+        }
+    }
+
+    /// One recurrence step (see the module docs of `sgm`); adds into `acc`, returns `min L`.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    unsafe fn step(
+        c: *const u16,
+        prev: *const u16,
+        pmin: u16,
+        p1: __m256i,
+        p2: u16,
+        pad: *const u16,
+        nv: usize,
+        out: *mut u16,
+        acc: *mut u16,
+    ) -> u16 {
+        unsafe {
+            let ones = _mm256_set1_epi16(-1);
+            let big = _mm256_set1_epi16((pmin + p2) as i16);
+            let vpmin = _mm256_set1_epi16(pmin as i16);
+            let mut vmin = ones;
+            let mut below = ones;
+            let mut cur = _mm256_loadu_si256(prev.cast());
+            for j in 0..nv {
+                let o = j * 16;
+                let next = if j + 1 < nv {
+                    _mm256_loadu_si256(prev.add(o + 16).cast())
+                } else {
+                    ones
+                };
+                let dm = _mm256_adds_epu16(shift_up(cur, below), p1);
+                let dp = _mm256_adds_epu16(shift_down(cur, next), p1);
+                let m = _mm256_min_epu16(_mm256_min_epu16(cur, dm), _mm256_min_epu16(dp, big));
+                let cv = _mm256_loadu_si256(c.add(o).cast());
+                let v = _mm256_or_si256(
+                    _mm256_sub_epi16(_mm256_add_epi16(cv, m), vpmin),
+                    _mm256_loadu_si256(pad.add(o).cast()),
+                );
+                _mm256_storeu_si256(out.add(o).cast(), v);
+                let a = _mm256_loadu_si256(acc.add(o).cast());
+                _mm256_storeu_si256(acc.add(o).cast(), _mm256_add_epi16(a, v));
+                vmin = _mm256_min_epu16(vmin, v);
+                below = cur;
+                cur = next;
+            }
+            hmin(vmin)
+        }
+    }
+
+    /// The AVX2 version of `super::sweep` (same arguments, same result).
+    ///
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn sweep(
+        vol: &CostVolume,
+        guide: &[u8],
+        s: &SgmSettings,
+        downward: bool,
+        stop: Stop<'_>,
+    ) -> Result<Vec<u16>, KernelError> {
+        let (w, h, nd) = (vol.width, vol.height, vol.ndisp);
+        let c = &vol.data;
+        let nv = nd.div_ceil(16);
+        let ndp = nv * 16;
+        let lut = penalty2_table(s);
+        let mut pad = vec![0u16; ndp];
+        pad[nd..].fill(u16::MAX);
+        let mut sum = vec![0u16; w * h * nd];
+        let dxs: &[isize] = if s.paths == 8 { &[-1, 0, 1] } else { &[0] };
+        let nr = dxs.len();
+        let mut prev = vec![u16::MAX; w * nr * ndp];
+        let mut prev_min = vec![0u16; w * nr];
+        let mut cur = vec![u16::MAX; w * nr * ndp];
+        let mut cur_min = vec![0u16; w * nr];
+        let mut crow = vec![0u16; w * ndp];
+        let mut acc = vec![0u16; w * ndp];
+        let mut hp = vec![u16::MAX; ndp];
+        let mut hc = vec![u16::MAX; ndp];
+        let p1 = _mm256_set1_epi16(s.p1 as i16);
+        let pad = pad.as_ptr();
+        for i in 0..h {
+            stop.check()?;
+            let y = if downward { i } else { h - 1 - i };
+            let py = if downward { y.wrapping_sub(1) } else { y + 1 };
+            for (dst, src) in crow
+                .chunks_exact_mut(ndp)
+                .zip(c[y * w * nd..(y + 1) * w * nd].chunks_exact(nd))
+            {
+                dst[..nd].copy_from_slice(src);
+            }
+            acc.fill(0);
+            let g = &guide[y * w..(y + 1) * w];
+            let gp = if i == 0 {
+                g
+            } else {
+                &guide[py * w..(py + 1) * w]
+            };
+            let mut hmin_prev = 0u16;
+            let mut last = 0usize;
+            for t in 0..w {
+                let x = if downward { t } else { w - 1 - t };
+                // SAFETY: `x < w`, every buffer holds `w` (times `nr`) blocks of `ndp` labels,
+                // `px` is checked inside `0..w`; AVX2 is enabled on this function.
+                unsafe {
+                    let cp = crow.as_ptr().add(x * ndp);
+                    let a = acc.as_mut_ptr().add(x * ndp);
+                    for (ri, &dx) in dxs.iter().enumerate() {
+                        let px = x as isize + dx;
+                        let k = x * nr + ri;
+                        let o = cur.as_mut_ptr().add(k * ndp);
+                        cur_min[k] = if i == 0 || px < 0 || px >= w as isize {
+                            start(cp, pad, nv, o, a)
+                        } else {
+                            let px = px as usize;
+                            let q = px * nr + ri;
+                            let p2 = lut[usize::from(g[x].abs_diff(gp[px]))];
+                            step(
+                                cp,
+                                prev.as_ptr().add(q * ndp),
+                                prev_min[q],
+                                p1,
+                                p2,
+                                pad,
+                                nv,
+                                o,
+                                a,
+                            )
+                        };
+                    }
+                    hmin_prev = if t == 0 {
+                        start(cp, pad, nv, hc.as_mut_ptr(), a)
+                    } else {
+                        let p2 = lut[usize::from(g[x].abs_diff(g[last]))];
+                        step(
+                            cp,
+                            hp.as_ptr(),
+                            hmin_prev,
+                            p1,
+                            p2,
+                            pad,
+                            nv,
+                            hc.as_mut_ptr(),
+                            a,
+                        )
+                    };
+                }
+                std::mem::swap(&mut hp, &mut hc);
+                last = x;
+            }
+            for (dst, src) in sum[y * w * nd..(y + 1) * w * nd]
+                .chunks_exact_mut(nd)
+                .zip(acc.chunks_exact(ndp))
+            {
+                dst.copy_from_slice(&src[..nd]);
+            }
+            std::mem::swap(&mut prev, &mut cur);
+            std::mem::swap(&mut prev_min, &mut cur_min);
+        }
+        Ok(sum)
+    }
 }
 
 /// One sweep: `downward` runs rows top to bottom with the paths coming from the row above

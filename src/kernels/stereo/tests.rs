@@ -2,7 +2,7 @@
 
 use super::aggregate::{box_arms, horizontal_mean, vertical_mean};
 use super::cost::{CostVolume, census_reference, census_transform};
-use super::sgm::{SgmSettings, sgm, sgm_reference};
+use super::sgm::{SgmSettings, sgm, sgm_portable, sgm_reference};
 use super::*;
 
 fn lcg(seed: &mut u64) -> u32 {
@@ -42,21 +42,23 @@ fn census_matches_reference() {
 #[test]
 fn sgm_matches_reference() {
     let (w, h) = (13, 11);
-    let vol = random_volume(w, h, 7, 3);
     let mut s = 11;
     let g: Vec<u8> = (0..w * h).map(|_| lcg(&mut s) as u8).collect();
-    for paths in [4, 8] {
-        for tau in [0.0, 8.0] {
-            let st = SgmSettings {
-                p1: 50,
-                p2: 600,
-                tau,
-                paths,
-            };
-            assert_eq!(
-                sgm(&vol, &g, &st, Stop::never()).unwrap(),
-                sgm_reference(&vol, &g, &st)
-            );
+    // Label counts below, at and above the 16-lane SIMD width.
+    for nd in [7, 16, 20, 33] {
+        let vol = random_volume(w, h, nd, 3 + nd as u64);
+        for paths in [4, 8] {
+            for tau in [0.0, 8.0] {
+                let st = SgmSettings {
+                    p1: 50,
+                    p2: 600,
+                    tau,
+                    paths,
+                };
+                let want = sgm_reference(&vol, &g, &st);
+                assert_eq!(sgm(&vol, &g, &st, Stop::never()).unwrap(), want);
+                assert_eq!(sgm_portable(&vol, &g, &st).unwrap(), want);
+            }
         }
     }
     // One disparity only.
@@ -69,6 +71,10 @@ fn sgm_matches_reference() {
     };
     assert_eq!(
         sgm(&vol, &g, &st, Stop::never()).unwrap(),
+        sgm_reference(&vol, &g, &st)
+    );
+    assert_eq!(
+        sgm_portable(&vol, &g, &st).unwrap(),
         sgm_reference(&vol, &g, &st)
     );
 }
