@@ -220,6 +220,13 @@ pub(crate) fn box_arms(w: usize, h: usize, r: usize) -> Arms {
     a
 }
 
+/// `round(sum * inv)` of a window sum of `u16` costs (`sum < 2^31`), written so it vectorises:
+/// signed conversions only (the same value as the unsigned ones in this range).
+#[inline(always)]
+fn mean_u16(sum: u32, inv: f32) -> u16 {
+    ((sum as i32) as f32 * inv + 0.5) as i32 as u16
+}
+
 /// Horizontal pass: `C(x) <- mean of C over [x - left, x + right]` on every row, per disparity.
 pub(crate) fn horizontal_mean(
     vol: &mut CostVolume,
@@ -254,7 +261,7 @@ pub(crate) fn horizontal_mean(
                         let hi = &pre[(x + r + 1) * nd..(x + r + 2) * nd];
                         let lo = &pre[(x - l) * nd..(x - l + 1) * nd];
                         for ((o, &a), &b) in row[x * nd..(x + 1) * nd].iter_mut().zip(hi).zip(lo) {
-                            *o = ((a - b) as f32 * inv + 0.5) as u16;
+                            *o = mean_u16(a - b, inv);
                         }
                     }
                 },
@@ -304,7 +311,7 @@ pub(crate) fn vertical_mean(
                                 let lo = &pre[(y - u) * len + j * nd..(y - u) * len + (j + 1) * nd];
                                 let o = &mut out[y * len + j * nd..y * len + (j + 1) * nd];
                                 for ((o, &a), &b) in o.iter_mut().zip(hi).zip(lo) {
-                                    *o = ((a - b) as f32 * inv + 0.5) as u16;
+                                    *o = mean_u16(a - b, inv);
                                 }
                             }
                         }

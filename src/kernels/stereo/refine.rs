@@ -58,10 +58,14 @@ pub(crate) fn wta(
                         }
                         lrow[x] = best as i32;
                         if ratio > 0.0 {
-                            let lim = f32::from(bv);
-                            urow[x] = !sp.iter().enumerate().any(|(k, &v)| {
-                                k.abs_diff(best) > 1 && f32::from(v) * (1.0 - ratio) < lim
-                            });
+                            // `v (1 - ratio) < best` for some far label iff it holds for the
+                            // smallest far cost (the product is monotone in `v`).
+                            let far = sp[..best.saturating_sub(1)]
+                                .iter()
+                                .chain(sp.get(best + 2..).unwrap_or(&[]))
+                                .fold(u16::MAX, |m, &v| m.min(v));
+                            let has_far = best >= 2 || best + 2 < nd;
+                            urow[x] = !(has_far && f32::from(far) * (1.0 - ratio) < f32::from(bv));
                         }
                     }
                 },
@@ -323,8 +327,13 @@ pub(crate) fn median_filter(d: &[f32], w: usize, h: usize, size: usize) -> Vec<f
     let mut out = d.to_vec();
     out.par_chunks_mut(w).enumerate().for_each(|(y, orow)| {
         let mut buf = Vec::with_capacity(size * size);
+        // Interior pixels of 3x3 windows without NaN: a 19-exchange median network over the row.
+        let mut done = vec![false; w];
+        if size == 3 && y > 0 && y + 1 < h && w > 2 {
+            median3_row(d, w, y, &mut orow[1..w - 1], &mut done[1..w - 1]);
+        }
         for (x, o) in orow.iter_mut().enumerate() {
-            if d[y * w + x].is_nan() {
+            if done[x] || d[y * w + x].is_nan() {
                 continue;
             }
             buf.clear();
@@ -342,4 +351,60 @@ pub(crate) fn median_filter(d: &[f32], w: usize, h: usize, size: usize) -> Vec<f
         }
     });
     out
+}
+
+/// 3x3 median of the pixels `1..w - 1` of interior row `y` (into `out`, `done` set) wherever the
+/// window has no NaN, by Paeth's 19 compare-exchange network applied across the row (every
+/// operation is an element-wise min/max, so it vectorises).
+fn median3_row(d: &[f32], w: usize, y: usize, out: &mut [f32], done: &mut [bool]) {
+    let n = w - 2;
+    let at = |dy: usize, dx: usize| &d[(y + dy - 1) * w + dx..(y + dy - 1) * w + dx + n];
+    let mut v: [Vec<f32>; 9] = std::array::from_fn(|i| at(i / 3, i % 3).to_vec());
+    let mut ok = vec![true; n];
+    for p in &v {
+        for (o, &x) in ok.iter_mut().zip(p) {
+            *o &= !x.is_nan();
+        }
+    }
+    const NET: [(usize, usize); 19] = [
+        (1, 2),
+        (4, 5),
+        (7, 8),
+        (0, 1),
+        (3, 4),
+        (6, 7),
+        (1, 2),
+        (4, 5),
+        (7, 8),
+        (0, 3),
+        (5, 8),
+        (4, 7),
+        (3, 6),
+        (1, 4),
+        (2, 5),
+        (4, 7),
+        (4, 2),
+        (6, 4),
+        (4, 2),
+    ];
+    for (a, b) in NET {
+        let (lo, hi) = if a < b {
+            let (l, r) = v.split_at_mut(b);
+            (&mut l[a], &mut r[0])
+        } else {
+            let (l, r) = v.split_at_mut(a);
+            (&mut r[0], &mut l[b])
+        };
+        for (p, q) in lo.iter_mut().zip(hi.iter_mut()) {
+            let (mn, mx) = if *p < *q { (*p, *q) } else { (*q, *p) };
+            *p = mn;
+            *q = mx;
+        }
+    }
+    for (((o, dn), &m), &k) in out.iter_mut().zip(done).zip(&v[4]).zip(&ok) {
+        if k {
+            *o = m;
+            *dn = true;
+        }
+    }
 }

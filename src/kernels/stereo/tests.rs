@@ -354,3 +354,57 @@ fn cross_arms_match_reference() {
         }
     }
 }
+
+#[test]
+fn median_filter_matches_reference() {
+    let (w, h) = (17, 11);
+    let mut seed = 5;
+    let d: Vec<f32> = (0..w * h)
+        .map(|_| {
+            let v = lcg(&mut seed) % 40;
+            if v == 0 { f32::NAN } else { v as f32 * 0.25 }
+        })
+        .collect();
+    for size in [3, 5] {
+        let got = super::refine::median_filter(&d, w, h, size);
+        let r = size / 2;
+        for y in 0..h {
+            for x in 0..w {
+                let p = y * w + x;
+                if d[p].is_nan() {
+                    assert!(got[p].is_nan());
+                    continue;
+                }
+                let mut win: Vec<f32> = (y.saturating_sub(r)..(y + r + 1).min(h))
+                    .flat_map(|yy| {
+                        (x.saturating_sub(r)..(x + r + 1).min(w)).map(move |xx| (yy, xx))
+                    })
+                    .map(|(yy, xx)| d[yy * w + xx])
+                    .filter(|v| !v.is_nan())
+                    .collect();
+                win.sort_by(f32::total_cmp);
+                assert_eq!(got[p], win[win.len() / 2], "{size} at {x},{y}");
+            }
+        }
+    }
+}
+
+#[test]
+fn wta_uniqueness_matches_definition() {
+    let (w, h, nd) = (9, 4, 6);
+    let vol = random_volume(w, h, nd, 21);
+    for ratio in [0.0f32, 0.05, 0.3] {
+        let (lab, _, unique) = super::refine::wta(&vol.data, w, h, nd, 0, ratio);
+        for p in 0..w * h {
+            let sp = &vol.data[p * nd..(p + 1) * nd];
+            let best = lab[p] as usize;
+            assert!(sp.iter().all(|&v| v >= sp[best]));
+            assert!(sp[..best].iter().all(|&v| v > sp[best]), "first minimum");
+            let want = ratio == 0.0
+                || !sp.iter().enumerate().any(|(k, &v)| {
+                    k.abs_diff(best) > 1 && f32::from(v) * (1.0 - ratio) < f32::from(sp[best])
+                });
+            assert_eq!(unique[p], want);
+        }
+    }
+}
