@@ -235,6 +235,14 @@ pub(crate) fn cost_volume(
                     .collect()
             };
             let (pl, pr) = (pack(left, channels), pack(right, channels));
+            // Right samples of a row reversed and clamped: index `w - 1 - x + k` holds right
+            // column `clamp(x - min_disparity - k)`, so every pixel reads `ndisp` ascending
+            // entries.
+            let ext = w + ndisp - 1;
+            let src_col = |i: usize| {
+                (w as isize - 1 - i as isize - min_disparity as isize).clamp(0, w as isize - 1)
+                    as usize
+            };
             data.par_chunks_mut(row_len)
                 .enumerate()
                 .try_for_each(|(y, out)| {
@@ -243,36 +251,44 @@ pub(crate) fn cost_volume(
                     let cr = &cr[y * w..(y + 1) * w];
                     let l = &pl[y * w..(y + 1) * w];
                     let r = &pr[y * w..(y + 1) * w];
+                    let rc: Vec<u64> = (0..ext).map(|i| cr[src_col(i)]).collect();
+                    let rp: [Vec<u8>; 3] =
+                        std::array::from_fn(|c| (0..ext).map(|i| r[src_col(i)][c]).collect());
+                    let mut hd = vec![0u8; row_len];
+                    let mut sad = vec![0u16; row_len];
                     super::simd::fast(
                         #[inline(always)]
                         || {
-                            for (x, o) in out.chunks_exact_mut(ndisp).enumerate() {
-                                let (a, lp) = (cl[x], l[x]);
-                                let x0 = x as isize - min_disparity as isize;
-                                let cost = |xr: usize| {
-                                    let hd = (a ^ cr[xr]).count_ones() as usize;
-                                    if census_only {
-                                        table[hd]
-                                    } else {
-                                        let rp = r[xr];
-                                        let sad = lp[0].abs_diff(rp[0]) as usize
-                                            + lp[1].abs_diff(rp[1]) as usize
-                                            + lp[2].abs_diff(rp[2]) as usize;
-                                        table[hd * stride + sad]
+                            // Phase 1 (vectorised over labels): Hamming distances and colour
+                            // differences.
+                            for (x, (h, sd)) in hd
+                                .chunks_exact_mut(ndisp)
+                                .zip(sad.chunks_exact_mut(ndisp))
+                                .enumerate()
+                            {
+                                let b = w - 1 - x;
+                                let a = cl[x];
+                                for (o, &v) in h.iter_mut().zip(&rc[b..b + ndisp]) {
+                                    *o = (a ^ v).count_ones() as u8;
+                                }
+                                if !census_only {
+                                    sd.fill(0);
+                                    for (c, plane) in rp.iter().enumerate() {
+                                        let lv = l[x][c];
+                                        for (o, &v) in sd.iter_mut().zip(&plane[b..b + ndisp]) {
+                                            *o += u16::from(lv.abs_diff(v));
+                                        }
                                     }
-                                };
-                                if x0 >= ndisp as isize - 1 && x0 < w as isize {
-                                    // Every right column x0 - k is inside the image.
-                                    let x0 = x0 as usize;
-                                    for (ok, xr) in o.iter_mut().zip((x0 + 1 - ndisp..=x0).rev()) {
-                                        *ok = cost(xr);
-                                    }
-                                } else {
-                                    for (k, ok) in o.iter_mut().enumerate() {
-                                        let xr =
-                                            (x0 - k as isize).clamp(0, w as isize - 1) as usize;
-                                        *ok = cost(xr);
-                                    }
+                                }
+                            }
+                            // Phase 2: table lookups.
+                            if census_only {
+                                for (o, &h) in out.iter_mut().zip(&hd) {
+                                    *o = table[usize::from(h)];
+                                }
+                            } else {
+                                for ((o, &h), &sd) in out.iter_mut().zip(&hd).zip(&sad) {
+                                    *o = table[usize::from(h) * stride + usize::from(sd)];
                                 }
                             }
                         },

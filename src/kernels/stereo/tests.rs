@@ -408,3 +408,58 @@ fn wta_uniqueness_matches_definition() {
         }
     }
 }
+
+#[test]
+fn ad_census_volume_matches_definition() {
+    use super::cost::{CostSettings, cost_volume};
+    let (w, h, c) = (19, 7, 3);
+    let mut seed = 8;
+    let l: Vec<u8> = (0..w * h * c).map(|_| lcg(&mut seed) as u8).collect();
+    let r: Vec<u8> = (0..w * h * c).map(|_| lcg(&mut seed) as u8).collect();
+    let gray = |img: &[u8]| -> Vec<u8> {
+        img.chunks_exact(c)
+            .map(|p| ((p.iter().map(|&v| u32::from(v)).sum::<u32>() + 1) / 3) as u8)
+            .collect()
+    };
+    let (gl, gr) = (gray(&l), gray(&r));
+    for (cost, min_d, nd) in [
+        (MatchingCost::AdCensus, -3, 9),
+        (MatchingCost::AdCensus, 2, 5),
+        (MatchingCost::Census, 0, 20),
+    ] {
+        let s = CostSettings {
+            cost,
+            census_width: 5,
+            census_height: 3,
+            lambda_census: 30.0,
+            lambda_ad: 10.0,
+            truncation: 32.0,
+        };
+        let vol = cost_volume(&l, &r, &gl, &gr, w, h, c, min_d, nd, &s, Stop::never()).unwrap();
+        for y in 0..h {
+            for x in 0..w {
+                let cl = census_reference(&gl, w, h, 5, 3, x, y);
+                for k in 0..nd {
+                    let xr = (x as i32 - min_d - k as i32).clamp(0, w as i32 - 1) as usize;
+                    let hd = (cl ^ census_reference(&gr, w, h, 5, 3, xr, y)).count_ones() as f32;
+                    let ad = (0..c)
+                        .map(|i| {
+                            f32::from(l[(y * w + x) * c + i].abs_diff(r[(y * w + xr) * c + i]))
+                        })
+                        .sum::<f32>()
+                        / c as f32;
+                    let v = match cost {
+                        MatchingCost::Census => hd / 14.0,
+                        _ => 0.5 * ((1.0 - (-hd / 30.0).exp()) + (1.0 - (-ad / 10.0).exp())),
+                    };
+                    let want = (v * 1024.0).round() as u16;
+                    let got = vol.data[(y * w + x) * nd + k];
+                    assert!(
+                        got.abs_diff(want) <= 1,
+                        "{cost:?} {x},{y},{k}: {got} vs {want}"
+                    );
+                }
+            }
+        }
+    }
+}
