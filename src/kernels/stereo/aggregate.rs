@@ -220,11 +220,15 @@ pub(crate) fn box_arms(w: usize, h: usize, r: usize) -> Arms {
     a
 }
 
-/// `round(sum * inv)` of a window sum of `u16` costs (`sum < 2^31`), written so it vectorises:
-/// signed conversions only (the same value as the unsigned ones in this range).
+/// `o[k] = round((hi[k] - lo[k]) inv)`: the means of window sums of `u16` costs (`< 2^31`),
+/// written so it vectorises (signed conversions, which equal the unsigned ones in this range).
 #[inline(always)]
-fn mean_u16(sum: u32, inv: f32) -> u16 {
-    ((sum as i32) as f32 * inv + 0.5) as i32 as u16
+fn mean_into(o: &mut [u16], hi: &[u32], lo: &[u32], inv: f32) {
+    for ((o, &a), &b) in o.iter_mut().zip(hi).zip(lo) {
+        let m = (a.wrapping_sub(b) as i32) as f32 * inv + 0.5;
+        // SAFETY: `m` is finite and in `[0.5, 65536)`: a mean of `u16` values plus one half.
+        *o = unsafe { m.to_int_unchecked::<i32>() } as u16;
+    }
 }
 
 /// Horizontal pass: `C(x) <- mean of C over [x - left, x + right]` on every row, per disparity.
@@ -252,17 +256,16 @@ pub(crate) fn horizontal_mean(
                             *o = p + u32::from(c);
                         }
                     }
-                    for x in 0..w {
-                        let (l, r) = (
-                            arms.left[y * w + x] as usize,
-                            arms.right[y * w + x] as usize,
-                        );
+                    let (al, ar) = (
+                        &arms.left[y * w..(y + 1) * w],
+                        &arms.right[y * w..(y + 1) * w],
+                    );
+                    for (x, ((o, &l), &r)) in row.chunks_exact_mut(nd).zip(al).zip(ar).enumerate() {
+                        let (l, r) = (usize::from(l), usize::from(r));
                         let inv = 1.0 / (l + r + 1) as f32;
                         let hi = &pre[(x + r + 1) * nd..(x + r + 2) * nd];
                         let lo = &pre[(x - l) * nd..(x - l + 1) * nd];
-                        for ((o, &a), &b) in row[x * nd..(x + 1) * nd].iter_mut().zip(hi).zip(lo) {
-                            *o = mean_u16(a - b, inv);
-                        }
+                        mean_into(o, hi, lo, inv);
                     }
                 },
             );
@@ -301,18 +304,18 @@ pub(crate) fn vertical_mean(
                                 *o = p + u32::from(c);
                             }
                         }
-                        for y in 0..h {
-                            for j in 0..sw {
-                                let p = y * w + x0 + j;
-                                let (u, d) = (arms.up[p] as usize, arms.down[p] as usize);
+                        let (up, down) = (&arms.up[..], &arms.down[..]);
+                        for (y, orow) in out.chunks_exact_mut(len).enumerate() {
+                            let p = y * w + x0;
+                            let (au, ad) = (&up[p..p + sw], &down[p..p + sw]);
+                            for (j, ((o, &u), &d)) in
+                                orow.chunks_exact_mut(nd).zip(au).zip(ad).enumerate()
+                            {
+                                let (u, d) = (usize::from(u), usize::from(d));
                                 let inv = 1.0 / (u + d + 1) as f32;
-                                let hi = &pre
-                                    [(y + d + 1) * len + j * nd..(y + d + 1) * len + (j + 1) * nd];
-                                let lo = &pre[(y - u) * len + j * nd..(y - u) * len + (j + 1) * nd];
-                                let o = &mut out[y * len + j * nd..y * len + (j + 1) * nd];
-                                for ((o, &a), &b) in o.iter_mut().zip(hi).zip(lo) {
-                                    *o = mean_u16(a - b, inv);
-                                }
+                                let hi = &pre[(y + d + 1) * len + j * nd..][..nd];
+                                let lo = &pre[(y - u) * len + j * nd..][..nd];
+                                mean_into(o, hi, lo, inv);
                             }
                         }
                     },
