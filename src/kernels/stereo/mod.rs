@@ -24,6 +24,7 @@
 //! [`StereoParams::max_cost_volume_bytes`] before anything is allocated.
 
 mod aggregate;
+mod bp;
 mod cost;
 mod output;
 mod refine;
@@ -61,6 +62,11 @@ pub enum Aggregation {
     Wta,
     /// Semi-global matching with `sgm_paths` paths.
     Sgm,
+    /// Loopy belief propagation (min-sum, red-black, multi-scale; Felzenszwalb and Huttenlocher
+    /// 2006) on the 4-connected grid with the truncated linear smoothness
+    /// `V(a) = min(bp_smoothness |a|, bp_truncation)`; `bp_levels` levels, `bp_iterations`
+    /// iterations each. The beliefs replace the SGM sums in the rest of the pipeline.
+    Bp,
 }
 
 /// Settings of [`disparity`]. Costs and penalties are in normalised cost units (1 = the largest
@@ -112,6 +118,14 @@ pub struct StereoParams {
     /// Gradient adaptation of P2: `P2 = max(P1, P2' tau / (tau + |dI|))`, `|dI|` the left gray
     /// step along the path in gray levels; 0 = constant P2.
     pub p2_gradient_tau: f32,
+    /// BP smoothness slope `s` per label of disparity difference (cost units, `0..=1`).
+    pub bp_smoothness: f32,
+    /// BP smoothness truncation `t` (cost units, `bp_smoothness <= t <= 4`).
+    pub bp_truncation: f32,
+    /// BP iterations per level (1..=64).
+    pub bp_iterations: usize,
+    /// BP levels of the coarse-to-fine pyramid (1 = single scale, at most 8).
+    pub bp_levels: usize,
     /// Uniqueness ratio in `[0, 1)` (0 = off): reject when a label 2+ away costs less than
     /// `best / (1 - ratio)`.
     pub uniqueness: f32,
@@ -170,6 +184,10 @@ impl Default for StereoParams {
             p1: 0.03,
             p2: 1.0,
             p2_gradient_tau: 24.0,
+            bp_smoothness: 0.05,
+            bp_truncation: 0.5,
+            bp_iterations: 5,
+            bp_levels: 5,
             uniqueness: 0.1,
             lr_check: true,
             lr_tolerance: 1,
@@ -210,7 +228,8 @@ impl DisparityMap {
 
 /// Peak bytes [`disparity`] allocates for the cost volume and its companions for a `width x
 /// height` pair with `ndisp` disparities: the `u16` cost volume, plus the `u16` SGM sums of the
-/// two parallel sweeps, plus a copy for the bilateral column pass (other buffers are `O(width * height)`).
+/// two parallel sweeps (SGM) or the BP pyramid's data, messages and beliefs (18 bytes per
+/// element), plus a copy for the bilateral column pass (other buffers are `O(width * height)`).
 pub fn estimate_cost_volume_bytes(
     width: usize,
     height: usize,
@@ -222,15 +241,17 @@ pub fn estimate_cost_volume_bytes(
         .saturating_mul(height)
         .saturating_mul(ndisp)
         .saturating_mul(2);
-    let mut n = 1;
-    if aggregation == Aggregation::Sgm {
+    let mut n = 2;
+    match aggregation {
+        Aggregation::Wta => {}
         // Sums of the two parallel sweeps.
-        n += 2;
+        Aggregation::Sgm => n += 4,
+        Aggregation::Bp => n += bp::BP_BYTES_PER_ELEMENT,
     }
     if cost_filter == CostFilter::Bilateral {
-        n += 1;
+        n += 2;
     }
-    vol.saturating_mul(n)
+    vol.saturating_mul(n) / 2
 }
 
 fn validate(left: &Image, right: &Image, p: &StereoParams) -> Result<usize, KernelError> {
@@ -310,6 +331,10 @@ fn validate(left: &Image, right: &Image, p: &StereoParams) -> Result<usize, Kern
     KernelError::check_range("p1", p.p1, 0.0, 4.0)?;
     KernelError::check_range("p2", p.p2, p.p1, 4.0)?;
     KernelError::check_range("p2_gradient_tau", p.p2_gradient_tau, 0.0, 255.0)?;
+    KernelError::check_range("bp_smoothness", p.bp_smoothness, 0.0, 1.0)?;
+    KernelError::check_range("bp_truncation", p.bp_truncation, p.bp_smoothness, 4.0)?;
+    KernelError::check_range("bp_iterations", p.bp_iterations, 1, 64)?;
+    KernelError::check_range("bp_levels", p.bp_levels, 1, 8)?;
     KernelError::check_range("uniqueness", p.uniqueness, 0.0, 0.99)?;
     KernelError::check_range("lr_tolerance", p.lr_tolerance, 0, 64)?;
     KernelError::check_range("speckle_range", p.speckle_range, 0, 1024)?;
@@ -432,6 +457,18 @@ pub fn disparity(
                 paths: p.sgm_paths,
             };
             let s = sgm::sgm(&vol, &gl, &st, stop)?;
+            drop(vol);
+            s
+        }
+        Aggregation::Bp => {
+            let qi = |v: f32| u32::from(q(v));
+            let st = bp::BpSettings {
+                slope: qi(p.bp_smoothness),
+                truncation: qi(p.bp_truncation),
+                iterations: p.bp_iterations,
+                levels: p.bp_levels,
+            };
+            let s = bp::bp(&vol, &st, stop)?;
             drop(vol);
             s
         }

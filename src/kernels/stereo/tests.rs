@@ -137,6 +137,7 @@ fn constant_shift_is_recovered_by_every_method() {
             (Aggregation::Wta, CostFilter::Box),
             (Aggregation::Wta, CostFilter::Bilateral),
             (Aggregation::Sgm, CostFilter::None),
+            (Aggregation::Bp, CostFilter::Cross),
         ] {
             let p = StereoParams {
                 min_disparity: 0,
@@ -260,6 +261,39 @@ fn budget_and_parameters_are_validated() {
         estimate_cost_volume_bytes(450, 375, 64, Aggregation::Sgm, CostFilter::Cross),
         450 * 375 * 64 * 6
     );
+    assert_eq!(
+        estimate_cost_volume_bytes(450, 375, 64, Aggregation::Bp, CostFilter::Cross),
+        450 * 375 * 64 * 20
+    );
+    for (field, p) in [
+        (
+            "bp_truncation",
+            StereoParams {
+                bp_smoothness: 0.5,
+                bp_truncation: 0.2,
+                ..StereoParams::default()
+            },
+        ),
+        (
+            "bp_levels",
+            StereoParams {
+                bp_levels: 0,
+                ..StereoParams::default()
+            },
+        ),
+        (
+            "bp_iterations",
+            StereoParams {
+                bp_iterations: 65,
+                ..StereoParams::default()
+            },
+        ),
+    ] {
+        match disparity(&left, &left, &p, Stop::never()) {
+            Err(KernelError::Invalid { field: f, .. }) => assert_eq!(f, field),
+            other => panic!("{field}: {other:?}"),
+        }
+    }
 }
 
 #[test]
@@ -459,6 +493,92 @@ fn ad_census_volume_matches_definition() {
                         "{cost:?} {x},{y},{k}: {got} vs {want}"
                     );
                 }
+            }
+        }
+    }
+}
+
+#[test]
+fn bp_message_is_the_brute_force_minimum() {
+    let mut seed = 4;
+    let mut tmp = vec![0u32; 11];
+    let mut out = vec![0u16; 11];
+    for (s, t) in [(3u32, 20u32), (10, 10), (0, 7), (50, 1000)] {
+        for _ in 0..20 {
+            let h: Vec<u32> = (0..11).map(|_| 100 + lcg(&mut seed) % 60).collect();
+            super::bp::message(&h, s, t, &mut tmp, &mut out);
+            let want: Vec<u32> = (0..11)
+                .map(|k2| {
+                    (0..11usize)
+                        .map(|k| h[k] + (s * k.abs_diff(k2) as u32).min(t))
+                        .min()
+                        .unwrap()
+                })
+                .collect();
+            let lo = *want.iter().min().unwrap();
+            for k in 0..11 {
+                assert_eq!(u32::from(out[k]), want[k] - lo, "s {s} t {t} label {k}");
+            }
+        }
+    }
+}
+
+#[test]
+fn bp_single_scale_matches_reference() {
+    use super::bp::{BpSettings, bp, bp_reference};
+    for (w, h, nd) in [(7, 5, 6), (4, 9, 3), (1, 6, 4), (8, 1, 5)] {
+        let vol = random_volume(w, h, nd, (w * h * nd) as u64);
+        for iterations in [1, 4] {
+            let s = BpSettings {
+                slope: 90,
+                truncation: 400,
+                iterations,
+                levels: 1,
+            };
+            assert_eq!(bp(&vol, &s, Stop::never()).unwrap(), bp_reference(&vol, &s));
+        }
+    }
+}
+
+/// On a chain (a tree) min-sum BP is exact: after enough iterations the beliefs are the
+/// min-marginals of the energy up to a constant per node. Checked against enumeration of all
+/// labellings of a 4-node chain, single-scale and multi-scale.
+#[test]
+fn bp_on_a_chain_gives_the_exact_min_marginals() {
+    use super::bp::{BpSettings, bp};
+    let (w, nd) = (4, 3);
+    let vol = random_volume(w, 1, nd, 77);
+    let (slope, truncation) = (300u32, 500u32);
+    let v = |a: usize, b: usize| (slope * a.abs_diff(b) as u32).min(truncation);
+    let mut mm = vec![u32::MAX; w * nd];
+    for code in 0..nd.pow(w as u32) {
+        let f: Vec<usize> = (0..w).map(|i| code / nd.pow(i as u32) % nd).collect();
+        let e: u32 = (0..w)
+            .map(|i| u32::from(vol.data[i * nd + f[i]]))
+            .sum::<u32>()
+            + (1..w).map(|i| v(f[i - 1], f[i])).sum::<u32>();
+        for i in 0..w {
+            mm[i * nd + f[i]] = mm[i * nd + f[i]].min(e);
+        }
+    }
+    for levels in [1, 3] {
+        let s = BpSettings {
+            slope,
+            truncation,
+            iterations: 8,
+            levels,
+        };
+        let b = bp(&vol, &s, Stop::never()).unwrap();
+        for i in 0..w {
+            let bl = &b[i * nd..(i + 1) * nd];
+            let ml = &mm[i * nd..(i + 1) * nd];
+            let (b0, m0) = (*bl.iter().min().unwrap(), *ml.iter().min().unwrap());
+            for k in 0..nd {
+                assert_eq!(
+                    u32::from(bl[k] - b0),
+                    ml[k] - m0,
+                    "levels {levels} node {i}"
+                );
             }
         }
     }
