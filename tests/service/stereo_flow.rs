@@ -54,6 +54,22 @@ async fn disparity_recovers_a_constant_shift() {
     assert_eq!(fields(&p), ["max_disparity"]);
     let p = problem(s.post("/v1/stereo/disparity", &json!({"left": raw(96, 48, 1, l.data()), "right": raw(96, 48, 1, r.data()), "max_disparity": 16, "paths": 5})).await, 422).await;
     assert_eq!(fields(&p), ["paths"]);
+    // Belief propagation through the route: the same shift, and its settings validated by field.
+    let body = json!({"left": raw(96, 48, 1, l.data()), "right": raw(96, 48, 1, r.data()), "max_disparity": 16, "method": "bp", "bp_levels": 3, "bp_iterations": 4});
+    let resp: Value = s
+        .post("/v1/stereo/disparity", &body)
+        .await
+        .json()
+        .await
+        .unwrap();
+    let (_, _, _, d) = decode_output(&resp["disparity"]);
+    let good = (0..48)
+        .flat_map(|y| (20..90).map(move |x| (x, y)))
+        .filter(|&(x, y)| (d[y * 96 + x] - 5.0).abs() < 0.5)
+        .count();
+    assert!(good as f64 > 0.95 * 70.0 * 48.0, "bp: {good}");
+    let p = problem(s.post("/v1/stereo/disparity", &json!({"left": raw(96, 48, 1, l.data()), "right": raw(96, 48, 1, r.data()), "max_disparity": 16, "method": "bp", "bp_levels": 9})).await, 422).await;
+    assert_eq!(fields(&p), ["bp_levels"]);
     // Depth: f B / d.
     let disp = Image::filled(4, 2, 1, 8.0);
     let body = json!({"disparity": raw(4, 2, 1, disp.data()), "focal": 100.0, "baseline": 0.5, "K": [[100, 0, 2], [0, 100, 1], [0, 0, 1]]});

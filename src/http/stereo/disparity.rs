@@ -37,6 +37,9 @@ pub enum MethodName {
     Sgm,
     /// Winner takes all after cost filtering.
     Wta,
+    /// Loopy belief propagation (min-sum, red-black, coarse-to-fine; Felzenszwalb-Huttenlocher)
+    /// with the truncated linear smoothness `min(bp_smoothness |dd|, bp_truncation)`.
+    Bp,
 }
 
 /// Cost filters before the optimiser.
@@ -66,7 +69,7 @@ pub struct DisparityRequest {
     /// Smallest disparity searched (pixels, default 0, may be negative).
     #[serde(default)]
     pub min_disparity: Option<i32>,
-    /// `sgm` (default) or `wta`.
+    /// `sgm` (default), `wta` or `bp`.
     #[serde(default)]
     pub method: Option<MethodName>,
     /// Matching cost (default `ad-census`).
@@ -78,6 +81,19 @@ pub struct DisparityRequest {
     /// SGM paths, 4 or 8 (default 8).
     #[serde(default)]
     pub paths: Option<usize>,
+    /// BP: smoothness slope per label of disparity difference, in matching-cost units (1 = the
+    /// largest cost), in `[0, 1]` (default 0.05).
+    #[serde(default)]
+    pub bp_smoothness: Option<f32>,
+    /// BP: truncation of the smoothness, cost units, in `[bp_smoothness, 4]` (default 0.5).
+    #[serde(default)]
+    pub bp_truncation: Option<f32>,
+    /// BP: iterations per pyramid level, 1..=64 (default 5).
+    #[serde(default)]
+    pub bp_iterations: Option<usize>,
+    /// BP: pyramid levels, 1..=8 (1 = single scale; default 5).
+    #[serde(default)]
+    pub bp_levels: Option<usize>,
     /// Left-right consistency check (default true).
     #[serde(default)]
     pub lr_check: Option<bool>,
@@ -116,7 +132,7 @@ impl Operation for Disparity {
     type Request = DisparityRequest;
     type Response = DisparityResponse;
     const PATH: &'static str = "/v1/stereo/disparity";
-    const SUMMARY: &'static str = "Disparity of a rectified pair: AD-Census, cross aggregation, 8-path SGM, LR check, sub-pixel, hole filling";
+    const SUMMARY: &'static str = "Disparity of a rectified pair: AD-Census, cross aggregation, 8-path SGM (or BP), LR check, sub-pixel, hole filling";
     const DESCRIPTION: &'static str = "The cost volume's memory is checked against its budget before any work (422 naming max_disparity beyond it).";
     const MAIN_IMAGE: bool = true;
 
@@ -158,7 +174,12 @@ impl Operation for Disparity {
                 None => d.aggregation,
                 Some(MethodName::Sgm) => Aggregation::Sgm,
                 Some(MethodName::Wta) => Aggregation::Wta,
+                Some(MethodName::Bp) => Aggregation::Bp,
             },
+            bp_smoothness: req.bp_smoothness.unwrap_or(d.bp_smoothness),
+            bp_truncation: req.bp_truncation.unwrap_or(d.bp_truncation),
+            bp_iterations: req.bp_iterations.unwrap_or(d.bp_iterations),
+            bp_levels: req.bp_levels.unwrap_or(d.bp_levels),
             sgm_paths: paths,
             lr_check: req.lr_check.unwrap_or(d.lr_check),
             subpixel: req.subpixel.unwrap_or(d.subpixel),
