@@ -280,17 +280,18 @@ pub(crate) fn vertical_mean(
     arms: &Arms,
     stop: Stop<'_>,
 ) -> Result<(), KernelError> {
-    const STRIP: usize = 16;
     let (w, h, nd) = (vol.width, vol.height, vol.ndisp);
-    let strips: Vec<usize> = (0..w).step_by(STRIP).collect();
-    let group = 2 * rayon::current_num_threads().max(1);
+    // Strip width: the strip's `u32` prefix sums stay within ~256 KiB (L2), 1..=16 columns.
+    let strip = (256 * 1024 / ((h + 1) * nd * 4)).clamp(1, 16);
+    let strips: Vec<usize> = (0..w).step_by(strip).collect();
+    let group = (2 * rayon::current_num_threads().max(1)).max(64 / strip);
     for g in strips.chunks(group) {
         stop.check()?;
         let data = &vol.data;
         let outs: Vec<(usize, usize, Vec<u16>)> = g
             .par_iter()
             .map(|&x0| {
-                let sw = STRIP.min(w - x0);
+                let sw = strip.min(w - x0);
                 let len = sw * nd;
                 let mut pre = vec![0u32; (h + 1) * len];
                 let mut out = vec![0u16; h * len];

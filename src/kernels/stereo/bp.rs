@@ -142,13 +142,43 @@ impl Level {
         }
     }
 
+    /// `D_p + sum of the four messages into p` for every node `p` of colour `c` (compact layout).
+    fn totals(&self, c: usize, tot: &mut [u32]) {
+        let (w, nd, hw) = (self.w, self.nd, self.hw());
+        let msg = &self.msg[c];
+        tot.par_chunks_mut(hw * nd)
+            .enumerate()
+            .for_each(|(y, row)| {
+                for (i, t) in row.chunks_exact_mut(nd).enumerate() {
+                    let x = 2 * i + ((y + c) & 1);
+                    if x >= w {
+                        continue;
+                    }
+                    let p = (y * hw + i) * nd;
+                    t.copy_from_slice(&self.data[(y * w + x) * nd..][..nd]);
+                    for m in msg {
+                        t.iter_mut()
+                            .zip(&m[p..p + nd])
+                            .for_each(|(a, &b)| *a += u32::from(b));
+                    }
+                }
+            });
+    }
+
     /// One half-iteration: recompute the messages into the nodes of colour `c` from their
-    /// neighbours (of the other colour).
-    fn update(&mut self, c: usize, s: &BpSettings, stop: Stop<'_>) -> Result<(), KernelError> {
+    /// neighbours (of the other colour). `tot` is scratch of one colour's size.
+    fn update(
+        &mut self,
+        c: usize,
+        s: &BpSettings,
+        tot: &mut [u32],
+        stop: Stop<'_>,
+    ) -> Result<(), KernelError> {
         let (w, h, nd, hw) = (self.w, self.h, self.nd, self.hw());
+        self.totals(1 - c, tot);
+        let tot = &*tot;
         let [m0, m1] = &mut self.msg;
         let (dst, src) = if c == 0 { (m0, &*m1) } else { (m1, &*m0) };
-        let data = &self.data;
         let [d0, d1, d2, d3] = dst;
         d0.par_chunks_mut(hw * nd)
             .zip(d1.par_chunks_mut(hw * nd))
@@ -159,13 +189,13 @@ impl Level {
                 stop.check()?;
                 let mut hbuf = vec![0u32; nd];
                 let mut tmp = vec![0u32; nd];
-                let rows: [&mut [u16]; 4] = [r0, r1, r2, r3];
+                let mut rows: [&mut [u16]; 4] = [r0, r1, r2, r3];
                 for i in 0..hw {
                     let x = 2 * i + ((y + c) & 1);
                     if x >= w {
                         continue;
                     }
-                    for side in 0..4 {
+                    for (side, row) in rows.iter_mut().enumerate() {
                         let (dx, dy) = OFFSET[side];
                         let (px, py) = (x as isize + dx, y as isize + dy);
                         if px < 0 || py < 0 || px >= w as isize || py >= h as isize {
@@ -173,16 +203,12 @@ impl Level {
                         }
                         let (px, py) = (px as usize, py as usize);
                         let p = (py * hw + px / 2) * nd;
-                        let skip = OPPOSITE[side];
-                        hbuf.copy_from_slice(&data[(py * w + px) * nd..][..nd]);
-                        for (k, m) in src.iter().enumerate() {
-                            if k != skip {
-                                hbuf.iter_mut()
-                                    .zip(&m[p..p + nd])
-                                    .for_each(|(a, &b)| *a += u32::from(b));
-                            }
+                        // h = D_p + the messages into p except the one from q.
+                        let back = &src[OPPOSITE[side]][p..p + nd];
+                        for ((o, &t), &b) in hbuf.iter_mut().zip(&tot[p..p + nd]).zip(back) {
+                            *o = t - u32::from(b);
                         }
-                        let out = &mut rows[side][i * nd..(i + 1) * nd];
+                        let out = &mut row[i * nd..(i + 1) * nd];
                         message(&hbuf, s.slope, s.truncation, &mut tmp, out);
                     }
                 }
@@ -233,9 +259,11 @@ pub(crate) fn bp(
             // The coarse level's messages are no longer needed.
             coarse[0] = Level::new(0, 0, nd, Vec::new());
         }
+        let lv = &mut levels[l];
+        let mut tot = vec![0u32; lv.h * lv.hw() * nd];
         for _ in 0..s.iterations {
-            levels[l].update(0, s, stop)?;
-            levels[l].update(1, s, stop)?;
+            lv.update(0, s, &mut tot, stop)?;
+            lv.update(1, s, &mut tot, stop)?;
         }
     }
     Ok(levels[0].beliefs())
@@ -243,8 +271,8 @@ pub(crate) fn bp(
 
 /// Bytes of the BP buffers per cost-volume element (`u16` element of the volume = 2 bytes): the
 /// `u32` data of all levels (`4 * 4/3`), the `u16` messages of two adjacent levels
-/// (`4 * 2 * 5/4`) and the `u16` beliefs.
-pub(crate) const BP_BYTES_PER_ELEMENT: usize = 6 + 10 + 2;
+/// (`4 * 2 * 5/4`), the `u32` sender totals of one colour and the `u16` beliefs.
+pub(crate) const BP_BYTES_PER_ELEMENT: usize = 6 + 10 + 2 + 2;
 
 /// Slow reference: synchronous min-sum BP on one level by brute force (`m_pq(d') = min_d (h(d) +
 /// min(s |d - d'|, t))` over all `d`), `i64`, messages normalised to `min 0`; after

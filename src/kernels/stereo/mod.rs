@@ -228,8 +228,8 @@ impl DisparityMap {
 
 /// Peak bytes [`disparity`] allocates for the cost volume and its companions for a `width x
 /// height` pair with `ndisp` disparities: the `u16` cost volume, plus the `u16` SGM sums of the
-/// two parallel sweeps (SGM) or the BP pyramid's data, messages and beliefs (18 bytes per
-/// element), plus a copy for the bilateral column pass (other buffers are `O(width * height)`).
+/// two parallel sweeps (SGM) or the BP pyramid's data, messages, totals and beliefs (20 bytes
+/// per element), plus a copy for the bilateral column pass (other buffers are `O(width * height)`).
 pub fn estimate_cost_volume_bytes(
     width: usize,
     height: usize,

@@ -263,7 +263,7 @@ fn budget_and_parameters_are_validated() {
     );
     assert_eq!(
         estimate_cost_volume_bytes(450, 375, 64, Aggregation::Bp, CostFilter::Cross),
-        450 * 375 * 64 * 20
+        450 * 375 * 64 * 22
     );
     for (field, p) in [
         (
