@@ -2,7 +2,7 @@
 //! non-occluded pixels with `|d - gt| > 1` (invalid counts as wrong), against Hirschmuller's
 //! published SGM figures. Same parameters for every pair; only the disparity range differs.
 
-use fovea::kernels::stereo::{StereoParams, disparity};
+use fovea::kernels::stereo::{Aggregation, StereoParams, disparity};
 use fovea::kernels::{Image, Stop};
 
 const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/middlebury-stereo");
@@ -85,6 +85,32 @@ fn middlebury_bad1_nonocc_below_published_sgm() {
         println!("| {scene} | {bad:.2} | {sgm:.2} | {valid:.1} |");
         if bad >= sgm {
             failures.push(format!("{scene}: {bad:.2} >= {sgm:.2}"));
+        }
+    }
+    assert!(failures.is_empty(), "{failures:?}");
+}
+
+/// The same table with belief propagation as the optimiser (default BP settings, same for every
+/// pair). BP is an option, not the default: the bar is a regression bar, 1.25 x the published SGM
+/// figure of each pair (what it scores is printed beside it).
+#[test]
+fn middlebury_bp_table() {
+    let mut failures = Vec::new();
+    println!("| pair | BP bad>1 nonocc % | published SGM | regression bar |");
+    println!("|---|---:|---:|---:|");
+    for (scene, maxd, sgm) in PAIRS {
+        let left = load_rgb(&format!("{DATA}/{scene}/imL.png"));
+        let right = load_rgb(&format!("{DATA}/{scene}/imR.png"));
+        let p = StereoParams {
+            aggregation: Aggregation::Bp,
+            ..params_for(maxd)
+        };
+        let m = disparity(&left, &right, &p, Stop::never()).unwrap();
+        let (bad, _) = evaluate(scene, &m.disparity);
+        let bar = 1.25 * sgm;
+        println!("| {scene} | {bad:.2} | {sgm:.2} | {bar:.2} |");
+        if bad >= bar {
+            failures.push(format!("{scene}: {bad:.2} >= {bar:.2}"));
         }
     }
     assert!(failures.is_empty(), "{failures:?}");
