@@ -11,7 +11,8 @@ Usage (from anywhere): python3 bench/compare_stereo.py [--no-rust]
    pair's range rounded up to a multiple of 16 (16, 32, 64, 64; OpenCV's constraint) and also
    prints its bad>1 nonocc % (invalid counted wrong, no filling).
 3. Runs `cargo bench --bench stereo` (release, RAYON_NUM_THREADS=2), reads
-   $CARGO_TARGET_DIR/criterion/stereo/<pair>/new/estimates.json (median) and prints ours / OpenCV.
+   $CARGO_TARGET_DIR/criterion/stereo/<pair>/new/estimates.json and .../bp-<pair>/... (medians)
+   and prints ours / OpenCV for SGM (the default) and BP.
 """
 import json
 import os
@@ -52,6 +53,12 @@ def main():
     import numpy as np
 
     cv2.setNumThreads(2)
+    target = os.environ.get("CARGO_TARGET_DIR", os.path.join(ROOT, "target"))
+    env = dict(os.environ, RAYON_NUM_THREADS="2")
+    if "--no-rust" not in sys.argv:
+        # Build first, so the OpenCV timings and ours run back to back.
+        subprocess.check_call(["cargo", "bench", "--bench", "stereo", "--no-run"], cwd=ROOT, env=env)
+    load = os.getloadavg()
     ocv = {}
     for scene, maxd in PAIRS:
         left = cv2.imread(os.path.join(DATA, scene, "imL.png"))
@@ -73,16 +80,19 @@ def main():
         print(f"opencv {scene}: {ms:.1f} ms, {nd} disparities, bad>1 nonocc {bad:.2f} %")
     if "--no-rust" in sys.argv:
         return
-    target = os.environ.get("CARGO_TARGET_DIR", os.path.join(ROOT, "target"))
-    env = dict(os.environ, RAYON_NUM_THREADS="2")
     subprocess.check_call(["cargo", "bench", "--bench", "stereo"], cwd=ROOT, env=env)
-    print("| pair | OpenCV SGBM HH (ms) | Fovea (ms) | ratio |")
-    print("|---|---:|---:|---:|")
-    for scene, _ in PAIRS:
-        path = os.path.join(target, "criterion", "stereo", scene, "new", "estimates.json")
+    print(f"load average before the run: {load}")
+    print("| pair | OpenCV SGBM HH (ms) | Fovea SGM (ms) | ratio | Fovea BP (ms) | ratio |")
+    print("|---|---:|---:|---:|---:|---:|")
+
+    def ours(name):
+        path = os.path.join(target, "criterion", "stereo", name, "new", "estimates.json")
         with open(path) as f:
-            ours = json.load(f)["median"]["point_estimate"] / 1e6
-        print(f"| {scene} | {ocv[scene]:.1f} | {ours:.1f} | {ours / ocv[scene]:.2f} |")
+            return json.load(f)["median"]["point_estimate"] / 1e6
+
+    for scene, _ in PAIRS:
+        sgm, bp = ours(scene), ours("bp-" + scene)
+        print(f"| {scene} | {ocv[scene]:.1f} | {sgm:.1f} | {sgm / ocv[scene]:.2f} | {bp:.1f} | {bp / ocv[scene]:.2f} |")
 
 
 if __name__ == "__main__":

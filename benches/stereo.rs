@@ -1,4 +1,5 @@
-//! Criterion benches of `stereo::disparity` (default parameters) on the four Middlebury pairs of
+//! Criterion benches of `stereo::disparity` (default parameters, and `bp-<pair>` with BP as the
+//! optimiser) on the four Middlebury pairs of
 //! `tests/data/middlebury-stereo` (`bench/compare_stereo.py` times OpenCV StereoSGBM on the same
 //! pairs and prints the ratios).
 //!
@@ -8,7 +9,7 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use fovea::kernels::stereo::{StereoParams, disparity};
+use fovea::kernels::stereo::{Aggregation, StereoParams, disparity};
 use fovea::kernels::{Image, Stop};
 
 const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/middlebury-stereo");
@@ -38,6 +39,13 @@ fn benches(c: &mut Criterion) {
         };
         g.bench_function(scene, |b| {
             b.iter(|| disparity(black_box(&l), black_box(&r), &p, Stop::never()).unwrap())
+        });
+        let bp = StereoParams {
+            aggregation: Aggregation::Bp,
+            ..p.clone()
+        };
+        g.bench_function(format!("bp-{scene}"), |b| {
+            b.iter(|| disparity(black_box(&l), black_box(&r), &bp, Stop::never()).unwrap())
         });
     }
     g.finish();

@@ -120,21 +120,31 @@ pub(crate) fn census_transform(gray: &[u8], w: usize, h: usize, cw: usize, ch: u
         prow[rx + w..].fill(last);
     }
     let mut out = vec![0u64; w * h];
+    // Window offsets in bit order (centre skipped).
+    let offsets: Vec<(usize, usize)> = (0..ch)
+        .flat_map(|j| (0..cw).map(move |dx| (j, dx)))
+        .filter(|&(j, dx)| j != ry || dx != rx)
+        .collect();
     out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
         let centre = &gray[y * w..(y + 1) * w];
+        let mut byte = vec![0u8; w];
         super::simd::fast(
             #[inline(always)]
             || {
-                for j in 0..ch {
-                    let yy = (y + j).saturating_sub(ry).min(h - 1);
-                    let src = &padded[yy * pw..(yy + 1) * pw];
-                    for dx in 0..cw {
-                        if j == ry && dx == rx {
-                            continue;
+                // Groups of up to 8 comparisons are packed into bytes (32 per AVX2 operation),
+                // then shifted into the code, most significant first.
+                for group in offsets.chunks(8) {
+                    byte.fill(0);
+                    for &(j, dx) in group {
+                        let yy = (y + j).saturating_sub(ry).min(h - 1);
+                        let src = &padded[yy * pw + dx..yy * pw + dx + w];
+                        for ((b, &v), &c) in byte.iter_mut().zip(src).zip(centre) {
+                            *b = (*b << 1) | u8::from(v < c);
                         }
-                        for ((o, &v), &c) in row.iter_mut().zip(&src[dx..dx + w]).zip(centre) {
-                            *o = (*o << 1) | u64::from(v < c);
-                        }
+                    }
+                    let n = group.len();
+                    for (o, &b) in row.iter_mut().zip(&byte) {
+                        *o = (*o << n) | u64::from(b);
                     }
                 }
             },

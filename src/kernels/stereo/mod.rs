@@ -520,11 +520,15 @@ pub fn disparity(
     // Sub-pixel offsets of the measured labels that kept their winner.
     let mut frac = vec![0f32; w * h];
     if p.subpixel {
-        for (i, f) in frac.iter_mut().enumerate() {
-            if valid[i] && lab[i] == wta_lab[i] {
-                *f = refine::parabola(&s[i * nd..(i + 1) * nd], lab[i] as usize);
+        use rayon::prelude::*;
+        frac.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+            for (x, f) in row.iter_mut().enumerate() {
+                let i = y * w + x;
+                if valid[i] && lab[i] == wta_lab[i] {
+                    *f = refine::parabola(&s[i * nd..(i + 1) * nd], lab[i] as usize);
+                }
             }
-        }
+        });
     }
     let mut d: Vec<f32> = (0..w * h)
         .map(|i| {

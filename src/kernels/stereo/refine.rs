@@ -87,19 +87,25 @@ pub(crate) fn lr_check(
     tol: i32,
     state: &mut [u8],
 ) {
-    for (p, &k) in left.iter().enumerate() {
-        let (y, x) = (p / w, p % w);
-        let xr = x as i64 - i64::from(min_d) - i64::from(k);
-        let ok = xr >= 0 && (xr as usize) < w && (right[y * w + xr as usize] - k).abs() <= tol;
-        if ok {
-            continue;
-        }
-        let claimed = (0..nd as i64).any(|kk| {
-            let xr = x as i64 - i64::from(min_d) - kk;
-            xr >= 0 && (xr as usize) < w && i64::from(right[y * w + xr as usize]) == kk
+    use rayon::prelude::*;
+    state
+        .par_chunks_mut(w)
+        .zip(left.par_chunks(w))
+        .zip(right.par_chunks(w))
+        .for_each(|((st, lrow), rrow)| {
+            for (x, (s, &k)) in st.iter_mut().zip(lrow).enumerate() {
+                let xr = x as i64 - i64::from(min_d) - i64::from(k);
+                let ok = xr >= 0 && (xr as usize) < w && (rrow[xr as usize] - k).abs() <= tol;
+                if ok {
+                    continue;
+                }
+                let claimed = (0..nd as i64).any(|kk| {
+                    let xr = x as i64 - i64::from(min_d) - kk;
+                    xr >= 0 && (xr as usize) < w && i64::from(rrow[xr as usize]) == kk
+                });
+                *s = if claimed { MISMATCH } else { OCCLUDED };
+            }
         });
-        state[p] = if claimed { MISMATCH } else { OCCLUDED };
-    }
 }
 
 /// Marks as [`MISMATCH`] the 4-connected components of valid pixels (neighbours joined when
@@ -212,6 +218,26 @@ pub(crate) fn region_voting(
     updated
 }
 
+/// The 16 search directions of [`fill_holes`].
+const DIRS: [(i32, i32); 16] = [
+    (1, 0),
+    (-1, 0),
+    (0, 1),
+    (0, -1),
+    (1, 1),
+    (-1, 1),
+    (1, -1),
+    (-1, -1),
+    (2, 1),
+    (-2, 1),
+    (2, -1),
+    (-2, -1),
+    (1, 2),
+    (-1, 2),
+    (1, -2),
+    (-1, -2),
+];
+
 /// Hole filling: every invalid pixel looks along 16 directions for the nearest valid pixel and
 /// takes the smallest found label (the background side). With `by_colour`, mismatches (not
 /// occlusions) take instead the label of the found pixel whose colour is closest. Pixels with no valid pixel in any direction
@@ -225,30 +251,31 @@ pub(crate) fn fill_holes(
     h: usize,
     by_colour: bool,
 ) {
-    const DIRS: [(i32, i32); 16] = [
-        (1, 0),
-        (-1, 0),
-        (0, 1),
-        (0, -1),
-        (1, 1),
-        (-1, 1),
-        (1, -1),
-        (-1, -1),
-        (2, 1),
-        (-2, 1),
-        (2, -1),
-        (-2, -1),
-        (1, 2),
-        (-1, 2),
-        (1, -2),
-        (-1, -2),
-    ];
+    use rayon::prelude::*;
     let src = lab.to_vec();
     let colour = |p: usize| &img[p * c..p * c + c];
-    for p in 0..lab.len() {
-        if state[p] == VALID {
-            continue;
+    lab.par_chunks_mut(w).enumerate().for_each(|(row, out)| {
+        for (xi, o) in out.iter_mut().enumerate() {
+            let p = row * w + xi;
+            if state[p] == VALID {
+                continue;
+            }
+            *o = fill_one(p, &src, state, &colour, w, h, by_colour);
         }
+    });
+}
+
+/// The label [`fill_holes`] gives the invalid pixel `p`.
+fn fill_one<'a>(
+    p: usize,
+    src: &[i32],
+    state: &[u8],
+    colour: &impl Fn(usize) -> &'a [u8],
+    w: usize,
+    h: usize,
+    by_colour: bool,
+) -> i32 {
+    {
         let (x, y) = ((p % w) as i32, (p / w) as i32);
         let mut best: Option<(u32, i32)> = None;
         for &(dx, dy) in &DIRS {
@@ -274,7 +301,7 @@ pub(crate) fn fill_holes(
                 qy += dy;
             }
         }
-        lab[p] = best.map_or(0, |(_, k)| k);
+        best.map_or(0, |(_, k)| k)
     }
 }
 
