@@ -216,12 +216,8 @@ pub(crate) fn cost_volume(
         MatchingCost::Census | MatchingCost::AdCensus => {
             let cl = census_transform(gl, w, h, s.census_width, s.census_height);
             stop.check()?;
-            let __t = std::time::Instant::now();
             let cr = census_transform(gr, w, h, s.census_width, s.census_height);
             stop.check()?;
-            if std::env::var_os("FOVEA_PROF").is_some() {
-                eprintln!("   census1 {:.2}", __t.elapsed().as_secs_f64() * 1e3);
-            } // lap!
             let bits = s.census_width * s.census_height - 1;
             let census_lut: Vec<f32> = (0..=64)
                 .map(|hd| match s.cost {
