@@ -382,13 +382,6 @@ pub fn disparity(
     stop: Stop<'_>,
 ) -> Result<DisparityMap, KernelError> {
     let nd = validate(left, right, params)?;
-    macro_rules! lap {
-        ($n:expr) => {
-            if __prof {
-                eprintln!("  {:>10}: {:.2} ms", $n, __t.elapsed().as_secs_f64() * 1e3);
-            }
-        };
-    }
     let p = params;
     let (w, h, c) = (left.width(), left.height(), left.channels().min(3));
     let (lc, rc) = (cost::colour_u8(left), cost::colour_u8(right));
