@@ -82,10 +82,10 @@ pub struct DisparityRequest {
     #[serde(default)]
     pub paths: Option<usize>,
     /// BP: smoothness slope per label of disparity difference, in matching-cost units (1 = the
-    /// largest cost), in `[0, 1]` (default 0.05).
+    /// largest cost), in `[0, 1]` (default 0.02).
     #[serde(default)]
     pub bp_smoothness: Option<f32>,
-    /// BP: truncation of the smoothness, cost units, in `[bp_smoothness, 4]` (default 0.5).
+    /// BP: truncation of the smoothness, cost units, in `[bp_smoothness, 4]` (default 1).
     #[serde(default)]
     pub bp_truncation: Option<f32>,
     /// BP: iterations per pyramid level, 1..=64 (default 5).
