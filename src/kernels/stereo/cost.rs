@@ -57,14 +57,38 @@ pub(crate) struct CostVolume {
     pub data: Vec<u16>,
 }
 
-/// 8-bit samples of an image in `[0, 1]`, channels interleaved.
+/// 8-bit samples of an image in `[0, 1]`, channels interleaved: `floor(255 v + 1/2)` clamped to
+/// `0..=255`, NaN to 0.
 pub(crate) fn to_u8(img: &Image) -> Vec<u8> {
+    img.data().iter().map(|&v| q8(v)).collect()
+}
+
+#[inline(always)]
+fn q8(v: f32) -> u8 {
+    // `as` saturates and maps NaN to 0.
+    (v * 255.0 + 0.5) as u8
+}
+
+/// 8-bit samples of the first three channels (all of them when fewer), interleaved.
+pub(crate) fn colour_u8(img: &Image) -> Vec<u8> {
+    let c = img.channels();
+    if c <= 3 {
+        return to_u8(img);
+    }
     img.data()
-        .iter()
-        .map(|&v| {
-            let v = if v.is_nan() { 0.0 } else { v };
-            (v * 255.0).round().clamp(0.0, 255.0) as u8
-        })
+        .chunks_exact(c)
+        .flat_map(|px| px[..3].iter().map(|&v| q8(v)))
+        .collect()
+}
+
+/// 8-bit gray of an image in `[0, 1]`: the mean of its first three channels, quantised as
+/// [`to_u8`].
+pub(crate) fn gray_u8(img: &Image) -> Vec<u8> {
+    let c = img.channels();
+    let k = c.min(3);
+    img.data()
+        .chunks_exact(c)
+        .map(|px| q8(px[..k].iter().sum::<f32>() / k as f32))
         .collect()
 }
 
@@ -96,20 +120,35 @@ pub(crate) fn census_transform(gray: &[u8], w: usize, h: usize, cw: usize, ch: u
         prow[rx + w..].fill(last);
     }
     let mut out = vec![0u64; w * h];
+    // Window offsets in bit order (centre skipped).
+    let offsets: Vec<(usize, usize)> = (0..ch)
+        .flat_map(|j| (0..cw).map(move |dx| (j, dx)))
+        .filter(|&(j, dx)| j != ry || dx != rx)
+        .collect();
     out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
         let centre = &gray[y * w..(y + 1) * w];
-        for j in 0..ch {
-            let yy = (y + j).saturating_sub(ry).min(h - 1);
-            let src = &padded[yy * pw..(yy + 1) * pw];
-            for dx in 0..cw {
-                if j == ry && dx == rx {
-                    continue;
+        let mut byte = vec![0u8; w];
+        super::simd::fast(
+            #[inline(always)]
+            || {
+                // Groups of up to 8 comparisons are packed into bytes (32 per AVX2 operation),
+                // then shifted into the code, most significant first.
+                for group in offsets.chunks(8) {
+                    byte.fill(0);
+                    for &(j, dx) in group {
+                        let yy = (y + j).saturating_sub(ry).min(h - 1);
+                        let src = &padded[yy * pw + dx..yy * pw + dx + w];
+                        for ((b, &v), &c) in byte.iter_mut().zip(src).zip(centre) {
+                            *b = (*b << 1) | u8::from(v < c);
+                        }
+                    }
+                    let n = group.len();
+                    for (o, &b) in row.iter_mut().zip(&byte) {
+                        *o = (*o << n) | u64::from(b);
+                    }
                 }
-                for ((o, &v), &c) in row.iter_mut().zip(&src[dx..dx + w]).zip(centre) {
-                    *o = (*o << 1) | u64::from(v < c);
-                }
-            }
-        }
+            },
+        );
     });
     out
 }
@@ -202,6 +241,14 @@ pub(crate) fn cost_volume(
                     .collect()
             };
             let (pl, pr) = (pack(left, channels), pack(right, channels));
+            // Right samples of a row reversed and clamped: index `w - 1 - x + k` holds right
+            // column `clamp(x - min_disparity - k)`, so every pixel reads `ndisp` ascending
+            // entries.
+            let ext = w + ndisp - 1;
+            let src_col = |i: usize| {
+                (w as isize - 1 - i as isize - min_disparity as isize).clamp(0, w as isize - 1)
+                    as usize
+            };
             data.par_chunks_mut(row_len)
                 .enumerate()
                 .try_for_each(|(y, out)| {
@@ -210,24 +257,44 @@ pub(crate) fn cost_volume(
                     let cr = &cr[y * w..(y + 1) * w];
                     let l = &pl[y * w..(y + 1) * w];
                     let r = &pr[y * w..(y + 1) * w];
+                    let rc: Vec<u64> = (0..ext).map(|i| cr[src_col(i)]).collect();
+                    let rp: [Vec<u8>; 3] =
+                        std::array::from_fn(|c| (0..ext).map(|i| r[src_col(i)][c]).collect());
+                    let mut hd = vec![0u8; row_len];
+                    let mut sad = vec![0u16; row_len];
                     super::simd::fast(
                         #[inline(always)]
                         || {
-                            for (x, o) in out.chunks_exact_mut(ndisp).enumerate() {
-                                let (a, lp) = (cl[x], l[x]);
-                                let x0 = x as isize - min_disparity as isize;
-                                for (k, ok) in o.iter_mut().enumerate() {
-                                    let xr = (x0 - k as isize).clamp(0, w as isize - 1) as usize;
-                                    let hd = (a ^ cr[xr]).count_ones() as usize;
-                                    *ok = if census_only {
-                                        table[hd]
-                                    } else {
-                                        let rp = r[xr];
-                                        let sad = lp[0].abs_diff(rp[0]) as usize
-                                            + lp[1].abs_diff(rp[1]) as usize
-                                            + lp[2].abs_diff(rp[2]) as usize;
-                                        table[hd * stride + sad]
-                                    };
+                            // Phase 1 (vectorised over labels): Hamming distances and colour
+                            // differences.
+                            for (x, (h, sd)) in hd
+                                .chunks_exact_mut(ndisp)
+                                .zip(sad.chunks_exact_mut(ndisp))
+                                .enumerate()
+                            {
+                                let b = w - 1 - x;
+                                let a = cl[x];
+                                for (o, &v) in h.iter_mut().zip(&rc[b..b + ndisp]) {
+                                    *o = (a ^ v).count_ones() as u8;
+                                }
+                                if !census_only {
+                                    sd.fill(0);
+                                    for (c, plane) in rp.iter().enumerate() {
+                                        let lv = l[x][c];
+                                        for (o, &v) in sd.iter_mut().zip(&plane[b..b + ndisp]) {
+                                            *o += u16::from(lv.abs_diff(v));
+                                        }
+                                    }
+                                }
+                            }
+                            // Phase 2: table lookups.
+                            if census_only {
+                                for (o, &h) in out.iter_mut().zip(&hd) {
+                                    *o = table[usize::from(h)];
+                                }
+                            } else {
+                                for ((o, &h), &sd) in out.iter_mut().zip(&hd).zip(&sad) {
+                                    *o = table[usize::from(h) * stride + usize::from(sd)];
                                 }
                             }
                         },

@@ -2,7 +2,7 @@
 
 use super::aggregate::{box_arms, horizontal_mean, vertical_mean};
 use super::cost::{CostVolume, census_reference, census_transform};
-use super::sgm::{SgmSettings, sgm, sgm_reference};
+use super::sgm::{SgmSettings, sgm, sgm_portable, sgm_reference};
 use super::*;
 
 fn lcg(seed: &mut u64) -> u32 {
@@ -42,21 +42,23 @@ fn census_matches_reference() {
 #[test]
 fn sgm_matches_reference() {
     let (w, h) = (13, 11);
-    let vol = random_volume(w, h, 7, 3);
     let mut s = 11;
     let g: Vec<u8> = (0..w * h).map(|_| lcg(&mut s) as u8).collect();
-    for paths in [4, 8] {
-        for tau in [0.0, 8.0] {
-            let st = SgmSettings {
-                p1: 50,
-                p2: 600,
-                tau,
-                paths,
-            };
-            assert_eq!(
-                sgm(&vol, &g, &st, Stop::never()).unwrap(),
-                sgm_reference(&vol, &g, &st)
-            );
+    // Label counts below, at and above the 16-lane SIMD width.
+    for nd in [7, 16, 20, 33] {
+        let vol = random_volume(w, h, nd, 3 + nd as u64);
+        for paths in [4, 8] {
+            for tau in [0.0, 8.0] {
+                let st = SgmSettings {
+                    p1: 50,
+                    p2: 600,
+                    tau,
+                    paths,
+                };
+                let want = sgm_reference(&vol, &g, &st);
+                assert_eq!(sgm(&vol, &g, &st, Stop::never()).unwrap(), want);
+                assert_eq!(sgm_portable(&vol, &g, &st).unwrap(), want);
+            }
         }
     }
     // One disparity only.
@@ -69,6 +71,10 @@ fn sgm_matches_reference() {
     };
     assert_eq!(
         sgm(&vol, &g, &st, Stop::never()).unwrap(),
+        sgm_reference(&vol, &g, &st)
+    );
+    assert_eq!(
+        sgm_portable(&vol, &g, &st).unwrap(),
         sgm_reference(&vol, &g, &st)
     );
 }
@@ -131,6 +137,7 @@ fn constant_shift_is_recovered_by_every_method() {
             (Aggregation::Wta, CostFilter::Box),
             (Aggregation::Wta, CostFilter::Bilateral),
             (Aggregation::Sgm, CostFilter::None),
+            (Aggregation::Bp, CostFilter::Cross),
         ] {
             let p = StereoParams {
                 min_disparity: 0,
@@ -254,6 +261,39 @@ fn budget_and_parameters_are_validated() {
         estimate_cost_volume_bytes(450, 375, 64, Aggregation::Sgm, CostFilter::Cross),
         450 * 375 * 64 * 6
     );
+    assert_eq!(
+        estimate_cost_volume_bytes(450, 375, 64, Aggregation::Bp, CostFilter::Cross),
+        450 * 375 * 64 * 22
+    );
+    for (field, p) in [
+        (
+            "bp_truncation",
+            StereoParams {
+                bp_smoothness: 0.5,
+                bp_truncation: 0.2,
+                ..StereoParams::default()
+            },
+        ),
+        (
+            "bp_levels",
+            StereoParams {
+                bp_levels: 0,
+                ..StereoParams::default()
+            },
+        ),
+        (
+            "bp_iterations",
+            StereoParams {
+                bp_iterations: 65,
+                ..StereoParams::default()
+            },
+        ),
+    ] {
+        match disparity(&left, &left, &p, Stop::never()) {
+            Err(KernelError::Invalid { field: f, .. }) => assert_eq!(f, field),
+            other => panic!("{field}: {other:?}"),
+        }
+    }
 }
 
 #[test]
@@ -304,4 +344,242 @@ fn depth_and_point_cloud() {
     assert_eq!(c.channels(), 3);
     assert_eq!(&c.data()[6..9], &[0.0, 0.0, 0.0]);
     assert_eq!(&c.data()[3..6], &[0.5, 0.0, 0.0]);
+}
+
+#[test]
+fn cross_arms_match_reference() {
+    use super::aggregate::{CrossSettings, arm_reference, cross_arms};
+    let mut seed = 3;
+    for (w, h, c) in [(37, 29, 3), (20, 41, 1), (1, 9, 3), (9, 1, 1)] {
+        // Piecewise-constant blocks with small noise, so arms run long and stop at the edges.
+        let img: Vec<u8> = (0..w * h * c)
+            .map(|i| {
+                let (x, y) = ((i / c) % w, (i / c) / w);
+                let base = ((x / 7 + 3 * (y / 5)) % 4) as u32 * 50;
+                (base + lcg(&mut seed) % 9) as u8
+            })
+            .collect();
+        let packed = super::cost::pack(&img, c);
+        for s in [
+            CrossSettings {
+                l1: 34,
+                l2: 17,
+                tau1: 20,
+                tau2: 6,
+            },
+            CrossSettings {
+                l1: 5,
+                l2: 0,
+                tau1: 12,
+                tau2: 10,
+            },
+        ] {
+            let a = cross_arms(&img, w, h, c, &s);
+            for y in 0..h {
+                for x in 0..w {
+                    let p = y * w + x;
+                    let r = |step: isize, max: usize| arm_reference(&packed, p, step, max, &s);
+                    assert_eq!(a.left[p], r(-1, x), "left {x},{y}");
+                    assert_eq!(a.right[p], r(1, w - 1 - x), "right {x},{y}");
+                    assert_eq!(a.up[p], r(-(w as isize), y), "up {x},{y}");
+                    assert_eq!(a.down[p], r(w as isize, h - 1 - y), "down {x},{y}");
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn median_filter_matches_reference() {
+    let (w, h) = (17, 11);
+    let mut seed = 5;
+    let d: Vec<f32> = (0..w * h)
+        .map(|_| {
+            let v = lcg(&mut seed) % 40;
+            if v == 0 { f32::NAN } else { v as f32 * 0.25 }
+        })
+        .collect();
+    for size in [3, 5] {
+        let got = super::refine::median_filter(&d, w, h, size);
+        let r = size / 2;
+        for y in 0..h {
+            for x in 0..w {
+                let p = y * w + x;
+                if d[p].is_nan() {
+                    assert!(got[p].is_nan());
+                    continue;
+                }
+                let mut win: Vec<f32> = (y.saturating_sub(r)..(y + r + 1).min(h))
+                    .flat_map(|yy| {
+                        (x.saturating_sub(r)..(x + r + 1).min(w)).map(move |xx| (yy, xx))
+                    })
+                    .map(|(yy, xx)| d[yy * w + xx])
+                    .filter(|v| !v.is_nan())
+                    .collect();
+                win.sort_by(f32::total_cmp);
+                assert_eq!(got[p], win[win.len() / 2], "{size} at {x},{y}");
+            }
+        }
+    }
+}
+
+#[test]
+fn wta_uniqueness_matches_definition() {
+    let (w, h, nd) = (9, 4, 6);
+    let vol = random_volume(w, h, nd, 21);
+    for ratio in [0.0f32, 0.05, 0.3] {
+        let (lab, _, unique) = super::refine::wta(&vol.data, w, h, nd, 0, ratio);
+        for p in 0..w * h {
+            let sp = &vol.data[p * nd..(p + 1) * nd];
+            let best = lab[p] as usize;
+            assert!(sp.iter().all(|&v| v >= sp[best]));
+            assert!(sp[..best].iter().all(|&v| v > sp[best]), "first minimum");
+            let want = ratio == 0.0
+                || !sp.iter().enumerate().any(|(k, &v)| {
+                    k.abs_diff(best) > 1 && f32::from(v) * (1.0 - ratio) < f32::from(sp[best])
+                });
+            assert_eq!(unique[p], want);
+        }
+    }
+}
+
+#[test]
+fn ad_census_volume_matches_definition() {
+    use super::cost::{CostSettings, cost_volume};
+    let (w, h, c) = (19, 7, 3);
+    let mut seed = 8;
+    let l: Vec<u8> = (0..w * h * c).map(|_| lcg(&mut seed) as u8).collect();
+    let r: Vec<u8> = (0..w * h * c).map(|_| lcg(&mut seed) as u8).collect();
+    let gray = |img: &[u8]| -> Vec<u8> {
+        img.chunks_exact(c)
+            .map(|p| ((p.iter().map(|&v| u32::from(v)).sum::<u32>() + 1) / 3) as u8)
+            .collect()
+    };
+    let (gl, gr) = (gray(&l), gray(&r));
+    for (cost, min_d, nd) in [
+        (MatchingCost::AdCensus, -3, 9),
+        (MatchingCost::AdCensus, 2, 5),
+        (MatchingCost::Census, 0, 20),
+    ] {
+        let s = CostSettings {
+            cost,
+            census_width: 5,
+            census_height: 3,
+            lambda_census: 30.0,
+            lambda_ad: 10.0,
+            truncation: 32.0,
+        };
+        let vol = cost_volume(&l, &r, &gl, &gr, w, h, c, min_d, nd, &s, Stop::never()).unwrap();
+        for y in 0..h {
+            for x in 0..w {
+                let cl = census_reference(&gl, w, h, 5, 3, x, y);
+                for k in 0..nd {
+                    let xr = (x as i32 - min_d - k as i32).clamp(0, w as i32 - 1) as usize;
+                    let hd = (cl ^ census_reference(&gr, w, h, 5, 3, xr, y)).count_ones() as f32;
+                    let ad = (0..c)
+                        .map(|i| {
+                            f32::from(l[(y * w + x) * c + i].abs_diff(r[(y * w + xr) * c + i]))
+                        })
+                        .sum::<f32>()
+                        / c as f32;
+                    let v = match cost {
+                        MatchingCost::Census => hd / 14.0,
+                        _ => 0.5 * ((1.0 - (-hd / 30.0).exp()) + (1.0 - (-ad / 10.0).exp())),
+                    };
+                    let want = (v * 1024.0).round() as u16;
+                    let got = vol.data[(y * w + x) * nd + k];
+                    assert!(
+                        got.abs_diff(want) <= 1,
+                        "{cost:?} {x},{y},{k}: {got} vs {want}"
+                    );
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn bp_message_is_the_brute_force_minimum() {
+    let mut seed = 4;
+    let mut tmp = vec![0u32; 11];
+    let mut out = vec![0u16; 11];
+    for (s, t) in [(3u32, 20u32), (10, 10), (0, 7), (50, 1000)] {
+        for _ in 0..20 {
+            let h: Vec<u32> = (0..11).map(|_| 100 + lcg(&mut seed) % 60).collect();
+            super::bp::message(&h, s, t, &mut tmp, &mut out);
+            let want: Vec<u32> = (0..11)
+                .map(|k2| {
+                    (0..11usize)
+                        .map(|k| h[k] + (s * k.abs_diff(k2) as u32).min(t))
+                        .min()
+                        .unwrap()
+                })
+                .collect();
+            let lo = *want.iter().min().unwrap();
+            for k in 0..11 {
+                assert_eq!(u32::from(out[k]), want[k] - lo, "s {s} t {t} label {k}");
+            }
+        }
+    }
+}
+
+#[test]
+fn bp_single_scale_matches_reference() {
+    use super::bp::{BpSettings, bp, bp_reference};
+    for (w, h, nd) in [(7, 5, 6), (4, 9, 3), (1, 6, 4), (8, 1, 5)] {
+        let vol = random_volume(w, h, nd, (w * h * nd) as u64);
+        for iterations in [1, 4] {
+            let s = BpSettings {
+                slope: 90,
+                truncation: 400,
+                iterations,
+                levels: 1,
+            };
+            assert_eq!(bp(&vol, &s, Stop::never()).unwrap(), bp_reference(&vol, &s));
+        }
+    }
+}
+
+/// On a chain (a tree) min-sum BP is exact: after enough iterations the beliefs are the
+/// min-marginals of the energy up to a constant per node. Checked against enumeration of all
+/// labellings of a 4-node chain, single-scale and multi-scale.
+#[test]
+fn bp_on_a_chain_gives_the_exact_min_marginals() {
+    use super::bp::{BpSettings, bp};
+    let (w, nd) = (4, 3);
+    let vol = random_volume(w, 1, nd, 77);
+    let (slope, truncation) = (300u32, 500u32);
+    let v = |a: usize, b: usize| (slope * a.abs_diff(b) as u32).min(truncation);
+    let mut mm = vec![u32::MAX; w * nd];
+    for code in 0..nd.pow(w as u32) {
+        let f: Vec<usize> = (0..w).map(|i| code / nd.pow(i as u32) % nd).collect();
+        let e: u32 = (0..w)
+            .map(|i| u32::from(vol.data[i * nd + f[i]]))
+            .sum::<u32>()
+            + (1..w).map(|i| v(f[i - 1], f[i])).sum::<u32>();
+        for i in 0..w {
+            mm[i * nd + f[i]] = mm[i * nd + f[i]].min(e);
+        }
+    }
+    for levels in [1, 3] {
+        let s = BpSettings {
+            slope,
+            truncation,
+            iterations: 8,
+            levels,
+        };
+        let b = bp(&vol, &s, Stop::never()).unwrap();
+        for i in 0..w {
+            let bl = &b[i * nd..(i + 1) * nd];
+            let ml = &mm[i * nd..(i + 1) * nd];
+            let (b0, m0) = (*bl.iter().min().unwrap(), *ml.iter().min().unwrap());
+            for k in 0..nd {
+                assert_eq!(
+                    u32::from(bl[k] - b0),
+                    ml[k] - m0,
+                    "levels {levels} node {i}"
+                );
+            }
+        }
+    }
 }
