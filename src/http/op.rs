@@ -30,7 +30,7 @@ use crate::http::codec::{self, DecodeLimits, Encoding, ImageInput, ImageKind, Im
 use crate::http::error::ApiError;
 use crate::http::middleware::RequestId;
 use crate::jobs::{JobContext, JobError, SubmitError};
-use crate::kernels::{AnyImage, Image, KernelError, Stop};
+use crate::kernels::{AnyImage, Image, Image8, KernelError, Stop};
 
 /// A served operation.
 pub trait Operation: 'static {
@@ -122,6 +122,24 @@ impl<'a> OpCtx<'a> {
         let r = f(self.stop);
         self.timings.kernel += ms(t.elapsed());
         Ok(r?)
+    }
+
+    /// Runs an 8-bit kernel `k8` on an 8-bit image when `use_u8` allows it, else the float kernel
+    /// `k32` (on the image converted to `f32`), timing either as `kernel`.
+    pub fn kernel_u8_or_f32(
+        &mut self,
+        img: AnyImage,
+        use_u8: bool,
+        k8: impl FnOnce(&Image8, Stop<'a>) -> Result<Image8, KernelError>,
+        k32: impl FnOnce(&Image, Stop<'a>) -> Result<Image, KernelError>,
+    ) -> Result<AnyImage, ApiError> {
+        Ok(match img {
+            AnyImage::U8(img) if use_u8 => self.kernel(|stop| k8(&img, stop))?.into(),
+            img => {
+                let img = img.into_f32();
+                self.kernel(|stop| k32(&img, stop))?.into()
+            }
+        })
     }
 
     /// The encoding an output of `kind` gets: the request's `encoding`, else the kind's default.

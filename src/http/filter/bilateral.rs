@@ -7,7 +7,6 @@ use utoipa::ToSchema;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::op::{OpCtx, Operation};
-use crate::kernels::AnyImage;
 use crate::kernels::filter::bilateral::{
     BilateralMethod, BilateralParams, MAX_DIAMETER, bilateral, bilateral8,
 };
@@ -92,15 +91,13 @@ impl Operation for Bilateral {
         // PNG would round the f32 result the same way up to halfway cases).
         let bytes_out =
             params.method == BilateralMethod::Exact && ctx.main_output_is_8bit(ImageKind::Unit);
-        let out: AnyImage = match ctx.decode_any("image", &req.image)? {
-            AnyImage::U8(img) if bytes_out => {
-                ctx.kernel(|stop| bilateral8(&img, &params, stop))?.into()
-            }
-            img => {
-                let img = img.into_f32();
-                ctx.kernel(|stop| bilateral(&img, &params, stop))?.into()
-            }
-        };
+        let img = ctx.decode_any("image", &req.image)?;
+        let out = ctx.kernel_u8_or_f32(
+            img,
+            bytes_out,
+            |img, stop| bilateral8(img, &params, stop),
+            |img, stop| bilateral(img, &params, stop),
+        )?;
         Ok(BilateralResponse {
             image: ctx.main_image_any("image", &out, ImageKind::Unit)?,
         })

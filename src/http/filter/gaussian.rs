@@ -8,7 +8,6 @@ use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, padding};
-use crate::kernels::AnyImage;
 use crate::kernels::filter::gaussian::gaussian_blur_xy;
 use crate::kernels::filter::gaussian8::{MAX_SIGMA8, gaussian_blur8};
 
@@ -63,16 +62,13 @@ impl Operation for Gaussian {
         let eight_bit = ctx.main_output_is_8bit(ImageKind::Unit)
             && padding.constant_is_8bit()
             && req.sigma.max(sigma_y) <= MAX_SIGMA8;
-        let out: AnyImage = match ctx.decode_any("image", &req.image)? {
-            AnyImage::U8(img) if eight_bit => ctx
-                .kernel(|stop| gaussian_blur8(&img, req.sigma, sigma_y, padding, stop))?
-                .into(),
-            img => {
-                let img = img.into_f32();
-                ctx.kernel(|stop| gaussian_blur_xy(&img, req.sigma, sigma_y, padding, stop))?
-                    .into()
-            }
-        };
+        let img = ctx.decode_any("image", &req.image)?;
+        let out = ctx.kernel_u8_or_f32(
+            img,
+            eight_bit,
+            |img, stop| gaussian_blur8(img, req.sigma, sigma_y, padding, stop),
+            |img, stop| gaussian_blur_xy(img, req.sigma, sigma_y, padding, stop),
+        )?;
         Ok(GaussianResponse {
             image: ctx.main_image_any("image", &out, ImageKind::Unit)?,
         })

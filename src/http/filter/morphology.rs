@@ -8,7 +8,6 @@ use super::rank::{ShapeName, footprint};
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::op::{OpCtx, Operation};
-use crate::kernels::AnyImage;
 use crate::kernels::filter::morphology::{MAX_ITERATIONS, MorphOp, morphology, morphology8};
 
 /// Morphological operation by name.
@@ -80,14 +79,13 @@ impl Operation for Morphology {
             MorphName::Open => MorphOp::Open,
             MorphName::Close => MorphOp::Close,
         };
-        let out: AnyImage = match ctx.decode_any("image", &req.image)? {
-            AnyImage::U8(img) => ctx
-                .kernel(|stop| morphology8(&img, op, &fp, iterations, stop))?
-                .into(),
-            AnyImage::F32(img) => ctx
-                .kernel(|stop| morphology(&img, op, &fp, iterations, stop))?
-                .into(),
-        };
+        let img = ctx.decode_any("image", &req.image)?;
+        let out = ctx.kernel_u8_or_f32(
+            img,
+            true,
+            |img, stop| morphology8(img, op, &fp, iterations, stop),
+            |img, stop| morphology(img, op, &fp, iterations, stop),
+        )?;
         Ok(MorphologyResponse {
             image: ctx.main_image_any("image", &out, ImageKind::Unit)?,
         })

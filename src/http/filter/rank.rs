@@ -8,7 +8,6 @@ use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, padding};
-use crate::kernels::AnyImage;
 use crate::kernels::filter::footprint::{Footprint, FootprintShape, MAX_FOOTPRINT};
 use crate::kernels::filter::rank::{RankOp, rank_filter, rank_filter8};
 
@@ -140,16 +139,13 @@ impl Operation for Rank {
         };
         // 8-bit input stays 8-bit (the answer is one of the input values) unless a constant
         // border is not an 8-bit level.
-        let out: AnyImage = match ctx.decode_any("image", &req.image)? {
-            AnyImage::U8(img) if padding.constant_is_8bit() => ctx
-                .kernel(|stop| rank_filter8(&img, op, &fp, padding, stop))?
-                .into(),
-            img => {
-                let img = img.into_f32();
-                ctx.kernel(|stop| rank_filter(&img, op, &fp, padding, stop))?
-                    .into()
-            }
-        };
+        let img = ctx.decode_any("image", &req.image)?;
+        let out = ctx.kernel_u8_or_f32(
+            img,
+            padding.constant_is_8bit(),
+            |img, stop| rank_filter8(img, op, &fp, padding, stop),
+            |img, stop| rank_filter(img, op, &fp, padding, stop),
+        )?;
         Ok(RankResponse {
             image: ctx.main_image_any("image", &out, ImageKind::Unit)?,
         })
