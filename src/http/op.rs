@@ -119,6 +119,10 @@ impl<'a> OpCtx<'a> {
     ) -> Result<T, ApiError> {
         self.stop.check()?;
         let t = Instant::now();
+        // Wake every rayon thread first: an idle pool otherwise wakes its second thread only
+        // after the first has taken most of a millisecond-long kernel (measured on a median 5
+        // and a min 7 of 2048² through the service). The wake-up is counted in the kernel time.
+        rayon::broadcast(|_| ());
         let r = f(self.stop);
         self.timings.kernel += ms(t.elapsed());
         Ok(r?)

@@ -180,24 +180,6 @@ const DIRECT_STREAM_V: usize = 15;
 /// Samples a register block of the streaming min/max holds.
 const STREAM_BLOCK: usize = 64;
 
-/// `out[x0..x0 + N] = op over r of srcs[r][x0..x0 + N]`, accumulated in registers.
-#[inline(always)]
-fn reduce_block<T: Sample, const MIN: bool, const N: usize>(
-    srcs: &[&[T]],
-    x0: usize,
-    out: &mut [T],
-) {
-    let mut acc = [T::default(); N];
-    acc.copy_from_slice(&srcs[0][x0..x0 + N]);
-    for src in &srcs[1..] {
-        let v = &src[x0..x0 + N];
-        for i in 0..N {
-            acc[i] = op::<T, MIN>(acc[i], v[i]);
-        }
-    }
-    out[x0..x0 + N].copy_from_slice(&acc);
-}
-
 /// Output rows per parallel band.
 const BAND: usize = 32;
 
@@ -301,6 +283,114 @@ impl<T: Sample> Source<'_, T> {
     }
 }
 
+/// [`minmax_rect`] for windows up to [`DIRECT_STREAM_V`] x [`DIRECT_MAX_H`], streaming: per
+/// output row, the vertical op of the `kh` source rows straight into a padded row (columns
+/// outside the image follow the same padding, so their reduced value is that of their source
+/// column), then the horizontal op into the output, both on register blocks. The output is
+/// written once, never zeroed first (at memory speed a zeroing pass costs as much as the
+/// filter). `None` when stopped.
+fn minmax_stream<T: Sample, const MIN: bool>(
+    s: &Source<'_, T>,
+    kw: usize,
+    kh: usize,
+    stop: Stop<'_>,
+) -> Option<Vec<T>> {
+    let ow = s.w;
+    let n = ow * s.h;
+    let mut out: Vec<T> = Vec::with_capacity(n);
+    let avx2 = has_avx2();
+    out.spare_capacity_mut()[..n]
+        .par_chunks_mut(ow * BAND)
+        .enumerate()
+        .for_each(|(bi, chunk)| {
+            // A stopped band still writes its rows (cheaply) so that every sample is written.
+            #[cfg(target_arch = "x86_64")]
+            if avx2 {
+                // SAFETY: the CPU supports AVX2 (checked by `has_avx2`).
+                unsafe { minmax_stream_band_avx2::<T, MIN>(s, kw, kh, bi * BAND, chunk) };
+                return;
+            }
+            minmax_stream_band::<T, MIN>(s, kw, kh, bi * BAND, chunk);
+        });
+    // SAFETY: the bands cover `out[..n]` (chunks of whole rows) and every band writes each
+    // sample of its rows exactly once (`minmax_stream_band` stores every `x` of every row).
+    unsafe { out.set_len(n) };
+    (!stop.raised()).then_some(out)
+}
+
+/// `op` over `srcs[r][x0..x0 + N]` for every `r`, accumulated in registers.
+#[inline(always)]
+fn reduce<T: Sample, const MIN: bool, const N: usize>(srcs: &[&[T]], x0: usize) -> [T; N] {
+    let mut acc = [T::default(); N];
+    acc.copy_from_slice(&srcs[0][x0..x0 + N]);
+    for src in &srcs[1..] {
+        let v = &src[x0..x0 + N];
+        for i in 0..N {
+            acc[i] = op::<T, MIN>(acc[i], v[i]);
+        }
+    }
+    acc
+}
+
+/// One band of [`minmax_stream`]: output rows `y0..` into `chunk` (whole rows).
+#[inline(always)]
+fn minmax_stream_band<T: Sample, const MIN: bool>(
+    s: &Source<'_, T>,
+    kw: usize,
+    kh: usize,
+    y0: usize,
+    chunk: &mut [std::mem::MaybeUninit<T>],
+) {
+    let (l, _, t, _) = s.reach;
+    let w = s.w;
+    let pw = w + kw - 1;
+    let mut row = vec![T::default(); pw];
+    let fill_row = vec![s.fill; w];
+    let mut rows: Vec<&[T]> = Vec::with_capacity(kh);
+    let full = w / STREAM_BLOCK * STREAM_BLOCK;
+    for (yy, o) in chunk.chunks_exact_mut(w).enumerate() {
+        rows.clear();
+        for j in 0..kh {
+            let sy = source_index((y0 + yy + j) as isize - t as isize, s.h, s.padding);
+            rows.push(sy.map_or(&fill_row[..], |sy| &s.src[sy * w..(sy + 1) * w]));
+        }
+        let mid = &mut row[l..l + w];
+        for x0 in (0..full).step_by(STREAM_BLOCK) {
+            mid[x0..x0 + STREAM_BLOCK].copy_from_slice(&reduce::<T, MIN, STREAM_BLOCK>(&rows, x0));
+        }
+        for (x0, m) in mid.iter_mut().enumerate().skip(full) {
+            *m = reduce::<T, MIN, 1>(&rows, x0)[0];
+        }
+        for i in (0..l).chain(l + w..pw) {
+            row[i] = source_index(i as isize - l as isize, w, s.padding)
+                .map_or(s.fill, |sx| row[l + sx]);
+        }
+        let shifted: [&[T]; DIRECT_MAX_H] = std::array::from_fn(|j| &row[j.min(kw - 1)..]);
+        let shifted = &shifted[..kw];
+        for x0 in (0..full).step_by(STREAM_BLOCK) {
+            let acc = reduce::<T, MIN, STREAM_BLOCK>(shifted, x0);
+            for (d, v) in o[x0..x0 + STREAM_BLOCK].iter_mut().zip(acc) {
+                d.write(v);
+            }
+        }
+        for (x0, d) in o.iter_mut().enumerate().skip(full) {
+            d.write(reduce::<T, MIN, 1>(shifted, x0)[0]);
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn minmax_stream_band_avx2<T: Sample, const MIN: bool>(
+    s: &Source<'_, T>,
+    kw: usize,
+    kh: usize,
+    y0: usize,
+    chunk: &mut [std::mem::MaybeUninit<T>],
+) {
+    minmax_stream_band::<T, MIN>(s, kw, kh, y0, chunk)
+}
+
 /// Min/max over a `kw x kh` rectangle: `out(x, y) = op padded[y..y + kh][x..x + kw]`.
 /// `false` when stopped.
 fn minmax_rect<T: Sample, const MIN: bool>(
@@ -344,43 +434,6 @@ fn minmax_rect_band<T: Sample, const MIN: bool>(
     let rows_in = rows_out + kh - 1;
     let (mut g, mut h) = (Vec::new(), Vec::new());
     let mut row = vec![T::default(); pw];
-    if kh <= DIRECT_STREAM_V && kw <= DIRECT_MAX_H {
-        // Streaming: per output row, the vertical op of the `kh` source rows straight into the
-        // padded row (columns outside the image follow the same padding, so their reduced
-        // value is that of their source column), then the horizontal op into the output; both
-        // on register blocks, so each sample is stored once per pass.
-        let (l, _, t, _) = s.reach;
-        let w = s.w;
-        let fill_row = vec![s.fill; w];
-        let mut rows: Vec<&[T]> = Vec::with_capacity(kh);
-        for (yy, o) in chunk.chunks_exact_mut(ow).enumerate() {
-            rows.clear();
-            for j in 0..kh {
-                let sy = source_index((y0 + yy + j) as isize - t as isize, s.h, s.padding);
-                rows.push(sy.map_or(&fill_row[..], |sy| &s.src[sy * w..(sy + 1) * w]));
-            }
-            let mid = &mut row[l..l + w];
-            let full = w / STREAM_BLOCK * STREAM_BLOCK;
-            for x0 in (0..full).step_by(STREAM_BLOCK) {
-                reduce_block::<T, MIN, STREAM_BLOCK>(&rows, x0, mid);
-            }
-            for x0 in full..w {
-                reduce_block::<T, MIN, 1>(&rows, x0, mid);
-            }
-            for i in (0..l).chain(l + w..pw) {
-                row[i] = source_index(i as isize - l as isize, w, s.padding)
-                    .map_or(s.fill, |sx| row[l + sx]);
-            }
-            let shifted: [&[T]; DIRECT_MAX_H] = std::array::from_fn(|j| &row[j.min(kw - 1)..]);
-            for x0 in (0..full).step_by(STREAM_BLOCK) {
-                reduce_block::<T, MIN, STREAM_BLOCK>(&shifted[..kw], x0, o);
-            }
-            for x0 in full..ow {
-                reduce_block::<T, MIN, 1>(&shifted[..kw], x0, o);
-            }
-        }
-        return;
-    }
     let mut tmp = vec![T::default(); rows_in * ow];
     for (j, t) in tmp.chunks_exact_mut(ow).enumerate() {
         s.padded_row(y0 + j, &mut row);
@@ -922,7 +975,6 @@ fn rank_plane<T: Sample, const L: usize>(
     stop: Stop<'_>,
     ctmf: Option<&Ctmf<T>>,
 ) -> Option<Vec<T>> {
-    let mut out = vec![T::default(); w * h];
     let s = Source {
         src,
         w,
@@ -931,6 +983,15 @@ fn rank_plane<T: Sample, const L: usize>(
         padding,
         fill,
     };
+    let (kw, kh) = (fp.width(), fp.height());
+    if fp.is_rect() && op != RankOp::Median && kh <= DIRECT_STREAM_V && kw <= DIRECT_MAX_H {
+        return if op == RankOp::Min {
+            minmax_stream::<T, true>(&s, kw, kh, stop)
+        } else {
+            minmax_stream::<T, false>(&s, kw, kh, stop)
+        };
+    }
+    let mut out = vec![T::default(); w * h];
     if fp.is_rect() && op != RankOp::Median {
         let done = if op == RankOp::Min {
             minmax_rect::<T, true>(&s, fp.width(), fp.height(), &mut out, stop)
