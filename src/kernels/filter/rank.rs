@@ -533,9 +533,9 @@ fn cx<T: Sample, const L: usize, const N: usize>(p: &mut [[T; L]; N], i: usize, 
 
 macro_rules! network {
     ($pairs:ident, $func:ident, $n:expr, $mid:expr, [$(($a:expr, $b:expr)),* $(,)?]) => {
-        /// The comparator list (for the 0-1 principle test).
-        #[cfg(test)]
-        const $pairs: &[(usize, usize)] = &[$(($a, $b)),*];
+        /// The comparator list (checked by the 0-1 principle test; stereo's median reuses it).
+        #[allow(dead_code)]
+        pub(crate) const $pairs: &[(usize, usize)] = &[$(($a, $b)),*];
         /// Leaves the median of the lanes' `$n` values in vector `$mid`.
         #[inline(always)]
         fn $func<T: Sample, const L: usize>(p: &mut [[T; L]; 25]) {

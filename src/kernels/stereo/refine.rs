@@ -393,28 +393,9 @@ fn median3_row(d: &[f32], w: usize, y: usize, out: &mut [f32], done: &mut [bool]
             *o &= !x.is_nan();
         }
     }
-    const NET: [(usize, usize); 19] = [
-        (1, 2),
-        (4, 5),
-        (7, 8),
-        (0, 1),
-        (3, 4),
-        (6, 7),
-        (1, 2),
-        (4, 5),
-        (7, 8),
-        (0, 3),
-        (5, 8),
-        (4, 7),
-        (3, 6),
-        (1, 4),
-        (2, 5),
-        (4, 7),
-        (4, 2),
-        (6, 4),
-        (4, 2),
-    ];
-    for (a, b) in NET {
+    // Paeth's 3x3 median network, the one the rank filters use (median left in v[4]).
+    let net = crate::kernels::filter::rank::MED9;
+    for &(a, b) in net {
         let (lo, hi) = if a < b {
             let (l, r) = v.split_at_mut(b);
             (&mut l[a], &mut r[0])
