@@ -18,33 +18,14 @@ import json
 import os
 import subprocess
 import sys
-import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
-VENV = os.path.join(HERE, ".venv")
-VPY = os.path.join(VENV, "bin", "python")
+sys.path.insert(0, HERE)
+from peers import best_of, ensure_venv  # noqa: E402
+
 DATA = os.path.join(ROOT, "tests", "data", "middlebury-stereo")
 PAIRS = [("tsukuba", 16), ("venus", 20), ("teddy", 60), ("cones", 60)]
-
-
-def ensure_venv():
-    if os.path.realpath(sys.prefix) == os.path.realpath(VENV):
-        return
-    if not os.path.exists(VPY):
-        subprocess.check_call([sys.executable, "-m", "venv", VENV])
-        subprocess.check_call([VPY, "-m", "pip", "install", "-q", "numpy", "opencv-python-headless"])
-    os.execv(VPY, [VPY] + sys.argv)
-
-
-def best_of(f, n=7):
-    f()
-    best = float("inf")
-    for _ in range(n):
-        t = time.perf_counter()
-        f()
-        best = min(best, time.perf_counter() - t)
-    return best * 1e3
 
 
 def main():
