@@ -26,10 +26,30 @@ fn problem_answer(description: &str) -> Value {
 }
 
 /// The document as a JSON value.
+///
+/// Panics when two different schemas claim one component name (a programming error that
+/// [`try_document`] reports and a unit test catches).
 pub fn document() -> Value {
+    try_document().unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// The document, or the first component name that two different schemas claim.
+///
+/// utoipa names a component after its Rust type: two wire enums both called `MethodName` would
+/// otherwise collapse into whichever was registered last, and the document would offer one
+/// route's values for another's field.
+pub fn try_document() -> Result<Value, String> {
     let mut schemas = Map::new();
-    let mut put = |name: String, schema: Value| {
-        schemas.insert(name, schema);
+    let mut clash = None;
+    let mut put = |name: String, schema: Value| match schemas.get(&name) {
+        Some(old) if *old != schema => {
+            clash.get_or_insert(format!(
+                "two different schemas are named {name}: {old} and {schema}"
+            ));
+        }
+        _ => {
+            schemas.insert(name, schema);
+        }
     };
     put(
         "Problem".into(),
@@ -147,8 +167,11 @@ pub fn document() -> Value {
         });
         paths.insert(op.path.into(), json!({"post": post}));
     }
+    if let Some(e) = clash {
+        return Err(e);
+    }
 
-    json!({
+    Ok(json!({
         "openapi": "3.1.0",
         "info": {
             "title": "Fovea",
@@ -169,7 +192,7 @@ pub fn document() -> Value {
                 }
             }
         }
-    })
+    }))
 }
 
 /// Adds the framework-level `encoding` field to a request schema.
@@ -202,4 +225,16 @@ pub fn document_json() -> String {
     let mut s = serde_json::to_string_pretty(&document()).expect("document serialises");
     s.push('\n');
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_component_name_has_one_schema() {
+        if let Err(e) = try_document() {
+            panic!("{e}");
+        }
+    }
 }

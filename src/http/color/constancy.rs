@@ -12,7 +12,7 @@ use crate::kernels::color::{ConstancyParams, IlluminantEstimate, constancy};
 /// Illuminant estimator.
 #[derive(Debug, Clone, Copy, Deserialize, Serialize, ToSchema, PartialEq, Eq)]
 #[serde(rename_all = "kebab-case")]
-pub enum MethodName {
+pub enum ConstancyMethodName {
     /// Mean colour.
     GrayWorld,
     /// Per-channel `percentile` (100 = max-RGB).
@@ -27,7 +27,7 @@ pub struct ConstancyRequest {
     pub image: ImageInput,
     /// Estimator (default `gray-world`).
     #[serde(default)]
-    pub method: Option<MethodName>,
+    pub method: Option<ConstancyMethodName>,
     /// `white-patch` percentile in (0, 100] (default 99).
     #[serde(default)]
     pub percentile: Option<f32>,
@@ -65,8 +65,8 @@ impl Operation for Constancy {
     }
 
     fn run(req: ConstancyRequest, ctx: &mut OpCtx<'_>) -> Result<ConstancyResponse, ApiError> {
-        let method = match req.method.unwrap_or(MethodName::GrayWorld) {
-            MethodName::GrayWorld => {
+        let method = match req.method.unwrap_or(ConstancyMethodName::GrayWorld) {
+            ConstancyMethodName::GrayWorld => {
                 if req.percentile.is_some() {
                     return Err(ApiError::invalid(
                         "percentile",
@@ -75,7 +75,7 @@ impl Operation for Constancy {
                 }
                 IlluminantEstimate::GrayWorld
             }
-            MethodName::WhitePatch => {
+            ConstancyMethodName::WhitePatch => {
                 let q = req.percentile.unwrap_or(99.0);
                 if !(q > 0.0 && q <= 100.0) {
                     return Err(ApiError::invalid(

@@ -14,7 +14,7 @@ use crate::kernels::filter::bilateral::{
 /// Bilateral algorithm by name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, ToSchema)]
 #[serde(rename_all = "lowercase")]
-pub enum MethodName {
+pub enum BilateralMethodName {
     /// Brute-force sum over the circular window (cv2.bilateralFilter).
     Exact,
     /// Bilateral grid approximation (cost independent of sigma_space).
@@ -38,7 +38,7 @@ pub struct BilateralRequest {
     pub diameter: Option<usize>,
     /// `exact` (default) or `grid`.
     #[serde(default)]
-    pub method: Option<MethodName>,
+    pub method: Option<BilateralMethodName>,
 }
 
 /// Bilateral answer.
@@ -82,9 +82,9 @@ impl Operation for Bilateral {
             sigma_space: req.sigma_space,
             sigma_range: req.sigma_range,
             diameter: req.diameter,
-            method: match req.method.unwrap_or(MethodName::Exact) {
-                MethodName::Exact => BilateralMethod::Exact,
-                MethodName::Grid => BilateralMethod::Grid,
+            method: match req.method.unwrap_or(BilateralMethodName::Exact) {
+                BilateralMethodName::Exact => BilateralMethod::Exact,
+                BilateralMethodName::Grid => BilateralMethod::Grid,
             },
         };
         // An 8-bit input whose answer is an 8-bit PNG runs on the bytes and rounds there (the

@@ -16,7 +16,7 @@ pub const MAX_KERNEL: usize = 1025;
 /// Output geometry.
 #[derive(Debug, Clone, Copy, Deserialize, Serialize, ToSchema, PartialEq, Eq)]
 #[serde(rename_all = "lowercase")]
-pub enum ModeName {
+pub enum ConvolveModeName {
     /// The input's size, aligned as SciPy `convolve2d(mode="same")`.
     Same,
     /// Only where the kernel lies inside the image: (w - kw + 1) x (h - kh + 1).
@@ -28,7 +28,7 @@ pub enum ModeName {
 /// Algorithm.
 #[derive(Debug, Clone, Copy, Deserialize, Serialize, ToSchema, PartialEq, Eq)]
 #[serde(rename_all = "lowercase")]
-pub enum MethodName {
+pub enum ConvolveMethodName {
     /// The cheapest exact method by estimated cost.
     Auto,
     /// The double sum.
@@ -51,7 +51,7 @@ pub struct ConvolveRequest {
     pub kernel: Vec<Vec<f32>>,
     /// Output geometry (default `same`).
     #[serde(default)]
-    pub mode: Option<ModeName>,
+    pub mode: Option<ConvolveModeName>,
     /// Border handling (default `zero`).
     #[serde(default)]
     pub padding: Option<PaddingName>,
@@ -60,7 +60,7 @@ pub struct ConvolveRequest {
     pub value: Option<f32>,
     /// Algorithm (default `auto`).
     #[serde(default)]
-    pub method: Option<MethodName>,
+    pub method: Option<ConvolveMethodName>,
     /// Number of SVD terms with `method: svd` (default: the kernel's numerical rank).
     #[serde(default)]
     pub rank: Option<usize>,
@@ -72,7 +72,7 @@ pub struct ConvolveResponse {
     /// The result (default encoding `png`; ask for `raw` to keep negative values).
     pub image: ImageOutput,
     /// The method that ran (never `auto`).
-    pub method: MethodName,
+    pub method: ConvolveMethodName,
     /// Relative Frobenius error of the kernel actually applied (0 for exact methods).
     pub kernel_error: f64,
 }
@@ -97,29 +97,29 @@ impl Operation for Convolve {
         let padding = padding(req.padding, req.value, PaddingName::Zero)?;
         check_matrix("kernel", &req.kernel, MAX_KERNEL)?;
         let kernel = Kernel2::from_rows(&req.kernel)?;
-        let method_name = req.method.unwrap_or(MethodName::Auto);
-        if req.rank.is_some() && method_name != MethodName::Svd {
+        let method_name = req.method.unwrap_or(ConvolveMethodName::Auto);
+        if req.rank.is_some() && method_name != ConvolveMethodName::Svd {
             return Err(ApiError::invalid(
                 "rank",
                 "applies only with method \"svd\"",
             ));
         }
         let method = match method_name {
-            MethodName::Auto => Method::Auto,
-            MethodName::Direct => Method::Direct,
-            MethodName::Separable => Method::Separable,
-            MethodName::Fft => Method::Fft,
-            MethodName::Svd => {
+            ConvolveMethodName::Auto => Method::Auto,
+            ConvolveMethodName::Direct => Method::Direct,
+            ConvolveMethodName::Separable => Method::Separable,
+            ConvolveMethodName::Fft => Method::Fft,
+            ConvolveMethodName::Svd => {
                 let max = kernel.width().min(kernel.height());
                 let rank = req.rank.unwrap_or(max);
                 ApiError::check_range("rank", rank, 1, max)?;
                 Method::Svd { rank }
             }
         };
-        let mode = match req.mode.unwrap_or(ModeName::Same) {
-            ModeName::Same => Mode::Same,
-            ModeName::Valid => Mode::Valid,
-            ModeName::Full => Mode::Full,
+        let mode = match req.mode.unwrap_or(ConvolveModeName::Same) {
+            ConvolveModeName::Same => Mode::Same,
+            ConvolveModeName::Valid => Mode::Valid,
+            ConvolveModeName::Full => Mode::Full,
         };
         let params = ConvolveParams {
             mode,
@@ -129,10 +129,10 @@ impl Operation for Convolve {
         let img = ctx.decode("image", &req.image)?;
         let out = ctx.kernel(|stop| convolve_detailed(&img, &kernel, &params, stop))?;
         let method = match out.method {
-            Method::Auto | Method::Direct => MethodName::Direct,
-            Method::Separable => MethodName::Separable,
-            Method::Svd { .. } => MethodName::Svd,
-            Method::Fft => MethodName::Fft,
+            Method::Auto | Method::Direct => ConvolveMethodName::Direct,
+            Method::Separable => ConvolveMethodName::Separable,
+            Method::Svd { .. } => ConvolveMethodName::Svd,
+            Method::Fft => ConvolveMethodName::Fft,
         };
         Ok(ConvolveResponse {
             image: ctx.main_image("image", &out.image, ImageKind::Unit)?,

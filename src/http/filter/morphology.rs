@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use utoipa::ToSchema;
 
-use super::rank::{ShapeName, footprint};
+use super::rank::{FootprintShapeName, footprint};
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::op::{OpCtx, Operation};
@@ -13,7 +13,7 @@ use crate::kernels::filter::morphology::{MAX_ITERATIONS, MorphOp, morphology, mo
 /// Morphological operation by name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, ToSchema)]
 #[serde(rename_all = "lowercase")]
-pub enum MorphName {
+pub enum MorphOpName {
     /// Minimum over the footprint.
     Erode,
     /// Maximum over the reflected footprint.
@@ -31,10 +31,10 @@ pub struct MorphologyRequest {
     /// The image, gray or binary (0/1); every channel is processed.
     pub image: ImageInput,
     /// The operation.
-    pub op: MorphName,
+    pub op: MorphOpName,
     /// Footprint shape (default `square`).
     #[serde(default)]
-    pub shape: Option<ShapeName>,
+    pub shape: Option<FootprintShapeName>,
     /// Odd footprint side in [1, 255] (default 3).
     #[serde(default)]
     pub size: Option<usize>,
@@ -74,10 +74,10 @@ impl Operation for Morphology {
         let iterations = req.iterations.unwrap_or(1);
         ApiError::check_range("iterations", iterations, 1, MAX_ITERATIONS)?;
         let op = match req.op {
-            MorphName::Erode => MorphOp::Erode,
-            MorphName::Dilate => MorphOp::Dilate,
-            MorphName::Open => MorphOp::Open,
-            MorphName::Close => MorphOp::Close,
+            MorphOpName::Erode => MorphOp::Erode,
+            MorphOpName::Dilate => MorphOp::Dilate,
+            MorphOpName::Open => MorphOp::Open,
+            MorphOpName::Close => MorphOp::Close,
         };
         let img = ctx.decode_any("image", &req.image)?;
         let out = ctx.kernel_u8_or_f32(

@@ -14,7 +14,7 @@ use crate::kernels::filter::rank::{RankOp, rank_filter, rank_filter8};
 /// Footprint shape by name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, ToSchema)]
 #[serde(rename_all = "lowercase")]
-pub enum ShapeName {
+pub enum FootprintShapeName {
     /// Every offset of a `size x size` square.
     Square,
     /// The centre row and column of the square.
@@ -25,7 +25,7 @@ pub enum ShapeName {
 
 /// The footprint fields shared by `rank` and `morphology`.
 pub fn footprint(
-    shape: Option<ShapeName>,
+    shape: Option<FootprintShapeName>,
     size: Option<usize>,
     mask: Option<&[Vec<u8>]>,
 ) -> Result<Footprint, ApiError> {
@@ -61,10 +61,10 @@ pub fn footprint(
             format!("must be an odd integer in [1, {MAX_FOOTPRINT}], got {size}"),
         ));
     }
-    let shape = match shape.unwrap_or(ShapeName::Square) {
-        ShapeName::Square => FootprintShape::Square,
-        ShapeName::Cross => FootprintShape::Cross,
-        ShapeName::Disk => FootprintShape::Disk,
+    let shape = match shape.unwrap_or(FootprintShapeName::Square) {
+        FootprintShapeName::Square => FootprintShape::Square,
+        FootprintShapeName::Cross => FootprintShape::Cross,
+        FootprintShapeName::Disk => FootprintShape::Disk,
     };
     Footprint::new(shape, size).map_err(|e| ApiError::invalid("size", e.to_string()))
 }
@@ -72,7 +72,7 @@ pub fn footprint(
 /// Rank operation by name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, ToSchema)]
 #[serde(rename_all = "lowercase")]
-pub enum RankName {
+pub enum RankOpName {
     /// The sample of rank `count / 2` (the middle one for odd counts).
     Median,
     /// The smallest sample.
@@ -89,10 +89,10 @@ pub struct RankRequest {
     pub image: ImageInput,
     /// `median` (default), `min` or `max`.
     #[serde(default)]
-    pub op: Option<RankName>,
+    pub op: Option<RankOpName>,
     /// Footprint shape (default `square`).
     #[serde(default)]
-    pub shape: Option<ShapeName>,
+    pub shape: Option<FootprintShapeName>,
     /// Odd footprint side in [1, 255] (default 3).
     #[serde(default)]
     pub size: Option<usize>,
@@ -132,10 +132,10 @@ impl Operation for Rank {
     fn run(req: RankRequest, ctx: &mut OpCtx<'_>) -> Result<RankResponse, ApiError> {
         let fp = footprint(req.shape, req.size, req.mask.as_deref())?;
         let padding = padding(req.padding, req.value, PaddingName::Replicate)?;
-        let op = match req.op.unwrap_or(RankName::Median) {
-            RankName::Median => RankOp::Median,
-            RankName::Min => RankOp::Min,
-            RankName::Max => RankOp::Max,
+        let op = match req.op.unwrap_or(RankOpName::Median) {
+            RankOpName::Median => RankOp::Median,
+            RankOpName::Min => RankOp::Min,
+            RankOpName::Max => RankOp::Max,
         };
         // 8-bit input stays 8-bit (the answer is one of the input values) unless a constant
         // border is not an 8-bit level.

@@ -17,7 +17,7 @@ use base64::Engine as _;
 /// Dense methods.
 #[derive(Debug, Clone, Copy, Deserialize, ToSchema, PartialEq, Eq)]
 #[serde(rename_all = "kebab-case")]
-pub enum MethodName {
+pub enum FlowMethodName {
     /// Coarse-to-fine robust (Charbonnier) variational flow with non-local median filtering
     /// (Classic+NL recipe; default, most accurate).
     Accurate,
@@ -37,7 +37,7 @@ pub struct DenseRequest {
     pub frame2: ImageInput,
     /// Method (default `accurate`).
     #[serde(default)]
-    pub method: Option<MethodName>,
+    pub method: Option<FlowMethodName>,
     /// `horn-schunck`: smoothness weight (intensities in 8-bit units), [1e-3, 1e6] (default 100).
     #[serde(default)]
     pub alpha: Option<f32>,
@@ -101,28 +101,28 @@ impl Operation for Dense {
     }
 
     fn run(req: DenseRequest, ctx: &mut OpCtx<'_>) -> Result<DenseResponse, ApiError> {
-        let method_name = req.method.unwrap_or(MethodName::Accurate);
-        if req.alpha.is_some() && method_name != MethodName::HornSchunck {
+        let method_name = req.method.unwrap_or(FlowMethodName::Accurate);
+        if req.alpha.is_some() && method_name != FlowMethodName::HornSchunck {
             return Err(ApiError::invalid(
                 "alpha",
                 "applies only with method \"horn-schunck\"",
             ));
         }
-        if req.window.is_some() && method_name != MethodName::LucasKanade {
+        if req.window.is_some() && method_name != FlowMethodName::LucasKanade {
             return Err(ApiError::invalid(
                 "window",
                 "applies only with method \"lucas-kanade\"",
             ));
         }
-        if req.levels.is_some() && method_name == MethodName::Accurate {
+        if req.levels.is_some() && method_name == FlowMethodName::Accurate {
             return Err(ApiError::invalid(
                 "levels",
                 "applies to horn-schunck and lucas-kanade",
             ));
         }
         let method = match method_name {
-            MethodName::Accurate => DenseMethod::Accurate(AccurateParams::default()),
-            MethodName::HornSchunck => {
+            FlowMethodName::Accurate => DenseMethod::Accurate(AccurateParams::default()),
+            FlowMethodName::HornSchunck => {
                 let d = HornSchunckParams::default();
                 let p = HornSchunckParams {
                     alpha: req.alpha.unwrap_or(d.alpha),
@@ -133,7 +133,7 @@ impl Operation for Dense {
                 ApiError::check_range("levels", p.levels, 1, 10)?;
                 DenseMethod::HornSchunck(p)
             }
-            MethodName::LucasKanade => {
+            FlowMethodName::LucasKanade => {
                 let d = DenseLkParams::default();
                 let p = DenseLkParams {
                     window: req.window.unwrap_or(d.window),

@@ -12,7 +12,7 @@ use crate::kernels::fourier::{FilterKind, FilterParams, FrequencyUnit, Profile, 
 /// Transfer function.
 #[derive(Debug, Clone, Copy, Deserialize, Serialize, ToSchema, PartialEq, Eq)]
 #[serde(rename_all = "kebab-case")]
-pub enum KindName {
+pub enum FourierFilterKind {
     /// Keeps radii below `cutoff`.
     Lowpass,
     /// `1 - lowpass(cutoff)`.
@@ -30,7 +30,7 @@ pub enum KindName {
 /// Radial profile.
 #[derive(Debug, Clone, Copy, Deserialize, Serialize, ToSchema, PartialEq, Eq)]
 #[serde(rename_all = "kebab-case")]
-pub enum ProfileName {
+pub enum FourierFilterProfile {
     /// Hard cut.
     Ideal,
     /// `exp(-r^2 / (2 c^2))`.
@@ -42,7 +42,7 @@ pub enum ProfileName {
 /// Unit of cutoffs, notch points and radius.
 #[derive(Debug, Clone, Copy, Deserialize, Serialize, ToSchema, PartialEq, Eq)]
 #[serde(rename_all = "kebab-case")]
-pub enum UnitName {
+pub enum FourierFilterUnit {
     /// Cycles per pixel (Nyquist = 0.5).
     CyclesPerPixel,
     /// Fraction of Nyquist (1 = 0.5 cycles per pixel).
@@ -56,16 +56,16 @@ pub struct FilterRequest {
     /// The image (every channel is filtered; the image is taken as periodic).
     pub image: ImageInput,
     /// Transfer function.
-    pub kind: KindName,
+    pub kind: FourierFilterKind,
     /// Profile of radial and notch filters (default `gaussian`).
     #[serde(default)]
-    pub profile: Option<ProfileName>,
+    pub profile: Option<FourierFilterProfile>,
     /// Butterworth order, 1..=64 (default 2).
     #[serde(default)]
     pub order: Option<u32>,
     /// Unit of frequencies (default `cycles-per-pixel`).
     #[serde(default)]
-    pub unit: Option<UnitName>,
+    pub unit: Option<FourierFilterUnit>,
     /// Cutoff radius of `lowpass`/`highpass` (> 0).
     #[serde(default)]
     pub cutoff: Option<f32>,
@@ -117,10 +117,10 @@ impl Operation for Filter {
     }
 
     fn run(req: FilterRequest, ctx: &mut OpCtx<'_>) -> Result<FilterResponse, ApiError> {
-        let profile = match req.profile.unwrap_or(ProfileName::Gaussian) {
-            ProfileName::Ideal => Profile::Ideal,
-            ProfileName::Gaussian => Profile::Gaussian,
-            ProfileName::Butterworth => {
+        let profile = match req.profile.unwrap_or(FourierFilterProfile::Gaussian) {
+            FourierFilterProfile::Ideal => Profile::Ideal,
+            FourierFilterProfile::Gaussian => Profile::Gaussian,
+            FourierFilterProfile::Butterworth => {
                 let n = req.order.unwrap_or(2);
                 ApiError::check_range("order", n, 1, 64)?;
                 Profile::Butterworth(n)
@@ -132,26 +132,26 @@ impl Operation for Filter {
                 "applies only to profile \"butterworth\"",
             ));
         }
-        let unit = match req.unit.unwrap_or(UnitName::CyclesPerPixel) {
-            UnitName::CyclesPerPixel => FrequencyUnit::CyclesPerPixel,
-            UnitName::Nyquist => FrequencyUnit::Nyquist,
+        let unit = match req.unit.unwrap_or(FourierFilterUnit::CyclesPerPixel) {
+            FourierFilterUnit::CyclesPerPixel => FrequencyUnit::CyclesPerPixel,
+            FourierFilterUnit::Nyquist => FrequencyUnit::Nyquist,
         };
         let kind = match req.kind {
-            KindName::Lowpass => FilterKind::LowPass {
+            FourierFilterKind::Lowpass => FilterKind::LowPass {
                 cutoff: need("cutoff", req.cutoff)?,
             },
-            KindName::Highpass => FilterKind::HighPass {
+            FourierFilterKind::Highpass => FilterKind::HighPass {
                 cutoff: need("cutoff", req.cutoff)?,
             },
-            KindName::Bandpass => FilterKind::BandPass {
+            FourierFilterKind::Bandpass => FilterKind::BandPass {
                 low: need("low", req.low)?,
                 high: need("high", req.high)?,
             },
-            KindName::Bandstop => FilterKind::BandStop {
+            FourierFilterKind::Bandstop => FilterKind::BandStop {
                 low: need("low", req.low)?,
                 high: need("high", req.high)?,
             },
-            KindName::Notch => {
+            FourierFilterKind::Notch => {
                 let points = req
                     .points
                     .clone()
@@ -170,7 +170,7 @@ impl Operation for Filter {
                     radius: need("radius", req.radius)?,
                 }
             }
-            KindName::Mask => {
+            FourierFilterKind::Mask => {
                 let m = req
                     .mask
                     .as_ref()

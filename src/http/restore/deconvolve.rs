@@ -13,7 +13,7 @@ use crate::kernels::restore::{DeconvolveMethod, DeconvolveParams, EdgeTaper, dec
 /// Deconvolution method.
 #[derive(Debug, Clone, Copy, Deserialize, Serialize, ToSchema, PartialEq, Eq)]
 #[serde(rename_all = "kebab-case")]
-pub enum MethodName {
+pub enum DeconvolveMethodName {
     /// `conj(H) Y / (|H|^2 + balance)`.
     Wiener,
     /// Identity regulariser (same closed form as a scalar-NSR Wiener filter).
@@ -44,7 +44,7 @@ pub struct DeconvolveRequest {
     pub psf: PsfSpec,
     /// Method (default `wiener`).
     #[serde(default)]
-    pub method: Option<MethodName>,
+    pub method: Option<DeconvolveMethodName>,
     /// Regularisation weight of wiener/tikhonov/gradient, [0, 1e6] (default 0.01).
     #[serde(default)]
     pub balance: Option<f32>,
@@ -84,11 +84,11 @@ impl Operation for Deconvolve {
 
     fn run(req: DeconvolveRequest, ctx: &mut OpCtx<'_>) -> Result<DeconvolveResponse, ApiError> {
         let psf = req.psf.to_psf()?;
-        let method = match req.method.unwrap_or(MethodName::Wiener) {
-            MethodName::Wiener => DeconvolveMethod::Wiener,
-            MethodName::Tikhonov => DeconvolveMethod::Tikhonov,
-            MethodName::Gradient => DeconvolveMethod::Gradient,
-            MethodName::RichardsonLucy => DeconvolveMethod::RichardsonLucy,
+        let method = match req.method.unwrap_or(DeconvolveMethodName::Wiener) {
+            DeconvolveMethodName::Wiener => DeconvolveMethod::Wiener,
+            DeconvolveMethodName::Tikhonov => DeconvolveMethod::Tikhonov,
+            DeconvolveMethodName::Gradient => DeconvolveMethod::Gradient,
+            DeconvolveMethodName::RichardsonLucy => DeconvolveMethod::RichardsonLucy,
         };
         let balance = req.balance.unwrap_or(0.01);
         ApiError::check_range("balance", balance, 0.0, 1e6)?;

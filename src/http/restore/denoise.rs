@@ -18,7 +18,7 @@ use crate::kernels::restore::{
 /// Denoising method.
 #[derive(Debug, Clone, Copy, Deserialize, Serialize, ToSchema, PartialEq, Eq)]
 #[serde(rename_all = "kebab-case")]
-pub enum MethodName {
+pub enum DenoiseMethodName {
     /// Gaussian pixel prior, closed-form MAP with local mean/variance (local Wiener).
     Prior,
     /// Wavelet shrinkage (scikit-image denoise_wavelet).
@@ -70,7 +70,7 @@ pub struct DenoiseRequest {
     /// The noisy image (every channel, each with its own noise estimate).
     pub image: ImageInput,
     /// Method.
-    pub method: MethodName,
+    pub method: DenoiseMethodName,
     /// Noise standard deviation in sample units, [0, 10] (default: MAD / 0.6745 of the finest
     /// diagonal wavelet subband).
     #[serde(default)]
@@ -128,7 +128,7 @@ impl Operation for Denoise {
         if let Some(s) = req.sigma {
             ApiError::check_range("sigma", s, 0.0, 10.0)?;
         }
-        if req.method != MethodName::Bilateral
+        if req.method != DenoiseMethodName::Bilateral
             && (req.sigma_space.is_some() || req.sigma_range.is_some())
         {
             return Err(ApiError::invalid(
@@ -136,7 +136,7 @@ impl Operation for Denoise {
                 "sigma_space and sigma_range apply only to method \"bilateral\"",
             ));
         }
-        if req.method == MethodName::Bilateral {
+        if req.method == DenoiseMethodName::Bilateral {
             return run_bilateral(&req, ctx);
         }
         let wavelet_only = req.wavelet.is_some()
@@ -144,7 +144,7 @@ impl Operation for Denoise {
             || req.shrink.is_some()
             || req.thresholding.is_some();
         let method = match req.method {
-            MethodName::Prior => {
+            DenoiseMethodName::Prior => {
                 if wavelet_only {
                     return Err(ApiError::invalid(
                         "method",
@@ -155,8 +155,8 @@ impl Operation for Denoise {
                 ApiError::check_range("radius", radius, 0, 100)?;
                 DenoiseMethod::Prior { radius }
             }
-            MethodName::Bilateral => unreachable!("handled above"),
-            MethodName::Wavelet => {
+            DenoiseMethodName::Bilateral => unreachable!("handled above"),
+            DenoiseMethodName::Wavelet => {
                 if req.radius.is_some() {
                     return Err(ApiError::invalid(
                         "radius",

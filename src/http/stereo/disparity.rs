@@ -16,7 +16,7 @@ use crate::kernels::stereo::{
 /// Matching costs.
 #[derive(Debug, Clone, Copy, Deserialize, ToSchema)]
 #[serde(rename_all = "kebab-case")]
-pub enum CostName {
+pub enum StereoCostName {
     /// Census transform, Hamming distance.
     Census,
     /// Census + absolute colour difference (ADCensus; the default).
@@ -32,7 +32,7 @@ pub enum CostName {
 /// Optimisers.
 #[derive(Debug, Clone, Copy, Deserialize, ToSchema)]
 #[serde(rename_all = "kebab-case")]
-pub enum MethodName {
+pub enum StereoMethodName {
     /// Semi-global matching (default).
     Sgm,
     /// Winner takes all after cost filtering.
@@ -45,7 +45,7 @@ pub enum MethodName {
 /// Cost filters before the optimiser.
 #[derive(Debug, Clone, Copy, Deserialize, ToSchema)]
 #[serde(rename_all = "kebab-case")]
-pub enum FilterName {
+pub enum StereoFilterName {
     /// None.
     None,
     /// Box filter.
@@ -71,13 +71,13 @@ pub struct DisparityRequest {
     pub min_disparity: Option<i32>,
     /// `sgm` (default), `wta` or `bp`.
     #[serde(default)]
-    pub method: Option<MethodName>,
+    pub method: Option<StereoMethodName>,
     /// Matching cost (default `ad-census`).
     #[serde(default)]
-    pub cost: Option<CostName>,
+    pub cost: Option<StereoCostName>,
     /// Cost filter (default `cross`).
     #[serde(default)]
-    pub cost_filter: Option<FilterName>,
+    pub cost_filter: Option<StereoFilterName>,
     /// SGM paths, 4 or 8 (default 8).
     #[serde(default)]
     pub paths: Option<usize>,
@@ -157,24 +157,24 @@ impl Operation for Disparity {
             max_disparity: req.max_disparity,
             cost: match req.cost {
                 None => d.cost,
-                Some(CostName::Census) => MatchingCost::Census,
-                Some(CostName::AdCensus) => MatchingCost::AdCensus,
-                Some(CostName::Gradient) => MatchingCost::Gradient,
-                Some(CostName::Sad) => MatchingCost::Sad,
-                Some(CostName::Bt) => MatchingCost::Bt,
+                Some(StereoCostName::Census) => MatchingCost::Census,
+                Some(StereoCostName::AdCensus) => MatchingCost::AdCensus,
+                Some(StereoCostName::Gradient) => MatchingCost::Gradient,
+                Some(StereoCostName::Sad) => MatchingCost::Sad,
+                Some(StereoCostName::Bt) => MatchingCost::Bt,
             },
             cost_filter: match req.cost_filter {
                 None => d.cost_filter,
-                Some(FilterName::None) => CostFilter::None,
-                Some(FilterName::Box) => CostFilter::Box,
-                Some(FilterName::Bilateral) => CostFilter::Bilateral,
-                Some(FilterName::Cross) => CostFilter::Cross,
+                Some(StereoFilterName::None) => CostFilter::None,
+                Some(StereoFilterName::Box) => CostFilter::Box,
+                Some(StereoFilterName::Bilateral) => CostFilter::Bilateral,
+                Some(StereoFilterName::Cross) => CostFilter::Cross,
             },
             aggregation: match req.method {
                 None => d.aggregation,
-                Some(MethodName::Sgm) => Aggregation::Sgm,
-                Some(MethodName::Wta) => Aggregation::Wta,
-                Some(MethodName::Bp) => Aggregation::Bp,
+                Some(StereoMethodName::Sgm) => Aggregation::Sgm,
+                Some(StereoMethodName::Wta) => Aggregation::Wta,
+                Some(StereoMethodName::Bp) => Aggregation::Bp,
             },
             bp_smoothness: req.bp_smoothness.unwrap_or(d.bp_smoothness),
             bp_truncation: req.bp_truncation.unwrap_or(d.bp_truncation),
