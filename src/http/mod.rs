@@ -11,9 +11,11 @@
 pub mod codec;
 pub mod color;
 pub mod error;
+pub mod examples;
 pub mod filter;
 pub mod flow;
 pub mod fourier;
+pub mod limits;
 pub mod metrics;
 pub mod middleware;
 pub mod op;
@@ -134,6 +136,10 @@ pub struct FixedRoute {
     pub may_503: bool,
 }
 
+/// The media type of `/metrics` (the OpenMetrics text exposition format, which Prometheus
+/// scrapes natively).
+pub const METRICS_MEDIA_TYPE: &str = "application/openmetrics-text; version=1.0.0; charset=utf-8";
+
 /// The `GET` routes beside the operations; the router and the document both read this table.
 pub const FIXED_ROUTES: &[FixedRoute] = &[
     FixedRoute {
@@ -150,8 +156,8 @@ pub const FIXED_ROUTES: &[FixedRoute] = &[
     },
     FixedRoute {
         path: "/metrics",
-        summary: "Prometheus metrics (text format), names prefixed fovea_",
-        media_type: "text/plain",
+        summary: "Prometheus metrics (OpenMetrics text format), names prefixed fovea_",
+        media_type: METRICS_MEDIA_TYPE,
         may_503: false,
     },
     FixedRoute {
@@ -162,7 +168,7 @@ pub const FIXED_ROUTES: &[FixedRoute] = &[
     },
     FixedRoute {
         path: "/v1/ops",
-        summary: "Every operation with its path and a one-line summary",
+        summary: "Every operation: path, one-line summary, a runnable example and its request schema",
         media_type: "application/json",
         may_503: false,
     },
@@ -177,6 +183,13 @@ pub struct OpSummary {
     pub summary: &'static str,
     /// Whether `Accept: image/png` returns the main image as the body.
     pub binary_image: bool,
+    /// A request body that runs as written (the OpenAPI document's example).
+    #[schema(value_type = Object)]
+    pub example: serde_json::Value,
+    /// The JSON Schema of the request body, self-contained (components inlined), with every
+    /// parameter's type, range, default and description.
+    #[schema(value_type = Object)]
+    pub request: serde_json::Value,
 }
 
 /// `/v1/ops`.
@@ -193,18 +206,37 @@ pub fn app(state: AppState) -> Router {
 
 /// The router for a given list of operations (tests add their own, e.g. one that panics).
 pub fn router(state: AppState, ops: Vec<op::OpEntry>) -> Router {
+    let doc = openapi::document();
+    let components = doc["components"]["schemas"]
+        .as_object()
+        .cloned()
+        .unwrap_or_default();
     let list = OpsList {
         operations: ops
             .iter()
-            .map(|o| OpSummary {
-                path: o.path,
-                summary: o.summary,
-                binary_image: o.main_image,
+            .map(|o| {
+                let own = o
+                    .schemas
+                    .iter()
+                    .find(|(n, _)| *n == o.request_name)
+                    .and_then(|(_, s)| serde_json::to_value(s).ok());
+                let schema = components
+                    .get(&o.request_name)
+                    .cloned()
+                    .or(own)
+                    .unwrap_or_default();
+                OpSummary {
+                    path: o.path,
+                    summary: o.summary,
+                    binary_image: o.main_image,
+                    example: o.example.clone(),
+                    request: openapi::inline_refs(&schema, &components, 8),
+                }
             })
             .collect(),
     };
     let list = Arc::new(serde_json::to_vec(&list).expect("ops list serialises"));
-    let spec = Arc::new(openapi::document_json());
+    let spec = Arc::new(openapi::to_json(&doc));
     let mut router = Router::new();
     for route in FIXED_ROUTES {
         router = match route.path {
@@ -274,7 +306,7 @@ async fn metrics_text(State(app): State<AppState>) -> Response {
     let mut r = (StatusCode::OK, app.metrics().render()).into_response();
     r.headers_mut().insert(
         header::CONTENT_TYPE,
-        HeaderValue::from_static("application/openmetrics-text; version=1.0.0; charset=utf-8"),
+        HeaderValue::from_static(METRICS_MEDIA_TYPE),
     );
     r
 }

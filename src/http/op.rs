@@ -28,6 +28,7 @@ use utoipa::{PartialSchema, ToSchema};
 use crate::http::AppState;
 use crate::http::codec::{self, DecodeLimits, Encoding, ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::limits::ComponentLimits;
 use crate::http::middleware::RequestId;
 use crate::jobs::{JobContext, JobError, SubmitError};
 use crate::kernels::{AnyImage, Image, Image8, KernelError, Stop};
@@ -47,8 +48,14 @@ pub trait Operation: 'static {
     const DESCRIPTION: &'static str = "";
     /// Whether the answer has one main image that `Accept: image/png` returns as the body.
     const MAIN_IMAGE: bool;
-    /// An example request body for the OpenAPI document.
+    /// An example request body for the OpenAPI document and `/v1/ops`; it must run as written
+    /// (images from [`crate::http::examples`]); a test sends it.
     fn example() -> serde_json::Value;
+    /// The limits of the request's fields, per component schema ([`crate::http::limits::of`]): the document
+    /// states them as JSON Schema keywords, `run` checks them with the same constants.
+    fn limits() -> Vec<ComponentLimits> {
+        Vec::new()
+    }
     /// Validates, computes and encodes, on a pool worker.
     fn run(req: Self::Request, ctx: &mut OpCtx<'_>) -> Result<Self::Response, ApiError>;
 }
@@ -457,6 +464,8 @@ pub struct OpEntry {
     pub schemas: Vec<(String, RefOr<Schema>)>,
     /// An example body.
     pub example: serde_json::Value,
+    /// Field limits per component schema.
+    pub limits: Vec<ComponentLimits>,
     /// The axum method router.
     pub route: MethodRouter<AppState>,
 }
@@ -478,6 +487,7 @@ pub fn entry<O: Operation>() -> OpEntry {
         response_name: O::Response::name().into_owned(),
         schemas,
         example: O::example(),
+        limits: O::limits(),
         route: post(handle::<O>),
     }
 }

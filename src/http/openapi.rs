@@ -11,6 +11,7 @@ use utoipa::{PartialSchema, ToSchema};
 
 use crate::http::codec::{Encoding, ImageInput, ImageOutput};
 use crate::http::error::{FieldError, Problem};
+use crate::http::limits::FieldLimit;
 use crate::http::{FIXED_ROUTES, OpsList, operations};
 
 fn schema_ref(name: &str) -> Value {
@@ -170,6 +171,11 @@ pub fn try_document() -> Result<Value, String> {
     if let Some(e) = clash {
         return Err(e);
     }
+    for op in operations() {
+        for (name, limits) in &op.limits {
+            apply_limits(&mut schemas, name, limits)?;
+        }
+    }
 
     Ok(json!({
         "openapi": "3.1.0",
@@ -193,6 +199,81 @@ pub fn try_document() -> Result<Value, String> {
             }
         }
     }))
+}
+
+/// Writes `limits` into the properties of component `name` as JSON Schema keywords. A keyword
+/// already there with another value means two owners disagree: an error.
+fn apply_limits(
+    schemas: &mut Map<String, Value>,
+    name: &str,
+    limits: &[FieldLimit],
+) -> Result<(), String> {
+    let props = schemas
+        .get_mut(name)
+        .and_then(|s| s.get_mut("properties"))
+        .and_then(Value::as_object_mut)
+        .ok_or_else(|| format!("limits for {name}, which has no object schema"))?;
+    for l in limits {
+        let prop = props
+            .get_mut(l.field)
+            .ok_or_else(|| format!("a limit names {name}.{}, which does not exist", l.field))?;
+        merge(
+            prop,
+            &Value::Object(l.keywords()),
+            &format!("{name}.{}", l.field),
+        )?;
+    }
+    Ok(())
+}
+
+/// Merges the keywords of `add` into `into`, recursively for objects.
+fn merge(into: &mut Value, add: &Value, at: &str) -> Result<(), String> {
+    let (Some(into), Some(add)) = (into.as_object_mut(), add.as_object()) else {
+        return Err(format!("{at}: not a schema object"));
+    };
+    for (k, v) in add {
+        match into.get_mut(k) {
+            None => {
+                into.insert(k.clone(), v.clone());
+            }
+            Some(old) if old.is_object() && v.is_object() => merge(old, v, &format!("{at}.{k}"))?,
+            Some(old) if old == v => {}
+            Some(old) => {
+                return Err(format!(
+                    "{at}: {k} is {old} in the schema but {v} in its limit"
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// `schema` with every `$ref` to a component replaced by the component itself (for
+/// `/v1/ops`, whose readers want one self-contained schema per operation). Recursion stops
+/// at `depth` 0 (no component of ours nests that deep; the cut keeps its `$ref`).
+pub fn inline_refs(schema: &Value, components: &Map<String, Value>, depth: usize) -> Value {
+    match schema {
+        Value::Object(m) => {
+            if let Some(Value::String(r)) = m.get("$ref")
+                && let Some(name) = r.strip_prefix("#/components/schemas/")
+                && let Some(target) = components.get(name)
+                && depth > 0
+            {
+                return inline_refs(target, components, depth - 1);
+            }
+            Value::Object(
+                m.iter()
+                    .map(|(k, v)| (k.clone(), inline_refs(v, components, depth)))
+                    .collect(),
+            )
+        }
+        Value::Array(a) => Value::Array(
+            a.iter()
+                .map(|v| inline_refs(v, components, depth))
+                .collect(),
+        ),
+        v => v.clone(),
+    }
 }
 
 /// Adds the framework-level `encoding` field to a request schema.
@@ -222,7 +303,12 @@ fn op_id(method: &str, path: &str) -> String {
 
 /// The document, pretty-printed with a trailing newline (the committed form).
 pub fn document_json() -> String {
-    let mut s = serde_json::to_string_pretty(&document()).expect("document serialises");
+    to_json(&document())
+}
+
+/// `doc` pretty-printed with a trailing newline.
+pub fn to_json(doc: &Value) -> String {
+    let mut s = serde_json::to_string_pretty(doc).expect("document serialises");
     s.push('\n');
     s
 }

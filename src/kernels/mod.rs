@@ -10,6 +10,7 @@ pub mod error;
 pub mod fft;
 pub mod image;
 pub mod image8;
+pub mod range;
 pub mod stop;
 #[cfg(test)]
 pub(crate) mod testutil;

@@ -6,6 +6,7 @@ use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::color::{ConstancyParams, IlluminantEstimate, constancy};
 
@@ -61,7 +62,7 @@ impl Operation for Constancy {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "method": "white-patch", "percentile": 99})
+        json!({"image": examples::photo(), "method": "white-patch", "percentile": 99})
     }
 
     fn run(req: ConstancyRequest, ctx: &mut OpCtx<'_>) -> Result<ConstancyResponse, ApiError> {

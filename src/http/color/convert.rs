@@ -6,6 +6,7 @@ use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::color::{ColorSpace, convert};
 
@@ -73,7 +74,7 @@ impl Operation for Convert {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "from": "rgb", "to": "lab"})
+        json!({"image": examples::photo(), "from": "rgb", "to": "lab"})
     }
 
     fn run(req: ConvertRequest, ctx: &mut OpCtx<'_>) -> Result<ConvertResponse, ApiError> {

@@ -6,6 +6,7 @@ use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::filter::bilateral::{
     BilateralMethod, BilateralParams, MAX_DIAMETER, bilateral, bilateral8,
@@ -60,7 +61,7 @@ impl Operation for Bilateral {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "sigma_space": 3.0, "sigma_range": 0.1})
+        json!({"image": examples::photo(), "sigma_space": 3.0, "sigma_range": 0.1})
     }
 
     fn run(req: BilateralRequest, ctx: &mut OpCtx<'_>) -> Result<BilateralResponse, ApiError> {

@@ -6,6 +6,7 @@ use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
 use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, check_matrix, padding};
 use crate::kernels::filter::convolve::{ConvolveParams, Kernel2, Method, Mode, convolve_detailed};
@@ -90,7 +91,7 @@ impl Operation for Convolve {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "kernel": [[0, -1, 0], [-1, 5, -1], [0, -1, 0]], "mode": "same", "padding": "reflect", "encoding": "raw"})
+        json!({"image": examples::gray(), "kernel": [[0, -1, 0], [-1, 5, -1], [0, -1, 0]], "mode": "same", "padding": "reflect", "encoding": "raw"})
     }
 
     fn run(req: ConvolveRequest, ctx: &mut OpCtx<'_>) -> Result<ConvolveResponse, ApiError> {

@@ -6,6 +6,7 @@ use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
 use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, check_positive, padding};
 use crate::kernels::Image;
@@ -82,7 +83,7 @@ impl Operation for Derivative {
     const MAIN_IMAGE: bool = false;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "operator": "gaussian", "sigma": 1.5, "theta": 0.785})
+        json!({"image": examples::gray(), "operator": "gaussian", "sigma": 1.5, "theta": 0.785})
     }
 
     fn run(req: DerivativeRequest, ctx: &mut OpCtx<'_>) -> Result<DerivativeResponse, ApiError> {
@@ -171,7 +172,7 @@ impl Operation for Edges {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "low": 0.2, "high": 0.6})
+        json!({"image": examples::gray(), "low": 0.2, "high": 0.6})
     }
 
     fn run(req: EdgesRequest, ctx: &mut OpCtx<'_>) -> Result<EdgesResponse, ApiError> {

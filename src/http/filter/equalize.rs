@@ -6,6 +6,7 @@ use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::filter::equalize::{ClaheParams, EqualizeParams, equalize};
 
@@ -50,7 +51,7 @@ impl Operation for Equalize {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "clahe": true, "clip_limit": 2.0})
+        json!({"image": examples::gray(), "clahe": true, "clip_limit": 2.0})
     }
 
     fn run(req: EqualizeRequest, ctx: &mut OpCtx<'_>) -> Result<EqualizeResponse, ApiError> {

@@ -6,9 +6,11 @@ use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, padding};
-use crate::kernels::filter::gaussian::gaussian_blur_xy;
+use crate::kernels::filter::gaussian::{SIGMA, gaussian_blur_xy};
 use crate::kernels::filter::gaussian8::{MAX_SIGMA8, gaussian_blur8};
 
 /// Gaussian blur request.
@@ -17,8 +19,8 @@ use crate::kernels::filter::gaussian8::{MAX_SIGMA8, gaussian_blur8};
 pub struct GaussianRequest {
     /// The image (every channel is blurred).
     pub image: ImageInput,
-    /// Standard deviation in pixels, in (0, 1000]. The kernel radius is OpenCV's rule for float
-    /// images, about 4 sigma.
+    /// Standard deviation in pixels. The kernel radius is OpenCV's rule for float images,
+    /// about 4 sigma.
     pub sigma: f32,
     /// Standard deviation along columns when it differs from `sigma` (which is then along rows).
     #[serde(default)]
@@ -50,14 +52,17 @@ impl Operation for Gaussian {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "sigma": 3.0, "padding": "reflect"})
+        json!({"image": examples::photo(), "sigma": 3.0, "padding": "reflect"})
+    }
+
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<GaussianRequest>()]
     }
 
     fn run(req: GaussianRequest, ctx: &mut OpCtx<'_>) -> Result<GaussianResponse, ApiError> {
         let padding = padding(req.padding, req.value, PaddingName::Reflect)?;
-        check_sigma("sigma", req.sigma)?;
-        let sigma_y = req.sigma_y.unwrap_or(req.sigma);
-        check_sigma("sigma_y", sigma_y)?;
+        GaussianRequest::SIGMA.check(req.sigma)?;
+        let sigma_y = GaussianRequest::SIGMA_Y.check(req.sigma_y.unwrap_or(req.sigma))?;
         // 8-bit in and 8-bit out: the fixed-point kernel (OpenCV's 8-bit taps); else float.
         let eight_bit = ctx.main_output_is_8bit(ImageKind::Unit)
             && padding.constant_is_8bit()
@@ -75,13 +80,11 @@ impl Operation for Gaussian {
     }
 }
 
-/// `sigma` must lie in (0, 1000] pixels.
-fn check_sigma(field: &str, sigma: f32) -> Result<(), ApiError> {
-    if !(sigma > 0.0 && sigma <= 1000.0) {
-        return Err(ApiError::invalid(
-            field,
-            format!("must be in (0, 1000], got {sigma}"),
-        ));
-    }
-    Ok(())
+impl GaussianRequest {
+    const SIGMA: FieldLimit = FieldLimit::number("sigma", SIGMA);
+    const SIGMA_Y: FieldLimit = FieldLimit::number("sigma_y", SIGMA);
+}
+
+impl Limited for GaussianRequest {
+    const LIMITS: &'static [FieldLimit] = &[Self::SIGMA, Self::SIGMA_Y];
 }

@@ -6,6 +6,7 @@ use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::filter::hough::{HoughCirclesParams, draw_circles_overlay, hough_circles};
 
@@ -76,7 +77,7 @@ impl Operation for HoughCirclesOp {
     const MAIN_IMAGE: bool = false;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "min_radius": 15, "max_radius": 40, "min_dist": 20})
+        json!({"image": examples::shapes(), "min_radius": 6, "max_radius": 12, "min_dist": 10})
     }
 
     fn run(

@@ -8,6 +8,7 @@ use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::filter::hough::{HoughLinesParams, draw_lines_overlay, hough_lines};
 
@@ -83,7 +84,7 @@ impl Operation for HoughLinesOp {
     const MAIN_IMAGE: bool = false;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG edge map>"}, "threshold": 150, "overlay": true})
+        json!({"image": examples::shapes(), "threshold": 20, "overlay": true})
     }
 
     fn run(req: HoughLinesRequest, ctx: &mut OpCtx<'_>) -> Result<HoughLinesResponse, ApiError> {

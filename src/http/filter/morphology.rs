@@ -7,6 +7,7 @@ use utoipa::ToSchema;
 use super::rank::{FootprintShapeName, footprint};
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::filter::morphology::{MAX_ITERATIONS, MorphOp, morphology, morphology8};
 
@@ -66,7 +67,7 @@ impl Operation for Morphology {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "op": "open", "shape": "disk", "size": 7})
+        json!({"image": examples::gray(), "op": "open", "shape": "disk", "size": 7})
     }
 
     fn run(req: MorphologyRequest, ctx: &mut OpCtx<'_>) -> Result<MorphologyResponse, ApiError> {

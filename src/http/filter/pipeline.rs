@@ -11,8 +11,12 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use utoipa::ToSchema;
 
+use super::morphology::MorphOpName;
+use super::rank::{FootprintShapeName, RankOpName};
+use super::resize::InterpolationName;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
 use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, check_matrix, check_positive, padding};
 use crate::kernels::filter::convolve::{ConvolveParams, Kernel2, Mode, convolve};
@@ -64,58 +68,6 @@ pub enum DerivativeOutput {
     X,
     /// I_y (positive where intensity grows downwards).
     Y,
-}
-
-/// Rank filters.
-#[derive(Debug, Clone, Copy, Deserialize, ToSchema)]
-#[serde(rename_all = "lowercase")]
-pub enum RankName {
-    /// Median.
-    Median,
-    /// Minimum.
-    Min,
-    /// Maximum.
-    Max,
-}
-
-/// Morphological operations.
-#[derive(Debug, Clone, Copy, Deserialize, ToSchema)]
-#[serde(rename_all = "lowercase")]
-pub enum MorphName {
-    /// Minimum over the footprint.
-    Erode,
-    /// Maximum over the footprint.
-    Dilate,
-    /// Erode then dilate.
-    Open,
-    /// Dilate then erode.
-    Close,
-}
-
-/// Footprint shapes.
-#[derive(Debug, Clone, Copy, Deserialize, ToSchema)]
-#[serde(rename_all = "lowercase")]
-pub enum ShapeName {
-    /// n x n.
-    Square,
-    /// Centre row and column.
-    Cross,
-    /// Offsets within radius (n - 1) / 2.
-    Disk,
-}
-
-/// Resampling by name.
-#[derive(Debug, Clone, Copy, Deserialize, ToSchema)]
-#[serde(rename_all = "lowercase")]
-pub enum InterpolationName {
-    /// Nearest neighbour.
-    Nearest,
-    /// Bilinear.
-    Bilinear,
-    /// Bicubic (a = -0.75).
-    Bicubic,
-    /// Pixel-area averaging.
-    Area,
 }
 
 /// One step; `op` names it, the other fields are its parameters.
@@ -179,17 +131,17 @@ pub enum Step {
     /// Median, min or max over an n x n square (replicate borders).
     Rank {
         /// `median`, `min`, `max`.
-        filter: RankName,
+        filter: RankOpName,
         /// Odd window side, 1 to 255.
         size: usize,
     },
     /// Erode, dilate, open or close.
     Morphology {
         /// `erode`, `dilate`, `open`, `close`.
-        operation: MorphName,
+        operation: MorphOpName,
         /// `square` (default), `cross`, `disk`.
         #[serde(default)]
-        shape: Option<ShapeName>,
+        shape: Option<FootprintShapeName>,
         /// Footprint side, 1 to 255.
         size: usize,
         /// Repetitions, 1 to 100 (default 1).
@@ -335,9 +287,9 @@ fn plan(step: &Step, at: &str, max_pixels: u64) -> Result<Plan, ApiError> {
                 ));
             }
             let op = match filter {
-                RankName::Median => RankOp::Median,
-                RankName::Min => RankOp::Min,
-                RankName::Max => RankOp::Max,
+                RankOpName::Median => RankOp::Median,
+                RankOpName::Min => RankOp::Min,
+                RankOpName::Max => RankOp::Max,
             };
             Plan::Rank(op, footprint(&f("size"), FootprintShape::Square, *size)?)
         }
@@ -349,16 +301,16 @@ fn plan(step: &Step, at: &str, max_pixels: u64) -> Result<Plan, ApiError> {
         } => {
             let iterations = iterations.unwrap_or(1);
             ApiError::check_range(&f("iterations"), iterations, 1, 100)?;
-            let shape = match shape.unwrap_or(ShapeName::Square) {
-                ShapeName::Square => FootprintShape::Square,
-                ShapeName::Cross => FootprintShape::Cross,
-                ShapeName::Disk => FootprintShape::Disk,
+            let shape = match shape.unwrap_or(FootprintShapeName::Square) {
+                FootprintShapeName::Square => FootprintShape::Square,
+                FootprintShapeName::Cross => FootprintShape::Cross,
+                FootprintShapeName::Disk => FootprintShape::Disk,
             };
             let op = match operation {
-                MorphName::Erode => MorphOp::Erode,
-                MorphName::Dilate => MorphOp::Dilate,
-                MorphName::Open => MorphOp::Open,
-                MorphName::Close => MorphOp::Close,
+                MorphOpName::Erode => MorphOp::Erode,
+                MorphOpName::Dilate => MorphOp::Dilate,
+                MorphOpName::Open => MorphOp::Open,
+                MorphOpName::Close => MorphOp::Close,
             };
             Plan::Morph(op, footprint(&f("size"), shape, *size)?, iterations)
         }
@@ -514,7 +466,7 @@ impl Operation for Pipeline {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "steps": [{"op": "grayscale"}, {"op": "gaussian", "sigma": 1.4}, {"op": "edges", "low": 0.1, "high": 0.3}]})
+        json!({"image": examples::photo(), "steps": [{"op": "grayscale"}, {"op": "gaussian", "sigma": 1.4}, {"op": "edges", "low": 0.1, "high": 0.3}]})
     }
 
     fn run(req: PipelineRequest, ctx: &mut OpCtx<'_>) -> Result<PipelineResponse, ApiError> {

@@ -6,6 +6,7 @@ use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind};
 use crate::http::error::ApiError;
+use crate::http::examples;
 use crate::http::filter::sharpen::FilteredImage;
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::filter::pixelwise::{Curve, LutMode, ToneParams, color_sharpen, lut, tone};
@@ -45,7 +46,7 @@ impl Operation for Grayscale {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "weights": "rec601"})
+        json!({"image": examples::photo(), "weights": "rec601"})
     }
 
     fn run(req: GrayscaleRequest, ctx: &mut OpCtx<'_>) -> Result<FilteredImage, ApiError> {
@@ -101,7 +102,7 @@ impl Operation for Lut {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "points": [[0, 0], [0.5, 0.7], [1, 1]], "mode": "intensity"})
+        json!({"image": examples::photo(), "points": [[0, 0], [0.5, 0.7], [1, 1]], "mode": "intensity"})
     }
 
     fn run(req: LutRequest, ctx: &mut OpCtx<'_>) -> Result<FilteredImage, ApiError> {
@@ -164,7 +165,7 @@ impl Operation for ColorSharpen {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "amount": 0.5})
+        json!({"image": examples::photo(), "amount": 0.5})
     }
 
     fn run(req: ColorSharpenRequest, ctx: &mut OpCtx<'_>) -> Result<FilteredImage, ApiError> {
@@ -205,7 +206,7 @@ impl Operation for Tone {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "gamma": 0.8, "contrast": 1.2, "brightness": 0.05})
+        json!({"image": examples::photo(), "gamma": 0.8, "contrast": 1.2, "brightness": 0.05})
     }
 
     fn run(req: ToneRequest, ctx: &mut OpCtx<'_>) -> Result<FilteredImage, ApiError> {

@@ -13,6 +13,7 @@ use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::filter::{gaussian_pyramid, laplacian_pyramid, reconstruct_laplacian};
 use crate::kernels::restore::{Wavelet, WaveletLevel, WaveletPyramid, dwt2, idwt2};
@@ -119,7 +120,7 @@ impl Operation for Pyramid {
     const MAIN_IMAGE: bool = false;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "kind": "laplacian", "levels": 4})
+        json!({"image": examples::photo(), "kind": "laplacian", "levels": 3})
     }
 
     fn run(req: PyramidRequest, ctx: &mut OpCtx<'_>) -> Result<PyramidResponse, ApiError> {
@@ -244,7 +245,7 @@ impl Operation for Reconstruct {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"kind": "laplacian", "levels": [{"raw": "<base64 f32>", "width": 64, "height": 64, "channels": 1}, {"raw": "<base64 f32>", "width": 32, "height": 32, "channels": 1}]})
+        json!({"kind": "laplacian", "levels": [examples::raw(8, 8, 1, |x, y, _| 0.01 * (x as f32 - y as f32)), examples::raw(4, 4, 1, |_, _, _| 0.5)]})
     }
 
     fn run(req: ReconstructRequest, ctx: &mut OpCtx<'_>) -> Result<ReconstructResponse, ApiError> {

@@ -6,6 +6,7 @@ use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
 use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, padding};
 use crate::kernels::filter::footprint::{Footprint, FootprintShape, MAX_FOOTPRINT};
@@ -126,7 +127,7 @@ impl Operation for Rank {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "op": "median", "size": 5})
+        json!({"image": examples::gray(), "op": "median", "size": 5})
     }
 
     fn run(req: RankRequest, ctx: &mut OpCtx<'_>) -> Result<RankResponse, ApiError> {

@@ -6,6 +6,7 @@ use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::filter::resize::{Interpolation, MAX_SIDE, resize};
 
@@ -58,7 +59,7 @@ impl Operation for Resize {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "width": 320, "height": 240, "interpolation": "area"})
+        json!({"image": examples::photo(), "width": 12, "height": 9, "interpolation": "area"})
     }
 
     fn run(req: ResizeRequest, ctx: &mut OpCtx<'_>) -> Result<ResizeResponse, ApiError> {

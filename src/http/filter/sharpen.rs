@@ -6,6 +6,7 @@ use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
 use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, padding};
 use crate::kernels::filter::translate::{Interpolation, MAX_SHIFT, TranslateParams, translate};
@@ -45,7 +46,7 @@ impl Operation for Unsharp {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "sigma": 2.0, "amount": 1.5})
+        json!({"image": examples::photo(), "sigma": 2.0, "amount": 1.5})
     }
 
     fn run(req: UnsharpRequest, ctx: &mut OpCtx<'_>) -> Result<FilteredImage, ApiError> {
@@ -119,7 +120,7 @@ impl Operation for Translate {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "dx": 3.25, "dy": -1.5, "interpolation": "lanczos3"})
+        json!({"image": examples::photo(), "dx": 3.25, "dy": -1.5, "interpolation": "lanczos3"})
     }
 
     fn run(req: TranslateRequest, ctx: &mut OpCtx<'_>) -> Result<FilteredImage, ApiError> {

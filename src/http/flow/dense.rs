@@ -6,6 +6,7 @@ use utoipa::ToSchema;
 
 use crate::http::codec::{B64, ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::Image;
 use crate::kernels::flow::{
@@ -97,7 +98,7 @@ impl Operation for Dense {
     const MAIN_IMAGE: bool = false;
 
     fn example() -> serde_json::Value {
-        json!({"frame1": {"data": "<base64 PNG>"}, "frame2": {"data": "<base64 PNG>"}, "visualize": true})
+        json!({"frame1": examples::frame1(), "frame2": examples::frame2(), "visualize": true})
     }
 
     fn run(req: DenseRequest, ctx: &mut OpCtx<'_>) -> Result<DenseResponse, ApiError> {
@@ -209,7 +210,7 @@ impl Operation for Warp {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"frame2": {"data": "<base64 PNG>"}, "flow": {"raw": "<base64 f32>", "width": 640, "height": 480, "channels": 2}})
+        json!({"frame2": examples::frame2(), "flow": examples::raw(32, 24, 2, |_, _, c| if c == 0 { 0.5 } else { -0.25 })})
     }
 
     fn run(req: WarpRequest, ctx: &mut OpCtx<'_>) -> Result<WarpResponse, ApiError> {
@@ -278,7 +279,7 @@ impl Operation for Evaluate {
     const MAIN_IMAGE: bool = false;
 
     fn example() -> serde_json::Value {
-        json!({"flow": {"raw": "<base64 f32>", "width": 584, "height": 388, "channels": 2}, "gt": {"data": "<base64 .flo>"}})
+        json!({"flow": examples::raw(8, 6, 2, |x, _, c| if c == 0 { 0.1 * x as f32 } else { 0.0 }), "gt": examples::raw(8, 6, 2, |x, y, c| if c == 0 { 0.1 * x as f32 } else { 0.01 * y as f32 })})
     }
 
     fn run(req: EvaluateRequest, ctx: &mut OpCtx<'_>) -> Result<EvaluateResponse, ApiError> {

@@ -6,6 +6,7 @@ use utoipa::ToSchema;
 
 use crate::http::codec::ImageInput;
 use crate::http::error::ApiError;
+use crate::http::examples;
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::flow::{FeatureParams, SparseLkParams, good_features, sparse_lk};
 
@@ -61,7 +62,7 @@ impl Operation for Sparse {
     const MAIN_IMAGE: bool = false;
 
     fn example() -> serde_json::Value {
-        json!({"frame1": {"data": "<base64 PNG>"}, "frame2": {"data": "<base64 PNG>"}, "points": [[120.0, 85.0], [300.5, 210.0]], "window": 21, "levels": 3})
+        json!({"frame1": examples::frame1(), "frame2": examples::frame2(), "points": [[12.0, 10.0], [20.5, 14.0]], "window": 7, "levels": 2})
     }
 
     fn run(req: SparseRequest, ctx: &mut OpCtx<'_>) -> Result<SparseResponse, ApiError> {
@@ -135,7 +136,7 @@ impl Operation for Features {
     const MAIN_IMAGE: bool = false;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "max_corners": 200, "quality_level": 0.01, "min_distance": 10})
+        json!({"image": examples::gray(), "max_corners": 20, "quality_level": 0.01, "min_distance": 3})
     }
 
     fn run(req: FeaturesRequest, ctx: &mut OpCtx<'_>) -> Result<FeaturesResponse, ApiError> {

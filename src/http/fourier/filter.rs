@@ -6,6 +6,7 @@ use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::fourier::{FilterKind, FilterParams, FrequencyUnit, Profile, filter};
 
@@ -113,7 +114,7 @@ impl Operation for Filter {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "kind": "lowpass", "profile": "butterworth", "order": 2, "cutoff": 0.1})
+        json!({"image": examples::gray(), "kind": "lowpass", "profile": "butterworth", "order": 2, "cutoff": 0.1})
     }
 
     fn run(req: FilterRequest, ctx: &mut OpCtx<'_>) -> Result<FilterResponse, ApiError> {

@@ -6,6 +6,7 @@ use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::fourier::{SpectrumInput, inverse};
 
@@ -46,7 +47,7 @@ impl Operation for Inverse {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"magnitude": {"raw": "<base64 f32>", "width": 64, "height": 64, "channels": 1}, "phase": {"raw": "<base64 f32>", "width": 64, "height": 64, "channels": 1}, "shifted": true, "encoding": "raw"})
+        json!({"magnitude": examples::raw(8, 8, 1, |x, y, _| if (x, y) == (4, 4) { 0.5 } else { 0.01 }), "phase": examples::raw(8, 8, 1, |x, y, _| 0.1 * (x as f32 - y as f32)), "shifted": true, "encoding": "raw"})
     }
 
     fn run(req: InverseRequest, ctx: &mut OpCtx<'_>) -> Result<InverseResponse, ApiError> {

@@ -6,6 +6,7 @@ use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::fourier::phase_swap;
 
@@ -41,7 +42,7 @@ impl Operation for PhaseSwap {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "other": {"data": "<base64 PNG>"}})
+        json!({"image": examples::gray(), "other": examples::frame1()})
     }
 
     fn run(req: PhaseSwapRequest, ctx: &mut OpCtx<'_>) -> Result<PhaseSwapResponse, ApiError> {

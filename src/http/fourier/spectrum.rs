@@ -6,6 +6,7 @@ use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::fourier::{SpectrumParams, spectrum};
 
@@ -46,7 +47,7 @@ impl Operation for Spectrum {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "shift": true})
+        json!({"image": examples::gray(), "shift": true})
     }
 
     fn run(req: SpectrumRequest, ctx: &mut OpCtx<'_>) -> Result<SpectrumResponse, ApiError> {

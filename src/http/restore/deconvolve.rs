@@ -7,6 +7,7 @@ use utoipa::ToSchema;
 use super::PsfSpec;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::restore::{DeconvolveMethod, DeconvolveParams, EdgeTaper, deconvolve};
 
@@ -79,7 +80,7 @@ impl Operation for Deconvolve {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "psf": {"kind": "gaussian", "sigma": 2.0}, "method": "wiener", "balance": 0.01})
+        json!({"image": examples::gray(), "psf": {"kind": "gaussian", "sigma": 2.0}, "method": "wiener", "balance": 0.01})
     }
 
     fn run(req: DeconvolveRequest, ctx: &mut OpCtx<'_>) -> Result<DeconvolveResponse, ApiError> {

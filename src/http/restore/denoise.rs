@@ -6,6 +6,7 @@ use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
 use crate::http::op::{OpCtx, Operation};
 use crate::http::params::check_positive;
 use crate::kernels::Image;
@@ -121,7 +122,7 @@ impl Operation for Denoise {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "method": "wavelet", "wavelet": "db2", "shrink": "bayes"})
+        json!({"image": examples::gray(), "method": "wavelet", "wavelet": "db2", "shrink": "bayes"})
     }
 
     fn run(req: DenoiseRequest, ctx: &mut OpCtx<'_>) -> Result<DenoiseResponse, ApiError> {

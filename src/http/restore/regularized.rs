@@ -7,6 +7,7 @@ use utoipa::ToSchema;
 use super::PsfSpec;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::restore::{RegularizedParams, Regularizer, restore_regularized};
 
@@ -73,7 +74,7 @@ impl Operation for RestoreRegularized {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "weights": {"data": "<base64 PNG mask>"}, "lambda": 0.05, "regularizer": "gradient"})
+        json!({"image": examples::gray(), "weights": examples::raw(16, 16, 1, |x, y, _| if (5..9).contains(&x) && (5..9).contains(&y) { 0.0 } else { 1.0 }), "lambda": 0.05, "regularizer": "gradient"})
     }
 
     fn run(req: RegularizedRequest, ctx: &mut OpCtx<'_>) -> Result<RegularizedResponse, ApiError> {

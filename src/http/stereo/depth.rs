@@ -6,6 +6,7 @@ use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::stereo::{Intrinsics, depth_from_disparity, point_cloud_ply};
 
@@ -57,7 +58,7 @@ impl Operation for Depth {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"disparity": {"raw": "<base64 f32>", "width": 450, "height": 375, "channels": 1}, "focal": 3740.0, "baseline": 0.16})
+        json!({"disparity": examples::raw(8, 6, 1, |x, _, _| 10.0 + x as f32), "focal": 3740.0, "baseline": 0.16})
     }
 
     fn run(req: DepthRequest, ctx: &mut OpCtx<'_>) -> Result<DepthResponse, ApiError> {

@@ -6,6 +6,7 @@ use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::Image;
 use crate::kernels::stereo::{
@@ -137,7 +138,7 @@ impl Operation for Disparity {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"left": {"data": "<base64 PNG>"}, "right": {"data": "<base64 PNG>"}, "max_disparity": 64})
+        json!({"left": examples::left(), "right": examples::right(), "max_disparity": 16})
     }
 
     fn run(req: DisparityRequest, ctx: &mut OpCtx<'_>) -> Result<DisparityResponse, ApiError> {

@@ -14,11 +14,13 @@
 
 use crate::kernels::filter::Padding;
 use crate::kernels::filter::separable::{Window, correlate_separable};
+use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError, Stop};
 
-/// Largest accepted `sigma` (pixels): the kernel then has 801 taps (the filter buffers about
-/// `(8 sigma)^2` samples per thread).
-pub const MAX_SIGMA: f32 = 100.0;
+/// The accepted `sigma` (pixels), `(0, 100]`: at 100 the kernel has 801 taps (the filter
+/// buffers about `(8 sigma)^2` samples per thread). Every Gaussian-based kernel (blur, unsharp,
+/// derivative of Gaussian, Canny's smoothing) uses it.
+pub const SIGMA: Range = Range::positive(100.0);
 
 /// The normalised sampled Gaussian `g[k + r] ∝ exp(-k^2 / (2 sigma^2))`, `k = -r..=r`
 /// (length `2r + 1`, sums to 1). `sigma` must be positive (a non-positive or NaN `sigma` gives
@@ -52,15 +54,9 @@ pub fn gaussian_radius(sigma: f32) -> usize {
     (ksize - 1) / 2
 }
 
-/// Checks `sigma` in `(0, MAX_SIGMA]` under the request field `field`.
+/// Checks `sigma` in [`SIGMA`] under the request field `field`.
 pub fn check_sigma(field: &'static str, sigma: f32) -> Result<(), KernelError> {
-    if !(sigma > 0.0 && sigma <= MAX_SIGMA) {
-        return Err(KernelError::invalid(
-            field,
-            format!("must be in (0, {MAX_SIGMA}], got {sigma}"),
-        ));
-    }
-    Ok(())
+    SIGMA.check(field, sigma).map(|_| ())
 }
 
 /// Checks a padding's constant is finite (field `padding`).
@@ -98,7 +94,7 @@ pub fn gaussian_blur_xy(
     stop: Stop<'_>,
 ) -> Result<Image, KernelError> {
     check_sigma("sigma", sigma_x)?;
-    check_sigma("sigma", sigma_y)?;
+    check_sigma("sigma_y", sigma_y)?;
     check_padding(padding)?;
     let (rx, ry) = (gaussian_radius(sigma_x), gaussian_radius(sigma_y));
     let gx = gaussian_kernel_1d(sigma_x, rx);

@@ -1,0 +1,209 @@
+//! Field limits: each request field's range or length, declared once and used twice.
+//!
+//! A route declares a [`FieldLimit`] per bounded field, built from the kernel's own
+//! [`Range`] constant (or a length), checks the field with it in `run`, and lists it in the
+//! [`Limited`] impl of its wire type; the OpenAPI generator writes the same limits into the
+//! document as JSON Schema keywords (`minimum` / `exclusiveMinimum` / `maximum`, `minItems` /
+//! `maxItems`). The check, the kernel and the document read one constant, so they cannot drift.
+
+use std::borrow::Cow;
+
+use serde_json::{Map, Value, json};
+use utoipa::ToSchema;
+
+use crate::http::error::ApiError;
+use crate::http::params::check_matrix;
+use crate::kernels::range::{Bounded, Range};
+
+/// What a field must satisfy.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Rule {
+    /// A number in a range.
+    Number(Range),
+    /// A list of `min..=max` items.
+    Items {
+        /// Fewest items.
+        min: usize,
+        /// Most items.
+        max: usize,
+    },
+    /// A matrix as a list of rows: 1 to `max` rows of 1 to `max` finite numbers, all rows of
+    /// one length (the last two are checked, not expressible in JSON Schema).
+    Matrix {
+        /// Most rows and most columns.
+        max: usize,
+    },
+}
+
+/// One request field and its rule.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FieldLimit {
+    /// The field's name in its object.
+    pub field: &'static str,
+    /// What it must satisfy.
+    pub rule: Rule,
+}
+
+impl FieldLimit {
+    /// A number in `range`.
+    pub const fn number(field: &'static str, range: Range) -> Self {
+        Self {
+            field,
+            rule: Rule::Number(range),
+        }
+    }
+
+    /// A list of `min..=max` items.
+    pub const fn items(field: &'static str, min: usize, max: usize) -> Self {
+        Self {
+            field,
+            rule: Rule::Items { min, max },
+        }
+    }
+
+    /// A matrix of at most `max` x `max`.
+    pub const fn matrix(field: &'static str, max: usize) -> Self {
+        Self {
+            field,
+            rule: Rule::Matrix { max },
+        }
+    }
+
+    /// The range of a [`Rule::Number`] limit.
+    pub fn range(&self) -> Range {
+        match self.rule {
+            Rule::Number(r) => r,
+            _ => panic!("{} is not a number limit", self.field),
+        }
+    }
+
+    /// `v` if it lies in the field's range; else a 422 naming the field, range and value.
+    pub fn check<T: Bounded>(&self, v: T) -> Result<T, ApiError> {
+        Ok(self.range().check(self.field, v)?)
+    }
+
+    /// [`FieldLimit::check`] for a field nested under `at` (the error names `at.field`).
+    pub fn check_at<T: Bounded>(&self, at: &str, v: T) -> Result<T, ApiError> {
+        Ok(self.range().check(format!("{at}.{}", self.field), v)?)
+    }
+
+    /// Checks a list's length against a [`Rule::Items`] limit.
+    pub fn check_len(&self, n: usize) -> Result<(), ApiError> {
+        let Rule::Items { min, max } = self.rule else {
+            panic!("{} is not a list limit", self.field)
+        };
+        if n < min || n > max {
+            return Err(ApiError::invalid(
+                self.field,
+                format!("must hold {min} to {max} items, got {n}"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Checks a matrix against a [`Rule::Matrix`] limit; returns (columns, rows).
+    pub fn check_matrix(&self, rows: &[Vec<f32>]) -> Result<(usize, usize), ApiError> {
+        self.check_matrix_at(self.field, rows)
+    }
+
+    /// [`FieldLimit::check_matrix`] naming the field `name` in errors.
+    pub fn check_matrix_at(
+        &self,
+        name: &str,
+        rows: &[Vec<f32>],
+    ) -> Result<(usize, usize), ApiError> {
+        let Rule::Matrix { max } = self.rule else {
+            panic!("{} is not a matrix limit", self.field)
+        };
+        check_matrix(name, rows, max)
+    }
+
+    /// The JSON Schema keywords of the rule, to merge into the field's schema.
+    pub fn keywords(&self) -> Map<String, Value> {
+        let mut k = Map::new();
+        match self.rule {
+            Rule::Number(r) => {
+                let num = |v: f64| {
+                    if r.integer || v.fract() == 0.0 && v.abs() < 1e15 {
+                        json!(v as i64)
+                    } else {
+                        json!(v)
+                    }
+                };
+                k.insert(
+                    if r.min_open {
+                        "exclusiveMinimum"
+                    } else {
+                        "minimum"
+                    }
+                    .into(),
+                    num(r.min),
+                );
+                k.insert(
+                    if r.max_open {
+                        "exclusiveMaximum"
+                    } else {
+                        "maximum"
+                    }
+                    .into(),
+                    num(r.max),
+                );
+            }
+            Rule::Items { min, max } => {
+                k.insert("minItems".into(), json!(min));
+                k.insert("maxItems".into(), json!(max));
+            }
+            Rule::Matrix { max } => {
+                k.insert("minItems".into(), json!(1));
+                k.insert("maxItems".into(), json!(max));
+                k.insert(
+                    "items".into(),
+                    json!({"type": "array", "items": {"type": "number"}, "minItems": 1, "maxItems": max}),
+                );
+            }
+        }
+        k
+    }
+}
+
+/// A wire type whose fields have limits.
+pub trait Limited: ToSchema {
+    /// The limits of its own fields (nested types list theirs in their own impl).
+    const LIMITS: &'static [FieldLimit];
+}
+
+/// The limits of one component schema: its name and its fields' limits.
+pub type ComponentLimits = (Cow<'static, str>, &'static [FieldLimit]);
+
+/// The [`ComponentLimits`] of `T`.
+pub fn of<T: Limited>() -> ComponentLimits {
+    (T::name(), T::LIMITS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keywords_follow_the_range() {
+        let k = FieldLimit::number("sigma", Range::positive(100.0)).keywords();
+        assert_eq!(
+            Value::Object(k),
+            json!({"exclusiveMinimum": 0, "maximum": 100})
+        );
+        let k = FieldLimit::number("t", Range::closed(-0.5, 1.0)).keywords();
+        assert_eq!(Value::Object(k), json!({"minimum": -0.5, "maximum": 1}));
+        let k = FieldLimit::items("steps", 1, 32).keywords();
+        assert_eq!(Value::Object(k), json!({"minItems": 1, "maxItems": 32}));
+    }
+
+    #[test]
+    fn checks_name_the_field() {
+        let l = FieldLimit::number("size", Range::int(1, 255));
+        assert_eq!(l.check(5usize).unwrap(), 5);
+        let e = l.check_at("footprint", 0usize).unwrap_err();
+        assert_eq!(e.errors[0].field, "footprint.size");
+        let e = FieldLimit::items("steps", 1, 32).check_len(0).unwrap_err();
+        assert_eq!(e.errors[0].field, "steps");
+    }
+}
