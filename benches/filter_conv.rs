@@ -5,6 +5,9 @@
 //! `bench/compare_conv.py` writes to `bench/out/`, else deterministic pseudo-random images in
 //! [0, 1) of the same shapes.
 
+#[path = "../tests/common/mod.rs"]
+mod common;
+
 use std::hint::black_box;
 use std::time::Duration;
 
@@ -15,17 +18,9 @@ use fovea::kernels::filter::gaussian::gaussian_blur;
 use fovea::kernels::filter::gaussian8::gaussian_blur8;
 use fovea::kernels::{Image, Image8, Stop};
 
-fn noise(w: usize, h: usize, c: usize, seed: u32) -> Image {
-    let mut s = seed.wrapping_mul(2_654_435_761).wrapping_add(1);
-    Image::from_fn(w, h, c, |_, _, _| {
-        s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-        (s >> 8) as f32 / (1u32 << 24) as f32
-    })
-}
-
 /// The input `bench/out/<name>` written by `bench/compare_conv.py` (raw little-endian f32), or
 /// deterministic noise of the same shape when absent.
-fn input(name: &str, w: usize, h: usize, c: usize, seed: u32) -> Image {
+fn input(name: &str, w: usize, h: usize, c: usize, seed: u64) -> Image {
     let path = format!("{}/bench/out/{name}", env!("CARGO_MANIFEST_DIR"));
     match std::fs::read(&path) {
         Ok(bytes) if bytes.len() == w * h * c * 4 => {
@@ -35,7 +30,7 @@ fn input(name: &str, w: usize, h: usize, c: usize, seed: u32) -> Image {
                 .collect();
             Image::from_vec(w, h, c, data).unwrap()
         }
-        _ => noise(w, h, c, seed),
+        _ => common::noise(w, h, c, seed),
     }
 }
 

@@ -1,34 +1,19 @@
 //! Timings of resize, pyramids and Hough (compare with `bench/filter_geom_cv2.py`, same inputs).
 //! Needs `[[bench]] name = "filter_geom" harness = false` in Cargo.toml.
 
+#[path = "../tests/common/mod.rs"]
+mod common;
+
 use criterion::{Criterion, criterion_group, criterion_main};
+use fovea::kernels::Stop;
 use fovea::kernels::filter::{
     HoughCirclesParams, HoughLinesParams, Interpolation, hough_circles, hough_lines, pyr_down,
     pyr_up, resize,
 };
-use fovea::kernels::{Image, Stop};
-
-fn noise(w: usize, h: usize, c: usize) -> Image {
-    let mut s = 12345u64;
-    Image::from_fn(w, h, c, |_, _, _| {
-        s = s
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (s >> 40) as f32 / (1u64 << 24) as f32
-    })
-}
-
-fn gray(name: &str) -> Image {
-    let path = format!("{}/tests/data/hough/{name}", env!("CARGO_MANIFEST_DIR"));
-    let g = image::open(path).unwrap().to_luma8();
-    let (w, h) = g.dimensions();
-    let v = g.into_raw().into_iter().map(|p| p as f32 / 255.0).collect();
-    Image::from_vec(w as usize, h as usize, 1, v).unwrap()
-}
 
 fn bench(c: &mut Criterion) {
-    let big = noise(2048, 2048, 3);
-    let mid = noise(1024, 1024, 3);
+    let big = common::noise(2048, 2048, 3, 12345);
+    let mid = common::noise(1024, 1024, 3, 12345);
     let mut g = c.benchmark_group("geom");
     g.sample_size(10);
     for (name, interp, w, h, src) in [
@@ -76,7 +61,7 @@ fn bench(c: &mut Criterion) {
     g.bench_function("pyr_up_1024_to_2048_rgb", |b| {
         b.iter(|| pyr_up(&mid, 2048, 2048))
     });
-    let edges = gray("sudoku_edges.png");
+    let edges = common::load_gray("hough/sudoku_edges.png");
     let lp = HoughLinesParams {
         threshold: 150,
         ..Default::default()
@@ -84,7 +69,7 @@ fn bench(c: &mut Criterion) {
     g.bench_function("hough_lines_sudoku_edges", |b| {
         b.iter(|| hough_lines(&edges, &lp, Stop::never()).unwrap())
     });
-    let smarties = gray("smarties.png");
+    let smarties = common::load_gray("hough/smarties.png");
     let cp = HoughCirclesParams {
         min_radius: 15.0,
         max_radius: 40.0,

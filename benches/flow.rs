@@ -5,6 +5,9 @@
 //! Run: `cargo bench --bench flow [-- <name filter>]`. Results land in
 //! `$CARGO_TARGET_DIR/criterion/flow_accurate/<Sequence>/new/estimates.json`.
 
+#[path = "../tests/common/mod.rs"]
+mod common;
+
 use std::hint::black_box;
 use std::time::Duration;
 
@@ -24,21 +27,13 @@ const SEQUENCES: [&str; 6] = [
     "Venus",
 ];
 
-fn load_gray(seq: &str, frame: &str) -> Image {
-    let path = format!(
-        "{}/tests/data/middlebury-flow/{seq}/{frame}_gray.png",
-        env!("CARGO_MANIFEST_DIR")
-    );
-    let img = image::open(&path).expect("decode png").to_luma8();
-    let (w, h) = img.dimensions();
-    let data = img.as_raw().iter().map(|&v| v as f32 / 255.0).collect();
-    Image::from_vec(w as usize, h as usize, 1, data).unwrap()
-}
-
 fn benches(c: &mut Criterion) {
     let pairs: Vec<(&str, Image, Image)> = SEQUENCES
         .iter()
-        .map(|&s| (s, load_gray(s, "frame10"), load_gray(s, "frame11")))
+        .map(|&s| {
+            let (f1, f2) = common::flow_frames(s);
+            (s, f1, f2)
+        })
         .collect();
     let mut g = c.benchmark_group("flow_accurate");
     g.sample_size(10).measurement_time(Duration::from_secs(8));

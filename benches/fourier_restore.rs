@@ -2,6 +2,9 @@
 //! scikit-image figures of `bench/compare_restore.py` (which reads these results back).
 //! Needs in Cargo.toml: `[[bench]] name = "fourier_restore" harness = false`.
 
+#[path = "../tests/common/mod.rs"]
+mod common;
+
 use criterion::{Criterion, criterion_group, criterion_main};
 use fovea::kernels::fourier::{SpectrumParams, spectrum};
 use fovea::kernels::restore::{
@@ -12,11 +15,7 @@ use fovea::kernels::{Image, Stop};
 
 /// `tests/data/fourier_restore/clean.png` tiled 4 x 4 (the Python script does the same).
 fn input() -> Image {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/data/fourier_restore/clean.png"
-    );
-    let g = image::open(path).unwrap().to_luma8();
+    let g = common::open("fourier_restore/clean.png").to_luma8();
     let (w, h) = (g.width() as usize, g.height() as usize);
     let raw = g.into_raw();
     Image::from_fn(4 * w, 4 * h, 1, |x, y, _| {

@@ -1,7 +1,7 @@
 //! The filter kernels against OpenCV outputs committed under `tests/data/filter/` (generated
 //! by `bench/gen_filter_fixtures.py`; see its SOURCE.md).
 
-use std::path::PathBuf;
+mod common;
 
 use fovea::kernels::filter::Padding;
 use fovea::kernels::filter::bilateral::{BilateralMethod, BilateralParams, bilateral, bilateral8};
@@ -13,22 +13,7 @@ use fovea::kernels::image::psnr;
 use fovea::kernels::{Image, Image8, Stop};
 
 fn load(name: &str) -> Image {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data/filter")
-        .join(format!("{name}.png"));
-    let img = image::open(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let (w, h) = (img.width() as usize, img.height() as usize);
-    let (c, bytes) = match img.color().channel_count() {
-        1 => (1, img.to_luma8().into_raw()),
-        _ => (3, img.to_rgb8().into_raw()),
-    };
-    Image::from_vec(
-        w,
-        h,
-        c,
-        bytes.iter().map(|&b| f32::from(b) / 255.0).collect(),
-    )
-    .unwrap()
+    common::load(format!("filter/{name}.png"))
 }
 
 fn levels(img: &Image) -> Vec<i32> {

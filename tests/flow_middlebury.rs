@@ -2,10 +2,10 @@
 //! with public ground truth, against OpenCV DIS (medium preset) measured on the same gray
 //! frames (cv2 5.1, see bench/compare_flow.py).
 
-use std::path::PathBuf;
+mod common;
 
+use fovea::kernels::Stop;
 use fovea::kernels::flow::{DenseFlowParams, dense_flow, evaluate, read_flo};
-use fovea::kernels::{Image, Stop};
 use rayon::prelude::*;
 
 /// (sequence, OpenCV DIS medium average EPE on the gray frames).
@@ -18,27 +18,15 @@ const SEQUENCES: [(&str, f64); 6] = [
     ("Venus", 0.391),
 ];
 
-fn data_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/middlebury-flow")
-}
-
-fn load_gray(path: &PathBuf) -> Image {
-    let img = image::open(path).expect("decode png").to_luma8();
-    let (w, h) = img.dimensions();
-    let data = img.as_raw().iter().map(|&v| v as f32 / 255.0).collect();
-    Image::from_vec(w as usize, h as usize, 1, data).unwrap()
-}
-
 #[test]
 fn accurate_beats_dis_medium_on_middlebury() {
     let params = DenseFlowParams::default();
     let rows: Vec<(&str, f64, f64, f64)> = SEQUENCES
         .par_iter()
         .map(|&(seq, dis)| {
-            let dir = data_dir().join(seq);
-            let f1 = load_gray(&dir.join("frame10_gray.png"));
-            let f2 = load_gray(&dir.join("frame11_gray.png"));
-            let gt = read_flo(&std::fs::read(dir.join("flow10.flo")).unwrap()).unwrap();
+            let (f1, f2) = common::flow_frames(seq);
+            let flo = common::data(format!("middlebury-flow/{seq}/flow10.flo"));
+            let gt = read_flo(&std::fs::read(flo).unwrap()).unwrap();
             let flow = dense_flow(&f1, &f2, &params, Stop::never()).unwrap();
             let e = evaluate(&flow, &gt);
             (seq, e.epe, e.aae_deg, dis)

@@ -3,21 +3,10 @@
 //! Middlebury ground truth. Fixture: tests/data/middlebury-flow/rubberwhale_lk.csv, made by
 //! bench/make_flow_fixture.py.
 
-use std::path::PathBuf;
+mod common;
 
+use fovea::kernels::Stop;
 use fovea::kernels::flow::{FeatureParams, SparseLkParams, good_features, read_flo, sparse_lk};
-use fovea::kernels::{Image, Stop};
-
-fn data_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/middlebury-flow")
-}
-
-fn load_gray(path: &PathBuf) -> Image {
-    let img = image::open(path).expect("decode png").to_luma8();
-    let (w, h) = img.dimensions();
-    let data = img.as_raw().iter().map(|&v| v as f32 / 255.0).collect();
-    Image::from_vec(w as usize, h as usize, 1, data).unwrap()
-}
 
 struct Fixture {
     points: Vec<[f32; 2]>,
@@ -26,7 +15,8 @@ struct Fixture {
 }
 
 fn fixture() -> Fixture {
-    let text = std::fs::read_to_string(data_dir().join("rubberwhale_lk.csv")).unwrap();
+    let path = common::data("middlebury-flow/rubberwhale_lk.csv");
+    let text = std::fs::read_to_string(path).unwrap();
     let mut f = Fixture {
         points: vec![],
         cv_status: vec![],
@@ -46,10 +36,9 @@ fn fixture() -> Fixture {
 
 #[test]
 fn sparse_lk_matches_opencv_on_rubberwhale_corners() {
-    let dir = data_dir().join("RubberWhale");
-    let f1 = load_gray(&dir.join("frame10_gray.png"));
-    let f2 = load_gray(&dir.join("frame11_gray.png"));
-    let gt = read_flo(&std::fs::read(dir.join("flow10.flo")).unwrap()).unwrap();
+    let (f1, f2) = common::flow_frames("RubberWhale");
+    let flo = common::data("middlebury-flow/RubberWhale/flow10.flo");
+    let gt = read_flo(&std::fs::read(flo).unwrap()).unwrap();
     let fx = fixture();
     assert!(fx.points.len() >= 100);
     let params = SparseLkParams {
@@ -120,7 +109,7 @@ fn sparse_lk_matches_opencv_on_rubberwhale_corners() {
 
 #[test]
 fn good_features_agree_with_opencv_corners() {
-    let f1 = load_gray(&data_dir().join("RubberWhale/frame10_gray.png"));
+    let (f1, _) = common::flow_frames("RubberWhale");
     let ours = good_features(&f1, &FeatureParams::default()).unwrap();
     let cv = fixture().points;
     let near = cv

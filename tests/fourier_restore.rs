@@ -1,6 +1,8 @@
 //! Acceptance tests of the restoration kernels on a real image against committed scikit-image
 //! figures (see tests/data/fourier_restore/SOURCE.md and bench/fourier_restore_fixture.py).
 
+mod common;
+
 use fovea::kernels::image::psnr;
 use fovea::kernels::restore::{
     DeconvolveMethod, DeconvolveParams, DenoiseMethod, DenoiseParams, EdgeTaper, Psf,
@@ -9,19 +11,15 @@ use fovea::kernels::restore::{
 };
 use fovea::kernels::{Image, Stop};
 
-const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/fourier_restore/");
 const BALANCES: [f32; 5] = [0.001, 0.003, 0.01, 0.03, 0.1];
 
 fn load8(name: &str) -> Image {
-    let g = image::open(format!("{DATA}{name}")).unwrap().to_luma8();
-    let (w, h) = g.dimensions();
-    let data = g.into_raw().iter().map(|&v| f32::from(v) / 255.0).collect();
-    Image::from_vec(w as usize, h as usize, 1, data).unwrap()
+    common::load_gray(format!("fourier_restore/{name}"))
 }
 
 /// 16-bit encoding of the fixture: `v = p / 65535 * 1.5 - 0.25`.
 fn load16(name: &str) -> Image {
-    let g = image::open(format!("{DATA}{name}")).unwrap().to_luma16();
+    let g = common::open(format!("fourier_restore/{name}")).to_luma16();
     let (w, h) = g.dimensions();
     let data = g
         .into_raw()
@@ -32,7 +30,8 @@ fn load16(name: &str) -> Image {
 }
 
 fn skimage_figure(key: &str) -> f64 {
-    let text = std::fs::read_to_string(format!("{DATA}skimage_restore.txt")).unwrap();
+    let text =
+        std::fs::read_to_string(common::data("fourier_restore/skimage_restore.txt")).unwrap();
     text.lines()
         .find_map(|l| {
             let mut it = l.split_whitespace();
@@ -86,12 +85,13 @@ fn gradient_deconvolution_gains_over_the_blurred_input() {
 
 /// Seeded 30% missing-pixel mask (1 = known).
 fn mask(w: usize, h: usize) -> Image {
-    let mut s = 12345u64;
+    let mut rng = common::Lcg::new(12345);
     Image::from_fn(w, h, 1, |_, _, _| {
-        s = s
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1_442_695_040_888_963_407);
-        if (s >> 33) % 100 < 30 { 0.0 } else { 1.0 }
+        if (rng.next_u64() >> 33) % 100 < 30 {
+            0.0
+        } else {
+            1.0
+        }
     })
 }
 

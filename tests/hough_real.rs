@@ -1,25 +1,16 @@
 //! Hough kernels on real images against cv2 peers (fixtures from `bench/gen_hough_fixtures.sh`).
 
-use std::path::PathBuf;
+mod common;
 
 use fovea::kernels::filter::{HoughCirclesParams, HoughLinesParams, hough_circles, hough_lines};
 use fovea::kernels::{Image, Stop};
 
-fn data(name: &str) -> PathBuf {
-    [env!("CARGO_MANIFEST_DIR"), "tests", "data", "hough", name]
-        .iter()
-        .collect()
-}
-
 fn gray(name: &str) -> Image {
-    let g = image::open(data(name)).unwrap().to_luma8();
-    let (w, h) = g.dimensions();
-    let v = g.into_raw().into_iter().map(|p| p as f32 / 255.0).collect();
-    Image::from_vec(w as usize, h as usize, 1, v).unwrap()
+    common::load_gray(format!("hough/{name}"))
 }
 
 fn table(name: &str) -> Vec<Vec<f32>> {
-    std::fs::read_to_string(data(name))
+    std::fs::read_to_string(common::data(format!("hough/{name}")))
         .unwrap()
         .lines()
         .map(|l| l.split_whitespace().map(|t| t.parse().unwrap()).collect())

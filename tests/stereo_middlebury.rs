@@ -2,39 +2,18 @@
 //! non-occluded pixels with `|d - gt| > 1` (invalid counts as wrong), against Hirschmuller's
 //! published SGM figures. Same parameters for every pair; only the disparity range differs.
 
+mod common;
+
 use fovea::kernels::stereo::{Aggregation, StereoParams, disparity};
 use fovea::kernels::{Image, Stop};
 
-const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/middlebury-stereo");
-
-fn load_rgb(path: &str) -> Image {
-    let img = image::open(path)
-        .unwrap_or_else(|e| panic!("{path}: {e}"))
-        .to_rgb8();
-    let (w, h) = img.dimensions();
-    let data = img
-        .into_raw()
-        .into_iter()
-        .map(|v| f32::from(v) / 255.0)
-        .collect();
-    Image::from_vec(w as usize, h as usize, 3, data).unwrap()
-}
-
-fn load_gray(path: &str) -> (usize, usize, Vec<u8>) {
-    // The PNG decoder expands palettes; luma of the expanded colours is the gray value.
-    let img = image::open(path)
-        .unwrap_or_else(|e| panic!("{path}: {e}"))
-        .to_luma8();
-    let (w, h) = img.dimensions();
-    (w as usize, h as usize, img.into_raw())
-}
-
 /// `(bad %, evaluated pixels)` of the nonocc region.
 fn evaluate(scene: &str, d: &Image) -> (f64, usize) {
-    let info = std::fs::read_to_string(format!("{DATA}/{scene}/info.txt")).unwrap();
+    let dir = format!("middlebury-stereo/{scene}");
+    let info = std::fs::read_to_string(common::data(format!("{dir}/info.txt"))).unwrap();
     let scale: f32 = info.lines().next().unwrap().trim().parse().unwrap();
-    let (w, h, gt) = load_gray(&format!("{DATA}/{scene}/groundtruth.png"));
-    let (_, _, mask) = load_gray(&format!("{DATA}/{scene}/nonocc.png"));
+    let (w, h, gt) = common::load_levels(format!("{dir}/groundtruth.png"));
+    let (_, _, mask) = common::load_levels(format!("{dir}/nonocc.png"));
     assert_eq!((w, h), d.dims());
     let mut bad = 0usize;
     let mut n = 0usize;
@@ -73,8 +52,7 @@ fn middlebury_bad1_nonocc_below_published_sgm() {
     println!("| pair | bad>1 nonocc % | published SGM | measured / valid % |");
     println!("|---|---:|---:|---:|");
     for (scene, maxd, sgm) in PAIRS {
-        let left = load_rgb(&format!("{DATA}/{scene}/imL.png"));
-        let right = load_rgb(&format!("{DATA}/{scene}/imR.png"));
+        let (left, right) = common::stereo_pair(scene);
         let m = disparity(&left, &right, &params_for(maxd), Stop::never()).unwrap();
         assert!(
             m.disparity.data().iter().all(|v| v.is_finite()),
@@ -99,8 +77,7 @@ fn middlebury_bp_table() {
     println!("| pair | BP bad>1 nonocc % | published SGM | regression bar |");
     println!("|---|---:|---:|---:|");
     for (scene, maxd, sgm) in PAIRS {
-        let left = load_rgb(&format!("{DATA}/{scene}/imL.png"));
-        let right = load_rgb(&format!("{DATA}/{scene}/imR.png"));
+        let (left, right) = common::stereo_pair(scene);
         let p = StereoParams {
             aggregation: Aggregation::Bp,
             ..params_for(maxd)

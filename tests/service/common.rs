@@ -91,11 +91,7 @@ impl Server {
 
 /// The test JPEG (512 x 384 RGB).
 pub fn home_jpg() -> Vec<u8> {
-    std::fs::read(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/data/images/home.jpg"
-    ))
-    .unwrap()
+    std::fs::read(crate::testdata::data("images/home.jpg")).unwrap()
 }
 
 /// `{"data": base64(bytes)}`.

@@ -7,6 +7,7 @@ use fovea::kernels::{Image, Stop};
 use serde_json::{Value, json};
 
 use crate::common::*;
+use crate::testdata;
 
 fn ramp(w: usize, h: usize) -> Image {
     Image::from_fn(w, h, 1, |x, y, _| ((x * 13 + y * 7) % 17) as f32 / 16.0)
@@ -41,13 +42,12 @@ async fn gaussian_route_equals_the_kernel() {
 #[tokio::test]
 async fn gaussian_on_8bit_png_matches_opencv_u8() {
     let s = start(config()).await;
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/conv/");
-    let input = std::fs::read(format!("{dir}gauss8_input.png")).unwrap();
+    let input = std::fs::read(testdata::data("conv/gauss8_input.png")).unwrap();
     for (sx, sy, padding, file) in [
         (3.0, 3.0, "reflect", "gauss8_s3_reflect.png"),
         (1.0, 2.0, "replicate", "gauss8_s1x2_replicate.png"),
     ] {
-        let want = image::open(format!("{dir}{file}")).unwrap().to_rgb8();
+        let want = testdata::open(format!("conv/{file}")).to_rgb8();
         for (encoding, tolerance) in [("png", 1.0), ("raw", 1.5)] {
             let body = json!({"image": data(&input), "sigma": sx, "sigma_y": sy,
                 "padding": padding, "encoding": encoding});
@@ -263,10 +263,9 @@ async fn pixelwise_unsharp_and_translate_routes() {
 async fn denoise_bilateral_lowers_noise_and_keeps_edges() {
     let s = start(config()).await;
     // A step edge plus deterministic pseudo-noise of sigma ~0.05.
-    let mut seed = 12345u32;
+    let mut rng = testdata::Lcg::new(12345);
     let img = Image::from_fn(48, 32, 1, |x, _, _| {
-        seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-        let n = ((seed >> 8) as f32 / (1u32 << 24) as f32 - 0.5) * 0.17;
+        let n = (rng.next_f32() - 0.5) * 0.17;
         if x < 24 { 0.3 + n } else { 0.7 + n }
     });
     let body = json!({"image": raw(48, 32, 1, img.data()), "method": "bilateral", "sigma": 0.05, "encoding": "raw"});

@@ -15,3 +15,5 @@ mod pyramid; // /v1/filter/pyramid (gaussian, laplacian, haar) and exact reconst
 mod robust; // every operation with tiny, degenerate and malformed inputs: never a 500
 mod shutdown; // SIGTERM during a job lets it finish; the process exits 0
 mod stereo_flow; // stereo and flow routes: synthetic shifts through the wire, .flo in and out
+#[path = "../common/mod.rs"]
+mod testdata; // tests/common/mod.rs, shared with tests/*.rs and benches: data, noise
