@@ -1,35 +1,18 @@
-//! Full-size Aloe (1282 x 1110, OpenCV sample data of the Middlebury 2006 scene) must run within
-//! the default cost-volume budget. Ignored by default (1.6 GB and several seconds even in
-//! release); run with `cargo test --release --test stereo_aloe -- --ignored --nocapture`.
-//! Reads `/work/shared/data/opencv-aloe-stereo` when present (GT: gray = disparity, 0 unknown).
+//! Full-size Aloe (1282 x 1110, OpenCV sample data of the Middlebury 2006 scene, committed in
+//! `tests/data/opencv-aloe-stereo/`; GT: gray = disparity, 0 unknown) must run within the default
+//! cost-volume budget. Ignored by default (1.6 GB and several seconds even in release); run with
+//! `cargo test --release --test stereo_aloe -- --ignored --nocapture`.
 
+mod common;
+
+use fovea::kernels::Stop;
 use fovea::kernels::stereo::{StereoParams, disparity};
-use fovea::kernels::{Image, Stop};
-
-const DIR: &str = "/work/shared/data/opencv-aloe-stereo";
-
-fn load_rgb(path: &str) -> Image {
-    let img = image::open(path)
-        .unwrap_or_else(|e| panic!("{path}: {e}"))
-        .to_rgb8();
-    let (w, h) = img.dimensions();
-    let data = img
-        .into_raw()
-        .into_iter()
-        .map(|v| f32::from(v) / 255.0)
-        .collect();
-    Image::from_vec(w as usize, h as usize, 3, data).unwrap()
-}
 
 #[test]
-#[ignore]
+#[ignore = "1.6 GB cost volume: cargo test --release --test stereo_aloe -- --ignored"]
 fn aloe_full_size_runs_within_budget() {
-    if !std::path::Path::new(DIR).exists() {
-        eprintln!("{DIR} absent, skipped");
-        return;
-    }
-    let l = load_rgb(&format!("{DIR}/aloeL.jpg"));
-    let r = load_rgb(&format!("{DIR}/aloeR.jpg"));
+    let l = common::load_rgb("opencv-aloe-stereo/aloeL.jpg");
+    let r = common::load_rgb("opencv-aloe-stereo/aloeR.jpg");
     let p = StereoParams {
         min_disparity: 32,
         max_disparity: 224,
@@ -38,10 +21,7 @@ fn aloe_full_size_runs_within_budget() {
     let t = std::time::Instant::now();
     let m = disparity(&l, &r, &p, Stop::never()).unwrap();
     let secs = t.elapsed().as_secs_f64();
-    let gt = image::open(format!("{DIR}/aloeGT.png"))
-        .unwrap()
-        .to_luma8()
-        .into_raw();
+    let (_, _, gt) = common::load_levels("opencv-aloe-stereo/aloeGT.png");
     let (mut bad, mut n) = (0usize, 0usize);
     for (i, &g) in gt.iter().enumerate() {
         if g == 0 {
