@@ -19,6 +19,11 @@ pub fn gray() -> Value {
     file(include_bytes!("examples/gray.png"))
 }
 
+/// Another 16 x 16 gray image (a RubberWhale crop), the size of [`gray`].
+pub fn texture() -> Value {
+    file(include_bytes!("examples/texture.png"))
+}
+
 /// Left view of a 48 x 24 Tsukuba crop (disparities up to about 8).
 pub fn left() -> Value {
     file(include_bytes!("examples/left.png"))

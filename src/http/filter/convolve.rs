@@ -91,7 +91,7 @@ impl Operation for Convolve {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": examples::gray(), "kernel": [[0, -1, 0], [-1, 5, -1], [0, -1, 0]], "mode": "same", "padding": "reflect", "encoding": "raw"})
+        json!({"image": examples::gray(), "kernel": [[0.0625, 0.125, 0.0625], [0.125, 0.25, 0.125], [0.0625, 0.125, 0.0625]], "mode": "same", "padding": "reflect", "encoding": "raw"})
     }
 
     fn run(req: ConvolveRequest, ctx: &mut OpCtx<'_>) -> Result<ConvolveResponse, ApiError> {

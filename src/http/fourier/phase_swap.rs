@@ -42,7 +42,7 @@ impl Operation for PhaseSwap {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": examples::gray(), "other": examples::frame1()})
+        json!({"image": examples::gray(), "other": examples::texture()})
     }
 
     fn run(req: PhaseSwapRequest, ctx: &mut OpCtx<'_>) -> Result<PhaseSwapResponse, ApiError> {

@@ -122,7 +122,7 @@ impl Operation for Denoise {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": examples::gray(), "method": "wavelet", "wavelet": "db2", "shrink": "bayes"})
+        json!({"image": examples::gray(), "method": "wavelet", "sigma": 0.05})
     }
 
     fn run(req: DenoiseRequest, ctx: &mut OpCtx<'_>) -> Result<DenoiseResponse, ApiError> {
