@@ -170,14 +170,55 @@ impl FieldLimit {
 pub trait Limited: ToSchema {
     /// The limits of its own fields (nested types list theirs in their own impl).
     const LIMITS: &'static [FieldLimit];
+    /// Groups of fields of which exactly one must be given (`table` or `points`); the
+    /// document states each group as a `oneOf` of `required` lists.
+    const ONE_OF: &'static [&'static [&'static str]] = &[];
+    /// Groups of fields of which at most one may be given (`mask` or `shape`); the document
+    /// states each as `not: {required: [...]}` for every pair.
+    const AT_MOST_ONE: &'static [&'static [&'static str]] = &[];
 }
 
-/// The limits of one component schema: its name and its fields' limits.
-pub type ComponentLimits = (Cow<'static, str>, &'static [FieldLimit]);
+/// The limits of one component schema.
+#[derive(Debug, Clone)]
+pub struct ComponentLimits {
+    /// The component's name in the document.
+    pub name: Cow<'static, str>,
+    /// Its fields' limits.
+    pub fields: &'static [FieldLimit],
+    /// [`Limited::ONE_OF`].
+    pub one_of: &'static [&'static [&'static str]],
+    /// [`Limited::AT_MOST_ONE`].
+    pub at_most_one: &'static [&'static [&'static str]],
+}
 
 /// The [`ComponentLimits`] of `T`.
 pub fn of<T: Limited>() -> ComponentLimits {
-    (T::name(), T::LIMITS)
+    ComponentLimits {
+        name: T::name(),
+        fields: T::LIMITS,
+        one_of: T::ONE_OF,
+        at_most_one: T::AT_MOST_ONE,
+    }
+}
+
+/// `ApiError` unless exactly one of `given` (field name, whether given) is set.
+pub fn exactly_one(given: &[(&str, bool)]) -> Result<(), ApiError> {
+    let names: Vec<&str> = given.iter().map(|g| g.0).collect();
+    match given.iter().filter(|g| g.1).count() {
+        1 => Ok(()),
+        0 => Err(ApiError::invalid(
+            names[0],
+            format!("give exactly one of {}", names.join(", ")),
+        )),
+        _ => Err(ApiError::invalid(
+            given
+                .iter()
+                .filter(|g| g.1)
+                .nth(1)
+                .map_or(names[0], |g| g.0),
+            format!("give only one of {}", names.join(", ")),
+        )),
+    }
 }
 
 #[cfg(test)]

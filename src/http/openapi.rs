@@ -11,7 +11,7 @@ use utoipa::{PartialSchema, ToSchema};
 
 use crate::http::codec::{Encoding, ImageInput, ImageOutput};
 use crate::http::error::{FieldError, Problem};
-use crate::http::limits::FieldLimit;
+use crate::http::limits::ComponentLimits;
 use crate::http::{FIXED_ROUTES, OpsList, operations};
 
 fn schema_ref(name: &str) -> Value {
@@ -172,8 +172,8 @@ pub fn try_document() -> Result<Value, String> {
         return Err(e);
     }
     for op in operations() {
-        for (name, limits) in &op.limits {
-            apply_limits(&mut schemas, name, limits)?;
+        for l in &op.limits {
+            apply_limits(&mut schemas, l)?;
         }
     }
 
@@ -203,17 +203,42 @@ pub fn try_document() -> Result<Value, String> {
 
 /// Writes `limits` into the properties of component `name` as JSON Schema keywords. A keyword
 /// already there with another value means two owners disagree: an error.
-fn apply_limits(
-    schemas: &mut Map<String, Value>,
-    name: &str,
-    limits: &[FieldLimit],
-) -> Result<(), String> {
-    let props = schemas
-        .get_mut(name)
-        .and_then(|s| s.get_mut("properties"))
+fn apply_limits(schemas: &mut Map<String, Value>, limits: &ComponentLimits) -> Result<(), String> {
+    let name = &limits.name;
+    let schema = schemas
+        .get_mut(name.as_ref())
+        .ok_or_else(|| format!("limits for {name}, which is not in the document"))?;
+    let mut groups = Vec::new();
+    for g in limits.one_of {
+        groups
+            .push(json!({"oneOf": g.iter().map(|f| json!({"required": [f]})).collect::<Vec<_>>()}));
+    }
+    for g in limits.at_most_one {
+        for (i, a) in g.iter().enumerate() {
+            for b in &g[i + 1..] {
+                groups.push(json!({"not": {"required": [a, b]}}));
+            }
+        }
+    }
+    if !groups.is_empty() {
+        let all = schema
+            .as_object_mut()
+            .ok_or_else(|| format!("{name}: not a schema object"))?
+            .entry("allOf")
+            .or_insert_with(|| json!([]));
+        for g in groups {
+            if let Some(a) = all.as_array_mut()
+                && !a.contains(&g)
+            {
+                a.push(g);
+            }
+        }
+    }
+    let props = schema
+        .get_mut("properties")
         .and_then(Value::as_object_mut)
         .ok_or_else(|| format!("limits for {name}, which has no object schema"))?;
-    for l in limits {
+    for l in limits.fields {
         let prop = props
             .get_mut(l.field)
             .ok_or_else(|| format!("a limit names {name}.{}, which does not exist", l.field))?;

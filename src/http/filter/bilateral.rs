@@ -7,9 +7,10 @@ use utoipa::ToSchema;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::filter::bilateral::{
-    BilateralMethod, BilateralParams, MAX_DIAMETER, bilateral, bilateral8,
+    BilateralMethod, BilateralParams, DIAMETER, SIGMA_RANGE, SIGMA_SPACE, bilateral, bilateral8,
 };
 
 /// Bilateral algorithm by name.
@@ -28,12 +29,11 @@ pub enum BilateralMethodName {
 pub struct BilateralRequest {
     /// The image: gray, RGB (range distance = L1 over R, G, B as OpenCV) or RGBA.
     pub image: ImageInput,
-    /// Spatial standard deviation in pixels, in (0, 100].
+    /// Spatial standard deviation in pixels.
     pub sigma_space: f32,
-    /// Range standard deviation in image units (1 = full scale; cv2's sigmaColor / 255), in
-    /// (0, 100].
+    /// Range standard deviation in image units (1 = full scale; cv2's sigmaColor / 255).
     pub sigma_range: f32,
-    /// Window diameter in [1, 201] (default 2 round(1.5 sigma_space) + 1, rounding half to even as
+    /// Window diameter (default 2 round(1.5 sigma_space) + 1, rounding half to even as
     /// OpenCV: d = 9 for sigma_space 3); exact method only.
     #[serde(default)]
     pub diameter: Option<usize>,
@@ -64,20 +64,15 @@ impl Operation for Bilateral {
         json!({"image": examples::photo(), "sigma_space": 3.0, "sigma_range": 0.1})
     }
 
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<BilateralRequest>()]
+    }
+
     fn run(req: BilateralRequest, ctx: &mut OpCtx<'_>) -> Result<BilateralResponse, ApiError> {
-        for (field, v) in [
-            ("sigma_space", req.sigma_space),
-            ("sigma_range", req.sigma_range),
-        ] {
-            if !(v > 0.0 && v <= 100.0) {
-                return Err(ApiError::invalid(
-                    field,
-                    format!("must be in (0, 100], got {v}"),
-                ));
-            }
-        }
+        BilateralRequest::SIGMA_SPACE.check(req.sigma_space)?;
+        BilateralRequest::SIGMA_RANGE.check(req.sigma_range)?;
         if let Some(d) = req.diameter {
-            ApiError::check_range("diameter", d, 1, MAX_DIAMETER)?;
+            BilateralRequest::DIAMETER.check(d)?;
         }
         let params = BilateralParams {
             sigma_space: req.sigma_space,
@@ -103,4 +98,14 @@ impl Operation for Bilateral {
             image: ctx.main_image_any("image", &out, ImageKind::Unit)?,
         })
     }
+}
+
+impl BilateralRequest {
+    const SIGMA_SPACE: FieldLimit = FieldLimit::number("sigma_space", SIGMA_SPACE);
+    const SIGMA_RANGE: FieldLimit = FieldLimit::number("sigma_range", SIGMA_RANGE);
+    const DIAMETER: FieldLimit = FieldLimit::number("diameter", DIAMETER);
+}
+
+impl Limited for BilateralRequest {
+    const LIMITS: &'static [FieldLimit] = &[Self::SIGMA_SPACE, Self::SIGMA_RANGE, Self::DIAMETER];
 }

@@ -7,12 +7,12 @@ use utoipa::ToSchema;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
-use crate::http::params::{PaddingName, check_matrix, padding};
-use crate::kernels::filter::convolve::{ConvolveParams, Kernel2, Method, Mode, convolve_detailed};
-
-/// Largest kernel side accepted.
-pub const MAX_KERNEL: usize = 1025;
+use crate::http::params::{PaddingName, padding};
+use crate::kernels::filter::convolve::{
+    ConvolveParams, Kernel2, MAX_KERNEL_SIDE, Method, Mode, convolve_detailed,
+};
 
 /// Output geometry.
 #[derive(Debug, Clone, Copy, Deserialize, Serialize, ToSchema, PartialEq, Eq)]
@@ -48,7 +48,7 @@ pub enum ConvolveMethodName {
 pub struct ConvolveRequest {
     /// The image (every channel is convolved).
     pub image: ImageInput,
-    /// Kernel rows (at most 1025 x 1025, finite). True convolution: the kernel is flipped.
+    /// Kernel rows (finite, all of one length). True convolution: the kernel is flipped.
     pub kernel: Vec<Vec<f32>>,
     /// Output geometry (default `same`).
     #[serde(default)]
@@ -94,9 +94,13 @@ impl Operation for Convolve {
         json!({"image": examples::gray(), "kernel": [[0.0625, 0.125, 0.0625], [0.125, 0.25, 0.125], [0.0625, 0.125, 0.0625]], "mode": "same", "padding": "reflect", "encoding": "raw"})
     }
 
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<ConvolveRequest>()]
+    }
+
     fn run(req: ConvolveRequest, ctx: &mut OpCtx<'_>) -> Result<ConvolveResponse, ApiError> {
         let padding = padding(req.padding, req.value, PaddingName::Zero)?;
-        check_matrix("kernel", &req.kernel, MAX_KERNEL)?;
+        ConvolveRequest::KERNEL.check_matrix(&req.kernel)?;
         let kernel = Kernel2::from_rows(&req.kernel)?;
         let method_name = req.method.unwrap_or(ConvolveMethodName::Auto);
         if req.rank.is_some() && method_name != ConvolveMethodName::Svd {
@@ -141,4 +145,12 @@ impl Operation for Convolve {
             kernel_error: out.kernel_error,
         })
     }
+}
+
+impl ConvolveRequest {
+    const KERNEL: FieldLimit = FieldLimit::matrix("kernel", MAX_KERNEL_SIDE);
+}
+
+impl Limited for ConvolveRequest {
+    const LIMITS: &'static [FieldLimit] = &[Self::KERNEL];
 }

@@ -7,11 +7,13 @@ use utoipa::ToSchema;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, check_positive, padding};
 use crate::kernels::Image;
-use crate::kernels::filter::derivative::{DerivativeOperator, gradient};
+use crate::kernels::filter::derivative::{DerivativeOperator, THETA, gradient};
 use crate::kernels::filter::edges::{CannyParams, canny};
+use crate::kernels::filter::gaussian::SIGMA;
 use crate::kernels::filter::{GrayWeights, grayscale};
 
 /// Derivative filters.
@@ -86,19 +88,17 @@ impl Operation for Derivative {
         json!({"image": examples::gray(), "operator": "gaussian", "sigma": 1.5, "theta": 0.785})
     }
 
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<DerivativeRequest>()]
+    }
+
     fn run(req: DerivativeRequest, ctx: &mut OpCtx<'_>) -> Result<DerivativeResponse, ApiError> {
         let padding = padding(req.padding, None, PaddingName::Reflect)?;
         let op = match req.operator.unwrap_or(OperatorName::Sobel) {
             OperatorName::Sobel => DerivativeOperator::Sobel,
             OperatorName::Scharr => DerivativeOperator::Scharr,
             OperatorName::Gaussian => {
-                let sigma = req.sigma.unwrap_or(1.0);
-                if !(sigma > 0.0 && sigma <= 100.0) {
-                    return Err(ApiError::invalid(
-                        "sigma",
-                        format!("must be in (0, 100], got {sigma}"),
-                    ));
-                }
+                let sigma = DerivativeRequest::SIGMA.check(req.sigma.unwrap_or(1.0))?;
                 DerivativeOperator::Gaussian { sigma }
             }
         };
@@ -109,7 +109,7 @@ impl Operation for Derivative {
             ));
         }
         if let Some(t) = req.theta {
-            ApiError::check_range("theta", t, -1.0e3, 1.0e3)?;
+            DerivativeRequest::THETA.check(t)?;
         }
         let img = ctx.decode("image", &req.image)?;
         let (g, mag, ori, dir) = ctx.kernel(|stop| {
@@ -196,4 +196,13 @@ impl Operation for Edges {
             image: ctx.main_image("image", &out, ImageKind::Unit)?,
         })
     }
+}
+
+impl DerivativeRequest {
+    const SIGMA: FieldLimit = FieldLimit::number("sigma", SIGMA);
+    const THETA: FieldLimit = FieldLimit::number("theta", THETA);
+}
+
+impl Limited for DerivativeRequest {
+    const LIMITS: &'static [FieldLimit] = &[Self::SIGMA, Self::THETA];
 }

@@ -7,8 +7,9 @@ use utoipa::ToSchema;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
-use crate::kernels::filter::equalize::{ClaheParams, EqualizeParams, equalize};
+use crate::kernels::filter::equalize::{CLIP_LIMIT, ClaheParams, EqualizeParams, TILES, equalize};
 
 /// Equalisation request.
 #[derive(Debug, Deserialize, ToSchema)]
@@ -19,14 +20,14 @@ pub struct EqualizeRequest {
     /// Use CLAHE instead of global equalisation (default false).
     #[serde(default)]
     pub clahe: Option<bool>,
-    /// CLAHE clip limit relative to a uniform histogram, in [0, 65536] (0: no clipping;
-    /// default 40 as cv2.createCLAHE).
+    /// CLAHE clip limit relative to a uniform histogram (0: no clipping; default 40 as
+    /// cv2.createCLAHE).
     #[serde(default)]
     pub clip_limit: Option<f32>,
-    /// CLAHE tiles across, in [1, 256] (default 8).
+    /// CLAHE tiles across (default 8; at most the image width).
     #[serde(default)]
     pub tiles_x: Option<usize>,
-    /// CLAHE tiles down, in [1, 256] (default 8).
+    /// CLAHE tiles down (default 8; at most the image height).
     #[serde(default)]
     pub tiles_y: Option<usize>,
 }
@@ -54,6 +55,10 @@ impl Operation for Equalize {
         json!({"image": examples::gray(), "clahe": true, "clip_limit": 2.0})
     }
 
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<EqualizeRequest>()]
+    }
+
     fn run(req: EqualizeRequest, ctx: &mut OpCtx<'_>) -> Result<EqualizeResponse, ApiError> {
         let clahe = req.clahe.unwrap_or(false);
         if !clahe {
@@ -73,9 +78,9 @@ impl Operation for Equalize {
             tiles_x: req.tiles_x.unwrap_or(d.tiles_x),
             tiles_y: req.tiles_y.unwrap_or(d.tiles_y),
         };
-        ApiError::check_range("clip_limit", p.clip_limit, 0.0, 65536.0)?;
-        ApiError::check_range("tiles_x", p.tiles_x, 1, 256)?;
-        ApiError::check_range("tiles_y", p.tiles_y, 1, 256)?;
+        EqualizeRequest::CLIP_LIMIT.check(p.clip_limit)?;
+        EqualizeRequest::TILES_X.check(p.tiles_x)?;
+        EqualizeRequest::TILES_Y.check(p.tiles_y)?;
         let params = EqualizeParams {
             clahe: clahe.then_some(p),
         };
@@ -85,4 +90,14 @@ impl Operation for Equalize {
             image: ctx.main_image("image", &out, ImageKind::Unit)?,
         })
     }
+}
+
+impl EqualizeRequest {
+    const CLIP_LIMIT: FieldLimit = FieldLimit::number("clip_limit", CLIP_LIMIT);
+    const TILES_X: FieldLimit = FieldLimit::number("tiles_x", TILES);
+    const TILES_Y: FieldLimit = FieldLimit::number("tiles_y", TILES);
+}
+
+impl Limited for EqualizeRequest {
+    const LIMITS: &'static [FieldLimit] = &[Self::CLIP_LIMIT, Self::TILES_X, Self::TILES_Y];
 }

@@ -8,8 +8,12 @@ use crate::http::codec::{ImageInput, ImageKind};
 use crate::http::error::ApiError;
 use crate::http::examples;
 use crate::http::filter::sharpen::FilteredImage;
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited, exactly_one};
 use crate::http::op::{OpCtx, Operation};
-use crate::kernels::filter::pixelwise::{Curve, LutMode, ToneParams, color_sharpen, lut, tone};
+use crate::kernels::filter::pixelwise::{
+    BRIGHTNESS, CONTRAST, Curve, GAMMA, LutMode, MAX_POINTS, SHARPEN_AMOUNT, TABLE_LEN, ToneParams,
+    color_sharpen, lut, tone,
+};
 use crate::kernels::filter::{GrayWeights, grayscale};
 
 /// Gray weights.
@@ -105,31 +109,24 @@ impl Operation for Lut {
         json!({"image": examples::photo(), "points": [[0, 0], [0.5, 0.7], [1, 1]], "mode": "intensity"})
     }
 
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<LutRequest>()]
+    }
+
     fn run(req: LutRequest, ctx: &mut OpCtx<'_>) -> Result<FilteredImage, ApiError> {
+        exactly_one(&[
+            ("table", req.table.is_some()),
+            ("points", req.points.is_some()),
+        ])?;
         let curve = match (req.table, req.points) {
-            (Some(t), None) => {
-                if t.len() != 256 {
-                    return Err(ApiError::invalid(
-                        "table",
-                        format!("must hold 256 values, got {}", t.len()),
-                    ));
-                }
+            (Some(t), _) => {
+                LutRequest::TABLE.check_len(t.len())?;
                 Curve::Table(t)
             }
-            (None, Some(p)) => {
-                if p.is_empty() || p.len() > 4096 {
-                    return Err(ApiError::invalid(
-                        "points",
-                        format!("must hold 1 to 4096 points, got {}", p.len()),
-                    ));
-                }
+            (_, p) => {
+                let p = p.unwrap_or_default();
+                LutRequest::POINTS.check_len(p.len())?;
                 Curve::Points(p.into_iter().map(|[x, y]| (x, y)).collect())
-            }
-            _ => {
-                return Err(ApiError::invalid(
-                    "table",
-                    "give exactly one of table or points",
-                ));
             }
         };
         let mode = match req.mode.unwrap_or(LutModeName::PerChannel) {
@@ -150,7 +147,7 @@ impl Operation for Lut {
 pub struct ColorSharpenRequest {
     /// An RGB image.
     pub image: ImageInput,
-    /// I + amount (I - gray): positive saturates, negative desaturates; [-10, 10].
+    /// I + amount (I - gray): positive saturates, negative desaturates.
     pub amount: f32,
 }
 
@@ -168,8 +165,12 @@ impl Operation for ColorSharpen {
         json!({"image": examples::photo(), "amount": 0.5})
     }
 
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<ColorSharpenRequest>()]
+    }
+
     fn run(req: ColorSharpenRequest, ctx: &mut OpCtx<'_>) -> Result<FilteredImage, ApiError> {
-        ApiError::check_range("amount", req.amount, -10.0, 10.0)?;
+        ColorSharpenRequest::AMOUNT.check(req.amount)?;
         let img = ctx.decode("image", &req.image)?;
         let out = ctx.kernel(|_| color_sharpen(&img, req.amount))?;
         Ok(FilteredImage {
@@ -184,10 +185,10 @@ impl Operation for ColorSharpen {
 pub struct ToneRequest {
     /// The image.
     pub image: ImageInput,
-    /// Added last, [-1, 1] (default 0).
+    /// Added last (default 0).
     #[serde(default)]
     pub brightness: Option<f32>,
-    /// Multiplies the distance from 0.5, [0, 100] (default 1).
+    /// Multiplies the distance from 0.5 (default 1; negative inverts).
     #[serde(default)]
     pub contrast: Option<f32>,
     /// Exponent applied first to the clamped value, (0, 100] (default 1).
@@ -209,6 +210,10 @@ impl Operation for Tone {
         json!({"image": examples::photo(), "gamma": 0.8, "contrast": 1.2, "brightness": 0.05})
     }
 
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<ToneRequest>()]
+    }
+
     fn run(req: ToneRequest, ctx: &mut OpCtx<'_>) -> Result<FilteredImage, ApiError> {
         let d = ToneParams::default();
         let p = ToneParams {
@@ -216,18 +221,41 @@ impl Operation for Tone {
             contrast: req.contrast.unwrap_or(d.contrast),
             gamma: req.gamma.unwrap_or(d.gamma),
         };
-        ApiError::check_range("brightness", p.brightness, -1.0, 1.0)?;
-        ApiError::check_range("contrast", p.contrast, 0.0, 100.0)?;
-        if !(p.gamma > 0.0 && p.gamma <= 100.0) {
-            return Err(ApiError::invalid(
-                "gamma",
-                format!("must be in (0, 100], got {}", p.gamma),
-            ));
-        }
+        ToneRequest::BRIGHTNESS.check(p.brightness)?;
+        ToneRequest::CONTRAST.check(p.contrast)?;
+        ToneRequest::GAMMA.check(p.gamma)?;
         let img = ctx.decode("image", &req.image)?;
         let out = ctx.kernel(|_| tone(&img, &p))?;
         Ok(FilteredImage {
             image: ctx.main_image("image", &out, ImageKind::Unit)?,
         })
     }
+}
+
+impl LutRequest {
+    const TABLE: FieldLimit = FieldLimit::items("table", TABLE_LEN, TABLE_LEN);
+    const POINTS: FieldLimit = FieldLimit::items("points", 1, MAX_POINTS);
+}
+
+impl Limited for LutRequest {
+    const LIMITS: &'static [FieldLimit] = &[Self::TABLE, Self::POINTS];
+    const ONE_OF: &'static [&'static [&'static str]] = &[&["table", "points"]];
+}
+
+impl ColorSharpenRequest {
+    const AMOUNT: FieldLimit = FieldLimit::number("amount", SHARPEN_AMOUNT);
+}
+
+impl Limited for ColorSharpenRequest {
+    const LIMITS: &'static [FieldLimit] = &[Self::AMOUNT];
+}
+
+impl ToneRequest {
+    const BRIGHTNESS: FieldLimit = FieldLimit::number("brightness", BRIGHTNESS);
+    const CONTRAST: FieldLimit = FieldLimit::number("contrast", CONTRAST);
+    const GAMMA: FieldLimit = FieldLimit::number("gamma", GAMMA);
+}
+
+impl Limited for ToneRequest {
+    const LIMITS: &'static [FieldLimit] = &[Self::BRIGHTNESS, Self::CONTRAST, Self::GAMMA];
 }

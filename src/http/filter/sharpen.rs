@@ -7,10 +7,12 @@ use utoipa::ToSchema;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, padding};
+use crate::kernels::filter::gaussian::SIGMA;
 use crate::kernels::filter::translate::{Interpolation, MAX_SHIFT, TranslateParams, translate};
-use crate::kernels::filter::unsharp::{UnsharpParams, unsharp_mask};
+use crate::kernels::filter::unsharp::{AMOUNT, THRESHOLD, UnsharpParams, unsharp_mask};
 
 /// Unsharp-mask request.
 #[derive(Debug, Deserialize, ToSchema)]
@@ -18,9 +20,9 @@ use crate::kernels::filter::unsharp::{UnsharpParams, unsharp_mask};
 pub struct UnsharpRequest {
     /// The image (every channel).
     pub image: ImageInput,
-    /// Blur standard deviation in pixels, (0, 100].
+    /// Blur standard deviation in pixels.
     pub sigma: f32,
-    /// Gain `a` in (1 + a) I - a G*I, [0, 100] (default 1).
+    /// Gain `a` in (1 + a) I - a G*I (default 1).
     #[serde(default)]
     pub amount: Option<f32>,
     /// Only sharpen where |I - G*I| is at least this (default 0).
@@ -49,17 +51,14 @@ impl Operation for Unsharp {
         json!({"image": examples::photo(), "sigma": 2.0, "amount": 1.5})
     }
 
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<UnsharpRequest>()]
+    }
+
     fn run(req: UnsharpRequest, ctx: &mut OpCtx<'_>) -> Result<FilteredImage, ApiError> {
-        if !(req.sigma > 0.0 && req.sigma <= 100.0) {
-            return Err(ApiError::invalid(
-                "sigma",
-                format!("must be in (0, 100], got {}", req.sigma),
-            ));
-        }
-        let amount = req.amount.unwrap_or(1.0);
-        ApiError::check_range("amount", amount, 0.0, 100.0)?;
-        let threshold = req.threshold.unwrap_or(0.0);
-        ApiError::check_range("threshold", threshold, 0.0, 1.0e6)?;
+        UnsharpRequest::SIGMA.check(req.sigma)?;
+        let amount = UnsharpRequest::AMOUNT.check(req.amount.unwrap_or(1.0))?;
+        let threshold = UnsharpRequest::THRESHOLD.check(req.threshold.unwrap_or(0.0))?;
         let params = UnsharpParams {
             sigma: req.sigma,
             amount,
@@ -144,4 +143,14 @@ impl Operation for Translate {
             image: ctx.main_image("image", &out, ImageKind::Unit)?,
         })
     }
+}
+
+impl UnsharpRequest {
+    const SIGMA: FieldLimit = FieldLimit::number("sigma", SIGMA);
+    const AMOUNT: FieldLimit = FieldLimit::number("amount", AMOUNT);
+    const THRESHOLD: FieldLimit = FieldLimit::number("threshold", THRESHOLD);
+}
+
+impl Limited for UnsharpRequest {
+    const LIMITS: &'static [FieldLimit] = &[Self::SIGMA, Self::AMOUNT, Self::THRESHOLD];
 }

@@ -26,7 +26,12 @@ use crate::kernels::filter::gaussian::{
     check_padding, check_sigma, gaussian_kernel_1d, gaussian_radius,
 };
 use crate::kernels::filter::separable::{Window, correlate_separable};
+use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError, Stop};
+
+/// Accepted direction `theta` of a directional derivative (radians; any angle is meaningful,
+/// the bound only keeps `cos` / `sin` accurate in `f32`).
+pub const THETA: Range = Range::closed(-1000.0, 1000.0);
 
 /// Which derivative filter.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -23,6 +23,7 @@
 use super::border::{Padding, source_index};
 use super::pixelwise::{from_u8, to_u8_exact};
 use super::rank::{deinterleave, interleave};
+use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError};
 
 /// CLAHE settings (OpenCV's defaults: clip limit 40, 8 x 8 tiles).
@@ -205,13 +206,19 @@ pub fn clahe_u8(src: &[u8], w: usize, h: usize, p: &ClaheParams) -> Vec<u8> {
     out
 }
 
+/// Accepted CLAHE `clip_limit` (relative to a uniform histogram; 0: no clipping).
+pub const CLIP_LIMIT: Range = Range::closed(0.0, 65536.0);
+/// Accepted CLAHE tile counts across and down (`tiles_x`, `tiles_y`); the image must also have
+/// at least that many columns and rows.
+pub const TILES: Range = Range::int(1, 256);
+
 /// Histogram equalisation of every channel (see the module doc).
 pub fn equalize(img: &Image, params: &EqualizeParams) -> Result<Image, KernelError> {
     let (w, h, c) = (img.width(), img.height(), img.channels());
     if let Some(p) = &params.clahe {
-        KernelError::check_range("tiles_x", p.tiles_x, 1, 256)?;
-        KernelError::check_range("tiles_y", p.tiles_y, 1, 256)?;
-        KernelError::check_range("clip_limit", p.clip_limit, -1.0, 65536.0)?;
+        TILES.check("tiles_x", p.tiles_x)?;
+        TILES.check("tiles_y", p.tiles_y)?;
+        CLIP_LIMIT.check("clip_limit", p.clip_limit)?;
         if p.tiles_x > w.max(1) || p.tiles_y > h.max(1) {
             return Err(KernelError::invalid(
                 "tiles",

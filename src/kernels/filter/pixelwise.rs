@@ -12,6 +12,7 @@
 
 use rayon::prelude::*;
 
+use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError};
 
 pub use crate::kernels::image8::{
@@ -92,7 +93,7 @@ impl Curve {
     fn validate(&self) -> Result<(), KernelError> {
         match self {
             Curve::Table(t) => {
-                if t.len() != 256 {
+                if t.len() != TABLE_LEN {
                     return Err(KernelError::invalid(
                         "table",
                         format!("must hold 256 entries, got {}", t.len()),
@@ -103,8 +104,11 @@ impl Curve {
                 }
             }
             Curve::Points(p) => {
-                if p.is_empty() {
-                    return Err(KernelError::invalid("points", "needs at least one point"));
+                if p.is_empty() || p.len() > MAX_POINTS {
+                    return Err(KernelError::invalid(
+                        "points",
+                        format!("must hold 1 to {MAX_POINTS} points, got {}", p.len()),
+                    ));
                 }
                 if p.iter().any(|(x, y)| !x.is_finite() || !y.is_finite()) {
                     return Err(KernelError::invalid("points", "must be finite"));
@@ -179,11 +183,24 @@ pub fn lut(img: &Image, curve: &Curve, mode: LutMode) -> Result<Image, KernelErr
     Ok(out)
 }
 
+/// Accepted colour-sharpen `amount`.
+pub const SHARPEN_AMOUNT: Range = Range::closed(-10.0, 10.0);
+/// Accepted tone `gamma`.
+pub const GAMMA: Range = Range::closed(0.01, 100.0);
+/// Accepted tone `contrast` (negative inverts about mid-gray).
+pub const CONTRAST: Range = Range::closed(-100.0, 100.0);
+/// Accepted tone `brightness`.
+pub const BRIGHTNESS: Range = Range::closed(-10.0, 10.0);
+/// Entries of a LUT table (one per 8-bit level).
+pub const TABLE_LEN: usize = 256;
+/// Most control points of a LUT curve.
+pub const MAX_POINTS: usize = 4096;
+
 /// `I + amount (I - gray)` per colour channel, `gray` the mean of R, G, B: pushes colours away
 /// from (amount > 0) or towards (amount < 0, -1 gives gray) their gray. No clamping.
 /// Alpha and one-channel images are left unchanged.
 pub fn color_sharpen(img: &Image, amount: f32) -> Result<Image, KernelError> {
-    KernelError::check_range("amount", amount, -10.0, 10.0)?;
+    SHARPEN_AMOUNT.check("amount", amount)?;
     let c = img.channels();
     let mut out = img.clone();
     if c < 3 {
@@ -222,9 +239,9 @@ impl Default for ToneParams {
 /// `out = contrast (clamp(v, 0, 1)^gamma - 0.5) + 0.5 + brightness` per sample (every channel;
 /// the output is not clamped).
 pub fn tone(img: &Image, params: &ToneParams) -> Result<Image, KernelError> {
-    KernelError::check_range("gamma", params.gamma, 0.01, 100.0)?;
-    KernelError::check_range("contrast", params.contrast, -100.0, 100.0)?;
-    KernelError::check_range("brightness", params.brightness, -10.0, 10.0)?;
+    GAMMA.check("gamma", params.gamma)?;
+    CONTRAST.check("contrast", params.contrast)?;
+    BRIGHTNESS.check("brightness", params.brightness)?;
     let ToneParams {
         brightness: b,
         contrast: k,

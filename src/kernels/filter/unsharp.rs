@@ -6,11 +6,15 @@
 //! Values are not clipped. Channels independently.
 
 use crate::kernels::filter::Padding;
+use crate::kernels::filter::gaussian::SIGMA;
 use crate::kernels::filter::gaussian::gaussian_blur;
+use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError, Stop};
 
-/// Largest accepted `amount`.
-pub const MAX_AMOUNT: f32 = 100.0;
+/// Accepted gain `amount`.
+pub const AMOUNT: Range = Range::closed(0.0, 100.0);
+/// Accepted `threshold` on |I - G*I| (image units).
+pub const THRESHOLD: Range = Range::closed(0.0, 1.0e6);
 
 /// Settings of [`unsharp_mask`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -43,8 +47,9 @@ pub fn unsharp_mask(
     params: &UnsharpParams,
     stop: Stop<'_>,
 ) -> Result<Image, KernelError> {
-    KernelError::check_range("amount", params.amount, 0.0, MAX_AMOUNT)?;
-    KernelError::check_range("threshold", params.threshold, 0.0, f32::MAX)?;
+    SIGMA.check("sigma", params.sigma)?;
+    AMOUNT.check("amount", params.amount)?;
+    THRESHOLD.check("threshold", params.threshold)?;
     let blurred = gaussian_blur(img, params.sigma, params.padding, stop)?;
     let (a, t) = (params.amount, params.threshold);
     let mut out = blurred;

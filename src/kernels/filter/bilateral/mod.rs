@@ -31,6 +31,7 @@ mod exact;
 mod grid;
 
 use super::border::{Padding, source_index};
+use crate::kernels::range::Range;
 use crate::kernels::{Image, Image8, KernelError, Stop};
 use exact::Isa;
 
@@ -70,25 +71,19 @@ impl Default for BilateralParams {
     }
 }
 
-/// Largest diameter accepted.
-pub const MAX_DIAMETER: usize = 201;
+/// Accepted `sigma_space` (pixels).
+pub const SIGMA_SPACE: Range = Range::positive(100.0);
+/// Accepted `sigma_range` (intensity units, 1 = full scale).
+pub const SIGMA_RANGE: Range = Range::positive(100.0);
+/// Accepted window `diameter` (pixels).
+pub const DIAMETER: Range = Range::int(1, 201);
 
 impl BilateralParams {
     fn validate(&self) -> Result<(), KernelError> {
-        if !(self.sigma_space > 0.0 && self.sigma_space <= 100.0) {
-            return Err(KernelError::invalid(
-                "sigma_space",
-                format!("must be in (0, 100], got {}", self.sigma_space),
-            ));
-        }
-        if !(self.sigma_range > 0.0 && self.sigma_range <= 100.0) {
-            return Err(KernelError::invalid(
-                "sigma_range",
-                format!("must be in (0, 100], got {}", self.sigma_range),
-            ));
-        }
+        SIGMA_SPACE.check("sigma_space", self.sigma_space)?;
+        SIGMA_RANGE.check("sigma_range", self.sigma_range)?;
         if let Some(d) = self.diameter {
-            KernelError::check_range("diameter", d, 1, MAX_DIAMETER)?;
+            DIAMETER.check("diameter", d)?;
         }
         Ok(())
     }
