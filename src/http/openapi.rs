@@ -263,6 +263,12 @@ fn merge(into: &mut Value, add: &Value, at: &str) -> Result<(), String> {
             }
             Some(old) if old.is_object() && v.is_object() => merge(old, v, &format!("{at}.{k}"))?,
             Some(old) if old == v => {}
+            // A limit may tighten a bound the Rust type implies (`minimum: 0` of a `usize`).
+            Some(old)
+                if matches!(k.as_str(), "minimum" | "minItems") && old.as_f64() <= v.as_f64() =>
+            {
+                *old = v.clone();
+            }
             Some(old) => {
                 return Err(format!(
                     "{at}: {k} is {old} in the schema but {v} in its limit"

@@ -103,17 +103,14 @@ async fn every_example_runs_and_every_documented_enum_value_is_accepted() {
                     continue;
                 }
                 let text = resp.text().await.unwrap_or_default();
-                // A 422 about another field (a value that needs a companion) still accepts it.
-                let about_this = serde_json::from_str::<Value>(&text)
-                    .ok()
-                    .map(|p| {
-                        fields(&p)
-                            .iter()
-                            .any(|f| f.ends_with(field.last().unwrap()))
-                    })
-                    .unwrap_or(true);
-                if status != 422 || about_this {
+                // A 422 that knows the value but refuses this combination (a `separable`
+                // method for a kernel of rank 2, a 2-channel flow as png) still accepts it;
+                // serde's "unknown variant" is the server not knowing a value the document
+                // offers.
+                if status != 422 || text.contains("unknown variant") {
                     failures.push(format!("{path} {name} = {v}: {status} {text:.300}"));
+                } else {
+                    println!("{path} {name} = {v}: accepted, refused here: {text:.160}");
                 }
             }
             let mut b = example.clone();
