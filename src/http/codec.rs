@@ -20,6 +20,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use crate::http::error::ApiError;
+use crate::kernels::range::Range;
 use crate::kernels::{AnyImage, Image, Image8};
 
 /// Base64 (standard alphabet) that accepts input with or without padding.
@@ -27,6 +28,9 @@ pub const B64: GeneralPurpose = GeneralPurpose::new(
     &base64::alphabet::STANDARD,
     GeneralPurposeConfig::new().with_decode_padding_mode(DecodePaddingMode::Indifferent),
 );
+
+/// Samples per pixel a `raw` image may have.
+pub const RAW_CHANNELS: Range = Range::int(1, 4);
 
 /// An input image: exactly one of `data` (an encoded file) or `raw` (+ `width`, `height`,
 /// `channels`).
@@ -190,7 +194,7 @@ pub fn decode_image_any(
             let c = input.channels.ok_or_else(|| {
                 ApiError::invalid(&format!("{field}.channels"), "required with raw")
             })?;
-            ApiError::check_range(&format!("{field}.channels"), c, 1, 4)?;
+            RAW_CHANNELS.check(format!("{field}.channels"), c)?;
             check_pixels(field, u64::from(w), u64::from(h), limits)?;
             let expected = u64::from(w) * u64::from(h) * u64::from(c) * 4;
             // base64 length is known before decoding: refuse a mismatch without allocating.

@@ -23,6 +23,7 @@ pub mod openapi;
 pub mod params;
 pub mod restore;
 pub mod stereo;
+pub mod with_image;
 
 use std::future::Future;
 use std::sync::Arc;

@@ -9,9 +9,9 @@
 use serde_json::{Map, Value, json};
 use utoipa::{PartialSchema, ToSchema};
 
-use crate::http::codec::{Encoding, ImageInput, ImageOutput};
+use crate::http::codec::{Encoding, ImageInput, ImageOutput, RAW_CHANNELS};
 use crate::http::error::{FieldError, Problem};
-use crate::http::limits::ComponentLimits;
+use crate::http::limits::{ComponentLimits, FieldLimit};
 use crate::http::{FIXED_ROUTES, OpsList, operations};
 
 fn schema_ref(name: &str) -> Value {
@@ -60,10 +60,7 @@ pub fn try_document() -> Result<Value, String> {
         "FieldError".into(),
         serde_json::to_value(FieldError::schema()).unwrap_or_default(),
     );
-    put(
-        "ImageInput".into(),
-        serde_json::to_value(ImageInput::schema()).unwrap_or_default(),
-    );
+    put("ImageInput".into(), image_input_schema());
     put(
         "ImageOutput".into(),
         serde_json::to_value(ImageOutput::schema()).unwrap_or_default(),
@@ -305,6 +302,49 @@ pub fn inline_refs(schema: &Value, components: &Map<String, Value>, depth: usize
         ),
         v => v.clone(),
     }
+}
+
+/// The two forms of an input image as a `oneOf` (the derived schema would allow both or
+/// neither): an encoded file, or raw samples with their geometry.
+fn image_input_schema() -> Value {
+    let derived = serde_json::to_value(ImageInput::schema()).unwrap_or_default();
+    let prop = |name: &str| derived["properties"][name].clone();
+    let dim = |name: &str| {
+        let mut p = prop(name);
+        p["type"] = json!("integer");
+        p["minimum"] = json!(1);
+        p
+    };
+    let mut channels = prop("channels");
+    channels["type"] = json!("integer");
+    if let Some(k) = channels.as_object_mut() {
+        k.extend(FieldLimit::number("channels", RAW_CHANNELS).keywords());
+    }
+    json!({
+        "description": derived["description"],
+        "oneOf": [
+            {
+                "title": "file",
+                "type": "object",
+                "properties": {"data": {"type": "string", "contentEncoding": "base64", "description": prop("data")["description"]}},
+                "required": ["data"],
+                "additionalProperties": false
+            },
+            {
+                "title": "raw",
+                "type": "object",
+                "properties": {
+                    "raw": {"type": "string", "contentEncoding": "base64", "description": prop("raw")["description"]},
+                    "width": dim("width"),
+                    "height": dim("height"),
+                    "channels": channels
+                },
+                "required": ["raw", "width", "height", "channels"],
+                "additionalProperties": false
+            }
+        ],
+        "example": derived["example"]
+    })
 }
 
 /// Adds the framework-level `encoding` field to a request schema.

@@ -4,11 +4,13 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use utoipa::ToSchema;
 
-use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::codec::{ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
+use crate::http::filter::step::{FilterStep, StepPlan};
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
+use crate::http::with_image::WithImage;
 use crate::kernels::filter::bilateral::{
     BilateralMethod, BilateralParams, DIAMETER, SIGMA_RANGE, SIGMA_SPACE, bilateral, bilateral8,
 };
@@ -23,12 +25,11 @@ pub enum BilateralMethodName {
     Grid,
 }
 
-/// Bilateral request.
+/// Bilateral parameters (the request beside `image`: gray, RGB (range distance = L1 over
+/// R, G, B as OpenCV) or RGBA).
 #[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
-pub struct BilateralRequest {
-    /// The image: gray, RGB (range distance = L1 over R, G, B as OpenCV) or RGBA.
-    pub image: ImageInput,
+pub struct BilateralOptions {
     /// Spatial standard deviation in pixels.
     pub sigma_space: f32,
     /// Range standard deviation in image units (1 = full scale; cv2's sigmaColor / 255).
@@ -40,6 +41,35 @@ pub struct BilateralRequest {
     /// `exact` (default) or `grid`.
     #[serde(default)]
     pub method: Option<BilateralMethodName>,
+}
+
+/// Bilateral request: the image and [`BilateralOptions`].
+pub type BilateralRequest = WithImage<BilateralOptions>;
+
+impl BilateralOptions {
+    fn validate(&self) -> Result<BilateralParams, ApiError> {
+        Self::SIGMA_SPACE.check(self.sigma_space)?;
+        Self::SIGMA_RANGE.check(self.sigma_range)?;
+        if let Some(d) = self.diameter {
+            Self::DIAMETER.check(d)?;
+        }
+        Ok(BilateralParams {
+            sigma_space: self.sigma_space,
+            sigma_range: self.sigma_range,
+            diameter: self.diameter,
+            method: match self.method.unwrap_or(BilateralMethodName::Exact) {
+                BilateralMethodName::Exact => BilateralMethod::Exact,
+                BilateralMethodName::Grid => BilateralMethod::Grid,
+            },
+        })
+    }
+}
+
+impl FilterStep for BilateralOptions {
+    fn plan(&self, _: u64) -> Result<StepPlan, ApiError> {
+        let p = self.validate()?;
+        Ok(StepPlan::unit(move |img, stop| bilateral(img, &p, stop)))
+    }
 }
 
 /// Bilateral answer.
@@ -65,24 +95,14 @@ impl Operation for Bilateral {
     }
 
     fn limits() -> Vec<ComponentLimits> {
-        vec![limits::of::<BilateralRequest>()]
+        vec![
+            limits::of::<BilateralRequest>(),
+            limits::of::<BilateralOptions>(),
+        ]
     }
 
     fn run(req: BilateralRequest, ctx: &mut OpCtx<'_>) -> Result<BilateralResponse, ApiError> {
-        BilateralRequest::SIGMA_SPACE.check(req.sigma_space)?;
-        BilateralRequest::SIGMA_RANGE.check(req.sigma_range)?;
-        if let Some(d) = req.diameter {
-            BilateralRequest::DIAMETER.check(d)?;
-        }
-        let params = BilateralParams {
-            sigma_space: req.sigma_space,
-            sigma_range: req.sigma_range,
-            diameter: req.diameter,
-            method: match req.method.unwrap_or(BilateralMethodName::Exact) {
-                BilateralMethodName::Exact => BilateralMethod::Exact,
-                BilateralMethodName::Grid => BilateralMethod::Grid,
-            },
-        };
+        let params = req.params.validate()?;
         // An 8-bit input whose answer is an 8-bit PNG runs on the bytes and rounds there (the
         // PNG would round the f32 result the same way up to halfway cases).
         let bytes_out =
@@ -100,12 +120,12 @@ impl Operation for Bilateral {
     }
 }
 
-impl BilateralRequest {
+impl BilateralOptions {
     const SIGMA_SPACE: FieldLimit = FieldLimit::number("sigma_space", SIGMA_SPACE);
     const SIGMA_RANGE: FieldLimit = FieldLimit::number("sigma_range", SIGMA_RANGE);
     const DIAMETER: FieldLimit = FieldLimit::number("diameter", DIAMETER);
 }
 
-impl Limited for BilateralRequest {
+impl Limited for BilateralOptions {
     const LIMITS: &'static [FieldLimit] = &[Self::SIGMA_SPACE, Self::SIGMA_RANGE, Self::DIAMETER];
 }

@@ -4,14 +4,16 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use utoipa::ToSchema;
 
-use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::codec::{ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
+use crate::http::filter::step::{FilterStep, StepPlan};
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, padding};
+use crate::http::with_image::WithImage;
 use crate::kernels::filter::convolve::{
-    ConvolveParams, Kernel2, MAX_KERNEL_SIDE, Method, Mode, convolve_detailed,
+    ConvolveParams, Kernel2, MAX_KERNEL_SIDE, Method, Mode, convolve, convolve_detailed,
 };
 
 /// Output geometry.
@@ -42,12 +44,10 @@ pub enum ConvolveMethodName {
     Fft,
 }
 
-/// Convolution request.
+/// Convolution parameters (the request beside `image`; every channel is convolved).
 #[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
-pub struct ConvolveRequest {
-    /// The image (every channel is convolved).
-    pub image: ImageInput,
+pub struct ConvolveOptions {
     /// Kernel rows (finite, all of one length). True convolution: the kernel is flipped.
     pub kernel: Vec<Vec<f32>>,
     /// Output geometry (default `same`).
@@ -66,6 +66,9 @@ pub struct ConvolveRequest {
     #[serde(default)]
     pub rank: Option<usize>,
 }
+
+/// Convolution request: the image and [`ConvolveOptions`].
+pub type ConvolveRequest = WithImage<ConvolveOptions>;
 
 /// Convolution answer.
 #[derive(Debug, Serialize, ToSchema)]
@@ -95,42 +98,14 @@ impl Operation for Convolve {
     }
 
     fn limits() -> Vec<ComponentLimits> {
-        vec![limits::of::<ConvolveRequest>()]
+        vec![
+            limits::of::<ConvolveRequest>(),
+            limits::of::<ConvolveOptions>(),
+        ]
     }
 
     fn run(req: ConvolveRequest, ctx: &mut OpCtx<'_>) -> Result<ConvolveResponse, ApiError> {
-        let padding = padding(req.padding, req.value, PaddingName::Zero)?;
-        ConvolveRequest::KERNEL.check_matrix(&req.kernel)?;
-        let kernel = Kernel2::from_rows(&req.kernel)?;
-        let method_name = req.method.unwrap_or(ConvolveMethodName::Auto);
-        if req.rank.is_some() && method_name != ConvolveMethodName::Svd {
-            return Err(ApiError::invalid(
-                "rank",
-                "applies only with method \"svd\"",
-            ));
-        }
-        let method = match method_name {
-            ConvolveMethodName::Auto => Method::Auto,
-            ConvolveMethodName::Direct => Method::Direct,
-            ConvolveMethodName::Separable => Method::Separable,
-            ConvolveMethodName::Fft => Method::Fft,
-            ConvolveMethodName::Svd => {
-                let max = kernel.width().min(kernel.height());
-                let rank = req.rank.unwrap_or(max);
-                ApiError::check_range("rank", rank, 1, max)?;
-                Method::Svd { rank }
-            }
-        };
-        let mode = match req.mode.unwrap_or(ConvolveModeName::Same) {
-            ConvolveModeName::Same => Mode::Same,
-            ConvolveModeName::Valid => Mode::Valid,
-            ConvolveModeName::Full => Mode::Full,
-        };
-        let params = ConvolveParams {
-            mode,
-            padding,
-            method,
-        };
+        let (kernel, params) = req.params.validate()?;
         let img = ctx.decode("image", &req.image)?;
         let out = ctx.kernel(|stop| convolve_detailed(&img, &kernel, &params, stop))?;
         let method = match out.method {
@@ -147,10 +122,53 @@ impl Operation for Convolve {
     }
 }
 
-impl ConvolveRequest {
+impl ConvolveOptions {
     const KERNEL: FieldLimit = FieldLimit::matrix("kernel", MAX_KERNEL_SIDE);
+
+    fn validate(&self) -> Result<(Kernel2, ConvolveParams), ApiError> {
+        let padding = padding(self.padding, self.value, PaddingName::Zero)?;
+        Self::KERNEL.check_matrix(&self.kernel)?;
+        let kernel = Kernel2::from_rows(&self.kernel)?;
+        let method_name = self.method.unwrap_or(ConvolveMethodName::Auto);
+        if self.rank.is_some() && method_name != ConvolveMethodName::Svd {
+            return Err(ApiError::invalid(
+                "rank",
+                "applies only with method \"svd\"",
+            ));
+        }
+        let method = match method_name {
+            ConvolveMethodName::Auto => Method::Auto,
+            ConvolveMethodName::Direct => Method::Direct,
+            ConvolveMethodName::Separable => Method::Separable,
+            ConvolveMethodName::Fft => Method::Fft,
+            ConvolveMethodName::Svd => {
+                let max = kernel.width().min(kernel.height());
+                let rank = self.rank.unwrap_or(max);
+                ApiError::check_range("rank", rank, 1, max)?;
+                Method::Svd { rank }
+            }
+        };
+        let mode = match self.mode.unwrap_or(ConvolveModeName::Same) {
+            ConvolveModeName::Same => Mode::Same,
+            ConvolveModeName::Valid => Mode::Valid,
+            ConvolveModeName::Full => Mode::Full,
+        };
+        let params = ConvolveParams {
+            mode,
+            padding,
+            method,
+        };
+        Ok((kernel, params))
+    }
 }
 
-impl Limited for ConvolveRequest {
+impl Limited for ConvolveOptions {
     const LIMITS: &'static [FieldLimit] = &[Self::KERNEL];
+}
+
+impl FilterStep for ConvolveOptions {
+    fn plan(&self, _: u64) -> Result<StepPlan, ApiError> {
+        let (k, p) = self.validate()?;
+        Ok(StepPlan::unit(move |img, stop| convolve(img, &k, &p, stop)))
+    }
 }

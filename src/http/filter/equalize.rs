@@ -4,19 +4,20 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use utoipa::ToSchema;
 
-use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::codec::{ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
+use crate::http::filter::step::{FilterStep, StepPlan};
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
+use crate::http::with_image::WithImage;
 use crate::kernels::filter::equalize::{CLIP_LIMIT, ClaheParams, EqualizeParams, TILES, equalize};
 
-/// Equalisation request.
+/// Equalisation parameters (the request beside `image`; colour images are equalised
+/// channel by channel).
 #[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
-pub struct EqualizeRequest {
-    /// The image (colour images are equalised channel by channel).
-    pub image: ImageInput,
+pub struct EqualizeOptions {
     /// Use CLAHE instead of global equalisation (default false).
     #[serde(default)]
     pub clahe: Option<bool>,
@@ -30,6 +31,46 @@ pub struct EqualizeRequest {
     /// CLAHE tiles down (default 8; at most the image height).
     #[serde(default)]
     pub tiles_y: Option<usize>,
+}
+
+/// Equalisation request: the image and [`EqualizeOptions`].
+pub type EqualizeRequest = WithImage<EqualizeOptions>;
+
+impl EqualizeOptions {
+    fn validate(&self) -> Result<EqualizeParams, ApiError> {
+        let clahe = self.clahe.unwrap_or(false);
+        if !clahe {
+            for (field, set) in [
+                ("clip_limit", self.clip_limit.is_some()),
+                ("tiles_x", self.tiles_x.is_some()),
+                ("tiles_y", self.tiles_y.is_some()),
+            ] {
+                if set {
+                    return Err(ApiError::invalid(field, "applies only with clahe: true"));
+                }
+            }
+        }
+        let d = ClaheParams::default();
+        let p = ClaheParams {
+            clip_limit: self.clip_limit.unwrap_or(d.clip_limit),
+            tiles_x: self.tiles_x.unwrap_or(d.tiles_x),
+            tiles_y: self.tiles_y.unwrap_or(d.tiles_y),
+        };
+        Self::CLIP_LIMIT.check(p.clip_limit)?;
+        Self::TILES_X.check(p.tiles_x)?;
+        Self::TILES_Y.check(p.tiles_y)?;
+        let params = EqualizeParams {
+            clahe: clahe.then_some(p),
+        };
+        Ok(params)
+    }
+}
+
+impl FilterStep for EqualizeOptions {
+    fn plan(&self, _: u64) -> Result<StepPlan, ApiError> {
+        let p = self.validate()?;
+        Ok(StepPlan::unit(move |img, _| equalize(img, &p)))
+    }
 }
 
 /// Equalisation answer.
@@ -56,34 +97,14 @@ impl Operation for Equalize {
     }
 
     fn limits() -> Vec<ComponentLimits> {
-        vec![limits::of::<EqualizeRequest>()]
+        vec![
+            limits::of::<EqualizeRequest>(),
+            limits::of::<EqualizeOptions>(),
+        ]
     }
 
     fn run(req: EqualizeRequest, ctx: &mut OpCtx<'_>) -> Result<EqualizeResponse, ApiError> {
-        let clahe = req.clahe.unwrap_or(false);
-        if !clahe {
-            for (field, set) in [
-                ("clip_limit", req.clip_limit.is_some()),
-                ("tiles_x", req.tiles_x.is_some()),
-                ("tiles_y", req.tiles_y.is_some()),
-            ] {
-                if set {
-                    return Err(ApiError::invalid(field, "applies only with clahe: true"));
-                }
-            }
-        }
-        let d = ClaheParams::default();
-        let p = ClaheParams {
-            clip_limit: req.clip_limit.unwrap_or(d.clip_limit),
-            tiles_x: req.tiles_x.unwrap_or(d.tiles_x),
-            tiles_y: req.tiles_y.unwrap_or(d.tiles_y),
-        };
-        EqualizeRequest::CLIP_LIMIT.check(p.clip_limit)?;
-        EqualizeRequest::TILES_X.check(p.tiles_x)?;
-        EqualizeRequest::TILES_Y.check(p.tiles_y)?;
-        let params = EqualizeParams {
-            clahe: clahe.then_some(p),
-        };
+        let params = req.params.validate()?;
         let img = ctx.decode("image", &req.image)?;
         let out = ctx.kernel(|_| equalize(&img, &params))?;
         Ok(EqualizeResponse {
@@ -92,12 +113,12 @@ impl Operation for Equalize {
     }
 }
 
-impl EqualizeRequest {
+impl EqualizeOptions {
     const CLIP_LIMIT: FieldLimit = FieldLimit::number("clip_limit", CLIP_LIMIT);
     const TILES_X: FieldLimit = FieldLimit::number("tiles_x", TILES);
     const TILES_Y: FieldLimit = FieldLimit::number("tiles_y", TILES);
 }
 
-impl Limited for EqualizeRequest {
+impl Limited for EqualizeOptions {
     const LIMITS: &'static [FieldLimit] = &[Self::CLIP_LIMIT, Self::TILES_X, Self::TILES_Y];
 }

@@ -4,21 +4,22 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use utoipa::ToSchema;
 
-use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::codec::{ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
+use crate::http::filter::step::{FilterStep, StepPlan};
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, padding};
+use crate::http::with_image::WithImage;
+use crate::kernels::filter::Padding;
 use crate::kernels::filter::gaussian::{SIGMA, gaussian_blur_xy};
 use crate::kernels::filter::gaussian8::{MAX_SIGMA8, gaussian_blur8};
 
-/// Gaussian blur request.
+/// Gaussian blur parameters (the request beside `image`; a pipeline step as they are).
 #[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
-pub struct GaussianRequest {
-    /// The image (every channel is blurred).
-    pub image: ImageInput,
+pub struct GaussianOptions {
     /// Standard deviation in pixels. The kernel radius is OpenCV's rule for float images,
     /// about 4 sigma.
     pub sigma: f32,
@@ -31,6 +32,46 @@ pub struct GaussianRequest {
     /// The constant outside the image with `padding: constant` (default 0).
     #[serde(default)]
     pub value: Option<f32>,
+}
+
+/// Gaussian blur request: the image (every channel is blurred) and [`GaussianOptions`].
+pub type GaussianRequest = WithImage<GaussianOptions>;
+
+/// Validated Gaussian parameters.
+#[derive(Debug, Clone, Copy)]
+struct Blur {
+    sigma: f32,
+    sigma_y: f32,
+    padding: Padding,
+}
+
+impl GaussianOptions {
+    const SIGMA: FieldLimit = FieldLimit::number("sigma", SIGMA);
+    const SIGMA_Y: FieldLimit = FieldLimit::number("sigma_y", SIGMA);
+
+    fn validate(&self) -> Result<Blur, ApiError> {
+        let padding = padding(self.padding, self.value, PaddingName::Reflect)?;
+        let sigma = Self::SIGMA.check(self.sigma)?;
+        let sigma_y = Self::SIGMA_Y.check(self.sigma_y.unwrap_or(sigma))?;
+        Ok(Blur {
+            sigma,
+            sigma_y,
+            padding,
+        })
+    }
+}
+
+impl Limited for GaussianOptions {
+    const LIMITS: &'static [FieldLimit] = &[Self::SIGMA, Self::SIGMA_Y];
+}
+
+impl FilterStep for GaussianOptions {
+    fn plan(&self, _: u64) -> Result<StepPlan, ApiError> {
+        let b = self.validate()?;
+        Ok(StepPlan::unit(move |img, stop| {
+            gaussian_blur_xy(img, b.sigma, b.sigma_y, b.padding, stop)
+        }))
+    }
 }
 
 /// Gaussian blur answer.
@@ -56,35 +97,27 @@ impl Operation for Gaussian {
     }
 
     fn limits() -> Vec<ComponentLimits> {
-        vec![limits::of::<GaussianRequest>()]
+        vec![
+            limits::of::<GaussianRequest>(),
+            limits::of::<GaussianOptions>(),
+        ]
     }
 
     fn run(req: GaussianRequest, ctx: &mut OpCtx<'_>) -> Result<GaussianResponse, ApiError> {
-        let padding = padding(req.padding, req.value, PaddingName::Reflect)?;
-        GaussianRequest::SIGMA.check(req.sigma)?;
-        let sigma_y = GaussianRequest::SIGMA_Y.check(req.sigma_y.unwrap_or(req.sigma))?;
+        let b = req.params.validate()?;
         // 8-bit in and 8-bit out: the fixed-point kernel (OpenCV's 8-bit taps); else float.
         let eight_bit = ctx.main_output_is_8bit(ImageKind::Unit)
-            && padding.constant_is_8bit()
-            && req.sigma.max(sigma_y) <= MAX_SIGMA8;
+            && b.padding.constant_is_8bit()
+            && b.sigma.max(b.sigma_y) <= MAX_SIGMA8;
         let img = ctx.decode_any("image", &req.image)?;
         let out = ctx.kernel_u8_or_f32(
             img,
             eight_bit,
-            |img, stop| gaussian_blur8(img, req.sigma, sigma_y, padding, stop),
-            |img, stop| gaussian_blur_xy(img, req.sigma, sigma_y, padding, stop),
+            |img, stop| gaussian_blur8(img, b.sigma, b.sigma_y, b.padding, stop),
+            |img, stop| gaussian_blur_xy(img, b.sigma, b.sigma_y, b.padding, stop),
         )?;
         Ok(GaussianResponse {
             image: ctx.main_image_any("image", &out, ImageKind::Unit)?,
         })
     }
-}
-
-impl GaussianRequest {
-    const SIGMA: FieldLimit = FieldLimit::number("sigma", SIGMA);
-    const SIGMA_Y: FieldLimit = FieldLimit::number("sigma_y", SIGMA);
-}
-
-impl Limited for GaussianRequest {
-    const LIMITS: &'static [FieldLimit] = &[Self::SIGMA, Self::SIGMA_Y];
 }

@@ -15,6 +15,7 @@ pub mod pyramid;
 pub mod rank;
 pub mod resize;
 pub mod sharpen;
+pub mod step;
 
 use crate::http::op::{OpEntry, entry};
 

@@ -8,8 +8,10 @@ use crate::http::codec::{ImageInput, ImageKind};
 use crate::http::error::ApiError;
 use crate::http::examples;
 use crate::http::filter::sharpen::FilteredImage;
+use crate::http::filter::step::{FilterStep, StepPlan};
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited, exactly_one};
 use crate::http::op::{OpCtx, Operation};
+use crate::http::with_image::WithImage;
 use crate::kernels::filter::pixelwise::{
     BRIGHTNESS, CONTRAST, Curve, GAMMA, LutMode, MAX_POINTS, SHARPEN_AMOUNT, TABLE_LEN, ToneParams,
     color_sharpen, lut, tone,
@@ -28,15 +30,33 @@ pub enum Weights {
     Rec709,
 }
 
-/// Grayscale request.
+/// Grayscale parameters (the request beside `image`, an RGB(A) or gray image).
 #[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
-pub struct GrayscaleRequest {
-    /// An RGB(A) or gray image.
-    pub image: ImageInput,
+pub struct GrayscaleOptions {
     /// `mean` (default), `rec601`, `rec709`.
     #[serde(default)]
     pub weights: Option<Weights>,
+}
+
+/// Grayscale request: the image and [`GrayscaleOptions`].
+pub type GrayscaleRequest = WithImage<GrayscaleOptions>;
+
+impl GrayscaleOptions {
+    fn validate(&self) -> GrayWeights {
+        match self.weights.unwrap_or(Weights::Mean) {
+            Weights::Mean => GrayWeights::Mean,
+            Weights::Rec601 => GrayWeights::Rec601,
+            Weights::Rec709 => GrayWeights::Rec709,
+        }
+    }
+}
+
+impl FilterStep for GrayscaleOptions {
+    fn plan(&self, _: u64) -> Result<StepPlan, ApiError> {
+        let w = self.validate();
+        Ok(StepPlan::unit(move |img, _| grayscale(img, w)))
+    }
 }
 
 /// The grayscale operation.
@@ -54,11 +74,7 @@ impl Operation for Grayscale {
     }
 
     fn run(req: GrayscaleRequest, ctx: &mut OpCtx<'_>) -> Result<FilteredImage, ApiError> {
-        let w = match req.weights.unwrap_or(Weights::Mean) {
-            Weights::Mean => GrayWeights::Mean,
-            Weights::Rec601 => GrayWeights::Rec601,
-            Weights::Rec709 => GrayWeights::Rec709,
-        };
+        let w = req.params.validate();
         let img = ctx.decode("image", &req.image)?;
         let out = ctx.kernel(|_| grayscale(&img, w))?;
         Ok(FilteredImage {

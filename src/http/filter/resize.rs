@@ -4,11 +4,14 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use utoipa::ToSchema;
 
-use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::codec::{ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
+use crate::http::filter::step::{FilterStep, StepPlan};
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
-use crate::kernels::filter::resize::{Interpolation, MAX_SIDE, resize};
+use crate::http::with_image::WithImage;
+use crate::kernels::filter::resize::{Interpolation, SIDE, resize};
 
 /// Interpolation names (cv2's INTER_NEAREST / LINEAR / CUBIC / AREA).
 #[derive(Debug, Clone, Copy, Deserialize, ToSchema)]
@@ -24,19 +27,54 @@ pub enum InterpolationName {
     Area,
 }
 
-/// Resize request.
+/// Resize parameters (the request beside `image`; every channel is resampled).
 #[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
-pub struct ResizeRequest {
-    /// The image (every channel is resampled).
-    pub image: ImageInput,
-    /// Output width in pixels, in [1, 65536].
+pub struct ResizeOptions {
+    /// Output width in pixels (`width * height` at most the service's pixel limit).
     pub width: usize,
-    /// Output height in pixels, in [1, 65536].
+    /// Output height in pixels.
     pub height: usize,
     /// Interpolation (default `bilinear`).
     #[serde(default)]
     pub interpolation: Option<InterpolationName>,
+}
+
+/// Resize request: the image and [`ResizeOptions`].
+pub type ResizeRequest = WithImage<ResizeOptions>;
+
+impl ResizeOptions {
+    const WIDTH: FieldLimit = FieldLimit::number("width", SIDE);
+    const HEIGHT: FieldLimit = FieldLimit::number("height", SIDE);
+
+    fn validate(&self, max_pixels: u64) -> Result<(usize, usize, Interpolation), ApiError> {
+        let w = Self::WIDTH.check(self.width)?;
+        let h = Self::HEIGHT.check(self.height)?;
+        if (w as u64) * (h as u64) > max_pixels {
+            return Err(ApiError::too_large(
+                "width",
+                format!("{w} x {h} exceeds the limit of {max_pixels} pixels"),
+            ));
+        }
+        let interp = match self.interpolation.unwrap_or(InterpolationName::Bilinear) {
+            InterpolationName::Nearest => Interpolation::Nearest,
+            InterpolationName::Bilinear => Interpolation::Bilinear,
+            InterpolationName::Bicubic => Interpolation::Bicubic,
+            InterpolationName::Area => Interpolation::Area,
+        };
+        Ok((w, h, interp))
+    }
+}
+
+impl Limited for ResizeOptions {
+    const LIMITS: &'static [FieldLimit] = &[Self::WIDTH, Self::HEIGHT];
+}
+
+impl FilterStep for ResizeOptions {
+    fn plan(&self, max_pixels: u64) -> Result<StepPlan, ApiError> {
+        let (w, h, i) = self.validate(max_pixels)?;
+        Ok(StepPlan::unit(move |img, stop| resize(img, w, h, i, stop)))
+    }
 }
 
 /// Resize answer.
@@ -62,17 +100,14 @@ impl Operation for Resize {
         json!({"image": examples::photo(), "width": 12, "height": 9, "interpolation": "area"})
     }
 
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<ResizeRequest>(), limits::of::<ResizeOptions>()]
+    }
+
     fn run(req: ResizeRequest, ctx: &mut OpCtx<'_>) -> Result<ResizeResponse, ApiError> {
-        ApiError::check_range("width", req.width, 1, MAX_SIDE)?;
-        ApiError::check_range("height", req.height, 1, MAX_SIDE)?;
-        let interp = match req.interpolation.unwrap_or(InterpolationName::Bilinear) {
-            InterpolationName::Nearest => Interpolation::Nearest,
-            InterpolationName::Bilinear => Interpolation::Bilinear,
-            InterpolationName::Bicubic => Interpolation::Bicubic,
-            InterpolationName::Area => Interpolation::Area,
-        };
+        let (w, h, interp) = req.params.validate(ctx.max_pixels())?;
         let img = ctx.decode("image", &req.image)?;
-        let out = ctx.kernel(|stop| resize(&img, req.width, req.height, interp, stop))?;
+        let out = ctx.kernel(|stop| resize(&img, w, h, interp, stop))?;
         Ok(ResizeResponse {
             image: ctx.main_image("image", &out, ImageKind::Unit)?,
         })

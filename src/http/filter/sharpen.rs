@@ -7,19 +7,19 @@ use utoipa::ToSchema;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
+use crate::http::filter::step::{FilterStep, StepPlan};
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, padding};
+use crate::http::with_image::WithImage;
 use crate::kernels::filter::gaussian::SIGMA;
 use crate::kernels::filter::translate::{Interpolation, MAX_SHIFT, TranslateParams, translate};
 use crate::kernels::filter::unsharp::{AMOUNT, THRESHOLD, UnsharpParams, unsharp_mask};
 
-/// Unsharp-mask request.
+/// Unsharp-mask parameters (the request beside `image`; every channel is sharpened).
 #[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
-pub struct UnsharpRequest {
-    /// The image (every channel).
-    pub image: ImageInput,
+pub struct UnsharpOptions {
     /// Blur standard deviation in pixels.
     pub sigma: f32,
     /// Gain `a` in (1 + a) I - a G*I (default 1).
@@ -28,6 +28,27 @@ pub struct UnsharpRequest {
     /// Only sharpen where |I - G*I| is at least this (default 0).
     #[serde(default)]
     pub threshold: Option<f32>,
+}
+
+/// Unsharp-mask request: the image and [`UnsharpOptions`].
+pub type UnsharpRequest = WithImage<UnsharpOptions>;
+
+impl UnsharpOptions {
+    fn validate(&self) -> Result<UnsharpParams, ApiError> {
+        Ok(UnsharpParams {
+            sigma: Self::SIGMA.check(self.sigma)?,
+            amount: Self::AMOUNT.check(self.amount.unwrap_or(1.0))?,
+            threshold: Self::THRESHOLD.check(self.threshold.unwrap_or(0.0))?,
+            ..UnsharpParams::default()
+        })
+    }
+}
+
+impl FilterStep for UnsharpOptions {
+    fn plan(&self, _: u64) -> Result<StepPlan, ApiError> {
+        let p = self.validate()?;
+        Ok(StepPlan::unit(move |img, stop| unsharp_mask(img, &p, stop)))
+    }
 }
 
 /// An image answer.
@@ -52,19 +73,14 @@ impl Operation for Unsharp {
     }
 
     fn limits() -> Vec<ComponentLimits> {
-        vec![limits::of::<UnsharpRequest>()]
+        vec![
+            limits::of::<UnsharpRequest>(),
+            limits::of::<UnsharpOptions>(),
+        ]
     }
 
     fn run(req: UnsharpRequest, ctx: &mut OpCtx<'_>) -> Result<FilteredImage, ApiError> {
-        UnsharpRequest::SIGMA.check(req.sigma)?;
-        let amount = UnsharpRequest::AMOUNT.check(req.amount.unwrap_or(1.0))?;
-        let threshold = UnsharpRequest::THRESHOLD.check(req.threshold.unwrap_or(0.0))?;
-        let params = UnsharpParams {
-            sigma: req.sigma,
-            amount,
-            threshold,
-            ..UnsharpParams::default()
-        };
+        let params = req.params.validate()?;
         let img = ctx.decode("image", &req.image)?;
         let out = ctx.kernel(|stop| unsharp_mask(&img, &params, stop))?;
         Ok(FilteredImage {
@@ -145,12 +161,12 @@ impl Operation for Translate {
     }
 }
 
-impl UnsharpRequest {
+impl UnsharpOptions {
     const SIGMA: FieldLimit = FieldLimit::number("sigma", SIGMA);
     const AMOUNT: FieldLimit = FieldLimit::number("amount", AMOUNT);
     const THRESHOLD: FieldLimit = FieldLimit::number("threshold", THRESHOLD);
 }
 
-impl Limited for UnsharpRequest {
+impl Limited for UnsharpOptions {
     const LIMITS: &'static [FieldLimit] = &[Self::SIGMA, Self::AMOUNT, Self::THRESHOLD];
 }

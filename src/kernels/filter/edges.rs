@@ -21,7 +21,12 @@
 use crate::kernels::filter::Padding;
 use crate::kernels::filter::derivative::{DerivativeOperator, gradient};
 use crate::kernels::filter::gaussian::{check_sigma, gaussian_blur};
+use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError, Stop};
+
+/// Accepted hysteresis thresholds `low` and `high` on the Sobel magnitude (image units);
+/// `high` must also be at least `low`.
+pub const THRESHOLD: Range = Range::closed(0.0, 1.0e6);
 
 /// Settings of [`canny`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -62,12 +67,7 @@ pub fn canny(gray: &Image, params: &CannyParams, stop: Stop<'_>) -> Result<Image
         ));
     }
     for (field, v) in [("low", params.low), ("high", params.high)] {
-        if !(v.is_finite() && v >= 0.0) {
-            return Err(KernelError::invalid(
-                field,
-                format!("must be finite and >= 0, got {v}"),
-            ));
-        }
+        THRESHOLD.check(field, v)?;
     }
     let (low, high) = if params.low > params.high {
         (params.high, params.low)

@@ -21,10 +21,11 @@
 
 use rayon::prelude::*;
 
+use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError, Stop};
 
-/// Largest output side accepted by [`resize`].
-pub const MAX_SIDE: usize = 1 << 16;
+/// Accepted output `width` and `height` (pixels).
+pub const SIDE: Range = Range::int(1, 1 << 16);
 /// Largest output sample count (`width * height * channels`) accepted by [`resize`].
 pub const MAX_SAMPLES: usize = 1 << 28;
 
@@ -252,8 +253,8 @@ pub fn resize(
     if sw == 0 || sh == 0 {
         return Err(KernelError::invalid("image", "must not be empty"));
     }
-    KernelError::check_range("width", width, 1, MAX_SIDE)?;
-    KernelError::check_range("height", height, 1, MAX_SIDE)?;
+    SIDE.check("width", width)?;
+    SIDE.check("height", height)?;
     if width * height * cn > MAX_SAMPLES {
         return Err(KernelError::invalid(
             "width",
