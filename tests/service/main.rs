@@ -6,6 +6,7 @@ mod common; // the harness: start a server in-process or as the real binary, hel
 mod errors; // 400, 404, 405, 413 (body and pixel bomb), 422 naming fields
 mod filter; // the filter routes' answers against the kernels
 mod filter_order; // rank, morphology, bilateral, equalize routes against the kernels; 422s
+mod forms; // API.md's request forms (footprint object, psf rows, spectrum defaults), readable pictures
 mod fourier_restore; // the fourier, restore and color routes against the kernels, 422s
 mod geom; // resize, hough-lines, hough-circles routes against their kernels
 mod meta; // /healthz, /readyz, /metrics, /openapi.json (and drift from api/), /v1/ops, request ids

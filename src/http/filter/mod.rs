@@ -5,6 +5,7 @@ pub mod bilateral;
 pub mod convolve;
 pub mod derivative;
 pub mod equalize;
+pub mod footprint;
 pub mod gaussian;
 pub mod hough_circles;
 pub mod hough_lines;

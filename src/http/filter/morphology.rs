@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use utoipa::ToSchema;
 
-use super::rank::{FootprintShapeName, footprint};
+use super::footprint::{FootprintShapeName, FootprintSpec, footprint};
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::op::{OpCtx, Operation};
@@ -32,13 +32,17 @@ pub struct MorphologyRequest {
     pub image: ImageInput,
     /// The operation.
     pub op: MorphOpName,
-    /// Footprint shape (default `square`).
+    /// The footprint `{"shape": "square" | "cross" | "disk", "size": n}` (default the 3 x 3
+    /// square). The flat `shape` / `size` and `mask` are alternatives: give one form.
+    #[serde(default)]
+    pub footprint: Option<FootprintSpec>,
+    /// Footprint shape with `size`, instead of `footprint` (default `square`).
     #[serde(default)]
     pub shape: Option<FootprintShapeName>,
-    /// Odd footprint side in [1, 255] (default 3).
+    /// Odd footprint side in [1, 255] (default 3), instead of `footprint`.
     #[serde(default)]
     pub size: Option<usize>,
-    /// A custom footprint instead of shape/size: rows of 0/1, anchored at its centre.
+    /// A custom footprint instead of `footprint` or shape/size: rows of 0/1, anchored at its centre.
     #[serde(default)]
     pub mask: Option<Vec<Vec<u8>>>,
     /// Repetitions in [1, 100] (default 1); open/close do all erosions then all dilations.
@@ -66,11 +70,16 @@ impl Operation for Morphology {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "op": "open", "shape": "disk", "size": 7})
+        json!({"image": {"data": "<base64 PNG>"}, "op": "open", "footprint": {"shape": "disk", "size": 7}})
     }
 
     fn run(req: MorphologyRequest, ctx: &mut OpCtx<'_>) -> Result<MorphologyResponse, ApiError> {
-        let fp = footprint(req.shape, req.size, req.mask.as_deref())?;
+        let fp = footprint(
+            req.footprint.as_ref(),
+            req.shape,
+            req.size,
+            req.mask.as_deref(),
+        )?;
         let iterations = req.iterations.unwrap_or(1);
         ApiError::check_range("iterations", iterations, 1, MAX_ITERATIONS)?;
         let op = match req.op {

@@ -104,7 +104,7 @@ pub enum ShapeName {
     Disk,
 }
 
-/// Resampling by name.
+/// Interpolation names (cv2's INTER_NEAREST / LINEAR / CUBIC / AREA).
 #[derive(Debug, Clone, Copy, Deserialize, ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum InterpolationName {

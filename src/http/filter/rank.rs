@@ -4,70 +4,12 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use utoipa::ToSchema;
 
+use super::footprint::{FootprintShapeName, FootprintSpec, footprint};
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, padding};
-use crate::kernels::filter::footprint::{Footprint, FootprintShape, MAX_FOOTPRINT};
 use crate::kernels::filter::rank::{RankOp, rank_filter, rank_filter8};
-
-/// Footprint shape by name.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, ToSchema)]
-#[serde(rename_all = "lowercase")]
-pub enum FootprintShapeName {
-    /// Every offset of a `size x size` square.
-    Square,
-    /// The centre row and column of the square.
-    Cross,
-    /// Every offset within radius `(size - 1) / 2` (scikit-image `disk`).
-    Disk,
-}
-
-/// The footprint fields shared by `rank` and `morphology`.
-pub fn footprint(
-    shape: Option<FootprintShapeName>,
-    size: Option<usize>,
-    mask: Option<&[Vec<u8>]>,
-) -> Result<Footprint, ApiError> {
-    if let Some(rows) = mask {
-        if shape.is_some() || size.is_some() {
-            return Err(ApiError::invalid(
-                "mask",
-                "give either mask or shape/size, not both",
-            ));
-        }
-        let h = rows.len();
-        let w = rows.first().map_or(0, Vec::len);
-        if h == 0 || w == 0 || h > MAX_FOOTPRINT || w > MAX_FOOTPRINT {
-            return Err(ApiError::invalid(
-                "mask",
-                format!("must be 1 to {MAX_FOOTPRINT} rows of 1 to {MAX_FOOTPRINT} columns"),
-            ));
-        }
-        if rows.iter().any(|r| r.len() != w) {
-            return Err(ApiError::invalid("mask", "rows must have equal lengths"));
-        }
-        if rows.iter().flatten().any(|&v| v > 1) {
-            return Err(ApiError::invalid("mask", "cells must be 0 or 1"));
-        }
-        let cells = rows.iter().flatten().map(|&v| v == 1).collect();
-        return Footprint::from_mask(w, h, cells, None)
-            .map_err(|e| ApiError::invalid("mask", e.to_string()));
-    }
-    let size = size.unwrap_or(3);
-    if size.is_multiple_of(2) || !(1..=MAX_FOOTPRINT).contains(&size) {
-        return Err(ApiError::invalid(
-            "size",
-            format!("must be an odd integer in [1, {MAX_FOOTPRINT}], got {size}"),
-        ));
-    }
-    let shape = match shape.unwrap_or(FootprintShapeName::Square) {
-        FootprintShapeName::Square => FootprintShape::Square,
-        FootprintShapeName::Cross => FootprintShape::Cross,
-        FootprintShapeName::Disk => FootprintShape::Disk,
-    };
-    Footprint::new(shape, size).map_err(|e| ApiError::invalid("size", e.to_string()))
-}
 
 /// Rank operation by name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, ToSchema)]
@@ -90,13 +32,17 @@ pub struct RankRequest {
     /// `median` (default), `min` or `max`.
     #[serde(default)]
     pub op: Option<RankOpName>,
-    /// Footprint shape (default `square`).
+    /// The footprint `{"shape": "square" | "cross" | "disk", "size": n}`. Alternatives (give one
+    /// form): `size` alone (the square), `shape` with `size`, or `mask`; default the 3 x 3 square.
+    #[serde(default)]
+    pub footprint: Option<FootprintSpec>,
+    /// Footprint shape with `size`, instead of `footprint` (default `square`).
     #[serde(default)]
     pub shape: Option<FootprintShapeName>,
-    /// Odd footprint side in [1, 255] (default 3).
+    /// Odd footprint side in [1, 255] (default 3), instead of `footprint`.
     #[serde(default)]
     pub size: Option<usize>,
-    /// A custom footprint instead of shape/size: rows of 0/1, anchored at its centre.
+    /// A custom footprint instead of `footprint` or shape/size: rows of 0/1, anchored at its centre.
     #[serde(default)]
     pub mask: Option<Vec<Vec<u8>>>,
     /// Border handling (default `replicate`, as cv2.medianBlur).
@@ -130,7 +76,12 @@ impl Operation for Rank {
     }
 
     fn run(req: RankRequest, ctx: &mut OpCtx<'_>) -> Result<RankResponse, ApiError> {
-        let fp = footprint(req.shape, req.size, req.mask.as_deref())?;
+        let fp = footprint(
+            req.footprint.as_ref(),
+            req.shape,
+            req.size,
+            req.mask.as_deref(),
+        )?;
         let padding = padding(req.padding, req.value, PaddingName::Replicate)?;
         let op = match req.op.unwrap_or(RankOpName::Median) {
             RankOpName::Median => RankOp::Median,
