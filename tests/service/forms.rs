@@ -5,6 +5,7 @@ use fovea::kernels::filter::Padding;
 use fovea::kernels::filter::footprint::Footprint;
 use fovea::kernels::filter::morphology::{MorphOp, morphology};
 use fovea::kernels::filter::rank::{RankOp, rank_filter};
+use fovea::kernels::restore::{DeconvolveMethod, DeconvolveParams, Psf, deconvolve};
 use fovea::kernels::{Image, Stop};
 use serde_json::{Value, json};
 
@@ -110,6 +111,77 @@ async fn footprint_object_on_rank_and_morphology() {
     ] {
         let p = problem(s.post(path, &body).await, 422).await;
         assert_eq!(fields(&p), [field], "{path} {body}: {p}");
+    }
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn psf_as_kernel_rows_means_the_kernel() {
+    let s = start(config()).await;
+    let img = levels(24, 20, 1);
+    let input = raw(24, 20, 1, img.data());
+    let rows = json!([[0.0, 1.0, 0.0], [1.0, 4.0, 1.0], [0.0, 1.0, 0.0]]);
+    let kernel =
+        Image::from_vec(3, 3, 1, vec![0.0, 1.0, 0.0, 1.0, 4.0, 1.0, 0.0, 1.0, 0.0]).unwrap();
+    let want = deconvolve(
+        &img,
+        &Psf::Kernel(kernel),
+        &DeconvolveParams {
+            method: DeconvolveMethod::Tikhonov,
+            balance: 0.05,
+            ..DeconvolveParams::default()
+        },
+        Stop::never(),
+    )
+    .unwrap();
+    let from_rows = post_raw(
+        &s,
+        "/v1/restore/deconvolve",
+        "image",
+        json!({"image": input, "psf": rows, "method": "tikhonov", "balance": 0.05}),
+    )
+    .await;
+    assert_eq!(from_rows, want.data());
+    // The object form stays and means the same kernel.
+    let from_object = post_raw(
+        &s,
+        "/v1/restore/deconvolve",
+        "image",
+        json!({"image": input, "psf": {"kind": "kernel", "kernel": rows}, "method": "tikhonov", "balance": 0.05}),
+    )
+    .await;
+    assert_eq!(from_object, from_rows);
+    // The regularised route shares the type.
+    let r = s
+        .post(
+            "/v1/restore/regularized",
+            &json!({"image": input, "psf": [[0.25, 0.25], [0.25, 0.25]], "lambda": 0.01}),
+        )
+        .await;
+    assert_eq!(r.status().as_u16(), 200);
+
+    for (psf, field, says) in [
+        (json!("gaussian"), "psf", "kernel rows"),
+        (json!(3), "psf", "kernel rows"),
+        (json!([[1.0, "a"]]), "psf", "kernel rows"),
+        (json!([[1.0, 2.0], [3.0]]), "psf[1]", "row 0 has 2"),
+        (json!([[1.0, -1.0]]), "psf", "sums to zero"),
+        (json!([]), "psf", "non-empty"),
+        (json!({"kind": "disk"}), "psf", "psf.kind"),
+        (json!({"kind": "gaussian", "radius": 2}), "psf", "radius"),
+        (json!({"kind": "gaussian"}), "psf.sigma", "required"),
+    ] {
+        let p = problem(
+            s.post(
+                "/v1/restore/deconvolve",
+                &json!({"image": input, "psf": psf}),
+            )
+            .await,
+            422,
+        )
+        .await;
+        assert_eq!(fields(&p), [field], "{psf}: {p}");
+        assert!(p["detail"].as_str().unwrap().contains(says), "{psf}: {p}");
     }
     s.stop().await;
 }

@@ -15,8 +15,9 @@ use utoipa::ToSchema;
 use crate::http::error::ApiError;
 use crate::kernels::filter::footprint::{Footprint, FootprintShape, MAX_FOOTPRINT};
 
-/// Footprint shape by name. For an odd side `n` and offsets `(dx, dy)` from the centre, each in
-/// `[-(n-1)/2, (n-1)/2]`:
+/// Footprint shape by name, for an odd side `n` and offsets `(dx, dy)` from the centre:
+/// `square` is the whole `n x n` square, `cross` its centre row and column, `disk` every offset
+/// with `dx^2 + dy^2 <= ((n - 1) / 2)^2` (scikit-image `disk((n - 1) / 2)`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum FootprintShapeName {

@@ -40,7 +40,8 @@ pub enum TaperName {
 pub struct DeconvolveRequest {
     /// The blurred image (every channel).
     pub image: ImageInput,
-    /// The known PSF.
+    /// The known PSF: kernel rows `[[...], ...]`, or `{"kind": "gaussian", "sigma"}`,
+    /// `{"kind": "motion", "length", "angle"}`, `{"kind": "kernel", "kernel": rows}`.
     pub psf: PsfSpec,
     /// Method (default `wiener`).
     #[serde(default)]
@@ -75,7 +76,7 @@ impl Operation for Deconvolve {
     const PATH: &'static str = "/v1/restore/deconvolve";
     const SUMMARY: &'static str =
         "Non-blind deconvolution: Wiener, Tikhonov, gradient-regularised, Richardson-Lucy";
-    const DESCRIPTION: &'static str = "Known PSF (gaussian, motion or explicit kernel; centre at (kw/2, kh/2)). Closed forms in the Fourier domain on an edge-tapered periodic canvas.";
+    const DESCRIPTION: &'static str = "Known PSF (kernel rows, or an object: gaussian, motion or explicit kernel; centre at (kw/2, kh/2), normalised to unit sum). Closed forms in the Fourier domain on an edge-tapered periodic canvas.";
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {

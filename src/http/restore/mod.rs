@@ -37,11 +37,58 @@ pub enum PsfKind {
     Kernel,
 }
 
-/// A point-spread function; its centre is sample (kw/2, kh/2) as for convolution kernels, and it
-/// is normalised to unit sum.
+/// A point-spread function: kernel rows `[[...], ...]` (API.md's form) or an object
+/// `{"kind": "gaussian" | "motion" | "kernel", ...}`. Either way its centre is sample
+/// (kw/2, kh/2), as for convolution kernels, and it is normalised to unit sum.
+#[derive(Debug, Clone, ToSchema)]
+#[serde(untagged)]
+pub enum PsfSpec {
+    /// Kernel rows (at most 257 x 257, finite, non-zero sum): the same as
+    /// `{"kind": "kernel", "kernel": rows}`.
+    Rows(Vec<Vec<f32>>),
+    /// A PSF by kind.
+    Object(PsfObject),
+}
+
+/// What a `psf` that is neither form gets told.
+const PSF_FORMS: &str = "must be kernel rows [[...], ...] or an object {\"kind\": \"gaussian\" | \"motion\" | \"kernel\", ...}";
+
+impl<'de> Deserialize<'de> for PsfSpec {
+    /// The form is chosen by the JSON type (array or object), so an error inside the chosen form
+    /// is reported as that form's, with its inner path, instead of serde's "did not match any
+    /// variant".
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error as _;
+        let v = serde_json::Value::deserialize(d)?;
+        let inner = |e: serde_path_to_error::Error<serde_json::Error>, form: &str| {
+            let path = e.path().to_string();
+            let at = if path == "." || path.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    " (at psf{}{path})",
+                    if path.starts_with('[') { "" } else { "." }
+                )
+            };
+            D::Error::custom(format!("as {form}: {}{at}", e.into_inner()))
+        };
+        match v {
+            serde_json::Value::Array(_) => serde_path_to_error::deserialize(v)
+                .map(PsfSpec::Rows)
+                .map_err(|e| inner(e, "kernel rows")),
+            serde_json::Value::Object(_) => serde_path_to_error::deserialize(v)
+                .map(PsfSpec::Object)
+                .map_err(|e| inner(e, "a PSF object")),
+            _ => Err(D::Error::custom(PSF_FORMS)),
+        }
+    }
+}
+
+/// A point-spread function by kind; its centre is sample (kw/2, kh/2) as for convolution
+/// kernels, and it is normalised to unit sum.
 #[derive(Debug, Clone, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
-pub struct PsfSpec {
+pub struct PsfObject {
     /// Shape.
     pub kind: PsfKind,
     /// Gaussian standard deviation in pixels, [0.05, 100].
@@ -58,7 +105,28 @@ pub struct PsfSpec {
     pub kernel: Option<Vec<Vec<f32>>>,
 }
 
+/// The PSF of kernel `rows`, validated under the name `field`.
+fn kernel_psf(field: &str, rows: &[Vec<f32>]) -> Result<Psf, ApiError> {
+    let (w, h) = check_matrix(field, rows, MAX_PSF)?;
+    let data: Vec<f32> = rows.iter().flatten().copied().collect();
+    if data.iter().map(|&v| f64::from(v)).sum::<f64>().abs() < 1e-12 {
+        return Err(ApiError::invalid(field, "sums to zero"));
+    }
+    Ok(Psf::Kernel(Image::from_vec(w, h, 1, data)?))
+}
+
 impl PsfSpec {
+    /// Validates and converts (fields named `psf`, `psf[i][j]` for rows, `psf.<name>` for the
+    /// object).
+    pub fn to_psf(&self) -> Result<Psf, ApiError> {
+        match self {
+            PsfSpec::Rows(rows) => kernel_psf("psf", rows),
+            PsfSpec::Object(o) => o.to_psf(),
+        }
+    }
+}
+
+impl PsfObject {
     /// Validates and converts (fields named `psf.<name>`).
     pub fn to_psf(&self) -> Result<Psf, ApiError> {
         Ok(match self.kind {
@@ -87,12 +155,7 @@ impl PsfSpec {
                 let rows = self.kernel.as_ref().ok_or_else(|| {
                     ApiError::invalid("psf.kernel", "is required for a kernel PSF")
                 })?;
-                let (w, h) = check_matrix("psf.kernel", rows, MAX_PSF)?;
-                let data: Vec<f32> = rows.iter().flatten().copied().collect();
-                if data.iter().map(|&v| f64::from(v)).sum::<f64>().abs() < 1e-12 {
-                    return Err(ApiError::invalid("psf.kernel", "sums to zero"));
-                }
-                Psf::Kernel(Image::from_vec(w, h, 1, data)?)
+                kernel_psf("psf.kernel", rows)?
             }
         })
     }

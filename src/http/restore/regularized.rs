@@ -30,7 +30,8 @@ pub struct RegularizedRequest {
     /// the image's size; PNG masks decode to 0 / 1 (default all ones).
     #[serde(default)]
     pub weights: Option<ImageInput>,
-    /// Blur operator `A` (default none: identity, pure denoising/inpainting).
+    /// Blur operator `A`: kernel rows or a PSF object, as `/v1/restore/deconvolve`'s `psf`
+    /// (default none: identity, pure denoising/inpainting).
     #[serde(default)]
     pub psf: Option<PsfSpec>,
     /// Regularisation weight, [0, 1e6] (default 0.01).
