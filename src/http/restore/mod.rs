@@ -37,11 +37,50 @@ pub enum PsfKind {
     Kernel,
 }
 
-/// A point-spread function; its centre is sample (kw/2, kh/2) as for convolution kernels, and it
-/// is normalised to unit sum.
+/// A point-spread function: kernel rows `[[...], ...]` (API.md's form) or an object
+/// `{"kind": "gaussian" | "motion" | "kernel", ...}`. Either way its centre is sample
+/// (kw/2, kh/2), as for convolution kernels, and it is normalised to unit sum.
+#[derive(Debug, Clone, ToSchema)]
+#[serde(untagged)]
+pub enum PsfSpec {
+    /// Kernel rows (at most 257 x 257, finite, non-zero sum): the same as
+    /// `{"kind": "kernel", "kernel": rows}`.
+    Rows(Vec<Vec<f32>>),
+    /// A PSF by kind.
+    Object(PsfObject),
+}
+
+/// What a `psf` that is neither form gets told.
+const PSF_FORMS: &str = "must be kernel rows [[...], ...] or an object {\"kind\": \"gaussian\" | \"motion\" | \"kernel\", ...}";
+
+impl<'de> Deserialize<'de> for PsfSpec {
+    /// The form is chosen by the JSON type (array or object) and read straight from the
+    /// request, so an error inside the chosen form keeps its path (`psf.kind`, `psf[1]`)
+    /// instead of serde's "did not match any variant".
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::value::{MapAccessDeserializer, SeqAccessDeserializer};
+        struct Form;
+        impl<'de> serde::de::Visitor<'de> for Form {
+            type Value = PsfSpec;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str(PSF_FORMS)
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, a: A) -> Result<PsfSpec, A::Error> {
+                Vec::<Vec<f32>>::deserialize(SeqAccessDeserializer::new(a)).map(PsfSpec::Rows)
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, a: A) -> Result<PsfSpec, A::Error> {
+                PsfObject::deserialize(MapAccessDeserializer::new(a)).map(PsfSpec::Object)
+            }
+        }
+        d.deserialize_any(Form)
+    }
+}
+
+/// A point-spread function by kind; its centre is sample (kw/2, kh/2) as for convolution
+/// kernels, and it is normalised to unit sum.
 #[derive(Debug, Clone, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
-pub struct PsfSpec {
+pub struct PsfObject {
     /// Shape.
     pub kind: PsfKind,
     /// Gaussian standard deviation in pixels, [0.05, 100].
@@ -58,7 +97,28 @@ pub struct PsfSpec {
     pub kernel: Option<Vec<Vec<f32>>>,
 }
 
+/// The PSF of kernel `rows`, validated under the name `field`.
+fn kernel_psf(field: &str, rows: &[Vec<f32>]) -> Result<Psf, ApiError> {
+    let (w, h) = check_matrix(field, rows, MAX_PSF)?;
+    let data: Vec<f32> = rows.iter().flatten().copied().collect();
+    if data.iter().map(|&v| f64::from(v)).sum::<f64>().abs() < 1e-12 {
+        return Err(ApiError::invalid(field, "sums to zero"));
+    }
+    Ok(Psf::Kernel(Image::from_vec(w, h, 1, data)?))
+}
+
 impl PsfSpec {
+    /// Validates and converts (fields named `psf`, `psf[i][j]` for rows, `psf.<name>` for the
+    /// object).
+    pub fn to_psf(&self) -> Result<Psf, ApiError> {
+        match self {
+            PsfSpec::Rows(rows) => kernel_psf("psf", rows),
+            PsfSpec::Object(o) => o.to_psf(),
+        }
+    }
+}
+
+impl PsfObject {
     /// Validates and converts (fields named `psf.<name>`).
     pub fn to_psf(&self) -> Result<Psf, ApiError> {
         Ok(match self.kind {
@@ -87,12 +147,7 @@ impl PsfSpec {
                 let rows = self.kernel.as_ref().ok_or_else(|| {
                     ApiError::invalid("psf.kernel", "is required for a kernel PSF")
                 })?;
-                let (w, h) = check_matrix("psf.kernel", rows, MAX_PSF)?;
-                let data: Vec<f32> = rows.iter().flatten().copied().collect();
-                if data.iter().map(|&v| f64::from(v)).sum::<f64>().abs() < 1e-12 {
-                    return Err(ApiError::invalid("psf.kernel", "sums to zero"));
-                }
-                Psf::Kernel(Image::from_vec(w, h, 1, data)?)
+                kernel_psf("psf.kernel", rows)?
             }
         })
     }

@@ -16,6 +16,7 @@
 
 use super::footprint::Footprint;
 use super::rank::{Sample, map_planes_u8, map_planes_u8_or_f32, minmax_absent};
+use crate::kernels::range::Range;
 use crate::kernels::{Image, Image8, KernelError, Stop};
 
 /// The morphological operations.
@@ -31,8 +32,8 @@ pub enum MorphOp {
     Close,
 }
 
-/// Largest `iterations` accepted.
-pub const MAX_ITERATIONS: usize = 100;
+/// Accepted `iterations` (repetitions of the operation).
+pub const ITERATIONS: Range = Range::int(1, 100);
 
 #[allow(clippy::too_many_arguments)]
 fn plane_op<T: Sample, const L: usize>(
@@ -74,7 +75,7 @@ pub fn morphology_u8(
     iterations: usize,
     stop: Stop<'_>,
 ) -> Result<Vec<u8>, KernelError> {
-    KernelError::check_range("iterations", iterations, 1, MAX_ITERATIONS)?;
+    ITERATIONS.check("iterations", iterations)?;
     if src.len() != w * h {
         return Err(KernelError::invalid("image", "plane size mismatch"));
     }
@@ -94,7 +95,7 @@ pub fn morphology(
     iterations: usize,
     stop: Stop<'_>,
 ) -> Result<Image, KernelError> {
-    KernelError::check_range("iterations", iterations, 1, MAX_ITERATIONS)?;
+    ITERATIONS.check("iterations", iterations)?;
     let (w, h) = img.dims();
     if w == 0 || h == 0 {
         return Ok(img.clone());
@@ -115,7 +116,7 @@ pub fn morphology8(
     iterations: usize,
     stop: Stop<'_>,
 ) -> Result<Image8, KernelError> {
-    KernelError::check_range("iterations", iterations, 1, MAX_ITERATIONS)?;
+    ITERATIONS.check("iterations", iterations)?;
     let (w, h) = img.dims();
     if w == 0 || h == 0 {
         return Ok(img.clone());
