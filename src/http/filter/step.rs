@@ -9,9 +9,12 @@ use crate::http::codec::ImageKind;
 use crate::http::error::ApiError;
 use crate::kernels::{Image, KernelError, Stop};
 
+/// A step's kernel call on a float image.
+type StepFn = dyn Fn(&Image, Stop<'_>) -> Result<Image, KernelError> + Send + Sync;
+
 /// A validated step: the kernel call and what its output holds.
 pub struct StepPlan {
-    run: Box<dyn Fn(&Image, Stop<'_>) -> Result<Image, KernelError> + Send + Sync>,
+    run: Box<StepFn>,
     /// What the output holds (the pipeline's final encoding follows the last step's kind).
     pub kind: ImageKind,
 }
