@@ -9,7 +9,7 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use fovea::kernels::filter::Padding;
+use fovea::kernels::Padding;
 use fovea::kernels::filter::convolve::{ConvolveParams, Kernel2, Method, convolve};
 use fovea::kernels::filter::gaussian::gaussian_blur;
 use fovea::kernels::filter::gaussian8::gaussian_blur8;

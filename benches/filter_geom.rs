@@ -2,10 +2,8 @@
 //! Needs `[[bench]] name = "filter_geom" harness = false` in Cargo.toml.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use fovea::kernels::filter::{
-    HoughCirclesParams, HoughLinesParams, Interpolation, hough_circles, hough_lines, pyr_down,
-    pyr_up, resize,
-};
+use fovea::kernels::features::{HoughCirclesParams, HoughLinesParams, hough_circles, hough_lines};
+use fovea::kernels::warp::{Interpolation, pyr_down, pyr_up, resize};
 use fovea::kernels::{Image, Stop};
 
 fn noise(w: usize, h: usize, c: usize) -> Image {

@@ -7,7 +7,7 @@
 //! on 8-bit PNG input), `bilateral_*_f32` the f32 kernel.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use fovea::kernels::filter::Padding;
+use fovea::kernels::Padding;
 use fovea::kernels::filter::bilateral::{BilateralMethod, BilateralParams, bilateral, bilateral8};
 use fovea::kernels::filter::footprint::Footprint;
 use fovea::kernels::filter::morphology::{MorphOp, morphology, morphology_u8};

@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use fovea::kernels::filter::Padding;
+use fovea::kernels::Padding;
 use fovea::kernels::filter::bilateral::{BilateralMethod, BilateralParams, bilateral, bilateral8};
 use fovea::kernels::filter::equalize::{ClaheParams, EqualizeParams, equalize};
 use fovea::kernels::filter::footprint::Footprint;

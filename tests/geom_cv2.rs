@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use fovea::kernels::filter::{Interpolation, pyr_down, pyr_up, resize};
+use fovea::kernels::warp::{Interpolation, pyr_down, pyr_up, resize};
 use fovea::kernels::{Image, Stop};
 
 fn load(name: &str) -> Image {

@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use fovea::kernels::filter::{HoughCirclesParams, HoughLinesParams, hough_circles, hough_lines};
+use fovea::kernels::features::{HoughCirclesParams, HoughLinesParams, hough_circles, hough_lines};
 use fovea::kernels::{Image, Stop};
 
 fn data(name: &str) -> PathBuf {

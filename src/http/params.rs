@@ -4,9 +4,9 @@ use serde::Deserialize;
 use utoipa::ToSchema;
 
 use crate::http::error::ApiError;
-use crate::kernels::filter::Padding;
+use crate::kernels::Padding;
 
-/// Border handling by name (see `kernels::filter::border` for the table).
+/// Border handling by name (see `kernels::border` for the table).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum PaddingName {

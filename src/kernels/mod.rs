@@ -4,8 +4,23 @@
 //! structs and returns a result or a [`KernelError`]. Long kernels take a [`Stop`] and poll it
 //! between rows or iterations so the job layer can cancel them at a deadline.
 //!
-//! One module per family of the course.
+//! # Layout
+//! Shared by every family:
+//! - [`image`], [`image8`]: the float and 8-bit images (interleaved channels, `x` right, `y`
+//!   down, origin at the top-left pixel centre);
+//! - [`border`]: [`Padding`], the values outside the image, and where an index reads from;
+//! - [`error`], [`stop`]: [`KernelError`] and the cooperative cancellation flag;
+//! - [`fft`]: cached FFT plans and the 2-D transforms built on them.
+//!
+//! One module per family:
+//! - [`filter`]: pixelwise, convolution, Gaussian, derivatives, rank filters (min/max, medians),
+//!   morphology, bilateral, equalisation;
+//! - [`warp`]: resampling and warping (resize, translate, pyramids);
+//! - [`features`]: Canny edges, Hough lines and circles;
+//! - [`fourier`], [`restore`], [`color`], [`stereo`], [`flow`]: spectra, restoration,
+//!   colour, stereo matching, optical flow.
 
+pub mod border;
 pub mod error;
 pub mod fft;
 pub mod image;
@@ -15,12 +30,15 @@ pub mod stop;
 pub(crate) mod testutil;
 
 pub mod color;
+pub mod features;
 pub mod filter;
 pub mod flow;
 pub mod fourier;
 pub mod restore;
 pub mod stereo;
+pub mod warp;
 
+pub use border::Padding;
 pub use error::KernelError;
 pub use image::Image;
 pub use image8::{AnyImage, Image8};

@@ -1,6 +1,6 @@
 //! The filter routes agree with the kernels they front.
 
-use fovea::kernels::filter::Padding;
+use fovea::kernels::Padding;
 use fovea::kernels::filter::convolve::{Kernel2, Mode, convolve_reference};
 use fovea::kernels::filter::gaussian::gaussian_blur;
 use fovea::kernels::{Image, Stop};
@@ -112,8 +112,8 @@ fn rgb(w: usize, h: usize) -> Image {
 
 #[tokio::test]
 async fn derivative_and_edges_routes_equal_the_kernels() {
+    use fovea::kernels::features::edges::{CannyParams, canny};
     use fovea::kernels::filter::derivative::{DerivativeOperator, gradient};
-    use fovea::kernels::filter::edges::{CannyParams, canny};
     let s = start(config()).await;
     let img = rgb(33, 21);
     let gray = img.to_gray_mean();

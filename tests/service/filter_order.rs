@@ -1,7 +1,7 @@
 //! The rank / morphology / bilateral / equalize routes agree with the kernels they front, and
 //! reject bad parameters naming the field.
 
-use fovea::kernels::filter::Padding;
+use fovea::kernels::Padding;
 use fovea::kernels::filter::bilateral::{BilateralMethod, BilateralParams, bilateral, bilateral8};
 use fovea::kernels::filter::equalize::{ClaheParams, EqualizeParams, equalize};
 use fovea::kernels::filter::footprint::Footprint;

@@ -1,8 +1,7 @@
 //! Resize and Hough routes against the kernels they front, and their 422s.
 
-use fovea::kernels::filter::{
-    HoughCirclesParams, HoughLinesParams, Interpolation, hough_circles, hough_lines, resize,
-};
+use fovea::kernels::features::{HoughCirclesParams, HoughLinesParams, hough_circles, hough_lines};
+use fovea::kernels::warp::{Interpolation, resize};
 use fovea::kernels::{Image, Stop};
 use serde_json::{Value, json};
 

@@ -1,10 +1,10 @@
 //! `/v1/pipeline`: steps chained in one job equal the kernels chained by hand; every step is
 //! validated up front and errors name the step.
 
-use fovea::kernels::filter::edges::{CannyParams, canny};
+use fovea::kernels::features::edges::{CannyParams, canny};
 use fovea::kernels::filter::gaussian::gaussian_blur;
-use fovea::kernels::filter::{GrayWeights, Padding, grayscale};
-use fovea::kernels::{Image, Stop};
+use fovea::kernels::filter::{GrayWeights, grayscale};
+use fovea::kernels::{Image, Padding, Stop};
 use serde_json::{Value, json};
 
 use crate::common::*;

@@ -9,8 +9,8 @@ use crate::http::error::ApiError;
 use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, check_positive, padding};
 use crate::kernels::Image;
+use crate::kernels::features::edges::{CannyParams, canny};
 use crate::kernels::filter::derivative::{DerivativeOperator, gradient};
-use crate::kernels::filter::edges::{CannyParams, canny};
 use crate::kernels::filter::{GrayWeights, grayscale};
 
 /// Derivative filters.

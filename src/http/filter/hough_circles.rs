@@ -7,7 +7,7 @@ use utoipa::ToSchema;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::op::{OpCtx, Operation};
-use crate::kernels::filter::hough::{HoughCirclesParams, draw_circles_overlay, hough_circles};
+use crate::kernels::features::hough::{HoughCirclesParams, draw_circles_overlay, hough_circles};
 
 /// Hough circles request.
 #[derive(Debug, Deserialize, ToSchema)]

@@ -9,7 +9,7 @@ use utoipa::ToSchema;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::op::{OpCtx, Operation};
-use crate::kernels::filter::hough::{HoughLinesParams, draw_lines_overlay, hough_lines};
+use crate::kernels::features::hough::{HoughLinesParams, draw_lines_overlay, hough_lines};
 
 /// Hough lines request.
 #[derive(Debug, Deserialize, ToSchema)]

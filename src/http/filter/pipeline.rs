@@ -15,17 +15,17 @@ use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, check_matrix, check_positive, padding};
+use crate::kernels::features::edges::{CannyParams, canny};
 use crate::kernels::filter::convolve::{ConvolveParams, Kernel2, Mode, convolve};
 use crate::kernels::filter::derivative::{DerivativeOperator, gradient};
-use crate::kernels::filter::edges::{CannyParams, canny};
 use crate::kernels::filter::gaussian::gaussian_blur;
 use crate::kernels::filter::unsharp::{UnsharpParams, unsharp_mask};
 use crate::kernels::filter::{
     BilateralMethod, BilateralParams, ClaheParams, EqualizeParams, Footprint, FootprintShape,
-    GrayWeights, Interpolation, MorphOp, Padding, RankOp, bilateral, equalize, grayscale,
-    morphology, rank_filter, resize,
+    GrayWeights, MorphOp, RankOp, bilateral, equalize, grayscale, morphology, rank_filter,
 };
-use crate::kernels::{Image, KernelError, Stop};
+use crate::kernels::warp::{Interpolation, resize};
+use crate::kernels::{Image, KernelError, Padding, Stop};
 
 /// Most steps in one pipeline.
 pub const MAX_STEPS: usize = 32;

@@ -14,8 +14,8 @@ use utoipa::ToSchema;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::op::{OpCtx, Operation};
-use crate::kernels::filter::{gaussian_pyramid, laplacian_pyramid, reconstruct_laplacian};
 use crate::kernels::restore::{Wavelet, WaveletLevel, WaveletPyramid, dwt2, idwt2};
+use crate::kernels::warp::{gaussian_pyramid, laplacian_pyramid, reconstruct_laplacian};
 use crate::kernels::{Image, KernelError};
 
 /// Pyramid kinds.

@@ -7,7 +7,7 @@ use utoipa::ToSchema;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::op::{OpCtx, Operation};
-use crate::kernels::filter::resize::{Interpolation, MAX_SIDE, resize};
+use crate::kernels::warp::resize::{Interpolation, MAX_SIDE, resize};
 
 /// Interpolation names (cv2's INTER_NEAREST / LINEAR / CUBIC / AREA).
 #[derive(Debug, Clone, Copy, Deserialize, ToSchema)]

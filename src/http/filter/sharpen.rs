@@ -8,8 +8,8 @@ use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, padding};
-use crate::kernels::filter::translate::{Interpolation, MAX_SHIFT, TranslateParams, translate};
 use crate::kernels::filter::unsharp::{UnsharpParams, unsharp_mask};
+use crate::kernels::warp::translate::{Interpolation, MAX_SHIFT, TranslateParams, translate};
 
 /// Unsharp-mask request.
 #[derive(Debug, Deserialize, ToSchema)]

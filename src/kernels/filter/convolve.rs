@@ -37,9 +37,9 @@
 use nalgebra::DMatrix;
 use rayon::prelude::*;
 
+use crate::kernels::Padding;
+use crate::kernels::border::source_index;
 use crate::kernels::fft::{self, Complex32, Direction};
-use crate::kernels::filter::Padding;
-use crate::kernels::filter::border::source_index;
 use crate::kernels::filter::gaussian::check_padding;
 use crate::kernels::filter::separable::{Window, correlate_dense, correlate_separable};
 use crate::kernels::{Image, KernelError, Stop};

@@ -21,7 +21,7 @@
 //!   (clockwise on screen, since `y` points down);
 //! - directional derivative `I_theta = cos(theta) I_x + sin(theta) I_y` (same frame).
 
-use crate::kernels::filter::Padding;
+use crate::kernels::Padding;
 use crate::kernels::filter::gaussian::{
     check_padding, check_sigma, gaussian_kernel_1d, gaussian_radius,
 };

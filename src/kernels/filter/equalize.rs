@@ -20,9 +20,9 @@
 //!
 //! Colour images are equalised channel by channel.
 
-use super::border::{Padding, source_index};
 use super::pixelwise::{from_u8, to_u8_exact};
 use super::rank::{deinterleave, interleave};
+use crate::kernels::border::{Padding, source_index};
 use crate::kernels::{Image, KernelError};
 
 /// CLAHE settings (OpenCV's defaults: clip limit 40, 8 x 8 tiles).

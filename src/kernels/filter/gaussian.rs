@@ -12,7 +12,7 @@
 //! [`Padding::Reflect`] to float rounding. Any [`Padding`] is accepted; the output has the
 //! input's size and channels (each channel blurred independently).
 
-use crate::kernels::filter::Padding;
+use crate::kernels::Padding;
 use crate::kernels::filter::separable::{Window, correlate_separable};
 use crate::kernels::{Image, KernelError, Stop};
 

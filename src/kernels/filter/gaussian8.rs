@@ -26,8 +26,8 @@
 
 use rayon::prelude::*;
 
-use super::border::{Padding, source_index};
 use super::gaussian::{check_sigma, gaussian_kernel_1d};
+use crate::kernels::border::{Padding, source_index};
 use crate::kernels::{Image8, KernelError, Stop};
 
 /// Fractional bits of the intermediate samples.

@@ -21,8 +21,8 @@
 
 use rayon::prelude::*;
 
-use super::border::{Padding, source_index};
 use super::footprint::Footprint;
+use crate::kernels::border::{Padding, source_index};
 use crate::kernels::{Image, Image8, KernelError, Stop};
 
 /// Which order statistic a rank filter takes.

@@ -25,7 +25,7 @@
 
 use rayon::prelude::*;
 
-use crate::kernels::filter::border::{Padding, source_index};
+use crate::kernels::border::{Padding, source_index};
 use crate::kernels::{Image, KernelError, Stop};
 
 /// Outputs accumulated together in registers by the inner loops.

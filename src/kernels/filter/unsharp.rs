@@ -5,7 +5,7 @@
 //! detail `|I - G * I|` exceeds it are sharpened (the classic mask threshold, in image units).
 //! Values are not clipped. Channels independently.
 
-use crate::kernels::filter::Padding;
+use crate::kernels::Padding;
 use crate::kernels::filter::gaussian::gaussian_blur;
 use crate::kernels::{Image, KernelError, Stop};
 

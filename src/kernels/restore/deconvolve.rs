@@ -23,8 +23,8 @@
 //! the circular model does not ring. [`EdgeTaper::None`] treats the image itself as periodic
 //! (like scikit-image `wiener`).
 
+use crate::kernels::border::{Padding, source_index};
 use crate::kernels::fft::{self, Complex32, Direction};
-use crate::kernels::filter::border::{Padding, source_index};
 use crate::kernels::{Image, KernelError, Stop};
 
 /// A point-spread function.

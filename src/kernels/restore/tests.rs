@@ -1,7 +1,7 @@
 use super::deconvolve::{Canvas, convolve_direct, gradient_energy, otf};
 use super::denoise::mad_sigma;
 use super::*;
-use crate::kernels::filter::border::Padding;
+use crate::kernels::Padding;
 use crate::kernels::{Image, KernelError, Stop, fft, image::psnr};
 
 fn uniform(w: usize, h: usize, seed: u32) -> Image {

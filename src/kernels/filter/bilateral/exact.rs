@@ -19,7 +19,7 @@
 use rayon::prelude::*;
 
 use super::BilateralParams;
-use crate::kernels::filter::border::{Padding, source_index};
+use crate::kernels::border::{Padding, source_index};
 use crate::kernels::{KernelError, Stop};
 
 /// `2^f` on `[0, 1)`: degree-5 minimax polynomial (relative error `1.8e-7` evaluated in `f32`),

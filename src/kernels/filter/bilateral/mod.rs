@@ -30,7 +30,7 @@ mod avx512;
 mod exact;
 mod grid;
 
-use super::border::{Padding, source_index};
+use crate::kernels::border::{Padding, source_index};
 use crate::kernels::{Image, Image8, KernelError, Stop};
 use exact::Isa;
 

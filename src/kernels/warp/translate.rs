@@ -14,7 +14,7 @@
 
 use std::f64::consts::PI;
 
-use crate::kernels::filter::Padding;
+use crate::kernels::Padding;
 use crate::kernels::filter::gaussian::check_padding;
 use crate::kernels::filter::separable::{Window, correlate_separable};
 use crate::kernels::{Image, KernelError, Stop};

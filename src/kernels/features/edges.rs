@@ -18,7 +18,7 @@
 //! `Canny(u8, 100, ...)`). They are swapped when `low > high`. The output is a one-channel map
 //! of 1 (edge) and 0.
 
-use crate::kernels::filter::Padding;
+use crate::kernels::Padding;
 use crate::kernels::filter::derivative::{DerivativeOperator, gradient};
 use crate::kernels::filter::gaussian::{check_sigma, gaussian_blur};
 use crate::kernels::{Image, KernelError, Stop};
