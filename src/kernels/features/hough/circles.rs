@@ -1,0 +1,476 @@
+//! Circles by gradient-directed voting (OpenCV's `HOUGH_GRADIENT` scheme).
+//!
+//! 3x3 Sobel gradients (scaled by 1/8, so a unit step gives magnitude 0.5), edges =
+//! gradient-magnitude maxima along the gradient direction with magnitude `>= edge_threshold`.
+//! Each edge pixel votes for centres along its gradient line, both ways, at distances
+//! `min_radius ..= max_radius` (1 px steps). Centre candidates are 4-neighbour local maxima of
+//! the 3x3-summed accumulator with at least `threshold` votes, strongest first; for each, a
+//! histogram of the distances to edge pixels whose gradient is radial (within 30 degrees) picks
+//! the radius with the largest circumference coverage; the circle is refined by an algebraic
+//! least-squares fit to its supporting edge pixels (within 1.5 px) and kept if it has at least
+//! `threshold` supporting pixels, they cover at least `min_coverage` of the circumference
+//! (`votes >= min_coverage * 2 pi r`), and it lies `min_dist` or more from every kept centre.
+
+use std::f32::consts::PI;
+
+use rayon::prelude::*;
+
+use super::round_even;
+use crate::kernels::{Image, KernelError, Stop};
+
+/// A detected circle: centre `(x, y)` and radius in px.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HoughCircle {
+    /// Centre column, px.
+    pub x: f32,
+    /// Centre row, px.
+    pub y: f32,
+    /// Radius, px.
+    pub radius: f32,
+    /// Edge pixels supporting the circle (within 1.5 px of it, gradient radial).
+    pub votes: u32,
+}
+
+/// Settings of [`hough_circles`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct HoughCirclesParams {
+    /// Smallest radius searched, px (`1 ..= 4096`).
+    pub min_radius: f32,
+    /// Largest radius searched, px (`min_radius ..= 4096`).
+    pub max_radius: f32,
+    /// Smallest distance between two detected centres, px (`>= 0`).
+    pub min_dist: f32,
+    /// Votes a centre needs in the 3x3-summed accumulator, and edge pixels a circle needs on
+    /// its rim (`>= 1`).
+    pub threshold: u32,
+    /// Sobel magnitude (1/8-scaled, image units per px) an edge pixel needs (`> 0`).
+    pub edge_threshold: f32,
+    /// Fraction of the circumference `2 pi r` a circle's supporting edge pixels must cover
+    /// (`0 ..= 2`; a fully visible digital circle scores about 1).
+    pub min_coverage: f32,
+    /// At most this many circles (`1 ..= 10000`).
+    pub max_circles: usize,
+}
+
+impl Default for HoughCirclesParams {
+    fn default() -> Self {
+        Self {
+            min_radius: 5.0,
+            max_radius: 100.0,
+            min_dist: 10.0,
+            threshold: 30,
+            edge_threshold: 0.1,
+            min_coverage: 0.4,
+            max_circles: 100,
+        }
+    }
+}
+
+/// An edge pixel with its unit gradient direction.
+#[derive(Clone, Copy, Debug)]
+struct EdgeDir {
+    x: f32,
+    y: f32,
+    dx: f32,
+    dy: f32,
+}
+
+/// 3x3 Sobel derivatives scaled by 1/8 (`gx` = d/dx), replicate borders, of a one-channel image.
+fn sobel(g: &Image) -> (Vec<f32>, Vec<f32>) {
+    let (w, h) = g.dims();
+    let d = g.data();
+    let mut gx = vec![0.0f32; w * h];
+    let mut gy = vec![0.0f32; w * h];
+    gx.par_chunks_mut(w)
+        .zip(gy.par_chunks_mut(w))
+        .enumerate()
+        .for_each(|(y, (rx, ry))| {
+            let r = |yy: isize| {
+                let yy = yy.clamp(0, h as isize - 1) as usize;
+                &d[yy * w..(yy + 1) * w]
+            };
+            let (a, b, c) = (r(y as isize - 1), r(y as isize), r(y as isize + 1));
+            for x in 0..w {
+                let l = x.saturating_sub(1);
+                let rr = (x + 1).min(w - 1);
+                rx[x] = ((a[rr] - a[l]) + 2.0 * (b[rr] - b[l]) + (c[rr] - c[l])) * 0.125;
+                ry[x] = ((c[l] - a[l]) + 2.0 * (c[x] - a[x]) + (c[rr] - a[rr])) * 0.125;
+            }
+        });
+    (gx, gy)
+}
+
+/// Edge pixels: gradient-magnitude maxima along the (4-sector quantised) gradient direction.
+fn gradient_edges(g: &Image, t: f32) -> Vec<EdgeDir> {
+    let (w, h) = g.dims();
+    let (gx, gy) = sobel(g);
+    let mag: Vec<f32> = gx.iter().zip(&gy).map(|(a, b)| a.hypot(*b)).collect();
+    let m = |x: isize, y: isize| {
+        if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
+            0.0
+        } else {
+            mag[y as usize * w + x as usize]
+        }
+    };
+    let rows: Vec<Vec<EdgeDir>> = (0..h)
+        .into_par_iter()
+        .map(|y| {
+            let mut out = Vec::new();
+            for x in 0..w {
+                let i = y * w + x;
+                let v = mag[i];
+                if v < t || v == 0.0 {
+                    continue;
+                }
+                let (ax, ay) = (gx[i], gy[i]);
+                // Sector of the gradient direction: 0 horizontal, 1 diagonal \, 2 vertical, 3 /.
+                let ang = ay.atan2(ax).rem_euclid(PI);
+                let (ox, oy) = match ((ang + PI / 8.0) / (PI / 4.0)) as usize % 4 {
+                    0 => (1, 0),
+                    1 => (1, 1),
+                    2 => (0, 1),
+                    _ => (-1, 1),
+                };
+                let (xi, yi) = (x as isize, y as isize);
+                if v > m(xi - ox, yi - oy) && v >= m(xi + ox, yi + oy) {
+                    out.push(EdgeDir {
+                        x: x as f32,
+                        y: y as f32,
+                        dx: ax / v,
+                        dy: ay / v,
+                    });
+                }
+            }
+            out
+        })
+        .collect();
+    rows.concat()
+}
+
+fn validate_circles(img: &Image, p: &HoughCirclesParams) -> Result<(), KernelError> {
+    if img.width() == 0 || img.height() == 0 {
+        return Err(KernelError::invalid("image", "must not be empty"));
+    }
+    KernelError::check_range("min_radius", p.min_radius, 1.0, 4096.0)?;
+    KernelError::check_range("max_radius", p.max_radius, p.min_radius, 4096.0)?;
+    KernelError::check_range("min_dist", p.min_dist, 0.0, 1e6)?;
+    KernelError::check_range("threshold", p.threshold, 1, u32::MAX)?;
+    KernelError::check_range("edge_threshold", p.edge_threshold, f32::MIN_POSITIVE, 1e6)?;
+    KernelError::check_range("min_coverage", p.min_coverage, 0.0, 2.0)?;
+    KernelError::check_range("max_circles", p.max_circles, 1, 10_000)?;
+    Ok(())
+}
+
+/// Gradient-directed centre votes: `acc[y * w + x]` counts edge rays through cell `(x, y)`.
+fn vote_centres(edges: &[EdgeDir], w: usize, h: usize, rmin: f32, rmax: f32) -> Vec<u32> {
+    let steps = (rmax - rmin).floor() as usize + 1;
+    let chunk = edges
+        .len()
+        .div_ceil(rayon::current_num_threads().max(1))
+        .max(1);
+    edges
+        .par_chunks(chunk)
+        .map(|part| {
+            let mut acc = vec![0u32; w * h];
+            for e in part {
+                for sign in [1.0f32, -1.0] {
+                    for k in 0..steps {
+                        let r = sign * (rmin + k as f32);
+                        let cx = round_even(e.x + r * e.dx);
+                        let cy = round_even(e.y + r * e.dy);
+                        if cx >= 0.0 && cy >= 0.0 && (cx as usize) < w && (cy as usize) < h {
+                            acc[cy as usize * w + cx as usize] += 1;
+                        }
+                    }
+                }
+            }
+            acc
+        })
+        .reduce(
+            || vec![0u32; w * h],
+            |mut a, b| {
+                a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
+                a
+            },
+        )
+}
+
+/// Algebraic (Kasa) circle fit: minimises `sum (x^2 + y^2 + D x + E y + F)^2`; coordinates
+/// relative to `(ox, oy)` for conditioning. `None` when degenerate.
+fn fit_circle(pts: &[(f32, f32)], ox: f32, oy: f32) -> Option<(f32, f32, f32)> {
+    if pts.len() < 3 {
+        return None;
+    }
+    let mut m = nalgebra::Matrix3::<f64>::zeros();
+    let mut v = nalgebra::Vector3::<f64>::zeros();
+    for &(x, y) in pts {
+        let (x, y) = ((x - ox) as f64, (y - oy) as f64);
+        let row = nalgebra::Vector3::new(x, y, 1.0);
+        m += row * row.transpose();
+        v -= row * (x * x + y * y);
+    }
+    let s = m.lu().solve(&v)?;
+    let (cx, cy) = (-s[0] / 2.0, -s[1] / 2.0);
+    let r2 = cx * cx + cy * cy - s[2];
+    (r2 > 0.0 && r2.is_finite()).then(|| ((cx as f32) + ox, (cy as f32) + oy, r2.sqrt() as f32))
+}
+
+/// Edge pixels within `tol` px of the circle whose gradient is within 30 degrees of radial.
+fn support(edges: &[EdgeDir], cx: f32, cy: f32, r: f32, tol: f32) -> Vec<(f32, f32)> {
+    let cos30 = 0.866f32;
+    edges
+        .iter()
+        .filter_map(|e| {
+            let (vx, vy) = (e.x - cx, e.y - cy);
+            if vx.abs() > r + tol || vy.abs() > r + tol {
+                return None;
+            }
+            let d = vx.hypot(vy);
+            ((d - r).abs() <= tol && d > 0.0 && (vx * e.dx + vy * e.dy).abs() >= cos30 * d)
+                .then_some((e.x, e.y))
+        })
+        .collect()
+}
+
+/// Detects circles in a gray image (several channels are averaged) by gradient-directed Hough
+/// voting; see the module docs. Circles come strongest candidate first. Checks `stop` between
+/// stages and per candidate.
+pub fn hough_circles(
+    img: &Image,
+    params: &HoughCirclesParams,
+    stop: Stop<'_>,
+) -> Result<Vec<HoughCircle>, KernelError> {
+    validate_circles(img, params)?;
+    let gray = if img.channels() == 1 {
+        img.clone()
+    } else {
+        img.to_gray_mean()
+    };
+    let (w, h) = gray.dims();
+    let edges = gradient_edges(&gray, params.edge_threshold);
+    stop.check()?;
+    let (rmin, rmax) = (params.min_radius, params.max_radius);
+    let acc = vote_centres(&edges, w, h, rmin, rmax);
+    stop.check()?;
+    // 3x3 box sum of the accumulator (votes scatter over neighbouring cells by rounding).
+    let a = |x: isize, y: isize| {
+        if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
+            0
+        } else {
+            acc[y as usize * w + x as usize]
+        }
+    };
+    let boxed: Vec<u32> = (0..w * h)
+        .into_par_iter()
+        .map(|i| {
+            let (x, y) = ((i % w) as isize, (i / w) as isize);
+            (-1..=1)
+                .flat_map(|j| (-1..=1).map(move |k| (k, j)))
+                .map(|(k, j)| a(x + k, y + j))
+                .sum()
+        })
+        .collect();
+    let b = |x: isize, y: isize| {
+        if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
+            0
+        } else {
+            boxed[y as usize * w + x as usize]
+        }
+    };
+    let mut cands = Vec::new();
+    for y in 0..h as isize {
+        for x in 0..w as isize {
+            let v = b(x, y);
+            if v >= params.threshold
+                && v > b(x - 1, y)
+                && v >= b(x + 1, y)
+                && v > b(x, y - 1)
+                && v >= b(x, y + 1)
+            {
+                cands.push((v, x as usize, y as usize));
+            }
+        }
+    }
+    cands.sort_by(|p, q| q.0.cmp(&p.0).then(p.2.cmp(&q.2)).then(p.1.cmp(&q.1)));
+    let max_r = rmax.ceil() as usize + 2;
+    let mut out: Vec<HoughCircle> = Vec::new();
+    let far = |out: &[HoughCircle], x: f32, y: f32| {
+        out.iter()
+            .all(|c| (c.x - x).hypot(c.y - y) >= params.min_dist)
+    };
+    for &(_, cx, cy) in cands.iter().take(20 * params.max_circles) {
+        stop.check()?;
+        // Sub-pixel centre: vote centroid over the 3x3 cell neighbourhood.
+        let (mut sx, mut sy, mut sw) = (0.0f32, 0.0f32, 0.0f32);
+        for j in -1..=1isize {
+            for k in -1..=1isize {
+                let v = a(cx as isize + k, cy as isize + j) as f32;
+                sx += v * (cx as isize + k) as f32;
+                sy += v * (cy as isize + j) as f32;
+                sw += v;
+            }
+        }
+        let (px, py) = (sx / sw, sy / sw);
+        if !far(&out, px, py) {
+            continue;
+        }
+        // Radius histogram over radially oriented edge pixels, 1 px bins.
+        let mut hist = vec![0u32; max_r + 2];
+        for e in &edges {
+            let (vx, vy) = (e.x - px, e.y - py);
+            if vx.abs() > rmax + 1.0 || vy.abs() > rmax + 1.0 {
+                continue;
+            }
+            let d = vx.hypot(vy);
+            if d < rmin - 1.0 || d > rmax + 1.0 || (vx * e.dx + vy * e.dy).abs() < 0.866 * d {
+                continue;
+            }
+            hist[(d.round() as usize).min(max_r + 1)] += 1;
+        }
+        // Best coverage: supporting pixels (3 bins) per unit circumference.
+        let (mut best_r, mut best_score) = (0usize, 0.0f32);
+        for r in (rmin.round() as usize).max(1)..=(rmax.round() as usize) {
+            let n = hist[r - 1] + hist[r] + hist[r + 1];
+            let score = n as f32 / r as f32;
+            if n >= params.threshold && score > best_score {
+                (best_r, best_score) = (r, score);
+            }
+        }
+        if best_r == 0 {
+            continue;
+        }
+        // Refine: fit to the support, re-select, fit again.
+        let mut circle = (px, py, best_r as f32);
+        for _ in 0..2 {
+            let pts = support(&edges, circle.0, circle.1, circle.2, 1.5);
+            match fit_circle(&pts, circle.0, circle.1) {
+                Some(c)
+                    if (c.0 - px).hypot(c.1 - py) <= 3.0 && (c.2 - best_r as f32).abs() <= 3.0 =>
+                {
+                    circle = c
+                }
+                _ => break,
+            }
+        }
+        let votes = support(&edges, circle.0, circle.1, circle.2, 1.5).len() as u32;
+        if votes < params.threshold
+            || (votes as f32) < params.min_coverage * 2.0 * PI * circle.2
+            || circle.2 < rmin - 0.5
+            || circle.2 > rmax + 0.5
+            || !far(&out, circle.0, circle.1)
+        {
+            continue;
+        }
+        out.push(HoughCircle {
+            x: circle.0,
+            y: circle.1,
+            radius: circle.2,
+            votes,
+        });
+        if out.len() == params.max_circles {
+            break;
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernels::features::hough::test_rng::Lcg;
+
+    #[test]
+    fn validates_and_cancels() {
+        let img = Image::zeros(8, 8, 1);
+        let bad = HoughCirclesParams {
+            min_radius: 10.0,
+            max_radius: 5.0,
+            ..Default::default()
+        };
+        assert!(matches!(hough_circles(&img, &bad, Stop::never()),
+            Err(KernelError::Invalid { ref field, .. }) if field == "max_radius"));
+        let flag = std::sync::atomic::AtomicBool::new(true);
+        assert_eq!(
+            hough_circles(&img, &HoughCirclesParams::default(), Stop::new(&flag)),
+            Err(KernelError::Cancelled)
+        );
+    }
+
+    /// Anti-aliased discs (4x4 supersampling): `(cx, cy, r, value)` over `background`.
+    fn discs(w: usize, h: usize, background: f32, d: &[(f32, f32, f32, f32)]) -> Image {
+        Image::from_fn(w, h, 1, |x, y, _| {
+            let mut v = background;
+            for &(cx, cy, r, val) in d {
+                let mut cover = 0.0;
+                for j in 0..4 {
+                    for i in 0..4 {
+                        let px = x as f32 - 0.375 + 0.25 * i as f32;
+                        let py = y as f32 - 0.375 + 0.25 * j as f32;
+                        if (px - cx).hypot(py - cy) <= r {
+                            cover += 1.0 / 16.0;
+                        }
+                    }
+                }
+                v = v * (1.0 - cover) + val * cover;
+            }
+            v
+        })
+    }
+
+    #[test]
+    fn sobel_and_fit_basics() {
+        // A unit horizontal ramp has gx = 1, gy = 0 inside.
+        let g = Image::from_fn(6, 5, 1, |x, _, _| x as f32);
+        let (gx, gy) = sobel(&g);
+        assert!((gx[2 * 6 + 2] - 1.0).abs() < 1e-6 && gy[2 * 6 + 2].abs() < 1e-6);
+        let pts: Vec<(f32, f32)> = (0..12)
+            .map(|k| {
+                let a = k as f32 * 0.5;
+                (3.0 + 7.0 * a.cos(), -2.0 + 7.0 * a.sin())
+            })
+            .collect();
+        let (cx, cy, r) = fit_circle(&pts, 0.0, 0.0).unwrap();
+        assert!((cx - 3.0).abs() < 1e-3 && (cy + 2.0).abs() < 1e-3 && (r - 7.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn finds_drawn_circles() {
+        let truth = [
+            (40.3, 50.7, 18.2, 0.85),
+            (112.0, 58.5, 25.0, 0.8),
+            (75.6, 98.2, 11.4, 0.05), // darker than the background
+            (140.0, 110.0, 8.0, 0.9),
+        ];
+        let mut img = discs(170, 130, 0.4, &truth);
+        let mut rng = Lcg(3);
+        for v in img.data_mut() {
+            *v += 0.04 * (rng.next() + rng.next() + rng.next() - 1.5);
+        }
+        let p = HoughCirclesParams {
+            min_radius: 6.0,
+            max_radius: 30.0,
+            min_dist: 15.0,
+            threshold: 20,
+            edge_threshold: 0.05,
+            max_circles: 10,
+            ..Default::default()
+        };
+        let found = hough_circles(&img, &p, Stop::never()).unwrap();
+        for &(cx, cy, r, _) in &truth {
+            let best = found
+                .iter()
+                .min_by(|a, b| {
+                    (a.x - cx)
+                        .hypot(a.y - cy)
+                        .total_cmp(&(b.x - cx).hypot(b.y - cy))
+                })
+                .unwrap();
+            let dc = (best.x - cx).hypot(best.y - cy);
+            assert!(
+                dc <= 1.5 && (best.radius - r).abs() <= 1.5,
+                "circle ({cx}, {cy}, {r}): nearest {best:?} in {found:?}"
+            );
+        }
+        assert_eq!(found.len(), truth.len(), "{found:?}");
+    }
+}
