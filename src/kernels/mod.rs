@@ -9,6 +9,8 @@
 //! - [`image`], [`image8`]: the float and 8-bit images (interleaved channels, `x` right, `y`
 //!   down, origin at the top-left pixel centre);
 //! - [`border`]: [`Padding`], the values outside the image, and where an index reads from;
+//! - [`cpu`]: the instruction-set tiers (scalar, AVX2, AVX-512) the hot loops are dispatched to,
+//!   detected once;
 //! - [`error`], [`stop`]: [`KernelError`] and the cooperative cancellation flag;
 //! - [`fft`]: cached FFT plans and the 2-D transforms built on them.
 //!
@@ -21,6 +23,7 @@
 //!   colour, stereo matching, optical flow.
 
 pub mod border;
+pub mod cpu;
 pub mod error;
 pub mod fft;
 pub mod image;

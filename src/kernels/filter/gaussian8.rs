@@ -21,13 +21,14 @@
 //! Each output row is computed from `2 r_y + 1` source rows (vertical pass into a padded 9.7
 //! row, whose `r_x` border pixels follow `padding`), then the horizontal pass writes the bytes:
 //! the image is read once and written once, the intermediates stay in cache. Rows are split
-//! across threads; AVX2 / AVX-512 versions of the same code are chosen at run time (the
-//! arithmetic is integer, so every version gives identical bytes).
+//! across threads; AVX2 / AVX-512 versions of the same code are chosen at run time
+//! ([`crate::kernels::cpu`]; the arithmetic is integer, so every tier gives identical bytes).
 
 use rayon::prelude::*;
 
 use super::gaussian::{check_sigma, gaussian_kernel_1d};
 use crate::kernels::border::{Padding, source_index};
+use crate::kernels::cpu::{self, Isa};
 use crate::kernels::{Image8, KernelError, Stop};
 
 /// Fractional bits of the intermediate samples.
@@ -249,41 +250,6 @@ fn band(s: &Setup<'_>, y0: usize, out: &mut [u8]) {
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn band_avx2(s: &Setup<'_>, y0: usize, out: &mut [u8]) {
-    band(s, y0, out)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
-fn band_avx512(s: &Setup<'_>, y0: usize, out: &mut [u8]) {
-    band(s, y0, out)
-}
-
-/// Which version of [`band`] the CPU runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Isa {
-    Portable,
-    #[cfg(target_arch = "x86_64")]
-    Avx2,
-    #[cfg(target_arch = "x86_64")]
-    Avx512,
-}
-
-fn best_isa() -> Isa {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::is_x86_feature_detected!("avx512bw") && std::is_x86_feature_detected!("avx512vl") {
-            return Isa::Avx512;
-        }
-        if std::is_x86_feature_detected!("avx2") {
-            return Isa::Avx2;
-        }
-    }
-    Isa::Portable
-}
-
 /// Separable filtering of every channel of `img` by the symmetric fixed-point kernels `kx`
 /// (along rows) and `ky` (along columns), `None` meaning the identity; borders by `padding`,
 /// whose constant must be an 8-bit level (field `value`).
@@ -294,7 +260,7 @@ pub fn symmetric_filter8(
     padding: Padding,
     stop: Stop<'_>,
 ) -> Result<Image8, KernelError> {
-    filter_with(img, kx, ky, padding, best_isa(), stop)
+    filter_with(img, kx, ky, padding, cpu::isa(), stop)
 }
 
 fn filter_with(
@@ -335,16 +301,10 @@ fn filter_with(
                 return;
             }
             let y0 = b * rows;
-            match isa {
-                Isa::Portable => band(&s, y0, chunk),
-                // SAFETY: the CPU has the features (`best_isa` checked them, tests only pick
-                // what it returned or `Portable`).
-                #[cfg(target_arch = "x86_64")]
-                Isa::Avx2 => unsafe { band_avx2(&s, y0, chunk) },
-                // SAFETY: as above.
-                #[cfg(target_arch = "x86_64")]
-                Isa::Avx512 => unsafe { band_avx512(&s, y0, chunk) },
-            }
+            isa.run(
+                #[inline(always)]
+                || band(&s, y0, chunk),
+            );
         });
     stop.check()?;
     Image8::from_vec(w, h, c, out)
@@ -426,20 +386,6 @@ mod tests {
     use crate::kernels::testutil::random_image8 as random;
     use proptest::prelude::*;
 
-    fn isas() -> Vec<Isa> {
-        let mut v = vec![Isa::Portable];
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::is_x86_feature_detected!("avx2") {
-                v.push(Isa::Avx2);
-            }
-            if best_isa() == Isa::Avx512 {
-                v.push(Isa::Avx512);
-            }
-        }
-        v
-    }
-
     #[test]
     fn radius_follows_opencv_8bit_rule() {
         // cv2.getGaussianKernel sizes for CV_8U: sigma 1 -> 7, 3 -> 19, 0.8 -> 5, 0.1 -> 1.
@@ -484,7 +430,7 @@ mod tests {
             for &p in &paddings {
                 let exact = symmetric_filter8_naive(&img, kx.as_ref(), ky.as_ref(), p);
                 let mut first: Option<Image8> = None;
-                for isa in isas() {
+                for isa in cpu::available() {
                     let got =
                         filter_with(&img, kx.as_ref(), ky.as_ref(), p, isa, Stop::never()).unwrap();
                     for (i, (&g, &e)) in got.data().iter().zip(&exact).enumerate() {

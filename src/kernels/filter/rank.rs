@@ -23,6 +23,7 @@ use rayon::prelude::*;
 
 use super::footprint::Footprint;
 use crate::kernels::border::{Padding, source_index};
+use crate::kernels::cpu::{self, Isa};
 use crate::kernels::{Image, Image8, KernelError, Stop};
 
 /// Which order statistic a rank filter takes.
@@ -298,19 +299,15 @@ fn minmax_stream<T: Sample, const MIN: bool>(
     let ow = s.w;
     let n = ow * s.h;
     let mut out: Vec<T> = Vec::with_capacity(n);
-    let avx2 = has_avx2();
     out.spare_capacity_mut()[..n]
         .par_chunks_mut(ow * BAND)
         .enumerate()
         .for_each(|(bi, chunk)| {
             // A stopped band still writes its rows (cheaply) so that every sample is written.
-            #[cfg(target_arch = "x86_64")]
-            if avx2 {
-                // SAFETY: the CPU supports AVX2 (checked by `has_avx2`).
-                unsafe { minmax_stream_band_avx2::<T, MIN>(s, kw, kh, bi * BAND, chunk) };
-                return;
-            }
-            minmax_stream_band::<T, MIN>(s, kw, kh, bi * BAND, chunk);
+            Isa::Avx2.run(
+                #[inline(always)]
+                || minmax_stream_band::<T, MIN>(s, kw, kh, bi * BAND, chunk),
+            );
         });
     // SAFETY: the bands cover `out[..n]` (chunks of whole rows) and every band writes each
     // sample of its rows exactly once (`minmax_stream_band` stores every `x` of every row).
@@ -379,18 +376,6 @@ fn minmax_stream_band<T: Sample, const MIN: bool>(
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn minmax_stream_band_avx2<T: Sample, const MIN: bool>(
-    s: &Source<'_, T>,
-    kw: usize,
-    kh: usize,
-    y0: usize,
-    chunk: &mut [std::mem::MaybeUninit<T>],
-) {
-    minmax_stream_band::<T, MIN>(s, kw, kh, y0, chunk)
-}
-
 /// Min/max over a `kw x kh` rectangle: `out(x, y) = op padded[y..y + kh][x..x + kw]`.
 /// `false` when stopped.
 fn minmax_rect<T: Sample, const MIN: bool>(
@@ -401,20 +386,16 @@ fn minmax_rect<T: Sample, const MIN: bool>(
     stop: Stop<'_>,
 ) -> bool {
     let ow = s.w;
-    let avx2 = has_avx2();
     out.par_chunks_mut(ow * BAND)
         .enumerate()
         .for_each(|(bi, chunk)| {
             if stop.raised() {
                 return;
             }
-            #[cfg(target_arch = "x86_64")]
-            if avx2 {
-                // SAFETY: the CPU supports AVX2 (checked by `has_avx2`).
-                unsafe { minmax_rect_band_avx2::<T, MIN>(s, kw, kh, bi * BAND, chunk) };
-                return;
-            }
-            minmax_rect_band::<T, MIN>(s, kw, kh, bi * BAND, chunk);
+            Isa::Avx2.run(
+                #[inline(always)]
+                || minmax_rect_band::<T, MIN>(s, kw, kh, bi * BAND, chunk),
+            );
         });
     !stop.raised()
 }
@@ -440,18 +421,6 @@ fn minmax_rect_band<T: Sample, const MIN: bool>(
         slide::<T, MIN>(&row, kw, t, &mut g, &mut h);
     }
     slide_rows::<T, MIN>(&tmp, ow, kh, chunk, &mut g, &mut h);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn minmax_rect_band_avx2<T: Sample, const MIN: bool>(
-    s: &Source<'_, T>,
-    kw: usize,
-    kh: usize,
-    y0: usize,
-    chunk: &mut [T],
-) {
-    minmax_rect_band::<T, MIN>(s, kw, kh, y0, chunk)
 }
 
 /// Min/max over any footprint of a padded plane (padded by the footprint's reach), by
@@ -735,57 +704,6 @@ fn median_net_band<T: Sample, const L: usize>(
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn median_net_band_avx2<T: Sample, const L: usize>(
-    p: &Plane<T>,
-    n: usize,
-    y0: usize,
-    chunk: &mut [T],
-    ow: usize,
-) {
-    median_net_band::<T, L>(p, n, y0, chunk, ow)
-}
-
-/// [`median_net_band`] with AVX-512 (32 vector registers hold a whole 5 x 5 network).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
-fn median_net_band_avx512<T: Sample, const L: usize>(
-    p: &Plane<T>,
-    n: usize,
-    y0: usize,
-    chunk: &mut [T],
-    ow: usize,
-) {
-    median_net_band::<T, L>(p, n, y0, chunk, ow)
-}
-
-/// Whether the AVX-512 (F, BW, VL) versions of the hot loops may run.
-#[inline]
-pub(crate) fn has_avx512() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx512bw") && std::is_x86_feature_detected!("avx512vl")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
-}
-
-/// Whether the AVX2 versions of the hot loops may run.
-#[inline]
-pub(crate) fn has_avx2() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx2")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
-}
-
 fn square_offsets(n: usize) -> Vec<(usize, usize)> {
     (0..n * n).map(|k| (k % n, k / n)).collect()
 }
@@ -912,8 +830,7 @@ fn median_plane<T: Sample, const L: usize>(
             )
         })
         .collect();
-    let avx2 = has_avx2();
-    let avx512 = has_avx512();
+    let isa = cpu::isa();
     out.par_chunks_mut(ow * band)
         .enumerate()
         .for_each(|(bi, chunk)| {
@@ -933,19 +850,11 @@ fn median_plane<T: Sample, const L: usize>(
             // Rows of the band's own padded plane.
             let y0 = 0;
             if square && (kw == 3 || kw == 5) {
-                #[cfg(target_arch = "x86_64")]
-                if avx512 {
-                    // SAFETY: the CPU supports AVX-512 F/BW/VL (checked by `has_avx512`).
-                    unsafe { median_net_band_avx512::<T, L>(p, kw, y0, chunk, ow) };
-                    return;
-                }
-                #[cfg(target_arch = "x86_64")]
-                if avx2 {
-                    // SAFETY: the CPU supports AVX2 (checked by `has_avx2`).
-                    unsafe { median_net_band_avx2::<T, L>(p, kw, y0, chunk, ow) };
-                    return;
-                }
-                median_net_band::<T, L>(p, kw, y0, chunk, ow);
+                // AVX-512's 32 vector registers hold a whole 5 x 5 network.
+                isa.run(
+                    #[inline(always)]
+                    || median_net_band::<T, L>(p, kw, y0, chunk, ow),
+                );
                 return;
             }
             if square && let Some(f) = ctmf {

@@ -20,12 +20,14 @@
 //!   registers across all taps (one load and one multiply-add per tap and lane), and the vertical
 //!   pass accumulates whole contiguous rows (`out_row += t[j] * row[y + j]`) rather than striding
 //!   down columns;
-//! - on x86-64 with AVX2 + FMA (detected at run time) the same loops are compiled for those
-//!   features and use fused multiply-adds.
+//! - on the [`Isa::Avx2`] tier and wider (detected at run time, see [`crate::kernels::cpu`]) the
+//!   same loops are compiled for AVX2 and use fused multiply-adds, so their sums round once per
+//!   tap instead of twice (results differ from the scalar tier's in the last bits).
 
 use rayon::prelude::*;
 
 use crate::kernels::border::{Padding, source_index};
+use crate::kernels::cpu::Isa;
 use crate::kernels::{Image, KernelError, Stop};
 
 /// Outputs accumulated together in registers by the inner loops.
@@ -261,65 +263,28 @@ fn corr_2d_impl<const FMA: bool>(
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-mod avx {
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) fn corr_1d(src: &[f32], taps: &[f32], step: usize, out: &mut [f32]) {
-        super::corr_1d_impl::<true>(src, taps, step, out)
-    }
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) fn corr_rows(rows: &[&[f32]], taps: &[f32], out: &mut [f32]) {
-        super::corr_rows_impl::<true>(rows, taps, out)
-    }
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) fn corr_1d_sym<const ODD: bool>(
-        src: &[f32],
-        taps: &[f32],
-        step: usize,
-        out: &mut [f32],
-    ) {
-        super::corr_1d_sym_impl::<true, ODD>(src, taps, step, out)
-    }
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) fn corr_rows_multi(
-        rows: &[&[f32]],
-        kpad: &[f32],
-        outs: &mut [&mut [f32]; super::V_ROWS],
-    ) {
-        super::corr_rows_multi_impl::<true>(rows, kpad, outs)
-    }
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) fn corr_2d(rows: &[&[f32]], taps: &[f32], kw: usize, step: usize, out: &mut [f32]) {
-        super::corr_2d_impl::<true>(rows, taps, kw, step, out)
-    }
-}
-
+/// Whether the correlations fuse their multiply-adds: on the [`Isa::Avx2`] tier and wider
+/// (which have FMA), the loops run compiled for AVX2 with `mul_add`; on the scalar tier they
+/// multiply, then add. The tier is capped at AVX2 (AVX-512 measured no faster here).
 #[inline]
-fn has_fma() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+fn fma_tier() -> Option<Isa> {
+    let isa = Isa::Avx2.capped();
+    (isa > Isa::Scalar).then_some(isa)
 }
 
 /// `out[j] = sum_t taps[t] * src[j + t * step]` (panics when `src` is too short). Mirror
 /// symmetric taps take the folded loop.
 pub fn correlate_1d(src: &[f32], taps: &[f32], step: usize, out: &mut [f32]) {
     let sym = symmetry(taps);
-    #[cfg(target_arch = "x86_64")]
-    if has_fma() {
-        // SAFETY: the CPU supports the features the functions were compiled for.
-        unsafe {
-            return match sym {
-                Symmetry::Even => avx::corr_1d_sym::<false>(src, taps, step, out),
-                Symmetry::Odd => avx::corr_1d_sym::<true>(src, taps, step, out),
-                Symmetry::None => avx::corr_1d(src, taps, step, out),
-            };
-        }
+    if let Some(isa) = fma_tier() {
+        return isa.run(
+            #[inline(always)]
+            || match sym {
+                Symmetry::Even => corr_1d_sym_impl::<true, false>(src, taps, step, out),
+                Symmetry::Odd => corr_1d_sym_impl::<true, true>(src, taps, step, out),
+                Symmetry::None => corr_1d_impl::<true>(src, taps, step, out),
+            },
+        );
     }
     match sym {
         Symmetry::Even => corr_1d_sym_impl::<false, false>(src, taps, step, out),
@@ -330,12 +295,13 @@ pub fn correlate_1d(src: &[f32], taps: &[f32], step: usize, out: &mut [f32]) {
 
 /// `out[j] = sum_t taps[t] * rows[t][j]` (panics when a row is too short).
 pub fn correlate_rows(rows: &[&[f32]], taps: &[f32], out: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    if has_fma() {
-        // SAFETY: the CPU supports the features the function was compiled for.
-        return unsafe { avx::corr_rows(rows, taps, out) };
+    match fma_tier() {
+        Some(isa) => isa.run(
+            #[inline(always)]
+            || corr_rows_impl::<true>(rows, taps, out),
+        ),
+        None => corr_rows_impl::<false>(rows, taps, out),
     }
-    corr_rows_impl::<false>(rows, taps, out)
 }
 
 /// `outs[r][j] = sum_t taps[t] * rows[r + t][j]`, `r < V_ROWS` (`rows.len() == taps.len() +
@@ -357,23 +323,25 @@ pub fn correlate_columns(rows: &[&[f32]], taps: &[f32], outs: &mut [&mut [f32]; 
 
 /// `outs[r][j] = sum_i kpad[i + V_ROWS - 1 - r] * rows[i][j]` (see `corr_rows_multi_impl`).
 pub fn correlate_rows_multi(rows: &[&[f32]], kpad: &[f32], outs: &mut [&mut [f32]; V_ROWS]) {
-    #[cfg(target_arch = "x86_64")]
-    if has_fma() {
-        // SAFETY: the CPU supports the features the function was compiled for.
-        return unsafe { avx::corr_rows_multi(rows, kpad, outs) };
+    match fma_tier() {
+        Some(isa) => isa.run(
+            #[inline(always)]
+            || corr_rows_multi_impl::<true>(rows, kpad, outs),
+        ),
+        None => corr_rows_multi_impl::<false>(rows, kpad, outs),
     }
-    corr_rows_multi_impl::<false>(rows, kpad, outs)
 }
 
 /// `out[j] = sum_r sum_t taps[r * kw + t] * rows[r][j + t * step]` (panics when a row is too
 /// short).
 pub fn correlate_2d(rows: &[&[f32]], taps: &[f32], kw: usize, step: usize, out: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    if has_fma() {
-        // SAFETY: the CPU supports the features the function was compiled for.
-        return unsafe { avx::corr_2d(rows, taps, kw, step, out) };
+    match fma_tier() {
+        Some(isa) => isa.run(
+            #[inline(always)]
+            || corr_2d_impl::<true>(rows, taps, kw, step, out),
+        ),
+        None => corr_2d_impl::<false>(rows, taps, kw, step, out),
     }
-    corr_2d_impl::<false>(rows, taps, kw, step, out)
 }
 
 /// Where a correlation reads: output `(x, y)` combines `P(x + sx + i, y + sy + j)` for taps

@@ -8,6 +8,7 @@
 use rayon::prelude::*;
 
 use super::cost::CostVolume;
+use crate::kernels::cpu::Isa;
 use crate::kernels::{KernelError, Stop};
 
 /// Arms of the cross-shaped support region of every pixel (lengths in pixels, not counting the
@@ -131,7 +132,7 @@ fn vertical_arms(img: &Planes<'_>, s: &CrossSettings, up: &mut [u16], down: &mut
         .enumerate()
         .for_each(|(y, (u, d))| {
             let mut buf = vec![0u8; w];
-            super::simd::fast(
+            Isa::Avx2.run(
                 #[inline(always)]
                 || {
                     vertical_arms_row(img, y, true, s, &mut buf);
@@ -244,7 +245,7 @@ pub(crate) fn horizontal_mean(
         .try_for_each(|(y, row)| {
             stop.check()?;
             let mut pre = vec![0u32; (w + 1) * nd];
-            super::simd::fast(
+            Isa::Avx2.run(
                 #[inline(always)]
                 || {
                     for x in 0..w {
@@ -295,7 +296,7 @@ pub(crate) fn vertical_mean(
                 let len = sw * nd;
                 let mut pre = vec![0u32; (h + 1) * len];
                 let mut out = vec![0u16; h * len];
-                super::simd::fast(
+                Isa::Avx2.run(
                     #[inline(always)]
                     || {
                         for y in 0..h {

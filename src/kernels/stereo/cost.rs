@@ -11,6 +11,7 @@
 
 use rayon::prelude::*;
 
+use crate::kernels::cpu::Isa;
 use crate::kernels::{Image, KernelError, Stop};
 
 /// One normalised cost unit in the quantised volume.
@@ -128,7 +129,7 @@ pub(crate) fn census_transform(gray: &[u8], w: usize, h: usize, cw: usize, ch: u
     out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
         let centre = &gray[y * w..(y + 1) * w];
         let mut byte = vec![0u8; w];
-        super::simd::fast(
+        Isa::Avx2.run(
             #[inline(always)]
             || {
                 // Groups of up to 8 comparisons are packed into bytes (32 per AVX2 operation),
@@ -262,7 +263,7 @@ pub(crate) fn cost_volume(
                         std::array::from_fn(|c| (0..ext).map(|i| r[src_col(i)][c]).collect());
                     let mut hd = vec![0u8; row_len];
                     let mut sad = vec![0u16; row_len];
-                    super::simd::fast(
+                    Isa::Avx2.run(
                         #[inline(always)]
                         || {
                             // Phase 1 (vectorised over labels): Hamming distances and colour

@@ -29,7 +29,6 @@ mod cost;
 mod output;
 mod refine;
 mod sgm;
-mod simd;
 
 pub use cost::MatchingCost;
 pub use output::{Intrinsics, colorize_disparity, depth_from_disparity, point_cloud_ply};

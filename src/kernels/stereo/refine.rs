@@ -5,6 +5,7 @@
 //! Disparities here are labels `k = d - min_disparity` in `0..ndisp`.
 
 use super::aggregate::Arms;
+use crate::kernels::cpu::Isa;
 
 /// Pixel states after the checks.
 pub(crate) const VALID: u8 = 0;
@@ -38,7 +39,7 @@ pub(crate) fn wta(
         .for_each(|(y, ((lrow, rrow), urow))| {
             let srow = &s[y * w * nd..(y + 1) * w * nd];
             let mut rbest = vec![u16::MAX; w];
-            super::simd::fast(
+            Isa::Avx2.run(
                 #[inline(always)]
                 || {
                     for x in 0..w {

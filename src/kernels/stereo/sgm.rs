@@ -11,6 +11,7 @@
 use rayon::prelude::*;
 
 use super::cost::CostVolume;
+use crate::kernels::cpu::{self, Isa};
 use crate::kernels::{KernelError, Stop};
 
 /// SGM settings in quantised cost units.
@@ -105,8 +106,8 @@ pub(crate) fn sgm(
 ) -> Result<Vec<u16>, KernelError> {
     let run = |down: bool| {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: AVX2 (and the SSE4.1 it implies) was detected on this CPU just above.
+        if cpu::isa() >= Isa::Avx2 {
+            // SAFETY: the CPU has the AVX2 tier, which includes AVX2 (and the SSE4.1 it implies).
             return unsafe { x86::sweep(vol, guide, s, down, stop) };
         }
         sweep(vol, guide, s, down, stop)
@@ -397,7 +398,7 @@ fn sweep(
         let crow = &c[y * w * nd..(y + 1) * w * nd];
         let acc = &mut sum[y * w * nd..(y + 1) * w * nd];
         let g = &guide[y * w..(y + 1) * w];
-        super::simd::fast(
+        Isa::Avx2.run(
             #[inline(always)]
             || {
                 for x in 0..w {

@@ -1,5 +1,5 @@
 //! The exact bilateral: padded planes, the spatial taps, the range weight, and the row kernels
-//! (portable, AVX2 through `target_feature` on the same generic code, AVX-512 in
+//! (portable; the same code compiled for the AVX2 tier by [`Isa::run`]; AVX-512 intrinsics in
 //! [`super::avx512`]).
 //!
 //! Every path computes, for a run of `L` consecutive pixels of a row, the sums over the taps of
@@ -20,6 +20,7 @@ use rayon::prelude::*;
 
 use super::BilateralParams;
 use crate::kernels::border::{Padding, source_index};
+use crate::kernels::cpu::Isa;
 use crate::kernels::{KernelError, Stop};
 
 /// `2^f` on `[0, 1)`: degree-5 minimax polynomial (relative error `1.8e-7` evaluated in `f32`),
@@ -155,49 +156,6 @@ fn pad_rows_n<T: Copy, const NC: usize>(
     }
 }
 
-/// Which instruction set the row kernel uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(super) enum Isa {
-    /// Plain Rust (auto-vectorised for the baseline target).
-    Portable,
-    /// The portable code compiled with AVX2 and FMA.
-    #[cfg(target_arch = "x86_64")]
-    Avx2,
-    /// Hand-written AVX-512F + DQ.
-    #[cfg(target_arch = "x86_64")]
-    Avx512,
-}
-
-impl Isa {
-    /// The best instruction set of this CPU.
-    pub fn detect() -> Self {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("avx512dq") {
-                return Isa::Avx512;
-            }
-            if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
-                return Isa::Avx2;
-            }
-        }
-        Isa::Portable
-    }
-
-    /// Whether this CPU can run `self`.
-    #[cfg(test)]
-    pub fn available(self) -> bool {
-        match self {
-            Isa::Portable => true,
-            #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"),
-            #[cfg(target_arch = "x86_64")]
-            Isa::Avx512 => {
-                is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("avx512dq")
-            }
-        }
-    }
-}
-
 /// What a row kernel reads: the `nc` padded planes of [`pad_rows`], samples scaled by
 /// [`range_scale`] (the first `nd` define the distance), the image width, the padded width
 /// `pw`, the row stride `nc pw`, the radius and the taps.
@@ -297,23 +255,19 @@ pub(super) fn row_portable(job: &Job<'_>, y: usize, out: &mut [f32]) {
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn row_avx2(job: &Job<'_>, y: usize, out: &mut [f32]) {
-    row_portable(job, y, out)
-}
-
-/// Row `y` with the chosen instruction set (which the CPU must support).
+/// Row `y` with the instruction-set tier `isa` (any tier: the CPU runs [`Isa::capped`]).
 fn row(isa: Isa, job: &Job<'_>, y: usize, out: &mut [f32]) {
-    match isa {
-        Isa::Portable => row_portable(job, y, out),
-        // SAFETY: `run` only receives an `Isa` the CPU supports (`Isa::detect`, or checked by
-        // the tests with `Isa::available`).
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { row_avx2(job, y, out) },
-        // SAFETY: as above.
+    match isa.capped() {
+        Isa::Scalar => row_portable(job, y, out),
+        Isa::Avx2 => Isa::Avx2.run(
+            #[inline(always)]
+            || row_portable(job, y, out),
+        ),
+        // SAFETY: the CPU has the AVX-512 tier (`capped`), which includes F and DQ.
         #[cfg(target_arch = "x86_64")]
         Isa::Avx512 => unsafe { super::avx512::row(job, y, out) },
+        #[cfg(not(target_arch = "x86_64"))]
+        Isa::Avx512 => row_portable(job, y, out),
     }
 }
 

@@ -31,8 +31,8 @@ mod exact;
 mod grid;
 
 use crate::kernels::border::{Padding, source_index};
+use crate::kernels::cpu::{self, Isa};
 use crate::kernels::{Image, Image8, KernelError, Stop};
-use exact::Isa;
 
 /// Which bilateral algorithm to run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -210,7 +210,7 @@ pub fn bilateral(
         return Ok(img.clone());
     }
     match params.method {
-        BilateralMethod::Exact => exact_f32(img, params, Isa::detect(), stop),
+        BilateralMethod::Exact => exact_f32(img, params, cpu::isa(), stop),
         BilateralMethod::Grid => grid::grid(img, params, stop),
     }
 }
@@ -228,7 +228,7 @@ pub fn bilateral8(
         return Ok(img.clone());
     }
     match params.method {
-        BilateralMethod::Exact => exact_u8(img, params, Isa::detect(), stop),
+        BilateralMethod::Exact => exact_u8(img, params, cpu::isa(), stop),
         BilateralMethod::Grid => Ok(Image8::from_f32_rounded(&grid::grid(
             &img.to_f32(),
             params,
@@ -299,15 +299,6 @@ mod tests {
         })
     }
 
-    /// The instruction sets this CPU can run: every one is tested against the reference.
-    fn isas() -> Vec<Isa> {
-        let mut v = vec![Isa::Portable];
-        #[cfg(target_arch = "x86_64")]
-        v.extend([Isa::Avx2, Isa::Avx512]);
-        v.retain(|i| i.available());
-        v
-    }
-
     #[test]
     fn exp2_neg_is_accurate() {
         for i in 0..4000 {
@@ -333,7 +324,7 @@ mod tests {
 
     #[test]
     fn exact_matches_naive() {
-        for isa in isas() {
+        for isa in cpu::available() {
             // 70 rows: bands of 32 rows, the last one short.
             for (w, h, c, d) in
                 CASES
@@ -373,7 +364,7 @@ mod tests {
 
     #[test]
     fn bytes_match_naive_and_the_f32_kernel() {
-        for isa in isas() {
+        for isa in cpu::available() {
             for (w, c, d) in CASES {
                 let img = test_image(w, 21, c, 10 + c as u64);
                 let img8 = Image8::from_f32_exact(&img).unwrap();
