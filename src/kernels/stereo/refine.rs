@@ -395,7 +395,7 @@ fn median3_row(d: &[f32], w: usize, y: usize, out: &mut [f32], done: &mut [bool]
         }
     }
     // Paeth's 3x3 median network, the one the rank filters use (median left in v[4]).
-    let net = crate::kernels::filter::rank::MED9;
+    let net = crate::kernels::filter::rank::network::MED9;
     for &(a, b) in net {
         let (lo, hi) = if a < b {
             let (l, r) = v.split_at_mut(b);
