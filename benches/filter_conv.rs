@@ -15,13 +15,8 @@ use fovea::kernels::filter::gaussian::gaussian_blur;
 use fovea::kernels::filter::gaussian8::gaussian_blur8;
 use fovea::kernels::{Image, Image8, Stop};
 
-fn noise(w: usize, h: usize, c: usize, seed: u32) -> Image {
-    let mut s = seed.wrapping_mul(2_654_435_761).wrapping_add(1);
-    Image::from_fn(w, h, c, |_, _, _| {
-        s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-        (s >> 8) as f32 / (1u32 << 24) as f32
-    })
-}
+mod common;
+use common::noise;
 
 /// The input `bench/out/<name>` written by `bench/compare_conv.py` (raw little-endian f32), or
 /// deterministic noise of the same shape when absent.
@@ -35,7 +30,7 @@ fn input(name: &str, w: usize, h: usize, c: usize, seed: u32) -> Image {
                 .collect();
             Image::from_vec(w, h, c, data).unwrap()
         }
-        _ => noise(w, h, c, seed),
+        _ => noise(w, h, c, u64::from(seed)),
     }
 }
 

@@ -6,15 +6,8 @@ use fovea::kernels::features::{HoughCirclesParams, HoughLinesParams, hough_circl
 use fovea::kernels::warp::{Interpolation, pyr_down, pyr_up, resize};
 use fovea::kernels::{Image, Stop};
 
-fn noise(w: usize, h: usize, c: usize) -> Image {
-    let mut s = 12345u64;
-    Image::from_fn(w, h, c, |_, _, _| {
-        s = s
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (s >> 40) as f32 / (1u64 << 24) as f32
-    })
-}
+mod common;
+use common::noise;
 
 fn gray(name: &str) -> Image {
     let path = format!("{}/tests/data/hough/{name}", env!("CARGO_MANIFEST_DIR"));
@@ -25,8 +18,8 @@ fn gray(name: &str) -> Image {
 }
 
 fn bench(c: &mut Criterion) {
-    let big = noise(2048, 2048, 3);
-    let mid = noise(1024, 1024, 3);
+    let big = noise(2048, 2048, 3, 12345);
+    let mid = noise(1024, 1024, 3, 12345);
     let mut g = c.benchmark_group("geom");
     g.sample_size(10);
     for (name, interp, w, h, src) in [

@@ -151,15 +151,11 @@ pub fn naive_dft2(data: &[Complex32], w: usize, h: usize, direction: Direction) 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kernels::testutil::uniform;
 
-    fn pseudo_random(n: usize, seed: u32) -> Vec<f32> {
-        let mut s = seed;
-        (0..n)
-            .map(|_| {
-                s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-                (s >> 8) as f32 / (1u32 << 24) as f32 - 0.5
-            })
-            .collect()
+    fn pseudo_random(n: usize, seed: u64) -> Vec<f32> {
+        let mut u = uniform(seed);
+        (0..n).map(|_| u() - 0.5).collect()
     }
 
     #[test]
@@ -180,7 +176,7 @@ mod tests {
     #[test]
     fn fft2_matches_naive_on_odd_sizes() {
         for &(w, h) in &[(7, 5), (12, 9), (1, 4), (16, 1)] {
-            let re = pseudo_random(w * h, (w * 31 + h) as u32);
+            let re = pseudo_random(w * h, (w * 31 + h) as u64);
             let data: Vec<Complex32> = re.iter().map(|&v| Complex32::new(v, -v * 0.5)).collect();
             let mut fast = data.clone();
             fft2(&mut fast, w, h, Direction::Forward);

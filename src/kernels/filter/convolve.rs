@@ -587,22 +587,21 @@ pub fn convolve_reference(img: &Image, kernel: &Kernel2, mode: Mode, padding: Pa
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kernels::testutil::uniform;
     use proptest::prelude::*;
 
-    fn noise(w: usize, h: usize, c: usize, seed: u32) -> Image {
-        let mut s = seed.wrapping_mul(2_654_435_761).wrapping_add(1);
-        Image::from_fn(w, h, c, |_, _, _| {
-            s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-            (s >> 8) as f32 / (1u32 << 24) as f32 - 0.3
-        })
+    /// Uniform noise in `[-0.3, 0.7)`.
+    fn noise(w: usize, h: usize, c: usize, seed: u64) -> Image {
+        let mut u = uniform(seed);
+        Image::from_fn(w, h, c, |_, _, _| u() - 0.3)
     }
 
-    fn random_kernel(w: usize, h: usize, seed: u32) -> Kernel2 {
+    fn random_kernel(w: usize, h: usize, seed: u64) -> Kernel2 {
         let n = noise(w, h, 1, seed);
         Kernel2::new(w, h, n.into_vec()).unwrap()
     }
 
-    fn rank1_kernel(w: usize, h: usize, seed: u32) -> Kernel2 {
+    fn rank1_kernel(w: usize, h: usize, seed: u64) -> Kernel2 {
         let a = noise(w, 1, 1, seed).into_vec();
         let b = noise(h, 1, 1, seed + 1).into_vec();
         Kernel2::new(
@@ -639,7 +638,7 @@ mod tests {
         let img = noise(19, 14, 3, 11);
         // Odd, even and rectangular kernels; rank 1 so every method applies.
         for (kw, kh) in [(3, 3), (4, 2), (5, 6), (1, 4)] {
-            let k = rank1_kernel(kw, kh, (kw * 10 + kh) as u32);
+            let k = rank1_kernel(kw, kh, (kw * 10 + kh) as u64);
             let full_rank = kw.min(kh);
             for mode in MODES {
                 for padding in PADS {
@@ -827,7 +826,7 @@ mod tests {
         #![proptest_config(ProptestConfig::with_cases(24))]
         #[test]
         fn normalised_kernels_keep_constants(v in -3.0f32..3.0, kw in 1usize..7, kh in 1usize..7,
-                                             seed in 0u32..100, pad in 0usize..4, m in 0usize..3) {
+                                             seed in 0u64..100, pad in 0usize..4, m in 0usize..3) {
             let pads = [Padding::Replicate, Padding::Circular, Padding::Reflect, Padding::Symmetric];
             let methods = [Method::Direct, Method::Fft, Method::Auto];
             let raw = noise(kw, kh, 1, seed).into_vec();

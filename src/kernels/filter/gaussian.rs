@@ -111,15 +111,8 @@ pub fn gaussian_blur_xy(
 mod tests {
     use super::*;
     use crate::kernels::filter::separable::correlate_reference;
+    use crate::kernels::testutil::noise;
     use proptest::prelude::*;
-
-    fn noise(w: usize, h: usize, c: usize, seed: u32) -> Image {
-        let mut s = seed.wrapping_mul(2_654_435_761).wrapping_add(1);
-        Image::from_fn(w, h, c, |_, _, _| {
-            s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-            (s >> 8) as f32 / (1u32 << 24) as f32
-        })
-    }
 
     #[test]
     fn radius_follows_opencv_float_rule() {
@@ -218,7 +211,7 @@ mod tests {
         }
 
         #[test]
-        fn blur_stays_within_min_max(seed in 0u32..1000, sigma in 0.3f32..5.0, w in 1usize..24, h in 1usize..24) {
+        fn blur_stays_within_min_max(seed in 0u64..1000, sigma in 0.3f32..5.0, w in 1usize..24, h in 1usize..24) {
             let img = noise(w, h, 1, seed);
             let (lo, hi) = img.min_max();
             let out = gaussian_blur(&img, sigma, Padding::Reflect, Stop::never()).unwrap();

@@ -678,14 +678,7 @@ pub fn correlate_reference(img: &Image, taps: &[f32], win: &Window, padding: Pad
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    pub(crate) fn noise(w: usize, h: usize, c: usize, seed: u32) -> Image {
-        let mut s = seed.wrapping_mul(2_654_435_761).wrapping_add(1);
-        Image::from_fn(w, h, c, |_, _, _| {
-            s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-            (s >> 8) as f32 / (1u32 << 24) as f32
-        })
-    }
+    use crate::kernels::testutil::noise;
 
     const PADS: [Padding; 6] = [
         Padding::Zero,

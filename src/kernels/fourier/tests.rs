@@ -1,14 +1,7 @@
 use super::*;
 use crate::kernels::fft::naive_dft2;
+use crate::kernels::testutil::noise;
 use proptest::prelude::*;
-
-fn noise(w: usize, h: usize, c: usize, seed: u32) -> Image {
-    let mut s = seed;
-    Image::from_fn(w, h, c, |_, _, _| {
-        s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-        (s >> 8) as f32 / (1u32 << 24) as f32
-    })
-}
 
 #[test]
 fn fftshift_matches_numpy() {
@@ -26,7 +19,7 @@ fn fftshift_matches_numpy() {
 #[test]
 fn spectrum_matches_the_definition() {
     for &(w, h) in &[(9, 7), (16, 12), (1, 5)] {
-        let img = noise(w, h, 1, (w * 7 + h) as u32);
+        let img = noise(w, h, 1, (w * 7 + h) as u64);
         let s = spectrum(
             &img,
             &SpectrumParams {
@@ -319,7 +312,7 @@ fn phase_swap_keeps_each_magnitude() {
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(24))]
     #[test]
-    fn prop_round_trip_and_parseval(w in 1usize..24, h in 1usize..24, seed in 0u32..1000) {
+    fn prop_round_trip_and_parseval(w in 1usize..24, h in 1usize..24, seed in 0u64..1000) {
         let img = noise(w, h, 1, seed);
         let s = spectrum(&img, &SpectrumParams { shift: true, log_image: false }).unwrap();
         let back = inverse(SpectrumInput::Polar { magnitude: &s.magnitude, phase: &s.phase }, true).unwrap();

@@ -2,31 +2,17 @@ use super::deconvolve::{Canvas, convolve_direct, gradient_energy, otf};
 use super::denoise::mad_sigma;
 use super::*;
 use crate::kernels::Padding;
-use crate::kernels::{Image, KernelError, Stop, fft, image::psnr};
+use crate::kernels::{Image, KernelError, Stop, fft, image::psnr, testutil};
 
-fn uniform(w: usize, h: usize, seed: u32) -> Image {
-    let mut s = seed;
-    Image::from_fn(w, h, 1, |_, _, _| {
-        s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-        (s >> 8) as f32 / (1u32 << 24) as f32
-    })
+/// A one-channel image of uniform noise in `[0, 1)`.
+fn uniform(w: usize, h: usize, seed: u64) -> Image {
+    testutil::noise(w, h, 1, seed)
 }
 
-/// Seeded standard normal samples (Box-Muller on an LCG).
+/// `n` standard normal samples.
 fn gaussian_noise(n: usize, seed: u64) -> Vec<f32> {
-    let mut s = seed;
-    let mut next = move || {
-        s = s
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1_442_695_040_888_963_407);
-        ((s >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-    };
-    (0..n)
-        .map(|_| {
-            let (u, v) = (next(), next());
-            ((-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos()) as f32
-        })
-        .collect()
+    let mut g = testutil::normal(seed);
+    (0..n).map(|_| g()).collect()
 }
 
 /// A smooth test scene with edges.

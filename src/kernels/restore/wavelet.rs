@@ -336,15 +336,8 @@ pub fn idwt2(p: &WaveletPyramid) -> Result<Image, KernelError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kernels::testutil::noise;
     use proptest::prelude::*;
-
-    fn noise(w: usize, h: usize, seed: u32) -> Image {
-        let mut s = seed;
-        Image::from_fn(w, h, 1, |_, _, _| {
-            s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-            (s >> 8) as f32 / (1u32 << 24) as f32
-        })
-    }
 
     /// Straight from the definition, one sample at a time (slow reference).
     fn naive_analysis(x: &[f64], lo: &[f64], hi: &[f64]) -> (Vec<f64>, Vec<f64>) {
@@ -387,7 +380,7 @@ mod tests {
     fn rows_match_the_naive_definition() {
         for w in [Wavelet::Haar, Wavelet::Db3, Wavelet::Db4] {
             for n in [1usize, 2, 3, 7, 16] {
-                let x = noise(n, 1, n as u32);
+                let x = noise(n, 1, 1, n as u64);
                 let (a, d) = analyze_rows(x.data(), n, 1, w.dec_lo(), &w.dec_hi());
                 let x64: Vec<f64> = x.data().iter().map(|&v| f64::from(v)).collect();
                 let (na, nd) = naive_analysis(&x64, w.dec_lo(), &w.dec_hi());
@@ -466,7 +459,7 @@ mod tests {
 
     #[test]
     fn rejects_bad_levels() {
-        let img = noise(8, 8, 1);
+        let img = noise(8, 8, 1, 1);
         assert!(dwt2(&img, Wavelet::Haar, 0).is_err());
         assert!(dwt2(&img, Wavelet::Haar, 3).is_ok());
         assert!(dwt2(&img, Wavelet::Haar, 4).is_err());
@@ -479,9 +472,9 @@ mod tests {
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(40))]
         #[test]
-        fn prop_exact_reconstruction(w in 1usize..40, h in 1usize..40, k in 0usize..4, seed in 0u32..100) {
+        fn prop_exact_reconstruction(w in 1usize..40, h in 1usize..40, k in 0usize..4, seed in 0u64..100) {
             let wv = [Wavelet::Haar, Wavelet::Db2, Wavelet::Db3, Wavelet::Db4][k];
-            let img = noise(w, h, seed);
+            let img = noise(w, h, 1, seed);
             let levels = wv.max_level(w.min(h)).max(1);
             for lv in 1..=levels {
                 let p = dwt2(&img, wv, lv).unwrap();

@@ -4,31 +4,23 @@ use super::aggregate::{box_arms, horizontal_mean, vertical_mean};
 use super::cost::{CostVolume, census_reference, census_transform};
 use super::sgm::{SgmSettings, sgm, sgm_portable, sgm_reference};
 use super::*;
-
-fn lcg(seed: &mut u64) -> u32 {
-    *seed = seed
-        .wrapping_mul(6364136223846793005)
-        .wrapping_add(1442695040888963407);
-    (*seed >> 33) as u32
-}
+use crate::kernels::testutil::rng;
 
 fn random_volume(w: usize, h: usize, nd: usize, seed: u64) -> CostVolume {
-    let mut s = seed;
+    let mut rnd = rng(seed);
     CostVolume {
         width: w,
         height: h,
         ndisp: nd,
-        data: (0..w * h * nd)
-            .map(|_| (lcg(&mut s) % 1025) as u16)
-            .collect(),
+        data: (0..w * h * nd).map(|_| (rnd() % 1025) as u16).collect(),
     }
 }
 
 #[test]
 fn census_matches_reference() {
     let (w, h) = (23, 17);
-    let mut s = 7;
-    let g: Vec<u8> = (0..w * h).map(|_| lcg(&mut s) as u8).collect();
+    let mut rnd = rng(7);
+    let g: Vec<u8> = (0..w * h).map(|_| rnd() as u8).collect();
     for (cw, ch) in [(9, 7), (5, 5), (3, 1)] {
         let c = census_transform(&g, w, h, cw, ch);
         for y in 0..h {
@@ -42,8 +34,8 @@ fn census_matches_reference() {
 #[test]
 fn sgm_matches_reference() {
     let (w, h) = (13, 11);
-    let mut s = 11;
-    let g: Vec<u8> = (0..w * h).map(|_| lcg(&mut s) as u8).collect();
+    let mut rnd = rng(11);
+    let g: Vec<u8> = (0..w * h).map(|_| rnd() as u8).collect();
     // Label counts below, at and above the 16-lane SIMD width.
     for nd in [7, 16, 20, 33] {
         let vol = random_volume(w, h, nd, 3 + nd as u64);
@@ -112,9 +104,9 @@ fn box_filter_matches_reference() {
 
 /// A textured random image and its right view shifted by a constant disparity.
 fn shifted_pair(w: usize, h: usize, d: usize) -> (Image, Image) {
-    let mut s = 1;
+    let mut rnd = rng(1);
     let tex: Vec<f32> = (0..(w + d) * h)
-        .map(|_| (lcg(&mut s) % 256) as f32 / 255.0)
+        .map(|_| (rnd() % 256) as f32 / 255.0)
         .collect();
     let left = Image::from_fn(w, h, 1, |x, y, _| tex[y * (w + d) + x]);
     let right = Image::from_fn(w, h, 1, |x, y, _| tex[y * (w + d) + x + d]);
@@ -349,14 +341,14 @@ fn depth_and_point_cloud() {
 #[test]
 fn cross_arms_match_reference() {
     use super::aggregate::{CrossSettings, arm_reference, cross_arms};
-    let mut seed = 3;
+    let mut rnd = rng(3);
     for (w, h, c) in [(37, 29, 3), (20, 41, 1), (1, 9, 3), (9, 1, 1)] {
         // Piecewise-constant blocks with small noise, so arms run long and stop at the edges.
         let img: Vec<u8> = (0..w * h * c)
             .map(|i| {
                 let (x, y) = ((i / c) % w, (i / c) / w);
                 let base = ((x / 7 + 3 * (y / 5)) % 4) as u32 * 50;
-                (base + lcg(&mut seed) % 9) as u8
+                (base + (rnd() % 9) as u32) as u8
             })
             .collect();
         let packed = super::cost::pack(&img, c);
@@ -392,10 +384,10 @@ fn cross_arms_match_reference() {
 #[test]
 fn median_filter_matches_reference() {
     let (w, h) = (17, 11);
-    let mut seed = 5;
+    let mut rnd = rng(5);
     let d: Vec<f32> = (0..w * h)
         .map(|_| {
-            let v = lcg(&mut seed) % 40;
+            let v = rnd() % 40;
             if v == 0 { f32::NAN } else { v as f32 * 0.25 }
         })
         .collect();
@@ -447,9 +439,9 @@ fn wta_uniqueness_matches_definition() {
 fn ad_census_volume_matches_definition() {
     use super::cost::{CostSettings, cost_volume};
     let (w, h, c) = (19, 7, 3);
-    let mut seed = 8;
-    let l: Vec<u8> = (0..w * h * c).map(|_| lcg(&mut seed) as u8).collect();
-    let r: Vec<u8> = (0..w * h * c).map(|_| lcg(&mut seed) as u8).collect();
+    let mut rnd = rng(8);
+    let l: Vec<u8> = (0..w * h * c).map(|_| rnd() as u8).collect();
+    let r: Vec<u8> = (0..w * h * c).map(|_| rnd() as u8).collect();
     let gray = |img: &[u8]| -> Vec<u8> {
         img.chunks_exact(c)
             .map(|p| ((p.iter().map(|&v| u32::from(v)).sum::<u32>() + 1) / 3) as u8)
@@ -500,12 +492,12 @@ fn ad_census_volume_matches_definition() {
 
 #[test]
 fn bp_message_is_the_brute_force_minimum() {
-    let mut seed = 4;
+    let mut rnd = rng(4);
     let mut tmp = vec![0u32; 11];
     let mut out = vec![0u16; 11];
     for (s, t) in [(3u32, 20u32), (10, 10), (0, 7), (50, 1000)] {
         for _ in 0..20 {
-            let h: Vec<u32> = (0..11).map(|_| 100 + lcg(&mut seed) % 60).collect();
+            let h: Vec<u32> = (0..11).map(|_| 100 + (rnd() % 60) as u32).collect();
             super::bp::message(&h, s, t, &mut tmp, &mut out);
             let want: Vec<u32> = (0..11)
                 .map(|k2| {

@@ -383,6 +383,7 @@ pub(crate) mod reference {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kernels::testutil::noise;
     use proptest::prelude::*;
 
     fn max_diff(a: &Image, b: &Image) -> f32 {
@@ -393,18 +394,6 @@ mod tests {
             .zip(b.data())
             .map(|(x, y)| (x - y).abs())
             .fold(0.0, f32::max)
-    }
-
-    fn noise(w: usize, h: usize, c: usize, seed: u64) -> Image {
-        let mut s = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        Image::from_fn(w, h, c, |_, _, _| {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 40) as f32 / (1u64 << 24) as f32
-        })
     }
 
     #[test]

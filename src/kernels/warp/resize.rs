@@ -419,17 +419,8 @@ pub(crate) mod reference {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kernels::testutil::noise;
     use proptest::prelude::*;
-
-    fn noise(w: usize, h: usize, c: usize, seed: u64) -> Image {
-        let mut s = seed ^ 0x9E37_79B9_7F4A_7C15;
-        Image::from_fn(w, h, c, |_, _, _| {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 40) as f32 / (1u64 << 24) as f32
-        })
-    }
 
     fn max_diff(a: &Image, b: &Image) -> f32 {
         assert_eq!((a.dims(), a.channels()), (b.dims(), b.channels()));

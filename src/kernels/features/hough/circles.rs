@@ -377,7 +377,7 @@ pub fn hough_circles(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kernels::features::hough::test_rng::Lcg;
+    use crate::kernels::testutil::uniform;
 
     #[test]
     fn validates_and_cancels() {
@@ -442,9 +442,9 @@ mod tests {
             (140.0, 110.0, 8.0, 0.9),
         ];
         let mut img = discs(170, 130, 0.4, &truth);
-        let mut rng = Lcg(3);
+        let mut rng = uniform(3);
         for v in img.data_mut() {
-            *v += 0.04 * (rng.next() + rng.next() + rng.next() - 1.5);
+            *v += 0.04 * (rng() + rng() + rng() - 1.5);
         }
         let p = HoughCirclesParams {
             min_radius: 6.0,

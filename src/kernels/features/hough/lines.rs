@@ -247,7 +247,7 @@ fn pick_lines(acc: &[u32], grid: LineGrid, p: &HoughLinesParams) -> Vec<HoughLin
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kernels::features::hough::test_rng::Lcg;
+    use crate::kernels::testutil::uniform;
     use proptest::prelude::*;
 
     /// Slow reference accumulator: every pixel, every angle, recomputing the trigonometry.
@@ -303,8 +303,8 @@ mod tests {
 
     #[test]
     fn accumulator_matches_reference() {
-        let mut rng = Lcg(5);
-        let img = Image::from_fn(37, 23, 1, |_, _, _| (rng.next() < 0.1) as u8 as f32);
+        let mut rng = uniform(5);
+        let img = Image::from_fn(37, 23, 1, |_, _, _| (rng() < 0.1) as u8 as f32);
         for (rho, theta) in [(1.0, PI / 180.0), (0.7, 0.05), (3.0, 0.3)] {
             let p = HoughLinesParams {
                 rho,
@@ -374,8 +374,8 @@ mod tests {
             (25.0, 100f32.to_radians()),
             (-120.0, 170f32.to_radians()),
         ];
-        let mut rng = Lcg(11);
-        let mut img = Image::from_fn(w, h, 1, |_, _, _| (rng.next() < 0.02) as u8 as f32);
+        let mut rng = uniform(11);
+        let mut img = Image::from_fn(w, h, 1, |_, _, _| (rng() < 0.02) as u8 as f32);
         for &(rho, theta) in &truth {
             draw_line(&mut img, rho, theta);
         }
@@ -424,8 +424,8 @@ mod tests {
         #[test]
         fn votes_are_conserved(w in 1usize..40, h in 1usize..40, seed in any::<u64>(),
                                rho in 0.5f32..4.0, theta in 0.01f32..0.5) {
-            let mut rng = Lcg(seed);
-            let img = Image::from_fn(w, h, 1, |_, _, _| (rng.next() < 0.3) as u8 as f32);
+            let mut rng = uniform(seed);
+            let img = Image::from_fn(w, h, 1, |_, _, _| (rng() < 0.3) as u8 as f32);
             let edges = img.data().iter().filter(|&&v| v > 0.5).count();
             let p = HoughLinesParams { rho, theta, return_accumulator: true, ..Default::default() };
             let r = hough_lines(&img, &p, Stop::never()).unwrap();

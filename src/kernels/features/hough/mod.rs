@@ -21,18 +21,3 @@ fn round_even(v: f32) -> f32 {
     const MAGIC: f32 = 12_582_912.0;
     (v + MAGIC) - MAGIC
 }
-
-#[cfg(test)]
-mod test_rng {
-    /// Deterministic uniform numbers in [0, 1).
-    pub(super) struct Lcg(pub(super) u64);
-    impl Lcg {
-        pub(super) fn next(&mut self) -> f32 {
-            self.0 = self
-                .0
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (self.0 >> 40) as f32 / (1u64 << 24) as f32
-        }
-    }
-}
