@@ -51,6 +51,39 @@ impl Default for CannyParams {
 const TG22: f64 = 13573.0;
 const SHIFT: f64 = 32768.0;
 
+/// Step 4's direction across the edge of gradient `(gx, gy)`: the offset `(ox, oy)` of the two
+/// neighbours a maximum is compared with, `(x - ox, y - oy)` and `(x + ox, y + oy)`. `(1, 0)`
+/// when `|gy| < tan(22.5 deg) |gx|`, `(0, 1)` when `|gy| > tan(67.5 deg) |gx|`, else the
+/// diagonal `(1, 1)` (`gx`, `gy` of one sign) or `(-1, 1)`; the tangents in OpenCV's fixed point
+/// (`tan 67.5 = tan 22.5 + 2`).
+#[inline]
+pub fn across_edge(gx: f32, gy: f32) -> (isize, isize) {
+    let (dx, dy) = (f64::from(gx), f64::from(gy));
+    let (ax, ay) = (dx.abs(), dy.abs() * SHIFT);
+    let tg22x = ax * TG22;
+    if ay < tg22x {
+        (1, 0)
+    } else if ay > tg22x + ax * 2.0 * SHIFT {
+        (0, 1)
+    } else if (dx < 0.0) != (dy < 0.0) {
+        (-1, 1)
+    } else {
+        (1, 1)
+    }
+}
+
+/// Step 4's test: magnitude `m` is a maximum across the edge against its neighbours `before`
+/// (at `-(ox, oy)`) and `after` (at `+(ox, oy)`), [`across_edge`]'s offset: strictly above
+/// `before` and at least `after` along the axes, strictly above both on the diagonals.
+#[inline]
+pub fn is_maximum_across((ox, oy): (isize, isize), m: f32, before: f32, after: f32) -> bool {
+    if ox != 0 && oy != 0 {
+        m > before && m > after
+    } else {
+        m > before && m >= after
+    }
+}
+
 /// Canny edges of a one-channel image (colour images: use [`Image::to_gray_mean`] first).
 /// Errors: more than one channel (`image`), non-finite or negative thresholds (`low`, `high`),
 /// bad `sigma`.
@@ -111,19 +144,13 @@ pub fn canny(gray: &Image, params: &CannyParams, stop: Stop<'_>) -> Result<Image
             if !above(m, low) {
                 continue;
             }
-            let (dx, dy) = (f64::from(gx[x]), f64::from(gy[x]));
-            let (ax, ay) = (dx.abs(), dy.abs() * SHIFT);
-            let tg22x = ax * TG22;
-            let keep = if ay < tg22x {
-                m > mag[i - 1] && m >= mag[i + 1]
-            } else if ay > tg22x + ax * 2.0 * SHIFT {
-                m > mag[i - pw] && m >= mag[i + pw]
-            } else {
-                let s: isize = if (dx < 0.0) != (dy < 0.0) { -1 } else { 1 };
-                let up = (i as isize - pw as isize - s) as usize;
-                let down = (i as isize + pw as isize + s) as usize;
-                m > mag[up] && m > mag[down]
-            };
+            let o = across_edge(gx[x], gy[x]);
+            let step = o.1 * pw as isize + o.0;
+            let (before, after) = (
+                mag[(i as isize - step) as usize],
+                mag[(i as isize + step) as usize],
+            );
+            let keep = is_maximum_across(o, m, before, after);
             if keep {
                 if above(m, high) {
                     map[i] = 2;

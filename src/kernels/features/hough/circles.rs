@@ -10,6 +10,14 @@
 //! least-squares fit to its supporting edge pixels (within 1.5 px) and kept if it has at least
 //! `threshold` supporting pixels, they cover at least `min_coverage` of the circumference
 //! (`votes >= min_coverage * 2 pi r`), and it lies `min_dist` or more from every kept centre.
+//!
+//! The gradient is [`crate::kernels::filter::derivative`]'s Sobel (replicated borders) divided
+//! by 8, and the direction sectors are Canny's ([`crate::kernels::features::edges::across_edge`])
+//! on every gradient of 8-bit data; the tests check both. The direct 3x3 sums here add in
+//! another order than the separable filter (results differ in the last bit) and the tie rule
+//! differs from Canny's on the diagonals (`>` before and `>=` after, where Canny is strict on
+//! both); both are kept because sharing them moves the detected circles (sub-pixel centres, at
+//! times a circle more or less).
 
 use std::f32::consts::PI;
 
@@ -100,6 +108,20 @@ fn sobel(g: &Image) -> (Vec<f32>, Vec<f32>) {
     (gx, gy)
 }
 
+/// The neighbour offset across the edge of gradient `(ax, ay)`, from its direction quantised
+/// to four sectors of 45 degrees centred on the axes and diagonals: `(1, 0)` horizontal,
+/// `(1, 1)` diagonal `\`, `(0, 1)` vertical, `(-1, 1)` diagonal `/`.
+#[inline]
+fn sector(ax: f32, ay: f32) -> (isize, isize) {
+    let ang = ay.atan2(ax).rem_euclid(PI);
+    match ((ang + PI / 8.0) / (PI / 4.0)) as usize % 4 {
+        0 => (1, 0),
+        1 => (1, 1),
+        2 => (0, 1),
+        _ => (-1, 1),
+    }
+}
+
 /// Edge pixels: gradient-magnitude maxima along the (4-sector quantised) gradient direction.
 fn gradient_edges(g: &Image, t: f32) -> Vec<EdgeDir> {
     let (w, h) = g.dims();
@@ -123,14 +145,7 @@ fn gradient_edges(g: &Image, t: f32) -> Vec<EdgeDir> {
                     continue;
                 }
                 let (ax, ay) = (gx[i], gy[i]);
-                // Sector of the gradient direction: 0 horizontal, 1 diagonal \, 2 vertical, 3 /.
-                let ang = ay.atan2(ax).rem_euclid(PI);
-                let (ox, oy) = match ((ang + PI / 8.0) / (PI / 4.0)) as usize % 4 {
-                    0 => (1, 0),
-                    1 => (1, 1),
-                    2 => (0, 1),
-                    _ => (-1, 1),
-                };
+                let (ox, oy) = sector(ax, ay);
                 let (xi, yi) = (x as isize, y as isize);
                 if v > m(xi - ox, yi - oy) && v >= m(xi + ox, yi + oy) {
                     out.push(EdgeDir {
@@ -415,6 +430,47 @@ mod tests {
             }
             v
         })
+    }
+
+    /// Same operator as `filter::derivative`'s Sobel (replicated borders) over 8, up to rounding:
+    /// wide rows take the separable filter's vector path, narrow ones its scalar tail.
+    #[test]
+    fn sobel_is_the_derivative_modules_over_8() {
+        use crate::kernels::Padding;
+        use crate::kernels::filter::derivative::{DerivativeOperator, gradient};
+        use crate::kernels::testutil::noise;
+        for (w, h, seed) in [(7, 5, 1), (64, 9, 2), (131, 40, 3)] {
+            let img = noise(w, h, 1, seed);
+            let (gx, gy) = sobel(&img);
+            let g = gradient(
+                &img,
+                DerivativeOperator::Sobel,
+                Padding::Replicate,
+                Stop::never(),
+            )
+            .unwrap();
+            for (ours, theirs) in [(&gx, &g.gx), (&gy, &g.gy)] {
+                for (a, b) in ours.iter().zip(theirs.data()) {
+                    assert!((a - b / 8.0).abs() <= 2e-7, "{w}x{h}: {a} vs {}", b / 8.0);
+                }
+            }
+        }
+    }
+
+    /// The four sectors are Canny's on every gradient a 3x3 Sobel of 8-bit levels can take
+    /// (integers up to 4 * 255 in magnitude, up to scale: both rules depend on the direction
+    /// only).
+    #[test]
+    fn sectors_are_cannys_on_8bit_gradients() {
+        use crate::kernels::features::edges::across_edge;
+        for gy in -1020i32..=1020 {
+            for gx in -1020i32..=1020 {
+                if gx != 0 || gy != 0 {
+                    let (x, y) = (gx as f32, gy as f32);
+                    assert_eq!(sector(x, y), across_edge(x, y), "({gx}, {gy})");
+                }
+            }
+        }
     }
 
     #[test]
