@@ -5,7 +5,9 @@
 //! `http` encodes.
 //!
 //! - [`kernels`]: the algorithms; pure synchronous maths on [`kernels::Image`], no HTTP, tokio or
-//!   JSON. Could move to its own crate without a change.
+//!   JSON. One module per family (`filter`, `warp`, `features`, `fourier`, `restore`, `color`,
+//!   `stereo`, `flow`) over the shared images, paddings (`border`) and instruction-set dispatch
+//!   (`cpu`). Could move to its own crate without a change.
 //! - [`jobs`]: the worker pool: fixed threads, bounded queue, deadlines with cooperative
 //!   cancellation, panic isolation, pool counters.
 //! - [`http`]: one router module per family (request/response types, validation, handler), the
