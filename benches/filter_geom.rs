@@ -6,10 +6,8 @@ mod common;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use fovea::kernels::Stop;
-use fovea::kernels::filter::{
-    HoughCirclesParams, HoughLinesParams, Interpolation, hough_circles, hough_lines, pyr_down,
-    pyr_up, resize,
-};
+use fovea::kernels::features::{HoughCirclesParams, HoughLinesParams, hough_circles, hough_lines};
+use fovea::kernels::warp::{Interpolation, pyr_down, pyr_up, resize};
 
 fn bench(c: &mut Criterion) {
     let big = common::noise(2048, 2048, 3, 12345);

@@ -13,9 +13,9 @@ use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, padding};
 use crate::http::with_image::WithImage;
 use crate::kernels::Image;
-use crate::kernels::filter::Padding;
+use crate::kernels::Padding;
+use crate::kernels::features::edges::{CannyParams, THRESHOLD, canny};
 use crate::kernels::filter::derivative::{DerivativeOperator, THETA, gradient};
-use crate::kernels::filter::edges::{CannyParams, THRESHOLD, canny};
 use crate::kernels::filter::gaussian::SIGMA;
 use crate::kernels::filter::{GrayWeights, grayscale};
 
