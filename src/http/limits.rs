@@ -33,6 +33,16 @@ pub enum Rule {
         /// Most rows and most columns.
         max: usize,
     },
+    /// A list of `min..=max` numbers, each in a range (a fixed-length vector such as an
+    /// `[r, g, b]` target is `min == max`).
+    Each {
+        /// The range of every item.
+        range: Range,
+        /// Fewest items.
+        min: usize,
+        /// Most items.
+        max: usize,
+    },
 }
 
 /// One request field and its rule.
@@ -69,6 +79,14 @@ impl FieldLimit {
         }
     }
 
+    /// A list of `min..=max` numbers, each in `range`.
+    pub const fn each(field: &'static str, range: Range, min: usize, max: usize) -> Self {
+        Self {
+            field,
+            rule: Rule::Each { range, min, max },
+        }
+    }
+
     /// The range of a [`Rule::Number`] limit.
     pub fn range(&self) -> Range {
         match self.rule {
@@ -87,9 +105,9 @@ impl FieldLimit {
         Ok(self.range().check(format!("{at}.{}", self.field), v)?)
     }
 
-    /// Checks a list's length against a [`Rule::Items`] limit.
+    /// Checks a list's length against a [`Rule::Items`] or [`Rule::Each`] limit.
     pub fn check_len(&self, n: usize) -> Result<(), ApiError> {
-        let Rule::Items { min, max } = self.rule else {
+        let (Rule::Items { min, max } | Rule::Each { min, max, .. }) = self.rule else {
             panic!("{} is not a list limit", self.field)
         };
         if n < min || n > max {
@@ -97,6 +115,19 @@ impl FieldLimit {
                 self.field,
                 format!("must hold {min} to {max} items, got {n}"),
             ));
+        }
+        Ok(())
+    }
+
+    /// Checks a list against a [`Rule::Each`] limit: its length, then every item (errors name
+    /// `field[i]`).
+    pub fn check_each<T: Bounded>(&self, items: &[T]) -> Result<(), ApiError> {
+        let Rule::Each { range, .. } = self.rule else {
+            panic!("{} is not a list-of-numbers limit", self.field)
+        };
+        self.check_len(items.len())?;
+        for (i, &v) in items.iter().enumerate() {
+            range.check(format!("{}[{i}]", self.field), v)?;
         }
         Ok(())
     }
@@ -122,33 +153,7 @@ impl FieldLimit {
     pub fn keywords(&self) -> Map<String, Value> {
         let mut k = Map::new();
         match self.rule {
-            Rule::Number(r) => {
-                let num = |v: f64| {
-                    if r.integer || v.fract() == 0.0 && v.abs() < 1e15 {
-                        json!(v as i64)
-                    } else {
-                        json!(v)
-                    }
-                };
-                k.insert(
-                    if r.min_open {
-                        "exclusiveMinimum"
-                    } else {
-                        "minimum"
-                    }
-                    .into(),
-                    num(r.min),
-                );
-                k.insert(
-                    if r.max_open {
-                        "exclusiveMaximum"
-                    } else {
-                        "maximum"
-                    }
-                    .into(),
-                    num(r.max),
-                );
-            }
+            Rule::Number(r) => return number_keywords(r),
             Rule::Items { min, max } => {
                 k.insert("minItems".into(), json!(min));
                 k.insert("maxItems".into(), json!(max));
@@ -161,9 +166,39 @@ impl FieldLimit {
                     json!({"type": "array", "items": {"type": "number"}, "minItems": 1, "maxItems": max}),
                 );
             }
+            Rule::Each { range, min, max } => {
+                k.insert("minItems".into(), json!(min));
+                k.insert("maxItems".into(), json!(max));
+                k.insert("items".into(), Value::Object(number_keywords(range)));
+            }
         }
         k
     }
+}
+
+/// `minimum` / `exclusiveMinimum` and `maximum` / `exclusiveMaximum` of `r`.
+fn number_keywords(r: Range) -> Map<String, Value> {
+    let num = |v: f64| {
+        if r.integer || v.fract() == 0.0 && v.abs() < 1e15 {
+            json!(v as i64)
+        } else {
+            json!(v)
+        }
+    };
+    let mut k = Map::new();
+    let lo = if r.min_open {
+        "exclusiveMinimum"
+    } else {
+        "minimum"
+    };
+    k.insert(lo.into(), num(r.min));
+    let hi = if r.max_open {
+        "exclusiveMaximum"
+    } else {
+        "maximum"
+    };
+    k.insert(hi.into(), num(r.max));
+    k
 }
 
 /// A wire type whose fields have limits.
@@ -236,6 +271,11 @@ mod tests {
         assert_eq!(Value::Object(k), json!({"minimum": -0.5, "maximum": 1}));
         let k = FieldLimit::items("steps", 1, 32).keywords();
         assert_eq!(Value::Object(k), json!({"minItems": 1, "maxItems": 32}));
+        let k = FieldLimit::each("target", Range::positive(10.0), 3, 3).keywords();
+        assert_eq!(
+            Value::Object(k),
+            json!({"minItems": 3, "maxItems": 3, "items": {"exclusiveMinimum": 0, "maximum": 10}})
+        );
     }
 
     #[test]
@@ -246,5 +286,12 @@ mod tests {
         assert_eq!(e.errors[0].field, "footprint.size");
         let e = FieldLimit::items("steps", 1, 32).check_len(0).unwrap_err();
         assert_eq!(e.errors[0].field, "steps");
+        let rgb = FieldLimit::each("target", Range::positive(10.0), 3, 3);
+        assert!(rgb.check_each(&[1.0f32, 2.0, 3.0]).is_ok());
+        let e = rgb.check_each(&[1.0f32, 0.0, 3.0]).unwrap_err();
+        assert_eq!(e.errors[0].field, "target[1]");
+        assert!(e.errors[0].message.contains("(0, 10]"));
+        let e = rgb.check_each(&[1.0f32]).unwrap_err();
+        assert_eq!(e.errors[0].field, "target");
     }
 }

@@ -7,8 +7,9 @@ use utoipa::ToSchema;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
-use crate::kernels::color::{ConstancyParams, IlluminantEstimate, constancy};
+use crate::kernels::color::{ConstancyParams, IlluminantEstimate, PERCENTILE, TARGET, constancy};
 
 /// Illuminant estimator.
 #[derive(Debug, Clone, Copy, Deserialize, Serialize, ToSchema, PartialEq, Eq)]
@@ -29,10 +30,10 @@ pub struct ConstancyRequest {
     /// Estimator (default `gray-world`).
     #[serde(default)]
     pub method: Option<ConstancyMethodName>,
-    /// `white-patch` percentile in (0, 100] (default 99).
+    /// `white-patch` percentile (default 99).
     #[serde(default)]
     pub percentile: Option<f32>,
-    /// Target illuminant, positive, any scale (default neutral [1, 1, 1]).
+    /// Target illuminant `[r, g, b]`, any scale (default neutral [1, 1, 1]).
     #[serde(default)]
     pub target: Option<[f32; 3]>,
     /// Clip the corrected image to [0, 1] (default true).
@@ -65,6 +66,10 @@ impl Operation for Constancy {
         json!({"image": examples::photo(), "method": "white-patch", "percentile": 99})
     }
 
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<ConstancyRequest>()]
+    }
+
     fn run(req: ConstancyRequest, ctx: &mut OpCtx<'_>) -> Result<ConstancyResponse, ApiError> {
         let method = match req.method.unwrap_or(ConstancyMethodName::GrayWorld) {
             ConstancyMethodName::GrayWorld => {
@@ -77,23 +82,13 @@ impl Operation for Constancy {
                 IlluminantEstimate::GrayWorld
             }
             ConstancyMethodName::WhitePatch => {
-                let q = req.percentile.unwrap_or(99.0);
-                if !(q > 0.0 && q <= 100.0) {
-                    return Err(ApiError::invalid(
-                        "percentile",
-                        format!("must be in (0, 100], got {q}"),
-                    ));
+                IlluminantEstimate::WhitePatch {
+                    percentile: ConstancyRequest::PERCENTILE.check(req.percentile.unwrap_or(99.0))?,
                 }
-                IlluminantEstimate::WhitePatch { percentile: q }
             }
         };
         let target = req.target.unwrap_or([1.0; 3]);
-        if target.iter().any(|t| !(*t > 0.0 && t.is_finite())) {
-            return Err(ApiError::invalid(
-                "target",
-                format!("components must be positive and finite, got {target:?}"),
-            ));
-        }
+        ConstancyRequest::TARGET.check_each(&target)?;
         let params = ConstancyParams {
             method,
             target,
@@ -112,4 +107,13 @@ impl Operation for Constancy {
             illuminant: est,
         })
     }
+}
+
+impl ConstancyRequest {
+    const PERCENTILE: FieldLimit = FieldLimit::number("percentile", PERCENTILE);
+    const TARGET: FieldLimit = FieldLimit::each("target", TARGET, 3, 3);
+}
+
+impl Limited for ConstancyRequest {
+    const LIMITS: &'static [FieldLimit] = &[Self::PERCENTILE, Self::TARGET];
 }

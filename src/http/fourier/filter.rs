@@ -7,8 +7,11 @@ use utoipa::ToSchema;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
-use crate::kernels::fourier::{FilterKind, FilterParams, FrequencyUnit, Profile, filter};
+use crate::kernels::fourier::{
+    FREQUENCY, FilterKind, FilterParams, FrequencyUnit, MAX_NOTCHES, ORDER, Profile, filter,
+};
 
 /// Transfer function.
 #[derive(Debug, Clone, Copy, Deserialize, Serialize, ToSchema, PartialEq, Eq)]
@@ -61,13 +64,13 @@ pub struct FilterRequest {
     /// Profile of radial and notch filters (default `gaussian`).
     #[serde(default)]
     pub profile: Option<FourierFilterProfile>,
-    /// Butterworth order, 1..=64 (default 2).
+    /// Butterworth order (default 2).
     #[serde(default)]
     pub order: Option<u32>,
     /// Unit of frequencies (default `cycles-per-pixel`).
     #[serde(default)]
     pub unit: Option<FourierFilterUnit>,
-    /// Cutoff radius of `lowpass`/`highpass` (> 0).
+    /// Cutoff radius of `lowpass`/`highpass`.
     #[serde(default)]
     pub cutoff: Option<f32>,
     /// Lower edge of `bandpass`/`bandstop`.
@@ -76,10 +79,10 @@ pub struct FilterRequest {
     /// Upper edge of `bandpass`/`bandstop` (> low).
     #[serde(default)]
     pub high: Option<f32>,
-    /// Notch frequencies `[fu, fv]` (horizontal, vertical), at most 64.
+    /// Notch frequencies `[fu, fv]` (horizontal, vertical).
     #[serde(default)]
     pub points: Option<Vec<[f32; 2]>>,
-    /// Notch radius (> 0).
+    /// Notch radius.
     #[serde(default)]
     pub radius: Option<f32>,
     /// `mask` transfer function: one channel of the image's size.
@@ -100,8 +103,10 @@ pub struct FilterResponse {
 /// The operation.
 pub struct Filter;
 
-fn need(field: &'static str, v: Option<f32>) -> Result<f32, ApiError> {
-    v.ok_or_else(|| ApiError::invalid(field, "is required for this kind"))
+/// The value of the frequency field `limit` names, which this kind requires, checked.
+fn need(limit: &FieldLimit, v: Option<f32>) -> Result<f32, ApiError> {
+    let v = v.ok_or_else(|| ApiError::invalid(limit.field, "is required for this kind"))?;
+    limit.check(v)
 }
 
 impl Operation for Filter {
@@ -117,14 +122,16 @@ impl Operation for Filter {
         json!({"image": examples::gray(), "kind": "lowpass", "profile": "butterworth", "order": 2, "cutoff": 0.1})
     }
 
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<FilterRequest>()]
+    }
+
     fn run(req: FilterRequest, ctx: &mut OpCtx<'_>) -> Result<FilterResponse, ApiError> {
         let profile = match req.profile.unwrap_or(FourierFilterProfile::Gaussian) {
             FourierFilterProfile::Ideal => Profile::Ideal,
             FourierFilterProfile::Gaussian => Profile::Gaussian,
             FourierFilterProfile::Butterworth => {
-                let n = req.order.unwrap_or(2);
-                ApiError::check_range("order", n, 1, 64)?;
-                Profile::Butterworth(n)
+                Profile::Butterworth(FilterRequest::ORDER.check(req.order.unwrap_or(2))?)
             }
         };
         if req.order.is_some() && !matches!(profile, Profile::Butterworth(_)) {
@@ -139,36 +146,31 @@ impl Operation for Filter {
         };
         let kind = match req.kind {
             FourierFilterKind::Lowpass => FilterKind::LowPass {
-                cutoff: need("cutoff", req.cutoff)?,
+                cutoff: need(&FilterRequest::CUTOFF, req.cutoff)?,
             },
             FourierFilterKind::Highpass => FilterKind::HighPass {
-                cutoff: need("cutoff", req.cutoff)?,
+                cutoff: need(&FilterRequest::CUTOFF, req.cutoff)?,
             },
             FourierFilterKind::Bandpass => FilterKind::BandPass {
-                low: need("low", req.low)?,
-                high: need("high", req.high)?,
+                low: need(&FilterRequest::LOW, req.low)?,
+                high: need(&FilterRequest::HIGH, req.high)?,
             },
             FourierFilterKind::Bandstop => FilterKind::BandStop {
-                low: need("low", req.low)?,
-                high: need("high", req.high)?,
+                low: need(&FilterRequest::LOW, req.low)?,
+                high: need(&FilterRequest::HIGH, req.high)?,
             },
             FourierFilterKind::Notch => {
                 let points = req
                     .points
                     .clone()
                     .ok_or_else(|| ApiError::invalid("points", "is required for kind notch"))?;
-                if points.is_empty() || points.len() > 64 {
-                    return Err(ApiError::invalid(
-                        "points",
-                        format!("needs 1 to 64 [fu, fv] pairs, got {}", points.len()),
-                    ));
-                }
+                FilterRequest::POINTS.check_len(points.len())?;
                 if points.iter().flatten().any(|v| !v.is_finite()) {
                     return Err(ApiError::invalid("points", "must be finite"));
                 }
                 FilterKind::Notch {
                     points: points.iter().map(|p| (p[0], p[1])).collect(),
-                    radius: need("radius", req.radius)?,
+                    radius: need(&FilterRequest::RADIUS, req.radius)?,
                 }
             }
             FourierFilterKind::Mask => {
@@ -194,4 +196,24 @@ impl Operation for Filter {
             image: ctx.main_image("image", &out, ImageKind::Unit)?,
         })
     }
+}
+
+impl FilterRequest {
+    const ORDER: FieldLimit = FieldLimit::number("order", ORDER);
+    const CUTOFF: FieldLimit = FieldLimit::number("cutoff", FREQUENCY);
+    const LOW: FieldLimit = FieldLimit::number("low", FREQUENCY);
+    const HIGH: FieldLimit = FieldLimit::number("high", FREQUENCY);
+    const RADIUS: FieldLimit = FieldLimit::number("radius", FREQUENCY);
+    const POINTS: FieldLimit = FieldLimit::items("points", 1, MAX_NOTCHES);
+}
+
+impl Limited for FilterRequest {
+    const LIMITS: &'static [FieldLimit] = &[
+        Self::ORDER,
+        Self::CUTOFF,
+        Self::LOW,
+        Self::HIGH,
+        Self::RADIUS,
+        Self::POINTS,
+    ];
 }

@@ -8,7 +8,9 @@ use super::PsfSpec;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
+use crate::kernels::restore::deconvolve::{BALANCE, ITERATIONS};
 use crate::kernels::restore::{DeconvolveMethod, DeconvolveParams, EdgeTaper, deconvolve};
 
 /// Deconvolution method.
@@ -46,10 +48,10 @@ pub struct DeconvolveRequest {
     /// Method (default `wiener`).
     #[serde(default)]
     pub method: Option<DeconvolveMethodName>,
-    /// Regularisation weight of wiener/tikhonov/gradient, [0, 1e6] (default 0.01).
+    /// Regularisation weight of wiener/tikhonov/gradient (default 0.01).
     #[serde(default)]
     pub balance: Option<f32>,
-    /// Richardson-Lucy iterations, 1..=10000 (default 30).
+    /// Richardson-Lucy iterations (default 30).
     #[serde(default)]
     pub iterations: Option<usize>,
     /// Border handling (default `reflect`).
@@ -83,6 +85,13 @@ impl Operation for Deconvolve {
         json!({"image": examples::gray(), "psf": {"kind": "gaussian", "sigma": 2.0}, "method": "wiener", "balance": 0.01})
     }
 
+    fn limits() -> Vec<ComponentLimits> {
+        vec![
+            limits::of::<DeconvolveRequest>(),
+            limits::of::<PsfSpec>(),
+        ]
+    }
+
     fn run(req: DeconvolveRequest, ctx: &mut OpCtx<'_>) -> Result<DeconvolveResponse, ApiError> {
         let psf = req.psf.to_psf()?;
         let method = match req.method.unwrap_or(DeconvolveMethodName::Wiener) {
@@ -91,16 +100,14 @@ impl Operation for Deconvolve {
             DeconvolveMethodName::Gradient => DeconvolveMethod::Gradient,
             DeconvolveMethodName::RichardsonLucy => DeconvolveMethod::RichardsonLucy,
         };
-        let balance = req.balance.unwrap_or(0.01);
-        ApiError::check_range("balance", balance, 0.0, 1e6)?;
+        let balance = DeconvolveRequest::BALANCE.check(req.balance.unwrap_or(0.01))?;
         if req.iterations.is_some() && method != DeconvolveMethod::RichardsonLucy {
             return Err(ApiError::invalid(
                 "iterations",
                 "applies only with method \"richardson-lucy\"",
             ));
         }
-        let iterations = req.iterations.unwrap_or(30);
-        ApiError::check_range("iterations", iterations, 1, 10_000)?;
+        let iterations = DeconvolveRequest::ITERATIONS.check(req.iterations.unwrap_or(30))?;
         let params = DeconvolveParams {
             method,
             balance,
@@ -117,4 +124,13 @@ impl Operation for Deconvolve {
             image: ctx.main_image("image", &out, ImageKind::Unit)?,
         })
     }
+}
+
+impl DeconvolveRequest {
+    const BALANCE: FieldLimit = FieldLimit::number("balance", BALANCE);
+    const ITERATIONS: FieldLimit = FieldLimit::number("iterations", ITERATIONS);
+}
+
+impl Limited for DeconvolveRequest {
+    const LIMITS: &'static [FieldLimit] = &[Self::BALANCE, Self::ITERATIONS];
 }

@@ -7,11 +7,12 @@ use utoipa::ToSchema;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
-use crate::http::params::check_positive;
 use crate::kernels::Image;
+use crate::kernels::filter::bilateral::{SIGMA_RANGE, SIGMA_SPACE};
 use crate::kernels::filter::{BilateralMethod, BilateralParams, bilateral};
-use crate::kernels::restore::denoise::estimate_sigma;
+use crate::kernels::restore::denoise::{LEVELS, RADIUS, SIGMA, estimate_sigma};
 use crate::kernels::restore::{
     DenoiseMethod, DenoiseParams, Shrink, Thresholding, Wavelet, denoise,
 };
@@ -72,17 +73,18 @@ pub struct DenoiseRequest {
     pub image: ImageInput,
     /// Method.
     pub method: DenoiseMethodName,
-    /// Noise standard deviation in sample units, [0, 10] (default: MAD / 0.6745 of the finest
-    /// diagonal wavelet subband).
+    /// Noise standard deviation in sample units (default: MAD / 0.6745 of the finest diagonal
+    /// wavelet subband).
     #[serde(default)]
     pub sigma: Option<f32>,
-    /// `prior`: window radius in pixels, 0..=100 (0 = global statistics; default 3).
+    /// `prior`: window radius in pixels (0 = global statistics; default 3).
     #[serde(default)]
     pub radius: Option<usize>,
     /// `wavelet`: family (default `db1`).
     #[serde(default)]
     pub wavelet: Option<WaveletName>,
-    /// `wavelet`: levels (default scikit-image's max(max_level - 3, 1)).
+    /// `wavelet`: levels, at most the wavelet's max_level of the image (default scikit-image's
+    /// max(max_level - 3, 1)).
     #[serde(default)]
     pub levels: Option<usize>,
     /// `wavelet`: threshold rule (default `bayes`).
@@ -91,10 +93,10 @@ pub struct DenoiseRequest {
     /// `wavelet`: soft or hard (default `soft`).
     #[serde(default)]
     pub thresholding: Option<ThresholdingName>,
-    /// `bilateral`: spatial standard deviation in pixels, (0, 100] (default 3).
+    /// `bilateral`: spatial standard deviation in pixels (default 3).
     #[serde(default)]
     pub sigma_space: Option<f32>,
-    /// `bilateral`: range standard deviation in sample units, (0, 100] (default 2 x sigma).
+    /// `bilateral`: range standard deviation in sample units (default 2 x sigma).
     #[serde(default)]
     pub sigma_range: Option<f32>,
     /// Clip to [0, 1] (inputs without negative samples) or [-1, 1] (default true).
@@ -125,9 +127,13 @@ impl Operation for Denoise {
         json!({"image": examples::gray(), "method": "wavelet", "sigma": 0.05})
     }
 
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<DenoiseRequest>()]
+    }
+
     fn run(req: DenoiseRequest, ctx: &mut OpCtx<'_>) -> Result<DenoiseResponse, ApiError> {
         if let Some(s) = req.sigma {
-            ApiError::check_range("sigma", s, 0.0, 10.0)?;
+            DenoiseRequest::SIGMA.check(s)?;
         }
         if req.method != DenoiseMethodName::Bilateral
             && (req.sigma_space.is_some() || req.sigma_range.is_some())
@@ -152,9 +158,9 @@ impl Operation for Denoise {
                         "wavelet, levels, shrink and thresholding apply only to method \"wavelet\"",
                     ));
                 }
-                let radius = req.radius.unwrap_or(3);
-                ApiError::check_range("radius", radius, 0, 100)?;
-                DenoiseMethod::Prior { radius }
+                DenoiseMethod::Prior {
+                    radius: DenoiseRequest::RADIUS.check(req.radius.unwrap_or(3))?,
+                }
             }
             DenoiseMethodName::Bilateral => unreachable!("handled above"),
             DenoiseMethodName::Wavelet => {
@@ -165,7 +171,7 @@ impl Operation for Denoise {
                     ));
                 }
                 if let Some(l) = req.levels {
-                    ApiError::check_range("levels", l, 1, 16)?;
+                    DenoiseRequest::LEVELS.check(l)?;
                 }
                 DenoiseMethod::Wavelet {
                     wavelet: match req.wavelet.unwrap_or(WaveletName::Db1) {
@@ -212,15 +218,9 @@ fn run_bilateral(req: &DenoiseRequest, ctx: &mut OpCtx<'_>) -> Result<DenoiseRes
             "wavelet, levels, shrink, thresholding and radius do not apply to method \"bilateral\"",
         ));
     }
-    let sigma_space = req.sigma_space.unwrap_or(3.0);
-    if !(sigma_space > 0.0 && sigma_space <= 100.0) {
-        return Err(ApiError::invalid(
-            "sigma_space",
-            format!("must be in (0, 100], got {sigma_space}"),
-        ));
-    }
+    let sigma_space = DenoiseRequest::SIGMA_SPACE.check(req.sigma_space.unwrap_or(3.0))?;
     if let Some(r) = req.sigma_range {
-        check_positive("sigma_range", r, 100.0)?;
+        DenoiseRequest::SIGMA_RANGE.check(r)?;
     }
     let img = ctx.decode("image", &req.image)?;
     let out = ctx.kernel(|stop| {
@@ -228,7 +228,10 @@ fn run_bilateral(req: &DenoiseRequest, ctx: &mut OpCtx<'_>) -> Result<DenoiseRes
             Some(s) => s,
             None => estimate_sigma(&img.to_gray_mean())?,
         };
-        let sigma_range = req.sigma_range.unwrap_or((2.0 * noise).max(1e-3));
+        // The default follows the noise, kept inside the kernel's range (an estimate is unbounded).
+        let sigma_range = req
+            .sigma_range
+            .unwrap_or((2.0 * noise).max(1e-3).min(SIGMA_RANGE.max as f32));
         let p = BilateralParams {
             sigma_space,
             sigma_range,
@@ -257,4 +260,22 @@ fn clip_unit(mut img: Image) -> Image {
         *v = v.clamp(lo, 1.0);
     }
     img
+}
+
+impl DenoiseRequest {
+    const SIGMA: FieldLimit = FieldLimit::number("sigma", SIGMA);
+    const RADIUS: FieldLimit = FieldLimit::number("radius", RADIUS);
+    const LEVELS: FieldLimit = FieldLimit::number("levels", LEVELS);
+    const SIGMA_SPACE: FieldLimit = FieldLimit::number("sigma_space", SIGMA_SPACE);
+    const SIGMA_RANGE: FieldLimit = FieldLimit::number("sigma_range", SIGMA_RANGE);
+}
+
+impl Limited for DenoiseRequest {
+    const LIMITS: &'static [FieldLimit] = &[
+        Self::SIGMA,
+        Self::RADIUS,
+        Self::LEVELS,
+        Self::SIGMA_SPACE,
+        Self::SIGMA_RANGE,
+    ];
 }

@@ -8,13 +8,11 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use crate::http::error::ApiError;
+use crate::http::limits::{FieldLimit, Limited};
 use crate::http::op::{OpEntry, entry};
-use crate::http::params::check_matrix;
 use crate::kernels::Image;
 use crate::kernels::restore::Psf;
-
-/// Largest explicit PSF side.
-pub const MAX_PSF: usize = 257;
+use crate::kernels::restore::deconvolve::{MAX_PSF_SIDE, PSF_LENGTH, PSF_SIGMA};
 
 /// The restoration family's operations.
 pub fn ops() -> Vec<OpEntry> {
@@ -44,16 +42,16 @@ pub enum PsfKind {
 pub struct PsfSpec {
     /// Shape.
     pub kind: PsfKind,
-    /// Gaussian standard deviation in pixels, [0.05, 100].
+    /// Gaussian standard deviation in pixels.
     #[serde(default)]
     pub sigma: Option<f32>,
-    /// Motion length in pixels, [1, 500].
+    /// Motion length in pixels.
     #[serde(default)]
     pub length: Option<f32>,
     /// Motion direction in degrees (default 0).
     #[serde(default)]
     pub angle: Option<f32>,
-    /// Kernel rows (at most 257 x 257, finite, non-zero sum).
+    /// Kernel rows (finite, all of one length, non-zero sum).
     #[serde(default)]
     pub kernel: Option<Vec<Vec<f32>>>,
 }
@@ -66,14 +64,15 @@ impl PsfSpec {
                 let s = self.sigma.ok_or_else(|| {
                     ApiError::invalid("psf.sigma", "is required for a gaussian PSF")
                 })?;
-                ApiError::check_range("psf.sigma", s, 0.05, 100.0)?;
-                Psf::Gaussian { sigma: s }
+                Psf::Gaussian {
+                    sigma: Self::SIGMA.check_at("psf", s)?,
+                }
             }
             PsfKind::Motion => {
                 let l = self.length.ok_or_else(|| {
                     ApiError::invalid("psf.length", "is required for a motion PSF")
                 })?;
-                ApiError::check_range("psf.length", l, 1.0, 500.0)?;
+                Self::LENGTH.check_at("psf", l)?;
                 let a = self.angle.unwrap_or(0.0);
                 if !a.is_finite() {
                     return Err(ApiError::invalid("psf.angle", "must be finite"));
@@ -87,7 +86,7 @@ impl PsfSpec {
                 let rows = self.kernel.as_ref().ok_or_else(|| {
                     ApiError::invalid("psf.kernel", "is required for a kernel PSF")
                 })?;
-                let (w, h) = check_matrix("psf.kernel", rows, MAX_PSF)?;
+                let (w, h) = Self::KERNEL.check_matrix_at("psf.kernel", rows)?;
                 let data: Vec<f32> = rows.iter().flatten().copied().collect();
                 if data.iter().map(|&v| f64::from(v)).sum::<f64>().abs() < 1e-12 {
                     return Err(ApiError::invalid("psf.kernel", "sums to zero"));
@@ -96,4 +95,14 @@ impl PsfSpec {
             }
         })
     }
+}
+
+impl PsfSpec {
+    const SIGMA: FieldLimit = FieldLimit::number("sigma", PSF_SIGMA);
+    const LENGTH: FieldLimit = FieldLimit::number("length", PSF_LENGTH);
+    const KERNEL: FieldLimit = FieldLimit::matrix("kernel", MAX_PSF_SIDE);
+}
+
+impl Limited for PsfSpec {
+    const LIMITS: &'static [FieldLimit] = &[Self::SIGMA, Self::LENGTH, Self::KERNEL];
 }

@@ -8,7 +8,9 @@ use super::PsfSpec;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
+use crate::kernels::restore::regularized::{LAMBDA, MAX_ITERATIONS, TOLERANCE};
 use crate::kernels::restore::{RegularizedParams, Regularizer, restore_regularized};
 
 /// Regulariser.
@@ -34,16 +36,17 @@ pub struct RegularizedRequest {
     /// Blur operator `A` (default none: identity, pure denoising/inpainting).
     #[serde(default)]
     pub psf: Option<PsfSpec>,
-    /// Regularisation weight, [0, 1e6] (default 0.01).
+    /// Regularisation weight (default 0.01; must be > 0 where some weights are 0 or with a
+    /// PSF).
     #[serde(default)]
     pub lambda: Option<f32>,
     /// Regulariser (default `gradient`).
     #[serde(default)]
     pub regularizer: Option<RegularizerName>,
-    /// CG iteration cap, 1..=100000 (default 500).
+    /// CG iteration cap (default 500).
     #[serde(default)]
     pub max_iterations: Option<usize>,
-    /// Relative residual at which CG stops, (0, 1) (default 1e-4).
+    /// Relative residual at which CG stops (default 1e-4).
     #[serde(default)]
     pub tolerance: Option<f32>,
 }
@@ -77,19 +80,19 @@ impl Operation for RestoreRegularized {
         json!({"image": examples::gray(), "weights": examples::raw(16, 16, 1, |x, y, _| if (5..9).contains(&x) && (5..9).contains(&y) { 0.0 } else { 1.0 }), "lambda": 0.05, "regularizer": "gradient"})
     }
 
+    fn limits() -> Vec<ComponentLimits> {
+        vec![
+            limits::of::<RegularizedRequest>(),
+            limits::of::<PsfSpec>(),
+        ]
+    }
+
     fn run(req: RegularizedRequest, ctx: &mut OpCtx<'_>) -> Result<RegularizedResponse, ApiError> {
         let psf = req.psf.as_ref().map(|p| p.to_psf()).transpose()?;
-        let lambda = req.lambda.unwrap_or(0.01);
-        ApiError::check_range("lambda", lambda, 0.0, 1e6)?;
-        let max_iterations = req.max_iterations.unwrap_or(500);
-        ApiError::check_range("max_iterations", max_iterations, 1, 100_000)?;
-        let tolerance = req.tolerance.unwrap_or(1e-4);
-        if !(tolerance > 0.0 && tolerance < 1.0) {
-            return Err(ApiError::invalid(
-                "tolerance",
-                format!("must be in (0, 1), got {tolerance}"),
-            ));
-        }
+        let lambda = RegularizedRequest::LAMBDA.check(req.lambda.unwrap_or(0.01))?;
+        let max_iterations =
+            RegularizedRequest::MAX_ITERATIONS.check(req.max_iterations.unwrap_or(500))?;
+        let tolerance = RegularizedRequest::TOLERANCE.check(req.tolerance.unwrap_or(1e-4))?;
         let params = RegularizedParams {
             lambda,
             regularizer: match req.regularizer.unwrap_or(RegularizerName::Gradient) {
@@ -129,4 +132,14 @@ impl Operation for RestoreRegularized {
             converged: r.converged,
         })
     }
+}
+
+impl RegularizedRequest {
+    const LAMBDA: FieldLimit = FieldLimit::number("lambda", LAMBDA);
+    const MAX_ITERATIONS: FieldLimit = FieldLimit::number("max_iterations", MAX_ITERATIONS);
+    const TOLERANCE: FieldLimit = FieldLimit::number("tolerance", TOLERANCE);
+}
+
+impl Limited for RegularizedRequest {
+    const LIMITS: &'static [FieldLimit] = &[Self::LAMBDA, Self::MAX_ITERATIONS, Self::TOLERANCE];
 }

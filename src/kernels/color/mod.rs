@@ -18,6 +18,7 @@
 //! - `Rgl`: chromaticity `(r, g, L) = (R / L, G / L, R + G + B)`, with `r = g = 1/3` where
 //!   `L = 0` (black is taken as neutral); the inverse is `R = r L, G = g L, B = L - R - G`.
 
+use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError};
 
 /// A colour space [`convert`] knows.
@@ -245,6 +246,12 @@ pub fn convert(img: &Image, from: ColorSpace, to: ColorSpace) -> Result<Image, K
     Ok(out)
 }
 
+/// Accepted white-patch `percentile` (100 = the maximum).
+pub const PERCENTILE: Range = Range::above(0.0, 100.0);
+/// Accepted components of the constancy `target` (any positive scale: it is normalised to unit
+/// sum, so the bound only keeps the sum finite).
+pub const TARGET: Range = Range::positive(1e6);
+
 /// How [`constancy`] estimates the illuminant.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum IlluminantEstimate {
@@ -253,7 +260,7 @@ pub enum IlluminantEstimate {
     /// White patch / max-RGB: the illuminant is the per-channel `percentile` (0..100; 100 =
     /// the maximum, lower values are robust to a few clipped or specular pixels).
     WhitePatch {
-        /// Percentile of each channel, in (0, 100].
+        /// Percentile of each channel, in [`PERCENTILE`].
         percentile: f32,
     },
 }
@@ -263,7 +270,8 @@ pub enum IlluminantEstimate {
 pub struct ConstancyParams {
     /// Illuminant estimator.
     pub method: IlluminantEstimate,
-    /// Illuminant the image is corrected toward (any positive scale; normalised to unit sum).
+    /// Illuminant the image is corrected toward (components in [`TARGET`]; normalised to unit
+    /// sum).
     /// Default neutral `(1, 1, 1) / 3`.
     pub target: [f32; 3],
     /// Clip the corrected image to [0, 1].
@@ -310,13 +318,10 @@ pub fn constancy(img: &Image, params: &ConstancyParams) -> Result<(Image, [f32; 
     if img.pixels() == 0 {
         return Err(KernelError::invalid("image", "is empty"));
     }
-    let tsum: f32 = params.target.iter().sum();
-    if params.target.iter().any(|t| !(*t > 0.0 && t.is_finite())) {
-        return Err(KernelError::invalid(
-            "target",
-            format!("components must be positive, got {:?}", params.target),
-        ));
+    for (i, &t) in params.target.iter().enumerate() {
+        TARGET.check(format!("target[{i}]"), t)?;
     }
+    let tsum: f32 = params.target.iter().sum();
     let target = params.target.map(|t| t / tsum);
     let raw: [f32; 3] = match params.method {
         IlluminantEstimate::GrayWorld => {
@@ -329,12 +334,7 @@ pub fn constancy(img: &Image, params: &ConstancyParams) -> Result<(Image, [f32; 
             acc.map(|a| (a / img.pixels() as f64) as f32)
         }
         IlluminantEstimate::WhitePatch { percentile: q } => {
-            if !(q > 0.0 && q <= 100.0) {
-                return Err(KernelError::invalid(
-                    "percentile",
-                    format!("must be in (0, 100], got {q}"),
-                ));
-            }
+            PERCENTILE.check("percentile", q)?;
             let mut e = [0.0f32; 3];
             for (c, ec) in e.iter_mut().enumerate() {
                 *ec = percentile(img.data().iter().skip(c).step_by(3).copied().collect(), q);

@@ -187,7 +187,7 @@ fn constancy_rejects_bad_parameters() {
             target: [1.0, -1.0, 1.0],
             ..ConstancyParams::default()
         }),
-        "target"
+        "target[1]"
     );
     assert!(matches!(
         constancy(&Image::zeros(2, 2, 3), &ConstancyParams::default()),

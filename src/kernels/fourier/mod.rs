@@ -17,6 +17,7 @@
 use rayon::prelude::*;
 
 use crate::kernels::fft::{self, Complex32, Direction};
+use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError};
 
 /// The normalised 2-D DFT of one plane (`1/(WH)` forward), unshifted.
@@ -253,7 +254,7 @@ pub enum Profile {
     /// `H = exp(-r^2 / (2 c^2))`: the cutoff is the Gaussian's standard deviation in frequency
     /// (`H(c) = e^{-1/2}`).
     Gaussian,
-    /// `H = 1 / (1 + (r / c)^(2 n))` with order `n >= 1` (`H(c) = 1/2`).
+    /// `H = 1 / (1 + (r / c)^(2 n))` with order `n` in [`ORDER`] (`H(c) = 1/2`).
     Butterworth(u32),
 }
 
@@ -360,15 +361,14 @@ impl Default for FilterParams {
     }
 }
 
-fn check_cutoff(field: &'static str, v: f32) -> Result<(), KernelError> {
-    if !(v > 0.0 && v.is_finite()) {
-        return Err(KernelError::invalid(
-            field,
-            format!("must be a positive frequency, got {v}"),
-        ));
-    }
-    Ok(())
-}
+/// Accepted Butterworth order `n` of [`Profile::Butterworth`].
+pub const ORDER: Range = Range::int(1, 64);
+/// Accepted cutoffs, band edges and notch radius (`cutoff`, `low`, `high`, `radius`), in the
+/// filter's [`FrequencyUnit`]. Radii end at `sqrt(0.5)` cycles per pixel (`sqrt(2)` Nyquist),
+/// so values far beyond only flatten a smooth profile further.
+pub const FREQUENCY: Range = Range::positive(100.0);
+/// Most notch `points` of [`FilterKind::Notch`] (each costs a pass over the spectrum).
+pub const MAX_NOTCHES: usize = 64;
 
 /// The unshifted `w x h` transfer function `H(u, v)` of `params`.
 pub fn transfer_function(
@@ -377,7 +377,7 @@ pub fn transfer_function(
     params: &FilterParams,
 ) -> Result<Vec<f32>, KernelError> {
     if let Profile::Butterworth(n) = params.profile {
-        KernelError::check_range("order", n, 1, 64)?;
+        ORDER.check("order", n)?;
     }
     let p = params.profile;
     let cy = |v: f32| params.unit.to_cycles(v);
@@ -394,18 +394,18 @@ pub fn transfer_function(
     };
     Ok(match &params.kind {
         FilterKind::LowPass { cutoff } => {
-            check_cutoff("cutoff", *cutoff)?;
+            FREQUENCY.check("cutoff", *cutoff)?;
             let c = cy(*cutoff);
             radial(&|r| p.low(r, c))
         }
         FilterKind::HighPass { cutoff } => {
-            check_cutoff("cutoff", *cutoff)?;
+            FREQUENCY.check("cutoff", *cutoff)?;
             let c = cy(*cutoff);
             radial(&|r| 1.0 - p.low(r, c))
         }
         FilterKind::BandPass { low, high } | FilterKind::BandStop { low, high } => {
-            check_cutoff("low", *low)?;
-            check_cutoff("high", *high)?;
+            FREQUENCY.check("low", *low)?;
+            FREQUENCY.check("high", *high)?;
             if low >= high {
                 return Err(KernelError::invalid(
                     "high",
@@ -424,9 +424,15 @@ pub fn transfer_function(
             })
         }
         FilterKind::Notch { points, radius } => {
-            check_cutoff("radius", *radius)?;
-            if points.is_empty() {
-                return Err(KernelError::invalid("points", "needs at least one (u, v)"));
+            FREQUENCY.check("radius", *radius)?;
+            if points.is_empty() || points.len() > MAX_NOTCHES {
+                return Err(KernelError::invalid(
+                    "points",
+                    format!(
+                        "must hold 1 to {MAX_NOTCHES} (u, v) pairs, got {}",
+                        points.len()
+                    ),
+                ));
             }
             let rad = cy(*radius);
             let pts: Vec<(f32, f32)> = points.iter().map(|&(u, v)| (cy(u), cy(v))).collect();

@@ -25,23 +25,37 @@
 
 use crate::kernels::fft::{self, Complex32, Direction};
 use crate::kernels::filter::border::{Padding, source_index};
+use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError, Stop};
+
+/// Accepted `sigma` of [`Psf::Gaussian`] (pixels): at 100 the kernel is 601 x 601.
+pub const PSF_SIGMA: Range = Range::closed(0.05, 100.0);
+/// Accepted `length` of [`Psf::Motion`] (pixels).
+pub const PSF_LENGTH: Range = Range::closed(1.0, 500.0);
+/// Largest side (columns and rows) of a [`Psf::Kernel`].
+pub const MAX_PSF_SIDE: usize = 257;
+/// Accepted `balance` of the closed-form methods (the noise-to-signal ratio or regulariser
+/// weight; 0 is the plain inverse filter).
+pub const BALANCE: Range = Range::closed(0.0, 1e6);
+/// Accepted Richardson-Lucy `iterations`.
+pub const ITERATIONS: Range = Range::int(1, 10_000);
 
 /// A point-spread function.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Psf {
-    /// Explicit kernel (one channel, odd or even size; normalised to unit sum when used).
+    /// Explicit kernel (one channel, odd or even size, at most [`MAX_PSF_SIDE`] a side;
+    /// normalised to unit sum when used).
     Kernel(Image),
     /// Isotropic Gaussian `exp(-(x^2 + y^2) / (2 sigma^2))` on a `2 ceil(3 sigma) + 1` square.
     Gaussian {
-        /// Standard deviation in pixels, > 0.
+        /// Standard deviation in pixels, in [`PSF_SIGMA`].
         sigma: f32,
     },
     /// Linear motion blur: a segment of `length` pixels centred on the kernel centre, at
     /// `angle` degrees counter-clockwise from the +x axis (y grows downwards, so 90 degrees
     /// points up), rasterised with linear interpolation.
     Motion {
-        /// Segment length in pixels, >= 1.
+        /// Segment length in pixels, in [`PSF_LENGTH`].
         length: f32,
         /// Direction in degrees.
         angle: f32,
@@ -59,13 +73,23 @@ impl Psf {
                         "must be a non-empty one-channel kernel",
                     ));
                 }
+                if k.width() > MAX_PSF_SIDE || k.height() > MAX_PSF_SIDE {
+                    return Err(KernelError::invalid(
+                        "kernel",
+                        format!(
+                            "must be at most {MAX_PSF_SIDE} x {MAX_PSF_SIDE}, got {} x {}",
+                            k.width(),
+                            k.height()
+                        ),
+                    ));
+                }
                 if k.data().iter().any(|v| !v.is_finite()) {
                     return Err(KernelError::invalid("kernel", "has non-finite values"));
                 }
                 k.clone()
             }
             Psf::Gaussian { sigma } => {
-                KernelError::check_range("sigma", *sigma, 0.05, 100.0)?;
+                PSF_SIGMA.check("sigma", *sigma)?;
                 let r = (3.0 * sigma).ceil() as usize;
                 let n = 2 * r + 1;
                 let s2 = 2.0 * f64::from(*sigma).powi(2);
@@ -75,7 +99,7 @@ impl Psf {
                 })
             }
             Psf::Motion { length, angle } => {
-                KernelError::check_range("length", *length, 1.0, 500.0)?;
+                PSF_LENGTH.check("length", *length)?;
                 if !angle.is_finite() {
                     return Err(KernelError::invalid("angle", "must be finite"));
                 }
@@ -174,9 +198,9 @@ pub enum DeconvolveMethod {
 pub struct DeconvolveParams {
     /// Method.
     pub method: DeconvolveMethod,
-    /// Regularisation weight `b` of Wiener (NSR), Tikhonov and Gradient, >= 0.
+    /// Regularisation weight `b` of Wiener (NSR), Tikhonov and Gradient, in [`BALANCE`].
     pub balance: f32,
-    /// Richardson-Lucy iterations, 1..=10000.
+    /// Richardson-Lucy iterations, in [`ITERATIONS`].
     pub iterations: usize,
     /// Border handling.
     pub taper: EdgeTaper,
@@ -274,14 +298,9 @@ impl Canvas {
 }
 
 fn check_params(p: &DeconvolveParams) -> Result<(), KernelError> {
-    if !(p.balance >= 0.0 && p.balance.is_finite()) {
-        return Err(KernelError::invalid(
-            "balance",
-            format!("must be a finite value >= 0, got {}", p.balance),
-        ));
-    }
+    BALANCE.check("balance", p.balance)?;
     if p.method == DeconvolveMethod::RichardsonLucy {
-        KernelError::check_range("iterations", p.iterations, 1, 10_000)?;
+        ITERATIONS.check("iterations", p.iterations)?;
     }
     Ok(())
 }

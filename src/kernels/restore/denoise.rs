@@ -8,8 +8,18 @@
 //! scikit-image's `_wavelet_threshold`), of a one-level db2 decomposition for the prior
 //! method (as scikit-image's `estimate_sigma`).
 
+use crate::kernels::range::Range;
 use crate::kernels::restore::wavelet::{Wavelet, WaveletPyramid, dwt2, idwt2};
 use crate::kernels::{Image, KernelError, Stop};
+
+/// Accepted noise standard deviation `sigma` (sample units: 1 is full scale, so 10 already
+/// buries any image).
+pub const SIGMA: Range = Range::closed(0.0, 10.0);
+/// Accepted window `radius` of [`DenoiseMethod::Prior`] (pixels; 0 = global statistics).
+pub const RADIUS: Range = Range::int(0, 100);
+/// Accepted wavelet `levels`; the image also caps them at its wavelet's
+/// `max_level(min(W, H))` (at most 16 for images up to 65536 pixels a side).
+pub const LEVELS: Range = Range::int(1, 16);
 
 /// `Phi^{-1}(3/4)`: the MAD of a standard normal.
 const MAD_TO_SIGMA: f64 = 0.674_489_750_196_081_7;
@@ -45,7 +55,7 @@ pub enum DenoiseMethod {
     /// `sigma_p^2 = max(local var(y) - sigma^2, 0)` (the local Wiener / Lee filter). `radius = 0` uses the whole image
     /// (one global mean and variance).
     Prior {
-        /// Window radius in pixels; 0 = global statistics.
+        /// Window radius in pixels, in [`RADIUS`]; 0 = global statistics.
         radius: usize,
     },
     /// Wavelet shrinkage of the detail subbands, the approximation kept.
@@ -67,7 +77,8 @@ pub enum DenoiseMethod {
 pub struct DenoiseParams {
     /// Method.
     pub method: DenoiseMethod,
-    /// Noise standard deviation (same unit as the samples); `None` = estimated (MAD).
+    /// Noise standard deviation (same unit as the samples), in [`SIGMA`]; `None` = estimated
+    /// (MAD).
     pub sigma: Option<f32>,
     /// Clip the output to [0, 1] when the input has no negative sample, to [-1, 1] otherwise
     /// (what scikit-image's `denoise_wavelet` did for every input before 0.19; current
@@ -235,13 +246,11 @@ pub fn denoise(img: &Image, params: &DenoiseParams, stop: Stop<'_>) -> Result<Im
     if w == 0 || h == 0 {
         return Err(KernelError::invalid("image", "is empty"));
     }
-    if let Some(s) = params.sigma
-        && !(s >= 0.0 && s.is_finite())
-    {
-        return Err(KernelError::invalid(
-            "sigma",
-            format!("must be a finite value >= 0, got {s}"),
-        ));
+    if let Some(s) = params.sigma {
+        SIGMA.check("sigma", s)?;
+    }
+    if let DenoiseMethod::Prior { radius } = params.method {
+        RADIUS.check("radius", radius)?;
     }
     if let DenoiseMethod::Wavelet {
         wavelet,
@@ -249,7 +258,14 @@ pub fn denoise(img: &Image, params: &DenoiseParams, stop: Stop<'_>) -> Result<Im
         ..
     } = params.method
     {
-        KernelError::check_range("levels", l, 1, wavelet.max_level(w.min(h)).max(1))?;
+        LEVELS.check("levels", l)?;
+        let max = wavelet.max_level(w.min(h)).max(1);
+        if l > max {
+            return Err(KernelError::invalid(
+                "levels",
+                format!("must be at most {max} for a {w} x {h} image, got {l}"),
+            ));
+        }
     }
     let negative = img.data().iter().any(|v| *v < 0.0);
     let mut out = img.map_planes(|plane| {

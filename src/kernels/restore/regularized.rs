@@ -20,8 +20,23 @@
 //! `max_iterations`.
 
 use crate::kernels::fft::{self, Complex32};
+use crate::kernels::range::Range;
 use crate::kernels::restore::deconvolve::{Psf, otf};
 use crate::kernels::{Image, KernelError, Stop};
+
+/// Accepted regularisation weight `lambda` (> 0 needed where weights vanish, checked on the
+/// data).
+pub const LAMBDA: Range = Range::closed(0.0, 1e6);
+/// Accepted CG iteration cap `max_iterations`.
+pub const MAX_ITERATIONS: Range = Range::int(1, 100_000);
+/// Accepted relative residual `tolerance` at which CG stops: `(0, 1)`.
+pub const TOLERANCE: Range = Range {
+    min: 0.0,
+    max: 1.0,
+    min_open: true,
+    max_open: true,
+    integer: false,
+};
 
 /// The regulariser `R`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -35,13 +50,13 @@ pub enum Regularizer {
 /// Settings of [`restore_regularized`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct RegularizedParams {
-    /// Regularisation weight `lambda`, >= 0 (> 0 needed where weights vanish).
+    /// Regularisation weight `lambda`, in [`LAMBDA`] (> 0 needed where weights vanish).
     pub lambda: f32,
     /// The regulariser.
     pub regularizer: Regularizer,
-    /// Iteration cap, 1..=100000.
+    /// Iteration cap, in [`MAX_ITERATIONS`].
     pub max_iterations: usize,
-    /// Relative residual at which CG stops, in (0, 1).
+    /// Relative residual at which CG stops, in [`TOLERANCE`].
     pub tolerance: f32,
 }
 
@@ -156,19 +171,9 @@ pub fn restore_regularized(
     if w == 0 || h == 0 {
         return Err(KernelError::invalid("image", "is empty"));
     }
-    if !(params.lambda >= 0.0 && params.lambda.is_finite()) {
-        return Err(KernelError::invalid(
-            "lambda",
-            format!("must be a finite value >= 0, got {}", params.lambda),
-        ));
-    }
-    KernelError::check_range("max_iterations", params.max_iterations, 1, 100_000)?;
-    if !(params.tolerance > 0.0 && params.tolerance < 1.0) {
-        return Err(KernelError::invalid(
-            "tolerance",
-            format!("must be in (0, 1), got {}", params.tolerance),
-        ));
-    }
+    LAMBDA.check("lambda", params.lambda)?;
+    MAX_ITERATIONS.check("max_iterations", params.max_iterations)?;
+    TOLERANCE.check("tolerance", params.tolerance)?;
     let c = img.channels();
     if let Some(wt) = weights {
         if wt.dims() != (w, h) || (wt.channels() != 1 && wt.channels() != c) {
