@@ -81,11 +81,9 @@ impl Operation for Constancy {
                 }
                 IlluminantEstimate::GrayWorld
             }
-            ConstancyMethodName::WhitePatch => {
-                IlluminantEstimate::WhitePatch {
-                    percentile: ConstancyRequest::PERCENTILE.check(req.percentile.unwrap_or(99.0))?,
-                }
-            }
+            ConstancyMethodName::WhitePatch => IlluminantEstimate::WhitePatch {
+                percentile: ConstancyRequest::PERCENTILE.check(req.percentile.unwrap_or(99.0))?,
+            },
         };
         let target = req.target.unwrap_or([1.0; 3]);
         ConstancyRequest::TARGET.check_each(&target)?;

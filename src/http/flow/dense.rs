@@ -7,8 +7,11 @@ use utoipa::ToSchema;
 use crate::http::codec::{B64, ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::Image;
+use crate::kernels::flow::dense::{HS_ALPHA, LEVELS, LK_WINDOW};
+use crate::kernels::flow::warp::TIME;
 use crate::kernels::flow::{
     AccurateParams, DenseFlowParams, DenseLkParams, DenseMethod, HornSchunckParams, dense_flow,
     evaluate, flow_to_color, interpolate_frame, warp_back, write_flo,
@@ -39,13 +42,14 @@ pub struct DenseRequest {
     /// Method (default `accurate`).
     #[serde(default)]
     pub method: Option<FlowMethodName>,
-    /// `horn-schunck`: smoothness weight (intensities in 8-bit units), [1e-3, 1e6] (default 100).
+    /// `horn-schunck`: smoothness weight (intensities in 8-bit units; default 100).
     #[serde(default)]
     pub alpha: Option<f32>,
-    /// `lucas-kanade`: odd window side, 3 to 63 (default 15).
+    /// `lucas-kanade`: odd window side (default 15).
     #[serde(default)]
     pub window: Option<usize>,
-    /// `horn-schunck` / `lucas-kanade`: pyramid levels, 1 to 10.
+    /// `horn-schunck` / `lucas-kanade`: pyramid levels (default 5 for horn-schunck, 4 for
+    /// lucas-kanade).
     #[serde(default)]
     pub levels: Option<usize>,
     /// Also return the Middlebury colour-wheel picture.
@@ -101,6 +105,10 @@ impl Operation for Dense {
         json!({"frame1": examples::frame1(), "frame2": examples::frame2(), "visualize": true})
     }
 
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<DenseRequest>()]
+    }
+
     fn run(req: DenseRequest, ctx: &mut OpCtx<'_>) -> Result<DenseResponse, ApiError> {
         let method_name = req.method.unwrap_or(FlowMethodName::Accurate);
         if req.alpha.is_some() && method_name != FlowMethodName::HornSchunck {
@@ -125,30 +133,25 @@ impl Operation for Dense {
             FlowMethodName::Accurate => DenseMethod::Accurate(AccurateParams::default()),
             FlowMethodName::HornSchunck => {
                 let d = HornSchunckParams::default();
-                let p = HornSchunckParams {
-                    alpha: req.alpha.unwrap_or(d.alpha),
-                    levels: req.levels.unwrap_or(d.levels),
+                DenseMethod::HornSchunck(HornSchunckParams {
+                    alpha: DenseRequest::ALPHA.check(req.alpha.unwrap_or(d.alpha))?,
+                    levels: DenseRequest::LEVELS.check(req.levels.unwrap_or(d.levels))?,
                     ..d
-                };
-                ApiError::check_range("alpha", p.alpha, 1e-3, 1e6)?;
-                ApiError::check_range("levels", p.levels, 1, 10)?;
-                DenseMethod::HornSchunck(p)
+                })
             }
             FlowMethodName::LucasKanade => {
                 let d = DenseLkParams::default();
                 let p = DenseLkParams {
-                    window: req.window.unwrap_or(d.window),
-                    levels: req.levels.unwrap_or(d.levels),
+                    window: DenseRequest::WINDOW.check(req.window.unwrap_or(d.window))?,
+                    levels: DenseRequest::LEVELS.check(req.levels.unwrap_or(d.levels))?,
                     ..d
                 };
-                ApiError::check_range("window", p.window, 3, 63)?;
                 if p.window.is_multiple_of(2) {
                     return Err(ApiError::invalid(
                         "window",
                         format!("must be odd, got {}", p.window),
                     ));
                 }
-                ApiError::check_range("levels", p.levels, 1, 10)?;
                 DenseMethod::LucasKanade(p)
             }
         };
@@ -183,7 +186,7 @@ pub struct WarpRequest {
     pub frame2: ImageInput,
     /// The flow from frame1 to frame2 (2 channels, raw or `.flo`), the size of `frame2`.
     pub flow: ImageInput,
-    /// With `frame1` and `t` in [0, 1]: the in-between frame at time t (0 = frame1, 1 = frame2)
+    /// With `frame1` and `t`: the in-between frame at time t (0 = frame1, 1 = frame2)
     /// instead of frame2 warped back.
     #[serde(default)]
     pub frame1: Option<ImageInput>,
@@ -213,12 +216,16 @@ impl Operation for Warp {
         json!({"frame2": examples::frame2(), "flow": examples::raw(32, 24, 2, |_, _, c| if c == 0 { 0.5 } else { -0.25 })})
     }
 
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<WarpRequest>()]
+    }
+
     fn run(req: WarpRequest, ctx: &mut OpCtx<'_>) -> Result<WarpResponse, ApiError> {
         if req.frame1.is_some() != req.t.is_some() {
             return Err(ApiError::invalid("t", "frame1 and t go together"));
         }
         if let Some(t) = req.t {
-            ApiError::check_range("t", t, 0.0, 1.0)?;
+            WarpRequest::T.check(t)?;
         }
         let f2 = ctx.decode("frame2", &req.frame2)?;
         let flow = ctx.decode("flow", &req.flow)?;
@@ -304,4 +311,22 @@ impl Operation for Evaluate {
             known: e.known,
         })
     }
+}
+
+impl DenseRequest {
+    const ALPHA: FieldLimit = FieldLimit::number("alpha", HS_ALPHA);
+    const WINDOW: FieldLimit = FieldLimit::number("window", LK_WINDOW);
+    const LEVELS: FieldLimit = FieldLimit::number("levels", LEVELS);
+}
+
+impl Limited for DenseRequest {
+    const LIMITS: &'static [FieldLimit] = &[Self::ALPHA, Self::WINDOW, Self::LEVELS];
+}
+
+impl WarpRequest {
+    const T: FieldLimit = FieldLimit::number("t", TIME);
+}
+
+impl Limited for WarpRequest {
+    const LIMITS: &'static [FieldLimit] = &[Self::T];
 }

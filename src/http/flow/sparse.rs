@@ -7,11 +7,13 @@ use utoipa::ToSchema;
 use crate::http::codec::ImageInput;
 use crate::http::error::ApiError;
 use crate::http::examples;
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
+use crate::kernels::flow::lk::{
+    BLOCK_SIZE, ITERATIONS, LEVELS, MAX_CORNERS, MAX_POINTS, MIN_DISTANCE, MIN_EIGEN,
+    QUALITY_LEVEL, RIDGE, WINDOW,
+};
 use crate::kernels::flow::{FeatureParams, SparseLkParams, good_features, sparse_lk};
-
-/// Most points per request.
-pub const MAX_POINTS: usize = 100_000;
 
 /// Sparse-flow request.
 #[derive(Debug, Deserialize, ToSchema)]
@@ -21,15 +23,15 @@ pub struct SparseRequest {
     pub frame1: ImageInput,
     /// Second frame, the size of `frame1`.
     pub frame2: ImageInput,
-    /// Points `[x, y]` in frame1 (pixels, (0, 0) the centre of the top-left pixel), at most 100000.
+    /// Points `[x, y]` in frame1 (pixels, (0, 0) the centre of the top-left pixel).
     pub points: Vec<[f32; 2]>,
-    /// Odd window side, 3 to 101 (default 21).
+    /// Odd window side (default 21).
     #[serde(default)]
     pub window: Option<usize>,
-    /// Pyramid levels, 1 to 10 (default 3).
+    /// Pyramid levels (default 3).
     #[serde(default)]
     pub levels: Option<usize>,
-    /// Gauss-Newton iterations per level, 1 to 200 (default 30).
+    /// Gauss-Newton iterations per level (default 30).
     #[serde(default)]
     pub iterations: Option<usize>,
     /// Ridge added to the 2x2 normal matrix (8-bit units squared, default 0).
@@ -65,8 +67,12 @@ impl Operation for Sparse {
         json!({"frame1": examples::frame1(), "frame2": examples::frame2(), "points": [[12.0, 10.0], [20.5, 14.0]], "window": 7, "levels": 2})
     }
 
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<SparseRequest>()]
+    }
+
     fn run(req: SparseRequest, ctx: &mut OpCtx<'_>) -> Result<SparseResponse, ApiError> {
-        ApiError::check_range("points", req.points.len(), 1, MAX_POINTS)?;
+        SparseRequest::POINTS.check_len(req.points.len())?;
         if let Some(i) = req
             .points
             .iter()
@@ -76,13 +82,14 @@ impl Operation for Sparse {
         }
         let d = SparseLkParams::default();
         let params = SparseLkParams {
-            window: req.window.unwrap_or(d.window),
-            levels: req.levels.unwrap_or(d.levels),
-            iterations: req.iterations.unwrap_or(d.iterations),
-            ridge: req.ridge.unwrap_or(d.ridge),
-            min_eigen: req.min_eigen.unwrap_or(d.min_eigen),
+            window: SparseRequest::WINDOW.check(req.window.unwrap_or(d.window))?,
+            levels: SparseRequest::LEVELS.check(req.levels.unwrap_or(d.levels))?,
+            iterations: SparseRequest::ITERATIONS.check(req.iterations.unwrap_or(d.iterations))?,
+            ridge: SparseRequest::RIDGE.check(req.ridge.unwrap_or(d.ridge))?,
+            min_eigen: SparseRequest::MIN_EIGEN.check(req.min_eigen.unwrap_or(d.min_eigen))?,
             ..d
         };
+        // The window's oddness.
         params.validate()?;
         let f1 = ctx.decode("frame1", &req.frame1)?;
         let f2 = ctx.decode("frame2", &req.frame2)?;
@@ -104,16 +111,16 @@ impl Operation for Sparse {
 pub struct FeaturesRequest {
     /// The image.
     pub image: ImageInput,
-    /// At most this many corners, 1 to 100000 (default 500).
+    /// At most this many corners (default 500).
     #[serde(default)]
     pub max_corners: Option<usize>,
-    /// Keep corners scoring at least this fraction of the best, (0, 1] (default 0.01).
+    /// Keep corners scoring at least this fraction of the best (default 0.01).
     #[serde(default)]
     pub quality_level: Option<f32>,
-    /// Minimum distance between corners in pixels, [0, 1000] (default 7).
+    /// Minimum distance between corners in pixels (default 7).
     #[serde(default)]
     pub min_distance: Option<f32>,
-    /// Odd side of the structure-tensor window, 3 to 31 (default 3).
+    /// Odd side of the structure-tensor window (default 3).
     #[serde(default)]
     pub block_size: Option<usize>,
 }
@@ -139,25 +146,60 @@ impl Operation for Features {
         json!({"image": examples::gray(), "max_corners": 20, "quality_level": 0.01, "min_distance": 3})
     }
 
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<FeaturesRequest>()]
+    }
+
     fn run(req: FeaturesRequest, ctx: &mut OpCtx<'_>) -> Result<FeaturesResponse, ApiError> {
         let d = FeatureParams::default();
         let params = FeatureParams {
-            max_corners: req.max_corners.unwrap_or(d.max_corners),
-            quality_level: req.quality_level.unwrap_or(d.quality_level),
-            min_distance: req.min_distance.unwrap_or(d.min_distance),
-            block_size: req.block_size.unwrap_or(d.block_size),
+            max_corners: FeaturesRequest::MAX_CORNERS
+                .check(req.max_corners.unwrap_or(d.max_corners))?,
+            quality_level: FeaturesRequest::QUALITY_LEVEL
+                .check(req.quality_level.unwrap_or(d.quality_level))?,
+            min_distance: FeaturesRequest::MIN_DISTANCE
+                .check(req.min_distance.unwrap_or(d.min_distance))?,
+            block_size: FeaturesRequest::BLOCK_SIZE
+                .check(req.block_size.unwrap_or(d.block_size))?,
         };
-        ApiError::check_range("max_corners", params.max_corners, 1, 100_000)?;
-        if !(params.quality_level > 0.0 && params.quality_level <= 1.0) {
-            return Err(ApiError::invalid(
-                "quality_level",
-                format!("must be in (0, 1], got {}", params.quality_level),
-            ));
-        }
-        ApiError::check_range("min_distance", params.min_distance, 0.0, 1000.0)?;
-        ApiError::check_range("block_size", params.block_size, 3, 31)?;
         let img = ctx.decode("image", &req.image)?;
         let points = ctx.kernel(|_| good_features(&img, &params))?;
         Ok(FeaturesResponse { points })
     }
+}
+
+impl SparseRequest {
+    const POINTS: FieldLimit = FieldLimit::items("points", 1, MAX_POINTS);
+    const WINDOW: FieldLimit = FieldLimit::number("window", WINDOW);
+    const LEVELS: FieldLimit = FieldLimit::number("levels", LEVELS);
+    const ITERATIONS: FieldLimit = FieldLimit::number("iterations", ITERATIONS);
+    const RIDGE: FieldLimit = FieldLimit::number("ridge", RIDGE);
+    const MIN_EIGEN: FieldLimit = FieldLimit::number("min_eigen", MIN_EIGEN);
+}
+
+impl Limited for SparseRequest {
+    const LIMITS: &'static [FieldLimit] = &[
+        Self::POINTS,
+        Self::WINDOW,
+        Self::LEVELS,
+        Self::ITERATIONS,
+        Self::RIDGE,
+        Self::MIN_EIGEN,
+    ];
+}
+
+impl FeaturesRequest {
+    const MAX_CORNERS: FieldLimit = FieldLimit::number("max_corners", MAX_CORNERS);
+    const QUALITY_LEVEL: FieldLimit = FieldLimit::number("quality_level", QUALITY_LEVEL);
+    const MIN_DISTANCE: FieldLimit = FieldLimit::number("min_distance", MIN_DISTANCE);
+    const BLOCK_SIZE: FieldLimit = FieldLimit::number("block_size", BLOCK_SIZE);
+}
+
+impl Limited for FeaturesRequest {
+    const LIMITS: &'static [FieldLimit] = &[
+        Self::MAX_CORNERS,
+        Self::QUALITY_LEVEL,
+        Self::MIN_DISTANCE,
+        Self::BLOCK_SIZE,
+    ];
 }

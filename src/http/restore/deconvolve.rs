@@ -86,10 +86,7 @@ impl Operation for Deconvolve {
     }
 
     fn limits() -> Vec<ComponentLimits> {
-        vec![
-            limits::of::<DeconvolveRequest>(),
-            limits::of::<PsfSpec>(),
-        ]
+        vec![limits::of::<DeconvolveRequest>(), limits::of::<PsfSpec>()]
     }
 
     fn run(req: DeconvolveRequest, ctx: &mut OpCtx<'_>) -> Result<DeconvolveResponse, ApiError> {

@@ -81,10 +81,7 @@ impl Operation for RestoreRegularized {
     }
 
     fn limits() -> Vec<ComponentLimits> {
-        vec![
-            limits::of::<RegularizedRequest>(),
-            limits::of::<PsfSpec>(),
-        ]
+        vec![limits::of::<RegularizedRequest>(), limits::of::<PsfSpec>()]
     }
 
     fn run(req: RegularizedRequest, ctx: &mut OpCtx<'_>) -> Result<RegularizedResponse, ApiError> {

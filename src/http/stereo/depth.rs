@@ -7,8 +7,11 @@ use utoipa::ToSchema;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
-use crate::kernels::stereo::{Intrinsics, depth_from_disparity, point_cloud_ply};
+use crate::kernels::stereo::{
+    BASELINE, DOFFS, FOCAL, Intrinsics, MAX_DEPTH, depth_from_disparity, point_cloud_ply,
+};
 
 /// Depth request.
 #[derive(Debug, Deserialize, ToSchema)]
@@ -16,16 +19,16 @@ use crate::kernels::stereo::{Intrinsics, depth_from_disparity, point_cloud_ply};
 pub struct DepthRequest {
     /// Disparity in pixels (1 channel; NaN or <= 0 invalid), e.g. `/v1/stereo/disparity`'s raw output.
     pub disparity: ImageInput,
-    /// Focal length in pixels (> 0).
+    /// Focal length in pixels.
     pub focal: f64,
-    /// Baseline (> 0), in the unit wanted for depth.
+    /// Baseline, in the unit wanted for depth.
     pub baseline: f64,
     /// Difference of the principal points' x between the views (pixels, default 0): depth =
     /// focal * baseline / (d + doffs).
     #[serde(default)]
     pub doffs: Option<f64>,
-    /// `[[fx, s, cx], [0, fy, cy], [0, 0, 1]]`: also return a PLY point cloud (x right, y down,
-    /// z forward, camera frame).
+    /// `[[fx, s, cx], [0, fy, cy], [0, 0, 1]]` (`fx`, `fy` in the range of `focal`): also return
+    /// a PLY point cloud (x right, y down, z forward, camera frame).
     #[serde(default, rename = "K")]
     #[schema(rename = "K")]
     pub k: Option<[[f64; 3]; 3]>,
@@ -61,17 +64,22 @@ impl Operation for Depth {
         json!({"disparity": examples::raw(8, 6, 1, |x, _, _| 10.0 + x as f32), "focal": 3740.0, "baseline": 0.16})
     }
 
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<DepthRequest>()]
+    }
+
     fn run(req: DepthRequest, ctx: &mut OpCtx<'_>) -> Result<DepthResponse, ApiError> {
-        ApiError::check_range("focal", req.focal, 1e-6, 1e9)?;
-        ApiError::check_range("baseline", req.baseline, 1e-9, 1e9)?;
-        let doffs = req.doffs.unwrap_or(0.0);
-        ApiError::check_range("doffs", doffs, -1e6, 1e6)?;
-        let max_depth = req.max_depth.unwrap_or(f64::INFINITY);
-        if max_depth.is_nan() || max_depth <= 0.0 {
-            return Err(ApiError::invalid(
-                "max_depth",
-                format!("must be > 0, got {max_depth}"),
-            ));
+        DepthRequest::FOCAL.check(req.focal)?;
+        DepthRequest::BASELINE.check(req.baseline)?;
+        let doffs = DepthRequest::DOFFS.check(req.doffs.unwrap_or(0.0))?;
+        let max_depth = match req.max_depth {
+            Some(m) => DepthRequest::MAX_DEPTH.check(m)?,
+            None => f64::INFINITY,
+        };
+        if let Some(k) = &req.k {
+            // Entries of a matrix: the document cannot give them ranges of their own.
+            FOCAL.check("K[0][0]", k[0][0])?;
+            FOCAL.check("K[1][1]", k[1][1])?;
         }
         if req.image.is_some() && req.k.is_none() {
             return Err(ApiError::invalid(
@@ -123,4 +131,22 @@ impl Operation for Depth {
             ply,
         })
     }
+}
+
+impl DepthRequest {
+    const FOCAL: FieldLimit = FieldLimit::number("focal", FOCAL);
+    const BASELINE: FieldLimit = FieldLimit::number("baseline", BASELINE);
+    const DOFFS: FieldLimit = FieldLimit::number("doffs", DOFFS);
+    const MAX_DEPTH: FieldLimit = FieldLimit::number("max_depth", MAX_DEPTH);
+    const K: FieldLimit = FieldLimit::items("K", 3, 3);
+}
+
+impl Limited for DepthRequest {
+    const LIMITS: &'static [FieldLimit] = &[
+        Self::FOCAL,
+        Self::BASELINE,
+        Self::DOFFS,
+        Self::MAX_DEPTH,
+        Self::K,
+    ];
 }

@@ -7,11 +7,13 @@ use utoipa::ToSchema;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::Image;
 use crate::kernels::stereo::{
-    Aggregation, CostFilter, MatchingCost, StereoParams, colorize_disparity, disparity,
-    estimate_cost_volume_bytes,
+    Aggregation, BP_ITERATIONS, BP_LEVELS, BP_SMOOTHNESS, BP_TRUNCATION, CostFilter, MAX_DISPARITY,
+    MIN_DISPARITY, MatchingCost, StereoParams, check_disparity_range, colorize_disparity,
+    disparity, estimate_cost_volume_bytes,
 };
 
 /// Matching costs.
@@ -65,7 +67,8 @@ pub struct DisparityRequest {
     pub left: ImageInput,
     /// Right image, the size of `left`.
     pub right: ImageInput,
-    /// One past the largest disparity searched (pixels), at most 1024 and above `min_disparity`.
+    /// One past the largest disparity searched (pixels), above `min_disparity` by 1 to 1024
+    /// (the number of disparities searched).
     pub max_disparity: i32,
     /// Smallest disparity searched (pixels, default 0, may be negative).
     #[serde(default)]
@@ -83,16 +86,16 @@ pub struct DisparityRequest {
     #[serde(default)]
     pub paths: Option<usize>,
     /// BP: smoothness slope per label of disparity difference, in matching-cost units (1 = the
-    /// largest cost), in `[0, 1]` (default 0.02).
+    /// largest cost; default 0.02).
     #[serde(default)]
     pub bp_smoothness: Option<f32>,
-    /// BP: truncation of the smoothness, cost units, in `[bp_smoothness, 4]` (default 1).
+    /// BP: truncation of the smoothness, cost units, at least `bp_smoothness` (default 1).
     #[serde(default)]
     pub bp_truncation: Option<f32>,
-    /// BP: iterations per pyramid level, 1..=64 (default 5).
+    /// BP: iterations per pyramid level (default 5).
     #[serde(default)]
     pub bp_iterations: Option<usize>,
-    /// BP: pyramid levels, 1..=8 (1 = single scale; default 5).
+    /// BP: pyramid levels (1 = single scale; default 5).
     #[serde(default)]
     pub bp_levels: Option<usize>,
     /// Left-right consistency check (default true).
@@ -141,11 +144,17 @@ impl Operation for Disparity {
         json!({"left": examples::left(), "right": examples::right(), "max_disparity": 16})
     }
 
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<DisparityRequest>()]
+    }
+
     fn run(req: DisparityRequest, ctx: &mut OpCtx<'_>) -> Result<DisparityResponse, ApiError> {
         let d = StereoParams::default();
-        let min_disparity = req.min_disparity.unwrap_or(0);
-        ApiError::check_range("min_disparity", min_disparity, -1024, 1023)?;
-        ApiError::check_range("max_disparity", req.max_disparity, min_disparity + 1, 1024)?;
+        let min_disparity =
+            DisparityRequest::MIN_DISPARITY.check(req.min_disparity.unwrap_or(0))?;
+        DisparityRequest::MAX_DISPARITY.check(req.max_disparity)?;
+        // Cross-field: max_disparity above min_disparity by 1 to MAX_DISPARITIES.
+        let ndisp = check_disparity_range(min_disparity, req.max_disparity)?;
         let paths = req.paths.unwrap_or(d.sgm_paths);
         if paths != 4 && paths != 8 {
             return Err(ApiError::invalid(
@@ -177,10 +186,13 @@ impl Operation for Disparity {
                 Some(StereoMethodName::Wta) => Aggregation::Wta,
                 Some(StereoMethodName::Bp) => Aggregation::Bp,
             },
-            bp_smoothness: req.bp_smoothness.unwrap_or(d.bp_smoothness),
-            bp_truncation: req.bp_truncation.unwrap_or(d.bp_truncation),
-            bp_iterations: req.bp_iterations.unwrap_or(d.bp_iterations),
-            bp_levels: req.bp_levels.unwrap_or(d.bp_levels),
+            bp_smoothness: DisparityRequest::BP_SMOOTHNESS
+                .check(req.bp_smoothness.unwrap_or(d.bp_smoothness))?,
+            bp_truncation: DisparityRequest::BP_TRUNCATION
+                .check(req.bp_truncation.unwrap_or(d.bp_truncation))?,
+            bp_iterations: DisparityRequest::BP_ITERATIONS
+                .check(req.bp_iterations.unwrap_or(d.bp_iterations))?,
+            bp_levels: DisparityRequest::BP_LEVELS.check(req.bp_levels.unwrap_or(d.bp_levels))?,
             sgm_paths: paths,
             lr_check: req.lr_check.unwrap_or(d.lr_check),
             subpixel: req.subpixel.unwrap_or(d.subpixel),
@@ -189,7 +201,6 @@ impl Operation for Disparity {
         };
         let left = ctx.decode("left", &req.left)?;
         // The memory budget is known from the left image's size alone: refuse before decoding more.
-        let ndisp = (params.max_disparity - params.min_disparity) as usize;
         let need = estimate_cost_volume_bytes(
             left.width(),
             left.height(),
@@ -253,4 +264,24 @@ impl Operation for Disparity {
             picture,
         })
     }
+}
+
+impl DisparityRequest {
+    const MIN_DISPARITY: FieldLimit = FieldLimit::number("min_disparity", MIN_DISPARITY);
+    const MAX_DISPARITY: FieldLimit = FieldLimit::number("max_disparity", MAX_DISPARITY);
+    const BP_SMOOTHNESS: FieldLimit = FieldLimit::number("bp_smoothness", BP_SMOOTHNESS);
+    const BP_TRUNCATION: FieldLimit = FieldLimit::number("bp_truncation", BP_TRUNCATION);
+    const BP_ITERATIONS: FieldLimit = FieldLimit::number("bp_iterations", BP_ITERATIONS);
+    const BP_LEVELS: FieldLimit = FieldLimit::number("bp_levels", BP_LEVELS);
+}
+
+impl Limited for DisparityRequest {
+    const LIMITS: &'static [FieldLimit] = &[
+        Self::MIN_DISPARITY,
+        Self::MAX_DISPARITY,
+        Self::BP_SMOOTHNESS,
+        Self::BP_TRUNCATION,
+        Self::BP_ITERATIONS,
+        Self::BP_LEVELS,
+    ];
 }

@@ -24,7 +24,43 @@
 use rayon::prelude::*;
 
 use super::pyramid::{gradient, median_filter, pyramid, resize_flow, warp_plane};
+use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError, Stop};
+
+/// Accepted `lambda` of [`AccurateParams`].
+pub const LAMBDA: Range = Range::closed(1e-4, 1e4);
+/// Accepted `lambda_quadratic` of [`AccurateParams`].
+pub const LAMBDA_QUADRATIC: Range = Range::closed(0.0, 1e6);
+/// Accepted `gnc_levels` of [`AccurateParams`].
+pub const GNC_LEVELS: Range = Range::int(1, 20);
+/// Accepted `charbonnier_a` of [`AccurateParams`].
+pub const CHARBONNIER_A: Range = Range::closed(0.2, 1.0);
+/// Accepted `charbonnier_eps` of [`AccurateParams`].
+pub const CHARBONNIER_EPS: Range = Range::closed(1e-6, 10.0);
+/// Accepted `pyramid_ratio` of [`AccurateParams`].
+pub const PYRAMID_RATIO: Range = Range::closed(0.4, 0.95);
+/// Accepted `min_level_side` of [`AccurateParams`].
+pub const MIN_LEVEL_SIDE: Range = Range::int(4, 4096);
+/// Accepted `warps` of [`AccurateParams`].
+pub const WARPS: Range = Range::int(1, 50);
+/// Accepted `irls_iterations` of [`AccurateParams`].
+pub const IRLS_ITERATIONS: Range = Range::int(1, 50);
+/// Accepted `sor_iterations` of [`AccurateParams`].
+pub const SOR_ITERATIONS: Range = Range::int(1, 500);
+/// Accepted `sor_omega` of [`AccurateParams`].
+pub const SOR_OMEGA: Range = Range::closed(0.1, 1.99);
+/// Accepted `texture_blend` of [`AccurateParams`].
+pub const TEXTURE_BLEND: Range = Range::closed(0.0, 1.0);
+/// Accepted `rof_iterations` of [`AccurateParams`].
+pub const ROF_ITERATIONS: Range = Range::int(1, 1000);
+/// Accepted `median_radius` of [`AccurateParams`].
+pub const MEDIAN_RADIUS: Range = Range::int(0, 7);
+/// Accepted `nl_radius` of [`AccurateParams`].
+pub const NL_RADIUS: Range = Range::int(0, 10);
+/// Accepted `nl_sigma_space` of [`AccurateParams`].
+pub const NL_SIGMA_SPACE: Range = Range::closed(0.1, 100.0);
+/// Accepted `nl_sigma_color` of [`AccurateParams`].
+pub const NL_SIGMA_COLOR: Range = Range::closed(0.1, 255.0);
 
 /// Settings of the `accurate` method. The defaults are the tuned ones; they do not depend on
 /// the input.
@@ -93,23 +129,23 @@ impl Default for AccurateParams {
 impl AccurateParams {
     /// Checks every field's range.
     pub fn validate(&self) -> Result<(), KernelError> {
-        KernelError::check_range("lambda", self.lambda, 1e-4, 1e4)?;
-        KernelError::check_range("lambda_quadratic", self.lambda_quadratic, 0.0, 1e6)?;
-        KernelError::check_range("gnc_levels", self.gnc_levels, 1, 20)?;
-        KernelError::check_range("charbonnier_a", self.charbonnier_a, 0.2, 1.0)?;
-        KernelError::check_range("charbonnier_eps", self.charbonnier_eps, 1e-6, 10.0)?;
-        KernelError::check_range("pyramid_ratio", self.pyramid_ratio, 0.4, 0.95)?;
-        KernelError::check_range("min_level_side", self.min_level_side, 4, 4096)?;
-        KernelError::check_range("warps", self.warps, 1, 50)?;
-        KernelError::check_range("irls_iterations", self.irls_iterations, 1, 50)?;
-        KernelError::check_range("sor_iterations", self.sor_iterations, 1, 500)?;
-        KernelError::check_range("sor_omega", self.sor_omega, 0.1, 1.99)?;
-        KernelError::check_range("texture_blend", self.texture_blend, 0.0, 1.0)?;
-        KernelError::check_range("rof_iterations", self.rof_iterations, 1, 1000)?;
-        KernelError::check_range("median_radius", self.median_radius, 0, 7)?;
-        KernelError::check_range("nl_radius", self.nl_radius, 0, 10)?;
-        KernelError::check_range("nl_sigma_space", self.nl_sigma_space, 0.1, 100.0)?;
-        KernelError::check_range("nl_sigma_color", self.nl_sigma_color, 0.1, 255.0)?;
+        LAMBDA.check("lambda", self.lambda)?;
+        LAMBDA_QUADRATIC.check("lambda_quadratic", self.lambda_quadratic)?;
+        GNC_LEVELS.check("gnc_levels", self.gnc_levels)?;
+        CHARBONNIER_A.check("charbonnier_a", self.charbonnier_a)?;
+        CHARBONNIER_EPS.check("charbonnier_eps", self.charbonnier_eps)?;
+        PYRAMID_RATIO.check("pyramid_ratio", self.pyramid_ratio)?;
+        MIN_LEVEL_SIDE.check("min_level_side", self.min_level_side)?;
+        WARPS.check("warps", self.warps)?;
+        IRLS_ITERATIONS.check("irls_iterations", self.irls_iterations)?;
+        SOR_ITERATIONS.check("sor_iterations", self.sor_iterations)?;
+        SOR_OMEGA.check("sor_omega", self.sor_omega)?;
+        TEXTURE_BLEND.check("texture_blend", self.texture_blend)?;
+        ROF_ITERATIONS.check("rof_iterations", self.rof_iterations)?;
+        MEDIAN_RADIUS.check("median_radius", self.median_radius)?;
+        NL_RADIUS.check("nl_radius", self.nl_radius)?;
+        NL_SIGMA_SPACE.check("nl_sigma_space", self.nl_sigma_space)?;
+        NL_SIGMA_COLOR.check("nl_sigma_color", self.nl_sigma_color)?;
         Ok(())
     }
 }

@@ -12,18 +12,37 @@ use super::classic::{AccurateParams, accurate_flow, linearise};
 use super::lk::prepare_pair;
 use super::pyramid::{gaussian_blur, gradient, median_filter, pyramid, resize_flow, separable};
 
+use crate::kernels::range::Range;
+use crate::kernels::{Image, KernelError, Stop};
+
 /// Largest flow update of one dense Lucas-Kanade iteration (pixels at the current level).
 const MAX_STEP: f32 = 1.0;
-use crate::kernels::{Image, KernelError, Stop};
+
+/// Accepted pyramid `levels` of both dense methods (ratio 0.5).
+pub const LEVELS: Range = Range::int(1, 10);
+/// Accepted dense Lucas-Kanade `window` side (odd as well).
+pub const LK_WINDOW: Range = Range::int(3, 63);
+/// Accepted dense Lucas-Kanade `iterations` per level.
+pub const LK_ITERATIONS: Range = Range::int(1, 50);
+/// Accepted dense Lucas-Kanade `ridge` (8-bit units squared).
+pub const LK_RIDGE: Range = Range::closed(0.0, 1e6);
+/// Accepted dense Lucas-Kanade `min_eigen` (8-bit units squared).
+pub const LK_MIN_EIGEN: Range = Range::closed(0.0, 1e6);
+/// Accepted Horn-Schunck smoothness weight `alpha` (intensities in 8-bit units).
+pub const HS_ALPHA: Range = Range::closed(1e-3, 1e6);
+/// Accepted Horn-Schunck `warps` per level.
+pub const HS_WARPS: Range = Range::int(1, 20);
+/// Accepted Horn-Schunck Jacobi `iterations` per warp.
+pub const HS_ITERATIONS: Range = Range::int(1, 10_000);
 
 /// Settings of the pyramidal dense Lucas-Kanade method.
 #[derive(Clone, Debug, PartialEq)]
 pub struct DenseLkParams {
-    /// Side of the square (box) integration window, odd, in [3, 63].
+    /// Side of the square (box) integration window, odd, in [`LK_WINDOW`].
     pub window: usize,
-    /// Maximum pyramid levels (ratio 0.5), in [1, 10].
+    /// Maximum pyramid levels (ratio 0.5), in [`LEVELS`].
     pub levels: usize,
-    /// Warped Gauss-Newton iterations per level, in [1, 50].
+    /// Warped Gauss-Newton iterations per level, in [`LK_ITERATIONS`].
     pub iterations: usize,
     /// Ridge added to the diagonal of the per-pixel-mean normal matrix (8-bit units squared).
     pub ridge: f32,
@@ -47,13 +66,13 @@ impl Default for DenseLkParams {
 #[derive(Clone, Debug, PartialEq)]
 pub struct HornSchunckParams {
     /// Smoothness weight `alpha` of `(I_x u + I_y v + I_t)^2 + alpha (|grad u|^2 + |grad v|^2)`
-    /// (intensities in 8-bit units), in [1e-3, 1e6].
+    /// (intensities in 8-bit units), in [`HS_ALPHA`].
     pub alpha: f32,
-    /// Maximum pyramid levels (ratio 0.5), in [1, 10].
+    /// Maximum pyramid levels (ratio 0.5), in [`LEVELS`].
     pub levels: usize,
-    /// Warps per level, in [1, 20].
+    /// Warps per level, in [`HS_WARPS`].
     pub warps: usize,
-    /// Jacobi iterations of the Horn-Schunck update per warp, in [1, 10000].
+    /// Jacobi iterations of the Horn-Schunck update per warp, in [`HS_ITERATIONS`].
     pub iterations: usize,
 }
 
@@ -119,10 +138,10 @@ pub(crate) fn horn_schunck(
     p: &HornSchunckParams,
     stop: Stop<'_>,
 ) -> Result<(Image, Image), KernelError> {
-    KernelError::check_range("alpha", p.alpha, 1e-3, 1e6)?;
-    KernelError::check_range("levels", p.levels, 1, 10)?;
-    KernelError::check_range("warps", p.warps, 1, 20)?;
-    KernelError::check_range("iterations", p.iterations, 1, 10_000)?;
+    HS_ALPHA.check("alpha", p.alpha)?;
+    LEVELS.check("levels", p.levels)?;
+    HS_WARPS.check("warps", p.warps)?;
+    HS_ITERATIONS.check("iterations", p.iterations)?;
     let s1 = gaussian_blur(g1, 1.0);
     let s2 = gaussian_blur(g2, 1.0);
     let pyr1 = pyramid(&s1, 0.5, p.levels, 8);
@@ -202,17 +221,17 @@ pub(crate) fn dense_lk(
     p: &DenseLkParams,
     stop: Stop<'_>,
 ) -> Result<(Image, Image), KernelError> {
-    KernelError::check_range("window", p.window, 3, 63)?;
+    LK_WINDOW.check("window", p.window)?;
     if p.window.is_multiple_of(2) {
         return Err(KernelError::invalid(
             "window",
             format!("must be odd, got {}", p.window),
         ));
     }
-    KernelError::check_range("levels", p.levels, 1, 10)?;
-    KernelError::check_range("iterations", p.iterations, 1, 50)?;
-    KernelError::check_range("ridge", p.ridge, 0.0, 1e6)?;
-    KernelError::check_range("min_eigen", p.min_eigen, 0.0, 1e6)?;
+    LEVELS.check("levels", p.levels)?;
+    LK_ITERATIONS.check("iterations", p.iterations)?;
+    LK_RIDGE.check("ridge", p.ridge)?;
+    LK_MIN_EIGEN.check("min_eigen", p.min_eigen)?;
     let pyr1 = pyramid(g1, 0.5, p.levels, 8);
     let pyr2 = pyramid(g2, 0.5, pyr1.len(), 8);
     let levels = pyr1.len().min(pyr2.len());

@@ -7,16 +7,40 @@
 use rayon::prelude::*;
 
 use super::pyramid::{bilinear, gradient, pyramid, separable};
+use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError, Stop};
+
+/// Accepted integration `window` side of [`sparse_lk`] (odd as well).
+pub const WINDOW: Range = Range::int(3, 101);
+/// Accepted pyramid `levels` of [`sparse_lk`].
+pub const LEVELS: Range = Range::int(1, 10);
+/// Accepted Gauss-Newton `iterations` per level of [`sparse_lk`].
+pub const ITERATIONS: Range = Range::int(1, 200);
+/// Accepted stopping step `epsilon` of [`sparse_lk`] (pixels).
+pub const EPSILON: Range = Range::closed(0.0, 10.0);
+/// Accepted `ridge` of [`sparse_lk`] (8-bit units squared).
+pub const RIDGE: Range = Range::closed(0.0, 1e6);
+/// Accepted `min_eigen` of [`sparse_lk`] (8-bit units squared).
+pub const MIN_EIGEN: Range = Range::closed(0.0, 1e6);
+/// Most `points` one [`sparse_lk`] call tracks.
+pub const MAX_POINTS: usize = 100_000;
+/// Accepted `max_corners` of [`good_features`].
+pub const MAX_CORNERS: Range = Range::int(1, 100_000);
+/// Accepted `quality_level` of [`good_features`] (a fraction of the best score).
+pub const QUALITY_LEVEL: Range = Range::above(0.0, 1.0);
+/// Accepted `min_distance` of [`good_features`] (pixels).
+pub const MIN_DISTANCE: Range = Range::closed(0.0, 1000.0);
+/// Accepted `block_size` of [`good_features`] (odd as well).
+pub const BLOCK_SIZE: Range = Range::int(3, 31);
 
 /// Settings of [`sparse_lk`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct SparseLkParams {
-    /// Side of the square integration window, odd, in [3, 101].
+    /// Side of the square integration window, odd, in [`WINDOW`].
     pub window: usize,
-    /// Pyramid levels (1 = no pyramid), in [1, 10]; each level halves the size.
+    /// Pyramid levels (1 = no pyramid), in [`LEVELS`]; each level halves the size.
     pub levels: usize,
-    /// Gauss-Newton iterations per level, in [1, 200].
+    /// Gauss-Newton iterations per level, in [`ITERATIONS`].
     pub iterations: usize,
     /// Stop iterating when the update is shorter than this (pixels).
     pub epsilon: f32,
@@ -43,18 +67,18 @@ impl Default for SparseLkParams {
 impl SparseLkParams {
     /// Checks every field's range.
     pub fn validate(&self) -> Result<(), KernelError> {
-        KernelError::check_range("window", self.window, 3, 101)?;
+        WINDOW.check("window", self.window)?;
         if self.window.is_multiple_of(2) {
             return Err(KernelError::invalid(
                 "window",
                 format!("must be odd, got {}", self.window),
             ));
         }
-        KernelError::check_range("levels", self.levels, 1, 10)?;
-        KernelError::check_range("iterations", self.iterations, 1, 200)?;
-        KernelError::check_range("epsilon", self.epsilon, 0.0, 10.0)?;
-        KernelError::check_range("ridge", self.ridge, 0.0, 1e6)?;
-        KernelError::check_range("min_eigen", self.min_eigen, 0.0, 1e6)?;
+        LEVELS.check("levels", self.levels)?;
+        ITERATIONS.check("iterations", self.iterations)?;
+        EPSILON.check("epsilon", self.epsilon)?;
+        RIDGE.check("ridge", self.ridge)?;
+        MIN_EIGEN.check("min_eigen", self.min_eigen)?;
         Ok(())
     }
 }
@@ -122,6 +146,15 @@ pub fn sparse_lk(
     stop: Stop<'_>,
 ) -> Result<Vec<Track>, KernelError> {
     params.validate()?;
+    if points.len() > MAX_POINTS {
+        return Err(KernelError::invalid(
+            "points",
+            format!(
+                "must hold at most {MAX_POINTS} points, got {}",
+                points.len()
+            ),
+        ));
+    }
     let (g1, g2) = prepare_pair(f1, f2)?;
     for (k, p) in points.iter().enumerate() {
         if !(p[0].is_finite() && p[1].is_finite()) {
@@ -232,13 +265,14 @@ pub fn sparse_lk(
 /// Settings of [`good_features`] (the parameters of `cv2.goodFeaturesToTrack`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct FeatureParams {
-    /// At most this many corners, strongest first, in [1, 100000].
+    /// At most this many corners, strongest first, in [`MAX_CORNERS`].
     pub max_corners: usize,
-    /// Keep corners whose score is at least `quality_level x` the best score, in (0, 1].
+    /// Keep corners whose score is at least `quality_level x` the best score, in
+    /// [`QUALITY_LEVEL`].
     pub quality_level: f32,
-    /// Minimum Euclidean distance between returned corners (pixels), in [0, 1000].
+    /// Minimum Euclidean distance between returned corners (pixels), in [`MIN_DISTANCE`].
     pub min_distance: f32,
-    /// Side of the box window summing the gradient products, odd, in [3, 31].
+    /// Side of the box window summing the gradient products, odd, in [`BLOCK_SIZE`].
     pub block_size: usize,
 }
 
@@ -258,10 +292,10 @@ impl Default for FeatureParams {
 /// `quality_level x max`, taken strongest first while at least `min_distance` from every
 /// corner already kept. Returns integer pixel positions `[x, y]`.
 pub fn good_features(img: &Image, params: &FeatureParams) -> Result<Vec<[f32; 2]>, KernelError> {
-    KernelError::check_range("max_corners", params.max_corners, 1, 100_000)?;
-    KernelError::check_range("quality_level", params.quality_level, 1e-6, 1.0)?;
-    KernelError::check_range("min_distance", params.min_distance, 0.0, 1000.0)?;
-    KernelError::check_range("block_size", params.block_size, 3, 31)?;
+    MAX_CORNERS.check("max_corners", params.max_corners)?;
+    QUALITY_LEVEL.check("quality_level", params.quality_level)?;
+    MIN_DISTANCE.check("min_distance", params.min_distance)?;
+    BLOCK_SIZE.check("block_size", params.block_size)?;
     if params.block_size.is_multiple_of(2) {
         return Err(KernelError::invalid(
             "block_size",

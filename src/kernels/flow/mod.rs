@@ -7,12 +7,12 @@
 //! `frame2(x + u, y + v)`.
 
 mod classic;
-mod dense;
+pub mod dense;
 mod evaluate;
 mod io;
-mod lk;
+pub mod lk;
 mod pyramid;
-mod warp;
+pub mod warp;
 
 pub use classic::AccurateParams;
 pub use dense::{DenseFlowParams, DenseLkParams, DenseMethod, HornSchunckParams, dense_flow};

@@ -1,7 +1,11 @@
 //! Warping by a flow: backward warping of frame 2 onto frame 1, and halfway interpolation.
 
 use super::pyramid::bilinear;
+use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError};
+
+/// Accepted interpolation time `t` of [`interpolate_frame`] (0 = frame1, 1 = frame2).
+pub const TIME: Range = Range::closed(0.0, 1.0);
 
 fn check_flow(img: &Image, flow: &Image) -> Result<(), KernelError> {
     if flow.channels() != 2 {
@@ -55,7 +59,7 @@ pub fn interpolate_frame(
     flow: &Image,
     t: f32,
 ) -> Result<Image, KernelError> {
-    KernelError::check_range("t", t, 0.0, 1.0)?;
+    TIME.check("t", t)?;
     check_flow(frame1, flow)?;
     if frame1.dims() != frame2.dims() || frame1.channels() != frame2.channels() {
         return Err(KernelError::invalid(

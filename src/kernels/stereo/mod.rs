@@ -32,8 +32,12 @@ mod sgm;
 mod simd;
 
 pub use cost::MatchingCost;
-pub use output::{Intrinsics, colorize_disparity, depth_from_disparity, point_cloud_ply};
+pub use output::{
+    BASELINE, DOFFS, FOCAL, Intrinsics, MAX_DEPTH, colorize_disparity, depth_from_disparity,
+    point_cloud_ply,
+};
 
+use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError, Stop};
 use aggregate::CrossSettings;
 use cost::{COST_ONE, CostSettings};
@@ -79,7 +83,7 @@ pub struct StereoParams {
     pub max_disparity: i32,
     /// Pixelwise matching cost.
     pub cost: MatchingCost,
-    /// Census window width (odd, 3..=15, `width * height <= 65`).
+    /// Census window width (odd, in [`CENSUS_SIDE`]; `width * height` in [`CENSUS_BITS`]).
     pub census_width: usize,
     /// Census window height (odd).
     pub census_height: usize,
@@ -254,6 +258,76 @@ pub fn estimate_cost_volume_bytes(
     vol.saturating_mul(n) / 2
 }
 
+/// Accepted `min_disparity` (pixels; the search starts there).
+pub const MIN_DISPARITY: Range = Range::int(-4096, 4096);
+/// Most disparities searched, `max_disparity - min_disparity` (the cost volume's depth).
+pub const MAX_DISPARITIES: i32 = 1024;
+/// Accepted `max_disparity` (one past the largest disparity searched): above some
+/// [`MIN_DISPARITY`] by 1 to [`MAX_DISPARITIES`]; [`check_disparity_range`] checks the pair.
+pub const MAX_DISPARITY: Range = Range::int(
+    MIN_DISPARITY.min as i64 + 1,
+    MIN_DISPARITY.max as i64 + MAX_DISPARITIES as i64,
+);
+/// Accepted census window sides `census_width`, `census_height` (odd as well).
+pub const CENSUS_SIDE: Range = Range::int(1, 15);
+/// Accepted census window area `census_width * census_height` (bits of the descriptor).
+pub const CENSUS_BITS: Range = Range::int(3, 65);
+/// Accepted AD-Census scales `lambda_census` (bits) and `lambda_ad` (gray levels).
+pub const LAMBDA: Range = Range::closed(0.01, 1000.0);
+/// Accepted `truncation` of the SAD/BT/gradient costs (gray levels).
+pub const TRUNCATION: Range = Range::closed(0.5, 255.0);
+/// Accepted `filter_radius` of the box and bilateral cost filters (pixels).
+pub const FILTER_RADIUS: Range = Range::int(0, 64);
+/// Accepted bilateral cost-filter scales `bilateral_gamma_color`, `bilateral_gamma_space`.
+pub const BILATERAL_GAMMA: Range = Range::closed(0.01, 1000.0);
+/// Accepted cross-support arm length `cross_l1` (pixels).
+pub const CROSS_L1: Range = Range::int(1, 256);
+/// Accepted `cross_l2` (pixels; at most `cross_l1` as well).
+pub const CROSS_L2: Range = Range::int(0, 256);
+/// Accepted `cross_iterations`.
+pub const CROSS_ITERATIONS: Range = Range::int(0, 16);
+/// Accepted SGM penalties `p1` and `p2` (cost units; `p2 >= p1` as well).
+pub const PENALTY: Range = Range::closed(0.0, 4.0);
+/// Accepted `p2_gradient_tau` (gray levels; 0 = constant P2).
+pub const P2_GRADIENT_TAU: Range = Range::closed(0.0, 255.0);
+/// Accepted BP smoothness slope `bp_smoothness` (cost units per label).
+pub const BP_SMOOTHNESS: Range = Range::closed(0.0, 1.0);
+/// Accepted BP truncation `bp_truncation` (cost units; at least `bp_smoothness` as well).
+pub const BP_TRUNCATION: Range = Range::closed(0.0, 4.0);
+/// Accepted BP iterations per level `bp_iterations`.
+pub const BP_ITERATIONS: Range = Range::int(1, 64);
+/// Accepted BP pyramid levels `bp_levels`.
+pub const BP_LEVELS: Range = Range::int(1, 8);
+/// Accepted `uniqueness` ratio.
+pub const UNIQUENESS: Range = Range::closed(0.0, 0.99);
+/// Accepted `lr_tolerance` (labels).
+pub const LR_TOLERANCE: Range = Range::int(0, 64);
+/// Accepted `speckle_range` (labels).
+pub const SPECKLE_RANGE: Range = Range::int(0, 1024);
+/// Accepted `voting_iterations`.
+pub const VOTING_ITERATIONS: Range = Range::int(0, 32);
+/// Accepted `voting_min_ratio`.
+pub const VOTING_MIN_RATIO: Range = Range::closed(0.0, 1.0);
+/// Accepted `discontinuity_jump` (labels; 0 = off).
+pub const DISCONTINUITY_JUMP: Range = Range::int(0, 1024);
+
+/// Checks a search range `[min_disparity, max_disparity)`: `min_disparity` in
+/// [`MIN_DISPARITY`], `max_disparity` above it by 1 to [`MAX_DISPARITIES`]. Returns the number
+/// of disparities.
+pub fn check_disparity_range(min_disparity: i32, max_disparity: i32) -> Result<usize, KernelError> {
+    MIN_DISPARITY.check("min_disparity", min_disparity)?;
+    let top = min_disparity + MAX_DISPARITIES;
+    if max_disparity <= min_disparity || max_disparity > top {
+        return Err(KernelError::invalid(
+            "max_disparity",
+            format!(
+                "must be in ({min_disparity}, {top}] (above min_disparity by 1 to {MAX_DISPARITIES}), got {max_disparity}"
+            ),
+        ));
+    }
+    Ok((max_disparity - min_disparity) as usize)
+}
+
 fn validate(left: &Image, right: &Image, p: &StereoParams) -> Result<usize, KernelError> {
     if left.dims() != right.dims() || left.channels() != right.channels() {
         return Err(KernelError::invalid(
@@ -272,75 +346,59 @@ fn validate(left: &Image, right: &Image, p: &StereoParams) -> Result<usize, Kern
     if left.width() < 2 || left.height() < 2 {
         return Err(KernelError::invalid("left", "must be at least 2x2 pixels"));
     }
-    KernelError::check_range("min_disparity", p.min_disparity, -4096, 4096)?;
-    if p.max_disparity <= p.min_disparity || p.max_disparity > p.min_disparity + 1024 {
-        return Err(KernelError::invalid(
-            "max_disparity",
-            format!(
-                "must be in ({}, {}] (min_disparity + 1024), got {}",
-                p.min_disparity,
-                p.min_disparity + 1024,
-                p.max_disparity
-            ),
-        ));
-    }
-    let ndisp = (p.max_disparity - p.min_disparity) as usize;
+    let ndisp = check_disparity_range(p.min_disparity, p.max_disparity)?;
     for (f, v) in [
         ("census_width", p.census_width),
         ("census_height", p.census_height),
     ] {
-        if v.is_multiple_of(2) || !(1..=15).contains(&v) {
-            return Err(KernelError::invalid(
-                f,
-                format!("must be odd in [1, 15], got {v}"),
-            ));
+        CENSUS_SIDE.check(f, v)?;
+        if v.is_multiple_of(2) {
+            return Err(KernelError::invalid(f, format!("must be odd, got {v}")));
         }
     }
     let bits = p.census_width * p.census_height;
-    if !(2..=65).contains(&bits) {
+    if !CENSUS_BITS.contains(bits as f64) {
         return Err(KernelError::invalid(
             "census_height",
-            format!("census_width * census_height must be in [3, 65], got {bits}"),
+            format!("census_width * census_height must be in {CENSUS_BITS}, got {bits}"),
         ));
     }
-    KernelError::check_range("lambda_census", p.lambda_census, 0.01, 1000.0)?;
-    KernelError::check_range("lambda_ad", p.lambda_ad, 0.01, 1000.0)?;
-    KernelError::check_range("truncation", p.truncation, 0.5, 255.0)?;
-    KernelError::check_range("filter_radius", p.filter_radius, 0, 64)?;
-    KernelError::check_range(
-        "bilateral_gamma_color",
-        p.bilateral_gamma_color,
-        0.01,
-        1000.0,
-    )?;
-    KernelError::check_range(
-        "bilateral_gamma_space",
-        p.bilateral_gamma_space,
-        0.01,
-        1000.0,
-    )?;
-    KernelError::check_range("cross_l1", p.cross_l1, 1, 256)?;
-    KernelError::check_range("cross_l2", p.cross_l2, 0, p.cross_l1)?;
-    KernelError::check_range("cross_iterations", p.cross_iterations, 0, 16)?;
+    LAMBDA.check("lambda_census", p.lambda_census)?;
+    LAMBDA.check("lambda_ad", p.lambda_ad)?;
+    TRUNCATION.check("truncation", p.truncation)?;
+    FILTER_RADIUS.check("filter_radius", p.filter_radius)?;
+    BILATERAL_GAMMA.check("bilateral_gamma_color", p.bilateral_gamma_color)?;
+    BILATERAL_GAMMA.check("bilateral_gamma_space", p.bilateral_gamma_space)?;
+    CROSS_L1.check("cross_l1", p.cross_l1)?;
+    CROSS_L2.check("cross_l2", p.cross_l2)?;
+    at_most("cross_l2", p.cross_l2, "cross_l1", p.cross_l1)?;
+    CROSS_ITERATIONS.check("cross_iterations", p.cross_iterations)?;
     if p.sgm_paths != 4 && p.sgm_paths != 8 {
         return Err(KernelError::invalid(
             "sgm_paths",
             format!("must be 4 or 8, got {}", p.sgm_paths),
         ));
     }
-    KernelError::check_range("p1", p.p1, 0.0, 4.0)?;
-    KernelError::check_range("p2", p.p2, p.p1, 4.0)?;
-    KernelError::check_range("p2_gradient_tau", p.p2_gradient_tau, 0.0, 255.0)?;
-    KernelError::check_range("bp_smoothness", p.bp_smoothness, 0.0, 1.0)?;
-    KernelError::check_range("bp_truncation", p.bp_truncation, p.bp_smoothness, 4.0)?;
-    KernelError::check_range("bp_iterations", p.bp_iterations, 1, 64)?;
-    KernelError::check_range("bp_levels", p.bp_levels, 1, 8)?;
-    KernelError::check_range("uniqueness", p.uniqueness, 0.0, 0.99)?;
-    KernelError::check_range("lr_tolerance", p.lr_tolerance, 0, 64)?;
-    KernelError::check_range("speckle_range", p.speckle_range, 0, 1024)?;
-    KernelError::check_range("voting_iterations", p.voting_iterations, 0, 32)?;
-    KernelError::check_range("voting_min_ratio", p.voting_min_ratio, 0.0, 1.0)?;
-    KernelError::check_range("discontinuity_jump", p.discontinuity_jump, 0, 1024)?;
+    PENALTY.check("p1", p.p1)?;
+    PENALTY.check("p2", p.p2)?;
+    at_least("p2", p.p2, "p1", p.p1)?;
+    P2_GRADIENT_TAU.check("p2_gradient_tau", p.p2_gradient_tau)?;
+    BP_SMOOTHNESS.check("bp_smoothness", p.bp_smoothness)?;
+    BP_TRUNCATION.check("bp_truncation", p.bp_truncation)?;
+    at_least(
+        "bp_truncation",
+        p.bp_truncation,
+        "bp_smoothness",
+        p.bp_smoothness,
+    )?;
+    BP_ITERATIONS.check("bp_iterations", p.bp_iterations)?;
+    BP_LEVELS.check("bp_levels", p.bp_levels)?;
+    UNIQUENESS.check("uniqueness", p.uniqueness)?;
+    LR_TOLERANCE.check("lr_tolerance", p.lr_tolerance)?;
+    SPECKLE_RANGE.check("speckle_range", p.speckle_range)?;
+    VOTING_ITERATIONS.check("voting_iterations", p.voting_iterations)?;
+    VOTING_MIN_RATIO.check("voting_min_ratio", p.voting_min_ratio)?;
+    DISCONTINUITY_JUMP.check("discontinuity_jump", p.discontinuity_jump)?;
     if p.median > 1 && (p.median.is_multiple_of(2) || p.median > 7) {
         return Err(KernelError::invalid(
             "median",
@@ -366,6 +424,39 @@ fn validate(left: &Image, right: &Image, p: &StereoParams) -> Result<usize, Kern
         ));
     }
     Ok(ndisp)
+}
+
+/// `field` (value `v`) must be at least `other` (value `w`): a cross-field rule a [`Range`]
+/// cannot state.
+fn at_least<T: PartialOrd + std::fmt::Display>(
+    field: &'static str,
+    v: T,
+    other: &str,
+    w: T,
+) -> Result<(), KernelError> {
+    if v >= w {
+        return Ok(());
+    }
+    Err(KernelError::invalid(
+        field,
+        format!("must be at least {other} ({w}), got {v}"),
+    ))
+}
+
+/// `field` (value `v`) must be at most `other` (value `w`).
+fn at_most<T: PartialOrd + std::fmt::Display>(
+    field: &'static str,
+    v: T,
+    other: &str,
+    w: T,
+) -> Result<(), KernelError> {
+    if v <= w {
+        return Ok(());
+    }
+    Err(KernelError::invalid(
+        field,
+        format!("must be at most {other} ({w}), got {v}"),
+    ))
 }
 
 /// Dense left-view disparity of a rectified pair (see the module docs for the pipeline and the

@@ -1,6 +1,17 @@
 //! Outputs derived from a disparity map: colour-mapped picture, depth, PLY point cloud.
 
+use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError};
+
+/// Accepted focal lengths `focal`, `fx`, `fy` (pixels).
+pub const FOCAL: Range = Range::positive(1e9);
+/// Accepted `baseline` (any unit: depth comes out in it).
+pub const BASELINE: Range = Range::positive(1e9);
+/// Accepted principal-point offset `doffs` (pixels).
+pub const DOFFS: Range = Range::closed(-1e6, 1e6);
+/// Accepted `max_depth` of the point cloud when a caller gives one (units of the baseline);
+/// [`point_cloud_ply`] reads 0 or infinity as no limit.
+pub const MAX_DEPTH: Range = Range::positive(1e12);
 
 /// Pinhole intrinsics of the (rectified) left camera, pixels: `fx, fy` focal lengths, `cx, cy`
 /// principal point (pixel centres at integer coordinates, OpenCV convention).
@@ -49,28 +60,16 @@ pub fn colorize_disparity(disparity: &Image, lo: f32, hi: f32) -> Image {
 /// cx_left` of Middlebury calibrations (0 for a common principal point).
 ///
 /// # Errors
-/// `focal` and `baseline` must be finite and positive, `doffs` finite.
+/// `focal` outside [`FOCAL`], `baseline` outside [`BASELINE`], `doffs` outside [`DOFFS`].
 pub fn depth_from_disparity(
     disparity: &Image,
     focal: f64,
     baseline: f64,
     doffs: f64,
 ) -> Result<Image, KernelError> {
-    if !(focal.is_finite() && focal > 0.0) {
-        return Err(KernelError::invalid(
-            "focal",
-            format!("must be finite and > 0, got {focal}"),
-        ));
-    }
-    if !(baseline.is_finite() && baseline > 0.0) {
-        return Err(KernelError::invalid(
-            "baseline",
-            format!("must be finite and > 0, got {baseline}"),
-        ));
-    }
-    if !doffs.is_finite() {
-        return Err(KernelError::invalid("doffs", "must be finite"));
-    }
+    FOCAL.check("focal", focal)?;
+    BASELINE.check("baseline", baseline)?;
+    DOFFS.check("doffs", doffs)?;
     let fb = focal * baseline;
     let data = disparity
         .data()
@@ -103,14 +102,8 @@ pub fn point_cloud_ply(
     doffs: f64,
     max_depth: f64,
 ) -> Result<String, KernelError> {
-    for (f, v) in [("fx", k.fx), ("fy", k.fy)] {
-        if !(v.is_finite() && v > 0.0) {
-            return Err(KernelError::invalid(
-                f,
-                format!("must be finite and > 0, got {v}"),
-            ));
-        }
-    }
+    FOCAL.check("fx", k.fx)?;
+    FOCAL.check("fy", k.fy)?;
     for (f, v) in [("cx", k.cx), ("cy", k.cy)] {
         if !v.is_finite() {
             return Err(KernelError::invalid(f, "must be finite"));
