@@ -303,7 +303,7 @@ async fn bad_parameters_are_422_naming_the_field() {
         (
             "/v1/color/constancy",
             json!({"image": c, "target": [1.0, 0.0, 1.0]}),
-            "target",
+            "target[1]",
         ),
     ];
     for (path, body, field) in cases {
