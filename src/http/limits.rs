@@ -100,6 +100,12 @@ impl FieldLimit {
         Ok(self.range().check(self.field, v)?)
     }
 
+    /// [`FieldLimit::check`] for an optional field: `v` unchanged when absent or in range. Every
+    /// given field is checked, also where the request's other fields make it unused.
+    pub fn check_opt<T: Bounded>(&self, v: Option<T>) -> Result<Option<T>, ApiError> {
+        v.map(|v| self.check(v)).transpose()
+    }
+
     /// [`FieldLimit::check`] for a field nested under `at` (the error names `at.field`).
     pub fn check_at<T: Bounded>(&self, at: &str, v: T) -> Result<T, ApiError> {
         Ok(self.range().check(format!("{at}.{}", self.field), v)?)

@@ -95,7 +95,15 @@ impl Range {
         field: impl Into<Cow<'static, str>>,
         v: T,
     ) -> Result<T, KernelError> {
-        if self.contains(v.as_f64()) {
+        // Compared at the value's precision: an `f32` field holds the `f32` nearest to the
+        // decimal a client sent (0.01 becomes 0.0099999998), which must not fall outside a
+        // range that states 0.01 as its end.
+        let at = Range {
+            min: T::at_precision(self.min),
+            max: T::at_precision(self.max),
+            ..*self
+        };
+        if at.contains(v.as_f64()) {
             Ok(v)
         } else {
             Err(KernelError::invalid(
@@ -129,6 +137,10 @@ impl fmt::Display for Range {
 pub trait Bounded: Copy + fmt::Display {
     /// The value as `f64` (exact for every value a parameter takes).
     fn as_f64(self) -> f64;
+    /// A range's end `b` as this type holds it (the nearest value of the type).
+    fn at_precision(b: f64) -> f64 {
+        b
+    }
 }
 
 macro_rules! bounded {
@@ -140,7 +152,16 @@ macro_rules! bounded {
         }
     )*};
 }
-bounded!(f32, f64, usize, u32, u64, i32, i64);
+bounded!(f64, usize, u32, u64, i32, i64);
+
+impl Bounded for f32 {
+    fn as_f64(self) -> f64 {
+        f64::from(self)
+    }
+    fn at_precision(b: f64) -> f64 {
+        f64::from(b as f32)
+    }
+}
 
 #[cfg(test)]
 mod tests {
@@ -168,5 +189,15 @@ mod tests {
         assert_eq!(e.to_string(), "size: must be in [1, 255], got 300");
         assert_eq!(Range::closed(-0.5, 2.5).to_string(), "[-0.5, 2.5]");
         assert_eq!(Range::int(3, 9).check("k", 5usize), Ok(5));
+    }
+
+    #[test]
+    fn f32_values_meet_their_decimal_ends() {
+        // 0.01f32 < 0.01f64 and 0.1f32 > 0.1f64: each end is the f32 a client's "0.01" becomes.
+        let r = Range::closed(0.01, 0.1);
+        assert_eq!(r.check("gamma", 0.01f32), Ok(0.01));
+        assert_eq!(r.check("gamma", 0.1f32), Ok(0.1));
+        assert!(r.check("gamma", 0.0099f32).is_err());
+        assert!(r.check("gamma", 0.01f64 - 1e-12).is_err());
     }
 }

@@ -9,6 +9,7 @@ mod filter; // the filter routes' answers against the kernels
 mod filter_order; // rank, morphology, bilateral, equalize routes against the kernels; 422s
 mod fourier_restore; // the fourier, restore and color routes against the kernels, 422s
 mod geom; // resize, hough-lines, hough-circles routes against their kernels
+mod limits; // every documented numeric range is the checked one: just outside is a 422, the ends are not
 mod meta; // /healthz, /readyz, /metrics, /openapi.json (and drift from api/), /v1/ops, request ids
 mod pipeline; // /v1/pipeline: chained steps equal the kernels chained; up-front validation
 mod pool; // 503 when the queue is full, 504 at the deadline, 500 on a panic, then service again

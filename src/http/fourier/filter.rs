@@ -10,7 +10,8 @@ use crate::http::examples;
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::fourier::{
-    FREQUENCY, FilterKind, FilterParams, FrequencyUnit, MAX_NOTCHES, ORDER, Profile, filter,
+    FREQUENCY, FilterKind, FilterParams, FrequencyUnit, MAX_NOTCHES, ORDER, Profile, check_band,
+    filter,
 };
 
 /// Transfer function.
@@ -103,10 +104,8 @@ pub struct FilterResponse {
 /// The operation.
 pub struct Filter;
 
-/// The value of the frequency field `limit` names, which this kind requires, checked.
-fn need(limit: &FieldLimit, v: Option<f32>) -> Result<f32, ApiError> {
-    let v = v.ok_or_else(|| ApiError::invalid(limit.field, "is required for this kind"))?;
-    limit.check(v)
+fn need(field: &'static str, v: Option<f32>) -> Result<f32, ApiError> {
+    v.ok_or_else(|| ApiError::invalid(field, "is required for this kind"))
 }
 
 impl Operation for Filter {
@@ -127,12 +126,23 @@ impl Operation for Filter {
     }
 
     fn run(req: FilterRequest, ctx: &mut OpCtx<'_>) -> Result<FilterResponse, ApiError> {
+        // Every given number is checked, also those this kind or profile does not use.
+        FilterRequest::ORDER.check_opt(req.order)?;
+        for (limit, v) in [
+            (FilterRequest::CUTOFF, req.cutoff),
+            (FilterRequest::LOW, req.low),
+            (FilterRequest::HIGH, req.high),
+            (FilterRequest::RADIUS, req.radius),
+        ] {
+            limit.check_opt(v)?;
+        }
+        if let Some(p) = &req.points {
+            FilterRequest::POINTS.check_len(p.len())?;
+        }
         let profile = match req.profile.unwrap_or(FourierFilterProfile::Gaussian) {
             FourierFilterProfile::Ideal => Profile::Ideal,
             FourierFilterProfile::Gaussian => Profile::Gaussian,
-            FourierFilterProfile::Butterworth => {
-                Profile::Butterworth(FilterRequest::ORDER.check(req.order.unwrap_or(2))?)
-            }
+            FourierFilterProfile::Butterworth => Profile::Butterworth(req.order.unwrap_or(2)),
         };
         if req.order.is_some() && !matches!(profile, Profile::Butterworth(_)) {
             return Err(ApiError::invalid(
@@ -146,31 +156,32 @@ impl Operation for Filter {
         };
         let kind = match req.kind {
             FourierFilterKind::Lowpass => FilterKind::LowPass {
-                cutoff: need(&FilterRequest::CUTOFF, req.cutoff)?,
+                cutoff: need("cutoff", req.cutoff)?,
             },
             FourierFilterKind::Highpass => FilterKind::HighPass {
-                cutoff: need(&FilterRequest::CUTOFF, req.cutoff)?,
+                cutoff: need("cutoff", req.cutoff)?,
             },
-            FourierFilterKind::Bandpass => FilterKind::BandPass {
-                low: need(&FilterRequest::LOW, req.low)?,
-                high: need(&FilterRequest::HIGH, req.high)?,
-            },
-            FourierFilterKind::Bandstop => FilterKind::BandStop {
-                low: need(&FilterRequest::LOW, req.low)?,
-                high: need(&FilterRequest::HIGH, req.high)?,
-            },
+            FourierFilterKind::Bandpass | FourierFilterKind::Bandstop => {
+                let (low, high) = (need("low", req.low)?, need("high", req.high)?);
+                // Cross-field: the band's edges in order.
+                check_band(low, high)?;
+                if req.kind == FourierFilterKind::Bandpass {
+                    FilterKind::BandPass { low, high }
+                } else {
+                    FilterKind::BandStop { low, high }
+                }
+            }
             FourierFilterKind::Notch => {
                 let points = req
                     .points
                     .clone()
                     .ok_or_else(|| ApiError::invalid("points", "is required for kind notch"))?;
-                FilterRequest::POINTS.check_len(points.len())?;
                 if points.iter().flatten().any(|v| !v.is_finite()) {
                     return Err(ApiError::invalid("points", "must be finite"));
                 }
                 FilterKind::Notch {
                     points: points.iter().map(|p| (p[0], p[1])).collect(),
-                    radius: need(&FilterRequest::RADIUS, req.radius)?,
+                    radius: need("radius", req.radius)?,
                 }
             }
             FourierFilterKind::Mask => {

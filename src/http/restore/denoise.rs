@@ -132,16 +132,24 @@ impl Operation for Denoise {
     }
 
     fn run(req: DenoiseRequest, ctx: &mut OpCtx<'_>) -> Result<DenoiseResponse, ApiError> {
-        if let Some(s) = req.sigma {
-            DenoiseRequest::SIGMA.check(s)?;
-        }
-        if req.method != DenoiseMethodName::Bilateral
-            && (req.sigma_space.is_some() || req.sigma_range.is_some())
-        {
-            return Err(ApiError::invalid(
-                "sigma_space",
-                "sigma_space and sigma_range apply only to method \"bilateral\"",
-            ));
+        // Every given number is checked, also those this method does not use.
+        DenoiseRequest::SIGMA.check_opt(req.sigma)?;
+        DenoiseRequest::RADIUS.check_opt(req.radius)?;
+        DenoiseRequest::LEVELS.check_opt(req.levels)?;
+        DenoiseRequest::SIGMA_SPACE.check_opt(req.sigma_space)?;
+        DenoiseRequest::SIGMA_RANGE.check_opt(req.sigma_range)?;
+        if req.method != DenoiseMethodName::Bilateral {
+            for (field, given) in [
+                ("sigma_space", req.sigma_space.is_some()),
+                ("sigma_range", req.sigma_range.is_some()),
+            ] {
+                if given {
+                    return Err(ApiError::invalid(
+                        field,
+                        "applies only to method \"bilateral\"",
+                    ));
+                }
+            }
         }
         if req.method == DenoiseMethodName::Bilateral {
             return run_bilateral(&req, ctx);
@@ -159,7 +167,7 @@ impl Operation for Denoise {
                     ));
                 }
                 DenoiseMethod::Prior {
-                    radius: DenoiseRequest::RADIUS.check(req.radius.unwrap_or(3))?,
+                    radius: req.radius.unwrap_or(3),
                 }
             }
             DenoiseMethodName::Bilateral => unreachable!("handled above"),
@@ -169,9 +177,6 @@ impl Operation for Denoise {
                         "radius",
                         "applies only to method \"prior\"",
                     ));
-                }
-                if let Some(l) = req.levels {
-                    DenoiseRequest::LEVELS.check(l)?;
                 }
                 DenoiseMethod::Wavelet {
                     wavelet: match req.wavelet.unwrap_or(WaveletName::Db1) {
@@ -218,10 +223,7 @@ fn run_bilateral(req: &DenoiseRequest, ctx: &mut OpCtx<'_>) -> Result<DenoiseRes
             "wavelet, levels, shrink, thresholding and radius do not apply to method \"bilateral\"",
         ));
     }
-    let sigma_space = DenoiseRequest::SIGMA_SPACE.check(req.sigma_space.unwrap_or(3.0))?;
-    if let Some(r) = req.sigma_range {
-        DenoiseRequest::SIGMA_RANGE.check(r)?;
-    }
+    let sigma_space = req.sigma_space.unwrap_or(3.0);
     let img = ctx.decode("image", &req.image)?;
     let out = ctx.kernel(|stop| {
         let noise = match req.sigma {

@@ -57,22 +57,30 @@ pub struct PsfSpec {
 }
 
 impl PsfSpec {
-    /// Validates and converts (fields named `psf.<name>`).
+    /// Validates and converts (fields named `psf.<name>`). Every given field is checked, also
+    /// those this kind does not use.
     pub fn to_psf(&self) -> Result<Psf, ApiError> {
+        if let Some(s) = self.sigma {
+            Self::SIGMA.check_at("psf", s)?;
+        }
+        if let Some(l) = self.length {
+            Self::LENGTH.check_at("psf", l)?;
+        }
+        let kernel = match &self.kernel {
+            Some(rows) => Some(Self::KERNEL.check_matrix_at("psf.kernel", rows)?),
+            None => None,
+        };
         Ok(match self.kind {
             PsfKind::Gaussian => {
                 let s = self.sigma.ok_or_else(|| {
                     ApiError::invalid("psf.sigma", "is required for a gaussian PSF")
                 })?;
-                Psf::Gaussian {
-                    sigma: Self::SIGMA.check_at("psf", s)?,
-                }
+                Psf::Gaussian { sigma: s }
             }
             PsfKind::Motion => {
                 let l = self.length.ok_or_else(|| {
                     ApiError::invalid("psf.length", "is required for a motion PSF")
                 })?;
-                Self::LENGTH.check_at("psf", l)?;
                 let a = self.angle.unwrap_or(0.0);
                 if !a.is_finite() {
                     return Err(ApiError::invalid("psf.angle", "must be finite"));
@@ -83,10 +91,12 @@ impl PsfSpec {
                 }
             }
             PsfKind::Kernel => {
-                let rows = self.kernel.as_ref().ok_or_else(|| {
-                    ApiError::invalid("psf.kernel", "is required for a kernel PSF")
-                })?;
-                let (w, h) = Self::KERNEL.check_matrix_at("psf.kernel", rows)?;
+                let (Some(rows), Some((w, h))) = (&self.kernel, kernel) else {
+                    return Err(ApiError::invalid(
+                        "psf.kernel",
+                        "is required for a kernel PSF",
+                    ));
+                };
                 let data: Vec<f32> = rows.iter().flatten().copied().collect();
                 if data.iter().map(|&v| f64::from(v)).sum::<f64>().abs() < 1e-12 {
                     return Err(ApiError::invalid("psf.kernel", "sums to zero"));

@@ -370,6 +370,17 @@ pub const FREQUENCY: Range = Range::positive(100.0);
 /// Most notch `points` of [`FilterKind::Notch`] (each costs a pass over the spectrum).
 pub const MAX_NOTCHES: usize = 64;
 
+/// The cross-field rule of a band's edges, which a [`Range`] cannot state: `high > low`.
+pub fn check_band(low: f32, high: f32) -> Result<(), KernelError> {
+    if low >= high {
+        return Err(KernelError::invalid(
+            "high",
+            format!("must exceed low ({low}), got {high}"),
+        ));
+    }
+    Ok(())
+}
+
 /// The unshifted `w x h` transfer function `H(u, v)` of `params`.
 pub fn transfer_function(
     w: usize,
@@ -406,12 +417,7 @@ pub fn transfer_function(
         FilterKind::BandPass { low, high } | FilterKind::BandStop { low, high } => {
             FREQUENCY.check("low", *low)?;
             FREQUENCY.check("high", *high)?;
-            if low >= high {
-                return Err(KernelError::invalid(
-                    "high",
-                    format!("must exceed low ({low}), got {high}"),
-                ));
-            }
+            check_band(*low, *high)?;
             let (a, b) = (cy(*low), cy(*high));
             let stop = matches!(params.kind, FilterKind::BandStop { .. });
             radial(&|r| {

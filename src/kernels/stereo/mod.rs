@@ -321,7 +321,7 @@ pub fn check_disparity_range(min_disparity: i32, max_disparity: i32) -> Result<u
         return Err(KernelError::invalid(
             "max_disparity",
             format!(
-                "must be in ({min_disparity}, {top}] (above min_disparity by 1 to {MAX_DISPARITIES}), got {max_disparity}"
+                "must exceed min_disparity ({min_disparity}) by 1 to {MAX_DISPARITIES}, so lie in ({min_disparity}, {top}], got {max_disparity}"
             ),
         ));
     }
