@@ -7,8 +7,12 @@ use utoipa::ToSchema;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
-use crate::kernels::fourier::{FilterKind, FilterParams, FrequencyUnit, Profile, filter};
+use crate::kernels::fourier::{
+    FREQUENCY, FilterKind, FilterParams, FrequencyUnit, MAX_NOTCHES, ORDER, Profile, check_band,
+    filter,
+};
 
 /// Transfer function.
 #[derive(Debug, Clone, Copy, Deserialize, Serialize, ToSchema, PartialEq, Eq)]
@@ -61,13 +65,13 @@ pub struct FilterRequest {
     /// Profile of radial and notch filters (default `gaussian`).
     #[serde(default)]
     pub profile: Option<FourierFilterProfile>,
-    /// Butterworth order, 1..=64 (default 2).
+    /// Butterworth order (default 2).
     #[serde(default)]
     pub order: Option<u32>,
     /// Unit of frequencies (default `cycles-per-pixel`).
     #[serde(default)]
     pub unit: Option<FourierFilterUnit>,
-    /// Cutoff radius of `lowpass`/`highpass` (> 0).
+    /// Cutoff radius of `lowpass`/`highpass`.
     #[serde(default)]
     pub cutoff: Option<f32>,
     /// Lower edge of `bandpass`/`bandstop`.
@@ -76,10 +80,10 @@ pub struct FilterRequest {
     /// Upper edge of `bandpass`/`bandstop` (> low).
     #[serde(default)]
     pub high: Option<f32>,
-    /// Notch frequencies `[fu, fv]` (horizontal, vertical), at most 64.
+    /// Notch frequencies `[fu, fv]` (horizontal, vertical).
     #[serde(default)]
     pub points: Option<Vec<[f32; 2]>>,
-    /// Notch radius (> 0).
+    /// Notch radius.
     #[serde(default)]
     pub radius: Option<f32>,
     /// `mask` transfer function: one channel of the image's size.
@@ -117,15 +121,28 @@ impl Operation for Filter {
         json!({"image": examples::gray(), "kind": "lowpass", "profile": "butterworth", "order": 2, "cutoff": 0.1})
     }
 
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<FilterRequest>()]
+    }
+
     fn run(req: FilterRequest, ctx: &mut OpCtx<'_>) -> Result<FilterResponse, ApiError> {
+        // Every given number is checked, also those this kind or profile does not use.
+        FilterRequest::ORDER.check_opt(req.order)?;
+        for (limit, v) in [
+            (FilterRequest::CUTOFF, req.cutoff),
+            (FilterRequest::LOW, req.low),
+            (FilterRequest::HIGH, req.high),
+            (FilterRequest::RADIUS, req.radius),
+        ] {
+            limit.check_opt(v)?;
+        }
+        if let Some(p) = &req.points {
+            FilterRequest::POINTS.check_len(p.len())?;
+        }
         let profile = match req.profile.unwrap_or(FourierFilterProfile::Gaussian) {
             FourierFilterProfile::Ideal => Profile::Ideal,
             FourierFilterProfile::Gaussian => Profile::Gaussian,
-            FourierFilterProfile::Butterworth => {
-                let n = req.order.unwrap_or(2);
-                ApiError::check_range("order", n, 1, 64)?;
-                Profile::Butterworth(n)
-            }
+            FourierFilterProfile::Butterworth => Profile::Butterworth(req.order.unwrap_or(2)),
         };
         if req.order.is_some() && !matches!(profile, Profile::Butterworth(_)) {
             return Err(ApiError::invalid(
@@ -144,25 +161,21 @@ impl Operation for Filter {
             FourierFilterKind::Highpass => FilterKind::HighPass {
                 cutoff: need("cutoff", req.cutoff)?,
             },
-            FourierFilterKind::Bandpass => FilterKind::BandPass {
-                low: need("low", req.low)?,
-                high: need("high", req.high)?,
-            },
-            FourierFilterKind::Bandstop => FilterKind::BandStop {
-                low: need("low", req.low)?,
-                high: need("high", req.high)?,
-            },
+            FourierFilterKind::Bandpass | FourierFilterKind::Bandstop => {
+                let (low, high) = (need("low", req.low)?, need("high", req.high)?);
+                // Cross-field: the band's edges in order.
+                check_band(low, high)?;
+                if req.kind == FourierFilterKind::Bandpass {
+                    FilterKind::BandPass { low, high }
+                } else {
+                    FilterKind::BandStop { low, high }
+                }
+            }
             FourierFilterKind::Notch => {
                 let points = req
                     .points
                     .clone()
                     .ok_or_else(|| ApiError::invalid("points", "is required for kind notch"))?;
-                if points.is_empty() || points.len() > 64 {
-                    return Err(ApiError::invalid(
-                        "points",
-                        format!("needs 1 to 64 [fu, fv] pairs, got {}", points.len()),
-                    ));
-                }
                 if points.iter().flatten().any(|v| !v.is_finite()) {
                     return Err(ApiError::invalid("points", "must be finite"));
                 }
@@ -194,4 +207,24 @@ impl Operation for Filter {
             image: ctx.main_image("image", &out, ImageKind::Unit)?,
         })
     }
+}
+
+impl FilterRequest {
+    const ORDER: FieldLimit = FieldLimit::number("order", ORDER);
+    const CUTOFF: FieldLimit = FieldLimit::number("cutoff", FREQUENCY);
+    const LOW: FieldLimit = FieldLimit::number("low", FREQUENCY);
+    const HIGH: FieldLimit = FieldLimit::number("high", FREQUENCY);
+    const RADIUS: FieldLimit = FieldLimit::number("radius", FREQUENCY);
+    const POINTS: FieldLimit = FieldLimit::items("points", 1, MAX_NOTCHES);
+}
+
+impl Limited for FilterRequest {
+    const LIMITS: &'static [FieldLimit] = &[
+        Self::ORDER,
+        Self::CUTOFF,
+        Self::LOW,
+        Self::HIGH,
+        Self::RADIUS,
+        Self::POINTS,
+    ];
 }
