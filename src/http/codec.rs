@@ -85,17 +85,37 @@ impl Encoding {
     }
 }
 
-/// What an output image holds, which decides `png16` scaling and the default encoding.
+/// What an output image holds, which decides its default encoding, its `png16` scaling, and the
+/// picture `Accept: image/png` gets for it.
+///
+/// JSON answers always carry the samples in the chosen `encoding` (with `png`, float values are
+/// clamped to [0, 1], as API.md defines the encoding). A main image asked for as `Accept:
+/// image/png` (without an explicit `encoding: png16`) is instead a picture a person can read,
+/// never a clamp ([`ImageKind::picture`]):
+/// - `Unit`: the values themselves (8-bit);
+/// - `Disparity`: the turbo colour map over the [min, max] of the valid (finite) disparities,
+///   invalid black; with `encoding: png16`, KITTI's `d * 256` instead;
+/// - `Flow`: the Middlebury colour wheel (hue the direction, saturation the magnitude over the
+///   largest one), unknown black;
+/// - `Normals`: `(n + 1) / 2` as RGB;
+/// - `Field`, one channel: a diverging cool-warm map centred on 0 (over `[-m, m]`, `m` the
+///   largest `|v|`) when the samples have both signs, else viridis over their [min, max];
+///   several channels: each channel min-max normalised (RGB from the first three);
+/// - `Labels`: `png16` holding the label itself.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ImageKind {
     /// Intensities in [0, 1]; default `png`.
     Unit,
-    /// Float fields (gradients, flow, depth, normals); default `raw`.
+    /// Float fields (gradients, depth, spectra, colour coordinates); default `raw`.
     Field,
     /// Integer labels; default `png16`, which stores the label itself.
     Labels,
     /// Disparity in pixels, NaN invalid; default `raw`; `png16` is KITTI's `d * 256`, 0 invalid.
     Disparity,
+    /// Optical flow, 2 channels (u, v) in pixels, NaN unknown; default `raw`.
+    Flow,
+    /// Unit surface normals, 3 channels (x, y, z); default `raw`.
+    Normals,
 }
 
 impl ImageKind {
@@ -103,8 +123,46 @@ impl ImageKind {
     pub fn default_encoding(self) -> Encoding {
         match self {
             ImageKind::Unit => Encoding::Png,
-            ImageKind::Field | ImageKind::Disparity => Encoding::Raw,
+            ImageKind::Field | ImageKind::Disparity | ImageKind::Flow | ImageKind::Normals => {
+                Encoding::Raw
+            }
             ImageKind::Labels => Encoding::Png16,
+        }
+    }
+
+    /// Whether `Accept: image/png` draws a picture of this kind (see [`ImageKind::picture`])
+    /// instead of sending the samples.
+    pub fn is_float_field(self) -> bool {
+        matches!(
+            self,
+            ImageKind::Field | ImageKind::Disparity | ImageKind::Flow | ImageKind::Normals
+        )
+    }
+
+    /// The picture of `img` for a reader: RGB (or gray for `Unit`) in [0, 1], by the rule in
+    /// the type's documentation. `Unit` and `Labels` images are returned as they are.
+    pub fn picture(self, img: &Image) -> Image {
+        use crate::kernels::color::colormap::{
+            Colormap, colorize, colorize_field, finite_range, normalize_channels, normals_to_rgb,
+        };
+        match self {
+            ImageKind::Unit | ImageKind::Labels => img.clone(),
+            ImageKind::Disparity => match finite_range(img) {
+                Some((lo, hi)) => colorize(img, Colormap::Turbo, lo, hi),
+                None => Image::zeros(img.width(), img.height(), 3),
+            },
+            ImageKind::Flow if img.channels() == 2 => {
+                crate::kernels::flow::flow_to_color(img, None)
+            }
+            ImageKind::Normals if img.channels() == 3 => normals_to_rgb(img),
+            _ if img.channels() == 1 => colorize_field(img, Colormap::Viridis),
+            _ => {
+                let n = normalize_channels(img);
+                let c = n.channels();
+                Image::from_fn(n.width(), n.height(), 3, |x, y, k| {
+                    if k < c { n.get(x, y, k) } else { 0.0 }
+                })
+            }
         }
     }
 }
@@ -492,7 +550,10 @@ pub fn encode_bytes(
                         ImageKind::Labels => v,
                         ImageKind::Disparity if v.is_nan() || v <= 0.0 => 0.0,
                         ImageKind::Disparity => v * 256.0,
-                        ImageKind::Unit | ImageKind::Field => v.clamp(0.0, 1.0) * 65535.0,
+                        ImageKind::Unit
+                        | ImageKind::Field
+                        | ImageKind::Flow
+                        | ImageKind::Normals => v.clamp(0.0, 1.0) * 65535.0,
                     };
                     if s.is_nan() {
                         0

@@ -164,7 +164,16 @@ impl<'a> OpCtx<'a> {
     /// Whether the main image of `kind` will be sent as an 8-bit PNG: then a kernel that rounds
     /// its result to bytes loses nothing.
     pub fn main_output_is_8bit(&self, kind: ImageKind) -> bool {
-        self.main_encoding(kind) == Encoding::Png
+        self.main_encoding(kind) == Encoding::Png && !self.main_is_picture(kind)
+    }
+
+    /// Whether the main image of `kind` goes out as a picture ([`ImageKind::picture`]): a float
+    /// field answered as `Accept: image/png`, unless the request asked for `png16` (then the
+    /// kind's `png16` scale, e.g. KITTI's `d * 256` for disparity).
+    fn main_is_picture(&self, kind: ImageKind) -> bool {
+        self.binary == Some(Encoding::Png)
+            && kind.is_float_field()
+            && self.main_encoding(kind) == Encoding::Png
     }
 
     /// Encodes a secondary output image.
@@ -192,7 +201,8 @@ impl<'a> OpCtx<'a> {
     }
 
     /// Encodes the operation's main image. With a binary `Accept`, the file becomes the body of
-    /// the answer and the returned object carries no data.
+    /// the answer and the returned object carries no data; a float field asked for as
+    /// `image/png` is drawn as a picture ([`ImageKind::picture`]), never clamped.
     pub fn main_image(
         &mut self,
         field: &str,
@@ -204,9 +214,16 @@ impl<'a> OpCtx<'a> {
         }
         let enc = self.main_encoding(kind);
         let t = Instant::now();
-        let bytes = codec::encode_bytes(field, img, enc, kind)?;
+        let dims = |i: &Image| (i.width(), i.height(), i.channels());
+        let r = if self.main_is_picture(kind) {
+            let pic = kind.picture(img);
+            codec::encode_bytes(field, &pic, enc, ImageKind::Unit).map(|b| (b, dims(&pic)))
+        } else {
+            codec::encode_bytes(field, img, enc, kind).map(|b| (b, dims(img)))
+        };
         self.timings.encode += ms(t.elapsed());
-        Ok(self.binary_answer(bytes, enc, (img.width(), img.height(), img.channels())))
+        let (bytes, dims) = r?;
+        Ok(self.binary_answer(bytes, enc, dims))
     }
 
     /// [`OpCtx::main_image`] for an 8-bit or float image.
@@ -216,6 +233,12 @@ impl<'a> OpCtx<'a> {
         img: &AnyImage,
         kind: ImageKind,
     ) -> Result<ImageOutput, ApiError> {
+        if self.main_is_picture(kind) {
+            return match img {
+                AnyImage::F32(i) => self.main_image(field, i, kind),
+                AnyImage::U8(i) => self.main_image(field, &i.to_f32(), kind),
+            };
+        }
         let enc = self.main_encoding(kind);
         let t = Instant::now();
         let r = if self.binary.is_none() {

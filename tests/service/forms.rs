@@ -185,3 +185,238 @@ async fn psf_as_kernel_rows_means_the_kernel() {
     }
     s.stop().await;
 }
+
+/// POSTs `body` with `Accept: image/png` and decodes the PNG answer (RGB 8-bit samples, or the
+/// 16-bit samples of a png16), returning (width, height, channels, bit depth, samples).
+async fn post_png(s: &Server, path: &str, body: &Value) -> (u32, u32, usize, u8, Vec<u16>) {
+    let resp = s
+        .client
+        .post(format!("{}{path}", s.base))
+        .header("accept", "image/png")
+        .json(body)
+        .send()
+        .await
+        .unwrap();
+    let status = resp.status().as_u16();
+    let ct = resp.headers()["content-type"].to_str().unwrap().to_string();
+    let bytes = resp.bytes().await.unwrap();
+    assert_eq!(status, 200, "{path}: {}", String::from_utf8_lossy(&bytes));
+    assert_eq!(ct, "image/png");
+    let img = image::load_from_memory(&bytes).unwrap();
+    let (w, h) = (img.width(), img.height());
+    let c = usize::from(img.color().channel_count());
+    let depth = img.color().bits_per_pixel() / img.color().channel_count() as u16;
+    let samples = if depth == 16 {
+        img.into_luma16().into_raw()
+    } else if c == 3 {
+        img.into_rgb8()
+            .into_raw()
+            .into_iter()
+            .map(u16::from)
+            .collect()
+    } else {
+        img.into_luma8()
+            .into_raw()
+            .into_iter()
+            .map(u16::from)
+            .collect()
+    };
+    (w, h, c, depth as u8, samples)
+}
+
+/// Distinct RGB colours, the share of the most common one, and the standard deviation of all
+/// samples of an 8-bit RGB picture.
+fn colour_stats(rgb: &[u16]) -> (usize, f64, f64) {
+    let mut counts = std::collections::HashMap::new();
+    for p in rgb.chunks_exact(3) {
+        *counts.entry([p[0], p[1], p[2]]).or_insert(0usize) += 1;
+    }
+    let n = rgb.len() / 3;
+    let top = counts.values().copied().max().unwrap_or(0) as f64 / n as f64;
+    let mean = rgb.iter().map(|&v| f64::from(v)).sum::<f64>() / rgb.len() as f64;
+    let var = rgb
+        .iter()
+        .map(|&v| (f64::from(v) - mean).powi(2))
+        .sum::<f64>()
+        / rgb.len() as f64;
+    (counts.len(), top, var.sqrt())
+}
+
+/// A textured pair whose disparity grows down the image: rows `4k .. 4k + 3` are shifted by
+/// `2 + k` pixels, so left(x, y) matches right(x - d(y), y) with d from 2 to 13.
+fn staircase_pair(w: usize, h: usize) -> (Image, Image) {
+    let tex = |x: isize, y: usize| {
+        let v = ((x * 7 + (y as isize) * 13).rem_euclid(29)) as f32 / 28.0;
+        0.25 + 0.25 * ((x as f32 * 0.9).sin() * (y as f32 * 0.7).cos() * 0.5 + 0.5) + 0.25 * v
+    };
+    let d = |y: usize| 2 + (y / 4) as isize;
+    let left = Image::from_fn(w, h, 1, |x, y, _| tex(x as isize, y));
+    let right = Image::from_fn(w, h, 1, |x, y, _| tex(x as isize + d(y), y));
+    (left, right)
+}
+
+#[tokio::test]
+async fn float_fields_as_png_are_pictures_not_clamps() {
+    let s = start(config()).await;
+    let (l, r) = staircase_pair(96, 48);
+    let body = json!({"left": raw(96, 48, 1, l.data()), "right": raw(96, 48, 1, r.data()), "max_disparity": 16});
+    let (w, h, c, depth, px) = post_png(&s, "/v1/stereo/disparity", &body).await;
+    assert_eq!((w, h, c, depth), (96, 48, 3, 8));
+    let (distinct, top, sd) = colour_stats(&px);
+    println!("disparity picture: {distinct} colours, top colour {top:.3}, sd {sd:.1}");
+    assert!(distinct >= 10 && top < 0.5 && sd > 30.0);
+    let white = px
+        .chunks_exact(3)
+        .filter(|p| p.iter().all(|&v| v == 255))
+        .count();
+    assert!(
+        white < 96 * 48 / 20,
+        "{white} white pixels: a clamp, not a picture"
+    );
+    // The JSON `visualize` picture is the same picture.
+    let mut vis = body.clone();
+    vis["visualize"] = json!(true);
+    let v: Value = s
+        .post("/v1/stereo/disparity", &vis)
+        .await
+        .json()
+        .await
+        .unwrap();
+    let (_, _, pc, pic) = decode_output(&v["picture"]);
+    assert_eq!(pc, 3);
+    let pic8: Vec<u16> = pic.iter().map(|v| (v * 255.0).round() as u16).collect();
+    assert_eq!(pic8, px);
+    // `encoding: png16` keeps KITTI's d x 256.
+    let mut kitti = body.clone();
+    kitti["encoding"] = json!("png16");
+    let (_, _, c, depth, d16) = post_png(&s, "/v1/stereo/disparity", &kitti).await;
+    assert_eq!((c, depth), (1, 16));
+    let (_, _, _, d) = decode_output(&v["disparity"]);
+    for (a, b) in d16.iter().zip(&d) {
+        assert_eq!(*a, (b * 256.0).round() as u16);
+    }
+
+    // Depth (positive): viridis over its range, not one saturated value.
+    let disp = Image::from_fn(32, 8, 1, |x, _, _| 1.0 + x as f32);
+    let depth_body =
+        json!({"disparity": raw(32, 8, 1, disp.data()), "focal": 100.0, "baseline": 0.5});
+    let (_, _, c, _, px) = post_png(&s, "/v1/stereo/depth", &depth_body).await;
+    assert_eq!(c, 3);
+    let (distinct, _, _) = colour_stats(&px);
+    assert!(distinct >= 20, "{distinct}");
+
+    // Lab (L in [0, 100], a and b signed): each channel min-max normalised.
+    let rgb = levels(16, 16, 3);
+    let (_, _, c, _, px) = post_png(
+        &s,
+        "/v1/color/convert",
+        &json!({"image": raw(16, 16, 3, rgb.data()), "to": "lab"}),
+    )
+    .await;
+    assert_eq!(c, 3);
+    let white = px
+        .chunks_exact(3)
+        .filter(|p| p.iter().all(|&v| v == 255))
+        .count();
+    assert!(white < 8 && colour_stats(&px).0 > 100);
+
+    // Flow: the Middlebury wheel. A frame moved right by 2 px is red-ish everywhere inside.
+    let f1 = Image::from_fn(64, 48, 1, |x, y, _| {
+        0.5 + 0.25 * (x as f32 * 0.4).sin() * (y as f32 * 0.3).cos()
+    });
+    let f2 = Image::from_fn(64, 48, 1, |x, y, _| {
+        0.5 + 0.25 * ((x as f32 - 2.0) * 0.4).sin() * (y as f32 * 0.3).cos()
+    });
+    let flow_body = json!({"frame1": raw(64, 48, 1, f1.data()), "frame2": raw(64, 48, 1, f2.data()), "method": "horn-schunck"});
+    let (w, h, c, _, px) = post_png(&s, "/v1/flow/dense", &flow_body).await;
+    assert_eq!((w, h, c), (64, 48, 3));
+    let (x, y) = (32, 24);
+    let p = &px[(y * 64 + x) * 3..(y * 64 + x) * 3 + 3];
+    assert!(p[0] > 200 && p[1] < 120 && p[2] < 120, "{p:?}");
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn spectrum_defaults_unshifted_and_a_visible_log_image() {
+    let s = start(config()).await;
+    let img = levels(20, 14, 1);
+    let mean = img.data().iter().sum::<f32>() / img.data().len() as f32;
+    let v: Value = s
+        .post(
+            "/v1/fourier/spectrum",
+            &json!({"image": raw(20, 14, 1, img.data())}),
+        )
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(v["shifted"], false);
+    let (_, _, _, mag) = decode_output(&v["magnitude"]);
+    assert!(
+        (mag[0] - mean).abs() < 1e-5,
+        "DC at [0, 0]: {} vs {mean}",
+        mag[0]
+    );
+    let v: Value = s
+        .post(
+            "/v1/fourier/spectrum",
+            &json!({"image": raw(20, 14, 1, img.data()), "shift": true}),
+        )
+        .await
+        .json()
+        .await
+        .unwrap();
+    let (_, _, _, mag) = decode_output(&v["magnitude"]);
+    assert!((mag[7 * 20 + 10] - mean).abs() < 1e-5, "DC at (W/2, H/2)");
+    // The inverse route reads the same default.
+    let back: Value = s
+        .post(
+            "/v1/fourier/inverse",
+            &json!({"magnitude": {"raw": v["magnitude"]["data"], "width": 20, "height": 14, "channels": 1},
+                    "phase": {"raw": v["phase"]["data"], "width": 20, "height": 14, "channels": 1},
+                    "shifted": true, "encoding": "raw"}),
+        )
+        .await
+        .json()
+        .await
+        .unwrap();
+    let (_, _, _, x) = decode_output(&back["image"]);
+    assert!(x.iter().zip(img.data()).all(|(a, b)| (a - b).abs() < 1e-5));
+
+    // On a photo the log image is a picture, not black.
+    let photo = data(&home_jpg());
+    let v: Value = s
+        .post("/v1/fourier/spectrum", &json!({"image": photo}))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let (_, _, c, log) = decode_output(&v["log_image"]);
+    assert_eq!((c, v["log_image"]["encoding"].as_str()), (3, Some("png")));
+    let log_mean = log.iter().sum::<f32>() / log.len() as f32;
+    println!("log image mean on home.jpg: {log_mean:.3}");
+    assert!(log_mean > 0.15, "{log_mean}");
+    // `log: false` leaves it out; the main image is then the magnitude, drawn as a picture.
+    let body = json!({"image": photo, "log": false});
+    let v: Value = s
+        .post("/v1/fourier/spectrum", &body)
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert!(v.get("log_image").is_none() && v["magnitude"]["encoding"] == "raw");
+    let (w, h, c, _, px) = post_png(&s, "/v1/fourier/spectrum", &body).await;
+    assert_eq!((w, h, c), (512, 384, 3));
+    assert!(colour_stats(&px).0 > 10);
+    let p = problem(
+        s.post(
+            "/v1/fourier/spectrum",
+            &json!({"image": photo, "log": "yes"}),
+        )
+        .await,
+        422,
+    )
+    .await;
+    assert_eq!(fields(&p), ["log"]);
+    s.stop().await;
+}

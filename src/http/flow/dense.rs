@@ -10,7 +10,7 @@ use crate::http::op::{OpCtx, Operation};
 use crate::kernels::Image;
 use crate::kernels::flow::{
     AccurateParams, DenseFlowParams, DenseLkParams, DenseMethod, HornSchunckParams, dense_flow,
-    evaluate, flow_to_color, interpolate_frame, warp_back, write_flo,
+    evaluate, interpolate_frame, warp_back, write_flo,
 };
 use base64::Engine as _;
 
@@ -47,7 +47,8 @@ pub struct DenseRequest {
     /// `horn-schunck` / `lucas-kanade`: pyramid levels, 1 to 10.
     #[serde(default)]
     pub levels: Option<usize>,
-    /// Also return the Middlebury colour-wheel picture.
+    /// Also return `picture`: the Middlebury colour-wheel picture that `Accept: image/png`
+    /// answers with.
     #[serde(default)]
     pub visualize: Option<bool>,
     /// Also return the flow as a Middlebury `.flo` file (base64).
@@ -60,7 +61,8 @@ pub struct DenseRequest {
 pub struct DenseResponse {
     /// The flow, 2 channels (u, v) in pixels (default `raw`; `pfm` is refused: it holds 1 or 3 channels).
     pub flow: ImageOutput,
-    /// Middlebury colour-wheel picture (with `visualize`).
+    /// Middlebury colour-wheel picture (with `visualize`; default `png`): hue from the direction,
+    /// saturation from the magnitude over the largest one; unknown black.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub picture: Option<ImageOutput>,
     /// Base64 `.flo` file (with `flo`).
@@ -93,8 +95,8 @@ impl Operation for Dense {
     const PATH: &'static str = "/v1/flow/dense";
     const SUMMARY: &'static str =
         "Dense optical flow: accurate (Classic+NL-style), Horn-Schunck, Lucas-Kanade";
-    const DESCRIPTION: &'static str = "frame1(x, y) matches frame2(x + u, y + v). On the Middlebury training sequences the default method's mean endpoint error is 0.20 px (OpenCV DIS medium: 0.33).";
-    const MAIN_IMAGE: bool = false;
+    const DESCRIPTION: &'static str = "frame1(x, y) matches frame2(x + u, y + v). On the Middlebury training sequences the default method's mean endpoint error is 0.20 px (OpenCV DIS medium: 0.33). The main image is `flow`: `Accept: image/png` draws it on the Middlebury colour wheel (normalised by the largest magnitude).";
+    const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
         json!({"frame1": {"data": "<base64 PNG>"}, "frame2": {"data": "<base64 PNG>"}, "visualize": true})
@@ -157,7 +159,7 @@ impl Operation for Dense {
         let params = DenseFlowParams { method };
         let flow = ctx.kernel(|stop| dense_flow(&f1, &f2, &params, stop))?;
         let picture = if req.visualize.unwrap_or(false) {
-            let pic = ctx.kernel(|_| Ok(flow_to_color(&flow, None)))?;
+            let pic = ctx.kernel(|_| Ok(ImageKind::Flow.picture(&flow)))?;
             Some(ctx.image("picture", &pic, ImageKind::Unit)?)
         } else {
             None
@@ -167,7 +169,7 @@ impl Operation for Dense {
             .unwrap_or(false)
             .then(|| B64.encode(write_flo(&flow)));
         Ok(DenseResponse {
-            flow: ctx.image("flow", &flow, ImageKind::Field)?,
+            flow: ctx.main_image("flow", &flow, ImageKind::Flow)?,
             picture,
             flo,
         })

@@ -22,7 +22,8 @@ pub struct InverseRequest {
     /// Raw complex spectrum: channels (re, im) per plane (2k channels for k planes).
     #[serde(default)]
     pub spectrum: Option<ImageInput>,
-    /// The planes are `fftshift`ed (default true, as `/v1/fourier/spectrum` returns them).
+    /// The planes are `fftshift`ed (default false, as `/v1/fourier/spectrum` returns them by
+    /// default: DC at [0, 0]).
     #[serde(default)]
     pub shifted: Option<bool>,
 }
@@ -50,7 +51,7 @@ impl Operation for Inverse {
     }
 
     fn run(req: InverseRequest, ctx: &mut OpCtx<'_>) -> Result<InverseResponse, ApiError> {
-        let shifted = req.shifted.unwrap_or(true);
+        let shifted = req.shifted.unwrap_or(false);
         let out = match (&req.magnitude, &req.phase, &req.spectrum) {
             (Some(m), Some(p), None) => {
                 let m = ctx.decode("magnitude", m)?;

@@ -15,16 +15,25 @@ use crate::kernels::fourier::{SpectrumParams, spectrum};
 pub struct SpectrumRequest {
     /// The image (every channel is transformed).
     pub image: ImageInput,
-    /// `fftshift` the outputs so the zero frequency is at (W/2, H/2) (default true).
+    /// `fftshift` the outputs so the zero frequency is at (W/2, H/2) (default false: DC at
+    /// [0, 0], NumPy's `fft2` layout).
     #[serde(default)]
     pub shift: Option<bool>,
+    /// Also return `log_image`, the log-magnitude picture for display (default true). With
+    /// `false` it is left out and `Accept: image/png` answers with `magnitude` as a picture.
+    #[serde(default)]
+    pub log: Option<bool>,
 }
 
 /// Spectrum answer.
 #[derive(Debug, Serialize, ToSchema)]
 pub struct SpectrumResponse {
-    /// Display image `log(1 + |F|)` scaled to [0, 1] per channel (default `png`).
-    pub log_image: ImageOutput,
+    /// Display image `log(1 + W H |F|)` divided by its maximum per channel, in [0, 1] (default
+    /// `png`; the main image). `W H |F|` is the unnormalised magnitude, NumPy's
+    /// `abs(fft2(x))`: `log(1 + |F|)` of the normalised one would be nearly black. Absent with
+    /// `log: false`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub log_image: Option<ImageOutput>,
     /// `|F(u, v)|` with `F = 1/(WH) sum x exp(-2 pi j (ux/W + vy/H))`, so the DC term is the
     /// mean (default `raw`).
     pub magnitude: ImageOutput,
@@ -42,24 +51,33 @@ impl Operation for Spectrum {
     type Response = SpectrumResponse;
     const PATH: &'static str = "/v1/fourier/spectrum";
     const SUMMARY: &'static str = "Fourier magnitude, phase and log display image";
-    const DESCRIPTION: &'static str = "Normalised 2-D DFT F = fft2(x) / (W H) per channel (within 1e-4 of numpy); magnitude[0,0] is the mean when unshifted. Frequencies in cycles per pixel, column u = u/W (numpy fftfreq).";
+    const DESCRIPTION: &'static str = "Normalised 2-D DFT F = fft2(x) / (W H) per channel (within 1e-4 of numpy); by default DC is at [0, 0], so magnitude[0,0] is the mean; `shift: true` moves it to (W/2, H/2). Frequencies in cycles per pixel, column u = u/W (numpy fftfreq). The main image is `log_image`, log(1 + W H |F|) over its maximum per channel; with `log: false` it is `magnitude`.";
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "shift": true})
+        json!({"image": {"data": "<base64 PNG>"}, "shift": true, "log": true})
     }
 
     fn run(req: SpectrumRequest, ctx: &mut OpCtx<'_>) -> Result<SpectrumResponse, ApiError> {
         let params = SpectrumParams {
-            shift: req.shift.unwrap_or(true),
-            log_image: true,
+            shift: req.shift.unwrap_or(false),
+            log_image: req.log.unwrap_or(true),
         };
         let img = ctx.decode("image", &req.image)?;
         let s = ctx.kernel(|_| spectrum(&img, &params))?;
-        let log = s.log_image.as_ref().expect("log image requested");
+        let (log_image, magnitude) = match &s.log_image {
+            Some(log) => (
+                Some(ctx.main_image("log_image", log, ImageKind::Unit)?),
+                ctx.image("magnitude", &s.magnitude, ImageKind::Field)?,
+            ),
+            None => (
+                None,
+                ctx.main_image("magnitude", &s.magnitude, ImageKind::Field)?,
+            ),
+        };
         Ok(SpectrumResponse {
-            log_image: ctx.main_image("log_image", log, ImageKind::Unit)?,
-            magnitude: ctx.image("magnitude", &s.magnitude, ImageKind::Field)?,
+            log_image,
+            magnitude,
             phase: ctx.image("phase", &s.phase, ImageKind::Field)?,
             shifted: s.shifted,
         })

@@ -9,8 +9,7 @@ use crate::http::error::ApiError;
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::Image;
 use crate::kernels::stereo::{
-    Aggregation, CostFilter, MatchingCost, StereoParams, colorize_disparity, disparity,
-    estimate_cost_volume_bytes,
+    Aggregation, CostFilter, MatchingCost, StereoParams, disparity, estimate_cost_volume_bytes,
 };
 
 /// Matching costs.
@@ -104,7 +103,7 @@ pub struct DisparityRequest {
     /// `false`, rejected pixels are NaN in `disparity`. `valid` tells which were measured either way.
     #[serde(default)]
     pub fill: Option<bool>,
-    /// Also return a colour-mapped picture of the disparity.
+    /// Also return `picture`: the colour-mapped disparity that `Accept: image/png` answers with.
     #[serde(default)]
     pub visualize: Option<bool>,
 }
@@ -120,7 +119,8 @@ pub struct DisparityResponse {
     pub valid: ImageOutput,
     /// Fraction of pixels measured.
     pub valid_fraction: f64,
-    /// Colour-mapped disparity (with `visualize`).
+    /// Colour-mapped disparity (with `visualize`; default `png`): the turbo map from dark blue at
+    /// the smallest valid disparity to dark red at the largest, invalid (NaN) black.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub picture: Option<ImageOutput>,
 }
@@ -133,7 +133,7 @@ impl Operation for Disparity {
     type Response = DisparityResponse;
     const PATH: &'static str = "/v1/stereo/disparity";
     const SUMMARY: &'static str = "Disparity of a rectified pair: AD-Census, cross aggregation, 8-path SGM (or BP), LR check, sub-pixel, hole filling";
-    const DESCRIPTION: &'static str = "The cost volume's memory is checked against its budget before any work (422 naming max_disparity beyond it).";
+    const DESCRIPTION: &'static str = "The cost volume's memory is checked against its budget before any work (422 naming max_disparity beyond it). The main image is `disparity`: `Accept: image/png` draws it with the turbo colour map over its valid range (invalid black); add `encoding: png16` for KITTI's d x 256 instead.";
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
@@ -234,13 +234,7 @@ impl Operation for Disparity {
         let valid_fraction =
             map.valid.iter().filter(|&&v| v).count() as f64 / map.valid.len().max(1) as f64;
         let picture = if req.visualize.unwrap_or(false) {
-            let pic = ctx.kernel(|_| {
-                Ok(colorize_disparity(
-                    &map.disparity,
-                    params.min_disparity as f32,
-                    params.max_disparity as f32,
-                ))
-            })?;
+            let pic = ctx.kernel(|_| Ok(ImageKind::Disparity.picture(&map.disparity)))?;
             Some(ctx.image("picture", &pic, ImageKind::Unit)?)
         } else {
             None

@@ -18,6 +18,8 @@
 //! - `Rgl`: chromaticity `(r, g, L) = (R / L, G / L, R + G + B)`, with `r = g = 1/3` where
 //!   `L = 0` (black is taken as neutral); the inverse is `R = r L, G = g L, B = L - R - G`.
 
+pub mod colormap;
+
 use crate::kernels::{Image, KernelError};
 
 /// A colour space [`convert`] knows.

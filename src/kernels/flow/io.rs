@@ -177,4 +177,34 @@ mod tests {
         assert!(up[2] > 0.9 && up[1] < 0.1, "{up:?}");
         assert_eq!(&c.data()[9..12], &[0.0, 0.0, 0.0]);
     }
+
+    /// Baker et al.'s wheel: the hue index is `(atan2(-v, -u) / pi + 1) / 2 * 54`, so left
+    /// (index 27) is in the cyan-blue segment, down (v > 0, index 13.5) orange-yellow, and half
+    /// the largest magnitude is the hue halfway to white.
+    #[test]
+    fn colour_wheel_left_down_and_saturation() {
+        let f = Image::from_vec(3, 1, 2, vec![-2.0, 0.0, 0.0, 2.0, 1.0, 0.0]).unwrap();
+        let c = flow_to_color(&f, None);
+        let left = &c.data()[0..3];
+        assert!(
+            left[0] < 0.01 && (left[1] - 9.0 / 11.0).abs() < 1e-5 && left[2] > 0.99,
+            "{left:?}"
+        );
+        let down = &c.data()[3..6];
+        let g = 13.5 / 15.0;
+        assert!(
+            down[0] > 0.99 && (down[1] - g).abs() < 1e-5 && down[2] < 0.01,
+            "{down:?}"
+        );
+        // Magnitude 1 of the largest 2, to the right (`atan2(-0, -u) = -pi`: wheel entry 0, pure
+        // red): every channel halfway between the hue and white.
+        let half = &c.data()[6..9];
+        let hue = [1.0, 0.0, 0.0];
+        for k in 0..3 {
+            assert!(
+                (half[k] - (1.0 - 0.5 * (1.0 - hue[k]))).abs() < 1e-5,
+                "{half:?}"
+            );
+        }
+    }
 }

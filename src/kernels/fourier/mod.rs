@@ -78,16 +78,18 @@ fn check_nonempty(img: &Image, field: &'static str) -> Result<(), KernelError> {
 /// Settings of [`spectrum`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct SpectrumParams {
-    /// `fftshift` the outputs so the zero frequency sits at `(W/2, H/2)`.
+    /// `fftshift` the outputs so the zero frequency sits at `(W/2, H/2)` (default false: DC at
+    /// `[0, 0]`, NumPy's `fft2` layout).
     pub shift: bool,
-    /// Also produce the display image `log(1 + |F|)` scaled to [0, 1] per plane.
+    /// Also produce the display image `log(1 + W H |F|)` scaled to [0, 1] per plane (default
+    /// true).
     pub log_image: bool,
 }
 
 impl Default for SpectrumParams {
     fn default() -> Self {
         Self {
-            shift: true,
+            shift: false,
             log_image: true,
         }
     }
@@ -100,7 +102,12 @@ pub struct Spectrum {
     pub magnitude: Image,
     /// `arg F(u, v)` in radians, in `(-pi, pi]`.
     pub phase: Image,
-    /// `log(1 + |F|)` divided by its maximum per plane (all zero for an all-zero plane).
+    /// The display image `log(1 + W H |F|) / max` per plane (all zero for an all-zero plane).
+    ///
+    /// `W H |F|` is the unnormalised DFT's magnitude (NumPy's `abs(fft2(x))`): with the `1/(WH)`
+    /// normalisation `|F|` itself is at most the mean, so `log(1 + |F|)` would be within a few
+    /// thousandths of zero everywhere and display black. Divided by its largest value (the DC
+    /// term for a non-negative image) it lies in [0, 1].
     pub log_image: Option<Image>,
     /// Whether the planes are `fftshift`ed.
     pub shifted: bool,
@@ -122,7 +129,8 @@ pub fn spectrum(img: &Image, params: &SpectrumParams) -> Result<Spectrum, Kernel
         let mag: Vec<f32> = f.par_iter().map(|z| z.norm()).collect();
         let ph: Vec<f32> = f.par_iter().map(|z| z.im.atan2(z.re)).collect();
         if params.log_image {
-            let mut l: Vec<f32> = mag.par_iter().map(|m| m.ln_1p()).collect();
+            let n = (w * h) as f32;
+            let mut l: Vec<f32> = mag.par_iter().map(|m| (m * n).ln_1p()).collect();
             let top = l.iter().copied().fold(0.0f32, f32::max);
             if top > 0.0 {
                 l.iter_mut().for_each(|v| *v /= top);

@@ -54,7 +54,14 @@ fn spectrum_matches_the_definition() {
 #[test]
 fn shifted_spectrum_has_dc_in_the_middle_and_log_image_in_unit_range() {
     let img = noise(10, 7, 3, 3);
-    let s = spectrum(&img, &SpectrumParams::default()).unwrap();
+    let s = spectrum(
+        &img,
+        &SpectrumParams {
+            shift: true,
+            log_image: true,
+        },
+    )
+    .unwrap();
     assert_eq!(s.magnitude.channels(), 3);
     let l = s.log_image.unwrap();
     let (lo, hi) = l.min_max();
@@ -67,6 +74,51 @@ fn shifted_spectrum_has_dc_in_the_middle_and_log_image_in_unit_range() {
     for (c, m) in means.iter().enumerate() {
         assert!((s.magnitude.get(5, 3, c) - m).abs() < 1e-5);
     }
+}
+
+#[test]
+fn default_spectrum_has_dc_at_the_origin() {
+    let img = noise(9, 6, 1, 5);
+    let s = spectrum(&img, &SpectrumParams::default()).unwrap();
+    assert!(!s.shifted);
+    let mean = img.data().iter().sum::<f32>() / 54.0;
+    assert!((s.magnitude.get(0, 0, 0) - mean).abs() < 1e-6);
+}
+
+/// `x = 0.5 + 0.5 cos(2 pi 2 x / W)`: the unnormalised DFT has `W H / 2` at DC and `W H / 4` at
+/// `u = +-2`, zero elsewhere, so the log image is 1 at DC, `ln(1 + WH/4) / ln(1 + WH/2)` at
+/// `u = +-2` and 0 elsewhere.
+#[test]
+fn log_image_is_log_one_plus_unnormalised_magnitude_over_its_max() {
+    let (w, h) = (16, 8);
+    let img = Image::from_fn(w, h, 1, |x, _, _| {
+        0.5 + 0.5 * (2.0 * std::f32::consts::PI * 2.0 * x as f32 / w as f32).cos()
+    });
+    let s = spectrum(&img, &SpectrumParams::default()).unwrap();
+    let l = s.log_image.unwrap();
+    let n = (w * h) as f32;
+    let side = (1.0 + n / 4.0).ln() / (1.0 + n / 2.0).ln();
+    for v in 0..h {
+        for u in 0..w {
+            let want = match (u, v) {
+                (0, 0) => 1.0,
+                (2, 0) | (14, 0) => side,
+                _ => 0.0,
+            };
+            assert!((l.get(u, v, 0) - want).abs() < 1e-3, "({u}, {v})");
+        }
+    }
+    // A constant image: 1 at DC, 0 elsewhere; an all-zero one stays all zero.
+    let c = spectrum(
+        &Image::from_fn(4, 4, 1, |_, _, _| 0.3),
+        &SpectrumParams::default(),
+    )
+    .unwrap();
+    let c = c.log_image.unwrap();
+    assert_eq!(c.get(0, 0, 0), 1.0);
+    assert!(c.data()[1..].iter().all(|v| v.abs() < 1e-4));
+    let z = spectrum(&Image::zeros(4, 4, 1), &SpectrumParams::default()).unwrap();
+    assert!(z.log_image.unwrap().data().iter().all(|&v| v == 0.0));
 }
 
 #[test]

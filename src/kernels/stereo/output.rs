@@ -1,5 +1,6 @@
 //! Outputs derived from a disparity map: colour-mapped picture, depth, PLY point cloud.
 
+use crate::kernels::color::colormap::{Colormap, colorize, finite_range};
 use crate::kernels::{Image, KernelError};
 
 /// Pinhole intrinsics of the (rectified) left camera, pixels: `fx, fy` focal lengths, `cx, cy`
@@ -16,32 +17,16 @@ pub struct Intrinsics {
     pub cy: f64,
 }
 
-/// Jet colour map of `t` in `[0, 1]` (blue - cyan - yellow - red).
-fn jet(t: f32) -> [f32; 3] {
-    let t = t.clamp(0.0, 1.0);
-    let f = |o: f32| (1.5 - (4.0 * t - o).abs()).clamp(0.0, 1.0);
-    [f(3.0), f(2.0), f(1.0)]
-}
-
-/// RGB picture of a disparity map: jet colours from `lo` (blue, far) to `hi` (red, near),
-/// values outside clamped, NaN (invalid) black. With `lo >= hi` the finite range of the map is
-/// used.
+/// RGB picture of a disparity map: the turbo colour map ([`Colormap::Turbo`]) from `lo` (dark
+/// blue, far) to `hi` (dark red, near), values outside clamped, NaN (invalid) black. With
+/// `lo >= hi` the finite range of the map is used.
 pub fn colorize_disparity(disparity: &Image, lo: f32, hi: f32) -> Image {
     let (lo, hi) = if lo < hi {
         (lo, hi)
     } else {
-        disparity.min_max()
+        finite_range(disparity).unwrap_or((0.0, 1.0))
     };
-    let span = if hi > lo { hi - lo } else { 1.0 };
-    let mut data = Vec::with_capacity(disparity.pixels() * 3);
-    for &d in disparity.data().iter().step_by(disparity.channels().max(1)) {
-        if d.is_finite() {
-            data.extend_from_slice(&jet((d - lo) / span));
-        } else {
-            data.extend_from_slice(&[0.0; 3]);
-        }
-    }
-    Image::from_vec(disparity.width(), disparity.height(), 3, data).expect("3 samples per pixel")
+    colorize(disparity, Colormap::Turbo, lo, hi)
 }
 
 /// Depth `Z = focal * baseline / (d + doffs)` per pixel (units of `baseline`); NaN where the

@@ -343,7 +343,8 @@ fn depth_and_point_cloud() {
     let c = colorize_disparity(&d, 0.0, 20.0);
     assert_eq!(c.channels(), 3);
     assert_eq!(&c.data()[6..9], &[0.0, 0.0, 0.0]);
-    assert_eq!(&c.data()[3..6], &[0.5, 0.0, 0.0]);
+    let top = crate::kernels::color::colormap::Colormap::Turbo.map(1.0);
+    assert_eq!(&c.data()[3..6], &top);
 }
 
 #[test]
