@@ -1,10 +1,13 @@
-//! Accuracy of the default (`accurate`) dense flow on the six Middlebury training sequences
+//! Accuracy of the default (`accurate`) dense flow and of the `fast` preset on the six
+//! Middlebury training sequences
 //! with public ground truth, against OpenCV DIS (medium preset) measured on the same gray
 //! frames (cv2 5.1, see bench/compare_flow.py).
 
 use std::path::PathBuf;
 
-use fovea::kernels::flow::{DenseFlowParams, dense_flow, evaluate, read_flo};
+use fovea::kernels::flow::{
+    AccurateParams, DenseFlowParams, DenseMethod, dense_flow, evaluate, read_flo,
+};
 use fovea::kernels::{Image, Stop};
 use rayon::prelude::*;
 
@@ -74,4 +77,36 @@ fn accurate_beats_dis_medium_on_middlebury() {
         mean <= 0.8 * mean_dis,
         "mean EPE {mean:.4} not 20% below DIS mean {mean_dis:.4}"
     );
+}
+
+#[test]
+fn fast_preset_beats_dis_medium_on_middlebury() {
+    let params = DenseFlowParams {
+        method: DenseMethod::Accurate(AccurateParams::fast()),
+    };
+    let rows: Vec<(&str, f64, f64)> = SEQUENCES
+        .par_iter()
+        .map(|&(seq, dis)| {
+            let dir = data_dir().join(seq);
+            let f1 = load_gray(&dir.join("frame10_gray.png"));
+            let f2 = load_gray(&dir.join("frame11_gray.png"));
+            let gt = read_flo(&std::fs::read(dir.join("flow10.flo")).unwrap()).unwrap();
+            let flow = dense_flow(&f1, &f2, &params, Stop::never()).unwrap();
+            (seq, evaluate(&flow, &gt).epe, dis)
+        })
+        .collect();
+    let mut sum = 0.0;
+    for &(seq, epe, dis) in &rows {
+        println!("fast {seq:<12} EPE {epe:.3} (DIS medium {dis:.3})");
+        sum += epe;
+    }
+    let mean = sum / 6.0;
+    println!("fast mean EPE {mean:.4}");
+    for &(seq, epe, dis) in &rows {
+        assert!(
+            epe < dis,
+            "{seq}: fast EPE {epe:.3} not below DIS medium {dis:.3}"
+        );
+    }
+    assert!(mean < 0.27, "fast mean EPE {mean:.4}");
 }

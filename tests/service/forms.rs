@@ -1,10 +1,13 @@
 //! API.md's request forms through the wire: the `footprint` object of rank and morphology, `psf`
 //! as kernel rows, the spectrum's defaults, and the other forms the operations table writes.
 
+use fovea::kernels::color::{ColorSpace, convert};
 use fovea::kernels::filter::Padding;
+use fovea::kernels::filter::edges::{CannyParams, canny};
 use fovea::kernels::filter::footprint::Footprint;
 use fovea::kernels::filter::morphology::{MorphOp, morphology};
 use fovea::kernels::filter::rank::{RankOp, rank_filter};
+use fovea::kernels::filter::{HoughLinesParams, hough_lines};
 use fovea::kernels::restore::{DeconvolveMethod, DeconvolveParams, Psf, deconvolve};
 use fovea::kernels::{Image, Stop};
 use serde_json::{Value, json};
@@ -418,5 +421,130 @@ async fn spectrum_defaults_unshifted_and_a_visible_log_image() {
     )
     .await;
     assert_eq!(fields(&p), ["log"]);
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn rg_fast_and_gray_hough_forms() {
+    let s = start(config()).await;
+    // `to: rg` is the (r, g, L) chromaticity; `rgl` stays a name for it.
+    let rgb = levels(9, 7, 3);
+    let want = convert(&rgb, ColorSpace::Rgb, ColorSpace::Rgl).unwrap();
+    for name in ["rg", "rgl"] {
+        let got = post_raw(
+            &s,
+            "/v1/color/convert",
+            "image",
+            json!({"image": raw(9, 7, 3, rgb.data()), "to": name, "from": "rgb"}),
+        )
+        .await;
+        assert_eq!(got, want.data(), "{name}");
+    }
+    let back = post_raw(
+        &s,
+        "/v1/color/convert",
+        "image",
+        json!({"image": raw(9, 7, 3, want.data()), "from": "rg", "to": "rgb"}),
+    )
+    .await;
+    assert!(
+        back.iter()
+            .zip(rgb.data())
+            .all(|(a, b)| (a - b).abs() < 1e-5)
+    );
+
+    // `method: fast` recovers a constant shift like the default.
+    let tex = |x: f32, y: f32| {
+        0.5 + 0.2 * (x * 0.35).sin() * (y * 0.27).cos() + 0.1 * (x * 0.11 + y * 0.19).sin()
+    };
+    let f1 = Image::from_fn(72, 56, 1, |x, y, _| tex(x as f32, y as f32));
+    let f2 = Image::from_fn(72, 56, 1, |x, y, _| tex(x as f32 - 1.5, y as f32 + 1.0));
+    let body = json!({"frame1": raw(72, 56, 1, f1.data()), "frame2": raw(72, 56, 1, f2.data()), "method": "fast"});
+    let v: Value = s.post("/v1/flow/dense", &body).await.json().await.unwrap();
+    let (_, _, c, flow) = decode_output(&v["flow"]);
+    assert_eq!(c, 2);
+    let inner: Vec<(f32, f32)> = (12..44)
+        .flat_map(|y| (12..60).map(move |x| (x, y)))
+        .map(|(x, y)| (flow[(y * 72 + x) * 2], flow[(y * 72 + x) * 2 + 1]))
+        .collect();
+    let epe = inner
+        .iter()
+        .map(|(u, v)| ((u - 1.5).powi(2) + (v + 1.0).powi(2)).sqrt())
+        .sum::<f32>()
+        / inner.len() as f32;
+    assert!(epe < 0.1, "fast flow EPE {epe}");
+    let mut bad = body.clone();
+    bad["levels"] = json!(3);
+    let p = problem(s.post("/v1/flow/dense", &bad).await, 422).await;
+    assert_eq!(fields(&p), ["levels"]);
+
+    // Hough lines on a gray image vote with its Canny edges, not with its bright pixels: a
+    // 0.6 rectangle on 0.3 gives its four sides.
+    let gray = Image::from_fn(80, 60, 1, |x, y, _| {
+        if (20..60).contains(&x) && (15..45).contains(&y) {
+            0.6
+        } else {
+            0.3
+        }
+    });
+    let edges = canny(&gray, &CannyParams::default(), Stop::never()).unwrap();
+    let p = HoughLinesParams {
+        threshold: 25,
+        ..Default::default()
+    };
+    let want = hough_lines(&edges, &p, Stop::never()).unwrap();
+    let v: Value = s
+        .post(
+            "/v1/filter/hough-lines",
+            &json!({"image": raw(80, 60, 1, gray.data()), "threshold": 25, "max_lines": 10}),
+        )
+        .await
+        .json()
+        .await
+        .unwrap();
+    let lines = v["lines"].as_array().unwrap();
+    assert_eq!(lines.len(), want.lines.len());
+    for (g, w) in lines.iter().zip(&want.lines) {
+        assert_eq!(g["rho"].as_f64().unwrap() as f32, w.rho);
+        assert_eq!(g["theta"].as_f64().unwrap() as f32, w.theta);
+    }
+    // Four sides: two vertical (theta 0) and two horizontal (theta pi/2).
+    let (mut vertical, mut horizontal) = (0, 0);
+    for l in lines {
+        let t = l["theta"].as_f64().unwrap();
+        if t.abs() < 0.05 {
+            vertical += 1;
+        } else if (t - std::f64::consts::FRAC_PI_2).abs() < 0.05 {
+            horizontal += 1;
+        }
+    }
+    assert_eq!((vertical, horizontal, lines.len()), (2, 2, 4), "{lines:?}");
+    // The old reading stays available: the bright pixels of the rectangle vote.
+    let v: Value = s
+        .post(
+            "/v1/filter/hough-lines",
+            &json!({"image": raw(80, 60, 1, gray.data()), "threshold": 25, "edges": "threshold", "edge_threshold": 0.5}),
+        )
+        .await
+        .json()
+        .await
+        .unwrap();
+    let thresh = HoughLinesParams {
+        threshold: 25,
+        edge_threshold: 0.5,
+        ..Default::default()
+    };
+    let want = hough_lines(&gray, &thresh, Stop::never()).unwrap();
+    assert_eq!(v["lines"].as_array().unwrap().len(), want.lines.len());
+    let p = problem(
+        s.post(
+            "/v1/filter/hough-lines",
+            &json!({"image": raw(80, 60, 1, gray.data()), "edges": "canny", "edge_threshold": 0.5}),
+        )
+        .await,
+        422,
+    )
+    .await;
+    assert_eq!(fields(&p), ["edge_threshold"]);
     s.stop().await;
 }

@@ -19,8 +19,10 @@ pub enum SpaceName {
     Xyz,
     /// Y'UV, as skimage rgb2yuv.
     Yuv,
-    /// rg chromaticity and intensity (R/L, G/L, L = R+G+B).
-    Rgl,
+    /// rg chromaticity and intensity (r, g, L) = (R/L, G/L, R+G+B), API.md's `rg`; `rgl` is
+    /// accepted as another name for it.
+    #[serde(alias = "rgl")]
+    Rg,
     /// Hue in [0, 1), saturation, value, as skimage rgb2hsv.
     Hsv,
     /// CIE L*a*b* (D65), as skimage rgb2lab (L in [0, 100]).
@@ -33,7 +35,7 @@ impl From<SpaceName> for ColorSpace {
             SpaceName::Rgb => ColorSpace::Rgb,
             SpaceName::Xyz => ColorSpace::Xyz,
             SpaceName::Yuv => ColorSpace::Yuv,
-            SpaceName::Rgl => ColorSpace::Rgl,
+            SpaceName::Rg => ColorSpace::Rgl,
             SpaceName::Hsv => ColorSpace::Hsv,
             SpaceName::Lab => ColorSpace::Lab,
         }
@@ -68,7 +70,7 @@ impl Operation for Convert {
     type Response = ConvertResponse;
     const PATH: &'static str = "/v1/color/convert";
     const SUMMARY: &'static str =
-        "Colour-space conversion: RGB, XYZ, YUV, rg chromaticity, HSV, Lab";
+        "Colour-space conversion: RGB, XYZ, YUV, rg chromaticity (rg), HSV, Lab";
     const DESCRIPTION: &'static str = "Formulas of scikit-image (rgb2xyz, rgb2lab D65, rgb2hsv, rgb2yuv) within 1e-3 (Lab 0.02); every pair through sRGB, no clipping, round trips within 1e-4.";
     const MAIN_IMAGE: bool = true;
 

@@ -9,15 +9,35 @@ use utoipa::ToSchema;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::op::{OpCtx, Operation};
+use crate::kernels::filter::edges::{CannyParams, canny};
 use crate::kernels::filter::hough::{HoughLinesParams, draw_lines_overlay, hough_lines};
+use crate::kernels::filter::{GrayWeights, grayscale};
+
+/// How the image becomes the edge map that votes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum HoughEdgesName {
+    /// `threshold` when the image is an edge map (every sample 0 or 1, e.g. a 0/255 PNG) or when
+    /// `edge_threshold` is given, else `canny` (the default).
+    Auto,
+    /// A pixel is an edge when its channel mean is above `edge_threshold`.
+    Threshold,
+    /// Canny edges of the gray image (channel mean) with OpenCV's usual thresholds 50 and 150 on
+    /// 8-bit levels and aperture 3, as `/v1/filter/edges` by default (cv2.Canny(gray, 50, 150)).
+    Canny,
+}
 
 /// Hough lines request.
 #[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct HoughLinesRequest {
-    /// Edge map (or gray image): a pixel is an edge when its channel mean is above
-    /// `edge_threshold`.
+    /// An edge map (0/1, e.g. from `/v1/filter/edges`) or a gray (or colour) image, whose
+    /// Canny edges vote; see `edges`.
     pub image: ImageInput,
+    /// How the image becomes an edge map (default `auto`: an edge map votes as it is, any other
+    /// image through Canny).
+    #[serde(default)]
+    pub edges: Option<HoughEdgesName>,
     /// Rho resolution in px, in [0.1, 100] (default 1).
     #[serde(default)]
     pub rho: Option<f32>,
@@ -30,7 +50,7 @@ pub struct HoughLinesRequest {
     /// At most this many lines, in [1, 10000] (default 100).
     #[serde(default)]
     pub max_lines: Option<usize>,
-    /// Edge level (default 0.5).
+    /// Edge level with `edges: threshold` (default 0.5).
     #[serde(default)]
     pub edge_threshold: Option<f32>,
     /// Suppression radius in rho, px, >= 0 (default 5; 0 = OpenCV's 4-neighbour peaks only).
@@ -79,7 +99,7 @@ impl Operation for HoughLinesOp {
     type Response = HoughLinesResponse;
     const PATH: &'static str = "/v1/filter/hough-lines";
     const SUMMARY: &'static str = "Standard Hough transform for lines (cv2.HoughLines conventions)";
-    const DESCRIPTION: &'static str = "Rho/theta accumulator over edge pixels; OpenCV's 4-neighbour peaks with votes > threshold, then non-maximum suppression in (rho, theta) across the theta seam. With nms 0 the lines equal cv2.HoughLines.";
+    const DESCRIPTION: &'static str = "Rho/theta accumulator over edge pixels (an edge map as it is; a gray or colour image through Canny 50/150 first, see `edges`); OpenCV's 4-neighbour peaks with votes > threshold, then non-maximum suppression in (rho, theta) across the theta seam. With nms 0 the lines equal cv2.HoughLines.";
     const MAIN_IMAGE: bool = false;
 
     fn example() -> serde_json::Value {
@@ -104,8 +124,37 @@ impl Operation for HoughLinesOp {
         ApiError::check_range("edge_threshold", p.edge_threshold, f32::MIN, f32::MAX)?;
         ApiError::check_range("nms_rho", p.nms_rho, 0.0, 1e6)?;
         ApiError::check_range("nms_theta", p.nms_theta, 0.0, PI)?;
+        let edges = req.edges.unwrap_or(HoughEdgesName::Auto);
+        if req.edge_threshold.is_some() && edges == HoughEdgesName::Canny {
+            return Err(ApiError::invalid(
+                "edge_threshold",
+                "applies only with edges \"threshold\" (or \"auto\")",
+            ));
+        }
         let img = ctx.decode("image", &req.image)?;
-        let r = ctx.kernel(|stop| hough_lines(&img, &p, stop))?;
+        let canny_first = match edges {
+            HoughEdgesName::Threshold => false,
+            HoughEdgesName::Canny => true,
+            HoughEdgesName::Auto => {
+                req.edge_threshold.is_none() && img.data().iter().any(|&v| v != 0.0 && v != 1.0)
+            }
+        };
+        let r = ctx.kernel(|stop| {
+            if canny_first {
+                let gray = if img.channels() == 1 {
+                    img.clone()
+                } else {
+                    grayscale(&img, GrayWeights::Mean)?
+                };
+                let p = HoughLinesParams {
+                    edge_threshold: 0.5,
+                    ..p
+                };
+                hough_lines(&canny(&gray, &CannyParams::default(), stop)?, &p, stop)
+            } else {
+                hough_lines(&img, &p, stop)
+            }
+        })?;
         let accumulator = match &r.accumulator {
             Some(a) => Some(ctx.image("accumulator", a, ImageKind::Field)?),
             None => None,
