@@ -166,12 +166,16 @@ async fn psf_as_kernel_rows_means_the_kernel() {
     for (psf, field, says) in [
         (json!("gaussian"), "psf", "kernel rows"),
         (json!(3), "psf", "kernel rows"),
-        (json!([[1.0, "a"]]), "psf", "kernel rows"),
+        (json!([[1.0, "a"]]), "psf[0][1]", "expected f32"),
         (json!([[1.0, 2.0], [3.0]]), "psf[1]", "row 0 has 2"),
         (json!([[1.0, -1.0]]), "psf", "sums to zero"),
         (json!([]), "psf", "non-empty"),
-        (json!({"kind": "disk"}), "psf", "psf.kind"),
-        (json!({"kind": "gaussian", "radius": 2}), "psf", "radius"),
+        (json!({"kind": "disk"}), "psf.kind", "unknown variant"),
+        (
+            json!({"kind": "gaussian", "radius": 2}),
+            "psf.radius",
+            "radius",
+        ),
         (json!({"kind": "gaussian"}), "psf.sigma", "required"),
     ] {
         let p = problem(

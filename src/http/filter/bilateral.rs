@@ -4,11 +4,15 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use utoipa::ToSchema;
 
-use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::codec::{ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
+use crate::http::filter::step::{FilterStep, StepPlan};
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
+use crate::http::with_image::WithImage;
 use crate::kernels::filter::bilateral::{
-    BilateralMethod, BilateralParams, MAX_DIAMETER, bilateral, bilateral8,
+    BilateralMethod, BilateralParams, DIAMETER, SIGMA_RANGE, SIGMA_SPACE, bilateral, bilateral8,
 };
 
 /// Bilateral algorithm by name.
@@ -21,24 +25,51 @@ pub enum BilateralMethodName {
     Grid,
 }
 
-/// Bilateral request.
+/// Bilateral parameters (the request beside `image`: gray, RGB (range distance = L1 over
+/// R, G, B as OpenCV) or RGBA).
 #[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
-pub struct BilateralRequest {
-    /// The image: gray, RGB (range distance = L1 over R, G, B as OpenCV) or RGBA.
-    pub image: ImageInput,
-    /// Spatial standard deviation in pixels, in (0, 100].
+pub struct BilateralOptions {
+    /// Spatial standard deviation in pixels.
     pub sigma_space: f32,
-    /// Range standard deviation in image units (1 = full scale; cv2's sigmaColor / 255), in
-    /// (0, 100].
+    /// Range standard deviation in image units (1 = full scale; cv2's sigmaColor / 255).
     pub sigma_range: f32,
-    /// Window diameter in [1, 201] (default 2 round(1.5 sigma_space) + 1, rounding half to even as
+    /// Window diameter (default 2 round(1.5 sigma_space) + 1, rounding half to even as
     /// OpenCV: d = 9 for sigma_space 3); exact method only.
     #[serde(default)]
     pub diameter: Option<usize>,
     /// `exact` (default) or `grid`.
     #[serde(default)]
     pub method: Option<BilateralMethodName>,
+}
+
+/// Bilateral request: the image and [`BilateralOptions`].
+pub type BilateralRequest = WithImage<BilateralOptions>;
+
+impl BilateralOptions {
+    fn validate(&self) -> Result<BilateralParams, ApiError> {
+        Self::SIGMA_SPACE.check(self.sigma_space)?;
+        Self::SIGMA_RANGE.check(self.sigma_range)?;
+        if let Some(d) = self.diameter {
+            Self::DIAMETER.check(d)?;
+        }
+        Ok(BilateralParams {
+            sigma_space: self.sigma_space,
+            sigma_range: self.sigma_range,
+            diameter: self.diameter,
+            method: match self.method.unwrap_or(BilateralMethodName::Exact) {
+                BilateralMethodName::Exact => BilateralMethod::Exact,
+                BilateralMethodName::Grid => BilateralMethod::Grid,
+            },
+        })
+    }
+}
+
+impl FilterStep for BilateralOptions {
+    fn plan(&self, _: u64) -> Result<StepPlan, ApiError> {
+        let p = self.validate()?;
+        Ok(StepPlan::unit(move |img, stop| bilateral(img, &p, stop)))
+    }
 }
 
 /// Bilateral answer.
@@ -60,33 +91,18 @@ impl Operation for Bilateral {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "sigma_space": 3.0, "sigma_range": 0.1})
+        json!({"image": examples::photo(), "sigma_space": 3.0, "sigma_range": 0.1})
+    }
+
+    fn limits() -> Vec<ComponentLimits> {
+        vec![
+            limits::of::<BilateralRequest>(),
+            limits::of::<BilateralOptions>(),
+        ]
     }
 
     fn run(req: BilateralRequest, ctx: &mut OpCtx<'_>) -> Result<BilateralResponse, ApiError> {
-        for (field, v) in [
-            ("sigma_space", req.sigma_space),
-            ("sigma_range", req.sigma_range),
-        ] {
-            if !(v > 0.0 && v <= 100.0) {
-                return Err(ApiError::invalid(
-                    field,
-                    format!("must be in (0, 100], got {v}"),
-                ));
-            }
-        }
-        if let Some(d) = req.diameter {
-            ApiError::check_range("diameter", d, 1, MAX_DIAMETER)?;
-        }
-        let params = BilateralParams {
-            sigma_space: req.sigma_space,
-            sigma_range: req.sigma_range,
-            diameter: req.diameter,
-            method: match req.method.unwrap_or(BilateralMethodName::Exact) {
-                BilateralMethodName::Exact => BilateralMethod::Exact,
-                BilateralMethodName::Grid => BilateralMethod::Grid,
-            },
-        };
+        let params = req.params.validate()?;
         // An 8-bit input whose answer is an 8-bit PNG runs on the bytes and rounds there (the
         // PNG would round the f32 result the same way up to halfway cases).
         let bytes_out =
@@ -102,4 +118,14 @@ impl Operation for Bilateral {
             image: ctx.main_image_any("image", &out, ImageKind::Unit)?,
         })
     }
+}
+
+impl BilateralOptions {
+    const SIGMA_SPACE: FieldLimit = FieldLimit::number("sigma_space", SIGMA_SPACE);
+    const SIGMA_RANGE: FieldLimit = FieldLimit::number("sigma_range", SIGMA_RANGE);
+    const DIAMETER: FieldLimit = FieldLimit::number("diameter", DIAMETER);
+}
+
+impl Limited for BilateralOptions {
+    const LIMITS: &'static [FieldLimit] = &[Self::SIGMA_SPACE, Self::SIGMA_RANGE, Self::DIAMETER];
 }

@@ -13,7 +13,8 @@ use serde::Deserialize;
 use utoipa::ToSchema;
 
 use crate::http::error::ApiError;
-use crate::kernels::filter::footprint::{Footprint, FootprintShape, MAX_FOOTPRINT};
+use crate::http::limits::{FieldLimit, Limited};
+use crate::kernels::filter::footprint::{Footprint, FootprintShape, MAX_FOOTPRINT, SIZE};
 
 /// Footprint shape by name, for an odd side `n` and offsets `(dx, dy)` from the centre:
 /// `square` is the whole `n x n` square, `cross` its centre row and column, `disk` every offset
@@ -46,18 +47,35 @@ impl From<FootprintShapeName> for FootprintShape {
 pub struct FootprintSpec {
     /// The shape.
     pub shape: FootprintShapeName,
-    /// Odd side `n` of the enclosing square, in [1, 255].
+    /// Odd side `n` of the enclosing square.
     pub size: usize,
 }
 
 fn check_size(field: &str, size: usize) -> Result<(), ApiError> {
-    if size.is_multiple_of(2) || !(1..=MAX_FOOTPRINT).contains(&size) {
+    if size.is_multiple_of(2) || !SIZE.contains(size as f64) {
         return Err(ApiError::invalid(
             field,
-            format!("must be an odd integer in [1, {MAX_FOOTPRINT}], got {size}"),
+            format!("must be an odd integer in {SIZE}, got {size}"),
         ));
     }
     Ok(())
+}
+
+/// The limits of the flat footprint fields a request (`rank`, `morphology`) carries: `size`
+/// (odd as well, which JSON Schema cannot say) and `mask` (at most 255 rows).
+pub const FOOTPRINT_LIMITS: &[FieldLimit] = &[
+    FieldLimit::number("size", SIZE),
+    FieldLimit::items("mask", 1, MAX_FOOTPRINT),
+];
+
+/// The footprint forms, of which a request gives at most one.
+pub const FOOTPRINT_FORMS: &[&[&str]] = &[
+    &["footprint", "shape", "mask"],
+    &["footprint", "size", "mask"],
+];
+
+impl Limited for FootprintSpec {
+    const LIMITS: &'static [FieldLimit] = &[FieldLimit::number("size", SIZE)];
 }
 
 /// The footprint of a request from its `footprint` object, flat `shape` / `size`, or `mask`

@@ -4,11 +4,18 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use utoipa::ToSchema;
 
-use super::footprint::{FootprintShapeName, FootprintSpec, footprint};
-use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use super::footprint::{
+    FOOTPRINT_FORMS, FOOTPRINT_LIMITS, FootprintShapeName, FootprintSpec, footprint,
+};
+use crate::http::codec::{ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
+use crate::http::filter::step::{FilterStep, StepPlan};
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
-use crate::kernels::filter::morphology::{MAX_ITERATIONS, MorphOp, morphology, morphology8};
+use crate::http::with_image::WithImage;
+use crate::kernels::filter::footprint::Footprint;
+use crate::kernels::filter::morphology::{ITERATIONS, MorphOp, morphology, morphology8};
 
 /// Morphological operation by name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, ToSchema)]
@@ -24,12 +31,11 @@ pub enum MorphOpName {
     Close,
 }
 
-/// Morphology request.
+/// Morphology parameters (the request beside `image`, gray or binary 0/1; every channel is
+/// processed).
 #[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
-pub struct MorphologyRequest {
-    /// The image, gray or binary (0/1); every channel is processed.
-    pub image: ImageInput,
+pub struct MorphologyOptions {
     /// The operation.
     pub op: MorphOpName,
     /// The footprint `{"shape": "square" | "cross" | "disk", "size": n}` (default the 3 x 3
@@ -39,15 +45,54 @@ pub struct MorphologyRequest {
     /// Footprint shape with `size`, instead of `footprint` (default `square`).
     #[serde(default)]
     pub shape: Option<FootprintShapeName>,
-    /// Odd footprint side in [1, 255] (default 3), instead of `footprint`.
+    /// Odd footprint side (default 3), instead of `footprint`.
     #[serde(default)]
     pub size: Option<usize>,
     /// A custom footprint instead of `footprint` or shape/size: rows of 0/1, anchored at its centre.
     #[serde(default)]
     pub mask: Option<Vec<Vec<u8>>>,
-    /// Repetitions in [1, 100] (default 1); open/close do all erosions then all dilations.
+    /// Repetitions (default 1); open/close do all erosions then all dilations.
     #[serde(default)]
     pub iterations: Option<usize>,
+}
+
+/// Morphology request: the image and [`MorphologyOptions`].
+pub type MorphologyRequest = WithImage<MorphologyOptions>;
+
+impl MorphologyOptions {
+    const ITERATIONS: FieldLimit = FieldLimit::number("iterations", ITERATIONS);
+
+    fn validate(&self) -> Result<(MorphOp, Footprint, usize), ApiError> {
+        let fp = footprint(
+            self.footprint.as_ref(),
+            self.shape,
+            self.size,
+            self.mask.as_deref(),
+        )?;
+        let iterations = Self::ITERATIONS.check(self.iterations.unwrap_or(1))?;
+        let op = match self.op {
+            MorphOpName::Erode => MorphOp::Erode,
+            MorphOpName::Dilate => MorphOp::Dilate,
+            MorphOpName::Open => MorphOp::Open,
+            MorphOpName::Close => MorphOp::Close,
+        };
+        Ok((op, fp, iterations))
+    }
+}
+
+impl Limited for MorphologyOptions {
+    const LIMITS: &'static [FieldLimit] =
+        &[FOOTPRINT_LIMITS[0], FOOTPRINT_LIMITS[1], Self::ITERATIONS];
+    const AT_MOST_ONE: &'static [&'static [&'static str]] = FOOTPRINT_FORMS;
+}
+
+impl FilterStep for MorphologyOptions {
+    fn plan(&self, _: u64) -> Result<StepPlan, ApiError> {
+        let (op, fp, it) = self.validate()?;
+        Ok(StepPlan::unit(move |img, stop| {
+            morphology(img, op, &fp, it, stop)
+        }))
+    }
 }
 
 /// Morphology answer.
@@ -70,24 +115,19 @@ impl Operation for Morphology {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "op": "open", "footprint": {"shape": "disk", "size": 7}})
+        json!({"image": examples::gray(), "op": "open", "footprint": {"shape": "disk", "size": 7}})
+    }
+
+    fn limits() -> Vec<ComponentLimits> {
+        vec![
+            limits::of::<MorphologyRequest>(),
+            limits::of::<MorphologyOptions>(),
+            limits::of::<FootprintSpec>(),
+        ]
     }
 
     fn run(req: MorphologyRequest, ctx: &mut OpCtx<'_>) -> Result<MorphologyResponse, ApiError> {
-        let fp = footprint(
-            req.footprint.as_ref(),
-            req.shape,
-            req.size,
-            req.mask.as_deref(),
-        )?;
-        let iterations = req.iterations.unwrap_or(1);
-        ApiError::check_range("iterations", iterations, 1, MAX_ITERATIONS)?;
-        let op = match req.op {
-            MorphOpName::Erode => MorphOp::Erode,
-            MorphOpName::Dilate => MorphOp::Dilate,
-            MorphOpName::Open => MorphOp::Open,
-            MorphOpName::Close => MorphOp::Close,
-        };
+        let (op, fp, iterations) = req.params.validate()?;
         let img = ctx.decode_any("image", &req.image)?;
         let out = ctx.kernel_u8_or_f32(
             img,

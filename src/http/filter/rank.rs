@@ -4,11 +4,19 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use utoipa::ToSchema;
 
-use super::footprint::{FootprintShapeName, FootprintSpec, footprint};
-use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use super::footprint::{
+    FOOTPRINT_FORMS, FOOTPRINT_LIMITS, FootprintShapeName, FootprintSpec, footprint,
+};
+use crate::http::codec::{ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
+use crate::http::filter::step::{FilterStep, StepPlan};
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, padding};
+use crate::http::with_image::WithImage;
+use crate::kernels::filter::Padding;
+use crate::kernels::filter::footprint::Footprint;
 use crate::kernels::filter::rank::{RankOp, rank_filter, rank_filter8};
 
 /// Rank operation by name.
@@ -23,12 +31,10 @@ pub enum RankOpName {
     Max,
 }
 
-/// Rank filter request.
+/// Rank filter parameters (the request beside `image`; every channel is filtered).
 #[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
-pub struct RankRequest {
-    /// The image (every channel is filtered).
-    pub image: ImageInput,
+pub struct RankOptions {
     /// `median` (default), `min` or `max`.
     #[serde(default)]
     pub op: Option<RankOpName>,
@@ -39,7 +45,7 @@ pub struct RankRequest {
     /// Footprint shape with `size`, instead of `footprint` (default `square`).
     #[serde(default)]
     pub shape: Option<FootprintShapeName>,
-    /// Odd footprint side in [1, 255] (default 3), instead of `footprint`.
+    /// Odd footprint side (default 3), instead of `footprint`.
     #[serde(default)]
     pub size: Option<usize>,
     /// A custom footprint instead of `footprint` or shape/size: rows of 0/1, anchored at its centre.
@@ -51,6 +57,41 @@ pub struct RankRequest {
     /// The constant outside the image with `padding: constant` (default 0).
     #[serde(default)]
     pub value: Option<f32>,
+}
+
+/// Rank filter request: the image and [`RankOptions`].
+pub type RankRequest = WithImage<RankOptions>;
+
+impl RankOptions {
+    fn validate(&self) -> Result<(RankOp, Footprint, Padding), ApiError> {
+        let fp = footprint(
+            self.footprint.as_ref(),
+            self.shape,
+            self.size,
+            self.mask.as_deref(),
+        )?;
+        let padding = padding(self.padding, self.value, PaddingName::Replicate)?;
+        let op = match self.op.unwrap_or(RankOpName::Median) {
+            RankOpName::Median => RankOp::Median,
+            RankOpName::Min => RankOp::Min,
+            RankOpName::Max => RankOp::Max,
+        };
+        Ok((op, fp, padding))
+    }
+}
+
+impl Limited for RankOptions {
+    const LIMITS: &'static [FieldLimit] = FOOTPRINT_LIMITS;
+    const AT_MOST_ONE: &'static [&'static [&'static str]] = FOOTPRINT_FORMS;
+}
+
+impl FilterStep for RankOptions {
+    fn plan(&self, _: u64) -> Result<StepPlan, ApiError> {
+        let (op, fp, padding) = self.validate()?;
+        Ok(StepPlan::unit(move |img, stop| {
+            rank_filter(img, op, &fp, padding, stop)
+        }))
+    }
 }
 
 /// Rank filter answer.
@@ -72,22 +113,19 @@ impl Operation for Rank {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "op": "median", "size": 5})
+        json!({"image": examples::gray(), "op": "median", "size": 5})
+    }
+
+    fn limits() -> Vec<ComponentLimits> {
+        vec![
+            limits::of::<RankRequest>(),
+            limits::of::<RankOptions>(),
+            limits::of::<FootprintSpec>(),
+        ]
     }
 
     fn run(req: RankRequest, ctx: &mut OpCtx<'_>) -> Result<RankResponse, ApiError> {
-        let fp = footprint(
-            req.footprint.as_ref(),
-            req.shape,
-            req.size,
-            req.mask.as_deref(),
-        )?;
-        let padding = padding(req.padding, req.value, PaddingName::Replicate)?;
-        let op = match req.op.unwrap_or(RankOpName::Median) {
-            RankOpName::Median => RankOp::Median,
-            RankOpName::Min => RankOp::Min,
-            RankOpName::Max => RankOp::Max,
-        };
+        let (op, fp, padding) = req.params.validate()?;
         // 8-bit input stays 8-bit (the answer is one of the input values) unless a constant
         // border is not an 8-bit level.
         let img = ctx.decode_any("image", &req.image)?;

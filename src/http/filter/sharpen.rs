@@ -6,25 +6,49 @@ use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
+use crate::http::filter::step::{FilterStep, StepPlan};
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, padding};
+use crate::http::with_image::WithImage;
+use crate::kernels::filter::gaussian::SIGMA;
 use crate::kernels::filter::translate::{Interpolation, MAX_SHIFT, TranslateParams, translate};
-use crate::kernels::filter::unsharp::{UnsharpParams, unsharp_mask};
+use crate::kernels::filter::unsharp::{AMOUNT, THRESHOLD, UnsharpParams, unsharp_mask};
 
-/// Unsharp-mask request.
+/// Unsharp-mask parameters (the request beside `image`; every channel is sharpened).
 #[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
-pub struct UnsharpRequest {
-    /// The image (every channel).
-    pub image: ImageInput,
-    /// Blur standard deviation in pixels, (0, 100].
+pub struct UnsharpOptions {
+    /// Blur standard deviation in pixels.
     pub sigma: f32,
-    /// Gain `a` in (1 + a) I - a G*I, [0, 100] (default 1).
+    /// Gain `a` in (1 + a) I - a G*I (default 1).
     #[serde(default)]
     pub amount: Option<f32>,
     /// Only sharpen where |I - G*I| is at least this (default 0).
     #[serde(default)]
     pub threshold: Option<f32>,
+}
+
+/// Unsharp-mask request: the image and [`UnsharpOptions`].
+pub type UnsharpRequest = WithImage<UnsharpOptions>;
+
+impl UnsharpOptions {
+    fn validate(&self) -> Result<UnsharpParams, ApiError> {
+        Ok(UnsharpParams {
+            sigma: Self::SIGMA.check(self.sigma)?,
+            amount: Self::AMOUNT.check(self.amount.unwrap_or(1.0))?,
+            threshold: Self::THRESHOLD.check(self.threshold.unwrap_or(0.0))?,
+            ..UnsharpParams::default()
+        })
+    }
+}
+
+impl FilterStep for UnsharpOptions {
+    fn plan(&self, _: u64) -> Result<StepPlan, ApiError> {
+        let p = self.validate()?;
+        Ok(StepPlan::unit(move |img, stop| unsharp_mask(img, &p, stop)))
+    }
 }
 
 /// An image answer.
@@ -45,26 +69,18 @@ impl Operation for Unsharp {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "sigma": 2.0, "amount": 1.5})
+        json!({"image": examples::photo(), "sigma": 2.0, "amount": 1.5})
+    }
+
+    fn limits() -> Vec<ComponentLimits> {
+        vec![
+            limits::of::<UnsharpRequest>(),
+            limits::of::<UnsharpOptions>(),
+        ]
     }
 
     fn run(req: UnsharpRequest, ctx: &mut OpCtx<'_>) -> Result<FilteredImage, ApiError> {
-        if !(req.sigma > 0.0 && req.sigma <= 100.0) {
-            return Err(ApiError::invalid(
-                "sigma",
-                format!("must be in (0, 100], got {}", req.sigma),
-            ));
-        }
-        let amount = req.amount.unwrap_or(1.0);
-        ApiError::check_range("amount", amount, 0.0, 100.0)?;
-        let threshold = req.threshold.unwrap_or(0.0);
-        ApiError::check_range("threshold", threshold, 0.0, 1.0e6)?;
-        let params = UnsharpParams {
-            sigma: req.sigma,
-            amount,
-            threshold,
-            ..UnsharpParams::default()
-        };
+        let params = req.params.validate()?;
         let img = ctx.decode("image", &req.image)?;
         let out = ctx.kernel(|stop| unsharp_mask(&img, &params, stop))?;
         Ok(FilteredImage {
@@ -119,7 +135,7 @@ impl Operation for Translate {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "dx": 3.25, "dy": -1.5, "interpolation": "lanczos3"})
+        json!({"image": examples::photo(), "dx": 3.25, "dy": -1.5, "interpolation": "lanczos3"})
     }
 
     fn run(req: TranslateRequest, ctx: &mut OpCtx<'_>) -> Result<FilteredImage, ApiError> {
@@ -143,4 +159,14 @@ impl Operation for Translate {
             image: ctx.main_image("image", &out, ImageKind::Unit)?,
         })
     }
+}
+
+impl UnsharpOptions {
+    const SIGMA: FieldLimit = FieldLimit::number("sigma", SIGMA);
+    const AMOUNT: FieldLimit = FieldLimit::number("amount", AMOUNT);
+    const THRESHOLD: FieldLimit = FieldLimit::number("threshold", THRESHOLD);
+}
+
+impl Limited for UnsharpOptions {
+    const LIMITS: &'static [FieldLimit] = &[Self::SIGMA, Self::AMOUNT, Self::THRESHOLD];
 }

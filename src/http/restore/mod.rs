@@ -54,33 +54,25 @@ pub enum PsfSpec {
 const PSF_FORMS: &str = "must be kernel rows [[...], ...] or an object {\"kind\": \"gaussian\" | \"motion\" | \"kernel\", ...}";
 
 impl<'de> Deserialize<'de> for PsfSpec {
-    /// The form is chosen by the JSON type (array or object), so an error inside the chosen form
-    /// is reported as that form's, with its inner path, instead of serde's "did not match any
-    /// variant".
+    /// The form is chosen by the JSON type (array or object) and read straight from the
+    /// request, so an error inside the chosen form keeps its path (`psf.kind`, `psf[1]`)
+    /// instead of serde's "did not match any variant".
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        use serde::de::Error as _;
-        let v = serde_json::Value::deserialize(d)?;
-        let inner = |e: serde_path_to_error::Error<serde_json::Error>, form: &str| {
-            let path = e.path().to_string();
-            let at = if path == "." || path.is_empty() {
-                String::new()
-            } else {
-                format!(
-                    " (at psf{}{path})",
-                    if path.starts_with('[') { "" } else { "." }
-                )
-            };
-            D::Error::custom(format!("as {form}: {}{at}", e.into_inner()))
-        };
-        match v {
-            serde_json::Value::Array(_) => serde_path_to_error::deserialize(v)
-                .map(PsfSpec::Rows)
-                .map_err(|e| inner(e, "kernel rows")),
-            serde_json::Value::Object(_) => serde_path_to_error::deserialize(v)
-                .map(PsfSpec::Object)
-                .map_err(|e| inner(e, "a PSF object")),
-            _ => Err(D::Error::custom(PSF_FORMS)),
+        use serde::de::value::{MapAccessDeserializer, SeqAccessDeserializer};
+        struct Form;
+        impl<'de> serde::de::Visitor<'de> for Form {
+            type Value = PsfSpec;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str(PSF_FORMS)
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, a: A) -> Result<PsfSpec, A::Error> {
+                Vec::<Vec<f32>>::deserialize(SeqAccessDeserializer::new(a)).map(PsfSpec::Rows)
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, a: A) -> Result<PsfSpec, A::Error> {
+                PsfObject::deserialize(MapAccessDeserializer::new(a)).map(PsfSpec::Object)
+            }
         }
+        d.deserialize_any(Form)
     }
 }
 
