@@ -13,6 +13,7 @@ use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::filter::resize::InterpolationName;
 use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, check_matrix, check_positive, padding};
 use crate::kernels::filter::convolve::{ConvolveParams, Kernel2, Mode, convolve};
@@ -102,20 +103,6 @@ pub enum ShapeName {
     Cross,
     /// Offsets within radius (n - 1) / 2.
     Disk,
-}
-
-/// Resampling by name.
-#[derive(Debug, Clone, Copy, Deserialize, ToSchema)]
-#[serde(rename_all = "lowercase")]
-pub enum InterpolationName {
-    /// Nearest neighbour.
-    Nearest,
-    /// Bilinear.
-    Bilinear,
-    /// Bicubic (a = -0.75).
-    Bicubic,
-    /// Pixel-area averaging.
-    Area,
 }
 
 /// One step; `op` names it, the other fields are its parameters.
