@@ -150,8 +150,8 @@ pub const FIXED_ROUTES: &[FixedRoute] = &[
     },
     FixedRoute {
         path: "/metrics",
-        summary: "Prometheus metrics (text format), names prefixed fovea_",
-        media_type: "text/plain",
+        summary: "Prometheus metrics (OpenMetrics text format), names prefixed fovea_",
+        media_type: "application/openmetrics-text",
         may_503: false,
     },
     FixedRoute {

@@ -141,3 +141,40 @@ async fn openapi_is_served_and_matches_the_committed_document() {
     }
     s.stop().await;
 }
+
+/// Found by the contract fuzzing (tests/contract): `/metrics` answered
+/// `application/openmetrics-text` while the document said `text/plain`.
+#[tokio::test]
+async fn every_get_route_answers_the_media_type_it_documents() {
+    let s = start(config()).await;
+    let doc: Value = s.get("/openapi.json").await.json().await.unwrap();
+    let essence = |resp: &reqwest::Response| {
+        let ct = resp.headers()["content-type"].to_str().unwrap();
+        ct.split(';').next().unwrap().trim().to_string()
+    };
+    let mut checked = 0;
+    for (path, item) in doc["paths"].as_object().unwrap() {
+        let Some(get) = item.get("get") else { continue };
+        let resp = s.get(path).await;
+        assert_eq!(resp.status(), 200, "{path}");
+        let ct = essence(&resp);
+        assert!(
+            get["responses"]["200"]["content"].get(&ct).is_some(),
+            "{path} answers {ct}, which its 200 answer does not document: {}",
+            get["responses"]["200"]["content"]
+        );
+        checked += 1;
+    }
+    assert_eq!(checked, fovea::http::FIXED_ROUTES.len());
+    s.state.start_draining();
+    let resp = s.get("/readyz").await;
+    assert_eq!(resp.status(), 503);
+    let ct = essence(&resp);
+    assert!(
+        doc["paths"]["/readyz"]["get"]["responses"]["503"]["content"]
+            .get(&ct)
+            .is_some(),
+        "/readyz answers 503 as {ct}"
+    );
+    s.stop().await;
+}
