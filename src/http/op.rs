@@ -276,8 +276,34 @@ fn parse_body<O: Operation>(body: &[u8]) -> Result<(O::Request, Option<Encoding>
                 ApiError::invalid("encoding", "must be one of png, png16, pfm, raw")
             })?),
         };
-    let req = serde_path_to_error::deserialize(serde_json::Value::Object(map))?;
+    let mut body = serde_json::Value::Object(map);
+    integral_floats_to_integers(&mut body);
+    let req = serde_path_to_error::deserialize(body)?;
     Ok((req, encoding))
+}
+
+/// Rewrites every number written with a zero fraction (`3.0`) as the integer it is, so integer
+/// fields take it: JSON Schema counts `3.0` as an `integer`, serde refuses a float for `u32`.
+/// Float fields read the integer back as the same value; `-0.0` and numbers beyond 64 bits stay
+/// floats (out of every integer field's range anyway).
+fn integral_floats_to_integers(v: &mut serde_json::Value) {
+    match v {
+        serde_json::Value::Number(n) if n.is_f64() => {
+            let f = n.as_f64().unwrap_or(f64::NAN);
+            // `u64::MAX as f64` is 2^64 and `i64::MIN as f64` is -2^63, both exact: inside these
+            // bounds the casts are exact.
+            if f.fract() == 0.0 && !(f == 0.0 && f.is_sign_negative()) {
+                if (0.0..u64::MAX as f64).contains(&f) {
+                    *n = (f as u64).into();
+                } else if (i64::MIN as f64..0.0).contains(&f) {
+                    *n = (f as i64).into();
+                }
+            }
+        }
+        serde_json::Value::Array(items) => items.iter_mut().for_each(integral_floats_to_integers),
+        serde_json::Value::Object(map) => map.values_mut().for_each(integral_floats_to_integers),
+        _ => {}
+    }
 }
 
 fn run_job<O: Operation>(body: Bytes, job: &JobContext<'_>, settings: JobSettings) -> JobOutcome {

@@ -258,3 +258,57 @@ async fn unknown_routes_and_methods() {
     problem(resp, 405).await;
     s.stop().await;
 }
+
+/// Found by the contract fuzzing (tests/contract): JSON Schema counts `8.0` as an `integer`, and
+/// the document says `integer`, but integer fields answered 422 "invalid type: floating point".
+#[tokio::test]
+async fn integer_fields_take_integral_floats() {
+    let s = start(config()).await;
+    let img = raw(4, 2, 1, &[0.0, 1.0, 0.5, 0.25, 0.0, 1.0, 0.5, 0.25]);
+    let resp = s
+        .post(
+            "/v1/filter/resize",
+            &json!({"image": img, "width": 8.0, "height": 4.0, "encoding": "raw"}),
+        )
+        .await;
+    assert_eq!(resp.status(), 200);
+    let v: serde_json::Value = resp.json().await.unwrap();
+    assert_eq!(
+        (v["image"]["width"].as_u64(), v["image"]["height"].as_u64()),
+        (Some(8), Some(4)),
+        "{v}"
+    );
+    // Nested too: the image object's sizes, and a mask's rows.
+    let samples: Vec<f32> = (0..4 * 2).map(|i| i as f32 / 8.0).collect();
+    let mut img = raw(4, 2, 1, &samples);
+    img["width"] = json!(4.0);
+    img["channels"] = json!(1.0);
+    let resp = s
+        .post(
+            "/v1/filter/morphology",
+            &json!({"image": img, "op": "dilate", "mask": [[1.0, 1.0, 0.0]]}),
+        )
+        .await;
+    assert_eq!(resp.status(), 200);
+    // A fraction is still refused, and a float field still takes an integral float.
+    let p = problem(
+        s.post(
+            "/v1/filter/resize",
+            &json!({"image": raw(1, 1, 1, &[0.5]), "width": 2.5, "height": 1}),
+        )
+        .await,
+        422,
+    )
+    .await;
+    assert_eq!(fields(&p), ["width"]);
+    assert_eq!(
+        s.post(
+            "/v1/filter/gaussian",
+            &json!({"image": raw(1, 1, 1, &[0.5]), "sigma": 2.0, "padding": "constant", "value": -0.0}),
+        )
+        .await
+        .status(),
+        200
+    );
+    s.stop().await;
+}
