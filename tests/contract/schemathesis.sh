@@ -1,0 +1,176 @@
+#!/usr/bin/env bash
+# Contract fuzzing: Schemathesis (pinned in requirements.txt) against the server's own
+# /openapi.json, on a loopback port, with real images swapped into the generated bodies
+# (hooks.py).
+#
+#   tests/contract/schemathesis.sh          bounded run (CI): 5 examples per operation, fixed
+#                                           seed, server errors / status codes / content types /
+#                                           headers / response schemas; exits non-zero on any
+#                                           failure
+#   tests/contract/schemathesis.sh --long   every check Schemathesis has (positive data
+#                                           accepted, negative data rejected, ...) for
+#                                           FOVEA_CONTRACT_SECONDS (default 900); writes the
+#                                           findings, grouped by operation and field, to
+#                                           $OUT/findings.md; exits 1 when there are findings
+#
+# Any further arguments go to `schemathesis run` (e.g. --include-path /v1/filter/gaussian).
+#
+# Environment:
+#   FOVEA_BIN               server binary (default ${CARGO_TARGET_DIR:-target}/debug/fovea, which
+#                           `cargo test` builds)
+#   FOVEA_CONTRACT_VENV     the virtualenv (default tests/contract/.venv, gitignored); made and
+#                           refreshed from requirements.txt as needed
+#   FOVEA_CONTRACT_OUT      reports and the server log (default ${CARGO_TARGET_DIR:-target}/contract)
+#   FOVEA_CONTRACT_SEED     Hypothesis seed (default 20261216)
+#   FOVEA_CONTRACT_SECONDS  the long run's time budget (default 900)
+#   FOVEA_CONTRACT_TIMEOUT  hard bound of the bounded run in seconds (default 300)
+set -euo pipefail
+
+here="$(cd "$(dirname "$0")" && pwd)"
+root="$(cd "$here/../.." && pwd)"
+cd "$root"
+
+long=0
+if [[ "${1:-}" == "--long" ]]; then
+    long=1
+    shift
+fi
+
+target="${CARGO_TARGET_DIR:-$root/target}"
+bin="${FOVEA_BIN:-$target/debug/fovea}"
+venv="${FOVEA_CONTRACT_VENV:-$here/.venv}"
+out="${FOVEA_CONTRACT_OUT:-$target/contract}"
+seed="${FOVEA_CONTRACT_SEED:-20261216}"
+seconds="${FOVEA_CONTRACT_SECONDS:-900}"
+bound="${FOVEA_CONTRACT_TIMEOUT:-300}"
+
+log() { printf 'contract: %s\n' "$*" >&2; }
+
+if [[ ! -x "$bin" ]]; then
+    log "no server binary at $bin (build it with cargo build, or set FOVEA_BIN)"
+    exit 2
+fi
+
+# --- the virtualenv --------------------------------------------------------------------------
+stamp="$venv/.requirements.sha256"
+want="$(sha256sum "$here/requirements.txt" | cut -d' ' -f1)"
+if [[ ! -x "$venv/bin/schemathesis" || "$(cat "$stamp" 2>/dev/null)" != "$want" ]]; then
+    if ! python3 -c 'import ensurepip, venv' 2>/dev/null; then
+        log "python3 has no venv/ensurepip: installing python3-venv"
+        if [[ "$(id -u)" == 0 ]] && command -v apt-get >/dev/null; then
+            DEBIAN_FRONTEND=noninteractive apt-get install -y -q python3-venv >/dev/null ||
+                { apt-get update -q >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -q python3-venv >/dev/null; }
+        else
+            log "cannot install python3-venv (not root or no apt-get)"
+            exit 2
+        fi
+    fi
+    log "creating $venv from requirements.txt"
+    rm -rf "$venv"
+    python3 -m venv "$venv"
+    "$venv/bin/python" -m pip install -q --disable-pip-version-check -r "$here/requirements.txt"
+    echo "$want" >"$stamp"
+fi
+
+# --- the server ------------------------------------------------------------------------------
+mkdir -p "$out"
+port="$(python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')"
+base="http://127.0.0.1:$port"
+server_log="$out/server.log"
+"$bin" serve --addr "127.0.0.1:$port" --log-format json >"$server_log" 2>&1 &
+server=$!
+cleanup() {
+    if kill -0 "$server" 2>/dev/null; then
+        kill "$server" 2>/dev/null || true
+        # SIGTERM drains (each job bounded by its deadline); do not wait past 40 s.
+        for _ in $(seq 400); do
+            kill -0 "$server" 2>/dev/null || break
+            sleep 0.1
+        done
+        kill -9 "$server" 2>/dev/null || true
+    fi
+    wait "$server" 2>/dev/null || true
+}
+trap cleanup EXIT
+trap 'exit 130' INT TERM
+
+ready=0
+for _ in $(seq 300); do
+    if ! kill -0 "$server" 2>/dev/null; then
+        log "the server exited at start; its log:"
+        cat "$server_log" >&2
+        exit 2
+    fi
+    if python3 -c "import sys, urllib.request; sys.exit(urllib.request.urlopen('$base/readyz', timeout=2).status != 200)" 2>/dev/null; then
+        ready=1
+        break
+    fi
+    sleep 0.1
+done
+if [[ "$ready" != 1 ]]; then
+    log "the server did not become ready at $base/readyz in 30 s; its log:"
+    cat "$server_log" >&2
+    exit 2
+fi
+log "server $bin ready at $base (log: $server_log)"
+
+# --- schemathesis ----------------------------------------------------------------------------
+# Loopback only: no proxy may see these requests.
+unset http_proxy https_proxy HTTP_PROXY HTTPS_PROXY all_proxy ALL_PROXY
+export NO_PROXY=127.0.0.1,localhost no_proxy=127.0.0.1,localhost
+export SCHEMATHESIS_HOOKS="$here/hooks.py"
+cd "$out" # whatever Schemathesis writes beside its reports stays out of the tree
+
+common=(
+    "$base/openapi.json"
+    --seed "$seed"
+    --workers 1
+    --phases examples,coverage,fuzzing
+    --generation-database none
+    --request-timeout 60
+    --no-color
+)
+
+if [[ "$long" == 0 ]]; then
+    report="$out/bounded"
+    rm -rf "$report"
+    start=$SECONDS
+    set +e
+    timeout --signal=INT --kill-after=30 "$bound" \
+        "$venv/bin/schemathesis" --config-file "$here/schemathesis.toml" run "${common[@]}" \
+        --report ndjson,junit --report-dir "$report" \
+        --checks not_a_server_error,status_code_conformance,content_type_conformance,response_headers_conformance,response_schema_conformance \
+        --max-examples 5 \
+        "$@"
+    rc=$?
+    set -e
+    if [[ "$rc" == 124 || "$rc" == 130 ]]; then
+        log "the bounded run exceeded ${bound} s"
+        rc=1
+    fi
+    log "bounded run: exit $rc in $((SECONDS - start)) s (reports in $report)"
+    exit "$rc"
+fi
+
+report="$out/long"
+rm -rf "$report"
+export FOVEA_CONTRACT_KEEP_ONE_IN=10 # leave one generated image in ten as generated
+start=$SECONDS
+set +e
+timeout --signal=INT --kill-after=60 "$((seconds + 300))" \
+    "$venv/bin/schemathesis" --config-file "$here/schemathesis.toml" run "${common[@]}" \
+    --report ndjson,json,junit --report-dir "$report" \
+    --checks all \
+    --mode all \
+    --max-time "$seconds" \
+    --max-examples 1000 \
+    --continue-on-failure \
+    "$@" >"$report.txt" 2>&1
+rc=$?
+set -e
+tail -n 40 "$report.txt" >&2
+log "long run: schemathesis exit $rc in $((SECONDS - start)) s (full output: $report.txt)"
+"$venv/bin/python" "$here/findings.py" "$report"/ndjson-*.ndjson --openapi "$base/openapi.json" \
+    --server-log "$server_log" >"$out/findings.md"
+log "findings: $out/findings.md"
+exit "$rc"
