@@ -6,11 +6,14 @@ use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
+use crate::http::examples;
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, check_positive, padding};
 use crate::kernels::Image;
-use crate::kernels::filter::derivative::{DerivativeOperator, gradient};
+use crate::kernels::filter::derivative::{DerivativeOperator, THETA, gradient};
 use crate::kernels::filter::edges::{CannyParams, canny};
+use crate::kernels::filter::gaussian::SIGMA;
 use crate::kernels::filter::{GrayWeights, grayscale};
 
 /// Derivative filters.
@@ -82,7 +85,11 @@ impl Operation for Derivative {
     const MAIN_IMAGE: bool = false;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "operator": "gaussian", "sigma": 1.5, "theta": 0.785})
+        json!({"image": examples::gray(), "operator": "gaussian", "sigma": 1.5, "theta": 0.785})
+    }
+
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<DerivativeRequest>()]
     }
 
     fn run(req: DerivativeRequest, ctx: &mut OpCtx<'_>) -> Result<DerivativeResponse, ApiError> {
@@ -91,13 +98,7 @@ impl Operation for Derivative {
             OperatorName::Sobel => DerivativeOperator::Sobel,
             OperatorName::Scharr => DerivativeOperator::Scharr,
             OperatorName::Gaussian => {
-                let sigma = req.sigma.unwrap_or(1.0);
-                if !(sigma > 0.0 && sigma <= 100.0) {
-                    return Err(ApiError::invalid(
-                        "sigma",
-                        format!("must be in (0, 100], got {sigma}"),
-                    ));
-                }
+                let sigma = DerivativeRequest::SIGMA.check(req.sigma.unwrap_or(1.0))?;
                 DerivativeOperator::Gaussian { sigma }
             }
         };
@@ -108,7 +109,7 @@ impl Operation for Derivative {
             ));
         }
         if let Some(t) = req.theta {
-            ApiError::check_range("theta", t, -1.0e3, 1.0e3)?;
+            DerivativeRequest::THETA.check(t)?;
         }
         let img = ctx.decode("image", &req.image)?;
         let (g, mag, ori, dir) = ctx.kernel(|stop| {
@@ -171,7 +172,7 @@ impl Operation for Edges {
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
-        json!({"image": {"data": "<base64 PNG>"}, "low": 0.2, "high": 0.6})
+        json!({"image": examples::gray(), "low": 0.2, "high": 0.6})
     }
 
     fn run(req: EdgesRequest, ctx: &mut OpCtx<'_>) -> Result<EdgesResponse, ApiError> {
@@ -195,4 +196,13 @@ impl Operation for Edges {
             image: ctx.main_image("image", &out, ImageKind::Unit)?,
         })
     }
+}
+
+impl DerivativeRequest {
+    const SIGMA: FieldLimit = FieldLimit::number("sigma", SIGMA);
+    const THETA: FieldLimit = FieldLimit::number("theta", THETA);
+}
+
+impl Limited for DerivativeRequest {
+    const LIMITS: &'static [FieldLimit] = &[Self::SIGMA, Self::THETA];
 }
