@@ -312,3 +312,19 @@ async fn integer_fields_take_integral_floats() {
     );
     s.stop().await;
 }
+
+/// Found by the contract fuzzing (tests/contract): the bilateral grid with the smallest positive
+/// sigmas (1.4e-45, inside the documented `exclusiveMinimum: 0`) overflowed its grid size and
+/// the kernel panicked (500); it is a grid too large to build, a 422.
+#[tokio::test]
+async fn bilateral_grid_with_tiny_sigmas_is_422_not_500() {
+    let s = start(config()).await;
+    let samples: Vec<f32> = (0..8 * 8).map(|i| (i % 7) as f32 / 7.0).collect();
+    for (space, range) in [(1.4e-45, 1.4e-45), (1.4e-45, 0.1), (3.0, 1.4e-45)] {
+        let body = json!({"image": raw(8, 8, 1, &samples), "method": "grid",
+            "sigma_space": space, "sigma_range": range});
+        let p = problem(s.post("/v1/filter/bilateral", &body).await, 422).await;
+        assert_eq!(fields(&p), ["sigma_range"], "{body}");
+    }
+    s.stop().await;
+}

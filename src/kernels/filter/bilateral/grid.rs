@@ -22,9 +22,12 @@ pub(super) fn grid(img: &Image, p: &BilateralParams, stop: Stop<'_>) -> Result<I
             (a.min(v), b.max(v))
         });
     const PAD: usize = 2;
-    let gx = ((w - 1) as f32 / ss).ceil() as usize + 1 + 2 * PAD;
-    let gy = ((h - 1) as f32 / ss).ceil() as usize + 1 + 2 * PAD;
-    let gz = ((gmax - gmin) / sr).ceil() as usize + 1 + 2 * PAD;
+    // A tiny sigma makes the quotient infinite: the cast saturates at usize::MAX, so the
+    // additions must too (the size check below then refuses the grid).
+    let gx = ((w - 1) as f32 / ss).ceil() as usize;
+    let gy = ((h - 1) as f32 / ss).ceil() as usize;
+    let gz = ((gmax - gmin) / sr).ceil() as usize;
+    let [gx, gy, gz] = [gx, gy, gz].map(|n| n.saturating_add(1 + 2 * PAD));
     let cells = gx
         .checked_mul(gy)
         .and_then(|n| n.checked_mul(gz))
