@@ -26,6 +26,8 @@
 #   FOVEA_CONTRACT_TIMEOUT  hard bound of the bounded run in seconds (default 300)
 set -euo pipefail
 
+# The whole script is one function, read before it runs: editing the file during a run is safe.
+main() {
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/../.." && pwd)"
 cd "$root"
@@ -149,6 +151,14 @@ if [[ "$long" == 0 ]]; then
         rc=1
     fi
     log "bounded run: exit $rc in $((SECONDS - start)) s (reports in $report)"
+    # One line per operation in the JUnit report: the closing count.
+    python3 - "$report" <<'PY' || true
+import glob, sys, xml.etree.ElementTree as ET
+cases = [c for f in glob.glob(sys.argv[1] + "/junit-*.xml") for c in ET.parse(f).iter("testcase")]
+failed = sum(1 for c in cases if c.find("failure") is not None or c.find("error") is not None)
+skipped = sum(1 for c in cases if c.find("skipped") is not None)
+print(f"contract: {len(cases) - failed - skipped} passed, {failed} failed, {skipped} skipped")
+PY
     exit "$rc"
 fi
 
@@ -174,3 +184,6 @@ log "long run: schemathesis exit $rc in $((SECONDS - start)) s (full output: $re
     --server-log "$server_log" >"$out/findings.md"
 log "findings: $out/findings.md"
 exit "$rc"
+}
+
+main "$@"
