@@ -333,8 +333,14 @@ def main() -> int:
                     else:
                         positive[(label, nf, status, nm)].add(body, value=value, message=msg, field=fpath)
 
-            if "negative_data_rejection" in failed:
-                data = phase.get("data") or {}
+            data = phase.get("data") or {}
+            ran = {c["name"] for c in checks}
+            # Schemathesis runs only some checks on a case whose header is mutated; a body it
+            # parsed whatever the Content-Type said is the same finding.
+            content_type_case = str(data.get("scenario", "")).endswith("content_type")
+            if "negative_data_rejection" in failed or (
+                content_type_case and "negative_data_rejection" not in ran and status is not None and status < 300
+            ):
                 desc = data.get("description") or "?"
                 if data.get("parameter_location") == "header" and "Content-Type" in desc:
                     key = (desc, status)
@@ -384,8 +390,10 @@ def main() -> int:
         w("### 1.1 Integer fields refuse integral numbers written with a fraction (`1.0`)\n")
         w(
             f"{n} positive cases. JSON Schema counts `1.0` as an `integer` (2020-12 §6.1.1), but serde refuses a float "
-            "for a u8/u32/usize field (`invalid type: floating point `1.0`, expected usize`). "
-            "This is not a document fix: the server should take integral floats. Fields hit:\n"
+            "for a u8/u32/usize field (`invalid type: floating point `1.0`, expected usize`). The server turns "
+            "integral floats within 64 bits into integers before deserialising (src/http/op.rs); what remains here "
+            "is beyond 64 bits (out of range anyway: the field has no `maximum` in the document) or a float that "
+            "serde_json's default parser (no `float_roundtrip`) read one ulp off an integer. Fields hit:\n"
         )
         for (label, nf), g in sorted(integral.items()):
             w(f"- {label} `{nf}` ({g.count}): e.g. `{json.dumps(g.extra.get('value'))}` → \"{g.extra.get('message')}\"")

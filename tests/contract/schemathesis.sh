@@ -163,24 +163,45 @@ PY
 fi
 
 report="$out/long"
-rm -rf "$report"
+rm -rf "$report" "$report.txt"
+mkdir -p "$report"
 export FOVEA_CONTRACT_KEEP_ONE_IN=10 # leave one generated image in ten as generated
+# One Schemathesis run per POST operation (and one for the GET routes), each with an equal
+# share of the budget: in one run over all operations, Hypothesis spent minutes generating for
+# one operation and the fuzzing phase never reached the ones after it.
+mapfile -t posts < <(python3 -c "import json, sys, urllib.request
+doc = json.load(urllib.request.urlopen(sys.argv[1], timeout=10))
+print('\n'.join(p for p, item in doc['paths'].items() if 'post' in item))" "$base/openapi.json")
+share=$((seconds / (${#posts[@]} + 1)))
+((share >= 10)) || share=10
+log "long run: ${#posts[@]} POST operations and the GET routes, ${share} s each"
 start=$SECONDS
-set +e
-timeout --signal=INT --kill-after=60 "$((seconds + 300))" \
-    "$venv/bin/schemathesis" --config-file "$here/schemathesis.toml" run "${common[@]}" \
-    --report ndjson,json,junit --report-dir "$report" \
-    --checks all \
-    --mode all \
-    --max-time "$seconds" \
-    --max-examples 1000 \
-    --continue-on-failure \
-    "$@" >"$report.txt" 2>&1
-rc=$?
-set -e
-tail -n 40 "$report.txt" >&2
-log "long run: schemathesis exit $rc in $((SECONDS - start)) s (full output: $report.txt)"
-"$venv/bin/python" "$here/findings.py" "$report"/ndjson-*.ndjson --openapi "$base/openapi.json" \
+rc=0
+run_one() { # name, filter flags...
+    local name="$1" one
+    shift
+    set +e
+    timeout --signal=INT --kill-after=30 "$((share + 120))" \
+        "$venv/bin/schemathesis" --config-file "$here/schemathesis.toml" run "${common[@]}" \
+        --report ndjson,junit --report-dir "$report/$name" \
+        --checks all \
+        --mode all \
+        --max-time "$share" \
+        --max-examples 1000 \
+        --continue-on-failure \
+        "$@" "${extra[@]}" >>"$report.txt" 2>&1
+    one=$?
+    set -e
+    printf 'contract: %-40s exit %s\n' "$name" "$one" >&2
+    ((one == 0)) || rc=1
+}
+extra=("$@")
+run_one get --include-method GET
+for path in "${posts[@]}"; do
+    run_one "$(echo "${path#/v1/}" | tr '/' '_')" --include-method POST --include-path "$path"
+done
+log "long run: exit $rc in $((SECONDS - start)) s (full output: $report.txt)"
+"$venv/bin/python" "$here/findings.py" "$report"/*/ndjson-*.ndjson --openapi "$base/openapi.json" \
     --server-log "$server_log" >"$out/findings.md"
 log "findings: $out/findings.md"
 exit "$rc"
