@@ -34,9 +34,8 @@ pub const RAW_CHANNELS: Range = Range::int(1, 4);
 
 /// An input image: exactly one of `data` (an encoded file) or `raw` (+ `width`, `height`,
 /// `channels`).
-#[derive(Debug, Clone, Deserialize, ToSchema, Default)]
+#[derive(Debug, Clone, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
-#[schema(example = json!({"data": "iVBORw0KGgo..."}))]
 pub struct ImageInput {
     /// Base64 of a PNG (8/16-bit gray, gray+alpha, RGB, RGBA), JPEG, PNM (P2/P3/P5/P6) or PFM file.
     #[serde(default)]
@@ -53,6 +52,50 @@ pub struct ImageInput {
     /// Samples per pixel (with `raw`), 1 to 4.
     #[serde(default)]
     pub channels: Option<u32>,
+}
+
+impl utoipa::PartialSchema for ImageInput {
+    /// The two forms as a `oneOf` (one object with four optional fields would allow both or
+    /// neither): an encoded file, or raw samples with their geometry.
+    fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+        let channels = crate::http::limits::FieldLimit::number("channels", RAW_CHANNELS);
+        let mut ch = serde_json::json!({"type": "integer", "description": "Samples per pixel."});
+        if let Some(o) = ch.as_object_mut() {
+            o.extend(channels.keywords());
+        }
+        let dim = |d: &str| serde_json::json!({"type": "integer", "minimum": 1, "description": d});
+        let v = serde_json::json!({
+            "description": "An input image: an encoded file, or raw f32 samples with their geometry.",
+            "oneOf": [
+                {
+                    "title": "file",
+                    "type": "object",
+                    "properties": {"data": {"type": "string", "contentEncoding": "base64", "description": "Base64 of a PNG (8/16-bit gray, gray+alpha, RGB, RGBA), JPEG, PNM (P2/P3/P5/P6) or PFM file; the format is sniffed."}},
+                    "required": ["data"],
+                    "additionalProperties": false
+                },
+                {
+                    "title": "raw",
+                    "type": "object",
+                    "properties": {
+                        "raw": {"type": "string", "contentEncoding": "base64", "description": "Base64 of little-endian f32 samples, row-major, channels interleaved."},
+                        "width": dim("Columns."),
+                        "height": dim("Rows (width x height at most the service's pixel limit)."),
+                        "channels": ch
+                    },
+                    "required": ["raw", "width", "height", "channels"],
+                    "additionalProperties": false
+                }
+            ]
+        });
+        serde_json::from_value(v).expect("the ImageInput schema is a valid schema")
+    }
+}
+
+impl ToSchema for ImageInput {
+    fn name() -> std::borrow::Cow<'static, str> {
+        "ImageInput".into()
+    }
 }
 
 /// Output encodings.

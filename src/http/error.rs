@@ -150,9 +150,12 @@ impl From<serde_path_to_error::Error<serde_json::Error>> for ApiError {
         let inner = e.into_inner();
         let msg = inner.to_string();
         // serde reports a missing field at its parent's path with the name in the message.
+        // An unknown field too, when it is reported at its object's path.
         let missing = msg
             .strip_prefix("missing field `")
-            .and_then(|r| r.split('`').next());
+            .or_else(|| msg.strip_prefix("unknown field `"))
+            .and_then(|r| r.split('`').next())
+            .filter(|name| !path.ends_with(name));
         let field = match (path.as_str(), missing) {
             ("" | ".", Some(name)) => name.to_string(),
             (p, Some(name)) => format!("{p}.{name}"),
