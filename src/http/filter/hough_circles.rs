@@ -7,7 +7,9 @@ use utoipa::ToSchema;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
+use crate::kernels::features::hough::circles;
 use crate::kernels::features::hough::{HoughCirclesParams, draw_circles_overlay, hough_circles};
 
 /// Hough circles request.
@@ -80,6 +82,10 @@ impl Operation for HoughCirclesOp {
         json!({"image": examples::shapes(), "min_radius": 6, "max_radius": 12, "min_dist": 10})
     }
 
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<HoughCirclesRequest>()]
+    }
+
     fn run(
         req: HoughCirclesRequest,
         ctx: &mut OpCtx<'_>,
@@ -94,13 +100,7 @@ impl Operation for HoughCirclesOp {
             min_coverage: req.min_coverage.unwrap_or(d.min_coverage),
             max_circles: req.max_circles.unwrap_or(d.max_circles),
         };
-        ApiError::check_range("min_radius", p.min_radius, 1.0, 4096.0)?;
-        ApiError::check_range("max_radius", p.max_radius, p.min_radius, 4096.0)?;
-        ApiError::check_range("min_dist", p.min_dist, 0.0, 1e6)?;
-        ApiError::check_range("threshold", p.threshold, 1, u32::MAX)?;
-        ApiError::check_range("edge_threshold", p.edge_threshold, f32::MIN_POSITIVE, 1e6)?;
-        ApiError::check_range("min_coverage", p.min_coverage, 0.0, 2.0)?;
-        ApiError::check_range("max_circles", p.max_circles, 1, 10_000)?;
+        p.validate()?;
         let img = ctx.decode("image", &req.image)?;
         let found = ctx.kernel(|stop| hough_circles(&img, &p, stop))?;
         let overlay = if req.overlay.unwrap_or(false) {
@@ -120,4 +120,16 @@ impl Operation for HoughCirclesOp {
             .collect();
         Ok(HoughCirclesResponse { circles, overlay })
     }
+}
+
+impl Limited for HoughCirclesRequest {
+    const LIMITS: &'static [FieldLimit] = &[
+        FieldLimit::number("min_radius", circles::RADIUS),
+        FieldLimit::number("max_radius", circles::RADIUS),
+        FieldLimit::number("min_dist", circles::MIN_DIST),
+        FieldLimit::number("threshold", circles::VOTES),
+        FieldLimit::number("edge_threshold", circles::CIRCLE_EDGE_THRESHOLD),
+        FieldLimit::number("min_coverage", circles::MIN_COVERAGE),
+        FieldLimit::number("max_circles", circles::MAX_CIRCLES),
+    ];
 }

@@ -1,7 +1,5 @@
 //! `POST /v1/filter/hough-lines`.
 
-use std::f32::consts::PI;
-
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 use utoipa::ToSchema;
@@ -9,8 +7,10 @@ use utoipa::ToSchema;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::features::edges::{CannyParams, canny};
+use crate::kernels::features::hough::lines;
 use crate::kernels::features::hough::{HoughLinesParams, draw_lines_overlay, hough_lines};
 use crate::kernels::filter::{GrayWeights, grayscale};
 
@@ -107,6 +107,10 @@ impl Operation for HoughLinesOp {
         json!({"image": examples::shapes(), "threshold": 20, "overlay": true})
     }
 
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<HoughLinesRequest>()]
+    }
+
     fn run(req: HoughLinesRequest, ctx: &mut OpCtx<'_>) -> Result<HoughLinesResponse, ApiError> {
         let d = HoughLinesParams::default();
         let p = HoughLinesParams {
@@ -119,12 +123,7 @@ impl Operation for HoughLinesOp {
             nms_theta: req.nms_theta.unwrap_or(d.nms_theta),
             return_accumulator: req.accumulator.unwrap_or(false),
         };
-        ApiError::check_range("rho", p.rho, 0.1, 100.0)?;
-        ApiError::check_range("theta", p.theta, 1e-4, PI / 2.0)?;
-        ApiError::check_range("max_lines", p.max_lines, 1, 10_000)?;
-        ApiError::check_range("edge_threshold", p.edge_threshold, f32::MIN, f32::MAX)?;
-        ApiError::check_range("nms_rho", p.nms_rho, 0.0, 1e6)?;
-        ApiError::check_range("nms_theta", p.nms_theta, 0.0, PI)?;
+        p.validate()?;
         let edges = req.edges.unwrap_or(HoughEdgesName::Auto);
         if req.edge_threshold.is_some() && edges == HoughEdgesName::Canny {
             return Err(ApiError::invalid(
@@ -181,4 +180,15 @@ impl Operation for HoughLinesOp {
             overlay,
         })
     }
+}
+
+impl Limited for HoughLinesRequest {
+    const LIMITS: &'static [FieldLimit] = &[
+        FieldLimit::number("rho", lines::RHO),
+        FieldLimit::number("theta", lines::THETA),
+        FieldLimit::number("max_lines", lines::MAX_LINES),
+        FieldLimit::number("edge_threshold", lines::EDGE_THRESHOLD),
+        FieldLimit::number("nms_rho", lines::NMS_RHO),
+        FieldLimit::number("nms_theta", lines::NMS_THETA),
+    ];
 }

@@ -14,8 +14,10 @@ use utoipa::ToSchema;
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::restore::{Wavelet, WaveletLevel, WaveletPyramid, dwt2, idwt2};
+use crate::kernels::warp::pyramid::{LEVELS, MAX_LEVELS};
 use crate::kernels::warp::{gaussian_pyramid, laplacian_pyramid, reconstruct_laplacian};
 use crate::kernels::{Image, KernelError};
 
@@ -79,8 +81,7 @@ pub struct PyramidResponse {
 
 fn levels_or(field: &str, v: Option<usize>, default: usize) -> Result<usize, ApiError> {
     let l = v.unwrap_or(default);
-    ApiError::check_range(field, l, 1, 16)?;
-    Ok(l)
+    Ok(LEVELS.check(field.to_string(), l)?)
 }
 
 /// Per-channel Haar decomposition, subbands merged back into multi-channel images.
@@ -121,6 +122,10 @@ impl Operation for Pyramid {
 
     fn example() -> serde_json::Value {
         json!({"image": examples::photo(), "kind": "laplacian", "levels": 3})
+    }
+
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<PyramidRequest>()]
     }
 
     fn run(req: PyramidRequest, ctx: &mut OpCtx<'_>) -> Result<PyramidResponse, ApiError> {
@@ -248,6 +253,10 @@ impl Operation for Reconstruct {
         json!({"kind": "laplacian", "levels": [examples::raw(8, 8, 1, |x, y, _| 0.01 * (x as f32 - y as f32)), examples::raw(4, 4, 1, |_, _, _| 0.5)]})
     }
 
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<ReconstructRequest>()]
+    }
+
     fn run(req: ReconstructRequest, ctx: &mut OpCtx<'_>) -> Result<ReconstructResponse, ApiError> {
         let out = match req.kind {
             PyramidKind::Gaussian => {
@@ -266,7 +275,7 @@ impl Operation for Reconstruct {
                 let levels = req.levels.ok_or_else(|| {
                     ApiError::invalid("levels", "required with kind \"laplacian\"")
                 })?;
-                ApiError::check_range("levels", levels.len(), 1, 16)?;
+                ReconstructRequest::LEVELS.check_len(levels.len())?;
                 let imgs = levels
                     .iter()
                     .enumerate()
@@ -287,7 +296,7 @@ impl Operation for Reconstruct {
                 let details = req
                     .details
                     .ok_or_else(|| ApiError::invalid("details", "required with kind \"haar\""))?;
-                ApiError::check_range("details", details.len(), 1, 16)?;
+                ReconstructRequest::DETAILS.check_len(details.len())?;
                 let approx = ctx.decode("approx", &approx)?;
                 let mut levels = Vec::with_capacity(details.len());
                 for (i, d) in details.iter().enumerate() {
@@ -349,4 +358,17 @@ impl Operation for Reconstruct {
             image: ctx.main_image("image", &out, ImageKind::Unit)?,
         })
     }
+}
+
+impl Limited for PyramidRequest {
+    const LIMITS: &'static [FieldLimit] = &[FieldLimit::number("levels", LEVELS)];
+}
+
+impl ReconstructRequest {
+    const LEVELS: FieldLimit = FieldLimit::items("levels", 1, MAX_LEVELS);
+    const DETAILS: FieldLimit = FieldLimit::items("details", 1, MAX_LEVELS);
+}
+
+impl Limited for ReconstructRequest {
+    const LIMITS: &'static [FieldLimit] = &[Self::LEVELS, Self::DETAILS];
 }

@@ -14,7 +14,7 @@ use crate::http::params::{PaddingName, padding};
 use crate::http::with_image::WithImage;
 use crate::kernels::filter::gaussian::SIGMA;
 use crate::kernels::filter::unsharp::{AMOUNT, THRESHOLD, UnsharpParams, unsharp_mask};
-use crate::kernels::warp::translate::{Interpolation, MAX_SHIFT, TranslateParams, translate};
+use crate::kernels::warp::translate::{Interpolation, SHIFT, TranslateParams, translate};
 
 /// Unsharp-mask parameters (the request beside `image`; every channel is sharpened).
 #[derive(Debug, Deserialize, ToSchema)]
@@ -138,9 +138,13 @@ impl Operation for Translate {
         json!({"image": examples::photo(), "dx": 3.25, "dy": -1.5, "interpolation": "lanczos3"})
     }
 
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<TranslateRequest>()]
+    }
+
     fn run(req: TranslateRequest, ctx: &mut OpCtx<'_>) -> Result<FilteredImage, ApiError> {
-        ApiError::check_range("dx", req.dx, -MAX_SHIFT, MAX_SHIFT)?;
-        ApiError::check_range("dy", req.dy, -MAX_SHIFT, MAX_SHIFT)?;
+        TranslateRequest::DX.check(req.dx)?;
+        TranslateRequest::DY.check(req.dy)?;
         let padding = padding(req.padding, req.value, PaddingName::Zero)?;
         let interpolation = match req.interpolation.unwrap_or(ShiftInterpolation::Cubic) {
             ShiftInterpolation::Bilinear => Interpolation::Bilinear,
@@ -169,4 +173,13 @@ impl UnsharpOptions {
 
 impl Limited for UnsharpOptions {
     const LIMITS: &'static [FieldLimit] = &[Self::SIGMA, Self::AMOUNT, Self::THRESHOLD];
+}
+
+impl TranslateRequest {
+    const DX: FieldLimit = FieldLimit::number("dx", SHIFT);
+    const DY: FieldLimit = FieldLimit::number("dy", SHIFT);
+}
+
+impl Limited for TranslateRequest {
+    const LIMITS: &'static [FieldLimit] = &[Self::DX, Self::DY];
 }

@@ -17,10 +17,13 @@
 
 use rayon::prelude::*;
 
+use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError};
 
 /// Largest `levels` accepted by the pyramid builders.
 pub const MAX_LEVELS: usize = 32;
+/// Accepted number of pyramid `levels` (and of levels given back to a reconstruction).
+pub const LEVELS: Range = Range::int(1, MAX_LEVELS as i64);
 
 /// `BORDER_REFLECT_101` index for `i` on an axis of length `n >= 1`.
 #[inline]
@@ -254,7 +257,7 @@ pub fn pyr_up(img: &Image, width: usize, height: usize) -> Image {
 }
 
 fn check_levels(levels: usize) -> Result<(), KernelError> {
-    KernelError::check_range("levels", levels, 1, MAX_LEVELS)
+    LEVELS.check("levels", levels).map(|_| ())
 }
 
 /// Gaussian pyramid `[G_0 = img, G_1 = pyr_down(G_0), ..]` with `levels` images in total

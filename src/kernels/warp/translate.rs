@@ -17,10 +17,11 @@ use std::f64::consts::PI;
 use crate::kernels::Padding;
 use crate::kernels::filter::gaussian::check_padding;
 use crate::kernels::filter::separable::{Window, correlate_separable};
+use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError, Stop};
 
-/// Largest accepted `|dx|`, `|dy|` (pixels).
-pub const MAX_SHIFT: f32 = 1.0e6;
+/// Accepted shifts `dx`, `dy` (pixels).
+pub const SHIFT: Range = Range::closed(-1.0e6, 1.0e6);
 
 /// Interpolation kernel of [`translate`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -109,8 +110,8 @@ pub fn translate(
     params: &TranslateParams,
     stop: Stop<'_>,
 ) -> Result<Image, KernelError> {
-    KernelError::check_range("dx", params.dx, -MAX_SHIFT, MAX_SHIFT)?;
-    KernelError::check_range("dy", params.dy, -MAX_SHIFT, MAX_SHIFT)?;
+    SHIFT.check("dx", params.dx)?;
+    SHIFT.check("dy", params.dy)?;
     check_padding(params.padding)?;
     let (sx, tx) = shift_taps(f64::from(params.dx), params.interpolation);
     let (sy, ty) = shift_taps(f64::from(params.dy), params.interpolation);

@@ -24,6 +24,7 @@ use std::f32::consts::PI;
 use rayon::prelude::*;
 
 use super::round_even;
+use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError, Stop};
 
 /// A detected circle: centre `(x, y)` and radius in px.
@@ -71,6 +72,43 @@ impl Default for HoughCirclesParams {
             min_coverage: 0.4,
             max_circles: 100,
         }
+    }
+}
+
+/// Accepted `min_radius` and `max_radius` (pixels); `max_radius` must also be at least
+/// `min_radius`.
+pub const RADIUS: Range = Range::closed(1.0, 4096.0);
+/// Accepted `min_dist` between centres (pixels).
+pub const MIN_DIST: Range = Range::closed(0.0, 1e6);
+/// Accepted accumulator `threshold` (votes).
+pub const VOTES: Range = Range::int(1, u32::MAX as i64);
+/// Accepted gradient `edge_threshold` (strictly positive).
+pub const CIRCLE_EDGE_THRESHOLD: Range = Range::above(0.0, 1e6);
+/// Accepted `min_coverage` of a circle's perimeter.
+pub const MIN_COVERAGE: Range = Range::closed(0.0, 2.0);
+/// Accepted `max_circles`.
+pub const MAX_CIRCLES: Range = Range::int(1, 10_000);
+
+impl HoughCirclesParams {
+    /// Checks every bounded field against its range (and `max_radius >= min_radius`).
+    pub fn validate(&self) -> Result<(), KernelError> {
+        RADIUS.check("min_radius", self.min_radius)?;
+        RADIUS.check("max_radius", self.max_radius)?;
+        if self.max_radius < self.min_radius {
+            return Err(KernelError::invalid(
+                "max_radius",
+                format!(
+                    "must be at least min_radius ({}), got {}",
+                    self.min_radius, self.max_radius
+                ),
+            ));
+        }
+        MIN_DIST.check("min_dist", self.min_dist)?;
+        VOTES.check("threshold", self.threshold)?;
+        CIRCLE_EDGE_THRESHOLD.check("edge_threshold", self.edge_threshold)?;
+        MIN_COVERAGE.check("min_coverage", self.min_coverage)?;
+        MAX_CIRCLES.check("max_circles", self.max_circles)?;
+        Ok(())
     }
 }
 
@@ -166,13 +204,7 @@ fn validate_circles(img: &Image, p: &HoughCirclesParams) -> Result<(), KernelErr
     if img.width() == 0 || img.height() == 0 {
         return Err(KernelError::invalid("image", "must not be empty"));
     }
-    KernelError::check_range("min_radius", p.min_radius, 1.0, 4096.0)?;
-    KernelError::check_range("max_radius", p.max_radius, p.min_radius, 4096.0)?;
-    KernelError::check_range("min_dist", p.min_dist, 0.0, 1e6)?;
-    KernelError::check_range("threshold", p.threshold, 1, u32::MAX)?;
-    KernelError::check_range("edge_threshold", p.edge_threshold, f32::MIN_POSITIVE, 1e6)?;
-    KernelError::check_range("min_coverage", p.min_coverage, 0.0, 2.0)?;
-    KernelError::check_range("max_circles", p.max_circles, 1, 10_000)?;
+    p.validate()?;
     Ok(())
 }
 

@@ -15,6 +15,7 @@ use std::f32::consts::PI;
 use rayon::prelude::*;
 
 use super::round_even;
+use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError, Stop};
 
 /// A detected line `x cos(theta) + y sin(theta) = rho` (px, rad; `theta` in `[0, pi)`).
@@ -71,6 +72,32 @@ impl Default for HoughLinesParams {
             nms_theta: 3.0 * PI / 180.0,
             return_accumulator: false,
         }
+    }
+}
+
+/// Accepted accumulator resolution `rho` (pixels).
+pub const RHO: Range = Range::closed(0.1, 100.0);
+/// Accepted accumulator resolution `theta` (radians).
+pub const THETA: Range = Range::closed(1e-4, std::f64::consts::FRAC_PI_2);
+/// Accepted `max_lines`.
+pub const MAX_LINES: Range = Range::int(1, 10_000);
+/// Accepted `edge_threshold` (any finite level).
+pub const EDGE_THRESHOLD: Range = Range::closed(f32::MIN as f64, f32::MAX as f64);
+/// Accepted suppression radius `nms_rho` (pixels).
+pub const NMS_RHO: Range = Range::closed(0.0, 1e6);
+/// Accepted suppression radius `nms_theta` (radians).
+pub const NMS_THETA: Range = Range::closed(0.0, std::f64::consts::PI);
+
+impl HoughLinesParams {
+    /// Checks every bounded field against its range.
+    pub fn validate(&self) -> Result<(), KernelError> {
+        RHO.check("rho", self.rho)?;
+        THETA.check("theta", self.theta)?;
+        MAX_LINES.check("max_lines", self.max_lines)?;
+        EDGE_THRESHOLD.check("edge_threshold", self.edge_threshold)?;
+        NMS_RHO.check("nms_rho", self.nms_rho)?;
+        NMS_THETA.check("nms_theta", self.nms_theta)?;
+        Ok(())
     }
 }
 
@@ -139,12 +166,7 @@ fn validate_lines(img: &Image, p: &HoughLinesParams) -> Result<(), KernelError> 
     if img.width() == 0 || img.height() == 0 {
         return Err(KernelError::invalid("image", "must not be empty"));
     }
-    KernelError::check_range("rho", p.rho, 0.1, 100.0)?;
-    KernelError::check_range("theta", p.theta, 1e-4, PI / 2.0)?;
-    KernelError::check_range("max_lines", p.max_lines, 1, 10_000)?;
-    KernelError::check_range("edge_threshold", p.edge_threshold, f32::MIN, f32::MAX)?;
-    KernelError::check_range("nms_rho", p.nms_rho, 0.0, 1e6)?;
-    KernelError::check_range("nms_theta", p.nms_theta, 0.0, PI)?;
+    p.validate()?;
     Ok(())
 }
 
