@@ -86,6 +86,10 @@ pub fn footprint(
     size: Option<usize>,
     mask: Option<&[Vec<u8>]>,
 ) -> Result<Footprint, ApiError> {
+    // Every given size is range-checked first, whichever form wins.
+    if let Some(n) = size {
+        check_size("size", n)?;
+    }
     if let Some(spec) = spec {
         if shape.is_some() || size.is_some() {
             return Err(ApiError::invalid(
