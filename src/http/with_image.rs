@@ -103,10 +103,13 @@ impl<P: ToSchema> PartialSchema for WithImage<P> {
 }
 
 impl<P: ToSchema> ToSchema for WithImage<P> {
-    /// `XParams` gives `XRequest`.
+    /// `XOptions` gives `XRequest`.
     fn name() -> Cow<'static, str> {
         let n = P::name();
-        Cow::Owned(format!("{}Request", n.strip_suffix("Params").unwrap_or(&n)))
+        Cow::Owned(format!(
+            "{}Request",
+            n.strip_suffix("Options").unwrap_or(&n)
+        ))
     }
 
     fn schemas(schemas: &mut Vec<(String, RefOr<Schema>)>) {
@@ -128,13 +131,13 @@ mod tests {
 
     #[derive(Debug, Deserialize, ToSchema)]
     #[serde(deny_unknown_fields)]
-    struct DemoParams {
+    struct DemoOptions {
         sigma: f32,
         #[serde(default)]
         size: Option<usize>,
     }
 
-    fn parse(s: &str) -> Result<WithImage<DemoParams>, String> {
+    fn parse(s: &str) -> Result<WithImage<DemoOptions>, String> {
         serde_path_to_error::deserialize(&mut serde_json::Deserializer::from_str(s))
             .map_err(|e| format!("{} at {}", e.inner(), e.path()))
     }
@@ -161,8 +164,8 @@ mod tests {
 
     #[test]
     fn schema_is_the_params_plus_a_required_image() {
-        assert_eq!(WithImage::<DemoParams>::name(), "DemoRequest");
-        let v = serde_json::to_value(WithImage::<DemoParams>::schema()).unwrap();
+        assert_eq!(WithImage::<DemoOptions>::name(), "DemoRequest");
+        let v = serde_json::to_value(WithImage::<DemoOptions>::schema()).unwrap();
         let props: Vec<&String> = v["properties"].as_object().unwrap().keys().collect();
         assert_eq!(props, ["image", "sigma", "size"]);
         assert_eq!(v["required"], serde_json::json!(["image", "sigma"]));

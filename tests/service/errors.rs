@@ -139,10 +139,11 @@ async fn invalid_requests_are_422_naming_the_field() {
     let s = start(config()).await;
     let img = raw(2, 2, 1, &[0.0, 1.0, 0.5, 0.25]);
     let cases = [
+        (json!({"image": img, "sigma": 0}), "sigma", Some("(0, 100]")),
         (
-            json!({"image": img, "sigma": 0}),
-            "sigma",
-            Some("(0, 1000]"),
+            json!({"image": img, "sigma": 1, "sigma_y": 101}),
+            "sigma_y",
+            Some("(0, 100]"),
         ),
         (json!({"image": img, "sigma": 5000}), "sigma", Some("5000")),
         (

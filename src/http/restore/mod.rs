@@ -4,8 +4,13 @@ pub mod deconvolve;
 pub mod denoise;
 pub mod regularized;
 
+use std::borrow::Cow;
+
 use serde::{Deserialize, Serialize};
-use utoipa::ToSchema;
+use serde_json::{Map, json};
+use utoipa::openapi::RefOr;
+use utoipa::openapi::schema::Schema;
+use utoipa::{PartialSchema, ToSchema};
 
 use crate::http::error::ApiError;
 use crate::http::limits::{FieldLimit, Limited};
@@ -35,11 +40,76 @@ pub enum PsfKind {
     Kernel,
 }
 
-/// A point-spread function; its centre is sample (kw/2, kh/2) as for convolution kernels, and it
-/// is normalised to unit sum.
+/// A point-spread function: kernel rows `[[...], ...]` (API.md's form) or an object
+/// `{"kind": "gaussian" | "motion" | "kernel", ...}`. Either way its centre is sample
+/// (kw/2, kh/2), as for convolution kernels, and it is normalised to unit sum.
+#[derive(Debug, Clone)]
+pub enum PsfSpec {
+    /// Kernel rows (finite, all of one length, non-zero sum): the same as
+    /// `{"kind": "kernel", "kernel": rows}`.
+    Rows(Vec<Vec<f32>>),
+    /// A PSF by kind.
+    Object(PsfObject),
+}
+
+impl PartialSchema for PsfSpec {
+    /// The two forms as a `oneOf`; the rows form carries the kernel's matrix limit (a derived
+    /// schema could not state it: limits apply to an object's properties).
+    fn schema() -> RefOr<Schema> {
+        let mut rows = Map::new();
+        rows.insert("description".into(), json!("Kernel rows (finite, all of one length, non-zero sum): the same as `{\"kind\": \"kernel\", \"kernel\": rows}`."));
+        rows.insert("type".into(), json!("array"));
+        rows.extend(PsfObject::KERNEL.keywords());
+        let v = json!({
+            "description": "A point-spread function: kernel rows `[[...], ...]` (API.md's form) or an object `{\"kind\": \"gaussian\" | \"motion\" | \"kernel\", ...}`. Either way its centre is sample (kw/2, kh/2), as for convolution kernels, and it is normalised to unit sum.",
+            "oneOf": [rows, {"$ref": "#/components/schemas/PsfObject", "description": "A PSF by kind."}]
+        });
+        serde_json::from_value(v).expect("the PsfSpec schema is a valid schema")
+    }
+}
+
+impl ToSchema for PsfSpec {
+    fn name() -> Cow<'static, str> {
+        "PsfSpec".into()
+    }
+
+    fn schemas(schemas: &mut Vec<(String, RefOr<Schema>)>) {
+        schemas.push((PsfObject::name().into_owned(), PsfObject::schema()));
+        PsfObject::schemas(schemas);
+    }
+}
+
+/// What a `psf` that is neither form gets told.
+const PSF_FORMS: &str = "must be kernel rows [[...], ...] or an object {\"kind\": \"gaussian\" | \"motion\" | \"kernel\", ...}";
+
+impl<'de> Deserialize<'de> for PsfSpec {
+    /// The form is chosen by the JSON type (array or object) and read straight from the
+    /// request, so an error inside the chosen form keeps its path (`psf.kind`, `psf[1]`)
+    /// instead of serde's "did not match any variant".
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::value::{MapAccessDeserializer, SeqAccessDeserializer};
+        struct Form;
+        impl<'de> serde::de::Visitor<'de> for Form {
+            type Value = PsfSpec;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str(PSF_FORMS)
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, a: A) -> Result<PsfSpec, A::Error> {
+                Vec::<Vec<f32>>::deserialize(SeqAccessDeserializer::new(a)).map(PsfSpec::Rows)
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, a: A) -> Result<PsfSpec, A::Error> {
+                PsfObject::deserialize(MapAccessDeserializer::new(a)).map(PsfSpec::Object)
+            }
+        }
+        d.deserialize_any(Form)
+    }
+}
+
+/// A point-spread function by kind; its centre is sample (kw/2, kh/2) as for convolution
+/// kernels, and it is normalised to unit sum.
 #[derive(Debug, Clone, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
-pub struct PsfSpec {
+pub struct PsfObject {
     /// Shape.
     pub kind: PsfKind,
     /// Gaussian standard deviation in pixels.
@@ -56,7 +126,28 @@ pub struct PsfSpec {
     pub kernel: Option<Vec<Vec<f32>>>,
 }
 
+/// The PSF of kernel `rows`, validated under the name `field`.
+fn kernel_psf(field: &str, rows: &[Vec<f32>]) -> Result<Psf, ApiError> {
+    let (w, h) = PsfObject::KERNEL.check_matrix_at(field, rows)?;
+    let data: Vec<f32> = rows.iter().flatten().copied().collect();
+    if data.iter().map(|&v| f64::from(v)).sum::<f64>().abs() < 1e-12 {
+        return Err(ApiError::invalid(field, "sums to zero"));
+    }
+    Ok(Psf::Kernel(Image::from_vec(w, h, 1, data)?))
+}
+
 impl PsfSpec {
+    /// Validates and converts (fields named `psf`, `psf[i][j]` for rows, `psf.<name>` for the
+    /// object).
+    pub fn to_psf(&self) -> Result<Psf, ApiError> {
+        match self {
+            PsfSpec::Rows(rows) => kernel_psf("psf", rows),
+            PsfSpec::Object(o) => o.to_psf(),
+        }
+    }
+}
+
+impl PsfObject {
     /// Validates and converts (fields named `psf.<name>`). Every given field is checked, also
     /// those this kind does not use.
     pub fn to_psf(&self) -> Result<Psf, ApiError> {
@@ -66,10 +157,9 @@ impl PsfSpec {
         if let Some(l) = self.length {
             Self::LENGTH.check_at("psf", l)?;
         }
-        let kernel = match &self.kernel {
-            Some(rows) => Some(Self::KERNEL.check_matrix_at("psf.kernel", rows)?),
-            None => None,
-        };
+        if let Some(rows) = &self.kernel {
+            Self::KERNEL.check_matrix_at("psf.kernel", rows)?;
+        }
         Ok(match self.kind {
             PsfKind::Gaussian => {
                 let s = self.sigma.ok_or_else(|| {
@@ -91,28 +181,21 @@ impl PsfSpec {
                 }
             }
             PsfKind::Kernel => {
-                let (Some(rows), Some((w, h))) = (&self.kernel, kernel) else {
-                    return Err(ApiError::invalid(
-                        "psf.kernel",
-                        "is required for a kernel PSF",
-                    ));
-                };
-                let data: Vec<f32> = rows.iter().flatten().copied().collect();
-                if data.iter().map(|&v| f64::from(v)).sum::<f64>().abs() < 1e-12 {
-                    return Err(ApiError::invalid("psf.kernel", "sums to zero"));
-                }
-                Psf::Kernel(Image::from_vec(w, h, 1, data)?)
+                let rows = self.kernel.as_ref().ok_or_else(|| {
+                    ApiError::invalid("psf.kernel", "is required for a kernel PSF")
+                })?;
+                kernel_psf("psf.kernel", rows)?
             }
         })
     }
 }
 
-impl PsfSpec {
+impl PsfObject {
     const SIGMA: FieldLimit = FieldLimit::number("sigma", PSF_SIGMA);
     const LENGTH: FieldLimit = FieldLimit::number("length", PSF_LENGTH);
     const KERNEL: FieldLimit = FieldLimit::matrix("kernel", MAX_PSF_SIDE);
 }
 
-impl Limited for PsfSpec {
+impl Limited for PsfObject {
     const LIMITS: &'static [FieldLimit] = &[Self::SIGMA, Self::LENGTH, Self::KERNEL];
 }

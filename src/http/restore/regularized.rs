@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use utoipa::ToSchema;
 
-use super::PsfSpec;
+use super::{PsfObject, PsfSpec};
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
@@ -33,7 +33,8 @@ pub struct RegularizedRequest {
     /// the image's size; PNG masks decode to 0 / 1 (default all ones).
     #[serde(default)]
     pub weights: Option<ImageInput>,
-    /// Blur operator `A` (default none: identity, pure denoising/inpainting).
+    /// Blur operator `A`: kernel rows or a PSF object, as `/v1/restore/deconvolve`'s `psf`
+    /// (default none: identity, pure denoising/inpainting).
     #[serde(default)]
     pub psf: Option<PsfSpec>,
     /// Regularisation weight (default 0.01; must be > 0 where some weights are 0 or with a
@@ -81,7 +82,10 @@ impl Operation for RestoreRegularized {
     }
 
     fn limits() -> Vec<ComponentLimits> {
-        vec![limits::of::<RegularizedRequest>(), limits::of::<PsfSpec>()]
+        vec![
+            limits::of::<RegularizedRequest>(),
+            limits::of::<PsfObject>(),
+        ]
     }
 
     fn run(req: RegularizedRequest, ctx: &mut OpCtx<'_>) -> Result<RegularizedResponse, ApiError> {

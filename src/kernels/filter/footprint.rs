@@ -6,6 +6,7 @@
 //! anchor `(-1, -1)`.
 
 use crate::kernels::KernelError;
+use crate::kernels::range::Range;
 
 /// The named footprint shapes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -43,6 +44,8 @@ pub struct Footprint {
 
 /// Largest footprint side accepted.
 pub const MAX_FOOTPRINT: usize = 255;
+/// Accepted side of a named footprint (odd as well: a footprint is centred on its pixel).
+pub const SIZE: Range = Range::int(1, MAX_FOOTPRINT as i64);
 
 fn check_size(n: usize) -> Result<(), KernelError> {
     if n == 0 || n.is_multiple_of(2) || n > MAX_FOOTPRINT {
