@@ -3,10 +3,10 @@
 
 mod common;
 
-use fovea::kernels::filter::Padding;
+use fovea::kernels::Padding;
+use fovea::kernels::features::edges::{CannyParams, canny};
 use fovea::kernels::filter::convolve::{ConvolveParams, Kernel2, Method, Mode, convolve};
 use fovea::kernels::filter::derivative::{DerivativeOperator, gradient};
-use fovea::kernels::filter::edges::{CannyParams, canny};
 use fovea::kernels::filter::gaussian::gaussian_blur;
 use fovea::kernels::{Image, Stop};
 use serde_json::Value;

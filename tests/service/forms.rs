@@ -1,7 +1,7 @@
 //! API.md's request forms through the wire: the `footprint` object of rank and morphology, `psf`
 //! as kernel rows, the spectrum's defaults, and the other forms the operations table writes.
 
-use fovea::kernels::filter::Padding;
+use fovea::kernels::Padding;
 use fovea::kernels::filter::footprint::Footprint;
 use fovea::kernels::filter::morphology::{MorphOp, morphology};
 use fovea::kernels::filter::rank::{RankOp, rank_filter};

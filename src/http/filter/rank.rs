@@ -15,7 +15,7 @@ use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, padding};
 use crate::http::with_image::WithImage;
-use crate::kernels::filter::Padding;
+use crate::kernels::Padding;
 use crate::kernels::filter::footprint::Footprint;
 use crate::kernels::filter::rank::{RankOp, rank_filter, rank_filter8};
 

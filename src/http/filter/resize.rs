@@ -11,7 +11,7 @@ use crate::http::filter::step::{FilterStep, StepPlan};
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::http::with_image::WithImage;
-use crate::kernels::filter::resize::{Interpolation, SIDE, resize};
+use crate::kernels::warp::resize::{Interpolation, SIDE, resize};
 
 /// Interpolation names (cv2's INTER_NEAREST / LINEAR / CUBIC / AREA).
 #[derive(Debug, Clone, Copy, Deserialize, ToSchema)]

@@ -13,8 +13,8 @@ use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, padding};
 use crate::http::with_image::WithImage;
 use crate::kernels::filter::gaussian::SIGMA;
-use crate::kernels::filter::translate::{Interpolation, MAX_SHIFT, TranslateParams, translate};
 use crate::kernels::filter::unsharp::{AMOUNT, THRESHOLD, UnsharpParams, unsharp_mask};
+use crate::kernels::warp::translate::{Interpolation, MAX_SHIFT, TranslateParams, translate};
 
 /// Unsharp-mask parameters (the request beside `image`; every channel is sharpened).
 #[derive(Debug, Deserialize, ToSchema)]

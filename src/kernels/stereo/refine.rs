@@ -5,6 +5,7 @@
 //! Disparities here are labels `k = d - min_disparity` in `0..ndisp`.
 
 use super::aggregate::Arms;
+use crate::kernels::cpu::Isa;
 
 /// Pixel states after the checks.
 pub(crate) const VALID: u8 = 0;
@@ -38,7 +39,7 @@ pub(crate) fn wta(
         .for_each(|(y, ((lrow, rrow), urow))| {
             let srow = &s[y * w * nd..(y + 1) * w * nd];
             let mut rbest = vec![u16::MAX; w];
-            super::simd::fast(
+            Isa::Avx2.run(
                 #[inline(always)]
                 || {
                     for x in 0..w {
@@ -394,7 +395,7 @@ fn median3_row(d: &[f32], w: usize, y: usize, out: &mut [f32], done: &mut [bool]
         }
     }
     // Paeth's 3x3 median network, the one the rank filters use (median left in v[4]).
-    let net = crate::kernels::filter::rank::MED9;
+    let net = crate::kernels::filter::rank::network::MED9;
     for &(a, b) in net {
         let (lo, hi) = if a < b {
             let (l, r) = v.split_at_mut(b);
