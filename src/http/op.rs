@@ -171,7 +171,16 @@ impl<'a> OpCtx<'a> {
     /// Whether the main image of `kind` will be sent as an 8-bit PNG: then a kernel that rounds
     /// its result to bytes loses nothing.
     pub fn main_output_is_8bit(&self, kind: ImageKind) -> bool {
-        self.main_encoding(kind) == Encoding::Png
+        self.main_encoding(kind) == Encoding::Png && !self.main_is_picture(kind)
+    }
+
+    /// Whether the main image of `kind` goes out as a picture ([`ImageKind::picture`]): a float
+    /// field answered as `Accept: image/png`, unless the request asked for `png16` (then the
+    /// kind's `png16` scale, e.g. KITTI's `d * 256` for disparity).
+    fn main_is_picture(&self, kind: ImageKind) -> bool {
+        self.binary == Some(Encoding::Png)
+            && kind.is_float_field()
+            && self.main_encoding(kind) == Encoding::Png
     }
 
     /// Encodes a secondary output image.
@@ -199,7 +208,8 @@ impl<'a> OpCtx<'a> {
     }
 
     /// Encodes the operation's main image. With a binary `Accept`, the file becomes the body of
-    /// the answer and the returned object carries no data.
+    /// the answer and the returned object carries no data; a float field asked for as
+    /// `image/png` is drawn as a picture ([`ImageKind::picture`]), never clamped.
     pub fn main_image(
         &mut self,
         field: &str,
@@ -211,9 +221,16 @@ impl<'a> OpCtx<'a> {
         }
         let enc = self.main_encoding(kind);
         let t = Instant::now();
-        let bytes = codec::encode_bytes(field, img, enc, kind)?;
+        let dims = |i: &Image| (i.width(), i.height(), i.channels());
+        let r = if self.main_is_picture(kind) {
+            let pic = kind.picture(img);
+            codec::encode_bytes(field, &pic, enc, ImageKind::Unit).map(|b| (b, dims(&pic)))
+        } else {
+            codec::encode_bytes(field, img, enc, kind).map(|b| (b, dims(img)))
+        };
         self.timings.encode += ms(t.elapsed());
-        Ok(self.binary_answer(bytes, enc, (img.width(), img.height(), img.channels())))
+        let (bytes, dims) = r?;
+        Ok(self.binary_answer(bytes, enc, dims))
     }
 
     /// [`OpCtx::main_image`] for an 8-bit or float image.
@@ -223,6 +240,12 @@ impl<'a> OpCtx<'a> {
         img: &AnyImage,
         kind: ImageKind,
     ) -> Result<ImageOutput, ApiError> {
+        if self.main_is_picture(kind) {
+            return match img {
+                AnyImage::F32(i) => self.main_image(field, i, kind),
+                AnyImage::U8(i) => self.main_image(field, &i.to_f32(), kind),
+            };
+        }
         let enc = self.main_encoding(kind);
         let t = Instant::now();
         let r = if self.binary.is_none() {
@@ -283,8 +306,34 @@ fn parse_body<O: Operation>(body: &[u8]) -> Result<(O::Request, Option<Encoding>
                 ApiError::invalid("encoding", "must be one of png, png16, pfm, raw")
             })?),
         };
-    let req = serde_path_to_error::deserialize(serde_json::Value::Object(map))?;
+    let mut body = serde_json::Value::Object(map);
+    integral_floats_to_integers(&mut body);
+    let req = serde_path_to_error::deserialize(body)?;
     Ok((req, encoding))
+}
+
+/// Rewrites every number written with a zero fraction (`3.0`) as the integer it is, so integer
+/// fields take it: JSON Schema counts `3.0` as an `integer`, serde refuses a float for `u32`.
+/// Float fields read the integer back as the same value; `-0.0` and numbers beyond 64 bits stay
+/// floats (out of every integer field's range anyway).
+fn integral_floats_to_integers(v: &mut serde_json::Value) {
+    match v {
+        serde_json::Value::Number(n) if n.is_f64() => {
+            let f = n.as_f64().unwrap_or(f64::NAN);
+            // `u64::MAX as f64` is 2^64 and `i64::MIN as f64` is -2^63, both exact: inside these
+            // bounds the casts are exact.
+            if f.fract() == 0.0 && !(f == 0.0 && f.is_sign_negative()) {
+                if (0.0..u64::MAX as f64).contains(&f) {
+                    *n = (f as u64).into();
+                } else if (i64::MIN as f64..0.0).contains(&f) {
+                    *n = (f as i64).into();
+                }
+            }
+        }
+        serde_json::Value::Array(items) => items.iter_mut().for_each(integral_floats_to_integers),
+        serde_json::Value::Object(map) => map.values_mut().for_each(integral_floats_to_integers),
+        _ => {}
+    }
 }
 
 fn run_job<O: Operation>(body: Bytes, job: &JobContext<'_>, settings: JobSettings) -> JobOutcome {
