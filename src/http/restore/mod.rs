@@ -4,8 +4,13 @@ pub mod deconvolve;
 pub mod denoise;
 pub mod regularized;
 
+use std::borrow::Cow;
+
 use serde::{Deserialize, Serialize};
-use utoipa::ToSchema;
+use serde_json::{Map, json};
+use utoipa::openapi::RefOr;
+use utoipa::openapi::schema::Schema;
+use utoipa::{PartialSchema, ToSchema};
 
 use crate::http::error::ApiError;
 use crate::http::limits::{FieldLimit, Limited};
@@ -38,14 +43,40 @@ pub enum PsfKind {
 /// A point-spread function: kernel rows `[[...], ...]` (API.md's form) or an object
 /// `{"kind": "gaussian" | "motion" | "kernel", ...}`. Either way its centre is sample
 /// (kw/2, kh/2), as for convolution kernels, and it is normalised to unit sum.
-#[derive(Debug, Clone, ToSchema)]
-#[serde(untagged)]
+#[derive(Debug, Clone)]
 pub enum PsfSpec {
-    /// Kernel rows (at most 257 x 257, finite, non-zero sum): the same as
+    /// Kernel rows (finite, all of one length, non-zero sum): the same as
     /// `{"kind": "kernel", "kernel": rows}`.
     Rows(Vec<Vec<f32>>),
     /// A PSF by kind.
     Object(PsfObject),
+}
+
+impl PartialSchema for PsfSpec {
+    /// The two forms as a `oneOf`; the rows form carries the kernel's matrix limit (a derived
+    /// schema could not state it: limits apply to an object's properties).
+    fn schema() -> RefOr<Schema> {
+        let mut rows = Map::new();
+        rows.insert("description".into(), json!("Kernel rows (finite, all of one length, non-zero sum): the same as `{\"kind\": \"kernel\", \"kernel\": rows}`."));
+        rows.insert("type".into(), json!("array"));
+        rows.extend(PsfObject::KERNEL.keywords());
+        let v = json!({
+            "description": "A point-spread function: kernel rows `[[...], ...]` (API.md's form) or an object `{\"kind\": \"gaussian\" | \"motion\" | \"kernel\", ...}`. Either way its centre is sample (kw/2, kh/2), as for convolution kernels, and it is normalised to unit sum.",
+            "oneOf": [rows, {"$ref": "#/components/schemas/PsfObject", "description": "A PSF by kind."}]
+        });
+        serde_json::from_value(v).expect("the PsfSpec schema is a valid schema")
+    }
+}
+
+impl ToSchema for PsfSpec {
+    fn name() -> Cow<'static, str> {
+        "PsfSpec".into()
+    }
+
+    fn schemas(schemas: &mut Vec<(String, RefOr<Schema>)>) {
+        schemas.push((PsfObject::name().into_owned(), PsfObject::schema()));
+        PsfObject::schemas(schemas);
+    }
 }
 
 /// What a `psf` that is neither form gets told.
