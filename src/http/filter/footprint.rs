@@ -86,7 +86,13 @@ pub fn footprint(
     size: Option<usize>,
     mask: Option<&[Vec<u8>]>,
 ) -> Result<Footprint, ApiError> {
+    // Each field's own range first, then the rule between the forms: an out-of-range `size`
+    // is named as such even when it also collides with `footprint`.
+    if let Some(n) = size {
+        check_size("size", n)?;
+    }
     if let Some(spec) = spec {
+        check_size("footprint.size", spec.size)?;
         if shape.is_some() || size.is_some() {
             return Err(ApiError::invalid(
                 "footprint",
@@ -99,7 +105,6 @@ pub fn footprint(
                 "give either footprint or mask, not both",
             ));
         }
-        check_size("footprint.size", spec.size)?;
         return Footprint::new(spec.shape.into(), spec.size)
             .map_err(|e| ApiError::invalid("footprint.size", e.to_string()));
     }
@@ -155,6 +160,11 @@ mod tests {
         assert_eq!(
             footprint(None, None, None, None).unwrap(),
             Footprint::square(3).unwrap()
+        );
+        // Out of range and colliding: the range is named first.
+        assert_eq!(
+            field(footprint(Some(&disk), None, Some(0), None).unwrap_err()),
+            "size"
         );
         let both = footprint(Some(&disk), None, Some(5), None).unwrap_err();
         assert_eq!(
