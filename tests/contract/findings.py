@@ -58,6 +58,10 @@ def norm_message(m: str) -> str:
     m = re.sub(r"Invalid symbol \d+, offset \d+\.?", "Invalid symbol …", m)
     m = re.sub(r"Invalid (last symbol|padding|byte) .*", r"Invalid \1 …", m)
     m = re.sub(r"line \d+ column \d+", "line L column C", m)
+    m = re.sub(r"at least low \([^)]*\)", "at least low (…)", m)
+    m = re.sub(r"\(\d+ x \d+\)", "(W x H)", m)
+    m = re.sub(r"\b\d+x\d+x\d+\b", "WxHxC", m)
+    m = re.sub(r"\b\d+x\d+\b", "WxH", m)
     return m
 
 
@@ -201,6 +205,8 @@ class Doc:
         if not isinstance(s, dict):
             return str(s)
         alts = s.get("oneOf") or s.get("anyOf")
+        if name and alts:
+            return name
         if alts and depth < 3:
             return " | ".join(self.describe(a, depth + 1) for a in alts)
         t = s.get("type", "any")
@@ -343,6 +349,8 @@ def main() -> int:
             ):
                 desc = data.get("description") or "?"
                 if data.get("parameter_location") == "header" and "Content-Type" in desc:
+                    if label.startswith("GET "):
+                        continue  # no body to type
                     key = (desc, status)
                     content_type[key].add(body, headers=(inter or {}).get("request", {}).get("headers"))
                     content_type_ops[key].add(label)
@@ -410,11 +418,16 @@ def main() -> int:
         w("")
     if image_wide:
         w("### 1.3 The image object (`ImageInput`): the document accepts, the server refuses\n")
+        image_schema = doc.deref({"$ref": "#/components/schemas/ImageInput"})
+        forms = doc.alternatives(image_schema)
         w(
-            "`ImageInput` has every property optional and nullable, `data`/`raw` any string, `width`/`height`/`channels` "
-            "any integer >= 0 (format int32). The server wants exactly one of `data` (a decodable file) and `raw` "
-            "(with all of `width`, `height`, `channels`), channels 1-4, a non-empty image under the pixel limit, and "
-            "`raw` holding width x height x channels f32:\n"
+            "The document's `ImageInput`: "
+            + " | ".join(
+                "{" + ", ".join(f"{k}: {doc.describe(v)}" for k, v in f.get("properties", {}).items()) + "}"
+                + (f" required {f['required']}" if f.get("required") else "")
+                for f in forms
+            )
+            + ". What the server refused of it, on any operation:\n"
         )
         for (nm, status), g in sorted(image_wide.items(), key=lambda kv: -kv[1].count):
             ops = sorted(image_ops[(nm, status)])
