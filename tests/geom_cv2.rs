@@ -3,7 +3,7 @@
 
 mod common;
 
-use fovea::kernels::filter::{Interpolation, pyr_down, pyr_up, resize};
+use fovea::kernels::warp::{Interpolation, pyr_down, pyr_up, resize};
 use fovea::kernels::{Image, Stop};
 
 fn load(name: &str) -> Image {

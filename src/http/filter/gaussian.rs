@@ -12,7 +12,7 @@ use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, padding};
 use crate::http::with_image::WithImage;
-use crate::kernels::filter::Padding;
+use crate::kernels::Padding;
 use crate::kernels::filter::gaussian::{SIGMA, gaussian_blur_xy};
 use crate::kernels::filter::gaussian8::{MAX_SIGMA8, gaussian_blur8};
 

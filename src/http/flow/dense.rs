@@ -7,11 +7,14 @@ use utoipa::ToSchema;
 use crate::http::codec::{B64, ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::Image;
+use crate::kernels::flow::dense::{HS_ALPHA, LEVELS, LK_WINDOW};
+use crate::kernels::flow::warp::TIME;
 use crate::kernels::flow::{
     AccurateParams, DenseFlowParams, DenseLkParams, DenseMethod, HornSchunckParams, dense_flow,
-    evaluate, flow_to_color, interpolate_frame, warp_back, write_flo,
+    evaluate, interpolate_frame, warp_back, write_flo,
 };
 use base64::Engine as _;
 
@@ -22,6 +25,10 @@ pub enum FlowMethodName {
     /// Coarse-to-fine robust (Charbonnier) variational flow with non-local median filtering
     /// (Classic+NL recipe; default, most accurate).
     Accurate,
+    /// The same variational flow with a quarter of the work (one warp per level, fewer
+    /// iterations, plain median): about 4x faster, mean endpoint error 0.24 px on Middlebury
+    /// instead of 0.20.
+    Fast,
     /// Horn-Schunck with coarse-to-fine warping (`alpha`).
     HornSchunck,
     /// Windowed Lucas-Kanade at every pixel, pyramidal (`window`).
@@ -39,16 +46,18 @@ pub struct DenseRequest {
     /// Method (default `accurate`).
     #[serde(default)]
     pub method: Option<FlowMethodName>,
-    /// `horn-schunck`: smoothness weight (intensities in 8-bit units), [1e-3, 1e6] (default 100).
+    /// `horn-schunck`: smoothness weight (intensities in 8-bit units; default 100).
     #[serde(default)]
     pub alpha: Option<f32>,
-    /// `lucas-kanade`: odd window side, 3 to 63 (default 15).
+    /// `lucas-kanade`: odd window side (default 15).
     #[serde(default)]
     pub window: Option<usize>,
-    /// `horn-schunck` / `lucas-kanade`: pyramid levels, 1 to 10.
+    /// `horn-schunck` / `lucas-kanade`: pyramid levels (default 5 for horn-schunck, 4 for
+    /// lucas-kanade).
     #[serde(default)]
     pub levels: Option<usize>,
-    /// Also return the Middlebury colour-wheel picture.
+    /// Also return `picture`: the Middlebury colour-wheel picture that `Accept: image/png`
+    /// answers with.
     #[serde(default)]
     pub visualize: Option<bool>,
     /// Also return the flow as a Middlebury `.flo` file (base64).
@@ -61,7 +70,8 @@ pub struct DenseRequest {
 pub struct DenseResponse {
     /// The flow, 2 channels (u, v) in pixels (default `raw`; `pfm` is refused: it holds 1 or 3 channels).
     pub flow: ImageOutput,
-    /// Middlebury colour-wheel picture (with `visualize`).
+    /// Middlebury colour-wheel picture (with `visualize`; default `png`): hue from the direction,
+    /// saturation from the magnitude over the largest one; unknown black.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub picture: Option<ImageOutput>,
     /// Base64 `.flo` file (with `flo`).
@@ -93,12 +103,16 @@ impl Operation for Dense {
     type Response = DenseResponse;
     const PATH: &'static str = "/v1/flow/dense";
     const SUMMARY: &'static str =
-        "Dense optical flow: accurate (Classic+NL-style), Horn-Schunck, Lucas-Kanade";
-    const DESCRIPTION: &'static str = "frame1(x, y) matches frame2(x + u, y + v). On the Middlebury training sequences the default method's mean endpoint error is 0.20 px (OpenCV DIS medium: 0.33).";
-    const MAIN_IMAGE: bool = false;
+        "Dense optical flow: accurate (Classic+NL-style), fast, Horn-Schunck, Lucas-Kanade";
+    const DESCRIPTION: &'static str = "frame1(x, y) matches frame2(x + u, y + v). On the Middlebury training sequences the default method's mean endpoint error is 0.20 px (OpenCV DIS medium: 0.33). The main image is `flow`: `Accept: image/png` draws it on the Middlebury colour wheel (normalised by the largest magnitude).";
+    const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
         json!({"frame1": examples::frame1(), "frame2": examples::frame2(), "visualize": true})
+    }
+
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<DenseRequest>()]
     }
 
     fn run(req: DenseRequest, ctx: &mut OpCtx<'_>) -> Result<DenseResponse, ApiError> {
@@ -115,7 +129,9 @@ impl Operation for Dense {
                 "applies only with method \"lucas-kanade\"",
             ));
         }
-        if req.levels.is_some() && method_name == FlowMethodName::Accurate {
+        if req.levels.is_some()
+            && matches!(method_name, FlowMethodName::Accurate | FlowMethodName::Fast)
+        {
             return Err(ApiError::invalid(
                 "levels",
                 "applies to horn-schunck and lucas-kanade",
@@ -123,32 +139,28 @@ impl Operation for Dense {
         }
         let method = match method_name {
             FlowMethodName::Accurate => DenseMethod::Accurate(AccurateParams::default()),
+            FlowMethodName::Fast => DenseMethod::Accurate(AccurateParams::fast()),
             FlowMethodName::HornSchunck => {
                 let d = HornSchunckParams::default();
-                let p = HornSchunckParams {
-                    alpha: req.alpha.unwrap_or(d.alpha),
-                    levels: req.levels.unwrap_or(d.levels),
+                DenseMethod::HornSchunck(HornSchunckParams {
+                    alpha: DenseRequest::ALPHA.check(req.alpha.unwrap_or(d.alpha))?,
+                    levels: DenseRequest::LEVELS.check(req.levels.unwrap_or(d.levels))?,
                     ..d
-                };
-                ApiError::check_range("alpha", p.alpha, 1e-3, 1e6)?;
-                ApiError::check_range("levels", p.levels, 1, 10)?;
-                DenseMethod::HornSchunck(p)
+                })
             }
             FlowMethodName::LucasKanade => {
                 let d = DenseLkParams::default();
                 let p = DenseLkParams {
-                    window: req.window.unwrap_or(d.window),
-                    levels: req.levels.unwrap_or(d.levels),
+                    window: DenseRequest::WINDOW.check(req.window.unwrap_or(d.window))?,
+                    levels: DenseRequest::LEVELS.check(req.levels.unwrap_or(d.levels))?,
                     ..d
                 };
-                ApiError::check_range("window", p.window, 3, 63)?;
                 if p.window.is_multiple_of(2) {
                     return Err(ApiError::invalid(
                         "window",
                         format!("must be odd, got {}", p.window),
                     ));
                 }
-                ApiError::check_range("levels", p.levels, 1, 10)?;
                 DenseMethod::LucasKanade(p)
             }
         };
@@ -158,7 +170,7 @@ impl Operation for Dense {
         let params = DenseFlowParams { method };
         let flow = ctx.kernel(|stop| dense_flow(&f1, &f2, &params, stop))?;
         let picture = if req.visualize.unwrap_or(false) {
-            let pic = ctx.kernel(|_| Ok(flow_to_color(&flow, None)))?;
+            let pic = ctx.kernel(|_| Ok(ImageKind::Flow.picture(&flow)))?;
             Some(ctx.image("picture", &pic, ImageKind::Unit)?)
         } else {
             None
@@ -168,7 +180,7 @@ impl Operation for Dense {
             .unwrap_or(false)
             .then(|| B64.encode(write_flo(&flow)));
         Ok(DenseResponse {
-            flow: ctx.image("flow", &flow, ImageKind::Field)?,
+            flow: ctx.main_image("flow", &flow, ImageKind::Flow)?,
             picture,
             flo,
         })
@@ -183,7 +195,7 @@ pub struct WarpRequest {
     pub frame2: ImageInput,
     /// The flow from frame1 to frame2 (2 channels, raw or `.flo`), the size of `frame2`.
     pub flow: ImageInput,
-    /// With `frame1` and `t` in [0, 1]: the in-between frame at time t (0 = frame1, 1 = frame2)
+    /// With `frame1` and `t`: the in-between frame at time t (0 = frame1, 1 = frame2)
     /// instead of frame2 warped back.
     #[serde(default)]
     pub frame1: Option<ImageInput>,
@@ -213,12 +225,16 @@ impl Operation for Warp {
         json!({"frame2": examples::frame2(), "flow": examples::raw(32, 24, 2, |_, _, c| if c == 0 { 0.5 } else { -0.25 })})
     }
 
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<WarpRequest>()]
+    }
+
     fn run(req: WarpRequest, ctx: &mut OpCtx<'_>) -> Result<WarpResponse, ApiError> {
         if req.frame1.is_some() != req.t.is_some() {
             return Err(ApiError::invalid("t", "frame1 and t go together"));
         }
         if let Some(t) = req.t {
-            ApiError::check_range("t", t, 0.0, 1.0)?;
+            WarpRequest::T.check(t)?;
         }
         let f2 = ctx.decode("frame2", &req.frame2)?;
         let flow = ctx.decode("flow", &req.flow)?;
@@ -304,4 +320,22 @@ impl Operation for Evaluate {
             known: e.known,
         })
     }
+}
+
+impl DenseRequest {
+    const ALPHA: FieldLimit = FieldLimit::number("alpha", HS_ALPHA);
+    const WINDOW: FieldLimit = FieldLimit::number("window", LK_WINDOW);
+    const LEVELS: FieldLimit = FieldLimit::number("levels", LEVELS);
+}
+
+impl Limited for DenseRequest {
+    const LIMITS: &'static [FieldLimit] = &[Self::ALPHA, Self::WINDOW, Self::LEVELS];
+}
+
+impl WarpRequest {
+    const T: FieldLimit = FieldLimit::number("t", TIME);
+}
+
+impl Limited for WarpRequest {
+    const LIMITS: &'static [FieldLimit] = &[Self::T];
 }

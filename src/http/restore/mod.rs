@@ -8,13 +8,11 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use crate::http::error::ApiError;
+use crate::http::limits::{FieldLimit, Limited};
 use crate::http::op::{OpEntry, entry};
-use crate::http::params::check_matrix;
 use crate::kernels::Image;
 use crate::kernels::restore::Psf;
-
-/// Largest explicit PSF side.
-pub const MAX_PSF: usize = 257;
+use crate::kernels::restore::deconvolve::{MAX_PSF_SIDE, PSF_LENGTH, PSF_SIGMA};
 
 /// The restoration family's operations.
 pub fn ops() -> Vec<OpEntry> {
@@ -83,23 +81,23 @@ impl<'de> Deserialize<'de> for PsfSpec {
 pub struct PsfObject {
     /// Shape.
     pub kind: PsfKind,
-    /// Gaussian standard deviation in pixels, [0.05, 100].
+    /// Gaussian standard deviation in pixels.
     #[serde(default)]
     pub sigma: Option<f32>,
-    /// Motion length in pixels, [1, 500].
+    /// Motion length in pixels.
     #[serde(default)]
     pub length: Option<f32>,
     /// Motion direction in degrees (default 0).
     #[serde(default)]
     pub angle: Option<f32>,
-    /// Kernel rows (at most 257 x 257, finite, non-zero sum).
+    /// Kernel rows (finite, all of one length, non-zero sum).
     #[serde(default)]
     pub kernel: Option<Vec<Vec<f32>>>,
 }
 
 /// The PSF of kernel `rows`, validated under the name `field`.
 fn kernel_psf(field: &str, rows: &[Vec<f32>]) -> Result<Psf, ApiError> {
-    let (w, h) = check_matrix(field, rows, MAX_PSF)?;
+    let (w, h) = PsfObject::KERNEL.check_matrix_at(field, rows)?;
     let data: Vec<f32> = rows.iter().flatten().copied().collect();
     if data.iter().map(|&v| f64::from(v)).sum::<f64>().abs() < 1e-12 {
         return Err(ApiError::invalid(field, "sums to zero"));
@@ -119,21 +117,29 @@ impl PsfSpec {
 }
 
 impl PsfObject {
-    /// Validates and converts (fields named `psf.<name>`).
+    /// Validates and converts (fields named `psf.<name>`). Every given field is checked, also
+    /// those this kind does not use.
     pub fn to_psf(&self) -> Result<Psf, ApiError> {
+        if let Some(s) = self.sigma {
+            Self::SIGMA.check_at("psf", s)?;
+        }
+        if let Some(l) = self.length {
+            Self::LENGTH.check_at("psf", l)?;
+        }
+        if let Some(rows) = &self.kernel {
+            Self::KERNEL.check_matrix_at("psf.kernel", rows)?;
+        }
         Ok(match self.kind {
             PsfKind::Gaussian => {
                 let s = self.sigma.ok_or_else(|| {
                     ApiError::invalid("psf.sigma", "is required for a gaussian PSF")
                 })?;
-                ApiError::check_range("psf.sigma", s, 0.05, 100.0)?;
                 Psf::Gaussian { sigma: s }
             }
             PsfKind::Motion => {
                 let l = self.length.ok_or_else(|| {
                     ApiError::invalid("psf.length", "is required for a motion PSF")
                 })?;
-                ApiError::check_range("psf.length", l, 1.0, 500.0)?;
                 let a = self.angle.unwrap_or(0.0);
                 if !a.is_finite() {
                     return Err(ApiError::invalid("psf.angle", "must be finite"));
@@ -151,4 +157,14 @@ impl PsfObject {
             }
         })
     }
+}
+
+impl PsfObject {
+    const SIGMA: FieldLimit = FieldLimit::number("sigma", PSF_SIGMA);
+    const LENGTH: FieldLimit = FieldLimit::number("length", PSF_LENGTH);
+    const KERNEL: FieldLimit = FieldLimit::matrix("kernel", MAX_PSF_SIDE);
+}
+
+impl Limited for PsfObject {
+    const LIMITS: &'static [FieldLimit] = &[Self::SIGMA, Self::LENGTH, Self::KERNEL];
 }

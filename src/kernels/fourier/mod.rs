@@ -17,6 +17,7 @@
 use rayon::prelude::*;
 
 use crate::kernels::fft::{self, Complex32, Direction};
+use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError};
 
 /// The normalised 2-D DFT of one plane (`1/(WH)` forward), unshifted.
@@ -78,16 +79,18 @@ fn check_nonempty(img: &Image, field: &'static str) -> Result<(), KernelError> {
 /// Settings of [`spectrum`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct SpectrumParams {
-    /// `fftshift` the outputs so the zero frequency sits at `(W/2, H/2)`.
+    /// `fftshift` the outputs so the zero frequency sits at `(W/2, H/2)` (default false: DC at
+    /// `[0, 0]`, NumPy's `fft2` layout).
     pub shift: bool,
-    /// Also produce the display image `log(1 + |F|)` scaled to [0, 1] per plane.
+    /// Also produce the display image `log(1 + W H |F|)` scaled to [0, 1] per plane (default
+    /// true).
     pub log_image: bool,
 }
 
 impl Default for SpectrumParams {
     fn default() -> Self {
         Self {
-            shift: true,
+            shift: false,
             log_image: true,
         }
     }
@@ -100,7 +103,12 @@ pub struct Spectrum {
     pub magnitude: Image,
     /// `arg F(u, v)` in radians, in `(-pi, pi]`.
     pub phase: Image,
-    /// `log(1 + |F|)` divided by its maximum per plane (all zero for an all-zero plane).
+    /// The display image `log(1 + W H |F|) / max` per plane (all zero for an all-zero plane).
+    ///
+    /// `W H |F|` is the unnormalised DFT's magnitude (NumPy's `abs(fft2(x))`): with the `1/(WH)`
+    /// normalisation `|F|` itself is at most the mean, so `log(1 + |F|)` would be within a few
+    /// thousandths of zero everywhere and display black. Divided by its largest value (the DC
+    /// term for a non-negative image) it lies in [0, 1].
     pub log_image: Option<Image>,
     /// Whether the planes are `fftshift`ed.
     pub shifted: bool,
@@ -122,7 +130,8 @@ pub fn spectrum(img: &Image, params: &SpectrumParams) -> Result<Spectrum, Kernel
         let mag: Vec<f32> = f.par_iter().map(|z| z.norm()).collect();
         let ph: Vec<f32> = f.par_iter().map(|z| z.im.atan2(z.re)).collect();
         if params.log_image {
-            let mut l: Vec<f32> = mag.par_iter().map(|m| m.ln_1p()).collect();
+            let n = (w * h) as f32;
+            let mut l: Vec<f32> = mag.par_iter().map(|m| (m * n).ln_1p()).collect();
             let top = l.iter().copied().fold(0.0f32, f32::max);
             if top > 0.0 {
                 l.iter_mut().for_each(|v| *v /= top);
@@ -253,7 +262,7 @@ pub enum Profile {
     /// `H = exp(-r^2 / (2 c^2))`: the cutoff is the Gaussian's standard deviation in frequency
     /// (`H(c) = e^{-1/2}`).
     Gaussian,
-    /// `H = 1 / (1 + (r / c)^(2 n))` with order `n >= 1` (`H(c) = 1/2`).
+    /// `H = 1 / (1 + (r / c)^(2 n))` with order `n` in [`ORDER`] (`H(c) = 1/2`).
     Butterworth(u32),
 }
 
@@ -360,11 +369,21 @@ impl Default for FilterParams {
     }
 }
 
-fn check_cutoff(field: &'static str, v: f32) -> Result<(), KernelError> {
-    if !(v > 0.0 && v.is_finite()) {
+/// Accepted Butterworth order `n` of [`Profile::Butterworth`].
+pub const ORDER: Range = Range::int(1, 64);
+/// Accepted cutoffs, band edges and notch radius (`cutoff`, `low`, `high`, `radius`), in the
+/// filter's [`FrequencyUnit`]. Radii end at `sqrt(0.5)` cycles per pixel (`sqrt(2)` Nyquist),
+/// so values far beyond only flatten a smooth profile further.
+pub const FREQUENCY: Range = Range::positive(100.0);
+/// Most notch `points` of [`FilterKind::Notch`] (each costs a pass over the spectrum).
+pub const MAX_NOTCHES: usize = 64;
+
+/// The cross-field rule of a band's edges, which a [`Range`] cannot state: `high > low`.
+pub fn check_band(low: f32, high: f32) -> Result<(), KernelError> {
+    if low >= high {
         return Err(KernelError::invalid(
-            field,
-            format!("must be a positive frequency, got {v}"),
+            "high",
+            format!("must exceed low ({low}), got {high}"),
         ));
     }
     Ok(())
@@ -377,7 +396,7 @@ pub fn transfer_function(
     params: &FilterParams,
 ) -> Result<Vec<f32>, KernelError> {
     if let Profile::Butterworth(n) = params.profile {
-        KernelError::check_range("order", n, 1, 64)?;
+        ORDER.check("order", n)?;
     }
     let p = params.profile;
     let cy = |v: f32| params.unit.to_cycles(v);
@@ -394,24 +413,19 @@ pub fn transfer_function(
     };
     Ok(match &params.kind {
         FilterKind::LowPass { cutoff } => {
-            check_cutoff("cutoff", *cutoff)?;
+            FREQUENCY.check("cutoff", *cutoff)?;
             let c = cy(*cutoff);
             radial(&|r| p.low(r, c))
         }
         FilterKind::HighPass { cutoff } => {
-            check_cutoff("cutoff", *cutoff)?;
+            FREQUENCY.check("cutoff", *cutoff)?;
             let c = cy(*cutoff);
             radial(&|r| 1.0 - p.low(r, c))
         }
         FilterKind::BandPass { low, high } | FilterKind::BandStop { low, high } => {
-            check_cutoff("low", *low)?;
-            check_cutoff("high", *high)?;
-            if low >= high {
-                return Err(KernelError::invalid(
-                    "high",
-                    format!("must exceed low ({low}), got {high}"),
-                ));
-            }
+            FREQUENCY.check("low", *low)?;
+            FREQUENCY.check("high", *high)?;
+            check_band(*low, *high)?;
             let (a, b) = (cy(*low), cy(*high));
             let stop = matches!(params.kind, FilterKind::BandStop { .. });
             radial(&|r| {
@@ -424,9 +438,15 @@ pub fn transfer_function(
             })
         }
         FilterKind::Notch { points, radius } => {
-            check_cutoff("radius", *radius)?;
-            if points.is_empty() {
-                return Err(KernelError::invalid("points", "needs at least one (u, v)"));
+            FREQUENCY.check("radius", *radius)?;
+            if points.is_empty() || points.len() > MAX_NOTCHES {
+                return Err(KernelError::invalid(
+                    "points",
+                    format!(
+                        "must hold 1 to {MAX_NOTCHES} (u, v) pairs, got {}",
+                        points.len()
+                    ),
+                ));
             }
             let rad = cy(*radius);
             let pts: Vec<(f32, f32)> = points.iter().map(|&(u, v)| (cy(u), cy(v))).collect();
