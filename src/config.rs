@@ -54,7 +54,7 @@ pub struct ServeArgs {
     #[arg(long, env = "FOVEA_MAX_BODY_BYTES", default_value_t = 128 << 20)]
     pub max_body_bytes: usize,
     /// Largest accepted image in pixels (width x height), checked from the header (413 beyond).
-    #[arg(long, env = "FOVEA_MAX_PIXELS", default_value_t = 32 << 20)]
+    #[arg(long, env = "FOVEA_MAX_PIXELS", default_value_t = crate::http::DEFAULT_MAX_PIXELS)]
     pub max_pixels: u64,
     /// Per-request deadline in milliseconds, queue time included (504 beyond).
     #[arg(long, env = "FOVEA_DEADLINE_MS", default_value_t = 30_000, value_parser = clap::value_parser!(u64).range(1..))]

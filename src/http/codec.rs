@@ -63,7 +63,10 @@ impl utoipa::PartialSchema for ImageInput {
         if let Some(o) = ch.as_object_mut() {
             o.extend(channels.keywords());
         }
-        let dim = |d: &str| serde_json::json!({"type": "integer", "minimum": 1, "description": d});
+        // One side can be as long as the whole pixel limit (the other being 1); the served
+        // document states the running service's limit (`openapi::set_pixel_limit`).
+        let max = crate::http::DEFAULT_MAX_PIXELS;
+        let dim = |d: &str| serde_json::json!({"type": "integer", "minimum": 1, "maximum": max, "description": d});
         let v = serde_json::json!({
             "description": "An input image: an encoded file, or raw f32 samples with their geometry.",
             "oneOf": [

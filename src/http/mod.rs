@@ -40,6 +40,9 @@ use serde::Serialize;
 use crate::http::error::ApiError;
 use crate::jobs::{Pool, PoolConfig};
 
+/// The default of [`ServiceConfig::max_pixels`] (32 Mi pixels), which the committed document states.
+pub const DEFAULT_MAX_PIXELS: u64 = 32 << 20;
+
 /// Service settings the handlers need.
 #[derive(Debug, Clone)]
 pub struct ServiceConfig {
@@ -62,7 +65,7 @@ impl Default for ServiceConfig {
                 queue: 4 * workers,
             },
             max_body_bytes: 128 << 20,
-            max_pixels: 32 << 20,
+            max_pixels: DEFAULT_MAX_PIXELS,
             deadline: Duration::from_secs(30),
         }
     }
@@ -207,7 +210,8 @@ pub fn app(state: AppState) -> Router {
 
 /// The router for a given list of operations (tests add their own, e.g. one that panics).
 pub fn router(state: AppState, ops: Vec<op::OpEntry>) -> Router {
-    let doc = openapi::document();
+    let mut doc = openapi::document();
+    openapi::set_pixel_limit(&mut doc, state.config().max_pixels);
     let components = doc["components"]["schemas"]
         .as_object()
         .cloned()

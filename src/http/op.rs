@@ -387,6 +387,35 @@ fn binary_from_accept(headers: &HeaderMap) -> Option<Encoding> {
         })
 }
 
+/// Refuses a body declared as something other than JSON (`application/json` or a `+json`
+/// type); a body without `Content-Type` is read as JSON.
+fn check_content_type(headers: &HeaderMap) -> Result<(), ApiError> {
+    let Some(value) = headers.get(header::CONTENT_TYPE) else {
+        return Ok(());
+    };
+    let essence = value
+        .to_str()
+        .ok()
+        .and_then(|v| v.split(';').next())
+        .map(|m| m.trim().to_ascii_lowercase());
+    match essence.as_deref() {
+        Some(m)
+            if m == "application/json"
+                || (m.starts_with("application/") && m.ends_with("+json")) =>
+        {
+            Ok(())
+        }
+        _ => Err(ApiError::field(
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            "content-type",
+            format!(
+                "the body must be JSON (Content-Type: application/json), got {:?}",
+                String::from_utf8_lossy(value.as_bytes())
+            ),
+        )),
+    }
+}
+
 /// The answer to a body the HTTP layer could not read.
 pub fn body_rejection(rej: BytesRejection, limit: usize) -> ApiError {
     if rej.status() == StatusCode::PAYLOAD_TOO_LARGE {
@@ -407,6 +436,9 @@ async fn handle<O: Operation>(
 ) -> Response {
     let id = request_id.map(|r| r.0.0.clone()).unwrap_or_default();
     let fail = |e: ApiError, t: Timings| with_timing(e.with_request_id(&id).into_response(), t);
+    if let Err(e) = check_content_type(&headers) {
+        return fail(e, Timings::default());
+    }
     let body = match body {
         Ok(b) => b,
         Err(rej) => {

@@ -156,6 +156,7 @@ pub fn try_document() -> Result<Value, String> {
                 },
                 "400": problem_answer("Malformed JSON, bad base64, undecodable or truncated image"),
                 "413": problem_answer("Body over the size limit, or an image over the pixel limit"),
+                "415": problem_answer("A Content-Type other than JSON (application/json or application/*+json; a body without one is read as JSON)"),
                 "422": problem_answer("Invalid field: unknown field, parameter out of range, mismatched sizes"),
                 "500": problem_answer("A kernel panicked; the answer names the request id"),
                 "503": {
@@ -247,8 +248,33 @@ fn apply_limits(schemas: &mut Map<String, Value>, limits: &ComponentLimits) -> R
             &Value::Object(l.keywords()),
             &format!("{name}.{}", l.field),
         )?;
+        f32_open_ends(prop);
     }
     Ok(())
+}
+
+/// Restates the open ends of an `f32` field (`format: float`, and its `items`) as the decimals
+/// the server actually tells apart. The server holds the `f32` nearest to what a client sent, so
+/// `(0, ..]` refuses `1e-50` (it becomes 0): the exclusive end moves to the midpoint between the
+/// bound and the next `f32` inside, exact in `f64` (2^-150 for a bound of 0), below which every
+/// decimal rounds onto the bound.
+fn f32_open_ends(schema: &mut Value) {
+    if let Some(items) = schema.get_mut("items") {
+        f32_open_ends(items);
+    }
+    if schema.get("format").and_then(Value::as_str) != Some("float") {
+        return;
+    }
+    for (key, inward) in [
+        ("exclusiveMinimum", f32::next_up as fn(f32) -> f32),
+        ("exclusiveMaximum", f32::next_down),
+    ] {
+        if let Some(end) = schema.get(key).and_then(Value::as_f64) {
+            let b = end as f32;
+            let mid = (f64::from(b) + f64::from(inward(b))) / 2.0;
+            schema[key] = json!(mid);
+        }
+    }
 }
 
 /// Merges the keywords of `add` into `into`, recursively for objects.
@@ -330,6 +356,20 @@ fn op_id(method: &str, path: &str) -> String {
         s.push_str(part);
     }
     s
+}
+
+/// States `max_pixels` as the largest `width` and `height` of a raw `ImageInput` (the committed
+/// document holds the default limit; a service started with another serves its own).
+pub fn set_pixel_limit(doc: &mut Value, max_pixels: u64) {
+    if let Some(forms) = doc["components"]["schemas"]["ImageInput"]["oneOf"].as_array_mut() {
+        for form in forms {
+            for side in ["width", "height"] {
+                if let Some(p) = form["properties"].get_mut(side) {
+                    p["maximum"] = json!(max_pixels.min(u64::from(u32::MAX)));
+                }
+            }
+        }
+    }
 }
 
 /// The document, pretty-printed with a trailing newline (the committed form).

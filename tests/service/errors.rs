@@ -329,3 +329,58 @@ async fn bilateral_grid_with_tiny_sigmas_is_422_not_500() {
     }
     s.stop().await;
 }
+
+#[tokio::test]
+async fn bodies_declared_as_not_json_are_415() {
+    let s = start(config()).await;
+    let url = format!("{}/v1/filter/grayscale", s.base);
+    let body = json!({"image": data(&home_jpg())}).to_string();
+    for (ct, status) in [
+        (Some("text/plain"), 415),
+        (Some("multipart/form-data"), 415),
+        (Some("application/x-www-form-urlencoded"), 415),
+        (Some("application/json; charset=utf-8"), 200),
+        (Some("application/problem+json"), 200),
+        (None, 200),
+    ] {
+        let mut req = s.client.post(&url).body(body.clone());
+        if let Some(ct) = ct {
+            req = req.header("content-type", ct);
+        }
+        let resp = req.send().await.unwrap();
+        assert_eq!(resp.status().as_u16(), status, "content-type {ct:?}");
+        if status == 415 {
+            let p = problem(resp, 415).await;
+            assert_eq!(fields(&p), ["content-type"]);
+        }
+    }
+}
+
+#[tokio::test]
+async fn fourier_filter_refuses_fields_its_kind_does_not_use() {
+    let s = start(config()).await;
+    let gray = data(&home_jpg());
+    for (body, field) in [
+        (
+            json!({"kind": "lowpass", "cutoff": 0.1, "mask": {"data": "x"}}),
+            "mask",
+        ),
+        (
+            json!({"kind": "lowpass", "cutoff": 0.1, "radius": 0.1}),
+            "radius",
+        ),
+        (
+            json!({"kind": "notch", "points": [[0.1, 0.1]], "radius": 0.02, "cutoff": 0.1}),
+            "cutoff",
+        ),
+        (
+            json!({"kind": "mask", "mask": {"data": "x"}, "low": 0.1}),
+            "low",
+        ),
+    ] {
+        let mut body = body;
+        body["image"] = gray.clone();
+        let p = problem(s.post("/v1/fourier/filter", &body).await, 422).await;
+        assert_eq!(fields(&p), [field], "{body}");
+    }
+}

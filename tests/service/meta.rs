@@ -107,7 +107,21 @@ async fn openapi_is_served_and_matches_the_committed_document() {
         committed == generated,
         "api/openapi.json is out of date: run `cargo run -q -- openapi > api/openapi.json`"
     );
-    let s = start(config()).await;
+    // The committed document states the default pixel limit; a service started with another
+    // states its own as the largest raw width and height.
+    let own: Value = start(config())
+        .await
+        .get("/openapi.json")
+        .await
+        .json()
+        .await
+        .unwrap();
+    let raw = &own["components"]["schemas"]["ImageInput"]["oneOf"][1]["properties"];
+    assert_eq!(raw["width"]["maximum"], json!(config().max_pixels));
+    assert_eq!(raw["height"]["maximum"], json!(config().max_pixels));
+    let mut defaults = config();
+    defaults.max_pixels = fovea::http::DEFAULT_MAX_PIXELS;
+    let s = start(defaults).await;
     let served = s.get("/openapi.json").await.text().await.unwrap();
     assert_eq!(served, committed);
     // Every route the router serves is in the document, and nothing else.

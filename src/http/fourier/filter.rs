@@ -114,7 +114,7 @@ impl Operation for Filter {
     const PATH: &'static str = "/v1/fourier/filter";
     const SUMMARY: &'static str =
         "Fourier-domain low/high/band-pass (ideal, Gaussian, Butterworth), notch or custom mask";
-    const DESCRIPTION: &'static str = "real(IDFT(H . DFT(x))) per channel. Radius r = sqrt(fu^2 + fv^2) in cycles per pixel (numpy fftfreq), or as a fraction of Nyquist with unit=nyquist. Gaussian cutoff = the frequency-domain standard deviation; Butterworth H(c) = 1/2.";
+    const DESCRIPTION: &'static str = "real(IDFT(H . DFT(x))) per channel. Radius r = sqrt(fu^2 + fv^2) in cycles per pixel (numpy fftfreq), or as a fraction of Nyquist with unit=nyquist. Gaussian cutoff = the frequency-domain standard deviation; Butterworth H(c) = 1/2. A field the kind does not use (cutoff, low/high, points/radius, mask/mask_centred) is refused with a 422.";
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
@@ -154,6 +154,45 @@ impl Operation for Filter {
             FourierFilterUnit::CyclesPerPixel => FrequencyUnit::CyclesPerPixel,
             FourierFilterUnit::Nyquist => FrequencyUnit::Nyquist,
         };
+        // A field the kind does not use is refused, not ignored: a client that sends it
+        // believes it has an effect.
+        use FourierFilterKind as K;
+        for (field, given, kinds, named) in [
+            (
+                "cutoff",
+                req.cutoff.is_some(),
+                &[K::Lowpass, K::Highpass][..],
+                "lowpass, highpass",
+            ),
+            (
+                "low",
+                req.low.is_some(),
+                &[K::Bandpass, K::Bandstop][..],
+                "bandpass, bandstop",
+            ),
+            (
+                "high",
+                req.high.is_some(),
+                &[K::Bandpass, K::Bandstop][..],
+                "bandpass, bandstop",
+            ),
+            ("points", req.points.is_some(), &[K::Notch][..], "notch"),
+            ("radius", req.radius.is_some(), &[K::Notch][..], "notch"),
+            ("mask", req.mask.is_some(), &[K::Mask][..], "mask"),
+            (
+                "mask_centred",
+                req.mask_centred.is_some(),
+                &[K::Mask][..],
+                "mask",
+            ),
+        ] {
+            if given && !kinds.contains(&req.kind) {
+                return Err(ApiError::invalid(
+                    field,
+                    format!("applies only to kind {named}"),
+                ));
+            }
+        }
         let kind = match req.kind {
             FourierFilterKind::Lowpass => FilterKind::LowPass {
                 cutoff: need("cutoff", req.cutoff)?,

@@ -219,14 +219,16 @@ pub fn equalize(img: &Image, params: &EqualizeParams) -> Result<Image, KernelErr
         TILES.check("tiles_x", p.tiles_x)?;
         TILES.check("tiles_y", p.tiles_y)?;
         CLIP_LIMIT.check("clip_limit", p.clip_limit)?;
-        if p.tiles_x > w.max(1) || p.tiles_y > h.max(1) {
-            return Err(KernelError::invalid(
-                "tiles",
-                format!(
-                    "a {}x{} grid needs an image at least that large, got {w}x{h}",
-                    p.tiles_x, p.tiles_y
-                ),
-            ));
+        for (field, tiles, size, axis) in [
+            ("tiles_x", p.tiles_x, w, "columns"),
+            ("tiles_y", p.tiles_y, h, "rows"),
+        ] {
+            if tiles > size.max(1) {
+                return Err(KernelError::invalid(
+                    field,
+                    format!("{tiles} tiles need at least {tiles} {axis}, the image has {size}"),
+                ));
+            }
         }
     }
     if w == 0 || h == 0 {
