@@ -59,6 +59,11 @@ pub struct ServeArgs {
     /// Per-request deadline in milliseconds, queue time included (504 beyond).
     #[arg(long, env = "FOVEA_DEADLINE_MS", default_value_t = 30_000, value_parser = clap::value_parser!(u64).range(1..))]
     pub deadline_ms: u64,
+    /// Seconds the server keeps accepting and serving after SIGTERM, with `/readyz` at 503,
+    /// before it stops accepting and finishes what it holds (load balancers need a probe
+    /// period or two to notice). Ctrl-C (SIGINT) skips the delay.
+    #[arg(long, env = "FOVEA_DRAIN_DELAY", default_value_t = crate::http::DEFAULT_DRAIN_DELAY.as_secs_f64(), value_parser = parse_drain_delay)]
+    pub drain_delay: f64,
     /// Directory of extra ONNX models (`DIR/<name>.onnx`). Model serving is not in this build
     /// yet: the server refuses to start with this flag rather than ignore it.
     #[arg(long, env = "FOVEA_MODELS")]
@@ -66,6 +71,16 @@ pub struct ServeArgs {
     /// Log format.
     #[arg(long, env = "FOVEA_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
     pub log_format: LogFormat,
+}
+
+/// `--drain-delay`: seconds in [0, 3600].
+fn parse_drain_delay(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|e| format!("{e}"))?;
+    if (0.0..=3600.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("must be in [0, 3600] seconds, got {v}"))
+    }
 }
 
 impl ServeArgs {
@@ -83,6 +98,7 @@ impl ServeArgs {
             max_body_bytes: self.max_body_bytes,
             max_pixels: self.max_pixels,
             deadline: Duration::from_millis(self.deadline_ms),
+            drain_delay: Duration::from_secs_f64(self.drain_delay),
         }
     }
 }

@@ -78,10 +78,11 @@ fn run_serve(args: ServeArgs) -> ExitCode {
             workers = config.pool.workers,
             queue = config.pool.queue,
             deadline_ms = config.deadline.as_millis() as u64,
+            drain_delay_ms = config.drain_delay.as_millis() as u64,
             "listening on {addr}"
         );
         let state = AppState::new(config);
-        match serve(state, listener, shutdown_signal()).await {
+        match serve(state.clone(), listener, shutdown_signal(state)).await {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
                 eprintln!("fovea: server error: {e}");
@@ -91,8 +92,9 @@ fn run_serve(args: ServeArgs) -> ExitCode {
     })
 }
 
-/// Resolves on Ctrl-C or SIGTERM.
-async fn shutdown_signal() {
+/// Resolves on Ctrl-C (SIGINT) or SIGTERM. SIGTERM is what orchestrators send: the service
+/// then drains for its drain delay. Ctrl-C comes from a person at a terminal: no delay.
+async fn shutdown_signal(state: AppState) {
     let ctrl_c = async {
         let _ = tokio::signal::ctrl_c().await;
     };
@@ -108,7 +110,7 @@ async fn shutdown_signal() {
     #[cfg(not(unix))]
     let term = std::future::pending::<()>();
     tokio::select! {
-        () = ctrl_c => {},
+        () = ctrl_c => state.skip_drain_delay(),
         () = term => {},
     }
 }

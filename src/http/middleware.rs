@@ -3,7 +3,7 @@
 use std::time::Instant;
 
 use axum::extract::{MatchedPath, Request, State};
-use axum::http::HeaderValue;
+use axum::http::{HeaderValue, header};
 use axum::middleware::Next;
 use axum::response::Response;
 
@@ -42,6 +42,11 @@ pub async fn observe(State(app): State<AppState>, mut req: Request, next: Next) 
     req.extensions_mut().insert(RequestId(id.clone()));
     let mut resp = next.run(req).await;
     let headers = resp.headers_mut();
+    // While draining, every answer closes its connection: no idle keep-alive connection is
+    // left for a load balancer to reuse when the listener stops.
+    if app.draining() {
+        headers.insert(header::CONNECTION, HeaderValue::from_static("close"));
+    }
     if let Ok(v) = HeaderValue::from_str(&id) {
         headers.insert(REQUEST_ID, v);
     }

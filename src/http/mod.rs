@@ -43,6 +43,11 @@ use crate::jobs::{Pool, PoolConfig};
 /// The default of [`ServiceConfig::max_pixels`] (32 Mi pixels), which the committed document states.
 pub const DEFAULT_MAX_PIXELS: u64 = 32 << 20;
 
+/// The default of [`ServiceConfig::drain_delay`]: longer than `docker/k8s.yaml`'s readiness
+/// probe needs to see a 503 twice (period 5 s x failure threshold 2, timeout 1 s) plus a margin
+/// for the endpoint change to reach every node.
+pub const DEFAULT_DRAIN_DELAY: Duration = Duration::from_secs(15);
+
 /// Service settings the handlers need.
 #[derive(Debug, Clone)]
 pub struct ServiceConfig {
@@ -54,6 +59,9 @@ pub struct ServiceConfig {
     pub max_pixels: u64,
     /// Per-request deadline (queue time included).
     pub deadline: Duration,
+    /// After a shutdown request, how long the service keeps accepting and serving with
+    /// `/readyz` at 503, so load balancers stop sending before it stops accepting.
+    pub drain_delay: Duration,
 }
 
 impl Default for ServiceConfig {
@@ -67,6 +75,7 @@ impl Default for ServiceConfig {
             max_body_bytes: 128 << 20,
             max_pixels: DEFAULT_MAX_PIXELS,
             deadline: Duration::from_secs(30),
+            drain_delay: DEFAULT_DRAIN_DELAY,
         }
     }
 }
@@ -76,6 +85,8 @@ struct Inner {
     pool: Pool,
     metrics: metrics::Metrics,
     draining: AtomicBool,
+    /// Set by [`AppState::skip_drain_delay`].
+    skip_drain_delay: AtomicBool,
 }
 
 /// Shared state of every handler.
@@ -92,6 +103,7 @@ impl AppState {
             pool,
             metrics,
             draining: AtomicBool::new(false),
+            skip_drain_delay: AtomicBool::new(false),
         }))
     }
     /// The settings.
@@ -113,6 +125,11 @@ impl AppState {
     /// Whether the service is draining.
     pub fn draining(&self) -> bool {
         self.0.draining.load(Ordering::Relaxed)
+    }
+    /// Makes the coming (or current) shutdown skip the drain delay: a person at a terminal
+    /// pressing Ctrl-C has no load balancer to wait for.
+    pub fn skip_drain_delay(&self) {
+        self.0.skip_drain_delay.store(true, Ordering::Relaxed);
     }
 }
 
@@ -337,7 +354,15 @@ pub async fn serve_router(
     let signal = async move {
         shutdown.await;
         drain_state.start_draining();
-        tracing::info!("shutdown requested: draining in-flight requests");
+        let delay = drain_state.config().drain_delay;
+        if !delay.is_zero() && !drain_state.0.skip_drain_delay.load(Ordering::Relaxed) {
+            tracing::info!(
+                drain_delay_ms = delay.as_millis() as u64,
+                "shutdown requested: /readyz answers 503; still serving for the drain delay"
+            );
+            tokio::time::sleep(delay).await;
+        }
+        tracing::info!("no longer accepting: finishing in-flight requests");
     };
     axum::serve(listener, router)
         .with_graceful_shutdown(signal)

@@ -33,6 +33,7 @@ pub fn config() -> ServiceConfig {
         max_body_bytes: 32 << 20,
         max_pixels: 1 << 22,
         deadline: Duration::from_secs(30),
+        drain_delay: Duration::ZERO,
     }
 }
 

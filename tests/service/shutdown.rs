@@ -1,5 +1,5 @@
-//! SIGTERM during a job: the job finishes and is answered, new connections are refused, and the
-//! process exits 0.
+//! SIGTERM: the service keeps serving with `/readyz` at 503 for its drain delay, then stops
+//! accepting, lets the running job finish and be answered, and exits 0.
 
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
@@ -7,10 +7,12 @@ use std::time::{Duration, Instant};
 
 use crate::common::*;
 
-#[tokio::test]
-async fn sigterm_lets_the_running_job_finish_and_exits_zero() {
+/// Starts the release binary with `args` after `serve --addr 127.0.0.1:0`; returns the child
+/// and its base URL (read from its first log line).
+fn spawn_server(args: &[&str]) -> (std::process::Child, String) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_fovea"))
-        .args(["serve", "--addr", "127.0.0.1:0", "--workers", "1"])
+        .args(["serve", "--addr", "127.0.0.1:0"])
+        .args(args)
         .env("FOVEA_LOG", "info")
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
@@ -26,7 +28,12 @@ async fn sigterm_lets_the_running_job_finish_and_exits_zero() {
     };
     // Keep draining the log so the child never blocks on a full pipe.
     std::thread::spawn(move || for _ in lines {});
-    let base = format!("http://{addr}");
+    (child, format!("http://{addr}"))
+}
+
+#[tokio::test]
+async fn sigterm_lets_the_running_job_finish_and_exits_zero() {
+    let (mut child, base) = spawn_server(&["--workers", "1", "--drain-delay", "0"]);
     let client = reqwest::Client::builder().no_proxy().build().unwrap();
     let body = slow_convolve_body(512, 41);
     let t = Instant::now();
@@ -74,4 +81,84 @@ async fn sigterm_lets_the_running_job_finish_and_exits_zero() {
         client.get(format!("{base}/healthz")).send().await.is_err(),
         "still accepting after shutdown"
     );
+}
+
+#[tokio::test]
+async fn sigterm_keeps_serving_through_the_drain_delay_with_readyz_503() {
+    let delay = Duration::from_millis(1500);
+    let (mut child, base) = spawn_server(&["--workers", "1", "--drain-delay", "1.5"]);
+    // A client without connection reuse: every request is a new connection, as a load
+    // balancer's health checks are.
+    let client = reqwest::Client::builder()
+        .no_proxy()
+        .pool_max_idle_per_host(0)
+        .build()
+        .unwrap();
+    assert_eq!(
+        client
+            .get(format!("{base}/readyz"))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        200
+    );
+    let t = Instant::now();
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    // Within the delay: not ready, but alive and serving, each answer closing its connection.
+    let mut seen_503 = false;
+    while t.elapsed() < delay / 2 {
+        let r = client.get(format!("{base}/readyz")).send().await.unwrap();
+        if r.status() == 503 {
+            seen_503 = true;
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    assert!(seen_503, "/readyz never turned 503 after SIGTERM");
+    assert_eq!(
+        client
+            .get(format!("{base}/healthz"))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        200
+    );
+    let body = serde_json::json!({"image": data(&home_jpg()), "sigma": 1.0});
+    let r = client
+        .post(format!("{base}/v1/filter/gaussian"))
+        .json(&body)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(
+        r.status(),
+        200,
+        "a request during the drain delay is served"
+    );
+    assert_eq!(r.headers()["connection"], "close");
+    assert!(t.elapsed() < delay, "the checks took longer than the delay");
+    let status = tokio::task::spawn_blocking(move || child.wait())
+        .await
+        .unwrap()
+        .unwrap();
+    assert!(status.success(), "exit status {status:?}");
+    assert!(
+        t.elapsed() >= delay,
+        "exited after {:?}, before the drain delay",
+        t.elapsed()
+    );
+    assert!(client.get(format!("{base}/healthz")).send().await.is_err());
+}
+
+#[tokio::test]
+async fn a_bad_drain_delay_is_refused_at_start() {
+    let out = Command::new(env!("CARGO_BIN_EXE_fovea"))
+        .args(["serve", "--addr", "127.0.0.1:0", "--drain-delay=-1"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--drain-delay"), "{err}");
 }
