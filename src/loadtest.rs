@@ -1,19 +1,40 @@
-//! `fovea loadtest`: drive a running server with concurrent requests.
+//! `fovea loadtest`: drive a running server and report what its clients would see.
 //!
-//! Sends `--requests` requests (bounded, and stopped after `--max-seconds`) with `--concurrency`
-//! in flight to one operation, then prints the status counts, throughput, latency percentiles and
-//! the server's own `Server-Timing` phases (mean queue / decode / kernel / encode). The target
-//! must be a loopback address unless `--allow-remote` is given.
+//! What is sent: one operation (`--path`) with a body from `--body FILE`, from `--image FILE`
+//! merged with `--params`, or by default the operation's own runnable example from the server's
+//! `GET /v1/ops`; or a weighted mix of operations (`--mix FILE`, see [`MixEntry`]).
+//!
+//! How it is sent:
+//! - closed loop (default): `--concurrency` clients, each sending its next request when the
+//!   previous one is answered;
+//! - open loop (`--rate R`): requests are due at `t0 + i / R` whatever the answers do, at most
+//!   `--concurrency` in flight (a due request waits for a slot). Latency is measured from the
+//!   **intended** send time, so a server that falls behind shows its queueing in the figures
+//!   instead of slowing the client down (coordinated omission).
+//!
+//! How long: `--requests N` or `--duration SECS` (whichever ends first; `--max-seconds` bounds
+//! both), after `--warmup SECS` whose answers are not counted.
+//!
+//! The report: throughput, latency p50/p90/p99/p99.9/max, counts per HTTP status, transport
+//! failures by kind (connect refused, reset, timeout, other), bytes sent and received, the
+//! server's mean queue/decode/kernel/encode from `Server-Timing` (over 200s), per path when a
+//! mix is sent; `--json` prints it as one JSON object on stdout. A live progress line goes to
+//! stderr when it is a terminal. The target must be a loopback address unless `--allow-remote`.
 
+use std::collections::BTreeMap;
+use std::io::IsTerminal;
 use std::net::IpAddr;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use base64::Engine as _;
 use clap::Args;
-use tokio::sync::Mutex;
+use serde::{Deserialize, Serialize};
+use serde_json::{Map, Value, json};
+use tokio::sync::{Mutex, Semaphore};
 
 use crate::http::codec::B64;
 
@@ -23,42 +44,144 @@ pub struct LoadtestArgs {
     /// Base URL of the server.
     #[arg(long, default_value = "http://127.0.0.1:8080")]
     pub url: String,
-    /// Operation path.
+    /// Operation path (ignored with `--mix`).
     #[arg(long, default_value = "/v1/filter/gaussian")]
     pub path: String,
-    /// A file holding the whole JSON body.
-    #[arg(long, conflicts_with = "image")]
+    /// A file holding the whole JSON body (default: the operation's example from `/v1/ops`).
+    #[arg(long, conflicts_with_all = ["image", "mix"])]
     pub body: Option<PathBuf>,
     /// An image file sent as `{"image": {"data": ...}}`, merged with `--params`.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "mix")]
     pub image: Option<PathBuf>,
-    /// Other body fields as a JSON object.
-    #[arg(long, default_value = r#"{"sigma": 3.0}"#)]
+    /// Other body fields as a JSON object, merged into the `--image` body.
+    #[arg(long, default_value = "{}")]
     pub params: String,
-    /// Requests in flight at once.
-    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=1024))]
+    /// A JSON file listing weighted operations: `[{"path": ..., "weight": 3, "body": {...} |
+    /// "body_file": "FILE" | "image": "FILE", "params": {...}}]`; relative files are read from
+    /// the mix file's folder; an entry without a body sends the operation's example.
+    #[arg(long)]
+    pub mix: Option<PathBuf>,
+    /// Requests in flight at most.
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=4096))]
     pub concurrency: u32,
-    /// Requests in all.
-    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
-    pub requests: u64,
-    /// Stop sending after this many seconds.
-    #[arg(long, default_value_t = 60)]
+    /// Requests in all (after the warm-up).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
+    pub requests: Option<u64>,
+    /// Seconds of measured load (after the warm-up); default 100 requests when neither this
+    /// nor `--requests` is given.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Seconds of load sent first and not counted.
+    #[arg(long, default_value_t = 0.0)]
+    pub warmup: f64,
+    /// Open loop: requests per second, latency from each request's intended send time.
+    #[arg(long)]
+    pub rate: Option<f64>,
+    /// Seconds a request may take before it counts as a timeout.
+    #[arg(long, default_value_t = 60.0)]
+    pub timeout: f64,
+    /// Stop sending after this many seconds whatever else says.
+    #[arg(long, default_value_t = 3600)]
     pub max_seconds: u64,
-    /// Ask for the binary PNG answer (`Accept: image/png`).
+    /// Ask for the binary answer of the main image (`Accept: image/png`).
     #[arg(long)]
     pub accept_png: bool,
+    /// Print the report as one JSON object.
+    #[arg(long)]
+    pub json: bool,
     /// Allow a non-loopback target.
     #[arg(long)]
     pub allow_remote: bool,
 }
 
-#[derive(Default)]
+/// One line of a `--mix` file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MixEntry {
+    /// Operation path, e.g. `/v1/stereo/disparity`.
+    pub path: String,
+    /// Relative frequency (default 1).
+    #[serde(default = "one")]
+    pub weight: f64,
+    /// The whole JSON body.
+    pub body: Option<Value>,
+    /// A file holding the whole JSON body.
+    pub body_file: Option<PathBuf>,
+    /// An image file sent as `image`, merged with `params`.
+    pub image: Option<PathBuf>,
+    /// Other fields merged into the `image` body.
+    pub params: Option<Map<String, Value>>,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+/// A request ready to send, any number of times.
+#[derive(Debug, Clone)]
+struct Target {
+    path: String,
+    url: String,
+    body: bytes::Bytes,
+    weight: f64,
+}
+
+/// Why a request got no HTTP answer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "kebab-case")]
+enum Failure {
+    Connect,
+    Reset,
+    Timeout,
+    Other,
+}
+
+fn classify(e: &reqwest::Error) -> Failure {
+    if e.is_timeout() {
+        return Failure::Timeout;
+    }
+    if e.is_connect() {
+        return Failure::Connect;
+    }
+    let mut msg = e.to_string();
+    let mut src = std::error::Error::source(e);
+    while let Some(s) = src {
+        msg.push_str(&s.to_string());
+        src = s.source();
+    }
+    let msg = msg.to_ascii_lowercase();
+    if msg.contains("reset") || msg.contains("closed") || msg.contains("broken pipe") {
+        Failure::Reset
+    } else {
+        Failure::Other
+    }
+}
+
+/// Counts of one path (or of everything).
+#[derive(Debug, Default, Clone)]
 struct Tally {
     latencies: Vec<f64>,
-    statuses: std::collections::BTreeMap<u16, u64>,
-    errors: u64,
+    statuses: BTreeMap<u16, u64>,
+    failures: BTreeMap<Failure, u64>,
+    bytes_sent: u64,
+    bytes_received: u64,
     phases: [f64; 4],
     timed: u64,
+}
+
+impl Tally {
+    fn sent(&self) -> u64 {
+        self.statuses.values().sum::<u64>() + self.failures.values().sum::<u64>()
+    }
+}
+
+/// The outcome of one request.
+struct Outcome {
+    latency_ms: f64,
+    status: Result<u16, Failure>,
+    sent: u64,
+    received: u64,
+    timing: Option<[f64; 4]>,
 }
 
 /// Parses `queue;dur=1.0, decode;dur=...` into [queue, decode, kernel, encode].
@@ -82,21 +205,90 @@ pub fn parse_server_timing(v: &str) -> Option<[f64; 4]> {
     out.iter().all(|v| v.is_finite()).then_some(out)
 }
 
-fn build_body(args: &LoadtestArgs) -> Result<Vec<u8>, String> {
-    if let Some(p) = &args.body {
-        return std::fs::read(p).map_err(|e| format!("--body {}: {e}", p.display()));
-    }
-    let mut params: serde_json::Map<String, serde_json::Value> = serde_json::from_str(&args.params)
-        .map_err(|e| format!("--params: not a JSON object: {e}"))?;
-    let image = match &args.image {
-        Some(p) => std::fs::read(p).map_err(|e| format!("--image {}: {e}", p.display()))?,
-        None => return Err("give --body FILE or --image FILE".into()),
+fn image_body(image: &Path, params: Map<String, Value>) -> Result<Vec<u8>, String> {
+    let bytes = std::fs::read(image).map_err(|e| format!("{}: {e}", image.display()))?;
+    let mut body = params;
+    body.insert("image".into(), json!({"data": B64.encode(bytes)}));
+    serde_json::to_vec(&body).map_err(|e| e.to_string())
+}
+
+/// The examples of `GET /v1/ops`, by path.
+async fn examples(client: &reqwest::Client, base: &str) -> Result<BTreeMap<String, Value>, String> {
+    let url = format!("{base}/v1/ops");
+    let ops: Value = client
+        .get(&url)
+        .send()
+        .await
+        .map_err(|e| format!("GET {url}: {e}"))?
+        .json()
+        .await
+        .map_err(|e| format!("GET {url}: {e}"))?;
+    Ok(ops["operations"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|o| Some((o["path"].as_str()?.to_string(), o["example"].clone())))
+        .collect())
+}
+
+async fn targets(args: &LoadtestArgs, client: &reqwest::Client) -> Result<Vec<Target>, String> {
+    let base = args.url.trim_end_matches('/').to_string();
+    let mut examples_cache: Option<BTreeMap<String, Value>> = None;
+    let mut example = async |path: &str| -> Result<Vec<u8>, String> {
+        if examples_cache.is_none() {
+            examples_cache = Some(examples(client, &base).await?);
+        }
+        let ex = examples_cache
+            .as_ref()
+            .and_then(|m| m.get(path))
+            .ok_or_else(|| {
+                format!("{path}: no such operation in {base}/v1/ops (and no body given)")
+            })?;
+        serde_json::to_vec(ex).map_err(|e| e.to_string())
     };
-    params.insert(
-        "image".into(),
-        serde_json::json!({"data": B64.encode(image)}),
-    );
-    serde_json::to_vec(&params).map_err(|e| e.to_string())
+    let target = |path: &str, body: Vec<u8>, weight: f64| Target {
+        path: path.to_string(),
+        url: format!("{base}{path}"),
+        body: body.into(),
+        weight,
+    };
+    let Some(mix) = &args.mix else {
+        let params: Map<String, Value> = serde_json::from_str(&args.params)
+            .map_err(|e| format!("--params: not a JSON object: {e}"))?;
+        let body = match (&args.body, &args.image) {
+            (Some(p), _) => std::fs::read(p).map_err(|e| format!("--body {}: {e}", p.display()))?,
+            (None, Some(img)) => image_body(img, params).map_err(|e| format!("--image {e}"))?,
+            (None, None) => example(&args.path).await?,
+        };
+        return Ok(vec![target(&args.path, body, 1.0)]);
+    };
+    let text = std::fs::read_to_string(mix).map_err(|e| format!("--mix {}: {e}", mix.display()))?;
+    let entries: Vec<MixEntry> =
+        serde_json::from_str(&text).map_err(|e| format!("--mix {}: {e}", mix.display()))?;
+    if entries.is_empty() {
+        return Err(format!("--mix {}: no entries", mix.display()));
+    }
+    let dir = mix.parent().unwrap_or(Path::new("."));
+    let mut out = Vec::new();
+    for (i, e) in entries.into_iter().enumerate() {
+        let at = format!("--mix entry {i} ({})", e.path);
+        if !(e.weight.is_finite() && e.weight > 0.0) {
+            return Err(format!("{at}: weight must be > 0"));
+        }
+        let body = match (e.body, e.body_file, e.image) {
+            (Some(b), None, None) => serde_json::to_vec(&b).map_err(|e| e.to_string())?,
+            (None, Some(f), None) => {
+                let f = dir.join(f);
+                std::fs::read(&f).map_err(|err| format!("{at}: {}: {err}", f.display()))?
+            }
+            (None, None, Some(img)) => image_body(&dir.join(img), e.params.unwrap_or_default())
+                .map_err(|err| format!("{at}: {err}"))?,
+            (None, None, None) => example(&e.path).await?,
+            _ => return Err(format!("{at}: give at most one of body, body_file, image")),
+        };
+        out.push(target(&e.path, body, e.weight));
+    }
+    Ok(out)
 }
 
 fn check_target(url: &str, allow_remote: bool) -> Result<(), String> {
@@ -115,114 +307,356 @@ fn check_target(url: &str, allow_remote: bool) -> Result<(), String> {
     Ok(())
 }
 
-/// Runs the load test and prints its report.
-pub async fn run(args: LoadtestArgs) -> ExitCode {
-    if let Err(e) = check_target(&args.url, args.allow_remote) {
-        eprintln!("fovea loadtest: {e}");
-        return ExitCode::from(2);
+/// Picks target indices in proportion to their weights, deterministically (the i-th request
+/// goes where a smooth weighted round-robin sends it), so short runs hold the mix exactly.
+struct Picker {
+    weights: Vec<f64>,
+    credit: Vec<f64>,
+}
+
+impl Picker {
+    fn new(targets: &[Target]) -> Self {
+        Self {
+            weights: targets.iter().map(|t| t.weight).collect(),
+            credit: vec![0.0; targets.len()],
+        }
     }
-    let body = match build_body(&args) {
-        Ok(b) => bytes::Bytes::from(b),
-        Err(e) => {
-            eprintln!("fovea loadtest: {e}");
-            return ExitCode::from(2);
+    fn next(&mut self) -> usize {
+        let total: f64 = self.weights.iter().sum();
+        for (c, w) in self.credit.iter_mut().zip(&self.weights) {
+            *c += w;
+        }
+        let best = (0..self.credit.len())
+            .max_by(|&a, &b| self.credit[a].total_cmp(&self.credit[b]).then(b.cmp(&a)))
+            .unwrap_or(0);
+        self.credit[best] -= total;
+        best
+    }
+}
+
+async fn send(
+    client: &reqwest::Client,
+    t: &Target,
+    accept_png: bool,
+    intended: Instant,
+) -> Outcome {
+    let mut req = client
+        .post(&t.url)
+        .header("content-type", "application/json")
+        .body(t.body.clone());
+    if accept_png {
+        req = req.header("accept", "image/png");
+    }
+    let sent = t.body.len() as u64;
+    let res = req.send().await;
+    let (status, received, timing) = match res {
+        Ok(resp) => {
+            let timing = resp
+                .headers()
+                .get("server-timing")
+                .and_then(|v| v.to_str().ok())
+                .and_then(parse_server_timing);
+            let status = resp.status().as_u16();
+            match resp.bytes().await {
+                Ok(b) => (Ok(status), b.len() as u64, timing),
+                Err(e) => (Err(classify(&e)), 0, None),
+            }
+        }
+        Err(e) => (Err(classify(&e)), 0, None),
+    };
+    Outcome {
+        latency_ms: intended.elapsed().as_secs_f64() * 1e3,
+        status,
+        sent,
+        received,
+        timing,
+    }
+}
+
+/// Shared run state.
+struct Run {
+    targets: Vec<Target>,
+    picker: std::sync::Mutex<Picker>,
+    /// Per target, then the whole.
+    tallies: Mutex<(Vec<Tally>, Tally)>,
+    /// Requests started in the measured window.
+    started: AtomicU64,
+    measure_from: Instant,
+    stop_at: Instant,
+    limit: Option<u64>,
+    done: AtomicBool,
+}
+
+impl Run {
+    /// The next target to send, or `None` when the run is over. Whether it counts is decided
+    /// by when it was due.
+    fn next(&self, due: Instant) -> Option<(usize, bool)> {
+        if self.done.load(Ordering::Relaxed) || due >= self.stop_at {
+            return None;
+        }
+        let measured = due >= self.measure_from;
+        if measured {
+            let n = self.started.fetch_add(1, Ordering::Relaxed);
+            if self.limit.is_some_and(|l| n >= l) {
+                self.done.store(true, Ordering::Relaxed);
+                return None;
+            }
+        }
+        let i = self.picker.lock().map(|mut p| p.next()).unwrap_or(0);
+        Some((i, measured))
+    }
+
+    async fn record(&self, i: usize, o: Outcome) {
+        let mut g = self.tallies.lock().await;
+        let (per, all) = &mut *g;
+        for t in [&mut per[i], all] {
+            t.latencies.push(o.latency_ms);
+            match o.status {
+                Ok(s) => *t.statuses.entry(s).or_default() += 1,
+                Err(f) => *t.failures.entry(f).or_default() += 1,
+            }
+            t.bytes_sent += o.sent;
+            t.bytes_received += o.received;
+            if let (Some(p), Ok(200)) = (o.timing, o.status) {
+                for (acc, v) in t.phases.iter_mut().zip(p) {
+                    *acc += v;
+                }
+                t.timed += 1;
+            }
+        }
+    }
+}
+
+/// The report of one tally, as printed by `--json`.
+fn report(t: &Tally, wall: f64) -> Value {
+    let mut l = t.latencies.clone();
+    l.sort_by(f64::total_cmp);
+    let pct = |p: f64| {
+        if l.is_empty() {
+            Value::Null
+        } else {
+            json!(l[((l.len() as f64 - 1.0) * p).round() as usize])
         }
     };
-    let client = reqwest::Client::new();
-    let url = format!("{}{}", args.url.trim_end_matches('/'), args.path);
-    let tally = Arc::new(Mutex::new(Tally::default()));
-    let next = Arc::new(std::sync::atomic::AtomicU64::new(0));
-    let started = Instant::now();
-    let stop_at = started + Duration::from_secs(args.max_seconds);
-    let mut tasks = Vec::new();
-    for _ in 0..args.concurrency {
-        let (client, url, body, tally, next) = (
-            client.clone(),
-            url.clone(),
-            body.clone(),
-            tally.clone(),
-            next.clone(),
+    let phases = (t.timed > 0).then(|| {
+        let m = t.phases.map(|v| v / t.timed as f64);
+        json!({"queue": m[0], "decode": m[1], "kernel": m[2], "encode": m[3]})
+    });
+    json!({
+        "sent": t.sent(),
+        "answered": t.statuses.values().sum::<u64>(),
+        "failed": t.failures.values().sum::<u64>(),
+        "statuses": t.statuses.iter().map(|(k, v)| (k.to_string(), json!(v))).collect::<Map<_, _>>(),
+        "failures": serde_json::to_value(&t.failures).unwrap_or_default(),
+        "throughput_rps": t.sent() as f64 / wall.max(1e-9),
+        "latency_ms": {"p50": pct(0.5), "p90": pct(0.9), "p99": pct(0.99), "p99.9": pct(0.999), "max": pct(1.0)},
+        "bytes": {"sent": t.bytes_sent, "received": t.bytes_received},
+        "server_mean_ms": phases,
+    })
+}
+
+fn print_text(r: &Value, indent: &str) {
+    let f = |v: &Value| v.as_f64().map_or("-".to_string(), |x| format!("{x:.2}"));
+    println!(
+        "{indent}requests: {} sent, {} answered, {} failed {}; {:.1} req/s",
+        r["sent"],
+        r["answered"],
+        r["failed"],
+        r["failures"],
+        r["throughput_rps"].as_f64().unwrap_or(0.0)
+    );
+    println!("{indent}status: {}", r["statuses"]);
+    let l = &r["latency_ms"];
+    println!(
+        "{indent}latency ms: p50 {}  p90 {}  p99 {}  p99.9 {}  max {}",
+        f(&l["p50"]),
+        f(&l["p90"]),
+        f(&l["p99"]),
+        f(&l["p99.9"]),
+        f(&l["max"])
+    );
+    println!(
+        "{indent}bytes: {} sent, {} received",
+        r["bytes"]["sent"], r["bytes"]["received"]
+    );
+    let m = &r["server_mean_ms"];
+    if !m.is_null() {
+        println!(
+            "{indent}server mean ms (200s): queue {}  decode {}  kernel {}  encode {}",
+            f(&m["queue"]),
+            f(&m["decode"]),
+            f(&m["kernel"]),
+            f(&m["encode"])
         );
-        let (total, accept_png) = (args.requests, args.accept_png);
-        tasks.push(tokio::spawn(async move {
-            while next.fetch_add(1, std::sync::atomic::Ordering::Relaxed) < total
-                && Instant::now() < stop_at
-            {
-                let t = Instant::now();
-                let mut req = client
-                    .post(&url)
-                    .header("content-type", "application/json")
-                    .body(body.clone());
-                if accept_png {
-                    req = req.header("accept", "image/png");
-                }
-                let res = req.send().await;
-                let mut g = tally.lock().await;
-                match res {
-                    Ok(resp) => {
-                        let timing = resp
-                            .headers()
-                            .get("server-timing")
-                            .and_then(|v| v.to_str().ok())
-                            .and_then(parse_server_timing);
-                        let status = resp.status().as_u16();
-                        let ok = resp.bytes().await.is_ok();
-                        g.latencies.push(t.elapsed().as_secs_f64() * 1e3);
-                        *g.statuses.entry(status).or_default() += 1;
-                        if !ok {
-                            g.errors += 1;
-                        }
-                        if let (Some(p), 200) = (timing, status) {
-                            for (acc, v) in g.phases.iter_mut().zip(p) {
-                                *acc += v;
-                            }
-                            g.timed += 1;
-                        }
-                    }
-                    Err(_) => g.errors += 1,
-                }
+    }
+}
+
+fn validate(args: &LoadtestArgs) -> Result<(), String> {
+    check_target(&args.url, args.allow_remote)?;
+    for (name, v) in [
+        ("--duration", args.duration),
+        ("--rate", args.rate),
+        ("--warmup", Some(args.warmup)),
+        ("--timeout", Some(args.timeout)),
+    ] {
+        if let Some(v) = v
+            && !(v.is_finite() && v >= 0.0)
+        {
+            return Err(format!("{name} must be a number >= 0, got {v}"));
+        }
+    }
+    if args.rate.is_some_and(|r| r <= 0.0) {
+        return Err("--rate must be > 0".into());
+    }
+    if args.timeout <= 0.0 {
+        return Err("--timeout must be > 0".into());
+    }
+    Ok(())
+}
+
+/// Runs the load test and prints its report.
+pub async fn run(args: LoadtestArgs) -> ExitCode {
+    match run_inner(args).await {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("fovea loadtest: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+async fn run_inner(args: LoadtestArgs) -> Result<ExitCode, String> {
+    validate(&args)?;
+    let client = reqwest::Client::builder()
+        .timeout(Duration::from_secs_f64(args.timeout))
+        .build()
+        .map_err(|e| e.to_string())?;
+    let targets = targets(&args, &client).await?;
+    let limit = match (args.requests, args.duration) {
+        (None, None) => Some(100),
+        (r, _) => r,
+    };
+    let now = Instant::now();
+    let measure_from = now + Duration::from_secs_f64(args.warmup);
+    let mut stop_at = now + Duration::from_secs(args.max_seconds);
+    if let Some(d) = args.duration {
+        stop_at = stop_at.min(measure_from + Duration::from_secs_f64(d));
+    }
+    let n = targets.len();
+    let run = Arc::new(Run {
+        picker: std::sync::Mutex::new(Picker::new(&targets)),
+        targets,
+        tallies: Mutex::new((vec![Tally::default(); n], Tally::default())),
+        started: AtomicU64::new(0),
+        measure_from,
+        stop_at,
+        limit,
+        done: AtomicBool::new(false),
+    });
+    let progress = std::io::stderr().is_terminal().then(|| {
+        let run = run.clone();
+        tokio::spawn(async move {
+            loop {
+                tokio::time::sleep(Duration::from_secs(1)).await;
+                let g = run.tallies.lock().await;
+                let t = &g.1;
+                eprint!(
+                    "\r{:>6.1} s  {} answered  {} failed  {:?}   ",
+                    run.measure_from.elapsed().as_secs_f64().max(0.0),
+                    t.statuses.values().sum::<u64>(),
+                    t.failures.values().sum::<u64>(),
+                    t.statuses
+                );
             }
-        }));
+        })
+    });
+    let accept_png = args.accept_png;
+    let mut tasks = Vec::new();
+    if let Some(rate) = args.rate {
+        // Open loop: a dispatcher releases requests at their due times.
+        let slots = Arc::new(Semaphore::new(args.concurrency as usize));
+        let period = Duration::from_secs_f64(1.0 / rate);
+        let mut due = Instant::now();
+        while let Some((i, measured)) = run.next(due) {
+            tokio::time::sleep_until(due.into()).await;
+            let permit = slots
+                .clone()
+                .acquire_owned()
+                .await
+                .map_err(|e| e.to_string())?;
+            let (run, client) = (run.clone(), client.clone());
+            tasks.push(tokio::spawn(async move {
+                let o = send(&client, &run.targets[i], accept_png, due).await;
+                if measured {
+                    run.record(i, o).await;
+                }
+                drop(permit);
+            }));
+            due += period;
+        }
+    } else {
+        for _ in 0..args.concurrency {
+            let (run, client) = (run.clone(), client.clone());
+            tasks.push(tokio::spawn(async move {
+                loop {
+                    let t = Instant::now();
+                    let Some((i, measured)) = run.next(t) else {
+                        break;
+                    };
+                    let o = send(&client, &run.targets[i], accept_png, t).await;
+                    if measured {
+                        run.record(i, o).await;
+                    }
+                }
+            }));
+        }
     }
     for t in tasks {
         let _ = t.await;
     }
-    let wall = started.elapsed().as_secs_f64();
-    let mut g = tally.lock().await;
-    g.latencies.sort_by(f64::total_cmp);
-    let n = g.latencies.len();
-    let pct = |p: f64| {
-        if n == 0 {
-            f64::NAN
-        } else {
-            g.latencies[((n as f64 - 1.0) * p).round() as usize]
-        }
-    };
-    println!(
-        "requests: {n} in {wall:.2} s ({:.1} req/s), transport errors: {}",
-        n as f64 / wall,
-        g.errors
-    );
-    println!("status: {:?}", g.statuses);
-    println!(
-        "latency ms: p50 {:.2}  p90 {:.2}  p99 {:.2}  max {:.2}",
-        pct(0.5),
-        pct(0.9),
-        pct(0.99),
-        pct(1.0)
-    );
-    if g.timed > 0 {
-        let m = g.phases.map(|v| v / g.timed as f64);
-        println!(
-            "server mean ms (200s): queue {:.2}  decode {:.2}  kernel {:.2}  encode {:.2}",
-            m[0], m[1], m[2], m[3]
-        );
+    if let Some(p) = progress {
+        p.abort();
+        eprintln!();
     }
-    if n > 0 && g.errors == 0 {
+    let wall = run.measure_from.elapsed().as_secs_f64();
+    let g = run.tallies.lock().await;
+    let (per, all) = &*g;
+    let mut out = report(all, wall);
+    if run.targets.len() > 1 {
+        out["paths"] = run
+            .targets
+            .iter()
+            .zip(per)
+            .map(|(t, tally)| (t.path.clone(), report(tally, wall)))
+            .collect::<Map<_, _>>()
+            .into();
+    }
+    out["wall_s"] = json!(wall);
+    out["mode"] = json!(match args.rate {
+        Some(r) => format!(
+            "open loop at {r} req/s, at most {} in flight",
+            args.concurrency
+        ),
+        None => format!("closed loop, concurrency {}", args.concurrency),
+    });
+    if args.json {
+        println!("{out}");
+    } else {
+        println!("{} over {wall:.2} s", out["mode"].as_str().unwrap_or(""));
+        print_text(&out, "");
+        if let Some(paths) = out["paths"].as_object() {
+            for (p, r) in paths {
+                println!("{p}:");
+                print_text(r, "  ");
+            }
+        }
+    }
+    let answered = all.statuses.values().sum::<u64>();
+    Ok(if answered > 0 && all.failures.is_empty() {
         ExitCode::SUCCESS
     } else {
         ExitCode::FAILURE
-    }
+    })
 }
 
 #[cfg(test)]
@@ -245,5 +679,39 @@ mod tests {
         assert!(check_target("http://localhost:1", false).is_ok());
         assert!(check_target("http://10.0.0.1:8080", false).is_err());
         assert!(check_target("http://10.0.0.1:8080", true).is_ok());
+    }
+
+    #[test]
+    fn the_picker_holds_the_mix_exactly() {
+        let t = |w: f64| Target {
+            path: String::new(),
+            url: String::new(),
+            body: bytes::Bytes::new(),
+            weight: w,
+        };
+        let mut p = Picker::new(&[t(3.0), t(1.0), t(0.5)]);
+        let mut counts = [0; 3];
+        for _ in 0..90 {
+            counts[p.next()] += 1;
+        }
+        assert_eq!(counts, [60, 20, 10]);
+    }
+
+    #[test]
+    fn percentiles_and_counts_are_reported() {
+        let mut t = Tally {
+            latencies: (1..=1000).map(f64::from).collect(),
+            ..Tally::default()
+        };
+        t.statuses.insert(200, 998);
+        t.failures.insert(Failure::Reset, 2);
+        let r = report(&t, 2.0);
+        assert_eq!(r["sent"], 1000);
+        assert_eq!(r["failed"], 2);
+        assert_eq!(r["failures"]["reset"], 2);
+        assert_eq!(r["latency_ms"]["p50"], 501.0);
+        assert_eq!(r["latency_ms"]["p99.9"], 999.0);
+        assert_eq!(r["latency_ms"]["max"], 1000.0);
+        assert_eq!(r["throughput_rps"], 500.0);
     }
 }
