@@ -11,12 +11,14 @@ services:
       FOVEA_WORKERS: "2"
       FOVEA_QUEUE: "8"
       FOVEA_DEADLINE_MS: "30000"
+      FOVEA_DRAIN_DELAY: "15"
       FOVEA_MAX_BODY_BYTES: "134217728"
       FOVEA_MAX_PIXELS: "33554432"
     ports:
       - "8080:8080"
     stop_signal: SIGTERM
-    stop_grace_period: 40s
+    # The drain delay (15 s) plus the deadline (30 s), with margin.
+    stop_grace_period: 60s
     read_only: true
     cap_drop: [ALL]
     security_opt: ["no-new-privileges:true"]

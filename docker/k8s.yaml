@@ -20,8 +20,13 @@ spec:
         prometheus.io/port: "8080"
         prometheus.io/path: /metrics
     spec:
-      # Longer than the request deadline, so in-flight jobs finish on SIGTERM.
-      terminationGracePeriodSeconds: 40
+      # On SIGTERM the server keeps serving for FOVEA_DRAIN_DELAY with /readyz at 503 (so the
+      # readiness probe below takes the pod out of the Service's endpoints while it still
+      # accepts), then stops accepting and finishes what it holds (each job bounded by
+      # FOVEA_DEADLINE_MS). The grace period covers both: 15 s + 30 s, plus margin. The delay
+      # lives in the server rather than a preStop hook (the image has no shell or sleep).
+      # bench/scale_out.py drills this with HAProxy and the same probe timings.
+      terminationGracePeriodSeconds: 60
       securityContext:
         runAsNonRoot: true
         runAsUser: 10001
@@ -39,14 +44,19 @@ spec:
             - {name: FOVEA_WORKERS, value: "2"}
             - {name: FOVEA_QUEUE, value: "8"}
             - {name: FOVEA_DEADLINE_MS, value: "30000"}
+            - {name: FOVEA_DRAIN_DELAY, value: "15"}
             - {name: FOVEA_LOG_FORMAT, value: json}
           resources:
             requests: {cpu: "2", memory: 1Gi}
             limits: {cpu: "2", memory: 4Gi}
+          # Out of the endpoints after two failed probes: at most 5 s x 2 + 1 s, under the
+          # drain delay.
           readinessProbe:
             httpGet: {path: /readyz, port: http}
             periodSeconds: 5
+            timeoutSeconds: 1
             failureThreshold: 2
+            successThreshold: 1
           livenessProbe:
             httpGet: {path: /healthz, port: http}
             initialDelaySeconds: 5
@@ -66,6 +76,16 @@ spec:
   selector: {app: fovea}
   ports:
     - {name: http, port: 80, targetPort: http}
+---
+# Voluntary disruptions (node drains, upgrades) keep at least one replica serving.
+apiVersion: policy/v1
+kind: PodDisruptionBudget
+metadata:
+  name: fovea
+spec:
+  minAvailable: 1
+  selector:
+    matchLabels: {app: fovea}
 ---
 apiVersion: autoscaling/v2
 kind: HorizontalPodAutoscaler

@@ -13,10 +13,11 @@
 //!   instead of slowing the client down (coordinated omission).
 //!
 //! How long: `--requests N` or `--duration SECS` (whichever ends first; `--max-seconds` bounds
-//! both), after `--warmup SECS` whose answers are not counted.
+//! both), after `--warmup SECS` whose answers are not counted; Ctrl-C (SIGINT) stops sending,
+//! awaits what is in flight and reports.
 //!
-//! The report: throughput, latency p50/p90/p99/p99.9/max, counts per HTTP status, transport
-//! failures by kind (connect refused, reset, timeout, other), bytes sent and received, the
+//! The report: throughput, latency p50/p90/p99/p99.9/max, counts per HTTP status (apart: the
+//! answers a proxy made, which lack Fovea's `x-request-id`), transport failures by kind (connect refused, reset, timeout, other), bytes sent and received, the
 //! server's mean queue/decode/kernel/encode from `Server-Timing` (over 200s), per path when a
 //! mix is sent; `--json` prints it as one JSON object on stdout. A live progress line goes to
 //! stderr when it is a terminal. The target must be a loopback address unless `--allow-remote`.
@@ -162,6 +163,8 @@ fn classify(e: &reqwest::Error) -> Failure {
 struct Tally {
     latencies: Vec<f64>,
     statuses: BTreeMap<u16, u64>,
+    /// Answers without Fovea's `x-request-id`: made by a proxy or load balancer on the way.
+    proxy_statuses: BTreeMap<u16, u64>,
     failures: BTreeMap<Failure, u64>,
     bytes_sent: u64,
     bytes_received: u64,
@@ -171,14 +174,17 @@ struct Tally {
 
 impl Tally {
     fn sent(&self) -> u64 {
-        self.statuses.values().sum::<u64>() + self.failures.values().sum::<u64>()
+        self.statuses.values().sum::<u64>()
+            + self.proxy_statuses.values().sum::<u64>()
+            + self.failures.values().sum::<u64>()
     }
 }
 
 /// The outcome of one request.
 struct Outcome {
     latency_ms: f64,
-    status: Result<u16, Failure>,
+    /// The status, and whether Fovea made the answer (it carries `x-request-id`).
+    status: Result<(u16, bool), Failure>,
     sent: u64,
     received: u64,
     timing: Option<[f64; 4]>,
@@ -357,8 +363,9 @@ async fn send(
                 .and_then(|v| v.to_str().ok())
                 .and_then(parse_server_timing);
             let status = resp.status().as_u16();
+            let ours = resp.headers().contains_key("x-request-id");
             match resp.bytes().await {
-                Ok(b) => (Ok(status), b.len() as u64, timing),
+                Ok(b) => (Ok((status, ours)), b.len() as u64, timing),
                 Err(e) => (Err(classify(&e)), 0, None),
             }
         }
@@ -412,12 +419,13 @@ impl Run {
         for t in [&mut per[i], all] {
             t.latencies.push(o.latency_ms);
             match o.status {
-                Ok(s) => *t.statuses.entry(s).or_default() += 1,
+                Ok((s, true)) => *t.statuses.entry(s).or_default() += 1,
+                Ok((s, false)) => *t.proxy_statuses.entry(s).or_default() += 1,
                 Err(f) => *t.failures.entry(f).or_default() += 1,
             }
             t.bytes_sent += o.sent;
             t.bytes_received += o.received;
-            if let (Some(p), Ok(200)) = (o.timing, o.status) {
+            if let (Some(p), Ok((200, true))) = (o.timing, o.status) {
                 for (acc, v) in t.phases.iter_mut().zip(p) {
                     *acc += v;
                 }
@@ -427,7 +435,16 @@ impl Run {
     }
 }
 
-/// The report of one tally, as printed by `--json`.
+fn counts(m: &BTreeMap<u16, u64>) -> Value {
+    m.iter()
+        .map(|(k, v)| (k.to_string(), json!(v)))
+        .collect::<Map<_, _>>()
+        .into()
+}
+
+/// The report of one tally, as printed by `--json`: `answered` counts Fovea's answers
+/// (`statuses`), `proxy_statuses` the answers a proxy made instead, `failed` the requests
+/// that got no answer (`failures` by kind).
 fn report(t: &Tally, wall: f64) -> Value {
     let mut l = t.latencies.clone();
     l.sort_by(f64::total_cmp);
@@ -446,7 +463,8 @@ fn report(t: &Tally, wall: f64) -> Value {
         "sent": t.sent(),
         "answered": t.statuses.values().sum::<u64>(),
         "failed": t.failures.values().sum::<u64>(),
-        "statuses": t.statuses.iter().map(|(k, v)| (k.to_string(), json!(v))).collect::<Map<_, _>>(),
+        "statuses": counts(&t.statuses),
+        "proxy_statuses": counts(&t.proxy_statuses),
         "failures": serde_json::to_value(&t.failures).unwrap_or_default(),
         "throughput_rps": t.sent() as f64 / wall.max(1e-9),
         "latency_ms": {"p50": pct(0.5), "p90": pct(0.9), "p99": pct(0.99), "p99.9": pct(0.999), "max": pct(1.0)},
@@ -466,6 +484,15 @@ fn print_text(r: &Value, indent: &str) {
         r["throughput_rps"].as_f64().unwrap_or(0.0)
     );
     println!("{indent}status: {}", r["statuses"]);
+    if r["proxy_statuses"]
+        .as_object()
+        .is_some_and(|m| !m.is_empty())
+    {
+        println!(
+            "{indent}answered by a proxy (no x-request-id): {}",
+            r["proxy_statuses"]
+        );
+    }
     let l = &r["latency_ms"];
     println!(
         "{indent}latency ms: p50 {}  p90 {}  p99 {}  p99.9 {}  max {}",
@@ -570,6 +597,16 @@ async fn run_inner(args: LoadtestArgs) -> Result<ExitCode, String> {
             }
         })
     });
+    // Ctrl-C (SIGINT) ends the run early: nothing more is sent, what is in flight is awaited
+    // and the report covers what was measured (scripts stop a run of unknown length this way).
+    let interrupt = {
+        let run = run.clone();
+        tokio::spawn(async move {
+            if tokio::signal::ctrl_c().await.is_ok() {
+                run.done.store(true, Ordering::Relaxed);
+            }
+        })
+    };
     let accept_png = args.accept_png;
     let mut tasks = Vec::new();
     if let Some(rate) = args.rate {
@@ -614,6 +651,7 @@ async fn run_inner(args: LoadtestArgs) -> Result<ExitCode, String> {
     for t in tasks {
         let _ = t.await;
     }
+    interrupt.abort();
     if let Some(p) = progress {
         p.abort();
         eprintln!();
@@ -652,11 +690,13 @@ async fn run_inner(args: LoadtestArgs) -> Result<ExitCode, String> {
         }
     }
     let answered = all.statuses.values().sum::<u64>();
-    Ok(if answered > 0 && all.failures.is_empty() {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::FAILURE
-    })
+    Ok(
+        if answered > 0 && all.failures.is_empty() && all.proxy_statuses.is_empty() {
+            ExitCode::SUCCESS
+        } else {
+            ExitCode::FAILURE
+        },
+    )
 }
 
 #[cfg(test)]
