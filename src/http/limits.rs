@@ -33,6 +33,16 @@ pub enum Rule {
         /// Most rows and most columns.
         max: usize,
     },
+    /// A grid as a list of rows: 1 to `max` rows of 1 to `max` whole numbers in `cells` (a 0/1
+    /// mask); equal row lengths are checked, not expressible in JSON Schema.
+    Grid {
+        /// Most rows and most columns.
+        max: usize,
+        /// The range of every cell.
+        cells: Range,
+    },
+    /// One of a few whole numbers (`paths`: 4 or 8).
+    Values(&'static [i64]),
     /// A list of `min..=max` numbers, each in a range (a fixed-length vector such as an
     /// `[r, g, b]` target is `min == max`).
     Each {
@@ -77,6 +87,37 @@ impl FieldLimit {
             field,
             rule: Rule::Matrix { max },
         }
+    }
+
+    /// A grid of at most `max` x `max` whole numbers, each in `cells`.
+    pub const fn grid(field: &'static str, max: usize, cells: Range) -> Self {
+        Self {
+            field,
+            rule: Rule::Grid { max, cells },
+        }
+    }
+
+    /// One of `values`.
+    pub const fn values(field: &'static str, values: &'static [i64]) -> Self {
+        Self {
+            field,
+            rule: Rule::Values(values),
+        }
+    }
+
+    /// `v` if it is one of a [`Rule::Values`] limit's values; else a 422 naming them.
+    pub fn check_value<T: Bounded>(&self, v: T) -> Result<T, ApiError> {
+        let Rule::Values(values) = self.rule else {
+            panic!("{} is not a values limit", self.field)
+        };
+        if values.iter().any(|&x| x as f64 == v.as_f64()) {
+            return Ok(v);
+        }
+        let list: Vec<String> = values.iter().map(|x| x.to_string()).collect();
+        Err(ApiError::invalid(
+            self.field,
+            format!("must be one of {}, got {v}", list.join(", ")),
+        ))
     }
 
     /// A list of `min..=max` numbers, each in `range`.
@@ -171,6 +212,18 @@ impl FieldLimit {
                     "items".into(),
                     json!({"type": "array", "items": {"type": "number"}, "minItems": 1, "maxItems": max}),
                 );
+            }
+            Rule::Grid { max, cells } => {
+                k.insert("minItems".into(), json!(1));
+                k.insert("maxItems".into(), json!(max));
+                let mut row = Map::new();
+                row.insert("minItems".into(), json!(1));
+                row.insert("maxItems".into(), json!(max));
+                row.insert("items".into(), Value::Object(number_keywords(cells)));
+                k.insert("items".into(), Value::Object(row));
+            }
+            Rule::Values(values) => {
+                k.insert("enum".into(), json!(values));
             }
             Rule::Each { range, min, max } => {
                 k.insert("minItems".into(), json!(min));

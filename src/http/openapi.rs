@@ -31,7 +31,9 @@ fn problem_answer(description: &str) -> Value {
 /// Panics when two different schemas claim one component name (a programming error that
 /// [`try_document`] reports and a unit test catches).
 pub fn document() -> Value {
-    try_document().unwrap_or_else(|e| panic!("{e}"))
+    let mut doc = try_document().unwrap_or_else(|e| panic!("{e}"));
+    set_pixel_limit(&mut doc, crate::http::DEFAULT_MAX_PIXELS);
+    doc
 }
 
 /// The document, or the first component name that two different schemas claim.
@@ -358,14 +360,27 @@ fn op_id(method: &str, path: &str) -> String {
     s
 }
 
-/// States `max_pixels` as the largest `width` and `height` of a raw `ImageInput` (the committed
-/// document holds the default limit; a service started with another serves its own).
+/// States `max_pixels` as the largest `width` and `height` of a raw `ImageInput` and of a Haar
+/// detail level (the committed document holds the default limit; a service started with
+/// another serves its own).
 pub fn set_pixel_limit(doc: &mut Value, max_pixels: u64) {
-    if let Some(forms) = doc["components"]["schemas"]["ImageInput"]["oneOf"].as_array_mut() {
-        for form in forms {
+    let max = json!(max_pixels.min(u64::from(u32::MAX)));
+    let Some(schemas) = doc["components"]["schemas"].as_object_mut() else {
+        return;
+    };
+    for (name, schema) in schemas.iter_mut() {
+        let objects: Vec<&mut Value> = match name.as_str() {
+            "ImageInput" => schema["oneOf"]
+                .as_array_mut()
+                .map(|f| f.iter_mut().collect())
+                .unwrap_or_default(),
+            "HaarLevelInput" => vec![schema],
+            _ => continue,
+        };
+        for object in objects {
             for side in ["width", "height"] {
-                if let Some(p) = form["properties"].get_mut(side) {
-                    p["maximum"] = json!(max_pixels.min(u64::from(u32::MAX)));
+                if let Some(p) = object["properties"].get_mut(side) {
+                    p["maximum"] = max.clone();
                 }
             }
         }

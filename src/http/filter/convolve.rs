@@ -15,6 +15,7 @@ use crate::http::with_image::WithImage;
 use crate::kernels::filter::convolve::{
     ConvolveParams, Kernel2, MAX_KERNEL_SIDE, Method, Mode, convolve, convolve_detailed,
 };
+use crate::kernels::range::Range;
 
 /// Output geometry.
 #[derive(Debug, Clone, Copy, Deserialize, Serialize, ToSchema, PartialEq, Eq)]
@@ -124,10 +125,13 @@ impl Operation for Convolve {
 
 impl ConvolveOptions {
     const KERNEL: FieldLimit = FieldLimit::matrix("kernel", MAX_KERNEL_SIDE);
+    /// SVD terms: at least 1, at most the kernel's smaller side (checked beside the kernel).
+    const RANK: FieldLimit = FieldLimit::number("rank", Range::int(1, MAX_KERNEL_SIDE as i64));
 
     fn validate(&self) -> Result<(Kernel2, ConvolveParams), ApiError> {
         let padding = padding(self.padding, self.value, PaddingName::Zero)?;
         Self::KERNEL.check_matrix(&self.kernel)?;
+        Self::RANK.check_opt(self.rank)?;
         let kernel = Kernel2::from_rows(&self.kernel)?;
         let method_name = self.method.unwrap_or(ConvolveMethodName::Auto);
         if self.rank.is_some() && method_name != ConvolveMethodName::Svd {
@@ -163,7 +167,7 @@ impl ConvolveOptions {
 }
 
 impl Limited for ConvolveOptions {
-    const LIMITS: &'static [FieldLimit] = &[Self::KERNEL];
+    const LIMITS: &'static [FieldLimit] = &[Self::KERNEL, Self::RANK];
 }
 
 impl FilterStep for ConvolveOptions {

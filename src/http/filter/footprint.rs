@@ -15,6 +15,7 @@ use utoipa::ToSchema;
 use crate::http::error::ApiError;
 use crate::http::limits::{FieldLimit, Limited};
 use crate::kernels::filter::footprint::{Footprint, FootprintShape, MAX_FOOTPRINT, SIZE};
+use crate::kernels::range::Range;
 
 /// Footprint shape by name, for an odd side `n` and offsets `(dx, dy)` from the centre:
 /// `square` is the whole `n x n` square, `cross` its centre row and column, `disk` every offset
@@ -62,10 +63,10 @@ fn check_size(field: &str, size: usize) -> Result<(), ApiError> {
 }
 
 /// The limits of the flat footprint fields a request (`rank`, `morphology`) carries: `size`
-/// (odd as well, which JSON Schema cannot say) and `mask` (at most 255 rows).
+/// (odd as well, which JSON Schema cannot say) and `mask` (at most 255 x 255 cells of 0 or 1).
 pub const FOOTPRINT_LIMITS: &[FieldLimit] = &[
     FieldLimit::number("size", SIZE),
-    FieldLimit::items("mask", 1, MAX_FOOTPRINT),
+    FieldLimit::grid("mask", MAX_FOOTPRINT, Range::int(0, 1)),
 ];
 
 /// The footprint forms, of which a request gives at most one.

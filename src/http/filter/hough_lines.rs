@@ -187,6 +187,7 @@ impl Limited for HoughLinesRequest {
         FieldLimit::number("rho", lines::RHO),
         FieldLimit::number("theta", lines::THETA),
         FieldLimit::number("max_lines", lines::MAX_LINES),
+        FieldLimit::number("threshold", lines::THRESHOLD),
         FieldLimit::number("edge_threshold", lines::EDGE_THRESHOLD),
         FieldLimit::number("nms_rho", lines::NMS_RHO),
         FieldLimit::number("nms_theta", lines::NMS_THETA),

@@ -203,9 +203,11 @@ impl Operation for Pyramid {
 #[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct HaarLevelInput {
-    /// Columns of this level's input (as the pyramid answer gave it).
+    /// Columns of this level's input (as the pyramid answer gave it); at most the pixel limit.
+    #[schema(maximum = 33554432)]
     pub width: usize,
-    /// Rows of this level's input.
+    /// Rows of this level's input; at most the pixel limit.
+    #[schema(maximum = 33554432)]
     pub height: usize,
     /// Horizontal detail.
     pub horizontal: ImageInput,
@@ -308,7 +310,11 @@ impl Operation for Reconstruct {
                         vertical: ctx.decode(&at("vertical"), &d.vertical)?,
                         diagonal: ctx.decode(&at("diagonal"), &d.diagonal)?,
                     };
-                    if (level.width as u64) * (level.height as u64) > ctx.max_pixels() {
+                    let max = ctx.max_pixels();
+                    if level.width as u64 > max
+                        || level.height as u64 > max
+                        || (level.width as u64) * (level.height as u64) > max
+                    {
                         return Err(ApiError::too_large(&at("width"), "exceeds the pixel limit"));
                     }
                     for (name, band) in [

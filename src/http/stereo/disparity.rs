@@ -156,13 +156,7 @@ impl Operation for Disparity {
         DisparityRequest::MAX_DISPARITY.check(req.max_disparity)?;
         // Cross-field: max_disparity above min_disparity by 1 to MAX_DISPARITIES.
         let ndisp = check_disparity_range(min_disparity, req.max_disparity)?;
-        let paths = req.paths.unwrap_or(d.sgm_paths);
-        if paths != 4 && paths != 8 {
-            return Err(ApiError::invalid(
-                "paths",
-                format!("must be 4 or 8, got {paths}"),
-            ));
-        }
+        let paths = DisparityRequest::PATHS.check_value(req.paths.unwrap_or(d.sgm_paths))?;
         let params = StereoParams {
             min_disparity,
             max_disparity: req.max_disparity,
@@ -262,6 +256,7 @@ impl Operation for Disparity {
 }
 
 impl DisparityRequest {
+    const PATHS: FieldLimit = FieldLimit::values("paths", &[4, 8]);
     const MIN_DISPARITY: FieldLimit = FieldLimit::number("min_disparity", MIN_DISPARITY);
     const MAX_DISPARITY: FieldLimit = FieldLimit::number("max_disparity", MAX_DISPARITY);
     const BP_SMOOTHNESS: FieldLimit = FieldLimit::number("bp_smoothness", BP_SMOOTHNESS);
@@ -272,6 +267,7 @@ impl DisparityRequest {
 
 impl Limited for DisparityRequest {
     const LIMITS: &'static [FieldLimit] = &[
+        Self::PATHS,
         Self::MIN_DISPARITY,
         Self::MAX_DISPARITY,
         Self::BP_SMOOTHNESS,

@@ -81,6 +81,9 @@ pub const RHO: Range = Range::closed(0.1, 100.0);
 pub const THETA: Range = Range::closed(1e-4, std::f64::consts::FRAC_PI_2);
 /// Accepted `max_lines`.
 pub const MAX_LINES: Range = Range::int(1, 10_000);
+/// Accepted vote `threshold`: up to 2^25, more votes than a line through the largest image the
+/// service accepts can collect (one per pixel along it).
+pub const THRESHOLD: Range = Range::int(0, 1 << 25);
 /// Accepted `edge_threshold` (any finite level).
 pub const EDGE_THRESHOLD: Range = Range::closed(f32::MIN as f64, f32::MAX as f64);
 /// Accepted suppression radius `nms_rho` (pixels).
@@ -95,6 +98,7 @@ impl HoughLinesParams {
         THETA.check("theta", self.theta)?;
         MAX_LINES.check("max_lines", self.max_lines)?;
         EDGE_THRESHOLD.check("edge_threshold", self.edge_threshold)?;
+        THRESHOLD.check("threshold", self.threshold)?;
         NMS_RHO.check("nms_rho", self.nms_rho)?;
         NMS_THETA.check("nms_theta", self.nms_theta)?;
         Ok(())
