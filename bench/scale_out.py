@@ -176,7 +176,8 @@ listen stats
         self._status = {}
         threading.Thread(target=self._watch, daemon=True).start()
 
-    def status(self):
+    def status(self, sessions=False):
+        """Server -> state (UP, DOWN, ...), or -> current sessions (requests in flight to it)."""
         code, text = http_get(f"http://127.0.0.1:{self.stats_port}/stats;csv", timeout=1.0)
         if code != 200:
             return {}
@@ -184,7 +185,7 @@ listen stats
         for line in text.splitlines():
             f = line.split(",")
             if len(f) > 17 and f[0] == "replicas" and f[1] not in ("BACKEND", "FRONTEND"):
-                out[f[1]] = f[17].split()[0]
+                out[f[1]] = int(f[4] or 0) if sessions else f[17].split()[0]
         return out
 
     def _watch(self):
@@ -385,6 +386,7 @@ def main():
         time.sleep(5)
         victim = replicas[1]
         victim.read()
+        in_flight = lb.status(sessions=True).get(victim.name, 0)
         t_kill = time.time()
         victim.proc.send_signal(signal.SIGKILL)
         victim.proc.wait()
@@ -401,7 +403,8 @@ def main():
         bound = 2 + 8  # its workers + queue
         verdict = (c["failed"] <= bound and down - t_kill <= window,
                    f"killed replica: {c['failed']} failed (acceptance: at most what it could hold, workers + queue"
-                   f" = {bound}); it held {held} jobs (running + queued) at its last reading before the kill;"
+                   f" = {bound}); it held {held} jobs (running + queued) at its last reading before the kill, and"
+                   f" HAProxy had {in_flight} requests in flight to it;"
                    f" load balancer DOWN after {down - t_kill:.1f} s (probe interval x fall + timeout = {window} s)")
         print_phase("2. One replica killed (SIGKILL) mid-load, then restarted", c, server, verdict,
                     [f"{victim.name}: answers between its last /metrics reading and the kill are not in the replicas' sum"])
