@@ -64,6 +64,16 @@ pub struct ServeArgs {
     /// period or two to notice). Ctrl-C (SIGINT) skips the delay.
     #[arg(long, env = "FOVEA_DRAIN_DELAY", default_value_t = crate::http::DEFAULT_DRAIN_DELAY.as_secs_f64(), value_parser = parse_drain_delay)]
     pub drain_delay: f64,
+    /// Connections served at once; more wait in the listen backlog.
+    #[arg(long, env = "FOVEA_MAX_CONNECTIONS", default_value_t = 1024, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
+    pub max_connections: u32,
+    /// Seconds a client has to send a request's headers; also how long an idle keep-alive
+    /// connection stays open (slow clients are closed).
+    #[arg(long, env = "FOVEA_HEADER_TIMEOUT", default_value_t = 10.0, value_parser = parse_seconds)]
+    pub header_timeout: f64,
+    /// Seconds a client has to send a request's whole body (408 beyond).
+    #[arg(long, env = "FOVEA_BODY_TIMEOUT", default_value_t = 60.0, value_parser = parse_seconds)]
+    pub body_timeout: f64,
     /// Directory of extra ONNX models (`DIR/<name>.onnx`). Model serving is not in this build
     /// yet: the server refuses to start with this flag rather than ignore it.
     #[arg(long, env = "FOVEA_MODELS")]
@@ -71,6 +81,16 @@ pub struct ServeArgs {
     /// Log format.
     #[arg(long, env = "FOVEA_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
     pub log_format: LogFormat,
+}
+
+/// A timeout in seconds, in (0, 3600].
+fn parse_seconds(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|e| format!("{e}"))?;
+    if v > 0.0 && v <= 3600.0 {
+        Ok(v)
+    } else {
+        Err(format!("must be in (0, 3600] seconds, got {v}"))
+    }
 }
 
 /// `--drain-delay`: seconds in [0, 3600].
@@ -99,6 +119,11 @@ impl ServeArgs {
             max_pixels: self.max_pixels,
             deadline: Duration::from_millis(self.deadline_ms),
             drain_delay: Duration::from_secs_f64(self.drain_delay),
+            connections: crate::http::serve::ConnectionLimits {
+                max_connections: self.max_connections as usize,
+                header_read_timeout: Duration::from_secs_f64(self.header_timeout),
+                body_read_timeout: Duration::from_secs_f64(self.body_timeout),
+            },
         }
     }
 }

@@ -22,6 +22,7 @@ pub mod op;
 pub mod openapi;
 pub mod params;
 pub mod restore;
+pub mod serve;
 pub mod stereo;
 pub mod with_image;
 
@@ -62,6 +63,8 @@ pub struct ServiceConfig {
     /// After a shutdown request, how long the service keeps accepting and serving with
     /// `/readyz` at 503, so load balancers stop sending before it stops accepting.
     pub drain_delay: Duration,
+    /// Connection cap and read timeouts ([`serve::ConnectionLimits`]).
+    pub connections: serve::ConnectionLimits,
 }
 
 impl Default for ServiceConfig {
@@ -76,6 +79,7 @@ impl Default for ServiceConfig {
             max_pixels: DEFAULT_MAX_PIXELS,
             deadline: Duration::from_secs(30),
             drain_delay: DEFAULT_DRAIN_DELAY,
+            connections: serve::ConnectionLimits::default(),
         }
     }
 }
@@ -286,6 +290,7 @@ pub fn router(state: AppState, ops: Vec<op::OpEntry>) -> Router {
         router = router.route(op.path, op.route);
     }
     let max_body = state.config().max_body_bytes;
+    let body_timeout = state.config().connections.body_read_timeout;
     router
         .fallback(|| async {
             ApiError::new(
@@ -304,6 +309,11 @@ pub fn router(state: AppState, ops: Vec<op::OpEntry>) -> Router {
             middleware::observe,
         ))
         .layer(DefaultBodyLimit::max(max_body))
+        .layer(axum::middleware::map_request(
+            move |req: axum::extract::Request| async move {
+                req.map(|b| axum::body::Body::new(serve::DeadlineBody::new(b, body_timeout)))
+            },
+        ))
         .with_state(state)
 }
 
@@ -364,9 +374,7 @@ pub async fn serve_router(
         }
         tracing::info!("no longer accepting: finishing in-flight requests");
     };
-    axum::serve(listener, router)
-        .with_graceful_shutdown(signal)
-        .await?;
+    serve::serve_connections(listener, router, state.config().connections, signal).await?;
     tracing::info!("all requests answered; stopping");
     Ok(())
 }

@@ -418,6 +418,13 @@ fn check_content_type(headers: &HeaderMap) -> Result<(), ApiError> {
 
 /// The answer to a body the HTTP layer could not read.
 pub fn body_rejection(rej: BytesRejection, limit: usize) -> ApiError {
+    let mut source = std::error::Error::source(&rej);
+    while let Some(e) = source {
+        if let Some(t) = e.downcast_ref::<crate::http::serve::BodyTimeout>() {
+            return ApiError::field(StatusCode::REQUEST_TIMEOUT, "body", t.to_string());
+        }
+        source = e.source();
+    }
     if rej.status() == StatusCode::PAYLOAD_TOO_LARGE {
         ApiError::too_large(
             "body",

@@ -34,6 +34,7 @@ pub fn config() -> ServiceConfig {
         max_pixels: 1 << 22,
         deadline: Duration::from_secs(30),
         drain_delay: Duration::ZERO,
+        connections: Default::default(),
     }
 }
 
