@@ -19,8 +19,8 @@
 //!   morphology, bilateral, equalisation;
 //! - [`warp`]: resampling and warping (resize, translate, pyramids);
 //! - [`features`]: Canny edges, Hough lines and circles;
-//! - [`fourier`], [`restore`], [`color`], [`stereo`], [`flow`]: spectra, restoration,
-//!   colour, stereo matching, optical flow.
+//! - [`fourier`], [`restore`], [`color`], [`stereo`], [`flow`], [`shading`]: spectra, restoration,
+//!   colour, stereo matching, optical flow, photometric stereo and depth from normals.
 
 pub mod border;
 pub mod cpu;
@@ -39,6 +39,7 @@ pub mod filter;
 pub mod flow;
 pub mod fourier;
 pub mod restore;
+pub mod shading;
 pub mod stereo;
 pub mod warp;
 
