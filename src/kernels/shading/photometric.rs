@@ -19,6 +19,10 @@
 //! lights, or whose usable lights are (nearly) coplanar (`sigma_min / sigma_max` of `L_S` below
 //! [`MIN_CONDITION`]), is invalid: NaN normal and albedo. Pixels outside the mask are invalid too.
 //!
+//! Specular highlights lie above the Lambertian fit: with `outlier > 0`, the sample furthest
+//! above the fit is dropped while its residual exceeds `outlier * rho`, and the rest refitted
+//! (keeping at least half of the usable lights and at least 3).
+//!
 //! The pseudo-inverse `(L_S^T L_S)^-1 L_S^T` depends only on the subset `S`: it is computed once
 //! per distinct subset (a bitmask of at most [`MAX_IMAGES`] lights) and cached per worker, so a
 //! pixel costs one 3 x k product; the all-lights solver is built before the rows run.
@@ -41,6 +45,8 @@ pub const LIGHT_NORM: Range = Range::closed(0.99, 1.01);
 pub const SHADOW: Range = Range::closed(0.0, 1e6);
 /// Accepted `saturation` threshold (samples above it are excluded).
 pub const SATURATION: Range = Range::positive(1e6);
+/// Accepted `outlier` threshold, relative to the albedo (0 = no outlier rejection).
+pub const OUTLIER: Range = Range::closed(0.0, 10.0);
 /// Smallest `sigma_min / sigma_max` of a light matrix that counts as full rank.
 pub const MIN_CONDITION: f64 = 1e-3;
 
@@ -53,6 +59,10 @@ pub struct PhotometricParams {
     /// Samples above this are saturated and excluded, in [`SATURATION`] (default 0.99: an
     /// 8-bit image's top 2 levels).
     pub saturation: f32,
+    /// Outlier (specular highlight) rejection, in [`OUTLIER`]: while the sample furthest above
+    /// the fit exceeds it by more than `outlier * rho`, drop it and refit, keeping at least half
+    /// of the usable lights and at least 3 (0 = off; default 0.05).
+    pub outlier: f32,
 }
 
 impl Default for PhotometricParams {
@@ -60,6 +70,7 @@ impl Default for PhotometricParams {
         Self {
             shadow: 0.02,
             saturation: 0.99,
+            outlier: 0.05,
         }
     }
 }
@@ -221,6 +232,7 @@ pub fn photometric_stereo(
     let lights = check_lights(lights)?;
     SHADOW.check("shadow", params.shadow)?;
     SATURATION.check("saturation", params.saturation)?;
+    OUTLIER.check("outlier", params.outlier)?;
     if params.shadow >= params.saturation {
         return Err(KernelError::invalid(
             "shadow",
@@ -242,6 +254,7 @@ pub fn photometric_stereo(
     let all = if k == 64 { u64::MAX } else { (1u64 << k) - 1 };
     let full = solver(&lights, all);
     let (lo, hi) = (params.shadow, params.saturation);
+    let lights_f32: Vec<[f32; 3]> = lights.iter().map(|l| l.map(|c| c as f32)).collect();
     let mut normals = Image::filled(w, h, 3, f32::NAN);
     let mut albedo = Image::filled(w, h, 1, f32::NAN);
     normals
@@ -267,22 +280,55 @@ pub fn photometric_stereo(
                             bits |= 1 << i;
                         }
                     }
-                    let cols = if bits == all {
-                        full.as_deref()
-                    } else {
-                        cache
-                            .entry(bits)
-                            .or_insert_with(|| solver(&lights, bits))
-                            .as_deref()
+                    let solve = |bits: u64, cache: &mut HashMap<u64, Option<Vec<[f32; 3]>>>| {
+                        let cols = if bits == all {
+                            full.as_deref()
+                        } else {
+                            cache
+                                .entry(bits)
+                                .or_insert_with(|| solver(&lights, bits))
+                                .as_deref()
+                        }?;
+                        let mut b = [0.0f32; 3];
+                        for (i, c) in cols.iter().enumerate() {
+                            if bits >> i & 1 == 1 {
+                                let v = samples[i];
+                                b[0] += c[0] * v;
+                                b[1] += c[1] * v;
+                                b[2] += c[2] * v;
+                            }
+                        }
+                        Some(b)
                     };
-                    let Some(cols) = cols else { continue };
-                    let mut b = [0.0f32; 3];
-                    for (i, c) in cols.iter().enumerate() {
-                        if bits >> i & 1 == 1 {
-                            let v = samples[i];
-                            b[0] += c[0] * v;
-                            b[1] += c[1] * v;
-                            b[2] += c[2] * v;
+                    let Some(mut b) = solve(bits, cache) else {
+                        continue;
+                    };
+                    // Outliers (specular highlights): drop the sample furthest above the fit
+                    // while it exceeds `outlier * rho` and enough lights remain.
+                    if params.outlier > 0.0 {
+                        let keep = (bits.count_ones() as usize).div_ceil(2).max(3);
+                        while (bits.count_ones() as usize) > keep {
+                            let rho = (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]).sqrt();
+                            let mut worst = (params.outlier * rho, usize::MAX);
+                            for (i, l) in lights_f32.iter().enumerate() {
+                                if bits >> i & 1 == 1 {
+                                    let r = samples[i] - (b[0] * l[0] + b[1] * l[1] + b[2] * l[2]);
+                                    if r > worst.0 {
+                                        worst = (r, i);
+                                    }
+                                }
+                            }
+                            if worst.1 == usize::MAX {
+                                break;
+                            }
+                            let fewer = bits & !(1u64 << worst.1);
+                            match solve(fewer, cache) {
+                                Some(nb) => {
+                                    bits = fewer;
+                                    b = nb;
+                                }
+                                None => break,
+                            }
                         }
                     }
                     let rho = (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]).sqrt();
@@ -320,28 +366,58 @@ pub fn photometric_stereo_reference(
         .collect();
     let mut normals = vec![[f64::NAN; 3]; w * h];
     let mut albedo = vec![f64::NAN; w * h];
-    for p in 0..w * h {
+    // The normal equations over the lights in `used`, solved from scratch.
+    let fit = |p: usize, used: &[bool]| -> Option<nalgebra::Vector3<f64>> {
         let mut a = Matrix3::<f64>::zeros();
         let mut rhs = nalgebra::Vector3::<f64>::zeros();
-        let mut used = 0;
-        for (img, l) in images.iter().zip(&lights) {
-            let v = img.data()[p];
-            if v >= params.shadow && v <= params.saturation {
+        for ((img, l), &u) in images.iter().zip(&lights).zip(used) {
+            if u {
                 let lv = nalgebra::Vector3::new(l[0], l[1], l[2]);
                 a += lv * lv.transpose();
-                rhs += lv * f64::from(v);
-                used += 1;
+                rhs += lv * f64::from(img.data()[p]);
             }
         }
-        if used < 3 || condition(&a) < MIN_CONDITION {
-            continue;
+        if used.iter().filter(|&&u| u).count() < 3 || condition(&a) < MIN_CONDITION {
+            return None;
         }
-        if let Some(b) = a.try_inverse().map(|i| i * rhs) {
-            let rho = b.norm();
-            if rho > 0.0 {
-                normals[p] = [b[0] / rho, b[1] / rho, b[2] / rho];
-                albedo[p] = rho;
+        a.try_inverse().map(|i| i * rhs)
+    };
+    for p in 0..w * h {
+        let mut used: Vec<bool> = images
+            .iter()
+            .map(|img| {
+                let v = img.data()[p];
+                v >= params.shadow && v <= params.saturation
+            })
+            .collect();
+        let Some(mut b) = fit(p, &used) else { continue };
+        let keep = used.iter().filter(|&&u| u).count().div_ceil(2).max(3);
+        while params.outlier > 0.0 && used.iter().filter(|&&u| u).count() > keep {
+            let residual = |i: usize| {
+                let l = lights[i];
+                f64::from(images[i].data()[p]) - (b[0] * l[0] + b[1] * l[1] + b[2] * l[2])
+            };
+            let worst = (0..lights.len())
+                .filter(|&i| used[i])
+                .max_by(|&i, &j| residual(i).total_cmp(&residual(j)));
+            let Some(i) = worst else { break };
+            // Compared as the fast path does, in f32.
+            if (residual(i) as f32) <= params.outlier * b.norm() as f32 {
+                break;
             }
+            used[i] = false;
+            match fit(p, &used) {
+                Some(nb) => b = nb,
+                None => {
+                    used[i] = true;
+                    break;
+                }
+            }
+        }
+        let rho = b.norm();
+        if rho > 0.0 {
+            normals[p] = [b[0] / rho, b[1] / rho, b[2] / rho];
+            albedo[p] = rho;
         }
     }
     (normals, albedo)

@@ -77,6 +77,7 @@ fn recovers_random_normals_and_albedo_exactly_and_matches_the_reference() {
     let params = PhotometricParams {
         shadow: 0.0,
         saturation: 10.0,
+        outlier: 0.0,
     };
     let ps = photometric_stereo(&images, &lights, None, &params, Stop::never()).unwrap();
     let (rn, ra) = photometric_stereo_reference(&images, &lights, &params);
@@ -128,6 +129,7 @@ fn shadows_are_excluded_per_pixel_and_too_few_lights_mark_invalid() {
     let naive = PhotometricParams {
         shadow: 0.0,
         saturation: 10.0,
+        outlier: 0.0,
     };
     let ps0 = photometric_stereo(&images, &lights, None, &naive, Stop::never()).unwrap();
     let worst = (0..w * h)
@@ -419,4 +421,43 @@ fn chrome_ball_highlights_give_the_lights() {
         (fit.center[0] - 58.3).abs() < 0.2 && (fit.radius - 40.0).abs() < 0.3,
         "{fit:?}"
     );
+}
+
+#[test]
+fn specular_outliers_are_dropped_and_match_the_reference() {
+    let (w, h) = (19, 13);
+    let mut u = uniform(8);
+    let normals = Image::from_fn(w, h, 3, |_, _, _| 0.0);
+    let mut normals = normals;
+    for p in 0..w * h {
+        let n = unit([u() as f64 - 0.5, u() as f64 - 0.5, 1.6]);
+        for c in 0..3 {
+            normals.data_mut()[3 * p + c] = n[c] as f32;
+        }
+    }
+    let albedo = Image::from_fn(w, h, 1, |_, _, _| 0.3 + 0.5 * u());
+    let lights = six_lights();
+    let mut images = render_all(&normals, &albedo, &lights);
+    // A highlight on one light per pixel.
+    for p in 0..w * h {
+        let i = (u() * 6.0) as usize % 6;
+        images[i].data_mut()[p] += 0.3;
+    }
+    let params = PhotometricParams {
+        saturation: 10.0,
+        ..PhotometricParams::default()
+    };
+    let ps = photometric_stereo(&images, &lights, None, &params, Stop::never()).unwrap();
+    let (rn, ra) = photometric_stereo_reference(&images, &lights, &params);
+    for p in 0..w * h {
+        let got = &ps.normals.data()[3 * p..3 * p + 3];
+        assert!(angle_deg(got, &normals.data()[3 * p..3 * p + 3]) < 0.05, "pixel {p}");
+        assert!(angle_deg(got, &rn[p].map(|c| c as f32)) < 0.05);
+        assert!((f64::from(ps.albedo.data()[p]) - ra[p]).abs() < 1e-4);
+    }
+    // Without rejection the highlight tilts the normals.
+    let off = PhotometricParams { outlier: 0.0, ..params };
+    let ps0 = photometric_stereo(&images, &lights, None, &off, Stop::never()).unwrap();
+    let p = w * h / 2;
+    assert!(angle_deg(&ps0.normals.data()[3 * p..3 * p + 3], &normals.data()[3 * p..3 * p + 3]) > 1.0);
 }
