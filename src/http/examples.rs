@@ -67,3 +67,40 @@ pub fn raw(
     }
     json!({"raw": STANDARD.encode(bytes), "width": width, "height": height, "channels": channels})
 }
+
+/// The light directions of [`shaded_sphere`]'s example images (unit, x right, y up, z towards
+/// the camera).
+pub const SPHERE_LIGHTS: [[f32; 3]; 4] = [
+    [0.0, 0.0, 1.0],
+    [0.6, 0.0, 0.8],
+    [0.0, 0.6, 0.8],
+    [-0.48, -0.36, 0.8],
+];
+
+/// The unit normal `(x, y up, z)` of a sphere of radius 7 centred in a 16 x 16 image at pixel
+/// `(x, y)`, or `None` outside it.
+pub fn sphere_normal(x: usize, y: usize) -> Option<[f32; 3]> {
+    let (dx, dy) = (x as f32 - 7.5, y as f32 - 7.5);
+    let d2 = (dx * dx + dy * dy) / 49.0;
+    (d2 < 1.0).then(|| [dx / 7.0, -dy / 7.0, (1.0 - d2).sqrt()])
+}
+
+/// A 16 x 16 raw image of a Lambertian sphere (radius 7, albedo 0.8) lit by `light`: rendered
+/// from its analytic normals, `0.8 max(0, n . l)`, 0 outside.
+pub fn shaded_sphere(light: [f32; 3]) -> Value {
+    raw(16, 16, 1, |x, y, _| {
+        sphere_normal(x, y).map_or(0.0, |n| {
+            0.8 * (n[0] * light[0] + n[1] * light[1] + n[2] * light[2]).max(0.0)
+        })
+    })
+}
+
+/// The sphere's normals as a 16 x 16 x 3 raw image (NaN outside).
+pub fn sphere_normals() -> Value {
+    raw(16, 16, 3, |x, y, c| sphere_normal(x, y).map_or(f32::NAN, |n| n[c]))
+}
+
+/// The sphere's mask (1 inside, 0 outside) as a raw image.
+pub fn sphere_mask() -> Value {
+    raw(16, 16, 1, |x, y, _| if sphere_normal(x, y).is_some() { 1.0 } else { 0.0 })
+}
