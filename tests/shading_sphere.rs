@@ -56,7 +56,12 @@ fn noisy_sphere_normals_albedo_and_depth() {
         .map(|i| {
             let phi = std::f64::consts::PI / 3.0 * i as f64 + 0.3;
             let theta = (35.0 + 2.0 * i as f64).to_radians();
-            unit([theta.sin() * phi.cos(), theta.sin() * phi.sin(), theta.cos()]).map(|c| c as f32)
+            unit([
+                theta.sin() * phi.cos(),
+                theta.sin() * phi.sin(),
+                theta.cos(),
+            ])
+            .map(|c| c as f32)
         })
         .collect();
     let mut noise = gaussian(15);
@@ -89,7 +94,9 @@ fn noisy_sphere_normals_albedo_and_depth() {
             continue;
         }
         let truth = &normals.data()[3 * p..3 * p + 3];
-        let d: f64 = (0..3).map(|i| f64::from(got[i]) * f64::from(truth[i])).sum();
+        let d: f64 = (0..3)
+            .map(|i| f64::from(got[i]) * f64::from(truth[i]))
+            .sum();
         nerr += d.clamp(-1.0, 1.0).acos().to_degrees();
         aerr += f64::from((ps.albedo.data()[p] - albedo.data()[p]).abs());
         n += 1;
@@ -101,7 +108,9 @@ fn noisy_sphere_normals_albedo_and_depth() {
             ..IntegrateParams::default()
         };
         let z = integrate(&ps.normals, Some(&mask), &params, Stop::never()).unwrap();
-        let valid: Vec<usize> = (0..w * h).filter(|&p| z.depth.data()[p].is_finite()).collect();
+        let valid: Vec<usize> = (0..w * h)
+            .filter(|&p| z.depth.data()[p].is_finite())
+            .collect();
         let mean = valid.iter().map(|&p| depth[p]).sum::<f64>() / valid.len() as f64;
         let e = (valid
             .iter()

@@ -134,7 +134,11 @@ fn chrome_ball_lights_agree_with_lights_txt() {
 }
 
 /// The light of the shaded-depth golden picture (upper left, towards the camera).
-const SHADE_LIGHT: [f64; 3] = [-0.408_248_290_463_863, 0.408_248_290_463_863, 0.816_496_580_927_726];
+const SHADE_LIGHT: [f64; 3] = [
+    -0.408_248_290_463_863,
+    0.408_248_290_463_863,
+    0.816_496_580_927_726,
+];
 
 fn to_u8(v: f32) -> u8 {
     if v.is_finite() {
@@ -173,7 +177,13 @@ fn pictures(obj: &str) -> (usize, usize, Vec<(&'static str, usize, Vec<u8>)>) {
         .normals
         .data()
         .iter()
-        .map(|&v| if v.is_finite() { to_u8((v + 1.0) / 2.0) } else { 0 })
+        .map(|&v| {
+            if v.is_finite() {
+                to_u8((v + 1.0) / 2.0)
+            } else {
+                0
+            }
+        })
         .collect();
     let albedo = ps.albedo.data().iter().map(|&v| to_u8(v)).collect();
     let shaded = shade(&z.depth, SHADE_LIGHT).unwrap();
@@ -183,12 +193,20 @@ fn pictures(obj: &str) -> (usize, usize, Vec<(&'static str, usize, Vec<u8>)>) {
         .data()
         .iter()
         .filter(|v| v.is_finite())
-        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
     let depth = z
         .depth
         .data()
         .iter()
-        .map(|&v| if v.is_finite() { to_u8(0.1 + 0.9 * (v - lo) / (hi - lo)) } else { 0 })
+        .map(|&v| {
+            if v.is_finite() {
+                to_u8(0.1 + 0.9 * (v - lo) / (hi - lo))
+            } else {
+                0
+            }
+        })
         .collect();
     (
         w,
@@ -230,7 +248,10 @@ fn cat_owl_horse_match_their_golden_pictures() {
             let off = diffs.iter().filter(|&&d| d > 8).count();
             println!("{rel}: mean |diff| {mean:.3} levels, {off} samples off by more than 8");
             assert!(mean < 0.5, "{rel}: mean |diff| {mean:.3}");
-            assert!(off * 1000 < diffs.len(), "{rel}: {off} samples off by more than 8");
+            assert!(
+                off * 1000 < diffs.len(),
+                "{rel}: {off} samples off by more than 8"
+            );
         }
     }
 }

@@ -97,10 +97,18 @@ pub fn shaded_sphere(light: [f32; 3]) -> Value {
 
 /// The sphere's normals as a 16 x 16 x 3 raw image (NaN outside).
 pub fn sphere_normals() -> Value {
-    raw(16, 16, 3, |x, y, c| sphere_normal(x, y).map_or(f32::NAN, |n| n[c]))
+    raw(16, 16, 3, |x, y, c| {
+        sphere_normal(x, y).map_or(f32::NAN, |n| n[c])
+    })
 }
 
 /// The sphere's mask (1 inside, 0 outside) as a raw image.
 pub fn sphere_mask() -> Value {
-    raw(16, 16, 1, |x, y, _| if sphere_normal(x, y).is_some() { 1.0 } else { 0.0 })
+    raw(16, 16, 1, |x, y, _| {
+        if sphere_normal(x, y).is_some() {
+            1.0
+        } else {
+            0.0
+        }
+    })
 }

@@ -87,13 +87,21 @@ impl Operation for CalibrateLights {
         type R = CalibrateLightsRequest;
         R::IMAGES.check_len(req.images.len())?;
         let highlight = R::HIGHLIGHT.check(req.highlight.unwrap_or(0.9))?;
-        exactly_one(&[("mask", req.mask.is_some()), ("center", req.center.is_some())])?;
+        exactly_one(&[
+            ("mask", req.mask.is_some()),
+            ("center", req.center.is_some()),
+        ])?;
         if let Some(r) = req.radius {
             R::RADIUS.check(r)?;
         }
         match (&req.center, req.radius) {
             (Some(_), None) => return Err(ApiError::invalid("radius", "is required with center")),
-            (None, Some(_)) => return Err(ApiError::invalid("radius", "goes with center, not with mask")),
+            (None, Some(_)) => {
+                return Err(ApiError::invalid(
+                    "radius",
+                    "goes with center, not with mask",
+                ));
+            }
             _ => {}
         }
         if let Some(c) = req.center

@@ -26,7 +26,10 @@ pub const STACK_PIXEL_FACTOR: u64 = 4;
 
 /// Decodes `images[i]` to one channel each (the mean of the channels), all of one size, the
 /// stack at most [`STACK_PIXEL_FACTOR`] times the pixel limit (413 beyond it).
-pub fn decode_gray_stack(ctx: &mut OpCtx<'_>, inputs: &[ImageInput]) -> Result<Vec<Image>, ApiError> {
+pub fn decode_gray_stack(
+    ctx: &mut OpCtx<'_>,
+    inputs: &[ImageInput],
+) -> Result<Vec<Image>, ApiError> {
     let mut out: Vec<Image> = Vec::with_capacity(inputs.len());
     for (i, input) in inputs.iter().enumerate() {
         let field = format!("images[{i}]");
@@ -57,7 +60,11 @@ pub fn decode_gray_stack(ctx: &mut OpCtx<'_>, inputs: &[ImageInput]) -> Result<V
                 ),
             ));
         }
-        out.push(if img.channels() == 1 { img } else { img.to_gray_mean() });
+        out.push(if img.channels() == 1 {
+            img
+        } else {
+            img.to_gray_mean()
+        });
     }
     Ok(out)
 }
@@ -81,8 +88,7 @@ pub fn decode_mask(
         ));
     }
     let c = m.channels();
-    Ok(m
-        .data()
+    Ok(m.data()
         .chunks_exact(c)
         .map(|px| px.iter().sum::<f32>() / c as f32 > 0.5)
         .collect())

@@ -14,9 +14,7 @@ use crate::http::op::{OpCtx, Operation};
 use crate::kernels::Image;
 use crate::kernels::color::colormap::normals_to_rgb;
 use crate::kernels::shading::integrate::{LAMBDA, MAX_ITERATIONS, TOLERANCE};
-use crate::kernels::shading::photometric::{
-    MAX_IMAGES, MIN_IMAGES, OUTLIER, SATURATION, SHADOW,
-};
+use crate::kernels::shading::photometric::{MAX_IMAGES, MIN_IMAGES, OUTLIER, SATURATION, SHADOW};
 use crate::kernels::shading::{
     IntegrateMethod, IntegrateParams, PhotometricParams, PlyFormat, check_lights, depth_mesh_ply,
     integrate, photometric_stereo, shade,

@@ -47,8 +47,7 @@ impl Operation for Render {
     type Request = RenderRequest;
     type Response = RenderResponse;
     const PATH: &'static str = "/v1/shading/render";
-    const SUMMARY: &'static str =
-        "Lambertian rendering (albedo x max(0, n . l)) of a normal or depth map under distant lights";
+    const SUMMARY: &'static str = "Lambertian rendering (albedo x max(0, n . l)) of a normal or depth map under distant lights";
     const MAIN_IMAGE: bool = false;
 
     fn example() -> serde_json::Value {

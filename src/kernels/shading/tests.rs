@@ -451,13 +451,24 @@ fn specular_outliers_are_dropped_and_match_the_reference() {
     let (rn, ra) = photometric_stereo_reference(&images, &lights, &params);
     for p in 0..w * h {
         let got = &ps.normals.data()[3 * p..3 * p + 3];
-        assert!(angle_deg(got, &normals.data()[3 * p..3 * p + 3]) < 0.05, "pixel {p}");
+        assert!(
+            angle_deg(got, &normals.data()[3 * p..3 * p + 3]) < 0.05,
+            "pixel {p}"
+        );
         assert!(angle_deg(got, &rn[p].map(|c| c as f32)) < 0.05);
         assert!((f64::from(ps.albedo.data()[p]) - ra[p]).abs() < 1e-4);
     }
     // Without rejection the highlight tilts the normals.
-    let off = PhotometricParams { outlier: 0.0, ..params };
+    let off = PhotometricParams {
+        outlier: 0.0,
+        ..params
+    };
     let ps0 = photometric_stereo(&images, &lights, None, &off, Stop::never()).unwrap();
     let p = w * h / 2;
-    assert!(angle_deg(&ps0.normals.data()[3 * p..3 * p + 3], &normals.data()[3 * p..3 * p + 3]) > 1.0);
+    assert!(
+        angle_deg(
+            &ps0.normals.data()[3 * p..3 * p + 3],
+            &normals.data()[3 * p..3 * p + 3]
+        ) > 1.0
+    );
 }
