@@ -2,6 +2,8 @@
 //! and Gaussian noise of sigma 0.002. Mean normal error under 1 degree, mean albedo error under
 //! 0.01, depth RMSE under 2 % of the radius with `cg`; Frankot-Chellappa's RMSE reported.
 
+#![allow(clippy::needless_range_loop)] // pixel-indexed comparisons read clearer with indices
+
 mod common;
 
 use fovea::kernels::shading::{

@@ -148,8 +148,11 @@ fn to_u8(v: f32) -> u8 {
     }
 }
 
-/// The four golden pictures of `obj` as (name, channels, 8-bit samples).
-fn pictures(obj: &str) -> (usize, usize, Vec<(&'static str, usize, Vec<u8>)>) {
+/// A golden picture: name, channels, 8-bit samples.
+type Picture = (&'static str, usize, Vec<u8>);
+
+/// The four golden pictures of `obj` with its width and height.
+fn pictures(obj: &str) -> (usize, usize, Vec<Picture>) {
     let (images, mask) = object(obj);
     let (w, h) = images[0].dims();
     let ps = photometric_stereo(

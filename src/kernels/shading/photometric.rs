@@ -511,7 +511,7 @@ pub fn calibrate_lights(
                     }
                 }
             }
-            if !(peak > 0.0) {
+            if peak.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
                 return Err(KernelError::invalid(
                     format!("images[{i}]"),
                     "has no highlight on the ball (no positive sample inside it)",

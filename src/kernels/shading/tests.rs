@@ -1,3 +1,4 @@
+#![allow(clippy::needless_range_loop)] // pixel-indexed comparisons read clearer with indices
 use super::integrate::{IntegrateMethod, integrate_dense_reference};
 use super::photometric::photometric_stereo_reference;
 use super::*;
