@@ -23,6 +23,7 @@ pub mod openapi;
 pub mod params;
 pub mod restore;
 pub mod serve;
+pub mod shading;
 pub mod stereo;
 pub mod with_image;
 
@@ -146,6 +147,7 @@ pub fn operations() -> Vec<op::OpEntry> {
     ops.extend(color::ops());
     ops.extend(stereo::ops());
     ops.extend(flow::ops());
+    ops.extend(shading::ops());
     ops
 }
 
