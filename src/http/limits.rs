@@ -41,6 +41,9 @@ pub enum Rule {
         /// The range of every cell.
         cells: Range,
     },
+    /// An `n x n` matrix of numbers as rows (`K`): the shape is the Rust type's (`[[f64; 3]; 3]`),
+    /// stated here for the document.
+    Square(usize),
     /// One of a few whole numbers (`paths`: 4 or 8).
     Values(&'static [i64]),
     /// A list of `min..=max` numbers, each in a range (a fixed-length vector such as an
@@ -94,6 +97,14 @@ impl FieldLimit {
         Self {
             field,
             rule: Rule::Grid { max, cells },
+        }
+    }
+
+    /// An `n x n` matrix (its shape enforced by the field's type).
+    pub const fn square(field: &'static str, n: usize) -> Self {
+        Self {
+            field,
+            rule: Rule::Square(n),
         }
     }
 
@@ -221,6 +232,11 @@ impl FieldLimit {
                 row.insert("maxItems".into(), json!(max));
                 row.insert("items".into(), Value::Object(number_keywords(cells)));
                 k.insert("items".into(), Value::Object(row));
+            }
+            Rule::Square(n) => {
+                k.insert("minItems".into(), json!(n));
+                k.insert("maxItems".into(), json!(n));
+                k.insert("items".into(), json!({"minItems": n, "maxItems": n}));
             }
             Rule::Values(values) => {
                 k.insert("enum".into(), json!(values));

@@ -211,15 +211,22 @@ fn apply_limits(schemas: &mut Map<String, Value>, limits: &ComponentLimits) -> R
     let schema = schemas
         .get_mut(name.as_ref())
         .ok_or_else(|| format!("limits for {name}, which is not in the document"))?;
+    // "Given" means present and not null: the server reads an explicit `null` as absent.
+    let given = |fields: &[&str]| {
+        let props: Map<String, Value> = fields
+            .iter()
+            .map(|f| (f.to_string(), json!({"not": {"type": "null"}})))
+            .collect();
+        json!({"required": fields, "properties": props})
+    };
     let mut groups = Vec::new();
     for g in limits.one_of {
-        groups
-            .push(json!({"oneOf": g.iter().map(|f| json!({"required": [f]})).collect::<Vec<_>>()}));
+        groups.push(json!({"oneOf": g.iter().map(|f| given(&[f])).collect::<Vec<_>>()}));
     }
     for g in limits.at_most_one {
         for (i, a) in g.iter().enumerate() {
             for b in &g[i + 1..] {
-                groups.push(json!({"not": {"required": [a, b]}}));
+                groups.push(json!({"not": given(&[a, b])}));
             }
         }
     }

@@ -138,7 +138,7 @@ impl DepthRequest {
     const BASELINE: FieldLimit = FieldLimit::number("baseline", BASELINE);
     const DOFFS: FieldLimit = FieldLimit::number("doffs", DOFFS);
     const MAX_DEPTH: FieldLimit = FieldLimit::number("max_depth", MAX_DEPTH);
-    const K: FieldLimit = FieldLimit::items("K", 3, 3);
+    const K: FieldLimit = FieldLimit::square("K", 3);
 }
 
 impl Limited for DepthRequest {
