@@ -74,6 +74,17 @@ pub struct ServeArgs {
     /// Seconds a client has to send a request's whole body (408 beyond).
     #[arg(long, env = "FOVEA_BODY_TIMEOUT", default_value_t = 60.0, value_parser = parse_seconds)]
     pub body_timeout: f64,
+    /// A file of API keys, one per line (`name key` or `key`): operations then need
+    /// `Authorization: Bearer <key>`; health, metrics and the document stay open.
+    #[arg(long, env = "FOVEA_API_KEYS")]
+    pub api_keys: Option<PathBuf>,
+    /// Requests per second per API key (a bucket of max(1, R)); needs --api-keys.
+    #[arg(long, env = "FOVEA_RATE_LIMIT", requires = "api_keys", value_parser = parse_rate)]
+    pub rate_limit: Option<f64>,
+    /// An origin browsers may call from (CORS), repeatable or comma-separated; `*` for any.
+    /// Off by default.
+    #[arg(long, env = "FOVEA_CORS_ORIGINS", value_delimiter = ',')]
+    pub cors_origin: Vec<String>,
     /// Directory of extra ONNX models (`DIR/<name>.onnx`). Model serving is not in this build
     /// yet: the server refuses to start with this flag rather than ignore it.
     #[arg(long, env = "FOVEA_MODELS")]
@@ -81,6 +92,18 @@ pub struct ServeArgs {
     /// Log format.
     #[arg(long, env = "FOVEA_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
     pub log_format: LogFormat,
+}
+
+/// `--rate-limit`: requests per second in (0, 1e6].
+fn parse_rate(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|e| format!("{e}"))?;
+    if v > 0.0 && v <= 1e6 {
+        Ok(v)
+    } else {
+        Err(format!(
+            "must be in (0, 1000000] requests per second, got {v}"
+        ))
+    }
 }
 
 /// A timeout in seconds, in (0, 3600].
@@ -105,12 +128,24 @@ fn parse_drain_delay(s: &str) -> Result<f64, String> {
 
 impl ServeArgs {
     /// The service settings these flags describe.
-    pub fn service_config(&self) -> ServiceConfig {
+    /// Fails when the API-key file cannot be read or parsed.
+    pub fn service_config(&self) -> Result<ServiceConfig, String> {
         let workers = self
             .workers
             .map(usize::from)
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()));
-        ServiceConfig {
+        let keys = match &self.api_keys {
+            None => None,
+            Some(p) => {
+                let text = std::fs::read_to_string(p)
+                    .map_err(|e| format!("--api-keys {}: {e}", p.display()))?;
+                Some(
+                    crate::http::access::parse_keys(&text)
+                        .map_err(|e| format!("--api-keys {}: {e}", p.display()))?,
+                )
+            }
+        };
+        Ok(ServiceConfig {
             pool: PoolConfig {
                 workers,
                 queue: self.queue.unwrap_or(4 * workers),
@@ -124,7 +159,12 @@ impl ServeArgs {
                 header_read_timeout: Duration::from_secs_f64(self.header_timeout),
                 body_read_timeout: Duration::from_secs_f64(self.body_timeout),
             },
-        }
+            access: crate::http::access::AccessConfig {
+                keys,
+                rate_limit: self.rate_limit,
+                cors_origins: self.cors_origin.clone(),
+            },
+        })
     }
 }
 
@@ -138,7 +178,7 @@ mod tests {
         let Command::Serve(args) = cli.command else {
             panic!("serve expected")
         };
-        let c = args.service_config();
+        let c = args.service_config().unwrap();
         assert_eq!((c.pool.workers, c.pool.queue), (3, 12));
         assert_eq!(c.deadline, Duration::from_secs(30));
         assert!(Cli::try_parse_from(["fovea", "serve", "--workers", "0"]).is_err());

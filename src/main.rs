@@ -61,7 +61,13 @@ fn run_serve(args: ServeArgs) -> ExitCode {
         );
         return ExitCode::from(2);
     }
-    let config = args.service_config();
+    let config = match args.service_config() {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("fovea: {e}");
+            return ExitCode::from(2);
+        }
+    };
     runtime().block_on(async move {
         let listener = match tokio::net::TcpListener::bind(args.addr).await {
             Ok(l) => l,

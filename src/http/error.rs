@@ -54,6 +54,8 @@ pub struct ApiError {
     pub retry_after: Option<u32>,
     /// Request id, filled in by the handler that knows it.
     pub request_id: Option<String>,
+    /// Add `WWW-Authenticate: Bearer` (401).
+    pub www_authenticate: bool,
 }
 
 impl ApiError {
@@ -65,6 +67,7 @@ impl ApiError {
             errors: Vec::new(),
             retry_after: None,
             request_id: None,
+            www_authenticate: false,
         }
     }
     /// 400: the request cannot be parsed (malformed JSON, bad base64, undecodable image).
@@ -91,6 +94,7 @@ impl ApiError {
             }],
             retry_after: None,
             request_id: None,
+            www_authenticate: false,
         }
     }
     /// 422 when `value` is outside `[lo, hi]` (NaN included).
@@ -177,6 +181,9 @@ impl IntoResponse for ApiError {
         h.insert(header::CONTENT_TYPE, HeaderValue::from_static(PROBLEM_JSON));
         if let Some(s) = self.retry_after {
             h.insert(header::RETRY_AFTER, HeaderValue::from(s));
+        }
+        if self.www_authenticate {
+            h.insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
         }
         resp
     }

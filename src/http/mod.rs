@@ -8,6 +8,7 @@
 //!   metrics, [`metrics`] Prometheus, [`openapi`] the document generated from the same registry
 //!   the router is built from.
 
+pub mod access;
 pub mod codec;
 pub mod color;
 pub mod error;
@@ -66,6 +67,8 @@ pub struct ServiceConfig {
     pub drain_delay: Duration,
     /// Connection cap and read timeouts ([`serve::ConnectionLimits`]).
     pub connections: serve::ConnectionLimits,
+    /// API keys, rate limits, CORS ([`access`]).
+    pub access: access::AccessConfig,
 }
 
 impl Default for ServiceConfig {
@@ -81,6 +84,7 @@ impl Default for ServiceConfig {
             deadline: Duration::from_secs(30),
             drain_delay: DEFAULT_DRAIN_DELAY,
             connections: serve::ConnectionLimits::default(),
+            access: access::AccessConfig::default(),
         }
     }
 }
@@ -92,6 +96,8 @@ struct Inner {
     draining: AtomicBool,
     /// Set by [`AppState::skip_drain_delay`].
     skip_drain_delay: AtomicBool,
+    /// Per-key rate-limit buckets.
+    buckets: access::Buckets,
 }
 
 /// Shared state of every handler.
@@ -109,6 +115,7 @@ impl AppState {
             metrics,
             draining: AtomicBool::new(false),
             skip_drain_delay: AtomicBool::new(false),
+            buckets: access::Buckets::default(),
         }))
     }
     /// The settings.
@@ -122,6 +129,10 @@ impl AppState {
     /// The metrics.
     pub fn metrics(&self) -> &metrics::Metrics {
         &self.0.metrics
+    }
+    /// The rate-limit buckets.
+    pub fn buckets(&self) -> &access::Buckets {
+        &self.0.buckets
     }
     /// Marks the service as draining: `/readyz` answers 503 from now on.
     pub fn start_draining(&self) {
@@ -306,6 +317,10 @@ pub fn router(state: AppState, ops: Vec<op::OpEntry>) -> Router {
                 "method not allowed on this route",
             )
         })
+        .layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            access::check,
+        ))
         .layer(axum::middleware::from_fn_with_state(
             state.clone(),
             middleware::observe,

@@ -143,6 +143,8 @@ pub fn try_document() -> Result<Value, String> {
             "description": description.trim(),
             "operationId": op_id("post", op.path),
             "tags": [op.path.split('/').nth(2).unwrap_or("v1")],
+            // No key needed unless the service was started with --api-keys.
+            "security": [{}, {"bearer": []}],
             "requestBody": {
                 "required": true,
                 "content": {"application/json": {"schema": schema_ref(&op.request_name), "example": op.example}}
@@ -157,9 +159,16 @@ pub fn try_document() -> Result<Value, String> {
                     "content": ok_content
                 },
                 "400": problem_answer("Malformed JSON, bad base64, undecodable or truncated image"),
+                "401": problem_answer("The service has API keys and the request sent none or an unknown one (`Authorization: Bearer <key>`)"),
+                "408": problem_answer("The body did not arrive within the body read timeout"),
                 "413": problem_answer("Body over the size limit, or an image over the pixel limit"),
                 "415": problem_answer("A Content-Type other than JSON (application/json or application/*+json; a body without one is read as JSON)"),
                 "422": problem_answer("Invalid field: unknown field, parameter out of range, mismatched sizes"),
+                "429": {
+                    "description": "The API key's rate limit is reached",
+                    "headers": {"Retry-After": {"schema": {"type": "integer"}, "description": "Seconds"}},
+                    "content": {"application/problem+json": {"schema": schema_ref("Problem")}}
+                },
                 "500": problem_answer("A kernel panicked; the answer names the request id"),
                 "503": {
                     "description": "The job queue is full",
@@ -189,6 +198,9 @@ pub fn try_document() -> Result<Value, String> {
         },
         "paths": paths,
         "components": {
+            "securitySchemes": {
+                "bearer": {"type": "http", "scheme": "bearer", "description": "An API key from the service's --api-keys file"}
+            },
             "schemas": schemas,
             "headers": {
                 "ServerTiming": {

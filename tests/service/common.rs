@@ -35,6 +35,7 @@ pub fn config() -> ServiceConfig {
         deadline: Duration::from_secs(30),
         drain_delay: Duration::ZERO,
         connections: Default::default(),
+        access: Default::default(),
     }
 }
 

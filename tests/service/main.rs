@@ -1,6 +1,7 @@
 //! Integration tests of the service: a real server on 127.0.0.1:0 driven with reqwest.
 //!
 //! Modules:
+mod access; // API keys (401), per-key rate limits (429), CORS when configured
 mod codec; // every input format and output encoding through /v1/filter/gaussian
 mod common; // the harness: start a server in-process or as the real binary, helpers
 mod connections; // slow and many clients: header/body timeouts, connection cap, idle keep-alive, early answers
