@@ -143,7 +143,7 @@ async fn cors_answers_allowed_origins_only() {
         .client
         .request(
             reqwest::Method::OPTIONS,
-            &url.replace(&url[..url.find("/v1").unwrap()], &s.base),
+            format!("{}/v1/filter/gaussian", s.base),
         )
         .header("origin", "https://app.example")
         .send()
