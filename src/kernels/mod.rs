@@ -19,6 +19,7 @@
 //!   morphology, bilateral, equalisation;
 //! - [`warp`]: resampling and warping (resize, translate, pyramids);
 //! - [`features`]: Canny edges, Hough lines and circles;
+//! - [`segment`]: superpixels (SLIC), connected components, flood fill, max-flow and graph cuts;
 //! - [`fourier`], [`restore`], [`color`], [`stereo`], [`flow`]: spectra, restoration,
 //!   colour, stereo matching, optical flow.
 
@@ -39,6 +40,7 @@ pub mod filter;
 pub mod flow;
 pub mod fourier;
 pub mod restore;
+pub mod segment;
 pub mod stereo;
 pub mod warp;
 

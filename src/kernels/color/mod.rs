@@ -248,6 +248,86 @@ pub fn convert(img: &Image, from: ColorSpace, to: ColorSpace) -> Result<Image, K
     Ok(out)
 }
 
+/// CIE L*a*b* of a gray (1 channel, replicated to R = G = B) or RGB image as three planes
+/// `[L, a, b]`, each `width * height` long: the formulas of [`convert`] to `Lab` (scikit-image's
+/// `rgb2lab`) evaluated in `f32`, for kernels that need Lab of every pixel fast (superpixels,
+/// colour models). The sRGB linearisation is a 256-entry table for samples on the 8-bit grid
+/// (`v = k / 255`, what an 8-bit file decodes to) and the exact formula otherwise; the cube root
+/// is two Halley steps from a bit-level guess. Agrees with [`convert`] within 1e-3 (tested).
+/// Rows are converted in parallel.
+pub fn lab_planes(img: &Image) -> Result<[Vec<f32>; 3], KernelError> {
+    use rayon::prelude::*;
+    let c = img.channels();
+    if c != 1 && c != 3 {
+        return Err(KernelError::invalid(
+            "image",
+            format!("needs 1 (gray) or 3 (RGB) channels, got {c}"),
+        ));
+    }
+    let lut: Vec<f32> = (0..256)
+        .map(|k| srgb_to_linear(f64::from(k) / 255.0) as f32)
+        .collect();
+    let lin = |v: f32| -> f32 {
+        let k = (v * 255.0).round();
+        if (0.0..=255.0).contains(&k) && k / 255.0 == v {
+            lut[k as usize]
+        } else {
+            srgb_to_linear(f64::from(v)) as f32
+        }
+    };
+    let m = XYZ_FROM_RGB.map(|r| r.map(|v| v as f32));
+    let white = D65.map(|v| v as f32);
+    let f = |t: f32| -> f32 {
+        if t > 0.008856 {
+            cbrt_fast(t)
+        } else {
+            7.787 * t + 16.0 / 116.0
+        }
+    };
+    let (w, h) = img.dims();
+    let n = w * h;
+    let mut planes = [vec![0.0f32; n], vec![0.0f32; n], vec![0.0f32; n]];
+    let [pl, pa, pb] = &mut planes;
+    let rows = w.max(1);
+    pl.par_chunks_mut(rows)
+        .zip(pa.par_chunks_mut(rows))
+        .zip(pb.par_chunks_mut(rows))
+        .enumerate()
+        .for_each(|(y, ((lr, ar), br))| {
+            let src = img.row(y);
+            for x in 0..w {
+                let (r, g, b) = if c == 3 {
+                    (lin(src[3 * x]), lin(src[3 * x + 1]), lin(src[3 * x + 2]))
+                } else {
+                    let v = lin(src[x]);
+                    (v, v, v)
+                };
+                let fx = f((m[0][0] * r + m[0][1] * g + m[0][2] * b) / white[0]);
+                let fy = f((m[1][0] * r + m[1][1] * g + m[1][2] * b) / white[1]);
+                let fz = f((m[2][0] * r + m[2][1] * g + m[2][2] * b) / white[2]);
+                lr[x] = 116.0 * fy - 16.0;
+                ar[x] = 500.0 * (fx - fy);
+                br[x] = 200.0 * (fy - fz);
+            }
+        });
+    Ok(planes)
+}
+
+/// Cube root of a positive finite `t`: a bit-level first guess (exponent divided by 3), then two
+/// Halley steps (cubic convergence: relative error below 1e-7 in `f32`).
+#[inline]
+fn cbrt_fast(t: f32) -> f32 {
+    if !(t.is_finite() && t > 0.0) {
+        return t.cbrt();
+    }
+    let mut y = f32::from_bits(t.to_bits() / 3 + 709_921_077);
+    for _ in 0..2 {
+        let y3 = y * y * y;
+        y *= (y3 + 2.0 * t) / (2.0 * y3 + t);
+    }
+    y
+}
+
 /// Accepted white-patch `percentile` (100 = the maximum).
 pub const PERCENTILE: Range = Range::above(0.0, 100.0);
 /// Accepted components of the constancy `target` (any positive scale: it is normalised to unit

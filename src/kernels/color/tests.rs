@@ -196,3 +196,30 @@ fn constancy_rejects_bad_parameters() {
     assert_eq!(percentile(vec![3.0, 1.0, 2.0, 4.0], 50.0), 2.5);
     assert_eq!(percentile(vec![3.0, 1.0, 2.0, 4.0], 100.0), 4.0);
 }
+
+#[test]
+fn lab_planes_match_convert() {
+    // 8-bit grid samples (the table), off-grid and out-of-range samples (the formula), gray.
+    let mut u = crate::kernels::testutil::uniform(7);
+    let mut data: Vec<f32> = (0..3 * 500)
+        .map(|_| (u() * 255.0).round() / 255.0)
+        .collect();
+    data.extend((0..3 * 500).map(|_| u() * 1.2 - 0.1));
+    let rgb = Image::from_vec(1000, 1, 3, data).unwrap();
+    let want = convert(&rgb, ColorSpace::Rgb, ColorSpace::Lab).unwrap();
+    let got = lab_planes(&rgb).unwrap();
+    for i in 0..1000 {
+        for c in 0..3 {
+            let (a, b) = (got[c][i], want.data()[3 * i + c]);
+            assert!((a - b).abs() < 1e-3, "pixel {i} channel {c}: {a} vs {b}");
+        }
+    }
+    let gray = Image::from_fn(50, 2, 1, |x, y, _| (x + 50 * y) as f32 / 99.0);
+    let g = lab_planes(&gray).unwrap();
+    let rgb3 = Image::from_fn(50, 2, 3, |x, y, _| gray.get(x, y, 0));
+    let want = convert(&rgb3, ColorSpace::Rgb, ColorSpace::Lab).unwrap();
+    for i in 0..100 {
+        assert!((g[0][i] - want.data()[3 * i]).abs() < 1e-3);
+    }
+    assert!(lab_planes(&Image::zeros(2, 2, 2)).is_err());
+}
