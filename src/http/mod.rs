@@ -22,6 +22,7 @@ pub mod op;
 pub mod openapi;
 pub mod params;
 pub mod restore;
+pub mod segment;
 pub mod stereo;
 pub mod with_image;
 
@@ -122,6 +123,7 @@ pub fn operations() -> Vec<op::OpEntry> {
     ops.extend(color::ops());
     ops.extend(stereo::ops());
     ops.extend(flow::ops());
+    ops.extend(segment::ops());
     ops
 }
 

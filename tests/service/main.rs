@@ -16,6 +16,7 @@ mod pipeline; // /v1/pipeline: chained steps equal the kernels chained; up-front
 mod pool; // 503 when the queue is full, 504 at the deadline, 500 on a panic, then service again
 mod pyramid; // /v1/filter/pyramid (gaussian, laplacian, haar) and exact reconstruction over the wire
 mod robust; // every operation with tiny, degenerate and malformed inputs: never a 500
+mod segment; // /v1/segment/*: SLIC, graph cut, flood fill, components, superpixel filter vs the kernels; 422s
 mod shutdown; // SIGTERM during a job lets it finish; the process exits 0
 mod stereo_flow; // stereo and flow routes: synthetic shifts through the wire, .flo in and out
 #[path = "../common/mod.rs"]

@@ -1,0 +1,123 @@
+//! `POST /v1/segment/components`.
+
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use utoipa::ToSchema;
+
+use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::error::ApiError;
+use crate::http::examples;
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
+use crate::http::op::{OpCtx, Operation};
+use crate::http::segment::{connectivity, label_image};
+use crate::kernels::range::Range;
+use crate::kernels::segment::{Connectivity, connected_components};
+
+/// Accepted `threshold`.
+pub const THRESHOLD: Range = Range::closed(-1e6, 1e6);
+
+/// Connected-components request.
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ComponentsRequest {
+    /// The image: a pixel is foreground when its value (the mean of R, G, B for colour) is
+    /// above `threshold`.
+    pub image: ImageInput,
+    /// Foreground is `value > threshold` (default 0: every non-zero pixel, as OpenCV).
+    #[serde(default)]
+    pub threshold: Option<f32>,
+    /// Neighbourhood, 4 or 8 (default 8, as cv2.connectedComponents).
+    #[serde(default)]
+    pub connectivity: Option<u32>,
+}
+
+impl ComponentsRequest {
+    const THRESHOLD: FieldLimit = FieldLimit::number("threshold", THRESHOLD);
+}
+
+impl Limited for ComponentsRequest {
+    const LIMITS: &'static [FieldLimit] = &[Self::THRESHOLD];
+}
+
+/// One component.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct ComponentInfo {
+    /// Its label in `labels`.
+    pub label: usize,
+    /// Pixels.
+    pub area: u64,
+    /// Bounding box `[x, y, width, height]` (cv2's CC_STAT_LEFT, TOP, WIDTH, HEIGHT).
+    pub bbox: [usize; 4],
+    /// Mean `[x, y]` of its pixels.
+    pub centroid: [f64; 2],
+}
+
+/// Connected-components answer.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct ComponentsResponse {
+    /// 0 on the background, `1..=count` on the components, numbered as
+    /// cv2.connectedComponents numbers them (default `png16`, the label itself; `raw` for more
+    /// than 65535 components).
+    pub labels: ImageOutput,
+    /// Number of components, the background not counted (cv2 returns `count + 1`).
+    pub count: usize,
+    /// Area, bounding box and centroid of each component, by label.
+    pub components: Vec<ComponentInfo>,
+}
+
+/// The operation.
+pub struct ComponentsOp;
+
+impl Operation for ComponentsOp {
+    type Request = ComponentsRequest;
+    type Response = ComponentsResponse;
+    const PATH: &'static str = "/v1/segment/components";
+    const SUMMARY: &'static str = "Connected components (4/8) with area, bounding box and centroid, labelled as cv2.connectedComponents";
+    const DESCRIPTION: &'static str = "Labels the pixels above `threshold` (default: the non-zero ones). Numbering is OpenCV's: with 8-connectivity in raster order of each component's first 2x2 block (its block-based scan), with 4-connectivity in raster order of each component's first pixel; checked pixel for pixel against cv2.connectedComponents.";
+    const MAIN_IMAGE: bool = true;
+
+    fn example() -> serde_json::Value {
+        json!({"image": examples::shapes(), "connectivity": 8})
+    }
+
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<ComponentsRequest>()]
+    }
+
+    fn run(req: ComponentsRequest, ctx: &mut OpCtx<'_>) -> Result<ComponentsResponse, ApiError> {
+        let t = ComponentsRequest::THRESHOLD.check(req.threshold.unwrap_or(0.0))?;
+        let conn = connectivity("connectivity", req.connectivity, Connectivity::Eight)?;
+        let img = ctx.decode("image", &req.image)?;
+        let (w, h) = img.dims();
+        let cc = ctx.kernel(|stop| {
+            let c = img.channels();
+            let k = c.min(3);
+            let mask: Vec<u8> = if c == 1 {
+                img.data().iter().map(|&v| u8::from(v > t)).collect()
+            } else {
+                img.data()
+                    .chunks_exact(c)
+                    .map(|px| u8::from(px[..k].iter().sum::<f32>() / k as f32 > t))
+                    .collect()
+            };
+            connected_components(&mask, w, h, conn, stop)
+        })?;
+        let labels = label_image(ctx, &cc.labels, w, h)?;
+        let components = cc
+            .stats
+            .iter()
+            .enumerate()
+            .map(|(k, s)| ComponentInfo {
+                label: k + 1,
+                area: s.area,
+                bbox: [s.left, s.top, s.width, s.height],
+                centroid: s.centroid,
+            })
+            .collect();
+        Ok(ComponentsResponse {
+            labels: ctx.main_image("labels", &labels, ImageKind::Labels)?,
+            count: cc.count,
+            components,
+        })
+    }
+}
