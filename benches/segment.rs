@@ -92,8 +92,8 @@ fn grid() -> (GraphBuilder, usize) {
     };
     let n = w * h;
     let mut g = GraphBuilder::new(n, 2 * n);
-    for i in 0..n {
-        g.add_tweights(i, planes[0][i], planes[1][i]).unwrap();
+    for (i, (&s, &t)) in planes[0].iter().zip(&planes[1]).enumerate() {
+        g.add_tweights(i, s, t).unwrap();
     }
     for y in 0..h {
         for x in 0..w {

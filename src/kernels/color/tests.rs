@@ -198,6 +198,7 @@ fn constancy_rejects_bad_parameters() {
 }
 
 #[test]
+#[allow(clippy::needless_range_loop)] // planes and interleaved samples side by side
 fn lab_planes_match_convert() {
     // 8-bit grid samples (the table), off-grid and out-of-range samples (the formula), gray.
     let mut u = crate::kernels::testutil::uniform(7);

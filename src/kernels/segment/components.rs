@@ -432,7 +432,7 @@ pub fn flood_fill(
     let mut popped = 0usize;
     while let Some(p) = stack.pop() {
         popped += 1;
-        if popped % 65536 == 0 {
+        if popped.is_multiple_of(65536) {
             stop.check()?;
         }
         let reference = match params.range {

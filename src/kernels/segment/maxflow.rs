@@ -262,7 +262,7 @@ impl<'g> Bk<'g> {
         let mut rounds = 0u32;
         loop {
             rounds = rounds.wrapping_add(1);
-            if rounds % 4096 == 0 {
+            if rounds.is_multiple_of(4096) {
                 stop.check()?;
             }
             let i = match current.take() {
@@ -564,6 +564,7 @@ pub fn dinic_maxflow(
             return flow;
         }
         let mut it = vec![0usize; n + 2];
+        #[allow(clippy::too_many_arguments)] // a reference: plain recursion over plain slices
         fn dfs(
             u: usize,
             t: usize,

@@ -335,8 +335,8 @@ fn random_graph(n: usize, m: usize, cap: u64, seed: u64) -> RandomGraph {
         .map(|i| {
             (
                 i,
-                (r() % cap) as i64 * i64::from(r() % 3 == 0),
-                (r() % cap) as i64 * i64::from(r() % 3 == 0),
+                (r() % cap) as i64 * i64::from(r().is_multiple_of(3)),
+                (r() % cap) as i64 * i64::from(r().is_multiple_of(3)),
             )
         })
         .collect();
@@ -348,7 +348,7 @@ fn random_graph(n: usize, m: usize, cap: u64, seed: u64) -> RandomGraph {
                 i,
                 j,
                 (r() % cap) as i64,
-                (r() % cap) as i64 * i64::from(r() % 2 == 0),
+                (r() % cap) as i64 * i64::from(r().is_multiple_of(2)),
             ));
         }
     }
