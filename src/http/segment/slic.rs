@@ -35,7 +35,7 @@ pub struct SlicRequest {
     #[serde(default)]
     pub tolerance: Option<f32>,
     /// A cluster's main piece smaller than this fraction of `pixels / segments` is merged into
-    /// a neighbour (default 0.25).
+    /// a neighbour (default 0.05).
     #[serde(default)]
     pub min_size_factor: Option<f32>,
     /// Move the grid seeds to the lowest gradient of their 3 x 3 neighbourhood (default true).

@@ -78,7 +78,7 @@ impl Default for SlicParams {
             compactness: 10.0,
             max_iterations: 10,
             tolerance: 0.25,
-            min_size_factor: 0.25,
+            min_size_factor: 0.05,
             perturb_seeds: true,
             feature_weight: 1.0,
         }
@@ -333,13 +333,22 @@ fn assign_windowed(
                             &feat.planes[2][row + x0..=row + x1],
                         );
                         let (fl, fa, fb) = (ck[2], ck[3], ck[4]);
-                        for i in 0..dr.len() {
-                            let dx = (x0 + i) as f32 - cx;
-                            let (el, ea, eb) = (pl[i] - fl, pa[i] - fa, pb[i] - fb);
+                        let x0i = x0 as i32;
+                        // Zipped slices of one length and branch-free selects: vectorised.
+                        for (i, ((((dv, lv), &l), &a), &b)) in dr
+                            .iter_mut()
+                            .zip(lr.iter_mut())
+                            .zip(pl)
+                            .zip(pa)
+                            .zip(pb)
+                            .enumerate()
+                        {
+                            let dx = (x0i + i as i32) as f32 - cx;
+                            let (el, ea, eb) = (l - fl, a - fa, b - fb);
                             let d = el * el + ea * ea + eb * eb + g.spatial * dx * dx + dy2;
-                            let better = d < dr[i];
-                            dr[i] = if better { d } else { dr[i] };
-                            lr[i] = if better { kk } else { lr[i] };
+                            let better = d < *dv;
+                            *dv = if better { d } else { *dv };
+                            *lv = if better { kk } else { *lv };
                         }
                     } else {
                         for (i, x) in (x0..=x1).enumerate() {
@@ -404,16 +413,30 @@ fn update(feat: &Features, labels: &[u32], c: &mut Centres) -> f32 {
         .into_par_iter()
         .map(|b| {
             let mut acc = vec![0.0f64; k * acc_len];
+            // Runs of one label along a row are summed in f32 registers (at most a row of
+            // values below a few hundred: well within f32), then added to the f64 sums.
+            let mut run = vec![0.0f32; stride - 2];
             for y in b * band_rows..((b + 1) * band_rows).min(h) {
-                for x in 0..w {
-                    let i = y * w + x;
-                    let a = &mut acc[labels[i] as usize * acc_len..][..acc_len];
-                    a[0] += x as f64;
-                    a[1] += y as f64;
-                    for (s, p) in a[2..stride].iter_mut().zip(&feat.planes) {
-                        *s += f64::from(p[i]);
+                let row = y * w;
+                let mut x = 0;
+                while x < w {
+                    let l = labels[row + x];
+                    let start = x;
+                    run.iter_mut().for_each(|r| *r = 0.0);
+                    while x < w && labels[row + x] == l {
+                        for (r, p) in run.iter_mut().zip(&feat.planes) {
+                            *r += p[row + x];
+                        }
+                        x += 1;
                     }
-                    a[stride] += 1.0;
+                    let n = (x - start) as f64;
+                    let a = &mut acc[l as usize * acc_len..][..acc_len];
+                    a[0] += n * (start + x - 1) as f64 / 2.0;
+                    a[1] += n * y as f64;
+                    for (s, r) in a[2..stride].iter_mut().zip(&run) {
+                        *s += f64::from(*r);
+                    }
+                    a[stride] += n;
                 }
             }
             acc
