@@ -20,8 +20,8 @@
 //! - [`warp`]: resampling and warping (resize, translate, pyramids);
 //! - [`features`]: Canny edges, Hough lines and circles;
 //! - [`segment`]: superpixels (SLIC), connected components, flood fill, max-flow and graph cuts;
-//! - [`fourier`], [`restore`], [`color`], [`stereo`], [`flow`]: spectra, restoration,
-//!   colour, stereo matching, optical flow.
+//! - [`fourier`], [`restore`], [`color`], [`stereo`], [`flow`], [`shading`]: spectra, restoration,
+//!   colour, stereo matching, optical flow, photometric stereo and depth from normals.
 
 pub mod border;
 pub mod cpu;
@@ -41,6 +41,7 @@ pub mod flow;
 pub mod fourier;
 pub mod restore;
 pub mod segment;
+pub mod shading;
 pub mod stereo;
 pub mod warp;
 

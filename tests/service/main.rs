@@ -3,6 +3,7 @@
 //! Modules:
 mod codec; // every input format and output encoding through /v1/filter/gaussian
 mod common; // the harness: start a server in-process or as the real binary, helpers
+mod connections; // slow and many clients: header/body timeouts, connection cap, idle keep-alive, early answers
 mod contract; // the document's examples run; every documented enum value is accepted, others are 422
 mod errors; // 400, 404, 405, 413 (body and pixel bomb), 422 naming fields
 mod filter; // the filter routes' answers against the kernels
@@ -17,6 +18,7 @@ mod pool; // 503 when the queue is full, 504 at the deadline, 500 on a panic, th
 mod pyramid; // /v1/filter/pyramid (gaussian, laplacian, haar) and exact reconstruction over the wire
 mod robust; // every operation with tiny, degenerate and malformed inputs: never a 500
 mod segment; // /v1/segment/*: SLIC, graph cut, flood fill, components, superpixel filter vs the kernels; 422s
+mod shading; // photometric stereo, render and light calibration through the wire; issue 15's 422s
 mod shutdown; // SIGTERM during a job lets it finish; the process exits 0
 mod stereo_flow; // stereo and flow routes: synthetic shifts through the wire, .flo in and out
 #[path = "../common/mod.rs"]
