@@ -23,6 +23,7 @@ pub mod op;
 pub mod openapi;
 pub mod params;
 pub mod restore;
+pub mod segment;
 pub mod serve;
 pub mod shading;
 pub mod stereo;
@@ -158,6 +159,7 @@ pub fn operations() -> Vec<op::OpEntry> {
     ops.extend(color::ops());
     ops.extend(stereo::ops());
     ops.extend(flow::ops());
+    ops.extend(segment::ops());
     ops.extend(shading::ops());
     ops
 }

@@ -19,6 +19,7 @@
 //!   morphology, bilateral, equalisation;
 //! - [`warp`]: resampling and warping (resize, translate, pyramids);
 //! - [`features`]: Canny edges, Hough lines and circles;
+//! - [`segment`]: superpixels (SLIC), connected components, flood fill, max-flow and graph cuts;
 //! - [`fourier`], [`restore`], [`color`], [`stereo`], [`flow`], [`shading`]: spectra, restoration,
 //!   colour, stereo matching, optical flow, photometric stereo and depth from normals.
 
@@ -39,6 +40,7 @@ pub mod filter;
 pub mod flow;
 pub mod fourier;
 pub mod restore;
+pub mod segment;
 pub mod shading;
 pub mod stereo;
 pub mod warp;
