@@ -61,7 +61,7 @@ class Service:
         exe = os.path.join(target, "release", "fovea")
         env = dict(os.environ, RUST_LOG="warn")
         self.proc = subprocess.Popen(
-            [exe, "serve", "--addr", f"127.0.0.1:{self.port}", "--workers", str(workers)],
+            [exe, "serve", "--addr", f"127.0.0.1:{self.port}", "--workers", str(workers), "--drain-delay", "0"],
             cwd=ROOT,
             env=env,
             stdout=subprocess.DEVNULL,
