@@ -19,6 +19,8 @@
 //!   morphology, bilateral, equalisation;
 //! - [`warp`]: resampling and warping (resize, translate, pyramids);
 //! - [`features`]: Canny edges, Hough lines and circles;
+//! - [`geometry`]: transforms, homographies and epipolar geometry fitted to matches (least
+//!   squares, Levenberg-Marquardt, RANSAC / MSAC / LMedS);
 //! - [`fourier`], [`restore`], [`color`], [`stereo`], [`flow`]: spectra, restoration,
 //!   colour, stereo matching, optical flow.
 
@@ -38,6 +40,7 @@ pub mod features;
 pub mod filter;
 pub mod flow;
 pub mod fourier;
+pub mod geometry;
 pub mod restore;
 pub mod stereo;
 pub mod warp;
