@@ -15,6 +15,7 @@ pub mod examples;
 pub mod filter;
 pub mod flow;
 pub mod fourier;
+pub mod geometry;
 pub mod limits;
 pub mod metrics;
 pub mod middleware;
@@ -122,6 +123,7 @@ pub fn operations() -> Vec<op::OpEntry> {
     ops.extend(color::ops());
     ops.extend(stereo::ops());
     ops.extend(flow::ops());
+    ops.extend(geometry::ops());
     ops
 }
 

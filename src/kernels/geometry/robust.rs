@@ -24,8 +24,11 @@ use nalgebra::Matrix3;
 use super::epipolar::{
     fit_essential, fit_fundamental, fundamental_from_essential, sampson_distance,
 };
+use super::normalize::hartley;
 use super::rng::Rng;
-use super::transform::{fit_affine, fit_homography, fit_rigid, fit_translation, transfer_error};
+use super::transform::{
+    check_not_collinear, fit_affine, fit_homography, fit_rigid, fit_translation, transfer_error,
+};
 use super::{FitError, Model, Point, check_matches};
 use crate::kernels::range::Range;
 use crate::kernels::{KernelError, Stop};
@@ -220,6 +223,22 @@ fn lmeds_bound(median_sq: f64, n: usize, s: usize) -> f64 {
     (2.5 * sigma).max(1e-9)
 }
 
+/// Whole-set degeneracy, named by list: coincident points (every model but translation),
+/// collinear points (models of more than 4 dof).
+fn check_spread(src: &[Point], dst: &[Point], model: Model) -> Result<(), FitError> {
+    match model {
+        Model::Translation => Ok(()),
+        Model::Euclidean | Model::Similarity => {
+            hartley(src, "src")?;
+            hartley(dst, "dst").map(|_| ())
+        }
+        _ => {
+            check_not_collinear(src, "src")?;
+            check_not_collinear(dst, "dst")
+        }
+    }
+}
+
 /// The robust score of a model from its errors (lower is better).
 struct Scorer {
     robust: Robust,
@@ -287,15 +306,23 @@ fn search(
     stop: Stop<'_>,
 ) -> Result<FitResult, FitError> {
     check_matches(src, dst, params.model)?;
+    check_spread(src, dst, params.model)?;
     let n = src.len();
     let s = params.model.min_points();
     if params.robust == Robust::None || n == s {
         let m = estimate(src, dst, params)?;
         let e = residuals(&m, src, dst, params)?;
         let all: Vec<usize> = (0..n).collect();
+        let rms = rms_of(&e, &all);
+        if !rms.is_finite() {
+            return Err(FitError::Degenerate {
+                field: "src",
+                reason: "the fitted model maps a point to infinity".into(),
+            });
+        }
         return Ok(FitResult {
             matrix: m,
-            rms: rms_of(&e, &all),
+            rms,
             inliers: all,
             iterations: 0,
         });
