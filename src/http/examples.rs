@@ -67,3 +67,14 @@ pub fn raw(
     }
     json!({"raw": STANDARD.encode(bytes), "width": width, "height": height, "channels": channels})
 }
+
+/// A 120 x 90 RGB crop of a textured part of the photo (features to match).
+pub fn pair_a() -> Value {
+    file(include_bytes!("examples/pair_a.png"))
+}
+
+/// The crop of the same photo 10 px to the right and 4 px lower: overlaps [`pair_a`], which
+/// maps to it by the translation (-10, -4).
+pub fn pair_b() -> Value {
+    file(include_bytes!("examples/pair_b.png"))
+}

@@ -75,7 +75,7 @@ impl From<FitRobustName> for Robust {
 /// Fit request.
 #[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
-pub struct FitRequest {
+pub struct GeometryFitRequest {
     /// Points `[x, y]` in the first image (pixels, (0, 0) the centre of the top-left pixel).
     pub src: Vec<[f64; 2]>,
     /// The matching points in the second image, as many as `src`.
@@ -115,7 +115,7 @@ pub struct FitRequest {
 
 /// Fit answer.
 #[derive(Debug, Serialize, ToSchema)]
-pub struct FitResponse {
+pub struct GeometryFitResponse {
     /// The 3x3 matrix, rows: `dst ~ matrix [x, y, 1]^T` (scaled to `m22 = 1` where possible), or
     /// `F` / `E` (unit Frobenius norm) with `dst^T F src = 0`.
     pub matrix: [[f64; 3]; 3],
@@ -141,8 +141,8 @@ pub fn from_rows(r: &[[f64; 3]; 3]) -> Matrix3<f64> {
 pub struct Fit;
 
 impl Operation for Fit {
-    type Request = FitRequest;
-    type Response = FitResponse;
+    type Request = GeometryFitRequest;
+    type Response = GeometryFitResponse;
     const PATH: &'static str = "/v1/geometry/fit";
     const SUMMARY: &'static str = "Fit a transform, homography, fundamental or essential matrix to point matches (least squares, RANSAC, MSAC, LMedS)";
     const DESCRIPTION: &'static str = "Transforms are fitted in closed form (translation, euclidean and similarity: Umeyama) or by least squares on Hartley-normalised points (affine; homography by the normalised DLT, exact on 4 points, then Levenberg-Marquardt on the transfer error); `fundamental` by the normalised eight-point algorithm with rank 2 enforced, `essential` the same on K^-1 points with singular values (1, 1, 0)/sqrt 2. Robust methods draw minimal samples from a seeded generator, adapt the number of samples to the inlier ratio (N = log(1 - confidence) / log(1 - w^s)) and refit on the inliers. Degenerate input is a 422 naming the field: fewer matches than the model needs or coincident / collinear points (`src` or `dst`), src and dst of different lengths (`dst`), a robust search without consensus (`src`, fewer than `min_inliers` inliers), `essential` without `K`.";
@@ -159,29 +159,30 @@ impl Operation for Fit {
     }
 
     fn limits() -> Vec<ComponentLimits> {
-        vec![limits::of::<FitRequest>()]
+        vec![limits::of::<GeometryFitRequest>()]
     }
 
-    fn run(req: FitRequest, ctx: &mut OpCtx<'_>) -> Result<FitResponse, ApiError> {
-        FitRequest::SRC.check_len(req.src.len())?;
-        FitRequest::DST.check_len(req.dst.len())?;
+    fn run(req: GeometryFitRequest, ctx: &mut OpCtx<'_>) -> Result<GeometryFitResponse, ApiError> {
+        GeometryFitRequest::SRC.check_len(req.src.len())?;
+        GeometryFitRequest::DST.check_len(req.dst.len())?;
         let d = FitParams::default();
         let params = FitParams {
             model: req.model.into(),
             robust: req.robust.map_or(Robust::None, Robust::from),
-            threshold: FitRequest::THRESHOLD.check(req.threshold.unwrap_or(d.threshold))?,
-            confidence: FitRequest::CONFIDENCE.check(req.confidence.unwrap_or(d.confidence))?,
-            max_iterations: FitRequest::MAX_ITERATIONS
+            threshold: GeometryFitRequest::THRESHOLD.check(req.threshold.unwrap_or(d.threshold))?,
+            confidence: GeometryFitRequest::CONFIDENCE
+                .check(req.confidence.unwrap_or(d.confidence))?,
+            max_iterations: GeometryFitRequest::MAX_ITERATIONS
                 .check(req.max_iterations.unwrap_or(d.max_iterations))?,
             seed: req.seed.unwrap_or(d.seed),
-            min_inliers: FitRequest::MIN_INLIERS.check_opt(req.min_inliers)?,
+            min_inliers: GeometryFitRequest::MIN_INLIERS.check_opt(req.min_inliers)?,
             refine: req.refine.unwrap_or(d.refine),
             k: req.k.as_ref().map(from_rows),
         };
         let src: &[Point] = &req.src;
         let dst: &[Point] = &req.dst;
         let r = ctx.kernel(|stop| fit(src, dst, &params, stop))?;
-        Ok(FitResponse {
+        Ok(GeometryFitResponse {
             matrix: rows(&r.matrix),
             inliers: r.inliers,
             rms: r.rms,
@@ -190,7 +191,7 @@ impl Operation for Fit {
     }
 }
 
-impl FitRequest {
+impl GeometryFitRequest {
     const SRC: FieldLimit = FieldLimit::items("src", 1, MAX_MATCHES);
     const DST: FieldLimit = FieldLimit::items("dst", 1, MAX_MATCHES);
     const THRESHOLD: FieldLimit = FieldLimit::number("threshold", THRESHOLD);
@@ -200,7 +201,7 @@ impl FitRequest {
         FieldLimit::number("min_inliers", Range::int(1, MAX_MATCHES as i64));
 }
 
-impl Limited for FitRequest {
+impl Limited for GeometryFitRequest {
     const LIMITS: &'static [FieldLimit] = &[
         Self::SRC,
         Self::DST,

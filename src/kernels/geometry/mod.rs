@@ -14,6 +14,10 @@
 //!   singular values `(s, s, 0)`) matrices, Sampson and epipolar distances;
 //! - [`robust`]: the one entry point [`fit`]: plain least squares, RANSAC, MSAC or LMedS with an
 //!   adaptive iteration count, a seeded generator and a final refit on the inliers;
+//! - [`image_match`]: two images registered by features, matching and a robust fit;
+//! - [`stitch`]: panoramas: pairwise registration, chained homographies, feather blending;
+//! - [`vanishing`]: vanishing points of line families and the focal length of two orthogonal
+//!   ones; [`triangulate`]: 3-D points from two cameras (linear DLT, midpoint);
 //! - [`lm`]: a general Levenberg-Marquardt solver (residual closure, numeric or analytic
 //!   Jacobian); [`rng`]: the seeded generator.
 //!
@@ -21,11 +25,15 @@
 //! collinear points, no consensus) is a [`FitError`], never a NaN matrix.
 
 pub mod epipolar;
+pub mod image_match;
 pub mod lm;
 pub mod normalize;
 pub mod rng;
 pub mod robust;
+pub mod stitch;
 pub mod transform;
+pub mod triangulate;
+pub mod vanishing;
 
 pub use robust::{FitParams, FitResult, Robust, fit, residuals};
 

@@ -16,6 +16,10 @@
 //! repeated while they change (up to 5 times). Fewer than `min_inliers` inliers is
 //! [`FitError::NoConsensus`].
 //!
+//! Homographies then get an iteratively reweighted Levenberg-Marquardt refinement on every
+//! match (Cauchy weights of scale `threshold / 2`, zero beyond `2 threshold`), so the answer does
+//! not depend on which borderline matches fell inside the threshold.
+//!
 //! Errors are transfer errors `|M src - dst|` for transforms and Sampson distances for
 //! `F` and `E` (through `F = K^-T E K^-1`), both in pixels; `rms` is over the inliers.
 
@@ -27,7 +31,8 @@ use super::epipolar::{
 use super::normalize::hartley;
 use super::rng::Rng;
 use super::transform::{
-    check_not_collinear, fit_affine, fit_homography, fit_rigid, fit_translation, transfer_error,
+    check_not_collinear, fit_affine, fit_homography, fit_rigid, fit_translation,
+    refine_homography_irls, transfer_error,
 };
 use super::{FitError, Model, Point, check_matches};
 use crate::kernels::range::Range;
@@ -408,6 +413,21 @@ fn search(
         std::mem::swap(&mut errors, &mut e2);
         if same {
             break;
+        }
+    }
+    // Homographies: a final iteratively reweighted refinement on every match (Cauchy weights of
+    // scale threshold / 2, none beyond twice the threshold), kept when it loses no inlier
+    // count below the consensus.
+    if params.model == Model::Homography && params.refine && params.robust != Robust::Lmeds {
+        let t = params.threshold;
+        if let Ok(m) = refine_homography_irls(model, src, dst, 0.5 * t, 2.0 * t, 4) {
+            residuals_into(&m, src, dst, params, &mut e2)?;
+            let next = scorer.inliers(&e2);
+            if next.len() >= needed.max(s) {
+                model = m;
+                inliers = next;
+                std::mem::swap(&mut errors, &mut e2);
+            }
         }
     }
     if inliers.len() < needed {

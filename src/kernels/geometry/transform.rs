@@ -237,13 +237,24 @@ pub fn fit_homography(
 /// Levenberg-Marquardt on `sum |proj(H s_i) - d_i|^2` over the 9 entries of `H` (the scale
 /// gauge is left to the damping), analytic Jacobian.
 pub fn refine_homography_normalized(h0: Matrix3<f64>, s: &[Point], d: &[Point]) -> Matrix3<f64> {
+    refine_homography_weighted(h0, s, d, &vec![1.0; s.len()])
+}
+
+/// [`refine_homography_normalized`] minimising `sum w_i |proj(H s_i) - d_i|^2`.
+pub fn refine_homography_weighted(
+    h0: Matrix3<f64>,
+    s: &[Point],
+    d: &[Point],
+    weights: &[f64],
+) -> Matrix3<f64> {
     let n = s.len();
+    let sw: Vec<f64> = weights.iter().map(|w| w.max(0.0).sqrt()).collect();
     let residuals = |p: &DVector<f64>, r: &mut DVector<f64>| {
         for i in 0..n {
             let [x, y] = s[i];
             let w = p[6] * x + p[7] * y + p[8];
-            r[2 * i] = (p[0] * x + p[1] * y + p[2]) / w - d[i][0];
-            r[2 * i + 1] = (p[3] * x + p[4] * y + p[5]) / w - d[i][1];
+            r[2 * i] = sw[i] * ((p[0] * x + p[1] * y + p[2]) / w - d[i][0]);
+            r[2 * i + 1] = sw[i] * ((p[3] * x + p[4] * y + p[5]) / w - d[i][1]);
         }
     };
     let jacobian = |p: &DVector<f64>, j: &mut DMatrix<f64>| {
@@ -253,6 +264,8 @@ pub fn refine_homography_normalized(h0: Matrix3<f64>, s: &[Point], d: &[Point]) 
             let iw = 1.0 / w;
             let u = (p[0] * x + p[1] * y + p[2]) * iw;
             let v = (p[3] * x + p[4] * y + p[5]) * iw;
+            // Rows scaled by the square root of the weight.
+            let (u, v, iw) = (u, v, iw * sw[i]);
             let (a, b) = (2 * i, 2 * i + 1);
             j[(a, 0)] = x * iw;
             j[(a, 1)] = y * iw;
@@ -288,6 +301,70 @@ pub fn refine_homography_normalized(h0: Matrix3<f64>, s: &[Point], d: &[Point]) 
     };
     let rep = levenberg_marquardt(&prob, p0, &params);
     Matrix3::from_row_slice(rep.params.as_slice())
+}
+
+/// Iteratively reweighted refinement of a homography on every match: `rounds` times, weights
+/// `w_i = 1 / (1 + (e_i / c)^2)` (Cauchy) from the current transfer errors `e_i`, 0 beyond
+/// `cutoff`, then the weighted Levenberg-Marquardt step. Matches near the inlier threshold
+/// neither enter nor leave the fit all at once, so the answer does not hinge on where it falls.
+pub fn refine_homography_irls(
+    h: Matrix3<f64>,
+    src: &[Point],
+    dst: &[Point],
+    c: f64,
+    cutoff: f64,
+    rounds: usize,
+) -> Result<Matrix3<f64>, FitError> {
+    refine_homography_irls_scaled(h, src, dst, None, c, cutoff, rounds)
+}
+
+/// [`refine_homography_irls`] with a position uncertainty `sigma_i` per match (px): errors are
+/// measured as `e_i / sigma_i` (for `c` and `cutoff`) and weighted by `1 / sigma_i^2`, as for
+/// keypoints found at coarser pyramid levels.
+pub fn refine_homography_irls_scaled(
+    h: Matrix3<f64>,
+    src: &[Point],
+    dst: &[Point],
+    sigma: Option<&[f64]>,
+    c: f64,
+    cutoff: f64,
+    rounds: usize,
+) -> Result<Matrix3<f64>, FitError> {
+    let ts = hartley(src, "src")?;
+    let td = hartley(dst, "dst")?;
+    let td_inv = td.try_inverse().expect("a similarity is invertible");
+    let s = transform_all(&ts, src);
+    let d = transform_all(&td, dst);
+    let mut h = h;
+    for _ in 0..rounds {
+        let w: Vec<f64> = src
+            .iter()
+            .zip(dst)
+            .map(|(a, b)| {
+                let e = transfer_error(&h, *a, *b);
+                if e < cutoff {
+                    1.0 / (1.0 + (e / c).powi(2))
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        if w.iter().filter(|&&v| v > 0.0).count() < 4 {
+            break;
+        }
+        let hn = td * h * ts_inv(&ts);
+        let hn = refine_homography_weighted(hn / hn.norm(), &s, &d, &w);
+        let next = normalize_homography(td_inv * hn * ts);
+        if !next.iter().all(|v| v.is_finite()) {
+            break;
+        }
+        h = next;
+    }
+    Ok(h)
+}
+
+fn ts_inv(t: &Matrix3<f64>) -> Matrix3<f64> {
+    t.try_inverse().expect("a similarity is invertible")
 }
 
 /// Transfer error `|M src - dst|` (px) of one match; infinite where `M src` is at infinity.

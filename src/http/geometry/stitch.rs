@@ -1,0 +1,105 @@
+//! `POST /v1/geometry/stitch`.
+
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use utoipa::ToSchema;
+
+use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::error::ApiError;
+use crate::http::examples;
+use crate::http::geometry::features::MAX_FEATURES_LIMIT;
+use crate::http::geometry::fit::rows;
+use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
+use crate::http::op::{OpCtx, Operation};
+use crate::kernels::geometry::image_match::ImageMatchParams;
+use crate::kernels::geometry::robust::THRESHOLD;
+use crate::kernels::geometry::stitch::{MAX_IMAGES, StitchParams, stitch};
+
+/// Stitch request.
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct GeometryStitchRequest {
+    /// Two or more overlapping images in order (each overlaps the next), with the same
+    /// channels.
+    pub images: Vec<ImageInput>,
+    /// Most keypoints per image for the registration (default 4000).
+    #[serde(default)]
+    pub max_features: Option<usize>,
+    /// RANSAC inlier threshold, px (default 3).
+    #[serde(default)]
+    pub threshold: Option<f64>,
+    /// Seed of the RANSAC sample generator (default 0).
+    #[serde(default)]
+    pub seed: Option<u64>,
+}
+
+/// Stitch answer.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct GeometryStitchResponse {
+    /// The panorama in the frame of image `(n - 1) / 2`, feather-blended (default `png`); pixels
+    /// no image covers are 0.
+    pub image: ImageOutput,
+    /// Per input, the homography (rows) from its pixels to panorama pixels.
+    pub homographies: Vec<[[f64; 3]; 3]>,
+    /// RANSAC inliers of each neighbour registration (`images[i]` to `images[i + 1]`).
+    pub inliers: Vec<usize>,
+}
+
+/// The operation.
+pub struct Stitch;
+
+impl Operation for Stitch {
+    type Request = GeometryStitchRequest;
+    type Response = GeometryStitchResponse;
+    const PATH: &'static str = "/v1/geometry/stitch";
+    const SUMMARY: &'static str =
+        "Panorama of overlapping images: pairwise matching, chained homographies, feather blending";
+    const DESCRIPTION: &'static str = "Each neighbour pair is registered as `geometry/match` does (homography by RANSAC); the homographies are chained into the frame of the middle image ((n - 1) / 2), every image is warped bilinearly into the union of their footprints and blended with weights equal to each pixel's distance to its image's border (feathering). A pair that cannot be registered is a 422 naming `images[i]`; a panorama over the pixel limit a 422 naming `images`.";
+    const MAIN_IMAGE: bool = true;
+
+    fn example() -> serde_json::Value {
+        json!({"images": [examples::pair_a(), examples::pair_b()], "max_features": 300})
+    }
+
+    fn limits() -> Vec<ComponentLimits> {
+        vec![limits::of::<GeometryStitchRequest>()]
+    }
+
+    fn run(
+        req: GeometryStitchRequest,
+        ctx: &mut OpCtx<'_>,
+    ) -> Result<GeometryStitchResponse, ApiError> {
+        GeometryStitchRequest::IMAGES.check_len(req.images.len())?;
+        let mut matching = ImageMatchParams::default();
+        matching.features.max_features =
+            MAX_FEATURES_LIMIT.check(req.max_features.unwrap_or(4000))?;
+        matching.fit.threshold =
+            GeometryStitchRequest::THRESHOLD.check(req.threshold.unwrap_or(3.0))?;
+        matching.fit.seed = req.seed.unwrap_or(0);
+        let params = StitchParams {
+            matching,
+            max_pixels: ctx.max_pixels(),
+        };
+        let images = req
+            .images
+            .iter()
+            .enumerate()
+            .map(|(i, im)| ctx.decode(&format!("images[{i}]"), im))
+            .collect::<Result<Vec<_>, _>>()?;
+        let pano = ctx.kernel(|stop| stitch(&images, &params, stop))?;
+        Ok(GeometryStitchResponse {
+            image: ctx.main_image("image", &pano.image, ImageKind::Unit)?,
+            homographies: pano.homographies.iter().map(rows).collect(),
+            inliers: pano.inliers,
+        })
+    }
+}
+
+impl GeometryStitchRequest {
+    const IMAGES: FieldLimit = FieldLimit::items("images", 2, MAX_IMAGES);
+    const THRESHOLD: FieldLimit = FieldLimit::number("threshold", THRESHOLD);
+}
+
+impl Limited for GeometryStitchRequest {
+    const LIMITS: &'static [FieldLimit] = &[Self::IMAGES, MAX_FEATURES_LIMIT, Self::THRESHOLD];
+}

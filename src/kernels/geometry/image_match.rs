@@ -1,0 +1,203 @@
+//! Two images registered by their features: detect and describe both (ORB-style, see
+//! [`crate::kernels::features::orb`]), match descriptors (ratio test, cross-check), fit the
+//! model robustly ([`fit`]).
+//!
+//! `a` is the source and `b` the destination: the matrix maps positions of `a` to `b`
+//! (`b ~ H a`, or `b^T F a = 0`).
+
+use nalgebra::Matrix3;
+
+use super::transform::refine_homography_irls_scaled;
+use super::{FitError, FitParams, FitResult, Model, Point, fit, residuals};
+use crate::kernels::features::{MatchParams, OrbParams, detect_and_describe, match_descriptors};
+use crate::kernels::{Image, KernelError, Stop};
+
+/// Settings of [`match_images`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct ImageMatchParams {
+    /// Detection and description (default 4000 features).
+    pub features: OrbParams,
+    /// Descriptor matching.
+    pub matching: MatchParams,
+    /// The robust fit (default homography, RANSAC, 3 px).
+    pub fit: FitParams,
+    /// Homographies: a last refinement with errors in units of each match's keypoint scale.
+    pub scale_weighting: bool,
+}
+
+impl Default for ImageMatchParams {
+    fn default() -> Self {
+        Self {
+            features: OrbParams {
+                max_features: 4000,
+                ..OrbParams::default()
+            },
+            matching: MatchParams::default(),
+            fit: FitParams::default(),
+            scale_weighting: true,
+        }
+    }
+}
+
+/// What [`match_images`] found.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ImageMatch {
+    /// Keypoints found in `a`.
+    pub keypoints_a: usize,
+    /// Keypoints found in `b`.
+    pub keypoints_b: usize,
+    /// Matched positions `(in a, in b)` after the ratio test and cross-check.
+    pub matches: Vec<(Point, Point)>,
+    /// The robust fit on `matches` (its inliers index `matches`).
+    pub fit: FitResult,
+}
+
+/// Registers `a` to `b` (module docs). Errors name `image_a` / `image_b`: no features, too few
+/// matches for the model, no consensus.
+pub fn match_images(
+    a: &Image,
+    b: &Image,
+    params: &ImageMatchParams,
+    stop: Stop<'_>,
+) -> Result<ImageMatch, KernelError> {
+    let (fa, fb) = rayon::join(
+        || detect_and_describe(a, &params.features, stop),
+        || detect_and_describe(b, &params.features, stop),
+    );
+    let (fa, fb) = (fa?, fb?);
+    for (f, field) in [(&fa, "image_a"), (&fb, "image_b")] {
+        if f.keypoints.is_empty() {
+            return Err(KernelError::invalid(
+                field,
+                "no features found (a flat or tiny image)",
+            ));
+        }
+    }
+    stop.check()?;
+    let m = match_descriptors(&fa.descriptors, &fb.descriptors, &params.matching);
+    let matches: Vec<(Point, Point)> = m
+        .iter()
+        .map(|m| {
+            let (p, q) = (fa.keypoints[m.a], fb.keypoints[m.b]);
+            ([p.x, p.y], [q.x, q.y])
+        })
+        .collect();
+    let need = params.fit.model.min_points();
+    if matches.len() < need.max(params.fit.min_inliers.unwrap_or(0)) {
+        return Err(KernelError::invalid(
+            "image_b",
+            format!(
+                "only {} matches between image_a and image_b, the {} needs {need}",
+                matches.len(),
+                params.fit.model.name()
+            ),
+        ));
+    }
+    let src: Vec<Point> = matches.iter().map(|m| m.0).collect();
+    let dst: Vec<Point> = matches.iter().map(|m| m.1).collect();
+    let fit = fit(&src, &dst, &params.fit, stop).map_err(|e| match e {
+        KernelError::Invalid { message, .. } => KernelError::invalid(
+            "image_b",
+            format!(
+                "no {} between image_a and image_b: {message}",
+                params.fit.model.name()
+            ),
+        ),
+        e => e,
+    })?;
+    let mut fit = fit;
+    if params.fit.model == Model::Homography && params.fit.refine && params.scale_weighting {
+        // Keypoints of coarser levels are located less precisely (in proportion to their
+        // scale): a last reweighted refinement measures errors in units of that scale.
+        let sigma: Vec<f64> = m
+            .iter()
+            .map(|m| 0.5 * f64::from(fa.keypoints[m.a].scale + fb.keypoints[m.b].scale))
+            .collect();
+        let t = params.fit.threshold;
+        if let Ok(h) =
+            refine_homography_irls_scaled(fit.matrix, &src, &dst, Some(&sigma), 0.5 * t, 2.0 * t, 4)
+        {
+            let e = residuals(&h, &src, &dst, &params.fit).map_err(FitError::into_kernel)?;
+            let inliers: Vec<usize> = (0..e.len()).filter(|&i| e[i] <= t).collect();
+            if inliers.len() >= need {
+                let rms = (inliers.iter().map(|&i| e[i] * e[i]).sum::<f64>()
+                    / inliers.len() as f64)
+                    .sqrt();
+                fit = FitResult {
+                    matrix: h,
+                    inliers,
+                    rms,
+                    iterations: fit.iterations,
+                };
+            }
+        }
+    }
+    Ok(ImageMatch {
+        keypoints_a: fa.keypoints.len(),
+        keypoints_b: fb.keypoints.len(),
+        matches,
+        fit,
+    })
+}
+
+/// `a` and `b` side by side (RGB; `b` to the right of `a`), each match drawn as a line: inliers
+/// green, the others red.
+pub fn draw_matches(a: &Image, b: &Image, matches: &[(Point, Point)], inliers: &[usize]) -> Image {
+    let rgb = |img: &Image, x: usize, y: usize, c: usize| {
+        let k = img.channels();
+        img.get(x, y, if k >= 3 { c } else { 0 })
+    };
+    let (wa, w, h) = (a.width(), a.width() + b.width(), a.height().max(b.height()));
+    let mut out = Image::zeros(w, h, 3);
+    for y in 0..h {
+        for x in 0..w {
+            for c in 0..3 {
+                let v = if x < wa {
+                    if y < a.height() { rgb(a, x, y, c) } else { 0.0 }
+                } else if y < b.height() {
+                    rgb(b, x - wa, y, c)
+                } else {
+                    0.0
+                };
+                out.set(x, y, c, v);
+            }
+        }
+    }
+    let mut is_in = vec![false; matches.len()];
+    for &i in inliers {
+        if i < is_in.len() {
+            is_in[i] = true;
+        }
+    }
+    // Outliers first, so inliers are drawn on top.
+    for pass in [false, true] {
+        for (m, &inl) in matches.iter().zip(&is_in) {
+            if inl != pass {
+                continue;
+            }
+            let color = if inl {
+                [0.1, 1.0, 0.2]
+            } else {
+                [1.0, 0.15, 0.1]
+            };
+            let (p, q) = (m.0, [m.1[0] + wa as f64, m.1[1]]);
+            let n = ((q[0] - p[0]).abs().max((q[1] - p[1]).abs()).ceil() as usize).max(1);
+            for s in 0..=n {
+                let t = s as f64 / n as f64;
+                let (x, y) = (p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1]));
+                let (x, y) = (x.round(), y.round());
+                if x >= 0.0 && y >= 0.0 && (x as usize) < w && (y as usize) < h {
+                    for (c, v) in color.iter().enumerate() {
+                        out.set(x as usize, y as usize, c, *v);
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The matrix mapping `a` to `b` applied to `p` (convenience for callers).
+pub fn transfer(h: &Matrix3<f64>, p: Point) -> Option<Point> {
+    super::normalize::apply_homography(h, p)
+}

@@ -1,0 +1,512 @@
+//! Warping by a 3x3 matrix (projective, affine or any transform of `geometry/fit`).
+//!
+//! `H` maps source pixel coordinates to the output frame: `[X, Y, W]^T = H [x, y, 1]^T`, output
+//! position `(X / W, Y / W)` (pixel centres, `x` right, `y` down, as everywhere). Output pixel
+//! `(i, j)` sits at frame position `(i + ox, j + oy)` for the `offset` `(ox, oy)`, so a panorama
+//! can start left of or above the source. Each output pixel reads the source at
+//! `H^-1 (i + ox, j + oy, 1)^T` (or at `H (i + ox, j + oy, 1)^T` with `inverse`, OpenCV's
+//! `WARP_INVERSE_MAP`), interpolated:
+//!
+//! - `Nearest`: the sample at `floor(x + 0.5), floor(y + 0.5)`;
+//! - `Bilinear`: `2 x 2` taps, weights `1 - |t|` (`cv2.INTER_LINEAR`);
+//! - `Bicubic`: `4 x 4` taps, Keys cubic with `a = -0.75` (`cv2.INTER_CUBIC`).
+//!
+//! Taps outside the source come from the [`Padding`] (`zero` by default: uncovered output is
+//! 0, and pixels near the source's edge blend towards 0 as `cv2.BORDER_CONSTANT` does). A
+//! position where `W = 0` (the line at infinity) reads the padding's constant. Rows are
+//! computed in parallel; the position is evaluated in `f64`, the taps in `f32`. The 8-bit
+//! variant interpolates bytes the same way and rounds to the nearest level.
+
+use nalgebra::Matrix3;
+use rayon::prelude::*;
+
+use crate::kernels::border::source_index;
+use crate::kernels::range::Range;
+use crate::kernels::{Image, Image8, KernelError, Padding, Stop};
+
+/// Accepted output sides (px).
+pub const SIDE: Range = Range::int(1, 1 << 16);
+/// Accepted offsets (px).
+pub const OFFSET: Range = Range::closed(-1.0e6, 1.0e6);
+
+/// Interpolation of [`warp_perspective`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum WarpSampling {
+    /// Nearest sample.
+    Nearest,
+    /// Bilinear, 2 x 2 taps.
+    #[default]
+    Bilinear,
+    /// Keys bicubic (`a = -0.75`), 4 x 4 taps.
+    Bicubic,
+}
+
+/// Settings of [`warp_perspective`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WarpParams {
+    /// Output width (px).
+    pub width: usize,
+    /// Output height (px).
+    pub height: usize,
+    /// Frame position `(ox, oy)` of output pixel `(0, 0)`.
+    pub offset: [f64; 2],
+    /// Interpolation.
+    pub sampling: WarpSampling,
+    /// Samples outside the source.
+    pub padding: Padding,
+    /// The matrix maps output frame positions to the source (not source to output).
+    pub inverse: bool,
+}
+
+impl WarpParams {
+    /// An output of `width x height` at offset 0, bilinear, zero padding.
+    pub fn new(width: usize, height: usize) -> Self {
+        Self {
+            width,
+            height,
+            offset: [0.0, 0.0],
+            sampling: WarpSampling::Bilinear,
+            padding: Padding::Zero,
+            inverse: false,
+        }
+    }
+}
+
+/// Checks a 3x3 matrix: finite and invertible (`|det| > 1e-12 |H|^3`).
+pub fn check_matrix3(h: &Matrix3<f64>, field: &'static str) -> Result<Matrix3<f64>, KernelError> {
+    if !h.iter().all(|v| v.is_finite()) {
+        return Err(KernelError::invalid(field, "entries must be finite"));
+    }
+    let n = h.norm();
+    if !(h.determinant().abs() > 1e-12 * n * n * n) {
+        return Err(KernelError::invalid(field, "must be invertible"));
+    }
+    h.try_inverse()
+        .ok_or_else(|| KernelError::invalid(field, "must be invertible"))
+}
+
+/// The map from output pixel `(i, j, 1)` to the homogeneous source position.
+pub fn source_map(h: &Matrix3<f64>, params: &WarpParams) -> Result<Matrix3<f64>, KernelError> {
+    SIDE.check("width", params.width)?;
+    SIDE.check("height", params.height)?;
+    OFFSET.check("offset[0]", params.offset[0])?;
+    OFFSET.check("offset[1]", params.offset[1])?;
+    let inv = check_matrix3(h, "matrix")?;
+    let t = Matrix3::new(
+        1.0,
+        0.0,
+        params.offset[0],
+        0.0,
+        1.0,
+        params.offset[1],
+        0.0,
+        0.0,
+        1.0,
+    );
+    Ok(if params.inverse { h * t } else { inv * t })
+}
+
+/// Keys cubic weights (`a = -0.75`) for taps at offsets `-1, 0, 1, 2` of fraction `x`.
+#[inline]
+fn cubic_weights(x: f32) -> [f32; 4] {
+    const A: f32 = -0.75;
+    let c0 = ((A * (x + 1.0) - 5.0 * A) * (x + 1.0) + 8.0 * A) * (x + 1.0) - 4.0 * A;
+    let c1 = ((A + 2.0) * x - (A + 3.0)) * x * x + 1.0;
+    let c2 = ((A + 2.0) * (1.0 - x) - (A + 3.0)) * (1.0 - x) * (1.0 - x) + 1.0;
+    [c0, c1, c2, 1.0 - c0 - c1 - c2]
+}
+
+/// A sample type the warp reads and writes (`f32` as is, bytes as `0..=255`).
+trait Sample: Copy + Send + Sync + Default {
+    fn get(self) -> f32;
+    fn put(v: f32) -> Self;
+}
+
+impl Sample for f32 {
+    #[inline]
+    fn get(self) -> f32 {
+        self
+    }
+    #[inline]
+    fn put(v: f32) -> Self {
+        v
+    }
+}
+
+impl Sample for u8 {
+    #[inline]
+    fn get(self) -> f32 {
+        f32::from(self)
+    }
+    #[inline]
+    fn put(v: f32) -> Self {
+        // `as` saturates (and maps NaN to 0).
+        (v + 0.5) as u8
+    }
+}
+
+struct Source<'a, T> {
+    data: &'a [T],
+    w: usize,
+    h: usize,
+    c: usize,
+    padding: Padding,
+    /// The padding's constant in the sample's units.
+    constant: f32,
+}
+
+impl<T: Sample> Source<'_, T> {
+    /// Sample `(x, y, k)` with the padding (indices may lie anywhere).
+    #[inline]
+    fn at(&self, x: isize, y: isize, k: usize) -> f32 {
+        match (
+            source_index(x, self.w, self.padding),
+            source_index(y, self.h, self.padding),
+        ) {
+            (Some(x), Some(y)) => self.data[(y * self.w + x) * self.c + k].get(),
+            _ => self.constant,
+        }
+    }
+
+    /// Whether a `taps x taps` block at `(x0, y0)` reads only the padding's constant.
+    #[inline]
+    fn all_outside(&self, x0: isize, y0: isize, taps: isize) -> bool {
+        matches!(self.padding, Padding::Zero | Padding::Constant(_))
+            && (x0 + taps <= 0 || y0 + taps <= 0 || x0 >= self.w as isize || y0 >= self.h as isize)
+    }
+
+    #[inline]
+    fn sample(&self, sx: f64, sy: f64, sampling: WarpSampling, out: &mut [T]) {
+        let c = self.c;
+        if !(sx.is_finite() && sy.is_finite()) || sx.abs() > 1e9 || sy.abs() > 1e9 {
+            let v = if matches!(self.padding, Padding::Zero | Padding::Constant(_)) {
+                self.constant
+            } else {
+                // Far outside under a folding padding: the nearest representable position.
+                let (x, y) = (sx.clamp(-1e9, 1e9), sy.clamp(-1e9, 1e9));
+                return self.sample(
+                    if x.is_nan() { 0.0 } else { x },
+                    if y.is_nan() { 0.0 } else { y },
+                    sampling,
+                    out,
+                );
+            };
+            out.iter_mut().for_each(|o| *o = T::put(v));
+            return;
+        }
+        match sampling {
+            WarpSampling::Nearest => {
+                let (x, y) = ((sx + 0.5).floor() as isize, (sy + 0.5).floor() as isize);
+                for (k, o) in out.iter_mut().enumerate() {
+                    *o = T::put(self.at(x, y, k));
+                }
+            }
+            WarpSampling::Bilinear => {
+                let (fx0, fy0) = (sx.floor(), sy.floor());
+                let (x0, y0) = (fx0 as isize, fy0 as isize);
+                let (fx, fy) = ((sx - fx0) as f32, (sy - fy0) as f32);
+                if x0 >= 0 && y0 >= 0 && x0 + 1 < self.w as isize && y0 + 1 < self.h as isize {
+                    let i = (y0 as usize * self.w + x0 as usize) * c;
+                    let r = self.w * c;
+                    let d = self.data;
+                    for (k, o) in out.iter_mut().enumerate() {
+                        let (a, b) = (d[i + k].get(), d[i + c + k].get());
+                        let (p, q) = (d[i + r + k].get(), d[i + r + c + k].get());
+                        let top = a + fx * (b - a);
+                        let bottom = p + fx * (q - p);
+                        *o = T::put(top + fy * (bottom - top));
+                    }
+                } else if self.all_outside(x0, y0, 2) {
+                    out.iter_mut().for_each(|o| *o = T::put(self.constant));
+                } else {
+                    for (k, o) in out.iter_mut().enumerate() {
+                        let (a, b) = (self.at(x0, y0, k), self.at(x0 + 1, y0, k));
+                        let (p, q) = (self.at(x0, y0 + 1, k), self.at(x0 + 1, y0 + 1, k));
+                        let top = a + fx * (b - a);
+                        let bottom = p + fx * (q - p);
+                        *o = T::put(top + fy * (bottom - top));
+                    }
+                }
+            }
+            WarpSampling::Bicubic => {
+                let (fx0, fy0) = (sx.floor(), sy.floor());
+                let (x0, y0) = (fx0 as isize - 1, fy0 as isize - 1);
+                if self.all_outside(x0, y0, 4) {
+                    out.iter_mut().for_each(|o| *o = T::put(self.constant));
+                    return;
+                }
+                let wx = cubic_weights((sx - fx0) as f32);
+                let wy = cubic_weights((sy - fy0) as f32);
+                let inside =
+                    x0 >= 0 && y0 >= 0 && x0 + 3 < self.w as isize && y0 + 3 < self.h as isize;
+                for (k, o) in out.iter_mut().enumerate() {
+                    let mut acc = 0.0;
+                    for (dy, wy) in wy.iter().enumerate() {
+                        let y = y0 + dy as isize;
+                        let mut row = 0.0;
+                        for (dx, wx) in wx.iter().enumerate() {
+                            let x = x0 + dx as isize;
+                            let v = if inside {
+                                self.data[(y as usize * self.w + x as usize) * c + k].get()
+                            } else {
+                                self.at(x, y, k)
+                            };
+                            row += wx * v;
+                        }
+                        acc += wy * row;
+                    }
+                    *o = T::put(acc);
+                }
+            }
+        }
+    }
+}
+
+fn warp_into<T: Sample>(
+    src: &Source<'_, T>,
+    m: &Matrix3<f64>,
+    params: &WarpParams,
+    out: &mut [T],
+    stop: Stop<'_>,
+) -> Result<(), KernelError> {
+    let (ow, c) = (params.width, src.c);
+    out.par_chunks_mut(ow * c)
+        .enumerate()
+        .try_for_each(|(j, row)| {
+            stop.check()?;
+            let y = j as f64;
+            let bx = m[(0, 1)] * y + m[(0, 2)];
+            let by = m[(1, 1)] * y + m[(1, 2)];
+            let bw = m[(2, 1)] * y + m[(2, 2)];
+            for (i, px) in row.chunks_exact_mut(c).enumerate() {
+                let x = i as f64;
+                let w = m[(2, 0)] * x + bw;
+                let iw = if w != 0.0 { 1.0 / w } else { f64::NAN };
+                let sx = (m[(0, 0)] * x + bx) * iw;
+                let sy = (m[(1, 0)] * x + by) * iw;
+                src.sample(sx, sy, params.sampling, px);
+            }
+            Ok(())
+        })
+}
+
+fn check_padding(p: Padding) -> Result<(), KernelError> {
+    if let Padding::Constant(v) = p
+        && !v.is_finite()
+    {
+        return Err(KernelError::invalid("value", "must be finite"));
+    }
+    Ok(())
+}
+
+/// Warps `img` by `h` into a `params.width x params.height` output (module docs). Errors: a
+/// non-finite or singular matrix (`matrix`), sizes or offsets out of range, an empty source.
+pub fn warp_perspective(
+    img: &Image,
+    h: &Matrix3<f64>,
+    params: &WarpParams,
+    stop: Stop<'_>,
+) -> Result<Image, KernelError> {
+    check_padding(params.padding)?;
+    let m = source_map(h, params)?;
+    if img.pixels() == 0 {
+        return Err(KernelError::invalid("image", "must not be empty"));
+    }
+    let src = Source {
+        data: img.data(),
+        w: img.width(),
+        h: img.height(),
+        c: img.channels(),
+        padding: params.padding,
+        constant: params.padding.constant(),
+    };
+    let mut out = Image::zeros(params.width, params.height, img.channels());
+    warp_into(&src, &m, params, out.data_mut(), stop)?;
+    Ok(out)
+}
+
+/// [`warp_perspective`] on bytes; the result rounded to the nearest level. A `constant`
+/// padding must be an 8-bit level (`k / 255`).
+pub fn warp_perspective8(
+    img: &Image8,
+    h: &Matrix3<f64>,
+    params: &WarpParams,
+    stop: Stop<'_>,
+) -> Result<Image8, KernelError> {
+    let m = source_map(h, params)?;
+    let level = params
+        .padding
+        .constant_u8()
+        .ok_or_else(|| KernelError::invalid("value", "must be an 8-bit level k / 255"))?;
+    let (w, hh) = img.dims();
+    if w * hh == 0 {
+        return Err(KernelError::invalid("image", "must not be empty"));
+    }
+    let src = Source {
+        data: img.data(),
+        w,
+        h: hh,
+        c: img.channels(),
+        padding: params.padding,
+        constant: f32::from(level),
+    };
+    let mut out = vec![0u8; params.width * params.height * img.channels()];
+    warp_into(&src, &m, params, &mut out, stop)?;
+    Image8::from_vec(params.width, params.height, img.channels(), out)
+}
+
+/// The bounding box `[min_x, min_y, max_x, max_y]` of a `w x h` image's pixel centres mapped by
+/// `h`, or `None` when a corner maps to or beyond the line at infinity (`W <= 0`).
+pub fn mapped_bounds(h: &Matrix3<f64>, w: usize, hh: usize) -> Option<[f64; 4]> {
+    let (xm, ym) = ((w.max(1) - 1) as f64, (hh.max(1) - 1) as f64);
+    let mut b = [
+        f64::INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::NEG_INFINITY,
+    ];
+    for (x, y) in [(0.0, 0.0), (xm, 0.0), (xm, ym), (0.0, ym)] {
+        let ww = h[(2, 0)] * x + h[(2, 1)] * y + h[(2, 2)];
+        if !(ww > 0.0) {
+            return None;
+        }
+        let px = (h[(0, 0)] * x + h[(0, 1)] * y + h[(0, 2)]) / ww;
+        let py = (h[(1, 0)] * x + h[(1, 1)] * y + h[(1, 2)]) / ww;
+        b = [b[0].min(px), b[1].min(py), b[2].max(px), b[3].max(py)];
+    }
+    b.iter().all(|v| v.is_finite()).then_some(b)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernels::geometry::rng::Rng;
+
+    fn smooth(w: usize, h: usize, c: usize) -> Image {
+        Image::from_fn(w, h, c, |x, y, k| {
+            let (x, y) = (x as f32, y as f32);
+            0.5 + 0.25 * (0.11 * x + 0.7 * k as f32).sin() * (0.07 * y).cos()
+                + 0.1 * (0.05 * (x + y)).sin()
+        })
+    }
+
+    fn random_h(r: &mut Rng) -> Matrix3<f64> {
+        let mut u = || r.uniform() * 2.0 - 1.0;
+        Matrix3::new(
+            1.0 + 0.08 * u(),
+            0.08 * u(),
+            4.0 * u(),
+            0.08 * u(),
+            1.0 + 0.08 * u(),
+            4.0 * u(),
+            3e-4 * u(),
+            3e-4 * u(),
+            1.0,
+        )
+    }
+
+    #[test]
+    fn identity_is_an_exact_copy_for_every_sampling() {
+        let img = smooth(23, 17, 3);
+        for sampling in [
+            WarpSampling::Nearest,
+            WarpSampling::Bilinear,
+            WarpSampling::Bicubic,
+        ] {
+            let p = WarpParams {
+                sampling,
+                ..WarpParams::new(23, 17)
+            };
+            let out = warp_perspective(&img, &Matrix3::identity(), &p, Stop::never()).unwrap();
+            for (a, b) in out.data().iter().zip(img.data()) {
+                assert!((a - b).abs() < 1e-6, "{sampling:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn bilinear_reproduces_ramps_under_affine_maps() {
+        // A linear function of position, warped by an affine map, is the function at the
+        // mapped-back position (bilinear interpolation is exact on linear functions).
+        let img = Image::from_fn(60, 50, 1, |x, y, _| 0.3 * x as f32 + 0.2 * y as f32);
+        let a = Matrix3::new(0.9, 0.1, 3.5, -0.05, 1.1, -2.25, 0.0, 0.0, 1.0);
+        let p = WarpParams::new(60, 50);
+        let out = warp_perspective(&img, &a, &p, Stop::never()).unwrap();
+        let inv = a.try_inverse().unwrap();
+        for y in 10..40 {
+            for x in 10..50 {
+                let s = inv * nalgebra::Vector3::new(x as f64, y as f64, 1.0);
+                let want = 0.3 * s[0] + 0.2 * s[1];
+                assert!((f64::from(out.get(x, y, 0)) - want).abs() < 1e-3);
+            }
+        }
+    }
+
+    #[test]
+    fn warping_by_h_then_h_inverse_is_identity() {
+        let img = smooth(96, 80, 2);
+        let mut r = Rng::new(17);
+        for _ in 0..8 {
+            let h = random_h(&mut r);
+            for sampling in [WarpSampling::Bilinear, WarpSampling::Bicubic] {
+                let p = WarpParams {
+                    sampling,
+                    ..WarpParams::new(96, 80)
+                };
+                let there = warp_perspective(&img, &h, &p, Stop::never()).unwrap();
+                let back =
+                    warp_perspective(&there, &h.try_inverse().unwrap(), &p, Stop::never()).unwrap();
+                let mut worst = 0.0f32;
+                for y in 12..68 {
+                    for x in 12..84 {
+                        for k in 0..2 {
+                            worst = worst.max((back.get(x, y, k) - img.get(x, y, k)).abs());
+                        }
+                    }
+                }
+                assert!(worst < 0.01, "{sampling:?}: {worst}");
+            }
+        }
+    }
+
+    #[test]
+    fn bytes_and_floats_agree_and_offsets_shift() {
+        let img = smooth(40, 30, 3);
+        let img8 = Image8::from_f32_rounded(&img);
+        let h = Matrix3::new(1.05, 0.02, 2.0, -0.03, 0.97, 1.0, 1e-4, 2e-4, 1.0);
+        for padding in [Padding::Zero, Padding::Replicate, Padding::Reflect] {
+            let p = WarpParams {
+                padding,
+                offset: [-3.0, 2.0],
+                ..WarpParams::new(45, 33)
+            };
+            let f = warp_perspective(&img8.to_f32(), &h, &p, Stop::never()).unwrap();
+            let b = warp_perspective8(&img8, &h, &p, Stop::never()).unwrap();
+            for (x, y) in f.data().iter().zip(b.data()) {
+                assert!((x * 255.0 - f32::from(*y)).abs() <= 0.51, "{x} {y}");
+            }
+        }
+        // An offset of (dx, dy) is the identity warp read dx, dy further on.
+        let p = WarpParams {
+            offset: [3.0, -2.0],
+            ..WarpParams::new(40, 30)
+        };
+        let out = warp_perspective(&img, &Matrix3::identity(), &p, Stop::never()).unwrap();
+        assert_eq!(out.get(5, 7, 1), img.get(8, 5, 1));
+        assert_eq!(out.get(39, 0, 0), 0.0);
+    }
+
+    #[test]
+    fn bad_matrices_are_refused() {
+        let img = smooth(8, 8, 1);
+        let p = WarpParams::new(8, 8);
+        assert!(warp_perspective(&img, &Matrix3::zeros(), &p, Stop::never()).is_err());
+        let mut nan = Matrix3::identity();
+        nan[(0, 1)] = f64::NAN;
+        assert!(warp_perspective(&img, &nan, &p, Stop::never()).is_err());
+        // A matrix sending part of the output to infinity is fine: those pixels are the padding.
+        let h = Matrix3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.2, 0.0, 1.0);
+        let out = warp_perspective(&img, &h, &WarpParams::new(30, 8), Stop::never()).unwrap();
+        assert!(out.data().iter().all(|v| v.is_finite()));
+    }
+}

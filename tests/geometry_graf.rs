@@ -1,0 +1,249 @@
+//! Feature matching on real images: Oxford graf 1 -> 3 against its ground-truth homography
+//! (peer: OpenCV ORB(4000) + ratio 0.8 + findHomography RANSAC 3 px on the same pair,
+//! 1.178 px, measured by `bench/compare_geometry.py --accuracy-only` with OpenCV 5.1), and a
+//! photo warped by a known homography with noise.
+
+mod common;
+
+use fovea::kernels::geometry::image_match::{ImageMatchParams, match_images};
+use fovea::kernels::geometry::rng::Rng;
+use fovea::kernels::warp::{WarpParams, WarpSampling, warp_perspective};
+use fovea::kernels::{Image, Padding, Stop};
+use nalgebra::{Matrix3, Vector3};
+
+/// OpenCV's figure on this pair (mean error of the 4 corners and the centre, px).
+const OPENCV_GRAF_1_3: f64 = 1.178;
+
+fn h13() -> Matrix3<f64> {
+    let text = std::fs::read_to_string(common::data("oxford-graf-homography/H1to3p.xml")).unwrap();
+    let data = text
+        .split("<data>")
+        .nth(1)
+        .unwrap()
+        .split("</data>")
+        .next()
+        .unwrap();
+    let v: Vec<f64> = data
+        .split_whitespace()
+        .map(|t| t.parse().unwrap())
+        .collect();
+    Matrix3::from_row_slice(&v)
+}
+
+fn map(h: &Matrix3<f64>, p: [f64; 2]) -> [f64; 2] {
+    let v = h * Vector3::new(p[0], p[1], 1.0);
+    [v[0] / v[2], v[1] / v[2]]
+}
+
+/// Transfer errors of the 4 corners and the centre of a `w x h` image.
+fn corner_errors(a: &Matrix3<f64>, b: &Matrix3<f64>, w: usize, h: usize) -> Vec<f64> {
+    let (x, y) = ((w - 1) as f64, (h - 1) as f64);
+    [[0.0, 0.0], [x, 0.0], [x, y], [0.0, y], [x / 2.0, y / 2.0]]
+        .iter()
+        .map(|&p| {
+            let (q, r) = (map(a, p), map(b, p));
+            (q[0] - r[0]).hypot(q[1] - r[1])
+        })
+        .collect()
+}
+
+#[test]
+fn graf_1_to_3_is_at_least_as_accurate_as_opencv_orb() {
+    let a = common::load_rgb("oxford-graf-homography/graf1.png");
+    let b = common::load_rgb("oxford-graf-homography/graf3.png");
+    let m = match_images(&a, &b, &ImageMatchParams::default(), Stop::never()).unwrap();
+    let e = corner_errors(&m.fit.matrix, &h13(), a.width(), a.height());
+    let mean = e.iter().sum::<f64>() / e.len() as f64;
+    // How many matches the ground truth calls correct (within 3 px).
+    let truth = h13();
+    let correct = m
+        .matches
+        .iter()
+        .filter(|(p, q)| {
+            let r = map(&truth, *p);
+            (r[0] - q[0]).hypot(r[1] - q[1]) < 3.0
+        })
+        .count();
+    println!(
+        "graf 1 -> 3: {} + {} keypoints, {} matches ({correct} within 3 px of the truth), {} inliers, rms {:.3} px; corner and centre errors {e:.3?}, mean {mean:.3} px (OpenCV ORB: {OPENCV_GRAF_1_3} px)",
+        m.keypoints_a,
+        m.keypoints_b,
+        m.matches.len(),
+        m.fit.inliers.len(),
+        m.fit.rms
+    );
+    assert!(mean <= OPENCV_GRAF_1_3, "mean corner error {mean} px");
+}
+
+#[test]
+fn a_photo_warped_by_a_known_homography_with_noise_is_matched_back() {
+    let photo = common::load_rgb("images/home.jpg");
+    let (w, h) = photo.dims();
+    let truth = Matrix3::new(0.92, 0.12, 18.0, -0.07, 0.95, 25.0, 1.2e-4, -6e-5, 1.0);
+    let p = WarpParams {
+        sampling: WarpSampling::Bicubic,
+        padding: Padding::Zero,
+        ..WarpParams::new(w, h)
+    };
+    let mut warped = warp_perspective(&photo, &truth, &p, Stop::never()).unwrap();
+    let mut r = Rng::new(12);
+    for v in warped.data_mut() {
+        *v = (*v + 0.02 * r.normal() as f32).clamp(0.0, 1.0);
+    }
+    let warped = Image::from_vec(w, h, 3, warped.into_vec()).unwrap();
+    let m = match_images(&photo, &warped, &ImageMatchParams::default(), Stop::never()).unwrap();
+    let e = corner_errors(&m.fit.matrix, &truth, w, h);
+    let worst = e[..4].iter().copied().fold(0.0, f64::max);
+    println!(
+        "home.jpg {w} x {h} warped, noise 0.02: {} matches, {} inliers; corner errors {e:.3?}, worst {worst:.3} px",
+        m.matches.len(),
+        m.fit.inliers.len()
+    );
+    assert!(worst < 1.0, "worst corner error {worst} px");
+}
+
+#[test]
+fn two_overlapping_crops_stitch_back_into_the_photo() {
+    use fovea::kernels::geometry::stitch::{StitchParams, stitch};
+    let photo = common::load_rgb("images/home.jpg");
+    let (w, h) = photo.dims();
+    let crop = |x0: usize, cw: usize| Image::from_fn(cw, h, 3, |x, y, c| photo.get(x0 + x, y, c));
+    let (a, b) = (crop(0, 320), crop(192, 320));
+    let p = stitch(&[a, b], &StitchParams::default(), Stop::never()).unwrap();
+    let (pw, ph) = p.image.dims();
+    // Panorama pixel (u, v) is position (u, v) - t of crop 0's frame, which is the photo's.
+    let t = p.homographies[0];
+    let (ox, oy) = (-t[(0, 2)], -t[(1, 2)]);
+    let (mut sum, mut n, mut seam_sum, mut seam_n, mut worst_col) = (0.0f64, 0, 0.0f64, 0, 0.0f64);
+    let mut worst_at = 0;
+    for u in 0..pw {
+        let (mut col, mut cn) = (0.0f64, 0);
+        for v in 0..ph {
+            let (x, y) = (u as f64 + ox, v as f64 + oy);
+            let (xi, yi) = (x.round() as isize, y.round() as isize);
+            if (x - xi as f64).abs() > 1e-6
+                || xi < 0
+                || yi < 0
+                || xi >= w as isize
+                || yi >= h as isize
+            {
+                continue;
+            }
+            for c in 0..3 {
+                let d = f64::from(
+                    (p.image.get(u, v, c) - photo.get(xi as usize, yi as usize, c)).abs(),
+                );
+                sum += d;
+                n += 1;
+                col += d;
+                cn += 1;
+                if (176..336).contains(&xi) {
+                    seam_sum += d;
+                    seam_n += 1;
+                }
+            }
+        }
+        // The panorama's own outermost columns are resampling edges, not seams.
+        if cn > 0 && u > 0 && u + 1 < pw && col / cn as f64 > worst_col {
+            worst_col = col / cn as f64;
+            worst_at = u;
+        }
+    }
+    let mean = sum / n.max(1) as f64;
+    let seam = seam_sum / seam_n.max(1) as f64;
+    println!(
+        "stitched {pw} x {ph} (photo {w} x {h}), offset ({ox:.3}, {oy:.3}), inliers {:?}: mean |panorama - photo| {mean:.4}, over the overlap {seam:.4}, worst column {worst_col:.4} (panorama column {worst_at})",
+        p.inliers
+    );
+    assert!(
+        (pw as f64 / w as f64 - 1.0).abs() <= 0.05 && (ph as f64 / h as f64 - 1.0).abs() <= 0.05
+    );
+    assert!(n > 3 * w * h * 9 / 10, "compared {n} samples");
+    assert!(
+        mean < 0.02 && seam < 0.02 && worst_col < 0.04,
+        "{mean} {seam} {worst_col}"
+    );
+}
+
+#[test]
+#[ignore = "exploration: prints the graf error of several settings"]
+fn graf_variants() {
+    use fovea::kernels::geometry::{FitParams, Robust, fit};
+    let a = common::load_rgb("oxford-graf-homography/graf1.png");
+    let b = common::load_rgb("oxford-graf-homography/graf3.png");
+    let truth = h13();
+    let score = |h: &Matrix3<f64>| {
+        let e = corner_errors(h, &truth, a.width(), a.height());
+        e.iter().sum::<f64>() / e.len() as f64
+    };
+    let base = ImageMatchParams::default();
+    let mut variants: Vec<(String, ImageMatchParams)> = vec![];
+    for robust in [Robust::Ransac, Robust::Msac] {
+        for cross_check in [true, false] {
+            for seed in [0, 1, 2] {
+                let mut v = base.clone();
+                v.fit.robust = robust;
+                v.matching.cross_check = cross_check;
+                v.fit.seed = seed;
+                variants.push((
+                    format!("{robust:?} cross {cross_check} seed {seed} scaled"),
+                    v.clone(),
+                ));
+                v.scale_weighting = false;
+                variants.push((format!("{robust:?} cross {cross_check} seed {seed}"), v));
+            }
+        }
+    }
+    for (name, p) in variants {
+        let m = match_images(&a, &b, &p, Stop::never()).unwrap();
+        let src: Vec<[f64; 2]> = m.matches.iter().map(|x| x.0).collect();
+        let dst: Vec<[f64; 2]> = m.matches.iter().map(|x| x.1).collect();
+        let mut line = format!(
+            "{name}: {} matches, {} inliers, error {:.3}",
+            m.matches.len(),
+            m.fit.inliers.len(),
+            score(&m.fit.matrix)
+        );
+        for t2 in [1.0, 1.5, 2.0] {
+            let sel: Vec<usize> = (0..src.len())
+                .filter(|&i| {
+                    let r = map(&m.fit.matrix, src[i]);
+                    (r[0] - dst[i][0]).hypot(r[1] - dst[i][1]) < t2
+                })
+                .collect();
+            let s: Vec<[f64; 2]> = sel.iter().map(|&i| src[i]).collect();
+            let d: Vec<[f64; 2]> = sel.iter().map(|&i| dst[i]).collect();
+            let f = fit(
+                &s,
+                &d,
+                &FitParams {
+                    robust: Robust::None,
+                    ..FitParams::default()
+                },
+                Stop::never(),
+            )
+            .unwrap();
+            line += &format!(", refit {t2}: {} -> {:.3}", sel.len(), score(&f.matrix));
+        }
+        let sel: Vec<usize> = (0..src.len())
+            .filter(|&i| {
+                let r = map(&truth, src[i]);
+                (r[0] - dst[i][0]).hypot(r[1] - dst[i][1]) < 3.0
+            })
+            .collect();
+        let s: Vec<[f64; 2]> = sel.iter().map(|&i| src[i]).collect();
+        let d: Vec<[f64; 2]> = sel.iter().map(|&i| dst[i]).collect();
+        let f = fit(
+            &s,
+            &d,
+            &FitParams {
+                robust: Robust::None,
+                ..FitParams::default()
+            },
+            Stop::never(),
+        )
+        .unwrap();
+        line += &format!(", oracle inliers {}: {:.3}", sel.len(), score(&f.matrix));
+        println!("{line}");
+    }
+}
