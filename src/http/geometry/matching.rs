@@ -164,7 +164,6 @@ impl Operation for Match {
                 seed: req.seed.unwrap_or(0),
                 ..d
             },
-            scale_weighting: true,
         };
         let a = ctx.decode("image_a", &req.image_a)?;
         let b = ctx.decode("image_b", &req.image_b)?;

@@ -7,8 +7,7 @@
 
 use nalgebra::Matrix3;
 
-use super::transform::refine_homography_irls_scaled;
-use super::{FitError, FitParams, FitResult, Model, Point, fit, residuals};
+use super::{FitParams, FitResult, Point, fit};
 use crate::kernels::features::{MatchParams, OrbParams, detect_and_describe, match_descriptors};
 use crate::kernels::{Image, KernelError, Stop};
 
@@ -21,8 +20,6 @@ pub struct ImageMatchParams {
     pub matching: MatchParams,
     /// The robust fit (default homography, RANSAC, 3 px).
     pub fit: FitParams,
-    /// Homographies: a last refinement with errors in units of each match's keypoint scale.
-    pub scale_weighting: bool,
 }
 
 impl Default for ImageMatchParams {
@@ -34,7 +31,6 @@ impl Default for ImageMatchParams {
             },
             matching: MatchParams::default(),
             fit: FitParams::default(),
-            scale_weighting: true,
         }
     }
 }
@@ -105,33 +101,6 @@ pub fn match_images(
         ),
         e => e,
     })?;
-    let mut fit = fit;
-    if params.fit.model == Model::Homography && params.fit.refine && params.scale_weighting {
-        // Keypoints of coarser levels are located less precisely (in proportion to their
-        // scale): a last reweighted refinement measures errors in units of that scale.
-        let sigma: Vec<f64> = m
-            .iter()
-            .map(|m| 0.5 * f64::from(fa.keypoints[m.a].scale + fb.keypoints[m.b].scale))
-            .collect();
-        let t = params.fit.threshold;
-        if let Ok(h) =
-            refine_homography_irls_scaled(fit.matrix, &src, &dst, Some(&sigma), 0.5 * t, 2.0 * t, 4)
-        {
-            let e = residuals(&h, &src, &dst, &params.fit).map_err(FitError::into_kernel)?;
-            let inliers: Vec<usize> = (0..e.len()).filter(|&i| e[i] <= t).collect();
-            if inliers.len() >= need {
-                let rms = (inliers.iter().map(|&i| e[i] * e[i]).sum::<f64>()
-                    / inliers.len() as f64)
-                    .sqrt();
-                fit = FitResult {
-                    matrix: h,
-                    inliers,
-                    rms,
-                    iterations: fit.iterations,
-                };
-            }
-        }
-    }
     Ok(ImageMatch {
         keypoints_a: fa.keypoints.len(),
         keypoints_b: fb.keypoints.len(),

@@ -315,21 +315,6 @@ pub fn refine_homography_irls(
     cutoff: f64,
     rounds: usize,
 ) -> Result<Matrix3<f64>, FitError> {
-    refine_homography_irls_scaled(h, src, dst, None, c, cutoff, rounds)
-}
-
-/// [`refine_homography_irls`] with a position uncertainty `sigma_i` per match (px): errors are
-/// measured as `e_i / sigma_i` (for `c` and `cutoff`) and weighted by `1 / sigma_i^2`, as for
-/// keypoints found at coarser pyramid levels.
-pub fn refine_homography_irls_scaled(
-    h: Matrix3<f64>,
-    src: &[Point],
-    dst: &[Point],
-    sigma: Option<&[f64]>,
-    c: f64,
-    cutoff: f64,
-    rounds: usize,
-) -> Result<Matrix3<f64>, FitError> {
     let ts = hartley(src, "src")?;
     let td = hartley(dst, "dst")?;
     let td_inv = td.try_inverse().expect("a similarity is invertible");
