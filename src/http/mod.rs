@@ -23,6 +23,8 @@ pub mod op;
 pub mod openapi;
 pub mod params;
 pub mod restore;
+pub mod serve;
+pub mod shading;
 pub mod stereo;
 pub mod with_image;
 
@@ -41,6 +43,14 @@ use serde::Serialize;
 use crate::http::error::ApiError;
 use crate::jobs::{Pool, PoolConfig};
 
+/// The default of [`ServiceConfig::max_pixels`] (32 Mi pixels), which the committed document states.
+pub const DEFAULT_MAX_PIXELS: u64 = 32 << 20;
+
+/// The default of [`ServiceConfig::drain_delay`]: longer than `docker/k8s.yaml`'s readiness
+/// probe needs to see a 503 twice (period 5 s x failure threshold 2, timeout 1 s) plus a margin
+/// for the endpoint change to reach every node.
+pub const DEFAULT_DRAIN_DELAY: Duration = Duration::from_secs(15);
+
 /// Service settings the handlers need.
 #[derive(Debug, Clone)]
 pub struct ServiceConfig {
@@ -52,6 +62,11 @@ pub struct ServiceConfig {
     pub max_pixels: u64,
     /// Per-request deadline (queue time included).
     pub deadline: Duration,
+    /// After a shutdown request, how long the service keeps accepting and serving with
+    /// `/readyz` at 503, so load balancers stop sending before it stops accepting.
+    pub drain_delay: Duration,
+    /// Connection cap and read timeouts ([`serve::ConnectionLimits`]).
+    pub connections: serve::ConnectionLimits,
 }
 
 impl Default for ServiceConfig {
@@ -63,8 +78,10 @@ impl Default for ServiceConfig {
                 queue: 4 * workers,
             },
             max_body_bytes: 128 << 20,
-            max_pixels: 32 << 20,
+            max_pixels: DEFAULT_MAX_PIXELS,
             deadline: Duration::from_secs(30),
+            drain_delay: DEFAULT_DRAIN_DELAY,
+            connections: serve::ConnectionLimits::default(),
         }
     }
 }
@@ -74,6 +91,8 @@ struct Inner {
     pool: Pool,
     metrics: metrics::Metrics,
     draining: AtomicBool,
+    /// Set by [`AppState::skip_drain_delay`].
+    skip_drain_delay: AtomicBool,
 }
 
 /// Shared state of every handler.
@@ -90,6 +109,7 @@ impl AppState {
             pool,
             metrics,
             draining: AtomicBool::new(false),
+            skip_drain_delay: AtomicBool::new(false),
         }))
     }
     /// The settings.
@@ -112,6 +132,11 @@ impl AppState {
     pub fn draining(&self) -> bool {
         self.0.draining.load(Ordering::Relaxed)
     }
+    /// Makes the coming (or current) shutdown skip the drain delay: a person at a terminal
+    /// pressing Ctrl-C has no load balancer to wait for.
+    pub fn skip_drain_delay(&self) {
+        self.0.skip_drain_delay.store(true, Ordering::Relaxed);
+    }
 }
 
 /// Every operation served, in the order of `/v1/ops`.
@@ -124,6 +149,7 @@ pub fn operations() -> Vec<op::OpEntry> {
     ops.extend(stereo::ops());
     ops.extend(flow::ops());
     ops.extend(geometry::ops());
+    ops.extend(shading::ops());
     ops
 }
 
@@ -209,7 +235,8 @@ pub fn app(state: AppState) -> Router {
 
 /// The router for a given list of operations (tests add their own, e.g. one that panics).
 pub fn router(state: AppState, ops: Vec<op::OpEntry>) -> Router {
-    let doc = openapi::document();
+    let mut doc = openapi::document();
+    openapi::set_pixel_limit(&mut doc, state.config().max_pixels);
     let components = doc["components"]["schemas"]
         .as_object()
         .cloned()
@@ -267,6 +294,7 @@ pub fn router(state: AppState, ops: Vec<op::OpEntry>) -> Router {
         router = router.route(op.path, op.route);
     }
     let max_body = state.config().max_body_bytes;
+    let body_timeout = state.config().connections.body_read_timeout;
     router
         .fallback(|| async {
             ApiError::new(
@@ -285,6 +313,11 @@ pub fn router(state: AppState, ops: Vec<op::OpEntry>) -> Router {
             middleware::observe,
         ))
         .layer(DefaultBodyLimit::max(max_body))
+        .layer(axum::middleware::map_request(
+            move |req: axum::extract::Request| async move {
+                req.map(|b| axum::body::Body::new(serve::DeadlineBody::new(b, body_timeout)))
+            },
+        ))
         .with_state(state)
 }
 
@@ -335,11 +368,17 @@ pub async fn serve_router(
     let signal = async move {
         shutdown.await;
         drain_state.start_draining();
-        tracing::info!("shutdown requested: draining in-flight requests");
+        let delay = drain_state.config().drain_delay;
+        if !delay.is_zero() && !drain_state.0.skip_drain_delay.load(Ordering::Relaxed) {
+            tracing::info!(
+                drain_delay_ms = delay.as_millis() as u64,
+                "shutdown requested: /readyz answers 503; still serving for the drain delay"
+            );
+            tokio::time::sleep(delay).await;
+        }
+        tracing::info!("no longer accepting: finishing in-flight requests");
     };
-    axum::serve(listener, router)
-        .with_graceful_shutdown(signal)
-        .await?;
+    serve::serve_connections(listener, router, state.config().connections, signal).await?;
     tracing::info!("all requests answered; stopping");
     Ok(())
 }

@@ -20,9 +20,10 @@
 //! - [`warp`]: resampling and warping (resize, translate, pyramids);
 //! - [`features`]: Canny edges, Hough lines and circles;
 //! - [`geometry`]: transforms, homographies and epipolar geometry fitted to matches (least
-//!   squares, Levenberg-Marquardt, RANSAC / MSAC / LMedS);
-//! - [`fourier`], [`restore`], [`color`], [`stereo`], [`flow`]: spectra, restoration,
-//!   colour, stereo matching, optical flow.
+//!   squares, Levenberg-Marquardt, RANSAC / MSAC / LMedS), stitching, vanishing points,
+//!   triangulation;
+//! - [`fourier`], [`restore`], [`color`], [`stereo`], [`flow`], [`shading`]: spectra, restoration,
+//!   colour, stereo matching, optical flow, photometric stereo and depth from normals.
 
 pub mod border;
 pub mod cpu;
@@ -42,6 +43,7 @@ pub mod flow;
 pub mod fourier;
 pub mod geometry;
 pub mod restore;
+pub mod shading;
 pub mod stereo;
 pub mod warp;
 

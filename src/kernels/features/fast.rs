@@ -74,6 +74,7 @@ fn score(v: &[f32; 16], c: f32) -> f32 {
     best
 }
 
+#[allow(clippy::needless_range_loop)] // positions index the source and the score row alike
 /// The FAST score map of the one-channel `img` (0 where no corner), rows in parallel.
 pub fn fast_scores(
     img: &Image,

@@ -48,6 +48,7 @@ pub fn harris_at(d: &[f32], w: usize, x: usize, y: usize, block: usize, k: f32) 
     sxx * syy - sxy * sxy - k * (sxx + syy) * (sxx + syy)
 }
 
+#[allow(clippy::needless_range_loop)] // rows indexed beside the source image
 /// The Harris response map (0 within `block / 2 + 1` pixels of the edges), rows in parallel.
 pub fn harris_response(
     img: &Image,
@@ -59,7 +60,7 @@ pub fn harris_response(
         return Err(KernelError::invalid("image", "Harris needs one channel"));
     }
     BLOCK.check("block_size", block)?;
-    if block % 2 == 0 {
+    if block.is_multiple_of(2) {
         return Err(KernelError::invalid(
             "block_size",
             format!("must be odd, got {block}"),

@@ -16,10 +16,10 @@ use super::normalize::{apply_affine, hartley};
 use super::transform::{check_not_collinear, null_vector};
 use super::{FitError, Point};
 
-fn eight_point_normalized(
-    src: &[Point],
-    dst: &[Point],
-) -> Result<(Matrix3<f64>, Matrix3<f64>, Matrix3<f64>), FitError> {
+/// A matrix fitted in normalised coordinates and the `src` and `dst` normalisations.
+type Normalized = (Matrix3<f64>, Matrix3<f64>, Matrix3<f64>);
+
+fn eight_point_normalized(src: &[Point], dst: &[Point]) -> Result<Normalized, FitError> {
     check_not_collinear(src, "src")?;
     check_not_collinear(dst, "dst")?;
     let ts = hartley(src, "src")?;

@@ -24,6 +24,9 @@
 //! Degenerate input (too few points, lists of different lengths, non-finite, coincident or
 //! collinear points, no consensus) is a [`FitError`], never a NaN matrix.
 
+// `!(a > b)` is how these modules refuse NaN along with the small values: on purpose.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod epipolar;
 pub mod image_match;
 pub mod lm;

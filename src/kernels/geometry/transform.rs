@@ -24,6 +24,9 @@ const COLLINEAR: f64 = 1e-10;
 /// Rank tolerance of `A^T A` (second smallest over largest eigenvalue).
 const RANK: f64 = 1e-13;
 
+/// A matrix fitted in normalised coordinates and the `src` and `dst` normalisations.
+type Normalized = (Matrix3<f64>, Matrix3<f64>, Matrix3<f64>);
+
 fn centroid(pts: &[Point]) -> Point {
     let n = pts.len() as f64;
     let (x, y) = pts.iter().fold((0.0, 0.0), |a, p| (a.0 + p[0], a.1 + p[1]));
@@ -159,10 +162,7 @@ pub fn normalize_homography(h: Matrix3<f64>) -> Matrix3<f64> {
 
 /// Normalised DLT in normalised coordinates: `(H_n, T_src, T_dst)` with
 /// `H = T_dst^-1 H_n T_src`.
-fn dlt_normalized(
-    src: &[Point],
-    dst: &[Point],
-) -> Result<(Matrix3<f64>, Matrix3<f64>, Matrix3<f64>), FitError> {
+fn dlt_normalized(src: &[Point], dst: &[Point]) -> Result<Normalized, FitError> {
     check_not_collinear(src, "src")?;
     check_not_collinear(dst, "dst")?;
     let ts = hartley(src, "src")?;
