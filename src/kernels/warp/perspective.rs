@@ -78,7 +78,8 @@ pub fn check_matrix3(h: &Matrix3<f64>, field: &'static str) -> Result<Matrix3<f6
         return Err(KernelError::invalid(field, "entries must be finite"));
     }
     let n = h.norm();
-    if !(h.determinant().abs() > 1e-12 * n * n * n) {
+    let det = h.determinant().abs();
+    if det.is_nan() || det <= 1e-12 * n * n * n {
         return Err(KernelError::invalid(field, "must be invertible"));
     }
     h.try_inverse()
@@ -367,7 +368,7 @@ pub fn mapped_bounds(h: &Matrix3<f64>, w: usize, hh: usize) -> Option<[f64; 4]> 
     ];
     for (x, y) in [(0.0, 0.0), (xm, 0.0), (xm, ym), (0.0, ym)] {
         let ww = h[(2, 0)] * x + h[(2, 1)] * y + h[(2, 2)];
-        if !(ww > 0.0) {
+        if ww.is_nan() || ww <= 0.0 {
             return None;
         }
         let px = (h[(0, 0)] * x + h[(0, 1)] * y + h[(0, 2)]) / ww;
