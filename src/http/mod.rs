@@ -16,6 +16,7 @@ pub mod examples;
 pub mod filter;
 pub mod flow;
 pub mod fourier;
+pub mod geometry;
 pub mod limits;
 pub mod metrics;
 pub mod middleware;
@@ -160,6 +161,7 @@ pub fn operations() -> Vec<op::OpEntry> {
     ops.extend(stereo::ops());
     ops.extend(flow::ops());
     ops.extend(segment::ops());
+    ops.extend(geometry::ops());
     ops.extend(shading::ops());
     ops
 }

@@ -20,6 +20,9 @@
 //! - [`warp`]: resampling and warping (resize, translate, pyramids);
 //! - [`features`]: Canny edges, Hough lines and circles;
 //! - [`segment`]: superpixels (SLIC), connected components, flood fill, max-flow and graph cuts;
+//! - [`geometry`]: transforms, homographies and epipolar geometry fitted to matches (least
+//!   squares, Levenberg-Marquardt, RANSAC / MSAC / LMedS), stitching, vanishing points,
+//!   triangulation;
 //! - [`fourier`], [`restore`], [`color`], [`stereo`], [`flow`], [`shading`]: spectra, restoration,
 //!   colour, stereo matching, optical flow, photometric stereo and depth from normals.
 
@@ -39,6 +42,7 @@ pub mod features;
 pub mod filter;
 pub mod flow;
 pub mod fourier;
+pub mod geometry;
 pub mod restore;
 pub mod segment;
 pub mod shading;
