@@ -61,7 +61,8 @@ pub struct ServeArgs {
     pub deadline_ms: u64,
     /// Seconds the server keeps accepting and serving after SIGTERM, with `/readyz` at 503,
     /// before it stops accepting and finishes what it holds (load balancers need a probe
-    /// period or two to notice). Ctrl-C (SIGINT) skips the delay.
+    /// period or two to notice). Only when something probed /readyz in the last 60 s (else
+    /// nobody is there to notice); Ctrl-C (SIGINT) skips the delay.
     #[arg(long, env = "FOVEA_DRAIN_DELAY", default_value_t = crate::http::DEFAULT_DRAIN_DELAY.as_secs_f64(), value_parser = parse_drain_delay)]
     pub drain_delay: f64,
     /// Connections served at once; more wait in the listen backlog.

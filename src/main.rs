@@ -69,6 +69,8 @@ fn run_serve(args: ServeArgs) -> ExitCode {
         }
     };
     runtime().block_on(async move {
+        let state = AppState::new(config.clone());
+        let shutdown = shutdown_signal(state.clone());
         let listener = match tokio::net::TcpListener::bind(args.addr).await {
             Ok(l) => l,
             Err(e) => {
@@ -87,8 +89,7 @@ fn run_serve(args: ServeArgs) -> ExitCode {
             drain_delay_ms = config.drain_delay.as_millis() as u64,
             "listening on {addr}"
         );
-        let state = AppState::new(config);
-        match serve(state.clone(), listener, shutdown_signal(state)).await {
+        match serve(state, listener, shutdown).await {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
                 eprintln!("fovea: server error: {e}");
@@ -99,24 +100,28 @@ fn run_serve(args: ServeArgs) -> ExitCode {
 }
 
 /// Resolves on Ctrl-C (SIGINT) or SIGTERM. SIGTERM is what orchestrators send: the service
-/// then drains for its drain delay. Ctrl-C comes from a person at a terminal: no delay.
-async fn shutdown_signal(state: AppState) {
-    let ctrl_c = async {
-        let _ = tokio::signal::ctrl_c().await;
-    };
+/// then drains for its drain delay. Ctrl-C comes from a person at a terminal: no delay. The
+/// handlers are installed when this is called (not when the future is first polled), so a
+/// signal that comes right after the listener is up is not lost to the default action.
+fn shutdown_signal(state: AppState) -> impl std::future::Future<Output = ()> {
     #[cfg(unix)]
-    let term = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
+    let term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+    let ctrl_c = tokio::signal::ctrl_c();
+    async move {
+        #[cfg(unix)]
+        let term = async move {
+            match term {
+                Some(mut s) => {
+                    s.recv().await;
+                }
+                None => std::future::pending::<()>().await,
             }
-            Err(_) => std::future::pending::<()>().await,
+        };
+        #[cfg(not(unix))]
+        let term = std::future::pending::<()>();
+        tokio::select! {
+            _ = ctrl_c => state.skip_drain_delay(),
+            () = term => {},
         }
-    };
-    #[cfg(not(unix))]
-    let term = std::future::pending::<()>();
-    tokio::select! {
-        () = ctrl_c => state.skip_drain_delay(),
-        () = term => {},
     }
 }

@@ -100,6 +100,8 @@ struct Inner {
     skip_drain_delay: AtomicBool,
     /// Per-key rate-limit buckets.
     buckets: access::Buckets,
+    /// When `/readyz` was last asked (a load balancer or orchestrator probing readiness).
+    last_readyz: std::sync::Mutex<Option<std::time::Instant>>,
 }
 
 /// Shared state of every handler.
@@ -118,6 +120,7 @@ impl AppState {
             draining: AtomicBool::new(false),
             skip_drain_delay: AtomicBool::new(false),
             buckets: access::Buckets::default(),
+            last_readyz: std::sync::Mutex::new(None),
         }))
     }
     /// The settings.
@@ -347,7 +350,13 @@ fn json_bytes(body: Vec<u8>) -> Response {
     r
 }
 
+/// A shutdown waits the drain delay only when something probed `/readyz` this recently.
+pub const PROBED_WITHIN: Duration = Duration::from_secs(60);
+
 async fn readyz(State(app): State<AppState>) -> Response {
+    if let Ok(mut t) = app.0.last_readyz.lock() {
+        *t = Some(std::time::Instant::now());
+    }
     if app.draining() {
         (StatusCode::SERVICE_UNAVAILABLE, "draining\n").into_response()
     } else {
@@ -386,7 +395,19 @@ pub async fn serve_router(
         shutdown.await;
         drain_state.start_draining();
         let delay = drain_state.config().drain_delay;
-        if !delay.is_zero() && !drain_state.0.skip_drain_delay.load(Ordering::Relaxed) {
+        let probed = drain_state
+            .0
+            .last_readyz
+            .lock()
+            .ok()
+            .and_then(|t| *t)
+            .is_some_and(|t| t.elapsed() <= PROBED_WITHIN);
+        if !delay.is_zero() && !probed {
+            tracing::info!(
+                "shutdown requested: no readiness probe in the last 60 s, so no drain delay"
+            );
+        }
+        if !delay.is_zero() && probed && !drain_state.0.skip_drain_delay.load(Ordering::Relaxed) {
             tracing::info!(
                 drain_delay_ms = delay.as_millis() as u64,
                 "shutdown requested: /readyz answers 503; still serving for the drain delay"

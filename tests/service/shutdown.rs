@@ -162,3 +162,29 @@ async fn a_bad_drain_delay_is_refused_at_start() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("--drain-delay"), "{err}");
 }
+
+#[tokio::test]
+async fn without_a_readiness_probe_sigterm_skips_the_drain_delay() {
+    // Nothing asked /readyz: no load balancer is watching, so there is nothing to wait for.
+    let (mut child, base) = spawn_server(&["--workers", "1", "--drain-delay", "30"]);
+    let client = reqwest::Client::builder().no_proxy().build().unwrap();
+    assert_eq!(
+        client
+            .get(format!("{base}/healthz"))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        200
+    );
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let status = tokio::time::timeout(
+        Duration::from_secs(10),
+        tokio::task::spawn_blocking(move || child.wait()),
+    )
+    .await
+    .expect("waited for a drain delay nobody needed")
+    .unwrap()
+    .unwrap();
+    assert!(status.success(), "exit status {status:?}");
+}
