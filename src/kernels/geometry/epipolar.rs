@@ -10,10 +10,10 @@
 //!   `|x'^T F x| / sqrt((Fx)_1^2 + (Fx)_2^2 + (F^T x')_1^2 + (F^T x')_2^2)`;
 //!   [`epipolar_distance`]: the mean distance of each point to the other's epipolar line.
 
-use nalgebra::{Matrix3, SMatrix, Vector3};
+use nalgebra::{Matrix3, Vector3};
 
 use super::normalize::{apply_affine, hartley};
-use super::transform::{check_not_collinear, null_vector};
+use super::transform::{NormalEquations, check_not_collinear};
 use super::{FitError, Point};
 
 /// A matrix fitted in normalised coordinates and the `src` and `dst` normalisations.
@@ -24,23 +24,13 @@ fn eight_point_normalized(src: &[Point], dst: &[Point]) -> Result<Normalized, Fi
     check_not_collinear(dst, "dst")?;
     let ts = hartley(src, "src")?;
     let td = hartley(dst, "dst")?;
-    let mut ata = SMatrix::<f64, 9, 9>::zeros();
+    let mut eq = NormalEquations::<9>::new();
     for (s, d) in src.iter().zip(dst) {
         let [x, y] = apply_affine(&ts, *s);
         let [u, v] = apply_affine(&td, *d);
-        let r = [u * x, u * y, u, v * x, v * y, v, x, y, 1.0];
-        for i in 0..9 {
-            for j in i..9 {
-                ata[(i, j)] += r[i] * r[j];
-            }
-        }
+        eq.add_row(&[u * x, u * y, u, v * x, v * y, v, x, y, 1.0]);
     }
-    for i in 0..9 {
-        for j in 0..i {
-            ata[(i, j)] = ata[(j, i)];
-        }
-    }
-    let f = null_vector(ata).ok_or_else(|| FitError::Degenerate {
+    let f = eq.null_vector().ok_or_else(|| FitError::Degenerate {
         field: "src",
         reason: "the matches do not determine a fundamental matrix (a planar scene or too few distinct points; fit a homography)".into(),
     })?;

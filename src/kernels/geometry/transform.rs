@@ -132,19 +132,51 @@ pub fn fit_affine(src: &[Point], dst: &[Point]) -> Result<Matrix3<f64>, FitError
     Ok(td_inv * an * ts)
 }
 
-/// The smallest eigenvector of the symmetric `ata` and whether the null space is one-dimensional
-/// (second smallest eigenvalue above `RANK` times the largest).
-pub(crate) fn null_vector(ata: SMatrix<f64, 9, 9>) -> Option<nalgebra::SVector<f64, 9>> {
-    const N: usize = 9;
-    let eig = SymmetricEigen::new(ata);
-    let mut order: Vec<usize> = (0..N).collect();
-    order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
-    let hi = eig.eigenvalues[order[N - 1]];
-    let second = eig.eigenvalues[order[1]];
-    if !(hi > 0.0) || !(second > RANK * hi) {
-        return None;
+/// The normal equations `AᵀA` of a homogeneous linear system `A x = 0` with `N` unknowns,
+/// accumulated one row of `A` at a time (the DLT systems of homographies, fundamental matrices
+/// and camera matrices), and solved for the unit `x` minimising `|A x|`.
+pub(crate) struct NormalEquations<const N: usize> {
+    ata: SMatrix<f64, N, N>,
+}
+
+impl<const N: usize> NormalEquations<N> {
+    pub(crate) fn new() -> Self {
+        Self {
+            ata: SMatrix::zeros(),
+        }
     }
-    Some(eig.eigenvectors.column(order[0]).into_owned())
+
+    /// Adds the row `r` of `A` (the upper triangle only; `null_vector` mirrors it).
+    pub(crate) fn add_row(&mut self, r: &[f64; N]) {
+        for i in 0..N {
+            for j in i..N {
+                self.ata[(i, j)] += r[i] * r[j];
+            }
+        }
+    }
+
+    /// The smallest eigenvector of `AᵀA` if the null space is one-dimensional (second smallest
+    /// eigenvalue above `RANK` times the largest), else `None`.
+    pub(crate) fn null_vector(mut self) -> Option<nalgebra::SVector<f64, N>> {
+        for i in 0..N {
+            for j in 0..i {
+                self.ata[(i, j)] = self.ata[(j, i)];
+            }
+        }
+        // Dynamic storage: nalgebra's static eigen solver wants dimension bounds a const
+        // generic cannot state; N is 9 or 12, so the copy is nothing.
+        let eig = SymmetricEigen::new(DMatrix::from_fn(N, N, |i, j| self.ata[(i, j)]));
+        let mut order: Vec<usize> = (0..N).collect();
+        order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+        let hi = eig.eigenvalues[order[N - 1]];
+        let second = eig.eigenvalues[order[1]];
+        if !(hi > 0.0) || !(second > RANK * hi) {
+            return None;
+        }
+        Some(nalgebra::SVector::from_iterator(
+            eig.eigenvectors.column(order[0]).iter().copied(),
+        ))
+    }
 }
 
 /// Scales a homography to `h22 = 1` when that entry is not tiny, else to unit norm with
@@ -167,26 +199,14 @@ fn dlt_normalized(src: &[Point], dst: &[Point]) -> Result<Normalized, FitError> 
     check_not_collinear(dst, "dst")?;
     let ts = hartley(src, "src")?;
     let td = hartley(dst, "dst")?;
-    let mut ata = SMatrix::<f64, 9, 9>::zeros();
+    let mut eq = NormalEquations::<9>::new();
     for (s, d) in src.iter().zip(dst) {
         let [x, y] = apply_affine(&ts, *s);
         let [u, v] = apply_affine(&td, *d);
-        let r1 = [0.0, 0.0, 0.0, -x, -y, -1.0, v * x, v * y, v];
-        let r2 = [x, y, 1.0, 0.0, 0.0, 0.0, -u * x, -u * y, -u];
-        for r in [r1, r2] {
-            for i in 0..9 {
-                for j in i..9 {
-                    ata[(i, j)] += r[i] * r[j];
-                }
-            }
-        }
+        eq.add_row(&[0.0, 0.0, 0.0, -x, -y, -1.0, v * x, v * y, v]);
+        eq.add_row(&[x, y, 1.0, 0.0, 0.0, 0.0, -u * x, -u * y, -u]);
     }
-    for i in 0..9 {
-        for j in 0..i {
-            ata[(i, j)] = ata[(j, i)];
-        }
-    }
-    let h = null_vector(ata).ok_or_else(|| FitError::Degenerate {
+    let h = eq.null_vector().ok_or_else(|| FitError::Degenerate {
         field: "src",
         reason: "the points do not determine a homography (three or more collinear)".into(),
     })?;
