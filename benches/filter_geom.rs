@@ -5,9 +5,12 @@
 mod common;
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use fovea::kernels::Image8;
 use fovea::kernels::Stop;
 use fovea::kernels::features::{HoughCirclesParams, HoughLinesParams, hough_circles, hough_lines};
-use fovea::kernels::warp::{Interpolation, pyr_down, pyr_up, resize};
+use fovea::kernels::warp::{
+    Interpolation, WarpParams, WarpSampling, pyr_down, pyr_up, resize, warp_perspective8,
+};
 
 fn bench(c: &mut Criterion) {
     let big = common::noise(2048, 2048, 3, 12345);
@@ -55,6 +58,16 @@ fn bench(c: &mut Criterion) {
             b.iter(|| resize(src, w, h, interp, Stop::never()).unwrap())
         });
     }
+    // bench/compare_geometry.py's homography, on bytes.
+    let big8 = Image8::from_f32_rounded(&big);
+    let hw = nalgebra::Matrix3::new(0.9, 0.05, 40.0, -0.04, 0.95, 30.0, 3e-5, 2e-5, 1.0);
+    let wp = WarpParams {
+        sampling: WarpSampling::Bilinear,
+        ..WarpParams::new(2048, 2048)
+    };
+    g.bench_function("warp_perspective8_bilinear_2048_rgb", |b| {
+        b.iter(|| warp_perspective8(&big8, &hw, &wp, Stop::never()).unwrap())
+    });
     g.bench_function("pyr_down_2048_rgb", |b| b.iter(|| pyr_down(&big)));
     g.bench_function("pyr_up_1024_to_2048_rgb", |b| {
         b.iter(|| pyr_up(&mid, 2048, 2048))

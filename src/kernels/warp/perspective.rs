@@ -15,12 +15,16 @@
 //! 0, and pixels near the source's edge blend towards 0 as `cv2.BORDER_CONSTANT` does). A
 //! position where `W = 0` (the line at infinity) reads the padding's constant. Rows are
 //! computed in parallel; the position is evaluated in `f64`, the taps in `f32`. The 8-bit
-//! variant interpolates bytes the same way and rounds to the nearest level.
+//! variant interpolates bytes the same way and rounds to the nearest level; its bilinear
+//! interior (all four taps inside the source) runs in integers with the position rounded to
+//! `1 / 2^11` px, so a result is within `255 / 2^11 < 0.125` levels (plus the final rounding) of
+//! the exact interpolation (OpenCV rounds positions to `1 / 32` px).
 
 use nalgebra::Matrix3;
 use rayon::prelude::*;
 
 use crate::kernels::border::source_index;
+use crate::kernels::cpu::Isa;
 use crate::kernels::range::Range;
 use crate::kernels::{Image, Image8, KernelError, Padding, Stop};
 
@@ -291,6 +295,181 @@ fn warp_into<T: Sample>(
         })
 }
 
+/// Fractional bits of the 8-bit bilinear interior's fixed-point positions and weights:
+/// `255 * 2^11 * 2^11 + 2^21 < 2^32`, so a tap sum fits `u32`.
+const FRAC: u32 = 11;
+const ONE: u32 = 1 << FRAC;
+
+/// Output tile of [`warp_bilinear8`]: `TILE_H` rows are one parallel task, walked in
+/// `TILE_W`-pixel columns so the source taps of a tile (a band a few rows taller than the tile
+/// under a rotation or shear) stay in cache instead of a whole output row's diagonal band.
+const TILE_W: usize = 128;
+const TILE_H: usize = 32;
+
+/// One output span `[x0, x1)` of row `y` of [`warp_bilinear8`]: first every position in fixed
+/// point (a loop the compiler vectorises, divisions included), `NONE` where a tap would leave
+/// the source; then the taps. `[xmax, ymax]` is the fixed-point bound below which the 2x2 taps lie
+/// inside the source.
+#[inline(always)]
+fn bilinear8_span<const C: usize>(
+    src: &Source<'_, u8>,
+    m: &Matrix3<f64>,
+    [x0, x1]: [usize; 2],
+    y: f64,
+    [xmax, ymax]: [f64; 2],
+    out: &mut [u8],
+) {
+    const NONE: u32 = u32::MAX;
+    const CONSTANT: u32 = u32::MAX - 1;
+    let scale = f64::from(ONE);
+    let stride = src.w * C;
+    let (sw, sh) = (src.w as f64, src.h as f64);
+    // Whether a position whose taps all miss the source reads the padding's constant.
+    let constant = matches!(src.padding, Padding::Zero | Padding::Constant(_));
+    let bx = m[(0, 1)] * y + m[(0, 2)];
+    let by = m[(1, 1)] * y + m[(1, 2)];
+    let bw = m[(2, 1)] * y + m[(2, 2)];
+    let mut fxs = [0u32; TILE_W];
+    let mut fys = [0u32; TILE_W];
+    let n = x1 - x0;
+    for (i, (fx, fy)) in fxs[..n].iter_mut().zip(&mut fys[..n]).enumerate() {
+        let x = (x0 + i) as f64;
+        let w = m[(2, 0)] * x + bw;
+        let (rx, ry) = ((m[(0, 0)] * x + bx) / w, (m[(1, 0)] * x + by) / w);
+        let (sx, sy) = (rx * scale + 0.5, ry * scale + 0.5);
+        // NaN (w = 0) fails every comparison.
+        let inside = sx >= 0.0 && sy >= 0.0 && sx < xmax && sy < ymax;
+        // Both taps of a row or a column beyond the edge (`Source::all_outside`).
+        let away = constant && (rx < -1.0 || ry < -1.0 || rx >= sw || ry >= sh);
+        // In range whenever `inside` (below 2^16 * 2^11), so the truncation is exact.
+        let (cx, cy) = if inside { (sx, sy) } else { (0.0, 0.0) };
+        *fx = if inside {
+            cx as u32
+        } else if away {
+            CONSTANT
+        } else {
+            NONE
+        };
+        *fy = cy as u32;
+    }
+    let fill = src.constant as u8;
+    for (i, px) in out.chunks_exact_mut(C).enumerate() {
+        let (ix, iy) = (fxs[i], fys[i]);
+        if ix == CONSTANT {
+            px.fill(fill);
+            continue;
+        }
+        if ix == NONE {
+            let x = (x0 + i) as f64;
+            let w = m[(2, 0)] * x + bw;
+            let iw = if w != 0.0 { 1.0 / w } else { f64::NAN };
+            let (sx, sy) = ((m[(0, 0)] * x + bx) * iw, (m[(1, 0)] * x + by) * iw);
+            src.sample(sx, sy, WarpSampling::Bilinear, px);
+            continue;
+        }
+        let (ax, ay) = (ix & (ONE - 1), iy & (ONE - 1));
+        let base = (iy >> FRAC) as usize * stride + (ix >> FRAC) as usize * C;
+        let top = &src.data[base..base + 2 * C];
+        let bottom = &src.data[base + stride..base + stride + 2 * C];
+        for k in 0..C {
+            let t = u32::from(top[k]) * (ONE - ax) + u32::from(top[k + C]) * ax;
+            let b = u32::from(bottom[k]) * (ONE - ax) + u32::from(bottom[k + C]) * ax;
+            px[k] = ((t * (ONE - ay) + b * ay + (1 << (2 * FRAC - 1))) >> (2 * FRAC)) as u8;
+        }
+    }
+}
+
+/// Asks the cache for the source bytes an output tile `[x0, y0, x1, y1)` reads: the bounding box
+/// of its mapped corners (a projective map sends the tile to a convex quadrilateral when no
+/// corner crosses the line at infinity), one prefetch per 64-byte line. Without it each source
+/// line's first tap stalls on memory: the taps walk across rows, which hardware prefetchers do
+/// not follow. Only a hint: no effect on results, nothing on other architectures.
+fn prefetch_source<const C: usize>(src: &Source<'_, u8>, m: &Matrix3<f64>, tile: [usize; 4]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let [x0, y0, x1, y1] = tile.map(|v| v as f64);
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for (x, y) in [
+            (x0, y0),
+            (x1 - 1.0, y0),
+            (x0, y1 - 1.0),
+            (x1 - 1.0, y1 - 1.0),
+        ] {
+            let w = m[(2, 0)] * x + m[(2, 1)] * y + m[(2, 2)];
+            if !(w > 0.0) {
+                return;
+            }
+            let sx = (m[(0, 0)] * x + m[(0, 1)] * y + m[(0, 2)]) / w;
+            let sy = (m[(1, 0)] * x + m[(1, 1)] * y + m[(1, 2)]) / w;
+            lo = [lo[0].min(sx), lo[1].min(sy)];
+            hi = [hi[0].max(sx), hi[1].max(sy)];
+        }
+        let (w, h) = (src.w as f64, src.h as f64);
+        if !(hi[0] >= 0.0 && hi[1] >= 0.0 && lo[0] < w && lo[1] < h) {
+            return;
+        }
+        // A box larger than a tile's worth of a sane map (a huge zoom-out) is not worth it.
+        let cols = (hi[0].min(w - 1.0) - lo[0].max(0.0)) as usize + 2;
+        let rows = (hi[1].min(h - 1.0) - lo[1].max(0.0)) as usize + 2;
+        if cols * rows > 16 * TILE_W * TILE_H {
+            return;
+        }
+        let (cx, cy) = (lo[0].max(0.0) as usize, lo[1].max(0.0) as usize);
+        let (ex, ey) = ((cx + cols).min(src.w), (cy + rows).min(src.h));
+        let stride = src.w * C;
+        for y in cy..ey {
+            let row = &src.data[y * stride + cx * C..y * stride + ex * C];
+            for line in row.chunks(64) {
+                // SAFETY: a prefetch never faults; the pointer is inside `src.data` anyway.
+                unsafe {
+                    std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
+                        line.as_ptr().cast(),
+                    )
+                };
+            }
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (src, m, tile);
+}
+
+/// The 8-bit bilinear warp with `C` channels: the interior in fixed point, every other pixel
+/// (a tap on the padding, or a position past the line at infinity) through [`Source::sample`].
+fn warp_bilinear8<const C: usize>(
+    src: &Source<'_, u8>,
+    m: &Matrix3<f64>,
+    params: &WarpParams,
+    out: &mut [u8],
+    stop: Stop<'_>,
+) -> Result<(), KernelError> {
+    let ow = params.width;
+    let scale = f64::from(ONE);
+    // Rounded positions below these have their 2x2 taps inside the source.
+    let (xmax, ymax) = ((src.w - 1) as f64 * scale, (src.h - 1) as f64 * scale);
+    out.par_chunks_mut(ow * C * TILE_H)
+        .enumerate()
+        .try_for_each(|(band, rows)| {
+            stop.check()?;
+            let (y0, nrows) = (band * TILE_H, rows.len() / (ow * C));
+            for x0 in (0..ow).step_by(TILE_W) {
+                let x1 = (x0 + TILE_W).min(ow);
+                // The next tile's source lines are fetched while this one is computed.
+                if x1 < ow {
+                    prefetch_source::<C>(src, m, [x1, y0, (x1 + TILE_W).min(ow), y0 + nrows]);
+                }
+                for (r, row) in rows.chunks_exact_mut(ow * C).enumerate() {
+                    let y = (y0 + r) as f64;
+                    let tile = &mut row[x0 * C..x1 * C];
+                    Isa::Avx2.run(
+                        #[inline(always)]
+                        || bilinear8_span::<C>(src, m, [x0, x1], y, [xmax, ymax], tile),
+                    );
+                }
+            }
+            Ok(())
+        })
+}
+
 fn check_padding(p: Padding) -> Result<(), KernelError> {
     if let Padding::Constant(v) = p
         && !v.is_finite()
@@ -352,7 +531,12 @@ pub fn warp_perspective8(
         constant: f32::from(level),
     };
     let mut out = vec![0u8; params.width * params.height * img.channels()];
-    warp_into(&src, &m, params, &mut out, stop)?;
+    match (params.sampling, img.channels()) {
+        (WarpSampling::Bilinear, 1) => warp_bilinear8::<1>(&src, &m, params, &mut out, stop)?,
+        (WarpSampling::Bilinear, 3) => warp_bilinear8::<3>(&src, &m, params, &mut out, stop)?,
+        (WarpSampling::Bilinear, 4) => warp_bilinear8::<4>(&src, &m, params, &mut out, stop)?,
+        _ => warp_into(&src, &m, params, &mut out, stop)?,
+    }
     Image8::from_vec(params.width, params.height, img.channels(), out)
 }
 
@@ -466,6 +650,32 @@ mod tests {
                     }
                 }
                 assert!(worst < 0.01, "{sampling:?}: {worst}");
+            }
+        }
+    }
+
+    #[test]
+    fn fixed_point_bilinear_bytes_are_within_an_eighth_level_of_the_exact_value() {
+        // Noise (neighbours differing by up to 255 levels) is the worst case of the weights'
+        // rounding; every channel count of the fast path and the general one (2).
+        let mut r = Rng::new(7);
+        for c in [1, 2, 3, 4] {
+            let img8 = Image8::from_vec(
+                37,
+                29,
+                c,
+                (0..37 * 29 * c).map(|_| r.below(256) as u8).collect(),
+            )
+            .unwrap();
+            for _ in 0..4 {
+                let h = random_h(&mut r);
+                let p = WarpParams::new(41, 33);
+                let f = warp_perspective(&img8.to_f32(), &h, &p, Stop::never()).unwrap();
+                let b = warp_perspective8(&img8, &h, &p, Stop::never()).unwrap();
+                for (x, y) in f.data().iter().zip(b.data()) {
+                    let err = (x * 255.0 - f32::from(*y)).abs();
+                    assert!(err <= 0.5 + 255.0 / 2048.0 + 1e-3, "c {c}: {x} {y}");
+                }
             }
         }
     }
