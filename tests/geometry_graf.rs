@@ -48,7 +48,6 @@ fn corner_errors(a: &Matrix3<f64>, b: &Matrix3<f64>, w: usize, h: usize) -> Vec<
 }
 
 #[test]
-#[ignore = "does not hold yet: 2.16 px measured against OpenCV's 1.178 px (our steered-BRIEF matches are noisier)"]
 fn graf_1_to_3_is_at_least_as_accurate_as_opencv_orb() {
     let a = common::load_rgb("oxford-graf-homography/graf1.png");
     let b = common::load_rgb("oxford-graf-homography/graf3.png");

@@ -17,6 +17,7 @@ use crate::http::op::{OpCtx, Operation};
 use crate::kernels::features::MatchParams;
 use crate::kernels::features::matching::RATIO;
 use crate::kernels::geometry::image_match::{ImageMatchParams, draw_matches, match_images};
+use crate::kernels::geometry::refine::RefineParams;
 use crate::kernels::geometry::robust::{CONFIDENCE, MAX_ITERATIONS, THRESHOLD};
 use crate::kernels::geometry::{FitParams, Model, Robust};
 
@@ -82,6 +83,11 @@ pub struct GeometryMatchRequest {
     /// Seed of the sample generator (default 0).
     #[serde(default)]
     pub seed: Option<u64>,
+    /// Re-measure a homography's inliers to sub-pixel precision by aligning a patch of
+    /// `image_a`, resampled through the matrix, in `image_b` (gain and bias allowed), then refit
+    /// on the refined positions (default true; only for `homography`).
+    #[serde(default)]
+    pub refine: Option<bool>,
     /// Also return `picture`: the two images side by side with the matches drawn (inliers
     /// green, others red; default false).
     #[serde(default)]
@@ -116,7 +122,7 @@ impl Operation for Match {
     type Response = GeometryMatchResponse;
     const PATH: &'static str = "/v1/geometry/match";
     const SUMMARY: &'static str = "Register two images: ORB-style features, Hamming matching with ratio test and cross-check, robust fit";
-    const DESCRIPTION: &'static str = "Features as `geometry/features` (4000 by default), brute-force Hamming matching with Lowe's ratio test and a cross-check, then the model fitted by RANSAC (as `geometry/fit`, with the homography refined by Levenberg-Marquardt on its inliers). An image without features, fewer matches than the model needs or no consensus is a 422 naming `image_a` / `image_b`.";
+    const DESCRIPTION: &'static str = "Features as `geometry/features` (4000 by default), brute-force Hamming matching with Lowe's ratio test and a cross-check, then the model fitted by RANSAC (as `geometry/fit`, with the homography refined by Levenberg-Marquardt on its inliers); with `refine` (default) a homography's inliers are then re-measured to sub-pixel precision by patch alignment under the matrix and the matrix refitted, twice. An image without features, fewer matches than the model needs or no consensus is a 422 naming `image_a` / `image_b`.";
     const MAIN_IMAGE: bool = false;
 
     fn example() -> serde_json::Value {
@@ -164,6 +170,7 @@ impl Operation for Match {
                 seed: req.seed.unwrap_or(0),
                 ..d
             },
+            refine: req.refine.unwrap_or(true).then(RefineParams::default),
         };
         let a = ctx.decode("image_a", &req.image_a)?;
         let b = ctx.decode("image_b", &req.image_b)?;

@@ -11,7 +11,7 @@ pub mod dense;
 mod evaluate;
 mod io;
 pub mod lk;
-mod pyramid;
+pub(crate) mod pyramid;
 pub mod warp;
 
 pub use classic::AccurateParams;

@@ -1,13 +1,16 @@
 //! Two images registered by their features: detect and describe both (ORB-style, see
 //! [`crate::kernels::features::orb`]), match descriptors (ratio test, cross-check), fit the
-//! model robustly ([`fit`]).
+//! model robustly ([`fit`]); for a homography, re-measure every inlier by patch alignment
+//! ([`super::refine`]) and refit on the refined positions (two rounds).
 //!
 //! `a` is the source and `b` the destination: the matrix maps positions of `a` to `b`
 //! (`b ~ H a`, or `b^T F a = 0`).
 
 use nalgebra::Matrix3;
 
-use super::{FitParams, FitResult, Point, fit};
+use super::refine::{RefineParams, refine_matches};
+use super::robust::estimate;
+use super::{FitParams, FitResult, Model, Point, fit};
 use crate::kernels::features::{MatchParams, OrbParams, detect_and_describe, match_descriptors};
 use crate::kernels::{Image, KernelError, Stop};
 
@@ -20,6 +23,8 @@ pub struct ImageMatchParams {
     pub matching: MatchParams,
     /// The robust fit (default homography, RANSAC, 3 px).
     pub fit: FitParams,
+    /// Sub-pixel refinement of a homography's inliers (`None`: the matched keypoints as found).
+    pub refine: Option<RefineParams>,
 }
 
 impl Default for ImageMatchParams {
@@ -31,6 +36,7 @@ impl Default for ImageMatchParams {
             },
             matching: MatchParams::default(),
             fit: FitParams::default(),
+            refine: Some(RefineParams::default()),
         }
     }
 }
@@ -101,11 +107,116 @@ pub fn match_images(
         ),
         e => e,
     })?;
+    let fit = match params.refine {
+        Some(r) if params.fit.model == Model::Homography => {
+            refine_fit(a, b, &matches, fit, &params.fit, &r, stop)?
+        }
+        _ => fit,
+    };
     Ok(ImageMatch {
         keypoints_a: fa.keypoints.len(),
         keypoints_b: fb.keypoints.len(),
         matches,
         fit,
+    })
+}
+
+/// Rounds of re-measurement and refit in [`refine_fit`].
+const REFINE_ROUNDS: usize = 2;
+
+/// Trimming steps of each round's refit in [`refine_fit`].
+const TRIM_STEPS: usize = 3;
+
+/// Smallest trimming threshold of [`refine_fit`], px: about three times the refined positions'
+/// own error on real pairs, so a correct match is not cut.
+const TRIM_FLOOR: f64 = 1.0;
+
+/// The homography `fit` re-estimated from the matches re-measured in `b` ([`super::refine`]).
+///
+/// Each round re-measures every match (not only RANSAC's inliers: a match rejected by a
+/// slightly wrong matrix comes back) under the current matrix: the position in `a` is kept, its
+/// image in `b` measured by patch alignment. The matrix is then refitted (least squares and
+/// Levenberg-Marquardt) on the re-measured matches within a threshold of the current matrix,
+/// the threshold halved each step from the fit's own down to [`TRIM_FLOOR`]: matches that the
+/// alignment pulled to a wrong place do not bias the answer. Inliers are then the matches (as
+/// found) within the fit's threshold of the final matrix, `rms` the transfer error of the
+/// re-measured matches kept. The fit is returned unchanged when fewer than
+/// `max(8, inliers / 4)` matches survive.
+fn refine_fit(
+    a: &Image,
+    b: &Image,
+    matches: &[(Point, Point)],
+    fit: FitResult,
+    params: &FitParams,
+    refine: &RefineParams,
+    stop: Stop<'_>,
+) -> Result<FitResult, KernelError> {
+    let gray = |img: &Image| {
+        if img.channels() == 1 {
+            img.clone()
+        } else {
+            img.to_gray_mean()
+        }
+    };
+    let (ga, gb) = rayon::join(|| gray(a), || gray(b));
+    let src: Vec<Point> = matches.iter().map(|m| m.0).collect();
+    let lsq = FitParams {
+        robust: super::Robust::None,
+        refine: true,
+        ..params.clone()
+    };
+    let need = 8.max(fit.inliers.len() / 4);
+    let error = |m: &Matrix3<f64>, p: Point, q: Point| {
+        transfer(m, p).map_or(f64::INFINITY, |t| (t[0] - q[0]).hypot(t[1] - q[1]))
+    };
+    let (mut matrix, mut kept_sq, mut kept_n) = (fit.matrix, 0.0, 0usize);
+    for _ in 0..REFINE_ROUNDS {
+        stop.check()?;
+        let refined = refine_matches(&ga, &gb, &matrix, &src, refine);
+        let pairs: Vec<(Point, Point)> = src
+            .iter()
+            .zip(&refined)
+            .filter_map(|(p, q)| q.map(|q| (*p, q)))
+            .collect();
+        let mut threshold = params.threshold.max(TRIM_FLOOR);
+        let mut next = matrix;
+        for _ in 0..TRIM_STEPS {
+            let (s, d): (Vec<Point>, Vec<Point>) = pairs
+                .iter()
+                .filter(|(p, q)| error(&next, *p, *q) < threshold)
+                .copied()
+                .unzip();
+            if s.len() < need {
+                break;
+            }
+            let Ok(m) = estimate(&s, &d, &lsq) else {
+                break;
+            };
+            next = m;
+            (kept_sq, kept_n) = s.iter().zip(&d).fold((0.0, 0), |(sq, n), (p, q)| {
+                (sq + error(&m, *p, *q).powi(2), n + 1)
+            });
+            threshold = (threshold / 2.0).max(TRIM_FLOOR);
+        }
+        if next == matrix {
+            break;
+        }
+        matrix = next;
+    }
+    if kept_n == 0 {
+        return Ok(fit);
+    }
+    let inliers = matches
+        .iter()
+        .enumerate()
+        .filter(|(_, (p, q))| error(&matrix, *p, *q) < params.threshold)
+        .map(|(i, _)| i)
+        .collect();
+    Ok(FitResult {
+        matrix,
+        inliers,
+        rms: (kept_sq / kept_n as f64).sqrt(),
+        iterations: fit.iterations,
     })
 }
 

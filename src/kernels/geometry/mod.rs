@@ -15,6 +15,7 @@
 //! - [`robust`]: the one entry point [`fit`]: plain least squares, RANSAC, MSAC or LMedS with an
 //!   adaptive iteration count, a seeded generator and a final refit on the inliers;
 //! - [`image_match`]: two images registered by features, matching and a robust fit;
+//!   [`refine`]: sub-pixel re-measurement of homography matches by patch alignment;
 //! - [`stitch`]: panoramas: pairwise registration, chained homographies, feather blending;
 //! - [`vanishing`]: vanishing points of line families and the focal length of two orthogonal
 //!   ones; [`triangulate`]: 3-D points from two cameras (linear DLT, midpoint);
@@ -31,6 +32,7 @@ pub mod epipolar;
 pub mod image_match;
 pub mod lm;
 pub mod normalize;
+pub mod refine;
 pub mod rng;
 pub mod robust;
 pub mod stitch;

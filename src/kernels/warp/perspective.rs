@@ -396,7 +396,7 @@ fn prefetch_source<const C: usize>(src: &Source<'_, u8>, m: &Matrix3<f64>, tile:
             (x1 - 1.0, y1 - 1.0),
         ] {
             let w = m[(2, 0)] * x + m[(2, 1)] * y + m[(2, 2)];
-            if !(w > 0.0) {
+            if w.is_nan() || w <= 0.0 {
                 return;
             }
             let sx = (m[(0, 0)] * x + m[(0, 1)] * y + m[(0, 2)]) / w;

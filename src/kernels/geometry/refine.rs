@@ -1,0 +1,285 @@
+//! Sub-pixel refinement of homography matches by patch alignment.
+//!
+//! A keypoint found on a coarse pyramid level is only known to about half of that level's
+//! pixel, `0.5 * 1.2^level` px in the input: the matched positions carry that noise into the
+//! fit. Given a homography `H` (`b ~ H a`) good to a few pixels, every inlier `(p, q)` is
+//! re-measured in `b` instead: the template is `a` resampled through `H^-1` on the
+//! `(2r + 1)^2` grid around the prediction `q0 = H p`,
+//!
+//! `T(u) = A(H^-1 (q0 + u))`, `u in [-r, r]^2`,
+//!
+//! and the shift `t` of `b` that best explains it, with a gain and a bias for lighting,
+//!
+//! `min_{t, alpha, beta} sum_u (B(q0 + t + u) - alpha T(u) - beta)^2`,
+//!
+//! is found by Gauss-Newton (forward additive; `B`'s gradient by central differences of its
+//! bilinear interpolation). The refined correspondence is `(p, q0 + t)`: the position `p` is
+//! kept exactly, only its image in `b` is measured. A match is dropped when the template is
+//! flat (the smaller eigenvalue of the gradients' structure tensor), the patch leaves either
+//! image, the shift runs past `max_shift` or the zero-mean normalised correlation of the
+//! aligned patches stays under `min_zncc`. Coordinates are pixel centres, both images gray.
+
+use nalgebra::{Matrix3, Matrix4, Vector3, Vector4};
+use rayon::prelude::*;
+
+use super::Point;
+use crate::kernels::Image;
+use crate::kernels::flow::pyramid::bilinear;
+
+/// Settings of [`refine_matches`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RefineParams {
+    /// Patch radius `r`, px of `b` (the patch is `(2r + 1)^2`).
+    pub radius: usize,
+    /// Gauss-Newton iterations per match at most.
+    pub iterations: usize,
+    /// Largest shift from the prediction, px.
+    pub max_shift: f64,
+    /// Smallest zero-mean normalised correlation of the aligned patches.
+    pub min_zncc: f64,
+}
+
+impl Default for RefineParams {
+    fn default() -> Self {
+        Self {
+            radius: 6,
+            iterations: 8,
+            max_shift: 4.0,
+            min_zncc: 0.8,
+        }
+    }
+}
+
+fn apply(h: &Matrix3<f64>, p: [f64; 2]) -> Option<[f64; 2]> {
+    let v = h * Vector3::new(p[0], p[1], 1.0);
+    (v[2].abs() > 1e-12).then(|| [v[0] / v[2], v[1] / v[2]])
+}
+
+fn inside(img: &Image, p: [f64; 2], margin: f64) -> bool {
+    p[0] >= margin
+        && p[1] >= margin
+        && p[0] <= (img.width() - 1) as f64 - margin
+        && p[1] <= (img.height() - 1) as f64 - margin
+}
+
+/// The refined position in `b` of `p` of `a` under `h` (module docs), `None` when the match is
+/// dropped. `a` and `b` are single-channel; `h_inv` is `h^-1`.
+pub fn refine_point(
+    a: &Image,
+    b: &Image,
+    h: &Matrix3<f64>,
+    h_inv: &Matrix3<f64>,
+    p: Point,
+    params: &RefineParams,
+) -> Option<Point> {
+    let r = params.radius as f64;
+    let q0 = apply(h, p)?;
+    if !inside(b, q0, r + params.max_shift + 2.0) {
+        return None;
+    }
+    let n = 2 * params.radius + 1;
+    let (ad, bd) = (a.data(), b.data());
+    let (aw, ah, bw, bh) = (a.width(), a.height(), b.width(), b.height());
+    let mut template = Vec::with_capacity(n * n);
+    for j in 0..n {
+        for i in 0..n {
+            let u = [q0[0] + i as f64 - r, q0[1] + j as f64 - r];
+            let s = apply(h_inv, u)?;
+            if !inside(a, s, 0.0) {
+                return None;
+            }
+            template.push(bilinear(ad, aw, ah, s[0] as f32, s[1] as f32));
+        }
+    }
+    let sample = |x: f64, y: f64| bilinear(bd, bw, bh, x as f32, y as f32);
+    let mut t = [0.0f64; 2];
+    let mut grads = vec![[0.0f32; 3]; n * n];
+    for _ in 0..params.iterations {
+        // B and its gradient at the shifted grid.
+        for j in 0..n {
+            for i in 0..n {
+                let (x, y) = (q0[0] + t[0] + i as f64 - r, q0[1] + t[1] + j as f64 - r);
+                let gx = 0.5 * (sample(x + 1.0, y) - sample(x - 1.0, y));
+                let gy = 0.5 * (sample(x, y + 1.0) - sample(x, y - 1.0));
+                grads[j * n + i] = [sample(x, y), gx, gy];
+            }
+        }
+        let (mut jtj, mut jtr) = (Matrix4::<f64>::zeros(), Vector4::<f64>::zeros());
+        // Gain and bias at the current shift (closed form), then the full 4-parameter step.
+        let (alpha, beta) = gain_bias(&template, grads.iter().map(|g| g[0]));
+        let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+        for (tv, g) in template.iter().zip(&grads) {
+            let (tv, bv, gx, gy) = (
+                f64::from(*tv),
+                f64::from(g[0]),
+                f64::from(g[1]),
+                f64::from(g[2]),
+            );
+            let res = bv - alpha * tv - beta;
+            let jr = Vector4::new(gx, gy, -tv, -1.0);
+            jtj += jr * jr.transpose();
+            jtr += jr * res;
+            sxx += gx * gx;
+            sxy += gx * gy;
+            syy += gy * gy;
+        }
+        // A flat or one-dimensional patch cannot fix a 2-D shift.
+        let tr = sxx + syy;
+        let min_eig = 0.5 * (tr - ((sxx - syy).powi(2) + 4.0 * sxy * sxy).sqrt());
+        if !(min_eig > 1e-4 * (n * n) as f64) {
+            return None;
+        }
+        let step = jtj.lu().solve(&(-jtr))?;
+        t = [t[0] + step[0], t[1] + step[1]];
+        if !(t[0].hypot(t[1]) <= params.max_shift) {
+            return None;
+        }
+        if step[0].hypot(step[1]) < 1e-3 {
+            break;
+        }
+    }
+    let q = [q0[0] + t[0], q0[1] + t[1]];
+    let shifted = (0..n * n).map(|k| {
+        let (i, j) = ((k % n) as f64, (k / n) as f64);
+        sample(q[0] + i - r, q[1] + j - r)
+    });
+    (zncc(&template, shifted) >= params.min_zncc).then_some(q)
+}
+
+/// Least-squares `alpha, beta` of `b ~ alpha t + beta`.
+fn gain_bias(t: &[f32], b: impl Iterator<Item = f32>) -> (f64, f64) {
+    let n = t.len() as f64;
+    let (mut st, mut sb, mut stt, mut stb) = (0.0, 0.0, 0.0, 0.0);
+    for (tv, bv) in t.iter().zip(b) {
+        let (tv, bv) = (f64::from(*tv), f64::from(bv));
+        st += tv;
+        sb += bv;
+        stt += tv * tv;
+        stb += tv * bv;
+    }
+    let var = stt - st * st / n;
+    if var <= 0.0 {
+        return (1.0, (sb - st) / n);
+    }
+    let alpha = (stb - st * sb / n) / var;
+    (alpha, (sb - alpha * st) / n)
+}
+
+/// Zero-mean normalised cross-correlation of two equal-length patches (0 when either is flat).
+fn zncc(t: &[f32], b: impl Iterator<Item = f32>) -> f64 {
+    let n = t.len() as f64;
+    let (mut st, mut sb, mut stt, mut sbb, mut stb) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for (tv, bv) in t.iter().zip(b) {
+        let (tv, bv) = (f64::from(*tv), f64::from(bv));
+        st += tv;
+        sb += bv;
+        stt += tv * tv;
+        sbb += bv * bv;
+        stb += tv * bv;
+    }
+    let (vt, vb) = (stt - st * st / n, sbb - sb * sb / n);
+    if vt <= 0.0 || vb <= 0.0 {
+        return 0.0;
+    }
+    (stb - st * sb / n) / (vt * vb).sqrt()
+}
+
+/// [`refine_point`] for every `points[i]` of `a`, in parallel: the refined position in `b` of
+/// each, `None` where dropped. `a` and `b` single-channel; `h` must be invertible.
+pub fn refine_matches(
+    a: &Image,
+    b: &Image,
+    h: &Matrix3<f64>,
+    points: &[Point],
+    params: &RefineParams,
+) -> Vec<Option<Point>> {
+    let Some(h_inv) = h.try_inverse() else {
+        return vec![None; points.len()];
+    };
+    points
+        .par_iter()
+        .map(|&p| refine_point(a, b, h, &h_inv, p, params))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A smooth textured plane: a sum of sinusoids (band-limited, so bilinear sampling is
+    /// close to exact).
+    fn texture(x: f64, y: f64) -> f32 {
+        (0.5 + 0.2 * (0.31 * x + 0.17 * y).sin()
+            + 0.15 * (0.23 * x - 0.29 * y).cos()
+            + 0.1 * (0.11 * x * 0.7 + 0.41 * y).sin()) as f32
+    }
+
+    fn warped(h_inv: &Matrix3<f64>, w: usize, hgt: usize, gain: f32, bias: f32) -> Image {
+        Image::from_fn(w, hgt, 1, |x, y, _| {
+            let s = apply(h_inv, [x as f64, y as f64]).unwrap();
+            gain * texture(s[0], s[1]) + bias
+        })
+    }
+
+    #[test]
+    fn recovers_the_true_position_from_a_perturbed_homography() {
+        let a = Image::from_fn(160, 120, 1, |x, y, _| texture(x as f64, y as f64));
+        let truth = Matrix3::new(0.95, 0.08, 6.0, -0.05, 1.02, 4.0, 1e-4, -5e-5, 1.0);
+        // b is a seen through the true homography, under another gain and bias.
+        let b = warped(&truth.try_inverse().unwrap(), 170, 130, 0.8, 0.1);
+        // The estimate is off by about 1.5 px.
+        let guess = Matrix3::new(1.0, 0.0, 1.2, 0.0, 1.0, -0.9, 0.0, 0.0, 1.0) * truth;
+        let points: Vec<Point> = (0..6)
+            .flat_map(|i| (0..4).map(move |j| [30.0 + 18.0 * i as f64, 30.0 + 18.0 * j as f64]))
+            .collect();
+        let refined = refine_matches(&a, &b, &guess, &points, &RefineParams::default());
+        let mut kept = 0;
+        for (p, q) in points.iter().zip(&refined) {
+            let Some(q) = q else { continue };
+            kept += 1;
+            let t = apply(&truth, *p).unwrap();
+            let e = (q[0] - t[0]).hypot(q[1] - t[1]);
+            assert!(e < 0.05, "{p:?}: {q:?} vs {t:?} ({e:.3} px)");
+        }
+        assert!(kept >= 20, "kept {kept} of {}", points.len());
+    }
+
+    #[test]
+    fn drops_flat_patches_and_patches_off_the_image() {
+        let flat = Image::filled(80, 80, 1, 0.5);
+        let h = Matrix3::identity();
+        let r = refine_matches(&flat, &flat, &h, &[[40.0, 40.0]], &RefineParams::default());
+        assert_eq!(r, vec![None]);
+        let a = Image::from_fn(80, 80, 1, |x, y, _| texture(x as f64, y as f64));
+        let r = refine_matches(
+            &a,
+            &a,
+            &h,
+            &[[2.0, 40.0], [40.0, 40.0]],
+            &RefineParams::default(),
+        );
+        assert!(r[0].is_none());
+        let q = r[1].unwrap();
+        assert!(
+            (q[0] - 40.0).abs() < 1e-3 && (q[1] - 40.0).abs() < 1e-3,
+            "{q:?}"
+        );
+    }
+
+    #[test]
+    fn rejects_a_patch_that_does_not_correlate() {
+        let a = Image::from_fn(80, 80, 1, |x, y, _| texture(x as f64, y as f64));
+        // Unrelated content in b: a different texture.
+        let b = Image::from_fn(80, 80, 1, |x, y, _| {
+            texture(1.7 * y as f64 + 13.0, 0.6 * x as f64 - 5.0)
+        });
+        let r = refine_matches(
+            &a,
+            &b,
+            &Matrix3::identity(),
+            &[[40.0, 40.0]],
+            &RefineParams::default(),
+        );
+        assert_eq!(r, vec![None]);
+    }
+}
