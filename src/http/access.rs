@@ -4,7 +4,8 @@
 //!   `key-<line>`); blank lines and `#` comments are skipped. With keys configured every
 //!   operation needs `Authorization: Bearer <key>` (401 without one or with an unknown one,
 //!   `WWW-Authenticate: Bearer`); `/healthz`, `/readyz`, `/metrics`, `/openapi.json` and
-//!   `/v1/ops` stay open. Without keys nothing is checked.
+//!   `/v1/ops` stay open, and so do the playground and reference pages with their assets
+//!   ([`crate::http::web`]). Without keys nothing is checked.
 //! - **Rate limit** (`--rate-limit R`, with keys): a token bucket per key holding up to
 //!   `max(1, R)` requests and refilled at R per second; an empty bucket is a 429 with
 //!   `Retry-After` (whole seconds until the next token).
@@ -153,7 +154,7 @@ fn admit(app: &AppState, req: &Request) -> Result<(), ApiError> {
     let Some(keys) = &cfg.keys else {
         return Ok(());
     };
-    if OPEN.contains(&req.uri().path()) {
+    if OPEN.contains(&req.uri().path()) || crate::http::web::is_web_path(req.uri().path()) {
         return Ok(());
     }
     let unauthorized = |msg: &str| {

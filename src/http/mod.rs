@@ -6,7 +6,7 @@
 //!   [`op::Operation`] impls; [`op`] is the one generic handler they all go through.
 //! - [`codec`] images in and out, [`error`] problem+json, [`middleware`] request id / log /
 //!   metrics, [`metrics`] Prometheus, [`openapi`] the document generated from the same registry
-//!   the router is built from.
+//!   the router is built from, [`web`] the playground and reference pages.
 
 pub mod access;
 pub mod codec;
@@ -28,6 +28,7 @@ pub mod segment;
 pub mod serve;
 pub mod shading;
 pub mod stereo;
+pub mod web;
 pub mod with_image;
 
 use std::future::Future;
@@ -309,6 +310,7 @@ pub fn router(state: AppState, ops: Vec<op::OpEntry>) -> Router {
     for op in ops {
         router = router.route(op.path, op.route);
     }
+    router = web::routes(router);
     let max_body = state.config().max_body_bytes;
     let body_timeout = state.config().connections.body_read_timeout;
     router

@@ -24,4 +24,5 @@ mod shading; // photometric stereo, render and light calibration through the wir
 mod shutdown; // SIGTERM during a job lets it finish; the process exits 0
 mod stereo_flow; // stereo and flow routes: synthetic shifts through the wire, .flo in and out
 #[path = "../common/mod.rs"]
-mod testdata; // tests/common/mod.rs, shared with tests/*.rs and benches: data, noise
+mod testdata;
+mod web; // the playground and reference pages: media types, nothing referenced from elsewhere, open without a key, samples run // tests/common/mod.rs, shared with tests/*.rs and benches: data, noise

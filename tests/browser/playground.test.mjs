@@ -1,0 +1,277 @@
+// End-to-end tests of the playground (/) and the reference (/docs) in headless Chromium
+// (Debian's /usr/bin/chromium driven by playwright-core), against the real fovea binary.
+//
+//   FOVEA_BIN      server binary (default ${CARGO_TARGET_DIR:-target}/debug/fovea, which
+//                  `cargo test` builds; else .../release/fovea)
+//   CHROMIUM       browser (default /usr/bin/chromium)
+//   ARTIFACTS      screenshots (default ${CARGO_TARGET_DIR:-target}/browser-artifacts)
+//
+// Every request the page makes is recorded: none may go to a host other than the server's.
+
+import { test, before, after } from "node:test";
+import assert from "node:assert/strict";
+import { spawn } from "node:child_process";
+import fs from "node:fs";
+import net from "node:net";
+import os from "node:os";
+import path from "node:path";
+import { fileURLToPath } from "node:url";
+import { chromium } from "playwright-core";
+
+const root = path.resolve(path.dirname(fileURLToPath(import.meta.url)), "../..");
+const target = process.env.CARGO_TARGET_DIR || path.join(root, "target");
+const bin =
+  process.env.FOVEA_BIN ||
+  [path.join(target, "debug/fovea"), path.join(target, "release/fovea")].find((p) => fs.existsSync(p));
+const artifacts = process.env.ARTIFACTS || path.join(target, "browser-artifacts");
+const KEY = "browser-test-key-0123456789";
+
+async function freePort() {
+  return new Promise((resolve, reject) => {
+    const srv = net.createServer();
+    srv.listen(0, "127.0.0.1", () => {
+      const { port } = srv.address();
+      srv.close(() => resolve(port));
+    });
+    srv.on("error", reject);
+  });
+}
+
+async function startServer(extra = []) {
+  assert.ok(bin && fs.existsSync(bin), `no fovea binary (set FOVEA_BIN or run cargo build): ${bin}`);
+  const port = await freePort();
+  const proc = spawn(bin, ["serve", "--addr", `127.0.0.1:${port}`, "--workers", "2", "--drain-delay", "0", ...extra], {
+    stdio: ["ignore", "ignore", "pipe"],
+    env: { ...process.env, RUST_LOG: "warn" },
+  });
+  let log = "";
+  proc.stderr.on("data", (d) => (log += d));
+  const base = `http://127.0.0.1:${port}`;
+  const t0 = Date.now();
+  for (;;) {
+    try {
+      const r = await fetch(`${base}/readyz`);
+      if (r.ok) break;
+    } catch (e) {
+      /* not listening yet */
+    }
+    if (proc.exitCode !== null) throw new Error(`fovea exited: ${log}`);
+    if (Date.now() - t0 > 30000) throw new Error(`fovea did not get ready: ${log}`);
+    await new Promise((r) => setTimeout(r, 100));
+  }
+  return { base, port, proc, stop: () => proc.kill("SIGINT") };
+}
+
+let server;
+let keyed;
+let browser;
+const foreign = [];
+const pageErrors = [];
+
+before(async () => {
+  fs.mkdirSync(artifacts, { recursive: true });
+  server = await startServer();
+  const keyFile = path.join(fs.mkdtempSync(path.join(os.tmpdir(), "fovea-keys-")), "keys");
+  fs.writeFileSync(keyFile, `browser ${KEY}\n`);
+  keyed = await startServer(["--api-keys", keyFile]);
+  const profile = fs.mkdtempSync(path.join(os.tmpdir(), "fovea-chromium-"));
+  browser = await chromium.launchPersistentContext(profile, {
+    executablePath: process.env.CHROMIUM || "/usr/bin/chromium",
+    headless: true,
+    args: [
+      "--headless",
+      "--no-sandbox",
+      "--disable-gpu",
+      "--disable-quic",
+      "--no-first-run",
+      "--disable-background-networking",
+      "--disable-component-update",
+      "--disable-sync",
+    ],
+    viewport: { width: 1400, height: 1000 },
+  });
+  browser.on("request", (r) => {
+    const u = new URL(r.url());
+    if (u.protocol === "data:" || u.protocol === "blob:") return;
+    if (u.hostname !== "127.0.0.1" && u.hostname !== "localhost") foreign.push(r.url());
+  });
+});
+
+after(async () => {
+  if (browser) await browser.close();
+  if (server) server.stop();
+  if (keyed) keyed.stop();
+});
+
+async function open(url) {
+  const page = await browser.newPage();
+  page.on("pageerror", (e) => pageErrors.push(`${url}: ${e.message}`));
+  page.on("console", (m) => {
+    // A failed request (the 4xx the tests provoke) is logged by Chromium as an error; scripts'
+    // own errors are page errors.
+    if (m.type() === "error" && !/Failed to load resource/.test(m.text())) pageErrors.push(`${url}: ${m.text()}`);
+  });
+  await page.goto(url);
+  await page.waitForSelector("body[data-ready]", { timeout: 20000 });
+  return page;
+}
+
+async function run(page, status = "200") {
+  await page.click("#run");
+  await page.waitForSelector(`#results[data-status="${status}"]:not([aria-busy])`, { timeout: 60000 });
+}
+
+/** Distinct colours and the size of a canvas. */
+async function canvasStats(page, selector) {
+  return page.$eval(selector, (c) => {
+    const d = c.getContext("2d").getImageData(0, 0, c.width, c.height).data;
+    const colours = new Set();
+    for (let i = 0; i < d.length; i += 4 * 7) colours.add((d[i] << 16) | (d[i + 1] << 8) | d[i + 2]);
+    return { width: Number(c.dataset.width), height: Number(c.dataset.height), colours: colours.size };
+  });
+}
+
+test("gaussian on a bundled sample shows the output image at the input's size", async () => {
+  const page = await open(`${server.base}/?op=/v1/filter/gaussian`);
+  await page.selectOption("#f-image-sample", "home:0");
+  await page.waitForFunction(() => /home\.jpg \(256 × 192/.test(document.querySelector('[data-field="image"] .previews').textContent));
+  await page.fill("#f-sigma", "2");
+  await run(page);
+  const out = await canvasStats(page, 'figure[data-output="image"] canvas');
+  assert.deepEqual([out.width, out.height], [256, 192]);
+  assert.ok(out.colours > 50, `a blurred photo has many colours, got ${out.colours}`);
+  const timing = await page.textContent("#timing");
+  for (const k of ["queue", "decode", "kernel", "encode"]) assert.match(timing, new RegExp(k));
+  assert.match(await page.textContent("#curl"), /curl -sS -X POST '.*\/v1\/filter\/gaussian'/);
+  assert.match(await page.textContent("#answer-json"), /"width": 256/);
+  await page.screenshot({ path: path.join(artifacts, "gaussian.png"), fullPage: true });
+  await page.close();
+});
+
+test("stereo disparity on the bundled pair shows the colour-mapped disparity", async () => {
+  const page = await open(`${server.base}/?op=/v1/stereo/disparity`);
+  await page.selectOption("#f-left-sample", "teddy:0");
+  // Picking one view of a pair fills the other field with the other view.
+  await page.waitForFunction(() => document.querySelector("#f-right-sample").value === "teddy:1");
+  await page.waitForFunction(() => /teddy-right\.jpg/.test(document.querySelector('[data-field="right"] .previews').textContent));
+  await page.fill("#f-max_disparity", "32");
+  await run(page);
+  const sel = 'figure[data-output="disparity"][data-kind="disparity"] canvas';
+  const d = await canvasStats(page, sel);
+  assert.deepEqual([d.width, d.height], [225, 187]);
+  assert.ok(d.colours > 30, `turbo-mapped disparity has many colours, got ${d.colours}`);
+  assert.ok(await page.$('figure[data-output="disparity"] .legend'), "a colour bar with the range");
+  assert.ok(await page.$('figure[data-input="left"] canvas'), "the inputs are shown beside the outputs");
+  await page.screenshot({ path: path.join(artifacts, "stereo.png") });
+  await page.screenshot({ path: path.join(artifacts, "stereo-full.png"), fullPage: true });
+  await page.close();
+});
+
+test("dense flow on the bundled pair is drawn on the colour wheel", async () => {
+  const page = await open(`${server.base}/?op=/v1/flow/dense`);
+  await page.selectOption("#f-frame1-sample", "rubberwhale:0");
+  await page.waitForFunction(() => document.querySelector("#f-frame2-sample").value === "rubberwhale:1");
+  await page.waitForFunction(() => /rubberwhale-11\.jpg/.test(document.querySelector('[data-field="frame2"] .previews').textContent));
+  await page.selectOption("#f-method", '"fast"');
+  await run(page);
+  const f = await canvasStats(page, 'figure[data-output="flow"][data-kind="flow"] canvas');
+  assert.deepEqual([f.width, f.height], [292, 194]);
+  await page.screenshot({ path: path.join(artifacts, "flow.png") });
+  await page.close();
+});
+
+test("an invalid parameter shows the server's problem+json message at the field", async () => {
+  const page = await open(`${server.base}/?op=/v1/filter/gaussian`);
+  await page.fill("#f-sigma", "1000");
+  await run(page, "422");
+  // The server's own words for this request.
+  const example = (await (await fetch(`${server.base}/v1/ops`)).json()).operations.find((o) => o.path === "/v1/filter/gaussian").example;
+  const direct = await (
+    await fetch(`${server.base}/v1/filter/gaussian`, {
+      method: "POST",
+      headers: { "content-type": "application/json" },
+      body: JSON.stringify({ ...example, sigma: 1000 }),
+    })
+  ).json();
+  const message = direct.errors.find((e) => e.field === "sigma").message;
+  assert.match(message, /\(0, 100\]/);
+  const fieldError = await page.textContent("#f-sigma-err");
+  assert.ok(fieldError.includes(message), `${fieldError} vs ${message}`);
+  assert.equal(await page.getAttribute("#f-sigma", "aria-invalid"), "true");
+  assert.ok(await page.isVisible("#error-summary"));
+  assert.ok((await page.textContent("#error-summary")).includes(direct.detail));
+  assert.equal(await page.evaluate(() => document.activeElement.id), "error-summary", "focus moves to the error summary");
+  await page.screenshot({ path: path.join(artifacts, "invalid.png") });
+  // Fixing it with the keyboard alone: Enter in the field submits the form.
+  await page.fill("#f-sigma", "1.5");
+  await page.focus("#f-sigma");
+  await page.keyboard.press("Enter");
+  await page.waitForSelector('#results[data-status="200"]:not([aria-busy])');
+  assert.equal(await page.isVisible("#f-sigma-err"), false);
+  await page.close();
+});
+
+test("every operation of /v1/ops runs its documented example from the form", async () => {
+  const ops = (await (await fetch(`${server.base}/v1/ops`)).json()).operations;
+  assert.ok(ops.length > 10);
+  const page = await open(`${server.base}/`);
+  const paths = await page.$$eval("#op option", (os) => os.map((o) => o.value));
+  assert.deepEqual([...paths].sort(), ops.map((o) => o.path).sort(), "the picker lists /v1/ops");
+  const failed = [];
+  for (const op of ops) {
+    await page.selectOption("#op", op.path);
+    await page.waitForFunction((p) => document.querySelector("#status").textContent.startsWith(`${p} ready`), op.path);
+    await page.click("#run");
+    await page.waitForSelector("#results[data-status]:not([aria-busy])", { timeout: 60000 });
+    const status = await page.getAttribute("#results", "data-status");
+    if (status !== "200") failed.push(`${op.path}: ${status} ${await page.textContent("#error-summary")}`);
+  }
+  assert.deepEqual(failed, []);
+  await page.close();
+});
+
+test("with API keys the pages open, operations need the key entered", async () => {
+  const page = await open(`${keyed.base}/?op=/v1/filter/gaussian`);
+  await run(page, "401");
+  assert.match(await page.textContent("#error-summary"), /API key/);
+  await page.fill("#api-key", KEY);
+  await page.dispatchEvent("#api-key", "change");
+  await run(page, "200");
+  assert.match(await page.textContent("#curl"), /Authorization: Bearer \$FOVEA_API_KEY/);
+  await page.close();
+});
+
+test("the reference lists every operation with its parameters, ranges and errors", async () => {
+  const ops = (await (await fetch(`${server.base}/v1/ops`)).json()).operations;
+  const page = await open(`${server.base}/docs`);
+  const missing = [];
+  for (const op of ops) {
+    const props = Object.keys(op.request.properties || {});
+    const found = await page.$eval(
+      `section.op[data-path="${op.path}"]`,
+      (sec, props) => ({
+        params: props.filter((p) => sec.querySelector(`tr[data-param="${p}"]`)),
+        has422: !!sec.querySelector('tr[data-status="422"]'),
+        summary: sec.querySelector(".summary").textContent,
+      }),
+      props,
+    ).catch(() => null);
+    if (!found) missing.push(`${op.path}: no section`);
+    else {
+      if (found.params.length !== props.length) missing.push(`${op.path}: parameters ${props.filter((p) => !found.params.includes(p))}`);
+      if (!found.has422) missing.push(`${op.path}: no 422 row`);
+      if (found.summary !== op.summary) missing.push(`${op.path}: summary`);
+    }
+  }
+  assert.deepEqual(missing, []);
+  // Ranges and defaults are shown: gaussian's sigma is (0, 100].
+  const sigma = await page.textContent('section.op[data-path="/v1/filter/gaussian"] tr[data-param="sigma"]');
+  assert.match(sigma, /\(0, 100\]/);
+  await page.screenshot({ path: path.join(artifacts, "docs.png") });
+  await page.close();
+});
+
+test("no page made a request to another host, and no script failed", () => {
+  assert.deepEqual(foreign, []);
+  assert.deepEqual(pageErrors, []);
+});
