@@ -142,7 +142,7 @@ test("gaussian on a bundled sample shows the output image at the input's size", 
   assert.ok(out.colours > 50, `a blurred photo has many colours, got ${out.colours}`);
   const timing = await page.textContent("#timing");
   for (const k of ["queue", "decode", "kernel", "encode"]) assert.match(timing, new RegExp(k));
-  assert.match(await page.textContent("#curl"), /curl -sS -X POST '.*\/v1\/filter\/gaussian'/);
+  assert.match(await page.textContent("#curl"), /^curl -sS -X POST [^]*'http:\/\/127\.0\.0\.1:\d+\/v1\/filter\/gaussian'/);
   assert.match(await page.textContent("#answer-json"), /"width": 256/);
   await page.screenshot({ path: path.join(artifacts, "gaussian.png"), fullPage: true });
   await page.close();
@@ -162,6 +162,7 @@ test("stereo disparity on the bundled pair shows the colour-mapped disparity", a
   assert.ok(d.colours > 30, `turbo-mapped disparity has many colours, got ${d.colours}`);
   assert.ok(await page.$('figure[data-output="disparity"] .legend'), "a colour bar with the range");
   assert.ok(await page.$('figure[data-input="left"] canvas'), "the inputs are shown beside the outputs");
+  await page.evaluate(() => window.scrollTo(0, 0));
   await page.screenshot({ path: path.join(artifacts, "stereo.png") });
   await page.screenshot({ path: path.join(artifacts, "stereo-full.png"), fullPage: true });
   await page.close();

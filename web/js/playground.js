@@ -4,7 +4,7 @@
 
 import * as S from "./schema.js";
 import { decodeFile, decodeOutput, decodeRaw, fromBase64, toBase64 } from "./decode.js";
-import { picture, canvasOf, legendBar, overlays, boundariesOver, rgbaOf, fmt } from "./render.js";
+import { picture, canvasOf, legendBar, overlays, boundariesOver, drawLabelEdges, rgbaOf, fmt } from "./render.js";
 import { getJson, postJson, parseServerTiming, curlCommand, abbreviate, prettyJson, bindKeyInput, apiKey } from "./api.js";
 import { sampleOptions, sampleOf, sampleBytes } from "./samples.js";
 import { $, h, short } from "./dom.js";
@@ -284,6 +284,7 @@ function buildForm(op) {
   // Required first, images first within each group, then the rest in the schema's order.
   const order = (n) => (required.includes(n) ? 0 : 2) + (["image", "images"].includes(S.fieldKind(properties[n])) ? 0 : 1);
   names.sort((a, b) => order(a) - order(b));
+  const optional = [];
   for (const name of names) {
     const schema = properties[name];
     const kind = S.fieldKind(schema);
@@ -304,7 +305,19 @@ function buildForm(op) {
     }
     field.wrap = wrap;
     state.fields.push(field);
-    form.append(wrap);
+    if (field.required) form.append(wrap);
+    else optional.push(wrap);
+  }
+  if (optional.length) {
+    const setByExample = state.fields.some((f) => !f.required && op.example && op.example[f.name] !== undefined);
+    form.append(
+      h(
+        "details",
+        { class: "optional", open: setByExample || optional.length <= 4 ? true : null },
+        h("summary", { text: `Optional parameters (${optional.length}); left empty, each takes its default` }),
+        optional,
+      ),
+    );
   }
   const rules = S.crossRules(op.request);
   $("#rules").replaceChildren(...rules.map((r) => h("li", {}, `Give ${r.kind}: `, ...r.fields.flatMap((f, i) => [i ? ", " : "", h("code", { text: f })]))));
@@ -339,6 +352,8 @@ function fieldError(name, message) {
   f.error.textContent = f.error.textContent ? `${f.error.textContent}; ${message}` : `${name}: ${message}`;
   if (f.control) f.control.setAttribute("aria-invalid", "true");
   f.wrap.classList.add("invalid");
+  const details = f.wrap.closest("details");
+  if (details) details.open = true;
   return true;
 }
 
@@ -447,6 +462,7 @@ async function showAnswer(op, body, res) {
     }
     const pic = picture(img, top, desc);
     const canvas = canvasOf(pic.rgba, img.width, img.height);
+    if (pic.edges) drawLabelEdges(canvas, pic.labels, img.width, img.height, pic.edges);
     const notes = h("span", { class: "muted", text: ` ${img.width} × ${img.height}, ${img.channels} ch, ${obj.encoding}: ${pic.note}` });
     const { fig, readout } = figure(`output ${name}`, canvas, notes, "output");
     fig.dataset.output = name;

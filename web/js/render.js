@@ -119,11 +119,10 @@ export function picture(img, name = "", description = "") {
     const labels = img.ints;
     let count = 0;
     for (let i = 0; i < n; i++) {
-      const b = isBoundary(labels, w, h, i);
-      put(i, b ? [0, 0, 0] : labelColor(labels[i]));
+      put(i, labelColor(labels[i]));
       if (labels[i] + 1 > count) count = labels[i] + 1;
     }
-    return { rgba, legend: null, note: `label map: labels 0..${count - 1}, boundaries black`, labels, kind: "labels" };
+    return { rgba, legend: null, note: `label map: labels 0..${count - 1}, boundaries black`, labels, kind: "labels", edges: "#000" };
   }
   if (isDisparity) {
     const d = new Float32Array(n);
@@ -379,7 +378,7 @@ export function overlays(inputs, request, answer) {
   const m = answer.matches;
   if (Array.isArray(m) && m.length && m.every((p) => isPt(p) && p.length === 4) && inputs.length >= 2) {
     const [a, b] = inputs;
-    const s = displayScale(a.img.width + b.img.width, Math.max(a.img.height, b.img.height));
+    const s = Math.max(1, Math.min(8, Math.floor(640 / (a.img.width + b.img.width))));
     const w = a.img.width + b.img.width;
     const h = Math.max(a.img.height, b.img.height);
     const canvas = document.createElement("canvas");
@@ -405,16 +404,31 @@ export function overlays(inputs, request, answer) {
   return out;
 }
 
+/**
+ * Draws the boundaries of a label map on a canvas showing it at `scale`: at scale 1 the
+ * pixels whose right or lower neighbour has another label, larger the edges between pixels.
+ */
+export function drawLabelEdges(canvas, labels, w, h, color) {
+  const s = Number(canvas.dataset.scale) || 1;
+  const ctx = canvas.getContext("2d");
+  ctx.fillStyle = color;
+  const t = s >= 3 ? Math.max(1, Math.round(s / 6)) : 1;
+  for (let y = 0; y < h; y++) {
+    for (let x = 0; x < w; x++) {
+      const i = y * w + x;
+      if (s < 3) {
+        if (isBoundary(labels, w, h, i)) ctx.fillRect(x * s, y * s, s, s);
+        continue;
+      }
+      if (x + 1 < w && labels[i + 1] !== labels[i]) ctx.fillRect((x + 1) * s - t, y * s, 2 * t, s);
+      if (y + 1 < h && labels[i + w] !== labels[i]) ctx.fillRect(x * s, (y + 1) * s - t, s, 2 * t);
+    }
+  }
+  return canvas;
+}
+
 /** The label map's boundaries drawn in yellow over an input of the same size. */
 export function boundariesOver(labels, inp) {
   const { width: w, height: h } = inp.img;
-  const rgba = rgbaOf(inp.img);
-  for (let i = 0; i < w * h; i++) {
-    if (isBoundary(labels, w, h, i)) {
-      rgba[4 * i] = 255;
-      rgba[4 * i + 1] = 214;
-      rgba[4 * i + 2] = 10;
-    }
-  }
-  return canvasOf(rgba, w, h);
+  return drawLabelEdges(canvasOf(rgbaOf(inp.img), w, h), labels, w, h, "#ffd60a");
 }
