@@ -272,6 +272,48 @@ test("the reference lists every operation with its parameters, ranges and errors
   await page.close();
 });
 
+test("the page's decoders and colour maps agree with the server's", async () => {
+  const page = await open(`${server.base}/`);
+  const r = await page.evaluate(async () => {
+    const D = await import("/web/js/decode.js");
+    const R = await import("/web/js/render.js");
+    const ops = (await (await fetch("/v1/ops")).json()).operations;
+    const post = async (path, body) =>
+      (await fetch(path, { method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify(body) })).json();
+    const example = (p) => ops.find((o) => o.path === p).example;
+    // One image in every output encoding: png16, png and pfm against raw (grayscale: one path
+    // for every encoding, values in [0, 1]).
+    const g = example("/v1/filter/grayscale");
+    const raw = await D.decodeOutput((await post("/v1/filter/grayscale", { ...g, encoding: "raw" })).image);
+    const err = {};
+    for (const enc of ["png16", "png", "pfm"]) {
+      const img = await D.decodeOutput((await post("/v1/filter/grayscale", { ...g, encoding: enc })).image);
+      let e = img.values.length === raw.values.length ? 0 : Infinity;
+      for (let i = 0; i < raw.values.length; i++) e = Math.max(e, Math.abs(img.values[i] - raw.values[i]));
+      err[enc] = e;
+    }
+    // The server's own pictures (`visualize`) against the page's.
+    const diff = async (path, field, name) => {
+      const a = await post(path, { ...example(path), visualize: true });
+      const pic = await D.decodeOutput(a.picture);
+      const mine = R.picture(await D.decodeOutput(a[field]), name).rgba;
+      let d = 0;
+      for (let i = 0; i < pic.width * pic.height; i++) {
+        for (let c = 0; c < 3; c++) d = Math.max(d, Math.abs(mine[4 * i + c] - Math.round(pic.values[3 * i + c] * 255)));
+      }
+      return d;
+    };
+    return { err, disparity: await diff("/v1/stereo/disparity", "disparity", "disparity"), flow: await diff("/v1/flow/dense", "flow", "flow") };
+  });
+  console.log(`decoders: max |error| vs raw ${JSON.stringify(r.err)}; pictures: max level difference disparity ${r.disparity}, flow ${r.flow}`);
+  assert.equal(r.err.pfm, 0);
+  assert.ok(r.err.png16 <= 0.5 / 65535 + 1e-7, `png16 ${r.err.png16}`);
+  assert.ok(r.err.png <= 0.5 / 255 + 1e-6, `png ${r.err.png}`);
+  assert.ok(r.disparity <= 2, `disparity picture differs by ${r.disparity} levels`);
+  assert.ok(r.flow <= 2, `flow picture differs by ${r.flow} levels`);
+  await page.close();
+});
+
 test("no page made a request to another host, and no script failed", () => {
   assert.deepEqual(foreign, []);
   assert.deepEqual(pageErrors, []);

@@ -146,11 +146,13 @@ export function defaultText(schema, root) {
   const u = unwrap(s, root).schema;
   for (const x of [s, u]) if (x.default !== undefined && x.default !== null) return JSON.stringify(x.default);
   const desc = describe(s, root).replace(/\s+/g, " ");
+  const marked = /`([^`]+)` \(default\)/.exec(desc);
+  if (marked) return marked[1];
   const m = /(?:^|[(;,.]\s*|\s)(?<!its |the )default(?:s)?(?: is)?:?\s+(`[^`]+`|[^,;)]+?)(?=[,;)]|\.(?:\s|$)|$)/i.exec(desc);
   if (!m) return "";
   const text = m[1].trim();
   if (/^(png for images|the request|value)/i.test(text)) return "";
-  return text.replace(/^`|`$/g, "");
+  return text.replace(/`/g, "");
 }
 
 /** A short type name for humans: `number`, `integer`, `image`, `[[number]]`, `enum`, ... */
