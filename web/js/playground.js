@@ -91,14 +91,12 @@ function imageControl(field, id, multiple) {
   const { name } = field;
   let values = [];
   const preview = h("div", { class: "previews", "aria-live": "polite" });
-  const status = h("span", { class: "muted" });
   const render = () => {
     preview.replaceChildren(...(values.length ? values.map(previewOf) : [previewOf(null)]));
   };
   const setValues = (vs) => {
     values = vs.filter(Boolean);
     render();
-    field.onchange && field.onchange();
   };
   const file = h("input", {
     type: "file",
@@ -174,7 +172,7 @@ function imageControl(field, id, multiple) {
   };
   field.images = () => values.filter((v) => v.img).map((v, i) => ({ name: multiple ? `${name}[${i}]` : name, img: v.img }));
   field.control = file;
-  return h("div", { class: "image-input" }, drop, h("label", { class: "sample-label", for: `${id}-sample`, text: "Sample" }), sample, clear, status, preview);
+  return h("div", { class: "image-input" }, drop, h("label", { class: "sample-label", for: `${id}-sample`, text: "Sample" }), sample, clear, preview);
 }
 
 /** Picking one view of a pair fills the neighbouring image field with the other view. */
