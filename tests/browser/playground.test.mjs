@@ -10,62 +10,17 @@
 
 import { test, before, after } from "node:test";
 import assert from "node:assert/strict";
-import { spawn } from "node:child_process";
 import fs from "node:fs";
-import net from "node:net";
 import os from "node:os";
 import path from "node:path";
-import { fileURLToPath } from "node:url";
 import { chromium } from "playwright-core";
-
-const root = path.resolve(path.dirname(fileURLToPath(import.meta.url)), "../..");
-const target = process.env.CARGO_TARGET_DIR || path.join(root, "target");
-const bin =
-  process.env.FOVEA_BIN ||
-  [path.join(target, "debug/fovea"), path.join(target, "release/fovea")].find((p) => fs.existsSync(p));
-const artifacts = process.env.ARTIFACTS || path.join(target, "browser-artifacts");
-const KEY = "browser-test-key-0123456789";
-
-async function freePort() {
-  return new Promise((resolve, reject) => {
-    const srv = net.createServer();
-    srv.listen(0, "127.0.0.1", () => {
-      const { port } = srv.address();
-      srv.close(() => resolve(port));
-    });
-    srv.on("error", reject);
-  });
-}
-
-async function startServer(extra = []) {
-  assert.ok(bin && fs.existsSync(bin), `no fovea binary (set FOVEA_BIN or run cargo build): ${bin}`);
-  const port = await freePort();
-  const proc = spawn(bin, ["serve", "--addr", `127.0.0.1:${port}`, "--workers", "2", "--drain-delay", "0", ...extra], {
-    stdio: ["ignore", "ignore", "pipe"],
-    env: { ...process.env, RUST_LOG: "warn" },
-  });
-  let log = "";
-  proc.stderr.on("data", (d) => (log += d));
-  const base = `http://127.0.0.1:${port}`;
-  const t0 = Date.now();
-  for (;;) {
-    try {
-      const r = await fetch(`${base}/readyz`);
-      if (r.ok) break;
-    } catch (e) {
-      /* not listening yet */
-    }
-    if (proc.exitCode !== null) throw new Error(`fovea exited: ${log}`);
-    if (Date.now() - t0 > 30000) throw new Error(`fovea did not get ready: ${log}`);
-    await new Promise((r) => setTimeout(r, 100));
-  }
-  return { base, port, proc, stop: () => proc.kill("SIGINT") };
-}
+import { artifacts, KEY, startServer } from "./harness.mjs";
 
 let server;
 let keyed;
 let browser;
 const foreign = [];
+let seen = 0;
 const pageErrors = [];
 
 before(async () => {
@@ -91,6 +46,7 @@ before(async () => {
     viewport: { width: 1400, height: 1000 },
   });
   browser.on("request", (r) => {
+    seen += 1;
     const u = new URL(r.url());
     if (u.protocol === "data:" || u.protocol === "blob:") return;
     if (u.hostname !== "127.0.0.1" && u.hostname !== "localhost") foreign.push(r.url());
@@ -315,6 +271,7 @@ test("the page's decoders and colour maps agree with the server's", async () => 
 });
 
 test("no page made a request to another host, and no script failed", () => {
+  assert.ok(seen > 20, `the request listener saw ${seen} requests`);
   assert.deepEqual(foreign, []);
   assert.deepEqual(pageErrors, []);
 });
