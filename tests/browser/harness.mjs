@@ -3,6 +3,8 @@
 //   FOVEA_BIN      server binary (default ${CARGO_TARGET_DIR:-target}/debug/fovea, which
 //                  `cargo test` builds; else .../release/fovea)
 //   ARTIFACTS      screenshots (default ${CARGO_TARGET_DIR:-target}/browser-artifacts)
+//   FOVEA_URL      a running server to test instead of starting FOVEA_BIN (the servers with
+//                  other flags, such as API keys, are still started from FOVEA_BIN)
 
 import assert from "node:assert/strict";
 import { spawn } from "node:child_process";
@@ -31,6 +33,9 @@ async function freePort() {
 }
 
 export async function startServer(extra = []) {
+  if (process.env.FOVEA_URL && extra.length === 0) {
+    return { base: process.env.FOVEA_URL.replace(/\/$/, ""), stop: () => {} };
+  }
   assert.ok(bin && fs.existsSync(bin), `no fovea binary (set FOVEA_BIN or run cargo build): ${bin}`);
   const port = await freePort();
   const proc = spawn(bin, ["serve", "--addr", `127.0.0.1:${port}`, "--workers", "2", "--drain-delay", "0", ...extra], {

@@ -187,6 +187,58 @@ test("every operation of /v1/ops runs its documented example from the form", asy
   await page.close();
 });
 
+test("an operation new to /v1/ops gets its form, path parameters and outputs with no change to the page", async () => {
+  const real = await (await fetch(`${server.base}/v1/ops`)).json();
+  const gaussian = real.operations.find((o) => o.path === "/v1/filter/gaussian");
+  const answer = await (
+    await fetch(`${server.base}/v1/filter/gaussian`, { method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify({ ...gaussian.example, encoding: "raw" }) })
+  ).json();
+  const fake = {
+    path: "/v1/novel/{name}",
+    summary: "An operation this page has never seen",
+    binary_image: false,
+    example: { count: 3, picture: gaussian.example.image },
+    request: {
+      type: "object",
+      additionalProperties: false,
+      required: ["count", "picture"],
+      properties: {
+        count: { type: "integer", minimum: 1, maximum: 9, description: "How many (default 2)." },
+        mode: { oneOf: [{ type: "null" }, { type: "string", enum: ["near", "far"] }] },
+        picture: gaussian.request.properties.image,
+        pairs: { type: ["array", "null"], items: { type: "array", items: { type: "number" } } },
+      },
+    },
+  };
+  const page = await browser.newPage();
+  page.on("pageerror", (e) => pageErrors.push(`novel: ${e.message}`));
+  await page.route("**/v1/ops", (route) => route.fulfill({ json: { operations: [...real.operations, fake] } }));
+  let sent = null;
+  await page.route("**/v1/novel/**", (route) => {
+    sent = { url: route.request().url(), body: JSON.parse(route.request().postData()) };
+    route.fulfill({ json: { field: answer.image, points: [[1, 2], [3, 4]] }, headers: { "server-timing": "kernel;dur=1.5" } });
+  });
+  await page.goto(`${server.base}/?op=${encodeURIComponent(fake.path)}`);
+  await page.waitForSelector("body[data-ready]");
+  assert.equal(await page.getAttribute("#f-count", "min"), "1");
+  assert.equal(await page.getAttribute("#f-count", "max"), "9");
+  assert.equal(await page.inputValue("#f-count"), "3", "the example fills the form");
+  assert.deepEqual(await page.$$eval("#f-mode option", (os) => os.map((o) => o.textContent)), ["(default)", "near", "far"]);
+  assert.ok(await page.$('[data-field="picture"] input[type="file"]'), "an image field takes a file");
+  await page.fill("#f-path-name", "a b");
+  await page.selectOption("#f-mode", '"far"');
+  await page.fill("#f-pairs", "[[0.5, 1]]");
+  await run(page);
+  assert.ok(sent.url.endsWith("/v1/novel/a%20b"), sent.url);
+  assert.deepEqual({ ...sent.body, picture: null }, { count: 3, mode: "far", pairs: [[0.5, 1]], picture: null });
+  assert.deepEqual(sent.body.picture, gaussian.example.image);
+  const f = await canvasStats(page, 'figure[data-output="field"] canvas');
+  assert.deepEqual([f.width, f.height], [16, 16]);
+  assert.ok(await page.$('figure[data-overlay="points"]'), "points drawn over the input");
+  assert.match(await page.textContent("#curl"), /\/v1\/novel\/a%20b/);
+  await page.close();
+});
+
 test("with API keys the pages open, operations need the key entered", async () => {
   const page = await open(`${keyed.base}/?op=/v1/filter/gaussian`);
   await run(page, "401");

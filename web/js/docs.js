@@ -91,6 +91,33 @@ function opSection(path, method, op, doc, opsEntry) {
   );
   if (op.description) sec.append(prose(op.description));
   if (method === "post") sec.append(h("p", {}, h("a", { href: `/?op=${encodeURIComponent(path)}`, text: "Try it in the playground" })));
+  const params = (op.parameters || []).map((p) => S.deref(p, doc));
+  if (params.length) {
+    sec.append(
+      h("h4", { text: "Parameters" }),
+      h(
+        "table",
+        { class: "params" },
+        h("thead", {}, h("tr", {}, ["name", "in", "type", "", "range", "description"].map((t) => h("th", { scope: "col", text: t })))),
+        h(
+          "tbody",
+          {},
+          params.map((p) =>
+            h(
+              "tr",
+              { "data-param": `${p.in}:${p.name}` },
+              h("td", { class: "name" }, h("code", { text: p.name })),
+              h("td", { text: p.in || "" }),
+              h("td", { class: "type", text: p.schema ? S.typeText(p.schema, doc) : "" }),
+              h("td", { text: p.required ? "required" : "optional" }),
+              h("td", { text: p.schema ? S.rangeText(p.schema, doc) || "—" : "—" }),
+              h("td", {}, short(p.description || "")),
+            ),
+          ),
+        ),
+      ),
+    );
+  }
   const body = op.requestBody && op.requestBody.content ? op.requestBody.content["application/json"] : null;
   const reqSchema = body ? body.schema : opsEntry ? opsEntry.request : null;
   if (reqSchema) {

@@ -277,6 +277,25 @@ function buildForm(op) {
   const form = $("#fields");
   form.replaceChildren();
   state.fields = [];
+  for (const param of pathParams(op.path)) {
+    const field = { name: param.name, kind: "path", schema: param.schema, required: true, example: param.example };
+    const id = `${FIELD_PREFIX}path-${param.name}`;
+    const err = h("p", { class: "field-error", id: `${id}-err`, hidden: true });
+    field.error = err;
+    const s = S.unwrap(param.schema, state.doc).schema;
+    const control = s.enum
+      ? h("select", { id, "aria-describedby": `${id}-hint ${id}-err` }, s.enum.map((v) => h("option", { value: String(v), text: String(v) })))
+      : h("input", { id, type: "text", spellcheck: "false", "aria-describedby": `${id}-hint ${id}-err` });
+    field.control = control;
+    field.get = () => (control.value === "" ? undefined : control.value);
+    field.set = (v) => {
+      control.value = v === undefined || v === null ? "" : String(v);
+    };
+    const hint = h("p", { class: "hint", id: `${id}-hint` }, h("span", { class: "type", text: `path parameter · ${S.typeText(param.schema, state.doc)}` }), param.description ? [" — ", short(param.description)] : "");
+    field.wrap = h("div", { class: "field", "data-field": `path:${param.name}` }, h("label", { for: id }, h("code", { text: `{${param.name}}` }), " ", h("span", { class: "req", text: "in the path" })), control, hint, err);
+    state.fields.push(field);
+    form.append(field.wrap);
+  }
   const { properties, required } = S.objectFields(op.request);
   const names = Object.keys(properties);
   // Required first, images first within each group, then the rest in the schema's order.
@@ -324,7 +343,7 @@ function buildForm(op) {
 
 async function fillExample(op) {
   for (const f of state.fields) {
-    const v = op.example ? op.example[f.name] : undefined;
+    const v = f.kind === "path" ? f.example : op.example ? op.example[f.name] : undefined;
     await f.set(v);
   }
   clearErrors();
@@ -378,17 +397,38 @@ function showProblem(status, problem, fallbackText) {
 
 function collectBody() {
   const body = {};
+  const params = {};
   const problems = [];
   for (const f of state.fields) {
     try {
       const v = f.get();
-      if (v !== undefined) body[f.name] = v;
+      if (f.kind === "path") {
+        if (v === undefined) problems.push([f.name, "the path needs a value"]);
+        else params[f.name] = v;
+      } else if (v !== undefined) body[f.name] = v;
       else if (f.required && (f.kind === "image" || f.kind === "images")) problems.push([f.name, "pick an image (a file, a drop or a sample)"]);
     } catch (e) {
       problems.push([f.name, e.message]);
     }
   }
-  return { body, problems };
+  const path = state.op.path.replace(/\{([^}]+)\}/g, (m, n) => encodeURIComponent(params[n] ?? m));
+  return { body, problems, path };
+}
+
+/**
+ * The path parameters of an operation (`/v1/infer/{model}`): from the document's `parameters`
+ * (`in: path`) where it has them, else from the braces of the path.
+ */
+function pathParams(path) {
+  const names = [...path.matchAll(/\{([^}]+)\}/g)].map((m) => m[1]);
+  const declared = ((opDoc(path) || {}).parameters || []).map((p) => S.deref(p, state.doc)).filter((p) => p.in === "path");
+  return names.map((name) => {
+    const p = declared.find((d) => d.name === name) || {};
+    const schema = p.schema || { type: "string" };
+    const u = S.unwrap(schema, state.doc).schema;
+    const example = p.example ?? u.example ?? (u.enum ? u.enum[0] : undefined);
+    return { name, schema, description: p.description || "", example };
+  });
 }
 
 function findImages(value, prefix, out, depth = 0) {
@@ -502,8 +542,8 @@ function showTiming(res) {
   table.hidden = entries.length === 0;
 }
 
-function showCurl(op, body) {
-  const { command, inline } = curlCommand(op.path, body);
+function showCurl(path, body) {
+  const { command, inline } = curlCommand(path, body);
   $("#curl").textContent = command;
   const links = $("#curl-links");
   links.replaceChildren(inline ? "" : download(JSON.stringify(body), "request.json", "Download request.json (the body the command sends)"));
@@ -515,7 +555,7 @@ async function run(e) {
   if (state.running || !state.op) return;
   const op = state.op;
   clearErrors();
-  const { body, problems } = collectBody();
+  const { body, problems, path } = collectBody();
   const status = $("#status");
   if (problems.length) {
     showProblem("not sent", { title: "the form has errors", detail: "Nothing was sent; fix these first.", errors: problems.map(([field, message]) => ({ field, message })) });
@@ -525,11 +565,11 @@ async function run(e) {
   state.running = true;
   $("#run").disabled = true;
   $("#results").setAttribute("aria-busy", "true");
-  status.textContent = `Running ${op.path}…`;
+  status.textContent = `Running ${path}…`;
   revoke();
-  showCurl(op, body);
+  showCurl(path, body);
   try {
-    const res = await postJson(op.path, body);
+    const res = await postJson(path, body);
     showTiming(res);
     $("#results").dataset.status = String(res.status);
     if (!res.ok) {
