@@ -100,6 +100,10 @@ test("gaussian on a bundled sample shows the output image at the input's size", 
   for (const k of ["queue", "decode", "kernel", "encode"]) assert.match(timing, new RegExp(k));
   assert.match(await page.textContent("#curl"), /^curl -sS -X POST [^]*'http:\/\/127\.0\.0\.1:\d+\/v1\/filter\/gaussian'/);
   assert.match(await page.textContent("#answer-json"), /"width": 256/);
+  // "Save as PNG" gives the output at its own size.
+  const [download] = await Promise.all([page.waitForEvent("download"), page.click('figure[data-output="image"] button.save')]);
+  const png = fs.readFileSync(await download.path());
+  assert.deepEqual([png.readUInt32BE(16), png.readUInt32BE(20)], [256, 192]);
   await page.screenshot({ path: path.join(artifacts, "gaussian.png"), fullPage: true });
   await page.close();
 });

@@ -457,7 +457,30 @@ function figure(title, canvas, notes, kind) {
   canvas.setAttribute("role", "img");
   canvas.setAttribute("aria-label", title);
   const readout = h("span", { class: "readout muted" });
-  return { fig: h("figure", { class: `result ${kind || ""}` }, canvas, h("figcaption", {}, h("strong", { text: title }), notes, readout)), readout };
+  const save = h("button", { type: "button", class: "small save", text: "Save as PNG", "aria-label": `save ${title} as PNG` });
+  save.addEventListener("click", () => {
+    // Images at their own size; overlays as drawn.
+    let src = canvas;
+    const scale = Number(canvas.dataset.scale) || 1;
+    if (kind !== "overlay" && scale > 1) {
+      src = document.createElement("canvas");
+      src.width = Number(canvas.dataset.width);
+      src.height = Number(canvas.dataset.height);
+      const ctx = src.getContext("2d");
+      ctx.imageSmoothingEnabled = false;
+      ctx.drawImage(canvas, 0, 0, src.width, src.height);
+    }
+    src.toBlob((blob) => {
+      if (!blob) return;
+      const url = URL.createObjectURL(blob);
+      const a = h("a", { href: url, download: `${title.replace(/[^A-Za-z0-9_.-]+/g, "_")}.png` });
+      document.body.append(a);
+      a.click();
+      a.remove();
+      setTimeout(() => URL.revokeObjectURL(url), 10000);
+    }, "image/png");
+  });
+  return { fig: h("figure", { class: `result ${kind || ""}` }, canvas, h("figcaption", {}, h("strong", { text: title }), notes, readout, save)), readout };
 }
 
 function attachReadout(canvas, img, readout, field) {
