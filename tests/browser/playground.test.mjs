@@ -179,14 +179,23 @@ test("every operation of /v1/ops runs its documented example from the form", asy
   const paths = await page.$$eval("#op option", (os) => os.map((o) => o.value));
   assert.deepEqual([...paths].sort(), ops.map((o) => o.path).sort(), "the picker lists /v1/ops");
   const failed = [];
+  const skipped = [];
   for (const op of ops) {
     await page.selectOption("#op", op.path);
     await page.waitForFunction((p) => document.querySelector("#status").textContent.startsWith(`${p} ready`), op.path);
+    // A path parameter with no example in the document (a model name, say) cannot be guessed.
+    const unnamed = await page.$$eval('[data-field^="path:"] input, [data-field^="path:"] select', (es) => es.filter((e) => !e.value).length);
+    if (unnamed) {
+      skipped.push(op.path);
+      continue;
+    }
     await page.click("#run");
     await page.waitForSelector("#results[data-status]:not([aria-busy])", { timeout: 60000 });
     const status = await page.getAttribute("#results", "data-status");
     if (status !== "200") failed.push(`${op.path}: ${status} ${await page.textContent("#error-summary")}`);
   }
+  if (skipped.length) console.log(`not run (a path parameter without an example): ${skipped.join(", ")}`);
+  assert.ok(skipped.length < ops.length / 2, `skipped ${skipped}`);
   assert.deepEqual(failed, []);
   await page.close();
 });

@@ -426,7 +426,8 @@ function pathParams(path) {
     const p = declared.find((d) => d.name === name) || {};
     const schema = p.schema || { type: "string" };
     const u = S.unwrap(schema, state.doc).schema;
-    const example = p.example ?? u.example ?? (u.enum ? u.enum[0] : undefined);
+    const named = p.examples ? Object.values(p.examples).map((e) => S.deref(e, state.doc).value)[0] : undefined;
+    const example = p.example ?? named ?? u.example ?? (u.examples ? u.examples[0] : undefined) ?? u.default ?? (u.enum ? u.enum[0] : undefined);
     return { name, schema, description: p.description || "", example };
   });
 }
@@ -480,7 +481,7 @@ function figure(title, canvas, notes, kind) {
       setTimeout(() => URL.revokeObjectURL(url), 10000);
     }, "image/png");
   });
-  return { fig: h("figure", { class: `result ${kind || ""}` }, canvas, h("figcaption", {}, h("strong", { text: title }), notes, readout, save)), readout };
+  return { fig: h("figure", { class: `result ${kind || ""}` }, canvas, h("figcaption", {}, h("strong", { text: title }), notes, h("div", { class: "tools" }, save, readout))), readout };
 }
 
 function attachReadout(canvas, img, readout, field) {
