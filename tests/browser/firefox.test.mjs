@@ -1,7 +1,8 @@
 // The same pages in headless Firefox (Debian's firefox-esr, driven over WebDriver BiDi by
 // puppeteer-core, which speaks it to a stock Firefox): a gaussian and a stereo run on the
-// bundled samples, a 422 at its field, every documented example from its form, the decoders
-// against the server's pictures, the reference listing every operation, no foreign request.
+// bundled samples, a 422 at its field, every documented example from its form, a stereo run from
+// the keyboard alone, the decoders against the server's pictures, the reference listing every
+// operation, no foreign request.
 //
 //   FIREFOX        browser (default /usr/bin/firefox-esr)
 
@@ -165,6 +166,59 @@ test("firefox: the reference lists every operation", async () => {
   const page = await open(`${server.base}/docs`);
   const listed = await page.$$eval("section.op[data-path]", (s) => s.map((x) => x.dataset.path));
   for (const op of ops) assert.ok(listed.includes(op.path), op.path);
+  await page.close();
+});
+
+async function tabTo(page, selector, max = 80) {
+  for (let i = 0; i < max; i++) {
+    if (await page.evaluate((s) => !!document.activeElement && document.activeElement.matches(s), selector)) return;
+    await page.keyboard.press("Tab");
+  }
+  throw new Error(`${selector} not reached in ${max} Tab presses`);
+}
+
+/** Shift+Tab (at most `max` times) until the focused element matches `selector`. */
+async function shiftTabTo(page, selector, max = 40) {
+  for (let i = 0; i < max; i++) {
+    if (await page.evaluate((s) => !!document.activeElement && document.activeElement.matches(s), selector)) return;
+    await page.keyboard.down("Shift");
+    await page.keyboard.press("Tab");
+    await page.keyboard.up("Shift");
+  }
+  throw new Error(`${selector} not reached in ${max} Shift+Tab presses`);
+}
+
+async function arrowTo(page, value, max = 80) {
+  for (let i = 0; i < max; i++) {
+    if ((await page.evaluate(() => document.activeElement.value)) === value) return;
+    await page.keyboard.press("ArrowDown");
+  }
+  throw new Error(`option ${value} not reached with the arrow keys`);
+}
+
+test("firefox: keyboard alone: pick stereo and the sample pair, set a parameter, run", async () => {
+  const page = await open(`${server.base}/`);
+  await tabTo(page, "#op");
+  await arrowTo(page, "/v1/stereo/disparity");
+  await page.waitForFunction(() => document.querySelector("#status").textContent.startsWith("/v1/stereo/disparity ready"));
+  await tabTo(page, "#f-left-sample");
+  await arrowTo(page, "teddy:0");
+  await page.waitForFunction(() => /teddy-right\.jpg/.test(document.querySelector('[data-field="right"] .previews').textContent));
+  await tabTo(page, "#f-max_disparity");
+  await page.keyboard.down("Control");
+  await page.keyboard.press("a");
+  await page.keyboard.up("Control");
+  await page.keyboard.type("32");
+  // Ctrl+Enter from a select, where the browser itself submits nothing (Firefox submits a form
+  // on Ctrl+Enter in a text field): the page's own shortcut.
+  await shiftTabTo(page, "#f-right-sample");
+  await page.keyboard.down("Control");
+  await page.keyboard.press("Enter");
+  await page.keyboard.up("Control");
+  await page.waitForSelector('#results[data-status="200"]:not([aria-busy])', { timeout: 60000 });
+  const d = await canvasSize(page, 'figure[data-output="disparity"][data-kind="disparity"] canvas');
+  assert.deepEqual(d.slice(0, 2), [225, 187]);
+  assert.equal(JSON.parse(await text(page, "#request-json")).max_disparity, 32, "the typed value was sent");
   await page.close();
 });
 

@@ -335,6 +335,94 @@ test("the page's decoders and colour maps agree with the server's", async () => 
   await page.close();
 });
 
+/** Tab (at most `max` times) until the focused element matches `selector`. */
+async function tabTo(page, selector, max = 80) {
+  for (let i = 0; i < max; i++) {
+    if (await page.evaluate((s) => !!document.activeElement && document.activeElement.matches(s), selector)) return i;
+    await page.keyboard.press("Tab");
+  }
+  throw new Error(`${selector} not reached in ${max} Tab presses`);
+}
+
+/** Shift+Tab (at most `max` times) until the focused element matches `selector`. */
+async function shiftTabTo(page, selector, max = 40) {
+  for (let i = 0; i < max; i++) {
+    if (await page.evaluate((s) => !!document.activeElement && document.activeElement.matches(s), selector)) return;
+    await page.keyboard.down("Shift");
+    await page.keyboard.press("Tab");
+    await page.keyboard.up("Shift");
+  }
+  throw new Error(`${selector} not reached in ${max} Shift+Tab presses`);
+}
+
+/** Arrow down a focused closed <select> until its value is `value`. */
+async function arrowTo(page, value, max = 80) {
+  for (let i = 0; i < max; i++) {
+    if ((await page.evaluate(() => document.activeElement.value)) === value) return;
+    await page.keyboard.press("ArrowDown");
+  }
+  throw new Error(`option ${value} not reached with the arrow keys`);
+}
+
+test("every control of every operation's form has an accessible name (Chromium's accessibility tree)", async () => {
+  const ops = (await (await fetch(`${server.base}/v1/ops`)).json()).operations;
+  const page = await open(`${server.base}/`);
+  const cdp = await browser.newCDPSession(page);
+  const controls = new Set(["textbox", "combobox", "spinbutton", "button", "checkbox", "radio", "slider", "searchbox", "link"]);
+  const unnamed = [];
+  let checked = 0;
+  for (const op of ops) {
+    await page.selectOption("#op", op.path);
+    await page.waitForFunction((p) => document.querySelector("#status").textContent.startsWith(`${p} ready`), op.path);
+    // Open every <details> so the controls inside are in the tree too.
+    await page.evaluate(() => document.querySelectorAll("details").forEach((d) => (d.open = true)));
+    const { nodes } = await cdp.send("Accessibility.getFullAXTree");
+    for (const n of nodes) {
+      if (n.ignored || !n.role || !controls.has(n.role.value)) continue;
+      checked += 1;
+      const name = n.name && typeof n.name.value === "string" ? n.name.value.trim() : "";
+      if (!name) unnamed.push(`${op.path}: a ${n.role.value} (backend node ${n.backendDOMNodeId})`);
+    }
+  }
+  // Every aria-describedby names elements that exist.
+  const dangling = await page.$$eval("[aria-describedby]", (es) =>
+    es.flatMap((e) => e.getAttribute("aria-describedby").split(/\s+/).filter((id) => !document.getElementById(id)).map((id) => `${e.id}: ${id}`)),
+  );
+  assert.ok(checked > 10 * ops.length, `only ${checked} controls seen`);
+  assert.deepEqual(unnamed, []);
+  assert.deepEqual(dangling, []);
+  await page.close();
+});
+
+test("keyboard alone: pick stereo and the sample pair, set a parameter, run, save the picture", async () => {
+  const page = await open(`${server.base}/`);
+  await tabTo(page, "#op");
+  await arrowTo(page, "/v1/stereo/disparity");
+  await page.waitForFunction(() => document.querySelector("#status").textContent.startsWith("/v1/stereo/disparity ready"));
+  await tabTo(page, "#f-left-sample");
+  await arrowTo(page, "teddy:0");
+  await page.waitForFunction(() => document.querySelector("#f-right-sample").value === "teddy:1");
+  await page.waitForFunction(() => /teddy-right\.jpg/.test(document.querySelector('[data-field="right"] .previews').textContent));
+  await tabTo(page, "#f-max_disparity");
+  await page.keyboard.press("ControlOrMeta+a");
+  await page.keyboard.type("32");
+  // Ctrl+Enter runs from anywhere in the form: here from a select, where the browser itself
+  // submits nothing.
+  await shiftTabTo(page, "#f-right-sample");
+  await page.keyboard.press("Control+Enter");
+  await page.waitForSelector('#results[data-status="200"]:not([aria-busy])', { timeout: 60000 });
+  const d = await canvasStats(page, 'figure[data-output="disparity"][data-kind="disparity"] canvas');
+  assert.deepEqual([d.width, d.height], [225, 187]);
+  const sent = JSON.parse(await page.textContent("#request-json"));
+  assert.equal(sent.max_disparity, 32, "the typed value was sent");
+  // The Save button of the disparity figure is reachable and works with Enter.
+  await tabTo(page, 'figure[data-output="disparity"] button.save', 120);
+  const [download] = await Promise.all([page.waitForEvent("download"), page.keyboard.press("Enter")]);
+  const png = fs.readFileSync(await download.path());
+  assert.deepEqual([png.readUInt32BE(16), png.readUInt32BE(20)], [225, 187]);
+  await page.close();
+});
+
 test("no page made a request to another host, and no script failed", () => {
   assert.ok(seen > 20, `the request listener saw ${seen} requests`);
   assert.deepEqual(foreign, []);
