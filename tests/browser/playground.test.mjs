@@ -388,6 +388,7 @@ test("every control of every operation's form has an accessible name (Chromium's
   const dangling = await page.$$eval("[aria-describedby]", (es) =>
     es.flatMap((e) => e.getAttribute("aria-describedby").split(/\s+/).filter((id) => !document.getElementById(id)).map((id) => `${e.id}: ${id}`)),
   );
+  console.log(`accessible names: ${checked} controls over ${ops.length} operations' forms, ${unnamed.length} without a name`);
   assert.ok(checked > 10 * ops.length, `only ${checked} controls seen`);
   assert.deepEqual(unnamed, []);
   assert.deepEqual(dangling, []);
