@@ -11,7 +11,7 @@ import assert from "node:assert/strict";
 import fs from "node:fs";
 import path from "node:path";
 import puppeteer from "puppeteer-core";
-import { artifacts, startServer } from "./harness.mjs";
+import { artifacts, root, startServer } from "./harness.mjs";
 
 let server;
 let browser;
@@ -99,6 +99,17 @@ test("firefox: gaussian and stereo on the bundled samples", async () => {
   assert.ok(d[2] > 30, `${d[2]}`);
   await page.evaluate(() => window.scrollTo(0, 0));
   await page.screenshot({ path: path.join(artifacts, "firefox-stereo.png") });
+  await page.close();
+});
+
+test("firefox: a picture of one's own from the file picker", async () => {
+  const page = await open(`${server.base}/?op=/v1/filter/gaussian`);
+  const input = await page.$("#f-image");
+  await input.uploadFile(path.join(root, "web/samples/rubberwhale-10.jpg"));
+  await page.waitForFunction(() => /rubberwhale-10\.jpg \(292 × 194/.test(document.querySelector('[data-field="image"] .previews').textContent));
+  await run(page);
+  const [w, h] = await canvasSize(page, 'figure[data-output="image"] canvas');
+  assert.deepEqual([w, h], [292, 194]);
   await page.close();
 });
 

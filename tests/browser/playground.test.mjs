@@ -14,7 +14,7 @@ import fs from "node:fs";
 import os from "node:os";
 import path from "node:path";
 import { chromium } from "playwright-core";
-import { artifacts, KEY, startServer } from "./harness.mjs";
+import { artifacts, KEY, root, startServer } from "./harness.mjs";
 
 let server;
 let keyed;
@@ -138,6 +138,38 @@ test("dense flow on the bundled pair is drawn on the colour wheel", async () => 
   const f = await canvasStats(page, 'figure[data-output="flow"][data-kind="flow"] canvas');
   assert.deepEqual([f.width, f.height], [292, 194]);
   await page.screenshot({ path: path.join(artifacts, "flow.png") });
+  await page.close();
+});
+
+test("a picture of one's own: from the file picker, and dropped on the field", async () => {
+  const page = await open(`${server.base}/?op=/v1/filter/gaussian`);
+  // The file picker, with a file from disk (292 x 194, not the example's size).
+  await page.setInputFiles("#f-image", path.join(root, "web/samples/rubberwhale-10.jpg"));
+  await page.waitForFunction(() => /rubberwhale-10\.jpg \(292 × 194/.test(document.querySelector('[data-field="image"] .previews').textContent));
+  await run(page);
+  let out = await canvasStats(page, 'figure[data-output="image"] canvas');
+  assert.deepEqual([out.width, out.height], [292, 194]);
+  assert.ok(JSON.parse(await page.textContent("#request-json")).image.data, "the file was sent as base64");
+  // A drop: a 40 x 30 PNG made in the page, dropped on the field's drop zone.
+  const dt = await page.evaluateHandle(async () => {
+    const c = document.createElement("canvas");
+    c.width = 40;
+    c.height = 30;
+    const g = c.getContext("2d");
+    g.fillStyle = "#c33";
+    g.fillRect(0, 0, 40, 30);
+    g.fillStyle = "#3c3";
+    g.fillRect(10, 5, 20, 20);
+    const blob = await new Promise((r) => c.toBlob(r, "image/png"));
+    const t = new DataTransfer();
+    t.items.add(new File([blob], "dropped.png", { type: "image/png" }));
+    return t;
+  });
+  await page.dispatchEvent('[data-field="image"] .drop', "drop", { dataTransfer: dt });
+  await page.waitForFunction(() => /dropped\.png \(40 × 30/.test(document.querySelector('[data-field="image"] .previews').textContent));
+  await run(page);
+  out = await canvasStats(page, 'figure[data-output="image"] canvas');
+  assert.deepEqual([out.width, out.height], [40, 30]);
   await page.close();
 });
 
