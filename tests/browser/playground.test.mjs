@@ -173,6 +173,25 @@ test("a picture of one's own: from the file picker, and dropped on the field", a
   await page.close();
 });
 
+test("switching operations quickly leaves the page on the last one picked", async () => {
+  // Arrowing through the picker fires one change per option: an earlier operation whose example
+  // images are still decoding (match: two images) must not announce itself after the last one.
+  const page = await open(`${server.base}/?op=/v1/filter/gaussian`);
+  await page.evaluate(() => {
+    const s = document.querySelector("#op");
+    for (const p of ["/v1/geometry/match", "/v1/geometry/fit"]) {
+      s.value = p;
+      s.dispatchEvent(new Event("change"));
+    }
+  });
+  await page.waitForFunction(() => document.querySelector("#status").textContent.startsWith("/v1/geometry/fit ready"));
+  await page.waitForTimeout(1500);
+  assert.match(await page.textContent("#status"), /^\/v1\/geometry\/fit ready/);
+  assert.equal(await page.inputValue("#op"), "/v1/geometry/fit");
+  assert.equal(await page.$('[data-field="image_a"]'), null, "the form is fit's");
+  await page.close();
+});
+
 test("an invalid parameter shows the server's problem+json message at the field", async () => {
   const page = await open(`${server.base}/?op=/v1/filter/gaussian`);
   await page.fill("#f-sigma", "1000");

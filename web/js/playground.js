@@ -16,6 +16,9 @@ const state = {
   fields: [], // {name, kind, schema, required, get(), set(), error element, control}
   running: false,
   urls: [],
+  // Bumped by every selectOp: work of an earlier pick that is still awaiting (decoding its
+  // example images) stops instead of writing over the later one.
+  generation: 0,
 };
 
 const FIELD_PREFIX = "f-";
@@ -181,6 +184,7 @@ function pairPartner(field, found) {
   if (files.length !== 2) return;
   const images = state.fields.filter((f) => f.kind === "image");
   const i = images.indexOf(field);
+  if (i < 0) return; // the operation changed while the sample was loading
   const other = found.index === 0 ? images[i + 1] : images[i - 1];
   if (other && other.setSample) other.setSample(`${found.sample.id}:${1 - found.index}`);
 }
@@ -341,12 +345,14 @@ function buildForm(op) {
   $("#rules-box").hidden = rules.length === 0;
 }
 
-async function fillExample(op) {
+async function fillExample(op, generation = state.generation) {
   for (const f of state.fields) {
     const v = f.kind === "path" ? f.example : op.example ? op.example[f.name] : undefined;
     await f.set(v);
+    if (generation !== state.generation) return false;
   }
   clearErrors();
+  return true;
 }
 
 function clearErrors() {
@@ -621,6 +627,7 @@ async function run(e) {
 async function selectOp(path, { fill = true } = {}) {
   const op = state.ops.find((o) => o.path === path) || state.ops[0];
   if (!op) return;
+  const generation = ++state.generation;
   state.op = op;
   $("#op").value = op.path;
   const url = new URL(location.href);
@@ -631,7 +638,7 @@ async function selectOp(path, { fill = true } = {}) {
   $("#op-description").replaceChildren(short(d && d.description ? d.description.split("\n\n")[0] : ""));
   $("#op-docs").href = `/docs#${S.anchorOf(op.path)}`;
   buildForm(op);
-  if (fill) await fillExample(op);
+  if (fill && !(await fillExample(op, generation))) return;
   $("#outputs").replaceChildren();
   $("#answer-json").textContent = "";
   $("#answer-download").replaceChildren();
