@@ -12,14 +12,14 @@
 //!
 //! `min_{t, alpha, beta} sum_u (B(q0 + t + u) - alpha T(u) - beta)^2`,
 //!
-//! is found by Gauss-Newton (forward additive; `B`'s gradient by central differences of its
-//! bilinear interpolation). The refined correspondence is `(p, q0 + t)`: the position `p` is
+//! is found by Gauss-Newton (inverse compositional on zero-mean, unit-norm patches, which
+//! takes the gain and the bias out exactly: see [`refine_point`]). The refined correspondence is `(p, q0 + t)`: the position `p` is
 //! kept exactly, only its image in `b` is measured. A match is dropped when the template is
 //! flat (the smaller eigenvalue of the gradients' structure tensor), the patch leaves either
 //! image, the shift runs past `max_shift` or the zero-mean normalised correlation of the
 //! aligned patches stays under `min_zncc`. Coordinates are pixel centres, both images gray.
 
-use nalgebra::{Matrix3, Matrix4, Vector3, Vector4};
+use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
 use super::Point;
@@ -64,6 +64,12 @@ fn inside(img: &Image, p: [f64; 2], margin: f64) -> bool {
 
 /// The refined position in `b` of `p` of `a` under `h` (module docs), `None` when the match is
 /// dropped. `a` and `b` are single-channel; `h_inv` is `h^-1`.
+///
+/// Solved in the inverse-compositional form on normalised patches: the template is made
+/// zero-mean and unit-norm once, with its gradient (central differences on a grid one pixel
+/// wider) and the 2x2 Gauss-Newton matrix of the shift; each iteration samples `b` once per
+/// patch pixel, normalises that patch the same way (which removes gain and bias exactly) and
+/// steps `t <- t - H^-1 sum grad T (B_hat - T_hat)`.
 pub fn refine_point(
     a: &Image,
     b: &Image,
@@ -80,108 +86,88 @@ pub fn refine_point(
     let n = 2 * params.radius + 1;
     let (ad, bd) = (a.data(), b.data());
     let (aw, ah, bw, bh) = (a.width(), a.height(), b.width(), b.height());
-    let mut template = Vec::with_capacity(n * n);
-    for j in 0..n {
-        for i in 0..n {
-            let u = [q0[0] + i as f64 - r, q0[1] + j as f64 - r];
+    // The template on a grid one pixel wider on every side, for its gradient.
+    let m = n + 2;
+    let mut wide = Vec::with_capacity(m * m);
+    for j in 0..m {
+        for i in 0..m {
+            let u = [q0[0] + i as f64 - r - 1.0, q0[1] + j as f64 - r - 1.0];
             let s = apply(h_inv, u)?;
             if !inside(a, s, 0.0) {
                 return None;
             }
-            template.push(bilinear(ad, aw, ah, s[0] as f32, s[1] as f32));
+            wide.push(f64::from(bilinear(ad, aw, ah, s[0] as f32, s[1] as f32)));
         }
     }
-    let sample = |x: f64, y: f64| bilinear(bd, bw, bh, x as f32, y as f32);
-    let mut t = [0.0f64; 2];
-    let mut grads = vec![[0.0f32; 3]; n * n];
-    for _ in 0..params.iterations {
-        // B and its gradient at the shifted grid.
-        for j in 0..n {
-            for i in 0..n {
-                let (x, y) = (q0[0] + t[0] + i as f64 - r, q0[1] + t[1] + j as f64 - r);
-                let gx = 0.5 * (sample(x + 1.0, y) - sample(x - 1.0, y));
-                let gy = 0.5 * (sample(x, y + 1.0) - sample(x, y - 1.0));
-                grads[j * n + i] = [sample(x, y), gx, gy];
-            }
-        }
-        let (mut jtj, mut jtr) = (Matrix4::<f64>::zeros(), Vector4::<f64>::zeros());
-        // Gain and bias at the current shift (closed form), then the full 4-parameter step.
-        let (alpha, beta) = gain_bias(&template, grads.iter().map(|g| g[0]));
-        let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
-        for (tv, g) in template.iter().zip(&grads) {
-            let (tv, bv, gx, gy) = (
-                f64::from(*tv),
-                f64::from(g[0]),
-                f64::from(g[1]),
-                f64::from(g[2]),
-            );
-            let res = bv - alpha * tv - beta;
-            let jr = Vector4::new(gx, gy, -tv, -1.0);
-            jtj += jr * jr.transpose();
-            jtr += jr * res;
+    let mut template: Vec<f64> = (0..n * n)
+        .map(|k| wide[(k / n + 1) * m + k % n + 1])
+        .collect();
+    let norm = normalise(&mut template)?;
+    let mut grads = Vec::with_capacity(n * n);
+    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+    for j in 1..=n {
+        for i in 1..=n {
+            let gx = 0.5 * (wide[j * m + i + 1] - wide[j * m + i - 1]) / norm;
+            let gy = 0.5 * (wide[(j + 1) * m + i] - wide[(j - 1) * m + i]) / norm;
+            grads.push([gx, gy]);
             sxx += gx * gx;
             sxy += gx * gy;
             syy += gy * gy;
         }
-        // A flat or one-dimensional patch cannot fix a 2-D shift.
-        let tr = sxx + syy;
-        let min_eig = 0.5 * (tr - ((sxx - syy).powi(2) + 4.0 * sxy * sxy).sqrt());
-        if !(min_eig > 1e-4 * (n * n) as f64) {
-            return None;
+    }
+    // A flat or one-dimensional patch cannot fix a 2-D shift (the template has unit norm, so
+    // the bound is scale-free: about a 1/100 of a unit gradient's energy per pixel).
+    let min_eig = 0.5 * ((sxx + syy) - ((sxx - syy).powi(2) + 4.0 * sxy * sxy).sqrt());
+    if !(min_eig > 1e-2 / (n * n) as f64) {
+        return None;
+    }
+    let det = sxx * syy - sxy * sxy;
+    let sample = |t: [f64; 2], out: &mut Vec<f64>| {
+        out.clear();
+        for j in 0..n {
+            for i in 0..n {
+                let (x, y) = (q0[0] + t[0] + i as f64 - r, q0[1] + t[1] + j as f64 - r);
+                out.push(f64::from(bilinear(bd, bw, bh, x as f32, y as f32)));
+            }
         }
-        let step = jtj.lu().solve(&(-jtr))?;
-        t = [t[0] + step[0], t[1] + step[1]];
+        normalise(out)
+    };
+    let mut t = [0.0f64; 2];
+    let mut patch = Vec::with_capacity(n * n);
+    for _ in 0..params.iterations {
+        sample(t, &mut patch)?;
+        let (mut bx, mut by) = (0.0, 0.0);
+        for ((g, tv), bv) in grads.iter().zip(&template).zip(&patch) {
+            let e = bv - tv;
+            bx += g[0] * e;
+            by += g[1] * e;
+        }
+        let step = [(syy * bx - sxy * by) / det, (sxx * by - sxy * bx) / det];
+        t = [t[0] - step[0], t[1] - step[1]];
         if !(t[0].hypot(t[1]) <= params.max_shift) {
             return None;
         }
-        if step[0].hypot(step[1]) < 1e-3 {
+        if step[0].hypot(step[1]) < 0.01 {
             break;
         }
     }
-    let q = [q0[0] + t[0], q0[1] + t[1]];
-    let shifted = (0..n * n).map(|k| {
-        let (i, j) = ((k % n) as f64, (k / n) as f64);
-        sample(q[0] + i - r, q[1] + j - r)
-    });
-    (zncc(&template, shifted) >= params.min_zncc).then_some(q)
+    sample(t, &mut patch)?;
+    let zncc: f64 = template.iter().zip(&patch).map(|(a, b)| a * b).sum();
+    (zncc >= params.min_zncc).then_some([q0[0] + t[0], q0[1] + t[1]])
 }
 
-/// Least-squares `alpha, beta` of `b ~ alpha t + beta`.
-fn gain_bias(t: &[f32], b: impl Iterator<Item = f32>) -> (f64, f64) {
-    let n = t.len() as f64;
-    let (mut st, mut sb, mut stt, mut stb) = (0.0, 0.0, 0.0, 0.0);
-    for (tv, bv) in t.iter().zip(b) {
-        let (tv, bv) = (f64::from(*tv), f64::from(bv));
-        st += tv;
-        sb += bv;
-        stt += tv * tv;
-        stb += tv * bv;
+/// Makes `v` zero-mean and of unit norm in place; its norm before (after the mean is
+/// removed), `None` when it is flat.
+fn normalise(v: &mut [f64]) -> Option<f64> {
+    let mean = v.iter().sum::<f64>() / v.len() as f64;
+    let norm = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>().sqrt();
+    if !(norm > 1e-9) {
+        return None;
     }
-    let var = stt - st * st / n;
-    if var <= 0.0 {
-        return (1.0, (sb - st) / n);
+    for x in v.iter_mut() {
+        *x = (*x - mean) / norm;
     }
-    let alpha = (stb - st * sb / n) / var;
-    (alpha, (sb - alpha * st) / n)
-}
-
-/// Zero-mean normalised cross-correlation of two equal-length patches (0 when either is flat).
-fn zncc(t: &[f32], b: impl Iterator<Item = f32>) -> f64 {
-    let n = t.len() as f64;
-    let (mut st, mut sb, mut stt, mut sbb, mut stb) = (0.0, 0.0, 0.0, 0.0, 0.0);
-    for (tv, bv) in t.iter().zip(b) {
-        let (tv, bv) = (f64::from(*tv), f64::from(bv));
-        st += tv;
-        sb += bv;
-        stt += tv * tv;
-        sbb += bv * bv;
-        stb += tv * bv;
-    }
-    let (vt, vb) = (stt - st * st / n, sbb - sb * sb / n);
-    if vt <= 0.0 || vb <= 0.0 {
-        return 0.0;
-    }
-    (stb - st * sb / n) / (vt * vb).sqrt()
+    Some(norm)
 }
 
 /// [`refine_point`] for every `points[i]` of `a`, in parallel: the refined position in `b` of
