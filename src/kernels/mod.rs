@@ -23,6 +23,8 @@
 //! - [`geometry`]: transforms, homographies and epipolar geometry fitted to matches (least
 //!   squares, Levenberg-Marquardt, RANSAC / MSAC / LMedS), stitching, vanishing points,
 //!   triangulation;
+//! - [`calibrate`]: camera models, DLT, Zhang calibration with distortion, stereo rigs,
+//!   rectification, chessboard corners;
 //! - [`fourier`], [`restore`], [`color`], [`stereo`], [`flow`], [`shading`]: spectra, restoration,
 //!   colour, stereo matching, optical flow, photometric stereo and depth from normals.
 
@@ -37,6 +39,7 @@ pub mod stop;
 #[cfg(test)]
 pub(crate) mod testutil;
 
+pub mod calibrate;
 pub mod color;
 pub mod features;
 pub mod filter;

@@ -14,6 +14,8 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use crate::kernels::{KernelError, Stop};
+
 /// A least-squares problem: the residuals, and optionally their Jacobian.
 pub trait Problem {
     /// Number of residuals `m`.
@@ -24,6 +26,23 @@ pub trait Problem {
     /// differences with step `step * max(|p_k|, 1)`.
     fn jacobian(&self, p: &DVector<f64>, j: &mut DMatrix<f64>, step: f64) {
         numeric_jacobian(self, p, j, step);
+    }
+    /// The Gauss-Newton normal equations at `p`: `jtj = J^T J` (`n x n`) and `g = J^T r` for the
+    /// residuals `r = r(p)` already computed. The default forms the dense Jacobian
+    /// ([`Problem::jacobian`]); a problem with a sparse Jacobian (bundle adjustment, camera
+    /// calibration: each residual depends on a few parameters) accumulates both directly.
+    fn normal_equations(
+        &self,
+        p: &DVector<f64>,
+        r: &DVector<f64>,
+        jtj: &mut DMatrix<f64>,
+        g: &mut DVector<f64>,
+        step: f64,
+    ) {
+        let mut j = DMatrix::zeros(r.len(), p.len());
+        self.jacobian(p, &mut j, step);
+        *jtj = j.tr_mul(&j);
+        *g = j.tr_mul(r);
     }
 }
 
@@ -150,6 +169,18 @@ pub fn levenberg_marquardt<P: Problem + ?Sized>(
     p0: DVector<f64>,
     params: &LmParams,
 ) -> LmReport {
+    levenberg_marquardt_stop(problem, p0, params, Stop::never())
+        .expect("a stop that is never raised")
+}
+
+/// [`levenberg_marquardt`] polling `stop` before every iteration ([`KernelError::Cancelled`]
+/// once it is raised).
+pub fn levenberg_marquardt_stop<P: Problem + ?Sized>(
+    problem: &P,
+    p0: DVector<f64>,
+    params: &LmParams,
+    stop: Stop<'_>,
+) -> Result<LmReport, KernelError> {
     let m = problem.residual_count();
     let n = p0.len();
     let mut p = p0;
@@ -170,21 +201,19 @@ pub fn levenberg_marquardt<P: Problem + ?Sized>(
         converged,
     };
     if !cost.is_finite() || n == 0 {
-        return report(p, cost, 0, false);
+        return Ok(report(p, cost, 0, false));
     }
-    let mut j = DMatrix::zeros(m, n);
     let mut lambda = params.initial_lambda;
     let mut trial = DVector::zeros(m);
     let mut fresh = true;
     let mut jtj = DMatrix::zeros(n, n);
     let mut g = DVector::zeros(n);
     for it in 0..params.max_iterations {
+        stop.check()?;
         if fresh {
-            problem.jacobian(&p, &mut j, params.jacobian_step);
-            jtj = j.tr_mul(&j);
-            g = j.tr_mul(&r);
+            problem.normal_equations(&p, &r, &mut jtj, &mut g, params.jacobian_step);
             if g.amax() <= params.gradient_tol {
-                return report(p, cost, it, true);
+                return Ok(report(p, cost, it, true));
             }
         }
         let mut a = jtj.clone();
@@ -196,13 +225,13 @@ pub fn levenberg_marquardt<P: Problem + ?Sized>(
             lambda *= 10.0;
             fresh = false;
             if lambda > 1e16 {
-                return report(p, cost, it, false);
+                return Ok(report(p, cost, it, false));
             }
             continue;
         };
         let dp = -chol.solve(&g);
         if dp.norm() <= params.step_tol * (p.norm() + params.step_tol) {
-            return report(p, cost, it, true);
+            return Ok(report(p, cost, it, true));
         }
         let q = &p + &dp;
         problem.residuals(&q, &mut trial);
@@ -219,18 +248,18 @@ pub fn levenberg_marquardt<P: Problem + ?Sized>(
             lambda = (lambda / 10.0).max(1e-12);
             fresh = true;
             if drop < params.cost_tol || cost == 0.0 {
-                return report(p, cost, it + 1, true);
+                return Ok(report(p, cost, it + 1, true));
             }
         } else {
             lambda *= 10.0;
             fresh = false;
             if lambda > 1e16 {
-                return report(p, cost, it + 1, true);
+                return Ok(report(p, cost, it + 1, true));
             }
         }
     }
     let iterations = params.max_iterations;
-    report(p, cost, iterations, false)
+    Ok(report(p, cost, iterations, false))
 }
 
 #[cfg(test)]
