@@ -20,3 +20,5 @@
 pub mod camera;
 pub mod dlt;
 pub mod zhang;
+pub mod rectify;
+pub mod stereo;

@@ -356,6 +356,59 @@ pub fn warp_perspective8(
     Image8::from_vec(params.width, params.height, img.channels(), out)
 }
 
+/// Resamples `img` at a table of source positions: output pixel `(i, j)` of a `width x height`
+/// result reads `img` at `map[j * width + i] = [x, y]` (source pixel coordinates), interpolated
+/// and padded as [`warp_perspective`] (a NaN position reads the padding's constant). The general
+/// form of every warp: undistortion and rectification build their tables from a camera model
+/// (OpenCV's `remap` with a float map).
+pub fn remap(
+    img: &Image,
+    map: &[[f32; 2]],
+    width: usize,
+    height: usize,
+    sampling: WarpSampling,
+    padding: Padding,
+    stop: Stop<'_>,
+) -> Result<Image, KernelError> {
+    check_padding(padding)?;
+    SIDE.check("width", width)?;
+    SIDE.check("height", height)?;
+    if map.len() != width * height {
+        return Err(KernelError::invalid(
+            "map",
+            format!("must hold width x height = {} positions, got {}", width * height, map.len()),
+        ));
+    }
+    if img.pixels() == 0 {
+        return Err(KernelError::invalid("image", "must not be empty"));
+    }
+    let src = Source {
+        data: img.data(),
+        w: img.width(),
+        h: img.height(),
+        c: img.channels(),
+        padding,
+        constant: padding.constant(),
+    };
+    let c = img.channels();
+    let mut out = Image::zeros(width, height, c);
+    out.data_mut()
+        .par_chunks_mut(width * c)
+        .zip(map.par_chunks(width))
+        .try_for_each(|(row, m)| {
+            stop.check()?;
+            for (px, p) in row.chunks_exact_mut(c).zip(m) {
+                if p[0].is_nan() || p[1].is_nan() {
+                    px.iter_mut().for_each(|o| *o = src.constant);
+                } else {
+                    src.sample(f64::from(p[0]), f64::from(p[1]), sampling, px);
+                }
+            }
+            Ok(())
+        })?;
+    Ok(out)
+}
+
 /// The bounding box `[min_x, min_y, max_x, max_y]` of a `w x h` image's pixel centres mapped by
 /// `h`, or `None` when a corner maps to or beyond the line at infinity (`W <= 0`).
 pub fn mapped_bounds(h: &Matrix3<f64>, w: usize, hh: usize) -> Option<[f64; 4]> {
