@@ -52,7 +52,11 @@ pub fn distort(x: f64, y: f64, d: &Distortion) -> (f64, f64) {
 /// The pixel of the camera-frame point `pc`; `None` behind or on the camera plane (`Z_c <= 0`)
 /// or when not finite.
 #[inline]
-pub fn project_camera_point(pc: &Vector3<f64>, k: &Matrix3<f64>, d: &Distortion) -> Option<[f64; 2]> {
+pub fn project_camera_point(
+    pc: &Vector3<f64>,
+    k: &Matrix3<f64>,
+    d: &Distortion,
+) -> Option<[f64; 2]> {
     if !(pc[2] > 0.0) {
         return None;
     }
@@ -293,17 +297,27 @@ mod tests {
             let (mut a, mut b) = (pc, pc);
             a[c] += h;
             b[c] -= h;
-            let (pa, pb) = (project_camera_point(&a, &k(), &D).unwrap(), project_camera_point(&b, &k(), &D).unwrap());
+            let (pa, pb) = (
+                project_camera_point(&a, &k(), &D).unwrap(),
+                project_camera_point(&b, &k(), &D).unwrap(),
+            );
             for r in 0..2 {
                 let num = (pa[r] - pb[r]) / (2.0 * h);
-                assert!((num - j.point[r][c]).abs() < 1e-4 * (1.0 + num.abs()), "{r} {c} {num} {}", j.point[r][c]);
+                assert!(
+                    (num - j.point[r][c]).abs() < 1e-4 * (1.0 + num.abs()),
+                    "{r} {c} {num} {}",
+                    j.point[r][c]
+                );
             }
         }
         for c in 0..5 {
             let (mut a, mut b) = (D, D);
             a[c] += h;
             b[c] -= h;
-            let (pa, pb) = (project_camera_point(&pc, &k(), &a).unwrap(), project_camera_point(&pc, &k(), &b).unwrap());
+            let (pa, pb) = (
+                project_camera_point(&pc, &k(), &a).unwrap(),
+                project_camera_point(&pc, &k(), &b).unwrap(),
+            );
             for r in 0..2 {
                 let num = (pa[r] - pb[r]) / (2.0 * h);
                 assert!((num - j.distortion[r][c]).abs() < 1e-4 * (1.0 + num.abs()));
@@ -314,7 +328,10 @@ mod tests {
             let (mut a, mut b) = (k(), k());
             a[(i, jj)] += h;
             b[(i, jj)] -= h;
-            let (pa, pb) = (project_camera_point(&pc, &a, &D).unwrap(), project_camera_point(&pc, &b, &D).unwrap());
+            let (pa, pb) = (
+                project_camera_point(&pc, &a, &D).unwrap(),
+                project_camera_point(&pc, &b, &D).unwrap(),
+            );
             for r in 0..2 {
                 let num = (pa[r] - pb[r]) / (2.0 * h);
                 assert!((num - j.intrinsics[r][c]).abs() < 1e-5 * (1.0 + num.abs()));
@@ -327,7 +344,10 @@ mod tests {
         for &(x, y) in &[(0.0, 0.0), (0.3, -0.2), (-0.5, 0.4), (0.6, 0.35)] {
             let (xd, yd) = distort(x, y, &D);
             let (ux, uy) = undistort_normalized(xd, yd, &D).unwrap();
-            assert!((ux - x).abs() < 1e-10 && (uy - y).abs() < 1e-10, "{x} {y} -> {ux} {uy}");
+            assert!(
+                (ux - x).abs() < 1e-10 && (uy - y).abs() < 1e-10,
+                "{x} {y} -> {ux} {uy}"
+            );
         }
         let p = [600.0, 50.0];
         let q = undistort_pixel(p, &k(), &D, &Matrix3::identity(), &k()).unwrap();

@@ -97,20 +97,33 @@ pub fn check_correspondences(world: &[[f64; 3]], image: &[[f64; 2]]) -> Result<(
     if world.len() != image.len() {
         return Err(KernelError::invalid(
             "image",
-            format!("must hold as many points as world ({}), got {}", world.len(), image.len()),
+            format!(
+                "must hold as many points as world ({}), got {}",
+                world.len(),
+                image.len()
+            ),
         ));
     }
     if world.len() < MIN_POINTS {
         return Err(KernelError::invalid(
             "world",
-            format!("needs at least {MIN_POINTS} correspondences, got {}", world.len()),
+            format!(
+                "needs at least {MIN_POINTS} correspondences, got {}",
+                world.len()
+            ),
         ));
     }
     if let Some(i) = world.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
-        return Err(KernelError::invalid(format!("world[{i}]"), "coordinates must be finite"));
+        return Err(KernelError::invalid(
+            format!("world[{i}]"),
+            "coordinates must be finite",
+        ));
     }
     if let Some(i) = image.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
-        return Err(KernelError::invalid(format!("image[{i}]"), "coordinates must be finite"));
+        return Err(KernelError::invalid(
+            format!("image[{i}]"),
+            "coordinates must be finite",
+        ));
     }
     let (_, spread) = world_normalization(world);
     if !(spread[0] > 1e-9 * spread[2]) {
@@ -131,14 +144,22 @@ fn world_normalization(world: &[[f64; 3]]) -> ((Vector3<f64>, f64), [f64; 3]) {
         c += Vector3::from(*p);
     }
     c /= n;
-    let mean = world.iter().map(|p| (Vector3::from(*p) - c).norm()).sum::<f64>() / n;
+    let mean = world
+        .iter()
+        .map(|p| (Vector3::from(*p) - c).norm())
+        .sum::<f64>()
+        / n;
     let s = if mean > 0.0 { 3f64.sqrt() / mean } else { 1.0 };
     let mut scatter = Matrix3::zeros();
     for p in world {
         let q = (Vector3::from(*p) - c) * s;
         scatter += q * q.transpose();
     }
-    let mut e: Vec<f64> = SymmetricEigen::new(scatter).eigenvalues.iter().copied().collect();
+    let mut e: Vec<f64> = SymmetricEigen::new(scatter)
+        .eigenvalues
+        .iter()
+        .copied()
+        .collect();
     e.sort_by(f64::total_cmp);
     ((c, s), [e[0], e[1], e[2]])
 }
@@ -186,19 +207,37 @@ pub fn calibrate_dlt(world: &[[f64; 3]], image: &[[f64; 2]]) -> Result<DltResult
     for i in 0..3 {
         tw[(i, 3)] = -s * c[i];
     }
-    let ti_inv = ti.try_inverse().ok_or_else(|| KernelError::Failed("image normalisation".into()))?;
+    let ti_inv = ti
+        .try_inverse()
+        .ok_or_else(|| KernelError::Failed("image normalisation".into()))?;
     let p0 = ti_inv * pn * tw;
     let p0 = p0 / p0.norm();
     let prob = Reprojection { world, image };
     let start = DVector::from_iterator(12, (0..12).map(|k| p0[(k / 4, k % 4)]));
-    let rep = levenberg_marquardt(&prob, start, &LmParams { max_iterations: 200, ..LmParams::default() });
+    let rep = levenberg_marquardt(
+        &prob,
+        start,
+        &LmParams {
+            max_iterations: 200,
+            ..LmParams::default()
+        },
+    );
     let p = Matrix3x4::from_fn(|i, j| rep.params[4 * i + j]);
     factor(&p, world, image)
 }
 
 /// Factors `p` (module docs, step 3) and measures its rms on the correspondences.
-pub fn factor(p: &Matrix3x4<f64>, world: &[[f64; 3]], image: &[[f64; 2]]) -> Result<DltResult, KernelError> {
-    let failed = || KernelError::invalid("world", "the correspondences do not determine a finite camera");
+pub fn factor(
+    p: &Matrix3x4<f64>,
+    world: &[[f64; 3]],
+    image: &[[f64; 2]],
+) -> Result<DltResult, KernelError> {
+    let failed = || {
+        KernelError::invalid(
+            "world",
+            "the correspondences do not determine a finite camera",
+        )
+    };
     let mut p = *p;
     let m: Matrix3<f64> = p.fixed_view::<3, 3>(0, 0).into_owned();
     let det = m.determinant();
@@ -250,7 +289,13 @@ mod tests {
         let r = rodrigues(&Vector3::new(0.2, -0.4, 0.1));
         let t = Vector3::new(0.3, -0.2, 6.0);
         let world: Vec<[f64; 3]> = (0..20)
-            .map(|_| [2.0 * rng.uniform() - 1.0, 2.0 * rng.uniform() - 1.0, 2.0 * rng.uniform() - 1.0])
+            .map(|_| {
+                [
+                    2.0 * rng.uniform() - 1.0,
+                    2.0 * rng.uniform() - 1.0,
+                    2.0 * rng.uniform() - 1.0,
+                ]
+            })
             .collect();
         let image: Vec<[f64; 2]> = world
             .iter()
@@ -263,7 +308,12 @@ mod tests {
         let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1.0);
         for i in 0..3 {
             for j in 0..3 {
-                assert!(rel(d.k[(i, j)], k[(i, j)]) < 1e-4, "K {i}{j}: {} vs {}", d.k[(i, j)], k[(i, j)]);
+                assert!(
+                    rel(d.k[(i, j)], k[(i, j)]) < 1e-4,
+                    "K {i}{j}: {} vs {}",
+                    d.k[(i, j)],
+                    k[(i, j)]
+                );
                 assert!((d.r[(i, j)] - r[(i, j)]).abs() < 1e-4);
             }
             assert!((d.t[i] - t[i]).abs() < 1e-4 * t.norm(), "t {:?}", d.t);
@@ -276,7 +326,10 @@ mod tests {
             Err(KernelError::Invalid { field, .. }) => assert_eq!(field, "world"),
             other => panic!("{other:?}"),
         }
-        assert!(matches!(calibrate_dlt(&world[..5], &image[..5]), Err(KernelError::Invalid { .. })));
+        assert!(matches!(
+            calibrate_dlt(&world[..5], &image[..5]),
+            Err(KernelError::Invalid { .. })
+        ));
         match calibrate_dlt(&world, &image[..19]) {
             Err(KernelError::Invalid { field, .. }) => assert_eq!(field, "image"),
             other => panic!("{other:?}"),

@@ -18,7 +18,8 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod camera;
+pub mod chessboard;
 pub mod dlt;
-pub mod zhang;
 pub mod rectify;
 pub mod stereo;
+pub mod zhang;

@@ -30,7 +30,9 @@
 use nalgebra::{Matrix3, Matrix3x4, Matrix4, Vector3};
 use rayon::prelude::*;
 
-use super::camera::{Distortion, project_camera_point, rodrigues, rotation_vector, skew, undistort_pixel};
+use super::camera::{
+    Distortion, project_camera_point, rodrigues, rotation_vector, skew, undistort_pixel,
+};
 use crate::kernels::geometry::Point;
 use crate::kernels::{KernelError, Stop};
 
@@ -61,7 +63,10 @@ pub fn bouguet(
     size: [usize; 2],
 ) -> Result<Rectification, KernelError> {
     if !(t.norm() > 0.0) || !t.iter().all(|v| v.is_finite()) {
-        return Err(KernelError::invalid("t", "the baseline must be a non-zero finite vector"));
+        return Err(KernelError::invalid(
+            "t",
+            "the baseline must be a non-zero finite vector",
+        ));
     }
     let w = rotation_vector(r) * -0.5;
     let r_r = rodrigues(&w);
@@ -90,14 +95,25 @@ pub fn bouguet(
         f = f.min(fc);
     }
     if !(f > 0.0) {
-        return Err(KernelError::invalid("K_left", "the rectified focal length is not positive (distortion too strong for the image size?)"));
+        return Err(KernelError::invalid(
+            "K_left",
+            "the rectified focal length is not positive (distortion too strong for the image size?)",
+        ));
     }
     let kf = Matrix3::new(f, 0.0, 0.0, 0.0, f, 0.0, 0.0, 0.0, 1.0);
     let mut cc = [[0.0; 2]; 2];
-    for (s, (k, d, rr)) in [(kl, dl, &r_left), (kr, dr, &r_right)].into_iter().enumerate() {
+    for (s, (k, d, rr)) in [(kl, dl, &r_left), (kr, dr, &r_right)]
+        .into_iter()
+        .enumerate()
+    {
         let mut sum = [0.0; 2];
         let mut n = 0.0;
-        for (x, y) in [(0.0, 0.0), (nx - 1.0, 0.0), (0.0, ny - 1.0), (nx - 1.0, ny - 1.0)] {
+        for (x, y) in [
+            (0.0, 0.0),
+            (nx - 1.0, 0.0),
+            (0.0, ny - 1.0),
+            (nx - 1.0, ny - 1.0),
+        ] {
             if let Some(q) = undistort_pixel([x, y], k, d, rr, &kf) {
                 sum[0] += q[0];
                 sum[1] += q[1];
@@ -105,7 +121,10 @@ pub fn bouguet(
             }
         }
         if n == 0.0 {
-            return Err(KernelError::invalid(if s == 0 { "dist_left" } else { "dist_right" }, "the image corners cannot be undistorted"));
+            return Err(KernelError::invalid(
+                if s == 0 { "dist_left" } else { "dist_right" },
+                "the image corners cannot be undistorted",
+            ));
         }
         cc[s] = [(nx - 1.0) / 2.0 - sum[0] / n, (ny - 1.0) / 2.0 - sum[1] / n];
     }
@@ -117,12 +136,30 @@ pub fn bouguet(
     p_right[(idx, 3)] = t_new[idx] * f;
     let tx = t_new[idx];
     let q = Matrix4::new(
-        1.0, 0.0, 0.0, -c[0], //
-        0.0, 1.0, 0.0, -c[1], //
-        0.0, 0.0, 0.0, f, //
-        0.0, 0.0, -1.0 / tx, 0.0,
+        1.0,
+        0.0,
+        0.0,
+        -c[0], //
+        0.0,
+        1.0,
+        0.0,
+        -c[1], //
+        0.0,
+        0.0,
+        0.0,
+        f, //
+        0.0,
+        0.0,
+        -1.0 / tx,
+        0.0,
     );
-    Ok(Rectification { r_left, r_right, p_left, p_right, q })
+    Ok(Rectification {
+        r_left,
+        r_right,
+        p_left,
+        p_right,
+        q,
+    })
 }
 
 /// The source position of every pixel of a `width x height` output seen by a camera `(k, d)`
@@ -137,19 +174,23 @@ pub fn rectify_map(
     height: usize,
     stop: Stop<'_>,
 ) -> Result<Vec<[f32; 2]>, KernelError> {
-    let inv = (k_new * r).try_inverse().ok_or_else(|| KernelError::invalid("K", "the new camera matrix must be invertible"))?;
+    let inv = (k_new * r)
+        .try_inverse()
+        .ok_or_else(|| KernelError::invalid("K", "the new camera matrix must be invertible"))?;
     let mut map = vec![[0f32; 2]; width * height];
-    map.par_chunks_mut(width.max(1)).enumerate().try_for_each(|(j, row)| {
-        stop.check()?;
-        for (i, m) in row.iter_mut().enumerate() {
-            let ray = inv * Vector3::new(i as f64, j as f64, 1.0);
-            *m = match project_camera_point(&ray, k, d) {
-                Some(p) => [p[0] as f32, p[1] as f32],
-                None => [f32::NAN; 2],
-            };
-        }
-        Ok::<(), KernelError>(())
-    })?;
+    map.par_chunks_mut(width.max(1))
+        .enumerate()
+        .try_for_each(|(j, row)| {
+            stop.check()?;
+            for (i, m) in row.iter_mut().enumerate() {
+                let ray = inv * Vector3::new(i as f64, j as f64, 1.0);
+                *m = match project_camera_point(&ray, k, d) {
+                    Some(p) => [p[0] as f32, p[1] as f32],
+                    None => [f32::NAN; 2],
+                };
+            }
+            Ok::<(), KernelError>(())
+        })?;
     Ok(map)
 }
 
@@ -157,12 +198,27 @@ pub fn rectify_map(
 /// matrix `f` (`x_r^T F x_l = 0`) and at least 8 matches `left[i] <-> right[i]` in an image of
 /// `size`. Errors: mismatched lengths (`right`), too few matches (`left`), an epipole inside
 /// the image's centre (`F`: the cameras look along the baseline), a degenerate fit.
-pub fn hartley_rectify(f: &Matrix3<f64>, left: &[Point], right: &[Point], size: [usize; 2]) -> Result<(Matrix3<f64>, Matrix3<f64>), KernelError> {
+pub fn hartley_rectify(
+    f: &Matrix3<f64>,
+    left: &[Point],
+    right: &[Point],
+    size: [usize; 2],
+) -> Result<(Matrix3<f64>, Matrix3<f64>), KernelError> {
     if left.len() != right.len() {
-        return Err(KernelError::invalid("right", format!("must hold as many points as left ({}), got {}", left.len(), right.len())));
+        return Err(KernelError::invalid(
+            "right",
+            format!(
+                "must hold as many points as left ({}), got {}",
+                left.len(),
+                right.len()
+            ),
+        ));
     }
     if left.len() < 8 {
-        return Err(KernelError::invalid("left", format!("needs at least 8 matches, got {}", left.len())));
+        return Err(KernelError::invalid(
+            "left",
+            format!("needs at least 8 matches, got {}", left.len()),
+        ));
     }
     if !f.iter().all(|v| v.is_finite()) {
         return Err(KernelError::invalid("F", "entries must be finite"));
@@ -170,12 +226,19 @@ pub fn hartley_rectify(f: &Matrix3<f64>, left: &[Point], right: &[Point], size: 
     let svd = f.svd(true, true);
     let (u, _) = (svd.u.ok_or_else(|| KernelError::Failed("svd".into()))?, ());
     // Right epipole: left null vector of F (the last column of U).
-    let smallest = (0..3).min_by(|&a, &b| svd.singular_values[a].total_cmp(&svd.singular_values[b])).unwrap_or(2);
+    let smallest = (0..3)
+        .min_by(|&a, &b| svd.singular_values[a].total_cmp(&svd.singular_values[b]))
+        .unwrap_or(2);
     let e = u.column(smallest).into_owned();
     let (cx, cy) = ((size[0] as f64 - 1.0) / 2.0, (size[1] as f64 - 1.0) / 2.0);
     let t = Matrix3::new(1.0, 0.0, -cx, 0.0, 1.0, -cy, 0.0, 0.0, 1.0);
     let et = t * e;
-    let bad_epipole = || KernelError::invalid("F", "the epipole lies inside the image: the rig looks along its baseline and cannot be rectified by homographies");
+    let bad_epipole = || {
+        KernelError::invalid(
+            "F",
+            "the epipole lies inside the image: the rig looks along its baseline and cannot be rectified by homographies",
+        )
+    };
     // Rotate the epipole onto the positive x axis: (ex, ey, ew) -> (f, 0, ew).
     let (ex, ey, ew) = (et[0], et[1], et[2]);
     let nrm = ex.hypot(ey);
@@ -184,12 +247,26 @@ pub fn hartley_rectify(f: &Matrix3<f64>, left: &[Point], right: &[Point], size: 
     }
     let (c, s) = (ex / nrm, ey / nrm);
     let rot = Matrix3::new(c, s, 0.0, -s, c, 0.0, 0.0, 0.0, 1.0);
-    let fdist = if ew.abs() > 1e-15 * nrm { nrm / ew } else { f64::INFINITY };
+    let fdist = if ew.abs() > 1e-15 * nrm {
+        nrm / ew
+    } else {
+        f64::INFINITY
+    };
     let diag = (size[0] as f64).hypot(size[1] as f64);
     if fdist.is_finite() && fdist.abs() < 0.5 * diag {
         return Err(bad_epipole());
     }
-    let g = Matrix3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, if fdist.is_finite() { -1.0 / fdist } else { 0.0 }, 0.0, 1.0);
+    let g = Matrix3::new(
+        1.0,
+        0.0,
+        0.0,
+        0.0,
+        1.0,
+        0.0,
+        if fdist.is_finite() { -1.0 / fdist } else { 0.0 },
+        0.0,
+        1.0,
+    );
     let h_r = g * rot * t;
     let e_unit = e / e.norm();
     let m = skew(&e_unit) * f + e_unit * Vector3::new(1.0, 1.0, 1.0).transpose();
@@ -202,12 +279,19 @@ pub fn hartley_rectify(f: &Matrix3<f64>, left: &[Point], right: &[Point], size: 
     let mut ata = Matrix3::<f64>::zeros();
     let mut atb = Vector3::<f64>::zeros();
     for (a, b) in left.iter().zip(right) {
-        let (Some(pa), Some(pb)) = (map(&h0, a), map(&h_r, b)) else { continue };
+        let (Some(pa), Some(pb)) = (map(&h0, a), map(&h_r, b)) else {
+            continue;
+        };
         let row = Vector3::new(pa[0], pa[1], 1.0);
         ata += row * row.transpose();
         atb += row * pb[0];
     }
-    let abc = ata.cholesky().map(|c| c.solve(&atb)).ok_or_else(|| KernelError::invalid("left", "the matches do not determine the rectification (collinear?)"))?;
+    let abc = ata.cholesky().map(|c| c.solve(&atb)).ok_or_else(|| {
+        KernelError::invalid(
+            "left",
+            "the matches do not determine the rectification (collinear?)",
+        )
+    })?;
     let ha = Matrix3::new(abc[0], abc[1], abc[2], 0.0, 1.0, 0.0, 0.0, 0.0, 1.0);
     let t_inv = t.try_inverse().expect("a translation is invertible");
     let mut hl = t_inv * ha * h0;
@@ -226,7 +310,10 @@ pub fn hartley_rectify(f: &Matrix3<f64>, left: &[Point], right: &[Point], size: 
     let hl = hl / hl[(2, 2)];
     let hr = hr / hr[(2, 2)];
     if !(hl.iter().all(|v| v.is_finite()) && hr.iter().all(|v| v.is_finite())) {
-        return Err(KernelError::invalid("F", "the rectifying homographies are not finite"));
+        return Err(KernelError::invalid(
+            "F",
+            "the rectifying homographies are not finite",
+        ));
     }
     Ok((hl, hr))
 }
@@ -248,7 +335,15 @@ mod tests {
 
     fn points(n: usize, seed: u64) -> Vec<[f64; 3]> {
         let mut rng = Rng::new(seed);
-        (0..n).map(|_| [8.0 * rng.uniform() - 4.0, 6.0 * rng.uniform() - 3.0, 10.0 + 10.0 * rng.uniform()]).collect()
+        (0..n)
+            .map(|_| {
+                [
+                    8.0 * rng.uniform() - 4.0,
+                    6.0 * rng.uniform() - 3.0,
+                    10.0 + 10.0 * rng.uniform(),
+                ]
+            })
+            .collect()
     }
 
     /// After Bouguet's rotations and the new projections, matches share their row, and Q
@@ -282,8 +377,14 @@ mod tests {
         let (kl, kr, r, t) = rig();
         let pts = points(40, 5);
         let nd = [0.0; 5];
-        let left: Vec<Point> = pts.iter().map(|x| project_point(x, &kl, &nd, &Matrix3::identity(), &Vector3::zeros()).unwrap()).collect();
-        let right: Vec<Point> = pts.iter().map(|x| project_point(x, &kr, &nd, &r, &t).unwrap()).collect();
+        let left: Vec<Point> = pts
+            .iter()
+            .map(|x| project_point(x, &kl, &nd, &Matrix3::identity(), &Vector3::zeros()).unwrap())
+            .collect();
+        let right: Vec<Point> = pts
+            .iter()
+            .map(|x| project_point(x, &kr, &nd, &r, &t).unwrap())
+            .collect();
         let f = fit_fundamental(&left, &right).unwrap();
         let (hl, hr) = hartley_rectify(&f, &left, &right, [640, 480]).unwrap();
         let map = |h: &Matrix3<f64>, p: &Point| {
@@ -302,7 +403,16 @@ mod tests {
     #[test]
     fn rectify_map_of_identity_is_the_grid() {
         let k = Matrix3::new(500.0, 0.0, 10.0, 0.0, 500.0, 8.0, 0.0, 0.0, 1.0);
-        let map = rectify_map(&k, &[0.0; 5], &Matrix3::identity(), &k, 20, 16, Stop::never()).unwrap();
+        let map = rectify_map(
+            &k,
+            &[0.0; 5],
+            &Matrix3::identity(),
+            &k,
+            20,
+            16,
+            Stop::never(),
+        )
+        .unwrap();
         for (i, m) in map.iter().enumerate() {
             assert!((m[0] - (i % 20) as f32).abs() < 1e-4 && (m[1] - (i / 20) as f32).abs() < 1e-4);
         }

@@ -15,8 +15,14 @@
 
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 
-use super::camera::{Distortion, project_camera_point, project_with_jacobian, rodrigues, rodrigues_derivatives, rotation_vector, skew, undistort_pixel};
-use super::zhang::{Accumulator, ITERATIONS, MAX_POINTS_PER_VIEW, MAX_VIEWS, MIN_POINTS_PER_VIEW, Pose, plane_frame, pose_from_homography};
+use super::camera::{
+    Distortion, project_camera_point, project_with_jacobian, rodrigues, rodrigues_derivatives,
+    rotation_vector, skew, undistort_pixel,
+};
+use super::zhang::{
+    Accumulator, ITERATIONS, MAX_POINTS_PER_VIEW, MAX_VIEWS, MIN_POINTS_PER_VIEW, Pose,
+    plane_frame, pose_from_homography,
+};
 use crate::kernels::geometry::lm::{LmParams, Problem, levenberg_marquardt_stop};
 use crate::kernels::geometry::transform::fit_homography;
 use crate::kernels::{KernelError, Stop};
@@ -63,23 +69,41 @@ pub struct StereoCalibration {
 /// Checks the pairs' shapes (errors name `views`, `views[i].world`, `.left`, `.right`).
 pub fn check_stereo_views(views: &[StereoView]) -> Result<(), KernelError> {
     if views.is_empty() || views.len() > MAX_VIEWS {
-        return Err(KernelError::invalid("views", format!("must hold 1 to {MAX_VIEWS} view pairs, got {}", views.len())));
+        return Err(KernelError::invalid(
+            "views",
+            format!("must hold 1 to {MAX_VIEWS} view pairs, got {}", views.len()),
+        ));
     }
     for (i, v) in views.iter().enumerate() {
         let n = v.world.len();
         if !(MIN_POINTS_PER_VIEW..=MAX_POINTS_PER_VIEW).contains(&n) {
-            return Err(KernelError::invalid(format!("views[{i}].world"), format!("must hold {MIN_POINTS_PER_VIEW} to {MAX_POINTS_PER_VIEW} points, got {n}")));
+            return Err(KernelError::invalid(
+                format!("views[{i}].world"),
+                format!("must hold {MIN_POINTS_PER_VIEW} to {MAX_POINTS_PER_VIEW} points, got {n}"),
+            ));
         }
         for (name, pts) in [("left", &v.left), ("right", &v.right)] {
             if pts.len() != n {
-                return Err(KernelError::invalid(format!("views[{i}].{name}"), format!("must hold as many points as views[{i}].world ({n}), got {}", pts.len())));
+                return Err(KernelError::invalid(
+                    format!("views[{i}].{name}"),
+                    format!(
+                        "must hold as many points as views[{i}].world ({n}), got {}",
+                        pts.len()
+                    ),
+                ));
             }
             if pts.iter().any(|p| !p.iter().all(|c| c.is_finite())) {
-                return Err(KernelError::invalid(format!("views[{i}].{name}"), "coordinates must be finite"));
+                return Err(KernelError::invalid(
+                    format!("views[{i}].{name}"),
+                    "coordinates must be finite",
+                ));
             }
         }
         if v.world.iter().any(|p| !p.iter().all(|c| c.is_finite())) {
-            return Err(KernelError::invalid(format!("views[{i}].world"), "coordinates must be finite"));
+            return Err(KernelError::invalid(
+                format!("views[{i}].world"),
+                "coordinates must be finite",
+            ));
         }
     }
     Ok(())
@@ -87,19 +111,53 @@ pub fn check_stereo_views(views: &[StereoView]) -> Result<(), KernelError> {
 
 /// Pose of a view of planar points `plane` (`Z = 0`) seen at `image` by camera `cam`: the
 /// homography on undistorted normalised points, then LM on the pixel reprojection error.
-pub fn planar_pose(plane: &[[f64; 3]], image: &[[f64; 2]], cam: &Intrinsics, field: &str) -> Result<Pose, KernelError> {
+pub fn planar_pose(
+    plane: &[[f64; 3]],
+    image: &[[f64; 2]],
+    cam: &Intrinsics,
+    field: &str,
+) -> Result<Pose, KernelError> {
     let id = Matrix3::identity();
-    let norm: Option<Vec<[f64; 2]>> = image.iter().map(|p| undistort_pixel(*p, &cam.k, &cam.dist, &id, &id)).collect();
-    let norm = norm.ok_or_else(|| KernelError::invalid(field.to_string(), "points outside the distortion model's domain"))?;
+    let norm: Option<Vec<[f64; 2]>> = image
+        .iter()
+        .map(|p| undistort_pixel(*p, &cam.k, &cam.dist, &id, &id))
+        .collect();
+    let norm = norm.ok_or_else(|| {
+        KernelError::invalid(
+            field.to_string(),
+            "points outside the distortion model's domain",
+        )
+    })?;
     let src: Vec<[f64; 2]> = plane.iter().map(|p| [p[0], p[1]]).collect();
-    let h = fit_homography(&src, &norm, true).map_err(|e| KernelError::invalid(field.to_string(), format!("no homography from the target: {e}")))?;
-    let pose = pose_from_homography(&h).ok_or_else(|| KernelError::invalid(field.to_string(), "no pose for this view"))?;
-    let prob = PoseProblem { world: plane, image, cam };
+    let h = fit_homography(&src, &norm, true).map_err(|e| {
+        KernelError::invalid(
+            field.to_string(),
+            format!("no homography from the target: {e}"),
+        )
+    })?;
+    let pose = pose_from_homography(&h)
+        .ok_or_else(|| KernelError::invalid(field.to_string(), "no pose for this view"))?;
+    let prob = PoseProblem {
+        world: plane,
+        image,
+        cam,
+    };
     let w = rotation_vector(&pose.r);
     let p0 = DVector::from_vec(vec![w[0], w[1], w[2], pose.t[0], pose.t[1], pose.t[2]]);
-    let rep = levenberg_marquardt_stop(&prob, p0, &LmParams { max_iterations: 30, ..LmParams::default() }, Stop::never())?;
+    let rep = levenberg_marquardt_stop(
+        &prob,
+        p0,
+        &LmParams {
+            max_iterations: 30,
+            ..LmParams::default()
+        },
+        Stop::never(),
+    )?;
     let p = rep.params;
-    Ok(Pose { r: rodrigues(&Vector3::new(p[0], p[1], p[2])), t: Vector3::new(p[3], p[4], p[5]) })
+    Ok(Pose {
+        r: rodrigues(&Vector3::new(p[0], p[1], p[2])),
+        t: Vector3::new(p[3], p[4], p[5]),
+    })
 }
 
 struct PoseProblem<'a> {
@@ -116,7 +174,9 @@ impl Problem for PoseProblem<'_> {
         let rot = rodrigues(&Vector3::new(p[0], p[1], p[2]));
         let t = Vector3::new(p[3], p[4], p[5]);
         for (i, (x, u)) in self.world.iter().zip(self.image).enumerate() {
-            let q = project_camera_point(&(rot * Vector3::from(*x) + t), &self.cam.k, &self.cam.dist).unwrap_or([1e6, 1e6]);
+            let q =
+                project_camera_point(&(rot * Vector3::from(*x) + t), &self.cam.k, &self.cam.dist)
+                    .unwrap_or([1e6, 1e6]);
             r[2 * i] = q[0] - u[0];
             r[2 * i + 1] = q[1] - u[1];
         }
@@ -148,8 +208,10 @@ impl Problem for Rig<'_> {
             for ((x, a), b) in world.iter().zip(l).zip(rt) {
                 let pl = rl * Vector3::from(*x) + tl;
                 let pr = rr * pl + tr;
-                let qa = project_camera_point(&pl, &self.left.k, &self.left.dist).unwrap_or([1e6, 1e6]);
-                let qb = project_camera_point(&pr, &self.right.k, &self.right.dist).unwrap_or([1e6, 1e6]);
+                let qa =
+                    project_camera_point(&pl, &self.left.k, &self.left.dist).unwrap_or([1e6, 1e6]);
+                let qb = project_camera_point(&pr, &self.right.k, &self.right.dist)
+                    .unwrap_or([1e6, 1e6]);
                 r[i] = qa[0] - a[0];
                 r[i + 1] = qa[1] - a[1];
                 r[i + 2] = qb[0] - b[0];
@@ -158,7 +220,14 @@ impl Problem for Rig<'_> {
             }
         }
     }
-    fn normal_equations(&self, p: &DVector<f64>, r: &DVector<f64>, jtj: &mut DMatrix<f64>, g: &mut DVector<f64>, _: f64) {
+    fn normal_equations(
+        &self,
+        p: &DVector<f64>,
+        r: &DVector<f64>,
+        jtj: &mut DMatrix<f64>,
+        g: &mut DVector<f64>,
+        _: f64,
+    ) {
         let n = p.len();
         let mut acc = Accumulator::new(n);
         let wr = vec3(p, 0);
@@ -183,9 +252,25 @@ impl Problem for Rig<'_> {
                 let (_, jl) = project_with_jacobian(&pl, &self.left.k, &self.left.dist);
                 let (_, jr) = project_with_jacobian(&pr, &self.right.k, &self.right.dist);
                 // d pl / d(w_i, t_i); d pr / d(w, t) and d(w_i, t_i).
-                let dpl: [Vector3<f64>; 6] = [drl[0] * xv, drl[1] * xv, drl[2] * xv, Vector3::x(), Vector3::y(), Vector3::z()];
-                let dpr_rig: [Vector3<f64>; 6] = [drr[0] * pl, drr[1] * pl, drr[2] * pl, Vector3::x(), Vector3::y(), Vector3::z()];
-                let dot = |row: &[f64; 3], d: &Vector3<f64>| row[0] * d[0] + row[1] * d[1] + row[2] * d[2];
+                let dpl: [Vector3<f64>; 6] = [
+                    drl[0] * xv,
+                    drl[1] * xv,
+                    drl[2] * xv,
+                    Vector3::x(),
+                    Vector3::y(),
+                    Vector3::z(),
+                ];
+                let dpr_rig: [Vector3<f64>; 6] = [
+                    drr[0] * pl,
+                    drr[1] * pl,
+                    drr[2] * pl,
+                    Vector3::x(),
+                    Vector3::y(),
+                    Vector3::z(),
+                ];
+                let dot = |row: &[f64; 3], d: &Vector3<f64>| {
+                    row[0] * d[0] + row[1] * d[1] + row[2] * d[2]
+                };
                 for c in 0..2 {
                     let mut idx = [0usize; 6];
                     let mut val = [0.0; 6];
@@ -214,19 +299,38 @@ impl Problem for Rig<'_> {
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     let n = v.len();
-    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
 }
 
 /// `(E, F)` of a rig `(r, t)` with cameras `kl`, `kr` (module docs).
-pub fn essential_fundamental(r: &Matrix3<f64>, t: &Vector3<f64>, kl: &Matrix3<f64>, kr: &Matrix3<f64>) -> Option<(Matrix3<f64>, Matrix3<f64>)> {
+pub fn essential_fundamental(
+    r: &Matrix3<f64>,
+    t: &Vector3<f64>,
+    kl: &Matrix3<f64>,
+    kr: &Matrix3<f64>,
+) -> Option<(Matrix3<f64>, Matrix3<f64>)> {
     let e = skew(t) * r;
     let f = kr.try_inverse()?.transpose() * e * kl.try_inverse()?;
-    let f = if f[(2, 2)].abs() > 1e-12 * f.norm() { f / f[(2, 2)] } else { f / f.norm() };
+    let f = if f[(2, 2)].abs() > 1e-12 * f.norm() {
+        f / f[(2, 2)]
+    } else {
+        f / f.norm()
+    };
     Some((e, f))
 }
 
 /// Calibrates the rig (module docs). `max_iterations` caps the joint LM ([`ITERATIONS`]).
-pub fn stereo_calibrate(views: &[StereoView], left: &Intrinsics, right: &Intrinsics, max_iterations: usize, stop: Stop<'_>) -> Result<StereoCalibration, KernelError> {
+pub fn stereo_calibrate(
+    views: &[StereoView],
+    left: &Intrinsics,
+    right: &Intrinsics,
+    max_iterations: usize,
+    stop: Stop<'_>,
+) -> Result<StereoCalibration, KernelError> {
     check_stereo_views(views)?;
     ITERATIONS.check("max_iterations", max_iterations)?;
     let mut plane_views = Vec::with_capacity(views.len());
@@ -258,7 +362,11 @@ pub fn stereo_calibrate(views: &[StereoView], left: &Intrinsics, right: &Intrins
         p0[k] = median(ws.iter().map(|w| w[k]).collect());
         p0[3 + k] = median(ts.iter().map(|t| t[k]).collect());
     }
-    let rig = Rig { views: &plane_views, left, right };
+    let rig = Rig {
+        views: &plane_views,
+        left,
+        right,
+    };
     let lm = LmParams {
         max_iterations,
         gradient_tol: 1e-10,
@@ -272,18 +380,33 @@ pub fn stereo_calibrate(views: &[StereoView], left: &Intrinsics, right: &Intrins
     let t = vec3(p, 3);
     let npts: usize = plane_views.iter().map(|v| v.0.len()).sum();
     let rms = (2.0 * rep.cost / (2 * npts) as f64).sqrt();
-    let (e, f) = essential_fundamental(&r, &t, &left.k, &right.k).ok_or_else(|| KernelError::invalid("K_right", "must be invertible"))?;
+    let (e, f) = essential_fundamental(&r, &t, &left.k, &right.k)
+        .ok_or_else(|| KernelError::invalid("K_right", "must be invertible"))?;
     if !(rms.is_finite() && t.iter().all(|v| v.is_finite())) {
-        return Err(KernelError::invalid("views", "the stereo calibration diverged (inconsistent pairs?)"));
+        return Err(KernelError::invalid(
+            "views",
+            "the stereo calibration diverged (inconsistent pairs?)",
+        ));
     }
     let left_poses = (0..views.len())
         .map(|v| {
             let rl = rodrigues(&vec3(p, 6 + 6 * v));
             let tl = vec3(p, 9 + 6 * v);
-            Pose { r: rl * frames[v].r, t: rl * frames[v].t + tl }
+            Pose {
+                r: rl * frames[v].r,
+                t: rl * frames[v].t + tl,
+            }
         })
         .collect();
-    Ok(StereoCalibration { r, t, e, f, rms, left_poses, iterations: rep.iterations })
+    Ok(StereoCalibration {
+        r,
+        t,
+        e,
+        f,
+        rms,
+        left_poses,
+        iterations: rep.iterations,
+    })
 }
 
 #[cfg(test)]
@@ -306,7 +429,11 @@ mod tests {
             .zip(&poses)
             .map(|(v, p)| StereoView {
                 world: v.world.clone(),
-                left: v.image.iter().map(|q| [q[0] + 0.1 * rng.normal(), q[1] + 0.1 * rng.normal()]).collect(),
+                left: v
+                    .image
+                    .iter()
+                    .map(|q| [q[0] + 0.1 * rng.normal(), q[1] + 0.1 * rng.normal()])
+                    .collect(),
                 right: v
                     .world
                     .iter()
@@ -317,7 +444,10 @@ mod tests {
                     .collect(),
             })
             .collect();
-        let left = Intrinsics { k: k_true(), dist: D_TRUE };
+        let left = Intrinsics {
+            k: k_true(),
+            dist: D_TRUE,
+        };
         let right = Intrinsics { k: kr, dist: dr };
         let s = stereo_calibrate(&pairs, &left, &right, 100, Stop::never()).unwrap();
         println!("rms {} t {:?}", s.rms, s.t);
@@ -327,7 +457,14 @@ mod tests {
         // The epipolar constraint holds on the (noise-free) projections.
         let x = [2.0, 3.0, 0.0];
         let a = project_point(&x, &k_true(), &[0.0; 5], &poses[0].r, &poses[0].t).unwrap();
-        let b = project_point(&x, &kr, &[0.0; 5], &(s.r * poses[0].r), &(s.r * poses[0].t + s.t)).unwrap();
+        let b = project_point(
+            &x,
+            &kr,
+            &[0.0; 5],
+            &(s.r * poses[0].r),
+            &(s.r * poses[0].t + s.t),
+        )
+        .unwrap();
         let v = Vector3::new(b[0], b[1], 1.0).transpose() * s.f * Vector3::new(a[0], a[1], 1.0);
         assert!(v[0].abs() < 1e-2, "{}", v[0]);
     }

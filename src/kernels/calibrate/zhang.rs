@@ -27,7 +27,10 @@
 
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 
-use super::camera::{Distortion, project_camera_point, project_with_jacobian, rodrigues, rodrigues_derivatives, rotation_vector, nearest_rotation};
+use super::camera::{
+    Distortion, nearest_rotation, project_camera_point, project_with_jacobian, rodrigues,
+    rodrigues_derivatives, rotation_vector,
+};
 use crate::kernels::geometry::lm::{LmParams, Problem, levenberg_marquardt_stop};
 use crate::kernels::geometry::transform::fit_homography;
 use crate::kernels::range::Range;
@@ -118,27 +121,43 @@ pub fn check_views(views: &[View], min_views: usize) -> Result<(), KernelError> 
     if views.len() < min_views || views.len() > MAX_VIEWS {
         return Err(KernelError::invalid(
             "views",
-            format!("must hold {min_views} to {MAX_VIEWS} views, got {}", views.len()),
+            format!(
+                "must hold {min_views} to {MAX_VIEWS} views, got {}",
+                views.len()
+            ),
         ));
     }
     for (i, v) in views.iter().enumerate() {
         if v.image.len() != v.world.len() {
             return Err(KernelError::invalid(
                 format!("views[{i}].image"),
-                format!("must hold as many points as views[{i}].world ({}), got {}", v.world.len(), v.image.len()),
+                format!(
+                    "must hold as many points as views[{i}].world ({}), got {}",
+                    v.world.len(),
+                    v.image.len()
+                ),
             ));
         }
         if v.world.len() < MIN_POINTS_PER_VIEW || v.world.len() > MAX_POINTS_PER_VIEW {
             return Err(KernelError::invalid(
                 format!("views[{i}].world"),
-                format!("must hold {MIN_POINTS_PER_VIEW} to {MAX_POINTS_PER_VIEW} points, got {}", v.world.len()),
+                format!(
+                    "must hold {MIN_POINTS_PER_VIEW} to {MAX_POINTS_PER_VIEW} points, got {}",
+                    v.world.len()
+                ),
             ));
         }
         if v.world.iter().any(|p| !p.iter().all(|c| c.is_finite())) {
-            return Err(KernelError::invalid(format!("views[{i}].world"), "coordinates must be finite"));
+            return Err(KernelError::invalid(
+                format!("views[{i}].world"),
+                "coordinates must be finite",
+            ));
         }
         if v.image.iter().any(|p| !p.iter().all(|c| c.is_finite())) {
-            return Err(KernelError::invalid(format!("views[{i}].image"), "coordinates must be finite"));
+            return Err(KernelError::invalid(
+                format!("views[{i}].image"),
+                "coordinates must be finite",
+            ));
         }
     }
     Ok(())
@@ -155,7 +174,10 @@ pub fn plane_frame(world: &[[f64; 3]], field: &str) -> Result<Pose, KernelError>
         });
     }
     let n = world.len() as f64;
-    let c = world.iter().fold(Vector3::zeros(), |a, p| a + Vector3::from(*p)) / n;
+    let c = world
+        .iter()
+        .fold(Vector3::zeros(), |a, p| a + Vector3::from(*p))
+        / n;
     let mut s = Matrix3::zeros();
     for p in world {
         let q = Vector3::from(*p) - c;
@@ -164,9 +186,16 @@ pub fn plane_frame(world: &[[f64; 3]], field: &str) -> Result<Pose, KernelError>
     let eig = nalgebra::SymmetricEigen::new(s);
     let mut order = [0usize, 1, 2];
     order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
-    let (lo, mid, hi) = (eig.eigenvalues[order[0]], eig.eigenvalues[order[1]], eig.eigenvalues[order[2]]);
+    let (lo, mid, hi) = (
+        eig.eigenvalues[order[0]],
+        eig.eigenvalues[order[1]],
+        eig.eigenvalues[order[2]],
+    );
     if !(mid > 1e-12 * hi) {
-        return Err(KernelError::invalid(field.to_string(), "the points are collinear"));
+        return Err(KernelError::invalid(
+            field.to_string(),
+            "the points are collinear",
+        ));
     }
     if lo > 1e-12 * hi {
         return Err(KernelError::invalid(
@@ -195,7 +224,11 @@ fn plane_points(world: &[[f64; 3]], frame: &Pose) -> Vec<[f64; 2]> {
 /// The pose of a plane seen through the homography `h` (plane `[a, b, 1]` -> normalised image
 /// coordinates `K^-1 x`), step 3 of the module docs.
 pub fn pose_from_homography(h: &Matrix3<f64>) -> Option<Pose> {
-    let (h1, h2, h3) = (h.column(0).into_owned(), h.column(1).into_owned(), h.column(2).into_owned());
+    let (h1, h2, h3) = (
+        h.column(0).into_owned(),
+        h.column(1).into_owned(),
+        h.column(2).into_owned(),
+    );
     let n1 = h1.norm();
     let n2 = h2.norm();
     if !(n1 > 0.0 && n2 > 0.0) {
@@ -221,9 +254,22 @@ pub fn closed_form_intrinsics(
     fix_pp: bool,
     aspect: Option<f64>,
 ) -> Option<Matrix3<f64>> {
-    let c0 = [(size[0].max(1) - 1) as f64 * 0.5, (size[1].max(1) - 1) as f64 * 0.5];
+    let c0 = [
+        (size[0].max(1) - 1) as f64 * 0.5,
+        (size[1].max(1) - 1) as f64 * 0.5,
+    ];
     let s = size[0].max(size[1]).max(1) as f64;
-    let t = Matrix3::new(1.0 / s, 0.0, -c0[0] / s, 0.0, 1.0 / s, -c0[1] / s, 0.0, 0.0, 1.0);
+    let t = Matrix3::new(
+        1.0 / s,
+        0.0,
+        -c0[0] / s,
+        0.0,
+        1.0 / s,
+        -c0[1] / s,
+        0.0,
+        0.0,
+        1.0,
+    );
     // b = N c: the free coordinates of [B11, B12, B22, B13, B23, B33].
     let a2 = aspect.map(|a| a * a);
     let basis: Vec<[f64; 6]> = {
@@ -346,7 +392,10 @@ impl Bundle<'_> {
 
     fn pose(&self, p: &DVector<f64>, v: usize) -> (Vector3<f64>, Vector3<f64>) {
         let o = self.free.len() + 6 * v;
-        (Vector3::new(p[o], p[o + 1], p[o + 2]), Vector3::new(p[o + 3], p[o + 4], p[o + 5]))
+        (
+            Vector3::new(p[o], p[o + 1], p[o + 2]),
+            Vector3::new(p[o + 3], p[o + 4], p[o + 5]),
+        )
     }
 }
 
@@ -380,7 +429,14 @@ impl Problem for Bundle<'_> {
             }
         }
     }
-    fn normal_equations(&self, p: &DVector<f64>, r: &DVector<f64>, jtj: &mut DMatrix<f64>, g: &mut DVector<f64>, _: f64) {
+    fn normal_equations(
+        &self,
+        p: &DVector<f64>,
+        r: &DVector<f64>,
+        jtj: &mut DMatrix<f64>,
+        g: &mut DVector<f64>,
+        _: f64,
+    ) {
         let n = p.len();
         *jtj = DMatrix::zeros(n, n);
         *g = DVector::zeros(n);
@@ -424,7 +480,9 @@ impl Problem for Bundle<'_> {
                     }
                     for q in 0..3 {
                         idx[m] = o + q;
-                        val[m] = j.point[c][0] * dpc[q][0] + j.point[c][1] * dpc[q][1] + j.point[c][2] * dpc[q][2];
+                        val[m] = j.point[c][0] * dpc[q][0]
+                            + j.point[c][1] * dpc[q][1]
+                            + j.point[c][2] * dpc[q][2];
                         m += 1;
                     }
                     for q in 0..3 {
@@ -482,7 +540,12 @@ impl Accumulator {
 }
 
 /// Each view's per-point squared errors summed, and point counts, under `(k, d)` and `poses`.
-pub fn view_errors(views: &[(Vec<[f64; 3]>, Vec<[f64; 2]>)], k: &Matrix3<f64>, d: &Distortion, poses: &[Pose]) -> Vec<(f64, usize)> {
+pub fn view_errors(
+    views: &[(Vec<[f64; 3]>, Vec<[f64; 2]>)],
+    k: &Matrix3<f64>,
+    d: &Distortion,
+    poses: &[Pose],
+) -> Vec<(f64, usize)> {
     views
         .iter()
         .zip(poses)
@@ -502,13 +565,20 @@ pub fn view_errors(views: &[(Vec<[f64; 3]>, Vec<[f64; 2]>)], k: &Matrix3<f64>, d
 
 /// Zhang's calibration with distortion (module docs). Errors name `views` (too few, shapes, no
 /// determinable intrinsics), `views[i].world` (not planar, collinear) or `views[i].image`.
-pub fn calibrate_camera(views: &[View], params: &CalibrationParams, stop: Stop<'_>) -> Result<CameraCalibration, KernelError> {
+pub fn calibrate_camera(
+    views: &[View],
+    params: &CalibrationParams,
+    stop: Stop<'_>,
+) -> Result<CameraCalibration, KernelError> {
     check_views(views, 2)?;
     ITERATIONS.check("max_iterations", params.max_iterations)?;
     if let Some(a) = params.flags.fix_aspect_ratio
         && !(a.is_finite() && a > 0.0)
     {
-        return Err(KernelError::invalid("aspect_ratio", "must be a positive number"));
+        return Err(KernelError::invalid(
+            "aspect_ratio",
+            "must be a positive number",
+        ));
     }
     // Plane frames and homographies.
     let mut frames = Vec::with_capacity(views.len());
@@ -518,14 +588,20 @@ pub fn calibrate_camera(views: &[View], params: &CalibrationParams, stop: Stop<'
         let frame = plane_frame(&v.world, &format!("views[{i}].world"))?;
         let plane = plane_points(&v.world, &frame);
         let h = fit_homography(&plane, &v.image, true).map_err(|e| {
-            KernelError::invalid(format!("views[{i}]"), format!("no homography from the target to the image: {e}"))
+            KernelError::invalid(
+                format!("views[{i}]"),
+                format!("no homography from the target to the image: {e}"),
+            )
         })?;
         frames.push(frame);
         homographies.push(h);
     }
     let size = params.image_size;
     let flags = params.flags;
-    let centre = [(size[0].max(1) - 1) as f64 * 0.5, (size[1].max(1) - 1) as f64 * 0.5];
+    let centre = [
+        (size[0].max(1) - 1) as f64 * 0.5,
+        (size[1].max(1) - 1) as f64 * 0.5,
+    ];
     let mut k0 = closed_form_intrinsics(&homographies, size, flags.fix_principal_point, flags.fix_aspect_ratio)
         .or_else(|| closed_form_intrinsics(&homographies, size, true, Some(flags.fix_aspect_ratio.unwrap_or(1.0))))
         .ok_or_else(|| {
@@ -543,9 +619,21 @@ pub fn calibrate_camera(views: &[View], params: &CalibrationParams, stop: Stop<'
         k0[(0, 0)] = f;
         k0[(1, 1)] = f / a;
     }
-    let k_inv = k0.try_inverse().ok_or_else(|| KernelError::invalid("views", "degenerate intrinsics"))?;
+    let k_inv = k0
+        .try_inverse()
+        .ok_or_else(|| KernelError::invalid("views", "degenerate intrinsics"))?;
     let mut p0 = Vec::new();
-    let base = [k0[(0, 0)], k0[(1, 1)], k0[(0, 2)], k0[(1, 2)], 0.0, 0.0, 0.0, 0.0, 0.0];
+    let base = [
+        k0[(0, 0)],
+        k0[(1, 1)],
+        k0[(0, 2)],
+        k0[(1, 2)],
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+    ];
     let free = free_slots(&flags);
     p0.extend(free.iter().map(|&s| base[s]));
     // Work in plane coordinates (Z = 0): world points mapped by each view's frame.
@@ -553,7 +641,10 @@ pub fn calibrate_camera(views: &[View], params: &CalibrationParams, stop: Stop<'
         .iter()
         .zip(&frames)
         .map(|(v, f)| {
-            let pts = plane_points(&v.world, f).into_iter().map(|[a, b]| [a, b, 0.0]).collect();
+            let pts = plane_points(&v.world, f)
+                .into_iter()
+                .map(|[a, b]| [a, b, 0.0])
+                .collect();
             (pts, v.image.clone())
         })
         .collect();
@@ -581,7 +672,10 @@ pub fn calibrate_camera(views: &[View], params: &CalibrationParams, stop: Stop<'
     let plane_poses: Vec<Pose> = (0..views.len())
         .map(|v| {
             let (w, t) = bundle.pose(&rep.params, v);
-            Pose { r: rodrigues(&w), t }
+            Pose {
+                r: rodrigues(&w),
+                t,
+            }
         })
         .collect();
     finish(&plane_views, &frames, k, dist, plane_poses, rep.iterations)
@@ -600,7 +694,10 @@ fn finish(
     let (sum, count) = errs.iter().fold((0.0, 0), |a, e| (a.0 + e.0, a.1 + e.1));
     let rms = (sum / count.max(1) as f64).sqrt();
     if !(rms.is_finite() && k.iter().all(|v| v.is_finite()) && dist.iter().all(|v| v.is_finite())) {
-        return Err(KernelError::invalid("views", "the calibration diverged (inconsistent views?)"));
+        return Err(KernelError::invalid(
+            "views",
+            "the calibration diverged (inconsistent views?)",
+        ));
     }
     let poses = plane_poses
         .iter()
@@ -627,29 +724,52 @@ pub(crate) mod tests {
     use crate::kernels::geometry::rng::Rng;
 
     /// A 9 x 6 board (unit squares) seen from `n` poses by `(k, d)`, with Gaussian noise `sigma`.
-    pub(crate) fn synthetic_views(k: &Matrix3<f64>, d: &Distortion, n: usize, sigma: f64, seed: u64) -> (Vec<View>, Vec<Pose>) {
+    pub(crate) fn synthetic_views(
+        k: &Matrix3<f64>,
+        d: &Distortion,
+        n: usize,
+        sigma: f64,
+        seed: u64,
+    ) -> (Vec<View>, Vec<Pose>) {
         let mut rng = Rng::new(seed);
-        let world: Vec<[f64; 3]> = (0..6).flat_map(|r| (0..9).map(move |c| [c as f64, r as f64, 0.0])).collect();
+        let world: Vec<[f64; 3]> = (0..6)
+            .flat_map(|r| (0..9).map(move |c| [c as f64, r as f64, 0.0]))
+            .collect();
         let mut views = Vec::new();
         let mut poses = Vec::new();
         while views.len() < n {
-            let w = Vector3::new(0.6 * (rng.uniform() - 0.5), 0.6 * (rng.uniform() - 0.5), 0.4 * (rng.uniform() - 0.5));
+            let w = Vector3::new(
+                0.6 * (rng.uniform() - 0.5),
+                0.6 * (rng.uniform() - 0.5),
+                0.4 * (rng.uniform() - 0.5),
+            );
             let r = rodrigues(&w);
             // Board centre (4, 2.5) in front of the camera at depth 9..14, off-centre a little.
             let depth = 9.0 + 5.0 * rng.uniform();
-            let centre = Vector3::new(3.0 * (rng.uniform() - 0.5), 2.0 * (rng.uniform() - 0.5), depth);
+            let centre = Vector3::new(
+                3.0 * (rng.uniform() - 0.5),
+                2.0 * (rng.uniform() - 0.5),
+                depth,
+            );
             let t = centre - r * Vector3::new(4.0, 2.5, 0.0);
             let image: Option<Vec<[f64; 2]>> = world
                 .iter()
                 .map(|x| {
-                    project_point(x, k, d, &r, &t).map(|p| [p[0] + sigma * rng.normal(), p[1] + sigma * rng.normal()])
+                    project_point(x, k, d, &r, &t)
+                        .map(|p| [p[0] + sigma * rng.normal(), p[1] + sigma * rng.normal()])
                 })
                 .collect();
             let Some(image) = image else { continue };
-            if image.iter().any(|p| p[0] < 0.0 || p[1] < 0.0 || p[0] > 639.0 || p[1] > 479.0) {
+            if image
+                .iter()
+                .any(|p| p[0] < 0.0 || p[1] < 0.0 || p[0] > 639.0 || p[1] > 479.0)
+            {
                 continue;
             }
-            views.push(View { world: world.clone(), image });
+            views.push(View {
+                world: world.clone(),
+                image,
+            });
             poses.push(Pose { r, t });
         }
         (views, poses)
@@ -682,7 +802,11 @@ pub(crate) mod tests {
         let kt = k_true();
         for (i, j) in [(0, 0), (1, 1), (0, 2), (1, 2)] {
             let rel = (c.k[(i, j)] - kt[(i, j)]).abs() / kt[(i, j)];
-            println!("K[{i}][{j}] {:.3} true {:.3} rel {rel:.5}", c.k[(i, j)], kt[(i, j)]);
+            println!(
+                "K[{i}][{j}] {:.3} true {:.3} rel {rel:.5}",
+                c.k[(i, j)],
+                kt[(i, j)]
+            );
             assert!(rel < 0.005);
         }
         println!("k1 {:.4} rms {:.4}", c.dist[0], c.rms);
@@ -718,14 +842,21 @@ pub(crate) mod tests {
         let moved: Vec<View> = views
             .iter()
             .map(|v| View {
-                world: v.world.iter().map(|x| (q * Vector3::from(*x) + c0).into()).collect(),
+                world: v
+                    .world
+                    .iter()
+                    .map(|x| (q * Vector3::from(*x) + c0).into())
+                    .collect(),
                 image: v.image.clone(),
             })
             .collect();
         let c = calibrate_camera(&moved, &CalibrationParams::new(640, 480), Stop::never()).unwrap();
         assert!((c.k - k_true()).norm() < 1e-4);
         // x_c = R X + t = R_old Q^T (X' - c0) + t_old.
-        let (r, t) = (poses[0].r * q.transpose(), poses[0].t - poses[0].r * q.transpose() * c0);
+        let (r, t) = (
+            poses[0].r * q.transpose(),
+            poses[0].t - poses[0].r * q.transpose() * c0,
+        );
         assert!((c.poses[0].r - r).norm() < 1e-7 && (c.poses[0].t - t).norm() < 1e-6);
         // Off-plane points are refused.
         let mut bent = moved.clone();

@@ -376,7 +376,11 @@ pub fn remap(
     if map.len() != width * height {
         return Err(KernelError::invalid(
             "map",
-            format!("must hold width x height = {} positions, got {}", width * height, map.len()),
+            format!(
+                "must hold width x height = {} positions, got {}",
+                width * height,
+                map.len()
+            ),
         ));
     }
     if img.pixels() == 0 {

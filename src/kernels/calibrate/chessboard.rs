@@ -1,0 +1,755 @@
+//! Inner corners of a chessboard: saddle points, grid growing, ordering, sub-pixel refinement.
+//!
+//! 1. **Saddle response.** The gray image's Hessian at scale `sigma` (Gaussian second
+//!    derivatives); an X-junction of the board is a saddle, `det H = I_xx I_yy - I_xy^2 < 0`,
+//!    and `S = max(0, -det H)` peaks there. Candidates are local maxima of `S` within a 7 x 7
+//!    neighbourhood above `1 %` of the image's largest `S` (contrast-relative, so lighting
+//!    changes across the board lower the bar rather than hide corners).
+//! 2. **X test.** The smoothed image is read on a ring of radius `ring` around each candidate
+//!    (16 samples); an X-junction of two lines is point-symmetric and alternates dark / light four
+//!    times: the samples thresholded at their mean must change sign exactly 4 times around the
+//!    ring (radius `max(3, 2.5 sigma)` px), agree with their opposite sample at 10 of 16 angles
+//!    (samples next to an edge may flip when the saddle is off by a fraction of a pixel) and span
+//!    a contrast of at least a tenth of the image's range.
+//! 3. **Grid growing.** From a seed candidate, its nearest neighbour `a` and the nearest `b` at
+//!    60 to 120 degrees from it are grid steps `(1, 0)` and `(0, 1)`; the 3 x 3 grid
+//!    `s + i a + j b` (`i, j` in `-1..=1`) must match candidates within 30 % of the step. Then
+//!    whole rows and columns are added on each of the four sides: each node of the new line is
+//!    predicted from the last two lines (`2 p - p_back`) or three (`3 p - 3 p_1 + p_2`, which
+//!    follows perspective and lens curvature), and the line is accepted when every node finds an
+//!    unused candidate within 30 % of the local spacing. Growing stops when no side grows; the
+//!    board is found when the grid is exactly `cols x rows` (either way round), and a grid that
+//!    outgrows the pattern is dropped. Up to 30 seeds are tried per scale, strongest response
+//!    first; the first match wins. The board's outer edge has no X-junctions, so the grid stops
+//!    at the inner corners by itself.
+//! 4. **Order.** Rows hold `cols` corners. Of the orderings that do, those whose row step `a` and
+//!    column step `b` satisfy `a_x b_y - a_y b_x > 0` (rows run clockwise into columns on screen:
+//!    "row by row, left to right, top to bottom" for an upright board) are kept, and of those the
+//!    one whose first square (corners `0, 1, cols, cols + 1`) is black, as OpenCV orders boards
+//!    with one odd side (the order is then fixed to the board itself: a stereo pair agrees);
+//!    when colour cannot decide (both sides odd or even) the first corner is the one nearest the
+//!    image's top-left (smallest `x + y`).
+//! 5. **Sub-pixel.** OpenCV's `cornerSubPix`: at the true corner `q`, every gradient `g_i` in the
+//!    window is orthogonal to `p_i - q`, so `q` solves `sum w_i g_i g_i^T q = sum w_i g_i g_i^T p_i`
+//!    with Gaussian weights `w = exp(-(dx^2 + dy^2) / win^2)` over a `(2 win + 1)^2` window
+//!    (bilinear samples of the unsmoothed image, border replicated, central-difference gradients),
+//!    iterated from the saddle until the step is under `eps` (or `max_iterations`); a corner that
+//!    wanders more than `win` from its start keeps the start.
+
+use nalgebra::Matrix3;
+
+use crate::kernels::filter::derivative::hessian;
+use crate::kernels::filter::gaussian::gaussian_blur;
+use crate::kernels::range::Range;
+use crate::kernels::{Image, KernelError, Padding, Stop};
+
+/// Inner corners per row or column: at least 2 and 3 (a pattern of 2 x 2 inner corners is a
+/// 3 x 3-square board; the smaller side at least 2, the larger at least 3 so the order is
+/// defined).
+pub const PATTERN_SIDE: Range = Range::int(2, 64);
+/// Half-size of the sub-pixel window (OpenCV's `winSize`): the window is `2 win + 1` square.
+pub const SUBPIX_WINDOW: Range = Range::int(1, 32);
+/// Sub-pixel iterations.
+pub const SUBPIX_ITERATIONS: Range = Range::int(1, 100);
+/// Saddle scale (px).
+pub const SIGMA: Range = Range::closed(0.5, 8.0);
+
+/// Settings of [`find_chessboard`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ChessboardParams {
+    /// Inner corners per row.
+    pub cols: usize,
+    /// Inner corners per column.
+    pub rows: usize,
+    /// Scale of the saddle response (px); the detector also tries twice this when the first
+    /// scale finds no board (blur, large squares).
+    pub sigma: f64,
+    /// Sub-pixel window half-size (OpenCV's `winSize`; 11 is its calibration sample's).
+    pub subpix_window: usize,
+    /// Sub-pixel iteration cap (OpenCV's sample: 30).
+    pub subpix_iterations: usize,
+    /// Sub-pixel convergence: stop when a step is under this (px; OpenCV's sample: 0.001).
+    pub subpix_eps: f64,
+}
+
+impl ChessboardParams {
+    /// Defaults for a pattern of `cols x rows` inner corners.
+    pub fn new(cols: usize, rows: usize) -> Self {
+        Self {
+            cols,
+            rows,
+            sigma: 1.5,
+            subpix_window: 11,
+            subpix_iterations: 30,
+            subpix_eps: 0.001,
+        }
+    }
+}
+
+/// Checks a pattern size (field `pattern`).
+pub fn check_pattern(cols: usize, rows: usize) -> Result<(), KernelError> {
+    let ok = |v: usize| PATTERN_SIDE.contains(v as f64);
+    if !ok(cols) || !ok(rows) || cols.max(rows) < 3 {
+        return Err(KernelError::invalid(
+            "pattern",
+            format!(
+                "[{cols}, {rows}] cannot be a chessboard's inner corners: each side must be 2 to 64 and one at least 3"
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// A saddle candidate.
+#[derive(Clone, Copy, Debug)]
+struct Candidate {
+    p: [f64; 2],
+    s: f32,
+}
+
+/// Bilinear sample with the border replicated.
+#[inline]
+fn sample(img: &Image, x: f64, y: f64) -> f64 {
+    let (w, h) = (img.width() as isize, img.height() as isize);
+    let (x0, y0) = (x.floor(), y.floor());
+    let (fx, fy) = (x - x0, y - y0);
+    let (x0, y0) = (x0 as isize, y0 as isize);
+    let at = |xi: isize, yi: isize| {
+        let xi = xi.clamp(0, w - 1) as usize;
+        let yi = yi.clamp(0, h - 1) as usize;
+        f64::from(img.data()[yi * w as usize + xi])
+    };
+    let top = at(x0, y0) * (1.0 - fx) + at(x0 + 1, y0) * fx;
+    let bot = at(x0, y0 + 1) * (1.0 - fx) + at(x0 + 1, y0 + 1) * fx;
+    top * (1.0 - fy) + bot * fy
+}
+
+/// The X test of step 2.
+fn is_x_corner(smooth: &Image, p: [f64; 2], ring: f64, min_contrast: f64) -> bool {
+    const N: usize = 16;
+    let mut v = [0.0; N];
+    for (k, s) in v.iter_mut().enumerate() {
+        let a = std::f64::consts::TAU * k as f64 / N as f64;
+        *s = sample(smooth, p[0] + ring * a.cos(), p[1] + ring * a.sin());
+    }
+    let (lo, hi) = v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |a, &x| {
+        (a.0.min(x), a.1.max(x))
+    });
+    if hi - lo < min_contrast {
+        return false;
+    }
+    let mean = v.iter().sum::<f64>() / N as f64;
+    let b: Vec<bool> = v.iter().map(|&x| x > mean).collect();
+    let changes = (0..N).filter(|&k| b[k] != b[(k + 1) % N]).count();
+    let symmetric = (0..N).filter(|&k| b[k] == b[(k + N / 2) % N]).count();
+    changes == 4 && symmetric >= 10
+}
+
+/// Saddle candidates at scale `sigma` (steps 1 and 2).
+fn candidates(
+    gray: &Image,
+    sigma: f64,
+    stop: Stop<'_>,
+) -> Result<(Vec<Candidate>, Image), KernelError> {
+    let hes = hessian(gray, sigma as f32, Padding::Reflect, stop)?;
+    let smooth = gaussian_blur(gray, sigma as f32, Padding::Reflect, stop)?;
+    let (w, h) = gray.dims();
+    let s: Vec<f32> = hes
+        .ixx
+        .data()
+        .iter()
+        .zip(hes.iyy.data())
+        .zip(hes.ixy.data())
+        .map(|((a, c), b)| (b * b - a * c).max(0.0))
+        .collect();
+    let smax = s.iter().copied().fold(0.0f32, f32::max);
+    if !(smax > 0.0) {
+        return Ok((Vec::new(), smooth));
+    }
+    let thr = 0.01 * smax;
+    let r = 3isize;
+    let ring = (2.5 * sigma).max(3.0);
+    let (lo, hi) = gray.min_max();
+    let min_contrast = 0.1 * f64::from(hi - lo);
+    let mut out = Vec::new();
+    let border = (ring.ceil() as usize + 1).max(r as usize);
+    for y in border..h.saturating_sub(border) {
+        stop.check()?;
+        for x in border..w.saturating_sub(border) {
+            let v = s[y * w + x];
+            if v <= thr {
+                continue;
+            }
+            let mut is_max = true;
+            'n: for dy in -r..=r {
+                for dx in -r..=r {
+                    if dx == 0 && dy == 0 {
+                        continue;
+                    }
+                    let q = s[(y as isize + dy) as usize * w + (x as isize + dx) as usize];
+                    // Ties broken towards the top-left so a plateau keeps one maximum.
+                    if q > v || (q == v && (dy < 0 || (dy == 0 && dx < 0))) {
+                        is_max = false;
+                        break 'n;
+                    }
+                }
+            }
+            if !is_max {
+                continue;
+            }
+            // Quadratic peak refinement of S (within half a pixel).
+            let at = |dx: isize, dy: isize| {
+                f64::from(s[(y as isize + dy) as usize * w + (x as isize + dx) as usize])
+            };
+            let (c, l, rr, u, d) = (at(0, 0), at(-1, 0), at(1, 0), at(0, -1), at(0, 1));
+            let ox = {
+                let den = l - 2.0 * c + rr;
+                if den < 0.0 {
+                    (0.5 * (l - rr) / den).clamp(-0.5, 0.5)
+                } else {
+                    0.0
+                }
+            };
+            let oy = {
+                let den = u - 2.0 * c + d;
+                if den < 0.0 {
+                    (0.5 * (u - d) / den).clamp(-0.5, 0.5)
+                } else {
+                    0.0
+                }
+            };
+            let p = [x as f64 + ox, y as f64 + oy];
+            if is_x_corner(&smooth, p, ring, min_contrast) {
+                out.push(Candidate { p, s: v });
+            }
+        }
+    }
+    out.sort_by(|a, b| b.s.total_cmp(&a.s));
+    out.truncate(4000);
+    Ok((out, smooth))
+}
+
+fn sub(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
+    [a[0] - b[0], a[1] - b[1]]
+}
+fn norm(a: [f64; 2]) -> f64 {
+    a[0].hypot(a[1])
+}
+
+fn nearest(cands: &[Candidate], used: &[bool], q: [f64; 2], radius: f64) -> Option<usize> {
+    let mut best = None;
+    let mut bd = radius;
+    for (k, c) in cands.iter().enumerate() {
+        if used[k] {
+            continue;
+        }
+        let d = norm(sub(c.p, q));
+        if d < bd {
+            bd = d;
+            best = Some(k);
+        }
+    }
+    best
+}
+
+/// A grid of positions, `g[row][col]`, and the candidate each came from.
+type Nodes = Vec<Vec<([f64; 2], Option<usize>)>>;
+
+/// The 3 x 3 seed grid around candidate `s` (step 3).
+fn seed_grid(cands: &[Candidate], s: usize, used: &mut [bool]) -> Option<Nodes> {
+    let p0 = cands[s].p;
+    let mut near: Vec<(f64, usize)> = cands
+        .iter()
+        .enumerate()
+        .filter(|&(k, _)| k != s)
+        .map(|(k, c)| (norm(sub(c.p, p0)), k))
+        .collect();
+    near.sort_by(|a, b| a.0.total_cmp(&b.0));
+    near.truncate(8);
+    let &(da, a) = near.first()?;
+    let va = sub(cands[a].p, p0);
+    let &(db, b) = near.iter().skip(1).find(|&&(d, k)| {
+        let vb = sub(cands[k].p, p0);
+        let cos = (va[0] * vb[0] + va[1] * vb[1]) / (da * d);
+        cos.abs() < 0.5 && d < 2.0 * da
+    })?;
+    let vb = sub(cands[b].p, p0);
+    let tol = 0.3 * da.min(db);
+    used[s] = true;
+    let mut g: Nodes = Vec::new();
+    for j in -1..=1 {
+        let mut row = Vec::new();
+        for i in -1..=1 {
+            let q = [
+                p0[0] + i as f64 * va[0] + j as f64 * vb[0],
+                p0[1] + i as f64 * va[1] + j as f64 * vb[1],
+            ];
+            let k = if (i, j) == (0, 0) {
+                Some(s)
+            } else {
+                nearest(cands, used, q, tol)
+            };
+            let k = k?;
+            used[k] = true;
+            row.push((cands[k].p, Some(k)));
+        }
+        g.push(row);
+    }
+    Some(g)
+}
+
+/// The next line beyond `lines[last]` predicted from the last two or three lines (linear, or
+/// quadratic when three are known), matched to candidates: `None` unless every node is one.
+fn extend(
+    cands: &[Candidate],
+    used: &mut [bool],
+    lines: &[Vec<([f64; 2], Option<usize>)>],
+) -> Option<Vec<([f64; 2], Option<usize>)>> {
+    let n = lines.len();
+    let len = lines[0].len();
+    let mut out = Vec::with_capacity(len);
+    let mut found = 0;
+    let mut taken = Vec::new();
+    for c in 0..len {
+        let e = lines[n - 1][c].0;
+        let e1 = lines[n - 2][c].0;
+        let step = norm(sub(e, e1));
+        let q = if n >= 3 {
+            let e2 = lines[n - 3][c].0;
+            [
+                3.0 * e[0] - 3.0 * e1[0] + e2[0],
+                3.0 * e[1] - 3.0 * e1[1] + e2[1],
+            ]
+        } else {
+            [2.0 * e[0] - e1[0], 2.0 * e[1] - e1[1]]
+        };
+        // The local spacing along the line, for the tolerance too.
+        let along = if c + 1 < len {
+            norm(sub(lines[n - 1][c + 1].0, e))
+        } else {
+            norm(sub(e, lines[n - 1][c - 1].0))
+        };
+        match nearest(cands, used, q, 0.3 * step.min(along)) {
+            Some(k) => {
+                used[k] = true;
+                taken.push(k);
+                found += 1;
+                out.push((cands[k].p, Some(k)));
+            }
+            None => out.push((q, None)),
+        }
+    }
+    if found == len {
+        Some(out)
+    } else {
+        for k in taken {
+            used[k] = false;
+        }
+        None
+    }
+}
+
+fn transpose(g: &Nodes) -> Nodes {
+    (0..g[0].len())
+        .map(|c| g.iter().map(|row| row[c]).collect())
+        .collect()
+}
+
+/// Step 3: grows whole rows and columns from the seed's 3 x 3 grid while they match; `None`
+/// when the grid outgrows the pattern.
+fn grow(cands: &[Candidate], s: usize, cols: usize, rows: usize) -> Option<Nodes> {
+    let mut used = vec![false; cands.len()];
+    let mut g = seed_grid(cands, s, &mut used)?;
+    let big = cols.max(rows);
+    loop {
+        let mut added = false;
+        // Bottom, top, then the same on the transposed grid (right, left).
+        for side in 0..4 {
+            let mut t = if side < 2 { g.clone() } else { transpose(&g) };
+            if side % 2 == 1 {
+                t.reverse();
+            }
+            if let Some(line) = extend(cands, &mut used, &t) {
+                t.push(line);
+                if side % 2 == 1 {
+                    t.reverse();
+                }
+                g = if side < 2 { t } else { transpose(&t) };
+                added = true;
+            }
+            if g.len() > big || g[0].len() > big {
+                return None;
+            }
+        }
+        if !added {
+            break;
+        }
+    }
+    Some(g)
+}
+
+/// The grid as `rows x cols` points when it has the pattern's size (either way round).
+fn extract(g: &Nodes, cols: usize, rows: usize) -> Option<Vec<Vec<[f64; 2]>>> {
+    let (h, w) = (g.len(), g[0].len());
+    let pts = |g: &Nodes| g.iter().map(|r| r.iter().map(|n| n.0).collect()).collect();
+    if (w, h) == (cols, rows) {
+        Some(pts(g))
+    } else if (w, h) == (rows, cols) {
+        Some(pts(&transpose(g)))
+    } else {
+        None
+    }
+}
+
+/// Step 4: the documented order of a `rows x cols` grid.
+fn order(mut g: Vec<Vec<[f64; 2]>>, smooth: &Image) -> Vec<[f64; 2]> {
+    let cross = |g: &Vec<Vec<[f64; 2]>>| {
+        let a = sub(g[0][1], g[0][0]);
+        let b = sub(g[1][0], g[0][0]);
+        a[0] * b[1] - a[1] * b[0]
+    };
+    if cross(&g) < 0.0 {
+        for row in g.iter_mut() {
+            row.reverse();
+        }
+    }
+    let (rows, cols) = (g.len(), g[0].len());
+    let mut options: Vec<Vec<[f64; 2]>> = Vec::new();
+    let flat: Vec<[f64; 2]> = g.iter().flatten().copied().collect();
+    let mut rot = flat.clone();
+    rot.reverse();
+    options.push(flat);
+    options.push(rot);
+    if rows == cols {
+        // Quarter turns keep rows of `cols` and the handedness.
+        let n = rows;
+        let turn = |v: &Vec<[f64; 2]>| -> Vec<[f64; 2]> {
+            // New (r, c) = old (n - 1 - c, r).
+            (0..n)
+                .flat_map(|r| (0..n).map(move |c| (r, c)))
+                .map(|(r, c)| v[(n - 1 - c) * n + r])
+                .collect()
+        };
+        let t0 = turn(&options[0]);
+        let t1 = turn(&options[1]);
+        options.push(t0);
+        options.push(t1);
+    }
+    let first_square = |v: &Vec<[f64; 2]>| {
+        let q = [v[0], v[1], v[cols], v[cols + 1]];
+        let c = [
+            (q[0][0] + q[1][0] + q[2][0] + q[3][0]) / 4.0,
+            (q[0][1] + q[1][1] + q[2][1] + q[3][1]) / 4.0,
+        ];
+        sample(smooth, c[0], c[1])
+    };
+    let second_square = |v: &Vec<[f64; 2]>| {
+        let q = [v[1], v[2], v[cols + 1], v[cols + 2]];
+        let c = [
+            (q[0][0] + q[1][0] + q[2][0] + q[3][0]) / 4.0,
+            (q[0][1] + q[1][1] + q[2][1] + q[3][1]) / 4.0,
+        ];
+        sample(smooth, c[0], c[1])
+    };
+    // Black first square where colour decides (the first square darker than its neighbour).
+    let dark: Vec<bool> = options
+        .iter()
+        .map(|v| cols < 3 || first_square(v) < second_square(v))
+        .collect();
+    let decided = dark.iter().any(|&d| d) && !dark.iter().all(|&d| d);
+    let mut best: Option<(usize, f64)> = None;
+    for (k, v) in options.iter().enumerate() {
+        if decided && !dark[k] {
+            continue;
+        }
+        let key = v[0][0] + v[0][1];
+        if best.is_none_or(|(_, b)| key < b) {
+            best = Some((k, key));
+        }
+    }
+    options.swap_remove(best.map_or(0, |b| b.0))
+}
+
+/// Step 5 on `img` (gray): OpenCV's `cornerSubPix` with window half-size `win`.
+pub fn corner_subpix(
+    img: &Image,
+    corners: &mut [[f64; 2]],
+    win: usize,
+    max_iterations: usize,
+    eps: f64,
+) {
+    let n = 2 * win + 1;
+    let mut mask = vec![0.0; n * n];
+    for i in 0..n {
+        let y = (i as f64 - win as f64) / win as f64;
+        for j in 0..n {
+            let x = (j as f64 - win as f64) / win as f64;
+            mask[i * n + j] = (-y * y).exp() * (-x * x).exp();
+        }
+    }
+    let b = n + 2;
+    let mut buf = vec![0.0; b * b];
+    let (w, h) = (img.width() as f64, img.height() as f64);
+    for c in corners.iter_mut() {
+        let start = *c;
+        let mut q = start;
+        for _ in 0..max_iterations {
+            // getRectSubPix: buf(i, j) = img(q + (j - (b - 1) / 2, i - (b - 1) / 2)).
+            let half = (b as f64 - 1.0) / 2.0;
+            let (ox, oy) = (q[0] - half, q[1] - half);
+            let (fx0, fy0) = (ox.floor(), oy.floor());
+            let (fx, fy) = (ox - fx0, oy - fy0);
+            let (iw, ih) = (img.width() as isize, img.height() as isize);
+            let d = img.data();
+            let at = |xi: isize, yi: isize| {
+                f64::from(
+                    d[yi.clamp(0, ih - 1) as usize * iw as usize + xi.clamp(0, iw - 1) as usize],
+                )
+            };
+            for i in 0..b {
+                let yi = fy0 as isize + i as isize;
+                for j in 0..b {
+                    let xi = fx0 as isize + j as isize;
+                    let top = at(xi, yi) * (1.0 - fx) + at(xi + 1, yi) * fx;
+                    let bot = at(xi, yi + 1) * (1.0 - fx) + at(xi + 1, yi + 1) * fx;
+                    buf[i * b + j] = top * (1.0 - fy) + bot * fy;
+                }
+            }
+            let (mut a, mut bb, mut cc, mut b1, mut b2) = (0.0, 0.0, 0.0, 0.0, 0.0);
+            for i in 0..n {
+                let py = i as f64 - win as f64;
+                for j in 0..n {
+                    let m = mask[i * n + j];
+                    let k = (i + 1) * b + j + 1;
+                    let gx = buf[k + 1] - buf[k - 1];
+                    let gy = buf[k + b] - buf[k - b];
+                    let (gxx, gxy, gyy) = (gx * gx * m, gx * gy * m, gy * gy * m);
+                    let px = j as f64 - win as f64;
+                    a += gxx;
+                    bb += gxy;
+                    cc += gyy;
+                    b1 += gxx * px + gxy * py;
+                    b2 += gxy * px + gyy * py;
+                }
+            }
+            let det = a * cc - bb * bb;
+            if !(det.abs() > f64::EPSILON * f64::EPSILON) {
+                break;
+            }
+            let s = 1.0 / det;
+            let nq = [
+                q[0] + cc * s * b1 - bb * s * b2,
+                q[1] - bb * s * b1 + a * s * b2,
+            ];
+            let err = (nq[0] - q[0]).powi(2) + (nq[1] - q[1]).powi(2);
+            q = nq;
+            if q[0] < 0.0 || q[0] >= w || q[1] < 0.0 || q[1] >= h || err <= eps * eps {
+                break;
+            }
+        }
+        if (q[0] - start[0]).abs() > win as f64
+            || (q[1] - start[1]).abs() > win as f64
+            || !(q[0].is_finite() && q[1].is_finite())
+        {
+            q = start;
+        }
+        *c = q;
+    }
+}
+
+/// Finds the board (module docs): `Some(corners)` (`cols x rows`, row by row in the documented
+/// order, sub-pixel) or `None` when it is not in the image. `img` may have any channels (their
+/// mean is used). Errors: a pattern size that cannot be a chessboard (`pattern`), parameters out
+/// of range, an empty image, cancellation.
+pub fn find_chessboard(
+    img: &Image,
+    params: &ChessboardParams,
+    stop: Stop<'_>,
+) -> Result<Option<Vec<[f64; 2]>>, KernelError> {
+    check_pattern(params.cols, params.rows)?;
+    SIGMA.check("sigma", params.sigma)?;
+    SUBPIX_WINDOW.check("subpix_window", params.subpix_window)?;
+    SUBPIX_ITERATIONS.check("subpix_iterations", params.subpix_iterations)?;
+    if img.pixels() == 0 {
+        return Err(KernelError::invalid("image", "must not be empty"));
+    }
+    let gray = if img.channels() == 1 {
+        img.clone()
+    } else {
+        img.to_gray_mean()
+    };
+    let n = params.cols * params.rows;
+    for sigma in [params.sigma, 2.0 * params.sigma] {
+        let (cands, smooth) = candidates(&gray, sigma, stop)?;
+        if cands.len() < n {
+            continue;
+        }
+        for s in 0..cands.len().min(30) {
+            stop.check()?;
+            let g = grow(&cands, s, params.cols, params.rows);
+            let Some(g) = g else { continue };
+            let Some(g) = extract(&g, params.cols, params.rows) else {
+                continue;
+            };
+            let mut corners = order(g, &smooth);
+            corner_subpix(
+                &gray,
+                &mut corners,
+                params.subpix_window,
+                params.subpix_iterations,
+                params.subpix_eps,
+            );
+            return Ok(Some(corners));
+        }
+    }
+    Ok(None)
+}
+
+/// A synthetic chessboard image: `squares_x x squares_y` squares of `side` px, warped by the
+/// homography `h` (board plane in px -> image), antialiased by 4 x 4 supersampling, black
+/// squares `lo`, white `hi`; the board's outer square at `(0, 0)` is black. For tests and the
+/// route's examples.
+pub fn render_chessboard(
+    width: usize,
+    height: usize,
+    squares: [usize; 2],
+    side: f64,
+    h: &Matrix3<f64>,
+    lo: f32,
+    hi: f32,
+) -> Image {
+    let inv = h.try_inverse().unwrap_or_else(Matrix3::identity);
+    let margin = side;
+    let (bw, bh) = (squares[0] as f64 * side, squares[1] as f64 * side);
+    Image::from_fn(width, height, 1, |x, y, _| {
+        let mut acc = 0.0;
+        for sy in 0..4 {
+            for sx in 0..4 {
+                let px = x as f64 + (sx as f64 + 0.5) / 4.0 - 0.5;
+                let py = y as f64 + (sy as f64 + 0.5) / 4.0 - 0.5;
+                let v = inv * nalgebra::Vector3::new(px, py, 1.0);
+                let (u, w) = (v[0] / v[2], v[1] / v[2]);
+                let val = if u < -margin || w < -margin || u > bw + margin || w > bh + margin {
+                    0.5 * (lo + hi)
+                } else if u < 0.0 || w < 0.0 || u >= bw || w >= bh {
+                    hi
+                } else {
+                    let (i, j) = ((u / side).floor() as i64, (w / side).floor() as i64);
+                    if (i + j) % 2 == 0 { lo } else { hi }
+                };
+                acc += val;
+            }
+        }
+        acc / 16.0
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernels::calibrate::camera::rodrigues;
+    use nalgebra::Vector3;
+
+    /// A board of 10 x 7 squares (9 x 6 inner corners) of 30 px seen in perspective.
+    fn view(tilt: f64) -> (Image, Matrix3<f64>) {
+        let r = rodrigues(&Vector3::new(tilt, -0.6 * tilt, 0.15));
+        let k = Matrix3::new(600.0, 0.0, 320.0, 0.0, 600.0, 240.0, 0.0, 0.0, 1.0);
+        // Board plane (px units of the board) at depth 700 px-units, centred.
+        let c = Vector3::new(-150.0, -105.0, 700.0);
+        let m = Matrix3::from_columns(&[
+            r.column(0).into_owned(),
+            r.column(1).into_owned(),
+            r * Vector3::new(0.0, 0.0, 0.0) + c,
+        ]);
+        let h = k * m;
+        (render_chessboard(640, 480, [10, 7], 30.0, &h, 0.1, 0.9), h)
+    }
+
+    fn truth(h: &Matrix3<f64>) -> Vec<[f64; 2]> {
+        (1..7)
+            .flat_map(|j| (1..10).map(move |i| (i, j)))
+            .map(|(i, j)| {
+                let v = h * Vector3::new(i as f64 * 30.0, j as f64 * 30.0, 1.0);
+                [v[0] / v[2], v[1] / v[2]]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn synthetic_board_corners_to_a_tenth_of_a_pixel() {
+        for tilt in [0.0, 0.3, -0.45] {
+            let (img, h) = view(tilt);
+            let found = find_chessboard(&img, &ChessboardParams::new(9, 6), Stop::never())
+                .unwrap()
+                .expect("found");
+            let t = truth(&h);
+            // The board's (0, 0) square is black, so our order is the rendering's, from (1, 1).
+            let err = found
+                .iter()
+                .zip(&t)
+                .map(|(a, b)| norm(sub(*a, *b)))
+                .fold(0.0, f64::max);
+            println!("tilt {tilt}: max error {err:.4} px");
+            assert!(err < 0.1, "tilt {tilt}: {err}");
+        }
+    }
+
+    #[test]
+    fn robust_to_blur_noise_and_a_lighting_ramp() {
+        let (img, h) = view(0.25);
+        let blurred = gaussian_blur(&img, 2.0, Padding::Reflect, Stop::never()).unwrap();
+        let mut rng = crate::kernels::geometry::rng::Rng::new(3);
+        let lit = Image::from_fn(640, 480, 1, |x, y, _| {
+            let gain = 0.35 + 0.65 * (x as f32 / 640.0);
+            blurred.get(x, y, 0) * gain + 0.02 * rng.normal() as f32
+        });
+        let found = find_chessboard(&lit, &ChessboardParams::new(9, 6), Stop::never())
+            .unwrap()
+            .expect("found");
+        let err = found
+            .iter()
+            .zip(&truth(&h))
+            .map(|(a, b)| norm(sub(*a, *b)))
+            .sum::<f64>()
+            / 54.0;
+        println!("mean error {err:.4} px");
+        assert!(err < 0.15);
+    }
+
+    #[test]
+    fn no_board_and_wrong_pattern_are_not_found() {
+        let flat = Image::filled(200, 150, 1, 0.5);
+        assert_eq!(
+            find_chessboard(&flat, &ChessboardParams::new(9, 6), Stop::never()).unwrap(),
+            None
+        );
+        let (img, _) = view(0.2);
+        assert_eq!(
+            find_chessboard(&img, &ChessboardParams::new(8, 6), Stop::never()).unwrap(),
+            None
+        );
+        assert!(matches!(
+            find_chessboard(&img, &ChessboardParams::new(1, 6), Stop::never()),
+            Err(KernelError::Invalid { .. })
+        ));
+        assert!(matches!(
+            find_chessboard(&img, &ChessboardParams::new(2, 2), Stop::never()),
+            Err(KernelError::Invalid { .. })
+        ));
+    }
+
+    /// cornerSubPix converges to an exact corner from a start 2 px off.
+    #[test]
+    fn subpix_converges_to_the_true_corner() {
+        let (img, h) = view(0.1);
+        let t = truth(&h);
+        let mut c: Vec<[f64; 2]> = t.iter().map(|p| [p[0] + 1.5, p[1] - 1.2]).collect();
+        corner_subpix(&img, &mut c, 5, 30, 0.001);
+        let err = c
+            .iter()
+            .zip(&t)
+            .map(|(a, b)| norm(sub(*a, *b)))
+            .fold(0.0, f64::max);
+        assert!(err < 0.1, "{err}");
+    }
+}
