@@ -123,3 +123,35 @@ pub fn sphere_mask() -> Value {
         }
     })
 }
+
+/// Inner corners `[cols, rows]` of the [`chessboard`] examples.
+pub const CHESSBOARD_PATTERN: [usize; 2] = [5, 4];
+
+/// A 96 x 80 gray PNG of a board of 6 x 5 squares of 10 px (5 x 4 inner corners) seen under
+/// one of a few homographies (`view` modulo 3), rendered by
+/// [`crate::kernels::calibrate::chessboard::render_chessboard`] (black squares 0.1, white 0.9).
+pub fn chessboard(view: usize) -> Value {
+    use nalgebra::Matrix3;
+    let h = match view % 3 {
+        0 => Matrix3::new(1.0, 0.05, 17.0, -0.04, 1.0, 14.0, 0.0, 0.0, 1.0),
+        1 => Matrix3::new(0.95, 0.0, 20.0, 0.0, 0.9, 16.0, 0.0015, 0.0, 1.0),
+        _ => Matrix3::new(0.9, 0.0, 18.0, 0.0, 1.0, 12.0, 0.0, 0.0012, 1.0),
+    };
+    let img = crate::kernels::calibrate::chessboard::render_chessboard(
+        96,
+        80,
+        [6, 5],
+        10.0,
+        &h,
+        0.1,
+        0.9,
+    );
+    let bytes = crate::http::codec::encode_bytes(
+        "image",
+        &img,
+        crate::http::codec::Encoding::Png,
+        crate::http::codec::ImageKind::Unit,
+    )
+    .unwrap_or_default();
+    file(&bytes)
+}

@@ -9,6 +9,7 @@
 //!   the router is built from.
 
 pub mod access;
+pub mod calibrate;
 pub mod codec;
 pub mod color;
 pub mod error;
@@ -166,6 +167,7 @@ pub fn operations() -> Vec<op::OpEntry> {
     ops.extend(segment::ops());
     ops.extend(geometry::ops());
     ops.extend(shading::ops());
+    ops.extend(calibrate::ops());
     ops
 }
 

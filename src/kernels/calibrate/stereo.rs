@@ -27,6 +27,9 @@ use crate::kernels::geometry::lm::{LmParams, Problem, levenberg_marquardt_stop};
 use crate::kernels::geometry::transform::fit_homography;
 use crate::kernels::{KernelError, Stop};
 
+/// A pair's target points in the plane frame and their left and right pixels.
+type PlanePair = (Vec<[f64; 3]>, Vec<[f64; 2]>, Vec<[f64; 2]>);
+
 /// One pair of views of the target.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StereoView {
@@ -185,7 +188,7 @@ impl Problem for PoseProblem<'_> {
 
 /// The joint stereo problem: `[w, t]` of the rig, then `[w_i, t_i]` per view.
 struct Rig<'a> {
-    views: &'a [(Vec<[f64; 3]>, Vec<[f64; 2]>, Vec<[f64; 2]>)],
+    views: &'a [PlanePair],
     left: &'a Intrinsics,
     right: &'a Intrinsics,
 }

@@ -36,6 +36,9 @@ use crate::kernels::geometry::transform::fit_homography;
 use crate::kernels::range::Range;
 use crate::kernels::{KernelError, Stop};
 
+/// One view's target points in its plane frame (`Z = 0`) and their pixels.
+pub type PlaneView = (Vec<[f64; 3]>, Vec<[f64; 2]>);
+
 /// Accepted LM iteration caps.
 pub const ITERATIONS: Range = Range::int(1, 1000);
 /// Most views of one calibration.
@@ -370,7 +373,7 @@ fn free_slots(flags: &CalibrationFlags) -> Vec<usize> {
 
 /// The joint problem: the intrinsic slots that are free, then 6 per view.
 pub(crate) struct Bundle<'a> {
-    pub(crate) views: &'a [(Vec<[f64; 3]>, Vec<[f64; 2]>)],
+    pub(crate) views: &'a [PlaneView],
     /// Every slot's value at the start (the fixed ones keep it).
     pub(crate) base: [f64; 9],
     pub(crate) free: Vec<usize>,
@@ -478,11 +481,9 @@ impl Problem for Bundle<'_> {
                         val[m] = dv;
                         m += 1;
                     }
-                    for q in 0..3 {
+                    for (q, d) in dpc.iter().enumerate() {
                         idx[m] = o + q;
-                        val[m] = j.point[c][0] * dpc[q][0]
-                            + j.point[c][1] * dpc[q][1]
-                            + j.point[c][2] * dpc[q][2];
+                        val[m] = j.point[c][0] * d[0] + j.point[c][1] * d[1] + j.point[c][2] * d[2];
                         m += 1;
                     }
                     for q in 0..3 {
@@ -541,7 +542,7 @@ impl Accumulator {
 
 /// Each view's per-point squared errors summed, and point counts, under `(k, d)` and `poses`.
 pub fn view_errors(
-    views: &[(Vec<[f64; 3]>, Vec<[f64; 2]>)],
+    views: &[PlaneView],
     k: &Matrix3<f64>,
     d: &Distortion,
     poses: &[Pose],
@@ -637,7 +638,7 @@ pub fn calibrate_camera(
     let free = free_slots(&flags);
     p0.extend(free.iter().map(|&s| base[s]));
     // Work in plane coordinates (Z = 0): world points mapped by each view's frame.
-    let plane_views: Vec<(Vec<[f64; 3]>, Vec<[f64; 2]>)> = views
+    let plane_views: Vec<PlaneView> = views
         .iter()
         .zip(&frames)
         .map(|(v, f)| {
@@ -683,7 +684,7 @@ pub fn calibrate_camera(
 
 /// Errors, rms, and the poses back in the callers' world frames (`x_c = R_v (R_p X + t_p) + t_v`).
 fn finish(
-    plane_views: &[(Vec<[f64; 3]>, Vec<[f64; 2]>)],
+    plane_views: &[PlaneView],
     frames: &[Pose],
     k: Matrix3<f64>,
     dist: Distortion,
