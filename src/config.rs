@@ -86,6 +86,15 @@ pub struct ServeArgs {
     /// Off by default.
     #[arg(long, env = "FOVEA_CORS_ORIGINS", value_delimiter = ',')]
     pub cors_origin: Vec<String>,
+    /// Largest estimated peak memory of one job (bytes; suffixes K, M, G, T are powers of 1024,
+    /// e.g. `2G`): a heavier request gets 422 naming this limit and its estimate.
+    #[arg(long, env = "FOVEA_MAX_JOB_BYTES", default_value = "4G", value_parser = parse_bytes)]
+    pub max_job_bytes: u64,
+    /// Budget of estimated memory over the running jobs (bytes, suffixes as --max-job-bytes): a
+    /// job that does not fit waits for running ones, up to shortly before its deadline, then
+    /// gets 503 with Retry-After.
+    #[arg(long, env = "FOVEA_MAX_MEMORY", default_value = "8G", value_parser = parse_bytes)]
+    pub max_memory: u64,
     /// Directory of extra ONNX models (`DIR/<name>.onnx`). Model serving is not in this build
     /// yet: the server refuses to start with this flag rather than ignore it.
     #[arg(long, env = "FOVEA_MODELS")]
@@ -93,6 +102,27 @@ pub struct ServeArgs {
     /// Log format.
     #[arg(long, env = "FOVEA_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
     pub log_format: LogFormat,
+}
+
+/// A byte count: digits with an optional binary suffix `K`, `M`, `G`, `T` (`KiB`... also read).
+pub fn parse_bytes(s: &str) -> Result<u64, String> {
+    let t = s.trim();
+    let split = t.find(|c: char| !c.is_ascii_digit()).unwrap_or(t.len());
+    let (num, unit) = t.split_at(split);
+    let n: u64 = num
+        .parse()
+        .map_err(|_| format!("expected a byte count such as 1073741824 or 1G, got {s:?}"))?;
+    let shift = match unit.trim().to_ascii_uppercase().as_str() {
+        "" | "B" => 0,
+        "K" | "KB" | "KIB" => 10,
+        "M" | "MB" | "MIB" => 20,
+        "G" | "GB" | "GIB" => 30,
+        "T" | "TB" | "TIB" => 40,
+        other => return Err(format!("unknown unit {other:?}: use K, M, G or T")),
+    };
+    n.checked_mul(1 << shift)
+        .filter(|&v| v > 0)
+        .ok_or_else(|| format!("must be in [1, 2^64) bytes, got {s:?}"))
 }
 
 /// `--rate-limit`: requests per second in (0, 1e6].
@@ -165,6 +195,8 @@ impl ServeArgs {
                 rate_limit: self.rate_limit,
                 cors_origins: self.cors_origin.clone(),
             },
+            max_job_bytes: self.max_job_bytes,
+            max_memory: self.max_memory,
         })
     }
 }
@@ -184,5 +216,9 @@ mod tests {
         assert_eq!(c.deadline, Duration::from_secs(30));
         assert!(Cli::try_parse_from(["fovea", "serve", "--workers", "0"]).is_err());
         assert!(Cli::try_parse_from(["fovea", "serve", "--deadline-ms", "0"]).is_err());
+        assert_eq!((c.max_job_bytes, c.max_memory), (4 << 30, 8 << 30));
+        assert_eq!(parse_bytes("512M"), Ok(512 << 20));
+        assert_eq!(parse_bytes("3000"), Ok(3000));
+        assert!(parse_bytes("0").is_err() && parse_bytes("1X").is_err());
     }
 }

@@ -11,6 +11,7 @@
 pub mod access;
 pub mod codec;
 pub mod color;
+pub mod cost;
 pub mod error;
 pub mod examples;
 pub mod filter;
@@ -71,7 +72,17 @@ pub struct ServiceConfig {
     pub connections: serve::ConnectionLimits,
     /// API keys, rate limits, CORS ([`access`]).
     pub access: access::AccessConfig,
+    /// Largest estimated peak memory of one job ([`op::Operation::peak_bytes`]); 422 beyond.
+    pub max_job_bytes: u64,
+    /// Budget of estimated memory over the running jobs: a job that does not fit waits, up to
+    /// shortly before its deadline, then gets 503 with `Retry-After`.
+    pub max_memory: u64,
 }
+
+/// The default of [`ServiceConfig::max_job_bytes`] (4 GiB).
+pub const DEFAULT_MAX_JOB_BYTES: u64 = 4 << 30;
+/// The default of [`ServiceConfig::max_memory`] (8 GiB).
+pub const DEFAULT_MAX_MEMORY: u64 = 8 << 30;
 
 impl Default for ServiceConfig {
     fn default() -> Self {
@@ -87,6 +98,8 @@ impl Default for ServiceConfig {
             drain_delay: DEFAULT_DRAIN_DELAY,
             connections: serve::ConnectionLimits::default(),
             access: access::AccessConfig::default(),
+            max_job_bytes: DEFAULT_MAX_JOB_BYTES,
+            max_memory: DEFAULT_MAX_MEMORY,
         }
     }
 }
@@ -111,8 +124,9 @@ pub struct AppState(Arc<Inner>);
 impl AppState {
     /// Starts the worker pool.
     pub fn new(config: ServiceConfig) -> Self {
-        let pool = Pool::new(config.pool);
-        let metrics = metrics::Metrics::new(pool.stats().clone(), pool.config().workers);
+        let pool = Pool::with_memory(config.pool, config.max_memory);
+        let metrics = metrics::Metrics::new(pool.stats().clone(), pool.config().workers)
+            .with_memory(pool.memory().clone());
         Self(Arc::new(Inner {
             config,
             pool,

@@ -27,10 +27,11 @@ use utoipa::{PartialSchema, ToSchema};
 
 use crate::http::AppState;
 use crate::http::codec::{self, DecodeLimits, Encoding, ImageInput, ImageKind, ImageOutput};
+pub use crate::http::cost::{ImageDims, Inputs};
 use crate::http::error::ApiError;
 use crate::http::limits::ComponentLimits;
 use crate::http::middleware::RequestId;
-use crate::jobs::{JobContext, JobError, SubmitError};
+use crate::jobs::{BudgetError, JobContext, JobError, MemoryGrant, SubmitError};
 use crate::kernels::{AnyImage, Image, Image8, KernelError, Stop};
 
 /// A served operation.
@@ -55,6 +56,18 @@ pub trait Operation: 'static {
     /// states them as JSON Schema keywords, `run` checks them with the same constants.
     fn limits() -> Vec<ComponentLimits> {
         Vec::new()
+    }
+    /// The job's estimated peak memory in bytes, from the request and its input images' sizes
+    /// (read from their headers before anything is decoded; [`Inputs`]). The pool admits the
+    /// job against `--max-job-bytes` and the `--max-memory` budget with it.
+    ///
+    /// The default is conservative for a filter: [`Inputs::default_peak_bytes`] (8 f32 copies of
+    /// the input samples). Operations with larger working sets (cost volumes, FFT buffers,
+    /// pyramids, graphs, panoramas) state theirs with the kernel's own `peak_bytes`. The request
+    /// is not validated yet: clamp parameters into their documented ranges, so an out-of-range
+    /// value is refused by `run`, naming its field.
+    fn peak_bytes(_req: &Self::Request, inputs: &Inputs) -> u64 {
+        inputs.default_peak_bytes()
     }
     /// Validates, computes and encodes, on a pool worker.
     fn run(req: Self::Request, ctx: &mut OpCtx<'_>) -> Result<Self::Response, ApiError>;
@@ -278,10 +291,11 @@ impl<'a> OpCtx<'a> {
 }
 
 /// Settings of a request's job, captured before it is queued.
-#[derive(Clone, Copy)]
+#[derive(Clone)]
 struct JobSettings {
     limits: DecodeLimits,
     binary: Option<Encoding>,
+    app: AppState,
 }
 
 /// The finished job: the answer's body or error, and its timings.
@@ -290,7 +304,10 @@ struct JobOutcome {
     timings: Timings,
 }
 
-fn parse_body<O: Operation>(body: &[u8]) -> Result<(O::Request, Option<Encoding>), ApiError> {
+/// A parsed body: the request, its top-level `encoding`, its input images' sizes.
+type Parsed<R> = (R, Option<Encoding>, Inputs);
+
+fn parse_body<O: Operation>(body: &[u8], max_pixels: u64) -> Result<Parsed<O::Request>, ApiError> {
     let mut map: serde_json::Map<String, serde_json::Value> = serde_json::from_slice(body)
         .map_err(|e| {
             if e.classify() == serde_json::error::Category::Data {
@@ -308,8 +325,58 @@ fn parse_body<O: Operation>(body: &[u8]) -> Result<(O::Request, Option<Encoding>
         };
     let mut body = serde_json::Value::Object(map);
     integral_floats_to_integers(&mut body);
+    let inputs = Inputs::from_body(&body, max_pixels);
     let req = serde_path_to_error::deserialize(body)?;
-    Ok((req, encoding))
+    Ok((req, encoding, inputs))
+}
+
+/// How long before its deadline a job stops waiting for memory, so its 503 reaches the client
+/// before the deadline's 504 would.
+const MEMORY_WAIT_MARGIN: Duration = Duration::from_millis(250);
+
+/// Admits a job of `estimate` bytes: 422 over `--max-job-bytes` (or over the whole
+/// `--max-memory`), else its share of the budget, waiting for running jobs up to shortly before
+/// its deadline (then 503 with `Retry-After`).
+fn admit<'j>(
+    estimate: u64,
+    job: &JobContext<'j>,
+    settings: &JobSettings,
+) -> Result<MemoryGrant<'j>, ApiError> {
+    use crate::http::cost::human_bytes;
+    let cfg = settings.app.config();
+    let over = |flag: &str, limit: u64| {
+        ApiError::invalid(
+            "body",
+            format!(
+                "the job's estimated peak memory, {} ({estimate} bytes), exceeds {flag} = {} ({limit} bytes); send a smaller image or lighter parameters",
+                human_bytes(estimate),
+                human_bytes(limit)
+            ),
+        )
+    };
+    if estimate > cfg.max_job_bytes {
+        return Err(over("--max-job-bytes", cfg.max_job_bytes));
+    }
+    let until = job
+        .deadline
+        .checked_sub(MEMORY_WAIT_MARGIN)
+        .unwrap_or(job.deadline);
+    match job.memory.acquire(estimate, until, job.stop) {
+        Ok(g) => Ok(g),
+        Err(BudgetError::TooLarge) => Err(over("--max-memory", job.memory.limit())),
+        Err(BudgetError::Busy | BudgetError::Cancelled) => {
+            let mut e = ApiError::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                format!(
+                    "the running jobs hold the memory budget (--max-memory = {}) and this job's estimated {} did not fit before its deadline; retry later",
+                    human_bytes(job.memory.limit()),
+                    human_bytes(estimate)
+                ),
+            );
+            e.retry_after = Some(1);
+            Err(e)
+        }
+    }
 }
 
 /// Rewrites every number written with a zero fraction (`3.0`) as the integer it is, so integer
@@ -349,11 +416,16 @@ fn run_job<O: Operation>(body: Bytes, job: &JobContext<'_>, settings: JobSetting
         },
     };
     let t = Instant::now();
-    let parsed = parse_body::<O>(&body);
+    let parsed = parse_body::<O>(&body, settings.limits.max_pixels);
+    // The request keeps the body's strings (base64 images) while it runs.
+    let body_len = body.len() as u64;
     drop(body);
     ctx.timings.decode += ms(t.elapsed());
-    let result = parsed.and_then(|(req, encoding)| {
+    let result = parsed.and_then(|(req, encoding, inputs)| {
         ctx.encoding = encoding;
+        let estimate = O::peak_bytes(&req, &inputs).saturating_add(body_len);
+        settings.app.metrics().observe_estimate(O::PATH, estimate);
+        let _grant = admit(estimate, job, &settings)?;
         let resp = O::run(req, &mut ctx)?;
         if let Some(binary) = ctx.binary_body.take() {
             return Ok(binary);
@@ -464,6 +536,7 @@ async fn handle<O: Operation>(
         } else {
             None
         },
+        app: app.clone(),
     };
     let submitted = app.pool().submit(app.config().deadline, move |job| {
         run_job::<O>(body, job, settings)

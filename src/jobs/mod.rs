@@ -13,11 +13,15 @@
 //! - [`PoolStats`] counts queue depth, busy workers, completed, rejected, timed-out and panicked
 //!   jobs for the metrics endpoint.
 //!
+//! - A [`MemoryBudget`] bounds the sum of the estimated peak memory of the running jobs: a job
+//!   takes its estimate from the budget before it computes ([`MemoryBudget::acquire`]) and gives
+//!   it back when its grant drops; a job that does not fit waits for running ones to finish.
+//!
 //! Dropping the pool closes the queue; workers finish what is queued and exit.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -34,6 +38,8 @@ pub struct JobContext<'a> {
     pub queued: Duration,
     /// When the job must be done.
     pub deadline: Instant,
+    /// The pool's memory budget.
+    pub memory: &'a MemoryBudget,
 }
 
 type Task = Box<dyn FnOnce(&JobContext<'_>) + Send + 'static>;
@@ -101,11 +107,18 @@ pub struct Pool {
     workers: Vec<JoinHandle<()>>,
     stats: Arc<PoolStats>,
     config: PoolConfig,
+    memory: Arc<MemoryBudget>,
 }
 
 impl Pool {
-    /// Starts `config.workers` threads (at least one).
+    /// Starts `config.workers` threads (at least one), without a memory budget.
     pub fn new(config: PoolConfig) -> Self {
+        Self::with_memory(config, u64::MAX)
+    }
+
+    /// Starts `config.workers` threads (at least one) sharing a budget of `max_memory` bytes of
+    /// estimated job memory.
+    pub fn with_memory(config: PoolConfig, max_memory: u64) -> Self {
         let config = PoolConfig {
             workers: config.workers.max(1),
             queue: config.queue,
@@ -114,13 +127,15 @@ impl Pool {
         // that has just answered and not yet gone back to the channel still frees its slot.
         let (tx, rx) = unbounded::<Job>();
         let stats = Arc::new(PoolStats::default());
+        let memory = Arc::new(MemoryBudget::new(max_memory));
         let workers = (0..config.workers)
             .map(|i| {
                 let rx = rx.clone();
                 let stats = stats.clone();
+                let memory = memory.clone();
                 std::thread::Builder::new()
                     .name(format!("fovea-worker-{i}"))
-                    .spawn(move || worker_loop(&rx, &stats))
+                    .spawn(move || worker_loop(&rx, &stats, &memory))
                     .expect("spawn worker thread")
             })
             .collect();
@@ -129,7 +144,13 @@ impl Pool {
             workers,
             stats,
             config,
+            memory,
         }
+    }
+
+    /// The memory budget shared by the running jobs.
+    pub fn memory(&self) -> &Arc<MemoryBudget> {
+        &self.memory
     }
 
     /// The pool's sizes.
@@ -221,7 +242,7 @@ impl Drop for Pool {
     }
 }
 
-fn worker_loop(rx: &Receiver<Job>, stats: &PoolStats) {
+fn worker_loop(rx: &Receiver<Job>, stats: &PoolStats, memory: &MemoryBudget) {
     while let Ok(job) = rx.recv() {
         stats.queued.fetch_sub(1, Ordering::Relaxed);
         let started = Instant::now();
@@ -235,9 +256,125 @@ fn worker_loop(rx: &Receiver<Job>, stats: &PoolStats) {
             stop: Stop::new(&job.cancel),
             queued: started - job.enqueued,
             deadline: job.deadline,
+            memory,
         };
         // The task decrements `busy` itself, just before it sends its result.
         (job.task)(&ctx);
+    }
+}
+
+/// Why a job got no share of the memory budget.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum BudgetError {
+    /// The job alone needs more than the whole budget.
+    #[error("the job needs more than the whole memory budget")]
+    TooLarge,
+    /// The running jobs did not free enough before the wait ended.
+    #[error("the memory budget stayed full")]
+    Busy,
+    /// The job was cancelled (deadline or client gone) while it waited.
+    #[error("cancelled while waiting for memory")]
+    Cancelled,
+}
+
+/// A budget of bytes shared by running jobs: each takes its estimated peak before it computes
+/// and gives it back when its [`MemoryGrant`] drops. Waiters are served in no particular order;
+/// a small job may pass a large one that does not fit yet.
+#[derive(Debug)]
+pub struct MemoryBudget {
+    limit: u64,
+    used: Mutex<u64>,
+    freed: Condvar,
+    /// Jobs waiting for memory now.
+    pub waiting: AtomicUsize,
+    /// Jobs that gave up waiting (answered 503).
+    pub refused: AtomicU64,
+}
+
+impl MemoryBudget {
+    /// A budget of `limit` bytes (`u64::MAX`: unlimited).
+    pub fn new(limit: u64) -> Self {
+        Self {
+            limit,
+            used: Mutex::new(0),
+            freed: Condvar::new(),
+            waiting: AtomicUsize::new(0),
+            refused: AtomicU64::new(0),
+        }
+    }
+
+    /// The budget in bytes.
+    pub fn limit(&self) -> u64 {
+        self.limit
+    }
+
+    /// Bytes held by running jobs now.
+    pub fn used(&self) -> u64 {
+        *self.used.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Takes `bytes` from the budget, waiting until running jobs give enough back, at most
+    /// until `until`; gives up early when `stop` is raised.
+    pub fn acquire(
+        &self,
+        bytes: u64,
+        until: Instant,
+        stop: Stop<'_>,
+    ) -> Result<MemoryGrant<'_>, BudgetError> {
+        if bytes > self.limit {
+            return Err(BudgetError::TooLarge);
+        }
+        let mut used = self.used.lock().unwrap_or_else(|e| e.into_inner());
+        if self.limit - *used < bytes {
+            self.waiting.fetch_add(1, Ordering::Relaxed);
+            let outcome = loop {
+                if stop.check().is_err() {
+                    break Err(BudgetError::Cancelled);
+                }
+                let now = Instant::now();
+                if now >= until {
+                    break Err(BudgetError::Busy);
+                }
+                // Wake at least every 50 ms to see the stop flag.
+                let slice = (until - now).min(Duration::from_millis(50));
+                used = self
+                    .freed
+                    .wait_timeout(used, slice)
+                    .unwrap_or_else(|e| e.into_inner())
+                    .0;
+                if self.limit - *used >= bytes {
+                    break Ok(());
+                }
+            };
+            self.waiting.fetch_sub(1, Ordering::Relaxed);
+            if let Err(e) = outcome {
+                if e == BudgetError::Busy {
+                    self.refused.fetch_add(1, Ordering::Relaxed);
+                }
+                return Err(e);
+            }
+        }
+        *used += bytes;
+        Ok(MemoryGrant {
+            budget: self,
+            bytes,
+        })
+    }
+}
+
+/// A running job's share of the [`MemoryBudget`], given back on drop.
+#[derive(Debug)]
+pub struct MemoryGrant<'a> {
+    budget: &'a MemoryBudget,
+    bytes: u64,
+}
+
+impl Drop for MemoryGrant<'_> {
+    fn drop(&mut self) {
+        let mut used = self.budget.used.lock().unwrap_or_else(|e| e.into_inner());
+        *used = used.saturating_sub(self.bytes);
+        drop(used);
+        self.budget.freed.notify_all();
     }
 }
 
@@ -380,5 +517,43 @@ mod tests {
         // The worker is free again well before the 10 s the job would have taken.
         let h = pool.submit(Duration::from_secs(5), |_| 3).unwrap();
         assert_eq!(rt().block_on(h.wait()), Ok(3));
+    }
+
+    #[test]
+    fn memory_budget_makes_jobs_wait_and_refuses_past_the_wait() {
+        let budget = Arc::new(MemoryBudget::new(100));
+        let flag = AtomicBool::new(false);
+        let stop = Stop::new(&flag);
+        let far = Instant::now() + Duration::from_secs(5);
+        assert_eq!(
+            budget.acquire(101, far, stop).err(),
+            Some(BudgetError::TooLarge)
+        );
+        let a = budget.acquire(60, far, stop).unwrap();
+        assert_eq!(budget.used(), 60);
+        // 50 more do not fit: a short wait ends refused.
+        let soon = Instant::now() + Duration::from_millis(30);
+        assert_eq!(
+            budget.acquire(50, soon, stop).err(),
+            Some(BudgetError::Busy)
+        );
+        // Another thread waits until `a` is given back.
+        let b2 = budget.clone();
+        let waiter = std::thread::spawn(move || {
+            let flag = AtomicBool::new(false);
+            let g = b2.acquire(
+                50,
+                Instant::now() + Duration::from_secs(5),
+                Stop::new(&flag),
+            );
+            (g.is_ok(), b2.used())
+        });
+        while budget.waiting.load(Ordering::Relaxed) == 0 {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        drop(a);
+        assert_eq!(waiter.join().unwrap(), (true, 50));
+        assert_eq!(budget.used(), 0);
+        assert_eq!(budget.refused.load(Ordering::Relaxed), 1);
     }
 }

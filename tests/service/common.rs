@@ -36,6 +36,8 @@ pub fn config() -> ServiceConfig {
         drain_delay: Duration::ZERO,
         connections: Default::default(),
         access: Default::default(),
+        max_job_bytes: fovea::http::DEFAULT_MAX_JOB_BYTES,
+        max_memory: fovea::http::DEFAULT_MAX_MEMORY,
     }
 }
 

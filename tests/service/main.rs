@@ -6,6 +6,7 @@ mod codec; // every input format and output encoding through /v1/filter/gaussian
 mod common; // the harness: start a server in-process or as the real binary, helpers
 mod connections; // slow and many clients: header/body timeouts, connection cap, idle keep-alive, early answers
 mod contract; // the document's examples run; every documented enum value is accepted, others are 422
+mod cost; // cost admission: --max-job-bytes 422, --max-memory waits and 503s, the estimate metric, size caps
 mod errors; // 400, 404, 405, 413 (body and pixel bomb), 422 naming fields
 mod filter; // the filter routes' answers against the kernels
 mod filter_order; // rank, morphology, bilateral, equalize routes against the kernels; 422s

@@ -12,11 +12,13 @@ use serde_json::json;
 use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::cost::{io_bytes, usize3};
 use crate::http::error::ApiError;
 use crate::http::examples;
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
-use crate::http::op::{OpCtx, Operation};
+use crate::http::op::{Inputs, OpCtx, Operation};
 use crate::kernels::restore::{Wavelet, WaveletLevel, WaveletPyramid, dwt2, idwt2};
+use crate::kernels::warp::pyramid::peak_bytes as pyramid_peak_bytes;
 use crate::kernels::warp::pyramid::{LEVELS, MAX_LEVELS};
 use crate::kernels::warp::{gaussian_pyramid, laplacian_pyramid, reconstruct_laplacian};
 use crate::kernels::{Image, KernelError};
@@ -84,6 +86,23 @@ fn levels_or(field: &str, v: Option<usize>, default: usize) -> Result<usize, Api
     Ok(LEVELS.check(field.to_string(), l)?)
 }
 
+/// Refuses Gaussian and Laplacian levels past the one where the image is 1 x 1: a `w x h` image
+/// halves (`(n + 1) / 2`) to 1 x 1 after `ceil(log2(max(w, h)))` steps, so it has at most that
+/// many levels plus one.
+fn useful_levels(levels: usize, w: usize, h: usize) -> Result<(), ApiError> {
+    let most = (usize::BITS - (w.max(h).max(1) - 1).leading_zeros()) as usize + 1;
+    if levels > most {
+        return Err(ApiError::invalid(
+            "levels",
+            format!(
+                "a {w} x {h} image is 1 x 1 after {} halvings, so it has at most {most} levels, got {levels}",
+                most - 1
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// Per-channel Haar decomposition, subbands merged back into multi-channel images.
 fn haar(img: &Image, levels: usize) -> Result<(Image, Vec<WaveletLevel>), KernelError> {
     let planes = img
@@ -128,6 +147,17 @@ impl Operation for Pyramid {
         vec![limits::of::<PyramidRequest>()]
     }
 
+    /// The pyramid's levels ([`crate::kernels::warp::pyramid::peak_bytes`]) plus the input and
+    /// the answer (every level, 4/3 of the input).
+    fn peak_bytes(req: &PyramidRequest, inputs: &Inputs) -> u64 {
+        let Some(i) = inputs.get("image") else {
+            return inputs.default_peak_bytes();
+        };
+        let (w, h, c) = usize3(i);
+        let levels = req.levels.unwrap_or(4).clamp(1, MAX_LEVELS);
+        pyramid_peak_bytes(w, h, c, levels).saturating_add(io_bytes(inputs, i.samples() * 4 / 3))
+    }
+
     fn run(req: PyramidRequest, ctx: &mut OpCtx<'_>) -> Result<PyramidResponse, ApiError> {
         let levels = levels_or(
             "levels",
@@ -135,6 +165,9 @@ impl Operation for Pyramid {
             if req.kind == PyramidKind::Haar { 3 } else { 4 },
         )?;
         let img = ctx.decode("image", &req.image)?;
+        if req.kind != PyramidKind::Haar {
+            useful_levels(levels, img.width(), img.height())?;
+        }
         match req.kind {
             PyramidKind::Gaussian | PyramidKind::Laplacian => {
                 let (pyr, kind) = if req.kind == PyramidKind::Gaussian {

@@ -5,12 +5,13 @@ use serde_json::json;
 use utoipa::ToSchema;
 
 use crate::http::codec::{B64, ImageInput, ImageKind, ImageOutput};
+use crate::http::cost::{io_bytes, usize3};
 use crate::http::error::ApiError;
 use crate::http::examples;
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
-use crate::http::op::{OpCtx, Operation};
+use crate::http::op::{Inputs, OpCtx, Operation};
 use crate::kernels::Image;
-use crate::kernels::flow::dense::{HS_ALPHA, LEVELS, LK_WINDOW};
+use crate::kernels::flow::dense::{HS_ALPHA, LEVELS, LK_WINDOW, peak_bytes as flow_peak_bytes};
 use crate::kernels::flow::warp::TIME;
 use crate::kernels::flow::{
     AccurateParams, DenseFlowParams, DenseLkParams, DenseMethod, HornSchunckParams, dense_flow,
@@ -113,6 +114,23 @@ impl Operation for Dense {
 
     fn limits() -> Vec<ComponentLimits> {
         vec![limits::of::<DenseRequest>()]
+    }
+
+    /// The kernel's own estimate ([`crate::kernels::flow::dense::peak_bytes`]: pyramids,
+    /// linearisation and flow planes) plus both frames and the 2-channel answer.
+    fn peak_bytes(req: &DenseRequest, inputs: &Inputs) -> u64 {
+        let Some(f) = inputs.get("frame1") else {
+            return inputs.default_peak_bytes();
+        };
+        let method = match req.method.unwrap_or(FlowMethodName::Accurate) {
+            FlowMethodName::Accurate => DenseMethod::Accurate(AccurateParams::default()),
+            FlowMethodName::Fast => DenseMethod::Accurate(AccurateParams::fast()),
+            FlowMethodName::HornSchunck => DenseMethod::HornSchunck(HornSchunckParams::default()),
+            FlowMethodName::LucasKanade => DenseMethod::LucasKanade(DenseLkParams::default()),
+        };
+        let (w, h, c) = usize3(f);
+        flow_peak_bytes(w, h, c, &DenseFlowParams { method })
+            .saturating_add(io_bytes(inputs, f.pixels() * 2 * 2))
     }
 
     fn run(req: DenseRequest, ctx: &mut OpCtx<'_>) -> Result<DenseResponse, ApiError> {

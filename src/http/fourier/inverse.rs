@@ -5,9 +5,11 @@ use serde_json::json;
 use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::cost::{io_bytes, usize3};
 use crate::http::error::ApiError;
 use crate::http::examples;
-use crate::http::op::{OpCtx, Operation};
+use crate::http::op::{Inputs, OpCtx, Operation};
+use crate::kernels::fourier::peak_bytes as fourier_peak_bytes;
 use crate::kernels::fourier::{SpectrumInput, inverse};
 
 /// Inverse-transform request: either `magnitude` + `phase`, or `spectrum`.
@@ -49,6 +51,14 @@ impl Operation for Inverse {
 
     fn example() -> serde_json::Value {
         json!({"magnitude": examples::raw(8, 8, 1, |x, y, _| if (x, y) == (4, 4) { 0.5 } else { 0.01 }), "phase": examples::raw(8, 8, 1, |x, y, _| 0.1 * (x as f32 - y as f32)), "shifted": true, "encoding": "raw"})
+    }
+
+    /// The Fourier estimate ([`crate::kernels::fourier::peak_bytes`]: spectra, shifted copies,
+    /// transfer function) on the largest input, plus the inputs and the answer.
+    fn peak_bytes(_req: &Self::Request, inputs: &Inputs) -> u64 {
+        let l = inputs.largest();
+        let (w, h, c) = usize3(l);
+        fourier_peak_bytes(w, h, c).saturating_add(io_bytes(inputs, l.samples() * 2))
     }
 
     fn run(req: InverseRequest, ctx: &mut OpCtx<'_>) -> Result<InverseResponse, ApiError> {

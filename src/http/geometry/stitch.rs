@@ -5,14 +5,16 @@ use serde_json::json;
 use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::cost::{io_bytes, usize3};
 use crate::http::error::ApiError;
 use crate::http::examples;
 use crate::http::geometry::features::MAX_FEATURES_LIMIT;
 use crate::http::geometry::fit::rows;
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
-use crate::http::op::{OpCtx, Operation};
+use crate::http::op::{Inputs, OpCtx, Operation};
 use crate::kernels::geometry::image_match::ImageMatchParams;
 use crate::kernels::geometry::robust::THRESHOLD;
+use crate::kernels::geometry::stitch::peak_bytes as stitch_peak_bytes;
 use crate::kernels::geometry::stitch::{MAX_IMAGES, StitchParams, stitch};
 
 /// Stitch request.
@@ -63,6 +65,23 @@ impl Operation for Stitch {
 
     fn limits() -> Vec<ComponentLimits> {
         vec![limits::of::<GeometryStitchRequest>()]
+    }
+
+    /// The panorama's memory ([`crate::kernels::geometry::stitch::peak_bytes`], at most the
+    /// sum of the inputs) plus the inputs and the encoded answer.
+    fn peak_bytes(_req: &GeometryStitchRequest, inputs: &Inputs) -> u64 {
+        let sizes: Vec<(usize, usize)> = inputs
+            .images()
+            .iter()
+            .map(|(_, d)| (usize3(*d).0, usize3(*d).1))
+            .collect();
+        let c = inputs.largest().channels as usize;
+        let pano = inputs
+            .images()
+            .iter()
+            .map(|(_, d)| d.samples())
+            .sum::<u64>();
+        stitch_peak_bytes(&sizes, c, u64::MAX).saturating_add(io_bytes(inputs, pano))
     }
 
     fn run(

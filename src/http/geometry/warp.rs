@@ -5,12 +5,14 @@ use serde_json::json;
 use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::cost::{io_bytes, usize3};
 use crate::http::error::ApiError;
 use crate::http::examples;
 use crate::http::geometry::fit::from_rows;
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
-use crate::http::op::{OpCtx, Operation};
+use crate::http::op::{Inputs, OpCtx, Operation};
 use crate::http::params::{PaddingName, padding};
+use crate::kernels::warp::perspective::peak_bytes as warp_peak_bytes;
 use crate::kernels::warp::perspective::{OFFSET, SIDE, check_matrix3};
 use crate::kernels::warp::{WarpParams, WarpSampling, warp_perspective, warp_perspective8};
 
@@ -86,6 +88,25 @@ impl Operation for Warp {
 
     fn limits() -> Vec<ComponentLimits> {
         vec![limits::of::<GeometryWarpRequest>()]
+    }
+
+    /// The output's memory ([`crate::kernels::warp::perspective::peak_bytes`], the requested
+    /// `width x height`, default the input's) plus the input and the encoded answer.
+    fn peak_bytes(req: &GeometryWarpRequest, inputs: &Inputs) -> u64 {
+        let Some(i) = inputs.get("image") else {
+            return inputs.default_peak_bytes();
+        };
+        let (iw, ih, c) = usize3(i);
+        let side = |v: Option<usize>, d: usize| v.unwrap_or(d).clamp(1, SIDE.max as usize);
+        let (w, h) = (side(req.width, iw), side(req.height, ih));
+        // An output over the pixel limit is refused by `run`, naming `width`.
+        let (w, h) = if (w as u64) * (h as u64) > inputs.max_pixels() {
+            (iw, ih)
+        } else {
+            (w, h)
+        };
+        let out = (w as u64) * (h as u64) * c as u64;
+        warp_peak_bytes(w, h, c).saturating_add(io_bytes(inputs, out))
     }
 
     fn run(

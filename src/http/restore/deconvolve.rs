@@ -6,11 +6,13 @@ use utoipa::ToSchema;
 
 use super::{PsfObject, PsfSpec};
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::cost::{io_bytes, usize3};
 use crate::http::error::ApiError;
 use crate::http::examples;
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
-use crate::http::op::{OpCtx, Operation};
+use crate::http::op::{Inputs, OpCtx, Operation};
 use crate::kernels::restore::deconvolve::{BALANCE, ITERATIONS};
+use crate::kernels::restore::deconvolve::{Psf, peak_bytes as deconvolve_peak_bytes};
 use crate::kernels::restore::{DeconvolveMethod, DeconvolveParams, EdgeTaper, deconvolve};
 
 /// Deconvolution method.
@@ -88,6 +90,31 @@ impl Operation for Deconvolve {
 
     fn limits() -> Vec<ComponentLimits> {
         vec![limits::of::<DeconvolveRequest>(), limits::of::<PsfObject>()]
+    }
+
+    /// The kernel's own estimate ([`crate::kernels::restore::deconvolve::peak_bytes`]: OTF,
+    /// filter, canvas spectra) plus the input and the answer.
+    fn peak_bytes(req: &DeconvolveRequest, inputs: &Inputs) -> u64 {
+        let Some(i) = inputs.get("image") else {
+            return inputs.default_peak_bytes();
+        };
+        // An invalid PSF is refused by `run`; any small one gives the estimate meanwhile.
+        let psf = req.psf.to_psf().unwrap_or(Psf::Gaussian { sigma: 1.0 });
+        let params = DeconvolveParams {
+            method: match req.method.unwrap_or(DeconvolveMethodName::Wiener) {
+                DeconvolveMethodName::Wiener => DeconvolveMethod::Wiener,
+                DeconvolveMethodName::Tikhonov => DeconvolveMethod::Tikhonov,
+                DeconvolveMethodName::Gradient => DeconvolveMethod::Gradient,
+                DeconvolveMethodName::RichardsonLucy => DeconvolveMethod::RichardsonLucy,
+            },
+            taper: match req.taper.unwrap_or(TaperName::Reflect) {
+                TaperName::Reflect => EdgeTaper::Reflect,
+                TaperName::None => EdgeTaper::None,
+            },
+            ..DeconvolveParams::default()
+        };
+        let (w, h, c) = usize3(i);
+        deconvolve_peak_bytes(w, h, c, &psf, &params).saturating_add(io_bytes(inputs, i.samples()))
     }
 
     fn run(req: DeconvolveRequest, ctx: &mut OpCtx<'_>) -> Result<DeconvolveResponse, ApiError> {

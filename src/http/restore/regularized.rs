@@ -6,10 +6,12 @@ use utoipa::ToSchema;
 
 use super::{PsfObject, PsfSpec};
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::cost::{io_bytes, usize3};
 use crate::http::error::ApiError;
 use crate::http::examples;
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
-use crate::http::op::{OpCtx, Operation};
+use crate::http::op::{Inputs, OpCtx, Operation};
+use crate::kernels::restore::regularized::peak_bytes as regularized_peak_bytes;
 use crate::kernels::restore::regularized::{LAMBDA, MAX_ITERATIONS, TOLERANCE};
 use crate::kernels::restore::{RegularizedParams, Regularizer, restore_regularized};
 
@@ -86,6 +88,17 @@ impl Operation for RestoreRegularized {
             limits::of::<RegularizedRequest>(),
             limits::of::<PsfObject>(),
         ]
+    }
+
+    /// The kernel's own estimate ([`crate::kernels::restore::regularized::peak_bytes`]) plus
+    /// the inputs and the answer.
+    fn peak_bytes(req: &RegularizedRequest, inputs: &Inputs) -> u64 {
+        let Some(i) = inputs.get("image") else {
+            return inputs.default_peak_bytes();
+        };
+        let (w, h, c) = usize3(i);
+        regularized_peak_bytes(w, h, c, req.psf.is_some())
+            .saturating_add(io_bytes(inputs, i.samples()))
     }
 
     fn run(req: RegularizedRequest, ctx: &mut OpCtx<'_>) -> Result<RegularizedResponse, ApiError> {

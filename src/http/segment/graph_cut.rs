@@ -5,11 +5,13 @@ use serde_json::json;
 use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::cost::{io_bytes, usize3};
 use crate::http::error::ApiError;
 use crate::http::examples;
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
-use crate::http::op::{OpCtx, Operation};
+use crate::http::op::{Inputs, OpCtx, Operation};
 use crate::http::segment::{connectivity, mask_image};
+use crate::kernels::segment::graphcut::peak_bytes as graphcut_peak_bytes;
 use crate::kernels::segment::graphcut::{
     BINS, ColorModel, ITERATIONS, LAMBDA, SEED_RADIUS, SIGMA, SMOOTHING,
 };
@@ -133,6 +135,17 @@ impl Operation for GraphCutOp {
 
     fn limits() -> Vec<ComponentLimits> {
         vec![limits::of::<GraphCutRequest>()]
+    }
+
+    /// The graph's memory ([`crate::kernels::segment::graphcut::peak_bytes`]) plus the inputs
+    /// and the mask.
+    fn peak_bytes(req: &GraphCutRequest, inputs: &Inputs) -> u64 {
+        let Some(i) = inputs.get("image") else {
+            return inputs.default_peak_bytes();
+        };
+        let (w, h, c) = usize3(i);
+        let n = if req.connectivity == Some(4) { 4 } else { 8 };
+        graphcut_peak_bytes(w, h, c, n).saturating_add(io_bytes(inputs, i.pixels()))
     }
 
     fn run(req: GraphCutRequest, ctx: &mut OpCtx<'_>) -> Result<GraphCutResponse, ApiError> {

@@ -5,11 +5,13 @@ use serde_json::json;
 use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::cost::{io_bytes, usize3};
 use crate::http::error::ApiError;
 use crate::http::examples;
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
-use crate::http::op::{OpCtx, Operation};
+use crate::http::op::{Inputs, OpCtx, Operation};
 use crate::http::segment::label_image;
+use crate::kernels::segment::slic::peak_bytes as slic_peak_bytes;
 use crate::kernels::segment::slic::{
     COMPACTNESS, FEATURE_WEIGHT, MAX_ITERATIONS, MIN_SIZE_FACTOR, SEGMENTS, TOLERANCE,
 };
@@ -130,6 +132,17 @@ impl Operation for Slic {
 
     fn limits() -> Vec<ComponentLimits> {
         vec![limits::of::<SlicRequest>()]
+    }
+
+    /// The kernel's own estimate ([`crate::kernels::segment::slic::peak_bytes`]) plus the inputs
+    /// and the answer (labels, overlay).
+    fn peak_bytes(_req: &SlicRequest, inputs: &Inputs) -> u64 {
+        let Some(i) = inputs.get("image") else {
+            return inputs.default_peak_bytes();
+        };
+        let (w, h, c) = usize3(i);
+        let f = inputs.get("features").map_or(0, |f| usize3(f).2);
+        slic_peak_bytes(w, h, c, f).saturating_add(io_bytes(inputs, i.pixels() * 4))
     }
 
     fn run(req: SlicRequest, ctx: &mut OpCtx<'_>) -> Result<SlicResponse, ApiError> {

@@ -5,15 +5,16 @@ use serde_json::json;
 use utoipa::ToSchema;
 
 use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::cost::{io_bytes, usize3};
 use crate::http::error::ApiError;
 use crate::http::examples;
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
-use crate::http::op::{OpCtx, Operation};
+use crate::http::op::{Inputs, OpCtx, Operation};
 use crate::kernels::Image;
 use crate::kernels::stereo::{
     Aggregation, BP_ITERATIONS, BP_LEVELS, BP_SMOOTHNESS, BP_TRUNCATION, CostFilter, MAX_DISPARITY,
     MIN_DISPARITY, MatchingCost, StereoParams, check_disparity_range, disparity,
-    estimate_cost_volume_bytes,
+    estimate_cost_volume_bytes, peak_bytes as stereo_peak_bytes,
 };
 
 /// Matching costs.
@@ -147,6 +148,35 @@ impl Operation for Disparity {
 
     fn limits() -> Vec<ComponentLimits> {
         vec![limits::of::<DisparityRequest>()]
+    }
+
+    /// The kernel's own estimate ([`crate::kernels::stereo::peak_bytes`]: cost volume, SGM sums or
+    /// BP messages, per-pixel planes) plus both inputs and the answer's images.
+    fn peak_bytes(req: &DisparityRequest, inputs: &Inputs) -> u64 {
+        let Some(l) = inputs.get("left") else {
+            return inputs.default_peak_bytes();
+        };
+        let d = StereoParams::default();
+        let p = StereoParams {
+            min_disparity: req.min_disparity.unwrap_or(0),
+            max_disparity: req.max_disparity,
+            aggregation: match req.method {
+                None => d.aggregation,
+                Some(StereoMethodName::Sgm) => Aggregation::Sgm,
+                Some(StereoMethodName::Wta) => Aggregation::Wta,
+                Some(StereoMethodName::Bp) => Aggregation::Bp,
+            },
+            cost_filter: match req.cost_filter {
+                None => d.cost_filter,
+                Some(StereoFilterName::None) => CostFilter::None,
+                Some(StereoFilterName::Box) => CostFilter::Box,
+                Some(StereoFilterName::Bilateral) => CostFilter::Bilateral,
+                Some(StereoFilterName::Cross) => CostFilter::Cross,
+            },
+            ..d
+        };
+        let (w, h, c) = usize3(l);
+        stereo_peak_bytes(w, h, c, &p).saturating_add(io_bytes(inputs, l.pixels() * 3))
     }
 
     fn run(req: DisparityRequest, ctx: &mut OpCtx<'_>) -> Result<DisparityResponse, ApiError> {

@@ -283,6 +283,23 @@ pub(crate) fn dense_lk(
     Ok((u, v))
 }
 
+/// Estimated peak memory (bytes) of [`dense_flow`] on two `width x height` frames of `channels`
+/// channels, beyond the inputs: f32 planes per pixel of the finest level (gray frames, their
+/// pyramids, gradients, linearisation terms, flow and increments, weights), the coarser
+/// levels adding a third, plus the 2-channel answer.
+pub fn peak_bytes(width: usize, height: usize, channels: usize, params: &DenseFlowParams) -> u64 {
+    let mut planes: u64 = match &params.method {
+        DenseMethod::Accurate(_) => 32,
+        DenseMethod::HornSchunck(_) | DenseMethod::LucasKanade(_) => 24,
+    };
+    if channels > 1 {
+        // The two gray conversions.
+        planes += 2;
+    }
+    let px = (width as u64).saturating_mul(height as u64);
+    px.saturating_mul(4).saturating_mul(planes)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -544,5 +544,17 @@ pub fn phase_swap(a: &Image, b: &Image) -> Result<(Image, Image), KernelError> {
     Ok((Image::merge(&outs_a)?, Image::merge(&outs_b)?))
 }
 
+/// Estimated peak memory (bytes) of the Fourier operations ([`filter`], [`spectrum`],
+/// [`inverse`], [`phase_swap`]) on a `width x height` image of `channels` channels, beyond the
+/// input: per plane a complex spectrum, its shifted copy and the transform's scratch (8 bytes a
+/// sample each) and a real transfer function or magnitude (4), beside the split planes and the
+/// answer (f32).
+pub fn peak_bytes(width: usize, height: usize, channels: usize) -> u64 {
+    let px = (width as u64).saturating_mul(height as u64);
+    let samples = px.saturating_mul(channels.max(1) as u64);
+    px.saturating_mul(8 * 3 + 4)
+        .saturating_add(samples.saturating_mul(4 * 3))
+}
+
 #[cfg(test)]
 mod tests;

@@ -185,3 +185,18 @@ pub fn stitch(
         inliers,
     })
 }
+
+/// Estimated peak memory (bytes) of [`stitch`] on images of the given `(width, height)` and
+/// `channels` channels. The panorama's size is only known after registration; overlapping
+/// neighbours make it at most about the sum of the inputs, so it is taken as that sum (capped
+/// at `max_pixels`): the panorama (f32 `channels`) and its weight and accumulator planes (4 + 4
+/// x channels), plus per input its gray copy, pyramid and features (about 4 f32 planes).
+pub fn peak_bytes(sizes: &[(usize, usize)], channels: usize, max_pixels: u64) -> u64 {
+    let c = channels.max(1) as u64;
+    let inputs = sizes.iter().fold(0u64, |a, &(w, h)| {
+        a.saturating_add((w as u64).saturating_mul(h as u64))
+    });
+    let pano = inputs.min(max_pixels);
+    pano.saturating_mul(4 + 8 * c)
+        .saturating_add(inputs.saturating_mul(16))
+}

@@ -406,3 +406,44 @@ pub fn convolve_direct(plane: &Image, kernel: &Image, padding: Padding) -> Image
         acc as f32
     })
 }
+
+/// Estimated peak memory (bytes) of [`deconvolve`] on a `width x height` image of `channels`
+/// channels, beyond the input: on the periodic canvas (`cw x ch`, the image plus tapered
+/// margins rounded to FFT-friendly sizes) the OTF and the filter (complex, 8 bytes a sample
+/// each) and, for the plane being restored, the canvas, its spectrum and the transform's
+/// scratch (Richardson-Lucy: the estimate, the ratio and the conjugate OTF too); beside them the
+/// split planes and the answer (f32, 4 bytes a sample each).
+pub fn peak_bytes(
+    width: usize,
+    height: usize,
+    channels: usize,
+    psf: &Psf,
+    params: &DeconvolveParams,
+) -> u64 {
+    let side = match psf {
+        Psf::Kernel(k) => k.width().max(k.height()),
+        Psf::Gaussian { sigma } => 2 * (3.0 * sigma.clamp(0.05, 100.0)).ceil() as usize + 1,
+        Psf::Motion { length, .. } => {
+            2 * ((length.clamp(1.0, 500.0) / 2.0).ceil() as usize + 1) + 1
+        }
+    }
+    .min(MAX_PSF_SIDE);
+    let (cw, ch) = match params.taper {
+        EdgeTaper::None => (width, height),
+        EdgeTaper::Reflect => {
+            let m = (2 * side).max(16);
+            (fft::good_size(width + m), fft::good_size(height + m))
+        }
+    };
+    let canvas = (cw as u64).saturating_mul(ch as u64);
+    let spectra: u64 = match params.method {
+        DeconvolveMethod::RichardsonLucy => 8 + 8 + 4 + 4 + 4 + 8 + 8,
+        _ => 8 + 8 + 4 + 8 + 8 + 4,
+    };
+    let img = (width as u64)
+        .saturating_mul(height as u64)
+        .saturating_mul(channels as u64);
+    canvas
+        .saturating_mul(spectra)
+        .saturating_add(img.saturating_mul(4 * 2))
+}

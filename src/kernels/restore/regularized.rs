@@ -282,3 +282,24 @@ pub fn restore_regularized(
         converged,
     })
 }
+
+/// Estimated peak memory (bytes) of [`restore_regularized`] on a `width x height` image of
+/// `channels` channels: per plane the conjugate-gradient vectors (solution, residual,
+/// direction, operator image, weights: 5 f32 planes) and, with a PSF, its OTF and two spectra
+/// on an FFT-sized canvas (the image plus margins, complex); beside them the split planes and
+/// the answer.
+pub fn peak_bytes(width: usize, height: usize, channels: usize, with_psf: bool) -> u64 {
+    let px = (width as u64).saturating_mul(height as u64);
+    let canvas = if with_psf {
+        (crate::kernels::fft::good_size(width + 16) as u64)
+            .saturating_mul(crate::kernels::fft::good_size(height + 16) as u64)
+    } else {
+        0
+    };
+    px.saturating_mul(4 * 5)
+        .saturating_add(canvas.saturating_mul(8 * 4))
+        .saturating_add(
+            px.saturating_mul(channels.max(1) as u64)
+                .saturating_mul(4 * 2),
+        )
+}

@@ -617,3 +617,15 @@ pub fn graph_cut(
         problem,
     })
 }
+
+/// Estimated peak memory (bytes) of [`graph_cut`] on a `width x height` image of `channels`
+/// channels with `neighbours` neighbours a pixel (4 or 8): per pixel its share of the edges
+/// while the graph is built (12 bytes each, `neighbours / 2` of them) and of the arcs once it is
+/// built (two 16-byte arcs per edge), the node (32 bytes) and terminal capacities (8), and the
+/// colour models' per-pixel likelihoods (f64, 2 of them) and the f32 image.
+pub fn peak_bytes(width: usize, height: usize, channels: usize, neighbours: usize) -> u64 {
+    let px = (width as u64).saturating_mul(height as u64);
+    let edges = (neighbours.clamp(4, 8) / 2) as u64;
+    let per_px = edges * (12 + 2 * 16) + 32 + 8 + 4 + 2 * 8 + 4 * channels.max(1) as u64;
+    px.saturating_mul(per_px)
+}

@@ -770,6 +770,21 @@ pub fn overlay(img: &Image, labels: &[u32], color: [f32; 3]) -> Result<Image, Ke
     Ok(out)
 }
 
+/// Estimated peak memory (bytes) of [`slic`] on a `width x height` image of `channels` channels
+/// with `feature_channels` extra feature channels: the CIELAB (or feature) planes (f32), the
+/// label and distance planes (4 bytes each), the connectivity pass's queue and new labels
+/// (8), the boundary and overlay images, and the per-segment sums (small beside them).
+pub fn peak_bytes(width: usize, height: usize, channels: usize, feature_channels: usize) -> u64 {
+    let px = (width as u64).saturating_mul(height as u64);
+    let per_px = 4 * (channels.max(3) + feature_channels.min(MAX_FEATURE_CHANNELS)) as u64
+        + 4
+        + 4
+        + 8
+        + 1
+        + 4 * 3;
+    px.saturating_mul(per_px)
+}
+
 #[cfg(test)]
 pub(crate) mod testing {
     //! The assignment steps, exposed to the family's tests.

@@ -346,6 +346,16 @@ fn validate(left: &Image, right: &Image, p: &StereoParams) -> Result<usize, Kern
         return Err(KernelError::invalid("left", "must be at least 2x2 pixels"));
     }
     let ndisp = check_disparity_range(p.min_disparity, p.max_disparity)?;
+    // Every searched disparity must leave some column matched: fewer than the width.
+    if ndisp >= left.width() {
+        return Err(KernelError::invalid(
+            "max_disparity",
+            format!(
+                "searches {ndisp} disparities on an image {} pixels wide: search fewer disparities than the width",
+                left.width()
+            ),
+        ));
+    }
     for (f, v) in [
         ("census_width", p.census_width),
         ("census_height", p.census_height),
@@ -629,6 +639,22 @@ pub fn disparity(
         disparity: Image::from_vec(w, h, 1, d)?,
         valid,
     })
+}
+
+/// Estimated peak memory (bytes) of [`disparity`] on a `width x height` pair of `channels`
+/// channels, beyond the two input images: the cost volume and its companions
+/// ([`estimate_cost_volume_bytes`]) plus per-pixel planes (8-bit colour and gray copies, census
+/// descriptors, cross arms, disparity maps of both views, validity) of about
+/// `PER_PIXEL + 2 channels` bytes per pixel.
+pub fn peak_bytes(width: usize, height: usize, channels: usize, params: &StereoParams) -> u64 {
+    /// Bytes per pixel of the planes beside the cost volume.
+    const PER_PIXEL: u64 = 64;
+    let ndisp = (i64::from(params.max_disparity) - i64::from(params.min_disparity))
+        .clamp(1, i64::from(MAX_DISPARITIES)) as usize;
+    let vol =
+        estimate_cost_volume_bytes(width, height, ndisp, params.aggregation, params.cost_filter);
+    let px = (width as u64).saturating_mul(height as u64);
+    (vol as u64).saturating_add(px.saturating_mul(PER_PIXEL + 2 * channels.min(3) as u64))
 }
 
 #[cfg(test)]

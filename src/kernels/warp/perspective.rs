@@ -378,6 +378,17 @@ pub fn mapped_bounds(h: &Matrix3<f64>, w: usize, hh: usize) -> Option<[f64; 4]> 
     b.iter().all(|v| v.is_finite()).then_some(b)
 }
 
+/// Estimated peak memory (bytes) of [`warp_perspective`] into a `width x height` output of
+/// `channels` channels: the output (f32) and a per-row source-coordinate map (small), with the
+/// output's encoded copy counted by the caller.
+pub fn peak_bytes(width: usize, height: usize, channels: usize) -> u64 {
+    (width as u64)
+        .saturating_mul(height as u64)
+        .saturating_mul(channels.max(1) as u64)
+        .saturating_mul(4)
+        .saturating_add((width as u64).saturating_mul(16))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -333,6 +333,21 @@ pub fn reconstruct_laplacian(levels: &[Image]) -> Result<Image, KernelError> {
 }
 
 /// Slow, obviously-right references (direct sums with explicit border folding).
+/// Estimated peak memory (bytes) of [`gaussian_pyramid`] / [`laplacian_pyramid`] /
+/// [`reconstruct_laplacian`] with `levels` levels on a `width x height` image of `channels`
+/// channels: the levels (at most 4/3 of the base image, f32), twice (the Gaussian levels beside
+/// the Laplacian ones), and one upsampled level of scratch.
+pub fn peak_bytes(width: usize, height: usize, channels: usize, levels: usize) -> u64 {
+    let base = (width as u64)
+        .saturating_mul(height as u64)
+        .saturating_mul(channels.max(1) as u64)
+        .saturating_mul(4);
+    // Sum over levels of 4^-l, at most 4/3.
+    let levels = levels.clamp(1, MAX_LEVELS) as u32;
+    let sum = (0..levels).fold(0.0f64, |a, l| a + 0.25f64.powi(l as i32));
+    ((base as f64) * (2.0 * sum + 1.0)).ceil() as u64
+}
+
 #[cfg(test)]
 pub(crate) mod reference {
     use super::reflect101;
