@@ -28,7 +28,7 @@ services:
           cpus: "2"
           memory: 4g
     healthcheck:
-      test: ["CMD", "curl", "-fsS", "http://127.0.0.1:8080/healthz"]
+      test: ["CMD", "/usr/local/bin/fovea", "health"]
       interval: 10s
       timeout: 3s
       retries: 3

@@ -27,6 +27,60 @@ pub enum Command {
     Openapi,
     /// Drive a running server with concurrent requests and report latencies.
     Loadtest(crate::loadtest::LoadtestArgs),
+    /// Probe a local server's `/healthz` (the container's HEALTHCHECK): exit 0 when it answers
+    /// 200 within the timeout, 1 otherwise.
+    Health(HealthArgs),
+}
+
+/// `fovea health` flags.
+#[derive(Debug, Args)]
+pub struct HealthArgs {
+    /// The server's listen address; an unspecified IP (`0.0.0.0`, `::`) is probed on loopback.
+    #[arg(long, env = "FOVEA_ADDR", default_value = "127.0.0.1:8080")]
+    pub addr: SocketAddr,
+    /// Seconds to wait for the answer.
+    #[arg(long, default_value_t = 2.0, value_parser = parse_seconds)]
+    pub timeout: f64,
+}
+
+impl HealthArgs {
+    /// The address probed: `addr`, with an unspecified IP replaced by its loopback.
+    pub fn target(&self) -> SocketAddr {
+        let mut a = self.addr;
+        if a.ip().is_unspecified() {
+            a.set_ip(match a.ip() {
+                std::net::IpAddr::V4(_) => std::net::Ipv4Addr::LOCALHOST.into(),
+                std::net::IpAddr::V6(_) => std::net::Ipv6Addr::LOCALHOST.into(),
+            });
+        }
+        a
+    }
+
+    /// GETs `/healthz` over a plain TCP connection; `Ok` when the status line says 200.
+    pub fn probe(&self) -> Result<(), String> {
+        use std::io::{Read, Write};
+        let target = self.target();
+        let timeout = Duration::from_secs_f64(self.timeout);
+        let mut s = std::net::TcpStream::connect_timeout(&target, timeout)
+            .map_err(|e| format!("connect {target}: {e}"))?;
+        s.set_read_timeout(Some(timeout)).ok();
+        s.set_write_timeout(Some(timeout)).ok();
+        write!(
+            s,
+            "GET /healthz HTTP/1.1\r\nHost: {target}\r\nConnection: close\r\n\r\n"
+        )
+        .map_err(|e| format!("send: {e}"))?;
+        let mut head = [0u8; 12];
+        s.read_exact(&mut head).map_err(|e| format!("read: {e}"))?;
+        if head.starts_with(b"HTTP/1.1 200") || head.starts_with(b"HTTP/1.0 200") {
+            Ok(())
+        } else {
+            Err(format!(
+                "{target}/healthz answered {:?}",
+                String::from_utf8_lossy(&head)
+            ))
+        }
+    }
 }
 
 /// Log line format.
@@ -44,6 +98,10 @@ pub struct ServeArgs {
     /// Address to listen on (the container sets 0.0.0.0:8080).
     #[arg(long, env = "FOVEA_ADDR", default_value = "127.0.0.1:8080")]
     pub addr: SocketAddr,
+    /// Serve `/metrics` on this address instead of `--addr` (e.g. `127.0.0.1:9090`, kept off the
+    /// public port); the main listener then answers `/metrics` with 404.
+    #[arg(long, env = "FOVEA_METRICS_ADDR")]
+    pub metrics_addr: Option<SocketAddr>,
     /// Worker threads running kernels (default: number of cores).
     #[arg(long, env = "FOVEA_WORKERS", value_parser = clap::value_parser!(u16).range(1..=1024))]
     pub workers: Option<u16>,
@@ -197,6 +255,7 @@ impl ServeArgs {
             },
             max_job_bytes: self.max_job_bytes,
             max_memory: self.max_memory,
+            metrics_elsewhere: self.metrics_addr.is_some(),
         })
     }
 }

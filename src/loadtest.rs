@@ -57,6 +57,10 @@ pub struct LoadtestArgs {
     /// Other body fields as a JSON object, merged into the `--image` body.
     #[arg(long, default_value = "{}")]
     pub params: String,
+    /// Send `--image` as a binary body (the file itself, `Content-Type` from its magic bytes)
+    /// with `--params` as query-string fields, instead of base64 in JSON.
+    #[arg(long, requires = "image")]
+    pub binary: bool,
     /// A JSON file listing weighted operations: `[{"path": ..., "weight": 3, "body": {...} |
     /// "body_file": "FILE" | "image": "FILE", "params": {...}}]`; relative files are read from
     /// the mix file's folder; an entry without a body sends the operation's example.
@@ -124,6 +128,7 @@ struct Target {
     path: String,
     url: String,
     body: bytes::Bytes,
+    content_type: &'static str,
     weight: f64,
 }
 
@@ -211,6 +216,48 @@ pub fn parse_server_timing(v: &str) -> Option<[f64; 4]> {
     out.iter().all(|v| v.is_finite()).then_some(out)
 }
 
+/// The media type of an image file, from its magic bytes (PNG, JPEG, PFM, else PNM).
+pub fn image_media_type(bytes: &[u8]) -> &'static str {
+    if bytes.starts_with(b"\x89PNG") {
+        "image/png"
+    } else if bytes.starts_with(&[0xff, 0xd8]) {
+        "image/jpeg"
+    } else if bytes.starts_with(b"Pf") || bytes.starts_with(b"PF") {
+        "image/x-pfm"
+    } else {
+        "image/x-portable-anymap"
+    }
+}
+
+/// Percent-encodes a query component (everything but unreserved characters).
+fn query_component(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    for b in s.bytes() {
+        if b.is_ascii_alphanumeric() || b"-._~".contains(&b) {
+            out.push(b as char);
+        } else {
+            out.push_str(&format!("%{b:02X}"));
+        }
+    }
+    out
+}
+
+/// The query string of a binary body: each field of `params`, strings verbatim, other values
+/// as JSON text.
+pub fn binary_query(params: &Map<String, Value>) -> String {
+    params
+        .iter()
+        .map(|(k, v)| {
+            let v = match v {
+                Value::String(s) => s.clone(),
+                v => v.to_string(),
+            };
+            format!("{}={}", query_component(k), query_component(&v))
+        })
+        .collect::<Vec<_>>()
+        .join("&")
+}
+
 fn image_body(image: &Path, params: Map<String, Value>) -> Result<Vec<u8>, String> {
     let bytes = std::fs::read(image).map_err(|e| format!("{}: {e}", image.display()))?;
     let mut body = params;
@@ -256,11 +303,24 @@ async fn targets(args: &LoadtestArgs, client: &reqwest::Client) -> Result<Vec<Ta
         path: path.to_string(),
         url: format!("{base}{path}"),
         body: body.into(),
+        content_type: "application/json",
         weight,
     };
     let Some(mix) = &args.mix else {
         let params: Map<String, Value> = serde_json::from_str(&args.params)
             .map_err(|e| format!("--params: not a JSON object: {e}"))?;
+        if let (true, Some(img)) = (args.binary, &args.image) {
+            let file = std::fs::read(img).map_err(|e| format!("--image {}: {e}", img.display()))?;
+            let query = binary_query(&params);
+            let sep = if query.is_empty() { "" } else { "?" };
+            return Ok(vec![Target {
+                path: args.path.clone(),
+                url: format!("{base}{}{sep}{query}", args.path),
+                content_type: image_media_type(&file),
+                body: file.into(),
+                weight: 1.0,
+            }]);
+        }
         let body = match (&args.body, &args.image) {
             (Some(p), _) => std::fs::read(p).map_err(|e| format!("--body {}: {e}", p.display()))?,
             (None, Some(img)) => image_body(img, params).map_err(|e| format!("--image {e}"))?,
@@ -348,7 +408,7 @@ async fn send(
 ) -> Outcome {
     let mut req = client
         .post(&t.url)
-        .header("content-type", "application/json")
+        .header("content-type", t.content_type)
         .body(t.body.clone());
     if accept_png {
         req = req.header("accept", "image/png");
@@ -727,6 +787,7 @@ mod tests {
             path: String::new(),
             url: String::new(),
             body: bytes::Bytes::new(),
+            content_type: "application/json",
             weight: w,
         };
         let mut p = Picker::new(&[t(3.0), t(1.0), t(0.5)]);
@@ -735,6 +796,33 @@ mod tests {
             counts[p.next()] += 1;
         }
         assert_eq!(counts, [60, 20, 10]);
+    }
+
+    #[test]
+    fn binary_queries_are_encoded() {
+        let p: Map<String, Value> = serde_json::from_value(
+            json!({"sigma": 2.5, "padding": "reflect", "k": [1, 2], "s": "a b&"}),
+        )
+        .unwrap();
+        let q = binary_query(&p);
+        let mut parts: Vec<&str> = q.split('&').collect();
+        parts.sort_unstable();
+        assert_eq!(
+            parts,
+            [
+                "k=%5B1%2C2%5D",
+                "padding=reflect",
+                "s=a%20b%26",
+                "sigma=2.5"
+            ]
+        );
+        assert_eq!(image_media_type(b"\x89PNG\r\n"), "image/png");
+        assert_eq!(image_media_type(&[0xff, 0xd8, 0xff]), "image/jpeg");
+        assert_eq!(image_media_type(b"Pf\n1 1\n-1\n"), "image/x-pfm");
+        assert_eq!(
+            image_media_type(b"P6\n1 1\n255\n"),
+            "image/x-portable-anymap"
+        );
     }
 
     #[test]

@@ -34,6 +34,13 @@ fn main() -> ExitCode {
         }
         Command::Loadtest(args) => runtime().block_on(fovea::loadtest::run(args)),
         Command::Serve(args) => run_serve(args),
+        Command::Health(args) => match args.probe() {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("fovea health: {e}");
+                ExitCode::FAILURE
+            }
+        },
     }
 }
 
@@ -81,6 +88,26 @@ fn run_serve(args: ServeArgs) -> ExitCode {
         let addr = listener
             .local_addr()
             .map_or_else(|_| args.addr.to_string(), |a| a.to_string());
+        if let Some(maddr) = args.metrics_addr {
+            let ml = match tokio::net::TcpListener::bind(maddr).await {
+                Ok(l) => l,
+                Err(e) => {
+                    eprintln!("fovea: cannot listen on {maddr} (--metrics-addr): {e}");
+                    return ExitCode::FAILURE;
+                }
+            };
+            let maddr = ml
+                .local_addr()
+                .map_or_else(|_| maddr.to_string(), |a| a.to_string());
+            tracing::info!(metrics_addr = %maddr, "metrics on {maddr}");
+            // Serves until the process ends (the runtime drops it after the main server).
+            tokio::spawn(fovea::http::serve::serve_connections(
+                ml,
+                fovea::http::metrics_router(state.clone()),
+                config.connections,
+                std::future::pending::<()>(),
+            ));
+        }
         tracing::info!(
             addr = %addr,
             workers = config.pool.workers,

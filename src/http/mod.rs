@@ -9,6 +9,7 @@
 //!   the router is built from.
 
 pub mod access;
+pub mod binary;
 pub mod codec;
 pub mod color;
 pub mod cost;
@@ -77,6 +78,9 @@ pub struct ServiceConfig {
     /// Budget of estimated memory over the running jobs: a job that does not fit waits, up to
     /// shortly before its deadline, then gets 503 with `Retry-After`.
     pub max_memory: u64,
+    /// `/metrics` is served on a listener of its own ([`metrics_router`], `--metrics-addr`):
+    /// the main listener answers it 404 and its OpenAPI document leaves it out.
+    pub metrics_elsewhere: bool,
 }
 
 /// The default of [`ServiceConfig::max_job_bytes`] (4 GiB).
@@ -100,6 +104,7 @@ impl Default for ServiceConfig {
             access: access::AccessConfig::default(),
             max_job_bytes: DEFAULT_MAX_JOB_BYTES,
             max_memory: DEFAULT_MAX_MEMORY,
+            metrics_elsewhere: false,
         }
     }
 }
@@ -242,6 +247,9 @@ pub struct OpSummary {
     pub summary: &'static str,
     /// Whether `Accept: image/png` returns the main image as the body.
     pub binary_image: bool,
+    /// Whether the operation also takes its `image` as a binary body (`Content-Type:
+    /// image/png`, ...) with the other fields in the query string.
+    pub binary_body: bool,
     /// A request body that runs as written (the OpenAPI document's example).
     #[schema(value_type = Object)]
     pub example: serde_json::Value,
@@ -267,6 +275,11 @@ pub fn app(state: AppState) -> Router {
 pub fn router(state: AppState, ops: Vec<op::OpEntry>) -> Router {
     let mut doc = openapi::document();
     openapi::set_pixel_limit(&mut doc, state.config().max_pixels);
+    if state.config().metrics_elsewhere
+        && let Some(paths) = doc["paths"].as_object_mut()
+    {
+        paths.remove("/metrics");
+    }
     let components = doc["components"]["schemas"]
         .as_object()
         .cloned()
@@ -289,6 +302,7 @@ pub fn router(state: AppState, ops: Vec<op::OpEntry>) -> Router {
                     path: o.path,
                     summary: o.summary,
                     binary_image: o.main_image,
+                    binary_body: o.binary_body,
                     example: o.example.clone(),
                     request: openapi::inline_refs(&schema, &components, 8),
                 }
@@ -302,6 +316,7 @@ pub fn router(state: AppState, ops: Vec<op::OpEntry>) -> Router {
         router = match route.path {
             "/healthz" => router.route(route.path, get(|| async { "ok\n" })),
             "/readyz" => router.route(route.path, get(readyz)),
+            "/metrics" if state.config().metrics_elsewhere => router,
             "/metrics" => router.route(route.path, get(metrics_text)),
             "/openapi.json" => {
                 let spec = spec.clone();
@@ -376,6 +391,21 @@ async fn readyz(State(app): State<AppState>) -> Response {
     } else {
         (StatusCode::OK, "ready\n").into_response()
     }
+}
+
+/// The router of a separate metrics listener (`--metrics-addr`): `GET /metrics` (the same
+/// counters as the service's) and `GET /healthz`; everything else 404.
+pub fn metrics_router(state: AppState) -> Router {
+    Router::new()
+        .route("/metrics", get(metrics_text))
+        .route("/healthz", get(|| async { "ok\n" }))
+        .fallback(|| async {
+            ApiError::new(
+                StatusCode::NOT_FOUND,
+                "this is the metrics listener: GET /metrics",
+            )
+        })
+        .with_state(state)
 }
 
 async fn metrics_text(State(app): State<AppState>) -> Response {

@@ -14,8 +14,8 @@
 use std::time::{Duration, Instant};
 
 use axum::body::Bytes;
-use axum::extract::State;
 use axum::extract::rejection::BytesRejection;
+use axum::extract::{RawQuery, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{MethodRouter, post};
@@ -26,6 +26,7 @@ use utoipa::openapi::schema::Schema;
 use utoipa::{PartialSchema, ToSchema};
 
 use crate::http::AppState;
+use crate::http::binary::{BODY_FILE, BinarySpec};
 use crate::http::codec::{self, DecodeLimits, Encoding, ImageInput, ImageKind, ImageOutput};
 pub use crate::http::cost::{ImageDims, Inputs};
 use crate::http::error::ApiError;
@@ -109,6 +110,8 @@ pub struct OpCtx<'a> {
     /// The binary answer asked for by `Accept`, if any.
     binary: Option<Encoding>,
     binary_body: Option<(Vec<u8>, &'static str)>,
+    /// The file of a binary image body ([`crate::http::binary`]): the `image` field.
+    body_file: Option<Bytes>,
     timings: Timings,
 }
 
@@ -125,11 +128,15 @@ impl<'a> OpCtx<'a> {
 
     /// Decodes the image field `field`.
     pub fn decode(&mut self, field: &str, input: &ImageInput) -> Result<Image, ApiError> {
-        self.stop.check()?;
-        let t = Instant::now();
-        let r = codec::decode_image(field, input, self.limits);
-        self.timings.decode += ms(t.elapsed());
-        r
+        self.decode_any(field, input).map(AnyImage::into_f32)
+    }
+
+    /// Decodes a wire image, or the body's file for the `image` of a binary body.
+    fn decode_input(&self, field: &str, input: &ImageInput) -> Result<AnyImage, ApiError> {
+        if let (Some(file), Some(BODY_FILE)) = (&self.body_file, input.data.as_deref()) {
+            return codec::decode_file_any(field, file, self.limits);
+        }
+        codec::decode_image_any(field, input, self.limits)
     }
 
     /// Runs kernel code, timing it as `kernel`.
@@ -176,7 +183,7 @@ impl<'a> OpCtx<'a> {
     pub fn decode_any(&mut self, field: &str, input: &ImageInput) -> Result<AnyImage, ApiError> {
         self.stop.check()?;
         let t = Instant::now();
-        let r = codec::decode_image_any(field, input, self.limits);
+        let r = self.decode_input(field, input);
         self.timings.decode += ms(t.elapsed());
         r
     }
@@ -308,14 +315,21 @@ struct JobOutcome {
 type Parsed<R> = (R, Option<Encoding>, Inputs);
 
 fn parse_body<O: Operation>(body: &[u8], max_pixels: u64) -> Result<Parsed<O::Request>, ApiError> {
-    let mut map: serde_json::Map<String, serde_json::Value> = serde_json::from_slice(body)
-        .map_err(|e| {
+    let map: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_slice(body).map_err(|e| {
             if e.classify() == serde_json::error::Category::Data {
                 ApiError::invalid("body", "the body must be a JSON object")
             } else {
                 ApiError::bad_request("body", format!("malformed JSON: {e}"))
             }
         })?;
+    parse_map::<O>(map, max_pixels)
+}
+
+fn parse_map<O: Operation>(
+    mut map: serde_json::Map<String, serde_json::Value>,
+    max_pixels: u64,
+) -> Result<Parsed<O::Request>, ApiError> {
     let encoding =
         match map.remove("encoding") {
             None | Some(serde_json::Value::Null) => None,
@@ -403,23 +417,45 @@ fn integral_floats_to_integers(v: &mut serde_json::Value) {
     }
 }
 
-fn run_job<O: Operation>(body: Bytes, job: &JobContext<'_>, settings: JobSettings) -> JobOutcome {
+/// A request's body as the job gets it.
+enum JobBody {
+    /// A JSON body.
+    Json(Bytes),
+    /// A binary image body: the file and the query's fields ([`crate::http::binary`]).
+    File {
+        file: Bytes,
+        fields: serde_json::Map<String, serde_json::Value>,
+    },
+}
+
+fn run_job<O: Operation>(body: JobBody, job: &JobContext<'_>, settings: JobSettings) -> JobOutcome {
     let mut ctx = OpCtx {
         stop: job.stop,
         limits: settings.limits,
         encoding: None,
         binary: settings.binary,
         binary_body: None,
+        body_file: None,
         timings: Timings {
             queue: ms(job.queued),
             ..Timings::default()
         },
     };
     let t = Instant::now();
-    let parsed = parse_body::<O>(&body, settings.limits.max_pixels);
-    // The request keeps the body's strings (base64 images) while it runs.
-    let body_len = body.len() as u64;
-    drop(body);
+    let max_pixels = settings.limits.max_pixels;
+    // The request keeps the body's strings (base64 images), or the file, while it runs.
+    let (parsed, body_len) = match body {
+        JobBody::Json(body) => (parse_body::<O>(&body, max_pixels), body.len() as u64),
+        JobBody::File { file, fields } => {
+            let parsed = parse_map::<O>(fields, max_pixels).map(|(req, enc, mut inputs)| {
+                inputs.extend(Inputs::from_file("image", &file, max_pixels));
+                (req, enc, inputs)
+            });
+            let len = file.len() as u64;
+            ctx.body_file = Some(file);
+            (parsed, len)
+        }
+    };
     ctx.timings.decode += ms(t.elapsed());
     let result = parsed.and_then(|(req, encoding, inputs)| {
         ctx.encoding = encoding;
@@ -460,10 +496,11 @@ fn binary_from_accept(headers: &HeaderMap) -> Option<Encoding> {
 }
 
 /// Refuses a body declared as something other than JSON (`application/json` or a `+json`
-/// type); a body without `Content-Type` is read as JSON.
-fn check_content_type(headers: &HeaderMap) -> Result<(), ApiError> {
+/// type) or, for an operation that takes one (`binary`), an image file; a body without
+/// `Content-Type` is read as JSON. Returns whether the body is an image file.
+fn check_content_type(headers: &HeaderMap, binary: bool) -> Result<bool, ApiError> {
     let Some(value) = headers.get(header::CONTENT_TYPE) else {
-        return Ok(());
+        return Ok(false);
     };
     let essence = value
         .to_str()
@@ -475,13 +512,19 @@ fn check_content_type(headers: &HeaderMap) -> Result<(), ApiError> {
             if m == "application/json"
                 || (m.starts_with("application/") && m.ends_with("+json")) =>
         {
-            Ok(())
+            Ok(false)
         }
+        Some(m) if binary && crate::http::binary::is_image_type(m) => Ok(true),
         _ => Err(ApiError::field(
             StatusCode::UNSUPPORTED_MEDIA_TYPE,
             "content-type",
             format!(
-                "the body must be JSON (Content-Type: application/json), got {:?}",
+                "the body must be JSON (Content-Type: application/json){}, got {:?}",
+                if binary {
+                    " or an image file (image/png, image/jpeg, image/x-portable-anymap, image/x-pfm)"
+                } else {
+                    ""
+                },
                 String::from_utf8_lossy(value.as_bytes())
             ),
         )),
@@ -508,16 +551,19 @@ pub fn body_rejection(rej: BytesRejection, limit: usize) -> ApiError {
 }
 
 async fn handle<O: Operation>(
+    spec: Option<std::sync::Arc<BinarySpec>>,
     State(app): State<AppState>,
     request_id: Option<axum::Extension<RequestId>>,
     headers: HeaderMap,
+    RawQuery(query): RawQuery,
     body: Result<Bytes, BytesRejection>,
 ) -> Response {
     let id = request_id.map(|r| r.0.0.clone()).unwrap_or_default();
     let fail = |e: ApiError, t: Timings| with_timing(e.with_request_id(&id).into_response(), t);
-    if let Err(e) = check_content_type(&headers) {
-        return fail(e, Timings::default());
-    }
+    let is_file = match check_content_type(&headers, spec.is_some()) {
+        Ok(f) => f,
+        Err(e) => return fail(e, Timings::default()),
+    };
     let body = match body {
         Ok(b) => b,
         Err(rej) => {
@@ -526,6 +572,13 @@ async fn handle<O: Operation>(
                 Timings::default(),
             );
         }
+    };
+    let body = match (is_file, &spec) {
+        (true, Some(spec)) => match spec.body(query.as_deref().unwrap_or("")) {
+            Ok(fields) => JobBody::File { file: body, fields },
+            Err(e) => return fail(e, Timings::default()),
+        },
+        _ => JobBody::Json(body),
     };
     let settings = JobSettings {
         limits: DecodeLimits {
@@ -627,6 +680,8 @@ pub struct OpEntry {
     pub example: serde_json::Value,
     /// Field limits per component schema.
     pub limits: Vec<ComponentLimits>,
+    /// Whether a binary image body is accepted ([`crate::http::binary`]).
+    pub binary_body: bool,
     /// The axum method router.
     pub route: MethodRouter<AppState>,
 }
@@ -639,6 +694,15 @@ pub fn entry<O: Operation>() -> OpEntry {
     ];
     O::Request::schemas(&mut schemas);
     O::Response::schemas(&mut schemas);
+    let components: serde_json::Map<String, serde_json::Value> = schemas
+        .iter()
+        .filter_map(|(n, s)| Some((n.clone(), serde_json::to_value(s).ok()?)))
+        .collect();
+    let spec = components
+        .get(O::Request::name().as_ref())
+        .and_then(|r| BinarySpec::of(r, &components))
+        .map(std::sync::Arc::new);
+    let binary_body = spec.is_some();
     OpEntry {
         path: O::PATH,
         summary: O::SUMMARY,
@@ -649,6 +713,15 @@ pub fn entry<O: Operation>() -> OpEntry {
         schemas,
         example: O::example(),
         limits: O::limits(),
-        route: post(handle::<O>),
+        binary_body,
+        route: post(
+            move |state: State<AppState>,
+                  id: Option<axum::Extension<RequestId>>,
+                  headers: HeaderMap,
+                  query: RawQuery,
+                  body: Result<Bytes, BytesRejection>| {
+                handle::<O>(spec.clone(), state, id, headers, query, body)
+            },
+        ),
     }
 }

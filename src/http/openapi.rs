@@ -162,7 +162,7 @@ pub fn try_document() -> Result<Value, String> {
                 "401": problem_answer("The service has API keys and the request sent none or an unknown one (`Authorization: Bearer <key>`)"),
                 "408": problem_answer("The body did not arrive within the body read timeout"),
                 "413": problem_answer("Body over the size limit, or an image over the pixel limit"),
-                "415": problem_answer("A Content-Type other than JSON (application/json or application/*+json; a body without one is read as JSON)"),
+                "415": problem_answer("A Content-Type other than JSON (application/json or application/*+json; a body without one is read as JSON) or, where the operation takes one, an image file (image/png, image/jpeg, image/x-portable-anymap, image/x-pfm)"),
                 "422": problem_answer("Invalid field: unknown field, parameter out of range, mismatched sizes"),
                 "429": {
                     "description": "The API key's rate limit is reached",
@@ -186,6 +186,12 @@ pub fn try_document() -> Result<Value, String> {
     for op in operations() {
         for l in &op.limits {
             apply_limits(&mut schemas, l)?;
+        }
+    }
+    for op in operations().iter().filter(|o| o.binary_body) {
+        let request = schemas.get(&op.request_name).cloned().unwrap_or_default();
+        if let Some(post) = paths.get_mut(op.path).and_then(|p| p.get_mut("post")) {
+            add_binary_body(post, &op.request_name, &request, &schemas);
         }
     }
 
@@ -351,6 +357,66 @@ pub fn inline_refs(schema: &Value, components: &Map<String, Value>, depth: usize
                 .collect(),
         ),
         v => v.clone(),
+    }
+}
+
+/// Documents the binary image body of an operation whose request has one required `image`
+/// ([`crate::http::binary`]): the request body may be the image file itself (PNG, JPEG, PNM,
+/// PFM), and every other field of the JSON request becomes a query parameter, read only with
+/// such a body. String fields are taken verbatim (`?padding=reflect`); every other value is
+/// JSON text (`?sigma=2.5`, `?steps=[...]`), which the document states as `content:
+/// application/json`.
+fn add_binary_body(
+    post: &mut Value,
+    request_name: &str,
+    request: &Value,
+    components: &Map<String, Value>,
+) {
+    let required: Vec<&str> = request
+        .get("required")
+        .and_then(Value::as_array)
+        .map(|r| r.iter().filter_map(Value::as_str).collect())
+        .unwrap_or_default();
+    let strings = crate::http::binary::BinarySpec::of(request, components)
+        .map(|s| s.string_fields())
+        .unwrap_or_default();
+    let mut params = Vec::new();
+    if let Some(props) = request.get("properties").and_then(Value::as_object) {
+        for name in props.keys().filter(|n| *n != "image") {
+            let needed = if required.contains(&name.as_str()) {
+                " Required with a binary body."
+            } else {
+                ""
+            };
+            let description = format!(
+                "The request field `{name}`, read only with a binary image body (`Content-Type: image/...`); a JSON body carries it instead.{needed}"
+            );
+            let mut p =
+                json!({"name": name, "in": "query", "required": false, "description": description});
+            // The request's own property, by JSON pointer: one definition for both forms.
+            let schema =
+                json!({"$ref": format!("#/components/schemas/{request_name}/properties/{name}")});
+            if strings.contains(name) {
+                p["schema"] = schema;
+            } else {
+                p["content"] = json!({"application/json": {"schema": schema}});
+            }
+            params.push(p);
+        }
+    }
+    post["parameters"] = Value::Array(params);
+    if let Some(content) = post["requestBody"]["content"].as_object_mut() {
+        for media in crate::http::binary::DOCUMENTED_MEDIA_TYPES {
+            content.insert(
+                (*media).into(),
+                json!({"schema": {"type": "string", "contentMediaType": media, "description": "The `image` field as the file itself; the other fields in the query string"}}),
+            );
+        }
+    }
+    if let Some(d) = post["description"].as_str() {
+        post["description"] = json!(format!(
+            "{d}\n\nThe `image` may instead be sent as the request body itself (`Content-Type: image/png`, `image/jpeg`, `image/x-portable-anymap` or `image/x-pfm`), with every other field in the query string: strings as they are (`?padding=reflect`), other values as JSON text (`?sigma=2.5`)."
+        ));
     }
 }
 

@@ -32,6 +32,7 @@ import struct
 import zlib
 
 import schemathesis
+from hypothesis import strategies as st
 
 W, H = 64, 48
 KEEP_ONE_IN = int(os.environ.get("FOVEA_CONTRACT_KEEP_ONE_IN", "0"))
@@ -95,6 +96,13 @@ LEVELS = [
     {"raw": _raw(W >> i, H >> i, 3, lambda x, y, c: 0.1 * math.sin(x + y + c)), "width": W >> i, "height": H >> i, "channels": 3}
     for i in range(4)
 ]
+
+
+# Binary image bodies (`Content-Type: image/...` with the other fields in the query string):
+# the body is a real PNG whatever the declared type (the server sniffs the format).
+_FILE = base64.b64decode(RGB)
+for _media in ("image/png", "image/jpeg", "image/x-portable-anymap", "image/x-pfm"):
+    schemathesis.openapi.media_type(_media, st.just(_FILE))
 
 
 def _is_image(value) -> bool:

@@ -38,6 +38,7 @@ pub fn config() -> ServiceConfig {
         access: Default::default(),
         max_job_bytes: fovea::http::DEFAULT_MAX_JOB_BYTES,
         max_memory: fovea::http::DEFAULT_MAX_MEMORY,
+        metrics_elsewhere: false,
     }
 }
 

@@ -2,9 +2,11 @@
 //!
 //! Modules:
 mod access; // API keys (401), per-key rate limits (429), CORS when configured
+mod binary; // binary image bodies (Content-Type: image/*, fields in the query) equal the JSON form; 415s, 422s
 mod codec; // every input format and output encoding through /v1/filter/gaussian
 mod common; // the harness: start a server in-process or as the real binary, helpers
 mod connections; // slow and many clients: header/body timeouts, connection cap, idle keep-alive, early answers
+mod container; // the binary started as docker/Dockerfile starts it: ENV, USER 10001, HEALTHCHECK, STOPSIGNAL
 mod contract; // the document's examples run; every documented enum value is accepted, others are 422
 mod cost; // cost admission: --max-job-bytes 422, --max-memory waits and 503s, the estimate metric, size caps
 mod errors; // 400, 404, 405, 413 (body and pixel bomb), 422 naming fields

@@ -94,6 +94,70 @@ async fn metrics_count_requests_and_expose_the_pool() {
 }
 
 #[tokio::test]
+async fn metrics_can_move_to_a_listener_of_their_own() {
+    let mut cfg = config();
+    cfg.metrics_elsewhere = true;
+    let s = start(cfg).await;
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let maddr = listener.local_addr().unwrap();
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(fovea::http::serve::serve_connections(
+        listener,
+        fovea::http::metrics_router(s.state.clone()),
+        Default::default(),
+        async move {
+            let _ = rx.await;
+        },
+    ));
+    let img = raw(2, 2, 1, &[0.0, 1.0, 0.5, 0.25]);
+    assert_eq!(
+        s.post("/v1/filter/gaussian", &json!({"image": img, "sigma": 1}))
+            .await
+            .status(),
+        200
+    );
+    // Gone from the main listener and from its document; health stays.
+    problem(s.get("/metrics").await, 404).await;
+    let doc: Value = s.get("/openapi.json").await.json().await.unwrap();
+    assert!(doc["paths"].get("/metrics").is_none());
+    assert!(doc["paths"].get("/healthz").is_some());
+    assert_eq!(s.get("/healthz").await.status(), 200);
+    // The metrics listener counts what the main one served.
+    let m = s
+        .client
+        .get(format!("http://{maddr}/metrics"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(m.status(), 200);
+    assert!(
+        m.headers()["content-type"]
+            .to_str()
+            .unwrap()
+            .starts_with("application/openmetrics-text")
+    );
+    let text = m.text().await.unwrap();
+    let needle =
+        r#"fovea_http_requests_total{route="/v1/filter/gaussian",method="POST",status="200"} 1"#;
+    assert!(text.contains(needle), "missing {needle} in\n{text}");
+    let other = s
+        .client
+        .post(format!("http://{maddr}/v1/filter/gaussian"))
+        .json(&json!({"image": img, "sigma": 1}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(
+        other.status(),
+        404,
+        "the metrics listener serves no operation"
+    );
+    tx.send(()).unwrap();
+    task.await.unwrap().unwrap();
+    s.stop().await;
+}
+
+#[tokio::test]
 async fn openapi_is_served_and_matches_the_committed_document() {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/api/openapi.json");
     let generated = fovea::http::openapi::document_json();
