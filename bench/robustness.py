@@ -18,8 +18,9 @@ Each drill starts its own `fovea serve` on a free loopback port and samples the 
   is answered 200 or 503, the process is alive at the end and its peak RSS stays under
   `--max-memory` + 256 MB.
 - steady: 400 requests at concurrency 8 (`fovea loadtest --mix`) over every operation's example
-  plus 512 x 384 filter, stereo (Teddy) and flow jobs, after one warm-up pass. Holds when every
-  answer is 200 or 503 and RSS grows by less than 64 MB from after the warm-up to the end.
+  plus 512 x 384 Gaussian, median and bilateral jobs and SGM disparity on Teddy, after a warm-up
+  of 200 requests of the same mix. Holds when every answer is 200 or 503 and RSS grows by less
+  than 64 MB from after the warm-up to the end.
 
 The binary: $FOVEA_BIN, else ${CARGO_TARGET_DIR:-target}/release/fovea (built with `cargo build
 --release` when missing). Exit status 1 when a drill does not hold.
@@ -453,7 +454,7 @@ def read(path):
         return f.read()
 
 
-def drill_steady(requests=400, concurrency=8):
+def drill_steady(requests=400, concurrency=8, warmup=200):
     s = Server("--workers", "2", "--queue", "32")
     listed = ops(s)
     d = os.path.join(ROOT, "tests", "data")
@@ -484,7 +485,9 @@ def drill_steady(requests=400, concurrency=8):
         )
         return json.loads(out.stdout)
 
-    warm = loadtest(len(mix))
+    before = s.rss()
+    # Warm-up: the same mix, so every worker and allocator arena has held each kind of job.
+    warm = loadtest(warmup)
     after_warmup = s.rss()
     t0 = time.time()
     rep = loadtest(requests)
@@ -500,7 +503,9 @@ def drill_steady(requests=400, concurrency=8):
         "requests": requests,
         "concurrency": concurrency,
         "mix_entries": len(mix),
+        "warmup_requests": warmup,
         "warmup_statuses": warm.get("statuses"),
+        "rss_before_warmup_mb": round(before / MB, 1),
         "statuses": statuses,
         "failed": rep.get("failed"),
         "throughput_rps": rep.get("throughput_rps"),

@@ -405,6 +405,8 @@ fn add_binary_body(
         }
     }
     post["parameters"] = Value::Array(params);
+    // Answered by the connection layer, before routing: no problem body.
+    post["responses"]["431"] = json!({"description": "The request head (the request line with its query string, and the headers) is over the server's limit: send long fields in a JSON body"});
     if let Some(content) = post["requestBody"]["content"].as_object_mut() {
         for media in crate::http::binary::DOCUMENTED_MEDIA_TYPES {
             content.insert(

@@ -136,10 +136,28 @@ common=(
 if [[ "$long" == 0 ]]; then
     report="$out/bounded"
     rm -rf "$report"
+    # The bounded run checks the JSON form only: the document less the binary image bodies
+    # (their media types and query parameters), which tests/service/binary.rs holds equal to
+    # the JSON form and which the long run fuzzes (every query field multiplied the cases
+    # past the CI budget).
+    doc="$out/openapi-json-form.json"
+    python3 - "$base/openapi.json" "$doc" <<'PY'
+import json, sys, urllib.request
+doc = json.load(urllib.request.urlopen(sys.argv[1], timeout=10))
+for item in doc["paths"].values():
+    for op in item.values():
+        op["parameters"] = [p for p in op.get("parameters", []) if p.get("in") != "query"]
+        if not op["parameters"]:
+            del op["parameters"]
+        content = op.get("requestBody", {}).get("content", {})
+        for media in [m for m in content if m.startswith("image/")]:
+            del content[media]
+json.dump(doc, open(sys.argv[2], "w"))
+PY
     start=$SECONDS
     set +e
     timeout --signal=INT --kill-after=30 "$bound" \
-        "$venv/bin/schemathesis" --config-file "$here/schemathesis.toml" run "${common[@]}" \
+        "$venv/bin/schemathesis" --config-file "$here/schemathesis.toml" run "$doc" --url "$base" "${common[@]:1}" \
         --report ndjson,junit --report-dir "$report" \
         --checks not_a_server_error,status_code_conformance,content_type_conformance,response_headers_conformance,response_schema_conformance \
         --max-examples 5 \
