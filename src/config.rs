@@ -86,8 +86,9 @@ pub struct ServeArgs {
     /// Off by default.
     #[arg(long, env = "FOVEA_CORS_ORIGINS", value_delimiter = ',')]
     pub cors_origin: Vec<String>,
-    /// Directory of extra ONNX models (`DIR/<name>.onnx`). Model serving is not in this build
-    /// yet: the server refuses to start with this flag rather than ignore it.
+    /// Directory of extra ONNX models (`DIR/<name>.onnx`, optional `DIR/<name>.json` metadata
+    /// for `/v1/infer`), served beside the built-in models (a file replaces a built-in of its
+    /// name). A model that does not load stops the server at start.
     #[arg(long, env = "FOVEA_MODELS")]
     pub models: Option<PathBuf>,
     /// Log format.

@@ -12,11 +12,14 @@
 //!   cancellation, panic isolation, pool counters.
 //! - [`http`]: one router module per family (request/response types, validation, handler), the
 //!   image codec, problem+json errors, request ids and logs, metrics and the OpenAPI document.
+//! - [`infer`]: the ONNX engine (tract): models loaded and optimised once, tensors in and out,
+//!   the preprocessing a model declares.
 //! - [`config`]: command-line flags and their environment twins.
 //! - [`loadtest`]: the `fovea loadtest` client that drives a running server.
 
 pub mod config;
 pub mod http;
+pub mod infer;
 pub mod jobs;
 pub mod kernels;
 pub mod loadtest;

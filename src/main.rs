@@ -54,13 +54,16 @@ fn run_serve(args: ServeArgs) -> ExitCode {
         LogFormat::Json => builder.json().init(),
         LogFormat::Text => builder.init(),
     }
-    if let Some(dir) = &args.models {
-        eprintln!(
-            "fovea: --models {} given, but ONNX model serving is not in this build yet",
-            dir.display()
-        );
-        return ExitCode::from(2);
-    }
+    let models = match &args.models {
+        None => fovea::infer::Registry::builtin(),
+        Some(dir) => match fovea::infer::Registry::with_dir(dir) {
+            Ok(r) => r,
+            Err(e) => {
+                eprintln!("fovea: --models: {e}");
+                return ExitCode::from(2);
+            }
+        },
+    };
     let config = match args.service_config() {
         Ok(c) => c,
         Err(e) => {
@@ -69,7 +72,9 @@ fn run_serve(args: ServeArgs) -> ExitCode {
         }
     };
     runtime().block_on(async move {
-        let state = AppState::new(config.clone());
+        let names: Vec<&str> = models.iter().map(|m| m.name()).collect();
+        tracing::info!(models = ?names, "models loaded");
+        let state = AppState::with_models(config.clone(), models);
         let shutdown = shutdown_signal(state.clone());
         let listener = match tokio::net::TcpListener::bind(args.addr).await {
             Ok(l) => l,

@@ -4,7 +4,8 @@
 //!   `key-<line>`); blank lines and `#` comments are skipped. With keys configured every
 //!   operation needs `Authorization: Bearer <key>` (401 without one or with an unknown one,
 //!   `WWW-Authenticate: Bearer`); `/healthz`, `/readyz`, `/metrics`, `/openapi.json` and
-//!   `/v1/ops` stay open. Without keys nothing is checked.
+//!   `/v1/ops` stay open, as do `/v2/health/live` and `/v2/health/ready`. Without keys nothing
+//!   is checked.
 //! - **Rate limit** (`--rate-limit R`, with keys): a token bucket per key holding up to
 //!   `max(1, R)` requests and refilled at R per second; an empty bucket is a 429 with
 //!   `Retry-After` (whole seconds until the next token).
@@ -74,6 +75,8 @@ const OPEN: &[&str] = &[
     "/metrics",
     "/openapi.json",
     "/v1/ops",
+    "/v2/health/live",
+    "/v2/health/ready",
 ];
 
 /// Token buckets, one per key name.

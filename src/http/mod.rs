@@ -17,6 +17,7 @@ pub mod filter;
 pub mod flow;
 pub mod fourier;
 pub mod geometry;
+pub mod infer;
 pub mod limits;
 pub mod metrics;
 pub mod middleware;
@@ -102,6 +103,8 @@ struct Inner {
     buckets: access::Buckets,
     /// When `/readyz` was last asked (a load balancer or orchestrator probing readiness).
     last_readyz: std::sync::Mutex<Option<std::time::Instant>>,
+    /// The models served (`/v2`, `/v1/infer`).
+    models: Arc<crate::infer::Registry>,
 }
 
 /// Shared state of every handler.
@@ -109,8 +112,13 @@ struct Inner {
 pub struct AppState(Arc<Inner>);
 
 impl AppState {
-    /// Starts the worker pool.
+    /// Starts the worker pool; serves the built-in models.
     pub fn new(config: ServiceConfig) -> Self {
+        Self::with_models(config, crate::infer::Registry::builtin())
+    }
+
+    /// Starts the worker pool; serves `models`.
+    pub fn with_models(config: ServiceConfig, models: crate::infer::Registry) -> Self {
         let pool = Pool::new(config.pool);
         let metrics = metrics::Metrics::new(pool.stats().clone(), pool.config().workers);
         Self(Arc::new(Inner {
@@ -121,7 +129,12 @@ impl AppState {
             skip_drain_delay: AtomicBool::new(false),
             buckets: access::Buckets::default(),
             last_readyz: std::sync::Mutex::new(None),
+            models: Arc::new(models),
         }))
+    }
+    /// The models served.
+    pub fn models(&self) -> &Arc<crate::infer::Registry> {
+        &self.0.models
     }
     /// The settings.
     pub fn config(&self) -> &ServiceConfig {
@@ -166,6 +179,7 @@ pub fn operations() -> Vec<op::OpEntry> {
     ops.extend(segment::ops());
     ops.extend(geometry::ops());
     ops.extend(shading::ops());
+    ops.extend(infer::ops());
     ops
 }
 
@@ -309,6 +323,7 @@ pub fn router(state: AppState, ops: Vec<op::OpEntry>) -> Router {
     for op in ops {
         router = router.route(op.path, op.route);
     }
+    router = infer::v2::routes(router);
     let max_body = state.config().max_body_bytes;
     let body_timeout = state.config().connections.body_read_timeout;
     router

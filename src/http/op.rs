@@ -14,8 +14,8 @@
 use std::time::{Duration, Instant};
 
 use axum::body::Bytes;
-use axum::extract::State;
-use axum::extract::rejection::BytesRejection;
+use axum::extract::rejection::{BytesRejection, RawPathParamsRejection};
+use axum::extract::{RawPathParams, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{MethodRouter, post};
@@ -48,6 +48,9 @@ pub trait Operation: 'static {
     const DESCRIPTION: &'static str = "";
     /// Whether the answer has one main image that `Accept: image/png` returns as the body.
     const MAIN_IMAGE: bool;
+    /// The `{name}` segments of [`Operation::PATH`] ([`OpCtx::path_param`] reads them); the
+    /// document states each with its example (which the example request uses).
+    const PATH_PARAMS: &'static [PathParam] = &[];
     /// An example request body for the OpenAPI document and `/v1/ops`; it must run as written
     /// (images from [`crate::http::examples`]); a test sends it.
     fn example() -> serde_json::Value;
@@ -58,6 +61,17 @@ pub trait Operation: 'static {
     }
     /// Validates, computes and encodes, on a pool worker.
     fn run(req: Self::Request, ctx: &mut OpCtx<'_>) -> Result<Self::Response, ApiError>;
+}
+
+/// A `{name}` segment of an operation's path.
+#[derive(Debug, Clone, Copy)]
+pub struct PathParam {
+    /// The name between the braces.
+    pub name: &'static str,
+    /// What it selects.
+    pub description: &'static str,
+    /// A value the example request runs with.
+    pub example: &'static str,
 }
 
 /// Milliseconds spent in each phase of a request.
@@ -97,9 +111,25 @@ pub struct OpCtx<'a> {
     binary: Option<Encoding>,
     binary_body: Option<(Vec<u8>, &'static str)>,
     timings: Timings,
+    /// The path's `{name}` segments, percent-decoded.
+    params: Vec<(String, String)>,
+    models: std::sync::Arc<crate::infer::Registry>,
 }
 
 impl<'a> OpCtx<'a> {
+    /// The value of the path segment `{name}` ([`Operation::PATH_PARAMS`]).
+    pub fn path_param(&self, name: &str) -> Option<&str> {
+        self.params
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, v)| v.as_str())
+    }
+
+    /// The served model called `name`.
+    pub fn model(&self, name: &str) -> Option<std::sync::Arc<crate::infer::Model>> {
+        self.models.get(name).cloned()
+    }
+
     /// The largest image (`width * height`) a request may bring or make.
     pub fn max_pixels(&self) -> u64 {
         self.limits.max_pixels
@@ -278,10 +308,12 @@ impl<'a> OpCtx<'a> {
 }
 
 /// Settings of a request's job, captured before it is queued.
-#[derive(Clone, Copy)]
+#[derive(Clone)]
 struct JobSettings {
     limits: DecodeLimits,
     binary: Option<Encoding>,
+    params: Vec<(String, String)>,
+    models: std::sync::Arc<crate::infer::Registry>,
 }
 
 /// The finished job: the answer's body or error, and its timings.
@@ -347,6 +379,8 @@ fn run_job<O: Operation>(body: Bytes, job: &JobContext<'_>, settings: JobSetting
             queue: ms(job.queued),
             ..Timings::default()
         },
+        params: settings.params,
+        models: settings.models,
     };
     let t = Instant::now();
     let parsed = parse_body::<O>(&body);
@@ -438,6 +472,7 @@ pub fn body_rejection(rej: BytesRejection, limit: usize) -> ApiError {
 async fn handle<O: Operation>(
     State(app): State<AppState>,
     request_id: Option<axum::Extension<RequestId>>,
+    params: Result<RawPathParams, RawPathParamsRejection>,
     headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> Response {
@@ -464,6 +499,14 @@ async fn handle<O: Operation>(
         } else {
             None
         },
+        params: params
+            .map(|p| {
+                p.iter()
+                    .map(|(k, v)| (k.to_string(), v.to_string()))
+                    .collect()
+            })
+            .unwrap_or_default(),
+        models: app.models().clone(),
     };
     let submitted = app.pool().submit(app.config().deadline, move |job| {
         run_job::<O>(body, job, settings)
@@ -544,6 +587,8 @@ pub struct OpEntry {
     pub description: &'static str,
     /// Whether `Accept: image/png` returns the main image as the body.
     pub main_image: bool,
+    /// The path's `{name}` segments.
+    pub path_params: &'static [PathParam],
     /// The request schema's component name.
     pub request_name: String,
     /// The response schema's component name.
@@ -571,6 +616,7 @@ pub fn entry<O: Operation>() -> OpEntry {
         summary: O::SUMMARY,
         description: O::DESCRIPTION,
         main_image: O::MAIN_IMAGE,
+        path_params: O::PATH_PARAMS,
         request_name: O::Request::name().into_owned(),
         response_name: O::Response::name().into_owned(),
         schemas,

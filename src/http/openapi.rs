@@ -107,6 +107,13 @@ pub fn try_document() -> Result<Value, String> {
         );
     }
 
+    for (name, schema) in crate::http::infer::v2::document_schemas() {
+        put(name, schema);
+    }
+    for (path, item) in crate::http::infer::v2::document_paths() {
+        paths.insert(path, item);
+    }
+
     for op in operations() {
         for (name, schema) in &op.schemas {
             let mut v = serde_json::to_value(schema).unwrap_or_default();
@@ -178,6 +185,18 @@ pub fn try_document() -> Result<Value, String> {
                 "504": problem_answer("The job ran past its deadline and was cancelled")
             }
         });
+        let mut post = post;
+        if !op.path_params.is_empty() {
+            post["parameters"] = op
+                .path_params
+                .iter()
+                .map(|p| {
+                    json!({"name": p.name, "in": "path", "required": true, "description": p.description,
+                           "schema": {"type": "string"}, "example": p.example})
+                })
+                .collect();
+            post["responses"]["404"] = problem_answer("Nothing of that name (the path parameter)");
+        }
         paths.insert(op.path.into(), json!({"post": post}));
     }
     if let Some(e) = clash {

@@ -46,9 +46,13 @@ pub async fn start(config: ServiceConfig) -> Server {
 
 /// Starts a server with the given operations.
 pub async fn start_with(config: ServiceConfig, ops: Vec<OpEntry>) -> Server {
+    start_state(AppState::new(config), ops).await
+}
+
+/// Starts a server on `state` (e.g. with its own models) with the given operations.
+pub async fn start_state(state: AppState, ops: Vec<OpEntry>) -> Server {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap();
-    let state = AppState::new(config);
     let app = router(state.clone(), ops);
     let (tx, rx) = oneshot::channel::<()>();
     let task = tokio::spawn(serve_router(state.clone(), app, listener, async move {
@@ -90,6 +94,20 @@ impl Server {
             t.await.unwrap().unwrap();
         }
     }
+}
+
+/// `path` with each `{name}` segment replaced by its documented example (the `parameters` of
+/// the document's operation object `op`), so a templated route can be called.
+pub fn fill_path(path: &str, op: &Value) -> String {
+    let mut p = path.to_string();
+    for q in op["parameters"].as_array().into_iter().flatten() {
+        if q["in"] == "path" {
+            let name = q["name"].as_str().unwrap();
+            let example = q["example"].as_str().unwrap();
+            p = p.replace(&format!("{{{name}}}"), example);
+        }
+    }
+    p
 }
 
 /// The test JPEG (512 x 384 RGB).

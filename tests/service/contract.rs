@@ -82,6 +82,7 @@ async fn every_example_runs_and_every_documented_enum_value_is_accepted() {
         };
         let body = &post["requestBody"]["content"]["application/json"];
         let example = body["example"].clone();
+        let path = &fill_path(path, post);
         let resp = s.post(path, &example).await;
         let status = resp.status().as_u16();
         if status != 200 {

@@ -118,6 +118,7 @@ async fn documented_ranges_are_the_checked_ranges() {
         };
         let body = &post["requestBody"]["content"]["application/json"];
         let example = &body["example"];
+        let route = &fill_path(route, post);
         let mut found = Vec::new();
         bounded(&body["schema"], example, &comps, &mut vec![], &mut found);
         for b in found {

@@ -13,6 +13,7 @@ mod forms; // API.md's request forms (footprint object, psf rows, spectrum defau
 mod fourier_restore; // the fourier, restore and color routes against the kernels, 422s
 mod geom; // resize, hough-lines, hough-circles routes against their kernels
 mod geometry; // /v1/geometry/*: fits, warps, features and matching, stitching, vanishing points, triangulation; 422s
+mod infer; // /v2 (Open Inference Protocol: JSON and binary tensors, errors) and /v1/infer, restore cnn
 mod limits; // every documented numeric range is the checked one: just outside is a 422, the ends are not refused
 mod meta; // /healthz, /readyz, /metrics, /openapi.json (and drift from api/), /v1/ops, request ids
 mod pipeline; // /v1/pipeline: chained steps equal the kernels chained; up-front validation

@@ -133,13 +133,19 @@ async fn openapi_is_served_and_matches_the_committed_document() {
         .map(|r| r.path.to_string())
         .collect();
     routed.extend(fovea::http::operations().iter().map(|o| o.path.to_string()));
+    routed.extend(
+        fovea::http::infer::v2::ROUTES
+            .iter()
+            .map(|(p, _, _)| p.to_string()),
+    );
     routed.sort();
     assert_eq!(documented, routed);
     for path in &routed {
-        let resp = if path.starts_with("/v1/") && path != "/v1/ops" {
-            s.post(path, &json!({})).await
+        let item = &doc["paths"][path];
+        let resp = if let Some(post) = item.get("post") {
+            s.post(&fill_path(path, post), &json!({})).await
         } else {
-            s.get(path).await
+            s.get(&fill_path(path, &item["get"])).await
         };
         assert_ne!(resp.status(), 404, "{path} is documented but not routed");
     }
@@ -176,7 +182,7 @@ async fn every_get_route_answers_the_media_type_it_documents() {
     let mut checked = 0;
     for (path, item) in doc["paths"].as_object().unwrap() {
         let Some(get) = item.get("get") else { continue };
-        let resp = s.get(path).await;
+        let resp = s.get(&fill_path(path, get)).await;
         assert_eq!(resp.status(), 200, "{path}");
         let ct = answered(&resp);
         let content = &get["responses"]["200"]["content"];
@@ -186,7 +192,11 @@ async fn every_get_route_answers_the_media_type_it_documents() {
         );
         checked += 1;
     }
-    assert_eq!(checked, fovea::http::FIXED_ROUTES.len());
+    let v2_gets = fovea::http::infer::v2::ROUTES
+        .iter()
+        .filter(|r| r.1 == "get")
+        .count();
+    assert_eq!(checked, fovea::http::FIXED_ROUTES.len() + v2_gets);
     s.state.start_draining();
     let resp = s.get("/readyz").await;
     assert_eq!(resp.status(), 503);

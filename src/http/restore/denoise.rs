@@ -27,6 +27,9 @@ pub enum DenoiseMethodName {
     Wavelet,
     /// Bilateral filter (`sigma_space`; range sigma `sigma_range`, default 2 x the noise sigma).
     Bilateral,
+    /// The built-in `denoise` CNN (DnCNN-style residual network, blind over sigma 0 to 0.2;
+    /// each channel denoised as a gray image). Takes no other option than `clip`.
+    Cnn,
 }
 
 /// Wavelet family.
@@ -119,8 +122,8 @@ impl Operation for Denoise {
     type Response = DenoiseResponse;
     const PATH: &'static str = "/v1/restore/denoise";
     const SUMMARY: &'static str =
-        "Gaussian-noise denoising: pixel prior (MAP), wavelet shrinkage or bilateral";
-    const DESCRIPTION: &'static str = "wavelet: PyWavelets-symmetric DWT (Haar, db2-db4), BayesShrink or VisuShrink, as skimage.restoration.denoise_wavelet. prior: x = (sp^2 y + s^2 mu) / (sp^2 + s^2) with local mean/variance.";
+        "Gaussian-noise denoising: pixel prior (MAP), wavelet shrinkage, bilateral or a CNN";
+    const DESCRIPTION: &'static str = "wavelet: PyWavelets-symmetric DWT (Haar, db2-db4), BayesShrink or VisuShrink, as skimage.restoration.denoise_wavelet. prior: x = (sp^2 y + s^2 mu) / (sp^2 + s^2) with local mean/variance. cnn: the built-in `denoise` model (DnCNN-style, predicts the noise; blind over sigma 0 to 0.2, trained by training/train.py).";
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
@@ -154,6 +157,9 @@ impl Operation for Denoise {
         if req.method == DenoiseMethodName::Bilateral {
             return run_bilateral(&req, ctx);
         }
+        if req.method == DenoiseMethodName::Cnn {
+            return run_cnn(&req, ctx);
+        }
         let wavelet_only = req.wavelet.is_some()
             || req.levels.is_some()
             || req.shrink.is_some()
@@ -170,7 +176,9 @@ impl Operation for Denoise {
                     radius: req.radius.unwrap_or(3),
                 }
             }
-            DenoiseMethodName::Bilateral => unreachable!("handled above"),
+            DenoiseMethodName::Bilateral | DenoiseMethodName::Cnn => {
+                unreachable!("handled above")
+            }
             DenoiseMethodName::Wavelet => {
                 if req.radius.is_some() {
                     return Err(ApiError::invalid(
@@ -247,6 +255,53 @@ fn run_bilateral(req: &DenoiseRequest, ctx: &mut OpCtx<'_>) -> Result<DenoiseRes
             out
         })
     })?;
+    Ok(DenoiseResponse {
+        image: ctx.main_image("image", &out, ImageKind::Unit)?,
+    })
+}
+
+/// `method: cnn`: the built-in `denoise` model on each channel (a gray image each).
+fn run_cnn(req: &DenoiseRequest, ctx: &mut OpCtx<'_>) -> Result<DenoiseResponse, ApiError> {
+    for (field, given) in [
+        ("sigma", req.sigma.is_some()),
+        ("radius", req.radius.is_some()),
+        ("wavelet", req.wavelet.is_some()),
+        ("levels", req.levels.is_some()),
+        ("shrink", req.shrink.is_some()),
+        ("thresholding", req.thresholding.is_some()),
+    ] {
+        if given {
+            return Err(ApiError::invalid(
+                field,
+                "does not apply to method \"cnn\" (a blind denoiser: it needs no sigma)",
+            ));
+        }
+    }
+    let model = ctx.model("denoise").ok_or_else(|| {
+        ApiError::new(
+            axum::http::StatusCode::SERVICE_UNAVAILABLE,
+            "the denoise model is not loaded",
+        )
+    })?;
+    let img = ctx.decode("image", &req.image)?;
+    let meta = model
+        .meta()
+        .cloned()
+        .ok_or_else(|| ApiError::invalid("method", "the denoise model has no metadata"))?;
+    let mut planes = Vec::with_capacity(img.channels());
+    for plane in img.split() {
+        let out = crate::http::infer::run_image_model(&model, &plane, ctx)?;
+        planes.push(
+            crate::infer::image::from_tensor(&out, &meta.preprocessing)
+                .map_err(crate::http::infer::infer_error)?,
+        );
+    }
+    let out = Image::merge(&planes).map_err(|e| ApiError::invalid("image", e.to_string()))?;
+    let out = if req.clip.unwrap_or(true) {
+        clip_unit(out)
+    } else {
+        out
+    };
     Ok(DenoiseResponse {
         image: ctx.main_image("image", &out, ImageKind::Unit)?,
     })

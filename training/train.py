@@ -1,0 +1,416 @@
+"""Trains Fovea's built-in models and writes them to models/ (ONNX + metadata + metrics).
+
+    python3 training/train.py digits     # ~2 min on 2 cores
+    python3 training/train.py denoise    # ~35 min on 2 cores
+    python3 training/train.py gradcheck  # finite-difference check of every layer's backward
+
+The script re-runs itself in training/.venv (numpy, scipy, scikit-learn, scikit-image, onnx,
+onnxruntime from PyPI) on first use. Training is plain numpy (training/nn.py: im2col convolution,
+batch-norm, max-pool, Adam); export with the onnx helper API (training/export.py). Seeds are
+fixed; BLAS summation order may still differ across machines in the last bits.
+"""
+import json
+import os
+import subprocess
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+MODELS = os.path.join(ROOT, "models")
+# Small matrices: one BLAS thread is several times faster than a contended pool of them (set
+# before numpy is first imported).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+PACKAGES = ["numpy", "scipy", "scikit-learn", "scikit-image", "onnx", "onnxruntime"]
+
+
+def ensure_venv():
+    try:
+        import numpy, scipy, sklearn, skimage, onnx, onnxruntime  # noqa: F401
+        return
+    except ImportError:
+        pass
+    venv = os.environ.get("FOVEA_TRAIN_VENV", os.path.join(HERE, ".venv"))
+    py = os.path.join(venv, "bin", "python")
+    if not os.path.exists(py):
+        subprocess.check_call([sys.executable, "-m", "venv", venv])
+        subprocess.check_call([py, "-m", "pip", "install", "-q", *PACKAGES])
+    os.execv(py, [py] + sys.argv)
+
+
+ensure_venv()
+sys.path.insert(0, HERE)
+
+import numpy as np  # noqa: E402
+import onnx  # noqa: E402
+import onnxruntime as ort  # noqa: E402
+from scipy import ndimage  # noqa: E402
+
+import export  # noqa: E402
+import nn  # noqa: E402
+
+
+def write_json(path, obj):
+    with open(path, "w") as f:
+        json.dump(obj, f, indent=2)
+        f.write("\n")
+
+
+# ---------------------------------------------------------------------------------------------
+# digits
+
+
+def digits_data():
+    from sklearn.datasets import load_digits
+
+    d = load_digits()
+    x = (d.images / 16.0).astype(np.float32)  # 0 = background, 1 = full ink
+    y = d.target.astype(np.int64)
+    idx = np.arange(len(y))
+    test = idx % 5 == 0
+    return x[~test], y[~test], x[test], y[test]
+
+
+def upscale32(img8):
+    """8x8 -> 32x32 bilinear with pixel-centre alignment (cv2.INTER_LINEAR's rule, what the
+    Rust test does with the service's resize kernel)."""
+    s = (np.arange(32) + 0.5) / 4 - 0.5
+    i0 = np.clip(np.floor(s).astype(int), 0, 7)
+    i1 = np.clip(i0 + 1, 0, 7)
+    f = np.clip(s - np.floor(s), 0, 1)
+    f = np.where(s < 0, 0, f)
+    rows = img8[i0] * (1 - f)[:, None] + img8[i1] * f[:, None]
+    return rows[:, i0] * (1 - f)[None, :] + rows[:, i1] * f[None, :]
+
+
+def area8(img32):
+    """32x32 -> 8x8 block mean (cv2.INTER_AREA for a factor of 4; the served preprocessing)."""
+    return img32.reshape(8, 4, 8, 4).mean((1, 3))
+
+
+def augment(rng, img8):
+    """Random similarity + small shear on a 32x32 bilinear upscale, then back to 8x8 by area:
+    rotation +-12 deg, scale 0.85..1.1, shift +-1 px (of 8), shear +-0.1."""
+    big = upscale32(img8)
+    a = np.deg2rad(rng.uniform(-12, 12))
+    s = rng.uniform(0.85, 1.1)
+    sh = rng.uniform(-0.1, 0.1)
+    m = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]) @ np.array([[1, sh], [0, 1]]) / s
+    c = np.array([15.5, 15.5])
+    t = rng.uniform(-4, 4, size=2)
+    off = c - m @ (c + t)
+    out = ndimage.affine_transform(big, m, offset=off, order=1, mode="constant", cval=0.0)
+    return area8(out)
+
+
+def digits_net(rng):
+    return nn.Sequential([
+        nn.Conv2d(rng, 1, 16, pad=1), nn.BatchNorm(16), nn.ReLU(),
+        nn.Conv2d(rng, 16, 32, pad=2, dil=2), nn.BatchNorm(32), nn.ReLU(),  # dilated: 5x5 field
+        nn.MaxPool2(),  # 8x8 -> 4x4
+        nn.Conv2d(rng, 32, 32, pad=1), nn.BatchNorm(32), nn.ReLU(),
+        nn.Flatten(),
+        nn.Dense(rng, 4 * 4 * 32, 64), nn.ReLU(),
+        nn.Dense(rng, 64, 10),
+    ])
+
+
+def predict(net, x8):
+    out = []
+    for i in range(0, len(x8), 256):
+        out.append(net.forward(x8[i : i + 256, :, :, None], train=False))
+    return np.concatenate(out).argmax(1)
+
+
+def train_digits():
+    rng = np.random.default_rng(20261216)
+    xtr, ytr, xte, yte = digits_data()
+    net = digits_net(rng)
+    epochs, batch, lr0 = 60, 32, 2e-3
+    opt = nn.Adam(net, lr=lr0, wd=1e-4)
+    steps = epochs * int(np.ceil(len(ytr) / batch))
+    step = 0
+    t0 = time.time()
+    for ep in range(epochs):
+        order = rng.permutation(len(ytr))
+        tot = 0.0
+        for i in range(0, len(order), batch):
+            b = order[i : i + batch]
+            xb = np.stack([augment(rng, xtr[j]) if rng.random() < 0.85 else xtr[j] for j in b]).astype(np.float32)
+            opt.lr = lr0 * 0.5 * (1 + np.cos(np.pi * step / steps))
+            net.zero_grad()
+            loss, g = nn.softmax_xent(net.forward(xb[..., None], train=True), ytr[b])
+            net.backward(g)
+            opt.step()
+            step += 1
+            tot += loss * len(b)
+        if ep % 10 == 9 or ep == epochs - 1:
+            acc_tr = (predict(net, xtr) == ytr).mean()
+            print(f"epoch {ep + 1}: loss {tot / len(ytr):.4f}, train accuracy {acc_tr:.4f} ({time.time() - t0:.0f} s)")
+    acc = float((predict(net, xte) == yte).mean())
+    up = np.stack([area8(upscale32(x)) for x in xte]).astype(np.float32)
+    acc32 = float((predict(net, up) == yte).mean())
+    print(f"held-out accuracy {acc:.4f} ({int(round(acc * len(yte)))}/{len(yte)}); 32x32 upscaled {acc32:.4f}")
+    model = export.to_onnx(net, (1, 8, 8), "softmax", "digits",
+                           "Fovea digits CNN trained by training/train.py digits on load_digits (index % 5 != 0)")
+    diff = export.nhwc_forward_matches(net, model, xte[:64, :, :, None], "softmax")
+    print(f"numpy vs onnxruntime max abs difference {diff:.2e}")
+    os.makedirs(MODELS, exist_ok=True)
+    onnx.save(model, os.path.join(MODELS, "digits.onnx"))
+    write_json(os.path.join(MODELS, "digits.json"), {
+        "kind": "classification",
+        "description": "Handwritten digit classifier (scikit-learn load_digits, 8x8, bright ink on a dark background)",
+        "input": "input",
+        "output": "probabilities",
+        "preprocessing": {"width": 8, "height": 8, "resize": "area", "color": "gray",
+                          "scale": 1.0, "mean": [0.0], "std": [1.0]},
+        "labels": [str(i) for i in range(10)],
+    })
+    write_json(os.path.join(MODELS, "digits.metrics.json"), {
+        "command": "python3 training/train.py digits",
+        "split": "load_digits indices with index % 5 == 0 (360 digits); trained on the other 1437",
+        "held_out": len(yte),
+        "accuracy": acc,
+        "accuracy_upscaled_32": acc32,
+        "upscale": "bilinear 8x8 -> 32x32 (pixel centres), preprocessing area resize back to 8x8",
+        "onnxruntime_max_abs_diff": diff,
+        "epochs": epochs,
+        "seed": 20261216,
+    })
+    # The 360 held-out digits for the Rust test (tests/data/digits/): f32 LE values + labels.
+    fix = os.path.join(ROOT, "tests", "data", "digits")
+    os.makedirs(fix, exist_ok=True)
+    xte.astype("<f4").tofile(os.path.join(fix, "heldout_8x8_f32le.bin"))
+    yte.astype(np.uint8).tofile(os.path.join(fix, "heldout_labels_u8.bin"))
+
+
+# ---------------------------------------------------------------------------------------------
+# denoise
+
+DATA = os.environ.get("FOVEA_DATA", os.path.join(os.path.dirname(ROOT), "shared", "data"))
+# Held out for testing (never patched): the five BSDS500 test photos.
+HELD_OUT = ["bsds500-sample/images/2018.jpg", "bsds500-sample/images/3063.jpg",
+            "bsds500-sample/images/5096.jpg", "bsds500-sample/images/6046.jpg",
+            "bsds500-sample/images/8068.jpg"]
+TRAIN_DIRS = ["opencv-test-images", "middlebury-stereo", "middlebury-flow", "opencv-aloe-stereo",
+              "oxford-graf-homography", "opencv-calibration"]
+
+
+def gray(path):
+    from skimage import io
+
+    img = io.imread(path).astype(np.float32)
+    img /= 65535.0 if img.max() > 255 else 255.0
+    if img.ndim == 3:
+        img = img[..., :3].mean(2)  # mean of R, G, B (the service's gray rule)
+    return img
+
+
+def training_photos():
+    paths = []
+    for d in TRAIN_DIRS:
+        for dirpath, _, files in os.walk(os.path.join(DATA, d)):
+            for f in sorted(files):
+                if f.lower().endswith((".png", ".jpg", ".jpeg", ".ppm", ".pgm")) and "disp" not in f \
+                        and "gt" not in f.lower() and "mask" not in f.lower() and "occ" not in f.lower():
+                    paths.append(os.path.join(dirpath, f))
+    imgs = []
+    for p in sorted(paths):
+        try:
+            g = gray(p)
+        except Exception:
+            continue
+        # Skip synthetic / nearly flat pictures (charts, masks): they teach nothing about texture.
+        if min(g.shape) >= 64 and g.std() > 0.05:
+            imgs.append(g)
+    return imgs
+
+
+def denoise_net(rng, depth=8, ch=32):
+    layers = [nn.Conv2d(rng, 1, ch, pad=1), nn.ReLU()]
+    for _ in range(depth - 2):
+        layers += [nn.Conv2d(rng, ch, ch, pad=1), nn.BatchNorm(ch), nn.ReLU()]
+    conv = nn.Conv2d(rng, ch, 1, pad=1)
+    conv.params["W"] *= 0.1
+    layers.append(conv)
+    return nn.Sequential(layers)
+
+
+def psnr(a, b):
+    return float(10 * np.log10(1.0 / np.mean((a - b) ** 2)))
+
+
+def run_plan(sess, img):
+    return sess.run(None, {"input": img[None, None].astype(np.float32)})[0][0, 0]
+
+
+def train_denoise():
+    rng = np.random.default_rng(20261217)
+    imgs = training_photos()
+    print(f"{len(imgs)} training photos, {sum(i.size for i in imgs) / 1e6:.1f} Mpixels")
+    iters = int(os.environ.get("FOVEA_DENOISE_ITERS", 1500))
+    batch, patch, lr0 = 16, 32, 1e-3
+    net = denoise_net(rng)
+    opt = nn.Adam(net, lr=lr0)
+    weights = np.array([i.size for i in imgs], float)
+    weights /= weights.sum()
+    t0 = time.time()
+    run = 0.0
+    for it in range(iters):
+        xs = []
+        for _ in range(batch):
+            img = imgs[rng.choice(len(imgs), p=weights)]
+            y0 = rng.integers(0, img.shape[0] - patch + 1)
+            x0 = rng.integers(0, img.shape[1] - patch + 1)
+            p = img[y0 : y0 + patch, x0 : x0 + patch]
+            p = np.rot90(p, rng.integers(4))
+            if rng.random() < 0.5:
+                p = p[:, ::-1]
+            xs.append(p)
+        clean = np.stack(xs)[..., None].astype(np.float32)
+        sig = rng.uniform(0, 0.2, size=(batch, 1, 1, 1)).astype(np.float32)
+        noise = (rng.standard_normal(clean.shape) * sig).astype(np.float32)
+        opt.lr = lr0 * 0.5 * (1 + np.cos(np.pi * it / iters))
+        net.zero_grad()
+        r = net.forward(clean + noise, train=True)
+        diff = r - noise
+        loss = float((diff**2).mean())
+        net.backward((2 * diff / diff.size).astype(np.float32))
+        opt.step()
+        run = 0.98 * run + 0.02 * loss if it else loss
+        if it % 100 == 99:
+            el = time.time() - t0
+            print(f"iter {it + 1}/{iters}: loss {run:.2e} (noise rmse {np.sqrt(run):.4f}), {el:.0f} s, "
+                  f"eta {el / (it + 1) * (iters - it - 1):.0f} s", flush=True)
+    model = export.to_onnx(net, (1, None, None), "residual", "denoise",
+                           "Fovea DnCNN-style blind gray denoiser (sigma 0..0.2), training/train.py denoise")
+    os.makedirs(MODELS, exist_ok=True)
+    onnx.save(model, os.path.join(MODELS, "denoise.onnx"))
+    evaluate_denoise(model, iters)
+
+
+def evaluate_denoise(model, iters):
+    from skimage.restoration import denoise_wavelet
+
+    sess = ort.InferenceSession(model.SerializeToString(), providers=["CPUExecutionProvider"])
+    rng = np.random.default_rng(7)
+    rows = []
+    for rel in HELD_OUT:
+        clean = gray(os.path.join(DATA, rel))
+        noisy = (clean + rng.standard_normal(clean.shape) * 0.1).astype(np.float32)
+        ours = run_plan(sess, noisy)
+        ba = denoise_wavelet(noisy, method="BayesShrink", mode="soft", rescale_sigma=True)
+        bb = denoise_wavelet(noisy, method="BayesShrink", mode="soft", rescale_sigma=True, sigma=0.1)
+        row = {"photo": rel, "noisy": psnr(noisy, clean), "cnn": psnr(ours, clean),
+               "bayes_shrink": max(psnr(ba, clean), psnr(bb, clean))}
+        row["margin"] = row["cnn"] - row["bayes_shrink"]
+        print(f"{rel}: noisy {row['noisy']:.2f} dB, cnn {row['cnn']:.2f} dB, BayesShrink {row['bayes_shrink']:.2f} dB, "
+              f"margin {row['margin']:+.2f} dB")
+        rows.append(row)
+    write_denoise_fixture(sess)
+    write_json(os.path.join(MODELS, "denoise.json"), {
+        "kind": "image",
+        "description": "Blind gray denoiser for additive Gaussian noise, sigma 0 to 0.2 (of the 0..1 range)",
+        "input": "input",
+        "output": "output",
+        "preprocessing": {"color": "gray", "scale": 1.0, "mean": [0.0], "std": [1.0]},
+    })
+    write_json(os.path.join(MODELS, "denoise.metrics.json"), {
+        "command": "python3 training/train.py denoise",
+        "held_out": "the five bsds500-sample photos (gray = mean of R, G, B), never patched in training",
+        "sigma": 0.1,
+        "noise_seed": 7,
+        "peer": "skimage denoise_wavelet BayesShrink soft, best of estimated and true sigma",
+        "photos": rows,
+        "min_margin_db": min(r["margin"] for r in rows),
+        "iterations": iters,
+        "batch": 16,
+        "patch": 32,
+        "seed": 20261217,
+    })
+
+
+def write_denoise_fixture(sess):
+    """tests/data/denoise: 128x128 centre crops of two held-out photos (gray), the same crops
+    with N(0, 0.1^2) noise (seed 11), f32 LE, and figures.json with the PSNR of BayesShrink (best
+    of estimated and true sigma) and of the model under onnxruntime on each crop."""
+    from skimage.restoration import denoise_wavelet
+
+    out = os.path.join(ROOT, "tests", "data", "denoise")
+    os.makedirs(out, exist_ok=True)
+    rng = np.random.default_rng(11)
+    crops = []
+    for rel in HELD_OUT[1:5:3]:  # 3063.jpg and 8068.jpg
+        img = gray(os.path.join(DATA, rel))
+        h, w = img.shape
+        clean = img[(h - 128) // 2 : (h + 128) // 2, (w - 128) // 2 : (w + 128) // 2].astype(np.float32)
+        noisy = (clean + rng.standard_normal(clean.shape) * 0.1).astype(np.float32)
+        ba = denoise_wavelet(noisy, method="BayesShrink", mode="soft", rescale_sigma=True)
+        bb = denoise_wavelet(noisy, method="BayesShrink", mode="soft", rescale_sigma=True, sigma=0.1)
+        name = os.path.splitext(os.path.basename(rel))[0]
+        clean.astype("<f4").tofile(os.path.join(out, f"{name}_clean_f32le.bin"))
+        noisy.astype("<f4").tofile(os.path.join(out, f"{name}_noisy_f32le.bin"))
+        crops.append({"name": name, "source": rel, "width": 128, "height": 128,
+                      "noisy_psnr": psnr(noisy, clean),
+                      "bayes_shrink_psnr": max(psnr(ba, clean), psnr(bb, clean)),
+                      "cnn_psnr": psnr(run_plan(sess, noisy), clean)})
+        print(f"fixture {name}: {crops[-1]}")
+    write_json(os.path.join(out, "figures.json"), {
+        "made_by": "python3 training/train.py denoise (write_denoise_fixture)",
+        "sigma": 0.1, "noise_seed": 11,
+        "peer": "skimage.restoration.denoise_wavelet BayesShrink soft, best of estimated and true sigma",
+        "crops": crops})
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def gradcheck():
+    rng = np.random.default_rng(0)
+    net = nn.Sequential([nn.Conv2d(rng, 2, 3, pad=2, dil=2), nn.BatchNorm(3), nn.ReLU(), nn.MaxPool2(),
+                         nn.Conv2d(rng, 3, 2, pad=1), nn.Flatten(), nn.Dense(rng, 2 * 2 * 2, 4)])
+    for layer in net.layers:
+        for n in layer.params:
+            layer.params[n] = layer.params[n].astype(np.float64)
+        layer.grads = {n: np.zeros_like(p) for n, p in layer.params.items()}
+    x = rng.standard_normal((3, 4, 4, 2))
+    labels = np.array([0, 3, 1])
+
+    def loss_of():
+        out = net.forward(x, train=True)
+        return nn.softmax_xent(out, labels)
+
+    net.zero_grad()
+    _, g = loss_of()
+    net.backward(g.astype(np.float64))
+    worst = 0.0
+    for layer in net.layers:
+        for n, p in layer.params.items():
+            num = np.zeros_like(p)
+            for i in np.ndindex(p.shape):
+                old = p[i]
+                p[i] = old + 1e-5
+                lp, _ = loss_of()
+                p[i] = old - 1e-5
+                lm, _ = loss_of()
+                p[i] = old
+                num[i] = (lp - lm) / 2e-5
+            err = np.abs(num - layer.grads[n]).max() / max(np.abs(num).max(), np.abs(layer.grads[n]).max(), 1e-6)
+            worst = max(worst, err)
+            print(f"{type(layer).__name__}.{n}: relative error {err:.2e}")
+    assert worst < 1e-4, worst
+
+
+if __name__ == "__main__":
+    what = sys.argv[1] if len(sys.argv) > 1 else ""
+    if what == "digits":
+        train_digits()
+    elif what == "denoise":
+        train_denoise()
+    elif what == "denoise-eval":
+        evaluate_denoise(onnx.load(os.path.join(MODELS, "denoise.onnx")), int(os.environ.get("FOVEA_DENOISE_ITERS", 1500)))
+    elif what == "gradcheck":
+        gradcheck()
+    else:
+        sys.exit(__doc__)
