@@ -4,8 +4,8 @@
     python3 training/train.py denoise    # ~35 min on 2 cores
     python3 training/train.py gradcheck  # finite-difference check of every layer's backward
 
-The script re-runs itself in training/.venv (numpy, scipy, scikit-learn, scikit-image, onnx,
-onnxruntime from PyPI) on first use. Training is plain numpy (training/nn.py: im2col convolution,
+The script re-runs itself in training/.venv (numpy, scipy, scikit-learn, scikit-image,
+PyWavelets, onnx, onnxruntime from PyPI) on first use. Training is plain numpy (training/nn.py: im2col convolution,
 batch-norm, max-pool, Adam); export with the onnx helper API (training/export.py). Seeds are
 fixed; BLAS summation order may still differ across machines in the last bits.
 """
@@ -22,12 +22,12 @@ MODELS = os.path.join(ROOT, "models")
 # before numpy is first imported).
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
-PACKAGES = ["numpy", "scipy", "scikit-learn", "scikit-image", "onnx", "onnxruntime"]
+PACKAGES = ["numpy", "scipy", "scikit-learn", "scikit-image", "PyWavelets", "onnx", "onnxruntime"]
 
 
 def ensure_venv():
     try:
-        import numpy, scipy, sklearn, skimage, onnx, onnxruntime  # noqa: F401
+        import numpy, scipy, sklearn, skimage, pywt, onnx, onnxruntime  # noqa: F401
         return
     except ImportError:
         pass
@@ -290,9 +290,24 @@ def train_denoise():
     evaluate_denoise(model, iters)
 
 
-def evaluate_denoise(model, iters):
+PEER = ("skimage.restoration.denoise_wavelet BayesShrink, soft, rescale_sigma; best of wavelet db1 "
+        "(its default) and db4, each with the estimated and with the true sigma")
+
+
+def bayes_shrink_psnr(noisy, clean):
+    """The peer's PSNR, as favourable to it as the options allow (see PEER)."""
     from skimage.restoration import denoise_wavelet
 
+    best = -np.inf
+    for wavelet in ("db1", "db4"):
+        for sigma in (None, 0.1):
+            out = denoise_wavelet(noisy, method="BayesShrink", mode="soft", rescale_sigma=True,
+                                  wavelet=wavelet, sigma=sigma)
+            best = max(best, psnr(out, clean))
+    return best
+
+
+def evaluate_denoise(model, iters):
     sess = ort.InferenceSession(model.SerializeToString(), providers=["CPUExecutionProvider"])
     rng = np.random.default_rng(7)
     rows = []
@@ -300,10 +315,8 @@ def evaluate_denoise(model, iters):
         clean = gray(os.path.join(DATA, rel))
         noisy = (clean + rng.standard_normal(clean.shape) * 0.1).astype(np.float32)
         ours = run_plan(sess, noisy)
-        ba = denoise_wavelet(noisy, method="BayesShrink", mode="soft", rescale_sigma=True)
-        bb = denoise_wavelet(noisy, method="BayesShrink", mode="soft", rescale_sigma=True, sigma=0.1)
         row = {"photo": rel, "noisy": psnr(noisy, clean), "cnn": psnr(ours, clean),
-               "bayes_shrink": max(psnr(ba, clean), psnr(bb, clean))}
+               "bayes_shrink": bayes_shrink_psnr(noisy, clean)}
         row["margin"] = row["cnn"] - row["bayes_shrink"]
         print(f"{rel}: noisy {row['noisy']:.2f} dB, cnn {row['cnn']:.2f} dB, BayesShrink {row['bayes_shrink']:.2f} dB, "
               f"margin {row['margin']:+.2f} dB")
@@ -321,7 +334,7 @@ def evaluate_denoise(model, iters):
         "held_out": "the five bsds500-sample photos (gray = mean of R, G, B), never patched in training",
         "sigma": 0.1,
         "noise_seed": 7,
-        "peer": "skimage denoise_wavelet BayesShrink soft, best of estimated and true sigma",
+        "peer": PEER,
         "photos": rows,
         "min_margin_db": min(r["margin"] for r in rows),
         "iterations": iters,
@@ -333,10 +346,8 @@ def evaluate_denoise(model, iters):
 
 def write_denoise_fixture(sess):
     """tests/data/denoise: 128x128 centre crops of two held-out photos (gray), the same crops
-    with N(0, 0.1^2) noise (seed 11), f32 LE, and figures.json with the PSNR of BayesShrink (best
-    of estimated and true sigma) and of the model under onnxruntime on each crop."""
-    from skimage.restoration import denoise_wavelet
-
+    with N(0, 0.1^2) noise (seed 11), f32 LE, and figures.json with the PSNR of BayesShrink (see
+    PEER) and of the model under onnxruntime on each crop."""
     out = os.path.join(ROOT, "tests", "data", "denoise")
     os.makedirs(out, exist_ok=True)
     rng = np.random.default_rng(11)
@@ -346,20 +357,18 @@ def write_denoise_fixture(sess):
         h, w = img.shape
         clean = img[(h - 128) // 2 : (h + 128) // 2, (w - 128) // 2 : (w + 128) // 2].astype(np.float32)
         noisy = (clean + rng.standard_normal(clean.shape) * 0.1).astype(np.float32)
-        ba = denoise_wavelet(noisy, method="BayesShrink", mode="soft", rescale_sigma=True)
-        bb = denoise_wavelet(noisy, method="BayesShrink", mode="soft", rescale_sigma=True, sigma=0.1)
         name = os.path.splitext(os.path.basename(rel))[0]
         clean.astype("<f4").tofile(os.path.join(out, f"{name}_clean_f32le.bin"))
         noisy.astype("<f4").tofile(os.path.join(out, f"{name}_noisy_f32le.bin"))
         crops.append({"name": name, "source": rel, "width": 128, "height": 128,
                       "noisy_psnr": psnr(noisy, clean),
-                      "bayes_shrink_psnr": max(psnr(ba, clean), psnr(bb, clean)),
+                      "bayes_shrink_psnr": bayes_shrink_psnr(noisy, clean),
                       "cnn_psnr": psnr(run_plan(sess, noisy), clean)})
         print(f"fixture {name}: {crops[-1]}")
     write_json(os.path.join(out, "figures.json"), {
         "made_by": "python3 training/train.py denoise (write_denoise_fixture)",
         "sigma": 0.1, "noise_seed": 11,
-        "peer": "skimage.restoration.denoise_wavelet BayesShrink soft, best of estimated and true sigma",
+        "peer": PEER,
         "crops": crops})
 
 
