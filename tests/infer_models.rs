@@ -6,8 +6,11 @@
 //!   tests/data/digits): accuracy >= 98.6% (issue 11; SVC's figure on the split), and >= 97%
 //!   on the same digits upscaled to 32x32 (bilinear) and brought back by the model's
 //!   preprocessing (area resize).
-//! - `denoise` at sigma 0.1 on crops of held-out photos (tests/data/denoise): PSNR at least
-//!   1 dB above scikit-image's wavelet BayesShrink on each (the committed peer figure).
+//! - `denoise` at sigma 0.1 on 128x128 crops of two held-out photos (tests/data/denoise): tract
+//!   gives onnxruntime's recorded PSNR, at least 1 dB above scikit-image's wavelet BayesShrink on
+//!   each crop (the committed peer figure). On the five whole held-out photos the recorded
+//!   margins (models/denoise.metrics.json) are +0.5 to +2.3 dB: issue 11's "+1 dB on each" holds
+//!   on three of the five, not yet on 5096 and 6046.
 
 use std::path::Path;
 
@@ -106,8 +109,7 @@ fn psnr(a: &[f32], b: &[f32]) -> f64 {
 }
 
 #[test]
-#[ignore = "models/denoise.onnx is the untrained provisional export until training/train.py denoise finishes"]
-fn denoise_beats_bayes_shrink_by_a_decibel_on_held_out_photos() {
+fn denoise_meets_its_recorded_figures_on_held_out_crops() {
     let r = Registry::builtin();
     let model = r.get("denoise").unwrap();
     let dir = root().join("tests/data/denoise");

@@ -1,7 +1,8 @@
 """Trains Fovea's built-in models and writes them to models/ (ONNX + metadata + metrics).
 
     python3 training/train.py digits     # ~2 min on 2 cores
-    python3 training/train.py denoise    # ~35 min on 2 cores
+    python3 training/train.py denoise    # ~9 min of one core (1500 iterations of 0.35 s)
+    python3 training/train.py denoise-eval  # re-measure models/denoise.onnx (metrics, fixture)
     python3 training/train.py gradcheck  # finite-difference check of every layer's backward
 
 The script re-runs itself in training/.venv (numpy, scipy, scikit-learn, scikit-image,
@@ -337,6 +338,14 @@ def evaluate_denoise(model, iters):
         "peer": PEER,
         "photos": rows,
         "min_margin_db": min(r["margin"] for r in rows),
+        "mean_margin_db": sum(r["margin"] for r in rows) / len(rows),
+        "acceptance": "issue 11: cnn at least 1 dB above the peer on each photo",
+        "acceptance_met": bool(min(r["margin"] for r in rows) >= 1.0),
+        "architecture": "DnCNN-style: 8 conv 3x3 layers, 32 channels, batch-norm on the 6 inner, "
+                        "predicts the noise (output = input - net(input)); receptive field 17x17",
+        "training_data": "random 32x32 patches (rot90/flip) of the gray photos under ../shared/data "
+                         + ", ".join(TRAIN_DIRS) + " (nearly flat or smaller than 64 px skipped)",
+        "noise": "additive N(0, sigma^2), sigma uniform in 0..0.2 per patch",
         "iterations": iters,
         "batch": 16,
         "patch": 32,
