@@ -160,7 +160,15 @@ async fn uint8_and_int64_tensors_and_output_selection() {
     assert_eq!(a["outputs"][0]["name"], "sum");
     assert_eq!(
         a["outputs"][0]["data"],
-        json!([11.0, -18.0, 33.0, 1099511627776.0 + 250.0, 0.0, 0.0])
+        // FP32: 2^40 + 250 rounds to 2^40 (the spacing of f32 there is 2^17).
+        json!([
+            11.0,
+            -18.0,
+            33.0,
+            f64::from(1_099_511_627_776f32 + 250.0),
+            0.0,
+            0.0
+        ])
     );
     // A UINT8 element out of range.
     let mut bad = body.clone();
@@ -220,7 +228,7 @@ async fn mismatches_are_400_with_expected_and_received() {
     let e = json_of(
         s.post(
             "/v2/models/digits/infer",
-            &post(json!([1, 1, 8, 8]), "FP32", json!([0.5; 3])),
+            &post(json!([1, 1, 8, 8]), "FP32", json!(vec![0.5; 3])),
         )
         .await,
         400,
