@@ -190,7 +190,7 @@ impl TensorData {
     /// Reads `bytes` (little-endian, `dt.size()` bytes per element); `None` when the length is
     /// not a multiple of the element size or a `BOOL` byte is neither 0 nor 1.
     pub fn from_le_bytes(dt: DataType, bytes: &[u8]) -> Option<Self> {
-        if bytes.len() % dt.size() != 0 {
+        if !bytes.len().is_multiple_of(dt.size()) {
             return None;
         }
         fn split<T, const N: usize>(b: &[u8], f: impl Fn([u8; N]) -> T) -> Vec<T> {

@@ -424,7 +424,8 @@ async fn v1_infer_classifies_and_denoises() {
         let top = a["top"].as_array().unwrap();
         assert_eq!(top.len(), 3);
         assert!(top[0]["score"].as_f64() >= top[1]["score"].as_f64());
-        right += usize::from(top[0]["label"] == y[i].to_string());
+        right +=
+            usize::from(top[0]["label"].as_str().and_then(|l| l.parse::<u8>().ok()) == Some(y[i]));
     }
     println!("{right}/20 upscaled held-out digits right over /v1/infer/digits");
     assert!(right >= 19);
