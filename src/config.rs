@@ -153,8 +153,9 @@ pub struct ServeArgs {
     /// gets 503 with Retry-After.
     #[arg(long, env = "FOVEA_MAX_MEMORY", default_value = "8G", value_parser = parse_bytes)]
     pub max_memory: u64,
-    /// Directory of extra ONNX models (`DIR/<name>.onnx`). Model serving is not in this build
-    /// yet: the server refuses to start with this flag rather than ignore it.
+    /// Directory of extra ONNX models (`DIR/<name>.onnx`, optional `DIR/<name>.json` metadata
+    /// for `/v1/infer`), served beside the built-in models (a file replaces a built-in of its
+    /// name). A model that does not load stops the server at start.
     #[arg(long, env = "FOVEA_MODELS")]
     pub models: Option<PathBuf>,
     /// Log format.

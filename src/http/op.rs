@@ -14,8 +14,8 @@
 use std::time::{Duration, Instant};
 
 use axum::body::Bytes;
-use axum::extract::rejection::BytesRejection;
-use axum::extract::{RawQuery, State};
+use axum::extract::rejection::{BytesRejection, RawPathParamsRejection};
+use axum::extract::{RawPathParams, RawQuery, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{MethodRouter, post};
@@ -50,6 +50,9 @@ pub trait Operation: 'static {
     const DESCRIPTION: &'static str = "";
     /// Whether the answer has one main image that `Accept: image/png` returns as the body.
     const MAIN_IMAGE: bool;
+    /// The `{name}` segments of [`Operation::PATH`] ([`OpCtx::path_param`] reads them); the
+    /// document states each with its example (which the example request uses).
+    const PATH_PARAMS: &'static [PathParam] = &[];
     /// An example request body for the OpenAPI document and `/v1/ops`; it must run as written
     /// (images from [`crate::http::examples`]); a test sends it.
     fn example() -> serde_json::Value;
@@ -72,6 +75,17 @@ pub trait Operation: 'static {
     }
     /// Validates, computes and encodes, on a pool worker.
     fn run(req: Self::Request, ctx: &mut OpCtx<'_>) -> Result<Self::Response, ApiError>;
+}
+
+/// A `{name}` segment of an operation's path.
+#[derive(Debug, Clone, Copy)]
+pub struct PathParam {
+    /// The name between the braces.
+    pub name: &'static str,
+    /// What it selects.
+    pub description: &'static str,
+    /// A value the example request runs with.
+    pub example: &'static str,
 }
 
 /// Milliseconds spent in each phase of a request.
@@ -113,9 +127,25 @@ pub struct OpCtx<'a> {
     /// The file of a binary image body ([`crate::http::binary`]): the `image` field.
     body_file: Option<Bytes>,
     timings: Timings,
+    /// The path's `{name}` segments, percent-decoded.
+    params: Vec<(String, String)>,
+    models: std::sync::Arc<crate::infer::Registry>,
 }
 
 impl<'a> OpCtx<'a> {
+    /// The value of the path segment `{name}` ([`Operation::PATH_PARAMS`]).
+    pub fn path_param(&self, name: &str) -> Option<&str> {
+        self.params
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, v)| v.as_str())
+    }
+
+    /// The served model called `name`.
+    pub fn model(&self, name: &str) -> Option<std::sync::Arc<crate::infer::Model>> {
+        self.models.get(name).cloned()
+    }
+
     /// The largest image (`width * height`) a request may bring or make.
     pub fn max_pixels(&self) -> u64 {
         self.limits.max_pixels
@@ -303,6 +333,8 @@ struct JobSettings {
     limits: DecodeLimits,
     binary: Option<Encoding>,
     app: AppState,
+    params: Vec<(String, String)>,
+    models: std::sync::Arc<crate::infer::Registry>,
 }
 
 /// The finished job: the answer's body or error, and its timings.
@@ -440,6 +472,8 @@ fn run_job<O: Operation>(body: JobBody, job: &JobContext<'_>, settings: JobSetti
             queue: ms(job.queued),
             ..Timings::default()
         },
+        params: settings.params.clone(),
+        models: settings.models.clone(),
     };
     let t = Instant::now();
     let max_pixels = settings.limits.max_pixels;
@@ -554,6 +588,7 @@ async fn handle<O: Operation>(
     spec: Option<std::sync::Arc<BinarySpec>>,
     State(app): State<AppState>,
     request_id: Option<axum::Extension<RequestId>>,
+    params: Result<RawPathParams, RawPathParamsRejection>,
     headers: HeaderMap,
     RawQuery(query): RawQuery,
     body: Result<Bytes, BytesRejection>,
@@ -590,6 +625,14 @@ async fn handle<O: Operation>(
             None
         },
         app: app.clone(),
+        params: params
+            .map(|p| {
+                p.iter()
+                    .map(|(k, v)| (k.to_string(), v.to_string()))
+                    .collect()
+            })
+            .unwrap_or_default(),
+        models: app.models().clone(),
     };
     let submitted = app.pool().submit(app.config().deadline, move |job| {
         run_job::<O>(body, job, settings)
@@ -670,6 +713,8 @@ pub struct OpEntry {
     pub description: &'static str,
     /// Whether `Accept: image/png` returns the main image as the body.
     pub main_image: bool,
+    /// The path's `{name}` segments.
+    pub path_params: &'static [PathParam],
     /// The request schema's component name.
     pub request_name: String,
     /// The response schema's component name.
@@ -708,6 +753,7 @@ pub fn entry<O: Operation>() -> OpEntry {
         summary: O::SUMMARY,
         description: O::DESCRIPTION,
         main_image: O::MAIN_IMAGE,
+        path_params: O::PATH_PARAMS,
         request_name: O::Request::name().into_owned(),
         response_name: O::Response::name().into_owned(),
         schemas,
@@ -717,10 +763,11 @@ pub fn entry<O: Operation>() -> OpEntry {
         route: post(
             move |state: State<AppState>,
                   id: Option<axum::Extension<RequestId>>,
+                  params: Result<RawPathParams, RawPathParamsRejection>,
                   headers: HeaderMap,
                   query: RawQuery,
                   body: Result<Bytes, BytesRejection>| {
-                handle::<O>(spec.clone(), state, id, headers, query, body)
+                handle::<O>(spec.clone(), state, id, params, headers, query, body)
             },
         ),
     }
