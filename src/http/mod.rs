@@ -9,8 +9,8 @@
 //!   the router is built from, [`web`] the playground and reference pages.
 
 pub mod access;
-pub mod calibrate;
 pub mod binary;
+pub mod calibrate;
 pub mod codec;
 pub mod color;
 pub mod cost;

@@ -423,7 +423,10 @@ fn add_binary_body(
             params.push(p);
         }
     }
-    post["parameters"] = Value::Array(params);
+    // After the path parameters, if any.
+    let mut all = post["parameters"].as_array().cloned().unwrap_or_default();
+    all.extend(params);
+    post["parameters"] = Value::Array(all);
     // Answered by the connection layer, before routing: no problem body.
     post["responses"]["431"] = json!({"description": "The request head (the request line with its query string, and the headers) is over the server's limit: send long fields in a JSON body"});
     if let Some(content) = post["requestBody"]["content"].as_object_mut() {

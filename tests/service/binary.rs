@@ -77,20 +77,25 @@ async fn every_operation_with_one_image_answers_the_binary_form_as_the_json_form
         else {
             continue;
         };
+        // Path parameters (`/v1/infer/{model}`) take their documented examples.
+        let path = op.path_params.iter().fold(op.path.to_string(), |p, q| {
+            p.replace(&format!("{{{}}}", q.name), q.example)
+        });
+        let path = path.as_str();
         if !op.binary_body {
-            let resp = post_file(&s, op.path, "", "image/png", &file, None).await;
+            let resp = post_file(&s, path, "", "image/png", &file, None).await;
             problem(resp, 415).await;
             continue;
         }
         fields.remove("image");
         let query = fovea::loadtest::binary_query(&fields);
-        let want = s.post(op.path, &op.example).await;
-        assert_eq!(want.status(), 200, "{}", op.path);
+        let want = s.post(path, &op.example).await;
+        assert_eq!(want.status(), 200, "{path}");
         let want: Value = want.json().await.unwrap();
-        let got = post_file(&s, op.path, &query, "image/png", &file, None).await;
-        assert_eq!(got.status(), 200, "{}?{query}", op.path);
+        let got = post_file(&s, path, &query, "image/png", &file, None).await;
+        assert_eq!(got.status(), 200, "{path}?{query}");
         let got: Value = got.json().await.unwrap();
-        assert_eq!(untimed(got), untimed(want), "{}?{query}", op.path);
+        assert_eq!(untimed(got), untimed(want), "{path}?{query}");
         tried += 1;
     }
     assert!(tried >= 30, "only {tried} operations take a binary body");

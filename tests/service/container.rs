@@ -175,16 +175,29 @@ async fn the_binary_runs_as_the_image_runs_it() {
         .spawn()
         .unwrap();
     let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
-    // Every log line is one JSON object; the first says where it listens.
-    let first = lines.next().expect("no log line").unwrap();
-    let v: serde_json::Value =
-        serde_json::from_str(&first).unwrap_or_else(|e| panic!("not JSON: {first:?}: {e}"));
-    assert!(
-        v["fields"]["message"]
+    // Every log line is one JSON object; one of the start-up lines (after e.g. the models
+    // loaded) says where it listens.
+    let listening = format!("0.0.0.0:{port}");
+    let mut startup = Vec::new();
+    loop {
+        let line = lines
+            .next()
+            .expect("no line says where it listens")
+            .unwrap();
+        let v: serde_json::Value =
+            serde_json::from_str(&line).unwrap_or_else(|e| panic!("not JSON: {line:?}: {e}"));
+        let says = v["fields"]["message"]
             .as_str()
-            .is_some_and(|m| m.contains(&format!("0.0.0.0:{port}"))),
-        "{v}"
-    );
+            .is_some_and(|m| m.contains(&listening));
+        startup.push(v);
+        if says {
+            break;
+        }
+        assert!(
+            startup.len() < 8,
+            "no start-up line names {listening}: {startup:?}"
+        );
+    }
     if root {
         let status = std::fs::read_to_string(format!("/proc/{}/status", child.id())).unwrap();
         let uid = status.lines().find(|l| l.starts_with("Uid:")).unwrap();

@@ -2,8 +2,8 @@
 //!
 //! Modules:
 mod access; // API keys (401), per-key rate limits (429), CORS when configured
-mod calibrate; // /v1/calibrate/*: DLT, corners, camera, stereo, rectify (then disparity), undistort, project, focal; deadline; 422s
 mod binary; // binary image bodies (Content-Type: image/*, fields in the query) equal the JSON form; 415s, 422s
+mod calibrate; // /v1/calibrate/*: DLT, corners, camera, stereo, rectify (then disparity), undistort, project, focal; deadline; 422s
 mod codec; // every input format and output encoding through /v1/filter/gaussian
 mod common; // the harness: start a server in-process or as the real binary, helpers
 mod connections; // slow and many clients: header/body timeouts, connection cap, idle keep-alive, early answers

@@ -184,7 +184,8 @@ fn occluded_left_border_is_flagged_and_filled() {
 
 #[test]
 fn budget_and_parameters_are_validated() {
-    let (left, right) = shifted_pair(16, 16, 2);
+    // Wider than the default 64 disparities, which must stay under the width.
+    let (left, right) = shifted_pair(80, 16, 2);
     let p = StereoParams {
         max_disparity: 64,
         max_cost_volume_bytes: 1000,
@@ -243,6 +244,15 @@ fn budget_and_parameters_are_validated() {
             Err(KernelError::Invalid { field, .. }) => assert_eq!(field, f),
             other => panic!("{f}: {other:?}"),
         }
+    }
+    // As many disparities as columns leaves no column matched.
+    let wide = StereoParams {
+        max_disparity: 80,
+        ..StereoParams::default()
+    };
+    match disparity(&left, &right, &wide, Stop::never()) {
+        Err(KernelError::Invalid { field, .. }) => assert_eq!(field, "max_disparity"),
+        other => panic!("{other:?}"),
     }
     let small = Image::zeros(8, 16, 1);
     assert!(matches!(
