@@ -62,6 +62,10 @@ async fn health_metadata_and_unknown_models() {
     json_of(s.get("/v2/health/live").await, 200).await;
     json_of(s.get("/v2/health/ready").await, 200).await;
     let m = json_of(s.get("/v2/models/digits").await, 200).await;
+    let index = json_of(s.get("/v2/models").await, 200).await;
+    let listed: Vec<&Value> = index["models"].as_array().unwrap().iter().collect();
+    assert!(listed.iter().any(|l| **l == m), "{index}");
+    assert!(listed.iter().any(|l| l["name"] == "denoise"), "{index}");
     assert_eq!(
         m["inputs"],
         json!([{"name": "input", "datatype": "FP32", "shape": [-1, 1, 8, 8]}])

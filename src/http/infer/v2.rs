@@ -1,6 +1,6 @@
 //! The Open Inference Protocol (KServe v2) over HTTP, with Triton's binary tensor extension.
 //!
-//! Routes ([`ROUTES`]): `GET /v2` (server metadata), `GET /v2/health/live`,
+//! Routes ([`ROUTES`]): `GET /v2` (server metadata), `GET /v2/models` (every model's metadata), `GET /v2/health/live`,
 //! `GET /v2/health/ready` (503 while draining), `GET /v2/models/{name}` (model metadata: inputs
 //! and outputs with name, datatype, shape; `-1` is a free dimension), `GET
 //! /v2/models/{name}/ready`, `POST /v2/models/{name}/infer`. Errors are `{"error": "..."}`:
@@ -57,6 +57,11 @@ pub const ROUTES: &[(&str, &str, &str)] = &[
         "Open Inference Protocol: 200 once the models are loaded, 503 while draining",
     ),
     (
+        "/v2/models",
+        "get",
+        "The models served: each one's metadata (an index beside the protocol's per-model routes)",
+    ),
+    (
         "/v2/models/{name}",
         "get",
         "Open Inference Protocol: model metadata (inputs and outputs: name, datatype, shape)",
@@ -82,6 +87,7 @@ pub fn routes(router: Router<AppState>) -> Router<AppState> {
             get(|| async { ok_json(json!({"live": true})) }),
         )
         .route("/v2/health/ready", get(server_ready))
+        .route("/v2/models", get(model_index))
         .route("/v2/models/{name}", get(model_meta))
         .route("/v2/models/{name}/ready", get(model_ready))
         .route("/v2/models/{name}/infer", post(infer))
@@ -171,6 +177,13 @@ pub fn model_metadata(m: &Model) -> Value {
         "inputs": m.inputs().iter().map(spec_json).collect::<Vec<_>>(),
         "outputs": m.outputs().iter().map(spec_json).collect::<Vec<_>>(),
     })
+}
+
+/// `{"models": [metadata of each model, by name]}`.
+async fn model_index(State(app): State<AppState>) -> Response {
+    let mut models: Vec<&std::sync::Arc<Model>> = app.models().iter().collect();
+    models.sort_by(|a, b| a.name().cmp(b.name()));
+    ok_json(json!({"models": models.into_iter().map(|m| model_metadata(m)).collect::<Vec<_>>()}))
 }
 
 async fn model_meta(State(app): State<AppState>, Path(name): Path<String>) -> Response {
@@ -757,6 +770,10 @@ pub fn document_paths() -> Vec<(String, Value)> {
                 "200": ok("Ready", flag("ready")),
                 "503": error_answer("Draining")
             }}),
+            "/v2/models" => json!({"responses": {"200": ok("Every model served, by name", json!({
+                "type": "object", "required": ["models"],
+                "properties": {"models": {"type": "array", "items": sref("V2ModelMetadata")}}
+            }))}}),
             "/v2/models/{name}" => keyed(json!({"parameters": name_param, "responses": {
                 "200": ok("Model metadata", sref("V2ModelMetadata")),
                 "404": error_answer("Unknown model")
