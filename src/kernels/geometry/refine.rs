@@ -19,10 +19,11 @@
 //! image, the shift runs past `max_shift` or the zero-mean normalised correlation of the
 //! aligned patches stays under `min_zncc`. Coordinates are pixel centres, both images gray.
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Matrix3;
 use rayon::prelude::*;
 
 use super::Point;
+use super::normalize::apply_homography as apply;
 use crate::kernels::Image;
 use crate::kernels::flow::pyramid::bilinear;
 
@@ -48,11 +49,6 @@ impl Default for RefineParams {
             min_zncc: 0.8,
         }
     }
-}
-
-fn apply(h: &Matrix3<f64>, p: [f64; 2]) -> Option<[f64; 2]> {
-    let v = h * Vector3::new(p[0], p[1], 1.0);
-    (v[2].abs() > 1e-12).then(|| [v[0] / v[2], v[1] / v[2]])
 }
 
 fn inside(img: &Image, p: [f64; 2], margin: f64) -> bool {
