@@ -14,7 +14,7 @@ import fs from "node:fs";
 import os from "node:os";
 import path from "node:path";
 import { chromium } from "playwright-core";
-import { artifacts, KEY, root, startServer } from "./harness.mjs";
+import { arrowTo, artifacts, canvasStats, checkDecoders, KEY, root, run, runEveryExample, shiftTabTo, startServer, tabTo } from "./harness.mjs";
 
 let server;
 let keyed;
@@ -70,21 +70,6 @@ async function open(url) {
   await page.goto(url);
   await page.waitForSelector("body[data-ready]", { timeout: 20000 });
   return page;
-}
-
-async function run(page, status = "200") {
-  await page.click("#run");
-  await page.waitForSelector(`#results[data-status="${status}"]:not([aria-busy])`, { timeout: 60000 });
-}
-
-/** Distinct colours and the size of a canvas. */
-async function canvasStats(page, selector) {
-  return page.$eval(selector, (c) => {
-    const d = c.getContext("2d").getImageData(0, 0, c.width, c.height).data;
-    const colours = new Set();
-    for (let i = 0; i < d.length; i += 4 * 7) colours.add((d[i] << 16) | (d[i + 1] << 8) | d[i + 2]);
-    return { width: Number(c.dataset.width), height: Number(c.dataset.height), colours: colours.size };
-  });
 }
 
 test("gaussian on a bundled sample shows the output image at the input's size", async () => {
@@ -229,25 +214,10 @@ test("every operation of /v1/ops runs its documented example from the form", asy
   const page = await open(`${server.base}/`);
   const paths = await page.$$eval("#op option", (os) => os.map((o) => o.value));
   assert.deepEqual([...paths].sort(), ops.map((o) => o.path).sort(), "the picker lists /v1/ops");
-  const failed = [];
-  const skipped = [];
-  for (const op of ops) {
-    await page.selectOption("#op", op.path);
-    await page.waitForFunction((p) => document.querySelector("#status").textContent.startsWith(`${p} ready`), op.path);
-    // A path parameter with no example in the document (a model name, say) cannot be guessed.
-    const unnamed = await page.$$eval('[data-field^="path:"] input, [data-field^="path:"] select', (es) => es.filter((e) => !e.value).length);
-    if (unnamed) {
-      skipped.push(op.path);
-      continue;
-    }
-    await page.click("#run");
-    await page.waitForSelector("#results[data-status]:not([aria-busy])", { timeout: 60000 });
-    const status = await page.getAttribute("#results", "data-status");
-    if (status !== "200") failed.push(`${op.path}: ${status} ${await page.textContent("#error-summary")}`);
-  }
-  if (skipped.length) console.log(`not run (a path parameter without an example): ${skipped.join(", ")}`);
-  assert.ok(skipped.length < ops.length / 2, `skipped ${skipped}`);
-  assert.deepEqual(failed, []);
+  await runEveryExample(page, ops, async (p) => {
+    await page.selectOption("#op", p);
+    await page.waitForFunction((p) => document.querySelector("#status").textContent.startsWith(`${p} ready`), p);
+  });
   await page.close();
 });
 
@@ -346,74 +316,9 @@ test("the reference lists every operation with its parameters, ranges and errors
 
 test("the page's decoders and colour maps agree with the server's", async () => {
   const page = await open(`${server.base}/`);
-  const r = await page.evaluate(async () => {
-    const D = await import("/web/js/decode.js");
-    const R = await import("/web/js/render.js");
-    const ops = (await (await fetch("/v1/ops")).json()).operations;
-    const post = async (path, body) =>
-      (await fetch(path, { method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify(body) })).json();
-    const example = (p) => ops.find((o) => o.path === p).example;
-    // One image in every output encoding: png16, png and pfm against raw (grayscale: one path
-    // for every encoding, values in [0, 1]).
-    const g = example("/v1/filter/grayscale");
-    const raw = await D.decodeOutput((await post("/v1/filter/grayscale", { ...g, encoding: "raw" })).image);
-    const err = {};
-    for (const enc of ["png16", "png", "pfm"]) {
-      const img = await D.decodeOutput((await post("/v1/filter/grayscale", { ...g, encoding: enc })).image);
-      let e = img.values.length === raw.values.length ? 0 : Infinity;
-      for (let i = 0; i < raw.values.length; i++) e = Math.max(e, Math.abs(img.values[i] - raw.values[i]));
-      err[enc] = e;
-    }
-    // The server's own pictures (`visualize`) against the page's.
-    const diff = async (path, field, name) => {
-      const a = await post(path, { ...example(path), visualize: true });
-      const pic = await D.decodeOutput(a.picture);
-      const mine = R.picture(await D.decodeOutput(a[field]), name).rgba;
-      let d = 0;
-      for (let i = 0; i < pic.width * pic.height; i++) {
-        for (let c = 0; c < 3; c++) d = Math.max(d, Math.abs(mine[4 * i + c] - Math.round(pic.values[3 * i + c] * 255)));
-      }
-      return d;
-    };
-    return { err, disparity: await diff("/v1/stereo/disparity", "disparity", "disparity"), flow: await diff("/v1/flow/dense", "flow", "flow") };
-  });
-  console.log(`decoders: max |error| vs raw ${JSON.stringify(r.err)}; pictures: max level difference disparity ${r.disparity}, flow ${r.flow}`);
-  assert.equal(r.err.pfm, 0);
-  assert.ok(r.err.png16 <= 0.5 / 65535 + 1e-7, `png16 ${r.err.png16}`);
-  assert.ok(r.err.png <= 0.5 / 255 + 1e-6, `png ${r.err.png}`);
-  assert.ok(r.disparity <= 2, `disparity picture differs by ${r.disparity} levels`);
-  assert.ok(r.flow <= 2, `flow picture differs by ${r.flow} levels`);
+  await checkDecoders(page);
   await page.close();
 });
-
-/** Tab (at most `max` times) until the focused element matches `selector`. */
-async function tabTo(page, selector, max = 80) {
-  for (let i = 0; i < max; i++) {
-    if (await page.evaluate((s) => !!document.activeElement && document.activeElement.matches(s), selector)) return i;
-    await page.keyboard.press("Tab");
-  }
-  throw new Error(`${selector} not reached in ${max} Tab presses`);
-}
-
-/** Shift+Tab (at most `max` times) until the focused element matches `selector`. */
-async function shiftTabTo(page, selector, max = 40) {
-  for (let i = 0; i < max; i++) {
-    if (await page.evaluate((s) => !!document.activeElement && document.activeElement.matches(s), selector)) return;
-    await page.keyboard.down("Shift");
-    await page.keyboard.press("Tab");
-    await page.keyboard.up("Shift");
-  }
-  throw new Error(`${selector} not reached in ${max} Shift+Tab presses`);
-}
-
-/** Arrow down a focused closed <select> until its value is `value`. */
-async function arrowTo(page, value, max = 80) {
-  for (let i = 0; i < max; i++) {
-    if ((await page.evaluate(() => document.activeElement.value)) === value) return;
-    await page.keyboard.press("ArrowDown");
-  }
-  throw new Error(`option ${value} not reached with the arrow keys`);
-}
 
 test("every control of every operation's form has an accessible name (Chromium's accessibility tree)", async () => {
   const ops = (await (await fetch(`${server.base}/v1/ops`)).json()).operations;

@@ -54,25 +54,9 @@ if [[ ! -x "$bin" ]]; then
 fi
 
 # --- the virtualenv --------------------------------------------------------------------------
-stamp="$venv/.requirements.sha256"
-want="$(sha256sum "$here/requirements.txt" | cut -d' ' -f1)"
-if [[ ! -x "$venv/bin/schemathesis" || "$(cat "$stamp" 2>/dev/null)" != "$want" ]]; then
-    if ! python3 -c 'import ensurepip, venv' 2>/dev/null; then
-        log "python3 has no venv/ensurepip: installing python3-venv"
-        if [[ "$(id -u)" == 0 ]] && command -v apt-get >/dev/null; then
-            DEBIAN_FRONTEND=noninteractive apt-get install -y -q python3-venv >/dev/null ||
-                { apt-get update -q >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -q python3-venv >/dev/null; }
-        else
-            log "cannot install python3-venv (not root or no apt-get)"
-            exit 2
-        fi
-    fi
-    log "creating $venv from requirements.txt"
-    rm -rf "$venv"
-    python3 -m venv "$venv"
-    "$venv/bin/python" -m pip install -q --disable-pip-version-check -r "$here/requirements.txt"
-    echo "$want" >"$stamp"
-fi
+# shellcheck source=../../.ci/venv.sh
+source "$root/.ci/venv.sh"
+ensure_venv "$venv" "$here/requirements.txt" schemathesis
 
 # --- the server ------------------------------------------------------------------------------
 mkdir -p "$out"
