@@ -20,8 +20,8 @@ use super::camera::{
     rotation_vector, skew, undistort_pixel,
 };
 use super::zhang::{
-    Accumulator, ITERATIONS, MAX_POINTS_PER_VIEW, MAX_VIEWS, MIN_POINTS_PER_VIEW, Pose,
-    plane_frame, pose_from_homography,
+    Accumulator, ITERATIONS, MAX_VIEWS, Pose, check_view_points, check_world, plane_frame,
+    pose_from_homography,
 };
 use crate::kernels::geometry::lm::{LmParams, Problem, levenberg_marquardt_stop};
 use crate::kernels::geometry::transform::fit_homography;
@@ -78,36 +78,9 @@ pub fn check_stereo_views(views: &[StereoView]) -> Result<(), KernelError> {
         ));
     }
     for (i, v) in views.iter().enumerate() {
-        let n = v.world.len();
-        if !(MIN_POINTS_PER_VIEW..=MAX_POINTS_PER_VIEW).contains(&n) {
-            return Err(KernelError::invalid(
-                format!("views[{i}].world"),
-                format!("must hold {MIN_POINTS_PER_VIEW} to {MAX_POINTS_PER_VIEW} points, got {n}"),
-            ));
-        }
-        for (name, pts) in [("left", &v.left), ("right", &v.right)] {
-            if pts.len() != n {
-                return Err(KernelError::invalid(
-                    format!("views[{i}].{name}"),
-                    format!(
-                        "must hold as many points as views[{i}].world ({n}), got {}",
-                        pts.len()
-                    ),
-                ));
-            }
-            if pts.iter().any(|p| !p.iter().all(|c| c.is_finite())) {
-                return Err(KernelError::invalid(
-                    format!("views[{i}].{name}"),
-                    "coordinates must be finite",
-                ));
-            }
-        }
-        if v.world.iter().any(|p| !p.iter().all(|c| c.is_finite())) {
-            return Err(KernelError::invalid(
-                format!("views[{i}].world"),
-                "coordinates must be finite",
-            ));
-        }
+        check_world(i, &v.world)?;
+        check_view_points(i, "left", &v.left, v.world.len())?;
+        check_view_points(i, "right", &v.right, v.world.len())?;
     }
     Ok(())
 }

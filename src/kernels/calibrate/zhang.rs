@@ -131,37 +131,46 @@ pub fn check_views(views: &[View], min_views: usize) -> Result<(), KernelError> 
         ));
     }
     for (i, v) in views.iter().enumerate() {
-        if v.image.len() != v.world.len() {
-            return Err(KernelError::invalid(
-                format!("views[{i}].image"),
-                format!(
-                    "must hold as many points as views[{i}].world ({}), got {}",
-                    v.world.len(),
-                    v.image.len()
-                ),
-            ));
-        }
-        if v.world.len() < MIN_POINTS_PER_VIEW || v.world.len() > MAX_POINTS_PER_VIEW {
-            return Err(KernelError::invalid(
-                format!("views[{i}].world"),
-                format!(
-                    "must hold {MIN_POINTS_PER_VIEW} to {MAX_POINTS_PER_VIEW} points, got {}",
-                    v.world.len()
-                ),
-            ));
-        }
-        if v.world.iter().any(|p| !p.iter().all(|c| c.is_finite())) {
-            return Err(KernelError::invalid(
-                format!("views[{i}].world"),
-                "coordinates must be finite",
-            ));
-        }
-        if v.image.iter().any(|p| !p.iter().all(|c| c.is_finite())) {
-            return Err(KernelError::invalid(
-                format!("views[{i}].image"),
-                "coordinates must be finite",
-            ));
-        }
+        check_world(i, &v.world)?;
+        check_view_points(i, "image", &v.image, v.world.len())?;
+    }
+    Ok(())
+}
+
+/// Checks `views[i].world`: [`MIN_POINTS_PER_VIEW`] to [`MAX_POINTS_PER_VIEW`] points, every
+/// coordinate finite.
+pub(crate) fn check_world(i: usize, world: &[[f64; 3]]) -> Result<(), KernelError> {
+    let n = world.len();
+    if !(MIN_POINTS_PER_VIEW..=MAX_POINTS_PER_VIEW).contains(&n) {
+        return Err(KernelError::invalid(
+            format!("views[{i}].world"),
+            format!("must hold {MIN_POINTS_PER_VIEW} to {MAX_POINTS_PER_VIEW} points, got {n}"),
+        ));
+    }
+    check_view_points(i, "world", world, n)
+}
+
+/// Checks `views[i].<name>`: `n` points (as many as `views[i].world`), every coordinate finite.
+pub(crate) fn check_view_points<const D: usize>(
+    i: usize,
+    name: &str,
+    pts: &[[f64; D]],
+    n: usize,
+) -> Result<(), KernelError> {
+    if pts.len() != n {
+        return Err(KernelError::invalid(
+            format!("views[{i}].{name}"),
+            format!(
+                "must hold as many points as views[{i}].world ({n}), got {}",
+                pts.len()
+            ),
+        ));
+    }
+    if pts.iter().any(|p| !p.iter().all(|c| c.is_finite())) {
+        return Err(KernelError::invalid(
+            format!("views[{i}].{name}"),
+            "coordinates must be finite",
+        ));
     }
     Ok(())
 }
