@@ -1,18 +1,30 @@
 //! Cached FFT plans and 2-D transforms on `f32` planes.
 //!
-//! Plans are built once per (length, direction) by a process-wide [`rustfft::FftPlanner`] and
-//! shared as `Arc<dyn Fft<f32>>` across threads, as RustFFT recommends. A 2-D transform is rows
-//! then columns; columns are done by transposing in cache-sized tiles so every 1-D FFT runs on
-//! contiguous memory.
+//! Plans are built once per (kind, length, direction) by process-wide planners
+//! ([`rustfft::FftPlanner`] for complex transforms, [`realfft::RealFftPlanner`] for real-input
+//! ones) and shared as `Arc`s across threads, as RustFFT recommends. The cache is bounded: past
+//! [`MAX_PLANS`] distinct plans (sizes come from requests) the planners and their plans are
+//! dropped and rebuilt on demand, so memory cannot grow with the number of sizes served.
+//!
+//! A 2-D transform is rows then columns, both across the cores (rayon). Rows are contiguous;
+//! columns are done in blocks of [`COLUMN_BLOCK`]: a block is gathered into contiguous
+//! scratch, transformed, and scattered back, so every 1-D FFT runs on contiguous memory and the
+//! plane is read row-segment by row-segment.
 //!
 //! Convention (unnormalised, as NumPy): forward `X(u, v) = sum_{x,y} x(x, y) e^{-2 pi j (ux/W +
 //! vy/H)}`, inverse without the `1/(WH)` factor; [`fft2`] with `Direction::Inverse` followed by
 //! a division by `W * H` undoes [`fft2`] forward.
+//!
+//! Real input ([`rfft2`], [`irfft2`]): the spectrum of a real plane is Hermitian,
+//! `X(W - u, H - v) = conj X(u, v)`, so only the half `u = 0 ..= W/2` is kept (NumPy's `rfft2`
+//! layout: `H` rows of [`half_width`]`(W) = W/2 + 1` values, row `v` holding frequency `v`).
+//! A real-input transform costs about half a complex one.
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex, OnceLock};
 
 use rayon::prelude::*;
+use realfft::{ComplexToReal, FftError, RealFftPlanner, RealToComplex};
 pub use rustfft::num_complex::Complex32;
 use rustfft::{Fft, FftDirection, FftPlanner};
 
@@ -25,27 +37,96 @@ pub enum Direction {
     Inverse,
 }
 
-type PlanCache = Mutex<(
-    FftPlanner<f32>,
-    HashMap<(usize, Direction), Arc<dyn Fft<f32>>>,
-)>;
+/// Most plans the cache holds before it starts afresh (each 2-D size needs up to four).
+pub const MAX_PLANS: usize = 64;
 
-fn cache() -> &'static PlanCache {
-    static CACHE: OnceLock<PlanCache> = OnceLock::new();
-    CACHE.get_or_init(|| Mutex::new((FftPlanner::new(), HashMap::new())))
+/// Columns transformed together by the column pass of the 2-D transforms.
+pub const COLUMN_BLOCK: usize = 16;
+
+#[derive(Default)]
+struct Plans {
+    complex: HashMap<(usize, Direction), Arc<dyn Fft<f32>>>,
+    forward_real: HashMap<usize, Arc<dyn RealToComplex<f32>>>,
+    inverse_real: HashMap<usize, Arc<dyn ComplexToReal<f32>>>,
 }
 
-/// The cached plan for a 1-D transform of `len` points.
+struct PlanCache {
+    planner: FftPlanner<f32>,
+    real_planner: RealFftPlanner<f32>,
+    plans: Plans,
+}
+
+impl PlanCache {
+    fn new() -> Self {
+        Self {
+            planner: FftPlanner::new(),
+            real_planner: RealFftPlanner::new(),
+            plans: Plans::default(),
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.plans.complex.len() + self.plans.forward_real.len() + self.plans.inverse_real.len()
+    }
+
+    /// Drops everything (planners cache their own sub-plans) once the cache is full.
+    fn make_room(&mut self) {
+        if self.len() >= MAX_PLANS {
+            *self = Self::new();
+        }
+    }
+}
+
+fn cache() -> std::sync::MutexGuard<'static, PlanCache> {
+    static CACHE: OnceLock<Mutex<PlanCache>> = OnceLock::new();
+    CACHE
+        .get_or_init(|| Mutex::new(PlanCache::new()))
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+}
+
+/// The cached plan for a 1-D complex transform of `len` points.
 pub fn plan(len: usize, direction: Direction) -> Arc<dyn Fft<f32>> {
-    let mut guard = cache().lock().unwrap_or_else(|e| e.into_inner());
-    let (planner, plans) = &mut *guard;
-    plans
-        .entry((len, direction))
-        .or_insert_with(|| match direction {
-            Direction::Forward => planner.plan_fft(len, FftDirection::Forward),
-            Direction::Inverse => planner.plan_fft(len, FftDirection::Inverse),
-        })
-        .clone()
+    let mut c = cache();
+    if let Some(p) = c.plans.complex.get(&(len, direction)) {
+        return p.clone();
+    }
+    c.make_room();
+    let p = match direction {
+        Direction::Forward => c.planner.plan_fft(len, FftDirection::Forward),
+        Direction::Inverse => c.planner.plan_fft(len, FftDirection::Inverse),
+    };
+    c.plans.complex.insert((len, direction), p.clone());
+    p
+}
+
+/// The cached plan for a 1-D real-to-complex transform of `len` real points.
+pub fn plan_real_forward(len: usize) -> Arc<dyn RealToComplex<f32>> {
+    let mut c = cache();
+    if let Some(p) = c.plans.forward_real.get(&len) {
+        return p.clone();
+    }
+    c.make_room();
+    let p = c.real_planner.plan_fft_forward(len);
+    c.plans.forward_real.insert(len, p.clone());
+    p
+}
+
+/// The cached plan for a 1-D complex-to-real (inverse, unnormalised) transform of `len` points.
+pub fn plan_real_inverse(len: usize) -> Arc<dyn ComplexToReal<f32>> {
+    let mut c = cache();
+    if let Some(p) = c.plans.inverse_real.get(&len) {
+        return p.clone();
+    }
+    c.make_room();
+    let p = c.real_planner.plan_fft_inverse(len);
+    c.plans.inverse_real.insert(len, p.clone());
+    p
+}
+
+/// How many plans the cache holds now (at most [`MAX_PLANS`]).
+pub fn cached_plans() -> usize {
+    cache().len()
 }
 
 /// The smallest `n >= len` whose only prime factors are 2, 3 and 5 (fast FFT sizes).
@@ -65,15 +146,76 @@ pub fn good_size(len: usize) -> usize {
     }
 }
 
+/// Width `W / 2 + 1` of the half spectrum of a real plane `W` wide.
+#[inline]
+pub fn half_width(w: usize) -> usize {
+    w / 2 + 1
+}
+
+/// Rows of a `len`-wide plane per rayon task: about 64 KiB of complex data.
+fn row_batch(len: usize) -> usize {
+    (8192 / len.max(1)).max(1)
+}
+
 /// Transforms every length-`len` row of `data` in place, rows in parallel.
 fn rows(data: &mut [Complex32], len: usize, direction: Direction) {
     let fft = plan(len, direction);
     let scratch_len = fft.get_inplace_scratch_len();
-    // Batches of rows per task amortise the scratch allocation.
-    let batch = (len * 64).max(len);
-    data.par_chunks_mut(batch).for_each_init(
+    data.par_chunks_mut(len * row_batch(len)).for_each_init(
         || vec![Complex32::default(); scratch_len],
         |scratch, chunk| fft.process_with_scratch(chunk, scratch),
+    );
+}
+
+/// A raw pointer the column blocks share; each block touches only its own columns.
+#[derive(Clone, Copy)]
+struct SharedPlane(*mut Complex32);
+// SAFETY: `columns` hands every task a disjoint set of columns, so no two threads touch the
+// same element through the pointer, and the borrow it came from outlives the parallel loop.
+unsafe impl Send for SharedPlane {}
+unsafe impl Sync for SharedPlane {}
+
+/// Transforms every column (length `h`) of a `w x h` row-major plane in place, blocks of
+/// [`COLUMN_BLOCK`] columns in parallel.
+fn columns(data: &mut [Complex32], w: usize, h: usize, direction: Direction) {
+    assert_eq!(data.len(), w * h);
+    if w == 0 || h <= 1 {
+        return;
+    }
+    let fft = plan(h, direction);
+    let scratch_len = fft.get_inplace_scratch_len();
+    let plane = SharedPlane(data.as_mut_ptr());
+    let blocks = w.div_ceil(COLUMN_BLOCK);
+    (0..blocks).into_par_iter().for_each_init(
+        || {
+            (
+                vec![Complex32::default(); COLUMN_BLOCK * h],
+                vec![Complex32::default(); scratch_len],
+            )
+        },
+        |(buf, scratch), b| {
+            let plane = plane;
+            let x0 = b * COLUMN_BLOCK;
+            let nb = COLUMN_BLOCK.min(w - x0);
+            let buf = &mut buf[..nb * h];
+            for y in 0..h {
+                // SAFETY: columns x0 .. x0 + nb of row y lie inside `data` and belong to this
+                // block alone.
+                let seg = unsafe { std::slice::from_raw_parts(plane.0.add(y * w + x0), nb) };
+                for (i, &z) in seg.iter().enumerate() {
+                    buf[i * h + y] = z;
+                }
+            }
+            fft.process_with_scratch(buf, scratch);
+            for y in 0..h {
+                // SAFETY: as above.
+                let seg =
+                    unsafe { std::slice::from_raw_parts_mut(plane.0.add(y * w + x0), nb) };
+                for (i, z) in seg.iter_mut().enumerate() {
+                    *z = buf[i * h + y];
+                }
+            }
+        },
     );
 }
 
@@ -100,24 +242,109 @@ pub fn fft2(data: &mut [Complex32], w: usize, h: usize, direction: Direction) {
         return;
     }
     rows(data, w, direction);
-    let mut t = vec![Complex32::default(); w * h];
-    transpose(data, w, h, &mut t);
-    rows(&mut t, h, direction);
-    transpose(&t, h, w, data);
+    columns(data, w, h, direction);
 }
 
-/// Forward 2-D FFT of a real plane.
-pub fn fft2_real(plane: &[f32], w: usize, h: usize) -> Vec<Complex32> {
-    let mut data: Vec<Complex32> = plane.iter().map(|&v| Complex32::new(v, 0.0)).collect();
-    fft2(&mut data, w, h, Direction::Forward);
-    data
+/// Forward 2-D FFT of a real `w x h` plane: the half spectrum, `h` rows of
+/// [`half_width`]`(w)` values, `out[v * (w/2 + 1) + u] = X(u, v)` for `u <= w / 2`
+/// (unnormalised, as NumPy's `rfft2`).
+pub fn rfft2(plane: &[f32], w: usize, h: usize) -> Vec<Complex32> {
+    assert_eq!(plane.len(), w * h, "rfft2: buffer is not w x h");
+    let hw = half_width(w);
+    let mut out = vec![Complex32::default(); hw * h];
+    if w == 0 || h == 0 {
+        return out;
+    }
+    let fft = plan_real_forward(w);
+    let batch = row_batch(w);
+    out.par_chunks_mut(hw * batch)
+        .zip(plane.par_chunks(w * batch))
+        .for_each_init(
+            || (vec![0.0f32; w], fft.make_scratch_vec()),
+            |(row, scratch), (dst, src)| {
+                for (d, s) in dst.chunks_exact_mut(hw).zip(src.chunks_exact(w)) {
+                    row.copy_from_slice(s);
+                    fft.process_with_scratch(row, d, scratch)
+                        .expect("rfft2: buffer lengths match the plan");
+                }
+            },
+        );
+    columns(&mut out, hw, h, Direction::Forward);
+    out
 }
 
-/// Inverse 2-D FFT normalised by `1/(WH)`, keeping the real part.
-pub fn ifft2_real(mut spectrum: Vec<Complex32>, w: usize, h: usize) -> Vec<f32> {
-    fft2(&mut spectrum, w, h, Direction::Inverse);
+/// Inverse of [`rfft2`], normalised by `1/(WH)`: the real `w x h` plane whose half spectrum is
+/// `half` (consumed as scratch). `half` is read as the half of a Hermitian spectrum: the
+/// imaginary parts the real transform cannot carry (those of columns 0 and, for even `w`,
+/// `w / 2` after the column pass) are dropped, so for any spectrum `F` this returns the real
+/// part of its inverse when given the half of `(F(k) + conj F(-k)) / 2`.
+pub fn irfft2(mut half: Vec<Complex32>, w: usize, h: usize) -> Vec<f32> {
+    let hw = half_width(w);
+    assert_eq!(half.len(), hw * h, "irfft2: buffer is not (w/2 + 1) x h");
+    let mut out = vec![0.0f32; w * h];
+    if w == 0 || h == 0 {
+        return out;
+    }
+    columns(&mut half, hw, h, Direction::Inverse);
+    let fft = plan_real_inverse(w);
     let s = 1.0 / (w * h) as f32;
-    spectrum.iter().map(|c| c.re * s).collect()
+    let batch = row_batch(w);
+    out.par_chunks_mut(w * batch)
+        .zip(half.par_chunks_mut(hw * batch))
+        .for_each_init(
+            || fft.make_scratch_vec(),
+            |scratch, (dst, src)| {
+                for (d, s_row) in dst.chunks_exact_mut(w).zip(src.chunks_exact_mut(hw)) {
+                    match fft.process_with_scratch(s_row, d, scratch) {
+                        Ok(()) | Err(FftError::InputValues(..)) => {}
+                        Err(e) => panic!("irfft2: {e}"),
+                    }
+                    d.iter_mut().for_each(|v| *v *= s);
+                }
+            },
+        );
+    out
+}
+
+/// The full `w x h` spectrum from a half spectrum of [`rfft2`] (Hermitian symmetry).
+pub fn expand_half(half: &[Complex32], w: usize, h: usize) -> Vec<Complex32> {
+    let hw = half_width(w);
+    assert_eq!(half.len(), hw * h);
+    let mut out = vec![Complex32::default(); w * h];
+    out.par_chunks_mut(w.max(1)).enumerate().for_each(|(v, row)| {
+        let nv = (h - v) % h;
+        row[..hw.min(w)].copy_from_slice(&half[v * hw..v * hw + hw.min(w)]);
+        for (u, z) in row.iter_mut().enumerate().skip(hw) {
+            *z = half[nv * hw + (w - u)].conj();
+        }
+    });
+    out
+}
+
+/// The half (columns `0 ..= w/2`) of the Hermitian part `(F(k) + conj F(-k)) / 2` of a full
+/// `w x h` spectrum: what [`irfft2`] turns into `Re(IFFT(F)) / (WH)`.
+pub fn hermitian_half(full: &[Complex32], w: usize, h: usize) -> Vec<Complex32> {
+    assert_eq!(full.len(), w * h);
+    let hw = half_width(w);
+    let mut out = vec![Complex32::default(); hw * h];
+    out.par_chunks_mut(hw).enumerate().for_each(|(v, row)| {
+        let nv = (h - v) % h;
+        for (u, z) in row.iter_mut().enumerate() {
+            let nu = (w - u) % w;
+            *z = (full[v * w + u] + full[nv * w + nu].conj()) * 0.5;
+        }
+    });
+    out
+}
+
+/// Forward 2-D FFT of a real plane, full `w x h` spectrum (a real transform, then mirrored).
+pub fn fft2_real(plane: &[f32], w: usize, h: usize) -> Vec<Complex32> {
+    expand_half(&rfft2(plane, w, h), w, h)
+}
+
+/// Inverse 2-D FFT normalised by `1/(WH)`, keeping the real part (of any full spectrum).
+pub fn ifft2_real(spectrum: Vec<Complex32>, w: usize, h: usize) -> Vec<f32> {
+    irfft2(hermitian_half(&spectrum, w, h), w, h)
 }
 
 /// The O(N^2) DFT of a 2-D plane, straight from the definition, for tests.
@@ -185,6 +412,61 @@ mod tests {
                 assert!((a - b).norm() < 1e-4, "{w}x{h}: {a} vs {b}");
             }
         }
+    }
+
+    #[test]
+    fn rfft2_matches_naive_dft_on_odd_and_even_sizes() {
+        // Wider than a column block too (40 > COLUMN_BLOCK's half width), odd and even both ways.
+        for &(w, h) in &[(8, 6), (7, 5), (9, 4), (6, 11), (1, 3), (5, 1), (40, 3), (33, 18)] {
+            let x = pseudo_random(w * h, (w * 131 + h) as u64);
+            let data: Vec<Complex32> = x.iter().map(|&v| Complex32::new(v, 0.0)).collect();
+            let slow = naive_dft2(&data, w, h, Direction::Forward);
+            let hw = half_width(w);
+            let half = rfft2(&x, w, h);
+            assert_eq!(half.len(), hw * h);
+            for v in 0..h {
+                for u in 0..hw {
+                    let (a, b) = (half[v * hw + u], slow[v * w + u]);
+                    assert!((a - b).norm() < 1e-4, "{w}x{h} ({u}, {v}): {a} vs {b}");
+                }
+            }
+            for (a, b) in fft2_real(&x, w, h).iter().zip(&slow) {
+                assert!((a - b).norm() < 1e-4, "{w}x{h} full: {a} vs {b}");
+            }
+            let back = irfft2(half, w, h);
+            for (a, b) in x.iter().zip(&back) {
+                assert!((a - b).abs() < 1e-5, "{w}x{h} round trip: {a} vs {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn ifft2_real_is_the_real_part_of_the_inverse_of_any_spectrum() {
+        // A non-Hermitian spectrum: the real part of the naive inverse, divided by W H.
+        for &(w, h) in &[(6, 4), (5, 7)] {
+            let re = pseudo_random(w * h, 3);
+            let im = pseudo_random(w * h, 4);
+            let f: Vec<Complex32> = re.iter().zip(&im).map(|(&a, &b)| Complex32::new(a, b)).collect();
+            let slow = naive_dft2(&f, w, h, Direction::Inverse);
+            let fast = ifft2_real(f, w, h);
+            let n = (w * h) as f32;
+            for (a, b) in fast.iter().zip(&slow) {
+                assert!((a - b.re / n).abs() < 1e-5, "{w}x{h}: {a} vs {}", b.re / n);
+            }
+        }
+    }
+
+    #[test]
+    fn the_plan_cache_stays_bounded() {
+        for len in 2..(2 + 2 * MAX_PLANS) {
+            let p = plan_real_forward(len);
+            assert_eq!(p.len(), len);
+            assert!(cached_plans() <= MAX_PLANS);
+        }
+        // Plans still work after the cache started afresh.
+        let x = pseudo_random(12, 9);
+        let back = irfft2(rfft2(&x, 4, 3), 4, 3);
+        assert!(x.iter().zip(&back).all(|(a, b)| (a - b).abs() < 1e-5));
     }
 
     #[test]
