@@ -31,6 +31,7 @@ fn benches(c: &mut Criterion) {
         let p = SpectrumParams {
             shift: true,
             log_image: false,
+            phase: true,
         };
         b.iter(|| spectrum(&img, &p).unwrap())
     });

@@ -209,8 +209,7 @@ fn columns(data: &mut [Complex32], w: usize, h: usize, direction: Direction) {
             fft.process_with_scratch(buf, scratch);
             for y in 0..h {
                 // SAFETY: as above.
-                let seg =
-                    unsafe { std::slice::from_raw_parts_mut(plane.0.add(y * w + x0), nb) };
+                let seg = unsafe { std::slice::from_raw_parts_mut(plane.0.add(y * w + x0), nb) };
                 for (i, z) in seg.iter_mut().enumerate() {
                     *z = buf[i * h + y];
                 }
@@ -311,13 +310,15 @@ pub fn expand_half(half: &[Complex32], w: usize, h: usize) -> Vec<Complex32> {
     let hw = half_width(w);
     assert_eq!(half.len(), hw * h);
     let mut out = vec![Complex32::default(); w * h];
-    out.par_chunks_mut(w.max(1)).enumerate().for_each(|(v, row)| {
-        let nv = (h - v) % h;
-        row[..hw.min(w)].copy_from_slice(&half[v * hw..v * hw + hw.min(w)]);
-        for (u, z) in row.iter_mut().enumerate().skip(hw) {
-            *z = half[nv * hw + (w - u)].conj();
-        }
-    });
+    out.par_chunks_mut(w.max(1))
+        .enumerate()
+        .for_each(|(v, row)| {
+            let nv = (h - v) % h;
+            row[..hw.min(w)].copy_from_slice(&half[v * hw..v * hw + hw.min(w)]);
+            for (u, z) in row.iter_mut().enumerate().skip(hw) {
+                *z = half[nv * hw + (w - u)].conj();
+            }
+        });
     out
 }
 
@@ -417,7 +418,16 @@ mod tests {
     #[test]
     fn rfft2_matches_naive_dft_on_odd_and_even_sizes() {
         // Wider than a column block too (40 > COLUMN_BLOCK's half width), odd and even both ways.
-        for &(w, h) in &[(8, 6), (7, 5), (9, 4), (6, 11), (1, 3), (5, 1), (40, 3), (33, 18)] {
+        for &(w, h) in &[
+            (8, 6),
+            (7, 5),
+            (9, 4),
+            (6, 11),
+            (1, 3),
+            (5, 1),
+            (40, 3),
+            (33, 18),
+        ] {
             let x = pseudo_random(w * h, (w * 131 + h) as u64);
             let data: Vec<Complex32> = x.iter().map(|&v| Complex32::new(v, 0.0)).collect();
             let slow = naive_dft2(&data, w, h, Direction::Forward);
@@ -446,7 +456,11 @@ mod tests {
         for &(w, h) in &[(6, 4), (5, 7)] {
             let re = pseudo_random(w * h, 3);
             let im = pseudo_random(w * h, 4);
-            let f: Vec<Complex32> = re.iter().zip(&im).map(|(&a, &b)| Complex32::new(a, b)).collect();
+            let f: Vec<Complex32> = re
+                .iter()
+                .zip(&im)
+                .map(|(&a, &b)| Complex32::new(a, b))
+                .collect();
             let slow = naive_dft2(&f, w, h, Direction::Inverse);
             let fast = ifft2_real(f, w, h);
             let n = (w * h) as f32;

@@ -64,6 +64,47 @@ async fn spectrum_and_inverse_round_trip() {
 }
 
 #[tokio::test]
+async fn spectrum_outputs_select_the_planes() {
+    let s = start(config()).await;
+    let img = scene(17, 12, 1);
+    let want = spectrum(&img, &SpectrumParams::default()).unwrap();
+    let r = post(
+        &s,
+        "/v1/fourier/spectrum",
+        &json!({"image": raw(17, 12, 1, img.data()), "outputs": ["phase"]}),
+    )
+    .await;
+    assert!(
+        r.get("magnitude").is_none() && r.get("log_image").is_none(),
+        "{r}"
+    );
+    let (_, _, _, ph) = decode_output(&r["phase"]);
+    close(&ph, want.phase.as_ref().unwrap().data(), 0.0, "phase");
+    let r = post(
+        &s,
+        "/v1/fourier/spectrum",
+        &json!({"image": raw(17, 12, 1, img.data()), "outputs": ["magnitude", "log_image"]}),
+    )
+    .await;
+    assert!(r.get("phase").is_none(), "{r}");
+    let (_, _, _, mag) = decode_output(&r["magnitude"]);
+    close(&mag, want.magnitude.data(), 0.0, "magnitude");
+    assert_eq!(r["log_image"]["encoding"], "png");
+    for bad in [json!([]), json!(["modulus"])] {
+        let resp = s
+            .post(
+                "/v1/fourier/spectrum",
+                &json!({"image": raw(17, 12, 1, img.data()), "outputs": bad}),
+            )
+            .await;
+        assert_eq!(resp.status().as_u16(), 422, "{bad}");
+        let body: Value = resp.json().await.unwrap();
+        assert!(body.to_string().contains("outputs"), "{body}");
+    }
+    s.stop().await;
+}
+
+#[tokio::test]
 async fn filter_and_phase_swap_answer() {
     let s = start(config()).await;
     let img = scene(16, 16, 3);

@@ -26,6 +26,24 @@ pub struct SpectrumRequest {
     /// `false` it is left out and `Accept: image/png` answers with `magnitude` as a picture.
     #[serde(default)]
     pub log: Option<bool>,
+    /// Which planes to return (default all: `magnitude`, `phase` and, unless `log: false`,
+    /// `log_image`). Planes left out are neither computed when avoidable nor encoded; a 1024 x
+    /// 1024 raw plane costs about as much to encode as the transform. The main image is the
+    /// first present of `log_image`, `magnitude`, `phase`.
+    #[serde(default)]
+    pub outputs: Option<Vec<SpectrumOutput>>,
+}
+
+/// A plane of the spectrum answer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum SpectrumOutput {
+    /// `magnitude`.
+    Magnitude,
+    /// `phase`.
+    Phase,
+    /// `log_image` (also needs `log` not `false`).
+    LogImage,
 }
 
 /// Spectrum answer.
@@ -38,10 +56,12 @@ pub struct SpectrumResponse {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub log_image: Option<ImageOutput>,
     /// `|F(u, v)|` with `F = 1/(WH) sum x exp(-2 pi j (ux/W + vy/H))`, so the DC term is the
-    /// mean (default `raw`).
-    pub magnitude: ImageOutput,
-    /// `arg F` in radians, (-pi, pi] (default `raw`).
-    pub phase: ImageOutput,
+    /// mean (default `raw`). Absent when `outputs` leaves it out.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub magnitude: Option<ImageOutput>,
+    /// `arg F` in radians, (-pi, pi] (default `raw`). Absent when `outputs` leaves it out.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub phase: Option<ImageOutput>,
     /// Whether the planes are `fftshift`ed.
     pub shifted: bool,
 }
@@ -70,26 +90,57 @@ impl Operation for Spectrum {
     }
 
     fn run(req: SpectrumRequest, ctx: &mut OpCtx<'_>) -> Result<SpectrumResponse, ApiError> {
+        let wants = |o: SpectrumOutput| req.outputs.as_ref().is_none_or(|l| l.contains(&o));
+        if req.outputs.as_ref().is_some_and(|l| l.is_empty()) {
+            return Err(ApiError::invalid(
+                "outputs",
+                "must name at least one of magnitude, phase, log_image",
+            ));
+        }
+        let log = req.log.unwrap_or(true);
+        if !log
+            && req
+                .outputs
+                .as_ref()
+                .is_some_and(|l| l == &[SpectrumOutput::LogImage])
+        {
+            return Err(ApiError::invalid(
+                "outputs",
+                "asks only for log_image, which log: false leaves out",
+            ));
+        }
         let params = SpectrumParams {
             shift: req.shift.unwrap_or(false),
-            log_image: req.log.unwrap_or(true),
+            log_image: log && wants(SpectrumOutput::LogImage),
+            phase: wants(SpectrumOutput::Phase),
         };
         let img = ctx.decode("image", &req.image)?;
         let s = ctx.kernel(|_| spectrum(&img, &params))?;
-        let (log_image, magnitude) = match &s.log_image {
-            Some(log) => (
-                Some(ctx.main_image("log_image", log, ImageKind::Unit)?),
-                ctx.image("magnitude", &s.magnitude, ImageKind::Field)?,
-            ),
-            None => (
-                None,
-                ctx.main_image("magnitude", &s.magnitude, ImageKind::Field)?,
-            ),
+        let mut main_left = true;
+        let mut out = |ctx: &mut OpCtx<'_>, field: &str, img: &crate::kernels::Image, kind| {
+            if std::mem::take(&mut main_left) {
+                ctx.main_image(field, img, kind)
+            } else {
+                ctx.image(field, img, kind)
+            }
+        };
+        let log_image = match &s.log_image {
+            Some(l) => Some(out(ctx, "log_image", l, ImageKind::Unit)?),
+            None => None,
+        };
+        let magnitude = if wants(SpectrumOutput::Magnitude) {
+            Some(out(ctx, "magnitude", &s.magnitude, ImageKind::Field)?)
+        } else {
+            None
+        };
+        let phase = match &s.phase {
+            Some(p) => Some(out(ctx, "phase", p, ImageKind::Field)?),
+            None => None,
         };
         Ok(SpectrumResponse {
             log_image,
             magnitude,
-            phase: ctx.image("phase", &s.phase, ImageKind::Field)?,
+            phase,
             shifted: s.shifted,
         })
     }

@@ -169,97 +169,241 @@ pub fn sparse_lk(
     let levels = p1.len().min(p2.len());
     let grads: Vec<(Image, Image)> = p1[..levels].iter().map(gradient).collect();
     stop.check()?;
-    let r = (params.window / 2) as isize;
-    let area = (params.window * params.window) as f32;
-    let tracks = points
-        .par_iter()
-        .map(|pt| {
-            let mut g = [0.0f32; 2];
-            let mut found = true;
-            let mut err = 0.0;
-            for l in (0..levels).rev() {
-                let s = 0.5f32.powi(l as i32);
-                let (w, h) = p1[l].dims();
-                let (a, b) = (p1[l].data(), p2[l].data());
-                let (gx, gy) = (grads[l].0.data(), grads[l].1.data());
-                // Point at this level (pixel-centre convention of the pyramid).
-                let px = (pt[0] + 0.5) * s - 0.5;
-                let py = (pt[1] + 0.5) * s - 0.5;
-                let mut win = Vec::with_capacity(params.window * params.window);
-                let (mut g11, mut g12, mut g22) = (0.0f32, 0.0f32, 0.0f32);
-                for dy in -r..=r {
-                    for dx in -r..=r {
-                        let (x, y) = (px + dx as f32, py + dy as f32);
-                        let ix = bilinear(gx, w, h, x, y);
-                        let iy = bilinear(gy, w, h, x, y);
-                        win.push((x, y, bilinear(a, w, h, x, y), ix, iy));
-                        g11 += ix * ix;
-                        g12 += ix * iy;
-                        g22 += iy * iy;
-                    }
-                }
-                let (m11, m12, m22) = (g11 / area, g12 / area, g22 / area);
-                let min_eig = 0.5 * (m11 + m22 - ((m11 - m22).powi(2) + 4.0 * m12 * m12).sqrt());
-                if min_eig < params.min_eigen {
-                    found = false;
-                    break;
-                }
-                let (n11, n22) = (m11 + params.ridge, m22 + params.ridge);
-                let det = n11 * n22 - m12 * m12;
-                if det <= 0.0 {
-                    found = false;
-                    break;
-                }
-                let mut d = [0.0f32; 2];
-                for _ in 0..params.iterations {
-                    let (mut b1, mut b2) = (0.0f32, 0.0f32);
-                    for &(x, y, i1, ix, iy) in &win {
-                        let e = i1 - bilinear(b, w, h, x + g[0] + d[0], y + g[1] + d[1]);
-                        b1 += ix * e;
-                        b2 += iy * e;
-                    }
-                    let (b1, b2) = (b1 / area, b2 / area);
-                    let step = [(n22 * b1 - m12 * b2) / det, (n11 * b2 - m12 * b1) / det];
-                    d[0] += step[0];
-                    d[1] += step[1];
-                    if step[0].hypot(step[1]) < params.epsilon {
-                        break;
-                    }
-                }
-                if l == 0 {
-                    err = win
-                        .iter()
-                        .map(|&(x, y, i1, _, _)| {
-                            (i1 - bilinear(b, w, h, x + g[0] + d[0], y + g[1] + d[1])).abs()
-                        })
-                        .sum::<f32>()
-                        / area;
-                    g = [g[0] + d[0], g[1] + d[1]];
-                } else {
-                    g = [2.0 * (g[0] + d[0]), 2.0 * (g[1] + d[1])];
-                }
-            }
-            let pos = [pt[0] + g[0], pt[1] + g[1]];
-            let (w, h) = (f1.width() as f32, f1.height() as f32);
-            if !(pos[0] >= 0.0 && pos[1] >= 0.0 && pos[0] <= w - 1.0 && pos[1] <= h - 1.0) {
-                found = false;
-            }
-            if found {
-                Track {
-                    position: pos,
-                    found,
-                    error: err,
-                }
-            } else {
-                Track {
-                    position: *pt,
-                    found: false,
-                    error: 0.0,
-                }
-            }
+    let isa = crate::kernels::cpu::isa();
+    let levels: Vec<Level<'_>> = (0..levels)
+        .map(|l| Level {
+            w: p1[l].width(),
+            h: p1[l].height(),
+            i1: p1[l].data(),
+            i2: p2[l].data(),
+            gx: grads[l].0.data(),
+            gy: grads[l].1.data(),
         })
         .collect();
+    let (fw, fh) = (f1.width() as f32, f1.height() as f32);
+    let tracks = points
+        .par_iter()
+        .map_init(
+            || Scratch::new(params.window),
+            |scratch, pt| {
+                let t = isa.run(|| track(&levels, *pt, params, scratch));
+                match t {
+                    Some((pos, err))
+                        if pos[0] >= 0.0
+                            && pos[1] >= 0.0
+                            && pos[0] <= fw - 1.0
+                            && pos[1] <= fh - 1.0 =>
+                    {
+                        Track {
+                            position: pos,
+                            found: true,
+                            error: err,
+                        }
+                    }
+                    _ => Track {
+                        position: *pt,
+                        found: false,
+                        error: 0.0,
+                    },
+                }
+            },
+        )
+        .collect();
     Ok(tracks)
+}
+
+/// One pyramid level of both frames and frame 1's gradients.
+struct Level<'a> {
+    w: usize,
+    h: usize,
+    i1: &'a [f32],
+    i2: &'a [f32],
+    gx: &'a [f32],
+    gy: &'a [f32],
+}
+
+/// Per-thread window buffers (`side^2` samples each, row-major).
+struct Scratch {
+    side: usize,
+    i1: Vec<f32>,
+    ix: Vec<f32>,
+    iy: Vec<f32>,
+    i2: Vec<f32>,
+}
+
+impl Scratch {
+    fn new(side: usize) -> Self {
+        let n = side * side;
+        Self {
+            side,
+            i1: vec![0.0; n],
+            ix: vec![0.0; n],
+            iy: vec![0.0; n],
+            i2: vec![0.0; n],
+        }
+    }
+}
+
+/// Bilinear samples of `d` (`w x h`) on the `side x side` grid of unit spacing whose first
+/// sample is `(x0, y0)`, row-major into `out`. Every sample shares the fractional offset, so
+/// when the grid and its right/lower neighbours lie inside the plane the weights are computed
+/// once and rows are read contiguously; otherwise each sample is [`bilinear`] (clamped).
+#[inline(always)]
+fn sample_grid(d: &[f32], w: usize, h: usize, x0: f32, y0: f32, side: usize, out: &mut [f32]) {
+    let (bx, by) = (x0.floor(), y0.floor());
+    let inside =
+        bx >= 0.0 && by >= 0.0 && bx + (side as f32) < w as f32 && by + (side as f32) < h as f32;
+    if inside {
+        let (ix, iy) = (bx as usize, by as usize);
+        let (fx, fy) = (x0 - bx, y0 - by);
+        for (j, o) in out.chunks_exact_mut(side).enumerate() {
+            let r0 = &d[(iy + j) * w + ix..][..side + 1];
+            let r1 = &d[(iy + j + 1) * w + ix..][..side + 1];
+            for (i, o) in o.iter_mut().enumerate() {
+                let a = r0[i] + fx * (r0[i + 1] - r0[i]);
+                let b = r1[i] + fx * (r1[i + 1] - r1[i]);
+                *o = a + fy * (b - a);
+            }
+        }
+    } else {
+        for (j, o) in out.chunks_exact_mut(side).enumerate() {
+            for (i, o) in o.iter_mut().enumerate() {
+                *o = bilinear(d, w, h, x0 + i as f32, y0 + j as f32);
+            }
+        }
+    }
+}
+
+/// Lanes of the window sums (partial sums per lane, added at the end: vectorises).
+const LANES: usize = 16;
+
+/// `(sum ix e, sum iy e)` with `e = i1 - i2`.
+#[inline(always)]
+fn mismatch(ix: &[f32], iy: &[f32], i1: &[f32], i2: &[f32]) -> (f32, f32) {
+    let (mut a, mut b) = ([0.0f32; LANES], [0.0f32; LANES]);
+    let n = ix.len() / LANES * LANES;
+    for k in (0..n).step_by(LANES) {
+        let (x, y) = (&ix[k..k + LANES], &iy[k..k + LANES]);
+        let (p, q) = (&i1[k..k + LANES], &i2[k..k + LANES]);
+        for l in 0..LANES {
+            let e = p[l] - q[l];
+            a[l] += x[l] * e;
+            b[l] += y[l] * e;
+        }
+    }
+    let (mut s1, mut s2) = (a.iter().sum::<f32>(), b.iter().sum::<f32>());
+    for k in n..ix.len() {
+        let e = i1[k] - i2[k];
+        s1 += ix[k] * e;
+        s2 += iy[k] * e;
+    }
+    (s1, s2)
+}
+
+/// `(sum ix^2, sum ix iy, sum iy^2)`.
+#[inline(always)]
+fn structure(ix: &[f32], iy: &[f32]) -> (f32, f32, f32) {
+    let (mut a, mut b, mut c) = ([0.0f32; LANES], [0.0f32; LANES], [0.0f32; LANES]);
+    let n = ix.len() / LANES * LANES;
+    for k in (0..n).step_by(LANES) {
+        let (x, y) = (&ix[k..k + LANES], &iy[k..k + LANES]);
+        for l in 0..LANES {
+            a[l] += x[l] * x[l];
+            b[l] += x[l] * y[l];
+            c[l] += y[l] * y[l];
+        }
+    }
+    let (mut s11, mut s12, mut s22) = (
+        a.iter().sum::<f32>(),
+        b.iter().sum::<f32>(),
+        c.iter().sum::<f32>(),
+    );
+    for k in n..ix.len() {
+        s11 += ix[k] * ix[k];
+        s12 += ix[k] * iy[k];
+        s22 += iy[k] * iy[k];
+    }
+    (s11, s12, s22)
+}
+
+/// Tracks one point through the pyramid (coarsest level first); `None` when the window is
+/// ill-conditioned at some level. Returns the position in frame 2 and the mean absolute
+/// residual at level 0.
+#[inline(always)]
+fn track(
+    levels: &[Level<'_>],
+    pt: [f32; 2],
+    params: &SparseLkParams,
+    sc: &mut Scratch,
+) -> Option<([f32; 2], f32)> {
+    let side = sc.side;
+    let r = (side / 2) as f32;
+    let area = (side * side) as f32;
+    let mut g = [0.0f32; 2];
+    let mut err = 0.0;
+    for (l, lv) in levels.iter().enumerate().rev() {
+        let s = 0.5f32.powi(l as i32);
+        let (w, h) = (lv.w, lv.h);
+        // Point at this level (pixel-centre convention of the pyramid); window's first sample.
+        let px = (pt[0] + 0.5) * s - 0.5 - r;
+        let py = (pt[1] + 0.5) * s - 0.5 - r;
+        sample_grid(lv.gx, w, h, px, py, side, &mut sc.ix);
+        sample_grid(lv.gy, w, h, px, py, side, &mut sc.iy);
+        sample_grid(lv.i1, w, h, px, py, side, &mut sc.i1);
+        let (g11, g12, g22) = structure(&sc.ix, &sc.iy);
+        let (m11, m12, m22) = (g11 / area, g12 / area, g22 / area);
+        let min_eig = 0.5 * (m11 + m22 - ((m11 - m22).powi(2) + 4.0 * m12 * m12).sqrt());
+        if min_eig < params.min_eigen {
+            return None;
+        }
+        let (n11, n22) = (m11 + params.ridge, m22 + params.ridge);
+        let det = n11 * n22 - m12 * m12;
+        if det <= 0.0 {
+            return None;
+        }
+        let mut d = [0.0f32; 2];
+        for _ in 0..params.iterations {
+            sample_grid(
+                lv.i2,
+                w,
+                h,
+                px + g[0] + d[0],
+                py + g[1] + d[1],
+                side,
+                &mut sc.i2,
+            );
+            let (b1, b2) = mismatch(&sc.ix, &sc.iy, &sc.i1, &sc.i2);
+            let (b1, b2) = (b1 / area, b2 / area);
+            let step = [(n22 * b1 - m12 * b2) / det, (n11 * b2 - m12 * b1) / det];
+            d[0] += step[0];
+            d[1] += step[1];
+            if step[0].hypot(step[1]) < params.epsilon {
+                break;
+            }
+        }
+        if l == 0 {
+            sample_grid(
+                lv.i2,
+                w,
+                h,
+                px + g[0] + d[0],
+                py + g[1] + d[1],
+                side,
+                &mut sc.i2,
+            );
+            err = sc
+                .i1
+                .iter()
+                .zip(&sc.i2)
+                .map(|(a, b)| (a - b).abs())
+                .sum::<f32>()
+                / area;
+            g = [g[0] + d[0], g[1] + d[1]];
+        } else {
+            g = [2.0 * (g[0] + d[0]), 2.0 * (g[1] + d[1])];
+        }
+    }
+    Some(([pt[0] + g[0], pt[1] + g[1]], err))
 }
 
 /// Settings of [`good_features`] (the parameters of `cv2.goodFeaturesToTrack`).

@@ -16,7 +16,7 @@
 
 use rayon::prelude::*;
 
-use crate::kernels::fft::{self, Complex32, Direction};
+use crate::kernels::fft::{self, Complex32};
 use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError};
 
@@ -29,9 +29,11 @@ pub fn dft_plane(plane: &[f32], w: usize, h: usize) -> Vec<Complex32> {
 }
 
 /// Inverse of [`dft_plane`] (no normalisation on the way back), real part.
-pub fn idft_plane(mut f: Vec<Complex32>, w: usize, h: usize) -> Vec<f32> {
-    fft::fft2(&mut f, w, h, Direction::Inverse);
-    f.iter().map(|z| z.re).collect()
+pub fn idft_plane(f: Vec<Complex32>, w: usize, h: usize) -> Vec<f32> {
+    let n = (w * h) as f32;
+    let mut x = fft::ifft2_real(f, w, h);
+    x.par_iter_mut().for_each(|v| *v *= n);
+    x
 }
 
 /// Signed frequency in cycles per sample of DFT index `k` of an `n`-point transform (`fftfreq`).
@@ -85,6 +87,8 @@ pub struct SpectrumParams {
     /// Also produce the display image `log(1 + W H |F|)` scaled to [0, 1] per plane (default
     /// true).
     pub log_image: bool,
+    /// Also produce the phase (default true).
+    pub phase: bool,
 }
 
 impl Default for SpectrumParams {
@@ -92,6 +96,7 @@ impl Default for SpectrumParams {
         Self {
             shift: false,
             log_image: true,
+            phase: true,
         }
     }
 }
@@ -101,8 +106,8 @@ impl Default for SpectrumParams {
 pub struct Spectrum {
     /// `|F(u, v)|` (normalised: `magnitude[0, 0]` is the mean when unshifted).
     pub magnitude: Image,
-    /// `arg F(u, v)` in radians, in `(-pi, pi]`.
-    pub phase: Image,
+    /// `arg F(u, v)` in radians, in `(-pi, pi]` (`None` unless [`SpectrumParams::phase`]).
+    pub phase: Option<Image>,
     /// The display image `log(1 + W H |F|) / max` per plane (all zero for an all-zero plane).
     ///
     /// `W H |F|` is the unnormalised DFT's magnitude (NumPy's `abs(fft2(x))`): with the `1/(WH)`
@@ -114,38 +119,180 @@ pub struct Spectrum {
     pub shifted: bool,
 }
 
+/// `atan2(y, x)` in radians, branch-free so it vectorises: octant reduction to `t = min / max`
+/// in [0, 1] and Abramowitz & Stegun's polynomial 4.4.49 for `atan t` (error at most 2e-8 rad
+/// in exact arithmetic; within 3e-7 of `f32::atan2` in f32). Signs follow `f32::atan2`,
+/// including `atan2(+-0, -x) = +-pi` and `atan2(0, 0) = 0`.
+#[inline(always)]
+pub fn fast_atan2(y: f32, x: f32) -> f32 {
+    use std::f32::consts::{FRAC_PI_2, PI};
+    let (ax, ay) = (x.abs(), y.abs());
+    let (lo, hi) = if ay > ax { (ax, ay) } else { (ay, ax) };
+    let t = if hi > 0.0 { lo / hi } else { 0.0 };
+    let t2 = t * t;
+    let mut p = 0.002_866_225_7f32;
+    p = p * t2 - 0.016_165_737;
+    p = p * t2 + 0.042_909_614;
+    p = p * t2 - 0.075_289_64;
+    p = p * t2 + 0.106_562_64;
+    p = p * t2 - 0.142_088_99;
+    p = p * t2 + 0.199_935_51;
+    p = p * t2 - 0.333_331_45;
+    let mut r = t + t * t2 * p;
+    if ay > ax {
+        r = FRAC_PI_2 - r;
+    }
+    if x.is_sign_negative() {
+        r = PI - r;
+    }
+    r.copysign(y)
+}
+
+/// `|z| * scale` and `|z|` (for the log image) of one row of a half spectrum.
+#[inline(always)]
+fn magnitude_row(src: &[Complex32], scale: f32, mag: &mut [f32], raw: &mut [f32]) {
+    for ((z, m), l) in src.iter().zip(mag.iter_mut()).zip(raw.iter_mut()) {
+        let r = (z.re * z.re + z.im * z.im).sqrt();
+        *m = r * scale;
+        *l = r;
+    }
+}
+
+/// `arg z` of one row of a half spectrum.
+#[inline(always)]
+fn phase_row(src: &[Complex32], ph: &mut [f32]) {
+    for (z, p) in src.iter().zip(ph.iter_mut()) {
+        *p = fast_atan2(z.im, z.re);
+    }
+}
+
 /// Magnitude and phase of the normalised DFT of every plane of `img`.
+///
+/// One real-input transform per plane ([`fft::rfft2`]); magnitude, phase and the log image are
+/// computed on the half spectrum and mirrored (`F(-u, -v) = conj F(u, v)`: same magnitude,
+/// negated phase, with `-pi` written as `pi`), straight into the shifted layout when asked.
 pub fn spectrum(img: &Image, params: &SpectrumParams) -> Result<Spectrum, KernelError> {
     check_nonempty(img, "image")?;
     let (w, h) = img.dims();
+    let hw = fft::half_width(w);
+    let n = (w * h) as f32;
+    let isa = crate::kernels::cpu::isa();
     let mut mags = Vec::new();
     let mut phases = Vec::new();
     let mut logs = Vec::new();
     for plane in img.split() {
-        let mut f = dft_plane(plane.data(), w, h);
-        if params.shift {
-            f = fftshift(&f, w, h);
+        let half = fft::rfft2(plane.data(), w, h);
+        let mut hm = vec![0.0f32; hw * h];
+        let mut hp = vec![0.0f32; if params.phase { hw * h } else { 0 }];
+        let mut hl = vec![0.0f32; hw * h];
+        hm.par_chunks_mut(hw)
+            .zip(hl.par_chunks_mut(hw))
+            .zip(half.par_chunks(hw))
+            .for_each(|((m, l), z)| isa.run(|| magnitude_row(z, 1.0 / n, m, l)));
+        if params.phase {
+            hp.par_chunks_mut(hw)
+                .zip(half.par_chunks(hw))
+                .for_each(|(p, z)| isa.run(|| phase_row(z, p)));
         }
-        // Per-pixel transcendental work dominates after the FFT: spread it over the cores.
-        let mag: Vec<f32> = f.par_iter().map(|z| z.norm()).collect();
-        let ph: Vec<f32> = f.par_iter().map(|z| z.im.atan2(z.re)).collect();
         if params.log_image {
-            let n = (w * h) as f32;
-            let mut l: Vec<f32> = mag.par_iter().map(|m| (m * n).ln_1p()).collect();
-            let top = l.iter().copied().fold(0.0f32, f32::max);
-            if top > 0.0 {
-                l.iter_mut().for_each(|v| *v /= top);
+            hl.par_iter_mut().for_each(|v| *v = v.ln_1p());
+        }
+        let top = if params.log_image {
+            hl.par_iter().copied().reduce(|| 0.0f32, f32::max)
+        } else {
+            0.0
+        };
+        let inv_top = if top > 0.0 { 1.0 / top } else { 1.0 };
+        let (dx, dy) = if params.shift { (w / 2, h / 2) } else { (0, 0) };
+        let mut mag = vec![0.0f32; w * h];
+        let mut ph = vec![0.0f32; if params.phase { w * h } else { 0 }];
+        let mut lg = vec![0.0f32; if params.log_image { w * h } else { 0 }];
+        let fill = |oy: usize, m: &mut [f32], p: &mut [f32], l: Option<&mut [f32]>| {
+            // Output row oy holds source row v; source column u goes to output column
+            // (u + dx) mod w. Columns u <= w/2 are in the half spectrum, the others mirrored
+            // from (w - u, -v).
+            let v = if oy >= dy { oy - dy } else { oy + h - dy };
+            let nv = if v == 0 { 0 } else { h - v };
+            let col = |u: usize| if u + dx >= w { u + dx - w } else { u + dx };
+            let direct = hw.min(w);
+            let (rm, rl) = (&hm[v * hw..v * hw + direct], &hl[v * hw..v * hw + direct]);
+            let (mm, ml) = (&hm[nv * hw..nv * hw + hw], &hl[nv * hw..nv * hw + hw]);
+            let flip = |q: f32| {
+                if q <= -std::f32::consts::PI {
+                    std::f32::consts::PI
+                } else {
+                    q
+                }
+            };
+            for u in 0..direct {
+                m[col(u)] = rm[u];
             }
-            logs.push(Image::from_vec(w, h, 1, l)?);
+            for u in direct..w {
+                m[col(u)] = mm[w - u];
+            }
+            if !p.is_empty() {
+                let (rp, mp) = (&hp[v * hw..v * hw + direct], &hp[nv * hw..nv * hw + hw]);
+                for u in 0..direct {
+                    p[col(u)] = rp[u];
+                }
+                for u in direct..w {
+                    p[col(u)] = flip(-mp[w - u]);
+                }
+            }
+            if let Some(l) = l {
+                for u in 0..direct {
+                    l[col(u)] = rl[u] * inv_top;
+                }
+                for u in direct..w {
+                    l[col(u)] = ml[w - u] * inv_top;
+                }
+            }
+        };
+        // Rows of the optional planes: empty slices when a plane is not asked for.
+        let pw = if params.phase { w } else { 0 };
+        let lw = if params.log_image { w } else { 0 };
+        let mut prow: Vec<&mut [f32]> = if pw > 0 {
+            ph.chunks_mut(pw).collect()
+        } else {
+            (0..h).map(|_| Default::default()).collect()
+        };
+        let mut lrow: Vec<&mut [f32]> = if lw > 0 {
+            lg.chunks_mut(lw).collect()
+        } else {
+            (0..h).map(|_| Default::default()).collect()
+        };
+        mag.par_chunks_mut(w)
+            .zip(prow.par_iter_mut())
+            .zip(lrow.par_iter_mut())
+            .enumerate()
+            .for_each(|(oy, ((m, p), l))| {
+                let l: &mut [f32] = l;
+                fill(oy, m, p, if l.is_empty() { None } else { Some(l) })
+            });
+        if params.log_image {
+            logs.push(Image::from_vec(w, h, 1, lg)?);
         }
         mags.push(Image::from_vec(w, h, 1, mag)?);
-        phases.push(Image::from_vec(w, h, 1, ph)?);
+        if params.phase {
+            phases.push(Image::from_vec(w, h, 1, ph)?);
+        }
     }
+    let merge = |mut planes: Vec<Image>| -> Result<Image, KernelError> {
+        if planes.len() == 1 {
+            Ok(planes.pop().expect("one plane"))
+        } else {
+            Image::merge(&planes)
+        }
+    };
     Ok(Spectrum {
-        magnitude: Image::merge(&mags)?,
-        phase: Image::merge(&phases)?,
+        magnitude: merge(mags)?,
+        phase: if params.phase {
+            Some(merge(phases)?)
+        } else {
+            None
+        },
         log_image: if params.log_image {
-            Some(Image::merge(&logs)?)
+            Some(merge(logs)?)
         } else {
             None
         },
@@ -395,20 +542,31 @@ pub fn transfer_function(
     h: usize,
     params: &FilterParams,
 ) -> Result<Vec<f32>, KernelError> {
+    transfer_columns(w, h, w, params)
+}
+
+/// Columns `0 .. cols` of every row of the `w x h` transfer function (the whole of it for
+/// `cols = w`, the half a real transform keeps for `cols = w / 2 + 1`), rows in parallel.
+fn transfer_columns(
+    w: usize,
+    h: usize,
+    cols: usize,
+    params: &FilterParams,
+) -> Result<Vec<f32>, KernelError> {
     if let Profile::Butterworth(n) = params.profile {
         ORDER.check("order", n)?;
     }
     let p = params.profile;
     let cy = |v: f32| params.unit.to_cycles(v);
-    let radial = |f: &dyn Fn(f32) -> f32| -> Vec<f32> {
-        let mut out = vec![0.0; w * h];
-        for (v, row) in out.chunks_exact_mut(w).enumerate() {
+    let radial = |f: &(dyn Fn(f32) -> f32 + Sync)| -> Vec<f32> {
+        let mut out = vec![0.0; cols * h];
+        out.par_chunks_mut(cols).enumerate().for_each(|(v, row)| {
             let fv = frequency(v, h);
             for (u, o) in row.iter_mut().enumerate() {
                 let fu = frequency(u, w);
                 *o = f((fu * fu + fv * fv).sqrt());
             }
-        }
+        });
         out
     };
     Ok(match &params.kind {
@@ -450,8 +608,8 @@ pub fn transfer_function(
             }
             let rad = cy(*radius);
             let pts: Vec<(f32, f32)> = points.iter().map(|&(u, v)| (cy(u), cy(v))).collect();
-            let mut out = vec![0.0; w * h];
-            for (v, row) in out.chunks_exact_mut(w).enumerate() {
+            let mut out = vec![0.0; cols * h];
+            out.par_chunks_mut(cols).enumerate().for_each(|(v, row)| {
                 let fv = frequency(v, h);
                 for (u, o) in row.iter_mut().enumerate() {
                     let fu = frequency(u, w);
@@ -464,7 +622,7 @@ pub fn transfer_function(
                         })
                         .product();
                 }
-            }
+            });
             out
         }
         FilterKind::Mask { mask, centred } => {
@@ -479,10 +637,17 @@ pub fn transfer_function(
                     ),
                 ));
             }
-            if *centred {
+            let full = if *centred {
                 ifftshift(mask.data(), w, h)
             } else {
                 mask.data().to_vec()
+            };
+            if cols == w {
+                full
+            } else {
+                full.chunks_exact(w)
+                    .flat_map(|row| row[..cols].iter().copied())
+                    .collect()
             }
         }
     })
@@ -490,14 +655,27 @@ pub fn transfer_function(
 
 /// Fourier-domain filtering: `real(IDFT(H * DFT(x)))` per plane, `H` from
 /// [`transfer_function`] (the image is taken as periodic).
+///
+/// Radial and notch transfer functions are even (`H(-u, -v) = H(u, v)`), so `H F` is
+/// Hermitian and the filter runs on the half spectrum of a real transform; a `Mask`, which
+/// may be any real array, multiplies the full spectrum and the real part of its inverse is
+/// kept.
 pub fn filter(img: &Image, params: &FilterParams) -> Result<Image, KernelError> {
     check_nonempty(img, "image")?;
     let (w, h) = img.dims();
-    let tf = transfer_function(w, h, params)?;
+    if let FilterKind::Mask { .. } = params.kind {
+        let tf = transfer_function(w, h, params)?;
+        return img.map_planes(|plane| {
+            let mut f = fft::fft2_real(plane.data(), w, h);
+            f.par_iter_mut().zip(&tf).for_each(|(z, &g)| *z *= g);
+            Image::from_vec(w, h, 1, fft::ifft2_real(f, w, h))
+        });
+    }
+    let tf = transfer_columns(w, h, fft::half_width(w), params)?;
     img.map_planes(|plane| {
-        let mut f = fft::fft2_real(plane.data(), w, h);
-        f.iter_mut().zip(&tf).for_each(|(z, &g)| *z *= g);
-        Image::from_vec(w, h, 1, fft::ifft2_real(f, w, h))
+        let mut f = fft::rfft2(plane.data(), w, h);
+        f.par_iter_mut().zip(&tf).for_each(|(z, &g)| *z *= g);
+        Image::from_vec(w, h, 1, fft::irfft2(f, w, h))
     })
 }
 
@@ -520,26 +698,17 @@ pub fn phase_swap(a: &Image, b: &Image) -> Result<(Image, Image), KernelError> {
     let mut outs_a = Vec::new();
     let mut outs_b = Vec::new();
     for (pa, pb) in a.split().iter().zip(b.split().iter()) {
-        let fa = fft::fft2_real(pa.data(), w, h);
-        let fb = fft::fft2_real(pb.data(), w, h);
+        // |A| e^{j arg B} of two Hermitian spectra is Hermitian: half spectra suffice.
+        let fa = fft::rfft2(pa.data(), w, h);
+        let fb = fft::rfft2(pb.data(), w, h);
         let mix = |m: &[Complex32], p: &[Complex32]| -> Vec<Complex32> {
-            m.iter()
+            m.par_iter()
                 .zip(p)
                 .map(|(m, p)| Complex32::from_polar(m.norm(), p.im.atan2(p.re)))
                 .collect()
         };
-        outs_a.push(Image::from_vec(
-            w,
-            h,
-            1,
-            fft::ifft2_real(mix(&fa, &fb), w, h),
-        )?);
-        outs_b.push(Image::from_vec(
-            w,
-            h,
-            1,
-            fft::ifft2_real(mix(&fb, &fa), w, h),
-        )?);
+        outs_a.push(Image::from_vec(w, h, 1, fft::irfft2(mix(&fa, &fb), w, h))?);
+        outs_b.push(Image::from_vec(w, h, 1, fft::irfft2(mix(&fb, &fa), w, h))?);
     }
     Ok((Image::merge(&outs_a)?, Image::merge(&outs_b)?))
 }

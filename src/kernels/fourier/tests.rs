@@ -25,6 +25,7 @@ fn spectrum_matches_the_definition() {
             &SpectrumParams {
                 shift: false,
                 log_image: false,
+                phase: true,
             },
         )
         .unwrap();
@@ -35,7 +36,7 @@ fn spectrum_matches_the_definition() {
             let f = f / n;
             assert!((s.magnitude.data()[i] - f.norm()).abs() < 1e-4);
             if f.norm() > 1e-3 {
-                let d = (s.phase.data()[i] - f.im.atan2(f.re)).abs();
+                let d = (s.phase.as_ref().unwrap().data()[i] - f.im.atan2(f.re)).abs();
                 assert!(d.min(2.0 * std::f32::consts::PI - d) < 1e-3, "phase {i}");
             }
         }
@@ -52,6 +53,7 @@ fn shifted_spectrum_has_dc_in_the_middle_and_log_image_in_unit_range() {
         &SpectrumParams {
             shift: true,
             log_image: true,
+            phase: true,
         },
     )
     .unwrap();
@@ -123,13 +125,14 @@ fn inverse_of_spectrum_is_identity_both_forms() {
             &SpectrumParams {
                 shift,
                 log_image: false,
+                phase: true,
             },
         )
         .unwrap();
         let back = inverse(
             SpectrumInput::Polar {
                 magnitude: &s.magnitude,
-                phase: &s.phase,
+                phase: s.phase.as_ref().unwrap(),
             },
             shift,
         )
@@ -343,6 +346,7 @@ fn phase_swap_keeps_each_magnitude() {
     let p = SpectrumParams {
         shift: false,
         log_image: false,
+        phase: true,
     };
     let (sa, sb) = (spectrum(&a, &p).unwrap(), spectrum(&b, &p).unwrap());
     let (sab, sba) = (spectrum(&ab, &p).unwrap(), spectrum(&ba, &p).unwrap());
@@ -350,7 +354,8 @@ fn phase_swap_keeps_each_magnitude() {
         assert!((sab.magnitude.data()[i] - sa.magnitude.data()[i]).abs() < 1e-4);
         assert!((sba.magnitude.data()[i] - sb.magnitude.data()[i]).abs() < 1e-4);
         if sb.magnitude.data()[i] > 1e-3 && sa.magnitude.data()[i] > 1e-3 {
-            let d = (sab.phase.data()[i] - sb.phase.data()[i]).abs();
+            let d = (sab.phase.as_ref().unwrap().data()[i] - sb.phase.as_ref().unwrap().data()[i])
+                .abs();
             assert!(d.min(2.0 * std::f32::consts::PI - d) < 1e-2);
         }
     }
@@ -366,8 +371,8 @@ proptest! {
     #[test]
     fn prop_round_trip_and_parseval(w in 1usize..24, h in 1usize..24, seed in 0u64..1000) {
         let img = noise(w, h, 1, seed);
-        let s = spectrum(&img, &SpectrumParams { shift: true, log_image: false }).unwrap();
-        let back = inverse(SpectrumInput::Polar { magnitude: &s.magnitude, phase: &s.phase }, true).unwrap();
+        let s = spectrum(&img, &SpectrumParams { shift: true, log_image: false, phase: true }).unwrap();
+        let back = inverse(SpectrumInput::Polar { magnitude: &s.magnitude, phase: s.phase.as_ref().unwrap() }, true).unwrap();
         for (a, b) in img.data().iter().zip(back.data()) {
             prop_assert!((a - b).abs() < 1e-5);
         }

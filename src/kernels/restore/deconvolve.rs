@@ -23,6 +23,8 @@
 //! the circular model does not ring. [`EdgeTaper::None`] treats the image itself as periodic
 //! (like scikit-image `wiener`).
 
+use rayon::prelude::*;
+
 use crate::kernels::border::{Padding, source_index};
 use crate::kernels::fft::{self, Complex32, Direction};
 use crate::kernels::range::Range;
@@ -158,13 +160,35 @@ pub fn otf(kernel: &Image, w: usize, h: usize) -> Vec<Complex32> {
     buf
 }
 
+/// The half (columns `0 ..= w/2`, [`fft::rfft2`]'s layout) of [`otf`], from one real-input
+/// transform: a real kernel's transfer function is Hermitian.
+pub fn otf_half(kernel: &Image, w: usize, h: usize) -> Vec<Complex32> {
+    let (kw, kh) = kernel.dims();
+    let (cx, cy) = (kw / 2, kh / 2);
+    let mut buf = vec![0.0f32; w * h];
+    for j in 0..kh {
+        let y = (j as isize - cy as isize).rem_euclid(h as isize) as usize;
+        for i in 0..kw {
+            let x = (i as isize - cx as isize).rem_euclid(w as isize) as usize;
+            buf[y * w + x] += kernel.get(i, j, 0);
+        }
+    }
+    fft::rfft2(&buf, w, h)
+}
+
 /// `|D_x|^2 + |D_y|^2` of forward differences on a `w x h` periodic canvas.
 pub fn gradient_energy(w: usize, h: usize) -> Vec<f32> {
-    let sx: Vec<f32> = (0..w)
+    gradient_energy_columns(w, h, w)
+}
+
+/// Columns `0 .. cols` of every row of [`gradient_energy`] (`cols = w / 2 + 1`: the half a
+/// real transform keeps).
+fn gradient_energy_columns(w: usize, h: usize, cols: usize) -> Vec<f32> {
+    let sx: Vec<f32> = (0..cols)
         .map(|u| 4.0 * (std::f32::consts::PI * u as f32 / w as f32).sin().powi(2))
         .collect();
-    let mut out = vec![0.0; w * h];
-    for (v, row) in out.chunks_exact_mut(w).enumerate() {
+    let mut out = vec![0.0; cols * h];
+    for (v, row) in out.chunks_exact_mut(cols).enumerate() {
         let sy = 4.0 * (std::f32::consts::PI * v as f32 / h as f32).sin().powi(2);
         row.iter_mut().zip(&sx).for_each(|(o, &a)| *o = a + sy);
     }
@@ -272,18 +296,20 @@ impl Canvas {
             .map(|i| Self::axis(i, self.w, self.cw))
             .collect();
         let mut out = vec![0.0; self.cw * self.ch];
-        for (j, row) in out.chunks_exact_mut(self.cw).enumerate() {
-            let (wy, sy) = Self::axis(j, self.h, self.ch);
-            let src = &plane[sy * self.w..(sy + 1) * self.w];
-            for (o, &(wx, sx)) in row.iter_mut().zip(&xs) {
-                let t = wx * wy;
-                *o = if t == 1.0 {
-                    src[sx]
-                } else {
-                    mean + t * (src[sx] - mean)
-                };
-            }
-        }
+        out.par_chunks_mut(self.cw)
+            .enumerate()
+            .for_each(|(j, row)| {
+                let (wy, sy) = Self::axis(j, self.h, self.ch);
+                let src = &plane[sy * self.w..(sy + 1) * self.w];
+                for (o, &(wx, sx)) in row.iter_mut().zip(&xs) {
+                    let t = wx * wy;
+                    *o = if t == 1.0 {
+                        src[sx]
+                    } else {
+                        mean + t * (src[sx] - mean)
+                    };
+                }
+            });
         out
     }
 
@@ -305,11 +331,12 @@ fn check_params(p: &DeconvolveParams) -> Result<(), KernelError> {
     Ok(())
 }
 
-/// Multiplies the spectrum of a real canvas by `g` and returns the real canvas.
+/// Multiplies the spectrum of a real canvas by the Hermitian `g`, given as its half
+/// ([`fft::rfft2`]'s layout), and returns the real canvas.
 fn apply(canvas: &[f32], w: usize, h: usize, g: &[Complex32]) -> Vec<f32> {
-    let mut f = fft::fft2_real(canvas, w, h);
-    f.iter_mut().zip(g).for_each(|(z, &t)| *z *= t);
-    fft::ifft2_real(f, w, h)
+    let mut f = fft::rfft2(canvas, w, h);
+    f.par_iter_mut().zip(g).for_each(|(z, &t)| *z *= t);
+    fft::irfft2(f, w, h)
 }
 
 /// Deconvolves every plane of `img` by `psf` (see the module documentation).
@@ -327,16 +354,17 @@ pub fn deconvolve(
     let kernel = psf.kernel()?;
     let canvas = Canvas::new(w, h, &kernel, params.taper);
     let (cw, ch) = (canvas.cw, canvas.ch);
-    let hk = otf(&kernel, cw, ch);
+    // Every transfer function here is Hermitian (real kernel, even regularisers): half spectra.
+    let hk = otf_half(&kernel, cw, ch);
     let filter: Option<Vec<Complex32>> = match params.method {
         DeconvolveMethod::Wiener | DeconvolveMethod::Tikhonov => Some(
-            hk.iter()
+            hk.par_iter()
                 .map(|z| z.conj() / (z.norm_sqr() + params.balance))
                 .collect(),
         ),
         DeconvolveMethod::Gradient => Some(
             hk.iter()
-                .zip(gradient_energy(cw, ch))
+                .zip(gradient_energy_columns(cw, ch, fft::half_width(cw)))
                 .map(|(z, g)| {
                     let d = z.norm_sqr() + params.balance * g;
                     if d > 0.0 {

@@ -21,7 +21,7 @@
 
 use crate::kernels::fft::{self, Complex32};
 use crate::kernels::range::Range;
-use crate::kernels::restore::deconvolve::{Psf, otf};
+use crate::kernels::restore::deconvolve::{Psf, otf_half};
 use crate::kernels::{Image, KernelError, Stop};
 
 /// Accepted regularisation weight `lambda` (> 0 needed where weights vanish, checked on the
@@ -98,13 +98,14 @@ impl Operator {
         match &self.otf {
             None => x.to_vec(),
             Some(h) => {
-                let mut f = fft::fft2_real(x, self.cw, self.ch);
+                // `h` is the half of a real kernel's (Hermitian) transfer function.
+                let mut f = fft::rfft2(x, self.cw, self.ch);
                 if adjoint {
                     f.iter_mut().zip(h).for_each(|(z, t)| *z *= t.conj());
                 } else {
                     f.iter_mut().zip(h).for_each(|(z, t)| *z *= t);
                 }
-                fft::ifft2_real(f, self.cw, self.ch)
+                fft::irfft2(f, self.cw, self.ch)
             }
         }
     }
@@ -194,7 +195,7 @@ pub fn restore_regularized(
             (fft::good_size(w + m), fft::good_size(h + m))
         }
     };
-    let h_otf = kernel.as_ref().map(|k| otf(k, cw, ch));
+    let h_otf = kernel.as_ref().map(|k| otf_half(k, cw, ch));
     let mut planes = Vec::with_capacity(c);
     let (mut iterations, mut residual, mut converged) = (0, 0.0f32, true);
     for k in 0..c {
