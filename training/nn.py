@@ -28,11 +28,14 @@ class Conv2d:
         self.grads = {n: np.zeros_like(p) for n, p in self.params.items()}
 
     def _cols(self, xp, h, w):
+        """im2col: cols[n, i, j, (ky*k + kx)*c + ci] = xp[n, i + ky*dil, j + kx*dil, ci], one
+        contiguous copy of a strided view (several times faster than concatenating k*k slices)."""
         k, d = self.k, self.dil
-        return np.concatenate(
-            [xp[:, ky * d : ky * d + h, kx * d : kx * d + w, :] for ky in range(k) for kx in range(k)],
-            axis=3,
-        )
+        n, c = xp.shape[0], xp.shape[3]
+        s0, s1, s2, s3 = xp.strides
+        view = np.lib.stride_tricks.as_strided(
+            xp, (n, h, w, k, k, c), (s0, s1, s2, s1 * d, s2 * d, s3), writeable=False)
+        return np.ascontiguousarray(view).reshape(n, h, w, k * k * c)
 
     def forward(self, x, train):
         n, h, w, c = x.shape
