@@ -1,7 +1,11 @@
 """Trains Fovea's built-in models and writes them to models/ (ONNX + metadata + metrics).
 
     python3 training/train.py digits     # ~2 min on 2 cores
-    python3 training/train.py denoise    # ~9 min of one core (1500 iterations of 0.35 s)
+    python3 training/train.py denoise    # stage 1 (1500 iterations) + stage 2 (600), ~10 min of
+                                         # one idle core (about 0.22 s an iteration)
+    python3 training/train.py denoise --stage1 FILE.onnx  # stage 2 only, from stage 1's weights
+                                         # in an ONNX file stage 1 wrote (the first committed
+                                         # model: `git show 3eb4fb9:models/denoise.onnx`)
     python3 training/train.py denoise-eval  # re-measure models/denoise.onnx (metrics, fixture)
     python3 training/train.py gradcheck  # finite-difference check of every layer's backward
 
@@ -238,6 +242,28 @@ def denoise_net(rng, depth=8, ch=32):
     return nn.Sequential(layers)
 
 
+# The served denoiser's recipe (training/train.py denoise), recorded in models/denoise.metrics.json.
+# Two stages on one net: stage 1 is the first model's recipe (photos drawn in proportion to their
+# pixels, sigma uniform); stage 2 continues from stage 1's weights with a fresh Adam, a lower
+# rate, photos drawn ~ sqrt(pixels) and sigma weighted towards the middle of the range.
+DENOISE_NET = {"depth": 8, "channels": 32, "batch": 16, "patch": 32}
+DENOISE_STAGES = [
+    {"iterations": 1500, "lr": 1e-3, "seed": 20261217, "photo_weight": "pixels", "sigma": "uniform"},
+    {"iterations": 600, "lr": 5e-4, "seed": 20261218, "photo_weight": "sqrt", "sigma": "mid"},
+]
+
+
+def noise_sigmas(rng, n, rule):
+    """Blind training noise levels over 0..0.2. `uniform`; `mid`: half uniform, half
+    triangular with its mode at 0.1 (the middle of the range gets twice the density of the
+    ends; 0 and 0.2 stay covered)."""
+    if rule == "uniform":
+        return rng.uniform(0, 0.2, size=n)
+    uni = rng.uniform(0, 0.2, n)
+    tri = rng.triangular(0, 0.1, 0.2, n)
+    return np.where(rng.random(n) < 0.5, uni, tri)
+
+
 def psnr(a, b):
     return float(10 * np.log10(1.0 / np.mean((a - b) ** 2)))
 
@@ -246,15 +272,15 @@ def run_plan(sess, img):
     return sess.run(None, {"input": img[None, None].astype(np.float32)})[0][0, 0]
 
 
-def train_denoise():
-    rng = np.random.default_rng(20261217)
-    imgs = training_photos()
-    print(f"{len(imgs)} training photos, {sum(i.size for i in imgs) / 1e6:.1f} Mpixels")
-    iters = int(os.environ.get("FOVEA_DENOISE_ITERS", 1500))
-    batch, patch, lr0 = 16, 32, 1e-3
-    net = denoise_net(rng)
+def train_stage(net, imgs, stage, rng, label):
+    """`stage["iterations"]` Adam steps (rate cosine-decayed from `stage["lr"]` to 0) on batches of
+    random patches (rot90/flip) with N(0, sigma^2) noise; the net predicts the noise (MSE)."""
+    iters = stage["iterations"]
+    batch, patch, lr0 = DENOISE_NET["batch"], DENOISE_NET["patch"], stage["lr"]
     opt = nn.Adam(net, lr=lr0)
     weights = np.array([i.size for i in imgs], float)
+    if stage["photo_weight"] == "sqrt":
+        weights = np.sqrt(weights)
     weights /= weights.sum()
     t0 = time.time()
     run = 0.0
@@ -270,7 +296,7 @@ def train_denoise():
                 p = p[:, ::-1]
             xs.append(p)
         clean = np.stack(xs)[..., None].astype(np.float32)
-        sig = rng.uniform(0, 0.2, size=(batch, 1, 1, 1)).astype(np.float32)
+        sig = noise_sigmas(rng, batch, stage["sigma"]).reshape(batch, 1, 1, 1).astype(np.float32)
         noise = (rng.standard_normal(clean.shape) * sig).astype(np.float32)
         opt.lr = lr0 * 0.5 * (1 + np.cos(np.pi * it / iters))
         net.zero_grad()
@@ -282,13 +308,47 @@ def train_denoise():
         run = 0.98 * run + 0.02 * loss if it else loss
         if it % 100 == 99:
             el = time.time() - t0
-            print(f"iter {it + 1}/{iters}: loss {run:.2e} (noise rmse {np.sqrt(run):.4f}), {el:.0f} s, "
+            print(f"{label} iter {it + 1}/{iters}: loss {run:.2e} (noise rmse {np.sqrt(run):.4f}), {el:.0f} s, "
                   f"eta {el / (it + 1) * (iters - it - 1):.0f} s", flush=True)
+
+
+def load_denoise_net(path):
+    """The net of a denoise ONNX file this script wrote (conv{i}.W/b, bn{i}.scale/bias/mean/var)."""
+    from onnx import numpy_helper
+
+    init = {t.name: numpy_helper.to_array(t) for t in onnx.load(path).graph.initializer}
+    net = denoise_net(np.random.default_rng(0), DENOISE_NET["depth"], DENOISE_NET["channels"])
+    for i, layer in enumerate(net.layers):
+        if isinstance(layer, nn.Conv2d):
+            layer.params["W"] = np.ascontiguousarray(init[f"conv{i}.W"].transpose(2, 3, 1, 0)).astype(np.float32)
+            layer.params["b"] = init[f"conv{i}.b"].astype(np.float32)
+        elif isinstance(layer, nn.BatchNorm):
+            layer.params["gamma"] = init[f"bn{i}.scale"].astype(np.float32)
+            layer.params["beta"] = init[f"bn{i}.bias"].astype(np.float32)
+            layer.mean = init[f"bn{i}.mean"].astype(np.float32)
+            layer.var = init[f"bn{i}.var"].astype(np.float32)
+    return net
+
+
+def train_denoise(stage1=None):
+    """Stage 1 from the seed (or, with `stage1`, its weights read from an ONNX file that stage 1
+    wrote, e.g. the first committed model), then stage 2; writes models/denoise.*."""
+    imgs = training_photos()
+    print(f"{len(imgs)} training photos, {sum(i.size for i in imgs) / 1e6:.1f} Mpixels")
+    s1, s2 = DENOISE_STAGES
+    if stage1:
+        net = load_denoise_net(stage1)
+        print(f"stage 1: weights from {stage1}")
+    else:
+        rng = np.random.default_rng(s1["seed"])
+        net = denoise_net(rng, DENOISE_NET["depth"], DENOISE_NET["channels"])
+        train_stage(net, imgs, s1, rng, "stage 1")
+    train_stage(net, imgs, s2, np.random.default_rng(s2["seed"]), "stage 2")
     model = export.to_onnx(net, (1, None, None), "residual", "denoise",
                            "Fovea DnCNN-style blind gray denoiser (sigma 0..0.2), training/train.py denoise")
     os.makedirs(MODELS, exist_ok=True)
     onnx.save(model, os.path.join(MODELS, "denoise.onnx"))
-    evaluate_denoise(model, iters)
+    evaluate_denoise(model, f"read from {stage1} (--stage1)" if stage1 else "trained from the seed")
 
 
 PEER = ("skimage.restoration.denoise_wavelet BayesShrink, soft, rescale_sigma; best of wavelet db1 "
@@ -308,7 +368,7 @@ def bayes_shrink_psnr(noisy, clean):
     return best
 
 
-def evaluate_denoise(model, iters):
+def evaluate_denoise(model, stage1_note=None):
     sess = ort.InferenceSession(model.SerializeToString(), providers=["CPUExecutionProvider"])
     rng = np.random.default_rng(7)
     rows = []
@@ -341,15 +401,21 @@ def evaluate_denoise(model, iters):
         "mean_margin_db": sum(r["margin"] for r in rows) / len(rows),
         "acceptance": "issue 11: cnn at least 1 dB above the peer on each photo",
         "acceptance_met": bool(min(r["margin"] for r in rows) >= 1.0),
-        "architecture": "DnCNN-style: 8 conv 3x3 layers, 32 channels, batch-norm on the 6 inner, "
-                        "predicts the noise (output = input - net(input)); receptive field 17x17",
-        "training_data": "random 32x32 patches (rot90/flip) of the gray photos under ../shared/data "
-                         + ", ".join(TRAIN_DIRS) + " (nearly flat or smaller than 64 px skipped)",
-        "noise": "additive N(0, sigma^2), sigma uniform in 0..0.2 per patch",
-        "iterations": iters,
-        "batch": 16,
-        "patch": 32,
-        "seed": 20261217,
+        "architecture": f"DnCNN-style: {DENOISE_NET['depth']} conv 3x3 layers, {DENOISE_NET['channels']} channels, "
+                        f"batch-norm on the {DENOISE_NET['depth'] - 2} inner, predicts the noise (output = input - net(input)); "
+                        f"receptive field {2 * DENOISE_NET['depth'] + 1}x{2 * DENOISE_NET['depth'] + 1}",
+        "training_data": f"random {DENOISE_NET['patch']}x{DENOISE_NET['patch']} patches (rot90/flip), batches of "
+                         f"{DENOISE_NET['batch']}, of the gray photos under ../shared/data " + ", ".join(TRAIN_DIRS)
+                         + " (nearly flat or smaller than 64 px skipped); position uniform in the photo",
+        "noise": "additive N(0, sigma^2) per patch",
+        "optimiser": "Adam per stage (fresh moments), rate cosine-decayed from lr to 0, MSE on the predicted noise",
+        "stages": [dict(s, photo_weight={"pixels": "photo drawn with probability ~ its pixels",
+                                         "sqrt": "photo drawn with probability ~ sqrt(its pixels)"}[s["photo_weight"]],
+                        sigma={"uniform": "sigma uniform in 0..0.2",
+                               "mid": "sigma half uniform in 0..0.2, half triangular(0, 0.1, 0.2)"}[s["sigma"]])
+                   for s in DENOISE_STAGES],
+        "iterations": sum(s["iterations"] for s in DENOISE_STAGES),
+        **({"stage1_weights": stage1_note} if stage1_note else {}),
     })
 
 
@@ -425,9 +491,9 @@ if __name__ == "__main__":
     if what == "digits":
         train_digits()
     elif what == "denoise":
-        train_denoise()
+        train_denoise(sys.argv[3] if sys.argv[2:3] == ["--stage1"] else None)
     elif what == "denoise-eval":
-        evaluate_denoise(onnx.load(os.path.join(MODELS, "denoise.onnx")), int(os.environ.get("FOVEA_DENOISE_ITERS", 1500)))
+        evaluate_denoise(onnx.load(os.path.join(MODELS, "denoise.onnx")))
     elif what == "gradcheck":
         gradcheck()
     else:
