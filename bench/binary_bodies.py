@@ -6,6 +6,9 @@ concurrency 1, in three forms interleaved round by round:
 - json:        `{"image": {"data": base64 PNG}, "sigma": 3}`, answered as JSON (base64 PNG)
 - binary-json: the PNG as the body, `?sigma=3`, answered as JSON
 - binary:      the PNG as the body, `?sigma=3`, `Accept: image/png`: the PNG as the answer
+- binary-pnm:  the same image as an uncompressed binary PNM (P6, made by the service from the PNG)
+               as the body, `Accept: image/x-portable-anymap`: a P6 as the answer (no deflate
+               either way; the same 8-bit samples and the same 8-bit kernel path)
 
 For each form: the client's p50 latency and the server's mean decode, kernel and encode from
 `Server-Timing` (medians over the rounds). Printed: p50 / (decode + kernel + encode) of the JSON
@@ -46,9 +49,24 @@ def main():
     img = os.path.join(tmp, "home512.png")
     with open(img, "wb") as f:
         f.write(png)
-    common = ["--url", s.base, "--path", "/v1/filter/gaussian", "--image", img, "--params", '{"sigma": 3}',
+    req = urllib.request.Request(
+        s.base + "/v1/filter/resize?width=512&height=512",
+        data=png,
+        headers={"content-type": "image/png", "accept": "image/x-portable-anymap"},
+    )
+    pnm = urllib.request.urlopen(req, timeout=60).read()
+    assert pnm.startswith(b"P6\n512 512\n255\n"), pnm[:20]
+    pnm_path = os.path.join(tmp, "home512.ppm")
+    with open(pnm_path, "wb") as f:
+        f.write(pnm)
+    common = ["--url", s.base, "--path", "/v1/filter/gaussian", "--params", '{"sigma": 3}',
               "--concurrency", "1", "--requests", str(args.requests), "--warmup", "1", "--json"]
-    forms = {"json": [], "binary-json": ["--binary"], "binary": ["--binary", "--accept-png"]}
+    forms = {
+        "json": ["--image", img],
+        "binary-json": ["--image", img, "--binary"],
+        "binary": ["--image", img, "--binary", "--accept-png"],
+        "binary-pnm": ["--image", pnm_path, "--binary", "--accept", "image/x-portable-anymap"],
+    }
     runs = {k: [] for k in forms}
     for _ in range(args.rounds):
         for name, extra in forms.items():

@@ -91,6 +91,10 @@ pub struct LoadtestArgs {
     /// Ask for the binary answer of the main image (`Accept: image/png`).
     #[arg(long)]
     pub accept_png: bool,
+    /// Send this `Accept` header (e.g. `image/x-portable-anymap` for an uncompressed binary
+    /// answer); overrides `--accept-png`.
+    #[arg(long)]
+    pub accept: Option<String>,
     /// Print the report as one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -403,15 +407,15 @@ impl Picker {
 async fn send(
     client: &reqwest::Client,
     t: &Target,
-    accept_png: bool,
+    accept: Option<&str>,
     intended: Instant,
 ) -> Outcome {
     let mut req = client
         .post(&t.url)
         .header("content-type", t.content_type)
         .body(t.body.clone());
-    if accept_png {
-        req = req.header("accept", "image/png");
+    if let Some(accept) = accept {
+        req = req.header("accept", accept);
     }
     let sent = t.body.len() as u64;
     let res = req.send().await;
@@ -667,7 +671,11 @@ async fn run_inner(args: LoadtestArgs) -> Result<ExitCode, String> {
             }
         })
     };
-    let accept_png = args.accept_png;
+    let accept: Option<std::sync::Arc<str>> = match (&args.accept, args.accept_png) {
+        (Some(a), _) => Some(a.as_str().into()),
+        (None, true) => Some("image/png".into()),
+        (None, false) => None,
+    };
     let mut tasks = Vec::new();
     if let Some(rate) = args.rate {
         // Open loop: a dispatcher releases requests at their due times.
@@ -681,9 +689,9 @@ async fn run_inner(args: LoadtestArgs) -> Result<ExitCode, String> {
                 .acquire_owned()
                 .await
                 .map_err(|e| e.to_string())?;
-            let (run, client) = (run.clone(), client.clone());
+            let (run, client, accept) = (run.clone(), client.clone(), accept.clone());
             tasks.push(tokio::spawn(async move {
-                let o = send(&client, &run.targets[i], accept_png, due).await;
+                let o = send(&client, &run.targets[i], accept.as_deref(), due).await;
                 if measured {
                     run.record(i, o).await;
                 }
@@ -693,14 +701,14 @@ async fn run_inner(args: LoadtestArgs) -> Result<ExitCode, String> {
         }
     } else {
         for _ in 0..args.concurrency {
-            let (run, client) = (run.clone(), client.clone());
+            let (run, client, accept) = (run.clone(), client.clone(), accept.clone());
             tasks.push(tokio::spawn(async move {
                 loop {
                     let t = Instant::now();
                     let Some((i, measured)) = run.next(t) else {
                         break;
                     };
-                    let o = send(&client, &run.targets[i], accept_png, t).await;
+                    let o = send(&client, &run.targets[i], accept.as_deref(), t).await;
                     if measured {
                         run.record(i, o).await;
                     }

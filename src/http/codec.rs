@@ -595,31 +595,98 @@ pub fn encode_bytes(
                     .map(|&v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
                     .collect()
             } else {
-                let to16 = |v: f32| -> u16 {
-                    let s = match kind {
-                        ImageKind::Labels => v,
-                        ImageKind::Disparity if v.is_nan() || v <= 0.0 => 0.0,
-                        ImageKind::Disparity => v * 256.0,
-                        ImageKind::Unit
-                        | ImageKind::Field
-                        | ImageKind::Flow
-                        | ImageKind::Normals => v.clamp(0.0, 1.0) * 65535.0,
-                    };
-                    if s.is_nan() {
-                        0
-                    } else {
-                        s.round().clamp(0.0, 65535.0) as u16
-                    }
-                };
                 // The encoder takes 16-bit samples in native byte order.
                 img.data()
                     .iter()
-                    .flat_map(|&v| to16(v).to_ne_bytes())
+                    .flat_map(|&v| to16(v, kind).to_ne_bytes())
                     .collect()
             };
             write_png(&samples, w, h, color)
         }
     }
+}
+
+/// A `png16` sample: `[0, 1]` scaled by 65535, labels as themselves, disparity `d * 256` (0
+/// invalid), rounded and clamped to 16 bits.
+fn to16(v: f32, kind: ImageKind) -> u16 {
+    let s = match kind {
+        ImageKind::Labels => v,
+        ImageKind::Disparity if v.is_nan() || v <= 0.0 => 0.0,
+        ImageKind::Disparity => v * 256.0,
+        ImageKind::Unit | ImageKind::Field | ImageKind::Flow | ImageKind::Normals => {
+            v.clamp(0.0, 1.0) * 65535.0
+        }
+    };
+    if s.is_nan() {
+        0
+    } else {
+        s.round().clamp(0.0, 65535.0) as u16
+    }
+}
+
+/// The media type of a binary PNM answer.
+pub const PNM_MEDIA_TYPE: &str = "image/x-portable-anymap";
+
+/// A binary PNM answer (`Accept: image/x-portable-anymap`), uncompressed: `P5` (1 channel) or
+/// `P6` (3 channels), `maxval` 255 holding the samples `png` would (8-bit images as they are,
+/// floats clamped to [0, 1] and scaled by 255, rounded), or with `png16` `maxval` 65535 holding
+/// `png16`'s samples big-endian. Other channel counts are a 422 on `accept`.
+pub fn encode_pnm_any(
+    field: &str,
+    img: &AnyImage,
+    encoding: Encoding,
+    kind: ImageKind,
+) -> Result<Vec<u8>, ApiError> {
+    match img {
+        AnyImage::U8(i) if encoding != Encoding::Png16 => {
+            let mut out = pnm_header(field, i.width(), i.height(), i.channels(), false)?;
+            out.extend_from_slice(i.data());
+            Ok(out)
+        }
+        AnyImage::U8(i) => encode_pnm(field, &i.to_f32(), encoding, kind),
+        AnyImage::F32(i) => encode_pnm(field, i, encoding, kind),
+    }
+}
+
+/// [`encode_pnm_any`] for a float image.
+pub fn encode_pnm(
+    field: &str,
+    img: &Image,
+    encoding: Encoding,
+    kind: ImageKind,
+) -> Result<Vec<u8>, ApiError> {
+    let deep = encoding == Encoding::Png16;
+    let mut out = pnm_header(field, img.width(), img.height(), img.channels(), deep)?;
+    if deep {
+        out.extend(img.data().iter().flat_map(|&v| to16(v, kind).to_be_bytes()));
+    } else {
+        out.extend(
+            img.data()
+                .iter()
+                .map(|&v| (v.clamp(0.0, 1.0) * 255.0).round() as u8),
+        );
+    }
+    Ok(out)
+}
+
+/// A PNM header (`P5` or `P6`, `maxval` 255 or 65535) with room for the samples.
+fn pnm_header(field: &str, w: usize, h: usize, c: usize, deep: bool) -> Result<Vec<u8>, ApiError> {
+    let magic = match c {
+        1 => "P5",
+        3 => "P6",
+        _ => {
+            return Err(ApiError::invalid(
+                "accept",
+                format!(
+                    "a PNM answer holds 1 or 3 channels; {field} has {c}: ask for image/png or image/x-portable-floatmap"
+                ),
+            ));
+        }
+    };
+    let header = format!("{magic}\n{w} {h}\n{}\n", if deep { 65535 } else { 255 });
+    let mut out = Vec::with_capacity(header.len() + w * h * c * if deep { 2 } else { 1 });
+    out.extend_from_slice(header.as_bytes());
+    Ok(out)
 }
 
 /// A PNG file of `samples` (fast compression, `Sub` filter: encoding is on the request's path).

@@ -123,6 +123,9 @@ pub struct OpCtx<'a> {
     encoding: Option<Encoding>,
     /// The binary answer asked for by `Accept`, if any.
     binary: Option<Encoding>,
+    /// `Accept: image/x-portable-anymap`: the binary answer `binary` (`png` or `png16`) is
+    /// written as an uncompressed PNM file instead ([`codec::encode_pnm_any`]).
+    binary_pnm: bool,
     binary_body: Option<(Vec<u8>, &'static str)>,
     /// The file of a binary image body ([`crate::http::binary`]): the `image` field.
     body_file: Option<Bytes>,
@@ -130,6 +133,10 @@ pub struct OpCtx<'a> {
     /// The path's `{name}` segments, percent-decoded.
     params: Vec<(String, String)>,
     models: std::sync::Arc<crate::infer::Registry>,
+    /// A dry run ([`dry_run`]): the first kernel call stops the operation instead of running.
+    dry_run: bool,
+    /// Whether a dry run got as far as its first kernel.
+    reached_kernel: bool,
 }
 
 impl<'a> OpCtx<'a> {
@@ -175,6 +182,10 @@ impl<'a> OpCtx<'a> {
         f: impl FnOnce(Stop<'a>) -> Result<T, KernelError>,
     ) -> Result<T, ApiError> {
         self.stop.check()?;
+        if self.dry_run {
+            self.reached_kernel = true;
+            return Err(KernelError::Cancelled.into());
+        }
         let t = Instant::now();
         // Wake every rayon thread first: an idle pool otherwise wakes its second thread only
         // after the first has taken most of a millisecond-long kernel (measured on a median 5
@@ -272,11 +283,19 @@ impl<'a> OpCtx<'a> {
         let enc = self.main_encoding(kind);
         let t = Instant::now();
         let dims = |i: &Image| (i.width(), i.height(), i.channels());
+        let pnm = self.binary_pnm;
+        let file = |img: &Image, kind| {
+            if pnm {
+                codec::encode_pnm(field, img, enc, kind)
+            } else {
+                codec::encode_bytes(field, img, enc, kind)
+            }
+        };
         let r = if self.main_is_picture(kind) {
             let pic = kind.picture(img);
-            codec::encode_bytes(field, &pic, enc, ImageKind::Unit).map(|b| (b, dims(&pic)))
+            file(&pic, ImageKind::Unit).map(|b| (b, dims(&pic)))
         } else {
-            codec::encode_bytes(field, img, enc, kind).map(|b| (b, dims(img)))
+            file(img, kind).map(|b| (b, dims(img)))
         };
         self.timings.encode += ms(t.elapsed());
         let (bytes, dims) = r?;
@@ -300,6 +319,10 @@ impl<'a> OpCtx<'a> {
         let t = Instant::now();
         let r = if self.binary.is_none() {
             codec::encode_image_any(field, img, enc, kind)
+        } else if self.binary_pnm {
+            codec::encode_pnm_any(field, img, enc, kind).map(|bytes| {
+                self.binary_answer(bytes, enc, (img.width(), img.height(), img.channels()))
+            })
         } else {
             codec::encode_bytes_any(field, img, enc, kind).map(|bytes| {
                 self.binary_answer(bytes, enc, (img.width(), img.height(), img.channels()))
@@ -316,7 +339,12 @@ impl<'a> OpCtx<'a> {
         enc: Encoding,
         (width, height, channels): (usize, usize, usize),
     ) -> ImageOutput {
-        self.binary_body = Some((bytes, enc.media_type()));
+        let media_type = if self.binary_pnm {
+            codec::PNM_MEDIA_TYPE
+        } else {
+            enc.media_type()
+        };
+        self.binary_body = Some((bytes, media_type));
         ImageOutput {
             width,
             height,
@@ -332,6 +360,7 @@ impl<'a> OpCtx<'a> {
 struct JobSettings {
     limits: DecodeLimits,
     binary: Option<Encoding>,
+    binary_pnm: bool,
     app: AppState,
     params: Vec<(String, String)>,
     models: std::sync::Arc<crate::infer::Registry>,
@@ -460,23 +489,34 @@ enum JobBody {
     },
 }
 
-fn run_job<O: Operation>(body: JobBody, job: &JobContext<'_>, settings: JobSettings) -> JobOutcome {
-    let mut ctx = OpCtx {
-        stop: job.stop,
+fn new_ctx<'a>(stop: Stop<'a>, settings: &JobSettings, queued: Duration) -> OpCtx<'a> {
+    OpCtx {
+        stop,
         limits: settings.limits,
         encoding: None,
         binary: settings.binary,
+        binary_pnm: settings.binary_pnm,
         binary_body: None,
         body_file: None,
         timings: Timings {
-            queue: ms(job.queued),
+            queue: ms(queued),
             ..Timings::default()
         },
         params: settings.params.clone(),
         models: settings.models.clone(),
-    };
+        dry_run: false,
+        reached_kernel: false,
+    }
+}
+
+/// Parses a job's body (timed as `decode`) and estimates its peak memory: the request and the
+/// estimate, before anything is admitted or decoded.
+fn prepare<O: Operation>(
+    body: JobBody,
+    ctx: &mut OpCtx<'_>,
+) -> Result<(O::Request, u64), ApiError> {
     let t = Instant::now();
-    let max_pixels = settings.limits.max_pixels;
+    let max_pixels = ctx.limits.max_pixels;
     // The request keeps the body's strings (base64 images), or the file, while it runs.
     let (parsed, body_len) = match body {
         JobBody::Json(body) => (parse_body::<O>(&body, max_pixels), body.len() as u64),
@@ -491,9 +531,15 @@ fn run_job<O: Operation>(body: JobBody, job: &JobContext<'_>, settings: JobSetti
         }
     };
     ctx.timings.decode += ms(t.elapsed());
-    let result = parsed.and_then(|(req, encoding, inputs)| {
-        ctx.encoding = encoding;
-        let estimate = O::peak_bytes(&req, &inputs).saturating_add(body_len);
+    let (req, encoding, inputs) = parsed?;
+    ctx.encoding = encoding;
+    let estimate = O::peak_bytes(&req, &inputs).saturating_add(body_len);
+    Ok((req, estimate))
+}
+
+fn run_job<O: Operation>(body: JobBody, job: &JobContext<'_>, settings: JobSettings) -> JobOutcome {
+    let mut ctx = new_ctx(job.stop, &settings, job.queued);
+    let result = prepare::<O>(body, &mut ctx).and_then(|(req, estimate)| {
         settings.app.metrics().observe_estimate(O::PATH, estimate);
         let _grant = admit(estimate, job, &settings)?;
         let resp = O::run(req, &mut ctx)?;
@@ -516,15 +562,103 @@ fn run_job<O: Operation>(body: JobBody, job: &JobContext<'_>, settings: JobSetti
     }
 }
 
-/// The binary encoding an `Accept` header asks for, when the operation has a main image.
-fn binary_from_accept(headers: &HeaderMap) -> Option<Encoding> {
+/// A body for [`OpEntry::dry_run`].
+#[derive(Debug, Clone, Copy)]
+pub enum DryBody<'b> {
+    /// A JSON body.
+    Json(&'b [u8]),
+    /// A binary image body: the query string and the file ([`crate::http::binary`]).
+    File {
+        /// The query string, without `?`.
+        query: &'b str,
+        /// The image file.
+        file: &'b [u8],
+    },
+}
+
+/// How far a dry run got.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DryRun {
+    /// Parsed, estimated, validated and decoded; stopped at the first kernel call.
+    ReachedKernel {
+        /// The job's estimated peak memory in bytes.
+        estimate: u64,
+    },
+    /// The operation finished without a kernel call (its answer is discarded).
+    Finished {
+        /// The job's estimated peak memory in bytes.
+        estimate: u64,
+    },
+}
+
+/// Serves a body the way a worker does — content parsing, the query string of a binary body,
+/// the memory estimate and its `max_job_bytes` refusal, the operation's validation and image
+/// decoding — but stops at the first kernel call instead of computing (the fuzz targets under
+/// `fuzz/` run every body through this). `Err` is the answer the server would send.
+fn dry_run<O: Operation>(
+    spec: Option<&BinarySpec>,
+    body: DryBody<'_>,
+    limits: DecodeLimits,
+    max_job_bytes: u64,
+    models: &std::sync::Arc<crate::infer::Registry>,
+) -> Result<DryRun, ApiError> {
+    let body = match (body, spec) {
+        (DryBody::Json(b), _) => JobBody::Json(Bytes::copy_from_slice(b)),
+        (DryBody::File { query, file }, Some(spec)) => JobBody::File {
+            file: Bytes::copy_from_slice(file),
+            fields: spec.body(query)?,
+        },
+        (DryBody::File { .. }, None) => {
+            return Err(ApiError::field(
+                StatusCode::UNSUPPORTED_MEDIA_TYPE,
+                "content-type",
+                "this operation takes no binary body",
+            ));
+        }
+    };
+    let params = O::PATH_PARAMS
+        .iter()
+        .map(|p| (p.name.to_string(), p.example.to_string()))
+        .collect();
+    let mut ctx = OpCtx {
+        stop: Stop::never(),
+        limits,
+        encoding: None,
+        binary: None,
+        binary_pnm: false,
+        binary_body: None,
+        body_file: None,
+        timings: Timings::default(),
+        params,
+        models: models.clone(),
+        dry_run: true,
+        reached_kernel: false,
+    };
+    let (req, estimate) = prepare::<O>(body, &mut ctx)?;
+    if estimate > max_job_bytes {
+        return Err(ApiError::invalid("body", "over --max-job-bytes"));
+    }
+    match O::run(req, &mut ctx) {
+        Ok(_) => Ok(DryRun::Finished { estimate }),
+        Err(_) if ctx.reached_kernel => Ok(DryRun::ReachedKernel { estimate }),
+        Err(e) => Err(e),
+    }
+}
+
+/// The binary encoding an `Accept` header asks for, when the operation has a main image, and
+/// whether it is an uncompressed PNM file (`image/x-portable-anymap`, `-pixmap`, `-graymap`:
+/// the 8-bit, or with `encoding: png16` 16-bit, samples a PNG would hold).
+fn binary_from_accept(headers: &HeaderMap) -> Option<(Encoding, bool)> {
     let accept = headers.get(header::ACCEPT)?.to_str().ok()?;
     accept
         .split(',')
         .map(|s| s.split(';').next().unwrap_or("").trim())
         .find_map(|m| match m {
-            "image/png" => Some(Encoding::Png),
-            "image/x-portable-floatmap" => Some(Encoding::Pfm),
+            "image/png" => Some((Encoding::Png, false)),
+            "image/x-portable-floatmap" => Some((Encoding::Pfm, false)),
+            "image/x-portable-anymap" | "image/x-portable-pixmap" | "image/x-portable-graymap" => {
+                Some((Encoding::Png, true))
+            }
             _ => None,
         })
 }
@@ -615,15 +749,17 @@ async fn handle<O: Operation>(
         },
         _ => JobBody::Json(body),
     };
+    let binary = if O::MAIN_IMAGE {
+        binary_from_accept(&headers)
+    } else {
+        None
+    };
     let settings = JobSettings {
         limits: DecodeLimits {
             max_pixels: app.config().max_pixels,
         },
-        binary: if O::MAIN_IMAGE {
-            binary_from_accept(&headers)
-        } else {
-            None
-        },
+        binary: binary.map(|(e, _)| e),
+        binary_pnm: binary.is_some_and(|(_, pnm)| pnm),
         app: app.clone(),
         params: params
             .map(|p| {
@@ -729,6 +865,19 @@ pub struct OpEntry {
     pub binary_body: bool,
     /// The axum method router.
     pub route: MethodRouter<AppState>,
+    /// Serves a body without running kernels: `(body, limits, max_job_bytes, models)`
+    /// ([`DryBody`], [`DryRun`]); the fuzz targets call it.
+    #[allow(clippy::type_complexity)]
+    pub dry_run: std::sync::Arc<
+        dyn Fn(
+                DryBody<'_>,
+                DecodeLimits,
+                u64,
+                &std::sync::Arc<crate::infer::Registry>,
+            ) -> Result<DryRun, ApiError>
+            + Send
+            + Sync,
+    >,
 }
 
 /// The entry of operation `O`.
@@ -748,6 +897,7 @@ pub fn entry<O: Operation>() -> OpEntry {
         .and_then(|r| BinarySpec::of(r, &components))
         .map(std::sync::Arc::new);
     let binary_body = spec.is_some();
+    let dry_spec = spec.clone();
     OpEntry {
         path: O::PATH,
         summary: O::SUMMARY,
@@ -770,5 +920,8 @@ pub fn entry<O: Operation>() -> OpEntry {
                 handle::<O>(spec.clone(), state, id, params, headers, query, body)
             },
         ),
+        dry_run: std::sync::Arc::new(move |body, limits, max_job_bytes, models| {
+            dry_run::<O>(dry_spec.as_deref(), body, limits, max_job_bytes, models)
+        }),
     }
 }

@@ -136,10 +136,14 @@ pub fn try_document() -> Result<Value, String> {
                 "image/x-portable-floatmap".into(),
                 json!({"schema": {"type": "string", "contentMediaType": "image/x-portable-floatmap"}}),
             );
+            ok_content.insert(
+                crate::http::codec::PNM_MEDIA_TYPE.into(),
+                json!({"schema": {"type": "string", "contentMediaType": crate::http::codec::PNM_MEDIA_TYPE}}),
+            );
         }
         let description = if op.main_image {
             format!(
-                "{}\n\nWith `Accept: image/png` (or `image/x-portable-floatmap`) the main image is returned as the binary body. A float field asked for as `image/png` comes back as a picture, never as values clamped to [0, 1]: a disparity in the turbo colour map over its valid range, invalid black (with `encoding: png16`, KITTI's d x 256 instead); a flow on the Middlebury colour wheel, normalised by the largest magnitude; normals as (n + 1) / 2 RGB; any other field in viridis over its [min, max], or, when it has both signs, in a cool-warm diverging map centred on 0 (several channels: each min-max normalised). Images in [0, 1] come back as they are.",
+                "{}\n\nWith `Accept: image/png` (or `image/x-portable-floatmap`, or `image/x-portable-anymap` for the PNG's samples uncompressed: P5 or P6, maxval 255, or 65535 with `encoding: png16`) the main image is returned as the binary body. A float field asked for as `image/png` comes back as a picture, never as values clamped to [0, 1]: a disparity in the turbo colour map over its valid range, invalid black (with `encoding: png16`, KITTI's d x 256 instead); a flow on the Middlebury colour wheel, normalised by the largest magnitude; normals as (n + 1) / 2 RGB; any other field in viridis over its [min, max], or, when it has both signs, in a cool-warm diverging map centred on 0 (several channels: each min-max normalised). Images in [0, 1] come back as they are.",
                 op.description
             )
         } else {

@@ -193,6 +193,65 @@ async fn accept_png_answers_the_image_itself() {
 }
 
 #[tokio::test]
+async fn accept_pnm_answers_the_png_samples_uncompressed() {
+    let s = start(config()).await;
+    let img = rgb(40, 30);
+    let file = png(&DynamicImage::ImageRgb8(img.clone()));
+    let want = post_file(
+        &s,
+        "/v1/filter/gaussian",
+        "sigma=2",
+        "image/png",
+        &file,
+        Some("image/png"),
+    )
+    .await
+    .bytes()
+    .await
+    .unwrap();
+    let want = image::load_from_memory(&want).unwrap().to_rgb8();
+    // A P6 body in, a P6 answer out: the same samples as the PNG answer.
+    let mut ppm = b"P6\n40 30\n255\n".to_vec();
+    ppm.extend_from_slice(img.as_raw());
+    for (ctype, body) in [("image/png", &file), ("image/x-portable-anymap", &ppm)] {
+        let resp = post_file(
+            &s,
+            "/v1/filter/gaussian",
+            "sigma=2",
+            ctype,
+            body,
+            Some("image/x-portable-anymap"),
+        )
+        .await;
+        assert_eq!(resp.status(), 200);
+        assert_eq!(resp.headers()["content-type"], "image/x-portable-anymap");
+        let bytes = resp.bytes().await.unwrap();
+        assert!(bytes.starts_with(b"P6\n40 30\n255\n"), "{:?}", &bytes[..12]);
+        assert_eq!(
+            &bytes[bytes.len() - 40 * 30 * 3..],
+            want.as_raw().as_slice()
+        );
+    }
+    // Gray in, P5 out; png16 asks for 16-bit samples (maxval 65535).
+    let gray = image::GrayImage::from_fn(8, 6, |x, y| image::Luma([(x * 30 + y) as u8]));
+    let file = png(&DynamicImage::ImageLuma8(gray));
+    let resp = post_file(
+        &s,
+        "/v1/filter/gaussian",
+        "sigma=1&encoding=png16",
+        "image/png",
+        &file,
+        Some("image/x-portable-graymap"),
+    )
+    .await;
+    assert_eq!(resp.status(), 200);
+    let bytes = resp.bytes().await.unwrap();
+    assert!(bytes.starts_with(b"P5\n8 6\n65535\n"));
+    assert_eq!(bytes.len(), b"P5\n8 6\n65535\n".len() + 8 * 6 * 2);
+    s.stop().await;
+}
+
+#[tokio::test]
 async fn arrays_and_objects_travel_as_json_text_in_the_query() {
     let s = start(config()).await;
     let file = png(&DynamicImage::ImageRgb8(rgb(12, 9)));

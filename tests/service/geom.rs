@@ -97,6 +97,30 @@ async fn hough_lines_route_equals_the_kernel() {
 }
 
 #[tokio::test]
+async fn hough_lines_fine_grid_answers_within_the_deadline_or_is_refused() {
+    // rho 0.1, theta 1e-4 on 64 x 48: 31416 x 2250 cells. It used to run into the deadline (the
+    // suppression compared every peak with every kept line); now it answers. A grid over
+    // 2^27 cells is refused with a 422 naming the field before Canny runs.
+    let mut c = config();
+    c.deadline = std::time::Duration::from_secs(20);
+    let s = start(c).await;
+    let img = Image::from_fn(64, 48, 1, |x, y, _| ((x * 7 + y * 13) % 5 < 2) as u8 as f32);
+    let body = json!({"image": raw(64, 48, 1, img.data()), "rho": 0.1, "theta": 1e-4,
+                      "threshold": 0, "max_lines": 10000});
+    let resp = s.post("/v1/filter/hough-lines", &body).await;
+    assert_eq!(resp.status(), 200);
+    let v: Value = resp.json().await.unwrap();
+    let n = v["lines"].as_array().unwrap().len();
+    assert!((1..=10_000).contains(&n), "{n} lines");
+    let big = Image::zeros(1200, 1200, 1);
+    let body = json!({"image": raw(1200, 1200, 1, big.data()), "rho": 0.1, "theta": 1e-3});
+    let p = problem(s.post("/v1/filter/hough-lines", &body).await, 422).await;
+    assert_eq!(fields(&p), vec!["theta".to_string()]);
+    assert!(p.to_string().contains("cells"), "{p}");
+    s.stop().await;
+}
+
+#[tokio::test]
 async fn hough_circles_route_equals_the_kernel() {
     let s = start(config()).await;
     let img = Image::from_fn(80, 60, 1, |x, y, _| {

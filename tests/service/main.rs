@@ -15,6 +15,7 @@ mod filter; // the filter routes' answers against the kernels
 mod filter_order; // rank, morphology, bilateral, equalize routes against the kernels; 422s
 mod forms; // API.md's request forms (footprint object, psf rows, spectrum defaults), readable pictures
 mod fourier_restore; // the fourier, restore and color routes against the kernels, 422s
+mod fuzz; // the fuzz targets' dry run (every example reaches its kernel) and what fuzzing found
 mod geom; // resize, hough-lines, hough-circles routes against their kernels
 mod geometry; // /v1/geometry/*: fits, warps, features and matching, stitching, vanishing points, triangulation; 422s
 mod infer; // /v2 (Open Inference Protocol: JSON and binary tensors, errors) and /v1/infer, restore cnn

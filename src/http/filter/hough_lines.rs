@@ -8,7 +8,7 @@ use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
-use crate::http::op::{OpCtx, Operation};
+use crate::http::op::{Inputs, OpCtx, Operation};
 use crate::kernels::features::edges::{CannyParams, canny};
 use crate::kernels::features::hough::lines;
 use crate::kernels::features::hough::{HoughLinesParams, draw_lines_overlay, hough_lines};
@@ -111,6 +111,43 @@ impl Operation for HoughLinesOp {
         vec![limits::of::<HoughLinesRequest>()]
     }
 
+    /// The default estimate plus the `u32` accumulator (`theta cells x rho cells`, sized from
+    /// the image header and the clamped `rho`/`theta`) and, when asked for, its `f32` copy and
+    /// encoded answer (about 4/3 of the floats again).
+    fn peak_bytes(req: &HoughLinesRequest, inputs: &Inputs) -> u64 {
+        let base = inputs.default_peak_bytes();
+        let Some(i) = inputs.get("image") else {
+            return base;
+        };
+        let d = HoughLinesParams::default();
+        let clamp = |v: Option<f32>, r: crate::kernels::range::Range, def: f32| {
+            let v = v.unwrap_or(def);
+            if v.is_finite() {
+                v.clamp(r.min as f32, r.max as f32)
+            } else {
+                def
+            }
+        };
+        let rho = clamp(req.rho, lines::RHO, d.rho);
+        let theta = clamp(req.theta, lines::THETA, d.theta);
+        let (w, h) = (
+            usize::try_from(i.width)
+                .unwrap_or(usize::MAX / 4)
+                .min(1 << 30),
+            usize::try_from(i.height)
+                .unwrap_or(usize::MAX / 4)
+                .min(1 << 30),
+        );
+        let (na, nr) = lines::accumulator_size(w, h, rho, theta);
+        let cells = (na as u64).saturating_mul(nr as u64);
+        let per_cell = if req.accumulator.unwrap_or(false) {
+            4 + 4 + 6
+        } else {
+            4
+        };
+        base.saturating_add(cells.saturating_mul(per_cell))
+    }
+
     fn run(req: HoughLinesRequest, ctx: &mut OpCtx<'_>) -> Result<HoughLinesResponse, ApiError> {
         let d = HoughLinesParams::default();
         let p = HoughLinesParams {
@@ -132,6 +169,8 @@ impl Operation for HoughLinesOp {
             ));
         }
         let img = ctx.decode("image", &req.image)?;
+        // The accumulator's size is known now: refuse an oversized one before Canny runs.
+        lines::check_accumulator(img.width(), img.height(), p.rho, p.theta)?;
         let canny_first = match edges {
             HoughEdgesName::Threshold => false,
             HoughEdgesName::Canny => true,

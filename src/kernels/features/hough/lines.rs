@@ -105,6 +105,42 @@ impl HoughLinesParams {
     }
 }
 
+/// Largest accumulator, `theta cells x rho cells` (2^27 cells, 512 MiB of `u32` votes): more is
+/// refused before it is allocated (the `rho` or `theta` field named, whichever is finer than its
+/// default by the larger factor).
+pub const MAX_CELLS: u64 = 1 << 27;
+
+/// Largest voting work, `edge pixels x theta cells` (2^33 votes, a few seconds on two cores):
+/// more is refused once the edge pixels are counted, before any vote (the `theta` field named).
+pub const MAX_VOTES: u64 = 1 << 33;
+
+/// The accumulator's `(theta cells, rho cells)` for a `w x h` image, as [`hough_lines`] sizes it.
+pub fn accumulator_size(w: usize, h: usize, rho: f32, theta: f32) -> (usize, usize) {
+    let g = LineGrid::new(w, h, rho, theta);
+    (g.numangle, g.numrho)
+}
+
+/// Refuses an accumulator over [`MAX_CELLS`] for a `w x h` image (parameters already in range).
+pub fn check_accumulator(w: usize, h: usize, rho: f32, theta: f32) -> Result<(), KernelError> {
+    let (na, nr) = accumulator_size(w, h, rho, theta);
+    let cells = na as u64 * nr as u64;
+    if cells > MAX_CELLS {
+        // Name the field that is finer than its default by the larger factor.
+        let field = if 1.0 / rho >= (PI / 180.0) / theta {
+            "rho"
+        } else {
+            "theta"
+        };
+        return Err(KernelError::invalid(
+            field,
+            format!(
+                "the accumulator would have {na} theta cells x {nr} rho cells = {cells} cells for a {w} x {h} image, over the limit of {MAX_CELLS}; use a coarser rho or theta"
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// Accumulator geometry, as OpenCV computes it.
 #[derive(Clone, Copy, Debug)]
 struct LineGrid {
@@ -183,9 +219,21 @@ pub fn hough_lines(
     stop: Stop<'_>,
 ) -> Result<HoughLines, KernelError> {
     validate_lines(img, params)?;
+    check_accumulator(img.width(), img.height(), params.rho, params.theta)?;
     let grid = LineGrid::new(img.width(), img.height(), params.rho, params.theta);
-    let tab = grid.table(params.rho, params.theta);
     let pts = edge_points(img, params.edge_threshold);
+    let votes = pts.len() as u64 * grid.numangle as u64;
+    if votes > MAX_VOTES {
+        return Err(KernelError::invalid(
+            "theta",
+            format!(
+                "{} edge pixels x {} theta cells = {votes} votes, over the limit of {MAX_VOTES}; use a coarser theta, a smaller image or fewer edges",
+                pts.len(),
+                grid.numangle
+            ),
+        ));
+    }
+    let tab = grid.table(params.rho, params.theta);
     let off = grid.offset();
     let nr = grid.numrho;
     // `round_even` needs |rho / rho_res| < 2^22.
@@ -209,7 +257,7 @@ pub fn hough_lines(
             }
             Ok::<(), KernelError>(())
         })?;
-    let lines = pick_lines(&acc, grid, params);
+    let lines = pick_lines(&acc, grid, params, stop)?;
     let accumulator = params.return_accumulator.then(|| {
         Image::from_vec(
             nr,
@@ -222,8 +270,17 @@ pub fn hough_lines(
     Ok(HoughLines { lines, accumulator })
 }
 
-/// OpenCV's peak rule, then greedy NMS in (rho, theta).
-fn pick_lines(acc: &[u32], grid: LineGrid, p: &HoughLinesParams) -> Vec<HoughLine> {
+/// OpenCV's peak rule, then greedy NMS in (rho, theta). Kept lines are bucketed in cells of
+/// `nms_theta x nms_rho` (at least the grid's resolution), so a peak is compared only
+/// with the kept lines in the neighbouring cells (and their images across the seam), not with
+/// every kept line: the result is the same as the all-pairs greedy pass. Checks `stop` every
+/// 4096 peaks.
+fn pick_lines(
+    acc: &[u32],
+    grid: LineGrid,
+    p: &HoughLinesParams,
+    stop: Stop<'_>,
+) -> Result<Vec<HoughLine>, KernelError> {
     let (na, nr) = (grid.numangle, grid.numrho);
     let at = |n: isize, r: isize| {
         if n < 0 || r < 0 || n >= na as isize || r >= nr as isize {
@@ -234,6 +291,7 @@ fn pick_lines(acc: &[u32], grid: LineGrid, p: &HoughLinesParams) -> Vec<HoughLin
     };
     let mut peaks = Vec::new();
     for n in 0..na as isize {
+        stop.check()?;
         for r in 0..nr as isize {
             let v = at(n, r);
             if v > p.threshold
@@ -246,10 +304,21 @@ fn pick_lines(acc: &[u32], grid: LineGrid, p: &HoughLinesParams) -> Vec<HoughLin
             }
         }
     }
-    peaks.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+    stop.check()?;
+    peaks.sort_unstable_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
     let half = (nr as f32 - 1.0) * 0.5;
+    // Cells at least as wide as the radii (and the grid's resolution, below which no two
+    // peaks differ).
+    let wt = p.nms_theta.max(p.theta);
+    let wr = p.nms_rho.max(p.rho);
+    let cell = |theta: f32, rho: f32| ((theta / wt).floor() as i64, (rho / wr).floor() as i64);
+    let mut buckets: std::collections::HashMap<(i64, i64), Vec<usize>> =
+        std::collections::HashMap::new();
     let mut out: Vec<HoughLine> = Vec::new();
-    for (v, n, r) in peaks {
+    for (i, (v, n, r)) in peaks.into_iter().enumerate() {
+        if i % 4096 == 0 {
+            stop.check()?;
+        }
         let line = HoughLine {
             rho: (r as f32 - half) * p.rho,
             theta: n as f32 * p.theta,
@@ -260,14 +329,34 @@ fn pick_lines(acc: &[u32], grid: LineGrid, p: &HoughLinesParams) -> Vec<HoughLin
             (dt <= p.nms_theta && (line.rho - k.rho).abs() <= p.nms_rho)
                 || (PI - dt <= p.nms_theta && (line.rho + k.rho).abs() <= p.nms_rho)
         };
-        if !out.iter().any(near) {
+        // A kept line within the radii is within one cell of the line, or of its seam images
+        // (theta -+ pi, -rho); two cells of margin absorb rounding in the divisions.
+        let centres = [
+            cell(line.theta, line.rho),
+            cell(line.theta - PI, -line.rho),
+            cell(line.theta + PI, -line.rho),
+        ];
+        let suppressed = centres.iter().any(|&(ct, cr)| {
+            (ct - 2..=ct + 2).any(|bt| {
+                (cr - 2..=cr + 2).any(|br| {
+                    buckets
+                        .get(&(bt, br))
+                        .is_some_and(|ks| ks.iter().any(|&k| near(&out[k])))
+                })
+            })
+        });
+        if !suppressed {
+            buckets
+                .entry(cell(line.theta, line.rho))
+                .or_default()
+                .push(out.len());
             out.push(line);
             if out.len() == p.max_lines {
                 break;
             }
         }
     }
-    out
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -316,6 +405,155 @@ mod tests {
         let direct = ((a.rho - rho).abs(), dt);
         let seam = ((a.rho + rho).abs(), (PI - dt).abs());
         if direct.1 <= seam.1 { direct } else { seam }
+    }
+
+    /// The all-pairs greedy suppression the bucketed [`pick_lines`] must reproduce.
+    fn reference_pick(acc: &[u32], grid: LineGrid, p: &HoughLinesParams) -> Vec<HoughLine> {
+        let (na, nr) = (grid.numangle as isize, grid.numrho as isize);
+        let at = |n: isize, r: isize| {
+            if n < 0 || r < 0 || n >= na || r >= nr {
+                0
+            } else {
+                acc[(n * nr + r) as usize]
+            }
+        };
+        let mut peaks = Vec::new();
+        for n in 0..na {
+            for r in 0..nr {
+                let v = at(n, r);
+                if v > p.threshold
+                    && v > at(n, r - 1)
+                    && v >= at(n, r + 1)
+                    && v > at(n - 1, r)
+                    && v >= at(n + 1, r)
+                {
+                    peaks.push((v, n as usize, r as usize));
+                }
+            }
+        }
+        peaks.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+        let half = (nr as f32 - 1.0) * 0.5;
+        let mut out: Vec<HoughLine> = Vec::new();
+        for (v, n, r) in peaks {
+            let line = HoughLine {
+                rho: (r as f32 - half) * p.rho,
+                theta: n as f32 * p.theta,
+                votes: v,
+            };
+            let near = |k: &HoughLine| {
+                let dt = (line.theta - k.theta).abs();
+                (dt <= p.nms_theta && (line.rho - k.rho).abs() <= p.nms_rho)
+                    || (PI - dt <= p.nms_theta && (line.rho + k.rho).abs() <= p.nms_rho)
+            };
+            if !out.iter().any(near) {
+                out.push(line);
+                if out.len() == p.max_lines {
+                    break;
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn bucketed_suppression_matches_all_pairs() {
+        let mut rng = uniform(11);
+        let img = Image::from_fn(41, 29, 1, |_, _, _| (rng() < 0.3) as u8 as f32);
+        for (rho, theta, nms_rho, nms_theta, threshold) in [
+            (1.0, PI / 180.0, 5.0, 3.0 * PI / 180.0, 3),
+            (0.5, 0.01, 0.0, 0.0, 2),
+            (1.0, 0.02, 2.5, 0.2, 1),
+            (2.0, 0.05, 40.0, 1.5, 0),
+            (0.3, 0.003, 0.1, 0.001, 4),
+        ] {
+            let p = HoughLinesParams {
+                rho,
+                theta,
+                threshold,
+                max_lines: 10_000,
+                nms_rho,
+                nms_theta,
+                return_accumulator: true,
+                ..Default::default()
+            };
+            let got = hough_lines(&img, &p, Stop::never()).unwrap();
+            let acc: Vec<u32> = got
+                .accumulator
+                .unwrap()
+                .data()
+                .iter()
+                .map(|&v| v as u32)
+                .collect();
+            let grid = LineGrid::new(img.width(), img.height(), rho, theta);
+            let want = reference_pick(&acc, grid, &p);
+            assert!(!want.is_empty());
+            assert_eq!(
+                got.lines, want,
+                "rho {rho} theta {theta} nms {nms_rho} {nms_theta}"
+            );
+        }
+    }
+
+    #[test]
+    fn fine_grid_on_a_small_image_finishes() {
+        // rho 0.1, theta 1e-4 on 64 x 48 (31416 x 2250 cells, 3072 x 31416 votes) used to
+        // spend its deadline comparing every peak with every kept line.
+        let mut rng = uniform(3);
+        let img = Image::from_fn(64, 48, 1, |_, _, _| (rng() < 0.5) as u8 as f32);
+        let p = HoughLinesParams {
+            rho: 0.1,
+            theta: 1e-4,
+            threshold: 0,
+            max_lines: 10_000,
+            ..Default::default()
+        };
+        assert_eq!(accumulator_size(64, 48, 0.1, 1e-4), (31416, 2250));
+        let got = hough_lines(&img, &p, Stop::never()).unwrap();
+        assert!(!got.lines.is_empty() && got.lines.len() <= 10_000);
+    }
+
+    #[test]
+    fn oversized_work_is_refused_naming_the_field() {
+        // Over 2^27 cells: 1200 x 1200 at rho 0.1 (48010 rho cells, 10x finer than the default)
+        // and theta 1e-3 (3142 cells, 17x finer): theta is named.
+        let img = Image::zeros(1200, 1200, 1);
+        let p = HoughLinesParams {
+            rho: 0.1,
+            theta: 1e-3,
+            ..Default::default()
+        };
+        match hough_lines(&img, &p, Stop::never()) {
+            Err(KernelError::Invalid { field, message }) => {
+                assert_eq!(field, "theta");
+                assert!(message.contains("cells"), "{message}");
+            }
+            other => panic!("{other:?}"),
+        }
+        // 2400 x 2400 at rho 0.1 (96010 cells, 10x) and theta 0.002 (1571 cells, 8.7x): rho.
+        let img = Image::zeros(2400, 2400, 1);
+        let p = HoughLinesParams {
+            rho: 0.1,
+            theta: 0.002,
+            ..Default::default()
+        };
+        assert!(matches!(
+            hough_lines(&img, &p, Stop::never()),
+            Err(KernelError::Invalid { field, .. }) if field == "rho"
+        ));
+        // Votes: 2000 x 2000 edge pixels x 31416 theta cells at theta 1e-4 with rho 100.
+        let img = Image::from_fn(2000, 2000, 1, |_, _, _| 1.0);
+        let p = HoughLinesParams {
+            rho: 100.0,
+            theta: 1e-4,
+            ..Default::default()
+        };
+        match hough_lines(&img, &p, Stop::never()) {
+            Err(KernelError::Invalid { field, message }) => {
+                assert_eq!(field, "theta");
+                assert!(message.contains("votes"), "{message}");
+            }
+            other => panic!("{other:?}"),
+        }
     }
 
     #[test]
