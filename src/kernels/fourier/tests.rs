@@ -1,5 +1,5 @@
 use super::*;
-use crate::kernels::fft::naive_dft2;
+use crate::kernels::fft::{Direction, naive_dft2};
 use crate::kernels::testutil::noise;
 use proptest::prelude::*;
 
