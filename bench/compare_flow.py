@@ -2,7 +2,12 @@
 """Times Fovea's default dense flow (`accurate`) against OpenCV DIS (medium preset) on the six
 Middlebury pairs of tests/data/middlebury-flow/ and prints EPEs and time ratios.
 
-Usage (from anywhere): python3 bench/compare_flow.py [--no-rust]
+Usage (from anywhere): python3 bench/compare_flow.py [--no-rust] [--fast]
+
+With `--fast`: Fovea's `method: "fast"` (dense inverse search) through the service instead of
+the criterion bench: a release `fovea serve` on loopback, per sequence interleaved with OpenCV
+DIS medium (2 threads, best of 7): our kernel time from `Server-Timing` (best of 5) and our
+EPE from the `raw` flow in the answer, and prints the ratios and the machine's load.
 
 1. Creates bench/.venv if missing (pip install numpy opencv-python-headless) and re-runs itself
    inside it.
@@ -12,12 +17,13 @@ Usage (from anywhere): python3 bench/compare_flow.py [--no-rust]
    $CARGO_TARGET_DIR/criterion/flow_accurate/<Sequence>/new/estimates.json (mean of the
    samples) and prints ours / DIS. Needs `[[bench]] name = "flow" harness = false` in Cargo.toml.
 """
+import base64
 import json
 import os
 import subprocess
 import sys
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from peers import best_of, ensure_venv  # noqa: E402
+from peers import Service, b64, best_of, ensure_venv  # noqa: E402
 
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -34,8 +40,55 @@ def read_flo(path):
     return np.frombuffer(d[12:], np.float32).reshape(h, w, 2)
 
 
+def epe(f, g):
+    import numpy as np
+
+    k = (np.abs(g) < 1e9).all(-1)
+    return float(np.sqrt(((f - g) ** 2).sum(-1))[k].mean())
+
+
+def fast_through_service():
+    """`method: "fast"` through the service beside OpenCV DIS medium, interleaved per pair."""
+    import cv2
+    import numpy as np
+
+    cv2.setNumThreads(2)
+    rows = []
+    load0 = os.getloadavg()[0]
+    with Service() as s:
+        for seq in SEQUENCES:
+            d = os.path.join(DATA, seq)
+            p1, p2 = (os.path.join(d, f"frame1{i}_gray.png") for i in (0, 1))
+            a = cv2.imread(p1, cv2.IMREAD_GRAYSCALE)
+            b = cv2.imread(p2, cv2.IMREAD_GRAYSCALE)
+            g = read_flo(os.path.join(d, "flow10.flo"))
+            body = {"frame1": {"data": b64(open(p1, "rb").read())},
+                    "frame2": {"data": b64(open(p2, "rb").read())}, "method": "fast"}
+            dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+            cv_ms = best_of(lambda: dis.calc(a, b, None), 7)
+            ours_ms, ans = s.kernel_ms("/v1/flow/dense", body, 5)
+            cv_ms = min(cv_ms, best_of(lambda: dis.calc(a, b, None), 7))
+            f = ans["flow"]
+            ours = np.frombuffer(base64.b64decode(f["data"]), "<f4").reshape(f["height"], f["width"], 2)
+            rows.append((seq, a.shape, ours_ms, cv_ms, epe(ours, g), epe(dis.calc(a, b, None), g)))
+    load1 = os.getloadavg()[0]
+    print(f"load average (1 min) before / after: {load0:.2f} / {load1:.2f}")
+    print("| sequence | size | Fovea fast (ms) | DIS medium (ms) | ratio | Fovea fast EPE | DIS medium EPE |")
+    print("|---|---|---:|---:|---:|---:|---:|")
+    for seq, sh, o, c, e, ec in rows:
+        print(f"| {seq} | {sh[1]}x{sh[0]} | {o:.1f} | {c:.1f} | {o / c:.2f} | {e:.3f} | {ec:.3f} |")
+    n = len(rows)
+    mo = sum(r[4] for r in rows) / n
+    mc = sum(r[5] for r in rows) / n
+    ratios = [r[2] / r[3] for r in rows]
+    print(f"| mean | | | | {sum(ratios) / n:.2f} (max {max(ratios):.2f}) | {mo:.3f} | {mc:.3f} |")
+
+
 def main():
     ensure_venv(('cv2', 'numpy'), ('numpy', 'opencv-python-headless'))
+    if "--fast" in sys.argv:
+        fast_through_service()
+        return
     import cv2
     import numpy as np
 

@@ -7,7 +7,7 @@ mod common;
 
 use fovea::kernels::Stop;
 use fovea::kernels::flow::{
-    AccurateParams, DenseFlowParams, DenseMethod, dense_flow, evaluate, read_flo,
+    AccurateParams, DenseFlowParams, DenseMethod, DisParams, dense_flow, evaluate, read_flo,
 };
 use rayon::prelude::*;
 
@@ -96,4 +96,45 @@ fn fast_preset_beats_dis_medium_on_middlebury() {
         );
     }
     assert!(mean < 0.27, "fast mean EPE {mean:.4}");
+}
+
+/// The `fast` method (dense inverse search, DIS medium's operating point) on all six
+/// sequences: each within 1.5x of OpenCV DIS medium's EPE on the same frames and the mean at
+/// most DIS medium's mean (0.332). A broken step (no refinement, no propagation, a wrong
+/// sign in the patch update) lands well above.
+#[test]
+fn dis_fast_matches_dis_medium_on_middlebury() {
+    let params = DenseFlowParams {
+        method: DenseMethod::Dis(DisParams::default()),
+    };
+    let rows: Vec<(&str, f64, f64, f64)> = SEQUENCES
+        .iter()
+        .map(|&(seq, dis)| {
+            let (f1, f2) = common::flow_frames(seq);
+            let flo = common::data(format!("middlebury-flow/{seq}/flow10.flo"));
+            let gt = read_flo(&std::fs::read(flo).unwrap()).unwrap();
+            let t = std::time::Instant::now();
+            let flow = dense_flow(&f1, &f2, &params, Stop::never()).unwrap();
+            let ms = t.elapsed().as_secs_f64() * 1e3;
+            (seq, evaluate(&flow, &gt).epe, dis, ms)
+        })
+        .collect();
+    let (mut sum, mut sum_dis) = (0.0, 0.0);
+    for &(seq, epe, dis, ms) in &rows {
+        println!("dis-fast {seq:<12} EPE {epe:.3} (DIS medium {dis:.3}) {ms:.1} ms");
+        sum += epe;
+        sum_dis += dis;
+    }
+    let (mean, mean_dis) = (sum / 6.0, sum_dis / 6.0);
+    println!("dis-fast mean EPE {mean:.4} (DIS medium {mean_dis:.4})");
+    for &(seq, epe, dis, _) in &rows {
+        assert!(
+            epe < 1.5 * dis,
+            "{seq}: fast EPE {epe:.3} vs DIS medium {dis:.3}"
+        );
+    }
+    assert!(
+        mean <= mean_dis,
+        "fast mean EPE {mean:.4} above DIS medium's {mean_dis:.4}"
+    );
 }

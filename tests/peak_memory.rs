@@ -8,7 +8,8 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use fovea::kernels::flow::{
-    AccurateParams, DenseFlowParams, DenseLkParams, DenseMethod, HornSchunckParams, dense_flow,
+    AccurateParams, DenseFlowParams, DenseLkParams, DenseMethod, DisParams, HornSchunckParams,
+    dense_flow,
 };
 use fovea::kernels::restore::deconvolve::{DeconvolveMethod, DeconvolveParams, Psf, deconvolve};
 use fovea::kernels::stereo::{Aggregation, StereoParams, disparity};
@@ -119,7 +120,7 @@ fn flow_estimates_within_2x() {
     let flag = AtomicBool::new(false);
     let methods = [
         ("accurate", DenseMethod::Accurate(AccurateParams::default())),
-        ("fast", DenseMethod::Accurate(AccurateParams::fast())),
+        ("fast", DenseMethod::Dis(DisParams::default())),
         (
             "horn-schunck",
             DenseMethod::HornSchunck(HornSchunckParams {

@@ -194,3 +194,52 @@ async fn flow_routes_match_the_kernels_and_speak_flo() {
     }
     s.stop().await;
 }
+
+/// `method: "fast"` (dense inverse search) on RubberWhale through the socket: the answer is
+/// the kernel's, and `/v1/flow/evaluate` scores it against Middlebury's ground truth at about
+/// DIS medium's accuracy (0.223 px on this pair).
+#[tokio::test]
+async fn fast_flow_is_dense_inverse_search_on_rubberwhale() {
+    let s = start(config()).await;
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/middlebury-flow/RubberWhale");
+    let read = |name: &str| std::fs::read(dir.join(name)).unwrap();
+    let (p1, p2) = (read("frame10_gray.png"), read("frame11_gray.png"));
+    let body = json!({"frame1": data(&p1), "frame2": data(&p2), "method": "fast", "flo": true});
+    let resp = s.post("/v1/flow/dense", &body).await;
+    assert_eq!(resp.status(), 200);
+    let resp: Value = resp.json().await.unwrap();
+    let (w, h, c, flow) = decode_output(&resp["flow"]);
+    assert_eq!((w, h, c), (584, 388, 2));
+    let gray = |b: &[u8]| {
+        let g = image::load_from_memory(b).unwrap().to_luma8();
+        Image::from_vec(
+            584,
+            388,
+            1,
+            g.pixels().map(|p| p.0[0] as f32 / 255.0).collect(),
+        )
+        .unwrap()
+    };
+    let want = dense_flow(
+        &gray(&p1),
+        &gray(&p2),
+        &DenseFlowParams {
+            method: fovea::kernels::flow::DenseMethod::Dis(Default::default()),
+        },
+        Stop::never(),
+    )
+    .unwrap();
+    assert_eq!(flow, want.data());
+    let body = json!({"flow": {"data": resp["flo"]}, "gt": data(&read("flow10.flo"))});
+    let e: Value = s
+        .post("/v1/flow/evaluate", &body)
+        .await
+        .json()
+        .await
+        .unwrap();
+    let epe = e["epe"].as_f64().unwrap();
+    println!("fast flow on RubberWhale through the service: EPE {epe:.3}");
+    assert!(epe < 0.3, "{e}");
+    s.stop().await;
+}

@@ -14,8 +14,8 @@ use crate::kernels::Image;
 use crate::kernels::flow::dense::{HS_ALPHA, LEVELS, LK_WINDOW, peak_bytes as flow_peak_bytes};
 use crate::kernels::flow::warp::TIME;
 use crate::kernels::flow::{
-    AccurateParams, DenseFlowParams, DenseLkParams, DenseMethod, HornSchunckParams, dense_flow,
-    evaluate, interpolate_frame, warp_back, write_flo,
+    AccurateParams, DenseFlowParams, DenseLkParams, DenseMethod, DisParams, HornSchunckParams,
+    dense_flow, evaluate, interpolate_frame, warp_back, write_flo,
 };
 use base64::Engine as _;
 
@@ -26,9 +26,9 @@ pub enum FlowMethodName {
     /// Coarse-to-fine robust (Charbonnier) variational flow with non-local median filtering
     /// (Classic+NL recipe; default, most accurate).
     Accurate,
-    /// The same variational flow with a quarter of the work (one warp per level, fewer
-    /// iterations, plain median): about 4x faster, mean endpoint error 0.24 px on Middlebury
-    /// instead of 0.20.
+    /// Dense inverse search (Kroeger et al. 2016, DIS's medium operating point: 8x8 patches,
+    /// inverse-compositional search coarse-to-fine, densification, variational refinement):
+    /// tens of milliseconds at VGA, about as accurate as OpenCV's DIS medium.
     Fast,
     /// Horn-Schunck with coarse-to-fine warping (`alpha`).
     HornSchunck,
@@ -103,8 +103,7 @@ impl Operation for Dense {
     type Request = DenseRequest;
     type Response = DenseResponse;
     const PATH: &'static str = "/v1/flow/dense";
-    const SUMMARY: &'static str =
-        "Dense optical flow: accurate (Classic+NL-style), fast, Horn-Schunck, Lucas-Kanade";
+    const SUMMARY: &'static str = "Dense optical flow: accurate (Classic+NL-style), fast (dense inverse search), Horn-Schunck, Lucas-Kanade";
     const DESCRIPTION: &'static str = "frame1(x, y) matches frame2(x + u, y + v). On the Middlebury training sequences the default method's mean endpoint error is 0.20 px (OpenCV DIS medium: 0.33). The main image is `flow`: `Accept: image/png` draws it on the Middlebury colour wheel (normalised by the largest magnitude).";
     const MAIN_IMAGE: bool = true;
 
@@ -124,7 +123,7 @@ impl Operation for Dense {
         };
         let method = match req.method.unwrap_or(FlowMethodName::Accurate) {
             FlowMethodName::Accurate => DenseMethod::Accurate(AccurateParams::default()),
-            FlowMethodName::Fast => DenseMethod::Accurate(AccurateParams::fast()),
+            FlowMethodName::Fast => DenseMethod::Dis(DisParams::default()),
             FlowMethodName::HornSchunck => DenseMethod::HornSchunck(HornSchunckParams::default()),
             FlowMethodName::LucasKanade => DenseMethod::LucasKanade(DenseLkParams::default()),
         };
@@ -157,7 +156,7 @@ impl Operation for Dense {
         }
         let method = match method_name {
             FlowMethodName::Accurate => DenseMethod::Accurate(AccurateParams::default()),
-            FlowMethodName::Fast => DenseMethod::Accurate(AccurateParams::fast()),
+            FlowMethodName::Fast => DenseMethod::Dis(DisParams::default()),
             FlowMethodName::HornSchunck => {
                 let d = HornSchunckParams::default();
                 DenseMethod::HornSchunck(HornSchunckParams {

@@ -9,6 +9,7 @@
 use rayon::prelude::*;
 
 use super::classic::{AccurateParams, accurate_flow, linearise};
+use super::dis::{DisParams, dis_flow};
 use super::lk::prepare_pair;
 use super::pyramid::{gaussian_blur, gradient, median_filter, pyramid, resize_flow, separable};
 
@@ -96,6 +97,9 @@ pub enum DenseMethod {
     HornSchunck(HornSchunckParams),
     /// Windowed Lucas-Kanade at every pixel, coarse-to-fine with warping.
     LucasKanade(DenseLkParams),
+    /// Dense inverse search (the `fast` method): patch search, densification, variational
+    /// refinement, coarse-to-fine.
+    Dis(DisParams),
 }
 
 impl Default for DenseMethod {
@@ -124,6 +128,7 @@ pub fn dense_flow(
         DenseMethod::Accurate(p) => accurate_flow(&g1, &g2, p, stop)?,
         DenseMethod::HornSchunck(p) => horn_schunck(&g1, &g2, p, stop)?,
         DenseMethod::LucasKanade(p) => dense_lk(&g1, &g2, p, stop)?,
+        DenseMethod::Dis(p) => dis_flow(&g1, &g2, p, stop)?,
     };
     Image::merge(&[u, v])
 }
@@ -291,6 +296,10 @@ pub fn peak_bytes(width: usize, height: usize, channels: usize, params: &DenseFl
     let mut planes: u64 = match &params.method {
         DenseMethod::Accurate(_) => 32,
         DenseMethod::HornSchunck(_) | DenseMethod::LucasKanade(_) => 24,
+        // Full size: the level-0 copies of both frames, the blurred frames of the first
+        // pyramid step, the resized flow and the answer; the processed levels (a quarter size
+        // and less) add about 20 planes of a quarter.
+        DenseMethod::Dis(_) => 12,
     };
     if channels > 1 {
         // The two gray conversions.

@@ -8,6 +8,7 @@
 
 mod classic;
 pub mod dense;
+pub mod dis;
 mod evaluate;
 mod io;
 pub mod lk;
@@ -15,6 +16,7 @@ pub(crate) mod pyramid;
 pub mod warp;
 
 pub use classic::AccurateParams;
+pub use dis::DisParams;
 pub use dense::{DenseFlowParams, DenseLkParams, DenseMethod, HornSchunckParams, dense_flow};
 pub use evaluate::{FlowErrors, evaluate};
 pub use io::{FLO_TAG, UNKNOWN_FLOW_THRESH, flow_to_color, read_flo, write_flo};

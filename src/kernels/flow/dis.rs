@@ -1,0 +1,781 @@
+//! The `fast` dense method: Dense Inverse Search (DIS; Kroeger, Timofte, Dai & Van Gool,
+//! "Fast optical flow using dense inverse search", ECCV 2016).
+//!
+//! Frames are gray planes in 8-bit units (value x 255). A Gaussian pyramid (ratio 0.5, from
+//! [`super::pyramid::pyramid`]) is processed from the coarsest level `L` down to the finest
+//! level `finest_level` (0 = full resolution); the flow of the finest processed level is
+//! resized to the full size at the end (bilinear, vectors scaled by the size ratio). At each
+//! level, with `I0, I1` the level's frames and `U` the flow resized from the coarser level
+//! (zero at the coarsest):
+//!
+//! 1. **Patch inverse search.** Square patches `P` of side `patch_size` with their top-left
+//!    corners on a grid of step `patch_stride` (the last row/column of the grid is the last one
+//!    that fits). Each patch finds a translation `d` minimising the mean-normalised SSD
+//!    `E(d) = sum_{x in P} (r(x) - mean_P r)^2`, `r(x) = I1(x + d) - I0(x)` (bilinear `I1`,
+//!    replicated border, the patch kept overlapping the image), by inverse-compositional
+//!    Gauss-Newton: the template gradient `g = grad I0` (5-point stencil) gives the constant
+//!    centred Hessian `H = sum (g - g_bar)(g - g_bar)^T + ridge I` and the step
+//!    `d <- d - H^-1 sum (g - g_bar) r(x)`; it stops when `E` stops decreasing (the last
+//!    non-improving step is undone). A patch starts from `U` at its centre; two sweeps over
+//!    the grid (raster order, then reversed) each first try the neighbours' current vectors
+//!    (left/up, then right/down) and keep the one of lowest `E` (spatial propagation), then
+//!    descend. A result more than `patch_size` pixels away from its start is discarded.
+//!    Patch rows are split into 4 fixed stripes searched in parallel (propagation does not
+//!    cross stripes; the result does not depend on the number of threads).
+//! 2. **Densification.** Each pixel's flow is the weighted mean of the vectors `d_P` of the
+//!    patches covering it, with weights `1 / max(1, |I1(x + d_P) - I0(x)|)`.
+//! 3. **Variational refinement** of the dense flow `W` (Brox-style, as in the paper): with
+//!    `I1` warped by `W` (bilinear), `I_z = I1w - I0`, derivatives of the frame mean
+//!    `(I0 + I1w) / 2` and of `I_z` (5-point stencil), minimise over the increment `dW`
+//!    `delta Psi(|I_z + grad I . dW|^2 / (|grad I|^2 + zeta^2))
+//!     + gamma Psi(sum_{c=x,y} |I_zc + grad I_c . dW|^2 / (|grad I_c|^2 + zeta^2))
+//!     + alpha Psi(|grad (W + dW)|^2)`, `Psi(s) = sqrt(s + eps^2)`,
+//!    by `refine_iterations` lagged-diffusivity fixed-point iterations (forward differences for
+//!    the flow gradient, no smoothness pair across the image border), each solved by
+//!    `sor_iterations` red-black SOR sweeps (`omega` 1.6). `zeta = 0.1`, `eps = 0.001`.
+//!
+//! The defaults are DIS's published "medium" operating point: patch 8, stride 3, finest level
+//! 1, `alpha, gamma, delta = 20, 10, 5`, 5 refinement iterations of 5 SOR sweeps.
+
+use rayon::prelude::*;
+
+use super::pyramid::{bilinear, gradient, pyramid, resize_flow, warp_plane};
+use crate::kernels::range::Range;
+use crate::kernels::{Image, KernelError, Stop};
+
+/// Accepted `patch_size` of [`DisParams`].
+pub const PATCH_SIZE: Range = Range::int(4, 32);
+/// Accepted `patch_stride` of [`DisParams`].
+pub const PATCH_STRIDE: Range = Range::int(1, 32);
+/// Accepted `finest_level` of [`DisParams`].
+pub const FINEST_LEVEL: Range = Range::int(0, 6);
+/// Accepted `iterations` of [`DisParams`].
+pub const ITERATIONS: Range = Range::int(1, 200);
+/// Accepted `refine_iterations` of [`DisParams`].
+pub const REFINE_ITERATIONS: Range = Range::int(0, 50);
+/// Accepted `sor_iterations` of [`DisParams`].
+pub const SOR_ITERATIONS: Range = Range::int(1, 50);
+/// Accepted `alpha`, `gamma` and `delta` of [`DisParams`].
+pub const WEIGHT: Range = Range::closed(0.0, 1e4);
+
+/// Fixed stripes of patch rows searched in parallel.
+const STRIPES: usize = 4;
+/// Ridge added to the patch Hessian, per patch pixel (8-bit units squared per pixel squared).
+const RIDGE_PER_PIXEL: f32 = 0.01;
+/// Regularisation `zeta` of the gradient normalisation of the refinement's data terms.
+const ZETA: f32 = 0.1;
+/// `eps` of the refinement's penaliser `sqrt(s + eps^2)`.
+const EPS: f32 = 0.001;
+/// SOR relaxation factor of the refinement.
+const OMEGA: f32 = 1.6;
+
+/// Settings of the DIS (`fast`) method. The defaults are DIS's "medium" preset.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DisParams {
+    /// Side of the square patches, pixels of the level.
+    pub patch_size: usize,
+    /// Step of the patch grid (patch_size - stride = overlap), pixels of the level.
+    pub patch_stride: usize,
+    /// Finest pyramid level processed (0 = full resolution; 1 = half, then upsampled).
+    pub finest_level: usize,
+    /// Gauss-Newton iterations per patch, split over the two sweeps.
+    pub iterations: usize,
+    /// Fixed-point iterations of the variational refinement (0 disables it).
+    pub refine_iterations: usize,
+    /// Red-black SOR sweeps per fixed-point iteration.
+    pub sor_iterations: usize,
+    /// Smoothness weight of the refinement.
+    pub alpha: f32,
+    /// Gradient-constancy weight of the refinement.
+    pub gamma: f32,
+    /// Brightness-constancy weight of the refinement.
+    pub delta: f32,
+}
+
+impl Default for DisParams {
+    fn default() -> Self {
+        Self {
+            patch_size: 8,
+            patch_stride: 3,
+            finest_level: 1,
+            iterations: 25,
+            refine_iterations: 5,
+            sor_iterations: 5,
+            alpha: 20.0,
+            gamma: 10.0,
+            delta: 5.0,
+        }
+    }
+}
+
+impl DisParams {
+    /// Checks every field's range.
+    pub fn validate(&self) -> Result<(), KernelError> {
+        PATCH_SIZE.check("patch_size", self.patch_size)?;
+        PATCH_STRIDE.check("patch_stride", self.patch_stride)?;
+        if self.patch_stride > self.patch_size {
+            return Err(KernelError::invalid(
+                "patch_stride",
+                format!("must be at most patch_size ({})", self.patch_size),
+            ));
+        }
+        FINEST_LEVEL.check("finest_level", self.finest_level)?;
+        ITERATIONS.check("iterations", self.iterations)?;
+        REFINE_ITERATIONS.check("refine_iterations", self.refine_iterations)?;
+        SOR_ITERATIONS.check("sor_iterations", self.sor_iterations)?;
+        WEIGHT.check("alpha", self.alpha)?;
+        WEIGHT.check("gamma", self.gamma)?;
+        WEIGHT.check("delta", self.delta)?;
+        Ok(())
+    }
+}
+
+/// Coarsest level for a `w x h` frame: DIS's rule, about `4 patch_size` pixels on the long
+/// side and at least one patch on the short one, never finer than `finest`.
+fn coarsest_level(w: usize, h: usize, patch: usize, finest: usize) -> usize {
+    let long = (w.max(h) as f32 / (4.0 * patch as f32)).log2() + 0.5;
+    let short = (w.min(h) as f32 / patch as f32).log2();
+    let c = long.floor().min(short.floor()).max(0.0) as usize;
+    c.max(finest)
+}
+
+/// DIS flow from `g1` to `g2` (gray, 8-bit units): `(u, v)` at full size.
+pub(crate) fn dis_flow(
+    g1: &Image,
+    g2: &Image,
+    p: &DisParams,
+    stop: Stop<'_>,
+) -> Result<(Image, Image), KernelError> {
+    p.validate()?;
+    let (w0, h0) = g1.dims();
+    // Frames smaller than a patch: patches as large as the frame.
+    let small = p.patch_size.min(w0).min(h0);
+    let clamped;
+    let p = if small < p.patch_size {
+        clamped = DisParams {
+            patch_size: small,
+            patch_stride: p.patch_stride.min(small),
+            ..p.clone()
+        };
+        &clamped
+    } else {
+        p
+    };
+    let coarsest = coarsest_level(w0, h0, p.patch_size, p.finest_level);
+    // Levels whose short side still holds a patch.
+    let (pyr1, pyr2) = rayon::join(
+        || pyramid(g1, 0.5, coarsest + 1, p.patch_size),
+        || pyramid(g2, 0.5, coarsest + 1, p.patch_size),
+    );
+    let levels = pyr1.len().min(pyr2.len());
+    let finest = p.finest_level.min(levels - 1);
+    let top = levels - 1;
+    let mut u = Image::zeros(pyr1[top].width(), pyr1[top].height(), 1);
+    let mut v = u.clone();
+    for l in (finest..=top).rev() {
+        stop.check()?;
+        let (i0, i1) = (&pyr1[l], &pyr2[l]);
+        let (w, h) = i0.dims();
+        if u.dims() != (w, h) {
+            (u, v) = resize_flow(&u, &v, w, h);
+        }
+        let sparse = inverse_search(i0, i1, &u, &v, p);
+        (u, v) = densify(i0, i1, &sparse, p);
+        if p.refine_iterations > 0 {
+            stop.check()?;
+            refine(i0, i1, &mut u, &mut v, p);
+        }
+    }
+    if u.dims() != (w0, h0) {
+        (u, v) = resize_flow(&u, &v, w0, h0);
+    }
+    Ok((u, v))
+}
+
+/// The patch grid of one level: `n` patch corners per axis at `k * stride` (the last one moved
+/// to `len - patch`).
+#[derive(Clone, Copy, Debug)]
+struct Grid {
+    nx: usize,
+    ny: usize,
+    stride: usize,
+    patch: usize,
+    w: usize,
+    h: usize,
+}
+
+impl Grid {
+    fn new(w: usize, h: usize, patch: usize, stride: usize) -> Self {
+        let n = |len: usize| {
+            if len <= patch {
+                1
+            } else {
+                (len - patch).div_ceil(stride) + 1
+            }
+        };
+        Self {
+            nx: n(w),
+            ny: n(h),
+            stride,
+            patch,
+            w,
+            h,
+        }
+    }
+
+    /// Top-left corner coordinate of patch `k` along an axis of length `len`.
+    #[inline]
+    fn corner(&self, k: usize, len: usize) -> usize {
+        (k * self.stride).min(len.saturating_sub(self.patch))
+    }
+
+    /// Range of patch indices along an axis whose patches cover coordinate `c`.
+    #[inline]
+    fn covering(&self, c: usize, n: usize, len: usize) -> (usize, usize) {
+        let lo = (c + 1).saturating_sub(self.patch).div_ceil(self.stride);
+        let mut hi = (c / self.stride).min(n - 1);
+        // The moved last patch covers the tail.
+        if self.corner(n - 1, len) <= c {
+            hi = n - 1;
+        }
+        (lo.min(hi), hi)
+    }
+}
+
+/// Frame 2 of a level padded by `pad` replicated pixels on every side, so that a patch kept
+/// overlapping the image can be sampled without bounds logic.
+struct Padded {
+    data: Vec<f32>,
+    stride: usize,
+    pad: usize,
+}
+
+impl Padded {
+    fn new(img: &Image, pad: usize) -> Self {
+        let (w, h) = img.dims();
+        let stride = w + 2 * pad;
+        let mut data = vec![0.0f32; stride * (h + 2 * pad)];
+        data.par_chunks_mut(stride)
+            .enumerate()
+            .for_each(|(y, row)| {
+                let sy = (y as isize - pad as isize).clamp(0, h as isize - 1) as usize;
+                let src = img.row(sy);
+                row[..pad].fill(src[0]);
+                row[pad..pad + w].copy_from_slice(src);
+                row[pad + w..].fill(src[w - 1]);
+            });
+        Self { data, stride, pad }
+    }
+}
+
+/// Per-patch constants: the inverse centred Hessian `(h11, h12, h22)`, the gradient sums.
+#[derive(Clone, Copy, Default)]
+struct PatchConst {
+    inv: [f32; 3],
+    gsum: [f32; 2],
+}
+
+/// Everything the patch search of one level reads.
+struct SearchLevel<'a> {
+    i0: &'a [f32],
+    gx: &'a [f32],
+    gy: &'a [f32],
+    i1: Padded,
+    grid: Grid,
+}
+
+impl SearchLevel<'_> {
+    /// Mean-normalised SSD of the patch with corner `(px, py)` displaced by `d`, and (when
+    /// `grad`) the centred descent vector `sum (g - g_bar) r`.
+    #[inline]
+    fn eval(
+        &self,
+        px: usize,
+        py: usize,
+        d: [f32; 2],
+        gsum: [f32; 2],
+        grad: bool,
+    ) -> (f32, f32, f32) {
+        let ps = self.grid.patch;
+        let (w, h) = (self.grid.w, self.grid.h);
+        // Keep the displaced patch overlapping the image by at least one pixel.
+        let x = (px as f32 + d[0]).clamp(1.0 - ps as f32, (w - 1) as f32);
+        let y = (py as f32 + d[1]).clamp(1.0 - ps as f32, (h - 1) as f32);
+        let (xf, yf) = (x.floor(), y.floor());
+        let (fx, fy) = (x - xf, y - yf);
+        let w00 = (1.0 - fx) * (1.0 - fy);
+        let w01 = fx * (1.0 - fy);
+        let w10 = (1.0 - fx) * fy;
+        let w11 = fx * fy;
+        let pad = self.i1.pad as isize;
+        let ix = (xf as isize + pad) as usize;
+        let iy = (yf as isize + pad) as usize;
+        let s1 = self.i1.stride;
+        let d1 = &self.i1.data;
+        let (mut sd, mut sdd, mut sx, mut sy) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
+        for r in 0..ps {
+            let a = &d1[(iy + r) * s1 + ix..][..ps + 1];
+            let b = &d1[(iy + r + 1) * s1 + ix..][..ps + 1];
+            let o = (py + r) * w + px;
+            let t = &self.i0[o..o + ps];
+            if grad {
+                let gxr = &self.gx[o..o + ps];
+                let gyr = &self.gy[o..o + ps];
+                for c in 0..ps {
+                    let diff = w00 * a[c] + w01 * a[c + 1] + w10 * b[c] + w11 * b[c + 1] - t[c];
+                    sd += diff;
+                    sdd += diff * diff;
+                    sx += diff * gxr[c];
+                    sy += diff * gyr[c];
+                }
+            } else {
+                for c in 0..ps {
+                    let diff = w00 * a[c] + w01 * a[c + 1] + w10 * b[c] + w11 * b[c + 1] - t[c];
+                    sd += diff;
+                    sdd += diff * diff;
+                }
+            }
+        }
+        let n = (ps * ps) as f32;
+        let mean = sd / n;
+        (sdd - sd * mean, sx - mean * gsum[0], sy - mean * gsum[1])
+    }
+
+    fn constants(&self, px: usize, py: usize) -> PatchConst {
+        let ps = self.grid.patch;
+        let w = self.grid.w;
+        let (mut xx, mut xy, mut yy, mut sx, mut sy) = (0.0f32, 0.0f32, 0.0f32, 0.0f32, 0.0f32);
+        for r in 0..ps {
+            let o = (py + r) * w + px;
+            for (&a, &b) in self.gx[o..o + ps].iter().zip(&self.gy[o..o + ps]) {
+                xx += a * a;
+                xy += a * b;
+                yy += b * b;
+                sx += a;
+                sy += b;
+            }
+        }
+        let n = (ps * ps) as f32;
+        let ridge = RIDGE_PER_PIXEL * n;
+        let a = xx - sx * sx / n + ridge;
+        let b = xy - sx * sy / n;
+        let c = yy - sy * sy / n + ridge;
+        let det = (a * c - b * b).max(1e-12);
+        PatchConst {
+            inv: [c / det, -b / det, a / det],
+            gsum: [sx, sy],
+        }
+    }
+}
+
+/// Sparse flow on the patch grid (row-major `ny x nx`), see the module doc.
+fn inverse_search(i0: &Image, i1: &Image, u: &Image, v: &Image, p: &DisParams) -> SparseFlow {
+    let (w, h) = i0.dims();
+    let grid = Grid::new(w, h, p.patch_size, p.patch_stride);
+    let (gx, gy) = gradient(i0);
+    let lvl = SearchLevel {
+        i0: i0.data(),
+        gx: gx.data(),
+        gy: gy.data(),
+        i1: Padded::new(i1, p.patch_size + 1),
+        grid,
+    };
+    let (nx, ny) = (grid.nx, grid.ny);
+    let mut consts = vec![PatchConst::default(); nx * ny];
+    consts.par_chunks_mut(nx).enumerate().for_each(|(ky, row)| {
+        let py = grid.corner(ky, h);
+        for (kx, c) in row.iter_mut().enumerate() {
+            *c = lvl.constants(grid.corner(kx, w), py);
+        }
+    });
+    let mut flow = vec![[0.0f32; 2]; nx * ny];
+    let stripe_rows = ny.div_ceil(STRIPES).max(1);
+    let per_sweep = [p.iterations.div_ceil(2), (p.iterations / 2).max(1)];
+    let half = p.patch_size / 2;
+    let (ud, vd) = (u.data(), v.data());
+    flow.par_chunks_mut(stripe_rows * nx)
+        .enumerate()
+        .for_each(|(s, sf)| {
+            let ky0 = s * stripe_rows;
+            let rows = sf.len() / nx;
+            for (sweep, &iters) in per_sweep.iter().enumerate() {
+                let forward = sweep == 0;
+                for rr in 0..rows {
+                    let r = if forward { rr } else { rows - 1 - rr };
+                    let py = grid.corner(ky0 + r, h);
+                    for cc in 0..nx {
+                        let kx = if forward { cc } else { nx - 1 - cc };
+                        let px = grid.corner(kx, w);
+                        let k = r * nx + kx;
+                        let pc = consts[(ky0 + r) * nx + kx];
+                        if forward {
+                            let cx = (px + half).min(w - 1);
+                            let cy = (py + half).min(h - 1);
+                            sf[k] = [ud[cy * w + cx], vd[cy * w + cx]];
+                        }
+                        let mut best = sf[k];
+                        let mut best_e = lvl.eval(px, py, best, pc.gsum, false).0;
+                        // Spatial propagation from the neighbours already visited in this sweep.
+                        let mut cands = [None, None];
+                        if forward {
+                            if cc > 0 {
+                                cands[0] = Some(sf[k - 1]);
+                            }
+                            if rr > 0 {
+                                cands[1] = Some(sf[k - nx]);
+                            }
+                        } else {
+                            if cc > 0 {
+                                cands[0] = Some(sf[k + 1]);
+                            }
+                            if rr > 0 {
+                                cands[1] = Some(sf[k + nx]);
+                            }
+                        }
+                        for c in cands.into_iter().flatten() {
+                            if c != best {
+                                let e = lvl.eval(px, py, c, pc.gsum, false).0;
+                                if e < best_e {
+                                    best_e = e;
+                                    best = c;
+                                }
+                            }
+                        }
+                        let start = best;
+                        let mut cur = start;
+                        let mut prev_e = f32::INFINITY;
+                        let mut prev = cur;
+                        for _ in 0..iters {
+                            let (e, bx, by) = lvl.eval(px, py, cur, pc.gsum, true);
+                            if e >= prev_e {
+                                cur = prev;
+                                break;
+                            }
+                            prev_e = e;
+                            prev = cur;
+                            let [h11, h12, h22] = pc.inv;
+                            cur[0] -= h11 * bx + h12 * by;
+                            cur[1] -= h12 * bx + h22 * by;
+                        }
+                        let moved = (cur[0] - start[0]).hypot(cur[1] - start[1]);
+                        sf[k] = if moved <= p.patch_size as f32
+                            && cur[0].is_finite()
+                            && cur[1].is_finite()
+                        {
+                            cur
+                        } else {
+                            start
+                        };
+                    }
+                }
+            }
+        });
+    SparseFlow { flow, grid }
+}
+
+/// Patch vectors on the grid of one level.
+struct SparseFlow {
+    flow: Vec<[f32; 2]>,
+    grid: Grid,
+}
+
+/// Dense flow from the patch vectors by photometrically weighted averaging (module doc, 2).
+fn densify(i0: &Image, i1: &Image, s: &SparseFlow, _p: &DisParams) -> (Image, Image) {
+    let (w, h) = i0.dims();
+    let g = s.grid;
+    let (d0, d1) = (i0.data(), i1.data());
+    let mut u = vec![0.0f32; w * h];
+    let mut v = vec![0.0f32; w * h];
+    u.par_chunks_mut(w)
+        .zip(v.par_chunks_mut(w))
+        .enumerate()
+        .for_each(|(y, (ru, rv))| {
+            let (ky0, ky1) = g.covering(y, g.ny, h);
+            for x in 0..w {
+                let (kx0, kx1) = g.covering(x, g.nx, w);
+                let (mut su, mut sv, mut sw) = (0.0f32, 0.0f32, 0.0f32);
+                let i0v = d0[y * w + x];
+                for ky in ky0..=ky1 {
+                    for kx in kx0..=kx1 {
+                        let [du, dv] = s.flow[ky * g.nx + kx];
+                        let diff = bilinear(d1, w, h, x as f32 + du, y as f32 + dv) - i0v;
+                        let c = 1.0 / diff.abs().max(1.0);
+                        su += c * du;
+                        sv += c * dv;
+                        sw += c;
+                    }
+                }
+                ru[x] = su / sw;
+                rv[x] = sv / sw;
+            }
+        });
+    (
+        Image::from_vec(w, h, 1, u).expect("sizes match"),
+        Image::from_vec(w, h, 1, v).expect("sizes match"),
+    )
+}
+
+/// Variational refinement of `(u, v)` in place (module doc, 3).
+fn refine(i0: &Image, i1: &Image, u: &mut Image, v: &mut Image, p: &DisParams) {
+    let (w, h) = i0.dims();
+    let n = w * h;
+    let (warped, _) = warp_plane(i1, u, v, false);
+    let mut avg = vec![0.0f32; n];
+    let mut iz = vec![0.0f32; n];
+    avg.par_iter_mut()
+        .zip(iz.par_iter_mut())
+        .zip(i0.data().par_iter().zip(warped.data()))
+        .for_each(|((a, z), (&x0, &x1))| {
+            *a = 0.5 * (x0 + x1);
+            *z = x1 - x0;
+        });
+    let avg = Image::from_vec(w, h, 1, avg).expect("sizes match");
+    let iz = Image::from_vec(w, h, 1, iz).expect("sizes match");
+    let ((ix, iy), (ixz, iyz)) = rayon::join(|| gradient(&avg), || gradient(&iz));
+    let ((ixx, ixy), (_, iyy)) = rayon::join(|| gradient(&ix), || gradient(&iy));
+    let d = Derivs {
+        ix: ix.data(),
+        iy: iy.data(),
+        iz: iz.data(),
+        ixx: ixx.data(),
+        ixy: ixy.data(),
+        iyy: iyy.data(),
+        ixz: ixz.data(),
+        iyz: iyz.data(),
+    };
+    let (wu, wv) = (u.data(), v.data());
+    // Increments (du, dv) interleaved, double-buffered for the red-black sweeps.
+    let mut dw = vec![[0.0f32; 2]; n];
+    let mut dw_next = dw.clone();
+    // Smoothness weights (pair (p, right) and (p, down) share the weight stored at p).
+    let mut sw = vec![0.0f32; n];
+    // Per pixel: a11, a12, a22, b1, b2.
+    let mut sys = vec![[0.0f32; 5]; n];
+    let (zeta2, eps2) = (ZETA * ZETA, EPS * EPS);
+    let (alpha2, gamma2, delta2) = (p.alpha / 2.0, p.gamma / 2.0, p.delta / 2.0);
+    for _ in 0..p.refine_iterations {
+        // Smoothness weights from forward differences of W + dW.
+        sw.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+            for (x, o) in row.iter_mut().enumerate() {
+                let i = y * w + x;
+                let cu = wu[i] + dw[i][0];
+                let cv = wv[i] + dw[i][1];
+                let (ux, vx) = if x + 1 < w {
+                    (wu[i + 1] + dw[i + 1][0] - cu, wv[i + 1] + dw[i + 1][1] - cv)
+                } else {
+                    (0.0, 0.0)
+                };
+                let (uy, vy) = if y + 1 < h {
+                    (wu[i + w] + dw[i + w][0] - cu, wv[i + w] + dw[i + w][1] - cv)
+                } else {
+                    (0.0, 0.0)
+                };
+                *o = alpha2 / (ux * ux + vx * vx + uy * uy + vy * vy + eps2).sqrt();
+            }
+        });
+        // Linear system coefficients: data terms at the current increment plus smoothness.
+        sys.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+            for (x, o) in row.iter_mut().enumerate() {
+                let i = y * w + x;
+                let [du, dv] = dw[i];
+                let (gx, gy) = (d.ix[i], d.iy[i]);
+                let norm = gx * gx + gy * gy + zeta2;
+                let r = d.iz[i] + gx * du + gy * dv;
+                let k = delta2 / (r * r / norm + eps2).sqrt() / norm;
+                let mut a11 = k * gx * gx + zeta2;
+                let mut a12 = k * gx * gy;
+                let mut a22 = k * gy * gy + zeta2;
+                let mut b1 = -k * d.iz[i] * gx;
+                let mut b2 = -k * d.iz[i] * gy;
+                let (xx, xy, yy) = (d.ixx[i], d.ixy[i], d.iyy[i]);
+                let n1 = xx * xx + xy * xy + zeta2;
+                let n2 = yy * yy + xy * xy + zeta2;
+                let rx = d.ixz[i] + xx * du + xy * dv;
+                let ry = d.iyz[i] + xy * du + yy * dv;
+                let k = gamma2 / (rx * rx / n1 + ry * ry / n2 + eps2).sqrt();
+                a11 += k * (xx * xx / n1 + xy * xy / n2);
+                a12 += k * (xx * xy / n1 + xy * yy / n2);
+                a22 += k * (xy * xy / n1 + yy * yy / n2);
+                b1 -= k * (xx * d.ixz[i] / n1 + xy * d.iyz[i] / n2);
+                b2 -= k * (xy * d.ixz[i] / n1 + yy * d.iyz[i] / n2);
+                // Smoothness pairs: sum_q w_pq on the diagonal, sum_q w_pq (W_q - W_p) in b.
+                let mut pair = |j: usize, wt: f32| {
+                    a11 += wt;
+                    a22 += wt;
+                    b1 += wt * (wu[j] - wu[i]);
+                    b2 += wt * (wv[j] - wv[i]);
+                };
+                if x + 1 < w {
+                    pair(i + 1, sw[i]);
+                }
+                if x > 0 {
+                    pair(i - 1, sw[i - 1]);
+                }
+                if y + 1 < h {
+                    pair(i + w, sw[i]);
+                }
+                if y > 0 {
+                    pair(i - w, sw[i - w]);
+                }
+                *o = [a11, a12, a22, b1, b2];
+            }
+        });
+        for _ in 0..p.sor_iterations {
+            for colour in 0..2 {
+                sor_half(&dw, &mut dw_next, &sys, &sw, w, h, colour);
+                std::mem::swap(&mut dw, &mut dw_next);
+            }
+        }
+    }
+    u.data_mut()
+        .par_iter_mut()
+        .zip(v.data_mut().par_iter_mut())
+        .zip(dw.par_iter())
+        .for_each(|((a, b), d)| {
+            *a += d[0];
+            *b += d[1];
+        });
+}
+
+/// Image derivatives of one refinement (module doc, 3).
+struct Derivs<'a> {
+    ix: &'a [f32],
+    iy: &'a [f32],
+    iz: &'a [f32],
+    ixx: &'a [f32],
+    ixy: &'a [f32],
+    iyy: &'a [f32],
+    ixz: &'a [f32],
+    iyz: &'a [f32],
+}
+
+/// One half sweep of red-black SOR: pixels with `(x + y) % 2 == colour` are updated from
+/// `src` into `dst` (Gauss-Seidel in `du` then `dv`); the others are copied.
+fn sor_half(
+    src: &[[f32; 2]],
+    dst: &mut [[f32; 2]],
+    sys: &[[f32; 5]],
+    sw: &[f32],
+    w: usize,
+    h: usize,
+    colour: usize,
+) {
+    dst.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        let o = y * w;
+        row.copy_from_slice(&src[o..o + w]);
+        let x0 = (colour + y) % 2;
+        for x in (x0..w).step_by(2) {
+            let i = o + x;
+            let (mut su, mut sv) = (0.0f32, 0.0f32);
+            if x + 1 < w {
+                su += sw[i] * src[i + 1][0];
+                sv += sw[i] * src[i + 1][1];
+            }
+            if x > 0 {
+                su += sw[i - 1] * src[i - 1][0];
+                sv += sw[i - 1] * src[i - 1][1];
+            }
+            if y + 1 < h {
+                su += sw[i] * src[i + w][0];
+                sv += sw[i] * src[i + w][1];
+            }
+            if y > 0 {
+                su += sw[i - w] * src[i - w][0];
+                sv += sw[i - w] * src[i - w][1];
+            }
+            let [a11, a12, a22, b1, b2] = sys[i];
+            let [mut du, mut dv] = src[i];
+            du += OMEGA * ((su + b1 - a12 * dv) / a11 - du);
+            dv += OMEGA * ((sv + b2 - a12 * du) / a22 - dv);
+            row[x] = [du, dv];
+        }
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pattern(x: f32, y: f32) -> f32 {
+        127.0
+            + 50.0 * (0.31 * x).sin() * (0.23 * y).cos()
+            + 30.0 * (0.13 * x + 0.17 * y).sin()
+            + 20.0 * (0.07 * x - 0.29 * y).cos()
+    }
+
+    /// Inverse-compositional patch search on an analytic translation: every interior patch
+    /// converges to the true sub-pixel shift from a zero start.
+    #[test]
+    fn patch_search_recovers_analytic_translation() {
+        let (w, h) = (64, 48);
+        let (tu, tv) = (1.3f32, -0.7f32);
+        let i0 = Image::from_fn(w, h, 1, |x, y, _| pattern(x as f32, y as f32));
+        // frame1(x) = frame2(x + t): frame2(q) = pattern(q - t).
+        let i1 = Image::from_fn(w, h, 1, |x, y, _| pattern(x as f32 - tu, y as f32 - tv));
+        let zero = Image::zeros(w, h, 1);
+        let p = DisParams::default();
+        let s = inverse_search(&i0, &i1, &zero, &zero, &p);
+        let g = s.grid;
+        let mut worst = 0.0f32;
+        for ky in 1..g.ny - 1 {
+            for kx in 1..g.nx - 1 {
+                let [u, v] = s.flow[ky * g.nx + kx];
+                worst = worst.max((u - tu).hypot(v - tv));
+            }
+        }
+        // Bilinear sampling of a smooth pattern: errors well below a tenth of a pixel.
+        assert!(worst < 0.05, "worst patch error {worst}");
+        // Densification of a constant field is the identity.
+        let (u, v) = densify(&i0, &i1, &s, &p);
+        let (x, y) = (32, 24);
+        assert!((u.get(x, y, 0) - tu).abs() < 0.05 && (v.get(x, y, 0) - tv).abs() < 0.05);
+    }
+
+    #[test]
+    fn grid_covers_every_pixel() {
+        for (len, patch, stride) in [(37usize, 8usize, 3usize), (40, 8, 4), (8, 8, 3), (20, 6, 6)] {
+            let g = Grid::new(len, len, patch, stride);
+            assert_eq!(g.corner(g.nx - 1, len), len - patch);
+            for c in 0..len {
+                let (lo, hi) = g.covering(c, g.nx, len);
+                assert!(lo <= hi);
+                for k in lo..=hi {
+                    let c0 = g.corner(k, len);
+                    assert!(c0 <= c && c < c0 + patch, "len {len} c {c} k {k}");
+                }
+                // Every covering patch is listed.
+                let all = (0..g.nx)
+                    .filter(|&k| {
+                        let c0 = g.corner(k, len);
+                        c0 <= c && c < c0 + patch
+                    })
+                    .count();
+                assert_eq!(all, hi - lo + 1, "len {len} c {c}");
+            }
+        }
+    }
+
+    #[test]
+    fn full_method_recovers_translation_and_rejects_bad_params() {
+        let (w, h) = (96, 80);
+        let (tu, tv) = (2.6f32, 1.4f32);
+        let i0 = Image::from_fn(w, h, 1, |x, y, _| pattern(x as f32, y as f32));
+        let i1 = Image::from_fn(w, h, 1, |x, y, _| pattern(x as f32 - tu, y as f32 - tv));
+        let (u, v) = dis_flow(&i0, &i1, &DisParams::default(), Stop::never()).unwrap();
+        let mut sum = 0.0f32;
+        let mut n = 0;
+        for y in 12..h - 12 {
+            for x in 12..w - 12 {
+                sum += (u.get(x, y, 0) - tu).hypot(v.get(x, y, 0) - tv);
+                n += 1;
+            }
+        }
+        let epe = sum / n as f32;
+        assert!(epe < 0.1, "interior EPE {epe}");
+        let bad = DisParams {
+            patch_stride: 9,
+            ..DisParams::default()
+        };
+        assert!(dis_flow(&i0, &i1, &bad, Stop::never()).is_err());
+    }
+}
