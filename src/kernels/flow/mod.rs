@@ -16,8 +16,8 @@ pub(crate) mod pyramid;
 pub mod warp;
 
 pub use classic::AccurateParams;
-pub use dis::DisParams;
 pub use dense::{DenseFlowParams, DenseLkParams, DenseMethod, HornSchunckParams, dense_flow};
+pub use dis::DisParams;
 pub use evaluate::{FlowErrors, evaluate};
 pub use io::{FLO_TAG, UNKNOWN_FLOW_THRESH, flow_to_color, read_flo, write_flo};
 pub use lk::{FeatureParams, SparseLkParams, Track, good_features, sparse_lk};
