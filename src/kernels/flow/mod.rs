@@ -8,6 +8,7 @@
 
 mod classic;
 pub mod dense;
+pub mod dis;
 mod evaluate;
 mod io;
 pub mod lk;
@@ -16,6 +17,7 @@ pub mod warp;
 
 pub use classic::AccurateParams;
 pub use dense::{DenseFlowParams, DenseLkParams, DenseMethod, HornSchunckParams, dense_flow};
+pub use dis::DisParams;
 pub use evaluate::{FlowErrors, evaluate};
 pub use io::{FLO_TAG, UNKNOWN_FLOW_THRESH, flow_to_color, read_flo, write_flo};
 pub use lk::{FeatureParams, SparseLkParams, Track, good_features, sparse_lk};
