@@ -106,12 +106,16 @@ fn gray_sphere_normals() {
     println!(
         "gray sphere, chrome-ball lights: mean {cmean:.2} deg (median {cmedian:.2}), inner 90 % radius {cinner:.2}"
     );
-    // The bar is a mean under 3 degrees: not reached (see bench/README.md's shading
-    // section: even light directions fitted to the analytic normals leave 4.3 degrees with a
-    // Lambertian model). Asserted here: better than SOURCE.md's plain least squares (mean 4.7
-    // on the inner 90 % radius) and the whole disc under 5 degrees.
-    assert!(inner < 4.7, "inner mean {inner:.2} deg");
-    assert!(mean < 5.0, "mean {mean:.2} deg");
+    // The bar is a mean under 3 degrees: not reached (bench/README.md's shading section
+    // and bench/shading_analysis.py: at the centre, where all 12 lights are lit far from
+    // grazing, lights.txt and the images disagree by about 5 degrees; even light vectors fitted
+    // to the analytic normals leave a mean of 4.2). Asserted: the Cauchy reweighting (the
+    // default `robust_scale`; measured 4.61 mean, median 3.59, inner 3.88) beats the highlight
+    // rejection alone (mean 4.87 before it; 4.22 on the inner radius in bench/shading_analysis.py)
+    // and SOURCE.md's plain least squares (4.7 on the inner 90 % radius).
+    assert!(inner < 4.0, "inner mean {inner:.2} deg");
+    assert!(mean < 4.75, "mean {mean:.2} deg");
+    assert!(median < 3.8, "median {median:.2} deg");
     assert!(invalid < 300, "{invalid} invalid");
 }
 

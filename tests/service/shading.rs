@@ -123,6 +123,19 @@ async fn photometric_stereo_recovers_a_rendered_sphere() {
         .await
         .unwrap();
     assert!(v.get("depth").is_none() && v.get("ply").is_none());
+    // Plain least squares (robust_scale 0) is as exact on Lambertian samples.
+    let body = json!({"images": images(&n, 0.7), "lights": lights(), "integrate": "none", "robust_scale": 0.0});
+    let v: Value = s
+        .post("/v1/shading/photometric-stereo", &body)
+        .await
+        .json()
+        .await
+        .unwrap();
+    let (_, _, _, plain) = decode_output(&v["normals"]);
+    let same = (0..W * W * 3)
+        .filter(|&i| plain[i].is_finite() && normals[i].is_finite())
+        .all(|i| (plain[i] - normals[i]).abs() < 1e-3);
+    assert!(same);
     let body = json!({"images": images(&n, 0.7), "lights": lights(), "mask": mask(&n), "integrate": "frankot-chellappa", "ply": "binary"});
     let v: Value = s
         .post("/v1/shading/photometric-stereo", &body)
@@ -196,6 +209,8 @@ async fn degenerate_photometric_input_is_a_422_naming_the_field() {
     assert_eq!(fields(&p), ["shadow"]);
     let p = post(json!({"images": imgs, "lights": l, "max_iterations": 0})).await;
     assert_eq!(fields(&p), ["max_iterations"]);
+    let p = post(json!({"images": imgs, "lights": l, "robust_scale": -0.5})).await;
+    assert_eq!(fields(&p), ["robust_scale"]);
     let p = post(json!({"images": imgs, "lights": l, "integrate": "none", "ply": "ascii"})).await;
     assert_eq!(fields(&p), ["ply"]);
     s.stop().await;

@@ -14,7 +14,9 @@ use crate::http::op::{OpCtx, Operation};
 use crate::kernels::Image;
 use crate::kernels::color::colormap::normals_to_rgb;
 use crate::kernels::shading::integrate::{LAMBDA, MAX_ITERATIONS, TOLERANCE};
-use crate::kernels::shading::photometric::{MAX_IMAGES, MIN_IMAGES, OUTLIER, SATURATION, SHADOW};
+use crate::kernels::shading::photometric::{
+    MAX_IMAGES, MIN_IMAGES, OUTLIER, ROBUST_SCALE, SATURATION, SHADOW,
+};
 use crate::kernels::shading::{
     IntegrateMethod, IntegrateParams, PhotometricParams, PlyFormat, check_lights, depth_mesh_ply,
     integrate, photometric_stereo, shade,
@@ -70,6 +72,12 @@ pub struct PhotometricStereoRequest {
     /// and at least 3 (default 0.05; 0 = off).
     #[serde(default)]
     pub outlier: Option<f32>,
+    /// Robust refinement after light selection: iteratively reweighted least squares with
+    /// Cauchy weights `1 / (1 + (r_i / (robust_scale x albedo))^2)` on the residuals `r_i` of
+    /// the used lights, at most 10 rounds; samples the Lambertian model does not explain (dark or
+    /// bright) count less and less (default 0.02; 0 = plain least squares).
+    #[serde(default)]
+    pub robust_scale: Option<f32>,
     /// Depth integration: `cg` (default), `frankot-chellappa` or `none`.
     #[serde(default)]
     pub integrate: Option<PhotometricIntegrateName>,
@@ -139,7 +147,7 @@ impl Operation for PhotometricStereoOp {
     type Response = PhotometricStereoResponse;
     const PATH: &'static str = "/v1/shading/photometric-stereo";
     const SUMMARY: &'static str = "Lambertian photometric stereo (per-pixel shadow, saturation and highlight rejection), normals to depth (CG or Frankot-Chellappa)";
-    const DESCRIPTION: &'static str = "Per pixel, b = argmin sum_i (l_i . b - I_i)^2 over the usable lights (shadow <= I_i <= saturation, specular outliers dropped); albedo |b|, normal b/|b|. Pseudo-inverses are cached per light subset. Gradients g_x = -n_x/n_z, g_row = +n_y/n_z (rows go down while y is up; n_z floored at 0.05), integrated to depth (height along +z, pixels, mean 0). `Accept: image/png` returns the normals as (n + 1) / 2.";
+    const DESCRIPTION: &'static str = "Per pixel, b = argmin sum_i (l_i . b - I_i)^2 over the usable lights (shadow <= I_i <= saturation, specular outliers dropped), refined by Cauchy-weighted IRLS (robust_scale); albedo |b|, normal b/|b|. Pseudo-inverses are cached per light subset. Gradients g_x = -n_x/n_z, g_row = +n_y/n_z (rows go down while y is up; n_z floored at 0.05), integrated to depth (height along +z, pixels, mean 0). `Accept: image/png` returns the normals as (n + 1) / 2.";
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
@@ -177,6 +185,7 @@ impl Operation for PhotometricStereoOp {
             shadow: R::SHADOW.check(req.shadow.unwrap_or(d.shadow))?,
             saturation: R::SATURATION.check(req.saturation.unwrap_or(d.saturation))?,
             outlier: R::OUTLIER.check(req.outlier.unwrap_or(d.outlier))?,
+            robust_scale: R::ROBUST_SCALE.check(req.robust_scale.unwrap_or(d.robust_scale))?,
         };
         if params.shadow >= params.saturation {
             return Err(ApiError::invalid(
@@ -280,6 +289,7 @@ impl PhotometricStereoRequest {
     const SHADOW: FieldLimit = FieldLimit::number("shadow", SHADOW);
     const SATURATION: FieldLimit = FieldLimit::number("saturation", SATURATION);
     const OUTLIER: FieldLimit = FieldLimit::number("outlier", OUTLIER);
+    const ROBUST_SCALE: FieldLimit = FieldLimit::number("robust_scale", ROBUST_SCALE);
     const LAMBDA: FieldLimit = FieldLimit::number("lambda", LAMBDA);
     const MAX_ITERATIONS: FieldLimit = FieldLimit::number("max_iterations", MAX_ITERATIONS);
     const TOLERANCE: FieldLimit = FieldLimit::number("tolerance", TOLERANCE);
@@ -292,6 +302,7 @@ impl Limited for PhotometricStereoRequest {
         Self::SHADOW,
         Self::SATURATION,
         Self::OUTLIER,
+        Self::ROBUST_SCALE,
         Self::LAMBDA,
         Self::MAX_ITERATIONS,
         Self::TOLERANCE,

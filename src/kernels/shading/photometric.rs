@@ -23,6 +23,20 @@
 //! above the fit is dropped while its residual exceeds `outlier * rho`, and the rest refitted
 //! (keeping at least half of the usable lights and at least 3).
 //!
+//! # Robust refinement
+//! With `robust_scale = c > 0`, the fit over the remaining lights is then refined by
+//! iteratively reweighted least squares with Cauchy weights
+//!
+//! `b <- argmin sum_{i in S} w_i (l_i . b - I_i)^2`, `w_i = 1 / (1 + (r_i / (c rho))^2)`,
+//! `r_i = I_i - l_i . b`, `rho = |b|` of the previous iterate,
+//!
+//! (at most [`IRLS_ITERATIONS`] rounds, stopping when `b` moves by less than `1e-6 rho`). It
+//! minimises `sum log(1 + (r_i / (c rho))^2)`, which grows only logarithmically for samples that
+//! the Lambertian model does not explain (dark or bright: near-terminator "wrap", cast shadow
+//! above `shadow`, gloss, dirt), so that a few such lights no longer tilt the normal, while on
+//! Lambertian samples (`|r_i| << c rho`) it is the plain least squares. The weights never reach
+//! 0, so the weighted system keeps the rank of `L_S`.
+//!
 //! The pseudo-inverse `(L_S^T L_S)^-1 L_S^T` depends only on the subset `S`: it is computed once
 //! per distinct subset (a bitmask of at most [`MAX_IMAGES`] lights) and cached per worker, so a
 //! pixel costs one 3 x k product; the all-lights solver is built before the rows run.
@@ -47,6 +61,10 @@ pub const SHADOW: Range = Range::closed(0.0, 1e6);
 pub const SATURATION: Range = Range::positive(1e6);
 /// Accepted `outlier` threshold, relative to the albedo (0 = no outlier rejection).
 pub const OUTLIER: Range = Range::closed(0.0, 10.0);
+/// Accepted `robust_scale`, relative to the albedo (0 = no robust refinement).
+pub const ROBUST_SCALE: Range = Range::closed(0.0, 10.0);
+/// Most rounds of the Cauchy reweighting (see the module documentation).
+pub const IRLS_ITERATIONS: usize = 10;
 /// Smallest `sigma_min / sigma_max` of a light matrix that counts as full rank.
 pub const MIN_CONDITION: f64 = 1e-3;
 
@@ -63,6 +81,11 @@ pub struct PhotometricParams {
     /// the fit exceeds it by more than `outlier * rho`, drop it and refit, keeping at least half
     /// of the usable lights and at least 3 (0 = off; default 0.05).
     pub outlier: f32,
+    /// Scale `c` of the Cauchy reweighting, relative to the albedo, in [`ROBUST_SCALE`]: after
+    /// light selection and outlier rejection, the fit is refined by iteratively reweighted least
+    /// squares with weights `1 / (1 + (r_i / (c rho))^2)` (see the module documentation; 0 = off;
+    /// default 0.02, i.e. residuals beyond 2 % of the albedo count less and less).
+    pub robust_scale: f32,
 }
 
 impl Default for PhotometricParams {
@@ -71,8 +94,52 @@ impl Default for PhotometricParams {
             shadow: 0.02,
             saturation: 0.99,
             outlier: 0.05,
+            robust_scale: 0.02,
         }
     }
+}
+
+/// The Cauchy-reweighted refinement of `b` over the lights in `used` (see the module
+/// documentation): `samples[i]` lit by `lights[i]`, scale `c` relative to `|b|`.
+fn cauchy_refine(
+    lights: &[[f64; 3]],
+    samples: &[f32],
+    used: impl Fn(usize) -> bool,
+    c: f64,
+    mut b: [f64; 3],
+) -> [f64; 3] {
+    for _ in 0..IRLS_ITERATIONS {
+        let rho = (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]).sqrt();
+        let scale = c * rho;
+        if !scale.is_finite() || scale <= 0.0 {
+            break;
+        }
+        let mut a = Matrix3::<f64>::zeros();
+        let mut rhs = nalgebra::Vector3::<f64>::zeros();
+        for (i, l) in lights.iter().enumerate() {
+            if !used(i) {
+                continue;
+            }
+            let v = f64::from(samples[i]);
+            let r = (v - (l[0] * b[0] + l[1] * b[1] + l[2] * b[2])) / scale;
+            let w = 1.0 / (1.0 + r * r);
+            let lv = nalgebra::Vector3::new(l[0], l[1], l[2]);
+            a += w * lv * lv.transpose();
+            rhs += (w * v) * lv;
+        }
+        let Some(ch) = a.cholesky() else { break };
+        let nb = ch.solve(&rhs);
+        let step =
+            ((nb[0] - b[0]).powi(2) + (nb[1] - b[1]).powi(2) + (nb[2] - b[2]).powi(2)).sqrt();
+        if !(nb[0].is_finite() && nb[1].is_finite() && nb[2].is_finite()) {
+            break;
+        }
+        b = [nb[0], nb[1], nb[2]];
+        if step <= 1e-6 * rho {
+            break;
+        }
+    }
+    b
 }
 
 /// The result of [`photometric_stereo`].
@@ -233,6 +300,7 @@ pub fn photometric_stereo(
     SHADOW.check("shadow", params.shadow)?;
     SATURATION.check("saturation", params.saturation)?;
     OUTLIER.check("outlier", params.outlier)?;
+    ROBUST_SCALE.check("robust_scale", params.robust_scale)?;
     if params.shadow >= params.saturation {
         return Err(KernelError::invalid(
             "shadow",
@@ -331,6 +399,16 @@ pub fn photometric_stereo(
                             }
                         }
                     }
+                    if params.robust_scale > 0.0 {
+                        let nb = cauchy_refine(
+                            &lights,
+                            &samples,
+                            |i| bits >> i & 1 == 1,
+                            f64::from(params.robust_scale),
+                            b.map(f64::from),
+                        );
+                        b = nb.map(|c| c as f32);
+                    }
                     let rho = (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]).sqrt();
                     if rho > 0.0 && rho.is_finite() {
                         nrow[3 * x..3 * x + 3].copy_from_slice(&b.map(|c| c / rho));
@@ -410,6 +488,33 @@ pub fn photometric_stereo_reference(
                 Some(nb) => b = nb,
                 None => {
                     used[i] = true;
+                    break;
+                }
+            }
+        }
+        // Cauchy IRLS, formed from scratch each round.
+        if params.robust_scale > 0.0 {
+            let c = f64::from(params.robust_scale);
+            for _ in 0..IRLS_ITERATIONS {
+                let rho = b.norm();
+                let mut a = Matrix3::<f64>::zeros();
+                let mut rhs = nalgebra::Vector3::<f64>::zeros();
+                for (i, l) in lights.iter().enumerate() {
+                    if used[i] {
+                        let lv = nalgebra::Vector3::new(l[0], l[1], l[2]);
+                        let v = f64::from(images[i].data()[p]);
+                        let u = (v - lv.dot(&b)) / (c * rho);
+                        let w = 1.0 / (1.0 + u * u);
+                        a += w * lv * lv.transpose();
+                        rhs += w * v * lv;
+                    }
+                }
+                let Some(nb) = a.try_inverse().map(|i| i * rhs) else {
+                    break;
+                };
+                let step = (nb - b).norm();
+                b = nb;
+                if step <= 1e-6 * rho {
                     break;
                 }
             }

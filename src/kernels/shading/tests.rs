@@ -79,6 +79,7 @@ fn recovers_random_normals_and_albedo_exactly_and_matches_the_reference() {
         shadow: 0.0,
         saturation: 10.0,
         outlier: 0.0,
+        robust_scale: 0.0,
     };
     let ps = photometric_stereo(&images, &lights, None, &params, Stop::never()).unwrap();
     let (rn, ra) = photometric_stereo_reference(&images, &lights, &params);
@@ -131,6 +132,7 @@ fn shadows_are_excluded_per_pixel_and_too_few_lights_mark_invalid() {
         shadow: 0.0,
         saturation: 10.0,
         outlier: 0.0,
+        robust_scale: 0.0,
     };
     let ps0 = photometric_stereo(&images, &lights, None, &naive, Stop::never()).unwrap();
     let worst = (0..w * h)
@@ -472,4 +474,93 @@ fn specular_outliers_are_dropped_and_match_the_reference() {
             &normals.data()[3 * p..3 * p + 3]
         ) > 1.0
     );
+}
+
+#[test]
+fn cauchy_reweighting_discounts_dark_outliers_and_matches_the_reference() {
+    // Eight lights; per pixel one sample darkened by 40 % (a cast shadow or smudge above the
+    // shadow threshold): below the fit, so the highlight rejection does not see it.
+    let lights: Vec<[f32; 3]> = [
+        [0.3, 0.2, 1.0],
+        [-0.4, 0.3, 1.0],
+        [0.1, -0.5, 1.0],
+        [0.5, -0.2, 0.9],
+        [-0.3, -0.4, 1.0],
+        [0.0, 0.6, 0.8],
+        [0.6, 0.4, 0.9],
+        [-0.6, 0.0, 0.9],
+    ]
+    .iter()
+    .map(|&l| unit(l).map(|c| c as f32))
+    .collect();
+    let (w, h) = (21, 15);
+    let mut u = uniform(11);
+    let mut normals = Image::zeros(w, h, 3);
+    for p in 0..w * h {
+        let n = unit([u() as f64 - 0.5, u() as f64 - 0.5, 1.8]);
+        for c in 0..3 {
+            normals.data_mut()[3 * p + c] = n[c] as f32;
+        }
+    }
+    let albedo = Image::from_fn(w, h, 1, |_, _, _| 0.3 + 0.6 * u());
+    let mut images = render_all(&normals, &albedo, &lights);
+    for p in 0..w * h {
+        let i = (u() * 8.0) as usize % 8;
+        images[i].data_mut()[p] *= 0.6;
+    }
+    assert!(
+        PhotometricParams::default().robust_scale > 0.0,
+        "robust by default"
+    );
+    // The highlight rejection off, to see the reweighting alone (it would drop good samples
+    // that the darkened one pushes above the fit).
+    let robust = PhotometricParams {
+        saturation: 10.0,
+        outlier: 0.0,
+        ..PhotometricParams::default()
+    };
+    let plain = PhotometricParams {
+        robust_scale: 0.0,
+        ..robust
+    };
+    let errors = |params: &PhotometricParams| {
+        let ps = photometric_stereo(&images, &lights, None, params, Stop::never()).unwrap();
+        let (rn, ra) = photometric_stereo_reference(&images, &lights, params);
+        let mut e: Vec<f64> = (0..w * h)
+            .map(|p| {
+                let got = &ps.normals.data()[3 * p..3 * p + 3];
+                assert!(angle_deg(got, &rn[p].map(|c| c as f32)) < 0.01, "pixel {p}");
+                assert!((f64::from(ps.albedo.data()[p]) - ra[p]).abs() < 1e-4);
+                angle_deg(got, &normals.data()[3 * p..3 * p + 3])
+            })
+            .collect();
+        e.sort_by(f64::total_cmp);
+        (e.iter().sum::<f64>() / e.len() as f64, e[e.len() - 1])
+    };
+    let (plain_mean, _) = errors(&plain);
+    let (mean, max) = errors(&robust);
+    assert!(
+        plain_mean > 2.0,
+        "plain least squares: mean {plain_mean:.3} deg"
+    );
+    assert!(
+        mean < 0.1 * plain_mean && max < 1.0,
+        "Cauchy: mean {mean:.3} deg, max {max:.3} (plain {plain_mean:.3})"
+    );
+}
+
+#[test]
+fn robust_scale_out_of_range_is_refused() {
+    let lights = six_lights();
+    let images = vec![Image::filled(4, 4, 1, 0.5); 6];
+    for bad in [-0.1f32, 11.0, f32::NAN] {
+        let p = PhotometricParams {
+            robust_scale: bad,
+            ..PhotometricParams::default()
+        };
+        match photometric_stereo(&images, &lights, None, &p, Stop::never()) {
+            Err(KernelError::Invalid { field, .. }) => assert_eq!(field, "robust_scale"),
+            other => panic!("{bad}: {other:?}"),
+        }
+    }
 }
