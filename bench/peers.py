@@ -52,13 +52,17 @@ def free_port():
 
 
 class Service:
-    """`cargo run --release -- serve` on a free loopback port (built first), stopped on exit."""
+    """`cargo run --release -- serve` on a free loopback port (built first), stopped on exit.
+    `FOVEA_EXE=<path>` runs that binary instead, unbuilt (e.g. a copy of an earlier build, for
+    before / after tables)."""
 
     def __init__(self, workers=1):
         self.port = free_port()
-        subprocess.check_call(["cargo", "build", "--release", "--quiet"], cwd=ROOT)
-        target = os.environ.get("CARGO_TARGET_DIR", os.path.join(ROOT, "target"))
-        exe = os.path.join(target, "release", "fovea")
+        exe = os.environ.get("FOVEA_EXE")
+        if not exe:
+            subprocess.check_call(["cargo", "build", "--release", "--quiet"], cwd=ROOT)
+            target = os.environ.get("CARGO_TARGET_DIR", os.path.join(ROOT, "target"))
+            exe = os.path.join(target, "release", "fovea")
         env = dict(os.environ, RUST_LOG="warn")
         self.proc = subprocess.Popen(
             [exe, "serve", "--addr", f"127.0.0.1:{self.port}", "--workers", str(workers), "--drain-delay", "0"],
