@@ -246,6 +246,19 @@ impl<'a> OpCtx<'a> {
         r
     }
 
+    /// [`OpCtx::image`] for an 8-bit or float image.
+    pub fn image_any(
+        &mut self,
+        field: &str,
+        img: &AnyImage,
+        kind: ImageKind,
+    ) -> Result<ImageOutput, ApiError> {
+        let t = Instant::now();
+        let r = codec::encode_image_any(field, img, self.encoding_for(kind), kind);
+        self.timings.encode += ms(t.elapsed());
+        r
+    }
+
     /// The encoding of the main image: a binary `Accept` (which honours an explicit `png16`),
     /// else the request's `encoding`, else the kind's default.
     fn main_encoding(&self, kind: ImageKind) -> Encoding {

@@ -8,7 +8,7 @@ use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
 use crate::http::error::ApiError;
 use crate::http::examples;
 use crate::http::op::{OpCtx, Operation};
-use crate::kernels::color::{ColorSpace, convert};
+use crate::kernels::color::{ColorSpace, convert_fast};
 
 /// A colour space.
 #[derive(Debug, Clone, Copy, Deserialize, Serialize, ToSchema, PartialEq, Eq)]
@@ -88,7 +88,7 @@ impl Operation for Convert {
                 format!("needs 3 channels, got {}", img.channels()),
             ));
         }
-        let out = ctx.kernel(|_| convert(&img, from.into(), req.to.into()))?;
+        let out = ctx.kernel(|_| convert_fast(&img, from.into(), req.to.into()))?;
         let kind = if req.to == SpaceName::Rgb {
             ImageKind::Unit
         } else {

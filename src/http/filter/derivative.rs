@@ -14,7 +14,7 @@ use crate::http::params::{PaddingName, padding};
 use crate::http::with_image::WithImage;
 use crate::kernels::Image;
 use crate::kernels::Padding;
-use crate::kernels::features::edges::{CannyParams, THRESHOLD, canny};
+use crate::kernels::features::edges::{CannyParams, THRESHOLD, canny, canny8};
 use crate::kernels::filter::derivative::{DerivativeOperator, THETA, gradient};
 use crate::kernels::filter::gaussian::SIGMA;
 use crate::kernels::filter::{GrayWeights, grayscale};
@@ -119,7 +119,7 @@ impl FilterStep for DerivativeOptions {
     fn plan(&self, _: u64) -> Result<StepPlan, ApiError> {
         let p = self.validate()?;
         Ok(StepPlan::field(move |img, stop| {
-            let g = gradient(&gray(img)?, p.op, p.padding, stop)?;
+            let g = gradient(&*gray(img)?, p.op, p.padding, stop)?;
             Ok(match p.output {
                 DerivativeOutput::X => g.gx,
                 DerivativeOutput::Y => g.gy,
@@ -147,11 +147,11 @@ pub struct DerivativeResponse {
     pub directional: Option<ImageOutput>,
 }
 
-fn gray(img: &Image) -> Result<Image, crate::kernels::KernelError> {
+fn gray(img: &Image) -> Result<std::borrow::Cow<'_, Image>, crate::kernels::KernelError> {
     if img.channels() == 1 {
-        Ok(img.clone())
+        Ok(std::borrow::Cow::Borrowed(img))
     } else {
-        grayscale(img, GrayWeights::Mean)
+        grayscale(img, GrayWeights::Mean).map(std::borrow::Cow::Owned)
     }
 }
 
@@ -182,7 +182,7 @@ impl Operation for Derivative {
         let p = req.params.validate()?;
         let img = ctx.decode("image", &req.image)?;
         let (g, mag, ori, dir) = ctx.kernel(|stop| {
-            let g = gradient(&gray(&img)?, p.op, p.padding, stop)?;
+            let g = gradient(&*gray(&img)?, p.op, p.padding, stop)?;
             let (m, o) = (g.magnitude(), g.orientation());
             let d = p.theta.map(|t| g.directional(t));
             Ok((g, m, o, d))
@@ -257,7 +257,7 @@ impl FilterStep for EdgesOptions {
     fn plan(&self, _: u64) -> Result<StepPlan, ApiError> {
         let p = self.validate()?;
         Ok(StepPlan::unit(move |img, stop| {
-            canny(&gray(img)?, &p, stop)
+            canny(&*gray(img)?, &p, stop)
         }))
     }
 }
@@ -302,10 +302,20 @@ impl Operation for Edges {
 
     fn run(req: EdgesRequest, ctx: &mut OpCtx<'_>) -> Result<EdgesResponse, ApiError> {
         let params = req.params.validate()?;
-        let img = ctx.decode("image", &req.image)?;
-        let out = ctx.kernel(|stop| canny(&gray(&img)?, &params, stop))?;
+        let img = ctx.decode_any("image", &req.image)?;
+        // An 8-bit gray file answered as an 8-bit PNG, unsmoothed: the integer kernel (the
+        // same edge map).
+        let eight_bit = ctx.main_output_is_8bit(ImageKind::Unit)
+            && params.sigma.is_none()
+            && img.channels() == 1;
+        let out = ctx.kernel_u8_or_f32(
+            img,
+            eight_bit,
+            |img, stop| canny8(img, &params, stop),
+            |img, stop| canny(&*gray(img)?, &params, stop),
+        )?;
         Ok(EdgesResponse {
-            image: ctx.main_image("image", &out, ImageKind::Unit)?,
+            image: ctx.main_image_any("image", &out, ImageKind::Unit)?,
         })
     }
 }

@@ -11,7 +11,9 @@ use crate::http::filter::step::{FilterStep, StepPlan};
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::http::with_image::WithImage;
-use crate::kernels::filter::equalize::{CLIP_LIMIT, ClaheParams, EqualizeParams, TILES, equalize};
+use crate::kernels::filter::equalize::{
+    CLIP_LIMIT, ClaheParams, EqualizeParams, TILES, equalize, equalize8,
+};
 
 /// Equalisation parameters (the request beside `image`; colour images are equalised
 /// channel by channel).
@@ -105,10 +107,17 @@ impl Operation for Equalize {
 
     fn run(req: EqualizeRequest, ctx: &mut OpCtx<'_>) -> Result<EqualizeResponse, ApiError> {
         let params = req.params.validate()?;
-        let img = ctx.decode("image", &req.image)?;
-        let out = ctx.kernel(|_| equalize(&img, &params))?;
+        // 8-bit in and out: the byte kernel (the same levels the float path computes).
+        let eight_bit = ctx.main_output_is_8bit(ImageKind::Unit);
+        let img = ctx.decode_any("image", &req.image)?;
+        let out = ctx.kernel_u8_or_f32(
+            img,
+            eight_bit,
+            |img, _| equalize8(img, &params),
+            |img, _| equalize(img, &params),
+        )?;
         Ok(EqualizeResponse {
-            image: ctx.main_image("image", &out, ImageKind::Unit)?,
+            image: ctx.main_image_any("image", &out, ImageKind::Unit)?,
         })
     }
 }

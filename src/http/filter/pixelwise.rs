@@ -12,9 +12,10 @@ use crate::http::filter::step::{FilterStep, StepPlan};
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited, exactly_one};
 use crate::http::op::{OpCtx, Operation};
 use crate::http::with_image::WithImage;
+use crate::kernels::filter::pixelwise::grayscale8;
 use crate::kernels::filter::pixelwise::{
     BRIGHTNESS, CONTRAST, Curve, GAMMA, LutMode, MAX_POINTS, SHARPEN_AMOUNT, TABLE_LEN, ToneParams,
-    color_sharpen, lut, tone,
+    color_sharpen, lut, lut8, tone,
 };
 use crate::kernels::filter::{GrayWeights, grayscale};
 
@@ -75,10 +76,17 @@ impl Operation for Grayscale {
 
     fn run(req: GrayscaleRequest, ctx: &mut OpCtx<'_>) -> Result<FilteredImage, ApiError> {
         let w = req.params.validate();
-        let img = ctx.decode("image", &req.image)?;
-        let out = ctx.kernel(|_| grayscale(&img, w))?;
+        // 8-bit in and 8-bit out: the byte kernel (the same bytes as the float path's PNG).
+        let eight_bit = ctx.main_output_is_8bit(ImageKind::Unit);
+        let img = ctx.decode_any("image", &req.image)?;
+        let out = ctx.kernel_u8_or_f32(
+            img,
+            eight_bit,
+            |img, _| grayscale8(img, w),
+            |img, _| grayscale(img, w),
+        )?;
         Ok(FilteredImage {
-            image: ctx.main_image("image", &out, ImageKind::Unit)?,
+            image: ctx.main_image_any("image", &out, ImageKind::Unit)?,
         })
     }
 }
@@ -149,10 +157,19 @@ impl Operation for Lut {
             LutModeName::PerChannel => LutMode::PerChannel,
             LutModeName::Intensity => LutMode::Intensity,
         };
-        let img = ctx.decode("image", &req.image)?;
-        let out = ctx.kernel(|_| lut(&img, &curve, mode))?;
+        let img = ctx.decode_any("image", &req.image)?;
+        // Per-channel on 8-bit in and out: one byte table (the same bytes as the float path's
+        // PNG); the intensity mode of a colour image stays in float.
+        let eight_bit = ctx.main_output_is_8bit(ImageKind::Unit)
+            && (mode == LutMode::PerChannel || img.channels() < 3);
+        let out = ctx.kernel_u8_or_f32(
+            img,
+            eight_bit,
+            |img, _| lut8(img, &curve, mode).expect("per-channel or gray"),
+            |img, _| lut(img, &curve, mode),
+        )?;
         Ok(FilteredImage {
-            image: ctx.main_image("image", &out, ImageKind::Unit)?,
+            image: ctx.main_image_any("image", &out, ImageKind::Unit)?,
         })
     }
 }

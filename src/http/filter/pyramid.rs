@@ -11,16 +11,19 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use utoipa::ToSchema;
 
-use crate::http::codec::{ImageInput, ImageKind, ImageOutput};
+use crate::http::codec::{Encoding, ImageInput, ImageKind, ImageOutput};
 use crate::http::cost::{io_bytes, usize3};
 use crate::http::error::ApiError;
 use crate::http::examples;
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{Inputs, OpCtx, Operation};
+use crate::kernels::AnyImage;
 use crate::kernels::restore::{Wavelet, WaveletLevel, WaveletPyramid, dwt2, idwt2};
 use crate::kernels::warp::pyramid::peak_bytes as pyramid_peak_bytes;
 use crate::kernels::warp::pyramid::{LEVELS, MAX_LEVELS};
-use crate::kernels::warp::{gaussian_pyramid, laplacian_pyramid, reconstruct_laplacian};
+use crate::kernels::warp::{
+    gaussian_pyramid, gaussian_pyramid8, laplacian_pyramid, reconstruct_laplacian,
+};
 use crate::kernels::{Image, KernelError};
 
 /// Pyramid kinds.
@@ -164,10 +167,29 @@ impl Operation for Pyramid {
             req.levels,
             if req.kind == PyramidKind::Haar { 3 } else { 4 },
         )?;
-        let img = ctx.decode("image", &req.image)?;
+        let img = ctx.decode_any("image", &req.image)?;
         if req.kind != PyramidKind::Haar {
             useful_levels(levels, img.width(), img.height())?;
         }
+        // An 8-bit Gaussian pyramid sent as 8-bit PNGs: cv2.pyrDown's integer kernel.
+        if req.kind == PyramidKind::Gaussian
+            && ctx.encoding_for(ImageKind::Unit) == Encoding::Png
+            && let AnyImage::U8(img8) = img
+        {
+            let pyr = ctx.kernel(|_| gaussian_pyramid8(img8, levels))?;
+            let outs = pyr
+                .into_iter()
+                .enumerate()
+                .map(|(i, l)| ctx.image_any(&format!("levels[{i}]"), &l.into(), ImageKind::Unit))
+                .collect::<Result<Vec<_>, _>>()?;
+            return Ok(PyramidResponse {
+                kind: req.kind,
+                levels: Some(outs),
+                approx: None,
+                details: None,
+            });
+        }
+        let img = img.into_f32();
         match req.kind {
             PyramidKind::Gaussian | PyramidKind::Laplacian => {
                 let (pyr, kind) = if req.kind == PyramidKind::Gaussian {

@@ -11,7 +11,7 @@ use crate::http::filter::step::{FilterStep, StepPlan};
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::http::with_image::WithImage;
-use crate::kernels::warp::resize::{Interpolation, SIDE, resize};
+use crate::kernels::warp::resize::{Interpolation, SIDE, resize, resize8};
 
 /// Interpolation names (cv2's INTER_NEAREST / LINEAR / CUBIC / AREA).
 #[derive(Debug, Clone, Copy, Deserialize, ToSchema)]
@@ -106,10 +106,18 @@ impl Operation for Resize {
 
     fn run(req: ResizeRequest, ctx: &mut OpCtx<'_>) -> Result<ResizeResponse, ApiError> {
         let (w, h, interp) = req.params.validate(ctx.max_pixels())?;
-        let img = ctx.decode("image", &req.image)?;
-        let out = ctx.kernel(|stop| resize(&img, w, h, interp, stop))?;
+        // 8-bit in and out: the float arithmetic on the bytes (the same bytes as the float
+        // path's PNG), a quarter of the memory traffic.
+        let eight_bit = ctx.main_output_is_8bit(ImageKind::Unit);
+        let img = ctx.decode_any("image", &req.image)?;
+        let out = ctx.kernel_u8_or_f32(
+            img,
+            eight_bit,
+            |img, stop| resize8(img, w, h, interp, stop),
+            |img, stop| resize(img, w, h, interp, stop),
+        )?;
         Ok(ResizeResponse {
-            image: ctx.main_image("image", &out, ImageKind::Unit)?,
+            image: ctx.main_image_any("image", &out, ImageKind::Unit)?,
         })
     }
 }

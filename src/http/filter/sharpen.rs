@@ -13,7 +13,10 @@ use crate::http::op::{OpCtx, Operation};
 use crate::http::params::{PaddingName, padding};
 use crate::http::with_image::WithImage;
 use crate::kernels::filter::gaussian::SIGMA;
-use crate::kernels::filter::unsharp::{AMOUNT, THRESHOLD, UnsharpParams, unsharp_mask};
+use crate::kernels::filter::gaussian8::MAX_SIGMA8;
+use crate::kernels::filter::unsharp::{
+    AMOUNT, THRESHOLD, UnsharpParams, unsharp_mask, unsharp_mask8,
+};
 use crate::kernels::warp::translate::{Interpolation, SHIFT, TranslateParams, translate};
 
 /// Unsharp-mask parameters (the request beside `image`; every channel is sharpened).
@@ -81,10 +84,19 @@ impl Operation for Unsharp {
 
     fn run(req: UnsharpRequest, ctx: &mut OpCtx<'_>) -> Result<FilteredImage, ApiError> {
         let params = req.params.validate()?;
-        let img = ctx.decode("image", &req.image)?;
-        let out = ctx.kernel(|stop| unsharp_mask(&img, &params, stop))?;
+        // 8-bit in and out: OpenCV's 8-bit unsharp (the fixed-point Gaussian, then the sum).
+        let eight_bit = ctx.main_output_is_8bit(ImageKind::Unit)
+            && params.padding.constant_is_8bit()
+            && params.sigma <= MAX_SIGMA8;
+        let img = ctx.decode_any("image", &req.image)?;
+        let out = ctx.kernel_u8_or_f32(
+            img,
+            eight_bit,
+            |img, stop| unsharp_mask8(img, &params, stop),
+            |img, stop| unsharp_mask(img, &params, stop),
+        )?;
         Ok(FilteredImage {
-            image: ctx.main_image("image", &out, ImageKind::Unit)?,
+            image: ctx.main_image_any("image", &out, ImageKind::Unit)?,
         })
     }
 }

@@ -238,13 +238,32 @@ pub fn convert(img: &Image, from: ColorSpace, to: ColorSpace) -> Result<Image, K
         return Ok(out);
     }
     let conv = Converter::new();
-    out.data_mut().chunks_exact_mut(3).for_each(|px| {
-        let p = [f64::from(px[0]), f64::from(px[1]), f64::from(px[2])];
-        let q = conv.encode(to, conv.decode(from, p));
-        px[0] = q[0] as f32;
-        px[1] = q[1] as f32;
-        px[2] = q[2] as f32;
+    // Pixels are independent: chunks of them across both cores (the same values).
+    use rayon::prelude::*;
+    out.data_mut().par_chunks_mut(3 << 12).for_each(|chunk| {
+        chunk.chunks_exact_mut(3).for_each(|px| {
+            let p = [f64::from(px[0]), f64::from(px[1]), f64::from(px[2])];
+            let q = conv.encode(to, conv.decode(from, p));
+            px[0] = q[0] as f32;
+            px[1] = q[1] as f32;
+            px[2] = q[2] as f32;
+        })
     });
+    Ok(out)
+}
+
+/// [`convert`], with sRGB to L*a*b* evaluated in `f32` ([`lab_planes`]: the exact sRGB table
+/// on the 8-bit grid, the formula elsewhere, a Halley cube root; within 1e-3 of [`convert`],
+/// tested) across both cores; every other pair of spaces as [`convert`].
+pub fn convert_fast(img: &Image, from: ColorSpace, to: ColorSpace) -> Result<Image, KernelError> {
+    if (from, to) != (ColorSpace::Rgb, ColorSpace::Lab) || img.channels() != 3 {
+        return convert(img, from, to);
+    }
+    let [l, a, b] = lab_planes(img)?;
+    let mut out = img.clone();
+    for (((px, l), a), b) in out.data_mut().chunks_exact_mut(3).zip(l).zip(a).zip(b) {
+        px.copy_from_slice(&[l, a, b]);
+    }
     Ok(out)
 }
 

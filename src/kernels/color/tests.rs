@@ -224,3 +224,27 @@ fn lab_planes_match_convert() {
     }
     assert!(lab_planes(&Image::zeros(2, 2, 2)).is_err());
 }
+
+#[test]
+fn convert_fast_is_convert_within_1e3() {
+    let mut u = crate::kernels::testutil::uniform(11);
+    let mut data: Vec<f32> = (0..3 * 700)
+        .map(|_| (u() * 255.0).round() / 255.0)
+        .collect();
+    data.extend((0..3 * 700).map(|_| u() * 1.2 - 0.1));
+    let rgb = Image::from_vec(35, 40, 3, data).unwrap();
+    let want = convert(&rgb, ColorSpace::Rgb, ColorSpace::Lab).unwrap();
+    let got = convert_fast(&rgb, ColorSpace::Rgb, ColorSpace::Lab).unwrap();
+    assert_eq!((got.width(), got.height(), got.channels()), (35, 40, 3));
+    for (i, (a, b)) in got.data().iter().zip(want.data()).enumerate() {
+        assert!((a - b).abs() < 1e-3, "sample {i}: {a} vs {b}");
+    }
+    // Other pairs are convert itself.
+    for to in [ColorSpace::Xyz, ColorSpace::Hsv, ColorSpace::Yuv] {
+        assert_eq!(
+            convert_fast(&rgb, ColorSpace::Rgb, to).unwrap(),
+            convert(&rgb, ColorSpace::Rgb, to).unwrap()
+        );
+    }
+    assert!(convert_fast(&Image::zeros(2, 2, 1), ColorSpace::Rgb, ColorSpace::Lab).is_err());
+}

@@ -67,25 +67,81 @@ pub struct Hessian {
     pub iyy: Image,
 }
 
-fn zip_map(a: &Image, b: &Image, f: impl Fn(f32, f32) -> f32) -> Image {
-    let data = a
-        .data()
-        .iter()
-        .zip(b.data())
-        .map(|(&x, &y)| f(x, y))
-        .collect();
+/// `f(a, b)` sample by sample, in parallel chunks (`f` inlined into a loop compiled for the
+/// CPU's widest tier, so plain arithmetic vectorises; library calls stay calls).
+fn zip_map(a: &Image, b: &Image, f: impl Fn(f32, f32) -> f32 + Sync) -> Image {
+    use rayon::prelude::*;
+    let mut data = vec![0f32; a.data().len()];
+    let isa = crate::kernels::cpu::isa();
+    data.par_chunks_mut(1 << 15)
+        .zip(
+            a.data()
+                .par_chunks(1 << 15)
+                .zip(b.data().par_chunks(1 << 15)),
+        )
+        .for_each(|(o, (x, y))| {
+            isa.run(
+                #[inline(always)]
+                || {
+                    for ((o, &x), &y) in o.iter_mut().zip(x).zip(y) {
+                        *o = f(x, y);
+                    }
+                },
+            )
+        });
     Image::from_vec(a.width(), a.height(), a.channels(), data).expect("same size")
+}
+
+/// `atan2(y, x)` in `(-pi, pi]` without a library call (so it vectorises): the ratio of the
+/// smaller to the larger magnitude in `[0, 1]`, reduced to `|t| <= tan(pi / 8)` by
+/// `atan a = pi / 4 + atan((a - 1) / (a + 1))`, Cephes' `atanf` polynomial, then the octant
+/// and quadrant folds. Within 5e-7 rad of the exact angle (tested); signed zeros and NaN as
+/// libm (`atan2(+-0, -0) = +-pi`).
+#[inline(always)]
+pub fn atan2_fast(y: f32, x: f32) -> f32 {
+    use std::f32::consts::{FRAC_PI_2, FRAC_PI_4, PI};
+    let (ax, ay) = (x.abs(), y.abs());
+    let (mn, mx) = (ax.min(ay), ax.max(ay));
+    let a = if mx == 0.0 { 0.0 } else { mn / mx };
+    let big = a > 0.414_213_57;
+    let t = if big { (a - 1.0) / (a + 1.0) } else { a };
+    let z = t * t;
+    let p =
+        (((8.053_744_5e-2 * z - 1.387_768_6e-1) * z + 1.997_771_1e-1) * z - 3.333_295e-1) * z * t
+            + t;
+    let mut r = if big { p + FRAC_PI_4 } else { p };
+    if ay > ax {
+        r = FRAC_PI_2 - r;
+    }
+    if x.is_sign_negative() {
+        r = PI - r;
+    }
+    let r = r.copysign(y);
+    if x.is_nan() || y.is_nan() {
+        f32::NAN
+    } else {
+        r
+    }
+}
+
+/// `hypot(x, y)` as glibc's `hypotf` computes it: the exact squares summed in `f64`, square
+/// root, rounded to `f32` (so the same bits as [`f32::hypot`] there, and vectorisable).
+#[inline(always)]
+fn hypot_f64(x: f32, y: f32) -> f32 {
+    let (x, y) = (f64::from(x), f64::from(y));
+    (x * x + y * y).sqrt() as f32
 }
 
 impl Gradient {
     /// `sqrt(I_x^2 + I_y^2)`.
     pub fn magnitude(&self) -> Image {
-        zip_map(&self.gx, &self.gy, f32::hypot)
+        zip_map(&self.gx, &self.gy, hypot_f64)
     }
 
-    /// `atan2(I_y, I_x)` in radians (`y` down).
+    /// `atan2(I_y, I_x)` in radians (`y` down), within 5e-7 rad of the exact angle
+    /// ([`atan2_fast`], vectorised).
     pub fn orientation(&self) -> Image {
-        zip_map(&self.gx, &self.gy, |x, y| y.atan2(x))
+        zip_map(&self.gx, &self.gy, |x, y| atan2_fast(y, x))
     }
 
     /// `cos(theta) I_x + sin(theta) I_y`, `theta` in radians from `+x` towards `+y`.
@@ -232,6 +288,70 @@ mod tests {
         .unwrap();
         for (a, b) in g.gx.data().iter().zip(want.data()) {
             assert!((a - b).abs() < 1e-5);
+        }
+    }
+
+    #[test]
+    fn atan2_fast_is_within_5e7_rad() {
+        let mut x = 17u32;
+        let mut next = || {
+            x = x.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            let m = (x >> 8) as f32 / (1u32 << 24) as f32 - 0.5;
+            // Magnitudes from 1e-6 to 1e4, both signs.
+            m * 10f32.powi((x % 11) as i32 - 5)
+        };
+        let mut worst = 0f64;
+        for _ in 0..500_000 {
+            let (a, b) = (next(), next());
+            let want = f64::from(a).atan2(f64::from(b));
+            let got = f64::from(atan2_fast(a, b));
+            worst = worst.max((got - want).abs());
+        }
+        assert!(worst < 5e-7, "worst {worst}");
+        // Integer gradients (Sobel of bytes), axes, diagonals, zeros and NaN.
+        for gy in -60i32..=60 {
+            for gx in -60i32..=60 {
+                let (a, b) = (gy as f32 * 17.0, gx as f32 * 13.0);
+                let d = f64::from(atan2_fast(a, b)) - f64::from(a).atan2(f64::from(b));
+                assert!(d.abs() < 5e-7, "{a} {b}");
+            }
+        }
+        for (y, x) in [
+            (0.0, 0.0),
+            (-0.0, 0.0),
+            (0.0, -0.0),
+            (-0.0, -0.0),
+            (0.0, -3.0),
+            (-0.0, -3.0),
+            (2.0, 0.0),
+            (-2.0, 0.0),
+            (5.0, 5.0),
+            (-5.0, -5.0),
+        ] {
+            assert_eq!(atan2_fast(y, x), f32::atan2(y, x), "{y} {x}");
+        }
+        assert!(atan2_fast(f32::NAN, 1.0).is_nan() && atan2_fast(1.0, f32::NAN).is_nan());
+    }
+
+    #[test]
+    fn magnitude_is_hypot() {
+        let mut x = 3u32;
+        let mut next = || {
+            x = x.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (x as i32) as f32 / 2.0f32.powi(23)
+        };
+        for _ in 0..200_000 {
+            let (a, b) = (next(), next());
+            assert_eq!(hypot_f64(a, b), a.hypot(b), "{a} {b}");
+        }
+        for (a, b) in [
+            (0.0, 0.0),
+            (3.0, 4.0),
+            (-1020.0, 1020.0),
+            (1e-30, 1e-30),
+            (f32::MAX, 1.0),
+        ] {
+            assert_eq!(hypot_f64(a, b), a.hypot(b), "{a} {b}");
         }
     }
 

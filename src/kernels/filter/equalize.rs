@@ -22,6 +22,9 @@
 
 use super::pixelwise::{from_u8, to_u8_exact};
 use super::rank::{deinterleave, interleave};
+use rayon::prelude::*;
+
+use crate::kernels::Image8;
 use crate::kernels::border::{Padding, source_index};
 use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError};
@@ -66,11 +69,15 @@ pub fn equalize_lut_u8(levels: &[u8]) -> [u8; 256] {
     for &v in levels {
         hist[v as usize] += 1;
     }
+    lut_from_hist(&hist, levels.len())
+}
+
+/// The equalisation map of a histogram of `total` samples.
+fn lut_from_hist(hist: &[usize; 256], total: usize) -> [u8; 256] {
     let mut lut = [0u8; 256];
     let Some(first) = hist.iter().position(|&c| c > 0) else {
         return lut;
     };
-    let total = levels.len();
     if hist[first] == total {
         lut[first] = first as u8;
         return lut;
@@ -135,15 +142,25 @@ pub fn clahe_u8(src: &[u8], w: usize, h: usize, p: &ClaheParams) -> Vec<u8> {
     let xs: Vec<usize> = (0..ew)
         .map(|i| source_index(i as isize, w, Padding::Reflect).unwrap_or(0))
         .collect();
-    let mut luts = vec![[0u8; 256]; tx * ty];
-    for j in 0..ty {
-        for i in 0..tx {
+    // One map per tile, the tiles across both cores.
+    let luts: Vec<[u8; 256]> = (0..tx * ty)
+        .into_par_iter()
+        .map(|t| {
+            let (i, j) = (t % tx, t / tx);
             let mut hist = [0usize; 256];
             for y in j * th..(j + 1) * th {
                 let sy = source_index(y as isize, h, Padding::Reflect).unwrap_or(0);
                 let row = &src[sy * w..(sy + 1) * w];
-                for &sx in &xs[i * tw..(i + 1) * tw] {
-                    hist[row[sx] as usize] += 1;
+                let (x0, x1) = (i * tw, (i + 1) * tw);
+                if x1 <= w {
+                    // Inside the image: the row's bytes themselves.
+                    for &v in &row[x0..x1] {
+                        hist[v as usize] += 1;
+                    }
+                } else {
+                    for &sx in &xs[x0..x1] {
+                        hist[row[sx] as usize] += 1;
+                    }
                 }
             }
             if clip > 0 {
@@ -169,14 +186,15 @@ pub fn clahe_u8(src: &[u8], w: usize, h: usize, p: &ClaheParams) -> Vec<u8> {
                     }
                 }
             }
-            let lut = &mut luts[j * tx + i];
+            let mut lut = [0u8; 256];
             let mut sum = 0;
             for (l, &c) in lut.iter_mut().zip(&hist) {
                 sum += c;
                 *l = round_u8(sum as f32 * lut_scale);
             }
-        }
-    }
+            lut
+        })
+        .collect();
     let (inv_tw, inv_th) = (1.0f32 / tw as f32, 1.0f32 / th as f32);
     let cols: Vec<(usize, usize, f32)> = (0..w)
         .map(|x| {
@@ -188,21 +206,22 @@ pub fn clahe_u8(src: &[u8], w: usize, h: usize, p: &ClaheParams) -> Vec<u8> {
         })
         .collect();
     let mut out = vec![0u8; w * h];
-    for y in 0..h {
+    // Rows across both cores; each pixel the same f32 expression as before, in the same order.
+    out.par_chunks_mut(w).enumerate().for_each(|(y, orow)| {
         let tyf = y as f32 * inv_th - 0.5;
         let t1 = tyf.floor();
         let ya = tyf - t1;
         let t1 = t1 as isize;
         let (r1, r2) = ((t1.max(0)) as usize, ((t1 + 1) as usize).min(ty - 1));
-        for x in 0..w {
-            let v = src[y * w + x] as usize;
-            let (c1, c2, xa) = cols[x];
-            let l = |r: usize, c: usize| f32::from(luts[r * tx + c][v]);
-            let res = (l(r1, c1) * (1.0 - xa) + l(r1, c2) * xa) * (1.0 - ya)
-                + (l(r2, c1) * (1.0 - xa) + l(r2, c2) * xa) * ya;
-            out[y * w + x] = round_u8(res);
+        let srow = &src[y * w..(y + 1) * w];
+        let (l1, l2) = (&luts[r1 * tx..(r1 + 1) * tx], &luts[r2 * tx..(r2 + 1) * tx]);
+        for ((o, &v), &(c1, c2, xa)) in orow.iter_mut().zip(srow).zip(&cols) {
+            let v = v as usize;
+            let res = (f32::from(l1[c1][v]) * (1.0 - xa) + f32::from(l1[c2][v]) * xa) * (1.0 - ya)
+                + (f32::from(l2[c1][v]) * (1.0 - xa) + f32::from(l2[c2][v]) * xa) * ya;
+            *o = round_u8(res);
         }
-    }
+    });
     out
 }
 
@@ -215,6 +234,118 @@ pub const TILES: Range = Range::int(1, 256);
 /// Histogram equalisation of every channel (see the module doc).
 pub fn equalize(img: &Image, params: &EqualizeParams) -> Result<Image, KernelError> {
     let (w, h, c) = (img.width(), img.height(), img.channels());
+    check(params, w, h)?;
+    if w == 0 || h == 0 {
+        return Ok(img.clone());
+    }
+    let exact = to_u8_exact(img.data());
+    let out = match (params.clahe, exact) {
+        (None, Some(levels)) => from_u8(&equalize_bytes(&levels, c)),
+        (None, None) => interleave(
+            deinterleave(img.data(), c)
+                .iter()
+                .map(|p| equalize_float(p))
+                .collect(),
+        ),
+        (Some(p), exact) => {
+            let levels = exact.unwrap_or_else(|| {
+                img.data()
+                    .iter()
+                    .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
+                    .collect()
+            });
+            from_u8(&clahe_bytes(&levels, w, h, c, &p))
+        }
+    };
+    Image::from_vec(w, h, c, out)
+}
+
+/// [`equalize`] of an 8-bit image, in bytes: the same levels as the float path's (which works
+/// on the 8-bit levels of an 8-bit input), without the conversions to and from `f32`.
+pub fn equalize8(img: &Image8, params: &EqualizeParams) -> Result<Image8, KernelError> {
+    let ((w, h), c) = (img.dims(), img.channels());
+    check(params, w, h)?;
+    if w == 0 || h == 0 {
+        return Ok(img.clone());
+    }
+    let out = match &params.clahe {
+        None => equalize_bytes(img.data(), c),
+        Some(p) => clahe_bytes(img.data(), w, h, c, p),
+    };
+    Image8::from_vec(w, h, c, out)
+}
+
+/// Global equalisation of interleaved bytes with `c` channels, each channel its own map.
+fn equalize_bytes(levels: &[u8], c: usize) -> Vec<u8> {
+    if c == 1 {
+        let lut = equalize_lut_u8_par(levels);
+        let mut out = vec![0u8; levels.len()];
+        out.par_chunks_mut(1 << 16)
+            .zip(levels.par_chunks(1 << 16))
+            .for_each(|(o, s)| {
+                for (d, &v) in o.iter_mut().zip(s) {
+                    *d = lut[v as usize];
+                }
+            });
+        return out;
+    }
+    let planes = deinterleave(levels, c)
+        .into_iter()
+        .map(|p| {
+            let lut = equalize_lut_u8_par(&p);
+            p.iter().map(|&v| lut[v as usize]).collect()
+        })
+        .collect();
+    interleave(planes)
+}
+
+/// [`equalize_lut_u8`] with the histogram counted over both cores (four sub-histograms per
+/// chunk, so consecutive equal bytes do not wait on one counter).
+fn equalize_lut_u8_par(levels: &[u8]) -> [u8; 256] {
+    let hist = levels
+        .par_chunks(1 << 18)
+        .map(|ch| {
+            let mut sub = [[0u32; 256]; 4];
+            let mut quads = ch.chunks_exact(4);
+            for q in &mut quads {
+                sub[0][q[0] as usize] += 1;
+                sub[1][q[1] as usize] += 1;
+                sub[2][q[2] as usize] += 1;
+                sub[3][q[3] as usize] += 1;
+            }
+            for &v in quads.remainder() {
+                sub[0][v as usize] += 1;
+            }
+            let mut hist = [0usize; 256];
+            for (k, hk) in hist.iter_mut().enumerate() {
+                *hk = sub.iter().map(|s| s[k] as usize).sum();
+            }
+            hist
+        })
+        .reduce(
+            || [0usize; 256],
+            |mut a, b| {
+                a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
+                a
+            },
+        );
+    lut_from_hist(&hist, levels.len())
+}
+
+/// CLAHE of interleaved bytes with `c` channels, channel by channel.
+fn clahe_bytes(levels: &[u8], w: usize, h: usize, c: usize, p: &ClaheParams) -> Vec<u8> {
+    if c == 1 {
+        return clahe_u8(levels, w, h, p);
+    }
+    let planes = deinterleave(levels, c)
+        .iter()
+        .map(|pl| clahe_u8(pl, w, h, p))
+        .collect();
+    interleave(planes)
+}
+
+/// The parameter checks of [`equalize`] and [`equalize8`].
+fn check(params: &EqualizeParams, w: usize, h: usize) -> Result<(), KernelError> {
     if let Some(p) = &params.clahe {
         TILES.check("tiles_x", p.tiles_x)?;
         TILES.check("tiles_y", p.tiles_y)?;
@@ -231,42 +362,7 @@ pub fn equalize(img: &Image, params: &EqualizeParams) -> Result<Image, KernelErr
             }
         }
     }
-    if w == 0 || h == 0 {
-        return Ok(img.clone());
-    }
-    let exact = to_u8_exact(img.data());
-    let out = match (params.clahe, exact) {
-        (None, Some(levels)) => {
-            let planes = deinterleave(&levels, c)
-                .into_iter()
-                .map(|p| {
-                    let lut = equalize_lut_u8(&p);
-                    p.iter().map(|&v| lut[v as usize]).collect()
-                })
-                .collect();
-            from_u8(&interleave(planes))
-        }
-        (None, None) => interleave(
-            deinterleave(img.data(), c)
-                .iter()
-                .map(|p| equalize_float(p))
-                .collect(),
-        ),
-        (Some(p), exact) => {
-            let levels = exact.unwrap_or_else(|| {
-                img.data()
-                    .iter()
-                    .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
-                    .collect()
-            });
-            let planes = deinterleave(&levels, c)
-                .iter()
-                .map(|pl| clahe_u8(pl, w, h, &p))
-                .collect();
-            from_u8(&interleave(planes))
-        }
-    };
-    Image::from_vec(w, h, c, out)
+    Ok(())
 }
 
 #[cfg(test)]
@@ -309,6 +405,142 @@ mod tests {
             .collect();
         pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
         assert!(pairs.windows(2).all(|w| w[0].1 <= w[1].1));
+    }
+
+    /// The serial reference: OpenCV's CLAHE as first written here (one thread, every column
+    /// through the reflected index table).
+    fn clahe_reference(src: &[u8], w: usize, h: usize, p: &ClaheParams) -> Vec<u8> {
+        let (tx, ty) = (p.tiles_x, p.tiles_y);
+        let ew = w.div_ceil(tx) * tx;
+        let eh = h.div_ceil(ty) * ty;
+        let (tw, th) = (ew / tx, eh / ty);
+        let area = tw * th;
+        let clip = if p.clip_limit > 0.0 {
+            ((p.clip_limit * area as f32 / 256.0) as usize).max(1)
+        } else {
+            0
+        };
+        let refl = |i: usize, n: usize| source_index(i as isize, n, Padding::Reflect).unwrap();
+        let mut luts = vec![[0u8; 256]; tx * ty];
+        for j in 0..ty {
+            for i in 0..tx {
+                let mut hist = [0usize; 256];
+                for y in j * th..(j + 1) * th {
+                    for x in i * tw..(i + 1) * tw {
+                        hist[src[refl(y, h) * w + refl(x, w)] as usize] += 1;
+                    }
+                }
+                if clip > 0 {
+                    let mut clipped = 0;
+                    for c in hist.iter_mut() {
+                        if *c > clip {
+                            clipped += *c - clip;
+                            *c = clip;
+                        }
+                    }
+                    let (batch, mut residual) = (clipped / 256, clipped % 256);
+                    hist.iter_mut().for_each(|c| *c += batch);
+                    if let Some(q) = 256usize.checked_div(residual) {
+                        let step = q.max(1);
+                        let mut k = 0;
+                        while k < 256 && residual > 0 {
+                            hist[k] += 1;
+                            k += step;
+                            residual -= 1;
+                        }
+                    }
+                }
+                let mut sum = 0;
+                for (l, &c) in luts[j * tx + i].iter_mut().zip(&hist) {
+                    sum += c;
+                    *l = round_u8(sum as f32 * (255.0f32 / area as f32));
+                }
+            }
+        }
+        let tile = |f: f32, n: usize| {
+            let t1 = f.floor();
+            let t1i = t1 as isize;
+            (t1i.max(0) as usize, ((t1i + 1) as usize).min(n - 1), f - t1)
+        };
+        let mut out = vec![0u8; w * h];
+        for y in 0..h {
+            let (r1, r2, ya) = tile(y as f32 * (1.0 / th as f32) - 0.5, ty);
+            for x in 0..w {
+                let (c1, c2, xa) = tile(x as f32 * (1.0 / tw as f32) - 0.5, tx);
+                let v = src[y * w + x] as usize;
+                let l = |r: usize, c: usize| f32::from(luts[r * tx + c][v]);
+                let res = (l(r1, c1) * (1.0 - xa) + l(r1, c2) * xa) * (1.0 - ya)
+                    + (l(r2, c1) * (1.0 - xa) + l(r2, c2) * xa) * ya;
+                out[y * w + x] = round_u8(res);
+            }
+        }
+        out
+    }
+
+    fn noise(n: usize, seed: u32) -> Vec<u8> {
+        let mut x = seed;
+        (0..n)
+            .map(|i| {
+                x = x.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                // Skewed levels, so the clip limit bites.
+                ((x >> 24) as usize * (i % 7 + 1) / 8) as u8
+            })
+            .collect()
+    }
+
+    #[test]
+    fn byte_paths_match_the_float_path_and_the_serial_clahe() {
+        for (w, h, c) in [
+            (1, 1, 1),
+            (37, 23, 1),
+            (64, 64, 3),
+            (301, 127, 1),
+            (19, 200, 4),
+        ] {
+            let img = Image8::from_vec(w, h, c, noise(w * h * c, (w + h) as u32)).unwrap();
+            let mut all = vec![EqualizeParams::default()];
+            for (clip_limit, tiles_x, tiles_y) in
+                [(40.0, 8, 8), (2.0, 3, 5), (0.0, 1, 1), (1.0, 7, 2)]
+            {
+                if tiles_x <= w && tiles_y <= h {
+                    all.push(EqualizeParams {
+                        clahe: Some(ClaheParams {
+                            clip_limit,
+                            tiles_x,
+                            tiles_y,
+                        }),
+                    });
+                }
+            }
+            for p in &all {
+                let got = equalize8(&img, p).unwrap();
+                let want = equalize(&img.to_f32(), p).unwrap();
+                assert_eq!(got.to_f32(), want, "{w}x{h}x{c} {p:?}");
+                if let (Some(cp), 1) = (&p.clahe, c) {
+                    assert_eq!(
+                        got.data(),
+                        clahe_reference(img.data(), w, h, cp),
+                        "{w}x{h} {cp:?}"
+                    );
+                }
+                if p.clahe.is_none() && c == 1 {
+                    let lut = equalize_lut_u8(img.data());
+                    assert!(
+                        got.data()
+                            .iter()
+                            .zip(img.data())
+                            .all(|(&o, &v)| o == lut[v as usize])
+                    );
+                }
+            }
+        }
+        let bad = EqualizeParams {
+            clahe: Some(ClaheParams {
+                tiles_x: 5,
+                ..Default::default()
+            }),
+        };
+        assert!(equalize8(&Image8::filled(4, 4, 1, 0), &bad).is_err());
     }
 
     #[test]

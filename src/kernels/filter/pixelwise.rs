@@ -12,6 +12,8 @@
 
 use rayon::prelude::*;
 
+use crate::kernels::cpu;
+use crate::kernels::image8::{Image8, unit_to_byte};
 use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError};
 
@@ -65,6 +67,100 @@ pub fn grayscale(img: &Image, weights: GrayWeights) -> Result<Image, KernelError
             format!("grayscale needs 1, 3 or 4 channels, got {c}"),
         )),
     }
+}
+
+/// Pixels per parallel band of the 8-bit pixelwise kernels.
+const BAND8: usize = 1 << 16;
+
+/// [`grayscale`] of an 8-bit RGB(A) image, rounded to 8 bits: exactly
+/// `unit_to_byte(grayscale(img.to_f32()))` (the same `f32` operations in the same order, so the
+/// bytes equal what the float path's 8-bit PNG holds), vectorised for the CPU's widest tier and
+/// split over both cores. A one-channel image is returned unchanged.
+pub fn grayscale8(img: &Image8, weights: GrayWeights) -> Result<Image8, KernelError> {
+    grayscale8_with(img, weights, cpu::isa())
+}
+
+fn grayscale8_with(
+    img: &Image8,
+    weights: GrayWeights,
+    isa: cpu::Isa,
+) -> Result<Image8, KernelError> {
+    let c = img.channels();
+    if c == 1 {
+        return Ok(img.clone());
+    }
+    if c != 3 && c != 4 {
+        return Err(KernelError::invalid(
+            "image",
+            format!("grayscale needs 1, 3 or 4 channels, got {c}"),
+        ));
+    }
+    let (w, h) = img.dims();
+    let mut out = vec![0u8; w * h];
+    out.par_chunks_mut(BAND8)
+        .zip(img.data().par_chunks(BAND8 * c))
+        .for_each(|(o, s)| {
+            isa.run(
+                #[inline(always)]
+                || gray_run(o, s, c, weights),
+            )
+        });
+    Image8::from_vec(w, h, 1, out)
+}
+
+/// The gray bytes of `s` (`c` = 3 or 4 channels) into `o`.
+#[inline(always)]
+fn gray_run(o: &mut [u8], s: &[u8], c: usize, weights: GrayWeights) {
+    #[inline(always)]
+    fn unit(k: u8) -> f32 {
+        f32::from(k) / 255.0
+    }
+    if weights == GrayWeights::Mean {
+        // `Image::to_gray_mean`: the channel sum from 0, divided by 3.
+        if c == 3 {
+            for (d, p) in o.iter_mut().zip(s.chunks_exact(3)) {
+                *d = unit_to_byte((((0.0 + unit(p[0])) + unit(p[1])) + unit(p[2])) / 3.0);
+            }
+        } else {
+            for (d, p) in o.iter_mut().zip(s.chunks_exact(4)) {
+                *d = unit_to_byte((((0.0 + unit(p[0])) + unit(p[1])) + unit(p[2])) / 3.0);
+            }
+        }
+        return;
+    }
+    let [wr, wg, wb] = weights.weights();
+    if c == 3 {
+        for (d, p) in o.iter_mut().zip(s.chunks_exact(3)) {
+            *d = unit_to_byte(wr * unit(p[0]) + wg * unit(p[1]) + wb * unit(p[2]));
+        }
+    } else {
+        for (d, p) in o.iter_mut().zip(s.chunks_exact(4)) {
+            *d = unit_to_byte(wr * unit(p[0]) + wg * unit(p[1]) + wb * unit(p[2]));
+        }
+    }
+}
+
+/// [`lut`] in per-channel mode on an 8-bit image, rounded to 8 bits: every byte through the
+/// 256-entry table `unit_to_byte(curve.eval(k / 255))`, so the bytes equal what the float
+/// path's 8-bit PNG holds. `None` for the intensity mode of a colour image (no 8-bit path).
+pub fn lut8(img: &Image8, curve: &Curve, mode: LutMode) -> Option<Result<Image8, KernelError>> {
+    if mode == LutMode::Intensity && img.channels() >= 3 {
+        return None;
+    }
+    if let Err(e) = curve.validate() {
+        return Some(Err(e));
+    }
+    let table: [u8; 256] = std::array::from_fn(|k| unit_to_byte(curve.eval(k as f32 / 255.0)));
+    let mut out = vec![0u8; img.data().len()];
+    out.par_chunks_mut(BAND8 * 4)
+        .zip(img.data().par_chunks(BAND8 * 4))
+        .for_each(|(o, s)| {
+            for (d, &k) in o.iter_mut().zip(s) {
+                *d = table[usize::from(k)];
+            }
+        });
+    let (w, h) = img.dims();
+    Some(Image8::from_vec(w, h, img.channels(), out))
 }
 
 /// A tone curve for [`lut`].
@@ -277,6 +373,75 @@ mod tests {
         assert!(to_u8_exact(&[-1.0 / 255.0]).is_none());
         assert!(to_u8_exact(&[256.0 / 255.0]).is_none());
         assert!(to_u8_exact(&[f32::NAN]).is_none());
+    }
+
+    fn bytes(w: usize, h: usize, c: usize, seed: u32) -> Image8 {
+        let mut x = seed;
+        let data = (0..w * h * c)
+            .map(|_| {
+                x = x.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                (x >> 24) as u8
+            })
+            .collect();
+        Image8::from_vec(w, h, c, data).unwrap()
+    }
+
+    #[test]
+    fn grayscale8_equals_the_float_path_rounded_on_every_isa() {
+        for (w, h) in [(1, 1), (37, 23), (300, 251)] {
+            for c in [1, 3, 4] {
+                let img = bytes(w, h, c, (w * 31 + c) as u32);
+                for weights in [GrayWeights::Mean, GrayWeights::Rec601, GrayWeights::Rec709] {
+                    let want =
+                        Image8::from_f32_rounded(&grayscale(&img.to_f32(), weights).unwrap());
+                    for isa in cpu::available() {
+                        let got = grayscale8_with(&img, weights, isa).unwrap();
+                        assert_eq!(got, want, "{w}x{h}x{c} {weights:?} {isa:?}");
+                    }
+                }
+            }
+        }
+        // Every level of every channel at once: all 2^24 colours would be slow; the diagonal
+        // and its neighbours cover the rounding ties of each weight.
+        let data: Vec<u8> = (0..=255u8)
+            .flat_map(|k| [k, k, k, k, k.wrapping_add(1), k, k, k, k.wrapping_add(1)])
+            .collect();
+        let img = Image8::from_vec(256 * 3, 1, 3, data).unwrap();
+        for weights in [GrayWeights::Mean, GrayWeights::Rec601, GrayWeights::Rec709] {
+            let want = Image8::from_f32_rounded(&grayscale(&img.to_f32(), weights).unwrap());
+            assert_eq!(grayscale8(&img, weights).unwrap(), want);
+        }
+        assert!(grayscale8(&Image8::filled(2, 2, 2, 0), GrayWeights::Mean).is_err());
+    }
+
+    #[test]
+    fn lut8_equals_the_float_path_rounded() {
+        let table: Vec<f32> = (0..256).map(|k| ((k as f32) / 255.0).powf(0.45)).collect();
+        let curves = [
+            Curve::Table(table),
+            Curve::Points(vec![(0.0, 0.1), (0.3, 0.8), (1.0, 0.9)]),
+            Curve::Points(vec![(0.5, 2.0)]),
+        ];
+        for (w, h, c) in [(1, 1, 1), (33, 17, 3), (64, 5, 4), (257, 259, 1)] {
+            let img = bytes(w, h, c, 7);
+            for curve in &curves {
+                for mode in [LutMode::PerChannel, LutMode::Intensity] {
+                    let got = lut8(&img, curve, mode);
+                    if mode == LutMode::Intensity && c >= 3 {
+                        assert!(got.is_none());
+                        continue;
+                    }
+                    let want = Image8::from_f32_rounded(&lut(&img.to_f32(), curve, mode).unwrap());
+                    assert_eq!(got.unwrap().unwrap(), want, "{w}x{h}x{c} {mode:?}");
+                }
+            }
+        }
+        let bad = Curve::Table(vec![0.0; 3]);
+        assert!(
+            lut8(&bytes(2, 2, 1, 1), &bad, LutMode::PerChannel)
+                .unwrap()
+                .is_err()
+        );
     }
 
     #[test]

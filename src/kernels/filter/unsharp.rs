@@ -6,10 +6,13 @@
 //! Values are not clipped. Channels independently.
 
 use crate::kernels::Padding;
+use crate::kernels::cpu;
 use crate::kernels::filter::gaussian::SIGMA;
 use crate::kernels::filter::gaussian::gaussian_blur;
+use crate::kernels::filter::gaussian8::gaussian_blur8;
+use crate::kernels::image8::unit_to_byte;
 use crate::kernels::range::Range;
-use crate::kernels::{Image, KernelError, Stop};
+use crate::kernels::{Image, Image8, KernelError, Stop};
 
 /// Accepted gain `amount`.
 pub const AMOUNT: Range = Range::closed(0.0, 100.0);
@@ -64,10 +67,103 @@ pub fn unsharp_mask(
     Ok(out)
 }
 
+/// [`unsharp_mask`] of an 8-bit image as OpenCV's 8-bit unsharp (`GaussianBlur` on `u8`, then
+/// the weighted sum rounded): the blur is [`gaussian_blur8`] (OpenCV's 8-bit kernel size and
+/// fixed point; `sigma` at most
+/// [`MAX_SIGMA8`](crate::kernels::filter::gaussian8::MAX_SIGMA8), `padding` with an 8-bit constant), then
+/// `unit_to_byte(v + a (v - g))` per sample with `v`, `g` the input and blurred levels over
+/// 255 (the float path's formula and threshold test). Differs from the float path rounded by
+/// at most `1 + a` levels (the blurs differ by less than one level). Vectorised, both cores.
+pub fn unsharp_mask8(
+    img: &Image8,
+    params: &UnsharpParams,
+    stop: Stop<'_>,
+) -> Result<Image8, KernelError> {
+    use rayon::prelude::*;
+    SIGMA.check("sigma", params.sigma)?;
+    AMOUNT.check("amount", params.amount)?;
+    THRESHOLD.check("threshold", params.threshold)?;
+    let mut out = gaussian_blur8(img, params.sigma, params.sigma, params.padding, stop)?;
+    let (a, t) = (params.amount, params.threshold);
+    let isa = cpu::isa();
+    out.data_mut()
+        .par_chunks_mut(1 << 16)
+        .zip(img.data().par_chunks(1 << 16))
+        .for_each(|(o, s)| {
+            isa.run(
+                #[inline(always)]
+                || {
+                    for (o, &k) in o.iter_mut().zip(s) {
+                        let v = f32::from(k) / 255.0;
+                        let detail = v - f32::from(*o) / 255.0;
+                        let r = if detail.abs() > t || t == 0.0 {
+                            v + a * detail
+                        } else {
+                            v
+                        };
+                        *o = unit_to_byte(r);
+                    }
+                },
+            )
+        });
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::kernels::filter::gaussian::gaussian_blur;
+
+    #[test]
+    fn unsharp8_is_blur8_then_the_formula_and_near_the_float_path() {
+        let mut x = 11u32;
+        for (w, h, c) in [(1, 1, 1), (37, 23, 3), (64, 9, 4), (5, 70, 1)] {
+            let data = (0..w * h * c)
+                .map(|i| {
+                    x = x.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                    ((x >> 26) as usize * 4 + (i / c % w) * 3) as u8
+                })
+                .collect();
+            let img = Image8::from_vec(w, h, c, data).unwrap();
+            for (sigma, amount, threshold) in [(2.0, 1.0, 0.0), (0.8, 3.0, 0.02), (5.0, 0.0, 0.0)] {
+                let p = UnsharpParams {
+                    sigma,
+                    amount,
+                    threshold,
+                    padding: Padding::Reflect,
+                };
+                let got = unsharp_mask8(&img, &p, Stop::never()).unwrap();
+                let blur =
+                    gaussian_blur8(&img, sigma, sigma, Padding::Reflect, Stop::never()).unwrap();
+                let float = unsharp_mask(&img.to_f32(), &p, Stop::never()).unwrap();
+                for ((&g, (&v, &b)), &f) in got
+                    .data()
+                    .iter()
+                    .zip(img.data().iter().zip(blur.data()))
+                    .zip(float.data())
+                {
+                    let (vf, bf) = (f32::from(v) / 255.0, f32::from(b) / 255.0);
+                    let d = vf - bf;
+                    let want = if d.abs() > threshold || threshold == 0.0 {
+                        vf + amount * d
+                    } else {
+                        vf
+                    };
+                    assert_eq!(g, unit_to_byte(want));
+                    let diff = (i32::from(g) - i32::from(unit_to_byte(f))).abs();
+                    // The thresholded test may flip where |detail| is near the threshold.
+                    if threshold == 0.0 {
+                        assert!(diff as f32 <= 1.0 + amount, "{w}x{h}x{c} {p:?}: {g} vs {f}");
+                    }
+                }
+            }
+        }
+        let p = UnsharpParams {
+            sigma: crate::kernels::filter::gaussian8::MAX_SIGMA8 * 2.0,
+            ..Default::default()
+        };
+        assert!(unsharp_mask8(&Image8::filled(4, 4, 1, 9), &p, Stop::never()).is_err());
+    }
 
     fn noise(w: usize, h: usize) -> Image {
         Image::from_fn(w, h, 2, |x, y, c| {

@@ -11,6 +11,9 @@ pub mod resize;
 pub mod translate;
 
 pub use perspective::{WarpParams, WarpSampling, remap, warp_perspective, warp_perspective8};
-pub use pyramid::{gaussian_pyramid, laplacian_pyramid, pyr_down, pyr_up, reconstruct_laplacian};
-pub use resize::{Interpolation, resize};
+pub use pyramid::{
+    gaussian_pyramid, gaussian_pyramid8, laplacian_pyramid, pyr_down, pyr_down8, pyr_up,
+    reconstruct_laplacian,
+};
+pub use resize::{Interpolation, resize, resize8};
 pub use translate::{TranslateParams, translate};

@@ -17,8 +17,9 @@
 
 use rayon::prelude::*;
 
+use crate::kernels::cpu;
 use crate::kernels::range::Range;
-use crate::kernels::{Image, KernelError};
+use crate::kernels::{Image, Image8, KernelError};
 
 /// Largest `levels` accepted by the pyramid builders.
 pub const MAX_LEVELS: usize = 32;
@@ -100,7 +101,7 @@ pub fn pyr_down(img: &Image) -> Image {
     }
     let src = img.data();
     // Dst row y reads the horizontally halved source rows 2y-2 ..= 2y+2 (reflect-101).
-    banded(
+    banded::<5, f32, f32>(
         out.data_mut(),
         dw * cn,
         |y| std::array::from_fn::<usize, 5, _>(|k| reflect101(2 * y as isize + k as isize - 2, h)),
@@ -118,20 +119,20 @@ pub fn pyr_down(img: &Image) -> Image {
 /// Two-pass separable driver: output rows go in bands; for each band the horizontal pass
 /// `hrow(src_row, out)` runs over the source-row range its rows read (`taps(y)`), into a
 /// per-worker scratch of cache size, then `vert(y, rows, out_row)` combines them.
-fn banded<const K: usize>(
-    out: &mut [f32],
+fn banded<const K: usize, O: Send, B: Copy + Default + Send>(
+    out: &mut [O],
     rs: usize,
     taps: impl Fn(usize) -> [usize; K] + Sync,
-    hrow: impl Fn(usize, &mut [f32]) + Sync,
-    vert: impl Fn(usize, [&[f32]; K], &mut [f32]) + Sync,
+    hrow: impl Fn(usize, &mut [B]) + Sync,
+    vert: impl Fn(usize, [&[B]; K], &mut [O]) + Sync,
 ) {
     const BAND: usize = 16;
     if rs == 0 {
         return;
     }
-    out.par_chunks_mut(rs * BAND).enumerate().for_each_init(
-        Vec::<f32>::new,
-        |buf, (band, chunk)| {
+    out.par_chunks_mut(rs * BAND)
+        .enumerate()
+        .for_each_init(Vec::<B>::new, |buf, (band, chunk)| {
             let y0 = band * BAND;
             let rows = chunk.len() / rs;
             let all: Vec<[usize; K]> = (y0..y0 + rows).map(&taps).collect();
@@ -139,7 +140,7 @@ fn banded<const K: usize>(
             let hi = all.iter().flatten().copied().max().expect("band has rows");
             let n = hi - lo + 1;
             if buf.len() < n * rs {
-                buf.resize(n * rs, 0.0);
+                buf.resize(n * rs, B::default());
             }
             for (k, b) in buf[..n * rs].chunks_exact_mut(rs).enumerate() {
                 hrow(lo + k, b);
@@ -148,8 +149,7 @@ fn banded<const K: usize>(
                 let r = t.map(|i| &buf[(i - lo) * rs..(i - lo + 1) * rs]);
                 vert(y, r, o);
             }
-        },
-    );
+        });
 }
 
 /// Output `x` of an expanded row (times 8), any position.
@@ -232,7 +232,7 @@ pub fn pyr_up(img: &Image, width: usize, height: usize) -> Image {
     let src = img.data();
     // Rows past 2h mirror to 2h - 2 (cv2's rule for an odd `2h + 1` height).
     let fold = |y: usize| if y >= 2 * h { 2 * h - 2 } else { y };
-    banded(
+    banded::<3, f32, f32>(
         out.data_mut(),
         width * cn,
         |y| {
@@ -271,6 +271,110 @@ pub fn gaussian_pyramid(img: &Image, levels: usize) -> Result<Vec<Image>, Kernel
     out.push(img.clone());
     for i in 1..levels {
         let next = pyr_down(&out[i - 1]);
+        out.push(next);
+    }
+    Ok(out)
+}
+
+/// [`pyr_down`] of an 8-bit image in integers, as `cv2.pyrDown` on `u8`: the 5 x 5 sum with
+/// weights `[1 4 6 4 1]` per axis (reflect-101 borders), then `(sum + 128) >> 8`. The float path
+/// rounded to 8 bits gives the same bytes except where the sum is exactly halfway
+/// (`sum % 256 == 128`), where the float rounding may go down by one.
+pub fn pyr_down8(img: &Image8) -> Image8 {
+    let ((w, h), cn) = (img.dims(), img.channels());
+    let (dw, dh) = (w.div_ceil(2), h.div_ceil(2));
+    let mut out = vec![0u8; dw * dh * cn];
+    if w == 0 || h == 0 {
+        return Image8::from_vec(dw, dh, cn, out).expect("dimensions");
+    }
+    let src = img.data();
+    let isa = cpu::isa();
+    banded::<5, u8, u16>(
+        &mut out,
+        dw * cn,
+        |y| std::array::from_fn::<usize, 5, _>(|k| reflect101(2 * y as isize + k as isize - 2, h)),
+        |r, o: &mut [u16]| {
+            isa.run(
+                #[inline(always)]
+                || down_row8(&src[r * w * cn..(r + 1) * w * cn], cn, o),
+            )
+        },
+        |_, [r0, r1, r2, r3, r4], o: &mut [u8]| {
+            isa.run(
+                #[inline(always)]
+                || {
+                    let it = o.iter_mut().zip(r0).zip(r1).zip(r2).zip(r3).zip(r4);
+                    for (((((v, &a), &b), &c), &d), &e) in it {
+                        let (a, b, c, d, e) = (
+                            u32::from(a),
+                            u32::from(b),
+                            u32::from(c),
+                            u32::from(d),
+                            u32::from(e),
+                        );
+                        *v = ((a + e + 4 * (b + d) + 6 * c + 128) >> 8) as u8;
+                    }
+                },
+            )
+        },
+    );
+    Image8::from_vec(dw, dh, cn, out).expect("dimensions")
+}
+
+/// [`down_row`] of bytes into `u16` sums (at most `16 * 255`).
+#[inline(always)]
+fn down_row8(row: &[u8], cn: usize, out: &mut [u16]) {
+    let w = row.len() / cn;
+    let dw = out.len() / cn;
+    let end = if w >= 5 { (w - 3) / 2 + 1 } else { 1 };
+    #[inline(always)]
+    fn interior<const CN: usize>(row: &[u8], out: &mut [u16], end: usize) {
+        // Output x reads 2x - 2 ..= 2x + 2; x = 1 .. end needs no folding.
+        for (x, o) in out[CN..end * CN].chunks_exact_mut(CN).enumerate() {
+            let s = &row[2 * x * CN..2 * x * CN + 5 * CN];
+            for ch in 0..CN {
+                let t = |k: usize| u16::from(s[k * CN + ch]);
+                o[ch] = t(0) + t(4) + 4 * (t(1) + t(3)) + 6 * t(2);
+            }
+        }
+    }
+    match cn {
+        1 => interior::<1>(row, out, end),
+        3 => interior::<3>(row, out, end),
+        4 => interior::<4>(row, out, end),
+        _ => {
+            for x in 1..end {
+                down_sample8(row, cn, x, &mut out[x * cn..(x + 1) * cn]);
+            }
+        }
+    }
+    for x in std::iter::once(0).chain(end.max(1)..dw) {
+        down_sample8(row, cn, x, &mut out[x * cn..(x + 1) * cn]);
+    }
+}
+
+/// [`down_sample`] of bytes.
+#[inline(always)]
+fn down_sample8(row: &[u8], cn: usize, x: usize, o: &mut [u16]) {
+    let w = row.len() / cn;
+    let c = 2 * x as isize;
+    let idx: [usize; 5] = std::array::from_fn(|k| reflect101(c + k as isize - 2, w) * cn);
+    for (ch, v) in o.iter_mut().enumerate() {
+        let t = |k: usize| u16::from(row[idx[k] + ch]);
+        *v = t(0) + t(4) + 4 * (t(1) + t(3)) + 6 * t(2);
+    }
+}
+
+/// [`gaussian_pyramid`] of an 8-bit image with [`pyr_down8`] levels (level 0 is `img` itself).
+pub fn gaussian_pyramid8(img: Image8, levels: usize) -> Result<Vec<Image8>, KernelError> {
+    check_levels(levels)?;
+    if img.width() == 0 || img.height() == 0 {
+        return Err(KernelError::invalid("image", "must not be empty"));
+    }
+    let mut out = Vec::with_capacity(levels);
+    out.push(img);
+    for i in 1..levels {
+        let next = pyr_down8(&out[i - 1]);
         out.push(next);
     }
     Ok(out)
@@ -400,6 +504,67 @@ pub(crate) mod reference {
 
 #[cfg(test)]
 mod tests {
+    use crate::kernels::image8::unit_to_byte;
+
+    /// cv2.pyrDown on u8, pixel by pixel: the 5 x 5 integer sum over reflect-101 indices.
+    fn pyr_down8_reference(img: &Image8) -> Image8 {
+        let ((w, h), cn) = (img.dims(), img.channels());
+        let (dw, dh) = (w.div_ceil(2), h.div_ceil(2));
+        let k = [1u32, 4, 6, 4, 1];
+        let mut out = vec![0u8; dw * dh * cn];
+        for y in 0..dh {
+            for x in 0..dw {
+                for c in 0..cn {
+                    let mut s = 0;
+                    for (j, kj) in k.iter().enumerate() {
+                        for (i, ki) in k.iter().enumerate() {
+                            let sy = reflect101(2 * y as isize + j as isize - 2, h);
+                            let sx = reflect101(2 * x as isize + i as isize - 2, w);
+                            s += kj * ki * u32::from(img.data()[(sy * w + sx) * cn + c]);
+                        }
+                    }
+                    out[(y * dw + x) * cn + c] = ((s + 128) >> 8) as u8;
+                }
+            }
+        }
+        Image8::from_vec(dw, dh, cn, out).unwrap()
+    }
+
+    #[test]
+    fn pyr_down8_is_opencv_u8_and_the_float_path_but_for_ties() {
+        let mut x = 5u32;
+        for (w, h, cn) in [
+            (1, 1, 1),
+            (2, 3, 3),
+            (5, 5, 1),
+            (6, 9, 4),
+            (37, 23, 3),
+            (128, 65, 1),
+            (7, 4, 2),
+        ] {
+            let data = (0..w * h * cn)
+                .map(|_| {
+                    x = x.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                    (x >> 24) as u8
+                })
+                .collect();
+            let img = Image8::from_vec(w, h, cn, data).unwrap();
+            let got = pyr_down8(&img);
+            assert_eq!(got, pyr_down8_reference(&img), "{w}x{h}x{cn}");
+            let float = pyr_down(&img.to_f32());
+            for (&g, &f) in got.data().iter().zip(float.data()) {
+                let f8 = unit_to_byte(f);
+                // Away from a tie the float result rounds to the same byte.
+                let tie = ((f * 255.0 * 256.0).round() as u32) % 256 == 128;
+                assert!(g == f8 || (tie && g == f8 + 1), "{w}x{h}x{cn}: {g} vs {f}");
+            }
+        }
+        let p = gaussian_pyramid8(Image8::filled(9, 7, 3, 200), 3).unwrap();
+        assert_eq!(p.len(), 3);
+        assert_eq!((p[2].width(), p[2].height()), (3, 2));
+        assert!(p.iter().all(|l| l.data().iter().all(|&v| v == 200)));
+        assert!(gaussian_pyramid8(Image8::filled(0, 0, 1, 0), 2).is_err());
+    }
     use super::*;
     use crate::kernels::testutil::noise;
     use proptest::prelude::*;

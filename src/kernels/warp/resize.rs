@@ -21,8 +21,10 @@
 
 use rayon::prelude::*;
 
+use crate::kernels::cpu;
+use crate::kernels::image8::unit_to_byte;
 use crate::kernels::range::Range;
-use crate::kernels::{Image, KernelError, Stop};
+use crate::kernels::{Image, Image8, KernelError, Stop};
 
 /// Accepted output `width` and `height` (pixels).
 pub const SIDE: Range = Range::int(1, 1 << 16);
@@ -179,11 +181,32 @@ fn axes(sw: usize, sh: usize, dw: usize, dh: usize, interp: Interpolation) -> (A
     }
 }
 
+/// A source sample as the float path sees it: `f32` itself, a byte `k` as `k / 255` (exactly
+/// what the decoder gives an 8-bit file).
+trait Unit: Copy + Send + Sync {
+    fn unit(self) -> f32;
+}
+
+impl Unit for f32 {
+    #[inline(always)]
+    fn unit(self) -> f32 {
+        self
+    }
+}
+
+impl Unit for u8 {
+    #[inline(always)]
+    fn unit(self) -> f32 {
+        f32::from(self) / 255.0
+    }
+}
+
 /// Horizontal pass of one row with `T` taps and `CN` channels known at compile time.
 ///
 /// Every `idx` entry is `< ax.bound <= n` and `row.len() == n * CN` ([`h_row`] checks both
 /// before dispatching here), so `row[i * CN + c]` is in bounds.
-fn h_row_fixed<const CN: usize, const T: usize>(row: &[f32], ax: &Axis, out: &mut [f32]) {
+#[inline(always)]
+fn h_row_fixed<S: Unit, const CN: usize, const T: usize>(row: &[S], ax: &Axis, out: &mut [f32]) {
     let it = out
         .chunks_exact_mut(CN)
         .zip(ax.idx.chunks_exact(T).zip(ax.w.chunks_exact(T)));
@@ -193,7 +216,7 @@ fn h_row_fixed<const CN: usize, const T: usize>(row: &[f32], ax: &Axis, out: &mu
             let (i, wt) = (idx[t] * CN, w[t]);
             for (c, a) in acc.iter_mut().enumerate() {
                 // SAFETY: idx[t] < n and row.len() == n * CN (see above), so i + c < row.len().
-                *a += wt * unsafe { *row.get_unchecked(i + c) };
+                *a += wt * unsafe { row.get_unchecked(i + c) }.unit();
             }
         }
         o.copy_from_slice(&acc);
@@ -201,7 +224,8 @@ fn h_row_fixed<const CN: usize, const T: usize>(row: &[f32], ax: &Axis, out: &mu
 }
 
 /// Any tap or channel count (bounds-checked).
-fn h_row_generic(row: &[f32], cn: usize, ax: &Axis, out: &mut [f32]) {
+#[inline(always)]
+fn h_row_generic<S: Unit>(row: &[S], cn: usize, ax: &Axis, out: &mut [f32]) {
     let t = ax.taps;
     let it = out
         .chunks_exact_mut(cn)
@@ -210,21 +234,22 @@ fn h_row_generic(row: &[f32], cn: usize, ax: &Axis, out: &mut [f32]) {
         o.fill(0.0);
         for (&i, &w) in idx.iter().zip(w) {
             for (a, b) in o.iter_mut().zip(&row[i * cn..(i + 1) * cn]) {
-                *a += w * b;
+                *a += w * b.unit();
             }
         }
     }
 }
 
 /// Horizontal pass of one row: `out[x, c] = sum_k w_k row[idx_k, c]`.
-fn h_row(row: &[f32], cn: usize, n: usize, ax: &Axis, out: &mut [f32]) {
+#[inline(always)]
+fn h_row<S: Unit>(row: &[S], cn: usize, n: usize, ax: &Axis, out: &mut [f32]) {
     // These two checks make the unchecked reads in `h_row_fixed` sound.
     assert_eq!(row.len(), n * cn, "row length");
     assert!(ax.bound <= n, "tap index");
     macro_rules! taps {
         ($c:literal; $($t:literal),*) => {
             match ax.taps {
-                $( $t => return h_row_fixed::<$c, $t>(row, ax, out), )*
+                $( $t => return h_row_fixed::<S, $c, $t>(row, ax, out), )*
                 _ => {}
             }
         };
@@ -250,6 +275,70 @@ pub fn resize(
     stop: Stop<'_>,
 ) -> Result<Image, KernelError> {
     let (sw, sh, cn) = (img.width(), img.height(), img.channels());
+    check_size(sw, sh, cn, width, height)?;
+    if (sw, sh) == (width, height) {
+        return Ok(img.clone());
+    }
+    let mut out = Image::zeros(width, height, cn);
+    resize_into(
+        img.data(),
+        (sw, sh, cn),
+        out.data_mut(),
+        width,
+        height,
+        interp,
+        stop,
+        |o, a| o.copy_from_slice(a),
+    )?;
+    Ok(out)
+}
+
+/// [`resize`] of an 8-bit image, rounded to 8 bits: the float path's arithmetic on the bytes'
+/// levels `k / 255` (the same operations in the same order), each output `unit_to_byte`d, so the
+/// bytes are what the float path's 8-bit PNG holds; it reads and writes a quarter of the bytes.
+pub fn resize8(
+    img: &Image8,
+    width: usize,
+    height: usize,
+    interp: Interpolation,
+    stop: Stop<'_>,
+) -> Result<Image8, KernelError> {
+    let ((sw, sh), cn) = (img.dims(), img.channels());
+    check_size(sw, sh, cn, width, height)?;
+    if (sw, sh) == (width, height) {
+        return Ok(img.clone());
+    }
+    let mut out = vec![0u8; width * height * cn];
+    let isa = cpu::isa();
+    resize_into(
+        img.data(),
+        (sw, sh, cn),
+        &mut out,
+        width,
+        height,
+        interp,
+        stop,
+        |o, a| {
+            isa.run(
+                #[inline(always)]
+                || {
+                    for (o, &a) in o.iter_mut().zip(a) {
+                        *o = unit_to_byte(a);
+                    }
+                },
+            )
+        },
+    )?;
+    Image8::from_vec(width, height, cn, out)
+}
+
+fn check_size(
+    sw: usize,
+    sh: usize,
+    cn: usize,
+    width: usize,
+    height: usize,
+) -> Result<(), KernelError> {
     if sw == 0 || sh == 0 {
         return Err(KernelError::invalid("image", "must not be empty"));
     }
@@ -261,9 +350,22 @@ pub fn resize(
             format!("{width} x {height} x {cn} exceeds {MAX_SAMPLES} samples"),
         ));
     }
-    if (sw, sh) == (width, height) {
-        return Ok(img.clone());
-    }
+    Ok(())
+}
+
+/// The two passes of [`resize`] from samples `src` (`sw x sh x cn`) into `out`, each output row
+/// accumulated in `f32` and stored by `store(out_row, f32_row)`.
+#[allow(clippy::too_many_arguments)]
+fn resize_into<S: Unit, O: Send>(
+    src: &[S],
+    (sw, sh, cn): (usize, usize, usize),
+    out: &mut [O],
+    width: usize,
+    height: usize,
+    interp: Interpolation,
+    stop: Stop<'_>,
+    store: impl Fn(&mut [O], &[f32]) + Sync,
+) -> Result<(), KernelError> {
     let (ax, ay) = axes(sw, sh, width, height, interp);
     let rs = width * cn;
     let t = ay.taps;
@@ -271,14 +373,12 @@ pub fn resize(
     // source rows it reads (with a non-zero weight) into a per-worker scratch buffer, then the
     // vertical pass. The scratch stays cache-sized instead of a full intermediate image.
     const BAND: usize = 16;
-    let src = img.data();
-    let mut out = Image::zeros(width, height, cn);
-    out.data_mut()
-        .par_chunks_mut(rs * BAND)
+    let isa = cpu::isa();
+    out.par_chunks_mut(rs * BAND)
         .enumerate()
         .try_for_each_init(
-            || (Vec::<f32>::new(), Vec::<bool>::new()),
-            |(buf, need), (band, ochunk)| {
+            || (Vec::<f32>::new(), Vec::<bool>::new(), Vec::<f32>::new()),
+            |(buf, need, acc), (band, ochunk)| {
                 stop.check()?;
                 let y0 = band * BAND;
                 let y1 = (y0 + BAND).min(height);
@@ -300,31 +400,44 @@ pub fn resize(
                 for (k, &nk) in need.iter().enumerate() {
                     if nk {
                         let r = lo + k;
-                        h_row(
-                            &src[r * sw * cn..(r + 1) * sw * cn],
-                            cn,
-                            sw,
-                            &ax,
-                            &mut buf[k * rs..(k + 1) * rs],
+                        isa.run(
+                            #[inline(always)]
+                            || {
+                                h_row(
+                                    &src[r * sw * cn..(r + 1) * sw * cn],
+                                    cn,
+                                    sw,
+                                    &ax,
+                                    &mut buf[k * rs..(k + 1) * rs],
+                                )
+                            },
                         );
                     }
                 }
                 let rows = ochunk.chunks_exact_mut(rs);
                 for (o, (ri, rw)) in rows.zip(idx.chunks_exact(t).zip(wts.chunks_exact(t))) {
+                    acc.clear();
+                    acc.resize(rs, 0.0);
                     for (&i, &w) in ri.iter().zip(rw) {
                         if w == 0.0 {
                             continue;
                         }
                         let b = &buf[(i - lo) * rs..(i - lo + 1) * rs];
-                        for (a, b) in o.iter_mut().zip(b) {
-                            *a += w * b;
-                        }
+                        isa.run(
+                            #[inline(always)]
+                            || {
+                                for (a, b) in acc.iter_mut().zip(b) {
+                                    *a += w * b;
+                                }
+                            },
+                        );
                     }
+                    store(o, acc);
                 }
                 Ok::<(), KernelError>(())
             },
         )?;
-    Ok(out)
+    Ok(())
 }
 
 /// Slow, obviously-right references evaluated pixel by pixel in f64.
@@ -438,6 +551,40 @@ mod tests {
         Interpolation::Bicubic,
         Interpolation::Area,
     ];
+
+    #[test]
+    fn resize8_is_the_float_path_rounded() {
+        let mut x = 21u32;
+        for (sw, sh, cn) in [(1, 1, 1), (13, 9, 3), (37, 23, 4), (64, 5, 1), (7, 40, 2)] {
+            let data = (0..sw * sh * cn)
+                .map(|_| {
+                    x = x.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                    (x >> 24) as u8
+                })
+                .collect();
+            let img = Image8::from_vec(sw, sh, cn, data).unwrap();
+            for &(w, h) in &[
+                (26, 18),
+                (5, 4),
+                (1, 1),
+                (40, 31),
+                (sw, sh),
+                (3 * sw / 4 + 1, sh),
+            ] {
+                for interp in ALL {
+                    let got = resize8(&img, w, h, interp, Stop::never()).unwrap();
+                    let want = resize(&img.to_f32(), w, h, interp, Stop::never()).unwrap();
+                    assert_eq!(
+                        got,
+                        Image8::from_f32_rounded(&want),
+                        "{interp:?} {sw}x{sh}x{cn} -> {w}x{h}"
+                    );
+                }
+            }
+        }
+        let img = Image8::filled(2, 2, 1, 0);
+        assert!(resize8(&img, 0, 2, Interpolation::Bilinear, Stop::never()).is_err());
+    }
 
     #[test]
     fn matches_reference() {
