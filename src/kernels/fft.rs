@@ -175,6 +175,13 @@ struct SharedPlane(*mut Complex32);
 unsafe impl Send for SharedPlane {}
 unsafe impl Sync for SharedPlane {}
 
+impl SharedPlane {
+    /// The pointer (a method, so closures capture the whole `Send + Sync` wrapper).
+    fn ptr(&self) -> *mut Complex32 {
+        self.0
+    }
+}
+
 /// Transforms every column (length `h`) of a `w x h` row-major plane in place, blocks of
 /// [`COLUMN_BLOCK`] columns in parallel.
 fn columns(data: &mut [Complex32], w: usize, h: usize, direction: Direction) {
@@ -194,14 +201,13 @@ fn columns(data: &mut [Complex32], w: usize, h: usize, direction: Direction) {
             )
         },
         |(buf, scratch), b| {
-            let plane = plane;
             let x0 = b * COLUMN_BLOCK;
             let nb = COLUMN_BLOCK.min(w - x0);
             let buf = &mut buf[..nb * h];
             for y in 0..h {
                 // SAFETY: columns x0 .. x0 + nb of row y lie inside `data` and belong to this
                 // block alone.
-                let seg = unsafe { std::slice::from_raw_parts(plane.0.add(y * w + x0), nb) };
+                let seg = unsafe { std::slice::from_raw_parts(plane.ptr().add(y * w + x0), nb) };
                 for (i, &z) in seg.iter().enumerate() {
                     buf[i * h + y] = z;
                 }
@@ -209,7 +215,8 @@ fn columns(data: &mut [Complex32], w: usize, h: usize, direction: Direction) {
             fft.process_with_scratch(buf, scratch);
             for y in 0..h {
                 // SAFETY: as above.
-                let seg = unsafe { std::slice::from_raw_parts_mut(plane.0.add(y * w + x0), nb) };
+                let seg =
+                    unsafe { std::slice::from_raw_parts_mut(plane.ptr().add(y * w + x0), nb) };
                 for (i, z) in seg.iter_mut().enumerate() {
                     *z = buf[i * h + y];
                 }

@@ -1,7 +1,7 @@
 //! The Fourier, restoration and colour routes agree with the kernels they front, and name the
 //! field of every bad parameter.
 
-use fovea::kernels::color::{ColorSpace, ConstancyParams, convert};
+use fovea::kernels::color::{ColorSpace, ConstancyParams, convert_fast};
 use fovea::kernels::fourier::{SpectrumParams, spectrum};
 use fovea::kernels::restore::{
     DeconvolveParams, DenoiseParams, Psf, RegularizedParams, deconvolve, denoise,
@@ -225,7 +225,7 @@ async fn color_routes_equal_the_kernels() {
     )
     .await;
     assert_eq!(r["image"]["encoding"], "raw");
-    let want = convert(&img, ColorSpace::Rgb, ColorSpace::Lab).unwrap();
+    let want = convert_fast(&img, ColorSpace::Rgb, ColorSpace::Lab).unwrap();
     close(&decode_output(&r["image"]).3, want.data(), 0.0, "lab");
     let r = post(
         &s,

@@ -437,10 +437,11 @@ pub fn convolve_direct(plane: &Image, kernel: &Image, padding: Padding) -> Image
 
 /// Estimated peak memory (bytes) of [`deconvolve`] on a `width x height` image of `channels`
 /// channels, beyond the input: on the periodic canvas (`cw x ch`, the image plus tapered
-/// margins rounded to FFT-friendly sizes) the OTF and the filter (complex, 8 bytes a sample
-/// each) and, for the plane being restored, the canvas, its spectrum and the transform's
-/// scratch (Richardson-Lucy: the estimate, the ratio and the conjugate OTF too); beside them the
-/// split planes and the answer (f32, 4 bytes a sample each).
+/// margins rounded to FFT-friendly sizes) the OTF and the filter as half spectra (complex,
+/// 8 bytes a sample over `(cw / 2 + 1) x ch`: about 4 bytes a canvas pixel each) and, for the
+/// plane being restored, the canvas, its half spectrum, the transform's scratch and the result
+/// (Richardson-Lucy: the clamped data, the estimate, the ratio, the correction and the conjugate
+/// OTF too); beside them the split planes and the answer (f32, 4 bytes a sample each).
 pub fn peak_bytes(
     width: usize,
     height: usize,
@@ -465,8 +466,8 @@ pub fn peak_bytes(
     };
     let canvas = (cw as u64).saturating_mul(ch as u64);
     let spectra: u64 = match params.method {
-        DeconvolveMethod::RichardsonLucy => 8 + 8 + 4 + 4 + 4 + 8 + 8,
-        _ => 8 + 8 + 4 + 8 + 8 + 4,
+        DeconvolveMethod::RichardsonLucy => 4 + 4 + 4 + 4 + 4 + 4 + 4 + 4 + 4 + 4,
+        _ => 4 + 4 + 4 + 4 + 4 + 4,
     };
     let img = (width as u64)
         .saturating_mul(height as u64)
