@@ -32,26 +32,7 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, HERE)
-from peers import Service, ensure_venv, free_port  # noqa: E402
-
-
-class Binary(Service):
-    """A given `fovea` binary (FOVEA_BIN, e.g. an earlier build for a before/after run)."""
-
-    def __init__(self, exe):
-        import urllib.request
-        self.port = free_port()
-        self.proc = subprocess.Popen(
-            [exe, "serve", "--addr", f"127.0.0.1:{self.port}", "--workers", "1", "--drain-delay", "0"],
-            cwd=ROOT, env=dict(os.environ, RUST_LOG="warn"), stdout=subprocess.DEVNULL)
-        for _ in range(300):
-            try:
-                urllib.request.urlopen(f"http://127.0.0.1:{self.port}/healthz", timeout=1)
-                return
-            except OSError:
-                time.sleep(0.1)
-        self.proc.kill()
-        raise RuntimeError("the service did not start")
+from peers import Service, ensure_venv  # noqa: E402
 
 
 def raw(a):
@@ -97,8 +78,9 @@ def main():
 
     rows = []
     load0 = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
-    exe = os.environ.get("FOVEA_BIN")
-    with (Binary(exe) if exe else Service()) as svc:
+    if os.environ.get("FOVEA_BIN"):  # an earlier build, for a before / after run
+        os.environ["FOVEA_EXE"] = os.environ["FOVEA_BIN"]
+    with Service() as svc:
         clean = cv2.imread(os.path.join(ROOT, "tests/data/fourier_restore/clean.png"), cv2.IMREAD_GRAYSCALE)
         x = np.tile(clean.astype(np.float32) / 255.0, (4, 4))
         assert x.shape == (1024, 1024)

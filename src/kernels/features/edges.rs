@@ -165,24 +165,7 @@ pub fn canny(gray: &Image, params: &CannyParams, stop: Stop<'_>) -> Result<Image
             stop.check()?;
         }
     }
-    while let Some(i) = stack.pop() {
-        for off in [
-            -(pw as isize) - 1,
-            -(pw as isize),
-            -(pw as isize) + 1,
-            -1,
-            1,
-            pw as isize - 1,
-            pw as isize,
-            pw as isize + 1,
-        ] {
-            let j = (i as isize + off) as usize;
-            if map[j] == 1 {
-                map[j] = 2;
-                stack.push(j);
-            }
-        }
-    }
+    grow_edges(&mut map, pw, stack);
     Ok(Image::from_fn(w, h, 1, |x, y, _| {
         if map[(y + 1) * pw + x + 1] == 2 {
             1.0
@@ -190,6 +173,22 @@ pub fn canny(gray: &Image, params: &CannyParams, stop: Stop<'_>) -> Result<Image
             0.0
         }
     }))
+}
+
+/// Canny's hysteresis: from the edge pixels (2) on `stack`, every weak candidate (1)
+/// 8-connected to an edge becomes an edge, on a map of row stride `pw` with a one-pixel frame of
+/// zeros (so no neighbour index leaves the map).
+fn grow_edges(map: &mut [u8], pw: usize, mut stack: Vec<usize>) {
+    let pw = pw as isize;
+    while let Some(i) = stack.pop() {
+        for off in [-pw - 1, -pw, -pw + 1, -1, 1, pw - 1, pw, pw + 1] {
+            let j = (i as isize + off) as usize;
+            if map[j] == 1 {
+                map[j] = 2;
+                stack.push(j);
+            }
+        }
+    }
 }
 
 /// Rows per parallel band of [`canny8`].
@@ -303,25 +302,8 @@ pub fn canny8(gray: &Image8, params: &CannyParams, stop: Stop<'_>) -> Result<Ima
         })
         .collect();
     stop.check()?;
-    let mut stack: Vec<usize> = seeds.into_iter().flatten().collect();
-    while let Some(i) = stack.pop() {
-        for off in [
-            -(pw as isize) - 1,
-            -(pw as isize),
-            -(pw as isize) + 1,
-            -1,
-            1,
-            pw as isize - 1,
-            pw as isize,
-            pw as isize + 1,
-        ] {
-            let j = (i as isize + off) as usize;
-            if map[j] == 1 {
-                map[j] = 2;
-                stack.push(j);
-            }
-        }
-    }
+    let stack: Vec<usize> = seeds.into_iter().flatten().collect();
+    grow_edges(&mut map, pw, stack);
     let mut out = vec![0u8; w * h];
     out.par_chunks_mut(w).enumerate().for_each(|(y, o)| {
         let m = &map[(y + 1) * pw + 1..][..w];
