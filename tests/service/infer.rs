@@ -199,60 +199,33 @@ async fn uint8_and_int64_tensors_and_output_selection() {
     s.stop().await;
 }
 
+/// The 400 answer of `/v2/models/digits/infer` to `body` (the protocol's `{"error": ...}`).
+async fn digits_error(s: &Server, body: Value) -> Value {
+    json_of(s.post("/v2/models/digits/infer", &body).await, 400).await
+}
+
 #[tokio::test]
 async fn mismatches_are_400_with_expected_and_received() {
     let s = server().await;
     let post = |shape: Value, dt: &str, data: Value| json!({"inputs": [{"name": "input", "shape": shape, "datatype": dt, "data": data}]});
-    let e = json_of(
-        s.post(
-            "/v2/models/digits/infer",
-            &post(json!([1, 1, 8, 7]), "FP32", json!(vec![0.0; 56])),
-        )
-        .await,
-        400,
-    )
-    .await;
+    let e = digits_error(&s, post(json!([1, 1, 8, 7]), "FP32", json!(vec![0.0; 56]))).await;
     assert_eq!(
         e["error"],
         "input \"input\": expected shape [-1, 1, 8, 8], received [1, 1, 8, 7]"
     );
-    let e = json_of(
-        s.post(
-            "/v2/models/digits/infer",
-            &post(json!([1, 1, 8, 8]), "INT64", json!(vec![0; 64])),
-        )
-        .await,
-        400,
-    )
-    .await;
+    let e = digits_error(&s, post(json!([1, 1, 8, 8]), "INT64", json!(vec![0; 64]))).await;
     assert_eq!(
         e["error"],
         "input \"input\": expected datatype FP32, received INT64"
     );
-    let e = json_of(
-        s.post(
-            "/v2/models/digits/infer",
-            &post(json!([1, 1, 8, 8]), "FP32", json!(vec![0.5; 3])),
-        )
-        .await,
-        400,
-    )
-    .await;
+    let e = digits_error(&s, post(json!([1, 1, 8, 8]), "FP32", json!(vec![0.5; 3]))).await;
     assert!(
         e["error"]
             .as_str()
             .unwrap()
             .contains("needs 64 elements, received 3")
     );
-    let e = json_of(
-        s.post(
-            "/v2/models/digits/infer",
-            &post(json!([1, 1, 8, 8]), "BYTES", json!(["x"])),
-        )
-        .await,
-        400,
-    )
-    .await;
+    let e = digits_error(&s, post(json!([1, 1, 8, 8]), "BYTES", json!(["x"]))).await;
     assert!(e["error"].as_str().unwrap().contains("not supported"));
     let e = json_of(
         s.post(
