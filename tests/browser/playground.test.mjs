@@ -367,7 +367,8 @@ test("keyboard alone: pick stereo and the sample pair, set a parameter, run, sav
   // submits nothing.
   await shiftTabTo(page, "#f-right-sample");
   await page.keyboard.press("Control+Enter");
-  await page.waitForSelector('#results[data-status="200"]:not([aria-busy])', { timeout: 60000 });
+  await page.waitForSelector("#results[data-status]:not([aria-busy])", { timeout: 60000 });
+  assert.equal(await page.getAttribute("#results", "data-status"), "200", await page.textContent("#status"));
   const d = await canvasStats(page, 'figure[data-output="disparity"][data-kind="disparity"] canvas');
   assert.deepEqual([d.width, d.height], [225, 187]);
   const sent = JSON.parse(await page.textContent("#request-json"));

@@ -93,6 +93,9 @@ function previewOf(v) {
 function imageControl(field, id, multiple) {
   const { name } = field;
   let values = [];
+  // Loads finish out of order (arrowing through the sample list fires one change per option):
+  // only the newest load of a single-image control may set its value.
+  let generation = 0;
   const preview = h("div", { class: "previews", "aria-live": "polite" });
   const render = () => {
     preview.replaceChildren(...(values.length ? values.map(previewOf) : [previewOf(null)]));
@@ -109,8 +112,10 @@ function imageControl(field, id, multiple) {
     "aria-describedby": `${id}-hint ${id}-err`,
   });
   const readFiles = async (files) => {
+    const mine = multiple ? generation : ++generation;
     const vs = [];
     for (const f of files) vs.push(await imageValueFromBytes(new Uint8Array(await f.arrayBuffer()), f.type, f.name));
+    if (mine !== generation) return;
     setValues(multiple ? values.filter((v) => !v.example).concat(vs) : vs.slice(0, 1));
     sample.value = "";
   };
@@ -130,7 +135,10 @@ function imageControl(field, id, multiple) {
       setValues(values.concat(vs));
       sample.value = "";
     } else {
-      setValues([await imageValueFromSample(sample.value)]);
+      const mine = ++generation;
+      const v = await imageValueFromSample(sample.value);
+      if (mine !== generation) return;
+      setValues([v]);
       pairPartner(field, found);
     }
   });
@@ -154,24 +162,35 @@ function imageControl(field, id, multiple) {
     if (files.length) readFiles(files);
   });
   const clear = h("button", { type: "button", class: "small", text: "Clear" });
-  clear.addEventListener("click", () => setValues([]));
+  clear.addEventListener("click", () => {
+    generation += 1;
+    setValues([]);
+  });
   render();
   field.get = () => (multiple ? (values.length ? values.map((v) => v.wire) : undefined) : values[0] ? values[0].wire : undefined);
   field.set = async (v) => {
-    if (v === undefined || v === null) return setValues([]);
+    if (v === undefined || v === null) {
+      generation += 1;
+      return setValues([]);
+    }
     if (multiple && Array.isArray(v)) {
       const vs = [];
       for (let i = 0; i < v.length; i++) vs.push(await imageValueFromWire(v[i], `documented example ${i + 1}`));
       vs.forEach((x) => (x.example = true));
       return setValues(vs);
     }
+    const mine = ++generation;
     const x = await imageValueFromWire(v, "documented example");
+    if (mine !== generation) return;
     x.example = true;
     setValues([x]);
   };
   field.setSample = async (value) => {
     sample.value = value;
-    setValues([await imageValueFromSample(value)]);
+    const mine = ++generation;
+    const v = await imageValueFromSample(value);
+    if (mine !== generation) return;
+    setValues([v]);
   };
   field.images = () => values.filter((v) => v.img).map((v, i) => ({ name: multiple ? `${name}[${i}]` : name, img: v.img }));
   field.control = file;
