@@ -14,7 +14,11 @@ prints:
    IRLS (the kernel's robust_scale), Tukey, and two oracles that use the ground truth (light
    vectors fitted to the analytic normals; the best global rotation of the estimate);
 4. model residuals (lights.txt directions, one intensity per light) for Oren-Nayar roughness
-   sigma and for a perspective camera (sphere radius / distance k).
+   sigma and for a perspective camera (sphere radius / distance k);
+5. the floor: per-light direction, intensity and offset fitted to the analytic normals reach
+   2.5 deg, the same with lights.txt's directions 5.8 deg, the chrome ball's lights 5.5 deg: the
+   lights' directions (off by up to 8 deg from what the sphere's shading implies) are what no
+   per-pixel estimator given lights.txt can undo.
 
 Not used by any test. `python3 bench/shading_analysis.py` (makes bench/.venv with numpy and
 opencv on first use).
@@ -239,6 +243,40 @@ def main():
             f"  perspective k {k:.2f}: mean {r_.mean():.4f}  light 0 {r_[0]:.4f} light 10 {r_[10]:.4f};"
             f" its normals differ from SOURCE.md's by {ang:.2f} deg on average"
         )
+
+    print("\n5. Where the floor is: the lights. Per light, I = s . n + c (direction, intensity and an")
+    print("   offset) fitted to the analytic normals over l.n > 0.15, 0.02 < I < 0.99, then solved per pixel:")
+    lit = ((L @ n.T) > 0.15) & (I > 0.02) & (I < 0.99)
+    Sa, Ca = np.zeros((12, 3)), np.zeros(12)
+    for i in range(12):
+        m = lit[i]
+        x = np.linalg.lstsq(np.c_[n[m], np.ones(m.sum())], I[i][m], rcond=None)[0]
+        Sa[i], Ca[i] = x[:3], x[3]
+    print("   offsets c " + " ".join(f"{c:5.3f}" for c in Ca))
+    print("   angle(s, lights.txt) " + " ".join(f"{np.degrees(np.arccos(s @ l / np.linalg.norm(s))):4.1f}" for s, l in zip(Sa, L)))
+    report("ORACLE: fitted s and offsets c", solve(W0, Sa, I - Ca[:, None]))
+    # The same model with lights.txt's directions (only intensity and offset fitted): no gain,
+    # so the offsets are not what is missing; the directions are.
+    Cd = np.array([np.linalg.lstsq(np.c_[n[lit[i]] @ L[i], np.ones(lit[i].sum())], I[i][lit[i]], rcond=None)[0] for i in range(12)])
+    report("ORACLE: lights.txt dirs, fitted e and c", solve(W0, L * Cd[:, :1], I - Cd[:, 1:]))
+    # Lights from the chrome ball (the kernel's calibrate_lights: highlight >= 0.9 x peak,
+    # weighted centroid, mirror reflection), no ground truth used.
+    cm = cv2.imread(f"{D}/chrome/chrome.mask.png")[:, :, 0] > 127
+    yy, xx = np.nonzero(cm)
+    bx, by, br = xx.mean(), yy.mean(), np.sqrt(cm.sum() / np.pi)
+    ins = (xs - bx) ** 2 + (ys - by) ** 2 <= (0.98 * br) ** 2
+    Lc = []
+    for i in range(12):
+        im = cv2.imread(f"{D}/chrome/chrome.{i}.png").astype(np.float64).mean(2) / 255
+        sel = ins & (im >= 0.9 * im[ins].max())
+        wt = im[sel]
+        nx, ny = ((wt * xs[sel]).sum() / wt.sum() - bx) / br, -((wt * ys[sel]).sum() / wt.sum() - by) / br
+        nz = np.sqrt(max(0.0, 1 - nx * nx - ny * ny))
+        lc = np.array([2 * nz * nx, 2 * nz * ny, 2 * nz * nz - 1])
+        Lc.append(lc / np.linalg.norm(lc))
+    Lc = np.array(Lc)
+    print("   angle(chrome, fitted s) " + " ".join(f"{np.degrees(np.arccos(np.clip(s @ l / np.linalg.norm(s), -1, 1))):4.1f}" for s, l in zip(Sa, Lc)))
+    report("chrome-ball lights, shadow 0.02", solve(W0, Lc))
 
 
 if __name__ == "__main__":
