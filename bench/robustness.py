@@ -276,16 +276,16 @@ def drill_mutate(n=400, deadline_ms=10000):
         file = base64.b64decode(img["data"])
         f = bytearray(file)
         f[rng.randrange(len(f))] ^= 0xFF
-        binary_cases.append((o["path"], bytes(f), "image/png", ""))
-        binary_cases.append((o["path"], png_bomb(file), "image/png", ""))
-        binary_cases.append((o["path"], file, "image/png", "sigma=NaN&size=-3&bogus=%FF"))
+        binary_cases.append((o.get("example_path", o["path"]), bytes(f), "image/png", ""))
+        binary_cases.append((o.get("example_path", o["path"]), png_bomb(file), "image/png", ""))
+        binary_cases.append((o.get("example_path", o["path"]), file, "image/png", "sigma=NaN&size=-3&bogus=%FF"))
     cases = []
     i = 0
     while len(cases) < n - min(len(binary_cases), n // 8):
         o, ms = per_op[i % len(per_op)]
         k = i // len(per_op)
         if k < len(ms):
-            cases.append((o["path"], ms[k][1], "application/json", "", ms[k][0]))
+            cases.append((o.get("example_path", o["path"]), ms[k][1], "application/json", "", ms[k][0]))
         i += 1
         if i > 100 * n:
             break

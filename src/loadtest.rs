@@ -269,8 +269,12 @@ fn image_body(image: &Path, params: Map<String, Value>) -> Result<Vec<u8>, Strin
     serde_json::to_vec(&body).map_err(|e| e.to_string())
 }
 
-/// The examples of `GET /v1/ops`, by path.
-async fn examples(client: &reqwest::Client, base: &str) -> Result<BTreeMap<String, Value>, String> {
+/// The examples of `GET /v1/ops` by path (a template such as `/v1/infer/{model}`): the path
+/// the example runs at (`example_path`, its parameters filled in) and its body.
+async fn examples(
+    client: &reqwest::Client,
+    base: &str,
+) -> Result<BTreeMap<String, (String, Value)>, String> {
     let url = format!("{base}/v1/ops");
     let ops: Value = client
         .get(&url)
@@ -284,24 +288,49 @@ async fn examples(client: &reqwest::Client, base: &str) -> Result<BTreeMap<Strin
         .as_array()
         .into_iter()
         .flatten()
-        .filter_map(|o| Some((o["path"].as_str()?.to_string(), o["example"].clone())))
+        .filter_map(|o| {
+            let path = o["path"].as_str()?.to_string();
+            let at = o["example_path"].as_str().unwrap_or(&path).to_string();
+            Some((path, (at, o["example"].clone())))
+        })
         .collect())
+}
+
+/// Whether a request path is an instance of an operation's path template: the same segments,
+/// where a `{name}` segment matches any one non-empty segment.
+fn matches_template(template: &str, path: &str) -> bool {
+    let (t, p): (Vec<&str>, Vec<&str>) = (template.split('/').collect(), path.split('/').collect());
+    t.len() == p.len()
+        && t.iter().zip(&p).all(|(t, p)| {
+            t == p || (t.starts_with('{') && t.ends_with('}') && !p.is_empty() && !p.contains('{'))
+        })
+}
+
+/// The example for `path` from `/v1/ops`: the path to send it to (a template's own example
+/// path, or `path` itself when it names its parameters) and the body.
+fn example_for(ops: &BTreeMap<String, (String, Value)>, path: &str) -> Option<(String, Value)> {
+    if let Some((at, body)) = ops.get(path) {
+        return Some((at.clone(), body.clone()));
+    }
+    ops.iter()
+        .find(|(template, _)| matches_template(template, path))
+        .map(|(_, (_, body))| (path.to_string(), body.clone()))
 }
 
 async fn targets(args: &LoadtestArgs, client: &reqwest::Client) -> Result<Vec<Target>, String> {
     let base = args.url.trim_end_matches('/').to_string();
-    let mut examples_cache: Option<BTreeMap<String, Value>> = None;
-    let mut example = async |path: &str| -> Result<Vec<u8>, String> {
+    let mut examples_cache: Option<BTreeMap<String, (String, Value)>> = None;
+    let mut example = async |path: &str| -> Result<(String, Vec<u8>), String> {
         if examples_cache.is_none() {
             examples_cache = Some(examples(client, &base).await?);
         }
-        let ex = examples_cache
+        let (at, ex) = examples_cache
             .as_ref()
-            .and_then(|m| m.get(path))
+            .and_then(|m| example_for(m, path))
             .ok_or_else(|| {
                 format!("{path}: no such operation in {base}/v1/ops (and no body given)")
             })?;
-        serde_json::to_vec(ex).map_err(|e| e.to_string())
+        Ok((at, serde_json::to_vec(&ex).map_err(|e| e.to_string())?))
     };
     let target = |path: &str, body: Vec<u8>, weight: f64| Target {
         path: path.to_string(),
@@ -325,12 +354,18 @@ async fn targets(args: &LoadtestArgs, client: &reqwest::Client) -> Result<Vec<Ta
                 weight: 1.0,
             }]);
         }
-        let body = match (&args.body, &args.image) {
-            (Some(p), _) => std::fs::read(p).map_err(|e| format!("--body {}: {e}", p.display()))?,
-            (None, Some(img)) => image_body(img, params).map_err(|e| format!("--image {e}"))?,
+        let (path, body) = match (&args.body, &args.image) {
+            (Some(p), _) => (
+                args.path.clone(),
+                std::fs::read(p).map_err(|e| format!("--body {}: {e}", p.display()))?,
+            ),
+            (None, Some(img)) => (
+                args.path.clone(),
+                image_body(img, params).map_err(|e| format!("--image {e}"))?,
+            ),
             (None, None) => example(&args.path).await?,
         };
-        return Ok(vec![target(&args.path, body, 1.0)]);
+        return Ok(vec![target(&path, body, 1.0)]);
     };
     let text = std::fs::read_to_string(mix).map_err(|e| format!("--mix {}: {e}", mix.display()))?;
     let entries: Vec<MixEntry> =
@@ -345,18 +380,23 @@ async fn targets(args: &LoadtestArgs, client: &reqwest::Client) -> Result<Vec<Ta
         if !(e.weight.is_finite() && e.weight > 0.0) {
             return Err(format!("{at}: weight must be > 0"));
         }
-        let body = match (e.body, e.body_file, e.image) {
-            (Some(b), None, None) => serde_json::to_vec(&b).map_err(|e| e.to_string())?,
+        let (path, body) = match (e.body, e.body_file, e.image) {
+            (Some(b), None, None) => (e.path, serde_json::to_vec(&b).map_err(|e| e.to_string())?),
             (None, Some(f), None) => {
                 let f = dir.join(f);
-                std::fs::read(&f).map_err(|err| format!("{at}: {}: {err}", f.display()))?
+                let body =
+                    std::fs::read(&f).map_err(|err| format!("{at}: {}: {err}", f.display()))?;
+                (e.path, body)
             }
-            (None, None, Some(img)) => image_body(&dir.join(img), e.params.unwrap_or_default())
-                .map_err(|err| format!("{at}: {err}"))?,
+            (None, None, Some(img)) => {
+                let body = image_body(&dir.join(img), e.params.unwrap_or_default())
+                    .map_err(|err| format!("{at}: {err}"))?;
+                (e.path, body)
+            }
             (None, None, None) => example(&e.path).await?,
             _ => return Err(format!("{at}: give at most one of body, body_file, image")),
         };
-        out.push(target(&e.path, body, e.weight));
+        out.push(target(&path, body, e.weight));
     }
     Ok(out)
 }
@@ -770,6 +810,7 @@ async fn run_inner(args: LoadtestArgs) -> Result<ExitCode, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use serde_json::json;
 
     #[test]
     fn server_timing_parses() {
@@ -778,6 +819,37 @@ mod tests {
                 .unwrap();
         assert_eq!(p, [0.1, 3.2, 11.0, 2.5]);
         assert!(parse_server_timing("queue;dur=0.1").is_none());
+    }
+
+    #[test]
+    fn templated_paths_take_their_example_path() {
+        let ops: BTreeMap<String, (String, Value)> = [
+            (
+                "/v1/filter/gaussian".to_string(),
+                ("/v1/filter/gaussian".to_string(), json!({"sigma": 1})),
+            ),
+            (
+                "/v1/infer/{model}".to_string(),
+                ("/v1/infer/digits".to_string(), json!({"k": 3})),
+            ),
+        ]
+        .into();
+        let at = |p: &str| example_for(&ops, p).map(|(a, b)| (a, b.to_string()));
+        assert_eq!(
+            at("/v1/filter/gaussian"),
+            Some(("/v1/filter/gaussian".into(), r#"{"sigma":1}"#.into()))
+        );
+        assert_eq!(
+            at("/v1/infer/{model}"),
+            Some(("/v1/infer/digits".into(), r#"{"k":3}"#.into()))
+        );
+        assert_eq!(
+            at("/v1/infer/mine"),
+            Some(("/v1/infer/mine".into(), r#"{"k":3}"#.into()))
+        );
+        assert_eq!(at("/v1/infer/mine/extra"), None);
+        assert_eq!(at("/v1/infer/"), None);
+        assert_eq!(at("/v1/filter/median"), None);
     }
 
     #[test]

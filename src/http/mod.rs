@@ -267,6 +267,9 @@ pub struct OpSummary {
     /// Whether the operation also takes its `image` as a binary body (`Content-Type:
     /// image/png`, ...) with the other fields in the query string.
     pub binary_body: bool,
+    /// The path the example runs at: `path` with each path parameter (`{model}`, say) replaced
+    /// by its documented example; equal to `path` when it has none.
+    pub example_path: String,
     /// A request body that runs as written (the OpenAPI document's example).
     #[schema(value_type = Object)]
     pub example: serde_json::Value,
@@ -320,6 +323,9 @@ pub fn router(state: AppState, ops: Vec<op::OpEntry>) -> Router {
                     summary: o.summary,
                     binary_image: o.main_image,
                     binary_body: o.binary_body,
+                    example_path: o.path_params.iter().fold(o.path.to_string(), |p, q| {
+                        p.replace(&format!("{{{}}}", q.name), q.example)
+                    }),
                     example: o.example.clone(),
                     request: openapi::inline_refs(&schema, &components, 8),
                 }
