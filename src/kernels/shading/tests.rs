@@ -52,9 +52,14 @@ fn render_all(normals: &Image, albedo: &Image, lights: &[[f32; 3]]) -> Vec<Image
         .collect()
 }
 
+/// The angle between two vectors, `atan2(|a x b|, a . b)` in f64: exact near 0 and unaffected by
+/// f32 unit vectors being 1 +- 6e-8 long (`acos` of their dot product has a floor near 0.02 deg).
 fn angle_deg(a: &[f32], b: &[f32]) -> f64 {
-    let d: f64 = (0..3).map(|i| f64::from(a[i]) * f64::from(b[i])).sum();
-    d.clamp(-1.0, 1.0).acos().to_degrees()
+    let [a0, a1, a2] = [0, 1, 2].map(|i| f64::from(a[i]));
+    let [b0, b1, b2] = [0, 1, 2].map(|i| f64::from(b[i]));
+    let cross = [a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0];
+    let sin = (cross[0] * cross[0] + cross[1] * cross[1] + cross[2] * cross[2]).sqrt();
+    sin.atan2(a0 * b0 + a1 * b1 + a2 * b2).to_degrees()
 }
 
 #[test]
@@ -479,7 +484,6 @@ fn specular_outliers_are_dropped_and_match_the_reference() {
 }
 
 #[test]
-#[ignore = "fails at the deadline: fast path and reference differ by more than 0.01 deg at some pixels (not yet diagnosed)"]
 fn cauchy_reweighting_discounts_dark_outliers_and_matches_the_reference() {
     // Eight lights; per pixel one sample darkened by 40 % (a cast shadow or smudge above the
     // shadow threshold): below the fit, so the highlight rejection does not see it.
