@@ -229,6 +229,7 @@ pub fn file_dims(b: &[u8]) -> Option<ImageDims> {
 }
 
 /// Whitespace-separated tokens of a PNM/PFM header, `#` comments skipped, at most 64 bytes each.
+/// A comment ends at the next line feed or carriage return, as Netpbm (and the decoder) read it.
 fn header_tokens(b: &[u8]) -> impl Iterator<Item = &str> {
     let mut pos = 0;
     std::iter::from_fn(move || {
@@ -237,7 +238,7 @@ fn header_tokens(b: &[u8]) -> impl Iterator<Item = &str> {
                 pos += 1;
             }
             if pos < b.len() && b[pos] == b'#' {
-                while pos < b.len() && b[pos] != b'\n' {
+                while pos < b.len() && !matches!(b[pos], b'\n' | b'\r') {
                     pos += 1;
                 }
                 continue;
@@ -357,6 +358,23 @@ mod tests {
             file_dims(b"P5\n# c\n12 3\n255\n").map(|d| (d.width, d.height, d.channels)),
             Some((12, 3, 1))
         );
+    }
+
+    /// Found by `fuzz/run.sh decode_pnm`: a comment ended by a carriage return. The sniffer
+    /// read on past it to `255 x 0` while the decoder made a 1 x 2 image, so admission would
+    /// have under-estimated the job.
+    #[test]
+    fn pnm_comments_end_at_a_carriage_return_as_the_decoder_reads_them() {
+        let file = b"P2\n# com\n# comm128 25\r1 2 2\n255\n0 125\n1 2 3\n";
+        let d = file_dims(file).map(|d| (d.width, d.height));
+        assert_eq!(d, Some((1, 2)));
+        let img = crate::http::codec::decode_file_any(
+            "image",
+            file,
+            crate::http::codec::DecodeLimits { max_pixels: 1 << 20 },
+        )
+        .unwrap();
+        assert_eq!((img.width(), img.height()), (1, 2));
     }
 
     #[test]
