@@ -259,6 +259,23 @@ def main():
     # so the offsets are not what is missing; the directions are.
     Cd = np.array([np.linalg.lstsq(np.c_[n[lit[i]] @ L[i], np.ones(lit[i].sum())], I[i][lit[i]], rcond=None)[0] for i in range(12)])
     report("ORACLE: lights.txt dirs, fitted e and c", solve(W0, L * Cd[:, :1], I - Cd[:, 1:]))
+    # The offsets from the data alone: alternate per-light (intensity e_i, offset a_i x albedo)
+    # fits over the lit, unsaturated samples with per-pixel solves given them (lights.txt's
+    # directions, no ground truth).
+    Ws = ((I > 0.02) & (I < 0.99)) * 1.0
+    B = np.nan_to_num(solve(Ws))
+    a_, e_ = np.zeros(12), np.ones(12)
+    for rnd in range(20):
+        rho = np.linalg.norm(B, axis=1)
+        ln_ = L @ B.T
+        for i in range(12):
+            m = (ln_[i] > 0.1 * rho) & (I[i] < 0.99) & (rho > 0)
+            e_[i], a_[i] = np.linalg.lstsq(np.c_[ln_[i, m], rho[m]], I[i][m], rcond=None)[0]
+        e_ /= e_.mean()
+        Bn = solve(((ln_ > 0) & (I < 0.99)) * 1.0, L * e_[:, None], I - a_[:, None] * rho[None, :])
+        B = np.where(np.isfinite(Bn), Bn, B)
+        if rnd in (0, 19):
+            report(f"self-calibrated offsets, round {rnd + 1}", B)
     # Lights from the chrome ball (the kernel's calibrate_lights: highlight >= 0.9 x peak,
     # weighted centroid, mirror reflection), no ground truth used.
     cm = cv2.imread(f"{D}/chrome/chrome.mask.png")[:, :, 0] > 127
