@@ -196,6 +196,60 @@ fn matches_onnxruntime_on_the_reference_model() {
     }
 }
 
+/// The plan cache: a shape seen once runs the symbolic plan, the second time a plan made for
+/// that shape (the same answers), at most PLAN_CACHE shapes kept.
+#[test]
+fn concrete_plans_answer_as_the_symbolic_plan_and_stay_bounded() {
+    use fovea::infer::{PLAN_CACHE, PlanKind};
+    let m = check_model();
+    let x = f32s_of(include_bytes!("data/onnx/input_f32le.bin"));
+    let want = f32s_of(include_bytes!("data/onnx/expected_f32le.bin"));
+    let batch = |n: usize| HostTensor {
+        shape: vec![n, 3, 12, 12],
+        data: TensorData::Fp32(x.iter().cycle().take(n * 432).copied().collect()),
+    };
+    let mut kinds = Vec::new();
+    let mut answers = Vec::new();
+    for _ in 0..3 {
+        let (out, kind) = m.run_with_plan(&[batch(2)]).unwrap();
+        kinds.push(kind);
+        let TensorData::Fp32(v) = &out[0].data else {
+            panic!()
+        };
+        answers.push(v.clone());
+    }
+    assert_eq!(
+        kinds,
+        [PlanKind::Symbolic, PlanKind::Concrete, PlanKind::Concrete]
+    );
+    assert_eq!(m.plans_built(), 1);
+    for a in &answers {
+        let worst = a
+            .iter()
+            .zip(&want)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0f32, f32::max);
+        assert!(worst <= 1e-4, "{worst}");
+        let drift = a
+            .iter()
+            .zip(&answers[0])
+            .map(|(p, q)| (p - q).abs())
+            .fold(0f32, f32::max);
+        assert!(drift <= 1e-6, "concrete vs symbolic plan: {drift}");
+    }
+    // More shapes than the cache holds: each is built on its second run, the oldest dropped.
+    for n in 1..=PLAN_CACHE + 2 {
+        m.run(&[batch(n)]).unwrap();
+        let (out, kind) = m.run_with_plan(&[batch(n)]).unwrap();
+        assert_eq!(kind, PlanKind::Concrete, "batch {n}");
+        assert_eq!(out[0].shape, vec![n, 10]);
+        assert!(m.plans_cached() <= PLAN_CACHE);
+    }
+    assert_eq!(m.plans_cached(), PLAN_CACHE);
+    // Batch 2's plan, built before the loop, was still cached when the loop reached it.
+    assert_eq!(m.plans_built(), PLAN_CACHE + 2);
+}
+
 #[test]
 fn mismatches_name_what_was_expected_and_received() {
     let m = check_model();

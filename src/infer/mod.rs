@@ -3,9 +3,16 @@
 //!
 //! - [`Model::from_onnx`] parses the graph, reads its inputs and outputs (names, datatypes,
 //!   shapes; a symbolic dimension such as a free batch is `-1` in [`TensorSpec::shape`]), then
-//!   `into_optimized()?.into_runnable()?`. The plan keeps symbolic dimensions symbolic, so one
-//!   plan runs any batch (and, for fully convolutional models, any image size): tract resolves
-//!   the symbols from the input shapes at each run.
+//!   declutters and optimises it into a runnable plan that keeps symbolic dimensions symbolic,
+//!   so one plan runs any batch (and, for fully convolutional models, any image size).
+//! - Plans per concrete shape ([`PlanCache`]): a symbolic plan resolves its symbols and sizes
+//!   its ops at every run, which costs more than the whole of a small model's arithmetic. So
+//!   the second time a model sees the same input shapes, it binds the symbols to those sizes in
+//!   the decluttered graph, optimises that into a concrete plan and keeps it (at most
+//!   [`PLAN_CACHE`] shapes per model, the least recently used dropped); later runs of that shape
+//!   use it. Run states (tract's per-run scratch) are kept idle beside each plan and reused
+//!   rather than rebuilt per call. A shape seen once runs on the symbolic plan, so a stream of
+//!   one-off image sizes never pays for optimisation.
 //! - [`Model::run`] checks every input against the declared datatype and shape (concrete
 //!   dimensions must match, symbolic ones take any size >= 1) before anything runs; a mismatch
 //!   is an [`InferError`] that states the expected and the received shape or datatype.
@@ -23,7 +30,7 @@
 
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::sync::{Arc, OnceLock};
+use std::sync::{Arc, Mutex, OnceLock};
 
 use serde::{Deserialize, Serialize};
 use tract_onnx::prelude::*;
@@ -37,6 +44,15 @@ pub const TOP_K: Range = Range::int(1, 1000);
 
 /// Largest number of elements in one input tensor (checked before decoding or running).
 pub const MAX_ELEMENTS: usize = 1 << 26;
+
+/// Concrete plans kept per model (one per distinct list of input shapes).
+pub const PLAN_CACHE: usize = 8;
+
+/// Idle run states kept per plan (about the number of workers running one model at once).
+const IDLE_STATES: usize = 4;
+
+/// Shapes remembered as seen once (a second sighting builds a concrete plan).
+const SEEN_ONCE: usize = 32;
 
 /// A tensor datatype, spelled as the Open Inference Protocol spells it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -426,13 +442,55 @@ pub struct ModelMeta {
     pub labels: Vec<String>,
 }
 
-/// A loaded model: its declared tensors and the optimised plan shared by every worker.
+/// A loaded model: its declared tensors and the optimised plans shared by every worker.
 pub struct Model {
     name: String,
     inputs: Vec<TensorSpec>,
     outputs: Vec<TensorSpec>,
     meta: Option<ModelMeta>,
+    /// The graph after decluttering, symbols unbound: what concrete plans are made from.
+    decluttered: TypedModel,
+    /// Each input dimension's symbol when the dimension is a bare symbol (bindable from a
+    /// shape), `None` for a concrete dimension; `None` overall when some dimension is an
+    /// expression of symbols (such models always run the symbolic plan).
+    symbols: Option<Vec<Vec<Option<Symbol>>>>,
     plan: Arc<TypedRunnableModel>,
+    cache: Mutex<PlanCache>,
+}
+
+/// A plan and the run states it lends out.
+struct Planned {
+    plan: Arc<TypedRunnableModel>,
+    idle: Vec<TypedSimpleState>,
+}
+
+impl Planned {
+    fn new(plan: Arc<TypedRunnableModel>) -> Self {
+        Self {
+            plan,
+            idle: Vec::new(),
+        }
+    }
+}
+
+/// A model's plans by input shapes: the symbolic plan's idle states, the concrete plans (most
+/// recently used last), and the shapes seen once.
+pub struct PlanCache {
+    symbolic: Planned,
+    concrete: Vec<(Vec<Vec<usize>>, Planned)>,
+    seen: Vec<Vec<Vec<usize>>>,
+    built: usize,
+    /// Set when binding the symbols failed once: the model then keeps to the symbolic plan.
+    refused: bool,
+}
+
+/// Which plan a run used (for tests and diagnostics).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlanKind {
+    /// The symbolic plan.
+    Symbolic,
+    /// A plan made for these input shapes.
+    Concrete,
 }
 
 impl std::fmt::Debug for Model {
@@ -487,10 +545,31 @@ impl Model {
             .map(|i| i.name.clone())
             .collect();
         let output_names: Vec<String> = graph.output.iter().map(|o| o.name.clone()).collect();
-        let typed = onnx
+        let decluttered = onnx
             .model_for_proto_model(&proto)
-            .and_then(|m| m.into_optimized())
+            .and_then(|m| m.into_typed())
+            .and_then(|m| m.into_decluttered())
             .map_err(load)?;
+        let symbols = decluttered
+            .inputs
+            .iter()
+            .map(|o| {
+                let fact = decluttered.outlet_fact(*o)?;
+                Ok(fact
+                    .shape
+                    .iter()
+                    .map(|d| match d {
+                        TDim::Val(_) => Some(None),
+                        TDim::Sym(s) => Some(Some(s.clone())),
+                        _ => None,
+                    })
+                    .collect::<Option<Vec<_>>>())
+            })
+            .collect::<TractResult<Vec<_>>>()
+            .map_err(load)?
+            .into_iter()
+            .collect::<Option<Vec<_>>>();
+        let typed = decluttered.clone().into_optimized().map_err(load)?;
         if typed.inputs.len() != input_names.len() || typed.outputs.len() != output_names.len() {
             return Err(InferError::Load(
                 "the optimised graph's inputs or outputs differ from the file's".into(),
@@ -515,8 +594,125 @@ impl Model {
             inputs,
             outputs,
             meta,
+            decluttered,
+            symbols,
+            cache: Mutex::new(PlanCache {
+                symbolic: Planned::new(plan.clone()),
+                concrete: Vec::new(),
+                seen: Vec::new(),
+                built: 0,
+                refused: false,
+            }),
             plan,
         })
+    }
+
+    /// The plan for inputs of these shapes, concretised for them (the symbols bound to their
+    /// sizes before optimisation).
+    fn concrete_plan(&self, shapes: &[Vec<usize>]) -> TractResult<Arc<TypedRunnableModel>> {
+        let Some(symbols) = &self.symbols else {
+            return Err(TractError::msg(
+                "the model's input dimensions are not all bare symbols",
+            ));
+        };
+        let mut subs = std::collections::HashMap::new();
+        for (syms, shape) in symbols.iter().zip(shapes) {
+            for (s, d) in syms.iter().zip(shape) {
+                if let Some(s) = s {
+                    let v = TDim::Val(*d as i64);
+                    if subs
+                        .insert(s.clone(), v.clone())
+                        .is_some_and(|old| old != v)
+                    {
+                        return Err(TractError::msg(format!("symbol {s} takes two sizes")));
+                    }
+                }
+            }
+        }
+        self.decluttered
+            .set_symbols(&subs)?
+            .into_optimized()?
+            .into_runnable()
+    }
+
+    /// Takes the plan (and an idle state) for `shapes`, building a concrete plan on the second
+    /// sighting of shapes that have none.
+    fn checkout(
+        &self,
+        shapes: &[Vec<usize>],
+    ) -> (PlanKind, Arc<TypedRunnableModel>, Option<TypedSimpleState>) {
+        let concretisable = self
+            .symbols
+            .as_ref()
+            .is_some_and(|s| s.iter().flatten().any(|d| d.is_some()));
+        let mut c = self.cache.lock().unwrap_or_else(|e| e.into_inner());
+        if concretisable && !c.refused {
+            if let Some(i) = c.concrete.iter().position(|(k, _)| k == shapes) {
+                let entry = c.concrete.remove(i);
+                c.concrete.push(entry);
+                let p = &mut c.concrete.last_mut().expect("just pushed").1;
+                return (PlanKind::Concrete, p.plan.clone(), p.idle.pop());
+            }
+            if let Some(i) = c.seen.iter().position(|k| k == shapes) {
+                c.seen.remove(i);
+                drop(c);
+                if let Ok(plan) = self.concrete_plan(shapes) {
+                    let mut c = self.cache.lock().unwrap_or_else(|e| e.into_inner());
+                    if !c.concrete.iter().any(|(k, _)| k == shapes) {
+                        if c.concrete.len() >= PLAN_CACHE {
+                            c.concrete.remove(0);
+                        }
+                        c.concrete
+                            .push((shapes.to_vec(), Planned::new(plan.clone())));
+                        c.built += 1;
+                    }
+                    return (PlanKind::Concrete, plan, None);
+                }
+                let mut c = self.cache.lock().unwrap_or_else(|e| e.into_inner());
+                c.refused = true;
+                return (PlanKind::Symbolic, self.plan.clone(), c.symbolic.idle.pop());
+            }
+            if c.seen.len() >= SEEN_ONCE {
+                c.seen.remove(0);
+            }
+            c.seen.push(shapes.to_vec());
+            return (PlanKind::Symbolic, self.plan.clone(), c.symbolic.idle.pop());
+        }
+        (PlanKind::Symbolic, self.plan.clone(), c.symbolic.idle.pop())
+    }
+
+    /// Gives back a state after a run of `plan` (kept when its plan is still cached and there is
+    /// room).
+    fn checkin(&self, shapes: &[Vec<usize>], kind: PlanKind, state: TypedSimpleState) {
+        let mut c = self.cache.lock().unwrap_or_else(|e| e.into_inner());
+        let slot = match kind {
+            PlanKind::Symbolic => Some(&mut c.symbolic),
+            PlanKind::Concrete => c
+                .concrete
+                .iter_mut()
+                .find(|(k, _)| k == shapes)
+                .map(|(_, p)| p),
+        };
+        if let Some(p) = slot
+            && Arc::ptr_eq(&p.plan, state.plan())
+            && p.idle.len() < IDLE_STATES
+        {
+            p.idle.push(state);
+        }
+    }
+
+    /// How many concrete plans this model holds now (at most [`PLAN_CACHE`]).
+    pub fn plans_cached(&self) -> usize {
+        self.cache
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .concrete
+            .len()
+    }
+
+    /// How many concrete plans this model has built so far (cached or since dropped).
+    pub fn plans_built(&self) -> usize {
+        self.cache.lock().unwrap_or_else(|e| e.into_inner()).built
     }
 
     /// The model's name.
@@ -569,14 +765,33 @@ impl Model {
     /// Runs the plan on inputs checked by [`Model::check_inputs`] (model order); returns every
     /// output in the model's order.
     pub fn run(&self, inputs: &[HostTensor]) -> Result<Vec<HostTensor>, InferError> {
+        self.run_with_plan(inputs).map(|(out, _)| out)
+    }
+
+    /// [`Model::run`], also telling which plan ran.
+    pub fn run_with_plan(
+        &self,
+        inputs: &[HostTensor],
+    ) -> Result<(Vec<HostTensor>, PlanKind), InferError> {
         let engine = |e: TractError| InferError::Engine(format!("{e:#}"));
         let values: TVec<TValue> = inputs
             .iter()
             .map(|t| t.to_tract().map(|t| t.into_tvalue()))
             .collect::<TractResult<_>>()
             .map_err(engine)?;
-        let out = self.plan.run(values).map_err(engine)?;
-        out.iter().map(|t| HostTensor::from_tract(t)).collect()
+        let shapes: Vec<Vec<usize>> = inputs.iter().map(|t| t.shape.clone()).collect();
+        let (kind, plan, state) = self.checkout(&shapes);
+        let mut state = match state {
+            Some(s) => s,
+            None => plan.spawn().map_err(engine)?,
+        };
+        let out = state.run(values).map_err(engine)?;
+        self.checkin(&shapes, kind, state);
+        let out = out
+            .iter()
+            .map(|t| HostTensor::from_tract(t))
+            .collect::<Result<_, _>>()?;
+        Ok((out, kind))
     }
 
     /// The index of output `name`.
