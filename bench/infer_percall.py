@@ -2,14 +2,14 @@
 
     python3 bench/infer_percall.py [--rounds 7] [--calls 300] [--batch 1,8,32] [--model digits]
 
-Builds `examples/infer_calls.rs` in release (`cargo build --release --example infer_calls`)
-and keeps it running; then for each batch size, `rounds` times in turn: onnxruntime (in process,
+Runs `benches/infer_calls.rs` in its serve mode (`FOVEA_INFER_CALLS=serve cargo bench --bench
+infer_calls`, the bench profile = release) and keeps it running; then for each batch size, `rounds` times in turn: onnxruntime (in process,
 1 intra-op thread, the same `models/<model>.onnx`) runs `calls` calls on the batch, then the
 engine runs `calls` calls of `Model::run` (input check, run, output copy) on the same inputs.
 Each side's figure is the best over the rounds of its per-round median, so a burst of load from
 other processes hurts neither side more than the other. Prints the machine's load (`uptime`)
 before and after. Inputs: the first `batch` held-out digits (tests/data/digits), or for
-`denoise` `batch` copies of a 64x64 ramp (the example builds the same).
+`denoise` `batch` copies of a 64x64 ramp (the bench builds the same).
 """
 import os
 import statistics
@@ -44,10 +44,9 @@ def main():
     calls = int(arg("--calls", 300))
     model = arg("--model", "digits")
     batches = [int(b) for b in arg("--batch", "1,8,32").split(",")]
-    target = os.environ.get("CARGO_TARGET_DIR", os.path.join(peers.ROOT, "target"))
-    subprocess.check_call(["cargo", "build", "-q", "--release", "--example", "infer_calls"], cwd=peers.ROOT)
-    exe = os.path.join(target, "release", "examples", "infer_calls")
-    tract = subprocess.Popen([exe], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=peers.ROOT)
+    tract = subprocess.Popen(["cargo", "bench", "-q", "--bench", "infer_calls"], stdin=subprocess.PIPE,
+                             stdout=subprocess.PIPE, text=True, cwd=peers.ROOT,
+                             env=dict(os.environ, FOVEA_INFER_CALLS="serve"))
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = 1
     opts.inter_op_num_threads = 1

@@ -243,11 +243,101 @@ fn concrete_plans_answer_as_the_symbolic_plan_and_stay_bounded() {
         let (out, kind) = m.run_with_plan(&[batch(n)]).unwrap();
         assert_eq!(kind, PlanKind::Concrete, "batch {n}");
         assert_eq!(out[0].shape, vec![n, 10]);
+        assert_rows_match(&out[0], &want, n);
         assert!(m.plans_cached() <= PLAN_CACHE);
     }
     assert_eq!(m.plans_cached(), PLAN_CACHE);
     // Batch 2's plan, built before the loop, was still cached when the loop reached it.
     assert_eq!(m.plans_built(), PLAN_CACHE + 2);
+}
+
+/// Rows of a batch made by cycling the two reference samples: row i is sample i % 2's
+/// onnxruntime answer (within 1e-4).
+fn assert_rows_match(out: &HostTensor, want: &[f32], n: usize) {
+    let TensorData::Fp32(v) = &out.data else {
+        panic!("not FP32")
+    };
+    assert_eq!(v.len(), n * 10);
+    for (i, row) in v.chunks_exact(10).enumerate() {
+        let w = &want[(i % 2) * 10..(i % 2) * 10 + 10];
+        let worst = row
+            .iter()
+            .zip(w)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0f32, f32::max);
+        assert!(worst <= 1e-4, "batch {n} row {i}: {worst}");
+    }
+}
+
+/// Concurrent callers on one model with batch sizes 1 to 12 (more distinct shapes than the
+/// cache holds, so plans are built, used and dropped while others run): every answer is the
+/// reference's, and the cache stays bounded.
+#[test]
+fn concurrent_callers_with_mixed_batches_get_the_reference_answers() {
+    use fovea::infer::PLAN_CACHE;
+    let m = std::sync::Arc::new(check_model());
+    let x = f32s_of(include_bytes!("data/onnx/input_f32le.bin"));
+    let want = f32s_of(include_bytes!("data/onnx/expected_f32le.bin"));
+    let threads: Vec<_> = (0..4)
+        .map(|t| {
+            let (m, x, want) = (m.clone(), x.clone(), want.clone());
+            std::thread::spawn(move || {
+                for k in 0..30 {
+                    let n = 1 + (t * 7 + k * 5) % 12;
+                    let input = HostTensor {
+                        shape: vec![n, 3, 12, 12],
+                        data: TensorData::Fp32(x.iter().cycle().take(n * 432).copied().collect()),
+                    };
+                    let ins = m.check_inputs(vec![("input".into(), input)]).unwrap();
+                    let out = m.run(&ins).unwrap();
+                    assert_eq!(out[0].shape, vec![n, 10]);
+                    assert_rows_match(&out[0], &want, n);
+                    assert!(m.plans_cached() <= PLAN_CACHE);
+                }
+            })
+        })
+        .collect();
+    for t in threads {
+        t.join().unwrap();
+    }
+    assert!(m.plans_built() >= PLAN_CACHE, "{}", m.plans_built());
+    assert!(m.plans_cached() <= PLAN_CACHE);
+}
+
+/// A model whose image size is free too (the built-in denoiser, symbolic batch, height and
+/// width): the plan made for one size answers as the symbolic plan, and other sizes still run.
+#[test]
+fn concrete_plans_of_a_fully_convolutional_model_keep_its_answers() {
+    use fovea::infer::PlanKind;
+    let m = Model::from_onnx(
+        "denoise",
+        &std::fs::read(root().join("models/denoise.onnx")).unwrap(),
+        None,
+    )
+    .unwrap();
+    let img = |w: usize, h: usize| HostTensor {
+        shape: vec![1, 1, h, w],
+        data: TensorData::Fp32(
+            (0..w * h)
+                .map(|i| ((i % w) as f32 * 0.37 + (i / w) as f32 * 0.11).sin() * 0.5 + 0.5)
+                .collect(),
+        ),
+    };
+    let (a, ka) = m.run_with_plan(&[img(23, 17)]).unwrap();
+    let (b, kb) = m.run_with_plan(&[img(23, 17)]).unwrap();
+    assert_eq!((ka, kb), (PlanKind::Symbolic, PlanKind::Concrete));
+    assert_eq!(b[0].shape, vec![1, 1, 17, 23]);
+    let (TensorData::Fp32(a), TensorData::Fp32(b)) = (&a[0].data, &b[0].data) else {
+        panic!("not FP32")
+    };
+    let worst = a
+        .iter()
+        .zip(b)
+        .map(|(p, q)| (p - q).abs())
+        .fold(0f32, f32::max);
+    assert!(worst <= 1e-5, "concrete vs symbolic plan: {worst}");
+    let (c, kc) = m.run_with_plan(&[img(40, 9)]).unwrap();
+    assert_eq!((kc, c[0].shape.clone()), (PlanKind::Symbolic, vec![1, 1, 9, 40]));
 }
 
 #[test]
