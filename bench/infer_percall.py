@@ -1,16 +1,18 @@
 """Per-call time of Fovea's inference engine (tract) beside onnxruntime, interleaved.
 
-    python3 bench/infer_percall.py [--rounds 7] [--calls 300] [--batch 1,8,32] [--model digits]
+    python3 bench/infer_percall.py [--rounds 7] [--calls 300] [--batch 1,8,32] [--model digits] [--dev]
 
-Runs `benches/infer_calls.rs` in its serve mode (`FOVEA_INFER_CALLS=serve cargo bench --bench
-infer_calls`, the bench profile = release) and keeps it running; then for each batch size, `rounds` times in turn: onnxruntime (in process,
-1 intra-op thread, the same `models/<model>.onnx`) runs `calls` calls on the batch, then the
+Builds `benches/infer_calls.rs` with the release profile (`cargo build --release --bench
+infer_calls`) and keeps it running in its serve mode (`FOVEA_INFER_CALLS=serve`); then for each
+batch size, `rounds` times in turn: onnxruntime (in process, 1 intra-op thread, the same `models/<model>.onnx`) runs `calls` calls on the batch, then the
 engine runs `calls` calls of `Model::run` (input check, run, output copy) on the same inputs.
 Each side's figure is the best over the rounds of its per-round median, so a burst of load from
-other processes hurts neither side more than the other. Prints the machine's load (`uptime`)
+other processes hurts neither side more than the other. `--dev`: the dev profile instead
+(dependencies such as tract at opt-level 3, Fovea itself at 1). Prints the machine's load (`uptime`)
 before and after. Inputs: the first `batch` held-out digits (tests/data/digits), or for
 `denoise` `batch` copies of a 64x64 ramp (the bench builds the same).
 """
+import json
 import os
 import statistics
 import subprocess
@@ -39,14 +41,26 @@ def inputs(model, batch):
     return np.ascontiguousarray(np.broadcast_to(ramp, (batch, 1, 64, 64)))
 
 
+def bench_exe():
+    """Builds benches/infer_calls.rs (release profile unless --dev) and returns its executable."""
+    profile = [] if "--dev" in sys.argv else ["--release"]
+    out = subprocess.run(["cargo", "build", *profile, "--bench", "infer_calls", "--message-format=json"],
+                         cwd=peers.ROOT, check=True, capture_output=True, text=True).stdout
+    for line in out.splitlines():
+        msg = json.loads(line)
+        if msg.get("reason") == "compiler-artifact" and msg["target"]["name"] == "infer_calls" \
+                and msg.get("executable"):
+            return msg["executable"]
+    raise SystemExit("cargo did not report the infer_calls bench executable")
+
+
 def main():
     rounds = int(arg("--rounds", 7))
     calls = int(arg("--calls", 300))
     model = arg("--model", "digits")
     batches = [int(b) for b in arg("--batch", "1,8,32").split(",")]
-    tract = subprocess.Popen(["cargo", "bench", "-q", "--bench", "infer_calls"], stdin=subprocess.PIPE,
-                             stdout=subprocess.PIPE, text=True, cwd=peers.ROOT,
-                             env=dict(os.environ, FOVEA_INFER_CALLS="serve"))
+    tract = subprocess.Popen([bench_exe(), "--bench"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                             cwd=peers.ROOT, env=dict(os.environ, FOVEA_INFER_CALLS="serve"))
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = 1
     opts.inter_op_num_threads = 1

@@ -56,7 +56,11 @@ fn serve(registry: &Registry, digits: &[f32]) {
         let line = line.expect("stdin");
         let f: Vec<&str> = line.split_whitespace().collect();
         let parsed = match f.as_slice() {
-            [m, b, c] => b.parse::<usize>().ok().zip(c.parse::<usize>().ok()).map(|bc| (*m, bc)),
+            [m, b, c] => b
+                .parse::<usize>()
+                .ok()
+                .zip(c.parse::<usize>().ok())
+                .map(|bc| (*m, bc)),
             _ => None,
         };
         let Some((name, (batch, calls))) = parsed.filter(|(_, (b, c))| *b >= 1 && *c >= 1) else {
@@ -78,6 +82,14 @@ fn serve(registry: &Registry, digits: &[f32]) {
         }
         times.sort_by(f64::total_cmp);
         println!("{:.3} {:.3}", times[times.len() / 2], times[0]);
+        let spec = model.inputs()[0].name.clone();
+        let checked = model.check_inputs(vec![(spec, x.clone())]).expect("inputs");
+        let (_, kind) = model.run_with_plan(&checked).expect("run");
+        eprintln!(
+            "{name} batch {batch}: last call's plan {kind:?}, {} concrete plans cached, {} built",
+            model.plans_cached(),
+            model.plans_built()
+        );
     }
 }
 

@@ -337,7 +337,10 @@ fn concrete_plans_of_a_fully_convolutional_model_keep_its_answers() {
         .fold(0f32, f32::max);
     assert!(worst <= 1e-5, "concrete vs symbolic plan: {worst}");
     let (c, kc) = m.run_with_plan(&[img(40, 9)]).unwrap();
-    assert_eq!((kc, c[0].shape.clone()), (PlanKind::Symbolic, vec![1, 1, 9, 40]));
+    assert_eq!(
+        (kc, c[0].shape.clone()),
+        (PlanKind::Symbolic, vec![1, 1, 9, 40])
+    );
 }
 
 #[test]
