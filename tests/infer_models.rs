@@ -9,8 +9,8 @@
 //! - `denoise` at sigma 0.1 on 128x128 crops of two held-out photos (tests/data/denoise): tract
 //!   gives onnxruntime's recorded PSNR, at least 1 dB above scikit-image's wavelet BayesShrink on
 //!   each crop (the committed peer figure). On the five whole held-out photos the recorded
-//!   margins (models/denoise.metrics.json) are +0.6 to +2.5 dB: issue 11's "+1 dB on each" holds
-//!   on three of the five, not yet on 5096 and 6046.
+//!   margins (models/denoise.metrics.json) are +0.94 to +2.75 dB: issue 11's "+1 dB on each"
+//!   holds on three of the five, not yet on 5096 (+0.96) and 6046 (+0.94).
 
 use std::path::Path;
 

@@ -1,17 +1,22 @@
 """Trains Fovea's built-in models and writes them to models/ (ONNX + metadata + metrics).
 
     python3 training/train.py digits     # ~2 min on 2 cores
-    python3 training/train.py denoise    # stage 1 (1500 iterations) + stage 2 (600), ~10 min of
-                                         # one idle core (about 0.22 s an iteration)
-    python3 training/train.py denoise --stage1 FILE.onnx  # stage 2 only, from stage 1's weights
-                                         # in an ONNX file stage 1 wrote (the first committed
-                                         # model: `git show 3eb4fb9:models/denoise.onnx`)
+    python3 training/train.py denoise    # stages 1 and 2 (numpy, 8 layers, 1500 + 600
+                                         # iterations, ~10 min of one idle core), then stage 3
+                                         # (JAX: grown to 12 layers, 1600 iterations on 40x40
+                                         # patches, ~25 min of the 2 cores when idle)
+    python3 training/train.py denoise --after-stage 2 FILE.onnx  # stage 3 only, from the net
+                                         # stage 2 wrote (the model of commit 4bb2270:
+                                         # `git show 4bb2270:models/denoise.onnx > FILE.onnx`)
     python3 training/train.py denoise-eval  # re-measure models/denoise.onnx (metrics, fixture)
     python3 training/train.py gradcheck  # finite-difference check of every layer's backward
+    python3 training/train.py jaxcheck   # JAX's gradients (stage 3) against nn.py's backward
 
 The script re-runs itself in training/.venv (numpy, scipy, scikit-learn, scikit-image,
-PyWavelets, onnx, onnxruntime from PyPI) on first use. Training is plain numpy (training/nn.py: im2col convolution,
-batch-norm, max-pool, Adam); export with the onnx helper API (training/export.py). Seeds are
+PyWavelets, onnx, onnxruntime, jax (CPU jaxlib) from PyPI) on first use. The layers are
+training/nn.py (numpy: im2col convolution, batch-norm, max-pool, Adam); digits and denoise
+stages 1-2 train with its numpy gradients, denoise stage 3 with JAX's over the same net
+(training/jaxnet.py); export with the onnx helper API (training/export.py). Seeds are
 fixed; BLAS summation order may still differ across machines in the last bits.
 """
 import json
@@ -27,12 +32,12 @@ MODELS = os.path.join(ROOT, "models")
 # before numpy is first imported).
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
-PACKAGES = ["numpy", "scipy", "scikit-learn", "scikit-image", "PyWavelets", "onnx", "onnxruntime"]
+PACKAGES = ["numpy", "scipy", "scikit-learn", "scikit-image", "PyWavelets", "onnx", "onnxruntime", "jax"]
 
 
 def ensure_venv():
     try:
-        import numpy, scipy, sklearn, skimage, pywt, onnx, onnxruntime  # noqa: F401
+        import numpy, scipy, sklearn, skimage, pywt, onnx, onnxruntime, jax  # noqa: F401
         return
     except ImportError:
         pass
@@ -243,13 +248,23 @@ def denoise_net(rng, depth=8, ch=32):
 
 
 # The served denoiser's recipe (training/train.py denoise), recorded in models/denoise.metrics.json.
-# Two stages on one net: stage 1 is the first model's recipe (photos drawn in proportion to their
-# pixels, sigma uniform); stage 2 continues from stage 1's weights with a fresh Adam, a lower
-# rate, photos drawn ~ sqrt(pixels) and sigma weighted towards the middle of the range.
-DENOISE_NET = {"depth": 8, "channels": 32, "batch": 16, "patch": 32}
+# Three stages on one net. Stage 1 is the first model's recipe (8 layers; photos drawn in
+# proportion to their pixels, sigma uniform); stage 2 continues from stage 1's weights with a
+# fresh Adam, a lower rate, photos drawn ~ sqrt(pixels) and sigma weighted towards the middle of
+# the range (stages 1 and 2 are numpy, training/nn.py). Stage 3 grows the net to 12 layers
+# (`grow_denoise_net`: four conv-BN-ReLU blocks inserted that compute the identity, so it starts
+# from stage 2's function) and trains all of it on larger patches (JAX, training/jaxnet.py).
+DENOISE_START = {"depth": 8, "channels": 32, "batch": 16, "patch": 32}
+DENOISE_NET = {"depth": 12, "channels": 32}
+# Stage 3's new blocks go after these inner blocks of the 8-layer net (numbered 1..6).
+GROW_AFTER = [2, 3, 4, 5]
 DENOISE_STAGES = [
-    {"iterations": 1500, "lr": 1e-3, "seed": 20261217, "photo_weight": "pixels", "sigma": "uniform"},
-    {"iterations": 600, "lr": 5e-4, "seed": 20261218, "photo_weight": "sqrt", "sigma": "mid"},
+    {"iterations": 1500, "lr": 1e-3, "seed": 20261217, "photo_weight": "pixels", "sigma": "uniform",
+     "batch": 16, "patch": 32, "depth": 8, "trainer": "numpy"},
+    {"iterations": 600, "lr": 5e-4, "seed": 20261218, "photo_weight": "sqrt", "sigma": "mid",
+     "batch": 16, "patch": 32, "depth": 8, "trainer": "numpy"},
+    {"iterations": 1600, "lr": 4e-4, "seed": 20261219, "photo_weight": "sqrt", "sigma": "mid",
+     "batch": 16, "patch": 40, "depth": 12, "trainer": "jax"},
 ]
 
 
@@ -272,32 +287,47 @@ def run_plan(sess, img):
     return sess.run(None, {"input": img[None, None].astype(np.float32)})[0][0, 0]
 
 
+def patch_batch(imgs, weights, rng, batch, patch, sigma_rule):
+    """`batch` random patch x patch crops (photo drawn with probability `weights`, position
+    uniform, then rot90 k times and a horizontal flip with probability 1/2), NHWC float32, and
+    N(0, sigma^2) noise with one sigma per patch (`noise_sigmas`)."""
+    xs = []
+    for _ in range(batch):
+        img = imgs[rng.choice(len(imgs), p=weights)]
+        y0 = rng.integers(0, img.shape[0] - patch + 1)
+        x0 = rng.integers(0, img.shape[1] - patch + 1)
+        p = img[y0 : y0 + patch, x0 : x0 + patch]
+        p = np.rot90(p, rng.integers(4))
+        if rng.random() < 0.5:
+            p = p[:, ::-1]
+        xs.append(p)
+    clean = np.stack(xs)[..., None].astype(np.float32)
+    sig = noise_sigmas(rng, batch, sigma_rule).reshape(batch, 1, 1, 1).astype(np.float32)
+    noise = (rng.standard_normal(clean.shape) * sig).astype(np.float32)
+    return clean, noise
+
+
+def photo_weights(imgs, rule):
+    weights = np.array([i.size for i in imgs], float)
+    if rule == "sqrt":
+        weights = np.sqrt(weights)
+    return weights / weights.sum()
+
+
 def train_stage(net, imgs, stage, rng, label):
     """`stage["iterations"]` Adam steps (rate cosine-decayed from `stage["lr"]` to 0) on batches of
-    random patches (rot90/flip) with N(0, sigma^2) noise; the net predicts the noise (MSE)."""
+    random patches (`patch_batch`); the net predicts the noise (MSE). numpy or JAX gradients
+    (`stage["trainer"]`); the same net, the same loss."""
+    if stage["trainer"] == "jax":
+        return train_stage_jax(net, imgs, stage, rng, label)
     iters = stage["iterations"]
-    batch, patch, lr0 = DENOISE_NET["batch"], DENOISE_NET["patch"], stage["lr"]
+    batch, patch, lr0 = stage["batch"], stage["patch"], stage["lr"]
     opt = nn.Adam(net, lr=lr0)
-    weights = np.array([i.size for i in imgs], float)
-    if stage["photo_weight"] == "sqrt":
-        weights = np.sqrt(weights)
-    weights /= weights.sum()
+    weights = photo_weights(imgs, stage["photo_weight"])
     t0 = time.time()
     run = 0.0
     for it in range(iters):
-        xs = []
-        for _ in range(batch):
-            img = imgs[rng.choice(len(imgs), p=weights)]
-            y0 = rng.integers(0, img.shape[0] - patch + 1)
-            x0 = rng.integers(0, img.shape[1] - patch + 1)
-            p = img[y0 : y0 + patch, x0 : x0 + patch]
-            p = np.rot90(p, rng.integers(4))
-            if rng.random() < 0.5:
-                p = p[:, ::-1]
-            xs.append(p)
-        clean = np.stack(xs)[..., None].astype(np.float32)
-        sig = noise_sigmas(rng, batch, stage["sigma"]).reshape(batch, 1, 1, 1).astype(np.float32)
-        noise = (rng.standard_normal(clean.shape) * sig).astype(np.float32)
+        clean, noise = patch_batch(imgs, weights, rng, batch, patch, stage["sigma"])
         opt.lr = lr0 * 0.5 * (1 + np.cos(np.pi * it / iters))
         net.zero_grad()
         r = net.forward(clean + noise, train=True)
@@ -312,12 +342,84 @@ def train_stage(net, imgs, stage, rng, label):
                   f"eta {el / (it + 1) * (iters - it - 1):.0f} s", flush=True)
 
 
+CKPT = os.environ.get("FOVEA_DENOISE_CKPT", os.path.join(HERE, ".venv", "denoise-ckpt.onnx"))
+
+
+def train_stage_jax(net, imgs, stage, rng, label):
+    """As `train_stage`, the step compiled by XLA (training/jaxnet.py). Every 250 iterations the
+    net so far is written to CKPT (ONNX) so an interrupted run leaves something to inspect."""
+    import jaxnet
+
+    iters = stage["iterations"]
+    batch, patch, lr0 = stage["batch"], stage["patch"], stage["lr"]
+    weights = photo_weights(imgs, stage["photo_weight"])
+    train, runstats = jaxnet.params_of(net)
+    m, v, t = jaxnet.adam_state(train)
+    step = jaxnet.make_step(net)
+    t0 = time.time()
+    run = 0.0
+    for it in range(iters):
+        clean, noise = patch_batch(imgs, weights, rng, batch, patch, stage["sigma"])
+        lr = np.float32(lr0 * 0.5 * (1 + np.cos(np.pi * it / iters)))
+        train, runstats, m, v, t, loss = step(train, runstats, m, v, t, lr, clean + noise, noise)
+        loss = float(loss)
+        run = 0.98 * run + 0.02 * loss if it else loss
+        if it % 100 == 99:
+            el = time.time() - t0
+            print(f"{label} iter {it + 1}/{iters}: loss {run:.2e} (noise rmse {np.sqrt(run):.4f}), {el:.0f} s, "
+                  f"eta {el / (it + 1) * (iters - it - 1):.0f} s", flush=True)
+        if it % 250 == 249:
+            jaxnet.store(net, train, runstats)
+            onnx.save(denoise_onnx(net), CKPT)
+    jaxnet.store(net, train, runstats)
+
+
+def grow_denoise_net(net, imgs, rng, after=GROW_AFTER):
+    """A deeper net computing the same function (in inference) as `net`: after each inner block
+    (conv-BN-ReLU) numbered in `after` (1-based), a new block whose conv is the identity (centre
+    tap 1 on its own channel, bias 0) and whose batch-norm has gamma = sqrt(var + eps), beta =
+    mean and running (mean, var) = the channel statistics of that block's input, measured on
+    256 patches (40x40, noise as stage 3); the input is a ReLU output (>= 0), so the ReLU after
+    it passes it unchanged. In training the batch statistics stand in for those, so the start
+    is the identity up to their sampling error."""
+    ch = net.layers[0].cout
+    weights = photo_weights(imgs, "sqrt")
+    clean, noise = patch_batch(imgs, weights, rng, 256, 40, "mid")
+    x = clean + noise
+    first, inner, last = net.layers[:2], [net.layers[2 + 3 * i : 5 + 3 * i] for i in range((len(net.layers) - 3) // 3)], net.layers[-1:]
+    for layer in first:
+        x = layer.forward(x, train=False)
+    layers = list(first)
+    for i, block in enumerate(inner, start=1):
+        for layer in block:
+            x = layer.forward(x, train=False)
+        layers += block
+        if i in after:
+            conv = nn.Conv2d(rng, ch, ch, pad=1)
+            conv.params["W"][:] = 0
+            conv.params["W"][1, 1] = np.eye(ch, dtype=np.float32)
+            bn = nn.BatchNorm(ch)
+            mean, var = x.mean((0, 1, 2)), x.var((0, 1, 2))
+            bn.mean, bn.var = mean.astype(np.float32), var.astype(np.float32)
+            bn.params["gamma"] = np.sqrt(var + bn.eps).astype(np.float32)
+            bn.params["beta"] = mean.astype(np.float32)
+            layers += [conv, bn, nn.ReLU()]
+    layers += last
+    return nn.Sequential(layers)
+
+
+def denoise_onnx(net):
+    return export.to_onnx(net, (1, None, None), "residual", "denoise",
+                          "Fovea DnCNN-style blind gray denoiser (sigma 0..0.2), training/train.py denoise")
+
+
 def load_denoise_net(path):
     """The net of a denoise ONNX file this script wrote (conv{i}.W/b, bn{i}.scale/bias/mean/var)."""
     from onnx import numpy_helper
 
     init = {t.name: numpy_helper.to_array(t) for t in onnx.load(path).graph.initializer}
-    net = denoise_net(np.random.default_rng(0), DENOISE_NET["depth"], DENOISE_NET["channels"])
+    depth = sum(1 for n in init if n.startswith("conv") and n.endswith(".W"))
+    net = denoise_net(np.random.default_rng(0), depth, init["conv0.W"].shape[0])
     for i, layer in enumerate(net.layers):
         if isinstance(layer, nn.Conv2d):
             layer.params["W"] = np.ascontiguousarray(init[f"conv{i}.W"].transpose(2, 3, 1, 0)).astype(np.float32)
@@ -330,25 +432,32 @@ def load_denoise_net(path):
     return net
 
 
-def train_denoise(stage1=None):
-    """Stage 1 from the seed (or, with `stage1`, its weights read from an ONNX file that stage 1
-    wrote, e.g. the first committed model), then stage 2; writes models/denoise.*."""
+def train_denoise(start=None, after_stage=0):
+    """Stage 1 from the seed, then stages 2 and 3; or, with `start` (an ONNX file this script
+    wrote at the end of stage `after_stage`, e.g. a committed model), the stages after it.
+    Writes models/denoise.*."""
     imgs = training_photos()
     print(f"{len(imgs)} training photos, {sum(i.size for i in imgs) / 1e6:.1f} Mpixels")
-    s1, s2 = DENOISE_STAGES
-    if stage1:
-        net = load_denoise_net(stage1)
-        print(f"stage 1: weights from {stage1}")
+    if start:
+        net = load_denoise_net(start)
+        print(f"stages 1..{after_stage}: weights from {start}")
     else:
-        rng = np.random.default_rng(s1["seed"])
-        net = denoise_net(rng, DENOISE_NET["depth"], DENOISE_NET["channels"])
-        train_stage(net, imgs, s1, rng, "stage 1")
-    train_stage(net, imgs, s2, np.random.default_rng(s2["seed"]), "stage 2")
-    model = export.to_onnx(net, (1, None, None), "residual", "denoise",
-                           "Fovea DnCNN-style blind gray denoiser (sigma 0..0.2), training/train.py denoise")
+        net = denoise_net(np.random.default_rng(DENOISE_STAGES[0]["seed"]), DENOISE_START["depth"],
+                          DENOISE_START["channels"])
+    for n, stage in enumerate(DENOISE_STAGES, start=1):
+        if n <= after_stage:
+            continue
+        rng = np.random.default_rng(stage["seed"])
+        if n == 1:
+            denoise_net(rng, DENOISE_START["depth"], DENOISE_START["channels"])  # same draws as the net
+        if stage["depth"] > len([layer for layer in net.layers if isinstance(layer, nn.Conv2d)]):
+            net = grow_denoise_net(net, imgs, rng)
+            print(f"stage {n}: grown to {stage['depth']} layers")
+        train_stage(net, imgs, stage, rng, f"stage {n}")
+    model = denoise_onnx(net)
     os.makedirs(MODELS, exist_ok=True)
     onnx.save(model, os.path.join(MODELS, "denoise.onnx"))
-    evaluate_denoise(model, f"read from {stage1} (--stage1)" if stage1 else "trained from the seed")
+    evaluate_denoise(model, f"read from {start} (--after-stage {after_stage})" if start else "trained from the seed")
 
 
 PEER = ("skimage.restoration.denoise_wavelet BayesShrink, soft, rescale_sigma; best of wavelet db1 "
@@ -404,8 +513,8 @@ def evaluate_denoise(model, stage1_note=None):
         "architecture": f"DnCNN-style: {DENOISE_NET['depth']} conv 3x3 layers, {DENOISE_NET['channels']} channels, "
                         f"batch-norm on the {DENOISE_NET['depth'] - 2} inner, predicts the noise (output = input - net(input)); "
                         f"receptive field {2 * DENOISE_NET['depth'] + 1}x{2 * DENOISE_NET['depth'] + 1}",
-        "training_data": f"random {DENOISE_NET['patch']}x{DENOISE_NET['patch']} patches (rot90/flip), batches of "
-                         f"{DENOISE_NET['batch']}, of the gray photos under ../shared/data " + ", ".join(TRAIN_DIRS)
+        "training_data": "random patches (size and batch per stage; rot90/flip) of the gray photos under "
+                         "../shared/data " + ", ".join(TRAIN_DIRS)
                          + " (nearly flat or smaller than 64 px skipped); position uniform in the photo",
         "noise": "additive N(0, sigma^2) per patch",
         "optimiser": "Adam per stage (fresh moments), rate cosine-decayed from lr to 0, MSE on the predicted noise",
@@ -415,7 +524,8 @@ def evaluate_denoise(model, stage1_note=None):
                                "mid": "sigma half uniform in 0..0.2, half triangular(0, 0.1, 0.2)"}[s["sigma"]])
                    for s in DENOISE_STAGES],
         "iterations": sum(s["iterations"] for s in DENOISE_STAGES),
-        **({"stage1_weights": stage1_note} if stage1_note else {}),
+        "growth": "stage 3 starts by inserting identity conv-BN-ReLU blocks after inner blocks " + str(GROW_AFTER) + " (grow_denoise_net)",
+        **({"start_weights": stage1_note} if stage1_note else {}),
     })
 
 
@@ -486,15 +596,63 @@ def gradcheck():
     assert worst < 1e-4, worst
 
 
+def jaxcheck():
+    """JAX's gradients (training/jaxnet.py) against nn.py's backward on a small denoiser (4
+    layers, 8 channels, training-mode batch-norm) and the same loss; and JAX's running
+    statistics against nn.py's after one step."""
+    import jax
+    import jax.numpy as jnp
+
+    import jaxnet
+
+    rng = np.random.default_rng(3)
+    net = denoise_net(rng, 4, 8)
+    x = rng.random((3, 12, 12, 1)).astype(np.float32)
+    noise = (rng.standard_normal(x.shape) * 0.1).astype(np.float32)
+    train, run = jaxnet.params_of(net)
+    net.zero_grad()
+    r = net.forward(x + noise, train=True)
+    net.backward((2 * (r - noise) / r.size).astype(np.float32))
+    m, v, t = jaxnet.adam_state(train)
+    # lr 0: the step leaves the weights and returns the loss; the gradients come from value_and_grad.
+    step = jaxnet.make_step(net)
+    _, run2, m2, _, _, loss = step(train, run, m, v, t, np.float32(0.0), x + noise, noise)
+    worst = abs(float(loss) - float(((r - noise) ** 2).mean())) / float(((r - noise) ** 2).mean())
+    # A conv bias just before a batch-norm has a gradient of exactly 0 in exact arithmetic
+    # (the normalisation removes per-channel constants), so errors are relative to the largest
+    # gradient entry of the net, not of that tensor.
+    scale = max(float(np.abs(g).max()) for layer in net.layers for g in layer.grads.values())
+    for layer, gm in zip(net.layers, m2):
+        for k, g in layer.grads.items():
+            gj = np.asarray(gm[k]) / 0.1  # m after one step = (1 - b1) * g
+            err = np.abs(gj - g).max() / max(np.abs(g).max(), 1e-3 * scale)
+            print(f"{type(layer).__name__}.{k}: relative error {err:.2e}")
+            worst = max(worst, err)
+    for layer, rj in zip(net.layers, run2):
+        if rj is not None:
+            worst = max(worst, float(np.abs(np.asarray(rj[0]) - layer.mean).max()),
+                        float(np.abs(np.asarray(rj[1]) - layer.var).max() / np.abs(layer.var).max()))
+    del jax, jnp
+    print(f"worst {worst:.2e}")
+    assert worst < 1e-3, worst
+
+
 if __name__ == "__main__":
     what = sys.argv[1] if len(sys.argv) > 1 else ""
     if what == "digits":
         train_digits()
     elif what == "denoise":
-        train_denoise(sys.argv[3] if sys.argv[2:3] == ["--stage1"] else None)
+        # --after-stage N FILE: FILE is the net at the end of stage N (e.g. 2: the model of
+        # commit 4bb2270, `git show 4bb2270:models/denoise.onnx`).
+        if sys.argv[2:3] == ["--after-stage"]:
+            train_denoise(sys.argv[4], int(sys.argv[3]))
+        else:
+            train_denoise()
     elif what == "denoise-eval":
         evaluate_denoise(onnx.load(os.path.join(MODELS, "denoise.onnx")))
     elif what == "gradcheck":
         gradcheck()
+    elif what == "jaxcheck":
+        jaxcheck()
     else:
         sys.exit(__doc__)
