@@ -4,7 +4,7 @@
     python3 training/train.py denoise    # stages 1 and 2 (numpy, 8 layers, 1500 + 600
                                          # iterations, ~10 min of one idle core), then stage 3
                                          # (JAX: grown to 12 layers, 1600 iterations on 40x40
-                                         # patches, ~25 min of the 2 cores when idle)
+                                         # patches: 47 min here beside three builds)
     python3 training/train.py denoise --after-stage 2 FILE.onnx  # stage 3 only, from the net
                                          # stage 2 wrote (the model of commit 4bb2270:
                                          # `git show 4bb2270:models/denoise.onnx > FILE.onnx`)
