@@ -156,6 +156,17 @@ pub fn unit_to_byte(v: f32) -> u8 {
     (v.clamp(0.0, 1.0) * 255.0).round() as u8
 }
 
+/// `round(clamp(v, 0, 255))` of a value in levels (NaN as 0): [`unit_to_byte`] without the
+/// scale, written so that a loop over it vectorises (the saturating `f32 as u8` conversion
+/// does not: it is scalarised lane by lane).
+#[inline(always)]
+pub fn level_to_byte(v: f32) -> u8 {
+    // `max` / `min` return the non-NaN operand, so NaN becomes 0.
+    let r = v.max(0.0).min(255.0).round();
+    // SAFETY: `r` is finite and in [0, 255], so it fits an i32.
+    (unsafe { r.to_int_unchecked::<i32>() }) as u8
+}
+
 /// Parallel chunk length for the conversions (large enough to amortise scheduling).
 const CHUNK: usize = 1 << 16;
 
@@ -303,6 +314,17 @@ mod tests {
         }
         let img = Image::from_vec(4, 1, 1, vec![-1.0, 2.0, f32::NAN, 0.6 / 255.0]).unwrap();
         assert_eq!(Image8::from_f32_rounded(&img).data(), &[0, 255, 0, 1]);
+        for (v, b) in [
+            (-3.0, 0),
+            (0.49, 0),
+            (0.5, 1),
+            (127.5, 128),
+            (254.6, 255),
+            (300.0, 255),
+        ] {
+            assert_eq!(level_to_byte(v), b, "{v}");
+        }
+        assert_eq!(level_to_byte(f32::NAN), 0);
         assert!(Image8::from_vec(2, 2, 1, vec![0; 3]).is_err());
         assert!(Image8::from_vec(2, 2, 0, vec![]).is_err());
     }

@@ -15,7 +15,7 @@ use crate::http::with_image::WithImage;
 use crate::kernels::Image;
 use crate::kernels::Padding;
 use crate::kernels::features::edges::{CannyParams, THRESHOLD, canny, canny8};
-use crate::kernels::filter::derivative::{DerivativeOperator, THETA, gradient};
+use crate::kernels::filter::derivative::{DerivativeOperator, THETA, gradient, gradient_polar};
 use crate::kernels::filter::gaussian::SIGMA;
 use crate::kernels::filter::{GrayWeights, grayscale};
 
@@ -182,8 +182,7 @@ impl Operation for Derivative {
         let p = req.params.validate()?;
         let img = ctx.decode("image", &req.image)?;
         let (g, mag, ori, dir) = ctx.kernel(|stop| {
-            let g = gradient(&*gray(&img)?, p.op, p.padding, stop)?;
-            let (m, o) = (g.magnitude(), g.orientation());
+            let (g, m, o) = gradient_polar(&*gray(&img)?, p.op, p.padding, stop)?;
             let d = p.theta.map(|t| g.directional(t));
             Ok((g, m, o, d))
         })?;

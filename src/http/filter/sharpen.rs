@@ -17,7 +17,9 @@ use crate::kernels::filter::gaussian8::MAX_SIGMA8;
 use crate::kernels::filter::unsharp::{
     AMOUNT, THRESHOLD, UnsharpParams, unsharp_mask, unsharp_mask8,
 };
-use crate::kernels::warp::translate::{Interpolation, SHIFT, TranslateParams, translate};
+use crate::kernels::warp::translate::{
+    Interpolation, SHIFT, TranslateParams, translate, translate8,
+};
 
 /// Unsharp-mask parameters (the request beside `image`; every channel is sharpened).
 #[derive(Debug, Deserialize, ToSchema)]
@@ -169,10 +171,18 @@ impl Operation for Translate {
             interpolation,
             padding,
         };
-        let img = ctx.decode("image", &req.image)?;
-        let out = ctx.kernel(|stop| translate(&img, &params, stop))?;
+        // 8-bit in and out: the taps on the bytes (within one level of the float path).
+        let eight_bit =
+            ctx.main_output_is_8bit(ImageKind::Unit) && params.padding.constant_is_8bit();
+        let img = ctx.decode_any("image", &req.image)?;
+        let out = ctx.kernel_u8_or_f32(
+            img,
+            eight_bit,
+            |img, stop| translate8(img, &params, stop),
+            |img, stop| translate(img, &params, stop),
+        )?;
         Ok(FilteredImage {
-            image: ctx.main_image("image", &out, ImageKind::Unit)?,
+            image: ctx.main_image_any("image", &out, ImageKind::Unit)?,
         })
     }
 }

@@ -254,17 +254,163 @@ pub fn convert(img: &Image, from: ColorSpace, to: ColorSpace) -> Result<Image, K
 
 /// [`convert`], with sRGB to L*a*b* evaluated in `f32` ([`lab_planes`]: the exact sRGB table
 /// on the 8-bit grid, the formula elsewhere, a Halley cube root; within 1e-3 of [`convert`],
-/// tested) across both cores; every other pair of spaces as [`convert`].
+/// tested) across both cores, written interleaved row by row (the same values as
+/// [`lab_planes`]); every other pair of spaces as [`convert`].
 pub fn convert_fast(img: &Image, from: ColorSpace, to: ColorSpace) -> Result<Image, KernelError> {
+    use rayon::prelude::*;
     if (from, to) != (ColorSpace::Rgb, ColorSpace::Lab) || img.channels() != 3 {
         return convert(img, from, to);
     }
-    let [l, a, b] = lab_planes(img)?;
-    let mut out = img.clone();
-    for (((px, l), a), b) in out.data_mut().chunks_exact_mut(3).zip(l).zip(a).zip(b) {
-        px.copy_from_slice(&[l, a, b]);
+    let (w, h) = img.dims();
+    let mut out = vec![0f32; w * h * 3];
+    if w > 0 {
+        let lab = LabRows::new();
+        let isa = crate::kernels::cpu::isa();
+        out.par_chunks_mut(3 * w)
+            .zip(img.data().par_chunks(3 * w))
+            .for_each_init(
+                || LabScratch::new(w),
+                |sc, (o, src)| {
+                    isa.run(
+                        #[inline(always)]
+                        || {
+                            lab.row(src, 3, sc);
+                            for (((px, &l), &a), &b) in
+                                o.chunks_exact_mut(3).zip(&sc.l).zip(&sc.a).zip(&sc.b)
+                            {
+                                px[0] = l;
+                                px[1] = a;
+                                px[2] = b;
+                            }
+                        },
+                    )
+                },
+            );
     }
-    Ok(out)
+    Image::from_vec(w, h, 3, out)
+}
+
+/// The tables and constants of the `f32` sRGB to L*a*b* conversion ([`lab_planes`]).
+struct LabRows {
+    lut: [f32; 256],
+    m: [[f32; 3]; 3],
+    white: [f32; 3],
+}
+
+/// Per-worker rows of [`LabRows::row`]: the 8-bit levels, linear R, G, B, then L, a, b.
+struct LabScratch {
+    idx: Vec<u8>,
+    r: Vec<f32>,
+    g: Vec<f32>,
+    b: Vec<f32>,
+    l: Vec<f32>,
+    a: Vec<f32>,
+}
+
+impl LabScratch {
+    fn new(w: usize) -> Self {
+        let z = || vec![0f32; w];
+        Self {
+            idx: vec![0; 3 * w],
+            r: z(),
+            g: z(),
+            b: z(),
+            l: z(),
+            a: z(),
+        }
+    }
+}
+
+impl LabRows {
+    fn new() -> Self {
+        Self {
+            lut: std::array::from_fn(|k| srgb_to_linear(k as f64 / 255.0) as f32),
+            m: XYZ_FROM_RGB.map(|r| r.map(|v| v as f32)),
+            white: D65.map(|v| v as f32),
+        }
+    }
+
+    /// The linear value of an sRGB sample: the table on the 8-bit grid (`v = k / 255` exactly),
+    /// the formula elsewhere.
+    #[inline(always)]
+    fn lin(&self, v: f32) -> f32 {
+        let k = (v * 255.0).round();
+        if (0.0..=255.0).contains(&k) && k / 255.0 == v {
+            self.lut[k as usize]
+        } else {
+            srgb_to_linear(f64::from(v)) as f32
+        }
+    }
+
+    /// L, a, b of one row of `w` pixels (`c` = 1 gray or 3 RGB samples each) into `sc.l`,
+    /// `sc.a` and `sc.b` (the last reuses the linear blue row). The grid test runs vectorised,
+    /// the table reads are plain loads, off-grid samples take [`LabRows::lin`].
+    #[inline(always)]
+    fn row(&self, src: &[f32], c: usize, sc: &mut LabScratch) {
+        let w = sc.r.len();
+        let src = &src[..w * c];
+        let mut off = false;
+        for (i, &v) in sc.idx.iter_mut().zip(src) {
+            let k = (v * 255.0).round();
+            // `&`, not `&&`: no branch in the loop.
+            #[allow(clippy::manual_range_contains)]
+            let ok = (k >= 0.0) & (k <= 255.0) & (k / 255.0 == v);
+            off |= !ok;
+            *i = if ok { k as u8 } else { 0 };
+        }
+        let idx = &sc.idx[..w * c];
+        if c == 3 {
+            for (((p, r), g), b) in idx
+                .chunks_exact(3)
+                .zip(sc.r.iter_mut())
+                .zip(sc.g.iter_mut())
+                .zip(sc.b.iter_mut())
+            {
+                *r = self.lut[usize::from(p[0])];
+                *g = self.lut[usize::from(p[1])];
+                *b = self.lut[usize::from(p[2])];
+            }
+            if off {
+                for (x, p) in src.chunks_exact(3).enumerate() {
+                    sc.r[x] = self.lin(p[0]);
+                    sc.g[x] = self.lin(p[1]);
+                    sc.b[x] = self.lin(p[2]);
+                }
+            }
+        } else {
+            for (r, &p) in sc.r.iter_mut().zip(idx) {
+                *r = self.lut[usize::from(p)];
+            }
+            if off {
+                for (r, &v) in sc.r.iter_mut().zip(src) {
+                    *r = self.lin(v);
+                }
+            }
+            sc.g.copy_from_slice(&sc.r);
+            sc.b.copy_from_slice(&sc.r);
+        }
+        let (m, white) = (&self.m, &self.white);
+        let f = |t: f32| -> f32 {
+            // Both sides computed, one selected (vectorises); cbrt_pos is exact for t > 0.
+            let lin = 7.787 * t + 16.0 / 116.0;
+            let cube = cbrt_pos(t);
+            if t > 0.008856 { cube } else { lin }
+        };
+        for ((((&r, &g), b), l), a) in
+            sc.r.iter()
+                .zip(&sc.g)
+                .zip(sc.b.iter_mut())
+                .zip(sc.l.iter_mut())
+                .zip(sc.a.iter_mut())
+        {
+            let fx = f((m[0][0] * r + m[0][1] * g + m[0][2] * *b) / white[0]);
+            let fy = f((m[1][0] * r + m[1][1] * g + m[1][2] * *b) / white[1]);
+            let fz = f((m[2][0] * r + m[2][1] * g + m[2][2] * *b) / white[2]);
+            *l = 116.0 * fy - 16.0;
+            *a = 500.0 * (fx - fy);
+            *b = 200.0 * (fy - fz);
+        }
+    }
 }
 
 /// CIE L*a*b* of a gray (1 channel, replicated to R = G = B) or RGB image as three planes
@@ -273,7 +419,7 @@ pub fn convert_fast(img: &Image, from: ColorSpace, to: ColorSpace) -> Result<Ima
 /// colour models). The sRGB linearisation is a 256-entry table for samples on the 8-bit grid
 /// (`v = k / 255`, what an 8-bit file decodes to) and the exact formula otherwise; the cube root
 /// is two Halley steps from a bit-level guess. Agrees with [`convert`] within 1e-3 (tested).
-/// Rows are converted in parallel.
+/// Rows are converted in parallel, each vectorised for the CPU's widest tier.
 pub fn lab_planes(img: &Image) -> Result<[Vec<f32>; 3], KernelError> {
     use rayon::prelude::*;
     let c = img.channels();
@@ -283,68 +429,45 @@ pub fn lab_planes(img: &Image) -> Result<[Vec<f32>; 3], KernelError> {
             format!("needs 1 (gray) or 3 (RGB) channels, got {c}"),
         ));
     }
-    let lut: Vec<f32> = (0..256)
-        .map(|k| srgb_to_linear(f64::from(k) / 255.0) as f32)
-        .collect();
-    let lin = |v: f32| -> f32 {
-        let k = (v * 255.0).round();
-        if (0.0..=255.0).contains(&k) && k / 255.0 == v {
-            lut[k as usize]
-        } else {
-            srgb_to_linear(f64::from(v)) as f32
-        }
-    };
-    let m = XYZ_FROM_RGB.map(|r| r.map(|v| v as f32));
-    let white = D65.map(|v| v as f32);
-    let f = |t: f32| -> f32 {
-        if t > 0.008856 {
-            cbrt_fast(t)
-        } else {
-            7.787 * t + 16.0 / 116.0
-        }
-    };
     let (w, h) = img.dims();
     let n = w * h;
     let mut planes = [vec![0.0f32; n], vec![0.0f32; n], vec![0.0f32; n]];
+    if w == 0 {
+        return Ok(planes);
+    }
+    let lab = LabRows::new();
+    let isa = crate::kernels::cpu::isa();
     let [pl, pa, pb] = &mut planes;
-    let rows = w.max(1);
-    pl.par_chunks_mut(rows)
-        .zip(pa.par_chunks_mut(rows))
-        .zip(pb.par_chunks_mut(rows))
-        .enumerate()
-        .for_each(|(y, ((lr, ar), br))| {
-            let src = img.row(y);
-            for x in 0..w {
-                let (r, g, b) = if c == 3 {
-                    (lin(src[3 * x]), lin(src[3 * x + 1]), lin(src[3 * x + 2]))
-                } else {
-                    let v = lin(src[x]);
-                    (v, v, v)
-                };
-                let fx = f((m[0][0] * r + m[0][1] * g + m[0][2] * b) / white[0]);
-                let fy = f((m[1][0] * r + m[1][1] * g + m[1][2] * b) / white[1]);
-                let fz = f((m[2][0] * r + m[2][1] * g + m[2][2] * b) / white[2]);
-                lr[x] = 116.0 * fy - 16.0;
-                ar[x] = 500.0 * (fx - fy);
-                br[x] = 200.0 * (fy - fz);
-            }
-        });
+    pl.par_chunks_mut(w)
+        .zip(pa.par_chunks_mut(w))
+        .zip(pb.par_chunks_mut(w))
+        .zip(img.data().par_chunks(w * c))
+        .for_each_init(
+            || LabScratch::new(w),
+            |sc, (((lr, ar), br), src)| {
+                isa.run(
+                    #[inline(always)]
+                    || lab.row(src, c, sc),
+                );
+                lr.copy_from_slice(&sc.l);
+                ar.copy_from_slice(&sc.a);
+                br.copy_from_slice(&sc.b);
+            },
+        );
     Ok(planes)
 }
 
-/// Cube root of a positive finite `t`: a bit-level first guess (exponent divided by 3), then two
-/// Halley steps (cubic convergence: relative error below 1e-7 in `f32`).
-#[inline]
-fn cbrt_fast(t: f32) -> f32 {
-    if !(t.is_finite() && t > 0.0) {
-        return t.cbrt();
-    }
+/// Cube root of a positive `t` (finite or `+inf`): a bit-level first guess (exponent divided by
+/// 3), then two Halley steps (cubic convergence: relative error below 1e-7 in `f32`). Branch
+/// free, so loops over it vectorise; other inputs give an unspecified value.
+#[inline(always)]
+fn cbrt_pos(t: f32) -> f32 {
     let mut y = f32::from_bits(t.to_bits() / 3 + 709_921_077);
     for _ in 0..2 {
         let y3 = y * y * y;
         y *= (y3 + 2.0 * t) / (2.0 * y3 + t);
     }
-    y
+    if t == f32::INFINITY { t } else { y }
 }
 
 /// Accepted white-patch `percentile` (100 = the maximum).

@@ -22,6 +22,7 @@
 //! - directional derivative `I_theta = cos(theta) I_x + sin(theta) I_y` (same frame).
 
 use crate::kernels::Padding;
+use crate::kernels::border::source_index;
 use crate::kernels::filter::gaussian::{
     check_padding, check_sigma, gaussian_kernel_1d, gaussian_radius,
 };
@@ -212,6 +213,98 @@ pub fn gradient(
     Ok(Gradient { gx, gy })
 }
 
+/// [`gradient`] with [`Gradient::magnitude`] and [`Gradient::orientation`], `(gradient,
+/// magnitude, orientation)`. For Sobel and Scharr on a one-channel image the four planes come
+/// from one pass over the rows (both cores; each row's three padded source rows in cache, the
+/// 3x3 sums, `hypot` and [`atan2_fast`] vectorised for the CPU's widest tier): `I_x` and `I_y`
+/// equal [`gradient`]'s up to `f32` rounding (the same taps, summed in another order; within
+/// 1e-5 of them, tested), the magnitude and orientation are those of these `I_x`, `I_y`. Other
+/// operators and colour images: the three calls.
+pub fn gradient_polar(
+    gray: &Image,
+    op: DerivativeOperator,
+    padding: Padding,
+    stop: Stop<'_>,
+) -> Result<(Gradient, Image, Image), KernelError> {
+    use rayon::prelude::*;
+    let (w, h, c) = (gray.width(), gray.height(), gray.channels());
+    let smooth = match op {
+        DerivativeOperator::Sobel => Some((1.0f32, 2.0f32)),
+        DerivativeOperator::Scharr => Some((3.0, 10.0)),
+        DerivativeOperator::Gaussian { .. } => None,
+    };
+    let Some((s0, s1)) = smooth.filter(|_| c == 1 && w > 0 && h > 0) else {
+        let g = gradient(gray, op, padding, stop)?;
+        let (m, o) = (g.magnitude(), g.orientation());
+        return Ok((g, m, o));
+    };
+    check_padding(padding)?;
+    let n = w * h;
+    let (mut gx, mut gy, mut mag, mut ori) =
+        (vec![0f32; n], vec![0f32; n], vec![0f32; n], vec![0f32; n]);
+    let isa = crate::kernels::cpu::isa();
+    const BAND: usize = 8;
+    gx.par_chunks_mut(w * BAND)
+        .zip(gy.par_chunks_mut(w * BAND))
+        .zip(
+            mag.par_chunks_mut(w * BAND)
+                .zip(ori.par_chunks_mut(w * BAND)),
+        )
+        .enumerate()
+        .try_for_each_init(
+            || vec![0f32; 3 * (w + 2)],
+            |ext, (band, ((bx, by), (bm, bo)))| {
+                stop.check()?;
+                let rows = bx.len() / w;
+                for k in 0..rows {
+                    let y = (band * BAND + k) as isize;
+                    for (j, e) in ext.chunks_exact_mut(w + 2).enumerate() {
+                        match source_index(y - 1 + j as isize, h, padding) {
+                            Some(r) => padding.extend_row(gray.row(r), 1, e),
+                            None => e.fill(padding.constant()),
+                        }
+                    }
+                    let r = k * w..(k + 1) * w;
+                    let (ox, oy) = (&mut bx[r.clone()], &mut by[r.clone()]);
+                    let (om, oo) = (&mut bm[r.clone()], &mut bo[r]);
+                    isa.run(
+                        #[inline(always)]
+                        || {
+                            let (a, rest) = ext.split_at(w + 2);
+                            let (b, cc) = rest.split_at(w + 2);
+                            let (a0, a1, a2) = (&a[..w], &a[1..w + 1], &a[2..w + 2]);
+                            let (b0, b2) = (&b[..w], &b[2..w + 2]);
+                            let (c0, c1, c2) = (&cc[..w], &cc[1..w + 1], &cc[2..w + 2]);
+                            let (ox, oy, om, oo) =
+                                (&mut ox[..w], &mut oy[..w], &mut om[..w], &mut oo[..w]);
+                            for x in 0..w {
+                                let dx = s0 * (a2[x] - a0[x])
+                                    + s1 * (b2[x] - b0[x])
+                                    + s0 * (c2[x] - c0[x]);
+                                let dy = (s0 * c0[x] + s1 * c1[x] + s0 * c2[x])
+                                    - (s0 * a0[x] + s1 * a1[x] + s0 * a2[x]);
+                                ox[x] = dx;
+                                oy[x] = dy;
+                                om[x] = hypot_f64(dx, dy);
+                                oo[x] = atan2_fast(dy, dx);
+                            }
+                        },
+                    );
+                }
+                Ok::<(), KernelError>(())
+            },
+        )?;
+    let img = |v| Image::from_vec(w, h, 1, v);
+    Ok((
+        Gradient {
+            gx: img(gx)?,
+            gy: img(gy)?,
+        },
+        img(mag)?,
+        img(ori)?,
+    ))
+}
+
 /// Second derivatives with Gaussian derivative filters of standard deviation `sigma`:
 /// `I_xx = d2 (rows) x g (columns)`, `I_xy = d1 x d1`, `I_yy = g x d2`.
 pub fn hessian(
@@ -241,6 +334,52 @@ mod tests {
 
     fn ramp(w: usize, h: usize, a: f32, b: f32) -> Image {
         Image::from_fn(w, h, 1, |x, y, _| a * x as f32 + b * y as f32)
+    }
+
+    #[test]
+    fn gradient_polar_is_gradient_magnitude_orientation() {
+        use crate::kernels::testutil::{noise, random_image8};
+        let paddings = [
+            Padding::Zero,
+            Padding::Constant(0.3),
+            Padding::Replicate,
+            Padding::Circular,
+            Padding::Reflect,
+            Padding::Symmetric,
+        ];
+        for (i, (w, h)) in [(1, 1), (2, 3), (17, 9), (40, 21)].into_iter().enumerate() {
+            let bytes = random_image8(w, h, 1, 5 + i as u64).to_f32();
+            for img in [bytes, noise(w, h, 1, 9 + i as u64)] {
+                for op in [DerivativeOperator::Sobel, DerivativeOperator::Scharr] {
+                    for padding in paddings {
+                        let (g, m, o) = gradient_polar(&img, op, padding, Stop::never()).unwrap();
+                        let want = gradient(&img, op, padding, Stop::never()).unwrap();
+                        let near = |a: &Image, b: &Image, tol: f32| {
+                            assert_eq!(a.dims(), b.dims());
+                            for (p, q) in a.data().iter().zip(b.data()) {
+                                assert!(
+                                    (p - q).abs() <= tol,
+                                    "{w}x{h} {op:?} {padding:?}: {p} vs {q}"
+                                );
+                            }
+                        };
+                        near(&g.gx, &want.gx, 1e-5);
+                        near(&g.gy, &want.gy, 1e-5);
+                        near(&m, &g.magnitude(), 0.0);
+                        near(&o, &g.orientation(), 0.0);
+                    }
+                }
+            }
+        }
+        // Gaussian and colour images take the three calls.
+        let img = noise(9, 7, 3, 1);
+        let op = DerivativeOperator::Gaussian { sigma: 1.2 };
+        let (g, m, _) = gradient_polar(&img, op, Padding::Reflect, Stop::never()).unwrap();
+        assert_eq!(
+            g,
+            gradient(&img, op, Padding::Reflect, Stop::never()).unwrap()
+        );
+        assert_eq!(m, g.magnitude());
     }
 
     #[test]

@@ -72,10 +72,14 @@ pub fn grayscale(img: &Image, weights: GrayWeights) -> Result<Image, KernelError
 /// Pixels per parallel band of the 8-bit pixelwise kernels.
 const BAND8: usize = 1 << 16;
 
-/// [`grayscale`] of an 8-bit RGB(A) image, rounded to 8 bits: exactly
-/// `unit_to_byte(grayscale(img.to_f32()))` (the same `f32` operations in the same order, so the
-/// bytes equal what the float path's 8-bit PNG holds), vectorised for the CPU's widest tier and
-/// split over both cores. A one-channel image is returned unchanged.
+/// [`grayscale`] of an 8-bit RGB(A) image, rounded to 8 bits, in integers: `mean` is
+/// `(R + G + B + 1) / 3` (exactly the float path rounded: a third is never a half), the lumas
+/// `(W_r R + W_g G + W_b B + 2^22) >> 23` with `W = round(2^23 w)` (`W_g` completing the sum to
+/// `2^23`, so gray stays gray). The lumas equal the float path rounded to 8 bits except where
+/// `255 v` lies within 2e-4 of a half level (the weights' quantisation, below 6.1e-5 levels, and
+/// the float path's own rounding decide those): within one level everywhere (tested).
+/// Vectorised for the CPU's widest tier and split over both cores. A one-channel image is
+/// returned unchanged.
 pub fn grayscale8(img: &Image8, weights: GrayWeights) -> Result<Image8, KernelError> {
     grayscale8_with(img, weights, cpu::isa())
 }
@@ -108,34 +112,47 @@ fn grayscale8_with(
     Image8::from_vec(w, h, 1, out)
 }
 
+/// The 23-bit fixed-point weights `[W_r, W_g, W_b]` of a luma, summing to `2^23`.
+fn fixed_weights(weights: GrayWeights) -> [u32; 3] {
+    let [wr, _, wb] = weights
+        .weights()
+        .map(|w| (f64::from(w) * f64::from(1u32 << 23)).round() as u32);
+    [wr, (1 << 23) - wr - wb, wb]
+}
+
 /// The gray bytes of `s` (`c` = 3 or 4 channels) into `o`.
 #[inline(always)]
 fn gray_run(o: &mut [u8], s: &[u8], c: usize, weights: GrayWeights) {
     #[inline(always)]
-    fn unit(k: u8) -> f32 {
-        f32::from(k) / 255.0
+    fn mean(p: &[u8]) -> u8 {
+        let s = u16::from(p[0]) + u16::from(p[1]) + u16::from(p[2]);
+        ((s + 1) / 3) as u8
+    }
+    #[inline(always)]
+    fn luma(p: &[u8], [wr, wg, wb]: [u32; 3]) -> u8 {
+        let v = wr * u32::from(p[0]) + wg * u32::from(p[1]) + wb * u32::from(p[2]) + (1 << 22);
+        (v >> 23) as u8
     }
     if weights == GrayWeights::Mean {
-        // `Image::to_gray_mean`: the channel sum from 0, divided by 3.
         if c == 3 {
             for (d, p) in o.iter_mut().zip(s.chunks_exact(3)) {
-                *d = unit_to_byte((((0.0 + unit(p[0])) + unit(p[1])) + unit(p[2])) / 3.0);
+                *d = mean(p);
             }
         } else {
             for (d, p) in o.iter_mut().zip(s.chunks_exact(4)) {
-                *d = unit_to_byte((((0.0 + unit(p[0])) + unit(p[1])) + unit(p[2])) / 3.0);
+                *d = mean(p);
             }
         }
         return;
     }
-    let [wr, wg, wb] = weights.weights();
+    let w = fixed_weights(weights);
     if c == 3 {
         for (d, p) in o.iter_mut().zip(s.chunks_exact(3)) {
-            *d = unit_to_byte(wr * unit(p[0]) + wg * unit(p[1]) + wb * unit(p[2]));
+            *d = luma(p, w);
         }
     } else {
         for (d, p) in o.iter_mut().zip(s.chunks_exact(4)) {
-            *d = unit_to_byte(wr * unit(p[0]) + wg * unit(p[1]) + wb * unit(p[2]));
+            *d = luma(p, w);
         }
     }
 }
@@ -154,13 +171,58 @@ pub fn lut8(img: &Image8, curve: &Curve, mode: LutMode) -> Option<Result<Image8,
     let mut out = vec![0u8; img.data().len()];
     out.par_chunks_mut(BAND8 * 4)
         .zip(img.data().par_chunks(BAND8 * 4))
-        .for_each(|(o, s)| {
-            for (d, &k) in o.iter_mut().zip(s) {
-                *d = table[usize::from(k)];
-            }
-        });
+        .for_each(|(o, s)| lut_bytes(&table, s, o));
     let (w, h) = img.dims();
     Some(Image8::from_vec(w, h, img.channels(), out))
+}
+
+/// `dst[i] = table[src[i]]`: 64 bytes an instruction pair with AVX-512 VBMI (two 128-byte
+/// halves of the table by `vpermi2b`, chosen by the index's top bit), else byte by byte; the
+/// same bytes either way.
+fn lut_bytes(table: &[u8; 256], src: &[u8], dst: &mut [u8]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512vbmi") && cpu::isa() >= cpu::Isa::Avx512 {
+        // SAFETY: the features were detected just above.
+        unsafe { lut_bytes_vbmi(table, src, dst) };
+        return;
+    }
+    lut_bytes_scalar(table, src, dst);
+}
+
+fn lut_bytes_scalar(table: &[u8; 256], src: &[u8], dst: &mut [u8]) {
+    for (d, &k) in dst.iter_mut().zip(src) {
+        *d = table[usize::from(k)];
+    }
+}
+
+/// # Safety
+/// The CPU must have AVX-512 F, BW and VBMI.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vbmi")]
+unsafe fn lut_bytes_vbmi(table: &[u8; 256], src: &[u8], dst: &mut [u8]) {
+    use std::arch::x86_64::*;
+    let n = src.len().min(dst.len());
+    // SAFETY: every load and store below covers bytes inside `table`, `src[..n]`, `dst[..n]`.
+    unsafe {
+        let t = table.as_ptr().cast::<__m512i>();
+        let (t0, t1, t2, t3) = (
+            _mm512_loadu_si512(t.cast()),
+            _mm512_loadu_si512(t.add(1).cast()),
+            _mm512_loadu_si512(t.add(2).cast()),
+            _mm512_loadu_si512(t.add(3).cast()),
+        );
+        let mut i = 0;
+        while i + 64 <= n {
+            let k = _mm512_loadu_si512(src.as_ptr().add(i).cast());
+            // Indices' low 7 bits pick within a half; bit 7 picks the half.
+            let lo = _mm512_permutex2var_epi8(t0, k, t1);
+            let hi = _mm512_permutex2var_epi8(t2, k, t3);
+            let r = _mm512_mask_blend_epi8(_mm512_movepi8_mask(k), lo, hi);
+            _mm512_storeu_si512(dst.as_mut_ptr().add(i).cast(), r);
+            i += 64;
+        }
+        lut_bytes_scalar(table, &src[i..n], &mut dst[i..n]);
+    }
 }
 
 /// A tone curve for [`lut`].
@@ -387,16 +449,41 @@ mod tests {
     }
 
     #[test]
-    fn grayscale8_equals_the_float_path_rounded_on_every_isa() {
+    fn lut_bytes_vector_path_is_the_table() {
+        let table: [u8; 256] = std::array::from_fn(|k| (k as u8).wrapping_mul(37) ^ 0x5a);
+        let src: Vec<u8> = (0..1000u32).map(|i| (i * 7919 % 256) as u8).collect();
+        for n in [0, 1, 63, 64, 65, 200, 1000] {
+            let mut got = vec![0u8; n];
+            lut_bytes(&table, &src[..n], &mut got);
+            let want: Vec<u8> = src[..n].iter().map(|&k| table[usize::from(k)]).collect();
+            assert_eq!(got, want, "{n}");
+        }
+    }
+
+    #[test]
+    fn grayscale8_is_the_float_path_rounded_but_at_halves_on_every_isa() {
         for (w, h) in [(1, 1), (37, 23), (300, 251)] {
             for c in [1, 3, 4] {
                 let img = bytes(w, h, c, (w * 31 + c) as u32);
                 for weights in [GrayWeights::Mean, GrayWeights::Rec601, GrayWeights::Rec709] {
                     let want =
                         Image8::from_f32_rounded(&grayscale(&img.to_f32(), weights).unwrap());
+                    let float = grayscale(&img.to_f32(), weights).unwrap();
                     for isa in cpu::available() {
                         let got = grayscale8_with(&img, weights, isa).unwrap();
-                        assert_eq!(got, want, "{w}x{h}x{c} {weights:?} {isa:?}");
+                        assert_eq!(got.dims(), want.dims());
+                        for ((&g, &r), &v) in got.data().iter().zip(want.data()).zip(float.data()) {
+                            if g != r {
+                                // Only the lumas, only at a half level.
+                                let t = v * 255.0;
+                                assert!(
+                                    weights != GrayWeights::Mean
+                                        && g.abs_diff(r) == 1
+                                        && (t - t.floor() - 0.5).abs() < 2e-4,
+                                    "{w}x{h}x{c} {weights:?} {isa:?}: {g} vs {v}"
+                                );
+                            }
+                        }
                     }
                 }
             }

@@ -10,7 +10,7 @@ use crate::kernels::cpu;
 use crate::kernels::filter::gaussian::SIGMA;
 use crate::kernels::filter::gaussian::gaussian_blur;
 use crate::kernels::filter::gaussian8::gaussian_blur8;
-use crate::kernels::image8::unit_to_byte;
+use crate::kernels::image8::level_to_byte;
 use crate::kernels::range::Range;
 use crate::kernels::{Image, Image8, KernelError, Stop};
 
@@ -71,9 +71,11 @@ pub fn unsharp_mask(
 /// the weighted sum rounded): the blur is [`gaussian_blur8`] (OpenCV's 8-bit kernel size and
 /// fixed point; `sigma` at most
 /// [`MAX_SIGMA8`](crate::kernels::filter::gaussian8::MAX_SIGMA8), `padding` with an 8-bit constant), then
-/// `unit_to_byte(v + a (v - g))` per sample with `v`, `g` the input and blurred levels over
-/// 255 (the float path's formula and threshold test). Differs from the float path rounded by
-/// at most `1 + a` levels (the blurs differ by less than one level). Vectorised, both cores.
+/// per sample, in levels (`k` the input byte, `g` the blurred one, `d = k - g`),
+/// `round(clamp(k + a d, 0, 255))` where `|d| > 255 threshold` (or `threshold = 0`), else `k`:
+/// the float path's formula and threshold test on `k / 255`, `g / 255` scaled by 255, computed
+/// in `f32` without a division (vectorised). Differs from the float path rounded by at most
+/// `1 + a` levels (the blurs differ by less than one level). Vectorised, both cores.
 pub fn unsharp_mask8(
     img: &Image8,
     params: &UnsharpParams,
@@ -85,6 +87,7 @@ pub fn unsharp_mask8(
     THRESHOLD.check("threshold", params.threshold)?;
     let mut out = gaussian_blur8(img, params.sigma, params.sigma, params.padding, stop)?;
     let (a, t) = (params.amount, params.threshold);
+    let t255 = t * 255.0;
     let isa = cpu::isa();
     out.data_mut()
         .par_chunks_mut(1 << 16)
@@ -94,14 +97,16 @@ pub fn unsharp_mask8(
                 #[inline(always)]
                 || {
                     for (o, &k) in o.iter_mut().zip(s) {
-                        let v = f32::from(k) / 255.0;
-                        let detail = v - f32::from(*o) / 255.0;
-                        let r = if detail.abs() > t || t == 0.0 {
-                            v + a * detail
+                        let v = f32::from(k);
+                        let d = v - f32::from(*o);
+                        let sharp = v + a * d;
+                        // `|`, not `||`, and a select: no branch, so the loop vectorises.
+                        let r = if (d.abs() > t255) | (t == 0.0) {
+                            sharp
                         } else {
                             v
                         };
-                        *o = unit_to_byte(r);
+                        *o = level_to_byte(r);
                     }
                 },
             )
@@ -113,6 +118,7 @@ pub fn unsharp_mask8(
 mod tests {
     use super::*;
     use crate::kernels::filter::gaussian::gaussian_blur;
+    use crate::kernels::image8::unit_to_byte;
 
     #[test]
     fn unsharp8_is_blur8_then_the_formula_and_near_the_float_path() {
@@ -142,14 +148,24 @@ mod tests {
                     .zip(img.data().iter().zip(blur.data()))
                     .zip(float.data())
                 {
-                    let (vf, bf) = (f32::from(v) / 255.0, f32::from(b) / 255.0);
-                    let d = vf - bf;
-                    let want = if d.abs() > threshold || threshold == 0.0 {
-                        vf + amount * d
+                    // The formula in exact arithmetic, on levels.
+                    let (vf, bf) = (f64::from(v), f64::from(b));
+                    let (d, t255) = (vf - bf, f64::from(threshold) * 255.0);
+                    let want = if d.abs() > t255 || threshold == 0.0 {
+                        vf + f64::from(amount) * d
                     } else {
                         vf
                     };
-                    assert_eq!(g, unit_to_byte(want));
+                    let want = want.clamp(0.0, 255.0);
+                    let tie = (want - want.floor() - 0.5).abs() < 1e-4;
+                    let edge = threshold > 0.0 && (d.abs() - t255).abs() < 1e-3;
+                    if tie || edge {
+                        assert!(
+                            f64::from(g) >= want.floor() - 1.0 && f64::from(g) <= want.ceil() + 1.0
+                        );
+                    } else {
+                        assert_eq!(f64::from(g), want.round(), "{w}x{h}x{c} {p:?}: {v} {b}");
+                    }
                     let diff = (i32::from(g) - i32::from(unit_to_byte(f))).abs();
                     // The thresholded test may flip where |detail| is near the threshold.
                     if threshold == 0.0 {

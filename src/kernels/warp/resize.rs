@@ -22,7 +22,7 @@
 use rayon::prelude::*;
 
 use crate::kernels::cpu;
-use crate::kernels::image8::unit_to_byte;
+use crate::kernels::image8::level_to_byte;
 use crate::kernels::range::Range;
 use crate::kernels::{Image, Image8, KernelError, Stop};
 
@@ -293,9 +293,14 @@ pub fn resize(
     Ok(out)
 }
 
-/// [`resize`] of an 8-bit image, rounded to 8 bits: the float path's arithmetic on the bytes'
-/// levels `k / 255` (the same operations in the same order), each output `unit_to_byte`d, so the
-/// bytes are what the float path's 8-bit PNG holds; it reads and writes a quarter of the bytes.
+/// [`resize`] of an 8-bit image, rounded to 8 bits, on the byte levels `k` in `f32` with the
+/// same taps, in the other order: each output row is first the column taps over whole source
+/// rows (contiguous, vectorised), then the per-column taps on that one row (RGB and RGBA pixels
+/// as 4-lane vectors), then `round(clamp(v, 0, 255))`. Rows over both cores; it reads the
+/// source once and writes each output byte once. The sum is the float path's up to `f32`
+/// rounding, so the bytes equal the float path rounded to 8 bits except where the exact value
+/// lies within that rounding of a half level, where either may round the other way: within
+/// one level everywhere (tested).
 pub fn resize8(
     img: &Image8,
     width: usize,
@@ -308,28 +313,73 @@ pub fn resize8(
     if (sw, sh) == (width, height) {
         return Ok(img.clone());
     }
+    let (ax, ay) = axes(sw, sh, width, height, interp);
+    let (src, srs, rs) = (img.data(), sw * cn, width * cn);
     let mut out = vec![0u8; width * height * cn];
     let isa = cpu::isa();
-    resize_into(
-        img.data(),
-        (sw, sh, cn),
-        &mut out,
-        width,
-        height,
-        interp,
-        stop,
-        |o, a| {
-            isa.run(
-                #[inline(always)]
-                || {
-                    for (o, &a) in o.iter_mut().zip(a) {
-                        *o = unit_to_byte(a);
-                    }
-                },
-            )
-        },
-    )?;
+    const BAND: usize = 8;
+    out.par_chunks_mut(rs * BAND)
+        .enumerate()
+        .try_for_each_init(
+            // One spare sample each: the 4-lane pixel loads and stores of the last pixel.
+            || (vec![0f32; srs + 1], vec![0f32; rs + 1]),
+            |(col, acc), (band, ochunk)| {
+                stop.check()?;
+                for (k, orow) in ochunk.chunks_exact_mut(rs).enumerate() {
+                    let y = band * BAND + k;
+                    let taps = ay.idx[y * ay.taps..(y + 1) * ay.taps]
+                        .iter()
+                        .zip(&ay.w[y * ay.taps..(y + 1) * ay.taps]);
+                    isa.run(
+                        #[inline(always)]
+                        || {
+                            col[..srs].fill(0.0);
+                            for (&r, &w) in taps {
+                                if w == 0.0 {
+                                    continue;
+                                }
+                                let row = &src[r * srs..(r + 1) * srs];
+                                for (a, &b) in col[..srs].iter_mut().zip(row) {
+                                    *a += w * f32::from(b);
+                                }
+                            }
+                            h_pass8(col, cn, sw, &ax, acc);
+                            for (o, &a) in orow.iter_mut().zip(acc.iter()) {
+                                *o = level_to_byte(a);
+                            }
+                        },
+                    );
+                }
+                Ok::<(), KernelError>(())
+            },
+        )?;
     Image8::from_vec(width, height, cn, out)
+}
+
+/// The per-column taps of [`resize8`] on one column-filtered row `col` (`n * cn` samples and
+/// one spare) into `acc` (`m * cn` samples and one spare): 2-tap RGB / RGBA pixels as 4-lane
+/// vectors (a load of 4 samples at a pixel reads the next pixel's first sample too, and the
+/// store of 4 writes the next output's first sample before that output is written), the rest
+/// as [`h_row`].
+#[inline(always)]
+fn h_pass8(col: &[f32], cn: usize, n: usize, ax: &Axis, acc: &mut [f32]) {
+    assert!(ax.bound <= n && col.len() > n * cn && acc.len() > ax.idx.len() / ax.taps * cn);
+    if ax.taps == 2 && (cn == 3 || cn == 4) {
+        let it = ax.idx.chunks_exact(2).zip(ax.w.chunks_exact(2));
+        for (x, (i, w)) in it.enumerate() {
+            // In bounds: i[t] < n, so i[t] * cn + 4 <= n * cn + 1 <= col.len() (cn >= 3), and
+            // x < m, so x * cn + 4 <= m * cn + 1 <= acc.len().
+            let a: [f32; 4] = col[i[0] * cn..i[0] * cn + 4].try_into().unwrap();
+            let b: [f32; 4] = col[i[1] * cn..i[1] * cn + 4].try_into().unwrap();
+            let o: &mut [f32; 4] = (&mut acc[x * cn..x * cn + 4]).try_into().unwrap();
+            for l in 0..4 {
+                o[l] = w[0] * a[l] + w[1] * b[l];
+            }
+        }
+    } else {
+        let m = ax.idx.len() / ax.taps;
+        h_row(&col[..n * cn], cn, n, ax, &mut acc[..m * cn]);
+    }
 }
 
 fn check_size(
@@ -553,7 +603,7 @@ mod tests {
     ];
 
     #[test]
-    fn resize8_is_the_float_path_rounded() {
+    fn resize8_is_the_float_path_rounded_but_at_halves() {
         let mut x = 21u32;
         for (sw, sh, cn) in [(1, 1, 1), (13, 9, 3), (37, 23, 4), (64, 5, 1), (7, 40, 2)] {
             let data = (0..sw * sh * cn)
@@ -574,11 +624,18 @@ mod tests {
                 for interp in ALL {
                     let got = resize8(&img, w, h, interp, Stop::never()).unwrap();
                     let want = resize(&img.to_f32(), w, h, interp, Stop::never()).unwrap();
-                    assert_eq!(
-                        got,
-                        Image8::from_f32_rounded(&want),
-                        "{interp:?} {sw}x{sh}x{cn} -> {w}x{h}"
-                    );
+                    let rounded = Image8::from_f32_rounded(&want);
+                    assert_eq!((got.dims(), got.channels()), ((w, h), cn));
+                    for ((&g, &r), &v) in got.data().iter().zip(rounded.data()).zip(want.data()) {
+                        if g != r {
+                            // Only where the exact value is (within rounding) a half level.
+                            let t = v.clamp(0.0, 1.0) * 255.0;
+                            assert!(
+                                g.abs_diff(r) == 1 && (t - t.floor() - 0.5).abs() < 1e-3,
+                                "{interp:?} {sw}x{sh}x{cn} -> {w}x{h}: {g} vs {v}"
+                            );
+                        }
+                    }
                 }
             }
         }

@@ -14,11 +14,15 @@
 
 use std::f64::consts::PI;
 
-use crate::kernels::Padding;
+use rayon::prelude::*;
+
+use crate::kernels::border::source_index;
+use crate::kernels::cpu;
 use crate::kernels::filter::gaussian::check_padding;
 use crate::kernels::filter::separable::{Window, correlate_separable};
+use crate::kernels::image8::level_to_byte;
 use crate::kernels::range::Range;
-use crate::kernels::{Image, KernelError, Stop};
+use crate::kernels::{Image, Image8, KernelError, Padding, Stop};
 
 /// Accepted shifts `dx`, `dy` (pixels).
 pub const SHIFT: Range = Range::closed(-1.0e6, 1.0e6);
@@ -126,6 +130,128 @@ pub fn translate(
     correlate_separable(img, &tx, &ty, &win, params.padding, stop)
 }
 
+/// [`translate`] of an 8-bit image, rounded to 8 bits: the same taps ([`shift_taps`]) applied in
+/// `f32` to the byte levels `k` (a column pass into one padded row, then the row pass, both on
+/// contiguous samples, vectorised for the CPU's widest tier; rows over both cores), each output
+/// `round(clamp(v, 0, 255))`. Equal to the float path rounded to 8 bits (`unit_to_byte`) except
+/// where the exact value lies within `f32` rounding of a half level, which either may round
+/// the other way: within one level everywhere (tested). Integer shifts copy exactly. Errors as
+/// [`translate`], and a `constant` padding that is not an 8-bit level
+/// ([`Padding::constant_u8`]).
+pub fn translate8(
+    img: &Image8,
+    params: &TranslateParams,
+    stop: Stop<'_>,
+) -> Result<Image8, KernelError> {
+    SHIFT.check("dx", params.dx)?;
+    SHIFT.check("dy", params.dy)?;
+    check_padding(params.padding)?;
+    let Some(fill) = params.padding.constant_u8() else {
+        return Err(KernelError::invalid(
+            "padding",
+            "an 8-bit translation needs a constant k / 255",
+        ));
+    };
+    let ((w, h), cn) = (img.dims(), img.channels());
+    if w == 0 || h == 0 {
+        return Err(KernelError::invalid("image", "must not be empty"));
+    }
+    let (sx, tx) = shift_taps(f64::from(params.dx), params.interpolation);
+    let (sy, ty) = shift_taps(f64::from(params.dy), params.interpolation);
+    let (kw, padding, fill) = (tx.len(), params.padding, f32::from(fill));
+    let rs = w * cn;
+    // Column m of the padded row (length w + kw - 1) reads image column cols[m] (None: the
+    // constant). The run [lo, hi) maps to m + sx unchanged and is copied whole.
+    let ext_w = w + kw - 1;
+    let cols: Vec<Option<usize>> = (0..ext_w)
+        .map(|m| source_index(m as isize + sx, w, padding))
+        .collect();
+    let lo = (-sx).clamp(0, ext_w as isize) as usize;
+    let hi = (w as isize - sx).clamp(lo as isize, ext_w as isize) as usize;
+    let src = img.data();
+    let isa = cpu::isa();
+    let mut out = vec![0u8; rs * h];
+    const BAND: usize = 8;
+    out.par_chunks_mut(rs * BAND)
+        .enumerate()
+        .try_for_each_init(
+            || (vec![0f32; ext_w * cn], vec![0f32; rs]),
+            |(ext, acc), (band, ochunk)| {
+                stop.check()?;
+                for (k, orow) in ochunk.chunks_exact_mut(rs).enumerate() {
+                    let y = (band * BAND + k) as isize;
+                    isa.run(
+                        #[inline(always)]
+                        || {
+                            // Column pass into the interior of `ext` (columns lo..hi).
+                            if lo == hi {
+                                return;
+                            }
+                            let mid = &mut ext[lo * cn..hi * cn];
+                            let first = (lo as isize + sx) as usize * cn;
+                            mid.fill(0.0);
+                            for (j, &t) in ty.iter().enumerate() {
+                                match source_index(y + sy + j as isize, h, padding) {
+                                    Some(r) => {
+                                        let row = &src[r * rs + first..r * rs + first + mid.len()];
+                                        for (a, &b) in mid.iter_mut().zip(row) {
+                                            *a += t * f32::from(b);
+                                        }
+                                    }
+                                    None => {
+                                        for a in mid.iter_mut() {
+                                            *a += t * fill;
+                                        }
+                                    }
+                                }
+                            }
+                        },
+                    );
+                    // The padded columns: copies of interior columns or the constant, itself
+                    // through the column taps (out-of-range rows included), as the float path.
+                    for (m, col) in cols.iter().enumerate() {
+                        if (lo..hi).contains(&m) {
+                            continue;
+                        }
+                        for c in 0..cn {
+                            ext[m * cn + c] = match col {
+                                Some(i) => {
+                                    let mut a = 0.0;
+                                    for (j, &t) in ty.iter().enumerate() {
+                                        let v = match source_index(y + sy + j as isize, h, padding)
+                                        {
+                                            Some(r) => f32::from(src[r * rs + i * cn + c]),
+                                            None => fill,
+                                        };
+                                        a += t * v;
+                                    }
+                                    a
+                                }
+                                None => fill,
+                            };
+                        }
+                    }
+                    isa.run(
+                        #[inline(always)]
+                        || {
+                            acc.fill(0.0);
+                            for (i, &t) in tx.iter().enumerate() {
+                                for (a, &e) in acc.iter_mut().zip(&ext[i * cn..i * cn + rs]) {
+                                    *a += t * e;
+                                }
+                            }
+                            for (o, &a) in orow.iter_mut().zip(acc.iter()) {
+                                *o = level_to_byte(a);
+                            }
+                        },
+                    );
+                }
+                Ok::<(), KernelError>(())
+            },
+        )?;
+    Image8::from_vec(w, h, cn, out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -231,6 +357,67 @@ mod tests {
                 assert!((t.iter().sum::<f32>() - 1.0).abs() < 1e-6);
             }
         }
+    }
+
+    #[test]
+    fn translate8_is_the_float_path_rounded_within_one_level_at_halves() {
+        use crate::kernels::image8::unit_to_byte;
+        use crate::kernels::testutil::random_image8;
+        let paddings = [
+            Padding::Zero,
+            Padding::Constant(77.0 / 255.0),
+            Padding::Replicate,
+            Padding::Circular,
+            Padding::Reflect,
+            Padding::Symmetric,
+        ];
+        let shifts = [
+            (10.5, -7.25),
+            (0.3, 0.0),
+            (-2.0, 3.0),
+            (-0.75, 1.6),
+            (40.5, 1.0),
+            (-33.2, -50.5),
+        ];
+        for (i, (w, h, c)) in [(1, 1, 1), (17, 13, 3), (31, 9, 4), (5, 22, 1)]
+            .into_iter()
+            .enumerate()
+        {
+            let img = random_image8(w, h, c, 40 + i as u64);
+            let f = img.to_f32();
+            for interpolation in ALL {
+                for padding in paddings {
+                    for (dx, dy) in shifts {
+                        let p = TranslateParams {
+                            dx,
+                            dy,
+                            interpolation,
+                            padding,
+                        };
+                        let got = translate8(&img, &p, Stop::never()).unwrap();
+                        let want = translate(&f, &p, Stop::never()).unwrap();
+                        assert_eq!((got.dims(), got.channels()), ((w, h), c));
+                        for (&g, &v) in got.data().iter().zip(want.data()) {
+                            let r = unit_to_byte(v);
+                            if g != r {
+                                // Only where the exact value is (within rounding) a half level.
+                                let t = v.clamp(0.0, 1.0) * 255.0;
+                                assert!(
+                                    g.abs_diff(r) == 1 && (t - t.floor() - 0.5).abs() < 2e-3,
+                                    "{w}x{h}x{c} {p:?}: {g} vs {v}"
+                                );
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let p = TranslateParams {
+            dx: 0.5,
+            padding: Padding::Constant(0.5 / 255.0),
+            ..Default::default()
+        };
+        assert!(translate8(&Image8::filled(3, 3, 1, 9), &p, Stop::never()).is_err());
     }
 
     #[test]
