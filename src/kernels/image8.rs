@@ -161,7 +161,8 @@ pub fn unit_to_byte(v: f32) -> u8 {
 /// does not: it is scalarised lane by lane).
 #[inline(always)]
 pub fn level_to_byte(v: f32) -> u8 {
-    // `max` / `min` return the non-NaN operand, so NaN becomes 0.
+    // `max` / `min` return the non-NaN operand, so NaN becomes 0 (`clamp` would keep it).
+    #[allow(clippy::manual_clamp)]
     let r = v.max(0.0).min(255.0).round();
     // SAFETY: `r` is finite and in [0, 255], so it fits an i32.
     (unsafe { r.to_int_unchecked::<i32>() }) as u8
