@@ -15,7 +15,7 @@ use crate::http::with_image::WithImage;
 use crate::kernels::Image;
 use crate::kernels::Padding;
 use crate::kernels::features::edges::{CannyParams, THRESHOLD, canny, canny8};
-use crate::kernels::filter::derivative::{DerivativeOperator, THETA, gradient, gradient_polar};
+use crate::kernels::filter::derivative::{DerivativeOperator, THETA, gradient_polar};
 use crate::kernels::filter::gaussian::SIGMA;
 use crate::kernels::filter::{GrayWeights, grayscale};
 
@@ -119,12 +119,13 @@ impl FilterStep for DerivativeOptions {
     fn plan(&self, _: u64) -> Result<StepPlan, ApiError> {
         let p = self.validate()?;
         Ok(StepPlan::field(move |img, stop| {
-            let g = gradient(&*gray(img)?, p.op, p.padding, stop)?;
+            // The route's kernel, so a step and its route give the same bits.
+            let (g, m, o) = gradient_polar(&*gray(img)?, p.op, p.padding, stop)?;
             Ok(match p.output {
                 DerivativeOutput::X => g.gx,
                 DerivativeOutput::Y => g.gy,
-                DerivativeOutput::Magnitude => g.magnitude(),
-                DerivativeOutput::Orientation => g.orientation(),
+                DerivativeOutput::Magnitude => m,
+                DerivativeOutput::Orientation => o,
                 DerivativeOutput::Directional => g.directional(p.theta.unwrap_or(0.0)),
             })
         }))
