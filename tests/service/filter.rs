@@ -304,3 +304,51 @@ async fn denoise_bilateral_lowers_noise_and_keeps_edges() {
     assert_eq!(fields(&p), ["sigma_space"]);
     s.stop().await;
 }
+
+/// An 8-bit image (a JPEG) takes the 8-bit translate path and answers a PNG; the same samples
+/// sent as `raw` f32 take the float path. Within one level of each other (the 8-bit path
+/// rounds the float result to bytes; they differ only at halves).
+#[tokio::test]
+async fn translate_on_an_8bit_image_is_the_float_path_within_one_level() {
+    let s = start(config()).await;
+    let jpg = home_jpg();
+    let rgb = image::load_from_memory(&jpg).unwrap().to_rgb8();
+    let (w, h) = rgb.dimensions();
+    let (w, h) = (w as usize, h as usize);
+    let samples: Vec<f32> = rgb.as_raw().iter().map(|&v| f32::from(v) / 255.0).collect();
+    let params = json!({"dx": 2.5, "dy": -1.25});
+    let mut eight = params.clone();
+    eight["image"] = data(&jpg);
+    let mut float = params.clone();
+    float["image"] = raw(w, h, 3, &samples);
+    float["encoding"] = json!("raw");
+    let a: Value = s
+        .post("/v1/filter/translate", &eight)
+        .await
+        .json()
+        .await
+        .unwrap();
+    let b: Value = s
+        .post("/v1/filter/translate", &float)
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(a["image"]["encoding"], "png", "an 8-bit answer: {a}");
+    let (aw, ah, ac, got) = decode_output(&a["image"]);
+    let (_, _, _, want) = decode_output(&b["image"]);
+    assert_eq!((aw, ah, ac), (w, h, 3));
+    let worst = got
+        .iter()
+        .zip(&want)
+        .map(|(g, f)| (g * 255.0 - (f * 255.0).clamp(0.0, 255.0)).abs())
+        .fold(0.0f32, f32::max);
+    assert!(worst <= 1.0 + 1e-3, "worst difference {worst} levels");
+    // The shift really moved the picture: not the input.
+    let moved = got
+        .iter()
+        .zip(&samples)
+        .filter(|(g, s)| (*g - *s).abs() > 2.0 / 255.0)
+        .count();
+    assert!(moved > got.len() / 10, "only {moved} samples changed");
+}
