@@ -228,8 +228,9 @@ pub fn file_dims(b: &[u8]) -> Option<ImageDims> {
     None
 }
 
-/// Whitespace-separated tokens of a PNM/PFM header, `#` comments skipped, at most 64 bytes each.
-/// A comment ends at the next line feed or carriage return, as Netpbm (and the decoder) read it.
+/// Whitespace-separated tokens of a PNM/PFM header, `#` comments skipped. A comment ends at
+/// the next line feed or carriage return, as Netpbm (and the decoder) read it; a token is read
+/// whole, however long (`000...032` is 32 to the decoder too).
 fn header_tokens(b: &[u8]) -> impl Iterator<Item = &str> {
     let mut pos = 0;
     std::iter::from_fn(move || {
@@ -246,7 +247,7 @@ fn header_tokens(b: &[u8]) -> impl Iterator<Item = &str> {
             break;
         }
         let start = pos;
-        while pos < b.len() && !b[pos].is_ascii_whitespace() && pos - start < 64 {
+        while pos < b.len() && !b[pos].is_ascii_whitespace() {
             pos += 1;
         }
         (pos > start)
@@ -371,10 +372,33 @@ mod tests {
         let img = crate::http::codec::decode_file_any(
             "image",
             file,
-            crate::http::codec::DecodeLimits { max_pixels: 1 << 20 },
+            crate::http::codec::DecodeLimits {
+                max_pixels: 1 << 20,
+            },
         )
         .unwrap();
         assert_eq!((img.width(), img.height()), (1, 2));
+    }
+
+    /// Found by `fuzz/run.sh decode_pnm`: a width of 70 digits with leading zeros. The sniffer
+    /// cut tokens at 64 bytes and read `0 x 32`; the decoder made 32 x 1.
+    #[test]
+    fn pnm_tokens_are_read_whole() {
+        let mut file = b"P5 ".to_vec();
+        file.extend(std::iter::repeat_n(b'0', 68));
+        file.extend(b"32 1\n255\n");
+        file.extend([7u8; 32]);
+        let d = file_dims(&file).map(|d| (d.width, d.height));
+        assert_eq!(d, Some((32, 1)));
+        let img = crate::http::codec::decode_file_any(
+            "image",
+            &file,
+            crate::http::codec::DecodeLimits {
+                max_pixels: 1 << 20,
+            },
+        )
+        .unwrap();
+        assert_eq!((img.width(), img.height()), (32, 1));
     }
 
     #[test]
