@@ -41,6 +41,27 @@ fn rgb(w: u32, h: u32) -> image::RgbImage {
 }
 
 /// `v` without the timings some answers carry (`ms`, `*_ms`), which differ run to run.
+/// Whether two answers are equal, numbers to a relative 1e-5: a model's second call of a shape
+/// runs its concrete plan (src/infer: the plan cache), whose kernels round differently from the
+/// symbolic plan's first call in the last bits.
+fn same_answer(a: &Value, b: &Value) -> bool {
+    match (a, b) {
+        (Value::Number(x), Value::Number(y)) => {
+            let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+            x == y || (x - y).abs() <= 1e-5 * x.abs().max(y.abs())
+        }
+        (Value::Object(x), Value::Object(y)) => {
+            x.len() == y.len()
+                && x.iter()
+                    .all(|(k, v)| y.get(k).is_some_and(|w| same_answer(v, w)))
+        }
+        (Value::Array(x), Value::Array(y)) => {
+            x.len() == y.len() && x.iter().zip(y).all(|(v, w)| same_answer(v, w))
+        }
+        _ => a == b,
+    }
+}
+
 fn untimed(mut v: Value) -> Value {
     fn strip(v: &mut Value) {
         match v {
@@ -95,7 +116,11 @@ async fn every_operation_with_one_image_answers_the_binary_form_as_the_json_form
         let got = post_file(&s, path, &query, "image/png", &file, None).await;
         assert_eq!(got.status(), 200, "{path}?{query}");
         let got: Value = got.json().await.unwrap();
-        assert_eq!(untimed(got), untimed(want), "{path}?{query}");
+        let (got, want) = (untimed(got), untimed(want));
+        assert!(
+            same_answer(&got, &want),
+            "{path}?{query}: {got} against {want}"
+        );
         tried += 1;
     }
     assert!(tried >= 30, "only {tried} operations take a binary body");
