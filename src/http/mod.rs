@@ -323,9 +323,7 @@ pub fn router(state: AppState, ops: Vec<op::OpEntry>) -> Router {
                     summary: o.summary,
                     binary_image: o.main_image,
                     binary_body: o.binary_body,
-                    example_path: o.path_params.iter().fold(o.path.to_string(), |p, q| {
-                        p.replace(&format!("{{{}}}", q.name), q.example)
-                    }),
+                    example_path: o.example_path(),
                     example: o.example.clone(),
                     request: openapi::inline_refs(&schema, &components, 8),
                 }

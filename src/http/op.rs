@@ -893,6 +893,16 @@ pub struct OpEntry {
     >,
 }
 
+impl OpEntry {
+    /// The path the example runs at: `path` with each `{name}` replaced by its parameter's
+    /// documented example (`path` itself when it has none).
+    pub fn example_path(&self) -> String {
+        self.path_params.iter().fold(self.path.to_string(), |p, q| {
+            p.replace(&format!("{{{}}}", q.name), q.example)
+        })
+    }
+}
+
 /// The entry of operation `O`.
 pub fn entry<O: Operation>() -> OpEntry {
     let mut schemas = vec![

@@ -99,9 +99,7 @@ async fn every_operation_with_one_image_answers_the_binary_form_as_the_json_form
             continue;
         };
         // Path parameters (`/v1/infer/{model}`) take their documented examples.
-        let path = op.path_params.iter().fold(op.path.to_string(), |p, q| {
-            p.replace(&format!("{{{}}}", q.name), q.example)
-        });
+        let path = op.example_path();
         let path = path.as_str();
         if !op.binary_body {
             let resp = post_file(&s, path, "", "image/png", &file, None).await;

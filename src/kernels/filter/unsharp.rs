@@ -43,6 +43,16 @@ impl Default for UnsharpParams {
     }
 }
 
+impl UnsharpParams {
+    /// `sigma`, `amount` and `threshold` in their ranges (the field named when not).
+    fn check(&self) -> Result<(), KernelError> {
+        SIGMA.check("sigma", self.sigma)?;
+        AMOUNT.check("amount", self.amount)?;
+        THRESHOLD.check("threshold", self.threshold)?;
+        Ok(())
+    }
+}
+
 /// Sharpens every channel by unsharp masking (see the module docs). Errors: `sigma`, `amount`,
 /// `threshold` out of range, bad padding, empty image.
 pub fn unsharp_mask(
@@ -50,9 +60,7 @@ pub fn unsharp_mask(
     params: &UnsharpParams,
     stop: Stop<'_>,
 ) -> Result<Image, KernelError> {
-    SIGMA.check("sigma", params.sigma)?;
-    AMOUNT.check("amount", params.amount)?;
-    THRESHOLD.check("threshold", params.threshold)?;
+    params.check()?;
     let blurred = gaussian_blur(img, params.sigma, params.padding, stop)?;
     let (a, t) = (params.amount, params.threshold);
     let mut out = blurred;
@@ -82,9 +90,7 @@ pub fn unsharp_mask8(
     stop: Stop<'_>,
 ) -> Result<Image8, KernelError> {
     use rayon::prelude::*;
-    SIGMA.check("sigma", params.sigma)?;
-    AMOUNT.check("amount", params.amount)?;
-    THRESHOLD.check("threshold", params.threshold)?;
+    params.check()?;
     let mut out = gaussian_blur8(img, params.sigma, params.sigma, params.padding, stop)?;
     let (a, t) = (params.amount, params.threshold);
     let t255 = t * 255.0;
