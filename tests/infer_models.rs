@@ -7,16 +7,18 @@
 //!   on the same digits upscaled to 32x32 (bilinear) and brought back by the model's
 //!   preprocessing (area resize).
 //! - `denoise` at sigma 0.1 on 128x128 crops of two held-out photos (tests/data/denoise): tract
-//!   gives onnxruntime's recorded PSNR, at least 1 dB above scikit-image's wavelet BayesShrink on
-//!   each crop (the committed peer figure). On the five whole held-out photos the recorded
-//!   margins (models/denoise.metrics.json) are +0.94 to +2.75 dB: issue 11's "+1 dB on each"
-//!   holds on three of the five, not yet on 5096 (+0.96) and 6046 (+0.94).
+//!   gives onnxruntime's recorded PSNR for the model alone and for the self-ensemble its
+//!   metadata declares (8 flips/rotations, what `/v1` serves), the latter at least 1 dB above
+//!   scikit-image's wavelet BayesShrink on each crop (the committed peer figure). On the five
+//!   whole held-out photos the recorded margins (models/denoise.metrics.json) are +1.13 to
+//!   +3.01 dB served (issue 11's "+1 dB on each" holds), +0.94 to +2.75 dB for the model alone.
 
 use std::path::Path;
 
+use fovea::infer::image::self_ensemble;
 use fovea::infer::{
-    ColorRule, DataType, HostTensor, InferError, Model, ModelKind, Preprocessing, Registry,
-    ResizeRule, TensorData,
+    ColorRule, DataType, HostTensor, InferError, Model, ModelKind, ModelMeta, Preprocessing,
+    Registry, ResizeRule, TensorData,
 };
 use fovea::kernels::warp::{Interpolation, resize};
 use fovea::kernels::{Image, Stop};
@@ -114,6 +116,8 @@ fn denoise_meets_its_recorded_figures_on_held_out_crops() {
     let model = r.get("denoise").unwrap();
     let dir = root().join("tests/data/denoise");
     let figures = json(&dir.join("figures.json"));
+    let n = model.meta().unwrap().self_ensemble;
+    assert_eq!(figures["self_ensemble"].as_u64(), Some(n as u64));
     let crops = figures["crops"].as_array().unwrap();
     assert!(crops.len() >= 2);
     for c in crops {
@@ -128,20 +132,69 @@ fn denoise_meets_its_recorded_figures_on_held_out_crops() {
             shape: vec![1, 1, h, w],
             data: TensorData::Fp32(noisy.clone()),
         };
-        let ins = model.check_inputs(vec![("input".into(), input)]).unwrap();
-        let out = model.run(&ins).unwrap();
-        let TensorData::Fp32(v) = &out[0].data else {
+        let run = |x: HostTensor| -> Result<HostTensor, InferError> {
+            let ins = model.check_inputs(vec![("input".into(), x)])?;
+            Ok(model.run(&ins)?.swap_remove(0))
+        };
+        // The model alone (as /v2 runs it), and the self-ensemble the metadata declares (as
+        // /v1/infer/denoise and /v1/restore/denoise `method: cnn` serve it).
+        let alone = run(input.clone()).unwrap();
+        let served = self_ensemble(&input, n, run, |e| e).unwrap();
+        let (TensorData::Fp32(a), TensorData::Fp32(v)) = (&alone.data, &served.data) else {
             panic!()
         };
-        let ours = psnr(v, &clean);
+        let (ours_alone, ours) = (psnr(a, &clean), psnr(v, &clean));
         let bayes = c["bayes_shrink_psnr"].as_f64().unwrap();
-        let recorded = c["cnn_psnr"].as_f64().unwrap();
+        let recorded_alone = c["cnn_psnr"].as_f64().unwrap();
+        let recorded = c["cnn_ensemble_psnr"].as_f64().unwrap();
         println!(
-            "{name}: noisy {:.2} dB, cnn {ours:.2} dB (onnxruntime {recorded:.2}), BayesShrink {bayes:.2} dB",
+            "{name}: noisy {:.2} dB, cnn x{n} {ours:.2} dB (onnxruntime {recorded:.2}), alone {ours_alone:.2} dB \
+             (onnxruntime {recorded_alone:.2}), BayesShrink {bayes:.2} dB",
             psnr(&noisy, &clean)
+        );
+        assert!(
+            (ours_alone - recorded_alone).abs() < 0.02,
+            "{ours_alone} vs {recorded_alone}"
         );
         assert!((ours - recorded).abs() < 0.02, "{ours} vs {recorded}");
         assert!(ours >= bayes + 1.0, "{name}: {ours:.2} < {bayes:.2} + 1");
+    }
+}
+
+/// A metadata file's `self_ensemble` must be 1, 2, 4 or 8, and only on a fully convolutional
+/// image model.
+#[test]
+fn self_ensemble_metadata_is_checked() {
+    let bytes = std::fs::read(root().join("models/denoise.onnx")).unwrap();
+    let meta = |n: usize, kind: ModelKind, width: Option<usize>| ModelMeta {
+        kind,
+        description: String::new(),
+        input: None,
+        output: None,
+        preprocessing: Preprocessing {
+            width,
+            height: width,
+            resize: ResizeRule::Area,
+            color: ColorRule::Gray,
+            scale: 1.0,
+            mean: vec![],
+            std: vec![],
+        },
+        labels: vec![],
+        self_ensemble: n,
+    };
+    for n in [1, 2, 4, 8] {
+        Model::from_onnx("d", &bytes, Some(meta(n, ModelKind::Image, None))).unwrap();
+    }
+    for (n, kind, width) in [
+        (3, ModelKind::Image, None),
+        (0, ModelKind::Image, None),
+        (16, ModelKind::Image, None),
+        (4, ModelKind::Classification, None),
+        (4, ModelKind::Image, Some(32)),
+    ] {
+        let e = Model::from_onnx("d", &bytes, Some(meta(n, kind, width))).unwrap_err();
+        assert!(e.to_string().contains("self_ensemble"), "{e}");
     }
 }
 

@@ -8,7 +8,8 @@
     python3 training/train.py denoise --after-stage 2 FILE.onnx  # stage 3 only, from the net
                                          # stage 2 wrote (the model of commit 4bb2270:
                                          # `git show 4bb2270:models/denoise.onnx > FILE.onnx`)
-    python3 training/train.py denoise-eval  # re-measure models/denoise.onnx (metrics, fixture)
+    python3 training/train.py denoise-eval [--stages N]  # re-measure models/denoise.onnx (the net
+                                         # after N stages; metrics, fixture)
     python3 training/train.py gradcheck  # finite-difference check of every layer's backward
     python3 training/train.py jaxcheck   # JAX's gradients (stage 3) against nn.py's backward
 
@@ -284,7 +285,31 @@ def psnr(a, b):
 
 
 def run_plan(sess, img):
-    return sess.run(None, {"input": img[None, None].astype(np.float32)})[0][0, 0]
+    return sess.run(None, {"input": np.ascontiguousarray(img[None, None], dtype=np.float32)})[0][0, 0]
+
+
+# What the service runs (models/denoise.json "self_ensemble"; src/infer/image.rs): the mean over
+# the first SELF_ENSEMBLE of the 8 symmetries of the pixel grid of T_k^-1(net(T_k(x))), T_k =
+# k % 4 quarter turns (np.rot90) then, for k >= 4, a left-right mirror.
+SELF_ENSEMBLE = 8
+
+
+def dihedral(img, k):
+    img = np.rot90(img, k % 4)
+    return img[:, ::-1] if k >= 4 else img
+
+
+def undo_dihedral(img, k):
+    if k >= 4:
+        img = img[:, ::-1]
+    return np.rot90(img, -(k % 4))
+
+
+def run_ensemble(sess, img, n=SELF_ENSEMBLE):
+    acc = np.zeros(img.shape, np.float32)
+    for k in range(n):
+        acc += undo_dihedral(run_plan(sess, dihedral(img, k)), k)
+    return acc * np.float32(1.0 / n)
 
 
 def patch_batch(imgs, weights, rng, batch, patch, sigma_rule):
@@ -457,7 +482,8 @@ def train_denoise(start=None, after_stage=0):
     model = denoise_onnx(net)
     os.makedirs(MODELS, exist_ok=True)
     onnx.save(model, os.path.join(MODELS, "denoise.onnx"))
-    evaluate_denoise(model, f"read from {start} (--after-stage {after_stage})" if start else "trained from the seed")
+    evaluate_denoise(model, (start_note(after_stage) or f"read from {start} (--after-stage {after_stage})")
+                     if start else "trained from the seed")
 
 
 PEER = ("skimage.restoration.denoise_wavelet BayesShrink, soft, rescale_sigma; best of wavelet db1 "
@@ -477,19 +503,38 @@ def bayes_shrink_psnr(noisy, clean):
     return best
 
 
-def evaluate_denoise(model, stage1_note=None):
+# Where a run that starts after stage N (`--after-stage N FILE`) gets FILE: the committed model
+# at the end of that stage.
+START_NOTES = {
+    2: "the net of commit 4bb2270 (git show 4bb2270:models/denoise.onnx > FILE.onnx; "
+       "python3 training/train.py denoise --after-stage 2 FILE.onnx)",
+    3: "the net of commit d37694d (git show d37694d:models/denoise.onnx > FILE.onnx; "
+       "python3 training/train.py denoise --after-stage 3 FILE.onnx)",
+}
+
+
+def start_note(after_stage):
+    return f"stages 1..{after_stage}: " + START_NOTES[after_stage] if after_stage in START_NOTES else None
+
+
+def evaluate_denoise(model, stage1_note=None, n_stages=None):
+    """Measures `model` (the net after the first `n_stages` of DENOISE_STAGES, default all) and
+    writes models/denoise.json, .metrics.json and the test fixture."""
+    stages = DENOISE_STAGES[: n_stages or len(DENOISE_STAGES)]
     sess = ort.InferenceSession(model.SerializeToString(), providers=["CPUExecutionProvider"])
     rng = np.random.default_rng(7)
     rows = []
     for rel in HELD_OUT:
         clean = gray(os.path.join(DATA, rel))
         noisy = (clean + rng.standard_normal(clean.shape) * 0.1).astype(np.float32)
-        ours = run_plan(sess, noisy)
-        row = {"photo": rel, "noisy": psnr(noisy, clean), "cnn": psnr(ours, clean),
+        row = {"photo": rel, "noisy": psnr(noisy, clean), "cnn": psnr(run_ensemble(sess, noisy), clean),
+               "cnn_single": psnr(run_plan(sess, noisy), clean),
                "bayes_shrink": bayes_shrink_psnr(noisy, clean)}
         row["margin"] = row["cnn"] - row["bayes_shrink"]
-        print(f"{rel}: noisy {row['noisy']:.2f} dB, cnn {row['cnn']:.2f} dB, BayesShrink {row['bayes_shrink']:.2f} dB, "
-              f"margin {row['margin']:+.2f} dB")
+        row["margin_single"] = row["cnn_single"] - row["bayes_shrink"]
+        print(f"{rel}: noisy {row['noisy']:.2f} dB, cnn {row['cnn']:.2f} dB (x{SELF_ENSEMBLE}; alone "
+              f"{row['cnn_single']:.2f}), BayesShrink {row['bayes_shrink']:.2f} dB, margin {row['margin']:+.2f} dB "
+              f"(alone {row['margin_single']:+.2f})")
         rows.append(row)
     write_denoise_fixture(sess)
     write_json(os.path.join(MODELS, "denoise.json"), {
@@ -498,6 +543,7 @@ def evaluate_denoise(model, stage1_note=None):
         "input": "input",
         "output": "output",
         "preprocessing": {"color": "gray", "scale": 1.0, "mean": [0.0], "std": [1.0]},
+        "self_ensemble": SELF_ENSEMBLE,
     })
     write_json(os.path.join(MODELS, "denoise.metrics.json"), {
         "command": "python3 training/train.py denoise",
@@ -505,9 +551,13 @@ def evaluate_denoise(model, stage1_note=None):
         "sigma": 0.1,
         "noise_seed": 7,
         "peer": PEER,
+        "served": f"cnn, margin: the served answer, geometric self-ensemble over {SELF_ENSEMBLE} of the 8 "
+                  "flips/rotations (models/denoise.json self_ensemble, run_ensemble); cnn_single, margin_single: "
+                  "the model alone (/v2/models/denoise/infer)",
         "photos": rows,
         "min_margin_db": min(r["margin"] for r in rows),
         "mean_margin_db": sum(r["margin"] for r in rows) / len(rows),
+        "min_margin_single_db": min(r["margin_single"] for r in rows),
         "acceptance": "issue 11: cnn at least 1 dB above the peer on each photo",
         "acceptance_met": bool(min(r["margin"] for r in rows) >= 1.0),
         "architecture": f"DnCNN-style: {DENOISE_NET['depth']} conv 3x3 layers, {DENOISE_NET['channels']} channels, "
@@ -522,8 +572,8 @@ def evaluate_denoise(model, stage1_note=None):
                                          "sqrt": "photo drawn with probability ~ sqrt(its pixels)"}[s["photo_weight"]],
                         sigma={"uniform": "sigma uniform in 0..0.2",
                                "mid": "sigma half uniform in 0..0.2, half triangular(0, 0.1, 0.2)"}[s["sigma"]])
-                   for s in DENOISE_STAGES],
-        "iterations": sum(s["iterations"] for s in DENOISE_STAGES),
+                   for s in stages],
+        "iterations": sum(s["iterations"] for s in stages),
         "growth": "stage 3 starts by inserting identity conv-BN-ReLU blocks after inner blocks " + str(GROW_AFTER) + " (grow_denoise_net)",
         **({"start_weights": stage1_note} if stage1_note else {}),
     })
@@ -548,11 +598,13 @@ def write_denoise_fixture(sess):
         crops.append({"name": name, "source": rel, "width": 128, "height": 128,
                       "noisy_psnr": psnr(noisy, clean),
                       "bayes_shrink_psnr": bayes_shrink_psnr(noisy, clean),
-                      "cnn_psnr": psnr(run_plan(sess, noisy), clean)})
+                      "cnn_psnr": psnr(run_plan(sess, noisy), clean),
+                      "cnn_ensemble_psnr": psnr(run_ensemble(sess, noisy), clean)})
         print(f"fixture {name}: {crops[-1]}")
     write_json(os.path.join(out, "figures.json"), {
         "made_by": "python3 training/train.py denoise (write_denoise_fixture)",
-        "sigma": 0.1, "noise_seed": 11,
+        "sigma": 0.1, "noise_seed": 11, "self_ensemble": SELF_ENSEMBLE,
+        "cnn": "cnn_psnr: the model alone under onnxruntime; cnn_ensemble_psnr: its self-ensemble (served)",
         "peer": PEER,
         "crops": crops})
 
@@ -649,7 +701,9 @@ if __name__ == "__main__":
         else:
             train_denoise()
     elif what == "denoise-eval":
-        evaluate_denoise(onnx.load(os.path.join(MODELS, "denoise.onnx")))
+        # denoise-eval [--stages N]: models/denoise.onnx is the net after the first N stages.
+        n = int(sys.argv[3]) if sys.argv[2:3] == ["--stages"] else len(DENOISE_STAGES)
+        evaluate_denoise(onnx.load(os.path.join(MODELS, "denoise.onnx")), start_note(n - 1), n)
     elif what == "gradcheck":
         gradcheck()
     elif what == "jaxcheck":

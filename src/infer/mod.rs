@@ -440,6 +440,21 @@ pub struct ModelMeta {
     /// Class names, one per score (classification; default "0", "1", ...).
     #[serde(default)]
     pub labels: Vec<String>,
+    /// Image models: geometric self-ensemble over the first `n` of the eight symmetries of the
+    /// pixel grid ([`image::DIHEDRAL`]; 1, 2, 4 or 8; default 1 = the model alone).
+    /// `/v1/infer/{model}` then answers the mean of `T_k^-1(f(T_k(x)))` for k < n, which costs
+    /// n runs. Needs a fully convolutional model (free height and width, no resize);
+    /// `/v2/models/{name}/infer` always runs the model alone.
+    #[serde(default = "one_usize", skip_serializing_if = "is_one")]
+    pub self_ensemble: usize,
+}
+
+fn one_usize() -> usize {
+    1
+}
+
+fn is_one(n: &usize) -> bool {
+    *n == 1
 }
 
 /// A loaded model: its declared tensors and the optimised plans shared by every worker.
@@ -902,6 +917,22 @@ fn check_meta(
     }
     if p.width.is_some() != p.height.is_some() || p.width == Some(0) || p.height == Some(0) {
         return Err(bad("give both width and height (>= 1) or neither".into()));
+    }
+    if ![1, 2, 4, 8].contains(&m.self_ensemble) {
+        return Err(bad(format!(
+            "self_ensemble must be 1, 2, 4 or 8, not {}",
+            m.self_ensemble
+        )));
+    }
+    if m.self_ensemble > 1
+        && (m.kind != ModelKind::Image
+            || p.width.is_some()
+            || input.shape[2] >= 0
+            || input.shape[3] >= 0)
+    {
+        return Err(bad(
+            "self_ensemble needs an image model with free height and width and no resize".into(),
+        ));
     }
     Ok(())
 }

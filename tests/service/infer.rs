@@ -499,6 +499,49 @@ async fn restore_denoise_cnn_removes_noise() {
     let (before, after) = (psnr(&noisy), psnr(&out));
     println!("cnn denoise on a ramp, sigma 0.1: PSNR {before:.2} -> {after:.2} dB");
     assert!(after > before + 6.0);
+    // What is served is the self-ensemble models/denoise.json declares (8 flips/rotations),
+    // the same on /v1/infer/denoise; not the model alone.
+    let model = fovea::infer::Registry::builtin()
+        .get("denoise")
+        .unwrap()
+        .clone();
+    let n = model.meta().unwrap().self_ensemble;
+    assert_eq!(n, 8);
+    let input = fovea::infer::HostTensor {
+        shape: vec![1, 1, h, w],
+        data: fovea::infer::TensorData::Fp32(noisy.clone()),
+    };
+    let run = |x| -> Result<_, fovea::infer::InferError> {
+        Ok(model
+            .run(&model.check_inputs(vec![("input".into(), x)])?)?
+            .swap_remove(0))
+    };
+    let samples = |t: fovea::infer::HostTensor| match t.data {
+        fovea::infer::TensorData::Fp32(v) => v,
+        _ => panic!("not FP32"),
+    };
+    let alone = samples(run(input.clone()).unwrap());
+    let want = samples(fovea::infer::image::self_ensemble(&input, n, run, |e| e).unwrap());
+    let close = |a: &[f32], b: &[f32]| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x.clamp(0.0, 1.0) - y.clamp(0.0, 1.0)).abs())
+            .fold(0f32, f32::max)
+    };
+    assert!(close(&out, &want) < 1e-5, "{}", close(&out, &want));
+    assert!(close(&out, &alone) > 1e-3, "{}", close(&out, &alone));
+    println!("alone: PSNR {:.2} dB", psnr(&alone));
+    let a = json_of(
+        s.post(
+            "/v1/infer/denoise",
+            &json!({"image": raw(w, h, 1, &noisy), "encoding": "raw"}),
+        )
+        .await,
+        200,
+    )
+    .await;
+    let (_, _, _, inferred) = decode_output(&a["image"]);
+    assert!(close(&inferred, &want) < 1e-5);
     // RGB: each channel alone.
     let rgb: Vec<f32> = noisy.iter().flat_map(|v| [*v, *v, *v]).collect();
     let a = json_of(

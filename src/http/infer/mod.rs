@@ -74,7 +74,9 @@ pub fn infer_error(e: InferError) -> ApiError {
 }
 
 /// Runs an image model on one image (preprocessing, plan, postprocessing): the raw output
-/// tensor of the metadata's output.
+/// tensor of the metadata's output. With `self_ensemble: n > 1` in the metadata, the mean over
+/// k < n of the output of transform k of the input tensor brought back by the inverse
+/// transform ([`infer::image::dihedral`]); the deadline is checked between the n runs.
 pub fn run_image_model(
     model: &infer::Model,
     img: &Image,
@@ -98,6 +100,26 @@ pub fn run_image_model(
         None => 0,
     };
     let tensor = ctx.kernel(|stop| infer::image::to_tensor(img, &meta.preprocessing, stop))?;
+    let n = meta.self_ensemble;
+    if n <= 1 {
+        return run_once(model, input_name, tensor, out_index, ctx);
+    }
+    infer::image::self_ensemble(
+        &tensor,
+        n,
+        |x| run_once(model, input_name.clone(), x, out_index, ctx),
+        infer_error,
+    )
+}
+
+/// One run of the model on `tensor`: the output `out_index`.
+fn run_once(
+    model: &infer::Model,
+    input_name: String,
+    tensor: infer::HostTensor,
+    out_index: usize,
+    ctx: &mut OpCtx<'_>,
+) -> Result<infer::HostTensor, ApiError> {
     let mut inputs = model
         .check_inputs(vec![(input_name, tensor)])
         .map_err(infer_error)?;
@@ -118,7 +140,7 @@ impl Operation for InferImage {
     const PATH: &'static str = "/v1/infer/{model}";
     const SUMMARY: &'static str =
         "Run a model on an image: classification (top-k labels) or image-to-image";
-    const DESCRIPTION: &'static str = "The model's metadata (`<name>.json` beside `<name>.onnx`) declares its kind and preprocessing: colour (gray = mean of R, G, B, or RGB), an optional resize to the input size (area or bilinear), then per channel (x * scale - mean) / std, as a [1, C, H, W] FP32 tensor. Built-in models: `digits` (8x8 handwritten digits, bright ink on a dark background; any size is resized by area) and `denoise` (blind gray Gaussian denoiser, sigma up to 0.2). Models from `--models DIR` are served here too when they have metadata, and on `/v2/models/{name}/infer` in any case.";
+    const DESCRIPTION: &'static str = "The model's metadata (`<name>.json` beside `<name>.onnx`) declares its kind and preprocessing: colour (gray = mean of R, G, B, or RGB), an optional resize to the input size (area or bilinear), then per channel (x * scale - mean) / std, as a [1, C, H, W] FP32 tensor; an image model's `self_ensemble: n` (1, 2, 4, 8) answers the mean over the first n flips/rotations of the input of the model's answer turned back (n runs). Built-in models: `digits` (8x8 handwritten digits, bright ink on a dark background; any size is resized by area) and `denoise` (blind gray Gaussian denoiser, sigma up to 0.2, self-ensemble of 8). Models from `--models DIR` are served here too when they have metadata, and on `/v2/models/{name}/infer` in any case.";
     const MAIN_IMAGE: bool = true;
     const PATH_PARAMS: &'static [PathParam] = &[PathParam {
         name: "model",
