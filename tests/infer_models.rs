@@ -8,10 +8,10 @@
 //!   preprocessing (area resize).
 //! - `denoise` at sigma 0.1 on 128x128 crops of two held-out photos (tests/data/denoise): tract
 //!   gives onnxruntime's recorded PSNR for the model alone and for the self-ensemble its
-//!   metadata declares (8 flips/rotations, what `/v1` serves), the latter at least 1 dB above
+//!   metadata declares (the 4 rotations, what `/v1` serves), the latter at least 1 dB above
 //!   scikit-image's wavelet BayesShrink on each crop (the committed peer figure). On the five
-//!   whole held-out photos the recorded margins (models/denoise.metrics.json) are +1.13 to
-//!   +3.01 dB served (issue 11's "+1 dB on each" holds), +0.94 to +2.75 dB for the model alone.
+//!   whole held-out photos the recorded margins (models/denoise.metrics.json) are +1.11 to
+//!   +2.96 dB served (issue 11's "+1 dB on each" holds), +0.94 to +2.75 dB for the model alone.
 
 use std::path::Path;
 

@@ -291,7 +291,7 @@ def run_plan(sess, img):
 # What the service runs (models/denoise.json "self_ensemble"; src/infer/image.rs): the mean over
 # the first SELF_ENSEMBLE of the 8 symmetries of the pixel grid of T_k^-1(net(T_k(x))), T_k =
 # k % 4 quarter turns (np.rot90) then, for k >= 4, a left-right mirror.
-SELF_ENSEMBLE = 8
+SELF_ENSEMBLE = 4
 
 
 def dihedral(img, k):

@@ -499,14 +499,14 @@ async fn restore_denoise_cnn_removes_noise() {
     let (before, after) = (psnr(&noisy), psnr(&out));
     println!("cnn denoise on a ramp, sigma 0.1: PSNR {before:.2} -> {after:.2} dB");
     assert!(after > before + 6.0);
-    // What is served is the self-ensemble models/denoise.json declares (8 flips/rotations),
+    // What is served is the self-ensemble models/denoise.json declares (the 4 rotations),
     // the same on /v1/infer/denoise; not the model alone.
     let model = fovea::infer::Registry::builtin()
         .get("denoise")
         .unwrap()
         .clone();
     let n = model.meta().unwrap().self_ensemble;
-    assert_eq!(n, 8);
+    assert_eq!(n, 4);
     let input = fovea::infer::HostTensor {
         shape: vec![1, 1, h, w],
         data: fovea::infer::TensorData::Fp32(noisy.clone()),

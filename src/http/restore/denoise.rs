@@ -28,8 +28,8 @@ pub enum DenoiseMethodName {
     /// Bilateral filter (`sigma_space`; range sigma `sigma_range`, default 2 x the noise sigma).
     Bilateral,
     /// The built-in `denoise` CNN (DnCNN-style residual network, blind over sigma 0 to 0.2;
-    /// each channel denoised as a gray image; the mean over the 8 flips/rotations its metadata
-    /// declares, as `/v1/infer/denoise`). Takes no other option than `clip`.
+    /// each channel denoised as a gray image; the mean over the rotations its metadata
+    /// declares (4: 0, 90, 180, 270 degrees), as `/v1/infer/denoise`). Takes no other option than `clip`.
     Cnn,
 }
 
@@ -124,7 +124,7 @@ impl Operation for Denoise {
     const PATH: &'static str = "/v1/restore/denoise";
     const SUMMARY: &'static str =
         "Gaussian-noise denoising: pixel prior (MAP), wavelet shrinkage, bilateral or a CNN";
-    const DESCRIPTION: &'static str = "wavelet: PyWavelets-symmetric DWT (Haar, db2-db4), BayesShrink or VisuShrink, as skimage.restoration.denoise_wavelet. prior: x = (sp^2 y + s^2 mu) / (sp^2 + s^2) with local mean/variance. cnn: the built-in `denoise` model (DnCNN-style, predicts the noise; blind over sigma 0 to 0.2, trained by training/train.py), self-ensembled as its metadata declares (mean of its answers to the 8 flips/rotations, each turned back).";
+    const DESCRIPTION: &'static str = "wavelet: PyWavelets-symmetric DWT (Haar, db2-db4), BayesShrink or VisuShrink, as skimage.restoration.denoise_wavelet. prior: x = (sp^2 y + s^2 mu) / (sp^2 + s^2) with local mean/variance. cnn: the built-in `denoise` model (DnCNN-style, predicts the noise; blind over sigma 0 to 0.2, trained by training/train.py), self-ensembled as its metadata declares (mean of its answers to the 4 rotations of the image, each turned back).";
     const MAIN_IMAGE: bool = true;
 
     fn example() -> serde_json::Value {
