@@ -132,7 +132,7 @@ fn vertical_arms(img: &Planes<'_>, s: &CrossSettings, up: &mut [u16], down: &mut
         .enumerate()
         .for_each(|(y, (u, d))| {
             let mut buf = vec![0u8; w];
-            Isa::Avx2.run(
+            Isa::Avx512.run(
                 #[inline(always)]
                 || {
                     vertical_arms_row(img, y, true, s, &mut buf);
@@ -242,36 +242,41 @@ pub(crate) fn horizontal_mean(
     vol.data
         .par_chunks_mut(w * nd)
         .enumerate()
-        .try_for_each(|(y, row)| {
-            stop.check()?;
-            let mut pre = vec![0u32; (w + 1) * nd];
-            Isa::Avx2.run(
-                #[inline(always)]
-                || {
-                    for x in 0..w {
-                        let (a, b) = pre.split_at_mut((x + 1) * nd);
-                        let prev = &a[x * nd..];
-                        for ((o, &p), &c) in
-                            b[..nd].iter_mut().zip(prev).zip(&row[x * nd..(x + 1) * nd])
-                        {
-                            *o = p + u32::from(c);
+        // One prefix buffer per worker: every entry but the leading zeros is rewritten per row.
+        .try_for_each_init(
+            || vec![0u32; (w + 1) * nd],
+            |pre, (y, row)| {
+                stop.check()?;
+                Isa::Avx512.run(
+                    #[inline(always)]
+                    || {
+                        for x in 0..w {
+                            let (a, b) = pre.split_at_mut((x + 1) * nd);
+                            let prev = &a[x * nd..];
+                            for ((o, &p), &c) in
+                                b[..nd].iter_mut().zip(prev).zip(&row[x * nd..(x + 1) * nd])
+                            {
+                                *o = p + u32::from(c);
+                            }
                         }
-                    }
-                    let (al, ar) = (
-                        &arms.left[y * w..(y + 1) * w],
-                        &arms.right[y * w..(y + 1) * w],
-                    );
-                    for (x, ((o, &l), &r)) in row.chunks_exact_mut(nd).zip(al).zip(ar).enumerate() {
-                        let (l, r) = (usize::from(l), usize::from(r));
-                        let inv = 1.0 / (l + r + 1) as f32;
-                        let hi = &pre[(x + r + 1) * nd..(x + r + 2) * nd];
-                        let lo = &pre[(x - l) * nd..(x - l + 1) * nd];
-                        mean_into(o, hi, lo, inv);
-                    }
-                },
-            );
-            Ok(())
-        })
+                        let (al, ar) = (
+                            &arms.left[y * w..(y + 1) * w],
+                            &arms.right[y * w..(y + 1) * w],
+                        );
+                        for (x, ((o, &l), &r)) in
+                            row.chunks_exact_mut(nd).zip(al).zip(ar).enumerate()
+                        {
+                            let (l, r) = (usize::from(l), usize::from(r));
+                            let inv = 1.0 / (l + r + 1) as f32;
+                            let hi = &pre[(x + r + 1) * nd..(x + r + 2) * nd];
+                            let lo = &pre[(x - l) * nd..(x - l + 1) * nd];
+                            mean_into(o, hi, lo, inv);
+                        }
+                    },
+                );
+                Ok(())
+            },
+        )
 }
 
 /// Vertical pass: `C(y) <- mean of C over [y - up, y + down]` in every column, per disparity.
@@ -296,7 +301,7 @@ pub(crate) fn vertical_mean(
                 let len = sw * nd;
                 let mut pre = vec![0u32; (h + 1) * len];
                 let mut out = vec![0u16; h * len];
-                Isa::Avx2.run(
+                Isa::Avx512.run(
                     #[inline(always)]
                     || {
                         for y in 0..h {
@@ -325,13 +330,16 @@ pub(crate) fn vertical_mean(
                 (x0, sw, out)
             })
             .collect();
-        for (x0, sw, out) in outs {
-            let len = sw * nd;
-            for y in 0..h {
-                vol.data[(y * w + x0) * nd..(y * w + x0) * nd + len]
-                    .copy_from_slice(&out[y * len..(y + 1) * len]);
-            }
-        }
+        // Back into the volume, rows in parallel.
+        vol.data
+            .par_chunks_mut(w * nd)
+            .enumerate()
+            .for_each(|(y, row)| {
+                for (x0, sw, out) in &outs {
+                    let len = sw * nd;
+                    row[x0 * nd..x0 * nd + len].copy_from_slice(&out[y * len..(y + 1) * len]);
+                }
+            });
     }
     Ok(())
 }

@@ -129,7 +129,7 @@ pub(crate) fn census_transform(gray: &[u8], w: usize, h: usize, cw: usize, ch: u
     out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
         let centre = &gray[y * w..(y + 1) * w];
         let mut byte = vec![0u8; w];
-        Isa::Avx2.run(
+        Isa::Avx512.run(
             #[inline(always)]
             || {
                 // Groups of up to 8 comparisons are packed into bytes (32 per AVX2 operation),
@@ -263,7 +263,7 @@ pub(crate) fn cost_volume(
                         std::array::from_fn(|c| (0..ext).map(|i| r[src_col(i)][c]).collect());
                     let mut hd = vec![0u8; row_len];
                     let mut sad = vec![0u16; row_len];
-                    Isa::Avx2.run(
+                    Isa::Avx512.run(
                         #[inline(always)]
                         || {
                             // Phase 1 (vectorised over labels): Hamming distances and colour

@@ -19,7 +19,8 @@ pub(crate) const MISMATCH: u8 = 2;
 /// Returns `(left labels, right labels, unique)`: `unique[p]` is false when some label `k'` with
 /// `|k' - k| > 1` has `s(k') (1 - ratio) < s(k)` (OpenCV's uniqueness test; `ratio = 0` disables
 /// it). The right-view label of right pixel `xr` is `argmin_k s(xr + min_d + k, k)` over the
-/// labels whose left pixel is inside the image (`-1` if none).
+/// labels whose left pixel is inside the image (`-1` if none). Ties go to the smallest label in
+/// both views.
 pub(crate) fn wta(
     s: &[u16],
     w: usize,
@@ -38,39 +39,63 @@ pub(crate) fn wta(
         .enumerate()
         .for_each(|(y, ((lrow, rrow), urow))| {
             let srow = &s[y * w * nd..(y + 1) * w * nd];
-            let mut rbest = vec![u16::MAX; w];
-            Isa::Avx2.run(
+            // Right view: the smallest key `(cost << 16) | label` of every right pixel.
+            let mut rkey = vec![u32::MAX; w];
+            Isa::Avx512.run(
                 #[inline(always)]
                 || {
-                    for x in 0..w {
-                        let sp = &srow[x * nd..(x + 1) * nd];
-                        let mut best = 0usize;
-                        let mut bv = u16::MAX;
-                        for (k, &v) in sp.iter().enumerate() {
-                            if v < bv {
-                                bv = v;
-                                best = k;
-                            }
-                            let xr = x as i64 - i64::from(min_d) - k as i64;
-                            if xr >= 0 && (xr as usize) < w && v < rbest[xr as usize] {
-                                rbest[xr as usize] = v;
-                                rrow[xr as usize] = k as i32;
+                    for (x, (sp, (l, u))) in srow
+                        .chunks_exact(nd)
+                        .zip(lrow.iter_mut().zip(urow.iter_mut()))
+                        .enumerate()
+                    {
+                        let key = sp
+                            .iter()
+                            .zip(0u32..)
+                            .map(|(&v, k)| (u32::from(v) << 16) | k)
+                            .fold(u32::MAX, u32::min);
+                        let (best, bv) = ((key & 0xffff) as usize, (key >> 16) as u16);
+                        *l = best as i32;
+                        // Labels whose right pixel `xr = x - min_d - k` is inside `0..w`: slot
+                        // `j` of `rkey[xr0..]` takes label `hi - j`.
+                        let top = x as i64 - i64::from(min_d);
+                        let (lo, hi) = ((top - w as i64 + 1).max(0), top.min(nd as i64 - 1));
+                        if lo <= hi {
+                            let (lo, hi) = (lo as usize, hi as usize);
+                            let xr0 = (top - hi as i64) as usize;
+                            let labels = &sp[lo..=hi];
+                            let slots = &mut rkey[xr0..xr0 + labels.len()];
+                            for (j, (r, &v)) in
+                                slots.iter_mut().zip(labels.iter().rev()).enumerate()
+                            {
+                                *r = (*r).min((u32::from(v) << 16) | (hi - j) as u32);
                             }
                         }
-                        lrow[x] = best as i32;
                         if ratio > 0.0 {
                             // `v (1 - ratio) < best` for some far label iff it holds for the
                             // smallest far cost (the product is monotone in `v`).
-                            let far = sp[..best.saturating_sub(1)]
+                            let below = sp[..best.saturating_sub(1)]
                                 .iter()
-                                .chain(sp.get(best + 2..).unwrap_or(&[]))
+                                .fold(u16::MAX, |m, &v| m.min(v));
+                            let above = sp
+                                .get(best + 2..)
+                                .unwrap_or(&[])
+                                .iter()
                                 .fold(u16::MAX, |m, &v| m.min(v));
                             let has_far = best >= 2 || best + 2 < nd;
-                            urow[x] = !(has_far && f32::from(far) * (1.0 - ratio) < f32::from(bv));
+                            *u = !(has_far
+                                && f32::from(below.min(above)) * (1.0 - ratio) < f32::from(bv));
                         }
                     }
                 },
             );
+            for (r, &k) in rrow.iter_mut().zip(&rkey) {
+                *r = if k == u32::MAX {
+                    -1
+                } else {
+                    (k & 0xffff) as i32
+                };
+            }
         });
     (left, right, unique)
 }

@@ -104,13 +104,26 @@ pub(crate) fn sgm(
     s: &SgmSettings,
     stop: Stop<'_>,
 ) -> Result<Vec<u16>, KernelError> {
-    let run = |down: bool| {
+    sgm_with(vol, guide, s, cpu::isa(), stop)
+}
+
+/// [`sgm`] with the sweeps of tier `isa` (capped at the CPU's): the tests compare every tier.
+pub(crate) fn sgm_with(
+    vol: &CostVolume,
+    guide: &[u8],
+    s: &SgmSettings,
+    isa: Isa,
+    stop: Stop<'_>,
+) -> Result<Vec<u16>, KernelError> {
+    let isa = isa.min(cpu::isa());
+    let run = |down: bool| match isa {
+        // SAFETY: `isa` is at most the detected tier, which has every feature of its sweep.
         #[cfg(target_arch = "x86_64")]
-        if cpu::isa() >= Isa::Avx2 {
-            // SAFETY: the CPU has the AVX2 tier, which includes AVX2 (and the SSE4.1 it implies).
-            return unsafe { x86::sweep(vol, guide, s, down, stop) };
-        }
-        sweep(vol, guide, s, down, stop)
+        Isa::Avx512 => unsafe { x86::avx512::sweep(vol, guide, s, down, stop) },
+        // SAFETY: as above.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { x86::avx2::sweep(vol, guide, s, down, stop) },
+        _ => sweep(vol, guide, s, down, stop),
     };
     let (a, b) = rayon::join(|| run(true), || run(false));
     let (mut a, b) = (a?, b?);
@@ -142,231 +155,373 @@ fn penalty2_table(s: &SgmSettings) -> [u16; 256] {
     std::array::from_fn(|d| penalty2(s, d as u8, 0))
 }
 
-/// AVX2 sweeps: the same recurrence as [`sweep`], 16 disparities per `__m256i`.
+/// SIMD sweeps: the same recurrence as [`sweep`], `LANES` disparities per vector (16 per
+/// `__m256i` with AVX2, 32 per `__m512i` with AVX-512 BW), written once by [`simd_sweep`] over
+/// each tier's vector operations.
 ///
-/// Each row's costs are copied into a buffer padded to a multiple of 16 labels; padding lanes of
-/// every `L` vector are forced to `0xffff`, so they never win a minimum and their `d +- 1`
-/// neighbours see `+inf` through saturating adds (exactly the scalar boundary rule). The four
-/// paths of a sweep (three from the previous row, one along the row) are done in one pass over
-/// the row, in the direction of the row path.
+/// Each row's costs are read in place when the label count is a multiple of `LANES`, otherwise
+/// copied into a buffer padded to one; padding lanes of every `L` vector are forced to `0xffff`,
+/// so they never win a minimum and their `d +- 1` neighbours see `+inf` through saturating adds
+/// (exactly the scalar boundary rule). The four paths of a sweep (three from the previous row, one
+/// along the row) are done in one pass over the row, in the direction of the row path.
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use std::arch::x86_64::*;
+    /// Writes `start`, `step` and `sweep` for one vector tier. The module it expands in provides
+    /// `V` (the vector type), `LANES` (u16 lanes of `V`) and the operations `load`, `store`,
+    /// `splat`, `adds` (saturating), `add`, `sub`, `or`, `min` (all u16 lane-wise),
+    /// `shift_up(v, lo)` (lane `i` takes `v[i - 1]`, lane 0 takes the last lane of `lo`),
+    /// `shift_down(v, hi)` (lane `i` takes `v[i + 1]`, the last lane takes `hi[0]`) and `hmin`.
+    macro_rules! simd_sweep {
+        ($features:literal) => {
+            use crate::kernels::stereo::cost::CostVolume;
+            use crate::kernels::stereo::sgm::{SgmSettings, penalty2_table};
+            use crate::kernels::{KernelError, Stop};
 
-    use super::{CostVolume, KernelError, SgmSettings, Stop, penalty2_table};
-
-    /// Lane `i` takes `v[i - 1]`, lane 0 takes `lo[15]`.
-    #[inline(always)]
-    unsafe fn shift_up(v: __m256i, lo: __m256i) -> __m256i {
-        // SAFETY (whole module): only called from `sweep`, compiled with AVX2, which the caller
-        // detected; pointers stay inside the row buffers sized `w * ndp` (see `sweep`).
-        unsafe {
-            let t = _mm256_permute2x128_si256(v, lo, 0x03);
-            _mm256_alignr_epi8(v, t, 14)
-        }
-    }
-
-    /// Lane `i` takes `v[i + 1]`, lane 15 takes `hi[0]`.
-    #[inline(always)]
-    unsafe fn shift_down(v: __m256i, hi: __m256i) -> __m256i {
-        unsafe {
-            let t = _mm256_permute2x128_si256(v, hi, 0x21);
-            _mm256_alignr_epi8(t, v, 2)
-        }
-    }
-
-    #[inline(always)]
-    unsafe fn hmin(v: __m256i) -> u16 {
-        unsafe {
-            let m = _mm_min_epu16(_mm256_castsi256_si128(v), _mm256_extracti128_si256(v, 1));
-            (_mm_cvtsi128_si32(_mm_minpos_epu16(m)) & 0xffff) as u16
-        }
-    }
-
-    /// Path start `L = C` over `nv` vectors; adds into `acc`, returns `min L`.
-    #[inline(always)]
-    unsafe fn start(
-        c: *const u16,
-        pad: *const u16,
-        nv: usize,
-        out: *mut u16,
-        acc: *mut u16,
-    ) -> u16 {
-        unsafe {
-            let mut vmin = _mm256_set1_epi16(-1);
-            for j in 0..nv {
-                let o = j * 16;
-                let v = _mm256_or_si256(
-                    _mm256_loadu_si256(c.add(o).cast()),
-                    _mm256_loadu_si256(pad.add(o).cast()),
-                );
-                _mm256_storeu_si256(out.add(o).cast(), v);
-                let a = _mm256_loadu_si256(acc.add(o).cast());
-                _mm256_storeu_si256(acc.add(o).cast(), _mm256_add_epi16(a, v));
-                vmin = _mm256_min_epu16(vmin, v);
-            }
-            hmin(vmin)
-        }
-    }
-
-    /// One recurrence step (see the module docs of `sgm`); adds into `acc`, returns `min L`.
-    #[allow(clippy::too_many_arguments)]
-    #[inline(always)]
-    unsafe fn step(
-        c: *const u16,
-        prev: *const u16,
-        pmin: u16,
-        p1: __m256i,
-        p2: u16,
-        pad: *const u16,
-        nv: usize,
-        out: *mut u16,
-        acc: *mut u16,
-    ) -> u16 {
-        unsafe {
-            let ones = _mm256_set1_epi16(-1);
-            let big = _mm256_set1_epi16((pmin + p2) as i16);
-            let vpmin = _mm256_set1_epi16(pmin as i16);
-            let mut vmin = ones;
-            let mut below = ones;
-            let mut cur = _mm256_loadu_si256(prev.cast());
-            for j in 0..nv {
-                let o = j * 16;
-                let next = if j + 1 < nv {
-                    _mm256_loadu_si256(prev.add(o + 16).cast())
-                } else {
-                    ones
-                };
-                let dm = _mm256_adds_epu16(shift_up(cur, below), p1);
-                let dp = _mm256_adds_epu16(shift_down(cur, next), p1);
-                let m = _mm256_min_epu16(_mm256_min_epu16(cur, dm), _mm256_min_epu16(dp, big));
-                let cv = _mm256_loadu_si256(c.add(o).cast());
-                let v = _mm256_or_si256(
-                    _mm256_sub_epi16(_mm256_add_epi16(cv, m), vpmin),
-                    _mm256_loadu_si256(pad.add(o).cast()),
-                );
-                _mm256_storeu_si256(out.add(o).cast(), v);
-                let a = _mm256_loadu_si256(acc.add(o).cast());
-                _mm256_storeu_si256(acc.add(o).cast(), _mm256_add_epi16(a, v));
-                vmin = _mm256_min_epu16(vmin, v);
-                below = cur;
-                cur = next;
-            }
-            hmin(vmin)
-        }
-    }
-
-    /// The AVX2 version of `super::sweep` (same arguments, same result).
-    ///
-    /// # Safety
-    /// The CPU must support AVX2.
-    #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn sweep(
-        vol: &CostVolume,
-        guide: &[u8],
-        s: &SgmSettings,
-        downward: bool,
-        stop: Stop<'_>,
-    ) -> Result<Vec<u16>, KernelError> {
-        let (w, h, nd) = (vol.width, vol.height, vol.ndisp);
-        let c = &vol.data;
-        let nv = nd.div_ceil(16);
-        let ndp = nv * 16;
-        let lut = penalty2_table(s);
-        let mut pad = vec![0u16; ndp];
-        pad[nd..].fill(u16::MAX);
-        let mut sum = vec![0u16; w * h * nd];
-        let dxs: &[isize] = if s.paths == 8 { &[-1, 0, 1] } else { &[0] };
-        let nr = dxs.len();
-        let mut prev = vec![u16::MAX; w * nr * ndp];
-        let mut prev_min = vec![0u16; w * nr];
-        let mut cur = vec![u16::MAX; w * nr * ndp];
-        let mut cur_min = vec![0u16; w * nr];
-        let mut crow = vec![0u16; w * ndp];
-        let mut acc = vec![0u16; w * ndp];
-        let mut hp = vec![u16::MAX; ndp];
-        let mut hc = vec![u16::MAX; ndp];
-        let p1 = _mm256_set1_epi16(s.p1 as i16);
-        let pad = pad.as_ptr();
-        for i in 0..h {
-            stop.check()?;
-            let y = if downward { i } else { h - 1 - i };
-            let py = if downward { y.wrapping_sub(1) } else { y + 1 };
-            for (dst, src) in crow
-                .chunks_exact_mut(ndp)
-                .zip(c[y * w * nd..(y + 1) * w * nd].chunks_exact(nd))
-            {
-                dst[..nd].copy_from_slice(src);
-            }
-            acc.fill(0);
-            let g = &guide[y * w..(y + 1) * w];
-            let gp = if i == 0 {
-                g
-            } else {
-                &guide[py * w..(py + 1) * w]
-            };
-            let mut hmin_prev = 0u16;
-            let mut last = 0usize;
-            for t in 0..w {
-                let x = if downward { t } else { w - 1 - t };
-                // SAFETY: `x < w`, every buffer holds `w` (times `nr`) blocks of `ndp` labels,
-                // `px` is checked inside `0..w`; AVX2 is enabled on this function.
+            /// Path start `L = C` over `nv` vectors; adds into `acc`, returns `min L`.
+            #[inline(always)]
+            unsafe fn start(
+                c: *const u16,
+                pad: *const u16,
+                nv: usize,
+                out: *mut u16,
+                acc: *mut u16,
+            ) -> u16 {
                 unsafe {
-                    let cp = crow.as_ptr().add(x * ndp);
-                    let a = acc.as_mut_ptr().add(x * ndp);
-                    for (ri, &dx) in dxs.iter().enumerate() {
-                        let px = x as isize + dx;
-                        let k = x * nr + ri;
-                        let o = cur.as_mut_ptr().add(k * ndp);
-                        cur_min[k] = if i == 0 || px < 0 || px >= w as isize {
-                            start(cp, pad, nv, o, a)
-                        } else {
-                            let px = px as usize;
-                            let q = px * nr + ri;
-                            let p2 = lut[usize::from(g[x].abs_diff(gp[px]))];
-                            step(
-                                cp,
-                                prev.as_ptr().add(q * ndp),
-                                prev_min[q],
-                                p1,
-                                p2,
-                                pad,
-                                nv,
-                                o,
-                                a,
-                            )
-                        };
+                    let mut vmin = splat(u16::MAX);
+                    for j in 0..nv {
+                        let o = j * LANES;
+                        let v = or(load(c.add(o)), load(pad.add(o)));
+                        store(out.add(o), v);
+                        store(acc.add(o), add(load(acc.add(o)), v));
+                        vmin = min(vmin, v);
                     }
-                    hmin_prev = if t == 0 {
-                        start(cp, pad, nv, hc.as_mut_ptr(), a)
-                    } else {
-                        let p2 = lut[usize::from(g[x].abs_diff(g[last]))];
-                        step(
-                            cp,
-                            hp.as_ptr(),
-                            hmin_prev,
-                            p1,
-                            p2,
-                            pad,
-                            nv,
-                            hc.as_mut_ptr(),
-                            a,
-                        )
-                    };
+                    hmin(vmin)
                 }
-                std::mem::swap(&mut hp, &mut hc);
-                last = x;
             }
-            for (dst, src) in sum[y * w * nd..(y + 1) * w * nd]
-                .chunks_exact_mut(nd)
-                .zip(acc.chunks_exact(ndp))
-            {
-                dst.copy_from_slice(&src[..nd]);
+
+            /// One recurrence step (see the module docs of `sgm`); adds into `acc`, returns
+            /// `min L`.
+            #[allow(clippy::too_many_arguments)]
+            #[inline(always)]
+            unsafe fn step(
+                c: *const u16,
+                prev: *const u16,
+                pmin: u16,
+                p1: V,
+                p2: u16,
+                pad: *const u16,
+                nv: usize,
+                out: *mut u16,
+                acc: *mut u16,
+            ) -> u16 {
+                unsafe {
+                    let ones = splat(u16::MAX);
+                    let big = splat(pmin + p2);
+                    let vpmin = splat(pmin);
+                    let mut vmin = ones;
+                    let mut below = ones;
+                    let mut cur = load(prev);
+                    for j in 0..nv {
+                        let o = j * LANES;
+                        let next = if j + 1 < nv {
+                            load(prev.add(o + LANES))
+                        } else {
+                            ones
+                        };
+                        let dm = adds(shift_up(cur, below), p1);
+                        let dp = adds(shift_down(cur, next), p1);
+                        let m = min(min(cur, dm), min(dp, big));
+                        let v = or(sub(add(load(c.add(o)), m), vpmin), load(pad.add(o)));
+                        store(out.add(o), v);
+                        store(acc.add(o), add(load(acc.add(o)), v));
+                        vmin = min(vmin, v);
+                        below = cur;
+                        cur = next;
+                    }
+                    hmin(vmin)
+                }
             }
-            std::mem::swap(&mut prev, &mut cur);
-            std::mem::swap(&mut prev_min, &mut cur_min);
+
+            /// This tier's version of `super::sweep` (same arguments, same result).
+            ///
+            /// # Safety
+            /// The CPU must support this tier's features.
+            #[target_feature(enable = $features)]
+            pub(crate) unsafe fn sweep(
+                vol: &CostVolume,
+                guide: &[u8],
+                s: &SgmSettings,
+                downward: bool,
+                stop: Stop<'_>,
+            ) -> Result<Vec<u16>, KernelError> {
+                let (w, h, nd) = (vol.width, vol.height, vol.ndisp);
+                let c = &vol.data;
+                let nv = nd.div_ceil(LANES);
+                let ndp = nv * LANES;
+                // Whole vectors: read the volume and accumulate into the sum in place.
+                let dense = ndp == nd;
+                let lut = penalty2_table(s);
+                let mut pad = vec![0u16; ndp];
+                pad[nd..].fill(u16::MAX);
+                let mut sum = vec![0u16; w * h * nd];
+                let dxs: &[isize] = if s.paths == 8 { &[-1, 0, 1] } else { &[0] };
+                let nr = dxs.len();
+                let mut prev = vec![u16::MAX; w * nr * ndp];
+                let mut prev_min = vec![0u16; w * nr];
+                let mut cur = vec![u16::MAX; w * nr * ndp];
+                let mut cur_min = vec![0u16; w * nr];
+                let mut crow = if dense {
+                    Vec::new()
+                } else {
+                    vec![0u16; w * ndp]
+                };
+                let mut acc = if dense {
+                    Vec::new()
+                } else {
+                    vec![0u16; w * ndp]
+                };
+                let mut hp = vec![u16::MAX; ndp];
+                let mut hc = vec![u16::MAX; ndp];
+                // SAFETY: the features are enabled on this function.
+                let p1 = unsafe { splat(s.p1) };
+                let pad = pad.as_ptr();
+                for i in 0..h {
+                    stop.check()?;
+                    let y = if downward { i } else { h - 1 - i };
+                    let py = if downward { y.wrapping_sub(1) } else { y + 1 };
+                    let row = y * w * nd..(y + 1) * w * nd;
+                    let (cbase, abase) = if dense {
+                        (c[row.clone()].as_ptr(), sum[row.clone()].as_mut_ptr())
+                    } else {
+                        for (dst, src) in crow
+                            .chunks_exact_mut(ndp)
+                            .zip(c[row.clone()].chunks_exact(nd))
+                        {
+                            dst[..nd].copy_from_slice(src);
+                        }
+                        acc.fill(0);
+                        (crow.as_ptr(), acc.as_mut_ptr())
+                    };
+                    let g = &guide[y * w..(y + 1) * w];
+                    let gp = if i == 0 {
+                        g
+                    } else {
+                        &guide[py * w..(py + 1) * w]
+                    };
+                    let mut hmin_prev = 0u16;
+                    let mut last = 0usize;
+                    for t in 0..w {
+                        let x = if downward { t } else { w - 1 - t };
+                        // SAFETY: `x < w`; the row bases hold `w` blocks of `ndp` labels (the
+                        // volume's and the sum's rows when `ndp == nd`), the path buffers `w * nr`
+                        // blocks; `px` is checked inside `0..w`; the features are enabled here.
+                        unsafe {
+                            let cp = cbase.add(x * ndp);
+                            let a = abase.add(x * ndp);
+                            for (ri, &dx) in dxs.iter().enumerate() {
+                                let px = x as isize + dx;
+                                let k = x * nr + ri;
+                                let o = cur.as_mut_ptr().add(k * ndp);
+                                cur_min[k] = if i == 0 || px < 0 || px >= w as isize {
+                                    start(cp, pad, nv, o, a)
+                                } else {
+                                    let px = px as usize;
+                                    let q = px * nr + ri;
+                                    let p2 = lut[usize::from(g[x].abs_diff(gp[px]))];
+                                    step(
+                                        cp,
+                                        prev.as_ptr().add(q * ndp),
+                                        prev_min[q],
+                                        p1,
+                                        p2,
+                                        pad,
+                                        nv,
+                                        o,
+                                        a,
+                                    )
+                                };
+                            }
+                            hmin_prev = if t == 0 {
+                                start(cp, pad, nv, hc.as_mut_ptr(), a)
+                            } else {
+                                let p2 = lut[usize::from(g[x].abs_diff(g[last]))];
+                                step(
+                                    cp,
+                                    hp.as_ptr(),
+                                    hmin_prev,
+                                    p1,
+                                    p2,
+                                    pad,
+                                    nv,
+                                    hc.as_mut_ptr(),
+                                    a,
+                                )
+                            };
+                        }
+                        std::mem::swap(&mut hp, &mut hc);
+                        last = x;
+                    }
+                    if !dense {
+                        for (dst, src) in sum[row].chunks_exact_mut(nd).zip(acc.chunks_exact(ndp)) {
+                            dst.copy_from_slice(&src[..nd]);
+                        }
+                    }
+                    std::mem::swap(&mut prev, &mut cur);
+                    std::mem::swap(&mut prev_min, &mut cur_min);
+                }
+                Ok(sum)
+            }
+        };
+    }
+
+    /// AVX2: 16 labels per `__m256i`.
+    pub(super) mod avx2 {
+        use std::arch::x86_64::*;
+
+        type V = __m256i;
+        const LANES: usize = 16;
+
+        // SAFETY (every operation of this module): only called from `sweep`, compiled with AVX2,
+        // which the caller detected; pointers stay inside buffers of whole vectors (see `sweep`).
+        #[inline(always)]
+        unsafe fn load(p: *const u16) -> V {
+            unsafe { _mm256_loadu_si256(p.cast()) }
         }
-        Ok(sum)
+        #[inline(always)]
+        unsafe fn store(p: *mut u16, v: V) {
+            unsafe { _mm256_storeu_si256(p.cast(), v) }
+        }
+        #[inline(always)]
+        unsafe fn splat(x: u16) -> V {
+            unsafe { _mm256_set1_epi16(x as i16) }
+        }
+        #[inline(always)]
+        unsafe fn adds(a: V, b: V) -> V {
+            unsafe { _mm256_adds_epu16(a, b) }
+        }
+        #[inline(always)]
+        unsafe fn add(a: V, b: V) -> V {
+            unsafe { _mm256_add_epi16(a, b) }
+        }
+        #[inline(always)]
+        unsafe fn sub(a: V, b: V) -> V {
+            unsafe { _mm256_sub_epi16(a, b) }
+        }
+        #[inline(always)]
+        unsafe fn or(a: V, b: V) -> V {
+            unsafe { _mm256_or_si256(a, b) }
+        }
+        #[inline(always)]
+        unsafe fn min(a: V, b: V) -> V {
+            unsafe { _mm256_min_epu16(a, b) }
+        }
+        #[inline(always)]
+        unsafe fn shift_up(v: V, lo: V) -> V {
+            unsafe {
+                let t = _mm256_permute2x128_si256(v, lo, 0x03);
+                _mm256_alignr_epi8(v, t, 14)
+            }
+        }
+        #[inline(always)]
+        unsafe fn shift_down(v: V, hi: V) -> V {
+            unsafe {
+                let t = _mm256_permute2x128_si256(v, hi, 0x21);
+                _mm256_alignr_epi8(t, v, 2)
+            }
+        }
+        #[inline(always)]
+        unsafe fn hmin(v: V) -> u16 {
+            unsafe {
+                let m = _mm_min_epu16(_mm256_castsi256_si128(v), _mm256_extracti128_si256(v, 1));
+                (_mm_cvtsi128_si32(_mm_minpos_epu16(m)) & 0xffff) as u16
+            }
+        }
+
+        simd_sweep!("avx2");
+    }
+
+    /// AVX-512 BW: 32 labels per `__m512i`; the one-label shifts across vectors are two-source
+    /// word permutes.
+    pub(super) mod avx512 {
+        use std::arch::x86_64::*;
+
+        type V = __m512i;
+        const LANES: usize = 32;
+
+        // SAFETY (every operation of this module): only called from `sweep`, compiled with
+        // AVX-512 F/BW, which the caller detected; pointers stay inside buffers of whole vectors.
+        #[inline(always)]
+        unsafe fn load(p: *const u16) -> V {
+            unsafe { _mm512_loadu_si512(p.cast()) }
+        }
+        #[inline(always)]
+        unsafe fn store(p: *mut u16, v: V) {
+            unsafe { _mm512_storeu_si512(p.cast(), v) }
+        }
+        #[inline(always)]
+        unsafe fn splat(x: u16) -> V {
+            unsafe { _mm512_set1_epi16(x as i16) }
+        }
+        #[inline(always)]
+        unsafe fn adds(a: V, b: V) -> V {
+            unsafe { _mm512_adds_epu16(a, b) }
+        }
+        #[inline(always)]
+        unsafe fn add(a: V, b: V) -> V {
+            unsafe { _mm512_add_epi16(a, b) }
+        }
+        #[inline(always)]
+        unsafe fn sub(a: V, b: V) -> V {
+            unsafe { _mm512_sub_epi16(a, b) }
+        }
+        #[inline(always)]
+        unsafe fn or(a: V, b: V) -> V {
+            unsafe { _mm512_or_si512(a, b) }
+        }
+        #[inline(always)]
+        unsafe fn min(a: V, b: V) -> V {
+            unsafe { _mm512_min_epu16(a, b) }
+        }
+        /// Word indices of `permutex2var(lo, idx, v)` (`0..32` pick `lo`, `32..64` pick `v`):
+        /// lane 0 takes `lo[31]`, lane `i` takes `v[i - 1]`.
+        #[inline(always)]
+        unsafe fn shift_up(v: V, lo: V) -> V {
+            const IDX: [u16; 32] = {
+                let mut a = [0u16; 32];
+                let mut i = 0;
+                while i < 32 {
+                    a[i] = if i == 0 { 31 } else { 31 + i as u16 };
+                    i += 1;
+                }
+                a
+            };
+            unsafe { _mm512_permutex2var_epi16(lo, load(IDX.as_ptr()), v) }
+        }
+        /// `permutex2var(v, idx, hi)`: lane `i < 31` takes `v[i + 1]`, lane 31 takes `hi[0]`.
+        #[inline(always)]
+        unsafe fn shift_down(v: V, hi: V) -> V {
+            const IDX: [u16; 32] = {
+                let mut a = [0u16; 32];
+                let mut i = 0;
+                while i < 32 {
+                    a[i] = i as u16 + 1;
+                    i += 1;
+                }
+                a
+            };
+            unsafe { _mm512_permutex2var_epi16(v, load(IDX.as_ptr()), hi) }
+        }
+        #[inline(always)]
+        unsafe fn hmin(v: V) -> u16 {
+            unsafe {
+                let m =
+                    _mm256_min_epu16(_mm512_castsi512_si256(v), _mm512_extracti64x4_epi64(v, 1));
+                let m = _mm_min_epu16(_mm256_castsi256_si128(m), _mm256_extracti128_si256(m, 1));
+                (_mm_cvtsi128_si32(_mm_minpos_epu16(m)) & 0xffff) as u16
+            }
+        }
+
+        simd_sweep!("avx512f,avx512bw");
     }
 }
 

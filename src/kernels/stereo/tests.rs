@@ -2,7 +2,7 @@
 
 use super::aggregate::{box_arms, horizontal_mean, vertical_mean};
 use super::cost::{CostVolume, census_reference, census_transform};
-use super::sgm::{SgmSettings, sgm, sgm_portable, sgm_reference};
+use super::sgm::{SgmSettings, sgm, sgm_portable, sgm_reference, sgm_with};
 use super::*;
 use crate::kernels::testutil::rng;
 
@@ -36,8 +36,8 @@ fn sgm_matches_reference() {
     let (w, h) = (13, 11);
     let mut rnd = rng(11);
     let g: Vec<u8> = (0..w * h).map(|_| rnd() as u8).collect();
-    // Label counts below, at and above the 16-lane SIMD width.
-    for nd in [7, 16, 20, 33] {
+    // Label counts below, at and above the 16- and 32-lane SIMD widths.
+    for nd in [7, 16, 20, 32, 33, 64, 65] {
         let vol = random_volume(w, h, nd, 3 + nd as u64);
         for paths in [4, 8] {
             for tau in [0.0, 8.0] {
@@ -49,6 +49,10 @@ fn sgm_matches_reference() {
                 };
                 let want = sgm_reference(&vol, &g, &st);
                 assert_eq!(sgm(&vol, &g, &st, Stop::never()).unwrap(), want);
+                for isa in crate::kernels::cpu::available() {
+                    let got = sgm_with(&vol, &g, &st, isa, Stop::never()).unwrap();
+                    assert_eq!(got, want, "{isa:?}, {nd} labels, {paths} paths");
+                }
                 assert_eq!(sgm_portable(&vol, &g, &st).unwrap(), want);
             }
         }
@@ -442,6 +446,49 @@ fn wta_uniqueness_matches_definition() {
                     k.abs_diff(best) > 1 && f32::from(v) * (1.0 - ratio) < f32::from(sp[best])
                 });
             assert_eq!(unique[p], want);
+        }
+    }
+}
+
+/// Both views' winners against the definition, with ties (values in `0..4`), negative and
+/// positive `min_disparity`, and more labels than columns.
+#[test]
+fn wta_labels_match_definition() {
+    for (w, h, nd, min_d, seed) in [
+        (9, 3, 6, 0, 1),
+        (13, 2, 33, -3, 2),
+        (5, 2, 70, 2, 3),
+        (40, 2, 64, 0, 4),
+    ] {
+        let mut vol = random_volume(w, h, nd, seed);
+        if seed % 2 == 1 {
+            vol.data.iter_mut().for_each(|v| *v %= 4);
+        }
+        let (lab, right, _) = super::refine::wta(&vol.data, w, h, nd, min_d, 0.0);
+        for y in 0..h {
+            for x in 0..w {
+                let sp = &vol.data[(y * w + x) * nd..][..nd];
+                let m = *sp.iter().min().unwrap();
+                let first = sp.iter().position(|&v| v == m).unwrap() as i32;
+                assert_eq!(lab[y * w + x], first, "left {x},{y}");
+            }
+            for xr in 0..w as i32 {
+                let mut want = (u16::MAX as u32 + 1, -1);
+                for k in 0..nd as i32 {
+                    let x = xr + min_d + k;
+                    if (0..w as i32).contains(&x) {
+                        let v = u32::from(vol.data[(y * w + x as usize) * nd + k as usize]);
+                        if v < want.0 {
+                            want = (v, k);
+                        }
+                    }
+                }
+                assert_eq!(
+                    right[y * w + xr as usize],
+                    want.1,
+                    "right {xr},{y} (nd {nd}, min_d {min_d})"
+                );
+            }
         }
     }
 }
