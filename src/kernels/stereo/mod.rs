@@ -483,12 +483,6 @@ pub fn disparity(
 ) -> Result<DisparityMap, KernelError> {
     let nd = validate(left, right, params)?;
     let p = params;
-    let t0 = std::time::Instant::now();
-    let tt = |n: &str| {
-        if std::env::var_os("FOVEA_T").is_some() {
-            eprintln!("T {n} {:.2}", t0.elapsed().as_secs_f64() * 1e3)
-        }
-    };
     let (w, h, c) = (left.width(), left.height(), left.channels().min(3));
     let (lc, rc) = (cost::colour_u8(left), cost::colour_u8(right));
     let gl = cost::gray_u8(left);
