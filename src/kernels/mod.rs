@@ -12,7 +12,8 @@
 //! - [`cpu`]: the instruction-set tiers (scalar, AVX2, AVX-512) the hot loops are dispatched to,
 //!   detected once;
 //! - [`error`], [`stop`]: [`KernelError`] and the cooperative cancellation flag;
-//! - [`fft`]: cached FFT plans and the 2-D transforms built on them.
+//! - [`fft`]: cached FFT plans and the 2-D transforms built on them;
+//! - [`fresh`]: output buffers whose bands are zeroed as they are written (no `memset` pass).
 //!
 //! One module per family:
 //! - [`filter`]: pixelwise, convolution, Gaussian, derivatives, rank filters (min/max, medians),
@@ -32,6 +33,7 @@ pub mod border;
 pub mod cpu;
 pub mod error;
 pub mod fft;
+pub mod fresh;
 pub mod image;
 pub mod image8;
 pub mod range;

@@ -27,6 +27,7 @@ use crate::kernels::filter::gaussian::{
     check_padding, check_sigma, gaussian_kernel_1d, gaussian_radius,
 };
 use crate::kernels::filter::separable::{Window, correlate_separable};
+use crate::kernels::fresh::Fresh;
 use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError, Stop};
 
@@ -72,7 +73,8 @@ pub struct Hessian {
 /// CPU's widest tier, so plain arithmetic vectorises; library calls stay calls).
 fn zip_map(a: &Image, b: &Image, f: impl Fn(f32, f32) -> f32 + Sync) -> Image {
     use rayon::prelude::*;
-    let mut data = vec![0f32; a.data().len()];
+    assert_eq!(a.data().len(), b.data().len(), "zip_map of unequal images");
+    let mut data = Fresh::new(a.data().len());
     let isa = crate::kernels::cpu::isa();
     data.par_chunks_mut(1 << 15)
         .zip(
@@ -85,11 +87,14 @@ fn zip_map(a: &Image, b: &Image, f: impl Fn(f32, f32) -> f32 + Sync) -> Image {
                 #[inline(always)]
                 || {
                     for ((o, &x), &y) in o.iter_mut().zip(x).zip(y) {
-                        *o = f(x, y);
+                        o.write(f(x, y));
                     }
                 },
             )
         });
+    // SAFETY: the chunks cover the buffer and the loop wrote every element (the inputs have its
+    // length).
+    let data = unsafe { data.assume_init() };
     Image::from_vec(a.width(), a.height(), a.channels(), data).expect("same size")
 }
 
@@ -241,7 +246,7 @@ pub fn gradient_polar(
     check_padding(padding)?;
     let n = w * h;
     let (mut gx, mut gy, mut mag, mut ori) =
-        (vec![0f32; n], vec![0f32; n], vec![0f32; n], vec![0f32; n]);
+        (Fresh::new(n), Fresh::new(n), Fresh::new(n), Fresh::new(n));
     let isa = crate::kernels::cpu::isa();
     const BAND: usize = 8;
     gx.par_chunks_mut(w * BAND)
@@ -283,10 +288,10 @@ pub fn gradient_polar(
                                     + s0 * (c2[x] - c0[x]);
                                 let dy = (s0 * c0[x] + s1 * c1[x] + s0 * c2[x])
                                     - (s0 * a0[x] + s1 * a1[x] + s0 * a2[x]);
-                                ox[x] = dx;
-                                oy[x] = dy;
-                                om[x] = hypot_f64(dx, dy);
-                                oo[x] = atan2_fast(dy, dx);
+                                ox[x].write(dx);
+                                oy[x].write(dy);
+                                om[x].write(hypot_f64(dx, dy));
+                                oo[x].write(atan2_fast(dy, dx));
                             }
                         },
                     );
@@ -294,7 +299,8 @@ pub fn gradient_polar(
                 Ok::<(), KernelError>(())
             },
         )?;
-    let img = |v| Image::from_vec(w, h, 1, v);
+    // SAFETY: the bands cover the planes and every row of every band wrote all `w` samples.
+    let img = |v: Fresh<f32>| Image::from_vec(w, h, 1, unsafe { v.assume_init() });
     Ok((
         Gradient {
             gx: img(gx)?,

@@ -20,12 +20,13 @@
 //!
 //! Colour images are equalised channel by channel.
 
-use super::pixelwise::{from_u8, to_u8_exact};
+use super::pixelwise::{from_u8, lut_bytes, to_u8_exact};
 use super::rank::{deinterleave, interleave};
 use rayon::prelude::*;
 
 use crate::kernels::Image8;
 use crate::kernels::border::{Padding, source_index};
+use crate::kernels::fresh::Fresh;
 use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError};
 
@@ -279,15 +280,12 @@ pub fn equalize8(img: &Image8, params: &EqualizeParams) -> Result<Image8, Kernel
 fn equalize_bytes(levels: &[u8], c: usize) -> Vec<u8> {
     if c == 1 {
         let lut = equalize_lut_u8_par(levels);
-        let mut out = vec![0u8; levels.len()];
+        let mut out = Fresh::new(levels.len());
         out.par_chunks_mut(1 << 16)
             .zip(levels.par_chunks(1 << 16))
-            .for_each(|(o, s)| {
-                for (d, &v) in o.iter_mut().zip(s) {
-                    *d = lut[v as usize];
-                }
-            });
-        return out;
+            .for_each(|(o, s)| lut_bytes(&lut, s, o));
+        // SAFETY: the bands have the input's lengths and `lut_bytes` writes all of each.
+        return unsafe { out.assume_init() };
     }
     let planes = deinterleave(levels, c)
         .into_iter()

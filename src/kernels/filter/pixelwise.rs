@@ -10,9 +10,12 @@
 //! that are defined on 8-bit levels (histogram equalisation, LUTs) then run on `u8` and convert
 //! back with [`from_u8`] (`k as f32 / 255.0`, the same value the decoder produced).
 
+use std::mem::MaybeUninit;
+
 use rayon::prelude::*;
 
 use crate::kernels::cpu;
+use crate::kernels::fresh::Fresh;
 use crate::kernels::image8::{Image8, unit_to_byte};
 use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError};
@@ -100,7 +103,7 @@ fn grayscale8_with(
         ));
     }
     let (w, h) = img.dims();
-    let mut out = vec![0u8; w * h];
+    let mut out = Fresh::new(w * h);
     out.par_chunks_mut(BAND8)
         .zip(img.data().par_chunks(BAND8 * c))
         .for_each(|(o, s)| {
@@ -109,7 +112,9 @@ fn grayscale8_with(
                 || gray_run(o, s, c, weights),
             )
         });
-    Image8::from_vec(w, h, 1, out)
+    // SAFETY: band `i` of the output (`BAND8` pixels, fewer at the end) and of the input
+    // (`BAND8 * c` samples) hold the same pixels, and `gray_run` writes one byte a pixel.
+    Image8::from_vec(w, h, 1, unsafe { out.assume_init() })
 }
 
 /// The 23-bit fixed-point weights `[W_r, W_g, W_b]` of a luma, summing to `2^23`.
@@ -120,9 +125,10 @@ fn fixed_weights(weights: GrayWeights) -> [u32; 3] {
     [wr, (1 << 23) - wr - wb, wb]
 }
 
-/// The gray bytes of `s` (`c` = 3 or 4 channels) into `o`.
+/// The gray bytes of `s` (`c` = 3 or 4 channels) into `o` (every byte of `o` when `s` holds
+/// `o.len()` pixels).
 #[inline(always)]
-fn gray_run(o: &mut [u8], s: &[u8], c: usize, weights: GrayWeights) {
+fn gray_run(o: &mut [MaybeUninit<u8>], s: &[u8], c: usize, weights: GrayWeights) {
     #[inline(always)]
     fn mean(p: &[u8]) -> u8 {
         let s = u16::from(p[0]) + u16::from(p[1]) + u16::from(p[2]);
@@ -136,11 +142,11 @@ fn gray_run(o: &mut [u8], s: &[u8], c: usize, weights: GrayWeights) {
     if weights == GrayWeights::Mean {
         if c == 3 {
             for (d, p) in o.iter_mut().zip(s.chunks_exact(3)) {
-                *d = mean(p);
+                d.write(mean(p));
             }
         } else {
             for (d, p) in o.iter_mut().zip(s.chunks_exact(4)) {
-                *d = mean(p);
+                d.write(mean(p));
             }
         }
         return;
@@ -148,11 +154,11 @@ fn gray_run(o: &mut [u8], s: &[u8], c: usize, weights: GrayWeights) {
     let w = fixed_weights(weights);
     if c == 3 {
         for (d, p) in o.iter_mut().zip(s.chunks_exact(3)) {
-            *d = luma(p, w);
+            d.write(luma(p, w));
         }
     } else {
         for (d, p) in o.iter_mut().zip(s.chunks_exact(4)) {
-            *d = luma(p, w);
+            d.write(luma(p, w));
         }
     }
 }
@@ -168,18 +174,20 @@ pub fn lut8(img: &Image8, curve: &Curve, mode: LutMode) -> Option<Result<Image8,
         return Some(Err(e));
     }
     let table: [u8; 256] = std::array::from_fn(|k| unit_to_byte(curve.eval(k as f32 / 255.0)));
-    let mut out = vec![0u8; img.data().len()];
+    let mut out = Fresh::new(img.data().len());
     out.par_chunks_mut(BAND8 * 4)
         .zip(img.data().par_chunks(BAND8 * 4))
         .for_each(|(o, s)| lut_bytes(&table, s, o));
     let (w, h) = img.dims();
+    // SAFETY: the output's bands have the input's lengths and `lut_bytes` writes all of each.
+    let out = unsafe { out.assume_init() };
     Some(Image8::from_vec(w, h, img.channels(), out))
 }
 
-/// `dst[i] = table[src[i]]`: 64 bytes an instruction pair with AVX-512 VBMI (two 128-byte
-/// halves of the table by `vpermi2b`, chosen by the index's top bit), else byte by byte; the
-/// same bytes either way.
-fn lut_bytes(table: &[u8; 256], src: &[u8], dst: &mut [u8]) {
+/// `dst[i] = table[src[i]]` for `i < min(src.len(), dst.len())` (all of `dst` when the lengths
+/// are equal): 64 bytes an instruction pair with AVX-512 VBMI (two 128-byte halves of the table
+/// by `vpermi2b`, chosen by the index's top bit), else byte by byte; the same bytes either way.
+pub(crate) fn lut_bytes(table: &[u8; 256], src: &[u8], dst: &mut [MaybeUninit<u8>]) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx512vbmi") && cpu::isa() >= cpu::Isa::Avx512 {
         // SAFETY: the features were detected just above.
@@ -189,9 +197,9 @@ fn lut_bytes(table: &[u8; 256], src: &[u8], dst: &mut [u8]) {
     lut_bytes_scalar(table, src, dst);
 }
 
-fn lut_bytes_scalar(table: &[u8; 256], src: &[u8], dst: &mut [u8]) {
+fn lut_bytes_scalar(table: &[u8; 256], src: &[u8], dst: &mut [MaybeUninit<u8>]) {
     for (d, &k) in dst.iter_mut().zip(src) {
-        *d = table[usize::from(k)];
+        d.write(table[usize::from(k)]);
     }
 }
 
@@ -199,7 +207,7 @@ fn lut_bytes_scalar(table: &[u8; 256], src: &[u8], dst: &mut [u8]) {
 /// The CPU must have AVX-512 F, BW and VBMI.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512bw,avx512vbmi")]
-unsafe fn lut_bytes_vbmi(table: &[u8; 256], src: &[u8], dst: &mut [u8]) {
+unsafe fn lut_bytes_vbmi(table: &[u8; 256], src: &[u8], dst: &mut [MaybeUninit<u8>]) {
     use std::arch::x86_64::*;
     let n = src.len().min(dst.len());
     // SAFETY: every load and store below covers bytes inside `table`, `src[..n]`, `dst[..n]`.
@@ -453,8 +461,10 @@ mod tests {
         let table: [u8; 256] = std::array::from_fn(|k| (k as u8).wrapping_mul(37) ^ 0x5a);
         let src: Vec<u8> = (0..1000u32).map(|i| (i * 7919 % 256) as u8).collect();
         for n in [0, 1, 63, 64, 65, 200, 1000] {
-            let mut got = vec![0u8; n];
-            lut_bytes(&table, &src[..n], &mut got);
+            let mut got = Fresh::new(n);
+            lut_bytes(&table, &src[..n], got.slots());
+            // SAFETY: `lut_bytes` wrote all `n` bytes (`src[..n]` has `n`).
+            let got = unsafe { got.assume_init() };
             let want: Vec<u8> = src[..n].iter().map(|&k| table[usize::from(k)]).collect();
             assert_eq!(got, want, "{n}");
         }

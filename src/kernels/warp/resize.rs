@@ -22,6 +22,7 @@
 use rayon::prelude::*;
 
 use crate::kernels::cpu;
+use crate::kernels::fresh::Fresh;
 use crate::kernels::image8::level_to_byte;
 use crate::kernels::range::Range;
 use crate::kernels::{Image, Image8, KernelError, Stop};
@@ -315,7 +316,7 @@ pub fn resize8(
     }
     let (ax, ay) = axes(sw, sh, width, height, interp);
     let (src, srs, rs) = (img.data(), sw * cn, width * cn);
-    let mut out = vec![0u8; width * height * cn];
+    let mut out = Fresh::new(width * height * cn);
     let isa = cpu::isa();
     const BAND: usize = 8;
     out.par_chunks_mut(rs * BAND)
@@ -345,7 +346,7 @@ pub fn resize8(
                             }
                             h_pass8(col, cn, sw, &ax, acc);
                             for (o, &a) in orow.iter_mut().zip(acc.iter()) {
-                                *o = level_to_byte(a);
+                                o.write(level_to_byte(a));
                             }
                         },
                     );
@@ -353,7 +354,9 @@ pub fn resize8(
                 Ok::<(), KernelError>(())
             },
         )?;
-    Image8::from_vec(width, height, cn, out)
+    // SAFETY: the bands are whole rows of `rs` bytes, and every row was written whole (`acc`
+    // holds `rs + 1` samples); a cancelled pass returned above.
+    Image8::from_vec(width, height, cn, unsafe { out.assume_init() })
 }
 
 /// The per-column taps of [`resize8`] on one column-filtered row `col` (`n * cn` samples and

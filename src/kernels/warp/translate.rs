@@ -20,6 +20,7 @@ use crate::kernels::border::source_index;
 use crate::kernels::cpu;
 use crate::kernels::filter::gaussian::check_padding;
 use crate::kernels::filter::separable::{Window, correlate_separable};
+use crate::kernels::fresh::Fresh;
 use crate::kernels::image8::level_to_byte;
 use crate::kernels::range::Range;
 use crate::kernels::{Image, Image8, KernelError, Padding, Stop};
@@ -170,7 +171,7 @@ pub fn translate8(
     let hi = (w as isize - sx).clamp(lo as isize, ext_w as isize) as usize;
     let src = img.data();
     let isa = cpu::isa();
-    let mut out = vec![0u8; rs * h];
+    let mut out = Fresh::new(rs * h);
     const BAND: usize = 8;
     out.par_chunks_mut(rs * BAND)
         .enumerate()
@@ -241,7 +242,7 @@ pub fn translate8(
                                 }
                             }
                             for (o, &a) in orow.iter_mut().zip(acc.iter()) {
-                                *o = level_to_byte(a);
+                                o.write(level_to_byte(a));
                             }
                         },
                     );
@@ -249,7 +250,9 @@ pub fn translate8(
                 Ok::<(), KernelError>(())
             },
         )?;
-    Image8::from_vec(w, h, cn, out)
+    // SAFETY: the bands are whole rows of `rs` bytes, and every row was written whole from
+    // `acc` (`rs` samples); a cancelled pass returned above.
+    Image8::from_vec(w, h, cn, unsafe { out.assume_init() })
 }
 
 #[cfg(test)]
