@@ -6,7 +6,7 @@
 
 use rayon::prelude::*;
 
-use super::pyramid::{bilinear, gradient, pyramid, separable};
+use super::pyramid::{gradient, pyramid, separable};
 use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError, Stop};
 
@@ -186,7 +186,10 @@ pub fn sparse_lk(
         .map_init(
             || Scratch::new(params.window),
             |scratch, pt| {
-                let t = isa.run(|| track(&levels, *pt, params, scratch));
+                let t = isa.run(
+                    #[inline(always)]
+                    || track(&levels, *pt, params, scratch),
+                );
                 match t {
                     Some((pos, err))
                         if pos[0] >= 0.0
@@ -222,108 +225,200 @@ struct Level<'a> {
     gy: &'a [f32],
 }
 
-/// Per-thread window buffers (`side^2` samples each, row-major).
+/// Per-thread window buffers: `side` rows of `stride` samples (`stride` = `side` rounded up to
+/// [`LANES`]); the gradient planes are zero in the padding columns, so padded lanes add
+/// nothing to the window sums.
 struct Scratch {
     side: usize,
+    stride: usize,
     i1: Vec<f32>,
     ix: Vec<f32>,
     iy: Vec<f32>,
     i2: Vec<f32>,
+    /// Clamped sampling tables of the border path: per column `(x0, x1, fx)`, per row
+    /// `(y0, y1, fy)`.
+    cols: Vec<(usize, usize, f32)>,
+    rows: Vec<(usize, usize, f32)>,
 }
 
 impl Scratch {
     fn new(side: usize) -> Self {
-        let n = side * side;
+        let stride = side.div_ceil(LANES) * LANES;
+        let n = side * stride;
         Self {
             side,
+            stride,
             i1: vec![0.0; n],
             ix: vec![0.0; n],
             iy: vec![0.0; n],
             i2: vec![0.0; n],
+            cols: vec![(0, 0, 0.0); stride],
+            rows: vec![(0, 0, 0.0); side],
         }
     }
 }
 
-/// Bilinear samples of `d` (`w x h`) on the `side x side` grid of unit spacing whose first
-/// sample is `(x0, y0)`, row-major into `out`. Every sample shares the fractional offset, so
-/// when the grid and its right/lower neighbours lie inside the plane the weights are computed
-/// once and rows are read contiguously; otherwise each sample is [`bilinear`] (clamped).
+/// Lanes of the window loops (one AVX2 register of f32); rows are padded to a multiple.
+const LANES: usize = 8;
+
+/// The sampling grid `side x stride` of unit spacing whose first sample is `(x0, y0)` in a
+/// `w x h` plane: `Some((ix, iy, fx, fy))` when every sample and its right/lower neighbours lie
+/// inside (all samples share the fractional offset), else `None` after filling the clamped
+/// per-column and per-row tables (the coordinates, indices and weights of
+/// [`super::pyramid::bilinear`]).
 #[inline(always)]
-fn sample_grid(d: &[f32], w: usize, h: usize, x0: f32, y0: f32, side: usize, out: &mut [f32]) {
+#[allow(clippy::too_many_arguments)]
+fn grid(
+    w: usize,
+    h: usize,
+    x0: f32,
+    y0: f32,
+    side: usize,
+    stride: usize,
+    cols: &mut [(usize, usize, f32)],
+    rows: &mut [(usize, usize, f32)],
+) -> Option<(usize, usize, f32, f32)> {
     let (bx, by) = (x0.floor(), y0.floor());
-    let inside =
-        bx >= 0.0 && by >= 0.0 && bx + (side as f32) < w as f32 && by + (side as f32) < h as f32;
-    if inside {
-        let (ix, iy) = (bx as usize, by as usize);
-        let (fx, fy) = (x0 - bx, y0 - by);
-        for (j, o) in out.chunks_exact_mut(side).enumerate() {
-            let r0 = &d[(iy + j) * w + ix..][..side + 1];
-            let r1 = &d[(iy + j + 1) * w + ix..][..side + 1];
-            for (i, o) in o.iter_mut().enumerate() {
-                let a = r0[i] + fx * (r0[i + 1] - r0[i]);
-                let b = r1[i] + fx * (r1[i + 1] - r1[i]);
-                *o = a + fy * (b - a);
+    if bx >= 0.0 && by >= 0.0 && bx + (stride as f32) < w as f32 && by + (side as f32) < h as f32 {
+        return Some((bx as usize, by as usize, x0 - bx, y0 - by));
+    }
+    let axis = |v: f32, n: usize| {
+        let v = v.clamp(0.0, (n - 1) as f32);
+        let a = (v.floor() as usize).min(n.saturating_sub(2));
+        (a, (a + 1).min(n - 1), v - a as f32)
+    };
+    for (i, c) in cols.iter_mut().enumerate() {
+        *c = axis(x0 + i as f32, w);
+    }
+    for (j, r) in rows.iter_mut().enumerate() {
+        *r = axis(y0 + j as f32, h);
+    }
+    None
+}
+
+/// Bilinear samples of `d` (`w x h`, clamped at the border) on the grid of [`grid`], row-major
+/// with `stride` samples per row into `out`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn sample_grid(
+    d: &[f32],
+    w: usize,
+    h: usize,
+    x0: f32,
+    y0: f32,
+    sc_cols: &mut [(usize, usize, f32)],
+    sc_rows: &mut [(usize, usize, f32)],
+    side: usize,
+    stride: usize,
+    out: &mut [f32],
+) {
+    match grid(w, h, x0, y0, side, stride, sc_cols, sc_rows) {
+        Some((ix, iy, fx, fy)) => {
+            for (j, o) in out.chunks_exact_mut(stride).enumerate() {
+                let r0 = &d[(iy + j) * w + ix..][..stride + 1];
+                let r1 = &d[(iy + j + 1) * w + ix..][..stride + 1];
+                for (c, o) in o.chunks_exact_mut(LANES).enumerate() {
+                    let p: &[f32; LANES + 1] = r0[c * LANES..][..LANES + 1].try_into().unwrap();
+                    let q: &[f32; LANES + 1] = r1[c * LANES..][..LANES + 1].try_into().unwrap();
+                    for l in 0..LANES {
+                        let a = p[l] + fx * (p[l + 1] - p[l]);
+                        let b = q[l] + fx * (q[l + 1] - q[l]);
+                        o[l] = a + fy * (b - a);
+                    }
+                }
             }
         }
-    } else {
-        for (j, o) in out.chunks_exact_mut(side).enumerate() {
-            for (i, o) in o.iter_mut().enumerate() {
-                *o = bilinear(d, w, h, x0 + i as f32, y0 + j as f32);
+        None => {
+            for (o, &(y0, y1, fy)) in out.chunks_exact_mut(stride).zip(sc_rows.iter()) {
+                let (r0, r1) = (&d[y0 * w..][..w], &d[y1 * w..][..w]);
+                for (o, &(x0, x1, fx)) in o.iter_mut().zip(sc_cols.iter()) {
+                    let a = r0[x0] + fx * (r0[x1] - r0[x0]);
+                    let b = r1[x0] + fx * (r1[x1] - r1[x0]);
+                    *o = a + fy * (b - a);
+                }
             }
         }
     }
 }
 
-/// Lanes of the window sums (partial sums per lane, added at the end: vectorises).
-const LANES: usize = 16;
-
-/// `(sum ix e, sum iy e)` with `e = i1 - i2`.
+/// `(sum ix e, sum iy e)` with `e = i1 - i2` and `i2` frame 2 sampled on the grid at `(x0, y0)`
+/// (as [`sample_grid`], fused: the inside case never stores the samples).
 #[inline(always)]
-fn mismatch(ix: &[f32], iy: &[f32], i1: &[f32], i2: &[f32]) -> (f32, f32) {
+#[allow(clippy::too_many_arguments)]
+fn mismatch_at(d: &[f32], w: usize, h: usize, x0: f32, y0: f32, sc: &mut Scratch) -> (f32, f32) {
+    let (side, stride) = (sc.side, sc.stride);
     let (mut a, mut b) = ([0.0f32; LANES], [0.0f32; LANES]);
-    let n = ix.len() / LANES * LANES;
-    for k in (0..n).step_by(LANES) {
-        let (x, y) = (&ix[k..k + LANES], &iy[k..k + LANES]);
-        let (p, q) = (&i1[k..k + LANES], &i2[k..k + LANES]);
-        for l in 0..LANES {
-            let e = p[l] - q[l];
-            a[l] += x[l] * e;
-            b[l] += y[l] * e;
+    match grid(w, h, x0, y0, side, stride, &mut sc.cols, &mut sc.rows) {
+        Some((ix, iy, fx, fy)) => {
+            let rows = sc
+                .ix
+                .chunks_exact(stride)
+                .zip(sc.iy.chunks_exact(stride))
+                .zip(sc.i1.chunks_exact(stride));
+            for (j, ((gx, gy), i1)) in rows.enumerate() {
+                let r0 = &d[(iy + j) * w + ix..][..stride + 1];
+                let r1 = &d[(iy + j + 1) * w + ix..][..stride + 1];
+                let lanes = gx
+                    .chunks_exact(LANES)
+                    .zip(gy.chunks_exact(LANES))
+                    .zip(i1.chunks_exact(LANES));
+                for (c, ((gx, gy), i1)) in lanes.enumerate() {
+                    let p: &[f32; LANES + 1] = r0[c * LANES..][..LANES + 1].try_into().unwrap();
+                    let q: &[f32; LANES + 1] = r1[c * LANES..][..LANES + 1].try_into().unwrap();
+                    for l in 0..LANES {
+                        let s = p[l] + fx * (p[l + 1] - p[l]);
+                        let t = q[l] + fx * (q[l + 1] - q[l]);
+                        let e = i1[l] - (s + fy * (t - s));
+                        a[l] += gx[l] * e;
+                        b[l] += gy[l] * e;
+                    }
+                }
+            }
+        }
+        None => {
+            let mut i2 = std::mem::take(&mut sc.i2);
+            sample_grid(
+                d,
+                w,
+                h,
+                x0,
+                y0,
+                &mut sc.cols,
+                &mut sc.rows,
+                side,
+                stride,
+                &mut i2,
+            );
+            let lanes = sc
+                .ix
+                .chunks_exact(LANES)
+                .zip(sc.iy.chunks_exact(LANES))
+                .zip(sc.i1.chunks_exact(LANES).zip(i2.chunks_exact(LANES)));
+            for ((gx, gy), (i1, i2)) in lanes {
+                for l in 0..LANES {
+                    let e = i1[l] - i2[l];
+                    a[l] += gx[l] * e;
+                    b[l] += gy[l] * e;
+                }
+            }
+            sc.i2 = i2;
         }
     }
-    let (mut s1, mut s2) = (a.iter().sum::<f32>(), b.iter().sum::<f32>());
-    for k in n..ix.len() {
-        let e = i1[k] - i2[k];
-        s1 += ix[k] * e;
-        s2 += iy[k] * e;
-    }
-    (s1, s2)
+    (a.iter().sum(), b.iter().sum())
 }
 
 /// `(sum ix^2, sum ix iy, sum iy^2)`.
 #[inline(always)]
 fn structure(ix: &[f32], iy: &[f32]) -> (f32, f32, f32) {
     let (mut a, mut b, mut c) = ([0.0f32; LANES], [0.0f32; LANES], [0.0f32; LANES]);
-    let n = ix.len() / LANES * LANES;
-    for k in (0..n).step_by(LANES) {
-        let (x, y) = (&ix[k..k + LANES], &iy[k..k + LANES]);
+    for (x, y) in ix.chunks_exact(LANES).zip(iy.chunks_exact(LANES)) {
         for l in 0..LANES {
             a[l] += x[l] * x[l];
             b[l] += x[l] * y[l];
             c[l] += y[l] * y[l];
         }
     }
-    let (mut s11, mut s12, mut s22) = (
-        a.iter().sum::<f32>(),
-        b.iter().sum::<f32>(),
-        c.iter().sum::<f32>(),
-    );
-    for k in n..ix.len() {
-        s11 += ix[k] * ix[k];
-        s12 += ix[k] * iy[k];
-        s22 += iy[k] * iy[k];
-    }
-    (s11, s12, s22)
+    (a.iter().sum(), b.iter().sum(), c.iter().sum())
 }
 
 /// Tracks one point through the pyramid (coarsest level first); `None` when the window is
@@ -336,7 +431,7 @@ fn track(
     params: &SparseLkParams,
     sc: &mut Scratch,
 ) -> Option<([f32; 2], f32)> {
-    let side = sc.side;
+    let (side, stride) = (sc.side, sc.stride);
     let r = (side / 2) as f32;
     let area = (side * side) as f32;
     let mut g = [0.0f32; 2];
@@ -347,9 +442,18 @@ fn track(
         // Point at this level (pixel-centre convention of the pyramid); window's first sample.
         let px = (pt[0] + 0.5) * s - 0.5 - r;
         let py = (pt[1] + 0.5) * s - 0.5 - r;
-        sample_grid(lv.gx, w, h, px, py, side, &mut sc.ix);
-        sample_grid(lv.gy, w, h, px, py, side, &mut sc.iy);
-        sample_grid(lv.i1, w, h, px, py, side, &mut sc.i1);
+        let (cols, rows) = (&mut sc.cols, &mut sc.rows);
+        sample_grid(lv.gx, w, h, px, py, cols, rows, side, stride, &mut sc.ix);
+        sample_grid(lv.gy, w, h, px, py, cols, rows, side, stride, &mut sc.iy);
+        sample_grid(lv.i1, w, h, px, py, cols, rows, side, stride, &mut sc.i1);
+        for (x, y) in sc
+            .ix
+            .chunks_exact_mut(stride)
+            .zip(sc.iy.chunks_exact_mut(stride))
+        {
+            x[side..].fill(0.0);
+            y[side..].fill(0.0);
+        }
         let (g11, g12, g22) = structure(&sc.ix, &sc.iy);
         let (m11, m12, m22) = (g11 / area, g12 / area, g22 / area);
         let min_eig = 0.5 * (m11 + m22 - ((m11 - m22).powi(2) + 4.0 * m12 * m12).sqrt());
@@ -363,16 +467,7 @@ fn track(
         }
         let mut d = [0.0f32; 2];
         for _ in 0..params.iterations {
-            sample_grid(
-                lv.i2,
-                w,
-                h,
-                px + g[0] + d[0],
-                py + g[1] + d[1],
-                side,
-                &mut sc.i2,
-            );
-            let (b1, b2) = mismatch(&sc.ix, &sc.iy, &sc.i1, &sc.i2);
+            let (b1, b2) = mismatch_at(lv.i2, w, h, px + g[0] + d[0], py + g[1] + d[1], sc);
             let (b1, b2) = (b1 / area, b2 / area);
             let step = [(n22 * b1 - m12 * b2) / det, (n11 * b2 - m12 * b1) / det];
             d[0] += step[0];
@@ -382,20 +477,20 @@ fn track(
             }
         }
         if l == 0 {
-            sample_grid(
-                lv.i2,
-                w,
-                h,
-                px + g[0] + d[0],
-                py + g[1] + d[1],
-                side,
-                &mut sc.i2,
-            );
+            let (cols, rows) = (&mut sc.cols, &mut sc.rows);
+            let (x0, y0) = (px + g[0] + d[0], py + g[1] + d[1]);
+            sample_grid(lv.i2, w, h, x0, y0, cols, rows, side, stride, &mut sc.i2);
             err = sc
                 .i1
-                .iter()
-                .zip(&sc.i2)
-                .map(|(a, b)| (a - b).abs())
+                .chunks_exact(stride)
+                .zip(sc.i2.chunks_exact(stride))
+                .map(|(a, b)| {
+                    a[..side]
+                        .iter()
+                        .zip(&b[..side])
+                        .map(|(a, b)| (a - b).abs())
+                        .sum::<f32>()
+                })
                 .sum::<f32>()
                 / area;
             g = [g[0] + d[0], g[1] + d[1]];
@@ -404,6 +499,194 @@ fn track(
         }
     }
     Some(([pt[0] + g[0], pt[1] + g[1]], err))
+}
+
+/// The scalar per-sample path the fast tracker replaced: the reference of its tests.
+#[cfg(test)]
+mod reference {
+    use crate::kernels::flow::pyramid::bilinear;
+
+    /// Per-thread window buffers (`side^2` samples each, row-major).
+    pub(super) struct Scratch {
+        side: usize,
+        i1: Vec<f32>,
+        ix: Vec<f32>,
+        iy: Vec<f32>,
+        i2: Vec<f32>,
+    }
+
+    impl Scratch {
+        pub(super) fn new(side: usize) -> Self {
+            let n = side * side;
+            Self {
+                side,
+                i1: vec![0.0; n],
+                ix: vec![0.0; n],
+                iy: vec![0.0; n],
+                i2: vec![0.0; n],
+            }
+        }
+    }
+
+    /// Bilinear samples of `d` (`w x h`) on the `side x side` grid of unit spacing whose first
+    /// sample is `(x0, y0)`, row-major into `out`. Every sample shares the fractional offset, so
+    /// when the grid and its right/lower neighbours lie inside the plane the weights are computed
+    /// once and rows are read contiguously; otherwise each sample is [`bilinear`] (clamped).
+    fn sample_grid(d: &[f32], w: usize, h: usize, x0: f32, y0: f32, side: usize, out: &mut [f32]) {
+        let (bx, by) = (x0.floor(), y0.floor());
+        let inside = bx >= 0.0
+            && by >= 0.0
+            && bx + (side as f32) < w as f32
+            && by + (side as f32) < h as f32;
+        if inside {
+            let (ix, iy) = (bx as usize, by as usize);
+            let (fx, fy) = (x0 - bx, y0 - by);
+            for (j, o) in out.chunks_exact_mut(side).enumerate() {
+                let r0 = &d[(iy + j) * w + ix..][..side + 1];
+                let r1 = &d[(iy + j + 1) * w + ix..][..side + 1];
+                for (i, o) in o.iter_mut().enumerate() {
+                    let a = r0[i] + fx * (r0[i + 1] - r0[i]);
+                    let b = r1[i] + fx * (r1[i + 1] - r1[i]);
+                    *o = a + fy * (b - a);
+                }
+            }
+        } else {
+            for (j, o) in out.chunks_exact_mut(side).enumerate() {
+                for (i, o) in o.iter_mut().enumerate() {
+                    *o = bilinear(d, w, h, x0 + i as f32, y0 + j as f32);
+                }
+            }
+        }
+    }
+
+    /// Lanes of the window sums (partial sums per lane, added at the end: vectorises).
+    const LANES: usize = 16;
+
+    /// `(sum ix e, sum iy e)` with `e = i1 - i2`.
+    fn mismatch(ix: &[f32], iy: &[f32], i1: &[f32], i2: &[f32]) -> (f32, f32) {
+        let (mut a, mut b) = ([0.0f32; LANES], [0.0f32; LANES]);
+        let n = ix.len() / LANES * LANES;
+        for k in (0..n).step_by(LANES) {
+            let (x, y) = (&ix[k..k + LANES], &iy[k..k + LANES]);
+            let (p, q) = (&i1[k..k + LANES], &i2[k..k + LANES]);
+            for l in 0..LANES {
+                let e = p[l] - q[l];
+                a[l] += x[l] * e;
+                b[l] += y[l] * e;
+            }
+        }
+        let (mut s1, mut s2) = (a.iter().sum::<f32>(), b.iter().sum::<f32>());
+        for k in n..ix.len() {
+            let e = i1[k] - i2[k];
+            s1 += ix[k] * e;
+            s2 += iy[k] * e;
+        }
+        (s1, s2)
+    }
+
+    /// `(sum ix^2, sum ix iy, sum iy^2)`.
+    fn structure(ix: &[f32], iy: &[f32]) -> (f32, f32, f32) {
+        let (mut a, mut b, mut c) = ([0.0f32; LANES], [0.0f32; LANES], [0.0f32; LANES]);
+        let n = ix.len() / LANES * LANES;
+        for k in (0..n).step_by(LANES) {
+            let (x, y) = (&ix[k..k + LANES], &iy[k..k + LANES]);
+            for l in 0..LANES {
+                a[l] += x[l] * x[l];
+                b[l] += x[l] * y[l];
+                c[l] += y[l] * y[l];
+            }
+        }
+        let (mut s11, mut s12, mut s22) = (
+            a.iter().sum::<f32>(),
+            b.iter().sum::<f32>(),
+            c.iter().sum::<f32>(),
+        );
+        for k in n..ix.len() {
+            s11 += ix[k] * ix[k];
+            s12 += ix[k] * iy[k];
+            s22 += iy[k] * iy[k];
+        }
+        (s11, s12, s22)
+    }
+
+    /// Tracks one point through the pyramid (coarsest level first); `None` when the window is
+    /// ill-conditioned at some level. Returns the position in frame 2 and the mean absolute
+    /// residual at level 0.
+    pub(super) fn track(
+        levels: &[super::Level<'_>],
+        pt: [f32; 2],
+        params: &super::SparseLkParams,
+        sc: &mut Scratch,
+    ) -> Option<([f32; 2], f32)> {
+        let side = sc.side;
+        let r = (side / 2) as f32;
+        let area = (side * side) as f32;
+        let mut g = [0.0f32; 2];
+        let mut err = 0.0;
+        for (l, lv) in levels.iter().enumerate().rev() {
+            let s = 0.5f32.powi(l as i32);
+            let (w, h) = (lv.w, lv.h);
+            // Point at this level (pixel-centre convention of the pyramid); window's first sample.
+            let px = (pt[0] + 0.5) * s - 0.5 - r;
+            let py = (pt[1] + 0.5) * s - 0.5 - r;
+            sample_grid(lv.gx, w, h, px, py, side, &mut sc.ix);
+            sample_grid(lv.gy, w, h, px, py, side, &mut sc.iy);
+            sample_grid(lv.i1, w, h, px, py, side, &mut sc.i1);
+            let (g11, g12, g22) = structure(&sc.ix, &sc.iy);
+            let (m11, m12, m22) = (g11 / area, g12 / area, g22 / area);
+            let min_eig = 0.5 * (m11 + m22 - ((m11 - m22).powi(2) + 4.0 * m12 * m12).sqrt());
+            if min_eig < params.min_eigen {
+                return None;
+            }
+            let (n11, n22) = (m11 + params.ridge, m22 + params.ridge);
+            let det = n11 * n22 - m12 * m12;
+            if det <= 0.0 {
+                return None;
+            }
+            let mut d = [0.0f32; 2];
+            for _ in 0..params.iterations {
+                sample_grid(
+                    lv.i2,
+                    w,
+                    h,
+                    px + g[0] + d[0],
+                    py + g[1] + d[1],
+                    side,
+                    &mut sc.i2,
+                );
+                let (b1, b2) = mismatch(&sc.ix, &sc.iy, &sc.i1, &sc.i2);
+                let (b1, b2) = (b1 / area, b2 / area);
+                let step = [(n22 * b1 - m12 * b2) / det, (n11 * b2 - m12 * b1) / det];
+                d[0] += step[0];
+                d[1] += step[1];
+                if step[0].hypot(step[1]) < params.epsilon {
+                    break;
+                }
+            }
+            if l == 0 {
+                sample_grid(
+                    lv.i2,
+                    w,
+                    h,
+                    px + g[0] + d[0],
+                    py + g[1] + d[1],
+                    side,
+                    &mut sc.i2,
+                );
+                err = sc
+                    .i1
+                    .iter()
+                    .zip(&sc.i2)
+                    .map(|(a, b)| (a - b).abs())
+                    .sum::<f32>()
+                    / area;
+                g = [g[0] + d[0], g[1] + d[1]];
+            } else {
+                g = [2.0 * (g[0] + d[0]), 2.0 * (g[1] + d[1])];
+            }
+        }
+        Some(([pt[0] + g[0], pt[1] + g[1]], err))
+    }
 }
 
 /// Settings of [`good_features`] (the parameters of `cv2.goodFeaturesToTrack`).
@@ -562,6 +845,70 @@ mod tests {
             ..SparseLkParams::default()
         };
         assert!(sparse_lk(&f1, &f2, &pts, &bad, Stop::never()).is_err());
+    }
+
+    #[test]
+    fn fast_tracker_matches_the_per_sample_reference() {
+        // Odd sizes, points near every border (the clamped path) and inside, windows whose side
+        // is below, at and above a multiple of the lane count, one to three levels.
+        let (w, h) = (101, 77);
+        let f1 = Image::from_fn(w, h, 1, |x, y, _| 255.0 * pattern(x as f32, y as f32));
+        let f2 = Image::from_fn(w, h, 1, |x, y, _| {
+            255.0 * pattern(x as f32 - 1.3, y as f32 + 0.6)
+        });
+        let pts = [
+            [50.0, 38.0],
+            [2.0, 3.0],
+            [98.5, 40.25],
+            [40.0, 75.0],
+            [0.0, 0.0],
+            [100.0, 76.0],
+            [33.3, 12.7],
+            [70.0, 60.0],
+        ];
+        for (window, nlev) in [(3, 1), (7, 2), (15, 3), (21, 3), (25, 2)] {
+            let params = SparseLkParams {
+                window,
+                levels: nlev,
+                ..SparseLkParams::default()
+            };
+            let p1 = pyramid(&f1, 0.5, nlev, 8);
+            let p2 = pyramid(&f2, 0.5, p1.len(), 8);
+            let grads: Vec<(Image, Image)> = p1.iter().map(gradient).collect();
+            let levels: Vec<Level<'_>> = (0..p1.len())
+                .map(|l| Level {
+                    w: p1[l].width(),
+                    h: p1[l].height(),
+                    i1: p1[l].data(),
+                    i2: p2[l].data(),
+                    gx: grads[l].0.data(),
+                    gy: grads[l].1.data(),
+                })
+                .collect();
+            let mut fast = Scratch::new(window);
+            let mut slow = reference::Scratch::new(window);
+            let mut tracked = 0;
+            for isa in crate::kernels::cpu::available() {
+                for p in pts {
+                    let a = isa.run(|| track(&levels, p, &params, &mut fast));
+                    let b = reference::track(&levels, p, &params, &mut slow);
+                    match (a, b) {
+                        (Some((pa, ea)), Some((pb, eb))) => {
+                            let d = (pa[0] - pb[0]).hypot(pa[1] - pb[1]);
+                            assert!(d < 1e-3, "{isa:?} {window} {p:?}: {pa:?} vs {pb:?}");
+                            assert!((ea - eb).abs() <= 1e-3 * eb.max(1.0), "{ea} vs {eb}");
+                            tracked += 1;
+                        }
+                        (None, None) => {}
+                        other => panic!("{isa:?} {window} {p:?}: {other:?}"),
+                    }
+                }
+            }
+            assert!(
+                tracked >= 4 * crate::kernels::cpu::available().len(),
+                "{tracked}"
+            );
+        }
     }
 
     #[test]
