@@ -148,13 +148,49 @@ pub fn fast_atan2(y: f32, x: f32) -> f32 {
     r.copysign(y)
 }
 
-/// `|z| * scale` and `|z|` (for the log image) of one row of a half spectrum.
+/// `ln(1 + x)` for `x >= 0` (or NaN), branch-free so it vectorises: Goldberg's
+/// `ln(u) x / (u - 1)` with `u = 1 + x` (exactly `x` when `u == 1`), `ln u` by the exponent and
+/// Cephes' `logf` polynomial on the mantissa reduced to `[sqrt(1/2), sqrt 2)`. Within 2 ulp of
+/// `f32::ln_1p` on `[0, f32::MAX]` (tested on a sweep); `+inf` gives `+inf`.
 #[inline(always)]
-fn magnitude_row(src: &[Complex32], scale: f32, mag: &mut [f32], raw: &mut [f32]) {
-    for ((z, m), l) in src.iter().zip(mag.iter_mut()).zip(raw.iter_mut()) {
+pub fn fast_ln_1p(x: f32) -> f32 {
+    const SQRT_HALF: f32 = std::f32::consts::FRAC_1_SQRT_2;
+    let u = 1.0 + x;
+    let bits = u.to_bits();
+    // u = m 2^e with m in [1/2, 1).
+    let mut e = ((bits >> 23) & 0xff) as i32 - 126;
+    let mut m = f32::from_bits((bits & 0x007f_ffff) | 0x3f00_0000);
+    let low = m < SQRT_HALF;
+    e -= i32::from(low);
+    m = if low { m + m - 1.0 } else { m - 1.0 };
+    let fe = e as f32;
+    let z = m * m;
+    let mut y = 7.037_683_6e-2f32;
+    y = y * m - 1.151_461e-1;
+    y = y * m + 1.167_699_9e-1;
+    y = y * m - 1.242_014_1e-1;
+    y = y * m + 1.424_932_3e-1;
+    y = y * m - 1.666_805_8e-1;
+    y = y * m + 2.000_071_4e-1;
+    y = y * m - 2.499_999_4e-1;
+    y = y * m + 3.333_333e-1;
+    y = y * m * z;
+    y += -2.121_944_4e-4 * fe;
+    y += -0.5 * z;
+    let ln_u = m + y + 0.693_359_4 * fe;
+    let d = u - 1.0;
+    let r = if d == 0.0 { x } else { ln_u * (x / d) };
+    if u == f32::INFINITY { u } else { r }
+}
+
+/// `|z| * scale` and `ln(1 + |z|)` (the log image before its scaling) of one row of a half
+/// spectrum.
+#[inline(always)]
+fn magnitude_row(src: &[Complex32], scale: f32, mag: &mut [f32], log: &mut [f32]) {
+    for ((z, m), l) in src.iter().zip(mag.iter_mut()).zip(log.iter_mut()) {
         let r = (z.re * z.re + z.im * z.im).sqrt();
         *m = r * scale;
-        *l = r;
+        *l = fast_ln_1p(r);
     }
 }
 
@@ -194,9 +230,6 @@ pub fn spectrum(img: &Image, params: &SpectrumParams) -> Result<Spectrum, Kernel
                 .zip(half.par_chunks(hw))
                 .for_each(|(p, z)| isa.run(|| phase_row(z, p)));
         }
-        if params.log_image {
-            hl.par_iter_mut().for_each(|v| *v = v.ln_1p());
-        }
         let top = if params.log_image {
             hl.par_iter().copied().reduce(|| 0.0f32, f32::max)
         } else {
@@ -213,7 +246,6 @@ pub fn spectrum(img: &Image, params: &SpectrumParams) -> Result<Spectrum, Kernel
             // from (w - u, -v).
             let v = if oy >= dy { oy - dy } else { oy + h - dy };
             let nv = if v == 0 { 0 } else { h - v };
-            let col = |u: usize| if u + dx >= w { u + dx - w } else { u + dx };
             let direct = hw.min(w);
             let (rm, rl) = (&hm[v * hw..v * hw + direct], &hl[v * hw..v * hw + direct]);
             let (mm, ml) = (&hm[nv * hw..nv * hw + hw], &hl[nv * hw..nv * hw + hw]);
@@ -224,28 +256,31 @@ pub fn spectrum(img: &Image, params: &SpectrumParams) -> Result<Spectrum, Kernel
                     q
                 }
             };
-            for u in 0..direct {
-                m[col(u)] = rm[u];
+            // Unshifted order (column u at u), then rotated right by dx.
+            m[..direct].copy_from_slice(rm);
+            for (o, &a) in m[direct..].iter_mut().zip(mm[1..=w - direct].iter().rev()) {
+                *o = a;
             }
-            for u in direct..w {
-                m[col(u)] = mm[w - u];
-            }
+            m.rotate_right(dx);
             if !p.is_empty() {
-                let (rp, mp) = (&hp[v * hw..v * hw + direct], &hp[nv * hw..nv * hw + hw]);
-                for u in 0..direct {
-                    p[col(u)] = rp[u];
+                let (rp, mp) = (
+                    &hp[v * hw..v * hw + direct],
+                    &hp[nv * hw + 1..=nv * hw + w - direct],
+                );
+                p[..direct].copy_from_slice(rp);
+                for (o, &a) in p[direct..].iter_mut().zip(mp.iter().rev()) {
+                    *o = flip(-a);
                 }
-                for u in direct..w {
-                    p[col(u)] = flip(-mp[w - u]);
-                }
+                p.rotate_right(dx);
             }
             if let Some(l) = l {
-                for u in 0..direct {
-                    l[col(u)] = rl[u] * inv_top;
+                for (o, &a) in l[..direct].iter_mut().zip(rl) {
+                    *o = a * inv_top;
                 }
-                for u in direct..w {
-                    l[col(u)] = ml[w - u] * inv_top;
+                for (o, &a) in l[direct..].iter_mut().zip(ml[1..=w - direct].iter().rev()) {
+                    *o = a * inv_top;
                 }
+                l.rotate_right(dx);
             }
         };
         // Rows of the optional planes: empty slices when a plane is not asked for.

@@ -382,3 +382,95 @@ proptest! {
         prop_assert!((e1 - e2).abs() < 1e-4 * e2.max(1.0));
     }
 }
+
+#[test]
+fn fast_ln_1p_matches_the_library_on_a_sweep() {
+    // Zero, subnormals, tiny values (where ln(1 + x) = x), around 1 + x crossing powers of two
+    // and sqrt 2, up to f32::MAX; every tier the CPU has runs the same code.
+    let mut xs = vec![
+        0.0f32,
+        1e-45,
+        1e-38,
+        1e-12,
+        1e-7,
+        5.96e-8,
+        0.414_213_56,
+        1.0,
+        3.0,
+        7.0,
+    ];
+    let mut x = 1e-30f32;
+    while x < 3e38 {
+        xs.push(x);
+        x *= 1.000_731;
+    }
+    xs.push(f32::MAX);
+    let mut worst = 0.0f64;
+    for isa in crate::kernels::cpu::available() {
+        let ours: Vec<f32> = isa.run(
+            #[inline(always)]
+            || xs.iter().map(|&x| super::fast_ln_1p(x)).collect(),
+        );
+        for (&x, &o) in xs.iter().zip(&ours) {
+            let want = (x as f64).ln_1p();
+            let rel = if want == 0.0 {
+                o.abs() as f64
+            } else {
+                ((o as f64 - want) / want).abs()
+            };
+            worst = worst.max(rel);
+            assert!(rel < 3e-7, "{isa:?} ln_1p({x:e}) = {o:e}, want {want:e}");
+        }
+    }
+    assert!(worst > 0.0, "a sweep that never differs is suspicious");
+    assert_eq!(super::fast_ln_1p(f32::INFINITY), f32::INFINITY);
+}
+
+#[test]
+fn shifted_and_unshifted_planes_agree_on_odd_and_even_sizes() {
+    // The mirrored half and the rotation: shift(unshifted) equals shifted, and the unshifted
+    // planes match the full complex DFT's magnitude and phase.
+    for &(w, h) in &[(8, 6), (7, 5), (9, 4), (6, 11), (1, 3), (5, 1), (2, 2)] {
+        let img = Image::from_fn(w, h, 1, |x, y, _| {
+            ((x * 37 + y * 91 + x * y * 13) % 17) as f32 / 17.0
+        });
+        let all = |shift| SpectrumParams {
+            shift,
+            log_image: true,
+            phase: true,
+        };
+        let a = spectrum(&img, &all(false)).unwrap();
+        let b = spectrum(&img, &all(true)).unwrap();
+        let full = crate::kernels::fft::fft2_real(img.data(), w, h);
+        let n = (w * h) as f32;
+        for y in 0..h {
+            for x in 0..w {
+                let (sx, sy) = ((x + w / 2) % w, (y + h / 2) % h);
+                for (p, q) in [
+                    (&a.magnitude, &b.magnitude),
+                    (&a.log_image.clone().unwrap(), &b.log_image.clone().unwrap()),
+                ] {
+                    assert_eq!(p.get(x, y, 0), q.get(sx, sy, 0), "{w}x{h} ({x}, {y})");
+                }
+                let z = full[y * w + x];
+                assert!(
+                    (a.magnitude.get(x, y, 0) - z.norm() / n).abs() < 1e-5,
+                    "{w}x{h} ({x}, {y})"
+                );
+                let (pa, pb) = (
+                    a.phase.as_ref().unwrap().get(x, y, 0),
+                    b.phase.as_ref().unwrap().get(sx, sy, 0),
+                );
+                assert_eq!(pa, pb);
+                if z.norm() > 1e-3 {
+                    let d = (pa - z.arg()).abs();
+                    assert!(
+                        d < 1e-4 || (d - 2.0 * std::f32::consts::PI).abs() < 1e-4,
+                        "{w}x{h} ({x}, {y}): {pa} vs {}",
+                        z.arg()
+                    );
+                }
+            }
+        }
+    }
+}
