@@ -150,8 +150,9 @@ pub fn fast_atan2(y: f32, x: f32) -> f32 {
 
 /// `ln(1 + x)` for `x >= 0` (or NaN), branch-free so it vectorises: Goldberg's
 /// `ln(u) x / (u - 1)` with `u = 1 + x` (exactly `x` when `u == 1`), `ln u` by the exponent and
-/// Cephes' `logf` polynomial on the mantissa reduced to `[sqrt(1/2), sqrt 2)`. Within 2 ulp of
-/// `f32::ln_1p` on `[0, f32::MAX]` (tested on a sweep); `+inf` gives `+inf`.
+/// Cephes' `logf` polynomial on the mantissa reduced to `[sqrt(1/2), sqrt 2)`. Within 3e-7
+/// relative of the exact `ln(1 + x)` on `[0, f32::MAX]` (tested on a sweep against f64);
+/// `+inf` gives `+inf`.
 #[inline(always)]
 pub fn fast_ln_1p(x: f32) -> f32 {
     const SQRT_HALF: f32 = std::f32::consts::FRAC_1_SQRT_2;
