@@ -454,17 +454,7 @@ fn track(
             x[side..].fill(0.0);
             y[side..].fill(0.0);
         }
-        let (g11, g12, g22) = structure(&sc.ix, &sc.iy);
-        let (m11, m12, m22) = (g11 / area, g12 / area, g22 / area);
-        let min_eig = 0.5 * (m11 + m22 - ((m11 - m22).powi(2) + 4.0 * m12 * m12).sqrt());
-        if min_eig < params.min_eigen {
-            return None;
-        }
-        let (n11, n22) = (m11 + params.ridge, m22 + params.ridge);
-        let det = n11 * n22 - m12 * m12;
-        if det <= 0.0 {
-            return None;
-        }
+        let (n11, m12, n22, det) = normal_matrix(structure(&sc.ix, &sc.iy), area, params)?;
         let mut d = [0.0f32; 2];
         for _ in 0..params.iterations {
             let (b1, b2) = mismatch_at(lv.i2, w, h, px + g[0] + d[0], py + g[1] + d[1], sc);
@@ -502,8 +492,29 @@ fn track(
 }
 
 /// The scalar per-sample path the fast tracker replaced: the reference of its tests.
+/// The window's normal matrix from its gradient sums `(g11, g12, g22)` over `area` samples:
+/// `(n11, n12, n22, det)` of `M + ridge I` with `M` the mean structure tensor, or `None` when
+/// `M`'s smaller eigenvalue is under `min_eigen` (a flat or one-dimensional window) or the matrix
+/// is singular.
+#[inline(always)]
+fn normal_matrix(
+    (g11, g12, g22): (f32, f32, f32),
+    area: f32,
+    params: &SparseLkParams,
+) -> Option<(f32, f32, f32, f32)> {
+    let (m11, m12, m22) = (g11 / area, g12 / area, g22 / area);
+    let min_eig = 0.5 * (m11 + m22 - ((m11 - m22).powi(2) + 4.0 * m12 * m12).sqrt());
+    if min_eig < params.min_eigen {
+        return None;
+    }
+    let (n11, n22) = (m11 + params.ridge, m22 + params.ridge);
+    let det = n11 * n22 - m12 * m12;
+    (det > 0.0).then_some((n11, m12, n22, det))
+}
+
 #[cfg(test)]
 mod reference {
+    use super::normal_matrix;
     use crate::kernels::flow::pyramid::bilinear;
 
     /// Per-thread window buffers (`side^2` samples each, row-major).
@@ -632,17 +643,7 @@ mod reference {
             sample_grid(lv.gx, w, h, px, py, side, &mut sc.ix);
             sample_grid(lv.gy, w, h, px, py, side, &mut sc.iy);
             sample_grid(lv.i1, w, h, px, py, side, &mut sc.i1);
-            let (g11, g12, g22) = structure(&sc.ix, &sc.iy);
-            let (m11, m12, m22) = (g11 / area, g12 / area, g22 / area);
-            let min_eig = 0.5 * (m11 + m22 - ((m11 - m22).powi(2) + 4.0 * m12 * m12).sqrt());
-            if min_eig < params.min_eigen {
-                return None;
-            }
-            let (n11, n22) = (m11 + params.ridge, m22 + params.ridge);
-            let det = n11 * n22 - m12 * m12;
-            if det <= 0.0 {
-                return None;
-            }
+            let (n11, m12, n22, det) = normal_matrix(structure(&sc.ix, &sc.iy), area, params)?;
             let mut d = [0.0f32; 2];
             for _ in 0..params.iterations {
                 sample_grid(

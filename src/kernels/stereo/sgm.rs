@@ -374,6 +374,18 @@ mod x86 {
         };
     }
 
+    /// Lane-wise operations `name(a, b)` of the module's vector type `V`, one intrinsic each.
+    macro_rules! lanewise {
+        ($($name:ident = $intrinsic:ident),*) => {
+            $(
+                #[inline(always)]
+                unsafe fn $name(a: V, b: V) -> V {
+                    unsafe { $intrinsic(a, b) }
+                }
+            )*
+        };
+    }
+
     /// AVX2: 16 labels per `__m256i`.
     pub(super) mod avx2 {
         use std::arch::x86_64::*;
@@ -395,26 +407,13 @@ mod x86 {
         unsafe fn splat(x: u16) -> V {
             unsafe { _mm256_set1_epi16(x as i16) }
         }
-        #[inline(always)]
-        unsafe fn adds(a: V, b: V) -> V {
-            unsafe { _mm256_adds_epu16(a, b) }
-        }
-        #[inline(always)]
-        unsafe fn add(a: V, b: V) -> V {
-            unsafe { _mm256_add_epi16(a, b) }
-        }
-        #[inline(always)]
-        unsafe fn sub(a: V, b: V) -> V {
-            unsafe { _mm256_sub_epi16(a, b) }
-        }
-        #[inline(always)]
-        unsafe fn or(a: V, b: V) -> V {
-            unsafe { _mm256_or_si256(a, b) }
-        }
-        #[inline(always)]
-        unsafe fn min(a: V, b: V) -> V {
-            unsafe { _mm256_min_epu16(a, b) }
-        }
+        lanewise!(
+            adds = _mm256_adds_epu16,
+            add = _mm256_add_epi16,
+            sub = _mm256_sub_epi16,
+            or = _mm256_or_si256,
+            min = _mm256_min_epu16
+        );
         #[inline(always)]
         unsafe fn shift_up(v: V, lo: V) -> V {
             unsafe {
@@ -462,26 +461,13 @@ mod x86 {
         unsafe fn splat(x: u16) -> V {
             unsafe { _mm512_set1_epi16(x as i16) }
         }
-        #[inline(always)]
-        unsafe fn adds(a: V, b: V) -> V {
-            unsafe { _mm512_adds_epu16(a, b) }
-        }
-        #[inline(always)]
-        unsafe fn add(a: V, b: V) -> V {
-            unsafe { _mm512_add_epi16(a, b) }
-        }
-        #[inline(always)]
-        unsafe fn sub(a: V, b: V) -> V {
-            unsafe { _mm512_sub_epi16(a, b) }
-        }
-        #[inline(always)]
-        unsafe fn or(a: V, b: V) -> V {
-            unsafe { _mm512_or_si512(a, b) }
-        }
-        #[inline(always)]
-        unsafe fn min(a: V, b: V) -> V {
-            unsafe { _mm512_min_epu16(a, b) }
-        }
+        lanewise!(
+            adds = _mm512_adds_epu16,
+            add = _mm512_add_epi16,
+            sub = _mm512_sub_epi16,
+            or = _mm512_or_si512,
+            min = _mm512_min_epu16
+        );
         /// Word indices of `permutex2var(lo, idx, v)` (`0..32` pick `lo`, `32..64` pick `v`):
         /// lane 0 takes `lo[31]`, lane `i` takes `v[i - 1]`.
         #[inline(always)]
