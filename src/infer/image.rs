@@ -186,28 +186,31 @@ pub fn add_undone(
 
 /// Geometric self-ensemble of an image model f on `x` (`[1, C, H, W]` FP32): the mean over
 /// `k < n` (n in 1..=8) of `T_k^-1(f(T_k(x)))`, `T_k` the transforms of [`DIHEDRAL`] applied by
-/// [`dihedral`]; `run` is f (called n times, in order k = 0, 1, ...), whose answers must have
-/// the size of their input (`[1, C', H', W']`). The sum is in f32 in the order of k, then
-/// scaled by 1 / n.
-pub fn self_ensemble<E>(
+/// [`dihedral`]; `run` is f, whose answers must have the size of their input (`[1, C', H', W']`).
+/// The n runs go over the cores (rayon; an engine run is single-threaded), the sum is in f32 in
+/// the order of k, then scaled by 1 / n, so the answer does not depend on the scheduling.
+pub fn self_ensemble<E: Send>(
     x: &HostTensor,
     n: usize,
-    mut run: impl FnMut(HostTensor) -> Result<HostTensor, E>,
-    err: impl Fn(InferError) -> E,
+    run: impl Fn(HostTensor) -> Result<HostTensor, E> + Sync,
+    err: impl Fn(InferError) -> E + Sync,
 ) -> Result<HostTensor, E> {
+    use rayon::prelude::*;
     let (_, _, h, w) = planes(x).map_err(&err)?;
     if !(1..=DIHEDRAL).contains(&n) {
         return Err(err(InferError::Engine(format!(
             "self-ensemble of {n}: 1 to {DIHEDRAL} transforms"
         ))));
     }
-    let mut sum: Option<(Vec<f32>, usize)> = None;
-    for k in 0..n {
-        let out = run(dihedral(x, k).map_err(&err)?)?;
-        let (acc, _) = sum.get_or_insert_with(|| (vec![0.0; out.data.len()], out.shape[1]));
-        add_undone(acc, &out, k, h, w).map_err(&err)?;
+    let outs: Vec<HostTensor> = (0..n)
+        .into_par_iter()
+        .map(|k| run(dihedral(x, k).map_err(&err)?))
+        .collect::<Result<_, E>>()?;
+    let c = outs[0].shape.get(1).copied().unwrap_or(0);
+    let mut acc = vec![0.0; outs[0].data.len()];
+    for (k, out) in outs.iter().enumerate() {
+        add_undone(&mut acc, out, k, h, w).map_err(&err)?;
     }
-    let (mut acc, c) = sum.expect("n >= 1 runs");
     let scale = 1.0 / n as f32;
     acc.iter_mut().for_each(|v| *v *= scale);
     Ok(HostTensor {

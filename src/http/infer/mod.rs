@@ -76,7 +76,8 @@ pub fn infer_error(e: InferError) -> ApiError {
 /// Runs an image model on one image (preprocessing, plan, postprocessing): the raw output
 /// tensor of the metadata's output. With `self_ensemble: n > 1` in the metadata, the mean over
 /// k < n of the output of transform k of the input tensor brought back by the inverse
-/// transform ([`infer::image::dihedral`]); the deadline is checked between the n runs.
+/// transform ([`infer::image::dihedral`]), the n runs over the cores; the deadline is checked
+/// before each run.
 pub fn run_image_model(
     model: &infer::Model,
     img: &Image,
@@ -101,34 +102,19 @@ pub fn run_image_model(
     };
     let tensor = ctx.kernel(|stop| infer::image::to_tensor(img, &meta.preprocessing, stop))?;
     let n = meta.self_ensemble;
+    let stop = ctx.stop();
+    let run = |x: infer::HostTensor| -> Result<infer::HostTensor, ApiError> {
+        let inputs = model
+            .check_inputs(vec![(input_name.clone(), x)])
+            .map_err(infer_error)?;
+        stop.check()?;
+        let mut out = model.run(&inputs).map_err(infer_error)?;
+        Ok(out.swap_remove(out_index))
+    };
     if n <= 1 {
-        return run_once(model, input_name, tensor, out_index, ctx);
+        return ctx.kernel(|_| Ok(run(tensor)))?;
     }
-    infer::image::self_ensemble(
-        &tensor,
-        n,
-        |x| run_once(model, input_name.clone(), x, out_index, ctx),
-        infer_error,
-    )
-}
-
-/// One run of the model on `tensor`: the output `out_index`.
-fn run_once(
-    model: &infer::Model,
-    input_name: String,
-    tensor: infer::HostTensor,
-    out_index: usize,
-    ctx: &mut OpCtx<'_>,
-) -> Result<infer::HostTensor, ApiError> {
-    let mut inputs = model
-        .check_inputs(vec![(input_name, tensor)])
-        .map_err(infer_error)?;
-    ctx.stop().check()?;
-    let mut out = ctx
-        .kernel(|_| Ok(model.run(&inputs)))?
-        .map_err(infer_error)?;
-    inputs.clear();
-    Ok(out.swap_remove(out_index))
+    ctx.kernel(|_| Ok(infer::image::self_ensemble(&tensor, n, run, infer_error)))?
 }
 
 /// `POST /v1/infer/{model}`.
