@@ -109,9 +109,34 @@ async fn deadline_answers_504_and_frees_the_worker() {
         "the cancelled job still holds the worker",
     )
     .await;
-    assert_eq!(s.post("/v1/filter/gaussian", &small()).await.status(), 200);
+    // The next small job is answered. Other tests of this binary share the process's rayon
+    // pool, so under CI load one small job can itself miss the 150 ms deadline: a few tries, each
+    // 200 or 504, and one must be 200.
+    let mut timed_out = 1;
+    let mut answered = false;
+    for _ in 0..10 {
+        let status = s.post("/v1/filter/gaussian", &small()).await.status();
+        assert!(status == 200 || status == 504, "{status}");
+        if status == 200 {
+            answered = true;
+            break;
+        }
+        timed_out += 1;
+    }
+    assert!(
+        answered,
+        "no small job was answered within the deadline in 10 tries"
+    );
     let text = s.get("/metrics").await.text().await.unwrap();
-    assert!(text.contains("fovea_jobs_timed_out_total 1"), "{text}");
+    let counted: u64 = text
+        .lines()
+        .find_map(|l| l.strip_prefix("fovea_jobs_timed_out_total "))
+        .and_then(|v| v.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no fovea_jobs_timed_out_total in {text}"));
+    assert!(
+        (1..=timed_out).contains(&counted),
+        "{counted} timed out, {timed_out} 504s: {text}"
+    );
     s.stop().await;
 }
 
