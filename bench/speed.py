@@ -4,7 +4,8 @@
 same two cores (OpenCV 5.1 with 2 threads, best of 7), interleaved request by call, with the
 machine's load average printed before and after.
 
-Usage: python3 bench/speed.py [--markdown] [--only SUBSTRING[,SUBSTRING...]]
+Usage: python3 bench/speed.py [--help] [--markdown] [--only SUBSTRING[,SUBSTRING...]]
+`FOVEA_EXE=path` runs that binary instead of building (see peers.Service).
 Creates bench/.venv (numpy, opencv-python-headless) when missing, builds and starts the release
 service (one worker; a kernel gets both cores through rayon; `Service` in peers.py). Inputs: the
 synthetic 2048² RGB / gray arrays of compare_filtering.py (blurred noise), f32 noise for the
@@ -229,6 +230,9 @@ def codec_row(svc):
 
 
 def main():
+    if "-h" in sys.argv or "--help" in sys.argv:
+        print(__doc__)
+        return
     cv2.setNumThreads(2)
     only = None
     if "--only" in sys.argv:
