@@ -108,6 +108,13 @@ pub fn shift_taps(d: f64, interpolation: Interpolation) -> (isize, Vec<f32>) {
     (-n - half, raw.iter().map(|v| (v / sum) as f32).collect())
 }
 
+/// The checks of both paths: `dx`, `dy` in [`SHIFT`], a padding the taps support.
+fn check_params(params: &TranslateParams) -> Result<(), KernelError> {
+    SHIFT.check("dx", params.dx)?;
+    SHIFT.check("dy", params.dy)?;
+    check_padding(params.padding)
+}
+
 /// Shifts every channel by `(dx, dy)` pixels (see the module docs). Errors: non-finite or too
 /// large `dx`/`dy`, bad padding, empty image.
 pub fn translate(
@@ -115,9 +122,7 @@ pub fn translate(
     params: &TranslateParams,
     stop: Stop<'_>,
 ) -> Result<Image, KernelError> {
-    SHIFT.check("dx", params.dx)?;
-    SHIFT.check("dy", params.dy)?;
-    check_padding(params.padding)?;
+    check_params(params)?;
     let (sx, tx) = shift_taps(f64::from(params.dx), params.interpolation);
     let (sy, ty) = shift_taps(f64::from(params.dy), params.interpolation);
     let win = Window {
@@ -144,9 +149,7 @@ pub fn translate8(
     params: &TranslateParams,
     stop: Stop<'_>,
 ) -> Result<Image8, KernelError> {
-    SHIFT.check("dx", params.dx)?;
-    SHIFT.check("dy", params.dy)?;
-    check_padding(params.padding)?;
+    check_params(params)?;
     let Some(fill) = params.padding.constant_u8() else {
         return Err(KernelError::invalid(
             "padding",
