@@ -238,6 +238,17 @@ pub(crate) fn horizontal_mean(
     arms: &Arms,
     stop: Stop<'_>,
 ) -> Result<(), KernelError> {
+    horizontal_means(vol, arms, 1, stop)
+}
+
+/// `passes` [`horizontal_mean`]s in a row, all of them on one row before the next (the row stays
+/// in cache).
+fn horizontal_means(
+    vol: &mut CostVolume,
+    arms: &Arms,
+    passes: usize,
+    stop: Stop<'_>,
+) -> Result<(), KernelError> {
     let (w, nd) = (vol.width, vol.ndisp);
     vol.data
         .par_chunks_mut(w * nd)
@@ -247,30 +258,32 @@ pub(crate) fn horizontal_mean(
             || vec![0u32; (w + 1) * nd],
             |pre, (y, row)| {
                 stop.check()?;
+                let (al, ar) = (
+                    &arms.left[y * w..(y + 1) * w],
+                    &arms.right[y * w..(y + 1) * w],
+                );
                 Isa::Avx512.run(
                     #[inline(always)]
                     || {
-                        for x in 0..w {
-                            let (a, b) = pre.split_at_mut((x + 1) * nd);
-                            let prev = &a[x * nd..];
-                            for ((o, &p), &c) in
-                                b[..nd].iter_mut().zip(prev).zip(&row[x * nd..(x + 1) * nd])
-                            {
-                                *o = p + u32::from(c);
+                        for _ in 0..passes {
+                            for x in 0..w {
+                                let (a, b) = pre.split_at_mut((x + 1) * nd);
+                                let prev = &a[x * nd..];
+                                for ((o, &p), &c) in
+                                    b[..nd].iter_mut().zip(prev).zip(&row[x * nd..(x + 1) * nd])
+                                {
+                                    *o = p + u32::from(c);
+                                }
                             }
-                        }
-                        let (al, ar) = (
-                            &arms.left[y * w..(y + 1) * w],
-                            &arms.right[y * w..(y + 1) * w],
-                        );
-                        for (x, ((o, &l), &r)) in
-                            row.chunks_exact_mut(nd).zip(al).zip(ar).enumerate()
-                        {
-                            let (l, r) = (usize::from(l), usize::from(r));
-                            let inv = 1.0 / (l + r + 1) as f32;
-                            let hi = &pre[(x + r + 1) * nd..(x + r + 2) * nd];
-                            let lo = &pre[(x - l) * nd..(x - l + 1) * nd];
-                            mean_into(o, hi, lo, inv);
+                            for (x, ((o, &l), &r)) in
+                                row.chunks_exact_mut(nd).zip(al).zip(ar).enumerate()
+                            {
+                                let (l, r) = (usize::from(l), usize::from(r));
+                                let inv = 1.0 / (l + r + 1) as f32;
+                                let hi = &pre[(x + r + 1) * nd..(x + r + 2) * nd];
+                                let lo = &pre[(x - l) * nd..(x - l + 1) * nd];
+                                mean_into(o, hi, lo, inv);
+                            }
                         }
                     },
                 );
@@ -279,40 +292,77 @@ pub(crate) fn horizontal_mean(
         )
 }
 
+/// The volume's base pointer, shared by the workers of [`vertical_means`], each of which writes
+/// only its own strip of columns.
+#[derive(Clone, Copy)]
+struct SharedVolume(*mut u16);
+
+// SAFETY: the workers given a `SharedVolume` access disjoint column strips of every row (see
+// `vertical_means`).
+unsafe impl Send for SharedVolume {}
+// SAFETY: as above.
+unsafe impl Sync for SharedVolume {}
+
+impl SharedVolume {
+    /// The base pointer (a method, so closures capture the whole `Sync` wrapper).
+    fn get(self) -> *mut u16 {
+        self.0
+    }
+}
+
 /// Vertical pass: `C(y) <- mean of C over [y - up, y + down]` in every column, per disparity.
-/// Works on strips of columns (prefix sums of one strip at a time per thread).
 pub(crate) fn vertical_mean(
     vol: &mut CostVolume,
     arms: &Arms,
     stop: Stop<'_>,
 ) -> Result<(), KernelError> {
+    vertical_means(vol, arms, 1, stop)
+}
+
+/// `passes` [`vertical_mean`]s in a row. Works on strips of columns, each strip's passes done
+/// together and in place: the strip's `u32` prefix sums over all rows are complete before its
+/// means overwrite it, and no two workers share a column.
+fn vertical_means(
+    vol: &mut CostVolume,
+    arms: &Arms,
+    passes: usize,
+    stop: Stop<'_>,
+) -> Result<(), KernelError> {
     let (w, h, nd) = (vol.width, vol.height, vol.ndisp);
     // Strip width: the strip's `u32` prefix sums stay within ~256 KiB (L2), 1..=16 columns.
     let strip = (256 * 1024 / ((h + 1) * nd * 4)).clamp(1, 16);
-    let strips: Vec<usize> = (0..w).step_by(strip).collect();
-    let group = (2 * rayon::current_num_threads().max(1)).max(64 / strip);
-    for g in strips.chunks(group) {
-        stop.check()?;
-        let data = &vol.data;
-        let outs: Vec<(usize, usize, Vec<u16>)> = g
-            .par_iter()
-            .map(|&x0| {
-                let sw = strip.min(w - x0);
-                let len = sw * nd;
-                let mut pre = vec![0u32; (h + 1) * len];
-                let mut out = vec![0u16; h * len];
-                Isa::Avx512.run(
-                    #[inline(always)]
-                    || {
+    let base = SharedVolume(vol.data.as_mut_ptr());
+    let (up, down) = (&arms.up[..], &arms.down[..]);
+    (0..w.div_ceil(strip)).into_par_iter().try_for_each_init(
+        // One prefix buffer per worker: every entry but the leading zeros is rewritten per pass.
+        || vec![0u32; (h + 1) * strip * nd],
+        |pre, si| {
+            stop.check()?;
+            let x0 = si * strip;
+            let sw = strip.min(w - x0);
+            let len = sw * nd;
+            let base = base.get();
+            // Row `y` of the strip: `len` entries from `(y w + x0) nd`, inside the volume
+            // (`x0 + sw <= w`, `y < h`).
+            let at = |y: usize| (y * w + x0) * nd;
+            pre[..len].fill(0);
+            Isa::Avx512.run(
+                #[inline(always)]
+                || {
+                    for _ in 0..passes {
                         for y in 0..h {
-                            let src = &data[(y * w + x0) * nd..(y * w + x0) * nd + len];
+                            // SAFETY: this worker's strip of row `y` (see `at`); no other worker
+                            // touches these columns.
+                            let src = unsafe { std::slice::from_raw_parts(base.add(at(y)), len) };
                             let (a, b) = pre.split_at_mut((y + 1) * len);
                             for ((o, &p), &c) in b[..len].iter_mut().zip(&a[y * len..]).zip(src) {
                                 *o = p + u32::from(c);
                             }
                         }
-                        let (up, down) = (&arms.up[..], &arms.down[..]);
-                        for (y, orow) in out.chunks_exact_mut(len).enumerate() {
+                        for y in 0..h {
+                            // SAFETY: as above; the prefix sums no longer read the volume.
+                            let orow =
+                                unsafe { std::slice::from_raw_parts_mut(base.add(at(y)), len) };
                             let p = y * w + x0;
                             let (au, ad) = (&up[p..p + sw], &down[p..p + sw]);
                             for (j, ((o, &u), &d)) in
@@ -325,40 +375,39 @@ pub(crate) fn vertical_mean(
                                 mean_into(o, hi, lo, inv);
                             }
                         }
-                    },
-                );
-                (x0, sw, out)
-            })
-            .collect();
-        // Back into the volume, rows in parallel.
-        vol.data
-            .par_chunks_mut(w * nd)
-            .enumerate()
-            .for_each(|(y, row)| {
-                for (x0, sw, out) in &outs {
-                    let len = sw * nd;
-                    row[x0 * nd..x0 * nd + len].copy_from_slice(&out[y * len..(y + 1) * len]);
-                }
-            });
-    }
-    Ok(())
+                    }
+                },
+            );
+            Ok(())
+        },
+    )
 }
 
 /// Cross-based aggregation: `iterations` rounds alternating horizontal-then-vertical and
-/// vertical-then-horizontal passes (Mei et al. 2011).
+/// vertical-then-horizontal passes (Mei et al. 2011). Consecutive passes along the same
+/// direction (the second round's vertical pass follows the first's, and so on) are done
+/// together, each row or column strip staying in cache between them.
 pub(crate) fn cross_aggregate(
     vol: &mut CostVolume,
     arms: &Arms,
     iterations: usize,
     stop: Stop<'_>,
 ) -> Result<(), KernelError> {
-    for i in 0..iterations {
-        if i % 2 == 0 {
-            horizontal_mean(vol, arms, stop)?;
-            vertical_mean(vol, arms, stop)?;
+    // The pass sequence H V V H H V ...: `true` for horizontal.
+    let seq: Vec<bool> = (0..iterations)
+        .flat_map(|i| {
+            if i % 2 == 0 {
+                [true, false]
+            } else {
+                [false, true]
+            }
+        })
+        .collect();
+    for run in seq.chunk_by(|a, b| a == b) {
+        if run[0] {
+            horizontal_means(vol, arms, run.len(), stop)?;
         } else {
-            vertical_mean(vol, arms, stop)?;
-            horizontal_mean(vol, arms, stop)?;
+            vertical_means(vol, arms, run.len(), stop)?;
         }
     }
     Ok(())

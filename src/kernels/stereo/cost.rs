@@ -12,6 +12,7 @@
 use rayon::prelude::*;
 
 use crate::kernels::cpu::Isa;
+use crate::kernels::fresh::Fresh;
 use crate::kernels::{Image, KernelError, Stop};
 
 /// One normalised cost unit in the quantised volume.
@@ -211,7 +212,8 @@ pub(crate) fn cost_volume(
     s: &CostSettings,
     stop: Stop<'_>,
 ) -> Result<CostVolume, KernelError> {
-    let mut data = vec![0u16; w * h * ndisp];
+    // Every entry is written exactly once below (each branch covers every row, pixel and label).
+    let mut data = Fresh::<u16>::new(w * h * ndisp);
     let row_len = w * ndisp;
     match s.cost {
         MatchingCost::Census | MatchingCost::AdCensus => {
@@ -250,19 +252,32 @@ pub(crate) fn cost_volume(
                 (w as isize - 1 - i as isize - min_disparity as isize).clamp(0, w as isize - 1)
                     as usize
             };
-            data.par_chunks_mut(row_len)
-                .enumerate()
-                .try_for_each(|(y, out)| {
+            // Scratch rows per worker, every entry rewritten per row.
+            let scratch = || {
+                (
+                    vec![0u64; ext],
+                    [vec![0u8; ext], vec![0u8; ext], vec![0u8; ext]],
+                    vec![0u8; row_len],
+                    vec![0u16; row_len],
+                )
+            };
+            data.par_chunks_mut(row_len).enumerate().try_for_each_init(
+                scratch,
+                |(rc, rp, hd, sad), (y, out)| {
                     stop.check()?;
                     let cl = &cl[y * w..(y + 1) * w];
                     let cr = &cr[y * w..(y + 1) * w];
                     let l = &pl[y * w..(y + 1) * w];
                     let r = &pr[y * w..(y + 1) * w];
-                    let rc: Vec<u64> = (0..ext).map(|i| cr[src_col(i)]).collect();
-                    let rp: [Vec<u8>; 3] =
-                        std::array::from_fn(|c| (0..ext).map(|i| r[src_col(i)][c]).collect());
-                    let mut hd = vec![0u8; row_len];
-                    let mut sad = vec![0u16; row_len];
+                    for (i, o) in rc.iter_mut().enumerate() {
+                        *o = cr[src_col(i)];
+                    }
+                    for (c, plane) in rp.iter_mut().enumerate() {
+                        for (i, o) in plane.iter_mut().enumerate() {
+                            *o = r[src_col(i)][c];
+                        }
+                    }
+                    let (rc, rp): (&[u64], &[Vec<u8>; 3]) = (rc, rp);
                     Isa::Avx512.run(
                         #[inline(always)]
                         || {
@@ -290,18 +305,20 @@ pub(crate) fn cost_volume(
                             }
                             // Phase 2: table lookups.
                             if census_only {
-                                for (o, &h) in out.iter_mut().zip(&hd) {
-                                    *o = table[usize::from(h)];
+                                for (o, &h) in out.iter_mut().zip(hd.iter()) {
+                                    o.write(table[usize::from(h)]);
                                 }
                             } else {
-                                for ((o, &h), &sd) in out.iter_mut().zip(&hd).zip(&sad) {
-                                    *o = table[usize::from(h) * stride + usize::from(sd)];
+                                for ((o, &h), &sd) in out.iter_mut().zip(hd.iter()).zip(sad.iter())
+                                {
+                                    o.write(table[usize::from(h) * stride + usize::from(sd)]);
                                 }
                             }
                         },
                     );
                     Ok::<(), KernelError>(())
-                })?;
+                },
+            )?;
         }
         MatchingCost::Sad => {
             let t = s.truncation;
@@ -321,7 +338,7 @@ pub(crate) fn cost_volume(
                                 .zip(rp)
                                 .map(|(&p, &q)| u32::from(p.abs_diff(q)))
                                 .sum();
-                            *ok = quant((sad as f32 / channels as f32).min(t) / t);
+                            ok.write(quant((sad as f32 / channels as f32).min(t) / t));
                         }
                     }
                     Ok::<(), KernelError>(())
@@ -349,7 +366,7 @@ pub(crate) fn cost_volume(
                         let a = dl[y * w + x];
                         for (k, ok) in o.iter_mut().enumerate() {
                             let xr = right_x(x, min_disparity + k as i32, w);
-                            *ok = quant((a - dr[y * w + xr]).abs() / (2.0 * t));
+                            ok.write(quant((a - dr[y * w + xr]).abs() / (2.0 * t)));
                         }
                     }
                     Ok::<(), KernelError>(())
@@ -372,7 +389,7 @@ pub(crate) fn cost_volume(
                             let ir = r[xr] as f32;
                             let dl = (il - rmax[xr]).max(rmin[xr] - il).max(0.0);
                             let dr = (ir - lmax[x]).max(lmin[x] - ir).max(0.0);
-                            *ok = quant(dl.min(dr).min(t) / t);
+                            ok.write(quant(dl.min(dr).min(t) / t));
                         }
                     }
                     Ok::<(), KernelError>(())
@@ -383,7 +400,8 @@ pub(crate) fn cost_volume(
         width: w,
         height: h,
         ndisp,
-        data,
+        // SAFETY: every branch above wrote each entry (all rows, pixels and labels).
+        data: unsafe { data.assume_init() },
     })
 }
 

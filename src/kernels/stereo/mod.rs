@@ -36,6 +36,7 @@ pub use output::{
     point_cloud_ply,
 };
 
+use crate::kernels::cpu;
 use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError, Stop};
 use aggregate::CrossSettings;
@@ -540,8 +541,12 @@ pub fn disparity(
         )?,
     }
     let q = |v: f32| (v * f32::from(COST_ONE)).round() as u16;
-    let s = match p.aggregation {
-        Aggregation::Wta => std::mem::take(&mut vol.data),
+    let (s, (mut lab, rlab, unique)) = match p.aggregation {
+        Aggregation::Wta => {
+            let s = std::mem::take(&mut vol.data);
+            let m = refine::wta(&s, w, h, nd, p.min_disparity, p.uniqueness);
+            (s, m)
+        }
         Aggregation::Sgm => {
             let st = SgmSettings {
                 p1: q(p.p1),
@@ -549,9 +554,11 @@ pub fn disparity(
                 tau: p.p2_gradient_tau,
                 paths: p.sgm_paths,
             };
-            let s = sgm::sgm(&vol, &gl, &st, stop)?;
+            let (mut a, b) = sgm::sgm_parts(&vol, &gl, &st, cpu::isa(), stop)?;
             drop(vol);
-            s
+            stop.check()?;
+            let m = refine::wta_sum(&mut a, &b, w, h, nd, p.min_disparity, p.uniqueness);
+            (a, m)
         }
         Aggregation::Bp => {
             let qi = |v: f32| u32::from(q(v));
@@ -563,11 +570,11 @@ pub fn disparity(
             };
             let s = bp::bp(&vol, &st, stop)?;
             drop(vol);
-            s
+            stop.check()?;
+            let m = refine::wta(&s, w, h, nd, p.min_disparity, p.uniqueness);
+            (s, m)
         }
     };
-    stop.check()?;
-    let (mut lab, rlab, unique) = refine::wta(&s, w, h, nd, p.min_disparity, p.uniqueness);
     let mut state: Vec<u8> = unique
         .iter()
         .map(|&u| if u { VALID } else { MISMATCH })

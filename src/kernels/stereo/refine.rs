@@ -30,74 +30,145 @@ pub(crate) fn wta(
     ratio: f32,
 ) -> (Vec<i32>, Vec<i32>, Vec<bool>) {
     use rayon::prelude::*;
-    let mut left = vec![0i32; w * h];
-    let mut right = vec![-1i32; w * h];
-    let mut unique = vec![true; w * h];
-    left.par_chunks_mut(w)
-        .zip(right.par_chunks_mut(w))
-        .zip(unique.par_chunks_mut(w))
-        .enumerate()
-        .for_each(|(y, ((lrow, rrow), urow))| {
-            let srow = &s[y * w * nd..(y + 1) * w * nd];
-            // Right view: the smallest key `(cost << 16) | label` of every right pixel.
-            let mut rkey = vec![u32::MAX; w];
-            Isa::Avx512.run(
-                #[inline(always)]
-                || {
-                    for (x, (sp, (l, u))) in srow
-                        .chunks_exact(nd)
-                        .zip(lrow.iter_mut().zip(urow.iter_mut()))
-                        .enumerate()
-                    {
-                        let key = sp
-                            .iter()
-                            .zip(0u32..)
-                            .map(|(&v, k)| (u32::from(v) << 16) | k)
-                            .fold(u32::MAX, u32::min);
-                        let (best, bv) = ((key & 0xffff) as usize, (key >> 16) as u16);
-                        *l = best as i32;
-                        // Labels whose right pixel `xr = x - min_d - k` is inside `0..w`: slot
-                        // `j` of `rkey[xr0..]` takes label `hi - j`.
-                        let top = x as i64 - i64::from(min_d);
-                        let (lo, hi) = ((top - w as i64 + 1).max(0), top.min(nd as i64 - 1));
-                        if lo <= hi {
-                            let (lo, hi) = (lo as usize, hi as usize);
-                            let xr0 = (top - hi as i64) as usize;
-                            let labels = &sp[lo..=hi];
-                            let slots = &mut rkey[xr0..xr0 + labels.len()];
-                            for (j, (r, &v)) in
-                                slots.iter_mut().zip(labels.iter().rev()).enumerate()
-                            {
-                                *r = (*r).min((u32::from(v) << 16) | (hi - j) as u32);
-                            }
-                        }
-                        if ratio > 0.0 {
-                            // `v (1 - ratio) < best` for some far label iff it holds for the
-                            // smallest far cost (the product is monotone in `v`).
-                            let below = sp[..best.saturating_sub(1)]
-                                .iter()
-                                .fold(u16::MAX, |m, &v| m.min(v));
-                            let above = sp
-                                .get(best + 2..)
-                                .unwrap_or(&[])
-                                .iter()
-                                .fold(u16::MAX, |m, &v| m.min(v));
-                            let has_far = best >= 2 || best + 2 < nd;
-                            *u = !(has_far
-                                && f32::from(below.min(above)) * (1.0 - ratio) < f32::from(bv));
-                        }
-                    }
-                },
-            );
-            for (r, &k) in rrow.iter_mut().zip(&rkey) {
-                *r = if k == u32::MAX {
-                    -1
-                } else {
-                    (k & 0xffff) as i32
-                };
+    let mut out = WtaMaps::new(w, h);
+    out.rows().enumerate().for_each(|(y, (lrow, rrow, urow))| {
+        wta_row(
+            &s[y * w * nd..(y + 1) * w * nd],
+            nd,
+            min_d,
+            ratio,
+            lrow,
+            rrow,
+            urow,
+        );
+    });
+    out.into_parts()
+}
+
+/// [`wta`] of the volume `s + add` (the two SGM sweeps' sums), which it leaves in `s`: each row
+/// is summed just before its winners are taken, while it is in cache.
+pub(crate) fn wta_sum(
+    s: &mut [u16],
+    add: &[u16],
+    w: usize,
+    h: usize,
+    nd: usize,
+    min_d: i32,
+    ratio: f32,
+) -> (Vec<i32>, Vec<i32>, Vec<bool>) {
+    use rayon::prelude::*;
+    let mut out = WtaMaps::new(w, h);
+    out.rows()
+        .zip(s.par_chunks_mut(w * nd).zip(add.par_chunks(w * nd)))
+        .for_each(|((lrow, rrow, urow), (srow, arow))| {
+            for (a, &b) in srow.iter_mut().zip(arow) {
+                *a += b;
             }
+            wta_row(srow, nd, min_d, ratio, lrow, rrow, urow);
         });
-    (left, right, unique)
+    out.into_parts()
+}
+
+/// The three maps of [`wta`], handed out by rows.
+struct WtaMaps {
+    w: usize,
+    left: Vec<i32>,
+    right: Vec<i32>,
+    unique: Vec<bool>,
+}
+
+type WtaRows<'a> = (&'a mut [i32], &'a mut [i32], &'a mut [bool]);
+
+impl WtaMaps {
+    fn new(w: usize, h: usize) -> Self {
+        Self {
+            w,
+            left: vec![0; w * h],
+            right: vec![-1; w * h],
+            unique: vec![true; w * h],
+        }
+    }
+
+    fn rows(&mut self) -> impl rayon::iter::IndexedParallelIterator<Item = WtaRows<'_>> {
+        use rayon::prelude::*;
+        let w = self.w;
+        self.left
+            .par_chunks_mut(w)
+            .zip(self.right.par_chunks_mut(w))
+            .zip(self.unique.par_chunks_mut(w))
+            .map(|((l, r), u)| (l, r, u))
+    }
+
+    fn into_parts(self) -> (Vec<i32>, Vec<i32>, Vec<bool>) {
+        (self.left, self.right, self.unique)
+    }
+}
+
+/// [`wta`] of one row `srow` (`w` pixels of `nd` labels) into the rows of the three maps.
+fn wta_row(
+    srow: &[u16],
+    nd: usize,
+    min_d: i32,
+    ratio: f32,
+    lrow: &mut [i32],
+    rrow: &mut [i32],
+    urow: &mut [bool],
+) {
+    let w = lrow.len();
+    // Right view: the smallest key `(cost << 16) | label` of every right pixel.
+    let mut rkey = vec![u32::MAX; w];
+    Isa::Avx512.run(
+        #[inline(always)]
+        || {
+            for (x, (sp, (l, u))) in srow
+                .chunks_exact(nd)
+                .zip(lrow.iter_mut().zip(urow.iter_mut()))
+                .enumerate()
+            {
+                let key = sp
+                    .iter()
+                    .zip(0u32..)
+                    .map(|(&v, k)| (u32::from(v) << 16) | k)
+                    .fold(u32::MAX, u32::min);
+                let (best, bv) = ((key & 0xffff) as usize, (key >> 16) as u16);
+                *l = best as i32;
+                // Labels whose right pixel `xr = x - min_d - k` is inside `0..w`: slot `j` of
+                // `rkey[xr0..]` takes label `hi - j`.
+                let top = x as i64 - i64::from(min_d);
+                let (lo, hi) = ((top - w as i64 + 1).max(0), top.min(nd as i64 - 1));
+                if lo <= hi {
+                    let (lo, hi) = (lo as usize, hi as usize);
+                    let xr0 = (top - hi as i64) as usize;
+                    let labels = &sp[lo..=hi];
+                    let slots = &mut rkey[xr0..xr0 + labels.len()];
+                    for (j, (r, &v)) in slots.iter_mut().zip(labels.iter().rev()).enumerate() {
+                        *r = (*r).min((u32::from(v) << 16) | (hi - j) as u32);
+                    }
+                }
+                if ratio > 0.0 {
+                    // `v (1 - ratio) < best` for some far label iff it holds for the smallest
+                    // far cost (the product is monotone in `v`).
+                    let below = sp[..best.saturating_sub(1)]
+                        .iter()
+                        .fold(u16::MAX, |m, &v| m.min(v));
+                    let above = sp
+                        .get(best + 2..)
+                        .unwrap_or(&[])
+                        .iter()
+                        .fold(u16::MAX, |m, &v| m.min(v));
+                    let has_far = best >= 2 || best + 2 < nd;
+                    *u = !(has_far && f32::from(below.min(above)) * (1.0 - ratio) < f32::from(bv));
+                }
+            }
+        },
+    );
+    for (r, &k) in rrow.iter_mut().zip(&rkey) {
+        *r = if k == u32::MAX {
+            -1
+        } else {
+            (k & 0xffff) as i32
+        };
+    }
 }
 
 /// Left-right check: a left label `k` at `x` is consistent when the right pixel
@@ -266,8 +337,14 @@ const DIRS: [(i32, i32); 16] = [
 
 /// Hole filling: every invalid pixel looks along 16 directions for the nearest valid pixel and
 /// takes the smallest found label (the background side). With `by_colour`, mismatches (not
-/// occlusions) take instead the label of the found pixel whose colour is closest. Pixels with no valid pixel in any direction
-/// take label 0. Works from the labels before filling (no cascade).
+/// occlusions) take instead the label of the found pixel whose colour is closest. Ties go to the
+/// earlier direction of [`DIRS`]. Pixels with no valid pixel in any direction take label 0.
+/// Works from the labels before filling (no cascade).
+///
+/// The nearest valid pixel along direction `d` is found for every pixel at once by the recurrence
+/// `near(p) = p + d` if `p + d` is valid, else `near(p + d)` (none outside the image), run in the
+/// order that computes `p + d` before `p`; the two halves of [`DIRS`] run on two workers and
+/// their winners are merged in direction order.
 pub(crate) fn fill_holes(
     lab: &mut [i32],
     state: &[u8],
@@ -277,22 +354,97 @@ pub(crate) fn fill_holes(
     h: usize,
     by_colour: bool,
 ) {
-    use rayon::prelude::*;
+    if state.iter().all(|&s| s == VALID) {
+        return;
+    }
     let src = lab.to_vec();
-    let colour = |p: usize| &img[p * c..p * c + c];
-    lab.par_chunks_mut(w).enumerate().for_each(|(row, out)| {
-        for (xi, o) in out.iter_mut().enumerate() {
-            let p = row * w + xi;
-            if state[p] == VALID {
-                continue;
-            }
-            *o = fill_one(p, &src, state, &colour, w, h, by_colour);
+    let (first, second) = DIRS.split_at(DIRS.len() / 2);
+    let run = |dirs: &[(i32, i32)]| nearest_keys(&src, state, img, c, w, h, by_colour, dirs);
+    let (a, b) = rayon::join(|| run(first), || run(second));
+    for (p, o) in lab.iter_mut().enumerate() {
+        if state[p] != VALID {
+            // `u32::MAX` keys (nothing found) never win; with nothing found anywhere, label 0.
+            *o = if b[p].0 < a[p].0 { b[p].1 } else { a[p].1 };
         }
-    });
+    }
 }
 
-/// The label [`fill_holes`] gives the invalid pixel `p`.
-fn fill_one<'a>(
+/// Marks "no pixel" in [`nearest_keys`]' recurrence.
+const NONE: u32 = u32::MAX;
+
+/// Per pixel, the `(key, label)` of [`fill_holes`]' winner over the directions `dirs` (earlier
+/// ones win ties), `(u32::MAX, 0)` where none has a valid pixel; filled for invalid pixels only.
+#[allow(clippy::too_many_arguments)]
+fn nearest_keys(
+    src: &[i32],
+    state: &[u8],
+    img: &[u8],
+    c: usize,
+    w: usize,
+    h: usize,
+    by_colour: bool,
+    dirs: &[(i32, i32)],
+) -> Vec<(u32, i32)> {
+    let n = w * h;
+    let mut best = vec![(u32::MAX, 0i32); n];
+    let mut near = vec![NONE; n];
+    let colour = |p: usize| &img[p * c..p * c + c];
+    for &(dx, dy) in dirs {
+        // Rows in the order that has row `y + dy` done before row `y`; along a row when `dy = 0`.
+        for i in 0..h {
+            let y = if dy > 0 { h - 1 - i } else { i };
+            let yy = y as i64 + i64::from(dy);
+            let row = y * w..(y + 1) * w;
+            if !(0..h as i64).contains(&yy) {
+                near[row].fill(NONE);
+                continue;
+            }
+            let qrow = yy as usize * w;
+            let at = |near: &[u32], x: usize| -> u32 {
+                let xx = x as i64 + i64::from(dx);
+                if !(0..w as i64).contains(&xx) {
+                    return NONE;
+                }
+                let q = qrow + xx as usize;
+                if state[q] == VALID { q as u32 } else { near[q] }
+            };
+            if dx > 0 && dy == 0 {
+                for x in (0..w).rev() {
+                    near[y * w + x] = at(&near, x);
+                }
+            } else {
+                for x in 0..w {
+                    near[y * w + x] = at(&near, x);
+                }
+            }
+        }
+        for (p, b) in best.iter_mut().enumerate() {
+            let q = near[p];
+            if state[p] == VALID || q == NONE {
+                continue;
+            }
+            let q = q as usize;
+            let key = if !by_colour || state[p] == OCCLUDED {
+                src[q] as u32
+            } else {
+                colour(p)
+                    .iter()
+                    .zip(colour(q))
+                    .map(|(&a, &b)| u32::from(a.abs_diff(b)))
+                    .sum()
+            };
+            if key < b.0 {
+                *b = (key, src[q]);
+            }
+        }
+    }
+    best
+}
+
+/// Slow reference of [`fill_holes`]: the label it gives the invalid pixel `p`, by walking each
+/// direction from `p`.
+#[cfg(test)]
+pub(crate) fn fill_one<'a>(
     p: usize,
     src: &[i32],
     state: &[u8],

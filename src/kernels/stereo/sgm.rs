@@ -8,8 +8,6 @@
 //! Paths start at the image border with `L_r = C`. 4 paths: left/right/up/down; 8 paths add the
 //! diagonals. `L_r <= C_max + P2`, so with `P2 <= 4 * COST_ONE` the sum of 8 paths fits `u16`.
 
-use rayon::prelude::*;
-
 use super::cost::CostVolume;
 use crate::kernels::cpu::{self, Isa};
 use crate::kernels::{KernelError, Stop};
@@ -98,6 +96,7 @@ fn step(
 /// Two independent sweeps run in parallel, each over all rows in order without any
 /// synchronisation: top-down (paths from above and from the left) and bottom-up (paths from below
 /// and from the right); their sums are added at the end.
+#[cfg(test)]
 pub(crate) fn sgm(
     vol: &CostVolume,
     guide: &[u8],
@@ -108,6 +107,7 @@ pub(crate) fn sgm(
 }
 
 /// [`sgm`] with the sweeps of tier `isa` (capped at the CPU's): the tests compare every tier.
+#[cfg(test)]
 pub(crate) fn sgm_with(
     vol: &CostVolume,
     guide: &[u8],
@@ -115,6 +115,27 @@ pub(crate) fn sgm_with(
     isa: Isa,
     stop: Stop<'_>,
 ) -> Result<Vec<u16>, KernelError> {
+    use rayon::prelude::*;
+    let (mut a, b) = sgm_parts(vol, guide, s, isa, stop)?;
+    a.par_chunks_mut(1 << 16)
+        .zip(b.par_chunks(1 << 16))
+        .for_each(|(a, b)| {
+            for (a, &b) in a.iter_mut().zip(b) {
+                *a += b;
+            }
+        });
+    Ok(a)
+}
+
+/// The two sweeps' sums of [`sgm_with`] (top-down paths, bottom-up paths), not yet added: the
+/// service adds them row by row inside the winner-takes-all (`refine::wta_sum`).
+pub(crate) fn sgm_parts(
+    vol: &CostVolume,
+    guide: &[u8],
+    s: &SgmSettings,
+    isa: Isa,
+    stop: Stop<'_>,
+) -> Result<(Vec<u16>, Vec<u16>), KernelError> {
     let isa = isa.min(cpu::isa());
     let run = |down: bool| match isa {
         // SAFETY: `isa` is at most the detected tier, which has every feature of its sweep.
@@ -126,15 +147,7 @@ pub(crate) fn sgm_with(
         _ => sweep(vol, guide, s, down, stop),
     };
     let (a, b) = rayon::join(|| run(true), || run(false));
-    let (mut a, b) = (a?, b?);
-    a.par_chunks_mut(1 << 16)
-        .zip(b.par_chunks(1 << 16))
-        .for_each(|(a, b)| {
-            for (a, &b) in a.iter_mut().zip(b) {
-                *a += b;
-            }
-        });
-    Ok(a)
+    Ok((a?, b?))
 }
 
 /// [`sgm`] with the portable sweeps only (the reference the AVX2 sweeps are tested against).
@@ -177,9 +190,10 @@ mod x86 {
             use crate::kernels::stereo::sgm::{SgmSettings, penalty2_table};
             use crate::kernels::{KernelError, Stop};
 
-            /// Path start `L = C` over `nv` vectors; adds into `acc`, returns `min L`.
+            /// Path start `L = C` over `nv` vectors; adds into `acc` (stores into it when
+            /// `FIRST`: the pixel's first path of the sweep), returns `min L`.
             #[inline(always)]
-            unsafe fn start(
+            unsafe fn start<const FIRST: bool>(
                 c: *const u16,
                 pad: *const u16,
                 nv: usize,
@@ -192,18 +206,18 @@ mod x86 {
                         let o = j * LANES;
                         let v = or(load(c.add(o)), load(pad.add(o)));
                         store(out.add(o), v);
-                        store(acc.add(o), add(load(acc.add(o)), v));
+                        store(acc.add(o), if FIRST { v } else { add(load(acc.add(o)), v) });
                         vmin = min(vmin, v);
                     }
                     hmin(vmin)
                 }
             }
 
-            /// One recurrence step (see the module docs of `sgm`); adds into `acc`, returns
-            /// `min L`.
+            /// One recurrence step (see the module docs of `sgm`); adds into `acc` (stores
+            /// into it when `FIRST`), returns `min L`.
             #[allow(clippy::too_many_arguments)]
             #[inline(always)]
-            unsafe fn step(
+            unsafe fn step<const FIRST: bool>(
                 c: *const u16,
                 prev: *const u16,
                 pmin: u16,
@@ -233,7 +247,7 @@ mod x86 {
                         let m = min(min(cur, dm), min(dp, big));
                         let v = or(sub(add(load(c.add(o)), m), vpmin), load(pad.add(o)));
                         store(out.add(o), v);
-                        store(acc.add(o), add(load(acc.add(o)), v));
+                        store(acc.add(o), if FIRST { v } else { add(load(acc.add(o)), v) });
                         vmin = min(vmin, v);
                         below = cur;
                         cur = next;
@@ -263,7 +277,11 @@ mod x86 {
                 let lut = penalty2_table(s);
                 let mut pad = vec![0u16; ndp];
                 pad[nd..].fill(u16::MAX);
-                let mut sum = vec![0u16; w * h * nd];
+                // Written once per entry through `sump` (the first path of each pixel stores, the
+                // others add; without whole vectors, each row is copied from `acc`); its length
+                // is set at the end.
+                let mut sum: Vec<u16> = Vec::with_capacity(w * h * nd);
+                let sump = sum.as_mut_ptr();
                 let dxs: &[isize] = if s.paths == 8 { &[-1, 0, 1] } else { &[0] };
                 let nr = dxs.len();
                 let mut prev = vec![u16::MAX; w * nr * ndp];
@@ -291,7 +309,8 @@ mod x86 {
                     let py = if downward { y.wrapping_sub(1) } else { y + 1 };
                     let row = y * w * nd..(y + 1) * w * nd;
                     let (cbase, abase) = if dense {
-                        (c[row.clone()].as_ptr(), sum[row.clone()].as_mut_ptr())
+                        // SAFETY: `row` is inside the capacity of `sum`.
+                        (c[row.clone()].as_ptr(), unsafe { sump.add(row.start) })
                     } else {
                         for (dst, src) in crow
                             .chunks_exact_mut(ndp)
@@ -299,7 +318,6 @@ mod x86 {
                         {
                             dst[..nd].copy_from_slice(src);
                         }
-                        acc.fill(0);
                         (crow.as_ptr(), acc.as_mut_ptr())
                     };
                     let g = &guide[y * w..(y + 1) * w];
@@ -322,30 +340,31 @@ mod x86 {
                                 let px = x as isize + dx;
                                 let k = x * nr + ri;
                                 let o = cur.as_mut_ptr().add(k * ndp);
+                                let first = ri == 0;
                                 cur_min[k] = if i == 0 || px < 0 || px >= w as isize {
-                                    start(cp, pad, nv, o, a)
+                                    if first {
+                                        start::<true>(cp, pad, nv, o, a)
+                                    } else {
+                                        start::<false>(cp, pad, nv, o, a)
+                                    }
                                 } else {
                                     let px = px as usize;
                                     let q = px * nr + ri;
                                     let p2 = lut[usize::from(g[x].abs_diff(gp[px]))];
-                                    step(
-                                        cp,
-                                        prev.as_ptr().add(q * ndp),
-                                        prev_min[q],
-                                        p1,
-                                        p2,
-                                        pad,
-                                        nv,
-                                        o,
-                                        a,
-                                    )
+                                    let pv = prev.as_ptr().add(q * ndp);
+                                    let pm = prev_min[q];
+                                    if first {
+                                        step::<true>(cp, pv, pm, p1, p2, pad, nv, o, a)
+                                    } else {
+                                        step::<false>(cp, pv, pm, p1, p2, pad, nv, o, a)
+                                    }
                                 };
                             }
                             hmin_prev = if t == 0 {
-                                start(cp, pad, nv, hc.as_mut_ptr(), a)
+                                start::<false>(cp, pad, nv, hc.as_mut_ptr(), a)
                             } else {
                                 let p2 = lut[usize::from(g[x].abs_diff(g[last]))];
-                                step(
+                                step::<false>(
                                     cp,
                                     hp.as_ptr(),
                                     hmin_prev,
@@ -362,13 +381,23 @@ mod x86 {
                         last = x;
                     }
                     if !dense {
-                        for (dst, src) in sum[row].chunks_exact_mut(nd).zip(acc.chunks_exact(ndp)) {
-                            dst.copy_from_slice(&src[..nd]);
+                        for (x, src) in acc.chunks_exact(ndp).enumerate() {
+                            // SAFETY: pixel `x`'s `nd` labels of row `y` are inside the capacity
+                            // of `sum`; `src` holds at least `nd`.
+                            unsafe {
+                                std::ptr::copy_nonoverlapping(
+                                    src.as_ptr(),
+                                    sump.add(row.start + x * nd),
+                                    nd,
+                                )
+                            };
                         }
                     }
                     std::mem::swap(&mut prev, &mut cur);
                     std::mem::swap(&mut prev_min, &mut cur_min);
                 }
+                // SAFETY: every row of every pixel was written above.
+                unsafe { sum.set_len(w * h * nd) };
                 Ok(sum)
             }
         };

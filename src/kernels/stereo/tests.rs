@@ -1,6 +1,6 @@
 //! Unit tests of the stereo kernels against slow references and analytic cases.
 
-use super::aggregate::{box_arms, horizontal_mean, vertical_mean};
+use super::aggregate::{Arms, box_arms, cross_aggregate, horizontal_mean, vertical_mean};
 use super::cost::{CostVolume, census_reference, census_transform};
 use super::sgm::{SgmSettings, sgm, sgm_portable, sgm_reference, sgm_with};
 use super::*;
@@ -103,6 +103,115 @@ fn box_filter_matches_reference() {
                 );
             }
         }
+    }
+}
+
+/// Random cross arms inside a `w x h` image.
+fn random_arms(w: usize, h: usize, seed: u64) -> Arms {
+    let mut rnd = rng(seed);
+    let mut arm = |room: usize| (rnd() as usize % (room + 1)).min(17) as u16;
+    let (mut left, mut right, mut up, mut down) = (vec![], vec![], vec![], vec![]);
+    for y in 0..h {
+        for x in 0..w {
+            left.push(arm(x));
+            right.push(arm(w - 1 - x));
+            up.push(arm(y));
+            down.push(arm(h - 1 - y));
+        }
+    }
+    Arms {
+        left,
+        right,
+        up,
+        down,
+    }
+}
+
+#[test]
+fn fused_cross_passes_equal_single_passes() {
+    // Widths of one, several and ragged column strips; rounds fusing up to two passes.
+    for (w, h, nd, iterations, seed) in [
+        (1, 5, 3, 2, 1),
+        (37, 9, 4, 2, 2),
+        (40, 23, 64, 3, 3),
+        (5, 1, 7, 4, 4),
+        (70, 400, 48, 2, 5),
+    ] {
+        let arms = random_arms(w, h, seed);
+        let mut fused = random_volume(w, h, nd, seed);
+        let mut single = CostVolume {
+            width: w,
+            height: h,
+            ndisp: nd,
+            data: fused.data.clone(),
+        };
+        cross_aggregate(&mut fused, &arms, iterations, Stop::never()).unwrap();
+        for i in 0..iterations {
+            if i % 2 == 0 {
+                horizontal_mean(&mut single, &arms, Stop::never()).unwrap();
+                vertical_mean(&mut single, &arms, Stop::never()).unwrap();
+            } else {
+                vertical_mean(&mut single, &arms, Stop::never()).unwrap();
+                horizontal_mean(&mut single, &arms, Stop::never()).unwrap();
+            }
+        }
+        assert!(
+            fused.data == single.data,
+            "{w}x{h}x{nd}, {iterations} rounds"
+        );
+    }
+}
+
+#[test]
+fn fill_holes_matches_walking_reference() {
+    use super::refine::{OCCLUDED, fill_holes, fill_one};
+    for (w, h, c, invalid_pct, seed) in [
+        (1, 1, 1, 100, 1),
+        (7, 1, 3, 50, 2),
+        (1, 9, 1, 70, 3),
+        (23, 17, 3, 30, 4),
+        (31, 12, 1, 90, 5),
+        (16, 16, 3, 100, 6),
+        (40, 30, 3, 5, 7),
+    ] {
+        let mut rnd = rng(seed);
+        let n = w * h;
+        let lab: Vec<i32> = (0..n).map(|_| (rnd() % 20) as i32).collect();
+        let state: Vec<u8> = (0..n)
+            .map(|_| match rnd() % 100 {
+                v if v >= invalid_pct => VALID,
+                v if v % 2 == 0 => OCCLUDED,
+                _ => MISMATCH,
+            })
+            .collect();
+        let img: Vec<u8> = (0..n * c).map(|_| (rnd() % 7) as u8).collect();
+        for by_colour in [false, true] {
+            let mut got = lab.clone();
+            fill_holes(&mut got, &state, &img, c, w, h, by_colour);
+            let colour = |p: usize| &img[p * c..p * c + c];
+            for p in 0..n {
+                let want = if state[p] == VALID {
+                    lab[p]
+                } else {
+                    fill_one(p, &lab, &state, &colour, w, h, by_colour)
+                };
+                assert_eq!(got[p], want, "{w}x{h}x{c} pixel {p}, by colour {by_colour}");
+            }
+        }
+    }
+}
+
+#[test]
+fn wta_of_two_sweeps_equals_wta_of_their_sum() {
+    for (w, h, nd, min_d, ratio, seed) in [(9, 3, 6, 0, 0.0, 1), (40, 4, 64, -2, 0.1, 2)] {
+        let a = random_volume(w, h, nd, seed).data;
+        let b = random_volume(w, h, nd, seed + 10).data;
+        let sum: Vec<u16> = a.iter().zip(&b).map(|(&x, &y)| x + y).collect();
+        let want = super::refine::wta(&sum, w, h, nd, min_d, ratio);
+        let mut s = a.clone();
+        let got = super::refine::wta_sum(&mut s, &b, w, h, nd, min_d, ratio);
+        assert_eq!(s, sum);
+        assert_eq!(got, want);
     }
 }
 
