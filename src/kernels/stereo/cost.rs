@@ -62,7 +62,11 @@ pub(crate) struct CostVolume {
 /// 8-bit samples of an image in `[0, 1]`, channels interleaved: `floor(255 v + 1/2)` clamped to
 /// `0..=255`, NaN to 0.
 pub(crate) fn to_u8(img: &Image) -> Vec<u8> {
-    img.data().iter().map(|&v| q8(v)).collect()
+    img.data()
+        .par_iter()
+        .with_min_len(1 << 14)
+        .map(|&v| q8(v))
+        .collect()
 }
 
 #[inline(always)]
@@ -89,7 +93,8 @@ pub(crate) fn gray_u8(img: &Image) -> Vec<u8> {
     let c = img.channels();
     let k = c.min(3);
     img.data()
-        .chunks_exact(c)
+        .par_chunks_exact(c)
+        .with_min_len(1 << 12)
         .map(|px| q8(px[..k].iter().sum::<f32>() / k as f32))
         .collect()
 }
