@@ -22,6 +22,7 @@ use crate::kernels::Padding;
 use crate::kernels::cpu;
 use crate::kernels::filter::derivative::{DerivativeOperator, gradient};
 use crate::kernels::filter::gaussian::{check_sigma, gaussian_blur};
+use crate::kernels::fresh::Fresh;
 use crate::kernels::range::Range;
 use crate::kernels::{Image, Image8, KernelError, Stop};
 
@@ -196,11 +197,23 @@ const BAND_ROWS: usize = 64;
 
 /// [`canny`] of an 8-bit gray image without smoothing (`params.sigma` must be `None`), in
 /// integers: the Sobel gradients of the bytes are the exact integers the float path computes
-/// on `255 v`, the direction test is [`across_edge`]'s in exact integer arithmetic, and the
-/// magnitudes and threshold tests are the float path's `f32` expressions, so the edge map is
-/// the same pixel for pixel (edges 255, others 0). Gradient, magnitude and suppression run in
-/// bands of rows across both cores; the hysteresis is one pass over the seeds.
+/// on `255 v`, the direction test is [`across_edge`]'s in exact integer arithmetic, the L1
+/// magnitudes are exact integers (`i32`; L2 ones the float path's `f32`), and the threshold
+/// tests `m / 255 > t` are the float path's, turned once into the equivalent `m > cut(t)`, so
+/// the edge map is the same pixel for pixel (edges 255, others 0). Gradient, magnitude and
+/// suppression run fused, row by row on three-row rings in bands of rows across both cores
+/// (branch-free, vectorised); the hysteresis is one pass over the seeds.
 pub fn canny8(gray: &Image8, params: &CannyParams, stop: Stop<'_>) -> Result<Image8, KernelError> {
+    canny8_isa(gray, params, cpu::isa(), stop)
+}
+
+/// [`canny8`] with its loops compiled for `isa` (every tier gives the same map).
+fn canny8_isa(
+    gray: &Image8,
+    params: &CannyParams,
+    isa: cpu::Isa,
+    stop: Stop<'_>,
+) -> Result<Image8, KernelError> {
     use rayon::prelude::*;
     if gray.channels() != 1 {
         return Err(KernelError::invalid(
@@ -228,90 +241,221 @@ pub fn canny8(gray: &Image8, params: &CannyParams, stop: Stop<'_>) -> Result<Ima
     }
     let src = gray.data();
     let (pw, ph) = (w + 2, h + 2);
-    // Gradients (i16: |g| <= 4 * 255) and magnitudes on a grid with a zero border of one pixel.
-    let mut gx = vec![0i16; w * h];
-    let mut gy = vec![0i16; w * h];
-    let mut mag = vec![0f32; pw * ph];
-    let l2 = params.l2_gradient;
-    let isa = cpu::isa();
-    gx.par_chunks_mut(w * BAND_ROWS)
-        .zip(gy.par_chunks_mut(w * BAND_ROWS))
-        .zip(mag[pw..pw * (h + 1)].par_chunks_mut(pw * BAND_ROWS))
-        .enumerate()
-        .for_each(|(b, ((gxb, gyb), mb))| {
-            isa.run(
-                #[inline(always)]
-                || {
-                    let mut vs = vec![0i16; w + 2];
-                    let mut vd = vec![0i16; w + 2];
-                    for (r, ((gxr, gyr), mr)) in gxb
-                        .chunks_exact_mut(w)
-                        .zip(gyb.chunks_exact_mut(w))
-                        .zip(mb.chunks_exact_mut(pw))
-                        .enumerate()
-                    {
-                        let y = b * BAND_ROWS + r;
-                        let up = &src[y.saturating_sub(1) * w..][..w];
-                        let mid = &src[y * w..][..w];
-                        let down = &src[(y + 1).min(h - 1) * w..][..w];
-                        sobel_columns(up, mid, down, &mut vs[1..=w], &mut vd[1..=w]);
-                        // Replicated columns.
-                        (vs[0], vd[0], vs[w + 1], vd[w + 1]) = (vs[1], vd[1], vs[w], vd[w]);
-                        sobel_row(&vs, &vd, gxr, gyr);
-                        magnitude_row(gxr, gyr, &mut mr[1..=w], l2);
-                    }
-                },
-            )
-        });
-    stop.check()?;
-    // Non-maximum suppression and thresholds, bands of rows in parallel: 0 not an edge,
-    // 1 weak candidate, 2 edge (then a seed of the hysteresis).
-    let above = |m: f32, t: f32| m / 255.0 > t;
-    let mut map = vec![0u8; pw * ph];
-    let seeds: Vec<Vec<usize>> = map[pw..pw * (h + 1)]
+    // The suppression map on a grid with a zero frame of one pixel: 0 not an edge, 1 weak
+    // candidate, 2 edge (then a seed of the hysteresis).
+    let mut map = Fresh::<u8>::new(pw * ph);
+    let slots = map.slots();
+    let (top, rest) = slots.split_at_mut(pw);
+    let (mid, bottom) = rest.split_at_mut(pw * h);
+    for d in top.iter_mut().chain(bottom.iter_mut()) {
+        d.write(0);
+    }
+    let (lo, hi) = (cut(low), cut(high));
+    let seeds: Vec<Vec<usize>> = mid
         .par_chunks_mut(pw * BAND_ROWS)
         .enumerate()
         .map(|(b, mb)| {
-            let mut seeds = Vec::new();
-            for (r, mrow) in mb.chunks_exact_mut(pw).enumerate() {
-                let y = b * BAND_ROWS + r;
-                let (gxr, gyr) = (&gx[y * w..][..w], &gy[y * w..][..w]);
-                for x in 0..w {
-                    let i = (y + 1) * pw + x + 1;
-                    let m = mag[i];
-                    if !above(m, low) {
-                        continue;
-                    }
-                    let o = across_edge_int(gxr[x], gyr[x]);
-                    let step = o.1 * pw as isize + o.0;
-                    let (before, after) = (
-                        mag[(i as isize - step) as usize],
-                        mag[(i as isize + step) as usize],
-                    );
-                    if is_maximum_across(o, m, before, after) {
-                        if above(m, high) {
-                            mrow[x + 1] = 2;
-                            seeds.push(i);
-                        } else {
-                            mrow[x + 1] = 1;
-                        }
-                    }
-                }
+            let y0 = b * BAND_ROWS;
+            if params.l2_gradient {
+                isa.run(
+                    #[inline(always)]
+                    || nms_band::<f32>(src, w, h, y0, mb, lo, hi),
+                )
+            } else {
+                let int = |t: f32| t.floor().min(i32::MAX as f32) as i32;
+                isa.run(
+                    #[inline(always)]
+                    || nms_band::<i32>(src, w, h, y0, mb, int(lo), int(hi)),
+                )
             }
-            seeds
         })
         .collect();
+    // SAFETY: the frame rows were written above and the bands cover `mid` in whole rows, every
+    // sample of which `nms_band` writes.
+    let mut map = unsafe { map.assume_init() };
     stop.check()?;
     let stack: Vec<usize> = seeds.into_iter().flatten().collect();
     grow_edges(&mut map, pw, stack);
-    let mut out = vec![0u8; w * h];
-    out.par_chunks_mut(w).enumerate().for_each(|(y, o)| {
-        let m = &map[(y + 1) * pw + 1..][..w];
-        for (d, &v) in o.iter_mut().zip(m) {
-            *d = if v == 2 { 255 } else { 0 };
-        }
-    });
+    let mut out = Fresh::<u8>::new(w * h);
+    out.par_chunks_mut(w * BAND_ROWS)
+        .enumerate()
+        .for_each(|(b, ob)| {
+            for (r, o) in ob.chunks_exact_mut(w).enumerate() {
+                let m = &map[(b * BAND_ROWS + r + 1) * pw + 1..][..w];
+                for (d, &v) in o.iter_mut().zip(m) {
+                    d.write(if v == 2 { 255 } else { 0 });
+                }
+            }
+        });
+    // SAFETY: the bands cover the `w * h` samples in whole rows, each written once.
+    let out = unsafe { out.assume_init() };
     Image8::from_vec(w, h, 1, out)
+}
+
+/// The largest `f32` `m >= 0` with `m / 255 <= t` (`f32` division): for every magnitude `m`,
+/// `m / 255 > t` exactly when `m > cut(t)` (the division is monotone).
+fn cut(t: f32) -> f32 {
+    let mut m = (t * 255.0).max(0.0);
+    while m > 0.0 && m / 255.0 > t {
+        m = m.next_down().max(0.0);
+    }
+    while m.next_up() / 255.0 <= t {
+        m = m.next_up();
+    }
+    m
+}
+
+/// Gradient magnitudes of [`canny8`]: `i32` L1 (exact), `f32` L2 (the float path's).
+trait Magnitude: Copy + Default + PartialOrd + Send + Sync {
+    fn of(gx: i16, gy: i16) -> Self;
+}
+
+impl Magnitude for i32 {
+    #[inline(always)]
+    fn of(gx: i16, gy: i16) -> Self {
+        i32::from(gx).abs() + i32::from(gy).abs()
+    }
+}
+
+impl Magnitude for f32 {
+    #[inline(always)]
+    fn of(gx: i16, gy: i16) -> Self {
+        let (a, b) = (f32::from(gx), f32::from(gy));
+        (a * a + b * b).sqrt()
+    }
+}
+
+/// Row buffers of [`nms_band`]: a padded magnitude row (zero at both ends) and the direction
+/// codes of its pixels.
+struct GradRow<M> {
+    mag: Vec<M>,
+    dir: Vec<u8>,
+}
+
+/// One band of [`canny8`]: map rows `y0..` (image rows, `pw = w + 2` wide with the frame
+/// columns) into `mb`; returns the seeds (map indices of the edges, value 2).
+#[inline(always)]
+fn nms_band<M: Magnitude>(
+    src: &[u8],
+    w: usize,
+    h: usize,
+    y0: usize,
+    mb: &mut [std::mem::MaybeUninit<u8>],
+    lo: M,
+    hi: M,
+) -> Vec<usize> {
+    let pw = w + 2;
+    let rows = mb.len() / pw;
+    let mut ring: [GradRow<M>; 3] = std::array::from_fn(|_| GradRow {
+        mag: vec![M::default(); pw],
+        dir: vec![0; w],
+    });
+    let mut vs = vec![0i16; w + 2];
+    let mut vd = vec![0i16; w + 2];
+    let mut gx = vec![0i16; w];
+    let mut gy = vec![0i16; w];
+    let mut line = vec![0u8; pw];
+    let mut seeds = Vec::new();
+    let slot = |r: isize| (r + 1) as usize % 3;
+    // Image row `r` (or the zero frame outside) into its ring slot.
+    let mut load = |r: isize, g: &mut GradRow<M>| {
+        if r < 0 || r >= h as isize {
+            g.mag.fill(M::default());
+            return;
+        }
+        let y = r as usize;
+        let up = &src[y.saturating_sub(1) * w..][..w];
+        let mid = &src[y * w..][..w];
+        let down = &src[(y + 1).min(h - 1) * w..][..w];
+        sobel_columns(up, mid, down, &mut vs[1..=w], &mut vd[1..=w]);
+        // Replicated columns.
+        (vs[0], vd[0], vs[w + 1], vd[w + 1]) = (vs[1], vd[1], vs[w], vd[w]);
+        sobel_row(&vs, &vd, &mut gx, &mut gy);
+        for ((m, &a), &b) in g.mag[1..=w].iter_mut().zip(&gx).zip(&gy) {
+            *m = M::of(a, b);
+        }
+        for ((d, &a), &b) in g.dir.iter_mut().zip(&gx).zip(&gy) {
+            *d = dir_code(a, b);
+        }
+    };
+    let first = y0 as isize - 1;
+    for r in first..first + 2 {
+        load(r, &mut ring[slot(r)]);
+    }
+    for (c, out) in (y0..y0 + rows).zip(mb.chunks_exact_mut(pw)) {
+        let c = c as isize;
+        load(c + 1, &mut ring[slot(c + 1)]);
+        let (p, m, n) = (&ring[slot(c - 1)], &ring[slot(c)], &ring[slot(c + 1)]);
+        suppress_row(&p.mag, &m.mag, &n.mag, &m.dir, lo, hi, &mut line);
+        for (d, &v) in out.iter_mut().zip(&line) {
+            d.write(v);
+        }
+        let base = (c as usize + 1) * pw;
+        for (k, ch) in line.chunks(64).enumerate() {
+            if ch.contains(&2) {
+                seeds.extend(
+                    ch.iter()
+                        .enumerate()
+                        .filter(|&(_, &v)| v == 2)
+                        .map(|(i, _)| base + k * 64 + i),
+                );
+            }
+        }
+    }
+    seeds
+}
+
+/// Direction code of [`across_edge_int`]: 0 for `(1, 0)`, 1 for `(0, 1)`, 2 for `(1, 1)`, 3 for
+/// `(-1, 1)`, branch-free in `i32` (`|g| <= 1020`, so the products fit).
+#[inline(always)]
+fn dir_code(gx: i16, gy: i16) -> u8 {
+    let (ax, ay) = (i32::from(gx).abs(), i32::from(gy).abs() << 15);
+    let tg22x = ax * 13573;
+    let horizontal = ay < tg22x;
+    let vertical = ay > tg22x + (ax << 16);
+    let anti = (i32::from(gx) ^ i32::from(gy)) < 0;
+    if horizontal {
+        0
+    } else if vertical {
+        1
+    } else {
+        2 + u8::from(anti)
+    }
+}
+
+/// Non-maximum suppression and thresholds of one row: magnitude rows `p` (above), `m`, `n`
+/// (below), padded by one zero each side, direction codes `dir`; `line` (padded as well) gets
+/// 0, 1 (above `lo`, a maximum across the edge) or 2 (also above `hi`). See
+/// [`is_maximum_across`].
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn suppress_row<M: Magnitude>(
+    p: &[M],
+    m: &[M],
+    n: &[M],
+    dir: &[u8],
+    lo: M,
+    hi: M,
+    line: &mut [u8],
+) {
+    let w = dir.len();
+    let (line_first, rest) = line.split_at_mut(1);
+    line_first[0] = 0;
+    rest[w] = 0;
+    let (pl, pc, pr) = (&p[..w], &p[1..=w], &p[2..w + 2]);
+    let (ml, mc, mr) = (&m[..w], &m[1..=w], &m[2..w + 2]);
+    let (nl, nc, nr) = (&n[..w], &n[1..=w], &n[2..w + 2]);
+    for (x, o) in rest[..w].iter_mut().enumerate() {
+        let v = mc[x];
+        let d = dir[x];
+        let across = (v > ml[x]) & (v >= mr[x]);
+        let along = (v > pc[x]) & (v >= nc[x]);
+        let diag = (v > pl[x]) & (v > nr[x]);
+        let anti = (v > pr[x]) & (v > nl[x]);
+        let keep = ((d == 0) & across) | ((d == 1) & along) | ((d == 2) & diag) | ((d == 3) & anti);
+        let keep = keep & (v > lo);
+        *o = u8::from(keep) * (1 + u8::from(v > hi));
+    }
 }
 
 /// Vertical Sobel parts of a row: `vs = up + 2 mid + down` (smoothing, for `I_x`) and
@@ -338,24 +482,9 @@ fn sobel_row(vs: &[i16], vd: &[i16], gx: &mut [i16], gy: &mut [i16]) {
     }
 }
 
-/// The float path's magnitude of integer gradients (exact for L1).
-#[inline(always)]
-fn magnitude_row(gx: &[i16], gy: &[i16], m: &mut [f32], l2: bool) {
-    if l2 {
-        for ((m, &a), &b) in m.iter_mut().zip(gx).zip(gy) {
-            let (a, b) = (f32::from(a), f32::from(b));
-            *m = (a * a + b * b).sqrt();
-        }
-    } else {
-        for ((m, &a), &b) in m.iter_mut().zip(gx).zip(gy) {
-            *m = f32::from(a.abs() + b.abs());
-        }
-    }
-}
-
 /// [`across_edge`] of integer gradients, in exact integer arithmetic (the float version's
-/// products are exact for these magnitudes, so the two agree).
-#[inline]
+/// products are exact for these magnitudes, so the two agree): the reference of [`dir_code`].
+#[cfg(test)]
 fn across_edge_int(gx: i16, gy: i16) -> (isize, isize) {
     let (ax, ay) = (i64::from(gx).abs(), i64::from(gy).abs() * 32768);
     let tg22x = ax * 13573;
@@ -425,7 +554,15 @@ mod tests {
     #[test]
     fn canny8_equals_the_float_path() {
         let mut x = 9u32;
-        for (w, h) in [(1, 1), (2, 3), (37, 23), (130, 70), (64, 200)] {
+        for (w, h) in [
+            (1, 1),
+            (2, 3),
+            (200, 1),
+            (3, 130),
+            (37, 23),
+            (130, 70),
+            (64, 200),
+        ] {
             let data: Vec<u8> = (0..w * h)
                 .map(|i| {
                     x = x.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
@@ -443,6 +580,9 @@ mod tests {
                 (50.0, 150.0, false),
                 (10.0, 30.0, true),
                 (100.0, 20.0, false),
+                (0.0, 0.0, false),
+                (30.0, 30.0, true),
+                (7.3, 81.9, false),
             ] {
                 let p = CannyParams {
                     low: low / 255.0,
@@ -451,8 +591,10 @@ mod tests {
                     l2_gradient: l2,
                 };
                 let want = canny(&img.to_f32(), &p, Stop::never()).unwrap();
-                let got = canny8(&img, &p, Stop::never()).unwrap();
-                assert_eq!(got.to_f32(), want, "{w}x{h} {p:?}");
+                for isa in cpu::available() {
+                    let got = canny8_isa(&img, &p, isa, Stop::never()).unwrap();
+                    assert_eq!(got.to_f32(), want, "{w}x{h} {p:?} {isa:?}");
+                }
             }
         }
         // Every gradient direction against the float test.
@@ -462,6 +604,8 @@ mod tests {
             ] {
                 let o = across_edge_int(gx, gy);
                 assert_eq!(o, across_edge(f32::from(gx), f32::from(gy)), "{gx} {gy}");
+                let code = [(1, 0), (0, 1), (1, 1), (-1, 1)][usize::from(dir_code(gx, gy))];
+                assert_eq!(code, o, "dir_code {gx} {gy}");
                 let o = across_edge_int(gy, gx);
                 assert_eq!(o, across_edge(f32::from(gy), f32::from(gx)), "{gy} {gx}");
             }
@@ -473,6 +617,32 @@ mod tests {
         assert!(canny8(&Image8::filled(4, 4, 1, 0), &p, Stop::never()).is_err());
         let p = CannyParams::default();
         assert!(canny8(&Image8::filled(4, 4, 3, 0), &p, Stop::never()).is_err());
+    }
+
+    #[test]
+    fn cut_is_the_threshold_test() {
+        for t in [
+            0.0f32,
+            1e-9,
+            0.1,
+            50.0 / 255.0,
+            150.0 / 255.0,
+            0.3,
+            1.0,
+            2.0,
+            7.99,
+            1e6,
+        ] {
+            let c = cut(t);
+            for m in [c, c.next_up(), c.next_down(), 1442.5, 0.7] {
+                assert_eq!(m / 255.0 > t, m > c, "t {t} m {m}");
+            }
+            // The integer form of the L1 path.
+            let ci = c.floor().min(i32::MAX as f32) as i32;
+            for m in 0..2100i32 {
+                assert_eq!(m as f32 / 255.0 > t, m > ci, "t {t} m {m}");
+            }
+        }
     }
 
     #[test]

@@ -248,7 +248,7 @@ pub fn gradient_polar(
     let (mut gx, mut gy, mut mag, mut ori) =
         (Fresh::new(n), Fresh::new(n), Fresh::new(n), Fresh::new(n));
     let isa = crate::kernels::cpu::isa();
-    const BAND: usize = 8;
+    const BAND: usize = 16;
     gx.par_chunks_mut(w * BAND)
         .zip(gy.par_chunks_mut(w * BAND))
         .zip(
@@ -261,22 +261,32 @@ pub fn gradient_polar(
             |ext, (band, ((bx, by), (bm, bo)))| {
                 stop.check()?;
                 let rows = bx.len() / w;
-                for k in 0..rows {
-                    let y = (band * BAND + k) as isize;
-                    for (j, e) in ext.chunks_exact_mut(w + 2).enumerate() {
-                        match source_index(y - 1 + j as isize, h, padding) {
-                            Some(r) => padding.extend_row(gray.row(r), 1, e),
-                            None => e.fill(padding.constant()),
-                        }
+                // A ring of the three padded source rows: row `y - 1 + j` in slot
+                // `(y - 1 + j) mod 3`, each source row extended once per band.
+                let y0 = (band * BAND) as isize;
+                let slot = |r: isize| (r + 1).rem_euclid(3) as usize * (w + 2);
+                let load = |ext: &mut [f32], r: isize| {
+                    let e = &mut ext[slot(r)..slot(r) + w + 2];
+                    match source_index(r, h, padding) {
+                        Some(sr) => padding.extend_row(gray.row(sr), 1, e),
+                        None => e.fill(padding.constant()),
                     }
+                };
+                load(ext, y0 - 1);
+                load(ext, y0);
+                for k in 0..rows {
+                    let y = y0 + k as isize;
+                    load(ext, y + 1);
                     let r = k * w..(k + 1) * w;
                     let (ox, oy) = (&mut bx[r.clone()], &mut by[r.clone()]);
                     let (om, oo) = (&mut bm[r.clone()], &mut bo[r]);
+                    let ext = &*ext;
                     isa.run(
                         #[inline(always)]
                         || {
-                            let (a, rest) = ext.split_at(w + 2);
-                            let (b, cc) = rest.split_at(w + 2);
+                            let a = &ext[slot(y - 1)..][..w + 2];
+                            let b = &ext[slot(y)..][..w + 2];
+                            let cc = &ext[slot(y + 1)..][..w + 2];
                             let (a0, a1, a2) = (&a[..w], &a[1..w + 1], &a[2..w + 2]);
                             let (b0, b2) = (&b[..w], &b[2..w + 2]);
                             let (c0, c1, c2) = (&cc[..w], &cc[1..w + 1], &cc[2..w + 2]);
@@ -353,7 +363,10 @@ mod tests {
             Padding::Reflect,
             Padding::Symmetric,
         ];
-        for (i, (w, h)) in [(1, 1), (2, 3), (17, 9), (40, 21)].into_iter().enumerate() {
+        for (i, (w, h)) in [(1, 1), (2, 3), (17, 9), (40, 21), (5, 50)]
+            .into_iter()
+            .enumerate()
+        {
             let bytes = random_image8(w, h, 1, 5 + i as u64).to_f32();
             for img in [bytes, noise(w, h, 1, 9 + i as u64)] {
                 for op in [DerivativeOperator::Sobel, DerivativeOperator::Scharr] {

@@ -21,6 +21,7 @@ use crate::kernels::Stop;
 use crate::kernels::border::source_index;
 use crate::kernels::cpu::Isa;
 use crate::kernels::filter::footprint::Footprint;
+use crate::kernels::fresh::Fresh;
 
 #[inline(always)]
 fn op<T: Sample, const MIN: bool>(a: T, b: T) -> T {
@@ -355,6 +356,131 @@ pub(super) fn minmax_runs<T: Sample, const MIN: bool>(
     !stop.raised()
 }
 
+/// Rows per parallel band of [`minmax_runs_stream`] (its `kh - 1` rows of overlap are filtered
+/// horizontally by both neighbouring bands).
+const RUNS_BAND: usize = 64;
+
+/// [`minmax_runs`] for footprints up to [`DIRECT_STREAM_V`] x [`DIRECT_MAX_H`], streaming row
+/// by row without padding the whole plane: per band, each padded source row is filtered once
+/// per distinct run length (direct 1-D op) into a ring of `kh` rows per length, and each output
+/// row is the op of the footprint's runs read from the rings (register blocks), written once
+/// (no zeroing pass). Compiled for `isa` (any tier gives the same samples: min and max are
+/// exact). `None` when stopped.
+pub(super) fn minmax_runs_stream<T: Sample, const MIN: bool>(
+    s: &Source<'_, T>,
+    fp: &Footprint,
+    isa: Isa,
+    stop: Stop<'_>,
+) -> Option<Vec<T>> {
+    let (kw, kh) = (fp.width(), fp.height());
+    debug_assert!(kw <= DIRECT_MAX_H && kh <= DIRECT_STREAM_V);
+    let (cx, cy) = fp.anchor();
+    // Runs relative to the mask's top-left corner: (row, column, length index).
+    let mut lens: Vec<usize> = fp.runs().iter().map(|r| r.len).collect();
+    lens.sort_unstable();
+    lens.dedup();
+    let runs: Vec<(usize, usize, usize)> = fp
+        .runs()
+        .iter()
+        .map(|r| {
+            (
+                (r.dy + cy as isize) as usize,
+                (r.dx + cx as isize) as usize,
+                lens.binary_search(&r.len).unwrap_or(0),
+            )
+        })
+        .collect();
+    let w = s.w;
+    let n = w * s.h;
+    let mut out = Fresh::<T>::new(n);
+    out.par_chunks_mut(w * RUNS_BAND)
+        .enumerate()
+        .for_each(|(bi, chunk)| {
+            // A stopped band still writes its rows (cheaply) so that every sample is written.
+            isa.run(
+                #[inline(always)]
+                || minmax_runs_band::<T, MIN>(s, kw, kh, &lens, &runs, bi * RUNS_BAND, chunk),
+            );
+        });
+    // SAFETY: the bands cover `out` (chunks of whole rows) and `minmax_runs_band` writes every
+    // sample of every row of its chunk.
+    let out = unsafe { out.assume_init() };
+    (!stop.raised()).then_some(out)
+}
+
+/// One band of [`minmax_runs_stream`]: output rows `y0..` into `chunk` (whole rows).
+#[inline(always)]
+fn minmax_runs_band<T: Sample, const MIN: bool>(
+    s: &Source<'_, T>,
+    kw: usize,
+    kh: usize,
+    lens: &[usize],
+    runs: &[(usize, usize, usize)],
+    y0: usize,
+    chunk: &mut [std::mem::MaybeUninit<T>],
+) {
+    let w = s.w;
+    let pw = w + kw - 1;
+    let mut row = vec![T::default(); pw];
+    // rings[li][j % kh]: padded row `y0 + j` filtered by length `lens[li]`, `pw - len + 1` wide.
+    let mut rings: Vec<Vec<Vec<T>>> = lens
+        .iter()
+        .map(|&len| vec![vec![T::default(); pw + 1 - len]; kh])
+        .collect();
+    // pows[k - 1]: op over `2^k` consecutive samples of `row`, `pw + 1 - 2^k` wide (doubling:
+    // a run of length `len` is the op of two overlapping runs of the largest power of two
+    // `p <= len`, at `x` and `x + len - p`).
+    let top = lens.last().map_or(0, |&l| l.ilog2() as usize);
+    let mut pows: Vec<Vec<T>> = (1..=top)
+        .map(|k| vec![T::default(); pw + 1 - (1 << k)])
+        .collect();
+    let rows_out = chunk.len() / w;
+    let full = w / STREAM_BLOCK * STREAM_BLOCK;
+    let mut outs = chunk.chunks_exact_mut(w);
+    for j in 0..rows_out + kh - 1 {
+        s.padded_row(y0 + j, &mut row);
+        for k in 1..=top {
+            let (done, next) = pows.split_at_mut(k - 1);
+            let src: &[T] = if k == 1 { &row } else { &done[k - 2] };
+            let half = 1 << (k - 1);
+            let dst = &mut next[0];
+            let n = dst.len();
+            for ((d, &a), &b) in dst.iter_mut().zip(&src[..n]).zip(&src[half..half + n]) {
+                *d = op::<T, MIN>(a, b);
+            }
+        }
+        for (ring, &len) in rings.iter_mut().zip(lens) {
+            let k = len.ilog2() as usize;
+            let src: &[T] = if k == 0 { &row } else { &pows[k - 1] };
+            let dst = &mut ring[j % kh];
+            let n = dst.len();
+            let shift = len - (1 << k);
+            for ((d, &a), &b) in dst.iter_mut().zip(&src[..n]).zip(&src[shift..shift + n]) {
+                *d = op::<T, MIN>(a, b);
+            }
+        }
+        if j + 1 < kh {
+            continue;
+        }
+        // Output row `y0 + j + 1 - kh`: its footprint row `ry` is ring row `j + 1 - kh + ry`.
+        let base = j + 1 - kh;
+        let srcs: Vec<&[T]> = runs
+            .iter()
+            .map(|&(ry, rx, li)| &rings[li][(base + ry) % kh][rx..rx + w])
+            .collect();
+        let Some(o) = outs.next() else { break };
+        for x0 in (0..full).step_by(STREAM_BLOCK) {
+            let acc = reduce::<T, MIN, STREAM_BLOCK>(&srcs, x0);
+            for (d, v) in o[x0..x0 + STREAM_BLOCK].iter_mut().zip(acc) {
+                d.write(v);
+            }
+        }
+        for (x0, d) in o.iter_mut().enumerate().skip(full) {
+            d.write(reduce::<T, MIN, 1>(&srcs, x0)[0]);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -397,6 +523,84 @@ mod tests {
                     assert_eq!(out[y * ow + x], m, "kh {kh} ({x}, {y})");
                 }
             }
+        }
+    }
+
+    #[test]
+    fn runs_stream_matches_naive_on_every_tier() {
+        let mask = vec![
+            true, false, false, true, false, true, true, false, true, true, false, false,
+        ];
+        let fps = [
+            Footprint::square(1).unwrap(),
+            Footprint::disk(7).unwrap(),
+            Footprint::disk(15).unwrap(),
+            Footprint::cross(5).unwrap(),
+            Footprint::rect(15, 2).unwrap(),
+            Footprint::from_mask(4, 3, mask, Some((1, 2))).unwrap(),
+        ];
+        let pads = [
+            (Padding::Replicate, 0u8),
+            (Padding::Constant(51.0 / 255.0), 51),
+            (Padding::Reflect, 0),
+        ];
+        for (k, (w, h)) in [(1, 1), (5, 3), (70, 131), (130, 9)]
+            .into_iter()
+            .enumerate()
+        {
+            let img = random_u8_image(w, h, 1, 256, 20 + k as u64);
+            let plane: Vec<u8> = img
+                .data()
+                .iter()
+                .map(|&v| (v * 255.0).round() as u8)
+                .collect();
+            for fp in &fps {
+                for (padding, fill) in pads {
+                    let s = Source {
+                        src: &plane,
+                        w,
+                        h,
+                        reach: fp.reach(),
+                        padding,
+                        fill,
+                    };
+                    for isa in crate::kernels::cpu::available() {
+                        for op in [RankOp::Min, RankOp::Max] {
+                            let got = if op == RankOp::Min {
+                                minmax_runs_stream::<u8, true>(&s, fp, isa, Stop::never())
+                            } else {
+                                minmax_runs_stream::<u8, false>(&s, fp, isa, Stop::never())
+                            }
+                            .unwrap();
+                            let want = rank_filter_naive(&img, op, fp, padding);
+                            let want: Vec<u8> = want
+                                .data()
+                                .iter()
+                                .map(|&v| (v * 255.0).round() as u8)
+                                .collect();
+                            assert_eq!(
+                                got,
+                                want,
+                                "{op:?} {}x{} {padding:?} {isa:?} on {w}x{h}",
+                                fp.width(),
+                                fp.height()
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn large_footprints_take_the_run_planes() {
+        // Beyond the streaming sizes (disk 17): `minmax_runs` on the padded plane.
+        let img = random_u8_image(60, 45, 1, 256, 31);
+        let fp = Footprint::disk(17).unwrap();
+        for op in [RankOp::Min, RankOp::Max] {
+            let got = rank_filter(&img, op, &fp, Padding::Replicate, Stop::never()).unwrap();
+            let want = rank_filter_naive(&img, op, &fp, Padding::Replicate);
+            assert_eq!(got, want, "{op:?}");
         }
     }
 

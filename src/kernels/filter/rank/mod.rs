@@ -36,7 +36,9 @@ use crate::kernels::border::{Padding, source_index};
 use crate::kernels::cpu;
 use crate::kernels::{Image, Image8, KernelError, Stop};
 use histogram::median_ctmf_band;
-use minmax::{DIRECT_MAX_H, DIRECT_STREAM_V, minmax_rect, minmax_runs, minmax_stream};
+use minmax::{
+    DIRECT_MAX_H, DIRECT_STREAM_V, minmax_rect, minmax_runs, minmax_runs_stream, minmax_stream,
+};
 use network::median_net_band;
 use planes::{Plane, Source, pad_plane};
 
@@ -86,6 +88,9 @@ impl Sample for f32 {
         if o > self { o } else { self }
     }
 }
+
+/// Tier of the streaming min/max over non-rectangular footprints.
+const RUNS_ISA: cpu::Isa = cpu::Isa::Avx2;
 
 /// Output rows per parallel band.
 const BAND: usize = 32;
@@ -209,6 +214,13 @@ fn rank_plane<T: Sample, const L: usize>(
             minmax_stream::<T, true>(&s, kw, kh, stop)
         } else {
             minmax_stream::<T, false>(&s, kw, kh, stop)
+        };
+    }
+    if op != RankOp::Median && kh <= DIRECT_STREAM_V && kw <= DIRECT_MAX_H {
+        return if op == RankOp::Min {
+            minmax_runs_stream::<T, true>(&s, fp, RUNS_ISA, stop)
+        } else {
+            minmax_runs_stream::<T, false>(&s, fp, RUNS_ISA, stop)
         };
     }
     let mut out = vec![T::default(); w * h];
