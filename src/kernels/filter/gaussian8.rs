@@ -176,6 +176,88 @@ fn horizontal_block<const N: usize>(
     }
 }
 
+/// [`vertical_block`] over samples `0..` in steps of 32 with AVX-512 BW (`vpmulhuw` on 16-bit
+/// lanes; the same integer arithmetic, so the same samples); returns the samples done, a
+/// multiple of 32 at most `n`.
+///
+/// # Safety
+/// The CPU must have the [`Isa::Avx512`] features; every row of `rows` (`2 r + 1` of them) and
+/// `out` must hold at least `n` samples.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,popcnt,avx512f,avx512bw,avx512vl,avx512dq")]
+unsafe fn vertical_avx512(rows: &[&[u8]], k: &[u16], n: usize, out: &mut [u16]) -> usize {
+    use std::arch::x86_64::*;
+    let r = k.len() - 1;
+    debug_assert!(rows.len() == 2 * r + 1 && rows.iter().all(|s| s.len() >= n) && out.len() >= n);
+    let full = n / 32 * 32;
+    let mut x0 = 0;
+    // SAFETY: every load reads 32 bytes of a row at `x0 + 32 <= n`, every store 32 samples of
+    // `out` below `n`.
+    unsafe {
+        while x0 < full {
+            let c = _mm512_cvtepu8_epi16(_mm256_loadu_si256(rows[r].as_ptr().add(x0).cast()));
+            let k0 = _mm512_set1_epi16(k[0] as i16);
+            let mut acc = _mm512_mulhi_epu16(_mm512_slli_epi16::<FRAC>(c), k0);
+            for j in 1..=r {
+                let a =
+                    _mm512_cvtepu8_epi16(_mm256_loadu_si256(rows[r - j].as_ptr().add(x0).cast()));
+                let b =
+                    _mm512_cvtepu8_epi16(_mm256_loadu_si256(rows[r + j].as_ptr().add(x0).cast()));
+                let sum = _mm512_slli_epi16::<FRAC>(_mm512_add_epi16(a, b));
+                let kj = _mm512_set1_epi16(k[j] as i16);
+                acc = _mm512_add_epi16(acc, _mm512_mulhi_epu16(sum, kj));
+            }
+            _mm512_storeu_si512(out.as_mut_ptr().add(x0).cast(), acc);
+            x0 += 32;
+        }
+    }
+    full
+}
+
+/// [`horizontal_block`] over bytes `0..` in steps of 32 with AVX-512 BW (the same integer
+/// arithmetic; `vpmovuswb` saturates as `min(255)`); returns the bytes done, a multiple of 32
+/// at most `n`.
+///
+/// # Safety
+/// The CPU must have the [`Isa::Avx512`] features; `buf` must hold `n + 2 r c` samples and
+/// `out` at least `n` bytes.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,popcnt,avx512f,avx512bw,avx512vl,avx512dq")]
+unsafe fn horizontal_avx512(
+    buf: &[u16],
+    c: usize,
+    k: &[u16],
+    bias: u16,
+    n: usize,
+    out: &mut [u8],
+) -> usize {
+    use std::arch::x86_64::*;
+    let r = k.len() - 1;
+    debug_assert!(buf.len() >= n + 2 * r * c && out.len() >= n);
+    let full = n / 32 * 32;
+    let mut x0 = 0;
+    let p = buf.as_ptr();
+    // SAFETY: every load reads 32 samples of `buf` ending at most at `x0 + 32 + 2 r c <= n + 2 r
+    // c`, every store 32 bytes of `out` below `n`.
+    unsafe {
+        let bias = _mm512_set1_epi16(bias as i16);
+        while x0 < full {
+            let ctr = _mm512_loadu_si512(p.add(x0 + r * c).cast());
+            let mut acc = _mm512_mulhi_epu16(ctr, _mm512_set1_epi16(k[0] as i16));
+            for j in 1..=r {
+                let a = _mm512_loadu_si512(p.add(x0 + (r - j) * c).cast());
+                let b = _mm512_loadu_si512(p.add(x0 + (r + j) * c).cast());
+                let kj = _mm512_set1_epi16(k[j] as i16);
+                acc = _mm512_add_epi16(acc, _mm512_mulhi_epu16(_mm512_add_epi16(a, b), kj));
+            }
+            let v = _mm512_srli_epi16::<FRAC>(_mm512_add_epi16(acc, bias));
+            _mm256_storeu_si256(out.as_mut_ptr().add(x0).cast(), _mm512_cvtusepi16_epi8(v));
+            x0 += 32;
+        }
+    }
+    full
+}
+
 /// The identity kernel `[65536]` cannot be stored in 16 bits; a pass with radius 0 copies.
 const IDENTITY: &[u16] = &[];
 
@@ -189,6 +271,14 @@ struct Setup<'a> {
     /// A source row of `fill` for constant rows outside the image.
     fill_row: Vec<u8>,
     bias: u16,
+    /// The tier the band runs (its explicit AVX-512 passes when `Avx512` is available).
+    isa: Isa,
+}
+
+/// Whether `isa` asks for, and this CPU runs, the explicit AVX-512 passes.
+#[inline(always)]
+fn wide(isa: Isa) -> bool {
+    cfg!(target_arch = "x86_64") && isa.capped() >= Isa::Avx512
 }
 
 /// Blurs output rows `y0..` into `out` (whole rows).
@@ -213,8 +303,16 @@ fn band(s: &Setup<'_>, y0: usize, out: &mut [u8]) {
                 *d = u16::from(v) << FRAC;
             }
         } else {
-            let full = n / BLOCK * BLOCK;
-            for x0 in (0..full).step_by(BLOCK) {
+            #[allow(unused_mut)]
+            let mut done = 0;
+            #[cfg(target_arch = "x86_64")]
+            if wide(s.isa) {
+                // SAFETY: the tier's features were detected (`capped`); the rows and `mid` hold
+                // `n` samples.
+                done = unsafe { vertical_avx512(&rows, s.ky, n, mid) };
+            }
+            let full = done + (n - done) / BLOCK * BLOCK;
+            for x0 in (done..full).step_by(BLOCK) {
                 vertical_block::<BLOCK>(&rows, s.ky, x0, &mut mid[x0..]);
             }
             for x0 in full..n {
@@ -240,8 +338,16 @@ fn band(s: &Setup<'_>, y0: usize, out: &mut [u8]) {
                 None => buf[dst * c..(dst + 1) * c].fill(fill),
             }
         }
-        let full = n / BLOCK * BLOCK;
-        for x0 in (0..full).step_by(BLOCK) {
+        #[allow(unused_mut)]
+        let mut done = 0;
+        #[cfg(target_arch = "x86_64")]
+        if wide(s.isa) {
+            // SAFETY: the tier's features were detected (`capped`); `buf` holds `n + 2 rx c`
+            // samples and `orow` `n` bytes.
+            done = unsafe { horizontal_avx512(&buf, c, s.kx, s.bias, n, orow) };
+        }
+        let full = done + (n - done) / BLOCK * BLOCK;
+        for x0 in (done..full).step_by(BLOCK) {
             horizontal_block::<BLOCK>(&buf, c, s.kx, s.bias, x0, orow);
         }
         for x0 in full..n {
@@ -290,6 +396,7 @@ fn filter_with(
         fill,
         fill_row: vec![fill; n],
         bias: (1 << (FRAC - 1)) + products / 2,
+        isa,
     };
     let mut out = vec![0u8; n * h];
     // Bands of rows small enough to balance two cores, large enough to amortise the setup.
