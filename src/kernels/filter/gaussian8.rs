@@ -244,10 +244,10 @@ unsafe fn horizontal_avx512(
         while x0 < full {
             let ctr = _mm512_loadu_si512(p.add(x0 + r * c).cast());
             let mut acc = _mm512_mulhi_epu16(ctr, _mm512_set1_epi16(k[0] as i16));
-            for j in 1..=r {
+            for (j, &kj) in k.iter().enumerate().skip(1) {
                 let a = _mm512_loadu_si512(p.add(x0 + (r - j) * c).cast());
                 let b = _mm512_loadu_si512(p.add(x0 + (r + j) * c).cast());
-                let kj = _mm512_set1_epi16(k[j] as i16);
+                let kj = _mm512_set1_epi16(kj as i16);
                 acc = _mm512_add_epi16(acc, _mm512_mulhi_epu16(_mm512_add_epi16(a, b), kj));
             }
             let v = _mm512_srli_epi16::<FRAC>(_mm512_add_epi16(acc, bias));
