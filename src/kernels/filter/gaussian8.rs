@@ -29,7 +29,9 @@ use rayon::prelude::*;
 use super::gaussian::{check_sigma, gaussian_kernel_1d};
 use crate::kernels::border::{Padding, source_index};
 use crate::kernels::cpu::{self, Isa};
+use crate::kernels::fresh::Fresh;
 use crate::kernels::{Image8, KernelError, Stop};
+use std::mem::MaybeUninit;
 
 /// Fractional bits of the intermediate samples.
 const FRAC: u32 = 7;
@@ -281,16 +283,45 @@ fn wide(isa: Isa) -> bool {
     cfg!(target_arch = "x86_64") && isa.capped() >= Isa::Avx512
 }
 
-/// Blurs output rows `y0..` into `out` (whole rows).
+/// A per-row step after the filter: `(image row y, the filtered row)`, the row updated in place
+/// while in cache (unsharp masking's weighted difference).
+pub(crate) type RowPost<'a> = dyn Fn(usize, &mut [u8]) + Sync + 'a;
+
+/// Blurs output rows `y0..` into `out` (whole rows, every byte written once), each row through
+/// `post` when given.
 #[inline(always)]
-fn band(s: &Setup<'_>, y0: usize, out: &mut [u8]) {
-    let (w, h, c) = (s.src.width(), s.src.height(), s.src.channels());
+fn band(s: &Setup<'_>, y0: usize, out: &mut [MaybeUninit<u8>], post: Option<&RowPost<'_>>) {
+    let (w, c) = (s.src.width(), s.src.channels());
     let n = w * c;
     let (rx, ry) = (s.kx.len().saturating_sub(1), s.ky.len().saturating_sub(1));
     let mut buf = vec![0u16; n + 2 * rx * c];
     let mut rows: Vec<&[u8]> = Vec::with_capacity(2 * ry + 1);
-    for (dy, orow) in out.chunks_exact_mut(n).enumerate() {
+    let mut line = vec![0u8; n];
+    for (dy, dst) in out.chunks_exact_mut(n).enumerate() {
         let y = y0 + dy;
+        row_into(s, y, &mut rows, &mut buf, &mut line);
+        if let Some(p) = post {
+            p(y, &mut line);
+        }
+        for (d, &v) in dst.iter_mut().zip(&line) {
+            d.write(v);
+        }
+    }
+}
+
+/// Output row `y` into `orow` (`rows`, `buf`: the band's scratch).
+#[inline(always)]
+fn row_into<'a>(
+    s: &'a Setup<'_>,
+    y: usize,
+    rows: &mut Vec<&'a [u8]>,
+    buf: &mut [u16],
+    orow: &mut [u8],
+) {
+    let (w, h, c) = (s.src.width(), s.src.height(), s.src.channels());
+    let n = w * c;
+    let (rx, ry) = (s.kx.len().saturating_sub(1), s.ky.len().saturating_sub(1));
+    {
         rows.clear();
         for j in 0..=2 * ry {
             let sy = source_index(y as isize + j as isize - ry as isize, h, s.padding);
@@ -309,21 +340,21 @@ fn band(s: &Setup<'_>, y0: usize, out: &mut [u8]) {
             if wide(s.isa) {
                 // SAFETY: the tier's features were detected (`capped`); the rows and `mid` hold
                 // `n` samples.
-                done = unsafe { vertical_avx512(&rows, s.ky, n, mid) };
+                done = unsafe { vertical_avx512(rows, s.ky, n, mid) };
             }
             let full = done + (n - done) / BLOCK * BLOCK;
             for x0 in (done..full).step_by(BLOCK) {
-                vertical_block::<BLOCK>(&rows, s.ky, x0, &mut mid[x0..]);
+                vertical_block::<BLOCK>(rows, s.ky, x0, &mut mid[x0..]);
             }
             for x0 in full..n {
-                vertical_block::<1>(&rows, s.ky, x0, &mut mid[x0..]);
+                vertical_block::<1>(rows, s.ky, x0, &mut mid[x0..]);
             }
         }
         if s.kx.is_empty() {
             for (o, &v) in orow.iter_mut().zip(mid.iter()) {
                 *o = ((v + (1 << (FRAC - 1))) >> FRAC).min(255) as u8;
             }
-            continue;
+            return;
         }
         // Border pixels of the padded row.
         let fill = u16::from(s.fill) << FRAC;
@@ -344,14 +375,14 @@ fn band(s: &Setup<'_>, y0: usize, out: &mut [u8]) {
         if wide(s.isa) {
             // SAFETY: the tier's features were detected (`capped`); `buf` holds `n + 2 rx c`
             // samples and `orow` `n` bytes.
-            done = unsafe { horizontal_avx512(&buf, c, s.kx, s.bias, n, orow) };
+            done = unsafe { horizontal_avx512(buf, c, s.kx, s.bias, n, orow) };
         }
         let full = done + (n - done) / BLOCK * BLOCK;
         for x0 in (done..full).step_by(BLOCK) {
-            horizontal_block::<BLOCK>(&buf, c, s.kx, s.bias, x0, orow);
+            horizontal_block::<BLOCK>(buf, c, s.kx, s.bias, x0, orow);
         }
         for x0 in full..n {
-            horizontal_block::<1>(&buf, c, s.kx, s.bias, x0, orow);
+            horizontal_block::<1>(buf, c, s.kx, s.bias, x0, orow);
         }
     }
 }
@@ -366,15 +397,17 @@ pub fn symmetric_filter8(
     padding: Padding,
     stop: Stop<'_>,
 ) -> Result<Image8, KernelError> {
-    filter_with(img, kx, ky, padding, cpu::isa(), stop)
+    filter_with(img, kx, ky, padding, cpu::isa(), None, stop)
 }
 
-fn filter_with(
+/// [`symmetric_filter8`] compiled for `isa`, each output row through `post` when given.
+pub(crate) fn filter_with(
     img: &Image8,
     kx: Option<&FixedKernel>,
     ky: Option<&FixedKernel>,
     padding: Padding,
     isa: Isa,
+    post: Option<&RowPost<'_>>,
     stop: Stop<'_>,
 ) -> Result<Image8, KernelError> {
     let fill = padding
@@ -398,7 +431,7 @@ fn filter_with(
         bias: (1 << (FRAC - 1)) + products / 2,
         isa,
     };
-    let mut out = vec![0u8; n * h];
+    let mut out = Fresh::<u8>::new(n * h);
     // Bands of rows small enough to balance two cores, large enough to amortise the setup.
     let rows = (h / 64).clamp(1, 16);
     out.par_chunks_mut(rows * n)
@@ -410,11 +443,13 @@ fn filter_with(
             let y0 = b * rows;
             isa.run(
                 #[inline(always)]
-                || band(&s, y0, chunk),
+                || band(&s, y0, chunk, post),
             );
         });
+    // A stopped band may have skipped its rows: the buffer is claimed only when none was.
     stop.check()?;
-    Image8::from_vec(w, h, c, out)
+    // SAFETY: not stopped, so every band ran `band`, which writes each byte of its rows.
+    Image8::from_vec(w, h, c, unsafe { out.assume_init() })
 }
 
 /// Gaussian blur of every channel of an 8-bit image, standard deviations `sigma_x` along rows
@@ -426,6 +461,19 @@ pub fn gaussian_blur8(
     sigma_x: f32,
     sigma_y: f32,
     padding: Padding,
+    stop: Stop<'_>,
+) -> Result<Image8, KernelError> {
+    gaussian_blur8_post(img, sigma_x, sigma_y, padding, cpu::isa(), None, stop)
+}
+
+/// [`gaussian_blur8`] compiled for `isa`, each blurred row through `post` when given.
+pub(crate) fn gaussian_blur8_post(
+    img: &Image8,
+    sigma_x: f32,
+    sigma_y: f32,
+    padding: Padding,
+    isa: Isa,
+    post: Option<&RowPost<'_>>,
     stop: Stop<'_>,
 ) -> Result<Image8, KernelError> {
     check_sigma("sigma", sigma_x)?;
@@ -440,7 +488,7 @@ pub fn gaussian_blur8(
     }
     let kx = FixedKernel::gaussian(sigma_x);
     let ky = FixedKernel::gaussian(sigma_y);
-    symmetric_filter8(img, kx.as_ref(), ky.as_ref(), padding, stop)
+    filter_with(img, kx.as_ref(), ky.as_ref(), padding, isa, post, stop)
 }
 
 /// Reference: the same taps (as real numbers `K_j / 65536`) applied in `f64` with the borders of
@@ -539,7 +587,8 @@ mod tests {
                 let mut first: Option<Image8> = None;
                 for isa in cpu::available() {
                     let got =
-                        filter_with(&img, kx.as_ref(), ky.as_ref(), p, isa, Stop::never()).unwrap();
+                        filter_with(&img, kx.as_ref(), ky.as_ref(), p, isa, None, Stop::never())
+                            .unwrap();
                     for (i, (&g, &e)) in got.data().iter().zip(&exact).enumerate() {
                         assert!(
                             (f64::from(g) - e).abs() <= bound,
@@ -553,6 +602,14 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn a_raised_stop_cancels_without_claiming_the_output() {
+        let flag = std::sync::atomic::AtomicBool::new(true);
+        let img = random(40, 30, 3, 7);
+        let got = gaussian_blur8(&img, 2.0, 2.0, Padding::Reflect, Stop::new(&flag));
+        assert_eq!(got, Err(KernelError::Cancelled));
     }
 
     #[test]

@@ -9,7 +9,7 @@ use crate::kernels::Padding;
 use crate::kernels::cpu;
 use crate::kernels::filter::gaussian::SIGMA;
 use crate::kernels::filter::gaussian::gaussian_blur;
-use crate::kernels::filter::gaussian8::gaussian_blur8;
+use crate::kernels::filter::gaussian8::gaussian_blur8_post;
 use crate::kernels::image8::level_to_byte;
 use crate::kernels::range::Range;
 use crate::kernels::{Image, Image8, KernelError, Stop};
@@ -89,41 +89,59 @@ pub fn unsharp_mask8(
     params: &UnsharpParams,
     stop: Stop<'_>,
 ) -> Result<Image8, KernelError> {
-    use rayon::prelude::*;
+    unsharp_mask8_isa(img, params, cpu::isa(), stop)
+}
+
+/// [`unsharp_mask8`] compiled for `isa` (every tier gives the same bytes): the weighted
+/// difference is applied to each blurred row as the blur writes it (the row still in cache),
+/// not in a second pass over the image.
+fn unsharp_mask8_isa(
+    img: &Image8,
+    params: &UnsharpParams,
+    isa: cpu::Isa,
+    stop: Stop<'_>,
+) -> Result<Image8, KernelError> {
     params.check()?;
-    let mut out = gaussian_blur8(img, params.sigma, params.sigma, params.padding, stop)?;
     let (a, t) = (params.amount, params.threshold);
     let t255 = t * 255.0;
-    let isa = cpu::isa();
-    out.data_mut()
-        .par_chunks_mut(1 << 16)
-        .zip(img.data().par_chunks(1 << 16))
-        .for_each(|(o, s)| {
-            isa.run(
-                #[inline(always)]
-                || {
-                    for (o, &k) in o.iter_mut().zip(s) {
-                        let v = f32::from(k);
-                        let d = v - f32::from(*o);
-                        let sharp = v + a * d;
-                        // `|`, not `||`, and a select: no branch, so the loop vectorises.
-                        let r = if (d.abs() > t255) | (t == 0.0) {
-                            sharp
-                        } else {
-                            v
-                        };
-                        *o = level_to_byte(r);
-                    }
-                },
-            )
-        });
-    Ok(out)
+    let n = img.width() * img.channels();
+    let src = img.data();
+    let post = |y: usize, o: &mut [u8]| {
+        let s = &src[y * n..(y + 1) * n];
+        isa.run(
+            #[inline(always)]
+            || {
+                for (o, &k) in o.iter_mut().zip(s) {
+                    let v = f32::from(k);
+                    let d = v - f32::from(*o);
+                    let sharp = v + a * d;
+                    // `|`, not `||`, and a select: no branch, so the loop vectorises.
+                    let r = if (d.abs() > t255) | (t == 0.0) {
+                        sharp
+                    } else {
+                        v
+                    };
+                    *o = level_to_byte(r);
+                }
+            },
+        )
+    };
+    gaussian_blur8_post(
+        img,
+        params.sigma,
+        params.sigma,
+        params.padding,
+        isa,
+        Some(&post),
+        stop,
+    )
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::kernels::filter::gaussian::gaussian_blur;
+    use crate::kernels::filter::gaussian8::gaussian_blur8;
     use crate::kernels::image8::unit_to_byte;
 
     #[test]
@@ -145,6 +163,10 @@ mod tests {
                     padding: Padding::Reflect,
                 };
                 let got = unsharp_mask8(&img, &p, Stop::never()).unwrap();
+                for isa in cpu::available() {
+                    let tier = unsharp_mask8_isa(&img, &p, isa, Stop::never()).unwrap();
+                    assert_eq!(tier, got, "{isa:?} {w}x{h}x{c} {p:?}");
+                }
                 let blur =
                     gaussian_blur8(&img, sigma, sigma, Padding::Reflect, Stop::never()).unwrap();
                 let float = unsharp_mask(&img.to_f32(), &p, Stop::never()).unwrap();

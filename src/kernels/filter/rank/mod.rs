@@ -482,6 +482,12 @@ mod tests {
     fn cancelled_when_stopped() {
         let flag = std::sync::atomic::AtomicBool::new(true);
         let img = random_u8_image(20, 20, 1, 256, 1);
+        for fp in [Footprint::disk(7).unwrap(), Footprint::square(3).unwrap()] {
+            assert_eq!(
+                rank_filter(&img, RankOp::Min, &fp, Padding::Replicate, Stop::new(&flag)),
+                Err(KernelError::Cancelled)
+            );
+        }
         let fp = Footprint::square(3).unwrap();
         assert_eq!(
             rank_filter(
