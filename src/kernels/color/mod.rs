@@ -253,8 +253,8 @@ pub fn convert(img: &Image, from: ColorSpace, to: ColorSpace) -> Result<Image, K
 }
 
 /// [`convert`], with sRGB to L*a*b* evaluated in `f32` ([`lab_planes`]: the exact sRGB table
-/// on the 8-bit grid, the formula elsewhere, a Halley cube root; within 1e-3 of [`convert`],
-/// tested) across both cores, written interleaved row by row (the same values as
+/// within 1e-4 levels of the 8-bit grid, the formula elsewhere, a division-free cube root;
+/// within 1e-3 of [`convert`], tested) across both cores, written interleaved row by row (the same values as
 /// [`lab_planes`]); every other pair of spaces as [`convert`].
 pub fn convert_fast(img: &Image, from: ColorSpace, to: ColorSpace) -> Result<Image, KernelError> {
     use rayon::prelude::*;
@@ -262,8 +262,8 @@ pub fn convert_fast(img: &Image, from: ColorSpace, to: ColorSpace) -> Result<Ima
         return convert(img, from, to);
     }
     let (w, h) = img.dims();
-    let mut out = vec![0f32; w * h * 3];
-    if w > 0 {
+    let mut out = crate::kernels::fresh::Fresh::new(w * h * 3);
+    if w > 0 && h > 0 {
         let lab = LabRows::new();
         let isa = crate::kernels::cpu::isa();
         out.par_chunks_mut(3 * w)
@@ -278,23 +278,37 @@ pub fn convert_fast(img: &Image, from: ColorSpace, to: ColorSpace) -> Result<Ima
                             for (((px, &l), &a), &b) in
                                 o.chunks_exact_mut(3).zip(&sc.l).zip(&sc.a).zip(&sc.b)
                             {
-                                px[0] = l;
-                                px[1] = a;
-                                px[2] = b;
+                                px[0].write(l);
+                                px[1].write(a);
+                                px[2].write(b);
                             }
                         },
                     )
                 },
             );
     }
-    Image::from_vec(w, h, 3, out)
+    // SAFETY: every row of `3 w` samples was written whole (the scratch rows hold `w` pixels);
+    // an empty image has no samples.
+    Image::from_vec(w, h, 3, unsafe { out.assume_init() })
+}
+
+/// Whether the sample `v` counts as the 8-bit level `k = round(255 v)` for the linearisation
+/// table: `k` in `[0, 255]` and `|255 v - k| <= 1e-4` (every `k / 255` passes; a sample that
+/// passes off the grid is within `4e-7` of the level, so the table's value is the formula's
+/// within `1e-6`). No division and no branch, so the loops over it vectorise.
+#[inline(always)]
+fn on_grid(v: f32, k: f32) -> bool {
+    // `&`, not `&&`: no branch in the loop.
+    #[allow(clippy::manual_range_contains)]
+    let ok = (k >= 0.0) & (k <= 255.0) & ((v * 255.0 - k).abs() <= 1e-4);
+    ok
 }
 
 /// The tables and constants of the `f32` sRGB to L*a*b* conversion ([`lab_planes`]).
 struct LabRows {
     lut: [f32; 256],
+    /// `XYZ_FROM_RGB` with row `i` divided by `D65[i]`.
     m: [[f32; 3]; 3],
-    white: [f32; 3],
 }
 
 /// Per-worker rows of [`LabRows::row`]: the 8-bit levels, linear R, G, B, then L, a, b.
@@ -325,17 +339,17 @@ impl LabRows {
     fn new() -> Self {
         Self {
             lut: std::array::from_fn(|k| srgb_to_linear(k as f64 / 255.0) as f32),
-            m: XYZ_FROM_RGB.map(|r| r.map(|v| v as f32)),
-            white: D65.map(|v| v as f32),
+            // Row i divided by white i (in f64, then rounded): X / Xn without a division.
+            m: std::array::from_fn(|i| XYZ_FROM_RGB[i].map(|v| (v / D65[i]) as f32)),
         }
     }
 
-    /// The linear value of an sRGB sample: the table on the 8-bit grid (`v = k / 255` exactly),
-    /// the formula elsewhere.
+    /// The linear value of an sRGB sample: the table on the 8-bit grid ([`on_grid`]), the
+    /// formula elsewhere.
     #[inline(always)]
     fn lin(&self, v: f32) -> f32 {
         let k = (v * 255.0).round();
-        if (0.0..=255.0).contains(&k) && k / 255.0 == v {
+        if on_grid(v, k) {
             self.lut[k as usize]
         } else {
             srgb_to_linear(f64::from(v)) as f32
@@ -352,11 +366,15 @@ impl LabRows {
         let mut off = false;
         for (i, &v) in sc.idx.iter_mut().zip(src) {
             let k = (v * 255.0).round();
-            // `&`, not `&&`: no branch in the loop.
-            #[allow(clippy::manual_range_contains)]
-            let ok = (k >= 0.0) & (k <= 255.0) & (k / 255.0 == v);
+            let ok = on_grid(v, k);
             off |= !ok;
-            *i = if ok { k as u8 } else { 0 };
+            // Clamped, so the unchecked conversion is sound (`k as u8` saturates lane by lane,
+            // which does not vectorise); off-grid samples get 0.
+            #[allow(clippy::manual_clamp)]
+            let kc = k.max(0.0).min(255.0);
+            // SAFETY: `kc` is in [0, 255] (NaN became 0 through `max`).
+            let kb = unsafe { kc.to_int_unchecked::<i32>() } as u8;
+            *i = if ok { kb } else { 0 };
         }
         let idx = &sc.idx[..w * c];
         if c == 3 {
@@ -389,7 +407,7 @@ impl LabRows {
             sc.g.copy_from_slice(&sc.r);
             sc.b.copy_from_slice(&sc.r);
         }
-        let (m, white) = (&self.m, &self.white);
+        let m = &self.m;
         let f = |t: f32| -> f32 {
             // Both sides computed, one selected (vectorises); cbrt_pos is exact for t > 0.
             let lin = 7.787 * t + 16.0 / 116.0;
@@ -403,9 +421,9 @@ impl LabRows {
                 .zip(sc.l.iter_mut())
                 .zip(sc.a.iter_mut())
         {
-            let fx = f((m[0][0] * r + m[0][1] * g + m[0][2] * *b) / white[0]);
-            let fy = f((m[1][0] * r + m[1][1] * g + m[1][2] * *b) / white[1]);
-            let fz = f((m[2][0] * r + m[2][1] * g + m[2][2] * *b) / white[2]);
+            let fx = f(m[0][0] * r + m[0][1] * g + m[0][2] * *b);
+            let fy = f(m[1][0] * r + m[1][1] * g + m[1][2] * *b);
+            let fz = f(m[2][0] * r + m[2][1] * g + m[2][2] * *b);
             *l = 116.0 * fy - 16.0;
             *a = 500.0 * (fx - fy);
             *b = 200.0 * (fy - fz);
@@ -417,8 +435,9 @@ impl LabRows {
 /// `[L, a, b]`, each `width * height` long: the formulas of [`convert`] to `Lab` (scikit-image's
 /// `rgb2lab`) evaluated in `f32`, for kernels that need Lab of every pixel fast (superpixels,
 /// colour models). The sRGB linearisation is a 256-entry table for samples on the 8-bit grid
-/// (`v = k / 255`, what an 8-bit file decodes to) and the exact formula otherwise; the cube root
-/// is two Halley steps from a bit-level guess. Agrees with [`convert`] within 1e-3 (tested).
+/// (`v = k / 255`, what an 8-bit file decodes to, within 1e-4 levels) and the exact formula
+/// otherwise; the cube root
+/// is Newton steps from a bit-level guess ([`cbrt_pos`]). Agrees with [`convert`] within 1e-3 (tested).
 /// Rows are converted in parallel, each vectorised for the CPU's widest tier.
 pub fn lab_planes(img: &Image) -> Result<[Vec<f32>; 3], KernelError> {
     use rayon::prelude::*;
@@ -457,16 +476,21 @@ pub fn lab_planes(img: &Image) -> Result<[Vec<f32>; 3], KernelError> {
     Ok(planes)
 }
 
-/// Cube root of a positive `t` (finite or `+inf`): a bit-level first guess (exponent divided by
-/// 3), then two Halley steps (cubic convergence: relative error below 1e-7 in `f32`). Branch
+/// Cube root of a positive `t` (finite or `+inf`), without a division: a bit-level first guess
+/// of `r = t^(-1/3)` (exponent divided by 3), two Newton steps `r <- r (4 - t r^3) / 3`
+/// (`t r^3` as `(t r) r^2`, so nothing under- or overflows), then `y = t r^2` and one Newton
+/// step on `y` itself, `y <- y - (y^3 - t) r^2 / 3` (relative error below 2e-7, tested). Branch
 /// free, so loops over it vectorise; other inputs give an unspecified value.
 #[inline(always)]
 fn cbrt_pos(t: f32) -> f32 {
-    let mut y = f32::from_bits(t.to_bits() / 3 + 709_921_077);
+    const THIRD: f32 = 1.0 / 3.0;
+    let mut r = f32::from_bits(0x54a2_1d2a_u32.wrapping_sub(t.to_bits() / 3));
     for _ in 0..2 {
-        let y3 = y * y * y;
-        y *= (y3 + 2.0 * t) / (2.0 * y3 + t);
+        r *= 4.0 * THIRD - THIRD * ((t * r) * (r * r));
     }
+    let r2 = r * r;
+    let y = t * r2;
+    let y = y - (y * y * y - t) * (r2 * THIRD);
     if t == f32::INFINITY { t } else { y }
 }
 

@@ -248,3 +248,23 @@ fn convert_fast_is_convert_within_1e3() {
     }
     assert!(convert_fast(&Image::zeros(2, 2, 1), ColorSpace::Rgb, ColorSpace::Lab).is_err());
 }
+
+#[test]
+fn cbrt_pos_is_the_cube_root_within_2e7_on_every_isa() {
+    // A geometric sweep over the range Lab uses (t > 0.008856) and far beyond it.
+    for isa in crate::kernels::cpu::available() {
+        let mut t = 0.008f32;
+        while t < 1e30 {
+            let got = isa.run(
+                #[inline(always)]
+                || super::cbrt_pos(t),
+            );
+            let want = f64::from(t).cbrt();
+            let rel = (f64::from(got) / want - 1.0).abs();
+            assert!(rel < 2e-7, "{isa:?} cbrt({t}) = {got}, want {want}");
+            t *= 1.0001;
+        }
+        assert!((super::cbrt_pos(27.0) - 3.0).abs() < 1e-6);
+        assert_eq!(super::cbrt_pos(f32::INFINITY), f32::INFINITY);
+    }
+}

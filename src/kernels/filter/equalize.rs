@@ -26,6 +26,7 @@ use rayon::prelude::*;
 
 use crate::kernels::Image8;
 use crate::kernels::border::{Padding, source_index};
+use crate::kernels::cpu;
 use crate::kernels::fresh::Fresh;
 use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError};
@@ -119,6 +120,11 @@ fn equalize_float(plane: &[f32]) -> Vec<f32> {
 
 /// CLAHE of one 8-bit plane (OpenCV's algorithm, see the module doc).
 pub fn clahe_u8(src: &[u8], w: usize, h: usize, p: &ClaheParams) -> Vec<u8> {
+    clahe_u8_with(src, w, h, p, cpu::isa())
+}
+
+/// [`clahe_u8`] with its interpolation pass compiled for `isa` (the same bytes on every tier).
+fn clahe_u8_with(src: &[u8], w: usize, h: usize, p: &ClaheParams, isa: cpu::Isa) -> Vec<u8> {
     let (tx, ty) = (p.tiles_x, p.tiles_y);
     // Extended size: a multiple of the grid (OpenCV pads by `tiles - size % tiles` when the
     // size is not a multiple).
@@ -148,21 +154,24 @@ pub fn clahe_u8(src: &[u8], w: usize, h: usize, p: &ClaheParams) -> Vec<u8> {
         .into_par_iter()
         .map(|t| {
             let (i, j) = (t % tx, t / tx);
-            let mut hist = [0usize; 256];
+            // Four sub-histograms, so runs of equal bytes do not wait on one counter.
+            let mut sub = [[0u32; 256]; 4];
             for y in j * th..(j + 1) * th {
                 let sy = source_index(y as isize, h, Padding::Reflect).unwrap_or(0);
                 let row = &src[sy * w..(sy + 1) * w];
                 let (x0, x1) = (i * tw, (i + 1) * tw);
                 if x1 <= w {
                     // Inside the image: the row's bytes themselves.
-                    for &v in &row[x0..x1] {
-                        hist[v as usize] += 1;
-                    }
+                    count4(&mut sub, &row[x0..x1]);
                 } else {
                     for &sx in &xs[x0..x1] {
-                        hist[row[sx] as usize] += 1;
+                        sub[0][row[sx] as usize] += 1;
                     }
                 }
+            }
+            let mut hist = [0usize; 256];
+            for (k, hk) in hist.iter_mut().enumerate() {
+                *hk = sub.iter().map(|s| s[k] as usize).sum();
             }
             if clip > 0 {
                 let mut clipped = 0;
@@ -197,33 +206,81 @@ pub fn clahe_u8(src: &[u8], w: usize, h: usize, p: &ClaheParams) -> Vec<u8> {
         })
         .collect();
     let (inv_tw, inv_th) = (1.0f32 / tw as f32, 1.0f32 / th as f32);
-    let cols: Vec<(usize, usize, f32)> = (0..w)
-        .map(|x| {
-            let txf = x as f32 * inv_tw - 0.5;
-            let t1 = txf.floor();
-            let xa = txf - t1;
-            let t1 = t1 as isize;
-            ((t1.max(0)) as usize, ((t1 + 1) as usize).min(tx - 1), xa)
-        })
-        .collect();
-    let mut out = vec![0u8; w * h];
-    // Rows across both cores; each pixel the same f32 expression as before, in the same order.
-    out.par_chunks_mut(w).enumerate().for_each(|(y, orow)| {
-        let tyf = y as f32 * inv_th - 0.5;
-        let t1 = tyf.floor();
-        let ya = tyf - t1;
+    // Per column: the two tile columns and the weights `(1 - xa, xa)`; columns come in spans
+    // (runs of equal tile pairs), each span's four maps fixed for a row.
+    let mut spans: Vec<(usize, usize, usize)> = Vec::new();
+    let (mut wa1, mut wa) = (Vec::with_capacity(w), Vec::with_capacity(w));
+    for x in 0..w {
+        let txf = x as f32 * inv_tw - 0.5;
+        let t1 = txf.floor();
+        let xa = txf - t1;
         let t1 = t1 as isize;
-        let (r1, r2) = ((t1.max(0)) as usize, ((t1 + 1) as usize).min(ty - 1));
-        let srow = &src[y * w..(y + 1) * w];
-        let (l1, l2) = (&luts[r1 * tx..(r1 + 1) * tx], &luts[r2 * tx..(r2 + 1) * tx]);
-        for ((o, &v), &(c1, c2, xa)) in orow.iter_mut().zip(srow).zip(&cols) {
-            let v = v as usize;
-            let res = (f32::from(l1[c1][v]) * (1.0 - xa) + f32::from(l1[c2][v]) * xa) * (1.0 - ya)
-                + (f32::from(l2[c1][v]) * (1.0 - xa) + f32::from(l2[c2][v]) * xa) * ya;
-            *o = round_u8(res);
+        let (c1, c2) = ((t1.max(0)) as usize, ((t1 + 1) as usize).min(tx - 1));
+        match spans.last_mut() {
+            Some((a, b, end)) if (*a, *b) == (c1, c2) => *end = x + 1,
+            _ => spans.push((c1, c2, x + 1)),
         }
-    });
-    out
+        wa1.push(1.0 - xa);
+        wa.push(xa);
+    }
+    let mut out = Fresh::new(w * h);
+    // Rows across both cores; each pixel the same f32 expression as before, in the same order:
+    // the four map bytes of a span gathered into rows, then the interpolation over them
+    // vectorised (round half to even by adding and subtracting 2^23, exact below 2^22).
+    out.par_chunks_mut(w).enumerate().for_each_init(
+        || vec![[0u8; 4]; w],
+        |q, (y, orow)| {
+            let tyf = y as f32 * inv_th - 0.5;
+            let t1 = tyf.floor();
+            let ya = tyf - t1;
+            let ya1 = 1.0 - ya;
+            let t1 = t1 as isize;
+            let (r1, r2) = ((t1.max(0)) as usize, ((t1 + 1) as usize).min(ty - 1));
+            let srow = &src[y * w..(y + 1) * w];
+            let (l1, l2) = (&luts[r1 * tx..(r1 + 1) * tx], &luts[r2 * tx..(r2 + 1) * tx]);
+            let mut x0 = 0;
+            for &(c1, c2, x1) in &spans {
+                let (a, b, c, d) = (&l1[c1], &l1[c2], &l2[c1], &l2[c2]);
+                for (qx, &v) in q[x0..x1].iter_mut().zip(&srow[x0..x1]) {
+                    let v = usize::from(v);
+                    *qx = [a[v], b[v], c[v], d[v]];
+                }
+                x0 = x1;
+            }
+            isa.run(
+                #[inline(always)]
+                || {
+                    for (((o, qx), &xa1), &xa) in orow.iter_mut().zip(q.iter()).zip(&wa1).zip(&wa) {
+                        let [a, b, c, d] = qx.map(f32::from);
+                        let res = (a * xa1 + b * xa) * ya1 + (c * xa1 + d * xa) * ya;
+                        // `res` is in [0, 255 + rounding]: round half to even, then clamp.
+                        let r = ((res + 8_388_608.0) - 8_388_608.0).min(255.0);
+                        // SAFETY: `r` is finite and in [0, 255].
+                        o.write(unsafe { r.to_int_unchecked::<i32>() } as u8);
+                    }
+                },
+            );
+        },
+    );
+    // SAFETY: every row of `w` bytes was written whole (`q`, `wa1`, `wa` hold `w` each).
+    unsafe { out.assume_init() }
+}
+
+/// Counts the bytes of `row` into four sub-histograms (byte `i` of each 8-byte word into
+/// `sub[i % 4]`, the tail into `sub[0]`): one load a word, and runs of equal bytes spread over
+/// four counters instead of waiting on one.
+#[inline]
+fn count4(sub: &mut [[u32; 256]; 4], row: &[u8]) {
+    let mut words = row.chunks_exact(8);
+    for q in &mut words {
+        let v = u64::from_le_bytes(q.try_into().unwrap());
+        for k in 0..8 {
+            sub[k % 4][((v >> (8 * k)) & 0xff) as usize] += 1;
+        }
+    }
+    for &v in words.remainder() {
+        sub[0][v as usize] += 1;
+    }
 }
 
 /// Accepted CLAHE `clip_limit` (relative to a uniform histogram; 0: no clipping).
@@ -304,16 +361,7 @@ fn equalize_lut_u8_par(levels: &[u8]) -> [u8; 256] {
         .par_chunks(1 << 18)
         .map(|ch| {
             let mut sub = [[0u32; 256]; 4];
-            let mut quads = ch.chunks_exact(4);
-            for q in &mut quads {
-                sub[0][q[0] as usize] += 1;
-                sub[1][q[1] as usize] += 1;
-                sub[2][q[2] as usize] += 1;
-                sub[3][q[3] as usize] += 1;
-            }
-            for &v in quads.remainder() {
-                sub[0][v as usize] += 1;
-            }
+            count4(&mut sub, ch);
             let mut hist = [0usize; 256];
             for (k, hk) in hist.iter_mut().enumerate() {
                 *hk = sub.iter().map(|s| s[k] as usize).sum();
@@ -515,11 +563,12 @@ mod tests {
                 let want = equalize(&img.to_f32(), p).unwrap();
                 assert_eq!(got.to_f32(), want, "{w}x{h}x{c} {p:?}");
                 if let (Some(cp), 1) = (&p.clahe, c) {
-                    assert_eq!(
-                        got.data(),
-                        clahe_reference(img.data(), w, h, cp),
-                        "{w}x{h} {cp:?}"
-                    );
+                    let want = clahe_reference(img.data(), w, h, cp);
+                    assert_eq!(got.data(), want, "{w}x{h} {cp:?}");
+                    for isa in crate::kernels::cpu::available() {
+                        let got = clahe_u8_with(img.data(), w, h, cp, isa);
+                        assert_eq!(got, want, "{w}x{h} {cp:?} {isa:?}");
+                    }
                 }
                 if p.clahe.is_none() && c == 1 {
                     let lut = equalize_lut_u8(img.data());

@@ -107,6 +107,16 @@ fn grayscale8_with(
     out.par_chunks_mut(BAND8)
         .zip(img.data().par_chunks(BAND8 * c))
         .for_each(|(o, s)| {
+            #[cfg(target_arch = "x86_64")]
+            if c == 3 {
+                match isa.capped() {
+                    // SAFETY: `capped` never exceeds the detected tier, which has the features.
+                    cpu::Isa::Avx512 => return unsafe { gray3_avx512(o, s, weights) },
+                    // SAFETY: as above.
+                    cpu::Isa::Avx2 => return unsafe { gray3_avx2(o, s, weights) },
+                    cpu::Isa::Scalar => {}
+                }
+            }
             isa.run(
                 #[inline(always)]
                 || gray_run(o, s, c, weights),
@@ -161,6 +171,167 @@ fn gray_run(o: &mut [MaybeUninit<u8>], s: &[u8], c: usize, weights: GrayWeights)
             d.write(luma(p, w));
         }
     }
+}
+
+/// The gray values of 32-bit lanes holding one pixel's `R`, `G`, `B` each (as [`gray_run`]):
+/// the luma `(W_r R + W_g G + W_b B + 2^22) >> 23` in exact 32-bit products, the mean
+/// `(R + G + B + 1) / 3` as `((R + G + B + 1) * 43691) >> 17` (exact for sums below 2^15).
+#[cfg(target_arch = "x86_64")]
+macro_rules! gray_lanes {
+    ($r:expr, $g:expr, $b:expr, $mean:expr, $wr:expr, $wg:expr, $wb:expr,
+     $add:ident, $mul:ident, $set1:ident, $srli:ident) => {{
+        if $mean {
+            let s = $add($add($r, $g), $add($b, $set1(1)));
+            $srli::<17>($mul(s, $set1(43691)))
+        } else {
+            let v = $add(
+                $add($mul($r, $wr), $mul($g, $wg)),
+                $add($mul($b, $wb), $set1(1 << 22)),
+            );
+            $srli::<23>(v)
+        }
+    }};
+}
+
+/// [`gray_run`] of RGB bytes with AVX-512 F/BW: 16 pixels a step (a masked 48-byte load, a
+/// dword permute giving each 128-bit lane its 4 pixels' 12 bytes, byte shuffles to `R`, `G`,
+/// `B` lanes, [`gray_lanes!`], a narrowing store), the tail by [`gray_run`]. The same bytes.
+///
+/// # Safety
+/// The CPU must have the [`cpu::Isa::Avx512`] features.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,popcnt,avx512f,avx512bw,avx512vl,avx512dq")]
+unsafe fn gray3_avx512(o: &mut [MaybeUninit<u8>], s: &[u8], weights: GrayWeights) {
+    use std::arch::x86_64::*;
+    let n = o.len().min(s.len() / 3);
+    let mean = weights == GrayWeights::Mean;
+    let [wr, wg, wb] = fixed_weights(weights).map(|v| _mm512_set1_epi32(v as i32));
+    let perm = _mm512_setr_epi32(0, 1, 2, 0, 3, 4, 5, 0, 6, 7, 8, 0, 9, 10, 11, 0);
+    let z = -1i8;
+    let pick = |k: i8| {
+        _mm512_broadcast_i32x4(_mm_setr_epi8(
+            k,
+            z,
+            z,
+            z,
+            k + 3,
+            z,
+            z,
+            z,
+            k + 6,
+            z,
+            z,
+            z,
+            k + 9,
+            z,
+            z,
+            z,
+        ))
+    };
+    let (pr, pg, pb) = (pick(0), pick(1), pick(2));
+    let mut i = 0;
+    // SAFETY: the masked load reads bytes `3 i .. 3 i + 48` of `s` (pixels `i .. i + 16 <= n`),
+    // the store writes bytes `i .. i + 16` of `o`.
+    unsafe {
+        while i + 16 <= n {
+            let px = _mm512_maskz_loadu_epi8(0xffff_ffff_ffff, s.as_ptr().add(3 * i).cast());
+            let px = _mm512_permutexvar_epi32(perm, px);
+            let (r, g, b) = (
+                _mm512_shuffle_epi8(px, pr),
+                _mm512_shuffle_epi8(px, pg),
+                _mm512_shuffle_epi8(px, pb),
+            );
+            let v = gray_lanes!(
+                r,
+                g,
+                b,
+                mean,
+                wr,
+                wg,
+                wb,
+                _mm512_add_epi32,
+                _mm512_mullo_epi32,
+                _mm512_set1_epi32,
+                _mm512_srli_epi32
+            );
+            _mm_storeu_si128(o.as_mut_ptr().add(i).cast(), _mm512_cvtepi32_epi8(v));
+            i += 16;
+        }
+    }
+    gray_run(&mut o[i..n], &s[3 * i..3 * n], 3, weights);
+}
+
+/// [`gray3_avx512`] with AVX2: 8 pixels a step (a masked 24-byte load, a dword permute to
+/// two lanes of 4 pixels, byte shuffles, [`gray_lanes!`], two packs), the tail by
+/// [`gray_run`]. The same bytes.
+///
+/// # Safety
+/// The CPU must have the [`cpu::Isa::Avx2`] features.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,popcnt")]
+unsafe fn gray3_avx2(o: &mut [MaybeUninit<u8>], s: &[u8], weights: GrayWeights) {
+    use std::arch::x86_64::*;
+    let n = o.len().min(s.len() / 3);
+    let mean = weights == GrayWeights::Mean;
+    let [wr, wg, wb] = fixed_weights(weights).map(|v| _mm256_set1_epi32(v as i32));
+    let perm = _mm256_setr_epi32(0, 1, 2, 0, 3, 4, 5, 0);
+    let load_mask = _mm256_setr_epi32(-1, -1, -1, -1, -1, -1, 0, 0);
+    let z = -1i8;
+    let pick = |k: i8| {
+        _mm256_broadcastsi128_si256(_mm_setr_epi8(
+            k,
+            z,
+            z,
+            z,
+            k + 3,
+            z,
+            z,
+            z,
+            k + 6,
+            z,
+            z,
+            z,
+            k + 9,
+            z,
+            z,
+            z,
+        ))
+    };
+    let (pr, pg, pb) = (pick(0), pick(1), pick(2));
+    let mut i = 0;
+    // SAFETY: the masked load reads bytes `3 i .. 3 i + 24` of `s` (pixels `i .. i + 8 <= n`),
+    // the store writes bytes `i .. i + 8` of `o`.
+    unsafe {
+        while i + 8 <= n {
+            let px = _mm256_maskload_epi32(s.as_ptr().add(3 * i).cast(), load_mask);
+            let px = _mm256_permutevar8x32_epi32(px, perm);
+            let (r, g, b) = (
+                _mm256_shuffle_epi8(px, pr),
+                _mm256_shuffle_epi8(px, pg),
+                _mm256_shuffle_epi8(px, pb),
+            );
+            let v = gray_lanes!(
+                r,
+                g,
+                b,
+                mean,
+                wr,
+                wg,
+                wb,
+                _mm256_add_epi32,
+                _mm256_mullo_epi32,
+                _mm256_set1_epi32,
+                _mm256_srli_epi32
+            );
+            let p = _mm256_packus_epi16(_mm256_packus_epi32(v, v), _mm256_setzero_si256());
+            let lo = _mm_cvtsi128_si32(_mm256_castsi256_si128(p)) as u32;
+            let hi = _mm_cvtsi128_si32(_mm256_extracti128_si256::<1>(p)) as u32;
+            let bytes = (u64::from(hi) << 32 | u64::from(lo)).to_le_bytes();
+            std::ptr::copy_nonoverlapping(bytes.as_ptr(), o.as_mut_ptr().add(i).cast(), 8);
+            i += 8;
+        }
+    }
+    gray_run(&mut o[i..n], &s[3 * i..3 * n], 3, weights);
 }
 
 /// [`lut`] in per-channel mode on an 8-bit image, rounded to 8 bits: every byte through the
@@ -509,6 +680,34 @@ mod tests {
             assert_eq!(grayscale8(&img, weights).unwrap(), want);
         }
         assert!(grayscale8(&Image8::filled(2, 2, 2, 0), GrayWeights::Mean).is_err());
+    }
+
+    #[test]
+    fn grayscale8_vector_paths_equal_the_scalar_on_every_colour() {
+        // All 2^24 colours, in rows of 4096 pixels plus odd lengths for the vector tails.
+        let all: Vec<u8> = (0..1u32 << 24)
+            .flat_map(|v| [(v >> 16) as u8, (v >> 8) as u8, v as u8])
+            .collect();
+        let img = Image8::from_vec(4096, 4096, 3, all).unwrap();
+        for weights in [GrayWeights::Mean, GrayWeights::Rec601, GrayWeights::Rec709] {
+            let want = grayscale8_with(&img, weights, cpu::Isa::Scalar).unwrap();
+            for isa in cpu::available() {
+                assert_eq!(
+                    grayscale8_with(&img, weights, isa).unwrap(),
+                    want,
+                    "{isa:?}"
+                );
+            }
+            for (w, h) in [(1, 1), (7, 3), (15, 2), (17, 5), (33, 9)] {
+                let small =
+                    Image8::from_vec(w, h, 3, img.data()[5000..5000 + 3 * w * h].to_vec()).unwrap();
+                let want = grayscale8_with(&small, weights, cpu::Isa::Scalar).unwrap();
+                for isa in cpu::available() {
+                    let got = grayscale8_with(&small, weights, isa).unwrap();
+                    assert_eq!(got, want, "{w}x{h} {weights:?} {isa:?}");
+                }
+            }
+        }
     }
 
     #[test]

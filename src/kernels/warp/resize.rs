@@ -309,6 +309,19 @@ pub fn resize8(
     interp: Interpolation,
     stop: Stop<'_>,
 ) -> Result<Image8, KernelError> {
+    resize8_with(img, width, height, interp, stop, cpu::isa())
+}
+
+/// [`resize8`] on the tier `isa` (the same bytes on every tier): with AVX-512 the 2-tap column
+/// pass takes [`PermutePlan`] when the taps allow it.
+fn resize8_with(
+    img: &Image8,
+    width: usize,
+    height: usize,
+    interp: Interpolation,
+    stop: Stop<'_>,
+    isa: cpu::Isa,
+) -> Result<Image8, KernelError> {
     let ((sw, sh), cn) = (img.dims(), img.channels());
     check_size(sw, sh, cn, width, height)?;
     if (sw, sh) == (width, height) {
@@ -317,34 +330,57 @@ pub fn resize8(
     let (ax, ay) = axes(sw, sh, width, height, interp);
     let (src, srs, rs) = (img.data(), sw * cn, width * cn);
     let mut out = Fresh::new(width * height * cn);
-    let isa = cpu::isa();
+    let plan = match isa.capped() {
+        cpu::Isa::Avx512 => PermutePlan::new(&ax, cn, width),
+        _ => None,
+    };
     const BAND: usize = 8;
     out.par_chunks_mut(rs * BAND)
         .enumerate()
         .try_for_each_init(
-            // One spare sample each: the 4-lane pixel loads and stores of the last pixel.
-            || (vec![0f32; srs + 1], vec![0f32; rs + 1]),
+            // Spare samples: the 4-lane pixel loads and stores of the last pixel, the 32-sample
+            // windows and 16-sample blocks of a `PermutePlan`.
+            || (vec![0f32; srs + 32], vec![0f32; rs + 16]),
             |(col, acc), (band, ochunk)| {
                 stop.check()?;
                 for (k, orow) in ochunk.chunks_exact_mut(rs).enumerate() {
                     let y = band * BAND + k;
-                    let taps = ay.idx[y * ay.taps..(y + 1) * ay.taps]
-                        .iter()
-                        .zip(&ay.w[y * ay.taps..(y + 1) * ay.taps]);
+                    let (ri, rw) = (
+                        &ay.idx[y * ay.taps..(y + 1) * ay.taps],
+                        &ay.w[y * ay.taps..(y + 1) * ay.taps],
+                    );
                     isa.run(
                         #[inline(always)]
                         || {
-                            col[..srs].fill(0.0);
-                            for (&r, &w) in taps {
-                                if w == 0.0 {
-                                    continue;
+                            if let (&[r0, r1], &[w0, w1]) = (ri, rw)
+                                && w0 != 0.0
+                                && w1 != 0.0
+                            {
+                                // Two row taps (bilinear): one pass, the same sum `w0 a + w1 b`
+                                // as the general loop's `0 + w0 a + w1 b`.
+                                let (a, b) = (&src[r0 * srs..][..srs], &src[r1 * srs..][..srs]);
+                                for ((c, &a), &b) in col[..srs].iter_mut().zip(a).zip(b) {
+                                    *c = w0 * f32::from(a) + w1 * f32::from(b);
                                 }
-                                let row = &src[r * srs..(r + 1) * srs];
-                                for (a, &b) in col[..srs].iter_mut().zip(row) {
-                                    *a += w * f32::from(b);
+                            } else {
+                                col[..srs].fill(0.0);
+                                for (&r, &w) in ri.iter().zip(rw) {
+                                    if w == 0.0 {
+                                        continue;
+                                    }
+                                    let row = &src[r * srs..(r + 1) * srs];
+                                    for (a, &b) in col[..srs].iter_mut().zip(row) {
+                                        *a += w * f32::from(b);
+                                    }
                                 }
                             }
-                            h_pass8(col, cn, sw, &ax, acc);
+                            match &plan {
+                                // SAFETY: a plan is only made on the AVX-512 tier; `col` holds
+                                // `srs + 32` samples and `acc` `rs + 16` (see `PermutePlan`).
+                                #[cfg(target_arch = "x86_64")]
+                                Some(p) => unsafe { p.run(col, acc) },
+                                _ => h_pass8(col, cn, sw, &ax, acc),
+                            }
                             for (o, &a) in orow.iter_mut().zip(acc.iter()) {
                                 o.write(level_to_byte(a));
                             }
@@ -382,6 +418,99 @@ fn h_pass8(col: &[f32], cn: usize, n: usize, ax: &Axis, acc: &mut [f32]) {
     } else {
         let m = ax.idx.len() / ax.taps;
         h_row(&col[..n * cn], cn, n, ax, &mut acc[..m * cn]);
+    }
+}
+
+/// The 2-tap column pass of [`resize8`] as permutes: output samples in blocks of 16, each
+/// block's taps inside a window of 32 consecutive row samples starting at `base`, so a block
+/// is two loads, two `vpermt2ps` (one per tap) and `w0 a + w1 b` (the same products and sum as
+/// [`h_pass8`], so the same values). Made when every block's window fits (any upscale, and
+/// downscales to about 0.6).
+#[derive(Debug)]
+struct PermutePlan {
+    /// First row sample of each block's window.
+    base: Vec<u32>,
+    /// Window positions of the two taps of each block's 16 samples.
+    idx: Vec<[[u8; 16]; 2]>,
+    /// Weights of the two taps of each block's 16 samples (0 past the row's end).
+    w: Vec<[[f32; 16]; 2]>,
+}
+
+impl PermutePlan {
+    /// The plan of a 2-tap axis `ax` with `m` outputs of `cn` channels, or `None` when the taps
+    /// are not 2 or a block's taps span more than 32 samples.
+    fn new(ax: &Axis, cn: usize, m: usize) -> Option<Self> {
+        if ax.taps != 2 {
+            return None;
+        }
+        let n = m * cn;
+        let blocks = n.div_ceil(16);
+        let mut plan = Self {
+            base: Vec::with_capacity(blocks),
+            idx: Vec::with_capacity(blocks),
+            w: Vec::with_capacity(blocks),
+        };
+        for b in 0..blocks {
+            let samples = 16 * b..(16 * b + 16).min(n);
+            let tap = |s: usize, t: usize| {
+                (
+                    ax.idx[2 * (s / cn) + t] * cn + s % cn,
+                    ax.w[2 * (s / cn) + t],
+                )
+            };
+            let base = samples
+                .clone()
+                .map(|s| tap(s, 0).0.min(tap(s, 1).0))
+                .min()?;
+            let (mut idx, mut w) = ([[0u8; 16]; 2], [[0f32; 16]; 2]);
+            for (l, s) in samples.enumerate() {
+                for t in 0..2 {
+                    let (j, wt) = tap(s, t);
+                    let rel = j - base;
+                    if rel >= 32 {
+                        return None;
+                    }
+                    (idx[t][l], w[t][l]) = (rel as u8, wt);
+                }
+            }
+            plan.base.push(u32::try_from(base).ok()?);
+            plan.idx.push(idx);
+            plan.w.push(w);
+        }
+        Some(plan)
+    }
+
+    /// `acc[s] = w0 col[j0] + w1 col[j1]` for every output sample `s` (the blocks' padding
+    /// samples too).
+    ///
+    /// # Safety
+    /// The CPU must have the [`cpu::Isa::Avx512`] features; `col` must hold at least the row's
+    /// samples and 32 more, `acc` every output sample and 16 more.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma,popcnt,avx512f,avx512bw,avx512vl,avx512dq")]
+    unsafe fn run(&self, col: &[f32], acc: &mut [f32]) {
+        use std::arch::x86_64::*;
+        assert!(acc.len() >= 16 * self.base.len());
+        let it = self.base.iter().zip(&self.idx).zip(&self.w).enumerate();
+        for (b, ((&base, idx), w)) in it {
+            let base = base as usize;
+            assert!(base + 32 <= col.len());
+            // SAFETY: `base + 32 <= col.len()` and `16 b + 16 <= acc.len()` (asserted); the
+            // index and weight arrays are 16 lanes each.
+            unsafe {
+                let lo = _mm512_loadu_ps(col.as_ptr().add(base));
+                let hi = _mm512_loadu_ps(col.as_ptr().add(base + 16));
+                let i0 = _mm512_cvtepu8_epi32(_mm_loadu_si128(idx[0].as_ptr().cast()));
+                let i1 = _mm512_cvtepu8_epi32(_mm_loadu_si128(idx[1].as_ptr().cast()));
+                let a = _mm512_permutex2var_ps(lo, i0, hi);
+                let c = _mm512_permutex2var_ps(lo, i1, hi);
+                let v = _mm512_add_ps(
+                    _mm512_mul_ps(_mm512_loadu_ps(w[0].as_ptr()), a),
+                    _mm512_mul_ps(_mm512_loadu_ps(w[1].as_ptr()), c),
+                );
+                _mm512_storeu_ps(acc.as_mut_ptr().add(16 * b), v);
+            }
+        }
     }
 }
 
@@ -626,6 +755,10 @@ mod tests {
             ] {
                 for interp in ALL {
                     let got = resize8(&img, w, h, interp, Stop::never()).unwrap();
+                    for isa in cpu::available() {
+                        let other = resize8_with(&img, w, h, interp, Stop::never(), isa).unwrap();
+                        assert_eq!(other, got, "{interp:?} {sw}x{sh}x{cn} -> {w}x{h} {isa:?}");
+                    }
                     let want = resize(&img.to_f32(), w, h, interp, Stop::never()).unwrap();
                     let rounded = Image8::from_f32_rounded(&want);
                     assert_eq!((got.dims(), got.channels()), ((w, h), cn));

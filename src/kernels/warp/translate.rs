@@ -193,6 +193,19 @@ pub fn translate8(
                             }
                             let mid = &mut ext[lo * cn..hi * cn];
                             let first = (lo as isize + sx) as usize * cn;
+                            let rows = |j: usize| {
+                                source_index(y + sy + j as isize, h, padding)
+                                    .map(|r| &src[r * rs + first..r * rs + first + mid.len()])
+                            };
+                            // Two taps on two image rows (the bilinear interior): one pass,
+                            // the same sum `t0 a + t1 b` as the general loop's `0 + t0 a + t1 b`.
+                            if let ([t0, t1], Some(a), Some(b)) = (ty.as_slice(), rows(0), rows(1))
+                            {
+                                for ((m, &a), &b) in mid.iter_mut().zip(a).zip(b) {
+                                    *m = t0 * f32::from(a) + t1 * f32::from(b);
+                                }
+                                return;
+                            }
                             mid.fill(0.0);
                             for (j, &t) in ty.iter().enumerate() {
                                 match source_index(y + sy + j as isize, h, padding) {
@@ -213,10 +226,8 @@ pub fn translate8(
                     );
                     // The padded columns: copies of interior columns or the constant, itself
                     // through the column taps (out-of-range rows included), as the float path.
-                    for (m, col) in cols.iter().enumerate() {
-                        if (lo..hi).contains(&m) {
-                            continue;
-                        }
+                    for m in (0..lo).chain(hi..ext_w) {
+                        let col = &cols[m];
                         for c in 0..cn {
                             ext[m * cn + c] = match col {
                                 Some(i) => {
@@ -238,6 +249,15 @@ pub fn translate8(
                     isa.run(
                         #[inline(always)]
                         || {
+                            // Two taps: the sum and the rounding in one pass (the same value
+                            // as the general loop's `0 + t0 e0 + t1 e1`).
+                            if let &[t0, t1] = tx.as_slice() {
+                                let it = orow.iter_mut().zip(&ext[..rs]).zip(&ext[cn..cn + rs]);
+                                for ((o, &e0), &e1) in it {
+                                    o.write(level_to_byte(t0 * e0 + t1 * e1));
+                                }
+                                return;
+                            }
                             acc.fill(0.0);
                             for (i, &t) in tx.iter().enumerate() {
                                 for (a, &e) in acc.iter_mut().zip(&ext[i * cn..i * cn + rs]) {
