@@ -266,19 +266,18 @@ fn clahe_u8_with(src: &[u8], w: usize, h: usize, p: &ClaheParams, isa: cpu::Isa)
     unsafe { out.assume_init() }
 }
 
-/// Counts the bytes of `row` into four sub-histograms (byte `i` of each 8-byte word into
-/// `sub[i % 4]`, the tail into `sub[0]`): one load a word, and runs of equal bytes spread over
-/// four counters instead of waiting on one.
+/// Counts the bytes of `row` into four sub-histograms, byte `i` into `sub[i % 4]` (the tail
+/// into `sub[0]`), so runs of equal bytes do not wait on one counter.
 #[inline]
 fn count4(sub: &mut [[u32; 256]; 4], row: &[u8]) {
-    let mut words = row.chunks_exact(8);
-    for q in &mut words {
-        let v = u64::from_le_bytes(q.try_into().unwrap());
-        for k in 0..8 {
-            sub[k % 4][((v >> (8 * k)) & 0xff) as usize] += 1;
-        }
+    let mut quads = row.chunks_exact(4);
+    for q in &mut quads {
+        sub[0][q[0] as usize] += 1;
+        sub[1][q[1] as usize] += 1;
+        sub[2][q[2] as usize] += 1;
+        sub[3][q[3] as usize] += 1;
     }
-    for &v in words.remainder() {
+    for &v in quads.remainder() {
         sub[0][v as usize] += 1;
     }
 }
