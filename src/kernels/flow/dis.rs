@@ -40,6 +40,7 @@
 use rayon::prelude::*;
 
 use super::pyramid::{bilinear, gradient, pyramid, resize_flow, warp_plane};
+use crate::kernels::cpu::{Isa, isa};
 use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError, Stop};
 
@@ -68,6 +69,13 @@ const ZETA: f32 = 0.1;
 const EPS: f32 = 0.001;
 /// SOR relaxation factor of the refinement.
 const OMEGA: f32 = 1.6;
+/// Fewest pixels of a parallel task of the per-pixel passes (smaller levels run as one task).
+const MIN_TASK_PIXELS: usize = 4096;
+
+/// Fewest rows of `w` pixels per parallel task.
+fn min_rows(w: usize) -> usize {
+    MIN_TASK_PIXELS.div_ceil(w.max(1))
+}
 
 /// Settings of the DIS (`fast`) method. The defaults are DIS's "medium" preset.
 #[derive(Clone, Debug, PartialEq)]
@@ -147,6 +155,16 @@ pub(crate) fn dis_flow(
     stop: Stop<'_>,
 ) -> Result<(Image, Image), KernelError> {
     p.validate()?;
+    dis_levels(g1, g2, p, stop)
+}
+
+/// [`dis_flow`] once the parameters are checked.
+fn dis_levels(
+    g1: &Image,
+    g2: &Image,
+    p: &DisParams,
+    stop: Stop<'_>,
+) -> Result<(Image, Image), KernelError> {
     let (w0, h0) = g1.dims();
     // Frames smaller than a patch: patches as large as the frame.
     let small = p.patch_size.min(w0).min(h0);
@@ -286,9 +304,11 @@ struct SearchLevel<'a> {
 
 impl SearchLevel<'_> {
     /// Mean-normalised SSD of the patch with corner `(px, py)` displaced by `d`, and (when
-    /// `grad`) the centred descent vector `sum (g - g_bar) r`.
-    #[inline]
-    fn eval(
+    /// `grad`) the centred descent vector `sum (g - g_bar) r`. `N` is the patch side when it is
+    /// known at compile time (8, DIS's patch: one 8-lane vector per patch row, sums kept per
+    /// column and added at the end), 0 for a runtime side (sums in raster order).
+    #[inline(always)]
+    fn eval<const N: usize>(
         &self,
         px: usize,
         py: usize,
@@ -296,7 +316,7 @@ impl SearchLevel<'_> {
         gsum: [f32; 2],
         grad: bool,
     ) -> (f32, f32, f32) {
-        let ps = self.grid.patch;
+        let ps = if N == 0 { self.grid.patch } else { N };
         let (w, h) = (self.grid.w, self.grid.h);
         // Keep the displaced patch overlapping the image by at least one pixel.
         let x = (px as f32 + d[0]).clamp(1.0 - ps as f32, (w - 1) as f32);
@@ -312,30 +332,58 @@ impl SearchLevel<'_> {
         let iy = (yf as isize + pad) as usize;
         let s1 = self.i1.stride;
         let d1 = &self.i1.data;
-        let (mut sd, mut sdd, mut sx, mut sy) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
-        for r in 0..ps {
-            let a = &d1[(iy + r) * s1 + ix..][..ps + 1];
-            let b = &d1[(iy + r + 1) * s1 + ix..][..ps + 1];
-            let o = (py + r) * w + px;
-            let t = &self.i0[o..o + ps];
-            if grad {
-                let gxr = &self.gx[o..o + ps];
-                let gyr = &self.gy[o..o + ps];
-                for c in 0..ps {
-                    let diff = w00 * a[c] + w01 * a[c + 1] + w10 * b[c] + w11 * b[c + 1] - t[c];
-                    sd += diff;
-                    sdd += diff * diff;
-                    sx += diff * gxr[c];
-                    sy += diff * gyr[c];
-                }
-            } else {
-                for c in 0..ps {
-                    let diff = w00 * a[c] + w01 * a[c + 1] + w10 * b[c] + w11 * b[c + 1] - t[c];
-                    sd += diff;
-                    sdd += diff * diff;
+        let (sd, sdd, sx, sy) = if N == 0 {
+            let (mut sd, mut sdd, mut sx, mut sy) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
+            for r in 0..ps {
+                let a = &d1[(iy + r) * s1 + ix..][..ps + 1];
+                let b = &d1[(iy + r + 1) * s1 + ix..][..ps + 1];
+                let o = (py + r) * w + px;
+                let t = &self.i0[o..o + ps];
+                if grad {
+                    let gxr = &self.gx[o..o + ps];
+                    let gyr = &self.gy[o..o + ps];
+                    for c in 0..ps {
+                        let diff = w00 * a[c] + w01 * a[c + 1] + w10 * b[c] + w11 * b[c + 1] - t[c];
+                        sd += diff;
+                        sdd += diff * diff;
+                        sx += diff * gxr[c];
+                        sy += diff * gyr[c];
+                    }
+                } else {
+                    for c in 0..ps {
+                        let diff = w00 * a[c] + w01 * a[c + 1] + w10 * b[c] + w11 * b[c + 1] - t[c];
+                        sd += diff;
+                        sdd += diff * diff;
+                    }
                 }
             }
-        }
+            (sd, sdd, sx, sy)
+        } else {
+            let (mut sd, mut sdd, mut sx, mut sy) =
+                ([0.0f32; N], [0.0f32; N], [0.0f32; N], [0.0f32; N]);
+            for r in 0..N {
+                let a = &d1[(iy + r) * s1 + ix..][..N + 1];
+                let b = &d1[(iy + r + 1) * s1 + ix..][..N + 1];
+                let o = (py + r) * w + px;
+                let t = &self.i0[o..o + N];
+                let mut diff = [0.0f32; N];
+                for c in 0..N {
+                    diff[c] = w00 * a[c] + w01 * a[c + 1] + w10 * b[c] + w11 * b[c + 1] - t[c];
+                    sd[c] += diff[c];
+                    sdd[c] += diff[c] * diff[c];
+                }
+                if grad {
+                    let gxr = &self.gx[o..o + N];
+                    let gyr = &self.gy[o..o + N];
+                    for c in 0..N {
+                        sx[c] += diff[c] * gxr[c];
+                        sy[c] += diff[c] * gyr[c];
+                    }
+                }
+            }
+            let total = |v: [f32; N]| v.iter().sum::<f32>();
+            (total(sd), total(sdd), total(sx), total(sy))
+        };
         let n = (ps * ps) as f32;
         let mean = sd / n;
         (sdd - sd * mean, sx - mean * gsum[0], sy - mean * gsum[1])
@@ -368,8 +416,115 @@ impl SearchLevel<'_> {
     }
 }
 
+/// What the patch search of one stripe reads.
+struct Stripe<'a> {
+    lvl: &'a SearchLevel<'a>,
+    consts: &'a [PatchConst],
+    ud: &'a [f32],
+    vd: &'a [f32],
+    p: &'a DisParams,
+}
+
+impl Stripe<'_> {
+    /// Searches the patch rows `ky0..` of the stripe `sf` (module doc, 1): two sweeps, each with
+    /// spatial propagation inside the stripe, then Gauss-Newton descent. `N` as in
+    /// [`SearchLevel::eval`].
+    #[inline(always)]
+    fn search<const N: usize>(&self, ky0: usize, sf: &mut [[f32; 2]]) {
+        let (lvl, consts, ud, vd, p) = (self.lvl, self.consts, self.ud, self.vd, self.p);
+        let grid = lvl.grid;
+        let (w, h, nx) = (grid.w, grid.h, grid.nx);
+        let per_sweep = [p.iterations.div_ceil(2), (p.iterations / 2).max(1)];
+        let half = p.patch_size / 2;
+        let rows = sf.len() / nx;
+        for (sweep, &iters) in per_sweep.iter().enumerate() {
+            let forward = sweep == 0;
+            for rr in 0..rows {
+                let r = if forward { rr } else { rows - 1 - rr };
+                let py = grid.corner(ky0 + r, h);
+                for cc in 0..nx {
+                    let kx = if forward { cc } else { nx - 1 - cc };
+                    let px = grid.corner(kx, w);
+                    let k = r * nx + kx;
+                    let pc = consts[(ky0 + r) * nx + kx];
+                    if forward {
+                        let cx = (px + half).min(w - 1);
+                        let cy = (py + half).min(h - 1);
+                        sf[k] = [ud[cy * w + cx], vd[cy * w + cx]];
+                    }
+                    let mut best = sf[k];
+                    let mut best_e = lvl.eval::<N>(px, py, best, pc.gsum, false).0;
+                    // Spatial propagation from the neighbours already visited in this sweep.
+                    let mut cands = [None, None];
+                    if forward {
+                        if cc > 0 {
+                            cands[0] = Some(sf[k - 1]);
+                        }
+                        if rr > 0 {
+                            cands[1] = Some(sf[k - nx]);
+                        }
+                    } else {
+                        if cc > 0 {
+                            cands[0] = Some(sf[k + 1]);
+                        }
+                        if rr > 0 {
+                            cands[1] = Some(sf[k + nx]);
+                        }
+                    }
+                    for c in cands.into_iter().flatten() {
+                        if c != best {
+                            let e = lvl.eval::<N>(px, py, c, pc.gsum, false).0;
+                            if e < best_e {
+                                best_e = e;
+                                best = c;
+                            }
+                        }
+                    }
+                    let start = best;
+                    let mut cur = start;
+                    let mut prev_e = f32::INFINITY;
+                    let mut prev = cur;
+                    for _ in 0..iters {
+                        let (e, bx, by) = lvl.eval::<N>(px, py, cur, pc.gsum, true);
+                        if e >= prev_e {
+                            cur = prev;
+                            break;
+                        }
+                        prev_e = e;
+                        prev = cur;
+                        let [h11, h12, h22] = pc.inv;
+                        cur[0] -= h11 * bx + h12 * by;
+                        cur[1] -= h12 * bx + h22 * by;
+                    }
+                    let moved = (cur[0] - start[0]).hypot(cur[1] - start[1]);
+                    sf[k] =
+                        if moved <= p.patch_size as f32 && cur[0].is_finite() && cur[1].is_finite()
+                        {
+                            cur
+                        } else {
+                            start
+                        };
+                }
+            }
+        }
+    }
+}
+
 /// Sparse flow on the patch grid (row-major `ny x nx`), see the module doc.
 fn inverse_search(i0: &Image, i1: &Image, u: &Image, v: &Image, p: &DisParams) -> SparseFlow {
+    inverse_search_on(isa(), true, i0, i1, u, v, p)
+}
+
+/// [`inverse_search`] on ISA tier `t`; `fixed` lets an 8-pixel patch use the 8-lane evaluation.
+fn inverse_search_on(
+    t: Isa,
+    fixed: bool,
+    i0: &Image,
+    i1: &Image,
+    u: &Image,
+    v: &Image,
+    p: &DisParams,
+) -> SparseFlow {
     let (w, h) = i0.dims();
     let grid = Grid::new(w, h, p.patch_size, p.patch_stride);
     let (gx, gy) = gradient(i0);
@@ -390,85 +545,27 @@ fn inverse_search(i0: &Image, i1: &Image, u: &Image, v: &Image, p: &DisParams) -
     });
     let mut flow = vec![[0.0f32; 2]; nx * ny];
     let stripe_rows = ny.div_ceil(STRIPES).max(1);
-    let per_sweep = [p.iterations.div_ceil(2), (p.iterations / 2).max(1)];
-    let half = p.patch_size / 2;
-    let (ud, vd) = (u.data(), v.data());
+    let st = Stripe {
+        lvl: &lvl,
+        consts: &consts,
+        ud: u.data(),
+        vd: v.data(),
+        p,
+    };
     flow.par_chunks_mut(stripe_rows * nx)
         .enumerate()
         .for_each(|(s, sf)| {
             let ky0 = s * stripe_rows;
-            let rows = sf.len() / nx;
-            for (sweep, &iters) in per_sweep.iter().enumerate() {
-                let forward = sweep == 0;
-                for rr in 0..rows {
-                    let r = if forward { rr } else { rows - 1 - rr };
-                    let py = grid.corner(ky0 + r, h);
-                    for cc in 0..nx {
-                        let kx = if forward { cc } else { nx - 1 - cc };
-                        let px = grid.corner(kx, w);
-                        let k = r * nx + kx;
-                        let pc = consts[(ky0 + r) * nx + kx];
-                        if forward {
-                            let cx = (px + half).min(w - 1);
-                            let cy = (py + half).min(h - 1);
-                            sf[k] = [ud[cy * w + cx], vd[cy * w + cx]];
-                        }
-                        let mut best = sf[k];
-                        let mut best_e = lvl.eval(px, py, best, pc.gsum, false).0;
-                        // Spatial propagation from the neighbours already visited in this sweep.
-                        let mut cands = [None, None];
-                        if forward {
-                            if cc > 0 {
-                                cands[0] = Some(sf[k - 1]);
-                            }
-                            if rr > 0 {
-                                cands[1] = Some(sf[k - nx]);
-                            }
-                        } else {
-                            if cc > 0 {
-                                cands[0] = Some(sf[k + 1]);
-                            }
-                            if rr > 0 {
-                                cands[1] = Some(sf[k + nx]);
-                            }
-                        }
-                        for c in cands.into_iter().flatten() {
-                            if c != best {
-                                let e = lvl.eval(px, py, c, pc.gsum, false).0;
-                                if e < best_e {
-                                    best_e = e;
-                                    best = c;
-                                }
-                            }
-                        }
-                        let start = best;
-                        let mut cur = start;
-                        let mut prev_e = f32::INFINITY;
-                        let mut prev = cur;
-                        for _ in 0..iters {
-                            let (e, bx, by) = lvl.eval(px, py, cur, pc.gsum, true);
-                            if e >= prev_e {
-                                cur = prev;
-                                break;
-                            }
-                            prev_e = e;
-                            prev = cur;
-                            let [h11, h12, h22] = pc.inv;
-                            cur[0] -= h11 * bx + h12 * by;
-                            cur[1] -= h12 * bx + h22 * by;
-                        }
-                        let moved = (cur[0] - start[0]).hypot(cur[1] - start[1]);
-                        sf[k] = if moved <= p.patch_size as f32
-                            && cur[0].is_finite()
-                            && cur[1].is_finite()
-                        {
-                            cur
-                        } else {
-                            start
-                        };
+            t.run(
+                #[inline(always)]
+                || {
+                    if fixed && p.patch_size == 8 {
+                        st.search::<8>(ky0, sf)
+                    } else {
+                        st.search::<0>(ky0, sf)
                     }
-                }
-            }
+                },
+            )
         });
     SparseFlow { flow, grid }
 }
@@ -480,35 +577,88 @@ struct SparseFlow {
 }
 
 /// Dense flow from the patch vectors by photometrically weighted averaging (module doc, 2).
+///
+/// Row by row, patch by patch (patch rows, then columns, ascending: each pixel sums its
+/// patches in the per-pixel order). A patch row whose displaced samples lie inside the frame
+/// shares one set of bilinear weights (the fractional part of the patch's vector) over its
+/// contiguous samples; one touching the border samples per pixel, clamped.
 fn densify(i0: &Image, i1: &Image, s: &SparseFlow, _p: &DisParams) -> (Image, Image) {
+    densify_on(isa(), i0, i1, s)
+}
+
+/// [`densify`] on ISA tier `t`.
+fn densify_on(t: Isa, i0: &Image, i1: &Image, s: &SparseFlow) -> (Image, Image) {
     let (w, h) = i0.dims();
     let g = s.grid;
+    let ps = g.patch;
     let (d0, d1) = (i0.data(), i1.data());
     let mut u = vec![0.0f32; w * h];
     let mut v = vec![0.0f32; w * h];
     u.par_chunks_mut(w)
         .zip(v.par_chunks_mut(w))
         .enumerate()
-        .for_each(|(y, (ru, rv))| {
-            let (ky0, ky1) = g.covering(y, g.ny, h);
-            for x in 0..w {
-                let (kx0, kx1) = g.covering(x, g.nx, w);
-                let (mut su, mut sv, mut sw) = (0.0f32, 0.0f32, 0.0f32);
-                let i0v = d0[y * w + x];
-                for ky in ky0..=ky1 {
-                    for kx in kx0..=kx1 {
-                        let [du, dv] = s.flow[ky * g.nx + kx];
-                        let diff = bilinear(d1, w, h, x as f32 + du, y as f32 + dv) - i0v;
-                        let c = 1.0 / diff.abs().max(1.0);
-                        su += c * du;
-                        sv += c * dv;
-                        sw += c;
-                    }
-                }
-                ru[x] = su / sw;
-                rv[x] = sv / sw;
-            }
-        });
+        .with_min_len(min_rows(w) / 4 + 1)
+        .for_each_init(
+            || vec![0.0f32; w],
+            |sw, (y, (ru, rv))| {
+                t.run(
+                    #[inline(always)]
+                    || {
+                        sw.fill(0.0);
+                        let t0 = &d0[y * w..(y + 1) * w];
+                        let (ky0, ky1) = g.covering(y, g.ny, h);
+                        for ky in ky0..=ky1 {
+                            for kx in 0..g.nx {
+                                let [du, dv] = s.flow[ky * g.nx + kx];
+                                let cx = g.corner(kx, w);
+                                let ys = y as f32 + dv;
+                                let xs = cx as f32 + du;
+                                let inside = xs >= 0.0
+                                    && xs + ((ps - 1) as f32) < (w - 1) as f32
+                                    && ys >= 0.0
+                                    && ys < (h - 1) as f32;
+                                let (ru, rv, sw) = (
+                                    &mut ru[cx..cx + ps],
+                                    &mut rv[cx..cx + ps],
+                                    &mut sw[cx..cx + ps],
+                                );
+                                if inside {
+                                    let (bx, by) = (du.floor(), ys.floor());
+                                    let (fx, fy) = (du - bx, ys - by);
+                                    let x0 = (cx as isize + bx as isize) as usize;
+                                    let y0 = by as usize;
+                                    let r0 = &d1[y0 * w + x0..][..ps + 1];
+                                    let r1 = &d1[(y0 + 1) * w + x0..][..ps + 1];
+                                    let t0 = &t0[cx..cx + ps];
+                                    for c in 0..ps {
+                                        let a = r0[c] + fx * (r0[c + 1] - r0[c]);
+                                        let b = r1[c] + fx * (r1[c + 1] - r1[c]);
+                                        let diff = a + fy * (b - a) - t0[c];
+                                        let k = 1.0 / diff.abs().max(1.0);
+                                        ru[c] += k * du;
+                                        rv[c] += k * dv;
+                                        sw[c] += k;
+                                    }
+                                } else {
+                                    for c in 0..ps {
+                                        let x = cx + c;
+                                        let diff = bilinear(d1, w, h, x as f32 + du, ys) - t0[x];
+                                        let k = 1.0 / diff.abs().max(1.0);
+                                        ru[c] += k * du;
+                                        rv[c] += k * dv;
+                                        sw[c] += k;
+                                    }
+                                }
+                            }
+                        }
+                        for ((a, b), &k) in ru.iter_mut().zip(rv.iter_mut()).zip(sw.iter()) {
+                            *a /= k;
+                            *b /= k;
+                        }
+                    },
+                )
+            },
+        );
     (
         Image::from_vec(w, h, 1, u).expect("sizes match"),
         Image::from_vec(w, h, 1, v).expect("sizes match"),
@@ -516,18 +666,31 @@ fn densify(i0: &Image, i1: &Image, s: &SparseFlow, _p: &DisParams) -> (Image, Im
 }
 
 /// Variational refinement of `(u, v)` in place (module doc, 3).
+///
+/// Planes are kept apart (structure of arrays) so that the per-pixel passes vectorise: the
+/// increment `(du, dv)`, the smoothness weights, and the linear system `a11, a12, a22, b1, b2`
+/// of each pixel, of which the SOR sweeps read `1 / a11` and `1 / a22`.
 fn refine(i0: &Image, i1: &Image, u: &mut Image, v: &mut Image, p: &DisParams) {
     let (w, h) = i0.dims();
     let n = w * h;
+    let t = isa();
     let (warped, _) = warp_plane(i1, u, v, false);
     let mut avg = vec![0.0f32; n];
     let mut iz = vec![0.0f32; n];
-    avg.par_iter_mut()
-        .zip(iz.par_iter_mut())
-        .zip(i0.data().par_iter().zip(warped.data()))
-        .for_each(|((a, z), (&x0, &x1))| {
-            *a = 0.5 * (x0 + x1);
-            *z = x1 - x0;
+    avg.par_chunks_mut(w)
+        .zip(iz.par_chunks_mut(w))
+        .zip(i0.data().par_chunks(w).zip(warped.data().par_chunks(w)))
+        .with_min_len(min_rows(w))
+        .for_each(|((a, z), (r0, r1))| {
+            t.run(
+                #[inline(always)]
+                || {
+                    for (((a, z), &x0), &x1) in a.iter_mut().zip(z.iter_mut()).zip(r0).zip(r1) {
+                        *a = 0.5 * (x0 + x1);
+                        *z = x1 - x0;
+                    }
+                },
+            )
         });
     let avg = Image::from_vec(w, h, 1, avg).expect("sizes match");
     let iz = Image::from_vec(w, h, 1, iz).expect("sizes match");
@@ -544,97 +707,198 @@ fn refine(i0: &Image, i1: &Image, u: &mut Image, v: &mut Image, p: &DisParams) {
         iyz: iyz.data(),
     };
     let (wu, wv) = (u.data(), v.data());
-    // Increments (du, dv) interleaved, double-buffered for the red-black sweeps.
-    let mut dw = vec![[0.0f32; 2]; n];
-    let mut dw_next = dw.clone();
+    // Increments, double-buffered for the red-black sweeps.
+    let mut du = vec![0.0f32; n];
+    let mut dv = vec![0.0f32; n];
+    let (mut du_next, mut dv_next) = (du.clone(), dv.clone());
     // Smoothness weights (pair (p, right) and (p, down) share the weight stored at p).
     let mut sw = vec![0.0f32; n];
-    // Per pixel: a11, a12, a22, b1, b2.
-    let mut sys = vec![[0.0f32; 5]; n];
+    let mut sys = System::new(n);
     let (zeta2, eps2) = (ZETA * ZETA, EPS * EPS);
     let (alpha2, gamma2, delta2) = (p.alpha / 2.0, p.gamma / 2.0, p.delta / 2.0);
     for _ in 0..p.refine_iterations {
         // Smoothness weights from forward differences of W + dW.
-        sw.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-            for (x, o) in row.iter_mut().enumerate() {
-                let i = y * w + x;
-                let cu = wu[i] + dw[i][0];
-                let cv = wv[i] + dw[i][1];
-                let (ux, vx) = if x + 1 < w {
-                    (wu[i + 1] + dw[i + 1][0] - cu, wv[i + 1] + dw[i + 1][1] - cv)
-                } else {
-                    (0.0, 0.0)
-                };
-                let (uy, vy) = if y + 1 < h {
-                    (wu[i + w] + dw[i + w][0] - cu, wv[i + w] + dw[i + w][1] - cv)
-                } else {
-                    (0.0, 0.0)
-                };
-                *o = alpha2 / (ux * ux + vx * vx + uy * uy + vy * vy + eps2).sqrt();
-            }
-        });
+        sw.par_chunks_mut(w)
+            .enumerate()
+            .with_min_len(min_rows(w))
+            .for_each(|(y, row)| {
+                t.run(
+                    #[inline(always)]
+                    || {
+                        let o = y * w;
+                        let (cu, cv) = (&wu[o..o + w], &wv[o..o + w]);
+                        let (cdu, cdv) = (&du[o..o + w], &dv[o..o + w]);
+                        // The row below (this row on the last one: zero vertical differences).
+                        let b = if y + 1 < h { o + w } else { o };
+                        let (nu, nv) = (&wu[b..b + w], &wv[b..b + w]);
+                        let (ndu, ndv) = (&du[b..b + w], &dv[b..b + w]);
+                        let weight = |x: usize, ux: f32, vx: f32| {
+                            let bu = cu[x] + cdu[x];
+                            let bv = cv[x] + cdv[x];
+                            let (uy, vy) = (nu[x] + ndu[x] - bu, nv[x] + ndv[x] - bv);
+                            alpha2 / (ux * ux + vx * vx + uy * uy + vy * vy + eps2).sqrt()
+                        };
+                        for x in 0..w - 1 {
+                            let bu = cu[x] + cdu[x];
+                            let bv = cv[x] + cdv[x];
+                            let (ux, vx) =
+                                (cu[x + 1] + cdu[x + 1] - bu, cv[x + 1] + cdv[x + 1] - bv);
+                            row[x] = weight(x, ux, vx);
+                        }
+                        row[w - 1] = weight(w - 1, 0.0, 0.0);
+                    },
+                )
+            });
         // Linear system coefficients: data terms at the current increment plus smoothness.
-        sys.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-            for (x, o) in row.iter_mut().enumerate() {
-                let i = y * w + x;
-                let [du, dv] = dw[i];
-                let (gx, gy) = (d.ix[i], d.iy[i]);
-                let norm = gx * gx + gy * gy + zeta2;
-                let r = d.iz[i] + gx * du + gy * dv;
-                let k = delta2 / (r * r / norm + eps2).sqrt() / norm;
-                let mut a11 = k * gx * gx + zeta2;
-                let mut a12 = k * gx * gy;
-                let mut a22 = k * gy * gy + zeta2;
-                let mut b1 = -k * d.iz[i] * gx;
-                let mut b2 = -k * d.iz[i] * gy;
-                let (xx, xy, yy) = (d.ixx[i], d.ixy[i], d.iyy[i]);
-                let n1 = xx * xx + xy * xy + zeta2;
-                let n2 = yy * yy + xy * xy + zeta2;
-                let rx = d.ixz[i] + xx * du + xy * dv;
-                let ry = d.iyz[i] + xy * du + yy * dv;
-                let k = gamma2 / (rx * rx / n1 + ry * ry / n2 + eps2).sqrt();
-                a11 += k * (xx * xx / n1 + xy * xy / n2);
-                a12 += k * (xx * xy / n1 + xy * yy / n2);
-                a22 += k * (xy * xy / n1 + yy * yy / n2);
-                b1 -= k * (xx * d.ixz[i] / n1 + xy * d.iyz[i] / n2);
-                b2 -= k * (xy * d.ixz[i] / n1 + yy * d.iyz[i] / n2);
-                // Smoothness pairs: sum_q w_pq on the diagonal, sum_q w_pq (W_q - W_p) in b.
-                let mut pair = |j: usize, wt: f32| {
-                    a11 += wt;
-                    a22 += wt;
-                    b1 += wt * (wu[j] - wu[i]);
-                    b2 += wt * (wv[j] - wv[i]);
-                };
-                if x + 1 < w {
-                    pair(i + 1, sw[i]);
-                }
-                if x > 0 {
-                    pair(i - 1, sw[i - 1]);
-                }
-                if y + 1 < h {
-                    pair(i + w, sw[i]);
-                }
-                if y > 0 {
-                    pair(i - w, sw[i - w]);
-                }
-                *o = [a11, a12, a22, b1, b2];
-            }
-        });
+        sys.par_rows(w)
+            .enumerate()
+            .with_min_len(min_rows(w))
+            .for_each(|(y, o)| {
+                t.run(
+                    #[inline(always)]
+                    || {
+                        let r0 = y * w;
+                        let (rdu, rdv) = (&du[r0..r0 + w], &dv[r0..r0 + w]);
+                        let (rix, riy, riz) =
+                            (&d.ix[r0..r0 + w], &d.iy[r0..r0 + w], &d.iz[r0..r0 + w]);
+                        let (rxx, rxy, ryy) =
+                            (&d.ixx[r0..r0 + w], &d.ixy[r0..r0 + w], &d.iyy[r0..r0 + w]);
+                        let (rxz, ryz) = (&d.ixz[r0..r0 + w], &d.iyz[r0..r0 + w]);
+                        let (oa11, oa12, oa22) =
+                            (&mut o.a11[..w], &mut o.a12[..w], &mut o.a22[..w]);
+                        let (ob1, ob2) = (&mut o.b1[..w], &mut o.b2[..w]);
+                        for x in 0..w {
+                            let (du, dv) = (rdu[x], rdv[x]);
+                            let (gx, gy) = (rix[x], riy[x]);
+                            let norm = gx * gx + gy * gy + zeta2;
+                            let r = riz[x] + gx * du + gy * dv;
+                            let k = delta2 / (r * r / norm + eps2).sqrt() / norm;
+                            let mut a11 = k * gx * gx + zeta2;
+                            let mut a12 = k * gx * gy;
+                            let mut a22 = k * gy * gy + zeta2;
+                            let mut b1 = -k * riz[x] * gx;
+                            let mut b2 = -k * riz[x] * gy;
+                            let (xx, xy, yy) = (rxx[x], rxy[x], ryy[x]);
+                            let n1 = xx * xx + xy * xy + zeta2;
+                            let n2 = yy * yy + xy * xy + zeta2;
+                            let rx = rxz[x] + xx * du + xy * dv;
+                            let ry = ryz[x] + xy * du + yy * dv;
+                            let k = gamma2 / (rx * rx / n1 + ry * ry / n2 + eps2).sqrt();
+                            a11 += k * (xx * xx / n1 + xy * xy / n2);
+                            a12 += k * (xx * xy / n1 + xy * yy / n2);
+                            a22 += k * (xy * xy / n1 + yy * yy / n2);
+                            b1 -= k * (xx * rxz[x] / n1 + xy * ryz[x] / n2);
+                            b2 -= k * (xy * rxz[x] / n1 + yy * ryz[x] / n2);
+                            oa11[x] = a11;
+                            oa12[x] = a12;
+                            oa22[x] = a22;
+                            ob1[x] = b1;
+                            ob2[x] = b2;
+                        }
+                        // Smoothness pairs: sum_q w_pq on the diagonal, sum_q w_pq (W_q - W_p) in b.
+                        for x in 0..w {
+                            let i = r0 + x;
+                            let (mut a11, mut a22, mut b1, mut b2) =
+                                (o.a11[x], o.a22[x], o.b1[x], o.b2[x]);
+                            let mut pair = |j: usize, wt: f32| {
+                                a11 += wt;
+                                a22 += wt;
+                                b1 += wt * (wu[j] - wu[i]);
+                                b2 += wt * (wv[j] - wv[i]);
+                            };
+                            if x + 1 < w {
+                                pair(i + 1, sw[i]);
+                            }
+                            if x > 0 {
+                                pair(i - 1, sw[i - 1]);
+                            }
+                            if y + 1 < h {
+                                pair(i + w, sw[i]);
+                            }
+                            if y > 0 {
+                                pair(i - w, sw[i - w]);
+                            }
+                            o.a11[x] = 1.0 / a11;
+                            o.a22[x] = 1.0 / a22;
+                            o.b1[x] = b1;
+                            o.b2[x] = b2;
+                        }
+                    },
+                )
+            });
         for _ in 0..p.sor_iterations {
             for colour in 0..2 {
-                sor_half(&dw, &mut dw_next, &sys, &sw, w, h, colour);
-                std::mem::swap(&mut dw, &mut dw_next);
+                let src = Incr { du: &du, dv: &dv };
+                sor_half(t, src, &mut du_next, &mut dv_next, &sys, &sw, w, h, colour);
+                std::mem::swap(&mut du, &mut du_next);
+                std::mem::swap(&mut dv, &mut dv_next);
             }
         }
     }
-    u.data_mut()
-        .par_iter_mut()
-        .zip(v.data_mut().par_iter_mut())
-        .zip(dw.par_iter())
-        .for_each(|((a, b), d)| {
-            *a += d[0];
-            *b += d[1];
+    let (uo, vo) = (u.data_mut(), v.data_mut());
+    uo.par_iter_mut()
+        .zip(vo.par_iter_mut())
+        .zip(du.par_iter().zip(dv.par_iter()))
+        .for_each(|((a, b), (x, y))| {
+            *a += x;
+            *b += y;
         });
+}
+
+/// The per-pixel linear systems of one fixed-point iteration: `1 / a11`, `a12`, `1 / a22`,
+/// `b1`, `b2` planes (the diagonal stored inverted once the smoothness pairs are added).
+struct System {
+    a11: Vec<f32>,
+    a12: Vec<f32>,
+    a22: Vec<f32>,
+    b1: Vec<f32>,
+    b2: Vec<f32>,
+}
+
+/// One row of each plane of a [`System`].
+struct SystemRow<'a> {
+    a11: &'a mut [f32],
+    a12: &'a mut [f32],
+    a22: &'a mut [f32],
+    b1: &'a mut [f32],
+    b2: &'a mut [f32],
+}
+
+impl System {
+    fn new(n: usize) -> Self {
+        let z = vec![0.0f32; n];
+        Self {
+            a11: z.clone(),
+            a12: z.clone(),
+            a22: z.clone(),
+            b1: z.clone(),
+            b2: z,
+        }
+    }
+
+    /// Rows of `w` pixels of every plane, in parallel.
+    fn par_rows(&mut self, w: usize) -> impl IndexedParallelIterator<Item = SystemRow<'_>> {
+        self.a11
+            .par_chunks_mut(w)
+            .zip(self.a12.par_chunks_mut(w))
+            .zip(self.a22.par_chunks_mut(w))
+            .zip(self.b1.par_chunks_mut(w))
+            .zip(self.b2.par_chunks_mut(w))
+            .map(|((((a11, a12), a22), b1), b2)| SystemRow {
+                a11,
+                a12,
+                a22,
+                b1,
+                b2,
+            })
+    }
+}
+
+/// The increment planes a half sweep reads.
+#[derive(Clone, Copy)]
+struct Incr<'a> {
+    du: &'a [f32],
+    dv: &'a [f32],
 }
 
 /// Image derivatives of one refinement (module doc, 3).
@@ -650,46 +914,126 @@ struct Derivs<'a> {
 }
 
 /// One half sweep of red-black SOR: pixels with `(x + y) % 2 == colour` are updated from
-/// `src` into `dst` (Gauss-Seidel in `du` then `dv`); the others are copied.
+/// `src` into `(du, dv)` (Gauss-Seidel in `du` then `dv`); the others are copied.
+///
+/// The neighbour sum of a pixel is `((right + left) + down) + up`, each term `w_pq W_q`, a
+/// missing neighbour adding nothing. Inner columns compute the update at every pixel of the row
+/// (a missing row above or below enters with weight 0) and keep it where the colour matches,
+/// so the loop vectorises; the two border columns take the per-pixel path.
+#[allow(clippy::too_many_arguments)]
 fn sor_half(
-    src: &[[f32; 2]],
-    dst: &mut [[f32; 2]],
-    sys: &[[f32; 5]],
+    t: Isa,
+    src: Incr<'_>,
+    du: &mut [f32],
+    dv: &mut [f32],
+    sys: &System,
     sw: &[f32],
     w: usize,
     h: usize,
     colour: usize,
 ) {
-    dst.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        let o = y * w;
-        row.copy_from_slice(&src[o..o + w]);
-        let x0 = (colour + y) % 2;
-        for x in (x0..w).step_by(2) {
-            let i = o + x;
-            let (mut su, mut sv) = (0.0f32, 0.0f32);
-            if x + 1 < w {
-                su += sw[i] * src[i + 1][0];
-                sv += sw[i] * src[i + 1][1];
-            }
-            if x > 0 {
-                su += sw[i - 1] * src[i - 1][0];
-                sv += sw[i - 1] * src[i - 1][1];
-            }
-            if y + 1 < h {
-                su += sw[i] * src[i + w][0];
-                sv += sw[i] * src[i + w][1];
-            }
-            if y > 0 {
-                su += sw[i - w] * src[i - w][0];
-                sv += sw[i - w] * src[i - w][1];
-            }
-            let [a11, a12, a22, b1, b2] = sys[i];
-            let [mut du, mut dv] = src[i];
-            du += OMEGA * ((su + b1 - a12 * dv) / a11 - du);
-            dv += OMEGA * ((sv + b2 - a12 * du) / a22 - dv);
-            row[x] = [du, dv];
+    let zeros = vec![0.0f32; w];
+    du.par_chunks_mut(w)
+        .zip(dv.par_chunks_mut(w))
+        .enumerate()
+        .with_min_len(min_rows(w))
+        .for_each(|(y, (ru, rv))| {
+            t.run(
+                #[inline(always)]
+                || sor_row(src, ru, rv, sys, sw, &zeros, w, h, y, colour),
+            )
+        });
+}
+
+/// Row `y` of [`sor_half`].
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn sor_row(
+    src: Incr<'_>,
+    ru: &mut [f32],
+    rv: &mut [f32],
+    sys: &System,
+    sw: &[f32],
+    zeros: &[f32],
+    w: usize,
+    h: usize,
+    y: usize,
+    colour: usize,
+) {
+    let o = y * w;
+    let (su_, sv_) = (src.du, src.dv);
+    // The per-pixel update with explicit neighbour tests.
+    let one = |x: usize| {
+        let i = o + x;
+        let (mut su, mut sv) = (0.0f32, 0.0f32);
+        if x + 1 < w {
+            su += sw[i] * su_[i + 1];
+            sv += sw[i] * sv_[i + 1];
         }
-    });
+        if x > 0 {
+            su += sw[i - 1] * su_[i - 1];
+            sv += sw[i - 1] * sv_[i - 1];
+        }
+        if y + 1 < h {
+            su += sw[i] * su_[i + w];
+            sv += sw[i] * sv_[i + w];
+        }
+        if y > 0 {
+            su += sw[i - w] * su_[i - w];
+            sv += sw[i - w] * sv_[i - w];
+        }
+        let (mut a, mut b) = (su_[i], sv_[i]);
+        a += OMEGA * ((su + sys.b1[i] - sys.a12[i] * b) * sys.a11[i] - a);
+        b += OMEGA * ((sv + sys.b2[i] - sys.a12[i] * a) * sys.a22[i] - b);
+        (a, b)
+    };
+    let keep = |x: usize| (x + y) % 2 == colour;
+    if w < 3 {
+        for x in 0..w {
+            (ru[x], rv[x]) = if keep(x) {
+                one(x)
+            } else {
+                (su_[o + x], sv_[o + x])
+            };
+        }
+        return;
+    }
+    for x in [0, w - 1] {
+        (ru[x], rv[x]) = if keep(x) {
+            one(x)
+        } else {
+            (su_[o + x], sv_[o + x])
+        };
+    }
+    // Rows above and below (a missing one: any row, weight 0).
+    let (dn, wdn) = if y + 1 < h {
+        (o + w, &sw[o..o + w])
+    } else {
+        (o, zeros)
+    };
+    let (up, wup) = if y > 0 {
+        (o - w, &sw[o - w..o])
+    } else {
+        (o, zeros)
+    };
+    let (wdn, wup, wr) = (&wdn[..w], &wup[..w], &sw[o..o + w]);
+    let (ru, rv) = (&mut ru[..w], &mut rv[..w]);
+    let (cu, cv) = (&su_[o..o + w], &sv_[o..o + w]);
+    let (du_dn, dv_dn) = (&su_[dn..dn + w], &sv_[dn..dn + w]);
+    let (du_up, dv_up) = (&su_[up..up + w], &sv_[up..up + w]);
+    let (ia11, a12, ia22) = (&sys.a11[o..o + w], &sys.a12[o..o + w], &sys.a22[o..o + w]);
+    let (b1, b2) = (&sys.b1[o..o + w], &sys.b2[o..o + w]);
+    let parity = (y + colour) % 2;
+    for x in 1..w - 1 {
+        let su = wr[x] * cu[x + 1] + wr[x - 1] * cu[x - 1] + wdn[x] * du_dn[x] + wup[x] * du_up[x];
+        let sv = wr[x] * cv[x + 1] + wr[x - 1] * cv[x - 1] + wdn[x] * dv_dn[x] + wup[x] * dv_up[x];
+        let (a0, b0) = (cu[x], cv[x]);
+        let a = a0 + OMEGA * ((su + b1[x] - a12[x] * b0) * ia11[x] - a0);
+        let b = b0 + OMEGA * ((sv + b2[x] - a12[x] * a) * ia22[x] - b0);
+        let upd = x % 2 == parity;
+        ru[x] = if upd { a } else { a0 };
+        rv[x] = if upd { b } else { b0 };
+    }
 }
 
 #[cfg(test)]
@@ -785,5 +1129,402 @@ mod tests {
             ..DisParams::default()
         };
         assert!(dis_flow(&i0, &i1, &bad, Stop::never()).is_err());
+    }
+
+    /// The old refinement (interleaved planes, divisions in the SOR update): the reference of
+    /// the structure-of-arrays one.
+    mod reference {
+        use super::super::{Derivs, DisParams, EPS, OMEGA, SparseFlow, ZETA};
+        use crate::kernels::Image;
+        use crate::kernels::flow::pyramid::{bilinear, gradient, warp_plane};
+        use rayon::prelude::*;
+
+        /// Variational refinement of `(u, v)` in place (module doc, 3).
+        pub fn refine(i0: &Image, i1: &Image, u: &mut Image, v: &mut Image, p: &DisParams) {
+            let (w, h) = i0.dims();
+            let n = w * h;
+            let (warped, _) = warp_plane(i1, u, v, false);
+            let mut avg = vec![0.0f32; n];
+            let mut iz = vec![0.0f32; n];
+            avg.par_iter_mut()
+                .zip(iz.par_iter_mut())
+                .zip(i0.data().par_iter().zip(warped.data()))
+                .for_each(|((a, z), (&x0, &x1))| {
+                    *a = 0.5 * (x0 + x1);
+                    *z = x1 - x0;
+                });
+            let avg = Image::from_vec(w, h, 1, avg).expect("sizes match");
+            let iz = Image::from_vec(w, h, 1, iz).expect("sizes match");
+            let ((ix, iy), (ixz, iyz)) = rayon::join(|| gradient(&avg), || gradient(&iz));
+            let ((ixx, ixy), (_, iyy)) = rayon::join(|| gradient(&ix), || gradient(&iy));
+            let d = Derivs {
+                ix: ix.data(),
+                iy: iy.data(),
+                iz: iz.data(),
+                ixx: ixx.data(),
+                ixy: ixy.data(),
+                iyy: iyy.data(),
+                ixz: ixz.data(),
+                iyz: iyz.data(),
+            };
+            let (wu, wv) = (u.data(), v.data());
+            // Increments (du, dv) interleaved, double-buffered for the red-black sweeps.
+            let mut dw = vec![[0.0f32; 2]; n];
+            let mut dw_next = dw.clone();
+            // Smoothness weights (pair (p, right) and (p, down) share the weight stored at p).
+            let mut sw = vec![0.0f32; n];
+            // Per pixel: a11, a12, a22, b1, b2.
+            let mut sys = vec![[0.0f32; 5]; n];
+            let (zeta2, eps2) = (ZETA * ZETA, EPS * EPS);
+            let (alpha2, gamma2, delta2) = (p.alpha / 2.0, p.gamma / 2.0, p.delta / 2.0);
+            for _ in 0..p.refine_iterations {
+                // Smoothness weights from forward differences of W + dW.
+                sw.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+                    for (x, o) in row.iter_mut().enumerate() {
+                        let i = y * w + x;
+                        let cu = wu[i] + dw[i][0];
+                        let cv = wv[i] + dw[i][1];
+                        let (ux, vx) = if x + 1 < w {
+                            (wu[i + 1] + dw[i + 1][0] - cu, wv[i + 1] + dw[i + 1][1] - cv)
+                        } else {
+                            (0.0, 0.0)
+                        };
+                        let (uy, vy) = if y + 1 < h {
+                            (wu[i + w] + dw[i + w][0] - cu, wv[i + w] + dw[i + w][1] - cv)
+                        } else {
+                            (0.0, 0.0)
+                        };
+                        *o = alpha2 / (ux * ux + vx * vx + uy * uy + vy * vy + eps2).sqrt();
+                    }
+                });
+                // Linear system coefficients: data terms at the current increment plus smoothness.
+                sys.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+                    for (x, o) in row.iter_mut().enumerate() {
+                        let i = y * w + x;
+                        let [du, dv] = dw[i];
+                        let (gx, gy) = (d.ix[i], d.iy[i]);
+                        let norm = gx * gx + gy * gy + zeta2;
+                        let r = d.iz[i] + gx * du + gy * dv;
+                        let k = delta2 / (r * r / norm + eps2).sqrt() / norm;
+                        let mut a11 = k * gx * gx + zeta2;
+                        let mut a12 = k * gx * gy;
+                        let mut a22 = k * gy * gy + zeta2;
+                        let mut b1 = -k * d.iz[i] * gx;
+                        let mut b2 = -k * d.iz[i] * gy;
+                        let (xx, xy, yy) = (d.ixx[i], d.ixy[i], d.iyy[i]);
+                        let n1 = xx * xx + xy * xy + zeta2;
+                        let n2 = yy * yy + xy * xy + zeta2;
+                        let rx = d.ixz[i] + xx * du + xy * dv;
+                        let ry = d.iyz[i] + xy * du + yy * dv;
+                        let k = gamma2 / (rx * rx / n1 + ry * ry / n2 + eps2).sqrt();
+                        a11 += k * (xx * xx / n1 + xy * xy / n2);
+                        a12 += k * (xx * xy / n1 + xy * yy / n2);
+                        a22 += k * (xy * xy / n1 + yy * yy / n2);
+                        b1 -= k * (xx * d.ixz[i] / n1 + xy * d.iyz[i] / n2);
+                        b2 -= k * (xy * d.ixz[i] / n1 + yy * d.iyz[i] / n2);
+                        // Smoothness pairs: sum_q w_pq on the diagonal, sum_q w_pq (W_q - W_p) in b.
+                        let mut pair = |j: usize, wt: f32| {
+                            a11 += wt;
+                            a22 += wt;
+                            b1 += wt * (wu[j] - wu[i]);
+                            b2 += wt * (wv[j] - wv[i]);
+                        };
+                        if x + 1 < w {
+                            pair(i + 1, sw[i]);
+                        }
+                        if x > 0 {
+                            pair(i - 1, sw[i - 1]);
+                        }
+                        if y + 1 < h {
+                            pair(i + w, sw[i]);
+                        }
+                        if y > 0 {
+                            pair(i - w, sw[i - w]);
+                        }
+                        *o = [a11, a12, a22, b1, b2];
+                    }
+                });
+                for _ in 0..p.sor_iterations {
+                    for colour in 0..2 {
+                        sor_half(&dw, &mut dw_next, &sys, &sw, w, h, colour);
+                        std::mem::swap(&mut dw, &mut dw_next);
+                    }
+                }
+            }
+            u.data_mut()
+                .par_iter_mut()
+                .zip(v.data_mut().par_iter_mut())
+                .zip(dw.par_iter())
+                .for_each(|((a, b), d)| {
+                    *a += d[0];
+                    *b += d[1];
+                });
+        }
+
+        /// One half sweep of red-black SOR: pixels with `(x + y) % 2 == colour` are updated from
+        /// `src` into `dst` (Gauss-Seidel in `du` then `dv`); the others are copied.
+        fn sor_half(
+            src: &[[f32; 2]],
+            dst: &mut [[f32; 2]],
+            sys: &[[f32; 5]],
+            sw: &[f32],
+            w: usize,
+            h: usize,
+            colour: usize,
+        ) {
+            dst.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+                let o = y * w;
+                row.copy_from_slice(&src[o..o + w]);
+                let x0 = (colour + y) % 2;
+                for x in (x0..w).step_by(2) {
+                    let i = o + x;
+                    let (mut su, mut sv) = (0.0f32, 0.0f32);
+                    if x + 1 < w {
+                        su += sw[i] * src[i + 1][0];
+                        sv += sw[i] * src[i + 1][1];
+                    }
+                    if x > 0 {
+                        su += sw[i - 1] * src[i - 1][0];
+                        sv += sw[i - 1] * src[i - 1][1];
+                    }
+                    if y + 1 < h {
+                        su += sw[i] * src[i + w][0];
+                        sv += sw[i] * src[i + w][1];
+                    }
+                    if y > 0 {
+                        su += sw[i - w] * src[i - w][0];
+                        sv += sw[i - w] * src[i - w][1];
+                    }
+                    let [a11, a12, a22, b1, b2] = sys[i];
+                    let [mut du, mut dv] = src[i];
+                    du += OMEGA * ((su + b1 - a12 * dv) / a11 - du);
+                    dv += OMEGA * ((sv + b2 - a12 * du) / a22 - dv);
+                    row[x] = [du, dv];
+                }
+            });
+        }
+
+        /// Dense flow from the patch vectors by photometrically weighted averaging (module doc, 2).
+        pub fn densify(i0: &Image, i1: &Image, s: &SparseFlow) -> (Image, Image) {
+            let (w, h) = i0.dims();
+            let g = s.grid;
+            let (d0, d1) = (i0.data(), i1.data());
+            let mut u = vec![0.0f32; w * h];
+            let mut v = vec![0.0f32; w * h];
+            let t = crate::kernels::cpu::Isa::Scalar;
+            u.par_chunks_mut(w)
+                .zip(v.par_chunks_mut(w))
+                .enumerate()
+                .for_each(|(y, (ru, rv))| {
+                    t.run(
+                        #[inline(always)]
+                        || {
+                            let (ky0, ky1) = g.covering(y, g.ny, h);
+                            for x in 0..w {
+                                let (kx0, kx1) = g.covering(x, g.nx, w);
+                                let (mut su, mut sv, mut sw) = (0.0f32, 0.0f32, 0.0f32);
+                                let i0v = d0[y * w + x];
+                                for ky in ky0..=ky1 {
+                                    for kx in kx0..=kx1 {
+                                        let [du, dv] = s.flow[ky * g.nx + kx];
+                                        let diff =
+                                            bilinear(d1, w, h, x as f32 + du, y as f32 + dv) - i0v;
+                                        let c = 1.0 / diff.abs().max(1.0);
+                                        su += c * du;
+                                        sv += c * dv;
+                                        sw += c;
+                                    }
+                                }
+                                ru[x] = su / sw;
+                                rv[x] = sv / sw;
+                            }
+                        },
+                    )
+                });
+            (
+                Image::from_vec(w, h, 1, u).expect("sizes match"),
+                Image::from_vec(w, h, 1, v).expect("sizes match"),
+            )
+        }
+    }
+
+    /// The row-wise densification gives the per-pixel one's flow on every tier (to rounding:
+    /// shared weights), with patches displaced inside, across and beyond the border, on odd
+    /// sizes and patch sides.
+    #[test]
+    fn densification_matches_the_per_pixel_reference() {
+        for (w, h, ps, stride) in [
+            (41usize, 29usize, 8usize, 3usize),
+            (13, 9, 5, 2),
+            (8, 8, 8, 3),
+        ] {
+            let i0 = Image::from_fn(w, h, 1, |x, y, _| pattern(x as f32, y as f32));
+            let i1 = Image::from_fn(w, h, 1, |x, y, _| pattern(x as f32 - 0.9, y as f32 + 1.3));
+            let grid = Grid::new(w, h, ps, stride);
+            let mut seed = 7u32;
+            let mut next = || {
+                seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);
+                (seed >> 8) as f32 / (1u32 << 24) as f32
+            };
+            let flow = (0..grid.nx * grid.ny)
+                .map(|_| [12.0 * next() - 6.0, 12.0 * next() - 6.0])
+                .collect();
+            let s = SparseFlow { flow, grid };
+            let (ru, rv) = reference::densify(&i0, &i1, &s);
+            for t in crate::kernels::cpu::available() {
+                let (u, v) = densify_on(t, &i0, &i1, &s);
+                for i in 0..w * h {
+                    let e = (u.data()[i] - ru.data()[i]).hypot(v.data()[i] - rv.data()[i]);
+                    assert!(e < 1e-3, "{t:?} {w}x{h} pixel {i}: {e}");
+                }
+            }
+        }
+    }
+
+    /// `eval` in f64 on the padded frame: `(E, b_x, b_y)` and the scale of their sums
+    /// (`sum r^2`, `sum |r g|`) for the tolerance.
+    fn eval_f64(
+        lvl: &SearchLevel<'_>,
+        px: usize,
+        py: usize,
+        d: [f32; 2],
+        gsum: [f32; 2],
+    ) -> [f64; 5] {
+        let ps = lvl.grid.patch;
+        let (w, h) = (lvl.grid.w, lvl.grid.h);
+        let x = (px as f32 + d[0]).clamp(1.0 - ps as f32, (w - 1) as f32);
+        let y = (py as f32 + d[1]).clamp(1.0 - ps as f32, (h - 1) as f32);
+        let (xf, yf) = (x.floor(), y.floor());
+        let (fx, fy) = (f64::from(x - xf), f64::from(y - yf));
+        let ix = (xf as isize + lvl.i1.pad as isize) as usize;
+        let iy = (yf as isize + lvl.i1.pad as isize) as usize;
+        let at = |r: usize, c: usize| f64::from(lvl.i1.data[r * lvl.i1.stride + c]);
+        let (mut sd, mut sdd, mut sx, mut sy, mut sg) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for r in 0..ps {
+            for c in 0..ps {
+                let s1 = (1.0 - fx) * (1.0 - fy) * at(iy + r, ix + c)
+                    + fx * (1.0 - fy) * at(iy + r, ix + c + 1)
+                    + (1.0 - fx) * fy * at(iy + r + 1, ix + c)
+                    + fx * fy * at(iy + r + 1, ix + c + 1);
+                let o = (py + r) * w + px + c;
+                let diff = s1 - f64::from(lvl.i0[o]);
+                let (gx, gy) = (f64::from(lvl.gx[o]), f64::from(lvl.gy[o]));
+                sd += diff;
+                sdd += diff * diff;
+                sx += diff * gx;
+                sy += diff * gy;
+                sg += (diff * gx).abs() + (diff * gy).abs();
+            }
+        }
+        let mean = sd / (ps * ps) as f64;
+        [
+            sdd - sd * mean,
+            sx - mean * f64::from(gsum[0]),
+            sy - mean * f64::from(gsum[1]),
+            sdd,
+            sg + mean.abs() * f64::from(gsum[0].abs() + gsum[1].abs()),
+        ]
+    }
+
+    /// The 8-lane patch evaluation and the runtime-size one agree with an f64 evaluation on
+    /// every ISA tier: interior, border and far-outside displacements, with and without the
+    /// descent vector.
+    #[test]
+    fn patch_evaluation_matches_f64_on_every_tier() {
+        let (w, h) = (45, 37);
+        let i0 = Image::from_fn(w, h, 1, |x, y, _| pattern(x as f32, y as f32));
+        let i1 = Image::from_fn(w, h, 1, |x, y, _| pattern(x as f32 - 1.7, y as f32 + 0.4));
+        let (gx, gy) = gradient(&i0);
+        let lvl = SearchLevel {
+            i0: i0.data(),
+            gx: gx.data(),
+            gy: gy.data(),
+            i1: Padded::new(&i1, 9),
+            grid: Grid::new(w, h, 8, 3),
+        };
+        for t in crate::kernels::cpu::available() {
+            for (px, py) in [(0, 0), (37, 29), (12, 5), (3, 29), (36, 0)] {
+                let gs = lvl.constants(px, py).gsum;
+                for d in [
+                    [0.0, 0.0],
+                    [1.7, -0.4],
+                    [-9.5, 3.25],
+                    [40.0, -50.0],
+                    [0.3, 7.9],
+                ] {
+                    let r = eval_f64(&lvl, px, py, d, gs);
+                    for grad in [false, true] {
+                        let fixed = t.run(|| lvl.eval::<8>(px, py, d, gs, grad));
+                        let runtime = t.run(|| lvl.eval::<0>(px, py, d, gs, grad));
+                        for (name, e) in [("fixed", fixed), ("runtime", runtime)] {
+                            let ctx = format!("{t:?} {name} ({px}, {py}) {d:?} {grad}");
+                            assert!(
+                                (f64::from(e.0) - r[0]).abs() <= 1e-5 * (r[3] + 1.0),
+                                "{ctx}: {e:?} vs {r:?}"
+                            );
+                            if grad {
+                                assert!(
+                                    (f64::from(e.1) - r[1]).abs() <= 1e-5 * (r[4] + 1.0),
+                                    "{ctx}: {e:?} vs {r:?}"
+                                );
+                                assert!(
+                                    (f64::from(e.2) - r[2]).abs() <= 1e-5 * (r[4] + 1.0),
+                                    "{ctx}: {e:?} vs {r:?}"
+                                );
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// The patch search with the 8-lane evaluation on every tier lands on the runtime-size
+    /// search's vectors (scalar tier) on a smooth translation, on odd sizes.
+    #[test]
+    fn fixed_patch_search_matches_the_runtime_one_on_every_tier() {
+        for (w, h, tu, tv) in [
+            (61usize, 43usize, 1.3f32, -0.7f32),
+            (8, 8, 0.4, 0.2),
+            (19, 11, -2.2, 0.9),
+        ] {
+            let i0 = Image::from_fn(w, h, 1, |x, y, _| pattern(x as f32, y as f32));
+            let i1 = Image::from_fn(w, h, 1, |x, y, _| pattern(x as f32 - tu, y as f32 - tv));
+            let zero = Image::zeros(w, h, 1);
+            let p = DisParams::default();
+            let slow = inverse_search_on(Isa::Scalar, false, &i0, &i1, &zero, &zero, &p);
+            for t in crate::kernels::cpu::available() {
+                let fast = inverse_search_on(t, true, &i0, &i1, &zero, &zero, &p);
+                assert_eq!(fast.flow.len(), slow.flow.len());
+                for (k, (a, b)) in fast.flow.iter().zip(&slow.flow).enumerate() {
+                    let e = (a[0] - b[0]).hypot(a[1] - b[1]);
+                    assert!(e < 1e-2, "{t:?} {w}x{h} patch {k}: {a:?} vs {b:?}");
+                }
+            }
+        }
+    }
+
+    /// The structure-of-arrays refinement gives the old interleaved one's flow (to rounding:
+    /// the SOR multiplies by stored reciprocals), on odd sizes and a 1-row-thin frame.
+    #[test]
+    fn refinement_matches_the_interleaved_reference() {
+        for (w, h) in [(37usize, 29usize), (16, 3), (5, 5)] {
+            let i0 = Image::from_fn(w, h, 1, |x, y, _| pattern(x as f32, y as f32));
+            let i1 = Image::from_fn(w, h, 1, |x, y, _| pattern(x as f32 - 1.1, y as f32 - 0.6));
+            let u0 = Image::from_fn(w, h, 1, |x, y, _| 0.8 + 0.01 * x as f32 - 0.02 * y as f32);
+            let v0 = Image::from_fn(w, h, 1, |x, _, _| 0.3 + 0.015 * x as f32);
+            let p = DisParams::default();
+            let (mut ua, mut va) = (u0.clone(), v0.clone());
+            refine(&i0, &i1, &mut ua, &mut va, &p);
+            let (mut ub, mut vb) = (u0.clone(), v0.clone());
+            reference::refine(&i0, &i1, &mut ub, &mut vb, &p);
+            let mut moved = 0.0f32;
+            for i in 0..w * h {
+                let e = (ua.data()[i] - ub.data()[i]).hypot(va.data()[i] - vb.data()[i]);
+                assert!(e < 1e-3, "{w}x{h} pixel {i}: {e}");
+                moved = moved.max((ua.data()[i] - u0.data()[i]).abs());
+            }
+            assert!(moved > 1e-3, "{w}x{h}: the refinement did nothing");
+        }
     }
 }

@@ -3,10 +3,16 @@
 //!
 //! All planes are single-channel [`Image`]s. Borders replicate the edge pixel.
 //! Pixel centres sit at integer coordinates (`(0, 0)` is the centre of the top-left pixel).
+//!
+//! The whole-plane passes (separable correlation, resizing, warping, derivatives) run their rows
+//! compiled for the widest ISA tier ([`Isa::run`]) with the same per-sample arithmetic, in the
+//! same order, on every tier: their results are bit-identical to the plain loops they replace
+//! (the tests check every tier against those loops).
 
 use rayon::prelude::*;
 
 use crate::kernels::Image;
+use crate::kernels::cpu::{Isa, isa};
 
 /// Sampled normalised Gaussian of standard deviation `sigma`, radius `ceil(3 sigma)`.
 pub(crate) fn gaussian_kernel(sigma: f32) -> Vec<f32> {
@@ -20,33 +26,62 @@ pub(crate) fn gaussian_kernel(sigma: f32) -> Vec<f32> {
 }
 
 /// Correlates each row, then each column, of `img` with the odd kernel `k` (replicated border).
+/// Each output sample is `sum_j k[j] in[x + j - r]`, summed in ascending `j`.
 pub(crate) fn separable(img: &Image, k: &[f32]) -> Image {
+    separable_on(isa(), img, k)
+}
+
+/// [`separable`] on ISA tier `t`.
+fn separable_on(t: Isa, img: &Image, k: &[f32]) -> Image {
     let (w, h) = img.dims();
     let r = k.len() / 2;
     // Horizontal pass on an edge-extended row.
     let mut tmp = vec![0.0f32; w * h];
-    tmp.par_chunks_mut(w.max(1))
-        .enumerate()
-        .for_each(|(y, out)| {
+    tmp.par_chunks_mut(w.max(1)).enumerate().for_each_init(
+        || Vec::with_capacity(w + 2 * r),
+        |ext, (y, out)| {
             let row = &img.data()[y * w..(y + 1) * w];
-            let mut ext = Vec::with_capacity(w + 2 * r);
+            ext.clear();
             ext.extend(std::iter::repeat_n(row[0], r));
             ext.extend_from_slice(row);
             ext.extend(std::iter::repeat_n(row[w - 1], r));
-            for (x, o) in out.iter_mut().enumerate() {
-                *o = ext[x..x + k.len()].iter().zip(k).map(|(a, b)| a * b).sum();
-            }
-        });
+            t.run(
+                #[inline(always)]
+                || correlate_row(ext, k, out),
+            );
+        },
+    );
     // Vertical pass: accumulate whole rows (cache friendly).
     let mut out = vec![0.0f32; w * h];
     out.par_chunks_mut(w.max(1)).enumerate().for_each(|(y, o)| {
-        for (j, &kj) in k.iter().enumerate() {
-            let sy = (y as isize + j as isize - r as isize).clamp(0, h as isize - 1) as usize;
-            let src = &tmp[sy * w..(sy + 1) * w];
-            o.iter_mut().zip(src).for_each(|(a, b)| *a += kj * b);
-        }
+        t.run(
+            #[inline(always)]
+            || {
+                for (j, &kj) in k.iter().enumerate() {
+                    let sy =
+                        (y as isize + j as isize - r as isize).clamp(0, h as isize - 1) as usize;
+                    let src = &tmp[sy * w..(sy + 1) * w];
+                    o.iter_mut().zip(src).for_each(|(a, b)| *a += kj * b);
+                }
+            },
+        )
     });
     Image::from_vec(w, h, 1, out).expect("sizes match")
+}
+
+/// `out[x] = sum_j ext[x + j] k[j]`, summed in ascending `j` (tap by tap over the whole row, so
+/// that the loop over `x` vectorises).
+#[inline(always)]
+fn correlate_row(ext: &[f32], k: &[f32], out: &mut [f32]) {
+    let n = out.len();
+    for (o, &a) in out.iter_mut().zip(&ext[..n]) {
+        *o = a * k[0];
+    }
+    for (j, &kj) in k.iter().enumerate().skip(1) {
+        for (o, &a) in out.iter_mut().zip(&ext[j..j + n]) {
+            *o += a * kj;
+        }
+    }
 }
 
 /// Gaussian blur with standard deviation `sigma` (identity for `sigma <= 0`).
@@ -58,7 +93,7 @@ pub(crate) fn gaussian_blur(img: &Image, sigma: f32) -> Image {
 }
 
 /// Bilinear sample of a `w x h` plane at `(x, y)`, coordinates clamped to the image.
-#[inline]
+#[inline(always)]
 pub(crate) fn bilinear(d: &[f32], w: usize, h: usize, x: f32, y: f32) -> f32 {
     let x = x.clamp(0.0, (w - 1) as f32);
     let y = y.clamp(0.0, (h - 1) as f32);
@@ -71,6 +106,14 @@ pub(crate) fn bilinear(d: &[f32], w: usize, h: usize, x: f32, y: f32) -> f32 {
     let a = d[y0 * w + x0] + fx * (d[y0 * w + x1] - d[y0 * w + x0]);
     let b = d[y1 * w + x0] + fx * (d[y1 * w + x1] - d[y1 * w + x0]);
     a + fy * (b - a)
+}
+
+/// The indices `(c0, c1)` and weight `f` of [`bilinear`] along an axis of `n` samples at `c`.
+#[inline(always)]
+fn axis(c: f32, n: usize) -> (usize, usize, f32) {
+    let c = c.clamp(0.0, (n - 1) as f32);
+    let c0 = (c.floor() as usize).min(n.saturating_sub(2));
+    (c0, (c0 + 1).min(n - 1), c - c0 as f32)
 }
 
 /// Keys cubic convolution weights (a = -0.5) for fractional offset `t` in [0, 1).
@@ -113,16 +156,50 @@ pub(crate) fn bicubic(d: &[f32], w: usize, h: usize, x: f32, y: f32) -> f32 {
 /// Resizes a plane to `nw x nh` by bilinear interpolation; pixel centres map as
 /// `x_src = (x + 0.5) * w / nw - 0.5` (no pre-filtering: blur first when shrinking).
 pub(crate) fn resize_bilinear(img: &Image, nw: usize, nh: usize) -> Image {
+    resize_bilinear_on(isa(), img, nw, nh)
+}
+
+/// [`resize_bilinear`] on ISA tier `t`. An exact halving (`w = 2 nw`, `h = 2 nh`) samples at
+/// `(2x + 0.5, 2y + 0.5)`: the same bilinear formula with both weights 0.5 and no clamping.
+fn resize_bilinear_on(t: Isa, img: &Image, nw: usize, nh: usize) -> Image {
     let (w, h) = img.dims();
     let sx = w as f32 / nw as f32;
     let sy = h as f32 / nh as f32;
     let d = img.data();
     let mut out = vec![0.0f32; nw * nh];
+    let halving = w == 2 * nw && h == 2 * nh;
+    // Other ratios: per-column indices and weights of `bilinear`, computed once.
+    let cols: Vec<(usize, usize, f32)> = if halving {
+        Vec::new()
+    } else {
+        (0..nw)
+            .map(|x| axis((x as f32 + 0.5) * sx - 0.5, w))
+            .collect()
+    };
     out.par_chunks_mut(nw).enumerate().for_each(|(y, row)| {
-        let ys = (y as f32 + 0.5) * sy - 0.5;
-        for (x, o) in row.iter_mut().enumerate() {
-            *o = bilinear(d, w, h, (x as f32 + 0.5) * sx - 0.5, ys);
-        }
+        t.run(
+            #[inline(always)]
+            || {
+                if halving {
+                    let r0 = &d[2 * y * w..][..w];
+                    let r1 = &d[(2 * y + 1) * w..][..w];
+                    for (x, o) in row.iter_mut().enumerate() {
+                        let (x0, x1) = (2 * x, 2 * x + 1);
+                        let a = r0[x0] + 0.5 * (r0[x1] - r0[x0]);
+                        let b = r1[x0] + 0.5 * (r1[x1] - r1[x0]);
+                        *o = a + 0.5 * (b - a);
+                    }
+                } else {
+                    let (y0, y1, fy) = axis((y as f32 + 0.5) * sy - 0.5, h);
+                    let (r0, r1) = (&d[y0 * w..][..w], &d[y1 * w..][..w]);
+                    for (o, &(x0, x1, fx)) in row.iter_mut().zip(&cols) {
+                        let a = r0[x0] + fx * (r0[x1] - r0[x0]);
+                        let b = r1[x0] + fx * (r1[x1] - r1[x0]);
+                        *o = a + fy * (b - a);
+                    }
+                }
+            },
+        )
     });
     Image::from_vec(nw, nh, 1, out).expect("sizes match")
 }
@@ -159,8 +236,8 @@ pub(crate) fn resize_flow(u: &Image, v: &Image, nw: usize, nh: usize) -> (Image,
     let sy = nh as f32 / u.height() as f32;
     let mut nu = resize_bilinear(u, nw, nh);
     let mut nv = resize_bilinear(v, nw, nh);
-    nu.data_mut().iter_mut().for_each(|a| *a *= sx);
-    nv.data_mut().iter_mut().for_each(|a| *a *= sy);
+    nu.data_mut().par_iter_mut().for_each(|a| *a *= sx);
+    nv.data_mut().par_iter_mut().for_each(|a| *a *= sy);
     (nu, nv)
 }
 
@@ -169,6 +246,7 @@ pub(crate) fn resize_flow(u: &Image, v: &Image, nw: usize, nh: usize) -> (Image,
 pub(crate) fn warp_plane(img: &Image, u: &Image, v: &Image, cubic: bool) -> (Image, Vec<bool>) {
     let (w, h) = img.dims();
     let d = img.data();
+    let t = isa();
     let mut out = vec![0.0f32; w * h];
     let mut inside = vec![true; w * h];
     out.par_chunks_mut(w)
@@ -177,16 +255,22 @@ pub(crate) fn warp_plane(img: &Image, u: &Image, v: &Image, cubic: bool) -> (Ima
         .for_each(|(y, (orow, mrow))| {
             let ur = &u.data()[y * w..(y + 1) * w];
             let vr = &v.data()[y * w..(y + 1) * w];
-            for x in 0..w {
-                let xs = x as f32 + ur[x];
-                let ys = y as f32 + vr[x];
-                mrow[x] = xs >= 0.0 && xs <= (w - 1) as f32 && ys >= 0.0 && ys <= (h - 1) as f32;
-                orow[x] = if cubic {
-                    bicubic(d, w, h, xs, ys)
-                } else {
-                    bilinear(d, w, h, xs, ys)
-                };
-            }
+            t.run(
+                #[inline(always)]
+                || {
+                    for x in 0..w {
+                        let xs = x as f32 + ur[x];
+                        let ys = y as f32 + vr[x];
+                        mrow[x] =
+                            xs >= 0.0 && xs <= (w - 1) as f32 && ys >= 0.0 && ys <= (h - 1) as f32;
+                        orow[x] = if cubic {
+                            bicubic(d, w, h, xs, ys)
+                        } else {
+                            bilinear(d, w, h, xs, ys)
+                        };
+                    }
+                },
+            )
         });
     (Image::from_vec(w, h, 1, out).expect("sizes match"), inside)
 }
@@ -194,33 +278,63 @@ pub(crate) fn warp_plane(img: &Image, u: &Image, v: &Image, cubic: bool) -> (Ima
 /// Derivatives `(d/dx, d/dy)` with the 5-point central stencil `[1, -8, 0, 8, -1] / 12`
 /// (replicated border).
 pub(crate) fn gradient(img: &Image) -> (Image, Image) {
+    gradient_on(isa(), img)
+}
+
+/// [`gradient`] on ISA tier `t`: columns `2..w-2` without index clamping, the border columns
+/// clamped; the same expression everywhere.
+fn gradient_on(t: Isa, img: &Image) -> (Image, Image) {
     let (w, h) = img.dims();
     let d = img.data();
-    let c = |i: isize, n: usize| i.clamp(0, n as isize - 1) as usize;
     let mut gx = vec![0.0f32; w * h];
     let mut gy = vec![0.0f32; w * h];
     gx.par_chunks_mut(w)
         .zip(gy.par_chunks_mut(w))
         .enumerate()
         .for_each(|(y, (rx, ry))| {
-            let yi = y as isize;
-            let rm2 = &d[c(yi - 2, h) * w..][..w];
-            let rm1 = &d[c(yi - 1, h) * w..][..w];
-            let rp1 = &d[c(yi + 1, h) * w..][..w];
-            let rp2 = &d[c(yi + 2, h) * w..][..w];
-            let row = &d[y * w..(y + 1) * w];
-            for x in 0..w {
-                let xi = x as isize;
-                rx[x] = (row[c(xi - 2, w)] - 8.0 * row[c(xi - 1, w)] + 8.0 * row[c(xi + 1, w)]
-                    - row[c(xi + 2, w)])
-                    / 12.0;
-                ry[x] = (rm2[x] - 8.0 * rm1[x] + 8.0 * rp1[x] - rp2[x]) / 12.0;
-            }
+            t.run(
+                #[inline(always)]
+                || gradient_row(d, w, h, y, rx, ry),
+            )
         });
     (
         Image::from_vec(w, h, 1, gx).expect("sizes match"),
         Image::from_vec(w, h, 1, gy).expect("sizes match"),
     )
+}
+
+/// Row `y` of [`gradient`].
+#[inline(always)]
+fn gradient_row(d: &[f32], w: usize, h: usize, y: usize, rx: &mut [f32], ry: &mut [f32]) {
+    let c = |i: isize, n: usize| i.clamp(0, n as isize - 1) as usize;
+    let yi = y as isize;
+    let rm2 = &d[c(yi - 2, h) * w..][..w];
+    let rm1 = &d[c(yi - 1, h) * w..][..w];
+    let rp1 = &d[c(yi + 1, h) * w..][..w];
+    let rp2 = &d[c(yi + 2, h) * w..][..w];
+    let row = &d[y * w..(y + 1) * w];
+    for x in 0..w {
+        ry[x] = (rm2[x] - 8.0 * rm1[x] + 8.0 * rp1[x] - rp2[x]) / 12.0;
+    }
+    let clamped = |x: usize| {
+        let xi = x as isize;
+        (row[c(xi - 2, w)] - 8.0 * row[c(xi - 1, w)] + 8.0 * row[c(xi + 1, w)] - row[c(xi + 2, w)])
+            / 12.0
+    };
+    if w < 5 {
+        for (x, o) in rx.iter_mut().enumerate() {
+            *o = clamped(x);
+        }
+        return;
+    }
+    for x in [0, 1, w - 2, w - 1] {
+        rx[x] = clamped(x);
+    }
+    let n = w - 4;
+    let (a, b, e, f) = (&row[..n], &row[1..n + 1], &row[3..n + 3], &row[4..n + 4]);
+    for (k, o) in rx[2..w - 2].iter_mut().enumerate() {
+        *o = (a[k] - 8.0 * b[k] + 8.0 * e[k] - f[k]) / 12.0;
+    }
 }
 
 /// Median of each `(2r+1)^2` window of a plane (window clipped at the border).
@@ -271,6 +385,127 @@ mod tests {
         let (x, y) = (5usize, 4usize);
         assert!((gx.get(x, y, 0) - 0.03 * 25.0).abs() < 1e-3);
         assert!((gy.get(x, y, 0) - 4.0).abs() < 1e-3);
+    }
+
+    /// The plain loops the fast passes replaced (clamped indices everywhere, one sum per sample).
+    mod reference {
+        use super::super::bilinear;
+        use crate::kernels::Image;
+
+        pub fn separable(img: &Image, k: &[f32]) -> Vec<f32> {
+            let (w, h) = img.dims();
+            let r = k.len() / 2;
+            let mut tmp = vec![0.0f32; w * h];
+            for y in 0..h {
+                let row = &img.data()[y * w..(y + 1) * w];
+                let mut ext = Vec::new();
+                ext.extend(std::iter::repeat_n(row[0], r));
+                ext.extend_from_slice(row);
+                ext.extend(std::iter::repeat_n(row[w - 1], r));
+                for x in 0..w {
+                    tmp[y * w + x] = ext[x..x + k.len()].iter().zip(k).map(|(a, b)| a * b).sum();
+                }
+            }
+            let mut out = vec![0.0f32; w * h];
+            for y in 0..h {
+                for (j, &kj) in k.iter().enumerate() {
+                    let sy =
+                        (y as isize + j as isize - r as isize).clamp(0, h as isize - 1) as usize;
+                    for x in 0..w {
+                        out[y * w + x] += kj * tmp[sy * w + x];
+                    }
+                }
+            }
+            out
+        }
+
+        pub fn resize(img: &Image, nw: usize, nh: usize) -> Vec<f32> {
+            let (w, h) = img.dims();
+            let (sx, sy) = (w as f32 / nw as f32, h as f32 / nh as f32);
+            let mut out = Vec::new();
+            for y in 0..nh {
+                for x in 0..nw {
+                    let (xs, ys) = ((x as f32 + 0.5) * sx - 0.5, (y as f32 + 0.5) * sy - 0.5);
+                    out.push(bilinear(img.data(), w, h, xs, ys));
+                }
+            }
+            out
+        }
+
+        pub fn gradient(img: &Image) -> (Vec<f32>, Vec<f32>) {
+            let (w, h) = img.dims();
+            let d = img.data();
+            let c = |i: isize, n: usize| i.clamp(0, n as isize - 1) as usize;
+            let (mut gx, mut gy) = (vec![0.0f32; w * h], vec![0.0f32; w * h]);
+            for y in 0..h {
+                let yi = y as isize;
+                for x in 0..w {
+                    let xi = x as isize;
+                    let at = |xx: usize, yy: usize| d[yy * w + xx];
+                    gx[y * w + x] = (at(c(xi - 2, w), y) - 8.0 * at(c(xi - 1, w), y)
+                        + 8.0 * at(c(xi + 1, w), y)
+                        - at(c(xi + 2, w), y))
+                        / 12.0;
+                    gy[y * w + x] = (at(x, c(yi - 2, h)) - 8.0 * at(x, c(yi - 1, h))
+                        + 8.0 * at(x, c(yi + 1, h))
+                        - at(x, c(yi + 2, h)))
+                        / 12.0;
+                }
+            }
+            (gx, gy)
+        }
+    }
+
+    fn noise(w: usize, h: usize, seed: u64) -> Image {
+        let mut s = seed;
+        Image::from_fn(w, h, 1, |_, _, _| {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 40) as f32 / (1u64 << 24) as f32) * 255.0
+        })
+    }
+
+    /// The vectorised passes give the plain loops' results bit for bit, on every ISA tier, for
+    /// odd, even, tiny and 1-pixel sizes (exact halvings and not).
+    #[test]
+    fn fast_passes_match_the_plain_loops_bit_for_bit() {
+        let sizes = [
+            (1usize, 1usize),
+            (2, 2),
+            (3, 1),
+            (4, 4),
+            (5, 3),
+            (7, 9),
+            (16, 10),
+            (33, 21),
+            (64, 48),
+        ];
+        for (i, &(w, h)) in sizes.iter().enumerate() {
+            let img = noise(w, h, i as u64 + 1);
+            for t in crate::kernels::cpu::available() {
+                for sigma in [0.7f32, 1.0, 1.6] {
+                    let k = gaussian_kernel(sigma);
+                    assert_eq!(
+                        separable_on(t, &img, &k).data(),
+                        &reference::separable(&img, &k)[..],
+                        "{t:?} {w}x{h} sigma {sigma}"
+                    );
+                }
+                let (nw, nh) = level_size(w, h, 0.5);
+                for (a, b) in [(nw, nh), (w.div_ceil(3), h.div_ceil(2)), (2 * w + 1, h + 1)] {
+                    assert_eq!(
+                        resize_bilinear_on(t, &img, a, b).data(),
+                        &reference::resize(&img, a, b)[..],
+                        "{t:?} {w}x{h} -> {a}x{b}"
+                    );
+                }
+                let (gx, gy) = gradient_on(t, &img);
+                let (rx, ry) = reference::gradient(&img);
+                assert_eq!(gx.data(), &rx[..], "{t:?} {w}x{h} d/dx");
+                assert_eq!(gy.data(), &ry[..], "{t:?} {w}x{h} d/dy");
+            }
+        }
     }
 
     #[test]
