@@ -308,15 +308,23 @@ pub(crate) fn cost_volume(
                                     }
                                 }
                             }
-                            // Phase 2: table lookups.
+                            // Phase 2: table lookups. The table and its stride are local
+                            // copies (so they are not reloaded per entry) and indexed
+                            // unchecked (so the loop can use vector gathers).
+                            let (table, stride) = (&table[..], stride);
                             if census_only {
                                 for (o, &h) in out.iter_mut().zip(hd.iter()) {
-                                    o.write(table[usize::from(h)]);
+                                    // SAFETY: Hamming distances are at most 64, and the table
+                                    // has 65 entries.
+                                    o.write(unsafe { *table.get_unchecked(usize::from(h)) });
                                 }
                             } else {
                                 for ((o, &h), &sd) in out.iter_mut().zip(hd.iter()).zip(sad.iter())
                                 {
-                                    o.write(table[usize::from(h) * stride + usize::from(sd)]);
+                                    let i = usize::from(h) * stride + usize::from(sd);
+                                    // SAFETY: `h <= 64` and `sd <= 255 channels = stride - 1`,
+                                    // so `i < 65 stride`, the table's length.
+                                    o.write(unsafe { *table.get_unchecked(i) });
                                 }
                             }
                         },
