@@ -24,6 +24,7 @@ use std::f32::consts::PI;
 use rayon::prelude::*;
 
 use super::round_even;
+use crate::kernels::cpu::{self, Isa};
 use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError, Stop};
 
@@ -113,7 +114,7 @@ impl HoughCirclesParams {
 }
 
 /// An edge pixel with its unit gradient direction.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 struct EdgeDir {
     x: f32,
     y: f32,
@@ -121,29 +122,122 @@ struct EdgeDir {
     dy: f32,
 }
 
-/// 3x3 Sobel derivatives scaled by 1/8 (`gx` = d/dx), replicate borders, of a one-channel image.
-fn sobel(g: &Image) -> (Vec<f32>, Vec<f32>) {
+/// Edge pixels in raster order, with the index of each row's first one: row `y`'s edges are
+/// `list[rows[y]..rows[y + 1]]`, sorted by `x`.
+struct Edges {
+    list: Vec<EdgeDir>,
+    rows: Vec<usize>,
+}
+
+impl Edges {
+    fn from_rows(rows: Vec<Vec<EdgeDir>>) -> Self {
+        let mut starts = Vec::with_capacity(rows.len() + 1);
+        let mut list = Vec::with_capacity(rows.iter().map(Vec::len).sum());
+        for r in rows {
+            starts.push(list.len());
+            list.extend_from_slice(&r);
+        }
+        starts.push(list.len());
+        Edges { list, rows: starts }
+    }
+
+    /// In raster order, the edges `e` for which neither `|e.x - cx| > reach` nor
+    /// `|e.y - cy| > reach` holds (in f32, as the callers test), and possibly a few more from
+    /// the rows next to the window: the callers keep their own tests, so visiting these instead
+    /// of every edge changes nothing but the time.
+    fn near(&self, cx: f32, cy: f32, reach: f32) -> impl Iterator<Item = &EdgeDir> {
+        let h = self.rows.len() - 1;
+        // `as usize` saturates (negative and NaN to 0); one row of margin against rounding.
+        let y0 = ((cy - reach).floor() - 1.0) as usize;
+        let y1 = (((cy + reach).ceil() + 2.0) as usize).min(h);
+        (y0.min(y1)..y1).flat_map(move |y| {
+            let row = &self.list[self.rows[y]..self.rows[y + 1]];
+            let a = row.partition_point(|e| e.x - cx < -reach);
+            let b = row.partition_point(|e| !(e.x - cx > reach)).max(a);
+            &row[a..b]
+        })
+    }
+}
+
+/// `hypot(gx, gy)` as glibc computes it (the sum of squares and the root in f64, one rounding
+/// to f32), vectorisable; `+inf` when either is infinite (also beside a NaN, as `hypot`).
+#[inline(always)]
+fn magnitude(gx: f32, gy: f32) -> f32 {
+    let (x, y) = (gx as f64, gy as f64);
+    let m = (x * x + y * y).sqrt() as f32;
+    if gx.is_infinite() || gy.is_infinite() {
+        f32::INFINITY
+    } else {
+        m
+    }
+}
+
+/// One row of [`sobel`] and its [`magnitude`]: rows `a`, `b`, `c` are the source rows above,
+/// at and below (already clamped), replicate borders in `x`.
+#[inline(always)]
+fn sobel_row(a: &[f32], b: &[f32], c: &[f32], rx: &mut [f32], ry: &mut [f32], rm: &mut [f32]) {
+    let w = b.len();
+    assert!(a.len() == w && c.len() == w && rx.len() == w && ry.len() == w && rm.len() == w);
+    let mut at = |x: usize| {
+        let l = x.saturating_sub(1);
+        let r = (x + 1).min(w - 1);
+        let gx = ((a[r] - a[l]) + 2.0 * (b[r] - b[l]) + (c[r] - c[l])) * 0.125;
+        let gy = ((c[l] - a[l]) + 2.0 * (c[x] - a[x]) + (c[r] - a[r])) * 0.125;
+        (rx[x], ry[x], rm[x]) = (gx, gy, magnitude(gx, gy));
+    };
+    at(0);
+    if w == 1 {
+        return;
+    }
+    at(w - 1);
+    if w == 2 {
+        return;
+    }
+    let n = w - 2;
+    let (a0, a1, a2) = (&a[..n], &a[1..n + 1], &a[2..]);
+    let (b0, b2) = (&b[..n], &b[2..]);
+    let (c0, c1, c2) = (&c[..n], &c[1..n + 1], &c[2..]);
+    let (ox, oy, om) = (&mut rx[1..n + 1], &mut ry[1..n + 1], &mut rm[1..n + 1]);
+    for i in 0..n {
+        let gx = ((a2[i] - a0[i]) + 2.0 * (b2[i] - b0[i]) + (c2[i] - c0[i])) * 0.125;
+        let gy = ((c0[i] - a0[i]) + 2.0 * (c1[i] - a1[i]) + (c2[i] - a2[i])) * 0.125;
+        ox[i] = gx;
+        oy[i] = gy;
+        om[i] = magnitude(gx, gy);
+    }
+}
+
+/// 3x3 Sobel derivatives scaled by 1/8 (`gx` = d/dx), replicate borders, of a one-channel
+/// image, and their magnitude: rows in parallel, each on the widest tier `isa` allows (the
+/// same arithmetic, so the same bits, on every tier).
+fn sobel(g: &Image, isa: Isa) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     let (w, h) = g.dims();
     let d = g.data();
-    let mut gx = vec![0.0f32; w * h];
-    let mut gy = vec![0.0f32; w * h];
-    gx.par_chunks_mut(w)
-        .zip(gy.par_chunks_mut(w))
+    let (mut gx, mut gy, mut mag) = (vec![0.0f32; w * h], vec![0.0f32; w * h], vec![0.0; w * h]);
+    let band = w * 16;
+    gx.par_chunks_mut(band)
+        .zip(gy.par_chunks_mut(band))
+        .zip(mag.par_chunks_mut(band))
         .enumerate()
-        .for_each(|(y, (rx, ry))| {
-            let r = |yy: isize| {
-                let yy = yy.clamp(0, h as isize - 1) as usize;
-                &d[yy * w..(yy + 1) * w]
-            };
-            let (a, b, c) = (r(y as isize - 1), r(y as isize), r(y as isize + 1));
-            for x in 0..w {
-                let l = x.saturating_sub(1);
-                let rr = (x + 1).min(w - 1);
-                rx[x] = ((a[rr] - a[l]) + 2.0 * (b[rr] - b[l]) + (c[rr] - c[l])) * 0.125;
-                ry[x] = ((c[l] - a[l]) + 2.0 * (c[x] - a[x]) + (c[rr] - a[rr])) * 0.125;
-            }
+        .for_each(|(k, ((bx, by), bm))| {
+            isa.run(
+                #[inline(always)]
+                || {
+                    let r = |yy: usize| &d[yy * w..(yy + 1) * w];
+                    for (j, ((rx, ry), rm)) in bx
+                        .chunks_exact_mut(w)
+                        .zip(by.chunks_exact_mut(w))
+                        .zip(bm.chunks_exact_mut(w))
+                        .enumerate()
+                    {
+                        let y = k * 16 + j;
+                        let (a, c) = (r(y.saturating_sub(1)), r((y + 1).min(h - 1)));
+                        sobel_row(a, r(y), c, rx, ry, rm);
+                    }
+                },
+            )
         });
-    (gx, gy)
+    (gx, gy, mag)
 }
 
 /// The neighbour offset across the edge of gradient `(ax, ay)`, from its direction quantised
@@ -160,11 +254,39 @@ fn sector(ax: f32, ay: f32) -> (isize, isize) {
     }
 }
 
-/// Edge pixels: gradient-magnitude maxima along the (4-sector quantised) gradient direction.
-fn gradient_edges(g: &Image, t: f32) -> Vec<EdgeDir> {
+/// [`sector`] without the arctangent: the folded direction `(u, v)`, `v >= 0`, against
+/// `tan(pi / 8)` and `tan(3 pi / 8)`; within a relative `1e-4` of a sector boundary (far
+/// wider than the rounding of either rule) it asks [`sector`] itself, so the answer is the
+/// same on every gradient.
+#[inline]
+fn sector_fast(ax: f32, ay: f32) -> (isize, isize) {
+    const TAN_PI_8: f32 = 0.414_213_57;
+    const TAN_3PI_8: f32 = 2.414_213_6;
+    let (u, v) = if ay < 0.0 { (-ax, -ay) } else { (ax, ay) };
+    let au = u.abs();
+    let d1 = v - TAN_PI_8 * au;
+    let d3 = v - TAN_3PI_8 * au;
+    let tol = 1e-4 * (au + v);
+    // `!(tol > 0.0)`: zero, subnormal-tiny or NaN gradients take the exact rule.
+    if !(tol > 1e-30) || d1.abs() <= tol || d3.abs() <= tol || !tol.is_finite() {
+        return sector(ax, ay);
+    }
+    if d1 < 0.0 {
+        (1, 0)
+    } else if d3 > 0.0 {
+        (0, 1)
+    } else if u > 0.0 {
+        (1, 1)
+    } else {
+        (-1, 1)
+    }
+}
+
+/// Edge pixels: gradient-magnitude maxima along the (4-sector quantised) gradient direction,
+/// with magnitude `>= t` (outside the image the magnitude is 0).
+fn gradient_edges(g: &Image, t: f32, isa: Isa) -> Edges {
     let (w, h) = g.dims();
-    let (gx, gy) = sobel(g);
-    let mag: Vec<f32> = gx.iter().zip(&gy).map(|(a, b)| a.hypot(*b)).collect();
+    let (gx, gy, mag) = sobel(g, isa);
     let m = |x: isize, y: isize| {
         if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
             0.0
@@ -174,16 +296,17 @@ fn gradient_edges(g: &Image, t: f32) -> Vec<EdgeDir> {
     };
     let rows: Vec<Vec<EdgeDir>> = (0..h)
         .into_par_iter()
+        .with_min_len(8)
         .map(|y| {
             let mut out = Vec::new();
-            for x in 0..w {
-                let i = y * w + x;
-                let v = mag[i];
+            let row = &mag[y * w..(y + 1) * w];
+            for (x, &v) in row.iter().enumerate() {
                 if v < t || v == 0.0 {
                     continue;
                 }
+                let i = y * w + x;
                 let (ax, ay) = (gx[i], gy[i]);
-                let (ox, oy) = sector(ax, ay);
+                let (ox, oy) = sector_fast(ax, ay);
                 let (xi, yi) = (x as isize, y as isize);
                 if v > m(xi - ox, yi - oy) && v >= m(xi + ox, yi + oy) {
                     out.push(EdgeDir {
@@ -197,7 +320,7 @@ fn gradient_edges(g: &Image, t: f32) -> Vec<EdgeDir> {
             out
         })
         .collect();
-    rows.concat()
+    Edges::from_rows(rows)
 }
 
 fn validate_circles(img: &Image, p: &HoughCirclesParams) -> Result<(), KernelError> {
@@ -208,38 +331,175 @@ fn validate_circles(img: &Image, p: &HoughCirclesParams) -> Result<(), KernelErr
     Ok(())
 }
 
-/// Gradient-directed centre votes: `acc[y * w + x]` counts edge rays through cell `(x, y)`.
-fn vote_centres(edges: &[EdgeDir], w: usize, h: usize, rmin: f32, rmax: f32) -> Vec<u32> {
+/// The signed distances an edge votes at: `+rmin, +rmin + 1, ..` up to `rmax`, then the same
+/// negated (each `sign * (rmin + k)` in f32).
+fn ray_steps(rmin: f32, rmax: f32) -> Vec<f32> {
     let steps = (rmax - rmin).floor() as usize + 1;
+    [1.0f32, -1.0]
+        .into_iter()
+        .flat_map(|sign| (0..steps).map(move |k| sign * (rmin + k as f32)))
+        .collect()
+}
+
+/// The accumulator cell each step of `rs` from edge `e` lands in, `round_even` of
+/// `e + r * (dx, dy)` (separate multiply and add: the same bits on every tier), or `outside`
+/// when that lies off the `w x h` grid.
+#[inline(always)]
+fn ray_cells(e: &EdgeDir, rs: &[f32], w: usize, h: usize, outside: u32, cells: &mut [u32]) {
+    let (wf, hf) = (w as f32, h as f32);
+    for (o, &r) in cells.iter_mut().zip(rs) {
+        let cx = round_even(e.x + r * e.dx);
+        let cy = round_even(e.y + r * e.dy);
+        let inside = cx >= 0.0 && cy >= 0.0 && cx < wf && cy < hf;
+        let (cx, cy) = if inside { (cx, cy) } else { (0.0, 0.0) };
+        // SAFETY: `cx`, `cy` are integers in `0 .. w` / `0 .. h` (or 0), which fit an i32.
+        let (xi, yi) = unsafe { (cx.to_int_unchecked::<i32>(), cy.to_int_unchecked::<i32>()) };
+        let cell = (yi as u32).wrapping_mul(w as u32).wrapping_add(xi as u32);
+        *o = if inside { cell } else { outside };
+    }
+}
+
+/// Gradient-directed centre votes: `acc[y * w + x]` counts edge rays through cell `(x, y)`.
+/// Edges split over the pool, one accumulator each (with a spare last cell the rays leaving
+/// the grid count into), summed; the cells of a ray computed on the `isa` tier.
+fn vote_centres(edges: &[EdgeDir], w: usize, h: usize, rmin: f32, rmax: f32, isa: Isa) -> Vec<u32> {
+    let n = w * h;
+    if n >= u32::MAX as usize || w >= 1 << 24 || h >= 1 << 24 {
+        return vote_centres_scalar(edges, w, h, rmin, rmax);
+    }
+    let rs = ray_steps(rmin, rmax);
     let chunk = edges
         .len()
         .div_ceil(rayon::current_num_threads().max(1))
         .max(1);
-    edges
+    let mut parts: Vec<Vec<u32>> = edges
         .par_chunks(chunk)
         .map(|part| {
-            let mut acc = vec![0u32; w * h];
-            for e in part {
-                for sign in [1.0f32, -1.0] {
-                    for k in 0..steps {
-                        let r = sign * (rmin + k as f32);
-                        let cx = round_even(e.x + r * e.dx);
-                        let cy = round_even(e.y + r * e.dy);
-                        if cx >= 0.0 && cy >= 0.0 && (cx as usize) < w && (cy as usize) < h {
-                            acc[cy as usize * w + cx as usize] += 1;
+            let mut acc = vec![0u32; n + 1];
+            let mut cells = vec![0u32; rs.len()];
+            isa.run(
+                #[inline(always)]
+                || {
+                    for e in part {
+                        ray_cells(e, &rs, w, h, n as u32, &mut cells);
+                        for &c in &cells {
+                            acc[c as usize] += 1;
                         }
                     }
-                }
-            }
+                },
+            );
+            acc.truncate(n);
             acc
         })
-        .reduce(
-            || vec![0u32; w * h],
-            |mut a, b| {
-                a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
-                a
+        .collect();
+    let Some(mut acc) = parts.pop() else {
+        return vec![0; n];
+    };
+    for p in &parts {
+        acc.par_chunks_mut(1 << 14)
+            .zip(p.par_chunks(1 << 14))
+            .for_each(|(a, b)| a.iter_mut().zip(b).for_each(|(x, y)| *x += y));
+    }
+    acc
+}
+
+/// [`vote_centres`] one vote at a time (grids too large for 32-bit cell indices; the tests'
+/// reference).
+fn vote_centres_scalar(edges: &[EdgeDir], w: usize, h: usize, rmin: f32, rmax: f32) -> Vec<u32> {
+    let steps = (rmax - rmin).floor() as usize + 1;
+    let mut acc = vec![0u32; w * h];
+    for e in edges {
+        for sign in [1.0f32, -1.0] {
+            for k in 0..steps {
+                let r = sign * (rmin + k as f32);
+                let cx = round_even(e.x + r * e.dx);
+                let cy = round_even(e.y + r * e.dy);
+                if cx >= 0.0 && cy >= 0.0 && (cx as usize) < w && (cy as usize) < h {
+                    acc[cy as usize * w + cx as usize] += 1;
+                }
+            }
+        }
+    }
+    acc
+}
+
+/// 3x3 box sum of the accumulator, zero outside (votes scatter over neighbouring cells by
+/// rounding): a row pass, then a column pass, rows in parallel.
+fn box3(acc: &[u32], w: usize, h: usize, isa: Isa) -> Vec<u32> {
+    let mut rows = vec![0u32; w * h];
+    rows.par_chunks_mut(w * 16)
+        .zip(acc.par_chunks(w * 16))
+        .for_each(|(o, a)| {
+            isa.run(
+                #[inline(always)]
+                || {
+                    for (o, a) in o.chunks_exact_mut(w).zip(a.chunks_exact(w)) {
+                        for x in 0..w {
+                            let l = if x > 0 { a[x - 1] } else { 0 };
+                            let r = if x + 1 < w { a[x + 1] } else { 0 };
+                            o[x] = l + a[x] + r;
+                        }
+                    }
+                },
+            )
+        });
+    let mut out = vec![0u32; w * h];
+    out.par_chunks_mut(w * 16).enumerate().for_each(|(k, o)| {
+        isa.run(
+            #[inline(always)]
+            || {
+                for (j, o) in o.chunks_exact_mut(w).enumerate() {
+                    let y = k * 16 + j;
+                    let b = &rows[y * w..(y + 1) * w];
+                    o.copy_from_slice(b);
+                    if y > 0 {
+                        let a = &rows[(y - 1) * w..y * w];
+                        o.iter_mut().zip(a).for_each(|(o, a)| *o += a);
+                    }
+                    if y + 1 < h {
+                        let c = &rows[(y + 1) * w..(y + 2) * w];
+                        o.iter_mut().zip(c).for_each(|(o, c)| *o += c);
+                    }
+                }
             },
         )
+    });
+    out
+}
+
+/// Centre candidates `(votes, x, y)`: cells of `boxed` with at least `threshold` votes, more
+/// than their left and upper and at least their right and lower neighbours (zero outside),
+/// strongest first, then by row, then by column.
+fn candidates(boxed: &[u32], w: usize, h: usize, threshold: u32) -> Vec<(u32, usize, usize)> {
+    let b = |x: isize, y: isize| {
+        if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
+            0
+        } else {
+            boxed[y as usize * w + x as usize]
+        }
+    };
+    let rows: Vec<Vec<(u32, usize, usize)>> = (0..h)
+        .into_par_iter()
+        .with_min_len(16)
+        .map(|y| {
+            let row = &boxed[y * w..(y + 1) * w];
+            let y = y as isize;
+            let mut out = Vec::new();
+            for (x, &v) in row.iter().enumerate() {
+                if v < threshold {
+                    continue;
+                }
+                let x = x as isize;
+                if v > b(x - 1, y) && v >= b(x + 1, y) && v > b(x, y - 1) && v >= b(x, y + 1) {
+                    out.push((v, x as usize, y as usize));
+                }
+            }
+            out
+        })
+        .collect();
+    let mut cands = rows.concat();
+    cands.sort_unstable_by(|p, q| q.0.cmp(&p.0).then(p.2.cmp(&q.2)).then(p.1.cmp(&q.1)));
+    cands
 }
 
 /// Algebraic (Kasa) circle fit: minimises `sum (x^2 + y^2 + D x + E y + F)^2`; coordinates
@@ -263,10 +523,15 @@ fn fit_circle(pts: &[(f32, f32)], ox: f32, oy: f32) -> Option<(f32, f32, f32)> {
 }
 
 /// Edge pixels within `tol` px of the circle whose gradient is within 30 degrees of radial.
-fn support(edges: &[EdgeDir], cx: f32, cy: f32, r: f32, tol: f32) -> Vec<(f32, f32)> {
+fn support<'a>(
+    edges: impl Iterator<Item = &'a EdgeDir>,
+    cx: f32,
+    cy: f32,
+    r: f32,
+    tol: f32,
+) -> Vec<(f32, f32)> {
     let cos30 = 0.866f32;
     edges
-        .iter()
         .filter_map(|e| {
             let (vx, vy) = (e.x - cx, e.y - cy);
             if vx.abs() > r + tol || vy.abs() > r + tol {
@@ -287,19 +552,51 @@ pub fn hough_circles(
     params: &HoughCirclesParams,
     stop: Stop<'_>,
 ) -> Result<Vec<HoughCircle>, KernelError> {
+    hough_circles_with(img, params, cpu::isa(), stop)
+}
+
+/// The channel mean (of the first three channels) of a multi-channel image, rows in parallel:
+/// [`Image::to_gray_mean`]'s sums.
+fn gray_mean(img: &Image) -> Result<Image, KernelError> {
+    let (w, h) = img.dims();
+    let c = img.channels();
+    let k = c.min(3);
+    let mut out = vec![0.0f32; w * h];
+    out.par_chunks_mut(w)
+        .zip(img.data().par_chunks(w * c))
+        .for_each(|(o, s)| {
+            for (o, px) in o.iter_mut().zip(s.chunks_exact(c)) {
+                let mut sum = px[0];
+                for &v in &px[1..k] {
+                    sum += v;
+                }
+                *o = sum / k as f32;
+            }
+        });
+    Image::from_vec(w, h, 1, out)
+}
+
+/// [`hough_circles`] with the vector loops on tier `isa` (every tier gives the same circles).
+fn hough_circles_with(
+    img: &Image,
+    params: &HoughCirclesParams,
+    isa: Isa,
+    stop: Stop<'_>,
+) -> Result<Vec<HoughCircle>, KernelError> {
     validate_circles(img, params)?;
+    let owned;
     let gray = if img.channels() == 1 {
-        img.clone()
+        img
     } else {
-        img.to_gray_mean()
+        owned = gray_mean(img)?;
+        &owned
     };
     let (w, h) = gray.dims();
-    let edges = gradient_edges(&gray, params.edge_threshold);
+    let edges = gradient_edges(gray, params.edge_threshold, isa);
     stop.check()?;
     let (rmin, rmax) = (params.min_radius, params.max_radius);
-    let acc = vote_centres(&edges, w, h, rmin, rmax);
+    let acc = vote_centres(&edges.list, w, h, rmin, rmax, isa);
     stop.check()?;
-    // 3x3 box sum of the accumulator (votes scatter over neighbouring cells by rounding).
     let a = |x: isize, y: isize| {
         if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
             0
@@ -307,44 +604,16 @@ pub fn hough_circles(
             acc[y as usize * w + x as usize]
         }
     };
-    let boxed: Vec<u32> = (0..w * h)
-        .into_par_iter()
-        .map(|i| {
-            let (x, y) = ((i % w) as isize, (i / w) as isize);
-            (-1..=1)
-                .flat_map(|j| (-1..=1).map(move |k| (k, j)))
-                .map(|(k, j)| a(x + k, y + j))
-                .sum()
-        })
-        .collect();
-    let b = |x: isize, y: isize| {
-        if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
-            0
-        } else {
-            boxed[y as usize * w + x as usize]
-        }
-    };
-    let mut cands = Vec::new();
-    for y in 0..h as isize {
-        for x in 0..w as isize {
-            let v = b(x, y);
-            if v >= params.threshold
-                && v > b(x - 1, y)
-                && v >= b(x + 1, y)
-                && v > b(x, y - 1)
-                && v >= b(x, y + 1)
-            {
-                cands.push((v, x as usize, y as usize));
-            }
-        }
-    }
-    cands.sort_by(|p, q| q.0.cmp(&p.0).then(p.2.cmp(&q.2)).then(p.1.cmp(&q.1)));
+    let boxed = box3(&acc, w, h, isa);
+    let cands = candidates(&boxed, w, h, params.threshold);
+    drop(boxed);
     let max_r = rmax.ceil() as usize + 2;
     let mut out: Vec<HoughCircle> = Vec::new();
     let far = |out: &[HoughCircle], x: f32, y: f32| {
         out.iter()
             .all(|c| (c.x - x).hypot(c.y - y) >= params.min_dist)
     };
+    let mut hist = vec![0u32; max_r + 2];
     for &(_, cx, cy) in cands.iter().take(20 * params.max_circles) {
         stop.check()?;
         // Sub-pixel centre: vote centroid over the 3x3 cell neighbourhood.
@@ -362,8 +631,8 @@ pub fn hough_circles(
             continue;
         }
         // Radius histogram over radially oriented edge pixels, 1 px bins.
-        let mut hist = vec![0u32; max_r + 2];
-        for e in &edges {
+        hist.fill(0);
+        for e in edges.near(px, py, rmax + 1.0) {
             let (vx, vy) = (e.x - px, e.y - py);
             if vx.abs() > rmax + 1.0 || vy.abs() > rmax + 1.0 {
                 continue;
@@ -386,10 +655,12 @@ pub fn hough_circles(
         if best_r == 0 {
             continue;
         }
+        let support_of =
+            |c: (f32, f32, f32)| support(edges.near(c.0, c.1, c.2 + 1.5), c.0, c.1, c.2, 1.5);
         // Refine: fit to the support, re-select, fit again.
         let mut circle = (px, py, best_r as f32);
         for _ in 0..2 {
-            let pts = support(&edges, circle.0, circle.1, circle.2, 1.5);
+            let pts = support_of(circle);
             match fit_circle(&pts, circle.0, circle.1) {
                 Some(c)
                     if (c.0 - px).hypot(c.1 - py) <= 3.0 && (c.2 - best_r as f32).abs() <= 3.0 =>
@@ -399,7 +670,7 @@ pub fn hough_circles(
                 _ => break,
             }
         }
-        let votes = support(&edges, circle.0, circle.1, circle.2, 1.5).len() as u32;
+        let votes = support_of(circle).len() as u32;
         if votes < params.threshold
             || (votes as f32) < params.min_coverage * 2.0 * PI * circle.2
             || circle.2 < rmin - 0.5
@@ -425,6 +696,331 @@ pub fn hough_circles(
 mod tests {
     use super::*;
     use crate::kernels::testutil::uniform;
+
+    /// The detector as it was before the vectorised stages (one scan of every edge per
+    /// candidate, libm `hypot`, `atan2` sectors, a 3x3 sum per cell): the reference the fast
+    /// path must reproduce exactly.
+    mod reference {
+        use super::super::*;
+
+        pub fn sobel(g: &Image) -> (Vec<f32>, Vec<f32>) {
+            let (w, h) = g.dims();
+            let d = g.data();
+            let mut gx = vec![0.0f32; w * h];
+            let mut gy = vec![0.0f32; w * h];
+            for y in 0..h {
+                let r = |yy: isize| {
+                    let yy = yy.clamp(0, h as isize - 1) as usize;
+                    &d[yy * w..(yy + 1) * w]
+                };
+                let (a, b, c) = (r(y as isize - 1), r(y as isize), r(y as isize + 1));
+                for x in 0..w {
+                    let l = x.saturating_sub(1);
+                    let rr = (x + 1).min(w - 1);
+                    gx[y * w + x] =
+                        ((a[rr] - a[l]) + 2.0 * (b[rr] - b[l]) + (c[rr] - c[l])) * 0.125;
+                    gy[y * w + x] = ((c[l] - a[l]) + 2.0 * (c[x] - a[x]) + (c[rr] - a[rr])) * 0.125;
+                }
+            }
+            (gx, gy)
+        }
+
+        pub fn gradient_edges(g: &Image, t: f32) -> Vec<EdgeDir> {
+            let (w, h) = g.dims();
+            let (gx, gy) = sobel(g);
+            let mag: Vec<f32> = gx.iter().zip(&gy).map(|(a, b)| a.hypot(*b)).collect();
+            let m = |x: isize, y: isize| {
+                if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
+                    0.0
+                } else {
+                    mag[y as usize * w + x as usize]
+                }
+            };
+            let mut out = Vec::new();
+            for y in 0..h {
+                for x in 0..w {
+                    let i = y * w + x;
+                    let v = mag[i];
+                    if v < t || v == 0.0 {
+                        continue;
+                    }
+                    let (ax, ay) = (gx[i], gy[i]);
+                    let (ox, oy) = sector(ax, ay);
+                    let (xi, yi) = (x as isize, y as isize);
+                    if v > m(xi - ox, yi - oy) && v >= m(xi + ox, yi + oy) {
+                        out.push(EdgeDir {
+                            x: x as f32,
+                            y: y as f32,
+                            dx: ax / v,
+                            dy: ay / v,
+                        });
+                    }
+                }
+            }
+            out
+        }
+
+        pub fn hough_circles(img: &Image, params: &HoughCirclesParams) -> Vec<HoughCircle> {
+            let gray = img.to_gray_mean();
+            let (w, h) = gray.dims();
+            let edges = gradient_edges(&gray, params.edge_threshold);
+            let (rmin, rmax) = (params.min_radius, params.max_radius);
+            let acc = vote_centres_scalar(&edges, w, h, rmin, rmax);
+            let a = |x: isize, y: isize| {
+                if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
+                    0
+                } else {
+                    acc[y as usize * w + x as usize]
+                }
+            };
+            let boxed: Vec<u32> = (0..w * h)
+                .map(|i| {
+                    let (x, y) = ((i % w) as isize, (i / w) as isize);
+                    (-1..=1)
+                        .flat_map(|j| (-1..=1).map(move |k| (k, j)))
+                        .map(|(k, j)| a(x + k, y + j))
+                        .sum()
+                })
+                .collect();
+            let b = |x: isize, y: isize| {
+                if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
+                    0
+                } else {
+                    boxed[y as usize * w + x as usize]
+                }
+            };
+            let mut cands = Vec::new();
+            for y in 0..h as isize {
+                for x in 0..w as isize {
+                    let v = b(x, y);
+                    if v >= params.threshold
+                        && v > b(x - 1, y)
+                        && v >= b(x + 1, y)
+                        && v > b(x, y - 1)
+                        && v >= b(x, y + 1)
+                    {
+                        cands.push((v, x as usize, y as usize));
+                    }
+                }
+            }
+            cands.sort_by(|p, q| q.0.cmp(&p.0).then(p.2.cmp(&q.2)).then(p.1.cmp(&q.1)));
+            let max_r = rmax.ceil() as usize + 2;
+            let mut out: Vec<HoughCircle> = Vec::new();
+            let far = |out: &[HoughCircle], x: f32, y: f32| {
+                out.iter()
+                    .all(|c| (c.x - x).hypot(c.y - y) >= params.min_dist)
+            };
+            for &(_, cx, cy) in cands.iter().take(20 * params.max_circles) {
+                let (mut sx, mut sy, mut sw) = (0.0f32, 0.0f32, 0.0f32);
+                for j in -1..=1isize {
+                    for k in -1..=1isize {
+                        let v = a(cx as isize + k, cy as isize + j) as f32;
+                        sx += v * (cx as isize + k) as f32;
+                        sy += v * (cy as isize + j) as f32;
+                        sw += v;
+                    }
+                }
+                let (px, py) = (sx / sw, sy / sw);
+                if !far(&out, px, py) {
+                    continue;
+                }
+                let mut hist = vec![0u32; max_r + 2];
+                for e in &edges {
+                    let (vx, vy) = (e.x - px, e.y - py);
+                    if vx.abs() > rmax + 1.0 || vy.abs() > rmax + 1.0 {
+                        continue;
+                    }
+                    let d = vx.hypot(vy);
+                    if d < rmin - 1.0 || d > rmax + 1.0 || (vx * e.dx + vy * e.dy).abs() < 0.866 * d
+                    {
+                        continue;
+                    }
+                    hist[(d.round() as usize).min(max_r + 1)] += 1;
+                }
+                let (mut best_r, mut best_score) = (0usize, 0.0f32);
+                for r in (rmin.round() as usize).max(1)..=(rmax.round() as usize) {
+                    let n = hist[r - 1] + hist[r] + hist[r + 1];
+                    let score = n as f32 / r as f32;
+                    if n >= params.threshold && score > best_score {
+                        (best_r, best_score) = (r, score);
+                    }
+                }
+                if best_r == 0 {
+                    continue;
+                }
+                let mut circle = (px, py, best_r as f32);
+                for _ in 0..2 {
+                    let pts = support(edges.iter(), circle.0, circle.1, circle.2, 1.5);
+                    match fit_circle(&pts, circle.0, circle.1) {
+                        Some(c)
+                            if (c.0 - px).hypot(c.1 - py) <= 3.0
+                                && (c.2 - best_r as f32).abs() <= 3.0 =>
+                        {
+                            circle = c
+                        }
+                        _ => break,
+                    }
+                }
+                let votes = support(edges.iter(), circle.0, circle.1, circle.2, 1.5).len() as u32;
+                if votes < params.threshold
+                    || (votes as f32) < params.min_coverage * 2.0 * PI * circle.2
+                    || circle.2 < rmin - 0.5
+                    || circle.2 > rmax + 0.5
+                    || !far(&out, circle.0, circle.1)
+                {
+                    continue;
+                }
+                out.push(HoughCircle {
+                    x: circle.0,
+                    y: circle.1,
+                    radius: circle.2,
+                    votes,
+                });
+                if out.len() == params.max_circles {
+                    break;
+                }
+            }
+            out
+        }
+    }
+
+    /// Every stage and the whole detector equal the reference exactly, on every tier: odd
+    /// sizes, 1-pixel and tiny images, borders, several channels, noisy discs.
+    #[test]
+    fn fast_stages_equal_the_reference_on_every_tier() {
+        use crate::kernels::testutil::noise;
+        let p = HoughCirclesParams {
+            min_radius: 3.0,
+            max_radius: 14.5,
+            min_dist: 6.0,
+            threshold: 8,
+            edge_threshold: 0.02,
+            max_circles: 50,
+            ..Default::default()
+        };
+        let mut imgs = vec![
+            Image::zeros(1, 1, 1),
+            noise(1, 7, 1, 1),
+            noise(9, 1, 1, 2),
+            noise(2, 3, 1, 3),
+            noise(3, 2, 3, 4),
+            noise(17, 13, 1, 5),
+            noise(61, 47, 3, 6),
+        ];
+        let mut d = discs(
+            97,
+            71,
+            0.3,
+            &[
+                (30.2, 33.7, 11.0, 0.9),
+                (70.0, 40.0, 8.4, 0.1),
+                (95.0, 2.0, 9.0, 0.8),
+            ],
+        );
+        let mut rng = uniform(9);
+        for v in d.data_mut() {
+            *v += 0.03 * (rng() - 0.5);
+        }
+        imgs.push(d);
+        for img in &imgs {
+            let gray = img.to_gray_mean();
+            assert_eq!(gray_mean(img).unwrap(), gray);
+            let (w, h) = gray.dims();
+            let (rx, ry) = reference::sobel(&gray);
+            let want = reference::gradient_edges(&gray, p.edge_threshold);
+            for isa in cpu::available() {
+                let (gx, gy, mag) = sobel(&gray, isa);
+                assert_eq!((&gx, &gy), (&rx, &ry), "{w}x{h} {isa:?}");
+                for ((a, b), m) in gx.iter().zip(&gy).zip(&mag) {
+                    assert_eq!(m.to_bits(), a.hypot(*b).to_bits(), "{a} {b}");
+                }
+                let edges = gradient_edges(&gray, p.edge_threshold, isa);
+                assert_eq!(edges.list, want, "{w}x{h} {isa:?}");
+                let fast = vote_centres(&edges.list, w, h, p.min_radius, p.max_radius, isa);
+                let slow = vote_centres_scalar(&want, w, h, p.min_radius, p.max_radius);
+                assert_eq!(fast, slow, "{w}x{h} {isa:?}");
+                let ref_box: Vec<u32> = (0..w * h)
+                    .map(|i| {
+                        let (x, y) = (i % w, i / w);
+                        let mut s = 0;
+                        for yy in y.saturating_sub(1)..(y + 2).min(h) {
+                            for xx in x.saturating_sub(1)..(x + 2).min(w) {
+                                s += slow[yy * w + xx];
+                            }
+                        }
+                        s
+                    })
+                    .collect();
+                assert_eq!(box3(&slow, w, h, isa), ref_box, "{w}x{h} {isa:?}");
+                let got = hough_circles_with(img, &p, isa, Stop::never()).unwrap();
+                assert_eq!(got, reference::hough_circles(img, &p), "{w}x{h} {isa:?}");
+            }
+        }
+    }
+
+    /// `magnitude` is libm's `hypot` bit for bit, non-finite inputs included.
+    #[test]
+    fn magnitude_is_hypot() {
+        let mut rng = uniform(4);
+        let special = [
+            0.0f32,
+            -0.0,
+            1e-40,
+            3.4e38,
+            -3.4e38,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            1.0,
+            0.125,
+        ];
+        for &a in &special {
+            for &b in &special {
+                let (m, r) = (magnitude(a, b), a.hypot(b));
+                assert!(
+                    m.to_bits() == r.to_bits() || (m.is_nan() && r.is_nan()),
+                    "{a} {b}: {m} vs {r}"
+                );
+            }
+        }
+        for _ in 0..200_000 {
+            let s = 10f32.powi((rng() * 12.0) as i32 - 6);
+            let (a, b) = ((rng() - 0.5) * s, (rng() - 0.5) * s * rng());
+            assert_eq!(magnitude(a, b).to_bits(), a.hypot(b).to_bits(), "{a} {b}");
+        }
+    }
+
+    /// `sector_fast` is `sector` on random directions, on directions a hair from every
+    /// boundary, and on the 8-bit Sobel grid (below).
+    #[test]
+    fn sector_fast_is_sector() {
+        let mut rng = uniform(5);
+        for _ in 0..200_000 {
+            let s = 10f32.powi((rng() * 10.0) as i32 - 5);
+            let (a, b) = ((rng() - 0.5) * s, (rng() - 0.5) * s);
+            assert_eq!(sector_fast(a, b), sector(a, b), "{a} {b}");
+        }
+        for k in 0..16 {
+            let base = PI / 8.0 * k as f32;
+            for j in -50..=50 {
+                let ang = base + j as f32 * 1e-6;
+                let (a, b) = (ang.cos() * 3.0, ang.sin() * 3.0);
+                assert_eq!(sector_fast(a, b), sector(a, b), "{a} {b}");
+            }
+        }
+        for &(a, b) in &[
+            (0.0f32, 1.0f32),
+            (0.0, -1.0),
+            (1.0, 0.0),
+            (-1.0, 0.0),
+            (-1.0, -0.0),
+            (1e-38, 1e-38),
+            (f32::NAN, 1.0),
+            (f32::INFINITY, 1.0),
+        ] {
+            assert_eq!(sector_fast(a, b), sector(a, b), "{a} {b}");
+        }
+    }
 
     #[test]
     fn validates_and_cancels() {
@@ -473,7 +1069,7 @@ mod tests {
         use crate::kernels::testutil::noise;
         for (w, h, seed) in [(7, 5, 1), (64, 9, 2), (131, 40, 3)] {
             let img = noise(w, h, 1, seed);
-            let (gx, gy) = sobel(&img);
+            let (gx, gy, _) = sobel(&img, cpu::isa());
             let g = gradient(
                 &img,
                 DerivativeOperator::Sobel,
@@ -500,6 +1096,7 @@ mod tests {
                 if gx != 0 || gy != 0 {
                     let (x, y) = (gx as f32, gy as f32);
                     assert_eq!(sector(x, y), across_edge(x, y), "({gx}, {gy})");
+                    assert_eq!(sector_fast(x, y), across_edge(x, y), "({gx}, {gy})");
                 }
             }
         }
@@ -509,7 +1106,7 @@ mod tests {
     fn sobel_and_fit_basics() {
         // A unit horizontal ramp has gx = 1, gy = 0 inside.
         let g = Image::from_fn(6, 5, 1, |x, _, _| x as f32);
-        let (gx, gy) = sobel(&g);
+        let (gx, gy, _) = sobel(&g, cpu::isa());
         assert!((gx[2 * 6 + 2] - 1.0).abs() < 1e-6 && gy[2 * 6 + 2].abs() < 1e-6);
         let pts: Vec<(f32, f32)> = (0..12)
             .map(|k| {
