@@ -3,6 +3,7 @@
 
 pub mod edges;
 pub mod fast;
+pub mod gftt;
 pub mod harris;
 pub mod hough;
 pub mod matching;

@@ -6,7 +6,7 @@
 
 use rayon::prelude::*;
 
-use super::pyramid::{gradient, pyramid, separable};
+use super::pyramid::{gradient, pyramid};
 use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError, Stop};
 
@@ -719,95 +719,11 @@ impl Default for FeatureParams {
 /// derivatives, box sum over `block_size`), local maxima of the score in 3x3 above
 /// `quality_level x max`, taken strongest first while at least `min_distance` from every
 /// corner already kept. Returns integer pixel positions `[x, y]`.
+///
+/// The work is [`crate::kernels::features::gftt`]'s (rows on both cores, vectorised; the same
+/// corners as the pixel-by-pixel definition, which its tests keep as the reference).
 pub fn good_features(img: &Image, params: &FeatureParams) -> Result<Vec<[f32; 2]>, KernelError> {
-    MAX_CORNERS.check("max_corners", params.max_corners)?;
-    QUALITY_LEVEL.check("quality_level", params.quality_level)?;
-    MIN_DISTANCE.check("min_distance", params.min_distance)?;
-    BLOCK_SIZE.check("block_size", params.block_size)?;
-    if params.block_size.is_multiple_of(2) {
-        return Err(KernelError::invalid(
-            "block_size",
-            format!("must be odd, got {}", params.block_size),
-        ));
-    }
-    let g = gray255(img, "image")?;
-    let (w, h) = g.dims();
-    if w < 3 || h < 3 {
-        return Err(KernelError::invalid("image", "must be at least 3x3"));
-    }
-    let d = g.data();
-    let at = |x: isize, y: isize| {
-        d[y.clamp(0, h as isize - 1) as usize * w + x.clamp(0, w as isize - 1) as usize]
-    };
-    let mut xx = Image::zeros(w, h, 1);
-    let mut xy = Image::zeros(w, h, 1);
-    let mut yy = Image::zeros(w, h, 1);
-    for y in 0..h as isize {
-        for x in 0..w as isize {
-            let gx = (at(x + 1, y - 1) + 2.0 * at(x + 1, y) + at(x + 1, y + 1))
-                - (at(x - 1, y - 1) + 2.0 * at(x - 1, y) + at(x - 1, y + 1));
-            let gy = (at(x - 1, y + 1) + 2.0 * at(x, y + 1) + at(x + 1, y + 1))
-                - (at(x - 1, y - 1) + 2.0 * at(x, y - 1) + at(x + 1, y - 1));
-            let i = y as usize * w + x as usize;
-            xx.data_mut()[i] = gx * gx;
-            xy.data_mut()[i] = gx * gy;
-            yy.data_mut()[i] = gy * gy;
-        }
-    }
-    let boxk = vec![1.0f32; params.block_size];
-    let (xx, xy, yy) = (
-        separable(&xx, &boxk),
-        separable(&xy, &boxk),
-        separable(&yy, &boxk),
-    );
-    let score: Vec<f32> = (0..w * h)
-        .map(|i| {
-            let (a, b, c) = (xx.data()[i], xy.data()[i], yy.data()[i]);
-            0.5 * (a + c - ((a - c).powi(2) + 4.0 * b * b).sqrt())
-        })
-        .collect();
-    let best = score.iter().copied().fold(0.0f32, f32::max);
-    if best <= 0.0 {
-        return Ok(Vec::new());
-    }
-    let thresh = params.quality_level * best;
-    let mut cands = Vec::new();
-    for y in 0..h {
-        for x in 0..w {
-            let s = score[y * w + x];
-            if s < thresh {
-                continue;
-            }
-            let mut is_max = true;
-            for yy in y.saturating_sub(1)..=(y + 1).min(h - 1) {
-                for xx in x.saturating_sub(1)..=(x + 1).min(w - 1) {
-                    if score[yy * w + xx] > s {
-                        is_max = false;
-                    }
-                }
-            }
-            if is_max {
-                cands.push((s, x, y));
-            }
-        }
-    }
-    // Strongest first; ties by raster order (stable).
-    cands.sort_by(|a, b| b.0.total_cmp(&a.0));
-    let md2 = params.min_distance * params.min_distance;
-    let mut out: Vec<[f32; 2]> = Vec::new();
-    for (_, x, y) in cands {
-        let p = [x as f32, y as f32];
-        if out
-            .iter()
-            .all(|q| (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) >= md2)
-        {
-            out.push(p);
-            if out.len() == params.max_corners {
-                break;
-            }
-        }
-    }
-    Ok(out)
+    crate::kernels::features::gftt::good_features_to_track(img, params)
 }
 
 #[cfg(test)]

@@ -16,7 +16,10 @@
 
 use rayon::prelude::*;
 
+use std::mem::MaybeUninit;
+
 use crate::kernels::fft::{self, Complex32};
+use crate::kernels::fresh::Fresh;
 use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError};
 
@@ -225,11 +228,21 @@ pub fn spectrum(img: &Image, params: &SpectrumParams) -> Result<Spectrum, Kernel
         hm.par_chunks_mut(hw)
             .zip(hl.par_chunks_mut(hw))
             .zip(half.par_chunks(hw))
-            .for_each(|((m, l), z)| isa.run(|| magnitude_row(z, 1.0 / n, m, l)));
+            .for_each(|((m, l), z)| {
+                isa.run(
+                    #[inline(always)]
+                    || magnitude_row(z, 1.0 / n, m, l),
+                )
+            });
         if params.phase {
             hp.par_chunks_mut(hw)
                 .zip(half.par_chunks(hw))
-                .for_each(|(p, z)| isa.run(|| phase_row(z, p)));
+                .for_each(|(p, z)| {
+                    isa.run(
+                        #[inline(always)]
+                        || phase_row(z, p),
+                    )
+                });
         }
         let top = if params.log_image {
             hl.par_iter().copied().reduce(|| 0.0f32, f32::max)
@@ -238,10 +251,12 @@ pub fn spectrum(img: &Image, params: &SpectrumParams) -> Result<Spectrum, Kernel
         };
         let inv_top = if top > 0.0 { 1.0 / top } else { 1.0 };
         let (dx, dy) = if params.shift { (w / 2, h / 2) } else { (0, 0) };
-        let mut mag = vec![0.0f32; w * h];
-        let mut ph = vec![0.0f32; if params.phase { w * h } else { 0 }];
-        let mut lg = vec![0.0f32; if params.log_image { w * h } else { 0 }];
-        let fill = |oy: usize, m: &mut [f32], p: &mut [f32], l: Option<&mut [f32]>| {
+        // Written once each below (every column of every row), so not zeroed first.
+        let mut mag = Fresh::<f32>::new(w * h);
+        let mut ph = Fresh::<f32>::new(if params.phase { w * h } else { 0 });
+        let mut lg = Fresh::<f32>::new(if params.log_image { w * h } else { 0 });
+        type Row<'a> = &'a mut [MaybeUninit<f32>];
+        let fill = |oy: usize, m: Row<'_>, p: Row<'_>, l: Option<Row<'_>>| {
             // Output row oy holds source row v; source column u goes to output column
             // (u + dx) mod w. Columns u <= w/2 are in the half spectrum, the others mirrored
             // from (w - u, -v).
@@ -258,9 +273,11 @@ pub fn spectrum(img: &Image, params: &SpectrumParams) -> Result<Spectrum, Kernel
                 }
             };
             // Unshifted order (column u at u), then rotated right by dx.
-            m[..direct].copy_from_slice(rm);
+            for (o, &a) in m[..direct].iter_mut().zip(rm) {
+                o.write(a);
+            }
             for (o, &a) in m[direct..].iter_mut().zip(mm[1..=w - direct].iter().rev()) {
-                *o = a;
+                o.write(a);
             }
             m.rotate_right(dx);
             if !p.is_empty() {
@@ -268,18 +285,20 @@ pub fn spectrum(img: &Image, params: &SpectrumParams) -> Result<Spectrum, Kernel
                     &hp[v * hw..v * hw + direct],
                     &hp[nv * hw + 1..=nv * hw + w - direct],
                 );
-                p[..direct].copy_from_slice(rp);
+                for (o, &a) in p[..direct].iter_mut().zip(rp) {
+                    o.write(a);
+                }
                 for (o, &a) in p[direct..].iter_mut().zip(mp.iter().rev()) {
-                    *o = flip(-a);
+                    o.write(flip(-a));
                 }
                 p.rotate_right(dx);
             }
             if let Some(l) = l {
                 for (o, &a) in l[..direct].iter_mut().zip(rl) {
-                    *o = a * inv_top;
+                    o.write(a * inv_top);
                 }
                 for (o, &a) in l[direct..].iter_mut().zip(ml[1..=w - direct].iter().rev()) {
-                    *o = a * inv_top;
+                    o.write(a * inv_top);
                 }
                 l.rotate_right(dx);
             }
@@ -287,13 +306,13 @@ pub fn spectrum(img: &Image, params: &SpectrumParams) -> Result<Spectrum, Kernel
         // Rows of the optional planes: empty slices when a plane is not asked for.
         let pw = if params.phase { w } else { 0 };
         let lw = if params.log_image { w } else { 0 };
-        let mut prow: Vec<&mut [f32]> = if pw > 0 {
-            ph.chunks_mut(pw).collect()
+        let mut prow: Vec<Row<'_>> = if pw > 0 {
+            ph.slots().chunks_mut(pw).collect()
         } else {
             (0..h).map(|_| Default::default()).collect()
         };
-        let mut lrow: Vec<&mut [f32]> = if lw > 0 {
-            lg.chunks_mut(lw).collect()
+        let mut lrow: Vec<Row<'_>> = if lw > 0 {
+            lg.slots().chunks_mut(lw).collect()
         } else {
             (0..h).map(|_| Default::default()).collect()
         };
@@ -302,9 +321,14 @@ pub fn spectrum(img: &Image, params: &SpectrumParams) -> Result<Spectrum, Kernel
             .zip(lrow.par_iter_mut())
             .enumerate()
             .for_each(|(oy, ((m, p), l))| {
-                let l: &mut [f32] = l;
+                let l: Row<'_> = l;
                 fill(oy, m, p, if l.is_empty() { None } else { Some(l) })
             });
+        drop((prow, lrow));
+        // SAFETY: `fill` wrote every column of every row of each plane asked for (the direct
+        // columns `0 .. direct` and the mirrored `direct .. w`; the rotation moves them), and
+        // the planes not asked for are empty.
+        let (mag, ph, lg) = unsafe { (mag.assume_init(), ph.assume_init(), lg.assume_init()) };
         if params.log_image {
             logs.push(Image::from_vec(w, h, 1, lg)?);
         }

@@ -23,6 +23,8 @@
 //! the circular model does not ring. [`EdgeTaper::None`] treats the image itself as periodic
 //! (like scikit-image `wiener`).
 
+use std::sync::{Arc, Mutex, MutexGuard};
+
 use rayon::prelude::*;
 
 use crate::kernels::border::{Padding, source_index};
@@ -339,6 +341,106 @@ fn apply(canvas: &[f32], w: usize, h: usize, g: &[Complex32]) -> Vec<f32> {
     fft::irfft2(f, w, h)
 }
 
+/// The half spectrum ([`fft::rfft2`]'s layout) of a closed-form method's filter on a
+/// `cw x ch` canvas: `conj(H) / (|H|^2 + b)` (Wiener, Tikhonov) or
+/// `conj(H) / (|H|^2 + b (|D_x|^2 + |D_y|^2))` (Gradient, 0 where that is 0).
+fn filter_half(
+    kernel: &Image,
+    cw: usize,
+    ch: usize,
+    method: DeconvolveMethod,
+    balance: f32,
+) -> Vec<Complex32> {
+    let hk = otf_half(kernel, cw, ch);
+    match method {
+        DeconvolveMethod::Gradient => hk
+            .iter()
+            .zip(gradient_energy_columns(cw, ch, fft::half_width(cw)))
+            .map(|(z, g)| {
+                let d = z.norm_sqr() + balance * g;
+                if d > 0.0 {
+                    z.conj() / d
+                } else {
+                    Complex32::default()
+                }
+            })
+            .collect(),
+        _ => hk
+            .par_iter()
+            .map(|z| z.conj() / (z.norm_sqr() + balance))
+            .collect(),
+    }
+}
+
+/// Filters [`closed_form_filter`] keeps (the most recently used first).
+pub const FILTER_CACHE_ENTRIES: usize = 4;
+/// Largest filter (complex values) the cache keeps: 8 Mi values, 64 MiB.
+pub const FILTER_CACHE_MAX_VALUES: usize = 8 << 20;
+
+/// What a cached filter was computed from: the kernel's samples (bits), the canvas, the
+/// method and the balance (bits), so a hit is the filter [`filter_half`] would compute.
+#[derive(PartialEq)]
+struct FilterKey {
+    kernel: (usize, usize, Vec<u32>),
+    canvas: (usize, usize),
+    method: DeconvolveMethod,
+    balance: u32,
+}
+
+type CachedFilter = (FilterKey, Arc<Vec<Complex32>>);
+
+fn filter_cache() -> MutexGuard<'static, Vec<CachedFilter>> {
+    static CACHE: Mutex<Vec<CachedFilter>> = Mutex::new(Vec::new());
+    CACHE.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// [`filter_half`], kept in a small process-wide cache (at most [`FILTER_CACHE_ENTRIES`]
+/// filters of at most [`FILTER_CACHE_MAX_VALUES`] values each, least recently used out):
+/// a PSF is a plan that a service reuses request after request, and its transfer function
+/// is one real 2-D FFT of the whole canvas plus a pass over it.
+fn closed_form_filter(
+    kernel: &Image,
+    cw: usize,
+    ch: usize,
+    method: DeconvolveMethod,
+    balance: f32,
+) -> Arc<Vec<Complex32>> {
+    let key = FilterKey {
+        kernel: (
+            kernel.width(),
+            kernel.height(),
+            kernel.data().iter().map(|v| v.to_bits()).collect(),
+        ),
+        canvas: (cw, ch),
+        method,
+        balance: balance.to_bits(),
+    };
+    {
+        let mut c = filter_cache();
+        if let Some(i) = c.iter().position(|(k, _)| *k == key) {
+            let e = c.remove(i);
+            let f = e.1.clone();
+            c.insert(0, e);
+            return f;
+        }
+    }
+    let f = Arc::new(filter_half(kernel, cw, ch, method, balance));
+    if f.len() <= FILTER_CACHE_MAX_VALUES {
+        let mut c = filter_cache();
+        if !c.iter().any(|(k, _)| *k == key) {
+            c.insert(0, (key, f.clone()));
+            c.truncate(FILTER_CACHE_ENTRIES);
+        }
+    }
+    f
+}
+
+/// How many filters [`closed_form_filter`]'s cache holds now (at most
+/// [`FILTER_CACHE_ENTRIES`]).
+pub fn cached_filters() -> usize {
+    filter_cache().len()
+}
+
 /// Deconvolves every plane of `img` by `psf` (see the module documentation).
 pub fn deconvolve(
     img: &Image,
@@ -355,33 +457,18 @@ pub fn deconvolve(
     let canvas = Canvas::new(w, h, &kernel, params.taper);
     let (cw, ch) = (canvas.cw, canvas.ch);
     // Every transfer function here is Hermitian (real kernel, even regularisers): half spectra.
-    let hk = otf_half(&kernel, cw, ch);
-    let filter: Option<Vec<Complex32>> = match params.method {
-        DeconvolveMethod::Wiener | DeconvolveMethod::Tikhonov => Some(
-            hk.par_iter()
-                .map(|z| z.conj() / (z.norm_sqr() + params.balance))
-                .collect(),
+    let (hk, filter) = match params.method {
+        DeconvolveMethod::RichardsonLucy => (otf_half(&kernel, cw, ch), None),
+        m => (
+            Vec::new(),
+            Some(closed_form_filter(&kernel, cw, ch, m, params.balance)),
         ),
-        DeconvolveMethod::Gradient => Some(
-            hk.iter()
-                .zip(gradient_energy_columns(cw, ch, fft::half_width(cw)))
-                .map(|(z, g)| {
-                    let d = z.norm_sqr() + params.balance * g;
-                    if d > 0.0 {
-                        z.conj() / d
-                    } else {
-                        Complex32::default()
-                    }
-                })
-                .collect(),
-        ),
-        DeconvolveMethod::RichardsonLucy => None,
     };
     let mut out = img.map_planes(|plane| {
         stop.check()?;
         let y = canvas.embed(plane.data());
         let x = match &filter {
-            Some(g) => apply(&y, cw, ch, g),
+            Some(g) => apply(&y, cw, ch, g.as_slice()),
             None => {
                 let y: Vec<f32> = y.iter().map(|v| v.max(0.0)).collect();
                 let hc: Vec<Complex32> = hk.iter().map(|z| z.conj()).collect();
@@ -475,4 +562,47 @@ pub fn peak_bytes(
     canvas
         .saturating_mul(spectra)
         .saturating_add(img.saturating_mul(4 * 2))
+}
+
+#[cfg(test)]
+mod cache_tests {
+    use super::*;
+    use crate::kernels::testutil::noise;
+
+    /// A cached filter is the one computed afresh, bit for bit; the answers with a cold and a
+    /// warm cache are equal; the cache stays bounded and keys on every input.
+    #[test]
+    fn cached_filters_are_the_computed_ones_and_bounded() {
+        let k = Psf::Gaussian { sigma: 1.3 }.kernel().unwrap();
+        for method in [
+            DeconvolveMethod::Wiener,
+            DeconvolveMethod::Tikhonov,
+            DeconvolveMethod::Gradient,
+        ] {
+            for (cw, ch, b) in [
+                (40, 30, 0.01f32),
+                (41, 30, 0.01),
+                (40, 30, 0.02),
+                (9, 7, 0.0),
+            ] {
+                let fresh = filter_half(&k, cw, ch, method, b);
+                assert_eq!(*closed_form_filter(&k, cw, ch, method, b), fresh);
+                assert_eq!(*closed_form_filter(&k, cw, ch, method, b), fresh);
+                assert!(cached_filters() <= FILTER_CACHE_ENTRIES);
+            }
+        }
+        // Another kernel of the same size is another key.
+        let mut k2 = k.clone();
+        k2.data_mut()[0] += 1e-3;
+        let a = closed_form_filter(&k, 16, 16, DeconvolveMethod::Wiener, 0.01);
+        let b = closed_form_filter(&k2, 16, 16, DeconvolveMethod::Wiener, 0.01);
+        assert_ne!(*a, *b);
+        assert_eq!(*b, filter_half(&k2, 16, 16, DeconvolveMethod::Wiener, 0.01));
+        let img = noise(37, 29, 2, 3);
+        let psf = Psf::Gaussian { sigma: 1.7 };
+        let p = DeconvolveParams::default();
+        let cold = deconvolve(&img, &psf, &p, Stop::never()).unwrap();
+        let warm = deconvolve(&img, &psf, &p, Stop::never()).unwrap();
+        assert_eq!(cold, warm);
+    }
 }

@@ -130,17 +130,6 @@ struct Edges {
 }
 
 impl Edges {
-    fn from_rows(rows: Vec<Vec<EdgeDir>>) -> Self {
-        let mut starts = Vec::with_capacity(rows.len() + 1);
-        let mut list = Vec::with_capacity(rows.iter().map(Vec::len).sum());
-        for r in rows {
-            starts.push(list.len());
-            list.extend_from_slice(&r);
-        }
-        starts.push(list.len());
-        Edges { list, rows: starts }
-    }
-
     /// In raster order, the edges `e` for which neither `|e.x - cx| > reach` nor
     /// `|e.y - cy| > reach` holds (in f32, as the callers test), and possibly a few more from
     /// the rows next to the window: the callers keep their own tests, so visiting these instead
@@ -207,39 +196,6 @@ fn sobel_row(a: &[f32], b: &[f32], c: &[f32], rx: &mut [f32], ry: &mut [f32], rm
     }
 }
 
-/// 3x3 Sobel derivatives scaled by 1/8 (`gx` = d/dx), replicate borders, of a one-channel
-/// image, and their magnitude: rows in parallel, each on the widest tier `isa` allows (the
-/// same arithmetic, so the same bits, on every tier).
-fn sobel(g: &Image, isa: Isa) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
-    let (w, h) = g.dims();
-    let d = g.data();
-    let (mut gx, mut gy, mut mag) = (vec![0.0f32; w * h], vec![0.0f32; w * h], vec![0.0; w * h]);
-    let band = w * 16;
-    gx.par_chunks_mut(band)
-        .zip(gy.par_chunks_mut(band))
-        .zip(mag.par_chunks_mut(band))
-        .enumerate()
-        .for_each(|(k, ((bx, by), bm))| {
-            isa.run(
-                #[inline(always)]
-                || {
-                    let r = |yy: usize| &d[yy * w..(yy + 1) * w];
-                    for (j, ((rx, ry), rm)) in bx
-                        .chunks_exact_mut(w)
-                        .zip(by.chunks_exact_mut(w))
-                        .zip(bm.chunks_exact_mut(w))
-                        .enumerate()
-                    {
-                        let y = k * 16 + j;
-                        let (a, c) = (r(y.saturating_sub(1)), r((y + 1).min(h - 1)));
-                        sobel_row(a, r(y), c, rx, ry, rm);
-                    }
-                },
-            )
-        });
-    (gx, gy, mag)
-}
-
 /// The neighbour offset across the edge of gradient `(ax, ay)`, from its direction quantised
 /// to four sectors of 45 degrees centred on the axes and diagonals: `(1, 0)` horizontal,
 /// `(1, 1)` diagonal `\`, `(0, 1)` vertical, `(-1, 1)` diagonal `/`.
@@ -282,45 +238,109 @@ fn sector_fast(ax: f32, ay: f32) -> (isize, isize) {
     }
 }
 
-/// Edge pixels: gradient-magnitude maxima along the (4-sector quantised) gradient direction,
-/// with magnitude `>= t` (outside the image the magnitude is 0).
-fn gradient_edges(g: &Image, t: f32, isa: Isa) -> Edges {
-    let (w, h) = g.dims();
-    let (gx, gy, mag) = sobel(g, isa);
-    let m = |x: isize, y: isize| {
-        if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
-            0.0
-        } else {
-            mag[y as usize * w + x as usize]
-        }
-    };
-    let rows: Vec<Vec<EdgeDir>> = (0..h)
+/// Rows per parallel task of the whole-image passes.
+const BAND: usize = 32;
+
+/// Edge pixels of the gray image of `img` (one channel, or the mean of the first three):
+/// gradient-magnitude maxima along the (4-sector quantised) gradient direction, with
+/// magnitude `>= t` (outside the image the magnitude is 0). One parallel pass over bands of
+/// rows: each band makes its own gray rows, 3x3 [`sobel_row`]s and magnitudes (one or two
+/// rows of margin recomputed beside the next band's), then keeps its maxima.
+fn gradient_edges(img: &Image, t: f32, isa: Isa) -> Edges {
+    let (w, h) = img.dims();
+    let c = img.channels();
+    let bands: Vec<(Vec<EdgeDir>, Vec<usize>)> = (0..h.div_ceil(BAND))
         .into_par_iter()
-        .with_min_len(8)
-        .map(|y| {
-            let mut out = Vec::new();
-            let row = &mag[y * w..(y + 1) * w];
-            for (x, &v) in row.iter().enumerate() {
-                if v < t || v == 0.0 {
-                    continue;
+        .map(|band| {
+            let (y0, y1) = (band * BAND, ((band + 1) * BAND).min(h));
+            // Gray rows ga .. gb, Sobel rows sa .. sb.
+            let (ga, gb) = (y0.saturating_sub(2), (y1 + 2).min(h));
+            let (sa, sb) = (y0.saturating_sub(1), (y1 + 1).min(h));
+            let gray = if c == 1 {
+                Vec::new()
+            } else {
+                gray_rows(img, ga, gb)
+            };
+            let (src, base) = if c == 1 {
+                (img.data(), 0)
+            } else {
+                (gray.as_slice(), ga)
+            };
+            let row = |yy: usize| &src[(yy - base) * w..(yy - base + 1) * w];
+            let n = (sb - sa) * w;
+            let (mut gx, mut gy, mut mag) = (vec![0.0f32; n], vec![0.0f32; n], vec![0.0f32; n]);
+            isa.run(
+                #[inline(always)]
+                || {
+                    for (k, ((rx, ry), rm)) in gx
+                        .chunks_exact_mut(w)
+                        .zip(gy.chunks_exact_mut(w))
+                        .zip(mag.chunks_exact_mut(w))
+                        .enumerate()
+                    {
+                        let y = sa + k;
+                        let (a, cc) = (row(y.saturating_sub(1)), row((y + 1).min(h - 1)));
+                        sobel_row(a, row(y), cc, rx, ry, rm);
+                    }
+                },
+            );
+            let m = |x: isize, y: isize| {
+                if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
+                    0.0
+                } else {
+                    mag[(y as usize - sa) * w + x as usize]
                 }
-                let i = y * w + x;
-                let (ax, ay) = (gx[i], gy[i]);
-                let (ox, oy) = sector_fast(ax, ay);
-                let (xi, yi) = (x as isize, y as isize);
-                if v > m(xi - ox, yi - oy) && v >= m(xi + ox, yi + oy) {
-                    out.push(EdgeDir {
-                        x: x as f32,
-                        y: y as f32,
-                        dx: ax / v,
-                        dy: ay / v,
-                    });
+            };
+            let mut out = Vec::new();
+            let mut starts = Vec::with_capacity(y1 - y0);
+            for y in y0..y1 {
+                starts.push(out.len());
+                let off = (y - sa) * w;
+                for (x, &v) in mag[off..off + w].iter().enumerate() {
+                    if v < t || v == 0.0 {
+                        continue;
+                    }
+                    let (ax, ay) = (gx[off + x], gy[off + x]);
+                    let (ox, oy) = sector_fast(ax, ay);
+                    let (xi, yi) = (x as isize, y as isize);
+                    if v > m(xi - ox, yi - oy) && v >= m(xi + ox, yi + oy) {
+                        out.push(EdgeDir {
+                            x: x as f32,
+                            y: y as f32,
+                            dx: ax / v,
+                            dy: ay / v,
+                        });
+                    }
                 }
             }
-            out
+            (out, starts)
         })
         .collect();
-    Edges::from_rows(rows)
+    let mut list = Vec::with_capacity(bands.iter().map(|b| b.0.len()).sum());
+    let mut rows = Vec::with_capacity(h + 1);
+    for (edges, starts) in bands {
+        rows.extend(starts.iter().map(|s| s + list.len()));
+        list.extend_from_slice(&edges);
+    }
+    rows.push(list.len());
+    Edges { list, rows }
+}
+
+/// Rows `a .. b` of the channel mean (of the first three channels) of a multi-channel
+/// image: [`Image::to_gray_mean`]'s sums.
+fn gray_rows(img: &Image, a: usize, b: usize) -> Vec<f32> {
+    let (w, c) = (img.width(), img.channels());
+    let k = c.min(3);
+    img.data()[a * w * c..b * w * c]
+        .chunks_exact(c)
+        .map(|px| {
+            let mut sum = px[0];
+            for &v in &px[1..k] {
+                sum += v;
+            }
+            sum / k as f32
+        })
+        .collect()
 }
 
 fn validate_circles(img: &Image, p: &HoughCirclesParams) -> Result<(), KernelError> {
@@ -359,20 +379,28 @@ fn ray_cells(e: &EdgeDir, rs: &[f32], w: usize, h: usize, outside: u32, cells: &
     }
 }
 
-/// Gradient-directed centre votes: `acc[y * w + x]` counts edge rays through cell `(x, y)`.
-/// Edges split over the pool, one accumulator each (with a spare last cell the rays leaving
-/// the grid count into), summed; the cells of a ray computed on the `isa` tier.
-fn vote_centres(edges: &[EdgeDir], w: usize, h: usize, rmin: f32, rmax: f32, isa: Isa) -> Vec<u32> {
+/// Gradient-directed centre votes: the sum over the returned accumulators of `acc[y * w + x]`
+/// counts the edge rays through cell `(x, y)`. Edges split over the pool, one accumulator
+/// each (with a spare last cell the rays leaving the grid count into, dropped at the end);
+/// the cells of a ray computed on the `isa` tier.
+fn vote_centres(
+    edges: &[EdgeDir],
+    w: usize,
+    h: usize,
+    rmin: f32,
+    rmax: f32,
+    isa: Isa,
+) -> Vec<Vec<u32>> {
     let n = w * h;
     if n >= u32::MAX as usize || w >= 1 << 24 || h >= 1 << 24 {
-        return vote_centres_scalar(edges, w, h, rmin, rmax);
+        return vec![vote_centres_scalar(edges, w, h, rmin, rmax)];
     }
     let rs = ray_steps(rmin, rmax);
     let chunk = edges
         .len()
         .div_ceil(rayon::current_num_threads().max(1))
         .max(1);
-    let mut parts: Vec<Vec<u32>> = edges
+    edges
         .par_chunks(chunk)
         .map(|part| {
             let mut acc = vec![0u32; n + 1];
@@ -391,16 +419,7 @@ fn vote_centres(edges: &[EdgeDir], w: usize, h: usize, rmin: f32, rmax: f32, isa
             acc.truncate(n);
             acc
         })
-        .collect();
-    let Some(mut acc) = parts.pop() else {
-        return vec![0; n];
-    };
-    for p in &parts {
-        acc.par_chunks_mut(1 << 14)
-            .zip(p.par_chunks(1 << 14))
-            .for_each(|(a, b)| a.iter_mut().zip(b).for_each(|(x, y)| *x += y));
-    }
-    acc
+        .collect()
 }
 
 /// [`vote_centres`] one vote at a time (grids too large for 32-bit cell indices; the tests'
@@ -423,81 +442,87 @@ fn vote_centres_scalar(edges: &[EdgeDir], w: usize, h: usize, rmin: f32, rmax: f
     acc
 }
 
-/// 3x3 box sum of the accumulator, zero outside (votes scatter over neighbouring cells by
-/// rounding): a row pass, then a column pass, rows in parallel.
-fn box3(acc: &[u32], w: usize, h: usize, isa: Isa) -> Vec<u32> {
-    let mut rows = vec![0u32; w * h];
-    rows.par_chunks_mut(w * 16)
-        .zip(acc.par_chunks(w * 16))
-        .for_each(|(o, a)| {
+/// Centre candidates `(votes, x, y)`: cells of the 3x3 box sum (zero outside; votes scatter
+/// over neighbouring cells by rounding) of the summed accumulators `parts` with at least
+/// `threshold` votes, more than their left and upper and at least their right and lower
+/// neighbours, strongest first, then by row, then by column. One parallel pass over bands of
+/// rows, each summing the parts, the row and the column sums of its rows and a margin of two.
+fn candidates(
+    parts: &[Vec<u32>],
+    w: usize,
+    h: usize,
+    threshold: u32,
+    isa: Isa,
+) -> Vec<(u32, usize, usize)> {
+    let bands: Vec<Vec<(u32, usize, usize)>> = (0..h.div_ceil(BAND))
+        .into_par_iter()
+        .map(|band| {
+            let (y0, y1) = (band * BAND, ((band + 1) * BAND).min(h));
+            // Row sums of rows ha .. hb, box sums of rows ba .. bb.
+            let (ha, hb) = (y0.saturating_sub(2), (y1 + 2).min(h));
+            let (ba, bb) = (y0.saturating_sub(1), (y1 + 1).min(h));
+            let mut hs = vec![0u32; (hb - ha) * w];
+            let mut boxed = vec![0u32; (bb - ba) * w];
+            let mut cell = vec![0u32; w];
             isa.run(
                 #[inline(always)]
                 || {
-                    for (o, a) in o.chunks_exact_mut(w).zip(a.chunks_exact(w)) {
+                    for (k, o) in hs.chunks_exact_mut(w).enumerate() {
+                        let y = ha + k;
+                        cell.copy_from_slice(&parts[0][y * w..(y + 1) * w]);
+                        for p in &parts[1..] {
+                            cell.iter_mut()
+                                .zip(&p[y * w..(y + 1) * w])
+                                .for_each(|(a, b)| *a += b);
+                        }
                         for x in 0..w {
-                            let l = if x > 0 { a[x - 1] } else { 0 };
-                            let r = if x + 1 < w { a[x + 1] } else { 0 };
-                            o[x] = l + a[x] + r;
+                            let l = if x > 0 { cell[x - 1] } else { 0 };
+                            let r = if x + 1 < w { cell[x + 1] } else { 0 };
+                            o[x] = l + cell[x] + r;
+                        }
+                    }
+                    for (k, o) in boxed.chunks_exact_mut(w).enumerate() {
+                        let y = ba + k;
+                        let at = |yy: usize| &hs[(yy - ha) * w..(yy - ha + 1) * w];
+                        o.copy_from_slice(at(y));
+                        if y > 0 {
+                            o.iter_mut().zip(at(y - 1)).for_each(|(o, a)| *o += a);
+                        }
+                        if y + 1 < h {
+                            o.iter_mut().zip(at(y + 1)).for_each(|(o, c)| *o += c);
                         }
                     }
                 },
-            )
-        });
-    let mut out = vec![0u32; w * h];
-    out.par_chunks_mut(w * 16).enumerate().for_each(|(k, o)| {
-        isa.run(
-            #[inline(always)]
-            || {
-                for (j, o) in o.chunks_exact_mut(w).enumerate() {
-                    let y = k * 16 + j;
-                    let b = &rows[y * w..(y + 1) * w];
-                    o.copy_from_slice(b);
-                    if y > 0 {
-                        let a = &rows[(y - 1) * w..y * w];
-                        o.iter_mut().zip(a).for_each(|(o, a)| *o += a);
-                    }
-                    if y + 1 < h {
-                        let c = &rows[(y + 1) * w..(y + 2) * w];
-                        o.iter_mut().zip(c).for_each(|(o, c)| *o += c);
-                    }
+            );
+            let b = |x: isize, y: isize| {
+                if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
+                    0
+                } else {
+                    boxed[(y as usize - ba) * w + x as usize]
                 }
-            },
-        )
-    });
-    out
-}
-
-/// Centre candidates `(votes, x, y)`: cells of `boxed` with at least `threshold` votes, more
-/// than their left and upper and at least their right and lower neighbours (zero outside),
-/// strongest first, then by row, then by column.
-fn candidates(boxed: &[u32], w: usize, h: usize, threshold: u32) -> Vec<(u32, usize, usize)> {
-    let b = |x: isize, y: isize| {
-        if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
-            0
-        } else {
-            boxed[y as usize * w + x as usize]
-        }
-    };
-    let rows: Vec<Vec<(u32, usize, usize)>> = (0..h)
-        .into_par_iter()
-        .with_min_len(16)
-        .map(|y| {
-            let row = &boxed[y * w..(y + 1) * w];
-            let y = y as isize;
+            };
             let mut out = Vec::new();
-            for (x, &v) in row.iter().enumerate() {
-                if v < threshold {
-                    continue;
-                }
-                let x = x as isize;
-                if v > b(x - 1, y) && v >= b(x + 1, y) && v > b(x, y - 1) && v >= b(x, y + 1) {
-                    out.push((v, x as usize, y as usize));
+            for y in y0..y1 {
+                let off = (y - ba) * w;
+                let yi = y as isize;
+                for (x, &v) in boxed[off..off + w].iter().enumerate() {
+                    if v < threshold {
+                        continue;
+                    }
+                    let x = x as isize;
+                    if v > b(x - 1, yi)
+                        && v >= b(x + 1, yi)
+                        && v > b(x, yi - 1)
+                        && v >= b(x, yi + 1)
+                    {
+                        out.push((v, x as usize, y));
+                    }
                 }
             }
             out
         })
         .collect();
-    let mut cands = rows.concat();
+    let mut cands = bands.concat();
     cands.sort_unstable_by(|p, q| q.0.cmp(&p.0).then(p.2.cmp(&q.2)).then(p.1.cmp(&q.1)));
     cands
 }
@@ -537,7 +562,7 @@ fn support<'a>(
             if vx.abs() > r + tol || vy.abs() > r + tol {
                 return None;
             }
-            let d = vx.hypot(vy);
+            let d = magnitude(vx, vy);
             ((d - r).abs() <= tol && d > 0.0 && (vx * e.dx + vy * e.dy).abs() >= cos30 * d)
                 .then_some((e.x, e.y))
         })
@@ -555,27 +580,6 @@ pub fn hough_circles(
     hough_circles_with(img, params, cpu::isa(), stop)
 }
 
-/// The channel mean (of the first three channels) of a multi-channel image, rows in parallel:
-/// [`Image::to_gray_mean`]'s sums.
-fn gray_mean(img: &Image) -> Result<Image, KernelError> {
-    let (w, h) = img.dims();
-    let c = img.channels();
-    let k = c.min(3);
-    let mut out = vec![0.0f32; w * h];
-    out.par_chunks_mut(w)
-        .zip(img.data().par_chunks(w * c))
-        .for_each(|(o, s)| {
-            for (o, px) in o.iter_mut().zip(s.chunks_exact(c)) {
-                let mut sum = px[0];
-                for &v in &px[1..k] {
-                    sum += v;
-                }
-                *o = sum / k as f32;
-            }
-        });
-    Image::from_vec(w, h, 1, out)
-}
-
 /// [`hough_circles`] with the vector loops on tier `isa` (every tier gives the same circles).
 fn hough_circles_with(
     img: &Image,
@@ -584,29 +588,21 @@ fn hough_circles_with(
     stop: Stop<'_>,
 ) -> Result<Vec<HoughCircle>, KernelError> {
     validate_circles(img, params)?;
-    let owned;
-    let gray = if img.channels() == 1 {
-        img
-    } else {
-        owned = gray_mean(img)?;
-        &owned
-    };
-    let (w, h) = gray.dims();
-    let edges = gradient_edges(gray, params.edge_threshold, isa);
+    let (w, h) = img.dims();
+    let edges = gradient_edges(img, params.edge_threshold, isa);
     stop.check()?;
     let (rmin, rmax) = (params.min_radius, params.max_radius);
-    let acc = vote_centres(&edges.list, w, h, rmin, rmax, isa);
+    let parts = vote_centres(&edges.list, w, h, rmin, rmax, isa);
     stop.check()?;
     let a = |x: isize, y: isize| {
         if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
             0
         } else {
-            acc[y as usize * w + x as usize]
+            let i = y as usize * w + x as usize;
+            parts.iter().map(|p| p[i]).sum::<u32>()
         }
     };
-    let boxed = box3(&acc, w, h, isa);
-    let cands = candidates(&boxed, w, h, params.threshold);
-    drop(boxed);
+    let cands = candidates(&parts, w, h, params.threshold, isa);
     let max_r = rmax.ceil() as usize + 2;
     let mut out: Vec<HoughCircle> = Vec::new();
     let far = |out: &[HoughCircle], x: f32, y: f32| {
@@ -637,7 +633,7 @@ fn hough_circles_with(
             if vx.abs() > rmax + 1.0 || vy.abs() > rmax + 1.0 {
                 continue;
             }
-            let d = vx.hypot(vy);
+            let d = magnitude(vx, vy);
             if d < rmin - 1.0 || d > rmax + 1.0 || (vx * e.dx + vy * e.dy).abs() < 0.866 * d {
                 continue;
             }
@@ -922,40 +918,101 @@ mod tests {
             *v += 0.03 * (rng() - 0.5);
         }
         imgs.push(d);
+        imgs.push(noise(23, 101, 3, 7));
+        imgs.push(noise(40, 65, 1, 8));
         for img in &imgs {
             let gray = img.to_gray_mean();
-            assert_eq!(gray_mean(img).unwrap(), gray);
             let (w, h) = gray.dims();
             let (rx, ry) = reference::sobel(&gray);
             let want = reference::gradient_edges(&gray, p.edge_threshold);
+            let slow = vote_centres_scalar(&want, w, h, p.min_radius, p.max_radius);
+            let ref_box: Vec<u32> = (0..w * h)
+                .map(|i| {
+                    let (x, y) = (i % w, i / w);
+                    let mut s = 0;
+                    for yy in y.saturating_sub(1)..(y + 2).min(h) {
+                        for xx in x.saturating_sub(1)..(x + 2).min(w) {
+                            s += slow[yy * w + xx];
+                        }
+                    }
+                    s
+                })
+                .collect();
+            let b = |x: isize, y: isize| {
+                if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
+                    0
+                } else {
+                    ref_box[y as usize * w + x as usize]
+                }
+            };
+            let mut ref_cands = Vec::new();
+            for y in 0..h as isize {
+                for x in 0..w as isize {
+                    let v = b(x, y);
+                    if v >= p.threshold
+                        && v > b(x - 1, y)
+                        && v >= b(x + 1, y)
+                        && v > b(x, y - 1)
+                        && v >= b(x, y + 1)
+                    {
+                        ref_cands.push((v, x as usize, y as usize));
+                    }
+                }
+            }
+            ref_cands.sort_by(|p, q| q.0.cmp(&p.0).then(p.2.cmp(&q.2)).then(p.1.cmp(&q.1)));
             for isa in cpu::available() {
-                let (gx, gy, mag) = sobel(&gray, isa);
+                let (gx, gy, mag) = sobel_planes(&gray, isa);
                 assert_eq!((&gx, &gy), (&rx, &ry), "{w}x{h} {isa:?}");
                 for ((a, b), m) in gx.iter().zip(&gy).zip(&mag) {
                     assert_eq!(m.to_bits(), a.hypot(*b).to_bits(), "{a} {b}");
                 }
-                let edges = gradient_edges(&gray, p.edge_threshold, isa);
+                let edges = gradient_edges(img, p.edge_threshold, isa);
                 assert_eq!(edges.list, want, "{w}x{h} {isa:?}");
-                let fast = vote_centres(&edges.list, w, h, p.min_radius, p.max_radius, isa);
-                let slow = vote_centres_scalar(&want, w, h, p.min_radius, p.max_radius);
-                assert_eq!(fast, slow, "{w}x{h} {isa:?}");
-                let ref_box: Vec<u32> = (0..w * h)
-                    .map(|i| {
-                        let (x, y) = (i % w, i / w);
-                        let mut s = 0;
-                        for yy in y.saturating_sub(1)..(y + 2).min(h) {
-                            for xx in x.saturating_sub(1)..(x + 2).min(w) {
-                                s += slow[yy * w + xx];
-                            }
-                        }
-                        s
-                    })
+                assert_eq!(edges.rows.len(), h + 1);
+                for y in 0..h {
+                    assert!(
+                        edges.list[edges.rows[y]..edges.rows[y + 1]]
+                            .iter()
+                            .all(|e| e.y == y as f32)
+                    );
+                }
+                let parts = vote_centres(&edges.list, w, h, p.min_radius, p.max_radius, isa);
+                let fast: Vec<u32> = (0..w * h)
+                    .map(|i| parts.iter().map(|q| q[i]).sum())
                     .collect();
-                assert_eq!(box3(&slow, w, h, isa), ref_box, "{w}x{h} {isa:?}");
+                assert_eq!(fast, slow, "{w}x{h} {isa:?}");
+                assert_eq!(
+                    candidates(&parts, w, h, p.threshold, isa),
+                    ref_cands,
+                    "{w}x{h} {isa:?}"
+                );
                 let got = hough_circles_with(img, &p, isa, Stop::never()).unwrap();
                 assert_eq!(got, reference::hough_circles(img, &p), "{w}x{h} {isa:?}");
             }
         }
+    }
+
+    /// [`sobel_row`] over every row (replicated borders): the gradient planes and magnitude.
+    fn sobel_planes(g: &Image, isa: Isa) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+        let (w, h) = g.dims();
+        let d = g.data();
+        let (mut gx, mut gy, mut mag) = (vec![0.0; w * h], vec![0.0; w * h], vec![0.0; w * h]);
+        let r = |yy: usize| &d[yy * w..(yy + 1) * w];
+        for y in 0..h {
+            let (a, c) = (r(y.saturating_sub(1)), r((y + 1).min(h - 1)));
+            let span = y * w..(y + 1) * w;
+            isa.run(|| {
+                sobel_row(
+                    a,
+                    r(y),
+                    c,
+                    &mut gx[span.clone()],
+                    &mut gy[span.clone()],
+                    &mut mag[span.clone()],
+                )
+            });
+        }
+        (gx, gy, mag)
     }
 
     /// `magnitude` is libm's `hypot` bit for bit, non-finite inputs included.
@@ -1069,7 +1126,7 @@ mod tests {
         use crate::kernels::testutil::noise;
         for (w, h, seed) in [(7, 5, 1), (64, 9, 2), (131, 40, 3)] {
             let img = noise(w, h, 1, seed);
-            let (gx, gy, _) = sobel(&img, cpu::isa());
+            let (gx, gy, _) = sobel_planes(&img, cpu::isa());
             let g = gradient(
                 &img,
                 DerivativeOperator::Sobel,
@@ -1106,7 +1163,7 @@ mod tests {
     fn sobel_and_fit_basics() {
         // A unit horizontal ramp has gx = 1, gy = 0 inside.
         let g = Image::from_fn(6, 5, 1, |x, _, _| x as f32);
-        let (gx, gy, _) = sobel(&g, cpu::isa());
+        let (gx, gy, _) = sobel_planes(&g, cpu::isa());
         assert!((gx[2 * 6 + 2] - 1.0).abs() < 1e-6 && gy[2 * 6 + 2].abs() < 1e-6);
         let pts: Vec<(f32, f32)> = (0..12)
             .map(|k| {

@@ -15,6 +15,7 @@ use std::f32::consts::PI;
 use rayon::prelude::*;
 
 use super::round_even;
+use crate::kernels::cpu;
 use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError, Stop};
 
@@ -238,25 +239,29 @@ pub fn hough_lines(
     let nr = grid.numrho;
     // `round_even` needs |rho / rho_res| < 2^22.
     let exact = nr >= 1 << 22;
-    // One accumulator row per angle: each rayon task owns whole rows.
+    // One accumulator row per angle: each rayon task owns whole rows. The points as two
+    // coordinate arrays, so the cells of a block of points are computed as vectors (on the
+    // widest tier: the same mul, add and rounding as one at a time) and then counted.
+    let (xs, ys): (Vec<f32>, Vec<f32>) = pts.iter().copied().unzip();
+    let isa = cpu::isa();
     let mut acc = vec![0u32; grid.numangle * nr];
     acc.par_chunks_mut(nr)
         .zip(tab.par_iter())
-        .try_for_each(|(row, &(c, s))| {
-            stop.check()?;
-            for &(x, y) in &pts {
-                let v = x * c + y * s;
-                let v = if exact {
-                    v.round_ties_even()
+        .try_for_each_init(
+            || vec![0u32; VOTE_BLOCK],
+            |cells, (row, &(c, s))| {
+                stop.check()?;
+                if exact {
+                    vote_row_exact(&xs, &ys, c, s, off, row);
                 } else {
-                    round_even(v)
-                };
-                let r = v as i64 + off;
-                // |rho| <= w + h - 2 < numrho / 2 keeps r inside; the clamp only guards.
-                row[r.clamp(0, nr as i64 - 1) as usize] += 1;
-            }
-            Ok::<(), KernelError>(())
-        })?;
+                    isa.run(
+                        #[inline(always)]
+                        || vote_row(&xs, &ys, c, s, off, row, cells),
+                    );
+                }
+                Ok::<(), KernelError>(())
+            },
+        )?;
     let lines = pick_lines(&acc, grid, params, stop)?;
     let accumulator = params.return_accumulator.then(|| {
         Image::from_vec(
@@ -268,6 +273,39 @@ pub fn hough_lines(
         .expect("accumulator size")
     });
     Ok(HoughLines { lines, accumulator })
+}
+
+/// Points whose cells [`vote_row`] computes at a time.
+const VOTE_BLOCK: usize = 256;
+
+/// Votes of every point `(xs[i], ys[i])` in the accumulator row of the angle with
+/// `(c, s) = (cos, sin) / rho_res`: cell `round_even(x c + y s) + off`, clamped to the row.
+/// `round_even` needs `|x c + y s| < 2^22`.
+#[inline(always)]
+fn vote_row(xs: &[f32], ys: &[f32], c: f32, s: f32, off: i64, row: &mut [u32], cells: &mut [u32]) {
+    let hi = row.len() as i32 - 1;
+    let off = off as i32;
+    for (bx, by) in xs.chunks(VOTE_BLOCK).zip(ys.chunks(VOTE_BLOCK)) {
+        let cells = &mut cells[..bx.len()];
+        for ((o, &x), &y) in cells.iter_mut().zip(bx).zip(by) {
+            let v = round_even(x * c + y * s);
+            // SAFETY: `v` is an integer of magnitude below 2^22 (the caller's bound).
+            let r = unsafe { v.to_int_unchecked::<i32>() } + off;
+            *o = r.clamp(0, hi) as u32;
+        }
+        for &r in cells.iter() {
+            row[r as usize] += 1;
+        }
+    }
+}
+
+/// [`vote_row`] for rows too long for `round_even` (`f32::round_ties_even`, one at a time).
+fn vote_row_exact(xs: &[f32], ys: &[f32], c: f32, s: f32, off: i64, row: &mut [u32]) {
+    let nr = row.len() as i64;
+    for (&x, &y) in xs.iter().zip(ys) {
+        let r = (x * c + y * s).round_ties_even() as i64 + off;
+        row[r.clamp(0, nr - 1) as usize] += 1;
+    }
 }
 
 /// OpenCV's peak rule, then greedy NMS in (rho, theta). Kept lines are bucketed in cells of
@@ -563,6 +601,35 @@ mod tests {
         let g = LineGrid::new(10, 10, 2.0, 0.1);
         // cvRound(20.5) = 20 (ties to even); |pi - 31 * 0.1| < 0.05 drops the 32nd angle.
         assert_eq!((g.numangle, g.numrho), (31, 20));
+    }
+
+    /// The blocked vector votes equal the one-at-a-time rounding on every tier (blocks full
+    /// and partial, negative rho, halves where ties go to even).
+    #[test]
+    fn vote_rows_equal_on_every_tier() {
+        let mut rng = uniform(11);
+        for n in [0usize, 1, 7, VOTE_BLOCK, VOTE_BLOCK + 3, 3 * VOTE_BLOCK - 1] {
+            let xs: Vec<f32> = (0..n).map(|_| (rng() * 600.0).floor()).collect();
+            let ys: Vec<f32> = (0..n).map(|_| (rng() * 500.0).floor()).collect();
+            let nr = 2 * (600 + 500) + 1;
+            let off = (nr as i64 - 1) / 2;
+            for (c, s) in [
+                (1.0f32, 0.0f32),
+                (0.5, 0.5),
+                (-0.7071, 0.7071),
+                (0.3, -0.95),
+                (2.0, 1.5),
+            ] {
+                let mut want = vec![0u32; nr];
+                vote_row_exact(&xs, &ys, c, s, off, &mut want);
+                for isa in cpu::available() {
+                    let mut got = vec![0u32; nr];
+                    let mut cells = vec![0u32; VOTE_BLOCK];
+                    isa.run(|| vote_row(&xs, &ys, c, s, off, &mut got, &mut cells));
+                    assert_eq!(got, want, "{n} points, ({c}, {s}), {isa:?}");
+                }
+            }
+        }
     }
 
     #[test]
