@@ -189,8 +189,9 @@ fn candidates(score: &[f32], w: usize, h: usize, thresh: f32) -> Vec<(f32, usize
                     continue;
                 }
                 let (x0, x1) = (x.saturating_sub(1), (x + 1).min(w - 1));
-                let is_max =
-                    (y0..=y1).all(|yy| score[yy * w + x0..=yy * w + x1].iter().all(|&v| !(v > s)));
+                let larger =
+                    (y0..=y1).any(|yy| score[yy * w + x0..=yy * w + x1].iter().any(|&v| v > s));
+                let is_max = !larger;
                 if is_max {
                     out.push((s, x, y));
                 }

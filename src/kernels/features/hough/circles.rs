@@ -142,7 +142,8 @@ impl Edges {
         (y0.min(y1)..y1).flat_map(move |y| {
             let row = &self.list[self.rows[y]..self.rows[y + 1]];
             let a = row.partition_point(|e| e.x - cx < -reach);
-            let b = row.partition_point(|e| !(e.x - cx > reach)).max(a);
+            // `<=` is `!(>)` here: `cx` is finite (a vote centroid or a finite fit).
+            let b = row.partition_point(|e| e.x - cx <= reach).max(a);
             &row[a..b]
         })
     }
@@ -223,8 +224,9 @@ fn sector_fast(ax: f32, ay: f32) -> (isize, isize) {
     let d1 = v - TAN_PI_8 * au;
     let d3 = v - TAN_3PI_8 * au;
     let tol = 1e-4 * (au + v);
-    // `!(tol > 0.0)`: zero, subnormal-tiny or NaN gradients take the exact rule.
-    if !(tol > 1e-30) || d1.abs() <= tol || d3.abs() <= tol || !tol.is_finite() {
+    // Tiny, huge or NaN gradients and those near a boundary take the exact rule.
+    let clear = tol > 1e-30 && tol.is_finite() && d1.abs() > tol && d3.abs() > tol;
+    if !clear {
         return sector(ax, ay);
     }
     if d1 < 0.0 {
@@ -382,7 +384,8 @@ fn ray_cells(e: &EdgeDir, rs: &[f32], w: usize, h: usize, outside: u32, cells: &
 /// Gradient-directed centre votes: the sum over the returned accumulators of `acc[y * w + x]`
 /// counts the edge rays through cell `(x, y)`. Edges split over the pool, one accumulator
 /// each (with a spare last cell the rays leaving the grid count into, dropped at the end);
-/// the cells of a ray computed on the `isa` tier.
+/// the cells of a ray computed on the `isa` tier. At least one accumulator (all zero without
+/// edges).
 fn vote_centres(
     edges: &[EdgeDir],
     w: usize,
@@ -400,7 +403,7 @@ fn vote_centres(
         .len()
         .div_ceil(rayon::current_num_threads().max(1))
         .max(1);
-    edges
+    let mut parts: Vec<Vec<u32>> = edges
         .par_chunks(chunk)
         .map(|part| {
             let mut acc = vec![0u32; n + 1];
@@ -419,7 +422,11 @@ fn vote_centres(
             acc.truncate(n);
             acc
         })
-        .collect()
+        .collect();
+    if parts.is_empty() {
+        parts.push(vec![0; n]);
+    }
+    parts
 }
 
 /// [`vote_centres`] one vote at a time (grids too large for 32-bit cell indices; the tests'
@@ -475,10 +482,10 @@ fn candidates(
                                 .zip(&p[y * w..(y + 1) * w])
                                 .for_each(|(a, b)| *a += b);
                         }
-                        for x in 0..w {
+                        for (x, o) in o.iter_mut().enumerate() {
                             let l = if x > 0 { cell[x - 1] } else { 0 };
                             let r = if x + 1 < w { cell[x + 1] } else { 0 };
-                            o[x] = l + cell[x] + r;
+                            *o = l + cell[x] + r;
                         }
                     }
                     for (k, o) in boxed.chunks_exact_mut(w).enumerate() {
