@@ -4,6 +4,8 @@
 //!
 //! Disparities here are labels `k = d - min_disparity` in `0..ndisp`.
 
+use rayon::iter::IndexedParallelIterator;
+
 use super::aggregate::Arms;
 use crate::kernels::cpu::Isa;
 
@@ -30,19 +32,9 @@ pub(crate) fn wta(
     ratio: f32,
 ) -> (Vec<i32>, Vec<i32>, Vec<bool>) {
     use rayon::prelude::*;
-    let mut out = WtaMaps::new(w, h);
-    out.rows().enumerate().for_each(|(y, (lrow, rrow, urow))| {
-        wta_row(
-            &s[y * w * nd..(y + 1) * w * nd],
-            nd,
-            min_d,
-            ratio,
-            lrow,
-            rrow,
-            urow,
-        );
-    });
-    out.into_parts()
+    wta_by_rows(w, h, s.par_chunks(w * nd), |srow, l, r, u| {
+        wta_row(srow, nd, min_d, ratio, l, r, u)
+    })
 }
 
 /// [`wta`] of the volume `s + add` (the two SGM sweeps' sums), which it leaves in `s`: each row
@@ -57,51 +49,31 @@ pub(crate) fn wta_sum(
     ratio: f32,
 ) -> (Vec<i32>, Vec<i32>, Vec<bool>) {
     use rayon::prelude::*;
-    let mut out = WtaMaps::new(w, h);
-    out.rows()
-        .zip(s.par_chunks_mut(w * nd).zip(add.par_chunks(w * nd)))
-        .for_each(|((lrow, rrow, urow), (srow, arow))| {
-            for (a, &b) in srow.iter_mut().zip(arow) {
-                *a += b;
-            }
-            wta_row(srow, nd, min_d, ratio, lrow, rrow, urow);
-        });
-    out.into_parts()
-}
-
-/// The three maps of [`wta`], handed out by rows.
-struct WtaMaps {
-    w: usize,
-    left: Vec<i32>,
-    right: Vec<i32>,
-    unique: Vec<bool>,
-}
-
-type WtaRows<'a> = (&'a mut [i32], &'a mut [i32], &'a mut [bool]);
-
-impl WtaMaps {
-    fn new(w: usize, h: usize) -> Self {
-        Self {
-            w,
-            left: vec![0; w * h],
-            right: vec![-1; w * h],
-            unique: vec![true; w * h],
+    let rows = s.par_chunks_mut(w * nd).zip(add.par_chunks(w * nd));
+    wta_by_rows(w, h, rows, |(srow, arow), l, r, u| {
+        for (a, &b) in srow.iter_mut().zip(arow) {
+            *a += b;
         }
-    }
+        wta_row(srow, nd, min_d, ratio, l, r, u)
+    })
+}
 
-    fn rows(&mut self) -> impl rayon::iter::IndexedParallelIterator<Item = WtaRows<'_>> {
-        use rayon::prelude::*;
-        let w = self.w;
-        self.left
-            .par_chunks_mut(w)
-            .zip(self.right.par_chunks_mut(w))
-            .zip(self.unique.par_chunks_mut(w))
-            .map(|((l, r), u)| (l, r, u))
-    }
-
-    fn into_parts(self) -> (Vec<i32>, Vec<i32>, Vec<bool>) {
-        (self.left, self.right, self.unique)
-    }
+/// The three maps of [`wta`] (`w x h`), filled row by row in parallel: `row(item, left, right,
+/// unique)` gets the `y`-th item of `rows` with row `y` of each map.
+fn wta_by_rows<I: IndexedParallelIterator>(
+    w: usize,
+    h: usize,
+    rows: I,
+    row: impl Fn(I::Item, &mut [i32], &mut [i32], &mut [bool]) + Sync + Send,
+) -> (Vec<i32>, Vec<i32>, Vec<bool>) {
+    use rayon::prelude::*;
+    let (mut left, mut right, mut unique) = (vec![0; w * h], vec![-1; w * h], vec![true; w * h]);
+    left.par_chunks_mut(w)
+        .zip(right.par_chunks_mut(w))
+        .zip(unique.par_chunks_mut(w))
+        .zip(rows)
+        .for_each(|(((l, r), u), item)| row(item, l, r, u));
+    (left, right, unique)
 }
 
 /// [`wta`] of one row `srow` (`w` pixels of `nd` labels) into the rows of the three maps.
