@@ -310,7 +310,7 @@ pub(crate) fn cost_volume(
                             }
                             // Phase 2: table lookups. The table and its stride are local
                             // copies (so they are not reloaded per entry) and indexed
-                            // unchecked (so the loop can use vector gathers).
+                            // unchecked (no bounds check per entry).
                             let (table, stride) = (&table[..], stride);
                             if census_only {
                                 for (o, &h) in out.iter_mut().zip(hd.iter()) {
