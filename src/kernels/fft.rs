@@ -28,6 +28,8 @@ use realfft::{ComplexToReal, FftError, RealFftPlanner, RealToComplex};
 pub use rustfft::num_complex::Complex32;
 use rustfft::{Fft, FftDirection, FftPlanner};
 
+use crate::kernels::disjoint::DisjointPtr;
+
 /// Forward or inverse transform.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Direction {
@@ -167,21 +169,6 @@ fn rows(data: &mut [Complex32], len: usize, direction: Direction) {
     );
 }
 
-/// A raw pointer the column blocks share; each block touches only its own columns.
-#[derive(Clone, Copy)]
-struct SharedPlane(*mut Complex32);
-// SAFETY: `columns` hands every task a disjoint set of columns, so no two threads touch the
-// same element through the pointer, and the borrow it came from outlives the parallel loop.
-unsafe impl Send for SharedPlane {}
-unsafe impl Sync for SharedPlane {}
-
-impl SharedPlane {
-    /// The pointer (a method, so closures capture the whole `Send + Sync` wrapper).
-    fn ptr(&self) -> *mut Complex32 {
-        self.0
-    }
-}
-
 /// Transforms every column (length `h`) of a `w x h` row-major plane in place, blocks of
 /// [`COLUMN_BLOCK`] columns in parallel.
 fn columns(data: &mut [Complex32], w: usize, h: usize, direction: Direction) {
@@ -191,7 +178,8 @@ fn columns(data: &mut [Complex32], w: usize, h: usize, direction: Direction) {
     }
     let fft = plan(h, direction);
     let scratch_len = fft.get_inplace_scratch_len();
-    let plane = SharedPlane(data.as_mut_ptr());
+    // Each block touches only its own columns.
+    let plane = DisjointPtr::new(data);
     let blocks = w.div_ceil(COLUMN_BLOCK);
     (0..blocks).into_par_iter().for_each_init(
         || {
@@ -207,7 +195,7 @@ fn columns(data: &mut [Complex32], w: usize, h: usize, direction: Direction) {
             for y in 0..h {
                 // SAFETY: columns x0 .. x0 + nb of row y lie inside `data` and belong to this
                 // block alone.
-                let seg = unsafe { std::slice::from_raw_parts(plane.ptr().add(y * w + x0), nb) };
+                let seg = unsafe { std::slice::from_raw_parts(plane.get().add(y * w + x0), nb) };
                 for (i, &z) in seg.iter().enumerate() {
                     buf[i * h + y] = z;
                 }
@@ -216,7 +204,7 @@ fn columns(data: &mut [Complex32], w: usize, h: usize, direction: Direction) {
             for y in 0..h {
                 // SAFETY: as above.
                 let seg =
-                    unsafe { std::slice::from_raw_parts_mut(plane.ptr().add(y * w + x0), nb) };
+                    unsafe { std::slice::from_raw_parts_mut(plane.get().add(y * w + x0), nb) };
                 for (i, z) in seg.iter_mut().enumerate() {
                     *z = buf[i * h + y];
                 }

@@ -31,6 +31,7 @@
 
 pub mod border;
 pub mod cpu;
+pub(crate) mod disjoint;
 pub mod error;
 pub mod fft;
 pub mod fresh;

@@ -9,6 +9,7 @@ use rayon::prelude::*;
 
 use super::cost::CostVolume;
 use crate::kernels::cpu::Isa;
+use crate::kernels::disjoint::DisjointPtr;
 use crate::kernels::{KernelError, Stop};
 
 /// Arms of the cross-shaped support region of every pixel (lengths in pixels, not counting the
@@ -292,24 +293,6 @@ fn horizontal_means(
         )
 }
 
-/// The volume's base pointer, shared by the workers of [`vertical_means`], each of which writes
-/// only its own strip of columns.
-#[derive(Clone, Copy)]
-struct SharedVolume(*mut u16);
-
-// SAFETY: the workers given a `SharedVolume` access disjoint column strips of every row (see
-// `vertical_means`).
-unsafe impl Send for SharedVolume {}
-// SAFETY: as above.
-unsafe impl Sync for SharedVolume {}
-
-impl SharedVolume {
-    /// The base pointer (a method, so closures capture the whole `Sync` wrapper).
-    fn get(self) -> *mut u16 {
-        self.0
-    }
-}
-
 /// Vertical pass: `C(y) <- mean of C over [y - up, y + down]` in every column, per disparity.
 pub(crate) fn vertical_mean(
     vol: &mut CostVolume,
@@ -331,7 +314,8 @@ fn vertical_means(
     let (w, h, nd) = (vol.width, vol.height, vol.ndisp);
     // Strip width: the strip's `u32` prefix sums stay within ~256 KiB (L2), 1..=16 columns.
     let strip = (256 * 1024 / ((h + 1) * nd * 4)).clamp(1, 16);
-    let base = SharedVolume(vol.data.as_mut_ptr());
+    // Each strip's worker touches only its own columns.
+    let base = DisjointPtr::new(&mut vol.data);
     let (up, down) = (&arms.up[..], &arms.down[..]);
     (0..w.div_ceil(strip)).into_par_iter().try_for_each_init(
         // One prefix buffer per worker: every entry but the leading zeros is rewritten per pass.
