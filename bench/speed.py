@@ -14,6 +14,7 @@ stereo 2003 (teddy, cones) from tests/data or /work/shared/data. 8-bit inputs go
 inputs as `raw`; float answers are asked for as `raw` (the kernel phase does not include the
 encoding either way).
 """
+import json
 import os
 import sys
 import time
@@ -21,9 +22,11 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from peers import ROOT, Service, b64, ensure_venv  # noqa: E402
 
-ensure_venv()
+ensure_venv(("cv2", "numpy", "skimage"), ("numpy", "opencv-python-headless", "scikit-image"))
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
+from skimage.restoration import denoise_wavelet  # noqa: E402
+from skimage.segmentation import slic  # noqa: E402
 
 from compare_filtering import png  # noqa: E402
 
@@ -200,6 +203,8 @@ def rows():
             {"frame1": {"data": png(g1)}, "frame2": {"data": png(g2)}, "method": method, "encoding": "raw"},
             lambda: dis.calc(g1, g2, None), "cv2.DISOpticalFlow medium", n)
 
+    later_rows(row)
+
     # Rows already ahead (kept in the table so they stay there).
     row("median 5, 2048 gray", "/v1/filter/rank", {"image": {"data": gray_png}, "op": "median", "size": 5},
         lambda: cv2.medianBlur(gray, 5), "cv2.medianBlur")
@@ -208,7 +213,107 @@ def rows():
     row("bilateral exact, d 19, 1024 RGB", "/v1/filter/bilateral",
         {"image": {"data": png(rgb1k)}, "sigma_space": 3.0, "sigma_range": 25 / 255, "diameter": 19},
         lambda: cv2.bilateralFilter(rgb1k, 19, 25, 3), "cv2.bilateralFilter")
+    noisy = np.clip(cv2.GaussianBlur(gray[:1024, :1024], (0, 0), 2.0) / 255.0
+                    + rng.normal(0, 0.08, (1024, 1024)), 0, 1).astype(np.float32)
+    row("wavelet denoise (db1, BayesShrink), 1024 gray f32", "/v1/restore/denoise",
+        {"image": raw(noisy), "method": "wavelet", "wavelet": "db1", "shrink": "bayes",
+         "thresholding": "soft", "encoding": "raw"},
+        lambda: denoise_wavelet(noisy, method="BayesShrink", mode="soft", wavelet="db1"),
+        "skimage denoise_wavelet (db1, BayesShrink, soft)")
     return out
+
+
+def later_rows(row):
+    """The operations of the later families (geometry, calibration, segmentation) that have a
+    peer: OpenCV with 2 threads, or scikit-image (single-threaded: it has no parallel path)."""
+    rng = np.random.default_rng(11)
+    rgb = cv2.GaussianBlur(rng.integers(0, 256, (2048, 2048, 3), dtype=np.uint8), (0, 0), 1.5)
+    hw = np.array([[0.9, 0.05, 40.0], [-0.04, 0.95, 30.0], [3e-5, 2e-5, 1.0]])
+    row("homography warp bilinear, 2048 RGB", "/v1/geometry/warp",
+        {"image": {"data": png(rgb)}, "matrix": hw.tolist(), "interpolation": "bilinear"},
+        lambda: cv2.warpPerspective(rgb, hw, (2048, 2048), flags=cv2.INTER_LINEAR), "cv2.warpPerspective")
+
+    graf = data_dir("oxford-graf-homography")
+    g1, g3 = (cv2.imread(os.path.join(graf, f), cv2.IMREAD_GRAYSCALE) for f in ("graf1.png", "graf3.png"))
+    graf1, graf3 = (file_b64(os.path.join(graf, f)) for f in ("graf1.png", "graf3.png"))
+    orb = cv2.ORB_create(nfeatures=4000)
+    row("ORB features, 4000, graf 800x640", "/v1/geometry/features",
+        {"image": {"data": graf1}, "max_features": 4000},
+        lambda: orb.detectAndCompute(g1, None), "cv2.ORB_create(4000).detectAndCompute")
+
+    def cv_match():
+        k1, d1 = orb.detectAndCompute(g1, None)
+        k3, d3 = orb.detectAndCompute(g3, None)
+        knn = cv2.BFMatcher(cv2.NORM_HAMMING).knnMatch(d1, d3, k=2)
+        good = [m for m, n in (p for p in knn if len(p) == 2) if m.distance < 0.8 * n.distance]
+        src = np.float32([k1[m.queryIdx].pt for m in good])
+        dst = np.float32([k3[m.trainIdx].pt for m in good])
+        return cv2.findHomography(src, dst, cv2.RANSAC, 3.0)
+
+    row("features + match + RANSAC, graf 1 -> 3", "/v1/geometry/match",
+        {"image_a": {"data": graf1}, "image_b": {"data": graf3}, "model": "homography"},
+        cv_match, "ORB(4000) + BFMatcher + cv2.findHomography")
+
+    calib = data_dir("opencv-calibration")
+    nums = ["01", "02", "03", "04", "05", "06", "07", "08", "09", "11", "12", "13", "14"]
+    jpegs = [os.path.join(calib, f"left{n}.jpg") for n in nums]
+    boards = [cv2.imread(f, cv2.IMREAD_GRAYSCALE) for f in jpegs]
+    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.001)
+
+    def corners(img):
+        ok, c = cv2.findChessboardCorners(img, (9, 6))
+        return cv2.cornerSubPix(img, c, (11, 11), (-1, -1), crit)
+
+    row("chessboard corners 9x6, 640x480", "/v1/calibrate/corners",
+        {"image": {"data": file_b64(jpegs[0])}, "pattern": [9, 6]},
+        lambda: corners(boards[0]), "findChessboardCorners + cornerSubPix")
+    obj = np.zeros((54, 3), np.float32)
+    obj[:, :2] = np.mgrid[0:9, 0:6].T.reshape(-1, 2)
+    row("calibration, 13 boards 640x480", "/v1/calibrate/camera",
+        {"images": [{"data": file_b64(f)} for f in jpegs], "pattern": [9, 6]},
+        lambda: cv2.calibrateCamera([obj] * 13, [corners(b) for b in boards], (640, 480), None, None),
+        "the same two + cv2.calibrateCamera", 3)
+    with open(os.path.join(calib, "opencv_reference.json")) as f:
+        ref = json.load(f)["left"]
+    k, dist = np.array(ref["K"]), np.array(ref["dist"]).ravel()
+    photo = cv2.imread(jpegs[0], cv2.IMREAD_COLOR)
+    row("undistort bilinear, 640x480 RGB", "/v1/calibrate/undistort",
+        {"image": {"data": png(photo)}, "K": k.tolist(), "dist": dist.tolist()},
+        lambda: cv2.undistort(photo, k, dist), "cv2.undistort")
+
+    gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+    mask = np.where(gray > 128, 255, 0).astype(np.uint8)
+    row("connected components 8, 2048 mask", "/v1/segment/components",
+        {"image": {"data": png(mask)}, "connectivity": 8},
+        lambda: cv2.connectedComponents(mask, connectivity=8), "cv2.connectedComponents")
+    smooth = cv2.GaussianBlur(gray, (0, 0), 8)
+    seed = (1024, 1024)
+
+    def cv_flood():
+        m = np.zeros((2050, 2050), np.uint8)
+        return cv2.floodFill(smooth, m, seed, 255, 2, 2, 4 | cv2.FLOODFILL_MASK_ONLY | (255 << 8))
+
+    row("flood fill 4, floating 2 levels, 2048 gray", "/v1/segment/flood-fill",
+        {"image": {"data": png(smooth)}, "seed": list(seed), "tolerance": 2 / 255, "connectivity": 4},
+        cv_flood, "cv2.floodFill (mask only)")
+
+    bsds = cv2.imread(os.path.join(data_dir("segment", "bsds"), "3063.jpg"), cv2.IMREAD_COLOR)
+    bsds_rgb = cv2.cvtColor(bsds, cv2.COLOR_BGR2RGB)
+    row("SLIC 400 segments, 481x321 RGB", "/v1/segment/slic",
+        {"image": {"data": png(bsds_rgb)}, "segments": 400, "compactness": 10},
+        lambda: slic(bsds_rgb, n_segments=400, compactness=10, start_label=0),
+        "skimage slic (400, compactness 10)")
+    h, w = bsds.shape[:2]
+    box = (w // 6, h // 6, w - w // 6, h - h // 6)
+
+    def cv_grabcut():
+        m = np.zeros((h, w), np.uint8)
+        rect = (box[0], box[1], box[2] - box[0] + 1, box[3] - box[1] + 1)
+        return cv2.grabCut(bsds, m, rect, None, None, 5, cv2.GC_INIT_WITH_RECT)
+
+    row("graph cut in a box (GrabCut, 5 rounds), 481x321", "/v1/segment/graph-cut",
+        {"image": {"data": png(bsds_rgb)}, "foreground": [], "background": [], "box": list(box)},
+        cv_grabcut, "cv2.grabCut (rect, 5 iterations)", 3)
 
 
 def codec_row(svc):
