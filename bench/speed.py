@@ -22,7 +22,7 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from peers import ROOT, Service, b64, ensure_venv  # noqa: E402
 
-ensure_venv(("cv2", "numpy", "skimage"), ("numpy", "opencv-python-headless", "scikit-image"))
+ensure_venv(("cv2", "numpy", "skimage", "pywt"), ("numpy", "opencv-python-headless", "scikit-image", "PyWavelets"))
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 from skimage.restoration import denoise_wavelet  # noqa: E402

@@ -245,12 +245,28 @@ impl Image {
 
     /// Minimum and maximum sample (NaN ignored); `(+inf, -inf)` for an all-NaN image.
     pub fn min_max(&self) -> (f32, f32) {
-        self.data
-            .iter()
-            .filter(|v| !v.is_nan())
-            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| {
-                (lo.min(v), hi.max(v))
-            })
+        // Sixteen lanes of plain comparisons, so the loop vectorises; NaN fails both
+        // comparisons and is skipped.
+        const L: usize = 16;
+        let (mut lo, mut hi) = ([f32::INFINITY; L], [f32::NEG_INFINITY; L]);
+        let chunks = self.data.chunks_exact(L);
+        let rest = chunks.remainder();
+        for c in chunks {
+            for i in 0..L {
+                lo[i] = if c[i] < lo[i] { c[i] } else { lo[i] };
+                hi[i] = if c[i] > hi[i] { c[i] } else { hi[i] };
+            }
+        }
+        for (i, &v) in rest.iter().enumerate() {
+            lo[i] = if v < lo[i] { v } else { lo[i] };
+            hi[i] = if v > hi[i] { v } else { hi[i] };
+        }
+        (
+            lo.into_iter()
+                .fold(f32::INFINITY, |a, v| if v < a { v } else { a }),
+            hi.into_iter()
+                .fold(f32::NEG_INFINITY, |a, v| if v > a { v } else { a }),
+        )
     }
 }
 
@@ -276,6 +292,29 @@ pub fn psnr(a: &Image, b: &Image, peak: f32) -> Result<f64, KernelError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn min_max_skips_nan_and_matches_a_fold() {
+        for n in [0usize, 1, 15, 16, 17, 100] {
+            let data: Vec<f32> = (0..n)
+                .map(|i| match i % 7 {
+                    3 => f32::NAN,
+                    k => (i as f32 * 0.37).sin() * k as f32,
+                })
+                .collect();
+            let img = Image::from_vec(n.max(1), usize::from(n > 0), 1, data.clone());
+            let Ok(img) = img else { continue };
+            let want = data
+                .iter()
+                .filter(|v| !v.is_nan())
+                .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| {
+                    (lo.min(v), hi.max(v))
+                });
+            assert_eq!(img.min_max(), want, "{n}");
+        }
+        let nan = Image::from_vec(2, 1, 1, vec![f32::NAN; 2]).unwrap();
+        assert_eq!(nan.min_max(), (f32::INFINITY, f32::NEG_INFINITY));
+    }
 
     #[test]
     fn from_vec_checks_length() {

@@ -10,8 +10,11 @@ use crate::http::examples;
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::http::segment::{connectivity, label_image};
+use crate::kernels::image8::AnyImage;
 use crate::kernels::range::Range;
-use crate::kernels::segment::{Connectivity, connected_components};
+use crate::kernels::segment::{
+    Connectivity, connected_components, threshold_mask, threshold_mask8,
+};
 
 /// Accepted `threshold`.
 pub const THRESHOLD: Range = Range::closed(-1e6, 1e6);
@@ -87,18 +90,12 @@ impl Operation for ComponentsOp {
     fn run(req: ComponentsRequest, ctx: &mut OpCtx<'_>) -> Result<ComponentsResponse, ApiError> {
         let t = ComponentsRequest::THRESHOLD.check(req.threshold.unwrap_or(0.0))?;
         let conn = connectivity("connectivity", req.connectivity, Connectivity::Eight)?;
-        let img = ctx.decode("image", &req.image)?;
-        let (w, h) = img.dims();
+        let img = ctx.decode_any("image", &req.image)?;
+        let (w, h) = (img.width(), img.height());
         let cc = ctx.kernel(|stop| {
-            let c = img.channels();
-            let k = c.min(3);
-            let mask: Vec<u8> = if c == 1 {
-                img.data().iter().map(|&v| u8::from(v > t)).collect()
-            } else {
-                img.data()
-                    .chunks_exact(c)
-                    .map(|px| u8::from(px[..k].iter().sum::<f32>() / k as f32 > t))
-                    .collect()
+            let mask = match &img {
+                AnyImage::U8(img) => threshold_mask8(img, t),
+                AnyImage::F32(img) => threshold_mask(img, t),
             };
             connected_components(&mask, w, h, conn, stop)
         })?;

@@ -10,8 +10,9 @@ use crate::http::examples;
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::http::segment::{connectivity, mask_image};
+use crate::kernels::image8::AnyImage;
 use crate::kernels::segment::components::TOLERANCE;
-use crate::kernels::segment::{Connectivity, FloodParams, FloodRange, flood_fill};
+use crate::kernels::segment::{Connectivity, FloodParams, FloodRange, flood_fill, flood_fill8};
 
 /// What the tolerance is measured from.
 #[derive(Debug, Clone, Copy, Deserialize, ToSchema)]
@@ -101,8 +102,8 @@ impl Operation for FloodFillOp {
         if !(sx.is_finite() && sy.is_finite()) {
             return Err(ApiError::invalid("seed", "must be finite"));
         }
-        let img = ctx.decode("image", &req.image)?;
-        let (w, h) = img.dims();
+        let img = ctx.decode_any("image", &req.image)?;
+        let (w, h) = (img.width(), img.height());
         let (x, y) = (sx.round(), sy.round());
         if !(x >= 0.0 && y >= 0.0 && x < w as f64 && y < h as f64) {
             return Err(ApiError::invalid(
@@ -120,7 +121,11 @@ impl Operation for FloodFillOp {
                 Some(FloodFillRangeName::Fixed) => FloodRange::Fixed,
             },
         };
-        let fill = ctx.kernel(|stop| flood_fill(&img, &params, stop))?;
+        // An 8-bit file fills on its bytes: the same region as on its `f32` samples.
+        let fill = match img {
+            AnyImage::U8(img) => ctx.kernel(|stop| flood_fill8(&img, &params, stop))?,
+            AnyImage::F32(img) => ctx.kernel(|stop| flood_fill(&img, &params, stop))?,
+        };
         let mask = mask_image(&fill.mask, w, h)?;
         let s = fill.stats;
         Ok(FloodFillResponse {

@@ -38,6 +38,8 @@
 
 use nalgebra::Matrix3;
 
+use rayon::prelude::*;
+
 use crate::kernels::filter::derivative::hessian;
 use crate::kernels::filter::gaussian::gaussian_blur;
 use crate::kernels::range::Range;
@@ -124,13 +126,26 @@ fn sample(img: &Image, x: f64, y: f64) -> f64 {
     top * (1.0 - fy) + bot * fy
 }
 
+/// The 16 directions of the X test's ring, `(cos, sin)` of `2 pi k / 16`.
+fn ring_directions() -> [[f64; 2]; 16] {
+    std::array::from_fn(|k| {
+        let a = std::f64::consts::TAU * k as f64 / 16.0;
+        [a.cos(), a.sin()]
+    })
+}
+
 /// The X test of step 2.
-fn is_x_corner(smooth: &Image, p: [f64; 2], ring: f64, min_contrast: f64) -> bool {
+fn is_x_corner(
+    smooth: &Image,
+    p: [f64; 2],
+    ring: f64,
+    min_contrast: f64,
+    dirs: &[[f64; 2]; 16],
+) -> bool {
     const N: usize = 16;
     let mut v = [0.0; N];
-    for (k, s) in v.iter_mut().enumerate() {
-        let a = std::f64::consts::TAU * k as f64 / N as f64;
-        *s = sample(smooth, p[0] + ring * a.cos(), p[1] + ring * a.sin());
+    for (s, d) in v.iter_mut().zip(dirs) {
+        *s = sample(smooth, p[0] + ring * d[0], p[1] + ring * d[1]);
     }
     let (lo, hi) = v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |a, &x| {
         (a.0.min(x), a.1.max(x))
@@ -154,15 +169,23 @@ fn candidates(
     let hes = hessian(gray, sigma as f32, Padding::Reflect, stop)?;
     let smooth = gaussian_blur(gray, sigma as f32, Padding::Reflect, stop)?;
     let (w, h) = gray.dims();
-    let s: Vec<f32> = hes
-        .ixx
-        .data()
-        .iter()
-        .zip(hes.iyy.data())
-        .zip(hes.ixy.data())
-        .map(|((a, c), b)| (b * b - a * c).max(0.0))
-        .collect();
-    let smax = s.iter().copied().fold(0.0f32, f32::max);
+    // The saddle response S = max(Ixy^2 - Ixx Iyy, 0) (never NaN, so a plain comparison
+    // finds its maximum), in parallel bands.
+    let mut s = vec![0f32; w * h];
+    let smax = s
+        .par_chunks_mut(1 << 14)
+        .zip(hes.ixx.data().par_chunks(1 << 14))
+        .zip(hes.iyy.data().par_chunks(1 << 14))
+        .zip(hes.ixy.data().par_chunks(1 << 14))
+        .map(|(((out, a), c), b)| {
+            let mut m = 0f32;
+            for (((o, &a), &c), &b) in out.iter_mut().zip(a).zip(c).zip(b) {
+                *o = (b * b - a * c).max(0.0);
+                m = if *o > m { *o } else { m };
+            }
+            m
+        })
+        .reduce(|| 0.0, f32::max);
     if !(smax > 0.0) {
         return Ok((Vec::new(), smooth));
     }
@@ -171,6 +194,7 @@ fn candidates(
     let ring = (2.5 * sigma).max(3.0);
     let (lo, hi) = gray.min_max();
     let min_contrast = 0.1 * f64::from(hi - lo);
+    let dirs = ring_directions();
     let mut out = Vec::new();
     let border = (ring.ceil() as usize + 1).max(r as usize);
     for y in border..h.saturating_sub(border) {
@@ -219,7 +243,7 @@ fn candidates(
                 }
             };
             let p = [x as f64 + ox, y as f64 + oy];
-            if is_x_corner(&smooth, p, ring, min_contrast) {
+            if is_x_corner(&smooth, p, ring, min_contrast, &dirs) {
                 out.push(Candidate { p, s: v });
             }
         }
@@ -233,18 +257,17 @@ fn sub(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
     [a[0] - b[0], a[1] - b[1]]
 }
 fn norm(a: [f64; 2]) -> f64 {
-    a[0].hypot(a[1])
+    (a[0] * a[0] + a[1] * a[1]).sqrt()
 }
 
 fn nearest(cands: &[Candidate], used: &[bool], q: [f64; 2], radius: f64) -> Option<usize> {
+    // Squared distances: the same order without a square root per candidate.
     let mut best = None;
-    let mut bd = radius;
+    let mut bd = radius * radius;
     for (k, c) in cands.iter().enumerate() {
-        if used[k] {
-            continue;
-        }
-        let d = norm(sub(c.p, q));
-        if d < bd {
+        let (dx, dy) = (c.p[0] - q[0], c.p[1] - q[1]);
+        let d = dx * dx + dy * dy;
+        if d < bd && !used[k] {
             bd = d;
             best = Some(k);
         }
@@ -264,8 +287,11 @@ fn seed_grid(cands: &[Candidate], s: usize, used: &mut [bool]) -> Option<Nodes> 
         .filter(|&(k, _)| k != s)
         .map(|(k, c)| (norm(sub(c.p, p0)), k))
         .collect();
-    near.sort_by(|a, b| a.0.total_cmp(&b.0));
-    near.truncate(8);
+    if near.len() > 8 {
+        near.select_nth_unstable_by(8, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        near.truncate(8);
+    }
+    near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     let &(da, a) = near.first()?;
     let va = sub(cands[a].p, p0);
     let &(db, b) = near.iter().skip(1).find(|&&(d, k)| {
@@ -574,9 +600,9 @@ pub fn find_chessboard(
         return Err(KernelError::invalid("image", "must not be empty"));
     }
     let gray = if img.channels() == 1 {
-        img.clone()
+        std::borrow::Cow::Borrowed(img)
     } else {
-        img.to_gray_mean()
+        std::borrow::Cow::Owned(img.to_gray_mean())
     };
     let n = params.cols * params.rows;
     for sigma in [params.sigma, 2.0 * params.sigma] {

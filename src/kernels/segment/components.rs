@@ -21,8 +21,13 @@
 //! `ref - lower <= I(q) <= ref + upper`, where `ref` is `I(seed)` for a fixed range and `I(p)`
 //! (the neighbour already in the region) for a floating range.
 
+use std::mem::MaybeUninit;
+
 use rayon::prelude::*;
 
+use crate::kernels::fresh::Fresh;
+
+use crate::kernels::image8::Image8;
 use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError, Stop};
 
@@ -75,21 +80,24 @@ struct Run {
     x1: u32,
 }
 
-fn find(parent: &mut [u32], mut i: u32) -> u32 {
-    while parent[i as usize] != i {
-        let p = parent[i as usize];
-        parent[i as usize] = parent[p as usize];
+/// The root of run `i`, with path halving. `parent` holds runs `offset..` (entries are run
+/// indices, not slice positions), so the two halves of the image can be unioned apart.
+fn find(parent: &mut [u32], offset: u32, mut i: u32) -> u32 {
+    let at = |i: u32| (i - offset) as usize;
+    while parent[at(i)] != i {
+        let p = parent[at(i)];
+        parent[at(i)] = parent[at(p)];
         i = p;
     }
     i
 }
 
-fn union(parent: &mut [u32], a: u32, b: u32) {
-    let (ra, rb) = (find(parent, a), find(parent, b));
+fn union(parent: &mut [u32], offset: u32, a: u32, b: u32) {
+    let (ra, rb) = (find(parent, offset, a), find(parent, offset, b));
     // The smaller index is the root: runs are in raster order, so a root is its set's first run.
     match ra.cmp(&rb) {
-        std::cmp::Ordering::Less => parent[rb as usize] = ra,
-        std::cmp::Ordering::Greater => parent[ra as usize] = rb,
+        std::cmp::Ordering::Less => parent[(rb - offset) as usize] = ra,
+        std::cmp::Ordering::Greater => parent[(ra - offset) as usize] = rb,
         std::cmp::Ordering::Equal => {}
     }
 }
@@ -125,115 +133,128 @@ pub fn connected_components(
     if width >= u32::MAX as usize || height >= u32::MAX as usize {
         return Err(KernelError::invalid("image", "is too large"));
     }
-    // 1. Runs of each row.
-    let rows: Vec<Vec<Run>> = mask
-        .par_chunks(width)
+    // 1. Runs of each row, bands of rows in parallel.
+    let band = height
+        .div_ceil(rayon::current_num_threads().max(1) * 4)
+        .max(1);
+    let bands: Vec<(Vec<usize>, Vec<Run>)> = mask
+        .par_chunks(width * band)
         .enumerate()
-        .map(|(y, row)| {
+        .map(|(b, rows)| {
+            let mut starts = Vec::with_capacity(rows.len() / width);
             let mut runs = Vec::new();
-            let mut x = 0;
-            while x < width {
-                if row[x] == 0 {
-                    x += 1;
-                    continue;
-                }
-                let x0 = x;
-                while x < width && row[x] != 0 {
-                    x += 1;
-                }
-                runs.push(Run {
-                    y: y as u32,
-                    x0: x0 as u32,
-                    x1: x as u32,
-                });
+            for (k, row) in rows.chunks_exact(width).enumerate() {
+                starts.push(runs.len());
+                row_runs(row, (b * band + k) as u32, &mut runs);
             }
-            runs
+            (starts, runs)
         })
         .collect();
     stop.check()?;
     let mut row_start = Vec::with_capacity(height + 1);
-    let mut runs = Vec::new();
-    for r in rows {
-        row_start.push(runs.len());
+    let mut runs = Vec::with_capacity(bands.iter().map(|b| b.1.len()).sum());
+    for (starts, r) in bands {
+        row_start.extend(starts.iter().map(|s| s + runs.len()));
         runs.extend(r);
     }
     row_start.push(runs.len());
     if runs.len() >= u32::MAX as usize {
         return Err(KernelError::invalid("image", "has too many runs"));
     }
-    // 2. Union of runs touching across rows: [a0, a1) and [b0, b1) touch when they overlap
-    //    (4 neighbours) or overlap after widening by one column (8 neighbours).
+    // 2. Union of runs touching across rows, the two halves of the rows in parallel and then
+    //    the seam between them. Every set's root is its smallest run (see `union`), whatever
+    //    the order of the unions, so the split does not change the sets or their roots.
     let slack = u32::from(connectivity == Connectivity::Eight);
     let mut parent: Vec<u32> = (0..runs.len() as u32).collect();
-    for y in 1..height {
-        let (mut i, ie) = (row_start[y - 1], row_start[y]);
-        let (mut j, je) = (row_start[y], row_start[y + 1]);
-        while i < ie && j < je {
-            let (a, b) = (runs[i], runs[j]);
-            if a.x0 < b.x1 + slack && b.x0 < a.x1 + slack {
-                union(&mut parent, i as u32, j as u32);
-            }
-            // Advance the run that ends first.
-            if a.x1 < b.x1 {
-                i += 1;
-            } else {
-                j += 1;
-            }
-        }
-        if y % 256 == 0 {
-            stop.check()?;
-        }
+    let mid = height / 2;
+    {
+        let (top, bottom) = parent.split_at_mut(row_start[mid]);
+        let (runs, row_start) = (&runs, &row_start);
+        let (a, b) = rayon::join(
+            || union_rows(top, 0, runs, row_start, 1..mid, slack, stop),
+            || {
+                union_rows(
+                    bottom,
+                    row_start[mid],
+                    runs,
+                    row_start,
+                    mid + 1..height,
+                    slack,
+                    stop,
+                )
+            },
+        );
+        a?;
+        b?;
     }
-    // 3. Number the sets: by first run (4) or by first 2 x 2 block (8).
-    let mut root_of = vec![0u32; runs.len()];
-    let mut roots: Vec<u32> = Vec::new();
-    for i in 0..runs.len() as u32 {
-        let r = find(&mut parent, i);
-        root_of[i as usize] = r;
-        if r == i {
-            roots.push(i);
-        }
+    if mid > 0 {
+        union_rows(&mut parent, 0, &runs, &row_start, mid..mid + 1, slack, stop)?;
     }
+    // 3. Each run's root: parents only point to smaller runs, so one forward pass resolves all.
+    let mut root_of = parent;
+    for i in 0..root_of.len() {
+        let p = root_of[i] as usize;
+        root_of[i] = root_of[p];
+    }
+    // 4. Number the sets in the order of their first run (4) or first 2 x 2 block (8).
     let mut label_of_root = vec![0u32; runs.len()];
-    match connectivity {
-        Connectivity::Four => {
-            for (k, &r) in roots.iter().enumerate() {
-                label_of_root[r as usize] = k as u32 + 1;
-            }
+    let mut count = 0u32;
+    let mut visit = |i: usize| {
+        let r = root_of[i] as usize;
+        if label_of_root[r] == 0 {
+            count += 1;
+            label_of_root[r] = count;
         }
+    };
+    match connectivity {
+        Connectivity::Four => (0..runs.len()).for_each(&mut visit),
         Connectivity::Eight => {
-            // Key of a set: its smallest (y / 2, x / 2) block, as one u64.
-            let mut key = vec![u64::MAX; runs.len()];
-            for (i, run) in runs.iter().enumerate() {
-                let k = (u64::from(run.y >> 1) << 32) | u64::from(run.x0 >> 1);
-                let r = root_of[i] as usize;
-                key[r] = key[r].min(k);
-            }
-            let mut order = roots.clone();
-            order.sort_unstable_by_key(|&r| key[r as usize]);
-            for (k, &r) in order.iter().enumerate() {
-                label_of_root[r as usize] = k as u32 + 1;
+            // Block row k holds pixel rows 2k and 2k + 1; their runs, merged by x0 / 2, come
+            // in block order (runs starting in one block are 8-connected: one set).
+            for y in (0..height).step_by(2) {
+                let (mut i, ie) = (row_start[y], row_start[y + 1]);
+                let (mut j, je) = if y + 1 < height {
+                    (row_start[y + 1], row_start[y + 2])
+                } else {
+                    (ie, ie)
+                };
+                while i < ie || j < je {
+                    if j == je || (i < ie && runs[i].x0 >> 1 <= runs[j].x0 >> 1) {
+                        visit(i);
+                        i += 1;
+                    } else {
+                        visit(j);
+                        j += 1;
+                    }
+                }
             }
         }
     }
     stop.check()?;
-    // 4. Paint, row by row in parallel.
-    let mut labels = vec![0u32; width * height];
+    let label = |i: usize| label_of_root[root_of[i] as usize];
+    // 5. Paint, bands of rows in parallel, every pixel written once.
+    let mut labels = Fresh::<u32>::new(width * height);
     labels
         .par_chunks_mut(width)
         .enumerate()
         .for_each(|(y, row)| {
+            let mut x = 0;
             for i in row_start[y]..row_start[y + 1] {
                 let r = runs[i];
-                let l = label_of_root[root_of[i] as usize];
-                row[r.x0 as usize..r.x1 as usize].fill(l);
+                let (x0, x1) = (r.x0 as usize, r.x1 as usize);
+                row[x..x0].fill(MaybeUninit::new(0));
+                row[x0..x1].fill(MaybeUninit::new(label(i)));
+                x = x1;
             }
+            row[x..].fill(MaybeUninit::new(0));
         });
-    // 5. Statistics from the runs.
-    let count = roots.len();
+    // SAFETY: every row was written whole above (the gaps between runs, the runs, the tail).
+    let labels = unsafe { labels.assume_init() };
+    // 6. Statistics from the runs.
+    let count = count as usize;
     let mut acc = vec![(0u64, usize::MAX, usize::MAX, 0usize, 0usize, 0f64, 0f64); count];
     for (i, r) in runs.iter().enumerate() {
-        let a = &mut acc[label_of_root[root_of[i] as usize] as usize - 1];
+        let a = &mut acc[label(i) as usize - 1];
         let n = u64::from(r.x1 - r.x0);
         a.0 += n;
         a.1 = a.1.min(r.x0 as usize);
@@ -261,6 +282,137 @@ pub fn connected_components(
         count,
         stats,
     })
+}
+
+/// Appends the foreground runs of `row` (row `y`) to `out`. The bytes are read 64 at a time
+/// into a bit mask of the non-zero ones, and the runs are read off its bit transitions, so the
+/// cost is per run, not per pixel.
+fn row_runs(row: &[u8], y: u32, out: &mut Vec<Run>) {
+    let mut open: Option<u32> = None;
+    for (c, chunk) in row.chunks(64).enumerate() {
+        let base = (c * 64) as u32;
+        let n = chunk.len() as u32;
+        let mut bits = 0u64;
+        for (i, &b) in chunk.iter().enumerate() {
+            bits |= u64::from(b != 0) << i;
+        }
+        // Bits at and above `n` are 0 in `bits`, so a run open at the chunk's end of a short
+        // (last) chunk ends at `n`.
+        let mut x = 0u32;
+        loop {
+            match open {
+                Some(start) => {
+                    let rest = (!bits).checked_shr(x).unwrap_or(0);
+                    if rest == 0 {
+                        break;
+                    }
+                    let e = x + rest.trailing_zeros();
+                    out.push(Run {
+                        y,
+                        x0: start,
+                        x1: base + e,
+                    });
+                    open = None;
+                    x = e;
+                }
+                None => {
+                    let rest = bits.checked_shr(x).unwrap_or(0);
+                    if rest == 0 {
+                        break;
+                    }
+                    let s = x + rest.trailing_zeros();
+                    open = Some(base + s);
+                    x = s;
+                }
+            }
+            if x >= n {
+                break;
+            }
+        }
+    }
+    if let Some(start) = open {
+        out.push(Run {
+            y,
+            x0: start,
+            x1: row.len() as u32,
+        });
+    }
+}
+
+/// Unions the runs touching across rows `y - 1` and `y` for `y` in `rows`: `[a0, a1)` and
+/// `[b0, b1)` touch when they overlap (4 neighbours) or overlap after widening by one column
+/// (`slack` 1: 8 neighbours). `parent` holds the runs from index `offset` on.
+fn union_rows(
+    parent: &mut [u32],
+    offset: usize,
+    runs: &[Run],
+    row_start: &[usize],
+    rows: std::ops::Range<usize>,
+    slack: u32,
+    stop: Stop<'_>,
+) -> Result<(), KernelError> {
+    let o = offset as u32;
+    for y in rows {
+        let (mut i, ie) = (row_start[y - 1], row_start[y]);
+        let (mut j, je) = (row_start[y], row_start[y + 1]);
+        while i < ie && j < je {
+            let (a, b) = (runs[i], runs[j]);
+            if a.x0 < b.x1 + slack && b.x0 < a.x1 + slack {
+                union(parent, o, i as u32, j as u32);
+            }
+            // Advance the run that ends first.
+            if a.x1 < b.x1 {
+                i += 1;
+            } else {
+                j += 1;
+            }
+        }
+        if y % 256 == 0 {
+            stop.check()?;
+        }
+    }
+    Ok(())
+}
+
+/// The foreground mask [`connected_components`] labels: 1 where a pixel's value (the mean of
+/// its first three channels, in `f32` as summed left to right) is above `threshold`, else 0.
+pub fn threshold_mask(img: &Image, threshold: f32) -> Vec<u8> {
+    let c = img.channels();
+    let k = c.min(3);
+    let mut out = vec![0u8; img.pixels()];
+    out.par_chunks_mut(1 << 14)
+        .zip(img.data().par_chunks(c << 14))
+        .for_each(|(o, px)| {
+            for (m, p) in o.iter_mut().zip(px.chunks_exact(c)) {
+                *m = u8::from(p[..k].iter().sum::<f32>() / k as f32 > threshold);
+            }
+        });
+    out
+}
+
+/// [`threshold_mask`] of an 8-bit image, equal to that of its `f32` image (bytes `k / 255`).
+pub fn threshold_mask8(img: &Image8, threshold: f32) -> Vec<u8> {
+    let c = img.channels();
+    let k = c.min(3);
+    let unit: [f32; 256] = std::array::from_fn(|v| v as f32 / 255.0);
+    // One channel: the test of each level, once.
+    let above: [u8; 256] = std::array::from_fn(|v| u8::from(unit[v] > threshold));
+    let mut out = vec![0u8; img.width() * img.height()];
+    out.par_chunks_mut(1 << 14)
+        .zip(img.data().par_chunks(c << 14))
+        .for_each(|(o, px)| {
+            if c == 1 {
+                for (m, &b) in o.iter_mut().zip(px) {
+                    *m = above[usize::from(b)];
+                }
+            } else {
+                for (m, p) in o.iter_mut().zip(px.chunks_exact(c)) {
+                    let sum = p[..k].iter().map(|&b| unit[usize::from(b)]).sum::<f32>();
+                    *m = u8::from(sum / k as f32 > threshold);
+                }
+            }
+        });
+    out
 }
 
 /// [`connected_components`] by breadth-first search from every unlabelled pixel in raster
@@ -354,8 +506,7 @@ pub struct FloodFill {
     pub stats: ComponentStats,
 }
 
-fn flood_check(img: &Image, p: &FloodParams) -> Result<(), KernelError> {
-    let (w, h) = img.dims();
+fn flood_check(w: usize, h: usize, p: &FloodParams) -> Result<(), KernelError> {
     if p.seed.0 >= w || p.seed.1 >= h {
         return Err(KernelError::invalid(
             "seed",
@@ -394,24 +545,142 @@ fn offsets(connectivity: Connectivity) -> &'static [(i64, i64)] {
     }
 }
 
-fn region_stats(mask: &[bool], w: usize) -> ComponentStats {
-    let (mut n, mut l, mut t, mut r, mut b, mut sx, mut sy) =
-        (0u64, usize::MAX, usize::MAX, 0, 0, 0.0, 0.0);
-    for (i, _) in mask.iter().enumerate().filter(|(_, m)| **m) {
-        let (x, y) = (i % w, i / w);
-        n += 1;
-        (l, t, r, b) = (l.min(x), t.min(y), r.max(x), b.max(y));
-        sx += x as f64;
-        sy += y as f64;
+/// Area, bounding box and centroid sums of a region, accumulated span by span.
+#[derive(Debug, Clone, Copy)]
+struct SpanStats {
+    area: u64,
+    left: usize,
+    top: usize,
+    right: usize,
+    bottom: usize,
+    sx: f64,
+    sy: f64,
+}
+
+impl SpanStats {
+    fn new() -> Self {
+        Self {
+            area: 0,
+            left: usize::MAX,
+            top: usize::MAX,
+            right: 0,
+            bottom: 0,
+            sx: 0.0,
+            sy: 0.0,
+        }
     }
-    ComponentStats {
-        area: n,
-        left: l,
-        top: t,
-        width: r - l + 1,
-        height: b - t + 1,
-        centroid: [sx / n as f64, sy / n as f64],
+
+    /// Adds the pixels `x0..=x1` of row `y`.
+    fn add(&mut self, y: usize, x0: usize, x1: usize) {
+        let n = (x1 - x0 + 1) as u64;
+        self.area += n;
+        self.left = self.left.min(x0);
+        self.right = self.right.max(x1);
+        self.top = self.top.min(y);
+        self.bottom = self.bottom.max(y);
+        self.sx += (x0 + x1) as f64 * n as f64 / 2.0;
+        self.sy += y as f64 * n as f64;
     }
+
+    fn finish(self) -> ComponentStats {
+        ComponentStats {
+            area: self.area,
+            left: self.left,
+            top: self.top,
+            width: self.right - self.left + 1,
+            height: self.bottom - self.top + 1,
+            centroid: [self.sx / self.area as f64, self.sy / self.area as f64],
+        }
+    }
+}
+
+/// Scan-line flood fill of the pixels reachable from `seed` (a pixel index) through
+/// neighbours `p -> q` with `joins(p, q)` (pixel indices of a `w x h` image, `p` already in the
+/// region).
+///
+/// The region grows by horizontal spans: a pixel that joins is extended left and right along
+/// its row while the next pixel joins from its horizontal neighbour, and the span is pushed; a
+/// popped span `[x0, x1]` on row `y` tries the pixels of rows `y - 1` and `y + 1` under it
+/// (`[x0 - 1, x1 + 1]` with 8 neighbours, from any span pixel touching them). Every region
+/// pixel lies in exactly one span, so each is tested a bounded number of times, along rows.
+fn scanline_fill<J: Fn(usize, usize) -> bool + Copy>(
+    w: usize,
+    h: usize,
+    seed: usize,
+    connectivity: Connectivity,
+    joins: J,
+    stop: Stop<'_>,
+) -> Result<FloodFill, KernelError> {
+    let mut mask = vec![false; w * h];
+    let mut stats = SpanStats::new();
+    let (sx, sy) = (seed % w, seed / w);
+    let (x0, x1) = grow(&mut mask[sy * w..(sy + 1) * w], sy * w, sx, joins);
+    stats.add(sy, x0, x1);
+    let mut stack = vec![(sy, x0, x1)];
+    let diagonal = usize::from(connectivity == Connectivity::Eight);
+    let mut popped = 0usize;
+    while let Some((y, x0, x1)) = stack.pop() {
+        popped += 1;
+        if popped.is_multiple_of(4096) {
+            stop.check()?;
+        }
+        let (prow, lo, hi) = (
+            y * w,
+            x0.saturating_sub(diagonal),
+            (x1 + diagonal).min(w - 1),
+        );
+        for ny in [y.wrapping_sub(1), y + 1] {
+            if ny >= h {
+                continue;
+            }
+            let row = ny * w;
+            let m = &mut mask[row..row + w];
+            let mut x = lo;
+            while x <= hi {
+                let reached = !m[x]
+                    && if diagonal == 0 {
+                        joins(prow + x, row + x)
+                    } else {
+                        (x.max(x0 + 1) - 1..=(x + 1).min(x1)).any(|px| joins(prow + px, row + x))
+                    };
+                if reached {
+                    let (s0, s1) = grow(m, row, x, joins);
+                    stats.add(ny, s0, s1);
+                    stack.push((ny, s0, s1));
+                    x = s1 + 1;
+                } else {
+                    x += 1;
+                }
+            }
+        }
+    }
+    Ok(FloodFill {
+        mask,
+        stats: stats.finish(),
+    })
+}
+
+/// Marks pixel `x` of a row (`m`, the row's mask; `row`, the index of its first pixel), which
+/// joins, and extends it left and right while the next pixel joins from the previous one;
+/// returns the span `[x0, x1]`.
+#[inline(always)]
+fn grow<J: Fn(usize, usize) -> bool>(
+    m: &mut [bool],
+    row: usize,
+    x: usize,
+    joins: J,
+) -> (usize, usize) {
+    m[x] = true;
+    let (mut x0, mut x1) = (x, x);
+    while x0 > 0 && !m[x0 - 1] && joins(row + x0, row + x0 - 1) {
+        x0 -= 1;
+        m[x0] = true;
+    }
+    while x1 + 1 < m.len() && !m[x1 + 1] && joins(row + x1, row + x1 + 1) {
+        x1 += 1;
+        m[x1] = true;
+    }
+    (x0, x1)
 }
 
 /// Flood fill from `params.seed` (see the module documentation); the seed is always inside.
@@ -420,46 +689,104 @@ pub fn flood_fill(
     params: &FloodParams,
     stop: Stop<'_>,
 ) -> Result<FloodFill, KernelError> {
-    flood_check(img, params)?;
     let (w, h) = img.dims();
+    flood_check(w, h, params)?;
     let ch = img.channels();
-    let px = |i: usize| &img.data()[i * ch..(i + 1) * ch];
+    let d = img.data();
+    let px = |i: usize| &d[i * ch..(i + 1) * ch];
     let seed = params.seed.1 * w + params.seed.0;
-    let mut mask = vec![false; w * h];
-    mask[seed] = true;
-    let mut stack = vec![seed];
-    let offs = offsets(params.connectivity);
-    let mut popped = 0usize;
-    while let Some(p) = stack.pop() {
-        popped += 1;
-        if popped.is_multiple_of(65536) {
-            stop.check()?;
+    let (lower, upper) = (params.lower, params.upper);
+    match params.range {
+        FloodRange::Fixed => {
+            let reference = px(seed);
+            scanline_fill(
+                w,
+                h,
+                seed,
+                params.connectivity,
+                |_, q| within(reference, px(q), lower, upper),
+                stop,
+            )
         }
-        let reference = match params.range {
-            FloodRange::Fixed => px(seed),
-            FloodRange::Floating => px(p),
-        };
-        let (x, y) = ((p % w) as i64, (p / w) as i64);
-        for &(dx, dy) in offs {
-            let (qx, qy) = (x + dx, y + dy);
-            if qx < 0 || qy < 0 || qx >= w as i64 || qy >= h as i64 {
-                continue;
-            }
-            let q = qy as usize * w + qx as usize;
-            if !mask[q] && within(reference, px(q), params.lower, params.upper) {
-                mask[q] = true;
-                stack.push(q);
-            }
-        }
+        FloodRange::Floating => scanline_fill(
+            w,
+            h,
+            seed,
+            params.connectivity,
+            |p, q| within(px(p), px(q), lower, upper),
+            stop,
+        ),
     }
-    let stats = region_stats(&mask, w);
-    Ok(FloodFill { mask, stats })
+}
+
+/// [`flood_fill`] on an 8-bit image, with the same answer as on its `f32` image (bytes
+/// `k / 255`): the test `ref - lower <= v <= ref + upper` is evaluated once in `f32` for every
+/// pair of levels, which gives for each reference level `r` the interval of levels `v` that
+/// pass (the test is monotone in `v`), so each pixel test is two byte comparisons a channel.
+pub fn flood_fill8(
+    img: &Image8,
+    params: &FloodParams,
+    stop: Stop<'_>,
+) -> Result<FloodFill, KernelError> {
+    let (w, h, ch) = (img.width(), img.height(), img.channels());
+    flood_check(w, h, params)?;
+    let unit = |k: usize| k as f32 / 255.0;
+    // passes[r] = [lo, hi]: the levels v with `within(r, v)`; lo > hi when there are none.
+    let passes: [[u8; 2]; 256] = std::array::from_fn(|r| {
+        let ok = |v: usize| within(&[unit(r)], &[unit(v)], params.lower, params.upper);
+        match (0..256).find(|&v| ok(v)) {
+            Some(lo) => {
+                let hi = (lo..256).take_while(|&v| ok(v)).last().unwrap_or(lo);
+                [lo as u8, hi as u8]
+            }
+            None => [1, 0],
+        }
+    });
+    let d = img.data();
+    let seed = params.seed.1 * w + params.seed.0;
+    let test = |r: u8, v: u8| {
+        let [lo, hi] = passes[usize::from(r)];
+        v >= lo && v <= hi
+    };
+    let conn = params.connectivity;
+    match (params.range, ch) {
+        (FloodRange::Fixed, _) => {
+            let reference = &d[seed * ch..(seed + 1) * ch];
+            scanline_fill(
+                w,
+                h,
+                seed,
+                conn,
+                |_, q| {
+                    reference
+                        .iter()
+                        .zip(&d[q * ch..(q + 1) * ch])
+                        .all(|(&r, &v)| test(r, v))
+                },
+                stop,
+            )
+        }
+        (FloodRange::Floating, 1) => scanline_fill(w, h, seed, conn, |p, q| test(d[p], d[q]), stop),
+        (FloodRange::Floating, _) => scanline_fill(
+            w,
+            h,
+            seed,
+            conn,
+            |p, q| {
+                d[p * ch..(p + 1) * ch]
+                    .iter()
+                    .zip(&d[q * ch..(q + 1) * ch])
+                    .all(|(&r, &v)| test(r, v))
+            },
+            stop,
+        ),
+    }
 }
 
 /// [`flood_fill`] by sweeping the image until no pixel joins: slow, obviously right, for tests.
 pub fn flood_fill_reference(img: &Image, params: &FloodParams) -> Result<Vec<bool>, KernelError> {
-    flood_check(img, params)?;
     let (w, h) = img.dims();
+    flood_check(w, h, params)?;
     let ch = img.channels();
     let px = |i: usize| &img.data()[i * ch..(i + 1) * ch];
     let seed = params.seed.1 * w + params.seed.0;

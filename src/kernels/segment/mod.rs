@@ -29,7 +29,7 @@ mod tests;
 
 pub use components::{
     ComponentStats, Components, Connectivity, FloodFill, FloodParams, FloodRange,
-    connected_components, flood_fill,
+    connected_components, flood_fill, flood_fill8, threshold_mask, threshold_mask8,
 };
 pub use graphcut::{GraphCut, GraphCutParams, Seeds, graph_cut};
 pub use slic::{SlicParams, Superpixels, boundary_mask, overlay, slic};

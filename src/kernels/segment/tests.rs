@@ -3,6 +3,7 @@ use super::graphcut::ColorModel;
 use super::maxflow::{GraphBuilder, dinic_maxflow};
 use super::slic::{slic_reference, testing};
 use super::*;
+use crate::kernels::image8::Image8;
 use crate::kernels::testutil::{normal, rng, uniform};
 use crate::kernels::{Image, Stop};
 
@@ -244,8 +245,20 @@ fn components_match_the_reference_and_their_stats() {
         (1, 9, 50, 3),
         (9, 1, 50, 4),
         (40, 40, 70, 5),
+        // Rows around and across the 64-pixel words of the run finder, odd heights.
+        (63, 5, 50, 6),
+        (64, 7, 90, 7),
+        (65, 33, 60, 8),
+        (130, 21, 97, 9),
+        (200, 3, 3, 10),
+        (129, 2, 100, 11),
     ] {
-        let mask = random_mask(w, h, d, seed);
+        // Any non-zero byte is foreground.
+        let mask: Vec<u8> = random_mask(w, h, d, seed)
+            .iter()
+            .enumerate()
+            .map(|(i, &m)| m * (1 + (i * 37 % 255) as u8))
+            .collect();
         for conn in [Connectivity::Four, Connectivity::Eight] {
             let c = connected_components(&mask, w, h, conn, Stop::never()).unwrap();
             let r = connected_components_reference(&mask, w, h, conn);
@@ -270,6 +283,25 @@ fn components_match_the_reference_and_their_stats() {
     let empty = connected_components(&[0; 12], 4, 3, Connectivity::Eight, Stop::never()).unwrap();
     assert_eq!((empty.count, empty.labels), (0, vec![0; 12]));
     assert!(connected_components(&[0; 11], 4, 3, Connectivity::Eight, Stop::never()).is_err());
+}
+
+#[test]
+fn threshold_mask8_equals_the_f32_mask_of_its_bytes() {
+    let mut u = uniform(3);
+    for ch in 1..=4 {
+        let bytes: Vec<u8> = (0..23 * 7 * ch).map(|_| (256.0 * u()) as u8).collect();
+        let img8 = Image8::from_vec(23, 7, ch, bytes).unwrap();
+        let img = img8.to_f32();
+        for t in [-1.0, 0.0, 0.5, 100.0 / 255.0, 0.999, 1.0] {
+            let m = threshold_mask8(&img8, t);
+            assert_eq!(m, threshold_mask(&img, t), "{ch} channels, threshold {t}");
+            // The documented rule, directly.
+            let k = ch.min(3);
+            for (i, px) in img.data().chunks_exact(ch).enumerate() {
+                assert_eq!(m[i], u8::from(px[..k].iter().sum::<f32>() / k as f32 > t));
+            }
+        }
+    }
 }
 
 #[test]
@@ -324,6 +356,93 @@ fn flood_fill_matches_the_reference() {
     )
     .unwrap_err();
     assert!(e.to_string().starts_with("seed:"));
+}
+
+#[test]
+fn flood_fill8_equals_the_f32_fill_of_its_bytes() {
+    let mut u = uniform(5);
+    for (w, h, ch) in [(1, 1, 1), (37, 23, 1), (29, 31, 3), (64, 3, 2)] {
+        // Smooth ramps plus noise, so regions have ragged borders and holes.
+        let bytes: Vec<u8> = (0..w * h * ch)
+            .map(|i| {
+                let (x, y) = ((i / ch) % w, (i / ch) / w);
+                ((x * 3 + y * 2) as f32 + 12.0 * u()) as u8
+            })
+            .collect();
+        let img8 = Image8::from_vec(w, h, ch, bytes).unwrap();
+        let img = img8.to_f32();
+        for range in [FloodRange::Fixed, FloodRange::Floating] {
+            for conn in [Connectivity::Four, Connectivity::Eight] {
+                // Level steps of exactly k / 255 sit on the f32 test's rounding edge.
+                for (lo, up) in [
+                    (0.0, 0.0),
+                    (4.0 / 255.0, 4.0 / 255.0),
+                    (0.03, 0.001),
+                    (0.0, 9.0 / 255.0),
+                    (2.0, 2.0),
+                ] {
+                    let p = FloodParams {
+                        seed: (w / 2, h / 3),
+                        lower: lo,
+                        upper: up,
+                        connectivity: conn,
+                        range,
+                    };
+                    let a = flood_fill8(&img8, &p, Stop::never()).unwrap();
+                    let b = flood_fill(&img, &p, Stop::never()).unwrap();
+                    let r = flood_fill_reference(&img, &p).unwrap();
+                    assert_eq!(a.mask, r, "{w}x{h}x{ch} {range:?} {conn:?} {lo} {up}");
+                    assert_eq!(a, b);
+                }
+            }
+        }
+    }
+    let bad = FloodParams {
+        seed: (3, 0),
+        lower: 0.1,
+        upper: 0.1,
+        connectivity: Connectivity::Four,
+        range: FloodRange::Fixed,
+    };
+    let e = flood_fill8(&Image8::filled(3, 2, 1, 0), &bad, Stop::never()).unwrap_err();
+    assert!(e.to_string().starts_with("seed:"));
+}
+
+#[test]
+fn flood_fill_stats_match_its_mask() {
+    let mut u = uniform(8);
+    let img = Image::from_fn(41, 27, 1, |x, y, _| {
+        (((x as f32 - 20.0).powi(2) + (y as f32 - 13.0).powi(2)).sqrt() * 0.03 + 0.02 * u()).fract()
+    });
+    for conn in [Connectivity::Four, Connectivity::Eight] {
+        let p = FloodParams {
+            seed: (20, 13),
+            lower: 0.04,
+            upper: 0.04,
+            connectivity: conn,
+            range: FloodRange::Floating,
+        };
+        let f = flood_fill(&img, &p, Stop::never()).unwrap();
+        let pts: Vec<(usize, usize)> = (0..41 * 27)
+            .filter(|&i| f.mask[i])
+            .map(|i| (i % 41, i / 41))
+            .collect();
+        let n = pts.len() as f64;
+        assert_eq!(f.stats.area as usize, pts.len());
+        assert_eq!(f.stats.left, pts.iter().map(|p| p.0).min().unwrap());
+        assert_eq!(f.stats.top, pts.iter().map(|p| p.1).min().unwrap());
+        assert_eq!(
+            f.stats.left + f.stats.width - 1,
+            pts.iter().map(|p| p.0).max().unwrap()
+        );
+        assert_eq!(
+            f.stats.top + f.stats.height - 1,
+            pts.iter().map(|p| p.1).max().unwrap()
+        );
+        let cx = pts.iter().map(|p| p.0 as f64).sum::<f64>() / n;
+        let cy = pts.iter().map(|p| p.1 as f64).sum::<f64>() / n;
+        assert!((f.stats.centroid[0] - cx).abs() < 1e-9 && (f.stats.centroid[1] - cy).abs() < 1e-9);
+    }
 }
 
 /// A random graph: `(n, tweights, edges)`.
