@@ -254,6 +254,12 @@ def later_rows(row):
         {"image_a": {"data": graf1}, "image_b": {"data": graf3}, "model": "homography"},
         cv_match, "ORB(4000) + BFMatcher + cv2.findHomography")
 
+    c1, c3 = (cv2.imread(os.path.join(graf, f), cv2.IMREAD_COLOR) for f in ("graf1.png", "graf3.png"))
+    stitcher = cv2.Stitcher_create(cv2.Stitcher_PANORAMA)
+    row("stitch two views, graf 1 + 3", "/v1/geometry/stitch",
+        {"images": [{"data": graf1}, {"data": graf3}]},
+        lambda: stitcher.stitch([c1, c3]), "cv2.Stitcher (panorama)", 3)
+
     calib = data_dir("opencv-calibration")
     nums = ["01", "02", "03", "04", "05", "06", "07", "08", "09", "11", "12", "13", "14"]
     jpegs = [os.path.join(calib, f"left{n}.jpg") for n in nums]
