@@ -29,6 +29,7 @@ pub use rustfft::num_complex::Complex32;
 use rustfft::{Fft, FftDirection, FftPlanner};
 
 use crate::kernels::disjoint::DisjointPtr;
+use crate::kernels::fresh::Fresh;
 
 /// Forward or inverse transform.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -169,6 +170,53 @@ fn rows(data: &mut [Complex32], len: usize, direction: Direction) {
     );
 }
 
+/// Distance between the columns of a block in the column pass's scratch: the column length
+/// plus 8 complex values (64 bytes), so that the columns of a block do not all fall on one cache
+/// set, as a power-of-two stride (8 KiB for 1024 rows) would make them.
+#[inline]
+pub fn column_stride(h: usize) -> usize {
+    h + 8
+}
+
+/// Gathers columns `x0 .. x0 + nb` of the `w`-wide row-major plane at `plane` (`h` rows) into
+/// `buf`, column `i` at `buf[i * column_stride(h) ..][..h]`.
+///
+/// # Safety
+/// Those columns of every row must be inside the plane and not written by anyone meanwhile.
+#[inline(always)]
+unsafe fn gather_block(
+    plane: *const Complex32,
+    w: usize,
+    h: usize,
+    x0: usize,
+    nb: usize,
+    buf: &mut [Complex32],
+) {
+    let stride = column_stride(h);
+    for y in 0..h {
+        // SAFETY: the caller's guarantee.
+        let seg = unsafe { std::slice::from_raw_parts(plane.add(y * w + x0), nb) };
+        for (i, &z) in seg.iter().enumerate() {
+            buf[i * stride + y] = z;
+        }
+    }
+}
+
+/// Transforms columns `0 .. nb` of a block gathered by [`gather_block`].
+#[inline(always)]
+fn transform_block(
+    fft: &dyn Fft<f32>,
+    h: usize,
+    nb: usize,
+    buf: &mut [Complex32],
+    scratch: &mut [Complex32],
+) {
+    let stride = column_stride(h);
+    for i in 0..nb {
+        fft.process_with_scratch(&mut buf[i * stride..i * stride + h], scratch);
+    }
+}
+
 /// Transforms every column (length `h`) of a `w x h` row-major plane in place, blocks of
 /// [`COLUMN_BLOCK`] columns in parallel.
 fn columns(data: &mut [Complex32], w: usize, h: usize, direction: Direction) {
@@ -178,37 +226,71 @@ fn columns(data: &mut [Complex32], w: usize, h: usize, direction: Direction) {
     }
     let fft = plan(h, direction);
     let scratch_len = fft.get_inplace_scratch_len();
+    let stride = column_stride(h);
     // Each block touches only its own columns.
     let plane = DisjointPtr::new(data);
     let blocks = w.div_ceil(COLUMN_BLOCK);
     (0..blocks).into_par_iter().for_each_init(
         || {
             (
-                vec![Complex32::default(); COLUMN_BLOCK * h],
+                vec![Complex32::default(); COLUMN_BLOCK * stride],
                 vec![Complex32::default(); scratch_len],
             )
         },
         |(buf, scratch), b| {
             let x0 = b * COLUMN_BLOCK;
             let nb = COLUMN_BLOCK.min(w - x0);
-            let buf = &mut buf[..nb * h];
-            for y in 0..h {
-                // SAFETY: columns x0 .. x0 + nb of row y lie inside `data` and belong to this
-                // block alone.
-                let seg = unsafe { std::slice::from_raw_parts(plane.get().add(y * w + x0), nb) };
-                for (i, &z) in seg.iter().enumerate() {
-                    buf[i * h + y] = z;
-                }
-            }
-            fft.process_with_scratch(buf, scratch);
+            // SAFETY: columns x0 .. x0 + nb of every row lie inside `data` and belong to this
+            // block alone.
+            unsafe { gather_block(plane.get(), w, h, x0, nb, buf) };
+            transform_block(&*fft, h, nb, buf, scratch);
             for y in 0..h {
                 // SAFETY: as above.
                 let seg =
                     unsafe { std::slice::from_raw_parts_mut(plane.get().add(y * w + x0), nb) };
                 for (i, z) in seg.iter_mut().enumerate() {
-                    *z = buf[i * h + y];
+                    *z = buf[i * stride + y];
                 }
             }
+        },
+    );
+}
+
+/// The column pass of a forward 2-D transform without the write-back: every column of the
+/// `w x h` row-major plane `data` is transformed (blocks of [`COLUMN_BLOCK`] columns across the
+/// cores) and each block handed to `visit(state, x0, nb, buf)`, its column `i` (plane column
+/// `x0 + i`) at `buf[i * column_stride(h) ..][..h]` (the buffer may be changed: it is scratch).
+/// `state` is made by `init` once per rayon task, as `for_each_init` does.
+pub fn visit_column_blocks<S, I, V>(data: &[Complex32], w: usize, h: usize, init: I, visit: V)
+where
+    I: Fn() -> S + Sync + Send,
+    V: Fn(&mut S, usize, usize, &mut [Complex32]) + Sync + Send,
+{
+    assert_eq!(data.len(), w * h);
+    if w == 0 || h == 0 {
+        return;
+    }
+    let fft = plan(h, Direction::Forward);
+    let scratch_len = fft.get_inplace_scratch_len();
+    let stride = column_stride(h);
+    let blocks = w.div_ceil(COLUMN_BLOCK);
+    (0..blocks).into_par_iter().for_each_init(
+        || {
+            (
+                vec![Complex32::default(); COLUMN_BLOCK * stride],
+                vec![Complex32::default(); scratch_len],
+                init(),
+            )
+        },
+        |(buf, scratch, state), b| {
+            let x0 = b * COLUMN_BLOCK;
+            let nb = COLUMN_BLOCK.min(w - x0);
+            // SAFETY: columns x0 .. x0 + nb of every row lie inside `data`, which is only read.
+            unsafe { gather_block(data.as_ptr(), w, h, x0, nb, buf) };
+            if h > 1 {
+                transform_block(&*fft, h, nb, buf, scratch);
+            }
+            visit(state, x0, nb, buf);
         },
     );
 }
@@ -243,28 +325,48 @@ pub fn fft2(data: &mut [Complex32], w: usize, h: usize, direction: Direction) {
 /// [`half_width`]`(w)` values, `out[v * (w/2 + 1) + u] = X(u, v)` for `u <= w / 2`
 /// (unnormalised, as NumPy's `rfft2`).
 pub fn rfft2(plane: &[f32], w: usize, h: usize) -> Vec<Complex32> {
+    let mut out = rfft2_rows(plane, w, h);
+    columns(&mut out, half_width(w), h, Direction::Forward);
+    out
+}
+
+/// The row pass of [`rfft2`]: every row's real-input transform, `h` rows of
+/// [`half_width`]`(w)` values (the columns not transformed yet; [`visit_column_blocks`] does
+/// them). The output is written once (not zeroed first): each row is transformed into a
+/// per-task row and copied out.
+pub fn rfft2_rows(plane: &[f32], w: usize, h: usize) -> Vec<Complex32> {
     assert_eq!(plane.len(), w * h, "rfft2: buffer is not w x h");
     let hw = half_width(w);
-    let mut out = vec![Complex32::default(); hw * h];
     if w == 0 || h == 0 {
-        return out;
+        return vec![Complex32::default(); hw * h];
     }
     let fft = plan_real_forward(w);
     let batch = row_batch(w);
+    let mut out = Fresh::<Complex32>::new(hw * h);
     out.par_chunks_mut(hw * batch)
         .zip(plane.par_chunks(w * batch))
         .for_each_init(
-            || (vec![0.0f32; w], fft.make_scratch_vec()),
-            |(row, scratch), (dst, src)| {
+            || {
+                (
+                    vec![0.0f32; w],
+                    vec![Complex32::default(); hw],
+                    fft.make_scratch_vec(),
+                )
+            },
+            |(row, spec, scratch), (dst, src)| {
                 for (d, s) in dst.chunks_exact_mut(hw).zip(src.chunks_exact(w)) {
                     row.copy_from_slice(s);
-                    fft.process_with_scratch(row, d, scratch)
+                    fft.process_with_scratch(row, spec, scratch)
                         .expect("rfft2: buffer lengths match the plan");
+                    for (o, &z) in d.iter_mut().zip(spec.iter()) {
+                        o.write(z);
+                    }
                 }
             },
         );
-    columns(&mut out, hw, h, Direction::Forward);
-    out
+    // SAFETY: the bands cover the buffer (`hw * batch` each, the plane `w * batch`, both with
+    // `h` rows in all) and every row of `hw` values was written.
+    unsafe { out.assume_init() }
 }
 
 /// Inverse of [`rfft2`], normalised by `1/(WH)`: the real `w x h` plane whose half spectrum is
@@ -275,29 +377,35 @@ pub fn rfft2(plane: &[f32], w: usize, h: usize) -> Vec<Complex32> {
 pub fn irfft2(mut half: Vec<Complex32>, w: usize, h: usize) -> Vec<f32> {
     let hw = half_width(w);
     assert_eq!(half.len(), hw * h, "irfft2: buffer is not (w/2 + 1) x h");
-    let mut out = vec![0.0f32; w * h];
     if w == 0 || h == 0 {
-        return out;
+        return vec![0.0f32; w * h];
     }
     columns(&mut half, hw, h, Direction::Inverse);
     let fft = plan_real_inverse(w);
     let s = 1.0 / (w * h) as f32;
     let batch = row_batch(w);
+    // Written once (not zeroed first): each row is transformed into a per-task row, then
+    // scaled into the output.
+    let mut out = Fresh::<f32>::new(w * h);
     out.par_chunks_mut(w * batch)
         .zip(half.par_chunks_mut(hw * batch))
         .for_each_init(
-            || fft.make_scratch_vec(),
-            |scratch, (dst, src)| {
+            || (vec![0.0f32; w], fft.make_scratch_vec()),
+            |(row, scratch), (dst, src)| {
                 for (d, s_row) in dst.chunks_exact_mut(w).zip(src.chunks_exact_mut(hw)) {
-                    match fft.process_with_scratch(s_row, d, scratch) {
+                    match fft.process_with_scratch(s_row, row, scratch) {
                         Ok(()) | Err(FftError::InputValues(..)) => {}
                         Err(e) => panic!("irfft2: {e}"),
                     }
-                    d.iter_mut().for_each(|v| *v *= s);
+                    for (o, &v) in d.iter_mut().zip(row.iter()) {
+                        o.write(v * s);
+                    }
                 }
             },
         );
-    out
+    // SAFETY: the bands cover the buffer (`w * batch` each, `h` rows in all) and every row of
+    // `w` values was written.
+    unsafe { out.assume_init() }
 }
 
 /// The full `w x h` spectrum from a half spectrum of [`rfft2`] (Hermitian symmetry).

@@ -16,8 +16,6 @@
 
 use rayon::prelude::*;
 
-use std::mem::MaybeUninit;
-
 use crate::kernels::fft::{self, Complex32};
 use crate::kernels::fresh::Fresh;
 use crate::kernels::range::Range;
@@ -187,154 +185,238 @@ pub fn fast_ln_1p(x: f32) -> f32 {
     if u == f32::INFINITY { u } else { r }
 }
 
-/// `|z| * scale` and `ln(1 + |z|)` (the log image before its scaling) of one row of a half
-/// spectrum.
+/// The planes of one channel's spectrum, written by [`spectrum_plane`].
+struct PlaneSpectrum {
+    magnitude: Vec<f32>,
+    phase: Option<Vec<f32>>,
+    log_image: Option<Vec<f32>>,
+}
+
+/// `(|z| * scale, arg z)` in place (the phase only with `PHASE`, else 0) of the columns `0 ..
+/// nb` of a transformed block (column `i` at `buf[i * stride ..][..h]`), and with `LOG`
+/// `ln(1 + |z|)` at the same places of `logs`; returns the largest `ln(1 + |z|)` (0 without
+/// `LOG`).
 #[inline(always)]
-fn magnitude_row(src: &[Complex32], scale: f32, mag: &mut [f32], log: &mut [f32]) {
-    for ((z, m), l) in src.iter().zip(mag.iter_mut()).zip(log.iter_mut()) {
-        let r = (z.re * z.re + z.im * z.im).sqrt();
-        *m = r * scale;
-        *l = fast_ln_1p(r);
+fn polar_block<const PHASE: bool, const LOG: bool>(
+    buf: &mut [Complex32],
+    logs: &mut [f32],
+    nb: usize,
+    stride: usize,
+    h: usize,
+    scale: f32,
+) -> f32 {
+    let mut top = 0.0f32;
+    for i in 0..nb {
+        let col = &mut buf[i * stride..i * stride + h];
+        if LOG {
+            let log = &mut logs[i * stride..i * stride + h];
+            for (z, l) in col.iter_mut().zip(log.iter_mut()) {
+                let r = (z.re * z.re + z.im * z.im).sqrt();
+                let p = if PHASE { fast_atan2(z.im, z.re) } else { 0.0 };
+                let lv = fast_ln_1p(r);
+                *l = lv;
+                top = top.max(lv);
+                *z = Complex32::new(r * scale, p);
+            }
+        } else {
+            for z in col.iter_mut() {
+                let r = (z.re * z.re + z.im * z.im).sqrt();
+                let p = if PHASE { fast_atan2(z.im, z.re) } else { 0.0 };
+                *z = Complex32::new(r * scale, p);
+            }
+        }
+    }
+    top
+}
+
+/// `-q`, with `-pi` written as `pi` (the phase of a mirrored coefficient stays in `(-pi, pi]`).
+#[inline(always)]
+fn mirror_phase(q: f32) -> f32 {
+    let m = -q;
+    if m <= -std::f32::consts::PI {
+        std::f32::consts::PI
+    } else {
+        m
     }
 }
 
-/// `arg z` of one row of a half spectrum.
-#[inline(always)]
-fn phase_row(src: &[Complex32], ph: &mut [f32]) {
-    for (z, p) in src.iter().zip(ph.iter_mut()) {
-        *p = fast_atan2(z.im, z.re);
+/// Magnitude, phase and (unscaled) log of one `w x h` plane's normalised DFT.
+///
+/// The row pass of a real-input transform ([`fft::rfft2_rows`]) gives the half spectrum's rows;
+/// its column pass ([`fft::visit_column_blocks`]) hands over blocks of transformed columns `u <=
+/// w / 2`, whose magnitude and phase are computed there and written straight to their places
+/// in the full output planes, both the coefficient `(u, v)` and its mirror `(w - u, -v)`
+/// (`F(-u, -v) = conj F(u, v)`: same magnitude, negated phase) for `1 <= u <= w - (w/2 + 1)`,
+/// moved by the shift. The log values `ln(1 + |z|)` go to a half-size plane (their scale, the
+/// largest of them, is known only at the end), and a last pass writes the log image from it.
+fn spectrum_plane(
+    plane: &[f32],
+    w: usize,
+    h: usize,
+    params: &SpectrumParams,
+    isa: crate::kernels::cpu::Isa,
+) -> PlaneSpectrum {
+    use crate::kernels::disjoint::DisjointPtr;
+    use std::sync::Mutex;
+    let hw = fft::half_width(w);
+    let scale = 1.0 / (w * h) as f32;
+    let half = fft::rfft2_rows(plane, w, h);
+    let (dx, dy) = if params.shift { (w / 2, h / 2) } else { (0, 0) };
+    // Written once each below, so not zeroed first.
+    let mut mag = Fresh::<f32>::new(w * h);
+    let mut ph = Fresh::<f32>::new(if params.phase { w * h } else { 0 });
+    let mut hl = Fresh::<f32>::new(if params.log_image { hw * h } else { 0 });
+    let (pm, pp, pl) = (
+        DisjointPtr::new(mag.slots()),
+        DisjointPtr::new(ph.slots()),
+        DisjointPtr::new(hl.slots()),
+    );
+    let top = Mutex::new(0.0f32);
+    let stride = fft::column_stride(h);
+    let (want_phase, want_log) = (params.phase, params.log_image);
+    fft::visit_column_blocks(
+        &half,
+        hw,
+        h,
+        || {
+            vec![
+                0.0f32;
+                if want_log {
+                    fft::COLUMN_BLOCK * stride
+                } else {
+                    0
+                }
+            ]
+        },
+        |logs, x0, nb, buf| {
+            let block_top = isa.run(
+                #[inline(always)]
+                || match (want_phase, want_log) {
+                    (true, true) => polar_block::<true, true>(buf, logs, nb, stride, h, scale),
+                    (true, false) => polar_block::<true, false>(buf, logs, nb, stride, h, scale),
+                    (false, true) => polar_block::<false, true>(buf, logs, nb, stride, h, scale),
+                    (false, false) => polar_block::<false, false>(buf, logs, nb, stride, h, scale),
+                },
+            );
+            if want_log {
+                let mut g = top.lock().unwrap_or_else(|e| e.into_inner());
+                *g = g.max(block_top);
+            }
+            let (m, p, l) = (
+                pm.get().cast::<f32>(),
+                pp.get().cast::<f32>(),
+                pl.get().cast::<f32>(),
+            );
+            // Plane columns u = x0 + i; mirrored to w - u when 1 <= u <= w - hw.
+            let mirrored = (x0.max(1)..(x0 + nb).min(w - hw + 1)).len();
+            let first_mirror = x0.max(1);
+            for v in 0..h {
+                let oy = (v + dy) % h;
+                let my = ((h - v) % h + dy) % h;
+                for i in 0..nb {
+                    let u = x0 + i;
+                    let z = buf[i * stride + v];
+                    let o = oy * w + (u + dx) % w;
+                    // SAFETY: `(u, v)` is inside the plane and no other block has column u;
+                    // `o < w * h` (and `v * hw + u < hw * h`) index the planes asked for.
+                    unsafe {
+                        m.add(o).write(z.re);
+                        if want_phase {
+                            p.add(o).write(z.im);
+                        }
+                        if want_log {
+                            l.add(v * hw + u).write(logs[i * stride + v]);
+                        }
+                    }
+                }
+                for u in first_mirror..first_mirror + mirrored {
+                    let z = buf[(u - x0) * stride + v];
+                    let o = my * w + (w - u + dx) % w;
+                    // SAFETY: column w - u (w - hw < ... ) is the mirror of this block's column
+                    // u alone, and `o < w * h`.
+                    unsafe {
+                        m.add(o).write(z.re);
+                        if want_phase {
+                            p.add(o).write(mirror_phase(z.im));
+                        }
+                    }
+                }
+            }
+        },
+    );
+    drop(half);
+    // SAFETY: every column u <= w / 2 of every row was written at its place (and, for `1 <= u
+    // <= w - hw`, at its mirror's), which covers all `w` columns of the `h` rows of the planes
+    // asked for (the others are empty); `hl` got each `(u, v)` of the half.
+    let (magnitude, phase, hl) = unsafe { (mag.assume_init(), ph.assume_init(), hl.assume_init()) };
+    let log_image = params.log_image.then(|| {
+        let top = top.into_inner().unwrap_or_else(|e| e.into_inner());
+        let inv_top = if top > 0.0 { 1.0 / top } else { 1.0 };
+        let mut lg = Fresh::<f32>::new(w * h);
+        lg.par_chunks_mut(w).enumerate().for_each(|(oy, row)| {
+            // Output row oy holds source row v; source column u goes to output column
+            // (u + dx) mod w, columns u > w / 2 mirrored from (w - u, -v).
+            let v = if oy >= dy { oy - dy } else { oy + h - dy };
+            let nv = if v == 0 { 0 } else { h - v };
+            let (direct, mirror) = (
+                &hl[v * hw..v * hw + hw],
+                &hl[nv * hw + 1..=nv * hw + w - hw],
+            );
+            for (o, &a) in row[..hw].iter_mut().zip(direct) {
+                o.write(a * inv_top);
+            }
+            for (o, &a) in row[hw..].iter_mut().zip(mirror.iter().rev()) {
+                o.write(a * inv_top);
+            }
+            row.rotate_right(dx);
+        });
+        // SAFETY: each row's `hw` direct and `w - hw` mirrored columns were written.
+        unsafe { lg.assume_init() }
+    });
+    PlaneSpectrum {
+        magnitude,
+        phase: params.phase.then_some(phase),
+        log_image,
     }
 }
 
 /// Magnitude and phase of the normalised DFT of every plane of `img`.
 ///
-/// One real-input transform per plane ([`fft::rfft2`]); magnitude, phase and the log image are
-/// computed on the half spectrum and mirrored (`F(-u, -v) = conj F(u, v)`: same magnitude,
-/// negated phase, with `-pi` written as `pi`), straight into the shifted layout when asked.
+/// One real-input transform per plane; magnitude, phase and the log image are computed on the
+/// half spectrum's columns as the column pass transforms them and written, with their mirrors
+/// (`F(-u, -v) = conj F(u, v)`: same magnitude, negated phase, with `-pi` written as `pi`),
+/// straight into the (shifted, when asked) output planes ([`spectrum_plane`]).
 pub fn spectrum(img: &Image, params: &SpectrumParams) -> Result<Spectrum, KernelError> {
+    spectrum_with(img, params, crate::kernels::cpu::isa())
+}
+
+/// [`spectrum`] with its per-coefficient arithmetic compiled for `isa` (the same values on
+/// every tier).
+fn spectrum_with(
+    img: &Image,
+    params: &SpectrumParams,
+    isa: crate::kernels::cpu::Isa,
+) -> Result<Spectrum, KernelError> {
     check_nonempty(img, "image")?;
     let (w, h) = img.dims();
-    let hw = fft::half_width(w);
-    let n = (w * h) as f32;
-    let isa = crate::kernels::cpu::isa();
     let mut mags = Vec::new();
     let mut phases = Vec::new();
     let mut logs = Vec::new();
-    for plane in img.split() {
-        let half = fft::rfft2(plane.data(), w, h);
-        let mut hm = vec![0.0f32; hw * h];
-        let mut hp = vec![0.0f32; if params.phase { hw * h } else { 0 }];
-        let mut hl = vec![0.0f32; hw * h];
-        hm.par_chunks_mut(hw)
-            .zip(hl.par_chunks_mut(hw))
-            .zip(half.par_chunks(hw))
-            .for_each(|((m, l), z)| {
-                isa.run(
-                    #[inline(always)]
-                    || magnitude_row(z, 1.0 / n, m, l),
-                )
-            });
-        if params.phase {
-            hp.par_chunks_mut(hw)
-                .zip(half.par_chunks(hw))
-                .for_each(|(p, z)| {
-                    isa.run(
-                        #[inline(always)]
-                        || phase_row(z, p),
-                    )
-                });
+    let split;
+    let planes: Vec<&[f32]> = if img.channels() == 1 {
+        vec![img.data()]
+    } else {
+        split = img.split();
+        split.iter().map(Image::data).collect()
+    };
+    for plane in planes {
+        let s = spectrum_plane(plane, w, h, params, isa);
+        mags.push(Image::from_vec(w, h, 1, s.magnitude)?);
+        if let Some(p) = s.phase {
+            phases.push(Image::from_vec(w, h, 1, p)?);
         }
-        let top = if params.log_image {
-            hl.par_iter().copied().reduce(|| 0.0f32, f32::max)
-        } else {
-            0.0
-        };
-        let inv_top = if top > 0.0 { 1.0 / top } else { 1.0 };
-        let (dx, dy) = if params.shift { (w / 2, h / 2) } else { (0, 0) };
-        // Written once each below (every column of every row), so not zeroed first.
-        let mut mag = Fresh::<f32>::new(w * h);
-        let mut ph = Fresh::<f32>::new(if params.phase { w * h } else { 0 });
-        let mut lg = Fresh::<f32>::new(if params.log_image { w * h } else { 0 });
-        type Row<'a> = &'a mut [MaybeUninit<f32>];
-        let fill = |oy: usize, m: Row<'_>, p: Row<'_>, l: Option<Row<'_>>| {
-            // Output row oy holds source row v; source column u goes to output column
-            // (u + dx) mod w. Columns u <= w/2 are in the half spectrum, the others mirrored
-            // from (w - u, -v).
-            let v = if oy >= dy { oy - dy } else { oy + h - dy };
-            let nv = if v == 0 { 0 } else { h - v };
-            let direct = hw.min(w);
-            let (rm, rl) = (&hm[v * hw..v * hw + direct], &hl[v * hw..v * hw + direct]);
-            let (mm, ml) = (&hm[nv * hw..nv * hw + hw], &hl[nv * hw..nv * hw + hw]);
-            let flip = |q: f32| {
-                if q <= -std::f32::consts::PI {
-                    std::f32::consts::PI
-                } else {
-                    q
-                }
-            };
-            // Unshifted order (column u at u), then rotated right by dx.
-            for (o, &a) in m[..direct].iter_mut().zip(rm) {
-                o.write(a);
-            }
-            for (o, &a) in m[direct..].iter_mut().zip(mm[1..=w - direct].iter().rev()) {
-                o.write(a);
-            }
-            m.rotate_right(dx);
-            if !p.is_empty() {
-                let (rp, mp) = (
-                    &hp[v * hw..v * hw + direct],
-                    &hp[nv * hw + 1..=nv * hw + w - direct],
-                );
-                for (o, &a) in p[..direct].iter_mut().zip(rp) {
-                    o.write(a);
-                }
-                for (o, &a) in p[direct..].iter_mut().zip(mp.iter().rev()) {
-                    o.write(flip(-a));
-                }
-                p.rotate_right(dx);
-            }
-            if let Some(l) = l {
-                for (o, &a) in l[..direct].iter_mut().zip(rl) {
-                    o.write(a * inv_top);
-                }
-                for (o, &a) in l[direct..].iter_mut().zip(ml[1..=w - direct].iter().rev()) {
-                    o.write(a * inv_top);
-                }
-                l.rotate_right(dx);
-            }
-        };
-        // Rows of the optional planes: empty slices when a plane is not asked for.
-        let pw = if params.phase { w } else { 0 };
-        let lw = if params.log_image { w } else { 0 };
-        let mut prow: Vec<Row<'_>> = if pw > 0 {
-            ph.slots().chunks_mut(pw).collect()
-        } else {
-            (0..h).map(|_| Default::default()).collect()
-        };
-        let mut lrow: Vec<Row<'_>> = if lw > 0 {
-            lg.slots().chunks_mut(lw).collect()
-        } else {
-            (0..h).map(|_| Default::default()).collect()
-        };
-        mag.par_chunks_mut(w)
-            .zip(prow.par_iter_mut())
-            .zip(lrow.par_iter_mut())
-            .enumerate()
-            .for_each(|(oy, ((m, p), l))| {
-                let l: Row<'_> = l;
-                fill(oy, m, p, if l.is_empty() { None } else { Some(l) })
-            });
-        drop((prow, lrow));
-        // SAFETY: `fill` wrote every column of every row of each plane asked for (the direct
-        // columns `0 .. direct` and the mirrored `direct .. w`; the rotation moves them), and
-        // the planes not asked for are empty.
-        let (mag, ph, lg) = unsafe { (mag.assume_init(), ph.assume_init(), lg.assume_init()) };
-        if params.log_image {
-            logs.push(Image::from_vec(w, h, 1, lg)?);
-        }
-        mags.push(Image::from_vec(w, h, 1, mag)?);
-        if params.phase {
-            phases.push(Image::from_vec(w, h, 1, ph)?);
+        if let Some(l) = s.log_image {
+            logs.push(Image::from_vec(w, h, 1, l)?);
         }
     }
     let merge = |mut planes: Vec<Image>| -> Result<Image, KernelError> {

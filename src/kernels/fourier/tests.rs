@@ -474,3 +474,113 @@ fn shifted_and_unshifted_planes_agree_on_odd_and_even_sizes() {
         }
     }
 }
+
+/// The spectrum planes straight from the half spectrum of [`fft::rfft2`], coefficient by
+/// coefficient with the same scalar expressions as the fused pass: output `(ox, oy)` holds
+/// source `(u, v) = (ox - dx, oy - dy) mod (w, h)`, read from the half when `u <= w / 2`, else
+/// mirrored from `(w - u, -v)` (same magnitude, negated phase with `-pi` written as `pi`); the
+/// log image over the largest `ln(1 + |z|)` of the half.
+fn spectrum_reference(img: &Image, params: &SpectrumParams) -> Spectrum {
+    let (w, h) = img.dims();
+    let hw = crate::kernels::fft::half_width(w);
+    let scale = 1.0 / (w * h) as f32;
+    let (dx, dy) = if params.shift { (w / 2, h / 2) } else { (0, 0) };
+    let (mut mags, mut phases, mut logs) = (vec![], vec![], vec![]);
+    for plane in img.split() {
+        let half = crate::kernels::fft::rfft2(plane.data(), w, h);
+        let r = |z: Complex32| (z.re * z.re + z.im * z.im).sqrt();
+        let top = half
+            .iter()
+            .map(|&z| super::fast_ln_1p(r(z)))
+            .fold(0.0f32, f32::max);
+        let inv_top = if top > 0.0 { 1.0 / top } else { 1.0 };
+        let (mut m, mut p, mut l) = (
+            Image::zeros(w, h, 1),
+            Image::zeros(w, h, 1),
+            Image::zeros(w, h, 1),
+        );
+        for oy in 0..h {
+            for ox in 0..w {
+                let (u, v) = ((ox + w - dx) % w, (oy + h - dy) % h);
+                let (z, mirrored) = if u < hw {
+                    (half[v * hw + u], false)
+                } else {
+                    (half[((h - v) % h) * hw + (w - u)], true)
+                };
+                let mut q = super::fast_atan2(z.im, z.re);
+                if mirrored {
+                    q = -q;
+                    if q <= -std::f32::consts::PI {
+                        q = std::f32::consts::PI;
+                    }
+                }
+                m.set(ox, oy, 0, r(z) * scale);
+                p.set(ox, oy, 0, q);
+                l.set(ox, oy, 0, super::fast_ln_1p(r(z)) * inv_top);
+            }
+        }
+        mags.push(m);
+        phases.push(p);
+        logs.push(l);
+    }
+    Spectrum {
+        magnitude: Image::merge(&mags).unwrap(),
+        phase: params.phase.then(|| Image::merge(&phases).unwrap()),
+        log_image: params.log_image.then(|| Image::merge(&logs).unwrap()),
+        shifted: params.shift,
+    }
+}
+
+#[test]
+fn fused_spectrum_is_the_reference_bit_for_bit_on_every_tier() {
+    // Odd and even sizes both ways, widths of less than, exactly and more than a column block
+    // of the half (16), one-pixel and one-row images, 1 and 3 channels, every plane choice.
+    let sizes = [
+        (1, 1),
+        (1, 5),
+        (5, 1),
+        (2, 2),
+        (7, 5),
+        (8, 6),
+        (30, 9),
+        (31, 17),
+        (33, 4),
+        (64, 3),
+        (65, 20),
+    ];
+    for &(w, h) in &sizes {
+        for c in [1, 3] {
+            let img = noise(w, h, c, (w * 131 + h * 7 + c) as u64);
+            for shift in [false, true] {
+                for (phase, log_image) in
+                    [(true, true), (true, false), (false, true), (false, false)]
+                {
+                    let params = SpectrumParams {
+                        shift,
+                        log_image,
+                        phase,
+                    };
+                    let want = spectrum_reference(&img, &params);
+                    for isa in crate::kernels::cpu::available() {
+                        let got = spectrum_with(&img, &params, isa).unwrap();
+                        let what = format!("{w}x{h}x{c} {params:?} {isa:?}");
+                        let bits =
+                            |i: &Image| i.data().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                        assert_eq!(bits(&got.magnitude), bits(&want.magnitude), "{what}");
+                        assert_eq!(
+                            got.phase.as_ref().map(bits),
+                            want.phase.as_ref().map(bits),
+                            "{what}"
+                        );
+                        assert_eq!(
+                            got.log_image.as_ref().map(bits),
+                            want.log_image.as_ref().map(bits),
+                            "{what}"
+                        );
+                        assert_eq!(got.shifted, shift);
+                    }
+                }
+            }
+        }
+    }
+}
