@@ -220,8 +220,30 @@ fn transform_block(
 /// Transforms every column (length `h`) of a `w x h` row-major plane in place, blocks of
 /// [`COLUMN_BLOCK`] columns in parallel.
 fn columns(data: &mut [Complex32], w: usize, h: usize, direction: Direction) {
+    if h <= 1 {
+        return;
+    }
+    columns_visit(data, w, h, direction, || (), |_, _, _, _| {});
+}
+
+/// [`columns`], each block of transformed columns handed to `visit(state, x0, nb, buf)` before
+/// it is written back: its column `i` (plane column `x0 + i`) is at `buf[i * column_stride(h)
+/// ..][..h]`, and what `visit` leaves there is what the plane gets. `state` is made by `init`
+/// once per rayon task, as `for_each_init` does. Columns of one row (`h == 1`) are visited
+/// untransformed (the transform of one point is the identity).
+pub fn columns_visit<S, I, V>(
+    data: &mut [Complex32],
+    w: usize,
+    h: usize,
+    direction: Direction,
+    init: I,
+    visit: V,
+) where
+    I: Fn() -> S + Sync + Send,
+    V: Fn(&mut S, usize, usize, &mut [Complex32]) + Sync + Send,
+{
     assert_eq!(data.len(), w * h);
-    if w == 0 || h <= 1 {
+    if w == 0 || h == 0 {
         return;
     }
     let fft = plan(h, direction);
@@ -235,15 +257,19 @@ fn columns(data: &mut [Complex32], w: usize, h: usize, direction: Direction) {
             (
                 vec![Complex32::default(); COLUMN_BLOCK * stride],
                 vec![Complex32::default(); scratch_len],
+                init(),
             )
         },
-        |(buf, scratch), b| {
+        |(buf, scratch, state), b| {
             let x0 = b * COLUMN_BLOCK;
             let nb = COLUMN_BLOCK.min(w - x0);
             // SAFETY: columns x0 .. x0 + nb of every row lie inside `data` and belong to this
             // block alone.
             unsafe { gather_block(plane.get(), w, h, x0, nb, buf) };
-            transform_block(&*fft, h, nb, buf, scratch);
+            if h > 1 {
+                transform_block(&*fft, h, nb, buf, scratch);
+            }
+            visit(state, x0, nb, buf);
             for y in 0..h {
                 // SAFETY: as above.
                 let seg =
@@ -252,45 +278,6 @@ fn columns(data: &mut [Complex32], w: usize, h: usize, direction: Direction) {
                     *z = buf[i * stride + y];
                 }
             }
-        },
-    );
-}
-
-/// The column pass of a forward 2-D transform without the write-back: every column of the
-/// `w x h` row-major plane `data` is transformed (blocks of [`COLUMN_BLOCK`] columns across the
-/// cores) and each block handed to `visit(state, x0, nb, buf)`, its column `i` (plane column
-/// `x0 + i`) at `buf[i * column_stride(h) ..][..h]` (the buffer may be changed: it is scratch).
-/// `state` is made by `init` once per rayon task, as `for_each_init` does.
-pub fn visit_column_blocks<S, I, V>(data: &[Complex32], w: usize, h: usize, init: I, visit: V)
-where
-    I: Fn() -> S + Sync + Send,
-    V: Fn(&mut S, usize, usize, &mut [Complex32]) + Sync + Send,
-{
-    assert_eq!(data.len(), w * h);
-    if w == 0 || h == 0 {
-        return;
-    }
-    let fft = plan(h, Direction::Forward);
-    let scratch_len = fft.get_inplace_scratch_len();
-    let stride = column_stride(h);
-    let blocks = w.div_ceil(COLUMN_BLOCK);
-    (0..blocks).into_par_iter().for_each_init(
-        || {
-            (
-                vec![Complex32::default(); COLUMN_BLOCK * stride],
-                vec![Complex32::default(); scratch_len],
-                init(),
-            )
-        },
-        |(buf, scratch, state), b| {
-            let x0 = b * COLUMN_BLOCK;
-            let nb = COLUMN_BLOCK.min(w - x0);
-            // SAFETY: columns x0 .. x0 + nb of every row lie inside `data`, which is only read.
-            unsafe { gather_block(data.as_ptr(), w, h, x0, nb, buf) };
-            if h > 1 {
-                transform_block(&*fft, h, nb, buf, scratch);
-            }
-            visit(state, x0, nb, buf);
         },
     );
 }
@@ -331,8 +318,7 @@ pub fn rfft2(plane: &[f32], w: usize, h: usize) -> Vec<Complex32> {
 }
 
 /// The row pass of [`rfft2`]: every row's real-input transform, `h` rows of
-/// [`half_width`]`(w)` values (the columns not transformed yet; [`visit_column_blocks`] does
-/// them). The output is written once (not zeroed first): each row is transformed into a
+/// [`half_width`]`(w)` values (the columns not transformed yet; [`columns_visit`] does them). The output is written once (not zeroed first): each row is transformed into a
 /// per-task row and copied out.
 pub fn rfft2_rows(plane: &[f32], w: usize, h: usize) -> Vec<Complex32> {
     assert_eq!(plane.len(), w * h, "rfft2: buffer is not w x h");

@@ -16,6 +16,8 @@
 
 use rayon::prelude::*;
 
+use std::mem::MaybeUninit;
+
 use crate::kernels::fft::{self, Complex32};
 use crate::kernels::fresh::Fresh;
 use crate::kernels::range::Range;
@@ -194,8 +196,10 @@ struct PlaneSpectrum {
 
 /// `(|z| * scale, arg z)` in place (the phase only with `PHASE`, else 0) of the columns `0 ..
 /// nb` of a transformed block (column `i` at `buf[i * stride ..][..h]`), and with `LOG`
-/// `ln(1 + |z|)` at the same places of `logs`; returns the largest `ln(1 + |z|)` (0 without
-/// `LOG`).
+/// `ln(1 + |z|)` at the same places of `logs`; returns the bits of the largest `ln(1 + |z|)`
+/// (NaN left out, 0 without `LOG`). The values are `>= +0` or NaN, whose order is their bits'
+/// as integers: an integer maximum vectorises where `f32::max` does not (it would keep the
+/// whole loop scalar).
 #[inline(always)]
 fn polar_block<const PHASE: bool, const LOG: bool>(
     buf: &mut [Complex32],
@@ -204,8 +208,8 @@ fn polar_block<const PHASE: bool, const LOG: bool>(
     stride: usize,
     h: usize,
     scale: f32,
-) -> f32 {
-    let mut top = 0.0f32;
+) -> u32 {
+    let mut top = 0u32;
     for i in 0..nb {
         let col = &mut buf[i * stride..i * stride + h];
         if LOG {
@@ -215,7 +219,7 @@ fn polar_block<const PHASE: bool, const LOG: bool>(
                 let p = if PHASE { fast_atan2(z.im, z.re) } else { 0.0 };
                 let lv = fast_ln_1p(r);
                 *l = lv;
-                top = top.max(lv);
+                top = top.max(if lv.is_nan() { 0 } else { lv.to_bits() });
                 *z = Complex32::new(r * scale, p);
             }
         } else {
@@ -240,15 +244,16 @@ fn mirror_phase(q: f32) -> f32 {
     }
 }
 
-/// Magnitude, phase and (unscaled) log of one `w x h` plane's normalised DFT.
+/// Magnitude, phase and log image of one `w x h` plane's normalised DFT.
 ///
 /// The row pass of a real-input transform ([`fft::rfft2_rows`]) gives the half spectrum's rows;
-/// its column pass ([`fft::visit_column_blocks`]) hands over blocks of transformed columns `u <=
-/// w / 2`, whose magnitude and phase are computed there and written straight to their places
-/// in the full output planes, both the coefficient `(u, v)` and its mirror `(w - u, -v)`
-/// (`F(-u, -v) = conj F(u, v)`: same magnitude, negated phase) for `1 <= u <= w - (w/2 + 1)`,
-/// moved by the shift. The log values `ln(1 + |z|)` go to a half-size plane (their scale, the
-/// largest of them, is known only at the end), and a last pass writes the log image from it.
+/// its column pass ([`fft::columns_visit`]) turns each block of transformed columns `u <= w /
+/// 2` into `(|F|, arg F)` before writing it back, and puts `ln(1 + W H |F|)` in a half-size
+/// plane (the log image's scale, the largest of them, is known only at the end). One pass over
+/// the output rows then writes the full planes from the half: columns `u <= w / 2` direct, the
+/// others mirrored from `(w - u, -v)` (`F(-u, -v) = conj F(u, v)`: same magnitude, negated
+/// phase), rotated by the shift. Output rows are written whole, one after another: a column
+/// order would touch a page of each plane per sample.
 fn spectrum_plane(
     plane: &[f32],
     w: usize,
@@ -257,27 +262,22 @@ fn spectrum_plane(
     isa: crate::kernels::cpu::Isa,
 ) -> PlaneSpectrum {
     use crate::kernels::disjoint::DisjointPtr;
-    use std::sync::Mutex;
+    use std::sync::atomic::{AtomicU32, Ordering};
     let hw = fft::half_width(w);
     let scale = 1.0 / (w * h) as f32;
-    let half = fft::rfft2_rows(plane, w, h);
+    let mut half = fft::rfft2_rows(plane, w, h);
     let (dx, dy) = if params.shift { (w / 2, h / 2) } else { (0, 0) };
-    // Written once each below, so not zeroed first.
-    let mut mag = Fresh::<f32>::new(w * h);
-    let mut ph = Fresh::<f32>::new(if params.phase { w * h } else { 0 });
-    let mut hl = Fresh::<f32>::new(if params.log_image { hw * h } else { 0 });
-    let (pm, pp, pl) = (
-        DisjointPtr::new(mag.slots()),
-        DisjointPtr::new(ph.slots()),
-        DisjointPtr::new(hl.slots()),
-    );
-    let top = Mutex::new(0.0f32);
-    let stride = fft::column_stride(h);
     let (want_phase, want_log) = (params.phase, params.log_image);
-    fft::visit_column_blocks(
-        &half,
+    // Written once each below, so not zeroed first.
+    let mut hl = Fresh::<f32>::new(if want_log { hw * h } else { 0 });
+    let pl = DisjointPtr::new(hl.slots());
+    let top = AtomicU32::new(0);
+    let stride = fft::column_stride(h);
+    fft::columns_visit(
+        &mut half,
         hw,
         h,
+        fft::Direction::Forward,
         || {
             vec![
                 0.0f32;
@@ -299,84 +299,98 @@ fn spectrum_plane(
                 },
             );
             if want_log {
-                let mut g = top.lock().unwrap_or_else(|e| e.into_inner());
-                *g = g.max(block_top);
-            }
-            let (m, p, l) = (
-                pm.get().cast::<f32>(),
-                pp.get().cast::<f32>(),
-                pl.get().cast::<f32>(),
-            );
-            // Plane columns u = x0 + i; mirrored to w - u when 1 <= u <= w - hw.
-            let mirrored = (x0.max(1)..(x0 + nb).min(w - hw + 1)).len();
-            let first_mirror = x0.max(1);
-            for v in 0..h {
-                let oy = (v + dy) % h;
-                let my = ((h - v) % h + dy) % h;
-                for i in 0..nb {
-                    let u = x0 + i;
-                    let z = buf[i * stride + v];
-                    let o = oy * w + (u + dx) % w;
-                    // SAFETY: `(u, v)` is inside the plane and no other block has column u;
-                    // `o < w * h` (and `v * hw + u < hw * h`) index the planes asked for.
-                    unsafe {
-                        m.add(o).write(z.re);
-                        if want_phase {
-                            p.add(o).write(z.im);
-                        }
-                        if want_log {
-                            l.add(v * hw + u).write(logs[i * stride + v]);
-                        }
-                    }
-                }
-                for u in first_mirror..first_mirror + mirrored {
-                    let z = buf[(u - x0) * stride + v];
-                    let o = my * w + (w - u + dx) % w;
-                    // SAFETY: column w - u (w - hw < ... ) is the mirror of this block's column
-                    // u alone, and `o < w * h`.
-                    unsafe {
-                        m.add(o).write(z.re);
-                        if want_phase {
-                            p.add(o).write(mirror_phase(z.im));
-                        }
+                top.fetch_max(block_top, Ordering::Relaxed);
+                let l = pl.get().cast::<f32>();
+                for v in 0..h {
+                    for i in 0..nb {
+                        // SAFETY: `(x0 + i, v)` is inside the half plane and no other block
+                        // has column x0 + i.
+                        unsafe { l.add(v * hw + x0 + i).write(logs[i * stride + v]) };
                     }
                 }
             }
         },
     );
-    drop(half);
-    // SAFETY: every column u <= w / 2 of every row was written at its place (and, for `1 <= u
-    // <= w - hw`, at its mirror's), which covers all `w` columns of the `h` rows of the planes
-    // asked for (the others are empty); `hl` got each `(u, v)` of the half.
-    let (magnitude, phase, hl) = unsafe { (mag.assume_init(), ph.assume_init(), hl.assume_init()) };
-    let log_image = params.log_image.then(|| {
-        let top = top.into_inner().unwrap_or_else(|e| e.into_inner());
-        let inv_top = if top > 0.0 { 1.0 / top } else { 1.0 };
-        let mut lg = Fresh::<f32>::new(w * h);
-        lg.par_chunks_mut(w).enumerate().for_each(|(oy, row)| {
-            // Output row oy holds source row v; source column u goes to output column
-            // (u + dx) mod w, columns u > w / 2 mirrored from (w - u, -v).
-            let v = if oy >= dy { oy - dy } else { oy + h - dy };
-            let nv = if v == 0 { 0 } else { h - v };
-            let (direct, mirror) = (
+    // SAFETY: every `(u, v)` of the half was written by the block holding column u (or `hl`
+    // is empty).
+    let hl = unsafe { hl.assume_init() };
+    let top = f32::from_bits(top.into_inner());
+    let inv_top = if top > 0.0 { 1.0 / top } else { 1.0 };
+    let mut mag = Fresh::<f32>::new(w * h);
+    let mut ph = Fresh::<f32>::new(if want_phase { w * h } else { 0 });
+    let mut lg = Fresh::<f32>::new(if want_log { w * h } else { 0 });
+    type Row<'a> = &'a mut [MaybeUninit<f32>];
+    let fill = |oy: usize, m: Row<'_>, p: Row<'_>, l: Row<'_>| {
+        // Output row oy holds source row v; source column u goes to output column
+        // (u + dx) mod w. Columns u <= w/2 are in the half spectrum, the others mirrored
+        // from (w - u, -v).
+        let v = if oy >= dy { oy - dy } else { oy + h - dy };
+        let nv = if v == 0 { 0 } else { h - v };
+        let (direct, mirror) = (
+            &half[v * hw..v * hw + hw],
+            &half[nv * hw + 1..=nv * hw + w - hw],
+        );
+        // Unshifted order (column u at u), then rotated right by dx.
+        for (o, z) in m[..hw].iter_mut().zip(direct) {
+            o.write(z.re);
+        }
+        for (o, z) in m[hw..].iter_mut().zip(mirror.iter().rev()) {
+            o.write(z.re);
+        }
+        m.rotate_right(dx);
+        if !p.is_empty() {
+            for (o, z) in p[..hw].iter_mut().zip(direct) {
+                o.write(z.im);
+            }
+            for (o, z) in p[hw..].iter_mut().zip(mirror.iter().rev()) {
+                o.write(mirror_phase(z.im));
+            }
+            p.rotate_right(dx);
+        }
+        if !l.is_empty() {
+            let (ld, lm) = (
                 &hl[v * hw..v * hw + hw],
                 &hl[nv * hw + 1..=nv * hw + w - hw],
             );
-            for (o, &a) in row[..hw].iter_mut().zip(direct) {
+            for (o, &a) in l[..hw].iter_mut().zip(ld) {
                 o.write(a * inv_top);
             }
-            for (o, &a) in row[hw..].iter_mut().zip(mirror.iter().rev()) {
+            for (o, &a) in l[hw..].iter_mut().zip(lm.iter().rev()) {
                 o.write(a * inv_top);
             }
-            row.rotate_right(dx);
+            l.rotate_right(dx);
+        }
+    };
+    // Rows of the optional planes: empty slices when a plane is not asked for.
+    fn rows_of(f: &mut Fresh<f32>, w: usize, h: usize) -> Vec<&mut [MaybeUninit<f32>]> {
+        if f.slots().is_empty() {
+            (0..h).map(|_| Default::default()).collect()
+        } else {
+            f.slots().chunks_mut(w).collect()
+        }
+    }
+    let mut prow = rows_of(&mut ph, w, h);
+    let mut lrow = rows_of(&mut lg, w, h);
+    mag.par_chunks_mut(w)
+        .zip(prow.par_iter_mut())
+        .zip(lrow.par_iter_mut())
+        .enumerate()
+        .for_each(|(oy, ((m, p), l))| {
+            isa.run(
+                #[inline(always)]
+                || fill(oy, m, p, l),
+            )
         });
-        // SAFETY: each row's `hw` direct and `w - hw` mirrored columns were written.
-        unsafe { lg.assume_init() }
-    });
+    drop((prow, lrow));
+    // SAFETY: `fill` wrote every column of every row of each plane asked for (the `hw` direct
+    // columns and the `w - hw` mirrored ones; the rotation moves them), and the planes not
+    // asked for are empty.
+    let (magnitude, phase, log_image) =
+        unsafe { (mag.assume_init(), ph.assume_init(), lg.assume_init()) };
     PlaneSpectrum {
         magnitude,
-        phase: params.phase.then_some(phase),
-        log_image,
+        phase: want_phase.then_some(phase),
+        log_image: want_log.then_some(log_image),
     }
 }
 

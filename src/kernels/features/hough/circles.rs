@@ -261,7 +261,7 @@ fn gradient_edges(img: &Image, t: f32, isa: Isa) -> Edges {
             let gray = if c == 1 {
                 Vec::new()
             } else {
-                gray_rows(img, ga, gb)
+                gray_rows(img, ga, gb, isa)
             };
             let (src, base) = if c == 1 {
                 (img.data(), 0)
@@ -329,20 +329,22 @@ fn gradient_edges(img: &Image, t: f32, isa: Isa) -> Edges {
 }
 
 /// Rows `a .. b` of the channel mean (of the first three channels) of a multi-channel
-/// image: [`Image::to_gray_mean`]'s sums.
-fn gray_rows(img: &Image, a: usize, b: usize) -> Vec<f32> {
+/// image: [`Image::to_gray_mean`]'s sums, `((p0 + p1) + p2) / 3` (`(p0 + p1) / 2` for two
+/// channels), on the `isa` tier with the channel count fixed where it can be.
+fn gray_rows(img: &Image, a: usize, b: usize, isa: Isa) -> Vec<f32> {
     let (w, c) = (img.width(), img.channels());
-    let k = c.min(3);
-    img.data()[a * w * c..b * w * c]
-        .chunks_exact(c)
-        .map(|px| {
-            let mut sum = px[0];
-            for &v in &px[1..k] {
-                sum += v;
-            }
-            sum / k as f32
-        })
-        .collect()
+    let src = &img.data()[a * w * c..b * w * c];
+    let mut out = Vec::with_capacity((b - a) * w);
+    isa.run(
+        #[inline(always)]
+        || match c {
+            1 => out.extend_from_slice(src),
+            2 => out.extend(src.chunks_exact(2).map(|px| (px[0] + px[1]) / 2.0)),
+            3 => out.extend(src.chunks_exact(3).map(|px| (px[0] + px[1] + px[2]) / 3.0)),
+            _ => out.extend(src.chunks_exact(c).map(|px| (px[0] + px[1] + px[2]) / 3.0)),
+        },
+    );
+    out
 }
 
 fn validate_circles(img: &Image, p: &HoughCirclesParams) -> Result<(), KernelError> {
@@ -927,6 +929,9 @@ mod tests {
         imgs.push(d);
         imgs.push(noise(23, 101, 3, 7));
         imgs.push(noise(40, 65, 1, 8));
+        // Two and four channels: the gray rows' other channel counts.
+        imgs.push(noise(19, 11, 2, 10));
+        imgs.push(noise(21, 35, 4, 11));
         for img in &imgs {
             let gray = img.to_gray_mean();
             let (w, h) = gray.dims();
