@@ -318,8 +318,9 @@ pub fn rfft2(plane: &[f32], w: usize, h: usize) -> Vec<Complex32> {
 }
 
 /// The row pass of [`rfft2`]: every row's real-input transform, `h` rows of
-/// [`half_width`]`(w)` values (the columns not transformed yet; [`columns_visit`] does them). The output is written once (not zeroed first): each row is transformed into a
-/// per-task row and copied out.
+/// [`half_width`]`(w)` values (the columns not transformed yet; [`columns_visit`] does them).
+/// The output is written once (not zeroed first): each row is transformed into a per-task row
+/// and copied out.
 pub fn rfft2_rows(plane: &[f32], w: usize, h: usize) -> Vec<Complex32> {
     assert_eq!(plane.len(), w * h, "rfft2: buffer is not w x h");
     let hw = half_width(w);
