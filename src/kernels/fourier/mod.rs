@@ -187,154 +187,250 @@ pub fn fast_ln_1p(x: f32) -> f32 {
     if u == f32::INFINITY { u } else { r }
 }
 
-/// `|z| * scale` and `ln(1 + |z|)` (the log image before its scaling) of one row of a half
-/// spectrum.
+/// The planes of one channel's spectrum, written by [`spectrum_plane`].
+struct PlaneSpectrum {
+    magnitude: Vec<f32>,
+    phase: Option<Vec<f32>>,
+    log_image: Option<Vec<f32>>,
+}
+
+/// `(|z| * scale, arg z)` in place (the phase only with `PHASE`, else 0) of the columns `0 ..
+/// nb` of a transformed block (column `i` at `buf[i * stride ..][..h]`), and with `LOG`
+/// `ln(1 + |z|)` at the same places of `logs`; returns the bits of the largest `ln(1 + |z|)`
+/// (NaN left out, 0 without `LOG`). The values are `>= +0` or NaN, whose order is their bits'
+/// as integers: an integer maximum vectorises where `f32::max` does not (it would keep the
+/// whole loop scalar).
 #[inline(always)]
-fn magnitude_row(src: &[Complex32], scale: f32, mag: &mut [f32], log: &mut [f32]) {
-    for ((z, m), l) in src.iter().zip(mag.iter_mut()).zip(log.iter_mut()) {
-        let r = (z.re * z.re + z.im * z.im).sqrt();
-        *m = r * scale;
-        *l = fast_ln_1p(r);
+fn polar_block<const PHASE: bool, const LOG: bool>(
+    buf: &mut [Complex32],
+    logs: &mut [f32],
+    nb: usize,
+    stride: usize,
+    h: usize,
+    scale: f32,
+) -> u32 {
+    let mut top = 0u32;
+    for i in 0..nb {
+        let col = &mut buf[i * stride..i * stride + h];
+        if LOG {
+            let log = &mut logs[i * stride..i * stride + h];
+            for (z, l) in col.iter_mut().zip(log.iter_mut()) {
+                let r = (z.re * z.re + z.im * z.im).sqrt();
+                let p = if PHASE { fast_atan2(z.im, z.re) } else { 0.0 };
+                let lv = fast_ln_1p(r);
+                *l = lv;
+                top = top.max(if lv.is_nan() { 0 } else { lv.to_bits() });
+                *z = Complex32::new(r * scale, p);
+            }
+        } else {
+            for z in col.iter_mut() {
+                let r = (z.re * z.re + z.im * z.im).sqrt();
+                let p = if PHASE { fast_atan2(z.im, z.re) } else { 0.0 };
+                *z = Complex32::new(r * scale, p);
+            }
+        }
+    }
+    top
+}
+
+/// `-q`, with `-pi` written as `pi` (the phase of a mirrored coefficient stays in `(-pi, pi]`).
+#[inline(always)]
+fn mirror_phase(q: f32) -> f32 {
+    let m = -q;
+    if m <= -std::f32::consts::PI {
+        std::f32::consts::PI
+    } else {
+        m
     }
 }
 
-/// `arg z` of one row of a half spectrum.
-#[inline(always)]
-fn phase_row(src: &[Complex32], ph: &mut [f32]) {
-    for (z, p) in src.iter().zip(ph.iter_mut()) {
-        *p = fast_atan2(z.im, z.re);
+/// Magnitude, phase and log image of one `w x h` plane's normalised DFT.
+///
+/// The row pass of a real-input transform ([`fft::rfft2_rows`]) gives the half spectrum's rows;
+/// its column pass ([`fft::columns_visit`]) turns each block of transformed columns `u <= w /
+/// 2` into `(|F|, arg F)` before writing it back, and puts `ln(1 + W H |F|)` in a half-size
+/// plane (the log image's scale, the largest of them, is known only at the end). One pass over
+/// the output rows then writes the full planes from the half: columns `u <= w / 2` direct, the
+/// others mirrored from `(w - u, -v)` (`F(-u, -v) = conj F(u, v)`: same magnitude, negated
+/// phase), rotated by the shift. Output rows are written whole, one after another: a column
+/// order would touch a page of each plane per sample.
+fn spectrum_plane(
+    plane: &[f32],
+    w: usize,
+    h: usize,
+    params: &SpectrumParams,
+    isa: crate::kernels::cpu::Isa,
+) -> PlaneSpectrum {
+    use crate::kernels::disjoint::DisjointPtr;
+    use std::sync::atomic::{AtomicU32, Ordering};
+    let hw = fft::half_width(w);
+    let scale = 1.0 / (w * h) as f32;
+    let mut half = fft::rfft2_rows(plane, w, h);
+    let (dx, dy) = if params.shift { (w / 2, h / 2) } else { (0, 0) };
+    let (want_phase, want_log) = (params.phase, params.log_image);
+    // Written once each below, so not zeroed first.
+    let mut hl = Fresh::<f32>::new(if want_log { hw * h } else { 0 });
+    let pl = DisjointPtr::new(hl.slots());
+    let top = AtomicU32::new(0);
+    let stride = fft::column_stride(h);
+    fft::columns_visit(
+        &mut half,
+        hw,
+        h,
+        fft::Direction::Forward,
+        || {
+            vec![
+                0.0f32;
+                if want_log {
+                    fft::COLUMN_BLOCK * stride
+                } else {
+                    0
+                }
+            ]
+        },
+        |logs, x0, nb, buf| {
+            let block_top = isa.run(
+                #[inline(always)]
+                || match (want_phase, want_log) {
+                    (true, true) => polar_block::<true, true>(buf, logs, nb, stride, h, scale),
+                    (true, false) => polar_block::<true, false>(buf, logs, nb, stride, h, scale),
+                    (false, true) => polar_block::<false, true>(buf, logs, nb, stride, h, scale),
+                    (false, false) => polar_block::<false, false>(buf, logs, nb, stride, h, scale),
+                },
+            );
+            if want_log {
+                top.fetch_max(block_top, Ordering::Relaxed);
+                let l = pl.get().cast::<f32>();
+                for v in 0..h {
+                    for i in 0..nb {
+                        // SAFETY: `(x0 + i, v)` is inside the half plane and no other block
+                        // has column x0 + i.
+                        unsafe { l.add(v * hw + x0 + i).write(logs[i * stride + v]) };
+                    }
+                }
+            }
+        },
+    );
+    // SAFETY: every `(u, v)` of the half was written by the block holding column u (or `hl`
+    // is empty).
+    let hl = unsafe { hl.assume_init() };
+    let top = f32::from_bits(top.into_inner());
+    let inv_top = if top > 0.0 { 1.0 / top } else { 1.0 };
+    let mut mag = Fresh::<f32>::new(w * h);
+    let mut ph = Fresh::<f32>::new(if want_phase { w * h } else { 0 });
+    let mut lg = Fresh::<f32>::new(if want_log { w * h } else { 0 });
+    type Row<'a> = &'a mut [MaybeUninit<f32>];
+    let fill = |oy: usize, m: Row<'_>, p: Row<'_>, l: Row<'_>| {
+        // Output row oy holds source row v; source column u goes to output column
+        // (u + dx) mod w. Columns u <= w/2 are in the half spectrum, the others mirrored
+        // from (w - u, -v).
+        let v = if oy >= dy { oy - dy } else { oy + h - dy };
+        let nv = if v == 0 { 0 } else { h - v };
+        let (direct, mirror) = (
+            &half[v * hw..v * hw + hw],
+            &half[nv * hw + 1..=nv * hw + w - hw],
+        );
+        // Unshifted order (column u at u), then rotated right by dx.
+        for (o, z) in m[..hw].iter_mut().zip(direct) {
+            o.write(z.re);
+        }
+        for (o, z) in m[hw..].iter_mut().zip(mirror.iter().rev()) {
+            o.write(z.re);
+        }
+        m.rotate_right(dx);
+        if !p.is_empty() {
+            for (o, z) in p[..hw].iter_mut().zip(direct) {
+                o.write(z.im);
+            }
+            for (o, z) in p[hw..].iter_mut().zip(mirror.iter().rev()) {
+                o.write(mirror_phase(z.im));
+            }
+            p.rotate_right(dx);
+        }
+        if !l.is_empty() {
+            let (ld, lm) = (
+                &hl[v * hw..v * hw + hw],
+                &hl[nv * hw + 1..=nv * hw + w - hw],
+            );
+            for (o, &a) in l[..hw].iter_mut().zip(ld) {
+                o.write(a * inv_top);
+            }
+            for (o, &a) in l[hw..].iter_mut().zip(lm.iter().rev()) {
+                o.write(a * inv_top);
+            }
+            l.rotate_right(dx);
+        }
+    };
+    // Rows of the optional planes: empty slices when a plane is not asked for.
+    fn rows_of(f: &mut Fresh<f32>, w: usize, h: usize) -> Vec<&mut [MaybeUninit<f32>]> {
+        if f.slots().is_empty() {
+            (0..h).map(|_| Default::default()).collect()
+        } else {
+            f.slots().chunks_mut(w).collect()
+        }
+    }
+    let mut prow = rows_of(&mut ph, w, h);
+    let mut lrow = rows_of(&mut lg, w, h);
+    mag.par_chunks_mut(w)
+        .zip(prow.par_iter_mut())
+        .zip(lrow.par_iter_mut())
+        .enumerate()
+        .for_each(|(oy, ((m, p), l))| {
+            isa.run(
+                #[inline(always)]
+                || fill(oy, m, p, l),
+            )
+        });
+    drop((prow, lrow));
+    // SAFETY: `fill` wrote every column of every row of each plane asked for (the `hw` direct
+    // columns and the `w - hw` mirrored ones; the rotation moves them), and the planes not
+    // asked for are empty.
+    let (magnitude, phase, log_image) =
+        unsafe { (mag.assume_init(), ph.assume_init(), lg.assume_init()) };
+    PlaneSpectrum {
+        magnitude,
+        phase: want_phase.then_some(phase),
+        log_image: want_log.then_some(log_image),
     }
 }
 
 /// Magnitude and phase of the normalised DFT of every plane of `img`.
 ///
-/// One real-input transform per plane ([`fft::rfft2`]); magnitude, phase and the log image are
-/// computed on the half spectrum and mirrored (`F(-u, -v) = conj F(u, v)`: same magnitude,
-/// negated phase, with `-pi` written as `pi`), straight into the shifted layout when asked.
+/// One real-input transform per plane; magnitude, phase and the log image are computed on the
+/// half spectrum's columns as the column pass transforms them and written, with their mirrors
+/// (`F(-u, -v) = conj F(u, v)`: same magnitude, negated phase, with `-pi` written as `pi`),
+/// straight into the (shifted, when asked) output planes ([`spectrum_plane`]).
 pub fn spectrum(img: &Image, params: &SpectrumParams) -> Result<Spectrum, KernelError> {
+    spectrum_with(img, params, crate::kernels::cpu::isa())
+}
+
+/// [`spectrum`] with its per-coefficient arithmetic compiled for `isa` (the same values on
+/// every tier).
+fn spectrum_with(
+    img: &Image,
+    params: &SpectrumParams,
+    isa: crate::kernels::cpu::Isa,
+) -> Result<Spectrum, KernelError> {
     check_nonempty(img, "image")?;
     let (w, h) = img.dims();
-    let hw = fft::half_width(w);
-    let n = (w * h) as f32;
-    let isa = crate::kernels::cpu::isa();
     let mut mags = Vec::new();
     let mut phases = Vec::new();
     let mut logs = Vec::new();
-    for plane in img.split() {
-        let half = fft::rfft2(plane.data(), w, h);
-        let mut hm = vec![0.0f32; hw * h];
-        let mut hp = vec![0.0f32; if params.phase { hw * h } else { 0 }];
-        let mut hl = vec![0.0f32; hw * h];
-        hm.par_chunks_mut(hw)
-            .zip(hl.par_chunks_mut(hw))
-            .zip(half.par_chunks(hw))
-            .for_each(|((m, l), z)| {
-                isa.run(
-                    #[inline(always)]
-                    || magnitude_row(z, 1.0 / n, m, l),
-                )
-            });
-        if params.phase {
-            hp.par_chunks_mut(hw)
-                .zip(half.par_chunks(hw))
-                .for_each(|(p, z)| {
-                    isa.run(
-                        #[inline(always)]
-                        || phase_row(z, p),
-                    )
-                });
+    let split;
+    let planes: Vec<&[f32]> = if img.channels() == 1 {
+        vec![img.data()]
+    } else {
+        split = img.split();
+        split.iter().map(Image::data).collect()
+    };
+    for plane in planes {
+        let s = spectrum_plane(plane, w, h, params, isa);
+        mags.push(Image::from_vec(w, h, 1, s.magnitude)?);
+        if let Some(p) = s.phase {
+            phases.push(Image::from_vec(w, h, 1, p)?);
         }
-        let top = if params.log_image {
-            hl.par_iter().copied().reduce(|| 0.0f32, f32::max)
-        } else {
-            0.0
-        };
-        let inv_top = if top > 0.0 { 1.0 / top } else { 1.0 };
-        let (dx, dy) = if params.shift { (w / 2, h / 2) } else { (0, 0) };
-        // Written once each below (every column of every row), so not zeroed first.
-        let mut mag = Fresh::<f32>::new(w * h);
-        let mut ph = Fresh::<f32>::new(if params.phase { w * h } else { 0 });
-        let mut lg = Fresh::<f32>::new(if params.log_image { w * h } else { 0 });
-        type Row<'a> = &'a mut [MaybeUninit<f32>];
-        let fill = |oy: usize, m: Row<'_>, p: Row<'_>, l: Option<Row<'_>>| {
-            // Output row oy holds source row v; source column u goes to output column
-            // (u + dx) mod w. Columns u <= w/2 are in the half spectrum, the others mirrored
-            // from (w - u, -v).
-            let v = if oy >= dy { oy - dy } else { oy + h - dy };
-            let nv = if v == 0 { 0 } else { h - v };
-            let direct = hw.min(w);
-            let (rm, rl) = (&hm[v * hw..v * hw + direct], &hl[v * hw..v * hw + direct]);
-            let (mm, ml) = (&hm[nv * hw..nv * hw + hw], &hl[nv * hw..nv * hw + hw]);
-            let flip = |q: f32| {
-                if q <= -std::f32::consts::PI {
-                    std::f32::consts::PI
-                } else {
-                    q
-                }
-            };
-            // Unshifted order (column u at u), then rotated right by dx.
-            for (o, &a) in m[..direct].iter_mut().zip(rm) {
-                o.write(a);
-            }
-            for (o, &a) in m[direct..].iter_mut().zip(mm[1..=w - direct].iter().rev()) {
-                o.write(a);
-            }
-            m.rotate_right(dx);
-            if !p.is_empty() {
-                let (rp, mp) = (
-                    &hp[v * hw..v * hw + direct],
-                    &hp[nv * hw + 1..=nv * hw + w - direct],
-                );
-                for (o, &a) in p[..direct].iter_mut().zip(rp) {
-                    o.write(a);
-                }
-                for (o, &a) in p[direct..].iter_mut().zip(mp.iter().rev()) {
-                    o.write(flip(-a));
-                }
-                p.rotate_right(dx);
-            }
-            if let Some(l) = l {
-                for (o, &a) in l[..direct].iter_mut().zip(rl) {
-                    o.write(a * inv_top);
-                }
-                for (o, &a) in l[direct..].iter_mut().zip(ml[1..=w - direct].iter().rev()) {
-                    o.write(a * inv_top);
-                }
-                l.rotate_right(dx);
-            }
-        };
-        // Rows of the optional planes: empty slices when a plane is not asked for.
-        let pw = if params.phase { w } else { 0 };
-        let lw = if params.log_image { w } else { 0 };
-        let mut prow: Vec<Row<'_>> = if pw > 0 {
-            ph.slots().chunks_mut(pw).collect()
-        } else {
-            (0..h).map(|_| Default::default()).collect()
-        };
-        let mut lrow: Vec<Row<'_>> = if lw > 0 {
-            lg.slots().chunks_mut(lw).collect()
-        } else {
-            (0..h).map(|_| Default::default()).collect()
-        };
-        mag.par_chunks_mut(w)
-            .zip(prow.par_iter_mut())
-            .zip(lrow.par_iter_mut())
-            .enumerate()
-            .for_each(|(oy, ((m, p), l))| {
-                let l: Row<'_> = l;
-                fill(oy, m, p, if l.is_empty() { None } else { Some(l) })
-            });
-        drop((prow, lrow));
-        // SAFETY: `fill` wrote every column of every row of each plane asked for (the direct
-        // columns `0 .. direct` and the mirrored `direct .. w`; the rotation moves them), and
-        // the planes not asked for are empty.
-        let (mag, ph, lg) = unsafe { (mag.assume_init(), ph.assume_init(), lg.assume_init()) };
-        if params.log_image {
-            logs.push(Image::from_vec(w, h, 1, lg)?);
-        }
-        mags.push(Image::from_vec(w, h, 1, mag)?);
-        if params.phase {
-            phases.push(Image::from_vec(w, h, 1, ph)?);
+        if let Some(l) = s.log_image {
+            logs.push(Image::from_vec(w, h, 1, l)?);
         }
     }
     let merge = |mut planes: Vec<Image>| -> Result<Image, KernelError> {
