@@ -5,6 +5,7 @@
 //! of the top-left pixel. Samples outside the image come from a [`crate::kernels::Padding`]
 //! where a kernel takes one, else from the fixed border rule its module documents (OpenCV's).
 
+mod bytes;
 pub mod perspective;
 pub mod pyramid;
 pub mod resize;

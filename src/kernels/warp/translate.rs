@@ -16,12 +16,12 @@ use std::f64::consts::PI;
 
 use rayon::prelude::*;
 
+use super::bytes;
 use crate::kernels::border::source_index;
 use crate::kernels::cpu;
 use crate::kernels::filter::gaussian::check_padding;
 use crate::kernels::filter::separable::{Window, correlate_separable};
 use crate::kernels::fresh::Fresh;
-use crate::kernels::image8::level_to_byte;
 use crate::kernels::range::Range;
 use crate::kernels::{Image, Image8, KernelError, Padding, Stop};
 
@@ -149,6 +149,16 @@ pub fn translate8(
     params: &TranslateParams,
     stop: Stop<'_>,
 ) -> Result<Image8, KernelError> {
+    translate8_with(img, params, stop, cpu::isa())
+}
+
+/// [`translate8`] on the tier `isa` (the same bytes on every tier).
+fn translate8_with(
+    img: &Image8,
+    params: &TranslateParams,
+    stop: Stop<'_>,
+    isa: cpu::Isa,
+) -> Result<Image8, KernelError> {
     check_params(params)?;
     let Some(fill) = params.padding.constant_u8() else {
         return Err(KernelError::invalid(
@@ -173,14 +183,19 @@ pub fn translate8(
     let lo = (-sx).clamp(0, ext_w as isize) as usize;
     let hi = (w as isize - sx).clamp(lo as isize, ext_w as isize) as usize;
     let src = img.data();
-    let isa = cpu::isa();
     let mut out = Fresh::new(rs * h);
     const BAND: usize = 8;
     out.par_chunks_mut(rs * BAND)
         .enumerate()
         .try_for_each_init(
-            || (vec![0f32; ext_w * cn], vec![0f32; rs]),
-            |(ext, acc), (band, ochunk)| {
+            || {
+                (
+                    vec![0f32; ext_w * cn],
+                    vec![0f32; rs],
+                    bytes::RowPair::default(),
+                )
+            },
+            |(ext, acc, pair), (band, ochunk)| {
                 stop.check()?;
                 for (k, orow) in ochunk.chunks_exact_mut(rs).enumerate() {
                     let y = (band * BAND + k) as isize;
@@ -193,25 +208,25 @@ pub fn translate8(
                             }
                             let mid = &mut ext[lo * cn..hi * cn];
                             let first = (lo as isize + sx) as usize * cn;
-                            let rows = |j: usize| {
-                                source_index(y + sy + j as isize, h, padding)
-                                    .map(|r| &src[r * rs + first..r * rs + first + mid.len()])
-                            };
+                            let len = mid.len();
+                            let row = |r: usize| &src[r * rs + first..r * rs + first + len];
+                            let rows = |j: usize| source_index(y + sy + j as isize, h, padding);
                             // Two taps on two image rows (the bilinear interior): one pass,
                             // the same sum `t0 a + t1 b` as the general loop's `0 + t0 a + t1 b`.
                             if let ([t0, t1], Some(a), Some(b)) = (ty.as_slice(), rows(0), rows(1))
                             {
+                                pair.load(a, b, row);
+                                let [a, b] = &pair.rows;
                                 for ((m, &a), &b) in mid.iter_mut().zip(a).zip(b) {
-                                    *m = t0 * f32::from(a) + t1 * f32::from(b);
+                                    *m = t0 * a + t1 * b;
                                 }
                                 return;
                             }
                             mid.fill(0.0);
                             for (j, &t) in ty.iter().enumerate() {
-                                match source_index(y + sy + j as isize, h, padding) {
+                                match rows(j) {
                                     Some(r) => {
-                                        let row = &src[r * rs + first..r * rs + first + mid.len()];
-                                        for (a, &b) in mid.iter_mut().zip(row) {
+                                        for (a, &b) in mid.iter_mut().zip(row(r)) {
                                             *a += t * f32::from(b);
                                         }
                                     }
@@ -246,35 +261,30 @@ pub fn translate8(
                             };
                         }
                     }
+                    // Two taps: the sum and the rounding in one pass (the same value as the
+                    // general loop's `0 + t0 e0 + t1 e1`).
+                    if let &[t0, t1] = tx.as_slice() {
+                        bytes::two_tap_bytes(ext, cn, [t0, t1], orow, isa);
+                        continue;
+                    }
                     isa.run(
                         #[inline(always)]
                         || {
-                            // Two taps: the sum and the rounding in one pass (the same value
-                            // as the general loop's `0 + t0 e0 + t1 e1`).
-                            if let &[t0, t1] = tx.as_slice() {
-                                let it = orow.iter_mut().zip(&ext[..rs]).zip(&ext[cn..cn + rs]);
-                                for ((o, &e0), &e1) in it {
-                                    o.write(level_to_byte(t0 * e0 + t1 * e1));
-                                }
-                                return;
-                            }
                             acc.fill(0.0);
                             for (i, &t) in tx.iter().enumerate() {
                                 for (a, &e) in acc.iter_mut().zip(&ext[i * cn..i * cn + rs]) {
                                     *a += t * e;
                                 }
                             }
-                            for (o, &a) in orow.iter_mut().zip(acc.iter()) {
-                                o.write(level_to_byte(a));
-                            }
                         },
                     );
+                    bytes::levels_to_bytes(acc, orow, isa);
                 }
                 Ok::<(), KernelError>(())
             },
         )?;
-    // SAFETY: the bands are whole rows of `rs` bytes, and every row was written whole from
-    // `acc` (`rs` samples); a cancelled pass returned above.
+    // SAFETY: the bands are whole rows of `rs` bytes, and every row was written whole (by
+    // `two_tap_bytes` or `levels_to_bytes`, `rs` samples); a cancelled pass returned above.
     Image8::from_vec(w, h, cn, unsafe { out.assume_init() })
 }
 
@@ -405,7 +415,7 @@ mod tests {
             (40.5, 1.0),
             (-33.2, -50.5),
         ];
-        for (i, (w, h, c)) in [(1, 1, 1), (17, 13, 3), (31, 9, 4), (5, 22, 1)]
+        for (i, (w, h, c)) in [(1, 1, 1), (17, 13, 3), (31, 9, 4), (5, 22, 1), (70, 21, 3)]
             .into_iter()
             .enumerate()
         {
@@ -421,6 +431,10 @@ mod tests {
                             padding,
                         };
                         let got = translate8(&img, &p, Stop::never()).unwrap();
+                        for isa in cpu::available() {
+                            let other = translate8_with(&img, &p, Stop::never(), isa).unwrap();
+                            assert_eq!(other, got, "{w}x{h}x{c} {p:?} {isa:?}");
+                        }
                         let want = translate(&f, &p, Stop::never()).unwrap();
                         assert_eq!((got.dims(), got.channels()), ((w, h), c));
                         for (&g, &v) in got.data().iter().zip(want.data()) {
