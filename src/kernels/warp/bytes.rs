@@ -1,5 +1,4 @@
-//! The row buffers and stores of the 8-bit warps: [`RowPair`], the two source rows of a
-//! 2-tap column pass converted to `f32` once each, and rows of `f32` levels rounded to bytes exactly as
+//! The stores of the 8-bit warps: rows of `f32` levels rounded to bytes exactly as
 //! [`level_to_byte`] (`round(clamp(v, 0, 255))`, half away from zero, NaN as 0), 64 samples a
 //! step on AVX-512 through saturating packs instead of LLVM's per-vector `vpmovdb` stores.
 //!
@@ -60,36 +59,6 @@ pub(super) fn two_tap_bytes(
             }
         },
     );
-}
-
-/// The two image rows of a 2-tap column pass (the bilinear interior of [`super::translate`]'s
-/// and [`super::resize`]'s 8-bit paths) as `f32` levels, cached: consecutive output rows share
-/// a source row, which is then converted once.
-#[derive(Default)]
-pub(super) struct RowPair {
-    /// Levels of the rows `tags[0]` and `tags[1]`.
-    pub(super) rows: [Vec<f32>; 2],
-    tags: [Option<usize>; 2],
-}
-
-impl RowPair {
-    /// Makes `rows[0]` hold image row `a` and `rows[1]` row `b` (bytes `src(r)` of row `r`),
-    /// converting only the rows not already held.
-    #[inline(always)]
-    pub(super) fn load<'s>(&mut self, a: usize, b: usize, src: impl Fn(usize) -> &'s [u8]) {
-        if self.tags[0] != Some(a) && self.tags[1] == Some(a) {
-            self.rows.swap(0, 1);
-            self.tags.swap(0, 1);
-        }
-        for (k, r) in [(0, a), (1, b)] {
-            if self.tags[k] != Some(r) {
-                let (row, bytes) = (&mut self.rows[k], src(r));
-                row.clear();
-                row.extend(bytes.iter().map(|&v| f32::from(v)));
-                self.tags[k] = Some(r);
-            }
-        }
-    }
 }
 
 /// The bytes of four vectors of levels (see the module docs), in order.

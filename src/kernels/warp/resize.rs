@@ -340,14 +340,8 @@ fn resize8_with(
         .try_for_each_init(
             // Spare samples: the 4-lane pixel loads and stores of the last pixel, the 32-sample
             // windows and 16-sample blocks of a `PermutePlan`.
-            || {
-                (
-                    vec![0f32; srs + 32],
-                    vec![0f32; rs + 16],
-                    bytes::RowPair::default(),
-                )
-            },
-            |(col, acc, pair), (band, ochunk)| {
+            || (vec![0f32; srs + 32], vec![0f32; rs + 16]),
+            |(col, acc), (band, ochunk)| {
                 stop.check()?;
                 for (k, orow) in ochunk.chunks_exact_mut(rs).enumerate() {
                     let y = band * BAND + k;
@@ -363,10 +357,8 @@ fn resize8_with(
                                 && w1 != 0.0
                             {
                                 // Two row taps (bilinear): one pass, the same sum `w0 a + w1 b`
-                                // as the general loop's `0 + w0 a + w1 b`, on rows converted
-                                // once each.
-                                pair.load(r0, r1, |r| &src[r * srs..][..srs]);
-                                let [a, b] = &pair.rows;
+                                // as the general loop's `0 + w0 a + w1 b`.
+                                let (a, b) = (&src[r0 * srs..][..srs], &src[r1 * srs..][..srs]);
                                 for ((c, &a), &b) in col[..srs].iter_mut().zip(a).zip(b) {
                                     *c = w0 * f32::from(a) + w1 * f32::from(b);
                                 }

@@ -188,14 +188,8 @@ fn translate8_with(
     out.par_chunks_mut(rs * BAND)
         .enumerate()
         .try_for_each_init(
-            || {
-                (
-                    vec![0f32; ext_w * cn],
-                    vec![0f32; rs],
-                    bytes::RowPair::default(),
-                )
-            },
-            |(ext, acc, pair), (band, ochunk)| {
+            || (vec![0f32; ext_w * cn], vec![0f32; rs]),
+            |(ext, acc), (band, ochunk)| {
                 stop.check()?;
                 for (k, orow) in ochunk.chunks_exact_mut(rs).enumerate() {
                     let y = (band * BAND + k) as isize;
@@ -215,10 +209,8 @@ fn translate8_with(
                             // the same sum `t0 a + t1 b` as the general loop's `0 + t0 a + t1 b`.
                             if let ([t0, t1], Some(a), Some(b)) = (ty.as_slice(), rows(0), rows(1))
                             {
-                                pair.load(a, b, row);
-                                let [a, b] = &pair.rows;
-                                for ((m, &a), &b) in mid.iter_mut().zip(a).zip(b) {
-                                    *m = t0 * a + t1 * b;
+                                for ((m, &a), &b) in mid.iter_mut().zip(row(a)).zip(row(b)) {
+                                    *m = t0 * f32::from(a) + t1 * f32::from(b);
                                 }
                                 return;
                             }
