@@ -1,6 +1,7 @@
-//! The stores of the 8-bit warps: rows of `f32` levels rounded to bytes exactly as
-//! [`level_to_byte`] (`round(clamp(v, 0, 255))`, half away from zero, NaN as 0), 64 samples a
-//! step on AVX-512 through saturating packs instead of LLVM's per-vector `vpmovdb` stores.
+//! The byte stores of the 8-bit translation (`translate8`): rows of `f32` levels rounded to
+//! bytes exactly as [`level_to_byte`] (`round(clamp(v, 0, 255))`, half away from zero, NaN as
+//! 0), 64 samples a step on AVX-512 through saturating packs instead of LLVM's per-vector
+//! `vpmovdb` stores.
 //!
 //! On AVX-512 a block of 64 levels is clamped (`max(v, 0)` first, which maps NaN to 0, then
 //! `min(v, 255)`), `0.49999997` (the largest `f32` below one half) is added and the sum is

@@ -21,9 +21,9 @@
 
 use rayon::prelude::*;
 
-use super::bytes;
 use crate::kernels::cpu;
 use crate::kernels::fresh::Fresh;
+use crate::kernels::image8::level_to_byte;
 use crate::kernels::range::Range;
 use crate::kernels::{Image, Image8, KernelError, Stop};
 
@@ -381,9 +381,11 @@ fn resize8_with(
                                 Some(p) => unsafe { p.run(col, acc) },
                                 _ => h_pass8(col, cn, sw, &ax, acc),
                             }
+                            for (o, &a) in orow.iter_mut().zip(acc.iter()) {
+                                o.write(level_to_byte(a));
+                            }
                         },
                     );
-                    bytes::levels_to_bytes(acc, orow, isa);
                 }
                 Ok::<(), KernelError>(())
             },
@@ -428,8 +430,8 @@ fn h_pass8(col: &[f32], cn: usize, n: usize, ax: &Axis, acc: &mut [f32]) {
 struct PermutePlan {
     /// First row sample of each block's window.
     base: Vec<u32>,
-    /// Window positions of the two taps of each block's 16 samples (`vpermt2ps` indices).
-    idx: Vec<[[u32; 16]; 2]>,
+    /// Window positions of the two taps of each block's 16 samples.
+    idx: Vec<[[u8; 16]; 2]>,
     /// Weights of the two taps of each block's 16 samples (0 past the row's end).
     w: Vec<[[f32; 16]; 2]>,
 }
@@ -460,7 +462,7 @@ impl PermutePlan {
                 .clone()
                 .map(|s| tap(s, 0).0.min(tap(s, 1).0))
                 .min()?;
-            let (mut idx, mut w) = ([[0u32; 16]; 2], [[0f32; 16]; 2]);
+            let (mut idx, mut w) = ([[0u8; 16]; 2], [[0f32; 16]; 2]);
             for (l, s) in samples.enumerate() {
                 for t in 0..2 {
                     let (j, wt) = tap(s, t);
@@ -468,7 +470,7 @@ impl PermutePlan {
                     if rel >= 32 {
                         return None;
                     }
-                    (idx[t][l], w[t][l]) = (rel as u32, wt);
+                    (idx[t][l], w[t][l]) = (rel as u8, wt);
                 }
             }
             plan.base.push(u32::try_from(base).ok()?);
@@ -498,8 +500,8 @@ impl PermutePlan {
             unsafe {
                 let lo = _mm512_loadu_ps(col.as_ptr().add(base));
                 let hi = _mm512_loadu_ps(col.as_ptr().add(base + 16));
-                let i0 = _mm512_loadu_si512(idx[0].as_ptr().cast());
-                let i1 = _mm512_loadu_si512(idx[1].as_ptr().cast());
+                let i0 = _mm512_cvtepu8_epi32(_mm_loadu_si128(idx[0].as_ptr().cast()));
+                let i1 = _mm512_cvtepu8_epi32(_mm_loadu_si128(idx[1].as_ptr().cast()));
                 let a = _mm512_permutex2var_ps(lo, i0, hi);
                 let c = _mm512_permutex2var_ps(lo, i1, hi);
                 let v = _mm512_add_ps(
