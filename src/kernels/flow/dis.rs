@@ -16,12 +16,13 @@
 //!    Gauss-Newton: the template gradient `g = grad I0` (5-point stencil) gives the constant
 //!    centred Hessian `H = sum (g - g_bar)(g - g_bar)^T + ridge I` and the step
 //!    `d <- d - H^-1 sum (g - g_bar) r(x)`; it stops when `E` stops decreasing (the last
-//!    non-improving step is undone). A patch starts from `U` at its centre; two sweeps over
-//!    the grid (raster order, then reversed) each first try the neighbours' current vectors
-//!    (left/up, then right/down) and keep the one of lowest `E` (spatial propagation), then
-//!    descend. A result more than `patch_size` pixels away from its start is discarded.
-//!    Patch rows are split into 4 fixed stripes searched in parallel (propagation does not
-//!    cross stripes; the result does not depend on the number of threads).
+//!    non-improving step is undone) or after a step shorter than 0.02 pixel. A patch starts
+//!    from `U` at its centre; two sweeps over the grid (raster order, then reversed) each
+//!    first try the neighbours' current vectors (left/up, then right/down) and keep the one of
+//!    lowest `E` (spatial propagation), then descend. A result more than `patch_size` pixels
+//!    away from its start is discarded. Patch rows are split into 4 fixed stripes searched
+//!    in parallel (propagation does not cross stripes; the result does not depend on the
+//!    number of threads).
 //! 2. **Densification.** Each pixel's flow is the weighted mean of the vectors `d_P` of the
 //!    patches covering it, with weights `1 / max(1, |I1(x + d_P) - I0(x)|)`.
 //! 3. **Variational refinement** of the dense flow `W` (Brox-style, as in the paper): with
@@ -41,6 +42,7 @@ use rayon::prelude::*;
 
 use super::pyramid::{bilinear, gradient, pyramid, resize_flow, warp_plane};
 use crate::kernels::cpu::{Isa, isa};
+use crate::kernels::disjoint::DisjointPtr;
 use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError, Stop};
 
@@ -59,6 +61,8 @@ pub const SOR_ITERATIONS: Range = Range::int(1, 50);
 /// Accepted `alpha`, `gamma` and `delta` of [`DisParams`].
 pub const WEIGHT: Range = Range::closed(0.0, 1e4);
 
+/// A patch's Gauss-Newton descent stops after a step shorter than this (pixels of the level).
+const STEP_EPS: f32 = 0.02;
 /// Fixed stripes of patch rows searched in parallel.
 const STRIPES: usize = 4;
 /// Ridge added to the patch Hessian, per patch pixel (8-bit units squared per pixel squared).
@@ -437,6 +441,7 @@ impl Stripe<'_> {
         let per_sweep = [p.iterations.div_ceil(2), (p.iterations / 2).max(1)];
         let half = p.patch_size / 2;
         let rows = sf.len() / nx;
+        let eps2 = STEP_EPS * STEP_EPS;
         for (sweep, &iters) in per_sweep.iter().enumerate() {
             let forward = sweep == 0;
             for rr in 0..rows {
@@ -493,8 +498,12 @@ impl Stripe<'_> {
                         prev_e = e;
                         prev = cur;
                         let [h11, h12, h22] = pc.inv;
-                        cur[0] -= h11 * bx + h12 * by;
-                        cur[1] -= h12 * bx + h22 * by;
+                        let (sx, sy) = (h11 * bx + h12 * by, h12 * bx + h22 * by);
+                        cur[0] -= sx;
+                        cur[1] -= sy;
+                        if sx * sx + sy * sy < eps2 {
+                            break;
+                        }
                     }
                     let moved = (cur[0] - start[0]).hypot(cur[1] - start[1]);
                     sf[k] =
@@ -671,9 +680,15 @@ fn densify_on(t: Isa, i0: &Image, i1: &Image, s: &SparseFlow) -> (Image, Image) 
 /// increment `(du, dv)`, the smoothness weights, and the linear system `a11, a12, a22, b1, b2`
 /// of each pixel, of which the SOR sweeps read `1 / a11` and `1 / a22`.
 fn refine(i0: &Image, i1: &Image, u: &mut Image, v: &mut Image, p: &DisParams) {
+    refine_on(isa(), i0, i1, u, v, p)
+}
+
+/// [`refine`] on ISA tier `t`. Each SOR sweep runs both colours in one pass over bands of
+/// rows ([`sor_pass`]: the same arithmetic as two whole-frame half sweeps; the result does not
+/// depend on the number of threads).
+fn refine_on(t: Isa, i0: &Image, i1: &Image, u: &mut Image, v: &mut Image, p: &DisParams) {
     let (w, h) = i0.dims();
     let n = w * h;
-    let t = isa();
     let (warped, _) = warp_plane(i1, u, v, false);
     let mut avg = vec![0.0f32; n];
     let mut iz = vec![0.0f32; n];
@@ -716,123 +731,68 @@ fn refine(i0: &Image, i1: &Image, u: &mut Image, v: &mut Image, p: &DisParams) {
     let mut sys = System::new(n);
     let (zeta2, eps2) = (ZETA * ZETA, EPS * EPS);
     let (alpha2, gamma2, delta2) = (p.alpha / 2.0, p.gamma / 2.0, p.delta / 2.0);
+    let band = min_rows(w);
+    let zeros = vec![0.0f32; w];
+    let c = DataConsts {
+        zeta2,
+        eps2,
+        alpha2,
+        gamma2,
+        delta2,
+    };
     for _ in 0..p.refine_iterations {
-        // Smoothness weights from forward differences of W + dW.
-        sw.par_chunks_mut(w)
+        // Smoothness weights from forward differences of W + dW and the linear systems (data
+        // terms at the current increment plus smoothness), by bands of rows; each band also
+        // computes the weights of the row above it, which its first row's up pair reads.
+        let inc = Incr { du: &du, dv: &dv };
+        sw.par_chunks_mut(band * w)
+            .zip(sys.par_bands(w, band))
             .enumerate()
-            .with_min_len(min_rows(w))
-            .for_each(|(y, row)| {
-                t.run(
-                    #[inline(always)]
-                    || {
-                        let o = y * w;
-                        let (cu, cv) = (&wu[o..o + w], &wv[o..o + w]);
-                        let (cdu, cdv) = (&du[o..o + w], &dv[o..o + w]);
-                        // The row below (this row on the last one: zero vertical differences).
-                        let b = if y + 1 < h { o + w } else { o };
-                        let (nu, nv) = (&wu[b..b + w], &wv[b..b + w]);
-                        let (ndu, ndv) = (&du[b..b + w], &dv[b..b + w]);
-                        let weight = |x: usize, ux: f32, vx: f32| {
-                            let bu = cu[x] + cdu[x];
-                            let bv = cv[x] + cdv[x];
-                            let (uy, vy) = (nu[x] + ndu[x] - bu, nv[x] + ndv[x] - bv);
-                            alpha2 / (ux * ux + vx * vx + uy * uy + vy * vy + eps2).sqrt()
-                        };
-                        for x in 0..w - 1 {
-                            let bu = cu[x] + cdu[x];
-                            let bv = cv[x] + cdv[x];
-                            let (ux, vx) =
-                                (cu[x + 1] + cdu[x + 1] - bu, cv[x + 1] + cdv[x + 1] - bv);
-                            row[x] = weight(x, ux, vx);
-                        }
-                        row[w - 1] = weight(w - 1, 0.0, 0.0);
-                    },
-                )
-            });
-        // Linear system coefficients: data terms at the current increment plus smoothness.
-        sys.par_rows(w)
-            .enumerate()
-            .with_min_len(min_rows(w))
-            .for_each(|(y, o)| {
-                t.run(
-                    #[inline(always)]
-                    || {
-                        let r0 = y * w;
-                        let (rdu, rdv) = (&du[r0..r0 + w], &dv[r0..r0 + w]);
-                        let (rix, riy, riz) =
-                            (&d.ix[r0..r0 + w], &d.iy[r0..r0 + w], &d.iz[r0..r0 + w]);
-                        let (rxx, rxy, ryy) =
-                            (&d.ixx[r0..r0 + w], &d.ixy[r0..r0 + w], &d.iyy[r0..r0 + w]);
-                        let (rxz, ryz) = (&d.ixz[r0..r0 + w], &d.iyz[r0..r0 + w]);
-                        let (oa11, oa12, oa22) =
-                            (&mut o.a11[..w], &mut o.a12[..w], &mut o.a22[..w]);
-                        let (ob1, ob2) = (&mut o.b1[..w], &mut o.b2[..w]);
-                        for x in 0..w {
-                            let (du, dv) = (rdu[x], rdv[x]);
-                            let (gx, gy) = (rix[x], riy[x]);
-                            let norm = gx * gx + gy * gy + zeta2;
-                            let r = riz[x] + gx * du + gy * dv;
-                            let k = delta2 / (r * r / norm + eps2).sqrt() / norm;
-                            let mut a11 = k * gx * gx + zeta2;
-                            let mut a12 = k * gx * gy;
-                            let mut a22 = k * gy * gy + zeta2;
-                            let mut b1 = -k * riz[x] * gx;
-                            let mut b2 = -k * riz[x] * gy;
-                            let (xx, xy, yy) = (rxx[x], rxy[x], ryy[x]);
-                            let n1 = xx * xx + xy * xy + zeta2;
-                            let n2 = yy * yy + xy * xy + zeta2;
-                            let rx = rxz[x] + xx * du + xy * dv;
-                            let ry = ryz[x] + xy * du + yy * dv;
-                            let k = gamma2 / (rx * rx / n1 + ry * ry / n2 + eps2).sqrt();
-                            a11 += k * (xx * xx / n1 + xy * xy / n2);
-                            a12 += k * (xx * xy / n1 + xy * yy / n2);
-                            a22 += k * (xy * xy / n1 + yy * yy / n2);
-                            b1 -= k * (xx * rxz[x] / n1 + xy * ryz[x] / n2);
-                            b2 -= k * (xy * rxz[x] / n1 + yy * ryz[x] / n2);
-                            oa11[x] = a11;
-                            oa12[x] = a12;
-                            oa22[x] = a22;
-                            ob1[x] = b1;
-                            ob2[x] = b2;
-                        }
-                        // Smoothness pairs: sum_q w_pq on the diagonal, sum_q w_pq (W_q - W_p) in b.
-                        for x in 0..w {
-                            let i = r0 + x;
-                            let (mut a11, mut a22, mut b1, mut b2) =
-                                (o.a11[x], o.a22[x], o.b1[x], o.b2[x]);
-                            let mut pair = |j: usize, wt: f32| {
-                                a11 += wt;
-                                a22 += wt;
-                                b1 += wt * (wu[j] - wu[i]);
-                                b2 += wt * (wv[j] - wv[i]);
-                            };
-                            if x + 1 < w {
-                                pair(i + 1, sw[i]);
+            .for_each_init(
+                || vec![0.0f32; w],
+                |above, (bi, (swb, mut o))| {
+                    t.run(
+                        #[inline(always)]
+                        || {
+                            let y0 = bi * band;
+                            if y0 > 0 {
+                                weights_row(wu, wv, inc, w, h, y0 - 1, &c, above);
                             }
-                            if x > 0 {
-                                pair(i - 1, sw[i - 1]);
+                            for r in 0..swb.len() / w {
+                                let y = y0 + r;
+                                let (done, rest) = swb.split_at_mut(r * w);
+                                let cur = &mut rest[..w];
+                                weights_row(wu, wv, inc, w, h, y, &c, cur);
+                                let up: &[f32] = if r > 0 {
+                                    &done[(r - 1) * w..]
+                                } else if y0 > 0 {
+                                    above
+                                } else {
+                                    &zeros
+                                };
+                                let o = o.row(r, w);
+                                system_row(
+                                    &d, inc, wu, wv, w, h, y, cur, up, &zeros, &c, o.a11, o.a12,
+                                    o.a22, o.b1, o.b2,
+                                );
                             }
-                            if y + 1 < h {
-                                pair(i + w, sw[i]);
-                            }
-                            if y > 0 {
-                                pair(i - w, sw[i - w]);
-                            }
-                            o.a11[x] = 1.0 / a11;
-                            o.a22[x] = 1.0 / a22;
-                            o.b1[x] = b1;
-                            o.b2[x] = b2;
-                        }
-                    },
-                )
-            });
+                        },
+                    )
+                },
+            );
         for _ in 0..p.sor_iterations {
-            for colour in 0..2 {
-                let src = Incr { du: &du, dv: &dv };
-                sor_half(t, src, &mut du_next, &mut dv_next, &sys, &sw, w, h, colour);
-                std::mem::swap(&mut du, &mut du_next);
-                std::mem::swap(&mut dv, &mut dv_next);
-            }
+            sor_pass(
+                t,
+                &mut du,
+                &mut dv,
+                &mut du_next,
+                &mut dv_next,
+                &sys,
+                &sw,
+                w,
+                h,
+                band,
+            );
         }
     }
     let (uo, vo) = (u.data_mut(), v.data_mut());
@@ -876,15 +836,20 @@ impl System {
         }
     }
 
-    /// Rows of `w` pixels of every plane, in parallel.
-    fn par_rows(&mut self, w: usize) -> impl IndexedParallelIterator<Item = SystemRow<'_>> {
+    /// Bands of `band` rows of `w` pixels of every plane, in parallel.
+    fn par_bands(
+        &mut self,
+        w: usize,
+        band: usize,
+    ) -> impl IndexedParallelIterator<Item = SystemBand<'_>> {
+        let n = band * w;
         self.a11
-            .par_chunks_mut(w)
-            .zip(self.a12.par_chunks_mut(w))
-            .zip(self.a22.par_chunks_mut(w))
-            .zip(self.b1.par_chunks_mut(w))
-            .zip(self.b2.par_chunks_mut(w))
-            .map(|((((a11, a12), a22), b1), b2)| SystemRow {
+            .par_chunks_mut(n)
+            .zip(self.a12.par_chunks_mut(n))
+            .zip(self.a22.par_chunks_mut(n))
+            .zip(self.b1.par_chunks_mut(n))
+            .zip(self.b2.par_chunks_mut(n))
+            .map(|((((a11, a12), a22), b1), b2)| SystemBand {
                 a11,
                 a12,
                 a22,
@@ -901,6 +866,348 @@ struct Incr<'a> {
     dv: &'a [f32],
 }
 
+/// The constants of the refinement's energy: `zeta^2`, `eps^2` and the halved weights.
+struct DataConsts {
+    zeta2: f32,
+    eps2: f32,
+    alpha2: f32,
+    gamma2: f32,
+    delta2: f32,
+}
+
+/// Rows `y0..` of `rows` rows of each plane of a [`System`].
+struct SystemBand<'a> {
+    a11: &'a mut [f32],
+    a12: &'a mut [f32],
+    a22: &'a mut [f32],
+    b1: &'a mut [f32],
+    b2: &'a mut [f32],
+}
+
+impl SystemBand<'_> {
+    /// Row `r` of the band (rows of `w` pixels).
+    fn row(&mut self, r: usize, w: usize) -> SystemRow<'_> {
+        let o = r * w;
+        SystemRow {
+            a11: &mut self.a11[o..o + w],
+            a12: &mut self.a12[o..o + w],
+            a22: &mut self.a22[o..o + w],
+            b1: &mut self.b1[o..o + w],
+            b2: &mut self.b2[o..o + w],
+        }
+    }
+}
+
+/// Smoothness weights of row `y`: `alpha / 2 / sqrt(|grad (W + dW)|^2 + eps^2)` with forward
+/// differences (zero across the right and bottom borders), shared by the pair to the right
+/// and the pair below.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn weights_row(
+    wu: &[f32],
+    wv: &[f32],
+    inc: Incr<'_>,
+    w: usize,
+    h: usize,
+    y: usize,
+    c: &DataConsts,
+    row: &mut [f32],
+) {
+    let (alpha2, eps2) = (c.alpha2, c.eps2);
+    let o = y * w;
+    let (cu, cv) = (&wu[o..o + w], &wv[o..o + w]);
+    let (cdu, cdv) = (&inc.du[o..o + w], &inc.dv[o..o + w]);
+    // The row below (this row on the last one: zero vertical differences).
+    let b = if y + 1 < h { o + w } else { o };
+    let (nu, nv) = (&wu[b..b + w], &wv[b..b + w]);
+    let (ndu, ndv) = (&inc.du[b..b + w], &inc.dv[b..b + w]);
+    let row = &mut row[..w];
+    let weight = |x: usize, ux: f32, vx: f32| {
+        let bu = cu[x] + cdu[x];
+        let bv = cv[x] + cdv[x];
+        let (uy, vy) = (nu[x] + ndu[x] - bu, nv[x] + ndv[x] - bv);
+        alpha2 / (ux * ux + vx * vx + uy * uy + vy * vy + eps2).sqrt()
+    };
+    for x in 0..w - 1 {
+        let bu = cu[x] + cdu[x];
+        let bv = cv[x] + cdv[x];
+        let (ux, vx) = (cu[x + 1] + cdu[x + 1] - bu, cv[x + 1] + cdv[x + 1] - bv);
+        row[x] = weight(x, ux, vx);
+    }
+    row[w - 1] = weight(w - 1, 0.0, 0.0);
+}
+
+/// The linear systems of row `y` (module doc, 3): the data terms linearised at the current
+/// increment, then the smoothness pairs `sum_q w_pq` on the diagonal and
+/// `sum_q w_pq (W_q - W_p)` in `b` (right, left, down, up; `cur` holds the weights of row `y`,
+/// `up` those of row `y - 1`), the diagonal stored inverted. The five output rows are separate
+/// arguments (not a [`SystemRow`]) so that the compiler knows they alias nothing and
+/// vectorises the loops.
+///
+/// Inner columns add all four pairs uniformly (a missing row above or below enters with weight
+/// 0 and a zero difference, which leaves the sums unchanged), so the loop vectorises; the two
+/// border columns take the per-pixel path.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn system_row(
+    d: &Derivs<'_>,
+    inc: Incr<'_>,
+    wu: &[f32],
+    wv: &[f32],
+    w: usize,
+    h: usize,
+    y: usize,
+    cur: &[f32],
+    up: &[f32],
+    zeros: &[f32],
+    c: &DataConsts,
+    oa11: &mut [f32],
+    oa12: &mut [f32],
+    oa22: &mut [f32],
+    ob1: &mut [f32],
+    ob2: &mut [f32],
+) {
+    let (zeta2, eps2, gamma2, delta2) = (c.zeta2, c.eps2, c.gamma2, c.delta2);
+    let r0 = y * w;
+    let (rdu, rdv) = (&inc.du[r0..r0 + w], &inc.dv[r0..r0 + w]);
+    let (rix, riy, riz) = (&d.ix[r0..r0 + w], &d.iy[r0..r0 + w], &d.iz[r0..r0 + w]);
+    let (rxx, rxy, ryy) = (&d.ixx[r0..r0 + w], &d.ixy[r0..r0 + w], &d.iyy[r0..r0 + w]);
+    let (rxz, ryz) = (&d.ixz[r0..r0 + w], &d.iyz[r0..r0 + w]);
+    let (oa11, oa12, oa22) = (&mut oa11[..w], &mut oa12[..w], &mut oa22[..w]);
+    let (ob1, ob2) = (&mut ob1[..w], &mut ob2[..w]);
+    for x in 0..w {
+        let (du, dv) = (rdu[x], rdv[x]);
+        let (gx, gy) = (rix[x], riy[x]);
+        let inorm = 1.0 / (gx * gx + gy * gy + zeta2);
+        let r = riz[x] + gx * du + gy * dv;
+        let k = delta2 * inorm / (r * r * inorm + eps2).sqrt();
+        let mut a11 = k * gx * gx + zeta2;
+        let mut a12 = k * gx * gy;
+        let mut a22 = k * gy * gy + zeta2;
+        let mut b1 = -k * riz[x] * gx;
+        let mut b2 = -k * riz[x] * gy;
+        let (xx, xy, yy) = (rxx[x], rxy[x], ryy[x]);
+        let i1 = 1.0 / (xx * xx + xy * xy + zeta2);
+        let i2 = 1.0 / (yy * yy + xy * xy + zeta2);
+        let rx = rxz[x] + xx * du + xy * dv;
+        let ry = ryz[x] + xy * du + yy * dv;
+        let k = gamma2 / (rx * rx * i1 + ry * ry * i2 + eps2).sqrt();
+        let (k1, k2) = (k * i1, k * i2);
+        a11 += k1 * (xx * xx) + k2 * (xy * xy);
+        a12 += k1 * (xx * xy) + k2 * (xy * yy);
+        a22 += k1 * (xy * xy) + k2 * (yy * yy);
+        b1 -= k1 * (xx * rxz[x]) + k2 * (xy * ryz[x]);
+        b2 -= k1 * (xy * rxz[x]) + k2 * (yy * ryz[x]);
+        oa11[x] = a11;
+        oa12[x] = a12;
+        oa22[x] = a22;
+        ob1[x] = b1;
+        ob2[x] = b2;
+    }
+    let (cu, cv) = (&wu[r0..r0 + w], &wv[r0..r0 + w]);
+    // The rows below and above (this row where missing, with weight 0).
+    let (dn, wdn) = if y + 1 < h {
+        (r0 + w, cur)
+    } else {
+        (r0, zeros)
+    };
+    let (upo, wup) = if y > 0 { (r0 - w, up) } else { (r0, zeros) };
+    let (nu, nv) = (&wu[dn..dn + w], &wv[dn..dn + w]);
+    let (uu, uv) = (&wu[upo..upo + w], &wv[upo..upo + w]);
+    let (cur, wdn, wup) = (&cur[..w], &wdn[..w], &wup[..w]);
+    // The per-pixel path with explicit neighbour tests.
+    let mut one = |x: usize| {
+        let (mut a11, mut a22, mut b1, mut b2) = (oa11[x], oa22[x], ob1[x], ob2[x]);
+        let mut pair = |wt: f32, qu: f32, qv: f32| {
+            a11 += wt;
+            a22 += wt;
+            b1 += wt * (qu - cu[x]);
+            b2 += wt * (qv - cv[x]);
+        };
+        if x + 1 < w {
+            pair(cur[x], cu[x + 1], cv[x + 1]);
+        }
+        if x > 0 {
+            pair(cur[x - 1], cu[x - 1], cv[x - 1]);
+        }
+        if y + 1 < h {
+            pair(cur[x], nu[x], nv[x]);
+        }
+        if y > 0 {
+            pair(up[x], uu[x], uv[x]);
+        }
+        oa11[x] = 1.0 / a11;
+        oa22[x] = 1.0 / a22;
+        ob1[x] = b1;
+        ob2[x] = b2;
+    };
+    one(0);
+    if w > 1 {
+        one(w - 1);
+    }
+    for x in 1..w.saturating_sub(1) {
+        let (pu, pv) = (cu[x], cv[x]);
+        let (wr, wl, wd, wt) = (cur[x], cur[x - 1], wdn[x], wup[x]);
+        let a11 = oa11[x] + wr + wl + wd + wt;
+        let a22 = oa22[x] + wr + wl + wd + wt;
+        let b1 = ob1[x]
+            + wr * (cu[x + 1] - pu)
+            + wl * (cu[x - 1] - pu)
+            + wd * (nu[x] - pu)
+            + wt * (uu[x] - pu);
+        let b2 = ob2[x]
+            + wr * (cv[x + 1] - pv)
+            + wl * (cv[x - 1] - pv)
+            + wd * (nv[x] - pv)
+            + wt * (uv[x] - pv);
+        oa11[x] = 1.0 / a11;
+        oa22[x] = 1.0 / a22;
+        ob1[x] = b1;
+        ob2[x] = b2;
+    }
+}
+
+/// Rows `y - 1, y, y + 1` of the increment planes (row `y` standing in for a missing one).
+#[derive(Clone, Copy)]
+struct SrcRows<'a> {
+    u: [&'a [f32]; 3],
+    v: [&'a [f32]; 3],
+}
+
+impl<'a> SrcRows<'a> {
+    /// The rows around `y` of full planes.
+    fn of(inc: Incr<'a>, w: usize, h: usize, y: usize) -> Self {
+        let r = |k: usize, p: &'a [f32]| &p[k * w..(k + 1) * w];
+        let (a, b) = (y.saturating_sub(1), (y + 1).min(h - 1));
+        Self {
+            u: [r(a, inc.du), r(y, inc.du), r(b, inc.du)],
+            v: [r(a, inc.dv), r(y, inc.dv), r(b, inc.dv)],
+        }
+    }
+
+    /// The rows around `y` of planes shared by parallel workers.
+    ///
+    /// # Safety
+    /// No worker writes rows `y - 1 ..= y + 1` of `u`, `v` (planes of `h` rows of `w`) while the
+    /// returned rows live.
+    unsafe fn shared(
+        u: DisjointPtr<f32>,
+        v: DisjointPtr<f32>,
+        w: usize,
+        h: usize,
+        y: usize,
+    ) -> Self {
+        let (a, b) = (y.saturating_sub(1), (y + 1).min(h - 1));
+        // SAFETY: rows in bounds of the planes; nobody writes them meanwhile (the caller's promise).
+        let r = |p: DisjointPtr<f32>, k: usize| unsafe {
+            std::slice::from_raw_parts(p.get().add(k * w).cast_const(), w)
+        };
+        Self {
+            u: [r(u, a), r(u, y), r(u, b)],
+            v: [r(v, a), r(v, y), r(v, b)],
+        }
+    }
+}
+
+/// One SOR iteration, both half sweeps (colour 0, then colour 1), in one parallel pass over
+/// bands of `band` rows, with the same arithmetic as two half sweeps (`sor_half`, kept as the tests' reference): `(du, dv)` holds
+/// the increment before and after, `(tu, tv)` the state between the half sweeps.
+///
+/// Phase 1, per band `[a, b)`: row by row, colour 0 of row `y` into `t` (reading rows
+/// `y - 1 ..= y + 1` of `d`), then colour 1 of row `y - 1` back into `d` when rows `y - 2 ..= y`
+/// of `t` lie in the band; the band's first and last rows are left for phase 2, so every row
+/// of `d` a band reads from a neighbour (its edge rows) is untouched meanwhile, and every row
+/// of `d` is read before it is rewritten. Phase 2: colour 1 of each band's edge rows.
+#[allow(clippy::too_many_arguments)]
+fn sor_pass(
+    t: Isa,
+    du: &mut [f32],
+    dv: &mut [f32],
+    tu: &mut [f32],
+    tv: &mut [f32],
+    sys: &System,
+    sw: &[f32],
+    w: usize,
+    h: usize,
+    band: usize,
+) {
+    let zeros = vec![0.0f32; w];
+    {
+        let (pu, pv) = (DisjointPtr::new(du), DisjointPtr::new(dv));
+        tu.par_chunks_mut(band * w)
+            .zip(tv.par_chunks_mut(band * w))
+            .enumerate()
+            .for_each(|(bi, (bu, bv))| {
+                t.run(
+                    #[inline(always)]
+                    || {
+                        let a = bi * band;
+                        let b = a + bu.len() / w;
+                        for y in a..b {
+                            {
+                                // SAFETY: rows y - 1 ..= y + 1 of `d` are this band's rows not yet
+                                // rewritten (a row q is rewritten after row q + 1's colour 0) or a
+                                // neighbour's edge rows, which phase 1 never writes.
+                                let src = unsafe { SrcRows::shared(pu, pv, w, h, y) };
+                                let o = (y - a) * w;
+                                let (ru, rv) = (&mut bu[o..o + w], &mut bv[o..o + w]);
+                                sor_row(src, ru, rv, sys, sw, &zeros, w, h, y, 0);
+                            }
+                            if y >= a + 2 {
+                                let q = y - 1;
+                                let (bu, bv) = (&*bu, &*bv);
+                                let (o0, o1, o2) = ((q - 1 - a) * w, (q - a) * w, (q + 1 - a) * w);
+                                let src = SrcRows {
+                                    u: [&bu[o0..o0 + w], &bu[o1..o1 + w], &bu[o2..o2 + w]],
+                                    v: [&bv[o0..o0 + w], &bv[o1..o1 + w], &bv[o2..o2 + w]],
+                                };
+                                // SAFETY: row q is an inner row of this band: no other worker
+                                // reads or writes it in phase 1, and no row of `d` this worker
+                                // borrowed is alive.
+                                let (ru, rv) = unsafe {
+                                    (
+                                        std::slice::from_raw_parts_mut(pu.get().add(q * w), w),
+                                        std::slice::from_raw_parts_mut(pv.get().add(q * w), w),
+                                    )
+                                };
+                                sor_row(src, ru, rv, sys, sw, &zeros, w, h, q, 1);
+                            }
+                        }
+                    },
+                )
+            });
+    }
+    let inc = Incr { du: tu, dv: tv };
+    du.par_chunks_mut(band * w)
+        .zip(dv.par_chunks_mut(band * w))
+        .enumerate()
+        .for_each(|(bi, (bu, bv))| {
+            t.run(
+                #[inline(always)]
+                || {
+                    let a = bi * band;
+                    let rows = bu.len() / w;
+                    for q in [a, a + rows - 1].into_iter().take(rows.min(2)) {
+                        let o = (q - a) * w;
+                        let src = SrcRows::of(inc, w, h, q);
+                        sor_row(
+                            src,
+                            &mut bu[o..o + w],
+                            &mut bv[o..o + w],
+                            sys,
+                            sw,
+                            &zeros,
+                            w,
+                            h,
+                            q,
+                            1,
+                        );
+                    }
+                },
+            )
+        });
+}
+
 /// Image derivatives of one refinement (module doc, 3).
 struct Derivs<'a> {
     ix: &'a [f32],
@@ -913,13 +1220,14 @@ struct Derivs<'a> {
     iyz: &'a [f32],
 }
 
-/// One half sweep of red-black SOR: pixels with `(x + y) % 2 == colour` are updated from
+/// One half sweep of red-black SOR (the reference of `sor_pass`): pixels with `(x + y) % 2 == colour` are updated from
 /// `src` into `(du, dv)` (Gauss-Seidel in `du` then `dv`); the others are copied.
 ///
 /// The neighbour sum of a pixel is `((right + left) + down) + up`, each term `w_pq W_q`, a
 /// missing neighbour adding nothing. Inner columns compute the update at every pixel of the row
 /// (a missing row above or below enters with weight 0) and keep it where the colour matches,
 /// so the loop vectorises; the two border columns take the per-pixel path.
+#[cfg(test)]
 #[allow(clippy::too_many_arguments)]
 fn sor_half(
     t: Isa,
@@ -940,16 +1248,29 @@ fn sor_half(
         .for_each(|(y, (ru, rv))| {
             t.run(
                 #[inline(always)]
-                || sor_row(src, ru, rv, sys, sw, &zeros, w, h, y, colour),
+                || {
+                    sor_row(
+                        SrcRows::of(src, w, h, y),
+                        ru,
+                        rv,
+                        sys,
+                        sw,
+                        &zeros,
+                        w,
+                        h,
+                        y,
+                        colour,
+                    )
+                },
             )
         });
 }
 
-/// Row `y` of [`sor_half`].
+/// Row `y` of one red-black half sweep (colour `colour`) from the rows `src` around it.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn sor_row(
-    src: Incr<'_>,
+    src: SrcRows<'_>,
     ru: &mut [f32],
     rv: &mut [f32],
     sys: &System,
@@ -961,28 +1282,31 @@ fn sor_row(
     colour: usize,
 ) {
     let o = y * w;
-    let (su_, sv_) = (src.du, src.dv);
+    let [uu, cu, nu] = src.u;
+    let [uv, cv, nv] = src.v;
+    let (uu, cu, nu) = (&uu[..w], &cu[..w], &nu[..w]);
+    let (uv, cv, nv) = (&uv[..w], &cv[..w], &nv[..w]);
     // The per-pixel update with explicit neighbour tests.
     let one = |x: usize| {
         let i = o + x;
         let (mut su, mut sv) = (0.0f32, 0.0f32);
         if x + 1 < w {
-            su += sw[i] * su_[i + 1];
-            sv += sw[i] * sv_[i + 1];
+            su += sw[i] * cu[x + 1];
+            sv += sw[i] * cv[x + 1];
         }
         if x > 0 {
-            su += sw[i - 1] * su_[i - 1];
-            sv += sw[i - 1] * sv_[i - 1];
+            su += sw[i - 1] * cu[x - 1];
+            sv += sw[i - 1] * cv[x - 1];
         }
         if y + 1 < h {
-            su += sw[i] * su_[i + w];
-            sv += sw[i] * sv_[i + w];
+            su += sw[i] * nu[x];
+            sv += sw[i] * nv[x];
         }
         if y > 0 {
-            su += sw[i - w] * su_[i - w];
-            sv += sw[i - w] * sv_[i - w];
+            su += sw[i - w] * uu[x];
+            sv += sw[i - w] * uv[x];
         }
-        let (mut a, mut b) = (su_[i], sv_[i]);
+        let (mut a, mut b) = (cu[x], cv[x]);
         a += OMEGA * ((su + sys.b1[i] - sys.a12[i] * b) * sys.a11[i] - a);
         b += OMEGA * ((sv + sys.b2[i] - sys.a12[i] * a) * sys.a22[i] - b);
         (a, b)
@@ -990,37 +1314,20 @@ fn sor_row(
     let keep = |x: usize| (x + y) % 2 == colour;
     if w < 3 {
         for x in 0..w {
-            (ru[x], rv[x]) = if keep(x) {
-                one(x)
-            } else {
-                (su_[o + x], sv_[o + x])
-            };
+            (ru[x], rv[x]) = if keep(x) { one(x) } else { (cu[x], cv[x]) };
         }
         return;
     }
     for x in [0, w - 1] {
-        (ru[x], rv[x]) = if keep(x) {
-            one(x)
-        } else {
-            (su_[o + x], sv_[o + x])
-        };
+        (ru[x], rv[x]) = if keep(x) { one(x) } else { (cu[x], cv[x]) };
     }
-    // Rows above and below (a missing one: any row, weight 0).
-    let (dn, wdn) = if y + 1 < h {
-        (o + w, &sw[o..o + w])
-    } else {
-        (o, zeros)
-    };
-    let (up, wup) = if y > 0 {
-        (o - w, &sw[o - w..o])
-    } else {
-        (o, zeros)
-    };
+    // Weights of the rows above and below (a missing row: weight 0; `src` stands this row in).
+    let wdn = if y + 1 < h { &sw[o..o + w] } else { zeros };
+    let wup = if y > 0 { &sw[o - w..o] } else { zeros };
     let (wdn, wup, wr) = (&wdn[..w], &wup[..w], &sw[o..o + w]);
     let (ru, rv) = (&mut ru[..w], &mut rv[..w]);
-    let (cu, cv) = (&su_[o..o + w], &sv_[o..o + w]);
-    let (du_dn, dv_dn) = (&su_[dn..dn + w], &sv_[dn..dn + w]);
-    let (du_up, dv_up) = (&su_[up..up + w], &sv_[up..up + w]);
+    let (du_dn, dv_dn) = (nu, nv);
+    let (du_up, dv_up) = (uu, uv);
     let (ia11, a12, ia22) = (&sys.a11[o..o + w], &sys.a12[o..o + w], &sys.a22[o..o + w]);
     let (b1, b2) = (&sys.b1[o..o + w], &sys.b2[o..o + w]);
     let parity = (y + colour) % 2;
@@ -1129,6 +1436,20 @@ mod tests {
             ..DisParams::default()
         };
         assert!(dis_flow(&i0, &i1, &bad, Stop::never()).is_err());
+    }
+
+    /// Frames down to one pixel (patches clamped to the frame; refinement and the fused SOR
+    /// pass on 1-row and 1-column levels) give a finite flow of the frame's size.
+    #[test]
+    fn tiny_frames_give_finite_flow() {
+        for (w, h) in [(1usize, 1usize), (1, 5), (6, 1), (2, 3), (7, 7)] {
+            let i0 = Image::from_fn(w, h, 1, |x, y, _| pattern(x as f32, y as f32));
+            let i1 = Image::from_fn(w, h, 1, |x, y, _| pattern(x as f32 - 0.4, y as f32 + 0.3));
+            let (u, v) = dis_flow(&i0, &i1, &DisParams::default(), Stop::never()).unwrap();
+            assert_eq!((u.dims(), v.dims()), ((w, h), (w, h)));
+            let finite = u.data().iter().chain(v.data()).all(|f| f.is_finite());
+            assert!(finite, "{w}x{h}: {:?} {:?}", u.data(), v.data());
+        }
     }
 
     /// The old refinement (interleaved planes, divisions in the SOR update): the reference of
@@ -1504,8 +1825,64 @@ mod tests {
         }
     }
 
-    /// The structure-of-arrays refinement gives the old interleaved one's flow (to rounding:
-    /// the SOR multiplies by stored reciprocals), on odd sizes and a 1-row-thin frame.
+    /// One fused SOR pass gives two half sweeps' increments bit for bit, on every tier, for
+    /// bands of 1, 2, 3, 5 and all rows, on odd sizes and 1- and 2-row or -column frames.
+    #[test]
+    fn fused_sor_pass_matches_two_half_sweeps() {
+        let mut seed = 11u32;
+        let mut next = || {
+            seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);
+            (seed >> 8) as f32 / (1u32 << 24) as f32
+        };
+        for (w, h) in [
+            (37usize, 29usize),
+            (16, 3),
+            (5, 5),
+            (7, 1),
+            (1, 6),
+            (9, 2),
+            (2, 7),
+        ] {
+            let n = w * h;
+            let mut plane = |lo: f32, hi: f32| (0..n).map(|_| lo + (hi - lo) * next()).collect();
+            let sys = System {
+                a11: plane(0.05, 0.5),
+                a12: plane(-0.5, 0.5),
+                a22: plane(0.05, 0.5),
+                b1: plane(-2.0, 2.0),
+                b2: plane(-2.0, 2.0),
+            };
+            let sw: Vec<f32> = plane(0.0, 3.0);
+            let du0: Vec<f32> = plane(-1.0, 1.0);
+            let dv0: Vec<f32> = plane(-1.0, 1.0);
+            for t in crate::kernels::cpu::available() {
+                let (mut ru, mut rv) = (du0.clone(), dv0.clone());
+                let (mut su, mut sv) = (vec![0.0f32; n], vec![0.0f32; n]);
+                for colour in 0..2 {
+                    let src = Incr { du: &ru, dv: &rv };
+                    sor_half(t, src, &mut su, &mut sv, &sys, &sw, w, h, colour);
+                    std::mem::swap(&mut ru, &mut su);
+                    std::mem::swap(&mut rv, &mut sv);
+                }
+                for band in [1, 2, 3, 5, h] {
+                    let (mut du, mut dv) = (du0.clone(), dv0.clone());
+                    let (mut tu, mut tv) = (vec![0.0f32; n], vec![0.0f32; n]);
+                    sor_pass(t, &mut du, &mut dv, &mut tu, &mut tv, &sys, &sw, w, h, band);
+                    for i in 0..n {
+                        assert_eq!(
+                            (du[i].to_bits(), dv[i].to_bits()),
+                            (ru[i].to_bits(), rv[i].to_bits()),
+                            "{t:?} {w}x{h} band {band} pixel {i}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    /// The structure-of-arrays refinement gives the old interleaved one's flow on every tier (to
+    /// rounding: reciprocals multiplied where the reference divides), on odd sizes and a
+    /// 3-row-thin frame.
     #[test]
     fn refinement_matches_the_interleaved_reference() {
         for (w, h) in [(37usize, 29usize), (16, 3), (5, 5)] {
@@ -1514,17 +1891,19 @@ mod tests {
             let u0 = Image::from_fn(w, h, 1, |x, y, _| 0.8 + 0.01 * x as f32 - 0.02 * y as f32);
             let v0 = Image::from_fn(w, h, 1, |x, _, _| 0.3 + 0.015 * x as f32);
             let p = DisParams::default();
-            let (mut ua, mut va) = (u0.clone(), v0.clone());
-            refine(&i0, &i1, &mut ua, &mut va, &p);
             let (mut ub, mut vb) = (u0.clone(), v0.clone());
             reference::refine(&i0, &i1, &mut ub, &mut vb, &p);
-            let mut moved = 0.0f32;
-            for i in 0..w * h {
-                let e = (ua.data()[i] - ub.data()[i]).hypot(va.data()[i] - vb.data()[i]);
-                assert!(e < 1e-3, "{w}x{h} pixel {i}: {e}");
-                moved = moved.max((ua.data()[i] - u0.data()[i]).abs());
+            for t in crate::kernels::cpu::available() {
+                let (mut ua, mut va) = (u0.clone(), v0.clone());
+                refine_on(t, &i0, &i1, &mut ua, &mut va, &p);
+                let mut moved = 0.0f32;
+                for i in 0..w * h {
+                    let e = (ua.data()[i] - ub.data()[i]).hypot(va.data()[i] - vb.data()[i]);
+                    assert!(e < 1e-3, "{t:?} {w}x{h} pixel {i}: {e}");
+                    moved = moved.max((ua.data()[i] - u0.data()[i]).abs());
+                }
+                assert!(moved > 1e-3, "{t:?} {w}x{h}: the refinement did nothing");
             }
-            assert!(moved > 1e-3, "{w}x{h}: the refinement did nothing");
         }
     }
 }
