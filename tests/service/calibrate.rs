@@ -8,6 +8,7 @@ use fovea::kernels::Stop;
 use fovea::kernels::calibrate::camera::{project_point, rodrigues, undistort_pixel};
 use fovea::kernels::calibrate::chessboard::{ChessboardParams, find_chessboard};
 use fovea::kernels::calibrate::rectify::rectify_map;
+use fovea::kernels::warp::perspective::remap8;
 use fovea::kernels::warp::{WarpSampling, remap};
 use fovea::kernels::{Image, Padding};
 use nalgebra::{Matrix3, Vector3};
@@ -410,6 +411,23 @@ async fn undistort_and_project_are_the_kernels() {
     )
     .unwrap();
     assert_eq!(got, want.data());
+    // The default PNG answer is the byte remap, within one level of the float one.
+    let resp = s
+        .post(
+            "/v1/calibrate/undistort",
+            &json!({"image": jpg("left01"), "K": rows(&k), "dist": d, "new_K": rows(&new_k)}),
+        )
+        .await;
+    assert_eq!(resp.status(), 200);
+    let a: Value = resp.json().await.unwrap();
+    let (_, _, _, png) = decode_output(&a["image"]);
+    let img8 = fovea::kernels::Image8::from_f32_rounded(&img);
+    let want8 = remap8(&img8, &map, w, h, Padding::Zero, Stop::never()).unwrap();
+    let png: Vec<u8> = png.iter().map(|v| (v * 255.0).round() as u8).collect();
+    assert_eq!(png, want8.data());
+    for (p, f) in png.iter().zip(want.data()) {
+        assert!((f32::from(*p) - f * 255.0).abs() <= 0.5 + 255.0 / 2048.0 + 1e-3);
+    }
     // A straight board edge stays straight: the found corners of a row lie on a line.
     let und = Image::from_vec(w, h, 1, got).unwrap();
     let c = find_chessboard(&und, &ChessboardParams::new(9, 6), Stop::never())

@@ -13,6 +13,7 @@ use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::Padding;
 use crate::kernels::calibrate::rectify::rectify_map;
+use crate::kernels::warp::perspective::remap8;
 use crate::kernels::warp::{WarpSampling, remap};
 
 /// Undistortion request.
@@ -71,22 +72,23 @@ impl Operation for Undistort {
             Some(n) => camera_matrix("new_K", n)?,
             None => k,
         };
-        let img = ctx.decode("image", &req.image)?;
+        let img = ctx.decode_any("image", &req.image)?;
         let (w, h) = (img.width(), img.height());
-        let out = ctx.kernel(|stop| {
-            let map = rectify_map(&k, &d, &Matrix3::identity(), &new_k, w, h, stop)?;
-            remap(
-                &img,
-                &map,
-                w,
-                h,
-                WarpSampling::Bilinear,
-                Padding::Zero,
-                stop,
-            )
-        })?;
+        let map = |stop| rectify_map(&k, &d, &Matrix3::identity(), &new_k, w, h, stop);
+        // An 8-bit PNG answer takes the byte remap (within 1 / 8 level of the float one before
+        // its rounding to bytes); every other encoding the float remap.
+        let eight_bit = ctx.main_output_is_8bit(ImageKind::Unit);
+        let out = ctx.kernel_u8_or_f32(
+            img,
+            eight_bit,
+            |img, stop| remap8(img, &map(stop)?, w, h, Padding::Zero, stop),
+            |img, stop| {
+                let m = map(stop)?;
+                remap(img, &m, w, h, WarpSampling::Bilinear, Padding::Zero, stop)
+            },
+        )?;
         Ok(CalibrateUndistortResponse {
-            image: ctx.main_image("image", &out, ImageKind::Unit)?,
+            image: ctx.main_image_any("image", &out, ImageKind::Unit)?,
             k: rows3(&new_k),
         })
     }

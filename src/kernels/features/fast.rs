@@ -10,6 +10,7 @@
 
 use rayon::prelude::*;
 
+use crate::kernels::cpu::Isa;
 use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError, Stop};
 
@@ -101,32 +102,78 @@ pub fn fast_scores(
         .take(h - 2 * b)
         .try_for_each(|(y, row)| {
             stop.check()?;
-            for x in b..w - b {
-                let i = (y * w + x) as isize;
-                let c = d[i as usize];
-                let (hi, lo) = (c + t, c - t);
-                let at = |k: usize| d[(i + offs[k]) as usize];
-                // Any arc of 9 covers two of the compass points 0, 4, 8, 12.
-                let (p0, p4, p8, p12) = (at(0), at(4), at(8), at(12));
-                let bright = (p0 > hi) as u8 + (p4 > hi) as u8 + (p8 > hi) as u8 + (p12 > hi) as u8;
-                let dark = (p0 < lo) as u8 + (p4 < lo) as u8 + (p8 < lo) as u8 + (p12 < lo) as u8;
-                if bright < 2 && dark < 2 {
-                    continue;
-                }
-                let mut v = [0.0f32; 16];
-                let (mut mb, mut md) = (0u32, 0u32);
-                for k in 0..16 {
-                    v[k] = at(k);
-                    mb |= ((v[k] > hi) as u32) << k;
-                    md |= ((v[k] < lo) as u32) << k;
-                }
-                if has_arc9(mb) || has_arc9(md) {
-                    row[x] = score(&v, c);
-                }
-            }
+            Isa::Avx512.run(
+                #[inline(always)]
+                || fast_row(d, w, y, b, t, &offs, row),
+            );
             Ok(())
         })?;
     Ok(scores)
+}
+
+/// Pixels per step of [`fast_row`]'s compass pre-test.
+const LANES: usize = 16;
+
+/// Row `y` of [`fast_scores`] into `row`: pixels `b..w - b`, first the compass pre-test (any
+/// arc of 9 covers two of the circle's points 0, 4, 8, 12, so a corner has two of them beyond
+/// the threshold on one side) [`LANES`] pixels at a time without branches (a loop the compiler
+/// vectorises under [`Isa::run`]), then the full test and the score for the pixels that pass.
+#[inline(always)]
+#[allow(clippy::needless_range_loop)] // lanes index the centre row and the compass rows alike
+fn fast_row(d: &[f32], w: usize, y: usize, b: usize, t: f32, offs: &[isize; 16], row: &mut [f32]) {
+    let full = |x: usize, row: &mut [f32]| {
+        let i = (y * w + x) as isize;
+        let c = d[i as usize];
+        let (hi, lo) = (c + t, c - t);
+        let at = |k: usize| d[(i + offs[k]) as usize];
+        let mut v = [0.0f32; 16];
+        let (mut mb, mut md) = (0u32, 0u32);
+        for k in 0..16 {
+            v[k] = at(k);
+            mb |= ((v[k] > hi) as u32) << k;
+            md |= ((v[k] < lo) as u32) << k;
+        }
+        if has_arc9(mb) || has_arc9(md) {
+            row[x] = score(&v, c);
+        }
+    };
+    let compass = |k: usize, x: usize| -> &[f32] {
+        let s = (y * w + x) as isize + offs[k];
+        &d[s as usize..s as usize + LANES]
+    };
+    let mut x = b;
+    while x + LANES <= w - b {
+        let c = &d[y * w + x..y * w + x + LANES];
+        let (p0, p4, p8, p12) = (compass(0, x), compass(4, x), compass(8, x), compass(12, x));
+        let mut pass = [0u8; LANES];
+        for l in 0..LANES {
+            let (hi, lo) = (c[l] + t, c[l] - t);
+            let bright =
+                (p0[l] > hi) as u8 + (p4[l] > hi) as u8 + (p8[l] > hi) as u8 + (p12[l] > hi) as u8;
+            let dark =
+                (p0[l] < lo) as u8 + (p4[l] < lo) as u8 + (p8[l] < lo) as u8 + (p12[l] < lo) as u8;
+            pass[l] = (bright >= 2) as u8 | (dark >= 2) as u8;
+        }
+        if pass != [0; LANES] {
+            for l in 0..LANES {
+                if pass[l] != 0 {
+                    full(x + l, row);
+                }
+            }
+        }
+        x += LANES;
+    }
+    for x in x..w - b {
+        let i = y * w + x;
+        let (hi, lo) = (d[i] + t, d[i] - t);
+        let at = |k: usize| d[(i as isize + offs[k]) as usize];
+        let (p0, p4, p8, p12) = (at(0), at(4), at(8), at(12));
+        let bright = (p0 > hi) as u8 + (p4 > hi) as u8 + (p8 > hi) as u8 + (p12 > hi) as u8;
+        let dark = (p0 < lo) as u8 + (p4 < lo) as u8 + (p8 < lo) as u8 + (p12 < lo) as u8;
+        if bright >= 2 || dark >= 2 {
+            full(x, row);
+        }
+    }
 }
 
 /// Strict 3 x 3 maxima of a score map (ties: the first in raster order wins), as corners.
@@ -215,6 +262,47 @@ mod tests {
             }
         }
         assert!(n > 10, "{n}");
+    }
+
+    #[test]
+    fn rows_equal_the_definition_on_every_tier_and_width() {
+        // Widths around the pre-test's lane count (a tail only, one step, steps and a tail),
+        // thresholds that pass many pixels and few.
+        for (w, h, seed) in [
+            (7, 9, 1),
+            (22, 10, 2),
+            (23, 11, 3),
+            (38, 12, 4),
+            (57, 13, 5),
+        ] {
+            let img = crate::kernels::testutil::noise(w, h, 1, seed);
+            let d = img.data();
+            let offs: [isize; 16] = CIRCLE.map(|(dx, dy)| dy * w as isize + dx);
+            for t in [0.02, 0.2] {
+                for isa in crate::kernels::cpu::available() {
+                    for y in 3..h - 3 {
+                        let mut row = vec![0.0f32; w];
+                        isa.run(|| fast_row(d, w, y, 3, t, &offs, &mut row));
+                        for x in 0..w {
+                            let want =
+                                if (3..w - 3).contains(&x) && is_corner_reference(&img, x, y, t) {
+                                    let v = CIRCLE.map(|(dx, dy)| {
+                                        img.get(
+                                            (x as isize + dx) as usize,
+                                            (y as isize + dy) as usize,
+                                            0,
+                                        )
+                                    });
+                                    score(&v, img.get(x, y, 0))
+                                } else {
+                                    0.0
+                                };
+                            assert_eq!(row[x], want, "{isa:?} {w}x{h} ({x}, {y}) t {t}");
+                        }
+                    }
+                }
+            }
+        }
     }
 
     #[test]

@@ -25,6 +25,7 @@ use rayon::prelude::*;
 
 use super::fast::{Corner, fast_corners};
 use super::harris::{harris_at, harris_corners};
+use crate::kernels::cpu::Isa;
 use crate::kernels::filter::gaussian::gaussian_blur;
 use crate::kernels::geometry::rng::Rng;
 use crate::kernels::range::Range;
@@ -156,6 +157,7 @@ fn disc() -> &'static [isize; 31] {
 }
 
 /// Intensity-centroid orientation at `(x, y)` of the level image `d` (width `w`).
+#[inline(always)]
 fn orientation(d: &[f32], w: usize, x: usize, y: usize) -> f32 {
     let (mut m01, mut m10) = (0.0f32, 0.0f32);
     for (i, &half) in disc().iter().enumerate() {
@@ -170,20 +172,40 @@ fn orientation(d: &[f32], w: usize, x: usize, y: usize) -> f32 {
     m01.atan2(m10)
 }
 
+/// The pattern's points as floats, `p_0, q_0, p_1, q_1, ...` (x and y apart).
+fn pattern_points() -> &'static ([f32; 512], [f32; 512]) {
+    static P: OnceLock<([f32; 512], [f32; 512])> = OnceLock::new();
+    P.get_or_init(|| {
+        let p = pattern();
+        (
+            std::array::from_fn(|k| f32::from(p[k / 2][2 * (k % 2)])),
+            std::array::from_fn(|k| f32::from(p[k / 2][2 * (k % 2) + 1])),
+        )
+    })
+}
+
 /// Steered BRIEF descriptor at `(x, y)` of the smoothed level `s` (width `w`), pattern rotated
-/// by `angle`.
+/// by `angle`: point `(px, py)` reads `(x + round(c px - s py), y + round(s px + c py))` with
+/// `(s, c) = sin_cos(angle)` (rounding half away from zero). The 512 rotated offsets are
+/// computed first (a loop the compiler vectorises under [`Isa::run`]), then compared.
+#[inline(always)]
 fn describe(s: &[f32], w: usize, x: usize, y: usize, angle: f32) -> Descriptor {
     let (sn, cs) = angle.sin_cos();
+    let (pxs, pys) = pattern_points();
+    let mut off = [0i32; 512];
+    let wi = w as i32;
+    for ((o, &px), &py) in off.iter_mut().zip(pxs).zip(pys) {
+        let rx = (cs * px - sn * py).round() as i32;
+        let ry = (sn * px + cs * py).round() as i32;
+        *o = ry * wi + rx;
+    }
+    let base = (y * w + x) as isize;
+    let at = |k: usize| s[(base + off[k] as isize) as usize];
     let mut out = [0u64; 4];
-    let at = |px: i8, py: i8| {
-        let (px, py) = (f32::from(px), f32::from(py));
-        let rx = (cs * px - sn * py).round() as isize;
-        let ry = (sn * px + cs * py).round() as isize;
-        s[(y as isize + ry) as usize * w + (x as isize + rx) as usize]
-    };
-    for (i, p) in pattern().iter().enumerate() {
-        if at(p[0], p[1]) < at(p[2], p[3]) {
-            out[i / 64] |= 1 << (i % 64);
+    for (i, word) in out.iter_mut().enumerate() {
+        for b in 0..64 {
+            let k = 2 * (64 * i + b);
+            *word |= u64::from(at(k) < at(k + 1)) << b;
         }
     }
     out
@@ -236,22 +258,10 @@ fn level_features(
     let out: Vec<(Keypoint, Descriptor)> = ranked
         .par_iter()
         .map(|&(c, response)| {
-            let (mut fx, mut fy) = (c.x as f64, c.y as f64);
-            if params.subpixel {
-                let hr = |x: usize, y: usize| harris_at(d, w, x, y, 7, 0.04);
-                fx += vertex(hr(c.x - 1, c.y), response, hr(c.x + 1, c.y));
-                fy += vertex(hr(c.x, c.y - 1), response, hr(c.x, c.y + 1));
-            }
-            let angle = orientation(d, w, c.x, c.y);
-            let kp = Keypoint {
-                x: (fx + 0.5) * scale.0 - 0.5,
-                y: (fy + 0.5) * scale.1 - 0.5,
-                angle,
-                response,
-                level: l,
-                scale: scale.0 as f32,
-            };
-            (kp, describe(s, w, c.x, c.y, angle))
+            Isa::Avx2.run(
+                #[inline(always)]
+                || keypoint(d, s, w, c, response, (l, scale), params.subpixel),
+            )
         })
         .collect();
     let (keypoints, descriptors) = out.into_iter().unzip();
@@ -259,6 +269,36 @@ fn level_features(
         keypoints,
         descriptors,
     })
+}
+
+/// The keypoint and descriptor of corner `c` of level `l` (image `d`, smoothed `s`, width `w`)
+/// with Harris `response` (see [`level_features`]).
+#[inline(always)]
+fn keypoint(
+    d: &[f32],
+    s: &[f32],
+    w: usize,
+    c: Corner,
+    response: f32,
+    (l, scale): (usize, (f64, f64)),
+    subpixel: bool,
+) -> (Keypoint, Descriptor) {
+    let (mut fx, mut fy) = (c.x as f64, c.y as f64);
+    if subpixel {
+        let hr = |x: usize, y: usize| harris_at(d, w, x, y, 7, 0.04);
+        fx += vertex(hr(c.x - 1, c.y), response, hr(c.x + 1, c.y));
+        fy += vertex(hr(c.x, c.y - 1), response, hr(c.x, c.y + 1));
+    }
+    let angle = orientation(d, w, c.x, c.y);
+    let kp = Keypoint {
+        x: (fx + 0.5) * scale.0 - 0.5,
+        y: (fy + 0.5) * scale.1 - 0.5,
+        angle,
+        response,
+        level: l,
+        scale: scale.0 as f32,
+    };
+    (kp, describe(s, w, c.x, c.y, angle))
 }
 
 /// Checks the settings of [`detect_and_describe`].
@@ -401,6 +441,44 @@ mod tests {
         let other = describe(s.data(), 120, 30, 80, a);
         assert!(hamming(&da, &db) < 40, "{}", hamming(&da, &db));
         assert!(hamming(&da, &other) > 80, "{}", hamming(&da, &other));
+    }
+
+    /// The descriptor by its definition, one rotated pair at a time.
+    fn describe_reference(s: &[f32], w: usize, x: usize, y: usize, angle: f32) -> Descriptor {
+        let (sn, cs) = angle.sin_cos();
+        let mut out = [0u64; 4];
+        let at = |px: i8, py: i8| {
+            let (px, py) = (f32::from(px), f32::from(py));
+            let rx = (cs * px - sn * py).round() as isize;
+            let ry = (sn * px + cs * py).round() as isize;
+            s[(y as isize + ry) as usize * w + (x as isize + rx) as usize]
+        };
+        for (i, p) in pattern().iter().enumerate() {
+            if at(p[0], p[1]) < at(p[2], p[3]) {
+                out[i / 64] |= 1 << (i % 64);
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn descriptor_equals_its_definition_on_every_tier() {
+        let img = textured(61, 47);
+        let (d, w) = (img.data(), 61);
+        let mut r = Rng::new(4);
+        for isa in crate::kernels::cpu::available() {
+            for _ in 0..200 {
+                let (x, y) = (14 + r.below(33) as usize, 14 + r.below(19) as usize);
+                // Multiples of pi / 4 too, where rotated points land on exact halves.
+                let angle = if r.below(4) == 0 {
+                    (r.below(8) as f32 - 4.0) * std::f32::consts::FRAC_PI_4
+                } else {
+                    (r.uniform() as f32 * 2.0 - 1.0) * std::f32::consts::PI
+                };
+                let want = describe_reference(d, w, x, y, angle);
+                assert_eq!(isa.run(|| describe(d, w, x, y, angle)), want, "{isa:?}");
+            }
+        }
     }
 
     #[test]

@@ -597,6 +597,108 @@ pub fn remap(
     Ok(out)
 }
 
+/// Rows per parallel task of [`remap8`].
+const REMAP_ROWS: usize = 8;
+
+/// [`remap`] on bytes, bilinear: the result rounded to the nearest level. A position whose 2x2
+/// taps lie inside the source runs in integers at `1 / 2^11` px (the fixed point of
+/// [`warp_perspective8`]'s interior, so within `255 / 2^11` levels plus the final rounding of
+/// [`remap`]'s value); every other one (a tap on the padding, a NaN position) through the same
+/// sampling as [`remap`]. A `constant` padding must be an 8-bit level (`k / 255`).
+pub fn remap8(
+    img: &Image8,
+    map: &[[f32; 2]],
+    width: usize,
+    height: usize,
+    padding: Padding,
+    stop: Stop<'_>,
+) -> Result<Image8, KernelError> {
+    let level = padding
+        .constant_u8()
+        .ok_or_else(|| KernelError::invalid("value", "must be an 8-bit level k / 255"))?;
+    SIDE.check("width", width)?;
+    SIDE.check("height", height)?;
+    if map.len() != width * height {
+        return Err(KernelError::invalid(
+            "map",
+            format!(
+                "must hold width x height = {} positions, got {}",
+                width * height,
+                map.len()
+            ),
+        ));
+    }
+    let (w, h) = img.dims();
+    if w * h == 0 {
+        return Err(KernelError::invalid("image", "must not be empty"));
+    }
+    let src = Source {
+        data: img.data(),
+        w,
+        h,
+        c: img.channels(),
+        padding,
+        constant: f32::from(level),
+    };
+    let c = img.channels();
+    let mut out = vec![0u8; width * height * c];
+    let band = |rows: &mut [u8], m: &[[f32; 2]]| match c {
+        1 => remap8_span::<1>(&src, m, rows),
+        3 => remap8_span::<3>(&src, m, rows),
+        4 => remap8_span::<4>(&src, m, rows),
+        _ => {
+            for (px, p) in rows.chunks_exact_mut(c).zip(m) {
+                remap8_general(&src, *p, px);
+            }
+        }
+    };
+    out.par_chunks_mut(width * c * REMAP_ROWS)
+        .zip(map.par_chunks(width * REMAP_ROWS))
+        .try_for_each(|(rows, m)| {
+            stop.check()?;
+            band(rows, m);
+            Ok::<(), KernelError>(())
+        })?;
+    Image8::from_vec(width, height, c, out)
+}
+
+/// One position of [`remap8`] through [`Source::sample`] (NaN: the padding's constant).
+#[inline]
+fn remap8_general(src: &Source<'_, u8>, p: [f32; 2], px: &mut [u8]) {
+    if p[0].is_nan() || p[1].is_nan() {
+        px.fill(src.constant as u8);
+    } else {
+        src.sample(f64::from(p[0]), f64::from(p[1]), WarpSampling::Bilinear, px);
+    }
+}
+
+/// The positions `m` of [`remap8`] into `out` (`C` channels each).
+#[inline]
+fn remap8_span<const C: usize>(src: &Source<'_, u8>, m: &[[f32; 2]], out: &mut [u8]) {
+    let scale = f64::from(ONE);
+    let (xmax, ymax) = ((src.w - 1) as f64 * scale, (src.h - 1) as f64 * scale);
+    let stride = src.w * C;
+    for (px, p) in out.chunks_exact_mut(C).zip(m) {
+        let (sx, sy) = (f64::from(p[0]) * scale + 0.5, f64::from(p[1]) * scale + 0.5);
+        // NaN fails every comparison.
+        if !(sx >= 0.0 && sy >= 0.0 && sx < xmax && sy < ymax) {
+            remap8_general(src, *p, px);
+            continue;
+        }
+        // Below 2^16 * 2^11: the truncation is exact.
+        let (ix, iy) = (sx as u32, sy as u32);
+        let (ax, ay) = (ix & (ONE - 1), iy & (ONE - 1));
+        let base = (iy >> FRAC) as usize * stride + (ix >> FRAC) as usize * C;
+        let top = &src.data[base..base + 2 * C];
+        let bottom = &src.data[base + stride..base + stride + 2 * C];
+        for k in 0..C {
+            let t = u32::from(top[k]) * (ONE - ax) + u32::from(top[k + C]) * ax;
+            let b = u32::from(bottom[k]) * (ONE - ax) + u32::from(bottom[k + C]) * ax;
+            px[k] = ((t * (ONE - ay) + b * ay + (1 << (2 * FRAC - 1))) >> (2 * FRAC)) as u8;
+        }
+    }
+}
+
 /// The bounding box `[min_x, min_y, max_x, max_y]` of a `w x h` image's pixel centres mapped by
 /// `h`, or `None` when a corner maps to or beyond the line at infinity (`W <= 0`).
 pub fn mapped_bounds(h: &Matrix3<f64>, w: usize, hh: usize) -> Option<[f64; 4]> {
@@ -773,6 +875,64 @@ mod tests {
         let out = warp_perspective(&img, &Matrix3::identity(), &p, Stop::never()).unwrap();
         assert_eq!(out.get(5, 7, 1), img.get(8, 5, 1));
         assert_eq!(out.get(39, 0, 0), 0.0);
+    }
+
+    #[test]
+    fn byte_remap_is_within_an_eighth_level_of_the_float_remap() {
+        // Noise, every channel count (the fixed-point spans 1, 3, 4 and the general 2), positions
+        // inside, across the edges, far outside and NaN, on every padding; a 1-pixel source.
+        let mut r = Rng::new(9);
+        for (sw, sh) in [(37, 29), (1, 1), (2, 5)] {
+            for c in [1, 2, 3, 4] {
+                let img8 = Image8::from_vec(
+                    sw,
+                    sh,
+                    c,
+                    (0..sw * sh * c).map(|_| r.below(256) as u8).collect(),
+                )
+                .unwrap();
+                let (w, h) = (23, 19);
+                let map: Vec<[f32; 2]> = (0..w * h)
+                    .map(|i| {
+                        if i % 37 == 5 {
+                            [f32::NAN, 1.0]
+                        } else {
+                            let u = |r: &mut Rng, n: usize| {
+                                (r.uniform() * (n as f64 + 4.0) - 2.0) as f32
+                            };
+                            [u(&mut r, sw), u(&mut r, sh)]
+                        }
+                    })
+                    .collect();
+                for padding in [
+                    Padding::Zero,
+                    Padding::Replicate,
+                    Padding::Reflect,
+                    Padding::Constant(51.0 / 255.0),
+                ] {
+                    let f = remap(
+                        &img8.to_f32(),
+                        &map,
+                        w,
+                        h,
+                        WarpSampling::Bilinear,
+                        padding,
+                        Stop::never(),
+                    )
+                    .unwrap();
+                    let b = remap8(&img8, &map, w, h, padding, Stop::never()).unwrap();
+                    for (x, y) in f.data().iter().zip(b.data()) {
+                        let err = (x * 255.0 - f32::from(*y)).abs();
+                        assert!(
+                            err <= 0.5 + 255.0 / 2048.0 + 1e-3,
+                            "{sw}x{sh} c {c} {padding:?}: {x} {y}"
+                        );
+                    }
+                }
+            }
+        }
+        let img8 = Image8::from_vec(4, 4, 1, vec![0; 16]).unwrap();
+        assert!(remap8(&img8, &[[0.0; 2]; 3], 2, 2, Padding::Zero, Stop::never()).is_err());
     }
 
     #[test]
