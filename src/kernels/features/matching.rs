@@ -309,7 +309,7 @@ mod tests {
             .map(|_| [r.next_u64(), r.next_u64(), r.next_u64(), r.next_u64()])
             .collect();
         for n in [1, 2, 7, 8, 9, 15, 16, 17, 31, 64, 70] {
-            let set: Vec<Descriptor> = (0..n).map(|_| pool[r.below(6) as usize]).collect();
+            let set: Vec<Descriptor> = (0..n).map(|_| pool[r.below(6)]).collect();
             let queries: Vec<Descriptor> = (0..12)
                 .map(|k| {
                     let mut q = pool[k % 6];

@@ -468,7 +468,7 @@ mod tests {
         let mut r = Rng::new(4);
         for isa in crate::kernels::cpu::available() {
             for _ in 0..200 {
-                let (x, y) = (14 + r.below(33) as usize, 14 + r.below(19) as usize);
+                let (x, y) = (14 + r.below(33), 14 + r.below(19));
                 // Multiples of pi / 4 too, where rotated points land on exact halves.
                 let angle = if r.below(4) == 0 {
                     (r.below(8) as f32 - 4.0) * std::f32::consts::FRAC_PI_4
