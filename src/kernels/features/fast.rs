@@ -265,6 +265,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::needless_range_loop)] // x indexes the image and the row alike
     fn rows_equal_the_definition_on_every_tier_and_width() {
         // Widths around the pre-test's lane count (a tail only, one step, steps and a tail),
         // thresholds that pass many pixels and few.
