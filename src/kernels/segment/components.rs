@@ -395,15 +395,16 @@ pub fn threshold_mask8(img: &Image8, threshold: f32) -> Vec<u8> {
     let c = img.channels();
     let k = c.min(3);
     let unit: [f32; 256] = std::array::from_fn(|v| v as f32 / 255.0);
-    // One channel: the test of each level, once.
-    let above: [u8; 256] = std::array::from_fn(|v| u8::from(unit[v] > threshold));
+    // One channel: `k / 255 > threshold` grows with `k`, so it is `k >= first`, the first
+    // level that passes (256: none), a comparison that vectorises.
+    let first = (0..256).find(|&v| unit[v] > threshold).unwrap_or(256) as u16;
     let mut out = vec![0u8; img.width() * img.height()];
     out.par_chunks_mut(1 << 14)
         .zip(img.data().par_chunks(c << 14))
         .for_each(|(o, px)| {
             if c == 1 {
                 for (m, &b) in o.iter_mut().zip(px) {
-                    *m = above[usize::from(b)];
+                    *m = u8::from(u16::from(b) >= first);
                 }
             } else {
                 for (m, p) in o.iter_mut().zip(px.chunks_exact(c)) {
