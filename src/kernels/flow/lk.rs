@@ -6,7 +6,7 @@
 
 use rayon::prelude::*;
 
-use super::pyramid::{gradient, pyramid};
+use super::pyramid::{gradient, pyramid_owned};
 use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError, Stop};
 
@@ -95,8 +95,12 @@ pub struct Track {
 }
 
 fn gray255(img: &Image, field: &'static str) -> Result<Image, KernelError> {
-    let g = match img.channels() {
-        1 => img.clone(),
+    let mut g = match img.channels() {
+        // One pass from the input (no copy first).
+        1 => {
+            let data = img.data().iter().map(|v| v * 255.0).collect();
+            return Ok(Image::from_vec(img.width(), img.height(), 1, data).expect("sizes match"));
+        }
         3 | 4 => img.to_gray_mean(),
         c => {
             return Err(KernelError::invalid(
@@ -105,7 +109,6 @@ fn gray255(img: &Image, field: &'static str) -> Result<Image, KernelError> {
             ));
         }
     };
-    let mut g = g;
     g.data_mut().iter_mut().for_each(|v| *v *= 255.0);
     Ok(g)
 }
@@ -127,7 +130,8 @@ pub(crate) fn prepare_pair(f1: &Image, f2: &Image) -> Result<(Image, Image), Ker
     if f1.width() < 4 || f1.height() < 4 {
         return Err(KernelError::invalid("frame1", "must be at least 4x4"));
     }
-    Ok((gray255(f1, "frame1")?, gray255(f2, "frame2")?))
+    let (g1, g2) = rayon::join(|| gray255(f1, "frame1"), || gray255(f2, "frame2"));
+    Ok((g1?, g2?))
 }
 
 /// Tracks `points` of `f1` into `f2` with pyramidal Lucas-Kanade.
@@ -164,8 +168,12 @@ pub fn sparse_lk(
             ));
         }
     }
-    let p1 = pyramid(&g1, 0.5, params.levels, 8);
-    let p2 = pyramid(&g2, 0.5, p1.len(), 8);
+    // The frames' pyramids side by side (each level's passes split rows over the cores too);
+    // level 0 is the gray frame itself, not a copy.
+    let (p1, p2) = rayon::join(
+        || pyramid_owned(g1, 0.5, params.levels, 8),
+        || pyramid_owned(g2, 0.5, params.levels, 8),
+    );
     let levels = p1.len().min(p2.len());
     let grads: Vec<(Image, Image)> = p1[..levels].iter().map(gradient).collect();
     stop.check()?;
@@ -728,6 +736,7 @@ pub fn good_features(img: &Image, params: &FeatureParams) -> Result<Vec<[f32; 2]
 
 #[cfg(test)]
 mod tests {
+    use super::super::pyramid::pyramid;
     use super::*;
 
     fn pattern(x: f32, y: f32) -> f32 {

@@ -9,10 +9,13 @@
 //! same order, on every tier: their results are bit-identical to the plain loops they replace
 //! (the tests check every tier against those loops).
 
+use std::mem::MaybeUninit;
+
 use rayon::prelude::*;
 
 use crate::kernels::Image;
 use crate::kernels::cpu::{Isa, isa};
+use crate::kernels::fresh::Fresh;
 
 /// Sampled normalised Gaussian of standard deviation `sigma`, radius `ceil(3 sigma)`.
 pub(crate) fn gaussian_kernel(sigma: f32) -> Vec<f32> {
@@ -36,7 +39,7 @@ fn separable_on(t: Isa, img: &Image, k: &[f32]) -> Image {
     let (w, h) = img.dims();
     let r = k.len() / 2;
     // Horizontal pass on an edge-extended row.
-    let mut tmp = vec![0.0f32; w * h];
+    let mut tmp = Fresh::<f32>::new(w * h);
     tmp.par_chunks_mut(w.max(1)).enumerate().for_each_init(
         || Vec::with_capacity(w + 2 * r),
         |ext, (y, out)| {
@@ -51,32 +54,56 @@ fn separable_on(t: Isa, img: &Image, k: &[f32]) -> Image {
             );
         },
     );
-    // Vertical pass: accumulate whole rows (cache friendly).
-    let mut out = vec![0.0f32; w * h];
+    // SAFETY: `correlate_row` wrote every sample of every row.
+    let tmp = unsafe { tmp.assume_init() };
+    // Vertical pass: accumulate whole rows (cache friendly), from `0 + k[0] in` (the sum a
+    // zeroed row would start from).
+    let mut out = Fresh::<f32>::new(w * h);
     out.par_chunks_mut(w.max(1)).enumerate().for_each(|(y, o)| {
         t.run(
             #[inline(always)]
             || {
-                for (j, &kj) in k.iter().enumerate() {
+                let row = |j: usize| {
                     let sy =
                         (y as isize + j as isize - r as isize).clamp(0, h as isize - 1) as usize;
-                    let src = &tmp[sy * w..(sy + 1) * w];
-                    o.iter_mut().zip(src).for_each(|(a, b)| *a += kj * b);
+                    &tmp[sy * w..(sy + 1) * w]
+                };
+                for (a, b) in o.iter_mut().zip(row(0)) {
+                    a.write(0.0 + k[0] * b);
+                }
+                // SAFETY: every sample of the row was just written.
+                let o = unsafe { written(o) };
+                for (j, &kj) in k.iter().enumerate().skip(1) {
+                    o.iter_mut().zip(row(j)).for_each(|(a, b)| *a += kj * b);
                 }
             },
         )
     });
+    // SAFETY: every row was written whole.
+    let out = unsafe { out.assume_init() };
     Image::from_vec(w, h, 1, out).expect("sizes match")
+}
+
+/// `s` as initialised samples.
+///
+/// # Safety
+/// Every element of `s` must have been written.
+#[inline(always)]
+unsafe fn written(s: &mut [MaybeUninit<f32>]) -> &mut [f32] {
+    // SAFETY: `MaybeUninit<f32>` has the layout of `f32`; the caller guarantees initialisation.
+    unsafe { &mut *(s as *mut [MaybeUninit<f32>] as *mut [f32]) }
 }
 
 /// `out[x] = sum_j ext[x + j] k[j]`, summed in ascending `j` (tap by tap over the whole row, so
 /// that the loop over `x` vectorises).
 #[inline(always)]
-fn correlate_row(ext: &[f32], k: &[f32], out: &mut [f32]) {
+fn correlate_row(ext: &[f32], k: &[f32], out: &mut [MaybeUninit<f32>]) {
     let n = out.len();
     for (o, &a) in out.iter_mut().zip(&ext[..n]) {
-        *o = a * k[0];
+        o.write(a * k[0]);
     }
+    // SAFETY: every sample was just written.
+    let out = unsafe { written(out) };
     for (j, &kj) in k.iter().enumerate().skip(1) {
         for (o, &a) in out.iter_mut().zip(&ext[j..j + n]) {
             *o += a * kj;
@@ -166,7 +193,7 @@ fn resize_bilinear_on(t: Isa, img: &Image, nw: usize, nh: usize) -> Image {
     let sx = w as f32 / nw as f32;
     let sy = h as f32 / nh as f32;
     let d = img.data();
-    let mut out = vec![0.0f32; nw * nh];
+    let mut out = Fresh::<f32>::new(nw * nh);
     let halving = w == 2 * nw && h == 2 * nh;
     // Other ratios: per-column indices and weights of `bilinear`, computed once.
     let cols: Vec<(usize, usize, f32)> = if halving {
@@ -187,7 +214,7 @@ fn resize_bilinear_on(t: Isa, img: &Image, nw: usize, nh: usize) -> Image {
                         let (x0, x1) = (2 * x, 2 * x + 1);
                         let a = r0[x0] + 0.5 * (r0[x1] - r0[x0]);
                         let b = r1[x0] + 0.5 * (r1[x1] - r1[x0]);
-                        *o = a + 0.5 * (b - a);
+                        o.write(a + 0.5 * (b - a));
                     }
                 } else {
                     let (y0, y1, fy) = axis((y as f32 + 0.5) * sy - 0.5, h);
@@ -195,12 +222,14 @@ fn resize_bilinear_on(t: Isa, img: &Image, nw: usize, nh: usize) -> Image {
                     for (o, &(x0, x1, fx)) in row.iter_mut().zip(&cols) {
                         let a = r0[x0] + fx * (r0[x1] - r0[x0]);
                         let b = r1[x0] + fx * (r1[x1] - r1[x0]);
-                        *o = a + fy * (b - a);
+                        o.write(a + fy * (b - a));
                     }
                 }
             },
         )
     });
+    // SAFETY: every sample of every row was written.
+    let out = unsafe { out.assume_init() };
     Image::from_vec(nw, nh, 1, out).expect("sizes match")
 }
 
@@ -216,7 +245,12 @@ pub(crate) fn level_size(w: usize, h: usize, ratio: f32) -> (usize, usize) {
 /// `sigma = 1 / sqrt(2 ratio)` (anti-aliasing) and resized by `ratio`.
 /// Stops after `levels` levels or when the short side would drop below `min_side`.
 pub(crate) fn pyramid(img: &Image, ratio: f32, levels: usize, min_side: usize) -> Vec<Image> {
-    let mut out = vec![img.clone()];
+    pyramid_owned(img.clone(), ratio, levels, min_side)
+}
+
+/// [`pyramid`] whose level 0 is `img` itself (not a copy).
+pub(crate) fn pyramid_owned(img: Image, ratio: f32, levels: usize, min_side: usize) -> Vec<Image> {
+    let mut out = vec![img];
     let sigma = 1.0 / (2.0 * ratio).sqrt();
     while out.len() < levels {
         let last = out.last().expect("non-empty");
@@ -286,8 +320,8 @@ pub(crate) fn gradient(img: &Image) -> (Image, Image) {
 fn gradient_on(t: Isa, img: &Image) -> (Image, Image) {
     let (w, h) = img.dims();
     let d = img.data();
-    let mut gx = vec![0.0f32; w * h];
-    let mut gy = vec![0.0f32; w * h];
+    let mut gx = Fresh::<f32>::new(w * h);
+    let mut gy = Fresh::<f32>::new(w * h);
     gx.par_chunks_mut(w)
         .zip(gy.par_chunks_mut(w))
         .enumerate()
@@ -297,6 +331,8 @@ fn gradient_on(t: Isa, img: &Image) -> (Image, Image) {
                 || gradient_row(d, w, h, y, rx, ry),
             )
         });
+    // SAFETY: `gradient_row` wrote every sample of both rows.
+    let (gx, gy) = unsafe { (gx.assume_init(), gy.assume_init()) };
     (
         Image::from_vec(w, h, 1, gx).expect("sizes match"),
         Image::from_vec(w, h, 1, gy).expect("sizes match"),
@@ -305,7 +341,14 @@ fn gradient_on(t: Isa, img: &Image) -> (Image, Image) {
 
 /// Row `y` of [`gradient`].
 #[inline(always)]
-fn gradient_row(d: &[f32], w: usize, h: usize, y: usize, rx: &mut [f32], ry: &mut [f32]) {
+fn gradient_row(
+    d: &[f32],
+    w: usize,
+    h: usize,
+    y: usize,
+    rx: &mut [MaybeUninit<f32>],
+    ry: &mut [MaybeUninit<f32>],
+) {
     let c = |i: isize, n: usize| i.clamp(0, n as isize - 1) as usize;
     let yi = y as isize;
     let rm2 = &d[c(yi - 2, h) * w..][..w];
@@ -314,7 +357,7 @@ fn gradient_row(d: &[f32], w: usize, h: usize, y: usize, rx: &mut [f32], ry: &mu
     let rp2 = &d[c(yi + 2, h) * w..][..w];
     let row = &d[y * w..(y + 1) * w];
     for x in 0..w {
-        ry[x] = (rm2[x] - 8.0 * rm1[x] + 8.0 * rp1[x] - rp2[x]) / 12.0;
+        ry[x].write((rm2[x] - 8.0 * rm1[x] + 8.0 * rp1[x] - rp2[x]) / 12.0);
     }
     let clamped = |x: usize| {
         let xi = x as isize;
@@ -323,17 +366,17 @@ fn gradient_row(d: &[f32], w: usize, h: usize, y: usize, rx: &mut [f32], ry: &mu
     };
     if w < 5 {
         for (x, o) in rx.iter_mut().enumerate() {
-            *o = clamped(x);
+            o.write(clamped(x));
         }
         return;
     }
     for x in [0, 1, w - 2, w - 1] {
-        rx[x] = clamped(x);
+        rx[x].write(clamped(x));
     }
     let n = w - 4;
     let (a, b, e, f) = (&row[..n], &row[1..n + 1], &row[3..n + 3], &row[4..n + 4]);
     for (k, o) in rx[2..w - 2].iter_mut().enumerate() {
-        *o = (a[k] - 8.0 * b[k] + 8.0 * e[k] - f[k]) / 12.0;
+        o.write((a[k] - 8.0 * b[k] + 8.0 * e[k] - f[k]) / 12.0);
     }
 }
 
