@@ -239,8 +239,9 @@ pub fn connected_components(
         .enumerate()
         .for_each(|(y, row)| {
             let mut x = 0;
-            for i in row_start[y]..row_start[y + 1] {
-                let r = runs[i];
+            let first = row_start[y];
+            for (k, r) in runs[first..row_start[y + 1]].iter().enumerate() {
+                let i = first + k;
                 let (x0, x1) = (r.x0 as usize, r.x1 as usize);
                 row[x..x0].fill(MaybeUninit::new(0));
                 row[x0..x1].fill(MaybeUninit::new(label(i)));
