@@ -1,13 +1,16 @@
 #!/usr/bin/env python3
 """Issue 19's whole speed table in one run: Fovea through the service (release binary, the
 `kernel` phase of `Server-Timing`, best of 5) beside the fastest peer on the same input and the
-same two cores (OpenCV 5.1 with 2 threads, best of 7), interleaved request by call, with the
-machine's load average printed before and after.
+same two cores (OpenCV 5.1 with 2 threads, best of 7; scikit-image for SLIC and the wavelet
+denoiser), interleaved request by call, with the machine's load average printed before and
+after. Besides issue 19's own rows it times every later operation with a peer (`later_rows`:
+geometry, calibration, segmentation).
 
 Usage: python3 bench/speed.py [--help] [--markdown] [--only SUBSTRING[,SUBSTRING...]]
 `FOVEA_EXE=path` runs that binary instead of building (see peers.Service).
-Creates bench/.venv (numpy, opencv-python-headless) when missing, builds and starts the release
-service (one worker; a kernel gets both cores through rayon; `Service` in peers.py). Inputs: the
+Creates bench/.venv (numpy, opencv-python-headless, scikit-image, PyWavelets) when missing,
+builds and starts the release service (one worker; a kernel gets both cores through rayon;
+`Service` in peers.py). Inputs: the
 synthetic 2048² RGB / gray arrays of compare_filtering.py (blurred noise), f32 noise for the
 float rows, tests/data/hough (sudoku edges, smarties), Middlebury flow (RubberWhale, Urban2) and
 stereo 2003 (teddy, cones) from tests/data or /work/shared/data. 8-bit inputs go as PNG, f32
