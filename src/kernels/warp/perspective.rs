@@ -555,18 +555,7 @@ pub fn remap(
     stop: Stop<'_>,
 ) -> Result<Image, KernelError> {
     check_padding(padding)?;
-    SIDE.check("width", width)?;
-    SIDE.check("height", height)?;
-    if map.len() != width * height {
-        return Err(KernelError::invalid(
-            "map",
-            format!(
-                "must hold width x height = {} positions, got {}",
-                width * height,
-                map.len()
-            ),
-        ));
-    }
+    check_map(map, width, height)?;
     if img.pixels() == 0 {
         return Err(KernelError::invalid("image", "must not be empty"));
     }
@@ -597,6 +586,23 @@ pub fn remap(
     Ok(out)
 }
 
+/// The output size and the map of [`remap`] / [`remap8`]: one position per output pixel.
+fn check_map(map: &[[f32; 2]], width: usize, height: usize) -> Result<(), KernelError> {
+    SIDE.check("width", width)?;
+    SIDE.check("height", height)?;
+    if map.len() != width * height {
+        return Err(KernelError::invalid(
+            "map",
+            format!(
+                "must hold width x height = {} positions, got {}",
+                width * height,
+                map.len()
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// Rows per parallel task of [`remap8`].
 const REMAP_ROWS: usize = 8;
 
@@ -616,18 +622,7 @@ pub fn remap8(
     let level = padding
         .constant_u8()
         .ok_or_else(|| KernelError::invalid("value", "must be an 8-bit level k / 255"))?;
-    SIDE.check("width", width)?;
-    SIDE.check("height", height)?;
-    if map.len() != width * height {
-        return Err(KernelError::invalid(
-            "map",
-            format!(
-                "must hold width x height = {} positions, got {}",
-                width * height,
-                map.len()
-            ),
-        ));
-    }
+    check_map(map, width, height)?;
     let (w, h) = img.dims();
     if w * h == 0 {
         return Err(KernelError::invalid("image", "must not be empty"));
