@@ -310,6 +310,22 @@ const TILE_H: usize = 32;
 /// point (a loop the compiler vectorises, divisions included), `NONE` where a tap would leave
 /// the source; then the taps. `[xmax, ymax]` is the fixed-point bound below which the 2x2 taps lie
 /// inside the source.
+/// The bilinear value at the fixed-point source position `(ix, iy)` (units of `1 / ONE` px, its
+/// 2x2 taps inside the image of row stride `stride` bytes), each of the `C` channels rounded
+/// to the nearest level: `((t (ONE - ay) + b ay) + half) >> 2 FRAC` of the two rows' blends.
+#[inline(always)]
+fn tap8<const C: usize>(data: &[u8], stride: usize, ix: u32, iy: u32, px: &mut [u8]) {
+    let (ax, ay) = (ix & (ONE - 1), iy & (ONE - 1));
+    let base = (iy >> FRAC) as usize * stride + (ix >> FRAC) as usize * C;
+    let top = &data[base..base + 2 * C];
+    let bottom = &data[base + stride..base + stride + 2 * C];
+    for k in 0..C {
+        let t = u32::from(top[k]) * (ONE - ax) + u32::from(top[k + C]) * ax;
+        let b = u32::from(bottom[k]) * (ONE - ax) + u32::from(bottom[k + C]) * ax;
+        px[k] = ((t * (ONE - ay) + b * ay + (1 << (2 * FRAC - 1))) >> (2 * FRAC)) as u8;
+    }
+}
+
 #[inline(always)]
 fn bilinear8_span<const C: usize>(
     src: &Source<'_, u8>,
@@ -367,15 +383,7 @@ fn bilinear8_span<const C: usize>(
             src.sample(sx, sy, WarpSampling::Bilinear, px);
             continue;
         }
-        let (ax, ay) = (ix & (ONE - 1), iy & (ONE - 1));
-        let base = (iy >> FRAC) as usize * stride + (ix >> FRAC) as usize * C;
-        let top = &src.data[base..base + 2 * C];
-        let bottom = &src.data[base + stride..base + stride + 2 * C];
-        for k in 0..C {
-            let t = u32::from(top[k]) * (ONE - ax) + u32::from(top[k + C]) * ax;
-            let b = u32::from(bottom[k]) * (ONE - ax) + u32::from(bottom[k + C]) * ax;
-            px[k] = ((t * (ONE - ay) + b * ay + (1 << (2 * FRAC - 1))) >> (2 * FRAC)) as u8;
-        }
+        tap8::<C>(src.data, stride, ix, iy, px);
     }
 }
 
@@ -682,15 +690,7 @@ fn remap8_span<const C: usize>(src: &Source<'_, u8>, m: &[[f32; 2]], out: &mut [
         }
         // Below 2^16 * 2^11: the truncation is exact.
         let (ix, iy) = (sx as u32, sy as u32);
-        let (ax, ay) = (ix & (ONE - 1), iy & (ONE - 1));
-        let base = (iy >> FRAC) as usize * stride + (ix >> FRAC) as usize * C;
-        let top = &src.data[base..base + 2 * C];
-        let bottom = &src.data[base + stride..base + stride + 2 * C];
-        for k in 0..C {
-            let t = u32::from(top[k]) * (ONE - ax) + u32::from(top[k + C]) * ax;
-            let b = u32::from(bottom[k]) * (ONE - ax) + u32::from(bottom[k + C]) * ax;
-            px[k] = ((t * (ONE - ay) + b * ay + (1 << (2 * FRAC - 1))) >> (2 * FRAC)) as u8;
-        }
+        tap8::<C>(src.data, stride, ix, iy, px);
     }
 }
 
