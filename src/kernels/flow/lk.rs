@@ -178,6 +178,7 @@ pub fn sparse_lk(
     let grads: Vec<(Image, Image)> = p1[..levels].iter().map(gradient).collect();
     stop.check()?;
     let isa = crate::kernels::cpu::isa();
+    let simd = isa >= crate::kernels::cpu::Isa::Avx2;
     let levels: Vec<Level<'_>> = (0..levels)
         .map(|l| Level {
             w: p1[l].width(),
@@ -196,7 +197,7 @@ pub fn sparse_lk(
             |scratch, pt| {
                 let t = isa.run(
                     #[inline(always)]
-                    || track(&levels, *pt, params, scratch),
+                    || track(simd, &levels, *pt, params, scratch),
                 );
                 match t {
                     Some((pos, err))
@@ -243,10 +244,16 @@ struct Scratch {
     ix: Vec<f32>,
     iy: Vec<f32>,
     i2: Vec<f32>,
-    /// Clamped sampling tables of the border path: per column `(x0, x1, fx)`, per row
-    /// `(y0, y1, fy)`.
-    cols: Vec<(usize, usize, f32)>,
-    rows: Vec<(usize, usize, f32)>,
+    /// The horizontal pass of the current grid: up to `side + 1` rows of `stride` samples, each
+    /// a source row interpolated along x.
+    hrows: Vec<f32>,
+    /// Per output row of the current grid `(a, b, fy)`: the sample is `H[a] + fy (H[b] - H[a])`
+    /// with `H` the rows of `hrows`.
+    vrows: Vec<(u32, u32, f32)>,
+    /// Clamped sampling tables of the border path, per column: `x0`, `x1` and `fx`.
+    x0s: Vec<i32>,
+    x1s: Vec<i32>,
+    fxs: Vec<f32>,
 }
 
 impl Scratch {
@@ -260,8 +267,11 @@ impl Scratch {
             ix: vec![0.0; n],
             iy: vec![0.0; n],
             i2: vec![0.0; n],
-            cols: vec![(0, 0, 0.0); stride],
-            rows: vec![(0, 0, 0.0); side],
+            hrows: vec![0.0; (side + 1) * stride],
+            vrows: vec![(0, 0, 0.0); side],
+            x0s: vec![0; stride],
+            x1s: vec![0; stride],
+            fxs: vec![0.0; stride],
         }
     }
 }
@@ -269,150 +279,342 @@ impl Scratch {
 /// Lanes of the window loops (one AVX2 register of f32); rows are padded to a multiple.
 const LANES: usize = 8;
 
+/// How the rows of the horizontal pass are read.
+#[derive(Clone, Copy)]
+enum Horizontal {
+    /// Every sample and its right neighbour inside: columns `ix ..= ix + stride`, weight `fx`.
+    Inside { ix: usize, fx: f32 },
+    /// Clamped: the per-column tables of [`Scratch`].
+    Border,
+}
+
 /// The sampling grid `side x stride` of unit spacing whose first sample is `(x0, y0)` in a
-/// `w x h` plane: `Some((ix, iy, fx, fy))` when every sample and its right/lower neighbours lie
-/// inside (all samples share the fractional offset), else `None` after filling the clamped
-/// per-column and per-row tables (the coordinates, indices and weights of
-/// [`super::pyramid::bilinear`]).
+/// `w x h` plane, as source rows `first .. first + rows` interpolated along x, then combined
+/// pairwise along y ([`Scratch::vrows`]). When every sample and its right/lower neighbours lie
+/// inside, all samples share the fractional offset; otherwise the per-column and per-row
+/// coordinates, indices and weights are those of [`super::pyramid::bilinear`] (clamped). Either
+/// way each sample is `a + fy (b - a)` with `a`, `b` the rows' `p + fx (q - p)`: the arithmetic
+/// of the per-sample definition, in its order.
+#[derive(Clone, Copy)]
+struct Grid {
+    first: usize,
+    rows: usize,
+    horizontal: Horizontal,
+}
+
+/// Sets up [`Grid`] for the window at `(x0, y0)`, filling the tables of `sc`.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn grid(
-    w: usize,
-    h: usize,
-    x0: f32,
-    y0: f32,
-    side: usize,
-    stride: usize,
-    cols: &mut [(usize, usize, f32)],
-    rows: &mut [(usize, usize, f32)],
-) -> Option<(usize, usize, f32, f32)> {
+fn grid(w: usize, h: usize, x0: f32, y0: f32, sc: &mut Scratch) -> Grid {
+    let (side, stride) = (sc.side, sc.stride);
     let (bx, by) = (x0.floor(), y0.floor());
     if bx >= 0.0 && by >= 0.0 && bx + (stride as f32) < w as f32 && by + (side as f32) < h as f32 {
-        return Some((bx as usize, by as usize, x0 - bx, y0 - by));
+        let fy = y0 - by;
+        for (j, r) in sc.vrows.iter_mut().enumerate() {
+            *r = (j as u32, j as u32 + 1, fy);
+        }
+        return Grid {
+            first: by as usize,
+            rows: side + 1,
+            horizontal: Horizontal::Inside {
+                ix: bx as usize,
+                fx: x0 - bx,
+            },
+        };
     }
     let axis = |v: f32, n: usize| {
         let v = v.clamp(0.0, (n - 1) as f32);
         let a = (v.floor() as usize).min(n.saturating_sub(2));
         (a, (a + 1).min(n - 1), v - a as f32)
     };
-    for (i, c) in cols.iter_mut().enumerate() {
-        *c = axis(x0 + i as f32, w);
+    for i in 0..stride {
+        let (a, b, f) = axis(x0 + i as f32, w);
+        (sc.x0s[i], sc.x1s[i], sc.fxs[i]) = (a as i32, b as i32, f);
     }
-    for (j, r) in rows.iter_mut().enumerate() {
-        *r = axis(y0 + j as f32, h);
+    // Clamped rows are non-decreasing in `j`: the source rows are `first ..= last`, at most
+    // `side + 1` of them.
+    let first = axis(y0, h).0;
+    let mut last = first;
+    for (j, r) in sc.vrows.iter_mut().enumerate() {
+        let (a, b, f) = axis(y0 + j as f32, h);
+        *r = ((a - first) as u32, (b - first) as u32, f);
+        last = b;
     }
-    None
-}
-
-/// Bilinear samples of `d` (`w x h`, clamped at the border) on the grid of [`grid`], row-major
-/// with `stride` samples per row into `out`.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn sample_grid(
-    d: &[f32],
-    w: usize,
-    h: usize,
-    x0: f32,
-    y0: f32,
-    sc_cols: &mut [(usize, usize, f32)],
-    sc_rows: &mut [(usize, usize, f32)],
-    side: usize,
-    stride: usize,
-    out: &mut [f32],
-) {
-    match grid(w, h, x0, y0, side, stride, sc_cols, sc_rows) {
-        Some((ix, iy, fx, fy)) => {
-            for (j, o) in out.chunks_exact_mut(stride).enumerate() {
-                let r0 = &d[(iy + j) * w + ix..][..stride + 1];
-                let r1 = &d[(iy + j + 1) * w + ix..][..stride + 1];
-                for (c, o) in o.chunks_exact_mut(LANES).enumerate() {
-                    let p: &[f32; LANES + 1] = r0[c * LANES..][..LANES + 1].try_into().unwrap();
-                    let q: &[f32; LANES + 1] = r1[c * LANES..][..LANES + 1].try_into().unwrap();
-                    for l in 0..LANES {
-                        let a = p[l] + fx * (p[l + 1] - p[l]);
-                        let b = q[l] + fx * (q[l + 1] - q[l]);
-                        o[l] = a + fy * (b - a);
-                    }
-                }
-            }
-        }
-        None => {
-            for (o, &(y0, y1, fy)) in out.chunks_exact_mut(stride).zip(sc_rows.iter()) {
-                let (r0, r1) = (&d[y0 * w..][..w], &d[y1 * w..][..w]);
-                for (o, &(x0, x1, fx)) in o.iter_mut().zip(sc_cols.iter()) {
-                    let a = r0[x0] + fx * (r0[x1] - r0[x0]);
-                    let b = r1[x0] + fx * (r1[x1] - r1[x0]);
-                    *o = a + fy * (b - a);
-                }
-            }
-        }
+    Grid {
+        first,
+        rows: last - first + 1,
+        horizontal: Horizontal::Border,
     }
 }
 
-/// `(sum ix e, sum iy e)` with `e = i1 - i2` and `i2` frame 2 sampled on the grid at `(x0, y0)`
-/// (as [`sample_grid`], fused: the inside case never stores the samples).
+/// Rows of the horizontal pass of `g` over plane `d` (width `w`) into `sc.hrows`.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn mismatch_at(d: &[f32], w: usize, h: usize, x0: f32, y0: f32, sc: &mut Scratch) -> (f32, f32) {
-    let (side, stride) = (sc.side, sc.stride);
+fn horizontal(simd: bool, d: &[f32], w: usize, g: Grid, sc: &mut Scratch) {
+    let stride = sc.stride;
+    let out = &mut sc.hrows[..g.rows * stride];
+    let src = &d[g.first * w..][..g.rows * w];
+    match g.horizontal {
+        Horizontal::Inside { ix, fx } => {
+            #[cfg(target_arch = "x86_64")]
+            if simd {
+                // SAFETY: `simd` is only set on the AVX2 tier or wider; the lengths are checked
+                // inside.
+                return unsafe { x86::horizontal_inside(src, w, ix, fx, stride, out) };
+            }
+            let _ = simd;
+            for (r, o) in out.chunks_exact_mut(stride).enumerate() {
+                let p = &src[r * w + ix..][..stride + 1];
+                for (i, o) in o.iter_mut().enumerate() {
+                    *o = p[i] + fx * (p[i + 1] - p[i]);
+                }
+            }
+        }
+        Horizontal::Border => {
+            let (x0s, x1s, fxs) = (&sc.x0s[..stride], &sc.x1s[..stride], &sc.fxs[..stride]);
+            #[cfg(target_arch = "x86_64")]
+            if simd {
+                // SAFETY: as above; every index of the tables is below `w`.
+                return unsafe { x86::horizontal_border(src, w, x0s, x1s, fxs, out) };
+            }
+            let _ = simd;
+            for (r, o) in out.chunks_exact_mut(stride).enumerate() {
+                let p = &src[r * w..][..w];
+                for (i, o) in o.iter_mut().enumerate() {
+                    let (a, b) = (p[x0s[i] as usize], p[x1s[i] as usize]);
+                    *o = a + fxs[i] * (b - a);
+                }
+            }
+        }
+    }
+}
+
+/// [`grid`] at `(x0, y0)` and its [`horizontal`] pass of `d` (`w x h`).
+#[inline(always)]
+fn horizontal_at(simd: bool, d: &[f32], w: usize, h: usize, x0: f32, y0: f32, sc: &mut Scratch) {
+    let g = grid(w, h, x0, y0, sc);
+    horizontal(simd, d, w, g, sc);
+}
+
+/// The vertical pass of the current grid into `out`.
+#[inline(always)]
+fn vertical(simd: bool, sc: &Scratch, out: &mut [f32]) {
+    let stride = sc.stride;
+    #[cfg(target_arch = "x86_64")]
+    if simd {
+        // SAFETY: as in [`horizontal`]; the row indices are below the pass's row count.
+        return unsafe { x86::vertical(&sc.hrows, &sc.vrows, stride, out) };
+    }
+    let _ = simd;
+    for (o, &(a, b, fy)) in out.chunks_exact_mut(stride).zip(&sc.vrows) {
+        let s = &sc.hrows[a as usize * stride..][..stride];
+        let t = &sc.hrows[b as usize * stride..][..stride];
+        for ((o, &s), &t) in o.iter_mut().zip(s).zip(t) {
+            *o = s + fy * (t - s);
+        }
+    }
+}
+
+/// `(sum ix e, sum iy e)` with `e = i1 - i2` and `i2` the vertical pass of the current grid
+/// (never stored), summed per lane in row-major order of the chunks, the lanes added last.
+#[inline(always)]
+fn mismatch(simd: bool, sc: &Scratch) -> (f32, f32) {
+    let stride = sc.stride;
+    #[cfg(target_arch = "x86_64")]
+    if simd {
+        // SAFETY: as in [`vertical`].
+        let (a, b) = unsafe { x86::mismatch(&sc.hrows, &sc.vrows, stride, &sc.ix, &sc.iy, &sc.i1) };
+        return (a.iter().sum(), b.iter().sum());
+    }
+    let _ = simd;
     let (mut a, mut b) = ([0.0f32; LANES], [0.0f32; LANES]);
-    match grid(w, h, x0, y0, side, stride, &mut sc.cols, &mut sc.rows) {
-        Some((ix, iy, fx, fy)) => {
-            let rows = sc
-                .ix
-                .chunks_exact(stride)
-                .zip(sc.iy.chunks_exact(stride))
-                .zip(sc.i1.chunks_exact(stride));
-            for (j, ((gx, gy), i1)) in rows.enumerate() {
-                let r0 = &d[(iy + j) * w + ix..][..stride + 1];
-                let r1 = &d[(iy + j + 1) * w + ix..][..stride + 1];
-                let lanes = gx
-                    .chunks_exact(LANES)
-                    .zip(gy.chunks_exact(LANES))
-                    .zip(i1.chunks_exact(LANES));
-                for (c, ((gx, gy), i1)) in lanes.enumerate() {
-                    let p: &[f32; LANES + 1] = r0[c * LANES..][..LANES + 1].try_into().unwrap();
-                    let q: &[f32; LANES + 1] = r1[c * LANES..][..LANES + 1].try_into().unwrap();
-                    for l in 0..LANES {
-                        let s = p[l] + fx * (p[l + 1] - p[l]);
-                        let t = q[l] + fx * (q[l + 1] - q[l]);
-                        let e = i1[l] - (s + fy * (t - s));
-                        a[l] += gx[l] * e;
-                        b[l] += gy[l] * e;
-                    }
-                }
+    let rows = sc
+        .ix
+        .chunks_exact(stride)
+        .zip(sc.iy.chunks_exact(stride))
+        .zip(sc.i1.chunks_exact(stride))
+        .zip(&sc.vrows);
+    for (((gx, gy), i1), &(ra, rb, fy)) in rows {
+        let s = &sc.hrows[ra as usize * stride..][..stride];
+        let t = &sc.hrows[rb as usize * stride..][..stride];
+        let lanes = gx
+            .chunks_exact(LANES)
+            .zip(gy.chunks_exact(LANES))
+            .zip(i1.chunks_exact(LANES))
+            .zip(s.chunks_exact(LANES).zip(t.chunks_exact(LANES)));
+        for (((gx, gy), i1), (s, t)) in lanes {
+            for l in 0..LANES {
+                let e = i1[l] - (s[l] + fy * (t[l] - s[l]));
+                a[l] += gx[l] * e;
+                b[l] += gy[l] * e;
             }
-        }
-        None => {
-            let mut i2 = std::mem::take(&mut sc.i2);
-            sample_grid(
-                d,
-                w,
-                h,
-                x0,
-                y0,
-                &mut sc.cols,
-                &mut sc.rows,
-                side,
-                stride,
-                &mut i2,
-            );
-            let lanes = sc
-                .ix
-                .chunks_exact(LANES)
-                .zip(sc.iy.chunks_exact(LANES))
-                .zip(sc.i1.chunks_exact(LANES).zip(i2.chunks_exact(LANES)));
-            for ((gx, gy), (i1, i2)) in lanes {
-                for l in 0..LANES {
-                    let e = i1[l] - i2[l];
-                    a[l] += gx[l] * e;
-                    b[l] += gy[l] * e;
-                }
-            }
-            sc.i2 = i2;
         }
     }
     (a.iter().sum(), b.iter().sum())
+}
+
+/// The explicit AVX2 forms of the window passes (the same operations, in the same order, as
+/// the portable loops: no fused multiply-adds), so that their code does not depend on what
+/// the auto-vectoriser makes of the surrounding code.
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use std::arch::x86_64::*;
+
+    use super::LANES;
+
+    /// Inside rows: `out[r][i] = p[i] + fx (p[i + 1] - p[i])`, `p` = row `r` of `src` from `ix`.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn horizontal_inside(
+        src: &[f32],
+        w: usize,
+        ix: usize,
+        fx: f32,
+        stride: usize,
+        out: &mut [f32],
+    ) {
+        let rows = out.len() / stride;
+        assert!(stride.is_multiple_of(LANES) && rows * stride == out.len());
+        assert!(rows == 0 || (rows - 1) * w + ix + stride < src.len());
+        let f = _mm256_set1_ps(fx);
+        for r in 0..rows {
+            // SAFETY: samples `ix ..= ix + stride` of row `r` lie in `src` (checked above), and
+            // `out` holds `rows x stride` samples.
+            unsafe {
+                let p = src.as_ptr().add(r * w + ix);
+                let o = out.as_mut_ptr().add(r * stride);
+                for c in (0..stride).step_by(LANES) {
+                    let a = _mm256_loadu_ps(p.add(c));
+                    let b = _mm256_loadu_ps(p.add(c + 1));
+                    let v = _mm256_add_ps(a, _mm256_mul_ps(f, _mm256_sub_ps(b, a)));
+                    _mm256_storeu_ps(o.add(c), v);
+                }
+            }
+        }
+    }
+
+    /// Border rows: `out[r][i] = a + fx[i] (b - a)`, `a`, `b` = row `r` of `src` at `x0[i]`,
+    /// `x1[i]` (gathered).
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn horizontal_border(
+        src: &[f32],
+        w: usize,
+        x0s: &[i32],
+        x1s: &[i32],
+        fxs: &[f32],
+        out: &mut [f32],
+    ) {
+        let stride = fxs.len();
+        let rows = out.len() / stride;
+        assert!(stride.is_multiple_of(LANES) && rows * stride == out.len());
+        assert!(x0s.len() == stride && x1s.len() == stride && rows * w <= src.len());
+        assert!(x0s.iter().chain(x1s).all(|&x| (0..w as i32).contains(&x)));
+        for r in 0..rows {
+            // SAFETY: every gathered index is in `0..w` of row `r` (checked above); the tables
+            // and `out`'s row hold `stride` entries.
+            unsafe {
+                let p = src.as_ptr().add(r * w);
+                let o = out.as_mut_ptr().add(r * stride);
+                for c in (0..stride).step_by(LANES) {
+                    let i0 = _mm256_loadu_si256(x0s.as_ptr().add(c).cast());
+                    let i1 = _mm256_loadu_si256(x1s.as_ptr().add(c).cast());
+                    let a = _mm256_i32gather_ps::<4>(p, i0);
+                    let b = _mm256_i32gather_ps::<4>(p, i1);
+                    let f = _mm256_loadu_ps(fxs.as_ptr().add(c));
+                    let v = _mm256_add_ps(a, _mm256_mul_ps(f, _mm256_sub_ps(b, a)));
+                    _mm256_storeu_ps(o.add(c), v);
+                }
+            }
+        }
+    }
+
+    /// Checks the vertical passes' arguments: `vrows` index rows of `hrows`.
+    fn check(hrows: &[f32], vrows: &[(u32, u32, f32)], stride: usize) {
+        assert!(stride.is_multiple_of(LANES));
+        let n = hrows.len() / stride;
+        assert!(
+            vrows
+                .iter()
+                .all(|&(a, b, _)| (a as usize) < n && (b as usize) < n)
+        );
+    }
+
+    /// `out[j][i] = s[i] + fy (t[i] - s[i])` with `(s, t, fy)` = rows `vrows[j]`.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn vertical(
+        hrows: &[f32],
+        vrows: &[(u32, u32, f32)],
+        stride: usize,
+        out: &mut [f32],
+    ) {
+        check(hrows, vrows, stride);
+        assert!(out.len() >= vrows.len() * stride);
+        for (j, &(a, b, fy)) in vrows.iter().enumerate() {
+            let f = _mm256_set1_ps(fy);
+            // SAFETY: rows `a` and `b` lie in `hrows` and row `j` in `out` (checked above).
+            unsafe {
+                let s = hrows.as_ptr().add(a as usize * stride);
+                let t = hrows.as_ptr().add(b as usize * stride);
+                let o = out.as_mut_ptr().add(j * stride);
+                for c in (0..stride).step_by(LANES) {
+                    let s = _mm256_loadu_ps(s.add(c));
+                    let t = _mm256_loadu_ps(t.add(c));
+                    let v = _mm256_add_ps(s, _mm256_mul_ps(f, _mm256_sub_ps(t, s)));
+                    _mm256_storeu_ps(o.add(c), v);
+                }
+            }
+        }
+    }
+
+    /// Per-lane sums `(ix e, iy e)`, `e = i1 - v` with `v` the [`vertical`] sample.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn mismatch(
+        hrows: &[f32],
+        vrows: &[(u32, u32, f32)],
+        stride: usize,
+        gx: &[f32],
+        gy: &[f32],
+        i1: &[f32],
+    ) -> ([f32; LANES], [f32; LANES]) {
+        check(hrows, vrows, stride);
+        let n = vrows.len() * stride;
+        assert!(gx.len() >= n && gy.len() >= n && i1.len() >= n);
+        let (mut sa, mut sb) = (_mm256_setzero_ps(), _mm256_setzero_ps());
+        for (j, &(a, b, fy)) in vrows.iter().enumerate() {
+            let f = _mm256_set1_ps(fy);
+            // SAFETY: rows `a` and `b` lie in `hrows` and row `j` in the planes (checked above).
+            unsafe {
+                let s = hrows.as_ptr().add(a as usize * stride);
+                let t = hrows.as_ptr().add(b as usize * stride);
+                let k = j * stride;
+                let (gx, gy, i1) = (gx.as_ptr().add(k), gy.as_ptr().add(k), i1.as_ptr().add(k));
+                for c in (0..stride).step_by(LANES) {
+                    let s = _mm256_loadu_ps(s.add(c));
+                    let t = _mm256_loadu_ps(t.add(c));
+                    let v = _mm256_add_ps(s, _mm256_mul_ps(f, _mm256_sub_ps(t, s)));
+                    let e = _mm256_sub_ps(_mm256_loadu_ps(i1.add(c)), v);
+                    sa = _mm256_add_ps(sa, _mm256_mul_ps(_mm256_loadu_ps(gx.add(c)), e));
+                    sb = _mm256_add_ps(sb, _mm256_mul_ps(_mm256_loadu_ps(gy.add(c)), e));
+                }
+            }
+        }
+        let (mut a, mut b) = ([0.0f32; LANES], [0.0f32; LANES]);
+        // SAFETY: each array holds `LANES` = 8 floats.
+        unsafe {
+            _mm256_storeu_ps(a.as_mut_ptr(), sa);
+            _mm256_storeu_ps(b.as_mut_ptr(), sb);
+        }
+        (a, b)
+    }
 }
 
 /// `(sum ix^2, sum ix iy, sum iy^2)`.
@@ -431,9 +633,11 @@ fn structure(ix: &[f32], iy: &[f32]) -> (f32, f32, f32) {
 
 /// Tracks one point through the pyramid (coarsest level first); `None` when the window is
 /// ill-conditioned at some level. Returns the position in frame 2 and the mean absolute
-/// residual at level 0.
+/// residual at level 0. `simd` selects the explicit AVX2 window passes (only on the AVX2 tier
+/// or wider); the answers are the same either way.
 #[inline(always)]
 fn track(
+    simd: bool,
     levels: &[Level<'_>],
     pt: [f32; 2],
     params: &SparseLkParams,
@@ -450,10 +654,17 @@ fn track(
         // Point at this level (pixel-centre convention of the pyramid); window's first sample.
         let px = (pt[0] + 0.5) * s - 0.5 - r;
         let py = (pt[1] + 0.5) * s - 0.5 - r;
-        let (cols, rows) = (&mut sc.cols, &mut sc.rows);
-        sample_grid(lv.gx, w, h, px, py, cols, rows, side, stride, &mut sc.ix);
-        sample_grid(lv.gy, w, h, px, py, cols, rows, side, stride, &mut sc.iy);
-        sample_grid(lv.i1, w, h, px, py, cols, rows, side, stride, &mut sc.i1);
+        let gd = grid(w, h, px, py, sc);
+        let mut planes = [
+            std::mem::take(&mut sc.ix),
+            std::mem::take(&mut sc.iy),
+            std::mem::take(&mut sc.i1),
+        ];
+        for (plane, out) in [lv.gx, lv.gy, lv.i1].into_iter().zip(&mut planes) {
+            horizontal(simd, plane, w, gd, sc);
+            vertical(simd, sc, out);
+        }
+        [sc.ix, sc.iy, sc.i1] = planes;
         for (x, y) in sc
             .ix
             .chunks_exact_mut(stride)
@@ -465,7 +676,8 @@ fn track(
         let (n11, m12, n22, det) = normal_matrix(structure(&sc.ix, &sc.iy), area, params)?;
         let mut d = [0.0f32; 2];
         for _ in 0..params.iterations {
-            let (b1, b2) = mismatch_at(lv.i2, w, h, px + g[0] + d[0], py + g[1] + d[1], sc);
+            horizontal_at(simd, lv.i2, w, h, px + g[0] + d[0], py + g[1] + d[1], sc);
+            let (b1, b2) = mismatch(simd, sc);
             let (b1, b2) = (b1 / area, b2 / area);
             let step = [(n22 * b1 - m12 * b2) / det, (n11 * b2 - m12 * b1) / det];
             d[0] += step[0];
@@ -475,9 +687,11 @@ fn track(
             }
         }
         if l == 0 {
-            let (cols, rows) = (&mut sc.cols, &mut sc.rows);
             let (x0, y0) = (px + g[0] + d[0], py + g[1] + d[1]);
-            sample_grid(lv.i2, w, h, x0, y0, cols, rows, side, stride, &mut sc.i2);
+            horizontal_at(simd, lv.i2, w, h, x0, y0, sc);
+            let mut i2 = std::mem::take(&mut sc.i2);
+            vertical(simd, sc, &mut i2);
+            sc.i2 = i2;
             err = sc
                 .i1
                 .chunks_exact(stride)
@@ -816,7 +1030,8 @@ mod tests {
             let mut tracked = 0;
             for isa in crate::kernels::cpu::available() {
                 for p in pts {
-                    let a = isa.run(|| track(&levels, p, &params, &mut fast));
+                    let simd = isa >= crate::kernels::cpu::Isa::Avx2;
+                    let a = isa.run(|| track(simd, &levels, p, &params, &mut fast));
                     let b = reference::track(&levels, p, &params, &mut slow);
                     match (a, b) {
                         (Some((pa, ea)), Some((pb, eb))) => {
@@ -834,6 +1049,75 @@ mod tests {
                 tracked >= 4 * crate::kernels::cpu::available().len(),
                 "{tracked}"
             );
+        }
+    }
+
+    /// The explicit AVX2 window passes and the portable loops give the same bits, on every
+    /// tier, inside and on every border (clamped rows and columns, windows past the plane,
+    /// planes narrower than the window), and leave the same window samples behind.
+    #[test]
+    fn window_passes_agree_bit_for_bit_on_every_tier() {
+        use crate::kernels::cpu::{Isa, available};
+        for (w, h, nlev) in [(101usize, 77usize, 3usize), (9, 8, 1), (40, 13, 2)] {
+            let f1 = Image::from_fn(w, h, 1, |x, y, _| 255.0 * pattern(x as f32, y as f32));
+            let f2 = Image::from_fn(w, h, 1, |x, y, _| {
+                255.0 * pattern(x as f32 + 0.7, y as f32 - 1.1)
+            });
+            let p1 = pyramid(&f1, 0.5, nlev, 4);
+            let p2 = pyramid(&f2, 0.5, p1.len(), 4);
+            let grads: Vec<(Image, Image)> = p1.iter().map(gradient).collect();
+            let levels: Vec<Level<'_>> = (0..p1.len())
+                .map(|l| Level {
+                    w: p1[l].width(),
+                    h: p1[l].height(),
+                    i1: p1[l].data(),
+                    i2: p2[l].data(),
+                    gx: grads[l].0.data(),
+                    gy: grads[l].1.data(),
+                })
+                .collect();
+            let (fw, fh) = (w as f32, h as f32);
+            let pts = [
+                [fw / 2.0, fh / 2.0],
+                [0.0, 0.0],
+                [fw - 1.0, fh - 1.0],
+                [1.25, fh - 2.5],
+                [fw - 0.5, 3.75],
+                [fw / 3.0 + 0.3, 0.6],
+                [-30.0, 5.0],
+                [fw + 40.0, fh + 40.0],
+            ];
+            for window in [3, 7, 9, 21, 25] {
+                let params = SparseLkParams {
+                    window,
+                    levels: nlev,
+                    min_eigen: 0.0,
+                    ..SparseLkParams::default()
+                };
+                for p in pts {
+                    let mut first: Option<(_, Vec<u32>)> = None;
+                    for isa in available() {
+                        for simd in [false, true] {
+                            if simd && isa < Isa::Avx2 {
+                                continue;
+                            }
+                            let mut sc = Scratch::new(window);
+                            let t = isa.run(|| track(simd, &levels, p, &params, &mut sc));
+                            let t = t.map(|(q, e)| [q[0].to_bits(), q[1].to_bits(), e.to_bits()]);
+                            let planes = [&sc.i1, &sc.ix, &sc.iy, &sc.i2];
+                            let bits = planes.iter().flat_map(|v| v.iter().map(|x| x.to_bits()));
+                            let got = (t, bits.collect());
+                            match &first {
+                                None => first = Some(got),
+                                Some(f) => assert!(
+                                    *f == got,
+                                    "{w}x{h} {isa:?} simd {simd} window {window} {p:?}"
+                                ),
+                            }
+                        }
+                    }
+                }
+            }
         }
     }
 
