@@ -168,14 +168,18 @@ pub fn sparse_lk(
             ));
         }
     }
-    // The frames' pyramids side by side (each level's passes split rows over the cores too);
-    // level 0 is the gray frame itself, not a copy.
-    let (p1, p2) = rayon::join(
-        || pyramid_owned(g1, 0.5, params.levels, 8),
+    // The frames' pyramids side by side, frame 1's gradients with its pyramid (each level's
+    // passes split rows over the cores too); level 0 is the gray frame itself, not a copy.
+    let ((p1, grads), p2) = rayon::join(
+        || {
+            let p1 = pyramid_owned(g1, 0.5, params.levels, 8);
+            let grads: Vec<(Image, Image)> = p1.iter().map(gradient).collect();
+            (p1, grads)
+        },
         || pyramid_owned(g2, 0.5, params.levels, 8),
     );
+    // Both frames have the same size, so the same number of levels.
     let levels = p1.len().min(p2.len());
-    let grads: Vec<(Image, Image)> = p1[..levels].iter().map(gradient).collect();
     stop.check()?;
     let isa = crate::kernels::cpu::isa();
     let simd = isa >= crate::kernels::cpu::Isa::Avx2;
