@@ -164,3 +164,44 @@ fn two_overlapping_crops_stitch_back_into_the_photo() {
         "{mean} {seam} {worst_col}"
     );
 }
+
+#[test]
+fn stitching_graf_1_and_3_registers_them_as_accurately_as_opencv_orb() {
+    use fovea::kernels::Image8;
+    use fovea::kernels::geometry::stitch::{StitchParams, stitch, stitch8};
+    let a = common::load_rgb("oxford-graf-homography/graf1.png");
+    let b = common::load_rgb("oxford-graf-homography/graf3.png");
+    let p = stitch(
+        &[a.clone(), b.clone()],
+        &StitchParams::default(),
+        Stop::never(),
+    )
+    .unwrap();
+    // Image 0 to panorama, then panorama to image 1.
+    let h = p.homographies[1].try_inverse().unwrap() * p.homographies[0];
+    let e = corner_errors(&h, &h13(), a.width(), a.height());
+    let mean = e.iter().sum::<f64>() / e.len() as f64;
+    println!(
+        "stitch graf 1 + 3: panorama {:?}, inliers {:?}; corner and centre errors of 1 -> 3 {e:.3?}, mean {mean:.3} px (OpenCV ORB: {OPENCV_GRAF_1_3} px)",
+        p.image.dims(),
+        p.inliers
+    );
+    assert!(mean <= OPENCV_GRAF_1_3, "mean corner error {mean} px");
+    // On the files' bytes: the same registration, the panorama rounded to levels.
+    let bytes = [
+        Image8::from_f32_exact(&a).unwrap(),
+        Image8::from_f32_exact(&b).unwrap(),
+    ];
+    let q = stitch8(&bytes, &StitchParams::default(), Stop::never()).unwrap();
+    assert_eq!(q.homographies, p.homographies);
+    assert_eq!(q.inliers, p.inliers);
+    assert_eq!(q.image.dims(), p.image.dims());
+    let worst = q
+        .image
+        .data()
+        .iter()
+        .zip(p.image.data())
+        .map(|(&g, &w)| (f32::from(g) - 255.0 * w).abs())
+        .fold(0.0f32, f32::max);
+    assert!(worst <= 0.5 + 1e-3, "worst difference {worst} levels");
+}

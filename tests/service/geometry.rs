@@ -400,13 +400,29 @@ async fn stitch_two_crops_through_the_wire() {
     let resp = s.post("/v1/geometry/stitch", &body).await;
     assert_eq!(resp.status(), 200);
     let v: Value = resp.json().await.unwrap();
-    let (w, h, c, _) = decode_output(&v["image"]);
+    let (w, h, c, raw) = decode_output(&v["image"]);
     assert_eq!(c, 3);
     assert!(
         (w as f64 / 512.0 - 1.0).abs() < 0.05 && (h as f64 / 384.0 - 1.0).abs() < 0.05,
         "{w} x {h}"
     );
     assert_eq!(v["homographies"].as_array().unwrap().len(), 2);
+    // As an 8-bit PNG the panorama is stitched on the files' bytes: the same registration, and
+    // the float panorama's levels within the rounding.
+    let body = json!({"images": body["images"]});
+    let resp = s.post("/v1/geometry/stitch", &body).await;
+    assert_eq!(resp.status(), 200);
+    let p: Value = resp.json().await.unwrap();
+    assert_eq!(p["homographies"], v["homographies"]);
+    assert_eq!(p["inliers"], v["inliers"]);
+    let (pw, ph, pc, png) = decode_output(&p["image"]);
+    assert_eq!((pw, ph, pc), (w, h, c));
+    let worst = raw
+        .iter()
+        .zip(&png)
+        .map(|(a, b)| (a.clamp(0.0, 1.0) * 255.0 - b * 255.0).abs())
+        .fold(0.0f32, f32::max);
+    assert!(worst <= 0.5 + 1e-3, "worst difference {worst} levels");
     let p = problem(
         s.post(
             "/v1/geometry/stitch",

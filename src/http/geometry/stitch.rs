@@ -15,7 +15,8 @@ use crate::http::op::{Inputs, OpCtx, Operation};
 use crate::kernels::geometry::image_match::ImageMatchParams;
 use crate::kernels::geometry::robust::THRESHOLD;
 use crate::kernels::geometry::stitch::peak_bytes as stitch_peak_bytes;
-use crate::kernels::geometry::stitch::{MAX_IMAGES, StitchParams, stitch};
+use crate::kernels::geometry::stitch::{MAX_IMAGES, StitchParams, stitch, stitch8};
+use crate::kernels::{AnyImage, Image8};
 
 /// Stitch request.
 #[derive(Debug, Deserialize, ToSchema)]
@@ -103,13 +104,31 @@ impl Operation for Stitch {
             .images
             .iter()
             .enumerate()
-            .map(|(i, im)| ctx.decode(&format!("images[{i}]"), im))
+            .map(|(i, im)| ctx.decode_any(&format!("images[{i}]"), im))
             .collect::<Result<Vec<_>, _>>()?;
-        let pano = ctx.kernel(|stop| stitch(&images, &params, stop))?;
+        // 8-bit files answered as an 8-bit PNG are stitched on their bytes (the same
+        // homographies, the panorama rounded to levels as the PNG would round it).
+        let bytes = ctx.main_output_is_8bit(ImageKind::Unit)
+            && images.iter().all(|im| im.as_u8().is_some());
+        let (image, homographies, inliers) = if bytes {
+            let images: Vec<Image8> = images
+                .into_iter()
+                .filter_map(|im| match im {
+                    AnyImage::U8(im) => Some(im),
+                    AnyImage::F32(_) => None,
+                })
+                .collect();
+            let p = ctx.kernel(|stop| stitch8(&images, &params, stop))?;
+            (AnyImage::U8(p.image), p.homographies, p.inliers)
+        } else {
+            let images: Vec<_> = images.into_iter().map(AnyImage::into_f32).collect();
+            let p = ctx.kernel(|stop| stitch(&images, &params, stop))?;
+            (AnyImage::F32(p.image), p.homographies, p.inliers)
+        };
         Ok(GeometryStitchResponse {
-            image: ctx.main_image("image", &pano.image, ImageKind::Unit)?,
-            homographies: pano.homographies.iter().map(rows).collect(),
-            inliers: pano.inliers,
+            image: ctx.main_image_any("image", &image, ImageKind::Unit)?,
+            homographies: homographies.iter().map(rows).collect(),
+            inliers,
         })
     }
 }

@@ -11,7 +11,9 @@ use nalgebra::Matrix3;
 use super::refine::{RefineParams, refine_matches};
 use super::robust::estimate;
 use super::{FitParams, FitResult, Model, Point, fit};
-use crate::kernels::features::{MatchParams, OrbParams, detect_and_describe, match_descriptors};
+use crate::kernels::features::{
+    Features, MatchParams, OrbParams, detect_and_describe, match_descriptors,
+};
 use crate::kernels::{Image, KernelError, Stop};
 
 /// Settings of [`match_images`].
@@ -66,8 +68,20 @@ pub fn match_images(
         || detect_and_describe(a, &params.features, stop),
         || detect_and_describe(b, &params.features, stop),
     );
-    let (fa, fb) = (fa?, fb?);
-    for (f, field) in [(&fa, "image_a"), (&fb, "image_b")] {
+    match_features(a, b, &fa?, &fb?, params, stop)
+}
+
+/// [`match_images`] from features already found (`fa` in `a`, `fb` in `b`, by any detector of
+/// the same kind): matching, robust fit and refinement (`params.features` is not used).
+pub fn match_features(
+    a: &Image,
+    b: &Image,
+    fa: &Features,
+    fb: &Features,
+    params: &ImageMatchParams,
+    stop: Stop<'_>,
+) -> Result<ImageMatch, KernelError> {
+    for (f, field) in [(fa, "image_a"), (fb, "image_b")] {
         if f.keypoints.is_empty() {
             return Err(KernelError::invalid(
                 field,

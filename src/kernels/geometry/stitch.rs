@@ -10,14 +10,34 @@
 //! 4. Feather blending: every image, premultiplied by its weight, is warped bilinearly (zero
 //!    outside) together with its weight map `w(x, y) = min(x + 1, y + 1, W - x, H - y)` (the distance to its border, so the
 //!    weights fall to 0 at each image's edge and seams fade out); the panorama is
-//!    `sum w_i I_i / sum w_i` where some weight is positive, 0 elsewhere.
+//!    `sum w_i I_i / sum w_i` where some weight is positive, 0 elsewhere. The warps are not
+//!    materialised: each panorama row samples every image whose footprint it crosses into a
+//!    row of accumulators (rows in parallel), in the order of operations of
+//!    [`crate::kernels::warp::warp_perspective`] (so the `f32` panorama is exactly that of the
+//!    warped planes). [`stitch8`] does the same on bytes (the sums in levels), rounding the
+//!    panorama to the nearest level; its registration runs on the same `f32` gray images, so its
+//!    homographies are those of [`stitch`].
+//!
+//! Registration uses the features of [`ImageMatchParams`] (ORB, 4000 per image by default), each
+//! image's found once and all images' in parallel. Fewer features are faster but not as
+//! accurate on wide-baseline pairs: on graf 1 -> 3 the mean transfer error of the corners and
+//! centre against the ground truth is 1.04 px with 4000, 1.7 with 1000 and 6.8-7.2 with 2000
+//! or 500 (RANSAC on fewer, less repeatable matches), so the default stays 4000.
+
+use std::borrow::Cow;
+use std::mem::MaybeUninit;
 
 use nalgebra::Matrix3;
+use rayon::prelude::*;
 
-use super::image_match::{ImageMatchParams, match_images};
-use crate::kernels::warp::perspective::mapped_bounds;
-use crate::kernels::warp::{WarpParams, WarpSampling, warp_perspective};
-use crate::kernels::{Image, KernelError, Padding, Stop};
+use super::image_match::{ImageMatchParams, match_features};
+use crate::kernels::cpu::Isa;
+use crate::kernels::features::{Features, OrbParams, detect_and_describe};
+use crate::kernels::fresh::Fresh;
+use crate::kernels::image8::level_to_byte;
+use crate::kernels::warp::WarpParams;
+use crate::kernels::warp::perspective::{mapped_bounds, source_map};
+use crate::kernels::{Image, Image8, KernelError, Stop};
 
 /// Most images a panorama takes.
 pub const MAX_IMAGES: usize = 16;
@@ -40,11 +60,11 @@ impl Default for StitchParams {
     }
 }
 
-/// What [`stitch`] made.
+/// What [`stitch`] (`I = Image`) or [`stitch8`] (`I = Image8`) made.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Panorama {
+pub struct Panorama<I = Image> {
     /// The blended panorama (the channels of the inputs).
-    pub image: Image,
+    pub image: I,
     /// Per input, the homography from its pixels to panorama pixels.
     pub homographies: Vec<Matrix3<f64>>,
     /// Inliers of each neighbour registration.
@@ -55,42 +75,78 @@ fn translation(dx: f64, dy: f64) -> Matrix3<f64> {
     Matrix3::new(1.0, 0.0, dx, 0.0, 1.0, dy, 0.0, 0.0, 1.0)
 }
 
-/// Stitches `images` (in order, each overlapping the next) into one panorama (module docs).
-/// Errors: fewer than 2 or more than [`MAX_IMAGES`] images, different channel counts, a pair
-/// that cannot be registered (naming `images[i]`), a panorama over `max_pixels` or one that
-/// reaches the line at infinity.
-pub fn stitch(
-    images: &[Image],
-    params: &StitchParams,
-    stop: Stop<'_>,
-) -> Result<Panorama, KernelError> {
-    let n = images.len();
+/// The number of images and their common channel count, or the error naming the field.
+fn check_inputs(channels: impl ExactSizeIterator<Item = usize>) -> Result<usize, KernelError> {
+    let n = channels.len();
     if !(2..=MAX_IMAGES).contains(&n) {
         return Err(KernelError::invalid(
             "images",
             format!("must hold 2 to {MAX_IMAGES} images, got {n}"),
         ));
     }
-    let c = images[0].channels();
-    if let Some(i) = images.iter().position(|im| im.channels() != c) {
-        return Err(KernelError::invalid(
-            format!("images[{i}]"),
-            format!("must have the {c} channels of images[0]"),
-        ));
+    let mut c = 0;
+    for (i, ci) in channels.enumerate() {
+        if i == 0 {
+            c = ci;
+        } else if ci != c {
+            return Err(KernelError::invalid(
+                format!("images[{i}]"),
+                format!("must have the {c} channels of images[0]"),
+            ));
+        }
     }
+    Ok(c)
+}
+
+/// The features registration uses: ORB on the gray image. The one place the detector is
+/// chosen (a byte ORB can take over here for 8-bit inputs).
+fn features(gray: &Image, params: &OrbParams, stop: Stop<'_>) -> Result<Features, KernelError> {
+    detect_and_describe(gray, params, stop)
+}
+
+/// Steps 1-2 of the module docs on the gray images: per input, the homography into the
+/// reference frame, and the inliers of each neighbour registration. Features of all images are
+/// found in parallel, once each.
+fn register(
+    grays: &[Cow<'_, Image>],
+    params: &StitchParams,
+    stop: Stop<'_>,
+) -> Result<(Vec<Matrix3<f64>>, Vec<usize>), KernelError> {
+    let n = grays.len();
+    let feats = grays
+        .par_iter()
+        .map(|g| features(g, &params.matching.features, stop))
+        .collect::<Vec<_>>();
+    let feats = feats
+        .into_iter()
+        .enumerate()
+        .map(|(i, f)| {
+            f.map_err(|e| match e {
+                KernelError::Invalid { message, .. } => {
+                    KernelError::invalid(format!("images[{i}]"), message)
+                }
+                e => e,
+            })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
     let mut pair = Vec::with_capacity(n - 1);
     let mut inliers = Vec::with_capacity(n - 1);
     for i in 0..n - 1 {
-        let m =
-            match_images(&images[i], &images[i + 1], &params.matching, stop).map_err(
-                |e| match e {
-                    KernelError::Invalid { message, .. } => KernelError::invalid(
-                        format!("images[{}]", i + 1),
-                        format!("cannot be registered to images[{i}]: {message}"),
-                    ),
-                    e => e,
-                },
-            )?;
+        let m = match_features(
+            &grays[i],
+            &grays[i + 1],
+            &feats[i],
+            &feats[i + 1],
+            &params.matching,
+            stop,
+        )
+        .map_err(|e| match e {
+            KernelError::Invalid { message, .. } => KernelError::invalid(
+                format!("images[{}]", i + 1),
+                format!("cannot be registered to images[{i}]: {message}"),
+            ),
+            e => e,
+        })?;
         inliers.push(m.fit.inliers.len());
         pair.push(m.fit.matrix);
     }
@@ -105,14 +161,31 @@ pub fn stitch(
         })?;
         to_ref[i] = to_ref[i - 1] * inv;
     }
+    Ok((to_ref, inliers))
+}
+
+/// The panorama's frame (step 3): reference position of pixel `(0, 0)` and the size.
+#[derive(Clone, Copy, Debug)]
+struct Canvas {
+    ox: f64,
+    oy: f64,
+    w: usize,
+    h: usize,
+}
+
+fn canvas(
+    to_ref: &[Matrix3<f64>],
+    dims: &[(usize, usize)],
+    max_pixels: u64,
+) -> Result<Canvas, KernelError> {
     let mut b = [
         f64::INFINITY,
         f64::INFINITY,
         f64::NEG_INFINITY,
         f64::NEG_INFINITY,
     ];
-    for (i, (h, im)) in to_ref.iter().zip(images).enumerate() {
-        let m = mapped_bounds(h, im.width(), im.height()).ok_or_else(|| {
+    for (i, (h, &(iw, ih))) in to_ref.iter().zip(dims).enumerate() {
+        let m = mapped_bounds(h, iw, ih).ok_or_else(|| {
             KernelError::invalid(
                 format!("images[{i}]"),
                 "maps beyond the horizon of the reference view (too wide a panorama for one plane)",
@@ -132,58 +205,337 @@ pub fn stitch(
         ((b[2] - 0.01).ceil() - ox) as u64 + 1,
         ((b[3] - 0.01).ceil() - oy) as u64 + 1,
     );
-    if w.saturating_mul(h) > params.max_pixels || w > 1 << 16 || h > 1 << 16 {
+    if w.saturating_mul(h) > max_pixels || w > 1 << 16 || h > 1 << 16 {
         return Err(KernelError::invalid(
             "images",
-            format!(
-                "the panorama would be {w} x {h}, over the limit of {} pixels",
-                params.max_pixels
-            ),
+            format!("the panorama would be {w} x {h}, over the limit of {max_pixels} pixels"),
         ));
     }
-    let (w, h) = (w as usize, h as usize);
-    let wp = WarpParams {
-        offset: [ox, oy],
-        sampling: WarpSampling::Bilinear,
-        padding: Padding::Zero,
-        ..WarpParams::new(w, h)
-    };
-    let mut acc = vec![0.0f32; w * h * c];
-    let mut wsum = vec![0.0f32; w * h];
-    for (hm, im) in to_ref.iter().zip(images) {
-        stop.check()?;
-        let (iw, ih) = im.dims();
-        // The image premultiplied by its weight, warped beside the weight: where bilinear taps
-        // straddle the image's edge both fall off together and their ratio stays the image's.
-        let weight = |x: usize, y: usize| (x + 1).min(y + 1).min(iw - x).min(ih - y) as f32;
-        let weighted = Image::from_fn(iw, ih, c + 1, |x, y, k| {
-            if k < c {
-                weight(x, y) * im.get(x, y, k)
-            } else {
-                weight(x, y)
-            }
-        });
-        let warped = warp_perspective(&weighted, hm, &wp, stop)?;
-        for (p, px) in warped.data().chunks_exact(c + 1).enumerate() {
-            if px[c] > 0.0 {
-                wsum[p] += px[c];
-                for k in 0..c {
-                    acc[p * c + k] += px[k];
-                }
-            }
-        }
+    Ok(Canvas {
+        ox,
+        oy,
+        w: w as usize,
+        h: h as usize,
+    })
+}
+
+/// Gray `f32` image of bytes, exactly [`Image::to_gray_mean`] of [`Image8::to_f32`].
+fn gray8(img: &Image8) -> Image {
+    let c = img.channels();
+    let k = c.min(3);
+    let data = img
+        .data()
+        .par_chunks(c * 4096)
+        .flat_map_iter(|rows| {
+            rows.chunks_exact(c).map(move |px| {
+                px[..k].iter().map(|&v| f32::from(v) / 255.0).sum::<f32>() / k as f32
+            })
+        })
+        .collect();
+    Image::from_vec(img.width(), img.height(), 1, data).expect("same dimensions")
+}
+
+fn gray(img: &Image) -> Cow<'_, Image> {
+    if img.channels() == 1 {
+        Cow::Borrowed(img)
+    } else {
+        Cow::Owned(img.to_gray_mean())
     }
-    for (p, &s) in wsum.iter().enumerate() {
-        for k in 0..c {
-            acc[p * c + k] = if s > 0.0 { acc[p * c + k] / s } else { 0.0 };
-        }
-    }
-    let to_pano = translation(-ox, -oy);
+}
+
+/// Stitches `images` (in order, each overlapping the next) into one panorama (module docs).
+/// Errors: fewer than 2 or more than [`MAX_IMAGES`] images, different channel counts, a pair
+/// that cannot be registered (naming `images[i]`), a panorama over `max_pixels` or one that
+/// reaches the line at infinity.
+pub fn stitch(
+    images: &[Image],
+    params: &StitchParams,
+    stop: Stop<'_>,
+) -> Result<Panorama, KernelError> {
+    let c = check_inputs(images.iter().map(Image::channels))?;
+    let grays: Vec<Cow<'_, Image>> = images.par_iter().map(gray).collect();
+    let (to_ref, inliers) = register(&grays, params, stop)?;
+    drop(grays);
+    let dims: Vec<(usize, usize)> = images.iter().map(Image::dims).collect();
+    let cv = canvas(&to_ref, &dims, params.max_pixels)?;
+    let data: Vec<&[f32]> = images.iter().map(Image::data).collect();
+    let out = blend::<f32, f32>(Isa::Avx512, &data, &dims, c, &to_ref, cv, stop)?;
     Ok(Panorama {
-        image: Image::from_vec(w, h, c, acc)?,
-        homographies: to_ref.iter().map(|m| to_pano * m).collect(),
+        image: Image::from_vec(cv.w, cv.h, c, out)?,
+        homographies: to_pano(&to_ref, cv),
         inliers,
     })
+}
+
+/// [`stitch`] on bytes: the same registration (on the gray image of `k / 255` levels, so the
+/// same homographies) and blend, the panorama rounded to the nearest level.
+pub fn stitch8(
+    images: &[Image8],
+    params: &StitchParams,
+    stop: Stop<'_>,
+) -> Result<Panorama<Image8>, KernelError> {
+    let c = check_inputs(images.iter().map(Image8::channels))?;
+    let grays: Vec<Cow<'_, Image>> = images.par_iter().map(|im| Cow::Owned(gray8(im))).collect();
+    let (to_ref, inliers) = register(&grays, params, stop)?;
+    drop(grays);
+    let dims: Vec<(usize, usize)> = images.iter().map(Image8::dims).collect();
+    let cv = canvas(&to_ref, &dims, params.max_pixels)?;
+    let data: Vec<&[u8]> = images.iter().map(Image8::data).collect();
+    let out = blend::<u8, u8>(Isa::Avx512, &data, &dims, c, &to_ref, cv, stop)?;
+    Ok(Panorama {
+        image: Image8::from_vec(cv.w, cv.h, c, out)?,
+        homographies: to_pano(&to_ref, cv),
+        inliers,
+    })
+}
+
+fn to_pano(to_ref: &[Matrix3<f64>], cv: Canvas) -> Vec<Matrix3<f64>> {
+    let t = translation(-cv.ox, -cv.oy);
+    to_ref.iter().map(|m| t * m).collect()
+}
+
+/// A sample the blend reads: `f32` as is, a byte as its level `0..=255`.
+trait Texel: Copy + Send + Sync {
+    fn value(self) -> f32;
+}
+
+impl Texel for f32 {
+    #[inline(always)]
+    fn value(self) -> f32 {
+        self
+    }
+}
+
+impl Texel for u8 {
+    #[inline(always)]
+    fn value(self) -> f32 {
+        f32::from(self)
+    }
+}
+
+/// A panorama sample the blend writes: `f32` as is, a byte rounded to the nearest level.
+trait Output: Copy + Send + Sync {
+    fn put(v: f32) -> Self;
+}
+
+impl Output for f32 {
+    #[inline(always)]
+    fn put(v: f32) -> Self {
+        v
+    }
+}
+
+impl Output for u8 {
+    #[inline(always)]
+    fn put(v: f32) -> Self {
+        level_to_byte(v)
+    }
+}
+
+/// Rows of the panorama one parallel task blends.
+const BAND: usize = 8;
+
+/// One input as the blend sees it.
+struct Layer<'a, T> {
+    data: &'a [T],
+    w: usize,
+    h: usize,
+    /// Panorama pixel `(i, j, 1)` to the homogeneous source position.
+    map: Matrix3<f64>,
+    /// Panorama columns and rows `[x0, x1) x [y0, y1)` outside which the image adds nothing.
+    cols: [usize; 2],
+    rows: [usize; 2],
+}
+
+/// The panorama rows and columns a `w x h` image mapped by `to_ref` can touch: the box of its
+/// footprint grown by the bilinear support (source positions in `(-1, w) x (-1, h)`), the whole
+/// canvas when that box reaches the line at infinity.
+fn footprint(to_ref: &Matrix3<f64>, w: usize, h: usize, cv: Canvas) -> ([usize; 2], [usize; 2]) {
+    let whole = ([0, cv.w], [0, cv.h]);
+    // The grown rectangle's corners are the centres of a (w + 2) x (h + 2) image at (-1, -1).
+    let grown = to_ref * translation(-1.0, -1.0);
+    let Some(b) = mapped_bounds(&grown, w + 2, h + 2) else {
+        return whole;
+    };
+    let span = |lo: f64, hi: f64, o: f64, n: usize| {
+        let a = (lo - o).floor().max(0.0);
+        let b = ((hi - o).ceil() + 1.0).min(n as f64);
+        if a >= b {
+            [0, 0]
+        } else {
+            [a as usize, b as usize]
+        }
+    };
+    (span(b[0], b[2], cv.ox, cv.w), span(b[1], b[3], cv.oy, cv.h))
+}
+
+/// Step 4 of the module docs into a `cv.w x cv.h` panorama of `c` channels: every output pixel
+/// sums, over the inputs, the bilinear sample (zero padding) of the input premultiplied by its
+/// weight `w(x, y) = min(x + 1, y + 1, W - x, H - y)` and of the weight itself, then divides.
+/// Exactly what warping the `c + 1`-channel premultiplied image with
+/// [`crate::kernels::warp::warp_perspective`] (bilinear, zero padding) and accumulating does, in
+/// the same order of operations, without the warped planes: panorama rows in parallel, each
+/// blended in a row of accumulators.
+#[allow(clippy::too_many_arguments)]
+fn blend<T: Texel, O: Output>(
+    isa: Isa,
+    images: &[&[T]],
+    dims: &[(usize, usize)],
+    c: usize,
+    to_ref: &[Matrix3<f64>],
+    cv: Canvas,
+    stop: Stop<'_>,
+) -> Result<Vec<O>, KernelError> {
+    let wp = WarpParams {
+        offset: [cv.ox, cv.oy],
+        ..WarpParams::new(cv.w, cv.h)
+    };
+    let layers = images
+        .iter()
+        .zip(dims)
+        .zip(to_ref)
+        .map(|((&data, &(w, h)), m)| {
+            let (cols, rows) = footprint(m, w, h, cv);
+            Ok(Layer {
+                data,
+                w,
+                h,
+                map: source_map(m, &wp)?,
+                cols,
+                rows,
+            })
+        })
+        .collect::<Result<Vec<_>, KernelError>>()?;
+    let w = cv.w;
+    let mut out = Fresh::<O>::new(w * cv.h * c);
+    out.par_chunks_mut(w * c * BAND)
+        .enumerate()
+        .try_for_each_init(
+            || (vec![0f32; w * c], vec![0f32; w]),
+            |(acc, wsum), (band, rows)| {
+                stop.check()?;
+                for (r, row) in rows.chunks_exact_mut(w * c).enumerate() {
+                    let y = band * BAND + r;
+                    isa.run(
+                        #[inline(always)]
+                        || match c {
+                            1 => blend_row::<T, O>(&layers, 1, y, acc, wsum, row),
+                            3 => blend_row::<T, O>(&layers, 3, y, acc, wsum, row),
+                            4 => blend_row::<T, O>(&layers, 4, y, acc, wsum, row),
+                            _ => blend_row::<T, O>(&layers, c, y, acc, wsum, row),
+                        },
+                    );
+                }
+                Ok(())
+            },
+        )?;
+    // SAFETY: the bands cover the panorama and `blend_row` writes every sample of its row.
+    Ok(unsafe { out.assume_init() })
+}
+
+/// Panorama row `y` of [`blend`] (`c` a constant after inlining).
+#[inline(always)]
+fn blend_row<T: Texel, O: Output>(
+    layers: &[Layer<'_, T>],
+    c: usize,
+    y: usize,
+    acc: &mut [f32],
+    wsum: &mut [f32],
+    row: &mut [MaybeUninit<O>],
+) {
+    acc.fill(0.0);
+    wsum.fill(0.0);
+    for l in layers {
+        if (l.rows[0]..l.rows[1]).contains(&y) {
+            accumulate(l, c, y, acc, wsum);
+        }
+    }
+    for ((px, a), &s) in row
+        .chunks_exact_mut(c)
+        .zip(acc.chunks_exact(c))
+        .zip(wsum.iter())
+    {
+        for (o, &v) in px.iter_mut().zip(a) {
+            o.write(O::put(if s > 0.0 { v / s } else { 0.0 }));
+        }
+    }
+}
+
+/// Adds layer `l`'s premultiplied bilinear samples and weights to panorama row `y`'s
+/// accumulators (as [`crate::kernels::warp::warp_perspective`]'s bilinear sampling computes
+/// them: position in `f64`, fractions and lerps `a + t (b - a)` in `f32`).
+#[inline(always)]
+fn accumulate<T: Texel>(l: &Layer<'_, T>, c: usize, y: usize, acc: &mut [f32], wsum: &mut [f32]) {
+    let m = &l.map;
+    let yf = y as f64;
+    let bx = m[(0, 1)] * yf + m[(0, 2)];
+    let by = m[(1, 1)] * yf + m[(1, 2)];
+    let bw = m[(2, 1)] * yf + m[(2, 2)];
+    let (sw, sh) = (l.w as isize, l.h as isize);
+    let weight = |x: isize, y: isize| -> f32 {
+        if x < 0 || y < 0 || x >= sw || y >= sh {
+            0.0
+        } else {
+            (x + 1).min(y + 1).min(sw - x).min(sh - y) as f32
+        }
+    };
+    let stride = l.w * c;
+    for i in l.cols[0]..l.cols[1] {
+        let x = i as f64;
+        let w = m[(2, 0)] * x + bw;
+        let iw = if w != 0.0 { 1.0 / w } else { f64::NAN };
+        let sx = (m[(0, 0)] * x + bx) * iw;
+        let sy = (m[(1, 0)] * x + by) * iw;
+        if !(sx.is_finite() && sy.is_finite()) || sx.abs() > 1e9 || sy.abs() > 1e9 {
+            continue;
+        }
+        let (fx0, fy0) = (sx.floor(), sy.floor());
+        let (x0, y0) = (fx0 as isize, fy0 as isize);
+        if x0 + 2 <= 0 || y0 + 2 <= 0 || x0 >= sw || y0 >= sh {
+            continue;
+        }
+        let (fx, fy) = ((sx - fx0) as f32, (sy - fy0) as f32);
+        let (wa, wb) = (weight(x0, y0), weight(x0 + 1, y0));
+        let (wp, wq) = (weight(x0, y0 + 1), weight(x0 + 1, y0 + 1));
+        let top = wa + fx * (wb - wa);
+        let bottom = wp + fx * (wq - wp);
+        let wv = top + fy * (bottom - top);
+        // A tap outside the image has weight 0 (the zero padding of the premultiplied image).
+        if !(wv > 0.0) {
+            continue;
+        }
+        wsum[i] += wv;
+        let a = &mut acc[i * c..i * c + c];
+        if x0 >= 0 && y0 >= 0 && x0 + 1 < sw && y0 + 1 < sh {
+            let base = y0 as usize * stride + x0 as usize * c;
+            let (t, b) = (
+                &l.data[base..base + 2 * c],
+                &l.data[base + stride..base + stride + 2 * c],
+            );
+            for k in 0..c {
+                let (pa, pb) = (wa * t[k].value(), wb * t[c + k].value());
+                let (pp, pq) = (wp * b[k].value(), wq * b[c + k].value());
+                let top = pa + fx * (pb - pa);
+                let bottom = pp + fx * (pq - pp);
+                a[k] += top + fy * (bottom - top);
+            }
+        } else {
+            let tap = |x: isize, y: isize, wt: f32, k: usize| -> f32 {
+                if wt > 0.0 {
+                    wt * l.data[y as usize * stride + x as usize * c + k].value()
+                } else {
+                    0.0
+                }
+            };
+            for k in 0..c {
+                let (pa, pb) = (tap(x0, y0, wa, k), tap(x0 + 1, y0, wb, k));
+                let (pp, pq) = (tap(x0, y0 + 1, wp, k), tap(x0 + 1, y0 + 1, wq, k));
+                let top = pa + fx * (pb - pa);
+                let bottom = pp + fx * (pq - pp);
+                a[k] += top + fy * (bottom - top);
+            }
+        }
+    }
 }
 
 /// Estimated peak memory (bytes) of [`stitch`] on images of the given `(width, height)` and
@@ -199,4 +551,219 @@ pub fn peak_bytes(sizes: &[(usize, usize)], channels: usize, max_pixels: u64) ->
     let pano = inputs.min(max_pixels);
     pano.saturating_mul(4 + 8 * c)
         .saturating_add(inputs.saturating_mul(16))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernels::Padding;
+    use crate::kernels::cpu;
+    use crate::kernels::geometry::rng::Rng;
+    use crate::kernels::warp::{WarpSampling, warp_perspective};
+
+    /// The blend as it was first written: each image premultiplied by its weight, warped with
+    /// its weight plane by `warp_perspective` (bilinear, zero padding), summed and divided.
+    fn reference(images: &[Image], to_ref: &[Matrix3<f64>], cv: Canvas) -> Vec<f32> {
+        let c = images[0].channels();
+        let (w, h) = (cv.w, cv.h);
+        let wp = WarpParams {
+            offset: [cv.ox, cv.oy],
+            sampling: WarpSampling::Bilinear,
+            padding: Padding::Zero,
+            ..WarpParams::new(w, h)
+        };
+        let mut acc = vec![0.0f32; w * h * c];
+        let mut wsum = vec![0.0f32; w * h];
+        for (hm, im) in to_ref.iter().zip(images) {
+            let (iw, ih) = im.dims();
+            let weight = |x: usize, y: usize| (x + 1).min(y + 1).min(iw - x).min(ih - y) as f32;
+            let weighted = Image::from_fn(iw, ih, c + 1, |x, y, k| {
+                if k < c {
+                    weight(x, y) * im.get(x, y, k)
+                } else {
+                    weight(x, y)
+                }
+            });
+            let warped = warp_perspective(&weighted, hm, &wp, Stop::never()).unwrap();
+            for (p, px) in warped.data().chunks_exact(c + 1).enumerate() {
+                if px[c] > 0.0 {
+                    wsum[p] += px[c];
+                    for k in 0..c {
+                        acc[p * c + k] += px[k];
+                    }
+                }
+            }
+        }
+        for (p, &s) in wsum.iter().enumerate() {
+            for k in 0..c {
+                acc[p * c + k] = if s > 0.0 { acc[p * c + k] / s } else { 0.0 };
+            }
+        }
+        acc
+    }
+
+    /// The panorama's weight sums: each image's weight plane warped (bilinear, zero
+    /// padding), the positive values summed.
+    fn weight_sums(images: &[Image], to_ref: &[Matrix3<f64>], cv: Canvas) -> Vec<f32> {
+        let wp = WarpParams {
+            offset: [cv.ox, cv.oy],
+            ..WarpParams::new(cv.w, cv.h)
+        };
+        let mut wsum = vec![0.0f32; cv.w * cv.h];
+        for (hm, im) in to_ref.iter().zip(images) {
+            let (iw, ih) = im.dims();
+            let weight = Image::from_fn(iw, ih, 1, |x, y, _| {
+                (x + 1).min(y + 1).min(iw - x).min(ih - y) as f32
+            });
+            let warped = warp_perspective(&weight, hm, &wp, Stop::never()).unwrap();
+            for (s, &v) in wsum.iter_mut().zip(warped.data()) {
+                if v > 0.0 {
+                    *s += v;
+                }
+            }
+        }
+        wsum
+    }
+
+    /// Random byte images of the given sizes and `c` channels, with mappings into a common
+    /// frame (image 0 the reference; the others shifted, rotated, scaled, in perspective).
+    fn scene(
+        sizes: &[(usize, usize)],
+        c: usize,
+        seed: u64,
+    ) -> (Vec<Image8>, Vec<Matrix3<f64>>, Canvas) {
+        let mut r = Rng::new(seed);
+        let images: Vec<Image8> = sizes
+            .iter()
+            .map(|&(w, h)| {
+                let data = (0..w * h * c).map(|_| r.below(256) as u8).collect();
+                Image8::from_vec(w, h, c, data).unwrap()
+            })
+            .collect();
+        let to_ref: Vec<Matrix3<f64>> = sizes
+            .iter()
+            .enumerate()
+            .map(|(i, &(w, _))| {
+                if i == 0 {
+                    return Matrix3::identity();
+                }
+                let a = 0.3 * (r.uniform() - 0.5);
+                let s = 0.8 + 0.4 * r.uniform();
+                Matrix3::new(
+                    s * a.cos(),
+                    -s * a.sin(),
+                    0.6 * w as f64 + 3.3 * r.uniform(),
+                    s * a.sin(),
+                    s * a.cos(),
+                    5.0 * (r.uniform() - 0.5),
+                    2e-4 * (r.uniform() - 0.5),
+                    2e-4 * (r.uniform() - 0.5),
+                    1.0,
+                )
+            })
+            .collect();
+        let cv = canvas(&to_ref, sizes, u64::MAX).unwrap();
+        (images, to_ref, cv)
+    }
+
+    const SIZES: &[&[(usize, usize)]] = &[
+        &[(37, 29), (41, 23)],
+        &[(64, 48), (61, 50), (59, 47)],
+        &[(1, 1), (2, 3)],
+        &[(5, 1), (1, 7)],
+        &[(17, 19), (3, 2), (23, 13)],
+    ];
+
+    #[test]
+    fn the_f32_blend_is_the_warped_premultiplied_images_exactly_on_every_tier() {
+        for (s, sizes) in SIZES.iter().enumerate() {
+            for c in [1, 2, 3, 4] {
+                let (images, to_ref, cv) = scene(sizes, c, 7 + s as u64);
+                let images: Vec<Image> = images.iter().map(Image8::to_f32).collect();
+                let want = reference(&images, &to_ref, cv);
+                let data: Vec<&[f32]> = images.iter().map(Image::data).collect();
+                let dims: Vec<_> = images.iter().map(Image::dims).collect();
+                for isa in cpu::available() {
+                    let got = blend::<f32, f32>(isa, &data, &dims, c, &to_ref, cv, Stop::never())
+                        .unwrap();
+                    assert_eq!(got.len(), want.len());
+                    let bad = got
+                        .iter()
+                        .zip(&want)
+                        .position(|(g, w)| g.to_bits() != w.to_bits());
+                    assert!(bad.is_none(), "{sizes:?} c {c} {isa:?}: sample {bad:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_byte_blend_is_the_f32_blend_rounded_on_every_tier() {
+        for (s, sizes) in SIZES.iter().enumerate() {
+            for c in [1, 3, 4] {
+                let (images, to_ref, cv) = scene(sizes, c, 70 + s as u64);
+                let floats: Vec<Image> = images.iter().map(Image8::to_f32).collect();
+                let want = reference(&floats, &to_ref, cv);
+                let data: Vec<&[u8]> = images.iter().map(Image8::data).collect();
+                let dims: Vec<_> = images.iter().map(Image8::dims).collect();
+                let wsum = weight_sums(&floats, &to_ref, cv);
+                for isa in cpu::available() {
+                    let got =
+                        blend::<u8, u8>(isa, &data, &dims, c, &to_ref, cv, Stop::never()).unwrap();
+                    for (i, (&g, &w)) in got.iter().zip(&want).enumerate() {
+                        // The same sums in levels instead of units: equal up to f32 rounding,
+                        // which can only tip a value lying on a half level. Not where the
+                        // weights sum to almost nothing (a position within a hair of an edge's
+                        // outer tap): there the lerp `a + t (b - a)` of weights 1 and 0 leaves
+                        // a tiny sum with a large relative rounding error in either path.
+                        if wsum[i / c] < 1e-2 {
+                            continue;
+                        }
+                        let exact = 255.0 * w;
+                        assert!(
+                            (f32::from(g) - exact).abs() <= 0.5 + 1e-3,
+                            "{sizes:?} c {c} {isa:?}: sample {i}: {g} vs {exact}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_gray_of_bytes_is_the_gray_of_their_floats() {
+        for c in [1, 2, 3, 4] {
+            let (images, _, _) = scene(&[(13, 11), (5, 4)], c, 3);
+            for im in &images {
+                assert_eq!(gray8(im), im.to_f32().to_gray_mean());
+            }
+        }
+    }
+
+    #[test]
+    fn footprints_hold_every_pixel_an_image_touches() {
+        let (images, to_ref, cv) = scene(&[(40, 30), (35, 33)], 1, 5);
+        let wp = WarpParams {
+            offset: [cv.ox, cv.oy],
+            ..WarpParams::new(cv.w, cv.h)
+        };
+        for (im, m) in images.iter().zip(&to_ref) {
+            let (cols, rows) = footprint(m, im.width(), im.height(), cv);
+            let s = source_map(m, &wp).unwrap();
+            for j in 0..cv.h {
+                for i in 0..cv.w {
+                    let v = s * nalgebra::Vector3::new(i as f64, j as f64, 1.0);
+                    let (x, y) = (v[0] / v[2], v[1] / v[2]);
+                    let touches =
+                        x > -1.0 && y > -1.0 && x < im.width() as f64 && y < im.height() as f64;
+                    if touches {
+                        assert!(
+                            (cols[0]..cols[1]).contains(&i) && (rows[0]..rows[1]).contains(&j),
+                            "({i}, {j}) outside {cols:?} x {rows:?}"
+                        );
+                    }
+                }
+            }
+        }
+    }
 }
