@@ -527,12 +527,12 @@ fn accumulate<T: Texel>(l: &Layer<'_, T>, c: usize, y: usize, acc: &mut [f32], w
                     0.0
                 }
             };
-            for k in 0..c {
+            for (k, a) in a.iter_mut().enumerate() {
                 let (pa, pb) = (tap(x0, y0, wa, k), tap(x0 + 1, y0, wb, k));
                 let (pp, pq) = (tap(x0, y0 + 1, wp, k), tap(x0 + 1, y0 + 1, wq, k));
                 let top = pa + fx * (pb - pa);
                 let bottom = pp + fx * (pq - pp);
-                a[k] += top + fy * (bottom - top);
+                *a += top + fy * (bottom - top);
             }
         }
     }
