@@ -12,6 +12,7 @@ use crate::http::op::{OpCtx, Operation};
 use crate::http::segment::{connectivity, label_image};
 use crate::kernels::image8::AnyImage;
 use crate::kernels::range::Range;
+use crate::kernels::segment::components::{connected_components_above, threshold_level8};
 use crate::kernels::segment::{
     Connectivity, connected_components, threshold_mask, threshold_mask8,
 };
@@ -94,6 +95,14 @@ impl Operation for ComponentsOp {
         let (w, h) = (img.width(), img.height());
         let cc = ctx.kernel(|stop| {
             let mask = match &img {
+                // One 8-bit channel: the runs are found on the bytes themselves (the same mask,
+                // `byte >= level`, never made).
+                AnyImage::U8(img) if img.channels() == 1 => {
+                    if let Ok(level @ 1..=255) = u8::try_from(threshold_level8(t)) {
+                        return connected_components_above(img.data(), w, h, level, conn, stop);
+                    }
+                    threshold_mask8(img, t)
+                }
                 AnyImage::U8(img) => threshold_mask8(img, t),
                 AnyImage::F32(img) => threshold_mask(img, t),
             };

@@ -25,6 +25,7 @@ use std::mem::MaybeUninit;
 
 use rayon::prelude::*;
 
+use crate::kernels::cpu;
 use crate::kernels::fresh::Fresh;
 
 use crate::kernels::image8::Image8;
@@ -111,6 +112,35 @@ pub fn connected_components(
     connectivity: Connectivity,
     stop: Stop<'_>,
 ) -> Result<Components, KernelError> {
+    connected_components_above(mask, width, height, 1, connectivity, stop)
+}
+
+/// [`connected_components`] of the pixels of `bytes` at or above level `first` (1 or more):
+/// the components of the mask `bytes[i] >= first`, without making the mask (`first` 1 is
+/// [`connected_components`] itself; [`threshold_level8`] gives the level of a threshold).
+pub fn connected_components_above(
+    mask: &[u8],
+    width: usize,
+    height: usize,
+    first: u8,
+    connectivity: Connectivity,
+    stop: Stop<'_>,
+) -> Result<Components, KernelError> {
+    components_on(mask, width, height, first, connectivity, stop, cpu::isa())
+}
+
+/// [`connected_components_above`] with the runs found by code compiled for `tier` (tests run
+/// every tier).
+pub(crate) fn components_on(
+    mask: &[u8],
+    width: usize,
+    height: usize,
+    first: u8,
+    connectivity: Connectivity,
+    stop: Stop<'_>,
+    tier: cpu::Isa,
+) -> Result<Components, KernelError> {
+    let first = first.max(1);
     if mask.len() != width * height {
         return Err(KernelError::invalid(
             "image",
@@ -141,23 +171,50 @@ pub fn connected_components(
         .par_chunks(width * band)
         .enumerate()
         .map(|(b, rows)| {
-            let mut starts = Vec::with_capacity(rows.len() / width);
-            let mut runs = Vec::new();
-            for (k, row) in rows.chunks_exact(width).enumerate() {
-                starts.push(runs.len());
-                row_runs(row, (b * band + k) as u32, &mut runs);
-            }
-            (starts, runs)
+            tier.run(
+                #[inline(always)]
+                || {
+                    let mut starts = Vec::with_capacity(rows.len() / width);
+                    let mut runs = Vec::new();
+                    for (k, row) in rows.chunks_exact(width).enumerate() {
+                        starts.push(runs.len());
+                        row_runs(row, (b * band + k) as u32, first, &mut runs);
+                    }
+                    (starts, runs)
+                },
+            )
         })
         .collect();
     stop.check()?;
     let mut row_start = Vec::with_capacity(height + 1);
-    let mut runs = Vec::with_capacity(bands.iter().map(|b| b.1.len()).sum());
-    for (starts, r) in bands {
-        row_start.extend(starts.iter().map(|s| s + runs.len()));
-        runs.extend(r);
+    let mut total = 0;
+    for (starts, r) in &bands {
+        row_start.extend(starts.iter().map(|s| s + total));
+        total += r.len();
     }
-    row_start.push(runs.len());
+    row_start.push(total);
+    // The bands' runs copied into one vector, band by band in parallel.
+    let mut all = Fresh::<Run>::new(total);
+    {
+        let mut parts = Vec::with_capacity(bands.len());
+        let mut rest = all.slots();
+        for (_, r) in &bands {
+            let (part, tail) = rest.split_at_mut(r.len());
+            parts.push(part);
+            rest = tail;
+        }
+        parts
+            .into_par_iter()
+            .zip(&bands)
+            .for_each(|(part, (_, r))| {
+                for (o, &run) in part.iter_mut().zip(r) {
+                    o.write(run);
+                }
+            });
+    }
+    drop(bands);
+    // SAFETY: the parts cover `all` (their lengths sum to `total`) and each was written whole.
+    let runs = unsafe { all.assume_init() };
     if runs.len() >= u32::MAX as usize {
         return Err(KernelError::invalid("image", "has too many runs"));
     }
@@ -251,28 +308,44 @@ pub fn connected_components(
         });
     // SAFETY: every row was written whole above (the gaps between runs, the runs, the tail).
     let labels = unsafe { labels.assume_init() };
-    // 6. Statistics from the runs.
+    // 6. Statistics from the runs, the two halves of the runs in parallel and then merged. The
+    //    sums are exact (integers and halves far below 2^53), so their order does not matter.
     let count = count as usize;
-    let mut acc = vec![(0u64, usize::MAX, usize::MAX, 0usize, 0usize, 0f64, 0f64); count];
-    for (i, r) in runs.iter().enumerate() {
-        let a = &mut acc[label(i) as usize - 1];
-        let n = u64::from(r.x1 - r.x0);
-        a.0 += n;
-        a.1 = a.1.min(r.x0 as usize);
-        a.2 = a.2.min(r.y as usize);
-        a.3 = a.3.max(r.x1 as usize - 1);
-        a.4 = a.4.max(r.y as usize);
-        a.5 += (f64::from(r.x0) + f64::from(r.x1 - 1)) * n as f64 / 2.0;
-        a.6 += f64::from(r.y) * n as f64;
+    let gather = |range: std::ops::Range<usize>| {
+        let mut acc = vec![(0u64, u32::MAX, u32::MAX, 0u32, 0u32, 0f64, 0f64); count];
+        for i in range {
+            let r = runs[i];
+            let a = &mut acc[label(i) as usize - 1];
+            let n = r.x1 - r.x0;
+            a.0 += u64::from(n);
+            a.1 = a.1.min(r.x0);
+            a.2 = a.2.min(r.y);
+            a.3 = a.3.max(r.x1 - 1);
+            a.4 = a.4.max(r.y);
+            a.5 += (f64::from(r.x0) + f64::from(r.x1 - 1)) * f64::from(n) / 2.0;
+            a.6 += f64::from(r.y) * f64::from(n);
+        }
+        acc
+    };
+    let half = runs.len() / 2;
+    let (mut acc, other) = rayon::join(|| gather(0..half), || gather(half..runs.len()));
+    for (a, b) in acc.iter_mut().zip(other) {
+        a.0 += b.0;
+        a.1 = a.1.min(b.1);
+        a.2 = a.2.min(b.2);
+        a.3 = a.3.max(b.3);
+        a.4 = a.4.max(b.4);
+        a.5 += b.5;
+        a.6 += b.6;
     }
     let stats = acc
         .into_iter()
         .map(|(area, l, t, r, b, sx, sy)| ComponentStats {
             area,
-            left: l,
-            top: t,
-            width: r - l + 1,
-            height: b - t + 1,
+            left: l as usize,
+            top: t as usize,
+            width: (r - l + 1) as usize,
+            height: (b - t + 1) as usize,
             centroid: [sx / area as f64, sy / area as f64],
         })
         .collect();
@@ -285,17 +358,25 @@ pub fn connected_components(
     })
 }
 
-/// Appends the foreground runs of `row` (row `y`) to `out`. The bytes are read 64 at a time
+/// Appends the foreground runs of `row` (row `y`; foreground: bytes `>= first`) to `out`. The bytes are read 64 at a time
 /// into a bit mask of the non-zero ones, and the runs are read off its bit transitions, so the
 /// cost is per run, not per pixel.
-fn row_runs(row: &[u8], y: u32, out: &mut Vec<Run>) {
+#[inline(always)]
+fn row_runs(row: &[u8], y: u32, first: u8, out: &mut Vec<Run>) {
     let mut open: Option<u32> = None;
     for (c, chunk) in row.chunks(64).enumerate() {
         let base = (c * 64) as u32;
         let n = chunk.len() as u32;
         let mut bits = 0u64;
-        for (i, &b) in chunk.iter().enumerate() {
-            bits |= u64::from(b != 0) << i;
+        if let Ok(full) = <&[u8; 64]>::try_from(chunk) {
+            // A fixed length, so the compares become one vector compare to a bit mask.
+            for (i, &b) in full.iter().enumerate() {
+                bits |= u64::from(b >= first) << i;
+            }
+        } else {
+            for (i, &b) in chunk.iter().enumerate() {
+                bits |= u64::from(b >= first) << i;
+            }
         }
         // Bits at and above `n` are 0 in `bits`, so a run open at the chunk's end of a short
         // (last) chunk ends at `n`.
@@ -391,6 +472,14 @@ pub fn threshold_mask(img: &Image, threshold: f32) -> Vec<u8> {
     out
 }
 
+/// The first level `k` of a one-channel 8-bit image with `k / 255 > threshold` (in `f32`), 256
+/// when none: [`threshold_mask8`] of such an image is `byte >= threshold_level8(threshold)`.
+pub fn threshold_level8(threshold: f32) -> u16 {
+    (0..256u16)
+        .find(|&v| f32::from(v) / 255.0 > threshold)
+        .unwrap_or(256)
+}
+
 /// [`threshold_mask`] of an 8-bit image, equal to that of its `f32` image (bytes `k / 255`).
 pub fn threshold_mask8(img: &Image8, threshold: f32) -> Vec<u8> {
     let c = img.channels();
@@ -398,7 +487,7 @@ pub fn threshold_mask8(img: &Image8, threshold: f32) -> Vec<u8> {
     let unit: [f32; 256] = std::array::from_fn(|v| v as f32 / 255.0);
     // One channel: `k / 255 > threshold` grows with `k`, so it is `k >= first`, the first
     // level that passes (256: none), a comparison that vectorises.
-    let first = (0..256).find(|&v| unit[v] > threshold).unwrap_or(256) as u16;
+    let first = threshold_level8(threshold);
     let mut out = vec![0u8; img.width() * img.height()];
     out.par_chunks_mut(1 << 14)
         .zip(img.data().par_chunks(c << 14))
@@ -732,20 +821,13 @@ pub fn flood_fill8(
 ) -> Result<FloodFill, KernelError> {
     let (w, h, ch) = (img.width(), img.height(), img.channels());
     flood_check(w, h, params)?;
-    let unit = |k: usize| k as f32 / 255.0;
-    // passes[r] = [lo, hi]: the levels v with `within(r, v)`; lo > hi when there are none.
-    let passes: [[u8; 2]; 256] = std::array::from_fn(|r| {
-        let ok = |v: usize| within(&[unit(r)], &[unit(v)], params.lower, params.upper);
-        match (0..256).find(|&v| ok(v)) {
-            Some(lo) => {
-                let hi = (lo..256).take_while(|&v| ok(v)).last().unwrap_or(lo);
-                [lo as u8, hi as u8]
-            }
-            None => [1, 0],
-        }
-    });
+    let passes = pass_table(params);
     let d = img.data();
     let seed = params.seed.1 * w + params.seed.0;
+    if ch == 1 && params.connectivity == Connectivity::Four {
+        let fixed = (params.range == FloodRange::Fixed).then_some(d[seed]);
+        return fill_gray4(w, h, d, seed, fixed, &passes, stop, vbmi_available());
+    }
     let test = |r: u8, v: u8| {
         let [lo, hi] = passes[usize::from(r)];
         v >= lo && v <= hi
@@ -783,6 +865,261 @@ pub fn flood_fill8(
             stop,
         ),
     }
+}
+
+/// For each reference level `r`, `[lo, hi]`: the levels `v` with `within(r / 255, v / 255)` in
+/// `f32` (an interval: the test is monotone in `v`); `lo > hi` when there are none.
+pub(crate) fn pass_table(params: &FloodParams) -> [[u8; 2]; 256] {
+    let unit = |k: usize| k as f32 / 255.0;
+    std::array::from_fn(|r| {
+        let ok = |v: usize| within(&[unit(r)], &[unit(v)], params.lower, params.upper);
+        match (0..256).find(|&v| ok(v)) {
+            Some(lo) => {
+                let hi = (lo..256).take_while(|&v| ok(v)).last().unwrap_or(lo);
+                [lo as u8, hi as u8]
+            }
+            None => [1, 0],
+        }
+    })
+}
+
+/// Whether [`fill_gray4`] may take its AVX-512 VBMI path on this CPU.
+pub(crate) fn vbmi_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512vbmi") && cpu::isa() >= cpu::Isa::Avx512
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// The one-channel, 4-neighbour byte fill of [`flood_fill8`] (the same region, statistics and
+/// span order as [`scanline_fill`] with its pixel test), with the pixel tests done 64 at a
+/// time: for a row segment, a bit mask of the pixels `q` not yet filled whose level lies in
+/// `passes[I(p)]` (`p` the reference: the neighbour already in the region, or the seed for a
+/// fixed range, `fixed` its level). Spans then grow by the count of trailing (leading) ones and
+/// the rows above and below a span are searched by trailing zeros. With AVX-512 VBMI (`vbmi`
+/// and a CPU that has it) the two 256-entry interval tables are looked up 64 levels at a time
+/// (`vpermi2b` on each 128-level half, chosen by the level's top bit); else pixel by pixel,
+/// without branches.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn fill_gray4(
+    w: usize,
+    h: usize,
+    d: &[u8],
+    seed: usize,
+    fixed: Option<u8>,
+    passes: &[[u8; 2]; 256],
+    stop: Stop<'_>,
+    vbmi: bool,
+) -> Result<FloodFill, KernelError> {
+    let lo: [u8; 256] = std::array::from_fn(|r| passes[r][0]);
+    let hi: [u8; 256] = std::array::from_fn(|r| passes[r][1]);
+    #[cfg(target_arch = "x86_64")]
+    if vbmi && vbmi_available() {
+        // SAFETY: the features were detected just above.
+        return unsafe { fill_gray4_vbmi(w, h, d, seed, fixed, &lo, &hi, stop) };
+    }
+    let _ = vbmi;
+    fill_gray4_with(w, h, d, seed, fixed, stop, |r, c, s| {
+        pass_bits_scalar(&lo, &hi, r, c, s)
+    })
+}
+
+/// # Safety
+/// The CPU must have AVX-512 F, BW and VBMI.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vbmi")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn fill_gray4_vbmi(
+    w: usize,
+    h: usize,
+    d: &[u8],
+    seed: usize,
+    fixed: Option<u8>,
+    lo: &[u8; 256],
+    hi: &[u8; 256],
+    stop: Stop<'_>,
+) -> Result<FloodFill, KernelError> {
+    fill_gray4_with(
+        w,
+        h,
+        d,
+        seed,
+        fixed,
+        stop,
+        #[inline(always)]
+        |r, c, s| {
+            // SAFETY: this function runs only where the features were detected.
+            unsafe { pass_bits_vbmi(lo, hi, r, c, s) }
+        },
+    )
+}
+
+/// Bit `i` (`i < cand.len() <= 64`; `refs` and `seen` as long) set when `seen[i]` is false and
+/// `lo[refs[i]] <= cand[i] <= hi[refs[i]]`.
+#[inline(always)]
+fn pass_bits_scalar(
+    lo: &[u8; 256],
+    hi: &[u8; 256],
+    refs: &[u8],
+    cand: &[u8],
+    seen: &[bool],
+) -> u64 {
+    let mut bits = 0u64;
+    for (i, ((&r, &v), &s)) in refs.iter().zip(cand).zip(seen).enumerate() {
+        let r = usize::from(r);
+        bits |= u64::from(!s & (v >= lo[r]) & (v <= hi[r])) << i;
+    }
+    bits
+}
+
+/// [`pass_bits_scalar`] with AVX-512 VBMI: masked loads of the (up to 64) bytes, the tables
+/// looked up by `vpermi2b`.
+///
+/// # Safety
+/// The CPU must have AVX-512 F, BW and VBMI.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vbmi")]
+#[inline]
+unsafe fn pass_bits_vbmi(
+    lo: &[u8; 256],
+    hi: &[u8; 256],
+    refs: &[u8],
+    cand: &[u8],
+    seen: &[bool],
+) -> u64 {
+    use std::arch::x86_64::*;
+    let n = cand.len().min(refs.len()).min(seen.len()).min(64);
+    let k: u64 = if n == 64 { !0 } else { (1u64 << n) - 1 };
+    // SAFETY: the masked loads read only the first `n` bytes of each slice (masked-off bytes
+    // are neither read nor faulted), and the table loads cover the 256 bytes of each table.
+    unsafe {
+        let r = _mm512_maskz_loadu_epi8(k, refs.as_ptr().cast());
+        let v = _mm512_maskz_loadu_epi8(k, cand.as_ptr().cast());
+        let s = _mm512_maskz_loadu_epi8(k, seen.as_ptr().cast());
+        let look = |t: &[u8; 256]| {
+            let t = t.as_ptr().cast::<__m512i>();
+            let a =
+                _mm512_permutex2var_epi8(_mm512_loadu_si512(t), r, _mm512_loadu_si512(t.add(1)));
+            let b = _mm512_permutex2var_epi8(
+                _mm512_loadu_si512(t.add(2)),
+                r,
+                _mm512_loadu_si512(t.add(3)),
+            );
+            _mm512_mask_blend_epi8(_mm512_movepi8_mask(r), a, b)
+        };
+        let (l, u) = (look(lo), look(hi));
+        _mm512_mask_cmpge_epu8_mask(k, v, l)
+            & _mm512_cmple_epu8_mask(v, u)
+            & _mm512_cmpeq_epi8_mask(s, _mm512_setzero_si512())
+    }
+}
+
+/// The scan-line fill of [`fill_gray4`] with the pixel test `bits(refs, cand, seen)` (see
+/// [`pass_bits_scalar`]).
+#[inline(always)]
+fn fill_gray4_with<B: Fn(&[u8], &[u8], &[bool]) -> u64 + Copy>(
+    w: usize,
+    h: usize,
+    d: &[u8],
+    seed: usize,
+    fixed: Option<u8>,
+    stop: Stop<'_>,
+    bits: B,
+) -> Result<FloodFill, KernelError> {
+    let splat = [fixed.unwrap_or(0); 64];
+    let fixed = fixed.is_some();
+    let splat = &splat;
+    // The references of `n` candidates whose neighbours in the region are `row[r..r + n]`.
+    #[inline(always)]
+    fn refs<'a>(splat: &'a [u8; 64], fixed: bool, row: &'a [u8], r: usize, n: usize) -> &'a [u8] {
+        if fixed { &splat[..n] } else { &row[r..r + n] }
+    }
+    // Grows pixel `x` of row `y` (which joins) into its span `[x0, x1]` and marks it.
+    let grow = |m: &mut [bool], row: &[u8], x: usize| -> (usize, usize) {
+        let mut x1 = x;
+        loop {
+            let n = (w - 1 - x1).min(64);
+            if n == 0 {
+                break;
+            }
+            let b = bits(
+                refs(splat, fixed, row, x1, n),
+                &row[x1 + 1..x1 + 1 + n],
+                &m[x1 + 1..x1 + 1 + n],
+            );
+            let t = b.trailing_ones() as usize;
+            x1 += t;
+            if t < n {
+                break;
+            }
+        }
+        let mut x0 = x;
+        loop {
+            let n = x0.min(64);
+            if n == 0 {
+                break;
+            }
+            // Candidates `x0 - n..x0`, each joining from the pixel to its right.
+            let b = bits(
+                refs(splat, fixed, row, x0 - n + 1, n),
+                &row[x0 - n..x0],
+                &m[x0 - n..x0],
+            );
+            let t = (b << (64 - n)).leading_ones() as usize;
+            x0 -= t;
+            if t < n {
+                break;
+            }
+        }
+        m[x0..=x1].fill(true);
+        (x0, x1)
+    };
+    let mut mask = vec![false; w * h];
+    let mut stats = SpanStats::new();
+    let (sx, sy) = (seed % w, seed / w);
+    let (x0, x1) = grow(
+        &mut mask[sy * w..(sy + 1) * w],
+        &d[sy * w..(sy + 1) * w],
+        sx,
+    );
+    stats.add(sy, x0, x1);
+    let mut stack = vec![(sy, x0, x1)];
+    let mut popped = 0usize;
+    while let Some((y, x0, x1)) = stack.pop() {
+        popped += 1;
+        if popped.is_multiple_of(4096) {
+            stop.check()?;
+        }
+        let prow = &d[y * w..(y + 1) * w];
+        for ny in [y.wrapping_sub(1), y + 1] {
+            if ny >= h {
+                continue;
+            }
+            let row = &d[ny * w..(ny + 1) * w];
+            let m = &mut mask[ny * w..(ny + 1) * w];
+            let mut x = x0;
+            while x <= x1 {
+                let n = (x1 + 1 - x).min(64);
+                let b = bits(refs(splat, fixed, prow, x, n), &row[x..x + n], &m[x..x + n]);
+                if b == 0 {
+                    x += n;
+                    continue;
+                }
+                let (s0, s1) = grow(m, row, x + b.trailing_zeros() as usize);
+                stats.add(ny, s0, s1);
+                stack.push((ny, s0, s1));
+                x = s1 + 1;
+            }
+        }
+    }
+    Ok(FloodFill {
+        mask,
+        stats: stats.finish(),
+    })
 }
 
 /// [`flood_fill`] by sweeping the image until no pixel joins: slow, obviously right, for tests.

@@ -286,6 +286,57 @@ fn components_match_the_reference_and_their_stats() {
 }
 
 #[test]
+fn components_above_a_level_equal_those_of_the_thresholded_mask_on_every_tier() {
+    use super::components::{components_on, connected_components_above, threshold_level8};
+    use crate::kernels::cpu::available;
+    let mut u = uniform(11);
+    for (w, h) in [
+        (1, 1),
+        (1, 30),
+        (30, 1),
+        (63, 17),
+        (64, 9),
+        (65, 12),
+        (129, 40),
+        (300, 31),
+    ] {
+        // Smooth blobs plus noise: runs of every length, across the 64-byte words.
+        let bytes: Vec<u8> = (0..w * h)
+            .map(|i| {
+                let (x, y) = (i % w, i / w);
+                (128.0 + 90.0 * ((x as f32) * 0.21).sin() * ((y as f32) * 0.17).cos() + 40.0 * u())
+                    .clamp(0.0, 255.0) as u8
+            })
+            .collect();
+        let img8 = Image8::from_vec(w, h, 1, bytes.clone()).unwrap();
+        for t in [0.0, 0.3, 0.5, 0.7, 254.5 / 255.0] {
+            let level = threshold_level8(t);
+            let mask = threshold_mask8(&img8, t);
+            assert!(
+                mask.iter()
+                    .zip(&bytes)
+                    .all(|(&m, &b)| m == u8::from(u16::from(b) >= level))
+            );
+            let level = u8::try_from(level).unwrap();
+            for conn in [Connectivity::Four, Connectivity::Eight] {
+                let want = connected_components_reference(&mask, w, h, conn);
+                let c =
+                    connected_components_above(&bytes, w, h, level, conn, Stop::never()).unwrap();
+                assert_eq!(c.labels, want, "{w}x{h} {t} {conn:?}");
+                assert_eq!(
+                    c,
+                    connected_components(&mask, w, h, conn, Stop::never()).unwrap()
+                );
+                for tier in available() {
+                    let d = components_on(&bytes, w, h, level, conn, Stop::never(), tier).unwrap();
+                    assert_eq!(d, c, "{w}x{h} {t} {conn:?} {tier:?}");
+                }
+            }
+        }
+    }
+}
+
+#[test]
 fn threshold_mask8_equals_the_f32_mask_of_its_bytes() {
     let mut u = uniform(3);
     for ch in 1..=4 {
@@ -406,6 +457,73 @@ fn flood_fill8_equals_the_f32_fill_of_its_bytes() {
     };
     let e = flood_fill8(&Image8::filled(3, 2, 1, 0), &bad, Stop::never()).unwrap_err();
     assert!(e.to_string().starts_with("seed:"));
+}
+
+#[test]
+fn gray4_fill_equals_the_pixel_by_pixel_fill_on_both_paths() {
+    use super::components::{fill_gray4, pass_table, vbmi_available};
+    let mut u = uniform(17);
+    // Widths around the 64-pixel words (spans grow and rows are searched 64 pixels at a time),
+    // one-pixel images, a single row and column, long rows.
+    for (w, h) in [
+        (1, 1),
+        (1, 40),
+        (40, 1),
+        (63, 9),
+        (64, 8),
+        (65, 11),
+        (130, 37),
+        (301, 23),
+    ] {
+        for amp in [3.0f32, 12.0, 40.0] {
+            let bytes: Vec<u8> = (0..w * h)
+                .map(|i| {
+                    let (x, y) = (i % w, i / w);
+                    (128.0
+                        + 60.0 * ((x as f32) * 0.05).sin() * ((y as f32) * 0.07).cos()
+                        + amp * u())
+                    .clamp(0.0, 255.0) as u8
+                })
+                .collect();
+            let img8 = Image8::from_vec(w, h, 1, bytes.clone()).unwrap();
+            let img = img8.to_f32();
+            for range in [FloodRange::Fixed, FloodRange::Floating] {
+                for (lo, up) in [
+                    (0.0, 0.0),
+                    (2.0 / 255.0, 2.0 / 255.0),
+                    (0.03, 0.01),
+                    (1.0, 1.0),
+                ] {
+                    for seed in [(0, 0), (w / 2, h / 2), (w - 1, h - 1)] {
+                        let p = FloodParams {
+                            seed,
+                            lower: lo,
+                            upper: up,
+                            connectivity: Connectivity::Four,
+                            range,
+                        };
+                        // The f32 fill is the pixel-by-pixel scan-line fill.
+                        let want = flood_fill(&img, &p, Stop::never()).unwrap();
+                        let s = seed.1 * w + seed.0;
+                        let fixed = (range == FloodRange::Fixed).then_some(bytes[s]);
+                        let table = pass_table(&p);
+                        for vbmi in [false, true] {
+                            let got =
+                                fill_gray4(w, h, &bytes, s, fixed, &table, Stop::never(), vbmi)
+                                    .unwrap();
+                            assert_eq!(
+                                got, want,
+                                "{w}x{h} {amp} {range:?} {lo} {up} {seed:?} {vbmi}"
+                            );
+                        }
+                        assert_eq!(flood_fill8(&img8, &p, Stop::never()).unwrap(), want);
+                    }
+                }
+            }
+        }
+    }
+    // Both paths ran: the wide one exists on this CPU or the test says it did not.
+    eprintln!("VBMI path available: {}", vbmi_available());
 }
 
 #[test]
