@@ -76,6 +76,11 @@ const OMEGA: f32 = 1.6;
 /// Fewest pixels of a parallel task of the per-pixel passes (smaller levels run as one task).
 const MIN_TASK_PIXELS: usize = 4096;
 
+/// Levels of fewer pixels run the refinement's per-iteration passes on the calling thread:
+/// each parallel pass hands work to the pool and waits for it, which costs more than such a
+/// level's work (the result does not depend on it).
+const SERIAL_PIXELS: usize = 2 * MIN_TASK_PIXELS;
+
 /// Fewest rows of `w` pixels per parallel task.
 fn min_rows(w: usize) -> usize {
     MIN_TASK_PIXELS.div_ceil(w.max(1))
@@ -304,6 +309,15 @@ struct SearchLevel<'a> {
     gy: &'a [f32],
     i1: Padded,
     grid: Grid,
+    /// 8-pixel patches are evaluated by [`SearchLevel::eval8_avx2`] (the CPU has AVX2 and the
+    /// search runs on that tier or a wider one).
+    wide: bool,
+}
+
+/// Whether tier `t` runs the explicit AVX2 paths of the patch search and densification.
+#[inline(always)]
+fn wide(t: Isa) -> bool {
+    cfg!(target_arch = "x86_64") && t.capped() >= Isa::Avx2
 }
 
 impl SearchLevel<'_> {
@@ -320,20 +334,14 @@ impl SearchLevel<'_> {
         gsum: [f32; 2],
         grad: bool,
     ) -> (f32, f32, f32) {
+        #[cfg(target_arch = "x86_64")]
+        if N == 8 && self.wide {
+            // SAFETY: `wide` is set only when the CPU has AVX2 and FMA.
+            return unsafe { self.eval8_avx2(px, py, d, gsum, grad) };
+        }
         let ps = if N == 0 { self.grid.patch } else { N };
-        let (w, h) = (self.grid.w, self.grid.h);
-        // Keep the displaced patch overlapping the image by at least one pixel.
-        let x = (px as f32 + d[0]).clamp(1.0 - ps as f32, (w - 1) as f32);
-        let y = (py as f32 + d[1]).clamp(1.0 - ps as f32, (h - 1) as f32);
-        let (xf, yf) = (x.floor(), y.floor());
-        let (fx, fy) = (x - xf, y - yf);
-        let w00 = (1.0 - fx) * (1.0 - fy);
-        let w01 = fx * (1.0 - fy);
-        let w10 = (1.0 - fx) * fy;
-        let w11 = fx * fy;
-        let pad = self.i1.pad as isize;
-        let ix = (xf as isize + pad) as usize;
-        let iy = (yf as isize + pad) as usize;
+        let w = self.grid.w;
+        let ([w00, w01, w10, w11], ix, iy) = self.sample_at(ps, px, py, d);
         let s1 = self.i1.stride;
         let d1 = &self.i1.data;
         let (sd, sdd, sx, sy) = if N == 0 {
@@ -388,11 +396,109 @@ impl SearchLevel<'_> {
             let total = |v: [f32; N]| v.iter().sum::<f32>();
             (total(sd), total(sdd), total(sx), total(sy))
         };
-        let n = (ps * ps) as f32;
-        let mean = sd / n;
-        (sdd - sd * mean, sx - mean * gsum[0], sy - mean * gsum[1])
+        centred(ps, sd, sdd, sx, sy, gsum)
     }
 
+    /// Where the patch with corner `(px, py)` of side `ps` displaced by `d` samples the padded
+    /// frame 2: the bilinear weights `w00, w01, w10, w11` and the top-left sample `(ix, iy)`.
+    #[inline(always)]
+    fn sample_at(&self, ps: usize, px: usize, py: usize, d: [f32; 2]) -> ([f32; 4], usize, usize) {
+        let (w, h) = (self.grid.w, self.grid.h);
+        // Keep the displaced patch overlapping the image by at least one pixel.
+        let x = (px as f32 + d[0]).clamp(1.0 - ps as f32, (w - 1) as f32);
+        let y = (py as f32 + d[1]).clamp(1.0 - ps as f32, (h - 1) as f32);
+        let (xf, yf) = (x.floor(), y.floor());
+        let (fx, fy) = (x - xf, y - yf);
+        let w00 = (1.0 - fx) * (1.0 - fy);
+        let w01 = fx * (1.0 - fy);
+        let w10 = (1.0 - fx) * fy;
+        let w11 = fx * fy;
+        let pad = self.i1.pad as isize;
+        let ix = (xf as isize + pad) as usize;
+        let iy = (yf as isize + pad) as usize;
+        ([w00, w01, w10, w11], ix, iy)
+    }
+
+    /// [`SearchLevel::eval`] of an 8-pixel patch with AVX2: one 8-lane vector per patch row,
+    /// the same per-lane operations (products and sums in the same order, no fused
+    /// multiply-add) and the column sums added in column order, so the result is bit-identical
+    /// to the portable path's.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma,popcnt")]
+    unsafe fn eval8_avx2(
+        &self,
+        px: usize,
+        py: usize,
+        d: [f32; 2],
+        gsum: [f32; 2],
+        grad: bool,
+    ) -> (f32, f32, f32) {
+        use std::arch::x86_64::*;
+        let w = self.grid.w;
+        let ([w00, w01, w10, w11], ix, iy) = self.sample_at(8, px, py, d);
+        let s1 = self.i1.stride;
+        let d1 = &self.i1.data;
+        let (k00, k01) = (_mm256_set1_ps(w00), _mm256_set1_ps(w01));
+        let (k10, k11) = (_mm256_set1_ps(w10), _mm256_set1_ps(w11));
+        let z = _mm256_setzero_ps();
+        let (mut sd, mut sdd, mut sx, mut sy) = (z, z, z, z);
+        for r in 0..8 {
+            let a = &d1[(iy + r) * s1 + ix..][..9];
+            let b = &d1[(iy + r + 1) * s1 + ix..][..9];
+            let o = (py + r) * w + px;
+            let t = &self.i0[o..o + 8];
+            // SAFETY: each load reads 8 floats of a slice holding at least `offset + 8`.
+            unsafe {
+                let s = _mm256_add_ps(
+                    _mm256_add_ps(
+                        _mm256_add_ps(
+                            _mm256_mul_ps(k00, _mm256_loadu_ps(a.as_ptr())),
+                            _mm256_mul_ps(k01, _mm256_loadu_ps(a.as_ptr().add(1))),
+                        ),
+                        _mm256_mul_ps(k10, _mm256_loadu_ps(b.as_ptr())),
+                    ),
+                    _mm256_mul_ps(k11, _mm256_loadu_ps(b.as_ptr().add(1))),
+                );
+                let diff = _mm256_sub_ps(s, _mm256_loadu_ps(t.as_ptr()));
+                sd = _mm256_add_ps(sd, diff);
+                sdd = _mm256_add_ps(sdd, _mm256_mul_ps(diff, diff));
+                if grad {
+                    let gx = &self.gx[o..o + 8];
+                    let gy = &self.gy[o..o + 8];
+                    sx = _mm256_add_ps(sx, _mm256_mul_ps(diff, _mm256_loadu_ps(gx.as_ptr())));
+                    sy = _mm256_add_ps(sy, _mm256_mul_ps(diff, _mm256_loadu_ps(gy.as_ptr())));
+                }
+            }
+        }
+        // Transpose so that vector `c` holds column c's (sd, sdd, sx, sy), then add the
+        // columns in order 0..8 (the portable path's sum of each column array).
+        let ab_lo = _mm256_unpacklo_ps(sd, sdd);
+        let ab_hi = _mm256_unpackhi_ps(sd, sdd);
+        let cd_lo = _mm256_unpacklo_ps(sx, sy);
+        let cd_hi = _mm256_unpackhi_ps(sx, sy);
+        let c04 = _mm256_shuffle_ps::<0x44>(ab_lo, cd_lo);
+        let c15 = _mm256_shuffle_ps::<0xEE>(ab_lo, cd_lo);
+        let c26 = _mm256_shuffle_ps::<0x44>(ab_hi, cd_hi);
+        let c37 = _mm256_shuffle_ps::<0xEE>(ab_hi, cd_hi);
+        let mut acc = _mm256_castps256_ps128(c04);
+        acc = _mm_add_ps(acc, _mm256_castps256_ps128(c15));
+        acc = _mm_add_ps(acc, _mm256_castps256_ps128(c26));
+        acc = _mm_add_ps(acc, _mm256_castps256_ps128(c37));
+        acc = _mm_add_ps(acc, _mm256_extractf128_ps::<1>(c04));
+        acc = _mm_add_ps(acc, _mm256_extractf128_ps::<1>(c15));
+        acc = _mm_add_ps(acc, _mm256_extractf128_ps::<1>(c26));
+        acc = _mm_add_ps(acc, _mm256_extractf128_ps::<1>(c37));
+        let mut out = [0.0f32; 4];
+        // SAFETY: `out` holds 4 floats.
+        unsafe { _mm_storeu_ps(out.as_mut_ptr(), acc) };
+        let [sd, sdd, sx, sy] = out;
+        centred(8, sd, sdd, sx, sy, gsum)
+    }
+
+    /// The patch's Hessian inverse and gradient sums (module doc, 1).
     fn constants(&self, px: usize, py: usize) -> PatchConst {
         let ps = self.grid.patch;
         let w = self.grid.w;
@@ -418,6 +524,15 @@ impl SearchLevel<'_> {
             gsum: [sx, sy],
         }
     }
+}
+
+/// `(E, b_x, b_y)` of a patch of side `ps` from its sums `sum r`, `sum r^2`, `sum r g_x`,
+/// `sum r g_y` and the gradient sums: `E = sum r^2 - (sum r)^2 / n`, `b = sum r g - mean_r sum g`.
+#[inline(always)]
+fn centred(ps: usize, sd: f32, sdd: f32, sx: f32, sy: f32, gsum: [f32; 2]) -> (f32, f32, f32) {
+    let n = (ps * ps) as f32;
+    let mean = sd / n;
+    (sdd - sd * mean, sx - mean * gsum[0], sy - mean * gsum[1])
 }
 
 /// What the patch search of one stripe reads.
@@ -457,8 +572,10 @@ impl Stripe<'_> {
                         let cy = (py + half).min(h - 1);
                         sf[k] = [ud[cy * w + cx], vd[cy * w + cx]];
                     }
+                    // Candidates are evaluated with the descent vector, so the winner's
+                    // evaluation is the first Gauss-Newton step's (the same numbers).
                     let mut best = sf[k];
-                    let mut best_e = lvl.eval::<N>(px, py, best, pc.gsum, false).0;
+                    let mut best_r = lvl.eval::<N>(px, py, best, pc.gsum, true);
                     // Spatial propagation from the neighbours already visited in this sweep.
                     let mut cands = [None, None];
                     if forward {
@@ -478,9 +595,9 @@ impl Stripe<'_> {
                     }
                     for c in cands.into_iter().flatten() {
                         if c != best {
-                            let e = lvl.eval::<N>(px, py, c, pc.gsum, false).0;
-                            if e < best_e {
-                                best_e = e;
+                            let r = lvl.eval::<N>(px, py, c, pc.gsum, true);
+                            if r.0 < best_r.0 {
+                                best_r = r;
                                 best = c;
                             }
                         }
@@ -489,8 +606,12 @@ impl Stripe<'_> {
                     let mut cur = start;
                     let mut prev_e = f32::INFINITY;
                     let mut prev = cur;
-                    for _ in 0..iters {
-                        let (e, bx, by) = lvl.eval::<N>(px, py, cur, pc.gsum, true);
+                    for it in 0..iters {
+                        let (e, bx, by) = if it == 0 {
+                            best_r
+                        } else {
+                            lvl.eval::<N>(px, py, cur, pc.gsum, true)
+                        };
                         if e >= prev_e {
                             cur = prev;
                             break;
@@ -505,17 +626,33 @@ impl Stripe<'_> {
                             break;
                         }
                     }
-                    let moved = (cur[0] - start[0]).hypot(cur[1] - start[1]);
-                    sf[k] =
-                        if moved <= p.patch_size as f32 && cur[0].is_finite() && cur[1].is_finite()
-                        {
-                            cur
-                        } else {
-                            start
-                        };
+                    sf[k] = if near(cur, start, p.patch_size as f32) {
+                        cur
+                    } else {
+                        start
+                    };
                 }
             }
         }
+    }
+}
+
+/// Whether `cur` is finite and at most `limit` from `start` (`hypot`, whose library call is
+/// made only when the squared distance is within a relative 1e-5 of `limit^2`).
+#[inline(always)]
+fn near(cur: [f32; 2], start: [f32; 2], limit: f32) -> bool {
+    if !(cur[0].is_finite() && cur[1].is_finite()) {
+        return false;
+    }
+    let (dx, dy) = (cur[0] - start[0], cur[1] - start[1]);
+    let d2 = dx * dx + dy * dy;
+    let l2 = limit * limit;
+    if d2 < l2 * (1.0 - 1e-5) {
+        true
+    } else if d2 > l2 * (1.0 + 1e-5) {
+        false
+    } else {
+        dx.hypot(dy) <= limit
     }
 }
 
@@ -543,6 +680,7 @@ fn inverse_search_on(
         gy: gy.data(),
         i1: Padded::new(i1, p.patch_size + 1),
         grid,
+        wide: fixed && wide(t),
     };
     let (nx, ny) = (grid.nx, grid.ny);
     let mut consts = vec![PatchConst::default(); nx * ny];
@@ -601,6 +739,7 @@ fn densify_on(t: Isa, i0: &Image, i1: &Image, s: &SparseFlow) -> (Image, Image) 
     let g = s.grid;
     let ps = g.patch;
     let (d0, d1) = (i0.data(), i1.data());
+    let wide8 = ps == 8 && wide(t);
     let mut u = vec![0.0f32; w * h];
     let mut v = vec![0.0f32; w * h];
     u.par_chunks_mut(w)
@@ -639,6 +778,13 @@ fn densify_on(t: Isa, i0: &Image, i1: &Image, s: &SparseFlow) -> (Image, Image) 
                                     let r0 = &d1[y0 * w + x0..][..ps + 1];
                                     let r1 = &d1[(y0 + 1) * w + x0..][..ps + 1];
                                     let t0 = &t0[cx..cx + ps];
+                                    #[cfg(target_arch = "x86_64")]
+                                    if wide8 {
+                                        let k = [fx, fy, du, dv];
+                                        // SAFETY: `wide8` only when the CPU has AVX2 and FMA.
+                                        unsafe { densify8_avx2(r0, r1, t0, k, ru, rv, sw) };
+                                        continue;
+                                    }
                                     for c in 0..ps {
                                         let a = r0[c] + fx * (r0[c + 1] - r0[c]);
                                         let b = r1[c] + fx * (r1[c + 1] - r1[c]);
@@ -672,6 +818,50 @@ fn densify_on(t: Isa, i0: &Image, i1: &Image, s: &SparseFlow) -> (Image, Image) 
         Image::from_vec(w, h, 1, u).expect("sizes match"),
         Image::from_vec(w, h, 1, v).expect("sizes match"),
     )
+}
+
+/// The inside case of [`densify_on`] for an 8-pixel patch row with AVX2: the same per-lane
+/// operations as the portable loop (no fused multiply-add; `max_ps(|diff|, 1)` is `1` for a
+/// NaN like `f32::max`), so the same sums. `k` is `[fx, fy, du, dv]`; `r0`, `r1` hold 9
+/// samples, the other rows 8.
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,popcnt")]
+unsafe fn densify8_avx2(
+    r0: &[f32],
+    r1: &[f32],
+    t0: &[f32],
+    k: [f32; 4],
+    ru: &mut [f32],
+    rv: &mut [f32],
+    sw: &mut [f32],
+) {
+    use std::arch::x86_64::*;
+    let (r0, r1, t0) = (&r0[..9], &r1[..9], &t0[..8]);
+    let (ru, rv, sw) = (&mut ru[..8], &mut rv[..8], &mut sw[..8]);
+    let (fx, fy) = (_mm256_set1_ps(k[0]), _mm256_set1_ps(k[1]));
+    let (du, dv) = (_mm256_set1_ps(k[2]), _mm256_set1_ps(k[3]));
+    let one = _mm256_set1_ps(1.0);
+    // SAFETY: every load and store covers 8 floats of a slice checked above to hold them.
+    unsafe {
+        let lerp = |p: *const f32| {
+            let (x0, x1) = (_mm256_loadu_ps(p), _mm256_loadu_ps(p.add(1)));
+            _mm256_add_ps(x0, _mm256_mul_ps(fx, _mm256_sub_ps(x1, x0)))
+        };
+        let (a, b) = (lerp(r0.as_ptr()), lerp(r1.as_ptr()));
+        let s = _mm256_add_ps(a, _mm256_mul_ps(fy, _mm256_sub_ps(b, a)));
+        let diff = _mm256_sub_ps(s, _mm256_loadu_ps(t0.as_ptr()));
+        let mag = _mm256_andnot_ps(_mm256_set1_ps(-0.0), diff);
+        let wt = _mm256_div_ps(one, _mm256_max_ps(mag, one));
+        let acc = |o: *mut f32, x: __m256| {
+            _mm256_storeu_ps(o, _mm256_add_ps(_mm256_loadu_ps(o), x));
+        };
+        acc(ru.as_mut_ptr(), _mm256_mul_ps(wt, du));
+        acc(rv.as_mut_ptr(), _mm256_mul_ps(wt, dv));
+        acc(sw.as_mut_ptr(), wt);
+    }
 }
 
 /// Variational refinement of `(u, v)` in place (module doc, 3).
@@ -745,41 +935,48 @@ fn refine_on(t: Isa, i0: &Image, i1: &Image, u: &mut Image, v: &mut Image, p: &D
         // terms at the current increment plus smoothness), by bands of rows; each band also
         // computes the weights of the row above it, which its first row's up pair reads.
         let inc = Incr { du: &du, dv: &dv };
-        sw.par_chunks_mut(band * w)
-            .zip(sys.par_bands(w, band))
-            .enumerate()
-            .for_each_init(
-                || vec![0.0f32; w],
-                |above, (bi, (swb, mut o))| {
-                    t.run(
-                        #[inline(always)]
-                        || {
-                            let y0 = bi * band;
-                            if y0 > 0 {
-                                weights_row(wu, wv, inc, w, h, y0 - 1, &c, above);
-                            }
-                            for r in 0..swb.len() / w {
-                                let y = y0 + r;
-                                let (done, rest) = swb.split_at_mut(r * w);
-                                let cur = &mut rest[..w];
-                                weights_row(wu, wv, inc, w, h, y, &c, cur);
-                                let up: &[f32] = if r > 0 {
-                                    &done[(r - 1) * w..]
-                                } else if y0 > 0 {
-                                    above
-                                } else {
-                                    &zeros
-                                };
-                                let o = o.row(r, w);
-                                system_row(
-                                    &d, inc, wu, wv, w, h, y, cur, up, &zeros, &c, o.a11, o.a12,
-                                    o.a22, o.b1, o.b2,
-                                );
-                            }
-                        },
-                    )
+        let body = |above: &mut Vec<f32>,
+                    (bi, (swb, mut o)): (usize, (&mut [f32], SystemBand<'_>))| {
+            t.run(
+                #[inline(always)]
+                || {
+                    let y0 = bi * band;
+                    if y0 > 0 {
+                        weights_row(wu, wv, inc, w, h, y0 - 1, &c, above);
+                    }
+                    for r in 0..swb.len() / w {
+                        let y = y0 + r;
+                        let (done, rest) = swb.split_at_mut(r * w);
+                        let cur = &mut rest[..w];
+                        weights_row(wu, wv, inc, w, h, y, &c, cur);
+                        let up: &[f32] = if r > 0 {
+                            &done[(r - 1) * w..]
+                        } else if y0 > 0 {
+                            above
+                        } else {
+                            &zeros
+                        };
+                        let o = o.row(r, w);
+                        system_row(
+                            &d, inc, wu, wv, w, h, y, cur, up, &zeros, &c, o.a11, o.a12, o.a22,
+                            o.b1, o.b2,
+                        );
+                    }
                 },
-            );
+            )
+        };
+        if n < SERIAL_PIXELS {
+            let mut above = vec![0.0f32; w];
+            sw.chunks_mut(band * w)
+                .zip(sys.bands(w, band))
+                .enumerate()
+                .for_each(|item| body(&mut above, item));
+        } else {
+            sw.par_chunks_mut(band * w)
+                .zip(sys.par_bands(w, band))
+                .enumerate()
+                .for_each_init(|| vec![0.0f32; w], &body);
+        }
         for _ in 0..p.sor_iterations {
             sor_pass(
                 t,
@@ -792,6 +989,7 @@ fn refine_on(t: Isa, i0: &Image, i1: &Image, u: &mut Image, v: &mut Image, p: &D
                 w,
                 h,
                 band,
+                n < SERIAL_PIXELS,
             );
         }
     }
@@ -834,6 +1032,24 @@ impl System {
             b1: z.clone(),
             b2: z,
         }
+    }
+
+    /// Bands of `band` rows of `w` pixels of every plane, in order.
+    fn bands(&mut self, w: usize, band: usize) -> impl Iterator<Item = SystemBand<'_>> {
+        let n = band * w;
+        self.a11
+            .chunks_mut(n)
+            .zip(self.a12.chunks_mut(n))
+            .zip(self.a22.chunks_mut(n))
+            .zip(self.b1.chunks_mut(n))
+            .zip(self.b2.chunks_mut(n))
+            .map(|((((a11, a12), a22), b1), b2)| SystemBand {
+                a11,
+                a12,
+                a22,
+                b1,
+                b2,
+            })
     }
 
     /// Bands of `band` rows of `w` pixels of every plane, in parallel.
@@ -1118,6 +1334,8 @@ impl<'a> SrcRows<'a> {
 /// of `t` lie in the band; the band's first and last rows are left for phase 2, so every row
 /// of `d` a band reads from a neighbour (its edge rows) is untouched meanwhile, and every row
 /// of `d` is read before it is rewritten. Phase 2: colour 1 of each band's edge rows.
+/// `serial`: both phases on the calling thread, bands in order (phase 1's bands are
+/// independent, so the order does not change the result).
 #[allow(clippy::too_many_arguments)]
 fn sor_pass(
     t: Isa,
@@ -1130,82 +1348,99 @@ fn sor_pass(
     w: usize,
     h: usize,
     band: usize,
+    serial: bool,
 ) {
     let zeros = vec![0.0f32; w];
     {
         let (pu, pv) = (DisjointPtr::new(du), DisjointPtr::new(dv));
-        tu.par_chunks_mut(band * w)
-            .zip(tv.par_chunks_mut(band * w))
-            .enumerate()
-            .for_each(|(bi, (bu, bv))| {
-                t.run(
-                    #[inline(always)]
-                    || {
-                        let a = bi * band;
-                        let b = a + bu.len() / w;
-                        for y in a..b {
-                            {
-                                // SAFETY: rows y - 1 ..= y + 1 of `d` are this band's rows not yet
-                                // rewritten (a row q is rewritten after row q + 1's colour 0) or a
-                                // neighbour's edge rows, which phase 1 never writes.
-                                let src = unsafe { SrcRows::shared(pu, pv, w, h, y) };
-                                let o = (y - a) * w;
-                                let (ru, rv) = (&mut bu[o..o + w], &mut bv[o..o + w]);
-                                sor_row(src, ru, rv, sys, sw, &zeros, w, h, y, 0);
-                            }
-                            if y >= a + 2 {
-                                let q = y - 1;
-                                let (bu, bv) = (&*bu, &*bv);
-                                let (o0, o1, o2) = ((q - 1 - a) * w, (q - a) * w, (q + 1 - a) * w);
-                                let src = SrcRows {
-                                    u: [&bu[o0..o0 + w], &bu[o1..o1 + w], &bu[o2..o2 + w]],
-                                    v: [&bv[o0..o0 + w], &bv[o1..o1 + w], &bv[o2..o2 + w]],
-                                };
-                                // SAFETY: row q is an inner row of this band: no other worker
-                                // reads or writes it in phase 1, and no row of `d` this worker
-                                // borrowed is alive.
-                                let (ru, rv) = unsafe {
-                                    (
-                                        std::slice::from_raw_parts_mut(pu.get().add(q * w), w),
-                                        std::slice::from_raw_parts_mut(pv.get().add(q * w), w),
-                                    )
-                                };
-                                sor_row(src, ru, rv, sys, sw, &zeros, w, h, q, 1);
-                            }
-                        }
-                    },
-                )
-            });
-    }
-    let inc = Incr { du: tu, dv: tv };
-    du.par_chunks_mut(band * w)
-        .zip(dv.par_chunks_mut(band * w))
-        .enumerate()
-        .for_each(|(bi, (bu, bv))| {
+        let phase1 = |(bi, (bu, bv)): (usize, (&mut [f32], &mut [f32]))| {
             t.run(
                 #[inline(always)]
                 || {
                     let a = bi * band;
-                    let rows = bu.len() / w;
-                    for q in [a, a + rows - 1].into_iter().take(rows.min(2)) {
-                        let o = (q - a) * w;
-                        let src = SrcRows::of(inc, w, h, q);
-                        sor_row(
-                            src,
-                            &mut bu[o..o + w],
-                            &mut bv[o..o + w],
-                            sys,
-                            sw,
-                            &zeros,
-                            w,
-                            h,
-                            q,
-                            1,
-                        );
+                    let b = a + bu.len() / w;
+                    for y in a..b {
+                        {
+                            // SAFETY: rows y - 1 ..= y + 1 of `d` are this band's rows not yet
+                            // rewritten (a row q is rewritten after row q + 1's colour 0) or a
+                            // neighbour's edge rows, which phase 1 never writes.
+                            let src = unsafe { SrcRows::shared(pu, pv, w, h, y) };
+                            let o = (y - a) * w;
+                            let (ru, rv) = (&mut bu[o..o + w], &mut bv[o..o + w]);
+                            sor_row(src, ru, rv, sys, sw, &zeros, w, h, y, 0);
+                        }
+                        if y >= a + 2 {
+                            let q = y - 1;
+                            let (bu, bv) = (&*bu, &*bv);
+                            let (o0, o1, o2) = ((q - 1 - a) * w, (q - a) * w, (q + 1 - a) * w);
+                            let src = SrcRows {
+                                u: [&bu[o0..o0 + w], &bu[o1..o1 + w], &bu[o2..o2 + w]],
+                                v: [&bv[o0..o0 + w], &bv[o1..o1 + w], &bv[o2..o2 + w]],
+                            };
+                            // SAFETY: row q is an inner row of this band: no other worker
+                            // reads or writes it in phase 1, and no row of `d` this worker
+                            // borrowed is alive.
+                            let (ru, rv) = unsafe {
+                                (
+                                    std::slice::from_raw_parts_mut(pu.get().add(q * w), w),
+                                    std::slice::from_raw_parts_mut(pv.get().add(q * w), w),
+                                )
+                            };
+                            sor_row(src, ru, rv, sys, sw, &zeros, w, h, q, 1);
+                        }
                     }
                 },
             )
-        });
+        };
+        if serial {
+            tu.chunks_mut(band * w)
+                .zip(tv.chunks_mut(band * w))
+                .enumerate()
+                .for_each(phase1);
+        } else {
+            tu.par_chunks_mut(band * w)
+                .zip(tv.par_chunks_mut(band * w))
+                .enumerate()
+                .for_each(phase1);
+        }
+    }
+    let inc = Incr { du: tu, dv: tv };
+    let phase2 = |(bi, (bu, bv)): (usize, (&mut [f32], &mut [f32]))| {
+        t.run(
+            #[inline(always)]
+            || {
+                let a = bi * band;
+                let rows = bu.len() / w;
+                for q in [a, a + rows - 1].into_iter().take(rows.min(2)) {
+                    let o = (q - a) * w;
+                    let src = SrcRows::of(inc, w, h, q);
+                    sor_row(
+                        src,
+                        &mut bu[o..o + w],
+                        &mut bv[o..o + w],
+                        sys,
+                        sw,
+                        &zeros,
+                        w,
+                        h,
+                        q,
+                        1,
+                    );
+                }
+            },
+        )
+    };
+    if serial {
+        du.chunks_mut(band * w)
+            .zip(dv.chunks_mut(band * w))
+            .enumerate()
+            .for_each(phase2);
+    } else {
+        du.par_chunks_mut(band * w)
+            .zip(dv.par_chunks_mut(band * w))
+            .enumerate()
+            .for_each(phase2);
+    }
 }
 
 /// Image derivatives of one refinement (module doc, 3).
@@ -1756,14 +1991,15 @@ mod tests {
         let i0 = Image::from_fn(w, h, 1, |x, y, _| pattern(x as f32, y as f32));
         let i1 = Image::from_fn(w, h, 1, |x, y, _| pattern(x as f32 - 1.7, y as f32 + 0.4));
         let (gx, gy) = gradient(&i0);
-        let lvl = SearchLevel {
-            i0: i0.data(),
-            gx: gx.data(),
-            gy: gy.data(),
-            i1: Padded::new(&i1, 9),
-            grid: Grid::new(w, h, 8, 3),
-        };
         for t in crate::kernels::cpu::available() {
+            let lvl = SearchLevel {
+                i0: i0.data(),
+                gx: gx.data(),
+                gy: gy.data(),
+                i1: Padded::new(&i1, 9),
+                grid: Grid::new(w, h, 8, 3),
+                wide: wide(t),
+            };
             for (px, py) in [(0, 0), (37, 29), (12, 5), (3, 29), (36, 0)] {
                 let gs = lvl.constants(px, py).gsum;
                 for d in [
@@ -1796,6 +2032,77 @@ mod tests {
                         }
                     }
                 }
+            }
+        }
+    }
+
+    /// The AVX2 evaluation of 8-pixel patches and the portable one give the same bits, with
+    /// and without the descent vector, at random displacements inside, across and beyond the
+    /// border; the AVX2 densification of a patch row gives the portable one's sums bit for bit.
+    #[test]
+    fn avx2_patch_paths_match_the_portable_ones_bit_for_bit() {
+        if !wide(Isa::Avx2) {
+            return;
+        }
+        let (w, h) = (53, 41);
+        let i0 = Image::from_fn(w, h, 1, |x, y, _| pattern(x as f32, y as f32));
+        let i1 = Image::from_fn(w, h, 1, |x, y, _| pattern(x as f32 - 0.7, y as f32 + 2.1));
+        let (gx, gy) = gradient(&i0);
+        let lvl = |wide| SearchLevel {
+            i0: i0.data(),
+            gx: gx.data(),
+            gy: gy.data(),
+            i1: Padded::new(&i1, 9),
+            grid: Grid::new(w, h, 8, 3),
+            wide,
+        };
+        let (fast, slow) = (lvl(true), lvl(false));
+        let mut seed = 5u32;
+        let mut next = || {
+            seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);
+            (seed >> 8) as f32 / (1u32 << 24) as f32
+        };
+        let bits = |e: (f32, f32, f32)| [e.0.to_bits(), e.1.to_bits(), e.2.to_bits()];
+        for _ in 0..400 {
+            let px = ((w - 8) as f32 * next()) as usize;
+            let py = ((h - 8) as f32 * next()) as usize;
+            let d = [40.0 * next() - 20.0, 40.0 * next() - 20.0];
+            let gs = slow.constants(px, py).gsum;
+            for grad in [false, true] {
+                let a = Isa::Avx2.run(|| fast.eval::<8>(px, py, d, gs, grad));
+                let b = Isa::Scalar.run(|| slow.eval::<8>(px, py, d, gs, grad));
+                assert_eq!(bits(a), bits(b), "({px}, {py}) {d:?} {grad}");
+            }
+            // One patch row of the densification.
+            let row = |o: usize| (0..9).map(|c| i1.data()[o + c]).collect::<Vec<f32>>();
+            let (r0, r1) = (row(py * w + px), row((py + 1) * w + px));
+            let t0: Vec<f32> = (0..8)
+                .map(|c| i0.data()[py * w + px + c] + 30.0 * next())
+                .collect();
+            let k = [next(), next(), 8.0 * next() - 4.0, 8.0 * next() - 4.0];
+            let init: Vec<f32> = (0..24).map(|_| next()).collect();
+            let (mut ru, mut rv, mut sw) = (
+                init[..8].to_vec(),
+                init[8..16].to_vec(),
+                init[16..].to_vec(),
+            );
+            // SAFETY: the CPU has AVX2 (checked above).
+            unsafe { densify8_avx2(&r0, &r1, &t0, k, &mut ru, &mut rv, &mut sw) };
+            for c in 0..8 {
+                let a = r0[c] + k[0] * (r0[c + 1] - r0[c]);
+                let b = r1[c] + k[0] * (r1[c + 1] - r1[c]);
+                let diff = a + k[1] * (b - a) - t0[c];
+                let wt = 1.0 / diff.abs().max(1.0);
+                let want = [
+                    init[c] + wt * k[2],
+                    init[8 + c] + wt * k[3],
+                    init[16 + c] + wt,
+                ];
+                assert_eq!(
+                    [ru[c].to_bits(), rv[c].to_bits(), sw[c].to_bits()],
+                    want.map(f32::to_bits),
+                    "densify lane {c}"
+                );
             }
         }
     }
@@ -1865,15 +2172,19 @@ mod tests {
                     std::mem::swap(&mut rv, &mut sv);
                 }
                 for band in [1, 2, 3, 5, h] {
-                    let (mut du, mut dv) = (du0.clone(), dv0.clone());
-                    let (mut tu, mut tv) = (vec![0.0f32; n], vec![0.0f32; n]);
-                    sor_pass(t, &mut du, &mut dv, &mut tu, &mut tv, &sys, &sw, w, h, band);
-                    for i in 0..n {
-                        assert_eq!(
-                            (du[i].to_bits(), dv[i].to_bits()),
-                            (ru[i].to_bits(), rv[i].to_bits()),
-                            "{t:?} {w}x{h} band {band} pixel {i}"
+                    for serial in [false, true] {
+                        let (mut du, mut dv) = (du0.clone(), dv0.clone());
+                        let (mut tu, mut tv) = (vec![0.0f32; n], vec![0.0f32; n]);
+                        sor_pass(
+                            t, &mut du, &mut dv, &mut tu, &mut tv, &sys, &sw, w, h, band, serial,
                         );
+                        for i in 0..n {
+                            assert_eq!(
+                                (du[i].to_bits(), dv[i].to_bits()),
+                                (ru[i].to_bits(), rv[i].to_bits()),
+                                "{t:?} {w}x{h} band {band} serial {serial} pixel {i}"
+                            );
+                        }
                     }
                 }
             }
@@ -1881,11 +2192,12 @@ mod tests {
     }
 
     /// The structure-of-arrays refinement gives the old interleaved one's flow on every tier (to
-    /// rounding: reciprocals multiplied where the reference divides), on odd sizes and a
-    /// 3-row-thin frame.
+    /// rounding: reciprocals multiplied where the reference divides), on odd sizes, a
+    /// 3-row-thin frame and one large enough for the parallel passes.
     #[test]
     fn refinement_matches_the_interleaved_reference() {
-        for (w, h) in [(37usize, 29usize), (16, 3), (5, 5)] {
+        for (w, h) in [(37usize, 29usize), (16, 3), (5, 5), (131, 71)] {
+            assert_eq!(w * h >= SERIAL_PIXELS, (w, h) == (131, 71));
             let i0 = Image::from_fn(w, h, 1, |x, y, _| pattern(x as f32, y as f32));
             let i1 = Image::from_fn(w, h, 1, |x, y, _| pattern(x as f32 - 1.1, y as f32 - 0.6));
             let u0 = Image::from_fn(w, h, 1, |x, y, _| 0.8 + 0.01 * x as f32 - 0.02 * y as f32);
