@@ -975,7 +975,7 @@ fn refine_on(t: Isa, i0: &Image, i1: &Image, u: &mut Image, v: &mut Image, p: &D
             sw.par_chunks_mut(band * w)
                 .zip(sys.par_bands(w, band))
                 .enumerate()
-                .for_each_init(|| vec![0.0f32; w], &body);
+                .for_each_init(|| vec![0.0f32; w], body);
         }
         for _ in 0..p.sor_iterations {
             sor_pass(
