@@ -10,8 +10,10 @@ use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::http::with_image::WithImage;
 use crate::kernels::features::fast::FAST_THRESHOLD;
+use crate::kernels::features::orb::detect_and_describe8;
 use crate::kernels::features::orb::{LEVELS, MAX_FEATURES, SCALE_FACTOR};
 use crate::kernels::features::{Detector, Keypoint, OrbParams, detect_and_describe};
+use crate::kernels::image8::AnyImage;
 
 /// Corner detectors of `geometry/features` and `geometry/match`.
 #[derive(Debug, Clone, Copy, Deserialize, ToSchema)]
@@ -169,8 +171,12 @@ impl Operation for Features {
             o.fast_threshold,
             OrbParams::default().max_features,
         )?;
-        let img = ctx.decode("image", &req.image)?;
-        let f = ctx.kernel(|stop| detect_and_describe(&img, &params, stop))?;
+        // 8-bit files are processed on bytes (`detect_and_describe8`), others on floats.
+        let img = ctx.decode_any("image", &req.image)?;
+        let f = match img {
+            AnyImage::U8(img) => ctx.kernel(|stop| detect_and_describe8(&img, &params, stop))?,
+            AnyImage::F32(img) => ctx.kernel(|stop| detect_and_describe(&img, &params, stop))?,
+        };
         let descriptors = o.descriptors.unwrap_or(true).then(|| {
             f.descriptors
                 .iter()

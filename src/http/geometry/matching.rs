@@ -16,7 +16,9 @@ use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::kernels::features::MatchParams;
 use crate::kernels::features::matching::RATIO;
-use crate::kernels::geometry::image_match::{ImageMatchParams, draw_matches, match_images};
+use crate::kernels::geometry::image_match::{
+    ImageMatchParams, draw_matches, match_images, match_images8,
+};
 use crate::kernels::geometry::refine::RefineParams;
 use crate::kernels::geometry::robust::{CONFIDENCE, MAX_ITERATIONS, THRESHOLD};
 use crate::kernels::geometry::{FitParams, Model, Robust};
@@ -172,10 +174,18 @@ impl Operation for Match {
             },
             refine: req.refine.unwrap_or(true).then(RefineParams::default),
         };
-        let a = ctx.decode("image_a", &req.image_a)?;
-        let b = ctx.decode("image_b", &req.image_b)?;
-        let m = ctx.kernel(|stop| match_images(&a, &b, &params, stop))?;
+        // 8-bit files are matched on bytes (`match_images8`), others on floats.
+        let a = ctx.decode_any("image_a", &req.image_a)?;
+        let b = ctx.decode_any("image_b", &req.image_b)?;
+        let m = match (a.as_u8(), b.as_u8()) {
+            (Some(a8), Some(b8)) => ctx.kernel(|stop| match_images8(a8, b8, &params, stop))?,
+            _ => {
+                let (a, b) = (a.to_f32(), b.to_f32());
+                ctx.kernel(|stop| match_images(&a, &b, &params, stop))?
+            }
+        };
         let picture = if req.picture.unwrap_or(false) {
+            let (a, b) = (a.to_f32(), b.to_f32());
             let pic = ctx.kernel(|_| Ok(draw_matches(&a, &b, &m.matches, &m.fit.inliers)))?;
             Some(ctx.image("picture", &pic, ImageKind::Unit)?)
         } else {

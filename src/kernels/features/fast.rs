@@ -178,16 +178,28 @@ fn fast_row(d: &[f32], w: usize, y: usize, b: usize, t: f32, offs: &[isize; 16],
 
 /// Strict 3 x 3 maxima of a score map (ties: the first in raster order wins), as corners.
 pub fn non_maximum_suppression(scores: &[f32], w: usize, h: usize) -> Vec<Corner> {
+    non_maximum_suppression_by(scores, w, h, |s| s)
+}
+
+/// [`non_maximum_suppression`] of a map of any ordered scores (positive: a candidate), each
+/// corner's score given by `score`.
+pub fn non_maximum_suppression_by<T: Copy + PartialOrd + Default + Sync>(
+    scores: &[T],
+    w: usize,
+    h: usize,
+    score: impl Fn(T) -> f32 + Sync,
+) -> Vec<Corner> {
     if w < 3 || h < 3 {
         return Vec::new();
     }
+    let zero = T::default();
     (1..h - 1)
         .into_par_iter()
         .flat_map_iter(|y| {
             let mut out = Vec::new();
             for x in 1..w - 1 {
                 let s = scores[y * w + x];
-                if s <= 0.0 {
+                if s <= zero {
                     continue;
                 }
                 let mut keep = true;
@@ -206,7 +218,11 @@ pub fn non_maximum_suppression(scores: &[f32], w: usize, h: usize) -> Vec<Corner
                     }
                 }
                 if keep {
-                    out.push(Corner { x, y, score: s });
+                    out.push(Corner {
+                        x,
+                        y,
+                        score: score(s),
+                    });
                 }
             }
             out

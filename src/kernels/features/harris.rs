@@ -48,6 +48,42 @@ pub fn harris_at(d: &[f32], w: usize, x: usize, y: usize, block: usize, k: f32) 
     sxx * syy - sxy * sxy - k * (sxx + syy) * (sxx + syy)
 }
 
+/// [`harris_at`] with a 7 x 7 window on 8-bit samples (row-major `d`, width `w`), in unit
+/// intensity: the Sobel derivatives and the window's sums are exact integers (levels), `R` is
+/// formed from them in `f64` and scaled by `255^-4`, so it equals [`harris_at`] of the image
+/// `v / 255` up to that one's `f32` rounding. Reads rows `y - 4..=y + 4` and columns
+/// `x - 4..=x + 5` (one beyond the window's taps, unused): they must lie inside the image.
+/// Written as fixed-size lane arrays for [`crate::kernels::cpu::Isa::run`].
+#[inline(always)]
+#[allow(clippy::needless_range_loop)] // rows and lanes index several arrays alike
+pub fn harris_at8(d: &[u8], w: usize, x: usize, y: usize, k: f32) -> f32 {
+    // Per patch row (y - 4 ..= y + 4), per column x - 3 + j (j < 8): the horizontal smoothing
+    // `p[-1] + 2 p[0] + p[1]` and difference `p[1] - p[-1]`.
+    let (mut hs, mut hd) = ([[0i32; 8]; 9], [[0i32; 8]; 9]);
+    for r in 0..9 {
+        let s = &d[(y + r - 4) * w + x - 4..][..10];
+        for j in 0..8 {
+            let (a, b, c) = (i32::from(s[j]), i32::from(s[j + 1]), i32::from(s[j + 2]));
+            hs[r][j] = a + 2 * b + c;
+            hd[r][j] = c - a;
+        }
+    }
+    let (mut sxx, mut syy, mut sxy) = ([0i32; 8], [0i32; 8], [0i32; 8]);
+    for i in 1..8 {
+        for j in 0..8 {
+            let gx = hd[i - 1][j] + 2 * hd[i][j] + hd[i + 1][j];
+            let gy = hs[i + 1][j] - hs[i - 1][j];
+            sxx[j] += gx * gx;
+            syy[j] += gy * gy;
+            sxy[j] += gx * gy;
+        }
+    }
+    let sum = |a: &[i32; 8]| f64::from(a[..7].iter().sum::<i32>());
+    let (a, b, c) = (sum(&sxx), sum(&syy), sum(&sxy));
+    let r = a * b - c * c - f64::from(k) * (a + b) * (a + b);
+    (r * (1.0 / 255f64.powi(4))) as f32
+}
+
 #[allow(clippy::needless_range_loop)] // rows indexed beside the source image
 /// The Harris response map (0 within `block / 2 + 1` pixels of the edges), rows in parallel.
 pub fn harris_response(
@@ -157,6 +193,67 @@ pub fn harris_corners(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The 7 x 7 response of bytes by its definition, in exact integers.
+    /// Also the scale of its terms, `trace^2`.
+    fn harris8_reference(d: &[u8], w: usize, x: usize, y: usize, k: f64) -> (f64, f64) {
+        let p = |x: usize, y: usize| i64::from(d[y * w + x]);
+        let (mut a, mut b, mut c) = (0i64, 0i64, 0i64);
+        for yy in y - 3..=y + 3 {
+            for xx in x - 3..=x + 3 {
+                let gx = (p(xx + 1, yy - 1) + 2 * p(xx + 1, yy) + p(xx + 1, yy + 1))
+                    - (p(xx - 1, yy - 1) + 2 * p(xx - 1, yy) + p(xx - 1, yy + 1));
+                let gy = (p(xx - 1, yy + 1) + 2 * p(xx, yy + 1) + p(xx + 1, yy + 1))
+                    - (p(xx - 1, yy - 1) + 2 * p(xx, yy - 1) + p(xx + 1, yy - 1));
+                a += gx * gx;
+                b += gy * gy;
+                c += gx * gy;
+            }
+        }
+        let (a, b, c) = (a as f64, b as f64, c as f64);
+        let s = 255f64.powi(4);
+        (
+            (a * b - c * c - k * (a + b) * (a + b)) / s,
+            (a + b) * (a + b) / s,
+        )
+    }
+
+    #[test]
+    fn bytes_equal_the_definition_and_the_float_path_on_every_tier() {
+        let mut r = crate::kernels::geometry::rng::Rng::new(7);
+        // Noise at full range (the largest sums), a smooth ramp, at the smallest image the
+        // reads allow (9 x 10) and an odd size.
+        for (w, h) in [(10, 9), (37, 23)] {
+            let noise: Vec<u8> = (0..w * h).map(|_| r.below(256) as u8).collect();
+            let ramp: Vec<u8> = (0..w * h)
+                .map(|i| ((i % w) * 7 + (i / w) * 3) as u8)
+                .collect();
+            let edge: Vec<u8> = (0..w * h)
+                .map(|i| if i % w < w / 2 { 0 } else { 255 })
+                .collect();
+            for d in [noise, ramp, edge] {
+                let f = Image::from_vec(w, h, 1, d.iter().map(|&v| f32::from(v) / 255.0).collect())
+                    .unwrap();
+                for isa in crate::kernels::cpu::available() {
+                    for y in 4..h - 4 {
+                        for x in 4..w - 5 {
+                            let got = isa.run(|| harris_at8(&d, w, x, y, 0.04));
+                            let (want, scale) = harris8_reference(&d, w, x, y, 0.04);
+                            assert!(
+                                (f64::from(got) - want).abs() <= 1e-6 * want.abs() + 1e-12,
+                                "{isa:?} ({x}, {y}): {got} {want}"
+                            );
+                            let fl = harris_at(f.data(), w, x, y, 7, 0.04);
+                            assert!(
+                                f64::from((got - fl).abs()) <= 1e-4 * scale + 1e-9,
+                                "({x}, {y}): {got} {fl}"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
 
     #[test]
     fn map_equals_pointwise_and_finds_square_corners() {

@@ -3,6 +3,7 @@
 
 pub mod edges;
 pub mod fast;
+pub mod fast8;
 pub mod gftt;
 pub mod harris;
 pub mod hough;

@@ -24,13 +24,16 @@ use std::sync::OnceLock;
 use rayon::prelude::*;
 
 use super::fast::{Corner, fast_corners};
-use super::harris::{harris_at, harris_corners};
+use super::fast8::{fast_corners8, fast_threshold8};
+use super::harris::{harris_at, harris_at8, harris_corners};
 use crate::kernels::cpu::Isa;
 use crate::kernels::filter::gaussian::gaussian_blur;
+use crate::kernels::filter::gaussian8::gaussian_blur8;
+use crate::kernels::filter::pixelwise::{GrayWeights, grayscale8};
 use crate::kernels::geometry::rng::Rng;
 use crate::kernels::range::Range;
-use crate::kernels::warp::{Interpolation, resize};
-use crate::kernels::{Image, KernelError, Padding, Stop};
+use crate::kernels::warp::{Interpolation, resize, resize8};
+use crate::kernels::{Image, Image8, KernelError, Padding, Stop};
 
 /// Distance of every corner from the level's edges (px): the orientation disc and the
 /// rotated pattern fit inside.
@@ -172,6 +175,49 @@ fn orientation(d: &[f32], w: usize, x: usize, y: usize) -> f32 {
     m01.atan2(m10)
 }
 
+/// One weight per disc row and column of [`disc_weights`].
+type DiscWeights = [[i32; 32]; 31];
+
+/// Per row offset `dy = i - 15` of the orientation disc, per column `j < 32` (`dx = j - 15`;
+/// `j = 31` is outside): the weights `dx` and 1 inside the disc, 0 outside.
+fn disc_weights() -> &'static (DiscWeights, DiscWeights) {
+    static D: OnceLock<(DiscWeights, DiscWeights)> = OnceLock::new();
+    D.get_or_init(|| {
+        let (mut wx, mut w1) = ([[0i32; 32]; 31], [[0i32; 32]; 31]);
+        for (i, &half) in disc().iter().enumerate() {
+            for j in 0..32 {
+                let dx = j as isize - PATCH_RADIUS;
+                if dx.abs() <= half {
+                    wx[i][j] = dx as i32;
+                    w1[i][j] = 1;
+                }
+            }
+        }
+        (wx, w1)
+    })
+}
+
+/// [`orientation`] of an 8-bit level: the moments are exact integer sums (levels), each disc
+/// row read as 32 bytes `x - 15..=x + 16` (weights 0 outside the disc) for
+/// [`Isa::run`]'s vectors; the angle is `atan2(m01, m10)` of those integers in `f32`.
+#[inline(always)]
+fn orientation8(d: &[u8], w: usize, x: usize, y: usize) -> f32 {
+    let (wx, w1) = disc_weights();
+    let (mut m01, mut m10) = (0i32, 0i32);
+    for i in 0..31 {
+        let row = &d[(y + i - PATCH_RADIUS as usize) * w + x - PATCH_RADIUS as usize..][..32];
+        let (mut a, mut b) = (0i32, 0i32);
+        for j in 0..32 {
+            let v = i32::from(row[j]);
+            a += wx[i][j] * v;
+            b += w1[i][j] * v;
+        }
+        m10 += a;
+        m01 += (i as i32 - PATCH_RADIUS as i32) * b;
+    }
+    (m01 as f32).atan2(m10 as f32)
+}
+
 /// The pattern's points as floats, `p_0, q_0, p_1, q_1, ...` (x and y apart).
 fn pattern_points() -> &'static ([f32; 512], [f32; 512]) {
     static P: OnceLock<([f32; 512], [f32; 512])> = OnceLock::new();
@@ -189,7 +235,7 @@ fn pattern_points() -> &'static ([f32; 512], [f32; 512]) {
 /// `(s, c) = sin_cos(angle)` (rounding half away from zero). The 512 rotated offsets are
 /// computed first (a loop the compiler vectorises under [`Isa::run`]), then compared.
 #[inline(always)]
-fn describe(s: &[f32], w: usize, x: usize, y: usize, angle: f32) -> Descriptor {
+fn describe<T: Copy + PartialOrd>(s: &[T], w: usize, x: usize, y: usize, angle: f32) -> Descriptor {
     let (sn, cs) = angle.sin_cos();
     let (pxs, pys) = pattern_points();
     let mut off = [0i32; 512];
@@ -222,9 +268,87 @@ fn vertex(l: f32, c: f32, r: f32) -> f64 {
     }
 }
 
-/// The features of one pyramid level.
-fn level_features(
-    level: &Image,
+/// A pyramid level of either sample type: the stages of [`level_features`] that read it.
+trait Level: Sync + Send + Sized {
+    /// The level smoothed for the descriptor.
+    type Smooth: Sync + Send;
+    /// Columns and rows.
+    fn dims(&self) -> (usize, usize);
+    /// Candidate corners (detector score), at least [`BORDER`] px from the edges.
+    fn corners(&self, params: &OrbParams, stop: Stop<'_>) -> Result<Vec<Corner>, KernelError>;
+    /// The 7 x 7 Harris response (`k = 0.04`, unit intensity) at `(x, y)`.
+    fn harris(&self, x: usize, y: usize) -> f32;
+    /// The intensity-centroid orientation at `(x, y)`.
+    fn orientation(&self, x: usize, y: usize) -> f32;
+    /// The level smoothed by a Gaussian of sigma 2.
+    fn smooth(&self, stop: Stop<'_>) -> Result<Self::Smooth, KernelError>;
+    /// The steered descriptor at `(x, y)` of the smoothed level.
+    fn describe(s: &Self::Smooth, w: usize, x: usize, y: usize, angle: f32) -> Descriptor;
+}
+
+impl Level for Image {
+    type Smooth = Image;
+    fn dims(&self) -> (usize, usize) {
+        Image::dims(self)
+    }
+    fn corners(&self, params: &OrbParams, stop: Stop<'_>) -> Result<Vec<Corner>, KernelError> {
+        match params.detector {
+            Detector::Fast => fast_corners(self, params.fast_threshold, BORDER, stop),
+            Detector::Harris => harris_corners(self, 7, 0.04, params.harris_quality, BORDER, stop),
+        }
+    }
+    #[inline(always)]
+    fn harris(&self, x: usize, y: usize) -> f32 {
+        harris_at(self.data(), self.width(), x, y, 7, 0.04)
+    }
+    #[inline(always)]
+    fn orientation(&self, x: usize, y: usize) -> f32 {
+        orientation(self.data(), self.width(), x, y)
+    }
+    fn smooth(&self, stop: Stop<'_>) -> Result<Image, KernelError> {
+        gaussian_blur(self, 2.0, Padding::Reflect, stop)
+    }
+    #[inline(always)]
+    fn describe(s: &Image, w: usize, x: usize, y: usize, angle: f32) -> Descriptor {
+        describe(s.data(), w, x, y, angle)
+    }
+}
+
+impl Level for Image8 {
+    type Smooth = Image8;
+    fn dims(&self) -> (usize, usize) {
+        Image8::dims(self)
+    }
+    fn corners(&self, params: &OrbParams, stop: Stop<'_>) -> Result<Vec<Corner>, KernelError> {
+        match params.detector {
+            Detector::Fast => {
+                fast_corners8(self, fast_threshold8(params.fast_threshold), BORDER, stop)
+            }
+            Detector::Harris => {
+                harris_corners(&self.to_f32(), 7, 0.04, params.harris_quality, BORDER, stop)
+            }
+        }
+    }
+    #[inline(always)]
+    fn harris(&self, x: usize, y: usize) -> f32 {
+        harris_at8(self.data(), self.width(), x, y, 0.04)
+    }
+    #[inline(always)]
+    fn orientation(&self, x: usize, y: usize) -> f32 {
+        orientation8(self.data(), self.width(), x, y)
+    }
+    fn smooth(&self, stop: Stop<'_>) -> Result<Image8, KernelError> {
+        gaussian_blur8(self, 2.0, 2.0, Padding::Reflect, stop)
+    }
+    #[inline(always)]
+    fn describe(s: &Image8, w: usize, x: usize, y: usize, angle: f32) -> Descriptor {
+        describe(s.data(), w, x, y, angle)
+    }
+}
+
+/// The features of one pyramid level (the smoothing runs beside the detection).
+fn level_features<L: Level>(
+    level: &L,
     l: usize,
     scale: (f64, f64),
     budget: usize,
@@ -235,32 +359,42 @@ fn level_features(
     if budget == 0 || w <= 2 * BORDER + 1 || h <= 2 * BORDER + 1 {
         return Ok(Features::default());
     }
-    let mut corners: Vec<Corner> = match params.detector {
-        Detector::Fast => fast_corners(level, params.fast_threshold, BORDER, stop)?,
-        Detector::Harris => harris_corners(level, 7, 0.04, params.harris_quality, BORDER, stop)?,
-    };
-    let d = level.data();
-    if corners.len() > 2 * budget {
-        corners.select_nth_unstable_by(2 * budget, |a, b| b.score.total_cmp(&a.score));
-        corners.truncate(2 * budget);
-    }
-    let mut ranked: Vec<(Corner, f32)> = corners
-        .par_iter()
-        .map(|c| (*c, harris_at(d, w, c.x, c.y, 7, 0.04)))
-        .collect();
-    ranked.sort_by(|a, b| {
-        b.1.total_cmp(&a.1)
-            .then((a.0.y, a.0.x).cmp(&(b.0.y, b.0.x)))
-    });
-    ranked.truncate(budget);
-    let smooth = gaussian_blur(level, 2.0, Padding::Reflect, stop)?;
-    let s = smooth.data();
+    let (ranked, smooth) = rayon::join(
+        || -> Result<Vec<(Corner, f32)>, KernelError> {
+            let mut corners = level.corners(params, stop)?;
+            if corners.len() > 2 * budget {
+                corners.select_nth_unstable_by(2 * budget, |a, b| b.score.total_cmp(&a.score));
+                corners.truncate(2 * budget);
+            }
+            let mut ranked: Vec<(Corner, f32)> = corners
+                .par_chunks(64)
+                .flat_map_iter(|cs| {
+                    Isa::Avx2.run(
+                        #[inline(always)]
+                        || {
+                            cs.iter()
+                                .map(|c| (*c, level.harris(c.x, c.y)))
+                                .collect::<Vec<_>>()
+                        },
+                    )
+                })
+                .collect();
+            ranked.sort_by(|a, b| {
+                b.1.total_cmp(&a.1)
+                    .then((a.0.y, a.0.x).cmp(&(b.0.y, b.0.x)))
+            });
+            ranked.truncate(budget);
+            Ok(ranked)
+        },
+        || level.smooth(stop),
+    );
+    let (ranked, smooth) = (ranked?, smooth?);
     let out: Vec<(Keypoint, Descriptor)> = ranked
         .par_iter()
         .map(|&(c, response)| {
             Isa::Avx2.run(
                 #[inline(always)]
-                || keypoint(d, s, w, c, response, (l, scale), params.subpixel),
+                || keypoint(level, &smooth, w, c, response, (l, scale), params.subpixel),
             )
         })
         .collect();
@@ -271,12 +405,12 @@ fn level_features(
     })
 }
 
-/// The keypoint and descriptor of corner `c` of level `l` (image `d`, smoothed `s`, width `w`)
-/// with Harris `response` (see [`level_features`]).
+/// The keypoint and descriptor of corner `c` of level `l` (smoothed `s`, width `w`) with
+/// Harris `response` (see [`level_features`]).
 #[inline(always)]
-fn keypoint(
-    d: &[f32],
-    s: &[f32],
+fn keypoint<L: Level>(
+    level: &L,
+    s: &L::Smooth,
     w: usize,
     c: Corner,
     response: f32,
@@ -285,11 +419,11 @@ fn keypoint(
 ) -> (Keypoint, Descriptor) {
     let (mut fx, mut fy) = (c.x as f64, c.y as f64);
     if subpixel {
-        let hr = |x: usize, y: usize| harris_at(d, w, x, y, 7, 0.04);
+        let hr = |x: usize, y: usize| level.harris(x, y);
         fx += vertex(hr(c.x - 1, c.y), response, hr(c.x + 1, c.y));
         fy += vertex(hr(c.x, c.y - 1), response, hr(c.x, c.y + 1));
     }
-    let angle = orientation(d, w, c.x, c.y);
+    let angle = level.orientation(c.x, c.y);
     let kp = Keypoint {
         x: (fx + 0.5) * scale.0 - 0.5,
         y: (fy + 0.5) * scale.1 - 0.5,
@@ -298,7 +432,7 @@ fn keypoint(
         level: l,
         scale: scale.0 as f32,
     };
-    (kp, describe(s, w, c.x, c.y, angle))
+    (kp, L::describe(s, w, c.x, c.y, angle))
 }
 
 /// Checks the settings of [`detect_and_describe`].
@@ -326,22 +460,88 @@ pub fn detect_and_describe(
     if gray.data().iter().any(|v| !v.is_finite()) {
         return Err(KernelError::invalid("image", "samples must be finite"));
     }
-    // Pyramid, each level from the one before.
+    let levels = pyramid(gray, params, |prev, w, h| {
+        resize(prev, w, h, Interpolation::Area, stop)
+    })?;
+    features_of_levels(&levels, params, stop)
+}
+
+/// The channel mean of an 8-bit image rounded to bytes (the first three channels, as
+/// [`Image::to_gray_mean`]; the image itself when it has one).
+pub fn gray_mean8(img: &Image8) -> Result<Image8, KernelError> {
+    match img.channels() {
+        1 | 3 | 4 => grayscale8(img, GrayWeights::Mean),
+        c => {
+            let k = c.min(3);
+            let data = img
+                .data()
+                .chunks_exact(c)
+                .map(|px| {
+                    let s: usize = px[..k].iter().map(|&v| usize::from(v)).sum();
+                    ((s + k / 2) / k) as u8
+                })
+                .collect();
+            Image8::from_vec(img.width(), img.height(), 1, data)
+        }
+    }
+}
+
+/// [`detect_and_describe`] of an 8-bit image, every stage on bytes: the channel mean rounded to
+/// bytes ([`gray_mean8`]), the pyramid by 8-bit area resampling (each level rounded to bytes),
+/// FAST-9 on bytes with the threshold in whole levels (`floor(255 t)`, see
+/// [`fast_threshold8`]), the Harris ranking and refinement from integer Sobel sums
+/// ([`harris_at8`]), the intensity centroid in integers, the descriptor on the level blurred by
+/// the 8-bit Gaussian of sigma 2 ([`gaussian_blur8`]). Positions, angles and responses are in
+/// the same units as the float path's; the answers differ from it by the pyramid's and the
+/// blur's rounding only (equal quality: the graf tests hold on both).
+pub fn detect_and_describe8(
+    img: &Image8,
+    params: &OrbParams,
+    stop: Stop<'_>,
+) -> Result<Features, KernelError> {
+    check_params(params)?;
+    if img.width() * img.height() == 0 {
+        return Err(KernelError::invalid("image", "must not be empty"));
+    }
+    let gray = gray_mean8(img)?;
+    let levels = pyramid(gray, params, |prev, w, h| {
+        resize8(prev, w, h, Interpolation::Area, stop)
+    })?;
+    features_of_levels(&levels, params, stop)
+}
+
+/// The pyramid of `gray`, each level from the one before by `down(prev, w, h)`, until a level
+/// would be too small for a corner.
+fn pyramid<L: Level>(
+    gray: L,
+    params: &OrbParams,
+    down: impl Fn(&L, usize, usize) -> Result<L, KernelError>,
+) -> Result<Vec<L>, KernelError> {
+    let (w0, h0) = gray.dims();
     let mut levels = vec![gray];
     for _ in 1..params.levels {
         let prev = levels.last().expect("level 0 exists");
         let f = params.scale_factor.powi(levels.len() as i32);
         let (w, h) = (
-            (levels[0].width() as f64 / f).round() as usize,
-            (levels[0].height() as f64 / f).round() as usize,
+            (w0 as f64 / f).round() as usize,
+            (h0 as f64 / f).round() as usize,
         );
         if w <= 2 * BORDER + 1 || h <= 2 * BORDER + 1 {
             break;
         }
-        let next = resize(prev, w, h, Interpolation::Area, stop)?;
+        let next = down(prev, w, h)?;
         levels.push(next);
     }
-    // Budget per level, proportional to area (OpenCV's split).
+    Ok(levels)
+}
+
+/// The features of every level, each its share of the budget (proportional to area, OpenCV's
+/// split), levels in parallel.
+fn features_of_levels<L: Level>(
+    levels: &[L],
+    params: &OrbParams,
+    stop: Stop<'_>,
+) -> Result<Features, KernelError> {
     let f = 1.0 / params.scale_factor;
     let n = params.max_features as f64;
     let first = n * (1.0 - f) / (1.0 - f.powi(levels.len() as i32));
@@ -352,12 +552,14 @@ pub fn detect_and_describe(
     if let Some(last) = budgets.last_mut() {
         *last = params.max_features.saturating_sub(used);
     }
-    let (w0, h0) = (levels[0].width() as f64, levels[0].height() as f64);
+    let (w0, h0) = levels[0].dims();
+    let (w0, h0) = (w0 as f64, h0 as f64);
     let per: Vec<Features> = levels
         .par_iter()
         .enumerate()
         .map(|(l, img)| {
-            let scale = (w0 / img.width() as f64, h0 / img.height() as f64);
+            let (w, h) = img.dims();
+            let scale = (w0 / w as f64, h0 / h as f64);
             level_features(img, l, scale, budgets[l], params, stop)
         })
         .collect::<Result<_, _>>()?;
@@ -477,6 +679,145 @@ mod tests {
                 };
                 let want = describe_reference(d, w, x, y, angle);
                 assert_eq!(isa.run(|| describe(d, w, x, y, angle)), want, "{isa:?}");
+            }
+        }
+    }
+
+    fn bytes(img: &Image) -> Image8 {
+        Image8::from_f32_rounded(img)
+    }
+
+    #[test]
+    fn byte_orientation_equals_its_integer_definition_on_every_tier() {
+        let mut r = Rng::new(11);
+        // Noise at full range and a smooth texture, the smallest level a corner fits in
+        // (33 x 33) and an odd size.
+        for (w, h) in [(33, 33), (61, 47)] {
+            let noise = Image8::from_vec(w, h, 1, (0..w * h).map(|_| r.below(256) as u8).collect())
+                .unwrap();
+            for img in [noise, bytes(&textured(w, h))] {
+                let d = img.data();
+                for isa in crate::kernels::cpu::available() {
+                    for y in BORDER..h - BORDER {
+                        for x in BORDER..w - BORDER {
+                            let (mut m01, mut m10) = (0i64, 0i64);
+                            for dy in -15i64..=15 {
+                                for dx in -15i64..=15 {
+                                    if dx * dx + dy * dy <= 15 * 15 + 15 {
+                                        let v = i64::from(
+                                            d[(y as i64 + dy) as usize * w
+                                                + (x as i64 + dx) as usize],
+                                        );
+                                        m10 += dx * v;
+                                        m01 += dy * v;
+                                    }
+                                }
+                            }
+                            let want = (m01 as f32).atan2(m10 as f32);
+                            let got = isa.run(|| orientation8(d, w, x, y));
+                            assert_eq!(got, want, "{isa:?} {w}x{h} ({x}, {y})");
+                        }
+                    }
+                }
+            }
+        }
+        // The float path on the same samples agrees up to its rounding.
+        let img = bytes(&textured(61, 47));
+        let f = img.to_f32();
+        for (x, y) in [(16, 16), (30, 20), (44, 30)] {
+            let (a, b) = (
+                orientation8(img.data(), 61, x, y),
+                orientation(f.data(), 61, x, y),
+            );
+            assert!((a - b).abs() < 1e-4, "{a} {b}");
+        }
+    }
+
+    #[test]
+    fn byte_descriptor_equals_its_definition_on_every_tier() {
+        let img = bytes(&textured(61, 47));
+        let f = img.to_f32();
+        let mut r = Rng::new(5);
+        for isa in crate::kernels::cpu::available() {
+            for _ in 0..200 {
+                let (x, y) = (14 + r.below(33), 14 + r.below(19));
+                let angle = (r.uniform() as f32 * 2.0 - 1.0) * std::f32::consts::PI;
+                // Bytes `k` and floats `k / 255` compare alike.
+                let want = describe_reference(f.data(), 61, x, y, angle);
+                assert_eq!(
+                    isa.run(|| describe(img.data(), 61, x, y, angle)),
+                    want,
+                    "{isa:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn byte_path_finds_the_float_paths_features() {
+        // The same image as bytes and as floats: most keypoints coincide (within a pixel), with
+        // close angles and descriptors; channels are averaged alike.
+        let img = bytes(&textured(240, 200));
+        let rgb = Image8::from_vec(
+            240,
+            200,
+            3,
+            img.data().iter().flat_map(|&v| [v, v, v]).collect(),
+        )
+        .unwrap();
+        let params = OrbParams {
+            max_features: 300,
+            ..OrbParams::default()
+        };
+        let a = detect_and_describe8(&img, &params, Stop::never()).unwrap();
+        assert_eq!(
+            detect_and_describe8(&rgb, &params, Stop::never()).unwrap(),
+            a
+        );
+        let b = detect_and_describe(&img.to_f32(), &params, Stop::never()).unwrap();
+        assert!(a.keypoints.len() > 150 && a.keypoints.len() <= 300);
+        assert_eq!(a.keypoints.len(), a.descriptors.len());
+        let mut same = 0;
+        for (k, d) in a.keypoints.iter().zip(&a.descriptors) {
+            let twin = b.keypoints.iter().zip(&b.descriptors).find(|(q, _)| {
+                q.level == k.level && (q.x - k.x).abs() < 1.0 && (q.y - k.y).abs() < 1.0
+            });
+            if let Some((q, e)) = twin
+                && (q.angle - k.angle).abs() < 0.1
+                && hamming(d, e) < 40
+            {
+                same += 1;
+            }
+        }
+        assert!(
+            same * 10 >= a.keypoints.len() * 7,
+            "{same} of {}",
+            a.keypoints.len()
+        );
+    }
+
+    #[test]
+    fn byte_path_on_flat_tiny_and_odd_images() {
+        let p = OrbParams::default();
+        let f = detect_and_describe8(&Image8::filled(100, 80, 1, 128), &p, Stop::never()).unwrap();
+        assert!(f.keypoints.is_empty());
+        for (w, h, c) in [(1, 1, 1), (5, 5, 3), (33, 34, 2), (34, 33, 4)] {
+            let f = detect_and_describe8(&Image8::filled(w, h, c, 9), &p, Stop::never()).unwrap();
+            assert!(f.keypoints.is_empty());
+        }
+        assert!(detect_and_describe8(&Image8::filled(0, 0, 1, 0), &p, Stop::never()).is_err());
+        // The smallest level corners fit in, noise, odd sizes, the Harris detector too.
+        let mut r = Rng::new(3);
+        for (w, h) in [(34, 34), (67, 41)] {
+            let img = Image8::from_vec(w, h, 1, (0..w * h).map(|_| r.below(256) as u8).collect())
+                .unwrap();
+            for detector in [Detector::Fast, Detector::Harris] {
+                let q = OrbParams { detector, ..p };
+                let f = detect_and_describe8(&img, &q, Stop::never()).unwrap();
+                assert!(!f.keypoints.is_empty(), "{w}x{h} {detector:?}");
+                for k in &f.keypoints {
+                    assert!(k.x >= 0.0 && k.y >= 0.0 && k.x < w as f64 && k.y < h as f64);
+                }
             }
         }
     }

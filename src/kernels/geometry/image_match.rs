@@ -11,8 +11,11 @@ use nalgebra::Matrix3;
 use super::refine::{RefineParams, refine_matches};
 use super::robust::estimate;
 use super::{FitParams, FitResult, Model, Point, fit};
-use crate::kernels::features::{MatchParams, OrbParams, detect_and_describe, match_descriptors};
-use crate::kernels::{Image, KernelError, Stop};
+use crate::kernels::features::orb::{detect_and_describe8, gray_mean8};
+use crate::kernels::features::{
+    Features, MatchParams, OrbParams, detect_and_describe, match_descriptors,
+};
+use crate::kernels::{Image, Image8, KernelError, Stop};
 
 /// Settings of [`match_images`].
 #[derive(Clone, Debug, PartialEq)]
@@ -66,7 +69,36 @@ pub fn match_images(
         || detect_and_describe(a, &params.features, stop),
         || detect_and_describe(b, &params.features, stop),
     );
+    match_features(a, b, fa?, fb?, params, stop)
+}
+
+/// [`match_images`] of two 8-bit images: the features found on bytes
+/// ([`detect_and_describe8`]), the refinement on their channel means as floats (`k / 255`).
+pub fn match_images8(
+    a: &Image8,
+    b: &Image8,
+    params: &ImageMatchParams,
+    stop: Stop<'_>,
+) -> Result<ImageMatch, KernelError> {
+    let (ga, gb) = rayon::join(|| gray_mean8(a), || gray_mean8(b));
+    let (ga, gb) = (ga?, gb?);
+    let (fa, fb) = rayon::join(
+        || detect_and_describe8(&ga, &params.features, stop),
+        || detect_and_describe8(&gb, &params.features, stop),
+    );
     let (fa, fb) = (fa?, fb?);
+    match_features(&ga.to_f32(), &gb.to_f32(), fa, fb, params, stop)
+}
+
+/// The rest of [`match_images`] once both images' features are found.
+fn match_features(
+    a: &Image,
+    b: &Image,
+    fa: Features,
+    fb: Features,
+    params: &ImageMatchParams,
+    stop: Stop<'_>,
+) -> Result<ImageMatch, KernelError> {
     for (f, field) in [(&fa, "image_a"), (&fb, "image_b")] {
         if f.keypoints.is_empty() {
             return Err(KernelError::invalid(
