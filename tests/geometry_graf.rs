@@ -5,10 +5,12 @@
 
 mod common;
 
-use fovea::kernels::geometry::image_match::{ImageMatchParams, match_images};
+use fovea::kernels::features::Keypoint;
+use fovea::kernels::features::orb::{detect_and_describe, detect_and_describe8};
+use fovea::kernels::geometry::image_match::{ImageMatchParams, match_images, match_images8};
 use fovea::kernels::geometry::rng::Rng;
 use fovea::kernels::warp::{WarpParams, WarpSampling, warp_perspective};
-use fovea::kernels::{Image, Padding, Stop};
+use fovea::kernels::{Image, Image8, Padding, Stop};
 use nalgebra::{Matrix3, Vector3};
 
 /// OpenCV's figure on this pair (mean error of the 4 corners and the centre, px).
@@ -75,6 +77,104 @@ fn graf_1_to_3_is_at_least_as_accurate_as_opencv_orb() {
     assert!(mean <= OPENCV_GRAF_1_3, "mean corner error {mean} px");
 }
 
+/// Of `a`'s keypoints whose true position lies inside `b` (16 px from its edges), the share
+/// with a keypoint of `b` within 2.5 px of it (the detector's repeatability).
+fn repeatability(a: &[Keypoint], b: &[Keypoint], h: &Matrix3<f64>, w: f64, hh: f64) -> f64 {
+    let (mut seen, mut found) = (0usize, 0usize);
+    for k in a {
+        let q = map(h, [k.x, k.y]);
+        if q[0] < 16.0 || q[1] < 16.0 || q[0] > w - 17.0 || q[1] > hh - 17.0 {
+            continue;
+        }
+        seen += 1;
+        found += usize::from(b.iter().any(|p| (p.x - q[0]).hypot(p.y - q[1]) < 2.5));
+    }
+    found as f64 / seen.max(1) as f64
+}
+
+#[test]
+fn graf_1_to_3_on_bytes_is_as_good_as_on_floats() {
+    // The 8-bit files as bytes (the service's path for PNG and JPEG) and as floats `k / 255`.
+    let bytes = |rel: &str| {
+        let img = common::open(rel).to_rgb8();
+        let (w, h) = img.dimensions();
+        Image8::from_vec(w as usize, h as usize, 3, img.into_raw()).unwrap()
+    };
+    let (a8, b8) = (
+        bytes("oxford-graf-homography/graf1.png"),
+        bytes("oxford-graf-homography/graf3.png"),
+    );
+    let (a, b) = (a8.to_f32(), b8.to_f32());
+    let truth = h13();
+    let p = ImageMatchParams::default();
+    let mut figures = Vec::new();
+    for on_bytes in [false, true] {
+        let (fa, fb) = if on_bytes {
+            (
+                detect_and_describe8(&a8, &p.features, Stop::never()).unwrap(),
+                detect_and_describe8(&b8, &p.features, Stop::never()).unwrap(),
+            )
+        } else {
+            (
+                detect_and_describe(&a, &p.features, Stop::never()).unwrap(),
+                detect_and_describe(&b, &p.features, Stop::never()).unwrap(),
+            )
+        };
+        let rep = repeatability(
+            &fa.keypoints,
+            &fb.keypoints,
+            &truth,
+            b.width() as f64,
+            b.height() as f64,
+        );
+        let m = if on_bytes {
+            match_images8(&a8, &b8, &p, Stop::never()).unwrap()
+        } else {
+            match_images(&a, &b, &p, Stop::never()).unwrap()
+        };
+        let e = corner_errors(&m.fit.matrix, &truth, a.width(), a.height());
+        let mean = e.iter().sum::<f64>() / e.len() as f64;
+        let correct = m
+            .matches
+            .iter()
+            .filter(|(p, q)| {
+                let r = map(&truth, *p);
+                (r[0] - q[0]).hypot(r[1] - q[1]) < 3.0
+            })
+            .count();
+        println!(
+            "graf 1 -> 3 on {}: {} + {} keypoints, repeatability {rep:.3}, {} matches ({correct} within 3 px of the truth), {} inliers, rms {:.3} px, mean corner error {mean:.3} px",
+            if on_bytes { "bytes" } else { "floats" },
+            m.keypoints_a,
+            m.keypoints_b,
+            m.matches.len(),
+            m.fit.inliers.len(),
+            m.fit.rms
+        );
+        assert!(mean <= OPENCV_GRAF_1_3, "mean corner error {mean} px");
+        figures.push((rep, correct, m.fit.inliers.len()));
+    }
+    let (f, b) = (figures[0], figures[1]);
+    assert!(
+        b.0 >= 0.95 * f.0,
+        "repeatability {} on bytes, {} on floats",
+        b.0,
+        f.0
+    );
+    assert!(
+        b.1 * 10 >= f.1 * 9,
+        "correct matches {} on bytes, {} on floats",
+        b.1,
+        f.1
+    );
+    assert!(
+        b.2 * 10 >= f.2 * 9,
+        "inliers {} on bytes, {} on floats",
+        b.2,
+        f.2
+    );
+}
+
 #[test]
 fn a_photo_warped_by_a_known_homography_with_noise_is_matched_back() {
     let photo = common::load_rgb("images/home.jpg");
@@ -96,6 +196,37 @@ fn a_photo_warped_by_a_known_homography_with_noise_is_matched_back() {
     let worst = e[..4].iter().copied().fold(0.0, f64::max);
     println!(
         "home.jpg {w} x {h} warped, noise 0.02: {} matches, {} inliers; corner errors {e:.3?}, worst {worst:.3} px",
+        m.matches.len(),
+        m.fit.inliers.len()
+    );
+    assert!(worst < 1.0, "worst corner error {worst} px");
+}
+
+#[test]
+fn a_photo_warped_by_a_known_homography_with_noise_is_matched_back_on_bytes() {
+    // The previous test's pair rounded to bytes, matched on bytes.
+    let photo = common::load_rgb("images/home.jpg");
+    let (w, h) = photo.dims();
+    let truth = Matrix3::new(0.92, 0.12, 18.0, -0.07, 0.95, 25.0, 1.2e-4, -6e-5, 1.0);
+    let p = WarpParams {
+        sampling: WarpSampling::Bicubic,
+        padding: Padding::Zero,
+        ..WarpParams::new(w, h)
+    };
+    let mut warped = warp_perspective(&photo, &truth, &p, Stop::never()).unwrap();
+    let mut r = Rng::new(12);
+    for v in warped.data_mut() {
+        *v = (*v + 0.02 * r.normal() as f32).clamp(0.0, 1.0);
+    }
+    let (a, b) = (
+        Image8::from_f32_rounded(&photo),
+        Image8::from_f32_rounded(&warped),
+    );
+    let m = match_images8(&a, &b, &ImageMatchParams::default(), Stop::never()).unwrap();
+    let e = corner_errors(&m.fit.matrix, &truth, w, h);
+    let worst = e[..4].iter().copied().fold(0.0, f64::max);
+    println!(
+        "home.jpg {w} x {h} warped, noise 0.02, on bytes: {} matches, {} inliers; corner errors {e:.3?}, worst {worst:.3} px",
         m.matches.len(),
         m.fit.inliers.len()
     );

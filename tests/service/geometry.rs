@@ -1,6 +1,9 @@
 //! The geometry routes through the wire: exact and robust fits, and every degenerate input a
 //! 422 naming its field.
 
+use fovea::kernels::features::orb::detect_and_describe8;
+use fovea::kernels::features::{Features, OrbParams, detect_and_describe};
+use fovea::kernels::{Image8, Stop};
 use serde_json::{Value, json};
 
 use crate::common::*;
@@ -342,6 +345,37 @@ async fn features_and_match_through_the_wire() {
     let d = v["descriptors"].as_array().unwrap();
     assert_eq!(d.len(), kps.len());
     assert_eq!(d[0].as_str().unwrap().len(), 64);
+    // An 8-bit file is processed on bytes, a float one on floats: each answer is its kernel's.
+    let params = OrbParams {
+        max_features: 300,
+        ..OrbParams::default()
+    };
+    let (w, h) = photo.dimensions();
+    let img8 = Image8::from_vec(w as usize, h as usize, 3, photo.as_raw().clone()).unwrap();
+    let positions = |v: &Value| -> Vec<(f64, f64)> {
+        v["keypoints"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|k| (k["x"].as_f64().unwrap(), k["y"].as_f64().unwrap()))
+            .collect()
+    };
+    let of = |f: Features| -> Vec<(f64, f64)> { f.keypoints.iter().map(|k| (k.x, k.y)).collect() };
+    let want8 = of(detect_and_describe8(&img8, &params, Stop::never()).unwrap());
+    assert_eq!(positions(&v), want8);
+    let img = img8.to_f32();
+    let v: Value = s
+        .post(
+            "/v1/geometry/features",
+            &json!({"image": raw(w as usize, h as usize, 3, img.data()), "max_features": 300}),
+        )
+        .await
+        .json()
+        .await
+        .unwrap();
+    let want = of(detect_and_describe(&img, &params, Stop::never()).unwrap());
+    assert_eq!(positions(&v), want);
+    assert_ne!(want, want8);
     // Two crops 37 px apart horizontally and 11 vertically: the homography is that translation.
     let a = crop_png(&photo, 0, 0, 400, 320);
     let b = crop_png(&photo, 37, 11, 400, 320);

@@ -181,10 +181,13 @@ impl Operation for Features {
             f.descriptors
                 .iter()
                 .map(|d| {
-                    d.iter()
-                        .flat_map(|w| w.to_le_bytes())
-                        .map(|b| format!("{b:02x}"))
-                        .collect()
+                    const HEX: &[u8; 16] = b"0123456789abcdef";
+                    let mut s = String::with_capacity(64);
+                    for b in d.iter().flat_map(|w| w.to_le_bytes()) {
+                        s.push(char::from(HEX[usize::from(b >> 4)]));
+                        s.push(char::from(HEX[usize::from(b & 15)]));
+                    }
+                    s
                 })
                 .collect()
         });
