@@ -11,10 +11,12 @@ use crate::http::error::ApiError;
 use crate::http::examples;
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
-use crate::kernels::Padding;
+use crate::kernels::calibrate::camera::camera_map_row;
 use crate::kernels::calibrate::rectify::rectify_map;
-use crate::kernels::warp::perspective::remap8;
+use crate::kernels::cpu;
+use crate::kernels::warp::perspective::remap8_rows;
 use crate::kernels::warp::{WarpSampling, remap};
+use crate::kernels::{KernelError, Padding};
 
 /// Undistortion request.
 #[derive(Debug, Deserialize, ToSchema)]
@@ -76,12 +78,21 @@ impl Operation for Undistort {
         let (w, h) = (img.width(), img.height());
         let map = |stop| rectify_map(&k, &d, &Matrix3::identity(), &new_k, w, h, stop);
         // An 8-bit PNG answer takes the byte remap (within 1 / 8 level of the float one before
-        // its rounding to bytes); every other encoding the float remap.
+        // its rounding to bytes), its positions computed row by row beside the taps (the same
+        // table as `rectify_map`'s); every other encoding the float remap.
         let eight_bit = ctx.main_output_is_8bit(ImageKind::Unit);
+        let inv = (new_k * Matrix3::identity())
+            .try_inverse()
+            .ok_or_else(|| KernelError::invalid("K", "the new camera matrix must be invertible"))?;
+        let isa = cpu::isa();
         let out = ctx.kernel_u8_or_f32(
             img,
             eight_bit,
-            |img, stop| remap8(img, &map(stop)?, w, h, Padding::Zero, stop),
+            |img, stop| {
+                remap8_rows(img, w, h, Padding::Zero, stop, |j, row| {
+                    camera_map_row(&inv, &k, &d, j, row, isa)
+                })
+            },
             |img, stop| {
                 let m = map(stop)?;
                 remap(img, &m, w, h, WarpSampling::Bilinear, Padding::Zero, stop)

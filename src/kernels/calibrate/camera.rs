@@ -20,6 +20,8 @@
 
 use nalgebra::{Matrix3, Vector3};
 
+use crate::kernels::cpu::Isa;
+
 /// `[k1, k2, p1, p2, k3]`.
 pub type Distortion = [f64; 5];
 
@@ -38,7 +40,7 @@ pub struct ProjectionJacobian {
 }
 
 /// Distorted normalised coordinates of `(x, y)`.
-#[inline]
+#[inline(always)]
 pub fn distort(x: f64, y: f64, d: &Distortion) -> (f64, f64) {
     let [k1, k2, p1, p2, k3] = *d;
     let r2 = x * x + y * y;
@@ -64,6 +66,45 @@ pub fn project_camera_point(
     let u = k[(0, 0)] * xd + k[(0, 1)] * yd + k[(0, 2)];
     let v = k[(1, 1)] * yd + k[(1, 2)];
     (u.is_finite() && v.is_finite()).then_some([u, v])
+}
+
+/// Row `j` of an undistort / rectify table: `row[i]` is the pixel (as `f32`) of the camera
+/// point `inv (i, j, 1)^T` ([`project_camera_point`], the same arithmetic in the same order),
+/// `NaN` where that has none. `inv` is `(K_new R)^-1`. Branch-free over `i`, so [`Isa::run`]
+/// vectorises it for the tier `isa` (the same values on every tier: no fused multiply-adds).
+pub fn camera_map_row(
+    inv: &Matrix3<f64>,
+    k: &Matrix3<f64>,
+    d: &Distortion,
+    j: usize,
+    row: &mut [[f32; 2]],
+    isa: Isa,
+) {
+    let y = j as f64;
+    let (a, k) = (*inv, *k);
+    isa.run(
+        #[inline(always)]
+        || {
+            for (i, m) in row.iter_mut().enumerate() {
+                let x = i as f64;
+                // `Matrix3 * Vector3`'s order: the columns times `x`, `y`, `1` summed in turn.
+                let pc = [
+                    a[(0, 0)] * x + a[(0, 1)] * y + a[(0, 2)],
+                    a[(1, 0)] * x + a[(1, 1)] * y + a[(1, 2)],
+                    a[(2, 0)] * x + a[(2, 1)] * y + a[(2, 2)],
+                ];
+                let (xd, yd) = distort(pc[0] / pc[2], pc[1] / pc[2], d);
+                let u = k[(0, 0)] * xd + k[(0, 1)] * yd + k[(0, 2)];
+                let v = k[(1, 1)] * yd + k[(1, 2)];
+                let ok = pc[2] > 0.0 && u.is_finite() && v.is_finite();
+                *m = if ok {
+                    [u as f32, v as f32]
+                } else {
+                    [f32::NAN; 2]
+                };
+            }
+        },
+    );
 }
 
 /// The pixel of world point `x` seen by the camera `(k, d, r, t)` (module docs).

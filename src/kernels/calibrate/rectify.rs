@@ -31,8 +31,9 @@ use nalgebra::{Matrix3, Matrix3x4, Matrix4, Vector3};
 use rayon::prelude::*;
 
 use super::camera::{
-    Distortion, project_camera_point, rodrigues, rotation_vector, skew, undistort_pixel,
+    Distortion, camera_map_row, rodrigues, rotation_vector, skew, undistort_pixel,
 };
+use crate::kernels::cpu;
 use crate::kernels::geometry::Point;
 use crate::kernels::{KernelError, Stop};
 
@@ -178,17 +179,12 @@ pub fn rectify_map(
         .try_inverse()
         .ok_or_else(|| KernelError::invalid("K", "the new camera matrix must be invertible"))?;
     let mut map = vec![[0f32; 2]; width * height];
+    let isa = cpu::isa();
     map.par_chunks_mut(width.max(1))
         .enumerate()
         .try_for_each(|(j, row)| {
             stop.check()?;
-            for (i, m) in row.iter_mut().enumerate() {
-                let ray = inv * Vector3::new(i as f64, j as f64, 1.0);
-                *m = match project_camera_point(&ray, k, d) {
-                    Some(p) => [p[0] as f32, p[1] as f32],
-                    None => [f32::NAN; 2],
-                };
-            }
+            camera_map_row(&inv, k, d, j, row, isa);
             Ok::<(), KernelError>(())
         })?;
     Ok(map)
@@ -321,7 +317,7 @@ pub fn hartley_rectify(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kernels::calibrate::camera::project_point;
+    use crate::kernels::calibrate::camera::{project_camera_point, project_point};
     use crate::kernels::geometry::epipolar::fit_fundamental;
     use crate::kernels::geometry::rng::Rng;
 
@@ -398,6 +394,39 @@ mod tests {
         // x still runs left to right.
         assert!(map(&hr, &[400.0, 240.0])[0] > map(&hr, &[200.0, 240.0])[0]);
         assert!(map(&hl, &[400.0, 240.0])[0] > map(&hl, &[200.0, 240.0])[0]);
+    }
+
+    #[test]
+    fn camera_map_rows_are_project_camera_point_on_every_tier() {
+        // Strong distortion, a rotation that turns part of the image behind the camera (NaN)
+        // and odd widths, against the per-pixel projection bit for bit.
+        let k = Matrix3::new(536.07, 0.3, 342.37, 0.0, 536.02, 235.54, 0.0, 0.0, 1.0);
+        let k_new = Matrix3::new(300.0, 0.0, 150.0, 0.0, 310.0, 120.0, 0.0, 0.0, 1.0);
+        let d = [-0.265, -0.0467, 0.00183, -0.000315, 0.2523];
+        for r in [
+            Matrix3::identity(),
+            rodrigues(&Vector3::new(0.3, 1.4, -0.2)),
+        ] {
+            let inv = (k_new * r).try_inverse().unwrap();
+            for w in [1, 7, 33, 301] {
+                for isa in cpu::available() {
+                    for j in [0, 5, 240, 479] {
+                        let mut row = vec![[0f32; 2]; w];
+                        camera_map_row(&inv, &k, &d, j, &mut row, isa);
+                        for (i, m) in row.iter().enumerate() {
+                            let ray = inv * Vector3::new(i as f64, j as f64, 1.0);
+                            let want = project_camera_point(&ray, &k, &d)
+                                .map_or([f32::NAN; 2], |p| [p[0] as f32, p[1] as f32]);
+                            assert_eq!(
+                                m.map(f32::to_bits),
+                                want.map(f32::to_bits),
+                                "{isa:?} {w} {i} {j}"
+                            );
+                        }
+                    }
+                }
+            }
+        }
     }
 
     #[test]

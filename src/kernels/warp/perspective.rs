@@ -24,7 +24,7 @@ use nalgebra::Matrix3;
 use rayon::prelude::*;
 
 use crate::kernels::border::source_index;
-use crate::kernels::cpu::Isa;
+use crate::kernels::cpu::{self, Isa};
 use crate::kernels::range::Range;
 use crate::kernels::{Image, Image8, KernelError, Padding, Stop};
 
@@ -326,6 +326,165 @@ fn tap8<const C: usize>(data: &[u8], stride: usize, ix: u32, iy: u32, px: &mut [
     }
 }
 
+/// Position sentinels of [`taps8`]'s tables: the pixel is computed another way.
+const NONE: u32 = u32::MAX;
+/// [`NONE`] for a pixel that is the padding's constant.
+const CONSTANT: u32 = u32::MAX - 1;
+
+/// Positions per step of [`taps8_avx512`].
+const LANES: usize = 16;
+
+/// [`tap8`] of every fixed-point position `(ixs[i], iys[i])` into pixel `i` of `out` (`C`
+/// channels each), or `other(i, pixel)` where `ixs[i]` is a sentinel ([`NONE`], [`CONSTANT`]).
+/// A position below the sentinels must have its 2x2 taps inside the image. On the AVX-512 tier
+/// (`C` of 1, 3 or 4) 16 positions at a time: the four taps' words gathered, the same integer
+/// sums as [`tap8`] (pairs of taps times their 16-bit weights, `vpmaddwd`), so the bytes are
+/// identical on every tier; a step with a sentinel, or whose last gathered word would pass the
+/// image's end, runs per pixel.
+#[inline(always)]
+fn taps8<const C: usize>(
+    data: &[u8],
+    stride: usize,
+    [ixs, iys]: [&[u32]; 2],
+    out: &mut [u8],
+    isa: Isa,
+    mut other: impl FnMut(usize, &mut [u8]),
+) {
+    let n = ixs.len().min(iys.len()).min(out.len() / C);
+    let mut one = |i: usize, px: &mut [u8]| {
+        if ixs[i] >= CONSTANT {
+            other(i, px);
+        } else {
+            tap8::<C>(data, stride, ixs[i], iys[i], px);
+        }
+    };
+    let mut i = 0;
+    #[cfg(target_arch = "x86_64")]
+    if isa.capped() == Isa::Avx512 && matches!(C, 1 | 3 | 4) && data.len() < 1 << 31 {
+        while i + LANES <= n {
+            let px = &mut out[i * C..(i + LANES) * C];
+            // SAFETY: the capped tier has the AVX-512 features; the slices hold `LANES`
+            // positions and pixels.
+            let done = unsafe {
+                taps8_avx512::<C>(data, stride, &ixs[i..i + LANES], &iys[i..i + LANES], px)
+            };
+            if !done {
+                for (k, px) in px.chunks_exact_mut(C).enumerate() {
+                    one(i + k, px);
+                }
+            }
+            i += LANES;
+        }
+    }
+    let _ = isa;
+    for (k, px) in out[i * C..n * C].chunks_exact_mut(C).enumerate() {
+        one(i + k, px);
+    }
+}
+
+/// [`LANES`] positions of [`taps8`] at once; `false` (nothing written) when one is a sentinel
+/// or a gathered word would pass the end of `data`.
+///
+/// # Safety
+/// The CPU must have the [`Isa::Avx512`] features; `ixs` and `iys` hold `LANES` positions,
+/// `out` `LANES * C` bytes, `C` is 1, 3 or 4 and `data.len() < 2^31`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,popcnt,avx512f,avx512bw,avx512vl,avx512dq")]
+unsafe fn taps8_avx512<const C: usize>(
+    data: &[u8],
+    stride: usize,
+    ixs: &[u32],
+    iys: &[u32],
+    out: &mut [u8],
+) -> bool {
+    use std::arch::x86_64::*;
+    debug_assert!(ixs.len() >= LANES && iys.len() >= LANES && out.len() >= LANES * C);
+    // SAFETY (loads): both tables hold `LANES` u32.
+    let ix = unsafe { _mm512_loadu_si512(ixs.as_ptr().cast()) };
+    let iy = unsafe { _mm512_loadu_si512(iys.as_ptr().cast()) };
+    if _mm512_cmplt_epu32_mask(ix, _mm512_set1_epi32(CONSTANT as i32)) != 0xFFFF {
+        return false;
+    }
+    let frac = _mm512_set1_epi32((ONE - 1) as i32);
+    let one = _mm512_set1_epi32(ONE as i32);
+    let (ax, ay) = (_mm512_and_si512(ix, frac), _mm512_and_si512(iy, frac));
+    let (x, y) = (_mm512_srli_epi32::<FRAC>(ix), _mm512_srli_epi32::<FRAC>(iy));
+    // Positions below the sentinels have their taps inside `data`: the offsets fit `i32`.
+    let vstride = _mm512_set1_epi32(stride as i32);
+    let off = _mm512_add_epi32(
+        _mm512_mullo_epi32(y, vstride),
+        _mm512_mullo_epi32(x, _mm512_set1_epi32(C as i32)),
+    );
+    // The last word read starts at `off + stride + C` (`off + stride` for one channel).
+    if _mm512_reduce_max_epu32(off) as usize + stride + C + 4 > data.len() {
+        return false;
+    }
+    let p = data.as_ptr();
+    let below = _mm512_add_epi32(off, vstride);
+    // SAFETY (gathers): every word lies inside `data` (the check above).
+    let (tl, bl) = unsafe {
+        (
+            _mm512_i32gather_epi32::<1>(off, p.cast()),
+            _mm512_i32gather_epi32::<1>(below, p.cast()),
+        )
+    };
+    let (tr, br) = if C == 1 {
+        (_mm512_srli_epi32::<8>(tl), _mm512_srli_epi32::<8>(bl))
+    } else {
+        let c = _mm512_set1_epi32(C as i32);
+        // SAFETY: as above.
+        unsafe {
+            (
+                _mm512_i32gather_epi32::<1>(_mm512_add_epi32(off, c), p.cast()),
+                _mm512_i32gather_epi32::<1>(_mm512_add_epi32(below, c), p.cast()),
+            )
+        }
+    };
+    // The column weights as 16-bit pairs (ONE - ax, ax), the taps as pairs (left, right).
+    let wx = _mm512_or_si512(_mm512_sub_epi32(one, ax), _mm512_slli_epi32::<16>(ax));
+    let wy = _mm512_sub_epi32(one, ay);
+    let byte = _mm512_set1_epi32(0xFF);
+    let half = _mm512_set1_epi32(1 << (2 * FRAC - 1));
+    let mut res = _mm512_setzero_si512();
+    for k in 0..C {
+        let sh = _mm512_set1_epi32(8 * k as i32);
+        let pair = |l: __m512i, r: __m512i| {
+            _mm512_or_si512(
+                _mm512_and_si512(_mm512_srlv_epi32(l, sh), byte),
+                _mm512_slli_epi32::<16>(_mm512_and_si512(_mm512_srlv_epi32(r, sh), byte)),
+            )
+        };
+        let t = _mm512_madd_epi16(pair(tl, tr), wx);
+        let b = _mm512_madd_epi16(pair(bl, br), wx);
+        let v = _mm512_add_epi32(
+            _mm512_add_epi32(_mm512_mullo_epi32(t, wy), _mm512_mullo_epi32(b, ay)),
+            half,
+        );
+        res = _mm512_or_si512(
+            res,
+            _mm512_sllv_epi32(_mm512_srli_epi32::<{ 2 * FRAC }>(v), sh),
+        );
+    }
+    let o = out.as_mut_ptr();
+    // SAFETY (stores): `out` holds `LANES * C` bytes, the store writes exactly those.
+    unsafe {
+        match C {
+            1 => _mm_storeu_si128(o.cast(), _mm512_cvtepi32_epi8(res)),
+            4 => _mm512_storeu_si512(o.cast(), res),
+            _ => {
+                // Each 128-bit lane's four pixels to 12 bytes, then the lanes side by side.
+                let pack = _mm512_broadcast_i32x4(_mm_setr_epi8(
+                    0, 1, 2, 4, 5, 6, 8, 9, 10, 12, 13, 14, -1, -1, -1, -1,
+                ));
+                let idx = _mm512_setr_epi32(0, 1, 2, 4, 5, 6, 8, 9, 10, 12, 13, 14, 0, 0, 0, 0);
+                let v = _mm512_permutexvar_epi32(idx, _mm512_shuffle_epi8(res, pack));
+                _mm512_mask_storeu_epi8(o.cast(), (1u64 << 48) - 1, v);
+            }
+        }
+    }
+    true
+}
+
 #[inline(always)]
 fn bilinear8_span<const C: usize>(
     src: &Source<'_, u8>,
@@ -334,9 +493,8 @@ fn bilinear8_span<const C: usize>(
     y: f64,
     [xmax, ymax]: [f64; 2],
     out: &mut [u8],
+    isa: Isa,
 ) {
-    const NONE: u32 = u32::MAX;
-    const CONSTANT: u32 = u32::MAX - 1;
     let scale = f64::from(ONE);
     let stride = src.w * C;
     let (sw, sh) = (src.w as f64, src.h as f64);
@@ -369,22 +527,24 @@ fn bilinear8_span<const C: usize>(
         *fy = cy as u32;
     }
     let fill = src.constant as u8;
-    for (i, px) in out.chunks_exact_mut(C).enumerate() {
-        let (ix, iy) = (fxs[i], fys[i]);
-        if ix == CONSTANT {
-            px.fill(fill);
-            continue;
-        }
-        if ix == NONE {
+    taps8::<C>(
+        src.data,
+        stride,
+        [&fxs[..n], &fys[..n]],
+        out,
+        isa,
+        |i, px| {
+            if fxs[i] == CONSTANT {
+                px.fill(fill);
+                return;
+            }
             let x = (x0 + i) as f64;
             let w = m[(2, 0)] * x + bw;
             let iw = if w != 0.0 { 1.0 / w } else { f64::NAN };
             let (sx, sy) = ((m[(0, 0)] * x + bx) * iw, (m[(1, 0)] * x + by) * iw);
             src.sample(sx, sy, WarpSampling::Bilinear, px);
-            continue;
-        }
-        tap8::<C>(src.data, stride, ix, iy, px);
-    }
+        },
+    );
 }
 
 /// Asks the cache for the source bytes an output tile `[x0, y0, x1, y1)` reads: the bounding box
@@ -454,6 +614,7 @@ fn warp_bilinear8<const C: usize>(
     let scale = f64::from(ONE);
     // Rounded positions below these have their 2x2 taps inside the source.
     let (xmax, ymax) = ((src.w - 1) as f64 * scale, (src.h - 1) as f64 * scale);
+    let isa = cpu::isa();
     out.par_chunks_mut(ow * C * TILE_H)
         .enumerate()
         .try_for_each(|(band, rows)| {
@@ -470,7 +631,7 @@ fn warp_bilinear8<const C: usize>(
                     let tile = &mut row[x0 * C..x1 * C];
                     Isa::Avx2.run(
                         #[inline(always)]
-                        || bilinear8_span::<C>(src, m, [x0, x1], y, [xmax, ymax], tile),
+                        || bilinear8_span::<C>(src, m, [x0, x1], y, [xmax, ymax], tile, isa),
                     );
                 }
             }
@@ -645,16 +806,8 @@ pub fn remap8(
     };
     let c = img.channels();
     let mut out = vec![0u8; width * height * c];
-    let band = |rows: &mut [u8], m: &[[f32; 2]]| match c {
-        1 => remap8_span::<1>(&src, m, rows),
-        3 => remap8_span::<3>(&src, m, rows),
-        4 => remap8_span::<4>(&src, m, rows),
-        _ => {
-            for (px, p) in rows.chunks_exact_mut(c).zip(m) {
-                remap8_general(&src, *p, px);
-            }
-        }
-    };
+    let isa = cpu::isa();
+    let band = |rows: &mut [u8], m: &[[f32; 2]]| remap8_band(&src, m, rows, isa);
     out.par_chunks_mut(width * c * REMAP_ROWS)
         .zip(map.par_chunks(width * REMAP_ROWS))
         .try_for_each(|(rows, m)| {
@@ -663,6 +816,70 @@ pub fn remap8(
             Ok::<(), KernelError>(())
         })?;
     Image8::from_vec(width, height, c, out)
+}
+
+/// [`remap8`] with the positions made band by band instead of read from a table:
+/// `positions(j, row)` fills row `j`'s `width` positions (the same meaning as `remap8`'s map),
+/// each band of rows computing its own into a buffer just before its taps, so the table is
+/// never stored whole (undistortion: the camera model per row, then the taps while the row's
+/// positions are in cache).
+pub fn remap8_rows(
+    img: &Image8,
+    width: usize,
+    height: usize,
+    padding: Padding,
+    stop: Stop<'_>,
+    positions: impl Fn(usize, &mut [[f32; 2]]) + Sync,
+) -> Result<Image8, KernelError> {
+    let level = padding
+        .constant_u8()
+        .ok_or_else(|| KernelError::invalid("value", "must be an 8-bit level k / 255"))?;
+    SIDE.check("width", width)?;
+    SIDE.check("height", height)?;
+    let (w, h) = img.dims();
+    if w * h == 0 {
+        return Err(KernelError::invalid("image", "must not be empty"));
+    }
+    let src = Source {
+        data: img.data(),
+        w,
+        h,
+        c: img.channels(),
+        padding,
+        constant: f32::from(level),
+    };
+    let c = img.channels();
+    let isa = cpu::isa();
+    let mut out = vec![0u8; width * height * c];
+    out.par_chunks_mut(width * c * REMAP_ROWS)
+        .enumerate()
+        .try_for_each_init(
+            || vec![[0f32; 2]; width],
+            |map, (band, rows)| {
+                stop.check()?;
+                for (r, row) in rows.chunks_exact_mut(width * c).enumerate() {
+                    positions(band * REMAP_ROWS + r, map);
+                    remap8_band(&src, map, row, isa);
+                }
+                Ok::<(), KernelError>(())
+            },
+        )?;
+    Image8::from_vec(width, height, c, out)
+}
+
+/// The positions `m` of [`remap8`] into `out`, by channel count.
+#[inline]
+fn remap8_band(src: &Source<'_, u8>, m: &[[f32; 2]], out: &mut [u8], isa: Isa) {
+    match src.c {
+        1 => remap8_span::<1>(src, m, out, isa),
+        3 => remap8_span::<3>(src, m, out, isa),
+        4 => remap8_span::<4>(src, m, out, isa),
+        c => {
+            for (px, p) in out.chunks_exact_mut(c).zip(m) {
+                remap8_general(src, *p, px);
+            }
+        }
+    }
 }
 
 /// One position of [`remap8`] through [`Source::sample`] (NaN: the padding's constant).
@@ -675,22 +892,37 @@ fn remap8_general(src: &Source<'_, u8>, p: [f32; 2], px: &mut [u8]) {
     }
 }
 
-/// The positions `m` of [`remap8`] into `out` (`C` channels each).
+/// The positions `m` of [`remap8`] into `out` (`C` channels each), [`TILE_W`] at a time:
+/// the fixed-point positions, then [`taps8`].
 #[inline]
-fn remap8_span<const C: usize>(src: &Source<'_, u8>, m: &[[f32; 2]], out: &mut [u8]) {
+fn remap8_span<const C: usize>(src: &Source<'_, u8>, m: &[[f32; 2]], out: &mut [u8], isa: Isa) {
     let scale = f64::from(ONE);
     let (xmax, ymax) = ((src.w - 1) as f64 * scale, (src.h - 1) as f64 * scale);
     let stride = src.w * C;
-    for (px, p) in out.chunks_exact_mut(C).zip(m) {
-        let (sx, sy) = (f64::from(p[0]) * scale + 0.5, f64::from(p[1]) * scale + 0.5);
-        // NaN fails every comparison.
-        if !(sx >= 0.0 && sy >= 0.0 && sx < xmax && sy < ymax) {
-            remap8_general(src, *p, px);
-            continue;
+    let (mut ixs, mut iys) = ([0u32; TILE_W], [0u32; TILE_W]);
+    for (m, out) in m.chunks(TILE_W).zip(out.chunks_mut(TILE_W * C)) {
+        for ((p, ix), iy) in m.iter().zip(&mut ixs).zip(&mut iys) {
+            let (sx, sy) = (f64::from(p[0]) * scale + 0.5, f64::from(p[1]) * scale + 0.5);
+            // NaN fails every comparison.
+            let inside = sx >= 0.0 && sy >= 0.0 && sx < xmax && sy < ymax;
+            // Below 2^16 * 2^11 when inside: the truncation is exact.
+            (*ix, *iy) = if inside {
+                (sx as u32, sy as u32)
+            } else {
+                (NONE, 0)
+            };
         }
-        // Below 2^16 * 2^11: the truncation is exact.
-        let (ix, iy) = (sx as u32, sy as u32);
-        tap8::<C>(src.data, stride, ix, iy, px);
+        let n = m.len();
+        taps8::<C>(
+            src.data,
+            stride,
+            [&ixs[..n], &iys[..n]],
+            out,
+            isa,
+            |i, px| {
+                remap8_general(src, m[i], px);
+            },
+        );
     }
 }
 
@@ -928,6 +1160,93 @@ mod tests {
         }
         let img8 = Image8::from_vec(4, 4, 1, vec![0; 16]).unwrap();
         assert!(remap8(&img8, &[[0.0; 2]; 3], 2, 2, Padding::Zero, Stop::never()).is_err());
+    }
+
+    fn taps_on_every_tier<const C: usize>(r: &mut Rng) {
+        for (w, h) in [(37, 29), (2, 2), (40, 3)] {
+            let data: Vec<u8> = (0..w * h * C).map(|_| r.below(256) as u8).collect();
+            let stride = w * C;
+            let (xm, ym) = ((w as u32 - 1) * ONE, (h as u32 - 1) * ONE);
+            for n in [0, 1, 15, 16, 17, 47, 128] {
+                let mut ixs = Vec::new();
+                let mut iys = Vec::new();
+                for i in 0..n {
+                    let (x, y) = match i % 9 {
+                        // The bottom-right cell: the last gathered word would pass the end.
+                        4 => (xm - 1, ym - 1),
+                        7 if n > 20 => (NONE, 0),
+                        8 if n > 20 => (CONSTANT, 0),
+                        _ => (r.below(xm as usize) as u32, r.below(ym as usize) as u32),
+                    };
+                    ixs.push(x);
+                    iys.push(y);
+                }
+                let mut want = vec![0u8; n * C];
+                for (i, px) in want.chunks_exact_mut(C).enumerate() {
+                    if ixs[i] >= CONSTANT {
+                        px.fill(ixs[i] as u8 ^ i as u8);
+                    } else {
+                        tap8::<C>(&data, stride, ixs[i], iys[i], px);
+                    }
+                }
+                for isa in cpu::available() {
+                    let mut got = vec![7u8; n * C];
+                    taps8::<C>(&data, stride, [&ixs, &iys], &mut got, isa, |i, px| {
+                        px.fill(ixs[i] as u8 ^ i as u8)
+                    });
+                    assert_eq!(got, want, "{isa:?} {C} {w}x{h} {n}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn vector_taps_are_the_scalar_taps_on_every_tier() {
+        let mut r = Rng::new(21);
+        taps_on_every_tier::<1>(&mut r);
+        taps_on_every_tier::<2>(&mut r);
+        taps_on_every_tier::<3>(&mut r);
+        taps_on_every_tier::<4>(&mut r);
+    }
+
+    #[test]
+    fn remap8_rows_is_remap8_of_the_whole_table() {
+        // Positions inside, across the edges and NaN; odd sizes and a band count that does not
+        // divide the height; every channel count.
+        let mut r = Rng::new(5);
+        for c in [1, 2, 3, 4] {
+            let (sw, sh) = (29, 23);
+            let img8 = Image8::from_vec(
+                sw,
+                sh,
+                c,
+                (0..sw * sh * c).map(|_| r.below(256) as u8).collect(),
+            )
+            .unwrap();
+            for (w, h) in [(1, 1), (37, 19), (130, 3)] {
+                let pos = |i: usize, j: usize| -> [f32; 2] {
+                    if (i * 7 + j * 3) % 23 == 4 {
+                        [f32::NAN; 2]
+                    } else {
+                        [
+                            (i as f32 * 0.83 - 2.3) * sw as f32 / w as f32,
+                            (j as f32 * 1.21 - 1.7) * sh as f32 / h as f32,
+                        ]
+                    }
+                };
+                let map: Vec<[f32; 2]> = (0..w * h).map(|k| pos(k % w, k / w)).collect();
+                for padding in [Padding::Zero, Padding::Reflect] {
+                    let want = remap8(&img8, &map, w, h, padding, Stop::never()).unwrap();
+                    let got = remap8_rows(&img8, w, h, padding, Stop::never(), |j, row| {
+                        for (i, p) in row.iter_mut().enumerate() {
+                            *p = pos(i, j);
+                        }
+                    })
+                    .unwrap();
+                    assert_eq!(got.data(), want.data(), "c {c} {w}x{h} {padding:?}");
+                }
+            }
+        }
     }
 
     #[test]
