@@ -16,9 +16,10 @@
 //! position where `W = 0` (the line at infinity) reads the padding's constant. Rows are
 //! computed in parallel; the position is evaluated in `f64`, the taps in `f32`. The 8-bit
 //! variant interpolates bytes the same way and rounds to the nearest level; its bilinear
-//! interior (all four taps inside the source) runs in integers with the position rounded to
-//! `1 / 2^11` px, so a result is within `255 / 2^11 < 0.125` levels (plus the final rounding) of
-//! the exact interpolation (OpenCV rounds positions to `1 / 32` px).
+//! interior (all four taps inside the source) runs in integers with the position (from one
+//! reciprocal of `W`, within an ulp or two of the float path's) rounded to `1 / 2^11` px, so a
+//! result is within `255 / 2^11 < 0.125` levels (plus the final rounding) of the exact
+//! interpolation (OpenCV rounds positions to `1 / 32` px).
 
 use nalgebra::Matrix3;
 use rayon::prelude::*;
@@ -507,9 +508,14 @@ fn bilinear8_span<const C: usize>(
     let mut fys = [0u32; TILE_W];
     let n = x1 - x0;
     for (i, (fx, fy)) in fxs[..n].iter_mut().zip(&mut fys[..n]).enumerate() {
-        let x = (x0 + i) as f64;
+        // Output sides are at most 2^16 (`SIDE`): exact through `i32`, which converts in one
+        // instruction on every tier.
+        let x = f64::from((x0 + i) as i32);
         let w = m[(2, 0)] * x + bw;
-        let (rx, ry) = ((m[(0, 0)] * x + bx) / w, (m[(1, 0)] * x + by) / w);
+        // One division: `1 / W` times each numerator (the position within an ulp or two of the
+        // quotients, far below the fixed point's `1 / 2^11` px).
+        let iw = 1.0 / w;
+        let (rx, ry) = ((m[(0, 0)] * x + bx) * iw, (m[(1, 0)] * x + by) * iw);
         let (sx, sy) = (rx * scale + 0.5, ry * scale + 0.5);
         // NaN (w = 0) fails every comparison.
         let inside = sx >= 0.0 && sy >= 0.0 && sx < xmax && sy < ymax;
@@ -517,14 +523,16 @@ fn bilinear8_span<const C: usize>(
         let away = constant && (rx < -1.0 || ry < -1.0 || rx >= sw || ry >= sh);
         // In range whenever `inside` (below 2^16 * 2^11), so the truncation is exact.
         let (cx, cy) = if inside { (sx, sy) } else { (0.0, 0.0) };
+        // SAFETY: `cx`, `cy` lie in `[0, 2^27)` (inside) or are 0: `u32` holds them.
+        let (ux, uy) = unsafe { (cx.to_int_unchecked::<u32>(), cy.to_int_unchecked::<u32>()) };
         *fx = if inside {
-            cx as u32
+            ux
         } else if away {
             CONSTANT
         } else {
             NONE
         };
-        *fy = cy as u32;
+        *fy = uy;
     }
     let fill = src.constant as u8;
     taps8::<C>(
@@ -629,7 +637,7 @@ fn warp_bilinear8<const C: usize>(
                 for (r, row) in rows.chunks_exact_mut(ow * C).enumerate() {
                     let y = (y0 + r) as f64;
                     let tile = &mut row[x0 * C..x1 * C];
-                    Isa::Avx2.run(
+                    isa.run(
                         #[inline(always)]
                         || bilinear8_span::<C>(src, m, [x0, x1], y, [xmax, ymax], tile, isa),
                     );
