@@ -361,8 +361,18 @@ async fn features_and_match_through_the_wire() {
             .collect()
     };
     let of = |f: Features| -> Vec<(f64, f64)> { f.keypoints.iter().map(|k| (k.x, k.y)).collect() };
+    // Equal up to the JSON round trip of an f64 (serde_json's parser may be one ulp off).
+    let same = |got: &[(f64, f64)], want: &[(f64, f64)]| {
+        assert_eq!(got.len(), want.len());
+        for (g, w) in got.iter().zip(want) {
+            assert!(
+                (g.0 - w.0).abs() < 1e-9 && (g.1 - w.1).abs() < 1e-9,
+                "{g:?} vs {w:?}"
+            );
+        }
+    };
     let want8 = of(detect_and_describe8(&img8, &params, Stop::never()).unwrap());
-    assert_eq!(positions(&v), want8);
+    same(&positions(&v), &want8);
     let img = img8.to_f32();
     let v: Value = s
         .post(
@@ -374,7 +384,7 @@ async fn features_and_match_through_the_wire() {
         .await
         .unwrap();
     let want = of(detect_and_describe(&img, &params, Stop::never()).unwrap());
-    assert_eq!(positions(&v), want);
+    same(&positions(&v), &want);
     assert_ne!(want, want8);
     // Two crops 37 px apart horizontally and 11 vertically: the homography is that translation.
     let a = crop_png(&photo, 0, 0, 400, 320);

@@ -161,6 +161,28 @@ struct Source<'a, T> {
     constant: f32,
 }
 
+impl<'a> Source<'a, u8> {
+    /// The source of an 8-bit image. Errors: a `constant` padding that is not an 8-bit level
+    /// (`k / 255`, naming `value`), an empty image.
+    fn of8(img: &'a Image8, padding: Padding) -> Result<Self, KernelError> {
+        let level = padding
+            .constant_u8()
+            .ok_or_else(|| KernelError::invalid("value", "must be an 8-bit level k / 255"))?;
+        let (w, h) = img.dims();
+        if w * h == 0 {
+            return Err(KernelError::invalid("image", "must not be empty"));
+        }
+        Ok(Self {
+            data: img.data(),
+            w,
+            h,
+            c: img.channels(),
+            padding,
+            constant: f32::from(level),
+        })
+    }
+}
+
 impl<T: Sample> Source<'_, T> {
     /// Sample `(x, y, k)` with the padding (indices may lie anywhere).
     #[inline]
@@ -691,22 +713,7 @@ pub fn warp_perspective8(
     stop: Stop<'_>,
 ) -> Result<Image8, KernelError> {
     let m = source_map(h, params)?;
-    let level = params
-        .padding
-        .constant_u8()
-        .ok_or_else(|| KernelError::invalid("value", "must be an 8-bit level k / 255"))?;
-    let (w, hh) = img.dims();
-    if w * hh == 0 {
-        return Err(KernelError::invalid("image", "must not be empty"));
-    }
-    let src = Source {
-        data: img.data(),
-        w,
-        h: hh,
-        c: img.channels(),
-        padding: params.padding,
-        constant: f32::from(level),
-    };
+    let src = Source::of8(img, params.padding)?;
     let mut out = vec![0u8; params.width * params.height * img.channels()];
     match (params.sampling, img.channels()) {
         (WarpSampling::Bilinear, 1) => warp_bilinear8::<1>(&src, &m, params, &mut out, stop)?,
@@ -796,22 +803,8 @@ pub fn remap8(
     padding: Padding,
     stop: Stop<'_>,
 ) -> Result<Image8, KernelError> {
-    let level = padding
-        .constant_u8()
-        .ok_or_else(|| KernelError::invalid("value", "must be an 8-bit level k / 255"))?;
+    let src = Source::of8(img, padding)?;
     check_map(map, width, height)?;
-    let (w, h) = img.dims();
-    if w * h == 0 {
-        return Err(KernelError::invalid("image", "must not be empty"));
-    }
-    let src = Source {
-        data: img.data(),
-        w,
-        h,
-        c: img.channels(),
-        padding,
-        constant: f32::from(level),
-    };
     let c = img.channels();
     let mut out = vec![0u8; width * height * c];
     let isa = cpu::isa();
@@ -839,23 +832,9 @@ pub fn remap8_rows(
     stop: Stop<'_>,
     positions: impl Fn(usize, &mut [[f32; 2]]) + Sync,
 ) -> Result<Image8, KernelError> {
-    let level = padding
-        .constant_u8()
-        .ok_or_else(|| KernelError::invalid("value", "must be an 8-bit level k / 255"))?;
+    let src = Source::of8(img, padding)?;
     SIDE.check("width", width)?;
     SIDE.check("height", height)?;
-    let (w, h) = img.dims();
-    if w * h == 0 {
-        return Err(KernelError::invalid("image", "must not be empty"));
-    }
-    let src = Source {
-        data: img.data(),
-        w,
-        h,
-        c: img.channels(),
-        padding,
-        constant: f32::from(level),
-    };
     let c = img.channels();
     let isa = cpu::isa();
     let mut out = vec![0u8; width * height * c];
