@@ -318,21 +318,22 @@ fn stitching_graf_1_and_3_registers_them_as_accurately_as_opencv_orb() {
         p.inliers
     );
     assert!(mean <= OPENCV_GRAF_1_3, "mean corner error {mean} px");
-    // On the files' bytes: the same registration, the panorama rounded to levels.
+    // On the files' bytes: features by ORB's 8-bit pipeline, as accurate as OpenCV too.
     let bytes = [
         Image8::from_f32_exact(&a).unwrap(),
         Image8::from_f32_exact(&b).unwrap(),
     ];
     let q = stitch8(&bytes, &StitchParams::default(), Stop::never()).unwrap();
-    assert_eq!(q.homographies, p.homographies);
-    assert_eq!(q.inliers, p.inliers);
-    assert_eq!(q.image.dims(), p.image.dims());
-    let worst = q
-        .image
-        .data()
-        .iter()
-        .zip(p.image.data())
-        .map(|(&g, &w)| (f32::from(g) - 255.0 * w).abs())
-        .fold(0.0f32, f32::max);
-    assert!(worst <= 0.5 + 1e-3, "worst difference {worst} levels");
+    let h = q.homographies[1].try_inverse().unwrap() * q.homographies[0];
+    let e = corner_errors(&h, &h13(), a.width(), a.height());
+    let mean8 = e.iter().sum::<f64>() / e.len() as f64;
+    println!(
+        "stitch8 graf 1 + 3: panorama {:?}, inliers {:?}; errors {e:.3?}, mean {mean8:.3} px",
+        q.image.dims(),
+        q.inliers
+    );
+    assert!(
+        mean8 <= OPENCV_GRAF_1_3,
+        "mean corner error on bytes {mean8} px"
+    );
 }

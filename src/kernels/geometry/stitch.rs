@@ -15,8 +15,10 @@
 //!    row of accumulators (rows in parallel), in the order of operations of
 //!    [`crate::kernels::warp::warp_perspective`] (so the `f32` panorama is exactly that of the
 //!    warped planes). [`stitch8`] does the same on bytes (the sums in levels), rounding the
-//!    panorama to the nearest level; its registration runs on the same `f32` gray images, so its
-//!    homographies are those of [`stitch`].
+//!    panorama to the nearest level; its features are found on the bytes
+//!    ([`crate::kernels::features::orb::detect_and_describe8`], as `/v1/geometry/match` does
+//!    for 8-bit files) and refined on the same `f32` gray images as [`stitch`], so its
+//!    homographies are as accurate as [`stitch`]'s, not equal to them.
 //!
 //! Registration uses the features of [`ImageMatchParams`] (ORB, 4000 per image by default), each
 //! image's found once and all images' in parallel. Fewer features are faster but not as
@@ -32,7 +34,8 @@ use rayon::prelude::*;
 
 use super::image_match::{ImageMatchParams, match_features};
 use crate::kernels::cpu::Isa;
-use crate::kernels::features::{Features, OrbParams, detect_and_describe};
+use crate::kernels::features::orb::detect_and_describe8;
+use crate::kernels::features::{Features, detect_and_describe};
 use crate::kernels::fresh::Fresh;
 use crate::kernels::image8::level_to_byte;
 use crate::kernels::warp::WarpParams;
@@ -98,25 +101,17 @@ fn check_inputs(channels: impl ExactSizeIterator<Item = usize>) -> Result<usize,
     Ok(c)
 }
 
-/// The features registration uses: ORB on the gray image. The one place the detector is
-/// chosen (a byte ORB can take over here for 8-bit inputs).
-fn features(gray: &Image, params: &OrbParams, stop: Stop<'_>) -> Result<Features, KernelError> {
-    detect_and_describe(gray, params, stop)
-}
-
 /// Steps 1-2 of the module docs on the gray images: per input, the homography into the
-/// reference frame, and the inliers of each neighbour registration. Features of all images are
-/// found in parallel, once each.
+/// reference frame, and the inliers of each neighbour registration. `features(i)` finds image
+/// `i`'s features (ORB); all images' are found in parallel, once each.
 fn register(
     grays: &[Cow<'_, Image>],
+    features: impl Fn(usize) -> Result<Features, KernelError> + Sync,
     params: &StitchParams,
     stop: Stop<'_>,
 ) -> Result<(Vec<Matrix3<f64>>, Vec<usize>), KernelError> {
     let n = grays.len();
-    let feats = grays
-        .par_iter()
-        .map(|g| features(g, &params.matching.features, stop))
-        .collect::<Vec<_>>();
+    let feats = (0..n).into_par_iter().map(&features).collect::<Vec<_>>();
     let feats = feats
         .into_iter()
         .enumerate()
@@ -254,7 +249,9 @@ pub fn stitch(
 ) -> Result<Panorama, KernelError> {
     let c = check_inputs(images.iter().map(Image::channels))?;
     let grays: Vec<Cow<'_, Image>> = images.par_iter().map(gray).collect();
-    let (to_ref, inliers) = register(&grays, params, stop)?;
+    let orb = &params.matching.features;
+    let features = |i: usize| detect_and_describe(&grays[i], orb, stop);
+    let (to_ref, inliers) = register(&grays, features, params, stop)?;
     drop(grays);
     let dims: Vec<(usize, usize)> = images.iter().map(Image::dims).collect();
     let cv = canvas(&to_ref, &dims, params.max_pixels)?;
@@ -267,8 +264,9 @@ pub fn stitch(
     })
 }
 
-/// [`stitch`] on bytes: the same registration (on the gray image of `k / 255` levels, so the
-/// same homographies) and blend, the panorama rounded to the nearest level.
+/// [`stitch`] on bytes: the features found on the bytes (ORB's 8-bit pipeline), refined on the
+/// gray image of `k / 255` levels as in [`stitch`], the same blend with the sums in levels, the
+/// panorama rounded to the nearest level.
 pub fn stitch8(
     images: &[Image8],
     params: &StitchParams,
@@ -276,7 +274,9 @@ pub fn stitch8(
 ) -> Result<Panorama<Image8>, KernelError> {
     let c = check_inputs(images.iter().map(Image8::channels))?;
     let grays: Vec<Cow<'_, Image>> = images.par_iter().map(|im| Cow::Owned(gray8(im))).collect();
-    let (to_ref, inliers) = register(&grays, params, stop)?;
+    let orb = &params.matching.features;
+    let features = |i: usize| detect_and_describe8(&images[i], orb, stop);
+    let (to_ref, inliers) = register(&grays, features, params, stop)?;
     drop(grays);
     let dims: Vec<(usize, usize)> = images.iter().map(Image8::dims).collect();
     let cv = canvas(&to_ref, &dims, params.max_pixels)?;
