@@ -175,8 +175,9 @@ fn graf_1_to_3_on_bytes_is_as_good_as_on_floats() {
     );
 }
 
-#[test]
-fn a_photo_warped_by_a_known_homography_with_noise_is_matched_back() {
+/// `home.jpg`, the same photo warped bicubically by a known homography (zero outside) with
+/// Gaussian noise of sigma 0.02 added and clamped to [0, 1], and that homography.
+fn home_and_a_noisy_warp() -> (Image, Image, Matrix3<f64>) {
     let photo = common::load_rgb("images/home.jpg");
     let (w, h) = photo.dims();
     let truth = Matrix3::new(0.92, 0.12, 18.0, -0.07, 0.95, 25.0, 1.2e-4, -6e-5, 1.0);
@@ -190,7 +191,13 @@ fn a_photo_warped_by_a_known_homography_with_noise_is_matched_back() {
     for v in warped.data_mut() {
         *v = (*v + 0.02 * r.normal() as f32).clamp(0.0, 1.0);
     }
-    let warped = Image::from_vec(w, h, 3, warped.into_vec()).unwrap();
+    (photo, warped, truth)
+}
+
+#[test]
+fn a_photo_warped_by_a_known_homography_with_noise_is_matched_back() {
+    let (photo, warped, truth) = home_and_a_noisy_warp();
+    let (w, h) = photo.dims();
     let m = match_images(&photo, &warped, &ImageMatchParams::default(), Stop::never()).unwrap();
     let e = corner_errors(&m.fit.matrix, &truth, w, h);
     let worst = e[..4].iter().copied().fold(0.0, f64::max);
@@ -205,19 +212,8 @@ fn a_photo_warped_by_a_known_homography_with_noise_is_matched_back() {
 #[test]
 fn a_photo_warped_by_a_known_homography_with_noise_is_matched_back_on_bytes() {
     // The previous test's pair rounded to bytes, matched on bytes.
-    let photo = common::load_rgb("images/home.jpg");
+    let (photo, warped, truth) = home_and_a_noisy_warp();
     let (w, h) = photo.dims();
-    let truth = Matrix3::new(0.92, 0.12, 18.0, -0.07, 0.95, 25.0, 1.2e-4, -6e-5, 1.0);
-    let p = WarpParams {
-        sampling: WarpSampling::Bicubic,
-        padding: Padding::Zero,
-        ..WarpParams::new(w, h)
-    };
-    let mut warped = warp_perspective(&photo, &truth, &p, Stop::never()).unwrap();
-    let mut r = Rng::new(12);
-    for v in warped.data_mut() {
-        *v = (*v + 0.02 * r.normal() as f32).clamp(0.0, 1.0);
-    }
     let (a, b) = (
         Image8::from_f32_rounded(&photo),
         Image8::from_f32_rounded(&warped),
