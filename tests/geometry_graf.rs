@@ -49,6 +49,17 @@ fn corner_errors(a: &Matrix3<f64>, b: &Matrix3<f64>, w: usize, h: usize) -> Vec<
         .collect()
 }
 
+/// How many of `matches` the homography `truth` calls correct (within 3 px).
+fn correct_matches(matches: &[([f64; 2], [f64; 2])], truth: &Matrix3<f64>) -> usize {
+    matches
+        .iter()
+        .filter(|(p, q)| {
+            let r = map(truth, *p);
+            (r[0] - q[0]).hypot(r[1] - q[1]) < 3.0
+        })
+        .count()
+}
+
 #[test]
 fn graf_1_to_3_is_at_least_as_accurate_as_opencv_orb() {
     let a = common::load_rgb("oxford-graf-homography/graf1.png");
@@ -58,14 +69,7 @@ fn graf_1_to_3_is_at_least_as_accurate_as_opencv_orb() {
     let mean = e.iter().sum::<f64>() / e.len() as f64;
     // How many matches the ground truth calls correct (within 3 px).
     let truth = h13();
-    let correct = m
-        .matches
-        .iter()
-        .filter(|(p, q)| {
-            let r = map(&truth, *p);
-            (r[0] - q[0]).hypot(r[1] - q[1]) < 3.0
-        })
-        .count();
+    let correct = correct_matches(&m.matches, &truth);
     println!(
         "graf 1 -> 3: {} + {} keypoints, {} matches ({correct} within 3 px of the truth), {} inliers, rms {:.3} px; corner and centre errors {e:.3?}, mean {mean:.3} px (OpenCV ORB: {OPENCV_GRAF_1_3} px)",
         m.keypoints_a,
@@ -134,14 +138,7 @@ fn graf_1_to_3_on_bytes_is_as_good_as_on_floats() {
         };
         let e = corner_errors(&m.fit.matrix, &truth, a.width(), a.height());
         let mean = e.iter().sum::<f64>() / e.len() as f64;
-        let correct = m
-            .matches
-            .iter()
-            .filter(|(p, q)| {
-                let r = map(&truth, *p);
-                (r[0] - q[0]).hypot(r[1] - q[1]) < 3.0
-            })
-            .count();
+        let correct = correct_matches(&m.matches, &truth);
         println!(
             "graf 1 -> 3 on {}: {} + {} keypoints, repeatability {rep:.3}, {} matches ({correct} within 3 px of the truth), {} inliers, rms {:.3} px, mean corner error {mean:.3} px",
             if on_bytes { "bytes" } else { "floats" },

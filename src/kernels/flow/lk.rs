@@ -183,16 +183,7 @@ pub fn sparse_lk(
     stop.check()?;
     let isa = crate::kernels::cpu::isa();
     let simd = isa >= crate::kernels::cpu::Isa::Avx2;
-    let levels: Vec<Level<'_>> = (0..levels)
-        .map(|l| Level {
-            w: p1[l].width(),
-            h: p1[l].height(),
-            i1: p1[l].data(),
-            i2: p2[l].data(),
-            gx: grads[l].0.data(),
-            gy: grads[l].1.data(),
-        })
-        .collect();
+    let levels = Level::all(&p1[..levels], &p2[..levels], &grads[..levels]);
     let (fw, fh) = (f1.width() as f32, f1.height() as f32);
     let tracks = points
         .par_iter()
@@ -236,6 +227,22 @@ struct Level<'a> {
     i2: &'a [f32],
     gx: &'a [f32],
     gy: &'a [f32],
+}
+
+impl<'a> Level<'a> {
+    /// The levels of two pyramids (`p1`, `p2`) and frame 1's gradients, as many as `p1` has.
+    fn all(p1: &'a [Image], p2: &'a [Image], grads: &'a [(Image, Image)]) -> Vec<Self> {
+        (0..p1.len())
+            .map(|l| Level {
+                w: p1[l].width(),
+                h: p1[l].height(),
+                i1: p1[l].data(),
+                i2: p2[l].data(),
+                gx: grads[l].0.data(),
+                gy: grads[l].1.data(),
+            })
+            .collect()
+    }
 }
 
 /// Per-thread window buffers: `side` rows of `stride` samples (`stride` = `side` rounded up to
@@ -957,24 +964,6 @@ mod tests {
     use super::super::pyramid::pyramid;
     use super::*;
 
-    /// The tracker's levels of two pyramids and the first one's gradients.
-    fn levels_of<'a>(
-        p1: &'a [Image],
-        p2: &'a [Image],
-        grads: &'a [(Image, Image)],
-    ) -> Vec<Level<'a>> {
-        (0..p1.len())
-            .map(|l| Level {
-                w: p1[l].width(),
-                h: p1[l].height(),
-                i1: p1[l].data(),
-                i2: p2[l].data(),
-                gx: grads[l].0.data(),
-                gy: grads[l].1.data(),
-            })
-            .collect()
-    }
-
     fn pattern(x: f32, y: f32) -> f32 {
         0.5 + 0.2 * (0.35 * x).sin() * (0.27 * y).cos() + 0.15 * (0.11 * x + 0.19 * y).sin()
     }
@@ -1037,7 +1026,7 @@ mod tests {
             let p1 = pyramid(&f1, 0.5, nlev, 8);
             let p2 = pyramid(&f2, 0.5, p1.len(), 8);
             let grads: Vec<(Image, Image)> = p1.iter().map(gradient).collect();
-            let levels = levels_of(&p1, &p2, &grads);
+            let levels = Level::all(&p1, &p2, &grads);
             let mut fast = Scratch::new(window);
             let mut slow = reference::Scratch::new(window);
             let mut tracked = 0;
@@ -1079,7 +1068,7 @@ mod tests {
             let p1 = pyramid(&f1, 0.5, nlev, 4);
             let p2 = pyramid(&f2, 0.5, p1.len(), 4);
             let grads: Vec<(Image, Image)> = p1.iter().map(gradient).collect();
-            let levels = levels_of(&p1, &p2, &grads);
+            let levels = Level::all(&p1, &p2, &grads);
             let (fw, fh) = (w as f32, h as f32);
             let pts = [
                 [fw / 2.0, fh / 2.0],
