@@ -242,7 +242,26 @@ impl Drop for Pool {
     }
 }
 
+/// The compute pool of one worker: as many threads as the machine has cores, the worker's own
+/// thread among them (index 0), so a job's kernels split their work between the thread that
+/// decoded the input (its caches hot) and the pool's other threads, with no hand-off to a
+/// sleeping thread and no wait on the caller's side (the model of OpenCV's `parallel_for_`).
+/// Each worker has a pool of its own, so a worker waiting on its stolen half never picks up
+/// another job's work. `None` (running on the global pool, as code outside a job does) when the
+/// pool cannot be built.
+fn worker_compute_pool() -> Option<rayon::ThreadPool> {
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .use_current_thread()
+        .thread_name(|i| format!("fovea-compute-{i}"))
+        .build()
+        .ok()
+}
+
 fn worker_loop(rx: &Receiver<Job>, stats: &PoolStats, memory: &MemoryBudget) {
+    // Kept for the worker's life; dropping it at exit stops its other threads.
+    let _compute = worker_compute_pool();
     while let Ok(job) = rx.recv() {
         stats.queued.fetch_sub(1, Ordering::Relaxed);
         let started = Instant::now();
