@@ -1,7 +1,9 @@
 //! The worker pool that runs CPU kernels off the async runtime.
 //!
 //! - A fixed number of OS threads (`workers`) take jobs from one queue that admits at most
-//!   `queue` jobs waiting beyond the running ones. [`Pool::submit`] never blocks: when the pool
+//!   `queue` jobs waiting beyond the running ones. Each worker computes on a rayon pool of its
+//!   own (as many threads as cores, the worker's thread one of them): a job's parallel kernels
+//!   start on the thread that decoded their input and never wait on another job's work. [`Pool::submit`] never blocks: when the pool
 //!   is full it answers [`SubmitError::QueueFull`] at once (the HTTP layer says 503 with
 //!   `Retry-After`).
 //! - Every job has a deadline. [`JobHandle::wait`] returns [`JobError::DeadlineExceeded`] when it
@@ -470,6 +472,39 @@ mod tests {
     }
 
     #[test]
+    fn a_job_computes_on_its_workers_own_pool_from_the_workers_thread() {
+        use rayon::prelude::*;
+        let pool = Pool::new(PoolConfig {
+            workers: 2,
+            queue: 4,
+        });
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let handles: Vec<_> = (0..4)
+            .map(|_| {
+                pool.submit(Duration::from_secs(5), |_| {
+                    let worker = std::thread::current().id();
+                    // The parallel work runs on this pool: the worker's thread is index 0 and
+                    // takes part (a `join`'s first half runs on the caller's thread).
+                    let sum: u64 = (0..100_000u64).into_par_iter().map(|v| v % 7).sum();
+                    let (first, _) = rayon::join(|| std::thread::current().id(), || ());
+                    (
+                        rayon::current_thread_index(),
+                        rayon::current_num_threads(),
+                        first == worker,
+                        sum,
+                    )
+                })
+                .unwrap()
+            })
+            .collect();
+        let want: u64 = (0..100_000u64).map(|v| v % 7).sum();
+        for h in handles {
+            assert_eq!(rt().block_on(h.wait()), Ok((Some(0), cores, true, want)));
+        }
+        assert!(pool.shutdown(Duration::from_secs(1)));
+    }
+
+    #[test]
     fn panics_are_caught_and_the_worker_lives_on() {
         let pool = Pool::new(PoolConfig {
             workers: 1,
@@ -482,9 +517,20 @@ mod tests {
             rt().block_on(h.wait()),
             Err(JobError::Panicked("boom".into()))
         );
+        // A panic in the job's parallel work (on whichever thread of the pool) reaches it too.
+        let h = pool
+            .submit(Duration::from_secs(5), |_| -> u32 {
+                rayon::join(|| (), || panic!("in the pool"));
+                0
+            })
+            .unwrap();
+        assert_eq!(
+            rt().block_on(h.wait()),
+            Err(JobError::Panicked("in the pool".into()))
+        );
         let h = pool.submit(Duration::from_secs(5), |_| 1u32).unwrap();
         assert_eq!(rt().block_on(h.wait()), Ok(1));
-        assert_eq!(pool.stats().panicked.load(Ordering::Relaxed), 1);
+        assert_eq!(pool.stats().panicked.load(Ordering::Relaxed), 2);
     }
 
     #[test]
