@@ -26,7 +26,13 @@ fn components_are_identical_to_opencv() {
             let (cw, ch, want) = labels(&format!("segment/cc_{name}_cv2_{tag}.png"));
             assert_eq!((cw, ch), (w, h));
             let got = connected_components(&mask, w, h, conn, Stop::never()).unwrap();
-            let differ = got.labels.iter().zip(&want).filter(|(a, b)| a != b).count();
+            let differ = got
+                .labels
+                .to_u32()
+                .iter()
+                .zip(&want)
+                .filter(|(a, b)| a != b)
+                .count();
             let n = want.iter().copied().max().unwrap();
             println!(
                 "{name} {tag}-connectivity: {} components (OpenCV {n}), {differ} pixels differ",

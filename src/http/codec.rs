@@ -590,24 +590,59 @@ pub fn encode_bytes(
                 }
             };
             let samples: Vec<u8> = if encoding == Encoding::Png {
-                img.data()
-                    .iter()
-                    .map(|&v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
-                    .collect()
+                img.data().iter().map(|&v| to8(v)).collect()
             } else {
-                // The encoder takes 16-bit samples in native byte order.
-                img.data()
-                    .iter()
-                    .flat_map(|&v| to16(v, kind).to_ne_bytes())
-                    .collect()
+                samples16(img.data(), kind)
             };
             write_png(&samples, w, h, color)
         }
     }
 }
 
+/// `f32::round` (half away from zero), bit for bit (checked on every `f32`), without a call
+/// to libm: below 2^23 the truncation is the conversion to `i32` and back (the sign kept for
+/// -0), above it every float is an integer; `s - trunc(s)` is exact.
+#[inline(always)]
+fn round(s: f32) -> f32 {
+    let t = if s.abs() < 8388608.0 {
+        ((s as i32) as f32).copysign(s)
+    } else {
+        s
+    };
+    if (s - t).abs() >= 0.5 {
+        t + 1f32.copysign(s)
+    } else {
+        t
+    }
+}
+
+/// A `png` sample: clamped to [0, 1], scaled by 255, rounded.
+#[inline(always)]
+fn to8(v: f32) -> u8 {
+    round(v.clamp(0.0, 1.0) * 255.0) as u8
+}
+
+/// The `png16` samples of `data` ([`to16`]), in native byte order (what the encoder takes),
+/// converted by a loop for each kind.
+fn samples16(data: &[f32], kind: ImageKind) -> Vec<u8> {
+    #[inline(always)]
+    fn fill(out: &mut [u8], data: &[f32], f: impl Fn(f32) -> u16) {
+        for (o, &v) in out.chunks_exact_mut(2).zip(data) {
+            o.copy_from_slice(&f(v).to_ne_bytes());
+        }
+    }
+    let mut out = vec![0u8; data.len() * 2];
+    match kind {
+        ImageKind::Labels => fill(&mut out, data, |v| to16(v, ImageKind::Labels)),
+        ImageKind::Disparity => fill(&mut out, data, |v| to16(v, ImageKind::Disparity)),
+        _ => fill(&mut out, data, |v| to16(v, ImageKind::Unit)),
+    }
+    out
+}
+
 /// A `png16` sample: `[0, 1]` scaled by 65535, labels as themselves, disparity `d * 256` (0
 /// invalid), rounded and clamped to 16 bits.
+#[inline(always)]
 fn to16(v: f32, kind: ImageKind) -> u16 {
     let s = match kind {
         ImageKind::Labels => v,
@@ -620,7 +655,7 @@ fn to16(v: f32, kind: ImageKind) -> u16 {
     if s.is_nan() {
         0
     } else {
-        s.round().clamp(0.0, 65535.0) as u16
+        round(s).clamp(0.0, 65535.0) as u16
     }
 }
 
@@ -660,11 +695,7 @@ pub fn encode_pnm(
     if deep {
         out.extend(img.data().iter().flat_map(|&v| to16(v, kind).to_be_bytes()));
     } else {
-        out.extend(
-            img.data()
-                .iter()
-                .map(|&v| (v.clamp(0.0, 1.0) * 255.0).round() as u8),
-        );
+        out.extend(img.data().iter().map(|&v| to8(v)));
     }
     Ok(out)
 }
@@ -964,6 +995,81 @@ mod tests {
         );
         let e = decode_image("image", &ImageInput::default(), LIM).unwrap_err();
         assert_eq!(e.status.as_u16(), 422);
+    }
+
+    #[test]
+    fn fast_rounding_and_samples_equal_the_std_ones() {
+        // `round` is `f32::round` bit for bit (checked once on all 2^32 floats; here on a
+        // stride of them and the edges).
+        let edges = [
+            0.0f32,
+            -0.0,
+            0.5,
+            -0.5,
+            0.49999997,
+            -0.49999997,
+            1.5,
+            2.5,
+            -2.5,
+            8388607.5,
+            8388608.0,
+            -8388609.0,
+            1e30,
+            -1e30,
+            f32::MAX,
+            f32::MIN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::MIN_POSITIVE,
+            65535.5,
+            65534.5,
+            254.5,
+        ];
+        let strided = (0..u32::MAX / 4099).map(|k| f32::from_bits(k * 4099));
+        let values: Vec<f32> = edges.into_iter().chain(strided).collect();
+        for &v in &values {
+            if !v.is_nan() {
+                assert_eq!(round(v).to_bits(), v.round().to_bits(), "{v:e}");
+            }
+        }
+        let old16 = |v: f32, kind: ImageKind| {
+            let s = match kind {
+                ImageKind::Labels => v,
+                ImageKind::Disparity if v.is_nan() || v <= 0.0 => 0.0,
+                ImageKind::Disparity => v * 256.0,
+                _ => v.clamp(0.0, 1.0) * 65535.0,
+            };
+            if s.is_nan() {
+                0
+            } else {
+                s.round().clamp(0.0, 65535.0) as u16
+            }
+        };
+        let mut values = values;
+        values.extend([
+            f32::NAN,
+            3.0,
+            65535.0,
+            65536.0,
+            70000.4,
+            0.25 / 65535.0,
+            1.0 / 512.0,
+        ]);
+        for kind in [
+            ImageKind::Labels,
+            ImageKind::Disparity,
+            ImageKind::Unit,
+            ImageKind::Field,
+        ] {
+            let want: Vec<u8> = values
+                .iter()
+                .flat_map(|&v| old16(v, kind).to_ne_bytes())
+                .collect();
+            assert_eq!(samples16(&values, kind), want, "{kind:?}");
+        }
+        for &v in &values {
+            assert_eq!(to8(v), (v.clamp(0.0, 1.0) * 255.0).round() as u8, "{v:e}");
+        }
     }
 
     #[test]

@@ -178,7 +178,7 @@ async fn flood_fill_and_components_answer_the_kernels() {
         .map(|p| u8::from((p[0] + p[1] + p[2]) / 3.0 > 0.5))
         .collect();
     let want = connected_components(&mask, 64, 48, Connectivity::Eight, Stop::never()).unwrap();
-    assert_eq!(labels_of(&v["labels"]), want.labels);
+    assert_eq!(labels_of(&v["labels"]), want.labels.to_u32());
     assert_eq!(v["count"], want.count);
     assert_eq!(v["components"].as_array().unwrap().len(), want.count);
     assert_eq!(v["components"][0]["area"], want.stats[0].area);

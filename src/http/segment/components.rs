@@ -10,9 +10,10 @@ use crate::http::examples;
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::http::segment::{connectivity, label_image};
+use crate::kernels::Image;
 use crate::kernels::image8::AnyImage;
 use crate::kernels::range::Range;
-use crate::kernels::segment::components::{connected_components_above, threshold_level8};
+use crate::kernels::segment::components::{Labels, connected_components_above, threshold_level8};
 use crate::kernels::segment::{
     Connectivity, connected_components, threshold_mask, threshold_mask8,
 };
@@ -108,7 +109,10 @@ impl Operation for ComponentsOp {
             };
             connected_components(&mask, w, h, conn, stop)
         })?;
-        let labels = label_image(ctx, &cc.labels, w, h)?;
+        let labels = match &cc.labels {
+            Labels::U32(l) => label_image(ctx, l, w, h)?,
+            Labels::U16(l) => Image::from_vec(w, h, 1, l.iter().map(|&v| f32::from(v)).collect())?,
+        };
         let components = cc
             .stats
             .iter()

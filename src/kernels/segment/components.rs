@@ -65,12 +65,53 @@ pub struct Components {
     pub width: usize,
     /// Rows.
     pub height: usize,
-    /// 0 for background, `1..=count` for the components, row-major.
-    pub labels: Vec<u32>,
+    /// 0 for background, `1..=count` for the components, row-major: 16-bit when `count`
+    /// fits (65535 or fewer), else 32-bit.
+    pub labels: Labels,
     /// Number of components (the background not counted).
     pub count: usize,
     /// Statistics of components `1..=count` (`stats[k - 1]` is label `k`).
     pub stats: Vec<ComponentStats>,
+}
+
+/// A label image, 16-bit when its largest label fits, else 32-bit.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Labels {
+    /// Labels up to 65535.
+    U16(Vec<u16>),
+    /// Any labels.
+    U32(Vec<u32>),
+}
+
+impl Labels {
+    /// Pixels.
+    pub fn len(&self) -> usize {
+        match self {
+            Labels::U16(l) => l.len(),
+            Labels::U32(l) => l.len(),
+        }
+    }
+
+    /// Whether there are no pixels.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The label of pixel `i`.
+    pub fn get(&self, i: usize) -> u32 {
+        match self {
+            Labels::U16(l) => u32::from(l[i]),
+            Labels::U32(l) => l[i],
+        }
+    }
+
+    /// The labels as 32-bit values.
+    pub fn to_u32(&self) -> Vec<u32> {
+        match self {
+            Labels::U16(l) => l.iter().map(|&v| u32::from(v)).collect(),
+            Labels::U32(l) => l.clone(),
+        }
+    }
 }
 
 /// A horizontal run of foreground pixels `[x0, x1)` on row `y`.
@@ -155,7 +196,7 @@ pub(crate) fn components_on(
         return Ok(Components {
             width,
             height,
-            labels: Vec::new(),
+            labels: Labels::U16(Vec::new()),
             count: 0,
             stats: Vec::new(),
         });
@@ -163,18 +204,21 @@ pub(crate) fn components_on(
     if width >= u32::MAX as usize || height >= u32::MAX as usize {
         return Err(KernelError::invalid("image", "is too large"));
     }
-    // 1. Runs of each row, bands of rows in parallel.
+    // 1. Runs of each row and the unions of the runs touching across the rows of each band,
+    //    bands of rows in parallel (band-local run indices; `union` makes every set's root its
+    //    smallest run, so the local sets and roots do not depend on the split).
+    let slack = u32::from(connectivity == Connectivity::Eight);
     let band = height
         .div_ceil(rayon::current_num_threads().max(1) * 4)
         .max(1);
-    let bands: Vec<(Vec<usize>, Vec<Run>)> = mask
+    let bands: Vec<BandRuns> = mask
         .par_chunks(width * band)
         .enumerate()
         .map(|(b, rows)| {
-            tier.run(
+            let (mut starts, runs) = tier.run(
                 #[inline(always)]
                 || {
-                    let mut starts = Vec::with_capacity(rows.len() / width);
+                    let mut starts = Vec::with_capacity(rows.len() / width + 1);
                     let mut runs = Vec::new();
                     for (k, row) in rows.chunks_exact(width).enumerate() {
                         starts.push(runs.len());
@@ -182,70 +226,75 @@ pub(crate) fn components_on(
                     }
                     (starts, runs)
                 },
-            )
+            );
+            if runs.len() >= u32::MAX as usize {
+                return Err(KernelError::invalid("image", "has too many runs"));
+            }
+            let n = starts.len();
+            starts.push(runs.len());
+            let mut parent: Vec<u32> = (0..runs.len() as u32).collect();
+            union_rows(&mut parent, 0, &runs, &starts, 1..n, slack, stop)?;
+            // Each run to its local root: parents only point to smaller runs.
+            for i in 0..parent.len() {
+                let p = parent[i] as usize;
+                parent[i] = parent[p];
+            }
+            starts.pop();
+            Ok(BandRuns {
+                starts,
+                runs,
+                parent,
+            })
         })
-        .collect();
+        .collect::<Result<_, _>>()?;
     stop.check()?;
     let mut row_start = Vec::with_capacity(height + 1);
+    let mut offsets = Vec::with_capacity(bands.len());
     let mut total = 0;
-    for (starts, r) in &bands {
-        row_start.extend(starts.iter().map(|s| s + total));
-        total += r.len();
+    for b in &bands {
+        offsets.push(total);
+        row_start.extend(b.starts.iter().map(|s| s + total));
+        total += b.runs.len();
     }
     row_start.push(total);
-    // The bands' runs copied into one vector, band by band in parallel.
+    if total >= u32::MAX as usize {
+        return Err(KernelError::invalid("image", "has too many runs"));
+    }
+    // The bands' runs and parents (made global) copied into one vector each, band by band in
+    // parallel.
     let mut all = Fresh::<Run>::new(total);
+    let mut all_parent = Fresh::<u32>::new(total);
     {
         let mut parts = Vec::with_capacity(bands.len());
-        let mut rest = all.slots();
-        for (_, r) in &bands {
-            let (part, tail) = rest.split_at_mut(r.len());
-            parts.push(part);
-            rest = tail;
+        let (mut rest, mut rest_p) = (all.slots(), all_parent.slots());
+        for b in &bands {
+            let (part, tail) = rest.split_at_mut(b.runs.len());
+            let (part_p, tail_p) = rest_p.split_at_mut(b.runs.len());
+            parts.push((part, part_p));
+            (rest, rest_p) = (tail, tail_p);
         }
         parts
             .into_par_iter()
             .zip(&bands)
-            .for_each(|(part, (_, r))| {
-                for (o, &run) in part.iter_mut().zip(r) {
+            .zip(&offsets)
+            .for_each(|(((part, part_p), b), &off)| {
+                for (o, &run) in part.iter_mut().zip(&b.runs) {
                     o.write(run);
+                }
+                let off = off as u32;
+                for (o, &p) in part_p.iter_mut().zip(&b.parent) {
+                    o.write(p + off);
                 }
             });
     }
     drop(bands);
-    // SAFETY: the parts cover `all` (their lengths sum to `total`) and each was written whole.
-    let runs = unsafe { all.assume_init() };
-    if runs.len() >= u32::MAX as usize {
-        return Err(KernelError::invalid("image", "has too many runs"));
-    }
-    // 2. Union of runs touching across rows, the two halves of the rows in parallel and then
-    //    the seam between them. Every set's root is its smallest run (see `union`), whatever
-    //    the order of the unions, so the split does not change the sets or their roots.
-    let slack = u32::from(connectivity == Connectivity::Eight);
-    let mut parent: Vec<u32> = (0..runs.len() as u32).collect();
-    let mid = height / 2;
-    {
-        let (top, bottom) = parent.split_at_mut(row_start[mid]);
-        let (runs, row_start) = (&runs, &row_start);
-        let (a, b) = rayon::join(
-            || union_rows(top, 0, runs, row_start, 1..mid, slack, stop),
-            || {
-                union_rows(
-                    bottom,
-                    row_start[mid],
-                    runs,
-                    row_start,
-                    mid + 1..height,
-                    slack,
-                    stop,
-                )
-            },
-        );
-        a?;
-        b?;
-    }
-    if mid > 0 {
-        union_rows(&mut parent, 0, &runs, &row_start, mid..mid + 1, slack, stop)?;
+    // SAFETY: the parts cover `all` and `all_parent` (their lengths sum to `total`) and each
+    // was written whole.
+    let (runs, mut parent) = unsafe { (all.assume_init(), all_parent.assume_init()) };
+    // 2. The unions across the seams between bands (the first row of each band with the last
+    //    of the one before). Every set's root is still its smallest run.
+    for y in (band..height).step_by(band) {
+        union_rows(&mut parent, 0, &runs, &row_start, y..y + 1, slack, stop)?;
     }
     // 3. Each run's root: parents only point to smaller runs, so one forward pass resolves all.
     let mut root_of = parent;
@@ -253,100 +302,118 @@ pub(crate) fn components_on(
         let p = root_of[i] as usize;
         root_of[i] = root_of[p];
     }
-    // 4. Number the sets in the order of their first run (4) or first 2 x 2 block (8).
+    // 4. Number the sets in the order of their first run (4) or first 2 x 2 block (8), chunks
+    //    of block rows in parallel: a set is first met in the block row of its top row, which
+    //    holds its root, so each chunk numbers the sets whose roots it holds (its own range of
+    //    runs), from 1, and then adds the count of the chunks before it.
+    let block_rows = height.div_ceil(2);
+    let per = block_rows
+        .div_ceil(rayon::current_num_threads().max(1) * 4)
+        .max(1);
     let mut label_of_root = vec![0u32; runs.len()];
-    let mut count = 0u32;
-    let mut visit = |i: usize| {
-        let r = root_of[i] as usize;
-        if label_of_root[r] == 0 {
-            count += 1;
-            label_of_root[r] = count;
+    let counts: Vec<u32> = {
+        let mut parts = Vec::new();
+        let mut rest = label_of_root.as_mut_slice();
+        for k0 in (0..block_rows).step_by(per) {
+            let (y0, y1) = (2 * k0, (2 * (k0 + per)).min(height));
+            let (part, tail) = rest.split_at_mut(row_start[y1] - row_start[y0]);
+            parts.push((y0, y1, part));
+            rest = tail;
         }
-    };
-    match connectivity {
-        Connectivity::Four => (0..runs.len()).for_each(&mut visit),
-        Connectivity::Eight => {
-            // Block row k holds pixel rows 2k and 2k + 1; their runs, merged by x0 / 2, come
-            // in block order (runs starting in one block are 8-connected: one set).
-            for y in (0..height).step_by(2) {
-                let (mut i, ie) = (row_start[y], row_start[y + 1]);
-                let (mut j, je) = if y + 1 < height {
-                    (row_start[y + 1], row_start[y + 2])
-                } else {
-                    (ie, ie)
+        let (runs, row_start, root_of) = (&runs, &row_start, &root_of);
+        parts
+            .into_par_iter()
+            .map(|(y0, y1, part)| {
+                let lo = row_start[y0];
+                let mut count = 0u32;
+                let mut visit = |i: usize| {
+                    let r = root_of[i] as usize;
+                    if r >= lo && part[r - lo] == 0 {
+                        count += 1;
+                        part[r - lo] = count;
+                    }
                 };
-                while i < ie || j < je {
-                    if j == je || (i < ie && runs[i].x0 >> 1 <= runs[j].x0 >> 1) {
-                        visit(i);
-                        i += 1;
-                    } else {
-                        visit(j);
-                        j += 1;
+                match connectivity {
+                    Connectivity::Four => (lo..row_start[y1]).for_each(&mut visit),
+                    Connectivity::Eight => {
+                        // Block row k holds pixel rows 2k and 2k + 1; their runs, merged by
+                        // x0 / 2, come in block order (runs starting in one block are
+                        // 8-connected: one set).
+                        for y in (y0..y1).step_by(2) {
+                            let (mut i, ie) = (row_start[y], row_start[y + 1]);
+                            let (mut j, je) = if y + 1 < height {
+                                (row_start[y + 1], row_start[y + 2])
+                            } else {
+                                (ie, ie)
+                            };
+                            while i < ie || j < je {
+                                if j == je || (i < ie && runs[i].x0 >> 1 <= runs[j].x0 >> 1) {
+                                    visit(i);
+                                    i += 1;
+                                } else {
+                                    visit(j);
+                                    j += 1;
+                                }
+                            }
+                        }
                     }
                 }
+                count
+            })
+            .collect()
+    };
+    let mut count = 0u32;
+    let mut firsts = Vec::with_capacity(counts.len());
+    for c in &counts {
+        firsts.push(count);
+        count += c;
+    }
+    {
+        let mut parts = Vec::new();
+        let mut rest = label_of_root.as_mut_slice();
+        for (c, k0) in (0..block_rows).step_by(per).enumerate() {
+            let (y0, y1) = (2 * k0, (2 * (k0 + per)).min(height));
+            let (part, tail) = rest.split_at_mut(row_start[y1] - row_start[y0]);
+            if firsts[c] > 0 {
+                parts.push((firsts[c], part));
             }
+            rest = tail;
         }
+        parts.into_par_iter().for_each(|(first, part)| {
+            for l in part {
+                *l += first * u32::from(*l != 0);
+            }
+        });
     }
     stop.check()?;
-    let label = |i: usize| label_of_root[root_of[i] as usize];
-    // 5. Paint, bands of rows in parallel, every pixel written once.
-    let mut labels = Fresh::<u32>::new(width * height);
-    labels
-        .par_chunks_mut(width)
-        .enumerate()
-        .for_each(|(y, row)| {
-            let mut x = 0;
-            let first = row_start[y];
-            for (k, r) in runs[first..row_start[y + 1]].iter().enumerate() {
-                let i = first + k;
-                let (x0, x1) = (r.x0 as usize, r.x1 as usize);
-                row[x..x0].fill(MaybeUninit::new(0));
-                row[x0..x1].fill(MaybeUninit::new(label(i)));
-                x = x1;
-            }
-            row[x..].fill(MaybeUninit::new(0));
-        });
-    // SAFETY: every row was written whole above (the gaps between runs, the runs, the tail).
-    let labels = unsafe { labels.assume_init() };
-    // 6. Statistics from the runs, the two halves of the runs in parallel and then merged. The
-    //    sums are exact (integers and halves far below 2^53), so their order does not matter.
+    // 5. Paint and statistics, chunks of rows in parallel, every pixel written once; the
+    //    labels are 16-bit when the count fits.
     let count = count as usize;
-    let gather = |range: std::ops::Range<usize>| {
-        let mut acc = vec![(0u64, u32::MAX, u32::MAX, 0u32, 0u32, 0f64, 0f64); count];
-        for i in range {
-            let r = runs[i];
-            let a = &mut acc[label(i) as usize - 1];
-            let n = r.x1 - r.x0;
-            a.0 += u64::from(n);
-            a.1 = a.1.min(r.x0);
-            a.2 = a.2.min(r.y);
-            a.3 = a.3.max(r.x1 - 1);
-            a.4 = a.4.max(r.y);
-            a.5 += (f64::from(r.x0) + f64::from(r.x1 - 1)) * f64::from(n) / 2.0;
-            a.6 += f64::from(r.y) * f64::from(n);
-        }
-        acc
+    let label = |i: usize| label_of_root[root_of[i] as usize];
+    let paint = Paint {
+        width,
+        height,
+        runs: &runs,
+        row_start: &row_start,
+        count,
+        tier,
     };
-    let half = runs.len() / 2;
-    let (mut acc, other) = rayon::join(|| gather(0..half), || gather(half..runs.len()));
-    for (a, b) in acc.iter_mut().zip(other) {
-        a.0 += b.0;
-        a.1 = a.1.min(b.1);
-        a.2 = a.2.min(b.2);
-        a.3 = a.3.max(b.3);
-        a.4 = a.4.max(b.4);
-        a.5 += b.5;
-        a.6 += b.6;
-    }
+    let (labels, acc) = if count <= usize::from(u16::MAX) {
+        let (l, a) = paint.run(|i| label(i) as u16);
+        (Labels::U16(l), a)
+    } else {
+        let (l, a) = paint.run(label);
+        (Labels::U32(l), a)
+    };
     let stats = acc
         .into_iter()
-        .map(|(area, l, t, r, b, sx, sy)| ComponentStats {
-            area,
-            left: l as usize,
-            top: t as usize,
-            width: (r - l + 1) as usize,
-            height: (b - t + 1) as usize,
-            centroid: [sx / area as f64, sy / area as f64],
+        .map(|a| ComponentStats {
+            area: a.area,
+            left: a.left as usize,
+            top: a.top as usize,
+            width: (a.right - a.left + 1) as usize,
+            height: (a.bottom - a.top + 1) as usize,
+            centroid: [a.sx / a.area as f64, a.sy / a.area as f64],
         })
         .collect();
     Ok(Components {
@@ -356,6 +423,170 @@ pub(crate) fn components_on(
         count,
         stats,
     })
+}
+
+/// One band's runs (band-local indices), the index of each row's first run, and each run's
+/// root among the band's runs.
+struct BandRuns {
+    starts: Vec<usize>,
+    runs: Vec<Run>,
+    parent: Vec<u32>,
+}
+
+/// Area, bounding box and centroid sums of one component (see [`ComponentStats`]).
+#[derive(Debug, Clone, Copy)]
+struct Acc {
+    area: u64,
+    left: u32,
+    top: u32,
+    right: u32,
+    bottom: u32,
+    sx: f64,
+    sy: f64,
+}
+
+impl Acc {
+    const EMPTY: Acc = Acc {
+        area: 0,
+        left: u32::MAX,
+        top: u32::MAX,
+        right: 0,
+        bottom: 0,
+        sx: 0.0,
+        sy: 0.0,
+    };
+
+    #[inline(always)]
+    fn add(&mut self, r: Run) {
+        let n = r.x1 - r.x0;
+        self.area += u64::from(n);
+        self.left = self.left.min(r.x0);
+        self.top = self.top.min(r.y);
+        self.right = self.right.max(r.x1 - 1);
+        self.bottom = self.bottom.max(r.y);
+        self.sx += (f64::from(r.x0) + f64::from(r.x1 - 1)) * f64::from(n) / 2.0;
+        self.sy += f64::from(r.y) * f64::from(n);
+    }
+
+    /// The sums are exact (integers and halves far below 2^53), so their order does not matter.
+    fn merge(&mut self, b: &Acc) {
+        self.area += b.area;
+        self.left = self.left.min(b.left);
+        self.top = self.top.min(b.top);
+        self.right = self.right.max(b.right);
+        self.bottom = self.bottom.max(b.bottom);
+        self.sx += b.sx;
+        self.sy += b.sy;
+    }
+}
+
+/// The paint and statistics pass of [`components_on`].
+struct Paint<'a> {
+    width: usize,
+    height: usize,
+    runs: &'a [Run],
+    row_start: &'a [usize],
+    count: usize,
+    tier: cpu::Isa,
+}
+
+impl Paint<'_> {
+    /// The label image (`label(i)` on the pixels of run `i`, 0 elsewhere) and the sums of each
+    /// label `1..=count`, chunks of rows of about equal work (pixels / 16 + runs) in parallel,
+    /// one chunk a thread.
+    fn run<T: Copy + Default + Into<u32> + Send + Sync>(
+        &self,
+        label: impl Fn(usize) -> T + Sync,
+    ) -> (Vec<T>, Vec<Acc>) {
+        let (w, h, rs) = (self.width, self.height, self.row_start);
+        let cost = |y: usize| y * w / 16 + rs[y];
+        let parts = rayon::current_num_threads().clamp(1, h);
+        let mut bounds = vec![0];
+        let mut y = 0;
+        for k in 1..parts {
+            let goal = cost(h) * k / parts;
+            while y < h && cost(y) < goal {
+                y += 1;
+            }
+            if y > *bounds.last().unwrap() && y < h {
+                bounds.push(y);
+            }
+        }
+        bounds.push(h);
+        let mut labels = Fresh::<T>::new(w * h);
+        let mut chunks = Vec::with_capacity(bounds.len());
+        let mut rest = labels.slots();
+        for b in bounds.windows(2) {
+            let (part, tail) = rest.split_at_mut((b[1] - b[0]) * w);
+            chunks.push((b[0], part));
+            rest = tail;
+        }
+        let tier = self.tier;
+        let accs: Vec<Vec<Acc>> = chunks
+            .into_par_iter()
+            .map(|(y0, part)| {
+                let mut acc = vec![Acc::EMPTY; self.count];
+                tier.run(
+                    #[inline(always)]
+                    || {
+                        for (k, row) in part.chunks_exact_mut(w).enumerate() {
+                            let y = y0 + k;
+                            let (first, end) = (rs[y], rs[y + 1]);
+                            paint_row(row, &self.runs[first..end], |k| {
+                                let l = label(first + k);
+                                acc[l.into() as usize - 1].add(self.runs[first + k]);
+                                l
+                            });
+                        }
+                    },
+                );
+                acc
+            })
+            .collect();
+        // SAFETY: the chunks cover the image and `paint_row` writes every pixel of its row.
+        let labels = unsafe { labels.assume_init() };
+        let mut accs = accs.into_iter();
+        let mut acc = accs.next().unwrap_or_default();
+        for other in accs {
+            for (a, b) in acc.iter_mut().zip(&other) {
+                a.merge(b);
+            }
+        }
+        (labels, acc)
+    }
+}
+
+/// Writes `row` whole: `label(k)` on the pixels of `runs[k]` (in order, disjoint), 0
+/// elsewhere. Spans are written 16 pixels a store, which may run past a span's end into the
+/// next span (then written over by it, in order), never past the row.
+#[inline(always)]
+fn paint_row<T: Copy + Default>(
+    row: &mut [MaybeUninit<T>],
+    runs: &[Run],
+    mut label: impl FnMut(usize) -> T,
+) {
+    const L: usize = 16;
+    let n = row.len();
+    let mut fill = |a: usize, b: usize, v: T| {
+        let mut x = a;
+        while x < b {
+            if x + L <= n {
+                row[x..x + L].copy_from_slice(&[MaybeUninit::new(v); L]);
+                x += L;
+            } else {
+                row[x] = MaybeUninit::new(v);
+                x += 1;
+            }
+        }
+    };
+    let mut x = 0;
+    for (k, r) in runs.iter().enumerate() {
+        let (x0, x1) = (r.x0 as usize, r.x1 as usize);
+        fill(x, x0, T::default());
+        fill(x0, x1, label(k));
+        x = x1;
+    }
+    fill(x, n, T::default());
 }
 
 /// Appends the foreground runs of `row` (row `y`; foreground: bytes `>= first`) to `out`. The bytes are read 64 at a time

@@ -262,7 +262,7 @@ fn components_match_the_reference_and_their_stats() {
         for conn in [Connectivity::Four, Connectivity::Eight] {
             let c = connected_components(&mask, w, h, conn, Stop::never()).unwrap();
             let r = connected_components_reference(&mask, w, h, conn);
-            assert_eq!(c.labels, r, "{w}x{h} {conn:?}");
+            assert_eq!(c.labels.to_u32(), r, "{w}x{h} {conn:?}");
             assert_eq!(c.count as u32, r.iter().copied().max().unwrap_or(0));
             for (k, s) in c.stats.iter().enumerate() {
                 let px: Vec<(usize, usize)> = (0..w * h)
@@ -281,7 +281,7 @@ fn components_match_the_reference_and_their_stats() {
         }
     }
     let empty = connected_components(&[0; 12], 4, 3, Connectivity::Eight, Stop::never()).unwrap();
-    assert_eq!((empty.count, empty.labels), (0, vec![0; 12]));
+    assert_eq!((empty.count, empty.labels.to_u32()), (0, vec![0; 12]));
     assert!(connected_components(&[0; 11], 4, 3, Connectivity::Eight, Stop::never()).is_err());
 }
 
@@ -322,7 +322,7 @@ fn components_above_a_level_equal_those_of_the_thresholded_mask_on_every_tier() 
                 let want = connected_components_reference(&mask, w, h, conn);
                 let c =
                     connected_components_above(&bytes, w, h, level, conn, Stop::never()).unwrap();
-                assert_eq!(c.labels, want, "{w}x{h} {t} {conn:?}");
+                assert_eq!(c.labels.to_u32(), want, "{w}x{h} {t} {conn:?}");
                 assert_eq!(
                     c,
                     connected_components(&mask, w, h, conn, Stop::never()).unwrap()
@@ -333,6 +333,99 @@ fn components_above_a_level_equal_those_of_the_thresholded_mask_on_every_tier() 
                 }
             }
         }
+    }
+}
+
+/// The stats of `c` against those of the reference labels `r` (area, box, centroid).
+fn check_stats(c: &Components, r: &[u32], w: usize) {
+    let n = c.count;
+    let mut area = vec![0usize; n];
+    let mut bbox = vec![(usize::MAX, usize::MAX, 0usize, 0usize); n];
+    let mut sum = vec![(0f64, 0f64); n];
+    for (i, &l) in r.iter().enumerate() {
+        if l == 0 {
+            continue;
+        }
+        let (x, y, k) = (i % w, i / w, l as usize - 1);
+        area[k] += 1;
+        let b = &mut bbox[k];
+        *b = (b.0.min(x), b.1.min(y), b.2.max(x), b.3.max(y));
+        sum[k].0 += x as f64;
+        sum[k].1 += y as f64;
+    }
+    for (k, s) in c.stats.iter().enumerate() {
+        let b = bbox[k];
+        assert_eq!(s.area as usize, area[k], "component {k}");
+        assert_eq!(
+            (s.left, s.top, s.width, s.height),
+            (b.0, b.1, b.2 - b.0 + 1, b.3 - b.1 + 1)
+        );
+        assert!((s.centroid[0] - sum[k].0 / area[k] as f64).abs() < 1e-9);
+        assert!((s.centroid[1] - sum[k].1 / area[k] as f64).abs() < 1e-9);
+    }
+}
+
+#[test]
+fn components_of_larger_masks_match_the_reference_on_every_tier() {
+    use super::components::{Labels, components_on};
+    use crate::kernels::cpu::available;
+    // Many bands of rows and seams between them (odd heights: a short last band, a last
+    // block row of one pixel row), random dots and blobs (sets crossing many bands).
+    for (w, h, d, seed) in [(300, 701, 45, 31), (257, 390, 60, 32), (2, 999, 50, 33)] {
+        let dots = random_mask(w, h, d, seed);
+        let blobs: Vec<u8> = (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f32, (i / w) as f32);
+                u8::from((x * 0.13).sin() * (y * 0.07).cos() + 0.3 * f32::from(dots[i]) > 0.2)
+            })
+            .collect();
+        for mask in [dots, blobs] {
+            for conn in [Connectivity::Four, Connectivity::Eight] {
+                let r = connected_components_reference(&mask, w, h, conn);
+                let c = connected_components(&mask, w, h, conn, Stop::never()).unwrap();
+                assert!(matches!(c.labels, Labels::U16(_)));
+                assert_eq!(c.labels.to_u32(), r, "{w}x{h} {conn:?}");
+                assert_eq!(c.count as u32, r.iter().copied().max().unwrap_or(0));
+                check_stats(&c, &r, w);
+                for tier in available() {
+                    let d = components_on(&mask, w, h, 1, conn, Stop::never(), tier).unwrap();
+                    assert_eq!(d, c, "{w}x{h} {conn:?} {tier:?}");
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn components_are_16_bit_up_to_65535_and_32_bit_above() {
+    use super::components::Labels;
+    // Isolated pixels at even (x, y): one component each, with 4 or 8 neighbours.
+    let (w, h) = (513, 521);
+    let spots: Vec<usize> = (0..w * h)
+        .filter(|&i| (i % w) % 2 == 0 && (i / w) % 2 == 0)
+        .collect();
+    assert!(spots.len() > 65536);
+    for n in [65535, 65536, spots.len()] {
+        let mut mask = vec![0u8; w * h];
+        for &i in &spots[..n] {
+            mask[i] = 1;
+        }
+        for conn in [Connectivity::Four, Connectivity::Eight] {
+            let c = connected_components(&mask, w, h, conn, Stop::never()).unwrap();
+            assert_eq!(c.count, n);
+            assert_eq!(matches!(c.labels, Labels::U16(_)), n <= 65535);
+            let r = connected_components_reference(&mask, w, h, conn);
+            assert_eq!(c.labels.to_u32(), r, "{n} {conn:?}");
+            check_stats(&c, &r, w);
+        }
+    }
+    // A pixel, alone or not.
+    for v in [0u8, 1] {
+        let c = connected_components(&[v], 1, 1, Connectivity::Eight, Stop::never()).unwrap();
+        assert_eq!(
+            (c.count, c.labels),
+            (usize::from(v), Labels::U16(vec![u16::from(v)]))
+        );
     }
 }
 
@@ -365,9 +458,9 @@ fn eight_connectivity_numbers_by_first_block() {
         1, 0, 0, 0,
     ];
     let c8 = connected_components(&mask, 4, 2, Connectivity::Eight, Stop::never()).unwrap();
-    assert_eq!(c8.labels, [0, 0, 0, 2, 1, 0, 0, 0]);
+    assert_eq!(c8.labels.to_u32(), [0, 0, 0, 2, 1, 0, 0, 0]);
     let c4 = connected_components(&mask, 4, 2, Connectivity::Four, Stop::never()).unwrap();
-    assert_eq!(c4.labels, [0, 0, 0, 1, 2, 0, 0, 0]);
+    assert_eq!(c4.labels.to_u32(), [0, 0, 0, 1, 2, 0, 0, 0]);
 }
 
 #[test]
