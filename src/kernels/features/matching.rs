@@ -4,7 +4,9 @@
 //! For each descriptor of `a` the nearest and second-nearest of `b` are found exhaustively; the
 //! pair is kept when `d1 < ratio d2` (ratio 1 disables the test; a unique nearest passes) and
 //! `d1 <= max_distance`, and with `cross_check` only when the descriptor of `a` is also the
-//! nearest of that of `b` (ties: the lowest index). Rows run in parallel.
+//! nearest of that of `b` (ties: the lowest index). Rows run in parallel; the cross-check
+//! searches `a` only for the descriptors of `b` named by a match that passes the other tests
+//! (the same answer as searching for every one, at a fraction of the cost).
 
 use rayon::prelude::*;
 
@@ -212,22 +214,34 @@ fn match_descriptors_by(
         return Vec::new();
     }
     let forward = nearest_all(a, b, scan);
+    let passes = |&(_, d1, d2): &(usize, u32, u32)| {
+        let ratio_ok = d2 == u32::MAX || (d1 as f32) < params.ratio * d2 as f32;
+        ratio_ok && d1 <= params.max_distance
+    };
+    // The cross-check needs the nearest of `a` only for the descriptors of `b` that some
+    // passing forward match names (`backward[j]`, `usize::MAX` for the others).
     let backward: Option<Vec<usize>> = params.cross_check.then(|| {
-        nearest_all(b, a, scan)
-            .into_iter()
-            .map(|(j, _, _)| j)
-            .collect()
+        let mut named = vec![false; b.len()];
+        for f in forward.iter().filter(|f| passes(f)) {
+            named[f.0] = true;
+        }
+        let js: Vec<usize> = (0..b.len()).filter(|&j| named[j]).collect();
+        let queries: Vec<Descriptor> = js.iter().map(|&j| b[j]).collect();
+        let mut backward = vec![usize::MAX; b.len()];
+        for (&j, (i, _, _)) in js.iter().zip(nearest_all(&queries, a, scan)) {
+            backward[j] = i;
+        }
+        backward
     });
     forward
         .iter()
         .enumerate()
-        .filter_map(|(i, &(j, d1, d2))| {
-            let ratio_ok = d2 == u32::MAX || (d1 as f32) < params.ratio * d2 as f32;
-            let mutual = backward.as_ref().is_none_or(|bw| bw[j] == i);
-            (ratio_ok && mutual && d1 <= params.max_distance).then_some(DescriptorMatch {
+        .filter_map(|(i, f)| {
+            let mutual = backward.as_ref().is_none_or(|bw| bw[f.0] == i);
+            (passes(f) && mutual).then_some(DescriptorMatch {
                 a: i,
-                b: j,
-                distance: d1,
+                b: f.0,
+                distance: f.1,
             })
         })
         .collect()

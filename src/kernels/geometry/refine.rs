@@ -25,6 +25,7 @@ use rayon::prelude::*;
 use super::Point;
 use super::normalize::apply_homography as apply;
 use crate::kernels::Image;
+use crate::kernels::cpu::Isa;
 use crate::kernels::flow::pyramid::bilinear;
 
 /// Settings of [`refine_matches`].
@@ -66,6 +67,7 @@ fn inside(img: &Image, p: [f64; 2], margin: f64) -> bool {
 /// wider) and the 2x2 Gauss-Newton matrix of the shift; each iteration samples `b` once per
 /// patch pixel, normalises that patch the same way (which removes gain and bias exactly) and
 /// steps `t <- t - H^-1 sum grad T (B_hat - T_hat)`.
+#[inline(always)]
 pub fn refine_point(
     a: &Image,
     b: &Image,
@@ -154,6 +156,7 @@ pub fn refine_point(
 
 /// Makes `v` zero-mean and of unit norm in place; its norm before (after the mean is
 /// removed), `None` when it is flat.
+#[inline(always)]
 fn normalise(v: &mut [f64]) -> Option<f64> {
     let mean = v.iter().sum::<f64>() / v.len() as f64;
     let norm = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>().sqrt();
@@ -167,8 +170,21 @@ fn normalise(v: &mut [f64]) -> Option<f64> {
 }
 
 /// [`refine_point`] for every `points[i]` of `a`, in parallel: the refined position in `b` of
-/// each, `None` where dropped. `a` and `b` single-channel; `h` must be invertible.
+/// each, `None` where dropped. `a` and `b` single-channel; `h` must be invertible. Compiled for
+/// the widest [`Isa`] tier (the same answers bit for bit: no fused or reordered arithmetic, only
+/// `floor` as one instruction instead of a call).
 pub fn refine_matches(
+    a: &Image,
+    b: &Image,
+    h: &Matrix3<f64>,
+    points: &[Point],
+    params: &RefineParams,
+) -> Vec<Option<Point>> {
+    refine_matches_on(Isa::Avx512, a, b, h, points, params)
+}
+
+fn refine_matches_on(
+    isa: Isa,
     a: &Image,
     b: &Image,
     h: &Matrix3<f64>,
@@ -180,7 +196,12 @@ pub fn refine_matches(
     };
     points
         .par_iter()
-        .map(|&p| refine_point(a, b, h, &h_inv, p, params))
+        .map(|&p| {
+            isa.run(
+                #[inline(always)]
+                || refine_point(a, b, h, &h_inv, p, params),
+            )
+        })
         .collect()
 }
 
@@ -246,6 +267,29 @@ mod tests {
             (q[0] - 40.0).abs() < 1e-3 && (q[1] - 40.0).abs() < 1e-3,
             "{q:?}"
         );
+    }
+
+    #[test]
+    fn every_tier_refines_to_the_same_bits() {
+        let a = Image::from_fn(160, 120, 1, |x, y, _| texture(x as f64, y as f64));
+        let truth = Matrix3::new(0.95, 0.08, 6.0, -0.05, 1.02, 4.0, 1e-4, -5e-5, 1.0);
+        let b = warped(&truth.try_inverse().unwrap(), 170, 130, 0.8, 0.1);
+        let guess = Matrix3::new(1.0, 0.0, 1.2, 0.0, 1.0, -0.9, 0.0, 0.0, 1.0) * truth;
+        let points: Vec<Point> = (0..9)
+            .flat_map(|i| (0..7).map(move |j| [3.0 + 17.3 * i as f64, 2.0 + 16.9 * j as f64]))
+            .collect();
+        let p = RefineParams::default();
+        let want = refine_matches_on(Isa::Scalar, &a, &b, &guess, &points, &p);
+        assert!(want.iter().filter(|q| q.is_some()).count() >= 20);
+        for isa in crate::kernels::cpu::available() {
+            let got = refine_matches_on(isa, &a, &b, &guess, &points, &p);
+            let bits = |v: &[Option<Point>]| -> Vec<Option<[u64; 2]>> {
+                v.iter()
+                    .map(|q| q.map(|q| [q[0].to_bits(), q[1].to_bits()]))
+                    .collect()
+            };
+            assert_eq!(bits(&got), bits(&want), "{isa:?}");
+        }
     }
 
     #[test]
