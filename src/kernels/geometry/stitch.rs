@@ -12,7 +12,9 @@
 //!    weights fall to 0 at each image's edge and seams fade out); the panorama is
 //!    `sum w_i I_i / sum w_i` where some weight is positive, 0 elsewhere. The warps are not
 //!    materialised: each panorama row samples every image whose footprint it crosses into a
-//!    row of accumulators (rows in parallel), in the order of operations of
+//!    row of accumulators (rows in parallel; per row only the columns of the image's footprint
+//!    quadrilateral, and the reference image, an integer shift, without interpolation), in the
+//!    order of operations of
 //!    [`crate::kernels::warp::warp_perspective`] (so the `f32` panorama is exactly that of the
 //!    warped planes). [`stitch8`] does the same on bytes (the sums in levels), rounding the
 //!    panorama to the nearest level; its features are found on the bytes
@@ -21,10 +23,12 @@
 //!    homographies are as accurate as [`stitch`]'s, not equal to them.
 //!
 //! Registration uses the features of [`ImageMatchParams`] (ORB, 4000 per image by default), each
-//! image's found once and all images' in parallel. Fewer features are faster but not as
-//! accurate on wide-baseline pairs: on graf 1 -> 3 the mean transfer error of the corners and
-//! centre against the ground truth is 1.04 px with 4000, 1.7 with 1000 and 6.8-7.2 with 2000
-//! or 500 (RANSAC on fewer, less repeatable matches), so the default stays 4000.
+//! image's found once and all images' in parallel. Fewer features are faster but not reliably
+//! as accurate on wide-baseline pairs: on graf 1 -> 3 ([`stitch8`]) the mean transfer error of
+//! the corners and centre against the ground truth is 1.06 px with 4000, 1.16 with 3500, 1.22
+//! with 3000, 6.3 with 2500, 1.06 with 2000, 0.69 with 1500, 7.0 with 1000, 1.3 with 500 (RANSAC
+//! on fewer, less repeatable matches lands on a wrong model at some counts), so the default
+//! stays 4000.
 
 use std::borrow::Cow;
 use std::mem::MaybeUninit;
@@ -218,15 +222,16 @@ fn canvas(
 fn gray8(img: &Image8) -> Image {
     let c = img.channels();
     let k = c.min(3);
-    let data = img
-        .data()
-        .par_chunks(c * 4096)
-        .flat_map_iter(|rows| {
-            rows.chunks_exact(c).map(move |px| {
-                px[..k].iter().map(|&v| f32::from(v) / 255.0).sum::<f32>() / k as f32
-            })
-        })
-        .collect();
+    // `f32::from(v) / 255.0` of every byte, looked up instead of divided.
+    let unit: [f32; 256] = std::array::from_fn(|v| v as f32 / 255.0);
+    let mut data = vec![0f32; img.width() * img.height()];
+    data.par_chunks_mut(8192)
+        .zip(img.data().par_chunks(c * 8192))
+        .for_each(|(out, px)| {
+            for (o, px) in out.iter_mut().zip(px.chunks_exact(c)) {
+                *o = px[..k].iter().map(|&v| unit[usize::from(v)]).sum::<f32>() / k as f32;
+            }
+        });
     Image::from_vec(img.width(), img.height(), 1, data).expect("same dimensions")
 }
 
@@ -297,6 +302,17 @@ fn to_pano(to_ref: &[Matrix3<f64>], cv: Canvas) -> Vec<Matrix3<f64>> {
 /// A sample the blend reads: `f32` as is, a byte as its level `0..=255`.
 trait Texel: Copy + Send + Sync {
     fn value(self) -> f32;
+    /// The values of `data[idx[l]]` on the lanes of `mask`, 0 on the others (AVX-512).
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512 F and VL; every masked-in `idx[l]` indexes `data`, and
+    /// `data.len() >= 4`.
+    #[cfg(target_arch = "x86_64")]
+    unsafe fn gather8(
+        data: &[Self],
+        idx: std::arch::x86_64::__m256i,
+        mask: u8,
+    ) -> std::arch::x86_64::__m256;
 }
 
 impl Texel for f32 {
@@ -304,12 +320,52 @@ impl Texel for f32 {
     fn value(self) -> f32 {
         self
     }
+
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn gather8(
+        data: &[f32],
+        idx: std::arch::x86_64::__m256i,
+        mask: u8,
+    ) -> std::arch::x86_64::__m256 {
+        use std::arch::x86_64::*;
+        // SAFETY: the caller's contract (the CPU has the features, masked-in lanes index
+        // `data`).
+        unsafe { _mm256_mmask_i32gather_ps::<4>(_mm256_setzero_ps(), mask, idx, data.as_ptr()) }
+    }
 }
 
 impl Texel for u8 {
     #[inline(always)]
     fn value(self) -> f32 {
         f32::from(self)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn gather8(
+        data: &[u8],
+        idx: std::arch::x86_64::__m256i,
+        mask: u8,
+    ) -> std::arch::x86_64::__m256 {
+        use std::arch::x86_64::*;
+        // SAFETY: the caller's contract: the CPU has the features, and masked-in lanes read
+        // `data[start..start + 4]`, within `data`.
+        unsafe {
+            // Four bytes from `min(idx, len - 4)`, so no read passes the end; the wanted byte
+            // is then `idx - start` bytes in.
+            let last = _mm256_set1_epi32(data.len() as i32 - 4);
+            let start = _mm256_min_epi32(idx, last);
+            let shift = _mm256_slli_epi32::<3>(_mm256_sub_epi32(idx, start));
+            let word = _mm256_mmask_i32gather_epi32::<1>(
+                _mm256_setzero_si256(),
+                mask,
+                start,
+                data.as_ptr().cast(),
+            );
+            let byte = _mm256_and_si256(_mm256_srlv_epi32(word, shift), _mm256_set1_epi32(0xff));
+            _mm256_cvtepi32_ps(byte)
+        }
     }
 }
 
@@ -345,6 +401,84 @@ struct Layer<'a, T> {
     /// Panorama columns and rows `[x0, x1) x [y0, y1)` outside which the image adds nothing.
     cols: [usize; 2],
     rows: [usize; 2],
+    /// The corners of the grown source rectangle `[-1, w] x [-1, h]` in panorama pixels, in
+    /// order around it (`None` when it reaches the line at infinity): each row's columns are
+    /// cut to this convex quadrilateral ([`row_span`]).
+    quad: Option<[[f64; 2]; 4]>,
+    /// `(tx, ty)` when `map` is exactly the integer translation `(i, j) -> (i + tx, j + ty)`
+    /// (the reference image): every tap then falls on a pixel ([`accumulate_shifted`]).
+    shift: Option<(isize, isize)>,
+}
+
+/// The corners of `[-1, w] x [-1, h]` mapped by `to_ref` into panorama pixels, `None` when one
+/// maps onto or behind the line at infinity (then the whole rectangle is in front, so its image
+/// is the convex quadrilateral of these corners).
+fn quad(to_ref: &Matrix3<f64>, w: usize, h: usize, cv: Canvas) -> Option<[[f64; 2]; 4]> {
+    let (xm, ym) = (w as f64, h as f64);
+    let mut q = [[0.0; 2]; 4];
+    for (k, (x, y)) in [(-1.0, -1.0), (xm, -1.0), (xm, ym), (-1.0, ym)]
+        .into_iter()
+        .enumerate()
+    {
+        let m = to_ref;
+        let ww = m[(2, 0)] * x + m[(2, 1)] * y + m[(2, 2)];
+        if ww.is_nan() || ww <= 0.0 {
+            return None;
+        }
+        let px = (m[(0, 0)] * x + m[(0, 1)] * y + m[(0, 2)]) / ww - cv.ox;
+        let py = (m[(1, 0)] * x + m[(1, 1)] * y + m[(1, 2)]) / ww - cv.oy;
+        if !(px.is_finite() && py.is_finite()) {
+            return None;
+        }
+        q[k] = [px, py];
+    }
+    Some(q)
+}
+
+/// The columns of panorama row `y` within `cols` that the convex quadrilateral `q` can touch:
+/// its extent over the strip `[y - 1, y + 1]` (its vertices in the strip and its edges'
+/// crossings of the strip's lines), grown by 1 px on the left and 2 on the right. A pixel whose
+/// source position lies in the grown rectangle is within rounding error of `q`, so the margins
+/// keep every pixel that adds anything.
+fn row_span(q: &[[f64; 2]; 4], y: usize, cols: [usize; 2]) -> [usize; 2] {
+    let (lo, hi) = (y as f64 - 1.0, y as f64 + 1.0);
+    let (mut x0, mut x1) = (f64::INFINITY, f64::NEG_INFINITY);
+    for k in 0..4 {
+        let (p, r) = (q[k], q[(k + 1) % 4]);
+        if p[1] >= lo && p[1] <= hi {
+            (x0, x1) = (x0.min(p[0]), x1.max(p[0]));
+        }
+        for l in [lo, hi] {
+            if (p[1] - l) * (r[1] - l) < 0.0 {
+                let x = p[0] + (l - p[1]) / (r[1] - p[1]) * (r[0] - p[0]);
+                (x0, x1) = (x0.min(x), x1.max(x));
+            }
+        }
+    }
+    if !(x0 <= x1) {
+        return [0, 0];
+    }
+    let a = (x0.floor() - 1.0).max(cols[0] as f64);
+    let b = (x1.ceil() + 2.0).min(cols[1] as f64);
+    if a >= b {
+        [0, 0]
+    } else {
+        [a as usize, b as usize]
+    }
+}
+
+/// `(tx, ty)` when `m` is exactly `(i, j) -> (i + tx, j + ty)` with whole `tx`, `ty`.
+fn integer_shift(m: &Matrix3<f64>) -> Option<(isize, isize)> {
+    let exact = m[(0, 0)] == 1.0
+        && m[(1, 1)] == 1.0
+        && m[(2, 2)] == 1.0
+        && m[(0, 1)] == 0.0
+        && m[(1, 0)] == 0.0
+        && m[(2, 0)] == 0.0
+        && m[(2, 1)] == 0.0;
+    let whole = |v: f64| v.fract() == 0.0 && v.abs() < 1e9;
+    (exact && whole(m[(0, 2)]) && whole(m[(1, 2)]))
+        .then(|| (m[(0, 2)] as isize, m[(1, 2)] as isize))
 }
 
 /// The panorama rows and columns a `w x h` image mapped by `to_ref` can touch: the box of its
@@ -396,13 +530,16 @@ fn blend<T: Texel, O: Output>(
         .zip(to_ref)
         .map(|((&data, &(w, h)), m)| {
             let (cols, rows) = footprint(m, w, h, cv);
+            let map = source_map(m, &wp)?;
             Ok(Layer {
                 data,
                 w,
                 h,
-                map: source_map(m, &wp)?,
+                map,
                 cols,
                 rows,
+                quad: quad(m, w, h, cv),
+                shift: integer_shift(&map),
             })
         })
         .collect::<Result<Vec<_>, KernelError>>()?;
@@ -419,10 +556,10 @@ fn blend<T: Texel, O: Output>(
                     isa.run(
                         #[inline(always)]
                         || match c {
-                            1 => blend_row::<T, O>(&layers, 1, y, acc, wsum, row),
-                            3 => blend_row::<T, O>(&layers, 3, y, acc, wsum, row),
-                            4 => blend_row::<T, O>(&layers, 4, y, acc, wsum, row),
-                            _ => blend_row::<T, O>(&layers, c, y, acc, wsum, row),
+                            1 => blend_row::<T, O>(isa, &layers, 1, y, acc, wsum, row),
+                            3 => blend_row::<T, O>(isa, &layers, 3, y, acc, wsum, row),
+                            4 => blend_row::<T, O>(isa, &layers, 4, y, acc, wsum, row),
+                            _ => blend_row::<T, O>(isa, &layers, c, y, acc, wsum, row),
                         },
                     );
                 }
@@ -435,7 +572,9 @@ fn blend<T: Texel, O: Output>(
 
 /// Panorama row `y` of [`blend`] (`c` a constant after inlining).
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn blend_row<T: Texel, O: Output>(
+    isa: Isa,
     layers: &[Layer<'_, T>],
     c: usize,
     y: usize,
@@ -446,8 +585,18 @@ fn blend_row<T: Texel, O: Output>(
     acc.fill(0.0);
     wsum.fill(0.0);
     for l in layers {
-        if (l.rows[0]..l.rows[1]).contains(&y) {
-            accumulate(l, c, y, acc, wsum);
+        if !(l.rows[0]..l.rows[1]).contains(&y) {
+            continue;
+        }
+        let cols = l.quad.as_ref().map_or(l.cols, |q| row_span(q, y, l.cols));
+        match l.shift {
+            Some(t) => accumulate_shifted(l, t, c, y, cols, acc, wsum),
+            #[cfg(target_arch = "x86_64")]
+            None if isa.capped() == Isa::Avx512 => {
+                // SAFETY: the CPU has the AVX-512 tier (`capped`).
+                unsafe { accumulate_avx512(l, c, y, cols, acc, wsum) }
+            }
+            None => accumulate(l, c, y, cols, acc, wsum),
         }
     }
     for ((px, a), &s) in row
@@ -465,7 +614,14 @@ fn blend_row<T: Texel, O: Output>(
 /// accumulators (as [`crate::kernels::warp::warp_perspective`]'s bilinear sampling computes
 /// them: position in `f64`, fractions and lerps `a + t (b - a)` in `f32`).
 #[inline(always)]
-fn accumulate<T: Texel>(l: &Layer<'_, T>, c: usize, y: usize, acc: &mut [f32], wsum: &mut [f32]) {
+fn accumulate<T: Texel>(
+    l: &Layer<'_, T>,
+    c: usize,
+    y: usize,
+    cols: [usize; 2],
+    acc: &mut [f32],
+    wsum: &mut [f32],
+) {
     let m = &l.map;
     let yf = y as f64;
     let bx = m[(0, 1)] * yf + m[(0, 2)];
@@ -480,7 +636,7 @@ fn accumulate<T: Texel>(l: &Layer<'_, T>, c: usize, y: usize, acc: &mut [f32], w
         }
     };
     let stride = l.w * c;
-    for i in l.cols[0]..l.cols[1] {
+    for i in cols[0]..cols[1] {
         let x = i as f64;
         let w = m[(2, 0)] * x + bw;
         let iw = if w != 0.0 { 1.0 / w } else { f64::NAN };
@@ -534,6 +690,196 @@ fn accumulate<T: Texel>(l: &Layer<'_, T>, c: usize, y: usize, acc: &mut [f32], w
                 let bottom = pp + fx * (pq - pp);
                 *a += top + fy * (bottom - top);
             }
+        }
+    }
+}
+
+/// [`accumulate`] eight columns at a time with AVX-512 (positions in `f64` lanes, fractions,
+/// weights and lerps in `f32` lanes, taps gathered), every operation the scalar one (no fused
+/// multiply-adds), so the sums are [`accumulate`]'s bit for bit; lanes that add nothing add
+/// `+0` to sums that are never `-0`. The last `len % 8` columns, and images under 4 samples, go
+/// to [`accumulate`].
+///
+/// # Safety
+/// The CPU must have the [`Isa::Avx512`] features.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,popcnt,avx512f,avx512bw,avx512vl,avx512dq")]
+unsafe fn accumulate_avx512<T: Texel>(
+    l: &Layer<'_, T>,
+    c: usize,
+    y: usize,
+    cols: [usize; 2],
+    acc: &mut [f32],
+    wsum: &mut [f32],
+) {
+    use std::arch::x86_64::*;
+    if l.data.len() < 4 || l.data.len() > i32::MAX as usize || cols[1] <= cols[0] {
+        return accumulate(l, c, y, cols, acc, wsum);
+    }
+    let m = &l.map;
+    let yf = y as f64;
+    let bx = _mm512_set1_pd(m[(0, 1)] * yf + m[(0, 2)]);
+    let by = _mm512_set1_pd(m[(1, 1)] * yf + m[(1, 2)]);
+    let bw = _mm512_set1_pd(m[(2, 1)] * yf + m[(2, 2)]);
+    let (m00, m10, m20) = (
+        _mm512_set1_pd(m[(0, 0)]),
+        _mm512_set1_pd(m[(1, 0)]),
+        _mm512_set1_pd(m[(2, 0)]),
+    );
+    let (sw, sh) = (l.w as i32, l.h as i32);
+    let (vsw, vsh) = (_mm256_set1_epi32(sw), _mm256_set1_epi32(sh));
+    let one_i = _mm256_set1_epi32(1);
+    let zero_i = _mm256_setzero_si256();
+    let big = _mm512_set1_pd(1e9);
+    let one = _mm512_set1_pd(1.0);
+    let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    // `weight` of the scalar code on eight taps: 0 outside the image, else the distance to its
+    // border plus one.
+    let weight = |x: __m256i, y: __m256i| -> (__m256, u8) {
+        let inside = _mm256_cmpge_epi32_mask(x, zero_i)
+            & _mm256_cmpge_epi32_mask(y, zero_i)
+            & _mm256_cmplt_epi32_mask(x, vsw)
+            & _mm256_cmplt_epi32_mask(y, vsh);
+        let d = _mm256_min_epi32(
+            _mm256_min_epi32(_mm256_add_epi32(x, one_i), _mm256_add_epi32(y, one_i)),
+            _mm256_min_epi32(_mm256_sub_epi32(vsw, x), _mm256_sub_epi32(vsh, y)),
+        );
+        (_mm256_maskz_cvtepi32_ps(inside, d), inside)
+    };
+    let lerp =
+        |a: __m256, b: __m256, t: __m256| _mm256_add_ps(a, _mm256_mul_ps(t, _mm256_sub_ps(b, a)));
+    let stride = _mm256_set1_epi32((l.w * c) as i32);
+    let vc = _mm256_set1_epi32(c as i32);
+    let n8 = (cols[1] - cols[0]) / 8 * 8;
+    let mut res = [[0f32; 8]; 4];
+    let mut i = cols[0];
+    while i < cols[0] + n8 {
+        let ii = _mm256_add_epi32(_mm256_set1_epi32(i as i32), lanes);
+        let x = _mm512_cvtepi32_pd(ii);
+        let w = _mm512_add_pd(_mm512_mul_pd(m20, x), bw);
+        let iw = _mm512_div_pd(one, w);
+        let sx = _mm512_mul_pd(_mm512_add_pd(_mm512_mul_pd(m00, x), bx), iw);
+        let sy = _mm512_mul_pd(_mm512_add_pd(_mm512_mul_pd(m10, x), by), iw);
+        // Finite and within 1e9 (NaN fails the comparison).
+        let ok = _mm512_cmp_pd_mask::<_CMP_LE_OQ>(_mm512_abs_pd(sx), big)
+            & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(_mm512_abs_pd(sy), big);
+        let fx0 = _mm512_roundscale_pd::<{ _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC }>(sx);
+        let fy0 = _mm512_roundscale_pd::<{ _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC }>(sy);
+        let x0 = _mm512_maskz_cvttpd_epi32(ok, fx0);
+        let y0 = _mm512_maskz_cvttpd_epi32(ok, fy0);
+        let two = _mm256_set1_epi32(2);
+        let ok = ok
+            & _mm256_cmpgt_epi32_mask(_mm256_add_epi32(x0, two), zero_i)
+            & _mm256_cmpgt_epi32_mask(_mm256_add_epi32(y0, two), zero_i)
+            & _mm256_cmplt_epi32_mask(x0, vsw)
+            & _mm256_cmplt_epi32_mask(y0, vsh);
+        if ok == 0 {
+            i += 8;
+            continue;
+        }
+        let fx = _mm512_cvtpd_ps(_mm512_sub_pd(sx, fx0));
+        let fy = _mm512_cvtpd_ps(_mm512_sub_pd(sy, fy0));
+        let (x1, y1) = (_mm256_add_epi32(x0, one_i), _mm256_add_epi32(y0, one_i));
+        let (wa, ka) = weight(x0, y0);
+        let (wb, kb) = weight(x1, y0);
+        let (wp, kp) = weight(x0, y1);
+        let (wq, kq) = weight(x1, y1);
+        let top = lerp(wa, wb, fx);
+        let bottom = lerp(wp, wq, fx);
+        let wv = lerp(top, bottom, fy);
+        let add = ok & _mm256_cmp_ps_mask::<_CMP_GT_OQ>(wv, _mm256_setzero_ps());
+        if add != 0 {
+            let ws8 = &mut wsum[i..i + 8];
+            // SAFETY: `ws8` is eight floats.
+            unsafe {
+                let ws = _mm256_loadu_ps(ws8.as_ptr());
+                _mm256_storeu_ps(ws8.as_mut_ptr(), _mm256_mask_add_ps(ws, add, ws, wv));
+            }
+            let base = _mm256_add_epi32(_mm256_mullo_epi32(y0, stride), _mm256_mullo_epi32(x0, vc));
+            let below = _mm256_add_epi32(base, stride);
+            for k in 0..c {
+                let kk = _mm256_set1_epi32(k as i32);
+                let (ia, ip) = (_mm256_add_epi32(base, kk), _mm256_add_epi32(below, kk));
+                let (ib, iq) = (_mm256_add_epi32(ia, vc), _mm256_add_epi32(ip, vc));
+                // SAFETY: a tap of positive weight is inside the image.
+                let (va, vb, vp, vq) = unsafe {
+                    (
+                        T::gather8(l.data, ia, add & ka),
+                        T::gather8(l.data, ib, add & kb),
+                        T::gather8(l.data, ip, add & kp),
+                        T::gather8(l.data, iq, add & kq),
+                    )
+                };
+                let (pa, pb) = (_mm256_mul_ps(wa, va), _mm256_mul_ps(wb, vb));
+                let (pp, pq) = (_mm256_mul_ps(wp, vp), _mm256_mul_ps(wq, vq));
+                let v = lerp(lerp(pa, pb, fx), lerp(pp, pq, fx), fy);
+                let v = _mm256_maskz_mov_ps(add, v);
+                if c <= 4 {
+                    // SAFETY: `res[k]` is eight floats.
+                    unsafe { _mm256_storeu_ps(res[k].as_mut_ptr(), v) };
+                } else {
+                    let mut r = [0f32; 8];
+                    // SAFETY: `r` is eight floats.
+                    unsafe { _mm256_storeu_ps(r.as_mut_ptr(), v) };
+                    for (n, &r) in r.iter().enumerate() {
+                        acc[(i + n) * c + k] += r;
+                    }
+                }
+            }
+            if c <= 4 {
+                for n in 0..8 {
+                    for k in 0..c {
+                        acc[(i + n) * c + k] += res[k][n];
+                    }
+                }
+            }
+        }
+        i += 8;
+    }
+    accumulate(l, c, y, [cols[0] + n8, cols[1]], acc, wsum);
+}
+
+/// [`accumulate`] for a layer whose map is the integer translation `t`: every position falls
+/// on a pixel, so both fractions are 0 and [`accumulate`]'s lerps return their first terms
+/// exactly (`a + 0 (b - a) = a` for finite `a`, `b`); a pixel adds its weight
+/// `w = min(x + 1, y + 1, W - x, H - y)` and `w` times its samples, the same sums bit for bit.
+#[inline(always)]
+fn accumulate_shifted<T: Texel>(
+    l: &Layer<'_, T>,
+    (tx, ty): (isize, isize),
+    c: usize,
+    y: usize,
+    cols: [usize; 2],
+    acc: &mut [f32],
+    wsum: &mut [f32],
+) {
+    let (sw, sh) = (l.w as isize, l.h as isize);
+    let sy = y as isize + ty;
+    if sy < 0 || sy >= sh {
+        return;
+    }
+    // Columns whose source column `i + tx` is in `[0, sw)`.
+    let i0 = (-tx).max(cols[0] as isize).max(0) as usize;
+    let i1 = (sw - tx).min(cols[1] as isize);
+    if i1 <= i0 as isize {
+        return;
+    }
+    let i1 = i1 as usize;
+    let wy = (sy + 1).min(sh - sy);
+    let x0 = (i0 as isize + tx) as usize;
+    let src = &l.data[sy as usize * l.w * c + x0 * c..][..(i1 - i0) * c];
+    let (acc, wsum) = (&mut acc[i0 * c..i1 * c], &mut wsum[i0..i1]);
+    for (n, ((a, s), px)) in acc
+        .chunks_exact_mut(c)
+        .zip(wsum.iter_mut())
+        .zip(src.chunks_exact(c))
+        .enumerate()
+    {
+        let x = (x0 + n) as isize;
+        let wt = (x + 1).min(sw - x).min(wy) as f32;
+        *s += wt;
+        for (a, v) in a.iter_mut().zip(px) {
+            *a += wt * v.value();
         }
     }
 }
@@ -672,12 +1018,13 @@ mod tests {
         &[(1, 1), (2, 3)],
         &[(5, 1), (1, 7)],
         &[(17, 19), (3, 2), (23, 13)],
+        &[(97, 61), (90, 70)],
     ];
 
     #[test]
     fn the_f32_blend_is_the_warped_premultiplied_images_exactly_on_every_tier() {
         for (s, sizes) in SIZES.iter().enumerate() {
-            for c in [1, 2, 3, 4] {
+            for c in [1, 2, 3, 4, 5] {
                 let (images, to_ref, cv) = scene(sizes, c, 7 + s as u64);
                 let images: Vec<Image> = images.iter().map(Image8::to_f32).collect();
                 let want = reference(&images, &to_ref, cv);
