@@ -40,8 +40,15 @@ use nalgebra::Matrix3;
 
 use rayon::prelude::*;
 
+use crate::kernels::border::source_index;
+use crate::kernels::filter::derivative::gaussian_derivative_taps;
+#[cfg(any(test, doc))]
 use crate::kernels::filter::derivative::hessian;
+#[cfg(any(test, doc))]
 use crate::kernels::filter::gaussian::gaussian_blur;
+use crate::kernels::filter::gaussian::{check_sigma, gaussian_kernel_1d, gaussian_radius};
+use crate::kernels::filter::separable::{V_ROWS, correlate_1d, correlate_rows_multi};
+use crate::kernels::fresh::Fresh;
 use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError, Padding, Stop};
 
@@ -160,97 +167,314 @@ fn is_x_corner(
     changes == 4 && symmetric >= 10
 }
 
-/// Saddle candidates at scale `sigma` (steps 1 and 2).
+/// Output pixels per column tile of the saddle pass: [`correlate_separable`]'s tile, so the
+/// horizontal taps see the same split of each row into register blocks and remainders and the
+/// maps are bit for bit those of [`hessian`] and [`gaussian_blur`].
+///
+/// [`correlate_separable`]: crate::kernels::filter::separable::correlate_separable
+const SADDLE_TILE: usize = 512;
+/// Output rows per rayon task of the saddle pass (15 tasks on a 640 x 480 image).
+const SADDLE_BAND: usize = 32;
+
+/// What the candidates are found on, at one scale.
+struct SaddleMaps {
+    /// `S = max(I_xy^2 - I_xx I_yy, 0)`, row-major.
+    s: Vec<f32>,
+    /// The gray image blurred at the same scale (the X test samples it).
+    smooth: Image,
+    /// The largest `S`.
+    smax: f32,
+    /// The gray image's smallest and largest values ([`Image::min_max`]).
+    lo: f32,
+    hi: f32,
+}
+
+/// The Hessian's three planes and the blur at scale `sigma` (reflect padding), fused: one
+/// gather of each tile's padded source rows feeds the three column passes (Gaussian, first and
+/// second derivative; the Gaussian one serves both `I_xx` and the blur), the four row passes
+/// run on each result row while it is in L1, and only `S` and the blur are written. The taps,
+/// the column-pass and row-pass functions and the tiles are [`hessian`]'s and
+/// [`gaussian_blur`]'s, so the maps equal theirs exactly (tested) on every tier. Row bands in
+/// parallel.
+fn saddle_maps(gray: &Image, sigma: f32, stop: Stop<'_>) -> Result<SaddleMaps, KernelError> {
+    check_sigma("sigma", sigma)?;
+    let (w, h) = gray.dims();
+    let r = gaussian_radius(sigma).max(1);
+    debug_assert_eq!(
+        r,
+        gaussian_radius(sigma),
+        "sigma >= 0.5: the blur's radius too"
+    );
+    let g = gaussian_kernel_1d(sigma, r);
+    let d1 = gaussian_derivative_taps(sigma, r, 1);
+    let d2 = gaussian_derivative_taps(sigma, r, 2);
+    let k = g.len();
+    // The column taps padded by V_ROWS - 1 zeros on both sides (`correlate_columns`'s form).
+    let padded = |t: &[f32]| {
+        let mut p = vec![0f32; k + 2 * (V_ROWS - 1)];
+        p[V_ROWS - 1..V_ROWS - 1 + k].copy_from_slice(t);
+        p
+    };
+    let (kg, kd1, kd2) = (padded(&g), padded(&d1), padded(&d2));
+    let nr = k + V_ROWS - 1;
+    let ring = nr + V_ROWS;
+    let tile = SADDLE_TILE.min(w);
+    let seg_max = tile + k - 1;
+    let half = (k / 2) as isize;
+    let padding = Padding::Reflect;
+    let mut s = Fresh::<f32>::new(w * h);
+    let mut sm = Fresh::<f32>::new(w * h);
+    let band = SADDLE_BAND.min(h);
+    let parts = s
+        .par_chunks_mut(band * w)
+        .zip(sm.par_chunks_mut(band * w))
+        .enumerate()
+        .map_init(
+            || {
+                (
+                    vec![0f32; ring * seg_max],
+                    vec![0f32; 3 * V_ROWS * seg_max],
+                    vec![0f32; 4 * tile],
+                    Vec::new(),
+                )
+            },
+            |(rbuf, vbuf, hbuf, cmap): &mut (Vec<f32>, Vec<f32>, Vec<f32>, Vec<Option<usize>>),
+             (bi, (s_out, sm_out))| {
+                stop.check()?;
+                let y0 = bi * band;
+                let nrows = s_out.len() / w;
+                let mut m = 0f32;
+                for x0 in (0..w).step_by(tile) {
+                    let x1 = (x0 + tile).min(w);
+                    let tw = x1 - x0;
+                    let seg = tw + k - 1;
+                    let p0 = x0 as isize - half;
+                    cmap.clear();
+                    cmap.extend((0..seg).map(|i| source_index(p0 + i as isize, w, padding)));
+                    // Pixels ka..kb of the segment lie inside the image: one copy.
+                    let ka = (-p0).clamp(0, seg as isize) as usize;
+                    let kb = (w as isize - p0).clamp(ka as isize, seg as isize) as usize;
+                    let gather = |dst: &mut [f32], py: isize| {
+                        // Reflect padding never supplies a constant.
+                        let sy = source_index(py, h, padding).unwrap_or(0);
+                        let src = gray.row(sy);
+                        if kb > ka {
+                            let a = (p0 + ka as isize) as usize;
+                            dst[ka..kb].copy_from_slice(&src[a..a + (kb - ka)]);
+                        }
+                        for i in (0..ka).chain(kb..seg) {
+                            dst[i] = src[cmap[i].unwrap_or(0)];
+                        }
+                    };
+                    let first = y0 as isize - half;
+                    let mut next = first;
+                    for gi in (0..nrows).step_by(V_ROWS) {
+                        let top = first + gi as isize;
+                        while next < top + nr as isize {
+                            let slot = next.rem_euclid(ring as isize) as usize;
+                            gather(&mut rbuf[slot * seg_max..slot * seg_max + seg], next);
+                            next += 1;
+                        }
+                        {
+                            let rb: &[f32] = rbuf;
+                            let refs: Vec<&[f32]> = (0..nr)
+                                .map(|j| {
+                                    let slot =
+                                        (top + j as isize).rem_euclid(ring as isize) as usize;
+                                    &rb[slot * seg_max..slot * seg_max + seg]
+                                })
+                                .collect();
+                            let mut it = vbuf.chunks_exact_mut(seg_max);
+                            for taps in [&kg, &kd1, &kd2] {
+                                let mut outs: [&mut [f32]; V_ROWS] = std::array::from_fn(|_| {
+                                    &mut it.next().expect("3 V_ROWS rows")[..seg]
+                                });
+                                correlate_rows_multi(&refs, taps, &mut outs);
+                            }
+                        }
+                        let (hxx, rest) = hbuf.split_at_mut(tile);
+                        let (hsm, rest) = rest.split_at_mut(tile);
+                        let (hxy, hyy) = rest.split_at_mut(tile);
+                        for rr in 0..V_ROWS.min(nrows - gi) {
+                            let vg = &vbuf[rr * seg_max..rr * seg_max + seg];
+                            let vd1 = &vbuf[(V_ROWS + rr) * seg_max..][..seg];
+                            let vd2 = &vbuf[(2 * V_ROWS + rr) * seg_max..][..seg];
+                            correlate_1d(vg, &d2, 1, &mut hxx[..tw]);
+                            correlate_1d(vg, &g, 1, &mut hsm[..tw]);
+                            correlate_1d(vd1, &d1, 1, &mut hxy[..tw]);
+                            correlate_1d(vd2, &g, 1, &mut hyy[..tw]);
+                            let o = (gi + rr) * w + x0;
+                            let so = &mut s_out[o..o + tw];
+                            let smo = &mut sm_out[o..o + tw];
+                            for j in 0..tw {
+                                let (a, b, c) = (hxx[j], hxy[j], hyy[j]);
+                                let v = (b * b - a * c).max(0.0);
+                                m = if v > m { v } else { m };
+                                so[j].write(v);
+                                smo[j].write(hsm[j]);
+                            }
+                        }
+                    }
+                }
+                let rows = &gray.data()[y0 * w..(y0 + nrows) * w];
+                let (lo, hi) = rows
+                    .iter()
+                    .fold((f32::INFINITY, f32::NEG_INFINITY), |a, &v| {
+                        (if v < a.0 { v } else { a.0 }, if v > a.1 { v } else { a.1 })
+                    });
+                Ok((m, lo, hi))
+            },
+        )
+        .collect::<Result<Vec<_>, KernelError>>()?;
+    // SAFETY: the bands cover both buffers and every band wrote each of its pixels (every
+    // tile, every row).
+    let (s, sm) = unsafe { (s.assume_init(), sm.assume_init()) };
+    let smooth = Image::from_vec(w, h, 1, sm).expect("w x h samples");
+    let (smax, lo, hi) = parts.iter().fold(
+        (0f32, f32::INFINITY, f32::NEG_INFINITY),
+        |(m, lo, hi), &(pm, plo, phi)| {
+            (
+                m.max(pm),
+                if plo < lo { plo } else { lo },
+                if phi > hi { phi } else { hi },
+            )
+        },
+    );
+    Ok(SaddleMaps {
+        s,
+        smooth,
+        smax,
+        lo,
+        hi,
+    })
+}
+
+/// Output rows per rayon task of the candidate search.
+const CANDIDATE_BAND: usize = 24;
+
+/// Saddle candidates at scale `sigma` (steps 1 and 2), in raster order then sorted by
+/// response: row bands searched in parallel (each pixel's test is independent), joined in
+/// order.
 fn candidates(
     gray: &Image,
     sigma: f64,
     stop: Stop<'_>,
 ) -> Result<(Vec<Candidate>, Image), KernelError> {
-    let hes = hessian(gray, sigma as f32, Padding::Reflect, stop)?;
-    let smooth = gaussian_blur(gray, sigma as f32, Padding::Reflect, stop)?;
+    let SaddleMaps {
+        s,
+        smooth,
+        smax,
+        lo,
+        hi,
+    } = saddle_maps(gray, sigma as f32, stop)?;
     let (w, h) = gray.dims();
-    // The saddle response S = max(Ixy^2 - Ixx Iyy, 0) (never NaN, so a plain comparison
-    // finds its maximum), in parallel bands.
-    let mut s = vec![0f32; w * h];
-    let smax = s
-        .par_chunks_mut(1 << 14)
-        .zip(hes.ixx.data().par_chunks(1 << 14))
-        .zip(hes.iyy.data().par_chunks(1 << 14))
-        .zip(hes.ixy.data().par_chunks(1 << 14))
-        .map(|(((out, a), c), b)| {
-            let mut m = 0f32;
-            for (((o, &a), &c), &b) in out.iter_mut().zip(a).zip(c).zip(b) {
-                *o = (b * b - a * c).max(0.0);
-                m = if *o > m { *o } else { m };
-            }
-            m
-        })
-        .reduce(|| 0.0, f32::max);
     if !(smax > 0.0) {
         return Ok((Vec::new(), smooth));
     }
     let thr = 0.01 * smax;
     let r = 3isize;
     let ring = (2.5 * sigma).max(3.0);
-    let (lo, hi) = gray.min_max();
     let min_contrast = 0.1 * f64::from(hi - lo);
     let dirs = ring_directions();
-    let mut out = Vec::new();
     let border = (ring.ceil() as usize + 1).max(r as usize);
-    for y in border..h.saturating_sub(border) {
-        stop.check()?;
-        for x in border..w.saturating_sub(border) {
-            let v = s[y * w + x];
-            if v <= thr {
-                continue;
-            }
-            let mut is_max = true;
-            'n: for dy in -r..=r {
-                for dx in -r..=r {
-                    if dx == 0 && dy == 0 {
-                        continue;
-                    }
-                    let q = s[(y as isize + dy) as usize * w + (x as isize + dx) as usize];
-                    // Ties broken towards the top-left so a plateau keeps one maximum.
-                    if q > v || (q == v && (dy < 0 || (dy == 0 && dx < 0))) {
-                        is_max = false;
-                        break 'n;
-                    }
-                }
-            }
-            if !is_max {
-                continue;
-            }
-            // Quadratic peak refinement of S (within half a pixel).
-            let at = |dx: isize, dy: isize| {
-                f64::from(s[(y as isize + dy) as usize * w + (x as isize + dx) as usize])
-            };
-            let (c, l, rr, u, d) = (at(0, 0), at(-1, 0), at(1, 0), at(0, -1), at(0, 1));
-            let ox = {
-                let den = l - 2.0 * c + rr;
-                if den < 0.0 {
-                    (0.5 * (l - rr) / den).clamp(-0.5, 0.5)
-                } else {
-                    0.0
-                }
-            };
-            let oy = {
-                let den = u - 2.0 * c + d;
-                if den < 0.0 {
-                    (0.5 * (u - d) / den).clamp(-0.5, 0.5)
-                } else {
-                    0.0
-                }
-            };
-            let p = [x as f64 + ox, y as f64 + oy];
-            if is_x_corner(&smooth, p, ring, min_contrast, &dirs) {
-                out.push(Candidate { p, s: v });
-            }
-        }
+    let (ya, yb) = (border, h.saturating_sub(border));
+    let (xa, xb) = (border, w.saturating_sub(border));
+    if ya >= yb || xa >= xb {
+        return Ok((Vec::new(), smooth));
     }
+    let s = &s[..];
+    let smooth_ref = &smooth;
+    let bands: Vec<Vec<Candidate>> = (ya..yb)
+        .step_by(CANDIDATE_BAND)
+        .collect::<Vec<_>>()
+        .into_par_iter()
+        .map(|y0| -> Result<Vec<Candidate>, KernelError> {
+            let mut out = Vec::new();
+            for y in y0..(y0 + CANDIDATE_BAND).min(yb) {
+                stop.check()?;
+                let row = &s[y * w..(y + 1) * w];
+                let mut x0 = xa;
+                while x0 < xb {
+                    let x1 = (x0 + 16).min(xb);
+                    let any = row[x0..x1].iter().fold(false, |a, &v| a | (v > thr));
+                    if any {
+                        for x in x0..x1 {
+                            if let Some(c) =
+                                candidate_at(s, w, x, y, thr, ring, min_contrast, &dirs, smooth_ref)
+                            {
+                                out.push(c);
+                            }
+                        }
+                    }
+                    x0 = x1;
+                }
+            }
+            Ok(out)
+        })
+        .collect::<Result<_, _>>()?;
+    let mut out: Vec<Candidate> = bands.into_iter().flatten().collect();
     out.sort_by(|a, b| b.s.total_cmp(&a.s));
     out.truncate(4000);
     Ok((out, smooth))
+}
+
+/// The candidate at pixel `(x, y)` of the saddle map `s` (width `w`; `(x, y)` at least 3 px
+/// inside): a strict 7 x 7 maximum above `thr` (ties go to the top-left), refined by a
+/// quadratic fit to within half a pixel, that passes the X test.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn candidate_at(
+    s: &[f32],
+    w: usize,
+    x: usize,
+    y: usize,
+    thr: f32,
+    ring: f64,
+    min_contrast: f64,
+    dirs: &[[f64; 2]; 16],
+    smooth: &Image,
+) -> Option<Candidate> {
+    let r = 3isize;
+    let v = s[y * w + x];
+    if v <= thr {
+        return None;
+    }
+    for dy in -r..=r {
+        let row = &s[(y as isize + dy) as usize * w + x - r as usize..][..2 * r as usize + 1];
+        for (i, &q) in row.iter().enumerate() {
+            let dx = i as isize - r;
+            if dx == 0 && dy == 0 {
+                continue;
+            }
+            // Ties broken towards the top-left so a plateau keeps one maximum.
+            if q > v || (q == v && (dy < 0 || (dy == 0 && dx < 0))) {
+                return None;
+            }
+        }
+    }
+    // Quadratic peak refinement of S (within half a pixel).
+    let at = |dx: isize, dy: isize| {
+        f64::from(s[(y as isize + dy) as usize * w + (x as isize + dx) as usize])
+    };
+    let (c, l, rr, u, d) = (at(0, 0), at(-1, 0), at(1, 0), at(0, -1), at(0, 1));
+    let ox = {
+        let den = l - 2.0 * c + rr;
+        if den < 0.0 {
+            (0.5 * (l - rr) / den).clamp(-0.5, 0.5)
+        } else {
+            0.0
+        }
+    };
+    let oy = {
+        let den = u - 2.0 * c + d;
+        if den < 0.0 {
+            (0.5 * (u - d) / den).clamp(-0.5, 0.5)
+        } else {
+            0.0
+        }
+    };
+    let p = [x as f64 + ox, y as f64 + oy];
+    is_x_corner(smooth, p, ring, min_contrast, dirs).then_some(Candidate { p, s: v })
 }
 
 fn sub(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
@@ -496,7 +720,12 @@ fn order(mut g: Vec<Vec<[f64; 2]>>, smooth: &Image) -> Vec<[f64; 2]> {
     options.swap_remove(best.map_or(0, |b| b.0))
 }
 
-/// Step 5 on `img` (gray): OpenCV's `cornerSubPix` with window half-size `win`.
+/// Step 5 on `img` (gray): OpenCV's `cornerSubPix` with window half-size `win`. The corners
+/// are refined in parallel (each on its own); per iteration the `(2 win + 3)^2` bilinear samples
+/// are blended from `2 win + 4` horizontally interpolated rows (each row serves two sample rows,
+/// the same sums as sampling each point on its own) and the window's terms are formed a row at
+/// a time before they are summed in raster order, so every corner is the serial loop's to the
+/// bit.
 pub fn corner_subpix(
     img: &Image,
     corners: &mut [[f64; 2]],
@@ -513,74 +742,145 @@ pub fn corner_subpix(
             mask[i * n + j] = (-y * y).exp() * (-x * x).exp();
         }
     }
-    let b = n + 2;
-    let mut buf = vec![0.0; b * b];
-    let (w, h) = (img.width() as f64, img.height() as f64);
-    for c in corners.iter_mut() {
-        let start = *c;
-        let mut q = start;
-        for _ in 0..max_iterations {
-            // getRectSubPix: buf(i, j) = img(q + (j - (b - 1) / 2, i - (b - 1) / 2)).
-            let half = (b as f64 - 1.0) / 2.0;
-            let (ox, oy) = (q[0] - half, q[1] - half);
-            let (fx0, fy0) = (ox.floor(), oy.floor());
-            let (fx, fy) = (ox - fx0, oy - fy0);
-            let (iw, ih) = (img.width() as isize, img.height() as isize);
-            let d = img.data();
-            let at = |xi: isize, yi: isize| {
-                f64::from(
-                    d[yi.clamp(0, ih - 1) as usize * iw as usize + xi.clamp(0, iw - 1) as usize],
-                )
-            };
-            for i in 0..b {
-                let yi = fy0 as isize + i as isize;
-                for j in 0..b {
-                    let xi = fx0 as isize + j as isize;
-                    let top = at(xi, yi) * (1.0 - fx) + at(xi + 1, yi) * fx;
-                    let bot = at(xi, yi + 1) * (1.0 - fx) + at(xi + 1, yi + 1) * fx;
-                    buf[i * b + j] = top * (1.0 - fy) + bot * fy;
-                }
-            }
-            let (mut a, mut bb, mut cc, mut b1, mut b2) = (0.0, 0.0, 0.0, 0.0, 0.0);
-            for i in 0..n {
-                let py = i as f64 - win as f64;
-                for j in 0..n {
-                    let m = mask[i * n + j];
-                    let k = (i + 1) * b + j + 1;
-                    let gx = buf[k + 1] - buf[k - 1];
-                    let gy = buf[k + b] - buf[k - b];
-                    let (gxx, gxy, gyy) = (gx * gx * m, gx * gy * m, gy * gy * m);
-                    let px = j as f64 - win as f64;
-                    a += gxx;
-                    bb += gxy;
-                    cc += gyy;
-                    b1 += gxx * px + gxy * py;
-                    b2 += gxy * px + gyy * py;
-                }
-            }
-            let det = a * cc - bb * bb;
-            if !(det.abs() > f64::EPSILON * f64::EPSILON) {
-                break;
-            }
-            let s = 1.0 / det;
-            let nq = [
-                q[0] + cc * s * b1 - bb * s * b2,
-                q[1] - bb * s * b1 + a * s * b2,
-            ];
-            let err = (nq[0] - q[0]).powi(2) + (nq[1] - q[1]).powi(2);
-            q = nq;
-            if q[0] < 0.0 || q[0] >= w || q[1] < 0.0 || q[1] >= h || err <= eps * eps {
-                break;
-            }
+    let mask = &mask[..];
+    corners.par_iter_mut().with_min_len(4).for_each_init(
+        || SubpixScratch::new(win),
+        |scr, c| *c = refine_corner(img, *c, win, mask, max_iterations, eps, scr),
+    );
+}
+
+/// Buffers of one [`refine_corner`] worker.
+struct SubpixScratch {
+    /// `b + 1` rows of `b` horizontally interpolated samples (`b = 2 win + 3`).
+    rows: Vec<f64>,
+    /// The `b x b` bilinear samples (OpenCV's `getRectSubPix`).
+    buf: Vec<f64>,
+    /// One window row's terms: `g_x^2 m`, `g_x g_y m`, `g_y^2 m` and the two right-hand terms.
+    terms: [Vec<f64>; 5],
+    /// Source columns of the `b + 1` samples of a row (border replicated).
+    cols: Vec<usize>,
+}
+
+impl SubpixScratch {
+    fn new(win: usize) -> Self {
+        let (n, b) = (2 * win + 1, 2 * win + 3);
+        Self {
+            rows: vec![0.0; (b + 1) * b],
+            buf: vec![0.0; b * b],
+            terms: std::array::from_fn(|_| vec![0.0; n]),
+            cols: vec![0; b + 1],
         }
-        if (q[0] - start[0]).abs() > win as f64
-            || (q[1] - start[1]).abs() > win as f64
-            || !(q[0].is_finite() && q[1].is_finite())
-        {
-            q = start;
-        }
-        *c = q;
     }
+}
+
+/// One corner of [`corner_subpix`] from `start`.
+fn refine_corner(
+    img: &Image,
+    start: [f64; 2],
+    win: usize,
+    mask: &[f64],
+    max_iterations: usize,
+    eps: f64,
+    scr: &mut SubpixScratch,
+) -> [f64; 2] {
+    let n = 2 * win + 1;
+    let b = n + 2;
+    let (w, h) = (img.width() as f64, img.height() as f64);
+    let (iw, ih) = (img.width() as isize, img.height() as isize);
+    let d = img.data();
+    let mut q = start;
+    for _ in 0..max_iterations {
+        // getRectSubPix: buf(i, j) = img(q + (j - (b - 1) / 2, i - (b - 1) / 2)), bilinear:
+        // row(r, j) = img(x0 + j, y0 + r) (1 - fx) + img(x0 + j + 1, y0 + r) fx, then
+        // buf(i, j) = row(i, j) (1 - fy) + row(i + 1, j) fy.
+        let half = (b as f64 - 1.0) / 2.0;
+        let (ox, oy) = (q[0] - half, q[1] - half);
+        let (fx0, fy0) = (ox.floor(), oy.floor());
+        let (fx, fy) = (ox - fx0, oy - fy0);
+        let (gx0, gy0) = (1.0 - fx, 1.0 - fy);
+        let (x0, y0) = (fx0 as isize, fy0 as isize);
+        let inside = x0 >= 0 && x0 + (b as isize) < iw;
+        if !inside {
+            for (j, c) in scr.cols.iter_mut().enumerate() {
+                *c = (x0 + j as isize).clamp(0, iw - 1) as usize;
+            }
+        }
+        for (r, out) in scr.rows.chunks_exact_mut(b).enumerate() {
+            let yi = (y0 + r as isize).clamp(0, ih - 1) as usize;
+            let src = &d[yi * iw as usize..(yi + 1) * iw as usize];
+            if inside {
+                let src = &src[x0 as usize..x0 as usize + b + 1];
+                for (j, o) in out.iter_mut().enumerate() {
+                    *o = f64::from(src[j]) * gx0 + f64::from(src[j + 1]) * fx;
+                }
+            } else {
+                for (j, o) in out.iter_mut().enumerate() {
+                    let (c0, c1) = (scr.cols[j], scr.cols[j + 1]);
+                    *o = f64::from(src[c0]) * gx0 + f64::from(src[c1]) * fx;
+                }
+            }
+        }
+        for i in 0..b {
+            let (top, bot) = (
+                &scr.rows[i * b..(i + 1) * b],
+                &scr.rows[(i + 1) * b..(i + 2) * b],
+            );
+            for ((o, &t), &u) in scr.buf[i * b..(i + 1) * b].iter_mut().zip(top).zip(bot) {
+                *o = t * gy0 + u * fy;
+            }
+        }
+        let (mut a, mut bb, mut cc, mut b1, mut b2) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        let [txx, txy, tyy, t1, t2] = &mut scr.terms;
+        for i in 0..n {
+            let py = i as f64 - win as f64;
+            let k0 = (i + 1) * b + 1;
+            let (up, mid, down) = (
+                &scr.buf[k0 - b..k0 - b + n],
+                &scr.buf[k0 - 1..k0 + n + 1],
+                &scr.buf[k0 + b..k0 + b + n],
+            );
+            let m = &mask[i * n..(i + 1) * n];
+            for j in 0..n {
+                let gx = mid[j + 2] - mid[j];
+                let gy = down[j] - up[j];
+                let (gxx, gxy, gyy) = (gx * gx * m[j], gx * gy * m[j], gy * gy * m[j]);
+                let px = j as f64 - win as f64;
+                txx[j] = gxx;
+                txy[j] = gxy;
+                tyy[j] = gyy;
+                t1[j] = gxx * px + gxy * py;
+                t2[j] = gxy * px + gyy * py;
+            }
+            for j in 0..n {
+                a += txx[j];
+                bb += txy[j];
+                cc += tyy[j];
+                b1 += t1[j];
+                b2 += t2[j];
+            }
+        }
+        let det = a * cc - bb * bb;
+        if !(det.abs() > f64::EPSILON * f64::EPSILON) {
+            break;
+        }
+        let s = 1.0 / det;
+        let nq = [
+            q[0] + cc * s * b1 - bb * s * b2,
+            q[1] - bb * s * b1 + a * s * b2,
+        ];
+        let err = (nq[0] - q[0]).powi(2) + (nq[1] - q[1]).powi(2);
+        q = nq;
+        if q[0] < 0.0 || q[0] >= w || q[1] < 0.0 || q[1] >= h || err <= eps * eps {
+            break;
+        }
+    }
+    if (q[0] - start[0]).abs() > win as f64
+        || (q[1] - start[1]).abs() > win as f64
+        || !(q[0].is_finite() && q[1].is_finite())
+    {
+        q = start;
+    }
+    q
 }
 
 /// Finds the board (module docs): `Some(corners)` (`cols x rows`, row by row in the documented
@@ -777,5 +1077,191 @@ mod tests {
             .map(|(a, b)| norm(sub(*a, *b)))
             .fold(0.0, f64::max);
         assert!(err < 0.1, "{err}");
+    }
+
+    /// The saddle map and blur as they were computed before the fused pass: the three Hessian
+    /// planes and the blur as four separable correlations, then `S` pixel by pixel.
+    fn saddle_reference(gray: &Image, sigma: f32) -> (Vec<f32>, Image) {
+        let hes = hessian(gray, sigma, Padding::Reflect, Stop::never()).unwrap();
+        let smooth = gaussian_blur(gray, sigma, Padding::Reflect, Stop::never()).unwrap();
+        let s = (hes
+            .ixx
+            .data()
+            .iter()
+            .zip(hes.iyy.data())
+            .zip(hes.ixy.data()))
+        .map(|((&a, &c), &b)| (b * b - a * c).max(0.0))
+        .collect();
+        (s, smooth)
+    }
+
+    /// The fused pass equals the four correlations bit for bit: odd sizes, one pixel, images
+    /// narrower than the kernel, more than one column tile (with a remainder), several bands.
+    #[test]
+    fn saddle_maps_equal_the_hessian_and_blur_exactly() {
+        use crate::kernels::testutil::noise;
+        let (board, _) = view(0.3);
+        let sizes = [
+            (1, 1),
+            (2, 3),
+            (7, 300),
+            (65, 33),
+            (513, 41),
+            (1030, 37),
+            (600, 70),
+        ];
+        for (i, &(w, h)) in sizes.iter().enumerate() {
+            let img = if w <= 640 && h <= 480 && i % 2 == 0 {
+                Image::from_fn(w, h, 1, |x, y, _| board.get(x + 640 - w, y + 480 - h, 0))
+            } else {
+                noise(w, h, 1, 40 + i as u64)
+            };
+            for sigma in [0.5f32, 1.5, 3.0, 8.0] {
+                let m = saddle_maps(&img, sigma, Stop::never()).unwrap();
+                let (s, smooth) = saddle_reference(&img, sigma);
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&m.s), bits(&s), "{w}x{h} sigma {sigma}: S");
+                assert_eq!(m.smooth.dims(), smooth.dims());
+                assert_eq!(
+                    bits(m.smooth.data()),
+                    bits(smooth.data()),
+                    "{w}x{h} {sigma}"
+                );
+                let smax = s.iter().fold(0f32, |a, &v| a.max(v));
+                assert_eq!(m.smax.to_bits(), smax.to_bits(), "{w}x{h} sigma {sigma}");
+                assert_eq!((m.lo, m.hi), img.min_max(), "{w}x{h}");
+            }
+        }
+    }
+
+    /// The corner refinement as it was written first: one corner after the other, each
+    /// bilinear sample on its own.
+    fn corner_subpix_reference(
+        img: &Image,
+        corners: &mut [[f64; 2]],
+        win: usize,
+        max_iterations: usize,
+        eps: f64,
+    ) {
+        let n = 2 * win + 1;
+        let mut mask = vec![0.0; n * n];
+        for i in 0..n {
+            let y = (i as f64 - win as f64) / win as f64;
+            for j in 0..n {
+                let x = (j as f64 - win as f64) / win as f64;
+                mask[i * n + j] = (-y * y).exp() * (-x * x).exp();
+            }
+        }
+        let b = n + 2;
+        let mut buf = vec![0.0; b * b];
+        let (w, h) = (img.width() as f64, img.height() as f64);
+        for c in corners.iter_mut() {
+            let start = *c;
+            let mut q = start;
+            for _ in 0..max_iterations {
+                let half = (b as f64 - 1.0) / 2.0;
+                let (ox, oy) = (q[0] - half, q[1] - half);
+                let (fx0, fy0) = (ox.floor(), oy.floor());
+                let (fx, fy) = (ox - fx0, oy - fy0);
+                let (iw, ih) = (img.width() as isize, img.height() as isize);
+                let d = img.data();
+                let at = |xi: isize, yi: isize| {
+                    f64::from(
+                        d[yi.clamp(0, ih - 1) as usize * iw as usize
+                            + xi.clamp(0, iw - 1) as usize],
+                    )
+                };
+                for i in 0..b {
+                    let yi = fy0 as isize + i as isize;
+                    for j in 0..b {
+                        let xi = fx0 as isize + j as isize;
+                        let top = at(xi, yi) * (1.0 - fx) + at(xi + 1, yi) * fx;
+                        let bot = at(xi, yi + 1) * (1.0 - fx) + at(xi + 1, yi + 1) * fx;
+                        buf[i * b + j] = top * (1.0 - fy) + bot * fy;
+                    }
+                }
+                let (mut a, mut bb, mut cc, mut b1, mut b2) = (0.0, 0.0, 0.0, 0.0, 0.0);
+                for i in 0..n {
+                    let py = i as f64 - win as f64;
+                    for j in 0..n {
+                        let m = mask[i * n + j];
+                        let k = (i + 1) * b + j + 1;
+                        let gx = buf[k + 1] - buf[k - 1];
+                        let gy = buf[k + b] - buf[k - b];
+                        let (gxx, gxy, gyy) = (gx * gx * m, gx * gy * m, gy * gy * m);
+                        let px = j as f64 - win as f64;
+                        a += gxx;
+                        bb += gxy;
+                        cc += gyy;
+                        b1 += gxx * px + gxy * py;
+                        b2 += gxy * px + gyy * py;
+                    }
+                }
+                let det = a * cc - bb * bb;
+                if !(det.abs() > f64::EPSILON * f64::EPSILON) {
+                    break;
+                }
+                let s = 1.0 / det;
+                let nq = [
+                    q[0] + cc * s * b1 - bb * s * b2,
+                    q[1] - bb * s * b1 + a * s * b2,
+                ];
+                let err = (nq[0] - q[0]).powi(2) + (nq[1] - q[1]).powi(2);
+                q = nq;
+                if q[0] < 0.0 || q[0] >= w || q[1] < 0.0 || q[1] >= h || err <= eps * eps {
+                    break;
+                }
+            }
+            if (q[0] - start[0]).abs() > win as f64
+                || (q[1] - start[1]).abs() > win as f64
+                || !(q[0].is_finite() && q[1].is_finite())
+            {
+                q = start;
+            }
+            *c = q;
+        }
+    }
+
+    /// The parallel, row-shared refinement equals the serial one to the bit: starts inside,
+    /// on and beyond every border, windows of 1 to 11, one-pixel and tiny images.
+    #[test]
+    fn subpix_equals_the_serial_reference_exactly() {
+        use crate::kernels::testutil::noise;
+        let (board, h) = view(0.2);
+        let mut starts: Vec<[f64; 2]> =
+            truth(&h).iter().map(|p| [p[0] + 0.7, p[1] - 1.1]).collect();
+        starts.extend([
+            [0.0, 0.0],
+            [639.4, 479.9],
+            [-3.0, 200.0],
+            [320.0, 478.5],
+            [2.5, 3.5],
+        ]);
+        let small = noise(9, 7, 1, 5);
+        let one = Image::filled(1, 1, 1, 0.25);
+        for (img, pts) in [
+            (&board, starts.clone()),
+            (&small, vec![[4.0, 3.0], [0.5, 6.5], [8.9, 0.1]]),
+            (&one, vec![[0.0, 0.0], [0.3, 0.7]]),
+        ] {
+            for win in [1, 2, 5, 11] {
+                let mut ours = pts.clone();
+                let mut want = pts.clone();
+                corner_subpix(img, &mut ours, win, 30, 0.001);
+                corner_subpix_reference(img, &mut want, win, 30, 0.001);
+                let bits = |v: &[[f64; 2]]| {
+                    v.iter()
+                        .map(|p| [p[0].to_bits(), p[1].to_bits()])
+                        .collect::<Vec<_>>()
+                };
+                assert_eq!(
+                    bits(&ours),
+                    bits(&want),
+                    "{}x{} win {win}",
+                    img.width(),
+                    img.height()
+                );
+            }
+        }
     }
 }
