@@ -243,7 +243,7 @@ fn saddle_maps(gray: &Image, sigma: f32, stop: Stop<'_>) -> Result<SaddleMaps, K
                 stop.check()?;
                 let y0 = bi * band;
                 let nrows = s_out.len() / w;
-                let mut m = 0f32;
+                let mut lanes = [0f32; 16];
                 for x0 in (0..w).step_by(tile) {
                     let x1 = (x0 + tile).min(w);
                     let tw = x1 - x0;
@@ -303,25 +303,37 @@ fn saddle_maps(gray: &Image, sigma: f32, stop: Stop<'_>) -> Result<SaddleMaps, K
                             correlate_1d(vg, &g, 1, &mut hsm[..tw]);
                             correlate_1d(vd1, &d1, 1, &mut hxy[..tw]);
                             correlate_1d(vd2, &g, 1, &mut hyy[..tw]);
+                            // S into hxx (vectorised), its maximum on 16 lanes, then both
+                            // rows out.
+                            for ((a, &b), &c) in
+                                hxx[..tw].iter_mut().zip(&hxy[..tw]).zip(&hyy[..tw])
+                            {
+                                *a = (b * b - *a * c).max(0.0);
+                            }
+                            let mut chunks = hxx[..tw].chunks_exact(16);
+                            for ch in &mut chunks {
+                                for (l, &v) in lanes.iter_mut().zip(ch) {
+                                    *l = if v > *l { v } else { *l };
+                                }
+                            }
+                            for &v in chunks.remainder() {
+                                lanes[0] = if v > lanes[0] { v } else { lanes[0] };
+                            }
                             let o = (gi + rr) * w + x0;
-                            let so = &mut s_out[o..o + tw];
-                            let smo = &mut sm_out[o..o + tw];
-                            for j in 0..tw {
-                                let (a, b, c) = (hxx[j], hxy[j], hyy[j]);
-                                let v = (b * b - a * c).max(0.0);
-                                m = if v > m { v } else { m };
-                                so[j].write(v);
-                                smo[j].write(hsm[j]);
+                            for (d, &v) in s_out[o..o + tw].iter_mut().zip(&hxx[..tw]) {
+                                d.write(v);
+                            }
+                            for (d, &v) in sm_out[o..o + tw].iter_mut().zip(&hsm[..tw]) {
+                                d.write(v);
                             }
                         }
                     }
                 }
+                let m = lanes
+                    .into_iter()
+                    .fold(0f32, |a, v| if v > a { v } else { a });
                 let rows = &gray.data()[y0 * w..(y0 + nrows) * w];
-                let (lo, hi) = rows
-                    .iter()
-                    .fold((f32::INFINITY, f32::NEG_INFINITY), |a, &v| {
-                        (if v < a.0 { v } else { a.0 }, if v > a.1 { v } else { a.1 })
-                    });
+                let (lo, hi) = min_max16(rows);
                 Ok((m, lo, hi))
             },
         )
@@ -347,6 +359,54 @@ fn saddle_maps(gray: &Image, sigma: f32, stop: Stop<'_>) -> Result<SaddleMaps, K
         lo,
         hi,
     })
+}
+
+/// The smallest and largest of `v`, NaN skipped ([`Image::min_max`]'s loop: 16 lanes of plain
+/// comparisons, so it vectorises).
+fn min_max16(v: &[f32]) -> (f32, f32) {
+    const L: usize = 16;
+    let (mut lo, mut hi) = ([f32::INFINITY; L], [f32::NEG_INFINITY; L]);
+    let chunks = v.chunks_exact(L);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for i in 0..L {
+            lo[i] = if c[i] < lo[i] { c[i] } else { lo[i] };
+            hi[i] = if c[i] > hi[i] { c[i] } else { hi[i] };
+        }
+    }
+    for (i, &x) in rest.iter().enumerate() {
+        lo[i] = if x < lo[i] { x } else { lo[i] };
+        hi[i] = if x > hi[i] { x } else { hi[i] };
+    }
+    (
+        lo.into_iter()
+            .fold(f32::INFINITY, |a, x| if x < a { x } else { a }),
+        hi.into_iter()
+            .fold(f32::NEG_INFINITY, |a, x| if x > a { x } else { a }),
+    )
+}
+
+/// `out[i] = max(src[i..i + 7])` (vectorised; `src.len() >= out.len() + 6`).
+#[inline]
+fn max7(src: &[f32], out: &mut [f32]) {
+    let n = out.len();
+    let src = &src[..n + 6];
+    for (i, o) in out.iter_mut().enumerate() {
+        let mut m = src[i];
+        for &v in &src[i + 1..i + 7] {
+            m = if v > m { v } else { m };
+        }
+        *o = m;
+    }
+}
+
+/// Whether any `s[i] > thr` is also `>= m[i]` (its 7 x 7 maximum): a pixel that can be a
+/// candidate.
+#[inline]
+fn any_peak(s: &[f32; 16], m: &[f32; 16], thr: f32) -> bool {
+    s.iter()
+        .zip(m)
+        .fold(false, |a, (&v, &mx)| a | ((v > thr) & (v >= mx)))
 }
 
 /// Output rows per rayon task of the candidate search.
@@ -389,25 +449,52 @@ fn candidates(
         .collect::<Vec<_>>()
         .into_par_iter()
         .map(|y0| -> Result<Vec<Candidate>, KernelError> {
+            // Only a pixel above the threshold that equals its 7 x 7 maximum can be a
+            // candidate: the maxima of the band's rows (7 wide, then 7 high, vectorised) pick
+            // the few that take the exact test.
+            let y1 = (y0 + CANDIDATE_BAND).min(yb);
+            let n = xb - xa;
+            let mut hm = vec![0f32; (y1 - y0 + 6) * n];
+            for (k, out) in hm.chunks_exact_mut(n).enumerate() {
+                let y = y0 + k - 3;
+                max7(&s[y * w + xa - 3..], out);
+            }
+            let mut vm = vec![0f32; n];
             let mut out = Vec::new();
-            for y in y0..(y0 + CANDIDATE_BAND).min(yb) {
+            for y in y0..y1 {
                 stop.check()?;
-                let row = &s[y * w..(y + 1) * w];
-                let mut x0 = xa;
-                while x0 < xb {
-                    let x1 = (x0 + 16).min(xb);
-                    let any = row[x0..x1].iter().fold(false, |a, &v| a | (v > thr));
-                    if any {
-                        for x in x0..x1 {
-                            if let Some(c) =
-                                candidate_at(s, w, x, y, thr, ring, min_contrast, &dirs, smooth_ref)
-                            {
-                                out.push(c);
-                            }
-                        }
+                let k = y - y0;
+                vm.copy_from_slice(&hm[k * n..(k + 1) * n]);
+                for d in 1..7 {
+                    for (m, &v) in vm.iter_mut().zip(&hm[(k + d) * n..(k + d + 1) * n]) {
+                        *m = if v > *m { v } else { *m };
                     }
-                    x0 = x1;
                 }
+                let row = &s[y * w + xa..y * w + xb];
+                let mut hit = |i: usize| {
+                    if row[i] > thr && row[i] >= vm[i] {
+                        let c = candidate_at(
+                            s,
+                            w,
+                            xa + i,
+                            y,
+                            thr,
+                            ring,
+                            min_contrast,
+                            &dirs,
+                            smooth_ref,
+                        );
+                        out.extend(c);
+                    }
+                };
+                let full = n / 16 * 16;
+                for i0 in (0..full).step_by(16) {
+                    let (sv, mv) = (&row[i0..i0 + 16], &vm[i0..i0 + 16]);
+                    if any_peak(sv.try_into().unwrap(), mv.try_into().unwrap(), thr) {
+                        (i0..i0 + 16).for_each(&mut hit);
+                    }
+                }
+                (full..n).for_each(&mut hit);
             }
             Ok(out)
         })
