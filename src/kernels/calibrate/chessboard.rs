@@ -189,6 +189,10 @@ struct SaddleMaps {
     hi: f32,
 }
 
+/// A saddle-pass worker's buffers: the ring of gathered source rows, the three column
+/// passes' `V_ROWS` rows, the four row-pass outputs of a tile, the tile's source columns.
+type SaddleScratch = (Vec<f32>, Vec<f32>, Vec<f32>, Vec<Option<usize>>);
+
 /// The Hessian's three planes and the blur at scale `sigma` (reflect padding), fused: one
 /// gather of each tile's padded source rows feeds the three column passes (Gaussian, first and
 /// second derivative; the Gaussian one serves both `I_xx` and the blur), the four row passes
@@ -238,8 +242,7 @@ fn saddle_maps(gray: &Image, sigma: f32, stop: Stop<'_>) -> Result<SaddleMaps, K
                     Vec::new(),
                 )
             },
-            |(rbuf, vbuf, hbuf, cmap): &mut (Vec<f32>, Vec<f32>, Vec<f32>, Vec<Option<usize>>),
-             (bi, (s_out, sm_out))| {
+            |(rbuf, vbuf, hbuf, cmap): &mut SaddleScratch, (bi, (s_out, sm_out))| {
                 stop.check()?;
                 let y0 = bi * band;
                 let nrows = s_out.len() / w;
