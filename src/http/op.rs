@@ -187,10 +187,11 @@ impl<'a> OpCtx<'a> {
             return Err(KernelError::Cancelled.into());
         }
         let t = Instant::now();
-        // Wake every rayon thread first: an idle pool otherwise wakes its second thread only
-        // after the first has taken most of a millisecond-long kernel (measured on a median 5
-        // and a min 7 of 2048² through the service). The wake-up is counted in the kernel time.
-        rayon::broadcast(|_| ());
+        // The job runs on its worker's compute pool with the worker's thread at index 0
+        // (`jobs`): the kernel's first split wakes the pool's other threads while this one
+        // starts on its half. (A `rayon::broadcast` here, needed when kernels were handed to
+        // the global pool, now only made this thread wait for the others' wake-up: grayscale
+        // 1.31-1.54 -> 1.16-1.19 ms, min 7 0.74-0.87 -> 0.63-0.64 ms, through the service.)
         let r = f(self.stop);
         self.timings.kernel += ms(t.elapsed());
         Ok(r?)
