@@ -3,9 +3,9 @@
 //! - A fixed number of OS threads (`workers`) take jobs from one queue that admits at most
 //!   `queue` jobs waiting beyond the running ones. Each worker computes on a rayon pool of its
 //!   own (as many threads as cores, the worker's thread one of them): a job's parallel kernels
-//!   start on the thread that decoded their input and never wait on another job's work. [`Pool::submit`] never blocks: when the pool
-//!   is full it answers [`SubmitError::QueueFull`] at once (the HTTP layer says 503 with
-//!   `Retry-After`).
+//!   start on the thread that decoded their input and never wait on another job's work.
+//!   [`Pool::submit`] never blocks: when the pool is full it answers [`SubmitError::QueueFull`]
+//!   at once (the HTTP layer says 503 with `Retry-After`).
 //! - Every job has a deadline. [`JobHandle::wait`] returns [`JobError::DeadlineExceeded`] when it
 //!   passes and raises the job's stop flag; the kernel sees it through
 //!   [`Stop`](crate::kernels::Stop) and returns early, so the worker is freed. A job whose deadline

@@ -10,7 +10,6 @@ use crate::http::examples;
 use crate::http::limits::{self, ComponentLimits, FieldLimit, Limited};
 use crate::http::op::{OpCtx, Operation};
 use crate::http::segment::{connectivity, label_image};
-use crate::kernels::Image;
 use crate::kernels::image8::AnyImage;
 use crate::kernels::range::Range;
 use crate::kernels::segment::components::{Labels, connected_components_above, threshold_level8};
@@ -111,7 +110,7 @@ impl Operation for ComponentsOp {
         })?;
         let labels = match &cc.labels {
             Labels::U32(l) => label_image(ctx, l, w, h)?,
-            Labels::U16(l) => Image::from_vec(w, h, 1, l.iter().map(|&v| f32::from(v)).collect())?,
+            Labels::U16(l) => label_image(ctx, l, w, h)?,
         };
         let components = cc
             .stats

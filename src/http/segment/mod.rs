@@ -40,13 +40,13 @@ pub(crate) fn connectivity(
 
 /// A label map as a one-channel image of the labels themselves; a 422 naming `encoding` when
 /// the answer is `png16` and a label exceeds 65535 (`raw` or `pfm` hold any label).
-pub(crate) fn label_image(
+pub(crate) fn label_image<L: Copy + Into<u32>>(
     ctx: &OpCtx<'_>,
-    labels: &[u32],
+    labels: &[L],
     width: usize,
     height: usize,
 ) -> Result<Image, ApiError> {
-    let max = labels.iter().copied().max().unwrap_or(0);
+    let max = labels.iter().map(|&l| l.into()).max().unwrap_or(0);
     if max > 65535
         && ctx.encoding_for(ImageKind::Labels) != Encoding::Raw
         && ctx.encoding_for(ImageKind::Labels) != Encoding::Pfm
@@ -60,7 +60,7 @@ pub(crate) fn label_image(
         width,
         height,
         1,
-        labels.iter().map(|&l| l as f32).collect(),
+        labels.iter().map(|&l| l.into() as f32).collect(),
     )?)
 }
 

@@ -172,7 +172,7 @@ fn is_x_corner(
 /// maps are bit for bit those of [`hessian`] and [`gaussian_blur`].
 ///
 /// [`correlate_separable`]: crate::kernels::filter::separable::correlate_separable
-const SADDLE_TILE: usize = 512;
+const SADDLE_TILE: usize = crate::kernels::filter::separable::TILE;
 /// Output rows per rayon task of the saddle pass (15 tasks on a 640 x 480 image).
 const SADDLE_BAND: usize = 32;
 

@@ -470,8 +470,9 @@ fn check_image(img: &Image) -> Result<(), KernelError> {
     Ok(())
 }
 
-/// Output pixels per column tile of [`correlate_separable`].
-const TILE: usize = 512;
+/// Output pixels per column tile of [`correlate_separable`] (the chessboard's fused saddle
+/// pass tiles its rows the same way, to get the same bits).
+pub(crate) const TILE: usize = 512;
 
 /// Output rows per band (rayon task) of [`correlate_separable`].
 const BAND_ROWS: usize = 64;

@@ -180,7 +180,7 @@ pub fn refine_matches(
     points: &[Point],
     params: &RefineParams,
 ) -> Vec<Option<Point>> {
-    refine_matches_on(Isa::Avx512, a, b, h, points, params)
+    refine_matches_on(crate::kernels::cpu::isa(), a, b, h, points, params)
 }
 
 fn refine_matches_on(

@@ -84,27 +84,6 @@ pub enum Labels {
 }
 
 impl Labels {
-    /// Pixels.
-    pub fn len(&self) -> usize {
-        match self {
-            Labels::U16(l) => l.len(),
-            Labels::U32(l) => l.len(),
-        }
-    }
-
-    /// Whether there are no pixels.
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-
-    /// The label of pixel `i`.
-    pub fn get(&self, i: usize) -> u32 {
-        match self {
-            Labels::U16(l) => u32::from(l[i]),
-            Labels::U32(l) => l[i],
-        }
-    }
-
     /// The labels as 32-bit values.
     pub fn to_u32(&self) -> Vec<u32> {
         match self {
