@@ -15,7 +15,7 @@ use crate::http::op::{Inputs, OpCtx, Operation};
 use crate::kernels::geometry::image_match::ImageMatchParams;
 use crate::kernels::geometry::robust::THRESHOLD;
 use crate::kernels::geometry::stitch::peak_bytes as stitch_peak_bytes;
-use crate::kernels::geometry::stitch::{MAX_IMAGES, StitchParams, stitch, stitch8};
+use crate::kernels::geometry::stitch::{FEATURES, MAX_IMAGES, StitchParams, stitch, stitch8};
 use crate::kernels::{AnyImage, Image8};
 
 /// Stitch request.
@@ -25,7 +25,7 @@ pub struct GeometryStitchRequest {
     /// Two or more overlapping images in order (each overlaps the next), with the same
     /// channels.
     pub images: Vec<ImageInput>,
-    /// Most keypoints per image for the registration (default 4000).
+    /// Most keypoints per image for the registration (default 2000).
     #[serde(default)]
     pub max_features: Option<usize>,
     /// RANSAC inlier threshold, px (default 3).
@@ -92,7 +92,7 @@ impl Operation for Stitch {
         GeometryStitchRequest::IMAGES.check_len(req.images.len())?;
         let mut matching = ImageMatchParams::default();
         matching.features.max_features =
-            MAX_FEATURES_LIMIT.check(req.max_features.unwrap_or(4000))?;
+            MAX_FEATURES_LIMIT.check(req.max_features.unwrap_or(FEATURES))?;
         matching.fit.threshold =
             GeometryStitchRequest::THRESHOLD.check(req.threshold.unwrap_or(3.0))?;
         matching.fit.seed = req.seed.unwrap_or(0);

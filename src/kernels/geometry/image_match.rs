@@ -9,7 +9,6 @@
 use nalgebra::Matrix3;
 
 use super::refine::{RefineParams, refine_matches};
-use super::robust::estimate;
 use super::{FitParams, FitResult, Model, Point, fit};
 use crate::kernels::features::orb::{detect_and_describe8, gray_mean8};
 use crate::kernels::features::{
@@ -157,24 +156,26 @@ pub fn match_features(
 /// Rounds of re-measurement and refit in [`refine_fit`].
 const REFINE_ROUNDS: usize = 2;
 
-/// Trimming steps of each round's refit in [`refine_fit`].
-const TRIM_STEPS: usize = 3;
-
-/// Smallest trimming threshold of [`refine_fit`], px: about three times the refined positions'
-/// own error on real pairs, so a correct match is not cut.
-const TRIM_FLOOR: f64 = 1.0;
+/// RANSAC threshold of [`refine_fit`]'s refits on re-measured matches, px (at most the fit's
+/// own): about five times the re-measured positions' error on real pairs (0.2-0.3 px), so a
+/// correct match is kept and a match the first fit admitted only through its slack is not.
+const REFINED_THRESHOLD: f64 = 1.5;
 
 /// The homography `fit` re-estimated from the matches re-measured in `b` ([`super::refine`]).
 ///
-/// Each round re-measures every match (not only RANSAC's inliers: a match rejected by a
+/// Each round re-measures every match (not only the fit's inliers: a match rejected by a
 /// slightly wrong matrix comes back) under the current matrix: the position in `a` is kept, its
-/// image in `b` measured by patch alignment. The matrix is then refitted (least squares and
-/// Levenberg-Marquardt) on the re-measured matches within a threshold of the current matrix,
-/// the threshold halved each step from the fit's own down to [`TRIM_FLOOR`]: matches that the
-/// alignment pulled to a wrong place do not bias the answer. Inliers are then the matches (as
-/// found) within the fit's threshold of the final matrix, `rms` the transfer error of the
-/// re-measured matches kept. The fit is returned unchanged when fewer than
-/// `max(8, inliers / 4)` matches survive.
+/// image in `b` measured by patch alignment. The matrix is then refitted robustly on the
+/// re-measured matches: RANSAC (the fit's seed and confidence) with the threshold
+/// [`REFINED_THRESHOLD`], then least squares and Levenberg-Marquardt on its inliers (see
+/// [`fit`]). The fit on the matches as found needs a threshold wide enough for their
+/// quantisation (half a pyramid level's pixel), which can also admit a few wrong matches
+/// that tilt its matrix by pixels; the re-measured correct matches agree to a fraction of a
+/// pixel, so the tight refit sets the wrong ones aside instead of trimming around a tilted
+/// matrix (which kept the wrong matches and cut correct ones: graf 1 -> 3 drifted from 3.8 to
+/// 7 px at some feature counts). Inliers are then the matches (as found) within the fit's
+/// threshold of the final matrix, `rms` the transfer error of the re-measured matches kept.
+/// The fit is returned unchanged when no refit reaches `max(8, inliers / 4)` matches.
 fn refine_fit(
     a: &Image,
     b: &Image,
@@ -193,62 +194,49 @@ fn refine_fit(
     };
     let (ga, gb) = rayon::join(|| gray(a), || gray(b));
     let src: Vec<Point> = matches.iter().map(|m| m.0).collect();
-    let lsq = FitParams {
-        robust: super::Robust::None,
+    let refit = FitParams {
+        robust: super::Robust::Ransac,
+        threshold: REFINED_THRESHOLD.min(params.threshold),
+        min_inliers: Some(8.max(fit.inliers.len() / 4)),
         refine: true,
         ..params.clone()
     };
-    let need = 8.max(fit.inliers.len() / 4);
-    let error = |m: &Matrix3<f64>, p: Point, q: Point| {
-        transfer(m, p).map_or(f64::INFINITY, |t| (t[0] - q[0]).hypot(t[1] - q[1]))
-    };
-    let (mut matrix, mut kept_sq, mut kept_n) = (fit.matrix, 0.0, 0usize);
+    let (mut matrix, mut rms) = (fit.matrix, None);
     for _ in 0..REFINE_ROUNDS {
         stop.check()?;
         let refined = refine_matches(&ga, &gb, &matrix, &src, refine);
-        let pairs: Vec<(Point, Point)> = src
+        let (s, d): (Vec<Point>, Vec<Point>) = src
             .iter()
             .zip(&refined)
             .filter_map(|(p, q)| q.map(|q| (*p, q)))
-            .collect();
-        let mut threshold = params.threshold.max(TRIM_FLOOR);
-        let mut next = matrix;
-        for _ in 0..TRIM_STEPS {
-            let (s, d): (Vec<Point>, Vec<Point>) = pairs
-                .iter()
-                .filter(|(p, q)| error(&next, *p, *q) < threshold)
-                .copied()
-                .unzip();
-            if s.len() < need {
-                break;
-            }
-            let Ok(m) = estimate(&s, &d, &lsq) else {
-                break;
-            };
-            next = m;
-            (kept_sq, kept_n) = s.iter().zip(&d).fold((0.0, 0), |(sq, n), (p, q)| {
-                (sq + error(&m, *p, *q).powi(2), n + 1)
-            });
-            threshold = (threshold / 2.0).max(TRIM_FLOOR);
-        }
-        if next == matrix {
+            .unzip();
+        let next = match super::fit(&s, &d, &refit, stop) {
+            Ok(next) => next,
+            Err(KernelError::Cancelled) => return Err(KernelError::Cancelled),
+            Err(_) => break,
+        };
+        rms = Some(next.rms);
+        if next.matrix == matrix {
             break;
         }
-        matrix = next;
+        matrix = next.matrix;
     }
-    if kept_n == 0 {
+    let Some(rms) = rms else {
         return Ok(fit);
-    }
+    };
     let inliers = matches
         .iter()
         .enumerate()
-        .filter(|(_, (p, q))| error(&matrix, *p, *q) < params.threshold)
+        .filter(|(_, (p, q))| {
+            transfer(&matrix, *p)
+                .is_some_and(|t| (t[0] - q[0]).hypot(t[1] - q[1]) < params.threshold)
+        })
         .map(|(i, _)| i)
         .collect();
     Ok(FitResult {
         matrix,
         inliers,
-        rms: (kept_sq / kept_n as f64).sqrt(),
+        rms,
         iterations: fit.iterations,
     })
 }
