@@ -55,7 +55,9 @@ fn score8(d: &[i16; 16]) -> i16 {
 #[inline(always)]
 #[allow(clippy::needless_range_loop)] // lanes index the centre row and the compass rows alike
 fn fast_row8(d: &[u8], w: usize, y: usize, b: usize, t: u8, offs: &[isize; 16], row: &mut [u8]) {
-    let full = |x: usize, row: &mut [u8]| {
+    // Inlined so that it is compiled for the caller's tier (`Isa::run`), not the baseline.
+    let full = #[inline(always)]
+    |x: usize, row: &mut [u8]| {
         let i = (y * w + x) as isize;
         let c = i16::from(d[i as usize]);
         let v: [i16; 16] = std::array::from_fn(|k| i16::from(d[(i + offs[k]) as usize]) - c);

@@ -120,7 +120,9 @@ pub fn refine_point(
         return None;
     }
     let det = sxx * syy - sxy * sxy;
-    let sample = |t: [f64; 2], out: &mut Vec<f64>| {
+    // Inlined so that it is compiled for the caller's tier, not the baseline.
+    let sample = #[inline(always)]
+    |t: [f64; 2], out: &mut Vec<f64>| {
         out.clear();
         for j in 0..n {
             for i in 0..n {
