@@ -259,10 +259,11 @@ pub(super) fn row_portable(job: &Job<'_>, y: usize, out: &mut [f32]) {
 fn row(isa: Isa, job: &Job<'_>, y: usize, out: &mut [f32]) {
     match isa.capped() {
         Isa::Scalar => row_portable(job, y, out),
-        Isa::Avx2 => Isa::Avx2.run(
-            #[inline(always)]
-            || row_portable(job, y, out),
-        ),
+        // SAFETY: the CPU has the AVX2 tier (`capped`), which includes FMA.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { super::avx2::row(job, y, out) },
+        #[cfg(not(target_arch = "x86_64"))]
+        Isa::Avx2 => row_portable(job, y, out),
         // SAFETY: the CPU has the AVX-512 tier (`capped`), which includes F and DQ.
         #[cfg(target_arch = "x86_64")]
         Isa::Avx512 => unsafe { super::avx512::row(job, y, out) },

@@ -26,6 +26,8 @@
 //! the gray difference, not the RGB L1 distance, so the approximation is coarser there.
 
 #[cfg(target_arch = "x86_64")]
+mod avx2;
+#[cfg(target_arch = "x86_64")]
 mod avx512;
 mod exact;
 mod grid;
