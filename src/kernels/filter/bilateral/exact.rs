@@ -1,5 +1,5 @@
 //! The exact bilateral: padded planes, the spatial taps, the range weight, and the row kernels
-//! (portable; the same code compiled for the AVX2 tier by [`Isa::run`]; AVX-512 intrinsics in
+//! (portable, for the scalar tier; AVX2 + FMA intrinsics in [`super::avx2`], AVX-512 in
 //! [`super::avx512`]).
 //!
 //! Every path computes, for a run of `L` consecutive pixels of a row, the sums over the taps of
@@ -7,10 +7,13 @@
 //! the radius (`BORDER_REFLECT_101`), `D` the range distance and
 //! `w = 2^(lw(tap) - k D^2)`, `lw(tap) = -log2(e) |tap|^2 / (2 sigma_space^2)`,
 //! `k = log2(e) / (2 (255 sigma_range)^2)` for `D` in 8-bit units: the spatial weight folded
-//! into the exponent of the range weight, one [`exp2_neg`] (or its AVX-512 twin) a tap,
-//! relative error below `3e-7`. The planes hold the samples in 8-bit units times
-//! `s = sqrt(k)` ([`range_scale`]), so that the exponent is `lw - D_s^2` with `D_s` the distance
-//! of the scaled samples; the means are divided by `s` at the end.
+//! into the exponent of the range weight, one [`exp2_neg`] (or the SIMD kernels' `2^f 2^n`,
+//! `f` in `[0, 1)`, [`EXP2_POLY01`]) a tap, relative error below `3e-7`. The SIMD kernels fuse
+//! their multiply-adds, so their means differ from the portable path's in the last bits (the
+//! AVX2 and AVX-512 kernels agree with each other unless a weight falls below `2^-125`). The
+//! planes hold the samples in 8-bit units times `s = sqrt(k)` ([`range_scale`]), so that the
+//! exponent is `lw - D_s^2` with `D_s` the distance of the scaled samples; the means are
+//! divided by `s` at the end.
 //!
 //! OpenCV instead multiplies the spatial weight by a table of the range weight over the integer
 //! distances of 8-bit data; gathering from such a table (`vgatherdps`) measured twice as slow
