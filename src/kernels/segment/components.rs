@@ -1036,7 +1036,7 @@ pub fn flood_fill8(
     let seed = params.seed.1 * w + params.seed.0;
     if ch == 1 && params.connectivity == Connectivity::Four {
         let fixed = (params.range == FloodRange::Fixed).then_some(d[seed]);
-        return fill_gray4(w, h, d, seed, fixed, &passes, stop, vbmi_available());
+        return fill_gray4(w, h, d, seed, fixed, &passes, stop, cpu::isa());
     }
     let test = |r: u8, v: u8| {
         let [lo, hi] = passes[usize::from(r)];
@@ -1110,10 +1110,14 @@ pub(crate) fn vbmi_available() -> bool {
 /// time: for a row segment, a bit mask of the pixels `q` not yet filled whose level lies in
 /// `passes[I(p)]` (`p` the reference: the neighbour already in the region, or the seed for a
 /// fixed range, `fixed` its level). Spans then grow by the count of trailing (leading) ones and
-/// the rows above and below a span are searched by trailing zeros. With AVX-512 VBMI (`vbmi`
-/// and a CPU that has it) the two 256-entry interval tables are looked up 64 levels at a time
-/// (`vpermi2b` on each 128-level half, chosen by the level's top bit); else pixel by pixel,
-/// without branches.
+/// the rows above and below a span are searched by trailing zeros. The pixel test runs on the
+/// widest of these that `isa` (capped to this CPU) allows:
+/// - [`cpu::Isa::Avx512`] with AVX-512 VBMI: the two 256-entry interval tables looked up 64
+///   levels at a time (`vpermi2b` on each 128-level half, chosen by the level's top bit);
+/// - [`cpu::Isa::Avx2`] (and AVX-512 without VBMI): 32 levels at a time, a fixed range by two
+///   comparisons with the seed's interval, a floating range by the tables' affine form
+///   ([`Affine`]) when they have one (they do for every tolerance tried), else pixel by pixel;
+/// - else pixel by pixel, without branches.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn fill_gray4(
     w: usize,
@@ -1123,19 +1127,83 @@ pub(crate) fn fill_gray4(
     fixed: Option<u8>,
     passes: &[[u8; 2]; 256],
     stop: Stop<'_>,
-    vbmi: bool,
+    isa: cpu::Isa,
 ) -> Result<FloodFill, KernelError> {
     let lo: [u8; 256] = std::array::from_fn(|r| passes[r][0]);
     let hi: [u8; 256] = std::array::from_fn(|r| passes[r][1]);
     #[cfg(target_arch = "x86_64")]
-    if vbmi && vbmi_available() {
-        // SAFETY: the features were detected just above.
-        return unsafe { fill_gray4_vbmi(w, h, d, seed, fixed, &lo, &hi, stop) };
+    {
+        let isa = isa.capped();
+        if isa >= cpu::Isa::Avx512 && vbmi_available() {
+            // SAFETY: the features were detected just above.
+            return unsafe { fill_gray4_vbmi(w, h, d, seed, fixed, &lo, &hi, stop) };
+        }
+        if isa >= cpu::Isa::Avx2 {
+            let test = match fixed {
+                Some(f) => Some(avx2::Test::fixed(lo[usize::from(f)], hi[usize::from(f)])),
+                None => Affine::of(&lo, &hi).map(|a| avx2::Test::affine(&a)),
+            };
+            if let Some(test) = test {
+                // SAFETY: `capped` never exceeds what the CPU has, so AVX2 was detected.
+                return unsafe { avx2::fill_gray4(w, h, d, seed, fixed, &test, stop) };
+            }
+        }
     }
-    let _ = vbmi;
-    fill_gray4_with(w, h, d, seed, fixed, stop, |r, c, s| {
-        pass_bits_scalar(&lo, &hi, r, c, s)
+    let _ = isa;
+    fill_gray4_with(w, h, d, seed, fixed, stop, |r, c, s, n| {
+        pass_bits_scalar(&lo, &hi, r, c, s, n)
     })
+}
+
+/// Interval tables `lo`, `hi` in affine form with clamping and one-level corrections:
+/// `lo[r] = max(r - a, 0) + e[r]` and `hi[r] = min(r + b, 255) - g[r]` for every level `r`,
+/// with `e[r]`, `g[r]` in `{0, 1}` (bit `r % 8` of byte `r / 8` of `e`, `g`). The tables of
+/// [`pass_table`] have this form (the `f32` test puts some boundaries a level off the exact
+/// `r -+ 255 * tolerance`), which turns the table look-up into saturating adds and a
+/// 256-bit look-up.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Affine {
+    a: u8,
+    b: u8,
+    e: [u8; 32],
+    g: [u8; 32],
+}
+
+impl Affine {
+    /// The form of `lo`, `hi`, checked exactly on all 256 levels; `None` when they have none.
+    pub(crate) fn of(lo: &[u8; 256], hi: &[u8; 256]) -> Option<Affine> {
+        let levels = 0..256i32;
+        let at = |t: &[u8; 256], r: i32| i32::from(t[r as usize]);
+        let a = levels.clone().map(|r| r - at(lo, r)).max()?.clamp(0, 255);
+        let b = levels.clone().map(|r| at(hi, r) - r).max()?.clamp(0, 255);
+        let (mut e, mut g) = ([0u8; 32], [0u8; 32]);
+        for r in levels {
+            let de = at(lo, r) - (r - a).max(0);
+            let dg = (r + b).min(255) - at(hi, r);
+            if !(0..=1).contains(&de) || !(0..=1).contains(&dg) {
+                return None;
+            }
+            let (byte, bit) = ((r / 8) as usize, r % 8);
+            e[byte] |= (de as u8) << bit;
+            g[byte] |= (dg as u8) << bit;
+        }
+        Some(Affine {
+            a: a as u8,
+            b: b as u8,
+            e,
+            g,
+        })
+    }
+
+    /// `(lo[r], hi[r])` from the form (what the AVX2 test computes, for the tests).
+    #[cfg(test)]
+    pub(crate) fn interval(&self, r: u8) -> (u8, u8) {
+        let bit = |t: &[u8; 32]| (t[usize::from(r / 8)] >> (r % 8)) & 1;
+        (
+            r.saturating_sub(self.a) + bit(&self.e),
+            r.saturating_add(self.b) - bit(&self.g),
+        )
+    }
 }
 
 /// # Safety
@@ -1161,15 +1229,15 @@ unsafe fn fill_gray4_vbmi(
         fixed,
         stop,
         #[inline(always)]
-        |r, c, s| {
+        |r, c, s, n| {
             // SAFETY: this function runs only where the features were detected.
-            unsafe { pass_bits_vbmi(lo, hi, r, c, s) }
+            unsafe { pass_bits_vbmi(lo, hi, r, c, s, n) }
         },
     )
 }
 
-/// Bit `i` (`i < cand.len() <= 64`; `refs` and `seen` as long) set when `seen[i]` is false and
-/// `lo[refs[i]] <= cand[i] <= hi[refs[i]]`.
+/// Bit `i` (`i < n <= 64`; `refs`, `cand` and `seen` at least `n` long) set when `seen[i]` is
+/// false and `lo[refs[i]] <= cand[i] <= hi[refs[i]]`.
 #[inline(always)]
 fn pass_bits_scalar(
     lo: &[u8; 256],
@@ -1177,9 +1245,10 @@ fn pass_bits_scalar(
     refs: &[u8],
     cand: &[u8],
     seen: &[bool],
+    n: usize,
 ) -> u64 {
     let mut bits = 0u64;
-    for (i, ((&r, &v), &s)) in refs.iter().zip(cand).zip(seen).enumerate() {
+    for (i, ((&r, &v), &s)) in refs.iter().zip(cand).zip(seen).take(n).enumerate() {
         let r = usize::from(r);
         bits |= u64::from(!s & (v >= lo[r]) & (v <= hi[r])) << i;
     }
@@ -1200,9 +1269,10 @@ unsafe fn pass_bits_vbmi(
     refs: &[u8],
     cand: &[u8],
     seen: &[bool],
+    n: usize,
 ) -> u64 {
     use std::arch::x86_64::*;
-    let n = cand.len().min(refs.len()).min(seen.len()).min(64);
+    let n = n.min(cand.len()).min(refs.len()).min(seen.len()).min(64);
     let k: u64 = if n == 64 { !0 } else { (1u64 << n) - 1 };
     // SAFETY: the masked loads read only the first `n` bytes of each slice (masked-off bytes
     // are neither read nor faulted), and the table loads cover the 256 bytes of each table.
@@ -1228,10 +1298,226 @@ unsafe fn pass_bits_vbmi(
     }
 }
 
-/// The scan-line fill of [`fill_gray4`] with the pixel test `bits(refs, cand, seen)` (see
-/// [`pass_bits_scalar`]).
+/// The AVX2 pixel test of [`fill_gray4`].
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    use super::{Affine, FloodFill, fill_gray4_with};
+    use crate::kernels::{KernelError, Stop};
+
+    /// The constants of the 32-level test: `lo[r] = max(r - a, 0) + e[r]`,
+    /// `hi[r] = min(r + b, 255) - g[r]` ([`Affine`], each of the 16-byte halves of `e` and `g`
+    /// in both lanes for `vpshufb`), or a fixed interval (`a = b = 0`, no corrections, the
+    /// interval in `lo`, `hi`).
+    pub(super) struct Test {
+        fixed: bool,
+        lo: u8,
+        hi: u8,
+        a: u8,
+        b: u8,
+        e: [[u8; 16]; 2],
+        g: [[u8; 16]; 2],
+    }
+
+    impl Test {
+        /// Every candidate tested against `[lo, hi]` (a fixed range's seed interval).
+        pub(super) fn fixed(lo: u8, hi: u8) -> Test {
+            Test {
+                fixed: true,
+                lo,
+                hi,
+                a: 0,
+                b: 0,
+                e: [[0; 16]; 2],
+                g: [[0; 16]; 2],
+            }
+        }
+
+        /// Each candidate tested against its reference's interval in affine form.
+        pub(super) fn affine(t: &Affine) -> Test {
+            let half = |v: &[u8; 32], k: usize| std::array::from_fn(|i| v[16 * k + i]);
+            Test {
+                fixed: false,
+                lo: 0,
+                hi: 0,
+                a: t.a,
+                b: t.b,
+                e: [half(&t.e, 0), half(&t.e, 1)],
+                g: [half(&t.g, 0), half(&t.g, 1)],
+            }
+        }
+    }
+
+    /// [`super::fill_gray4`] with the AVX2 pixel test `t` (`fixed` for a fixed range).
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[target_feature(enable = "avx2,fma,popcnt")]
+    pub(super) unsafe fn fill_gray4(
+        w: usize,
+        h: usize,
+        d: &[u8],
+        seed: usize,
+        fixed: Option<u8>,
+        t: &Test,
+        stop: Stop<'_>,
+    ) -> Result<FloodFill, KernelError> {
+        let v = Vectors::new(t);
+        if t.fixed {
+            fill_gray4_with(
+                w,
+                h,
+                d,
+                seed,
+                fixed,
+                stop,
+                #[inline(always)]
+                // Compiled with this function's features, as `pass_bits`.
+                |r, c, s, n| pass_bits::<true>(&v, r, c, s, n),
+            )
+        } else {
+            fill_gray4_with(
+                w,
+                h,
+                d,
+                seed,
+                fixed,
+                stop,
+                #[inline(always)]
+                |r, c, s, n| pass_bits::<false>(&v, r, c, s, n),
+            )
+        }
+    }
+
+    /// [`Test`] in registers.
+    #[derive(Clone, Copy)]
+    struct Vectors {
+        lo: __m256i,
+        hi: __m256i,
+        a: __m256i,
+        b: __m256i,
+        e: [__m256i; 2],
+        g: [__m256i; 2],
+        /// `1 << (i % 8)` in byte `i` of each lane.
+        bit: __m256i,
+    }
+
+    impl Vectors {
+        #[target_feature(enable = "avx2,fma,popcnt")]
+        fn new(t: &Test) -> Vectors {
+            let both = |h: &[u8; 16]| {
+                // SAFETY: a 16-byte load from a 16-byte array.
+                let x = unsafe { _mm_loadu_si128(h.as_ptr().cast()) };
+                _mm256_broadcastsi128_si256(x)
+            };
+            let splat = |x: u8| _mm256_set1_epi8(x as i8);
+            Vectors {
+                lo: splat(t.lo),
+                hi: splat(t.hi),
+                a: splat(t.a),
+                b: splat(t.b),
+                e: [both(&t.e[0]), both(&t.e[1])],
+                g: [both(&t.g[0]), both(&t.g[1])],
+                bit: both(&[1, 2, 4, 8, 16, 32, 64, 128, 1, 2, 4, 8, 16, 32, 64, 128]),
+            }
+        }
+    }
+
+    /// Bit `i` of the 32 levels `v` (references `r`, filled flags `s`, 0 or 1) set when
+    /// `s[i] == 0` and `lo(r[i]) <= v[i] <= hi(r[i])`: `[lo, hi]` for a fixed range (`FIXED`),
+    /// else `lo(r) = max(r - a, 0) + e[r]`, `hi(r) = min(r + b, 255) - g[r]`, the bits `e[r]`,
+    /// `g[r]` (bit `r % 8` of byte `r / 8`) found by `vpshufb` of byte `(r >> 3) & 15` in each
+    /// 16-byte half, the half chosen by `r`'s top bit, and of `1 << (r & 7)`. Exact (no
+    /// overflow: `e[r] = 1` only where `max(r - a, 0) < 255`, `g[r] = 1` only where
+    /// `min(r + b, 255) > 0`, as [`Affine::of`] checked).
+    #[target_feature(enable = "avx2,fma,popcnt")]
+    #[inline]
+    fn pass32<const FIXED: bool>(t: &Vectors, r: __m256i, v: __m256i, s: __m256i) -> u32 {
+        let (lo, hi) = if FIXED {
+            (t.lo, t.hi)
+        } else {
+            let idx = _mm256_and_si256(_mm256_srli_epi16::<3>(r), _mm256_set1_epi8(15));
+            let bit = _mm256_shuffle_epi8(t.bit, _mm256_and_si256(r, _mm256_set1_epi8(7)));
+            // All ones where the bit of `r` is set in the 256-bit table `h`.
+            let look = |h: &[__m256i; 2]| {
+                let byte = _mm256_blendv_epi8(
+                    _mm256_shuffle_epi8(h[0], idx),
+                    _mm256_shuffle_epi8(h[1], idx),
+                    r,
+                );
+                _mm256_cmpeq_epi8(_mm256_and_si256(byte, bit), bit)
+            };
+            (
+                _mm256_sub_epi8(_mm256_subs_epu8(r, t.a), look(&t.e)),
+                _mm256_add_epi8(_mm256_adds_epu8(r, t.b), look(&t.g)),
+            )
+        };
+        let ge = _mm256_cmpeq_epi8(_mm256_max_epu8(v, lo), v);
+        let le = _mm256_cmpeq_epi8(_mm256_min_epu8(v, hi), v);
+        let free = _mm256_cmpeq_epi8(s, _mm256_setzero_si256());
+        _mm256_movemask_epi8(_mm256_and_si256(_mm256_and_si256(ge, le), free)) as u32
+    }
+
+    /// [`super::pass_bits_scalar`] with [`pass32`]: 32-byte loads straight from the slices
+    /// when they are long enough, else from zero-padded copies of their first `n` bytes (the
+    /// padding counted as filled).
+    #[target_feature(enable = "avx2,fma,popcnt")]
+    #[inline]
+    fn pass_bits<const FIXED: bool>(
+        t: &Vectors,
+        refs: &[u8],
+        cand: &[u8],
+        seen: &[bool],
+        n: usize,
+    ) -> u64 {
+        let n = n.min(cand.len()).min(refs.len()).min(seen.len()).min(64);
+        let keep = if n == 64 { !0 } else { (1u64 << n) - 1 };
+        let load = |p: *const u8| {
+            // SAFETY: every caller below reads 32 bytes that lie inside a slice.
+            unsafe { _mm256_loadu_si256(p.cast()) }
+        };
+        let test = |k: usize, r: &[u8], c: &[u8], s: &[u8]| {
+            debug_assert!(r.len() >= 32 * (k + 1) && c.len() >= 32 * (k + 1));
+            debug_assert!(s.len() >= 32 * (k + 1));
+            let o = 32 * k;
+            u64::from(pass32::<FIXED>(
+                t,
+                load(r[o..].as_ptr()),
+                load(c[o..].as_ptr()),
+                load(s[o..].as_ptr()),
+            ))
+        };
+        // SAFETY: `bool` is one byte, 0 or 1.
+        let seen8 = unsafe { std::slice::from_raw_parts(seen.as_ptr().cast::<u8>(), seen.len()) };
+        let long = refs.len().min(cand.len()).min(seen.len());
+        if long >= 64 {
+            let lo = test(0, refs, cand, seen8);
+            if n <= 32 {
+                return lo & keep;
+            }
+            return (lo | test(1, refs, cand, seen8) << 32) & keep;
+        }
+        if long >= 32 && n <= 32 {
+            return test(0, refs, cand, seen8) & keep;
+        }
+        let (mut r, mut c, mut s) = ([0u8; 64], [0u8; 64], [1u8; 64]);
+        r[..n].copy_from_slice(&refs[..n]);
+        c[..n].copy_from_slice(&cand[..n]);
+        s[..n].copy_from_slice(&seen8[..n]);
+        let lo = test(0, &r, &c, &s);
+        if n <= 32 {
+            return lo;
+        }
+        lo | test(1, &r, &c, &s) << 32
+    }
+}
+
+/// The scan-line fill of [`fill_gray4`] with the pixel test `bits(refs, cand, seen, n)` (see
+/// [`pass_bits_scalar`]; the slices run to the end of their row, or of the fixed reference's
+/// 64 copies).
 #[inline(always)]
-fn fill_gray4_with<B: Fn(&[u8], &[u8], &[bool]) -> u64 + Copy>(
+fn fill_gray4_with<B: Fn(&[u8], &[u8], &[bool], usize) -> u64 + Copy>(
     w: usize,
     h: usize,
     d: &[u8],
@@ -1243,10 +1529,10 @@ fn fill_gray4_with<B: Fn(&[u8], &[u8], &[bool]) -> u64 + Copy>(
     let splat = [fixed.unwrap_or(0); 64];
     let fixed = fixed.is_some();
     let splat = &splat;
-    // The references of `n` candidates whose neighbours in the region are `row[r..r + n]`.
+    // The references of the candidates whose neighbours in the region are `row[r..]`.
     #[inline(always)]
-    fn refs<'a>(splat: &'a [u8; 64], fixed: bool, row: &'a [u8], r: usize, n: usize) -> &'a [u8] {
-        if fixed { &splat[..n] } else { &row[r..r + n] }
+    fn refs<'a>(splat: &'a [u8; 64], fixed: bool, row: &'a [u8], r: usize) -> &'a [u8] {
+        if fixed { &splat[..] } else { &row[r..] }
     }
     // Grows pixel `x` of row `y` (which joins) into its span `[x0, x1]` and marks it.
     let grow = |m: &mut [bool], row: &[u8], x: usize| -> (usize, usize) {
@@ -1256,11 +1542,7 @@ fn fill_gray4_with<B: Fn(&[u8], &[u8], &[bool]) -> u64 + Copy>(
             if n == 0 {
                 break;
             }
-            let b = bits(
-                refs(splat, fixed, row, x1, n),
-                &row[x1 + 1..x1 + 1 + n],
-                &m[x1 + 1..x1 + 1 + n],
-            );
+            let b = bits(refs(splat, fixed, row, x1), &row[x1 + 1..], &m[x1 + 1..], n);
             let t = b.trailing_ones() as usize;
             x1 += t;
             if t < n {
@@ -1275,9 +1557,10 @@ fn fill_gray4_with<B: Fn(&[u8], &[u8], &[bool]) -> u64 + Copy>(
             }
             // Candidates `x0 - n..x0`, each joining from the pixel to its right.
             let b = bits(
-                refs(splat, fixed, row, x0 - n + 1, n),
-                &row[x0 - n..x0],
-                &m[x0 - n..x0],
+                refs(splat, fixed, row, x0 - n + 1),
+                &row[x0 - n..],
+                &m[x0 - n..],
+                n,
             );
             let t = (b << (64 - n)).leading_ones() as usize;
             x0 -= t;
@@ -1314,7 +1597,7 @@ fn fill_gray4_with<B: Fn(&[u8], &[u8], &[bool]) -> u64 + Copy>(
             let mut x = x0;
             while x <= x1 {
                 let n = (x1 + 1 - x).min(64);
-                let b = bits(refs(splat, fixed, prow, x, n), &row[x..x + n], &m[x..x + n]);
+                let b = bits(refs(splat, fixed, prow, x), &row[x..], &m[x..], n);
                 if b == 0 {
                     x += n;
                     continue;

@@ -553,8 +553,9 @@ fn flood_fill8_equals_the_f32_fill_of_its_bytes() {
 }
 
 #[test]
-fn gray4_fill_equals_the_pixel_by_pixel_fill_on_both_paths() {
+fn gray4_fill_equals_the_pixel_by_pixel_fill_on_every_path() {
     use super::components::{fill_gray4, pass_table, vbmi_available};
+    use crate::kernels::cpu;
     let mut u = uniform(17);
     // Widths around the 64-pixel words (spans grow and rows are searched 64 pixels at a time),
     // one-pixel images, a single row and column, long rows.
@@ -600,13 +601,13 @@ fn gray4_fill_equals_the_pixel_by_pixel_fill_on_both_paths() {
                         let s = seed.1 * w + seed.0;
                         let fixed = (range == FloodRange::Fixed).then_some(bytes[s]);
                         let table = pass_table(&p);
-                        for vbmi in [false, true] {
+                        for isa in cpu::available() {
                             let got =
-                                fill_gray4(w, h, &bytes, s, fixed, &table, Stop::never(), vbmi)
+                                fill_gray4(w, h, &bytes, s, fixed, &table, Stop::never(), isa)
                                     .unwrap();
                             assert_eq!(
                                 got, want,
-                                "{w}x{h} {amp} {range:?} {lo} {up} {seed:?} {vbmi}"
+                                "{w}x{h} {amp} {range:?} {lo} {up} {seed:?} {isa:?}"
                             );
                         }
                         assert_eq!(flood_fill8(&img8, &p, Stop::never()).unwrap(), want);
@@ -615,8 +616,102 @@ fn gray4_fill_equals_the_pixel_by_pixel_fill_on_both_paths() {
             }
         }
     }
-    // Both paths ran: the wide one exists on this CPU or the test says it did not.
-    eprintln!("VBMI path available: {}", vbmi_available());
+    // Every path ran: the wide ones exist on this CPU or the test says they did not.
+    eprintln!(
+        "tiers {:?}, VBMI path available: {}",
+        cpu::available(),
+        vbmi_available()
+    );
+}
+
+#[test]
+fn pass_tables_have_the_affine_form_the_avx2_test_computes() {
+    use super::components::{Affine, pass_table};
+    let unit = |k: f32| k / 255.0;
+    let mut tolerances = vec![0.0, 1e-4, 0.003, 0.01, 0.02, 0.03, 0.05, 0.1, 0.5, 1.0, 2.0];
+    tolerances.extend((1..40).map(|k| unit(k as f32)));
+    tolerances.extend((1..40).map(|k| unit(k as f32 + 0.5)));
+    for &lower in &tolerances {
+        for &upper in &tolerances {
+            let p = FloodParams {
+                seed: (0, 0),
+                lower,
+                upper,
+                connectivity: Connectivity::Four,
+                range: FloodRange::Floating,
+            };
+            let table = pass_table(&p);
+            let lo = std::array::from_fn(|r| table[r][0]);
+            let hi = std::array::from_fn(|r| table[r][1]);
+            let form = Affine::of(&lo, &hi).unwrap_or_else(|| panic!("{lower} {upper}"));
+            for r in 0..=255u8 {
+                let [l, h] = table[usize::from(r)];
+                assert_eq!(form.interval(r), (l, h), "{lower} {upper} {r}");
+            }
+        }
+    }
+    // Tables without the form are told apart (and fill pixel by pixel).
+    let mut lo = [0u8; 256];
+    let hi = [255u8; 256];
+    assert!(Affine::of(&lo, &hi).is_some());
+    lo[100] = 2;
+    assert!(Affine::of(&lo, &hi).is_none());
+}
+
+#[test]
+fn gray4_fill_equals_the_pixel_by_pixel_fill_on_random_affine_tables() {
+    // Random tables of the affine form, with corrections on many levels, so the AVX2 path's
+    // 256-bit look-ups are tried on every bit; and tables without the form (the fallback).
+    use super::components::{Affine, fill_gray4};
+    use crate::kernels::cpu;
+    let mut u = uniform(29);
+    let (w, h) = (97, 61);
+    for trial in 0..48 {
+        let amp = [4.0f32, 16.0, 64.0][trial % 3];
+        let bytes: Vec<u8> = (0..w * h)
+            .map(|i| {
+                let (x, y) = (i % w, i / w);
+                (128.0 + 90.0 * ((x as f32) * 0.04 + (y as f32) * 0.03).sin() + amp * u())
+                    .clamp(0.0, 255.0) as u8
+            })
+            .collect();
+        let (a, b) = ((u() * 8.0) as i32, (u() * 8.0) as i32);
+        let density = u();
+        let mut table = [[0u8; 2]; 256];
+        for (r, t) in table.iter_mut().enumerate() {
+            let r = r as i32;
+            let (l, h) = ((r - a).max(0), (r + b).min(255));
+            let e = i32::from(u() < density && l < 255);
+            let g = i32::from(u() < density && h > 0);
+            *t = [(l + e) as u8, (h - g) as u8];
+        }
+        if trial % 8 == 7 {
+            table[200][0] = 0; // no longer of the form: 200 levels below, 255 not
+        }
+        let lo = std::array::from_fn(|r| table[r][0]);
+        let hi = std::array::from_fn(|r| table[r][1]);
+        assert_eq!(Affine::of(&lo, &hi).is_some(), trial % 8 != 7);
+        for seed in [0, w * h / 2 + w / 3, w * h - 1] {
+            for fixed in [None, Some(bytes[seed])] {
+                let want = fill_gray4(
+                    w,
+                    h,
+                    &bytes,
+                    seed,
+                    fixed,
+                    &table,
+                    Stop::never(),
+                    cpu::Isa::Scalar,
+                )
+                .unwrap();
+                for isa in cpu::available() {
+                    let got =
+                        fill_gray4(w, h, &bytes, seed, fixed, &table, Stop::never(), isa).unwrap();
+                    assert_eq!(got, want, "{trial} {seed} {fixed:?} {isa:?}");
+                }
+            }
+        }
+    }
 }
 
 #[test]
