@@ -368,6 +368,59 @@ pub fn irfft2(mut half: Vec<Complex32>, w: usize, h: usize) -> Vec<f32> {
         return vec![0.0f32; w * h];
     }
     columns(&mut half, hw, h, Direction::Inverse);
+    irfft2_rows(half, w, h)
+}
+
+/// `irfft2(H rfft2(plane))` for the half `gain` of a Hermitian filter (`hw x h`, [`rfft2`]'s
+/// layout, `hw = half_width(w)`), multiplying each sample `*z *= g` as a separate pass would:
+/// the column pass transforms each block of columns forward, multiplies it and transforms it
+/// back while it is in cache ([`columns_visit`]), so the half spectrum goes through memory
+/// once less. The same values as `rfft2`, the product and [`irfft2`] (the same operations on
+/// every column).
+pub fn rfft2_filter<G>(plane: &[f32], w: usize, h: usize, gain: &[G]) -> Vec<f32>
+where
+    G: Copy + Sync,
+    Complex32: std::ops::MulAssign<G>,
+{
+    let hw = half_width(w);
+    assert_eq!(
+        gain.len(),
+        hw * h,
+        "rfft2_filter: gain is not (w/2 + 1) x h"
+    );
+    let mut half = rfft2_rows(plane, w, h);
+    if w == 0 || h == 0 {
+        return vec![0.0f32; w * h];
+    }
+    let inverse = plan(h, Direction::Inverse);
+    let scratch_len = inverse.get_inplace_scratch_len();
+    let stride = column_stride(h);
+    columns_visit(
+        &mut half,
+        hw,
+        h,
+        Direction::Forward,
+        || vec![Complex32::default(); scratch_len],
+        |scratch, x0, nb, buf| {
+            for i in 0..nb {
+                let col = &mut buf[i * stride..i * stride + h];
+                for (y, z) in col.iter_mut().enumerate() {
+                    *z *= gain[y * hw + x0 + i];
+                }
+                // One row: the transform of one point is the identity (as `columns`).
+                if h > 1 {
+                    inverse.process_with_scratch(col, scratch);
+                }
+            }
+        },
+    );
+    irfft2_rows(half, w, h)
+}
+
+/// The row pass of [`irfft2`] (its columns already transformed back): every row's
+/// complex-to-real transform, scaled by `1/(WH)`.
+fn irfft2_rows(mut half: Vec<Complex32>, w: usize, h: usize) -> Vec<f32> {
+    let hw = half_width(w);
     let fft = plan_real_inverse(w);
     let s = 1.0 / (w * h) as f32;
     let batch = row_batch(w);

@@ -260,6 +260,92 @@ unsafe fn horizontal_avx512(
     full
 }
 
+/// [`vertical_avx512`] with AVX2: 16 samples a step (`vpmulhuw` on 16-bit lanes, the same
+/// integer arithmetic, so the same samples); returns the samples done, a multiple of 16 at
+/// most `n`.
+///
+/// # Safety
+/// The CPU must have the [`Isa::Avx2`] features; every row of `rows` (`2 r + 1` of them) and
+/// `out` must hold at least `n` samples.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,popcnt")]
+unsafe fn vertical_avx2(rows: &[&[u8]], k: &[u16], n: usize, out: &mut [u16]) -> usize {
+    use std::arch::x86_64::*;
+    let r = k.len() - 1;
+    debug_assert!(rows.len() == 2 * r + 1 && rows.iter().all(|s| s.len() >= n) && out.len() >= n);
+    let full = n / 16 * 16;
+    let mut x0 = 0;
+    // SAFETY: every load reads 16 bytes of a row at `x0 + 16 <= n`, every store 16 samples of
+    // `out` below `n`.
+    unsafe {
+        while x0 < full {
+            let c = _mm256_cvtepu8_epi16(_mm_loadu_si128(rows[r].as_ptr().add(x0).cast()));
+            let k0 = _mm256_set1_epi16(k[0] as i16);
+            let mut acc = _mm256_mulhi_epu16(_mm256_slli_epi16::<{ FRAC as i32 }>(c), k0);
+            for j in 1..=r {
+                let a = _mm256_cvtepu8_epi16(_mm_loadu_si128(rows[r - j].as_ptr().add(x0).cast()));
+                let b = _mm256_cvtepu8_epi16(_mm_loadu_si128(rows[r + j].as_ptr().add(x0).cast()));
+                let sum = _mm256_slli_epi16::<{ FRAC as i32 }>(_mm256_add_epi16(a, b));
+                let kj = _mm256_set1_epi16(k[j] as i16);
+                acc = _mm256_add_epi16(acc, _mm256_mulhi_epu16(sum, kj));
+            }
+            _mm256_storeu_si256(out.as_mut_ptr().add(x0).cast(), acc);
+            x0 += 16;
+        }
+    }
+    full
+}
+
+/// [`horizontal_avx512`] with AVX2: 32 bytes a step as two vectors of 16 samples (the same
+/// integer arithmetic; `vpackuswb` of the shifted sums, which are below `2^15`, saturates as
+/// `min(255)`, and a qword permute restores the byte order); returns the bytes done, a
+/// multiple of 32 at most `n`.
+///
+/// # Safety
+/// The CPU must have the [`Isa::Avx2`] features; `buf` must hold `n + 2 r c` samples and
+/// `out` at least `n` bytes.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,popcnt")]
+unsafe fn horizontal_avx2(
+    buf: &[u16],
+    c: usize,
+    k: &[u16],
+    bias: u16,
+    n: usize,
+    out: &mut [u8],
+) -> usize {
+    use std::arch::x86_64::*;
+    let r = k.len() - 1;
+    debug_assert!(buf.len() >= n + 2 * r * c && out.len() >= n);
+    let full = n / 32 * 32;
+    let mut x0 = 0;
+    let p = buf.as_ptr();
+    // SAFETY: every load reads 16 samples of `buf` ending at most at `x0 + 32 + 2 r c <= n + 2 r
+    // c`, every store 32 bytes of `out` below `n`.
+    unsafe {
+        let bias = _mm256_set1_epi16(bias as i16);
+        let sixteen = |x: usize| {
+            let ctr = _mm256_loadu_si256(p.add(x + r * c).cast());
+            let mut acc = _mm256_mulhi_epu16(ctr, _mm256_set1_epi16(k[0] as i16));
+            for (j, &kj) in k.iter().enumerate().skip(1) {
+                let a = _mm256_loadu_si256(p.add(x + (r - j) * c).cast());
+                let b = _mm256_loadu_si256(p.add(x + (r + j) * c).cast());
+                let kj = _mm256_set1_epi16(kj as i16);
+                acc = _mm256_add_epi16(acc, _mm256_mulhi_epu16(_mm256_add_epi16(a, b), kj));
+            }
+            _mm256_srli_epi16::<{ FRAC as i32 }>(_mm256_add_epi16(acc, bias))
+        };
+        while x0 < full {
+            let (lo, hi) = (sixteen(x0), sixteen(x0 + 16));
+            // Lanes: bytes 0-7 of lo, 0-7 of hi, 8-15 of lo, 8-15 of hi.
+            let v = _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_packus_epi16(lo, hi));
+            _mm256_storeu_si256(out.as_mut_ptr().add(x0).cast(), v);
+            x0 += 32;
+        }
+    }
+    full
+}
+
 /// The identity kernel `[65536]` cannot be stored in 16 bits; a pass with radius 0 copies.
 const IDENTITY: &[u16] = &[];
 
@@ -281,6 +367,12 @@ struct Setup<'a> {
 #[inline(always)]
 fn wide(isa: Isa) -> bool {
     cfg!(target_arch = "x86_64") && isa.capped() >= Isa::Avx512
+}
+
+/// Whether `isa` runs as the AVX2 tier here (the explicit AVX2 passes).
+#[inline(always)]
+fn avx2(isa: Isa) -> bool {
+    cfg!(target_arch = "x86_64") && isa.capped() == Isa::Avx2
 }
 
 /// A per-row step after the filter: `(image row y, the filtered row)`, the row updated in place
@@ -341,6 +433,9 @@ fn row_into<'a>(
                 // SAFETY: the tier's features were detected (`capped`); the rows and `mid` hold
                 // `n` samples.
                 done = unsafe { vertical_avx512(rows, s.ky, n, mid) };
+            } else if avx2(s.isa) {
+                // SAFETY: as above, for the AVX2 tier.
+                done = unsafe { vertical_avx2(rows, s.ky, n, mid) };
             }
             let full = done + (n - done) / BLOCK * BLOCK;
             for x0 in (done..full).step_by(BLOCK) {
@@ -376,6 +471,9 @@ fn row_into<'a>(
             // SAFETY: the tier's features were detected (`capped`); `buf` holds `n + 2 rx c`
             // samples and `orow` `n` bytes.
             done = unsafe { horizontal_avx512(buf, c, s.kx, s.bias, n, orow) };
+        } else if avx2(s.isa) {
+            // SAFETY: as above, for the AVX2 tier.
+            done = unsafe { horizontal_avx2(buf, c, s.kx, s.bias, n, orow) };
         }
         let full = done + (n - done) / BLOCK * BLOCK;
         for x0 in (done..full).step_by(BLOCK) {

@@ -261,9 +261,13 @@ unsafe fn gray3_avx512(o: &mut [MaybeUninit<u8>], s: &[u8], weights: GrayWeights
     gray_run(&mut o[i..n], &s[3 * i..3 * n], 3, weights);
 }
 
-/// [`gray3_avx512`] with AVX2: 8 pixels a step (a masked 24-byte load, a dword permute to
-/// two lanes of 4 pixels, byte shuffles, [`gray_lanes!`], two packs), the tail by
-/// [`gray_run`]. The same bytes.
+/// [`gray3_avx512`] with AVX2: 32 pixels a step, as four quarters of 8 pixels (each quarter
+/// two unaligned 16-byte loads, of pixels 0-3 and 4-7, into the two 128-bit lanes, byte
+/// shuffles to `R`, `G`, `B` dwords, [`gray_lanes!`]), the four quarters packed to bytes
+/// (two `packus` and a dword permute back to pixel order) and stored as one 32-byte vector;
+/// then 8 pixels a step the same way while the 16-byte loads stay inside `s`, the tail by
+/// [`gray_run`]. The same bytes (the same integer lanes; every value is at most 255, so the
+/// saturating packs are exact).
 ///
 /// # Safety
 /// The CPU must have the [`cpu::Isa::Avx2`] features.
@@ -274,8 +278,6 @@ unsafe fn gray3_avx2(o: &mut [MaybeUninit<u8>], s: &[u8], weights: GrayWeights) 
     let n = o.len().min(s.len() / 3);
     let mean = weights == GrayWeights::Mean;
     let [wr, wg, wb] = fixed_weights(weights).map(|v| _mm256_set1_epi32(v as i32));
-    let perm = _mm256_setr_epi32(0, 1, 2, 0, 3, 4, 5, 0);
-    let load_mask = _mm256_setr_epi32(-1, -1, -1, -1, -1, -1, 0, 0);
     let z = -1i8;
     let pick = |k: i8| {
         _mm256_broadcastsi128_si256(_mm_setr_epi8(
@@ -298,36 +300,56 @@ unsafe fn gray3_avx2(o: &mut [MaybeUninit<u8>], s: &[u8], weights: GrayWeights) 
         ))
     };
     let (pr, pg, pb) = (pick(0), pick(1), pick(2));
+    let order = _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7);
+    // The gray dwords of pixels `j .. j + 8` (lane 0: `j .. j + 4`, lane 1: `j + 4 .. j + 8`).
+    // Called only where bytes `3 j .. 3 j + 28` are inside `s`.
+    let eight = |j: usize| {
+        debug_assert!(3 * j + 28 <= s.len());
+        // SAFETY: the two 16-byte loads read bytes `3 j .. 3 j + 28`, inside `s` (above).
+        let px = unsafe {
+            let p = s.as_ptr().add(3 * j);
+            _mm256_loadu2_m128i(p.add(12).cast(), p.cast())
+        };
+        let (r, g, b) = (
+            _mm256_shuffle_epi8(px, pr),
+            _mm256_shuffle_epi8(px, pg),
+            _mm256_shuffle_epi8(px, pb),
+        );
+        gray_lanes!(
+            r,
+            g,
+            b,
+            mean,
+            wr,
+            wg,
+            wb,
+            _mm256_add_epi32,
+            _mm256_mullo_epi32,
+            _mm256_set1_epi32,
+            _mm256_srli_epi32
+        )
+    };
     let mut i = 0;
-    // SAFETY: the masked load reads bytes `3 i .. 3 i + 24` of `s` (pixels `i .. i + 8 <= n`),
-    // the store writes bytes `i .. i + 8` of `o`.
+    // SAFETY: the loads read bytes `3 i .. 3 i + 100 <= s.len()` (the last quarter's second
+    // load is bytes `3 i + 84 .. 3 i + 100`), the store writes bytes `i .. i + 32 <= n` of `o`.
     unsafe {
-        while i + 8 <= n {
-            let px = _mm256_maskload_epi32(s.as_ptr().add(3 * i).cast(), load_mask);
-            let px = _mm256_permutevar8x32_epi32(px, perm);
-            let (r, g, b) = (
-                _mm256_shuffle_epi8(px, pr),
-                _mm256_shuffle_epi8(px, pg),
-                _mm256_shuffle_epi8(px, pb),
-            );
-            let v = gray_lanes!(
-                r,
-                g,
-                b,
-                mean,
-                wr,
-                wg,
-                wb,
-                _mm256_add_epi32,
-                _mm256_mullo_epi32,
-                _mm256_set1_epi32,
-                _mm256_srli_epi32
-            );
+        while i + 32 <= n && 3 * i + 100 <= s.len() {
+            let (v0, v1, v2, v3) = (eight(i), eight(i + 8), eight(i + 16), eight(i + 24));
+            // Lane 0: pixels 0-3, 8-11, 16-19, 24-27; lane 1: 4-7, 12-15, 20-23, 28-31.
+            let p = _mm256_packus_epi16(_mm256_packus_epi32(v0, v1), _mm256_packus_epi32(v2, v3));
+            let p = _mm256_permutevar8x32_epi32(p, order);
+            _mm256_storeu_si256(o.as_mut_ptr().add(i).cast(), p);
+            i += 32;
+        }
+    }
+    // SAFETY: the loads read bytes `3 i .. 3 i + 28 <= s.len()`, the store writes bytes
+    // `i .. i + 8 <= n` of `o`.
+    unsafe {
+        while i + 8 <= n && 3 * i + 28 <= s.len() {
+            let v = eight(i);
             let p = _mm256_packus_epi16(_mm256_packus_epi32(v, v), _mm256_setzero_si256());
-            let lo = _mm_cvtsi128_si32(_mm256_castsi256_si128(p)) as u32;
-            let hi = _mm_cvtsi128_si32(_mm256_extracti128_si256::<1>(p)) as u32;
-            let bytes = (u64::from(hi) << 32 | u64::from(lo)).to_le_bytes();
-            std::ptr::copy_nonoverlapping(bytes.as_ptr(), o.as_mut_ptr().add(i).cast(), 8);
+            let p = _mm256_permutevar8x32_epi32(p, order);
+            _mm_storel_epi64(o.as_mut_ptr().add(i).cast(), _mm256_castsi256_si128(p));
             i += 8;
         }
     }
@@ -698,7 +720,7 @@ mod tests {
                     "{isa:?}"
                 );
             }
-            for (w, h) in [(1, 1), (7, 3), (15, 2), (17, 5), (33, 9)] {
+            for (w, h) in [(1, 1), (7, 3), (15, 2), (17, 5), (33, 9), (40, 1), (71, 1)] {
                 let small =
                     Image8::from_vec(w, h, 3, img.data()[5000..5000 + 3 * w * h].to_vec()).unwrap();
                 let want = grayscale8_with(&small, weights, cpu::Isa::Scalar).unwrap();

@@ -828,11 +828,7 @@ pub fn filter(img: &Image, params: &FilterParams) -> Result<Image, KernelError> 
         });
     }
     let tf = transfer_columns(w, h, fft::half_width(w), params)?;
-    img.map_planes(|plane| {
-        let mut f = fft::rfft2(plane.data(), w, h);
-        f.par_iter_mut().zip(&tf).for_each(|(z, &g)| *z *= g);
-        Image::from_vec(w, h, 1, fft::irfft2(f, w, h))
-    })
+    img.map_planes(|plane| Image::from_vec(w, h, 1, fft::rfft2_filter(plane.data(), w, h, &tf)))
 }
 
 /// Swaps the Fourier phase of two images of one size: returns

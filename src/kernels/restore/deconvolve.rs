@@ -336,9 +336,7 @@ fn check_params(p: &DeconvolveParams) -> Result<(), KernelError> {
 /// Multiplies the spectrum of a real canvas by the Hermitian `g`, given as its half
 /// ([`fft::rfft2`]'s layout), and returns the real canvas.
 fn apply(canvas: &[f32], w: usize, h: usize, g: &[Complex32]) -> Vec<f32> {
-    let mut f = fft::rfft2(canvas, w, h);
-    f.par_iter_mut().zip(g).for_each(|(z, &t)| *z *= t);
-    fft::irfft2(f, w, h)
+    fft::rfft2_filter(canvas, w, h, g)
 }
 
 /// The half spectrum ([`fft::rfft2`]'s layout) of a closed-form method's filter on a
