@@ -30,7 +30,6 @@ use crate::kernels::filter::separable::{Window, correlate_separable};
 use crate::kernels::fresh::Fresh;
 use crate::kernels::range::Range;
 use crate::kernels::{Image, KernelError, Stop};
-use std::mem::MaybeUninit;
 
 /// Accepted direction `theta` of a directional derivative (radians; any angle is meaningful,
 /// the bound only keeps `cos` / `sin` accurate in `f32`).
@@ -249,9 +248,6 @@ pub fn gradient_polar(
     let (mut gx, mut gy, mut mag, mut ori) =
         (Fresh::new(n), Fresh::new(n), Fresh::new(n), Fresh::new(n));
     let isa = crate::kernels::cpu::isa();
-    // The four planes (16 bytes a pixel) are far larger than the caches for large images:
-    // written with streaming stores on AVX2, they are not read into the cache first.
-    let stream = cfg!(target_arch = "x86_64") && isa >= crate::kernels::cpu::Isa::Avx2;
     const BAND: usize = 16;
     gx.par_chunks_mut(w * BAND)
         .zip(gy.par_chunks_mut(w * BAND))
@@ -261,14 +257,8 @@ pub fn gradient_polar(
         )
         .enumerate()
         .try_for_each_init(
-            || {
-                let rows = if stream { 4 * w } else { 0 };
-                (
-                    vec![0f32; 3 * (w + 2)],
-                    vec![MaybeUninit::<f32>::uninit(); rows],
-                )
-            },
-            |(ext, tmp), (band, ((bx, by), (bm, bo)))| {
+            || vec![0f32; 3 * (w + 2)],
+            |ext, (band, ((bx, by), (bm, bo)))| {
                 stop.check()?;
                 let rows = bx.len() / w;
                 // A ring of the three padded source rows: row `y - 1 + j` in slot
@@ -290,17 +280,6 @@ pub fn gradient_polar(
                     let r = k * w..(k + 1) * w;
                     let (ox, oy) = (&mut bx[r.clone()], &mut by[r.clone()]);
                     let (om, oo) = (&mut bm[r.clone()], &mut bo[r]);
-                    // Streaming: the row's four planes into `tmp` (in L1), then copied out.
-                    let mut dst = [ox, oy, om, oo];
-                    let [ox, oy, om, oo] = if stream {
-                        let (t01, t23) = tmp.split_at_mut(2 * w);
-                        let (t0, t1) = t01.split_at_mut(w);
-                        let (t2, t3) = t23.split_at_mut(w);
-                        [t0, t1, t2, t3]
-                    } else {
-                        let [a, b, c, d] = &mut dst;
-                        [&mut **a, &mut **b, &mut **c, &mut **d]
-                    };
                     let ext = &*ext;
                     isa.run(
                         #[inline(always)]
@@ -326,20 +305,6 @@ pub fn gradient_polar(
                             }
                         },
                     );
-                    #[cfg(target_arch = "x86_64")]
-                    if stream {
-                        for (d, t) in dst.iter_mut().zip(tmp.chunks_exact(w)) {
-                            // SAFETY: `stream` is set only when the CPU has the AVX2 tier; the
-                            // row of `tmp` was written just above and has `d`'s length.
-                            unsafe { stream_row(d, t) };
-                        }
-                    }
-                }
-                #[cfg(target_arch = "x86_64")]
-                if stream {
-                    // SAFETY: `stream` implies SSE (AVX2 tier). Orders the band's streaming
-                    // stores before the task's completion is published to the joining thread.
-                    unsafe { std::arch::x86_64::_mm_sfence() };
                 }
                 Ok::<(), KernelError>(())
             },
@@ -354,35 +319,6 @@ pub fn gradient_polar(
         img(mag)?,
         img(ori)?,
     ))
-}
-
-/// `dst = src` (equal lengths) with streaming (non-temporal) stores: the elements before the
-/// first 32-byte-aligned one and the last `< 8` by plain stores, the rest 8 at a time by
-/// `vmovntps`, which writes whole lines without reading them into the cache first. The values
-/// are copied unchanged. The caller fences (`sfence`) before another thread reads `dst`.
-///
-/// # Safety
-/// The CPU must have the [`crate::kernels::cpu::Isa::Avx2`] features; every element of `src`
-/// must be initialised.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma,popcnt")]
-unsafe fn stream_row(dst: &mut [MaybeUninit<f32>], src: &[MaybeUninit<f32>]) {
-    use std::arch::x86_64::*;
-    let n = dst.len().min(src.len());
-    let head = dst.as_ptr().align_offset(32).min(n);
-    dst[..head].copy_from_slice(&src[..head]);
-    let mut i = head;
-    // SAFETY: each load reads elements `i .. i + 8 <= n` of `src` (initialised, by the caller),
-    // each store writes elements `i .. i + 8` of `dst`, 32-byte aligned (`head`, then steps of
-    // 32 bytes).
-    unsafe {
-        while i + 8 <= n {
-            let v = _mm256_loadu_ps(src.as_ptr().add(i).cast());
-            _mm256_stream_ps(dst.as_mut_ptr().add(i).cast(), v);
-            i += 8;
-        }
-    }
-    dst[i..n].copy_from_slice(&src[i..n]);
 }
 
 /// Second derivatives with Gaussian derivative filters of standard deviation `sigma`:
