@@ -594,6 +594,51 @@ mod tests {
     }
 
     #[test]
+    fn the_fused_filter_equals_the_three_passes_bit_for_bit() {
+        // rfft2, the product, irfft2 as separate passes, on odd and even sizes, one row, one
+        // column and wider than a column block, with real and complex gains.
+        for &(w, h) in &[
+            (8, 6),
+            (7, 5),
+            (6, 11),
+            (1, 3),
+            (5, 1),
+            (40, 3),
+            (33, 18),
+            (64, 64),
+        ] {
+            let x = pseudo_random(w * h, (w * 17 + h) as u64);
+            let hw = half_width(w);
+            let g = pseudo_random(hw * h, (w + 3 * h) as u64);
+            let gc: Vec<Complex32> = g
+                .iter()
+                .zip(pseudo_random(hw * h, 9))
+                .map(|(&a, b)| Complex32::new(a, b))
+                .collect();
+            let mut half = rfft2(&x, w, h);
+            half.iter_mut().zip(&g).for_each(|(z, &k)| *z *= k);
+            let want = irfft2(half, w, h);
+            let got = rfft2_filter(&x, w, h, &g);
+            assert!(
+                want.iter()
+                    .zip(&got)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "{w}x{h} real gain"
+            );
+            let mut half = rfft2(&x, w, h);
+            half.iter_mut().zip(&gc).for_each(|(z, &k)| *z *= k);
+            let want = irfft2(half, w, h);
+            let got = rfft2_filter(&x, w, h, &gc);
+            assert!(
+                want.iter()
+                    .zip(&got)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "{w}x{h} complex gain"
+            );
+        }
+    }
+
+    #[test]
     fn ifft2_real_is_the_real_part_of_the_inverse_of_any_spectrum() {
         // A non-Hermitian spectrum: the real part of the naive inverse, divided by W H.
         for &(w, h) in &[(6, 4), (5, 7)] {
