@@ -313,6 +313,19 @@ trait Texel: Copy + Send + Sync {
         idx: std::arch::x86_64::__m256i,
         mask: u8,
     ) -> std::arch::x86_64::__m256;
+    /// The values of channels `0..C` of the pixels at sample indices `idx[l]` on the lanes of
+    /// `mask` (all bits set; the others are 0) into `out[..C]`, `C <= 4` (AVX2).
+    ///
+    /// # Safety
+    /// The CPU must have AVX2; for every masked-in lane `idx[l] + C <= data.len()`, and
+    /// `data.len() >= 4`.
+    #[cfg(target_arch = "x86_64")]
+    unsafe fn gather_px_avx2<const C: usize>(
+        data: &[Self],
+        idx: std::arch::x86_64::__m256i,
+        mask: std::arch::x86_64::__m256i,
+        out: &mut [std::arch::x86_64::__m256; 4],
+    );
 }
 
 impl Texel for f32 {
@@ -332,6 +345,26 @@ impl Texel for f32 {
         // SAFETY: the caller's contract (the CPU has the features, masked-in lanes index
         // `data`).
         unsafe { _mm256_mmask_i32gather_ps::<4>(_mm256_setzero_ps(), mask, idx, data.as_ptr()) }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn gather_px_avx2<const C: usize>(
+        data: &[f32],
+        idx: std::arch::x86_64::__m256i,
+        mask: std::arch::x86_64::__m256i,
+        out: &mut [std::arch::x86_64::__m256; 4],
+    ) {
+        use std::arch::x86_64::*;
+        // SAFETY: the caller's contract (the CPU has AVX2, masked-in lanes index `data` up to
+        // `idx + C - 1`).
+        unsafe {
+            let mask = _mm256_castsi256_ps(mask);
+            for (k, o) in out.iter_mut().enumerate().take(C) {
+                let idx = _mm256_add_epi32(idx, _mm256_set1_epi32(k as i32));
+                *o = _mm256_mask_i32gather_ps::<4>(_mm256_setzero_ps(), data.as_ptr(), idx, mask);
+            }
+        }
     }
 }
 
@@ -365,6 +398,38 @@ impl Texel for u8 {
             );
             let byte = _mm256_and_si256(_mm256_srlv_epi32(word, shift), _mm256_set1_epi32(0xff));
             _mm256_cvtepi32_ps(byte)
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn gather_px_avx2<const C: usize>(
+        data: &[u8],
+        idx: std::arch::x86_64::__m256i,
+        mask: std::arch::x86_64::__m256i,
+        out: &mut [std::arch::x86_64::__m256; 4],
+    ) {
+        use std::arch::x86_64::*;
+        // SAFETY: the caller's contract: the CPU has AVX2, and masked-in lanes read
+        // `data[start..start + 4]`, within `data` (`start <= len - 4`).
+        unsafe {
+            // One word of four bytes per pixel, from `start = min(idx, len - 4)` so no read
+            // passes the end; channel `k` is then `idx - start + k <= 3` bytes in
+            // (`idx + C <= len`).
+            let last = _mm256_set1_epi32(data.len() as i32 - 4);
+            let start = _mm256_min_epi32(idx, last);
+            let shift = _mm256_slli_epi32::<3>(_mm256_sub_epi32(idx, start));
+            let word = _mm256_mask_i32gather_epi32::<1>(
+                _mm256_setzero_si256(),
+                data.as_ptr().cast(),
+                start,
+                mask,
+            );
+            let ff = _mm256_set1_epi32(0xff);
+            for (k, o) in out.iter_mut().enumerate().take(C) {
+                let sh = _mm256_add_epi32(shift, _mm256_set1_epi32(8 * k as i32));
+                *o = _mm256_cvtepi32_ps(_mm256_and_si256(_mm256_srlv_epi32(word, sh), ff));
+            }
         }
     }
 }
@@ -595,6 +660,18 @@ fn blend_row<T: Texel, O: Output>(
             None if isa.capped() == Isa::Avx512 => {
                 // SAFETY: the CPU has the AVX-512 tier (`capped`).
                 unsafe { accumulate_avx512(l, c, y, cols, acc, wsum) }
+            }
+            #[cfg(target_arch = "x86_64")]
+            None if isa.capped() == Isa::Avx2 && c <= 4 => {
+                // SAFETY: the CPU has the AVX2 tier (`capped`).
+                unsafe {
+                    match c {
+                        1 => accumulate_avx2::<T, 1>(l, y, cols, acc, wsum),
+                        2 => accumulate_avx2::<T, 2>(l, y, cols, acc, wsum),
+                        3 => accumulate_avx2::<T, 3>(l, y, cols, acc, wsum),
+                        _ => accumulate_avx2::<T, 4>(l, y, cols, acc, wsum),
+                    }
+                }
             }
             None => accumulate(l, c, y, cols, acc, wsum),
         }
@@ -837,6 +914,230 @@ unsafe fn accumulate_avx512<T: Texel>(
         i += 8;
     }
     accumulate(l, c, y, [cols[0] + n8, cols[1]], acc, wsum);
+}
+
+/// [`accumulate`] eight columns at a time with AVX2 for `C <= 4` channels: the operations of
+/// [`accumulate_avx512`] (positions in two vectors of four `f64` lanes, fractions, weights and
+/// lerps in eight `f32` lanes, each operation the scalar one, no fused multiply-adds), so the
+/// sums are [`accumulate`]'s bit for bit. A tap's channels are gathered together
+/// ([`Texel::gather_px_avx2`]: one 4-byte word per pixel for bytes). Lanes that add nothing add
+/// `+0` to sums that are never `-0`. The last `len % 8` columns, and images under 4 samples, go
+/// to [`accumulate`].
+///
+/// # Safety
+/// The CPU must have the [`Isa::Avx2`] features.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,popcnt")]
+unsafe fn accumulate_avx2<T: Texel, const C: usize>(
+    l: &Layer<'_, T>,
+    y: usize,
+    cols: [usize; 2],
+    acc: &mut [f32],
+    wsum: &mut [f32],
+) {
+    use std::arch::x86_64::*;
+    if l.data.len() < 4 || l.data.len() > i32::MAX as usize || cols[1] <= cols[0] {
+        return accumulate(l, C, y, cols, acc, wsum);
+    }
+    let m = &l.map;
+    let yf = y as f64;
+    let bx = _mm256_set1_pd(m[(0, 1)] * yf + m[(0, 2)]);
+    let by = _mm256_set1_pd(m[(1, 1)] * yf + m[(1, 2)]);
+    let bw = _mm256_set1_pd(m[(2, 1)] * yf + m[(2, 2)]);
+    let (m00, m10, m20) = (
+        _mm256_set1_pd(m[(0, 0)]),
+        _mm256_set1_pd(m[(1, 0)]),
+        _mm256_set1_pd(m[(2, 0)]),
+    );
+    let (sw, sh) = (l.w as i32, l.h as i32);
+    let (vsw, vsh) = (_mm256_set1_epi32(sw), _mm256_set1_epi32(sh));
+    let one_i = _mm256_set1_epi32(1);
+    let minus_one = _mm256_set1_epi32(-1);
+    let big = _mm256_set1_pd(1e9);
+    let one = _mm256_set1_pd(1.0);
+    let abs = _mm256_castsi256_pd(_mm256_set1_epi64x(i64::MAX));
+    let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    // The position of four columns `x` (f64 lanes): `(sx, sy, ok)`, `ok` all ones where both
+    // lie within 1e9 (finite; NaN fails the comparison).
+    let position = |x: __m256d| {
+        let w = _mm256_add_pd(_mm256_mul_pd(m20, x), bw);
+        let iw = _mm256_div_pd(one, w);
+        let sx = _mm256_mul_pd(_mm256_add_pd(_mm256_mul_pd(m00, x), bx), iw);
+        let sy = _mm256_mul_pd(_mm256_add_pd(_mm256_mul_pd(m10, x), by), iw);
+        let ok = _mm256_and_pd(
+            _mm256_cmp_pd::<_CMP_LE_OQ>(_mm256_and_pd(sx, abs), big),
+            _mm256_cmp_pd::<_CMP_LE_OQ>(_mm256_and_pd(sy, abs), big),
+        );
+        (sx, sy, ok)
+    };
+    // Two sets of four 64-bit lanes to eight 32-bit lanes (the low halves, in order).
+    let narrow = |lo: __m256d, hi: __m256d| {
+        let v = _mm256_shuffle_ps::<0b10_00_10_00>(_mm256_castpd_ps(lo), _mm256_castpd_ps(hi));
+        _mm256_castpd_si256(_mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_castps_pd(v)))
+    };
+    // `weight` of the scalar code on eight taps: 0 outside the image, else the distance to its
+    // border plus one; and the lanes inside (all bits set).
+    let weight = |x: __m256i, y: __m256i| -> (__m256, __m256i) {
+        let inside = _mm256_and_si256(
+            _mm256_and_si256(
+                _mm256_cmpgt_epi32(x, minus_one),
+                _mm256_cmpgt_epi32(y, minus_one),
+            ),
+            _mm256_and_si256(_mm256_cmpgt_epi32(vsw, x), _mm256_cmpgt_epi32(vsh, y)),
+        );
+        let d = _mm256_min_epi32(
+            _mm256_min_epi32(_mm256_add_epi32(x, one_i), _mm256_add_epi32(y, one_i)),
+            _mm256_min_epi32(_mm256_sub_epi32(vsw, x), _mm256_sub_epi32(vsh, y)),
+        );
+        let wt = _mm256_and_ps(_mm256_cvtepi32_ps(d), _mm256_castsi256_ps(inside));
+        (wt, inside)
+    };
+    let lerp =
+        |a: __m256, b: __m256, t: __m256| _mm256_add_ps(a, _mm256_mul_ps(t, _mm256_sub_ps(b, a)));
+    let stride = _mm256_set1_epi32((l.w * C) as i32);
+    let vc = _mm256_set1_epi32(C as i32);
+    let n8 = (cols[1] - cols[0]) / 8 * 8;
+    let zero = _mm256_setzero_ps();
+    let mut i = cols[0];
+    while i < cols[0] + n8 {
+        let ii = _mm256_add_epi32(_mm256_set1_epi32(i as i32), lanes);
+        let (xl, xh) = (
+            _mm256_cvtepi32_pd(_mm256_castsi256_si128(ii)),
+            _mm256_cvtepi32_pd(_mm256_extracti128_si256::<1>(ii)),
+        );
+        let (sxl, syl, okl) = position(xl);
+        let (sxh, syh, okh) = position(xh);
+        let ok = narrow(okl, okh);
+        if _mm256_movemask_epi8(ok) == 0 {
+            i += 8;
+            continue;
+        }
+        let (fxl, fyl) = (_mm256_floor_pd(sxl), _mm256_floor_pd(syl));
+        let (fxh, fyh) = (_mm256_floor_pd(sxh), _mm256_floor_pd(syh));
+        // Within 1e9 on the lanes of `ok`: exact in `i32`; the others are masked to 0.
+        let x0 = _mm256_and_si256(
+            ok,
+            _mm256_set_m128i(_mm256_cvttpd_epi32(fxh), _mm256_cvttpd_epi32(fxl)),
+        );
+        let y0 = _mm256_and_si256(
+            ok,
+            _mm256_set_m128i(_mm256_cvttpd_epi32(fyh), _mm256_cvttpd_epi32(fyl)),
+        );
+        let two = _mm256_set1_epi32(2);
+        let zero_i = _mm256_setzero_si256();
+        let ok = _mm256_and_si256(
+            _mm256_and_si256(
+                ok,
+                _mm256_and_si256(
+                    _mm256_cmpgt_epi32(_mm256_add_epi32(x0, two), zero_i),
+                    _mm256_cmpgt_epi32(_mm256_add_epi32(y0, two), zero_i),
+                ),
+            ),
+            _mm256_and_si256(_mm256_cmpgt_epi32(vsw, x0), _mm256_cmpgt_epi32(vsh, y0)),
+        );
+        if _mm256_movemask_epi8(ok) == 0 {
+            i += 8;
+            continue;
+        }
+        let fx = _mm256_set_m128(
+            _mm256_cvtpd_ps(_mm256_sub_pd(sxh, fxh)),
+            _mm256_cvtpd_ps(_mm256_sub_pd(sxl, fxl)),
+        );
+        let fy = _mm256_set_m128(
+            _mm256_cvtpd_ps(_mm256_sub_pd(syh, fyh)),
+            _mm256_cvtpd_ps(_mm256_sub_pd(syl, fyl)),
+        );
+        let (x1, y1) = (_mm256_add_epi32(x0, one_i), _mm256_add_epi32(y0, one_i));
+        let (wa, ka) = weight(x0, y0);
+        let (wb, kb) = weight(x1, y0);
+        let (wp, kp) = weight(x0, y1);
+        let (wq, kq) = weight(x1, y1);
+        let top = lerp(wa, wb, fx);
+        let bottom = lerp(wp, wq, fx);
+        let wv = lerp(top, bottom, fy);
+        let add = _mm256_and_si256(
+            ok,
+            _mm256_castps_si256(_mm256_cmp_ps::<_CMP_GT_OQ>(wv, zero)),
+        );
+        if _mm256_movemask_epi8(add) == 0 {
+            i += 8;
+            continue;
+        }
+        let addf = _mm256_castsi256_ps(add);
+        let ws8 = &mut wsum[i..i + 8];
+        // SAFETY: `ws8` is eight floats.
+        unsafe {
+            let ws = _mm256_loadu_ps(ws8.as_ptr());
+            _mm256_storeu_ps(ws8.as_mut_ptr(), _mm256_add_ps(ws, _mm256_and_ps(wv, addf)));
+        }
+        let base = _mm256_add_epi32(_mm256_mullo_epi32(y0, stride), _mm256_mullo_epi32(x0, vc));
+        let below = _mm256_add_epi32(base, stride);
+        let (ib, iq) = (_mm256_add_epi32(base, vc), _mm256_add_epi32(below, vc));
+        let mut va = [zero; 4];
+        let mut vb = [zero; 4];
+        let mut vp = [zero; 4];
+        let mut vq = [zero; 4];
+        // SAFETY: a tap of positive weight is inside the image (its `C` samples in `data`),
+        // and `data.len() >= 4`.
+        unsafe {
+            T::gather_px_avx2::<C>(l.data, base, _mm256_and_si256(add, ka), &mut va);
+            T::gather_px_avx2::<C>(l.data, ib, _mm256_and_si256(add, kb), &mut vb);
+            T::gather_px_avx2::<C>(l.data, below, _mm256_and_si256(add, kp), &mut vp);
+            T::gather_px_avx2::<C>(l.data, iq, _mm256_and_si256(add, kq), &mut vq);
+        }
+        let mut res = [zero; 4];
+        for k in 0..C {
+            let (pa, pb) = (_mm256_mul_ps(wa, va[k]), _mm256_mul_ps(wb, vb[k]));
+            let (pp, pq) = (_mm256_mul_ps(wp, vp[k]), _mm256_mul_ps(wq, vq[k]));
+            let v = lerp(lerp(pa, pb, fx), lerp(pp, pq, fx), fy);
+            res[k] = _mm256_and_ps(v, addf);
+        }
+        let a = &mut acc[i * C..(i + 8) * C];
+        // SAFETY: `a` is `8 C` floats; each store writes floats of it.
+        unsafe {
+            match C {
+                1 => {
+                    let s = _mm256_add_ps(_mm256_loadu_ps(a.as_ptr()), res[0]);
+                    _mm256_storeu_ps(a.as_mut_ptr(), s);
+                }
+                4 => {
+                    // 4 x 8 to 8 x 4 (pixel-major): the transpose of two 4 x 4 blocks.
+                    let t0 = _mm256_unpacklo_ps(res[0], res[1]);
+                    let t1 = _mm256_unpackhi_ps(res[0], res[1]);
+                    let t2 = _mm256_unpacklo_ps(res[2], res[3]);
+                    let t3 = _mm256_unpackhi_ps(res[2], res[3]);
+                    let p0 = _mm256_shuffle_ps::<0b01_00_01_00>(t0, t2);
+                    let p1 = _mm256_shuffle_ps::<0b11_10_11_10>(t0, t2);
+                    let p2 = _mm256_shuffle_ps::<0b01_00_01_00>(t1, t3);
+                    let p3 = _mm256_shuffle_ps::<0b11_10_11_10>(t1, t3);
+                    // Pixels (0, 4), (1, 5), (2, 6), (3, 7) per vector: reorder to 0..7.
+                    let px = [
+                        _mm256_permute2f128_ps::<0x20>(p0, p1),
+                        _mm256_permute2f128_ps::<0x20>(p2, p3),
+                        _mm256_permute2f128_ps::<0x31>(p0, p1),
+                        _mm256_permute2f128_ps::<0x31>(p2, p3),
+                    ];
+                    for (n, v) in px.iter().enumerate() {
+                        let q = a.as_mut_ptr().add(8 * n);
+                        _mm256_storeu_ps(q, _mm256_add_ps(_mm256_loadu_ps(q), *v));
+                    }
+                }
+                _ => {
+                    let mut r = [[0f32; 8]; 4];
+                    for k in 0..C {
+                        _mm256_storeu_ps(r[k].as_mut_ptr(), res[k]);
+                    }
+                    for n in 0..8 {
+                        for k in 0..C {
+                            a[n * C + k] += r[k][n];
+                        }
+                    }
+                }
+            }
+        }
+        i += 8;
+    }
+    accumulate(l, C, y, [cols[0] + n8, cols[1]], acc, wsum);
 }
 
 /// [`accumulate`] for a layer whose map is the integer translation `t`: every position falls

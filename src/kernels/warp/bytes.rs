@@ -7,7 +7,8 @@
 //! `min(v, 255)`), `0.49999997` (the largest `f32` below one half) is added and the sum is
 //! truncated to `i32` (for `v >= 0` that is `round`, half away from zero: LLVM's own lowering of
 //! `f32::round`), then packed to bytes (`vpackssdw`, `vpackuswb`, a dword permute restoring the
-//! order). Every tier gives the bytes of [`level_to_byte`] (tested on edge values and halves).
+//! order). AVX2 does the same 32 samples a step (the packs, then a dword permute). Every tier
+//! gives the bytes of [`level_to_byte`] (tested on edge values and halves).
 
 use std::mem::MaybeUninit;
 
@@ -23,6 +24,11 @@ pub(super) fn levels_to_bytes(src: &[f32], dst: &mut [MaybeUninit<u8>], isa: Isa
     if isa.capped() == Isa::Avx512 {
         // SAFETY: the capped tier has the AVX-512 features.
         return unsafe { levels_to_bytes_avx512(src, dst) };
+    }
+    #[cfg(target_arch = "x86_64")]
+    if isa.capped() == Isa::Avx2 {
+        // SAFETY: the capped tier has the AVX2 features.
+        return unsafe { levels_to_bytes_avx2(src, dst) };
     }
     isa.run(
         #[inline(always)]
@@ -51,6 +57,11 @@ pub(super) fn two_tap_bytes(
     if isa.capped() == Isa::Avx512 {
         // SAFETY: the capped tier has the AVX-512 features.
         return unsafe { two_tap_bytes_avx512(a, b, [t0, t1], dst) };
+    }
+    #[cfg(target_arch = "x86_64")]
+    if isa.capped() == Isa::Avx2 {
+        // SAFETY: the capped tier has the AVX2 features.
+        return unsafe { two_tap_bytes_avx2(a, b, [t0, t1], dst) };
     }
     isa.run(
         #[inline(always)]
@@ -81,6 +92,98 @@ macro_rules! pack_levels {
         let order = _mm512_setr_epi32(0, 4, 8, 12, 1, 5, 9, 13, 2, 6, 10, 14, 3, 7, 11, 15);
         _mm512_permutexvar_epi32(order, _mm512_packus_epi16(lo, hi))
     }};
+}
+
+/// [`pack_levels`] with AVX2: the bytes of four vectors of eight levels, in order.
+#[cfg(target_arch = "x86_64")]
+macro_rules! pack_levels_avx2 {
+    ($v0:expr, $v1:expr, $v2:expr, $v3:expr) => {{
+        use std::arch::x86_64::*;
+        macro_rules! q {
+            ($v:expr) => {{
+                let v = _mm256_max_ps($v, _mm256_setzero_ps());
+                let v = _mm256_min_ps(v, _mm256_set1_ps(255.0));
+                _mm256_cvttps_epi32(_mm256_add_ps(v, _mm256_set1_ps(0.499_999_97)))
+            }};
+        }
+        let lo = _mm256_packs_epi32(q!($v0), q!($v1));
+        let hi = _mm256_packs_epi32(q!($v2), q!($v3));
+        // The packs (per 128-bit lane) leave the groups of four samples in the order
+        // 0, 2, 4, 6, 1, 3, 5, 7: the dword permute restores it.
+        let order = _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7);
+        _mm256_permutevar8x32_epi32(_mm256_packus_epi16(lo, hi), order)
+    }};
+}
+
+/// [`levels_to_bytes`] with AVX2, 32 samples a step (the AVX-512 path's operations on
+/// vectors of eight).
+///
+/// # Safety
+/// The CPU must have the [`Isa::Avx2`] features; `src.len() >= dst.len()`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,popcnt")]
+unsafe fn levels_to_bytes_avx2(src: &[f32], dst: &mut [MaybeUninit<u8>]) {
+    use std::arch::x86_64::*;
+    let n = dst.len();
+    assert!(src.len() >= n);
+    let mut i = 0;
+    // SAFETY: each step reads samples `i .. i + 32 <= n` of `src` and writes bytes
+    // `i .. i + 32` of `dst`.
+    unsafe {
+        while i + 32 <= n {
+            let p = src.as_ptr().add(i);
+            let v = pack_levels_avx2!(
+                _mm256_loadu_ps(p),
+                _mm256_loadu_ps(p.add(8)),
+                _mm256_loadu_ps(p.add(16)),
+                _mm256_loadu_ps(p.add(24))
+            );
+            _mm256_storeu_si256(dst.as_mut_ptr().add(i).cast(), v);
+            i += 32;
+        }
+    }
+    for (o, &v) in dst[i..].iter_mut().zip(&src[i..n]) {
+        o.write(level_to_byte(v));
+    }
+}
+
+/// [`two_tap_bytes`] with AVX2, 32 samples a step (products and sum unfused, as every tier).
+///
+/// # Safety
+/// The CPU must have the [`Isa::Avx2`] features; `a` and `b` must hold `dst.len()` samples.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,popcnt")]
+unsafe fn two_tap_bytes_avx2(
+    a: &[f32],
+    b: &[f32],
+    [t0, t1]: [f32; 2],
+    dst: &mut [MaybeUninit<u8>],
+) {
+    use std::arch::x86_64::*;
+    let n = dst.len();
+    assert!(a.len() == n && b.len() == n);
+    let (w0, w1) = (_mm256_set1_ps(t0), _mm256_set1_ps(t1));
+    let mut i = 0;
+    // SAFETY: each step reads samples `i .. i + 32 <= n` of `a` and `b` and writes bytes
+    // `i .. i + 32` of `dst`.
+    unsafe {
+        macro_rules! lerp {
+            ($k:expr) => {
+                _mm256_add_ps(
+                    _mm256_mul_ps(w0, _mm256_loadu_ps(a.as_ptr().add($k))),
+                    _mm256_mul_ps(w1, _mm256_loadu_ps(b.as_ptr().add($k))),
+                )
+            };
+        }
+        while i + 32 <= n {
+            let v = pack_levels_avx2!(lerp!(i), lerp!(i + 8), lerp!(i + 16), lerp!(i + 24));
+            _mm256_storeu_si256(dst.as_mut_ptr().add(i).cast(), v);
+            i += 32;
+        }
+    }
+    for ((o, &x), &y) in dst[i..].iter_mut().zip(&a[i..]).zip(&b[i..]) {
+        o.write(level_to_byte(t0 * x + t1 * y));
+    }
 }
 
 /// [`levels_to_bytes`] with AVX-512 F/BW.
@@ -191,7 +294,7 @@ mod tests {
         let src = edge_levels();
         let want: Vec<u8> = src.iter().map(|&v| level_to_byte(v)).collect();
         for isa in cpu::available() {
-            for n in [0, 1, 63, 64, 65, 130, src.len()] {
+            for n in [0, 1, 31, 32, 33, 63, 64, 65, 130, src.len()] {
                 let mut out = vec![MaybeUninit::new(7u8); n];
                 levels_to_bytes(&src, &mut out, isa);
                 // SAFETY: `levels_to_bytes` wrote every element (and they started written).
@@ -212,7 +315,7 @@ mod tests {
                     .map(|i| level_to_byte(t[0] * e[i] + t[1] * e[i + cn]))
                     .collect();
                 for isa in cpu::available() {
-                    for m in [0, 5, 64, 200, n] {
+                    for m in [0, 5, 32, 33, 64, 200, n] {
                         let mut out = vec![MaybeUninit::new(0u8); m];
                         two_tap_bytes(&e, cn, t, &mut out, isa);
                         // SAFETY: every element was written.

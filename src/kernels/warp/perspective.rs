@@ -356,6 +356,8 @@ const CONSTANT: u32 = u32::MAX - 1;
 
 /// Positions per step of [`taps8_avx512`].
 const LANES: usize = 16;
+/// Positions per step of [`taps8_avx2`].
+const LANES2: usize = 8;
 
 /// [`tap8`] of every fixed-point position `(ixs[i], iys[i])` into pixel `i` of `out` (`C`
 /// channels each), or `other(i, pixel)` where `ixs[i]` is a sentinel ([`NONE`], [`CONSTANT`]).
@@ -397,6 +399,23 @@ fn taps8<const C: usize>(
                 }
             }
             i += LANES;
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    if isa.capped() == Isa::Avx2 && matches!(C, 1 | 3 | 4) && data.len() < 1 << 31 {
+        while i + LANES2 <= n {
+            let px = &mut out[i * C..(i + LANES2) * C];
+            // SAFETY: the capped tier has the AVX2 features; the slices hold `LANES2`
+            // positions and pixels.
+            let done = unsafe {
+                taps8_avx2::<C>(data, stride, &ixs[i..i + LANES2], &iys[i..i + LANES2], px)
+            };
+            if !done {
+                for (k, px) in px.chunks_exact_mut(C).enumerate() {
+                    one(i + k, px);
+                }
+            }
+            i += LANES2;
         }
     }
     let _ = isa;
@@ -502,6 +521,185 @@ unsafe fn taps8_avx512<const C: usize>(
                 let idx = _mm512_setr_epi32(0, 1, 2, 4, 5, 6, 8, 9, 10, 12, 13, 14, 0, 0, 0, 0);
                 let v = _mm512_permutexvar_epi32(idx, _mm512_shuffle_epi8(res, pack));
                 _mm512_mask_storeu_epi8(o.cast(), (1u64 << 48) - 1, v);
+            }
+        }
+    }
+    true
+}
+
+/// [`LANES2`] positions of [`taps8`] at once with AVX2; `false` (nothing written) when one is a
+/// sentinel or a gathered word would pass the end of `data`.
+///
+/// The sums of [`tap8`] in 32-bit lanes: per channel `k` the two taps of a row as 16-bit pairs
+/// `(left, right)` times the pairs `(ONE - ax, ax)` (`vpmaddwd`), the rows blended by
+/// `t (ONE - ay) + b ay + half` and shifted by `2 FRAC`: integers without overflow, so the bytes
+/// are exactly [`tap8`]'s. The taps are read as one 8-byte word per row and position (both
+/// pixels of a row for 3 or 4 channels, gathered four at a time), or one 4-byte word for one
+/// channel (eight at a time).
+///
+/// # Safety
+/// The CPU must have the [`Isa::Avx2`] features; `ixs` and `iys` hold `LANES2` positions,
+/// `out` `LANES2 * C` bytes, `C` is 1, 3 or 4 and `data.len() < 2^31`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,popcnt")]
+unsafe fn taps8_avx2<const C: usize>(
+    data: &[u8],
+    stride: usize,
+    ixs: &[u32],
+    iys: &[u32],
+    out: &mut [u8],
+) -> bool {
+    use std::arch::x86_64::*;
+    debug_assert!(ixs.len() >= LANES2 && iys.len() >= LANES2 && out.len() >= LANES2 * C);
+    // SAFETY (loads): both tables hold `LANES2` u32.
+    let ix = unsafe { _mm256_loadu_si256(ixs.as_ptr().cast()) };
+    let iy = unsafe { _mm256_loadu_si256(iys.as_ptr().cast()) };
+    // Every `ix <= CONSTANT - 1` (unsigned).
+    let below = _mm256_cmpeq_epi32(
+        _mm256_min_epu32(ix, _mm256_set1_epi32((CONSTANT - 1) as i32)),
+        ix,
+    );
+    if _mm256_movemask_epi8(below) != -1 {
+        return false;
+    }
+    let frac = _mm256_set1_epi32((ONE - 1) as i32);
+    let one = _mm256_set1_epi32(ONE as i32);
+    let (ax, ay) = (_mm256_and_si256(ix, frac), _mm256_and_si256(iy, frac));
+    let (x, y) = (
+        _mm256_srli_epi32::<{ FRAC as i32 }>(ix),
+        _mm256_srli_epi32::<{ FRAC as i32 }>(iy),
+    );
+    // Positions below the sentinels have their taps inside `data`: the offsets fit `i32`.
+    let vstride = _mm256_set1_epi32(stride as i32);
+    let xc = match C {
+        1 => x,
+        3 => _mm256_add_epi32(x, _mm256_slli_epi32::<1>(x)),
+        _ => _mm256_slli_epi32::<2>(x),
+    };
+    let off = _mm256_add_epi32(_mm256_mullo_epi32(y, vstride), xc);
+    // The last word read starts at `off + stride` and is 8 bytes (4 for one channel) long:
+    // every `off <= len - stride - word` (signed; a negative bound fails them all).
+    let word = if C == 1 { 4 } else { 8 };
+    let last = data.len() as i64 - stride as i64 - word;
+    if last < 0 {
+        return false;
+    }
+    let past = _mm256_cmpgt_epi32(off, _mm256_set1_epi32(last as i32));
+    if _mm256_movemask_epi8(past) != 0 {
+        return false;
+    }
+    let p = data.as_ptr();
+    let offb = _mm256_add_epi32(off, vstride);
+    let (tl, tr, bl, br);
+    if C == 1 {
+        // SAFETY (gathers): every word lies inside `data` (the check above).
+        unsafe {
+            tl = _mm256_i32gather_epi32::<1>(p.cast(), off);
+            bl = _mm256_i32gather_epi32::<1>(p.cast(), offb);
+        }
+        (tr, br) = (_mm256_srli_epi32::<8>(tl), _mm256_srli_epi32::<8>(bl));
+    } else {
+        // Lanes (0, 1, 4, 5) and (2, 3, 6, 7) of an offset vector: `vshufps` of the two
+        // gathers' dwords then puts lanes back in order.
+        let halves = |o: __m256i| {
+            (
+                _mm256_castsi256_si128(_mm256_permute4x64_epi64::<0b00_00_10_00>(o)),
+                _mm256_castsi256_si128(_mm256_permute4x64_epi64::<0b00_00_11_01>(o)),
+            )
+        };
+        let ((ta, tb), (ba, bb)) = (halves(off), halves(offb));
+        // SAFETY (gathers): every 8-byte word lies inside `data` (the check above).
+        let (t0, t1, b0, b1) = unsafe {
+            (
+                _mm256_i32gather_epi64::<1>(p.cast(), ta),
+                _mm256_i32gather_epi64::<1>(p.cast(), tb),
+                _mm256_i32gather_epi64::<1>(p.cast(), ba),
+                _mm256_i32gather_epi64::<1>(p.cast(), bb),
+            )
+        };
+        // The low dwords of each word (left pixel), and the dwords `C` bytes in (right).
+        let lo = |a: __m256i, b: __m256i| {
+            _mm256_castps_si256(_mm256_shuffle_ps::<0b10_00_10_00>(
+                _mm256_castsi256_ps(a),
+                _mm256_castsi256_ps(b),
+            ))
+        };
+        let right = |a: __m256i, b: __m256i| {
+            if C == 3 {
+                lo(_mm256_srli_epi64::<24>(a), _mm256_srli_epi64::<24>(b))
+            } else {
+                _mm256_castps_si256(_mm256_shuffle_ps::<0b11_01_11_01>(
+                    _mm256_castsi256_ps(a),
+                    _mm256_castsi256_ps(b),
+                ))
+            }
+        };
+        (tl, tr, bl, br) = (lo(t0, t1), right(t0, t1), lo(b0, b1), right(b0, b1));
+    }
+    // The column weights as 16-bit pairs (ONE - ax, ax), the taps as pairs (left, right).
+    let wx = _mm256_or_si256(_mm256_sub_epi32(one, ax), _mm256_slli_epi32::<16>(ax));
+    let wy = _mm256_sub_epi32(one, ay);
+    let byte = _mm256_set1_epi32(0xFF);
+    let half = _mm256_set1_epi32(1 << (2 * FRAC - 1));
+    let mut res = _mm256_setzero_si256();
+    macro_rules! channel {
+        ($k:literal) => {
+            if $k < C {
+                let pair = |l: __m256i, r: __m256i| {
+                    _mm256_or_si256(
+                        _mm256_and_si256(_mm256_srli_epi32::<{ 8 * $k }>(l), byte),
+                        _mm256_slli_epi32::<16>(_mm256_and_si256(
+                            _mm256_srli_epi32::<{ 8 * $k }>(r),
+                            byte,
+                        )),
+                    )
+                };
+                let t = _mm256_madd_epi16(pair(tl, tr), wx);
+                let b = _mm256_madd_epi16(pair(bl, br), wx);
+                let v = _mm256_add_epi32(
+                    _mm256_add_epi32(_mm256_mullo_epi32(t, wy), _mm256_mullo_epi32(b, ay)),
+                    half,
+                );
+                res = _mm256_or_si256(
+                    res,
+                    _mm256_slli_epi32::<{ 8 * $k }>(_mm256_srli_epi32::<{ 2 * FRAC as i32 }>(v)),
+                );
+            }
+        };
+    }
+    channel!(0);
+    channel!(1);
+    channel!(2);
+    channel!(3);
+    let o = out.as_mut_ptr();
+    // SAFETY (stores): `out` holds `LANES2 * C` bytes, the stores write exactly those.
+    unsafe {
+        match C {
+            1 => {
+                // Lane k's byte to byte k: the low byte of each dword, then the halves' dwords.
+                let pack = _mm256_setr_epi8(
+                    0, 4, 8, 12, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, 0, 4, 8, 12, -1,
+                    -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1,
+                );
+                let v = _mm256_permutevar8x32_epi32(
+                    _mm256_shuffle_epi8(res, pack),
+                    _mm256_setr_epi32(0, 4, 0, 0, 0, 0, 0, 0),
+                );
+                _mm_storel_epi64(o.cast(), _mm256_castsi256_si128(v));
+            }
+            4 => _mm256_storeu_si256(o.cast(), res),
+            _ => {
+                // Each 128-bit lane's four pixels to 12 bytes, then the lanes side by side.
+                let pack = _mm256_setr_epi8(
+                    0, 1, 2, 4, 5, 6, 8, 9, 10, 12, 13, 14, -1, -1, -1, -1, 0, 1, 2, 4, 5, 6, 8, 9,
+                    10, 12, 13, 14, -1, -1, -1, -1,
+                );
+                let v = _mm256_permutevar8x32_epi32(
+                    _mm256_shuffle_epi8(res, pack),
+                    _mm256_setr_epi32(0, 1, 2, 4, 5, 6, 0, 0),
+                );
+                _mm_storeu_si128(o.cast(), _mm256_castsi256_si128(v));
+                _mm_storel_epi64(o.add(16).cast(), _mm256_extracti128_si256::<1>(v));
             }
         }
     }
