@@ -1086,11 +1086,11 @@ unsafe fn accumulate_avx2<T: Texel, const C: usize>(
             T::gather_px_avx2::<C>(l.data, iq, _mm256_and_si256(add, kq), &mut vq);
         }
         let mut res = [zero; 4];
-        for k in 0..C {
+        for (k, r) in res.iter_mut().enumerate().take(C) {
             let (pa, pb) = (_mm256_mul_ps(wa, va[k]), _mm256_mul_ps(wb, vb[k]));
             let (pp, pq) = (_mm256_mul_ps(wp, vp[k]), _mm256_mul_ps(wq, vq[k]));
             let v = lerp(lerp(pa, pb, fx), lerp(pp, pq, fx), fy);
-            res[k] = _mm256_and_ps(v, addf);
+            *r = _mm256_and_ps(v, addf);
         }
         let a = &mut acc[i * C..(i + 8) * C];
         // SAFETY: `a` is `8 C` floats; each store writes floats of it.
@@ -1124,8 +1124,8 @@ unsafe fn accumulate_avx2<T: Texel, const C: usize>(
                 }
                 _ => {
                     let mut r = [[0f32; 8]; 4];
-                    for k in 0..C {
-                        _mm256_storeu_ps(r[k].as_mut_ptr(), res[k]);
+                    for (r, v) in r.iter_mut().zip(&res).take(C) {
+                        _mm256_storeu_ps(r.as_mut_ptr(), *v);
                     }
                     for n in 0..8 {
                         for k in 0..C {

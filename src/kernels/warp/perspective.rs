@@ -534,8 +534,8 @@ unsafe fn taps8_avx512<const C: usize>(
 /// `(left, right)` times the pairs `(ONE - ax, ax)` (`vpmaddwd`), the rows blended by
 /// `t (ONE - ay) + b ay + half` and shifted by `2 FRAC`: integers without overflow, so the bytes
 /// are exactly [`tap8`]'s. The taps are read as one 8-byte word per row and position (both
-/// pixels of a row for 3 or 4 channels, gathered four at a time), or one 4-byte word for one
-/// channel (eight at a time).
+/// pixels of a row for 3 or 4 channels, loaded one by one), or one 4-byte word for one channel
+/// (gathered eight at a time).
 ///
 /// # Safety
 /// The CPU must have the [`Isa::Avx2`] features; `ixs` and `iys` hold `LANES2` positions,
@@ -589,9 +589,9 @@ unsafe fn taps8_avx2<const C: usize>(
         return false;
     }
     let p = data.as_ptr();
-    let offb = _mm256_add_epi32(off, vstride);
     let (tl, tr, bl, br);
     if C == 1 {
+        let offb = _mm256_add_epi32(off, vstride);
         // SAFETY (gathers): every word lies inside `data` (the check above).
         unsafe {
             tl = _mm256_i32gather_epi32::<1>(p.cast(), off);
@@ -599,24 +599,21 @@ unsafe fn taps8_avx2<const C: usize>(
         }
         (tr, br) = (_mm256_srli_epi32::<8>(tl), _mm256_srli_epi32::<8>(bl));
     } else {
-        // Lanes (0, 1, 4, 5) and (2, 3, 6, 7) of an offset vector: `vshufps` of the two
-        // gathers' dwords then puts lanes back in order.
-        let halves = |o: __m256i| {
-            (
-                _mm256_castsi256_si128(_mm256_permute4x64_epi64::<0b00_00_10_00>(o)),
-                _mm256_castsi256_si128(_mm256_permute4x64_epi64::<0b00_00_11_01>(o)),
-            )
-        };
-        let ((ta, tb), (ba, bb)) = (halves(off), halves(offb));
-        // SAFETY (gathers): every 8-byte word lies inside `data` (the check above).
-        let (t0, t1, b0, b1) = unsafe {
-            (
-                _mm256_i32gather_epi64::<1>(p.cast(), ta),
-                _mm256_i32gather_epi64::<1>(p.cast(), tb),
-                _mm256_i32gather_epi64::<1>(p.cast(), ba),
-                _mm256_i32gather_epi64::<1>(p.cast(), bb),
-            )
-        };
+        // One 8-byte word per row and position, loaded one by one (faster than `vpgatherdq`
+        // on AMD Zen 3), lanes (0, 1, 4, 5) and (2, 3, 6, 7) in two vectors: `vshufps` of
+        // their dwords then puts lanes back in order.
+        let mut o = [0i32; LANES2];
+        // SAFETY: `o` holds eight i32.
+        unsafe { _mm256_storeu_si256(o.as_mut_ptr().cast(), off) };
+        let s = stride as i32;
+        // SAFETY (loads): every 8-byte word lies inside `data` (the check above).
+        let ld = |k: i32| unsafe { p.add(k as usize).cast::<i64>().read_unaligned() };
+        let (t0, t1, b0, b1) = (
+            _mm256_setr_epi64x(ld(o[0]), ld(o[1]), ld(o[4]), ld(o[5])),
+            _mm256_setr_epi64x(ld(o[2]), ld(o[3]), ld(o[6]), ld(o[7])),
+            _mm256_setr_epi64x(ld(o[0] + s), ld(o[1] + s), ld(o[4] + s), ld(o[5] + s)),
+            _mm256_setr_epi64x(ld(o[2] + s), ld(o[3] + s), ld(o[6] + s), ld(o[7] + s)),
+        );
         // The low dwords of each word (left pixel), and the dwords `C` bytes in (right).
         let lo = |a: __m256i, b: __m256i| {
             _mm256_castps_si256(_mm256_shuffle_ps::<0b10_00_10_00>(
@@ -829,16 +826,47 @@ fn prefetch_source<const C: usize>(src: &Source<'_, u8>, m: &Matrix3<f64>, tile:
     let _ = (src, m, tile);
 }
 
+/// Whether every pixel of the output tile `[x0, y0, x1, y1)` maps at least 1.5 px beyond one
+/// edge of a `sw x sh` source (`x < -1.5`, `y < -1.5`, `x >= sw + 0.5` or `y >= sh + 0.5`):
+/// then each one's taps all miss the source, and under a constant padding it is the padding's
+/// constant (what [`bilinear8_span`] finds per pixel). Checked on the tile's corners: where `W`
+/// is positive at all four, it is positive over the tile, which maps into the convex
+/// quadrilateral of the corners' images, so a half-plane holding the four holds every pixel;
+/// the half pixel of margin is far above the rounding of one pixel's position.
+fn tile_is_away(m: &Matrix3<f64>, [x0, y0, x1, y1]: [usize; 4], sw: f64, sh: f64) -> bool {
+    let [x0, y0, x1, y1] = [x0, y0, x1 - 1, y1 - 1].map(|v| v as f64);
+    let mut side = [true; 4];
+    for (x, y) in [(x0, y0), (x1, y0), (x0, y1), (x1, y1)] {
+        let w = m[(2, 0)] * x + m[(2, 1)] * y + m[(2, 2)];
+        if !(w > 0.0) {
+            return false;
+        }
+        let sx = (m[(0, 0)] * x + m[(0, 1)] * y + m[(0, 2)]) / w;
+        let sy = (m[(1, 0)] * x + m[(1, 1)] * y + m[(1, 2)]) / w;
+        side[0] &= sx < -1.5;
+        side[1] &= sy < -1.5;
+        side[2] &= sx >= sw + 0.5;
+        side[3] &= sy >= sh + 0.5;
+    }
+    side.iter().any(|&s| s)
+}
+
 /// The 8-bit bilinear warp with `C` channels: the interior in fixed point, every other pixel
-/// (a tap on the padding, or a position past the line at infinity) through [`Source::sample`].
+/// (a tap on the padding, or a position past the line at infinity) through [`Source::sample`];
+/// with `skip`, a tile that lies wholly beyond an edge of the source under a constant padding
+/// is filled with the constant ([`tile_is_away`]: the same bytes, without the positions).
 fn warp_bilinear8<const C: usize>(
     src: &Source<'_, u8>,
     m: &Matrix3<f64>,
     params: &WarpParams,
     out: &mut [u8],
     stop: Stop<'_>,
+    skip: bool,
 ) -> Result<(), KernelError> {
     let ow = params.width;
+    let skip = skip && matches!(src.padding, Padding::Zero | Padding::Constant(_));
+    let fill = src.constant as u8;
+    let (sw, sh) = (src.w as f64, src.h as f64);
     let scale = f64::from(ONE);
     // Rounded positions below these have their 2x2 taps inside the source.
     let (xmax, ymax) = ((src.w - 1) as f64 * scale, (src.h - 1) as f64 * scale);
@@ -853,6 +881,12 @@ fn warp_bilinear8<const C: usize>(
                 // The next tile's source lines are fetched while this one is computed.
                 if x1 < ow {
                     prefetch_source::<C>(src, m, [x1, y0, (x1 + TILE_W).min(ow), y0 + nrows]);
+                }
+                if skip && tile_is_away(m, [x0, y0, x1, y0 + nrows], sw, sh) {
+                    for row in rows.chunks_exact_mut(ow * C) {
+                        row[x0 * C..x1 * C].fill(fill);
+                    }
+                    continue;
                 }
                 for (r, row) in rows.chunks_exact_mut(ow * C).enumerate() {
                     let y = (y0 + r) as f64;
@@ -914,9 +948,9 @@ pub fn warp_perspective8(
     let src = Source::of8(img, params.padding)?;
     let mut out = vec![0u8; params.width * params.height * img.channels()];
     match (params.sampling, img.channels()) {
-        (WarpSampling::Bilinear, 1) => warp_bilinear8::<1>(&src, &m, params, &mut out, stop)?,
-        (WarpSampling::Bilinear, 3) => warp_bilinear8::<3>(&src, &m, params, &mut out, stop)?,
-        (WarpSampling::Bilinear, 4) => warp_bilinear8::<4>(&src, &m, params, &mut out, stop)?,
+        (WarpSampling::Bilinear, 1) => warp_bilinear8::<1>(&src, &m, params, &mut out, stop, true)?,
+        (WarpSampling::Bilinear, 3) => warp_bilinear8::<3>(&src, &m, params, &mut out, stop, true)?,
+        (WarpSampling::Bilinear, 4) => warp_bilinear8::<4>(&src, &m, params, &mut out, stop, true)?,
         _ => warp_into(&src, &m, params, &mut out, stop)?,
     }
     Image8::from_vec(params.width, params.height, img.channels(), out)
@@ -1430,6 +1464,51 @@ mod tests {
                     .unwrap();
                     assert_eq!(got.data(), want.data(), "c {c} {w}x{h} {padding:?}");
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn tiles_beyond_the_source_are_the_constant_they_would_compute() {
+        // Zoomed out, rotated, in perspective and shifted off the source, so that many tiles lie
+        // beyond an edge and many straddle one; every channel count of the fixed point.
+        let mut r = Rng::new(31);
+        for c in [1, 3, 4] {
+            let img8 = Image8::from_vec(
+                45,
+                38,
+                c,
+                (0..45 * 38 * c).map(|_| r.below(256) as u8).collect(),
+            )
+            .unwrap();
+            let src = Source::of8(&img8, Padding::Constant(51.0 / 255.0)).unwrap();
+            for k in 0..6 {
+                let a = 0.4 * r.uniform() - 0.2;
+                let s = 0.15 + 0.3 * r.uniform();
+                let h = Matrix3::new(
+                    s * a.cos(),
+                    -s * a.sin(),
+                    40.0 * r.uniform() - 10.0 + 60.0 * k as f64,
+                    s * a.sin(),
+                    s * a.cos(),
+                    30.0 * r.uniform() - 5.0,
+                    2e-4 * (r.uniform() - 0.5),
+                    1e-3 * (r.uniform() - 0.5),
+                    1.0,
+                );
+                let p = WarpParams::new(300, 70);
+                let m = source_map(&h, &p).unwrap();
+                let n = 300 * 70 * c;
+                let (mut a, mut b) = (vec![0u8; n], vec![0u8; n]);
+                let run = |out: &mut [u8], skip| match c {
+                    1 => warp_bilinear8::<1>(&src, &m, &p, out, Stop::never(), skip),
+                    3 => warp_bilinear8::<3>(&src, &m, &p, out, Stop::never(), skip),
+                    _ => warp_bilinear8::<4>(&src, &m, &p, out, Stop::never(), skip),
+                };
+                run(&mut a, true).unwrap();
+                run(&mut b, false).unwrap();
+                assert_eq!(a, b, "c {c} {k}");
+                assert!(a.contains(&51), "c {c} {k}: no padding in the output");
             }
         }
     }
