@@ -356,6 +356,8 @@ const CONSTANT: u32 = u32::MAX - 1;
 
 /// Positions per step of [`taps8_avx512`].
 const LANES: usize = 16;
+/// Positions per step of [`taps8_avx2`].
+const LANES2: usize = 8;
 
 /// [`tap8`] of every fixed-point position `(ixs[i], iys[i])` into pixel `i` of `out` (`C`
 /// channels each), or `other(i, pixel)` where `ixs[i]` is a sentinel ([`NONE`], [`CONSTANT`]).
@@ -397,6 +399,23 @@ fn taps8<const C: usize>(
                 }
             }
             i += LANES;
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    if isa.capped() == Isa::Avx2 && matches!(C, 1 | 3 | 4) && data.len() < 1 << 31 {
+        while i + LANES2 <= n {
+            let px = &mut out[i * C..(i + LANES2) * C];
+            // SAFETY: the capped tier has the AVX2 features; the slices hold `LANES2`
+            // positions and pixels.
+            let done = unsafe {
+                taps8_avx2::<C>(data, stride, &ixs[i..i + LANES2], &iys[i..i + LANES2], px)
+            };
+            if !done {
+                for (k, px) in px.chunks_exact_mut(C).enumerate() {
+                    one(i + k, px);
+                }
+            }
+            i += LANES2;
         }
     }
     let _ = isa;
@@ -502,6 +521,182 @@ unsafe fn taps8_avx512<const C: usize>(
                 let idx = _mm512_setr_epi32(0, 1, 2, 4, 5, 6, 8, 9, 10, 12, 13, 14, 0, 0, 0, 0);
                 let v = _mm512_permutexvar_epi32(idx, _mm512_shuffle_epi8(res, pack));
                 _mm512_mask_storeu_epi8(o.cast(), (1u64 << 48) - 1, v);
+            }
+        }
+    }
+    true
+}
+
+/// [`LANES2`] positions of [`taps8`] at once with AVX2; `false` (nothing written) when one is a
+/// sentinel or a gathered word would pass the end of `data`.
+///
+/// The sums of [`tap8`] in 32-bit lanes: per channel `k` the two taps of a row as 16-bit pairs
+/// `(left, right)` times the pairs `(ONE - ax, ax)` (`vpmaddwd`), the rows blended by
+/// `t (ONE - ay) + b ay + half` and shifted by `2 FRAC`: integers without overflow, so the bytes
+/// are exactly [`tap8`]'s. The taps are read as one 8-byte word per row and position (both
+/// pixels of a row for 3 or 4 channels, loaded one by one), or one 4-byte word for one channel
+/// (gathered eight at a time).
+///
+/// # Safety
+/// The CPU must have the [`Isa::Avx2`] features; `ixs` and `iys` hold `LANES2` positions,
+/// `out` `LANES2 * C` bytes, `C` is 1, 3 or 4 and `data.len() < 2^31`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,popcnt")]
+unsafe fn taps8_avx2<const C: usize>(
+    data: &[u8],
+    stride: usize,
+    ixs: &[u32],
+    iys: &[u32],
+    out: &mut [u8],
+) -> bool {
+    use std::arch::x86_64::*;
+    debug_assert!(ixs.len() >= LANES2 && iys.len() >= LANES2 && out.len() >= LANES2 * C);
+    // SAFETY (loads): both tables hold `LANES2` u32.
+    let ix = unsafe { _mm256_loadu_si256(ixs.as_ptr().cast()) };
+    let iy = unsafe { _mm256_loadu_si256(iys.as_ptr().cast()) };
+    // Every `ix <= CONSTANT - 1` (unsigned).
+    let below = _mm256_cmpeq_epi32(
+        _mm256_min_epu32(ix, _mm256_set1_epi32((CONSTANT - 1) as i32)),
+        ix,
+    );
+    if _mm256_movemask_epi8(below) != -1 {
+        return false;
+    }
+    let frac = _mm256_set1_epi32((ONE - 1) as i32);
+    let one = _mm256_set1_epi32(ONE as i32);
+    let (ax, ay) = (_mm256_and_si256(ix, frac), _mm256_and_si256(iy, frac));
+    let (x, y) = (
+        _mm256_srli_epi32::<{ FRAC as i32 }>(ix),
+        _mm256_srli_epi32::<{ FRAC as i32 }>(iy),
+    );
+    // Positions below the sentinels have their taps inside `data`: the offsets fit `i32`.
+    let vstride = _mm256_set1_epi32(stride as i32);
+    let xc = match C {
+        1 => x,
+        3 => _mm256_add_epi32(x, _mm256_slli_epi32::<1>(x)),
+        _ => _mm256_slli_epi32::<2>(x),
+    };
+    let off = _mm256_add_epi32(_mm256_mullo_epi32(y, vstride), xc);
+    // The last word read starts at `off + stride` and is 8 bytes (4 for one channel) long:
+    // every `off <= len - stride - word` (signed; a negative bound fails them all).
+    let word = if C == 1 { 4 } else { 8 };
+    let last = data.len() as i64 - stride as i64 - word;
+    if last < 0 {
+        return false;
+    }
+    let past = _mm256_cmpgt_epi32(off, _mm256_set1_epi32(last as i32));
+    if _mm256_movemask_epi8(past) != 0 {
+        return false;
+    }
+    let p = data.as_ptr();
+    let (tl, tr, bl, br);
+    if C == 1 {
+        let offb = _mm256_add_epi32(off, vstride);
+        // SAFETY (gathers): every word lies inside `data` (the check above).
+        unsafe {
+            tl = _mm256_i32gather_epi32::<1>(p.cast(), off);
+            bl = _mm256_i32gather_epi32::<1>(p.cast(), offb);
+        }
+        (tr, br) = (_mm256_srli_epi32::<8>(tl), _mm256_srli_epi32::<8>(bl));
+    } else {
+        // One 8-byte word per row and position, loaded one by one (faster than `vpgatherdq`
+        // on AMD Zen 3), lanes (0, 1, 4, 5) and (2, 3, 6, 7) in two vectors: `vshufps` of
+        // their dwords then puts lanes back in order.
+        let mut o = [0i32; LANES2];
+        // SAFETY: `o` holds eight i32.
+        unsafe { _mm256_storeu_si256(o.as_mut_ptr().cast(), off) };
+        let s = stride as i32;
+        // SAFETY (loads): every 8-byte word lies inside `data` (the check above).
+        let ld = |k: i32| unsafe { p.add(k as usize).cast::<i64>().read_unaligned() };
+        let (t0, t1, b0, b1) = (
+            _mm256_setr_epi64x(ld(o[0]), ld(o[1]), ld(o[4]), ld(o[5])),
+            _mm256_setr_epi64x(ld(o[2]), ld(o[3]), ld(o[6]), ld(o[7])),
+            _mm256_setr_epi64x(ld(o[0] + s), ld(o[1] + s), ld(o[4] + s), ld(o[5] + s)),
+            _mm256_setr_epi64x(ld(o[2] + s), ld(o[3] + s), ld(o[6] + s), ld(o[7] + s)),
+        );
+        // The low dwords of each word (left pixel), and the dwords `C` bytes in (right).
+        let lo = |a: __m256i, b: __m256i| {
+            _mm256_castps_si256(_mm256_shuffle_ps::<0b10_00_10_00>(
+                _mm256_castsi256_ps(a),
+                _mm256_castsi256_ps(b),
+            ))
+        };
+        let right = |a: __m256i, b: __m256i| {
+            if C == 3 {
+                lo(_mm256_srli_epi64::<24>(a), _mm256_srli_epi64::<24>(b))
+            } else {
+                _mm256_castps_si256(_mm256_shuffle_ps::<0b11_01_11_01>(
+                    _mm256_castsi256_ps(a),
+                    _mm256_castsi256_ps(b),
+                ))
+            }
+        };
+        (tl, tr, bl, br) = (lo(t0, t1), right(t0, t1), lo(b0, b1), right(b0, b1));
+    }
+    // The column weights as 16-bit pairs (ONE - ax, ax), the taps as pairs (left, right).
+    let wx = _mm256_or_si256(_mm256_sub_epi32(one, ax), _mm256_slli_epi32::<16>(ax));
+    let wy = _mm256_sub_epi32(one, ay);
+    let byte = _mm256_set1_epi32(0xFF);
+    let half = _mm256_set1_epi32(1 << (2 * FRAC - 1));
+    let mut res = _mm256_setzero_si256();
+    macro_rules! channel {
+        ($k:literal) => {
+            if $k < C {
+                let pair = |l: __m256i, r: __m256i| {
+                    _mm256_or_si256(
+                        _mm256_and_si256(_mm256_srli_epi32::<{ 8 * $k }>(l), byte),
+                        _mm256_slli_epi32::<16>(_mm256_and_si256(
+                            _mm256_srli_epi32::<{ 8 * $k }>(r),
+                            byte,
+                        )),
+                    )
+                };
+                let t = _mm256_madd_epi16(pair(tl, tr), wx);
+                let b = _mm256_madd_epi16(pair(bl, br), wx);
+                let v = _mm256_add_epi32(
+                    _mm256_add_epi32(_mm256_mullo_epi32(t, wy), _mm256_mullo_epi32(b, ay)),
+                    half,
+                );
+                res = _mm256_or_si256(
+                    res,
+                    _mm256_slli_epi32::<{ 8 * $k }>(_mm256_srli_epi32::<{ 2 * FRAC as i32 }>(v)),
+                );
+            }
+        };
+    }
+    channel!(0);
+    channel!(1);
+    channel!(2);
+    channel!(3);
+    let o = out.as_mut_ptr();
+    // SAFETY (stores): `out` holds `LANES2 * C` bytes, the stores write exactly those.
+    unsafe {
+        match C {
+            1 => {
+                // Lane k's byte to byte k: the low byte of each dword, then the halves' dwords.
+                let pack = _mm256_setr_epi8(
+                    0, 4, 8, 12, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, 0, 4, 8, 12, -1,
+                    -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1,
+                );
+                let v = _mm256_permutevar8x32_epi32(
+                    _mm256_shuffle_epi8(res, pack),
+                    _mm256_setr_epi32(0, 4, 0, 0, 0, 0, 0, 0),
+                );
+                _mm_storel_epi64(o.cast(), _mm256_castsi256_si128(v));
+            }
+            4 => _mm256_storeu_si256(o.cast(), res),
+            _ => {
+                // Each 128-bit lane's four pixels to 12 bytes, then the lanes side by side.
+                let pack = _mm256_setr_epi8(
+                    0, 1, 2, 4, 5, 6, 8, 9, 10, 12, 13, 14, -1, -1, -1, -1, 0, 1, 2, 4, 5, 6, 8, 9,
+                    10, 12, 13, 14, -1, -1, -1, -1,
+                );
+                let v = _mm256_permutevar8x32_epi32(
+                    _mm256_shuffle_epi8(res, pack),
+                    _mm256_setr_epi32(0, 1, 2, 4, 5, 6, 0, 0),
+                );
+                _mm_storeu_si128(o.cast(), _mm256_castsi256_si128(v));
+                _mm_storel_epi64(o.add(16).cast(), _mm256_extracti128_si256::<1>(v));
             }
         }
     }
@@ -631,16 +826,47 @@ fn prefetch_source<const C: usize>(src: &Source<'_, u8>, m: &Matrix3<f64>, tile:
     let _ = (src, m, tile);
 }
 
+/// Whether every pixel of the output tile `[x0, y0, x1, y1)` maps at least 1.5 px beyond one
+/// edge of a `sw x sh` source (`x < -1.5`, `y < -1.5`, `x >= sw + 0.5` or `y >= sh + 0.5`):
+/// then each one's taps all miss the source, and under a constant padding it is the padding's
+/// constant (what [`bilinear8_span`] finds per pixel). Checked on the tile's corners: where `W`
+/// is positive at all four, it is positive over the tile, which maps into the convex
+/// quadrilateral of the corners' images, so a half-plane holding the four holds every pixel;
+/// the half pixel of margin is far above the rounding of one pixel's position.
+fn tile_is_away(m: &Matrix3<f64>, [x0, y0, x1, y1]: [usize; 4], sw: f64, sh: f64) -> bool {
+    let [x0, y0, x1, y1] = [x0, y0, x1 - 1, y1 - 1].map(|v| v as f64);
+    let mut side = [true; 4];
+    for (x, y) in [(x0, y0), (x1, y0), (x0, y1), (x1, y1)] {
+        let w = m[(2, 0)] * x + m[(2, 1)] * y + m[(2, 2)];
+        if !(w > 0.0) {
+            return false;
+        }
+        let sx = (m[(0, 0)] * x + m[(0, 1)] * y + m[(0, 2)]) / w;
+        let sy = (m[(1, 0)] * x + m[(1, 1)] * y + m[(1, 2)]) / w;
+        side[0] &= sx < -1.5;
+        side[1] &= sy < -1.5;
+        side[2] &= sx >= sw + 0.5;
+        side[3] &= sy >= sh + 0.5;
+    }
+    side.iter().any(|&s| s)
+}
+
 /// The 8-bit bilinear warp with `C` channels: the interior in fixed point, every other pixel
-/// (a tap on the padding, or a position past the line at infinity) through [`Source::sample`].
+/// (a tap on the padding, or a position past the line at infinity) through [`Source::sample`];
+/// with `skip`, a tile that lies wholly beyond an edge of the source under a constant padding
+/// is filled with the constant ([`tile_is_away`]: the same bytes, without the positions).
 fn warp_bilinear8<const C: usize>(
     src: &Source<'_, u8>,
     m: &Matrix3<f64>,
     params: &WarpParams,
     out: &mut [u8],
     stop: Stop<'_>,
+    skip: bool,
 ) -> Result<(), KernelError> {
     let ow = params.width;
+    let skip = skip && matches!(src.padding, Padding::Zero | Padding::Constant(_));
+    let fill = src.constant as u8;
+    let (sw, sh) = (src.w as f64, src.h as f64);
     let scale = f64::from(ONE);
     // Rounded positions below these have their 2x2 taps inside the source.
     let (xmax, ymax) = ((src.w - 1) as f64 * scale, (src.h - 1) as f64 * scale);
@@ -655,6 +881,12 @@ fn warp_bilinear8<const C: usize>(
                 // The next tile's source lines are fetched while this one is computed.
                 if x1 < ow {
                     prefetch_source::<C>(src, m, [x1, y0, (x1 + TILE_W).min(ow), y0 + nrows]);
+                }
+                if skip && tile_is_away(m, [x0, y0, x1, y0 + nrows], sw, sh) {
+                    for row in rows.chunks_exact_mut(ow * C) {
+                        row[x0 * C..x1 * C].fill(fill);
+                    }
+                    continue;
                 }
                 for (r, row) in rows.chunks_exact_mut(ow * C).enumerate() {
                     let y = (y0 + r) as f64;
@@ -716,9 +948,9 @@ pub fn warp_perspective8(
     let src = Source::of8(img, params.padding)?;
     let mut out = vec![0u8; params.width * params.height * img.channels()];
     match (params.sampling, img.channels()) {
-        (WarpSampling::Bilinear, 1) => warp_bilinear8::<1>(&src, &m, params, &mut out, stop)?,
-        (WarpSampling::Bilinear, 3) => warp_bilinear8::<3>(&src, &m, params, &mut out, stop)?,
-        (WarpSampling::Bilinear, 4) => warp_bilinear8::<4>(&src, &m, params, &mut out, stop)?,
+        (WarpSampling::Bilinear, 1) => warp_bilinear8::<1>(&src, &m, params, &mut out, stop, true)?,
+        (WarpSampling::Bilinear, 3) => warp_bilinear8::<3>(&src, &m, params, &mut out, stop, true)?,
+        (WarpSampling::Bilinear, 4) => warp_bilinear8::<4>(&src, &m, params, &mut out, stop, true)?,
         _ => warp_into(&src, &m, params, &mut out, stop)?,
     }
     Image8::from_vec(params.width, params.height, img.channels(), out)
@@ -1232,6 +1464,51 @@ mod tests {
                     .unwrap();
                     assert_eq!(got.data(), want.data(), "c {c} {w}x{h} {padding:?}");
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn tiles_beyond_the_source_are_the_constant_they_would_compute() {
+        // Zoomed out, rotated, in perspective and shifted off the source, so that many tiles lie
+        // beyond an edge and many straddle one; every channel count of the fixed point.
+        let mut r = Rng::new(31);
+        for c in [1, 3, 4] {
+            let img8 = Image8::from_vec(
+                45,
+                38,
+                c,
+                (0..45 * 38 * c).map(|_| r.below(256) as u8).collect(),
+            )
+            .unwrap();
+            let src = Source::of8(&img8, Padding::Constant(51.0 / 255.0)).unwrap();
+            for k in 0..6 {
+                let a = 0.4 * r.uniform() - 0.2;
+                let s = 0.15 + 0.3 * r.uniform();
+                let h = Matrix3::new(
+                    s * a.cos(),
+                    -s * a.sin(),
+                    40.0 * r.uniform() - 10.0 + 60.0 * k as f64,
+                    s * a.sin(),
+                    s * a.cos(),
+                    30.0 * r.uniform() - 5.0,
+                    2e-4 * (r.uniform() - 0.5),
+                    1e-3 * (r.uniform() - 0.5),
+                    1.0,
+                );
+                let p = WarpParams::new(300, 70);
+                let m = source_map(&h, &p).unwrap();
+                let n = 300 * 70 * c;
+                let (mut a, mut b) = (vec![0u8; n], vec![0u8; n]);
+                let run = |out: &mut [u8], skip| match c {
+                    1 => warp_bilinear8::<1>(&src, &m, &p, out, Stop::never(), skip),
+                    3 => warp_bilinear8::<3>(&src, &m, &p, out, Stop::never(), skip),
+                    _ => warp_bilinear8::<4>(&src, &m, &p, out, Stop::never(), skip),
+                };
+                run(&mut a, true).unwrap();
+                run(&mut b, false).unwrap();
+                assert_eq!(a, b, "c {c} {k}");
+                assert!(a.contains(&51), "c {c} {k}: no padding in the output");
             }
         }
     }
