@@ -55,13 +55,16 @@ fn score8(d: &[i16; 16]) -> i16 {
 #[inline(always)]
 #[allow(clippy::needless_range_loop)] // lanes index the centre row and the compass rows alike
 fn fast_row8(d: &[u8], w: usize, y: usize, b: usize, t: u8, offs: &[isize; 16], row: &mut [u8]) {
-    // Inlined so that it is compiled for the caller's tier (`Isa::run`), not the baseline.
-    let full = #[inline(always)]
-    |x: usize, row: &mut [u8]| {
-        let i = (y * w + x) as isize;
+    // A function, not a closure, so that it is inlined and compiled for the caller's tier
+    // (`Isa::run`) rather than the baseline.
+    #[inline(always)]
+    fn score_at(d: &[u8], i: isize, offs: &[isize; 16]) -> i16 {
         let c = i16::from(d[i as usize]);
         let v: [i16; 16] = std::array::from_fn(|k| i16::from(d[(i + offs[k]) as usize]) - c);
-        let s = score8(&v);
+        score8(&v)
+    }
+    let full = |x: usize, row: &mut [u8]| {
+        let s = score_at(d, (y * w + x) as isize, offs);
         if s > i16::from(t) {
             row[x] = s as u8;
         }

@@ -82,8 +82,7 @@ pub fn refine_point(
         return None;
     }
     let n = 2 * params.radius + 1;
-    let (ad, bd) = (a.data(), b.data());
-    let (aw, ah, bw, bh) = (a.width(), a.height(), b.width(), b.height());
+    let (ad, aw, ah) = (a.data(), a.width(), a.height());
     // The template on a grid one pixel wider on every side, for its gradient.
     let m = n + 2;
     let mut wide = Vec::with_capacity(m * m);
@@ -120,18 +119,33 @@ pub fn refine_point(
         return None;
     }
     let det = sxx * syy - sxy * sxy;
-    // Inlined so that it is compiled for the caller's tier, not the baseline.
-    let sample = #[inline(always)]
-    |t: [f64; 2], out: &mut Vec<f64>| {
+    // A function, not a closure, so that it is inlined and compiled for the caller's tier
+    // rather than the baseline: the patch of `b` at `q0 + t`, normalised.
+    #[inline(always)]
+    fn sample_at(
+        b: &Image,
+        q0: Point,
+        r: f64,
+        n: usize,
+        t: [f64; 2],
+        out: &mut Vec<f64>,
+    ) -> Option<f64> {
         out.clear();
         for j in 0..n {
             for i in 0..n {
                 let (x, y) = (q0[0] + t[0] + i as f64 - r, q0[1] + t[1] + j as f64 - r);
-                out.push(f64::from(bilinear(bd, bw, bh, x as f32, y as f32)));
+                out.push(f64::from(bilinear(
+                    b.data(),
+                    b.width(),
+                    b.height(),
+                    x as f32,
+                    y as f32,
+                )));
             }
         }
         normalise(out)
-    };
+    }
+    let sample = |t: [f64; 2], out: &mut Vec<f64>| sample_at(b, q0, r, n, t, out);
     let mut t = [0.0f64; 2];
     let mut patch = Vec::with_capacity(n * n);
     for _ in 0..params.iterations {
