@@ -838,7 +838,7 @@ fn tile_is_away(m: &Matrix3<f64>, [x0, y0, x1, y1]: [usize; 4], sw: f64, sh: f64
     let mut side = [true; 4];
     for (x, y) in [(x0, y0), (x1, y0), (x0, y1), (x1, y1)] {
         let w = m[(2, 0)] * x + m[(2, 1)] * y + m[(2, 2)];
-        if !(w > 0.0) {
+        if w.is_nan() || w <= 0.0 {
             return false;
         }
         let sx = (m[(0, 0)] * x + m[(0, 1)] * y + m[(0, 2)]) / w;
